@@ -1,0 +1,3 @@
+"""Autopilot links: one interface (`base.AutopilotLink`), two implementations chosen by URL
+(`open_link`): pymavlink (memory:// for lockstep, udp://, udpin://, serial://) and MAVSDK 4.x
+(mavsdk+udp://... for a real PX4 in real time)."""

@@ -1,0 +1,89 @@
+"""The autopilot link interface the flight stack flies through.
+
+Everything crossing this interface is ENU/FLU (the mission frame); implementations convert
+to NED/FRD with `mission.frames` at the MAVLink boundary.
+
+Commands are non-blocking: `command_*` sends and returns a `PendingCommand` whose `result` is
+filled in when the COMMAND_ACK arrives (during a later `poll`). This is what lets lockstep
+simulation run the same stack in one thread; a real-time caller simply polls until done.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass
+class PendingCommand:
+    name: str
+    sent_t_s: float
+    result: Optional[int] = None        # MAV_RESULT once acknowledged
+    progress: Optional[int] = None      # from IN_PROGRESS acks
+    done: bool = False                  # final ack received (or timed out)
+    timed_out: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return self.done and self.result == 0
+
+
+@dataclass
+class LinkTelemetry:
+    """Latest values decoded from the autopilot's telemetry (ENU, mission frame)."""
+    t_s: float = float("nan")                  # link-local receive time of the latest message
+    position_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity_m_s: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    quaternion_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0, 0, 0]))
+    acceleration_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # HIGHRES_IMU, gravity removed, ENU
+    armed: bool = False
+    mode: str = "UNKNOWN"                      # "OFFBOARD", "TAKEOFF", "HOLD", "LAND", "POSCTL", "MANUAL", ...
+    landed: str = "UNDEFINED"                  # "ON_GROUND", "IN_AIR", "TAKEOFF", "LANDING"
+    gnss_time_us: int = 0                      # SYSTEM_TIME.time_unix_usec (shared clock of the swarm)
+    heartbeat_t_s: float = float("nan")        # receive time of the last HEARTBEAT
+    armable: bool = False
+    home_geodetic: Optional[tuple[float, float, float]] = None
+
+
+class AutopilotLink(abc.ABC):
+    """One robot's connection to its own autopilot."""
+
+    telemetry: LinkTelemetry
+
+    @abc.abstractmethod
+    def poll(self, now_s: float) -> None:
+        """Read and decode everything that has arrived; update telemetry and pending acks."""
+
+    @abc.abstractmethod
+    def command_arm(self, now_s: float, arm: bool = True, force: bool = False) -> PendingCommand: ...
+
+    @abc.abstractmethod
+    def command_takeoff(self, now_s: float, altitude_m: Optional[float] = None) -> PendingCommand:
+        """altitude_m is relative to home; None lets the autopilot use MIS_TAKEOFF_ALT."""
+
+    @abc.abstractmethod
+    def command_land(self, now_s: float) -> PendingCommand: ...
+
+    @abc.abstractmethod
+    def command_hold(self, now_s: float) -> PendingCommand: ...
+
+    @abc.abstractmethod
+    def command_offboard(self, now_s: float) -> PendingCommand:
+        """Switch into OFFBOARD (the setpoint stream must already be running)."""
+
+    @abc.abstractmethod
+    def command_gripper(self, now_s: float, release: bool = True) -> PendingCommand: ...
+
+    @abc.abstractmethod
+    def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
+                      yaw_rad: Optional[float] = None) -> None:
+        """Stream one offboard setpoint (ENU). Fields left None are not set (type_mask)."""
+
+    def heartbeat_age_s(self, now_s: float) -> float:
+        hb = self.telemetry.heartbeat_t_s
+        return float("inf") if hb != hb else now_s - hb
+
+    def close(self) -> None:
+        """Release sockets/threads."""

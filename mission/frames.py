@@ -1,0 +1,98 @@
+"""Frame conventions, in one place.
+
+- The simulator world and every mission file use the local ENU frame: x east, y north, z up,
+  metres, origin at the mission's home point on the ground.
+- MAVLink uses NED (x north, y east, z down) for positions and FRD (forward, right, down) for
+  body axes. Conversions between the two happen only at the MAVLink boundary, through the
+  functions below (the vehicle endpoint in `sim/mavlink` and the links in `flightstack/link`).
+- Geodetic positions (GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION) use a local tangent
+  plane around home (WGS-84 radii); errors are far below GNSS noise over a few kilometres.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+def enu_to_ned(v):
+    """ENU vector(s) (..., 3) -> NED. The map is its own inverse."""
+    a = np.asarray(v, dtype=float)
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+ned_to_enu = enu_to_ned
+
+
+def _quat_mul(a, b):
+    """Hamilton product of quaternions in (w, x, y, z) order."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+# Rotation ENU->NED as a quaternion (w, x, y, z): 180 deg about the axis (1, 1, 0)/sqrt(2).
+_Q_NED_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
+# Rotation FLU body -> FRD body: 180 deg about x.
+_Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def quat_enu_flu_to_ned_frd(q_wxyz):
+    """Attitude of an FLU body in ENU (w, x, y, z) -> attitude of the FRD body in NED (w, x, y, z)."""
+    q = _quat_mul(_quat_mul(_Q_NED_ENU, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD)
+    return q if q[0] >= 0 else -q
+
+
+def quat_ned_frd_to_enu_flu(q_wxyz):
+    """Inverse of `quat_enu_flu_to_ned_frd`."""
+    qc = _Q_NED_ENU * np.array([1.0, -1.0, -1.0, -1.0])
+    q = _quat_mul(_quat_mul(qc, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD)
+    return q if q[0] >= 0 else -q
+
+
+def flu_to_frd(v):
+    """Body vector(s) FLU -> FRD (also FRD -> FLU)."""
+    a = np.asarray(v, dtype=float)
+    return np.stack([a[..., 0], -a[..., 1], -a[..., 2]], axis=-1)
+
+
+frd_to_flu = flu_to_frd
+
+
+def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
+    """Heading: ENU yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise)."""
+    return math.atan2(math.cos(yaw_enu_rad), math.sin(yaw_enu_rad))
+
+
+yaw_ned_to_enu = yaw_enu_to_ned
+
+
+def enu_to_geodetic(enu_m, lat0_deg: float, lon0_deg: float, alt0_m: float):
+    """Local ENU (metres from home) -> (lat_deg, lon_deg, alt_m AMSL)."""
+    e, n, u = (float(x) for x in enu_m)
+    lat0 = math.radians(lat0_deg)
+    s = math.sin(lat0)
+    r_n = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * s * s)  # prime vertical radius
+    r_m = r_n * (1 - _WGS84_E2) / (1 - _WGS84_E2 * s * s)  # meridian radius
+    lat = lat0_deg + math.degrees(n / r_m)
+    lon = lon0_deg + math.degrees(e / (r_n * math.cos(lat0)))
+    return lat, lon, alt0_m + u
+
+
+def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float, lon0_deg: float, alt0_m: float):
+    """Inverse of `enu_to_geodetic`: returns np.array([e, n, u]) in metres."""
+    lat0 = math.radians(lat0_deg)
+    s = math.sin(lat0)
+    r_n = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * s * s)
+    r_m = r_n * (1 - _WGS84_E2) / (1 - _WGS84_E2 * s * s)
+    n = math.radians(lat_deg - lat0_deg) * r_m
+    e = math.radians(lon_deg - lon0_deg) * r_n * math.cos(lat0)
+    return np.array([e, n, alt_m - alt0_m])

@@ -1,0 +1,65 @@
+"""Load and validate a mission file; every problem becomes one `MissionError` line per field."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+from pydantic import ValidationError
+
+from mission.schema import Mission
+
+
+class MissionError(ValueError):
+    """A mission file that cannot be flown. `str(err)` is the user-facing message."""
+
+
+def _loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("lift", "goto", "hold", "lower", "release", "land", "motor_failure",
+                      "link_loss", "perception_dropout", "join"):
+            continue  # discriminator tags add nothing for the reader
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def format_validation_error(err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        msg = e["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        msg = (msg.replace("Input should be greater than", "must be >")
+                  .replace("Input should be less than", "must be <")
+                  .replace("Input should be", "must be"))
+        got = e.get("input")
+        if e["type"] not in ("missing", "model_type") and not isinstance(got, dict):
+            msg += f", got {got!r}" if isinstance(got, str) else f", got {got}"
+        lines.append(f"{_loc(e['loc'])}: {msg}")
+    return "\n".join(lines)
+
+
+def parse_mission(data: dict, source: str = "<mission>") -> Mission:
+    if not isinstance(data, dict):
+        raise MissionError(f"{source}: the mission must be a YAML mapping, got {type(data).__name__}")
+    try:
+        return Mission.model_validate(data)
+    except ValidationError as err:
+        raise MissionError(format_validation_error(err)) from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read a YAML mission file. Raises MissionError with a clear message on any problem."""
+    p = Path(path)
+    if not p.is_file():
+        raise MissionError(f"{p}: no such mission file")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        raise MissionError(f"{p}: not valid YAML{where}: {getattr(err, 'problem', err)}") from None
+    return parse_mission(data, str(p))

@@ -1,0 +1,265 @@
+"""Mission schema (pydantic). Documented for users in `mission/README.md`.
+
+All positions are in the mission's local frame, ENU metres relative to home
+(x east, y north, z up; see `mission.frames`). Robots are numbered from 1 in the file
+(`robot: 2` is the second entry of `robots.list`); MAVLink system id = robot number.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False)
+
+
+class Home(_Strict):
+    lat_deg: float = Field(47.397742, ge=-90, le=90)
+    lon_deg: float = Field(8.545594, ge=-180, le=180)
+    alt_m: float = Field(488.0, description="home altitude AMSL, metres")
+
+
+class Gust(_Strict):
+    """A discrete (1-cosine) gust, MIL-F-8785C shape."""
+    t_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+    amplitude_m_s: Vec3 = (3.0, 0.0, 0.0)
+
+
+class Wind(_Strict):
+    """Steady wind from `speed_m_s` or `beaufort`, blowing TOWARDS `direction_deg`
+    (compass degrees: 0 = towards north, 90 = towards east), plus turbulence and gusts."""
+    beaufort: Optional[int] = Field(None, ge=0, le=12)
+    speed_m_s: Optional[float] = Field(None, ge=0, le=60)
+    direction_deg: float = 90.0
+    turbulence: Literal["none", "light", "moderate", "severe"] = "light"
+    gusts: list[Gust] = []
+
+    @model_validator(mode="after")
+    def _one_speed(self):
+        if self.beaufort is not None and self.speed_m_s is not None:
+            raise ValueError("give either beaufort or speed_m_s, not both")
+        return self
+
+
+class Platform(_Strict):
+    """A static box (the paper's terrace) whose top face is at `top_z_m`."""
+    name: str = "platform"
+    center_xy_m: Vec2
+    size_m: Vec3 = (4.0, 4.0, 5.0)
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive(cls, v):
+        if min(v) <= 0:
+            raise ValueError(f"every size must be > 0, got {list(v)}")
+        return v
+
+    @property
+    def top_z_m(self) -> float:
+        return self.size_m[2]
+
+
+class World(_Strict):
+    wind: Wind = Wind(turbulence="none")
+    platforms: list[Platform] = []
+    gravity_m_s2: float = Field(9.81, gt=0)
+
+
+class Payload(_Strict):
+    mass_kg: float = Field(gt=0, le=5000)
+    shape: Literal["box", "sphere"] = "box"
+    size_m: Vec3 = (0.3, 0.3, 0.2)
+    radius_m: float = Field(0.15, gt=0)
+    start_m: Vec3 = (0.0, 0.0, 0.0)
+    drag_coefficient: float = Field(1.05, ge=0)
+
+
+class ControllerGains(_Strict):
+    """Dissipative outer-loop coefficients (names as in the paper). Any field left None takes
+    the controller's default; per-robot overrides go in `robots.list[k].controller`."""
+    k_ij: Optional[float] = Field(None, ge=0)
+    c_ij: Optional[float] = Field(None, ge=0)
+    k_i: Optional[float] = Field(None, ge=0)
+    c_i: Optional[float] = Field(None, ge=0)
+    f_c: Optional[float] = Field(None, ge=0)
+    k_track: Optional[float] = Field(None, ge=0)
+    c_track: Optional[float] = Field(None, ge=0)
+
+
+class Robot(_Strict):
+    airframe: str = "quadrotor"
+    cable_length_m: float = Field(2.02, gt=0, le=50)
+    thrust_scale: float = Field(1.0, gt=0, le=5, description="capability: rotor thrust multiplier")
+    counterweight_kg: float = Field(0.0, ge=0, le=20)
+    start_m: Optional[Vec3] = None
+    perception_range_m: Optional[float] = Field(None, gt=0)
+    link: str = Field("memory://", description="autopilot link URL (memory://, udp://..., udpin://..., serial://...)")
+    controller: ControllerGains = ControllerGains()
+    attached: bool = Field(True, description="cable hooked to the payload at start")
+
+
+class Robots(_Strict):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    """Either `count` identical robots (with `defaults`) placed on a ring, or an explicit `list`."""
+    count: Optional[int] = Field(None, ge=1, le=2000)
+    ring_radius_m: Optional[float] = Field(None, gt=0)
+    defaults: Robot = Robot()
+    items: Optional[list[Robot]] = Field(None, alias="list")
+
+    @model_validator(mode="after")
+    def _count_or_list(self):
+        if self.count is None and not self.items:
+            raise ValueError("give robots.count or a non-empty robots.list")
+        if self.count is not None and self.items and self.count != len(self.items):
+            raise ValueError(f"count is {self.count} but list has {len(self.items)} robots")
+        return self
+
+
+class Controller(_Strict):
+    type: Literal["dissipative", "formation", "payload_leader"] = "dissipative"
+    node_height_m: float = Field(
+        1.6, gt=0, description="h_c above the robots' nominal altitude: virtual-node layer offset")
+    gains: ControllerGains = ControllerGains()
+    max_speed_m_s: float = Field(1.0, gt=0, le=20)
+    max_accel_m_s2: float = Field(0.5, gt=0, le=20)
+    max_jerk_m_s3: float = Field(1.0, gt=0, le=100)
+    control_rate_hz: float = Field(50.0, ge=10, le=500)
+
+
+class Sensors(_Strict):
+    mode: Literal["raycast", "geometric"] = "geometric"
+    lidar_range_m: float = Field(8.0, gt=0)
+    lidar_fov_deg: Vec2 = (-7.0, 53.0)
+    lidar_noise_m: float = Field(0.03, ge=0)
+    lidar_dropout: float = Field(0.05, ge=0, lt=1)
+    camera_noise_bearing_deg: float = Field(1.0, ge=0)
+    camera_noise_distance_frac: float = Field(0.05, ge=0)
+    camera_miss_rate: float = Field(0.05, ge=0, lt=1)
+    load_cell_noise_n: float = Field(0.2, ge=0)
+    gnss_noise_m: float = Field(0.02, ge=0, description="RTK-like position noise (1 sigma)")
+
+
+class _Goal(_Strict):
+    pass
+
+
+class LiftGoal(_Goal):
+    type: Literal["lift"]
+    altitude_m: float = Field(gt=0, description="payload altitude to reach")
+
+
+class GotoGoal(_Goal):
+    type: Literal["goto"]
+    position_m: Vec3 = Field(description="payload position to reach")
+
+
+class HoldGoal(_Goal):
+    type: Literal["hold"]
+    duration_s: float = Field(gt=0)
+
+
+class LowerGoal(_Goal):
+    type: Literal["lower"]
+    platform: Optional[str] = None
+    altitude_m: Optional[float] = None
+
+
+class ReleaseGoal(_Goal):
+    type: Literal["release"]
+
+
+class LandGoal(_Goal):
+    type: Literal["land"]
+
+
+Goal = Annotated[Union[LiftGoal, GotoGoal, HoldGoal, LowerGoal, ReleaseGoal, LandGoal], Field(discriminator="type")]
+
+
+class _Event(_Strict):
+    t_s: float = Field(ge=0)
+    robot: int = Field(ge=1)
+
+
+class ReleaseEvent(_Event):
+    type: Literal["release"]
+
+
+class MotorFailureEvent(_Event):
+    type: Literal["motor_failure"]
+    motor: Optional[int] = Field(None, ge=1, le=4, description="None: all motors")
+
+
+class LinkLossEvent(_Event):
+    type: Literal["link_loss"]
+    duration_s: float = Field(gt=0)
+
+
+class PerceptionDropoutEvent(_Event):
+    type: Literal["perception_dropout"]
+    duration_s: float = Field(gt=0)
+
+
+class JoinEvent(_Event):
+    type: Literal["join"]
+
+
+Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, PerceptionDropoutEvent, JoinEvent],
+                  Field(discriminator="type")]
+
+
+class Success(_Strict):
+    delivery_tolerance_m: float = Field(1.0, gt=0)
+    max_tracking_error_p95_m: Optional[float] = Field(None, gt=0)
+    require_delivery: bool = True
+    allow_collisions: bool = False
+
+
+class Mission(_Strict):
+    name: str
+    description: str = ""
+    frame: Literal["ENU"] = Field("ENU", description="local frame: x east, y north, z up, metres from home")
+    seed: int = 0
+    duration_s: float = Field(120.0, gt=0, le=36000)
+    physics_rate_hz: float = Field(500.0, ge=200, le=5000)
+    autopilot_rate_hz: float = Field(250.0, ge=100, le=1000)
+    home: Home = Home()
+    world: World = World()
+    payload: Payload
+    robots: Robots
+    controller: Controller = Controller()
+    sensors: Sensors = Sensors()
+    goals: list[Goal] = []
+    events: list[Event] = []
+    success: Success = Success()
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        n = self.robot_count
+        for k, ev in enumerate(self.events):
+            if ev.robot > n:
+                raise ValueError(f"events[{k}].robot: there are {n} robots, got {ev.robot}")
+        names = {p.name for p in self.world.platforms}
+        for k, g in enumerate(self.goals):
+            if isinstance(g, LowerGoal) and g.platform is not None and g.platform not in names:
+                raise ValueError(f"goals[{k}].platform: no platform named {g.platform!r} (have {sorted(names)})")
+        return self
+
+    @property
+    def robot_count(self) -> int:
+        return len(self.robots.items) if self.robots.items else int(self.robots.count)
+
+    def robot(self, k: int) -> Robot:
+        """Robot number k (1-based, as in the file), defaults merged."""
+        if self.robots.items:
+            r = self.robots.items[k - 1]
+            base = self.robots.defaults.model_dump(exclude_unset=True)
+            base.update(r.model_dump(exclude_unset=True))
+            return Robot(**base)
+        return self.robots.defaults.model_copy(deep=True)

@@ -1,0 +1,87 @@
+"""Types shared by the autopilot, the MAVLink endpoint and the world (the contract between them).
+
+All vectors here are in the world's ENU frame (x east, y north, z up) and FLU body axes;
+the MAVLink endpoint converts to NED/FRD at its boundary via `mission.frames`.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NAN3 = (float("nan"),) * 3
+
+
+class FlightMode(enum.IntEnum):
+    """Autopilot flight modes (the subset of PX4's nav states this vehicle implements)."""
+    MANUAL = 0      # disarmed / idle on the ground
+    POSCTL = 1      # position hold on sticks-centred (used as the "hold" on manual request)
+    TAKEOFF = 2     # AUTO.TAKEOFF
+    LOITER = 3      # AUTO.LOITER (hold position) - also the failsafe target
+    LAND = 4        # AUTO.LAND
+    OFFBOARD = 5    # OFFBOARD
+
+
+# PX4 custom_mode encoding: main mode << 16 | sub mode << 24.
+PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD = 1, 2, 3, 4, 5, 6
+PX4_SUB_AUTO_READY, PX4_SUB_AUTO_TAKEOFF, PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_RTL, PX4_SUB_AUTO_LAND = 1, 2, 3, 4, 5, 6
+
+PX4_CUSTOM_MODE = {
+    FlightMode.MANUAL: PX4_MAIN_MANUAL << 16,
+    FlightMode.POSCTL: PX4_MAIN_POSCTL << 16,
+    FlightMode.TAKEOFF: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_TAKEOFF << 24),
+    FlightMode.LOITER: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_LOITER << 24),
+    FlightMode.LAND: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_LAND << 24),
+    FlightMode.OFFBOARD: PX4_MAIN_OFFBOARD << 16,
+}
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE values."""
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class CommandResult(enum.IntEnum):
+    """MAV_RESULT values, as returned by autopilot commands."""
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+
+
+@dataclass
+class OffboardSetpoint:
+    """An offboard setpoint in ENU. NaN components are 'not set' (PX4 semantics): the position
+    controller feeds forward whatever velocity/acceleration is set and closes the loop on what
+    position/velocity is set. yaw_rad is ENU yaw (NaN: keep heading)."""
+    position_m: tuple[float, float, float] = NAN3
+    velocity_m_s: tuple[float, float, float] = NAN3
+    acceleration_m_s2: tuple[float, float, float] = NAN3
+    yaw_rad: float = float("nan")
+    yaw_rate_rad_s: float = float("nan")
+
+
+@dataclass
+class VehicleEstimate:
+    """What the autopilot believes about itself (noisy GNSS/RTK-like estimate, not ground truth)."""
+    t_s: float
+    position_m: np.ndarray          # ENU, relative to home
+    velocity_m_s: np.ndarray        # ENU
+    acceleration_m_s2: np.ndarray   # ENU, specific force minus gravity (IMU-derived)
+    quaternion_wxyz: np.ndarray     # FLU body in ENU
+    body_rates_rad_s: np.ndarray    # FLU
+    armed: bool
+    mode: FlightMode
+    landed_state: LandedState
+    thrust_setpoint: float = 0.0    # collective, normalised [0, 1]
+    hover_thrust: float = 0.5       # hover-thrust estimate, normalised
+    battery_remaining: float = 1.0  # 0..1
+    failsafe: bool = False
+    extras: dict = field(default_factory=dict)
