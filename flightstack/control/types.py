@@ -1,0 +1,53 @@
+"""Inputs and outputs of an outer-loop controller (dissipative or baseline). ENU, SI units.
+
+Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput`; the agent builds
+`Observation` from its own link telemetry and perception only (never ground truth).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Protocol
+
+import numpy as np
+
+
+@dataclass
+class Neighbour:
+    """A tracked neighbour robot (from LiDAR clusters + Kalman filter), absolute ENU."""
+    track_id: int
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    age_s: float = 0.0
+
+
+@dataclass
+class Observation:
+    t_s: float
+    position_m: np.ndarray                  # own position (autopilot's GNSS/RTK estimate), ENU
+    velocity_m_s: np.ndarray
+    neighbours: list[Neighbour] = field(default_factory=list)
+    payload_position_m: Optional[np.ndarray] = None   # filtered payload estimate, ENU absolute
+    payload_velocity_m_s: Optional[np.ndarray] = None
+    cable_force_n: Optional[np.ndarray] = None        # force the cable exerts on this robot (ENU, points to payload)
+    attached: bool = True
+
+
+@dataclass
+class ReferenceSample:
+    """Formation-centre reference q_0(t) from ruckig (the virtual-node layer), and the payload's."""
+    t_s: float
+    q0_m: np.ndarray
+    q0_vel_m_s: np.ndarray
+    q0_acc_m_s2: np.ndarray                 # a_expected
+    payload_ref_m: np.ndarray
+
+
+@dataclass
+class ControlOutput:
+    acceleration_m_s2: np.ndarray           # setpoint for the autopilot (ENU, PX4 semantics: gravity excluded)
+    virtual_node_m: Optional[np.ndarray] = None
+    terms: dict = field(default_factory=dict)   # named contributions for telemetry/debugging
+
+
+class OuterLoop(Protocol):
+    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput: ...
