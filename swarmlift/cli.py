@@ -18,7 +18,9 @@ COMMANDS = {
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="swarmlift", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="swarmlift",
+        description="Cooperative cable transport by quadrotor swarms: fly missions, run SITL, run agents, benchmark.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (mod, help_) in COMMANDS.items():
