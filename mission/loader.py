@@ -27,11 +27,28 @@ def _loc(loc) -> str:
 
 
 def format_validation_error(err: ValidationError) -> str:
+    """One line per problem: `field.path: message, got <value>`."""
     lines = []
     for e in err.errors():
         msg = e["msg"]
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]
+        if e["type"] == "extra_forbidden":
+            lines.append(f"{_loc(e['loc'])}: unknown key")
+            continue
+        if e["type"] == "union_tag_invalid":
+            tags = e.get("ctx", {}).get("expected_tags", "")
+            lines.append(f"{_loc(e['loc'])}.type: unknown type {e.get('ctx', {}).get('tag')!r} (expected one of {tags})")
+            continue
+        if e["type"] == "union_tag_not_found":
+            lines.append(f"{_loc(e['loc'])}.type: missing (every entry needs a type)")
+            continue
+        if e["type"] == "value_error" and not e["loc"] and ":" in msg.split("\n")[0]:
+            lines.extend(msg.split("\n"))   # cross-section checks already name their fields
+            continue
+        if e["type"] == "value_error" and "\n" in msg:
+            lines.extend(f"{_loc(e['loc'])}: {m}" for m in msg.split("\n"))
+            continue
         msg = (msg.replace("Input should be greater than", "must be >")
                   .replace("Input should be less than", "must be <")
                   .replace("Input should be", "must be"))

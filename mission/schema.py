@@ -107,9 +107,13 @@ class Robot(_Strict):
 class Robots(_Strict):
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
 
-    """Either `count` identical robots (with `defaults`) placed on a ring, or an explicit `list`."""
+    """Either `count` identical robots (with `defaults`) placed by `layout`, or an explicit `list`
+    (entries without `start_m` are placed by `layout` too). See `Mission.robot_start_positions`."""
     count: Optional[int] = Field(None, ge=1, le=2000)
-    ring_radius_m: Optional[float] = Field(None, gt=0)
+    layout: Literal["ring", "disc"] = Field(
+        "ring", description="ring: one circle of radius ring_radius_m; disc: Vogel spiral with spacing_m")
+    ring_radius_m: Optional[float] = Field(None, gt=0, description="default: 0.6 x cable length")
+    spacing_m: float = Field(2.0, gt=0, description="nearest-neighbour spacing of the disc layout")
     defaults: Robot = Robot()
     items: Optional[list[Robot]] = Field(None, alias="list")
 
@@ -215,10 +219,23 @@ Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, Percepti
 
 
 class Success(_Strict):
+    """Pass/fail criteria of a flight (checked by `swarmlift.report.summary`)."""
     delivery_tolerance_m: float = Field(1.0, gt=0)
     max_tracking_error_p95_m: Optional[float] = Field(None, gt=0)
     require_delivery: bool = True
     allow_collisions: bool = False
+    min_altitude_m: Optional[float] = Field(
+        None, description="payload must have reached this altitude at some time (lift-only missions)")
+    max_tension_balance: Optional[float] = Field(
+        None, ge=1, description="largest over smallest mean tension among attached robots")
+    allow_payload_drop: bool = False
+
+
+class Report(_Strict):
+    """What the flight recorder writes (see `swarmlift.report`)."""
+    rate_hz: float = Field(20.0, ge=1, le=100, description="recording rate (timeseries.csv, telemetry.rrd)")
+    rrd: bool = True
+    plots: bool = True
 
 
 class Mission(_Strict):
@@ -238,17 +255,33 @@ class Mission(_Strict):
     goals: list[Goal] = []
     events: list[Event] = []
     success: Success = Success()
+    report: Report = Report()
 
     @model_validator(mode="after")
     def _cross_checks(self):
+        """Checks across sections; every problem is one line `field.path: message`."""
+        problems = []
         n = self.robot_count
         for k, ev in enumerate(self.events):
             if ev.robot > n:
-                raise ValueError(f"events[{k}].robot: there are {n} robots, got {ev.robot}")
-        names = {p.name for p in self.world.platforms}
+                problems.append(f"events[{k}].robot: there are {n} robots, got {ev.robot}")
+            if isinstance(ev, JoinEvent) and ev.robot <= n and self.robot(ev.robot).attached:
+                problems.append(f"events[{k}]: robot {ev.robot} joins but starts attached "
+                                f"(set robots.list[{ev.robot - 1}].attached: false)")
+            if ev.t_s >= self.duration_s:
+                problems.append(f"events[{k}].t_s: must be < duration_s ({self.duration_s}), got {ev.t_s}")
+        names = [p.name for p in self.world.platforms]
+        for k, name in enumerate(names):
+            if name in names[:k]:
+                problems.append(f"world.platforms[{k}].name: duplicate platform name {name!r}")
         for k, g in enumerate(self.goals):
-            if isinstance(g, LowerGoal) and g.platform is not None and g.platform not in names:
-                raise ValueError(f"goals[{k}].platform: no platform named {g.platform!r} (have {sorted(names)})")
+            if isinstance(g, LowerGoal):
+                if g.platform is not None and g.platform not in names:
+                    problems.append(f"goals[{k}].platform: no platform named {g.platform!r} (have {sorted(names)})")
+                if (g.platform is None) == (g.altitude_m is None):
+                    problems.append(f"goals[{k}]: give exactly one of platform or altitude_m")
+        if problems:
+            raise ValueError("\n".join(problems))
         return self
 
     @property
@@ -263,3 +296,35 @@ class Mission(_Strict):
             base.update(r.model_dump(exclude_unset=True))
             return Robot(**base)
         return self.robots.defaults.model_copy(deep=True)
+
+    def platform(self, name: str) -> Platform:
+        for p in self.world.platforms:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def robot_start_positions(self):
+        """(N, 3) ENU start positions (robot centres, on the ground unless `start_m` says
+        otherwise): explicit `start_m`, else the `robots.layout` around the payload start."""
+        import numpy as np
+
+        n = self.robot_count
+        px, py, pz = self.payload.start_m
+        out = np.zeros((n, 3))
+        if self.robots.layout == "disc":
+            # Vogel (sunflower) spiral: area per robot ~ spacing^2, nearest distance ~ spacing.
+            k = np.arange(n) + 0.5
+            r = self.robots.spacing_m * np.sqrt(k / np.pi) * 1.05
+            a = k * np.pi * (3.0 - np.sqrt(5.0))
+        else:
+            radius = self.robots.ring_radius_m or 0.6 * self.robot(1).cable_length_m
+            r = np.full(n, radius)
+            a = 2.0 * np.pi * np.arange(n) / n
+        out[:, 0] = px + r * np.cos(a)
+        out[:, 1] = py + r * np.sin(a)
+        out[:, 2] = pz
+        for k in range(1, n + 1):
+            s = self.robot(k).start_m
+            if s is not None:
+                out[k - 1] = s
+        return out
