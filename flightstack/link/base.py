@@ -24,6 +24,9 @@ class PendingCommand:
     progress: Optional[int] = None      # from IN_PROGRESS acks
     done: bool = False                  # final ack received (or timed out)
     timed_out: bool = False
+    command_id: int = 0                 # MAV_CMD this is waiting for (0: not a MAVLink command)
+    attempts: int = 0                   # transmissions so far (first send + retries)
+    error: Optional[str] = None         # why it finished without an ack (link-side reason)
 
     @property
     def ok(self) -> bool:
@@ -42,6 +45,7 @@ class LinkTelemetry:
     mode: str = "UNKNOWN"                      # "OFFBOARD", "TAKEOFF", "HOLD", "LAND", "POSCTL", "MANUAL", ...
     landed: str = "UNDEFINED"                  # "ON_GROUND", "IN_AIR", "TAKEOFF", "LANDING"
     gnss_time_us: int = 0                      # SYSTEM_TIME.time_unix_usec (shared clock of the swarm)
+    gnss_time_rx_t_s: float = float("nan")     # link-local receive time of that SYSTEM_TIME
     heartbeat_t_s: float = float("nan")        # receive time of the last HEARTBEAT
     armable: bool = False
     home_geodetic: Optional[tuple[float, float, float]] = None
@@ -78,12 +82,21 @@ class AutopilotLink(abc.ABC):
 
     @abc.abstractmethod
     def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
-                      yaw_rad: Optional[float] = None) -> None:
-        """Stream one offboard setpoint (ENU). Fields left None are not set (type_mask)."""
+                      yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
+        """Stream one offboard setpoint (ENU). Fields left None (or NaN components) are not set
+        (PX4 type_mask bits); yaw_rate_rad_s is about ENU up (counter-clockwise positive)."""
 
     def heartbeat_age_s(self, now_s: float) -> float:
         hb = self.telemetry.heartbeat_t_s
         return float("inf") if hb != hb else now_s - hb
+
+    def gnss_time_s(self, now_s: float) -> float:
+        """Shared swarm clock (UNIX seconds): the last SYSTEM_TIME extrapolated with the local
+        clock to now_s; NaN until one has arrived."""
+        t = self.telemetry
+        if t.gnss_time_us <= 0 or t.gnss_time_rx_t_s != t.gnss_time_rx_t_s:
+            return float("nan")
+        return t.gnss_time_us * 1e-6 + (now_s - t.gnss_time_rx_t_s)
 
     def close(self) -> None:
         """Release sockets/threads."""

@@ -1,0 +1,316 @@
+"""AutopilotLink over plain MAVLink 2, encoded/decoded with pymavlink's MAVLink class.
+
+Runs over any `ByteTransport` (memory for lockstep, UDP, serial), entirely inside `poll` /
+the command calls: no threads, no wall clock (the caller's `now_s` drives heartbeats, ack
+timeouts and stream requests), so a lockstep run is deterministic.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Optional
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+from scipy.spatial.transform import Rotation
+
+from mission import frames
+
+from . import px4_modes
+from .base import AutopilotLink, LinkTelemetry, PendingCommand
+from .commands import CommandSender
+from .transport import ByteTransport
+
+M = mavlink2
+GRAVITY_M_S2 = 9.80665
+ARM_FORCE_MAGIC = 21196.0                           # MAV_CMD_COMPONENT_ARM_DISARM param2
+_SIGNING_EPOCH_UNIX_S = 1420070400                  # MAVLink 2 signing timestamps count from 2015
+
+_LANDED = {M.MAV_LANDED_STATE_UNDEFINED: "UNDEFINED", M.MAV_LANDED_STATE_ON_GROUND: "ON_GROUND",
+           M.MAV_LANDED_STATE_IN_AIR: "IN_AIR", M.MAV_LANDED_STATE_TAKEOFF: "TAKEOFF",
+           M.MAV_LANDED_STATE_LANDING: "LANDING"}
+
+# Streams requested on connect (SET_MESSAGE_INTERVAL), Hz.
+DEFAULT_RATES_HZ = {
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+}
+
+# type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
+_POS_BITS = (1, 2, 4)
+_VEL_BITS = (8, 16, 32)
+_ACC_BITS = (64, 128, 256)
+YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
+
+
+def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
+                       yaw_rad=None, yaw_rate_rad_s=None) -> int:
+    """PX4 type_mask for a setpoint: a bit is set for every field that is None or NaN.
+    Acceleration only -> 3135; position + velocity + acceleration + yaw -> 2048."""
+    mask = 0
+    for vec, bits in ((position_m, _POS_BITS), (velocity_m_s, _VEL_BITS), (acceleration_m_s2, _ACC_BITS)):
+        if vec is None:
+            mask |= bits[0] | bits[1] | bits[2]
+            continue
+        for b, v in zip(bits, vec):
+            if v is None or not math.isfinite(float(v)):
+                mask |= b
+    if yaw_rad is None or not math.isfinite(float(yaw_rad)):
+        mask |= YAW_IGNORE
+    if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
+        mask |= YAW_RATE_IGNORE
+    return mask
+
+
+def _ned_or_nan(vec_enu) -> np.ndarray:
+    if vec_enu is None:
+        return np.full(3, np.nan)
+    v = np.array([np.nan if x is None else float(x) for x in vec_enu])
+    return frames.enu_to_ned(v)
+
+
+class PymavlinkLink(AutopilotLink):
+    """One companion's MAVLink connection to autopilot `target_sysid` (component 1)."""
+
+    def __init__(self, transport: ByteTransport, target_sysid: int, *, own_sysid: Optional[int] = None,
+                 own_compid: int = M.MAV_COMP_ID_ONBOARD_COMPUTER, target_compid: int = M.MAV_COMP_ID_AUTOPILOT1,
+                 mav_type: int = M.MAV_TYPE_ONBOARD_CONTROLLER, rates_hz: Optional[dict] = None,
+                 command_timeout_s: float = 0.5, command_retries: int = 3, in_progress_timeout_s: float = 3.0,
+                 signing_key: Optional[bytes] = None, signing_link_id: int = 0,
+                 signing_timestamp: Optional[int] = None, heartbeat_period_s: float = 1.0):
+        self.transport = transport
+        self.target_sysid = int(target_sysid)
+        self.target_compid = int(target_compid)
+        self.mav = M.MAVLink(transport, srcSystem=int(own_sysid if own_sysid is not None else target_sysid),
+                             srcComponent=int(own_compid))
+        self.mav.robust_parsing = True          # bad bytes become MAVLink_bad_data, never exceptions
+        self.mav_type = int(mav_type)
+        self.rates_hz = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
+        self.heartbeat_period_s = float(heartbeat_period_s)
+        self.telemetry = LinkTelemetry()
+        self.commands = CommandSender(self._send_command_long, timeout_s=command_timeout_s,
+                                      retries=command_retries, in_progress_timeout_s=in_progress_timeout_s)
+        self.stream_requests: list[PendingCommand] = []   # SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
+        self.stats = {"messages": 0, "bad_packets": 0, "foreign_messages": 0, "read_errors": 0,
+                      "write_errors": 0, "setpoints_sent": 0}
+        self.last_type_mask: Optional[int] = None
+        self._ned_frd_q = np.array([1.0, 0.0, 0.0, 0.0])  # latest attitude as sent (NED/FRD)
+        self._last_hb_sent_s = -math.inf
+        self._t0_s: Optional[float] = None
+        self._connected = False
+        self._closed = False
+        if signing_key is not None:
+            self._setup_signing(signing_key, signing_link_id, signing_timestamp)
+
+    # ---- signing -------------------------------------------------------------------------
+    def _setup_signing(self, key: bytes, link_id: int, timestamp: Optional[int]) -> None:
+        if len(key) != 32:
+            raise ValueError("MAVLink 2 signing key must be 32 bytes, got %d" % len(key))
+        s = self.mav.signing
+        s.secret_key = bytes(key)
+        s.sign_outgoing = True
+        s.allow_unsigned_callback = None       # unsigned or badly signed messages are rejected
+        s.link_id = int(link_id)
+        if timestamp is None:                  # 10 us units since 2015-01-01 (MAVLink spec)
+            timestamp = int(max(time.time() - _SIGNING_EPOCH_UNIX_S, 0) * 1e5)
+        s.timestamp = int(timestamp)
+
+    # ---- sending ---------------------------------------------------------------------------
+    def _time_boot_ms(self, now_s: float) -> int:
+        if self._t0_s is None:
+            self._t0_s = now_s
+        return int(max(now_s - self._t0_s, 0.0) * 1000) & 0xFFFFFFFF
+
+    def _send(self, msg) -> None:
+        if self._closed:
+            return
+        try:
+            self.mav.send(msg)
+        except Exception:                      # a dead socket must not take the flight stack down
+            self.stats["write_errors"] += 1
+
+    def _send_command_long(self, command_id: int, params: tuple, confirmation: int) -> None:
+        self._send(M.MAVLink_command_long_message(self.target_sysid, self.target_compid, command_id,
+                                                  min(confirmation, 255), *params))
+
+    def _send_heartbeat(self, now_s: float) -> None:
+        self._send(M.MAVLink_heartbeat_message(self.mav_type, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                               M.MAV_STATE_ACTIVE, 3))
+        self._last_hb_sent_s = now_s
+
+    def _request_streams(self, now_s: float) -> None:
+        for msg_id, hz in self.rates_hz.items():
+            interval_us = -1 if hz <= 0 else int(round(1e6 / hz))
+            self.stream_requests.append(self.commands.submit(
+                now_s, "set_message_interval", M.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us, 0, 0, 0, 0, 0)))
+        self.stream_requests.append(self.commands.submit(
+            now_s, "request_home", M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)))
+
+    # ---- receiving -------------------------------------------------------------------------
+    def poll(self, now_s: float) -> None:
+        if self._closed:
+            return
+        try:
+            data = self.transport.read()
+        except Exception:
+            data = b""
+            self.stats["read_errors"] += 1
+        latest = {}                            # telemetry: only the newest of each type matters
+        if data:
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:                  # robust_parsing should prevent this; belt and braces
+                msgs = []
+                self.stats["bad_packets"] += 1
+                self.mav.buf, self.mav.buf_index = bytearray(), 0
+            for m in msgs:
+                mid = m.get_msgId()
+                if mid < 0:                    # MAVLink_bad_data / unknown
+                    self.stats["bad_packets"] += 1
+                    continue
+                if m.get_srcSystem() != self.target_sysid or m.get_srcComponent() != self.target_compid:
+                    self.stats["foreign_messages"] += 1
+                    continue
+                self.stats["messages"] += 1
+                self.telemetry.t_s = now_s
+                if mid == M.MAVLINK_MSG_ID_COMMAND_ACK:
+                    self._on_ack(now_s, m)
+                elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+                    self._on_heartbeat(now_s, m)
+                else:
+                    latest[mid] = m
+        for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                    M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                    M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION):
+            m = latest.get(mid)
+            if m is not None:
+                try:
+                    self._decode_telemetry(now_s, mid, m)
+                except (ValueError, TypeError, OverflowError):
+                    self.stats["bad_packets"] += 1
+        self.commands.update(now_s)
+        if now_s - self._last_hb_sent_s >= self.heartbeat_period_s:
+            self._send_heartbeat(now_s)
+
+    def _on_ack(self, now_s: float, m) -> None:
+        tgt_sys = getattr(m, "target_system", 0)
+        tgt_comp = getattr(m, "target_component", 0)
+        if tgt_sys not in (0, self.mav.srcSystem) or tgt_comp not in (0, self.mav.srcComponent):
+            return                             # somebody else's ack (another GCS on the same link)
+        self.commands.on_ack(now_s, m.command, m.result, getattr(m, "progress", 0))
+
+    def _on_heartbeat(self, now_s: float, m) -> None:
+        if m.autopilot == M.MAV_AUTOPILOT_INVALID:
+            return                             # a GCS/companion with the autopilot's ids; not ours
+        t = self.telemetry
+        t.heartbeat_t_s = now_s
+        t.armed = bool(m.base_mode & px4_modes.MAV_MODE_FLAG_SAFETY_ARMED)
+        t.mode = px4_modes.decode_mode(m.base_mode, m.custom_mode)
+        if not self._connected:
+            self._connected = True
+            self._request_streams(now_s)
+
+    def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
+        t = self.telemetry
+        if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            t.position_m = frames.ned_to_enu([m.x, m.y, m.z])
+            t.velocity_m_s = frames.ned_to_enu([m.vx, m.vy, m.vz])
+        elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            q = np.array([m.q1, m.q2, m.q3, m.q4], dtype=float)
+            n = float(np.linalg.norm(q))
+            if not math.isfinite(n) or n < 1e-6:
+                raise ValueError("degenerate quaternion")
+            self._ned_frd_q = q / n
+            t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
+        elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
+            # specific force in FRD -> NED with the attitude, add gravity (NED down), -> ENU
+            w, x, y, z = self._ned_frd_q
+            f_ned = Rotation.from_quat([x, y, z, w]).apply([m.xacc, m.yacc, m.zacc])
+            t.acceleration_m_s2 = frames.ned_to_enu(f_ned + np.array([0.0, 0.0, GRAVITY_M_S2]))
+        elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            t.landed = _LANDED.get(m.landed_state, "UNDEFINED")
+        elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            if m.time_unix_usec > 0:
+                t.gnss_time_us = int(m.time_unix_usec)
+                t.gnss_time_rx_t_s = now_s
+        elif mid == M.MAVLINK_MSG_ID_SYS_STATUS:
+            t.armable = bool(m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
+        elif mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+            t.home_geodetic = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+
+    # ---- commands --------------------------------------------------------------------------
+    def _command(self, now_s: float, name: str, command_id: int, params) -> PendingCommand:
+        if self._closed:
+            return PendingCommand(name=name, sent_t_s=now_s, done=True, command_id=command_id, error="link closed")
+        return self.commands.submit(now_s, name, command_id, params)
+
+    def command_arm(self, now_s: float, arm: bool = True, force: bool = False) -> PendingCommand:
+        return self._command(now_s, "arm" if arm else "disarm", M.MAV_CMD_COMPONENT_ARM_DISARM,
+                             (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0, 0, 0, 0, 0, 0))
+
+    def command_takeoff(self, now_s: float, altitude_m: Optional[float] = None) -> PendingCommand:
+        """NAV_TAKEOFF, PX4 semantics: param7 is AMSL (home altitude + altitude_m); NaN lets PX4
+        climb to MIS_TAKEOFF_ALT; lat/lon/yaw NaN = here, current heading."""
+        if altitude_m is None or not math.isfinite(float(altitude_m)):
+            alt_amsl = float("nan")
+        elif self.telemetry.home_geodetic is None:
+            return PendingCommand(name="takeoff", sent_t_s=now_s, done=True, command_id=M.MAV_CMD_NAV_TAKEOFF,
+                                  error="HOME_POSITION not received yet: cannot turn a relative altitude into AMSL")
+        else:
+            alt_amsl = self.telemetry.home_geodetic[2] + float(altitude_m)
+        nan = float("nan")
+        return self._command(now_s, "takeoff", M.MAV_CMD_NAV_TAKEOFF, (nan, 0, 0, nan, nan, nan, alt_amsl))
+
+    def command_land(self, now_s: float) -> PendingCommand:
+        nan = float("nan")
+        return self._command(now_s, "land", M.MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+
+    def _set_mode(self, now_s: float, name: str, main_sub: tuple[int, int]) -> PendingCommand:
+        return self._command(now_s, name, M.MAV_CMD_DO_SET_MODE,
+                             (px4_modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_sub[0], main_sub[1], 0, 0, 0, 0))
+
+    def command_hold(self, now_s: float) -> PendingCommand:
+        return self._set_mode(now_s, "hold", px4_modes.HOLD)
+
+    def command_offboard(self, now_s: float) -> PendingCommand:
+        return self._set_mode(now_s, "offboard", px4_modes.OFFBOARD)
+
+    def command_gripper(self, now_s: float, release: bool = True) -> PendingCommand:
+        action = M.GRIPPER_ACTION_RELEASE if release else M.GRIPPER_ACTION_GRAB
+        return self._command(now_s, "gripper_release" if release else "gripper_grab", M.MAV_CMD_DO_GRIPPER,
+                             (1, action, 0, 0, 0, 0, 0))
+
+    def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
+                      yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
+        mask = setpoint_type_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s)
+        p, v, a = (_ned_or_nan(x) for x in (position_m, velocity_m_s, acceleration_m_s2))
+        yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else float("nan")
+        yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
+                    if not mask & YAW_RATE_IGNORE else float("nan"))
+        self._send(M.MAVLink_set_position_target_local_ned_message(
+            self._time_boot_ms(now_s), self.target_sysid, self.target_compid, M.MAV_FRAME_LOCAL_NED, mask,
+            *p, *v, *a, yaw, yaw_rate))
+        self.last_type_mask = mask
+        self.stats["setpoints_sent"] += 1
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        """True once a HEARTBEAT from the autopilot has been seen."""
+        return self._connected
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.commands.fail_all("link closed")
+        closer = getattr(self.transport, "close", None)
+        if callable(closer):
+            try:
+                closer()
+            except Exception:
+                pass

@@ -1,0 +1,108 @@
+"""Byte transports the pymavlink link runs over.
+
+`ByteTransport` is the whole contract (duck-typed, so flightstack never imports sim): any
+object with
+
+    write(data: bytes) -> None     # queue/send these bytes; never blocks for long
+    read() -> bytes                # everything that has arrived since the last read; b"" if none
+
+(and optionally `close()`). The simulator's `sim.mavlink.transport.MemoryTransport` ends satisfy
+it for lockstep runs; the classes below are the real-I/O ones (non-blocking UDP and serial).
+Datagram boundaries are not preserved by `read()`: MAVLink is a byte stream to the parser.
+"""
+from __future__ import annotations
+
+import socket
+from typing import Optional, Protocol, runtime_checkable
+
+_MAX_DATAGRAM = 65535
+
+
+@runtime_checkable
+class ByteTransport(Protocol):
+    def write(self, data: bytes) -> None: ...
+
+    def read(self) -> bytes: ...
+
+
+class UdpListenTransport:
+    """udpin://host:port - bind locally and answer whoever sent us the latest datagram
+    (PX4 SITL sends its offboard-API stream to 14540 + i; a real companion listens there)."""
+
+    def __init__(self, host: str, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.peer: Optional[tuple[str, int]] = None
+        self.dropped_writes = 0         # writes before any peer was heard (nowhere to send)
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def read(self) -> bytes:
+        chunks = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:             # e.g. ICMP port unreachable surfaced as ECONNREFUSED
+                break
+            self.peer = addr
+            chunks.append(data)
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> None:
+        if self.peer is None:
+            self.dropped_writes += 1
+            return
+        try:
+            self.sock.sendto(data, self.peer)
+        except (BlockingIOError, InterruptedError, OSError):
+            self.dropped_writes += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class UdpSendTransport(UdpListenTransport):
+    """udpout://host:port - send to a fixed address from an ephemeral local port, read replies."""
+
+    def __init__(self, host: str, port: int):
+        super().__init__("0.0.0.0", 0)
+        self.target = (host, port)
+        self.peer = self.target
+
+    def read(self) -> bytes:
+        data = super().read()
+        self.peer = self.target         # never re-target: the autopilot's address is fixed
+        return data
+
+
+class SerialTransport:
+    """serial:///dev/ttyUSB0:57600 - pyserial port opened non-blocking (timeout 0)."""
+
+    def __init__(self, device: str, baud: int):
+        try:
+            import serial  # pyserial, only needed for a wired autopilot
+        except ImportError as exc:  # pragma: no cover - depends on the machine
+            raise RuntimeError("serial:// links need pyserial (pip install pyserial)") from exc
+        self.port = serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0)
+
+    def read(self) -> bytes:
+        try:
+            n = self.port.in_waiting
+            return self.port.read(n) if n else b""
+        except Exception:               # unplugged cable: report nothing rather than crash the stack
+            return b""
+
+    def write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+        except Exception:
+            pass
+
+    def close(self) -> None:
+        self.port.close()
