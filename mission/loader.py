@@ -49,7 +49,9 @@ def format_validation_error(err: ValidationError) -> str:
         if e["type"] == "value_error" and "\n" in msg:
             lines.extend(f"{_loc(e['loc'])}: {m}" for m in msg.split("\n"))
             continue
-        msg = (msg.replace("Input should be greater than", "must be >")
+        msg = (msg.replace("Input should be greater than or equal to", "must be >=")
+                  .replace("Input should be less than or equal to", "must be <=")
+                  .replace("Input should be greater than", "must be >")
                   .replace("Input should be less than", "must be <")
                   .replace("Input should be", "must be"))
         got = e.get("input")
