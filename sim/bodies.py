@@ -1,0 +1,175 @@
+"""PyBullet bodies of the world: ground, delivery platforms, quadrotors (URDF), payload, and the
+low-rate collision counter. Creation only; forces are applied by sim/world.py."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+from scipy.spatial import cKDTree
+
+from mission.schema import Mission, Payload, Platform
+from sim.airframe import Airframe
+
+# Collision groups: robots collide with everything (ground, platforms, payload, each other).
+ROBOT_FEET_BELOW_COM_M = 0.16  # urdf/quadrotor.urdf collision box bottom below the CoM
+
+
+def configure_client(client: int, dt_s: float, gravity_m_s2: float) -> None:
+    """Engine settings: fixed step, few solver iterations (only contacts use the solver; the
+    cables are explicit forces), deterministic pair ordering."""
+    p.resetSimulation(physicsClientId=client)
+    p.setGravity(0, 0, -gravity_m_s2, physicsClientId=client)
+    p.setTimeStep(dt_s, physicsClientId=client)
+    p.setPhysicsEngineParameter(fixedTimeStep=dt_s, numSolverIterations=10, numSubSteps=0,
+                                deterministicOverlappingPairs=1, physicsClientId=client)
+
+
+def _no_sleep(client: int, body: int) -> None:
+    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+                     linearDamping=0.0, angularDamping=0.0, physicsClientId=client)
+
+
+def create_ground(client: int) -> int:
+    col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
+    body = p.createMultiBody(0, col, physicsClientId=client)
+    p.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=client)
+    return body
+
+
+def create_platform(client: int, plat: Platform) -> int:
+    """Static box standing on the ground, top face at size_m[2]."""
+    half = [s / 2 for s in plat.size_m]
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.6, 0.55, 0.5, 1], physicsClientId=client)
+    body = p.createMultiBody(0, col, vis, basePosition=[plat.center_xy_m[0], plat.center_xy_m[1], half[2]],
+                             physicsClientId=client)
+    p.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=client)
+    return body
+
+
+def payload_half_height_m(payload: Payload) -> float:
+    return payload.radius_m if payload.shape == "sphere" else payload.size_m[2] / 2
+
+
+def payload_hook_local_m(payload: Payload) -> np.ndarray:
+    """Hook point in payload body axes: top centre of the box / top of the sphere."""
+    return np.array([0.0, 0.0, payload_half_height_m(payload)])
+
+
+def create_payload(client: int, payload: Payload) -> int:
+    """Solid box or sphere (Bullet computes the uniform-density inertia from the shape),
+    resting on the ground under start_m unless start_m is higher."""
+    if payload.shape == "sphere":
+        col = p.createCollisionShape(p.GEOM_SPHERE, radius=payload.radius_m, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=payload.radius_m, rgbaColor=[0.9, 0.6, 0.1, 1],
+                                  physicsClientId=client)
+    else:
+        half = [s / 2 for s in payload.size_m]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.9, 0.6, 0.1, 1], physicsClientId=client)
+    x, y, z = payload.start_m
+    z = max(z, payload_half_height_m(payload))
+    body = p.createMultiBody(payload.mass_kg, col, vis, basePosition=[x, y, z], physicsClientId=client)
+    _no_sleep(client, body)
+    p.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=client)
+    return body
+
+
+def load_quadrotor(client: int, airframe: Airframe, pos_m, yaw_rad: float = 0.0, extra_mass_kg: float = 0.0) -> int:
+    """Load urdf/<airframe>.urdf with the file's inertia; check it matches the yaml; add the
+    counterweight mass (hung at the CoM: inertia unchanged)."""
+    q = p.getQuaternionFromEuler([0, 0, yaw_rad])
+    body = p.loadURDF(str(airframe.urdf_path), list(pos_m), q, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                      physicsClientId=client)
+    info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+    mass, inertia = info[0], np.array(info[2])
+    if not math.isclose(mass, airframe.mass_kg, rel_tol=1e-6) or not np.allclose(
+            inertia, airframe.inertia_kg_m2, rtol=1e-6):
+        raise ValueError(f"{airframe.urdf_path.name}: mass {mass} / inertia {inertia.tolist()} disagree with "
+                         f"{airframe.name}.yaml ({airframe.mass_kg}, {list(airframe.inertia_kg_m2)})")
+    if extra_mass_kg > 0:
+        p.changeDynamics(body, -1, mass=airframe.mass_kg + extra_mass_kg, physicsClientId=client)
+    _no_sleep(client, body)
+    return body
+
+
+def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
+    """(N, 3) start CoM positions. robots[k].start_m if given, else a ring around the payload of
+    radius robots.ring_radius_m or 0.8 * shortest cable (slack cables), widened if the ring is
+    too tight for the prop envelopes. Heights below the resting height are raised to it."""
+    n = mission.robot_count
+    robots = [mission.robot(k) for k in range(1, n + 1)]
+    r = mission.robots.ring_radius_m
+    if r is None:
+        r = 0.8 * min(rb.cable_length_m for rb in robots)
+        r = max(r, n * (2 * airframe.collision_radius_m + 0.2) / (2 * math.pi))
+    cx, cy, _ = mission.payload.start_m
+    out = np.empty((n, 3))
+    for i, rb in enumerate(robots):
+        if rb.start_m is not None:
+            out[i] = rb.start_m
+        else:
+            a = 2 * math.pi * i / n
+            out[i] = (cx + r * math.cos(a), cy + r * math.sin(a), 0.0)
+    out[:, 2] = np.maximum(out[:, 2], ROBOT_FEET_BELOW_COM_M)
+    return out
+
+
+@dataclass
+class CollisionEvent:
+    t_s: float
+    kind: str          # "robot-robot", "robot-ground", "robot-platform", "robot-payload"
+    i: int             # robot index
+    j: int             # other robot index, or -1
+
+
+@dataclass
+class CollisionCounter:
+    """Counts contact events at a low rate: robot pairs closer than two prop-envelope radii
+    (cKDTree), and PyBullet contacts of robots with ground/platforms (only when hard: speed at
+    the previous check above `hard_speed_m_s` or tilt above `hard_tilt_rad`) or the payload.
+    An event is counted once when it begins."""
+    robot_ids: list[int]
+    ground_id: int
+    platform_ids: list[int]
+    payload_id: int
+    envelope_radius_m: float
+    hard_speed_m_s: float = 1.0
+    hard_tilt_rad: float = math.radians(45)
+    count: int = 0
+    events: list[CollisionEvent] = field(default_factory=list)
+    _pairs: set = field(default_factory=set)
+    _touch: set = field(default_factory=set)
+    _speed_prev: np.ndarray | None = None
+
+    def __post_init__(self):
+        self._index = {b: i for i, b in enumerate(self.robot_ids)}
+        self._kind = {self.ground_id: "robot-ground", self.payload_id: "robot-payload"}
+        self._kind.update({b: "robot-platform" for b in self.platform_ids})
+
+    def check(self, client: int, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, up_z: np.ndarray) -> None:
+        pairs = cKDTree(pos_m).query_pairs(2 * self.envelope_radius_m) if len(pos_m) > 1 else set()
+        for ij in pairs - self._pairs:
+            self._add(t_s, "robot-robot", ij[0], ij[1])
+        self._pairs = pairs
+        speed = np.sqrt(np.einsum("ij,ij->i", vel_m_s, vel_m_s))
+        prev = speed if self._speed_prev is None else np.maximum(speed, self._speed_prev)
+        touch = set()
+        for c in p.getContactPoints(physicsClientId=client):
+            a, b = c[1], c[2]
+            if a in self._index and b in self._kind:
+                touch.add((self._index[a], b))
+            elif b in self._index and a in self._kind:
+                touch.add((self._index[b], a))
+        for i, other in touch - self._touch:
+            kind = self._kind[other]
+            if kind == "robot-payload" or prev[i] > self.hard_speed_m_s or up_z[i] < math.cos(self.hard_tilt_rad):
+                self._add(t_s, kind, i, -1)
+        self._touch = touch
+        self._speed_prev = speed
+
+    def _add(self, t_s, kind, i, j):
+        self.count += 1
+        self.events.append(CollisionEvent(float(t_s), kind, int(i), int(j)))

@@ -1,0 +1,306 @@
+"""The simulated world: PyBullet bodies stepped in lockstep with rotors, drag, wind, cables and the
+autopilot bank. Simulated time advances only in `World.step()`.
+
+Per physics step the work per body is exactly one getBasePositionAndOrientation, one
+getBaseVelocity, one applyExternalForce and one applyExternalTorque (world frame); everything else
+is batched numpy over all bodies (row i < N: robot i, row N: payload). See docs/PHYSICS.md.
+"""
+from __future__ import annotations
+
+import warnings
+from itertools import chain
+
+import numpy as np
+import pybullet as p
+
+from mission.schema import Mission
+from sim.aero import DragModel
+from sim.airframe import load_airframe
+from sim.bodies import (CollisionCounter, configure_client, create_ground, create_payload, create_platform,
+                        load_quadrotor, payload_hook_local_m, robot_start_positions)
+from sim.cables import CableSet
+from sim.rotors import RotorBank
+from sim.state import WorldState
+
+# Quaternion (x, y, z, w) -> rotation matrix as ONE product: R.flat = (q q^T).flat @ _QQ_TO_R.
+_QQ_TO_R = np.zeros((16, 9))
+for _ij, _terms in enumerate([
+        [(0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, 1)], [(0, 1, 2), (2, 3, -2)], [(0, 2, 2), (1, 3, 2)],
+        [(0, 1, 2), (2, 3, 2)], [(0, 0, -1), (1, 1, 1), (2, 2, -1), (3, 3, 1)], [(1, 2, 2), (0, 3, -2)],
+        [(0, 2, 2), (1, 3, -2)], [(1, 2, 2), (0, 3, 2)], [(0, 0, -1), (1, 1, -1), (2, 2, 1), (3, 3, 1)]]):
+    for _a, _b, _c in _terms:
+        _QQ_TO_R[4 * _a + _b, _ij] = _c
+_C1, _C2 = [1, 2, 0], [2, 0, 1]
+COLLISION_CHECK_HZ = 25.0
+
+
+def quat_to_rot(q_xyzw: np.ndarray) -> np.ndarray:
+    """(M, 4) unit quaternions (x, y, z, w) -> (M, 3, 3) rotation matrices (body -> world)."""
+    qq = q_xyzw[:, :, None] * q_xyzw[:, None, :]
+    return (qq.reshape(-1, 16) @ _QQ_TO_R).reshape(-1, 3, 3)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, _C1] * b[:, _C2] - a[:, _C2] * b[:, _C1]
+
+
+def _try_import(module: str):
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name != module:
+            raise
+        return None
+
+
+class World:
+    """Ground truth physics of one mission. `autopilot="auto"` builds the AutopilotBank if
+    sim.autopilot.bank exists (None: motor commands come from `set_motor_commands`; or pass any
+    object with `update(t_s, WorldState) -> (N, 4)`). `wind="auto"` builds sim.wind.WindField if
+    it exists (None: still air; or pass any object with `sample(t_s, positions (M, 3))`)."""
+
+    def __init__(self, mission: Mission, seed: int | None = None, gui: bool = False, *,
+                 autopilot="auto", wind="auto"):
+        self.mission = mission
+        self.n = n = mission.robot_count
+        robots = [mission.robot(k) for k in range(1, n + 1)]
+        names = {r.airframe for r in robots}
+        if len(names) != 1:
+            raise ValueError(f"all robots must share one airframe, got {sorted(names)}")
+        self.airframe = af = load_airframe(names.pop())
+        self.dt_s = 1.0 / mission.physics_rate_hz
+        self.t_s = 0.0
+        self._k = 0
+        self.seed = mission.seed if seed is None else int(seed)
+        wind_ss, ap_ss = np.random.SeedSequence(self.seed).spawn(2)
+
+        self.client = p.connect(p.GUI if gui else p.DIRECT)
+        self.gui = gui
+        configure_client(self.client, self.dt_s, mission.world.gravity_m_s2)
+        self.ground_id = create_ground(self.client)
+        self.platform_ids = [create_platform(self.client, pl) for pl in mission.world.platforms]
+        self.payload_mass_kg = float(mission.payload.mass_kg)
+        start = robot_start_positions(mission, af)
+        self.robot_mass_kg = np.array([af.mass_kg + r.counterweight_kg for r in robots])
+        self.robot_ids = [load_quadrotor(self.client, af, start[i], 0.0, robots[i].counterweight_kg)
+                          for i in range(n)]
+        self.payload_id = create_payload(self.client, mission.payload)
+        self.body_ids = self.robot_ids + [self.payload_id]
+
+        self.thrust_scale = np.array([r.thrust_scale for r in robots])
+        self.rotors = RotorBank(af, n, self.dt_s, self.thrust_scale)
+        self.drag = DragModel(af, n, mission.payload)
+        self.cables = CableSet([r.cable_length_m for r in robots], self.robot_mass_kg, self.payload_mass_kg,
+                               [r.attached for r in robots])
+        w_dt = self.cables.omega_max_rad_s(self.payload_mass_kg) * self.dt_s
+        if w_dt > 1.0:
+            warnings.warn(f"stiff cables: omega*dt = {w_dt:.2f} > 1 (raise physics_rate_hz)", stacklevel=2)
+        self._hook_local = np.zeros((n + 1, 3))
+        self._hook_local[:n] = af.cable_attach_offset_m
+        self._hook_local[n] = payload_hook_local_m(mission.payload)
+        self._g = mission.world.gravity_m_s2
+        self._held = np.zeros(n, dtype=bool)
+        self._held_pos = np.zeros((n, 3))
+        self._held_vel = np.zeros((n, 3))
+        self._held_quat = np.zeros((n, 4))
+        self._wind = np.zeros((n + 1, 3))
+        self._fc = np.zeros((n + 1, 3))
+        self._ft_b = np.zeros((n + 1, 3, 2))
+        self._debug_lines: list[int] = []
+
+        self.ap_every = max(1, int(round(mission.physics_rate_hz / mission.autopilot_rate_hz)))
+        self.wind = self._make_wind(wind, np.random.default_rng(wind_ss))
+        self.autopilot = self._make_autopilot(autopilot, np.random.default_rng(ap_ss))
+        self._read()
+        self._v_prev = self._S[:, 7:10].copy()
+        self._coll_every = max(1, int(round(mission.physics_rate_hz / COLLISION_CHECK_HZ)))
+        self._coll = CollisionCounter(self.robot_ids, self.ground_id, self.platform_ids, self.payload_id,
+                                      af.collision_radius_m)
+
+    # ---------------------------------------------------------------- construction helpers
+    def _make_wind(self, wind, rng):
+        if wind != "auto":
+            return wind
+        mod = _try_import("sim.wind")
+        if mod is None:
+            return None
+        return mod.WindField(self.mission.world.wind, rng, self.dt_s * self.ap_every)
+
+    def _make_autopilot(self, autopilot, rng):
+        if autopilot != "auto":
+            return autopilot
+        mod = _try_import("sim.autopilot.bank")
+        if mod is None:
+            return None
+        return mod.AutopilotBank(self.n, self.airframe, self.dt_s * self.ap_every, rng, self.thrust_scale.copy(),
+                                 self.robot_mass_kg.copy(), self.mission.sensors.gnss_noise_m, self.mission.home.alt_m)
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, n_steps: int = 1) -> None:
+        """Advance n_steps physics steps (autopilot and wind at the autopilot rate)."""
+        for _ in range(int(n_steps)):
+            if self._k % self.ap_every == 0:
+                if self.wind is not None:
+                    self._wind = np.asarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
+                if self.autopilot is not None:
+                    self.rotors.set_commands(self.autopilot.update(self.t_s, self.state()))
+            self._apply_forces()
+            p.stepSimulation(physicsClientId=self.client)
+            self._k += 1
+            self.t_s = self._k * self.dt_s
+            self._v_prev = self._S[:, 7:10].copy()
+            self._read()
+            if self._k % self._coll_every == 0:
+                s = self._S
+                self._coll.check(self.client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._R[:self.n, 2, 2])
+            if self.gui and self._k % 10 == 0:
+                self._draw_cables()
+
+    def _read(self) -> None:
+        """One getBasePositionAndOrientation + getBaseVelocity per body -> self._S (N+1, 13)."""
+        c = self.client
+        gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
+        rows = [gb(b, physicsClientId=c) + gv(b, physicsClientId=c) for b in self.body_ids]
+        self._pos_tuples = [r[0] for r in rows]
+        self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float,
+                              13 * len(rows)).reshape(-1, 13)
+        if self._held.any():
+            self._reset_held()
+        self._R = quat_to_rot(self._S[:, 3:7])
+
+    def _reset_held(self) -> None:
+        c = self.client
+        for i in np.flatnonzero(self._held):
+            if self._k > 0:
+                self._held_pos[i] += self._held_vel[i] * self.dt_s
+            pos, vel = self._held_pos[i].tolist(), self._held_vel[i].tolist()
+            p.resetBasePositionAndOrientation(self.robot_ids[i], pos, self._held_quat[i].tolist(), physicsClientId=c)
+            p.resetBaseVelocity(self.robot_ids[i], vel, [0, 0, 0], physicsClientId=c)
+            self._S[i] = pos + self._held_quat[i].tolist() + vel + [0.0, 0.0, 0.0]
+            self._pos_tuples[i] = tuple(pos)
+
+    def _apply_forces(self) -> None:
+        n, S, R = self.n, self._S, self._R
+        wrench = self.rotors.step()                      # (N, 5) body frame
+        ft = self._ft_b
+        ft[:n, 2, 0] = wrench[:, 0]
+        ft[:n, :, 1] = wrench[:, 1:4]
+        vel = S[:, 7:10]
+        v_air_b = np.einsum("nji,nj->ni", R, vel - self._wind)
+        ft[:, :, 0] += self.drag.body_force(v_air_b, wrench[:, 4])
+        ho = np.einsum("nij,nj->ni", R, self._hook_local)   # hook offsets, world frame
+        hook = S[:, 0:3] + ho
+        vhook = vel + _cross(S[:, 10:13], ho)
+        fc = self._fc
+        fc[:n] = self.cables.forces(hook[:n], vhook[:n], hook[n], vhook[n])
+        fc[n] = -fc[:n].sum(axis=0)
+        ftw = R @ ft
+        force = ftw[:, :, 0] + fc
+        torque = ftw[:, :, 1] + _cross(ho, fc)
+        ft[:n, 2, 0] = 0.0
+        ft[:, :, 0] = 0.0
+        if self._held.any():
+            force[:n][self._held] = 0.0
+            force[:n, 2][self._held] = self.robot_mass_kg[self._held] * self._g
+            torque[:n][self._held] = 0.0
+        c, wf = self.client, p.WORLD_FRAME
+        af, at = p.applyExternalForce, p.applyExternalTorque
+        for b, f, pos, t in zip(self.body_ids, force.tolist(), self._pos_tuples, torque.tolist()):
+            af(b, -1, f, pos, wf, physicsClientId=c)
+            at(b, -1, t, wf, physicsClientId=c)
+
+    # ---------------------------------------------------------------- readout
+    def state(self) -> WorldState:
+        """Ground-truth snapshot at t_s (arrays are copies)."""
+        n, S, R = self.n, self._S, self._R
+        hook = S[:n, 0:3] + np.einsum("nij,nj->ni", R[:n], self._hook_local[:n])
+        return WorldState(
+            t_s=self.t_s,
+            robot_pos_m=S[:n, 0:3].copy(),
+            robot_vel_m_s=S[:n, 7:10].copy(),
+            robot_quat_xyzw=S[:n, 3:7].copy(),
+            robot_omega_rad_s=np.einsum("nji,nj->ni", R[:n], S[:n, 10:13]),
+            robot_accel_m_s2=(S[:n, 7:10] - self._v_prev[:n]) / self.dt_s,
+            hook_pos_m=hook,
+            payload_pos_m=S[n, 0:3].copy(),
+            payload_vel_m_s=S[n, 7:10].copy(),
+            payload_quat_xyzw=S[n, 3:7].copy(),
+            tension_n=self.cables.tension_n.copy(),
+            attached=self.cables.attached.copy(),
+            wind_m_s=self._wind[:n].copy(),
+            rotor_speed_rad_s=self.rotors.speed_rad_s.copy(),
+        )
+
+    @property
+    def collisions(self) -> int:
+        """Counted contact events (robot-robot, hard robot-ground/platform, robot-payload)."""
+        return self._coll.count
+
+    @property
+    def collision_events(self):
+        return list(self._coll.events)
+
+    @property
+    def payload_omega_rad_s(self) -> np.ndarray:
+        """Payload angular velocity, payload body axes."""
+        return self._R[self.n].T @ self._S[self.n, 10:13]
+
+    # ---------------------------------------------------------------- events and inputs
+    def set_motor_commands(self, cmd, settle: bool = False) -> None:
+        """Normalised motor commands (N, 4) in [0, 1], held until replaced (the autopilot, if
+        any, replaces them at its next tick). settle=True jumps rotor speeds to steady state."""
+        self.rotors.set_commands(np.broadcast_to(np.asarray(cmd, dtype=float), (self.n, 4)))
+        if settle:
+            self.rotors.settle()
+
+    def hover_command(self, extra_mass_kg=0.0) -> np.ndarray:
+        """(N, 4) per-rotor command whose thrust equals each robot's weight (+ extra mass)."""
+        w = (self.robot_mass_kg + extra_mass_kg) * self._g
+        return np.repeat((w / (4.0 * self.rotors.max_rotor_thrust_n()))[:, None], 4, axis=1)
+
+    def release_cable(self, i: int) -> None:
+        """Robot i's gripper opens: its cable tension is zero from the next step on."""
+        self.cables.release(i)
+
+    def attach_cable(self, i: int) -> None:
+        """Robot i hooks its cable to the payload hook."""
+        self.cables.attach(i)
+
+    def fail_motor(self, i: int, motor: int | None = None) -> None:
+        """Motor failure on robot i: motor 1..4 (PX4 numbering) or None = all motors."""
+        self.rotors.fail(i, motor)
+
+    def hold_robots(self, indices, velocity_m_s=(0.0, 0.0, 0.0)) -> None:
+        """Test/diagnostic: move robots kinematically (pinned at their current pose, or at a
+        constant velocity); they feel no forces and do no work except through that motion."""
+        for i in np.atleast_1d(indices):
+            self._held[i] = True
+            self._held_pos[i] = self._S[i, 0:3]
+            self._held_quat[i] = self._S[i, 3:7]
+            self._held_vel[i] = velocity_m_s
+        self._read()
+
+    def free_robots(self, indices) -> None:
+        self._held[np.atleast_1d(indices)] = False
+
+    def _draw_cables(self) -> None:
+        s = self.state()
+        for i in range(self.n):
+            color = [0.1, 0.1, 0.1] if s.attached[i] else [0.8, 0.8, 0.8]
+            end = s.payload_pos_m + self._R[self.n] @ self._hook_local[self.n] if s.attached[i] else s.hook_pos_m[i] - [0, 0, 0.3]
+            kw = {"replaceItemUniqueId": self._debug_lines[i]} if i < len(self._debug_lines) else {}
+            uid = p.addUserDebugLine(s.hook_pos_m[i].tolist(), list(end), color, 1.5, physicsClientId=self.client, **kw)
+            if i >= len(self._debug_lines):
+                self._debug_lines.append(uid)
+
+    def close(self) -> None:
+        if self.client is not None:
+            p.disconnect(physicsClientId=self.client)
+            self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
