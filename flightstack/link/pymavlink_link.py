@@ -47,30 +47,27 @@ _ACC_BITS = (64, 128, 256)
 YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
 
 
+def _ned_or_nan(vec_enu) -> np.ndarray:
+    if vec_enu is None:
+        return np.full(3, np.nan)
+    v = np.array([np.nan if x is None else float(x) for x in vec_enu])
+    return frames.enu_to_ned(v)
+
+
 def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                        yaw_rad=None, yaw_rate_rad_s=None) -> int:
-    """PX4 type_mask for a setpoint: a bit is set for every field that is None or NaN.
+    """PX4 type_mask for an ENU setpoint: a bit is set for every NED field that ends up None/NaN.
     Acceleration only -> 3135; position + velocity + acceleration + yaw -> 2048."""
     mask = 0
     for vec, bits in ((position_m, _POS_BITS), (velocity_m_s, _VEL_BITS), (acceleration_m_s2, _ACC_BITS)):
-        if vec is None:
-            mask |= bits[0] | bits[1] | bits[2]
-            continue
-        for b, v in zip(bits, vec):
-            if v is None or not math.isfinite(float(v)):
+        for b, v in zip(bits, _ned_or_nan(vec)):
+            if not math.isfinite(v):
                 mask |= b
     if yaw_rad is None or not math.isfinite(float(yaw_rad)):
         mask |= YAW_IGNORE
     if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
         mask |= YAW_RATE_IGNORE
     return mask
-
-
-def _ned_or_nan(vec_enu) -> np.ndarray:
-    if vec_enu is None:
-        return np.full(3, np.nan)
-    v = np.array([np.nan if x is None else float(x) for x in vec_enu])
-    return frames.enu_to_ned(v)
 
 
 class PymavlinkLink(AutopilotLink):
