@@ -90,6 +90,8 @@ class ControllerGains(_Strict):
     f_c: Optional[float] = Field(None, ge=0)
     k_track: Optional[float] = Field(None, ge=0)
     c_track: Optional[float] = Field(None, ge=0)
+    k_yield: Optional[float] = Field(None, gt=0, description="N/m: tension admittance (robot yields under excess tension)")
+    tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived cable force fed forward")
 
 
 class Robot(_Strict):
@@ -135,6 +137,19 @@ class Controller(_Strict):
     max_accel_m_s2: float = Field(0.5, gt=0, le=20)
     max_jerk_m_s3: float = Field(1.0, gt=0, le=100)
     control_rate_hz: float = Field(50.0, ge=10, le=500)
+    # Robot capability as the flight stack knows it (it never reads the simulator): per robot,
+    # mass = vehicle_mass_kg + counterweight_kg, max thrust = vehicle_max_thrust_n * thrust_scale.
+    vehicle_mass_kg: float = Field(2.6, gt=0, description="nominal airframe mass (urdf/quadrotor.yaml)")
+    vehicle_max_thrust_n: float = Field(88.0, gt=0, description="nominal full-throttle thrust (4 rotors)")
+    load_thrust_fraction: float = Field(
+        0.52, gt=0, le=1, description="share of max thrust a robot may spend on weight + cable (rest: control)")
+    tilt_max_deg: float = Field(35.0, gt=0, le=80, description="outer-loop tilt limit (below MPC_TILTMAX_AIR)")
+    hook_below_robot_m: float = Field(0.12, ge=0, description="cable hook below the robot centre")
+    transport_start_s: float = Field(
+        15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
+    epoch_unix_s: float = Field(1_735_689_600.0, description="GNSS (UNIX) time of mission t = 0")
+    offboard_reentry: bool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
+    takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
 
 
 class Sensors(_Strict):
