@@ -1,0 +1,170 @@
+"""summary.json: the flight's figures of merit and its pass/fail verdict.
+
+Definitions (also in mission/README.md, "Flight report"):
+- carry window: recorded samples where the payload hangs clear of whatever is under it
+  (bottom > `LIFTED_M` above the ground or the platform below it).
+- tracking_error_m: |payload position - payload reference| over samples where the flight stacks
+  publish a reference (the median over attached robots of each stack's payload reference, taken
+  from its ruckig q_0(t)) and at least one cable is attached; {median, p95, max} in metres.
+- tension_n[k]: mean and std of robot k's cable tension over the carry window while attached;
+  taut_fraction: share of those samples with tension above TAUT_N.
+- tension_balance: largest over smallest mean among robots attached for most of the window.
+- delivery target: payload-centre resting position of the last `lower` goal (xy of the goto
+  before it, z = surface + half the payload height); delivered when the final payload position
+  is within `success.delivery_tolerance_m` of it, the payload is at rest, it was not dropped,
+  and (if the mission has a `release` goal) every cable is unhooked.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mission.schema import GotoGoal, LowerGoal, Mission, ReleaseGoal
+from swarmlift.report.recorder import FlightData
+
+LIFTED_M = 0.15        # payload bottom this far above its support = hanging
+TAUT_N = 1.0           # a cable with more tension than this is taut
+AT_REST_M_S = 0.3
+
+
+def payload_half_height_m(m: Mission) -> float:
+    return m.payload.radius_m if m.payload.shape == "sphere" else 0.5 * m.payload.size_m[2]
+
+
+def support_height_m(m: Mission, xy: np.ndarray) -> np.ndarray:
+    """(T,) height of the surface under each (T, 2) point: ground 0 or a platform's top."""
+    h = np.zeros(len(xy))
+    for p in m.world.platforms:
+        inside = (np.abs(xy[:, 0] - p.center_xy_m[0]) <= 0.5 * p.size_m[0]) & \
+                 (np.abs(xy[:, 1] - p.center_xy_m[1]) <= 0.5 * p.size_m[1])
+        h = np.where(inside, np.maximum(h, p.top_z_m), h)
+    return h
+
+
+def delivery_target_m(m: Mission) -> np.ndarray | None:
+    """Where the payload centre should rest at the end (see module doc); None: no delivery goal."""
+    xy = np.array(m.payload.start_m[:2], dtype=float)
+    target = None
+    for g in m.goals:
+        if isinstance(g, GotoGoal):
+            xy = np.array(g.position_m[:2], dtype=float)
+            target = np.array(g.position_m, dtype=float)
+        elif isinstance(g, LowerGoal):
+            z = m.platform(g.platform).top_z_m if g.platform else float(g.altitude_m)
+            target = np.array([xy[0], xy[1], z + payload_half_height_m(m)])
+    return target
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
+
+
+def _num(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_time_s: float,
+              collisions: int, max_tilt_deg: float, events: list[dict], interrupted: bool = False,
+              error: str | None = None) -> dict:
+    """The summary.json dict (success decided by `check_success`)."""
+    T, n = len(d.t_s), d.n
+    hh = payload_half_height_m(m)
+    if T:
+        clear = d.payload_pos_m[:, 2] - hh - support_height_m(m, d.payload_pos_m[:, :2])
+    else:
+        clear = np.zeros(0)
+    window = clear > LIFTED_M
+    any_att = d.attached.any(axis=1) if T else np.zeros(0, bool)
+
+    err = d.tracking_error_m if T else np.zeros(0)
+    err = np.where(any_att, err, np.nan)
+
+    robots = []
+    means = {}
+    for i in range(n):
+        sel = window & d.attached[:, i] if T else np.zeros(0, bool)
+        tn = d.tension_n[sel, i] if T else np.zeros(0)
+        mean = float(tn.mean()) if len(tn) else None
+        robots.append({"robot": i + 1,
+                       "tension_n": {"mean": mean, "std": float(tn.std()) if len(tn) else None},
+                       "taut_fraction": float((tn > TAUT_N).mean()) if len(tn) else None,
+                       "attached_at_end": bool(d.attached[-1, i]) if T else None})
+        if window.any() and sel.sum() >= 0.5 * window.sum() and mean:
+            means[i] = mean
+    balance = max(means.values()) / min(means.values()) if len(means) >= 2 else None
+
+    # dropped: hanging clear (> 0.5 m) with nothing attached, or falling faster than 4 m/s
+    dropped = bool(T and (np.any((clear > 0.5) & ~any_att) or np.any(d.payload_vel_m_s[:, 2] < -4.0)))
+
+    target = delivery_target_m(m)
+    final = d.payload_pos_m[-1] if T else None
+    deliv_err = float(np.linalg.norm(final - target)) if (target is not None and T) else None
+    needs_release = any(isinstance(g, ReleaseGoal) for g in m.goals)
+    released = bool(T and not d.attached[-1].any())
+    at_rest = bool(T and np.linalg.norm(d.payload_vel_m_s[-1]) < AT_REST_M_S)
+    delivered = bool(deliv_err is not None and deliv_err <= m.success.delivery_tolerance_m and at_rest
+                     and not dropped and (released or not needs_release))
+
+    s = {
+        "mission": m.name,
+        "success": False,
+        "failed_criteria": [],
+        "delivered": delivered,
+        "delivery_error_m": _num(deliv_err),
+        "delivery_target_m": None if target is None else [float(v) for v in target],
+        "final_payload_m": None if final is None else [float(v) for v in final],
+        "released": released,
+        "tracking_error_m": _stats(err),
+        "robots": robots,
+        "tension_n": {str(r["robot"]): r["tension_n"] for r in robots},
+        "tension_balance": _num(balance),
+        "min_separation_m": _num(float(np.nanmin(d.min_separation_m))) if T else None,
+        "max_tilt_deg": float(max_tilt_deg),
+        "max_payload_altitude_m": float(d.payload_pos_m[:, 2].max()) if T else None,
+        "collisions": int(collisions),
+        "payload_dropped": dropped,
+        "sim_time_s": float(sim_time_s),
+        "wall_time_s": float(wall_time_s),
+        "realtime_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
+        "seed": int(seed),
+        "robot_count": n,
+        "samples": T,
+        "events": events,
+        "interrupted": bool(interrupted),
+    }
+    if error:
+        s["error"] = error
+    ok, failed = check_success(m, s)
+    s["success"], s["failed_criteria"] = ok, failed
+    return s
+
+
+def check_success(m: Mission, s: dict) -> tuple[bool, list[str]]:
+    """The mission's `success` criteria against a summary; returns (ok, failed criteria)."""
+    c = m.success
+    failed = []
+    if s["interrupted"]:
+        failed.append("interrupted")
+    if s.get("error"):
+        failed.append(f"error: {s['error']}")
+    if c.require_delivery and not s["delivered"]:
+        failed.append(f"not delivered (error {s['delivery_error_m']} m, tolerance {c.delivery_tolerance_m} m, "
+                      f"released {s['released']})")
+    if not c.allow_collisions and s["collisions"] > 0:
+        failed.append(f"{s['collisions']} collisions")
+    if not c.allow_payload_drop and s["payload_dropped"]:
+        failed.append("payload dropped")
+    p95 = s["tracking_error_m"]["p95"]
+    if c.max_tracking_error_p95_m is not None and (p95 is None or p95 > c.max_tracking_error_p95_m):
+        failed.append(f"tracking error p95 {p95} m > {c.max_tracking_error_p95_m} m")
+    alt = s["max_payload_altitude_m"]
+    if c.min_altitude_m is not None and (alt is None or alt < c.min_altitude_m):
+        failed.append(f"payload reached {alt} m < {c.min_altitude_m} m")
+    bal = s["tension_balance"]
+    if c.max_tension_balance is not None and (bal is None or bal > c.max_tension_balance):
+        failed.append(f"tension balance {bal} > {c.max_tension_balance}")
+    return (not failed), failed

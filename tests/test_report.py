@@ -1,0 +1,150 @@
+"""Flight report writers on a synthetic flight with known numbers (no simulator needed)."""
+from __future__ import annotations
+
+import csv
+import json
+import types
+
+import numpy as np
+import pytest
+
+from mission import MISSION_DIR
+from mission.loader import load_mission
+from swarmlift.report.csv_writer import COLUMNS, write_timeseries_csv
+from swarmlift.report.plots import write_plots
+from swarmlift.report.recorder import FlightRecorder, RobotTelemetry, min_separation, tilt_deg
+from swarmlift.report.rrd import RrdLogger, entity_paths, read_scalars
+from swarmlift.report.summary import delivery_target_m, summarize
+
+N = 3
+TENSION = np.array([4.0, 5.0, 6.0])   # N, constant while hanging
+
+
+def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0.1):
+    """Payload: lift 0->3 m (0-5 s), carry to x=5 (5-15 s), lower to the ground (15-25 s)."""
+    rec = FlightRecorder(N, rate_hz)
+    dt = 0.002
+    samples = []
+    target = delivery_target_m(mission)
+    for step in range(int(t_end / dt) + 1):
+        t = step * dt
+        if not rec.due(t):
+            continue
+        if t < 5:
+            p = [0, 0, 0.075 + 3 * t / 5]
+        elif t < 15:
+            p = [5 * (t - 5) / 10, 0, 3.075]
+        elif t < 25:
+            p = [5, 0, 3.075 - 3 * (t - 15) / 10]
+        else:
+            p = list(target)
+        p = np.array(p, float)
+        attached = np.full(N, t < release_at)
+        hanging = t < 25.0
+        ang = 2 * np.pi * np.arange(N) / N
+        robots = p + np.stack([1.2 * np.cos(ang), 1.2 * np.sin(ang), np.full(N, 1.6)], axis=1)
+        st = types.SimpleNamespace(
+            t_s=t, robot_pos_m=robots, robot_vel_m_s=np.zeros((N, 3)) + [0.5, 0, 0],
+            robot_quat_xyzw=np.tile([0.0, np.sin(np.radians(5) / 2), 0.0, np.cos(np.radians(5) / 2)], (N, 1)),
+            payload_pos_m=p, payload_vel_m_s=np.zeros(3), attached=attached,
+            tension_n=np.where(attached & hanging, TENSION, 0.0), wind_m_s=np.tile([2.0, 0, 0], (N, 1)))
+        ref = np.tile(p + [lag_m, 0, 0], (N, 1))
+        tel = RobotTelemetry(ref_m=robots + 0.01, node_m=robots + [0, 0, 1.0], payload_ref_m=ref,
+                             mode=["carry"] * N)
+        samples.append(rec.record(st, tel))
+    return rec, samples
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission(MISSION_DIR / "carry_short.yaml")
+
+
+def test_helpers():
+    assert min_separation(np.array([[0, 0, 0], [3, 4, 0], [10, 0, 0.0]])) == pytest.approx(5.0)
+    pts = np.random.default_rng(0).uniform(0, 100, (200, 3))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(200) * 1e9
+    assert min_separation(pts) == pytest.approx(d.min())
+    q = np.array([[0, np.sin(np.radians(30) / 2), 0, np.cos(np.radians(30) / 2)], [0, 0, 0, 1.0]])
+    assert tilt_deg(q) == pytest.approx([30.0, 0.0], abs=1e-6)
+
+
+def test_summary_numbers(mission):
+    rec, _ = synthetic_flight(mission)
+    d = rec.data()
+    assert len(d.t_s) == 601 and np.allclose(np.diff(d.t_s), 0.05)
+    s = summarize(mission, d, seed=8, sim_time_s=30.0, wall_time_s=10.0, collisions=0,
+                  max_tilt_deg=rec.max_tilt_deg, events=[])
+    assert s["tracking_error_m"]["median"] == pytest.approx(0.1, abs=1e-9)
+    for k, r in enumerate(s["robots"]):
+        assert r["tension_n"]["mean"] == pytest.approx(TENSION[k], rel=0.02)
+        assert r["taut_fraction"] > 0.95
+    assert s["tension_balance"] == pytest.approx(6.0 / 4.0, rel=0.02)
+    assert s["delivered"] and s["released"] and s["delivery_error_m"] < 1e-9
+    assert s["success"] and s["failed_criteria"] == []
+    assert s["max_tilt_deg"] == pytest.approx(5.0, abs=1e-6)
+    assert s["min_separation_m"] == pytest.approx(1.2 * np.sqrt(3), rel=1e-6)
+    assert s["realtime_factor"] == pytest.approx(3.0)
+    json.dumps(s)
+
+
+def test_failed_criteria(mission):
+    rec, _ = synthetic_flight(mission, release_at=100.0)       # never released
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=2,
+                  max_tilt_deg=0.0, events=[], interrupted=True)
+    assert not s["success"] and not s["delivered"] and not s["released"]
+    text = " ".join(s["failed_criteria"])
+    assert "interrupted" in text and "not delivered" in text and "2 collisions" in text
+
+
+def test_csv_rrd_and_plots_agree_with_summary(mission, tmp_path):
+    rec, samples = synthetic_flight(mission)
+    path = tmp_path / "telemetry.rrd"
+    log = RrdLogger(mission, path)
+    for s in samples:
+        log.log_sample(s)
+    d = rec.data()
+    log.close(d)
+    summary = summarize(mission, d, seed=8, sim_time_s=30.0, wall_time_s=10.0, collisions=0,
+                        max_tilt_deg=rec.max_tilt_deg, events=[])
+
+    rows = write_timeseries_csv(tmp_path / "timeseries.csv", d)
+    with open(tmp_path / "timeseries.csv", newline="") as fh:
+        r = list(csv.DictReader(fh))
+    assert list(r[0].keys()) == COLUMNS and len(r) == rows == 601 * (N + 1)
+    ts = sorted({float(x["t_s"]) for x in r})
+    assert 1.0 / np.median(np.diff(ts)) >= 10.0
+    for k in range(1, N + 1):
+        tk = np.array([float(x["tension_n"]) for x in r if x["entity"] == f"robot{k}" and float(x["tension_n"]) > 0])
+        assert tk.mean() == pytest.approx(summary["tension_n"][str(k)]["mean"], rel=1e-3)
+    pay = [x for x in r if x["entity"] == "payload"]
+    assert float(pay[-1]["x_m"]) == pytest.approx(summary["final_payload_m"][0], abs=1e-3)
+
+    t, ten = read_scalars(path, "plots/tension")
+    assert ten.shape == (601, N) and t[-1] == pytest.approx(30.0)
+    hanging = ten[:, 0] > 0
+    assert ten[hanging].mean(axis=0) == pytest.approx([summary["tension_n"][str(k)]["mean"] for k in range(1, N + 1)],
+                                                      rel=1e-3)
+    _, err = read_scalars(path, "plots/tracking_error")
+    assert np.median(err) == pytest.approx(summary["tracking_error_m"]["median"], abs=1e-4)
+    paths = entity_paths(path)
+    assert {"/scene/robots", "/scene/cables", "/scene/payload", "/scene/nodes", "/scene/wind",
+            "/scene/trajectories/payload", "/plots/speed"} <= paths
+    assert not any("robot1" in p for p in paths)       # robots are batched, not per-entity
+
+    files = write_plots(tmp_path, d, "carry_short")
+    assert {f.name for f in files} == {"trajectories_top.png", "trajectories_side.png", "tension.png",
+                                       "tension_violin.png", "speed.png"}
+    assert all(f.stat().st_size > 10_000 for f in files)
+
+
+def test_interrupted_recording_is_readable(mission, tmp_path):
+    """A logger closed early (as after Ctrl-C) leaves a file rerun can read."""
+    _, samples = synthetic_flight(mission, t_end=3.0)
+    path = tmp_path / "telemetry.rrd"
+    log = RrdLogger(mission, path)
+    for s in samples[:20]:
+        log.log_sample(s)
+    log.close(None)
+    t, ten = read_scalars(path, "plots/tension")
+    assert len(t) == 20 and t[-1] == pytest.approx(0.95)
