@@ -1,0 +1,149 @@
+"""COMMAND_LONG / COMMAND_INT / SET_MODE handling with PX4's COMMAND_ACK results.
+
+The service turns a command into autopilot calls (`AutopilotBank` methods, which return the
+MAV_RESULT) and into endpoint operations (request a message, change a stream interval,
+actuate the gripper) through the small `CommandOps` interface the endpoint implements.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Protocol
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.autopilot.api import (PX4_MAIN_AUTO, PX4_MAIN_MANUAL, PX4_MAIN_OFFBOARD, PX4_MAIN_POSCTL,
+                               PX4_SUB_AUTO_LAND, PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_TAKEOFF,
+                               CommandResult, FlightMode)
+
+M = mavlink
+ARM_FORCE_MAGIC = 21196           # param2 of COMPONENT_ARM_DISARM that forces (PX4 / MAVLink spec)
+_RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+@dataclass
+class Ack:
+    result: int
+    progress: int = 0
+    result_param2: int = 0
+
+
+class CommandOps(Protocol):
+    """What the endpoint offers the command service (all on the requesting link)."""
+    def send_message_now(self, msg_id: int) -> bool: ...
+    def set_message_interval(self, msg_id: int, interval_us: float) -> bool: ...
+    def send_message_interval(self, msg_id: int) -> None: ...
+    def start_gripper(self, release: bool) -> Ack: ...
+
+
+def _round(x: float) -> Optional[int]:
+    return int(round(x)) if math.isfinite(x) else None
+
+
+class CommandService:
+    """One vehicle's command handling. `handle` returns the acks to send, in order."""
+
+    def __init__(self, index: int, bank, home_alt_m: float):
+        self.index = index
+        self.bank = bank
+        self.home_alt_m = float(home_alt_m)
+        self.handlers = {
+            M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+            M.MAV_CMD_NAV_TAKEOFF: self._takeoff,
+            M.MAV_CMD_NAV_LAND: self._land,
+            M.MAV_CMD_DO_SET_MODE: self._set_mode_cmd,
+            M.MAV_CMD_DO_GRIPPER: self._gripper,
+            M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
+        }
+
+    def handle(self, command: int, params: list[float], ops: CommandOps, frame: Optional[int] = None) -> list[Ack]:
+        """params: param1..param7 (COMMAND_INT's x, y as ints, z as param7)."""
+        h = self.handlers.get(int(command))
+        if h is None:
+            return [Ack(CommandResult.UNSUPPORTED)]
+        return h(params, ops, frame)
+
+    # --- flight ------------------------------------------------------------------------------
+    def _arm_disarm(self, p, ops, frame):
+        action = _round(p[0])
+        force = _round(p[1]) == ARM_FORCE_MAGIC
+        if action == 1:
+            return [Ack(int(self.bank.arm(self.index, force=force)))]
+        if action == 0:
+            return [Ack(int(self.bank.disarm(self.index, force=force)))]
+        return [Ack(CommandResult.DENIED)]
+
+    def _takeoff(self, p, ops, frame):
+        alt = p[6]
+        if not math.isfinite(alt):
+            rel = None                                   # -> MIS_TAKEOFF_ALT
+        elif frame in _RELATIVE_ALT_FRAMES:
+            rel = float(alt)
+        else:
+            rel = float(alt) - self.home_alt_m           # PX4: param7 is AMSL
+        if rel is not None and not (-100.0 < rel < 10000.0):
+            return [Ack(CommandResult.DENIED)]
+        return [Ack(int(self.bank.takeoff(self.index, rel)))]
+
+    def _land(self, p, ops, frame):
+        return [Ack(int(self.bank.land(self.index)))]
+
+    def set_mode(self, base_mode: int, main: int, sub: int) -> int:
+        """MAV_RESULT of switching to PX4 custom mode (main, sub)."""
+        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return CommandResult.UNSUPPORTED
+        i, b = self.index, self.bank
+        if main == PX4_MAIN_AUTO:
+            if sub == PX4_SUB_AUTO_LOITER:
+                return int(b.hold(i))
+            if sub == PX4_SUB_AUTO_TAKEOFF:
+                return int(b.takeoff(i, None))
+            if sub == PX4_SUB_AUTO_LAND:
+                return int(b.land(i))
+            return CommandResult.UNSUPPORTED
+        mode = {PX4_MAIN_MANUAL: FlightMode.MANUAL, PX4_MAIN_POSCTL: FlightMode.POSCTL,
+                PX4_MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
+        if mode is None:
+            return CommandResult.UNSUPPORTED
+        return int(b.set_mode(i, mode))
+
+    def _set_mode_cmd(self, p, ops, frame):
+        base, main, sub = _round(p[0]), _round(p[1]), _round(p[2])
+        if base is None or main is None:
+            return [Ack(CommandResult.DENIED)]
+        return [Ack(int(self.set_mode(base, main, sub or 0)))]
+
+    def _gripper(self, p, ops, frame):
+        action = _round(p[1])
+        if action not in (M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB):
+            return [Ack(CommandResult.DENIED)]
+        return [ops.start_gripper(release=(action == M.GRIPPER_ACTION_RELEASE))]
+
+    # --- messages ----------------------------------------------------------------------------
+    def _request_message(self, p, ops, frame):
+        msg_id = _round(p[0])
+        if msg_id is None or not ops.send_message_now(msg_id):
+            return [Ack(CommandResult.DENIED)]
+        return [Ack(CommandResult.ACCEPTED)]
+
+    def _set_interval(self, p, ops, frame):
+        msg_id = _round(p[0])
+        if msg_id is None or not math.isfinite(p[1]) or not ops.set_message_interval(msg_id, p[1]):
+            return [Ack(CommandResult.DENIED)]
+        return [Ack(CommandResult.ACCEPTED)]
+
+    def _get_interval(self, p, ops, frame):
+        msg_id = _round(p[0])
+        if msg_id is None or not 0 <= msg_id < 2 ** 24:
+            return [Ack(CommandResult.DENIED)]
+        ops.send_message_interval(msg_id)
+        return [Ack(CommandResult.ACCEPTED)]
+
+    def _capabilities(self, p, ops, frame):
+        if _round(p[0]) != 1:
+            return [Ack(CommandResult.DENIED)]
+        ops.send_message_now(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return [Ack(CommandResult.ACCEPTED)]

@@ -1,0 +1,370 @@
+"""VehicleEndpoint: one simulated vehicle as a PX4-compatible MAVLink 2 system.
+
+System id = index + 1, component 1 (MAV_COMP_ID_AUTOPILOT1). Each transport is one link (a PX4
+"mavlink instance") with its own parser, sequence numbers and stream rates: the first link uses
+the onboard rate profile, further ones the normal (GCS) profile unless told otherwise. Replies
+(acks, params, requested messages) go back on the link the request came from; STATUSTEXT goes
+on every link. Everything runs on simulated time `t_s` passed to `update`, so lockstep runs
+are deterministic. Bad input never raises out of `update`: it is counted in `stats`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.autopilot.api import CommandResult
+from sim.mavlink.commands import Ack, CommandService
+from sim.mavlink.offboard import decode_local_ned
+from sim.mavlink.params import ParamService
+from sim.mavlink.telemetry import DEFAULT_RATES_HZ, ID, NAME, StreamScheduler, TelemetryEncoder, signing_timestamp
+
+M = mavlink
+COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
+GRIPPER_ACTUATION_S = 0.2         # simulated gripper travel time: IN_PROGRESS now, ACCEPTED after this
+MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulation
+_DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
+_UNSIGNED_OK = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS)
+
+
+@dataclass
+class EndpointStats:
+    rx_bytes: int = 0
+    rx_messages: int = 0
+    rx_bad_frames: int = 0          # CRC/length/prefix errors (pymavlink BAD_DATA)
+    rx_bad_signature: int = 0       # unsigned or badly signed while a key is configured
+    ignored_other_target: int = 0   # addressed to another system/component
+    ignored_unhandled: int = 0      # valid messages this vehicle does not act on
+    commands: int = 0
+    commands_unsupported: int = 0
+    setpoints_accepted: int = 0
+    setpoints_rejected: int = 0
+    handler_errors: int = 0         # exceptions caught while acting on a message (a bug or a bank refusal)
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    last_error: str = ""
+    rejected_reasons: dict = field(default_factory=dict)
+
+
+class _Buffered:
+    """File object for pymavlink: collects frames, flushes them as datagrams."""
+
+    def __init__(self, transport, stats: EndpointStats):
+        self.transport, self.stats = transport, stats
+        self.parts: list[bytes] = []
+        self.size = 0
+
+    def write(self, buf: bytes) -> None:
+        if self.size + len(buf) > _DATAGRAM_BYTES:
+            self.flush()
+        self.parts.append(buf)
+        self.size += len(buf)
+        self.stats.tx_messages += 1
+        self.stats.tx_bytes += len(buf)
+
+    def flush(self) -> None:
+        if self.parts:
+            data = b"".join(self.parts)
+            self.parts, self.size = [], 0
+            self.transport.write(data)
+
+
+class _Link:
+    def __init__(self, transport, profile: str, sysid: int, link_id: int, stats: EndpointStats,
+                 rates_hz: Optional[dict], signing_key: Optional[bytes]):
+        self.transport, self.profile = transport, profile
+        self.out = _Buffered(transport, stats)
+        self.mav = M.MAVLink(self.out, srcSystem=sysid, srcComponent=COMPONENT_ID)
+        self.mav.robust_parsing = True
+        rates = dict(DEFAULT_RATES_HZ[profile])
+        for k, hz in (rates_hz or {}).items():
+            rates[NAME.get(k, k) if isinstance(k, int) else str(k)] = float(hz)
+        unknown = set(rates) - set(ID)
+        if unknown:
+            raise ValueError(f"rates_hz: this vehicle cannot stream {sorted(unknown)}; it can stream {sorted(ID)}")
+        self.streams = StreamScheduler(rates)
+        if signing_key is not None:
+            s = self.mav.signing
+            s.secret_key = bytes(signing_key)
+            s.sign_outgoing = True
+            s.link_id = link_id
+            s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in _UNSIGNED_OK
+
+
+class VehicleEndpoint:
+    """See the module docstring. `transport` is one transport or a sequence of them (links)."""
+
+    def __init__(self, index: int, bank, transport, home, gripper: Optional[Callable[[int, bool], None]] = None,
+                 rates_hz: Optional[dict] = None, signing_key: Optional[bytes] = None, *,
+                 profiles: Optional[Sequence[str]] = None, gnss_accuracy_m: float = 0.02,
+                 max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE):
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"signing_key must be 32 bytes (MAVLink 2 secret key), got {len(signing_key)}")
+        self.index, self.sysid = int(index), int(index) + 1
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"vehicle index {index}: MAVLink system ids are 1..255")
+        self.bank, self.home, self.gripper = bank, home, gripper
+        self.stats = EndpointStats()
+        transports = list(transport) if isinstance(transport, (list, tuple)) else [transport]
+        profiles = list(profiles) if profiles else ["onboard"] + ["normal"] * (len(transports) - 1)
+        self.links = [_Link(tr, pr, self.sysid, k, self.stats, rates_hz, signing_key)
+                      for k, (tr, pr) in enumerate(zip(transports, profiles))]
+        self.signed = signing_key is not None
+        self.max_rx_bytes = int(max_rx_bytes_per_update)
+        self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, gnss_accuracy_m)
+        self.commands = CommandService(self.index, bank, home.alt_m)
+        self.params = ParamService(bank.params[self.index])
+        self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
+        self._t_s = 0.0
+        self._est = None
+        self._failsafe = False
+
+    # --- main loop ---------------------------------------------------------------------------
+    def update(self, t_s: float) -> None:
+        """Read incoming bytes (bounded), act on them, send due telemetry. Never raises on input."""
+        self._t_s, self._est = float(t_s), None
+        ts = signing_timestamp(self._t_s)
+        for link in self.links:
+            if self.signed and link.mav.signing.timestamp < ts:
+                link.mav.signing.timestamp = ts
+            self._receive(link)
+        self._finish_gripper_jobs()
+        now_us = int(round(self._t_s * 1e6))
+        for link in self.links:
+            for msg_id in link.streams.due(now_us):
+                self._send_telemetry(link, msg_id)
+        for link in self.links:
+            link.out.flush()
+
+    def close(self) -> None:
+        for link in self.links:
+            close = getattr(link.transport, "close", None)
+            if callable(close):
+                close()
+
+    # --- helpers -----------------------------------------------------------------------------
+    def estimate(self):
+        if self._est is None:
+            self._est = self.bank.estimate(self.index)
+            if bool(self._est.failsafe) and not self._failsafe:
+                self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated")
+            self._failsafe = bool(self._est.failsafe)
+        return self._est
+
+    def armable(self) -> bool:
+        a = getattr(self.bank, "armable", None)
+        if callable(a):
+            return bool(a(self.index))
+        if a is not None:
+            return bool(a[self.index])
+        est = self.estimate()
+        return bool(est.extras.get("armable", not est.failsafe))
+
+    def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
+        est = self.estimate()
+        try:
+            msg = self.encoder.build(msg_id, est, self._t_s, self.armable() if msg_id == ID["SYS_STATUS"] else True)
+            if msg is None:
+                return False
+            link.mav.send(msg)
+            return True
+        except Exception as err:       # a NaN/odd estimate must not kill the vehicle's link
+            self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
+            return False
+
+    def statustext(self, severity: int, text: str) -> None:
+        for link in self.links:
+            link.mav.send(link.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+    def _error(self, text: str) -> None:
+        self.stats.handler_errors += 1
+        self.stats.last_error = text
+
+    def _reject(self, reason: str) -> None:
+        self.stats.setpoints_rejected += 1
+        key = reason.split(" [")[0].split(" -")[0]
+        self.stats.rejected_reasons[key] = self.stats.rejected_reasons.get(key, 0) + 1
+
+    def _for_me(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts not in (0, self.sysid) or tc not in (0, COMPONENT_ID):
+            self.stats.ignored_other_target += 1
+            return False
+        return True
+
+    # --- receive -----------------------------------------------------------------------------
+    def _receive(self, link: _Link) -> None:
+        try:
+            data = link.transport.read(self.max_rx_bytes)
+        except Exception as err:
+            self._error(f"transport read: {err}")
+            return
+        if not data:
+            return
+        self.stats.rx_bytes += len(data)
+        try:
+            msgs = link.mav.parse_buffer(data) or []
+        except Exception as err:       # pymavlink raising despite robust_parsing: drop the buffer
+            mav = link.mav
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
+            self.stats.rx_bad_frames += 1
+            self._error(f"parser: {err}")
+            return
+        for msg in msgs:
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                if "signature" in str(getattr(msg, "reason", "")):
+                    self.stats.rx_bad_signature += 1
+                else:
+                    self.stats.rx_bad_frames += 1
+                continue
+            self.stats.rx_messages += 1
+            if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == COMPONENT_ID:
+                continue               # our own frames echoed back
+            handler = self._HANDLERS.get(mtype)
+            if handler is None:
+                self.stats.ignored_unhandled += 1
+                continue
+            try:
+                handler(self, link, msg)
+            except Exception as err:
+                self._error(f"{mtype}: {type(err).__name__}: {err}")
+
+    def _ack(self, link: _Link, msg, command: int, ack: Ack) -> None:
+        link.mav.send(link.mav.command_ack_encode(command, int(ack.result), int(ack.progress), int(ack.result_param2),
+                                                  msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _command(self, link: _Link, msg, command: int, params: list[float], frame=None) -> None:
+        self.stats.commands += 1
+        ops = _Ops(self, link, msg)
+        for ack in self.commands.handle(command, params, ops, frame):
+            if ack.result == CommandResult.UNSUPPORTED:
+                self.stats.commands_unsupported += 1
+            self._ack(link, msg, command, ack)
+
+    def _on_command_long(self, link, msg):
+        if self._for_me(msg):
+            p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+                 float(msg.param5), float(msg.param6), float(msg.param7)]
+            self._command(link, msg, int(msg.command), p)
+
+    def _on_command_int(self, link, msg):
+        if self._for_me(msg):
+            p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+                 float(msg.x), float(msg.y), float(msg.z)]
+            self._command(link, msg, int(msg.command), p, frame=int(msg.frame))
+
+    def _on_set_mode(self, link, msg):
+        if msg.target_system not in (0, self.sysid):
+            self.stats.ignored_other_target += 1
+            return
+        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+        self.stats.commands += 1
+        self._ack(link, msg, M.MAV_CMD_DO_SET_MODE, Ack(self.commands.set_mode(msg.base_mode, main, sub)))
+
+    def _on_setpoint(self, link, msg):
+        if not self._for_me(msg):
+            return
+        sp, reason = decode_local_ned(msg)
+        if sp is None:
+            self._reject(reason)
+            return
+        self.bank.set_offboard_setpoint(self.index, sp, self._t_s)
+        self.stats.setpoints_accepted += 1
+
+    def _on_timesync(self, link, msg):
+        if msg.tc1 == 0:              # a request: answer with our clock, echo theirs
+            link.mav.send(link.mav.timesync_encode(int(round(self._t_s * 1e9)), msg.ts1))
+
+    def _on_param_request_list(self, link, msg):
+        if self._for_me(msg):
+            for m in self.params.request_list(link.mav):
+                link.mav.send(m)
+
+    def _on_param_request_read(self, link, msg):
+        if self._for_me(msg):
+            for m in self.params.request_read(link.mav, msg):
+                link.mav.send(m)
+
+    def _on_param_set(self, link, msg):
+        if not self._for_me(msg):
+            return
+        replies, err = self.params.set(link.mav, msg)
+        for m in replies:
+            link.mav.send(m)
+        if err:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"param set: {err}")
+
+    def _on_mission_request_list(self, link, msg):
+        if self._for_me(msg):           # no stored missions: report an empty one of every type
+            link.mav.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                        msg.mission_type))
+
+    def _on_mission_count(self, link, msg):
+        if self._for_me(msg):
+            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                      msg.mission_type))
+
+    def _on_mission_clear_all(self, link, msg):
+        if self._for_me(msg):
+            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                      M.MAV_MISSION_ACCEPTED, msg.mission_type))
+
+    def _on_heartbeat(self, link, msg):
+        pass                            # peers' heartbeats: nothing to do (no GCS-loss failsafe here)
+
+    _HANDLERS = {
+        "COMMAND_LONG": _on_command_long, "COMMAND_INT": _on_command_int, "SET_MODE": _on_set_mode,
+        "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
+        "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "HEARTBEAT": _on_heartbeat,
+    }
+
+    # --- gripper -----------------------------------------------------------------------------
+    def _finish_gripper_jobs(self) -> None:
+        keep = []
+        for job in self._gripper_jobs:
+            due, link, sysid, compid, release = job
+            if self._t_s + 1e-9 < due:
+                keep.append(job)
+                continue
+            result = CommandResult.ACCEPTED
+            try:
+                self.gripper(self.index, release)
+            except Exception as err:
+                self._error(f"gripper: {err}")
+                result = CommandResult.FAILED
+            link.mav.send(link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, int(result), 100, 0, sysid, compid))
+        self._gripper_jobs = keep
+
+
+class _Ops:
+    """CommandOps for one request (knows the link and the requester)."""
+
+    def __init__(self, ep: VehicleEndpoint, link: _Link, msg):
+        self.ep, self.link, self.msg = ep, link, msg
+
+    def send_message_now(self, msg_id: int) -> bool:
+        return msg_id in NAME and self.ep._send_telemetry(self.link, msg_id)
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
+        return self.link.streams.set_interval(msg_id, interval_us, int(round(self.ep._t_s * 1e6)))
+
+    def send_message_interval(self, msg_id: int) -> None:
+        mav = self.link.mav
+        mav.send(mav.message_interval_encode(msg_id, self.link.streams.get_interval(msg_id)))
+
+    def start_gripper(self, release: bool) -> Ack:
+        ep = self.ep
+        if ep.gripper is None:
+            return Ack(CommandResult.UNSUPPORTED)
+        if not any(j[1] is self.link for j in ep._gripper_jobs):   # a retransmission: already moving
+            ep._gripper_jobs.append((ep._t_s + GRIPPER_ACTUATION_S, self.link, self.msg.get_srcSystem(),
+                                     self.msg.get_srcComponent(), release))
+        return Ack(CommandResult.IN_PROGRESS, progress=0)

@@ -1,0 +1,78 @@
+"""SET_POSITION_TARGET_LOCAL_NED -> autopilot OffboardSetpoint (ENU), with PX4's type_mask rules.
+
+type_mask bits (POSITION_TARGET_TYPEMASK): 1/2/4 ignore x/y/z, 8/16/32 ignore vx/vy/vz,
+64/128/256 ignore ax/ay/az, 512 force (unsupported, as in PX4 multicopter offboard),
+1024 ignore yaw, 2048 ignore yaw rate. Ignored components become NaN ("not set"), which is what
+the autopilot's position controller expects. Common masks: 3576 position only, 3527 velocity
+only, 3135 acceleration only, 2048 position+velocity+acceleration+yaw, 3520 pos+vel.
+
+A setpoint is refused (the vehicle keeps its last good one, so it stays safe; the endpoint counts
+it) when: the frame is not MAV_FRAME_LOCAL_NED; the force bit is set; nothing is enabled; every
+enabled field is NaN; or an enabled field is infinite or absurd (|pos| > 1e5 m, |vel| > 100 m/s,
+|acc| > 100 m/s^2, |yaw| > 100 rad, |yaw rate| > 100 rad/s). A NaN in *some* enabled fields means
+"not set" for that component (PX4 semantics).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from mission import frames
+from sim.autopilot.api import OffboardSetpoint
+
+MAX_POS_M = 1e5
+MAX_VEL_M_S = 100.0
+MAX_ACC_M_S2 = 100.0
+MAX_YAW_RAD = 100.0
+MAX_YAW_RATE_RAD_S = 100.0
+
+IGNORE_POS = 0b111
+IGNORE_VEL = 0b111 << 3
+IGNORE_ACC = 0b111 << 6
+FORCE_SET = 512
+IGNORE_YAW = 1024
+IGNORE_YAW_RATE = 2048
+
+
+def _masked(values, mask: int, shift: int) -> np.ndarray:
+    return np.array([float(v) if not (mask >> (shift + k)) & 1 else math.nan for k, v in enumerate(values)])
+
+
+def decode_local_ned(msg) -> tuple[Optional[OffboardSetpoint], str]:
+    """(setpoint, "") or (None, reason) for a SET_POSITION_TARGET_LOCAL_NED message."""
+    if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        return None, f"unsupported frame {msg.coordinate_frame}"
+    mask = int(msg.type_mask)
+    if mask & FORCE_SET:
+        return None, "force setpoints unsupported"
+    pos = _masked((msg.x, msg.y, msg.z), mask, 0)
+    vel = _masked((msg.vx, msg.vy, msg.vz), mask, 3)
+    acc = _masked((msg.afx, msg.afy, msg.afz), mask, 6)
+    yaw = float(msg.yaw) if not mask & IGNORE_YAW else math.nan
+    yaw_rate = float(msg.yaw_rate) if not mask & IGNORE_YAW_RATE else math.nan
+    enabled = [(mask & b) != b for b in (1, 2, 4, 8, 16, 32, 64, 128, 256)]
+    linear = np.concatenate([pos, vel, acc])
+    if not any(enabled):
+        return None, "type_mask enables no position, velocity or acceleration"
+    if np.all(np.isnan(linear[np.array(enabled)])):
+        return None, "every enabled field is NaN"
+    for name, v, lim in (("position", pos, MAX_POS_M), ("velocity", vel, MAX_VEL_M_S),
+                         ("acceleration", acc, MAX_ACC_M_S2)):
+        fin = v[~np.isnan(v)]
+        if fin.size and not (np.all(np.isfinite(fin)) and float(np.linalg.norm(fin)) <= lim):
+            return None, f"absurd {name} {v.tolist()}"
+    for name, v, lim in (("yaw", yaw, MAX_YAW_RAD), ("yaw rate", yaw_rate, MAX_YAW_RATE_RAD_S)):
+        if not math.isnan(v) and not (math.isfinite(v) and abs(v) <= lim):
+            return None, f"absurd {name} {v}"
+    sp = OffboardSetpoint(
+        position_m=tuple(float(c) for c in frames.ned_to_enu(pos)),
+        velocity_m_s=tuple(float(c) for c in frames.ned_to_enu(vel)),
+        acceleration_m_s2=tuple(float(c) for c in frames.ned_to_enu(acc)),
+        yaw_rad=frames.yaw_ned_to_enu(yaw) if math.isfinite(yaw) else math.nan,
+        # NED yaw rate turns about down, ENU about up: same physical rotation, opposite sign
+        yaw_rate_rad_s=-yaw_rate if math.isfinite(yaw_rate) else math.nan,
+    )
+    return sp, ""

@@ -1,0 +1,305 @@
+"""Telemetry streams of the vehicle endpoint: default rates (PX4's onboard/normal profiles,
+raised where the 50 Hz offboard controller needs fresh data), a deterministic sim-time
+scheduler, and the encoders that turn an autopilot `VehicleEstimate` (ENU/FLU) into PX4-style
+MAVLink messages (NED/FRD, via mission.frames).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from mission import frames
+from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
+
+# GNSS time (SYSTEM_TIME.time_unix_usec) = this fixed epoch + simulated time: the swarm's shared
+# clock, identical in every lockstep run. 2025-01-01T00:00:00Z.
+GNSS_EPOCH_UNIX_S = 1_735_689_600
+# MAVLink 2 signing timestamps count 10 us ticks since 2015-01-01T00:00:00Z.
+_SIGNING_EPOCH_UNIX_S = 1_420_070_400
+
+M = mavlink
+ID = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in (
+    "HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+    "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HOME_POSITION", "EXTENDED_SYS_STATE", "BATTERY_STATUS",
+    "HIGHRES_IMU", "VFR_HUD", "AUTOPILOT_VERSION")}
+NAME = {v: k for k, v in ID.items()}
+
+# Hz per message. "onboard": the offboard-API link (14540+i, memory links); "normal": GCS (14550).
+DEFAULT_RATES_HZ = {
+    "onboard": {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "SYSTEM_TIME": 5.0,
+                "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 50.0,
+                "GLOBAL_POSITION_INT": 50.0, "HIGHRES_IMU": 50.0, "GPS_RAW_INT": 5.0,
+                "HOME_POSITION": 0.5, "BATTERY_STATUS": 0.5, "VFR_HUD": 10.0},
+    "normal": {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "SYSTEM_TIME": 1.0,
+               "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0,
+               "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0, "HOME_POSITION": 0.5,
+               "BATTERY_STATUS": 0.5, "VFR_HUD": 4.0},
+}
+MIN_INTERVAL_US = 4000          # 250 Hz: no stream faster than the autopilot loop
+
+# SYS_STATUS sensor bits this vehicle has (PX4 reports the same set for a GNSS multicopter).
+SENSORS_PRESENT = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                   | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                   | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+                   | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                   | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS
+                   | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
+
+PX4_FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255     # "v1.15.0", release (255)
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_GRIPPER)
+
+_G_M_S2 = 9.81
+_MAG_NED_GAUSS = np.array([0.216, 0.015, 0.425])    # roughly Zurich's field (WMM), north/east/down
+
+
+def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
+    if not math.isfinite(x):
+        return nan if math.isnan(x) else (hi if x > 0 else lo)
+    return int(min(max(round(x), lo), hi))
+
+
+def _f(x: float) -> float:
+    """float32-safe value (pymavlink packs finite and NaN floats; clamp the rest)."""
+    x = float(x)
+    return x if math.isnan(x) else min(max(x, -3.0e38), 3.0e38)
+
+
+def _rotate_inv(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """World vector -> body axes for attitude q (body->world), Hamilton (w, x, y, z)."""
+    w, x, y, z = q_wxyz
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r.T @ v
+
+
+def euler_from_quat(q_wxyz) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) ZYX Tait-Bryan angles of q, radians."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def signing_timestamp(t_s: float) -> int:
+    """MAVLink 2 signing timestamp (10 us since 2015) of simulated time t_s on the GNSS clock."""
+    return int(round((GNSS_EPOCH_UNIX_S - _SIGNING_EPOCH_UNIX_S + t_s) * 1e5))
+
+
+class StreamScheduler:
+    """Per-link message intervals in integer microseconds of simulated time (deterministic).
+    A stream is due when t >= next_due; it then moves on by one interval (no catch-up bursts)."""
+
+    def __init__(self, defaults_hz: dict[str, float]):
+        self.default_us = {ID[n]: int(round(1e6 / hz)) for n, hz in defaults_hz.items() if hz > 0}
+        self.interval_us: dict[int, int] = dict(self.default_us)
+        self.next_due_us: dict[int, int] = {m: 0 for m in self.interval_us}
+
+    def set_interval(self, msg_id: int, interval_us: float, now_us: int) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, >0 microseconds (clamped to
+        MIN_INTERVAL_US). False if this vehicle cannot stream msg_id."""
+        if msg_id not in NAME or msg_id == ID["AUTOPILOT_VERSION"] or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            self.interval_us.pop(msg_id, None)
+            self.next_due_us.pop(msg_id, None)
+            return True
+        if interval_us == 0:
+            if msg_id not in self.default_us:
+                self.interval_us.pop(msg_id, None)
+                self.next_due_us.pop(msg_id, None)
+                return True
+            iv = self.default_us[msg_id]
+        else:
+            iv = max(int(interval_us), MIN_INTERVAL_US)
+        self.interval_us[msg_id] = iv
+        self.next_due_us[msg_id] = now_us
+        return True
+
+    def get_interval(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL.interval_us: -1 off, 0 unknown message, else the interval."""
+        if msg_id not in NAME:
+            return 0
+        return self.interval_us.get(msg_id, -1)
+
+    def due(self, now_us: int) -> list[int]:
+        out = []
+        for m, nxt in self.next_due_us.items():
+            if now_us >= nxt:
+                out.append(m)
+                nxt += self.interval_us[m]
+                self.next_due_us[m] = nxt if nxt > now_us else now_us + self.interval_us[m]
+        out.sort(key=lambda m: m != ID["HEARTBEAT"])     # heartbeat first, then id order
+        return out
+
+
+@dataclass
+class _Snapshot:
+    """Per-update NED/FRD quantities shared by the encoders."""
+    t_s: float
+    pos_ned: np.ndarray
+    vel_ned: np.ndarray
+    q_ned: np.ndarray
+    euler: tuple[float, float, float]
+    rates_frd: np.ndarray
+    geo: tuple[float, float, float]
+
+
+class TelemetryEncoder:
+    """Builds messages for one vehicle from its autopilot estimate."""
+
+    def __init__(self, mav: mavlink.MAVLink, sysid: int, home, gnss_accuracy_m: float = 0.02):
+        self.mav, self.sysid, self.home = mav, sysid, home
+        self.gnss_accuracy_m = float(gnss_accuracy_m)
+        self._snap: _Snapshot | None = None
+        self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
+
+    def snapshot(self, est, t_s: float) -> _Snapshot:
+        if self._snap is None or self._snap.t_s != t_s:
+            q = frames.quat_enu_flu_to_ned_frd(est.quaternion_wxyz)
+            pos = np.asarray(est.position_m, dtype=float)
+            geo = (frames.enu_to_geodetic(pos, *self.home_geo) if np.all(np.isfinite(pos))
+                   else (math.nan, math.nan, math.nan))
+            self._snap = _Snapshot(t_s, frames.enu_to_ned(pos), frames.enu_to_ned(est.velocity_m_s), q,
+                                   euler_from_quat(q), frames.flu_to_frd(est.body_rates_rad_s), geo)
+        return self._snap
+
+    # --- individual messages ------------------------------------------------------------------
+    def heartbeat(self, est, t_s):
+        mode = FlightMode(int(est.mode))
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if est.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if mode in (FlightMode.MANUAL, FlightMode.POSCTL):
+            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if mode == FlightMode.POSCTL:
+                base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        else:
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if est.failsafe:
+            status = M.MAV_STATE_CRITICAL
+        else:
+            status = M.MAV_STATE_ACTIVE if est.armed else M.MAV_STATE_STANDBY
+        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+                                         PX4_CUSTOM_MODE[mode], status, 3)
+
+    def sys_status(self, est, t_s, armable: bool):
+        health = SENSORS_PRESENT if armable else SENSORS_PRESENT & ~M.MAV_SYS_STATUS_PREARM_CHECK
+        volt_mv, curr_ca, rem = self._battery(est)
+        return self.mav.sys_status_encode(SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt_mv,
+                                          curr_ca, rem, 0, 0, 0, 0, 0, 0)
+
+    def system_time(self, est, t_s):
+        return self.mav.system_time_encode(int(round((GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
+                                           int(t_s * 1000) & 0xFFFFFFFF)
+
+    def attitude(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        r = s.rates_frd
+        return self.mav.attitude_encode(int(t_s * 1000) & 0xFFFFFFFF, *(_f(a) for a in s.euler),
+                                        _f(r[0]), _f(r[1]), _f(r[2]))
+
+    def attitude_quaternion(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        r = s.rates_frd
+        return self.mav.attitude_quaternion_encode(int(t_s * 1000) & 0xFFFFFFFF, *(_f(c) for c in s.q_ned),
+                                                   _f(r[0]), _f(r[1]), _f(r[2]))
+
+    def local_position_ned(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        return self.mav.local_position_ned_encode(int(t_s * 1000) & 0xFFFFFFFF,
+                                                  *(_f(c) for c in s.pos_ned), *(_f(c) for c in s.vel_ned))
+
+    def _heading_cdeg(self, s: _Snapshot) -> int:
+        yaw = s.euler[2]
+        return 65535 if not math.isfinite(yaw) else int(round(math.degrees(yaw) * 100)) % 36000
+
+    def global_position_int(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        lat, lon, alt = s.geo
+        v = s.vel_ned * 100.0
+        return self.mav.global_position_int_encode(
+            int(t_s * 1000) & 0xFFFFFFFF, _clamp_int(lat * 1e7, -900000000, 900000000),
+            _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
+            _clamp_int(-s.pos_ned[2] * 1e3, -2**31, 2**31 - 1),
+            *(_clamp_int(c, -32768, 32767) for c in v), self._heading_cdeg(s))
+
+    def gps_raw_int(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        lat, lon, alt = s.geo
+        vh = float(np.hypot(s.vel_ned[0], s.vel_ned[1]))
+        cog = (int(round(math.degrees(math.atan2(s.vel_ned[1], s.vel_ned[0])) * 100)) % 36000
+               if vh > 0.1 else 65535)
+        acc_mm = self.gnss_accuracy_m * 1e3
+        return self.mav.gps_raw_int_encode(
+            int(t_s * 1e6), M.GPS_FIX_TYPE_RTK_FIXED, _clamp_int(lat * 1e7, -900000000, 900000000),
+            _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
+            70, 110, _clamp_int(vh * 100, 0, 65534), cog, 22, _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
+            _clamp_int(acc_mm, 0, 2**32 - 1), _clamp_int(2 * acc_mm, 0, 2**32 - 1), 50, 0, 0)
+
+    def home_position(self, est, t_s):
+        lat, lon, alt = self.home_geo
+        return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
+                                             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t_s * 1e6))
+
+    def extended_sys_state(self, est, t_s):
+        return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_MC, int(est.landed_state))
+
+    def _battery(self, est) -> tuple[int, int, int]:
+        """Synthetic 4S LiPo: (voltage mV, current cA, remaining %) from the remaining fraction."""
+        rem = min(max(float(est.battery_remaining), 0.0), 1.0) if math.isfinite(est.battery_remaining) else 0.0
+        volt_mv = int(round(4 * (3.5 + 0.7 * rem) * 1000))
+        thrust = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
+        curr_a = 40.0 * min(max(thrust, 0.0), 1.0) if est.armed else 0.3
+        return volt_mv, int(round(curr_a * 100)), int(round(rem * 100))
+
+    def battery_status(self, est, t_s):
+        volt_mv, curr_ca, rem = self._battery(est)
+        cell = volt_mv // 4
+        voltages = [cell] * 4 + [65535] * 6
+        return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
+                                              voltages, curr_ca, -1, -1, rem)
+
+    def highres_imu(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        q = np.asarray(est.quaternion_wxyz, dtype=float)
+        f_enu = np.asarray(est.acceleration_m_s2, dtype=float) + np.array([0.0, 0.0, _G_M_S2])
+        acc = frames.flu_to_frd(_rotate_inv(q, f_enu))              # specific force, FRD
+        mag = frames.flu_to_frd(_rotate_inv(q, frames.ned_to_enu(_MAG_NED_GAUSS)))
+        alt = s.geo[2] if math.isfinite(s.geo[2]) else self.home.alt_m
+        press_hpa = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588 if alt < 40000 else 0.0
+        temp_c = 15.0 - 0.0065 * alt
+        r = s.rates_frd
+        return self.mav.highres_imu_encode(int(t_s * 1e6), *(_f(a) for a in acc), _f(r[0]), _f(r[1]), _f(r[2]),
+                                           *(_f(m) for m in mag), _f(press_hpa), 0.0, _f(alt), _f(temp_c), 0x1BFF)
+
+    def vfr_hud(self, est, t_s):
+        s = self.snapshot(est, t_s)
+        vh = float(np.hypot(s.vel_ned[0], s.vel_ned[1]))
+        hdg = self._heading_cdeg(s)
+        thr = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
+        return self.mav.vfr_hud_encode(_f(vh), _f(vh), 0 if hdg == 65535 else hdg // 100,
+                                       _clamp_int(thr * 100, 0, 100), _f(s.geo[2]), _f(-s.vel_ned[2]))
+
+    def autopilot_version(self, est, t_s):
+        custom = list(b"5f3a1c2e")                  # 8-byte "git hash" field, fixed
+        return self.mav.autopilot_version_encode(CAPABILITIES, PX4_FLIGHT_SW_VERSION, PX4_FLIGHT_SW_VERSION, 0, 0,
+                                                 custom, [0] * 8, [0] * 8, 0, 0,
+                                                 0x5357_4C49_4654_0000 + self.sysid, [0] * 18)
+
+    def build(self, msg_id: int, est, t_s: float, armable: bool = True):
+        """The message `msg_id` for this estimate, or None if this vehicle cannot produce it."""
+        name = NAME.get(msg_id)
+        if name is None:
+            return None
+        if name == "SYS_STATUS":
+            return self.sys_status(est, t_s, armable)
+        return getattr(self, name.lower())(est, t_s)
