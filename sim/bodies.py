@@ -95,25 +95,40 @@ def load_quadrotor(client: int, airframe: Airframe, pos_m, yaw_rad: float = 0.0,
     return body
 
 
+# Payloads whose top face is wider than this (both sides) get one anchor per cable spread over
+# the face (a slab lifted by a large swarm); smaller ones have the single hook all cables meet at.
+SPREAD_ANCHOR_MIN_WIDTH_M = 1.0
+
+
+def payload_anchors_local_m(payload: Payload, robot_xy_m: np.ndarray) -> np.ndarray:
+    """(N, 3) cable anchor points in payload body axes. Normally all equal the hook (top centre);
+    for a box wider than SPREAD_ANCHOR_MIN_WIDTH_M, anchor i is the top-face point under robot i's
+    start position (clipped to 95 % of the face)."""
+    n = len(robot_xy_m)
+    out = np.tile(payload_hook_local_m(payload), (n, 1))
+    if payload.shape == "box" and min(payload.size_m[:2]) > SPREAD_ANCHOR_MIN_WIDTH_M:
+        half = 0.475 * np.asarray(payload.size_m[:2])
+        out[:, :2] = np.clip(np.asarray(robot_xy_m) - np.asarray(payload.start_m[:2]), -half, half)
+    return out
+
+
 def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
-    """(N, 3) start CoM positions. robots[k].start_m if given, else a ring around the payload of
-    radius robots.ring_radius_m or 0.8 * shortest cable (slack cables), widened if the ring is
-    too tight for the prop envelopes. Heights below the resting height are raised to it."""
-    n = mission.robot_count
-    robots = [mission.robot(k) for k in range(1, n + 1)]
-    r = mission.robots.ring_radius_m
-    if r is None:
-        r = 0.8 * min(rb.cable_length_m for rb in robots)
-        r = max(r, n * (2 * airframe.collision_radius_m + 0.2) / (2 * math.pi))
-    cx, cy, _ = mission.payload.start_m
-    out = np.empty((n, 3))
-    for i, rb in enumerate(robots):
-        if rb.start_m is not None:
-            out[i] = rb.start_m
-        else:
-            a = 2 * math.pi * i / n
-            out[i] = (cx + r * math.cos(a), cy + r * math.sin(a), 0.0)
-    out[:, 2] = np.maximum(out[:, 2], ROBOT_FEET_BELOW_COM_M)
+    """(N, 3) start CoM positions from `Mission.robot_start_positions` (explicit start_m or the
+    layout). A robot whose feet would be below the ground, or inside the payload's or a platform's
+    footprint below its top, is raised to stand on it."""
+    out = np.array(mission.robot_start_positions(), dtype=float).reshape(-1, 3)
+    feet = ROBOT_FEET_BELOW_COM_M
+    boxes = [(pl.center_xy_m, pl.size_m[:2], pl.size_m[2]) for pl in mission.world.platforms]
+    pay = mission.payload
+    half_h = payload_half_height_m(pay)
+    top = max(pay.start_m[2], half_h) + half_h
+    size = (2 * pay.radius_m,) * 2 if pay.shape == "sphere" else pay.size_m[:2]
+    boxes.append((pay.start_m[:2], size, top))
+    floor = np.zeros(len(out))
+    for (cx, cy), (sx, sy), top_z in boxes:
+        m = (np.abs(out[:, 0] - cx) < sx / 2 + 0.25) & (np.abs(out[:, 1] - cy) < sy / 2 + 0.25)
+        floor[m] = np.maximum(floor[m], top_z)
+    out[:, 2] = np.maximum(out[:, 2], floor + feet)
     return out
 
 

@@ -17,7 +17,7 @@ from mission.schema import Mission
 from sim.aero import DragModel
 from sim.airframe import load_airframe
 from sim.bodies import (CollisionCounter, configure_client, create_ground, create_payload, create_platform,
-                        load_quadrotor, payload_hook_local_m, robot_start_positions)
+                        load_quadrotor, payload_anchors_local_m, robot_start_positions)
 from sim.cables import CableSet
 from sim.rotors import RotorBank
 from sim.state import WorldState
@@ -30,7 +30,9 @@ for _ij, _terms in enumerate([
         [(0, 2, 2), (1, 3, -2)], [(1, 2, 2), (0, 3, 2)], [(0, 0, -1), (1, 1, -1), (2, 2, 1), (3, 3, 1)]]):
     for _a, _b, _c in _terms:
         _QQ_TO_R[4 * _a + _b, _ij] = _c
-_C1, _C2 = [1, 2, 0], [2, 0, 1]
+_EPS = np.zeros((3, 3, 3))  # Levi-Civita: cross(a, b)_i = eps_ijk a_j b_k
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 COLLISION_CHECK_HZ = 25.0
 
 
@@ -38,10 +40,6 @@ def quat_to_rot(q_xyzw: np.ndarray) -> np.ndarray:
     """(M, 4) unit quaternions (x, y, z, w) -> (M, 3, 3) rotation matrices (body -> world)."""
     qq = q_xyzw[:, :, None] * q_xyzw[:, None, :]
     return (qq.reshape(-1, 16) @ _QQ_TO_R).reshape(-1, 3, 3)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[:, _C1] * b[:, _C2] - a[:, _C2] * b[:, _C1]
 
 
 def _try_import(module: str):
@@ -96,16 +94,17 @@ class World:
         w_dt = self.cables.omega_max_rad_s(self.payload_mass_kg) * self.dt_s
         if w_dt > 1.0:
             warnings.warn(f"stiff cables: omega*dt = {w_dt:.2f} > 1 (raise physics_rate_hz)", stacklevel=2)
-        self._hook_local = np.zeros((n + 1, 3))
-        self._hook_local[:n] = af.cable_attach_offset_m
-        self._hook_local[n] = payload_hook_local_m(mission.payload)
+        self._hook_local_r = np.asarray(af.cable_attach_offset_m, dtype=float)
+        self._anchor_local = payload_anchors_local_m(mission.payload, start[:, :2])   # (N, 3)
         self._g = mission.world.gravity_m_s2
         self._held = np.zeros(n, dtype=bool)
         self._held_pos = np.zeros((n, 3))
         self._held_vel = np.zeros((n, 3))
         self._held_quat = np.zeros((n, 4))
         self._wind = np.zeros((n + 1, 3))
-        self._fc = np.zeros((n + 1, 3))
+        self._fc = np.zeros((2 * n, 3))
+        self._ends = np.zeros((2 * n, 3))
+        self._w_ends = np.zeros((2 * n, 3))
         self._ft_b = np.zeros((n + 1, 3, 2))
         self._debug_lines: list[int] = []
 
@@ -183,23 +182,35 @@ class World:
     def _apply_forces(self) -> None:
         n, S, R = self.n, self._S, self._R
         wrench = self.rotors.step()                      # (N, 5) body frame
-        ft = self._ft_b
+        ft = self._ft_b                                  # (N+1, 3, [force, torque]) body frame
+        ft[:, :, 0] = 0.0
         ft[:n, 2, 0] = wrench[:, 0]
         ft[:n, :, 1] = wrench[:, 1:4]
-        vel = S[:, 7:10]
+        vel, omega = S[:, 7:10], S[:, 10:13]
         v_air_b = np.einsum("nji,nj->ni", R, vel - self._wind)
         ft[:, :, 0] += self.drag.body_force(v_air_b, wrench[:, 4])
-        ho = np.einsum("nij,nj->ni", R, self._hook_local)   # hook offsets, world frame
-        hook = S[:, 0:3] + ho
-        vhook = vel + _cross(S[:, 10:13], ho)
-        fc = self._fc
-        fc[:n] = self.cables.forces(hook[:n], vhook[:n], hook[n], vhook[n])
-        fc[n] = -fc[:n].sum(axis=0)
+        # cable ends: robot hooks (fixed body offset) and payload anchors, world frame
+        ho = np.einsum("nij,j->ni", R[:n], self._hook_local_r)
+        ap = self._anchor_local @ R[n].T
+        ends = self._ends
+        ends[:n] = ho
+        ends[n:] = ap
+        w_ends = self._w_ends
+        w_ends[:n] = omega[:n]
+        w_ends[n:] = omega[n]
+        v_ends = np.einsum("ijk,nj,nk->ni", _EPS, w_ends, ends)
+        f = self.cables.forces(S[:n, 0:3] + ho, vel[:n] + v_ends[:n], S[n, 0:3] + ap, vel[n] + v_ends[n:])
+        fc = self._fc                                    # (2N, 3): on robot hooks, on payload anchors
+        fc[:n] = f
+        fc[n:] = -f
+        tc = np.einsum("ijk,nj,nk->ni", _EPS, ends, fc)
         ftw = R @ ft
-        force = ftw[:, :, 0] + fc
-        torque = ftw[:, :, 1] + _cross(ho, fc)
-        ft[:n, 2, 0] = 0.0
-        ft[:, :, 0] = 0.0
+        force = ftw[:, :, 0]
+        torque = ftw[:, :, 1]
+        force[:n] += f
+        torque[:n] += tc[:n]
+        force[n] -= f.sum(axis=0)
+        torque[n] += tc[n:].sum(axis=0)
         if self._held.any():
             force[:n][self._held] = 0.0
             force[:n, 2][self._held] = self.robot_mass_kg[self._held] * self._g
@@ -214,7 +225,7 @@ class World:
     def state(self) -> WorldState:
         """Ground-truth snapshot at t_s (arrays are copies)."""
         n, S, R = self.n, self._S, self._R
-        hook = S[:n, 0:3] + np.einsum("nij,nj->ni", R[:n], self._hook_local[:n])
+        hook = S[:n, 0:3] + np.einsum("nij,j->ni", R[:n], self._hook_local_r)
         return WorldState(
             t_s=self.t_s,
             robot_pos_m=S[:n, 0:3].copy(),
@@ -288,7 +299,7 @@ class World:
         s = self.state()
         for i in range(self.n):
             color = [0.1, 0.1, 0.1] if s.attached[i] else [0.8, 0.8, 0.8]
-            end = s.payload_pos_m + self._R[self.n] @ self._hook_local[self.n] if s.attached[i] else s.hook_pos_m[i] - [0, 0, 0.3]
+            end = s.payload_pos_m + self._R[self.n] @ self._anchor_local[i] if s.attached[i] else s.hook_pos_m[i] - [0, 0, 0.3]
             kw = {"replaceItemUniqueId": self._debug_lines[i]} if i < len(self._debug_lines) else {}
             uid = p.addUserDebugLine(s.hook_pos_m[i].tolist(), list(end), color, 1.5, physicsClientId=self.client, **kw)
             if i >= len(self._debug_lines):
