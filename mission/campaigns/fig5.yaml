@@ -1,0 +1,56 @@
+# The paper's Fig. 5 benchmark (Results, "Simulation benchmark"): 10 robots, mean cable 2.02 m,
+# the dissipative controller against the formation-based and payload-leader baselines.
+# One factor varies at a time; the others stay at the base mission's values (cables all
+# 2.02 m, full airframe capability, 5 kg, 8 m perception). Knobs: docs/CAMPAIGN.md.
+# 4 factors x 3 levels x 3 methods x 10 repeats = 360 flights.
+name: fig5
+kind: benchmark
+methods: [dissipative, formation, payload_leader]
+repeats: 10
+seed: 2025
+duration_s: 30            # simulated seconds per flight: lift to 3 m, then 10 m east
+paper_ratio: {capability: 0.20, cable_uncertainty: 0.68, perception: 0.555, load: 0.219}
+factors:
+  cable_uncertainty:      # Fig. 5A: cable length = 2.02 m + U(-a, a)
+    levels:
+      - {label: "0", cable_uncertainty_m: 0.0}
+      - {label: "U(-0.5,0.5)", cable_uncertainty_m: 0.5}
+      - {label: "U(-1.01,1.01)", cable_uncertainty_m: 1.01}
+  capability:             # Fig. 5B: spare lift per robot U(lo, hi) N -> robots[k].thrust_scale
+    levels:               # same mean (15 N), growing heterogeneity up to the paper's U(11, 19)
+      - {label: "15N", capability_n: [15.0, 15.0]}
+      - {label: "U(13,17)", capability_n: [13.0, 17.0]}
+      - {label: "U(11,19)", capability_n: [11.0, 19.0]}
+  load:                   # Fig. 5C
+    levels:
+      - {label: "3kg", payload_mass_kg: 3.0}
+      - {label: "5kg", payload_mass_kg: 5.0}
+      - {label: "8kg", payload_mass_kg: 8.0}
+  perception:             # Fig. 5D: neighbour perception range (LiDAR range and robots' perception_range_m)
+    levels:
+      - {label: "0.5m", perception_range_m: 0.5}
+      - {label: "3m", perception_range_m: 3.0}
+      - {label: "8m", perception_range_m: 8.0}
+base_mission:
+  name: fig5_base
+  description: 10 robots lift 5 kg to 3 m and carry it 10 m east (the reference's step to p00 = [10, 0, h0])
+  frame: ENU
+  seed: 0
+  duration_s: 30
+  world:
+    wind: {speed_m_s: 0.0, turbulence: none}
+  payload: {mass_kg: 5.0, shape: box, size_m: [0.3, 0.3, 0.2]}
+  robots:
+    count: 10
+    ring_radius_m: 1.6      # neighbour spacing 0.99 m, just clear of the 0.9 m prop envelopes
+    defaults: {cable_length_m: 2.02}
+  controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5}
+  sensors: {lidar_range_m: 8.0}
+  goals:
+    - {type: lift, altitude_m: 3.0}
+    - {type: goto, position_m: [10.0, 0.0, 3.0]}
+    - {type: hold, duration_s: 30.0}
+  success:
+    require_delivery: false
+    min_altitude_m: 2.0
+  report: {rate_hz: 10.0, rrd: false, plots: false}

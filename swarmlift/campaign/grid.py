@@ -1,0 +1,268 @@
+"""Campaign grids: a base mission, methods, factors with levels, repeats -> a list of `RunSpec`.
+
+A grid file (`mission/campaigns/*.yaml`) looks like
+
+    name: fig5
+    base_mission: {...}            # an inline mission mapping, or
+    base_mission_file: x.yaml      # a mission file (relative to the grid file)
+    methods: [dissipative, formation, payload_leader]
+    repeats: 10
+    duration_s: 25                 # simulated seconds per flight (CLI --duration overrides)
+    seed: 5000                     # base of the per-run seeds
+    factors:
+      load:
+        levels:
+          - {label: 3kg, payload_mass_kg: 3}
+
+One factor is varied at a time (the paper's Fig. 5 design); every other knob stays at the base
+mission's value. The seed of a run depends on (grid seed, factor, level, repeat) only, so the
+three methods see the same random cable lengths, capabilities, sensor noise and wind
+(common random numbers). A level is a mapping of knobs, applied by `apply_level`.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import yaml
+
+from mission.loader import MissionError, parse_mission
+from mission.schema import Mission
+
+METHODS = ("dissipative", "formation", "payload_leader")
+
+# knobs a level may set (documented in docs/CAMPAIGN.md)
+KNOBS = {"label", "cable_uncertainty_m", "cable_uncertainty_frac", "capability_n", "payload_mass_kg",
+         "payload_mass_scale", "perception_range_m", "set", "events", "random_fault"}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One flight of a campaign. Small and picklable (sent to worker processes / Dask)."""
+    key: str                      # unique within the campaign: factor/level/method/repeat
+    grid: str
+    method: str
+    factor: str
+    level: str
+    repeat: int
+    seed: int
+    mission: dict                 # the fully built mission mapping (validated again in the worker)
+    duration_s: Optional[float] = None
+    out_dir: Optional[str] = None
+
+
+@dataclass
+class Grid:
+    name: str
+    base_mission: dict
+    methods: list[str]
+    factors: dict[str, list[dict]]
+    repeats: int = 10
+    duration_s: Optional[float] = None
+    seed: int = 0
+    paper_ratio: dict[str, float] = field(default_factory=dict)
+    kind: str = "benchmark"       # "benchmark" (ratios, Fig. 5 plots) or "faults" (success rate)
+    source: str = "<grid>"
+
+
+class GridError(ValueError):
+    """A grid file that cannot be run; the message says where."""
+
+
+def run_seed(grid_seed: int, factor: str, level: str, repeat: int) -> int:
+    """Deterministic 31-bit seed shared by every method of one (factor, level, repeat)."""
+    h = hashlib.sha256(f"{grid_seed}/{factor}/{level}/{repeat}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+def load_grid(path: str | Path) -> Grid:
+    p = Path(path)
+    if not p.is_file():
+        raise GridError(f"{p}: no such grid file")
+    try:
+        d = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as err:
+        raise GridError(f"{p}: not valid YAML: {err}") from None
+    return parse_grid(d, source=str(p), base_dir=p.parent)
+
+
+def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> Grid:
+    if not isinstance(d, dict):
+        raise GridError(f"{source}: a grid must be a YAML mapping")
+    unknown = set(d) - {"name", "description", "base_mission", "base_mission_file", "methods", "repeats",
+                        "duration_s", "seed", "factors", "paper_ratio", "kind"}
+    if unknown:
+        raise GridError(f"{source}: unknown keys {sorted(unknown)}")
+    if "base_mission" in d:
+        base = d["base_mission"]
+    elif "base_mission_file" in d:
+        mp = Path(d["base_mission_file"])
+        if not mp.is_absolute() and base_dir is not None:
+            mp = base_dir / mp
+        if not mp.is_file():
+            raise GridError(f"{source}: base_mission_file {mp} does not exist")
+        base = yaml.safe_load(mp.read_text())
+    else:
+        raise GridError(f"{source}: give base_mission or base_mission_file")
+    try:
+        parse_mission(base, f"{source}:base_mission")
+    except MissionError as err:
+        raise GridError(f"{source}: base_mission is not a valid mission:\n{err}") from None
+    methods = list(d.get("methods", METHODS))
+    for m in methods:
+        if m not in METHODS:
+            raise GridError(f"{source}: unknown method {m!r} (have {list(METHODS)})")
+    factors: dict[str, list[dict]] = {}
+    for fname, fd in (d.get("factors") or {}).items():
+        levels = fd.get("levels") if isinstance(fd, dict) else fd
+        if not isinstance(levels, list) or not levels:
+            raise GridError(f"{source}: factors.{fname} needs a non-empty list of levels")
+        out = []
+        for j, lv in enumerate(levels):
+            if not isinstance(lv, dict) or "label" not in lv:
+                raise GridError(f"{source}: factors.{fname}.levels[{j}] must be a mapping with a label")
+            bad = set(lv) - KNOBS
+            if bad:
+                raise GridError(f"{source}: factors.{fname}.levels[{j}]: unknown knobs {sorted(bad)}")
+            out.append(dict(lv, label=str(lv["label"])))
+        factors[str(fname)] = out
+    if not factors:
+        raise GridError(f"{source}: no factors")
+    repeats = int(d.get("repeats", 10))
+    if repeats < 1:
+        raise GridError(f"{source}: repeats must be >= 1")
+    return Grid(name=str(d.get("name", Path(source).stem)), base_mission=base, methods=methods,
+                factors=factors, repeats=repeats,
+                duration_s=None if d.get("duration_s") is None else float(d["duration_s"]),
+                seed=int(d.get("seed", 0)), paper_ratio=dict(d.get("paper_ratio") or {}),
+                kind=str(d.get("kind", "benchmark")), source=source)
+
+
+# ---------------------------------------------------------------- level -> mission overrides
+
+def _robot_list(m: dict) -> list[dict]:
+    """Make the robots explicit (one entry per robot) so per-robot knobs can be set."""
+    robots = m.setdefault("robots", {})
+    if not robots.get("list"):
+        n = int(robots["count"])
+        robots["list"] = [{} for _ in range(n)]
+    return robots["list"]
+
+
+def _set_path(m: dict, dotted: str, value) -> None:
+    node = m
+    parts = dotted.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+
+
+def _thrust_scale_for_capability(capability_n: np.ndarray, airframe: str, extra_mass_kg: np.ndarray,
+                                 g: float) -> np.ndarray:
+    """Capability = surplus vertical thrust at full throttle once the robot (and its counterweight)
+    is held up: C = s * T_max - (m + m_cw) g  ->  s = (C + (m + m_cw) g) / T_max."""
+    from sim.airframe import load_airframe  # the campaign builds worlds; flightstack never sees this
+    af = load_airframe(airframe)
+    return (capability_n + (af.mass_kg + extra_mass_kg) * g) / af.max_thrust_n
+
+
+def apply_level(base: dict, level: dict, seed: int) -> dict:
+    """The base mission with one level's knobs applied; random draws come from `seed`."""
+    m = copy.deepcopy(base)
+    rng = np.random.default_rng(seed)
+    m["seed"] = int(seed)
+    n = parse_mission(base).robot_count
+    defaults = m.get("robots", {}).get("defaults", {})
+    g = float(m.get("world", {}).get("gravity_m_s2", 9.81))
+    if "payload_mass_kg" in level:
+        m.setdefault("payload", {})["mass_kg"] = float(level["payload_mass_kg"])
+    if "payload_mass_scale" in level:
+        lo, hi = level["payload_mass_scale"]
+        m["payload"]["mass_kg"] = float(m["payload"]["mass_kg"] * rng.uniform(lo, hi))
+    if "cable_uncertainty_m" in level or "cable_uncertainty_frac" in level:
+        robots = _robot_list(m)
+        mean = np.array([float(r.get("cable_length_m", defaults.get("cable_length_m", 2.02))) for r in robots])
+        half = (float(level["cable_uncertainty_m"]) if "cable_uncertainty_m" in level
+                else float(level["cable_uncertainty_frac"]) * mean)
+        lengths = mean + rng.uniform(-1.0, 1.0, size=n) * half
+        for r, L in zip(robots, lengths):
+            r["cable_length_m"] = round(float(max(L, 0.05)), 4)
+        _slack_starts(m)
+    if "capability_n" in level:
+        lo, hi = level["capability_n"]
+        robots = _robot_list(m)
+        cap = rng.uniform(float(lo), float(hi), size=n)
+        cw = np.array([float(r.get("counterweight_kg", defaults.get("counterweight_kg", 0.0))) for r in robots])
+        scale = _thrust_scale_for_capability(cap, defaults.get("airframe", "quadrotor"), cw, g)
+        for r, s, c in zip(robots, scale, cap):
+            r["thrust_scale"] = round(float(s), 5)
+    if "perception_range_m" in level:
+        r_m = float(level["perception_range_m"])
+        m.setdefault("robots", {}).setdefault("defaults", {})["perception_range_m"] = r_m
+        m.setdefault("sensors", {})["lidar_range_m"] = r_m
+    for dotted, value in (level.get("set") or {}).items():
+        _set_path(m, dotted, copy.deepcopy(value))
+    if level.get("events"):
+        m.setdefault("events", []).extend(copy.deepcopy(level["events"]))
+    if level.get("random_fault"):
+        m.setdefault("events", []).extend(_random_fault(level["random_fault"], n, rng))
+    return m
+
+
+def _slack_starts(m: dict, slack: float = 0.85) -> None:
+    """Move a robot whose cable is shorter than its layout distance to the payload inwards along
+    its bearing (to `slack` x its cable length), so no cable starts stretched."""
+    mm = parse_mission(m)
+    starts = mm.robot_start_positions()
+    p0 = np.asarray(mm.payload.start_m, dtype=float)
+    for k, r in enumerate(_robot_list(m), start=1):
+        rel = starts[k - 1, :2] - p0[:2]
+        dist = float(np.hypot(*rel))
+        limit = slack * mm.robot(k).cable_length_m
+        if dist > limit and dist > 0:
+            xy = p0[:2] + rel * (limit / dist)
+            r["start_m"] = [round(float(xy[0]), 4), round(float(xy[1]), 4), float(starts[k - 1, 2])]
+
+
+def _random_fault(spec: dict, n: int, rng: np.random.Generator) -> list[dict]:
+    """One event of `spec['type']` on a random robot at a random time in `spec['t_s']` = [lo, hi]."""
+    lo, hi = spec.get("t_s", [5.0, 10.0])
+    ev = {"type": spec["type"], "robot": int(rng.integers(1, n + 1)), "t_s": round(float(rng.uniform(lo, hi)), 3)}
+    if spec["type"] in ("link_loss", "perception_dropout"):
+        ev["duration_s"] = float(spec.get("duration_s", 3.0))
+    if spec["type"] == "motor_failure" and spec.get("motor") is not None:
+        ev["motor"] = int(spec["motor"])
+    return [ev]
+
+
+def expand(grid: Grid, duration_s: float | None = None, repeats: int | None = None,
+           out_root: str | Path | None = None) -> list[RunSpec]:
+    """Every flight of the grid, in a stable order (factor, level, repeat, method)."""
+    reps = grid.repeats if repeats is None else int(repeats)
+    dur = duration_s if duration_s is not None else grid.duration_s
+    specs = []
+    for factor, levels in grid.factors.items():
+        for level in levels:
+            for rep in range(reps):
+                seed = run_seed(grid.seed, factor, level["label"], rep)
+                built = apply_level(grid.base_mission, level, seed)
+                for method in grid.methods:
+                    m = copy.deepcopy(built)
+                    m.setdefault("controller", {})["type"] = method
+                    m["name"] = f"{grid.name}-{factor}-{level['label']}-{method}-{rep}"
+                    key = f"{factor}/{level['label']}/{method}/{rep}"
+                    od = None
+                    if out_root is not None:
+                        od = str(Path(out_root) / "runs" / key.replace("/", "__").replace(" ", "_"))
+                    specs.append(RunSpec(key=key, grid=grid.name, method=method, factor=factor,
+                                         level=level["label"], repeat=rep, seed=seed, mission=m,
+                                         duration_s=dur, out_dir=od))
+    return specs
+
+
+def build_mission(spec: RunSpec) -> Mission:
+    return parse_mission(spec.mission, spec.key)

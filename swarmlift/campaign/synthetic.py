@@ -1,0 +1,34 @@
+"""Stand-in run functions: no physics, deterministic numbers from the run's seed. They exercise
+the campaign machinery (tests, `swarmlift campaign --run-fn swarmlift.campaign.synthetic:synthetic_run`
+for a dry run of a grid) and must never be mistaken for results."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from swarmlift.campaign.grid import RunSpec
+
+_SCALE = {"dissipative": 1.0, "formation": 2.0, "payload_leader": 3.0}
+
+
+def synthetic_run(spec: RunSpec) -> dict:
+    """Lognormal fake error whose median is 1, 2, 3 m for the three methods."""
+    rng = np.random.default_rng(spec.seed)
+    e = float(_SCALE[spec.method] * np.exp(0.3 * rng.standard_normal()))
+    return {"tracking_error_median_m": e, "tracking_error_p95_m": 1.5 * e, "tracking_error_max_m": 2 * e,
+            "success": e < 2.5, "sim_s": spec.duration_s}
+
+
+def crashing_run(spec: RunSpec) -> dict:
+    """Raises for repeat 1 (a crashed flight), otherwise like synthetic_run."""
+    if spec.repeat == 1:
+        raise RuntimeError(f"simulated crash in {spec.key}")
+    return synthetic_run(spec)
+
+
+def dying_run(spec: RunSpec) -> dict:
+    """Kills its own worker process for the key in $SWARMLIFT_TEST_DIE_KEY (a segfaulting flight)."""
+    if spec.key == os.environ.get("SWARMLIFT_TEST_DIE_KEY"):
+        os._exit(3)
+    return synthetic_run(spec)
