@@ -1,0 +1,104 @@
+"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live]`
+
+Exit codes: 0 success criteria met; 1 the flight ran and failed them (or was interrupted);
+2 bad input (mission file, arguments, existing output directory); 3 the simulation could not be
+built or crashed (a short message, no traceback; SWARMLIFT_DEBUG=1 shows it).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import sys
+import traceback
+from pathlib import Path
+
+from mission import DEFAULT_MISSION, MISSION_DIR
+from mission.loader import MissionError, load_mission
+
+
+def add_arguments(p) -> None:
+    p.add_argument("mission", nargs="?", default=None,
+                   help=f"mission YAML file or the name of one in mission/ (default: {DEFAULT_MISSION.stem})")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: runs/<mission>-<time>/)")
+    p.add_argument("--seed", type=int, default=None, help="override the mission's seed")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="override the mission's duration (s)")
+    p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (paced to real time)")
+    p.add_argument("--live", action="store_true", help="stream telemetry to a rerun viewer while flying")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def resolve_mission_path(arg: str | None) -> Path:
+    if arg is None:
+        return DEFAULT_MISSION
+    p = Path(arg)
+    if not p.exists() and not p.suffix and (MISSION_DIR / f"{arg}.yaml").is_file():
+        return MISSION_DIR / f"{arg}.yaml"
+    return p
+
+
+def _err(msg: str) -> None:
+    print(f"swarmlift fly: {msg}", file=sys.stderr)
+
+
+def run(args) -> int:
+    path = resolve_mission_path(args.mission)
+    try:
+        mission = load_mission(path)
+    except MissionError as err:
+        _err(f"{path}: invalid mission")
+        for line in str(err).splitlines():
+            print(f"  {line}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        _err(f"--duration: must be > 0, got {args.duration}")
+        return 2
+    out = args.out
+    if out is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"{mission.name}-{stamp}"
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        _err(f"--out {out}: exists and is not an empty directory")
+        return 2
+
+    from swarmlift.fly import PartMissing, fly
+    try:
+        s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
+                gui=args.gui, live=args.live)
+    except PartMissing as err:
+        _err(str(err))
+        return 3
+    except KeyboardInterrupt:
+        _err("interrupted before the flight started")
+        return 1
+    except Exception as err:
+        if os.environ.get("SWARMLIFT_DEBUG"):
+            traceback.print_exc()
+        _err(f"the simulation failed: {type(err).__name__}: {err}")
+        return 3
+    _print_summary(s)
+    if s.get("error"):
+        _err(f"the flight stopped on an error: {s['error']} (outputs kept in {s.get('out_dir')})")
+        return 3
+    return 0 if s["success"] else 1
+
+
+def _fmt(x, unit="", nd=2):
+    return "n/a" if x is None else f"{x:.{nd}f}{unit}"
+
+
+def _print_summary(s: dict) -> None:
+    te = s["tracking_error_m"]
+    print(f"{s['mission']}: {'SUCCESS' if s['success'] else 'FAILED'}"
+          f"{' (interrupted)' if s['interrupted'] else ''}")
+    print(f"  delivered {s['delivered']}  delivery error {_fmt(s['delivery_error_m'], ' m')}  "
+          f"payload dropped {s['payload_dropped']}  collisions {s['collisions']}")
+    print(f"  tracking error median {_fmt(te['median'], ' m')}  p95 {_fmt(te['p95'], ' m')}  max {_fmt(te['max'], ' m')}")
+    tens = "  ".join(f"{r['robot']}: {_fmt(r['tension_n']['mean'], '', 1)}" for r in s["robots"][:10])
+    more = " ..." if len(s["robots"]) > 10 else ""
+    print(f"  mean tension (N) {tens}{more}  balance {_fmt(s['tension_balance'])}")
+    print(f"  min separation {_fmt(s['min_separation_m'], ' m')}  max tilt {_fmt(s['max_tilt_deg'], ' deg', 1)}")
+    print(f"  {s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({_fmt(s['realtime_factor'], 'x real time')})")
+    for f in s["failed_criteria"]:
+        print(f"  failed: {f}")
+    if s.get("out_dir"):
+        print(f"  report: {s['out_dir']}  (view: swarmlift inspect {s['out_dir']})")
