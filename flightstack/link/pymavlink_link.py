@@ -12,23 +12,17 @@ from typing import Optional
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
-from scipy.spatial.transform import Rotation
-
 from mission import frames
 
 from . import px4_modes
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
+from .convert import GRAVITY_M_S2, LANDED_NAMES, imu_acceleration_enu, normalised_quat
 from .transport import ByteTransport
 
 M = mavlink2
-GRAVITY_M_S2 = 9.80665
 ARM_FORCE_MAGIC = 21196.0                           # MAV_CMD_COMPONENT_ARM_DISARM param2
 _SIGNING_EPOCH_UNIX_S = 1420070400                  # MAVLink 2 signing timestamps count from 2015
-
-_LANDED = {M.MAV_LANDED_STATE_UNDEFINED: "UNDEFINED", M.MAV_LANDED_STATE_ON_GROUND: "ON_GROUND",
-           M.MAV_LANDED_STATE_IN_AIR: "IN_AIR", M.MAV_LANDED_STATE_TAKEOFF: "TAKEOFF",
-           M.MAV_LANDED_STATE_LANDING: "LANDING"}
 
 # Streams requested on connect (SET_MESSAGE_INTERVAL), Hz.
 DEFAULT_RATES_HZ = {
@@ -217,19 +211,12 @@ class PymavlinkLink(AutopilotLink):
             t.position_m = frames.ned_to_enu([m.x, m.y, m.z])
             t.velocity_m_s = frames.ned_to_enu([m.vx, m.vy, m.vz])
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            q = np.array([m.q1, m.q2, m.q3, m.q4], dtype=float)
-            n = float(np.linalg.norm(q))
-            if not math.isfinite(n) or n < 1e-6:
-                raise ValueError("degenerate quaternion")
-            self._ned_frd_q = q / n
+            self._ned_frd_q = normalised_quat([m.q1, m.q2, m.q3, m.q4])
             t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
-            # specific force in FRD -> NED with the attitude, add gravity (NED down), -> ENU
-            w, x, y, z = self._ned_frd_q
-            f_ned = Rotation.from_quat([x, y, z, w]).apply([m.xacc, m.yacc, m.zacc])
-            t.acceleration_m_s2 = frames.ned_to_enu(f_ned + np.array([0.0, 0.0, GRAVITY_M_S2]))
+            t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            t.landed = _LANDED.get(m.landed_state, "UNDEFINED")
+            t.landed = LANDED_NAMES.get(m.landed_state, "UNDEFINED")
         elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             if m.time_unix_usec > 0:
                 t.gnss_time_us = int(m.time_unix_usec)
