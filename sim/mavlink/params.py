@@ -58,9 +58,9 @@ class ParamService:
         return self._names
 
     def is_int(self, name: str) -> bool:
-        is_int = getattr(self.store, "is_int", None)
-        if callable(is_int):
-            return bool(is_int(name))
+        info = getattr(self.store, "info", None)       # ParamStore.info(name).is_int
+        if callable(info):
+            return bool(info(name).is_int)
         v = self.store.get(name)
         return isinstance(v, (bool, int, np.integer))
 

@@ -1,0 +1,465 @@
+"""VehicleEndpoint unit tests against a small fake AutopilotBank (the bank contract in
+docs/ARCHITECTURE.md), driven in lockstep through a MemoryTransport with a pymavlink peer."""
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from mission import frames
+from mission.schema import Home
+from sim.autopilot.api import (PX4_CUSTOM_MODE, CommandResult, FlightMode, LandedState, OffboardSetpoint,
+                               VehicleEstimate)
+from sim.mavlink.endpoint import GRIPPER_ACTUATION_S, VehicleEndpoint
+from sim.mavlink.telemetry import GNSS_EPOCH_UNIX_S
+from sim.mavlink.transport import MemoryTransport, UdpTransport, px4_sitl_ports, check_port_plan
+
+M = mavlink
+HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
+
+
+class FakeParams:
+    DEFS = {"MIS_TAKEOFF_ALT": (2.5, 0.0, 1000.0, False), "COM_OF_LOSS_T": (1.0, 0.0, 60.0, False),
+            "COM_OBL_RC_ACT": (0, 0, 7, True), "MAV_SYS_ID": (1, 1, 250, True)}
+
+    class _Info:
+        def __init__(self, is_int):
+            self.is_int = is_int
+
+    def __init__(self):
+        self.values = {k: float(v[0]) for k, v in self.DEFS.items()}
+
+    def names(self):
+        return list(self.DEFS)
+
+    def get(self, name):
+        return self.values[name]
+
+    def info(self, name):
+        return self._Info(self.DEFS[name][3])
+
+    def set(self, name, value):
+        _, lo, hi, _ = self.DEFS[name]
+        if not (math.isfinite(value) and lo <= value <= hi):
+            return False
+        self.values[name] = float(value)
+        return True
+
+
+class FakeBank:
+    """Records calls; a vehicle that arms, switches modes and reports a settable estimate."""
+
+    def __init__(self, n=1):
+        self.n = n
+        self.params = [FakeParams() for _ in range(n)]
+        self.armed = np.zeros(n, bool)
+        self.mode = np.full(n, FlightMode.MANUAL)
+        self.landed_state = np.full(n, LandedState.ON_GROUND)
+        self.failsafe = np.zeros(n, bool)
+        self.calls: list[tuple] = []
+        self.setpoints: list[tuple] = []
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.quat = np.tile([1.0, 0, 0, 0], (n, 1))
+
+    def arm(self, i, force=False):
+        self.calls.append(("arm", i, force))
+        self.armed[i] = True
+        return CommandResult.ACCEPTED
+
+    def disarm(self, i, force=False):
+        self.calls.append(("disarm", i, force))
+        if self.landed_state[i] != LandedState.ON_GROUND and not force:
+            return CommandResult.DENIED
+        self.armed[i] = False
+        return CommandResult.ACCEPTED
+
+    def takeoff(self, i, altitude_m):
+        self.calls.append(("takeoff", i, altitude_m))
+        if not self.armed[i]:
+            return CommandResult.DENIED
+        self.mode[i] = FlightMode.TAKEOFF
+        return CommandResult.ACCEPTED
+
+    def land(self, i):
+        self.calls.append(("land", i))
+        self.mode[i] = FlightMode.LAND
+        return CommandResult.ACCEPTED
+
+    def hold(self, i):
+        self.calls.append(("hold", i))
+        self.mode[i] = FlightMode.LOITER
+        return CommandResult.ACCEPTED
+
+    def set_mode(self, i, mode):
+        self.calls.append(("set_mode", i, mode))
+        if mode == FlightMode.OFFBOARD and not self.setpoints:
+            return CommandResult.DENIED
+        self.mode[i] = mode
+        return CommandResult.ACCEPTED
+
+    def set_offboard_setpoint(self, i, sp, t_s):
+        self.setpoints.append((i, sp, t_s))
+
+    def estimate(self, i):
+        return VehicleEstimate(t_s=0.0, position_m=self.pos[i].copy(), velocity_m_s=self.vel[i].copy(),
+                               acceleration_m_s2=self.acc[i].copy(), quaternion_wxyz=self.quat[i].copy(),
+                               body_rates_rad_s=np.zeros(3), armed=bool(self.armed[i]),
+                               mode=FlightMode(int(self.mode[i])), landed_state=LandedState(int(self.landed_state[i])),
+                               thrust_setpoint=0.4, failsafe=bool(self.failsafe[i]))
+
+
+class Peer:
+    """A pymavlink GCS/companion (sysid 245) on the other end of a memory pipe."""
+
+    def __init__(self, transport, key=None, sysid=245):
+        self.tr = transport
+        self.mav = M.MAVLink(self, srcSystem=sysid, srcComponent=190)
+        self.mav.robust_parsing = True
+        if key:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = 1
+        self.rx: list = []
+
+    def write(self, b):
+        self.tr.write(b)
+
+    def poll(self):
+        msgs = [m for m in (self.mav.parse_buffer(self.tr.read()) or []) if m.get_type() != "BAD_DATA"]
+        self.rx += msgs
+        return msgs
+
+    def of(self, mtype):
+        return [m for m in self.rx if m.get_type() == mtype]
+
+    def command(self, cmd, *p, target=1, comp=1):
+        p = list(p) + [0.0] * (7 - len(p))
+        self.mav.command_long_send(target, comp, cmd, 0, *p)
+
+
+def make(n=1, index=0, **kw):
+    bank = FakeBank(n)
+    veh, peer_end = MemoryTransport.pair()
+    grips = []
+    ep = VehicleEndpoint(index, bank, veh, HOME, gripper=lambda i, rel: grips.append((i, rel)), **kw)
+    return bank, ep, Peer(peer_end, key=kw.get("signing_key")), grips
+
+
+def run(ep, peer, t0, dur, dt=0.004):
+    t = t0
+    for _ in range(int(round(dur / dt))):
+        ep.update(t)
+        peer.poll()
+        t += dt
+    return t
+
+
+def acks(peer, cmd):
+    return [(a.result, a.progress) for a in peer.of("COMMAND_ACK") if a.command == cmd]
+
+
+def test_heartbeat_fields_and_px4_modes():
+    bank, ep, peer, _ = make(n=3, index=2)
+    run(ep, peer, 0.0, 0.01)
+    hb = peer.of("HEARTBEAT")[0]
+    assert hb.get_srcSystem() == 3 and hb.get_srcComponent() == 1
+    assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.system_status == M.MAV_STATE_STANDBY and hb.custom_mode == 1 << 16
+    for mode, word in [(FlightMode.OFFBOARD, 6 << 16), (FlightMode.LOITER, (4 << 16) | (3 << 24)),
+                       (FlightMode.TAKEOFF, (4 << 16) | (2 << 24)), (FlightMode.LAND, (4 << 16) | (6 << 24))]:
+        assert PX4_CUSTOM_MODE[mode] == word
+    bank.armed[2], bank.mode[2] = True, FlightMode.OFFBOARD
+    t = run(ep, peer, 0.01, 1.0)
+    hb = peer.of("HEARTBEAT")[-1]
+    assert hb.custom_mode == 6 << 16 and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.system_status == M.MAV_STATE_ACTIVE
+    bank.failsafe[2] = True
+    run(ep, peer, t, 1.0)
+    assert peer.of("HEARTBEAT")[-1].system_status == M.MAV_STATE_CRITICAL
+    assert any(b"Failsafe" in s.text.encode() if isinstance(s.text, str) else b"Failsafe" in s.text
+               for s in peer.of("STATUSTEXT"))
+
+
+def test_default_rates_and_set_message_interval():
+    bank, ep, peer, _ = make()
+    t = run(ep, peer, 0.0, 2.0)
+    count = lambda name: len(peer.of(name))
+    assert count("HEARTBEAT") == 2
+    assert count("LOCAL_POSITION_NED") == 100 and count("ATTITUDE_QUATERNION") == 100   # 50 Hz
+    assert count("HIGHRES_IMU") == 100 and count("GLOBAL_POSITION_INT") == 100
+    for name in ("SYS_STATUS", "EXTENDED_SYS_STATE", "SYSTEM_TIME", "GPS_RAW_INT", "HOME_POSITION",
+                 "BATTERY_STATUS", "VFR_HUD"):
+        assert count(name) >= 1, name
+    peer.rx.clear()
+    peer.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100000)   # 10 Hz
+    peer.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HIGHRES_IMU, -1)              # off
+    peer.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000)                                    # unknown id
+    t = run(ep, peer, t, 1.0)
+    assert acks(peer, M.MAV_CMD_SET_MESSAGE_INTERVAL) == [(0, 0), (0, 0), (CommandResult.DENIED, 0)]
+    assert 10 <= count("LOCAL_POSITION_NED") <= 11 and count("HIGHRES_IMU") == 0
+    peer.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+    peer.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HIGHRES_IMU, 0)               # default
+    peer.rx.clear()
+    run(ep, peer, t, 1.0)
+    assert peer.of("MESSAGE_INTERVAL")[0].interval_us == 100000
+    assert 49 <= count("HIGHRES_IMU") <= 51
+
+
+def test_position_attitude_imu_time_conversions():
+    bank, ep, peer, _ = make()
+    bank.pos[0], bank.vel[0] = [1.0, 2.0, 3.0], [0.5, -0.25, 1.0]
+    yaw_enu = 0.3                                           # nose 0.3 rad north of east
+    bank.quat[0] = [math.cos(yaw_enu / 2), 0, 0, math.sin(yaw_enu / 2)]
+    run(ep, peer, 10.0, 0.01)
+    lp = peer.of("LOCAL_POSITION_NED")[0]
+    assert (lp.x, lp.y, lp.z) == pytest.approx((2.0, 1.0, -3.0)) and (lp.vx, lp.vy, lp.vz) == pytest.approx((-0.25, 0.5, -1.0))
+    gp = peer.of("GLOBAL_POSITION_INT")[0]
+    lat, lon, alt = frames.enu_to_geodetic([1.0, 2.0, 3.0], HOME.lat_deg, HOME.lon_deg, HOME.alt_m)
+    assert (gp.lat, gp.lon, gp.alt, gp.relative_alt) == (round(lat * 1e7), round(lon * 1e7), 491000, 3000)
+    assert gp.hdg == round(math.degrees(math.pi / 2 - yaw_enu) * 100)
+    att = peer.of("ATTITUDE")[0]
+    assert att.yaw == pytest.approx(math.pi / 2 - yaw_enu, abs=1e-6) and abs(att.roll) < 1e-6
+    q = peer.of("ATTITUDE_QUATERNION")[0]
+    assert (q.q1, q.q2, q.q3, q.q4) == pytest.approx(tuple(frames.quat_enu_flu_to_ned_frd(bank.quat[0])), abs=1e-6)
+    imu = peer.of("HIGHRES_IMU")[0]
+    assert (imu.xacc, imu.yacc, imu.zacc) == pytest.approx((0.0, 0.0, -9.81), abs=1e-5)   # at rest: -g in FRD
+    st = peer.of("SYSTEM_TIME")[0]
+    assert st.time_unix_usec == (GNSS_EPOCH_UNIX_S + 10) * 1_000_000 and st.time_boot_ms == 10000
+    home = peer.of("HOME_POSITION")[0]
+    assert (home.latitude, home.longitude, home.altitude) == (473_977_420, 85_455_940, 488_000)
+    es = peer.of("EXTENDED_SYS_STATE")[0]
+    assert (es.vtol_state, es.landed_state) == (M.MAV_VTOL_STATE_MC, M.MAV_LANDED_STATE_ON_GROUND)
+    ss = peer.of("SYS_STATUS")[0]
+    assert ss.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    assert ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_GPS
+    assert peer.of("GPS_RAW_INT")[0].fix_type >= 3
+
+
+def test_commands_acks_and_targets():
+    bank, ep, peer, _ = make()
+    peer.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)                 # disarmed: bank denies
+    peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)
+    peer.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)                 # NaN -> MIS_TAKEOFF_ALT
+    peer.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME.alt_m + 5.0)  # AMSL
+    peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, target=2)         # another system: ignored
+    peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, comp=154)         # another component: ignored
+    peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196, target=0)     # broadcast, forced
+    peer.command(31010, 1, 2, 3)                                         # unknown command
+    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)                         # AUTO.LOITER
+    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4)                         # AUTO.MISSION: not here
+    peer.command(M.MAV_CMD_NAV_LAND)
+    run(ep, peer, 0.0, 0.02)
+    assert acks(peer, M.MAV_CMD_NAV_TAKEOFF) == [(CommandResult.DENIED, 0), (0, 0), (0, 0)]
+    assert [c for c in bank.calls if c[0] == "takeoff"] == [("takeoff", 0, None)] * 2 + [("takeoff", 0, 5.0)]
+    assert [c for c in bank.calls if c[0] == "arm"] == [("arm", 0, False), ("arm", 0, True)]
+    assert acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0), (0, 0)]
+    assert acks(peer, 31010) == [(CommandResult.UNSUPPORTED, 0)]
+    assert acks(peer, M.MAV_CMD_DO_SET_MODE) == [(0, 0), (CommandResult.UNSUPPORTED, 0)]
+    assert acks(peer, M.MAV_CMD_NAV_LAND) == [(0, 0)] and bank.mode[0] == FlightMode.LAND
+    ack = peer.of("COMMAND_ACK")[0]
+    assert (ack.target_system, ack.target_component) == (245, 190)
+    assert ep.stats.ignored_other_target == 2
+    # COMMAND_INT takeoff relative altitude frame, and legacy SET_MODE
+    peer.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_TAKEOFF, 0, 0,
+                              0, 0, 0, math.nan, 0, 0, 7.5)
+    peer.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6 << 16)   # OFFBOARD without setpoints
+    run(ep, peer, 0.02, 0.02)
+    assert bank.calls[-2] == ("takeoff", 0, 7.5)
+    assert acks(peer, M.MAV_CMD_DO_SET_MODE)[-1] == (CommandResult.DENIED, 0)
+
+
+def test_gripper_in_progress_then_accepted():
+    bank, ep, peer, grips = make()
+    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
+    t = run(ep, peer, 0.0, 0.1)
+    assert acks(peer, M.MAV_CMD_DO_GRIPPER) == [(CommandResult.IN_PROGRESS, 0)] and grips == []
+    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)     # retransmission while moving
+    run(ep, peer, t, GRIPPER_ACTUATION_S)
+    assert acks(peer, M.MAV_CMD_DO_GRIPPER) == [(5, 0), (5, 0), (0, 100)]
+    assert grips == [(0, True)]
+    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB)
+    peer.command(M.MAV_CMD_DO_GRIPPER, 1, 7)
+    run(ep, peer, 1.0, 0.5)
+    assert grips == [(0, True), (0, False)] and acks(peer, M.MAV_CMD_DO_GRIPPER)[-1] == (0, 100)
+    assert (CommandResult.DENIED, 0) in acks(peer, M.MAV_CMD_DO_GRIPPER)
+
+
+def test_request_message_and_capabilities():
+    bank, ep, peer, _ = make()
+    peer.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    peer.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+    peer.command(M.MAV_CMD_REQUEST_MESSAGE, 395)                        # COMPONENT_INFORMATION: not here
+    peer.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+    run(ep, peer, 5.0, 0.004)
+    av = peer.of("AUTOPILOT_VERSION")
+    assert len(av) == 2
+    for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+                M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+                M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+        assert av[0].capabilities & bit
+    assert av[0].flight_sw_version >> 24 == 1
+    assert acks(peer, M.MAV_CMD_REQUEST_MESSAGE) == [(0, 0), (0, 0), (CommandResult.DENIED, 0)]
+    assert len(peer.of("HOME_POSITION")) >= 2
+
+
+def test_params_list_read_set_px4_encoding():
+    bank, ep, peer, _ = make()
+    peer.mav.param_request_list_send(1, 1)
+    run(ep, peer, 0.0, 0.004)
+    pv = peer.of("PARAM_VALUE")
+    assert [p.param_id for p in pv] == bank.params[0].names() and {p.param_count for p in pv} == {4}
+    by = {p.param_id: p for p in pv}
+    assert by["MIS_TAKEOFF_ALT"].param_type == M.MAV_PARAM_TYPE_REAL32 and by["MIS_TAKEOFF_ALT"].param_value == 2.5
+    assert by["MAV_SYS_ID"].param_type == M.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", by["MAV_SYS_ID"].param_value))[0] == 1   # bytewise
+    peer.rx.clear()
+    peer.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, M.MAV_PARAM_TYPE_REAL32)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 99.0, M.MAV_PARAM_TYPE_REAL32)      # > max 60
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", 5))[0],
+                            M.MAV_PARAM_TYPE_INT32)
+    peer.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    peer.mav.param_request_read_send(1, 1, b"", 1)                       # by index
+    run(ep, peer, 0.004, 0.004)
+    pv = peer.of("PARAM_VALUE")
+    assert [(p.param_id, p.param_index) for p in pv] == [("MIS_TAKEOFF_ALT", 0), ("COM_OF_LOSS_T", 1),
+                                                         ("COM_OBL_RC_ACT", 2), ("COM_OF_LOSS_T", 1)]
+    assert pv[0].param_value == 4.0 and bank.params[0].get("MIS_TAKEOFF_ALT") == 4.0
+    assert pv[1].param_value == 1.0 and bank.params[0].get("COM_OF_LOSS_T") == 1.0       # refused: old value
+    assert bank.params[0].get("COM_OBL_RC_ACT") == 5.0
+    assert ep.params.refused_sets == 1 and len(peer.of("STATUSTEXT")) == 2
+
+
+@pytest.mark.parametrize("mask, check", [
+    (3135, lambda sp: np.allclose(sp.acceleration_m_s2, (2.0, 1.0, 0.5)) and np.all(np.isnan(sp.position_m))
+     and np.all(np.isnan(sp.velocity_m_s)) and math.isnan(sp.yaw_rad)),
+    (2048, lambda sp: np.allclose(sp.position_m, (20.0, 10.0, 5.0)) and np.allclose(sp.velocity_m_s, (0.2, 0.1, 0.3))
+     and np.allclose(sp.acceleration_m_s2, (2.0, 1.0, 0.5)) and sp.yaw_rad == pytest.approx(math.pi / 2 - 0.1)),
+    (3576, lambda sp: np.allclose(sp.position_m, (20.0, 10.0, 5.0)) and np.all(np.isnan(sp.acceleration_m_s2))),
+    (3527, lambda sp: np.allclose(sp.velocity_m_s, (0.2, 0.1, 0.3)) and np.all(np.isnan(sp.position_m))),
+    (1479, lambda sp: np.allclose(sp.velocity_m_s, (0.2, 0.1, 0.3)) and sp.yaw_rate_rad_s == pytest.approx(-0.7)),
+])
+def test_offboard_type_masks_convert_ned_to_enu(mask, check):
+    bank, ep, peer, _ = make()
+    peer.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 10.0, 20.0, -5.0,
+                                                0.1, 0.2, -0.3, 1.0, 2.0, -0.5, 0.1, 0.7)
+    run(ep, peer, 3.0, 0.004)
+    assert len(bank.setpoints) == 1 and bank.setpoints[0][2] == 3.0
+    assert check(bank.setpoints[0][1])
+
+
+def test_offboard_rejects_nan_absurd_and_wrong_frame():
+    bank, ep, peer, _ = make()
+    nan = math.nan
+    send = peer.mav.set_position_target_local_ned_send
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, nan, nan, nan, 0, 0)         # all enabled NaN
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 500.0, 0, 0, 0, 0)           # |acc| > 100
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 2e5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)             # |pos| > 1e5
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, math.inf, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    send(0, 1, 1, M.MAV_FRAME_BODY_NED, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)                # frame
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 4095, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)               # nothing enabled
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135 | 512, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0)         # force
+    send(0, 7, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0)               # other system
+    send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1, nan, 1, 0, 0)             # partial NaN: ok
+    run(ep, peer, 0.0, 0.004)
+    assert ep.stats.setpoints_rejected == 7 and ep.stats.setpoints_accepted == 1
+    assert ep.stats.ignored_other_target == 1
+    sp = bank.setpoints[0][1]
+    assert np.isnan(sp.acceleration_m_s2[0]) and sp.acceleration_m_s2[1] == 1.0
+
+
+def test_timesync_answer():
+    bank, ep, peer, _ = make()
+    peer.mav.timesync_send(0, 123456789)
+    peer.mav.timesync_send(55, 42)                                       # a reply, not a request
+    run(ep, peer, 2.5, 0.004)
+    ts = peer.of("TIMESYNC")
+    assert [(m.tc1, m.ts1) for m in ts] == [(2_500_000_000, 123456789)]
+
+
+def test_signing_refuses_unsigned_and_signs_telemetry():
+    key = bytes(range(32))
+    bank, ep, peer, _ = make(signing_key=key)
+    t = run(ep, peer, 0.0, 0.01)
+    assert peer.of("HEARTBEAT") and all(m._signed for m in peer.rx)        # verified with the key
+    plain = Peer(peer.tr)                                                   # same pipe, no key
+    plain.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    plain.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0)
+    wrong = Peer(peer.tr, key=bytes(32))
+    wrong.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    t = run(ep, peer, t, 0.01)
+    assert not bank.armed[0] and not bank.setpoints and ep.stats.rx_bad_signature == 3
+    peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    run(ep, peer, t, 0.01)
+    assert bank.armed[0] and acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0)]
+    with pytest.raises(ValueError, match="32 bytes"):
+        make(signing_key=b"short")
+
+
+def test_lockstep_bytes_are_deterministic():
+    outs = []
+    for _ in range(2):
+        bank, ep, peer, _ = make()
+        bank.pos[0] = [0.3, -0.2, 1.1]
+        peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        peer.mav.timesync_send(0, 5)
+        data = b""
+        for k in range(300):
+            ep.update(k * 0.004)
+            data += peer.tr.read()
+        outs.append(data)
+    assert len(outs[0]) > 10000 and outs[0] == outs[1]
+
+
+def test_port_plan_matches_px4_sitl():
+    p = px4_sitl_ports(2)
+    assert (p.offboard_remote, p.offboard_local, p.gcs_remote, p.gcs_local, p.sensor) == (14542, 14582, 14550, 18572, 15542)
+    check_port_plan(10)
+    with pytest.raises(ValueError, match="collides"):
+        check_port_plan(11)                                                 # vehicle 11 -> 14550
+    check_port_plan(30, gcs_port=14700)
+
+
+def test_udp_transport_px4_scheme_and_peer_learning():
+    base = 30000 + (int(time.time() * 1000) % 5000) * 2
+    ports = px4_sitl_ports(0, base)
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", ports.offboard_remote))
+    api.settimeout(0.5)
+    bank = FakeBank()
+    tr = UdpTransport(ports.offboard_local, ports.offboard_remote, name="offboard")
+    ep = VehicleEndpoint(0, bank, tr, HOME)
+    try:
+        ep.update(0.0)
+        data, addr = api.recvfrom(65535)
+        assert addr == ("127.0.0.1", ports.offboard_local)
+        mav = M.MAVLink(None, 245, 190)
+        mav.robust_parsing = True
+        msgs = mav.parse_buffer(data)
+        assert msgs[0].get_type() == "HEARTBEAT" and msgs[0].autopilot == M.MAV_AUTOPILOT_PX4
+        # a client on another port talks first: the vehicle learns it and answers there
+        cli = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        cli.bind(("127.0.0.1", 0))
+        cli.settimeout(0.5)
+        cmd = mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+        cli.sendto(cmd, ("127.0.0.1", ports.offboard_local))
+        time.sleep(0.05)
+        ep.update(0.004)
+        got = []
+        deadline = time.time() + 1.0
+        while time.time() < deadline and not any(m.get_type() == "COMMAND_ACK" for m in got):
+            got += mav.parse_buffer(cli.recvfrom(65535)[0]) or []
+        ack = [m for m in got if m.get_type() == "COMMAND_ACK"][0]
+        assert ack.command == M.MAV_CMD_COMPONENT_ARM_DISARM and ack.result == 0 and bank.armed[0]
+        assert tr.peer == cli.getsockname()
+        cli.close()
+    finally:
+        ep.close()
+        api.close()
