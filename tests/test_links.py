@@ -342,6 +342,15 @@ def test_signing_accepts_same_key_rejects_others():
         assert link2.stats["bad_packets"] == 2 and link2.stats["messages"] == 0
     with pytest.raises(ValueError):
         PymavlinkLink(MemoryTransport.pair()[1], SYSID, signing_key=b"short")
+    # signing_timestamp=0 adopts the vehicle's clock from its first good message
+    px4, link = _pair(signing_key=key, signing_timestamp=0, px4_key=key)
+    px4.mav.signing.timestamp = 10 ** 12
+    px4.heartbeat()
+    link.poll(0.0)
+    assert link.connected and link.mav.signing.timestamp >= 10 ** 12
+    link.command_hold(0.1)
+    px4.pump()
+    assert px4.commands and px4.mav.signing.badsig_count == 0
 
 
 def test_open_link_urls():
