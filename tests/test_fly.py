@@ -1,0 +1,284 @@
+"""The lockstep runner's own logic (events, link loss, outputs, Ctrl-C, crashes, exit codes),
+flown with small fake parts so each number below is known exactly. The real closed-loop
+flights are in test_paper_missions.py."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import types
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission import MISSION_DIR
+from mission.loader import load_mission, parse_mission
+from swarmlift.fly import Parts, agent_telemetry, fly
+from swarmlift.report.rrd import read_scalars
+
+ROOT = Path(__file__).resolve().parent.parent
+G = 9.81
+
+
+class FakeWorld:
+    """Robots fly straight at 1 m/s to the targets their fake autopilots received; the payload
+    hangs 1.6 m under the attached robots' mean and shares its weight equally."""
+
+    def __init__(self, m, seed, gui):
+        self.n, self.dt_s, self.t_s, self.m = m.robot_count, 1.0 / m.physics_rate_hz, 0.0, m
+        self.pos = m.robot_start_positions().astype(float)
+        self.target = self.pos.copy()
+        self.attached = np.array([m.robot(k).attached for k in range(1, self.n + 1)])
+        self.failed = np.zeros(self.n, bool)
+        self.autopilot, self.collisions, self.closed = None, 0, False
+
+    def step(self, k=1):
+        dt = k * self.dt_s
+        d = self.target - self.pos
+        d[self.failed] = [0, 0, -100]
+        dist = np.linalg.norm(d, axis=1, keepdims=True)
+        self.pos += d * np.minimum(1.0, 1.0 * dt / np.maximum(dist, 1e-9))
+        self.pos[:, 2] = np.maximum(self.pos[:, 2], 0.0)
+        self.t_s = round(self.t_s + dt, 9)
+
+    def state(self):
+        att = self.attached.copy()
+        pay = self.pos[att].mean(axis=0) - [0, 0, 1.6] if att.any() else np.array([0, 0, 0.075])
+        pay[2] = max(pay[2], 0.075)
+        hanging = pay[2] > 0.1
+        ten = np.where(att & hanging, self.m.payload.mass_kg * G / max(att.sum(), 1), 0.0)
+        return types.SimpleNamespace(
+            t_s=self.t_s, robot_pos_m=self.pos.copy(), robot_vel_m_s=np.zeros((self.n, 3)),
+            robot_quat_xyzw=np.tile([0, 0, 0, 1.0], (self.n, 1)), payload_pos_m=pay, payload_vel_m_s=np.zeros(3),
+            attached=att, tension_n=ten, wind_m_s=np.zeros((self.n, 3)))
+
+    def release_cable(self, i):
+        self.attached[i] = False
+
+    def attach_cable(self, i):
+        self.attached[i] = True
+
+    def fail_motor(self, i, motor=None):
+        self.failed[i] = True
+
+    def close(self):
+        self.closed = True
+
+
+class FakeEndpoint:
+    """Reads 'T x y z' (target) and 'G' (gripper) lines, sends 'P x y z' telemetry."""
+
+    def __init__(self, i, bank, tr, home, gripper):
+        self.i, self.tr, self.gripper, self.world, self.rx = i, tr, gripper, None, 0
+
+    def update(self, t):
+        for line in self.tr.read().decode().splitlines():
+            self.rx += 1
+            if line.startswith("T"):
+                self.world.target[self.i] = [float(v) for v in line.split()[1:]]
+            elif line == "G":
+                self.gripper(self.i, True)
+        p = self.world.pos[self.i]
+        self.tr.write(f"P {p[0]} {p[1]} {p[2]}\n".encode())
+
+
+class FakeAgent:
+    """Climbs to the first lift goal's altitude + 1.6 m; on a release event opens its gripper."""
+
+    def __init__(self, m, k, link, crash_at=None, interrupt_at=None):
+        self.k, self.link, self.rx_times, self.frames = k, link, [], []
+        self.alt = next((g.altitude_m for g in m.goals if g.type == "lift"), 2.0) + 1.6
+        self.start = m.robot_start_positions()[k - 1]
+        self.crash_at, self.interrupt_at, self.to_release = crash_at, interrupt_at, False
+        self.status = types.SimpleNamespace(phase="lift", position_ref_m=None, virtual_node_m=None, payload_ref_m=None)
+
+    def on_sensors(self, frame):
+        self.frames.append(frame)
+
+    def on_event(self, ev):
+        if ev.type == "release":
+            self.to_release = True
+            return True
+        return False
+
+    def step(self, now):
+        if self.crash_at is not None and now >= self.crash_at:
+            raise RuntimeError("agent bug")
+        if self.interrupt_at is not None and now >= self.interrupt_at:
+            raise KeyboardInterrupt
+        if self.link.read():
+            self.rx_times.append(now)
+        tgt = [self.start[0], self.start[1], self.alt]
+        self.link.write(f"T {tgt[0]} {tgt[1]} {tgt[2]}\n".encode())
+        if self.to_release:
+            self.link.write(b"G\n")
+            self.to_release = False
+        self.status.position_ref_m = tgt
+        self.status.virtual_node_m = [tgt[0], tgt[1], tgt[2] + 1.0]
+        self.status.payload_ref_m = [0.0, 0.0, self.alt - 1.6 + 0.1]   # 0.1 m above where it hangs
+
+
+class FakeSuite:
+    rate_hz = 10.0
+
+    def __init__(self, m, rng):
+        self.n = m.robot_count
+
+    def sample(self, state, estimates):
+        from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
+        return [SensorFrame(state.t_s, LidarScan(state.t_s), PayloadDetection(state.t_s, True),
+                            TensionReading(state.t_s, float(state.tension_n[i]))) for i in range(self.n)]
+
+
+def fake_parts(**agent_kw):
+    made = {}
+
+    def world(m, seed, gui):
+        made["world"] = FakeWorld(m, seed, gui)
+        return made["world"]
+
+    def endpoint(i, bank, tr, home, grip):
+        ep = FakeEndpoint(i, bank, tr, home, grip)
+        ep.world = made["world"]
+        made.setdefault("endpoints", []).append(ep)
+        return ep
+
+    def agent(m, k, link):
+        a = FakeAgent(m, k, link, **agent_kw)
+        made.setdefault("agents", []).append(a)
+        return a
+
+    def pair():
+        a, b = deque(), deque()
+
+        class End:
+            def __init__(self, rx, tx):
+                self.rx, self.tx = rx, tx
+
+            def write(self, d):
+                self.tx.append(d)
+
+            def read(self, max_bytes=None):
+                out = b"".join(self.rx)
+                self.rx.clear()
+                return out
+        return End(a, b), End(b, a)
+
+    return Parts(world=world, transport_pair=pair, endpoint=endpoint, link=lambda url, k, tr: tr,
+                 agent=agent, sensors=FakeSuite), made
+
+
+def mission_with(**kw):
+    import yaml
+    d = yaml.safe_load((MISSION_DIR / "hover_short.yaml").read_text())
+    d.update(kw)
+    return parse_mission(d)
+
+
+def test_flight_outputs_and_numbers(tmp_path):
+    m = mission_with(duration_s=8.0)
+    parts, made = fake_parts()
+    s = fly(m, tmp_path / "run", parts=parts)
+    out = Path(s["out_dir"])
+    assert out == tmp_path / "run" and not list(tmp_path.glob(".run.partial*"))
+    assert {"summary.json", "timeseries.csv", "telemetry.rrd", "tension_violin.png", "mission.json"} <= \
+        {p.name for p in out.iterdir()}
+    disk = json.loads((out / "summary.json").read_text())
+    assert disk["success"] is True and disk["interrupted"] is False
+    assert s["sim_time_s"] == pytest.approx(8.0)
+    assert s["tension_n"]["1"]["mean"] == pytest.approx(1.5 * G / 3, rel=1e-6)
+    assert s["tension_balance"] == pytest.approx(1.0)
+    assert s["tracking_error_m"]["median"] == pytest.approx(0.1, abs=1e-6)   # after the climb
+    assert made["world"].closed
+    t, ten = read_scalars(out / "telemetry.rrd", "plots/tension")
+    assert len(t) == s["samples"] and 1 / np.median(np.diff(t)) == pytest.approx(20.0)
+
+
+def test_release_goes_through_the_stack_and_the_others_take_the_load():
+    m = mission_with(duration_s=10.0, events=[{"type": "release", "t_s": 6.0, "robot": 2}])
+    parts, made = fake_parts()
+    s = fly(m, None, parts=parts)
+    w = made["world"]
+    assert [e["type"] for e in s["events"]] == ["release", "gripper_open"]
+    assert list(w.attached) == [True, False, True]
+    assert w.state().tension_n == pytest.approx([1.5 * G / 2, 0.0, 1.5 * G / 2])
+
+
+def test_event_log_and_link_loss(tmp_path):
+    m = mission_with(duration_s=10.0, events=[
+        {"type": "release", "t_s": 6.0, "robot": 2},
+        {"type": "link_loss", "t_s": 2.0, "robot": 1, "duration_s": 3.0},
+        {"type": "perception_dropout", "t_s": 1.0, "robot": 3, "duration_s": 2.0},
+        {"type": "motor_failure", "t_s": 8.0, "robot": 3}])
+    parts, made = fake_parts()
+    s = fly(m, None, parts=parts)
+    ev = [(e["type"], e["t_s"], e.get("robot")) for e in s["events"]]
+    assert ("link_loss", 2.0, 1) in ev and ("link_restored", 5.0, 1) in ev
+    assert ("perception_dropout", 1.0, 3) in ev and ("perception_restored", 3.0, 3) in ev
+    assert ("release", 6.0, 2) in ev and ("motor_failure", 8.0, 3) in ev
+    grip = [e for e in s["events"] if e["type"] == "gripper_open"]
+    assert grip and grip[0]["robot"] == 2 and 6.0 < grip[0]["t_s"] <= 6.1 and grip[0]["by"] == "MAVLink"
+    rx = np.array(made["agents"][0].rx_times)
+    assert not np.any((rx > 2.0 + 1e-6) & (rx < 5.0 - 1e-6))        # nothing arrived during the loss
+    assert np.any(rx >= 5.0) and np.any(rx < 2.0)
+    fr = made["agents"][2].frames
+    off = [f for f in fr if 1.0 < f.t_s < 3.0]
+    assert off and all(f.lidar is None and f.payload is None and f.tension is not None for f in off)
+    assert all(f.lidar is not None for f in fr if f.t_s > 3.1)
+    assert made["world"].pos[2, 2] < 2.0                               # robot 3 fell after its motor failure
+
+
+def test_ctrl_c_keeps_a_readable_report(tmp_path):
+    m = mission_with(duration_s=10.0)
+    parts, _ = fake_parts(interrupt_at=3.0)
+    s = fly(m, tmp_path / "run", parts=parts)
+    assert s["interrupted"] and not s["success"] and "interrupted" in s["failed_criteria"]
+    assert s["sim_time_s"] == pytest.approx(3.0, abs=0.05)
+    disk = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert disk["interrupted"] is True
+    t, _ = read_scalars(tmp_path / "run" / "telemetry.rrd", "plots/tension")
+    assert t[-1] == pytest.approx(3.0, abs=0.06)
+
+
+def test_crash_mid_flight_is_reported_with_data(tmp_path):
+    parts, _ = fake_parts(crash_at=2.0)
+    s = fly(mission_with(duration_s=10.0), tmp_path / "run", parts=parts)
+    assert s["error"] == "RuntimeError: agent bug" and not s["success"]
+    assert (tmp_path / "run" / "timeseries.csv").stat().st_size > 1000
+
+
+def test_existing_output_is_refused(tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "x").write_text("keep")
+    parts, _ = fake_parts()
+    with pytest.raises(FileExistsError):
+        fly(mission_with(duration_s=1.0), tmp_path / "run", parts=parts)
+    assert (tmp_path / "run" / "x").read_text() == "keep"
+
+
+def test_agent_telemetry_tolerates_partial_status():
+    a = types.SimpleNamespace(status=types.SimpleNamespace(phase=types.SimpleNamespace(name="CARRY"),
+                                                           virtual_node_m=np.array([1.0, 2, 3])))
+    b = types.SimpleNamespace(status=None)
+    tel = agent_telemetry([a, b])
+    assert tel.mode == ["carry", ""] and tel.node_m[0].tolist() == [1, 2, 3] and np.isnan(tel.node_m[1]).all()
+
+
+def _cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "swarmlift.cli", "fly", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nframe: ENU\npayload: {mass_kg: 1}\nrobots:\n  list: [{cable_length_m: -1}]\n")
+    out = tmp_path / "out"
+    r = _cli(str(bad), "--out", str(out))
+    assert r.returncode == 2 and "robots.list[0].cable_length_m: must be > 0, got -1" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists() and not list(tmp_path.glob(".out*"))
+    r = _cli(str(tmp_path / "missing.yaml"), "--out", str(out))
+    assert r.returncode == 2 and "no such mission file" in r.stderr and not out.exists()
+    r = _cli("hover_short", "--duration", "-1", "--out", str(out))
+    assert r.returncode == 2 and "--duration: must be > 0" in r.stderr and not out.exists()
