@@ -35,10 +35,10 @@ def hanging_world(n, mass, length, radius=1.0, robot_z=8.0, extra_drop_m=0.0):
 
 def test_cable_force_element_cannot_push():
     c = CableSet([2.0, 2.0, 2.0], 2.6, 5.0)
-    hooks = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 2.1], [0.0, 0.0, 2.01]])
-    vel = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -30.0]])  # cable 3 shortening fast
+    hooks = np.array([[0.0, 0.0, 1.98], [0.0, 0.0, 2.1], [0.0, 0.0, 2.01]])
+    vel = np.array([[0.0, 0.0, 60.0], [0.0, 0.0, 0.0], [0.0, 0.0, -30.0]])  # 1 separating, 3 shortening fast
     f = c.forces(hooks, vel, np.zeros(3), np.zeros(3))
-    assert np.all(f[0] == 0.0) and c.tension_n[0] == 0.0          # slack: nothing
+    assert np.all(f[0] == 0.0) and c.tension_n[0] == 0.0          # slack: no damper force either
     assert c.tension_n[1] == pytest.approx(c.k_n_m[1] * 0.1 / 1.0 * 1.0, rel=1e-9)  # taut, at rest
     assert f[1][2] == pytest.approx(-c.tension_n[1])               # pulls the robot down to the payload
     assert c.tension_n[2] == 0.0                                    # damper would push: clamped
