@@ -1,0 +1,165 @@
+"""LiDAR-like neighbour sensor (MID360-like: 360 deg horizontal, -7..+53 deg vertical FOV).
+
+Only returns from the robots' reflective tape are kept (a real driver thresholds on intensity),
+so the ground, the payload and the platforms never appear in a scan. Two modes, same output:
+
+- geometric: all in-range robot pairs from one cKDTree.query_pairs call (O(N log N + pairs), not
+  O(N^2)); each visible neighbour returns `points_per_target` points on its reflector, a sphere of
+  radius REFLECTOR_RADIUS_M, uniformly spread over its projected disc as a scan would hit it
+  (so the points lie on the half facing the sensor). Occlusion is ignored.
+- raycast: PyBullet rayTestBatch from each sensor over an azimuth x elevation scan pattern that
+  shifts every frame (like the MID360's non-repetitive pattern); a hit on another robot's body is a
+  return. Occlusion is real. Cost ~3 us per ray: for small swarms.
+
+Both: target visible iff sensor-to-target distance is within [min_range_m, range_i] and its
+elevation in the sensor's (body) frame is within the FOV; range noise N(0, noise_m) along the
+beam; a whole target is dropped with probability `dropout` per scan (tape edge-on, missed
+sweep). Output points are relative to the sensor, in the local-level frame the driver gets by
+de-rotating with the autopilot's attitude estimate (so attitude error becomes sensor error).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flightstack.perception.messages import REFLECTOR_RADIUS_M
+
+GOLDEN = 0.6180339887498949
+MAX_RAYS_PER_BATCH = 16384  # pybullet's limit per rayTestBatch call
+
+
+@dataclass
+class LidarParams:
+    fov_deg: tuple[float, float] = (-7.0, 53.0)
+    noise_m: float = 0.03
+    dropout: float = 0.05
+    points_per_target: int = 6
+    reflector_radius_m: float = REFLECTOR_RADIUS_M
+    min_range_m: float = 0.1
+    ray_az_step_deg: float = 2.0
+    ray_el_step_deg: float = 4.0
+
+
+def _split_by_owner(owner: np.ndarray, pts: np.ndarray, n: int) -> list[np.ndarray]:
+    """Group rows of pts (already sorted by owner) into n arrays."""
+    counts = np.bincount(owner, minlength=n)
+    return np.split(pts, np.cumsum(counts)[:-1])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product (P, 3) x (P, 3) (np.cross is slow on small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _perp_basis(u: np.ndarray):
+    """Two unit vectors (P, 3) perpendicular to unit vectors u (P, 3) and to each other."""
+    e1 = np.zeros_like(u)
+    near_z = np.abs(u[:, 2]) >= 0.9
+    # u x z_hat = (u_y, -u_x, 0); near the z axis use u x x_hat = (0, u_z, -u_y).
+    e1[:, 0] = np.where(near_z, 0.0, u[:, 1])
+    e1[:, 1] = np.where(near_z, u[:, 2], -u[:, 0])
+    e1[:, 2] = np.where(near_z, -u[:, 1], 0.0)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, _cross(u, e1)
+
+
+def visible_pairs(pos_m: np.ndarray, body_z: np.ndarray, range_m: np.ndarray, p: LidarParams):
+    """Directed (src, dst) pairs of robots with dst in src's range and vertical FOV, sorted by src.
+    One cKDTree.query_pairs over the swarm at the largest range, then per-robot filtering."""
+    n = len(pos_m)
+    if n < 2:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, np.zeros((0, 3)), np.zeros(0)
+    pairs = cKDTree(pos_m).query_pairs(float(range_m.max()), output_type="ndarray")
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((dst, src))
+    src, dst = src[order], dst[order]
+    rel = pos_m[dst] - pos_m[src]
+    d = np.linalg.norm(rel, axis=1)
+    sin_el = np.einsum("ij,ij->i", rel, body_z[src]) / np.maximum(d, 1e-9)
+    lo, hi = (math.sin(math.radians(a)) for a in p.fov_deg)
+    ok = (d <= range_m[src]) & (d >= p.min_range_m) & (sin_el >= lo) & (sin_el <= hi)
+    return src[ok], dst[ok], rel[ok], d[ok]
+
+
+def geometric_scan(pos_m, body_z, derot, range_m, p: LidarParams, rng: np.random.Generator) -> list[np.ndarray]:
+    """Per robot (k, 3) points relative to the sensor, local-level frame (see module docstring).
+    derot (N, 3, 3) = R_est R_true^T maps true ENU vectors to what the driver reports."""
+    n = len(pos_m)
+    src, dst, rel, d = visible_pairs(pos_m, body_z, range_m, p)
+    keep = rng.random(src.size) >= p.dropout
+    src, rel, d = src[keep], rel[keep], d[keep]
+    k = p.points_per_target
+    if src.size == 0:
+        return [np.zeros((0, 3)) for _ in range(n)]
+    u = rel / d[:, None]
+    e1, e2 = _perp_basis(u)
+    r = p.reflector_radius_m
+    rho = r * np.sqrt(rng.random((src.size, k)))
+    phi = 2.0 * np.pi * rng.random((src.size, k))
+    depth = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
+    pts = (rel[:, None, :] + (rho * np.cos(phi))[..., None] * e1[:, None, :]
+           + (rho * np.sin(phi))[..., None] * e2[:, None, :] - depth[..., None] * u[:, None, :])
+    rng_ = np.linalg.norm(pts, axis=2)
+    pts *= (1.0 + p.noise_m * rng.standard_normal((src.size, k)) / rng_)[..., None]
+    pts = np.einsum("pij,pkj->pki", derot[src], pts)
+    return _split_by_owner(np.repeat(src, k), pts.reshape(-1, 3), n)
+
+
+def scan_pattern(p: LidarParams, frame: int) -> np.ndarray:
+    """Unit ray directions (R, 3) in the sensor (body) frame; the grid shifts by golden-ratio
+    fractions of a step every frame so the pattern covers the FOV densely over time."""
+    off_az = (frame * GOLDEN) % 1.0
+    off_el = (frame * GOLDEN * GOLDEN) % 1.0
+    az = np.radians((np.arange(0.0, 360.0, p.ray_az_step_deg) + off_az * p.ray_az_step_deg))
+    lo, hi = p.fov_deg
+    el = np.radians(np.arange(lo + off_el * p.ray_el_step_deg, hi, p.ray_el_step_deg))
+    a, e = np.meshgrid(az, el)
+    a, e = a.ravel(), e.ravel()
+    return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=1)
+
+
+def raycast_scan(client_id: int, body_ids, pos_m, rot_true, derot, range_m, p: LidarParams,
+                 rng: np.random.Generator, frame: int) -> list[np.ndarray]:
+    """Per robot (k, 3) points from PyBullet rays (see module docstring)."""
+    import pybullet
+
+    n = len(pos_m)
+    dirs_b = scan_pattern(p, frame)
+    m = len(dirs_b)
+    dirs_w = np.einsum("nij,rj->nri", rot_true, dirs_b)                    # (N, R, 3)
+    start = pos_m[:, None, :] + p.min_range_m * dirs_w
+    end = pos_m[:, None, :] + range_m[:, None, None] * dirs_w
+    start, end = start.reshape(-1, 3), end.reshape(-1, 3)
+    hits = []
+    for a in range(0, len(start), MAX_RAYS_PER_BATCH):
+        hits.extend(pybullet.rayTestBatch(start[a:a + MAX_RAYS_PER_BATCH].tolist(),
+                                          end[a:a + MAX_RAYS_PER_BATCH].tolist(),
+                                          physicsClientId=client_id))
+    body_index = {int(b): j for j, b in enumerate(body_ids)}
+    hit_body = np.array([body_index.get(h[0], -1) for h in hits]).reshape(n, m)
+    owner = np.repeat(np.arange(n), m).reshape(n, m)
+    mask = (hit_body >= 0) & (hit_body != owner)
+    idx = np.flatnonzero(mask.ravel())
+    if idx.size == 0:
+        return [np.zeros((0, 3)) for _ in range(n)]
+    hit_pos = np.array([hits[j][3] for j in idx])
+    own, tgt = owner.ravel()[idx], hit_body.ravel()[idx]
+    # Dropout per (sensor, target) pair, drawn in a fixed order.
+    pair_key = own * n + tgt
+    uniq, inv = np.unique(pair_key, return_inverse=True)
+    keep = (rng.random(uniq.size) >= p.dropout)[inv]
+    rel = hit_pos - pos_m[own]
+    r = np.linalg.norm(rel, axis=1)
+    rel *= (1.0 + p.noise_m * rng.standard_normal(r.size) / r)[:, None]
+    rel = np.einsum("pij,pj->pi", derot[own], rel)
+    own, rel = own[keep], rel[keep]
+    return _split_by_owner(own, rel, n)

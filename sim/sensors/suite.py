@@ -1,0 +1,128 @@
+"""SensorSuite: all robots' LiDAR, payload camera and load cell, batched, from ground truth.
+
+    suite = SensorSuite(mission, rng)                 # geometric LiDAR (mission.sensors.mode)
+    suite = SensorSuite(mission, rng, bullet=(world.client, world.robot_ids))   # raycast LiDAR
+    frames = suite.sample(world.state(), [bank.estimate(i) for i in range(n)])  # index i = robot i
+    suite.set_dropout(i, until_t_s)                   # mission event "perception_dropout"
+
+Every vector in a frame is relative to the robot, in its local-level frame obtained by
+de-rotating the body-frame measurement with the robot's own attitude estimate
+(`VehicleEstimate.quaternion_wxyz`; None -> perfect de-rotation). During a perception dropout
+the robot's frame has `lidar = None` and `payload = None` (no message from those drivers); the load
+cell keeps reporting. The LiDAR runs at `lidar_rate_hz` (default: every call in geometric mode,
+10 Hz - the MID360's frame rate - in raycast mode); frames between scans have `lidar = None`.
+Camera and load cell report on every call.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
+from mission.schema import Mission
+from sim.bodies import payload_hook_local_m
+from sim.sensors.camera import CameraParams, detect_payload
+from sim.sensors.lidar import LidarParams, geometric_scan, raycast_scan
+from sim.sensors.load_cell import LoadCellParams, read_load_cells
+from sim.state import WorldState
+
+RAYCAST_DEFAULT_RATE_HZ = 10.0
+
+
+class SensorSuite:
+    """Simulated sensors of every robot (see module docstring)."""
+
+    def __init__(self, mission: Mission, rng: np.random.Generator, *, bullet=None,
+                 lidar_rate_hz: float | None = None, points_per_target: int = 6,
+                 camera_max_range_m: float = 25.0, swivel_noise_deg: float = 1.0,
+                 ray_az_step_deg: float = 2.0, ray_el_step_deg: float = 4.0):
+        s = mission.sensors
+        self.n = n = mission.robot_count
+        self.mode = s.mode
+        self.range_m = np.array([mission.robot(k).perception_range_m or s.lidar_range_m
+                                 for k in range(1, n + 1)], dtype=float)
+        self.lidar = LidarParams(fov_deg=tuple(s.lidar_fov_deg), noise_m=s.lidar_noise_m, dropout=s.lidar_dropout,
+                                 points_per_target=points_per_target, ray_az_step_deg=ray_az_step_deg,
+                                 ray_el_step_deg=ray_el_step_deg)
+        self.camera = CameraParams(bearing_noise_deg=s.camera_noise_bearing_deg,
+                                   distance_noise_frac=s.camera_noise_distance_frac,
+                                   miss_rate=s.camera_miss_rate, max_range_m=camera_max_range_m)
+        self.load_cell = LoadCellParams(noise_n=s.load_cell_noise_n, direction_noise_deg=swivel_noise_deg)
+        self._hook_local = payload_hook_local_m(mission.payload)
+        self._rng = np.random.default_rng(rng.integers(0, 2 ** 63))
+        self._bullet = None
+        if bullet is not None:
+            self.attach_bullet(*bullet)
+        if lidar_rate_hz is None and self.mode == "raycast":
+            lidar_rate_hz = RAYCAST_DEFAULT_RATE_HZ
+        self.lidar_period_s = 0.0 if not lidar_rate_hz else 1.0 / float(lidar_rate_hz)
+        self._next_lidar_t = -np.inf
+        self._frame = 0
+        self._dropout_until = np.full(n, -np.inf)
+
+    def attach_bullet(self, client_id: int, robot_body_ids) -> None:
+        """PyBullet client and the robots' body ids (index i = robot i), for raycast mode."""
+        ids = list(robot_body_ids)
+        if len(ids) != self.n:
+            raise ValueError(f"raycast LiDAR needs {self.n} robot body ids, got {len(ids)}")
+        self._bullet = (int(client_id), ids)
+
+    def set_dropout(self, i: int, until_t_s: float) -> None:
+        """Robot i (0-based) gets no LiDAR and camera messages until until_t_s."""
+        if not 0 <= i < self.n:
+            raise ValueError(f"robot index {i} out of range 0..{self.n - 1}")
+        self._dropout_until[i] = max(self._dropout_until[i], float(until_t_s))
+
+    def _derotation(self, state: WorldState, estimates):
+        """(R_true (N,3,3), derot (N,3,3) = R_est R_true^T)."""
+        r_true = Rotation.from_quat(state.robot_quat_xyzw).as_matrix()
+        if estimates is None:
+            return r_true, np.broadcast_to(np.eye(3), r_true.shape)
+        q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
+        q_xyzw = np.concatenate([q[:, 1:], q[:, :1]], axis=1)
+        bad = ~np.isfinite(q_xyzw).all(axis=1) | (np.linalg.norm(q_xyzw, axis=1) < 1e-6)
+        q_xyzw[bad] = state.robot_quat_xyzw[bad]
+        r_est = Rotation.from_quat(q_xyzw).as_matrix()
+        return r_true, r_est @ np.transpose(r_true, (0, 2, 1))
+
+    def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
+        """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate] | None)."""
+        if bullet is not None:
+            self.attach_bullet(*bullet)
+        n, t = self.n, float(state.t_s)
+        if len(state.robot_pos_m) != n:
+            raise ValueError(f"state has {len(state.robot_pos_m)} robots, the suite {n}")
+        pos = np.asarray(state.robot_pos_m, dtype=float)
+        r_true, derot = self._derotation(state, estimates)
+        body_z = r_true[:, :, 2]
+        rng = self._rng
+        scans = None
+        if t >= self._next_lidar_t - 1e-9:
+            nxt = self._next_lidar_t + self.lidar_period_s
+            self._next_lidar_t = nxt if t < nxt else t + self.lidar_period_s   # no drift, no burst
+            if self.mode == "raycast":
+                if self._bullet is None:
+                    raise ValueError("sensors.mode 'raycast' needs the PyBullet client and robot body ids: "
+                                     "SensorSuite(mission, rng, bullet=(client_id, robot_body_ids))")
+                scans = raycast_scan(self._bullet[0], self._bullet[1], pos, r_true, derot, self.range_m,
+                                     self.lidar, rng, self._frame)
+            else:
+                scans = geometric_scan(pos, body_z, derot, self.range_m, self.lidar, rng)
+            self._frame += 1
+        pay = np.asarray(state.payload_pos_m, dtype=float)
+        det, bearing, dist = detect_payload(pos, body_z, derot, pay, self.camera, rng)
+        anchor = pay + Rotation.from_quat(state.payload_quat_xyzw).apply(self._hook_local)
+        ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.broadcast_to(anchor, (n, 3)),
+                                         np.asarray(state.tension_n, dtype=float), state.attached, derot,
+                                         self.load_cell, rng)
+        dropped = t < self._dropout_until
+        frames = []
+        for i in range(n):
+            f = SensorFrame(t_s=t, tension=TensionReading(t, float(ten[i]), cdir[i], bool(att[i])))
+            if not dropped[i]:
+                if scans is not None:
+                    f.lidar = LidarScan(t, scans[i], float(self.range_m[i]))
+                f.payload = (PayloadDetection(t, True, bearing[i], float(dist[i])) if det[i]
+                             else PayloadDetection(t, False))
+            frames.append(f)
+        return frames
