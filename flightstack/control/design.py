@@ -1,0 +1,158 @@
+"""The designed formation every robot derives from the mission alone (no communication).
+
+All robots read the same mission file, so they all compute the same numbers here: the
+vertical offset from the payload reference to the virtual-node layer (q_0 = payload reference
++ `node_offset_m` e_z), each robot's design cable geometry, the uniform virtual-spring rest
+lengths l_ij(0), the node-to-robot rest lengths l_i(0), each robot's capability f_max,i and its
+nominal tension share. See docs/CONTROL.md for the derivations.
+
+Geometry is written at the cable ends: a robot's hook is `hook_below_robot_m` under its centre,
+the payload hook is the payload's top centre (half its height above the payload centre, which
+is the point perception reports and the point goals are given for).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.schema import JoinEvent, Mission, ReleaseEvent
+
+MAX_DESIGN_INCLINATION = 0.8   # r / L cap: a design cable never leans more than ~53 deg
+
+
+def payload_half_height_m(mission: Mission) -> float:
+    pay = mission.payload
+    return pay.radius_m if pay.shape == "sphere" else pay.size_m[2] / 2.0
+
+
+def robot_mass_kg(mission: Mission, k: int) -> float:
+    """m_i of the control law: this robot's own mass (airframe + counterweight), 1-based k."""
+    return mission.controller.vehicle_mass_kg + mission.robot(k).counterweight_kg
+
+
+def robot_max_thrust_n(mission: Mission, k: int) -> float:
+    return mission.controller.vehicle_max_thrust_n * mission.robot(k).thrust_scale
+
+
+def capability_n(mission: Mission, k: int) -> float:
+    """f_max,i: the cable force robot k can carry inside its load thrust budget (N, >= 0).
+    Nominal airframe: 0.52 * 88 N - 2.6 kg * g = 20.2 N, i.e. the paper's ~2 kg per robot."""
+    g = mission.world.gravity_m_s2
+    c = mission.controller
+    return max(0.0, c.load_thrust_fraction * robot_max_thrust_n(mission, k) - robot_mass_kg(mission, k) * g)
+
+
+def attach_schedule(mission: Mission):
+    """Initial hooked state (N,) and the planned (t_s, index, attached) changes, in time order."""
+    att = tuple(bool(mission.robot(k).attached) for k in range(1, mission.robot_count + 1))
+    changes = []
+    for ev in sorted(mission.events, key=lambda e: e.t_s):
+        if isinstance(ev, ReleaseEvent):
+            changes.append((ev.t_s, ev.robot - 1, False))
+        elif isinstance(ev, JoinEvent):
+            changes.append((ev.t_s, ev.robot - 1, True))
+    return att, tuple(changes)
+
+
+@dataclass(frozen=True)
+class FormationDesign:
+    n: int
+    half_height_m: float
+    hook_below_m: float
+    node_offset_m: float            # q_0 z - payload reference z
+    cable_length_m: np.ndarray      # (N,)
+    radius_m: np.ndarray            # (N,) design horizontal hook-to-hook distance r_i
+    azimuth_rad: np.ndarray         # (N,) design direction of robot i seen from the payload
+    vertical_m: np.ndarray          # (N,) design vertical hook-to-hook extent v_i
+    node_radius_m: np.ndarray       # (N,) design |q_i - q_0| horizontally
+    l_i0_m: np.ndarray              # (N,) design node-to-robot-hook distance l_i(0)
+    l_ij0_m: float                  # uniform node-node rest length
+    l_i00_m: float                  # node-centre (j = 0) rest length
+    capability_n: np.ndarray        # (N,) f_max,i
+    mass_kg: np.ndarray             # (N,) m_i
+    payload_weight_n: float
+    attached0: tuple                # (N,) hooked at start
+    attach_changes: tuple           # ((t_s, index, attached), ...) from release/join events
+
+    def robot_altitude_above_payload_m(self, i: int) -> float:
+        """Design altitude of robot index i's centre above the payload centre."""
+        return self.half_height_m + self.vertical_m[i] + self.hook_below_m
+
+    def attached_at(self, t_s: float) -> np.ndarray:
+        """(N,) bool: which robots the mission plans to be hooked to the payload at mission
+        time t (start state, then release and join events). Unplanned failures are not here."""
+        att = np.array(self.attached0, dtype=bool)
+        for t, i, a in self.attach_changes:
+            if t > t_s:
+                break
+            att[i] = a
+        return att
+
+    def nominal_tension_n(self, i: int, t_s: float) -> float:
+        """Robot index i's planned cable tension at mission time t: the payload weight shared in
+        proportion to capability among the robots the mission has attached (0 if not attached)."""
+        att = self.attached_at(t_s)
+        if not att[i]:
+            return 0.0
+        w = self.capability_n * att
+        tot = float(np.sum(w))
+        share = w[i] / tot if tot > 0 else 1.0 / max(1, int(att.sum()))
+        return float(self.payload_weight_n * share * self.cable_length_m[i] / self.vertical_m[i])
+
+
+def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
+                         range_m: float) -> float:
+    """Least-squares uniform rest length l0 so the designed node layout is (as nearly as one
+    number allows) an equilibrium of the node springs: minimise sum_i |F_i(l0)|^2 where
+    F_i = sum_j k_ij (1 - l0/d_ij)(q_i - q_j) + k_0 (1 - l_i00/d_i0)(q_i - q_0), j within range."""
+    d = q[:, None, :] - q[None, :, :]
+    dist = np.linalg.norm(d, axis=2)
+    w = (dist > 1e-6) & (dist <= range_m)
+    if not np.any(w):
+        return 0.0
+    unit = np.where(w[..., None], d / np.maximum(dist, 1e-9)[..., None], 0.0)
+    a = k_ij * np.sum(np.where(w[..., None], d, 0.0), axis=1)        # terms without l0
+    b = -k_ij * np.sum(unit, axis=1)                                   # coefficient of l0
+    dc = q - q0
+    rc = np.linalg.norm(dc, axis=1)
+    uc = np.where(rc[:, None] > 1e-6, dc / np.maximum(rc, 1e-9)[:, None], 0.0)
+    a = a + k_0 * (dc - l_i00 * uc)
+    bb = float(np.sum(b * b))
+    if bb < 1e-12:
+        return float(np.median(dist[w]))
+    return max(0.0, float(-np.sum(a * b) / bb))
+
+
+def formation_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
+    """The mission's designed formation (identical on every robot)."""
+    c = mission.controller
+    n = mission.robot_count
+    hh = payload_half_height_m(mission)
+    hb = c.hook_below_robot_m
+    start = mission.robot_start_positions()
+    rel = start[:, :2] - np.asarray(mission.payload.start_m[:2], dtype=float)
+    length = np.array([mission.robot(k).cable_length_m for k in range(1, n + 1)])
+    r = np.linalg.norm(rel, axis=1)
+    az = np.arctan2(rel[:, 1], rel[:, 0])
+    r = np.minimum(r, MAX_DESIGN_INCLINATION * length)
+    v = np.sqrt(length ** 2 - r ** 2)
+    # node layer: node_height_m above the highest robot hook (all robots lie below it: k_d < 1)
+    top_hook = float(np.max(hh + v))                 # highest design robot hook above payload centre
+    node_offset = top_hook + c.node_height_m         # h_c - payload centre
+    rise = node_offset - hh                           # h_c - payload hook
+    node_r = r * rise / v
+    l_i0 = (rise - v) * length / v
+    q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
+    rng = [mission.robot(k).perception_range_m or mission.sensors.lidar_range_m for k in range(1, n + 1)]
+    l_i00 = float(np.mean(node_r))
+    l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)))
+    cap = np.array([capability_n(mission, k) for k in range(1, n + 1)])
+    mass = np.array([robot_mass_kg(mission, k) for k in range(1, n + 1)])
+    att0, changes = attach_schedule(mission)
+    return FormationDesign(n=n, half_height_m=hh, hook_below_m=hb, node_offset_m=node_offset,
+                           cable_length_m=length, radius_m=r, azimuth_rad=az, vertical_m=v,
+                           node_radius_m=node_r, l_i0_m=l_i0, l_ij0_m=l_ij0, l_i00_m=l_i00,
+                           capability_n=cap, mass_kg=mass,
+                           payload_weight_n=mission.payload.mass_kg * mission.world.gravity_m_s2,
+                           attached0=att0, attach_changes=changes)

@@ -1,0 +1,222 @@
+"""The paper's dissipative outer loop for one robot (eq. control, h_1,i, h_2,i, a_cmd).
+
+    q_i   = x_i + (h_c - h_i)/(h_i - h_{n+1}) (x_i - x_{n+1})           virtual node
+    k_d,i = (h_{n+1} - h_i)/(h_{n+1} - h_c)
+    h_1,i = -k_d k_ij  sum_j w_ij (1 - l_ij(0)/l_ij)(q_i - q_j)_hor     node springs (j = 0: q_0)
+            -k_d c_ij  sum_j w_ij/l_ij^2 ((q_i - q_j).(dq_i - dq_j))(q_i - q_j)_hor
+            +k_i (1 - l_i(0)/l_i)(q_i - x_i) + c_i/l_i^2 ((q_i - x_i).(dq_i - dx_i))(q_i - x_i)
+    h_2,i = -k_d f_c (dq_i - dq_0)_hor                                    friction to the centre
+    a_sp  = a_expected + (h_1,i + h_2,i - f_ff,i)/m_i                    (PX4 semantics)
+
+Gravity is handled once: the paper's u_i contains -m_i g and a_cmd adds +g back, so the two
+cancel; PX4's acceleration setpoint excludes gravity (the autopilot adds its hover thrust), so
+nothing gravity-related is added here. The paper's -f_i (cable force on the robot, compensated
+by thrust) and +f_i/m_i in a_cmd cancel too; what the autopilot needs on top of the kinematic
+a_cmd is the compensation of the cable's pull, which PX4 does not know about:
+f_ff = tension_ff * f_hat (f_hat: perceived cable force on this robot, magnitude capped at the
+robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
+so the node-to-robot rest length l_i(0) carries a tension admittance: l_i(0) = design +
+(T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks and
+hands load to the others; a weak robot's capped feed-forward makes it yield further).
+x_i is the robot's cable hook and x_{n+1} the payload hook (the paper's attachment points).
+All choices are discussed in docs/CONTROL.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.control.design import FormationDesign
+from flightstack.control.types import ControlOutput, Observation, ReferenceSample
+from mission.schema import ControllerGains, Mission
+
+MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
+MAX_YIELD_M = 0.6         # largest altitude the tension admittance may give away
+TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
+HOLD_TAU_S = 4.0          # vertical integral on the node-robot spring (see module doc)
+THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
+THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
+
+DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
+                     k_yield=40.0, tension_ff=1.0)
+
+
+def resolve_gains(mission: Mission, robot: int) -> dict:
+    """Defaults < mission.controller.gains < robots.list[k].controller (per-robot override)."""
+    g = dict(DEFAULT_GAINS)
+    for src in (mission.controller.gains, mission.robot(robot).controller):
+        for k, v in src.model_dump().items():
+            if v is not None and k in g:
+                g[k] = float(v)
+    return g
+
+
+@dataclass
+class NodeState:
+    q_m: np.ndarray        # (..., 3) virtual nodes
+    dq_m_s: np.ndarray     # (..., 3) their velocities
+    k_d: np.ndarray        # (...,)
+
+
+def virtual_nodes(p_m, v_m_s, pay_m, pay_v_m_s, h_c_m: float, dh_c_m_s: float) -> NodeState:
+    """q_i (the cable line extended to the node layer h_c) and dq_i/dt for hook points p (..., 3)
+    given the payload hook. Vectorised over leading axes."""
+    p = np.asarray(p_m, dtype=float)
+    v = np.asarray(v_m_s, dtype=float)
+    rel = p - pay_m
+    drel = v - pay_v_m_s
+    dz = np.maximum(rel[..., 2], MIN_DROP_M)
+    ddz = np.where(rel[..., 2] > MIN_DROP_M, drel[..., 2], 0.0)
+    up = h_c_m - p[..., 2]
+    s = up / dz
+    ds = ((dh_c_m_s - v[..., 2]) * dz - up * ddz) / (dz * dz)
+    q = p + s[..., None] * rel
+    dq = v + ds[..., None] * rel + s[..., None] * drel
+    k_d = np.clip(dz / max(h_c_m - pay_m[2], MIN_DROP_M), 0.02, 1.0)
+    return NodeState(q, dq, k_d)
+
+
+def node_spring_terms(q_i, dq_i, q_j, dq_j, w_j, k, c, l0):
+    """Horizontal virtual spring and damper forces on node i from nodes j (M, 3), per unit
+    k_d: (-k sum w (1 - l0/l) d, -c sum w/l^2 (d.dd) d) with d = (q_i - q_j)_hor."""
+    d = (q_i - q_j)[..., :2]
+    dd = (dq_i - dq_j)[..., :2]
+    l = np.sqrt(np.einsum("ij,ij->i", d, d))
+    ok = (w_j > 0) & (l > 1e-3)
+    lsafe = np.where(ok, l, 1.0)
+    wk = np.where(ok, w_j, 0.0)
+    spring = -k * np.sum((wk * (1.0 - l0 / lsafe))[:, None] * d, axis=0)
+    proj = np.einsum("ij,ij->i", d, dd) / (lsafe * lsafe)
+    damp = -c * np.sum((wk * proj)[:, None] * d, axis=0)
+    return np.append(spring, 0.0), np.append(damp, 0.0)
+
+
+def saturate(a_sp: np.ndarray, mass_kg: float, max_thrust_n: float, tilt_max_rad: float, g: float):
+    """Clip an acceleration setpoint (gravity excluded) to what the robot can fly: vertical
+    first (thrust floor/ceiling), then horizontal within the tilt limit and the remaining thrust."""
+    s = a_sp + np.array([0.0, 0.0, g])
+    s_max = THRUST_MAX_FRACTION * max_thrust_n / mass_kg
+    sz = float(np.clip(s[2], THRUST_MIN_FRACTION * g, s_max))
+    h = math.hypot(s[0], s[1])
+    h_max = min(sz * math.tan(tilt_max_rad), math.sqrt(max(s_max * s_max - sz * sz, 0.0)))
+    sat = (sz != s[2]) or h > h_max
+    if h > h_max:
+        s[:2] *= h_max / h
+    s[2] = sz
+    return s - np.array([0.0, 0.0, g]), sat
+
+
+class DissipativeController:
+    """OuterLoop for robot `robot` (1-based). Stateful only in the tension low-pass."""
+
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None):
+        from flightstack.control import design_for   # cached per mission
+        self.mission = mission
+        self.robot = robot
+        self.i = robot - 1
+        self.gains = resolve_gains(mission, robot)
+        self.design = design if design is not None else design_for(mission, self.gains)
+        d = self.design
+        c = mission.controller
+        self.mass_kg = float(d.mass_kg[self.i])
+        self.max_thrust_n = c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale
+        self.f_max_n = float(d.capability_n[self.i])
+        self.tilt_max_rad = math.radians(c.tilt_max_deg)
+        self.g = mission.world.gravity_m_s2
+        self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
+        self.hh = d.half_height_m
+        self.hb = d.hook_below_m
+        self.l_i0_design = float(d.l_i0_m[self.i])
+        self.yield_ratio = float(d.cable_length_m[self.i] / d.vertical_m[self.i])
+        self._t_filt = None
+        self._t_last = None
+        self._hold_n = 0.0        # vertical integral force
+        self._sat = False
+
+    def _tension_filtered(self, t_s: float, tension_n: float) -> float:
+        if self._t_filt is None or self._t_last is None or not (t_s > self._t_last):
+            if self._t_filt is None:
+                self._t_filt = tension_n
+        else:
+            a = min(1.0, (t_s - self._t_last) / TENSION_TAU_S)
+            self._t_filt += a * (tension_n - self._t_filt)
+        self._t_last = t_s
+        return self._t_filt
+
+    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        gk = self.gains
+        hook = np.array([0.0, 0.0, self.hb])
+        p_i = np.asarray(obs.position_m, dtype=float) - hook
+        v_i = np.asarray(obs.velocity_m_s, dtype=float)
+        if obs.payload_position_m is not None:
+            pay = np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]
+            pay_v = (np.zeros(3) if obs.payload_velocity_m_s is None
+                     else np.asarray(obs.payload_velocity_m_s, dtype=float))
+        else:   # not perceived: assume it hangs where the reference puts it
+            pay = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
+            pay_v = np.asarray(ref.q0_vel_m_s, dtype=float)
+        h_c = float(ref.q0_m[2])
+        dh_c = float(ref.q0_vel_m_s[2])
+        me = virtual_nodes(p_i, v_i, pay, pay_v, h_c, dh_c)
+        q_i, dq_i, k_d = me.q_m, me.dq_m_s, float(me.k_d)
+
+        # neighbours j = 1..n (perceived), w_ij = 1 within perception range
+        nb = obs.neighbours
+        if nb:
+            xj = np.array([n.position_m for n in nb], dtype=float) - hook
+            vj = np.array([n.velocity_m_s for n in nb], dtype=float)
+            hor = xj[:, :2] - p_i[:2]
+            w = (np.einsum("ij,ij->i", hor, hor) <= self.range_m ** 2).astype(float)
+            other = virtual_nodes(xj, vj, pay, pay_v, h_c, dh_c)
+            sp_n, dp_n = node_spring_terms(q_i, dq_i, other.q_m, other.dq_m_s, w,
+                                           gk["k_ij"], gk["c_ij"], self.design.l_ij0_m)
+        else:
+            sp_n = dp_n = np.zeros(3)
+            w = np.zeros(0)
+        # formation centre j = 0 (always known: the shared reference)
+        sp_0, dp_0 = node_spring_terms(q_i, dq_i, np.asarray(ref.q0_m)[None], np.asarray(ref.q0_vel_m_s)[None],
+                                       np.ones(1), gk["k_track"], gk["c_track"], self.design.l_i00_m)
+        spring_nodes = k_d * (sp_n + sp_0)
+        damping_nodes = k_d * (dp_n + dp_0)
+        fric = -k_d * gk["f_c"] * np.append((dq_i - ref.q0_vel_m_s)[:2], 0.0)
+
+        # cable force: perceived, capped at capability; nominal share from the mission
+        attached = bool(obs.attached)
+        f_hat = np.zeros(3) if (obs.cable_force_n is None or not attached) else np.asarray(obs.cable_force_n, float)
+        t_mag = float(np.linalg.norm(f_hat))
+        f_capped = f_hat * (min(1.0, self.f_max_n / t_mag) if t_mag > 1e-9 else 0.0)
+        t_nom = self.design.nominal_tension_n(self.i, obs.t_s) if attached else 0.0
+        dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
+        t_filt = self._tension_filtered(obs.t_s, t_mag)
+        yield_m = float(np.clip((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M, MAX_YIELD_M))
+        l_i0 = self.l_i0_design + yield_m * self.yield_ratio
+
+        # node <-> robot spring and damper (3-D, along the extended cable line)
+        e = q_i - p_i
+        l_i = float(np.linalg.norm(e))
+        if l_i > 1e-3:
+            spring_robot = gk["k_i"] * (1.0 - l_i0 / l_i) * e
+            damping_robot = gk["c_i"] / (l_i * l_i) * float(e @ (dq_i - v_i)) * e
+        else:
+            spring_robot = damping_robot = np.zeros(3)
+        tension_ff = -gk["tension_ff"] * f_capped
+        # vertical integral: drives the node-robot spring to rest in steady state, so the robot
+        # holds l_i = l_i(0) whether the autopilot's hover-thrust estimate has learned the
+        # cable share or not (it integrates the same steady error; the two agree at rest)
+        if not self._sat:
+            self._hold_n = float(np.clip(self._hold_n + spring_robot[2] * dt / HOLD_TAU_S,
+                                         -self.f_max_n, self.f_max_n))
+        hold = np.array([0.0, 0.0, self._hold_n])
+
+        force = spring_nodes + damping_nodes + fric + spring_robot + damping_robot + tension_ff + hold
+        a_raw = np.asarray(ref.q0_acc_m_s2, dtype=float) + force / self.mass_kg
+        a_sp, sat = saturate(a_raw.copy(), self.mass_kg, self.max_thrust_n, self.tilt_max_rad, self.g)
+        self._sat = sat
+        terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
+                     spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
+                     k_d=k_d, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
+                     tension_nominal_n=t_nom, neighbours_used=int(np.sum(w)), saturated=sat,
+                     a_unsaturated=a_raw)
+        return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=q_i, terms=terms)
