@@ -115,6 +115,15 @@ def test_imu_acceleration_gravity_removed_in_enu():
     link.poll(0.1)
     # roll right in NED accelerates east: ENU +x by g*tan(30 deg), no vertical acceleration
     np.testing.assert_allclose(link.telemetry.acceleration_m_s2, [GRAVITY_M_S2 * math.tan(roll), 0, 0], atol=1e-4)
+    # the hand-rolled rotation agrees with scipy for arbitrary attitudes
+    from scipy.spatial.transform import Rotation
+    from flightstack.link.convert import imu_acceleration_enu
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q, f = rng.normal(size=4), rng.normal(size=3) * 5
+        q /= np.linalg.norm(q)
+        ref = frames.ned_to_enu(Rotation.from_quat([*q[1:], q[0]]).apply(f) + [0, 0, GRAVITY_M_S2])
+        np.testing.assert_allclose(imu_acceleration_enu(q, f), ref, atol=1e-12)
 
 
 @pytest.mark.parametrize("main,sub,name", [

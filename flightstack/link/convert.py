@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from mission import frames
 
@@ -26,6 +25,13 @@ def normalised_quat(q_wxyz) -> np.ndarray:
 def imu_acceleration_enu(q_ned_frd_wxyz, specific_force_frd_m_s2) -> np.ndarray:
     """Kinematic acceleration in ENU from an accelerometer's specific force (FRD body) and the
     attitude of that body in NED: rotate to NED, add gravity (NED +z is down), convert to ENU."""
-    w, x, y, z = q_ned_frd_wxyz
-    f_ned = Rotation.from_quat([x, y, z, w]).apply(np.asarray(specific_force_frd_m_s2, dtype=float))
+    # Rotation matrix of the unit quaternion, in plain floats: scipy's Rotation (~60 us to build)
+    # and np.cross (~30 us) dominated the link's poll at 500 robots x 50 Hz; this is ~3 us.
+    w, x, y, z = (float(c) for c in q_ned_frd_wxyz)
+    fx, fy, fz = (float(c) for c in specific_force_frd_m_s2)
+    f_ned = np.array([
+        (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz,
+        2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz,
+        2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz,
+    ])
     return frames.ned_to_enu(f_ned + np.array([0.0, 0.0, GRAVITY_M_S2]))

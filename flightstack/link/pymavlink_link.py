@@ -39,29 +39,34 @@ _POS_BITS = (1, 2, 4)
 _VEL_BITS = (8, 16, 32)
 _ACC_BITS = (64, 128, 256)
 YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
+_FIELD_BITS = np.array(_POS_BITS + _VEL_BITS + _ACC_BITS)
 
 
-def _ned_or_nan(vec_enu) -> np.ndarray:
-    if vec_enu is None:
-        return np.full(3, np.nan)
-    v = np.array([np.nan if x is None else float(x) for x in vec_enu])
-    return frames.enu_to_ned(v)
+def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> np.ndarray:
+    """(3, 3) ENU rows position/velocity/acceleration, NaN where not given."""
+    rows = np.full((3, 3), np.nan)
+    for r, vec in enumerate((position_m, velocity_m_s, acceleration_m_s2)):
+        if vec is not None:
+            rows[r] = [np.nan if x is None else x for x in vec]
+    return rows
+
+
+def _mask_from_ned(ned: np.ndarray, yaw_rad, yaw_rate_rad_s) -> int:
+    missing = ~np.isfinite(ned).reshape(-1)
+    mask = int(np.dot(missing, _FIELD_BITS))
+    if yaw_rad is None or not math.isfinite(float(yaw_rad)):
+        mask |= YAW_IGNORE
+    if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
+        mask |= YAW_RATE_IGNORE
+    return mask
 
 
 def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                        yaw_rad=None, yaw_rate_rad_s=None) -> int:
     """PX4 type_mask for an ENU setpoint: a bit is set for every NED field that ends up None/NaN.
     Acceleration only -> 3135; position + velocity + acceleration + yaw -> 2048."""
-    mask = 0
-    for vec, bits in ((position_m, _POS_BITS), (velocity_m_s, _VEL_BITS), (acceleration_m_s2, _ACC_BITS)):
-        for b, v in zip(bits, _ned_or_nan(vec)):
-            if not math.isfinite(v):
-                mask |= b
-    if yaw_rad is None or not math.isfinite(float(yaw_rad)):
-        mask |= YAW_IGNORE
-    if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
-        mask |= YAW_RATE_IGNORE
-    return mask
+    ned = frames.enu_to_ned(_enu_fields(position_m, velocity_m_s, acceleration_m_s2))
+    return _mask_from_ned(ned, yaw_rad, yaw_rate_rad_s)
 
 
 class PymavlinkLink(AutopilotLink):
@@ -208,8 +213,8 @@ class PymavlinkLink(AutopilotLink):
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            t.position_m = frames.ned_to_enu([m.x, m.y, m.z])
-            t.velocity_m_s = frames.ned_to_enu([m.vx, m.vy, m.vz])
+            pv = frames.ned_to_enu(np.array([[m.x, m.y, m.z], [m.vx, m.vy, m.vz]], dtype=float))
+            t.position_m, t.velocity_m_s = pv[0], pv[1]
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             self._ned_frd_q = normalised_quat([m.q1, m.q2, m.q3, m.q4])
             t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
@@ -270,8 +275,9 @@ class PymavlinkLink(AutopilotLink):
 
     def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                       yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
-        mask = setpoint_type_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s)
-        p, v, a = (_ned_or_nan(x) for x in (position_m, velocity_m_s, acceleration_m_s2))
+        ned = frames.enu_to_ned(_enu_fields(position_m, velocity_m_s, acceleration_m_s2))
+        mask = _mask_from_ned(ned, yaw_rad, yaw_rate_rad_s)
+        p, v, a = (float(x) for x in ned[0]), (float(x) for x in ned[1]), (float(x) for x in ned[2])
         yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else float("nan")
         yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
                     if not mask & YAW_RATE_IGNORE else float("nan"))
