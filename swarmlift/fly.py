@@ -215,6 +215,8 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
             agents.append(parts.agent(mission, i + 1, link))
         rngs = np.random.SeedSequence(seed).spawn(3)
         suite = parts.sensors(mission, np.random.default_rng(rngs[2])) if parts.sensors else None
+        if suite is not None and mission.sensors.mode == "raycast" and hasattr(suite, "attach_bullet"):
+            suite.attach_bullet(world.client, world.robot_ids)
         ctx = FlightContext(world, agents, gates, [False] * n, endpoints)
         recorder = FlightRecorder(n, mission.report.rate_hz)
 
