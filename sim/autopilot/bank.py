@@ -1,0 +1,183 @@
+"""AutopilotBank: the PX4-style autopilot of every vehicle in the world, wired together.
+
+One `update(t_s, truth)` per autopilot tick (250 Hz by default) runs, for all vehicles at once:
+estimator -> hover thrust estimator -> commander (failsafes, land detector, auto-disarm) ->
+flight tasks (setpoints per mode) -> position control -> attitude control -> rate control ->
+mixer, and returns the (N, 4) normalised motor commands. Commands (arm, takeoff, ...) are
+per vehicle and return MAV_RESULT values (`CommandResult`); see docs/AUTOPILOT.md.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim.airframe import Airframe
+from sim.autopilot import quat
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, VehicleEstimate
+from sim.autopilot.attitude_control import AttitudeControl
+from sim.autopilot.commander import Commander
+from sim.autopilot.estimator import EstimatorNoise, StateEstimator
+from sim.autopilot.flight_tasks import FlightTasks
+from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+from sim.autopilot.mixer import Mixer
+from sim.autopilot.params import ParamStore, ParamTable
+from sim.autopilot.position_control import PositionControl, thrust_to_attitude
+from sim.autopilot.rate_control import RateControl
+from sim.state import WorldState
+
+
+class AutopilotBank:
+    """N PX4-style autopilots as arrays (one row per vehicle)."""
+
+    def __init__(self, n: int, airframe: Airframe, dt_s: float, rng: np.random.Generator,
+                 thrust_scale: np.ndarray, mass_kg: np.ndarray, gnss_noise_m: float, home_alt_m: float,
+                 *, imu_noise: bool = True):
+        self.n, self.airframe, self.dt_s = int(n), airframe, float(dt_s)
+        self.home_alt_m = float(home_alt_m)
+        self.thrust_scale = np.broadcast_to(np.asarray(thrust_scale, dtype=float), (self.n,)).copy()
+        self.mass_kg = np.broadcast_to(np.asarray(mass_kg, dtype=float), (self.n,)).copy()
+        self.table = ParamTable(self.n)
+        self.table["MAV_SYS_ID"][:] = np.arange(1, self.n + 1)
+        self.params = [ParamStore(self.table, i) for i in range(self.n)]
+        # Hover thrust prior: weight over full thrust (what a tuned MPC_THR_HOVER would say).
+        hover0 = np.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
+        self.table["MPC_THR_HOVER"][:] = hover0
+        self.est = StateEstimator(self.n, self.dt_s, rng, EstimatorNoise.from_gnss(gnss_noise_m, imu_noise))
+        self.hte = HoverThrustEstimator(self.n, self.dt_s, self.table, hover0)
+        self.commander = Commander(self.n, self.table, self.est)
+        self.tasks = FlightTasks(self.n, self.dt_s, self.table)
+        self.pos_ctl = PositionControl(self.n, self.dt_s, self.table)
+        self.att_ctl = AttitudeControl(self.n, self.table)
+        self.rate_ctl = RateControl(self.n, self.dt_s, self.table)
+        self.mixer = Mixer(self.n, airframe, self.thrust_scale)
+        self.t_s = 0.0
+        # Published controller outputs (telemetry: ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ...)
+        self.att_sp_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (self.n, 1))
+        self.thrust_sp = np.zeros(self.n)          # collective, normalised
+        self.rate_sp_rad_s = np.zeros((self.n, 3))
+        self.motor_cmd = np.zeros((self.n, 4))
+        self._hover_used = self.hover_thrust.copy()
+
+    # --- state arrays (contract) --------------------------------------------------------------
+    @property
+    def mode(self) -> np.ndarray:
+        return self.commander.mode
+
+    @property
+    def armed(self) -> np.ndarray:
+        return self.commander.armed
+
+    @property
+    def landed_state(self) -> np.ndarray:
+        return self.commander.landed_state
+
+    @property
+    def failsafe(self) -> np.ndarray:
+        return self.commander.failsafe
+
+    @property
+    def hover_thrust(self) -> np.ndarray:
+        """Hover thrust in use: the HTE estimate (MPC_USE_HTE=1) or MPC_THR_HOVER."""
+        return np.where(self.table["MPC_USE_HTE"] > 0.5, self.hte.hover_thrust, self.table["MPC_THR_HOVER"])
+
+    @property
+    def pos_sp_m(self) -> np.ndarray:
+        return self.tasks.pos_sp
+
+    @property
+    def vel_sp_m_s(self) -> np.ndarray:
+        return self.pos_ctl.vel_sp
+
+    @property
+    def acc_sp_m_s2(self) -> np.ndarray:
+        return self.pos_ctl.acc_sp
+
+    # --- commands (per vehicle; the MAVLink endpoint calls these) -----------------------------
+    def arm(self, i: int, force: bool = False) -> CommandResult:
+        return self.commander.arm(i, force)
+
+    def disarm(self, i: int, force: bool = False) -> CommandResult:
+        return self.commander.disarm(i, force)
+
+    def takeoff(self, i: int, altitude_m: float | None = None) -> CommandResult:
+        """altitude_m above home (ENU z); None or NaN -> MIS_TAKEOFF_ALT."""
+        return self.commander.takeoff(i, altitude_m)
+
+    def land(self, i: int) -> CommandResult:
+        return self.commander.land(i)
+
+    def hold(self, i: int) -> CommandResult:
+        return self.commander.hold(i)
+
+    def set_mode(self, i: int, mode: FlightMode) -> CommandResult:
+        return self.commander.set_mode(i, mode)
+
+    def set_offboard_setpoint(self, i: int, sp: OffboardSetpoint, t_s: float) -> CommandResult:
+        """Record the setpoint (used in OFFBOARD) and its arrival time (offboard availability
+        and loss checks). DENIED (ignored) when nothing is set or a value is infinite."""
+        return self.commander.stream.record(i, sp, t_s)
+
+    def offboard_available(self, i: int) -> bool:
+        return self.commander.offboard_available(i)
+
+    def pop_status_text(self, i: int) -> list[tuple[int, str]]:
+        """STATUSTEXT messages (MAV_SEVERITY, text) queued since the last call."""
+        q = self.commander.status_text[i]
+        out = list(q)
+        q.clear()
+        return out
+
+    def estimate(self, i: int) -> VehicleEstimate:
+        e, c = self.est, self.commander
+        return VehicleEstimate(
+            t_s=self.t_s, position_m=e.pos_m[i].copy(), velocity_m_s=e.vel_m_s[i].copy(),
+            acceleration_m_s2=e.acc_m_s2[i].copy(), quaternion_wxyz=e.quat_wxyz[i].copy(),
+            body_rates_rad_s=e.rates_rad_s[i].copy(), armed=bool(c.armed[i]), mode=FlightMode(int(c.mode[i])),
+            landed_state=LandedState(int(c.landed_state[i])), thrust_setpoint=float(self.thrust_sp[i]),
+            hover_thrust=float(self.hover_thrust[i]), failsafe=bool(c.failsafe[i]),
+            extras={"hover_thrust_valid": bool(self.hte.valid[i]), "offboard_available": self.offboard_available(i),
+                    "home_alt_m": self.home_alt_m, "attitude_sp_wxyz": self.att_sp_wxyz[i].copy(),
+                    "position_sp_m": self.tasks.pos_sp[i].copy(), "velocity_sp_m_s": self.pos_ctl.vel_sp[i].copy(),
+                    "acceleration_sp_m_s2": self.pos_ctl.acc_sp[i].copy(),
+                    "body_rates_sp_rad_s": self.rate_sp_rad_s[i].copy()})
+
+    # --- the tick -------------------------------------------------------------------------------
+    def update(self, t_s: float, truth: WorldState) -> np.ndarray:
+        """One autopilot tick for all vehicles; returns motor commands (N, 4) in [0, 1]."""
+        self.t_s = float(t_s)
+        est, com, pc = self.est, self.commander, self.pos_ctl
+        est.update(truth)
+
+        # Hover thrust estimate from last tick's thrust (what the vehicle is responding to).
+        flying = com.armed & (com.landed_state != LandedState.ON_GROUND)
+        self.hte.update(flying, est.acc_m_s2[:, 2], pc.thr_sp[:, 2], est.vel_m_s)
+        hover = self.hover_thrust
+        changed = hover != self._hover_used
+        if np.any(changed):
+            pc.update_hover_thrust(self._hover_used, hover)
+        self._hover_used = hover.copy()
+
+        com.tick(self.t_s, pc.collective, hover, np.nan_to_num(pc.vel_sp[:, 2]))
+        self.tasks.update(com, est.pos_m, est.yaw_rad)
+        started = com.start_takeoff(self.tasks.want_takeoff)
+        if np.any(started):
+            self.hte.reset_variance(started)
+        idle = ~com.armed | ((com.landed_state == LandedState.ON_GROUND) & ~com.takeoff_latched)
+
+        tilt = np.radians(self.table["MPC_TILTMAX_AIR"])
+        thr = pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
+                        self.tasks.acc_sp, hover, tilt)
+        if np.any(idle):
+            pc.reset(idle)
+            thr[idle] = 0.0
+            pc.thr_sp[idle] = 0.0
+            pc.collective[idle] = 0.0
+        q_sp = thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp)
+        rate_sp = self.att_ctl.update(est.quat_wxyz, q_sp, self.tasks.yaw_rate_ff)
+        self.rate_ctl.sat_pos, self.rate_ctl.sat_neg = self.mixer.sat_pos, self.mixer.sat_neg
+        torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle)
+        torque = np.where(idle[:, None], 0.0, torque)
+        cmd = self.mixer.update(pc.collective, torque, com.armed)
+
+        self.att_sp_wxyz, self.thrust_sp, self.rate_sp_rad_s = q_sp, pc.collective.copy(), rate_sp
+        self.motor_cmd = cmd
+        return cmd

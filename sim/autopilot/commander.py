@@ -1,0 +1,282 @@
+"""PX4-style commander for N vehicles: arming, flight modes, takeoff/land/hold/offboard
+transitions, offboard-loss failsafe, land detector and auto-disarm.
+
+Per-vehicle commands (called by the MAVLink endpoint) return MAV_RESULT values and follow what
+PX4 accepts or denies (see docs/AUTOPILOT.md for the table). The per-tick work (`tick`) is
+vectorised: failsafe timers, the land detector and the auto-disarm timers run on arrays.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
+from sim.autopilot.params import ParamTable
+
+# MAV_SEVERITY values for STATUSTEXT
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+OFFBOARD_MIN_RATE_HZ = 2.0   # PX4: the stream must run at > 2 Hz before OFFBOARD can be engaged
+
+
+class OffboardStream:
+    """Latest offboard setpoint per vehicle (ENU, NaN = not set) and its arrival timing."""
+
+    def __init__(self, n: int):
+        self.pos = np.full((n, 3), np.nan)
+        self.vel = np.full((n, 3), np.nan)
+        self.acc = np.full((n, 3), np.nan)
+        self.yaw = np.full(n, np.nan)
+        self.yaw_rate = np.full(n, np.nan)
+        self.t_last = np.full(n, -np.inf)
+        self.interval = np.full(n, np.inf)
+        self.count = np.zeros(n, dtype=np.int64)
+
+    def record(self, i: int, sp: OffboardSetpoint, t_s: float) -> CommandResult:
+        try:
+            pos = np.asarray(sp.position_m, dtype=float).reshape(3)
+            vel = np.asarray(sp.velocity_m_s, dtype=float).reshape(3)
+            acc = np.asarray(sp.acceleration_m_s2, dtype=float).reshape(3)
+            yaw, yaw_rate = float(sp.yaw_rad), float(sp.yaw_rate_rad_s)
+        except (TypeError, ValueError):
+            return CommandResult.DENIED
+        vals = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
+        if np.any(np.isinf(vals)) or np.all(np.isnan(vals[:9])):
+            return CommandResult.DENIED        # nothing usable: PX4 ignores such a setpoint
+        self.pos[i], self.vel[i], self.acc[i] = pos, vel, acc
+        self.yaw[i], self.yaw_rate[i] = yaw, yaw_rate
+        if self.count[i] > 0:
+            self.interval[i] = t_s - self.t_last[i]
+        self.t_last[i] = t_s
+        self.count[i] += 1
+        return CommandResult.ACCEPTED
+
+    def available(self, i: int, now_s: float, loss_timeout_s: float) -> bool:
+        """Stream alive: >= 2 setpoints, arriving at >= 2 Hz, the last one recent."""
+        window = min(1.0 / OFFBOARD_MIN_RATE_HZ, loss_timeout_s) if loss_timeout_s > 0 else 1.0 / OFFBOARD_MIN_RATE_HZ
+        return bool(self.count[i] >= 2 and self.interval[i] <= 1.0 / OFFBOARD_MIN_RATE_HZ + 1e-9
+                    and now_s - self.t_last[i] <= window + 1e-9)
+
+
+class Commander:
+    def __init__(self, n: int, params: ParamTable, estimator):
+        self.n, self.p, self.est = n, params, estimator
+        self.mode = np.full(n, int(FlightMode.MANUAL), dtype=np.int64)
+        self.armed = np.zeros(n, dtype=bool)
+        self.landed_state = np.full(n, int(LandedState.ON_GROUND), dtype=np.int64)
+        self.failsafe = np.zeros(n, dtype=bool)
+        self.has_flown = np.zeros(n, dtype=bool)         # took off since arming
+        self.takeoff_latched = np.zeros(n, dtype=bool)   # PX4 takeoff state machine: flight
+        self.ground_t = np.zeros(n)                      # when it was last found on the ground
+        self._land_cond_since = np.full(n, np.nan)
+        self.hold_pos = np.zeros((n, 3))
+        self.takeoff_target = np.zeros((n, 3))
+        self.land_xy = np.zeros((n, 2))
+        self.mode_changed = np.zeros(n, dtype=bool)      # set by commands, read by flight tasks
+        self.stream = OffboardStream(n)
+        self.t_s = 0.0
+        self.status_text: list[deque] = [deque(maxlen=32) for _ in range(n)]
+        self.last_text: list[str] = [""] * n
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _say(self, i: int, severity: int, text: str) -> None:
+        self.status_text[i].append((severity, text))
+        self.last_text[i] = text
+
+    def _set_mode(self, i: int, mode: FlightMode) -> None:
+        self.mode[i] = int(mode)
+        self.failsafe[i] = False
+        self.mode_changed[i] = True
+
+    def _stop_point(self, i: int) -> np.ndarray:
+        """Where the vehicle comes to rest braking at MPC_ACC_HOR_MAX (hold/land position)."""
+        pos = self.est.pos_m[i].copy()
+        v = self.est.vel_m_s[i, :2]
+        a = self.p["MPC_ACC_HOR_MAX"][i]
+        pos[:2] += v * np.linalg.norm(v) / (2.0 * a)
+        return pos
+
+    def _in_air(self, i: int) -> bool:
+        return self.armed[i] and self.landed_state[i] != LandedState.ON_GROUND
+
+    # --- commands (per vehicle) ------------------------------------------------------------
+    def arm(self, i: int, force: bool = False) -> CommandResult:
+        if self.armed[i]:
+            return CommandResult.ACCEPTED
+        if not force:
+            if not self.est.initialised:
+                self._say(i, SEV_CRITICAL, "Arming denied: no position estimate")
+                return CommandResult.DENIED
+            if self.landed_state[i] != LandedState.ON_GROUND:
+                self._say(i, SEV_CRITICAL, "Arming denied: vehicle not landed")
+                return CommandResult.DENIED
+            if self.mode[i] == FlightMode.OFFBOARD and not self.offboard_available(i):
+                self._say(i, SEV_CRITICAL, "Arming denied: offboard signal lost")
+                return CommandResult.DENIED
+        self.armed[i] = True
+        self.has_flown[i] = False
+        self.takeoff_latched[i] = False
+        self.ground_t[i] = self.t_s
+        self._say(i, SEV_INFO, "Armed by external command")
+        return CommandResult.ACCEPTED
+
+    def disarm(self, i: int, force: bool = False, reason: str = "external command") -> CommandResult:
+        if not self.armed[i]:
+            return CommandResult.ACCEPTED
+        if not force and self.landed_state[i] != LandedState.ON_GROUND:
+            self._say(i, SEV_CRITICAL, "Disarming denied: not landed")
+            return CommandResult.DENIED
+        self.armed[i] = False
+        self.takeoff_latched[i] = False
+        self.landed_state[i] = int(LandedState.ON_GROUND)
+        self._say(i, SEV_INFO, f"Disarmed by {reason}")
+        return CommandResult.ACCEPTED
+
+    def takeoff(self, i: int, altitude_m: float | None = None) -> CommandResult:
+        """AUTO.TAKEOFF to altitude_m above home (None/NaN: MIS_TAKEOFF_ALT). Like PX4, the
+        mode switch is accepted while disarmed; the climb starts once armed."""
+        alt = self.p["MIS_TAKEOFF_ALT"][i] if altitude_m is None or (
+            isinstance(altitude_m, float) and math.isnan(altitude_m)) else altitude_m
+        try:
+            alt = float(alt)
+        except (TypeError, ValueError):
+            return CommandResult.DENIED
+        if not math.isfinite(alt):
+            self._say(i, SEV_CRITICAL, "Takeoff denied: invalid altitude")
+            return CommandResult.DENIED
+        if not self.est.initialised:
+            return CommandResult.TEMPORARILY_REJECTED
+        pos = self.est.pos_m[i]
+        self.takeoff_target[i] = (pos[0], pos[1], max(alt, pos[2]))
+        if alt < pos[2]:
+            self._say(i, SEV_WARNING, "Already higher than takeoff altitude")
+        self._set_mode(i, FlightMode.TAKEOFF)
+        return CommandResult.ACCEPTED
+
+    def land(self, i: int) -> CommandResult:
+        if self.est.initialised:
+            self.land_xy[i] = self._stop_point(i)[:2]
+        self._set_mode(i, FlightMode.LAND)
+        return CommandResult.ACCEPTED
+
+    def hold(self, i: int, mode: FlightMode = FlightMode.LOITER) -> CommandResult:
+        if not self.est.initialised:
+            return CommandResult.TEMPORARILY_REJECTED
+        self.hold_pos[i] = self._stop_point(i) if self._in_air(i) else self.est.pos_m[i]
+        self._set_mode(i, mode)
+        return CommandResult.ACCEPTED
+
+    def offboard_available(self, i: int) -> bool:
+        return self.stream.available(i, self.t_s, float(self.p["COM_OF_LOSS_T"][i]))
+
+    def set_mode(self, i: int, mode) -> CommandResult:
+        try:
+            mode = FlightMode(int(mode))
+        except (TypeError, ValueError):
+            return CommandResult.UNSUPPORTED
+        if mode == FlightMode.TAKEOFF:
+            return self.takeoff(i, None)
+        if mode == FlightMode.LAND:
+            return self.land(i)
+        if mode in (FlightMode.LOITER, FlightMode.POSCTL):
+            return self.hold(i, mode)
+        if mode == FlightMode.MANUAL:
+            if self._in_air(i):
+                self._say(i, SEV_CRITICAL, "Switching to Manual is currently not available: no manual control")
+                return CommandResult.DENIED
+            self._set_mode(i, FlightMode.MANUAL)
+            return CommandResult.ACCEPTED
+        if mode == FlightMode.OFFBOARD:
+            if not self.offboard_available(i):
+                self._say(i, SEV_CRITICAL, "Switching to Offboard is currently not available")
+                return CommandResult.DENIED
+            self.hold_pos[i] = self.est.pos_m[i]
+            self._set_mode(i, FlightMode.OFFBOARD)
+            return CommandResult.ACCEPTED
+        return CommandResult.UNSUPPORTED
+
+    # --- per tick (vectorised) ---------------------------------------------------------------
+    def start_takeoff(self, want_takeoff: np.ndarray) -> np.ndarray:
+        """PX4 takeoff state machine: an armed vehicle on the ground stays at idle until its
+        setpoint asks to climb (`want_takeoff`), then it is flying and the land detector says
+        so at once (PX4 leaves 'landed' as soon as the thrust rises). Returns who started."""
+        on_ground = self.landed_state == LandedState.ON_GROUND
+        start = self.armed & on_ground & want_takeoff & ~self.takeoff_latched
+        self.takeoff_latched |= start
+        self.has_flown |= start
+        self.landed_state[start] = int(LandedState.IN_AIR)
+        self._land_cond_since[start] = np.nan
+        return start
+
+    def tick(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
+        """Failsafe, land detector, takeoff completion and auto-disarm (vectorised).
+        collective / vel_sp_z are last tick's controller outputs."""
+        self.t_s = t_s
+        p, est = self.p, self.est
+        # Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT).
+        lost = (self.mode == FlightMode.OFFBOARD) & (t_s - self.stream.t_last > p["COM_OF_LOSS_T"])
+        for i in np.flatnonzero(lost):
+            self._offboard_lost(int(i))
+
+        # Land detector (in the air -> landed after LNDMC_TRIG_TIME of landed conditions).
+        in_air = self.armed & (self.landed_state != LandedState.ON_GROUND)
+        thr_min = p["MPC_THR_MIN"]
+        low_thr = collective <= thr_min + (hover_thrust - thr_min) * 0.3
+        v = est.vel_m_s
+        still = (np.abs(v[:, 2]) < p["LNDMC_Z_VEL_MAX"]) & (np.hypot(v[:, 0], v[:, 1]) < p["LNDMC_XY_VEL_MAX"]) \
+            & (np.linalg.norm(est.rates_rad_s, axis=1) < np.radians(p["LNDMC_ROT_MAX"]))
+        not_climbing = ~(vel_sp_z > 0.0)
+        cond = in_air & low_thr & still & not_climbing
+        since = np.where(cond, np.where(np.isnan(self._land_cond_since), t_s, self._land_cond_since), np.nan)
+        self._land_cond_since = since
+        landed_now = cond & (t_s - since >= p["LNDMC_TRIG_TIME"])
+        if np.any(landed_now):
+            self.landed_state[landed_now] = int(LandedState.ON_GROUND)
+            self.takeoff_latched[landed_now] = False
+            self.ground_t[landed_now] = t_s
+            for i in np.flatnonzero(landed_now):
+                self._say(int(i), SEV_INFO, "Landing detected")
+        # Disarmed vehicles are on the ground (PX4 land detector reports landed when disarmed).
+        self.landed_state[~self.armed] = int(LandedState.ON_GROUND)
+        self.ground_t[~self.armed | (self.landed_state != LandedState.ON_GROUND)] = t_s
+
+        # Takeoff complete -> LOITER at the takeoff target.
+        tko = (self.mode == FlightMode.TAKEOFF) & self.armed & (self.landed_state != LandedState.ON_GROUND)
+        done = tko & (np.abs(est.pos_m[:, 2] - self.takeoff_target[:, 2]) < p["NAV_MC_ALT_RAD"]) \
+            & (np.abs(v[:, 2]) < 0.3)
+        for i in np.flatnonzero(done):
+            i = int(i)
+            self.hold_pos[i] = self.takeoff_target[i]
+            self._set_mode(i, FlightMode.LOITER)
+            self._say(i, SEV_INFO, "Takeoff complete")
+
+        # Reported landed state: TAKEOFF / LANDING while flying those modes.
+        flying = self.armed & (self.landed_state != LandedState.ON_GROUND)
+        self.landed_state[flying] = np.where(self.mode[flying] == FlightMode.TAKEOFF, int(LandedState.TAKEOFF),
+                                             np.where(self.mode[flying] == FlightMode.LAND,
+                                                      int(LandedState.LANDING), int(LandedState.IN_AIR)))
+
+        # Auto-disarm on the ground: COM_DISARM_LAND after a flight, COM_DISARM_PRFLT before.
+        wait = np.where(self.has_flown, p["COM_DISARM_LAND"], p["COM_DISARM_PRFLT"])
+        expire = self.armed & (self.landed_state == LandedState.ON_GROUND) & ~self.takeoff_latched \
+            & (wait >= 0) & (t_s - self.ground_t >= wait)
+        for i in np.flatnonzero(expire):
+            i = int(i)
+            self.disarm(i, force=True, reason="auto disarm on land" if self.has_flown[i] else "auto preflight disarming")
+
+    def _offboard_lost(self, i: int) -> None:
+        act = int(self.p["COM_OBL_RC_ACT"][i])
+        in_air = self._in_air(i)
+        if act in (6, 7):   # terminate / disarm
+            self.disarm(i, force=True, reason="offboard loss failsafe")
+            self.mode[i] = int(FlightMode.LOITER)
+        elif act == 4 or (act == 3):   # land (RTL is not implemented: land in place)
+            self.land_xy[i] = self._stop_point(i)[:2]
+            self.mode[i] = int(FlightMode.LAND)
+        else:   # 0-2 need RC (absent): PX4 falls back to Hold; 5 is Hold
+            self.hold_pos[i] = self._stop_point(i) if in_air else self.est.pos_m[i]
+            self.mode[i] = int(FlightMode.LOITER)
+        self.failsafe[i] = True
+        self.mode_changed[i] = True
+        self._say(i, SEV_CRITICAL, "Failsafe: offboard control lost")

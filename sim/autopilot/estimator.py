@@ -1,0 +1,69 @@
+"""GNSS/RTK-like state estimate from ground truth, for all vehicles at once.
+
+The vehicle flies on this estimate, never on truth. Error model per axis (seeded numpy
+Generator, drawn in a fixed order so lockstep runs repeat bit for bit):
+- position: first-order Gauss-Markov error (sigma = gnss_noise_m, correlation time
+  `pos_tau_s`, like an RTK/EKF solution wandering slowly) plus small white noise;
+- velocity: white noise; attitude: small random rotation; body rates: gyro white noise;
+- acceleration: kinematic acceleration from truth (IMU specific force minus gravity) plus noise.
+Set `imu_noise=False` for noise-free attitude/rate/acceleration in unit tests.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.autopilot import quat
+from sim.state import WorldState
+
+
+@dataclass(frozen=True)
+class EstimatorNoise:
+    pos_gm_sigma_m: float = 0.02
+    pos_tau_s: float = 5.0
+    pos_white_m: float = 0.004
+    vel_white_m_s: float = 0.02
+    att_white_rad: float = 0.002
+    gyro_white_rad_s: float = 0.005
+    acc_white_m_s2: float = 0.1
+
+    @classmethod
+    def from_gnss(cls, gnss_noise_m: float, imu_noise: bool = True) -> "EstimatorNoise":
+        g = float(gnss_noise_m)
+        k = 1.0 if imu_noise else 0.0
+        return cls(pos_gm_sigma_m=g, pos_white_m=0.2 * g, vel_white_m_s=g,
+                   att_white_rad=0.002 * k, gyro_white_rad_s=0.005 * k, acc_white_m_s2=0.1 * k)
+
+
+class StateEstimator:
+    """Batched estimate arrays: pos_m, vel_m_s, acc_m_s2 (ENU), quat_wxyz, rates_rad_s (FLU), yaw_rad."""
+
+    def __init__(self, n: int, dt_s: float, rng: np.random.Generator, noise: EstimatorNoise):
+        self.n, self.dt_s, self.rng, self.noise = n, dt_s, rng, noise
+        self._phi = float(np.exp(-dt_s / noise.pos_tau_s))
+        self._pos_err = rng.standard_normal((n, 3)) * noise.pos_gm_sigma_m
+        self.pos_m = np.zeros((n, 3))
+        self.vel_m_s = np.zeros((n, 3))
+        self.acc_m_s2 = np.zeros((n, 3))
+        self.quat_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.rates_rad_s = np.zeros((n, 3))
+        self.yaw_rad = np.zeros(n)
+        self.body_z = np.tile([0.0, 0.0, 1.0], (n, 1))
+        self.initialised = False
+
+    def update(self, truth: WorldState) -> None:
+        nz, n, r = self.noise, self.n, self.rng
+        self._pos_err = self._phi * self._pos_err + \
+            np.sqrt(1.0 - self._phi ** 2) * nz.pos_gm_sigma_m * r.standard_normal((n, 3))
+        self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r.standard_normal((n, 3))
+        self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r.standard_normal((n, 3))
+        self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r.standard_normal((n, 3))
+        q = quat.normalize(quat.xyzw_to_wxyz(truth.robot_quat_xyzw))
+        if nz.att_white_rad > 0:
+            q = quat.mul(q, quat.small_rotation(nz.att_white_rad * r.standard_normal((n, 3))))
+        self.quat_wxyz = quat.canonical(quat.normalize(q))
+        self.rates_rad_s = truth.robot_omega_rad_s + nz.gyro_white_rad_s * r.standard_normal((n, 3))
+        self.yaw_rad = quat.yaw(self.quat_wxyz)
+        self.body_z = quat.body_z(self.quat_wxyz)
+        self.initialised = True

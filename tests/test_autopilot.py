@@ -1,0 +1,213 @@
+"""Autopilot unit tests and closed-loop flights on a small vectorised 6-DOF test integrator
+(motor lag, thrust k_f w^2, yaw torque k_m w^2, rigid body, flat ground), independent of
+sim/world.py so the loops can be checked on their own."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.airframe import load_airframe
+from sim.autopilot import quat
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
+from sim.autopilot.bank import AutopilotBank
+from sim.autopilot.mixer import Mixer
+from sim.autopilot.params import PARAM_DEFS, ParamTable
+from sim.autopilot.position_control import PositionControl
+from sim.state import WorldState
+
+AF = load_airframe("quadrotor")
+G = 9.81
+PHYS_DT = 0.002
+
+
+class QuadSim:
+    """N rigid quadrotors: first-order motor lag on rotor speed, thrust/torque from the
+    airframe (same model as sim.rotors), gravity, optional extra carried mass, ground at z=0."""
+
+    def __init__(self, n, thrust_scale=None, mass_kg=None, extra_mass_kg=None):
+        self.n = n
+        self.scale = np.ones(n) if thrust_scale is None else np.asarray(thrust_scale, float)
+        self.mass = np.full(n, AF.mass_kg) if mass_kg is None else np.asarray(mass_kg, float)
+        self.extra = np.zeros(n) if extra_mass_kg is None else np.asarray(extra_mass_kg, float)
+        self.inertia = np.array(AF.inertia_kg_m2)
+        r = AF.rotor_positions_m()
+        self.W = np.stack([np.full(4, AF.k_f), AF.k_f * r[:, 1], -AF.k_f * r[:, 0],
+                           -AF.rotor_spin_dirs() * AF.k_m], axis=1)   # (4 rotors, [Fz, tx, ty, tz])
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.q = np.tile([1.0, 0, 0, 0], (n, 1))
+        self.omega = np.zeros((n, 3))
+        self.w = np.zeros((n, 4))
+        self.w_cmd = np.zeros((n, 4))
+        self.t = 0.0
+        self.ext_force = np.zeros((n, 3))
+
+    def set_cmd(self, cmd):
+        self.w_cmd = AF.max_rotor_speed_rad_s * np.sqrt(np.clip(cmd, 0, 1))
+
+    def step(self, dt=PHYS_DT):
+        self.w += (self.w_cmd - self.w) * (1 - math.exp(-dt / AF.motor_time_constant_s))
+        wr = ((self.w ** 2) @ self.W) * self.scale[:, None]
+        m = self.mass + self.extra
+        f_world = quat.rotate(self.q, np.stack([np.zeros(self.n), np.zeros(self.n), wr[:, 0]], 1))
+        f_world[:, 2] -= m * G
+        f_world += self.ext_force
+        acc = f_world / m[:, None]
+        tau = wr[:, 1:]
+        iw = self.inertia * self.omega
+        dom = (tau - np.cross(self.omega, iw)) / self.inertia
+        v_old = self.vel.copy()
+        self.vel = self.vel + acc * dt
+        self.pos = self.pos + self.vel * dt
+        self.omega = self.omega + dom * dt
+        self.q = quat.normalize(quat.mul(self.q, quat.small_rotation(self.omega * dt)))
+        ground = self.pos[:, 2] <= 0.0
+        if np.any(ground):   # flat ground: no penetration, no sliding, stays level
+            self.pos[ground, 2] = 0.0
+            self.vel[ground] = 0.0
+            self.omega[ground] = 0.0
+            yaw = quat.yaw(self.q[ground])
+            self.q[ground] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], 1)
+        self.acc = (self.vel - v_old) / dt
+        self.t += dt
+
+    def state(self):
+        n = self.n
+        z3 = np.zeros((n, 3))
+        return WorldState(t_s=self.t, robot_pos_m=self.pos.copy(), robot_vel_m_s=self.vel.copy(),
+                          robot_quat_xyzw=self.q[:, [1, 2, 3, 0]].copy(), robot_omega_rad_s=self.omega.copy(),
+                          robot_accel_m_s2=self.acc.copy(), hook_pos_m=self.pos.copy(), payload_pos_m=np.zeros(3),
+                          payload_vel_m_s=np.zeros(3), payload_quat_xyzw=np.array([0, 0, 0, 1.0]),
+                          tension_n=np.zeros(n), attached=np.zeros(n, bool), wind_m_s=z3, rotor_speed_rad_s=self.w.copy())
+
+
+def make(n=1, seed=0, gnss=0.0, imu_noise=False, **kw):
+    sim = QuadSim(n, **kw)
+    mass = sim.mass
+    bank = AutopilotBank(n, AF, 0.004, np.random.default_rng(seed), sim.scale, mass, gnss, 488.0, imu_noise=imu_noise)
+    bank.update(0.0, sim.state())
+    return sim, bank
+
+
+def fly(sim, bank, seconds, each_tick=None):
+    """Lockstep: physics at 500 Hz, autopilot at 250 Hz. each_tick(t) runs before each update."""
+    for _ in range(int(round(seconds / 0.004))):
+        sim.step()
+        sim.step()
+        if each_tick is not None:
+            each_tick(sim.t)
+        sim.set_cmd(bank.update(sim.t, sim.state()))
+
+
+def takeoff(sim, bank, seconds=8.0):
+    for i in range(sim.n):
+        assert bank.arm(i) == CommandResult.ACCEPTED
+        assert bank.takeoff(i, None) == CommandResult.ACCEPTED
+    fly(sim, bank, seconds)
+
+
+# --- parameters ---------------------------------------------------------------------------------
+
+def test_param_defaults_and_range_checks():
+    t = ParamTable(2)
+    s = t.store(1)
+    assert s.get("MPC_TILTMAX_AIR") == 45.0
+    assert s.get("MIS_TAKEOFF_ALT") == 2.5
+    assert s.get("COM_OF_LOSS_T") == 1.0
+    assert s.set("MPC_TILTMAX_AIR", 30.0) is True and s.get("MPC_TILTMAX_AIR") == 30.0
+    assert t["MPC_TILTMAX_AIR"][0] == 45.0          # per vehicle
+    assert s.set("MPC_TILTMAX_AIR", 95.0) is False and s.get("MPC_TILTMAX_AIR") == 30.0
+    assert s.set("MPC_TILTMAX_AIR", float("nan")) is False
+    assert s.set("MPC_THR_MIN", 0.01) is False and s.get("MPC_THR_MIN") == pytest.approx(0.12)
+    assert s.set("COM_OBL_RC_ACT", 2.5) is False     # integer parameter
+    assert s.set("COM_OBL_RC_ACT", 5) is True and s.get("COM_OBL_RC_ACT") == 5
+    assert s.set("NOT_A_PARAM", 1.0) is False
+    with pytest.raises(KeyError):
+        s.get("NOT_A_PARAM")
+    names = s.names()
+    assert len(names) == len(set(names)) == len(PARAM_DEFS)
+    for d in PARAM_DEFS:
+        assert d.min <= d.default <= d.max, d.name
+
+
+# --- mixer ------------------------------------------------------------------------------------
+
+def test_mixer_reproduces_demanded_thrust_and_torque():
+    n = 200
+    rng = np.random.default_rng(1)
+    scale = rng.uniform(0.7, 1.5, n)
+    mx = Mixer(n, AF, scale)
+    c = rng.uniform(0.3, 0.6, n)
+    tq = rng.uniform(-0.15, 0.15, (n, 3))
+    u = mx.update(c, tq, np.ones(n, bool))
+    assert np.all((u > mx.u_min) & (u < 1.0))
+    # Physical wrench from the rotor model equals the demand (thrust c of full, torque tq * scale_nm).
+    t_r = AF.k_f * AF.max_rotor_speed_rad_s ** 2 * scale
+    r = AF.rotor_positions_m()
+    f = u * t_r[:, None]
+    thrust = f.sum(1)
+    tau = np.stack([f @ r[:, 1], -(f @ r[:, 0]), -(f @ AF.rotor_spin_dirs()) * AF.k_m / AF.k_f], 1)
+    np.testing.assert_allclose(thrust, c * 4 * t_r, rtol=1e-12)
+    np.testing.assert_allclose(tau, tq * mx.torque_scale_nm, rtol=1e-9, atol=1e-12)
+    assert mx.torque_scale_nm[0] == pytest.approx(2 * AF.arm_length_m / math.sqrt(2) * AF.k_f * 900.0 ** 2)
+    assert not mx.sat_pos.any() and not mx.sat_neg.any()
+
+
+def test_mixer_saturation_keeps_roll_pitch_over_thrust_and_yaw():
+    mx = Mixer(3, AF, np.ones(3))
+    armed = np.ones(3, bool)
+    # Full thrust plus a roll demand: thrust is reduced, roll is delivered.
+    u = mx.update(np.array([1.0, 0.5, 0.0]), np.array([[0.3, 0, 0], [0.1, 0, 0.9], [0, 0, 0]]), armed)
+    assert u.max() <= 1.0 and u.min() >= mx.u_min - 1e-12
+    assert mx.torque_achieved[0, 0] == pytest.approx(0.3, abs=1e-9)
+    assert mx.thrust_achieved[0] < 0.9
+    # Big yaw at mid thrust: roll kept exactly, yaw cut (and flagged), thrust not raised.
+    assert mx.torque_achieved[1, 0] == pytest.approx(0.1, abs=1e-9)
+    assert mx.torque_achieved[1, 2] < 0.9 and mx.sat_pos[1, 2]
+    assert mx.thrust_achieved[1] <= 0.5 + 1e-9
+    # Zero thrust armed: idle speed on every motor; disarmed: off.
+    np.testing.assert_allclose(u[2], mx.u_min)
+    assert mx.u_min == pytest.approx((AF.min_rotor_speed_rad_s / AF.max_rotor_speed_rad_s) ** 2)
+    u = mx.update(np.array([0.5, 0.5, 0.5]), np.zeros((3, 3)), np.array([True, False, True]))
+    assert np.all(u[1] == 0.0) and np.allclose(u[0], 0.5)
+
+
+# --- position control -------------------------------------------------------------------------
+
+def test_acceleration_to_thrust_and_tilt_limit():
+    t = ParamTable(4)
+    pc = PositionControl(4, 0.004, t)
+    nan = np.full((4, 3), np.nan)
+    z = np.zeros((4, 3))
+    acc = np.array([[0, 0, 0], [0, 0, 1.0], [50.0, 0, 0], [3.0, -4.0, 0]])
+    hover = np.full(4, 0.3)
+    tilt = np.radians(np.array([45.0, 45.0, 45.0, 20.0]))
+    thr = pc.update(z, z, z, nan, nan, acc, hover, tilt)
+    g0 = 9.80665
+    np.testing.assert_allclose(thr[0], [0, 0, 0.3], atol=1e-12)
+    np.testing.assert_allclose(thr[1], [0, 0, (1.0 + g0) / g0 * 0.3], rtol=1e-12)
+    ang = np.degrees(np.arccos(thr[:, 2] / np.linalg.norm(thr, axis=1)))
+    assert ang[2] == pytest.approx(45.0, abs=1e-6)        # 50 m/s^2 sideways -> capped at 45 deg
+    assert ang[3] == pytest.approx(20.0, abs=1e-6)        # 5 m/s^2 needs 27 deg; capped at 20
+    assert ang[0] == 0.0 and ang[1] == 0.0
+    assert thr[2, 2] == pytest.approx(0.3, rel=1e-9)      # vertical thrust kept at hover
+    assert math.atan2(-thr[3, 1], thr[3, 0]) == pytest.approx(math.atan2(4, 3), abs=1e-9)
+
+
+def test_tilt_limit_is_respected_in_flight():
+    sim, bank = make(1)
+    takeoff(sim, bank, 6.0)
+    bank.params[0].set("MPC_TILTMAX_AIR", 25.0)
+    worst = []
+
+    def stream(t):
+        bank.set_offboard_setpoint(0, OffboardSetpoint(acceleration_m_s2=(20.0, 0.0, 0.0)), t)
+        worst.append(math.degrees(math.acos(np.clip(quat.body_z(sim.q)[0, 2], -1, 1))))
+    fly(sim, bank, 0.2, stream)
+    assert bank.set_mode(0, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
+    worst.clear()
+    fly(sim, bank, 1.5, stream)
+    assert 22.0 < max(worst) < 25.0 + 2.0      # reaches the cap, overshoots it by < 2 deg
