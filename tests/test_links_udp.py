@@ -55,7 +55,7 @@ class KinematicPx4(threading.Thread):
 
     def _command(self, m, now):
         c = m.command
-        self.commands.append(c)
+        self.commands.append((c, m.param1))
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = m.param1 > 0.5
             self._ack(m, 0)
@@ -200,8 +200,12 @@ def test_same_sequence_both_implementations(scheme):
     assert 0.4 < r["east_speed_m_s"] < 1.5                    # 0.5 m/s^2 east for ~1.5-2 s, NED north/east swapped back
     assert abs(r["final_alt_m"]) < 0.05
     assert 3135 in r["masks"]                                 # acceleration-only setpoints
+    intervals = {int(p1) for c, p1 in px4.commands if c == M.MAV_CMD_SET_MESSAGE_INTERVAL}
+    assert {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU} <= intervals
     if scheme == "mavsdk+udpin":
         assert px4.params["MIS_TAKEOFF_ALT"] == pytest.approx(3.0)
+        assert link.rate_results.get("imu") == "SUCCESS"
 
 
 @pytest.mark.timeout(30)

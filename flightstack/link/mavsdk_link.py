@@ -53,6 +53,7 @@ class MavsdkLink(AutopilotLink):
                          "unix_epoch_time": 5.0, "landed_state": 5.0, **(rates_hz or {})}
         self.telemetry = LinkTelemetry()
         self.error: Optional[str] = None               # why connecting failed, if it did
+        self.rate_results: dict[str, str] = {}         # telemetry topic -> MAVSDK result of set_rate
         self._lock = threading.Lock()
         self._latest: dict[str, object] = {}           # newest sample per telemetry topic (NED)
         self._results: "queue.Queue[tuple[PendingCommand, Optional[int], str]]" = queue.Queue()
@@ -97,11 +98,10 @@ class MavsdkLink(AutopilotLink):
             self._telem, self._gripper = Telemetry(system), Gripper(system)
             self._subscribe()
             self._ready.set()
-            for topic, hz in self.rates_hz.items():    # blocking calls: fine in this thread
-                try:
-                    getattr(self._telem, "set_rate_" + topic)(float(hz))
-                except Exception:                      # rate requests are best effort, as in PX4
-                    pass
+            for topic, hz in self.rates_hz.items():    # async: close() never waits on these
+                def done(result, _user=None, topic=topic):
+                    self.rate_results[topic] = getattr(result, "name", str(result))
+                getattr(self._telem, f"set_rate_{topic}_async")(float(hz), done)
         except Exception as exc:                      # reported via .error / telemetry staying empty
             self.error = str(exc)
 
