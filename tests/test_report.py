@@ -148,3 +148,16 @@ def test_interrupted_recording_is_readable(mission, tmp_path):
     log.close(None)
     t, ten = read_scalars(path, "plots/tension")
     assert len(t) == 20 and t[-1] == pytest.approx(0.95)
+
+
+def test_inspect_prints_the_viewer_command_without_display(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    from swarmlift.report import inspect as insp
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert insp.run(argparse.Namespace(run_dir=str(tmp_path), print_only=False)) == 2
+    (tmp_path / "telemetry.rrd").write_bytes(b"")
+    assert insp.run(argparse.Namespace(run_dir=str(tmp_path), print_only=False)) == 0
+    out = capsys.readouterr().out
+    assert "no display" in out and str((tmp_path / "telemetry.rrd").resolve()) in out and "rerun" in out
