@@ -27,7 +27,7 @@ CABLE_DAMPING_RATIO = 0.1
 class CableSet:
     """N cables, robot i's hook to the single payload hook."""
 
-    def __init__(self, lengths_m, robot_mass_kg, payload_mass_kg: float, attached=None,
+    def __init__(self, lengths_m, robot_mass_kg, payload_mass_kg: float, dt_s: float, attached=None,
                  ea_n: float = NYLON_EA_N, damping_ratio: float = CABLE_DAMPING_RATIO):
         self.length_m = np.asarray(lengths_m, dtype=float).copy()
         n = self.length_m.size
@@ -40,32 +40,47 @@ class CableSet:
         m_red = m_r * payload_mass_kg / (m_r + payload_mass_kg)
         self.c_n_s_m = 2.0 * damping_ratio * np.sqrt(self.k_n_m * m_red)
         self.attached = np.ones(n, dtype=bool) if attached is None else np.asarray(attached, dtype=bool).copy()
+        self.dt_s = float(dt_s)
         self.tension_n = np.zeros(n)
         self.stretch_m = np.zeros(n)
+        self._dist_prev = None
+        self._gains()
+
+    def _gains(self) -> None:
+        self._k_att = self.k_n_m * self.attached
+        self._c_att_dt = self.c_n_s_m * self.attached / self.dt_s
 
     def release(self, i: int) -> None:
         """Gripper of robot i opens: no tension from the next force evaluation on."""
         self.attached[i] = False
+        self._gains()
 
     def attach(self, i: int) -> None:
         """Robot i hooks its cable to the payload (a joining robot)."""
         self.attached[i] = True
+        self._gains()
 
-    def forces(self, hook_m: np.ndarray, hook_vel_m_s: np.ndarray,
-               payload_hook_m: np.ndarray, payload_hook_vel_m_s: np.ndarray) -> np.ndarray:
-        """World-frame force on each robot's hook (N, 3); the payload hook gets minus the sum.
-        Updates `tension_n` and `stretch_m`."""
+    def reset_rate(self, hook_m: np.ndarray, payload_hook_m) -> None:
+        """Set the end-to-end distances the next `forces` call differentiates against."""
+        d = payload_hook_m - hook_m
+        self._dist_prev = np.sqrt(np.einsum("ij,ij->i", d, d))
+
+    def forces(self, hook_m: np.ndarray, payload_hook_m: np.ndarray) -> np.ndarray:
+        """World-frame force on each robot's hook (N, 3); the payload gets minus each of them.
+        Called once per physics step of dt_s: the stretch rate is the backward difference of
+        the end distance, which for PyBullet's semi-implicit Euler step equals the rate from the
+        current end velocities. Updates `tension_n` and `stretch_m`."""
         d = payload_hook_m - hook_m
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        u = d / np.maximum(dist, 1e-9)[:, None]
         stretch = dist - self.length_m
-        rate = np.einsum("ij,ij->i", payload_hook_vel_m_s - hook_vel_m_s, u)
-        t = self.k_n_m * stretch + self.c_n_s_m * rate
-        t *= (stretch > 0.0) & self.attached
+        prev = dist if self._dist_prev is None else self._dist_prev
+        t = self._k_att * stretch + self._c_att_dt * (dist - prev)
+        t *= stretch > 0.0
         np.maximum(t, 0.0, out=t)
+        self._dist_prev = dist
         self.tension_n = t
         self.stretch_m = stretch
-        return t[:, None] * u
+        return (t / np.maximum(dist, 1e-9))[:, None] * d
 
     def elastic_energy_j(self) -> float:
         """Spring energy stored in the taut, attached cables (for energy checks)."""

@@ -78,6 +78,11 @@ class RotorBank:
             self.failed[i, int(motor) - 1] = True
         self.cmd_speed_rad_s[self.failed] = 0.0
 
+    def thrust_fraction_sum(self) -> np.ndarray:
+        """(N,) sum over rotors of thrust / nominal max rotor thrust (the rotor-drag factor)."""
+        w = self.speed_rad_s
+        return np.einsum("ij,ij->i", w, w) * (self.scale / self.w_max ** 2)
+
     def step(self) -> np.ndarray:
         """Advance the motor lag one physics step; return the body wrench (N, 5) (see module doc)."""
         w = self.speed_rad_s

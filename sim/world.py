@@ -34,6 +34,7 @@ _EPS = np.zeros((3, 3, 3))  # Levi-Civita: cross(a, b)_i = eps_ijk a_j b_k
 _EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
 _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 COLLISION_CHECK_HZ = 25.0
+WIND_RATE_HZ = 50.0  # wind sample rate: low-altitude Dryden turbulence and 1-cos gusts are < 5 Hz
 
 
 def quat_to_rot(q_xyzw: np.ndarray) -> np.ndarray:
@@ -89,7 +90,7 @@ class World:
         self.thrust_scale = np.array([r.thrust_scale for r in robots])
         self.rotors = RotorBank(af, n, self.dt_s, self.thrust_scale)
         self.drag = DragModel(af, n, mission.payload)
-        self.cables = CableSet([r.cable_length_m for r in robots], self.robot_mass_kg, self.payload_mass_kg,
+        self.cables = CableSet([r.cable_length_m for r in robots], self.robot_mass_kg, self.payload_mass_kg, self.dt_s,
                                [r.attached for r in robots])
         w_dt = self.cables.omega_max_rad_s(self.payload_mass_kg) * self.dt_s
         if w_dt > 1.0:
@@ -102,16 +103,22 @@ class World:
         self._held_vel = np.zeros((n, 3))
         self._held_quat = np.zeros((n, 4))
         self._wind = np.zeros((n + 1, 3))
-        self._fc = np.zeros((2 * n, 3))
-        self._ends = np.zeros((2 * n, 3))
-        self._w_ends = np.zeros((2 * n, 3))
+        self._ft_slow = np.zeros((n + 1, 3, 2))
+        ox, oy, oz = self._hook_local_r
+        self._hook_skew_t = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]]).T  # f @ S^T = off x f
+        self._any_held = False
+        self._n13 = 13 * (n + 1)
         self._ft_b = np.zeros((n + 1, 3, 2))
         self._debug_lines: list[int] = []
 
         self.ap_every = max(1, int(round(mission.physics_rate_hz / mission.autopilot_rate_hz)))
+        self.wind_every = self.ap_every * max(1, int(round(mission.autopilot_rate_hz / WIND_RATE_HZ)))
         self.wind = self._make_wind(wind, np.random.default_rng(wind_ss))
         self.autopilot = self._make_autopilot(autopilot, np.random.default_rng(ap_ss))
         self._read()
+        self.cables.reset_rate(self._S[:n, 0:3] + np.einsum("nij,j->ni", self._R[:n], self._hook_local_r),
+                               self._S[n, 0:3] + self._anchor_local @ self._R[n].T)
+        self._update_drag()
         self._v_prev = self._S[:, 7:10].copy()
         self._coll_every = max(1, int(round(mission.physics_rate_hz / COLLISION_CHECK_HZ)))
         self._coll = CollisionCounter(self.robot_ids, self.ground_id, self.platform_ids, self.payload_id,
@@ -124,7 +131,7 @@ class World:
         mod = _try_import("sim.wind")
         if mod is None:
             return None
-        return mod.WindField(self.mission.world.wind, rng, self.dt_s * self.ap_every)
+        return mod.WindField(self.mission.world.wind, rng, self.dt_s * self.wind_every)
 
     def _make_autopilot(self, autopilot, rng):
         if autopilot != "auto":
@@ -137,34 +144,35 @@ class World:
 
     # ---------------------------------------------------------------- stepping
     def step(self, n_steps: int = 1) -> None:
-        """Advance n_steps physics steps (autopilot and wind at the autopilot rate)."""
+        """Advance n_steps physics steps. The autopilot and the drag run at the autopilot rate,
+        the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step."""
         for _ in range(int(n_steps)):
-            if self._k % self.ap_every == 0:
-                if self.wind is not None:
+            k = self._k
+            if k % self.ap_every == 0:
+                if self.wind is not None and k % self.wind_every == 0:
                     self._wind = np.asarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
                 if self.autopilot is not None:
                     self.rotors.set_commands(self.autopilot.update(self.t_s, self.state()))
+                self._update_drag()
             self._apply_forces()
             p.stepSimulation(physicsClientId=self.client)
-            self._k += 1
-            self.t_s = self._k * self.dt_s
-            self._v_prev = self._S[:, 7:10].copy()
+            self._k = k = k + 1
+            self.t_s = k * self.dt_s
+            self._v_prev = self._S[:, 7:10]
             self._read()
-            if self._k % self._coll_every == 0:
+            if k % self._coll_every == 0:
                 s = self._S
                 self._coll.check(self.client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._R[:self.n, 2, 2])
-            if self.gui and self._k % 10 == 0:
+            if self.gui and k % 10 == 0:
                 self._draw_cables()
 
     def _read(self) -> None:
         """One getBasePositionAndOrientation + getBaseVelocity per body -> self._S (N+1, 13)."""
         c = self.client
         gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
-        rows = [gb(b, physicsClientId=c) + gv(b, physicsClientId=c) for b in self.body_ids]
-        self._pos_tuples = [r[0] for r in rows]
-        self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float,
-                              13 * len(rows)).reshape(-1, 13)
-        if self._held.any():
+        self._rows = rows = [gb(b, physicsClientId=c) + gv(b, physicsClientId=c) for b in self.body_ids]
+        self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float, self._n13).reshape(-1, 13)
+        if self._any_held:
             self._reset_held()
         self._R = quat_to_rot(self._S[:, 3:7])
 
@@ -173,52 +181,44 @@ class World:
         for i in np.flatnonzero(self._held):
             if self._k > 0:
                 self._held_pos[i] += self._held_vel[i] * self.dt_s
-            pos, vel = self._held_pos[i].tolist(), self._held_vel[i].tolist()
-            p.resetBasePositionAndOrientation(self.robot_ids[i], pos, self._held_quat[i].tolist(), physicsClientId=c)
+            pos, vel, q = self._held_pos[i].tolist(), self._held_vel[i].tolist(), self._held_quat[i].tolist()
+            p.resetBasePositionAndOrientation(self.robot_ids[i], pos, q, physicsClientId=c)
             p.resetBaseVelocity(self.robot_ids[i], vel, [0, 0, 0], physicsClientId=c)
-            self._S[i] = pos + self._held_quat[i].tolist() + vel + [0.0, 0.0, 0.0]
-            self._pos_tuples[i] = tuple(pos)
+            self._S[i] = pos + q + vel + [0.0, 0.0, 0.0]
+            self._rows[i] = (tuple(pos), tuple(q), tuple(vel), (0.0, 0.0, 0.0))
+
+    def _update_drag(self) -> None:
+        """Body-frame drag of all bodies against the local wind (held until the next tick)."""
+        S, R = self._S, self._R
+        v_air_b = np.einsum("nji,nj->ni", R, S[:, 7:10] - self._wind)
+        self._ft_slow[:, :, 0] = self.drag.body_force(v_air_b, self.rotors.thrust_fraction_sum())
 
     def _apply_forces(self) -> None:
+        """Sum rotor wrench, drag and cable forces into one world-frame force and torque per body."""
         n, S, R = self.n, self._S, self._R
         wrench = self.rotors.step()                      # (N, 5) body frame
         ft = self._ft_b                                  # (N+1, 3, [force, torque]) body frame
-        ft[:, :, 0] = 0.0
-        ft[:n, 2, 0] = wrench[:, 0]
+        np.copyto(ft, self._ft_slow)
+        ft[:n, 2, 0] += wrench[:, 0]
         ft[:n, :, 1] = wrench[:, 1:4]
-        vel, omega = S[:, 7:10], S[:, 10:13]
-        v_air_b = np.einsum("nji,nj->ni", R, vel - self._wind)
-        ft[:, :, 0] += self.drag.body_force(v_air_b, wrench[:, 4])
-        # cable ends: robot hooks (fixed body offset) and payload anchors, world frame
-        ho = np.einsum("nij,j->ni", R[:n], self._hook_local_r)
-        ap = self._anchor_local @ R[n].T
-        ends = self._ends
-        ends[:n] = ho
-        ends[n:] = ap
-        w_ends = self._w_ends
-        w_ends[:n] = omega[:n]
-        w_ends[n:] = omega[n]
-        v_ends = np.einsum("ijk,nj,nk->ni", _EPS, w_ends, ends)
-        f = self.cables.forces(S[:n, 0:3] + ho, vel[:n] + v_ends[:n], S[n, 0:3] + ap, vel[n] + v_ends[n:])
-        fc = self._fc                                    # (2N, 3): on robot hooks, on payload anchors
-        fc[:n] = f
-        fc[n:] = -f
-        tc = np.einsum("ijk,nj,nk->ni", _EPS, ends, fc)
+        ho = np.einsum("nij,j->ni", R[:n], self._hook_local_r)   # robot hook offsets, world
+        ap = self._anchor_local @ R[n].T                          # payload anchor offsets, world
+        f = self.cables.forces(S[:n, 0:3] + ho, S[n, 0:3] + ap)  # (N, 3) on robot hooks
+        f_b = np.einsum("nji,nj->ni", R[:n], f)
+        ft[:n, :, 0] += f_b
+        ft[:n, :, 1] += f_b @ self._hook_skew_t                   # hook offset x force, body
         ftw = R @ ft
-        force = ftw[:, :, 0]
-        torque = ftw[:, :, 1]
-        force[:n] += f
-        torque[:n] += tc[:n]
+        force, torque = ftw[:, :, 0], ftw[:, :, 1]
         force[n] -= f.sum(axis=0)
-        torque[n] += tc[n:].sum(axis=0)
-        if self._held.any():
+        torque[n] -= np.einsum("ijk,nj,nk->i", _EPS, ap, f)      # sum of anchor x (-f)
+        if self._any_held:
             force[:n][self._held] = 0.0
             force[:n, 2][self._held] = self.robot_mass_kg[self._held] * self._g
             torque[:n][self._held] = 0.0
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
-        for b, f, pos, t in zip(self.body_ids, force.tolist(), self._pos_tuples, torque.tolist()):
-            af(b, -1, f, pos, wf, physicsClientId=c)
+        for b, fo, row, t in zip(self.body_ids, force.tolist(), self._rows, torque.tolist()):
+            af(b, -1, fo, row[0], wf, physicsClientId=c)
             at(b, -1, t, wf, physicsClientId=c)
 
     # ---------------------------------------------------------------- readout
@@ -290,10 +290,12 @@ class World:
             self._held_pos[i] = self._S[i, 0:3]
             self._held_quat[i] = self._S[i, 3:7]
             self._held_vel[i] = velocity_m_s
+        self._any_held = bool(self._held.any())
         self._read()
 
     def free_robots(self, indices) -> None:
         self._held[np.atleast_1d(indices)] = False
+        self._any_held = bool(self._held.any())
 
     def _draw_cables(self) -> None:
         s = self.state()

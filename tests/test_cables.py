@@ -34,16 +34,18 @@ def hanging_world(n, mass, length, radius=1.0, robot_z=8.0, extra_drop_m=0.0):
 
 
 def test_cable_force_element_cannot_push():
-    c = CableSet([2.0, 2.0, 2.0], 2.6, 5.0)
+    dt = 0.002
+    c = CableSet([2.0, 2.0, 2.0], 2.6, 5.0, dt)
     hooks = np.array([[0.0, 0.0, 1.98], [0.0, 0.0, 2.1], [0.0, 0.0, 2.01]])
     vel = np.array([[0.0, 0.0, 60.0], [0.0, 0.0, 0.0], [0.0, 0.0, -30.0]])  # 1 separating, 3 shortening fast
-    f = c.forces(hooks, vel, np.zeros(3), np.zeros(3))
+    c.reset_rate(hooks - vel * dt, np.zeros(3))
+    f = c.forces(hooks, np.zeros(3))
     assert np.all(f[0] == 0.0) and c.tension_n[0] == 0.0          # slack: no damper force either
     assert c.tension_n[1] == pytest.approx(c.k_n_m[1] * 0.1 / 1.0 * 1.0, rel=1e-9)  # taut, at rest
     assert f[1][2] == pytest.approx(-c.tension_n[1])               # pulls the robot down to the payload
     assert c.tension_n[2] == 0.0                                    # damper would push: clamped
     c.release(1)
-    c.forces(hooks, vel, np.zeros(3), np.zeros(3))
+    c.forces(hooks, np.zeros(3))
     assert c.tension_n[1] == 0.0
 
 
@@ -78,15 +80,13 @@ def test_p2p_rod_pushes_but_tension_only_cable_does_not():
 
     # Chosen construction: tension-only force element, same scene.
     cl, a, b = _two_bodies_zero_g()
-    cab = CableSet([1.8], 2.6, 5.0)
+    cab = CableSet([1.8], 2.6, 5.0, 0.002)
     peak = [0.0]
 
     def apply():
         pa = np.array(p.getBasePositionAndOrientation(a, physicsClientId=cl)[0]) + [0, 0, -0.1]
         pb = np.array(p.getBasePositionAndOrientation(b, physicsClientId=cl)[0]) + [0, 0, 0.1]
-        va = np.array(p.getBaseVelocity(a, physicsClientId=cl)[0])[None]
-        vb = np.array(p.getBaseVelocity(b, physicsClientId=cl)[0])
-        f = cab.forces(pa[None], va, pb, vb)
+        f = cab.forces(pa[None], pb)
         peak[0] = max(peak[0], cab.tension_n[0])
         p.applyExternalForce(b, -1, (-f[0]).tolist(), pb.tolist(), p.WORLD_FRAME, physicsClientId=cl)
 
