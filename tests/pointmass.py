@@ -203,3 +203,22 @@ class PointMassSwarm:
                 r.tension_n.append(self.tension.copy())
                 r.nodes_m.append(self.nodes.copy())
         return self.rec.arrays()
+
+
+def make_mission(n: int = 4, mass_kg: float = 4.0, cable_m: float = 2.5, ring_m: float = 1.4,
+                 goals=None, events=(), controller=None, robots_list=None, sensors=None, **top):
+    """A small mission dict -> Mission for the point-mass tests (transport starts at 1 s)."""
+    from mission.loader import parse_mission
+    robots = {"count": n, "ring_radius_m": ring_m, "defaults": {"cable_length_m": cable_m}}
+    if robots_list is not None:
+        robots["list"] = robots_list
+    ctrl = {"transport_start_s": 1.0, "max_speed_m_s": 1.0, "max_accel_m_s2": 0.5}
+    ctrl.update(controller or {})
+    d = dict(name="pointmass", payload={"mass_kg": mass_kg, "size_m": [0.35, 0.35, 0.25]},
+             robots=robots, controller=ctrl, duration_s=500, events=list(events),
+             goals=goals if goals is not None else [{"type": "lift", "altitude_m": 5.0},
+                                                    {"type": "hold", "duration_s": 400}])
+    if sensors:
+        d["sensors"] = sensors
+    d.update(top)
+    return parse_mission(d)

@@ -1,0 +1,228 @@
+"""The dissipative outer loop: hand-computed terms, signs, saturation, capability, and point-mass
+closed loops (transport, Theorem 2, unplug-and-play, limited perception, noise/dropouts)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.control import design_for, make_controller
+from flightstack.control.dissipative import (DissipativeController, node_spring_terms, resolve_gains,
+                                             saturate, virtual_nodes)
+from flightstack.control.types import Neighbour, Observation, ReferenceSample
+from tests.pointmass import Noise, PointMassSwarm, make_mission
+
+GAINS = {"k_ij": 10.0, "c_ij": 6.0, "k_i": 20.0, "c_i": 10.0, "f_c": 4.0, "k_track": 10.0, "c_track": 6.0}
+
+
+def two_robot_controller():
+    """Robot 1 of 2; hooks at the robot centres; payload hook at the origin; node layer z = 2;
+    rest lengths l_12(0) = 3, l_10(0) = 1.5, l_1(0) = 1."""
+    m = make_mission(n=2, mass_kg=2.0, cable_m=2.0, ring_m=1.0,
+                     controller={"hook_below_robot_m": 0.0, "gains": GAINS, "tilt_max_deg": 80.0})
+    d = design_for(m, resolve_gains(m, 1))
+    d = dataclasses.replace(d, l_ij0_m=3.0, l_i00_m=1.5, l_i0_m=np.array([1.0, 1.0]))
+    c = DissipativeController(m, 1, design=d)
+    hh = d.half_height_m
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 2.0]), q0_vel_m_s=np.zeros(3),
+                          q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, -hh]))
+    return c, ref, hh
+
+
+def obs(pos, vel, nb_pos, hh, attached=False, force=None):
+    return Observation(t_s=0.0, position_m=np.array(pos, float), velocity_m_s=np.array(vel, float),
+                       neighbours=[Neighbour(2, np.array(nb_pos, float), np.zeros(3))],
+                       payload_position_m=np.array([0.0, 0.0, -hh]), payload_velocity_m_s=np.zeros(3),
+                       cable_force_n=force, attached=attached)
+
+
+def test_virtual_node_formula_and_kd():
+    st = virtual_nodes(np.array([1.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5]), np.zeros(3), np.zeros(3), 2.0, 0.0)
+    assert np.allclose(st.q_m, [2.0, 0.0, 2.0])           # cable line extended to h_c
+    assert st.k_d == pytest.approx(0.5)                   # (h_p - h_i)/(h_p - h_c) = -1/-2
+    # climbing robot: s = (h_c-h)/(h-h_p), ds/dt = -1 -> the node moves inwards at 1 m/s, stays at h_c
+    assert np.allclose(st.dq_m_s, [-1.0, 0.0, 0.0])
+
+
+def test_terms_by_hand_static():
+    c, ref, hh = two_robot_controller()
+    out = c.compute(obs([1, 0, 1], [0, 0, 0], [-1, 0, 1], hh), ref)
+    t = out.terms
+    # q_1 = (2,0,2), q_2 = (-2,0,2), l_12 = 4: -k_d k_ij (1 - 3/4)(4,0) = (-5,0);
+    # centre: -k_d k_track (1 - 1.5/2)(2,0) = (-2.5,0)
+    assert np.allclose(out.virtual_node_m, [2, 0, 2])
+    assert np.allclose(t["spring_nodes"], [-7.5, 0, 0])
+    # node-robot: k_i (1 - 1/sqrt2)(1,0,1)
+    assert np.allclose(t["spring_robot"], 20 * (1 - 1 / math.sqrt(2)) * np.array([1, 0, 1]))
+    for k in ("damping_nodes", "friction", "damping_robot", "tension_ff"):
+        assert np.allclose(t[k], 0.0), k
+    f = t["spring_nodes"] + t["spring_robot"]
+    assert np.allclose(out.acceleration_m_s2, f / c.mass_kg)
+
+
+def test_terms_by_hand_moving():
+    c, ref, hh = two_robot_controller()
+    out = c.compute(obs([1, 0, 1], [0, 0, 0.5], [-1, 0, 1], hh), ref)
+    t = out.terms
+    # dq_1 = (-1,0,0): neighbour damper -k_d c_ij (d.dd/l^2) d = -0.5*6*(-4/16)*(4,0) = (3,0),
+    # centre damper -0.5*6*(-2/4)*(2,0) = (3,0); friction -0.5*4*(-1,0) = (2,0)
+    assert np.allclose(t["damping_nodes"], [6.0, 0, 0])
+    assert np.allclose(t["friction"], [2.0, 0, 0])
+    # node-robot damper: e = (1,0,1), de = (-1,0,-0.5): c_i/2 * (-1.5) e = (-7.5,0,-7.5)
+    assert np.allclose(t["damping_robot"], [-7.5, 0, -7.5])
+
+
+def test_tension_feed_forward_compensates_pull_and_caps_at_capability():
+    c, ref, hh = two_robot_controller()
+    base = c.compute(obs([1, 0, 1], [0, 0, 0], [-1, 0, 1], hh), ref).terms["a_unsaturated"]
+    c2, _, _ = two_robot_controller()
+    pull = np.array([-3.0, 0.0, -8.0])          # the cable pulls towards the payload
+    out = c2.compute(obs([1, 0, 1], [0, 0, 0], [-1, 0, 1], hh, attached=True, force=pull), ref)
+    assert np.allclose(out.terms["tension_ff"], -pull)           # thrust compensates the pull
+    # weak robot: capability f_max = 0.52*88*0.6 - 2.6 g < 2 N: feed-forward capped at f_max
+    m = make_mission(n=2, robots_list=[{"thrust_scale": 0.6}, {}])
+    weak = DissipativeController(m, 1)
+    assert weak.f_max_n == pytest.approx(0.52 * 88 * 0.6 - 2.6 * 9.81, abs=1e-6)
+    o = Observation(0.0, np.array([1.0, 0, 3.0]), np.zeros(3), [], np.array([0.0, 0, 1.0]), np.zeros(3),
+                    np.array([0.0, 0, -20.0]), True)
+    r = ReferenceSample(0.0, np.array([0, 0, 5.0]), np.zeros(3), np.zeros(3), np.array([0, 0, 1.0]))
+    assert np.linalg.norm(weak.compute(o, r).terms["tension_ff"]) == pytest.approx(weak.f_max_n)
+    assert base[2] < out.terms["a_unsaturated"][2]
+
+
+def test_springs_restore_and_dampers_dissipate():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        qi, qj = rng.normal(0, 2, 3), rng.normal(0, 2, (5, 3))
+        dqi, dqj = rng.normal(0, 1, 3), rng.normal(0, 1, (5, 3))
+        w = (rng.random(5) > 0.3).astype(float)
+        l0 = rng.uniform(0.5, 4.0)
+        sp, dp = node_spring_terms(qi, dqi, qj, dqj, w, 10.0, 6.0, l0)
+        # power of the damper into the relative motion is never positive
+        rel = (dqi - dqj)[:, :2]
+        d = (qi - qj)[:, :2]
+        l2 = np.einsum("ij,ij->i", d, d)
+        per = -6.0 * w * np.einsum("ij,ij->i", d, rel) ** 2 / l2
+        assert np.all(per <= 1e-12)
+        assert sp[2] == 0.0 and dp[2] == 0.0                               # horizontal only
+    # a single spring pulls back when stretched and pushes when compressed
+    for dist, sign in ((5.0, -1), (1.0, +1)):
+        sp, _ = node_spring_terms(np.array([dist, 0, 0.0]), np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)),
+                                  np.ones(1), 10.0, 0.0, 3.0)
+        assert np.sign(sp[0]) == sign and abs(sp[0]) == pytest.approx(10.0 * abs(dist - 3.0))
+    # friction and node-robot damper dissipate: random robot states, power <= 0
+    c, ref, hh = two_robot_controller()
+    for _ in range(100):
+        v = rng.normal(0, 1, 3)
+        out = c.compute(obs([1, 0, 1], v, [-1, 0, 1], hh), ref)
+        st = virtual_nodes(np.array([1.0, 0, 1]), v, np.zeros(3), np.zeros(3), 2.0, 0.0)
+        assert out.terms["friction"] @ st.dq_m_s <= 1e-12
+        assert out.terms["damping_robot"] @ (v - st.dq_m_s) <= 1e-12
+
+
+def test_saturation_tilt_and_thrust():
+    a, sat = saturate(np.array([50.0, 0.0, 0.0]), 2.6, 88.0, math.radians(35), 9.81)
+    assert sat
+    s = a + [0, 0, 9.81]
+    assert math.degrees(math.atan2(math.hypot(s[0], s[1]), s[2])) <= 35.0 + 1e-9
+    a, sat = saturate(np.array([0.0, 0.0, 40.0]), 2.6, 88.0, math.radians(35), 9.81)
+    assert sat and (a[2] + 9.81) * 2.6 == pytest.approx(0.9 * 88.0)
+    a, sat = saturate(np.array([0.3, -0.2, 0.1]), 2.6, 88.0, math.radians(35), 9.81)
+    assert not sat and np.allclose(a, [0.3, -0.2, 0.1])
+
+
+def test_per_robot_gains_override_and_factory():
+    m = make_mission(n=3, controller={"gains": {"k_i": 15.0}}, robots_list=[{}, {"controller": {"k_i": 5.0}}, {}])
+    assert resolve_gains(m, 1)["k_i"] == 15.0 and resolve_gains(m, 2)["k_i"] == 5.0
+    assert isinstance(make_controller(m, 2), DissipativeController)
+    assert make_controller(m, 2).gains["k_i"] == 5.0
+
+
+def test_design_rest_lengths_make_the_ring_an_equilibrium():
+    m = make_mission(n=5)
+    c = DissipativeController(m, 1)
+    d = c.design
+    az = d.azimuth_rad
+    q = np.stack([d.node_radius_m * np.cos(az), d.node_radius_m * np.sin(az), np.zeros(5)], axis=1)
+    sp, _ = node_spring_terms(q[0], np.zeros(3), q[1:], np.zeros((4, 3)), np.ones(4), 10.0, 0.0, d.l_ij0_m)
+    sp0, _ = node_spring_terms(q[0], np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1), 10.0, 0.0, d.l_i00_m)
+    assert np.linalg.norm(sp + sp0) < 1e-6
+    assert 0.5 * d.node_radius_m[0] < d.l_ij0_m < 2.5 * d.node_radius_m[0]
+
+
+# ---------------------------------------------------------------- point-mass closed loops
+
+def _angles_from_payload(x, p):
+    a = np.sort(np.degrees(np.arctan2(x[:, 1] - p[1], x[:, 0] - p[0])) % 360.0)
+    return np.diff(np.append(a, a[0] + 360.0))
+
+
+def test_carry_20m_and_hold():
+    m = make_mission(goals=[{"type": "lift", "altitude_m": 5.0}, {"type": "goto", "position_m": [20.0, 0, 5.0]},
+                            {"type": "hold", "duration_s": 100}])
+    r = PointMassSwarm(m, seed=1).run(50.0)
+    p, t = r["payload_m"], r["tension_n"]
+    assert np.linalg.norm(p[-1] - [20.0, 0.0, 5.0]) < 0.5
+    last = t[-50:].mean(axis=0)                                  # last 5 s
+    assert (last.max() - last.min()) / last.mean() < 0.15
+    assert last.sum() == pytest.approx(4.0 * 9.81 * 2.5 / math.sqrt(2.5 ** 2 - 1.4 ** 2), rel=0.1)
+    err = np.linalg.norm(p - r["payload_ref_m"], axis=1)
+    assert np.percentile(err[r["t_s"] > 8.0], 95) < 0.6          # tracking during the carry
+
+
+def test_theorem2_payload_at_node_centroid():
+    m = make_mission(n=5, goals=[{"type": "lift", "altitude_m": 4.0}, {"type": "hold", "duration_s": 100}])
+    sw = PointMassSwarm(m, seed=4, noise=Noise(gnss_m=0.0, neighbour_m=0.0, payload_m=0.0, tension_n=0.0))
+    r = sw.run(25.0)
+    nodes, p = r["nodes_m"][-20:], r["payload_m"][-20:]
+    centroid = nodes[:, :, :2].mean(axis=1)
+    assert np.max(np.linalg.norm(centroid - p[:, :2], axis=1)) < 0.05
+    # and the formation is not trivially collapsed: nodes well outside the payload
+    assert np.min(np.linalg.norm(nodes[-1, :, :2] - p[-1, :2], axis=1)) > 1.0
+
+
+def test_unplug_three_settle_into_equilateral_triangle():
+    m = make_mission(events=[{"type": "release", "t_s": 15.0, "robot": 2}])
+    r = PointMassSwarm(m, seed=2).run(35.0)
+    keep = [0, 2, 3]
+    k = np.searchsorted(r["t_s"], 15.0 + 20.0) - 1
+    sep = _angles_from_payload(r["robots_m"][k][keep], r["payload_m"][k])
+    assert np.all(np.abs(sep - 120.0) < 10.0), sep
+    t = r["tension_n"][k - 20:k].mean(axis=0)
+    assert t[1] == 0.0 and (t[keep].max() - t[keep].min()) / t[keep].mean() < 0.15
+    assert r["payload_m"][k][2] > 4.5
+
+
+def test_limited_perception_range_still_converges():
+    # 1.5 m: nodes ~2.9 m apart, so robots see no neighbour; only q_0 and the payload hold them
+    m = make_mission(robots_list=[{"perception_range_m": 1.5}] * 4,
+                     goals=[{"type": "lift", "altitude_m": 5.0}, {"type": "goto", "position_m": [10.0, 0, 5.0]},
+                            {"type": "hold", "duration_s": 100}])
+    r = PointMassSwarm(m, seed=5).run(35.0)
+    assert np.linalg.norm(r["payload_m"][-1] - [10.0, 0.0, 5.0]) < 0.5
+    sep = _angles_from_payload(r["robots_m"][-1], r["payload_m"][-1])
+    assert np.all(np.abs(sep - 90.0) < 15.0)
+
+
+def test_noise_and_dropouts():
+    m = make_mission(goals=[{"type": "lift", "altitude_m": 5.0}, {"type": "goto", "position_m": [10.0, 5.0, 5.0]},
+                            {"type": "hold", "duration_s": 100}])
+    noise = Noise(gnss_m=0.05, neighbour_m=0.1, payload_m=0.15, tension_n=1.0,
+                  neighbour_dropout=0.3, payload_dropout=0.3)
+    r = PointMassSwarm(m, seed=6, noise=noise).run(35.0)
+    assert np.linalg.norm(r["payload_m"][-1] - [10.0, 5.0, 5.0]) < 0.5
+    last = r["tension_n"][-50:].mean(axis=0)
+    assert (last.max() - last.min()) / last.mean() < 0.2
+    d = np.linalg.norm(r["robots_m"][:, :, None, :2] - r["robots_m"][:, None, :, :2], axis=3)
+    d[:, np.arange(4), np.arange(4)] = np.inf
+    assert d.min() > 1.0                                        # no collisions on the way
+
+
+def test_heterogeneous_capability_weaker_robot_carries_less():
+    m = make_mission(robots_list=[{}, {"counterweight_kg": 0.5}, {"counterweight_kg": 0.5}, {}], mass_kg=3.0)
+    r = PointMassSwarm(m, seed=7).run(25.0)
+    t = r["tension_n"][-50:].mean(axis=0)
+    assert t[1] < t[0] and t[2] < t[3]
+    assert np.linalg.norm(r["payload_m"][-1] - [0.0, 0.0, 5.0]) < 0.5
