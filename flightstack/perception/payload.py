@@ -1,0 +1,122 @@
+"""Payload tracking from the fisheye camera (and optionally the hook's cable direction).
+
+Camera measurement: z = own position + bearing_unit * distance (local-level frame = ENU axes),
+with an anisotropic covariance: sigma along the bearing = distance_frac * d (size-based depth),
+across it = d * bearing_sigma (box-centre bearing):
+    R = s_par^2 b b^T + s_perp^2 (I - b b^T).
+A filterpy KalmanFilter with a constant-velocity model [x, y, z, vx, vy, vz] smooths it; missed
+frames (detected False or no message) only predict (coast). Measurements failing a chi-square
+gate (3 dof, `gate_chi2`) are dropped as false detections. With no accepted camera measurement for
+`timeout_s` the tracker reports None and re-initialises on the next detection.
+
+Optional second measurement (off unless `cable_length_m` is given): while the load cell reads
+the cable taut (tension >= taut_tension_n), the payload centre is at
+    own position + hook_offset_m + direction_unit * cable_length_m - (0, 0, anchor_to_centre_m),
+with isotropic sigma `cable_sigma_m` (swivel-angle noise times length, cable stretch, payload
+tilt). It is biased if the true cable length differs from the configured one, which is why the
+paper's method (and Perception.for_robot by default) relies on the camera alone.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+from flightstack.perception.messages import PayloadDetection, TensionReading
+
+_H = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+
+class PayloadTracker:
+    """Filtered absolute payload position and velocity (ENU), or None when lost."""
+
+    def __init__(self, *, bearing_sigma_deg: float = 1.0, distance_frac: float = 0.05,
+                 min_sigma_m: float = 0.02, accel_var: float = 1.0, timeout_s: float = 1.0,
+                 gate_chi2: float = 16.27, init_speed_sigma_m_s: float = 1.0,
+                 cable_length_m: float | None = None, cable_sigma_m: float = 0.1,
+                 taut_tension_n: float = 2.0, hook_offset_m=(0.0, 0.0, -0.12), anchor_to_centre_m: float = 0.1):
+        self.bearing_sigma_rad = math.radians(bearing_sigma_deg)
+        self.distance_frac = float(distance_frac)
+        self.min_sigma_m = float(min_sigma_m)
+        self.accel_var = float(accel_var)
+        self.timeout_s = float(timeout_s)
+        self.gate_chi2 = float(gate_chi2)
+        self.init_speed_sigma_m_s = float(init_speed_sigma_m_s)
+        self.cable_length_m = cable_length_m
+        self.cable_sigma_m = float(cable_sigma_m)
+        self.taut_tension_n = float(taut_tension_n)
+        self.hook_offset_m = np.asarray(hook_offset_m, dtype=float)
+        self.anchor_to_centre_m = float(anchor_to_centre_m)
+        self.kf: KalmanFilter | None = None
+        self._t_s: float | None = None
+        self._last_camera_t_s = -math.inf
+        self.rejected = 0
+
+    def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
+        """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
+        b = np.asarray(det.bearing_unit, dtype=float)
+        b = b / np.linalg.norm(b)
+        d = float(det.distance_m)
+        bb = np.outer(b, b)
+        s_par = max(self.distance_frac * d, self.min_sigma_m)
+        s_perp = max(self.bearing_sigma_rad * d, self.min_sigma_m)
+        return np.asarray(own_position_m, dtype=float) + b * d, s_par ** 2 * bb + s_perp ** 2 * (np.eye(3) - bb)
+
+    def _predict(self, t_s: float) -> None:
+        if self.kf is not None and self._t_s is not None and t_s > self._t_s:
+            dt = t_s - self._t_s
+            f = np.eye(6)
+            f[:3, 3:] = np.eye(3) * dt
+            self.kf.predict(F=f, Q=Q_discrete_white_noise(dim=2, dt=dt, var=self.accel_var, block_size=3,
+                                                          order_by_dim=False))
+        if self._t_s is None or t_s > self._t_s:
+            self._t_s = t_s
+
+    def _init(self, z: np.ndarray, r: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x = np.concatenate([z, np.zeros(3)])
+        kf.P = np.zeros((6, 6))
+        kf.P[:3, :3] = r
+        kf.P[3:, 3:] = np.eye(3) * self.init_speed_sigma_m_s ** 2
+        kf.H = _H
+        self.kf = kf
+
+    def _gated_update(self, z: np.ndarray, r: np.ndarray) -> bool:
+        y = z - self.kf.x[:3]
+        s = self.kf.P[:3, :3] + r
+        if float(y @ np.linalg.solve(s, y)) > self.gate_chi2:
+            self.rejected += 1
+            return False
+        self.kf.update(z, R=r)
+        return True
+
+    def update(self, det: PayloadDetection | None, own_position_m, t_s: float,
+               tension: TensionReading | None = None):
+        """Process this cycle's detection (None or detected False: coast). Returns (pos, vel) or (None, None)."""
+        self._predict(float(t_s))
+        if det is not None and det.detected and np.isfinite(det.distance_m) and det.distance_m > 0:
+            z, r = self.camera_measurement(det, own_position_m)
+            if self.kf is None or self._t_s - self._last_camera_t_s > self.timeout_s:
+                self._init(z, r)
+                self._last_camera_t_s = self._t_s
+            elif self._gated_update(z, r):
+                self._last_camera_t_s = self._t_s
+        if (self.cable_length_m is not None and self.kf is not None and tension is not None
+                and tension.attached and tension.tension_n >= self.taut_tension_n and not self.lost):
+            z = (np.asarray(own_position_m, dtype=float) + self.hook_offset_m
+                 + np.asarray(tension.direction_unit, dtype=float) * self.cable_length_m
+                 - np.array([0.0, 0.0, self.anchor_to_centre_m]))
+            self._gated_update(z, np.eye(3) * self.cable_sigma_m ** 2)
+        return self.estimate()
+
+    @property
+    def lost(self) -> bool:
+        return self.kf is None or self._t_s is None or self._t_s - self._last_camera_t_s > self.timeout_s
+
+    def estimate(self):
+        """(position (3,), velocity (3,)) absolute ENU, or (None, None) after the timeout."""
+        if self.lost:
+            return None, None
+        return self.kf.x[:3].copy(), self.kf.x[3:].copy()

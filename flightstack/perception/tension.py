@@ -1,0 +1,50 @@
+"""Cable force from the hook's load cell: f = tension * direction (ENU, the force the cable exerts
+on the robot, pointing from the hook towards the payload), low-pass filtered (first order,
+`cutoff_hz`, exact for irregular sample intervals: alpha = 1 - exp(-2 pi f_c dt)) to take out
+load-cell noise and cable-bounce. A released cable (attached False) gives a zero force at once
+and restarts the filter."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flightstack.perception.messages import TensionReading
+
+
+class CableForceEstimator:
+    def __init__(self, cutoff_hz: float = 5.0, timeout_s: float = 0.5):
+        if cutoff_hz <= 0:
+            raise ValueError(f"cutoff_hz must be > 0, got {cutoff_hz}")
+        self.cutoff_hz = float(cutoff_hz)
+        self.timeout_s = float(timeout_s)
+        self.force_n: np.ndarray | None = None
+        self.attached = True
+        self._t_s: float | None = None
+
+    @property
+    def tension_n(self) -> float:
+        """Filtered tension magnitude (N); 0 before the first reading."""
+        return 0.0 if self.force_n is None else float(np.linalg.norm(self.force_n))
+
+    def update(self, reading: TensionReading | None, t_s: float | None = None) -> np.ndarray | None:
+        """Fold in one reading (None: keep the last value). Returns the filtered force (3,) or None
+        when there has been no reading for timeout_s."""
+        if reading is None:
+            if self._t_s is not None and t_s is not None and t_s - self._t_s > self.timeout_s:
+                return None
+            return None if self.force_n is None else self.force_n.copy()
+        t = float(reading.t_s)
+        self.attached = bool(reading.attached)
+        if not self.attached:
+            self.force_n, self._t_s = np.zeros(3), t
+            return self.force_n.copy()
+        d = np.asarray(reading.direction_unit, dtype=float)
+        raw = max(float(reading.tension_n), 0.0) * d / max(np.linalg.norm(d), 1e-9)
+        if self.force_n is None or self._t_s is None or t - self._t_s > self.timeout_s:
+            self.force_n = raw
+        elif t > self._t_s:
+            a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * (t - self._t_s))
+            self.force_n = self.force_n + a * (raw - self.force_n)
+        self._t_s = t
+        return self.force_n.copy()

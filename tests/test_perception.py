@@ -1,0 +1,201 @@
+"""Flight-stack perception: clustering, neighbour tracks (accuracy, identities, birth/deletion),
+payload tracker under noise and missed frames, cable-force filter, the facade, fed by sim sensors."""
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.control.types import Observation
+from flightstack.perception import Perception
+from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan, PayloadDetection, TensionReading
+from flightstack.perception.neighbours import NeighbourTracker, cluster_centres, cluster_points
+from flightstack.perception.payload import PayloadTracker
+from flightstack.perception.tension import CableForceEstimator
+from sim.sensors import SensorSuite
+from test_sensors import mission, state
+
+DT = 0.02
+
+
+def test_clustering_splits_robots_and_corrects_centroid():
+    rng = np.random.default_rng(0)
+    centres = np.array([[3.0, 0.0, 0.0], [3.0, 1.0, 0.2], [-2.0, -2.0, 1.0]])
+    pts = []
+    for c in centres:       # points on the near half of the reflector, as the sensor makes them
+        u = c / np.linalg.norm(c)
+        d = rng.normal(size=(40, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        d[d @ u > 0] *= -1
+        pts.append(c + REFLECTOR_RADIUS_M * d)
+    labels, n = cluster_points(np.concatenate(pts), 0.4)
+    assert n == 3 and len(set(labels[:40])) == 1 and labels[0] != labels[40] != labels[80]
+    # Uniform on a hemisphere the mean depth is R/2: correct with that and the centres come back.
+    cen = cluster_centres(np.concatenate(pts), 0.4, REFLECTOR_RADIUS_M / 2)
+    err = np.min(np.linalg.norm(cen[:, None, :] - centres[None], axis=2), axis=0)
+    assert err.max() < 0.03
+    assert cluster_points(np.zeros((0, 3)), 0.4)[1] == 0
+
+
+def run_neighbours(n_steps, positions, suite, tracker, own_noise_m=0.02, seed=0):
+    """positions(t) -> (N, 3) truth, robot 0 is the observer. Yields (t, truth, neighbours)."""
+    rng = np.random.default_rng(seed)
+    for k in range(n_steps):
+        t = k * DT
+        pos = positions(t)
+        frame = suite.sample(state(pos, t_s=t))[0]
+        yield t, pos, tracker.update(frame.lidar, pos[0] + rng.normal(0, own_noise_m, 3), t_s=t)
+
+
+def test_tracker_converges_to_moving_neighbour():
+    suite = SensorSuite(mission(2), np.random.default_rng(1))   # default noise 3 cm, 5 % dropout
+    tracker = NeighbourTracker(8.0)
+    vel = np.array([0.8, -0.2, 0.05])     # relative to the observer (0.5, -0.2, 0.05): stays in the FOV
+    pos_err, vel_err = [], []
+    for t, pos, nb in run_neighbours(400, lambda t: np.array([[0.3 * t, 0, 10], [-2.0, 2.0, 10.0] + vel * t]),
+                                     suite, tracker):
+        if t > 2.0:
+            assert len(nb) == 1 and nb[0].track_id == 1
+            pos_err.append(np.linalg.norm(nb[0].position_m - pos[1]))
+            vel_err.append(np.linalg.norm(nb[0].velocity_m_s - vel))
+    pos_err, vel_err = np.array(pos_err), np.array(vel_err)
+    assert np.sqrt(np.mean(pos_err ** 2)) < 0.05 and np.percentile(pos_err, 95) < 0.1
+    assert np.sqrt(np.mean(vel_err ** 2)) < 0.1
+
+
+def test_two_crossing_neighbours_keep_their_identities():
+    suite = SensorSuite(mission(3), np.random.default_rng(2))
+    tracker = NeighbourTracker(8.0)
+
+    def positions(t):   # pass each other 1.0 m apart at t = 3 s, 2 m/s relative speed
+        return np.array([[0, 0, 10], [-3.0 + t, 2.0, 10.0], [3.0 - t, 3.0, 10.0]])
+
+    ids = None
+    for t, pos, nb in run_neighbours(300, positions, suite, tracker):
+        if t < 0.5:
+            continue
+        assert len(nb) == 2
+        owner = [int(np.argmin(np.linalg.norm(pos[1:] - n.position_m, axis=1))) + 1 for n in nb]
+        now = dict(zip(owner, [n.track_id for n in nb]))
+        ids = ids or now
+        assert now == ids, t
+        assert max(np.linalg.norm(n.position_m - pos[o]) for n, o in zip(nb, owner)) < 0.15
+    assert len(tracker.tracks) == 2
+
+
+def test_track_confirmation_coasting_and_deletion():
+    tracker = NeighbourTracker(8.0, confirm_hits=3, timeout_s=0.5)
+    pts = np.array([[2.0, 0.0, 0.0]])
+    own = np.zeros(3)
+    assert tracker.update(LidarScan(0.0, pts), own) == []              # tentative
+    assert tracker.update(LidarScan(0.02, pts), own) == []
+    nb = tracker.update(LidarScan(0.04, pts), own)
+    assert len(nb) == 1 and nb[0].position_m == pytest.approx([2.0 + 2 / 3 * REFLECTOR_RADIUS_M, 0, 0], abs=1e-6)
+    nb = tracker.update(LidarScan(0.4, np.zeros((0, 3))), own)          # empty scans: coast
+    assert len(nb) == 1 and nb[0].age_s == pytest.approx(0.36)
+    assert tracker.update(None, own, t_s=0.6) == []                   # > timeout: deleted
+    assert tracker.tracks == []
+    # A single spurious return never becomes a neighbour.
+    t2 = NeighbourTracker(8.0)
+    assert t2.update(LidarScan(0.0, np.array([[1.0, 1.0, 0.0]])), own) == []
+    for k in range(1, 20):
+        assert t2.update(LidarScan(k * DT, np.zeros((0, 3))), own) == []
+    # Out of the perception range: tracked but not reported.
+    t3 = NeighbourTracker(3.0, confirm_hits=1)
+    assert t3.update(LidarScan(0.0, np.array([[3.5, 0.0, 0.0]])), own) == []
+
+
+def test_payload_tracker_under_noise_and_30_percent_misses():
+    suite = SensorSuite(mission(1, camera_miss_rate=0.3), np.random.default_rng(3))
+    tracker = PayloadTracker()
+    rng = np.random.default_rng(4)
+    errs, verrs, raw = [], [], []
+    for k in range(1500):
+        t = k * DT
+        own = np.array([0.5 * t, 0.0, 10.0])
+        pay = own + [0.3 * math.sin(1.5 * t), 0.2 * math.cos(1.5 * t), -2.0]          # swinging below
+        pay_v = np.array([0.5 + 0.45 * math.cos(1.5 * t), -0.3 * math.sin(1.5 * t), 0.0])
+        det = suite.sample(state([own], t_s=t, payload=pay))[0].payload
+        p, v = tracker.update(det, own + rng.normal(0, 0.02, 3), t)
+        if det.detected:
+            raw.append(np.linalg.norm(own + det.bearing_unit * det.distance_m - pay))
+        if t > 2.0:
+            errs.append(np.linalg.norm(p - pay))
+            verrs.append(np.linalg.norm(v - pay_v))
+    errs, raw = np.array(errs), np.array(raw)
+    assert np.sqrt(np.mean(raw ** 2)) > 0.09                      # the camera alone is ~0.11 m RMS
+    assert np.sqrt(np.mean(errs ** 2)) < 0.07 and np.percentile(errs, 95) < 0.12
+    assert np.sqrt(np.mean(np.square(verrs))) < 0.3
+
+
+def test_payload_tracker_coasts_then_reports_lost_and_reacquires():
+    tr = PayloadTracker(timeout_s=1.0)
+    own = np.array([0.0, 0.0, 10.0])
+    down = np.array([0.0, 0.0, -1.0])
+    for k in range(50):   # payload moving east at 0.5 m/s, 2 m below
+        t = k * DT
+        b = np.array([0.5 * t, 0.0, -2.0])
+        tr.update(PayloadDetection(t, True, b / np.linalg.norm(b), float(np.linalg.norm(b))), own, t)
+    p, v = tr.update(PayloadDetection(1.5, False), own, 1.5)          # 0.5 s of missed frames
+    assert p == pytest.approx([0.75, 0.0, 8.0], abs=0.1) and v[0] == pytest.approx(0.5, abs=0.15)
+    assert tr.update(None, own, 2.05) == (None, None)                   # > 1 s without a detection
+    p, _ = tr.update(PayloadDetection(2.1, True, down, 2.0), own, 2.1)
+    assert p == pytest.approx([0.0, 0.0, 8.0], abs=1e-9)                # re-initialised on the detection
+    # A wild detection (false positive 3 m away) is gated out.
+    p, _ = tr.update(PayloadDetection(2.12, True, np.array([1.0, 0.0, 0.0]), 3.0), own, 2.12)
+    assert tr.rejected == 1 and np.linalg.norm(p - [0, 0, 8]) < 0.05
+
+
+def test_payload_tracker_cable_geometry_measurement():
+    cam_only, both = PayloadTracker(), PayloadTracker(cable_length_m=2.0, anchor_to_centre_m=0.1)
+    own = np.array([0.0, 0.0, 10.0])
+    truth = np.array([0.0, 0.0, 10.0 - 0.12 - 2.0 - 0.1])
+    rng = np.random.default_rng(5)
+    e1, e2 = [], []
+    for k in range(500):
+        t = k * DT
+        rel = truth - own
+        d = np.linalg.norm(rel) * (1 + 0.05 * rng.normal())
+        det = PayloadDetection(t, True, rel / np.linalg.norm(rel), d)
+        ten = TensionReading(t, 10.0, np.array([0.0, 0.0, -1.0]), True)
+        e1.append(np.linalg.norm(cam_only.update(det, own, t)[0] - truth))
+        e2.append(np.linalg.norm(both.update(det, own, t, tension=ten)[0] - truth))
+    assert np.sqrt(np.mean(np.square(e2[50:]))) < 0.5 * np.sqrt(np.mean(np.square(e1[50:])))
+
+
+def test_cable_force_filter_noise_step_and_release():
+    est = CableForceEstimator(cutoff_hz=5.0)
+    rng = np.random.default_rng(6)
+    d = np.array([0.6, 0.0, -0.8])
+    out = [est.update(TensionReading(k * DT, 10.0 + 0.2 * rng.normal(), d, True)) for k in range(500)]
+    out = np.array(out[50:])
+    assert out.mean(axis=0) == pytest.approx(10.0 * d, abs=0.02)
+    assert np.linalg.norm(out - 10 * d, axis=1).std() < 0.15          # raw noise 0.2 N
+    for k in range(500, 510):                                         # step 10 -> 20 N, 0.2 s
+        f = est.update(TensionReading(k * DT, 20.0, d, True))
+    assert np.linalg.norm(f) == pytest.approx(20.0, rel=0.01) and est.tension_n == pytest.approx(20.0, rel=0.01)
+    f = est.update(TensionReading(510 * DT, 0.1, d, False))
+    assert np.all(f == 0.0) and not est.attached
+
+
+def test_facade_with_simulated_sensors_builds_observation():
+    m = mission(3)
+    suite = SensorSuite(m, np.random.default_rng(7))
+    per = Perception.for_robot(m, 1)
+    pos = np.array([[0, 0, 10.0], [2.0, 0.5, 10.0], [-1.0, 2.0, 10.2]])
+    pay = np.array([0.3, 0.8, 8.0])
+    for k in range(100):
+        fr = suite.sample(state(pos, t_s=k * DT, payload=pay, tension=[15.0, 15.0, 15.0]))[0]
+        out = per.update(fr, pos[0], np.zeros(3))
+    obs = out.observation(pos[0], np.zeros(3))
+    assert isinstance(obs, Observation) and obs.t_s == pytest.approx(99 * DT)
+    got = sorted(n.position_m.tolist() for n in obs.neighbours)
+    np.testing.assert_allclose(got, sorted(pos[1:].tolist()), atol=0.08)
+    assert np.linalg.norm(obs.payload_position_m - pay) < 0.1
+    hook = pos[0] + [0, 0, -0.12]
+    u = (pay + [0, 0, 0.1] - hook) / np.linalg.norm(pay + [0, 0, 0.1] - hook)
+    np.testing.assert_allclose(obs.cable_force_n, 15.0 * u, atol=0.3)
+    # Frames with no LiDAR/camera (perception dropout) coast; frame None with t_s too.
+    out = per.update(None, pos[0], np.zeros(3), t_s=100 * DT)
+    assert len(out.neighbours) == 2 and out.payload_position_m is not None
+    out = per.update(None, pos[0], np.zeros(3), t_s=100 * DT + 1.2)
+    assert out.neighbours == [] and out.payload_position_m is None
