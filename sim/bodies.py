@@ -144,14 +144,16 @@ class CollisionEvent:
 class CollisionCounter:
     """Counts contact events at a low rate: robot pairs closer than two prop-envelope radii
     (cKDTree), and PyBullet contacts of robots with ground/platforms (only when hard: speed at
-    the previous check above `hard_speed_m_s` or tilt above `hard_tilt_rad`) or the payload.
-    An event is counted once when it begins."""
+    this or the previous check above `hard_speed_m_s`, or tilt above `hard_tilt_rad`) or with the
+    payload (speed above `payload_speed_m_s` or tilted). An event is counted once when it begins;
+    `prime()` records the contacts at the start (standing on the ground is no event)."""
     robot_ids: list[int]
     ground_id: int
     platform_ids: list[int]
     payload_id: int
     envelope_radius_m: float
     hard_speed_m_s: float = 1.0
+    payload_speed_m_s: float = 0.3
     hard_tilt_rad: float = math.radians(45)
     count: int = 0
     events: list[CollisionEvent] = field(default_factory=list)
@@ -164,13 +166,10 @@ class CollisionCounter:
         self._kind = {self.ground_id: "robot-ground", self.payload_id: "robot-payload"}
         self._kind.update({b: "robot-platform" for b in self.platform_ids})
 
-    def check(self, client: int, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, up_z: np.ndarray) -> None:
-        pairs = cKDTree(pos_m).query_pairs(2 * self.envelope_radius_m) if len(pos_m) > 1 else set()
-        for ij in pairs - self._pairs:
-            self._add(t_s, "robot-robot", ij[0], ij[1])
-        self._pairs = pairs
-        speed = np.sqrt(np.einsum("ij,ij->i", vel_m_s, vel_m_s))
-        prev = speed if self._speed_prev is None else np.maximum(speed, self._speed_prev)
+    def _pairs_now(self, pos_m):
+        return cKDTree(pos_m).query_pairs(2 * self.envelope_radius_m) if len(pos_m) > 1 else set()
+
+    def _touching(self, client: int) -> set:
         touch = set()
         for c in p.getContactPoints(physicsClientId=client):
             a, b = c[1], c[2]
@@ -178,9 +177,26 @@ class CollisionCounter:
                 touch.add((self._index[a], b))
             elif b in self._index and a in self._kind:
                 touch.add((self._index[b], a))
-        for i, other in touch - self._touch:
+        return touch
+
+    def prime(self, client: int, pos_m: np.ndarray) -> None:
+        """Contacts and close pairs existing at the start are not events."""
+        self._pairs = self._pairs_now(pos_m)
+        self._touch = self._touching(client)
+
+    def check(self, client: int, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, up_z: np.ndarray) -> None:
+        pairs = self._pairs_now(pos_m)
+        for ij in sorted(pairs - self._pairs):
+            self._add(t_s, "robot-robot", ij[0], ij[1])
+        self._pairs = pairs
+        speed = np.sqrt(np.einsum("ij,ij->i", vel_m_s, vel_m_s))
+        prev = speed if self._speed_prev is None else np.maximum(speed, self._speed_prev)
+        touch = self._touching(client)
+        tilted = up_z < math.cos(self.hard_tilt_rad)
+        for i, other in sorted(touch - self._touch):
             kind = self._kind[other]
-            if kind == "robot-payload" or prev[i] > self.hard_speed_m_s or up_z[i] < math.cos(self.hard_tilt_rad):
+            limit = self.payload_speed_m_s if kind == "robot-payload" else self.hard_speed_m_s
+            if prev[i] > limit or tilted[i]:
                 self._add(t_s, kind, i, -1)
         self._touch = touch
         self._speed_prev = speed

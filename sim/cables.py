@@ -64,6 +64,7 @@ class CableSet:
         """Set the end-to-end distances the next `forces` call differentiates against."""
         d = payload_hook_m - hook_m
         self._dist_prev = np.sqrt(np.einsum("ij,ij->i", d, d))
+        self.stretch_m = self._dist_prev - self.length_m
 
     def forces(self, hook_m: np.ndarray, payload_hook_m: np.ndarray) -> np.ndarray:
         """World-frame force on each robot's hook (N, 3); the payload gets minus each of them.

@@ -123,6 +123,12 @@ class World:
         self._coll_every = max(1, int(round(mission.physics_rate_hz / COLLISION_CHECK_HZ)))
         self._coll = CollisionCounter(self.robot_ids, self.ground_id, self.platform_ids, self.payload_id,
                                       af.collision_radius_m)
+        self._coll.prime(self.client, self._S[:n, 0:3])
+        over = (self.cables.stretch_m > 0.01 * self.cables.length_m) & self.cables.attached
+        if over.any():
+            warnings.warn(f"{int(over.sum())} cable(s) start stretched by up to "
+                          f"{self.cables.stretch_m[over].max():.2f} m (robots farther from their payload anchor "
+                          f"than the cable length): expect huge tensions", stacklevel=2)
 
     # ---------------------------------------------------------------- construction helpers
     def _make_wind(self, wind, rng):

@@ -82,10 +82,14 @@ def test_default_start_on_ground_cables_slack():
 
 
 def test_collisions_counted():
-    robots = [{"start_m": [0, 0, 3.0], "attached": False}, {"start_m": [0.6, 0, 3.0], "attached": False},
+    robots = [{"start_m": [0, 0, 3.0], "attached": False}, {"start_m": [1.2, 0, 3.0], "attached": False},
               {"start_m": [5, 0, 0.0], "attached": False}]
     w = World(mission(robots), autopilot=None, wind=None)
-    w.step(600)                                 # the pair is too close, then both hit the ground hard
+    w.hold_robots([0, 1])
+    w.hold_robots([1], velocity_m_s=(-1.0, 0.0, 0.0))
+    w.step(250)                                 # robot 2 closes in to 0.7 m: inside the prop envelopes
+    w.free_robots([0, 1])
+    w.step(600)                                 # then both fall 3 m and hit the ground hard
     kinds = sorted(e.kind for e in w.collision_events)
     w.close()
     assert kinds.count("robot-robot") == 1
