@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.autopilot.api import CommandResult
@@ -131,6 +132,7 @@ class VehicleEndpoint:
                 link.mav.signing.timestamp = ts
             self._receive(link)
         self._finish_gripper_jobs()
+        self._forward_status_text()
         now_us = int(round(self._t_s * 1e6))
         for link in self.links:
             for msg_id in link.streams.due(now_us):
@@ -160,7 +162,19 @@ class VehicleEndpoint:
         if a is not None:
             return bool(a[self.index])
         est = self.estimate()
-        return bool(est.extras.get("armable", not est.failsafe))
+        if "armable" in est.extras:
+            return bool(est.extras["armable"])
+        return not est.failsafe and bool(np.all(np.isfinite(est.position_m)))
+
+    def _forward_status_text(self) -> None:
+        """The autopilot's own STATUSTEXT queue (PX4 reports denials and failsafes this way)."""
+        pop = getattr(self.bank, "pop_status_text", None)
+        if callable(pop):
+            try:
+                for severity, text in pop(self.index):
+                    self.statustext(int(severity), str(text))
+            except Exception as err:
+                self._error(f"status text: {err}")
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         est = self.estimate()

@@ -37,8 +37,16 @@ IGNORE_YAW = 1024
 IGNORE_YAW_RATE = 2048
 
 
-def _masked(values, mask: int, shift: int) -> np.ndarray:
-    return np.array([float(v) if not (mask >> (shift + k)) & 1 else math.nan for k, v in enumerate(values)])
+def _norm_ok(v: list[float], lim: float) -> bool:
+    """Finite and |v| <= lim over the set (non-NaN) components."""
+    sq = 0.0
+    for c in v:
+        if c != c:
+            continue
+        if c in (math.inf, -math.inf):
+            return False
+        sq += c * c
+    return sq <= lim * lim
 
 
 def decode_local_ned(msg) -> tuple[Optional[OffboardSetpoint], str]:
@@ -48,31 +56,26 @@ def decode_local_ned(msg) -> tuple[Optional[OffboardSetpoint], str]:
     mask = int(msg.type_mask)
     if mask & FORCE_SET:
         return None, "force setpoints unsupported"
-    pos = _masked((msg.x, msg.y, msg.z), mask, 0)
-    vel = _masked((msg.vx, msg.vy, msg.vz), mask, 3)
-    acc = _masked((msg.afx, msg.afy, msg.afz), mask, 6)
+    if mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC) == IGNORE_POS | IGNORE_VEL | IGNORE_ACC:
+        return None, "type_mask enables no position, velocity or acceleration"
+    raw = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz)
+    lin = [math.nan if (mask >> k) & 1 else float(raw[k]) for k in range(9)]
+    if all(c != c for k, c in enumerate(lin) if not (mask >> k) & 1):
+        return None, "every enabled field is NaN"
+    for name, v, lim in (("position", lin[0:3], MAX_POS_M), ("velocity", lin[3:6], MAX_VEL_M_S),
+                         ("acceleration", lin[6:9], MAX_ACC_M_S2)):
+        if not _norm_ok(v, lim):
+            return None, f"absurd {name} {v}"
     yaw = float(msg.yaw) if not mask & IGNORE_YAW else math.nan
     yaw_rate = float(msg.yaw_rate) if not mask & IGNORE_YAW_RATE else math.nan
-    enabled = [(mask & b) != b for b in (1, 2, 4, 8, 16, 32, 64, 128, 256)]
-    linear = np.concatenate([pos, vel, acc])
-    if not any(enabled):
-        return None, "type_mask enables no position, velocity or acceleration"
-    if np.all(np.isnan(linear[np.array(enabled)])):
-        return None, "every enabled field is NaN"
-    for name, v, lim in (("position", pos, MAX_POS_M), ("velocity", vel, MAX_VEL_M_S),
-                         ("acceleration", acc, MAX_ACC_M_S2)):
-        fin = v[~np.isnan(v)]
-        if fin.size and not (np.all(np.isfinite(fin)) and float(np.linalg.norm(fin)) <= lim):
-            return None, f"absurd {name} {v.tolist()}"
     for name, v, lim in (("yaw", yaw, MAX_YAW_RAD), ("yaw rate", yaw_rate, MAX_YAW_RATE_RAD_S)):
-        if not math.isnan(v) and not (math.isfinite(v) and abs(v) <= lim):
+        if v == v and not abs(v) <= lim:
             return None, f"absurd {name} {v}"
+    enu = frames.ned_to_enu(np.array(lin).reshape(3, 3)).tolist()
     sp = OffboardSetpoint(
-        position_m=tuple(float(c) for c in frames.ned_to_enu(pos)),
-        velocity_m_s=tuple(float(c) for c in frames.ned_to_enu(vel)),
-        acceleration_m_s2=tuple(float(c) for c in frames.ned_to_enu(acc)),
-        yaw_rad=frames.yaw_ned_to_enu(yaw) if math.isfinite(yaw) else math.nan,
+        position_m=tuple(enu[0]), velocity_m_s=tuple(enu[1]), acceleration_m_s2=tuple(enu[2]),
+        yaw_rad=frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,
         # NED yaw rate turns about down, ENU about up: same physical rotation, opposite sign
-        yaw_rate_rad_s=-yaw_rate if math.isfinite(yaw_rate) else math.nan,
+        yaw_rate_rad_s=-yaw_rate if yaw_rate == yaw_rate else math.nan,
     )
     return sp, ""

@@ -65,12 +65,6 @@ def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
     return int(min(max(round(x), lo), hi))
 
 
-def _f(x: float) -> float:
-    """float32-safe value (pymavlink packs finite and NaN floats; clamp the rest)."""
-    x = float(x)
-    return x if math.isnan(x) else min(max(x, -3.0e38), 3.0e38)
-
-
 def _rotate_inv(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
     """World vector -> body axes for attitude q (body->world), Hamilton (w, x, y, z)."""
     w, x, y, z = q_wxyz
@@ -143,13 +137,15 @@ class StreamScheduler:
 
 @dataclass
 class _Snapshot:
-    """Per-update NED/FRD quantities shared by the encoders."""
+    """Per-update NED/FRD quantities shared by the encoders (plain floats: cheap to pack)."""
     t_s: float
-    pos_ned: np.ndarray
-    vel_ned: np.ndarray
-    q_ned: np.ndarray
+    pos_ned: tuple
+    vel_ned: tuple
+    q_ned: tuple
     euler: tuple[float, float, float]
-    rates_frd: np.ndarray
+    rates_frd: tuple
+    acc_frd: tuple            # specific force (what an IMU measures), FRD
+    mag_frd: tuple
     geo: tuple[float, float, float]
 
 
@@ -161,15 +157,21 @@ class TelemetryEncoder:
         self.gnss_accuracy_m = float(gnss_accuracy_m)
         self._snap: _Snapshot | None = None
         self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
+        self._mag_enu = frames.ned_to_enu(_MAG_NED_GAUSS)
 
     def snapshot(self, est, t_s: float) -> _Snapshot:
         if self._snap is None or self._snap.t_s != t_s:
-            q = frames.quat_enu_flu_to_ned_frd(est.quaternion_wxyz)
+            q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
             pos = np.asarray(est.position_m, dtype=float)
+            f_enu = np.asarray(est.acceleration_m_s2, dtype=float) + np.array([0.0, 0.0, _G_M_S2])
+            ned = frames.enu_to_ned(np.stack([pos, np.asarray(est.velocity_m_s, dtype=float)])).tolist()
+            body = _rotate_inv(q_enu, np.stack([f_enu, self._mag_enu]).T).T        # world -> FLU body
+            frd = frames.flu_to_frd(np.stack([np.asarray(est.body_rates_rad_s, dtype=float), body[0], body[1]])).tolist()
+            q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
             geo = (frames.enu_to_geodetic(pos, *self.home_geo) if np.all(np.isfinite(pos))
                    else (math.nan, math.nan, math.nan))
-            self._snap = _Snapshot(t_s, frames.enu_to_ned(pos), frames.enu_to_ned(est.velocity_m_s), q,
-                                   euler_from_quat(q), frames.flu_to_frd(est.body_rates_rad_s), geo)
+            self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
+                                   tuple(frd[1]), tuple(frd[2]), geo)
         return self._snap
 
     # --- individual messages ------------------------------------------------------------------
@@ -204,19 +206,17 @@ class TelemetryEncoder:
     def attitude(self, est, t_s):
         s = self.snapshot(est, t_s)
         r = s.rates_frd
-        return self.mav.attitude_encode(int(t_s * 1000) & 0xFFFFFFFF, *(_f(a) for a in s.euler),
-                                        _f(r[0]), _f(r[1]), _f(r[2]))
+        return self.mav.attitude_encode(int(t_s * 1000) & 0xFFFFFFFF, *s.euler, *r)
 
     def attitude_quaternion(self, est, t_s):
         s = self.snapshot(est, t_s)
         r = s.rates_frd
-        return self.mav.attitude_quaternion_encode(int(t_s * 1000) & 0xFFFFFFFF, *(_f(c) for c in s.q_ned),
-                                                   _f(r[0]), _f(r[1]), _f(r[2]))
+        return self.mav.attitude_quaternion_encode(int(t_s * 1000) & 0xFFFFFFFF, *s.q_ned, *r)
 
     def local_position_ned(self, est, t_s):
         s = self.snapshot(est, t_s)
         return self.mav.local_position_ned_encode(int(t_s * 1000) & 0xFFFFFFFF,
-                                                  *(_f(c) for c in s.pos_ned), *(_f(c) for c in s.vel_ned))
+                                                  *s.pos_ned, *s.vel_ned)
 
     def _heading_cdeg(self, s: _Snapshot) -> int:
         yaw = s.euler[2]
@@ -225,7 +225,7 @@ class TelemetryEncoder:
     def global_position_int(self, est, t_s):
         s = self.snapshot(est, t_s)
         lat, lon, alt = s.geo
-        v = s.vel_ned * 100.0
+        v = [c * 100.0 for c in s.vel_ned]
         return self.mav.global_position_int_encode(
             int(t_s * 1000) & 0xFFFFFFFF, _clamp_int(lat * 1e7, -900000000, 900000000),
             _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
@@ -235,7 +235,7 @@ class TelemetryEncoder:
     def gps_raw_int(self, est, t_s):
         s = self.snapshot(est, t_s)
         lat, lon, alt = s.geo
-        vh = float(np.hypot(s.vel_ned[0], s.vel_ned[1]))
+        vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
         cog = (int(round(math.degrees(math.atan2(s.vel_ned[1], s.vel_ned[0])) * 100)) % 36000
                if vh > 0.1 else 65535)
         acc_mm = self.gnss_accuracy_m * 1e3
@@ -270,24 +270,18 @@ class TelemetryEncoder:
 
     def highres_imu(self, est, t_s):
         s = self.snapshot(est, t_s)
-        q = np.asarray(est.quaternion_wxyz, dtype=float)
-        f_enu = np.asarray(est.acceleration_m_s2, dtype=float) + np.array([0.0, 0.0, _G_M_S2])
-        acc = frames.flu_to_frd(_rotate_inv(q, f_enu))              # specific force, FRD
-        mag = frames.flu_to_frd(_rotate_inv(q, frames.ned_to_enu(_MAG_NED_GAUSS)))
         alt = s.geo[2] if math.isfinite(s.geo[2]) else self.home.alt_m
         press_hpa = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588 if alt < 40000 else 0.0
-        temp_c = 15.0 - 0.0065 * alt
-        r = s.rates_frd
-        return self.mav.highres_imu_encode(int(t_s * 1e6), *(_f(a) for a in acc), _f(r[0]), _f(r[1]), _f(r[2]),
-                                           *(_f(m) for m in mag), _f(press_hpa), 0.0, _f(alt), _f(temp_c), 0x1BFF)
+        return self.mav.highres_imu_encode(int(t_s * 1e6), *s.acc_frd, *s.rates_frd, *s.mag_frd, press_hpa, 0.0,
+                                           alt, 15.0 - 0.0065 * alt, 0x1BFF)
 
     def vfr_hud(self, est, t_s):
         s = self.snapshot(est, t_s)
-        vh = float(np.hypot(s.vel_ned[0], s.vel_ned[1]))
+        vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
         hdg = self._heading_cdeg(s)
         thr = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
-        return self.mav.vfr_hud_encode(_f(vh), _f(vh), 0 if hdg == 65535 else hdg // 100,
-                                       _clamp_int(thr * 100, 0, 100), _f(s.geo[2]), _f(-s.vel_ned[2]))
+        return self.mav.vfr_hud_encode(vh, vh, 0 if hdg == 65535 else hdg // 100,
+                                       _clamp_int(thr * 100, 0, 100), s.geo[2], -s.vel_ned[2])
 
     def autopilot_version(self, est, t_s):
         custom = list(b"5f3a1c2e")                  # 8-byte "git hash" field, fixed

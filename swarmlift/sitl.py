@@ -1,0 +1,217 @@
+"""`swarmlift sitl MISSION.yaml`: a mission's world in real time behind PX4-style UDP endpoints.
+
+Each vehicle i (robot k = i + 1, MAVLink system id k) gets PX4 SITL's ports (see
+sim/mavlink/transport.py, with --base-port B, default 14540):
+
+    offboard API   vehicle binds B+40+i, sends to B+i       MAVSDK: udpin://0.0.0.0:B+i
+    ground station vehicle binds B+4030+i, sends to B+10    QGroundControl / mavproxy on 14550
+    sensors        SensorFrame JSON datagrams to B+1000+i   (flightstack.perception.messages)
+
+The world steps in lockstep inside (physics, autopilot at its rate, endpoints after every
+autopilot tick, sensor frames at the controller rate) and sleeps to follow the wall clock at
+--speed. If the machine is too slow, simulated time falls behind (the status line says so); it
+never skips physics. Ctrl-C or SIGTERM stops cleanly (sockets closed, world closed, exit 0).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_MISSION = Path(__file__).resolve().parent.parent / "mission" / "five_robots_terrace.yaml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", nargs="?", default=str(DEFAULT_MISSION),
+                   help="mission YAML (default: mission/five_robots_terrace.yaml)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1.0)")
+    p.add_argument("--base-port", type=int, default=14540, help="PX4 SITL port base (default 14540)")
+    p.add_argument("--gcs-port", type=int, default=None, help="ground-station port (default base + 10 = 14550)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address the vehicle sockets bind (default 127.0.0.1; 0.0.0.0 to accept other hosts)")
+    p.add_argument("--seed", type=int, default=None, help="world seed (default: the mission's)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many simulated seconds (default: run until Ctrl-C / SIGTERM)")
+    p.add_argument("--sensor-rate", type=float, default=None,
+                   help="sensor frames per second per robot (default: the mission's controller rate)")
+    p.add_argument("--signing-key", default=None,
+                   help="MAVLink 2 signing key, 64 hex digits: unsigned commands/setpoints are refused")
+    p.add_argument("--status-every", type=float, default=5.0, help="wall seconds between status lines (0: off)")
+
+
+class _Stop:
+    def __init__(self):
+        self.flag = False
+        self.signal = None
+
+    def __call__(self, signum, frame):
+        self.flag, self.signal = True, signum
+
+
+def _parse_key(text):
+    if text is None:
+        return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise ValueError("--signing-key must be 64 hex digits") from None
+    if len(key) != 32:
+        raise ValueError(f"--signing-key must be 64 hex digits (32 bytes), got {len(key)} bytes")
+    return key
+
+
+class SitlRunner:
+    """World + UDP endpoints + sensor sender, stepped and paced by `run_until`."""
+
+    def __init__(self, mission, *, seed=None, base_port=14540, gcs_port=None, bind="127.0.0.1",
+                 sensor_rate_hz=None, signing_key=None, world=None):
+        from sim.mavlink.endpoint import VehicleEndpoint
+        from sim.mavlink.transport import UdpTransport, check_port_plan, px4_sitl_ports
+
+        self.mission = mission
+        n = mission.robot_count
+        check_port_plan(n, base_port, gcs_port)
+        if world is None:
+            from sim.world import World
+            world = World(mission, seed=seed)
+        self.world = world
+        self.bank = world.autopilot
+        if self.bank is None:
+            raise RuntimeError("this build has no autopilot (sim.autopilot.bank): nothing to talk MAVLink to")
+        remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
+        self.ports = [px4_sitl_ports(i, base_port, gcs_port) for i in range(n)]
+        self.endpoints = []
+        try:
+            for i, p in enumerate(self.ports):
+                links = [UdpTransport(p.offboard_local, p.offboard_remote, bind=bind, remote_host=remote, name="offboard"),
+                         UdpTransport(p.gcs_local, p.gcs_remote, bind=bind, remote_host=remote, name="gcs")]
+                self.endpoints.append(VehicleEndpoint(i, self.bank, links, mission.home, gripper=self._gripper,
+                                                      signing_key=signing_key,
+                                                      gnss_accuracy_m=mission.sensors.gnss_noise_m))
+        except OSError:
+            self.close()
+            raise
+        self.remote = remote
+        self.sensor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sensor_sock.bind((bind, 0))
+        self.sensor_sock.setblocking(False)
+        self.sensor_frames_sent = 0
+        self.suite = None
+        try:
+            from sim.sensors import SensorSuite
+        except ImportError:
+            SensorSuite = None
+        if SensorSuite is not None:
+            rng = np.random.default_rng(np.random.SeedSequence(world.seed).spawn(3)[2])
+            self.suite = SensorSuite(mission, rng)
+            if mission.sensors.mode == "raycast" and hasattr(self.suite, "attach_bullet"):
+                self.suite.attach_bullet(world.client, world.robot_ids)
+        self.steps_per_tick = int(getattr(world, "ap_every", 1))
+        tick_hz = 1.0 / (world.dt_s * self.steps_per_tick)
+        rate = float(sensor_rate_hz or mission.controller.control_rate_hz)
+        self.sensor_every = max(1, int(round(tick_hz / rate)))
+        self.tick = 0
+
+    def _gripper(self, i: int, release: bool) -> None:
+        (self.world.release_cable if release else self.world.attach_cable)(i)
+
+    def describe(self) -> str:
+        lines = []
+        for i, p in enumerate(self.ports):
+            lines.append(f"  vehicle {i + 1} (sysid {i + 1}): offboard API udp {p.offboard_remote} (vehicle port "
+                         f"{p.offboard_local}) | GCS udp {p.gcs_remote} (vehicle port {p.gcs_local}) | "
+                         f"sensors udp {p.sensor}")
+        p = self.ports[0]
+        lines.append(f"  connect: MAVSDK udpin://0.0.0.0:{p.offboard_remote}  pymavlink udpin:127.0.0.1:"
+                     f"{p.offboard_remote}  GCS listens on {p.gcs_remote}")
+        return "\n".join(lines)
+
+    def step_tick(self) -> None:
+        """Endpoints, sensors, then one autopilot tick of physics."""
+        t = self.world.t_s
+        for ep in self.endpoints:
+            ep.update(t)
+        if self.suite is not None and self.tick % self.sensor_every == 0:
+            self._send_sensors()
+        self.world.step(self.steps_per_tick)
+        self.tick += 1
+
+    def _send_sensors(self) -> None:
+        state = self.world.state()
+        estimates = [self.bank.estimate(i) for i in range(self.world.n)]
+        for i, frame in enumerate(self.suite.sample(state, estimates)):
+            try:
+                self.sensor_sock.sendto(frame.to_json(), (self.remote, self.ports[i].sensor))
+                self.sensor_frames_sent += 1
+            except OSError:
+                pass                 # nobody listening, or a frame too large: drop it
+
+    def run_until(self, stop, speed: float = 1.0, duration_s=None, status_every_s: float = 5.0, out=sys.stdout):
+        """Step paced to the wall clock until stop.flag or duration_s of simulated time."""
+        wall0, t0 = time.monotonic(), self.world.t_s
+        next_status = wall0 + status_every_s if status_every_s > 0 else math.inf
+        while not stop.flag and (duration_s is None or self.world.t_s < duration_s - 1e-9):
+            self.step_tick()
+            now = time.monotonic()
+            ahead = wall0 + (self.world.t_s - t0) / speed - now
+            if ahead > 0:
+                time.sleep(ahead)
+            if now >= next_status:
+                lag = -ahead if ahead < 0 else 0.0
+                print(f"t={self.world.t_s:8.2f} s  real-time factor {(self.world.t_s - t0) / (now - wall0):.2f}"
+                      f"  behind {lag:.2f} s", file=out, flush=True)
+                next_status = now + status_every_s
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        sock = getattr(self, "sensor_sock", None)
+        if sock is not None:
+            sock.close()
+        if self.world is not None:
+            self.world.close()
+
+
+def run(args) -> int:
+    from mission.loader import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+        key = _parse_key(args.signing_key)
+        if not args.speed > 0:
+            raise ValueError("--speed must be > 0")
+    except (MissionError, ValueError, OSError) as err:
+        print(f"swarmlift sitl: {err}", file=sys.stderr)
+        return 2
+    stop = _Stop()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    runner = None
+    try:
+        try:
+            runner = SitlRunner(mission, seed=args.seed, base_port=args.base_port, gcs_port=args.gcs_port,
+                                bind=args.bind, sensor_rate_hz=args.sensor_rate, signing_key=key)
+        except (ValueError, OSError, RuntimeError) as err:
+            print(f"swarmlift sitl: {err}", file=sys.stderr)
+            return 2
+        print(f"swarmlift sitl: mission {mission.name!r}, {mission.robot_count} vehicles, speed {args.speed:g}, "
+              f"bind {args.bind}{', signed' if key else ''}", flush=True)
+        print(runner.describe(), flush=True)
+        print("ready", flush=True)
+        runner.run_until(stop, args.speed, args.duration, args.status_every)
+        why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
+        st = [ep.stats for ep in runner.endpoints]
+        print(f"swarmlift sitl: stopped ({why}) at t={runner.world.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
+              f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "
+              f"{runner.sensor_frames_sent} sensor frames", flush=True)
+        return 0
+    finally:
+        if runner is not None:
+            runner.close()
+        for s, h in old.items():
+            signal.signal(s, h)
