@@ -222,7 +222,8 @@ def test_noise_and_dropouts():
 
 def test_heterogeneous_capability_weaker_robot_carries_less():
     m = make_mission(robots_list=[{}, {"counterweight_kg": 0.5}, {"counterweight_kg": 0.5}, {}], mass_kg=3.0)
-    r = PointMassSwarm(m, seed=7).run(25.0)
-    t = r["tension_n"][-50:].mean(axis=0)
-    assert t[1] < t[0] and t[2] < t[3]
+    r = PointMassSwarm(m, seed=7).run(40.0)
+    t = r["tension_n"][r["t_s"] > 15.0].mean(axis=0)
+    # the counterweighted robots 2 and 3 (capability 15.4 N vs 20.3 N) carry less
+    assert max(t[1], t[2]) < 0.97 * min(t[0], t[3])
     assert np.linalg.norm(r["payload_m"][-1] - [0.0, 0.0, 5.0]) < 0.5

@@ -15,9 +15,9 @@ by thrust) and +f_i/m_i in a_cmd cancel too; what the autopilot needs on top of 
 a_cmd is the compensation of the cable's pull, which PX4 does not know about:
 f_ff = tension_ff * f_hat (f_hat: perceived cable force on this robot, magnitude capped at the
 robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
-so the node-to-robot rest length l_i(0) carries a tension admittance: l_i(0) = design +
-(T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks and
-hands load to the others; a weak robot's capped feed-forward makes it yield further).
+so the node-to-robot rest length l_i(0) carries a one-sided tension admittance: l_i(0) = design +
+max(0, T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks
+and hands load to the others; T_nominal is capability-weighted, so a weak robot yields first).
 x_i is the robot's cable hook and x_{n+1} the payload hook (the paper's attachment points).
 All choices are discussed in docs/CONTROL.md.
 """
@@ -40,7 +40,7 @@ THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
-                     k_yield=40.0, tension_ff=1.0)
+                     k_yield=15.0, tension_ff=1.0)
 
 
 def resolve_gains(mission: Mission, robot: int) -> dict:
@@ -190,7 +190,10 @@ class DissipativeController:
         t_nom = self.design.nominal_tension_n(self.i, obs.t_s) if attached else 0.0
         dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
         t_filt = self._tension_filtered(obs.t_s, t_mag)
-        yield_m = float(np.clip((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M, MAX_YIELD_M))
+        # one-sided: a robot pulled harder than its planned share sinks; one pulled less does not
+        # climb to fetch load (the others' yielding hands it over, and a payload resting on the
+        # ground or the platform is never lifted ahead of the reference)
+        yield_m = float(np.clip((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], 0.0, MAX_YIELD_M))
         l_i0 = self.l_i0_design + yield_m * self.yield_ratio
 
         # node <-> robot spring and damper (3-D, along the extended cable line)
