@@ -1,0 +1,181 @@
+"""The links against the real simulated vehicle: sim.world.World (PyBullet + the PX4-style
+autopilot bank) behind sim.mavlink.endpoint.VehicleEndpoint.
+
+- lockstep over a memory pipe (what `swarmlift fly` does), checked against ground truth;
+- real time over UDP with the PX4 SITL port scheme, the world stepped in a thread, flown once
+  with PymavlinkLink (udpin://) and once with MavsdkLink (mavsdk+udpin://), same sequence:
+  arm, takeoff, offboard acceleration, hold, land.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from flightstack.link import open_link
+from mission.loader import parse_mission
+
+World = pytest.importorskip("sim.world").World
+from sim.mavlink.endpoint import VehicleEndpoint  # noqa: E402
+from sim.mavlink.transport import MemoryTransport, UdpTransport  # noqa: E402
+
+TAKEOFF_M = 1.5
+ACC_EAST = 0.6
+
+
+def _mission():
+    with open("mission/hover_short.yaml") as f:
+        d = yaml.safe_load(f)
+    d["robots"]["count"] = 1
+    d["physics_rate_hz"] = 250.0        # no cable in the loop (released): a stiff step is not needed
+    return parse_mission(d)
+
+
+def _world():
+    m = _mission()
+    w = World(m, seed=3)
+    w.release_cable(0)                  # fly free: this is about the link, not the payload
+    return m, w
+
+
+def fly_sequence(link, clock, advance):
+    """The shared sequence. clock() -> now_s; advance() lets time pass (and polls nothing)."""
+    t = link.telemetry
+    out = {}
+
+    def wait(cond, timeout_s, what, each=None):
+        t_end = clock() + timeout_s
+        while clock() < t_end:
+            link.poll(clock())
+            if each is not None:
+                each()
+            if cond():
+                return
+            advance()
+        raise AssertionError(f"timed out waiting for {what}: mode={t.mode} pos={t.position_m} landed={t.landed}")
+
+    def command(fn, *args, **kw):
+        pc = fn(clock(), *args, **kw)
+        wait(lambda: pc.done, 5.0, pc.name)
+        assert pc.ok, pc
+        return pc
+
+    def accelerate():
+        link.send_setpoint(clock(), acceleration_m_s2=(ACC_EAST, 0.0, 0.0))
+
+    wait(lambda: t.armable and t.home_geodetic is not None and t.landed == "ON_GROUND", 10.0, "ready")
+    t_settle = clock() + 0.5            # let the estimator converge before taking the start point
+    wait(lambda: clock() >= t_settle, 2.0, "settle")
+    out["start_m"] = t.position_m.copy()
+    out["phases_s"] = [clock()]
+    command(link.command_arm)
+    command(link.command_takeoff, altitude_m=TAKEOFF_M)
+    # PX4: the takeoff altitude is above home (the ground), not above the start point of the CoM
+    wait(lambda: t.mode == "HOLD" and abs(t.position_m[2] - TAKEOFF_M) < 0.1, 15.0, "takeoff")
+    out["phases_s"].append(clock())
+    out["takeoff_alt_m"] = float(t.position_m[2])
+    t_stream = clock() + 0.5
+    wait(lambda: clock() >= t_stream, 2.0, "setpoint stream", each=accelerate)
+    command(link.command_offboard)
+    t_end = clock() + 1.5
+    wait(lambda: clock() >= t_end, 3.0, "offboard acceleration", each=accelerate)
+    out["phases_s"].append(clock())
+    out["offboard_mode"] = t.mode
+    out["offboard_vel_m_s"] = t.velocity_m_s.copy()
+    command(link.command_hold)
+    wait(lambda: t.mode == "HOLD" and np.linalg.norm(t.velocity_m_s) < 0.3, 6.0, "hold")
+    command(link.command_land)
+    wait(lambda: t.landed == "ON_GROUND" and not t.armed, 20.0, "landed and disarmed")
+    out["phases_s"].append(clock())
+    out["end_m"] = t.position_m.copy()
+    return out
+
+
+def _check(out):
+    assert abs(out["takeoff_alt_m"] - TAKEOFF_M) < 0.15
+    assert out["offboard_mode"] == "OFFBOARD"
+    v = out["offboard_vel_m_s"]
+    assert 0.4 < v[0] < 1.5 and abs(v[1]) < 0.3 and abs(v[2]) < 0.3     # east, as commanded in ENU
+    assert abs(out["end_m"][2] - out["start_m"][2]) < 0.1
+
+
+@pytest.mark.timeout(120)
+def test_lockstep_memory_link_flies_the_simulated_vehicle():
+    m, w = _world()
+    veh_end, comp_end = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, w.autopilot, veh_end, m.home, lambda i, release: None)
+    link = open_link("memory://", 1, transport=comp_end)
+    steps = int(round(m.physics_rate_hz / 50))
+    truth_err = []
+
+    def advance():
+        w.step(steps)
+        ep.update(w.t_s)
+        s = w.state()
+        if link.telemetry.t_s == link.telemetry.t_s:
+            truth_err.append(np.linalg.norm(link.telemetry.position_m[:2] - s.robot_pos_m[0, :2]))
+    try:
+        ep.update(w.t_s)
+        out = fly_sequence(link, lambda: w.t_s, advance)
+    finally:
+        link.close()
+        w.close()
+    _check(out)
+    # the link's ENU position is the autopilot's (noisy) estimate of the true ENU position
+    assert np.median(truth_err) < 0.1
+    assert ep.stats.rx_bad_frames == 0 and ep.stats.setpoints_rejected == 0
+
+
+class RealTimeSim(threading.Thread):
+    """World + UDP endpoint stepped against the wall clock (like `swarmlift sitl`)."""
+
+    def __init__(self, remote_port: int):
+        super().__init__(daemon=True)
+        self.m, self.w = _world()
+        self.tr = UdpTransport(0, remote_port, name="sitl-0")
+        self.ep = VehicleEndpoint(0, self.w.autopilot, self.tr, self.m.home, lambda i, release: None)
+        self.stop_evt = threading.Event()
+        self.lag_s = 0.0
+
+    def run(self):
+        steps = int(round(self.m.physics_rate_hz / 100))
+        t0 = time.monotonic()
+        while not self.stop_evt.is_set():
+            self.ep.update(self.w.t_s)
+            self.w.step(steps)
+            ahead = self.w.t_s - (time.monotonic() - t0)
+            self.lag_s = max(self.lag_s, -ahead)
+            if ahead > 0:
+                time.sleep(ahead)
+        self.tr.close()
+        self.w.close()
+
+
+def _free_port():
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("scheme", ["udpin", "mavsdk+udpin"])
+def test_real_time_udp_both_implementations_fly_the_simulated_vehicle(scheme):
+    port = _free_port()
+    link = open_link(f"{scheme}://127.0.0.1:{port}", 1)
+    sim = RealTimeSim(port)
+    sim.start()
+    try:
+        out = fly_sequence(link, time.monotonic, lambda: time.sleep(0.01))
+    finally:
+        link.close()
+        sim.stop_evt.set()
+        sim.join(5.0)
+    _check(out)
+    assert sim.ep.stats.rx_bad_frames == 0 and sim.ep.stats.setpoints_accepted > 20
