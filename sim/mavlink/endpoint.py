@@ -211,22 +211,29 @@ class VehicleEndpoint:
 
     # --- receive -----------------------------------------------------------------------------
     def _receive(self, link: _Link) -> None:
+        read_dgrams = getattr(link.transport, "read_datagrams", None)
         try:
-            data = link.transport.read(self.max_rx_bytes)
+            chunks = read_dgrams(self.max_rx_bytes) if callable(read_dgrams) else [link.transport.read(self.max_rx_bytes)]
         except Exception as err:
             self._error(f"transport read: {err}")
             return
-        if not data:
-            return
+        for data in chunks:
+            if data:
+                self._parse(link, data, datagram=callable(read_dgrams))
+
+    def _parse(self, link: _Link, data: bytes, datagram: bool) -> None:
         self.stats.rx_bytes += len(data)
+        mav = link.mav
         try:
-            msgs = link.mav.parse_buffer(data) or []
+            msgs = mav.parse_buffer(data) or []
         except Exception as err:       # pymavlink raising despite robust_parsing: drop the buffer
-            mav = link.mav
+            msgs = []
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
             self.stats.rx_bad_frames += 1
             self._error(f"parser: {err}")
-            return
+        if datagram and mav.buf_len() > 0:  # a frame cut short by its datagram: never completes
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
+            self.stats.rx_bad_frames += 1
         for msg in msgs:
             mtype = msg.get_type()
             if mtype == "BAD_DATA":

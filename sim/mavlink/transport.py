@@ -96,6 +96,12 @@ class UdpTransport:
     def read(self, max_bytes: Optional[int] = None) -> bytes:
         """Whole datagrams until none is left or max_bytes is reached (the rest stays queued in
         the kernel, which drops the excess of a flood: it cannot stall the caller)."""
+        return b"".join(self.read_datagrams(max_bytes))
+
+    def read_datagrams(self, max_bytes: Optional[int] = None) -> list[bytes]:
+        """Like `read`, keeping datagram boundaries (a MAVLink frame never spans two datagrams,
+        so the endpoint drops a partial frame at the end of one instead of letting it swallow
+        the start of the next)."""
         chunks, total = [], 0
         while max_bytes is None or total < max_bytes:
             try:
@@ -110,7 +116,7 @@ class UdpTransport:
             chunks.append(data)
             total += len(data)
         self.rx_bytes += total
-        return b"".join(chunks)
+        return chunks
 
     def close(self) -> None:
         self.sock.close()

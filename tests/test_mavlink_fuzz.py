@@ -1,0 +1,244 @@
+"""Bad traffic never crashes a vehicle endpoint, never moves it, and cannot stall the sim:
+random bytes, truncated frames, wrong lengths/CRCs, random field values in every handled
+message, NaN/absurd setpoints, commands for other ids, floods (memory and UDP)."""
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.mavlink.endpoint import MAX_RX_BYTES_PER_UPDATE, VehicleEndpoint
+from sim.mavlink.telemetry import signing_timestamp
+from sim.mavlink.transport import MemoryTransport, UdpTransport
+from test_mavlink_endpoint import HOME, FakeBank, Peer, acks, run
+
+M = mavlink
+
+
+def _setup(**kw):
+    bank = FakeBank()
+    veh, peer_end = MemoryTransport.pair(capacity_bytes=kw.pop("capacity_bytes", 1 << 20))
+    ep = VehicleEndpoint(0, bank, veh, HOME, gripper=lambda i, r: None, **kw)
+    return bank, ep, Peer(peer_end), peer_end
+
+
+def _arm_frame(seq=0) -> bytes:
+    mav = M.MAVLink(None, 245, 190)
+    mav.seq = seq
+    return mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+
+
+def _assert_alive(ep, peer, t):
+    """Still streams heartbeats and still obeys a valid command afterwards."""
+    peer.rx.clear()
+    peer.tr.write(_arm_frame())
+    run(ep, peer, t, 1.1)
+    assert peer.of("HEARTBEAT") and acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0)]
+
+
+def test_random_bytes_then_valid_command():
+    bank, ep, peer, end = _setup()
+    rng = np.random.default_rng(1)
+    t = 0.0
+    for k in range(200):                                   # 200 x 1 KiB of noise, some with MAVLink magic
+        junk = bytearray(rng.integers(0, 256, 1024, dtype=np.uint8).tobytes())
+        for pos in rng.integers(0, 1024, 8):
+            junk[pos] = 0xFD if pos % 2 else 0xFE
+        end.write(bytes(junk))
+        ep.update(t)
+        t += 0.004
+    assert ep.stats.rx_bad_frames > 50 and ep.stats.handler_errors == 0
+    assert not bank.armed[0] and not bank.setpoints and not [c for c in bank.calls if c[0] != "arm"]
+    # a frame the noise swallowed (a fake header claimed its bytes) may be lost; the parser resyncs
+    end.write(_arm_frame() * 3)
+    run(ep, peer, t, 0.1)
+    _assert_alive(ep, peer, t + 0.1)
+
+
+def test_truncated_wrong_length_and_wrong_crc_frames_are_not_obeyed():
+    bank, ep, peer, end = _setup()
+    good = _arm_frame()
+    t = 0.0
+    for cut in range(1, len(good)):                       # every truncation, then a fresh frame start
+        end.write(good[:cut])
+        ep.update(t)
+        t += 0.004
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    bad_len = bytearray(good)
+    bad_len[1] = (bad_len[1] + 3) % 256
+    bad_payload = bytearray(good)
+    bad_payload[12] ^= 0x01
+    for frame in (bad_crc, bad_len, bad_payload):
+        end.write(bytes(frame) + bytes(300))              # padding flushes any frame waiting for bytes
+        ep.update(t)
+        t += 0.004
+    assert not bank.armed[0] and not [c for c in bank.calls if c[0] == "arm"]
+    assert ep.stats.rx_bad_frames >= 3 and ep.stats.handler_errors == 0
+    _assert_alive(ep, peer, t)
+
+
+def _random_value(rng, ftype):
+    kind = rng.integers(0, 6)
+    if ftype in ("float", "double"):
+        return [math.nan, math.inf, -math.inf, 3.0e38, -1.0, float(rng.normal() * 1e3)][kind]
+    if ftype == "char":
+        return bytes(rng.integers(32, 127, int(rng.integers(0, 17)), dtype=np.uint8).tobytes())
+    bits = int(ftype.replace("uint", "").replace("int", "").replace("_t", ""))
+    signed = not ftype.startswith("uint")
+    lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+    return int([lo, hi, 0, 1, int(rng.integers(lo, hi, endpoint=True)), int(rng.integers(0, 3))][kind])
+
+
+HANDLED = ["COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC",
+           "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_REQUEST_LIST", "MISSION_COUNT",
+           "MISSION_CLEAR_ALL", "HEARTBEAT", "SET_ATTITUDE_TARGET", "MANUAL_CONTROL"]
+
+
+def test_random_field_values_in_every_handled_message():
+    """Valid frames whose fields are NaN/inf/extremes/random: no handler raises, no absurd setpoint
+    reaches the autopilot, telemetry keeps flowing."""
+    bank, ep, peer, end = _setup()
+    rng = np.random.default_rng(7)
+    mav = M.MAVLink(end, 245, 190)
+    classes = {name: M.mavlink_map[getattr(M, f"MAVLINK_MSG_ID_{name}")] for name in HANDLED}
+    sent = 0
+    t = 0.0
+    for k in range(1500):
+        name = HANDLED[k % len(HANDLED)]
+        cls = classes[name]
+        fields = []
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))      # wire order
+        for fname, ftype in zip(cls.fieldnames, cls.fieldtypes):           # constructor order
+            alen = lengths[fname]
+            if ftype == "char" or alen == 0:
+                v = _random_value(rng, ftype)
+                if fname == "target_system" and rng.random() < 0.7:
+                    v = 1                                  # mostly aimed at this vehicle
+                if fname == "target_component" and rng.random() < 0.7:
+                    v = 1
+                if fname == "command" and rng.random() < 0.7:
+                    v = int(rng.choice([400, 22, 21, 176, 211, 512, 511, 510, 520]))
+                if fname == "coordinate_frame" and rng.random() < 0.7:
+                    v = M.MAV_FRAME_LOCAL_NED
+                fields.append(v)
+            else:
+                fields.append([_random_value(rng, ftype) for _ in range(alen)])
+        mav.send(cls(*fields))
+        sent += 1
+        if k % 10 == 9:
+            ep.update(t)
+            peer.poll()
+            t += 0.004
+    run(ep, peer, t, 1.0)
+    assert ep.stats.handler_errors == 0, ep.stats.last_error
+    assert ep.stats.rx_messages == sent and ep.stats.commands > 200
+    for _, sp, _ in bank.setpoints:                         # what passed the checks is sane
+        for v, lim in ((sp.position_m, 1e5), (sp.velocity_m_s, 100), (sp.acceleration_m_s2, 100)):
+            fin = [c for c in v if not math.isnan(c)]
+            assert all(math.isfinite(c) for c in fin) and math.sqrt(sum(c * c for c in fin)) <= lim
+    assert ep.stats.setpoints_rejected > 0
+    assert len(peer.of("HEARTBEAT")) >= 2 and len(peer.of("LOCAL_POSITION_NED")) > 50
+
+
+def test_commands_for_other_systems_are_never_obeyed():
+    bank, ep, peer, end = _setup()
+    mav = M.MAVLink(end, 245, 190)
+    for ts in list(range(2, 256)):
+        mav.command_long_send(ts, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196, 0, 0, 0, 0, 0)
+        mav.set_position_target_local_ned_send(0, ts, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 5, 5, 5, 0, 0)
+    for tc in (2, 100, 190, 255):
+        mav.command_long_send(1, tc, M.MAV_CMD_NAV_TAKEOFF, 0, *[math.nan] * 7)
+    run(ep, peer, 0.0, 0.2)
+    assert not bank.calls and not bank.setpoints and not peer.of("COMMAND_ACK")
+    assert ep.stats.ignored_other_target == 2 * 254 + 4
+
+
+def test_memory_flood_is_bounded_per_update():
+    """10 MB of valid setpoints at once: each update reads at most the byte budget, stays fast,
+    and the pipe refuses what does not fit (counted), so memory cannot grow without bound."""
+    bank, ep, peer, end = _setup(capacity_bytes=1 << 20)
+    mav = M.MAVLink(None, 245, 190)
+    frame = mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0,
+                                                     0.1, 0, 0, 0, 0).pack(mav)
+    chunk = frame * 1000
+    for _ in range(10_000_000 // len(chunk)):
+        end.write(chunk)
+    assert end.dropped_bytes > 8_000_000
+    worst, t = 0.0, 0.0
+    for _ in range(20):
+        before = ep.stats.rx_bytes
+        c0 = time.process_time()
+        ep.update(t)
+        worst = max(worst, time.process_time() - c0)
+        assert ep.stats.rx_bytes - before <= MAX_RX_BYTES_PER_UPDATE
+        t += 0.004
+    per_frame = MAX_RX_BYTES_PER_UPDATE // len(frame)
+    assert ep.stats.setpoints_accepted >= 20 * (per_frame - 1)
+    assert worst < 0.25, f"one update took {worst:.3f} s of CPU"
+    assert ep.stats.handler_errors == 0
+
+
+def test_udp_flood_is_bounded_and_vehicle_keeps_answering():
+    bank = FakeBank()
+    tr = UdpTransport(0, 9, name="offboard")                # ephemeral port; sends go to the discard port
+    ep = VehicleEndpoint(0, bank, tr, HOME)
+    cli = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    cli.bind(("127.0.0.1", 0))
+    cli.setblocking(False)
+    try:
+        junk = bytes(range(256)) * 5
+        sent = 0
+        for _ in range(3000):                               # ~3.8 MB of garbage datagrams
+            try:
+                cli.sendto(junk, ("127.0.0.1", tr.local_port))
+                sent += 1
+            except BlockingIOError:
+                break
+        worst, t = 0.0, 0.0
+        for _ in range(30):
+            before = ep.stats.rx_bytes
+            c0 = time.process_time()
+            ep.update(t)
+            worst = max(worst, time.process_time() - c0)
+            assert ep.stats.rx_bytes - before <= MAX_RX_BYTES_PER_UPDATE + len(junk)
+            t += 0.004
+        assert sent > 100 and ep.stats.rx_bytes > 0 and worst < 0.25, (sent, ep.stats, worst)
+        assert tr.peer == cli.getsockname()                  # learned from the first datagram
+        # drain what the kernel kept, then a valid command is still obeyed (the partial fake frame
+        # the junk ends with is dropped at its datagram's end, so one send is enough)
+        for _ in range(400):
+            ep.update(t)
+            t += 0.004
+        cli.sendto(_arm_frame(), ("127.0.0.1", tr.local_port))
+        deadline = time.time() + 2.0
+        while not bank.armed[0] and time.time() < deadline:
+            ep.update(t)
+            t += 0.004
+        assert bank.armed[0] and ep.stats.handler_errors == 0
+    finally:
+        cli.close()
+        ep.close()
+
+
+def test_signed_vehicle_ignores_replayed_frames():
+    """A captured signed command replayed later (same timestamp) is refused."""
+    key = bytes(range(1, 33))
+    bank, ep, peer, end = _setup(signing_key=key)
+    signer = M.MAVLink(None, 245, 190)
+    signer.signing.secret_key, signer.signing.sign_outgoing = key, True
+    signer.signing.timestamp = signing_timestamp(0.0) + 1000
+    frame = signer.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(signer)
+    end.write(frame)
+    run(ep, peer, 0.0, 0.01)
+    assert bank.armed[0]
+    bank.armed[0] = False
+    end.write(frame)                                        # replay
+    run(ep, peer, 0.01, 0.01)
+    assert not bank.armed[0] and ep.stats.rx_bad_signature == 1
+
