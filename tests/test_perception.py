@@ -8,7 +8,10 @@ import pytest
 from flightstack.control.types import Observation
 from flightstack.perception import Perception
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan, PayloadDetection, TensionReading
-from flightstack.perception.neighbours import NeighbourTracker, cluster_centres, cluster_points
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from flightstack.perception.neighbours import NeighbourTracker, cluster_centres, cluster_points, connected_labels
 from flightstack.perception.payload import PayloadTracker
 from flightstack.perception.tension import CableForceEstimator
 from sim.sensors import SensorSuite
@@ -34,6 +37,18 @@ def test_clustering_splits_robots_and_corrects_centroid():
     err = np.min(np.linalg.norm(cen[:, None, :] - centres[None], axis=2), axis=0)
     assert err.max() < 0.03
     assert cluster_points(np.zeros((0, 3)), 0.4)[1] == 0
+
+
+def test_connected_labels_match_scipy_csgraph():
+    rng = np.random.default_rng(1)
+    for k, m in [(1, 0), (10, 0), (50, 40), (200, 400), (300, 150)]:
+        pairs = rng.integers(0, k, (m, 2)) if m else np.zeros((0, 2), dtype=np.int64)
+        labels, n = connected_labels(k, pairs)
+        g = coo_matrix((np.ones(m), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
+        n_ref, ref = connected_components(g, directed=False)
+        assert n == n_ref
+        # Same partition: a bijection between label sets.
+        assert len(set(zip(labels.tolist(), ref.tolist()))) == n
 
 
 def run_neighbours(n_steps, positions, suite, tracker, own_noise_m=0.02, seed=0):
@@ -79,7 +94,29 @@ def test_two_crossing_neighbours_keep_their_identities():
         ids = ids or now
         assert now == ids, t
         assert max(np.linalg.norm(n.position_m - pos[o]) for n, o in zip(nb, owner)) < 0.15
-    assert len(tracker.tracks) == 2
+    assert tracker.n_tracks == 2
+
+
+def test_batched_filter_matches_filterpy_per_track():
+    suite = SensorSuite(mission(4), np.random.default_rng(8))
+    fast, ref = NeighbourTracker(8.0), NeighbourTracker(8.0, backend="filterpy")
+
+    def positions(t):
+        return np.array([[0, 0, 10], [2 + 0.5 * t, 1, 10], [-1, 2 - 0.3 * t, 10.5], [1, -2, 9.8 + 0.1 * t]])
+
+    rng = np.random.default_rng(9)
+    for k in range(150):
+        t = k * DT
+        pos = positions(t)
+        frame = suite.sample(state(pos, t_s=t))[0]
+        own = pos[0] + rng.normal(0, 0.02, 3)
+        a, b = fast.update(frame.lidar, own), ref.update(frame.lidar, own)
+        assert [n.track_id for n in a] == [n.track_id for n in b]
+        for na, nb in zip(a, b):
+            np.testing.assert_allclose(na.position_m, nb.position_m, atol=1e-9)
+            np.testing.assert_allclose(na.velocity_m_s, nb.velocity_m_s, atol=1e-9)
+    np.testing.assert_allclose(fast.P, ref.P, atol=1e-12)
+    assert len(a) == 3
 
 
 def test_track_confirmation_coasting_and_deletion():
@@ -93,7 +130,7 @@ def test_track_confirmation_coasting_and_deletion():
     nb = tracker.update(LidarScan(0.4, np.zeros((0, 3))), own)          # empty scans: coast
     assert len(nb) == 1 and nb[0].age_s == pytest.approx(0.36)
     assert tracker.update(None, own, t_s=0.6) == []                   # > timeout: deleted
-    assert tracker.tracks == []
+    assert tracker.n_tracks == 0
     # A single spurious return never becomes a neighbour.
     t2 = NeighbourTracker(8.0)
     assert t2.update(LidarScan(0.0, np.array([[1.0, 1.0, 0.0]])), own) == []

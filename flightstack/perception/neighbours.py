@@ -1,48 +1,86 @@
 """Neighbour tracking from LiDAR returns (the robot's own processing; never imports sim).
 
-Pipeline per scan (the paper: KD-tree clustering of the reflective returns, one tracked filter per
-cluster):
+Pipeline per scan (the paper: KD-tree clustering of the reflective returns, one filter per cluster):
 1. cluster the scan's points with scipy cKDTree.query_pairs(cluster_radius_m) + connected
-   components (single linkage: points closer than the radius chain into one robot);
+   components of that pair graph (single linkage: points closer than the radius chain into one robot);
 2. cluster centroid -> robot centre: the returns come from the near half of the reflector, so the
    centroid is pushed back along the line of sight by `centroid_offset_m` ((2/3) of the reflector
    radius for the geometric sensor); then made absolute with the robot's own position estimate;
 3. associate measurements to tracks (scipy linear_sum_assignment on Euclidean distance to the
-   predicted positions, pairs beyond `gate_m` rejected);
-4. one filterpy KalmanFilter per track, constant-velocity model [x, y, z, vx, vy, vz] with
-   white-noise acceleration (variance `accel_var`); unmatched measurements start tentative tracks,
-   confirmed after `confirm_hits` updates; tracks unseen for `timeout_s` (tentative:
-   `tentative_timeout_s`) are deleted; of two tracks closer than `merge_m` the younger goes.
+   predicted positions; pairs beyond `gate_m` rejected);
+4. a constant-velocity Kalman filter per track, state [x, y, z, vx, vy, vz], white-noise
+   acceleration (filterpy Q_discrete_white_noise, variance `accel_var`), position measurement with
+   sigma `meas_sigma_m`. Unmatched measurements start tentative tracks, confirmed after
+   `confirm_hits` updates; tracks unseen for `timeout_s` (tentative: `tentative_timeout_s`) are
+   deleted; of two tracks closer than `merge_m` the younger goes.
 Output: confirmed tracks within `range_m` of the robot, as control.types.Neighbour (absolute ENU;
 `age_s` = time since the track's last LiDAR update).
+
+Filter backends: "batched" (default) runs all tracks' predict/update as stacked numpy arrays with
+the same equations filterpy.kalman.KalmanFilter uses (x = F x, P = F P F' + Q; K = P H' S^-1,
+Joseph-form covariance update); "filterpy" runs one filterpy KalmanFilter step per track. Same
+numbers (tests/test_perception.py checks), but 40 neighbours at 8 m range cost ~1 ms per scan with
+per-track filterpy calls and a small fraction of that batched - it matters with 500 robots.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from flightstack.control.types import Neighbour
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
+_I6 = np.eye(6)
+
+
+def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity transition F and filterpy's white-noise process noise Q for state
+    [x, y, z, vx, vy, vz] (cached: the control loop's dt repeats)."""
+    key = (round(dt_s, 9), accel_var)
+    hit = _CV_CACHE.get(key)
+    if hit is None:
+        f = np.eye(6)
+        f[:3, 3:] = np.eye(3) * dt_s
+        q = Q_discrete_white_noise(dim=2, dt=dt_s, var=accel_var, block_size=3, order_by_dim=False)
+        hit = _CV_CACHE[key] = (f, q)
+        if len(_CV_CACHE) > 64:
+            _CV_CACHE.pop(next(iter(_CV_CACHE)))
+    return hit
+
+
+_CV_CACHE: dict = {}
+
+
+def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
+    """Connected components of k nodes joined by `pairs` (m, 2): (labels 0..n-1, n). Min-label
+    propagation with pointer jumping, vectorised; equals scipy.sparse.csgraph.connected_components
+    (the test checks) at ~40 us instead of ~180 us of sparse-matrix validation per 200-point scan."""
+    lab = np.arange(k)
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        while True:
+            m = np.minimum(lab[a], lab[b])
+            new = lab.copy()
+            np.minimum.at(new, a, m)
+            np.minimum.at(new, b, m)
+            new = new[new]
+            if np.array_equal(new, lab):
+                break
+            lab = new
+    roots, labels = np.unique(lab, return_inverse=True)
+    return labels.reshape(-1), len(roots)
 
 
 def cluster_points(points_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, int]:
-    """Single-linkage clusters: (labels (k,), number of clusters)."""
+    """Single-linkage clusters of a scan: (labels (k,), number of clusters)."""
     k = len(points_m)
     if k == 0:
         return np.zeros(0, dtype=np.int64), 0
-    pairs = cKDTree(points_m).query_pairs(radius_m, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
-    n, labels = connected_components(graph, directed=False)
-    return labels, n
+    return connected_labels(k, cKDTree(points_m).query_pairs(radius_m, output_type="ndarray"))
 
 
 def cluster_centres(points_m: np.ndarray, radius_m: float, centroid_offset_m: float) -> np.ndarray:
@@ -57,16 +95,6 @@ def cluster_centres(points_m: np.ndarray, radius_m: float, centroid_offset_m: fl
     return cen * (1.0 + centroid_offset_m / np.maximum(d, 1e-6))
 
 
-@dataclass
-class _Track:
-    track_id: int
-    kf: KalmanFilter
-    born_t_s: float
-    last_update_t_s: float
-    hits: int = 1
-    confirmed: bool = False
-
-
 class NeighbourTracker:
     """Clusters LiDAR returns and tracks each neighbour with a constant-velocity Kalman filter."""
 
@@ -74,7 +102,9 @@ class NeighbourTracker:
                  centroid_offset_m: float = 2.0 / 3.0 * REFLECTOR_RADIUS_M, meas_sigma_m: float = 0.05,
                  accel_var: float = 1.0, init_speed_sigma_m_s: float = 2.0, gate_m: float = 0.8,
                  confirm_hits: int = 3, timeout_s: float = 0.5, tentative_timeout_s: float = 0.25,
-                 merge_m: float = 0.3):
+                 merge_m: float = 0.3, backend: str = "batched"):
+        if backend not in ("batched", "filterpy"):
+            raise ValueError(f"backend must be 'batched' or 'filterpy', got {backend!r}")
         self.range_m = float(range_m)
         self.cluster_radius_m = float(cluster_radius_m)
         self.centroid_offset_m = float(centroid_offset_m)
@@ -86,37 +116,60 @@ class NeighbourTracker:
         self.timeout_s = float(timeout_s)
         self.tentative_timeout_s = float(tentative_timeout_s)
         self.merge_m = float(merge_m)
-        self.tracks: list[_Track] = []
+        self.backend = backend
+        self._r = np.eye(3) * self.meas_sigma_m ** 2
+        # Track table (row = track): state, covariance, bookkeeping.
+        self.ids = np.zeros(0, dtype=np.int64)
+        self.x = np.zeros((0, 6))
+        self.P = np.zeros((0, 6, 6))
+        self.born_t_s = np.zeros(0)
+        self.last_t_s = np.zeros(0)
+        self.hits = np.zeros(0, dtype=np.int64)
+        self.confirmed = np.zeros(0, dtype=bool)
         self._next_id = 1
         self._t_s: float | None = None
         self._own = np.zeros(3)
-        self._r = np.eye(3) * self.meas_sigma_m ** 2
+        self._kf = KalmanFilter(dim_x=6, dim_z=3) if backend == "filterpy" else None
 
-    # -- filter plumbing -------------------------------------------------------------------------
-    def _new_track(self, z: np.ndarray, t_s: float) -> _Track:
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.x = np.concatenate([z, np.zeros(3)])
-        kf.P = np.diag([self.meas_sigma_m ** 2] * 3 + [self.init_speed_sigma_m_s ** 2] * 3)
-        kf.H = _H
-        kf.R = self._r
-        tr = _Track(self._next_id, kf, t_s, t_s, confirmed=self.confirm_hits <= 1)
-        self._next_id += 1
-        return tr
+    @property
+    def n_tracks(self) -> int:
+        return len(self.ids)
 
+    # -- Kalman filter steps -------------------------------------------------------------------
     def predict(self, t_s: float) -> None:
         """Propagate every track to t_s (no measurement)."""
-        if self._t_s is None:
-            self._t_s = t_s
+        if self._t_s is None or t_s <= self._t_s:
+            self._t_s = t_s if self._t_s is None else self._t_s
             return
         dt = t_s - self._t_s
-        if dt <= 0:
-            return
-        f = np.eye(6)
-        f[:3, 3:] = np.eye(3) * dt
-        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.accel_var, block_size=3, order_by_dim=False)
-        for tr in self.tracks:
-            tr.kf.predict(F=f, Q=q)
         self._t_s = t_s
+        if not len(self.ids):
+            return
+        f, q = cv_model(dt, self.accel_var)
+        if self._kf is not None:
+            for r in range(len(self.ids)):
+                self._kf.x, self._kf.P = self.x[r].copy(), self.P[r].copy()
+                self._kf.predict(F=f, Q=q)
+                self.x[r], self.P[r] = self._kf.x, self._kf.P
+            return
+        self.x = self.x @ f.T
+        self.P = f @ self.P @ f.T + q
+
+    def _update_rows(self, rows: np.ndarray, z: np.ndarray) -> None:
+        """Position measurement z[j] for track row rows[j]."""
+        if self._kf is not None:
+            self._kf.H, self._kf.R = _H, self._r
+            for r, zz in zip(rows, z):
+                self._kf.x, self._kf.P = self.x[r].copy(), self.P[r].copy()
+                self._kf.update(zz)
+                self.x[r], self.P[r] = self._kf.x, self._kf.P
+            return
+        p = self.P[rows]
+        s = p[:, :3, :3] + self._r
+        k = p[:, :, :3] @ np.linalg.inv(s)                            # (m, 6, 3) = P H' S^-1
+        self.x[rows] = self.x[rows] + np.einsum("mij,mj->mi", k, z - self.x[rows, :3])
+        ikh = _I6 - np.concatenate([k, np.zeros_like(k)], axis=2)    # I - K H
+        self.P[rows] = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + k @ self._r @ np.transpose(k, (0, 2, 1))
 
     # -- main entry ---------------------------------------------------------------------------
     def update(self, scan: LidarScan | None, own_position_m, t_s: float | None = None) -> list[Neighbour]:
@@ -133,41 +186,57 @@ class NeighbourTracker:
 
     def _associate(self, z: np.ndarray, t: float) -> None:
         used = np.zeros(len(z), dtype=bool)
-        if self.tracks and len(z):
-            pred = np.array([tr.kf.x[:3] for tr in self.tracks])
-            cost = np.linalg.norm(pred[:, None, :] - z[None, :, :], axis=2)
+        if len(self.ids) and len(z):
+            cost = np.linalg.norm(self.x[:, None, :3] - z[None, :, :], axis=2)
             rows, cols = linear_sum_assignment(cost)
-            for r, c in zip(rows, cols):
-                if cost[r, c] <= self.gate_m:
-                    tr = self.tracks[r]
-                    tr.kf.update(z[c])
-                    tr.hits += 1
-                    tr.last_update_t_s = t
-                    tr.confirmed = tr.confirmed or tr.hits >= self.confirm_hits
-                    used[c] = True
-        for c in np.flatnonzero(~used):
-            self.tracks.append(self._new_track(z[c], t))
+            ok = cost[rows, cols] <= self.gate_m
+            rows, cols = rows[ok], cols[ok]
+            if len(rows):
+                self._update_rows(rows, z[cols])
+                self.hits[rows] += 1
+                self.last_t_s[rows] = t
+                self.confirmed[rows] |= self.hits[rows] >= self.confirm_hits
+                used[cols] = True
+        new = z[~used]
+        if len(new):
+            m = len(new)
+            p0 = np.diag([self.meas_sigma_m ** 2] * 3 + [self.init_speed_sigma_m_s ** 2] * 3)
+            self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + m)]
+            self._next_id += m
+            self.x = np.r_[self.x, np.c_[new, np.zeros((m, 3))]]
+            self.P = np.concatenate([self.P, np.broadcast_to(p0, (m, 6, 6))])
+            self.born_t_s = np.r_[self.born_t_s, np.full(m, t)]
+            self.last_t_s = np.r_[self.last_t_s, np.full(m, t)]
+            self.hits = np.r_[self.hits, np.ones(m, dtype=np.int64)]
+            self.confirmed = np.r_[self.confirmed, np.full(m, self.confirm_hits <= 1)]
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for name in ("ids", "x", "P", "born_t_s", "last_t_s", "hits", "confirmed"):
+            setattr(self, name, getattr(self, name)[mask])
 
     def _prune(self, t: float) -> None:
-        keep = []
-        for tr in self.tracks:
-            limit = self.timeout_s if tr.confirmed else self.tentative_timeout_s
-            if t - tr.last_update_t_s <= limit:
-                keep.append(tr)
+        if not len(self.ids):
+            return
+        limit = np.where(self.confirmed, self.timeout_s, self.tentative_timeout_s)
+        self._keep(t - self.last_t_s <= limit)
+        if len(self.ids) < 2:
+            return
         # Duplicate tracks on one robot (e.g. a cluster split for a scan): keep the older one.
-        keep.sort(key=lambda tr: (not tr.confirmed, tr.born_t_s, tr.track_id))
-        out: list[_Track] = []
-        for tr in keep:
-            if all(np.linalg.norm(tr.kf.x[:3] - o.kf.x[:3]) > self.merge_m for o in out):
-                out.append(tr)
-        self.tracks = out
+        close = cKDTree(self.x[:, :3]).query_pairs(self.merge_m, output_type="ndarray")
+        if len(close):
+            rank = np.lexsort((self.ids, self.born_t_s, ~self.confirmed))   # best first
+            order = np.empty(len(rank), dtype=np.int64)
+            order[rank] = np.arange(len(rank))
+            drop = np.zeros(len(self.ids), dtype=bool)
+            for a, b in sorted(close.tolist(), key=lambda ab: min(order[ab[0]], order[ab[1]])):
+                if drop[a] or drop[b]:
+                    continue
+                drop[a if order[a] > order[b] else b] = True
+            self._keep(~drop)
 
     def neighbours(self) -> list[Neighbour]:
-        """Confirmed tracks within range_m of the last own position, sorted by track id."""
+        """Confirmed tracks within range_m of the last own position, in track-id order."""
         t = self._t_s if self._t_s is not None else 0.0
-        res = []
-        for tr in sorted(self.tracks, key=lambda x: x.track_id):
-            if tr.confirmed and np.linalg.norm(tr.kf.x[:3] - self._own) <= self.range_m:
-                res.append(Neighbour(tr.track_id, tr.kf.x[:3].copy(), tr.kf.x[3:].copy(),
-                                     age_s=float(t - tr.last_update_t_s)))
-        return res
+        ok = self.confirmed & (np.linalg.norm(self.x[:, :3] - self._own, axis=1) <= self.range_m)
+        return [Neighbour(int(i), x[:3].copy(), x[3:].copy(), age_s=float(t - lt))
+                for i, x, lt in zip(self.ids[ok], self.x[ok], self.last_t_s[ok])]

@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
 from flightstack.perception.messages import PayloadDetection, TensionReading
+from flightstack.perception.neighbours import cv_model
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 
@@ -66,11 +66,8 @@ class PayloadTracker:
 
     def _predict(self, t_s: float) -> None:
         if self.kf is not None and self._t_s is not None and t_s > self._t_s:
-            dt = t_s - self._t_s
-            f = np.eye(6)
-            f[:3, 3:] = np.eye(3) * dt
-            self.kf.predict(F=f, Q=Q_discrete_white_noise(dim=2, dt=dt, var=self.accel_var, block_size=3,
-                                                          order_by_dim=False))
+            f, q = cv_model(t_s - self._t_s, self.accel_var)
+            self.kf.predict(F=f, Q=q)
         if self._t_s is None or t_s > self._t_s:
             self._t_s = t_s
 
