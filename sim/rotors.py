@@ -10,7 +10,7 @@
 - Motor failure: a failed rotor's command is forced to 0 (it spins down with the motor lag).
 
 The body-frame wrench comes out of ONE matrix product: wrench = (w^2 @ W) * scale, where the
-columns of W are [F_z, tau_x, tau_y, tau_z, rotor-drag factor] (see `RotorBank.wrench_matrix`).
+columns of W are [F_x, F_y, F_z, tau_x, tau_y, tau_z] (see `RotorBank.wrench_matrix`).
 """
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ import numpy as np
 
 from sim.airframe import Airframe
 
-# Columns of the wrench matrix.
-FZ, TX, TY, TZ, DRAG = 0, 1, 2, 3, 4
+# Columns of the wrench matrix (body FLU force, then torque).
+FZ, TX, TY, TZ = 2, 3, 4, 5
 
 
 class RotorBank:
@@ -40,17 +40,15 @@ class RotorBank:
 
     @staticmethod
     def wrench_matrix(af: Airframe) -> np.ndarray:
-        """(4, 5): w^2 (per rotor) -> [F_z, tau_x, tau_y, tau_z, sum of thrust fractions] (FLU body).
+        """(4, 6): w^2 (per rotor) -> [F_x, F_y, F_z, tau_x, tau_y, tau_z] (FLU body).
 
-        tau = r x (0, 0, k_f w^2) = (y k_f w^2, -x k_f w^2, 0); yaw = -dir k_m w^2; the last
-        column is sum_i T_i / T_max_rotor (= sum of w_i^2 / w_max^2), used by the rotor drag."""
+        tau = r x (0, 0, k_f w^2) = (y k_f w^2, -x k_f w^2, 0); yaw = -dir k_m w^2."""
         r = af.rotor_positions_m()
-        W = np.zeros((4, 5))
+        W = np.zeros((4, 6))
         W[:, FZ] = af.k_f
         W[:, TX] = af.k_f * r[:, 1]
         W[:, TY] = -af.k_f * r[:, 0]
         W[:, TZ] = -af.rotor_spin_dirs() * af.k_m
-        W[:, DRAG] = 1.0 / af.max_rotor_speed_rad_s ** 2
         return W
 
     def max_rotor_thrust_n(self) -> np.ndarray:
@@ -84,7 +82,7 @@ class RotorBank:
         return np.einsum("ij,ij->i", w, w) * (self.scale / self.w_max ** 2)
 
     def step(self) -> np.ndarray:
-        """Advance the motor lag one physics step; return the body wrench (N, 5) (see module doc)."""
+        """Advance the motor lag one physics step; return the body wrench (N, 6) (see module doc)."""
         w = self.speed_rad_s
         w += (self.cmd_speed_rad_s - w) * self.alpha
         return ((w * w) @ self.W) * self._scale_col

@@ -103,12 +103,12 @@ class World:
         self._held_vel = np.zeros((n, 3))
         self._held_quat = np.zeros((n, 4))
         self._wind = np.zeros((n + 1, 3))
-        self._ft_slow = np.zeros((n + 1, 3, 2))
+        self._ft_slow = np.zeros((n + 1, 2, 3))
         ox, oy, oz = self._hook_local_r
         self._hook_skew_t = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]]).T  # f @ S^T = off x f
         self._any_held = False
         self._n13 = 13 * (n + 1)
-        self._ft_b = np.zeros((n + 1, 3, 2))
+        self._ft_b = np.zeros((n + 1, 2, 3))
         self._debug_lines: list[int] = []
 
         self.ap_every = max(1, int(round(mission.physics_rate_hz / mission.autopilot_rate_hz)))
@@ -181,6 +181,7 @@ class World:
         if self._any_held:
             self._reset_held()
         self._R = quat_to_rot(self._S[:, 3:7])
+        self._Rt = self._R.transpose(0, 2, 1)
 
     def _reset_held(self) -> None:
         c = self.client
@@ -197,24 +198,22 @@ class World:
         """Body-frame drag of all bodies against the local wind (held until the next tick)."""
         S, R = self._S, self._R
         v_air_b = np.einsum("nji,nj->ni", R, S[:, 7:10] - self._wind)
-        self._ft_slow[:, :, 0] = self.drag.body_force(v_air_b, self.rotors.thrust_fraction_sum())
+        self._ft_slow[:, 0] = self.drag.body_force(v_air_b, self.rotors.thrust_fraction_sum())
 
     def _apply_forces(self) -> None:
         """Sum rotor wrench, drag and cable forces into one world-frame force and torque per body."""
         n, S, R = self.n, self._S, self._R
-        wrench = self.rotors.step()                      # (N, 5) body frame
-        ft = self._ft_b                                  # (N+1, 3, [force, torque]) body frame
-        np.copyto(ft, self._ft_slow)
-        ft[:n, 2, 0] += wrench[:, 0]
-        ft[:n, :, 1] = wrench[:, 1:4]
-        ho = np.einsum("nij,j->ni", R[:n], self._hook_local_r)   # robot hook offsets, world
+        ft = self._ft_b                                  # (N+1, [force, torque], 3) body frame
+        np.add(self._ft_slow[:n], self.rotors.step().reshape(n, 2, 3), out=ft[:n])
+        ft[n] = self._ft_slow[n]
+        ho = R[:n] @ self._hook_local_r                           # robot hook offsets, world
         ap = self._anchor_local @ R[n].T                          # payload anchor offsets, world
         f = self.cables.forces(S[:n, 0:3] + ho, S[n, 0:3] + ap)  # (N, 3) on robot hooks
         f_b = np.einsum("nji,nj->ni", R[:n], f)
-        ft[:n, :, 0] += f_b
-        ft[:n, :, 1] += f_b @ self._hook_skew_t                   # hook offset x force, body
-        ftw = R @ ft
-        force, torque = ftw[:, :, 0], ftw[:, :, 1]
+        ft[:n, 0] += f_b
+        ft[:n, 1] += f_b @ self._hook_skew_t                      # hook offset x force, body
+        ftw = ft @ self._Rt                                       # rows: world force, world torque
+        force, torque = ftw[:, 0], ftw[:, 1]
         force[n] -= f.sum(axis=0)
         torque[n] -= np.einsum("ijk,nj,nk->i", _EPS, ap, f)      # sum of anchor x (-f)
         if self._any_held:

@@ -36,17 +36,17 @@ def test_thrust_and_yaw_torque_per_rotor():
     rb.settle()
     wr = rb.step()[0]
     t_max = 0.8 * AF.k_f * AF.max_rotor_speed_rad_s ** 2
-    assert wr[0] == pytest.approx(4 * 0.5 * t_max, rel=1e-12)                # F_z = sum k_f w^2
-    assert np.allclose(wr[1:4], 0.0, atol=1e-12)                              # balanced
+    assert wr[2] == pytest.approx(4 * 0.5 * t_max, rel=1e-12)                # F_z = sum k_f w^2
+    assert np.allclose(wr[[0, 1, 3, 4, 5]], 0.0, atol=1e-12)                  # balanced
     rb.set_commands(np.array([[0.5, 0.5, 0.3, 0.3]]))                        # CCW rotors (1, 2) faster
     rb.settle()
     wr = rb.step()[0]
     w2 = rb.speed_rad_s[0] ** 2
-    assert wr[3] == pytest.approx(-0.8 * AF.k_m * (w2[0] + w2[1] - w2[2] - w2[3]), rel=1e-12)
-    assert wr[3] < 0                                                          # yaws clockwise (ENU)
+    assert wr[5] == pytest.approx(-0.8 * AF.k_m * (w2[0] + w2[1] - w2[2] - w2[3]), rel=1e-12)
+    assert wr[5] < 0                                                          # yaws clockwise (ENU)
     rb.set_commands(np.array([[0.6, 0.4, 0.4, 0.6]]))                        # right side (1, 4) faster
     rb.settle()
-    assert rb.step()[0][1] < 0                                                # rolls right: tau_x < 0
+    assert rb.step()[0][3] < 0                                                # rolls right: tau_x < 0
 
 
 def test_motor_failure_spins_down():
