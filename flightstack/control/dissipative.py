@@ -135,6 +135,12 @@ class DissipativeController:
         self._hold_n = 0.0        # vertical integral force
         self._sat = False
 
+    def reset(self) -> None:
+        """Forget the filter and integral state (call when the law takes over the robot)."""
+        self._t_filt = self._t_last = None
+        self._hold_n = 0.0
+        self._sat = False
+
     def _tension_filtered(self, t_s: float, tension_n: float) -> float:
         if self._t_filt is None or self._t_last is None or not (t_s > self._t_last):
             if self._t_filt is None:

@@ -1,0 +1,45 @@
+"""Mission phases of one robot's flight stack and the status it publishes for telemetry."""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from flightstack.control.types import ReferenceSample
+
+
+class Phase(str, enum.Enum):
+    INIT = "init"                  # waiting for heartbeat, position, GNSS clock, armable
+    ARMING = "arming"
+    TAKEOFF = "takeoff"            # AUTO.TAKEOFF to just below taut-cable altitude
+    OFFBOARD_START = "offboard_start"  # setpoint stream running, OFFBOARD requested
+    TRANSPORT = "transport"        # the dissipative law at the control rate
+    RELEASE = "release"            # gripper commanded open
+    CLEAR = "clear"                # flying clear of the formation (position setpoints)
+    HOLD_CLEAR = "hold_clear"      # clear, waiting for the land goal
+    LAND = "land"                  # AUTO.LAND commanded
+    FAILSAFE = "failsafe"          # the autopilot left OFFBOARD on its own: not fought
+    LINK_LOST = "link_lost"        # no heartbeat: setpoint stream stopped
+    DONE = "done"                  # landed (or disarmed)
+
+
+@dataclass
+class AgentStatus:
+    """What the recorder and telemetry read (ENU, mission frame, SI)."""
+    robot: int
+    phase: Phase = Phase.INIT
+    t_mission_s: float = float("nan")
+    mode: str = "UNKNOWN"
+    goal: str = "wait"
+    attached: bool = True
+    reference: Optional[ReferenceSample] = None
+    payload_ref_m: Optional[np.ndarray] = None
+    position_ref_m: Optional[np.ndarray] = None      # this robot's design slot under the reference
+    virtual_node_m: Optional[np.ndarray] = None
+    tension_n: float = float("nan")
+    tension_nominal_n: float = float("nan")
+    a_cmd_m_s2: Optional[np.ndarray] = None
+    saturated: bool = False
+    events: list = field(default_factory=list)      # (t_s, text) phase changes and reactions
