@@ -206,3 +206,40 @@ def test_attach_joining_robot():
     s = w.state()
     w.close()
     assert s.attached[3] and s.tension_n[3] > 1.0
+
+
+def test_sphere_payload_hangs_from_its_top():
+    n, mass, length, r = 3, 4.0, 2.0, 0.2
+    dz = math.sqrt(length ** 2 - 1.0)
+    m = ring_mission(n, mass, length, 1.0, 8.0, payload_z=8 - 0.12 - dz - r, shape="sphere", radius_m=r)
+    w = World(m, autopilot=None, wind=None)
+    w.hold_robots(range(n))
+    w.step(500)
+    s = w.state()
+    w.close()
+    hook = s.payload_pos_m + [0, 0, r]
+    d = hook - s.hook_pos_m
+    cos_t = np.abs(d[:, 2]) / np.linalg.norm(d, axis=1)
+    assert np.allclose(s.tension_n, mass * G / (n * cos_t), rtol=0.02)
+    assert np.allclose(np.linalg.norm(d, axis=1), length, atol=5e-3)
+
+
+def test_wide_slab_gets_one_anchor_per_cable():
+    # 4 robots above the corners of a 3 m x 3 m slab, vertical 2 m cables: each carries a quarter.
+    mass, length = 8.0, 2.0
+    corners = [(1.4, 1.4), (-1.4, 1.4), (-1.4, -1.4), (1.4, -1.4)]
+    robots = [{"start_m": [x, y, 0.25 + 0.25 + length + 0.12], "cable_length_m": length} for x, y in corners]
+    m = parse_mission({"name": "slab", "payload": {"mass_kg": mass, "size_m": [3.0, 3.0, 0.5], "start_m": [0, 0, 0.25]},
+                       "robots": {"list": robots}})
+    w = World(m, autopilot=None, wind=None)
+    w.hold_robots(range(4))
+    w.hold_robots(range(4), velocity_m_s=(0, 0, 0.2))
+    w.step(750)                                   # climb 0.3 m: the slab lifts level
+    w.hold_robots(range(4))
+    w.step(750)
+    s = w.state()
+    w.close()
+    assert s.payload_pos_m[2] > 0.3
+    assert np.allclose(s.tension_n, mass * G / 4, rtol=0.02)
+    tilt = 2 * math.asin(min(1.0, math.hypot(s.payload_quat_xyzw[0], s.payload_quat_xyzw[1])))
+    assert tilt < math.radians(0.5)

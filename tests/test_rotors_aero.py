@@ -114,3 +114,29 @@ def test_falling_robot_quadratic_drag():
     assert vz < -14.0
     assert s.robot_accel_m_s2[0, 2] == pytest.approx(expected, rel=0.01)
     assert s.robot_accel_m_s2[0, 2] > -G + 0.5        # drag is significant at this speed
+
+
+class ShearWind:
+    """Wind growing with height: u = 0.5 z (m/s)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def sample(self, t_s, positions_m):
+        self.calls += 1
+        out = np.zeros_like(positions_m)
+        out[:, 0] = 0.5 * positions_m[:, 2]
+        return out
+
+
+def test_wind_is_sampled_at_each_body_at_50_hz():
+    robots = [{"start_m": [0, 0, 4.0], "attached": False}, {"start_m": [3, 0, 10.0], "attached": False}]
+    m = parse_mission({"name": "shear", "payload": {"mass_kg": 3.0, "start_m": [20, 0, 0]}, "robots": {"list": robots}})
+    wind = ShearWind()
+    w = World(m, autopilot=None, wind=wind)
+    w.hold_robots([0, 1])
+    w.step(100)                                   # 0.2 s
+    s = w.state()
+    w.close()
+    assert wind.calls == 10
+    assert s.wind_m_s[:, 0] == pytest.approx([2.0, 5.0])
