@@ -278,7 +278,7 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
             getattr(getattr(ag, "link", None), "close", lambda: None)()
         for ce in list(getattr(world, "collision_events", []))[:100]:
             extra = {"other": int(ce.j) + 1} if getattr(ce, "j", -1) >= 0 else {}
-            sched.note(ce.t_s, "collision", int(ce.i) + 1, kind=ce.kind, **extra)
+            sched.note(ce.t_s, "collision", int(ce.i) + 1, contact=ce.kind, **extra)
         sched.log.sort(key=lambda e: e["t_s"])
         wall = time.perf_counter() - wall0
         data = recorder.data()
