@@ -24,7 +24,7 @@ from sim.mavlink.endpoint import VehicleEndpoint  # noqa: E402
 from sim.mavlink.transport import MemoryTransport, UdpTransport  # noqa: E402
 
 TAKEOFF_M = 1.5
-ACC_EAST = 0.6
+ACC_EAST = 0.8
 
 
 def _mission():
@@ -81,7 +81,7 @@ def fly_sequence(link, clock, advance):
     t_stream = clock() + 0.5
     wait(lambda: clock() >= t_stream, 2.0, "setpoint stream", each=accelerate)
     command(link.command_offboard)
-    t_end = clock() + 1.5
+    t_end = clock() + 1.0
     wait(lambda: clock() >= t_end, 3.0, "offboard acceleration", each=accelerate)
     out["phases_s"].append(clock())
     out["offboard_mode"] = t.mode
@@ -99,7 +99,7 @@ def _check(out):
     assert abs(out["takeoff_alt_m"] - TAKEOFF_M) < 0.15
     assert out["offboard_mode"] == "OFFBOARD"
     v = out["offboard_vel_m_s"]
-    assert 0.4 < v[0] < 1.5 and abs(v[1]) < 0.3 and abs(v[2]) < 0.3     # east, as commanded in ENU
+    assert 0.35 < v[0] < 1.2 and abs(v[1]) < 0.3 and abs(v[2]) < 0.3    # east, as commanded in ENU
     assert abs(out["end_m"][2] - out["start_m"][2]) < 0.1
 
 
@@ -179,3 +179,29 @@ def test_real_time_udp_both_implementations_fly_the_simulated_vehicle(scheme):
         sim.join(5.0)
     _check(out)
     assert sim.ep.stats.rx_bad_frames == 0 and sim.ep.stats.setpoints_accepted > 20
+
+
+@pytest.mark.timeout(60)
+def test_signed_link_against_the_signed_endpoint():
+    """Same key: commands go through (the link adopts the vehicle's signing clock, which runs on
+    simulated GNSS time); another key: nothing is accepted in either direction."""
+    key = bytes(range(1, 33))
+    results = {}
+    for name, link_key in (("same", key), ("other", bytes(32))):
+        m, w = _world()
+        veh_end, comp_end = MemoryTransport.pair()
+        ep = VehicleEndpoint(0, w.autopilot, veh_end, m.home, lambda i, release: None, signing_key=key)
+        link = open_link("memory://", 1, transport=comp_end, signing_key=link_key, signing_timestamp=0)
+        pc = None
+        for k in range(60):             # 1.2 s at 50 Hz
+            ep.update(w.t_s)
+            link.poll(w.t_s)
+            if k == 30:
+                pc = link.command_hold(w.t_s)
+            w.step(5)
+        results[name] = (link.connected, pc.ok, ep.stats.rx_bad_signature, link.stats["bad_packets"])
+        link.close()
+        w.close()
+    assert results["same"][:2] == (True, True) and results["same"][2] == 0
+    connected, ok, ep_bad, link_bad = results["other"]
+    assert not connected and not ok and ep_bad > 0 and link_bad > 50
