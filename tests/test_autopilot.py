@@ -211,3 +211,160 @@ def test_tilt_limit_is_respected_in_flight():
     worst.clear()
     fly(sim, bank, 1.5, stream)
     assert 22.0 < max(worst) < 25.0 + 2.0      # reaches the cap, overshoots it by < 2 deg
+
+
+# --- commands -----------------------------------------------------------------------------------
+
+def test_offboard_switch_needs_a_live_setpoint_stream():
+    sim, bank = make(3)
+    sp = OffboardSetpoint(velocity_m_s=(0.0, 0.0, 0.0))
+    assert bank.set_mode(0, FlightMode.OFFBOARD) == CommandResult.DENIED        # no stream at all
+    # Vehicle 1 streams at 1 Hz (too slow), vehicle 2 at 10 Hz.
+    def stream(t):
+        k = int(round(t / 0.004))
+        if k % 250 == 0:
+            bank.set_offboard_setpoint(1, sp, t)
+        if k % 25 == 0:
+            bank.set_offboard_setpoint(2, sp, t)
+    fly(sim, bank, 3.0, stream)
+    assert bank.set_mode(1, FlightMode.OFFBOARD) == CommandResult.DENIED
+    assert bank.set_mode(2, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
+    assert bank.mode[2] == FlightMode.OFFBOARD and bank.mode[1] == FlightMode.MANUAL
+    # A stream that stopped 0.6 s ago is not alive any more.
+    fly(sim, bank, 0.6)
+    assert bank.set_mode(2, FlightMode.LOITER) == CommandResult.ACCEPTED
+    assert bank.set_mode(2, FlightMode.OFFBOARD) == CommandResult.DENIED
+    # Setpoints with nothing set, or infinite values, are refused and do not count.
+    assert bank.set_offboard_setpoint(0, OffboardSetpoint(), 4.0) == CommandResult.DENIED
+    assert bank.set_offboard_setpoint(0, OffboardSetpoint(position_m=(math.inf, 0, 0)), 4.0) == CommandResult.DENIED
+    assert bank.commander.stream.count[0] == 0
+
+
+def test_arm_disarm_rules_and_preflight_auto_disarm():
+    sim, bank = make(2)
+    assert not bank.armed.any() and np.all(bank.landed_state == LandedState.ON_GROUND)
+    assert bank.arm(0) == CommandResult.ACCEPTED and bank.armed[0]
+    assert bank.arm(0) == CommandResult.ACCEPTED            # already armed: no change
+    cmd = bank.update(sim.t, sim.state())
+    np.testing.assert_allclose(cmd[0], bank.mixer.u_min)    # armed on the ground in MANUAL: idle
+    assert np.all(cmd[1] == 0.0)
+    assert bank.disarm(0) == CommandResult.ACCEPTED and not bank.armed[0]
+    # Takeoff while disarmed: accepted as a mode switch (PX4), the climb starts on arming.
+    assert bank.takeoff(1, 4.0) == CommandResult.ACCEPTED and bank.mode[1] == FlightMode.TAKEOFF
+    fly(sim, bank, 0.5)
+    assert sim.pos[1, 2] == 0.0
+    assert bank.arm(1) == CommandResult.ACCEPTED
+    fly(sim, bank, 1.0)            # smooth takeoff: MPC_TKO_RAMP_T ramps the thrust up from idle
+    assert sim.pos[1, 2] == 0.0 and bank.landed_state[1] == LandedState.TAKEOFF
+    fly(sim, bank, 3.0)
+    assert sim.pos[1, 2] > 1.0 and bank.landed_state[1] == LandedState.TAKEOFF
+    assert bank.disarm(1) == CommandResult.DENIED and bank.armed[1]      # in the air
+    assert "not landed" in bank.commander.last_text[1]
+    assert bank.arm(1) == CommandResult.ACCEPTED                         # already armed
+    assert bank.set_mode(1, FlightMode.MANUAL) == CommandResult.DENIED   # no RC in the air
+    assert bank.set_mode(1, 42) == CommandResult.UNSUPPORTED
+    # Vehicle 0 armed and never taking off: auto-disarmed after COM_DISARM_PRFLT.
+    bank.params[0].set("COM_DISARM_PRFLT", 1.0)
+    assert bank.arm(0) == CommandResult.ACCEPTED
+    fly(sim, bank, 0.9)
+    assert bank.armed[0]
+    fly(sim, bank, 0.2)
+    assert not bank.armed[0]
+
+
+# --- closed-loop flights on the test integrator -----------------------------------------------
+
+@pytest.fixture(scope="module")
+def mission():
+    """One lockstep flight of four vehicles, recorded once for the tests below:
+    0 nominal (then offboard acceleration, setpoint loss, failsafe, land, disarm),
+    1 carrying +2 kg (a cable share), 2 strong and heavier (thrust_scale 1.4, +0.5 kg
+    counterweight), 3 carrying +2 kg with the HTE off (MPC_USE_HTE=0: the integrator holds it)."""
+    sim, bank = make(4, thrust_scale=[1.0, 1.0, 1.4, 1.0],
+                     mass_kg=[AF.mass_kg, AF.mass_kg, AF.mass_kg + 0.5, AF.mass_kg],
+                     extra_mass_kg=[0.0, 2.0, 0.0, 2.0], gnss=0.02, imu_noise=True, seed=3)
+    assert bank.params[3].set("MPC_USE_HTE", 0)
+    r = {}
+    takeoff(sim, bank, 10.0)
+    r["mode_after_takeoff"] = bank.mode.copy()
+    r["landed_after_takeoff"] = bank.landed_state.copy()
+    z = []
+    acc = OffboardSetpoint(acceleration_m_s2=(0.5, 0.0, 0.0))
+    st = {"stop_t": math.inf, "lost_t": None}
+
+    def tick(t):
+        z.append(sim.pos[:, 2].copy())
+        if t < st["stop_t"]:
+            bank.set_offboard_setpoint(0, acc, t)
+        if st["lost_t"] is None and bank.failsafe[0]:
+            st["lost_t"] = t
+    fly(sim, bank, 0.2, tick)
+    r["v0"] = sim.vel[0].copy()
+    r["offboard_result"] = bank.set_mode(0, FlightMode.OFFBOARD)
+    fly(sim, bank, 0.5, tick)
+    v_half = sim.vel[0, 0]
+    fly(sim, bank, 1.5, tick)
+    r["dv"] = sim.vel[0] - r["v0"]
+    r["acc_slope"] = (sim.vel[0, 0] - v_half) / 1.5
+    r["vz_after_acc"] = sim.vel[0, 2]
+    r["last_sp_t"] = bank.commander.stream.t_last[0]
+    st["stop_t"] = sim.t + 1e-9
+    fly(sim, bank, 1.5, tick)
+    r["mode_after_loss"], r["failsafe_after_loss"] = int(bank.mode[0]), bool(bank.failsafe[0])
+    r["lost_t"] = st["lost_t"]
+    r["texts_loss"] = [txt for _, txt in bank.pop_status_text(0)]
+    fly(sim, bank, 3.0, tick)
+    r["z_hold"] = np.array(z)[:, 1:]
+    r["xy_hold"] = sim.pos[1:, :2].copy()
+    r["speed_after_brake"] = float(np.linalg.norm(sim.vel[0]))
+    r["hover"] = bank.hover_thrust.copy()
+    r["true_hover"] = (sim.mass + sim.extra) * G / (AF.max_thrust_n * sim.scale)
+    r["vel_int_z"] = bank.pos_ctl.vel_int[:, 2].copy()
+    r["land_result"] = bank.land(0)
+    vz = []
+    fly(sim, bank, 2.5, lambda t: vz.append(sim.vel[0, 2]))
+    r["land_vz"] = float(np.mean(vz[-100:]))
+    fly(sim, bank, 7.0)
+    r["z_end"], r["armed_end"], r["landed_end"] = sim.pos[0, 2], bool(bank.armed[0]), int(bank.landed_state[0])
+    r["texts_end"] = [txt for _, txt in bank.pop_status_text(0)]
+    r["thr_hover_param"] = bank.table["MPC_THR_HOVER"].copy()
+    return r
+
+
+def test_takeoff_hold_hte_and_cable_share(mission):
+    """All take off to MIS_TAKEOFF_ALT and hold it within 0.1 m, the HTE learns each hover
+    thrust within 1 % (incl. a +2 kg cable share), so the vertical integrator stays near zero;
+    with MPC_USE_HTE=0 the same load is carried by the integrator instead."""
+    r = mission
+    assert np.all(r["mode_after_takeoff"] == FlightMode.LOITER)
+    assert np.all(r["landed_after_takeoff"] == LandedState.IN_AIR)
+    err = np.max(np.abs(r["z_hold"] - 2.5), axis=0)
+    assert np.all(err[:2] < 0.1), err          # vehicles 1 (+2 kg) and 2 (strong, heavier)
+    assert err[2] < 0.3, err                   # HTE off: the slow integrator is still settling
+    assert np.max(np.abs(r["xy_hold"])) < 0.1
+    np.testing.assert_allclose(r["hover"][:3], r["true_hover"][:3], rtol=0.01)
+    assert np.all(np.abs(r["vel_int_z"][:3]) < 0.15), r["vel_int_z"]
+    # HTE off: MPC_THR_HOVER (the 2.6 kg prior) is used and the integrator holds ~2 kg worth.
+    assert r["hover"][3] == pytest.approx(AF.mass_kg * 9.80665 / AF.max_thrust_n, rel=1e-9)
+    expected_int = 9.80665 * (r["true_hover"][3] / r["hover"][3] - 1.0)
+    assert r["vel_int_z"][3] == pytest.approx(expected_int, rel=0.1)
+    assert r["thr_hover_param"][2] == pytest.approx((AF.mass_kg + 0.5) * 9.80665 / (1.4 * AF.max_thrust_n))
+
+
+def test_acceleration_setpoint_offboard_loss_failsafe_land_and_disarm(mission):
+    r = mission
+    assert r["offboard_result"] == CommandResult.ACCEPTED
+    # 0.5 m/s^2 east for 2 s -> +1 m/s east within 10 %, nothing else.
+    assert r["dv"][0] == pytest.approx(1.0, rel=0.1), r["dv"]
+    assert r["acc_slope"] == pytest.approx(0.5, rel=0.05)     # once the tilt is established
+    assert abs(r["dv"][1]) < 0.1 and abs(r["vz_after_acc"]) < 0.2
+    # Stream stopped: LOITER (COM_OBL_RC_ACT 0 without RC -> Hold) 1 s later, within one tick.
+    assert r["mode_after_loss"] == FlightMode.LOITER and r["failsafe_after_loss"]
+    assert 1.0 < r["lost_t"] - r["last_sp_t"] <= 1.0 + 0.004 + 1e-9
+    assert any("offboard" in t.lower() for t in r["texts_loss"])
+    assert r["speed_after_brake"] < 0.1
+    # Land: MPC_LAND_SPEED descent, landing detected, auto-disarm after COM_DISARM_LAND.
+    assert r["land_result"] == CommandResult.ACCEPTED
+    assert r["land_vz"] == pytest.approx(-0.7, abs=0.05)
+    assert r["z_end"] == 0.0 and not r["armed_end"] and r["landed_end"] == LandedState.ON_GROUND
+    assert "Landing detected" in r["texts_end"] and any("auto disarm" in t for t in r["texts_end"])

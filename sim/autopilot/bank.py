@@ -42,7 +42,7 @@ class AutopilotBank:
         hover0 = np.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
         self.table["MPC_THR_HOVER"][:] = hover0
         self.est = StateEstimator(self.n, self.dt_s, rng, EstimatorNoise.from_gnss(gnss_noise_m, imu_noise))
-        self.hte = HoverThrustEstimator(self.n, self.dt_s, self.table, hover0)
+        self.hte = HoverThrustEstimator(self.n, self.dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
         self.tasks = FlightTasks(self.n, self.dt_s, self.table)
         self.pos_ctl = PositionControl(self.n, self.dt_s, self.table)
@@ -147,9 +147,12 @@ class AutopilotBank:
         est, com, pc = self.est, self.commander, self.pos_ctl
         est.update(truth)
 
-        # Hover thrust estimate from last tick's thrust (what the vehicle is responding to).
+        # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
+        # once the smooth-takeoff ramp is over and not while touching the ground.
         flying = com.armed & (com.landed_state != LandedState.ON_GROUND)
-        self.hte.update(flying, est.acc_m_s2[:, 2], pc.thr_sp[:, 2], est.vel_m_s)
+        ramp_t = self.table["MPC_TKO_RAMP_T"]
+        in_ramp = flying & (self.t_s - com.takeoff_t < ramp_t)
+        self.hte.update(flying & ~in_ramp & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2], est.vel_m_s)
         hover = self.hover_thrust
         changed = hover != self._hover_used
         if np.any(changed):
@@ -157,15 +160,28 @@ class AutopilotBank:
         self._hover_used = hover.copy()
 
         com.tick(self.t_s, pc.collective, hover, np.nan_to_num(pc.vel_sp[:, 2]))
-        self.tasks.update(com, est.pos_m, est.yaw_rad)
+        ramp_t = self.table["MPC_TKO_RAMP_T"]
+        in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
+        self.tasks.update(com, est.pos_m, est.yaw_rad, in_ramp)
         started = com.start_takeoff(self.tasks.want_takeoff)
         if np.any(started):
             self.hte.reset_variance(started)
         idle = ~com.armed | ((com.landed_state == LandedState.ON_GROUND) & ~com.takeoff_latched)
 
+        # PX4 smooth takeoff: the climb-rate limit ramps from the value that gives zero thrust
+        # (-g / MPC_Z_VEL_P_ACC) up to the climb rate over MPC_TKO_RAMP_T.
         tilt = np.radians(self.table["MPC_TILTMAX_AIR"])
+        vz_up = self.table["MPC_Z_VEL_MAX_UP"]
+        in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
+        if np.any(in_ramp):
+            target = np.where(self.mode == FlightMode.TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
+            v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
+            frac = np.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
+            vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)
         thr = pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
-                        self.tasks.acc_sp, hover, tilt)
+                        self.tasks.acc_sp, hover, tilt, vz_up)
+        if np.any(in_ramp):
+            pc.reset(in_ramp)          # nothing to integrate while the thrust is being ramped up
         if np.any(idle):
             pc.reset(idle)
             thr[idle] = 0.0

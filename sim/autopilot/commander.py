@@ -69,6 +69,8 @@ class Commander:
         self.has_flown = np.zeros(n, dtype=bool)         # took off since arming
         self.takeoff_latched = np.zeros(n, dtype=bool)   # PX4 takeoff state machine: flight
         self.ground_t = np.zeros(n)                      # when it was last found on the ground
+        self.takeoff_t = np.full(n, -np.inf)             # when the takeoff (ramp) started
+        self.ground_contact = np.zeros(n, dtype=bool)    # land detector stage 1 (HTE stops)
         self._land_cond_since = np.full(n, np.nan)
         self.hold_pos = np.zeros((n, 3))
         self.takeoff_target = np.zeros((n, 3))
@@ -204,6 +206,7 @@ class Commander:
         on_ground = self.landed_state == LandedState.ON_GROUND
         start = self.armed & on_ground & want_takeoff & ~self.takeoff_latched
         self.takeoff_latched |= start
+        self.takeoff_t[start] = self.t_s
         self.has_flown |= start
         self.landed_state[start] = int(LandedState.IN_AIR)
         self._land_cond_since[start] = np.nan
@@ -227,7 +230,10 @@ class Commander:
         still = (np.abs(v[:, 2]) < p["LNDMC_Z_VEL_MAX"]) & (np.hypot(v[:, 0], v[:, 1]) < p["LNDMC_XY_VEL_MAX"]) \
             & (np.linalg.norm(est.rates_rad_s, axis=1) < np.radians(p["LNDMC_ROT_MAX"]))
         not_climbing = ~(vel_sp_z > 0.0)
-        cond = in_air & low_thr & still & not_climbing
+        # Ground contact (PX4): asked to descend faster than 1.1 LNDMC_Z_VEL_MAX, not moving.
+        self.ground_contact = in_air & (vel_sp_z < -1.1 * p["LNDMC_Z_VEL_MAX"]) & still
+        in_ramp = self.takeoff_latched & (t_s - self.takeoff_t < p["MPC_TKO_RAMP_T"])
+        cond = in_air & low_thr & still & not_climbing & ~in_ramp
         since = np.where(cond, np.where(np.isnan(self._land_cond_since), t_s, self._land_cond_since), np.nan)
         self._land_cond_since = since
         landed_now = cond & (t_s - since >= p["LNDMC_TRIG_TIME"])

@@ -41,7 +41,8 @@ class FlightTasks:
         self.tko_ramp_z = np.zeros(n)
         self.want_takeoff = np.zeros(n, dtype=bool)
 
-    def update(self, com: Commander, pos: np.ndarray, yaw: np.ndarray) -> None:
+    def update(self, com: Commander, pos: np.ndarray, yaw: np.ndarray, in_ramp: np.ndarray) -> None:
+        """in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle)."""
         p, dt, n = self.p, self.dt_s, self.n
         mode = com.mode
         idle = ~com.armed | ((com.landed_state == LandedState.ON_GROUND) & ~com.takeoff_latched)
@@ -54,10 +55,10 @@ class FlightTasks:
         vel_sp[hold] = 0.0
 
         tko = mode == FlightMode.TAKEOFF
-        restart = tko & (idle | com.mode_changed)
+        restart = tko & (idle | com.mode_changed | in_ramp)
         self.tko_ramp_z = np.where(restart, pos[:, 2], self.tko_ramp_z)
         target_z = com.takeoff_target[:, 2]
-        climbing = tko & ~idle & (self.tko_ramp_z < target_z)
+        climbing = tko & ~idle & ((self.tko_ramp_z < target_z) | in_ramp)
         v_climb = np.minimum(p["MPC_TKO_SPEED"],
                              np.sqrt(2.0 * TAKEOFF_DECEL_M_S2 * np.maximum(target_z - self.tko_ramp_z, 0.0)))
         v_climb = np.maximum(v_climb, 0.1)

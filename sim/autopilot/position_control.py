@@ -87,9 +87,10 @@ class PositionControl:
 
     def update(self, pos: np.ndarray, vel: np.ndarray, acc_meas: np.ndarray,
                pos_sp: np.ndarray, vel_ff: np.ndarray, acc_ff: np.ndarray,
-               hover_thrust: np.ndarray, tilt_max_rad: np.ndarray) -> np.ndarray:
+               hover_thrust: np.ndarray, tilt_max_rad: np.ndarray, vz_up_limit: np.ndarray | None = None) -> np.ndarray:
         """Return the thrust vector setpoint (N, 3) (normalised, ENU). NaN components of the
-        setpoints are "not set"; an axis with nothing set gets zero acceleration."""
+        setpoints are "not set"; an axis with nothing set gets zero acceleration.
+        vz_up_limit (N,) replaces MPC_Z_VEL_MAX_UP where given (the smooth-takeoff ramp)."""
         p, dt = self.p, self.dt_s
         # Low-pass of the velocity derivative (the EKF's acceleration) for the D term.
         fc = p["MPC_VELD_LP"]
@@ -105,7 +106,8 @@ class PositionControl:
         # PX4: the position-loop part has priority over the velocity feed-forward.
         xy = _constrain_xy(vsp_pos0[:, :2], np.nan_to_num(vel_sp[:, :2] - vsp_pos0[:, :2]), p["MPC_XY_VEL_MAX"])
         vel_sp[:, :2] = np.where(has_xy[:, None], xy, vel_sp[:, :2])
-        vel_sp[:, 2] = np.clip(vel_sp[:, 2], -p["MPC_Z_VEL_MAX_DN"], p["MPC_Z_VEL_MAX_UP"])
+        up = p["MPC_Z_VEL_MAX_UP"] if vz_up_limit is None else vz_up_limit
+        vel_sp[:, 2] = np.minimum(np.maximum(vel_sp[:, 2], -p["MPC_Z_VEL_MAX_DN"]), up)
         self.vel_sp = vel_sp
 
         # --- velocity PID -> acceleration setpoint
