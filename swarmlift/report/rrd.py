@@ -50,7 +50,10 @@ class RrdLogger:
     def __init__(self, mission: Mission, path: Path | None, *, live: bool = False):
         self.m = mission
         self.n = mission.robot_count
-        self.rec = rr.RecordingStream(application_id="swarmlift", recording_id=f"{mission.name}-{mission.seed}")
+        # Big chunks: flush every 2 s of wall time or 4 MB, not every 8 ms (10x smaller files).
+        batcher = rr.ChunkBatcherConfig(flush_tick=2.0, flush_num_bytes=4 << 20, flush_num_rows=100_000)
+        self.rec = rr.RecordingStream(application_id="swarmlift", recording_id=f"{mission.name}-{mission.seed}",
+                                      batcher_config=batcher)
         sinks = []
         if live:
             self.rec.spawn(connect=False, default_blueprint=blueprint())
