@@ -19,6 +19,8 @@ import numpy as np
 # Braided nylon cord, ~3 mm: E ~ 3 GPa on ~8 mm^2 effective area gives EA ~ 2.5e4 N, i.e.
 # EA/L ~ 1.2e4 N/m for the paper's 2.02 m cables (1e4 N/m class for 2-4 m).
 NYLON_EA_N = 2.5e4
+# Breaking strength of that cord (~200 kg): a cable loaded beyond it snaps and stays released.
+CABLE_BREAKING_N = 2000.0
 # Damping ratio of one cable's axial mode (nylon has a few % loss factor; knots, hooks and the
 # braid's internal friction add more). Only active while the cable is taut.
 CABLE_DAMPING_RATIO = 0.1
@@ -28,7 +30,8 @@ class CableSet:
     """N cables, robot i's hook to the single payload hook."""
 
     def __init__(self, lengths_m, robot_mass_kg, payload_mass_kg: float, dt_s: float, attached=None,
-                 ea_n: float = NYLON_EA_N, damping_ratio: float = CABLE_DAMPING_RATIO):
+                 ea_n: float = NYLON_EA_N, damping_ratio: float = CABLE_DAMPING_RATIO,
+                 breaking_n: float = CABLE_BREAKING_N):
         self.length_m = np.asarray(lengths_m, dtype=float).copy()
         n = self.length_m.size
         if np.any(self.length_m <= 0):
@@ -41,6 +44,8 @@ class CableSet:
         self.c_n_s_m = 2.0 * damping_ratio * np.sqrt(self.k_n_m * m_red)
         self.attached = np.ones(n, dtype=bool) if attached is None else np.asarray(attached, dtype=bool).copy()
         self.dt_s = float(dt_s)
+        self.breaking_n = float(breaking_n)
+        self.snapped = np.zeros(n, dtype=bool)
         self.tension_n = np.zeros(n)
         self.stretch_m = np.zeros(n)
         self._dist_prev = None
@@ -78,6 +83,12 @@ class CableSet:
         t = self._k_att * stretch + self._c_att_dt * (dist - prev)
         t *= stretch > 0.0
         np.maximum(t, 0.0, out=t)
+        if t.max() > self.breaking_n:          # overloaded cords snap (and stay released)
+            snap = t > self.breaking_n
+            self.snapped |= snap
+            self.attached[snap] = False
+            self._gains()
+            t[snap] = 0.0
         self._dist_prev = dist
         self.tension_n = t
         self.stretch_m = stretch

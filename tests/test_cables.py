@@ -243,3 +243,15 @@ def test_wide_slab_gets_one_anchor_per_cable():
     assert np.allclose(s.tension_n, mass * G / 4, rtol=0.02)
     tilt = 2 * math.asin(min(1.0, math.hypot(s.payload_quat_xyzw[0], s.payload_quat_xyzw[1])))
     assert tilt < math.radians(0.5)
+
+
+def test_overloaded_cable_snaps_and_stays_released():
+    dt = 0.002
+    c = CableSet([2.0, 2.0], 2.6, 5.0, dt, breaking_n=1000.0)
+    hooks = np.array([[0.0, 0.0, 2.05], [0.0, 0.0, 2.2]])   # 50 mm -> 625 N, 200 mm -> 2500 N
+    c.reset_rate(hooks, np.zeros(3))
+    c.forces(hooks, np.zeros(3))
+    assert c.tension_n[0] == pytest.approx(c.k_n_m[0] * 0.05)
+    assert c.tension_n[1] == 0.0 and c.snapped[1] and not c.attached[1]
+    c.forces(hooks, np.zeros(3))
+    assert c.tension_n[1] == 0.0 and c.tension_n[0] > 0
