@@ -43,7 +43,7 @@ class DragModel:
     def body_force(self, v_air_body: np.ndarray, thrust_fraction_sum: np.ndarray) -> np.ndarray:
         """Body-frame drag (N+1, 3) from body-frame airspeed (N+1, 3) and the robots' (N,)
         sum of rotor thrust fractions."""
-        speed = np.sqrt(np.einsum("ij,ij->i", v_air_body, v_air_body))[:, None]
+        speed = np.sqrt(np.add.reduce(v_air_body * v_air_body, 1))[:, None]
         lin = self._lin
         lin[: self.n, 0] = self.rotor_drag_coefficient * thrust_fraction_sum
         return -v_air_body * (self.half_rho_cda * speed + lin * _XY)

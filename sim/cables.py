@@ -77,13 +77,13 @@ class CableSet:
         the end distance, which for PyBullet's semi-implicit Euler step equals the rate from the
         current end velocities. Updates `tension_n` and `stretch_m`."""
         d = payload_hook_m - hook_m
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        dist = np.sqrt(np.add.reduce(d * d, 1))
         stretch = dist - self.length_m
         prev = dist if self._dist_prev is None else self._dist_prev
         t = self._k_att * stretch + self._c_att_dt * (dist - prev)
         t *= stretch > 0.0
         np.maximum(t, 0.0, out=t)
-        if t.max() > self.breaking_n:          # overloaded cords snap (and stay released)
+        if np.maximum.reduce(t) > self.breaking_n:          # overloaded cords snap (and stay released)
             snap = t > self.breaking_n
             self.snapped |= snap
             self.attached[snap] = False

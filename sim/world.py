@@ -197,7 +197,7 @@ class World:
     def _update_drag(self) -> None:
         """Body-frame drag of all bodies against the local wind (held until the next tick)."""
         S, R = self._S, self._R
-        v_air_b = np.einsum("nji,nj->ni", R, S[:, 7:10] - self._wind)
+        v_air_b = ((S[:, 7:10] - self._wind)[:, None, :] @ R)[:, 0]      # R^T v per body
         self._ft_slow[:, 0] = self.drag.body_force(v_air_b, self.rotors.thrust_fraction_sum())
 
     def _apply_forces(self) -> None:
@@ -209,12 +209,12 @@ class World:
         ho = R[:n] @ self._hook_local_r                           # robot hook offsets, world
         ap = self._anchor_local @ R[n].T                          # payload anchor offsets, world
         f = self.cables.forces(S[:n, 0:3] + ho, S[n, 0:3] + ap)  # (N, 3) on robot hooks
-        f_b = np.einsum("nji,nj->ni", R[:n], f)
+        f_b = (f[:, None, :] @ R[:n])[:, 0]                      # R^T f per robot
         ft[:n, 0] += f_b
         ft[:n, 1] += f_b @ self._hook_skew_t                      # hook offset x force, body
         ftw = ft @ self._Rt                                       # rows: world force, world torque
         force, torque = ftw[:, 0], ftw[:, 1]
-        force[n] -= f.sum(axis=0)
+        force[n] -= np.add.reduce(f, 0)
         torque[n] -= np.einsum("ijk,nj,nk->i", _EPS, ap, f)      # sum of anchor x (-f)
         if self._any_held:
             force[:n][self._held] = 0.0
