@@ -46,8 +46,7 @@ def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
         by_cell.setdefault((s.factor, s.level, s.repeat), set()).add(s.seed)
     assert all(len(v) == 1 for v in by_cell.values())            # same seed for the 3 methods
     assert len({next(iter(v)) for v in by_cell.values()}) == 120  # distinct per cell and repeat
-    from sim.airframe import load_airframe
-    af = load_airframe("quadrotor")
+    from flightstack.control.design import capability_n
     for s in specs:
         m = G.build_mission(s)
         assert m.controller.type == s.method and m.robot_count == 10 and m.seed == s.seed
@@ -59,7 +58,7 @@ def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
         elif s.factor != "cable_uncertainty" or s.level == "0":
             assert np.allclose(L, 2.02)
         if s.level == "U(11,19)":
-            cap = np.array([m.robot(k).thrust_scale for k in range(1, 11)]) * af.max_thrust_n - af.mass_kg * 9.81
+            cap = np.array([capability_n(m, k) for k in range(1, 11)])
             assert cap.min() >= 11 - 1e-3 and cap.max() <= 19 + 1e-3 and cap.std() > 1.0
         if s.level == "0.5m":
             assert m.robot(3).perception_range_m == 0.5 and m.sensors.lidar_range_m == 0.5
@@ -218,3 +217,24 @@ def test_wilson_interval_values():
     assert lo == pytest.approx(0.8752, abs=2e-3) and hi == pytest.approx(0.9722, abs=2e-3)
     lo, hi = analysis.wilson_interval(50, 100)
     assert lo == pytest.approx(1 - hi) and 0.40 < lo < 0.41
+
+
+def test_real_flights_in_a_tiny_campaign(tmp_path):
+    """Two real lockstep flights (3 robots, short) through the default run function."""
+    pytest.importorskip("flightstack.agent")
+    base = dict(SMALL_BASE, robots={"count": 3, "ring_radius_m": 1.2, "defaults": {"cable_length_m": 2.02}},
+                payload={"mass_kg": 1.5, "size_m": [0.25, 0.25, 0.15]},
+                controller={"transport_start_s": 6.0},
+                report={"rate_hz": 10.0, "rrd": False, "plots": False})
+    g = G.parse_grid({"name": "real", "repeats": 1, "seed": 3, "methods": ["dissipative", "payload_leader"],
+                      "duration_s": 16, "factors": {"load": [{"label": "1.5kg", "payload_mass_kg": 1.5}]},
+                      "base_mission": base})
+    specs = G.expand(g, out_root=tmp_path)
+    st = runner.run_campaign(specs, tmp_path / "runs.csv", workers=0, progress=False)
+    rows = runner.read_rows(tmp_path / "runs.csv")
+    assert st["ran"] == 2 and len(rows) == 2
+    for r in rows:
+        assert r["error"] == "", r["error"]
+        assert 0.0 <= float(r["tracking_error_median_m"]) < 3.0
+        assert float(r["sim_s"]) > 10.0
+        assert (Path(r["out_dir"]) / "summary.json").is_file()

@@ -44,7 +44,7 @@ base_mission:
     count: 10
     ring_radius_m: 1.6      # neighbour spacing 0.99 m, just clear of the 0.9 m prop envelopes
     defaults: {cable_length_m: 2.02}
-  controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5}
+  controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0}
   sensors: {lidar_range_m: 8.0}
   goals:
     - {type: lift, altitude_m: 3.0}

@@ -161,13 +161,12 @@ def _set_path(m: dict, dotted: str, value) -> None:
     node[parts[-1]] = value
 
 
-def _thrust_scale_for_capability(capability_n: np.ndarray, airframe: str, extra_mass_kg: np.ndarray,
-                                 g: float) -> np.ndarray:
-    """Capability = surplus vertical thrust at full throttle once the robot (and its counterweight)
-    is held up: C = s * T_max - (m + m_cw) g  ->  s = (C + (m + m_cw) g) / T_max."""
-    from sim.airframe import load_airframe  # the campaign builds worlds; flightstack never sees this
-    af = load_airframe(airframe)
-    return (capability_n + (af.mass_kg + extra_mass_kg) * g) / af.max_thrust_n
+def _thrust_scale_for_capability(mission: Mission, capability_n: np.ndarray, extra_mass_kg: np.ndarray) -> np.ndarray:
+    """Inverse of the flight stack's capability (flightstack/control/design.py: capability_n):
+    C = f_load * T_max * s - (m + m_cw) g  ->  s = (C + (m + m_cw) g) / (f_load * T_max)."""
+    c = mission.controller
+    g = mission.world.gravity_m_s2
+    return (capability_n + (c.vehicle_mass_kg + extra_mass_kg) * g) / (c.load_thrust_fraction * c.vehicle_max_thrust_n)
 
 
 def apply_level(base: dict, level: dict, seed: int) -> dict:
@@ -175,9 +174,9 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
     m = copy.deepcopy(base)
     rng = np.random.default_rng(seed)
     m["seed"] = int(seed)
-    n = parse_mission(base).robot_count
+    base_m = parse_mission(base)
+    n = base_m.robot_count
     defaults = m.get("robots", {}).get("defaults", {})
-    g = float(m.get("world", {}).get("gravity_m_s2", 9.81))
     if "payload_mass_kg" in level:
         m.setdefault("payload", {})["mass_kg"] = float(level["payload_mass_kg"])
     if "payload_mass_scale" in level:
@@ -197,8 +196,8 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
         robots = _robot_list(m)
         cap = rng.uniform(float(lo), float(hi), size=n)
         cw = np.array([float(r.get("counterweight_kg", defaults.get("counterweight_kg", 0.0))) for r in robots])
-        scale = _thrust_scale_for_capability(cap, defaults.get("airframe", "quadrotor"), cw, g)
-        for r, s, c in zip(robots, scale, cap):
+        scale = _thrust_scale_for_capability(base_m, cap, cw)
+        for r, s in zip(robots, scale):
             r["thrust_scale"] = round(float(s), 5)
     if "perception_range_m" in level:
         r_m = float(level["perception_range_m"])

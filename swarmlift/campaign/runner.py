@@ -38,6 +38,8 @@ def fly_run(spec: RunSpec) -> dict:
     mission = build_mission(spec)
     out = Path(spec.out_dir) if spec.out_dir else None
     summary = fly(mission, out_dir=out, seed=spec.seed, progress=False, duration_s=spec.duration_s)
+    if summary.get("interrupted"):
+        raise KeyboardInterrupt   # Ctrl-C ended the flight early: not a result, fly it again on resume
     te = summary.get("tracking_error_m") or {}
     return {"tracking_error_median_m": te.get("median"), "tracking_error_p95_m": te.get("p95"),
             "tracking_error_max_m": te.get("max"), "success": bool(summary.get("success", False)),

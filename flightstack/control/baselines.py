@@ -1,0 +1,214 @@
+"""The two baselines of the paper's Fig. 5 benchmark, as outer loops with the dissipative loop's
+contract (`compute(obs, ref) -> ControlOutput`, same Observation, no communication, no truth).
+
+Both fly the same designed formation as the dissipative loop (`design.formation_design`: each
+robot's design bearing, horizontal radius and cable geometry from the mission), so the three
+methods differ only in their control law. Offsets are of robot centres (PX4 positions):
+
+    o_i = (r_i cos az_i, r_i sin az_i, h_pay/2 + v_i + hook_i)   relative to the payload centre
+    d_i = o_i - node_offset e_z                                  relative to q_0 (node layer)
+
+Formation-based (passivity-style formation keeping with a suspended load, as the paper cites):
+
+    a_i = a_0 + k_c sum_j [(x_j - x_i) - (d_s(j) - d_i)] + c_c sum_j (v_j - v_i)
+              + k_t (q_0 + d_i - x_i) + c_t (dq_0 - v_i) - f_i / m_i
+
+  j runs over perceived neighbours; s(j) is the formation slot of neighbour j, found by a
+  one-to-one assignment (Hungarian, scipy) of the neighbours' predicted offsets d_i + (x_j - x_i)
+  to the other robots' slots (robots have no identity), gated at `slot_gate_m`.
+
+Payload leader (the payload is the leader; every robot holds its slot around the perceived
+payload and the slots are shifted by the payload's tracking error):
+
+    x_des = p_hat + o_i + (1 + k_e)(p_ref - p_hat) = p_ref + o_i + k_e (p_ref - p_hat)
+    v_des = v_ref + k_e (v_ref - v_hat)
+    a_i   = a_ref + k_p (x_des - x_i) + k_d (v_des - v_i) - f_i / m_i
+
+f_i is the perceived cable force on the robot (load cell + swivel), low-passed (tau `ff_tau_s`: the
+cable is stiff and the autopilot lags, so the raw force fed back through the lag would undo the
+cable's passive stiffness at high frequency) and its horizontal part fed forward in full (the
+vertical part is learned by the autopilot's hover thrust estimator, PX4 MPC_USE_HTE=1; the
+dissipative loop caps its feed-forward at the robot's capability; a baseline has no such notion).
+Every setpoint goes through the same thrust/tilt saturation as the dissipative loop.
+Equations, gains and how they were tuned: docs/BASELINES.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from flightstack.control.design import FormationDesign
+from flightstack.control.dissipative import resolve_gains, saturate
+from flightstack.control.types import ControlOutput, Observation, ReferenceSample
+from mission.schema import Mission
+
+
+@dataclass(frozen=True)
+class FormationGains:
+    """Accelerations per metre (1/s^2) and per m/s (1/s). Chosen by tools in docs/BASELINES.md."""
+    k_c: float = 0.4          # consensus stiffness per perceived neighbour
+    c_c: float = 0.2          # consensus damping per perceived neighbour
+    k_t: float = 2.0          # tracking stiffness to the own slot around q_0
+    c_t: float = 2.5          # damping against the reference velocity
+    tension_ff: float = 1.0   # share of the perceived cable force fed forward
+    ff_tau_s: float = 0.3     # low-pass of that force (the cable is stiff, the autopilot lags)
+    ff_vertical: float = 0.0  # share of its vertical part (the autopilot's HTE learns that part)
+    slot_gate_m: float = 1.5  # a neighbour further than this from every free slot is ignored
+
+
+@dataclass(frozen=True)
+class LeaderGains:
+    k_p: float = 2.0          # position gain to the desired slot (1/s^2)
+    k_d: float = 2.5          # velocity gain (1/s)
+    k_e: float = 0.5          # slot shift per metre of payload tracking error
+    tension_ff: float = 1.0
+    ff_tau_s: float = 0.3
+    ff_vertical: float = 0.0
+
+
+def slot_offsets(design: FormationDesign) -> np.ndarray:
+    """(N, 3) designed robot-centre offsets o_i from the payload centre."""
+    r, az = design.radius_m, design.azimuth_rad
+    z = design.half_height_m + design.vertical_m + design.hook_below_m
+    return np.stack([r * np.cos(az), r * np.sin(az), z], axis=1)
+
+
+def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Slot index for each perceived neighbour (rel_m: (k, 3) neighbour minus own position), or -1.
+
+    The neighbour's predicted offset is o_i + rel; neighbours and the other slots are matched
+    one-to-one minimising the summed distance; a match further than `gate_m` is rejected.
+    Returns (slots (k,), distance (k,))."""
+    k = len(rel_m)
+    slots = np.full(k, -1, dtype=int)
+    dist = np.full(k, np.inf)
+    if k == 0:
+        return slots, dist
+    others = np.delete(np.arange(len(offsets)), i)
+    if others.size == 0:
+        return slots, dist
+    pred = offsets[i] + rel_m                                          # (k, 3)
+    cost = np.linalg.norm(pred[:, None, :] - offsets[others][None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(cost)
+    ok = cost[rows, cols] <= gate_m
+    slots[rows[ok]] = others[cols[ok]]
+    dist[rows] = cost[rows, cols]
+    return slots, dist
+
+
+class _Baseline:
+    """Shared set-up: designed formation, mass, capability limits, saturation."""
+
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None):
+        from flightstack.control import design_for
+        self.mission = mission
+        self.robot = robot
+        self.i = robot - 1
+        self.design = design if design is not None else design_for(mission, resolve_gains(mission, robot))
+        d = self.design
+        c = mission.controller
+        self.offsets = slot_offsets(d)
+        self.node_offset_m = float(d.node_offset_m)
+        self.mass_kg = float(d.mass_kg[self.i])
+        self.max_thrust_n = c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale
+        self.tilt_max_rad = math.radians(c.tilt_max_deg)
+        self.g = mission.world.gravity_m_s2
+        self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
+
+    _f_filt = None
+    _f_t = None
+
+    def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float) -> np.ndarray:
+        """-share * low-passed perceived cable force / m (zero while detached or unknown); its
+        vertical part scaled by `vertical` (PX4's hover thrust estimator already learns the
+        steady vertical load as hover thrust: feeding it forward too would count it twice)."""
+        if obs.cable_force_n is None or not obs.attached:
+            f = np.zeros(3)
+        else:
+            f = np.asarray(obs.cable_force_n, dtype=float)
+        if self._f_filt is None or self._f_t is None or not obs.t_s > self._f_t:
+            if self._f_filt is None:
+                self._f_filt = f.copy()
+        else:
+            self._f_filt = self._f_filt + min(1.0, (obs.t_s - self._f_t) / max(tau_s, 1e-6)) * (f - self._f_filt)
+        self._f_t = obs.t_s
+        return -share * self._f_filt * np.array([1.0, 1.0, vertical]) / self.mass_kg
+
+    def _output(self, a_raw: np.ndarray, node: np.ndarray | None, terms: dict) -> ControlOutput:
+        a_sp, sat = saturate(a_raw.copy(), self.mass_kg, self.max_thrust_n, self.tilt_max_rad, self.g)
+        terms.update(saturated=sat, a_unsaturated=a_raw)
+        return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=node, terms=terms)
+
+
+class FormationController(_Baseline):
+    """Formation-based baseline: pre-designed formation held by relative-position feedback."""
+
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None,
+                 gains: FormationGains | None = None, **overrides):
+        super().__init__(mission, robot, design)
+        self.gains = replace(gains or FormationGains(), **overrides)
+        self.d = self.offsets - np.array([0.0, 0.0, self.node_offset_m])     # offsets from q_0
+
+    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        g = self.gains
+        x = np.asarray(obs.position_m, dtype=float)
+        v = np.asarray(obs.velocity_m_s, dtype=float)
+        q0 = np.asarray(ref.q0_m, dtype=float)
+        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float)
+        nb = [n for n in obs.neighbours
+              if float(np.hypot(*(np.asarray(n.position_m)[:2] - x[:2]))) <= self.range_m]
+        consensus = np.zeros(3)
+        consensus_damp = np.zeros(3)
+        used = 0
+        if nb:
+            xj = np.array([n.position_m for n in nb], dtype=float)
+            vj = np.array([n.velocity_m_s for n in nb], dtype=float)
+            rel = xj - x
+            slots, _ = assign_slots(self.i, self.d, rel, g.slot_gate_m)
+            ok = slots >= 0
+            used = int(ok.sum())
+            if used:
+                err = rel[ok] - (self.d[slots[ok]] - self.d[self.i])
+                consensus = g.k_c * err.sum(axis=0)
+                consensus_damp = g.c_c * (vj[ok] - v).sum(axis=0)
+        slot = q0 + self.d[self.i]
+        track = g.k_t * (slot - x)
+        damp = g.c_t * (dq0 - v)
+        ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
+        a = np.asarray(ref.q0_acc_m_s2, dtype=float) + consensus + consensus_damp + track + damp + ff
+        return self._output(a, None, dict(consensus=consensus, consensus_damping=consensus_damp,
+                                          tracking=track, damping=damp, tension_ff=ff,
+                                          neighbours_used=used, slot_m=slot))
+
+
+class PayloadLeaderController(_Baseline):
+    """Payload-leader baseline: each robot tracks its slot around the perceived payload, shifted
+    by the payload's tracking error; PD + reference acceleration feed-forward."""
+
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None,
+                 gains: LeaderGains | None = None, **overrides):
+        super().__init__(mission, robot, design)
+        self.gains = replace(gains or LeaderGains(), **overrides)
+
+    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        g = self.gains
+        x = np.asarray(obs.position_m, dtype=float)
+        v = np.asarray(obs.velocity_m_s, dtype=float)
+        p_ref = np.asarray(ref.payload_ref_m, dtype=float)
+        v_ref = np.asarray(ref.q0_vel_m_s, dtype=float)      # payload ref = q_0 - node offset: same rates
+        if obs.payload_position_m is not None:
+            p_hat = np.asarray(obs.payload_position_m, dtype=float)
+            v_hat = (v_ref if obs.payload_velocity_m_s is None
+                     else np.asarray(obs.payload_velocity_m_s, dtype=float))
+        else:       # payload not perceived this cycle: no correction
+            p_hat, v_hat = p_ref, v_ref
+        x_des = p_ref + self.offsets[self.i] + g.k_e * (p_ref - p_hat)
+        v_des = v_ref + g.k_e * (v_ref - v_hat)
+        pd = g.k_p * (x_des - x) + g.k_d * (v_des - v)
+        ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
+        a = np.asarray(ref.q0_acc_m_s2, dtype=float) + pd + ff
+        return self._output(a, None, dict(pd=pd, tension_ff=ff, desired_m=x_des,
+                                           payload_error_m=p_ref - p_hat))
