@@ -71,6 +71,7 @@ class Commander:
         self.ground_t = np.zeros(n)                      # when it was last found on the ground
         self.takeoff_t = np.full(n, -np.inf)             # when the takeoff (ramp) started
         self.ground_contact = np.zeros(n, dtype=bool)    # land detector stage 1 (HTE stops)
+        self.failsafe_t = np.full(n, np.nan)             # autopilot time of the last failsafe
         self._land_cond_since = np.full(n, np.nan)
         self.hold_pos = np.zeros((n, 3))
         self.takeoff_target = np.zeros((n, 3))
@@ -284,5 +285,6 @@ class Commander:
             self.hold_pos[i] = self._stop_point(i) if in_air else self.est.pos_m[i]
             self.mode[i] = int(FlightMode.LOITER)
         self.failsafe[i] = True
+        self.failsafe_t[i] = self.t_s
         self.mode_changed[i] = True
         self._say(i, SEV_CRITICAL, "Failsafe: offboard control lost")
