@@ -1,18 +1,20 @@
 # Scale-up (Movie S7): 500 robots lift one large payload. Sensors are geometric (no ray casts)
 # and the recorder batches all robots into single rerun entities.
 name: swarm_500
-description: 500 robots lift a 400 kg slab by 5 m and move it 10 m (geometric sensors)
+description: 500 robots lift a 500 kg slab by 5 m and move it 10 m (geometric sensors)
 frame: ENU
 seed: 6
 duration_s: 60
 physics_rate_hz: 500
 world:
   wind: {speed_m_s: 2.0, direction_deg: 90, turbulence: none}
-payload: {mass_kg: 400.0, size_m: [20.0, 20.0, 0.5]}
+# The slab spans the robots' disc (radius ~29 m): every cable is anchored on the top face under
+# its robot's start (sim.bodies spread anchors), within 6 m horizontally.
+payload: {mass_kg: 500.0, size_m: [50.0, 50.0, 0.3]}
 robots:
   count: 500
   layout: disc
-  spacing_m: 2.5
+  spacing_m: 2.2
   defaults: {cable_length_m: 8.0, perception_range_m: 4.0}
 sensors: {mode: geometric, lidar_range_m: 4.0}
 goals:
