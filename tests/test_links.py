@@ -170,8 +170,10 @@ def test_status_messages():
     assert link.gnss_time_s(10.5) == pytest.approx(1_700_000_000.623456, abs=1e-6)
     np.testing.assert_allclose(t.home_geodetic, HOME, atol=1e-7)
     px4.mav.sys_status_send(0, 0, 1, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)   # prearm check failing
+    px4.mav.statustext_send(M.MAV_SEVERITY_WARNING, b"Preflight Fail: ekf2 missing data")
     link.poll(11.0)
     assert not link.telemetry.armable
+    assert list(link.status_texts) == [(11.0, "WARNING", "Preflight Fail: ekf2 missing data")]
 
 
 def test_connect_requests_streams_and_heartbeats_at_1hz():

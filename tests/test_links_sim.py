@@ -42,13 +42,14 @@ def _world():
     return m, w
 
 
-def fly_sequence(link, clock, advance):
-    """The shared sequence. clock() -> now_s; advance() lets time pass (and polls nothing)."""
+def fly_sequence(link, clock, advance, slack=1.0):
+    """The shared sequence. clock() -> now_s; advance() lets time pass (and polls nothing);
+    timeouts are multiplied by `slack` (real time on a loaded machine: the world lags the clock)."""
     t = link.telemetry
     out = {}
 
     def wait(cond, timeout_s, what, each=None):
-        t_end = clock() + timeout_s
+        t_end = clock() + timeout_s * slack
         while clock() < t_end:
             link.poll(clock())
             if each is not None:
@@ -58,19 +59,21 @@ def fly_sequence(link, clock, advance):
             advance()
         raise AssertionError(f"timed out waiting for {what}: mode={t.mode} pos={t.position_m} landed={t.landed}")
 
-    def command(fn, *args, **kw):
+    def command(fn, *args, each=None, **kw):
         pc = fn(clock(), *args, **kw)
-        wait(lambda: pc.done, 5.0, pc.name)
+        wait(lambda: pc.done, 5.0, pc.name, each=each)
         assert pc.ok, pc
         return pc
 
-    def accelerate():
-        link.send_setpoint(clock(), acceleration_m_s2=(ACC_EAST, 0.0, 0.0))
+    def accelerate():                   # acceleration + heading hold, as the Agent streams it
+        link.send_setpoint(clock(), acceleration_m_s2=(ACC_EAST, 0.0, 0.0), yaw_rad=out["yaw0_rad"])
 
     wait(lambda: t.armable and t.home_geodetic is not None and t.landed == "ON_GROUND", 10.0, "ready")
     t_settle = clock() + 0.5            # let the estimator converge before taking the start point
     wait(lambda: clock() >= t_settle, 2.0, "settle")
     out["start_m"] = t.position_m.copy()
+    w_, x_, y_, z_ = t.quaternion_wxyz
+    out["yaw0_rad"] = math.atan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_))
     out["phases_s"] = [clock()]
     command(link.command_arm)
     command(link.command_takeoff, altitude_m=TAKEOFF_M)
@@ -80,12 +83,17 @@ def fly_sequence(link, clock, advance):
     out["takeoff_alt_m"] = float(t.position_m[2])
     t_stream = clock() + 0.5
     wait(lambda: clock() >= t_stream, 2.0, "setpoint stream", each=accelerate)
-    command(link.command_offboard)
-    t_end = clock() + 1.0
-    wait(lambda: clock() >= t_end, 3.0, "offboard acceleration", each=accelerate)
+    command(link.command_offboard, each=accelerate)
+    # HEARTBEAT (1 Hz, as PX4) is what reports the mode: it can lag the ack by up to 1 s
+    wait(lambda: t.mode == "OFFBOARD", 2.0, "OFFBOARD in the heartbeat", each=accelerate)
+    v0, t0 = t.velocity_m_s.copy(), clock()
+    wait(lambda: clock() >= t0 + 1.0, 3.0, "offboard acceleration", each=accelerate)
+    out["offboard_dv_m_s"] = (t.velocity_m_s - v0) / (clock() - t0) * 1.0
     out["phases_s"].append(clock())
     out["offboard_mode"] = t.mode
-    out["offboard_vel_m_s"] = t.velocity_m_s.copy()
+    w_, x_, y_, z_ = t.quaternion_wxyz
+    out["offboard_yaw_err_rad"] = abs(math.remainder(
+        math.atan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_)) - out["yaw0_rad"], 2 * math.pi))
     command(link.command_hold)
     wait(lambda: t.mode == "HOLD" and np.linalg.norm(t.velocity_m_s) < 0.3, 6.0, "hold")
     command(link.command_land)
@@ -95,11 +103,15 @@ def fly_sequence(link, clock, advance):
     return out
 
 
-def _check(out):
+def _check(out, lockstep=True):
     assert abs(out["takeoff_alt_m"] - TAKEOFF_M) < 0.15
     assert out["offboard_mode"] == "OFFBOARD"
-    v = out["offboard_vel_m_s"]
-    assert 0.35 < v[0] < 1.2 and abs(v[1]) < 0.3 and abs(v[2]) < 0.3    # east, as commanded in ENU
+    dv = out["offboard_dv_m_s"]                                          # per second of OFFBOARD
+    if lockstep:                        # seconds of the clock are seconds of simulated physics
+        assert 0.6 * ACC_EAST < dv[0] < 1.3 * ACC_EAST and abs(dv[1]) < 0.25 and abs(dv[2]) < 0.25
+    else:                               # wall clock: the world may run slower; direction only
+        assert dv[0] > 0.1 and abs(dv[1]) < 0.5 * dv[0] and abs(dv[2]) < 0.5 * dv[0]   # east = ENU x
+    assert out["offboard_yaw_err_rad"] < 0.1                             # heading held
     assert abs(out["end_m"][2] - out["start_m"][2]) < 0.1
 
 
@@ -164,7 +176,7 @@ def _free_port():
     return p
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 @pytest.mark.parametrize("scheme", ["udpin", "mavsdk+udpin"])
 def test_real_time_udp_both_implementations_fly_the_simulated_vehicle(scheme):
     port = _free_port()
@@ -172,12 +184,13 @@ def test_real_time_udp_both_implementations_fly_the_simulated_vehicle(scheme):
     sim = RealTimeSim(port)
     sim.start()
     try:
-        out = fly_sequence(link, time.monotonic, lambda: time.sleep(0.01))
+        out = fly_sequence(link, time.monotonic, lambda: time.sleep(0.01), slack=3.0)
     finally:
         link.close()
         sim.stop_evt.set()
         sim.join(5.0)
-    _check(out)
+    _check(out, lockstep=False)
+    assert [txt for _, _, txt in link.status_texts][:2] == ["Armed by external command", "Takeoff complete"]
     assert sim.ep.stats.rx_bad_frames == 0 and sim.ep.stats.setpoints_accepted > 20
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import queue
+from collections import deque
 import threading
 import time
 from typing import Callable, Optional
@@ -54,6 +55,8 @@ class MavsdkLink(AutopilotLink):
         self.telemetry = LinkTelemetry()
         self.error: Optional[str] = None               # why connecting failed, if it did
         self.rate_results: dict[str, str] = {}         # telemetry topic -> MAVSDK result of set_rate
+        self.status_texts: deque = deque(maxlen=64)    # (now_s, severity name, text), as PymavlinkLink
+        self._texts: "queue.Queue[tuple[str, str]]" = queue.Queue()
         self._lock = threading.Lock()
         self._latest: dict[str, object] = {}           # newest sample per telemetry topic (NED)
         self._results: "queue.Queue[tuple[PendingCommand, Optional[int], str]]" = queue.Queue()
@@ -116,6 +119,7 @@ class MavsdkLink(AutopilotLink):
         for topic in ("position_velocity_ned", "attitude_quaternion", "imu", "armed", "flight_mode",
                       "landed_state", "health", "home", "unix_epoch_time"):
             getattr(t, "subscribe_" + topic)(self._store(topic))
+        t.subscribe_status_text(lambda st, _u=None: self._texts.put((getattr(st.type, "name", str(st.type)), st.text)))
         self._system.subscribe_is_connected(self._store("connected"))
         with self._lock:
             self._latest["connected"] = self._system.is_connected()
@@ -132,6 +136,9 @@ class MavsdkLink(AutopilotLink):
             pc.timed_out = name == "TIMEOUT"
             if result != ACCEPTED:
                 pc.error = name
+        while not self._texts.empty():
+            severity, text = self._texts.get_nowait()
+            self.status_texts.append((now_s, severity, text))
         with self._lock:
             latest, self._latest = self._latest, {}
         if not latest:

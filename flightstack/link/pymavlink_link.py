@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Optional
 
 import numpy as np
@@ -94,6 +95,7 @@ class PymavlinkLink(AutopilotLink):
         self.stats = {"messages": 0, "bad_packets": 0, "foreign_messages": 0, "read_errors": 0,
                       "write_errors": 0, "setpoints_sent": 0}
         self.last_type_mask: Optional[int] = None
+        self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
         self._ned_frd_q = np.array([1.0, 0.0, 0.0, 0.0])  # latest attitude as sent (NED/FRD)
         self._last_hb_sent_s = -math.inf
         self._t0_s: Optional[float] = None
@@ -177,6 +179,11 @@ class PymavlinkLink(AutopilotLink):
                     self._on_ack(now_s, m)
                 elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._on_heartbeat(now_s, m)
+                elif mid == M.MAVLINK_MSG_ID_STATUSTEXT:
+                    text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
+                    sev = M.enums["MAV_SEVERITY"].get(m.severity)
+                    sev = sev.name[len("MAV_SEVERITY_"):] if sev is not None else str(m.severity)
+                    self.status_texts.append((now_s, sev, text.rstrip("\x00")))
                 else:
                     latest[mid] = m
         for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
