@@ -242,3 +242,77 @@ def test_signed_vehicle_ignores_replayed_frames():
     run(ep, peer, 0.01, 0.01)
     assert not bank.armed[0] and ep.stats.rx_bad_signature == 1
 
+
+
+def test_real_vehicle_stays_safe_under_bad_setpoints_and_noise():
+    """Real World + AutopilotBank: a hovering OFFBOARD vehicle fed NaN/absurd setpoints and junk
+    between its valid 50 Hz stream holds its position; when only junk is left, the offboard-loss
+    failsafe puts it in hold (it does not fall or fly off)."""
+    from mission.loader import parse_mission
+    from sim.world import World
+    mission = parse_mission({"name": "fuzz", "payload": {"mass_kg": 1.0},
+                             "robots": {"list": [{"start_m": [3.0, 0.0, 0.0], "attached": False}]}})
+    world = World(mission, seed=3)
+    try:
+        veh, end = MemoryTransport.pair()
+        ep = VehicleEndpoint(0, world.autopilot, veh, mission.home, gripper=lambda i, r: None)
+        peer = Peer(end)
+        rng = np.random.default_rng(5)
+        nan = math.nan
+
+        def fly(dur, each_tick=None):
+            for _ in range(int(round(dur / (world.dt_s * world.ap_every)))):
+                ep.update(world.t_s)
+                peer.poll()
+                if each_tick:
+                    each_tick()
+                world.step(world.ap_every)
+
+        peer.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 1.5, M.MAV_PARAM_TYPE_REAL32)
+        fly(0.5)                                                        # estimator converges first
+        peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        peer.command(M.MAV_CMD_NAV_TAKEOFF, *[nan] * 7)
+        fly(3.5)
+        assert acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0)] and acks(peer, M.MAV_CMD_NAV_TAKEOFF) == [(0, 0)]
+        p0 = world.state().robot_pos_m[0].copy()
+        assert 1.2 < p0[2] < 2.0, p0
+        target_ned = (p0[1], p0[0], -p0[2])
+        tick = [0]
+
+        def valid():
+            tick[0] += 1
+            if tick[0] % 5 == 0:                             # 50 Hz position stream
+                peer.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, *target_ned,
+                                                            0, 0, 0, 0, 0, 0, 0, 0)
+
+        def hostile():
+            valid()
+            s = peer.mav.set_position_target_local_ned_send
+            s(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, nan, nan, nan, 0, 0)
+            s(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1e4, -1e4, 1e4, 0, 0)
+            s(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 1e9, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+            s(0, 2, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 50, 50, 50, 0, 0)     # another vehicle's
+            end.write(rng.integers(0, 256, 200, dtype=np.uint8).tobytes())
+
+        fly(1.0, valid)
+        peer.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)                    # OFFBOARD
+        fly(1.0, valid)
+        assert int(world.autopilot.mode[0]) == 5
+        worst = 0.0
+        for _ in range(2):
+            fly(1.0, hostile)
+            worst = max(worst, float(np.linalg.norm(world.state().robot_pos_m[0] - p0)))
+        assert worst < 0.3, worst
+        # junk in the byte stream swallows some frames whole (as on a real serial link); most arrive
+        assert ep.stats.setpoints_rejected >= 2 * 250 * 3 // 2 and ep.stats.handler_errors == 0
+        assert ep.stats.setpoints_accepted >= (1 + 1 + 2) * 50 * 0.6
+        assert int(world.autopilot.mode[0]) == 5 and not world.autopilot.failsafe[0]
+        fly(2.5, lambda: end.write(rng.integers(0, 256, 100, dtype=np.uint8).tobytes()))   # stream lost
+        st = world.state()
+        assert world.autopilot.failsafe[0] or int(world.autopilot.mode[0]) == 3    # hold (AUTO.LOITER)
+        assert int(world.autopilot.mode[0]) != 5 and st.robot_pos_m[0][2] > 1.0
+        assert np.linalg.norm(st.robot_pos_m[0][:2] - p0[:2]) < 0.5
+        hb = peer.of("HEARTBEAT")[-1]
+        assert hb.custom_mode != 6 << 16
+    finally:
+        world.close()

@@ -293,7 +293,10 @@ class VehicleEndpoint:
         if sp is None:
             self._reject(reason)
             return
-        self.bank.set_offboard_setpoint(self.index, sp, self._t_s)
+        result = self.bank.set_offboard_setpoint(self.index, sp, self._t_s)
+        if result is not None and int(result) != CommandResult.ACCEPTED:
+            self._reject("autopilot refused")
+            return
         self.stats.setpoints_accepted += 1
 
     def _on_timesync(self, link, msg):
