@@ -179,7 +179,9 @@ def test_status_messages():
 def test_connect_requests_streams_and_heartbeats_at_1hz():
     px4, link = _pair()
     px4.heartbeat()
-    for k in range(501):                    # 5 s at 100 Hz
+    for k in range(501):                    # 5 s at 100 Hz, autopilot heartbeat at 1 Hz
+        if k % 100 == 0:
+            px4.heartbeat()
         _exchange(px4, link, k * 0.01)
     intervals = {int(c.param1): c.param2 for c in px4.commands if c.command == M.MAV_CMD_SET_MESSAGE_INTERVAL}
     for mid in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_HIGHRES_IMU):
@@ -188,7 +190,14 @@ def test_connect_requests_streams_and_heartbeats_at_1hz():
     assert any(c.command == M.MAV_CMD_REQUEST_MESSAGE and c.param1 == M.MAVLINK_MSG_ID_HOME_POSITION
                for c in px4.commands)
     assert all(p.ok for p in link.stream_requests)
-    hbs = px4.of_type("HEARTBEAT")
+    n_req = len(link.stream_requests)
+    px4.heartbeat()                                 # still in contact -> nothing new
+    _exchange(px4, link, 5.05)
+    assert len(link.stream_requests) == n_req and link.reconnects == 0
+    px4.heartbeat()                                 # after 4 s of silence: a rebooted PX4 forgot them
+    link.poll(9.1)
+    assert len(link.stream_requests) == 2 * n_req and link.reconnects == 1
+    hbs = [h for h in px4.of_type("HEARTBEAT") if h.get_srcSystem() == SYSID]
     assert len(hbs) == 6                            # t = 0, 1, ..., 5
     assert all(h.type == M.MAV_TYPE_ONBOARD_CONTROLLER and h.autopilot == M.MAV_AUTOPILOT_INVALID for h in hbs)
     assert hbs[0].get_srcSystem() == SYSID and hbs[0].get_srcComponent() == M.MAV_COMP_ID_ONBOARD_COMPUTER

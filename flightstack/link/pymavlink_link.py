@@ -78,7 +78,8 @@ class PymavlinkLink(AutopilotLink):
                  mav_type: int = M.MAV_TYPE_ONBOARD_CONTROLLER, rates_hz: Optional[dict] = None,
                  command_timeout_s: float = 0.5, command_retries: int = 3, in_progress_timeout_s: float = 3.0,
                  signing_key: Optional[bytes] = None, signing_link_id: int = 0,
-                 signing_timestamp: Optional[int] = None, heartbeat_period_s: float = 1.0):
+                 signing_timestamp: Optional[int] = None, heartbeat_period_s: float = 1.0,
+                 reconnect_after_s: float = 3.0):
         self.transport = transport
         self.target_sysid = int(target_sysid)
         self.target_compid = int(target_compid)
@@ -88,6 +89,8 @@ class PymavlinkLink(AutopilotLink):
         self.mav_type = int(mav_type)
         self.rates_hz = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
         self.heartbeat_period_s = float(heartbeat_period_s)
+        self.reconnect_after_s = float(reconnect_after_s)   # heartbeat silence that counts as lost
+        self.reconnects = 0
         self.telemetry = LinkTelemetry()
         self.commands = CommandSender(self._send_command_long, timeout_s=command_timeout_s,
                                       retries=command_retries, in_progress_timeout_s=in_progress_timeout_s)
@@ -210,11 +213,15 @@ class PymavlinkLink(AutopilotLink):
         if m.autopilot == M.MAV_AUTOPILOT_INVALID:
             return                             # a GCS/companion with the autopilot's ids; not ours
         t = self.telemetry
+        # first contact, or back after a silence (autopilot reboot, radio loss): (re)request streams,
+        # since a rebooted PX4 has forgotten our SET_MESSAGE_INTERVALs
+        lost = t.heartbeat_t_s == t.heartbeat_t_s and now_s - t.heartbeat_t_s > self.reconnect_after_s
         t.heartbeat_t_s = now_s
         t.armed = bool(m.base_mode & px4_modes.MAV_MODE_FLAG_SAFETY_ARMED)
         t.mode = px4_modes.decode_mode(m.base_mode, m.custom_mode)
-        if not self._connected:
+        if not self._connected or lost:
             self._connected = True
+            self.reconnects += int(lost)
             self._request_streams(now_s)
 
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
