@@ -76,6 +76,15 @@ class World:
 
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         self.gui = gui
+        try:
+            self._build(mission, robots, autopilot, wind, wind_ss, ap_ss)
+        except BaseException:
+            p.disconnect(physicsClientId=self.client)
+            self.client = None
+            raise
+
+    def _build(self, mission: Mission, robots, autopilot, wind, wind_ss, ap_ss) -> None:
+        n, af = self.n, self.airframe
         configure_client(self.client, self.dt_s, mission.world.gravity_m_s2)
         self.ground_id = create_ground(self.client)
         self.platform_ids = [create_platform(self.client, pl) for pl in mission.world.platforms]

@@ -1,7 +1,6 @@
 """World: free fall, hover, URDF/yaml agreement, capability, start layout, contacts and collision
 counting, platforms, motor failure, autopilot hook-up, lockstep determinism."""
 import dataclasses
-import math
 
 import numpy as np
 import pybullet as p
