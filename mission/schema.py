@@ -248,7 +248,9 @@ class Success(_Strict):
 
 class Report(_Strict):
     """What the flight recorder writes (see `swarmlift.report`)."""
-    rate_hz: float = Field(20.0, ge=1, le=100, description="recording rate (timeseries.csv, telemetry.rrd)")
+    rate_hz: float = Field(20.0, ge=1, le=100, description=(
+        "highest recording rate (timeseries.csv, telemetry.rrd): the recorder keeps every k-th control "
+        "tick, k = ceil(control_rate_hz / rate_hz), so 50 Hz control and 20 Hz give 16.7 Hz"))
     rrd: bool = True
     plots: bool = True
 

@@ -218,9 +218,9 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
         if suite is not None and mission.sensors.mode == "raycast" and hasattr(suite, "attach_bullet"):
             suite.attach_bullet(world.client, world.robot_ids)
         ctx = FlightContext(world, agents, gates, [False] * n, endpoints)
-        recorder = FlightRecorder(n, mission.report.rate_hz)
-
         ctrl_hz = mission.controller.control_rate_hz
+        # record every k-th control tick (evenly spaced samples at or below report.rate_hz)
+        recorder = FlightRecorder(n, ctrl_hz / max(1, math.ceil(ctrl_hz / mission.report.rate_hz - 1e-9)))
         steps_per_tick = max(1, int(round(mission.physics_rate_hz / ctrl_hz)))
         sensor_every = max(1, int(round(ctrl_hz / float(getattr(suite, "rate_hz", ctrl_hz) or ctrl_hz))))
         n_ticks = int(math.ceil(duration * mission.physics_rate_hz / steps_per_tick - 1e-9))

@@ -193,7 +193,7 @@ def test_flight_outputs_and_numbers(tmp_path):
     assert s["tracking_error_m"]["median"] == pytest.approx(0.1, abs=1e-6)   # after the climb
     assert made["world"].closed
     t, ten = read_scalars(out / "telemetry.rrd", "plots/tension")
-    assert len(t) == s["samples"] and 1 / np.median(np.diff(t)) == pytest.approx(20.0)
+    assert len(t) == s["samples"] and np.diff(t)[:-1] == pytest.approx(3 / 50.0)   # every 3rd 50 Hz tick (+ the last)
 
 
 def test_release_goes_through_the_stack_and_the_others_take_the_load():
