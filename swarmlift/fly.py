@@ -70,11 +70,17 @@ def default_parts() -> Parts:
     return Parts(
         world=lambda m, seed, gui: got["world"](m, seed=seed, gui=gui),
         transport_pair=got["transport"].pair,
-        endpoint=lambda i, bank, tr, home, grip: got["endpoint"](i, bank, tr, home, grip),
-        link=lambda url, sysid, tr: open_link("memory://", sysid, transport=tr),
+        endpoint=lambda i, bank, tr, home, grip: got["endpoint"](i, bank, tr, home, grip, sysid=mavlink_sysid(i + 1)),
+        link=lambda url, robot, tr: open_link("memory://", mavlink_sysid(robot), transport=tr),
         agent=got["agent"],
         sensors=SensorSuite,
     )
+
+
+def mavlink_sysid(robot: int) -> int:
+    """MAVLink system id of robot k: k for k <= 255; wrapped beyond (lockstep pipes are point to
+    point, so larger swarms only need ids unique per link)."""
+    return (int(robot) - 1) % 255 + 1
 
 
 @dataclass

@@ -100,10 +100,12 @@ class VehicleEndpoint:
     def __init__(self, index: int, bank, transport, home, gripper: Optional[Callable[[int, bool], None]] = None,
                  rates_hz: Optional[dict] = None, signing_key: Optional[bytes] = None, *,
                  profiles: Optional[Sequence[str]] = None, gnss_accuracy_m: float = 0.02,
-                 max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE):
+                 max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE, sysid: Optional[int] = None):
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes (MAVLink 2 secret key), got {len(signing_key)}")
-        self.index, self.sysid = int(index), int(index) + 1
+        # sysid: default index + 1; lockstep swarms of > 255 robots pass a wrapped id (each
+        # memory pipe is point to point, so ids only need to be unique per link)
+        self.index, self.sysid = int(index), int(index) + 1 if sysid is None else int(sysid)
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"vehicle index {index}: MAVLink system ids are 1..255")
         self.bank, self.home, self.gripper = bank, home, gripper
