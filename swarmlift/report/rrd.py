@@ -56,8 +56,13 @@ class RrdLogger:
                                       batcher_config=batcher)
         sinks = []
         if live:
-            self.rec.spawn(connect=False, default_blueprint=blueprint())
-            sinks.append(rr.GrpcSink())
+            try:
+                self.rec.spawn(connect=False, default_blueprint=blueprint())
+                sinks.append(rr.GrpcSink())
+            except Exception as err:    # no viewer binary / no display: keep the file only
+                import sys
+                print(f"--live: could not start the rerun viewer ({err}); recording to the file only",
+                      file=sys.stderr)
         if path is not None:
             sinks.append(rr.FileSink(str(path)))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
