@@ -192,6 +192,11 @@ def test_same_sequence_both_implementations(scheme):
     px4.start()
     try:
         r = fly_sequence(link, px4)
+        px4.stop_evt.set()              # the autopilot goes silent: heartbeat age must grow
+        px4.join(2.0)
+        t_lost = time.monotonic()
+        _wait(link, lambda: link.heartbeat_age_s(time.monotonic()) > 1.0, 6.0, "link loss")
+        r["loss_detect_s"] = time.monotonic() - t_lost
     finally:
         link.close()
         px4.stop_evt.set()
@@ -200,6 +205,7 @@ def test_same_sequence_both_implementations(scheme):
     assert 0.4 < r["east_speed_m_s"] < 1.5                    # 0.5 m/s^2 east for ~1.5-2 s, NED north/east swapped back
     assert abs(r["final_alt_m"]) < 0.05
     assert 3135 in r["masks"]                                 # acceleration-only setpoints
+    assert r["loss_detect_s"] < 1.6                           # heartbeat age > 1 s soon after silence
     intervals = {int(p1) for c, p1 in px4.commands if c == M.MAV_CMD_SET_MESSAGE_INTERVAL}
     assert {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
             M.MAVLINK_MSG_ID_HIGHRES_IMU} <= intervals

@@ -142,8 +142,6 @@ class MavsdkLink(AutopilotLink):
         with self._lock:
             latest, self._latest = self._latest, {}
         if not latest:
-            if self._system_connected:
-                self.telemetry.heartbeat_t_s = now_s
             return
         t = self.telemetry
         t.t_s = now_s
@@ -151,7 +149,10 @@ class MavsdkLink(AutopilotLink):
             self._apply(now_s, latest)
         except (ValueError, TypeError, AttributeError):
             pass                                       # a malformed sample is dropped, never raised
-        if self._system_connected:                     # MAVSDK tracks heartbeats (3 s timeout)
+        # No HEARTBEAT callback in MAVSDK: fresh samples while MAVSDK calls the system connected
+        # stand in for it (armed/flight_mode are re-published on every heartbeat), so a silent
+        # autopilot shows within a poll or two, not after MAVSDK's own 3 s timeout.
+        if self._system_connected:
             t.heartbeat_t_s = now_s
 
     def _apply(self, now_s: float, latest: dict) -> None:
