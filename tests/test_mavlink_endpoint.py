@@ -363,16 +363,32 @@ def test_offboard_rejects_nan_absurd_and_wrong_frame():
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 500.0, 0, 0, 0, 0)           # |acc| > 100
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 2e5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)             # |pos| > 1e5
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, math.inf, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-    send(0, 1, 1, M.MAV_FRAME_BODY_NED, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)                # frame
+    send(0, 1, 1, M.MAV_FRAME_BODY_NED, 3576, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)                # body position
+    send(0, 1, 1, M.MAV_FRAME_GLOBAL_INT, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)              # frame
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 4095, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)               # nothing enabled
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135 | 512, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0)         # force
     send(0, 7, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0)               # other system
     send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3135, 0, 0, 0, 0, 0, 0, 1, nan, 1, 0, 0)             # partial NaN: ok
     run(ep, peer, 0.0, 0.004)
-    assert ep.stats.setpoints_rejected == 7 and ep.stats.setpoints_accepted == 1
+    assert ep.stats.setpoints_rejected == 8 and ep.stats.setpoints_accepted == 1
     assert ep.stats.ignored_other_target == 1
     sp = bank.setpoints[0][1]
     assert np.isnan(sp.acceleration_m_s2[0]) and sp.acceleration_m_s2[1] == 1.0
+
+
+def test_offboard_body_frame_velocity_follows_heading():
+    """MAVSDK's set_velocity_body: forward/right/down rotated by the current heading."""
+    bank, ep, peer, _ = make()
+    yaw_enu = 0.5                                               # nose 0.5 rad north of east
+    bank.quat[0] = [math.cos(yaw_enu / 2), 0, 0, math.sin(yaw_enu / 2)]
+    peer.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_BODY_NED, 1479, 0, 0, 0,
+                                                2.0, 1.0, -0.5, 0, 0, 0, 0, 0.2)   # velocity + yaw rate
+    run(ep, peer, 0.0, 0.004)
+    sp = bank.setpoints[0][1]
+    fwd = np.array([math.cos(yaw_enu), math.sin(yaw_enu)])     # ENU forward; right = (sin, -cos)
+    right = np.array([math.sin(yaw_enu), -math.cos(yaw_enu)])
+    assert np.allclose(sp.velocity_m_s[:2], 2.0 * fwd + 1.0 * right) and sp.velocity_m_s[2] == pytest.approx(0.5)
+    assert np.all(np.isnan(sp.position_m)) and sp.yaw_rate_rad_s == pytest.approx(-0.2)
 
 
 def test_timesync_answer():

@@ -291,7 +291,10 @@ class VehicleEndpoint:
     def _on_setpoint(self, link, msg):
         if not self._for_me(msg):
             return
-        sp, reason = decode_local_ned(msg)
+        heading = math.nan
+        if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+            heading = self.encoder.snapshot(self.estimate(), self._t_s).euler[2]
+        sp, reason = decode_local_ned(msg, heading)
         if sp is None:
             self._reject(reason)
             return

@@ -6,8 +6,10 @@ type_mask bits (POSITION_TARGET_TYPEMASK): 1/2/4 ignore x/y/z, 8/16/32 ignore vx
 the autopilot's position controller expects. Common masks: 3576 position only, 3527 velocity
 only, 3135 acceleration only, 2048 position+velocity+acceleration+yaw, 3520 pos+vel.
 
+MAV_FRAME_BODY_NED and MAV_FRAME_BODY_FRD (MAVSDK's set_velocity_body) carry velocity and
+acceleration in heading-aligned axes (forward, right, down), rotated by the current yaw, as PX4.
 A setpoint is refused (the vehicle keeps its last good one, so it stays safe; the endpoint counts
-it) when: the frame is not MAV_FRAME_LOCAL_NED; the force bit is set; nothing is enabled; every
+it) when: the frame is another one, or a body frame with position; the force bit is set; nothing is enabled; every
 enabled field is NaN; or an enabled field is infinite or absurd (|pos| > 1e5 m, |vel| > 100 m/s,
 |acc| > 100 m/s^2, |yaw| > 100 rad, |yaw rate| > 100 rad/s). A NaN in *some* enabled fields means
 "not set" for that component (PX4 semantics).
@@ -49,11 +51,18 @@ def _norm_ok(v: list[float], lim: float) -> bool:
     return sq <= lim * lim
 
 
-def decode_local_ned(msg) -> tuple[Optional[OffboardSetpoint], str]:
-    """(setpoint, "") or (None, reason) for a SET_POSITION_TARGET_LOCAL_NED message."""
-    if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-        return None, f"unsupported frame {msg.coordinate_frame}"
+_BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
+
+
+def decode_local_ned(msg, heading_ned_rad: float = math.nan) -> tuple[Optional[OffboardSetpoint], str]:
+    """(setpoint, "") or (None, reason) for a SET_POSITION_TARGET_LOCAL_NED message.
+    `heading_ned_rad` (the vehicle's current NED yaw) is needed for the body frames."""
+    frame = msg.coordinate_frame
+    if frame != mavlink.MAV_FRAME_LOCAL_NED and frame not in _BODY_FRAMES:
+        return None, f"unsupported frame {frame}"
     mask = int(msg.type_mask)
+    if frame in _BODY_FRAMES and (mask & IGNORE_POS != IGNORE_POS or heading_ned_rad != heading_ned_rad):
+        return None, "body-frame setpoints carry velocity/acceleration only"
     if mask & FORCE_SET:
         return None, "force setpoints unsupported"
     if mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC) == IGNORE_POS | IGNORE_VEL | IGNORE_ACC:
@@ -71,6 +80,11 @@ def decode_local_ned(msg) -> tuple[Optional[OffboardSetpoint], str]:
     for name, v, lim in (("yaw", yaw, MAX_YAW_RAD), ("yaw rate", yaw_rate, MAX_YAW_RATE_RAD_S)):
         if v == v and not abs(v) <= lim:
             return None, f"absurd {name} {v}"
+    if frame in _BODY_FRAMES:          # forward/right/down -> north/east/down by the current heading
+        c, s_ = math.cos(heading_ned_rad), math.sin(heading_ned_rad)
+        for k in (3, 6):
+            f, r = lin[k], lin[k + 1]
+            lin[k], lin[k + 1] = c * f - s_ * r, s_ * f + c * r
     enu = frames.ned_to_enu(np.array(lin).reshape(3, 3)).tolist()
     sp = OffboardSetpoint(
         position_m=tuple(enu[0]), velocity_m_s=tuple(enu[1]), acceleration_m_s2=tuple(enu[2]),
