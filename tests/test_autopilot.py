@@ -197,22 +197,6 @@ def test_acceleration_to_thrust_and_tilt_limit():
     assert math.atan2(-thr[3, 1], thr[3, 0]) == pytest.approx(math.atan2(4, 3), abs=1e-9)
 
 
-def test_tilt_limit_is_respected_in_flight():
-    sim, bank = make(1)
-    takeoff(sim, bank, 6.0)
-    bank.params[0].set("MPC_TILTMAX_AIR", 25.0)
-    worst = []
-
-    def stream(t):
-        bank.set_offboard_setpoint(0, OffboardSetpoint(acceleration_m_s2=(20.0, 0.0, 0.0)), t)
-        worst.append(math.degrees(math.acos(np.clip(quat.body_z(sim.q)[0, 2], -1, 1))))
-    fly(sim, bank, 0.2, stream)
-    assert bank.set_mode(0, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
-    worst.clear()
-    fly(sim, bank, 1.5, stream)
-    assert 22.0 < max(worst) < 25.0 + 2.0      # reaches the cap, overshoots it by < 2 deg
-
-
 # --- commands -----------------------------------------------------------------------------------
 
 def test_offboard_switch_needs_a_live_setpoint_stream():
@@ -368,3 +352,60 @@ def test_acceleration_setpoint_offboard_loss_failsafe_land_and_disarm(mission):
     assert r["land_vz"] == pytest.approx(-0.7, abs=0.05)
     assert r["z_end"] == 0.0 and not r["armed_end"] and r["landed_end"] == LandedState.ON_GROUND
     assert "Landing detected" in r["texts_end"] and any("auto disarm" in t for t in r["texts_end"])
+
+
+def test_offboard_setpoint_kinds_yaw_and_loss_actions():
+    """PX4 offboard combinations: position only, velocity only, position + velocity feed-forward
+    (a moving point), a yaw setpoint, and an acceleration beyond the tilt limit (MPC_TILTMAX_AIR
+    set to 25 deg); then COM_OBL_RC_ACT=4 (land) on one vehicle."""
+    sim, bank = make(5, seed=9)
+    takeoff(sim, bank, 9.0)
+    z0 = 2.5
+    bank.params[1].set("COM_OBL_RC_ACT", 4)
+    assert bank.params[4].set("MPC_TILTMAX_AIR", 25.0)
+    sps = {}
+
+    def stream(t):
+        sps[0] = OffboardSetpoint(position_m=(2.0, 1.0, 3.0))
+        sps[1] = OffboardSetpoint(velocity_m_s=(0.5, -0.3, 0.0))
+        tt = t - t_start
+        sps[2] = OffboardSetpoint(position_m=(0.4 * tt, 0.0, z0), velocity_m_s=(0.4, 0.0, 0.0))
+        sps[3] = OffboardSetpoint(position_m=(0.0, 0.0, z0), yaw_rad=math.pi / 2)
+        sps[4] = OffboardSetpoint(acceleration_m_s2=(20.0, 0.0, 0.0) if t - t_start < 2.0 else (0.0, 0.0, 0.0))
+        for i, sp in sps.items():
+            bank.set_offboard_setpoint(i, sp, t)
+    t_start = sim.t
+    fly(sim, bank, 0.2, stream)
+    for i in range(5):
+        assert bank.set_mode(i, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
+    tilt = []
+
+    def stream_and_watch(t):
+        stream(t)
+        tilt.append(np.degrees(np.arccos(np.clip(quat.body_z(sim.q)[:, 2], -1, 1))))
+    fly(sim, bank, 7.0, stream_and_watch)
+    tilt = np.array(tilt)
+    assert 22.0 < tilt[:, 4].max() < 25.0 + 2.0       # reaches the 25 deg cap, overshoots by < 2 deg
+    np.testing.assert_allclose(sim.pos[0], [2.0, 1.0, 3.0], atol=0.05)
+    np.testing.assert_allclose(sim.vel[1], [0.5, -0.3, 0.0], atol=0.03)
+    assert abs(sim.pos[1, 2] - z0) < 0.2                      # velocity-only: z rate held at 0
+    x_ref = 0.4 * (sim.t - t_start)
+    assert abs(sim.pos[2, 0] - x_ref) < 0.05 and abs(sim.vel[2, 0] - 0.4) < 0.02   # feed-forward: no lag
+    assert quat.yaw(sim.q[3:4])[0] == pytest.approx(math.pi / 2, abs=0.02)
+    assert tilt[:, 3].max() < 3.0                              # yawing 90 deg costs almost no tilt
+    assert np.linalg.norm(sim.pos[3, :2]) < 0.05
+    # Stop all streams: vehicle 1 lands (COM_OBL_RC_ACT=4), the others hold (default).
+    fly(sim, bank, 1.1)
+    assert bank.mode[1] == FlightMode.LAND and bank.failsafe[1]
+    assert np.all(bank.mode[[0, 2, 3, 4]] == FlightMode.LOITER) and np.all(bank.failsafe[[0, 2, 3, 4]])
+    assert quat.yaw(sim.q[3:4])[0] == pytest.approx(math.pi / 2, abs=0.02)     # heading kept in hold
+
+
+def test_lockstep_determinism_and_seed():
+    def run(seed):
+        sim, bank = make(2, seed=seed, gnss=0.05, imu_noise=True)
+        takeoff(sim, bank, 4.0)
+        return sim.pos.copy(), bank.hover_thrust.copy()
+    a, b, c = run(1), run(1), run(2)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])

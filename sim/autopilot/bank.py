@@ -25,6 +25,13 @@ from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
 
+# Airframe-specific defaults, as a PX4 airframe file sets them with `param set-default`: the
+# 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
+# MC_YAWRATE_P 0.2 / I 0.1 oscillate on a 90 deg yaw step (+-30 deg for 7 s, measured on the
+# test integrator); 0.5 / 0.2 settles within 2 deg in 2 s.
+AIRFRAME_DEFAULTS = {"quadrotor": {"MC_YAWRATE_P": 0.5, "MC_YAWRATE_I": 0.2}}
+
+
 class AutopilotBank:
     """N PX4-style autopilots as arrays (one row per vehicle)."""
 
@@ -37,6 +44,8 @@ class AutopilotBank:
         self.mass_kg = np.broadcast_to(np.asarray(mass_kg, dtype=float), (self.n,)).copy()
         self.table = ParamTable(self.n)
         self.table["MAV_SYS_ID"][:] = np.arange(1, self.n + 1)
+        for name, value in AIRFRAME_DEFAULTS.get(airframe.name, {}).items():
+            self.table[name][:] = value
         self.params = [ParamStore(self.table, i) for i in range(self.n)]
         # Hover thrust prior: weight over full thrust (what a tuned MPC_THR_HOVER would say).
         hover0 = np.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
