@@ -54,4 +54,13 @@ def load_airframe(name: str = "quadrotor") -> Airframe:
         known = sorted(p.stem for p in URDF_DIR.glob("*.yaml"))
         raise ValueError(f"unknown airframe {name!r}: no {path.name} in urdf/ (have {known})")
     d = yaml.safe_load(path.read_text())
-    return Airframe(name=name, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+    fields = {f for f in Airframe.__dataclass_fields__ if f != "name"}
+    if not isinstance(d, dict) or set(d) != fields:
+        got = set(d) if isinstance(d, dict) else set()
+        raise ValueError(f"{path.name}: missing {sorted(fields - got)}, unknown {sorted(got - fields)}")
+    af = Airframe(name=name, **{k: (tuple(float(x) for x in v) if isinstance(v, list) else float(v))
+                                for k, v in d.items()})
+    if min(af.mass_kg, af.k_f, af.k_m, af.motor_time_constant_s, af.max_rotor_speed_rad_s, af.arm_length_m,
+           *af.inertia_kg_m2) <= 0:
+        raise ValueError(f"{path.name}: masses, inertias, rotor coefficients and speeds must be > 0")
+    return af

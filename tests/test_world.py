@@ -166,3 +166,17 @@ def test_determinism_same_seed_bit_identical():
         return
     c = _run(4)
     assert not np.array_equal(a.robot_pos_m, c.robot_pos_m)          # seed drives the turbulence
+
+
+def test_airframe_yaml_is_validated(tmp_path, monkeypatch):
+    import sim.airframe as airframe_mod
+    good = (airframe_mod.URDF_DIR / "quadrotor.yaml").read_text()
+    (tmp_path / "bad.yaml").write_text(good.replace("k_f:", "kf:"))
+    (tmp_path / "neg.yaml").write_text(good.replace("mass_kg: 2.6", "mass_kg: -1"))
+    monkeypatch.setattr(airframe_mod, "URDF_DIR", tmp_path)
+    with pytest.raises(ValueError, match="missing \\['k_f'\\], unknown \\['kf'\\]"):
+        airframe_mod.load_airframe.__wrapped__("bad")
+    with pytest.raises(ValueError, match="> 0"):
+        airframe_mod.load_airframe.__wrapped__("neg")
+    with pytest.raises(ValueError, match="unknown airframe"):
+        airframe_mod.load_airframe.__wrapped__("nothere")
