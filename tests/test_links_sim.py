@@ -2,15 +2,13 @@
 autopilot bank) behind sim.mavlink.endpoint.VehicleEndpoint.
 
 - lockstep over a memory pipe (what `swarmlift fly` does), checked against ground truth;
-- real time over UDP with the PX4 SITL port scheme, the world stepped in a thread, flown once
-  with PymavlinkLink (udpin://) and once with MavsdkLink (mavsdk+udpin://), same sequence:
-  arm, takeoff, offboard acceleration, hold, land.
+- a signed link against a signed endpoint.
+`fly_sequence` (arm, takeoff, offboard acceleration, hold, land) is shared with
+tests/test_links_sitl.py, which flies it in real time over UDP with both implementations.
 """
 from __future__ import annotations
 
 import math
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -21,9 +19,9 @@ from mission.loader import parse_mission
 
 World = pytest.importorskip("sim.world").World
 from sim.mavlink.endpoint import VehicleEndpoint  # noqa: E402
-from sim.mavlink.transport import MemoryTransport, UdpTransport  # noqa: E402
+from sim.mavlink.transport import MemoryTransport  # noqa: E402
 
-TAKEOFF_M = 1.5
+TAKEOFF_M = 1.0
 ACC_EAST = 0.8
 
 
@@ -140,58 +138,6 @@ def test_lockstep_memory_link_flies_the_simulated_vehicle():
     # the link's ENU position is the autopilot's (noisy) estimate of the true ENU position
     assert np.median(truth_err) < 0.1
     assert ep.stats.rx_bad_frames == 0 and ep.stats.setpoints_rejected == 0
-
-
-class RealTimeSim(threading.Thread):
-    """World + UDP endpoint stepped against the wall clock (like `swarmlift sitl`)."""
-
-    def __init__(self, remote_port: int):
-        super().__init__(daemon=True)
-        self.m, self.w = _world()
-        self.tr = UdpTransport(0, remote_port, name="sitl-0")
-        self.ep = VehicleEndpoint(0, self.w.autopilot, self.tr, self.m.home, lambda i, release: None)
-        self.stop_evt = threading.Event()
-        self.lag_s = 0.0
-
-    def run(self):
-        steps = int(round(self.m.physics_rate_hz / 100))
-        t0 = time.monotonic()
-        while not self.stop_evt.is_set():
-            self.ep.update(self.w.t_s)
-            self.w.step(steps)
-            ahead = self.w.t_s - (time.monotonic() - t0)
-            self.lag_s = max(self.lag_s, -ahead)
-            if ahead > 0:
-                time.sleep(ahead)
-        self.tr.close()
-        self.w.close()
-
-
-def _free_port():
-    import socket
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
-
-
-@pytest.mark.timeout(240)
-@pytest.mark.parametrize("scheme", ["udpin", "mavsdk+udpin"])
-def test_real_time_udp_both_implementations_fly_the_simulated_vehicle(scheme):
-    port = _free_port()
-    link = open_link(f"{scheme}://127.0.0.1:{port}", 1)
-    sim = RealTimeSim(port)
-    sim.start()
-    try:
-        out = fly_sequence(link, time.monotonic, lambda: time.sleep(0.01), slack=3.0)
-    finally:
-        link.close()
-        sim.stop_evt.set()
-        sim.join(5.0)
-    _check(out, lockstep=False)
-    assert [txt for _, _, txt in link.status_texts][:2] == ["Armed by external command", "Takeoff complete"]
-    assert sim.ep.stats.rx_bad_frames == 0 and sim.ep.stats.setpoints_accepted > 20
 
 
 @pytest.mark.timeout(60)
