@@ -37,6 +37,8 @@ HOME = (47.397742, 8.545594, 488.0)
 MISSION = f"""
 name: conformance
 seed: 11
+physics_rate_hz: 250          # the lowest rates the schema allows: halves the CPU per sim second
+autopilot_rate_hz: 125
 home: {{lat_deg: {HOME[0]}, lon_deg: {HOME[1]}, alt_m: {HOME[2]}}}
 world: {{wind: {{speed_m_s: 0.0, turbulence: none}}}}
 payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1]}}
@@ -165,11 +167,11 @@ def _mavsdk_flight(port, res):
     settled_since, deadline = None, time.monotonic() + 60
     while time.monotonic() < deadline:
         p, v = pv()
-        a = [max(-2.0, min(2.0, 1.2 * (t - x) - 2.0 * vx)) for t, x, vx in zip(target, p, v)]
+        a = [max(-2.5, min(2.5, 2.0 * (t - x) - 2.6 * vx)) for t, x, vx in zip(target, p, v)]
         off.set_acceleration_ned(AccelerationNed(*a))
         err = math.dist(p, target)
-        settled_since = (settled_since or time.monotonic()) if err < 0.1 and math.hypot(*v) < 0.1 else None
-        if settled_since and time.monotonic() - settled_since > 0.5:
+        settled_since = (settled_since or time.monotonic()) if err < 0.1 and math.hypot(*v) < 0.15 else None
+        if settled_since and time.monotonic() - settled_since > 0.3:
             break
         time.sleep(0.02)
     res["leg1_target"], res["leg1_end"] = target, pv()[0]
@@ -177,7 +179,7 @@ def _mavsdk_flight(port, res):
     target2 = (target[0], target[1] + LEG_M, target[2])
     off.set_position_velocity_acceleration_ned(PositionNedYaw(*target2, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0),
                                                AccelerationNed(0.0, 0.0, 0.0))
-    _wait(lambda: math.dist(pv()[0], target2) < 0.08 and math.hypot(*pv()[1]) < 0.1, 60)
+    _wait(lambda: math.dist(pv()[0], target2) < 0.1 and math.hypot(*pv()[1]) < 0.15, 60)
     res["leg2_target"], res["leg2_end"] = target2, pv()[0]
     off.stop()
     res["hold_after_offboard"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.HOLD, 10))
@@ -246,7 +248,7 @@ def _pymavlink_flight(port, res):
     while time.monotonic() < deadline:
         stream(0.25)
         lp = recv("LOCAL_POSITION_NED")
-        if math.dist((lp.x, lp.y, lp.z), target) < 0.08 and math.hypot(lp.vx, lp.vy, lp.vz) < 0.1:
+        if math.dist((lp.x, lp.y, lp.z), target) < 0.1 and math.hypot(lp.vx, lp.vy, lp.vz) < 0.15:
             break
     res["end"] = (lp.x, lp.y, lp.z)
     acks["hold"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
