@@ -416,3 +416,30 @@ def test_udp_loopback_link_talks_to_px4_sitl_style_peer():
     finally:
         sock.close()
         link.close()
+
+
+def test_serial_link_over_a_pty():
+    pytest.importorskip("serial")
+    master, slave = os.openpty()
+    link = open_link(f"serial://{os.ttyname(slave)}:57600", SYSID)
+    try:
+        class _Pty:
+            def write(self, data):
+                os.write(master, data)
+        px4 = M.MAVLink(_Pty(), srcSystem=SYSID, srcComponent=1)
+        px4.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 1, px4_modes.custom_mode(4, 3), 4)
+        px4.local_position_ned_send(0, 1.0, 2.0, -3.0, 0, 0, 0)
+        import time
+        deadline = time.monotonic() + 2.0
+        while not (link.connected and np.isfinite(link.telemetry.position_m).all()) and time.monotonic() < deadline:
+            link.poll(time.monotonic())
+            time.sleep(0.01)
+        assert link.telemetry.mode == "HOLD"
+        np.testing.assert_allclose(link.telemetry.position_m, [2.0, 1.0, 3.0])
+        os.set_blocking(master, False)
+        msgs = M.MAVLink(None).parse_buffer(os.read(master, 4096)) or []
+        assert any(m.get_type() == "HEARTBEAT" and m.type == M.MAV_TYPE_ONBOARD_CONTROLLER for m in msgs)
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
