@@ -91,7 +91,8 @@ class ControllerGains(_Strict):
     k_track: Optional[float] = Field(None, ge=0)
     c_track: Optional[float] = Field(None, ge=0)
     k_yield: Optional[float] = Field(None, gt=0, description="N/m: tension admittance (robot yields under excess tension)")
-    tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived cable force fed forward")
+    tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived horizontal cable pull fed forward")
+    tension_ff_z: Optional[float] = Field(None, ge=0, le=1, description="same, vertical (default 0: the autopilot's hover-thrust estimate carries it)")
 
 
 class Robot(_Strict):

@@ -80,16 +80,18 @@ def test_tension_feed_forward_compensates_pull_and_caps_at_capability():
     c2, _, _ = two_robot_controller()
     pull = np.array([-3.0, 0.0, -8.0])          # the cable pulls towards the payload
     out = c2.compute(obs([1, 0, 1], [0, 0, 0], [-1, 0, 1], hh, attached=True, force=pull), ref)
-    assert np.allclose(out.terms["tension_ff"], -pull)           # thrust compensates the pull
+    # thrust compensates the horizontal pull; the vertical share is left to the autopilot's
+    # hover-thrust estimate by default (tension_ff_z = 0)
+    assert np.allclose(out.terms["tension_ff"], [3.0, 0.0, 0.0])
     # weak robot: capability f_max = 0.52*88*0.6 - 2.6 g < 2 N: feed-forward capped at f_max
-    m = make_mission(n=2, robots_list=[{"thrust_scale": 0.6}, {}])
+    m = make_mission(n=2, robots_list=[{"thrust_scale": 0.6, "controller": {"tension_ff_z": 1.0}}, {}])
     weak = DissipativeController(m, 1)
     assert weak.f_max_n == pytest.approx(0.52 * 88 * 0.6 - 2.6 * 9.81, abs=1e-6)
     o = Observation(0.0, np.array([1.0, 0, 3.0]), np.zeros(3), [], np.array([0.0, 0, 1.0]), np.zeros(3),
                     np.array([0.0, 0, -20.0]), True)
     r = ReferenceSample(0.0, np.array([0, 0, 5.0]), np.zeros(3), np.zeros(3), np.array([0, 0, 1.0]))
     assert np.linalg.norm(weak.compute(o, r).terms["tension_ff"]) == pytest.approx(weak.f_max_n)
-    assert base[2] < out.terms["a_unsaturated"][2]
+    assert base[0] < out.terms["a_unsaturated"][0]
 
 
 def test_springs_restore_and_dampers_dissipate():

@@ -13,8 +13,8 @@ cancel; PX4's acceleration setpoint excludes gravity (the autopilot adds its hov
 nothing gravity-related is added here. The paper's -f_i (cable force on the robot, compensated
 by thrust) and +f_i/m_i in a_cmd cancel too; what the autopilot needs on top of the kinematic
 a_cmd is the compensation of the cable's pull, which PX4 does not know about:
-f_ff = tension_ff * f_hat (f_hat: perceived cable force on this robot, magnitude capped at the
-robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
+f_ff = tension_ff * LPF(f_hat) (f_hat: perceived cable force on this robot, low-passed to its
+quasi-static part, magnitude capped at the robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
 so the node-to-robot rest length l_i(0) carries a one-sided tension admittance: l_i(0) = design +
 max(0, T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks
 and hands load to the others; T_nominal is capability-weighted, so a weak robot yields first).
@@ -35,12 +35,13 @@ from mission.schema import ControllerGains, Mission
 MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
 MAX_YIELD_M = 0.6         # largest altitude the tension admittance may give away
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
+USE_PAYLOAD_VELOCITY = False   # see CONTROL.md: the tracker's payload velocity is too noisy to differentiate q_i with
 HOLD_TAU_S = 4.0          # vertical integral on the node-robot spring (see module doc)
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
-                     k_yield=15.0, tension_ff=1.0)
+                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0)
 
 
 def resolve_gains(mission: Mission, robot: int) -> dict:
@@ -141,13 +142,17 @@ class DissipativeController:
         self._hold_n = 0.0
         self._sat = False
 
-    def _tension_filtered(self, t_s: float, tension_n: float) -> float:
+    def _force_filtered(self, t_s: float, force_n: np.ndarray) -> np.ndarray:
+        """First-order low-pass (TENSION_TAU_S) of the perceived cable force: the quasi-static
+        pull. Feeding the raw force forward would close a fast loop around the stiff cable
+        (bounce at ~100 rad/s behind ~0.1 s of filter + autopilot lag), which drove slack/taut
+        oscillations in full physics."""
         if self._t_filt is None or self._t_last is None or not (t_s > self._t_last):
             if self._t_filt is None:
-                self._t_filt = tension_n
+                self._t_filt = force_n.copy()
         else:
             a = min(1.0, (t_s - self._t_last) / TENSION_TAU_S)
-            self._t_filt += a * (tension_n - self._t_filt)
+            self._t_filt = self._t_filt + a * (force_n - self._t_filt)
         self._t_last = t_s
         return self._t_filt
 
@@ -158,7 +163,7 @@ class DissipativeController:
         v_i = np.asarray(obs.velocity_m_s, dtype=float)
         if obs.payload_position_m is not None:
             pay = np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]
-            pay_v = (np.zeros(3) if obs.payload_velocity_m_s is None
+            pay_v = (np.asarray(ref.q0_vel_m_s, dtype=float) if (obs.payload_velocity_m_s is None or not USE_PAYLOAD_VELOCITY)
                      else np.asarray(obs.payload_velocity_m_s, dtype=float))
         else:   # not perceived: assume it hangs where the reference puts it
             pay = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
@@ -192,10 +197,11 @@ class DissipativeController:
         attached = bool(obs.attached)
         f_hat = np.zeros(3) if (obs.cable_force_n is None or not attached) else np.asarray(obs.cable_force_n, float)
         t_mag = float(np.linalg.norm(f_hat))
-        f_capped = f_hat * (min(1.0, self.f_max_n / t_mag) if t_mag > 1e-9 else 0.0)
         t_nom = self.design.nominal_tension_n(self.i, obs.t_s) if attached else 0.0
         dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
-        t_filt = self._tension_filtered(obs.t_s, t_mag)
+        f_filt = self._force_filtered(obs.t_s, f_hat)
+        t_filt = float(np.linalg.norm(f_filt))
+        f_capped = f_filt * (min(1.0, self.f_max_n / t_filt) if t_filt > 1e-9 else 0.0)
         # one-sided: a robot pulled harder than its planned share sinks; one pulled less does not
         # climb to fetch load (the others' yielding hands it over, and a payload resting on the
         # ground or the platform is never lifted ahead of the reference)
@@ -210,7 +216,7 @@ class DissipativeController:
             damping_robot = gk["c_i"] / (l_i * l_i) * float(e @ (dq_i - v_i)) * e
         else:
             spring_robot = damping_robot = np.zeros(3)
-        tension_ff = -gk["tension_ff"] * f_capped
+        tension_ff = -f_capped * np.array([gk["tension_ff"], gk["tension_ff"], gk["tension_ff_z"]])
         # vertical integral: drives the node-robot spring to rest in steady state, so the robot
         # holds l_i = l_i(0) whether the autopilot's hover-thrust estimate has learned the
         # cable share or not (it integrates the same steady error; the two agree at rest)
