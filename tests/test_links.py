@@ -443,3 +443,26 @@ def test_serial_link_over_a_pty():
         link.close()
         os.close(master)
         os.close(slave)
+
+
+def test_lockstep_bytes_are_deterministic():
+    """Same inputs and now_s -> the link writes the same bytes (no wall clock in lockstep)."""
+    def run():
+        vehicle_end, peer_end = MemoryTransport.pair()
+        px4 = FakePx4(vehicle_end)
+        link = PymavlinkLink(peer_end, SYSID)
+        out = bytearray()
+        for k in range(300):
+            t = k * 0.02
+            if k % 50 == 0:
+                px4.heartbeat()
+            px4.mav.local_position_ned_send(k, 0.01 * k, 0, -1, 0, 0, 0)
+            link.poll(t)
+            if k == 60:
+                link.command_takeoff(t)
+            link.send_setpoint(t, acceleration_m_s2=(0.1, 0.0, 0.2), yaw_rad=0.5)
+            data = vehicle_end.read()
+            out += data                 # never acked: the takeoff's retries are in there too
+        return bytes(out)
+    a, b = run(), run()
+    assert len(a) > 10_000 and a == b
