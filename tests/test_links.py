@@ -15,7 +15,8 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.link import open_link, px4_modes
-from flightstack.link.pymavlink_link import GRAVITY_M_S2, PymavlinkLink, setpoint_type_mask
+from flightstack.link.convert import GRAVITY_M_S2
+from flightstack.link.pymavlink_link import PymavlinkLink, setpoint_type_mask
 from mission import frames
 from sim.mavlink.transport import MemoryTransport
 

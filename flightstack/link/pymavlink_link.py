@@ -18,7 +18,7 @@ from mission import frames
 from . import px4_modes
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
-from .convert import GRAVITY_M_S2, LANDED_NAMES, imu_acceleration_enu, normalised_quat
+from .convert import LANDED_NAMES, imu_acceleration_enu, normalised_quat
 from .transport import ByteTransport
 
 M = mavlink2
