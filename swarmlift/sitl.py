@@ -75,6 +75,7 @@ class SitlRunner:
         from sim.mavlink.transport import UdpTransport, check_port_plan, px4_sitl_ports
 
         self.mission = mission
+        self.world, self.endpoints = None, []
         n = mission.robot_count
         check_port_plan(n, base_port, gcs_port)
         if world is None:
@@ -86,7 +87,6 @@ class SitlRunner:
             raise RuntimeError("this build has no autopilot (sim.autopilot.bank): nothing to talk MAVLink to")
         remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
         self.ports = [px4_sitl_ports(i, base_port, gcs_port) for i in range(n)]
-        self.endpoints = []
         try:
             for i, p in enumerate(self.ports):
                 links = [UdpTransport(p.offboard_local, p.offboard_remote, bind=bind, remote_host=remote, name="offboard"),
@@ -113,6 +113,7 @@ class SitlRunner:
             if mission.sensors.mode == "raycast" and hasattr(self.suite, "attach_bullet"):
                 self.suite.attach_bullet(world.client, world.robot_ids)
         self.steps_per_tick = int(getattr(world, "ap_every", 1))
+        self.world.step(self.steps_per_tick)    # one autopilot tick first: the estimator has run
         tick_hz = 1.0 / (world.dt_s * self.steps_per_tick)
         rate = float(sensor_rate_hz or mission.controller.control_rate_hz)
         self.sensor_every = max(1, int(round(tick_hz / rate)))
