@@ -381,6 +381,10 @@ def test_open_link_urls():
         open_link("tcp://127.0.0.1:5760", 1)
     with pytest.raises(ValueError, match="serial"):
         open_link("serial:///dev/ttyUSB0", 1)
+    with pytest.raises(ValueError, match="memory://"):
+        open_link("mavsdk+udpin://0.0.0.0:14540", 1, transport=MemoryTransport.pair()[1])
+    with pytest.raises(ValueError, match="host:port"):
+        open_link("udpin://127.0.0.1", 1)
     link = open_link("udpin://127.0.0.1:0", 2)
     try:
         assert isinstance(link, PymavlinkLink) and link.target_sysid == 2

@@ -35,6 +35,8 @@ def open_link(url: str, sysid: int, *, transport: Optional[ByteTransport] = None
     """Open robot `sysid`'s link to its autopilot. Extra keyword arguments go to the link class
     (PymavlinkLink: signing_key, command_timeout_s, rates_hz, ...; MavsdkLink: connect_timeout_s, ...)."""
     if url.startswith("mavsdk+"):
+        if transport is not None:
+            raise ValueError("transport= is only for memory:// links; MAVSDK does its own I/O")
         from .mavsdk_link import MavsdkLink   # the native library is loaded only when asked for
         return MavsdkLink(url[len("mavsdk+"):], sysid, **kwargs)
     from .pymavlink_link import PymavlinkLink
