@@ -471,3 +471,29 @@ def test_lockstep_bytes_are_deterministic():
         return bytes(out)
     a, b = run(), run()
     assert len(a) > 10_000 and a == b
+
+
+def test_valid_frames_with_random_payloads_never_raise():
+    """CRC-correct frames of every message the link decodes, with random payload bytes (NaN,
+    inf, zero quaternions, absurd enums): poll must not raise and telemetry stays typed."""
+    rng = np.random.default_rng(11)
+    vehicle_end, peer_end = MemoryTransport.pair()
+    link = PymavlinkLink(peer_end, SYSID)
+    ids = [M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+           M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+           M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_COMMAND_ACK,
+           M.MAVLINK_MSG_ID_STATUSTEXT]
+    link.command_arm(0.0)
+    for k in range(3000):
+        mid = ids[k % len(ids)]
+        cls = M.mavlink_map[mid]
+        payload = rng.integers(0, 256, size=cls.unpacker.size, dtype=np.uint8).tobytes()
+        header = bytes([0xFD, len(payload), 0, 0, k & 0xFF, SYSID, 1, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16])
+        crc = M.x25crc(header[1:] + payload)
+        crc.accumulate(bytes([cls.crc_extra]))
+        vehicle_end.write(header + payload + crc.crc.to_bytes(2, "little"))
+        link.poll(k * 0.001)
+    assert link.stats["messages"] > 2500
+    t = link.telemetry
+    assert isinstance(t.mode, str) and isinstance(t.landed, str) and t.quaternion_wxyz.shape == (4,)
+    assert isinstance(t.gnss_time_us, int) and isinstance(t.armable, bool)
