@@ -175,10 +175,15 @@ class NeighbourTracker:
     def update(self, scan: LidarScan | None, own_position_m, t_s: float | None = None) -> list[Neighbour]:
         """Process one scan (None: just coast to t_s) and return the confirmed neighbours."""
         t = float(scan.t_s if scan is not None else t_s if t_s is not None else self._t_s or 0.0)
-        self._own = np.asarray(own_position_m, dtype=float).reshape(3)
+        own = np.asarray(own_position_m, dtype=float).reshape(3)
         self.predict(t)
+        if not np.isfinite(own).all():
+            scan = None                       # no own position: cannot place returns, coast
+        else:
+            self._own = own
         if scan is not None:
             pts = np.asarray(scan.points_m, dtype=float).reshape(-1, 3)
+            pts = pts[np.isfinite(pts).all(axis=1)]
             z = cluster_centres(pts, self.cluster_radius_m, self.centroid_offset_m) + self._own
             self._associate(z, t)
         self._prune(t)

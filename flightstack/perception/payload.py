@@ -6,7 +6,9 @@ across it = d * bearing_sigma (box-centre bearing):
     R = s_par^2 b b^T + s_perp^2 (I - b b^T).
 A filterpy KalmanFilter with a constant-velocity model [x, y, z, vx, vy, vz] smooths it; missed
 frames (detected False or no message) only predict (coast). Measurements failing a chi-square
-gate (3 dof, `gate_chi2`) are dropped as false detections. With no accepted camera measurement for
+gate (3 dof, `gate_chi2`) are dropped as false detections - but `reinit_after_rejects` rejections
+in a row mean the filter, not the camera, is wrong (the payload manoeuvred harder than the model
+allows), so it re-initialises on the latest detection. With no accepted camera measurement for
 `timeout_s` the tracker reports None and re-initialises on the next detection.
 
 Optional second measurement (off unless `cable_length_m` is given): while the load cell reads
@@ -33,8 +35,8 @@ class PayloadTracker:
     """Filtered absolute payload position and velocity (ENU), or None when lost."""
 
     def __init__(self, *, bearing_sigma_deg: float = 1.0, distance_frac: float = 0.05,
-                 min_sigma_m: float = 0.02, accel_var: float = 1.0, timeout_s: float = 1.0,
-                 gate_chi2: float = 16.27, init_speed_sigma_m_s: float = 1.0,
+                 min_sigma_m: float = 0.02, accel_var: float = 4.0, timeout_s: float = 1.0,
+                 gate_chi2: float = 16.27, reinit_after_rejects: int = 3, init_speed_sigma_m_s: float = 1.0,
                  cable_length_m: float | None = None, cable_sigma_m: float = 0.1,
                  taut_tension_n: float = 2.0, hook_offset_m=(0.0, 0.0, -0.12), anchor_to_centre_m: float = 0.1):
         self.bearing_sigma_rad = math.radians(bearing_sigma_deg)
@@ -43,6 +45,9 @@ class PayloadTracker:
         self.accel_var = float(accel_var)
         self.timeout_s = float(timeout_s)
         self.gate_chi2 = float(gate_chi2)
+        self.reinit_after_rejects = int(reinit_after_rejects)
+        self._rejects_in_row = 0
+        self.reinits = 0
         self.init_speed_sigma_m_s = float(init_speed_sigma_m_s)
         self.cable_length_m = cable_length_m
         self.cable_sigma_m = float(cable_sigma_m)
@@ -93,14 +98,25 @@ class PayloadTracker:
                tension: TensionReading | None = None):
         """Process this cycle's detection (None or detected False: coast). Returns (pos, vel) or (None, None)."""
         self._predict(float(t_s))
-        if det is not None and det.detected and np.isfinite(det.distance_m) and det.distance_m > 0:
+        own_ok = np.isfinite(np.asarray(own_position_m, dtype=float)).all()
+        if (own_ok and det is not None and det.detected and np.isfinite(det.distance_m) and det.distance_m > 0
+                and np.isfinite(det.bearing_unit).all() and np.linalg.norm(det.bearing_unit) > 0.5):
             z, r = self.camera_measurement(det, own_position_m)
             if self.kf is None or self._t_s - self._last_camera_t_s > self.timeout_s:
                 self._init(z, r)
                 self._last_camera_t_s = self._t_s
             elif self._gated_update(z, r):
                 self._last_camera_t_s = self._t_s
-        if (self.cable_length_m is not None and self.kf is not None and tension is not None
+                self._rejects_in_row = 0
+            else:
+                self._rejects_in_row += 1
+                if self._rejects_in_row >= self.reinit_after_rejects:
+                    self._init(z, r)
+                    self._last_camera_t_s = self._t_s
+                    self._rejects_in_row = 0
+                    self.reinits += 1
+        if (own_ok and self.cable_length_m is not None and self.kf is not None and tension is not None
+                and np.isfinite(tension.direction_unit).all()
                 and tension.attached and tension.tension_n >= self.taut_tension_n and not self.lost):
             z = (np.asarray(own_position_m, dtype=float) + self.hook_offset_m
                  + np.asarray(tension.direction_unit, dtype=float) * self.cable_length_m

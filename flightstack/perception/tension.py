@@ -35,11 +35,13 @@ class CableForceEstimator:
                 return None
             return None if self.force_n is None else self.force_n.copy()
         t = float(reading.t_s)
+        d = np.asarray(reading.direction_unit, dtype=float)
+        if reading.attached and not (np.isfinite(reading.tension_n) and np.isfinite(d).all()):
+            return None if self.force_n is None else self.force_n.copy()   # corrupt reading: skip
         self.attached = bool(reading.attached)
         if not self.attached:
             self.force_n, self._t_s = np.zeros(3), t
             return self.force_n.copy()
-        d = np.asarray(reading.direction_unit, dtype=float)
         raw = max(float(reading.tension_n), 0.0) * d / max(np.linalg.norm(d), 1e-9)
         if self.force_n is None or self._t_s is None or t - self._t_s > self.timeout_s:
             self.force_n = raw
