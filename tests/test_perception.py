@@ -180,6 +180,12 @@ def test_payload_tracker_coasts_then_reports_lost_and_reacquires():
     # A wild detection (false positive 3 m away) is gated out.
     p, _ = tr.update(PayloadDetection(2.12, True, np.array([1.0, 0.0, 0.0]), 3.0), own, 2.12)
     assert tr.rejected == 1 and np.linalg.norm(p - [0, 0, 8]) < 0.05
+    # But three in a row that agree mean the payload really is there: re-initialise on it.
+    far = np.array([1.5, 0.0, -1.5])
+    for k in range(3):
+        t = 2.14 + k * DT
+        p, _ = tr.update(PayloadDetection(t, True, far / np.linalg.norm(far), float(np.linalg.norm(far))), own, t)
+    assert tr.reinits == 1 and p == pytest.approx(own + far, abs=1e-9)
 
 
 def test_payload_tracker_cable_geometry_measurement():
