@@ -164,6 +164,9 @@ class Sensors(_Strict):
     camera_miss_rate: float = Field(0.05, ge=0, lt=1)
     load_cell_noise_n: float = Field(0.2, ge=0)
     gnss_noise_m: float = Field(0.02, ge=0, description="RTK-like position noise (1 sigma)")
+    rate_hz: Optional[float] = Field(
+        None, gt=0, le=500, description="sensor frames per second handed to each flight stack in lockstep "
+        "(None: every control tick); lower it for very large swarms")
 
 
 class _Goal(_Strict):

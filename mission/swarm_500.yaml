@@ -4,7 +4,7 @@ name: swarm_500
 description: 500 robots lift a 500 kg slab by 5 m and move it 10 m (geometric sensors)
 frame: ENU
 seed: 6
-duration_s: 60
+duration_s: 45
 physics_rate_hz: 500
 world:
   wind: {speed_m_s: 2.0, direction_deg: 90, turbulence: none}
@@ -16,7 +16,8 @@ robots:
   layout: disc
   spacing_m: 2.2
   defaults: {cable_length_m: 8.0, perception_range_m: 4.0}
-sensors: {mode: geometric, lidar_range_m: 4.0}
+controller: {transport_start_s: 10.0}
+sensors: {mode: geometric, lidar_range_m: 4.0, rate_hz: 10.0}
 goals:
   - {type: lift, altitude_m: 5.0}
   - {type: goto, position_m: [10.0, 0.0, 5.0]}

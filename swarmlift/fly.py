@@ -228,7 +228,8 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
         # record every k-th control tick (evenly spaced samples at or below report.rate_hz)
         recorder = FlightRecorder(n, ctrl_hz / max(1, math.ceil(ctrl_hz / mission.report.rate_hz - 1e-9)))
         steps_per_tick = max(1, int(round(mission.physics_rate_hz / ctrl_hz)))
-        sensor_every = max(1, int(round(ctrl_hz / float(getattr(suite, "rate_hz", ctrl_hz) or ctrl_hz))))
+        sensor_hz = mission.sensors.rate_hz or float(getattr(suite, "rate_hz", ctrl_hz) or ctrl_hz)
+        sensor_every = max(1, int(round(ctrl_hz / sensor_hz)))
         n_ticks = int(math.ceil(duration * mission.physics_rate_hz / steps_per_tick - 1e-9))
         bar = _progress(duration, mission.name) if progress else None
         interrupted, error, done_since, tick = False, None, None, 0
