@@ -479,3 +479,48 @@ def test_udp_transport_px4_scheme_and_peer_learning():
     finally:
         ep.close()
         api.close()
+
+
+def test_mavutil_signing_client_over_udp():
+    """pymavlink's mavutil with setup_signing talks to a signed vehicle over UDP; the same client
+    unsigned is refused."""
+    from pymavlink import mavutil
+    key = bytes(range(100, 132))
+    bank = FakeBank()
+    tr = UdpTransport(0, 9, name="offboard")
+    ep = VehicleEndpoint(0, bank, tr, HOME, signing_key=key)
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{tr.local_port}", source_system=245, source_component=190)
+    try:
+        t = [0.0]
+
+        def pump(seconds):
+            end = time.time() + seconds
+            while time.time() < end:
+                ep.update(t[0])
+                t[0] += 0.004
+                time.sleep(0.002)
+
+        def ack_result(timeout=1.0):
+            end = time.time() + timeout
+            while time.time() < end:
+                pump(0.02)
+                m = c.recv_match(type="COMMAND_ACK", blocking=False)
+                if m is not None:
+                    return m.result
+            return None
+
+        c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)   # unsigned
+        assert ack_result(0.5) is None and not bank.armed[0] and ep.stats.rx_bad_signature == 1
+        c.setup_signing(key, sign_outgoing=True)
+        c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert ack_result() == 0 and bank.armed[0]
+        hb, end = None, time.time() + 3.0
+        while hb is None and time.time() < end:
+            pump(0.05)
+            hb = c.recv_match(type="HEARTBEAT", blocking=False)
+        # telemetry is signed; the client accepts it once the vehicle has adopted the client's
+        # (newer, wall-clock) signing timestamp from the signed command
+        assert hb is not None and hb._signed
+    finally:
+        c.close()
+        ep.close()
