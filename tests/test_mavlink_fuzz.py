@@ -316,3 +316,31 @@ def test_real_vehicle_stays_safe_under_bad_setpoints_and_noise():
         assert hb.custom_mode != 6 << 16
     finally:
         world.close()
+
+
+def test_broken_or_nan_estimates_never_raise():
+    """An autopilot whose estimate raises, or is all NaN, cannot take the endpoint down."""
+    class Raising(FakeBank):
+        def estimate(self, i):
+            raise RuntimeError("estimator exploded")
+
+    class NaNBank(FakeBank):
+        def estimate(self, i):
+            e = super().estimate(i)
+            e.position_m[:] = e.velocity_m_s[:] = e.acceleration_m_s2[:] = math.nan
+            e.quaternion_wxyz[:] = math.nan
+            e.thrust_setpoint = e.battery_remaining = math.nan
+            return e
+
+    for cls, errors in ((Raising, True), (NaNBank, False)):
+        bank = cls()
+        veh, end = MemoryTransport.pair()
+        ep = VehicleEndpoint(0, bank, veh, HOME)
+        peer = Peer(end)
+        peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        run(ep, peer, 0.0, 1.0)
+        assert acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0)]          # commands still work
+        assert (ep.stats.handler_errors > 0) == errors, ep.stats.last_error
+        if not errors:
+            assert len(peer.of("LOCAL_POSITION_NED")) >= 49 and math.isnan(peer.of("LOCAL_POSITION_NED")[0].x)
+            assert len(peer.of("HEARTBEAT")) == 1

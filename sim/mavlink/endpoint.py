@@ -179,8 +179,8 @@ class VehicleEndpoint:
                 self._error(f"status text: {err}")
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
-        est = self.estimate()
         try:
+            est = self.estimate()
             msg = self.encoder.build(msg_id, est, self._t_s, self.armable() if msg_id == ID["SYS_STATUS"] else True)
             if msg is None:
                 return False
