@@ -243,6 +243,22 @@ def test_position_attitude_imu_time_conversions():
     assert peer.of("GPS_RAW_INT")[0].fix_type >= 3
 
 
+@pytest.mark.parametrize("q_enu, roll, pitch", [
+    ((math.cos(0.1), math.sin(0.1), 0.0, 0.0), 0.2, 0.0),     # +0.2 rad about FLU x: left side up = right wing down
+    ((math.cos(0.1), 0.0, math.sin(0.1), 0.0), 0.0, -0.2),    # +0.2 rad about FLU y (left): nose down
+])
+def test_attitude_signs_roll_pitch(q_enu, roll, pitch):
+    bank, ep, peer, _ = make()
+    bank.quat[0] = q_enu                                       # facing east
+    bank.acc[0] = [0.0, 0.0, 0.0]
+    run(ep, peer, 0.0, 0.004)
+    att = peer.of("ATTITUDE")[0]
+    assert (att.roll, att.pitch, att.yaw) == pytest.approx((roll, pitch, math.pi / 2), abs=1e-5)
+    imu = peer.of("HIGHRES_IMU")[0]        # specific force (up) seen in the tilted FRD body
+    assert imu.yacc == pytest.approx(-9.81 * math.sin(roll), abs=1e-4)
+    assert imu.xacc == pytest.approx(9.81 * math.sin(pitch), abs=1e-4)
+
+
 def test_commands_acks_and_targets():
     bank, ep, peer, _ = make()
     peer.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)                 # disarmed: bank denies
