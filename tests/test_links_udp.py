@@ -229,3 +229,32 @@ def test_mavsdk_link_reports_missing_autopilot():
         assert math.isinf(link.heartbeat_age_s(0.0))
     finally:
         link.close()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("scheme", ["udpin", "mavsdk+udpin"])
+def test_denied_commands_map_to_mav_result(scheme):
+    """Takeoff while disarmed is refused by the autopilot: MAV_RESULT_DENIED (2) from both
+    implementations. OFFBOARD without a setpoint stream: the autopilot denies it (2) for the
+    pymavlink link; MAVSDK refuses it itself before sending (FAILED (4), error NO_SETPOINT_SET)."""
+    port = _free_udp_port()
+    link = open_link(f"{scheme}://127.0.0.1:{port}", SYSID)
+    px4 = KinematicPx4(port)
+    px4.start()
+    try:
+        t = link.telemetry
+        _wait(link, lambda: t.armable and t.home_geodetic is not None, 10.0, "connection")
+        for fn in (link.command_offboard, link.command_takeoff):
+            pc = fn(time.monotonic())
+            _wait(link, lambda: pc.done, 5.0, pc.name)
+            assert not pc.ok and not pc.timed_out, pc
+            if scheme.startswith("mavsdk") and pc.name == "offboard":
+                assert pc.result == M.MAV_RESULT_FAILED and pc.error == "NO_SETPOINT_SET"
+            else:
+                assert pc.result == M.MAV_RESULT_DENIED, pc
+        assert px4.commands.count((M.MAV_CMD_DO_SET_MODE, 1.0)) == (0 if scheme.startswith("mavsdk") else 1)
+        assert t.mode == "HOLD" and not t.armed
+    finally:
+        link.close()
+        px4.stop_evt.set()
+        px4.join(2.0)
