@@ -212,3 +212,14 @@ def test_raycast_mode_occlusion_and_robot_only_returns(bullet_world):
     assert suite.sample(state(pos, t_s=0.1))[0].lidar is not None
     with pytest.raises(ValueError, match="raycast"):
         SensorSuite(m, np.random.default_rng(0)).sample(state(pos))
+
+
+def test_load_cell_points_at_own_anchor_on_a_wide_slab():
+    m = Mission.model_validate(dict(name="t", payload=dict(mass_kg=50.0, size_m=[10.0, 10.0, 0.3]),
+                                    robots=dict(count=4, ring_radius_m=3.0), sensors=dict(load_cell_noise_n=0.0)))
+    start = np.array(m.robot_start_positions(), dtype=float)
+    suite = SensorSuite(m, np.random.default_rng(13), swivel_noise_deg=0.0)
+    above = start + [0.0, 0.0, 3.0]                       # each robot right above its anchor
+    fr = suite.sample(state(above, payload=(0.0, 0.0, 0.15), tension=[20.0] * 4))
+    for f in fr:
+        np.testing.assert_allclose(f.tension.direction_unit, [0.0, 0.0, -1.0], atol=1e-6)

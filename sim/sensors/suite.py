@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from mission.schema import Mission
-from sim.bodies import payload_hook_local_m
+from sim.airframe import load_airframe
+from sim.bodies import payload_anchors_local_m, robot_start_positions
 from sim.sensors.camera import CameraParams, detect_payload
 from sim.sensors.lidar import LidarParams, geometric_scan, raycast_scan
 from sim.sensors.load_cell import LoadCellParams, read_load_cells
@@ -48,7 +49,10 @@ class SensorSuite:
                                    distance_noise_frac=s.camera_noise_distance_frac,
                                    miss_rate=s.camera_miss_rate, max_range_m=camera_max_range_m)
         self.load_cell = LoadCellParams(noise_n=s.load_cell_noise_n, direction_noise_deg=swivel_noise_deg)
-        self._hook_local = payload_hook_local_m(mission.payload)
+        # Cable anchors on the payload (payload body axes), as sim.world places them: the top-centre
+        # hook, or spread over a wide slab's top face under each robot's start position.
+        start = robot_start_positions(mission, load_airframe(mission.robot(1).airframe))
+        self._anchor_local = payload_anchors_local_m(mission.payload, start[:, :2])
         self._rng = np.random.default_rng(rng.integers(0, 2 ** 63))
         self._bullet = None
         if bullet is not None:
@@ -111,8 +115,10 @@ class SensorSuite:
             self._frame += 1
         pay = np.asarray(state.payload_pos_m, dtype=float)
         det, bearing, dist = detect_payload(pos, body_z, derot, pay, self.camera, rng)
-        anchor = pay + Rotation.from_quat(state.payload_quat_xyzw).apply(self._hook_local)
-        ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.broadcast_to(anchor, (n, 3)),
+        anchor = getattr(state, "anchor_pos_m", None)
+        if anchor is None:
+            anchor = pay + Rotation.from_quat(state.payload_quat_xyzw).apply(self._anchor_local)
+        ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.asarray(anchor, dtype=float),
                                          np.asarray(state.tension_n, dtype=float), state.attached, derot,
                                          self.load_cell, rng)
         dropped = t < self._dropout_until
