@@ -213,6 +213,23 @@ def test_default_rates_and_set_message_interval():
     assert 49 <= count("HIGHRES_IMU") <= 51
 
 
+def test_constructor_rates_and_gcs_profile():
+    bank = FakeBank()
+    a, a_peer = MemoryTransport.pair()
+    g, g_peer = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, [a, g], HOME, rates_hz={"LOCAL_POSITION_NED": 10, M.MAVLINK_MSG_ID_VFR_HUD: 0})
+    onboard, gcs = Peer(a_peer), Peer(g_peer)
+    for k in range(250):
+        ep.update(k * 0.004)
+        onboard.poll()
+        gcs.poll()
+    assert len(onboard.of("LOCAL_POSITION_NED")) == 10 and len(gcs.of("LOCAL_POSITION_NED")) == 10
+    assert not onboard.of("VFR_HUD") and not gcs.of("HIGHRES_IMU")            # 0 Hz: off; normal profile: off
+    assert len(onboard.of("ATTITUDE")) == 50 and len(gcs.of("ATTITUDE")) == 15
+    with pytest.raises(ValueError, match="cannot stream"):
+        VehicleEndpoint(0, bank, a, HOME, rates_hz={"NO_SUCH_MESSAGE": 5})
+
+
 def test_position_attitude_imu_time_conversions():
     bank, ep, peer, _ = make()
     bank.pos[0], bank.vel[0] = [1.0, 2.0, 3.0], [0.5, -0.25, 1.0]
