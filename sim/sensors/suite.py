@@ -11,7 +11,8 @@ de-rotating the body-frame measurement with the robot's own attitude estimate
 the robot's frame has `lidar = None` and `payload = None` (no message from those drivers); the load
 cell keeps reporting. The LiDAR runs at `lidar_rate_hz` (default: every call in geometric mode,
 10 Hz - the MID360's frame rate - in raycast mode); frames between scans have `lidar = None`.
-Camera and load cell report on every call.
+Camera and load cell report on every call. `suite.rate_hz` (= mission.sensors.rate_hz) tells the
+runner how often to call `sample` (None: every control tick).
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ class SensorSuite:
         s = mission.sensors
         self.n = n = mission.robot_count
         self.mode = s.mode
+        self.rate_hz = s.rate_hz          # frames per second the runner should sample at (None: every tick)
         self.range_m = np.array([mission.robot(k).perception_range_m or s.lidar_range_m
                                  for k in range(1, n + 1)], dtype=float)
         self.lidar = LidarParams(fov_deg=tuple(s.lidar_fov_deg), noise_m=s.lidar_noise_m, dropout=s.lidar_dropout,
