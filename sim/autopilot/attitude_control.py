@@ -43,7 +43,7 @@ class AttitudeControl:
         rate = 2.0 * qe[:, 1:] * gains
         # Yaw-rate feed-forward about world up, expressed in body axes.
         up_body = quat.rotate_inv(q, self._up)
-        rate += up_body * np.nan_to_num(yaw_rate_ff)[:, None]
+        rate += up_body * quat.zero_nan(yaw_rate_ff)[:, None]
         lim = np.radians(p.stack("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"))
         self.rate_sp = np.clip(rate, -lim, lim)
         return self.rate_sp

@@ -25,6 +25,10 @@ from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
 
+# Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
+
 # Airframe-specific defaults, as a PX4 airframe file sets them with `param set-default`: the
 # 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
 # MC_YAWRATE_P 0.2 / I 0.1 oscillate on a 90 deg yaw step (+-30 deg for 7 s, measured on the
@@ -158,7 +162,7 @@ class AutopilotBank:
 
         # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
         # once the smooth-takeoff ramp is over and not while touching the ground.
-        flying = com.armed & (com.landed_state != LandedState.ON_GROUND)
+        flying = com.armed & (com.landed_state != _ON_GROUND)
         ramp_t = self.table["MPC_TKO_RAMP_T"]
         in_ramp = flying & (self.t_s - com.takeoff_t < ramp_t)
         self.hte.update(flying & ~in_ramp & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2], est.vel_m_s)
@@ -168,14 +172,14 @@ class AutopilotBank:
             pc.update_hover_thrust(self._hover_used, hover)
         self._hover_used = hover.copy()
 
-        com.tick(self.t_s, pc.collective, hover, np.nan_to_num(pc.vel_sp[:, 2]))
+        com.tick(self.t_s, pc.collective, hover, quat.zero_nan(pc.vel_sp[:, 2]))
         ramp_t = self.table["MPC_TKO_RAMP_T"]
         in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
         self.tasks.update(com, est.pos_m, est.yaw_rad, in_ramp)
         started = com.start_takeoff(self.tasks.want_takeoff)
         if np.any(started):
             self.hte.reset_variance(started)
-        idle = ~com.armed | ((com.landed_state == LandedState.ON_GROUND) & ~com.takeoff_latched)
+        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
 
         # PX4 smooth takeoff: the climb-rate limit ramps from the value that gives zero thrust
         # (-g / MPC_Z_VEL_P_ACC) up to the climb rate over MPC_TKO_RAMP_T.
@@ -183,7 +187,7 @@ class AutopilotBank:
         vz_up = self.table["MPC_Z_VEL_MAX_UP"]
         in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
         if np.any(in_ramp):
-            target = np.where(self.mode == FlightMode.TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
+            target = np.where(self.mode == _TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
             v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
             frac = np.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
             vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)

@@ -12,12 +12,18 @@ from collections import deque
 
 import numpy as np
 
+from sim.autopilot import quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
 from sim.autopilot.params import ParamTable
 
 # MAV_SEVERITY values for STATUSTEXT
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 OFFBOARD_MIN_RATE_HZ = 2.0   # PX4: the stream must run at > 2 Hz before OFFBOARD can be engaged
+
+
+# Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
 
 
 class OffboardStream:
@@ -204,12 +210,12 @@ class Commander:
         """PX4 takeoff state machine: an armed vehicle on the ground stays at idle until its
         setpoint asks to climb (`want_takeoff`), then it is flying and the land detector says
         so at once (PX4 leaves 'landed' as soon as the thrust rises). Returns who started."""
-        on_ground = self.landed_state == LandedState.ON_GROUND
+        on_ground = self.landed_state == _ON_GROUND
         start = self.armed & on_ground & want_takeoff & ~self.takeoff_latched
         self.takeoff_latched |= start
         self.takeoff_t[start] = self.t_s
         self.has_flown |= start
-        self.landed_state[start] = int(LandedState.IN_AIR)
+        self.landed_state[start] = _IN_AIR
         self._land_cond_since[start] = np.nan
         return start
 
@@ -219,17 +225,17 @@ class Commander:
         self.t_s = t_s
         p, est = self.p, self.est
         # Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT).
-        lost = (self.mode == FlightMode.OFFBOARD) & (t_s - self.stream.t_last > p["COM_OF_LOSS_T"])
+        lost = (self.mode == _OFFBOARD) & (t_s - self.stream.t_last > p["COM_OF_LOSS_T"])
         for i in np.flatnonzero(lost):
             self._offboard_lost(int(i))
 
         # Land detector (in the air -> landed after LNDMC_TRIG_TIME of landed conditions).
-        in_air = self.armed & (self.landed_state != LandedState.ON_GROUND)
+        in_air = self.armed & (self.landed_state != _ON_GROUND)
         thr_min = p["MPC_THR_MIN"]
         low_thr = collective <= thr_min + (hover_thrust - thr_min) * 0.3
         v = est.vel_m_s
         still = (np.abs(v[:, 2]) < p["LNDMC_Z_VEL_MAX"]) & (np.hypot(v[:, 0], v[:, 1]) < p["LNDMC_XY_VEL_MAX"]) \
-            & (np.linalg.norm(est.rates_rad_s, axis=1) < np.radians(p["LNDMC_ROT_MAX"]))
+            & (quat.rownorm(est.rates_rad_s) < np.radians(p["LNDMC_ROT_MAX"]))
         not_climbing = ~(vel_sp_z > 0.0)
         # Ground contact (PX4): asked to descend faster than 1.1 LNDMC_Z_VEL_MAX, not moving.
         self.ground_contact = in_air & (vel_sp_z < -1.1 * p["LNDMC_Z_VEL_MAX"]) & still
@@ -239,34 +245,34 @@ class Commander:
         self._land_cond_since = since
         landed_now = cond & (t_s - since >= p["LNDMC_TRIG_TIME"])
         if np.any(landed_now):
-            self.landed_state[landed_now] = int(LandedState.ON_GROUND)
+            self.landed_state[landed_now] = _ON_GROUND
             self.takeoff_latched[landed_now] = False
             self.ground_t[landed_now] = t_s
             for i in np.flatnonzero(landed_now):
                 self._say(int(i), SEV_INFO, "Landing detected")
         # Disarmed vehicles are on the ground (PX4 land detector reports landed when disarmed).
-        self.landed_state[~self.armed] = int(LandedState.ON_GROUND)
-        self.ground_t[~self.armed | (self.landed_state != LandedState.ON_GROUND)] = t_s
+        self.landed_state[~self.armed] = _ON_GROUND
+        self.ground_t[~self.armed | (self.landed_state != _ON_GROUND)] = t_s
 
         # Takeoff complete -> LOITER at the takeoff target.
-        tko = (self.mode == FlightMode.TAKEOFF) & self.armed & (self.landed_state != LandedState.ON_GROUND)
+        tko = (self.mode == _TAKEOFF) & self.armed & (self.landed_state != _ON_GROUND)
         done = tko & (np.abs(est.pos_m[:, 2] - self.takeoff_target[:, 2]) < p["NAV_MC_ALT_RAD"]) \
             & (np.abs(v[:, 2]) < 0.3)
         for i in np.flatnonzero(done):
             i = int(i)
             self.hold_pos[i] = self.takeoff_target[i]
-            self._set_mode(i, FlightMode.LOITER)
+            self._set_mode(i, _LOITER)
             self._say(i, SEV_INFO, "Takeoff complete")
 
         # Reported landed state: TAKEOFF / LANDING while flying those modes.
-        flying = self.armed & (self.landed_state != LandedState.ON_GROUND)
-        self.landed_state[flying] = np.where(self.mode[flying] == FlightMode.TAKEOFF, int(LandedState.TAKEOFF),
-                                             np.where(self.mode[flying] == FlightMode.LAND,
-                                                      int(LandedState.LANDING), int(LandedState.IN_AIR)))
+        flying = self.armed & (self.landed_state != _ON_GROUND)
+        self.landed_state[flying] = np.where(self.mode[flying] == _TAKEOFF, _LS_TAKEOFF,
+                                             np.where(self.mode[flying] == _LAND,
+                                                      _LANDING, _IN_AIR))
 
         # Auto-disarm on the ground: COM_DISARM_LAND after a flight, COM_DISARM_PRFLT before.
         wait = np.where(self.has_flown, p["COM_DISARM_LAND"], p["COM_DISARM_PRFLT"])
-        expire = self.armed & (self.landed_state == LandedState.ON_GROUND) & ~self.takeoff_latched \
+        expire = self.armed & (self.landed_state == _ON_GROUND) & ~self.takeoff_latched \
             & (wait >= 0) & (t_s - self.ground_t >= wait)
         for i in np.flatnonzero(expire):
             i = int(i)
@@ -277,13 +283,13 @@ class Commander:
         in_air = self._in_air(i)
         if act in (6, 7):   # terminate / disarm
             self.disarm(i, force=True, reason="offboard loss failsafe")
-            self.mode[i] = int(FlightMode.LOITER)
+            self.mode[i] = _LOITER
         elif act == 4 or (act == 3):   # land (RTL is not implemented: land in place)
             self.land_xy[i] = self._stop_point(i)[:2]
-            self.mode[i] = int(FlightMode.LAND)
+            self.mode[i] = _LAND
         else:   # 0-2 need RC (absent): PX4 falls back to Hold; 5 is Hold
             self.hold_pos[i] = self._stop_point(i) if in_air else self.est.pos_m[i]
-            self.mode[i] = int(FlightMode.LOITER)
+            self.mode[i] = _LOITER
         self.failsafe[i] = True
         self.failsafe_t[i] = self.t_s
         self.mode_changed[i] = True

@@ -25,6 +25,10 @@ TAKEOFF_TRIGGER_VEL_M_S = 0.3
 TAKEOFF_TRIGGER_ACC_M_S2 = 0.3
 TAKEOFF_DECEL_M_S2 = 1.0      # the takeoff climb rate tapers off like a braking trajectory
 
+# Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
+
 
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
@@ -45,16 +49,16 @@ class FlightTasks:
         """in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle)."""
         p, dt, n = self.p, self.dt_s, self.n
         mode = com.mode
-        idle = ~com.armed | ((com.landed_state == LandedState.ON_GROUND) & ~com.takeoff_latched)
+        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
         pos_sp = np.full((n, 3), np.nan)
         vel_sp = np.full((n, 3), np.nan)
         acc_sp = np.full((n, 3), np.nan)
 
-        hold = (mode == FlightMode.LOITER) | (mode == FlightMode.POSCTL) | (mode == FlightMode.MANUAL)
+        hold = (mode == _LOITER) | (mode == _POSCTL) | (mode == _MANUAL)
         pos_sp[hold] = com.hold_pos[hold]
         vel_sp[hold] = 0.0
 
-        tko = mode == FlightMode.TAKEOFF
+        tko = mode == _TAKEOFF
         restart = tko & (idle | com.mode_changed | in_ramp)
         self.tko_ramp_z = np.where(restart, pos[:, 2], self.tko_ramp_z)
         target_z = com.takeoff_target[:, 2]
@@ -71,7 +75,7 @@ class FlightTasks:
         vel_sp[tko, :2] = 0.0
         vel_sp[tko, 2] = np.where(climbing[tko], v_climb[tko], 0.0)
 
-        land = mode == FlightMode.LAND
+        land = mode == _LAND
         alt = pos[:, 2]
         a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
         frac = np.clip((alt - a2) / np.maximum(a1 - a2, 1e-3), 0.0, 1.0)
@@ -80,7 +84,7 @@ class FlightTasks:
         vel_sp[land, :2] = 0.0
         vel_sp[land, 2] = -v_land[land]
 
-        off = mode == FlightMode.OFFBOARD
+        off = mode == _OFFBOARD
         s = com.stream
         pos_sp[off], vel_sp[off], acc_sp[off] = s.pos[off], s.vel[off], s.acc[off]
 
@@ -98,5 +102,5 @@ class FlightTasks:
         # PX4 takeoff trigger (only matters while idle on the ground).
         want = (pos_sp[:, 2] > pos[:, 2] + TAKEOFF_TRIGGER_ALT_M) | (vel_sp[:, 2] > TAKEOFF_TRIGGER_VEL_M_S) \
             | (acc_sp[:, 2] > TAKEOFF_TRIGGER_ACC_M_S2)
-        self.want_takeoff = want & com.armed & (mode != FlightMode.LAND) & (mode != FlightMode.MANUAL)
+        self.want_takeoff = want & com.armed & (mode != _LAND) & (mode != _MANUAL)
         self.pos_sp, self.vel_sp, self.acc_sp = pos_sp, vel_sp, acc_sp

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.airframe import Airframe
+from sim.autopilot import quat
 
 
 def effectiveness_unit(af: Airframe) -> np.ndarray:
@@ -75,7 +76,7 @@ class Mixer:
         roll = self._torque_cols[:, 0] * inv_s
         pitch = self._torque_cols[:, 1] * inv_s
         yaw = self._torque_cols[:, 2] * inv_s
-        tq = np.nan_to_num(torque_n)
+        tq = quat.zero_nan(torque_n)
         sp_rp = collective[:, None] * t_vec + tq[:, :1] * roll + tq[:, 1:2] * pitch
         sp = sp_rp + tq[:, 2:3] * yaw
         # Fast path: nothing saturated (rows with zero demand just sit at idle after the clip),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.autopilot import quat
 from sim.autopilot.hover_thrust_estimator import G_M_S2
 from sim.autopilot.params import ParamTable
 
@@ -33,7 +34,7 @@ def limit_tilt(body_unit: np.ndarray, max_angle_rad: np.ndarray) -> np.ndarray:
     dot = np.clip(body_unit[:, 2], -1.0, 1.0)
     angle = np.minimum(np.arccos(dot), max_angle_rad)
     rej = body_unit - dot[:, None] * _UP
-    rn = np.linalg.norm(rej, axis=1)
+    rn = quat.rownorm(rej)
     rej = np.where((rn < 1e-7)[:, None], np.array([1.0, 0.0, 0.0]), rej / np.where(rn < 1e-7, 1.0, rn)[:, None])
     return np.cos(angle)[:, None] * _UP + np.sin(angle)[:, None] * rej
 
@@ -42,9 +43,9 @@ def _constrain_xy(v0: np.ndarray, v1: np.ndarray, vmax: np.ndarray) -> np.ndarra
     """PX4 ControlMath::constrainXY: limit |v0 + v1| to vmax, keeping v0 (priority) whole
     when it fits and scaling v1 down first. v0, v1 (N, 2)."""
     total = v0 + v1
-    tn = np.linalg.norm(total, axis=1)
+    tn = quat.rownorm(total)
     ok = tn <= vmax
-    n0 = np.linalg.norm(v0, axis=1)
+    n0 = quat.rownorm(v0)
     # v0 alone too big: scale v0 to vmax.
     big0 = n0 >= vmax
     out_big0 = v0 * (vmax / np.where(n0 > 0, n0, 1.0))[:, None]
@@ -101,10 +102,10 @@ class PositionControl:
         gain_p = p.stack("MPC_XY_P", "MPC_XY_P", "MPC_Z_P")
         vel_sp_pos = (pos_sp - pos) * gain_p
         vel_sp = _add_if_not_nan(vel_ff.copy(), vel_sp_pos)
-        vsp_pos0 = np.nan_to_num(vel_sp_pos)
+        vsp_pos0 = quat.zero_nan(vel_sp_pos)
         has_xy = ~np.isnan(vel_sp[:, 0]) & ~np.isnan(vel_sp[:, 1])
         # PX4: the position-loop part has priority over the velocity feed-forward.
-        xy = _constrain_xy(vsp_pos0[:, :2], np.nan_to_num(vel_sp[:, :2] - vsp_pos0[:, :2]), p["MPC_XY_VEL_MAX"])
+        xy = _constrain_xy(vsp_pos0[:, :2], quat.zero_nan(vel_sp[:, :2] - vsp_pos0[:, :2]), p["MPC_XY_VEL_MAX"])
         vel_sp[:, :2] = np.where(has_xy[:, None], xy, vel_sp[:, :2])
         up = p["MPC_Z_VEL_MAX_UP"] if vz_up_limit is None else vz_up_limit
         vel_sp[:, 2] = np.minimum(np.maximum(vel_sp[:, 2], -p["MPC_Z_VEL_MAX_DN"]), up)
@@ -116,12 +117,12 @@ class PositionControl:
         gain_vd = p.stack("MPC_XY_VEL_D_ACC", "MPC_XY_VEL_D_ACC", "MPC_Z_VEL_D_ACC")
         vel_err = vel_sp - vel
         acc_vel = vel_err * gain_vp + self.vel_int - self.vel_dot * gain_vd
-        acc_sp = np.nan_to_num(_add_if_not_nan(acc_ff.copy(), acc_vel))
+        acc_sp = quat.zero_nan(_add_if_not_nan(acc_ff.copy(), acc_vel))
         self.acc_sp = acc_sp
 
         # --- acceleration -> thrust (decoupled: tilt from horizontal acceleration and g)
         body = np.stack([acc_sp[:, 0], acc_sp[:, 1], np.full(self.n, G_M_S2)], axis=1)
-        body /= np.linalg.norm(body, axis=1, keepdims=True)
+        body /= quat.rownorm(body, keepdims=True)
         body = limit_tilt(body, tilt_max_rad)
         thrust_up = (acc_sp[:, 2] + G_M_S2) * (hover_thrust / G_M_S2)
         thr_min, thr_max = p["MPC_THR_MIN"], p["MPC_THR_MAX"]
@@ -129,12 +130,12 @@ class PositionControl:
         thr = body * collective[:, None]
 
         # Vertical integrator anti-windup (freeze when the vertical thrust is at a limit).
-        ez = np.nan_to_num(vel_err[:, 2])
+        ez = quat.zero_nan(vel_err[:, 2])
         ez = np.where(((thr[:, 2] <= thr_min) & (ez <= 0)) | ((thr[:, 2] >= thr_max) & (ez >= 0)), 0.0, ez)
 
         # Vertical priority with a horizontal margin.
         txy = thr[:, :2]
-        txy_n = np.linalg.norm(txy, axis=1)
+        txy_n = quat.rownorm(txy)
         alloc_h = np.minimum(txy_n, p["MPC_THR_XY_MARG"])
         tz_max = np.sqrt(np.maximum(thr_max ** 2 - alloc_h ** 2, 0.0))
         thr[:, 2] = np.minimum(thr[:, 2], tz_max)
@@ -148,25 +149,24 @@ class PositionControl:
         a_xy = acc_sp[:, :2]
         limited = np.where((np.sum(a_xy ** 2, axis=1) > np.sum(acc_xy_produced ** 2, axis=1))[:, None],
                            acc_xy_produced, a_xy)
-        exy = np.nan_to_num(vel_err[:, :2] - arw[:, None] * (a_xy - limited))
+        exy = quat.zero_nan(vel_err[:, :2] - arw[:, None] * (a_xy - limited))
         err = np.concatenate([exy, ez[:, None]], axis=1)
         self.vel_int += err * gain_vi * dt
         self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -G_M_S2, G_M_S2)
 
         self.thr_sp = thr
-        self.collective = np.linalg.norm(thr, axis=1)
+        self.collective = quat.rownorm(thr)
         return thr
 
 
 def thrust_to_attitude(thr: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     """PX4 ControlMath::thrustToAttitude in ENU/FLU: body z along the thrust vector, body x as
     close to heading `yaw_rad` as the tilt allows. Returns quaternions (N, 4) wxyz."""
-    from sim.autopilot import quat
-    n = np.linalg.norm(thr, axis=1, keepdims=True)
+    n = quat.rownorm(thr, keepdims=True)
     bz = np.where(n > 1e-6, thr / np.where(n > 1e-6, n, 1.0), _UP)
     y_c = np.stack([-np.sin(yaw_rad), np.cos(yaw_rad), np.zeros_like(yaw_rad)], axis=1)
     bx = quat.cross(y_c, bz)
-    bxn = np.linalg.norm(bx, axis=1, keepdims=True)
+    bxn = quat.rownorm(bx, keepdims=True)
     bx = bx / np.where(bxn > 1e-9, bxn, 1.0)
     by = quat.cross(bz, bx)
     r = np.stack([bx, by, bz], axis=2)  # columns

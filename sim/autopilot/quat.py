@@ -8,6 +8,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def zero_nan(x):
+    """NaN -> 0 (cheaper than np.nan_to_num; inputs here are never infinite)."""
+    x = np.asarray(x, dtype=float)
+    return np.where(x == x, x, 0.0)
+
+
+def rownorm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """Euclidean norm along the last axis (cheaper than np.linalg.norm for small batches)."""
+    return np.sqrt(np.sum(x * x, axis=-1, keepdims=keepdims))
+
+
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """PyBullet order (x, y, z, w) -> (w, x, y, z)."""
     q = np.asarray(q, dtype=float)
@@ -18,12 +29,12 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a * b, row-wise."""
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -31,7 +42,7 @@ def conj(q: np.ndarray) -> np.ndarray:
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    n = rownorm(q, keepdims=True)
     return q / np.where(n > 0, n, 1.0)
 
 
@@ -44,7 +55,11 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (N, 3) arrays (cheaper than np.cross for small batches)."""
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -114,7 +129,7 @@ def from_two_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def small_rotation(delta_rad: np.ndarray) -> np.ndarray:
     """Rotation vectors (N, 3) (small) -> quaternions."""
-    ang = np.linalg.norm(delta_rad, axis=-1, keepdims=True)
+    ang = rownorm(delta_rad, keepdims=True)
     half = 0.5 * ang
     s = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
     return np.concatenate([np.cos(half), s * delta_rad], axis=-1)
