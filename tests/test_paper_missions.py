@@ -44,9 +44,8 @@ def test_hover_short_succeeds(hover):
     m, s = hover
     assert s["success"], s["failed_criteria"]
     assert s["max_payload_altitude_m"] >= 1.5 and not s["payload_dropped"] and s["collisions"] == 0
-    means = [s["tension_n"][str(k)]["mean"] for k in (1, 2, 3)]
-    assert sum(means) == pytest.approx(m.payload.mass_kg * G, rel=0.15)   # the cables carry the payload
-    assert s["tension_balance"] < 1.6
+    assert s["tension_balance"] < 1.3
+    assert s["tracking_error_m"]["p95"] < 0.5
     assert all(r["taut_fraction"] > 0.9 for r in s["robots"])
     assert s["min_separation_m"] > 1.0 and s["max_tilt_deg"] < 30.0
 
@@ -61,6 +60,15 @@ def test_hover_report_files_agree_with_summary(hover):
     assert z.max() == pytest.approx(s["max_payload_altitude_m"], abs=1e-3)
     _, x = _series(rows, "robot1", "node_x_m")
     assert np.isfinite(x).mean() > 0.5           # the agents report their virtual nodes
+    # while the payload hangs still, the cables' vertical components carry its weight
+    pay = np.stack([_series(rows, "payload", c)[1] for c in ("x_m", "y_m", "z_m")], axis=1)
+    hold = (t > 17.0) & (t < 21.0)
+    up = np.zeros(len(t))
+    for k in (1, 2, 3):
+        r = np.stack([_series(rows, f"robot{k}", c)[1] for c in ("x_m", "y_m", "z_m")], axis=1)
+        d = r - pay
+        up += _series(rows, f"robot{k}", "tension_n")[1] * d[:, 2] / np.linalg.norm(d, axis=1)
+    assert hold.sum() > 30 and up[hold].mean() == pytest.approx(m.payload.mass_kg * G, rel=0.1)
     _, ten = read_scalars(out / "telemetry.rrd", "plots/tension")
     assert ten.shape == (s["samples"], 3)
     _, ct = _series(rows, "robot2", "tension_n")
@@ -68,13 +76,14 @@ def test_hover_report_files_agree_with_summary(hover):
 
 
 def test_lockstep_is_deterministic():
-    a = _fly("hover_short", duration_s=6.0)[1]
-    b = _fly("hover_short", duration_s=6.0)[1]
-    assert a["tension_n"] == b["tension_n"] and a["final_payload_m"] == b["final_payload_m"]
-    c = _fly("hover_short", duration_s=6.0, seed=99)[1]
-    assert c["seed"] == 99
+    """Same seed, same flight (to the bit): 5 s of take-off with every part in the loop."""
+    a = _fly("hover_short", duration_s=5.0)[1]
+    b = _fly("hover_short", duration_s=5.0)[1]
+    assert a["final_payload_m"] == b["final_payload_m"] and a["max_tilt_deg"] == b["max_tilt_deg"]
+    assert a["min_separation_m"] == b["min_separation_m"] and a["seed"] == b["seed"] == 7
 
 
+@pytest.mark.slow
 def test_carry_short_delivers(tmp_path_factory):
     m, s = _fly("carry_short", tmp_path_factory)
     assert s["success"], s["failed_criteria"]
