@@ -242,6 +242,9 @@ def test_arm_disarm_rules_and_preflight_auto_disarm():
     assert sim.pos[1, 2] == 0.0 and bank.landed_state[1] == LandedState.TAKEOFF
     fly(sim, bank, 3.0)
     assert sim.pos[1, 2] > 1.0 and bank.landed_state[1] == LandedState.TAKEOFF
+    # A repeated takeoff command while climbing keeps the climb (no restart of the ramp).
+    assert bank.takeoff(1, 4.5) == CommandResult.ACCEPTED and not bank.commander.mode_changed[1]
+    assert bank.commander.takeoff_target[1, 2] == 4.5
     assert bank.disarm(1) == CommandResult.DENIED and bank.armed[1]      # in the air
     assert "not landed" in bank.commander.last_text[1]
     assert bank.arm(1) == CommandResult.ACCEPTED                         # already armed

@@ -157,6 +157,10 @@ class Commander:
         if not self.est.initialised:
             return CommandResult.TEMPORARILY_REJECTED
         pos = self.est.pos_m[i]
+        if self.mode[i] == FlightMode.TAKEOFF and self.armed[i]:
+            # Repeated takeoff while taking off: keep the climb going, only the altitude changes.
+            self.takeoff_target[i, 2] = max(alt, pos[2])
+            return CommandResult.ACCEPTED
         self.takeoff_target[i] = (pos[0], pos[1], max(alt, pos[2]))
         if alt < pos[2]:
             self._say(i, SEV_WARNING, "Already higher than takeoff altitude")
