@@ -175,6 +175,46 @@ def test_mixer_saturation_keeps_roll_pitch_over_thrust_and_yaw():
     assert np.all(u[1] == 0.0) and np.allclose(u[0], 0.5)
 
 
+# --- estimator and hover thrust estimator ---------------------------------------------------------
+
+def test_estimator_noise_matches_gnss_sigma():
+    from sim.autopilot.estimator import EstimatorNoise, StateEstimator
+    n = 400
+    est = StateEstimator(n, 0.004, np.random.default_rng(4), EstimatorNoise.from_gnss(0.05))
+    sim = QuadSim(n)
+    sim.pos[:, 2] = 3.0
+    errs = []
+    for k in range(200):
+        est.update(sim.state())
+        errs.append(est.pos_m - sim.pos)
+    e = np.array(errs)
+    sd = e.std(axis=(0, 1))
+    assert np.all((sd > 0.045) & (sd < 0.056)), sd        # Gauss-Markov 0.05 + white 0.01
+    lag1 = np.mean(e[1:] * e[:-1]) / np.mean(e * e)
+    assert lag1 > 0.95                                      # correlated (RTK wander), not white
+    assert (est.vel_m_s - sim.vel).std() == pytest.approx(0.05, rel=0.1)
+    assert quat.yaw(est.quat_wxyz).std() < 0.01
+
+
+def test_hte_converges_and_gates_outliers():
+    from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+    n = 3
+    t = ParamTable(n)
+    hte = HoverThrustEstimator(n, 0.004, t, np.array([0.3, 0.3, 0.6]), motor_tau_s=0.0)
+    true_h = np.array([0.45, 0.3, 0.35])
+    rng = np.random.default_rng(0)
+    thrust = np.full(n, 0.4)
+    for k in range(1500):
+        acc = G_M_S2 * thrust / true_h - G_M_S2 + 0.3 * rng.standard_normal(n)
+        if k == 1000:
+            acc[1] += 80.0                                  # one wild sample: rejected by the gate
+        hte.update(np.array([True, True, False]), acc, thrust, np.zeros((n, 3)))
+    assert hte.hover_thrust[0] == pytest.approx(0.45, rel=0.01)
+    assert hte.hover_thrust[1] == pytest.approx(0.30, rel=0.01)
+    assert hte.hover_thrust[2] == 0.6                     # not in the air: untouched
+    assert hte.valid[0] and hte.valid[1]
+
+
 # --- position control -------------------------------------------------------------------------
 
 def test_acceleration_to_thrust_and_tilt_limit():
