@@ -223,3 +223,16 @@ def test_load_cell_points_at_own_anchor_on_a_wide_slab():
     fr = suite.sample(state(above, payload=(0.0, 0.0, 0.15), tension=[20.0] * 4))
     for f in fr:
         np.testing.assert_allclose(f.tension.direction_unit, [0.0, 0.0, -1.0], atol=1e-6)
+
+
+def test_raycast_ray_culling_matches_full_scan(bullet_world):
+    from sim.sensors.lidar import LidarParams, raycast_scan
+    cid, ids, pos = bullet_world
+    rot = np.tile(np.eye(3), (4, 1, 1))
+    prm = LidarParams(noise_m=0.0, dropout=0.0)
+    rng_m = np.full(4, 8.0)
+    culled = raycast_scan(cid, ids, pos, rot, rot, rng_m, prm, np.random.default_rng(0), frame=3)
+    full = raycast_scan(cid, ids, pos, rot, rot, rng_m, prm, np.random.default_rng(0), frame=3, bound_radius_m=1e3)
+    for a, b in zip(culled, full):
+        assert len(a) == len(b) > 0
+        np.testing.assert_allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-9)

@@ -9,7 +9,8 @@ so the ground, the payload and the platforms never appear in a scan. Two modes, 
   (so the points lie on the half facing the sensor). Occlusion is ignored.
 - raycast: PyBullet rayTestBatch from each sensor over an azimuth x elevation scan pattern that
   shifts every frame (like the MID360's non-repetitive pattern); a hit on another robot's body is a
-  return. Occlusion is real. Cost ~3 us per ray: for small swarms.
+  return. Occlusion is real. Only the pattern's rays that pass near a robot in range are cast
+  (same result as the full pattern). For small swarms.
 
 Both: target visible iff sensor-to-target distance is within [min_range_m, range_i] and its
 elevation in the sensor's (body) frame is within the FOV; range noise N(0, noise_m) along the
@@ -128,35 +129,52 @@ def scan_pattern(p: LidarParams, frame: int) -> np.ndarray:
 
 
 def raycast_scan(client_id: int, body_ids, pos_m, rot_true, derot, range_m, p: LidarParams,
-                 rng: np.random.Generator, frame: int) -> list[np.ndarray]:
-    """Per robot (k, 3) points from PyBullet rays (see module docstring)."""
+                 rng: np.random.Generator, frame: int, bound_radius_m: float = 0.45) -> list[np.ndarray]:
+    """Per robot (k, 3) points from PyBullet rays (see module docstring). Only rays that pass
+    within `bound_radius_m` of some robot in range are cast (the others can only hit ground,
+    payload or platforms, whose returns the driver discards anyway), so the result equals the
+    full scan at a few per cent of the rays."""
     import pybullet
 
     n = len(pos_m)
     dirs_b = scan_pattern(p, frame)
     m = len(dirs_b)
     dirs_w = np.einsum("nij,rj->nri", rot_true, dirs_b)                    # (N, R, 3)
-    start = pos_m[:, None, :] + p.min_range_m * dirs_w
-    end = pos_m[:, None, :] + range_m[:, None, None] * dirs_w
-    start, end = start.reshape(-1, 3), end.reshape(-1, 3)
+    pairs = cKDTree(pos_m).query_pairs(float(range_m.max()) + bound_radius_m, output_type="ndarray")
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]]) if len(pairs) else np.zeros(0, dtype=np.int64)
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]]) if len(pairs) else np.zeros(0, dtype=np.int64)
+    rel = pos_m[dst] - pos_m[src]
+    d = np.linalg.norm(rel, axis=1)
+    ok = d <= range_m[src] + bound_radius_m
+    src, rel, d = src[ok], rel[ok], d[ok]
+    cos_thr = np.cos(np.arcsin(np.clip(bound_radius_m / np.maximum(d, 1e-9), 0.0, 1.0)))
+    wanted = np.zeros((n, m), dtype=bool)
+    for a in range(0, len(src), 256):     # chunks bound the (pairs x rays) temporary
+        s_, u_ = src[a:a + 256], rel[a:a + 256] / d[a:a + 256, None]
+        hit_cone = np.einsum("prj,pj->pr", dirs_w[s_], u_) >= cos_thr[a:a + 256, None]
+        np.logical_or.at(wanted, s_, hit_cone)
+    own_idx, ray_idx = np.nonzero(wanted)
+    if own_idx.size == 0:
+        return [np.zeros((0, 3)) for _ in range(n)]
+    dw = dirs_w[own_idx, ray_idx]
+    start = pos_m[own_idx] + p.min_range_m * dw
+    end = pos_m[own_idx] + range_m[own_idx, None] * dw
     hits = []
     for a in range(0, len(start), MAX_RAYS_PER_BATCH):
         hits.extend(pybullet.rayTestBatch(start[a:a + MAX_RAYS_PER_BATCH].tolist(),
                                           end[a:a + MAX_RAYS_PER_BATCH].tolist(),
                                           physicsClientId=client_id))
     body_index = {int(b): j for j, b in enumerate(body_ids)}
-    hit_body = np.array([body_index.get(h[0], -1) for h in hits]).reshape(n, m)
-    owner = np.repeat(np.arange(n), m).reshape(n, m)
-    mask = (hit_body >= 0) & (hit_body != owner)
-    idx = np.flatnonzero(mask.ravel())
-    if idx.size == 0:
+    hit_body = np.array([body_index.get(h[0], -1) for h in hits], dtype=np.int64)
+    keep_hit = (hit_body >= 0) & (hit_body != own_idx)
+    if not keep_hit.any():
         return [np.zeros((0, 3)) for _ in range(n)]
-    hit_pos = np.array([hits[j][3] for j in idx])
-    own, tgt = owner.ravel()[idx], hit_body.ravel()[idx]
+    sel = np.flatnonzero(keep_hit)
+    hit_pos = np.array([hits[j][3] for j in sel])
+    own, tgt = own_idx[sel], hit_body[sel]
     # Dropout per (sensor, target) pair, drawn in a fixed order.
-    pair_key = own * n + tgt
-    uniq, inv = np.unique(pair_key, return_inverse=True)
-    keep = (rng.random(uniq.size) >= p.dropout)[inv]
+    uniq, inv = np.unique(own * n + tgt, return_inverse=True)
+    keep = (rng.random(uniq.size) >= p.dropout)[inv.reshape(-1)]
     rel = hit_pos - pos_m[own]
     r = np.linalg.norm(rel, axis=1)
     rel *= (1.0 + p.noise_m * rng.standard_normal(r.size) / r)[:, None]
