@@ -265,7 +265,12 @@ def test_offboard_switch_needs_a_live_setpoint_stream():
 
 
 def test_arm_disarm_rules_and_preflight_auto_disarm():
-    sim, bank = make(2)
+    sim = QuadSim(2)
+    bank = AutopilotBank(2, AF, 0.004, np.random.default_rng(0), sim.scale, sim.mass, 0.0, 488.0)
+    assert not bank.armable(0) and bank.arm(0) == CommandResult.DENIED       # no estimate yet
+    assert bank.takeoff(0, None) == CommandResult.TEMPORARILY_REJECTED
+    bank.update(0.0, sim.state())
+    assert bank.armable(0) and bank.estimate(0).extras["armable"]
     assert not bank.armed.any() and np.all(bank.landed_state == LandedState.ON_GROUND)
     assert bank.arm(0) == CommandResult.ACCEPTED and bank.armed[0]
     assert bank.arm(0) == CommandResult.ACCEPTED            # already armed: no change

@@ -129,6 +129,10 @@ class AutopilotBank:
         and loss checks). DENIED (ignored) when nothing is set or a value is infinite."""
         return self.commander.stream.record(i, sp, t_s)
 
+    def armable(self, i: int) -> bool:
+        """Prearm checks pass (SYS_STATUS PREARM_CHECK health bit): arm() would be accepted."""
+        return bool(self.commander.armed[i]) or self.commander.prearm_failure(i) is None
+
     def offboard_available(self, i: int) -> bool:
         return self.commander.offboard_available(i)
 
@@ -148,6 +152,7 @@ class AutopilotBank:
             landed_state=LandedState(int(c.landed_state[i])), thrust_setpoint=float(self.thrust_sp[i]),
             hover_thrust=float(self.hover_thrust[i]), failsafe=bool(c.failsafe[i]),
             extras={"hover_thrust_valid": bool(self.hte.valid[i]), "offboard_available": self.offboard_available(i),
+                    "armable": self.armable(i),
                     "home_alt_m": self.home_alt_m, "attitude_sp_wxyz": self.att_sp_wxyz[i].copy(),
                     "position_sp_m": self.tasks.pos_sp[i].copy(), "velocity_sp_m_s": self.pos_ctl.vel_sp[i].copy(),
                     "acceleration_sp_m_s2": self.pos_ctl.acc_sp[i].copy(),

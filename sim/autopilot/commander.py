@@ -110,18 +110,23 @@ class Commander:
         return self.armed[i] and self.landed_state[i] != LandedState.ON_GROUND
 
     # --- commands (per vehicle) ------------------------------------------------------------
+    def prearm_failure(self, i: int) -> str | None:
+        """Why arming would be denied now (PX4 preflight/arming checks), None if armable."""
+        if not self.est.initialised:
+            return "Arming denied: no position estimate"
+        if self.landed_state[i] != LandedState.ON_GROUND:
+            return "Arming denied: vehicle not landed"
+        if self.mode[i] == FlightMode.OFFBOARD and not self.offboard_available(i):
+            return "Arming denied: offboard signal lost"
+        return None
+
     def arm(self, i: int, force: bool = False) -> CommandResult:
         if self.armed[i]:
             return CommandResult.ACCEPTED
         if not force:
-            if not self.est.initialised:
-                self._say(i, SEV_CRITICAL, "Arming denied: no position estimate")
-                return CommandResult.DENIED
-            if self.landed_state[i] != LandedState.ON_GROUND:
-                self._say(i, SEV_CRITICAL, "Arming denied: vehicle not landed")
-                return CommandResult.DENIED
-            if self.mode[i] == FlightMode.OFFBOARD and not self.offboard_available(i):
-                self._say(i, SEV_CRITICAL, "Arming denied: offboard signal lost")
+            why = self.prearm_failure(i)
+            if why is not None:
+                self._say(i, SEV_CRITICAL, why)
                 return CommandResult.DENIED
         self.armed[i] = True
         self.has_flown[i] = False
