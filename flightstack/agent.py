@@ -136,7 +136,9 @@ class Agent:
     def _observation(self, now_s: float, t_mission: float):
         tel = self.link.telemetry
         if self._perc is None or not self._frame_since_step:
-            self._perc = self.perception.update(None, tel.position_m, tel.velocity_m_s, t_s=now_s)
+            # sensor frames are stamped in mission time (simulator: sim time = GNSS - epoch)
+            t_p = t_mission if t_mission == t_mission else now_s
+            self._perc = self.perception.update(None, tel.position_m, tel.velocity_m_s, t_s=t_p)
         self._frame_since_step = False
         obs = self._perc.observation(tel.position_m, tel.velocity_m_s)
         obs.t_s = t_mission

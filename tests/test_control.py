@@ -14,27 +14,29 @@ from flightstack.control.dissipative import (DissipativeController, node_spring_
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from tests.pointmass import Noise, PointMassSwarm, make_mission
 
+Z = 1.0   # the hand-computed configuration hangs 1 m up (payload off the ground)
 GAINS = {"k_ij": 10.0, "c_ij": 6.0, "k_i": 20.0, "c_i": 10.0, "f_c": 4.0, "k_track": 10.0, "c_track": 6.0}
 
 
 def two_robot_controller():
-    """Robot 1 of 2; hooks at the robot centres; payload hook at the origin; node layer z = 2;
-    rest lengths l_12(0) = 3, l_10(0) = 1.5, l_1(0) = 1."""
+    """Robot 1 of 2; hooks at the robot centres; payload hook at (0, 0, Z) (hanging: Z = 1 m);
+    node layer z = Z + 2; rest lengths l_12(0) = 3, l_10(0) = 1.5, l_1(0) = 1."""
     m = make_mission(n=2, mass_kg=2.0, cable_m=2.0, ring_m=1.0,
                      controller={"hook_below_robot_m": 0.0, "gains": GAINS, "tilt_max_deg": 80.0})
     d = design_for(m, resolve_gains(m, 1))
     d = dataclasses.replace(d, l_ij0_m=3.0, l_i00_m=1.5, l_i0_m=np.array([1.0, 1.0]))
     c = DissipativeController(m, 1, design=d)
     hh = d.half_height_m
-    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 2.0]), q0_vel_m_s=np.zeros(3),
-                          q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, -hh]))
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, Z + 2.0]), q0_vel_m_s=np.zeros(3),
+                          q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, Z - hh]))
     return c, ref, hh
 
 
 def obs(pos, vel, nb_pos, hh, attached=False, force=None):
-    return Observation(t_s=0.0, position_m=np.array(pos, float), velocity_m_s=np.array(vel, float),
-                       neighbours=[Neighbour(2, np.array(nb_pos, float), np.zeros(3))],
-                       payload_position_m=np.array([0.0, 0.0, -hh]), payload_velocity_m_s=np.zeros(3),
+    up = np.array([0.0, 0.0, Z])
+    return Observation(t_s=0.0, position_m=np.array(pos, float) + up, velocity_m_s=np.array(vel, float),
+                       neighbours=[Neighbour(2, np.array(nb_pos, float) + up, np.zeros(3))],
+                       payload_position_m=np.array([0.0, 0.0, Z - hh]), payload_velocity_m_s=np.zeros(3),
                        cable_force_n=force, attached=attached)
 
 
@@ -52,7 +54,7 @@ def test_terms_by_hand_static():
     t = out.terms
     # q_1 = (2,0,2), q_2 = (-2,0,2), l_12 = 4: -k_d k_ij (1 - 3/4)(4,0) = (-5,0);
     # centre: -k_d k_track (1 - 1.5/2)(2,0) = (-2.5,0)
-    assert np.allclose(out.virtual_node_m, [2, 0, 2])
+    assert np.allclose(out.virtual_node_m, [2, 0, Z + 2])
     assert np.allclose(t["spring_nodes"], [-7.5, 0, 0])
     # node-robot: k_i (1 - 1/sqrt2)(1,0,1)
     assert np.allclose(t["spring_robot"], 20 * (1 - 1 / math.sqrt(2)) * np.array([1, 0, 1]))
@@ -119,7 +121,7 @@ def test_springs_restore_and_dampers_dissipate():
     for _ in range(100):
         v = rng.normal(0, 1, 3)
         out = c.compute(obs([1, 0, 1], v, [-1, 0, 1], hh), ref)
-        st = virtual_nodes(np.array([1.0, 0, 1]), v, np.zeros(3), np.zeros(3), 2.0, 0.0)
+        st = virtual_nodes(np.array([1.0, 0, 1 + Z]), v, np.array([0, 0, Z]), np.zeros(3), 2.0 + Z, 0.0)
         assert out.terms["friction"] @ st.dq_m_s <= 1e-12
         assert out.terms["damping_robot"] @ (v - st.dq_m_s) <= 1e-12
 
@@ -229,3 +231,27 @@ def test_heterogeneous_capability_weaker_robot_carries_less():
     # the counterweighted robots 2 and 3 (capability 15.4 N vs 20.3 N) carry less
     assert max(t[1], t[2]) < 0.97 * min(t[0], t[3])
     assert np.linalg.norm(r["payload_m"][-1] - [0.0, 0.0, 5.0]) < 0.5
+
+
+def test_resting_payload_is_not_a_pendulum():
+    """Before lift-off the reference payload rests on the ground: a perceived payload dragged
+    towards a robot must not move its virtual node (no chase), and no pull is fed forward."""
+    m = make_mission(n=4)
+    c = DissipativeController(m, 1)
+    ref = ReferenceSample(0.0, np.array([0, 0, c.design.node_offset_m + 0.125]), np.zeros(3), np.zeros(3),
+                          np.array([0.0, 0.0, 0.125]))
+    x = np.array([1.4, 0.0, 0.125 + c.design.robot_altitude_above_payload_m(0)])
+    outs = []
+    for pay_x in (0.0, 0.5):
+        o = Observation(0.0, x, np.zeros(3), [], np.array([pay_x, 0.0, 0.125]), np.zeros(3),
+                        np.array([-15.0, 0.0, -10.0]), True)
+        outs.append(c.compute(o, ref))
+        c.reset()
+    assert np.allclose(outs[0].virtual_node_m, outs[1].virtual_node_m)
+    assert np.allclose(outs[1].terms["tension_ff"], 0.0) and outs[1].terms["beta"] == 0.0
+    # hanging 2 m up: the perceived payload counts (node moves inwards as the payload comes closer)
+    up = np.array([0.0, 0.0, 2.0])
+    ref2 = ReferenceSample(0.0, ref.q0_m + up, np.zeros(3), np.zeros(3), ref.payload_ref_m + up)
+    n = [c.compute(Observation(0.0, x + up, np.zeros(3), [], np.array([px, 0.0, 2.125]), np.zeros(3), None, True),
+                   ref2).virtual_node_m for px in (0.0, 0.5)]
+    assert n[1][0] < n[0][0] - 0.3

@@ -36,7 +36,8 @@ MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
 MAX_YIELD_M = 0.6         # largest altitude the tension admittance may give away
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
 USE_PAYLOAD_VELOCITY = False   # see CONTROL.md: the tracker's payload velocity is too noisy to differentiate q_i with
-HOLD_TAU_S = 4.0          # vertical integral on the node-robot spring (see module doc)
+HOLD_TAU_S = 4.0
+HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour          # vertical integral on the node-robot spring (see module doc)
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
@@ -81,17 +82,21 @@ def virtual_nodes(p_m, v_m_s, pay_m, pay_v_m_s, h_c_m: float, dh_c_m_s: float) -
 
 def node_spring_terms(q_i, dq_i, q_j, dq_j, w_j, k, c, l0):
     """Horizontal virtual spring and damper forces on node i from nodes j (M, 3), per unit
-    k_d: (-k sum w (1 - l0/l) d, -c sum w/l^2 (d.dd) d) with d = (q_i - q_j)_hor."""
+    k_d: (-sum k w (1 - l0/l) d, -sum c w/l^2 (d.dd) d) with d = (q_i - q_j)_hor; k, c, l0
+    scalars or (M,) per edge."""
     d = (q_i - q_j)[..., :2]
     dd = (dq_i - dq_j)[..., :2]
-    l = np.sqrt(np.einsum("ij,ij->i", d, d))
-    ok = (w_j > 0) & (l > 1e-3)
-    lsafe = np.where(ok, l, 1.0)
+    l2 = np.einsum("ij,ij->i", d, d)
+    ok = (w_j > 0) & (l2 > 1e-6)
+    lsafe = np.sqrt(np.where(ok, l2, 1.0))
     wk = np.where(ok, w_j, 0.0)
-    spring = -k * np.sum((wk * (1.0 - l0 / lsafe))[:, None] * d, axis=0)
-    proj = np.einsum("ij,ij->i", d, dd) / (lsafe * lsafe)
-    damp = -c * np.sum((wk * proj)[:, None] * d, axis=0)
-    return np.append(spring, 0.0), np.append(damp, 0.0)
+    a = k * wk * (1.0 - l0 / lsafe)
+    b = c * wk * np.einsum("ij,ij->i", d, dd) / (lsafe * lsafe)
+    out_s = np.zeros(3)
+    out_d = np.zeros(3)
+    out_s[:2] = -(a @ d)
+    out_d[:2] = -(b @ d)
+    return out_s, out_d
 
 
 def saturate(a_sp: np.ndarray, mass_kg: float, max_thrust_n: float, tilt_max_rad: float, g: float):
@@ -134,7 +139,20 @@ class DissipativeController:
         self._t_filt = None
         self._t_last = None
         self._hold_n = 0.0        # vertical integral force
+        self._start_rest_z = max(mission.payload.start_m[2], self.hh)
         self._sat = False
+
+    def hanging_factor(self, payload_ref_m) -> float:
+        """0 when the reference payload rests on the ground or a platform, rising to 1 at
+        HANG_BLEND_M above it."""
+        x, y, z = (float(v) for v in payload_ref_m)
+        top = 0.0
+        for pl in self.mission.world.platforms:
+            cx, cy = pl.center_xy_m
+            if abs(x - cx) <= pl.size_m[0] / 2 and abs(y - cy) <= pl.size_m[1] / 2:
+                top = max(top, pl.top_z_m)
+        rest = max(top + self.hh, self._start_rest_z if top == 0.0 else top + self.hh)
+        return float(np.clip((z - rest) / HANG_BLEND_M, 0.0, 1.0))
 
     def reset(self) -> None:
         """Forget the filter and integral state (call when the law takes over the robot)."""
@@ -161,37 +179,52 @@ class DissipativeController:
         hook = np.array([0.0, 0.0, self.hb])
         p_i = np.asarray(obs.position_m, dtype=float) - hook
         v_i = np.asarray(obs.velocity_m_s, dtype=float)
-        if obs.payload_position_m is not None:
-            pay = np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]
-            pay_v = (np.asarray(ref.q0_vel_m_s, dtype=float) if (obs.payload_velocity_m_s is None or not USE_PAYLOAD_VELOCITY)
-                     else np.asarray(obs.payload_velocity_m_s, dtype=float))
-        else:   # not perceived: assume it hangs where the reference puts it
-            pay = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
-            pay_v = np.asarray(ref.q0_vel_m_s, dtype=float)
+        # beta: 0 while the reference has the payload resting on a support (before lift-off,
+        # after lowering), 1 once it should hang: a resting payload is not a pendulum, and
+        # building q_i through it lets a taut robot drag it along the ground (see CONTROL.md)
+        pay_ref = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
+        beta = self.hanging_factor(ref.payload_ref_m)
+        pay_v = np.asarray(ref.q0_vel_m_s, dtype=float)
+        if obs.payload_position_m is not None and beta > 0.0:
+            pay = beta * (np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]) + (1 - beta) * pay_ref
+            if USE_PAYLOAD_VELOCITY and obs.payload_velocity_m_s is not None:
+                pay_v = np.asarray(obs.payload_velocity_m_s, dtype=float)
+        else:   # not perceived (or resting): it is where the reference puts it
+            pay = pay_ref
         h_c = float(ref.q0_m[2])
         dh_c = float(ref.q0_vel_m_s[2])
-        me = virtual_nodes(p_i, v_i, pay, pay_v, h_c, dh_c)
-        q_i, dq_i, k_d = me.q_m, me.dq_m_s, float(me.k_d)
-
-        # neighbours j = 1..n (perceived), w_ij = 1 within perception range
+        q0 = np.asarray(ref.q0_m, dtype=float)
+        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float)
+        # this robot (row 0) and its perceived neighbours j = 1..n in one vectorised pass
         nb = obs.neighbours
-        if nb:
-            xj = np.array([n.position_m for n in nb], dtype=float) - hook
-            vj = np.array([n.velocity_m_s for n in nb], dtype=float)
-            hor = xj[:, :2] - p_i[:2]
-            w = (np.einsum("ij,ij->i", hor, hor) <= self.range_m ** 2).astype(float)
-            other = virtual_nodes(xj, vj, pay, pay_v, h_c, dh_c)
-            sp_n, dp_n = node_spring_terms(q_i, dq_i, other.q_m, other.dq_m_s, w,
-                                           gk["k_ij"], gk["c_ij"], self.design.l_ij0_m)
-        else:
-            sp_n = dp_n = np.zeros(3)
-            w = np.zeros(0)
-        # formation centre j = 0 (always known: the shared reference)
-        sp_0, dp_0 = node_spring_terms(q_i, dq_i, np.asarray(ref.q0_m)[None], np.asarray(ref.q0_vel_m_s)[None],
-                                       np.ones(1), gk["k_track"], gk["c_track"], self.design.l_i00_m)
-        spring_nodes = k_d * (sp_n + sp_0)
-        damping_nodes = k_d * (dp_n + dp_0)
-        fric = -k_d * gk["f_c"] * np.append((dq_i - ref.q0_vel_m_s)[:2], 0.0)
+        m = len(nb)
+        pts = np.empty((m + 1, 3))
+        vel = np.empty((m + 1, 3))
+        pts[0], vel[0] = p_i, v_i
+        for k, n in enumerate(nb, 1):
+            pts[k], vel[k] = n.position_m, n.velocity_m_s
+        pts[1:, 2] -= self.hb
+        nodes = virtual_nodes(pts, vel, pay, pay_v, h_c, dh_c)
+        q_i, dq_i = nodes.q_m[0], nodes.dq_m_s[0]
+        k_d = float(nodes.k_d[0])
+        # edges: the neighbours' nodes (w_ij = 1 within perception range) and the formation
+        # centre q_0 (j = 0, always known: the shared reference), with their own k, c, l(0)
+        qe = np.empty((m + 1, 3))
+        dqe = np.empty((m + 1, 3))
+        qe[:m], dqe[:m] = nodes.q_m[1:], nodes.dq_m_s[1:]
+        qe[m], dqe[m] = q0, dq0
+        hor = pts[1:, :2] - p_i[:2]
+        w = np.ones(m + 1)
+        w[:m] = (np.einsum("ij,ij->i", hor, hor) <= self.range_m ** 2)
+        k_e = np.full(m + 1, gk["k_ij"])
+        c_e = np.full(m + 1, gk["c_ij"])
+        l_e = np.full(m + 1, self.design.l_ij0_m)
+        k_e[m], c_e[m], l_e[m] = gk["k_track"], gk["c_track"], self.design.l_i00_m
+        sp, dp = node_spring_terms(q_i, dq_i, qe, dqe, w, k_e, c_e, l_e)
+        spring_nodes = k_d * sp
+        damping_nodes = k_d * dp
+        fric = np.zeros(3)
+        fric[:2] = -k_d * gk["f_c"] * (dq_i - dq0)[:2]
 
         # cable force: perceived, capped at capability; nominal share from the mission
         attached = bool(obs.attached)
@@ -216,7 +249,7 @@ class DissipativeController:
             damping_robot = gk["c_i"] / (l_i * l_i) * float(e @ (dq_i - v_i)) * e
         else:
             spring_robot = damping_robot = np.zeros(3)
-        tension_ff = -f_capped * np.array([gk["tension_ff"], gk["tension_ff"], gk["tension_ff_z"]])
+        tension_ff = -beta * f_capped * np.array([gk["tension_ff"], gk["tension_ff"], gk["tension_ff_z"]])
         # vertical integral: drives the node-robot spring to rest in steady state, so the robot
         # holds l_i = l_i(0) whether the autopilot's hover-thrust estimate has learned the
         # cable share or not (it integrates the same steady error; the two agree at rest)
@@ -231,7 +264,7 @@ class DissipativeController:
         self._sat = sat
         terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
                      spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
-                     k_d=k_d, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
-                     tension_nominal_n=t_nom, neighbours_used=int(np.sum(w)), saturated=sat,
+                     k_d=k_d, beta=beta, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
+                     tension_nominal_n=t_nom, neighbours_used=int(np.sum(w[:m])), saturated=sat,
                      a_unsaturated=a_raw)
         return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=q_i, terms=terms)

@@ -1,0 +1,109 @@
+"""`swarmlift agent --mission M --robot I --connect URL [--sensors udpin://127.0.0.1:15540+i]`
+
+Runs one robot's flight stack in real time: the Agent against the autopilot link at `--connect`
+(PX4 SITL / `swarmlift sitl`: udpin://0.0.0.0:14540+i; MAVSDK: mavsdk+udpin://...), fed with the
+SensorFrame JSON datagrams arriving at `--sensors` (default udpin://127.0.0.1:15540+i, the
+`swarmlift sitl` sensor port), stepped at the mission's control rate. Ctrl-C / SIGTERM stop it
+(the autopilot's offboard-loss failsafe then holds the vehicle). Exit 0 when the agent reports
+done, 2 on bad arguments or mission, 3 if the link cannot be opened.
+"""
+from __future__ import annotations
+
+import signal
+import socket
+import sys
+import time
+from urllib.parse import urlsplit
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--mission", required=True, help="mission YAML file")
+    p.add_argument("--robot", type=int, required=True, help="robot number k (1-based, = MAVLink system id)")
+    p.add_argument("--connect", default=None, help="autopilot link URL (default udpin://0.0.0.0:14540+k-1)")
+    p.add_argument("--sensors", default=None, help="sensor frames URL (default udpin://127.0.0.1:15540+k-1)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
+    p.add_argument("--status-every", type=float, default=2.0, help="seconds between status lines (0: off)")
+
+
+def _sensor_socket(url: str):
+    parts = urlsplit(url)
+    if parts.scheme not in ("udpin", "udp") or parts.port is None:
+        raise ValueError(f"--sensors must be udpin://host:port, got {url!r}")
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((parts.hostname or "0.0.0.0", parts.port))
+    s.setblocking(False)
+    return s
+
+
+def _drain(sock, agent, stats) -> None:
+    from flightstack.perception.messages import SensorFrame
+    while True:
+        try:
+            data = sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return
+        try:
+            agent.on_sensors(SensorFrame.from_json(data))
+            stats["frames"] += 1
+        except ValueError:
+            stats["bad_frames"] += 1
+
+
+def run(args) -> int:
+    from mission.loader import MissionError, load_mission
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as err:
+        print(f"swarmlift agent: {err}", file=sys.stderr)
+        return 2
+    k = int(args.robot)
+    if not 1 <= k <= mission.robot_count:
+        print(f"swarmlift agent: --robot must be 1..{mission.robot_count}, got {k}", file=sys.stderr)
+        return 2
+    connect = args.connect or f"udpin://0.0.0.0:{14540 + k - 1}"
+    sensors = args.sensors or f"udpin://127.0.0.1:{15540 + k - 1}"
+    from flightstack.agent import Agent
+    from flightstack.link import open_link
+    from flightstack.phases import Phase
+    try:
+        link = open_link(connect, k)
+        sock = _sensor_socket(sensors)
+    except (OSError, ValueError) as err:
+        print(f"swarmlift agent: cannot open {connect} / {sensors}: {err}", file=sys.stderr)
+        return 3
+    agent = Agent(mission, k, link)
+    stop = {"flag": False}
+
+    def _stop(signum, frame):
+        stop["flag"] = True
+    old = [signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)]
+    period = 1.0 / mission.controller.control_rate_hz
+    stats = {"frames": 0, "bad_frames": 0}
+    t0 = time.monotonic()
+    next_t, last_print = t0, t0
+    try:
+        while not stop["flag"]:
+            now = time.monotonic()
+            if args.duration is not None and now - t0 >= args.duration:
+                break
+            _drain(sock, agent, stats)
+            agent.step(now)
+            st = agent.status
+            if args.status_every and now - last_print >= args.status_every:
+                last_print = now
+                print(f"robot {k} t={st.t_mission_s:7.2f} {st.phase.value:14s} mode={st.mode:8s} "
+                      f"goal={st.goal:8s} T={st.tension_n:5.1f} N frames={stats['frames']}", flush=True)
+            if st.phase == Phase.DONE:
+                return 0
+            next_t += period
+            time.sleep(max(0.0, next_t - time.monotonic()))
+            if time.monotonic() - next_t > 1.0:        # fell far behind: do not try to catch up
+                next_t = time.monotonic()
+        return 0 if agent.phase == Phase.DONE else 1
+    finally:
+        for s, h in zip((signal.SIGINT, signal.SIGTERM), old):
+            signal.signal(s, h)
+        sock.close()
+        link.close()
