@@ -150,12 +150,12 @@ class Commander:
     def takeoff(self, i: int, altitude_m: float | None = None) -> CommandResult:
         """AUTO.TAKEOFF to altitude_m above home (None/NaN: MIS_TAKEOFF_ALT). Like PX4, the
         mode switch is accepted while disarmed; the climb starts once armed."""
-        alt = self.p["MIS_TAKEOFF_ALT"][i] if altitude_m is None or (
-            isinstance(altitude_m, float) and math.isnan(altitude_m)) else altitude_m
         try:
-            alt = float(alt)
+            alt = float(self.p["MIS_TAKEOFF_ALT"][i] if altitude_m is None else altitude_m)
         except (TypeError, ValueError):
             return CommandResult.DENIED
+        if math.isnan(alt):
+            alt = float(self.p["MIS_TAKEOFF_ALT"][i])
         if not math.isfinite(alt):
             self._say(i, SEV_CRITICAL, "Takeoff denied: invalid altitude")
             return CommandResult.DENIED
