@@ -35,7 +35,19 @@ def _trajectories(d: FlightData, ax, a: int, b: int, labels: tuple[str, str]) ->
     plt.colorbar(sc, ax=ax, label="payload speed (m/s)")
 
 
-def write_plots(out_dir: Path, d: FlightData, title: str = "") -> list[Path]:
+MARKED_EVENTS = ("release", "motor_failure", "link_loss", "perception_dropout", "join", "gripper_forced")
+
+
+def _mark_events(ax, events) -> None:
+    """Black dashed lines at the mission events (as the paper marks its key moments)."""
+    for e in events or []:
+        if e.get("type") in MARKED_EVENTS:
+            ax.axvline(e["t_s"], color="k", ls="--", lw=0.8)
+            ax.text(e["t_s"], ax.get_ylim()[1], f" {e['type']} {e.get('robot', '')}", fontsize=7,
+                    va="top", rotation=90)
+
+
+def write_plots(out_dir: Path, d: FlightData, title: str = "", events: list | None = None) -> list[Path]:
     out_dir = Path(out_dir)
     files = []
     if len(d.t_s) < 2:
@@ -65,6 +77,7 @@ def write_plots(out_dir: Path, d: FlightData, title: str = "") -> list[Path]:
     ax.set_xlabel("time (s)"); ax.set_ylabel("cable tension (N)"); ax.grid(alpha=0.3)
     if len(show) <= 10:
         ax.legend(fontsize=7, ncol=min(5, len(show)))
+    _mark_events(ax, events)
     ax.set_title(f"{title} - cable tension")
     save(fig, "tension.png")
 
@@ -83,6 +96,7 @@ def write_plots(out_dir: Path, d: FlightData, title: str = "") -> list[Path]:
     ax.plot(d.t_s, np.linalg.norm(d.payload_vel_m_s, axis=1), label="payload", color="tab:green")
     ax.plot(d.t_s, np.linalg.norm(d.robot_vel_m_s[:, 0], axis=1), label="robot 1", color="tab:red", lw=0.8)
     ax.set_xlabel("time (s)"); ax.set_ylabel("speed (m/s)"); ax.grid(alpha=0.3); ax.legend(fontsize=8)
+    _mark_events(ax, events)
     ax.set_title(f"{title} - speed")
     save(fig, "speed.png")
     return files
