@@ -143,8 +143,12 @@ def _mavsdk_flight(port, res):
     res["start"] = dict(lat=pos.latitude_deg, lon=pos.longitude_deg, rel_alt=pos.relative_altitude_m,
                         yaw=att.yaw_deg, roll=att.roll_deg, armed=tel.armed(), mode=tel.flight_mode().name,
                         landed=tel.landed_state().name)
+    from mavsdk.plugins.param import Param
     act.set_takeoff_altitude(1.5)
     res["takeoff_alt"] = act.get_takeoff_altitude()
+    prm = Param(s)
+    prm.set_param_float("MPC_LAND_SPEED", 1.5)          # PX4 param through MAVSDK's param plugin
+    res["land_speed"] = prm.get_param_float("MPC_LAND_SPEED")
     act.arm()
     res["armed"] = bool(_wait(tel.armed, 10))
     act.takeoff()
@@ -179,7 +183,7 @@ def _mavsdk_flight(port, res):
     target2 = (target[0], target[1] + LEG_M, target[2])
     off.set_position_velocity_acceleration_ned(PositionNedYaw(*target2, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0),
                                                AccelerationNed(0.0, 0.0, 0.0))
-    _wait(lambda: math.dist(pv()[0], target2) < 0.1 and math.hypot(*pv()[1]) < 0.15, 60)
+    _wait(lambda: math.dist(pv()[0], target2) < 0.15 and math.hypot(*pv()[1]) < 0.2, 60)
     res["leg2_target"], res["leg2_end"] = target2, pv()[0]
     off.stop()
     res["hold_after_offboard"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.HOLD, 10))
@@ -223,6 +227,8 @@ def _pymavlink_flight(port, res):
     c.mav.param_set_send(sysid, 1, b"MIS_TAKEOFF_ALT", 1.5, M.MAV_PARAM_TYPE_REAL32)
     pvl = recv("PARAM_VALUE", lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     res["param"] = None if pvl is None else (pvl.param_value, pvl.param_type)
+    c.mav.param_set_send(sysid, 1, b"MPC_LAND_SPEED", 1.5, M.MAV_PARAM_TYPE_REAL32)     # quicker landing
+    recv("PARAM_VALUE", lambda m: m.param_id == "MPC_LAND_SPEED")
     res["unknown"] = command(31000)
     acks = res["acks"] = {}
     _wait(lambda: (recv("SYS_STATUS", timeout=2).onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK), 30, 0)
@@ -248,7 +254,7 @@ def _pymavlink_flight(port, res):
     while time.monotonic() < deadline:
         stream(0.25)
         lp = recv("LOCAL_POSITION_NED")
-        if math.dist((lp.x, lp.y, lp.z), target) < 0.1 and math.hypot(lp.vx, lp.vy, lp.vz) < 0.15:
+        if math.dist((lp.x, lp.y, lp.z), target) < 0.15 and math.hypot(lp.vx, lp.vy, lp.vz) < 0.2:
             break
     res["end"] = (lp.x, lp.y, lp.z)
     acks["hold"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
@@ -291,7 +297,7 @@ def test_mavsdk_flies_the_vehicle_as_a_px4_autopilot(flights):
     assert abs(st["lat"] - lat) < 2e-6 and abs(st["lon"] - lon) < 3e-6 and abs(st["rel_alt"]) < 0.3
     assert not st["armed"] and st["landed"] == "ON_GROUND" and st["mode"] == "MANUAL" and abs(st["roll"]) < 2.0
     assert abs(st["yaw"] - 90.0) < 5.0                        # starts facing east (ENU yaw 0)
-    assert r["armable"] and r["takeoff_alt"] == pytest.approx(1.5)
+    assert r["armable"] and r["takeoff_alt"] == pytest.approx(1.5) and r["land_speed"] == pytest.approx(1.5)
     assert r["armed"] and r["climbed"] and r["hold_after_takeoff"] and r["offboard_mode"]
     assert -r["p0"][2] == pytest.approx(1.5, abs=0.3)
     assert math.dist(r["leg1_end"], r["leg1_target"]) < LEG_TOL_M, (r["leg1_end"], r["leg1_target"])
