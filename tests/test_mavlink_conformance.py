@@ -28,6 +28,9 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.perception.messages import SensorFrame
 from mission import frames
+from sim.mavlink.endpoint import VehicleEndpoint
+from sim.mavlink.transport import UdpTransport, px4_sitl_ports
+from test_mavlink_endpoint import HOME as HOME_CFG, FakeBank
 
 pytestmark = pytest.mark.timeout(240)
 ROOT = Path(__file__).resolve().parent.parent
@@ -350,3 +353,88 @@ def test_sitl_stops_cleanly_on_sigterm(sitl, flights):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", port))
         s.close()
+
+
+# --- UDP endpoint with real clients, no world (fast) ---------------------------------------
+
+def test_udp_transport_px4_scheme_and_peer_learning():
+    base = 30000 + (int(time.time() * 1000) % 5000) * 2
+    ports = px4_sitl_ports(0, base)
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", ports.offboard_remote))
+    api.settimeout(0.5)
+    bank = FakeBank()
+    tr = UdpTransport(ports.offboard_local, ports.offboard_remote, name="offboard")
+    ep = VehicleEndpoint(0, bank, tr, HOME_CFG)
+    try:
+        ep.update(0.0)
+        data, addr = api.recvfrom(65535)
+        assert addr == ("127.0.0.1", ports.offboard_local)
+        mav = M.MAVLink(None, 245, 190)
+        mav.robust_parsing = True
+        msgs = mav.parse_buffer(data)
+        assert msgs[0].get_type() == "HEARTBEAT" and msgs[0].autopilot == M.MAV_AUTOPILOT_PX4
+        # a client on another port talks first: the vehicle learns it and answers there
+        cli = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        cli.bind(("127.0.0.1", 0))
+        cli.settimeout(0.5)
+        cmd = mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+        cli.sendto(cmd, ("127.0.0.1", ports.offboard_local))
+        time.sleep(0.05)
+        ep.update(0.004)
+        got = []
+        deadline = time.time() + 1.0
+        while time.time() < deadline and not any(m.get_type() == "COMMAND_ACK" for m in got):
+            got += mav.parse_buffer(cli.recvfrom(65535)[0]) or []
+        ack = [m for m in got if m.get_type() == "COMMAND_ACK"][0]
+        assert ack.command == M.MAV_CMD_COMPONENT_ARM_DISARM and ack.result == 0 and bank.armed[0]
+        assert tr.peer == cli.getsockname()
+        cli.close()
+    finally:
+        ep.close()
+        api.close()
+
+
+def test_mavutil_signing_client_over_udp():
+    """pymavlink's mavutil with setup_signing talks to a signed vehicle over UDP; the same client
+    unsigned is refused."""
+    from pymavlink import mavutil
+    key = bytes(range(100, 132))
+    bank = FakeBank()
+    tr = UdpTransport(0, 9, name="offboard")
+    ep = VehicleEndpoint(0, bank, tr, HOME_CFG, signing_key=key)
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{tr.local_port}", source_system=245, source_component=190)
+    try:
+        t = [0.0]
+
+        def pump(seconds):
+            end = time.time() + seconds
+            while time.time() < end:
+                ep.update(t[0])
+                t[0] += 0.004
+                time.sleep(0.002)
+
+        def ack_result(timeout=1.0):
+            end = time.time() + timeout
+            while time.time() < end:
+                pump(0.02)
+                m = c.recv_match(type="COMMAND_ACK", blocking=False)
+                if m is not None:
+                    return m.result
+            return None
+
+        c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)   # unsigned
+        assert ack_result(0.5) is None and not bank.armed[0] and ep.stats.rx_bad_signature == 1
+        c.setup_signing(key, sign_outgoing=True)
+        c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert ack_result() == 0 and bank.armed[0]
+        hb, end = None, time.time() + 3.0
+        while hb is None and time.time() < end:
+            pump(0.05)
+            hb = c.recv_match(type="HEARTBEAT", blocking=False)
+        # telemetry is signed; the client accepts it once the vehicle has adopted the client's
+        # (newer, wall-clock) signing timestamp from the signed command
+        assert hb is not None and hb._signed
+    finally:
+        c.close()
+        ep.close()

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import math
 import socket
-import struct
 import time
 
 import numpy as np
-import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.mavlink.endpoint import MAX_RX_BYTES_PER_UPDATE, VehicleEndpoint
