@@ -7,6 +7,8 @@
   gripper (the sensor port then reports the cable unhooked).
 - pymavlink's mavutil (vehicle 2): the same flight with raw messages, checking every COMMAND_ACK.
 - A ground-station listener on the GCS port sees both vehicles' heartbeats and positions.
+- Without a world (fast): the PX4 UDP port scheme and peer learning with raw sockets, and
+  mavutil's signing against a signed endpoint.
 Both flights run at once (threads) to bound the wall time; the world runs as fast as it can
 up to --speed 2. Tolerances are stated where they are checked.
 """
