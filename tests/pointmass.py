@@ -47,7 +47,7 @@ class Record:
 class PointMassSwarm:
     """Closed loop: mission -> per-robot DissipativeController + shared reference -> point masses."""
 
-    def __init__(self, mission: Mission, seed: int = 0, noise: Noise | None = None, dt_s: float = 0.004,
+    def __init__(self, mission: Mission, seed: int = 0, noise: Noise | None = None, dt_s: float = 0.005,
                  lag_s: float = 0.08, hover_learning_tau_s: float | None = 8.0, cable_ea_n: float = 8000.0,
                  wind_force_n=(0.0, 0.0, 0.0), controllers=None):
         self.m = mission

@@ -15,9 +15,10 @@ by thrust) and +f_i/m_i in a_cmd cancel too; what the autopilot needs on top of 
 a_cmd is the compensation of the cable's pull, which PX4 does not know about:
 f_ff = tension_ff * LPF(f_hat) (f_hat: perceived cable force on this robot, low-passed to its
 quasi-static part, magnitude capped at the robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
-so the node-to-robot rest length l_i(0) carries a one-sided tension admittance: l_i(0) = design +
-max(0, T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks
-and hands load to the others; T_nominal is capability-weighted, so a weak robot yields first).
+so the node-to-robot rest length l_i(0) carries a tension admittance: l_i(0) = design +
+(T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks
+and hands load to the others, one pulled less climbs - only while the payload should hang;
+T_nominal is capability-weighted, so a weak robot yields first).
 x_i is the robot's cable hook and x_{n+1} the payload hook (the paper's attachment points).
 All choices are discussed in docs/CONTROL.md.
 """
@@ -76,7 +77,7 @@ def virtual_nodes(p_m, v_m_s, pay_m, pay_v_m_s, h_c_m: float, dh_c_m_s: float) -
     ds = ((dh_c_m_s - v[..., 2]) * dz - up * ddz) / (dz * dz)
     q = p + s[..., None] * rel
     dq = v + ds[..., None] * rel + s[..., None] * drel
-    k_d = np.clip(dz / max(h_c_m - pay_m[2], MIN_DROP_M), 0.02, 1.0)
+    k_d = np.minimum(np.maximum(dz / max(float(h_c_m - pay_m[2]), MIN_DROP_M), 0.02), 1.0)
     return NodeState(q, dq, k_d)
 
 
@@ -104,7 +105,7 @@ def saturate(a_sp: np.ndarray, mass_kg: float, max_thrust_n: float, tilt_max_rad
     first (thrust floor/ceiling), then horizontal within the tilt limit and the remaining thrust."""
     s = a_sp + np.array([0.0, 0.0, g])
     s_max = THRUST_MAX_FRACTION * max_thrust_n / mass_kg
-    sz = float(np.clip(s[2], THRUST_MIN_FRACTION * g, s_max))
+    sz = min(max(float(s[2]), THRUST_MIN_FRACTION * g), s_max)
     h = math.hypot(s[0], s[1])
     h_max = min(sz * math.tan(tilt_max_rad), math.sqrt(max(s_max * s_max - sz * sz, 0.0)))
     sat = (sz != s[2]) or h > h_max
@@ -229,21 +230,21 @@ class DissipativeController:
         # cable force: perceived, capped at capability; nominal share from the mission
         attached = bool(obs.attached)
         f_hat = np.zeros(3) if (obs.cable_force_n is None or not attached) else np.asarray(obs.cable_force_n, float)
-        t_mag = float(np.linalg.norm(f_hat))
+        t_mag = math.sqrt(float(f_hat @ f_hat))
         t_nom = self.design.nominal_tension_n(self.i, obs.t_s) if attached else 0.0
         dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
         f_filt = self._force_filtered(obs.t_s, f_hat)
-        t_filt = float(np.linalg.norm(f_filt))
+        t_filt = math.sqrt(float(f_filt @ f_filt))
         f_capped = f_filt * (min(1.0, self.f_max_n / t_filt) if t_filt > 1e-9 else 0.0)
-        # one-sided: a robot pulled harder than its planned share sinks; one pulled less does not
-        # climb to fetch load (the others' yielding hands it over, and a payload resting on the
-        # ground or the platform is never lifted ahead of the reference)
-        yield_m = float(np.clip((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], 0.0, MAX_YIELD_M))
+        # a robot pulled harder than its planned share sinks, one pulled less climbs to take
+        # load - the latter only while the payload should hang (beta), so that a payload
+        # resting on the ground or the platform is never lifted ahead of the reference
+        yield_m = min(max((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M * beta), MAX_YIELD_M)
         l_i0 = self.l_i0_design + yield_m * self.yield_ratio
 
         # node <-> robot spring and damper (3-D, along the extended cable line)
         e = q_i - p_i
-        l_i = float(np.linalg.norm(e))
+        l_i = math.sqrt(float(e @ e))
         if l_i > 1e-3:
             spring_robot = gk["k_i"] * (1.0 - l_i0 / l_i) * e
             damping_robot = gk["c_i"] / (l_i * l_i) * float(e @ (dq_i - v_i)) * e
@@ -254,8 +255,8 @@ class DissipativeController:
         # holds l_i = l_i(0) whether the autopilot's hover-thrust estimate has learned the
         # cable share or not (it integrates the same steady error; the two agree at rest)
         if not self._sat:
-            self._hold_n = float(np.clip(self._hold_n + spring_robot[2] * dt / HOLD_TAU_S,
-                                         -self.f_max_n, self.f_max_n))
+            self._hold_n = min(max(self._hold_n + float(spring_robot[2]) * dt / HOLD_TAU_S, -self.f_max_n),
+                               self.f_max_n)
         hold = np.array([0.0, 0.0, self._hold_n])
 
         force = spring_nodes + damping_nodes + fric + spring_robot + damping_robot + tension_ff + hold
