@@ -49,10 +49,10 @@ from mission.schema import Mission
 @dataclass(frozen=True)
 class FormationGains:
     """Accelerations per metre (1/s^2) and per m/s (1/s). Chosen by tools in docs/BASELINES.md."""
-    k_c: float = 0.4          # consensus stiffness per perceived neighbour
-    c_c: float = 0.2          # consensus damping per perceived neighbour
-    k_t: float = 2.0          # tracking stiffness to the own slot around q_0
-    c_t: float = 2.5          # damping against the reference velocity
+    k_c: float = 0.5          # consensus stiffness per perceived neighbour
+    c_c: float = 0.25         # consensus damping per perceived neighbour
+    k_t: float = 8.0          # tracking stiffness to the own slot around q_0
+    c_t: float = 3.96         # damping against the reference velocity (zeta 0.7)
     tension_ff: float = 1.0   # share of the perceived cable force fed forward
     ff_tau_s: float = 0.3     # low-pass of that force (the cable is stiff, the autopilot lags)
     ff_vertical: float = 0.0  # share of its vertical part (the autopilot's HTE learns that part)

@@ -59,6 +59,35 @@ def _job(args):
     return method, tuple(sorted(gains.items())), seed, flight_error(method, gains, seed, dur)
 
 
+REAL_CANDIDATES = {
+    "formation": [dict(k_t=8.0, c_t=3.96, k_c=0.5, c_c=0.25), dict(k_t=4.0, c_t=2.8, k_c=0.5, c_c=0.25),
+                  dict(k_t=2.0, c_t=2.0, k_c=0.5, c_c=0.25)],
+    "payload_leader": [dict(k_p=8.0, k_d=3.96, k_e=2.0), dict(k_p=4.0, k_d=2.8, k_e=2.0),
+                       dict(k_p=2.0, k_d=2.0, k_e=1.0)],
+}
+
+
+def real_flight_error(args):
+    """The same nominal case flown in the full lockstep simulation (PyBullet + PX4-like
+    autopilot + MAVLink + agents) with the baseline's gain defaults replaced by `gains`."""
+    method, gains, seed, duration_s = args
+    from dataclasses import replace as _replace
+    from flightstack.control import baselines
+    from swarmlift.fly import fly
+    if method == "formation":
+        base = baselines.FormationGains
+        baselines.FormationGains = lambda: _replace(base(), **gains)
+    else:
+        base = baselines.LeaderGains
+        baselines.LeaderGains = lambda: _replace(base(), **gains)
+    d, parse = _nominal_mission(duration_s)
+    d["controller"]["transport_start_s"] = 9.0
+    d["controller"]["type"] = method
+    s = fly(parse(d), seed=seed, duration_s=duration_s)
+    te = s["tracking_error_m"]
+    return method, gains, seed, te["median"], te["p95"], te["max"], s["collisions"]
+
+
 def gain_sets() -> dict[str, list[dict]]:
     form, lead = [], []
     for k, zeta, kc in itertools.product([1.0, 2.0, 4.0, 8.0], [0.7, 1.0, 1.4], [0.0, 0.25, 0.5]):
@@ -74,7 +103,16 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=28.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--method", choices=["formation", "payload_leader"], default=None)
+    ap.add_argument("--real", action="store_true", help="fly REAL_CANDIDATES in the full simulation")
     a = ap.parse_args(argv)
+    if a.real:
+        jobs = [(m, g, s, a.duration) for m, gs in REAL_CANDIDATES.items() if a.method in (None, m)
+                for g in gs for s in range(a.seeds)]
+        with ProcessPoolExecutor(a.workers) as ex:
+            for method, g, seed, med, p95, mx, col in ex.map(real_flight_error, jobs):
+                print(f"real {method} seed {seed} {g}: median {med:.3f} p95 {p95:.3f} max {mx:.3f} "
+                      f"score {med + p95 / 4:.3f} collisions {col}", flush=True)
+        return 0
     sets = gain_sets()
     jobs = [(m, g, s, a.duration) for m, gs in sets.items() if a.method in (None, m)
             for g in gs for s in range(a.seeds)]
