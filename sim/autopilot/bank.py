@@ -159,6 +159,11 @@ class AutopilotBank:
                     "body_rates_sp_rad_s": self.rate_sp_rad_s[i].copy()})
 
     # --- the tick -------------------------------------------------------------------------------
+    def _in_ramp(self) -> np.ndarray:
+        """(N,) smooth-takeoff ramp running (MPC_TKO_RAMP_T since the takeoff trigger)."""
+        c = self.commander
+        return c.takeoff_latched & (self.t_s - c.takeoff_t < self.table["MPC_TKO_RAMP_T"])
+
     def update(self, t_s: float, truth: WorldState) -> np.ndarray:
         """One autopilot tick for all vehicles; returns motor commands (N, 4) in [0, 1]."""
         self.t_s = float(t_s)
@@ -168,9 +173,8 @@ class AutopilotBank:
         # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
         # once the smooth-takeoff ramp is over and not while touching the ground.
         flying = com.armed & (com.landed_state != _ON_GROUND)
-        ramp_t = self.table["MPC_TKO_RAMP_T"]
-        in_ramp = flying & (self.t_s - com.takeoff_t < ramp_t)
-        self.hte.update(flying & ~in_ramp & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2], est.vel_m_s)
+        self.hte.update(flying & ~self._in_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
+                        est.vel_m_s)
         hover = self.hover_thrust
         changed = hover != self._hover_used
         if np.any(changed):
@@ -178,9 +182,7 @@ class AutopilotBank:
         self._hover_used = hover.copy()
 
         com.tick(self.t_s, pc.collective, hover, quat.zero_nan(pc.vel_sp[:, 2]))
-        ramp_t = self.table["MPC_TKO_RAMP_T"]
-        in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
-        self.tasks.update(com, est.pos_m, est.yaw_rad, in_ramp)
+        self.tasks.update(com, est.pos_m, est.yaw_rad, self._in_ramp())
         started = com.start_takeoff(self.tasks.want_takeoff)
         if np.any(started):
             self.hte.reset_variance(started)
@@ -190,8 +192,9 @@ class AutopilotBank:
         # (-g / MPC_Z_VEL_P_ACC) up to the climb rate over MPC_TKO_RAMP_T.
         tilt = np.radians(self.table["MPC_TILTMAX_AIR"])
         vz_up = self.table["MPC_Z_VEL_MAX_UP"]
-        in_ramp = com.takeoff_latched & (self.t_s - com.takeoff_t < ramp_t)
+        in_ramp = self._in_ramp()
         if np.any(in_ramp):
+            ramp_t = self.table["MPC_TKO_RAMP_T"]
             target = np.where(self.mode == _TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
             v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
             frac = np.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
