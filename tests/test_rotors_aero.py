@@ -140,3 +140,21 @@ def test_wind_is_sampled_at_each_body_at_50_hz():
     w.close()
     assert wind.calls == 10
     assert s.wind_m_s[:, 0] == pytest.approx([2.0, 5.0])
+
+
+@pytest.mark.parametrize("cmd,axis", [([0.32, 0.32, 0.26, 0.26], 2),    # CCW rotors faster: yaw
+                                      ([0.32, 0.26, 0.26, 0.32], 0)])   # right rotors faster: roll
+def test_applied_torque_turns_the_body_the_right_way(cmd, axis):
+    w = World(one_robot(), autopilot=None, wind=None)
+    w.set_motor_commands(np.array([cmd]), settle=True)
+    tau = w.rotors.step()[0, 3:6]                  # body wrench the world applies (rotor speeds settled)
+    w.rotors.settle()
+    w.step(25)                                     # 0.05 s
+    s = w.state()
+    w.close()
+    inertia = np.array(AF.inertia_kg_m2)
+    expected = tau / inertia * 0.05
+    assert expected[axis] < 0                      # clockwise yaw / right roll are negative in FLU
+    assert s.robot_omega_rad_s[0, axis] == pytest.approx(expected[axis], rel=0.03)
+    others = [k for k in range(3) if k != axis]
+    assert np.abs(s.robot_omega_rad_s[0, others]).max() < 0.02 * abs(expected[axis])
