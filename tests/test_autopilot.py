@@ -175,6 +175,28 @@ def test_mixer_saturation_keeps_roll_pitch_over_thrust_and_yaw():
     assert np.all(u[1] == 0.0) and np.allclose(u[0], 0.5)
 
 
+def test_attitude_control_prioritises_tilt_over_yaw():
+    from sim.autopilot.attitude_control import AttitudeControl
+    from sim.autopilot.position_control import thrust_to_attitude
+    t = ParamTable(3)
+    att = AttitudeControl(3, t)
+    q = np.tile([1.0, 0, 0, 0], (3, 1))
+    thr = np.array([[math.sin(0.3), 0.0, math.cos(0.3)]] * 3)        # 0.3 rad tilt towards +x
+    q_sp = thrust_to_attitude(thr, np.array([0.0, math.pi / 2, 0.0]))
+    q_sp[2] = thrust_to_attitude(np.array([[0, 0, 1.0]]), np.array([math.pi / 2]))[0]   # yaw only
+    rate = att.update(q, q_sp, np.zeros(3))
+    # Tilt towards +x (ENU) with the nose east needs a positive pitch rate (FLU y).
+    assert rate[0, 1] > 0 and abs(rate[0, 0]) < 1e-9 and abs(rate[0, 2]) < 1e-9
+    # Adding a 90 deg yaw leaves the tilt part of the rate command as in the tilt-only case.
+    np.testing.assert_allclose(np.hypot(rate[1, 0], rate[1, 1]), rate[0, 1], rtol=0.02)
+    # Yaw alone: yaw rate with the MC_YAW_WEIGHT-reduced error times MC_YAW_P / weight.
+    expected = 2 * math.sin(0.4 * math.pi / 4) * 2.8 / 0.4
+    assert rate[2, 2] == pytest.approx(min(expected, math.radians(200.0)), rel=1e-6)
+    assert np.all(np.abs(rate) <= np.radians([220.0, 220.0, 200.0]) + 1e-12)
+    bz = quat.body_z(q_sp[:2])
+    np.testing.assert_allclose(bz, thr[:2], atol=1e-12)                  # thrust axis kept
+
+
 # --- estimator and hover thrust estimator ---------------------------------------------------------
 
 def test_estimator_noise_matches_gnss_sigma():
