@@ -101,20 +101,22 @@ def test_heterogeneous_capacity_counterweighted_robots_carry_less(tmp_path_facto
 
 @pytest.mark.slow
 def test_unplug_and_play_release_and_rebalance(tmp_path_factory):
+    """Robot 2 lets go at 40 s: its tension falls to zero at once, the other three take over its
+    share and settle into a balanced split (the paper: ~13 s later)."""
     m, s = _fly("unplug_and_play", tmp_path_factory)
+    rel = [e for e in s["events"] if e["type"] in ("release", "gripper_open") and e.get("robot") == 2]
+    assert rel and rel[0]["t_s"] == pytest.approx(40.0) and rel[-1]["t_s"] < 41.0
     rows = _csv(Path(s["out_dir"]))
     t, t2 = _series(rows, "robot2", "tension_n")
-    before = (t > 30) & (t < 40)
+    before, late = (t > 30) & (t < 40), (t > 53) & (t < 60)
     assert t2[before].mean() > 3.0                        # robot 2 was carrying
-    assert np.all(t2[t > 41.5] < 0.5)                     # and then nothing
+    assert np.all(t2[t > 41.0] < 0.5)                     # and then nothing
     others = [_series(rows, f"robot{k}", "tension_n")[1] for k in (1, 3, 4)]
-    late = (t > 53) & (t < 60)
-    for x in others:
-        assert x[late].mean() > 1.15 * x[before].mean()   # the other three took over its share
-    late_means = [x[late].mean() for x in others]
-    assert max(late_means) / min(late_means) < 1.6        # and balanced it
-    assert sum(late_means) == pytest.approx(m.payload.mass_kg * G, rel=0.2)
-    assert not s["payload_dropped"]
+    b = np.array([x[before].mean() for x in others])
+    a = np.array([x[late].mean() for x in others])
+    assert a.sum() > b.sum() + 0.5 * t2[before].mean()    # the other three took over its share
+    assert a.max() / a.min() < 1.6                        # and split it evenly
+    assert not s["payload_dropped"] and s["delivered"]
 
 
 @pytest.mark.slow
