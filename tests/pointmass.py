@@ -2,8 +2,9 @@
 reference simulation, but in 3-D with real cables): robots are double integrators whose
 acceleration follows the setpoint through a first-order lag (the autopilot + motors), with an
 acceleration limit from the controller's own saturation; gravity is compensated by the
-"autopilot" for the robot's own mass (PX4 semantics), optionally with a hover-thrust-estimator
--like integrator that learns any steady vertical mismatch (a carried cable share); the payload
+"autopilot" through its hover-thrust estimate (PX4 semantics: thrust = hover mass x (a_sp + g));
+that estimate starts at the robot's own mass and, like PX4's estimator, learns any steady
+vertical mismatch (a carried cable share), which then scales every commanded acceleration; the payload
 hangs on tension-only spring-damper cables and rests on the ground (or a platform) when low.
 Sensors are truth + Gaussian noise, with dropouts and a perception range. Vectorised numpy.
 
@@ -82,7 +83,7 @@ class PointMassSwarm:
                            p0[2] + self.hh + d.vertical_m + self.hb - 0.3], axis=1)
         self.V = np.zeros((n, 3))
         self.A = np.zeros((n, 3))
-        self.bias = np.zeros(n)             # hover-thrust learning (vertical)
+        self.hover_mass = self.mass.copy()  # the autopilot's hover-thrust estimate, as a mass
         self.a_sp = np.zeros((n, 3))
         self.attached = np.array([mission.robot(k).attached for k in range(1, n + 1)])
         self.active = self.attached.copy()  # robots flying the formation law
@@ -115,10 +116,13 @@ class PointMassSwarm:
         fr = self._cable_forces()
         # autopilot: first-order lag to the setpoint; HTE-like learning of steady vertical errors
         self.A += (self.a_sp - self.A) * (dt / self.lag)
-        acc = self.A + (fr + self.wind) / self.mass[:, None]
-        acc[:, 2] += self.bias
+        # PX4 semantics: thrust = hover mass x (a_sp + g e_z); the hover mass is what the
+        # hover-thrust estimator has learned (robot + steady cable share), so it scales every
+        # commanded acceleration, horizontal too
+        thrust = self.hover_mass[:, None] * (self.A + [0.0, 0.0, self.g])
+        acc = (thrust + fr + self.wind) / self.mass[:, None] - [0.0, 0.0, self.g]
         if self.hte_tau:
-            self.bias += (self.a_sp[:, 2] - acc[:, 2]) * dt / self.hte_tau
+            self.hover_mass += self.hover_mass * (self.a_sp[:, 2] - acc[:, 2]) / self.g * dt / self.hte_tau
         self.V += acc * dt
         self.X += self.V * dt
         fp = -fr.sum(axis=0) + [0.0, 0.0, -self.M * self.g]

@@ -72,6 +72,10 @@ def main() -> None:
                                   f"Tp={s.tension_n:5.1f} Tt={tt[g.i] if tt is not None else float('nan'):5.1f} "
                                   f"hold={tr.get('_hold_n', 0):5.1f} pay_p={np.round(pp, 2) if pp is not None else None}")
                         print(f"   payload truth {np.round(ws.payload_pos_m, 2)}")
+                        rel = ws.robot_pos_m - ws.payload_pos_m
+                        ang = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
+                        print(f"   truth robot-payload: r={np.round(np.hypot(rel[:, 0], rel[:, 1]), 2)} "
+                              f"dz={np.round(rel[:, 2], 2)} az={np.round(ang, 0)}")
                     print(f"t={now_s:6.1f} {ph:28s} ref={np.round(pr, 2) if pr is not None else None} "
                           f"T=[{' '.join(ten)}] z=[{' '.join(z)}] sat={sat}", flush=True)
             a.step = step_and_print

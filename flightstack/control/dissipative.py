@@ -260,12 +260,17 @@ class DissipativeController:
         hold = np.array([0.0, 0.0, self._hold_n])
 
         force = spring_nodes + damping_nodes + fric + spring_robot + damping_robot + tension_ff + hold
-        a_raw = np.asarray(ref.q0_acc_m_s2, dtype=float) + force / self.mass_kg
-        a_sp, sat = saturate(a_raw.copy(), self.mass_kg, self.max_thrust_n, self.tilt_max_rad, self.g)
+        # PX4 turns an acceleration setpoint into thrust with its hover-thrust estimate, which
+        # learns the vertical cable share not fed forward: it acts like a heavier robot, so a
+        # force F needs a_sp = F / (m_i + that share / g) - horizontally as well (measured in full
+        # physics: without this the 13 N horizontal feed-forward acted as ~19.5 N)
+        m_eff = self.mass_kg + (1.0 - gk["tension_ff_z"]) * max(0.0, -float(f_filt[2])) / self.g
+        a_raw = np.asarray(ref.q0_acc_m_s2, dtype=float) + force / m_eff
+        a_sp, sat = saturate(a_raw.copy(), m_eff, self.max_thrust_n, self.tilt_max_rad, self.g)
         self._sat = sat
         terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
                      spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
-                     k_d=k_d, beta=beta, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
+                     k_d=k_d, beta=beta, m_eff=m_eff, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
                      tension_nominal_n=t_nom, neighbours_used=int(np.sum(w[:m])), saturated=sat,
                      a_unsaturated=a_raw)
         return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=q_i, terms=terms)
