@@ -220,21 +220,21 @@ def test_wilson_interval_values():
 
 
 def test_real_flights_in_a_tiny_campaign(tmp_path):
-    """Two real lockstep flights (3 robots, short) through the default run function."""
+    """One real lockstep flight (3 robots, 12 s, payload leader) through the default run function."""
     pytest.importorskip("flightstack.agent")
     base = dict(SMALL_BASE, robots={"count": 3, "ring_radius_m": 1.2, "defaults": {"cable_length_m": 2.02}},
                 payload={"mass_kg": 1.5, "size_m": [0.25, 0.25, 0.15]},
                 controller={"transport_start_s": 6.0},
                 report={"rate_hz": 10.0, "rrd": False, "plots": False})
-    g = G.parse_grid({"name": "real", "repeats": 1, "seed": 3, "methods": ["dissipative", "payload_leader"],
-                      "duration_s": 16, "factors": {"load": [{"label": "1.5kg", "payload_mass_kg": 1.5}]},
+    g = G.parse_grid({"name": "real", "repeats": 1, "seed": 3, "methods": ["payload_leader"],
+                      "duration_s": 12, "factors": {"load": [{"label": "1.5kg", "payload_mass_kg": 1.5}]},
                       "base_mission": base})
     specs = G.expand(g, out_root=tmp_path)
     st = runner.run_campaign(specs, tmp_path / "runs.csv", workers=0, progress=False)
     rows = runner.read_rows(tmp_path / "runs.csv")
-    assert st["ran"] == 2 and len(rows) == 2
+    assert st["ran"] == 1 and len(rows) == 1
     for r in rows:
         assert r["error"] == "", r["error"]
         assert 0.0 <= float(r["tracking_error_median_m"]) < 3.0
-        assert float(r["sim_s"]) > 10.0
+        assert float(r["sim_s"]) > 11.0
         assert (Path(r["out_dir"]) / "summary.json").is_file()

@@ -184,11 +184,20 @@ def _run_processes(todo: list[RunSpec], run_fn: RunFn, workers: int, record) -> 
         suspects: list[RunSpec] = []
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         inflight: dict = {}
+        broken = False
         try:
-            while (pending or inflight) and not suspects:
+            while (pending or inflight) and not broken:
                 while pending and len(inflight) < 2 * workers:
                     spec = pending.pop()
-                    inflight[pool.submit(execute, run_fn, spec)] = spec
+                    try:
+                        fut = pool.submit(execute, run_fn, spec)
+                    except BrokenProcessPool:      # broke since the last completion
+                        pending.append(spec)
+                        broken = True
+                        break
+                    inflight[fut] = spec
+                if not inflight:
+                    break
                 done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
                 for fut in done:
                     spec = inflight.pop(fut)
@@ -196,6 +205,7 @@ def _run_processes(todo: list[RunSpec], run_fn: RunFn, workers: int, record) -> 
                         record(fut.result())
                     except BrokenProcessPool:
                         suspects.append(spec)
+                        broken = True
             suspects.extend(inflight.values())
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
