@@ -43,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", default=None,
                    help="MAVLink 2 signing key, 64 hex digits: unsigned commands/setpoints are refused")
     p.add_argument("--status-every", type=float, default=5.0, help="wall seconds between status lines (0: off)")
+    p.add_argument("--summary", default=None, metavar="FILE",
+                   help="on stop, write a JSON summary (final payload and robots, tensions, delivery error, "
+                        "real-time factor, link counters) to FILE; the simulator's view, never sent to a stack")
 
 
 class _Stop:
@@ -118,6 +121,8 @@ class SitlRunner:
         rate = float(sensor_rate_hz or mission.controller.control_rate_hz)
         self.sensor_every = max(1, int(round(tick_hz / rate)))
         self.tick = 0
+        self.max_payload_alt_m = -math.inf
+        self.wall_s = 0.0
 
     def _gripper(self, i: int, release: bool) -> None:
         (self.world.release_cable if release else self.world.attach_cable)(i)
@@ -145,6 +150,7 @@ class SitlRunner:
 
     def _send_sensors(self) -> None:
         state = self.world.state()
+        self.max_payload_alt_m = max(self.max_payload_alt_m, float(state.payload_pos_m[2]))
         estimates = [self.bank.estimate(i) for i in range(self.world.n)]
         for i, frame in enumerate(self.suite.sample(state, estimates)):
             try:
@@ -168,6 +174,28 @@ class SitlRunner:
                 print(f"t={self.world.t_s:8.2f} s  real-time factor {(self.world.t_s - t0) / (now - wall0):.2f}"
                       f"  behind {lag:.2f} s", file=out, flush=True)
                 next_status = now + status_every_s
+        self.wall_s += time.monotonic() - wall0
+
+    def summary(self) -> dict:
+        """The simulator's view of the flight at this moment (ground truth: for reports and tests)."""
+        from swarmlift.report.summary import delivery_target_m
+        s, st = self.world.state(), [ep.stats for ep in self.endpoints]
+        target = delivery_target_m(self.mission)
+        err = None if target is None else float(np.linalg.norm(s.payload_pos_m - target))
+        return {"mission": self.mission.name, "sim_time_s": float(self.world.t_s), "wall_time_s": self.wall_s,
+                "realtime_factor": float(self.world.t_s / self.wall_s) if self.wall_s > 0 else None,
+                "final_payload_m": s.payload_pos_m.tolist(), "final_payload_speed_m_s":
+                float(np.linalg.norm(s.payload_vel_m_s)), "max_payload_altitude_m":
+                self.max_payload_alt_m if math.isfinite(self.max_payload_alt_m) else None,
+                "delivery_target_m": None if target is None else target.tolist(), "delivery_error_m": err,
+                "robot_pos_m": s.robot_pos_m.tolist(), "tension_n": s.tension_n.tolist(),
+                "attached": s.attached.tolist(), "collisions": int(self.world.collisions),
+                "collision_events": [[e.t_s, e.kind, e.i + 1, e.j + 1 if e.j >= 0 else None]
+                                     for e in self.world.collision_events],
+                "armed": [bool(a) for a in self.bank.armed], "sensor_frames_sent": self.sensor_frames_sent,
+                "rx_messages": [x.rx_messages for x in st], "rx_bad_frames": [x.rx_bad_frames for x in st],
+                "setpoints_accepted": [x.setpoints_accepted for x in st],
+                "setpoints_rejected": [x.setpoints_rejected for x in st]}
 
     def close(self) -> None:
         for ep in self.endpoints:
@@ -210,6 +238,13 @@ def run(args) -> int:
         print(f"swarmlift sitl: stopped ({why}) at t={runner.world.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
               f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "
               f"{runner.sensor_frames_sent} sensor frames", flush=True)
+        if args.summary:
+            import json
+            try:
+                Path(args.summary).write_text(json.dumps(runner.summary(), indent=1))
+            except OSError as err:
+                print(f"swarmlift sitl: cannot write --summary: {err}", file=sys.stderr)
+                return 2
         return 0
     finally:
         if runner is not None:
