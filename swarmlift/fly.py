@@ -27,6 +27,7 @@ from swarmlift.report.summary import summarize
 
 DONE_PHASES = {"done", "finished", "landed", "complete", "completed"}
 DONE_HOLD_S = 2.0     # stop early once every stack has reported done for this long
+MAX_ROBOTS_STACK_EVENTS = 20   # summary.json lists the stacks' own phase changes up to this swarm size
 
 
 class PartMissing(RuntimeError):
@@ -286,6 +287,14 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
         for ce in list(getattr(world, "collision_events", []))[:100]:
             extra = {"other": int(ce.j) + 1} if getattr(ce, "j", -1) >= 0 else {}
             sched.note(ce.t_s, "collision", int(ce.i) + 1, contact=ce.kind, **extra)
+        if n <= MAX_ROBOTS_STACK_EVENTS:       # phase changes and reactions the stacks report
+            for k, ag in enumerate(agents, start=1):
+                for ev in list(getattr(getattr(ag, "status", None), "events", None) or [])[:50]:
+                    try:
+                        t_ev, text = ev
+                        sched.note(float(t_ev), "stack", k, text=str(text))
+                    except (TypeError, ValueError):
+                        continue
         sched.log.sort(key=lambda e: e["t_s"])
         wall = time.perf_counter() - wall0
         data = recorder.data()
