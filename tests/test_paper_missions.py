@@ -1,6 +1,6 @@
 """Closed-loop flights of the shipped missions with every real part (World, autopilots, MAVLink
 endpoints, pymavlink links, sensors, agents): success criteria, the report files read back
-against the summary, determinism, and the paper's effects. Long flights are `slow`."""
+against the summary, and the paper's effects (determinism: tests/test_determinism.py). Long flights are `slow`."""
 from __future__ import annotations
 
 import csv
@@ -73,14 +73,6 @@ def test_hover_report_files_agree_with_summary(hover):
     assert ten.shape == (s["samples"], 3)
     _, ct = _series(rows, "robot2", "tension_n")
     assert ten[:, 1] == pytest.approx(ct, abs=1e-3)
-
-
-def test_lockstep_is_deterministic():
-    """Same seed, same flight (to the bit): 5 s of take-off with every part in the loop."""
-    a = _fly("hover_short", duration_s=5.0)[1]
-    b = _fly("hover_short", duration_s=5.0)[1]
-    assert a["final_payload_m"] == b["final_payload_m"] and a["max_tilt_deg"] == b["max_tilt_deg"]
-    assert a["min_separation_m"] == b["min_separation_m"] and a["seed"] == b["seed"] == 7
 
 
 @pytest.mark.slow
