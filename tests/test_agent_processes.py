@@ -30,6 +30,13 @@ WALL_LIMIT_S = 170.0         # hard stop for the whole flight (a loaded 2-core m
 TOL_M = 0.5                  # = the mission's success.delivery_tolerance_m
 
 
+def _sensor_rate_hz() -> float:
+    """The mission's sensors.rate_hz (what lockstep `swarmlift fly` hands the stacks)."""
+    from mission.loader import load_mission
+    m = load_mission(MISSION)
+    return float(m.sensors.rate_hz or m.controller.control_rate_hz)
+
+
 def _ports(base: int) -> list[int]:
     """Every UDP port the plan uses (sim/mavlink/transport.px4_sitl_ports + sensors)."""
     out = [base + 10]
@@ -112,7 +119,8 @@ def test_three_agent_processes_carry_the_payload_against_a_sitl_process(tmp_path
         # agents first: their sockets are bound and they wait in INIT before simulated time starts
         _wait(lambda: all(a.has(f"robot {a.name[-1]} ") for a in agents), 60.0, "agents up", agents)
         sitl = Proc("sitl", ["sitl", str(MISSION), "--base-port", str(base), "--duration", str(SIM_S),
-                             "--status-every", "5", "--summary", str(summary_path)])
+                             "--sensor-rate", str(_sensor_rate_hz()), "--status-every", "5",
+                             "--summary", str(summary_path)])
         procs = [sitl, *agents]
         _wait(lambda: sitl.has("ready"), 60.0, "sitl ready", procs)
         try:
@@ -130,8 +138,12 @@ def test_three_agent_processes_carry_the_payload_against_a_sitl_process(tmp_path
     finally:
         for p in agents + ([sitl] if sitl else []):
             p.stop()
-    print(json.dumps(s))                                  # pytest -s: the measured figures
+    # pytest -s: the measured figures, and how often an agent's status line showed LINK_LOST
+    # (no autopilot HEARTBEAT for 3 wall seconds: heartbeats are 1 Hz of *simulated* time)
+    print(json.dumps(s))
+    print("status lines in link_lost:", [sum("link_lost" in x for x in a.lines) for a in agents])
     assert s["sim_time_s"] == pytest.approx(SIM_S, abs=0.05)
+    assert s["sensor_frames_sent"] == pytest.approx(N * SIM_S * _sensor_rate_hz(), rel=0.02)
     assert s["delivery_target_m"] == pytest.approx([3.0, 0.0, 0.075], abs=1e-6)
     # lifted (lift goal 1.5 m) and carried 3 m east, set down within the tolerance, at rest
     assert s["max_payload_altitude_m"] > 1.2
