@@ -14,8 +14,8 @@ world:
 payload: {mass_kg: 5.0, shape: box, size_m: [0.4, 0.4, 0.25], start_m: [0.0, 0.0, 0.0]}
 robots:
   count: 5
-  ring_radius_m: 1.2
-  defaults: {cable_length_m: 2.02}
+  ring_radius_m: 1.6          # neighbours 1.9 m apart (prop envelopes touch at ~1.0 m)
+  defaults: {cable_length_m: 2.5}
 controller:
   type: dissipative
   max_speed_m_s: 1.0
