@@ -35,9 +35,12 @@ from mission.schema import ControllerGains, Mission
 
 MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
 MAX_YIELD_M = 0.6         # largest altitude the tension admittance may give away
+CLIMB_SHARE = 1.0         # how far (share of MAX_YIELD_M) an under-loaded robot may climb (see CONTROL.md)
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
 USE_PAYLOAD_VELOCITY = False   # see CONTROL.md: the tracker's payload velocity is too noisy to differentiate q_i with
 HOLD_TAU_S = 4.0
+CENTRE_TAU_S = 8.0        # payload-anchored centre integral (0: off)
+CENTRE_MAX_M = 3.0
 HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour          # vertical integral on the node-robot spring (see module doc)
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
@@ -141,6 +144,8 @@ class DissipativeController:
         self._t_last = None
         self._hold_n = 0.0        # vertical integral force
         self._start_rest_z = max(mission.payload.start_m[2], self.hh)
+        self._centre_i = np.zeros(2)
+        self._dt = 0.0
         self._sat = False
 
     def hanging_factor(self, payload_ref_m) -> float:
@@ -160,6 +165,7 @@ class DissipativeController:
         self._t_filt = self._t_last = None
         self._hold_n = 0.0
         self._sat = False
+        self._centre_i = np.zeros(2)
 
     def _force_filtered(self, t_s: float, force_n: np.ndarray) -> np.ndarray:
         """First-order low-pass (TENSION_TAU_S) of the perceived cable force: the quasi-static
@@ -185,6 +191,7 @@ class DissipativeController:
         # building q_i through it lets a taut robot drag it along the ground (see CONTROL.md)
         pay_ref = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
         beta = self.hanging_factor(ref.payload_ref_m)
+        self._dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
         pay_v = np.asarray(ref.q0_vel_m_s, dtype=float)
         if obs.payload_position_m is not None and beta > 0.0:
             pay = beta * (np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]) + (1 - beta) * pay_ref
@@ -213,7 +220,14 @@ class DissipativeController:
         qe = np.empty((m + 1, 3))
         dqe = np.empty((m + 1, 3))
         qe[:m], dqe[:m] = nodes.q_m[1:], nodes.dq_m_s[1:]
+        # payload-anchored centre: a slow integral of the perceived payload's horizontal error
+        # shifts the j = 0 spring's anchor, so steady pushes (wind, asymmetry) do not leave the
+        # payload off its reference (the ring spring alone restores a displaced formation weakly)
+        if CENTRE_TAU_S > 0 and beta >= 1.0 and obs.payload_position_m is not None and self._dt > 0:
+            err = np.asarray(obs.payload_position_m, dtype=float)[:2] - np.asarray(ref.payload_ref_m, dtype=float)[:2]
+            self._centre_i = np.clip(self._centre_i + err * self._dt / CENTRE_TAU_S, -CENTRE_MAX_M, CENTRE_MAX_M)
         qe[m], dqe[m] = q0, dq0
+        qe[m, :2] -= self._centre_i
         hor = pts[1:, :2] - p_i[:2]
         w = np.ones(m + 1)
         w[:m] = (np.einsum("ij,ij->i", hor, hor) <= self.range_m ** 2)
@@ -239,7 +253,8 @@ class DissipativeController:
         # a robot pulled harder than its planned share sinks, one pulled less climbs to take
         # load - the latter only while the payload should hang (beta), so that a payload
         # resting on the ground or the platform is never lifted ahead of the reference
-        yield_m = min(max((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M * beta), MAX_YIELD_M)
+        yield_m = min(max((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M * beta * CLIMB_SHARE),
+                      MAX_YIELD_M)
         l_i0 = self.l_i0_design + yield_m * self.yield_ratio
 
         # node <-> robot spring and damper (3-D, along the extended cable line)
@@ -270,7 +285,7 @@ class DissipativeController:
         self._sat = sat
         terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
                      spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
-                     k_d=k_d, beta=beta, m_eff=m_eff, l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
+                     k_d=k_d, beta=beta, m_eff=m_eff, centre_shift_m=self._centre_i.copy(), l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
                      tension_nominal_n=t_nom, neighbours_used=int(np.sum(w[:m])), saturated=sat,
                      a_unsaturated=a_raw)
         return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=q_i, terms=terms)
