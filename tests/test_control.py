@@ -210,12 +210,13 @@ def test_limited_perception_range_still_converges():
     assert np.all(np.abs(sep - 90.0) < 15.0)
 
 
-def test_noise_and_dropouts():
+def test_noise_dropouts_and_steady_wind():
     m = make_mission(goals=[{"type": "lift", "altitude_m": 5.0}, {"type": "goto", "position_m": [10.0, 5.0, 5.0]},
                             {"type": "hold", "duration_s": 100}])
     noise = Noise(gnss_m=0.05, neighbour_m=0.1, payload_m=0.15, tension_n=1.0,
                   neighbour_dropout=0.3, payload_dropout=0.3)
-    r = PointMassSwarm(m, seed=6, noise=noise).run(35.0)
+    # plus a steady push on every robot (wind-like): the payload-anchored centre removes the offset
+    r = PointMassSwarm(m, seed=6, noise=noise, wind_force_n=(1.5, 1.0, 0.0)).run(45.0)
     assert np.linalg.norm(r["payload_m"][-1] - [10.0, 5.0, 5.0]) < 0.5
     last = r["tension_n"][-50:].mean(axis=0)
     assert (last.max() - last.min()) / last.mean() < 0.2
