@@ -195,7 +195,7 @@ def _write_outputs(d: Path, mission: Mission, data, summary: dict) -> None:
     write_timeseries_csv(d / "timeseries.csv", data)
     if mission.report.plots:
         from swarmlift.report.plots import write_plots
-        write_plots(d, data, mission.name, summary.get("events"))
+        write_plots(d, data, mission.name, summary.get("events"), mission.world.platforms)
     (d / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     (d / "mission.json").write_text(mission.model_dump_json(indent=2, by_alias=True) + "\n")
 

@@ -47,7 +47,16 @@ def _mark_events(ax, events) -> None:
                     va="top", rotation=90)
 
 
-def write_plots(out_dir: Path, d: FlightData, title: str = "", events: list | None = None) -> list[Path]:
+def _platforms(ax, platforms, a: int, b: int) -> None:
+    """Grey boxes for the mission's platforms (top view: footprint; side view: x-z outline)."""
+    from matplotlib.patches import Rectangle
+    for p in platforms or []:
+        lo = (p.center_xy_m[0] - p.size_m[0] / 2, p.center_xy_m[1] - p.size_m[1] / 2, 0.0)
+        ax.add_patch(Rectangle((lo[a], lo[b]), p.size_m[a], p.size_m[b], color="0.8", zorder=0))
+
+
+def write_plots(out_dir: Path, d: FlightData, title: str = "", events: list | None = None,
+                platforms: list | None = None) -> list[Path]:
     out_dir = Path(out_dir)
     files = []
     if len(d.t_s) < 2:
@@ -61,11 +70,13 @@ def write_plots(out_dir: Path, d: FlightData, title: str = "", events: list | No
         files.append(p)
 
     fig, ax = plt.subplots(figsize=(8, 6))
+    _platforms(ax, platforms, 0, 1)
     _trajectories(d, ax, 0, 1, ("x east (m)", "y north (m)"))
     ax.set_title(f"{title} - top view")
     save(fig, "trajectories_top.png")
 
     fig, ax = plt.subplots(figsize=(8, 5))
+    _platforms(ax, platforms, 0, 2)
     _trajectories(d, ax, 0, 2, ("x east (m)", "z up (m)"))
     ax.set_title(f"{title} - side view")
     save(fig, "trajectories_side.png")
