@@ -1,7 +1,7 @@
 # Limited vision (Fig. 5D, perception-range case): ten robots on a ring whose LiDAR range
-# (2 m) only reaches their immediate neighbours, so each robot sees part of the swarm only.
+# (2.5 m) only reaches their immediate neighbours, so each robot sees part of the swarm only.
 name: limited_vision
-description: 10 robots, 5 kg, 2 m perception range (each robot sees only its ring neighbours)
+description: 10 robots, 5 kg, 2.5 m perception range (each robot sees only its ring neighbours)
 frame: ENU
 seed: 5
 duration_s: 90
@@ -10,9 +10,9 @@ world:
 payload: {mass_kg: 5.0, size_m: [0.4, 0.4, 0.25]}
 robots:
   count: 10
-  ring_radius_m: 2.6          # neighbour spacing 1.6 m, next-but-one 3.1 m (out of range)
-  defaults: {cable_length_m: 3.5, perception_range_m: 2.0}
-sensors: {lidar_range_m: 2.0}
+  ring_radius_m: 3.2          # neighbour spacing 2.0 m, next-but-one 3.8 m (out of range)
+  defaults: {cable_length_m: 4.5, perception_range_m: 2.5}
+sensors: {lidar_range_m: 2.5}
 goals:
   - {type: lift, altitude_m: 6.0}
   - {type: goto, position_m: [10.0, 0.0, 6.0]}
