@@ -215,10 +215,19 @@ def _pymavlink_flight(port, res):
     res["hb"] = (hb.get_srcSystem(), hb.autopilot, hb.type) if hb else None
     sysid = hb.get_srcSystem()
 
+    keep = {"target": None, "sent": 0.0}     # offboard setpoint kept streaming while waiting
+
+    def pump():
+        if keep["target"] is not None and time.monotonic() - keep["sent"] >= 0.05:
+            c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 3576, *keep["target"],
+                                                     0, 0, 0, 0, 0, 0, 0, 0)
+            keep["sent"] = time.monotonic()
+
     def recv(mtype, cond=lambda m: True, timeout=30):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            m = c.recv_match(type=mtype, blocking=True, timeout=0.5)
+            pump()
+            m = c.recv_match(type=mtype, blocking=True, timeout=0.05)
             if m is not None and m.get_srcSystem() == sysid and cond(m):
                 return m
         return None
@@ -249,9 +258,9 @@ def _pymavlink_flight(port, res):
     def stream(seconds):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            c.mav.set_position_target_local_ned_send(0, sysid, 1, M.MAV_FRAME_LOCAL_NED, 3576, *target,
-                                                     0, 0, 0, 0, 0, 0, 0, 0)
-            time.sleep(0.05)
+            pump()
+            time.sleep(0.01)
+    keep["target"] = target      # the stream runs on while acks and heartbeats are awaited
     stream(1.0)
     acks["offboard"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
     res["offboard_hb"] = recv("HEARTBEAT", lambda m: m.custom_mode == 6 << 16, 10) is not None
@@ -263,6 +272,7 @@ def _pymavlink_flight(port, res):
             break
     res["end"] = (lp.x, lp.y, lp.z)
     acks["hold"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+    keep["target"] = None
     acks["land"] = command(M.MAV_CMD_NAV_LAND)
     es = recv("EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND, 90)
     res["landed"] = es is not None
