@@ -52,7 +52,7 @@ class AutopilotBank:
             self.table[name][:] = value
         self.params = [ParamStore(self.table, i) for i in range(self.n)]
         # Hover thrust prior: weight over full thrust (what a tuned MPC_THR_HOVER would say).
-        hover0 = np.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
+        hover0 = quat.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
         self.table["MPC_THR_HOVER"][:] = hover0
         self.est = StateEstimator(self.n, self.dt_s, rng, EstimatorNoise.from_gnss(gnss_noise_m, imu_noise))
         self.hte = HoverThrustEstimator(self.n, self.dt_s, self.table, hover0, airframe.motor_time_constant_s)
@@ -175,11 +175,10 @@ class AutopilotBank:
         flying = com.armed & (com.landed_state != _ON_GROUND)
         self.hte.update(flying & ~self._in_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
                         est.vel_m_s)
-        hover = self.hover_thrust
-        changed = hover != self._hover_used
-        if np.any(changed):
+        hover = self.hover_thrust          # a fresh array (np.where): safe to keep
+        if not np.array_equal(hover, self._hover_used):
             pc.update_hover_thrust(self._hover_used, hover)
-        self._hover_used = hover.copy()
+        self._hover_used = hover
 
         com.tick(self.t_s, pc.collective, hover, quat.zero_nan(pc.vel_sp[:, 2]))
         self.tasks.update(com, est.pos_m, est.yaw_rad, self._in_ramp())
@@ -197,7 +196,7 @@ class AutopilotBank:
             ramp_t = self.table["MPC_TKO_RAMP_T"]
             target = np.where(self.mode == _TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
             v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
-            frac = np.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
+            frac = quat.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
             vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)
         thr = pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
                         self.tasks.acc_sp, hover, tilt, vz_up)

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.autopilot import quat
+
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.commander import Commander
 from sim.autopilot.params import ParamTable
@@ -55,38 +57,24 @@ class FlightTasks:
         acc_sp = np.full((n, 3), np.nan)
 
         hold = (mode == _LOITER) | (mode == _POSCTL) | (mode == _MANUAL)
-        pos_sp[hold] = com.hold_pos[hold]
-        vel_sp[hold] = 0.0
+        if hold.any():
+            pos_sp[hold] = com.hold_pos[hold]
+            vel_sp[hold] = 0.0
 
         tko = mode == _TAKEOFF
-        restart = tko & (idle | com.mode_changed | in_ramp)
-        self.tko_ramp_z = np.where(restart, pos[:, 2], self.tko_ramp_z)
-        target_z = com.takeoff_target[:, 2]
-        climbing = tko & ~idle & ((self.tko_ramp_z < target_z) | in_ramp)
-        v_climb = np.minimum(p["MPC_TKO_SPEED"],
-                             np.sqrt(2.0 * TAKEOFF_DECEL_M_S2 * np.maximum(target_z - self.tko_ramp_z, 0.0)))
-        v_climb = np.maximum(v_climb, 0.1)
-        self.tko_ramp_z = np.where(climbing, np.minimum(self.tko_ramp_z + v_climb * dt, target_z),
-                                   self.tko_ramp_z)
-        pos_sp[tko, :2] = com.takeoff_target[tko, :2]
-        # While idle on the ground the altitude setpoint is the target itself: that is what
-        # triggers the takeoff (PX4: setpoint above the vehicle).
-        pos_sp[tko, 2] = np.where(idle[tko], target_z[tko], self.tko_ramp_z[tko])
-        vel_sp[tko, :2] = 0.0
-        vel_sp[tko, 2] = np.where(climbing[tko], v_climb[tko], 0.0)
+        if tko.any():        # (nothing below changes when no vehicle is in TAKEOFF)
+            self._takeoff(com, pos, idle, in_ramp, tko, pos_sp, vel_sp)
 
         land = mode == _LAND
-        alt = pos[:, 2]
-        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-        frac = np.clip((alt - a2) / np.maximum(a1 - a2, 1e-3), 0.0, 1.0)
-        v_land = p["MPC_LAND_SPEED"] + frac * np.maximum(p["MPC_Z_VEL_MAX_DN"] - p["MPC_LAND_SPEED"], 0.0)
-        pos_sp[land, :2] = com.land_xy[land]
-        vel_sp[land, :2] = 0.0
-        vel_sp[land, 2] = -v_land[land]
+        if land.any():
+            self._land(com, pos, land, pos_sp, vel_sp)
 
         off = mode == _OFFBOARD
         s = com.stream
-        pos_sp[off], vel_sp[off], acc_sp[off] = s.pos[off], s.vel[off], s.acc[off]
+        if off.all():
+            pos_sp, vel_sp, acc_sp = s.pos.copy(), s.vel.copy(), s.acc.copy()
+        elif off.any():
+            pos_sp[off], vel_sp[off], acc_sp[off] = s.pos[off], s.vel[off], s.acc[off]
 
         # Yaw: offboard yaw, else integrate the offboard yaw rate, else hold.
         yaw_cmd = off & np.isfinite(s.yaw)
@@ -104,3 +92,33 @@ class FlightTasks:
             | (acc_sp[:, 2] > TAKEOFF_TRIGGER_ACC_M_S2)
         self.want_takeoff = want & com.armed & (mode != _LAND) & (mode != _MANUAL)
         self.pos_sp, self.vel_sp, self.acc_sp = pos_sp, vel_sp, acc_sp
+
+    def _takeoff(self, com, pos, idle, in_ramp, tko, pos_sp, vel_sp) -> None:
+        """TAKEOFF setpoints (altitude ramp at MPC_TKO_SPEED towards the target), in place."""
+        p, dt = self.p, self.dt_s
+        restart = tko & (idle | com.mode_changed | in_ramp)
+        self.tko_ramp_z = np.where(restart, pos[:, 2], self.tko_ramp_z)
+        target_z = com.takeoff_target[:, 2]
+        climbing = tko & ~idle & ((self.tko_ramp_z < target_z) | in_ramp)
+        v_climb = np.minimum(p["MPC_TKO_SPEED"],
+                             np.sqrt(2.0 * TAKEOFF_DECEL_M_S2 * np.maximum(target_z - self.tko_ramp_z, 0.0)))
+        v_climb = np.maximum(v_climb, 0.1)
+        self.tko_ramp_z = np.where(climbing, np.minimum(self.tko_ramp_z + v_climb * dt, target_z),
+                                   self.tko_ramp_z)
+        pos_sp[tko, :2] = com.takeoff_target[tko, :2]
+        # While idle on the ground the altitude setpoint is the target itself: that is what
+        # triggers the takeoff (PX4: setpoint above the vehicle).
+        pos_sp[tko, 2] = np.where(idle[tko], target_z[tko], self.tko_ramp_z[tko])
+        vel_sp[tko, :2] = 0.0
+        vel_sp[tko, 2] = np.where(climbing[tko], v_climb[tko], 0.0)
+
+    def _land(self, com, pos, land, pos_sp, vel_sp) -> None:
+        """LAND setpoints (MPC_LAND_SPEED below MPC_LAND_ALT2, faster above), in place."""
+        p = self.p
+        alt = pos[:, 2]
+        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+        frac = quat.clip((alt - a2) / np.maximum(a1 - a2, 1e-3), 0.0, 1.0)
+        v_land = p["MPC_LAND_SPEED"] + frac * np.maximum(p["MPC_Z_VEL_MAX_DN"] - p["MPC_LAND_SPEED"], 0.0)
+        pos_sp[land, :2] = com.land_xy[land]
+        vel_sp[land, :2] = 0.0
+        vel_sp[land, 2] = -v_land[land]

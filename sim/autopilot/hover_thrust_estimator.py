@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.autopilot import quat
+
 from sim.autopilot.params import ParamTable
 
 G_M_S2 = 9.80665   # PX4 CONSTANTS_ONE_G
@@ -29,7 +31,7 @@ class HoverThrustEstimator:
         # acceleration with a first-order-lagged thrust setpoint, not the raw one.
         self._lag_a = 1.0 - float(np.exp(-dt_s / motor_tau_s)) if motor_tau_s > 0 else 1.0
         self.thrust_lagged = np.zeros(n)
-        self.hover_thrust = np.clip(np.asarray(initial, dtype=float).reshape(n), HOVER_MIN, HOVER_MAX)
+        self.hover_thrust = quat.clip(np.asarray(initial, dtype=float).reshape(n), HOVER_MIN, HOVER_MAX)
         self.var = params["HTE_HT_ERR_INIT"] ** 2 * np.ones(n)
         self.acc_var = np.full(n, 5.0)          # (m/s^2)^2, adapted from the innovations
         self.innovation = np.zeros(n)
@@ -64,7 +66,7 @@ class HoverThrustEstimator:
         ratio = innov * innov / (p["HTE_ACC_GATE"] ** 2 * s)
         ok = active & (ratio < 1.0)
         k = var * jac / s
-        h_new = np.clip(h + k * innov, HOVER_MIN, HOVER_MAX)
+        h_new = quat.clip(h + k * innov, HOVER_MIN, HOVER_MAX)
         var_new = np.maximum((1.0 - k * jac) * var, 1e-10)
         self.hover_thrust = np.where(ok, h_new, h)
         self.var = np.where(active, np.where(ok, var_new, var), self.var)
@@ -73,7 +75,7 @@ class HoverThrustEstimator:
         resid = acc_z_m_s2 - (G_M_S2 * thrust_z / self.hover_thrust - G_M_S2)
         alpha = dt / (self._lp_tau_s + dt)
         mean = (1 - alpha) * self.resid_mean + alpha * resid
-        acc_var = np.clip((1 - alpha) * self.acc_var + alpha * (resid - mean) ** 2, 0.5, 100.0)
+        acc_var = quat.clip((1 - alpha) * self.acc_var + alpha * (resid - mean) ** 2, 0.5, 100.0)
         self.resid_mean = np.where(active, mean, 0.0)
         self.acc_var = np.where(active, acc_var, self.acc_var)
         self.innovation = np.where(active, innov, 0.0)

@@ -89,7 +89,7 @@ class Mixer:
             sp = sp + tq[:, 2:3] * yaw
             sp = self._desaturate(sp, yaw, lo, hi + (hi - lo) * 0.15)
             sp = self._desaturate(sp, t_vec, lo, hi, reduce_only=True)
-        u = np.clip(sp, lo, hi)
+        u = quat.clip(sp, lo, hi)
         u = np.where(armed[:, None], u, 0.0)
         self.motor_cmd = u
         # What was actually allocated (normalised units), for anti-windup flags and telemetry.

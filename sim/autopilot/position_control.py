@@ -31,7 +31,7 @@ def _add_if_not_nan(sp: np.ndarray, add: np.ndarray) -> np.ndarray:
 
 def limit_tilt(body_unit: np.ndarray, max_angle_rad: np.ndarray) -> np.ndarray:
     """Rotate unit vectors (N, 3) towards world up so they tilt at most max_angle (N,)."""
-    dot = np.clip(body_unit[:, 2], -1.0, 1.0)
+    dot = quat.clip(body_unit[:, 2], -1.0, 1.0)
     angle = np.minimum(np.arccos(dot), max_angle_rad)
     rej = body_unit - dot[:, None] * _UP
     rn = quat.rownorm(rej)
@@ -50,12 +50,12 @@ def _constrain_xy(v0: np.ndarray, v1: np.ndarray, vmax: np.ndarray) -> np.ndarra
     big0 = n0 >= vmax
     out_big0 = v0 * (vmax / np.where(n0 > 0, n0, 1.0))[:, None]
     # Otherwise find s in [0, 1] with |v0 + s v1| = vmax.
-    a = np.sum(v1 * v1, axis=1)
-    b = 2.0 * np.sum(v0 * v1, axis=1)
+    a = np.add.reduce(v1 * v1, 1)
+    b = 2.0 * np.add.reduce(v0 * v1, 1)
     c = n0 * n0 - vmax * vmax
     disc = np.maximum(b * b - 4 * a * c, 0.0)
     s = np.where(a > 1e-12, (-b + np.sqrt(disc)) / (2 * np.where(a > 1e-12, a, 1.0)), 0.0)
-    out_s = v0 + np.clip(s, 0.0, 1.0)[:, None] * v1
+    out_s = v0 + quat.clip(s, 0.0, 1.0)[:, None] * v1
     return np.where(ok[:, None], total, np.where(big0[:, None], out_big0, out_s))
 
 
@@ -71,6 +71,8 @@ class PositionControl:
         self.acc_sp = np.zeros((n, 3))
         self.thr_sp = np.zeros((n, 3))      # thrust vector, normalised, ENU (up positive)
         self.collective = np.zeros(n)        # |thr_sp|
+        self._alpha_version, self._alpha = -1, None
+        self._g_col = np.full(n, G_M_S2)
 
     def reset(self, mask: np.ndarray) -> None:
         self.vel_int[mask] = 0.0
@@ -94,8 +96,11 @@ class PositionControl:
         vz_up_limit (N,) replaces MPC_Z_VEL_MAX_UP where given (the smooth-takeoff ramp)."""
         p, dt = self.p, self.dt_s
         # Low-pass of the velocity derivative (the EKF's acceleration) for the D term.
-        fc = p["MPC_VELD_LP"]
-        alpha = np.where(fc > 0, 1.0 - np.exp(-2 * np.pi * fc * dt), 1.0)[:, None]
+        if self._alpha_version != p.version:     # changes only with a parameter set
+            fc = p["MPC_VELD_LP"]
+            self._alpha = np.where(fc > 0, 1.0 - np.exp(-2 * np.pi * fc * dt), 1.0)[:, None]
+            self._alpha_version = p.version
+        alpha = self._alpha
         self.vel_dot += alpha * (acc_meas - self.vel_dot)
 
         # --- position P -> velocity setpoint
@@ -121,7 +126,7 @@ class PositionControl:
         self.acc_sp = acc_sp
 
         # --- acceleration -> thrust (decoupled: tilt from horizontal acceleration and g)
-        body = np.stack([acc_sp[:, 0], acc_sp[:, 1], np.full(self.n, G_M_S2)], axis=1)
+        body = np.stack([acc_sp[:, 0], acc_sp[:, 1], self._g_col], axis=1)
         body /= quat.rownorm(body, keepdims=True)
         body = limit_tilt(body, tilt_max_rad)
         thrust_up = (acc_sp[:, 2] + G_M_S2) * (hover_thrust / G_M_S2)
@@ -147,12 +152,12 @@ class PositionControl:
         acc_xy_produced = thr[:, :2] * (G_M_S2 / hover_thrust)[:, None]
         arw = 2.0 / p["MPC_XY_VEL_P_ACC"]
         a_xy = acc_sp[:, :2]
-        limited = np.where((np.sum(a_xy ** 2, axis=1) > np.sum(acc_xy_produced ** 2, axis=1))[:, None],
+        limited = np.where((np.add.reduce(a_xy ** 2, 1) > np.add.reduce(acc_xy_produced ** 2, 1))[:, None],
                            acc_xy_produced, a_xy)
         exy = quat.zero_nan(vel_err[:, :2] - arw[:, None] * (a_xy - limited))
         err = np.concatenate([exy, ez[:, None]], axis=1)
         self.vel_int += err * gain_vi * dt
-        self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -G_M_S2, G_M_S2)
+        self.vel_int[:, 2] = quat.clip(self.vel_int[:, 2], -G_M_S2, G_M_S2)
 
         self.thr_sp = thr
         self.collective = quat.rownorm(thr)

@@ -7,6 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 
+_add_reduce = np.add.reduce     # np.sum without its Python wrapper (same result)
+_CONJ = np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def clip(x, lo, hi):
+    """np.clip without its Python wrapper overhead (same values, NaN propagates)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
 
 def zero_nan(x):
     """NaN -> 0 (cheaper than np.nan_to_num; inputs here are never infinite)."""
@@ -16,7 +24,7 @@ def zero_nan(x):
 
 def rownorm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
     """Euclidean norm along the last axis (cheaper than np.linalg.norm for small batches)."""
-    return np.sqrt(np.sum(x * x, axis=-1, keepdims=keepdims))
+    return np.sqrt(_add_reduce(x * x, axis=-1, keepdims=keepdims))
 
 
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
@@ -38,7 +46,7 @@ def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+    return q * _CONJ
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
@@ -96,6 +104,13 @@ def from_rotation_matrix(r: np.ndarray) -> np.ndarray:
     cand = np.stack([tr, m00, m11, m22], axis=1)
     k = np.argmax(cand, axis=1)
     s0 = np.sqrt(np.maximum(1.0 + tr, 1e-12)) * 2
+    if not k.any():
+        # Every row takes the trace formula (near-level attitudes: the usual case): build only it.
+        q[:, 0] = 0.25 * s0
+        q[:, 1] = (r[:, 2, 1] - r[:, 1, 2]) / s0
+        q[:, 2] = (r[:, 0, 2] - r[:, 2, 0]) / s0
+        q[:, 3] = (r[:, 1, 0] - r[:, 0, 1]) / s0
+        return canonical(normalize(q))
     s1 = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-12)) * 2
     s2 = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-12)) * 2
     s3 = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-12)) * 2
@@ -114,7 +129,7 @@ def from_rotation_matrix(r: np.ndarray) -> np.ndarray:
 def from_two_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Shortest rotation taking unit vectors a to b (rows). Anti-parallel rows get a 180 deg
     rotation about an axis orthogonal to a."""
-    d = np.sum(a * b, axis=-1)
+    d = _add_reduce(a * b, axis=-1)
     c = cross(a, b)
     q = np.concatenate([(1.0 + d)[:, None], c], axis=1)
     anti = d < -1.0 + 1e-6
