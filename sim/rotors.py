@@ -57,8 +57,8 @@ class RotorBank:
 
     def set_commands(self, cmd: np.ndarray) -> None:
         """cmd (N, 4) normalised in [0, 1] (clipped; NaN -> 0)."""
-        c = np.nan_to_num(np.asarray(cmd, dtype=float).reshape(self.n, 4), nan=0.0)
-        c = np.minimum(np.maximum(c, 0.0), 1.0)
+        c = np.asarray(cmd, dtype=float).reshape(self.n, 4)
+        c = np.minimum(np.maximum(np.where(c == c, c, 0.0), 0.0), 1.0)     # NaN -> 0 (+-inf clip to 1 / 0)
         c[self.failed] = 0.0
         self.cmd_speed_rad_s = self.w_max * np.sqrt(c)
 

@@ -23,9 +23,10 @@ class AttitudeControl:
         self._zeros = np.zeros(n)
         self._cache_version, self._cache = -1, None
 
-    def update(self, q: np.ndarray, q_sp: np.ndarray, yaw_rate_ff: np.ndarray) -> np.ndarray:
-        """q, q_sp (N, 4) wxyz FLU body in ENU; yaw_rate_ff (N,) rad/s about world up.
-        Returns the body-rate setpoint (N, 3) FLU, rad/s."""
+    def update(self, q: np.ndarray, q_sp: np.ndarray, yaw_rate_ff: np.ndarray,
+               body_z: np.ndarray | None = None) -> np.ndarray:
+        """q, q_sp (N, 4) wxyz FLU body in ENU; yaw_rate_ff (N,) rad/s about world up;
+        body_z: quat.body_z(q) if the caller already has it. Returns the body-rate setpoint (N, 3) FLU, rad/s."""
         p = self.p
         if self._cache_version != p.version:      # gains change only with a parameter set
             yaw_w = quat.clip(p["MC_YAW_WEIGHT"], 0.0, 1.0)
@@ -34,7 +35,7 @@ class AttitudeControl:
             lim = np.radians(p.stack("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"))
             self._cache, self._cache_version = (yaw_w, gains, lim), p.version
         yaw_w, gains, lim = self._cache
-        e_z = quat.body_z(q)
+        e_z = quat.body_z(q) if body_z is None else body_z
         e_z_d = quat.body_z(q_sp)
         qd_red = quat.from_two_vectors(e_z, e_z_d)
         flip = (np.abs(qd_red[:, 1]) > 1 - 1e-5) | (np.abs(qd_red[:, 2]) > 1 - 1e-5)

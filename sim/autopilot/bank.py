@@ -208,7 +208,7 @@ class AutopilotBank:
             pc.thr_sp[idle] = 0.0
             pc.collective[idle] = 0.0
         q_sp = thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp)
-        rate_sp = self.att_ctl.update(est.quat_wxyz, q_sp, self.tasks.yaw_rate_ff)
+        rate_sp = self.att_ctl.update(est.quat_wxyz, q_sp, self.tasks.yaw_rate_ff, est.body_z)
         self.rate_ctl.sat_pos, self.rate_ctl.sat_neg = self.mixer.sat_pos, self.mixer.sat_neg
         torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle)
         torque = np.where(idle[:, None], 0.0, torque)
