@@ -71,6 +71,11 @@ def main() -> None:
                                   f"a={np.round(s.a_cmd_m_s2, 2) if s.a_cmd_m_s2 is not None else None} "
                                   f"Tp={s.tension_n:5.1f} Tt={tt[g.i] if tt is not None else float('nan'):5.1f} "
                                   f"hold={tr.get('_hold_n', 0):5.1f} pay_p={np.round(pp, 2) if pp is not None else None}")
+                            lt = tr.get("last_terms")
+                            if lt:
+                                print("      " + " ".join(f"{k}={np.round(lt[k], 2)}" for k in
+                                      ("spring_nodes", "spring_robot", "tension_ff", "yield_m", "l_i", "l_i0",
+                                       "tension_nominal_n", "centre_shift_m", "m_eff") if k in lt))
                         print(f"   payload truth {np.round(ws.payload_pos_m, 2)}")
                         rel = ws.robot_pos_m - ws.payload_pos_m
                         ang = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))

@@ -34,7 +34,9 @@ from flightstack.control.types import ControlOutput, Observation, ReferenceSampl
 from mission.schema import ControllerGains, Mission
 
 MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
-MAX_YIELD_M = 0.6         # largest altitude the tension admittance may give away
+MAX_YIELD_M = 1.0         # largest altitude the tension admittance may give away
+YIELD_Z_TAU_S = 4.0       # payload-altitude anchor of that integral's common mode
+YIELD_TAU_S = 3.0         # integral of the vertical tension-share error in the admittance (0: off)
 CLIMB_SHARE = 1.0         # how far (share of MAX_YIELD_M) an under-loaded robot may climb (see CONTROL.md)
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
 USE_PAYLOAD_VELOCITY = False   # see CONTROL.md: the tracker's payload velocity is too noisy to differentiate q_i with
@@ -143,6 +145,7 @@ class DissipativeController:
         self._t_filt = None
         self._t_last = None
         self._hold_n = 0.0        # vertical integral force
+        self._yield_i_m = 0.0     # integral part of the tension admittance
         self._start_rest_z = max(mission.payload.start_m[2], self.hh)
         self._centre_i = np.zeros(2)
         self._dt = 0.0
@@ -164,6 +167,7 @@ class DissipativeController:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self._t_filt = self._t_last = None
         self._hold_n = 0.0
+        self._yield_i_m = 0.0
         self._sat = False
         self._centre_i = np.zeros(2)
 
@@ -253,8 +257,23 @@ class DissipativeController:
         # a robot pulled harder than its planned share sinks, one pulled less climbs to take
         # load - the latter only while the payload should hang (beta), so that a payload
         # resting on the ground or the platform is never lifted ahead of the reference
-        yield_m = min(max((t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"], -MAX_YIELD_M * beta * CLIMB_SHARE),
-                      MAX_YIELD_M)
+        lo, hi = -MAX_YIELD_M * beta * CLIMB_SHARE, MAX_YIELD_M
+        yield_p = (t_filt - min(t_nom, self.f_max_n)) / gk["k_yield"]
+        if YIELD_TAU_S > 0 and attached and beta >= 1.0 and dt > 0:
+            # integral on the VERTICAL share: the vertical components of all cables sum to the
+            # payload's weight (+ M a_z), so the errors of all robots sum to ~0 and the common
+            # mode does not drift; only the redundant (diagonal) modes are corrected
+            a_z = float(np.asarray(ref.q0_acc_m_s2, dtype=float)[2])
+            tz_nom = t_nom * (1.0 + a_z / self.g) * self.yield_ratio ** -1
+            ez = max(0.0, -float(f_filt[2])) - tz_nom
+            self._yield_i_m += ez / gk["k_yield"] * dt / YIELD_TAU_S
+            # the common mode (all robots sinking/climbing together) is neutral to the share
+            # errors: anchor it on the perceived payload's altitude error (the same on every robot)
+            if obs.payload_position_m is not None and YIELD_Z_TAU_S > 0:
+                ez_pay = float(obs.payload_position_m[2]) - float(ref.payload_ref_m[2])
+                self._yield_i_m += min(max(ez_pay, -0.5), 0.5) * dt / YIELD_Z_TAU_S
+        self._yield_i_m = min(max(self._yield_i_m, lo - yield_p), hi - yield_p)
+        yield_m = min(max(yield_p + self._yield_i_m, lo), hi)
         l_i0 = self.l_i0_design + yield_m * self.yield_ratio
 
         # node <-> robot spring and damper (3-D, along the extended cable line)
@@ -285,7 +304,8 @@ class DissipativeController:
         self._sat = sat
         terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
                      spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
-                     k_d=k_d, beta=beta, m_eff=m_eff, centre_shift_m=self._centre_i.copy(), l_i=l_i, l_i0=l_i0, yield_m=yield_m, tension_n=t_mag,
+                     k_d=k_d, beta=beta, m_eff=m_eff, centre_shift_m=self._centre_i.copy(), l_i=l_i, l_i0=l_i0, yield_m=yield_m, yield_i_m=self._yield_i_m, tension_n=t_mag,
                      tension_nominal_n=t_nom, neighbours_used=int(np.sum(w[:m])), saturated=sat,
                      a_unsaturated=a_raw)
+        self.last_terms = terms
         return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=q_i, terms=terms)
