@@ -42,6 +42,7 @@ class StateEstimator:
     def __init__(self, n: int, dt_s: float, rng: np.random.Generator, noise: EstimatorNoise):
         self.n, self.dt_s, self.rng, self.noise = n, dt_s, rng, noise
         self._phi = float(np.exp(-dt_s / noise.pos_tau_s))
+        self._gm_drive = np.sqrt(1.0 - self._phi ** 2) * noise.pos_gm_sigma_m   # Gauss-Markov driving noise
         self._pos_err = rng.standard_normal((n, 3)) * noise.pos_gm_sigma_m
         self.pos_m = np.zeros((n, 3))
         self.vel_m_s = np.zeros((n, 3))
@@ -54,8 +55,7 @@ class StateEstimator:
 
     def update(self, truth: WorldState) -> None:
         nz, n, r = self.noise, self.n, self.rng
-        self._pos_err = self._phi * self._pos_err + \
-            np.sqrt(1.0 - self._phi ** 2) * nz.pos_gm_sigma_m * r.standard_normal((n, 3))
+        self._pos_err = self._phi * self._pos_err + self._gm_drive * r.standard_normal((n, 3))
         self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r.standard_normal((n, 3))
         self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r.standard_normal((n, 3))
         self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r.standard_normal((n, 3))

@@ -45,6 +45,8 @@ def _constrain_xy(v0: np.ndarray, v1: np.ndarray, vmax: np.ndarray) -> np.ndarra
     total = v0 + v1
     tn = quat.rownorm(total)
     ok = tn <= vmax
+    if ok.all():             # the usual case: nothing to limit (same result as below)
+        return total
     n0 = quat.rownorm(v0)
     # v0 alone too big: scale v0 to vmax.
     big0 = n0 >= vmax
