@@ -46,6 +46,14 @@ class Mixer:
         self.thrust_achieved = np.zeros(n)
         self.sat_pos = np.zeros((n, 3), dtype=bool)
         self.sat_neg = np.zeros((n, 3), dtype=bool)
+        # Per-vehicle allocation columns (constant: thrust_scale is fixed per vehicle).
+        inv_s = (1.0 / self.thrust_scale)[:, None]
+        self._t_vec = np.broadcast_to(self._thrust_col, (self.n, 4))
+        self._roll = self._torque_cols[:, 0] * inv_s
+        self._pitch = self._torque_cols[:, 1] * inv_s
+        self._yaw = self._torque_cols[:, 2] * inv_s
+        self._torque_unit = (self.B[1:] @ self._torque_cols).diagonal().copy()
+        self._sp_scale = self.thrust_scale[:, None]
 
     # --- PX4 desaturation helpers (row-wise) ---------------------------------------------
     @staticmethod
@@ -71,11 +79,7 @@ class Mixer:
         """collective (N,) normalised thrust in [0, 1]; torque_n (N, 3) normalised torques.
         Returns motor commands (N, 4) in [0, 1]."""
         lo, hi = self.u_min, self.u_max
-        inv_s = (1.0 / self.thrust_scale)[:, None]
-        t_vec = np.broadcast_to(self._thrust_col, (self.n, 4))
-        roll = self._torque_cols[:, 0] * inv_s
-        pitch = self._torque_cols[:, 1] * inv_s
-        yaw = self._torque_cols[:, 2] * inv_s
+        t_vec, roll, pitch, yaw = self._t_vec, self._roll, self._pitch, self._yaw
         tq = quat.zero_nan(torque_n)
         sp_rp = collective[:, None] * t_vec + tq[:, :1] * roll + tq[:, 1:2] * pitch
         sp = sp_rp + tq[:, 2:3] * yaw
@@ -93,9 +97,9 @@ class Mixer:
         u = np.where(armed[:, None], u, 0.0)
         self.motor_cmd = u
         # What was actually allocated (normalised units), for anti-windup flags and telemetry.
-        wrench = (u * self.thrust_scale[:, None]) @ self.B.T        # per T_r_nominal
+        wrench = (u * self._sp_scale) @ self.B.T        # per T_r_nominal
         self.thrust_achieved = wrench[:, 0] / (4.0 * self.thrust_scale)
-        self.torque_achieved = wrench[:, 1:] / (self.B[1:] @ self._torque_cols).diagonal()
+        self.torque_achieved = wrench[:, 1:] / self._torque_unit
         tol = 1e-3
         self.sat_pos = armed[:, None] & (self.torque_achieved < tq - tol)
         self.sat_neg = armed[:, None] & (self.torque_achieved > tq + tol)
