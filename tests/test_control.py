@@ -256,3 +256,18 @@ def test_resting_payload_is_not_a_pendulum():
     n = [c.compute(Observation(0.0, x + up, np.zeros(3), [], np.array([px, 0.0, 2.125]), np.zeros(3), None, True),
                    ref2).virtual_node_m for px in (0.0, 0.5)]
     assert n[1][0] < n[0][0] - 0.3
+
+
+def test_cable_longer_than_planned_still_shares_the_load():
+    """Robot 1's real cable is 0.3 m longer than the mission says: the geometry every robot
+    derives is inconsistent, which a proportional admittance alone left at a 2.15 split (6.5 N
+    vs 14 N); the integral on the vertical share brings every robot to its planned share and the
+    payload-altitude anchor keeps the common mode on the reference."""
+    m = make_mission(goals=[{"type": "lift", "altitude_m": 5.0}, {"type": "hold", "duration_s": 100}])
+    sw = PointMassSwarm(m, seed=3)
+    sw.L[0] += 0.3
+    sw.k_c = 8000.0 / sw.L
+    r = sw.run(40.0)
+    t = r["tension_n"][r["t_s"] > 30.0].mean(axis=0)
+    assert t.max() / t.min() < 1.1, t
+    assert abs(r["payload_m"][-1][2] - 5.0) < 0.2

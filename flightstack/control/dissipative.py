@@ -36,6 +36,7 @@ from mission.schema import ControllerGains, Mission
 MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
 MAX_YIELD_M = 1.0         # largest altitude the tension admittance may give away
 YIELD_Z_TAU_S = 4.0       # payload-altitude anchor of that integral's common mode
+YIELD_FADE_S = 2.0        # that integral fades out while it is not running
 YIELD_TAU_S = 3.0         # integral of the vertical tension-share error in the admittance (0: off)
 CLIMB_SHARE = 1.0         # how far (share of MAX_YIELD_M) an under-loaded robot may climb (see CONTROL.md)
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
@@ -272,7 +273,12 @@ class DissipativeController:
             if obs.payload_position_m is not None and YIELD_Z_TAU_S > 0:
                 ez_pay = float(obs.payload_position_m[2]) - float(ref.payload_ref_m[2])
                 self._yield_i_m += min(max(ez_pay, -0.5), 0.5) * dt / YIELD_Z_TAU_S
-        self._yield_i_m = min(max(self._yield_i_m, lo - yield_p), hi - yield_p)
+            self._yield_i_m = min(max(self._yield_i_m, lo - yield_p), hi - yield_p)   # anti-windup
+        elif dt > 0:
+            # not integrating (payload resting, lifting off, lowered, cable released): fade out;
+            # never pushed by the limits here, or a resting payload's negative P would leave a
+            # positive (sinking) integral behind at lift-off (measured: hover_short lift-off delayed)
+            self._yield_i_m *= max(0.0, 1.0 - dt / YIELD_FADE_S)
         yield_m = min(max(yield_p + self._yield_i_m, lo), hi)
         l_i0 = self.l_i0_design + yield_m * self.yield_ratio
 
