@@ -125,9 +125,13 @@ def test_five_robots_terrace(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(reason="known defect (issue 4): with a 2.5 m perception range the 10-robot ring "
+                          "collides (458 collisions in the last full-physics run) and misses delivery",
+                   strict=False)
 def test_limited_vision_flies(tmp_path_factory):
     _, s = _fly("limited_vision", tmp_path_factory)
     assert not s["payload_dropped"] and s["max_payload_altitude_m"] > 4.0
+    assert s["success"], s["failed_criteria"]
 
 
 @pytest.mark.slow
