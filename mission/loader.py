@@ -70,15 +70,21 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         raise MissionError(format_validation_error(err)) from None
 
 
-def load_mission(path: str | Path) -> Mission:
-    """Read a YAML mission file. Raises MissionError with a clear message on any problem."""
+def read_yaml(path: str | Path, error: type[Exception] = None, what: str = "mission"):
+    """Read a YAML file; a missing file or bad YAML raises `error` (MissionError by default)
+    with one line naming the file and, for bad YAML, the line and column."""
+    error = error or MissionError
     p = Path(path)
     if not p.is_file():
-        raise MissionError(f"{p}: no such mission file")
+        raise error(f"{p}: no such {what} file")
     try:
-        data = yaml.safe_load(p.read_text())
+        return yaml.safe_load(p.read_text())
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise MissionError(f"{p}: not valid YAML{where}: {getattr(err, 'problem', err)}") from None
-    return parse_mission(data, str(p))
+        raise error(f"{p}: not valid YAML{where}: {getattr(err, 'problem', err)}") from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read a YAML mission file. Raises MissionError with a clear message on any problem."""
+    return parse_mission(read_yaml(path), str(path))

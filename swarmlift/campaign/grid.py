@@ -28,9 +28,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
-import yaml
 
-from mission.loader import MissionError, parse_mission
+from mission.loader import MissionError, parse_mission, read_yaml
 from mission.schema import Mission
 
 METHODS = ("dissipative", "formation", "payload_leader")
@@ -81,12 +80,7 @@ def run_seed(grid_seed: int, factor: str, level: str, repeat: int) -> int:
 
 def load_grid(path: str | Path) -> Grid:
     p = Path(path)
-    if not p.is_file():
-        raise GridError(f"{p}: no such grid file")
-    try:
-        d = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as err:
-        raise GridError(f"{p}: not valid YAML: {err}") from None
+    d = read_yaml(p, GridError, what="grid")
     return parse_grid(d, source=str(p), base_dir=p.parent)
 
 
@@ -105,7 +99,7 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
             mp = base_dir / mp
         if not mp.is_file():
             raise GridError(f"{source}: base_mission_file {mp} does not exist")
-        base = yaml.safe_load(mp.read_text())
+        base = read_yaml(mp, GridError)
     else:
         raise GridError(f"{source}: give base_mission or base_mission_file")
     try:
