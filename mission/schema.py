@@ -248,6 +248,9 @@ class Success(_Strict):
     max_tension_balance: Optional[float] = Field(
         None, ge=1, description="largest over smallest mean tension among attached robots")
     allow_payload_drop: bool = False
+    allow_robot_down: bool = Field(
+        False, description="a robot still hooked on that sinks to its support while the payload hangs "
+        "(crashed, or dragged down) fails the flight unless this is true")
 
 
 class Report(_Strict):

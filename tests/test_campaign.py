@@ -238,3 +238,19 @@ def test_real_flights_in_a_tiny_campaign(tmp_path):
         assert 0.0 <= float(r["tracking_error_median_m"]) < 3.0
         assert float(r["sim_s"]) > 11.0
         assert (Path(r["out_dir"]) / "summary.json").is_file()
+
+
+def test_resume_keeps_an_older_files_columns(tmp_path):
+    """A runs.csv written before a column was added is appended to with its own header."""
+    old = [c for c in runner.COLUMNS if c != "robots_down"]
+    p = tmp_path / "runs.csv"
+    with open(p, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old)
+        w.writeheader()
+        w.writerow({c: ("a/b/c/0" if c == "key" else "1") for c in old})
+    sink = runner.CsvSink(p)
+    sink.write({"key": "a/b/c/1", "tracking_error_median_m": 0.5, "robots_down": 2})
+    sink.close()
+    rows = runner.read_rows(p)
+    assert [r["key"] for r in rows] == ["a/b/c/0", "a/b/c/1"]
+    assert rows[1]["tracking_error_median_m"] == "0.5" and "robots_down" not in rows[1]

@@ -20,7 +20,7 @@ N = 3
 TENSION = np.array([4.0, 5.0, 6.0])   # N, constant while hanging
 
 
-def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0.1):
+def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0.1, down_robot=None):
     """Payload: lift 0->3 m (0-5 s), carry to x=5 (5-15 s), lower to the ground (15-25 s)."""
     rec = FlightRecorder(N, rate_hz)
     dt = 0.002
@@ -43,6 +43,8 @@ def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0
         hanging = t < 25.0
         ang = 2 * np.pi * np.arange(N) / N
         robots = p + np.stack([1.2 * np.cos(ang), 1.2 * np.sin(ang), np.full(N, 1.6)], axis=1)
+        if down_robot is not None and 8.0 <= t < 10.0:   # on the ground mid-carry, still hooked
+            robots[down_robot, 2] = 0.2
         st = types.SimpleNamespace(
             t_s=t, robot_pos_m=robots, robot_vel_m_s=np.zeros((N, 3)) + [0.5, 0, 0],
             robot_quat_xyzw=np.tile([0.0, np.sin(np.radians(5) / 2), 0.0, np.cos(np.radians(5) / 2)], (N, 1)),
@@ -81,7 +83,7 @@ def test_summary_numbers(mission):
         assert r["taut_fraction"] > 0.95
     assert s["tension_balance"] == pytest.approx(6.0 / 4.0, rel=0.02)
     assert s["delivered"] and s["released"] and s["delivery_error_m"] < 1e-9
-    assert s["success"] and s["failed_criteria"] == []
+    assert s["success"] and s["failed_criteria"] == [] and s["robots_down"] == []
     assert s["max_tilt_deg"] == pytest.approx(5.0, abs=1e-6)
     assert s["min_separation_m"] == pytest.approx(1.2 * np.sqrt(3), rel=1e-6)
     assert s["realtime_factor"] == pytest.approx(3.0)
@@ -95,6 +97,18 @@ def test_failed_criteria(mission):
     assert not s["success"] and not s["delivered"] and not s["released"]
     text = " ".join(s["failed_criteria"])
     assert "interrupted" in text and "not delivered" in text and "2 collisions" in text
+
+
+def test_robot_down_during_the_carry_fails_the_flight(mission):
+    rec, _ = synthetic_flight(mission, down_robot=1)
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
+                  max_tilt_deg=0.0, events=[])
+    assert s["robots_down"] == [2] and s["delivered"] and not s["success"]
+    assert any("robots down" in f for f in s["failed_criteria"])
+    ok = mission.model_copy(update={"success": mission.success.model_copy(update={"allow_robot_down": True})})
+    s2 = summarize(ok, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
+                   max_tilt_deg=0.0, events=[])
+    assert s2["robots_down"] == [2] and s2["success"]
 
 
 def test_csv_rrd_and_plots_agree_with_summary(mission, tmp_path):

@@ -27,7 +27,7 @@ from swarmlift.campaign.grid import RunSpec, build_mission
 
 COLUMNS = ["key", "grid", "method", "factor", "level", "repeat", "seed",
            "tracking_error_median_m", "tracking_error_p95_m", "tracking_error_max_m",
-           "success", "delivered", "collisions", "sim_s", "wall_s", "failed_criteria", "error", "out_dir"]
+           "success", "delivered", "collisions", "robots_down", "sim_s", "wall_s", "failed_criteria", "error", "out_dir"]
 
 RunFn = Callable[[RunSpec], dict]
 
@@ -44,6 +44,7 @@ def fly_run(spec: RunSpec) -> dict:
     return {"tracking_error_median_m": te.get("median"), "tracking_error_p95_m": te.get("p95"),
             "tracking_error_max_m": te.get("max"), "success": bool(summary.get("success", False)),
             "delivered": summary.get("delivered"), "collisions": summary.get("collisions"),
+            "robots_down": len(summary.get("robots_down") or []),
             "sim_s": summary.get("sim_time_s"), "error": summary.get("error") or "",
             "failed_criteria": "; ".join(summary.get("failed_criteria") or [])[:300]}
 
@@ -98,14 +99,19 @@ class CsvSink:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not self.path.is_file() or self.path.stat().st_size == 0
+        self.columns = list(COLUMNS)
         if not fresh:
             with open(self.path, "rb+") as f:  # repair a torn last line so appends start clean
                 data = f.read()
                 if not data.endswith(b"\n"):
                     cut = data.rfind(b"\n") + 1
                     f.truncate(cut)
+            # resuming a file written by an older version: keep its columns, so rows line up
+            header = next(csv.reader(io.StringIO(data.decode(errors="replace").split("\n", 1)[0])), [])
+            if "key" in header:
+                self.columns = header
         self._f = open(self.path, "a", newline="")
-        self._w = csv.DictWriter(self._f, fieldnames=COLUMNS, extrasaction="ignore")
+        self._w = csv.DictWriter(self._f, fieldnames=self.columns, extrasaction="ignore")
         if fresh:
             self._w.writeheader()
             self._flush()
@@ -115,7 +121,7 @@ class CsvSink:
         os.fsync(self._f.fileno())
 
     def write(self, row: dict) -> None:
-        self._w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in COLUMNS})
+        self._w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in self.columns})
         self._flush()
 
     def close(self):

@@ -9,6 +9,9 @@ Definitions (also in mission/README.md, "Flight report"):
 - tension_n[k]: mean and std of robot k's cable tension over the carry window while attached;
   taut_fraction: share of those samples with tension above TAUT_N.
 - tension_balance: largest over smallest mean among robots attached for most of the window.
+- robots_down: robots still hooked on that come within ROBOT_DOWN_M of the surface under them
+  during the carry window (crashed, or dragged down by the load); fails the flight unless
+  `success.allow_robot_down`.
 - delivery target: payload-centre resting position of the last `lower` goal (xy of the goto
   before it, z = surface + half the payload height); delivered when the final payload position
   is within `success.delivery_tolerance_m` of it, the payload is at rest, it was not dropped,
@@ -25,6 +28,7 @@ from swarmlift.report.recorder import FlightData
 
 LIFTED_M = 0.15        # payload bottom this far above its support = hanging
 TAUT_N = 1.0           # a cable with more tension than this is taut
+ROBOT_DOWN_M = 0.5     # a robot centre this close to its support while the payload hangs is down
 AT_REST_M_S = 0.3
 
 
@@ -100,6 +104,17 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     # dropped: hanging clear (> 0.5 m) with nothing attached, or falling faster than 4 m/s
     dropped = bool(T and (np.any((clear > 0.5) & ~any_att) or np.any(d.payload_vel_m_s[:, 2] < -4.0)))
 
+    # down: hooked on and within ROBOT_DOWN_M of the surface under it while the payload hangs
+    # (a flying robot is at least a cable's drop above the payload; this is a crash or a drag-down)
+    down = []
+    if T and window.any():
+        for i in range(n):
+            sel = window & d.attached[:, i]
+            if sel.any():
+                h = d.robot_pos_m[sel, i, 2] - support_height_m(m, d.robot_pos_m[sel, i, :2])
+                if float(h.min()) < ROBOT_DOWN_M:
+                    down.append(i + 1)
+
     target = delivery_target_m(m)
     final = d.payload_pos_m[-1] if T else None
     deliv_err = float(np.linalg.norm(final - target)) if (target is not None and T) else None
@@ -127,6 +142,7 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
         "max_payload_altitude_m": float(d.payload_pos_m[:, 2].max()) if T else None,
         "collisions": int(collisions),
         "payload_dropped": dropped,
+        "robots_down": down,
         "sim_time_s": float(sim_time_s),
         "wall_time_s": float(wall_time_s),
         "realtime_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
@@ -158,6 +174,8 @@ def check_success(m: Mission, s: dict) -> tuple[bool, list[str]]:
         failed.append(f"{s['collisions']} collisions")
     if not c.allow_payload_drop and s["payload_dropped"]:
         failed.append("payload dropped")
+    if not c.allow_robot_down and s.get("robots_down"):
+        failed.append(f"robots down while the payload hung: {s['robots_down']}")
     p95 = s["tracking_error_m"]["p95"]
     if c.max_tracking_error_p95_m is not None and (p95 is None or p95 > c.max_tracking_error_p95_m):
         failed.append(f"tracking error p95 {p95} m > {c.max_tracking_error_p95_m} m")
