@@ -31,6 +31,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from flightstack.control.types import Neighbour
+from flightstack.perception.kernels import close_pairs, cluster_labels, cluster_sums, cv_update_rows
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -53,26 +54,16 @@ def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 _CV_CACHE: dict = {}
+BRUTE_FORCE_MAX_TRACKS = 48   # merge check: brute force up to this many tracks, KD-tree above
 
 
 def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
-    """Connected components of k nodes joined by `pairs` (m, 2): (labels 0..n-1, n). Min-label
-    propagation with pointer jumping, vectorised; equals scipy.sparse.csgraph.connected_components
-    (the test checks) at ~40 us instead of ~180 us of sparse-matrix validation per 200-point scan."""
-    lab = np.arange(k)
-    if len(pairs):
-        a, b = pairs[:, 0], pairs[:, 1]
-        while True:
-            m = np.minimum(lab[a], lab[b])
-            new = lab.copy()
-            np.minimum.at(new, a, m)
-            np.minimum.at(new, b, m)
-            new = new[new]
-            if np.array_equal(new, lab):
-                break
-            lab = new
-    roots, labels = np.unique(lab, return_inverse=True)
-    return labels.reshape(-1), len(roots)
+    """Connected components of k nodes joined by `pairs` (m, 2): (labels 0..n-1, n), labels in the
+    order of each component's smallest node. Compiled union-find (`kernels.cluster_labels`); equals
+    scipy.sparse.csgraph.connected_components' partition (the test checks) at ~1 us per scan."""
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2)
+    labels, n = cluster_labels(int(k), pairs)
+    return labels, int(n)
 
 
 def cluster_points(points_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, int]:
@@ -88,10 +79,9 @@ def cluster_centres(points_m: np.ndarray, radius_m: float, centroid_offset_m: fl
     labels, n = cluster_points(points_m, radius_m)
     if n == 0:
         return np.zeros((0, 3))
-    counts = np.bincount(labels, minlength=n).astype(float)
-    cen = np.stack([np.bincount(labels, weights=points_m[:, a], minlength=n) for a in range(3)], axis=1)
+    cen, counts = cluster_sums(np.ascontiguousarray(points_m, dtype=float), labels, n)
     cen /= counts[:, None]
-    d = np.linalg.norm(cen, axis=1, keepdims=True)
+    d = np.sqrt(np.einsum("ij,ij->i", cen, cen))[:, None]
     return cen * (1.0 + centroid_offset_m / np.maximum(d, 1e-6))
 
 
@@ -130,6 +120,7 @@ class NeighbourTracker:
         self._t_s: float | None = None
         self._own = np.zeros(3)
         self._kf = KalmanFilter(dim_x=6, dim_z=3) if backend == "filterpy" else None
+        self._out: list[Neighbour] | None = None    # neighbours() of the current track table
 
     @property
     def n_tracks(self) -> int:
@@ -138,6 +129,7 @@ class NeighbourTracker:
     # -- Kalman filter steps -------------------------------------------------------------------
     def predict(self, t_s: float) -> None:
         """Propagate every track to t_s (no measurement)."""
+        self._out = None
         if self._t_s is None or t_s <= self._t_s:
             self._t_s = t_s if self._t_s is None else self._t_s
             return
@@ -164,18 +156,15 @@ class NeighbourTracker:
                 self._kf.update(zz)
                 self.x[r], self.P[r] = self._kf.x, self._kf.P
             return
-        p = self.P[rows]
-        s = p[:, :3, :3] + self._r
-        k = p[:, :, :3] @ np.linalg.inv(s)                            # (m, 6, 3) = P H' S^-1
-        self.x[rows] = self.x[rows] + np.einsum("mij,mj->mi", k, z - self.x[rows, :3])
-        ikh = _I6 - np.concatenate([k, np.zeros_like(k)], axis=2)    # I - K H
-        self.P[rows] = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + k @ self._r @ np.transpose(k, (0, 2, 1))
+        cv_update_rows(self.x, self.P, np.ascontiguousarray(rows, dtype=np.int64),
+                       np.ascontiguousarray(z, dtype=float), self._r)
 
     # -- main entry ---------------------------------------------------------------------------
     def update(self, scan: LidarScan | None, own_position_m, t_s: float | None = None) -> list[Neighbour]:
         """Process one scan (None: just coast to t_s) and return the confirmed neighbours."""
         t = float(scan.t_s if scan is not None else t_s if t_s is not None else self._t_s or 0.0)
         own = np.asarray(own_position_m, dtype=float).reshape(3)
+        self._out = None
         self.predict(t)
         if not np.isfinite(own).all():
             scan = None                       # no own position: cannot place returns, coast
@@ -190,6 +179,7 @@ class NeighbourTracker:
         return self.neighbours()
 
     def _associate(self, z: np.ndarray, t: float) -> None:
+        self._out = None
         used = np.zeros(len(z), dtype=bool)
         if len(self.ids) and len(z):
             cost = np.linalg.norm(self.x[:, None, :3] - z[None, :, :], axis=2)
@@ -216,6 +206,7 @@ class NeighbourTracker:
             self.confirmed = np.r_[self.confirmed, np.full(m, self.confirm_hits <= 1)]
 
     def _keep(self, mask: np.ndarray) -> None:
+        self._out = None
         for name in ("ids", "x", "P", "born_t_s", "last_t_s", "hits", "confirmed"):
             setattr(self, name, getattr(self, name)[mask])
 
@@ -223,11 +214,17 @@ class NeighbourTracker:
         if not len(self.ids):
             return
         limit = np.where(self.confirmed, self.timeout_s, self.tentative_timeout_s)
-        self._keep(t - self.last_t_s <= limit)
-        if len(self.ids) < 2:
+        alive = t - self.last_t_s <= limit
+        if not alive.all():
+            self._keep(alive)
+        m = len(self.ids)
+        if m < 2:
             return
         # Duplicate tracks on one robot (e.g. a cluster split for a scan): keep the older one.
-        close = cKDTree(self.x[:, :3]).query_pairs(self.merge_m, output_type="ndarray")
+        # Few tracks: brute force (compiled); many: KD-tree, so never O(n^2) in the swarm size.
+        pos = np.ascontiguousarray(self.x[:, :3])
+        close = (close_pairs(pos, self.merge_m) if m <= BRUTE_FORCE_MAX_TRACKS
+                 else cKDTree(pos).query_pairs(self.merge_m, output_type="ndarray"))
         if len(close):
             rank = np.lexsort((self.ids, self.born_t_s, ~self.confirmed))   # best first
             order = np.empty(len(rank), dtype=np.int64)
@@ -240,8 +237,14 @@ class NeighbourTracker:
             self._keep(~drop)
 
     def neighbours(self) -> list[Neighbour]:
-        """Confirmed tracks within range_m of the last own position, in track-id order."""
-        t = self._t_s if self._t_s is not None else 0.0
-        ok = self.confirmed & (np.linalg.norm(self.x[:, :3] - self._own, axis=1) <= self.range_m)
-        return [Neighbour(int(i), x[:3].copy(), x[3:].copy(), age_s=float(t - lt))
-                for i, x, lt in zip(self.ids[ok], self.x[ok], self.last_t_s[ok])]
+        """Confirmed tracks within range_m of the last own position, in track-id order. Built once
+        per update (cached until the tracks change); each call returns a new list, and the
+        Neighbour arrays are views into a fresh copy, never into the track table."""
+        if self._out is None:
+            t = self._t_s if self._t_s is not None else 0.0
+            d = self.x[:, :3] - self._own
+            ok = self.confirmed & (np.einsum("ij,ij->i", d, d) <= self.range_m * self.range_m)
+            xs = self.x[ok]
+            self._out = [Neighbour(i, xs[j, :3], xs[j, 3:], age_s=a) for j, (i, a) in
+                         enumerate(zip(self.ids[ok].tolist(), (t - self.last_t_s[ok]).tolist()))]
+        return list(self._out)
