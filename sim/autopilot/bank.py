@@ -8,10 +8,12 @@ per vehicle and return MAV_RESULT values (`CommandResult`); see docs/AUTOPILOT.m
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.airframe import Airframe
-from sim.autopilot import quat
+from sim.autopilot import kernels, quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, VehicleEstimate
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
@@ -41,7 +43,7 @@ class AutopilotBank:
 
     def __init__(self, n: int, airframe: Airframe, dt_s: float, rng: np.random.Generator,
                  thrust_scale: np.ndarray, mass_kg: np.ndarray, gnss_noise_m: float, home_alt_m: float,
-                 *, imu_noise: bool = True):
+                 *, imu_noise: bool = True, ekf2_predict_us: float | None = None):
         self.n, self.airframe, self.dt_s = int(n), airframe, float(dt_s)
         self.home_alt_m = float(home_alt_m)
         self.thrust_scale = np.broadcast_to(np.asarray(thrust_scale, dtype=float), (self.n,)).copy()
@@ -54,11 +56,21 @@ class AutopilotBank:
         # Hover thrust prior: weight over full thrust (what a tuned MPC_THR_HOVER would say).
         hover0 = quat.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
         self.table["MPC_THR_HOVER"][:] = hover0
-        self.est = StateEstimator(self.n, self.dt_s, rng, EstimatorNoise.from_gnss(gnss_noise_m, imu_noise))
-        self.hte = HoverThrustEstimator(self.n, self.dt_s, self.table, hover0, airframe.motor_time_constant_s)
+        # Multi-rate (PX4): everything that runs on EKF2's vehicle_local_position (position
+        # estimate, HTE, commander/land detector, flight tasks, position control) every
+        # `nav_every` ticks; attitude estimate, attitude/rate control and mixer every tick.
+        if ekf2_predict_us is not None:
+            assert self.table.set(0, "EKF2_PREDICT_US", ekf2_predict_us), "EKF2_PREDICT_US out of range"
+            self.table["EKF2_PREDICT_US"][:] = self.table["EKF2_PREDICT_US"][0]
+        self.nav_every = nav_divider(float(self.table["EKF2_PREDICT_US"][0]), self.dt_s)
+        self.nav_dt_s = self.nav_every * self.dt_s
+        self._tick = 0
+        self.est = StateEstimator(self.n, self.dt_s, rng, EstimatorNoise.from_gnss(gnss_noise_m, imu_noise),
+                                  nav_dt_s=self.nav_dt_s)
+        self.hte = HoverThrustEstimator(self.n, self.nav_dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
-        self.tasks = FlightTasks(self.n, self.dt_s, self.table)
-        self.pos_ctl = PositionControl(self.n, self.dt_s, self.table)
+        self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
+        self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table)
         self.att_ctl = AttitudeControl(self.n, self.table)
         self.rate_ctl = RateControl(self.n, self.dt_s, self.table)
         self.mixer = Mixer(self.n, airframe, self.thrust_scale)
@@ -69,6 +81,11 @@ class AutopilotBank:
         self.rate_sp_rad_s = np.zeros((self.n, 3))
         self.motor_cmd = np.zeros((self.n, 4))
         self._hover_used = self.hover_thrust.copy()
+        self._gains_version, self._gains = -1, None
+        mx = self.mixer
+        self._mix_const = (mx._thrust_col.copy(), np.ascontiguousarray(mx._roll), np.ascontiguousarray(mx._pitch),
+                           np.ascontiguousarray(mx._yaw), np.ascontiguousarray(mx.B), mx.thrust_scale.copy(),
+                           mx._torque_unit.copy(), float(mx.u_min), float(mx.u_max))
 
     # --- state arrays (contract) --------------------------------------------------------------
     @property
@@ -164,11 +181,63 @@ class AutopilotBank:
         c = self.commander
         return c.takeoff_latched & (self.t_s - c.takeoff_t < self.table["MPC_TKO_RAMP_T"])
 
+    def _inner_gains(self) -> tuple:
+        """Attitude and rate gains as (N, 3) arrays, rebuilt only when a parameter changes."""
+        p = self.table
+        if self._gains_version != p.version:
+            yaw_w = quat.clip(p["MC_YAW_WEIGHT"], 0.0, 1.0)
+            att = np.stack([p["MC_ROLL_P"], p["MC_PITCH_P"],
+                            np.where(yaw_w > 1e-4, p["MC_YAW_P"] / np.maximum(yaw_w, 1e-4), 0.0)], axis=1)
+            lim = np.radians(p.stack("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"))
+            kd = p.stack("MC_ROLLRATE_D", "MC_PITCHRATE_D", "MC_ROLLRATE_D") * np.array([1.0, 1.0, 0.0])
+            self._gains = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+                att, yaw_w, lim, p.stack("MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"),
+                p.stack("MC_ROLLRATE_I", "MC_PITCHRATE_I", "MC_YAWRATE_I"), kd,
+                p.stack("MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM")))
+            self._gains_version = p.version
+        return self._gains
+
     def update(self, t_s: float, truth: WorldState) -> np.ndarray:
-        """One autopilot tick for all vehicles; returns motor commands (N, 4) in [0, 1]."""
+        """One autopilot tick for all vehicles; returns motor commands (N, 4) in [0, 1].
+        The navigation part runs on every `nav_every`-th tick (the first one included)."""
         self.t_s = float(t_s)
+        est, com, n = self.est, self.commander, self.n
+        nav_tick = self._tick % self.nav_every == 0
+        self._tick += 1
+        q, bz, yaw, rates = np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))
+        nz = est.noise
+        kernels.attitude_estimate(np.ascontiguousarray(truth.robot_quat_xyzw, dtype=float),
+                                  np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), est.att_noise(),
+                                  nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
+        est.quat_wxyz, est.body_z, est.yaw_rad, est.rates_rad_s = q, bz, yaw, rates
+        com.check_offboard_loss(self.t_s)
+        if nav_tick:
+            est.update_nav(truth)
+            self._update_nav()
+        return self._update_inner()
+
+    def _update_inner(self) -> np.ndarray:
+        """Attitude control -> rate control -> mixer (every tick, one numba kernel)."""
+        est, com, n, rc, mx = self.est, self.commander, self.n, self.rate_ctl, self.mixer
+        att, yaw_w, lim, kp, ki, kd, ilim = self._inner_gains()
+        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
+        rate_sp, torque, cmd = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
+        t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi = self._mix_const
+        collective = np.where(idle, 0.0, self.pos_ctl.collective)
+        kernels.attitude_control(est.quat_wxyz, est.body_z, self.att_sp_wxyz, self.tasks.yaw_rate_ff, att, yaw_w,
+                                 lim, rate_sp)
+        kernels.rate_control(est.rates_rad_s, rate_sp, idle, kp, ki, kd, ilim, self.dt_s, mx.sat_pos, mx.sat_neg,
+                             rc.integral, rc._rate_prev, torque)
+        kernels.mixer(collective, torque, com.armed, t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi,
+                      cmd, mx.thrust_achieved, mx.torque_achieved, mx.sat_pos, mx.sat_neg)
+        rc.torque_sp, mx.motor_cmd = torque, cmd
+        self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
+        return cmd
+
+    def _update_nav(self) -> None:
+        """HTE, commander, flight tasks, position control and the attitude setpoint
+        (EKF2 rate: every `nav_every` ticks, dt = nav_dt_s)."""
         est, com, pc = self.est, self.commander, self.pos_ctl
-        est.update(truth)
 
         # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
         # once the smooth-takeoff ramp is over and not while touching the ground.
@@ -207,13 +276,11 @@ class AutopilotBank:
             thr[idle] = 0.0
             pc.thr_sp[idle] = 0.0
             pc.collective[idle] = 0.0
-        q_sp = thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp)
-        rate_sp = self.att_ctl.update(est.quat_wxyz, q_sp, self.tasks.yaw_rate_ff, est.body_z)
-        self.rate_ctl.sat_pos, self.rate_ctl.sat_neg = self.mixer.sat_pos, self.mixer.sat_neg
-        torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle)
-        torque = np.where(idle[:, None], 0.0, torque)
-        cmd = self.mixer.update(pc.collective, torque, com.armed)
+        self.att_sp_wxyz = thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp)
+        self.thrust_sp = pc.collective.copy()
 
-        self.att_sp_wxyz, self.thrust_sp, self.rate_sp_rad_s = q_sp, pc.collective.copy(), rate_sp
-        self.motor_cmd = cmd
-        return cmd
+
+def nav_divider(ekf2_predict_us: float, dt_s: float) -> int:
+    """Autopilot ticks per EKF2 update: the whole number of IMU samples closest to
+    EKF2_PREDICT_US (ties up, as C roundf in PX4's IMU down-sampler); at least 1."""
+    return max(1, int(math.floor(ekf2_predict_us / (dt_s * 1e6) + 0.5 + 1e-9)))

@@ -228,15 +228,20 @@ class Commander:
         self._land_cond_since[start] = np.nan
         return start
 
+    def check_offboard_loss(self, t_s: float) -> None:
+        """Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT). Cheap: the bank runs it
+        every autopilot tick, so the failsafe fires within one tick of the timeout."""
+        self.t_s = t_s
+        lost = (self.mode == _OFFBOARD) & (t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"])
+        if lost.any():
+            for i in np.flatnonzero(lost):
+                self._offboard_lost(int(i))
+
     def tick(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
         """Failsafe, land detector, takeoff completion and auto-disarm (vectorised).
         collective / vel_sp_z are last tick's controller outputs."""
-        self.t_s = t_s
         p, est = self.p, self.est
-        # Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT).
-        lost = (self.mode == _OFFBOARD) & (t_s - self.stream.t_last > p["COM_OF_LOSS_T"])
-        for i in np.flatnonzero(lost):
-            self._offboard_lost(int(i))
+        self.check_offboard_loss(t_s)
 
         # Land detector (in the air -> landed after LNDMC_TRIG_TIME of landed conditions).
         in_air = self.armed & (self.landed_state != _ON_GROUND)

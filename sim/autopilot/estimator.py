@@ -37,11 +37,17 @@ class EstimatorNoise:
 
 
 class StateEstimator:
-    """Batched estimate arrays: pos_m, vel_m_s, acc_m_s2 (ENU), quat_wxyz, rates_rad_s (FLU), yaw_rad."""
+    """Batched estimate arrays: pos_m, vel_m_s, acc_m_s2 (ENU), quat_wxyz, rates_rad_s (FLU), yaw_rad.
 
-    def __init__(self, n: int, dt_s: float, rng: np.random.Generator, noise: EstimatorNoise):
+    Two parts with their own rates, as in PX4: `update_nav` (position, velocity, acceleration:
+    EKF2's vehicle_local_position, every `nav_dt_s`) and `update_att` (attitude and gyro, every
+    autopilot tick). `update` does both (unit tests, single-rate use)."""
+
+    def __init__(self, n: int, dt_s: float, rng: np.random.Generator, noise: EstimatorNoise,
+                 nav_dt_s: float | None = None):
         self.n, self.dt_s, self.rng, self.noise = n, dt_s, rng, noise
-        self._phi = float(np.exp(-dt_s / noise.pos_tau_s))
+        self.nav_dt_s = float(dt_s if nav_dt_s is None else nav_dt_s)
+        self._phi = float(np.exp(-self.nav_dt_s / noise.pos_tau_s))
         self._gm_drive = np.sqrt(1.0 - self._phi ** 2) * noise.pos_gm_sigma_m   # Gauss-Markov driving noise
         self._pos_err = rng.standard_normal((n, 3)) * noise.pos_gm_sigma_m
         self.pos_m = np.zeros((n, 3))
@@ -54,16 +60,30 @@ class StateEstimator:
         self.initialised = False
 
     def update(self, truth: WorldState) -> None:
-        nz, n, r = self.noise, self.n, self.rng
-        self._pos_err = self._phi * self._pos_err + self._gm_drive * r.standard_normal((n, 3))
-        self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r.standard_normal((n, 3))
-        self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r.standard_normal((n, 3))
-        self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r.standard_normal((n, 3))
+        self.update_nav(truth)
+        self.update_att(truth, self.att_noise())
+
+    def update_nav(self, truth: WorldState) -> None:
+        """Position (Gauss-Markov + white), velocity and acceleration estimate: one draw (N, 12)."""
+        nz, r = self.noise, self.rng.standard_normal((self.n, 12))
+        self._pos_err = self._phi * self._pos_err + self._gm_drive * r[:, 0:3]
+        self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r[:, 3:6]
+        self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r[:, 6:9]
+        self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r[:, 9:12]
+        self.initialised = True
+
+    def att_noise(self) -> np.ndarray:
+        """(N, 6) standard normal draws for `update_att`: attitude (3), gyro (3)."""
+        return self.rng.standard_normal((self.n, 6))
+
+    def update_att(self, truth: WorldState, noise: np.ndarray) -> None:
+        """Attitude (small random rotation) and gyro (white) estimate (numpy reference of
+        kernels.attitude_estimate, which the bank uses)."""
+        nz = self.noise
         q = quat.normalize(quat.xyzw_to_wxyz(truth.robot_quat_xyzw))
         if nz.att_white_rad > 0:
-            q = quat.mul(q, quat.small_rotation(nz.att_white_rad * r.standard_normal((n, 3))))
+            q = quat.mul(q, quat.small_rotation(nz.att_white_rad * noise[:, 0:3]))
         self.quat_wxyz = quat.canonical(quat.normalize(q))
-        self.rates_rad_s = truth.robot_omega_rad_s + nz.gyro_white_rad_s * r.standard_normal((n, 3))
+        self.rates_rad_s = truth.robot_omega_rad_s + nz.gyro_white_rad_s * noise[:, 3:6]
         self.yaw_rad = quat.yaw(self.quat_wxyz)
         self.body_z = quat.body_z(self.quat_wxyz)
-        self.initialised = True

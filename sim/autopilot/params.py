@@ -87,6 +87,9 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("HTE_HT_ERR_INIT", 0.1, 0.0, 1.0, "norm", "1-sigma initial hover thrust uncertainty"),
     _f("HTE_VXY_THR", 10.0, 0.0, 20.0, "m/s", "no HTE fusion above this horizontal speed"),
     _f("HTE_VZ_THR", 2.0, 0.0, 10.0, "m/s", "no HTE fusion above this vertical speed"),
+    # Estimator (EKF2): its output period sets the rate of everything that runs on it
+    _i("EKF2_PREDICT_US", 10000, 1000, 20000, "us", "EKF2 filter update period: position estimate, position "
+                                                    "control, flight tasks, commander, HTE (read at start)"),
     # Commander
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint loss timeout"),
     _i("COM_OBL_RC_ACT", 0, 0, 7, "", "offboard loss action: 0 position(hold without RC), 1 altitude, 2 manual, "
