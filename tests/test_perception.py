@@ -264,3 +264,87 @@ def test_bad_inputs_do_not_poison_the_filters():
     assert np.linalg.norm(out.neighbours[0].position_m - pos[1]) < 0.1
     assert np.isfinite(out.payload_position_m).all() and np.isfinite(out.cable_force_n).all()
     assert np.linalg.norm(out.cable_force_n) == pytest.approx(12.0, abs=0.5)
+
+
+def test_compiled_kalman_update_matches_filterpy_on_random_sequences():
+    from filterpy.kalman import KalmanFilter
+    from flightstack.perception.kernels import cv_gated_update, cv_update_rows
+    from flightstack.perception.neighbours import cv_model
+    rng = np.random.default_rng(20)
+    m = 5
+    x = rng.normal(0, 3, (m, 6))
+    a = rng.normal(size=(m, 6, 6))
+    P = a @ np.transpose(a, (0, 2, 1)) + 0.1 * np.eye(6)
+    kfs = []
+    for r in range(m):
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x, kf.P, kf.H = x[r].copy(), P[r].copy(), np.hstack([np.eye(3), np.zeros((3, 3))])
+        kfs.append(kf)
+    for step in range(200):
+        f, q = cv_model(float(rng.uniform(0.005, 0.2)), float(rng.uniform(0.1, 5.0)))
+        x, P = x @ f.T, f @ P @ f.T + q
+        rows = np.flatnonzero(rng.random(m) < 0.7)
+        z = x[rows, :3] + rng.normal(0, 0.5, (len(rows), 3))
+        b = rng.normal(size=(3, 3))
+        r_meas = b @ b.T + 0.01 * np.eye(3)
+        cv_update_rows(x, P, rows, z, r_meas)
+        for r, kf in enumerate(kfs):
+            kf.predict(F=f, Q=q)
+            if r in rows:
+                kf.update(z[list(rows).index(r)], R=r_meas)
+            np.testing.assert_allclose(x[r], kf.x, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(P[r], kf.P, rtol=0, atol=1e-9)
+    # The gated single update: rejected leaves the state untouched, accepted equals filterpy.
+    kf = kfs[0]
+    xs, ps = x[0].copy(), P[0].copy()
+    assert not cv_gated_update(xs, ps, xs[:3] + 1e3, np.eye(3) * 0.01, 16.27)
+    assert np.array_equal(xs, x[0]) and np.array_equal(ps, P[0])
+    zz = xs[:3] + 0.01
+    assert cv_gated_update(xs, ps, zz, np.eye(3) * 0.01, 16.27)
+    kf.update(zz, R=np.eye(3) * 0.01)
+    np.testing.assert_allclose(xs, kf.x, atol=1e-9)
+    np.testing.assert_allclose(ps, kf.P, atol=1e-9)
+
+
+def test_payload_tracker_compiled_matches_filterpy_backend():
+    suite = SensorSuite(mission(1, camera_miss_rate=0.3), np.random.default_rng(21))
+    fast, ref = PayloadTracker(cable_length_m=2.0), PayloadTracker(cable_length_m=2.0, backend="filterpy")
+    rng = np.random.default_rng(22)
+    for k in range(600):
+        t = k * DT
+        own = np.array([0.5 * t, 0.0, 10.0])
+        pay = own + [0.3 * math.sin(1.5 * t), 0.2 * math.cos(1.5 * t), -2.2]
+        if k in (200, 201, 202):
+            pay = pay + [3.0, 0.0, 0.0]                  # false detections: gate, re-init
+        fr = suite.sample(state([own], t_s=t, payload=pay, tension=[12.0]))[0]
+        o = own + rng.normal(0, 0.02, 3)
+        (pa, va), (pb, vb) = fast.update(fr.payload, o, t, fr.tension), ref.update(fr.payload, o, t, fr.tension)
+        assert (pa is None) == (pb is None)
+        if pa is not None:
+            np.testing.assert_allclose(pa, pb, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9)
+    assert fast.rejected == ref.rejected > 0 and fast.reinits == ref.reinits
+
+
+def test_fast_paths_equal_kdtree_and_hungarian():
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial import cKDTree
+    from flightstack.perception.kernels import close_pairs, nearest_assignment
+    rng = np.random.default_rng(23)
+    n_simple = 0
+    for trial in range(200):
+        k = int(rng.integers(2, 90))
+        pts = rng.uniform(-2, 2, (k, 3))
+        a = {tuple(p) for p in close_pairs(pts, 0.4).tolist()}
+        b = {tuple(sorted(p)) for p in cKDTree(pts).query_pairs(0.4, output_type="ndarray").tolist()}
+        assert a == b
+        m, c = int(rng.integers(1, 12)), int(rng.integers(1, 12))
+        tr, z = rng.uniform(-3, 3, (m, 3)), rng.uniform(-3, 3, (c, 3))
+        rows, cols, dist, ok = nearest_assignment(tr, z)
+        cost = np.linalg.norm(tr[:, None] - z[None], axis=2)
+        r_ref, c_ref = linear_sum_assignment(cost)
+        if ok:
+            n_simple += 1
+            assert rows.tolist() == r_ref.tolist() and cols.tolist() == c_ref.tolist()
+            np.testing.assert_allclose(dist, cost[r_ref, c_ref], rtol=1e-12)
+    assert 20 < n_simple < 200          # both the shortcut and the fallback were exercised

@@ -5,9 +5,10 @@ numpy calls, whose fixed overhead - not arithmetic - dominated the tracker's cos
   the smaller root, so a component's label order is that of its smallest point index: the same
   labels as `np.unique` of min-label propagation / scipy's csgraph partition).
 - `cluster_sums`: per-cluster coordinate sums and counts, summed in point order (as np.bincount).
-- `cv_update_rows`: filterpy.kalman.KalmanFilter.update for a position measurement (H = [I 0]),
-  row by row: S = P H' + R, K = P H' S^-1, x += K (z - H x), Joseph form
-  P = (I - K H) P (I - K H)' + K R K'. tests/test_perception.py checks it against filterpy.
+- `cv_update_rows` / `cv_gated_update`: filterpy.kalman.KalmanFilter.update for a position
+  measurement (H = [I 0]): S = P H' + R, K = P H' S^-1, x += K (z - H x), Joseph form
+  P = (I - K H) P (I - K H)' + K R K' (row by row; the gated one first rejects y' S^-1 y > gate).
+  tests/test_perception.py checks both against filterpy on random sequences.
 - `close_pairs`: pairs of rows closer than a radius, by brute force (used for a few tracks only;
   many tracks go through cKDTree).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
@@ -64,55 +65,73 @@ def cluster_sums(points, labels, n):
 
 
 @njit(cache=True)
+def _update_row(x, p, z, R, gate_chi2):
+    """One position measurement into x (6,), p (6, 6) in place, unless its normalised innovation
+    y' S^-1 y exceeds gate_chi2. Returns that chi-square value."""
+    S = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            S[a, b] = p[a, b] + R[a, b]
+    si = np.linalg.inv(S)
+    y = np.empty(3)
+    for a in range(3):
+        y[a] = z[a] - x[a]
+    chi2 = 0.0
+    for a in range(3):
+        for b in range(3):
+            chi2 += y[a] * si[a, b] * y[b]
+    if chi2 > gate_chi2:
+        return chi2
+    K = np.empty((6, 3))                   # K = P H' S^-1 (P H' = P[:, :3])
+    for a in range(6):
+        for b in range(3):
+            acc = 0.0
+            for c in range(3):
+                acc += p[a, c] * si[c, b]
+            K[a, b] = acc
+    for a in range(6):
+        x[a] += K[a, 0] * y[0] + K[a, 1] * y[1] + K[a, 2] * y[2]
+    A = np.empty((6, 6))                   # I - K H
+    for a in range(6):
+        for b in range(6):
+            A[a, b] = (1.0 if a == b else 0.0) - (K[a, b] if b < 3 else 0.0)
+    AP = np.empty((6, 6))
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += A[a, c] * p[c, b]
+            AP[a, b] = acc
+    KR = np.empty((6, 3))
+    for a in range(6):
+        for b in range(3):
+            acc = 0.0
+            for c in range(3):
+                acc += K[a, c] * R[c, b]
+            KR[a, b] = acc
+    for a in range(6):                     # Joseph form (I - K H) P (I - K H)' + K R K'
+        for b in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += AP[a, c] * A[b, c]
+            acc2 = 0.0
+            for c in range(3):
+                acc2 += KR[a, c] * K[b, c]
+            p[a, b] = acc + acc2
+    return chi2
+
+
+@njit(cache=True)
 def cv_update_rows(x, P, rows, z, R):
     """In place: position measurement z[j] (R (3, 3)) into state x[rows[j]] (6,), P[rows[j]] (6, 6)."""
-    S = np.empty((3, 3))
-    K = np.empty((6, 3))
-    A = np.empty((6, 6))       # I - K H
-    AP = np.empty((6, 6))
-    KR = np.empty((6, 3))
     for j in range(rows.shape[0]):
-        r = rows[j]
-        p = P[r]
-        for a in range(3):
-            for b in range(3):
-                S[a, b] = p[a, b] + R[a, b]
-        si = np.linalg.inv(S)
-        for a in range(6):                 # K = P H' S^-1 (P H' = P[:, :3])
-            for b in range(3):
-                acc = 0.0
-                for c in range(3):
-                    acc += p[a, c] * si[c, b]
-                K[a, b] = acc
-        y0 = z[j, 0] - x[r, 0]
-        y1 = z[j, 1] - x[r, 1]
-        y2 = z[j, 2] - x[r, 2]
-        for a in range(6):
-            x[r, a] += K[a, 0] * y0 + K[a, 1] * y1 + K[a, 2] * y2
-        for a in range(6):
-            for b in range(6):
-                A[a, b] = (1.0 if a == b else 0.0) - (K[a, b] if b < 3 else 0.0)
-        for a in range(6):
-            for b in range(6):
-                acc = 0.0
-                for c in range(6):
-                    acc += A[a, c] * p[c, b]
-                AP[a, b] = acc
-        for a in range(6):
-            for b in range(3):
-                acc = 0.0
-                for c in range(3):
-                    acc += K[a, c] * R[c, b]
-                KR[a, b] = acc
-        for a in range(6):
-            for b in range(6):
-                acc = 0.0
-                for c in range(6):
-                    acc += AP[a, c] * A[b, c]
-                acc2 = 0.0
-                for c in range(3):
-                    acc2 += KR[a, c] * K[b, c]
-                p[a, b] = acc + acc2
+        _update_row(x[rows[j]], P[rows[j]], z[j], R, np.inf)
+
+
+@njit(cache=True)
+def cv_gated_update(x, P, z, R, gate_chi2):
+    """In place: one gated position measurement into x (6,), P (6, 6); True if accepted."""
+    return not (_update_row(x, P, z, R, gate_chi2) > gate_chi2)
 
 
 @njit(cache=True)
@@ -132,3 +151,51 @@ def close_pairs(pos, radius):
                 out[m, 1] = j
                 m += 1
     return out[:m]
+
+
+@njit(cache=True)
+def nearest_assignment(tracks, z):
+    """The optimal (minimum total distance) one-to-one assignment between the rows of tracks (m, 3)
+    and z (c, 3) when it is simply everyone's nearest: if m <= c and the tracks' nearest
+    measurements are all different, no other assignment can be cheaper (likewise with the roles
+    swapped). Returns (rows, cols, distances) sorted by row, as scipy's linear_sum_assignment,
+    or ok False when nearest choices collide (the caller then solves the assignment problem)."""
+    m, c = tracks.shape[0], z.shape[0]
+    d2 = np.empty((m, c))
+    for i in range(m):
+        for j in range(c):
+            dx = tracks[i, 0] - z[j, 0]
+            dy = tracks[i, 1] - z[j, 1]
+            dz = tracks[i, 2] - z[j, 2]
+            d2[i, j] = dx * dx + dy * dy + dz * dz
+    k = min(m, c)
+    rows = np.empty(k, dtype=np.int64)
+    cols = np.empty(k, dtype=np.int64)
+    dist = np.empty(k)
+    if m <= c:
+        taken = np.zeros(c, dtype=np.bool_)
+        for i in range(m):
+            best = 0
+            for j in range(1, c):
+                if d2[i, j] < d2[i, best]:
+                    best = j
+            if taken[best]:
+                return rows, cols, dist, False
+            taken[best] = True
+            rows[i], cols[i], dist[i] = i, best, np.sqrt(d2[i, best])
+    else:
+        owner = np.full(m, -1, dtype=np.int64)
+        for j in range(c):
+            best = 0
+            for i in range(1, m):
+                if d2[i, j] < d2[best, j]:
+                    best = i
+            if owner[best] >= 0:
+                return rows, cols, dist, False
+            owner[best] = j
+        n = 0
+        for i in range(m):
+            if owner[i] >= 0:
+                rows[n], cols[n], dist[n] = i, owner[i], np.sqrt(d2[i, owner[i]])
+                n += 1
+    return rows, cols, dist, True

@@ -31,7 +31,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from flightstack.control.types import Neighbour
-from flightstack.perception.kernels import close_pairs, cluster_labels, cluster_sums, cv_update_rows
+from flightstack.perception.kernels import (close_pairs, cluster_labels, cluster_sums, cv_update_rows,
+                                           nearest_assignment)
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -55,6 +56,7 @@ def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
 
 _CV_CACHE: dict = {}
 BRUTE_FORCE_MAX_TRACKS = 48   # merge check: brute force up to this many tracks, KD-tree above
+BRUTE_FORCE_MAX_POINTS = 96   # clustering: brute-force pairs up to this many returns, KD-tree above
 
 
 def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
@@ -67,10 +69,14 @@ def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def cluster_points(points_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, int]:
-    """Single-linkage clusters of a scan: (labels (k,), number of clusters)."""
+    """Single-linkage clusters of a scan: (labels (k,), number of clusters). The pairs closer than
+    radius_m come from a KD-tree, or for a small scan (<= BRUTE_FORCE_MAX_POINTS returns, a few
+    neighbours) from a compiled all-pairs loop - same pairs, so the same clusters."""
     k = len(points_m)
     if k == 0:
         return np.zeros(0, dtype=np.int64), 0
+    if k <= BRUTE_FORCE_MAX_POINTS:
+        return connected_labels(k, close_pairs(np.ascontiguousarray(points_m, dtype=float), float(radius_m)))
     return connected_labels(k, cKDTree(points_m).query_pairs(radius_m, output_type="ndarray"))
 
 
@@ -182,9 +188,14 @@ class NeighbourTracker:
         self._out = None
         used = np.zeros(len(z), dtype=bool)
         if len(self.ids) and len(z):
-            cost = np.linalg.norm(self.x[:, None, :3] - z[None, :, :], axis=2)
-            rows, cols = linear_sum_assignment(cost)
-            ok = cost[rows, cols] <= self.gate_m
+            # Hungarian assignment on distance; when everyone's nearest is distinct that is the
+            # optimum already (the usual case: neighbours are metres apart, gate 0.8 m).
+            rows, cols, dist, simple = nearest_assignment(np.ascontiguousarray(self.x[:, :3]), z)
+            if not simple:
+                cost = np.linalg.norm(self.x[:, None, :3] - z[None, :, :], axis=2)
+                rows, cols = linear_sum_assignment(cost)
+                dist = cost[rows, cols]
+            ok = dist <= self.gate_m
             rows, cols = rows[ok], cols[ok]
             if len(rows):
                 self._update_rows(rows, z[cols])

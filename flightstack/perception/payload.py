@@ -4,7 +4,9 @@ Camera measurement: z = own position + bearing_unit * distance (local-level fram
 with an anisotropic covariance: sigma along the bearing = distance_frac * d (size-based depth),
 across it = d * bearing_sigma (box-centre bearing):
     R = s_par^2 b b^T + s_perp^2 (I - b b^T).
-A filterpy KalmanFilter with a constant-velocity model [x, y, z, vx, vy, vz] smooths it; missed
+A constant-velocity Kalman filter [x, y, z, vx, vy, vz] smooths it (filterpy's equations; backend
+"compiled" (default) runs them in `kernels.cv_gated_update`, backend "filterpy" in a
+filterpy.kalman.KalmanFilter - a test checks they agree to 1e-9); missed
 frames (detected False or no message) only predict (coast). Measurements failing a chi-square
 gate (3 dof, `gate_chi2`) are dropped as false detections - but `reinit_after_rejects` rejections
 in a row mean the filter, not the camera, is wrong (the payload manoeuvred harder than the model
@@ -26,9 +28,11 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightstack.perception.messages import PayloadDetection, TensionReading
+from flightstack.perception.kernels import cv_gated_update
 from flightstack.perception.neighbours import cv_model
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
+_DIAG = (np.arange(3), np.arange(3))
 
 
 class PayloadTracker:
@@ -38,7 +42,11 @@ class PayloadTracker:
                  min_sigma_m: float = 0.02, accel_var: float = 4.0, timeout_s: float = 1.0,
                  gate_chi2: float = 16.27, reinit_after_rejects: int = 3, init_speed_sigma_m_s: float = 1.0,
                  cable_length_m: float | None = None, cable_sigma_m: float = 0.1,
-                 taut_tension_n: float = 2.0, hook_offset_m=(0.0, 0.0, -0.12), anchor_to_centre_m: float = 0.1):
+                 taut_tension_n: float = 2.0, hook_offset_m=(0.0, 0.0, -0.12), anchor_to_centre_m: float = 0.1,
+                 backend: str = "compiled"):
+        if backend not in ("compiled", "filterpy"):
+            raise ValueError(f"backend must be 'compiled' or 'filterpy', got {backend!r}")
+        self.backend = backend
         self.bearing_sigma_rad = math.radians(bearing_sigma_deg)
         self.distance_frac = float(distance_frac)
         self.min_sigma_m = float(min_sigma_m)
@@ -54,7 +62,13 @@ class PayloadTracker:
         self.taut_tension_n = float(taut_tension_n)
         self.hook_offset_m = np.asarray(hook_offset_m, dtype=float)
         self.anchor_to_centre_m = float(anchor_to_centre_m)
-        self.kf: KalmanFilter | None = None
+        self.x: np.ndarray | None = None          # filter state (6,) and covariance (6, 6); None: no track
+        self.P: np.ndarray | None = None
+        self._kf = KalmanFilter(dim_x=6, dim_z=3) if backend == "filterpy" else None
+        if self._kf is not None:
+            self._kf.H = _H
+        self._cable_r = np.eye(3) * self.cable_sigma_m ** 2
+        self._anchor_drop_m = np.array([0.0, 0.0, self.anchor_to_centre_m])
         self._t_s: float | None = None
         self._last_camera_t_s = -math.inf
         self.rejected = 0
@@ -62,37 +76,47 @@ class PayloadTracker:
     def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
         """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
         b = np.asarray(det.bearing_unit, dtype=float)
-        b = b / np.linalg.norm(b)
+        b = b / math.sqrt(float(b @ b))
         d = float(det.distance_m)
         bb = np.outer(b, b)
         s_par = max(self.distance_frac * d, self.min_sigma_m)
         s_perp = max(self.bearing_sigma_rad * d, self.min_sigma_m)
-        return np.asarray(own_position_m, dtype=float) + b * d, s_par ** 2 * bb + s_perp ** 2 * (np.eye(3) - bb)
+        r = (s_par ** 2 - s_perp ** 2) * bb
+        r[_DIAG] += s_perp ** 2                     # s_par^2 b b' + s_perp^2 (I - b b')
+        return np.asarray(own_position_m, dtype=float) + b * d, r
 
     def _predict(self, t_s: float) -> None:
-        if self.kf is not None and self._t_s is not None and t_s > self._t_s:
+        if self.x is not None and self._t_s is not None and t_s > self._t_s:
             f, q = cv_model(t_s - self._t_s, self.accel_var)
-            self.kf.predict(F=f, Q=q)
+            if self._kf is not None:
+                self._kf.x, self._kf.P = self.x, self.P
+                self._kf.predict(F=f, Q=q)
+                self.x, self.P = self._kf.x, self._kf.P
+            else:
+                self.x = f @ self.x
+                self.P = f @ self.P @ f.T + q
         if self._t_s is None or t_s > self._t_s:
             self._t_s = t_s
 
     def _init(self, z: np.ndarray, r: np.ndarray) -> None:
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.x = np.concatenate([z, np.zeros(3)])
-        kf.P = np.zeros((6, 6))
-        kf.P[:3, :3] = r
-        kf.P[3:, 3:] = np.eye(3) * self.init_speed_sigma_m_s ** 2
-        kf.H = _H
-        self.kf = kf
+        self.x = np.concatenate([z, np.zeros(3)])
+        self.P = np.zeros((6, 6))
+        self.P[:3, :3] = r
+        self.P[3:, 3:] = np.eye(3) * self.init_speed_sigma_m_s ** 2
 
     def _gated_update(self, z: np.ndarray, r: np.ndarray) -> bool:
-        y = z - self.kf.x[:3]
-        s = self.kf.P[:3, :3] + r
-        if float(y @ np.linalg.solve(s, y)) > self.gate_chi2:
+        if self._kf is None:
+            ok = cv_gated_update(self.x, self.P, z, np.ascontiguousarray(r), self.gate_chi2)
+        else:
+            y = z - self.x[:3]
+            ok = not float(y @ np.linalg.solve(self.P[:3, :3] + r, y)) > self.gate_chi2
+            if ok:
+                self._kf.x, self._kf.P = self.x.copy(), self.P.copy()
+                self._kf.update(z, R=r)
+                self.x, self.P = self._kf.x, self._kf.P
+        if not ok:
             self.rejected += 1
-            return False
-        self.kf.update(z, R=r)
-        return True
+        return ok
 
     def update(self, det: PayloadDetection | None, own_position_m, t_s: float,
                tension: TensionReading | None = None):
@@ -102,7 +126,7 @@ class PayloadTracker:
         if (own_ok and det is not None and det.detected and np.isfinite(det.distance_m) and det.distance_m > 0
                 and np.isfinite(det.bearing_unit).all() and np.linalg.norm(det.bearing_unit) > 0.5):
             z, r = self.camera_measurement(det, own_position_m)
-            if self.kf is None or self._t_s - self._last_camera_t_s > self.timeout_s:
+            if self.x is None or self._t_s - self._last_camera_t_s > self.timeout_s:
                 self._init(z, r)
                 self._last_camera_t_s = self._t_s
             elif self._gated_update(z, r):
@@ -115,21 +139,21 @@ class PayloadTracker:
                     self._last_camera_t_s = self._t_s
                     self._rejects_in_row = 0
                     self.reinits += 1
-        if (own_ok and self.cable_length_m is not None and self.kf is not None and tension is not None
+        if (own_ok and self.cable_length_m is not None and self.x is not None and tension is not None
                 and np.isfinite(tension.direction_unit).all()
                 and tension.attached and tension.tension_n >= self.taut_tension_n and not self.lost):
             z = (np.asarray(own_position_m, dtype=float) + self.hook_offset_m
                  + np.asarray(tension.direction_unit, dtype=float) * self.cable_length_m
-                 - np.array([0.0, 0.0, self.anchor_to_centre_m]))
-            self._gated_update(z, np.eye(3) * self.cable_sigma_m ** 2)
+                 - self._anchor_drop_m)
+            self._gated_update(z, self._cable_r)
         return self.estimate()
 
     @property
     def lost(self) -> bool:
-        return self.kf is None or self._t_s is None or self._t_s - self._last_camera_t_s > self.timeout_s
+        return self.x is None or self._t_s is None or self._t_s - self._last_camera_t_s > self.timeout_s
 
     def estimate(self):
         """(position (3,), velocity (3,)) absolute ENU, or (None, None) after the timeout."""
         if self.lost:
             return None, None
-        return self.kf.x[:3].copy(), self.kf.x[3:].copy()
+        return self.x[:3].copy(), self.x[3:].copy()
