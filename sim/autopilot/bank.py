@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from sim.airframe import Airframe
-from sim.autopilot import kernels, quat
+from sim.autopilot import kernels, kernels_nav, quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, VehicleEstimate
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
@@ -22,7 +22,7 @@ from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import ParamStore, ParamTable
-from sim.autopilot.position_control import PositionControl, thrust_to_attitude
+from sim.autopilot.position_control import PositionControl
 from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
@@ -82,6 +82,7 @@ class AutopilotBank:
         self.motor_cmd = np.zeros((self.n, 4))
         self._hover_used = self.hover_thrust.copy()
         self._gains_version, self._gains = -1, None
+        self._nav_version, self._nav_gains = -1, None
         mx = self.mixer
         self._mix_const = (mx._thrust_col.copy(), np.ascontiguousarray(mx._roll), np.ascontiguousarray(mx._pitch),
                            np.ascontiguousarray(mx._yaw), np.ascontiguousarray(mx.B), mx.thrust_scale.copy(),
@@ -267,16 +268,17 @@ class AutopilotBank:
             v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
             frac = quat.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
             vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)
-        thr = pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
-                        self.tasks.acc_sp, hover, tilt, vz_up)
-        if np.any(in_ramp):
-            pc.reset(in_ramp)          # nothing to integrate while the thrust is being ramped up
-        if np.any(idle):
-            pc.reset(idle)
-            thr[idle] = 0.0
-            pc.thr_sp[idle] = 0.0
-            pc.collective[idle] = 0.0
-        self.att_sp_wxyz = thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp)
+        if self._nav_version != self.table.version:
+            self._nav_gains, self._nav_version = kernels_nav.nav_gains(self.table, self.nav_dt_s), self.table.version
+        n = self.n
+        vel_sp, acc_sp, thr, coll = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+        kernels_nav.position_control(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
+                                     self.tasks.acc_sp, hover, tilt, vz_up, self._nav_gains, self.nav_dt_s, in_ramp,
+                                     idle, pc.vel_int, pc.vel_dot, vel_sp, acc_sp, thr, coll)
+        pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective = vel_sp, acc_sp, thr, coll
+        q_sp = np.empty((n, 4))
+        kernels_nav.thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp, q_sp)
+        self.att_sp_wxyz = q_sp
         self.thrust_sp = pc.collective.copy()
 
 

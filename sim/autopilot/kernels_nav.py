@@ -1,0 +1,184 @@
+"""numba kernels for the navigation-rate part (EKF2 rate, every `nav_every` ticks): position
+control (PositionControl.update, incl. the bank's ramp/idle resets) and thrust_to_attitude.
+
+Plain loops over vehicles, float64, the same formulas and order as the numpy reference in
+position_control.py (the readable specification, checked against these kernels in the tests).
+NaN in a setpoint component means "not set", exactly as there (PX4 addIfNotNan).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.autopilot.hover_thrust_estimator import G_M_S2
+from sim.autopilot.kernels import njit
+
+
+@njit(cache=True)
+def _add_if_not_nan(sp, add):
+    if sp != sp:
+        return add
+    if add != add:
+        return sp
+    return sp + add
+
+
+@njit(cache=True)
+def _zn(x):
+    return x if x == x else 0.0
+
+
+@njit(cache=True)
+def _constrain_xy(v0x, v0y, v1x, v1y, vmax):
+    """ControlMath::constrainXY: |v0 + v1| <= vmax, v0 kept whole when it fits."""
+    tx, ty = v0x + v1x, v0y + v1y
+    if math.sqrt(tx * tx + ty * ty) <= vmax:
+        return tx, ty
+    n0 = math.sqrt(v0x * v0x + v0y * v0y)
+    if n0 >= vmax:
+        k = vmax / (n0 if n0 > 0 else 1.0)
+        return v0x * k, v0y * k
+    a = v1x * v1x + v1y * v1y
+    b = 2.0 * (v0x * v1x + v0y * v1y)
+    c = n0 * n0 - vmax * vmax
+    disc = max(b * b - 4 * a * c, 0.0)
+    s = (-b + math.sqrt(disc)) / (2 * a) if a > 1e-12 else 0.0
+    s = min(max(s, 0.0), 1.0)
+    return v0x + s * v1x, v0y + s * v1y
+
+
+@njit(cache=True)
+def position_control(pos, vel, acc_meas, pos_sp, vel_ff, acc_ff, hover, tilt_max, vz_up, gains, dt, reset, idle,
+                     vel_int, vel_dot, vel_sp_out, acc_sp_out, thr_out, coll_out):
+    """PositionControl.update for all vehicles. gains (N, 14): MPC_ XY_P, Z_P, XY_VEL_P_ACC,
+    Z_VEL_P_ACC, XY_VEL_I_ACC, Z_VEL_I_ACC, XY_VEL_D_ACC, Z_VEL_D_ACC, the MPC_VELD_LP filter
+    factor, XY_VEL_MAX, Z_VEL_MAX_DN, THR_MIN, THR_MAX, THR_XY_MARG (see `nav_gains`).
+    After the update: integrator zeroed where reset (takeoff ramp, idle), thrust zero where idle."""
+    g = G_M_S2
+    vsp, vpos0, err, acc = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(pos.shape[0]):
+        gp = (gains[i, 0], gains[i, 0], gains[i, 1])
+        gvp = (gains[i, 2], gains[i, 2], gains[i, 3])
+        gvi = (gains[i, 4], gains[i, 4], gains[i, 5])
+        gvd = (gains[i, 6], gains[i, 6], gains[i, 7])
+        alpha = gains[i, 8]
+        for k in range(3):
+            vel_dot[i, k] += alpha * (acc_meas[i, k] - vel_dot[i, k])
+            vp = (pos_sp[i, k] - pos[i, k]) * gp[k]
+            vsp[k] = _add_if_not_nan(vel_ff[i, k], vp)
+            vpos0[k] = _zn(vp)
+        if vsp[0] == vsp[0] and vsp[1] == vsp[1]:
+            vsp[0], vsp[1] = _constrain_xy(vpos0[0], vpos0[1], _zn(vsp[0] - vpos0[0]), _zn(vsp[1] - vpos0[1]),
+                                           gains[i, 9])
+        if vsp[2] == vsp[2]:
+            vsp[2] = min(max(vsp[2], -gains[i, 10]), vz_up[i])
+        for k in range(3):
+            vel_sp_out[i, k] = vsp[k]
+            err[k] = vsp[k] - vel[i, k]
+            acc_vel = err[k] * gvp[k] + vel_int[i, k] - vel_dot[i, k] * gvd[k]
+            acc[k] = _zn(_add_if_not_nan(acc_ff[i, k], acc_vel))
+            acc_sp_out[i, k] = acc[k]
+        # acceleration -> thrust: body z along (a_x, a_y, g), tilt-limited
+        nb = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + g * g)
+        bx, by, bz = acc[0] / nb, acc[1] / nb, g / nb
+        dot = min(max(bz, -1.0), 1.0)
+        ang = min(math.acos(dot), tilt_max[i])
+        rx, ry, rz = bx - dot * 0.0, by - dot * 0.0, bz - dot * 1.0
+        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if rn < 1e-7:
+            rx, ry, rz = 1.0, 0.0, 0.0
+        else:
+            rx, ry, rz = rx / rn, ry / rn, rz / rn
+        ca, sa = math.cos(ang), math.sin(ang)
+        bx, by, bz = ca * 0.0 + sa * rx, ca * 0.0 + sa * ry, ca * 1.0 + sa * rz
+        thr_min, thr_max = gains[i, 11], gains[i, 12]
+        coll = max((acc[2] + g) * (hover[i] / g) / bz, thr_min)
+        tx, ty, tz = bx * coll, by * coll, bz * coll
+        ez = _zn(err[2])
+        if (tz <= thr_min and ez <= 0) or (tz >= thr_max and ez >= 0):
+            ez = 0.0
+        # vertical priority, MPC_THR_XY_MARG kept for horizontal
+        txy_n = math.sqrt(tx * tx + ty * ty)
+        alloc_h = min(txy_n, gains[i, 13])
+        tz = min(tz, math.sqrt(max(thr_max ** 2 - alloc_h ** 2, 0.0)))
+        txy_max = math.sqrt(max(thr_max ** 2 - tz ** 2, 0.0))
+        if txy_n > txy_max:
+            sc = txy_max / (txy_n if txy_n > 0 else 1.0)
+            tx, ty = tx * sc, ty * sc
+        # tracking anti-windup horizontally
+        px, py = tx * (g / hover[i]), ty * (g / hover[i])
+        arw = 2.0 / gains[i, 2]
+        lx, ly = acc[0], acc[1]
+        if acc[0] ** 2 + acc[1] ** 2 > px ** 2 + py ** 2:
+            lx, ly = px, py
+        e = (_zn(err[0] - arw * (acc[0] - lx)), _zn(err[1] - arw * (acc[1] - ly)), ez)
+        for k in range(3):
+            vel_int[i, k] += e[k] * gvi[k] * dt
+        vel_int[i, 2] = min(max(vel_int[i, 2], -g), g)
+        if reset[i] or idle[i]:
+            vel_int[i, 0], vel_int[i, 1], vel_int[i, 2] = 0.0, 0.0, 0.0
+        if idle[i]:
+            tx, ty, tz = 0.0, 0.0, 0.0
+        thr_out[i, 0], thr_out[i, 1], thr_out[i, 2] = tx, ty, tz
+        coll_out[i] = math.sqrt(tx * tx + ty * ty + tz * tz)
+
+
+@njit(cache=True)
+def thrust_to_attitude(thr, yaw, q_out):
+    """ControlMath::thrustToAttitude (ENU/FLU): body z along thr, body x towards yaw; wxyz, w >= 0."""
+    for i in range(thr.shape[0]):
+        tx, ty, tz = thr[i, 0], thr[i, 1], thr[i, 2]
+        n = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if n > 1e-6:
+            zx, zy, zz = tx / n, ty / n, tz / n
+        else:
+            zx, zy, zz = 0.0, 0.0, 1.0
+        cx, cy, cz = -math.sin(yaw[i]), math.cos(yaw[i]), 0.0
+        xx, xy, xz = cy * zz - cz * zy, cz * zx - cx * zz, cx * zy - cy * zx
+        nx = math.sqrt(xx * xx + xy * xy + xz * xz)
+        if nx > 1e-9:
+            xx, xy, xz = xx / nx, xy / nx, xz / nx
+        yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+        # rotation matrix with columns x, y, z: r[a][b] = column b, component a
+        r00, r01, r02 = xx, yx, zx
+        r10, r11, r12 = xy, yy, zy
+        r20, r21, r22 = xz, yz, zz
+        tr = r00 + r11 + r22
+        best, k = tr, 0
+        if r00 > best:
+            best, k = r00, 1
+        if r11 > best:
+            best, k = r11, 2
+        if r22 > best:
+            k = 3
+        if k == 0:
+            s = math.sqrt(max(1.0 + tr, 1e-12)) * 2
+            w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+        elif k == 1:
+            s = math.sqrt(max(1.0 + r00 - r11 - r22, 1e-12)) * 2
+            w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+        elif k == 2:
+            s = math.sqrt(max(1.0 - r00 + r11 - r22, 1e-12)) * 2
+            w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+        else:
+            s = math.sqrt(max(1.0 - r00 - r11 + r22, 1e-12)) * 2
+            w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+        nq = math.sqrt(w * w + x * x + y * y + z * z)
+        if nq > 0:
+            w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        if w < 0:
+            w, x, y, z = -w, -x, -y, -z
+        q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = w, x, y, z
+
+
+def nav_gains(p, dt_s: float) -> np.ndarray:
+    """(N, 14) gain table for `position_control` from the ParamTable `p` (numpy, rebuilt by the
+    caller only when a parameter changes)."""
+    fc = p["MPC_VELD_LP"]
+    alpha = np.where(fc > 0, 1.0 - np.exp(-2 * np.pi * fc * dt_s), 1.0)
+    cols = [p[k] for k in ("MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_Z_VEL_P_ACC", "MPC_XY_VEL_I_ACC",
+                           "MPC_Z_VEL_I_ACC", "MPC_XY_VEL_D_ACC", "MPC_Z_VEL_D_ACC")]
+    cols += [alpha] + [p[k] for k in ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_DN", "MPC_THR_MIN", "MPC_THR_MAX",
+                                      "MPC_THR_XY_MARG")]
+    return np.ascontiguousarray(np.stack(cols, axis=1), dtype=float)
