@@ -236,3 +236,11 @@ def test_raycast_ray_culling_matches_full_scan(bullet_world):
     for a, b in zip(culled, full):
         assert len(a) == len(b) > 0
         np.testing.assert_allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-9)
+
+
+def test_quaternion_matrix_equals_scipy():
+    from scipy.spatial.transform import Rotation
+    from sim.sensors.suite import quat_xyzw_to_matrix
+    q = np.random.default_rng(30).normal(size=(500, 4)) * 3.0          # not normalised
+    np.testing.assert_allclose(quat_xyzw_to_matrix(q), Rotation.from_quat(q).as_matrix(), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(quat_xyzw_to_matrix(q[0]), Rotation.from_quat(q[0]).as_matrix(), rtol=0, atol=1e-14)

@@ -17,7 +17,6 @@ runner how often to call `sample` (None: every control tick).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from mission.schema import Mission
@@ -29,6 +28,27 @@ from sim.sensors.load_cell import LoadCellParams, read_load_cells
 from sim.state import WorldState
 
 RAYCAST_DEFAULT_RATE_HZ = 10.0
+
+
+def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (x, y, z, w; normalised here) -> (..., 3, 3) rotation matrices, as
+    scipy's Rotation.from_quat(q).as_matrix() (the test checks) without its per-call overhead."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz, ww = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = xx - yy - zz + ww
+    m[..., 1, 0] = 2 * (xy + zw)
+    m[..., 2, 0] = 2 * (xz - yw)
+    m[..., 0, 1] = 2 * (xy - zw)
+    m[..., 1, 1] = -xx + yy - zz + ww
+    m[..., 2, 1] = 2 * (yz + xw)
+    m[..., 0, 2] = 2 * (xz + yw)
+    m[..., 1, 2] = 2 * (yz - xw)
+    m[..., 2, 2] = -xx - yy + zz + ww
+    return m
 
 
 class SensorSuite:
@@ -81,14 +101,14 @@ class SensorSuite:
 
     def _derotation(self, state: WorldState, estimates):
         """(R_true (N,3,3), derot (N,3,3) = R_est R_true^T)."""
-        r_true = Rotation.from_quat(state.robot_quat_xyzw).as_matrix()
+        r_true = quat_xyzw_to_matrix(state.robot_quat_xyzw)
         if estimates is None:
             return r_true, np.broadcast_to(np.eye(3), r_true.shape)
         q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
         q_xyzw = np.concatenate([q[:, 1:], q[:, :1]], axis=1)
         bad = ~np.isfinite(q_xyzw).all(axis=1) | (np.linalg.norm(q_xyzw, axis=1) < 1e-6)
         q_xyzw[bad] = state.robot_quat_xyzw[bad]
-        r_est = Rotation.from_quat(q_xyzw).as_matrix()
+        r_est = quat_xyzw_to_matrix(q_xyzw)
         return r_true, r_est @ np.transpose(r_true, (0, 2, 1))
 
     def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
@@ -119,7 +139,7 @@ class SensorSuite:
         det, bearing, dist = detect_payload(pos, body_z, derot, pay, self.camera, rng)
         anchor = getattr(state, "anchor_pos_m", None)
         if anchor is None:
-            anchor = pay + Rotation.from_quat(state.payload_quat_xyzw).apply(self._anchor_local)
+            anchor = pay + self._anchor_local @ quat_xyzw_to_matrix(state.payload_quat_xyzw).T
         ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.asarray(anchor, dtype=float),
                                          np.asarray(state.tension_n, dtype=float), state.attached, derot,
                                          self.load_cell, rng)
