@@ -342,3 +342,155 @@ def test_broken_or_nan_estimates_never_raise():
         if not errors:
             assert len(peer.of("LOCAL_POSITION_NED")) >= 49 and math.isnan(peer.of("LOCAL_POSITION_NED")[0].x)
             assert len(peer.of("HEARTBEAT")) == 1
+
+
+# --- hand-packed frames and the fast companion-side scanner vs pymavlink -------------------------
+from pymavlink.generator import mavcrc  # noqa: E402
+
+from flightstack.link import pymavlink_link, wire as link_wire  # noqa: E402
+from sim.mavlink import wire as sim_wire  # noqa: E402
+
+_INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
+               "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
+               "int64_t": (-2**63, 2**63 - 1)}
+
+
+def _random_fields(cls, rng):
+    """Random values for every field (0 and NaN often: truncation and NaN encoding are covered)."""
+    out = []
+    for ftype, n in zip(cls.fieldtypes, cls.array_lengths):
+        def one():
+            if ftype in ("float", "double"):
+                return float(rng.choice([0.0, math.nan, -0.0, rng.normal(0, 1e3), math.inf]))
+            lo, hi = _INT_RANGES[ftype.replace("_mavlink_version", "")]
+            return 0 if rng.random() < 0.3 else int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64)
+                                                     if lo == 0 else rng.integers(lo, hi, endpoint=True))
+        out.append([one() for _ in range(n)] if n else one())
+    return out
+
+
+def test_crc_matches_pymavlink_slow_crc():
+    rng = np.random.default_rng(3)
+    for n in [0, 1, 2, 17, 255, 300]:
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert sim_wire.x25crc(data) == link_wire.x25crc(data) == mavcrc.x25crc_slow(data).crc
+
+
+def test_every_hand_packed_type_is_byte_identical_to_pymavlink():
+    rng = np.random.default_rng(4)
+    packers = [(sim_wire, p) for p in sim_wire.PACKERS.values()] + [
+        (link_wire, p) for p in (pymavlink_link._SETPOINT, pymavlink_link._COMMAND_LONG, pymavlink_link._HEARTBEAT)]
+    assert {p.cls.msgname for _, p in packers} >= {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION",
+                                                    "HIGHRES_IMU", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"}
+    for mod, p in packers:
+        for k in range(60):
+            fields = _random_fields(p.cls, rng)
+            if p.cls.fieldtypes[-1] == "uint8_t_mavlink_version":
+                fields[-1] = 3
+            mav = M.MAVLink(None, int(rng.integers(1, 256)), int(rng.integers(0, 256)))
+            mav.seq = int(rng.integers(0, 256))
+            ours = p.frame(mav, fields)
+            theirs = p.cls(*fields).pack(mav)
+            assert ours == theirs, (p.cls.msgname, fields)
+            parsed = M.MAVLink(None).parse_buffer(ours)
+            assert len(parsed) == 1 and parsed[0].get_msgId() == p.cls.id
+
+
+def test_encoder_send_writes_the_same_bytes_as_pymavlink_send():
+    """Every stream the vehicle hand-packs, from a tilted, moving estimate: same frames, same
+    sequence numbers as encoding the message object with pymavlink."""
+    bank = FakeBank()
+    bank.pos[0], bank.vel[0], bank.acc[0] = (3.0, -2.0, 5.5), (0.4, 0.3, -0.2), (0.1, 0.0, 0.3)
+    bank.quat[0] = np.array([0.95, 0.05, -0.1, 0.28]) / np.linalg.norm([0.95, 0.05, -0.1, 0.28])
+    veh, _ = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, veh, HOME, gripper=lambda i, r: None)
+    est = bank.estimate(0)
+    from sim.mavlink.telemetry import ID
+    fast_ids = [i for i in ID.values() if i in sim_wire.PACKERS]
+    assert len(fast_ids) >= 11
+
+    class Sink:
+        def __init__(self):
+            self.parts = []
+
+        def write(self, b):
+            self.parts.append(bytes(b))
+    a, b = Sink(), Sink()
+    ma, mb = M.MAVLink(a, 1, 1), M.MAVLink(b, 1, 1)
+    ma.seq = mb.seq = 250                          # wraps past 255
+    for t in (0.0, 0.02, 1.234):
+        for mid in fast_ids:
+            assert ep.encoder.send(ma, mid, est, t, armable=bool(mid % 2))
+            mb.send(ep.encoder.build(mid, est, t, armable=bool(mid % 2)))
+    assert a.parts == b.parts and len(a.parts) == 3 * len(fast_ids) and ma.seq == mb.seq
+
+
+def _mixed_stream(rng):
+    """Telemetry of many types, STATUSTEXT (strings), MAVLink 1, unknown ids, bad CRCs, junk."""
+    mav = M.MAVLink(None, 1, 1)
+    out = []
+    for k in range(400):
+        r = rng.random()
+        if r < 0.55:
+            cls = [M.MAVLink_local_position_ned_message, M.MAVLink_attitude_quaternion_message,
+                   M.MAVLink_highres_imu_message, M.MAVLink_heartbeat_message, M.MAVLink_command_ack_message,
+                   M.MAVLink_global_position_int_message, M.MAVLink_sys_status_message][k % 7]
+            f = _random_fields(cls, rng)
+            if cls is M.MAVLink_heartbeat_message:
+                f[-1] = 3
+            out.append(cls(*f).pack(mav))
+        elif r < 0.65:
+            out.append(mav.statustext_encode(4, b"hello %d" % k).pack(mav))
+        elif r < 0.7:
+            out.append(mav.home_position_encode(1, 2, 3, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 5).pack(mav))
+        elif r < 0.75:
+            out.append(mav.heartbeat_encode(1, 2, 3, 4, 5, 3).pack(mav, force_mavlink1=True))
+        elif r < 0.8:
+            fr = bytearray(mav.local_position_ned_encode(1, 1, 2, 3, 4, 5, 6).pack(mav))
+            fr[-1] ^= 0x55                          # bad CRC
+            out.append(bytes(fr))
+        elif r < 0.85:
+            out.append(b"\xfd\x03\x00\x00\x07\x01\x01\x39\x30\x00abc\x00\x00")   # unknown id 12345
+        else:
+            out.append(rng.integers(0, 256, int(rng.integers(1, 30)), dtype=np.uint8).tobytes())
+    return b"".join(out)
+
+
+def _as_dict(data_chunk, m):
+    if type(m) is link_wire.Frame:
+        return (m.msg_id, m.src_system, m.src_component, link_wire.decode(data_chunk, m)._asdict())
+    d = m.to_dict()
+    d.pop("mavpackettype", None)
+    return (m.get_msgId(), m.get_srcSystem(), m.get_srcComponent(), d if m.get_msgId() >= 0 else None)
+
+
+def _same(a, b):
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (a != a and b != b)
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_fast_scanner_sees_what_pymavlink_sees_in_any_chunking():
+    rng = np.random.default_rng(5)
+    stream = _mixed_stream(rng)
+    ref_mav = M.MAVLink(None)
+    ref_mav.robust_parsing = True
+    ref = [_as_dict(None, m) for m in ref_mav.parse_buffer(stream)]
+    assert sum(1 for r in ref if r[0] < 0) > 20 and len(ref) > 350
+    for trial in range(4):
+        mav = M.MAVLink(None)
+        mav.robust_parsing = True
+        got, pos, fast = [], 0, 0
+        while pos < len(stream):
+            n = int(rng.integers(1, 2000)) if trial else len(stream)
+            chunk = stream[pos:pos + n]
+            msgs = link_wire.parse(mav, chunk)
+            fast += sum(1 for m in msgs if type(m) is link_wire.Frame)
+            got += [_as_dict(chunk, m) for m in msgs]
+            pos += n
+        assert fast > 150
+        assert len(got) == len(ref) and all(_same(g, r) for g, r in zip(got, ref)), trial

@@ -1,79 +1,111 @@
-"""Cost of the MAVLink encode/decode path per vehicle per simulated second, in lockstep.
+"""Cost of the MAVLink path of a lockstep flight, per vehicle per autopilot tick (CPU time).
 
-N VehicleEndpoints on MemoryTransports (default rates: the onboard profile), each with a
-pymavlink peer that decodes all telemetry and streams one 50 Hz SET_POSITION_TARGET_LOCAL_NED
-(acceleration mask, like the flight stack). Endpoints update at the autopilot rate (250 Hz).
-The autopilot is a real AutopilotBank that is not stepped (its estimate() cost is included;
-physics is not). Prints milliseconds of process CPU time (time.process_time, robust to a busy machine) per vehicle per simulated second for the vehicle
-side (endpoint.update) and the companion side (decode + setpoint encode).
+N VehicleEndpoints on MemoryTransports, each with the flight stack's own PymavlinkLink on the
+other end (open_link("memory://")), exactly as swarmlift.fly wires them: the link connects,
+requests its streams (SET_MESSAGE_INTERVAL) and HOME_POSITION, then polls and sends one
+acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED, type_mask 3135) at the control rate.
+Endpoints update at the autopilot rate (250 Hz). The autopilot is a real AutopilotBank that
+is not stepped (its estimate() cost is included; physics is not). The first simulated second
+(connection, stream requests) is not timed.
 
-    PYTHONPATH=. python tools/bench_mavlink.py [--vehicles 6 100] [--seconds 2]
+`--codec pymavlink` swaps the hand-packed telemetry frames and the link's frame scanner back
+to pymavlink's own encoder/parser (MAVLink.send, parse_buffer) for a before/after comparison
+of the codec alone. Prints process CPU time (time.process_time) per vehicle per tick.
+
+    PYTHONPATH=. python tools/bench_mavlink.py [--vehicles 10 100] [--seconds 3] [--codec both]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
+from flightstack.link import open_link
+from flightstack.link import wire as link_wire
 from mission.schema import Home
 from sim.airframe import load_airframe
 from sim.autopilot.bank import AutopilotBank
+from sim.mavlink import wire as sim_wire
 from sim.mavlink.endpoint import VehicleEndpoint
 from sim.mavlink.transport import MemoryTransport
 
 
-def bench(n: int, seconds: float, rate_hz: float = 250.0, setpoint_hz: float = 50.0) -> dict:
+@contextlib.contextmanager
+def pymavlink_codec():
+    """Temporarily encode/parse with pymavlink only (the codec before the hand-packed frames)."""
+    saved = sim_wire.Packer.send, link_wire.Packer.send, link_wire.parse
+    sim_wire.Packer.send = lambda self, mav, fields: mav.send(self.cls(*fields))
+    link_wire.Packer.send = lambda self, mav, *fields: mav.send(self.cls(*fields))
+    link_wire.parse = lambda mav, data, fast_ok=None: mav.parse_buffer(data) or []
+    try:
+        yield
+    finally:
+        sim_wire.Packer.send, link_wire.Packer.send, link_wire.parse = saved
+
+
+def bench(n: int, seconds: float, rate_hz: float = 250.0, control_hz: float = 50.0, warmup_s: float = 1.0) -> dict:
     af = load_airframe("quadrotor")
     bank = AutopilotBank(n, af, 1.0 / rate_hz, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg),
                          0.02, 488.0)
     home = Home()
-    eps, peers = [], []
+    eps, links = [], []
     for i in range(n):
         veh, comp = MemoryTransport.pair()
-        eps.append(VehicleEndpoint(i, bank, veh, home, gripper=lambda i, r: None))
-        mav = mavlink.MAVLink(comp, srcSystem=200 + (i % 50), srcComponent=191)
-        mav.robust_parsing = True
-        peers.append((comp, mav))
-    ticks = int(round(seconds * rate_hz))
-    sp_every = int(round(rate_hz / setpoint_hz))
-    t_vehicle = t_peer = 0.0
-    rx_msgs = tx_bytes = 0
+        sysid = i % 250 + 1
+        eps.append(VehicleEndpoint(i, bank, veh, home, gripper=lambda i, r: None, sysid=sysid))
+        links.append(open_link("memory://", sysid, transport=comp))
+    every = int(round(rate_hz / control_hz))
+    warm = int(round(warmup_s * rate_hz))
+    ticks = warm + int(round(seconds * rate_hz))
+    t_vehicle = t_link = 0.0
+    msgs0 = bytes0 = 0
     for k in range(ticks):
+        if k == warm:
+            t_vehicle = t_link = 0.0
+            msgs0 = sum(ep.stats.tx_messages for ep in eps)
+            bytes0 = sum(ep.stats.tx_bytes for ep in eps)
         t = k / rate_hz
         c0 = time.process_time()
         for ep in eps:
             ep.update(t)
         c1 = time.process_time()
-        for i, (comp, mav) in enumerate(peers):
-            data = comp.read()
-            tx_bytes += len(data)
-            rx_msgs += len(mav.parse_buffer(data) or [])
-            if k % sp_every == 0:
-                mav.set_position_target_local_ned_send(int(t * 1000), i + 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 3135,
-                                                       0, 0, 0, 0, 0, 0, 0.1, -0.2, 0.05, 0, 0)
+        if k % every == 0:
+            for link in links:
+                link.poll(t)
+                link.send_setpoint(t, acceleration_m_s2=(0.1, -0.2, 0.05))
         c2 = time.process_time()
         t_vehicle += c1 - c0
-        t_peer += c2 - c1
-    accepted = sum(ep.stats.setpoints_accepted for ep in eps)
-    per = 1e3 / (n * seconds)
-    return {"n": n, "vehicle_ms": t_vehicle * per, "peer_ms": t_peer * per,
-            "msgs_per_vehicle_s": rx_msgs / (n * seconds), "bytes_per_vehicle_s": tx_bytes / (n * seconds),
-            "setpoints_accepted": accepted, "wall_s": t_vehicle + t_peer}
+        t_link += c2 - c1
+    n_ticks = n * (ticks - warm)
+    sim_s = n * seconds
+    ok = all(np.all(np.isfinite(link.telemetry.position_m)) for link in links)
+    return {"n": n, "vehicle_us": t_vehicle / n_ticks * 1e6, "link_us": t_link / n_ticks * 1e6,
+            "msgs_per_vehicle_s": (sum(ep.stats.tx_messages for ep in eps) - msgs0) / sim_s,
+            "bytes_per_vehicle_s": (sum(ep.stats.tx_bytes for ep in eps) - bytes0) / sim_s,
+            "setpoints_accepted": sum(ep.stats.setpoints_accepted for ep in eps), "telemetry_ok": ok,
+            "cpu_s": t_vehicle + t_link}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicles", type=int, nargs="+", default=[6, 100])
-    ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per run")
+    ap.add_argument("--vehicles", type=int, nargs="+", default=[10, 100])
+    ap.add_argument("--seconds", type=float, default=3.0, help="simulated seconds timed per run")
+    ap.add_argument("--codec", choices=["fast", "pymavlink", "both"], default="both")
     args = ap.parse_args(argv)
-    print(f"{'vehicles':>8} {'vehicle ms/veh/s':>17} {'companion ms/veh/s':>19} {'msgs/veh/s':>11} "
-          f"{'bytes/veh/s':>12} {'setpoints ok':>13} {'cpu s':>7}")
+    print(f"{'codec':>9} {'vehicles':>8} {'vehicle us/veh/tick':>20} {'link us/veh/tick':>17} "
+          f"{'total ms/veh/s':>15} {'msgs/veh/s':>11} {'bytes/veh/s':>12} {'setpoints ok':>13} {'cpu s':>6}")
+    codecs = ["pymavlink", "fast"] if args.codec == "both" else [args.codec]
     for n in args.vehicles:
-        r = bench(n, args.seconds)
-        print(f"{r['n']:>8} {r['vehicle_ms']:>17.1f} {r['peer_ms']:>19.1f} {r['msgs_per_vehicle_s']:>11.0f} "
-              f"{r['bytes_per_vehicle_s']:>12.0f} {r['setpoints_accepted']:>13} {r['wall_s']:>7.2f}")
+        for codec in codecs:
+            with (pymavlink_codec() if codec == "pymavlink" else contextlib.nullcontext()):
+                r = bench(n, args.seconds)
+            assert r["telemetry_ok"], "a link never received LOCAL_POSITION_NED"
+            total = (r["vehicle_us"] + r["link_us"]) * 250 / 1e3
+            print(f"{codec:>9} {r['n']:>8} {r['vehicle_us']:>20.1f} {r['link_us']:>17.1f} {total:>15.1f} "
+                  f"{r['msgs_per_vehicle_s']:>11.0f} {r['bytes_per_vehicle_s']:>12.0f} "
+                  f"{r['setpoints_accepted']:>13} {r['cpu_s']:>6.2f}")
     return 0
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 from mission import frames
 
-from . import px4_modes
+from . import px4_modes, wire
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
 from .convert import LANDED_NAMES, imu_acceleration_enu, normalised_quat
@@ -25,7 +25,8 @@ M = mavlink2
 ARM_FORCE_MAGIC = 21196.0                           # MAV_CMD_COMPONENT_ARM_DISARM param2
 _SIGNING_EPOCH_UNIX_S = 1420070400                  # MAVLink 2 signing timestamps count from 2015
 
-# Streams requested on connect (SET_MESSAGE_INTERVAL), Hz.
+# Streams requested on connect (SET_MESSAGE_INTERVAL), Hz; 0 turns off a stream of PX4's onboard
+# profile that this link never reads (the autopilot then spends nothing on it).
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
@@ -33,6 +34,10 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 0.0,              # Euler angles: ATTITUDE_QUATERNION carries the same
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.0,   # geodetic: the stack flies in local ENU
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 0.0,
 }
 
 # type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
@@ -41,6 +46,17 @@ _VEL_BITS = (8, 16, 32)
 _ACC_BITS = (64, 128, 256)
 YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
 _FIELD_BITS = np.array(_POS_BITS + _VEL_BITS + _ACC_BITS)
+
+# Telemetry decoded (newest sample per poll, in this order) and messages acted on one by one;
+# everything else the autopilot streams is CRC-checked and counted but never decoded.
+_TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+              M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+              M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
+_EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
+_USED = frozenset(_TELEMETRY + _EVENTS)
+_SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
+_COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
+_HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 
 def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> np.ndarray:
@@ -134,13 +150,21 @@ class PymavlinkLink(AutopilotLink):
         except Exception:                      # a dead socket must not take the flight stack down
             self.stats["write_errors"] += 1
 
+    def _send_fast(self, packer: wire.Packer, *fields) -> None:
+        """`_send(packer.cls(*fields))`, packed without pymavlink's per-byte CRC loop."""
+        if self._closed:
+            return
+        try:
+            packer.send(self.mav, *fields)
+        except Exception:
+            self.stats["write_errors"] += 1
+
     def _send_command_long(self, command_id: int, params: tuple, confirmation: int) -> None:
-        self._send(M.MAVLink_command_long_message(self.target_sysid, self.target_compid, command_id,
-                                                  min(confirmation, 255), *params))
+        self._send_fast(_COMMAND_LONG, self.target_sysid, self.target_compid, command_id,
+                        min(confirmation, 255), *(float(p) for p in params))
 
     def _send_heartbeat(self, now_s: float) -> None:
-        self._send(M.MAVLink_heartbeat_message(self.mav_type, M.MAV_AUTOPILOT_INVALID, 0, 0,
-                                               M.MAV_STATE_ACTIVE, 3))
+        self._send_fast(_HEARTBEAT, self.mav_type, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
         self._last_hb_sent_s = now_s
 
     def _request_streams(self, now_s: float) -> None:
@@ -163,21 +187,28 @@ class PymavlinkLink(AutopilotLink):
         latest = {}                            # telemetry: only the newest of each type matters
         if data:
             try:
-                msgs = self.mav.parse_buffer(data) or []
+                msgs = wire.parse(self.mav, data)
             except Exception:                  # robust_parsing should prevent this; belt and braces
                 msgs = []
                 self.stats["bad_packets"] += 1
                 self.mav.buf, self.mav.buf_index = bytearray(), 0
             for m in msgs:
-                mid = m.get_msgId()
+                if type(m) is wire.Frame:      # checked by the fast scanner, not decoded yet
+                    mid, src_sys, src_comp = m.msg_id, m.src_system, m.src_component
+                else:
+                    mid, src_sys, src_comp = m.get_msgId(), m.get_srcSystem(), m.get_srcComponent()
                 if mid < 0:                    # MAVLink_bad_data / unknown
                     self.stats["bad_packets"] += 1
                     continue
-                if m.get_srcSystem() != self.target_sysid or m.get_srcComponent() != self.target_compid:
+                if src_sys != self.target_sysid or src_comp != self.target_compid:
                     self.stats["foreign_messages"] += 1
                     continue
                 self.stats["messages"] += 1
                 self.telemetry.t_s = now_s
+                if mid not in _USED:
+                    continue                   # streamed by the autopilot, not used by this link
+                if type(m) is wire.Frame and mid in _EVENTS:
+                    m = wire.decode(data, m)
                 if mid == M.MAVLINK_MSG_ID_COMMAND_ACK:
                     self._on_ack(now_s, m)
                 elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -189,13 +220,11 @@ class PymavlinkLink(AutopilotLink):
                     self.status_texts.append((now_s, sev, text.rstrip("\x00")))
                 else:
                     latest[mid] = m
-        for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                    M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                    M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION):
+        for mid in _TELEMETRY:
             m = latest.get(mid)
             if m is not None:
                 try:
-                    self._decode_telemetry(now_s, mid, m)
+                    self._decode_telemetry(now_s, mid, wire.decode(data, m) if type(m) is wire.Frame else m)
                 except (ValueError, TypeError, OverflowError):
                     self.stats["bad_packets"] += 1
         self.commands.update(now_s)
@@ -295,9 +324,8 @@ class PymavlinkLink(AutopilotLink):
         yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else float("nan")
         yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
                     if not mask & YAW_RATE_IGNORE else float("nan"))
-        self._send(M.MAVLink_set_position_target_local_ned_message(
-            self._time_boot_ms(now_s), self.target_sysid, self.target_compid, M.MAV_FRAME_LOCAL_NED, mask,
-            *p, *v, *a, yaw, yaw_rate))
+        self._send_fast(_SETPOINT, self._time_boot_ms(now_s), self.target_sysid, self.target_compid,
+                        M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, yaw, yaw_rate)
         self.last_type_mask = mask
         self.stats["setpoints_sent"] += 1
 

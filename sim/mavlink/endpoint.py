@@ -27,6 +27,7 @@ COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
 GRIPPER_ACTUATION_S = 0.2         # simulated gripper travel time: IN_PROGRESS now, ACCEPTED after this
 MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulation
 _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
+_SYS_STATUS = ID["SYS_STATUS"]
 _UNSIGNED_OK = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
@@ -181,11 +182,8 @@ class VehicleEndpoint:
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         try:
             est = self.estimate()
-            msg = self.encoder.build(msg_id, est, self._t_s, self.armable() if msg_id == ID["SYS_STATUS"] else True)
-            if msg is None:
-                return False
-            link.mav.send(msg)
-            return True
+            return self.encoder.send(link.mav, msg_id, est, self._t_s,
+                                     self.armable() if msg_id == _SYS_STATUS else True)
         except Exception as err:       # a NaN/odd estimate must not kill the vehicle's link
             self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
             return False

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mission import frames
 from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
+from sim.mavlink.wire import PACKERS
 
 # GNSS time (SYSTEM_TIME.time_unix_usec) = this fixed epoch + simulated time: the swarm's shared
 # clock, identical in every lockstep run. 2025-01-01T00:00:00Z.
@@ -26,6 +27,7 @@ ID = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in (
     "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HOME_POSITION", "EXTENDED_SYS_STATE", "BATTERY_STATUS",
     "HIGHRES_IMU", "VFR_HUD", "AUTOPILOT_VERSION")}
 NAME = {v: k for k, v in ID.items()}
+_SYS_STATUS = ID["SYS_STATUS"]
 
 # Hz per message. "onboard": the offboard-API link (14540+i, memory links); "normal": GCS (14550).
 DEFAULT_RATES_HZ = {
@@ -55,6 +57,8 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_C
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_GRIPPER)
 
+_NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)   # ATTITUDE_QUATERNION.repr_offset_q: none
+
 _G_M_S2 = 9.81
 _MAG_NED_GAUSS = np.array([0.216, 0.015, 0.425])    # roughly Zurich's field (WMM), north/east/down
 
@@ -65,13 +69,11 @@ def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
     return int(min(max(round(x), lo), hi))
 
 
-def _rotate_inv(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """World vector -> body axes for attitude q (body->world), Hamilton (w, x, y, z)."""
-    w, x, y, z = q_wxyz
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r.T @ v
+def _rotate_inv(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: float) -> list[float]:
+    """World vector -> body axes for attitude q = (w, x, y, z) (body->world, Hamilton): R^T v."""
+    return [(1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
+            2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
+            2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz]
 
 
 def euler_from_quat(q_wxyz) -> tuple[float, float, float]:
@@ -90,7 +92,8 @@ def signing_timestamp(t_s: float) -> int:
 
 class StreamScheduler:
     """Per-link message intervals in integer microseconds of simulated time (deterministic).
-    A stream is due when t >= next_due; it then moves on by one interval (no catch-up bursts)."""
+    A stream is due when t >= next_due; the next one is then due at the following multiple of
+    its interval (no catch-up bursts; a newly set interval sends once at once, then on the grid)."""
 
     def __init__(self, defaults_hz: dict[str, float]):
         self.default_us = {ID[n]: int(round(1e6 / hz)) for n, hz in defaults_hz.items() if hz > 0}
@@ -129,8 +132,10 @@ class StreamScheduler:
         for m, nxt in self.next_due_us.items():
             if now_us >= nxt:
                 out.append(m)
-                nxt += self.interval_us[m]
-                self.next_due_us[m] = nxt if nxt > now_us else now_us + self.interval_us[m]
+                iv = self.interval_us[m]
+                # next one on the interval's grid (multiples of iv): streams of the same or of
+                # harmonic rates fall on the same ticks and share one snapshot of the estimate
+                self.next_due_us[m] = (now_us // iv + 1) * iv
         out.sort(key=lambda m: m != ID["HEARTBEAT"])     # heartbeat first, then id order
         return out
 
@@ -157,24 +162,31 @@ class TelemetryEncoder:
         self.gnss_accuracy_m = float(gnss_accuracy_m)
         self._snap: _Snapshot | None = None
         self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
-        self._mag_enu = frames.ned_to_enu(_MAG_NED_GAUSS)
+        self._mag_enu = frames.ned_to_enu(_MAG_NED_GAUSS).tolist()
 
     def snapshot(self, est, t_s: float) -> _Snapshot:
-        if self._snap is None or self._snap.t_s != t_s:
-            q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
-            pos = np.asarray(est.position_m, dtype=float)
-            f_enu = np.asarray(est.acceleration_m_s2, dtype=float) + np.array([0.0, 0.0, _G_M_S2])
-            ned = frames.enu_to_ned(np.stack([pos, np.asarray(est.velocity_m_s, dtype=float)])).tolist()
-            body = _rotate_inv(q_enu, np.stack([f_enu, self._mag_enu]).T).T        # world -> FLU body
-            frd = frames.flu_to_frd(np.stack([np.asarray(est.body_rates_rad_s, dtype=float), body[0], body[1]])).tolist()
-            q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
-            geo = (frames.enu_to_geodetic(pos, *self.home_geo) if np.all(np.isfinite(pos))
-                   else (math.nan, math.nan, math.nan))
-            self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
-                                   tuple(frd[1]), tuple(frd[2]), geo)
+        """NED/FRD quantities of `est`, computed once per `t_s` (every stream of a tick shares it).
+        Frame changes through mission.frames, one call per kind on stacked rows; the world ->
+        body rotation in plain floats (a 3x3 numpy product costs more than it computes)."""
+        snap = self._snap
+        if snap is not None and snap.t_s == t_s:
+            return snap
+        q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
+        w, x, y, z = q_enu.tolist()
+        pos = np.asarray(est.position_m, dtype=float)
+        ned = frames.enu_to_ned(np.array([pos, np.asarray(est.velocity_m_s, dtype=float)])).tolist()
+        ax, ay, az = np.asarray(est.acceleration_m_s2, dtype=float).tolist()
+        body = [_rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2), _rotate_inv(w, x, y, z, *self._mag_enu)]
+        frd = frames.flu_to_frd(np.array([np.asarray(est.body_rates_rad_s, dtype=float).tolist()] + body)).tolist()
+        q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
+        e, n, u = pos.tolist()
+        geo = (frames.enu_to_geodetic((e, n, u), *self.home_geo) if math.isfinite(e + n + u)
+               else (math.nan, math.nan, math.nan))
+        self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
+                               tuple(frd[1]), tuple(frd[2]), geo)
         return self._snap
 
-    # --- individual messages ------------------------------------------------------------------
+    # --- individual messages (field tuples for the hand-packed types, else message objects) ----
     def heartbeat(self, est, t_s):
         mode = FlightMode(int(est.mode))
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -190,32 +202,32 @@ class TelemetryEncoder:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE if est.armed else M.MAV_STATE_STANDBY
-        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+        return (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
                                          PX4_CUSTOM_MODE[mode], status, 3)
 
     def sys_status(self, est, t_s, armable: bool):
         health = SENSORS_PRESENT if armable else SENSORS_PRESENT & ~M.MAV_SYS_STATUS_PREARM_CHECK
         volt_mv, curr_ca, rem = self._battery(est)
-        return self.mav.sys_status_encode(SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt_mv,
+        return (SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt_mv,
                                           curr_ca, rem, 0, 0, 0, 0, 0, 0)
 
     def system_time(self, est, t_s):
-        return self.mav.system_time_encode(int(round((GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
+        return (int(round((GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
                                            int(t_s * 1000) & 0xFFFFFFFF)
 
     def attitude(self, est, t_s):
         s = self.snapshot(est, t_s)
         r = s.rates_frd
-        return self.mav.attitude_encode(int(t_s * 1000) & 0xFFFFFFFF, *s.euler, *r)
+        return (int(t_s * 1000) & 0xFFFFFFFF, *s.euler, *r)
 
     def attitude_quaternion(self, est, t_s):
         s = self.snapshot(est, t_s)
         r = s.rates_frd
-        return self.mav.attitude_quaternion_encode(int(t_s * 1000) & 0xFFFFFFFF, *s.q_ned, *r)
+        return (int(t_s * 1000) & 0xFFFFFFFF, *s.q_ned, *r, _NO_OFFSET_Q)
 
     def local_position_ned(self, est, t_s):
         s = self.snapshot(est, t_s)
-        return self.mav.local_position_ned_encode(int(t_s * 1000) & 0xFFFFFFFF,
+        return (int(t_s * 1000) & 0xFFFFFFFF,
                                                   *s.pos_ned, *s.vel_ned)
 
     def _heading_cdeg(self, s: _Snapshot) -> int:
@@ -226,7 +238,7 @@ class TelemetryEncoder:
         s = self.snapshot(est, t_s)
         lat, lon, alt = s.geo
         v = [c * 100.0 for c in s.vel_ned]
-        return self.mav.global_position_int_encode(
+        return (
             int(t_s * 1000) & 0xFFFFFFFF, _clamp_int(lat * 1e7, -900000000, 900000000),
             _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
             _clamp_int(-s.pos_ned[2] * 1e3, -2**31, 2**31 - 1),
@@ -239,7 +251,7 @@ class TelemetryEncoder:
         cog = (int(round(math.degrees(math.atan2(s.vel_ned[1], s.vel_ned[0])) * 100)) % 36000
                if vh > 0.1 else 65535)
         acc_mm = self.gnss_accuracy_m * 1e3
-        return self.mav.gps_raw_int_encode(
+        return (
             int(t_s * 1e6), M.GPS_FIX_TYPE_RTK_FIXED, _clamp_int(lat * 1e7, -900000000, 900000000),
             _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
             70, 110, _clamp_int(vh * 100, 0, 65534), cog, 22, _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
@@ -251,7 +263,7 @@ class TelemetryEncoder:
                                              0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t_s * 1e6))
 
     def extended_sys_state(self, est, t_s):
-        return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_MC, int(est.landed_state))
+        return (M.MAV_VTOL_STATE_MC, int(est.landed_state))
 
     def _battery(self, est) -> tuple[int, int, int]:
         """Synthetic 4S LiPo: (voltage mV, current cA, remaining %) from the remaining fraction."""
@@ -272,7 +284,7 @@ class TelemetryEncoder:
         s = self.snapshot(est, t_s)
         alt = s.geo[2] if math.isfinite(s.geo[2]) else self.home.alt_m
         press_hpa = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588 if alt < 40000 else 0.0
-        return self.mav.highres_imu_encode(int(t_s * 1e6), *s.acc_frd, *s.rates_frd, *s.mag_frd, press_hpa, 0.0,
+        return (int(t_s * 1e6), *s.acc_frd, *s.rates_frd, *s.mag_frd, press_hpa, 0.0,
                                            alt, 15.0 - 0.0065 * alt, 0x1BFF)
 
     def vfr_hud(self, est, t_s):
@@ -280,7 +292,7 @@ class TelemetryEncoder:
         vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
         hdg = self._heading_cdeg(s)
         thr = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
-        return self.mav.vfr_hud_encode(vh, vh, 0 if hdg == 65535 else hdg // 100,
+        return (vh, vh, 0 if hdg == 65535 else hdg // 100,
                                        _clamp_int(thr * 100, 0, 100), s.geo[2], -s.vel_ned[2])
 
     def autopilot_version(self, est, t_s):
@@ -289,11 +301,34 @@ class TelemetryEncoder:
                                                  custom, [0] * 8, [0] * 8, 0, 0,
                                                  0x5357_4C49_4654_0000 + self.sysid, [0] * 18)
 
+    def fields(self, msg_id: int, est, t_s: float, armable: bool = True):
+        """The fields of message `msg_id` (in pymavlink's `<name>_encode` order) for the types in
+        `wire.PACKERS`; None for the others."""
+        if msg_id not in PACKERS:
+            return None
+        if msg_id == _SYS_STATUS:
+            return self.sys_status(est, t_s, armable)
+        return getattr(self, NAME[msg_id].lower())(est, t_s)
+
+    def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
+        """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown."""
+        f = self.fields(msg_id, est, t_s, armable)
+        if f is not None:
+            PACKERS[msg_id].send(mav, f)
+            return True
+        msg = self.build(msg_id, est, t_s, armable)
+        if msg is None:
+            return False
+        mav.send(msg)
+        return True
+
     def build(self, msg_id: int, est, t_s: float, armable: bool = True):
-        """The message `msg_id` for this estimate, or None if this vehicle cannot produce it."""
+        """The message `msg_id` (a pymavlink message object), or None if this vehicle cannot
+        produce it."""
         name = NAME.get(msg_id)
         if name is None:
             return None
-        if name == "SYS_STATUS":
-            return self.sys_status(est, t_s, armable)
+        f = self.fields(msg_id, est, t_s, armable)
+        if f is not None:
+            return PACKERS[msg_id].cls(*f)
         return getattr(self, name.lower())(est, t_s)

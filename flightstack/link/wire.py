@@ -1,0 +1,176 @@
+"""MAVLink 2 frames without pymavlink's per-byte Python work (companion side).
+
+pymavlink's generated `common` dialect stays the definition of every message (ids, field order,
+struct formats, CRC_EXTRA); this module only avoids its slow parts:
+
+- `x25crc(data)`: the frame checksum (CRC-16/MCRF4XX) computed by `binascii.crc_hqx` (C) on the
+  bit-reversed bytes. Without the optional `fastcrc` package pymavlink runs a Python loop per byte.
+- `Packer(cls)`: packs one message type (numeric scalars only) into a frame byte-identical to `MAVLink.send` (same
+  header, sequence number, trailing-zero truncation, CRC), for unsigned links only.
+- `scan(data, ...)`: walks a chunk frame by frame (not byte by byte), checks every CRC, and
+  returns `Frame`s; a type that is not wanted is only checked, never decoded. Anything unusual
+  (junk, MAVLink 1, signed or truncated frames, unknown ids) stops the scan: the rest of the chunk
+  goes through pymavlink's own parser, so bad input is handled (and counted) exactly as before.
+tests/test_links.py checks these frames against pymavlink's encoder and decoder.
+"""
+from __future__ import annotations
+
+import binascii
+import struct
+from collections import namedtuple
+from typing import NamedTuple, Optional
+
+from pymavlink.dialects.v20 import common as M
+
+_REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+_HEADER = struct.Struct("<BBBBBBBHB")
+_MAGIC_V2 = M.PROTOCOL_MARKER_V2
+
+
+def x25crc(data: bytes) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 checksum, init 0xFFFF, reflected): the reflected CRC equals
+    the bit-reversed plain CCITT CRC (binascii.crc_hqx) of the bit-reversed input."""
+    c = binascii.crc_hqx(data.translate(_REV8), 0xFFFF)
+    return _REV8[c & 0xFF] << 8 | _REV8[c >> 8]
+
+
+def fast_decodable(cls) -> bool:
+    """Numeric fields only (no strings): one struct.unpack gives every field."""
+    return "char" not in cls.fieldtypes
+
+
+class Packer:
+    """Frames of one message type; `send(mav, *fields)` takes the fields in the order of
+    pymavlink's `<name>_send` (declaration order) and writes one frame to `mav.file`."""
+
+    def __init__(self, cls):
+        if not fast_decodable(cls) or any(cls.array_lengths):
+            raise ValueError(f"{cls.msgname}: arrays/strings are left to pymavlink's encoder")
+        self.cls = cls
+        self.msg_id = cls.id
+        self.struct = struct.Struct(cls.unpacker.format)
+        self.order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
+        self.identity = self.order == list(range(len(self.order)))
+        self.crc_extra = bytes([cls.crc_extra])
+
+    def frame(self, mav, fields) -> bytes:
+        """The frame `mav.send(cls(*fields))` would write now (unsigned), without side effects."""
+        payload = self.struct.pack(*(fields if self.identity else [fields[k] for k in self.order]))
+        payload = payload.rstrip(b"\x00") or b"\x00"           # MAVLink 2 trailing-zero truncation
+        head = _HEADER.pack(_MAGIC_V2, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            self.msg_id & 0xFFFF, self.msg_id >> 16) + payload
+        return head + struct.pack("<H", x25crc(head[1:] + self.crc_extra))
+
+    def send(self, mav, *fields) -> None:
+        """Like pymavlink's MAVLink.send (sequence number, counters); signed links and links with
+        a send_callback go through pymavlink itself."""
+        if mav.signing.sign_outgoing or mav.send_callback is not None:
+            mav.send(self.cls(*fields))
+            return
+        buf = self.frame(mav, fields)
+        mav.file.write(buf)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+
+
+class Frame(NamedTuple):
+    msg_id: int
+    src_system: int
+    src_component: int
+    start: int          # payload offset in the scanned chunk
+    length: int         # payload length on the wire (MAVLink 2 may truncate trailing zeros)
+
+
+_RECORDS: dict[int, type] = {}
+
+
+def decode(data: bytes, f: Frame):
+    """The message of frame `f` as a named tuple with pymavlink's field names (arrays as lists)."""
+    cls = M.mavlink_map[f.msg_id]
+    rec = _RECORDS.get(f.msg_id)
+    if rec is None:
+        rec = _RECORDS[f.msg_id] = namedtuple(cls.msgname.lower(), cls.ordered_fieldnames)
+    size = cls.unpacker.size
+    payload = data[f.start:f.start + f.length]
+    if f.length < size:
+        payload += bytes(size - f.length)
+    flat = cls.unpacker.unpack(payload)
+    if not any(cls.array_lengths):
+        return rec._make(flat)
+    vals, k = [], 0
+    for name, n in zip(cls.ordered_fieldnames, cls.lengths):
+        if cls.array_lengths[cls.fieldnames.index(name)]:
+            vals.append(list(flat[k:k + n]))
+        else:
+            vals.append(flat[k])
+        k += n
+    return rec._make(vals)
+
+
+def scan(data: bytes, pos: int = 0) -> tuple[list[Frame], int]:
+    """Complete, unsigned MAVLink 2 frames of known types without strings with a good CRC from
+    `pos` on, and the offset where that stopped (len(data) when everything was such a frame)."""
+    out = []
+    n = len(data)
+    mmap = M.mavlink_map
+    while pos + 12 <= n and data[pos] == _MAGIC_V2 and data[pos + 2] == 0:
+        plen = data[pos + 1]
+        end = pos + 12 + plen
+        msg_id = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
+        cls = mmap.get(msg_id)
+        if end > n or cls is None or plen > cls.unpacker.size or not fast_decodable(cls):
+            break
+        if x25crc(data[pos + 1:end - 2] + bytes((cls.crc_extra,))) != data[end - 2] | data[end - 1] << 8:
+            break
+        out.append(Frame(msg_id, data[pos + 5], data[pos + 6], pos + 10, plen))
+        pos = end
+    return out, pos
+
+
+def parse(mav, data: bytes, fast_ok: Optional[bool] = None) -> list:
+    """Messages in `data`, in order: `Frame`s where `scan` could read them, pymavlink messages
+    (incl. MAVLink_bad_data) for everything else. A frame cut by the previous chunk is completed
+    by pymavlink; a signed link (`fast_ok` False) uses pymavlink alone."""
+    if fast_ok is None:
+        fast_ok = mav.signing.secret_key is None
+    out: list = []
+    pos, n = 0, len(data)
+    if not fast_ok:
+        return mav.parse_buffer(data) or []
+    while pos < n:
+        if mav.buf_len() > 0:          # finish the frame pymavlink holds from the last chunk
+            step = pos + max(mav.bytes_needed(), 1)
+            out.extend(mav.parse_buffer(data[pos:step]) or [])
+            pos = step
+            continue
+        frames, stop = scan(data, pos)
+        out.extend(frames)
+        if stop >= n:
+            break
+        # one frame (or the junk up to the next marker) through pymavlink, then scan again
+        nxt = _next_end(data, stop)
+        msgs = mav.parse_buffer(data[stop:nxt]) or []
+        out.extend(msgs)
+        pos = nxt
+    return out
+
+
+def _next_end(data: bytes, pos: int) -> int:
+    """End of what pymavlink should see next: the frame at `pos` if its length fits, junk up to
+    the next start marker (pymavlink reports it as one bad prefix), else the rest of the chunk
+    (a truncated frame stays in pymavlink's buffer for the next chunk)."""
+    b = data[pos]
+    if b != _MAGIC_V2 and b != M.PROTOCOL_MARKER_V1:
+        ends = [k for k in (data.find(bytes((_MAGIC_V2,)), pos), data.find(bytes((M.PROTOCOL_MARKER_V1,)), pos))
+                if k >= 0]
+        return min(ends) if ends else len(data)
+    if b == _MAGIC_V2 and pos + 3 <= len(data):
+        flen = 12 + data[pos + 1] + (M.MAVLINK_SIGNATURE_BLOCK_LEN if data[pos + 2] & M.MAVLINK_IFLAG_SIGNED else 0)
+        if pos + flen <= len(data):
+            return pos + flen
+    elif b == M.PROTOCOL_MARKER_V1 and pos + 2 <= len(data):
+        flen = 8 + data[pos + 1]
+        if pos + flen <= len(data):
+            return pos + flen
+    return len(data)
