@@ -199,3 +199,47 @@ def nearest_assignment(tracks, z):
                 rows[n], cols[n], dist[n] = i, owner[i], np.sqrt(d2[i, owner[i]])
                 n += 1
     return rows, cols, dist, True
+
+
+@njit(cache=True)
+def cv_predict(x, P, F, Q):
+    """In place, every row: x = F x, P = F P F' + Q (filterpy's KalmanFilter.predict)."""
+    xn = np.empty(6)
+    FP = np.empty((6, 6))
+    for r in range(x.shape[0]):
+        for a in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += F[a, c] * x[r, c]
+            xn[a] = acc
+        x[r, :] = xn
+        p = P[r]
+        for a in range(6):
+            for b in range(6):
+                acc = 0.0
+                for c in range(6):
+                    acc += F[a, c] * p[c, b]
+                FP[a, b] = acc
+        for a in range(6):
+            for b in range(6):
+                acc = 0.0
+                for c in range(6):
+                    acc += FP[a, c] * F[b, c]
+                p[a, b] = acc + Q[a, b]
+
+
+@njit(cache=True)
+def camera_measurement(own, bearing, distance, distance_frac, bearing_sigma_rad, min_sigma):
+    """Payload camera detection -> (z (3,), R (3, 3)): z = own + b d (b = bearing normalised),
+    R = s_par^2 b b' + s_perp^2 (I - b b'), s_par = max(frac d, min), s_perp = max(sigma d, min)."""
+    nb = np.sqrt(bearing[0] * bearing[0] + bearing[1] * bearing[1] + bearing[2] * bearing[2])
+    b = bearing / nb
+    s_par = max(distance_frac * distance, min_sigma)
+    s_perp = max(bearing_sigma_rad * distance, min_sigma)
+    z = own + b * distance
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            bb = b[i] * b[j]
+            R[i, j] = s_par * s_par * bb + s_perp * s_perp * ((1.0 if i == j else 0.0) - bb)
+    return z, R

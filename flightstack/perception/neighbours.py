@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from flightstack.control.types import Neighbour
-from flightstack.perception.kernels import (close_pairs, cluster_labels, cluster_sums, cv_update_rows,
+from flightstack.perception.kernels import (close_pairs, cluster_labels, cluster_sums, cv_predict, cv_update_rows,
                                            nearest_assignment)
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
 
@@ -150,8 +150,7 @@ class NeighbourTracker:
                 self._kf.predict(F=f, Q=q)
                 self.x[r], self.P[r] = self._kf.x, self._kf.P
             return
-        self.x = self.x @ f.T
-        self.P = f @ self.P @ f.T + q
+        cv_predict(self.x, self.P, f, q)
 
     def _update_rows(self, rows: np.ndarray, z: np.ndarray) -> None:
         """Position measurement z[j] for track row rows[j]."""

@@ -28,11 +28,10 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightstack.perception.messages import PayloadDetection, TensionReading
-from flightstack.perception.kernels import cv_gated_update
+from flightstack.perception.kernels import camera_measurement, cv_gated_update, cv_predict
 from flightstack.perception.neighbours import cv_model
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
-_DIAG = (np.arange(3), np.arange(3))
 
 
 class PayloadTracker:
@@ -75,15 +74,8 @@ class PayloadTracker:
 
     def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
         """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
-        b = np.asarray(det.bearing_unit, dtype=float)
-        b = b / math.sqrt(float(b @ b))
-        d = float(det.distance_m)
-        bb = np.outer(b, b)
-        s_par = max(self.distance_frac * d, self.min_sigma_m)
-        s_perp = max(self.bearing_sigma_rad * d, self.min_sigma_m)
-        r = (s_par ** 2 - s_perp ** 2) * bb
-        r[_DIAG] += s_perp ** 2                     # s_par^2 b b' + s_perp^2 (I - b b')
-        return np.asarray(own_position_m, dtype=float) + b * d, r
+        return camera_measurement(np.asarray(own_position_m, dtype=float), np.asarray(det.bearing_unit, dtype=float),
+                                  float(det.distance_m), self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m)
 
     def _predict(self, t_s: float) -> None:
         if self.x is not None and self._t_s is not None and t_s > self._t_s:
@@ -93,8 +85,7 @@ class PayloadTracker:
                 self._kf.predict(F=f, Q=q)
                 self.x, self.P = self._kf.x, self._kf.P
             else:
-                self.x = f @ self.x
-                self.P = f @ self.P @ f.T + q
+                cv_predict(self.x[None], self.P[None], f, q)
         if self._t_s is None or t_s > self._t_s:
             self._t_s = t_s
 

@@ -25,7 +25,8 @@ class CableForceEstimator:
     @property
     def tension_n(self) -> float:
         """Filtered tension magnitude (N); 0 before the first reading."""
-        return 0.0 if self.force_n is None else float(np.linalg.norm(self.force_n))
+        f = self.force_n
+        return 0.0 if f is None else math.sqrt(float(f @ f))
 
     def update(self, reading: TensionReading | None, t_s: float | None = None) -> np.ndarray | None:
         """Fold in one reading (None: keep the last value). Returns the filtered force (3,) or None
@@ -36,13 +37,14 @@ class CableForceEstimator:
             return None if self.force_n is None else self.force_n.copy()
         t = float(reading.t_s)
         d = np.asarray(reading.direction_unit, dtype=float)
-        if reading.attached and not (np.isfinite(reading.tension_n) and np.isfinite(d).all()):
+        dd = float(d @ d)                    # not finite when any component is NaN or inf
+        if reading.attached and not (math.isfinite(reading.tension_n) and math.isfinite(dd)):
             return None if self.force_n is None else self.force_n.copy()   # corrupt reading: skip
         self.attached = bool(reading.attached)
         if not self.attached:
             self.force_n, self._t_s = np.zeros(3), t
             return self.force_n.copy()
-        raw = max(float(reading.tension_n), 0.0) * d / max(np.linalg.norm(d), 1e-9)
+        raw = max(float(reading.tension_n), 0.0) * d / max(math.sqrt(dd), 1e-9)
         if self.force_n is None or self._t_s is None or t - self._t_s > self.timeout_s:
             self.force_n = raw
         elif t > self._t_s:
