@@ -179,7 +179,8 @@ def mixer(collective, torque, armed, t_vec, roll, pitch, yaw, b_mat, scale, torq
         for j in range(4):
             sp[j] = c * t_vec[j] + t0 * roll[i, j] + t1 * pitch[i, j]
             full = sp[j] + t2 * yaw[i, j]
-            sat = sat or full < lo or full > hi
+            sat = sat or full < lo or full > hi or sp[j] < lo or sp[j] > hi
+        # Nothing out of range with or without yaw: every desaturation gain is zero (skip).
         zero_demand = c <= 0.0 and t0 == 0.0 and t1 == 0.0 and t2 == 0.0
         if sat and not zero_demand:
             _desaturate(sp, t_vec, lo, hi, True)

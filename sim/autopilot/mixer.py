@@ -83,10 +83,13 @@ class Mixer:
         tq = quat.zero_nan(torque_n)
         sp_rp = collective[:, None] * t_vec + tq[:, :1] * roll + tq[:, 1:2] * pitch
         sp = sp_rp + tq[:, 2:3] * yaw
-        # Fast path: nothing saturated (rows with zero demand just sit at idle after the clip),
-        # so every desaturation gain below would be zero.
+        # Fast path: nothing out of range, with or without yaw (rows with zero demand just sit
+        # at idle after the clip), so every desaturation gain below would be zero. (Checking
+        # only the sum with yaw would skip PX4's desaturation of roll/pitch/thrust, which
+        # always runs before yaw is mixed, whenever yaw happens to pull a motor back in range.)
         zero_demand = (collective <= 0.0) & ~np.any(tq, axis=1)
-        if np.any(((sp < lo) | (sp > hi)).any(axis=1) & ~zero_demand):
+        out = ((sp < lo) | (sp > hi)).any(axis=1) | ((sp_rp < lo) | (sp_rp > hi)).any(axis=1)
+        if np.any(out & ~zero_demand):
             sp = self._desaturate(sp_rp, t_vec, lo, hi, reduce_only=True)
             sp = self._desaturate(sp, roll, lo, hi)
             sp = self._desaturate(sp, pitch, lo, hi)
