@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
-from scipy.spatial import cKDTree
+from numba import njit
 
 from mission.schema import Mission, Payload, Platform
 from sim.airframe import Airframe
@@ -132,6 +132,25 @@ def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def close_pairs(pos_m, radius_m, out):
+    """Pairs (i < j) of rows of pos_m (M, 3) at most radius_m apart, written to out (K, 2) in
+    lexicographic order; returns their number. Brute force in compiled code: at the check rate
+    this beats building a k-d tree (~18 us even for 6 robots) up to hundreds of robots."""
+    r2 = radius_m * radius_m
+    k = 0
+    m = pos_m.shape[0]
+    for i in range(m):
+        for j in range(i + 1, m):
+            dx, dy, dz = pos_m[j, 0] - pos_m[i, 0], pos_m[j, 1] - pos_m[i, 1], pos_m[j, 2] - pos_m[i, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                if k < out.shape[0]:
+                    out[k, 0] = i
+                    out[k, 1] = j
+                k += 1
+    return k
+
+
 @dataclass
 class CollisionEvent:
     t_s: float
@@ -143,7 +162,7 @@ class CollisionEvent:
 @dataclass
 class CollisionCounter:
     """Counts contact events at a low rate: robot pairs closer than two prop-envelope radii
-    (cKDTree), and PyBullet contacts of robots with ground/platforms (only when hard: speed at
+    (compiled brute force, `close_pairs`), and PyBullet contacts of robots with ground/platforms (only when hard: speed at
     this or the previous check above `hard_speed_m_s`, or tilt above `hard_tilt_rad`) or with the
     payload (speed above `payload_speed_m_s` or tilted). An event is counted once when it begins;
     `prime()` records the contacts at the start (standing on the ground is no event)."""
@@ -162,12 +181,19 @@ class CollisionCounter:
     _speed_prev: np.ndarray | None = None
 
     def __post_init__(self):
+        self._pair_buf = np.empty((4 * len(self.robot_ids) + 16, 2), dtype=np.int64)
         self._index = {b: i for i, b in enumerate(self.robot_ids)}
         self._kind = {self.ground_id: "robot-ground", self.payload_id: "robot-payload"}
         self._kind.update({b: "robot-platform" for b in self.platform_ids})
 
-    def _pairs_now(self, pos_m):
-        return cKDTree(pos_m).query_pairs(2 * self.envelope_radius_m) if len(pos_m) > 1 else set()
+    def _pairs_now(self, pos_m) -> set:
+        """Robot pairs closer than two envelope radii, as a set of (i, j), i < j."""
+        buf = self._pair_buf
+        k = close_pairs(np.ascontiguousarray(pos_m, dtype=float), 2 * self.envelope_radius_m, buf)
+        if k > len(buf):                         # (a pile-up) grow and redo
+            self._pair_buf = buf = np.empty((k, 2), dtype=np.int64)
+            close_pairs(np.ascontiguousarray(pos_m, dtype=float), 2 * self.envelope_radius_m, buf)
+        return set(map(tuple, buf[:k].tolist())) if k else set()
 
     def _touching(self, client: int) -> set:
         touch = set()

@@ -65,6 +65,12 @@ class CableSet:
         self.attached[i] = True
         self._gains()
 
+    def snap(self, mask: np.ndarray) -> None:
+        """Cords loaded beyond breaking_n (mask (N,) bool) snap: released for good."""
+        self.snapped |= mask
+        self.attached[mask] = False
+        self._gains()
+
     def reset_rate(self, hook_m: np.ndarray, payload_hook_m) -> None:
         """Set the end-to-end distances the next `forces` call differentiates against."""
         d = payload_hook_m - hook_m
@@ -85,9 +91,7 @@ class CableSet:
         np.maximum(t, 0.0, out=t)
         if np.maximum.reduce(t) > self.breaking_n:          # overloaded cords snap (and stay released)
             snap = t > self.breaking_n
-            self.snapped |= snap
-            self.attached[snap] = False
-            self._gains()
+            self.snap(snap)
             t[snap] = 0.0
         self._dist_prev = dist
         self.tension_n = t

@@ -15,11 +15,26 @@ columns of W are [F_x, F_y, F_z, tau_x, tau_y, tau_z] (see `RotorBank.wrench_mat
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from sim.airframe import Airframe
 
 # Columns of the wrench matrix (body FLU force, then torque).
 FZ, TX, TY, TZ = 2, 3, 4, 5
+
+
+@njit(cache=True)
+def _speed_commands(cmd, failed, w_max, out):
+    """out = w_max sqrt(clip(cmd, 0, 1)), NaN and failed rotors -> 0 (one compiled pass: this
+    runs at the autopilot rate, where ~8 small numpy calls cost more than the work)."""
+    for i in range(cmd.shape[0]):
+        for j in range(4):
+            c = cmd[i, j]
+            if not (c > 0.0) or failed[i, j]:          # NaN, <= 0, failed
+                c = 0.0
+            elif c > 1.0:
+                c = 1.0
+            out[i, j] = w_max * np.sqrt(c)
 
 
 class RotorBank:
@@ -57,10 +72,8 @@ class RotorBank:
 
     def set_commands(self, cmd: np.ndarray) -> None:
         """cmd (N, 4) normalised in [0, 1] (clipped; NaN -> 0)."""
-        c = np.asarray(cmd, dtype=float).reshape(self.n, 4)
-        c = np.minimum(np.maximum(np.where(c == c, c, 0.0), 0.0), 1.0)     # NaN -> 0 (+-inf clip to 1 / 0)
-        c[self.failed] = 0.0
-        self.cmd_speed_rad_s = self.w_max * np.sqrt(c)
+        c = np.ascontiguousarray(cmd, dtype=np.float64).reshape(self.n, 4)
+        _speed_commands(c, self.failed, self.w_max, self.cmd_speed_rad_s)
 
     def settle(self) -> None:
         """Jump rotor speeds to their commanded steady state (tests, initial hover)."""

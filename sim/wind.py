@@ -39,6 +39,7 @@ import math
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 import scipy.signal
 
 from mission.schema import Wind
@@ -52,6 +53,28 @@ BEAUFORT_BANDS_M_S = ((0.0, 0.2), (0.3, 1.5), (1.6, 3.3), (3.4, 5.4), (5.5, 7.9)
                       (28.5, 32.6), (32.7, 32.7))
 MIN_AIRSPEED_M_S = 1.0
 _CHUNK = 1024  # filter steps generated per refill (fixed, so the noise stream is call-pattern independent)
+
+
+@njit(cache=True)
+def _sample_kernel(p, e_u, idx_scale, lim, idx_t, buf, sigma_w, uvw_to_enu, base, out):
+    """Turbulent wind at positions p (M, 3) into out (M, 3): frozen-field index into the unit
+    (u, v, w) series buf (linear interpolation), scaled by the altitude's sigmas, rotated to ENU,
+    plus the steady wind + gusts `base`. One compiled pass instead of ~30 small numpy calls
+    (the same formulas as `WindField.turbulence_uvw` / `sigmas_m_s`)."""
+    top = buf.shape[0] - 1.000001
+    for j in range(p.shape[0]):
+        s = p[j, 0] * e_u[0] + p[j, 1] * e_u[1] + p[j, 2] * e_u[2]
+        idx = min(max(s * idx_scale, -lim), lim) + idx_t
+        idx = min(max(idx, 0.0), top)
+        i0 = int(idx)
+        frac = idx - i0
+        h = min(max(p[j, 2] * (1.0 / FT_M), 10.0), 1000.0) * 0.000823 + 0.177
+        sig_uv = sigma_w * h ** -0.4
+        u = (buf[i0, 0] + (buf[i0 + 1, 0] - buf[i0, 0]) * frac) * sig_uv
+        v = (buf[i0, 1] + (buf[i0 + 1, 1] - buf[i0, 1]) * frac) * sig_uv
+        w = (buf[i0, 2] + (buf[i0 + 1, 2] - buf[i0, 2]) * frac) * sigma_w
+        for c in range(3):
+            out[j, c] = u * uvw_to_enu[0, c] + v * uvw_to_enu[1, c] + w * uvw_to_enu[2, c] + base[c]
 
 
 def beaufort_speed_m_s(number: int) -> float:
@@ -233,7 +256,11 @@ class WindField:
         base = self.steady_m_s + self.gust_m_s(t_s) if self._gust_t0_list else self.steady_m_s
         if not self.turbulent:
             return np.broadcast_to(base, p.shape).copy()
-        uvw = self.turbulence_uvw(t_s, p @ self.e_u)
-        uvw *= self.sigmas_m_s(p[:, 2])
-        # (u, v, w) in the mean-wind axes -> ENU, plus the steady wind and gusts.
-        return uvw @ self._uvw_to_enu + base
+        if t_s + self._lead_s + self.dt_s > self._t0 + (len(self._buf) - 1) * self.dt_s:
+            self._fill_until(t_s + self._lead_s + self.dt_s)
+        out = np.empty(p.shape)
+        # (u, v, w) in the mean-wind axes -> ENU, plus the steady wind and gusts (see turbulence_uvw)
+        _sample_kernel(np.ascontiguousarray(p), self.e_u, -1.0 / (self.airspeed_m_s * self.dt_s),
+                       self._lead_s / self.dt_s, (t_s - self._t0) / self.dt_s, self._buf, 0.1 * self.w20_m_s,
+                       self._uvw_to_enu, base, out)
+        return out

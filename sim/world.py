@@ -12,6 +12,7 @@ from itertools import chain
 
 import numpy as np
 import pybullet as p
+from numba import njit
 
 from mission.schema import Mission
 from sim.aero import DragModel
@@ -22,25 +23,159 @@ from sim.cables import CableSet
 from sim.rotors import RotorBank
 from sim.state import WorldState
 
-# Quaternion (x, y, z, w) -> rotation matrix as ONE product: R.flat = (q q^T).flat @ _QQ_TO_R.
-_QQ_TO_R = np.zeros((16, 9))
-for _ij, _terms in enumerate([
-        [(0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, 1)], [(0, 1, 2), (2, 3, -2)], [(0, 2, 2), (1, 3, 2)],
-        [(0, 1, 2), (2, 3, 2)], [(0, 0, -1), (1, 1, 1), (2, 2, -1), (3, 3, 1)], [(1, 2, 2), (0, 3, -2)],
-        [(0, 2, 2), (1, 3, -2)], [(1, 2, 2), (0, 3, 2)], [(0, 0, -1), (1, 1, -1), (2, 2, 1), (3, 3, 1)]]):
-    for _a, _b, _c in _terms:
-        _QQ_TO_R[4 * _a + _b, _ij] = _c
-_EPS = np.zeros((3, 3, 3))  # Levi-Civita: cross(a, b)_i = eps_ijk a_j b_k
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 COLLISION_CHECK_HZ = 25.0
 WIND_RATE_HZ = 50.0  # wind sample rate: low-altitude Dryden turbulence and 1-cos gusts are < 5 Hz
 
 
 def quat_to_rot(q_xyzw: np.ndarray) -> np.ndarray:
     """(M, 4) unit quaternions (x, y, z, w) -> (M, 3, 3) rotation matrices (body -> world)."""
-    qq = q_xyzw[:, :, None] * q_xyzw[:, None, :]
-    return (qq.reshape(-1, 16) @ _QQ_TO_R).reshape(-1, 3, 3)
+    S = np.zeros((len(q_xyzw), 13))
+    S[:, 3:7] = q_xyzw
+    R = np.empty((len(q_xyzw), 3, 3))
+    rotations_kernel(S, R)
+    return R
+
+
+# ---------------------------------------------------------------- fused per-step kernels (numba)
+# One compiled call replaces ~40 small numpy calls per physics step (their ~1 us dispatch each
+# dominated the world's cost at 1-10 robots). Plain loops, no fastmath: IEEE results, same on
+# every run. tests/test_world.py checks them against the straightforward numpy formulation.
+
+@njit(cache=True)
+def rotations_kernel(S, R):
+    """Rotation matrices R (M, 3, 3) from the quaternions (x, y, z, w) in state rows S[:, 3:7]."""
+    for b in range(S.shape[0]):
+        x, y, z, w = S[b, 3], S[b, 4], S[b, 5], S[b, 6]
+        R[b, 0, 0] = x * x - y * y - z * z + w * w
+        R[b, 0, 1] = 2.0 * (x * y - z * w)
+        R[b, 0, 2] = 2.0 * (x * z + y * w)
+        R[b, 1, 0] = 2.0 * (x * y + z * w)
+        R[b, 1, 1] = -x * x + y * y - z * z + w * w
+        R[b, 1, 2] = 2.0 * (y * z - x * w)
+        R[b, 2, 0] = 2.0 * (x * z - y * w)
+        R[b, 2, 1] = 2.0 * (y * z + x * w)
+        R[b, 2, 2] = -x * x - y * y + z * z + w * w
+
+
+@njit(cache=True)
+def drag_kernel(S, R, wind, w, scale_over_wmax2, half_rho_cda, rotor_drag, out_body):
+    """Body-frame drag (M, 3) of all bodies (row M-1: payload) against the local wind: quadratic
+    body drag plus linear rotor drag (robots, scaled by the sum of rotor thrust fractions)."""
+    n = S.shape[0] - 1
+    for b in range(n + 1):
+        ax, ay, az = S[b, 7] - wind[b, 0], S[b, 8] - wind[b, 1], S[b, 9] - wind[b, 2]
+        vx = R[b, 0, 0] * ax + R[b, 1, 0] * ay + R[b, 2, 0] * az        # R^T v_air
+        vy = R[b, 0, 1] * ax + R[b, 1, 1] * ay + R[b, 2, 1] * az
+        vz = R[b, 0, 2] * ax + R[b, 1, 2] * ay + R[b, 2, 2] * az
+        speed = np.sqrt(vx * vx + vy * vy + vz * vz)
+        lin = 0.0
+        if b < n:
+            s = 0.0
+            for j in range(4):
+                s += w[b, j] * w[b, j]
+            lin = rotor_drag * s * scale_over_wmax2[b]
+        out_body[b, 0] = -vx * (half_rho_cda[b, 0] * speed + lin)
+        out_body[b, 1] = -vy * (half_rho_cda[b, 1] * speed + lin)
+        out_body[b, 2] = -vz * (half_rho_cda[b, 2] * speed)
+
+
+@njit(cache=True)
+def forces_kernel(S, R, w, w_cmd, alpha, W, scale, drag_b, hook_r, anchor_local, k_att, c_att_dt, length,
+                  dist_prev, breaking_n, held, held_fz, tension, stretch, snap, force, torque):
+    """One physics step of everything explicit: rotation matrices, motor lag (w in place), rotor
+    wrench, tension-only cables (tension/stretch/dist_prev/snap in place), and the world-frame
+    force and torque (M, 3) per body: rotor + drag (body frame, rotated) + cable at the hook;
+    the payload (last row) gets drag minus every cable force and anchor x (-f).
+    Returns the number of cables that just snapped (tension > breaking_n; their tension is 0)."""
+    n = S.shape[0] - 1
+    rotations_kernel(S, R)
+    fpx = fpy = fpz = tpx = tpy = tpz = 0.0
+    nsnap = 0
+    px, py, pz = S[n, 0], S[n, 1], S[n, 2]
+    for i in range(n):
+        bx = by = bz = tx = ty = tz = 0.0
+        for j in range(4):                             # motor lag, then (w^2 @ W) * scale
+            wj = w[i, j] + (w_cmd[i, j] - w[i, j]) * alpha
+            w[i, j] = wj
+            w2 = wj * wj
+            bx += w2 * W[j, 0]
+            by += w2 * W[j, 1]
+            bz += w2 * W[j, 2]
+            tx += w2 * W[j, 3]
+            ty += w2 * W[j, 4]
+            tz += w2 * W[j, 5]
+        sc = scale[i]
+        bx, by, bz = bx * sc + drag_b[i, 0], by * sc + drag_b[i, 1], bz * sc + drag_b[i, 2]
+        tx, ty, tz = tx * sc, ty * sc, tz * sc
+        r = R[i]
+        hx = r[0, 0] * hook_r[0] + r[0, 1] * hook_r[1] + r[0, 2] * hook_r[2]   # hook offset, world
+        hy = r[1, 0] * hook_r[0] + r[1, 1] * hook_r[1] + r[1, 2] * hook_r[2]
+        hz = r[2, 0] * hook_r[0] + r[2, 1] * hook_r[1] + r[2, 2] * hook_r[2]
+        al = anchor_local[i]
+        ax = R[n, 0, 0] * al[0] + R[n, 0, 1] * al[1] + R[n, 0, 2] * al[2]      # anchor offset, world
+        ay = R[n, 1, 0] * al[0] + R[n, 1, 1] * al[1] + R[n, 1, 2] * al[2]
+        az = R[n, 2, 0] * al[0] + R[n, 2, 1] * al[1] + R[n, 2, 2] * al[2]
+        dx, dy, dz = px + ax - (S[i, 0] + hx), py + ay - (S[i, 1] + hy), pz + az - (S[i, 2] + hz)
+        dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+        e = dist - length[i]
+        t = k_att[i] * e + c_att_dt[i] * (dist - dist_prev[i])
+        if not (e > 0.0) or not (t > 0.0):             # slack, or the damper would push: no force
+            t = 0.0
+        snap[i] = t > breaking_n
+        if snap[i]:
+            t = 0.0
+            nsnap += 1
+        dist_prev[i] = dist
+        stretch[i] = e
+        tension[i] = t
+        s = t / max(dist, 1e-9)
+        fx, fy, fz = s * dx, s * dy, s * dz
+        fpx -= fx
+        fpy -= fy
+        fpz -= fz
+        tpx -= ay * fz - az * fy
+        tpy -= az * fx - ax * fz
+        tpz -= ax * fy - ay * fx
+        if held[i]:                                    # kinematic robot: only its weight is cancelled
+            force[i, 0] = force[i, 1] = 0.0
+            force[i, 2] = held_fz[i]
+            torque[i, 0] = torque[i, 1] = torque[i, 2] = 0.0
+            continue
+        force[i, 0] = r[0, 0] * bx + r[0, 1] * by + r[0, 2] * bz + fx
+        force[i, 1] = r[1, 0] * bx + r[1, 1] * by + r[1, 2] * bz + fy
+        force[i, 2] = r[2, 0] * bx + r[2, 1] * by + r[2, 2] * bz + fz
+        torque[i, 0] = r[0, 0] * tx + r[0, 1] * ty + r[0, 2] * tz + hy * fz - hz * fy
+        torque[i, 1] = r[1, 0] * tx + r[1, 1] * ty + r[1, 2] * tz + hz * fx - hx * fz
+        torque[i, 2] = r[2, 0] * tx + r[2, 1] * ty + r[2, 2] * tz + hx * fy - hy * fx
+    r = R[n]
+    bx, by, bz = drag_b[n, 0], drag_b[n, 1], drag_b[n, 2]
+    force[n, 0] = r[0, 0] * bx + r[0, 1] * by + r[0, 2] * bz + fpx
+    force[n, 1] = r[1, 0] * bx + r[1, 1] * by + r[1, 2] * bz + fpy
+    force[n, 2] = r[2, 0] * bx + r[2, 1] * by + r[2, 2] * bz + fpz
+    torque[n, 0], torque[n, 1], torque[n, 2] = tpx, tpy, tpz
+    return nsnap
+
+
+@njit(cache=True)
+def state_kernel(S, R, S_prev, hook_r, inv_dt, wind, w, v3, v4, pl):
+    """Snapshot fields for WorldState: v3 (6, N, 3) = pos, vel, body rates (R^T omega),
+    acceleration (velocity difference / dt), hook position, wind; v4 (2, N, 4) = quaternion,
+    rotor speeds; pl (10,) = payload pos, vel, quaternion. R must match S."""
+    n = S.shape[0] - 1
+    for i in range(n):
+        r = R[i]
+        for c in range(3):
+            v3[0, i, c] = S[i, c]
+            v3[1, i, c] = S[i, 7 + c]
+            v3[2, i, c] = r[0, c] * S[i, 10] + r[1, c] * S[i, 11] + r[2, c] * S[i, 12]
+            v3[3, i, c] = (S[i, 7 + c] - S_prev[i, 7 + c]) * inv_dt
+            v3[4, i, c] = S[i, c] + r[c, 0] * hook_r[0] + r[c, 1] * hook_r[1] + r[c, 2] * hook_r[2]
+            v3[5, i, c] = wind[i, c]
+        for c in range(4):
+            v4[0, i, c] = S[i, 3 + c]
+            v4[1, i, c] = w[i, c]
+    for c in range(10):
+        pl[c] = S[n, c]
 
 
 def _try_import(module: str):
@@ -112,12 +247,16 @@ class World:
         self._held_vel = np.zeros((n, 3))
         self._held_quat = np.zeros((n, 4))
         self._wind = np.zeros((n + 1, 3))
-        self._ft_slow = np.zeros((n + 1, 2, 3))
-        ox, oy, oz = self._hook_local_r
-        self._hook_skew_t = np.array([[0.0, -oz, oy], [oz, 0.0, -ox], [-oy, ox, 0.0]]).T  # f @ S^T = off x f
+        self._drag_b = np.zeros((n + 1, 3))          # body-frame drag, held between autopilot ticks
+        self._held_fz = self.robot_mass_kg * self._g
         self._any_held = False
         self._n13 = 13 * (n + 1)
-        self._ft_b = np.zeros((n + 1, 2, 3))
+        self._R = np.empty((n + 1, 3, 3))
+        self._R_ok = False                           # self._R matches self._S (see _rot)
+        self._force = np.zeros((n + 1, 3))
+        self._torque = np.zeros((n + 1, 3))
+        self._snap = np.zeros(n, dtype=np.bool_)
+        self._scale_over_wmax2 = self.thrust_scale / self.rotors.w_max ** 2
         self._debug_lines: list[int] = []
 
         self.ap_every = max(1, int(round(mission.physics_rate_hz / mission.autopilot_rate_hz)))
@@ -125,10 +264,11 @@ class World:
         self.wind = self._make_wind(wind, np.random.default_rng(wind_ss))
         self.autopilot = self._make_autopilot(autopilot, np.random.default_rng(ap_ss))
         self._read()
-        self.cables.reset_rate(self._S[:n, 0:3] + np.einsum("nij,j->ni", self._R[:n], self._hook_local_r),
-                               self._S[n, 0:3] + self._anchor_local @ self._R[n].T)
+        R = self._rot()
+        self.cables.reset_rate(self._S[:n, 0:3] + np.einsum("nij,j->ni", R[:n], self._hook_local_r),
+                               self._S[n, 0:3] + self._anchor_local @ R[n].T)
         self._update_drag()
-        self._v_prev = self._S[:, 7:10].copy()
+        self._S_prev = self._S
         self._coll_every = max(1, int(round(mission.physics_rate_hz / COLLISION_CHECK_HZ)))
         self._coll = CollisionCounter(self.robot_ids, self.ground_id, self.platform_ids, self.payload_id,
                                       af.collision_radius_m)
@@ -161,23 +301,24 @@ class World:
     def step(self, n_steps: int = 1) -> None:
         """Advance n_steps physics steps. The autopilot and the drag run at the autopilot rate,
         the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step."""
+        step_sim, client = p.stepSimulation, self.client
         for _ in range(int(n_steps)):
             k = self._k
             if k % self.ap_every == 0:
                 if self.wind is not None and k % self.wind_every == 0:
-                    self._wind = np.asarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
+                    self._wind = np.ascontiguousarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
+                self._update_drag()                  # before the bank: it only reads state, not commands
                 if self.autopilot is not None:
                     self.rotors.set_commands(self.autopilot.update(self.t_s, self.state()))
-                self._update_drag()
             self._apply_forces()
-            p.stepSimulation(physicsClientId=self.client)
+            step_sim(physicsClientId=client)
             self._k = k = k + 1
             self.t_s = k * self.dt_s
-            self._v_prev = self._S[:, 7:10]
+            self._S_prev = self._S
             self._read()
             if k % self._coll_every == 0:
                 s = self._S
-                self._coll.check(self.client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._R[:self.n, 2, 2])
+                self._coll.check(client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._rot()[:self.n, 2, 2])
             if self.gui and k % 10 == 0:
                 self._draw_cables()
 
@@ -187,10 +328,17 @@ class World:
         gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
         self._rows = rows = [gb(b, physicsClientId=c) + gv(b, physicsClientId=c) for b in self.body_ids]
         self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float, self._n13).reshape(-1, 13)
+        self._R_ok = False
         if self._any_held:
             self._reset_held()
-        self._R = quat_to_rot(self._S[:, 3:7])
-        self._Rt = self._R.transpose(0, 2, 1)
+
+    def _rot(self) -> np.ndarray:
+        """(N+1, 3, 3) body -> world rotations of the current state (computed when first needed:
+        the force kernel recomputes them every step anyway)."""
+        if not self._R_ok:
+            rotations_kernel(self._S, self._R)
+            self._R_ok = True
+        return self._R
 
     def _reset_held(self) -> None:
         c = self.client
@@ -205,57 +353,39 @@ class World:
 
     def _update_drag(self) -> None:
         """Body-frame drag of all bodies against the local wind (held until the next tick)."""
-        S, R = self._S, self._R
-        v_air_b = ((S[:, 7:10] - self._wind)[:, None, :] @ R)[:, 0]      # R^T v per body
-        self._ft_slow[:, 0] = self.drag.body_force(v_air_b, self.rotors.thrust_fraction_sum())
+        drag_kernel(self._S, self._rot(), self._wind, self.rotors.speed_rad_s, self._scale_over_wmax2,
+                    self.drag.half_rho_cda, self.drag.rotor_drag_coefficient, self._drag_b)
 
     def _apply_forces(self) -> None:
-        """Sum rotor wrench, drag and cable forces into one world-frame force and torque per body."""
-        n, S, R = self.n, self._S, self._R
-        ft = self._ft_b                                  # (N+1, [force, torque], 3) body frame
-        np.add(self._ft_slow[:n], self.rotors.step().reshape(n, 2, 3), out=ft[:n])
-        ft[n] = self._ft_slow[n]
-        ho = R[:n] @ self._hook_local_r                           # robot hook offsets, world
-        ap = self._anchor_local @ R[n].T                          # payload anchor offsets, world
-        f = self.cables.forces(S[:n, 0:3] + ho, S[n, 0:3] + ap)  # (N, 3) on robot hooks
-        f_b = (f[:, None, :] @ R[:n])[:, 0]                      # R^T f per robot
-        ft[:n, 0] += f_b
-        ft[:n, 1] += f_b @ self._hook_skew_t                      # hook offset x force, body
-        ftw = ft @ self._Rt                                       # rows: world force, world torque
-        force, torque = ftw[:, 0], ftw[:, 1]
-        force[n] -= np.add.reduce(f, 0)
-        torque[n] -= np.einsum("ijk,nj,nk->i", _EPS, ap, f)      # sum of anchor x (-f)
-        if self._any_held:
-            force[:n][self._held] = 0.0
-            force[:n, 2][self._held] = self.robot_mass_kg[self._held] * self._g
-            torque[:n][self._held] = 0.0
+        """Rotor lag, cables and the sum of rotor wrench, drag and cable forces (forces_kernel),
+        then one world-frame applyExternalForce + applyExternalTorque per body."""
+        rt, cb = self.rotors, self.cables
+        nsnap = forces_kernel(self._S, self._R, rt.speed_rad_s, rt.cmd_speed_rad_s, rt.alpha, rt.W, rt.scale,
+                              self._drag_b, self._hook_local_r, self._anchor_local, cb._k_att, cb._c_att_dt,
+                              cb.length_m, cb._dist_prev, cb.breaking_n, self._held, self._held_fz,
+                              cb.tension_n, cb.stretch_m, self._snap, self._force, self._torque)
+        self._R_ok = True
+        if nsnap:
+            cb.snap(self._snap)
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
-        for b, fo, row, t in zip(self.body_ids, force.tolist(), self._rows, torque.tolist()):
+        for b, fo, row, t in zip(self.body_ids, self._force.tolist(), self._rows, self._torque.tolist()):
             af(b, -1, fo, row[0], wf, physicsClientId=c)
             at(b, -1, t, wf, physicsClientId=c)
 
     # ---------------------------------------------------------------- readout
     def state(self) -> WorldState:
-        """Ground-truth snapshot at t_s (arrays are copies)."""
-        n, S, R = self.n, self._S, self._R
-        hook = S[:n, 0:3] + np.einsum("nij,j->ni", R[:n], self._hook_local_r)
-        return WorldState(
-            t_s=self.t_s,
-            robot_pos_m=S[:n, 0:3].copy(),
-            robot_vel_m_s=S[:n, 7:10].copy(),
-            robot_quat_xyzw=S[:n, 3:7].copy(),
-            robot_omega_rad_s=np.einsum("nji,nj->ni", R[:n], S[:n, 10:13]),
-            robot_accel_m_s2=(S[:n, 7:10] - self._v_prev[:n]) / self.dt_s,
-            hook_pos_m=hook,
-            payload_pos_m=S[n, 0:3].copy(),
-            payload_vel_m_s=S[n, 7:10].copy(),
-            payload_quat_xyzw=S[n, 3:7].copy(),
-            tension_n=self.cables.tension_n.copy(),
-            attached=self.cables.attached.copy(),
-            wind_m_s=self._wind[:n].copy(),
-            rotor_speed_rad_s=self.rotors.speed_rad_s.copy(),
-        )
+        """Ground-truth snapshot at t_s (arrays are fresh: views into new buffers, never into the
+        world's own)."""
+        n = self.n
+        v3, v4, pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
+        state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
+                     self.rotors.speed_rad_s, v3, v4, pl)
+        return WorldState(t_s=self.t_s, robot_pos_m=v3[0], robot_vel_m_s=v3[1], robot_quat_xyzw=v4[0],
+                          robot_omega_rad_s=v3[2], robot_accel_m_s2=v3[3], hook_pos_m=v3[4],
+                          payload_pos_m=pl[0:3], payload_vel_m_s=pl[7:10], payload_quat_xyzw=pl[3:7],
+                          tension_n=self.cables.tension_n.copy(), attached=self.cables.attached.copy(),
+                          wind_m_s=v3[5], rotor_speed_rad_s=v4[1])
 
     @property
     def collisions(self) -> int:
@@ -269,7 +399,7 @@ class World:
     @property
     def payload_omega_rad_s(self) -> np.ndarray:
         """Payload angular velocity, payload body axes."""
-        return self._R[self.n].T @ self._S[self.n, 10:13]
+        return self._rot()[self.n].T @ self._S[self.n, 10:13]
 
     # ---------------------------------------------------------------- events and inputs
     def set_motor_commands(self, cmd, settle: bool = False) -> None:
@@ -315,7 +445,7 @@ class World:
         s = self.state()
         for i in range(self.n):
             color = [0.1, 0.1, 0.1] if s.attached[i] else [0.8, 0.8, 0.8]
-            end = s.payload_pos_m + self._R[self.n] @ self._anchor_local[i] if s.attached[i] else s.hook_pos_m[i] - [0, 0, 0.3]
+            end = s.payload_pos_m + self._rot()[self.n] @ self._anchor_local[i] if s.attached[i] else s.hook_pos_m[i] - [0, 0, 0.3]
             kw = {"replaceItemUniqueId": self._debug_lines[i]} if i < len(self._debug_lines) else {}
             uid = p.addUserDebugLine(s.hook_pos_m[i].tolist(), list(end), color, 1.5, physicsClientId=self.client, **kw)
             if i >= len(self._debug_lines):

@@ -147,3 +147,16 @@ def test_sample_is_vectorised_and_finite():
     assert v.shape == (501, 3) and np.isfinite(v).all()
     single = np.array([field.sample(1.0, pos[i:i + 1])[0] for i in (0, 250, 500)])
     np.testing.assert_allclose(v[[0, 250, 500]], single)
+
+
+def test_compiled_sample_matches_reference_formulation():
+    """sample()'s fused kernel equals turbulence_uvw * sigmas -> ENU + steady + gust (1e-12)."""
+    cfg = Wind(speed_m_s=6.0, direction_deg=30.0, turbulence="moderate",
+               gusts=[Gust(t_s=1.0, duration_s=2.0, amplitude_m_s=[1.0, -2.0, 0.5])])
+    w = WindField(cfg, np.random.default_rng(3), 0.02)
+    rng = np.random.default_rng(4)
+    for t in (0.0, 0.02, 1.5, 7.3, 33.0):
+        pos = rng.uniform([-300, -300, -1], [300, 300, 400], (40, 3))
+        ref = (w.turbulence_uvw(t, pos @ w.e_u) * w.sigmas_m_s(pos[:, 2])) @ w._uvw_to_enu + w.steady_m_s + w.gust_m_s(t)
+        got = w.sample(t, pos)
+        assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()

@@ -180,3 +180,123 @@ def test_airframe_yaml_is_validated(tmp_path, monkeypatch):
         airframe_mod.load_airframe.__wrapped__("neg")
     with pytest.raises(ValueError, match="unknown airframe"):
         airframe_mod.load_airframe.__wrapped__("nothere")
+
+
+def _random_quats(rng, m):
+    q = rng.normal(size=(m, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _rel_close(a, b, rtol=1e-12):
+    """Equal to within rtol of the array's magnitude (elementwise relative fails near 0)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = max(np.abs(b).max(), 1e-300)
+    assert np.abs(a - b).max() <= rtol * scale, (np.abs(a - b).max(), scale)
+
+
+@pytest.mark.parametrize("n", [1, 6, 37])
+def test_fused_kernels_match_reference_formulation(n):
+    """forces_kernel / drag_kernel / state_kernel against the straightforward numpy formulation
+    (RotorBank.step, DragModel.body_force, CableSet.forces, textbook quaternion matrix), on random
+    states with slack, taut, released and held cables, to 1e-12 relative."""
+    from sim.aero import DragModel
+    from sim.cables import CableSet
+    from sim.rotors import RotorBank
+    from sim.world import drag_kernel, forces_kernel, state_kernel
+    rng = np.random.default_rng(n)
+    dt = 0.002
+    S = np.zeros((n + 1, 13))
+    S[:, 0:3] = rng.uniform(-3, 3, (n + 1, 3))
+    S[:n, 2] += 2.5
+    S[:, 3:7] = _random_quats(rng, n + 1)
+    S[:, 7:13] = rng.normal(0, 2, (n + 1, 6))
+    S_prev = S + rng.normal(0, 0.01, S.shape)
+    x, y, z, w = S[:, 3:7].T                    # textbook (x, y, z, w) -> R
+    R_ref = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                      np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                      np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
+    scale = rng.uniform(0.7, 1.3, n)
+    rot_a, rot_b = RotorBank(AF, n, dt, scale), RotorBank(AF, n, dt, scale)
+    rot_a.speed_rad_s[:] = rot_b.speed_rad_s[:] = rng.uniform(0, AF.max_rotor_speed_rad_s, (n, 4))
+    rot_a.set_commands(rng.uniform(-0.2, 1.2, (n, 4)))
+    rot_b.cmd_speed_rad_s = rot_a.cmd_speed_rad_s.copy()
+    payload = parse_mission({"name": "k", "payload": {"mass_kg": 4.0, "size_m": [0.5, 0.4, 0.3]},
+                             "robots": {"count": 1}}).payload
+    dm = DragModel(AF, n, payload)
+    wind = rng.normal(0, 3, (n + 1, 3))
+    hook_r = np.asarray(AF.cable_attach_offset_m, float)
+    anchor = rng.uniform(-0.2, 0.2, (n, 3))
+    hook = S[:n, 0:3] + np.einsum("nij,j->ni", R_ref[:n], hook_r)
+    end = S[n, 0:3] + anchor @ R_ref[n].T
+    dist = np.linalg.norm(end - hook, axis=1)
+    lengths = dist * rng.uniform(0.98, 1.02, n)             # about half taut, half slack
+    attached = rng.uniform(size=n) > 0.2
+    mass = np.full(n, AF.mass_kg)
+    cab_a, cab_b = (CableSet(lengths, mass, 4.0, dt, attached) for _ in range(2))
+    prev = dist + rng.normal(0, 2e-3, n)
+    cab_a._dist_prev, cab_b._dist_prev = prev.copy(), prev.copy()
+    held = rng.uniform(size=n) < 0.2
+    held_fz = mass * G
+
+    # reference
+    v_air_b = np.einsum("nji,nj->ni", R_ref, S[:, 7:10] - wind)
+    drag_ref = dm.body_force(v_air_b, rot_b.thrust_fraction_sum())
+    wrench = rot_b.step()
+    f_c = cab_b.forces(hook, end)
+    force_ref = np.einsum("nij,nj->ni", R_ref[:n], wrench[:, 0:3] + drag_ref[:n]) + f_c
+    torque_ref = np.einsum("nij,nj->ni", R_ref[:n], wrench[:, 3:6]) + np.cross(hook - S[:n, 0:3], f_c)
+    force_ref[held] = 0.0
+    force_ref[held, 2] = held_fz[held]
+    torque_ref[held] = 0.0
+    pay_f = R_ref[n] @ drag_ref[n] - f_c.sum(0)
+    pay_t = -np.cross(end - S[n, 0:3], f_c).sum(0)
+
+    # kernels
+    R = np.empty((n + 1, 3, 3))
+    drag = np.empty((n + 1, 3))
+    from sim.world import rotations_kernel
+    rotations_kernel(S, R)
+    drag_kernel(S, R, wind, rot_a.speed_rad_s, scale / rot_a.w_max ** 2, dm.half_rho_cda, dm.rotor_drag_coefficient,
+                drag)
+    force, torque, snap = np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.zeros(n, dtype=bool)
+    nsnap = forces_kernel(S, R, rot_a.speed_rad_s, rot_a.cmd_speed_rad_s, rot_a.alpha, rot_a.W, rot_a.scale, drag,
+                          hook_r, anchor, cab_a._k_att, cab_a._c_att_dt, cab_a.length_m, cab_a._dist_prev,
+                          cab_a.breaking_n, held, held_fz, cab_a.tension_n, cab_a.stretch_m, snap, force, torque)
+    assert nsnap == 0
+    assert 0 < np.count_nonzero(cab_b.tension_n) < n or n == 1
+    _rel_close(R, R_ref)
+    _rel_close(drag, drag_ref)
+    _rel_close(rot_a.speed_rad_s, rot_b.speed_rad_s)
+    _rel_close(cab_a.tension_n, cab_b.tension_n)
+    _rel_close(cab_a.stretch_m, cab_b.stretch_m)
+    _rel_close(force[:n], force_ref)
+    _rel_close(torque[:n], torque_ref)
+    _rel_close(force[n], pay_f)
+    _rel_close(torque[n], pay_t)
+
+    v3, v4, pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
+    state_kernel(S, R, S_prev, hook_r, 1.0 / dt, wind, rot_a.speed_rad_s, v3, v4, pl)
+    _rel_close(v3[2], np.einsum("nji,nj->ni", R_ref[:n], S[:n, 10:13]))
+    _rel_close(v3[3], (S[:n, 7:10] - S_prev[:n, 7:10]) / dt)
+    _rel_close(v3[4], hook)
+    assert np.array_equal(v3[0], S[:n, 0:3]) and np.array_equal(v4[0], S[:n, 3:7]) and np.array_equal(pl, S[n, :10])
+
+
+def test_speed_commands_and_close_pairs_match_numpy():
+    from sim.bodies import close_pairs
+    from sim.rotors import RotorBank
+    rng = np.random.default_rng(5)
+    rb = RotorBank(AF, 50, 0.002)
+    rb.fail(3, 2)
+    cmd = rng.uniform(-0.5, 1.5, (50, 4))
+    cmd[0, 0], cmd[1, 1], cmd[2, 2] = np.nan, np.inf, -np.inf
+    rb.set_commands(cmd)
+    c = np.minimum(np.maximum(np.where(cmd == cmd, cmd, 0.0), 0.0), 1.0)
+    c[rb.failed] = 0.0
+    assert np.array_equal(rb.cmd_speed_rad_s, rb.w_max * np.sqrt(c))
+    pos = rng.uniform(0, 10, (200, 3))
+    out = np.empty((200 * 199 // 2, 2), dtype=np.int64)
+    k = close_pairs(pos, 1.5, out)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    ref = {(i, j) for i in range(200) for j in range(i + 1, 200) if d[i, j] <= 1.5}
+    assert k == len(ref) > 10 and set(map(tuple, out[:k].tolist())) == ref
