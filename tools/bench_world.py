@@ -1,21 +1,36 @@
-"""Real-time factor of the World alone vs a bare-PyBullet floor, for 1..500 robots.
+"""CPU cost of the World's own work per physics step vs a bare-PyBullet floor, for 1..500 robots.
 
     PYTHONPATH=. python tools/bench_world.py [--sizes 1 6 10 100 500] [--repeats 3] [--autopilot]
 
-World: sim.world.World stepping rotors (constant hover commands), drag, wind (sim.wind if present:
-5 m/s + light turbulence), tension-only cables, payload, collision counting. The autopilot bank
-is stepped only with --autopilot (it is engineer C's cost, reported separately).
-Floor: the same bodies in the same PyBullet client settings, and per step a plain Python loop
-that reads each body (getBasePositionAndOrientation + getBaseVelocity), computes a tension-only
-spring per cable with `math`, and applies one force (cable + a constant lift equal to the world's
-hover thrust, so the bodies fly the same scenario) and one torque per body; no vehicle logic.
-Both are timed in the same process, interleaved, best of --repeats. The machine is shared, so
-besides wall-clock RTF the table gives the ratio of process CPU times (time.process_time), which
-other processes' load does not inflate.
+Scenario: n robots carrying a payload on taut cables, in the air, in 5 m/s wind with light
+turbulence, for DURATION_S. The robots are flown by `HoverPD`, a few-numpy-op position/attitude
+PD stand-in for the autopilot bank (without a controller the open-loop swarm flips and crashes
+within ~1 s, and a floor of bodies lying on the ground is a different, contact-heavy job).
+
+World: sim.world.World.step() with HoverPD as its `autopilot` (so the world also builds the
+WorldState snapshot at the autopilot rate, as it does for the real bank), wind, drag, rotors,
+cables, collision counting. The controller's own time is measured around each `update` call and
+subtracted: "world" is the world's own work.
+Bank (--autopilot): the same flight re-run with the real sim.autopilot.bank.AutopilotBank called
+on the same states at the same rate (its commands are discarded: HoverPD keeps flying, so the
+bank sees a realistic flight); only its update time is reported, per physics step.
+
+Floor: the irreducible PyBullet work for the SAME motion: a second client with the same bodies
+(same construction and settings) replays the forces and torques the world applied, step by step
+(precomputed Python lists), doing per step exactly stepSimulation plus, per body, one
+getBasePositionAndOrientation, one getBaseVelocity, one applyExternalForce and one
+applyExternalTorque - the calls any world built on this engine must make (pybullet 3.2.7 has no
+batch call for base states of many bodies, and none for external forces). Replaying gives the
+same trajectory (the script checks it), so both do the same contact work. The floor has no
+arithmetic at all; an earlier floor computed tension-only springs in plain Python and flew a
+different (crashing) scenario, which flattered the ratio.
+
+All figures are process CPU time (time.process_time), best of --repeats: the machine is shared.
 """
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import time
 
@@ -23,7 +38,7 @@ import numpy as np
 import pybullet as p
 
 from mission.loader import parse_mission
-from sim.world import World
+from sim.world import World, quat_to_rot
 
 DURATION_S = {1: 2.0, 6: 2.0, 10: 2.0, 100: 0.5, 500: 0.2}
 
@@ -60,72 +75,160 @@ def bench_mission(n: int) -> dict:
             "world": {"wind": {"speed_m_s": 5.0, "direction_deg": 90, "turbulence": "light"}}}
 
 
-def run_world(world: World, steps: int) -> tuple[float, float]:
-    t0, c0 = time.perf_counter(), time.process_time()
-    world.step(steps)
-    return time.perf_counter() - t0, time.process_time() - c0
+class HoverPD:
+    """Autopilot stand-in: holds each robot at its start position (PD on position -> thrust
+    vector, PD on attitude -> torques, exact inverse of the rotor wrench matrix), carrying its
+    share of the payload. Records the commands it returns (`log`)."""
+
+    def __init__(self, world: World, payload_share_kg: float):
+        s = world.state()
+        self.p_ref = s.robot_pos_m.copy()
+        self.m = world.robot_mass_kg + payload_share_kg
+        self.g = world._g
+        self.J = np.asarray(world.airframe.inertia_kg_m2, dtype=float)
+        self.Winv = np.linalg.inv(world.rotors.W[:, 2:6])       # [T, tau_x, tau_y, tau_z] -> w^2
+        self.scale_w2 = (world.thrust_scale * world.rotors.w_max ** 2)[:, None]
+        self.log: list[np.ndarray] = []
+
+    def update(self, t_s: float, s) -> np.ndarray:
+        a = 4.0 * (self.p_ref - s.robot_pos_m) - 3.5 * s.robot_vel_m_s
+        a[:, 2] += self.g
+        f_des = a * self.m[:, None]
+        R = quat_to_rot(s.robot_quat_xyzw)
+        zb = R[:, :, 2]
+        z_des = f_des / np.linalg.norm(f_des, axis=1, keepdims=True)
+        e_b = np.einsum("nji,nj->ni", R, np.cross(zb, z_des))          # attitude error, body
+        tau = self.J * (150.0 * e_b - 25.0 * s.robot_omega_rad_s)
+        wrench = np.concatenate([np.einsum("ij,ij->i", f_des, zb)[:, None], tau], 1)
+        cmd = np.clip((wrench @ self.Winv) / self.scale_w2, 0.0, 1.0)
+        self.log.append(cmd)
+        return cmd
 
 
-def run_floor(world: World, steps: int, lengths, k_n_m, lift_n, anchors) -> tuple[float, float]:
-    """Bare PyBullet: same bodies, plain per-body loop, tension-only springs in pure Python."""
-    c = world.client
+class Replay:
+    """Returns recorded commands in order: the world's own cost with a free command source."""
+
+    def __init__(self, log):
+        self._it = iter(log)
+
+    def update(self, t_s: float, s) -> np.ndarray:
+        return next(self._it)
+
+
+class BankAlongside:
+    """Calls the real AutopilotBank on the world's states (timed), returns HoverPD's commands."""
+
+    def __init__(self, bank, pd: HoverPD):
+        self.bank, self.pd = bank, pd
+        self.cpu_s = 0.0
+
+    def update(self, t_s: float, s) -> np.ndarray:
+        c0 = time.process_time()
+        self.bank.update(t_s, s)
+        self.cpu_s += time.process_time() - c0
+        return self.pd.update(t_s, s)
+
+
+def _world(m, n: int) -> World:
+    w = World(m, autopilot=None)
+    w.set_motor_commands(w.hover_command(extra_mass_kg=m.payload.mass_kg / n), settle=True)
+    return w
+
+
+def _quiet_gc() -> None:
+    """Collect, then freeze everything alive (the recorded commands/forces: ~1e5 lists) so the
+    cyclic GC does not rescan them during the timed loop: the same for world and floor."""
+    gc.collect()
+    gc.freeze()
+
+
+def record(m, n: int, steps: int, bank: bool) -> dict:
+    """Fly the scenario with HoverPD (and the real bank alongside, timed, if `bank`), recording
+    the commands and the force/torque the world applied at every step (untimed)."""
+    w = _world(m, n)
+    pd = HoverPD(w, m.payload.mass_kg / n)
+    w.autopilot = pd
+    if bank:
+        from sim.autopilot.bank import AutopilotBank
+        b = AutopilotBank(n, w.airframe, w.dt_s * w.ap_every, np.random.default_rng(1), w.thrust_scale.copy(),
+                          w.robot_mass_kg.copy(), m.sensors.gnss_noise_m, m.home.alt_m)
+        for i in range(n):      # armed, holding: its whole control chain runs
+            b.arm(i, force=True)
+            b.hold(i)
+        w.autopilot = BankAlongside(b, pd)
+    forces = []
+    for _ in range(steps):
+        w.step(1)
+        forces.append((w._force.tolist(), w._torque.tolist()))
+    s = w.state()
+    out = {"cmds": pd.log, "forces": forces, "final": np.concatenate([s.robot_pos_m.ravel(), s.payload_pos_m]),
+           "tension_n": float(s.tension_n.mean()), "z_min_m": float(s.robot_pos_m[:, 2].min()),
+           "payload_z_m": float(s.payload_pos_m[2]), "bank_s": w.autopilot.cpu_s if bank else float("nan")}
+    w.close()
+    return out
+
+
+def run_world(m, n: int, steps: int, cmds) -> tuple[float, np.ndarray]:
+    """CPU time of World.step over the flight, commands replayed; final positions."""
+    w = _world(m, n)
+    w.autopilot = Replay(cmds)
+    _quiet_gc()
+    c0 = time.process_time()
+    w.step(steps)
+    cpu = time.process_time() - c0
+    s = w.state()
+    w.close()
+    return cpu, np.concatenate([s.robot_pos_m.ravel(), s.payload_pos_m])
+
+
+def run_floor(m, forces) -> tuple[float, np.ndarray]:
+    """Bare PyBullet replay of the recorded forces: the calls only, no arithmetic."""
+    w = World(m, autopilot=None, wind=None)
+    c, ids = w.client, w.body_ids
     gb, gv, af, at, st = (p.getBasePositionAndOrientation, p.getBaseVelocity, p.applyExternalForce,
                           p.applyExternalTorque, p.stepSimulation)
     wf = p.WORLD_FRAME
-    robots, payload = world.robot_ids, world.payload_id
-    rows = list(zip(robots, lengths, k_n_m, lift_n, anchors))
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        pp, _q = gb(payload, physicsClientId=c)
-        gv(payload, physicsClientId=c)
-        fx = fy = fz = 0.0
-        for b, length, k, lift, (ax, ay, az) in rows:
-            pos, _q = gb(b, physicsClientId=c)
-            gv(b, physicsClientId=c)
-            dx, dy, dz = pp[0] + ax - pos[0], pp[1] + ay - pos[1], pp[2] + az - pos[2]
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            t = k * (d - length) / d if d > length else 0.0
-            fx, fy, fz = fx - t * dx, fy - t * dy, fz - t * dz
-            af(b, -1, (t * dx, t * dy, t * dz + lift), pos, wf, physicsClientId=c)
-            at(b, -1, (0.0, 0.0, 0.0), wf, physicsClientId=c)
-        af(payload, -1, (fx, fy, fz), pp, wf, physicsClientId=c)
-        at(payload, -1, (0.0, 0.0, 0.0), wf, physicsClientId=c)
+    pos = [gb(b, physicsClientId=c)[0] for b in ids]
+    _quiet_gc()
+    c0 = time.process_time()
+    for fs, ts in forces:
+        for b, f, t, x in zip(ids, fs, ts, pos):
+            af(b, -1, f, x, wf, physicsClientId=c)
+            at(b, -1, t, wf, physicsClientId=c)
         st(physicsClientId=c)
-    return time.perf_counter() - t0, time.process_time() - c0
+        pos = []
+        for b in ids:
+            x, _q = gb(b, physicsClientId=c)
+            gv(b, physicsClientId=c)
+            pos.append(x)
+    cpu = time.process_time() - c0
+    final = np.array(pos).ravel()
+    w.close()
+    return cpu, final
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 6, 10, 100, 500])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--autopilot", action="store_true", help="also step the AutopilotBank (if present)")
+    ap.add_argument("--autopilot", action="store_true", help="also time the real AutopilotBank")
     args = ap.parse_args(argv)
-    print(f"{'robots':>6} {'steps':>6} {'world RTF':>10} {'floor RTF':>10} {'world/floor':>12} "
-          f"{'world us/step':>14} {'floor us/step':>14} {'cpu world/floor':>16}")
+    print(f"{'robots':>6} {'steps':>6} {'world us/step':>14} {'floor us/step':>14} {'world/floor':>12} "
+          f"{'bank us/step':>13} {'replay dx m':>12} {'T mean N':>9} {'robot z min':>12} {'payload z':>10}")
     for n in args.sizes:
         m = parse_mission(bench_mission(n))
-        sim_s = DURATION_S.get(n, 0.5 if n < 300 else 0.2)
-        steps = int(round(sim_s * m.physics_rate_hz))
-        best_w = best_f = cpu_w = cpu_f = float("inf")
+        steps = int(round(DURATION_S.get(n, 0.5 if n < 300 else 0.2) * m.physics_rate_hz))
+        r = record(m, n, steps, args.autopilot)
+        best_w = best_f = float("inf")
+        dx = 0.0
         for _ in range(args.repeats):
-            w = World(m, autopilot="auto" if args.autopilot else None)
-            if args.autopilot and w.autopilot is not None:
-                for i in range(n):   # armed and holding position: the bank's full control chain runs
-                    w.autopilot.arm(i, force=True)
-                    w.autopilot.hold(i)
-            w.set_motor_commands(w.hover_command(extra_mass_kg=m.payload.mass_kg / n), settle=True)
-            wall, cpu = run_world(w, steps)
-            best_w, cpu_w = min(best_w, wall), min(cpu_w, cpu)
-            w.close()
-            w = World(m, autopilot=None, wind=None)
-            lift = (w.robot_mass_kg + m.payload.mass_kg / n) * m.world.gravity_m_s2
-            wall, cpu = run_floor(w, steps, w.cables.length_m.tolist(), w.cables.k_n_m.tolist(), lift.tolist(),
-                                  (w._anchor_local + [0.0, 0.0, 0.12]).tolist())
-            best_f, cpu_f = min(best_f, wall), min(cpu_f, cpu)
-            w.close()
-        sim = steps * (1.0 / m.physics_rate_hz)
-        print(f"{n:>6} {steps:>6} {sim / best_w:>10.2f} {sim / best_f:>10.2f} {best_w / best_f:>12.2f} "
-              f"{best_w / steps * 1e6:>14.1f} {best_f / steps * 1e6:>14.1f} {cpu_w / cpu_f:>16.2f}", flush=True)
+            cpu_w, final_w = run_world(m, n, steps, r["cmds"])
+            cpu_f, final_f = run_floor(m, r["forces"])
+            best_w, best_f = min(best_w, cpu_w), min(best_f, cpu_f)
+            dx = max(dx, float(np.abs(final_w - r["final"]).max()), float(np.abs(final_f[:3 * n + 3] - r["final"]).max()))
+        print(f"{n:>6} {steps:>6} {best_w / steps * 1e6:>14.1f} {best_f / steps * 1e6:>14.1f} "
+              f"{best_w / best_f:>12.2f} {r['bank_s'] / steps * 1e6:>13.1f} {dx:>12.1e} {r['tension_n']:>9.1f} "
+              f"{r['z_min_m']:>12.2f} {r['payload_z_m']:>10.2f}", flush=True)
     return 0
 
 
