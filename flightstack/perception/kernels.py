@@ -9,8 +9,8 @@ numpy calls, whose fixed overhead - not arithmetic - dominated the tracker's cos
   measurement (H = [I 0]): S = P H' + R, K = P H' S^-1, x += K (z - H x), Joseph form
   P = (I - K H) P (I - K H)' + K R K' (row by row; the gated one first rejects y' S^-1 y > gate).
   tests/test_perception.py checks both against filterpy on random sequences.
-- `close_pairs`: pairs of rows closer than a radius, by brute force (used for a few tracks only;
-  many tracks go through cKDTree).
+- `close_pairs`: pairs of points closer than a radius, by sort and sweep along x (small scans
+  and track tables; large ones go through cKDTree).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
 """
 from __future__ import annotations
@@ -136,19 +136,32 @@ def cv_gated_update(x, P, z, R, gate_chi2):
 
 @njit(cache=True)
 def close_pairs(pos, radius):
-    """(m, 2) int64 pairs i < j with |pos[i] - pos[j]| <= radius (brute force: for few rows)."""
+    """(m, 2) int64 pairs (i, j) with |pos[i] - pos[j]| <= radius, each pair once, by sort and
+    sweep along x: after sorting, a point is compared only with the following points less than
+    radius further in x (a scan's returns spread over metres, so a handful each)."""
     n = pos.shape[0]
     r2 = radius * radius
-    out = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
+    order = np.argsort(pos[:, 0], kind="mergesort")
+    cap = 4 * n + 16
+    out = np.empty((cap, 2), dtype=np.int64)
     m = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            dx = pos[i, 0] - pos[j, 0]
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = pos[j, 0] - pos[i, 0]
+            if dx > radius:
+                break
             dy = pos[i, 1] - pos[j, 1]
             dz = pos[i, 2] - pos[j, 2]
             if dx * dx + dy * dy + dz * dz <= r2:
-                out[m, 0] = i
-                out[m, 1] = j
+                if m == cap:
+                    bigger = np.empty((2 * cap, 2), dtype=np.int64)
+                    bigger[:m] = out[:m]
+                    out = bigger
+                    cap *= 2
+                out[m, 0] = min(i, j)
+                out[m, 1] = max(i, j)
                 m += 1
     return out[:m]
 

@@ -55,8 +55,7 @@ def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 _CV_CACHE: dict = {}
-BRUTE_FORCE_MAX_TRACKS = 48   # merge check: brute force up to this many tracks, KD-tree above
-BRUTE_FORCE_MAX_POINTS = 96   # clustering: brute-force pairs up to this many returns, KD-tree above
+SWEEP_MAX_POINTS = 2048       # clustering / merge check: sort-and-sweep pairs up to this many, KD-tree above
 
 
 def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
@@ -70,12 +69,13 @@ def connected_labels(k: int, pairs: np.ndarray) -> tuple[np.ndarray, int]:
 
 def cluster_points(points_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, int]:
     """Single-linkage clusters of a scan: (labels (k,), number of clusters). The pairs closer than
-    radius_m come from a KD-tree, or for a small scan (<= BRUTE_FORCE_MAX_POINTS returns, a few
-    neighbours) from a compiled all-pairs loop - same pairs, so the same clusters."""
+    radius_m come from a compiled sort-and-sweep (`kernels.close_pairs`; a KD-tree beyond
+    SWEEP_MAX_POINTS returns) - the same pairs, so the same clusters; a KD-tree costs ~10x more on
+    the few hundred returns of a scan."""
     k = len(points_m)
     if k == 0:
         return np.zeros(0, dtype=np.int64), 0
-    if k <= BRUTE_FORCE_MAX_POINTS:
+    if k <= SWEEP_MAX_POINTS:
         return connected_labels(k, close_pairs(np.ascontiguousarray(points_m, dtype=float), float(radius_m)))
     return connected_labels(k, cKDTree(points_m).query_pairs(radius_m, output_type="ndarray"))
 
@@ -231,9 +231,8 @@ class NeighbourTracker:
         if m < 2:
             return
         # Duplicate tracks on one robot (e.g. a cluster split for a scan): keep the older one.
-        # Few tracks: brute force (compiled); many: KD-tree, so never O(n^2) in the swarm size.
         pos = np.ascontiguousarray(self.x[:, :3])
-        close = (close_pairs(pos, self.merge_m) if m <= BRUTE_FORCE_MAX_TRACKS
+        close = (close_pairs(pos, self.merge_m) if m <= SWEEP_MAX_POINTS
                  else cKDTree(pos).query_pairs(self.merge_m, output_type="ndarray"))
         if len(close):
             rank = np.lexsort((self.ids, self.born_t_s, ~self.confirmed))   # best first
@@ -255,6 +254,6 @@ class NeighbourTracker:
             d = self.x[:, :3] - self._own
             ok = self.confirmed & (np.einsum("ij,ij->i", d, d) <= self.range_m * self.range_m)
             xs = self.x[ok]
-            self._out = [Neighbour(i, xs[j, :3], xs[j, 3:], age_s=a) for j, (i, a) in
-                         enumerate(zip(self.ids[ok].tolist(), (t - self.last_t_s[ok]).tolist()))]
+            self._out = list(map(Neighbour, self.ids[ok].tolist(), list(xs[:, :3]), list(xs[:, 3:]),
+                                 (t - self.last_t_s[ok]).tolist()))
         return list(self._out)
