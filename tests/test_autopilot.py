@@ -622,3 +622,23 @@ def test_kernels_match_numpy_reference():
     q_out = np.empty((n, 4))
     kernels_nav.thrust_to_attitude(thr_any, yaw_sp, q_out)
     np.testing.assert_allclose(q_out, thrust_to_attitude(thr_any, yaw_sp), **tol)
+
+    # hover thrust estimator (some vehicles not in the air, some fast, some outliers)
+    from sim.autopilot.hover_thrust_estimator import HOVER_MAX, HOVER_MIN, HoverThrustEstimator
+    ref = HoverThrustEstimator(n, 0.012, t, rng.uniform(0.2, 0.6, n), AF.motor_time_constant_s)
+    hte = HoverThrustEstimator(n, 0.012, t, ref.hover_thrust, AF.motor_time_constant_s)
+    for _ in range(5):
+        in_air = rng.uniform(size=n) < 0.8
+        acc_z, thr_z = rng.normal(0.0, 2.0, n), rng.uniform(0.0, 0.8, n)
+        vel = rng.normal(0.0, 3.0, (n, 3))
+        ref.update(in_air, acc_z, thr_z, vel)
+        h_new = np.empty(n)
+        kernels_nav.hover_thrust_estimator(in_air, acc_z, thr_z, vel, hte._lag_a, hte.dt_s,
+                                           t.stack("HTE_HT_NOISE", "HTE_ACC_GATE", "HTE_HT_ERR_INIT", "HTE_VXY_THR",
+                                                   "HTE_VZ_THR"), np.array([HOVER_MIN, HOVER_MAX]), hte.hover_thrust,
+                                           h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
+                                           hte.innovation, hte.test_ratio, hte._lp_tau_s)
+        hte.hover_thrust = h_new
+        for name in ("hover_thrust", "var", "acc_var", "resid_mean", "innovation", "test_ratio", "thrust_lagged"):
+            np.testing.assert_allclose(getattr(hte, name), getattr(ref, name), **tol)
+    assert np.any(ref.test_ratio >= 1.0) and np.any((ref.test_ratio > 0) & (ref.test_ratio < 1.0))

@@ -19,13 +19,15 @@ from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
-from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+from sim.autopilot.hover_thrust_estimator import G_M_S2, HOVER_MAX, HOVER_MIN, HoverThrustEstimator
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl
 from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
+
+_HOVER_LIM = np.array([HOVER_MIN, HOVER_MAX])
 
 # Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
 _MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
@@ -243,8 +245,8 @@ class AutopilotBank:
         # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
         # once the smooth-takeoff ramp is over and not while touching the ground.
         flying = com.armed & (com.landed_state != _ON_GROUND)
-        self.hte.update(flying & ~self._in_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
-                        est.vel_m_s)
+        self._update_hte(flying & ~self._in_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
+                         est.vel_m_s)
         hover = self.hover_thrust          # a fresh array (np.where): safe to keep
         if not np.array_equal(hover, self._hover_used):
             pc.update_hover_thrust(self._hover_used, hover)
@@ -280,6 +282,17 @@ class AutopilotBank:
         kernels_nav.thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp, q_sp)
         self.att_sp_wxyz = q_sp
         self.thrust_sp = pc.collective.copy()
+
+
+    def _update_hte(self, in_air: np.ndarray, acc_z: np.ndarray, thrust_z: np.ndarray, vel: np.ndarray) -> None:
+        """HoverThrustEstimator.update through its kernel (same state arrays)."""
+        h = self.hte
+        h_new = np.empty(self.n)
+        hp = self.table.stack("HTE_HT_NOISE", "HTE_ACC_GATE", "HTE_HT_ERR_INIT", "HTE_VXY_THR", "HTE_VZ_THR")
+        kernels_nav.hover_thrust_estimator(in_air, acc_z, thrust_z, vel, h._lag_a, h.dt_s, hp, _HOVER_LIM,
+                                           h.hover_thrust, h_new, h.thrust_lagged, h.var, h.acc_var, h.resid_mean,
+                                           h.innovation, h.test_ratio, h._lp_tau_s)
+        h.hover_thrust = h_new
 
 
 def nav_divider(ekf2_predict_us: float, dt_s: float) -> int:

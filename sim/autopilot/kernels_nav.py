@@ -182,3 +182,40 @@ def nav_gains(p, dt_s: float) -> np.ndarray:
     cols += [alpha] + [p[k] for k in ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_DN", "MPC_THR_MIN", "MPC_THR_MAX",
                                       "MPC_THR_XY_MARG")]
     return np.ascontiguousarray(np.stack(cols, axis=1), dtype=float)
+
+
+@njit(cache=True)
+def hover_thrust_estimator(in_air, acc_z, thrust_z, vel, lag_a, dt, hp, h_lim, h_old, h_out, lagged, var, acc_var,
+                           resid_mean, innovation, test_ratio, lp_tau_s):
+    """HoverThrustEstimator.update for all vehicles (state arrays updated in place, the new
+    estimate written to h_out). hp (N, 5): HTE_HT_NOISE, HTE_ACC_GATE, HTE_HT_ERR_INIT,
+    HTE_VXY_THR, HTE_VZ_THR; h_lim = (HOVER_MIN, HOVER_MAX)."""
+    g = G_M_S2
+    alpha = dt / (lp_tau_s + dt)
+    for i in range(acc_z.shape[0]):
+        lagged[i] += lag_a * (thrust_z[i] - lagged[i])
+        tz, h = lagged[i], h_old[i]
+        slow = math.hypot(vel[i, 0], vel[i, 1]) < hp[i, 3] and abs(vel[i, 2]) < hp[i, 4]
+        active = in_air[i] and slow and tz > 0.0
+        v = var[i] + (hp[i, 0] ** 2) * dt
+        jac = -g * tz / (h * h)
+        implied = (resid_mean[i] / (jac if abs(jac) > 1e-6 else -1e-6)) ** 2
+        if active:
+            v = max(v, min(implied, hp[i, 2] ** 2))
+        innov = acc_z[i] - (g * tz / h - g)
+        s = jac * v * jac + acc_var[i]
+        ratio = innov * innov / (hp[i, 1] ** 2 * s)
+        ok = active and ratio < 1.0
+        k = v * jac / s
+        if ok:
+            h = min(max(h + k * innov, h_lim[0]), h_lim[1])
+            v = max((1.0 - k * jac) * v, 1e-10)
+        h_out[i] = h
+        if active:
+            var[i] = v
+            resid = acc_z[i] - (g * tz / h - g)
+            mean = (1 - alpha) * resid_mean[i] + alpha * resid
+            acc_var[i] = min(max((1 - alpha) * acc_var[i] + alpha * (resid - mean) ** 2, 0.5), 100.0)
+            resid_mean[i], innovation[i], test_ratio[i] = mean, innov, ratio
+        else:
+            resid_mean[i], innovation[i], test_ratio[i] = 0.0, 0.0, 0.0
