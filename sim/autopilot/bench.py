@@ -24,8 +24,9 @@ def _hover_truth(n: int, t_s: float) -> WorldState:
                       tension_n=np.zeros(n), attached=np.zeros(n, bool), wind_m_s=z.copy(), rotor_speed_rad_s=np.zeros((n, 4)))
 
 
-def bench(n: int, ticks: int = 1000, dt_s: float = 0.004) -> float:
-    """CPU seconds per autopilot tick for n vehicles holding position in the air."""
+def bench(n: int, ticks: int = 1000, dt_s: float = 0.004, repeats: int = 3) -> list[float]:
+    """CPU seconds per autopilot tick for n vehicles holding position in the air, one figure
+    per repeat of `ticks` ticks (after a warm-up in the same state)."""
     af = load_airframe("quadrotor")
     bank = AutopilotBank(n, af, dt_s, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
     bank.update(0.0, _hover_truth(n, 0.0))
@@ -34,6 +35,7 @@ def bench(n: int, ticks: int = 1000, dt_s: float = 0.004) -> float:
         bank.arm(i, force=True)
         bank.takeoff(i, 8.0)                         # above the frozen 5 m truth: climbing
     truth = _hover_truth(n, 0.0)
+    k = 0
     for k in range(200):                  # past the takeoff trigger: flying, controllers active
         truth.t_s = (k + 1) * dt_s
         bank.update(truth.t_s, truth)
@@ -41,19 +43,40 @@ def bench(n: int, ticks: int = 1000, dt_s: float = 0.004) -> float:
     for i in range(n):
         bank.hold(i)                      # hold where the (frozen) truth is: a steady hover
     bank.pos_ctl.vel_int[:] = 0.0
-    t0 = time.process_time()
-    for k in range(ticks):
-        truth.t_s = (k + 201) * dt_s
+    k0 = 201
+    for k in range(100):                  # warm-up in the timed state
+        truth.t_s = (k0 + k) * dt_s
         bank.update(truth.t_s, truth)
-    return (time.process_time() - t0) / ticks
+    k0 += 100
+    out = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for k in range(ticks):
+            truth.t_s = (k0 + k) * dt_s
+            bank.update(truth.t_s, truth)
+        out.append((time.process_time() - t0) / ticks)
+        k0 += ticks
+    return out
+
+
+def first_update_s() -> float:
+    """CPU seconds of a process's first bank.update: numba compile (cold) or cache load."""
+    af = load_airframe("quadrotor")
+    bank = AutopilotBank(2, af, 0.004, np.random.default_rng(0), np.ones(2), np.full(2, af.mass_kg), 0.02, 488.0)
+    t0 = time.process_time()
+    bank.update(0.0, _hover_truth(2, 0.0))
+    return time.process_time() - t0
 
 
 def main(argv: list[str]) -> None:
     sizes = [int(a) for a in argv] or [1, 10, 100, 500]
-    print(f"{'vehicles':>8} {'ms/tick':>8} {'us/vehicle/tick':>16} {'CPU s per sim s @250 Hz':>24}")
+    print(f"first update (numba compile, or load from cache): {first_update_s():.2f} s CPU")
+    print(f"{'vehicles':>8} {'ms/tick':>8} {'median':>8} {'us/vehicle/tick':>16} {'CPU s per sim s @250 Hz':>24}")
     for n in sizes:
-        s = bench(n)
-        print(f"{n:8d} {1e3 * s:8.3f} {1e6 * s / n:16.2f} {250 * s:24.3f}")
+        s = sorted(bench(n))
+        best, med = s[0], s[len(s) // 2]
+        print(f"{n:8d} {1e3 * best:8.3f} {1e3 * med:8.3f} {1e6 * best / n:16.2f} {250 * best:24.3f}")
+    print("ms/tick: best of 3 repeats of 1000 ticks (CPU time); median alongside")
 
 
 if __name__ == "__main__":
