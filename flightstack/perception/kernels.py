@@ -168,7 +168,7 @@ def close_pairs(pos, radius):
 
 @njit(cache=True)
 def nearest_assignment(tracks, z):
-    """The optimal (minimum total distance) one-to-one assignment between the rows of tracks (m, 3)
+    """The optimal (minimum total distance) one-to-one assignment between the rows of tracks (m, >= 3)
     and z (c, 3) when it is simply everyone's nearest: if m <= c and the tracks' nearest
     measurements are all different, no other assignment can be cheaper (likewise with the roles
     swapped). Returns (rows, cols, distances) sorted by row, as scipy's linear_sum_assignment,
@@ -256,3 +256,35 @@ def camera_measurement(own, bearing, distance, distance_frac, bearing_sigma_rad,
             bb = b[i] * b[j]
             R[i, j] = s_par * s_par * bb + s_perp * s_perp * ((1.0 if i == j else 0.0) - bb)
     return z, R
+
+
+@njit(cache=True)
+def apply_assignment(x, P, hits, last_t_s, confirmed, rows, cols, dist, z, R, gate_m, t_s, confirm_hits, used):
+    """For each assigned pair within gate_m: Kalman update of track rows[j] with z[cols[j]] (as
+    cv_update_rows), one more hit, last seen now, confirmed once it has confirm_hits; used[cols[j]]."""
+    for j in range(rows.shape[0]):
+        if dist[j] <= gate_m:
+            r = rows[j]
+            _update_row(x[r], P[r], z[cols[j]], R, np.inf)
+            hits[r] += 1
+            last_t_s[r] = t_s
+            if hits[r] >= confirm_hits:
+                confirmed[r] = True
+            used[cols[j]] = True
+
+
+@njit(cache=True)
+def scan_centres(points, radius, centroid_offset):
+    """close_pairs -> cluster_labels -> cluster_sums in one call, then each centroid pushed back
+    along its line of sight: c (1 + offset / max(|c|, 1e-6)). Returns (n, 3)."""
+    k = points.shape[0]
+    labels, n = cluster_labels(k, close_pairs(points, radius))
+    cen, counts = cluster_sums(points, labels, n)
+    for c in range(n):
+        for a in range(3):
+            cen[c, a] /= counts[c]
+        d = np.sqrt(cen[c, 0] * cen[c, 0] + cen[c, 1] * cen[c, 1] + cen[c, 2] * cen[c, 2])
+        s = 1.0 + centroid_offset / max(d, 1e-6)
+        for a in range(3):
+            cen[c, a] *= s
+    return cen

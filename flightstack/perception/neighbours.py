@@ -24,6 +24,8 @@ per-track filterpy calls and a small fraction of that batched - it matters with 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
@@ -31,8 +33,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from flightstack.control.types import Neighbour
-from flightstack.perception.kernels import (close_pairs, cluster_labels, cluster_sums, cv_predict, cv_update_rows,
-                                           nearest_assignment)
+from flightstack.perception.kernels import (apply_assignment, close_pairs, cluster_labels, cluster_sums, cv_predict,
+                                           cv_update_rows, nearest_assignment, scan_centres)
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -82,6 +84,8 @@ def cluster_points(points_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, i
 
 def cluster_centres(points_m: np.ndarray, radius_m: float, centroid_offset_m: float) -> np.ndarray:
     """(c, 3) estimated robot centres (relative, same frame as the points) from a scan."""
+    if 0 < len(points_m) <= SWEEP_MAX_POINTS:     # the same steps, compiled into one call
+        return scan_centres(np.ascontiguousarray(points_m, dtype=float), float(radius_m), float(centroid_offset_m))
     labels, n = cluster_points(points_m, radius_m)
     if n == 0:
         return np.zeros((0, 3))
@@ -171,13 +175,14 @@ class NeighbourTracker:
         own = np.asarray(own_position_m, dtype=float).reshape(3)
         self._out = None
         self.predict(t)
-        if not np.isfinite(own).all():
+        if not math.isfinite(float(own.sum())):     # a NaN or inf anywhere makes the sum so
             scan = None                       # no own position: cannot place returns, coast
         else:
             self._own = own
         if scan is not None:
             pts = np.asarray(scan.points_m, dtype=float).reshape(-1, 3)
-            pts = pts[np.isfinite(pts).all(axis=1)]
+            if not math.isfinite(float(pts.sum())):
+                pts = pts[np.isfinite(pts).all(axis=1)]    # drop corrupt returns
             z = cluster_centres(pts, self.cluster_radius_m, self.centroid_offset_m) + self._own
             self._associate(z, t)
         self._prune(t)
@@ -189,19 +194,23 @@ class NeighbourTracker:
         if len(self.ids) and len(z):
             # Hungarian assignment on distance; when everyone's nearest is distinct that is the
             # optimum already (the usual case: neighbours are metres apart, gate 0.8 m).
-            rows, cols, dist, simple = nearest_assignment(np.ascontiguousarray(self.x[:, :3]), z)
+            rows, cols, dist, simple = nearest_assignment(self.x, z)
             if not simple:
                 cost = np.linalg.norm(self.x[:, None, :3] - z[None, :, :], axis=2)
                 rows, cols = linear_sum_assignment(cost)
                 dist = cost[rows, cols]
-            ok = dist <= self.gate_m
-            rows, cols = rows[ok], cols[ok]
-            if len(rows):
-                self._update_rows(rows, z[cols])
-                self.hits[rows] += 1
-                self.last_t_s[rows] = t
-                self.confirmed[rows] |= self.hits[rows] >= self.confirm_hits
-                used[cols] = True
+            if self._kf is None:
+                apply_assignment(self.x, self.P, self.hits, self.last_t_s, self.confirmed, rows, cols, dist, z,
+                                 self._r, self.gate_m, t, self.confirm_hits, used)
+            else:
+                ok = dist <= self.gate_m
+                rows, cols = rows[ok], cols[ok]
+                if len(rows):
+                    self._update_rows(rows, z[cols])
+                    self.hits[rows] += 1
+                    self.last_t_s[rows] = t
+                    self.confirmed[rows] |= self.hits[rows] >= self.confirm_hits
+                    used[cols] = True
         new = z[~used]
         if len(new):
             m = len(new)

@@ -143,14 +143,17 @@ class SensorSuite:
         ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.asarray(anchor, dtype=float),
                                          np.asarray(state.tension_n, dtype=float), state.attached, derot,
                                          self.load_cell, rng)
-        dropped = t < self._dropout_until
+        dropped = (t < self._dropout_until).tolist()
+        # Python scalars and row views once for the whole swarm (same values as float()/bool() each).
+        ten_l, att_l, det_l, dist_l = ten.tolist(), att.tolist(), det.tolist(), dist.tolist()
+        cdir_l, bear_l, range_l = list(cdir), list(bearing), self.range_m.tolist()
         frames = []
         for i in range(n):
-            f = SensorFrame(t_s=t, tension=TensionReading(t, float(ten[i]), cdir[i], bool(att[i])))
+            f = SensorFrame(t_s=t, tension=TensionReading(t, ten_l[i], cdir_l[i], att_l[i]))
             if not dropped[i]:
                 if scans is not None:
-                    f.lidar = LidarScan(t, scans[i], float(self.range_m[i]))
-                f.payload = (PayloadDetection(t, True, bearing[i], float(dist[i])) if det[i]
+                    f.lidar = LidarScan(t, scans[i], range_l[i])
+                f.payload = (PayloadDetection(t, True, bear_l[i], dist_l[i]) if det_l[i]
                              else PayloadDetection(t, False))
             frames.append(f)
         return frames
