@@ -77,6 +77,23 @@ def _sample_kernel(p, e_u, idx_scale, lim, idx_t, buf, sigma_w, uvw_to_enu, base
             out[j, c] = u * uvw_to_enu[0, c] + v * uvw_to_enu[1, c] + w * uvw_to_enu[2, c] + base[c]
 
 
+@njit(cache=True)
+def _filter_kernel(ad, x, noise, xs):
+    """Shaping-filter recursion x_k+1 = Ad x_k + noise_k, rows of xs (a compiled loop: a refill
+    of _CHUNK steps took ~7 ms as numpy calls per step)."""
+    m = x.shape[0]
+    y = np.empty(m)
+    for k in range(noise.shape[0]):
+        for i in range(m):
+            acc = noise[k, i]
+            for j in range(m):
+                acc += ad[i, j] * x[j]
+            y[i] = acc
+        for i in range(m):
+            x[i] = y[i]
+            xs[k, i] = y[i]
+
+
 def beaufort_speed_m_s(number: int) -> float:
     """Mean wind speed for a Beaufort number: midpoint of its WMO band."""
     lo, hi = BEAUFORT_BANDS_M_S[int(number)]
@@ -189,11 +206,8 @@ class WindField:
     def _generate(self, n: int) -> np.ndarray:
         noise = self._rng.standard_normal((n, self._x.size)) @ self._qsqrt.T
         xs = np.empty((n, self._x.size))
-        x, ad = self._x, self._ad
-        for k in range(n):
-            x = ad @ x + noise[k]
-            xs[k] = x
-        self._x = x
+        _filter_kernel(np.ascontiguousarray(self._ad), self._x.copy(), noise, xs)
+        self._x = xs[-1].copy()
         return xs @ self._c.T
 
     def _fill_until(self, t_need_s: float) -> None:

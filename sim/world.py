@@ -178,6 +178,15 @@ def state_kernel(S, R, S_prev, hook_r, inv_dt, wind, w, v3, v4, pl):
         pl[c] = S[n, c]
 
 
+@njit(cache=True)
+def tick_kernel(S, R, S_prev, hook_r, inv_dt, wind, w, scale_over_wmax2, half_rho_cda, rotor_drag, drag_b,
+                v3, v4, pl):
+    """Autopilot tick in one call: rotations, drag (drag_kernel) and the snapshot (state_kernel)."""
+    rotations_kernel(S, R)
+    drag_kernel(S, R, wind, w, scale_over_wmax2, half_rho_cda, rotor_drag, drag_b)
+    state_kernel(S, R, S_prev, hook_r, inv_dt, wind, w, v3, v4, pl)
+
+
 def _try_import(module: str):
     import importlib
     try:
@@ -301,22 +310,24 @@ class World:
     def step(self, n_steps: int = 1) -> None:
         """Advance n_steps physics steps. The autopilot and the drag run at the autopilot rate,
         the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step."""
-        step_sim, client = p.stepSimulation, self.client
+        step_sim, client, dt_s = p.stepSimulation, self.client, self.dt_s
+        ap_every, wind_every, coll_every = self.ap_every, self.wind_every, self._coll_every
         for _ in range(int(n_steps)):
             k = self._k
-            if k % self.ap_every == 0:
-                if self.wind is not None and k % self.wind_every == 0:
+            if k % ap_every == 0:
+                if self.wind is not None and k % wind_every == 0:
                     self._wind = np.ascontiguousarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
-                self._update_drag()                  # before the bank: it only reads state, not commands
-                if self.autopilot is not None:
-                    self.rotors.set_commands(self.autopilot.update(self.t_s, self.state()))
+                if self.autopilot is not None:          # drag is computed from the same state, first
+                    self.rotors.set_commands(self.autopilot.update(self.t_s, self._snapshot(drag=True)))
+                else:
+                    self._update_drag()
             self._apply_forces()
             step_sim(physicsClientId=client)
             self._k = k = k + 1
-            self.t_s = k * self.dt_s
+            self.t_s = k * dt_s
             self._S_prev = self._S
             self._read()
-            if k % self._coll_every == 0:
+            if k % coll_every == 0:
                 s = self._S
                 self._coll.check(client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._rot()[:self.n, 2, 2])
             if self.gui and k % 10 == 0:
@@ -377,10 +388,20 @@ class World:
     def state(self) -> WorldState:
         """Ground-truth snapshot at t_s (arrays are fresh: views into new buffers, never into the
         world's own)."""
+        return self._snapshot(drag=False)
+
+    def _snapshot(self, drag: bool) -> WorldState:
+        """state(); with drag=True (autopilot ticks) the body drag is updated in the same call."""
         n = self.n
         v3, v4, pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
-        state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
-                     self.rotors.speed_rad_s, v3, v4, pl)
+        if drag:
+            tick_kernel(self._S, self._R, self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
+                        self.rotors.speed_rad_s, self._scale_over_wmax2, self.drag.half_rho_cda,
+                        self.drag.rotor_drag_coefficient, self._drag_b, v3, v4, pl)
+            self._R_ok = True
+        else:
+            state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
+                         self.rotors.speed_rad_s, v3, v4, pl)
         return WorldState(t_s=self.t_s, robot_pos_m=v3[0], robot_vel_m_s=v3[1], robot_quat_xyzw=v4[0],
                           robot_omega_rad_s=v3[2], robot_accel_m_s2=v3[3], hook_pos_m=v3[4],
                           payload_pos_m=pl[0:3], payload_vel_m_s=pl[7:10], payload_quat_xyzw=pl[3:7],
