@@ -109,14 +109,24 @@ class PayloadTracker:
             self.rejected += 1
         return ok
 
+    @staticmethod
+    def _valid_detection(det: PayloadDetection) -> bool:
+        """Finite positive distance and a finite bearing of norm > 0.5 (else a corrupt message)."""
+        d = float(det.distance_m)
+        if not (math.isfinite(d) and d > 0):
+            return False
+        b = np.asarray(det.bearing_unit, dtype=float)
+        bb = float(b @ b)
+        return math.isfinite(bb) and bb > 0.25
+
     def update(self, det: PayloadDetection | None, own_position_m, t_s: float,
                tension: TensionReading | None = None):
         """Process this cycle's detection (None or detected False: coast). Returns (pos, vel) or (None, None)."""
         self._predict(float(t_s))
-        own_ok = np.isfinite(np.asarray(own_position_m, dtype=float)).all()
-        if (own_ok and det is not None and det.detected and np.isfinite(det.distance_m) and det.distance_m > 0
-                and np.isfinite(det.bearing_unit).all() and np.linalg.norm(det.bearing_unit) > 0.5):
-            z, r = self.camera_measurement(det, own_position_m)
+        own = np.asarray(own_position_m, dtype=float)
+        own_ok = math.isfinite(float(own.sum()))        # NaN or inf anywhere -> not finite
+        if own_ok and det is not None and det.detected and self._valid_detection(det):
+            z, r = self.camera_measurement(det, own)
             if self.x is None or self._t_s - self._last_camera_t_s > self.timeout_s:
                 self._init(z, r)
                 self._last_camera_t_s = self._t_s
@@ -133,7 +143,7 @@ class PayloadTracker:
         if (own_ok and self.cable_length_m is not None and self.x is not None and tension is not None
                 and np.isfinite(tension.direction_unit).all()
                 and tension.attached and tension.tension_n >= self.taut_tension_n and not self.lost):
-            z = (np.asarray(own_position_m, dtype=float) + self.hook_offset_m
+            z = (own + self.hook_offset_m
                  + np.asarray(tension.direction_unit, dtype=float) * self.cable_length_m
                  - self._anchor_drop_m)
             self._gated_update(z, self._cable_r)
