@@ -42,6 +42,7 @@ CLIMB_SHARE = 1.0         # how far (share of MAX_YIELD_M) an under-loaded robot
 TENSION_TAU_S = 0.4       # low-pass of the tension the admittance uses
 USE_PAYLOAD_VELOCITY = False   # see CONTROL.md: the tracker's payload velocity is too noisy to differentiate q_i with
 HOLD_TAU_S = 4.0
+NODE_PAYLOAD_Z_FROM_REFERENCE = True   # q_i, k_d from the reference payload altitude (CONTROL.md)
 CENTRE_TAU_S = 8.0        # payload-anchored centre integral (0: off)
 CENTRE_MAX_M = 3.0
 HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour          # vertical integral on the node-robot spring (see module doc)
@@ -151,6 +152,7 @@ class DissipativeController:
         self._centre_i = np.zeros(2)
         self._dt = 0.0
         self._sat = False
+        self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
 
     def hanging_factor(self, payload_ref_m) -> float:
         """0 when the reference payload rests on the ground or a platform, rising to 1 at
@@ -196,18 +198,32 @@ class DissipativeController:
         # building q_i through it lets a taut robot drag it along the ground (see CONTROL.md)
         pay_ref = np.asarray(ref.payload_ref_m, dtype=float) + [0.0, 0.0, self.hh]
         beta = self.hanging_factor(ref.payload_ref_m)
+        # resting payload: the design layout is flown slack_m lower (the agent's takeoff slack),
+        # so the robots' takeoff pose is already an equilibrium of the node springs; the offset
+        # fades out with beta while the reference lifts the payload off
+        drop = self.rest_slack_m * (1.0 - beta)
+        ddrop = -self.rest_slack_m * float(ref.q0_vel_m_s[2]) / HANG_BLEND_M if 0.0 < beta < 1.0 else 0.0
+        pay_ref[2] -= drop
         self._dt = 0.0 if self._t_last is None else max(0.0, min(0.1, obs.t_s - self._t_last))
-        pay_v = np.asarray(ref.q0_vel_m_s, dtype=float)
+        pay_v = np.asarray(ref.q0_vel_m_s, dtype=float) - [0.0, 0.0, ddrop]
         if obs.payload_position_m is not None and beta > 0.0:
             pay = beta * (np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, self.hh]) + (1 - beta) * pay_ref
             if USE_PAYLOAD_VELOCITY and obs.payload_velocity_m_s is not None:
                 pay_v = np.asarray(obs.payload_velocity_m_s, dtype=float)
         else:   # not perceived (or resting): it is where the reference puts it
             pay = pay_ref
-        h_c = float(ref.q0_m[2])
-        dh_c = float(ref.q0_vel_m_s[2])
-        q0 = np.asarray(ref.q0_m, dtype=float)
-        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float)
+        if NODE_PAYLOAD_Z_FROM_REFERENCE and not (USE_PAYLOAD_VELOCITY and obs.payload_velocity_m_s is not None):
+            pay_v = np.array([pay_v[0], pay_v[1], float(ref.q0_vel_m_s[2]) - ddrop])
+        if NODE_PAYLOAD_Z_FROM_REFERENCE:
+            # the nodes use the perceived payload's horizontal position but the reference
+            # altitude (see CONTROL.md, "Virtual nodes at the reference altitude"): otherwise a
+            # payload lagging below its reference contracts every node, the node springs push the
+            # whole ring outwards, and at this cable inclination that catapults the payload
+            pay = np.array([pay[0], pay[1], pay_ref[2]])
+        h_c = float(ref.q0_m[2]) - drop
+        dh_c = float(ref.q0_vel_m_s[2]) - ddrop
+        q0 = np.asarray(ref.q0_m, dtype=float) - [0.0, 0.0, drop]
+        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float) - [0.0, 0.0, ddrop]
         # this robot (row 0) and its perceived neighbours j = 1..n in one vectorised pass
         nb = obs.neighbours
         m = len(nb)
