@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flightstack.perception.messages import REFLECTOR_RADIUS_M
+from sim.sensors.kernels import reflector_points
 
 GOLDEN = 0.6180339887498949
 MAX_RAYS_PER_BATCH = 16384  # pybullet's limit per rayTestBatch call
@@ -101,18 +102,15 @@ def geometric_scan(pos_m, body_z, derot, range_m, p: LidarParams, rng: np.random
     k = p.points_per_target
     if src.size == 0:
         return [np.zeros((0, 3)) for _ in range(n)]
-    u = rel / d[:, None]
-    e1, e2 = _perp_basis(u)
-    r = p.reflector_radius_m
-    rho = r * np.sqrt(rng.random((src.size, k)))
-    phi = 2.0 * np.pi * rng.random((src.size, k))
-    depth = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
-    pts = (rel[:, None, :] + (rho * np.cos(phi))[..., None] * e1[:, None, :]
-           + (rho * np.sin(phi))[..., None] * e2[:, None, :] - depth[..., None] * u[:, None, :])
-    rng_ = np.linalg.norm(pts, axis=2)
-    pts *= (1.0 + p.noise_m * rng.standard_normal((src.size, k)) / rng_)[..., None]
-    pts = np.einsum("pij,pkj->pki", derot[src], pts)
-    return _split_by_owner(np.repeat(src, k), pts.reshape(-1, 3), n)
+    u_rho = rng.random((src.size, k))
+    u_phi = rng.random((src.size, k))
+    g_noise = rng.standard_normal((src.size, k))
+    pts = reflector_points(rel, d, src, np.ascontiguousarray(derot), float(p.reflector_radius_m), float(p.noise_m),
+                           u_rho, u_phi, g_noise)
+    counts = np.bincount(src, minlength=n) * k
+    ends = np.cumsum(counts).tolist()
+    flat = pts.reshape(-1, 3)
+    return [flat[e - c:e] for e, c in zip(ends, counts.tolist())]
 
 
 def scan_pattern(p: LidarParams, frame: int) -> np.ndarray:
