@@ -185,8 +185,12 @@ def test_connect_requests_streams_and_heartbeats_at_1hz():
             px4.heartbeat()
         _exchange(px4, link, k * 0.01)
     intervals = {int(c.param1): c.param2 for c in px4.commands if c.command == M.MAV_CMD_SET_MESSAGE_INTERVAL}
-    for mid in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_HIGHRES_IMU):
-        assert 0 < intervals[mid] <= 20000          # >= 50 Hz
+    for mid in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
+        assert 0 < intervals[mid] <= 20000          # >= 50 Hz: the control rate
+    assert intervals[M.MAVLINK_MSG_ID_HIGHRES_IMU] == 100_000          # 10 Hz: not a control input
+    for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                M.MAVLINK_MSG_ID_VFR_HUD):
+        assert intervals[mid] == -1                 # PX4 onboard streams the link never reads: off
     assert 100_000 <= intervals[M.MAVLINK_MSG_ID_SYSTEM_TIME] <= 1_000_000   # 1..10 Hz
     assert any(c.command == M.MAV_CMD_REQUEST_MESSAGE and c.param1 == M.MAVLINK_MSG_ID_HOME_POSITION
                for c in px4.commands)

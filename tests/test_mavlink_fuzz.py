@@ -494,3 +494,21 @@ def test_fast_scanner_sees_what_pymavlink_sees_in_any_chunking():
             pos += n
         assert fast > 150
         assert len(got) == len(ref) and all(_same(g, r) for g, r in zip(got, ref)), trial
+
+
+def test_axis_maps_convert_exactly_like_mission_frames():
+    """The hot paths apply mission.frames' vector conversions as signed axis maps read off the
+    unit vectors; same floats (signed zeros, NaN, inf) as calling frames itself."""
+    from flightstack.link.convert import ENU_NED, apply_axes, axis_map
+    from mission import frames
+    from sim.mavlink import telemetry
+    rng = np.random.default_rng(6)
+    vals = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300, -7.25]
+    for fn, amap in ((frames.enu_to_ned, ENU_NED), (frames.ned_to_enu, ENU_NED),
+                     (frames.flu_to_frd, telemetry.FLU_FRD), (frames.enu_to_ned, telemetry.ENU_NED)):
+        assert axis_map(fn) == amap
+        for _ in range(200):
+            v = [float(rng.choice(vals)) if rng.random() < 0.3 else float(rng.normal(0, 100)) for _ in range(3)]
+            ours, ref = apply_axes(amap, v), fn(np.array(v)).tolist()
+            assert np.array_equal(np.array(ours), np.array(ref), equal_nan=True)
+            assert [math.copysign(1, c) for c in ours] == [math.copysign(1, c) for c in ref]

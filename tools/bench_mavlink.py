@@ -4,13 +4,14 @@ N VehicleEndpoints on MemoryTransports, each with the flight stack's own Pymavli
 other end (open_link("memory://")), exactly as swarmlift.fly wires them: the link connects,
 requests its streams (SET_MESSAGE_INTERVAL) and HOME_POSITION, then polls and sends one
 acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED, type_mask 3135) at the control rate.
-Endpoints update at the autopilot rate (250 Hz). The autopilot is a real AutopilotBank that
+Endpoints update once per control tick (50 Hz), as in swarmlift/fly.py (`--endpoint-hz 250`:
+every autopilot tick, as `swarmlift sitl`). The autopilot is a real AutopilotBank that
 is not stepped (its estimate() cost is included; physics is not). The first simulated second
 (connection, stream requests) is not timed.
 
 `--codec pymavlink` swaps the hand-packed telemetry frames and the link's frame scanner back
 to pymavlink's own encoder/parser (MAVLink.send, parse_buffer) for a before/after comparison
-of the codec alone. Prints process CPU time (time.process_time) per vehicle per tick.
+of the codec alone. Prints process CPU time (time.process_time) per vehicle per endpoint tick.
 
     PYTHONPATH=. python tools/bench_mavlink.py [--vehicles 10 100] [--seconds 3] [--codec both]
 """
@@ -27,7 +28,6 @@ from flightstack.link import wire as link_wire
 from mission.schema import Home
 from sim.airframe import load_airframe
 from sim.autopilot.bank import AutopilotBank
-from sim.mavlink import wire as sim_wire
 from sim.mavlink.endpoint import VehicleEndpoint
 from sim.mavlink.transport import MemoryTransport
 
@@ -35,17 +35,16 @@ from sim.mavlink.transport import MemoryTransport
 @contextlib.contextmanager
 def pymavlink_codec():
     """Temporarily encode/parse with pymavlink only (the codec before the hand-packed frames)."""
-    saved = sim_wire.Packer.send, link_wire.Packer.send, link_wire.parse
-    sim_wire.Packer.send = lambda self, mav, fields: mav.send(self.cls(*fields))
-    link_wire.Packer.send = lambda self, mav, *fields: mav.send(self.cls(*fields))
+    saved = link_wire.Packer.send, link_wire.parse
+    link_wire.Packer.send = lambda self, mav, fields: mav.send(self.cls(*fields))
     link_wire.parse = lambda mav, data, fast_ok=None: mav.parse_buffer(data) or []
     try:
         yield
     finally:
-        sim_wire.Packer.send, link_wire.Packer.send, link_wire.parse = saved
+        link_wire.Packer.send, link_wire.parse = saved
 
 
-def bench(n: int, seconds: float, rate_hz: float = 250.0, control_hz: float = 50.0, warmup_s: float = 1.0) -> dict:
+def bench(n: int, seconds: float, rate_hz: float = 50.0, control_hz: float = 50.0, warmup_s: float = 1.0) -> dict:
     af = load_airframe("quadrotor")
     bank = AutopilotBank(n, af, 1.0 / rate_hz, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg),
                          0.02, 488.0)
@@ -93,6 +92,7 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicles", type=int, nargs="+", default=[10, 100])
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated seconds timed per run")
     ap.add_argument("--codec", choices=["fast", "pymavlink", "both"], default="both")
+    ap.add_argument("--endpoint-hz", type=float, default=50.0, help="endpoint updates per second (fly.py: 50)")
     args = ap.parse_args(argv)
     print(f"{'codec':>9} {'vehicles':>8} {'vehicle us/veh/tick':>20} {'link us/veh/tick':>17} "
           f"{'total ms/veh/s':>15} {'msgs/veh/s':>11} {'bytes/veh/s':>12} {'setpoints ok':>13} {'cpu s':>6}")
@@ -100,9 +100,9 @@ def main(argv=None) -> int:
     for n in args.vehicles:
         for codec in codecs:
             with (pymavlink_codec() if codec == "pymavlink" else contextlib.nullcontext()):
-                r = bench(n, args.seconds)
+                r = bench(n, args.seconds, rate_hz=args.endpoint_hz)
             assert r["telemetry_ok"], "a link never received LOCAL_POSITION_NED"
-            total = (r["vehicle_us"] + r["link_us"]) * 250 / 1e3
+            total = (r["vehicle_us"] + r["link_us"]) * args.endpoint_hz / 1e3
             print(f"{codec:>9} {r['n']:>8} {r['vehicle_us']:>20.1f} {r['link_us']:>17.1f} {total:>15.1f} "
                   f"{r['msgs_per_vehicle_s']:>11.0f} {r['bytes_per_vehicle_s']:>12.0f} "
                   f"{r['setpoints_accepted']:>13} {r['cpu_s']:>6.2f}")

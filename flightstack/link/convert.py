@@ -9,17 +9,40 @@ from mission import frames
 
 GRAVITY_M_S2 = 9.80665
 
+
+def axis_map(convert) -> tuple:
+    """The signed axis permutation that `convert` (a `mission.frames` vector conversion such as
+    `enu_to_ned`) applies, read off the unit vectors once: ((source index, sign), ...) per output
+    axis. `apply_axes` then converts plain floats bit-identically to `convert` without numpy's
+    per-call cost on 3-vectors, while mission/frames.py stays the one definition of the frames."""
+    m = np.asarray(convert(np.eye(3)), dtype=float)      # row j: the image of unit vector j
+    out = []
+    for k in range(3):
+        nz = np.flatnonzero(m[:, k])
+        if len(nz) != 1 or abs(m[nz[0], k]) != 1.0:
+            raise ValueError(f"{convert.__name__} is not a signed axis permutation")
+        out.append((int(nz[0]), float(m[nz[0], k])))
+    return tuple(out)
+
+
+def apply_axes(amap: tuple, v) -> list:
+    """`v` (3 floats) converted by `amap` (from `axis_map`)."""
+    return [v[j] if s > 0 else -v[j] for j, s in amap]     # negation, like numpy's (NaN sign too)
+
+
+ENU_NED = axis_map(frames.enu_to_ned)         # ENU <-> NED (the map is its own inverse)
+
 # MAV_LANDED_STATE -> LinkTelemetry.landed
 LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 
 
 def normalised_quat(q_wxyz) -> np.ndarray:
     """Unit quaternion; ValueError for NaN or zero-length input (a malformed message)."""
-    q = np.asarray(q_wxyz, dtype=float)
-    n = float(np.linalg.norm(q))
+    w, x, y, z = (float(c) for c in q_wxyz)
+    n = math.sqrt(w * w + x * x + y * y + z * z)      # plain floats: np.linalg.norm costs ~5 us
     if not math.isfinite(n) or n < 1e-6:
         raise ValueError("degenerate quaternion %r" % (q_wxyz,))
-    return q / n
+    return np.array([w / n, x / n, y / n, z / n])
 
 
 def imu_acceleration_enu(q_ned_frd_wxyz, specific_force_frd_m_s2) -> np.ndarray:
@@ -29,9 +52,9 @@ def imu_acceleration_enu(q_ned_frd_wxyz, specific_force_frd_m_s2) -> np.ndarray:
     # and np.cross (~30 us) dominated the link's poll at 500 robots x 50 Hz; this is ~3 us.
     w, x, y, z = (float(c) for c in q_ned_frd_wxyz)
     fx, fy, fz = (float(c) for c in specific_force_frd_m_s2)
-    f_ned = np.array([
+    f_ned = ([
         (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz,
         2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz,
-        2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz,
+        2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + GRAVITY_M_S2,
     ])
-    return frames.ned_to_enu(f_ned + np.array([0.0, 0.0, GRAVITY_M_S2]))
+    return np.array(apply_axes(ENU_NED, f_ned))

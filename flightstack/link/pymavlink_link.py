@@ -18,7 +18,7 @@ from mission import frames
 from . import px4_modes, wire
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
-from .convert import LANDED_NAMES, imu_acceleration_enu, normalised_quat
+from .convert import ENU_NED, LANDED_NAMES, apply_axes, imu_acceleration_enu, normalised_quat
 from .transport import ByteTransport
 
 M = mavlink2
@@ -30,7 +30,7 @@ _SIGNING_EPOCH_UNIX_S = 1420070400                  # MAVLink 2 signing timestam
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 10.0,          # acceleration_m_s2: diagnostics, not a control input
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 5.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
@@ -45,7 +45,6 @@ _POS_BITS = (1, 2, 4)
 _VEL_BITS = (8, 16, 32)
 _ACC_BITS = (64, 128, 256)
 YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
-_FIELD_BITS = np.array(_POS_BITS + _VEL_BITS + _ACC_BITS)
 
 # Telemetry decoded (newest sample per poll, in this order) and messages acted on one by one;
 # everything else the autopilot streams is CRC-checked and counted but never decoded.
@@ -59,18 +58,22 @@ _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
 _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 
-def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> np.ndarray:
-    """(3, 3) ENU rows position/velocity/acceleration, NaN where not given."""
-    rows = np.full((3, 3), np.nan)
-    for r, vec in enumerate((position_m, velocity_m_s, acceleration_m_s2)):
-        if vec is not None:
-            rows[r] = [np.nan if x is None else x for x in vec]
-    return rows
+_NAN3 = [math.nan] * 3
+_FIELD_BIT_LIST = _POS_BITS + _VEL_BITS + _ACC_BITS
 
 
-def _mask_from_ned(ned: np.ndarray, yaw_rad, yaw_rate_rad_s) -> int:
-    missing = ~np.isfinite(ned).reshape(-1)
-    mask = int(np.dot(missing, _FIELD_BITS))
+def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> list:
+    """(3, 3) ENU rows position/velocity/acceleration as lists, NaN where not given."""
+    return [_NAN3 if vec is None else [math.nan if x is None else float(x) for x in vec]
+            for vec in (position_m, velocity_m_s, acceleration_m_s2)]
+
+
+def _mask_from_ned(ned_flat: list, yaw_rad, yaw_rate_rad_s) -> int:
+    """type_mask: a bit for every NED field (9 floats, position/velocity/acceleration) not finite."""
+    mask = 0
+    for bit, v in zip(_FIELD_BIT_LIST, ned_flat):
+        if not math.isfinite(v):
+            mask |= bit
     if yaw_rad is None or not math.isfinite(float(yaw_rad)):
         mask |= YAW_IGNORE
     if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
@@ -78,12 +81,17 @@ def _mask_from_ned(ned: np.ndarray, yaw_rad, yaw_rate_rad_s) -> int:
     return mask
 
 
+def _ned_flat(position_m, velocity_m_s, acceleration_m_s2) -> list:
+    """The 9 NED floats of an ENU setpoint (mission.frames' axis map on plain floats)."""
+    p, v, a = _enu_fields(position_m, velocity_m_s, acceleration_m_s2)
+    return apply_axes(ENU_NED, p) + apply_axes(ENU_NED, v) + apply_axes(ENU_NED, a)
+
+
 def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                        yaw_rad=None, yaw_rate_rad_s=None) -> int:
     """PX4 type_mask for an ENU setpoint: a bit is set for every NED field that ends up None/NaN.
     Acceleration only -> 3135; position + velocity + acceleration + yaw -> 2048."""
-    ned = frames.enu_to_ned(_enu_fields(position_m, velocity_m_s, acceleration_m_s2))
-    return _mask_from_ned(ned, yaw_rad, yaw_rate_rad_s)
+    return _mask_from_ned(_ned_flat(position_m, velocity_m_s, acceleration_m_s2), yaw_rad, yaw_rate_rad_s)
 
 
 class PymavlinkLink(AutopilotLink):
@@ -155,7 +163,7 @@ class PymavlinkLink(AutopilotLink):
         if self._closed:
             return
         try:
-            packer.send(self.mav, *fields)
+            packer.send(self.mav, fields)
         except Exception:
             self.stats["write_errors"] += 1
 
@@ -256,8 +264,8 @@ class PymavlinkLink(AutopilotLink):
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            pv = frames.ned_to_enu(np.array([[m.x, m.y, m.z], [m.vx, m.vy, m.vz]], dtype=float))
-            t.position_m, t.velocity_m_s = pv[0], pv[1]
+            t.position_m = np.array(apply_axes(ENU_NED, (float(m.x), float(m.y), float(m.z))))
+            t.velocity_m_s = np.array(apply_axes(ENU_NED, (float(m.vx), float(m.vy), float(m.vz))))
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             self._ned_frd_q = normalised_quat([m.q1, m.q2, m.q3, m.q4])
             t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
@@ -318,14 +326,13 @@ class PymavlinkLink(AutopilotLink):
 
     def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                       yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
-        ned = frames.enu_to_ned(_enu_fields(position_m, velocity_m_s, acceleration_m_s2))
+        ned = _ned_flat(position_m, velocity_m_s, acceleration_m_s2)
         mask = _mask_from_ned(ned, yaw_rad, yaw_rate_rad_s)
-        p, v, a = (float(x) for x in ned[0]), (float(x) for x in ned[1]), (float(x) for x in ned[2])
-        yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else float("nan")
+        yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else math.nan
         yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
-                    if not mask & YAW_RATE_IGNORE else float("nan"))
+                    if not mask & YAW_RATE_IGNORE else math.nan)
         self._send_fast(_SETPOINT, self._time_boot_ms(now_s), self.target_sysid, self.target_compid,
-                        M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, yaw, yaw_rate)
+                        M.MAV_FRAME_LOCAL_NED, mask, *ned, yaw, yaw_rate)
         self.last_type_mask = mask
         self.stats["setpoints_sent"] += 1
 

@@ -5,17 +5,20 @@ struct formats, CRC_EXTRA); this module only avoids its slow parts:
 
 - `x25crc(data)`: the frame checksum (CRC-16/MCRF4XX) computed by `binascii.crc_hqx` (C) on the
   bit-reversed bytes. Without the optional `fastcrc` package pymavlink runs a Python loop per byte.
-- `Packer(cls)`: packs one message type (numeric scalars only) into a frame byte-identical to `MAVLink.send` (same
-  header, sequence number, trailing-zero truncation, CRC), for unsigned links only.
+- `Packer(cls)`: packs one message type (no strings) into a frame byte-identical to
+  `MAVLink.send` (same header, sequence number, trailing-zero truncation, CRC, extension
+  defaults), for unsigned links only (signed ones go through pymavlink).
 - `scan(data, ...)`: walks a chunk frame by frame (not byte by byte), checks every CRC, and
   returns `Frame`s; a type that is not wanted is only checked, never decoded. Anything unusual
   (junk, MAVLink 1, signed or truncated frames, unknown ids) stops the scan: the rest of the chunk
   goes through pymavlink's own parser, so bad input is handled (and counted) exactly as before.
-tests/test_links.py checks these frames against pymavlink's encoder and decoder.
+Shared with the vehicle side (sim/mavlink/telemetry.py). tests/test_mavlink_fuzz.py checks the
+frames against pymavlink's encoder and the scanner against pymavlink's parser.
 """
 from __future__ import annotations
 
 import binascii
+import inspect
 import struct
 from collections import namedtuple
 from typing import NamedTuple, Optional
@@ -24,6 +27,7 @@ from pymavlink.dialects.v20 import common as M
 
 _REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 _HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 _MAGIC_V2 = M.PROTOCOL_MARKER_V2
 
 
@@ -40,30 +44,44 @@ def fast_decodable(cls) -> bool:
 
 
 class Packer:
-    """Frames of one message type; `send(mav, *fields)` takes the fields in the order of
-    pymavlink's `<name>_send` (declaration order) and writes one frame to `mav.file`."""
+    """Frames of one message type without strings (numeric arrays are fine). `send(mav, fields)`:
+    fields in the order of pymavlink's `<name>_encode` arguments; trailing extensions optional."""
 
     def __init__(self, cls):
-        if not fast_decodable(cls) or any(cls.array_lengths):
-            raise ValueError(f"{cls.msgname}: arrays/strings are left to pymavlink's encoder")
-        self.cls = cls
-        self.msg_id = cls.id
-        self.struct = struct.Struct(cls.unpacker.format)
-        self.order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
-        self.identity = self.order == list(range(len(self.order)))
+        if "char" in cls.fieldtypes:
+            raise ValueError(f"{cls.msgname}: strings are left to pymavlink's encoder")
+        self.cls, self.msg_id = cls, cls.id
+        self.pack = struct.Struct(cls.unpacker.format).pack
+        order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
+        self.arrays = [(k, cls.array_lengths[k]) for k in order]      # numeric arrays are flattened
+        self.flat = not any(cls.array_lengths)
+        self.order = None if order == list(range(len(order))) else order
         self.crc_extra = bytes([cls.crc_extra])
+        # defaults of the trailing (extension) fields a caller may leave out, as pymavlink's encoder
+        self.defaults = tuple(p.default for p in inspect.signature(cls.__init__).parameters.values())[1:]
+        self.n_fields = len(cls.fieldnames)
 
     def frame(self, mav, fields) -> bytes:
-        """The frame `mav.send(cls(*fields))` would write now (unsigned), without side effects."""
-        payload = self.struct.pack(*(fields if self.identity else [fields[k] for k in self.order]))
+        """What `mav.send(cls(*fields))` writes now on an unsigned link (no side effects)."""
+        if len(fields) < self.n_fields:
+            fields = tuple(fields) + self.defaults[len(fields):]
+        if self.flat:
+            payload = self.pack(*(fields if self.order is None else [fields[k] for k in self.order]))
+        else:
+            flat = []
+            for k, n in self.arrays:
+                if n:
+                    flat.extend(fields[k])
+                else:
+                    flat.append(fields[k])
+            payload = self.pack(*flat)
         payload = payload.rstrip(b"\x00") or b"\x00"           # MAVLink 2 trailing-zero truncation
         head = _HEADER.pack(_MAGIC_V2, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
                             self.msg_id & 0xFFFF, self.msg_id >> 16) + payload
-        return head + struct.pack("<H", x25crc(head[1:] + self.crc_extra))
+        return head + _CRC.pack(x25crc(head[1:] + self.crc_extra))
 
-    def send(self, mav, *fields) -> None:
-        """Like pymavlink's MAVLink.send (sequence number, counters); signed links and links with
-        a send_callback go through pymavlink itself."""
+    def send(self, mav, fields) -> None:
+        """MAVLink.send for these fields (sequence number and counters advance the same way)."""
         if mav.signing.sign_outgoing or mav.send_callback is not None:
             mav.send(self.cls(*fields))
             return
@@ -72,6 +90,7 @@ class Packer:
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
+
 
 
 class Frame(NamedTuple):

@@ -17,6 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.autopilot.api import CommandResult
+from flightstack.link import wire
 from sim.mavlink.commands import Ack, CommandService
 from sim.mavlink.offboard import decode_local_ned
 from sim.mavlink.params import ParamService
@@ -28,6 +29,7 @@ GRIPPER_ACTUATION_S = 0.2         # simulated gripper travel time: IN_PROGRESS n
 MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulation
 _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
 _SYS_STATUS = ID["SYS_STATUS"]
+_SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _UNSIGNED_OK = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
@@ -129,12 +131,15 @@ class VehicleEndpoint:
     def update(self, t_s: float) -> None:
         """Read incoming bytes (bounded), act on them, send due telemetry. Never raises on input."""
         self._t_s, self._est = float(t_s), None
-        ts = signing_timestamp(self._t_s)
+        if self.signed:
+            ts = signing_timestamp(self._t_s)
+            for link in self.links:
+                if link.mav.signing.timestamp < ts:
+                    link.mav.signing.timestamp = ts
         for link in self.links:
-            if self.signed and link.mav.signing.timestamp < ts:
-                link.mav.signing.timestamp = ts
             self._receive(link)
-        self._finish_gripper_jobs()
+        if self._gripper_jobs:
+            self._finish_gripper_jobs()
         self._forward_status_text()
         now_us = int(round(self._t_s * 1e6))
         for link in self.links:
@@ -225,7 +230,7 @@ class VehicleEndpoint:
         self.stats.rx_bytes += len(data)
         mav = link.mav
         try:
-            msgs = mav.parse_buffer(data) or []
+            msgs = wire.parse(mav, data, fast_ok=not self.signed)
         except Exception as err:       # pymavlink raising despite robust_parsing: drop the buffer
             msgs = []
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
@@ -235,6 +240,15 @@ class VehicleEndpoint:
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
             self.stats.rx_bad_frames += 1
         for msg in msgs:
+            if type(msg) is wire.Frame:    # CRC-checked by the scanner: setpoints decoded directly
+                if msg.msg_id == _SETPOINT_ID and not (msg.src_system == self.sysid and msg.src_component == COMPONENT_ID):
+                    self.stats.rx_messages += 1
+                    try:
+                        self._on_setpoint(link, wire.decode(data, msg))
+                    except Exception as err:
+                        self._error(f"SET_POSITION_TARGET_LOCAL_NED: {type(err).__name__}: {err}")
+                    continue
+                msg = mav.decode(bytearray(data[msg.start - 10:msg.start + msg.length + 2]))
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
                 if "signature" in str(getattr(msg, "reason", "")):

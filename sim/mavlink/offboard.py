@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from flightstack.link.convert import apply_axes, axis_map
 from mission import frames
 from sim.autopilot.api import OffboardSetpoint
 
@@ -50,6 +50,8 @@ def _norm_ok(v: list[float], lim: float) -> bool:
         sq += c * c
     return sq <= lim * lim
 
+
+ENU_NED = axis_map(frames.ned_to_enu)      # mission.frames' NED -> ENU as a signed axis map
 
 _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 
@@ -85,7 +87,7 @@ def decode_local_ned(msg, heading_ned_rad: float = math.nan) -> tuple[Optional[O
         for k in (3, 6):
             f, r = lin[k], lin[k + 1]
             lin[k], lin[k + 1] = c * f - s_ * r, s_ * f + c * r
-    enu = frames.ned_to_enu(np.array(lin).reshape(3, 3)).tolist()
+    enu = [apply_axes(ENU_NED, lin[0:3]), apply_axes(ENU_NED, lin[3:6]), apply_axes(ENU_NED, lin[6:9])]
     sp = OffboardSetpoint(
         position_m=tuple(enu[0]), velocity_m_s=tuple(enu[1]), acceleration_m_s2=tuple(enu[2]),
         yaw_rad=frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mission import frames
 from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
+from flightstack.link.convert import apply_axes, axis_map
 from sim.mavlink.wire import PACKERS
 
 # GNSS time (SYSTEM_TIME.time_unix_usec) = this fixed epoch + simulated time: the swarm's shared
@@ -57,6 +58,8 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_C
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_GRIPPER)
 
+ENU_NED = axis_map(frames.enu_to_ned)     # mission.frames' conversions as signed axis maps
+FLU_FRD = axis_map(frames.flu_to_frd)
 _NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)   # ATTITUDE_QUATERNION.repr_offset_q: none
 
 _G_M_S2 = 9.81
@@ -99,6 +102,10 @@ class StreamScheduler:
         self.default_us = {ID[n]: int(round(1e6 / hz)) for n, hz in defaults_hz.items() if hz > 0}
         self.interval_us: dict[int, int] = dict(self.default_us)
         self.next_due_us: dict[int, int] = {m: 0 for m in self.interval_us}
+        self._first_due_us = 0
+
+    def _refresh(self) -> None:
+        self._first_due_us = min(self.next_due_us.values(), default=1 << 62)
 
     def set_interval(self, msg_id: int, interval_us: float, now_us: int) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, >0 microseconds (clamped to
@@ -108,17 +115,20 @@ class StreamScheduler:
         if interval_us < 0:
             self.interval_us.pop(msg_id, None)
             self.next_due_us.pop(msg_id, None)
+            self._refresh()
             return True
         if interval_us == 0:
             if msg_id not in self.default_us:
                 self.interval_us.pop(msg_id, None)
                 self.next_due_us.pop(msg_id, None)
+                self._refresh()
                 return True
             iv = self.default_us[msg_id]
         else:
             iv = max(int(interval_us), MIN_INTERVAL_US)
         self.interval_us[msg_id] = iv
         self.next_due_us[msg_id] = now_us
+        self._refresh()
         return True
 
     def get_interval(self, msg_id: int) -> int:
@@ -128,6 +138,8 @@ class StreamScheduler:
         return self.interval_us.get(msg_id, -1)
 
     def due(self, now_us: int) -> list[int]:
+        if now_us < self._first_due_us:
+            return []
         out = []
         for m, nxt in self.next_due_us.items():
             if now_us >= nxt:
@@ -137,6 +149,7 @@ class StreamScheduler:
                 # harmonic rates fall on the same ticks and share one snapshot of the estimate
                 self.next_due_us[m] = (now_us // iv + 1) * iv
         out.sort(key=lambda m: m != ID["HEARTBEAT"])     # heartbeat first, then id order
+        self._refresh()
         return out
 
 
@@ -166,20 +179,20 @@ class TelemetryEncoder:
 
     def snapshot(self, est, t_s: float) -> _Snapshot:
         """NED/FRD quantities of `est`, computed once per `t_s` (every stream of a tick shares it).
-        Frame changes through mission.frames, one call per kind on stacked rows; the world ->
-        body rotation in plain floats (a 3x3 numpy product costs more than it computes)."""
+        Frame changes are mission.frames' (vectors through its axis maps, on plain floats); the
+        world -> body rotation in plain floats (numpy costs more than it computes on 3-vectors)."""
         snap = self._snap
         if snap is not None and snap.t_s == t_s:
             return snap
         q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
         w, x, y, z = q_enu.tolist()
-        pos = np.asarray(est.position_m, dtype=float)
-        ned = frames.enu_to_ned(np.array([pos, np.asarray(est.velocity_m_s, dtype=float)])).tolist()
+        e, n, u = pos = np.asarray(est.position_m, dtype=float).tolist()
+        ned = [apply_axes(ENU_NED, pos), apply_axes(ENU_NED, np.asarray(est.velocity_m_s, dtype=float).tolist())]
         ax, ay, az = np.asarray(est.acceleration_m_s2, dtype=float).tolist()
-        body = [_rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2), _rotate_inv(w, x, y, z, *self._mag_enu)]
-        frd = frames.flu_to_frd(np.array([np.asarray(est.body_rates_rad_s, dtype=float).tolist()] + body)).tolist()
+        frd = [apply_axes(FLU_FRD, np.asarray(est.body_rates_rad_s, dtype=float).tolist()),
+               apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)),
+               apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, *self._mag_enu))]
         q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
-        e, n, u = pos.tolist()
         geo = (frames.enu_to_geodetic((e, n, u), *self.home_geo) if math.isfinite(e + n + u)
                else (math.nan, math.nan, math.nan))
         self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
