@@ -1,10 +1,12 @@
 """AutopilotBank: the PX4-style autopilot of every vehicle in the world, wired together.
 
-One `update(t_s, truth)` per autopilot tick (250 Hz by default) runs, for all vehicles at once:
-estimator -> hover thrust estimator -> commander (failsafes, land detector, auto-disarm) ->
-flight tasks (setpoints per mode) -> position control -> attitude control -> rate control ->
-mixer, and returns the (N, 4) normalised motor commands. Commands (arm, takeoff, ...) are
-per vehicle and return MAV_RESULT values (`CommandResult`); see docs/AUTOPILOT.md.
+One `update(t_s, truth)` per autopilot tick (250 Hz by default) runs, for all vehicles at once,
+at two rates as PX4 does: every tick the attitude/gyro estimate, attitude control, rate control
+and mixer (numba kernels, `kernels.py`); every `nav_every`-th tick (EKF2_PREDICT_US: 83.3 Hz)
+the position estimate, hover thrust estimator, commander (failsafes, land detector,
+auto-disarm), flight tasks and position control, whose outputs are held in between. Returns
+the (N, 4) normalised motor commands. Commands (arm, takeoff, ...) are per vehicle and return
+MAV_RESULT values (`CommandResult`); see docs/AUTOPILOT.md.
 """
 from __future__ import annotations
 
@@ -227,12 +229,10 @@ class AutopilotBank:
         rate_sp, torque, cmd = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
         t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi = self._mix_const
         collective = np.where(idle, 0.0, self.pos_ctl.collective)
-        kernels.attitude_control(est.quat_wxyz, est.body_z, self.att_sp_wxyz, self.tasks.yaw_rate_ff, att, yaw_w,
-                                 lim, rate_sp)
-        kernels.rate_control(est.rates_rad_s, rate_sp, idle, kp, ki, kd, ilim, self.dt_s, mx.sat_pos, mx.sat_neg,
-                             rc.integral, rc._rate_prev, torque)
-        kernels.mixer(collective, torque, com.armed, t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi,
-                      cmd, mx.thrust_achieved, mx.torque_achieved, mx.sat_pos, mx.sat_neg)
+        kernels.inner_loop(est.quat_wxyz, est.body_z, est.rates_rad_s, self.att_sp_wxyz, self.tasks.yaw_rate_ff,
+                           collective, com.armed, idle, att, yaw_w, lim, kp, ki, kd, ilim, self.dt_s, rc.integral,
+                           rc._rate_prev, t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi,
+                           rate_sp, torque, cmd, mx.thrust_achieved, mx.torque_achieved, mx.sat_pos, mx.sat_neg)
         rc.torque_sp, mx.motor_cmd = torque, cmd
         self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
         return cmd

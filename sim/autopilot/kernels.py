@@ -210,15 +210,12 @@ def mixer(collective, torque, armed, t_vec, roll, pitch, yaw, b_mat, scale, torq
 
 
 @njit(cache=True)
-def fast_chain(q_xyzw, omega, noise, att_sigma, gyro_sigma, q_sp, yaw_rate_ff, collective, armed, idle,
-               att_gains, yaw_w, rate_lim, kp, ki, kd, ilim, dt, integral, rate_prev,
-               t_vec, roll, pitch, yaw, b_mat, scale, torque_unit, lo, hi,
-               q_out, bz_out, yaw_out, rates_out, rate_sp_out, torque_out, u_out, thrust_ach, torque_ach,
-               sat_pos, sat_neg):
-    """One 250 Hz tick of the inner loop for all vehicles (see the functions above)."""
-    attitude_estimate(q_xyzw, omega, noise, att_sigma, gyro_sigma, q_out, bz_out, yaw_out, rates_out)
-    attitude_control(q_out, bz_out, q_sp, yaw_rate_ff, att_gains, yaw_w, rate_lim, rate_sp_out)
-    rate_control(rates_out, rate_sp_out, idle, kp, ki, kd, ilim, dt, sat_pos, sat_neg, integral, rate_prev,
-                 torque_out)
+def inner_loop(q, bz, rates, q_sp, yaw_rate_ff, collective, armed, idle, att_gains, yaw_w, rate_lim, kp, ki, kd, ilim,
+               dt, integral, rate_prev, t_vec, roll, pitch, yaw, b_mat, scale, torque_unit, lo, hi,
+               rate_sp_out, torque_out, u_out, thrust_ach, torque_ach, sat_pos, sat_neg):
+    """One 250 Hz tick after the estimate: attitude control -> rate control -> mixer (one call
+    instead of three: the per-call overhead is most of the cost at small N)."""
+    attitude_control(q, bz, q_sp, yaw_rate_ff, att_gains, yaw_w, rate_lim, rate_sp_out)
+    rate_control(rates, rate_sp_out, idle, kp, ki, kd, ilim, dt, sat_pos, sat_neg, integral, rate_prev, torque_out)
     mixer(collective, torque_out, armed, t_vec, roll, pitch, yaw, b_mat, scale, torque_unit, lo, hi,
           u_out, thrust_ach, torque_ach, sat_pos, sat_neg)
