@@ -322,7 +322,7 @@ class World:
                 else:
                     self._update_drag()
             self._apply_forces()
-            step_sim(physicsClientId=client)
+            step_sim(client)
             self._k = k = k + 1
             self.t_s = k * dt_s
             self._S_prev = self._S
@@ -337,7 +337,7 @@ class World:
         """One getBasePositionAndOrientation + getBaseVelocity per body -> self._S (N+1, 13)."""
         c = self.client
         gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
-        self._rows = rows = [gb(b, physicsClientId=c) + gv(b, physicsClientId=c) for b in self.body_ids]
+        self._rows = rows = [gb(b, c) + gv(b, c) for b in self.body_ids]   # positional: kwargs cost 0.3 us/call
         self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float, self._n13).reshape(-1, 13)
         self._R_ok = False
         if self._any_held:
@@ -381,8 +381,8 @@ class World:
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
         for b, fo, row, t in zip(self.body_ids, self._force.tolist(), self._rows, self._torque.tolist()):
-            af(b, -1, fo, row[0], wf, physicsClientId=c)
-            at(b, -1, t, wf, physicsClientId=c)
+            af(b, -1, fo, row[0], wf, c)
+            at(b, -1, t, wf, c)
 
     # ---------------------------------------------------------------- readout
     def state(self) -> WorldState:

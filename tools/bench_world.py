@@ -188,18 +188,18 @@ def run_floor(m, forces) -> tuple[float, np.ndarray]:
     gb, gv, af, at, st = (p.getBasePositionAndOrientation, p.getBaseVelocity, p.applyExternalForce,
                           p.applyExternalTorque, p.stepSimulation)
     wf = p.WORLD_FRAME
-    pos = [gb(b, physicsClientId=c)[0] for b in ids]
+    pos = [gb(b, c)[0] for b in ids]
     _quiet_gc()
     c0 = time.process_time()
     for fs, ts in forces:
         for b, f, t, x in zip(ids, fs, ts, pos):
-            af(b, -1, f, x, wf, physicsClientId=c)
-            at(b, -1, t, wf, physicsClientId=c)
-        st(physicsClientId=c)
+            af(b, -1, f, x, wf, c)      # positional client id: keywords cost ~0.3 us per call
+            at(b, -1, t, wf, c)
+        st(c)
         pos = []
         for b in ids:
-            x, _q = gb(b, physicsClientId=c)
-            gv(b, physicsClientId=c)
+            x, _q = gb(b, c)
+            gv(b, c)
             pos.append(x)
     cpu = time.process_time() - c0
     final = np.array(pos).ravel()
