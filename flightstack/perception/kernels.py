@@ -65,6 +65,27 @@ def cluster_sums(points, labels, n):
 
 
 @njit(cache=True)
+def _inv3(S):
+    """Inverse of a 3x3 matrix by cofactors (S is an innovation covariance: symmetric, positive
+    definite, well conditioned; agrees with LAPACK's inverse, which filterpy uses, to ~1e-15)."""
+    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
+    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
+    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
+    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+    out = np.empty((3, 3))
+    out[0, 0] = c00 / det
+    out[1, 0] = c01 / det
+    out[2, 0] = c02 / det
+    out[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) / det
+    out[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) / det
+    out[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) / det
+    out[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) / det
+    out[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) / det
+    out[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) / det
+    return out
+
+
+@njit(cache=True)
 def _update_row(x, p, z, R, gate_chi2):
     """One position measurement into x (6,), p (6, 6) in place, unless its normalised innovation
     y' S^-1 y exceeds gate_chi2. Returns that chi-square value."""
@@ -72,7 +93,7 @@ def _update_row(x, p, z, R, gate_chi2):
     for a in range(3):
         for b in range(3):
             S[a, b] = p[a, b] + R[a, b]
-    si = np.linalg.inv(S)
+    si = _inv3(S)
     y = np.empty(3)
     for a in range(3):
         y[a] = z[a] - x[a]
