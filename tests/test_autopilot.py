@@ -642,3 +642,45 @@ def test_kernels_match_numpy_reference():
         for name in ("hover_thrust", "var", "acc_var", "resid_mean", "innovation", "test_ratio", "thrust_lagged"):
             np.testing.assert_allclose(getattr(hte, name), getattr(ref, name), **tol)
     assert np.any(ref.test_ratio >= 1.0) and np.any((ref.test_ratio > 0) & (ref.test_ratio < 1.0))
+
+
+def test_commander_tick_kernel_matches_numpy_reference():
+    """Commander.tick (land detector, takeoff completion, landed state, auto-disarm through a
+    kernel) equals the numpy Commander.tick_reference over random states, events included."""
+    import copy
+    from types import SimpleNamespace
+    from sim.autopilot.commander import Commander
+    rng = np.random.default_rng(21)
+    n = 400
+    t = ParamTable(n)
+    est = SimpleNamespace(pos_m=np.zeros((n, 3)), vel_m_s=np.zeros((n, 3)), rates_rad_s=np.zeros((n, 3)),
+                          initialised=True)
+    a = Commander(n, t, est)
+    a.armed[:] = rng.uniform(size=n) < 0.8
+    a.landed_state[:] = rng.integers(1, 5, n)
+    a.mode[:] = rng.integers(0, 5, n)
+    a.takeoff_latched[:] = rng.uniform(size=n) < 0.5
+    a.has_flown[:] = rng.uniform(size=n) < 0.5
+    a.takeoff_t[:] = rng.uniform(-5, 0, n)
+    a.takeoff_target[:, 2] = rng.uniform(1, 3, n)
+    t["COM_DISARM_PRFLT"][:] = np.where(rng.uniform(size=n) < 0.1, -1.0, 1.0)
+    b = copy.deepcopy(a)
+    b.est = est
+    calm = np.arange(n) < n // 3                             # these sit still at low thrust: they land
+    for k in range(120):
+        ts = 0.012 * k
+        est.pos_m = np.column_stack([np.zeros((n, 2)), a.takeoff_target[:, 2] + rng.normal(0, 0.8, n)])
+        est.vel_m_s = rng.normal(0, 0.4, (n, 3)) * np.where(calm, 0.1, 1.0)[:, None]
+        est.rates_rad_s = rng.normal(0, 0.2, (n, 3)) * np.where(calm, 0.1, 1.0)[:, None]
+        coll, hover = np.where(calm, 0.05, rng.uniform(0, 0.6, n)), rng.uniform(0.3, 0.5, n)
+        vsz = np.where(rng.uniform(size=n) < 0.3, rng.uniform(-1.5, 1, n), 0.0) * ~calm
+        a.tick(ts, coll, hover, vsz)
+        b.tick_reference(ts, coll, hover, vsz)
+        for name in ("armed", "landed_state", "mode", "takeoff_latched", "ground_t", "_land_cond_since",
+                     "ground_contact", "hold_pos", "mode_changed", "failsafe"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert [list(q) for q in a.status_text] == [list(q) for q in b.status_text]
+    events = sum(len(q) for q in a.status_text)
+    texts = {txt for q in a.status_text for _, txt in q}
+    assert events > 20 and {"Landing detected", "Takeoff complete"} <= texts
+    assert any("auto" in x for x in texts)

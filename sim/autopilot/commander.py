@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from sim.autopilot import quat
+from sim.autopilot import kernels_nav, quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
 from sim.autopilot.params import ParamTable
 
@@ -87,6 +87,7 @@ class Commander:
         self.t_s = 0.0
         self.status_text: list[deque] = [deque(maxlen=32) for _ in range(n)]
         self.last_text: list[str] = [""] * n
+        self._cp_version, self._cp = -1, None
 
     # --- helpers ---------------------------------------------------------------------------
     def _say(self, i: int, severity: int, text: str) -> None:
@@ -238,8 +239,39 @@ class Commander:
                 self._offboard_lost(int(i))
 
     def tick(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
-        """Failsafe, land detector, takeoff completion and auto-disarm (vectorised).
-        collective / vel_sp_z are last tick's controller outputs."""
+        """Failsafe, land detector, takeoff completion and auto-disarm (the array part in one
+        kernel, events per vehicle). collective / vel_sp_z are last tick's controller outputs."""
+        p, est, n = self.p, self.est, self.n
+        self.check_offboard_loss(t_s)
+        if self._cp_version != p.version:
+            cp = [p[k] for k in ("MPC_THR_MIN", "LNDMC_Z_VEL_MAX", "LNDMC_XY_VEL_MAX")] + [np.radians(p["LNDMC_ROT_MAX"])]
+            cp += [p[k] for k in ("MPC_TKO_RAMP_T", "LNDMC_TRIG_TIME", "NAV_MC_ALT_RAD", "COM_DISARM_LAND",
+                                  "COM_DISARM_PRFLT")]
+            self._cp, self._cp_version = np.ascontiguousarray(np.stack(cp, axis=1)), p.version
+        self.ground_contact = np.empty(n, dtype=bool)
+        landed_now, done, expire = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        kernels_nav.land_detector(t_s, self.armed, self.landed_state, self.mode, self.takeoff_latched, self.takeoff_t,
+                                  self.has_flown, self.ground_t, self._land_cond_since, collective, hover_thrust,
+                                  vel_sp_z, est.vel_m_s, est.rates_rad_s, est.pos_m[:, 2], self.takeoff_target[:, 2],
+                                  self._cp, self.ground_contact, landed_now, done, expire)
+        if landed_now.any():
+            for i in np.flatnonzero(landed_now):
+                self._say(int(i), SEV_INFO, "Landing detected")
+        if done.any():
+            for i in np.flatnonzero(done):
+                self._takeoff_done(int(i))
+        if expire.any():
+            for i in np.flatnonzero(expire):
+                i = int(i)
+                self.disarm(i, force=True, reason="auto disarm on land" if self.has_flown[i] else "auto preflight disarming")
+
+    def _takeoff_done(self, i: int) -> None:
+        self.hold_pos[i] = self.takeoff_target[i]
+        self._set_mode(i, _LOITER)
+        self._say(i, SEV_INFO, "Takeoff complete")
+
+    def tick_reference(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
+        """numpy reference of `tick` (same results; tests compare the two)."""
         p, est = self.p, self.est
         self.check_offboard_loss(t_s)
 

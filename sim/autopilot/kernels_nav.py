@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.hover_thrust_estimator import G_M_S2
 from sim.autopilot.kernels import njit
 
@@ -219,3 +220,50 @@ def hover_thrust_estimator(in_air, acc_z, thrust_z, vel, lag_a, dt, hp, h_lim, h
             resid_mean[i], innovation[i], test_ratio[i] = mean, innov, ratio
         else:
             resid_mean[i], innovation[i], test_ratio[i] = 0.0, 0.0, 0.0
+
+
+_ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(LandedState.ON_GROUND), int(LandedState.IN_AIR),
+                                              int(LandedState.TAKEOFF), int(LandedState.LANDING))
+_TAKEOFF, _LOITER, _LAND = int(FlightMode.TAKEOFF), int(FlightMode.LOITER), int(FlightMode.LAND)
+
+
+@njit(cache=True)
+def land_detector(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, collective, hover,
+                  vel_sp_z, vel, rates, pos_z, target_z, cp, ground_contact, landed_now, done, expire):
+    """Commander.tick's array part: land detector, takeoff completion, reported landed state,
+    auto-disarm timers (state updated in place; the event masks landed_now / done / expire are
+    handled in Python). cp (N, 9): MPC_THR_MIN, LNDMC_Z_VEL_MAX, LNDMC_XY_VEL_MAX,
+    LNDMC_ROT_MAX [rad/s], MPC_TKO_RAMP_T, LNDMC_TRIG_TIME, NAV_MC_ALT_RAD, COM_DISARM_LAND,
+    COM_DISARM_PRFLT."""
+    for i in range(armed.shape[0]):
+        in_air = armed[i] and landed[i] != _ON_GROUND
+        low_thr = collective[i] <= cp[i, 0] + (hover[i] - cp[i, 0]) * 0.3
+        still = (abs(vel[i, 2]) < cp[i, 1] and math.hypot(vel[i, 0], vel[i, 1]) < cp[i, 2]
+                 and math.sqrt(rates[i, 0] ** 2 + rates[i, 1] ** 2 + rates[i, 2] ** 2) < cp[i, 3])
+        vsz = vel_sp_z[i]
+        ground_contact[i] = in_air and vsz < -1.1 * cp[i, 1] and still
+        in_ramp = latched[i] and t - takeoff_t[i] < cp[i, 4]
+        cond = in_air and low_thr and still and not (vsz > 0.0) and not in_ramp
+        if cond:
+            if since[i] != since[i]:
+                since[i] = t
+        else:
+            since[i] = np.nan
+        landed_now[i] = cond and t - since[i] >= cp[i, 5]
+        if landed_now[i]:
+            landed[i] = _ON_GROUND
+            latched[i] = False
+            ground_t[i] = t
+        if not armed[i]:
+            landed[i] = _ON_GROUND
+        if not armed[i] or landed[i] != _ON_GROUND:
+            ground_t[i] = t
+        flying = armed[i] and landed[i] != _ON_GROUND
+        done[i] = (flying and mode[i] == _TAKEOFF and abs(pos_z[i] - target_z[i]) < cp[i, 6]
+                   and abs(vel[i, 2]) < 0.3)
+        m = _LOITER if done[i] else mode[i]
+        if flying:
+            landed[i] = _LS_TAKEOFF if m == _TAKEOFF else (_LANDING if m == _LAND else _IN_AIR)
+        wait = cp[i, 7] if has_flown[i] else cp[i, 8]
+        expire[i] = (armed[i] and landed[i] == _ON_GROUND and not latched[i] and wait >= 0
+                     and t - ground_t[i] >= wait)
