@@ -88,6 +88,7 @@ class Commander:
         self.status_text: list[deque] = [deque(maxlen=32) for _ in range(n)]
         self.last_text: list[str] = [""] * n
         self._cp_version, self._cp = -1, None
+        self._loss_checked_t = math.nan
 
     # --- helpers ---------------------------------------------------------------------------
     def _say(self, i: int, severity: int, text: str) -> None:
@@ -233,8 +234,12 @@ class Commander:
         """Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT). Cheap: the bank runs it
         every autopilot tick, so the failsafe fires within one tick of the timeout."""
         self.t_s = t_s
-        lost = (self.mode == _OFFBOARD) & (t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"])
-        if lost.any():
+        if t_s == self._loss_checked_t:          # already done this tick (tick() after the bank's call)
+            return
+        self._loss_checked_t = t_s
+        late = t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"]
+        if late.any():
+            lost = late & (self.mode == _OFFBOARD)
             for i in np.flatnonzero(lost):
                 self._offboard_lost(int(i))
 
