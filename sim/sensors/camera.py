@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.sensors.lidar import _perp_basis
+from sim.sensors.kernels import noisy_directions
 
 
 @dataclass
@@ -36,18 +36,13 @@ def detect_payload(pos_m: np.ndarray, body_z: np.ndarray, derot: np.ndarray, pay
     """Vectorised over N robots. Returns (detected (N,) bool, bearing_unit (N, 3), distance_m (N,))
     in the local-level frame; NaN distance where not detected."""
     n = len(pos_m)
-    rel = payload_pos_m[None, :] - pos_m
-    d = np.linalg.norm(rel, axis=1)
-    u = rel / np.maximum(d, 1e-9)[:, None]
+    rel = np.ascontiguousarray(payload_pos_m[None, :] - pos_m, dtype=float)
     horizon = math.sin(math.radians(0.5 * p.fov_deg - 90.0))
-    in_view = np.einsum("ij,ij->i", u, body_z) <= horizon
     miss = rng.random(n) < p.miss_rate
     nb = math.radians(p.bearing_noise_deg) * rng.standard_normal((n, 2))
     nd = p.distance_noise_frac * rng.standard_normal(n)
+    u, d, b = noisy_directions(rel, nb, np.ascontiguousarray(derot, dtype=float), 1e-9)
+    in_view = np.einsum("ij,ij->i", u, body_z) <= horizon
     detected = in_view & ~miss & (d <= p.max_range_m) & (d >= p.min_range_m)
-    e1, e2 = _perp_basis(u)
-    b = u + nb[:, :1] * e1 + nb[:, 1:] * e2
-    b /= np.linalg.norm(b, axis=1, keepdims=True)
-    b = np.einsum("nij,nj->ni", derot, b)
     dist = np.where(detected, d * np.maximum(1.0 + nd, 0.05), np.nan)
     return detected, b, dist

@@ -51,27 +51,6 @@ def _split_by_owner(owner: np.ndarray, pts: np.ndarray, n: int) -> list[np.ndarr
     return np.split(pts, np.cumsum(counts)[:-1])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product (P, 3) x (P, 3) (np.cross is slow on small arrays)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
-
-
-def _perp_basis(u: np.ndarray):
-    """Two unit vectors (P, 3) perpendicular to unit vectors u (P, 3) and to each other."""
-    e1 = np.zeros_like(u)
-    near_z = np.abs(u[:, 2]) >= 0.9
-    # u x z_hat = (u_y, -u_x, 0); near the z axis use u x x_hat = (0, u_z, -u_y).
-    e1[:, 0] = np.where(near_z, 0.0, u[:, 1])
-    e1[:, 1] = np.where(near_z, u[:, 2], -u[:, 0])
-    e1[:, 2] = np.where(near_z, -u[:, 1], 0.0)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, _cross(u, e1)
-
-
 def visible_pairs(pos_m: np.ndarray, body_z: np.ndarray, range_m: np.ndarray, p: LidarParams):
     """Directed (src, dst) pairs of robots with dst in src's range and vertical FOV, sorted by src.
     One cKDTree.query_pairs over the swarm at the largest range, then per-robot filtering."""

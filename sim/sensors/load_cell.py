@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.sensors.lidar import _perp_basis
+from sim.sensors.kernels import noisy_directions
 
 
 @dataclass
@@ -26,15 +26,11 @@ def read_load_cells(hook_pos_m: np.ndarray, anchor_pos_m: np.ndarray, tension_n:
                     attached: np.ndarray, derot: np.ndarray, p: LoadCellParams, rng: np.random.Generator):
     """Vectorised over N robots: (tension_n (N,), direction_unit (N, 3), attached (N,))."""
     n = len(hook_pos_m)
-    rel = anchor_pos_m - hook_pos_m
-    u = rel / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)[:, None]
+    rel = np.ascontiguousarray(anchor_pos_m - hook_pos_m, dtype=float)
     noise_t = p.noise_n * rng.standard_normal(n)
     noise_a = math.radians(p.direction_noise_deg) * rng.standard_normal((n, 2))
     att = np.asarray(attached, dtype=bool)
     t = np.maximum(np.where(att, tension_n, 0.0) + noise_t, 0.0)
-    e1, e2 = _perp_basis(u)
-    d = u + noise_a[:, :1] * e1 + noise_a[:, 1:] * e2
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    d = np.einsum("nij,nj->ni", derot, d)
+    _, _, d = noisy_directions(rel, noise_a, np.ascontiguousarray(derot, dtype=float), 1e-9)
     d[~att] = (0.0, 0.0, -1.0)
     return t, d, att
