@@ -32,10 +32,16 @@ class CableSet:
     def __init__(self, lengths_m, robot_mass_kg, payload_mass_kg: float, dt_s: float, attached=None,
                  ea_n: float = NYLON_EA_N, damping_ratio: float = CABLE_DAMPING_RATIO,
                  breaking_n: float = CABLE_BREAKING_N):
-        self.length_m = np.asarray(lengths_m, dtype=float).copy()
-        n = self.length_m.size
-        if np.any(self.length_m <= 0):
+        lengths = np.asarray(lengths_m, dtype=float).reshape(-1)
+        n = lengths.size
+        if np.any(lengths <= 0):
             raise ValueError("cable lengths must be > 0")
+        # One buffer, rows: k_att, c_att/dt, length, previous end distance, tension, stretch (the
+        # world's force kernel takes it as one argument); the attributes are views, updated in place.
+        self._buf = np.zeros((6, n))
+        self._buf[2] = lengths
+        self._k_att, self._c_att_dt, self.length_m, self._dist_prev, self.tension_n, self.stretch_m = self._buf
+        self._have_prev = False
         self.n = n
         self.ea_n = float(ea_n)
         self.k_n_m = self.ea_n / self.length_m
@@ -46,14 +52,11 @@ class CableSet:
         self.dt_s = float(dt_s)
         self.breaking_n = float(breaking_n)
         self.snapped = np.zeros(n, dtype=bool)
-        self.tension_n = np.zeros(n)
-        self.stretch_m = np.zeros(n)
-        self._dist_prev = None
         self._gains()
 
     def _gains(self) -> None:
-        self._k_att = self.k_n_m * self.attached
-        self._c_att_dt = self.c_n_s_m * self.attached / self.dt_s
+        self._k_att[:] = self.k_n_m * self.attached
+        self._c_att_dt[:] = self.c_n_s_m * self.attached / self.dt_s
 
     def release(self, i: int) -> None:
         """Gripper of robot i opens: no tension from the next force evaluation on."""
@@ -74,8 +77,9 @@ class CableSet:
     def reset_rate(self, hook_m: np.ndarray, payload_hook_m) -> None:
         """Set the end-to-end distances the next `forces` call differentiates against."""
         d = payload_hook_m - hook_m
-        self._dist_prev = np.sqrt(np.einsum("ij,ij->i", d, d))
-        self.stretch_m = self._dist_prev - self.length_m
+        self._dist_prev[:] = np.sqrt(np.einsum("ij,ij->i", d, d))
+        self.stretch_m[:] = self._dist_prev - self.length_m
+        self._have_prev = True
 
     def forces(self, hook_m: np.ndarray, payload_hook_m: np.ndarray) -> np.ndarray:
         """World-frame force on each robot's hook (N, 3); the payload gets minus each of them.
@@ -85,7 +89,7 @@ class CableSet:
         d = payload_hook_m - hook_m
         dist = np.sqrt(np.add.reduce(d * d, 1))
         stretch = dist - self.length_m
-        prev = dist if self._dist_prev is None else self._dist_prev
+        prev = self._dist_prev if self._have_prev else dist
         t = self._k_att * stretch + self._c_att_dt * (dist - prev)
         t *= stretch > 0.0
         np.maximum(t, 0.0, out=t)
@@ -93,9 +97,10 @@ class CableSet:
             snap = t > self.breaking_n
             self.snap(snap)
             t[snap] = 0.0
-        self._dist_prev = dist
-        self.tension_n = t
-        self.stretch_m = stretch
+        self._dist_prev[:] = dist
+        self.tension_n[:] = t
+        self.stretch_m[:] = stretch
+        self._have_prev = True
         return (t / np.maximum(dist, 1e-9))[:, None] * d
 
     def elastic_energy_j(self) -> float:

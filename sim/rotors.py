@@ -47,8 +47,8 @@ class RotorBank:
         self.w_max = float(airframe.max_rotor_speed_rad_s)
         self.alpha = 1.0 - np.exp(-dt_s / airframe.motor_time_constant_s)
         self.scale = np.ones(n) if thrust_scale is None else np.asarray(thrust_scale, dtype=float).reshape(n)
-        self.speed_rad_s = np.zeros((n, 4))
-        self.cmd_speed_rad_s = np.zeros((n, 4))
+        self._w = np.zeros((2, n, 4))        # speeds, commanded speeds: views, updated in place
+        self.speed_rad_s, self.cmd_speed_rad_s = self._w
         self.failed = np.zeros((n, 4), dtype=bool)
         self.W = self.wrench_matrix(airframe)
         self._scale_col = self.scale[:, None]
@@ -77,7 +77,7 @@ class RotorBank:
 
     def settle(self) -> None:
         """Jump rotor speeds to their commanded steady state (tests, initial hover)."""
-        self.speed_rad_s = self.cmd_speed_rad_s.copy()
+        self.speed_rad_s[:] = self.cmd_speed_rad_s
 
     def fail(self, i: int, motor: int | None) -> None:
         """Motor failure of robot i: motor 1..4 (PX4 numbering) or None = all four."""

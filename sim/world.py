@@ -80,13 +80,19 @@ def drag_kernel(S, R, wind, w, scale_over_wmax2, half_rho_cda, rotor_drag, out_b
 
 
 @njit(cache=True)
-def forces_kernel(S, R, w, w_cmd, alpha, W, scale, drag_b, hook_r, anchor_local, k_att, c_att_dt, length,
-                  dist_prev, breaking_n, held, held_fz, tension, stretch, snap, force, torque):
-    """One physics step of everything explicit: rotation matrices, motor lag (w in place), rotor
-    wrench, tension-only cables (tension/stretch/dist_prev/snap in place), and the world-frame
-    force and torque (M, 3) per body: rotor + drag (body frame, rotated) + cable at the hook;
-    the payload (last row) gets drag minus every cable force and anchor x (-f).
-    Returns the number of cables that just snapped (tension > breaking_n; their tension is 0)."""
+def forces_kernel(S, R, wv, alpha, W, rp, drag_b, hook_r, anchor_local, cab, breaking_n, snap, ft):
+    """One physics step of everything explicit: rotation matrices, motor lag, rotor wrench,
+    tension-only cables, and the world-frame force ft[:, 0] and torque ft[:, 1] per body: rotor +
+    drag (body frame, rotated) + cable at the hook; the payload (last row) gets drag minus every
+    cable force and anchor x (-f). Packed arguments (few arguments: dispatch costs ~0.1 us each):
+    wv (2, N, 4) = rotor speeds (updated) and commanded speeds; rp (3, N) = thrust scale, weight
+    of a held robot, held flag; cab (6, N) = CableSet._buf (k, c/dt, length, previous distance,
+    tension, stretch; last three updated). Returns the number of cables that just snapped
+    (tension > breaking_n; their tension is 0, `snap` marks them)."""
+    w, w_cmd = wv[0], wv[1]
+    scale, held_fz, held = rp[0], rp[1], rp[2]
+    k_att, c_att_dt, length, dist_prev, tension, stretch = cab[0], cab[1], cab[2], cab[3], cab[4], cab[5]
+    force, torque = ft[:, 0], ft[:, 1]
     n = S.shape[0] - 1
     rotations_kernel(S, R)
     fpx = fpy = fpz = tpx = tpy = tpz = 0.0
@@ -136,7 +142,7 @@ def forces_kernel(S, R, w, w_cmd, alpha, W, scale, drag_b, hook_r, anchor_local,
         tpx -= ay * fz - az * fy
         tpy -= az * fx - ax * fz
         tpz -= ax * fy - ay * fx
-        if held[i]:                                    # kinematic robot: only its weight is cancelled
+        if held[i] != 0.0:                             # kinematic robot: only its weight is cancelled
             force[i, 0] = force[i, 1] = 0.0
             force[i, 2] = held_fz[i]
             torque[i, 0] = torque[i, 1] = torque[i, 2] = 0.0
@@ -257,13 +263,15 @@ class World:
         self._held_quat = np.zeros((n, 4))
         self._wind = np.zeros((n + 1, 3))
         self._drag_b = np.zeros((n + 1, 3))          # body-frame drag, held between autopilot ticks
-        self._held_fz = self.robot_mass_kg * self._g
         self._any_held = False
         self._n13 = 13 * (n + 1)
         self._R = np.empty((n + 1, 3, 3))
         self._R_ok = False                           # self._R matches self._S (see _rot)
-        self._force = np.zeros((n + 1, 3))
-        self._torque = np.zeros((n + 1, 3))
+        self._ft = np.zeros((n + 1, 2, 3))           # world-frame force, torque per body
+        self._force, self._torque = self._ft[:, 0], self._ft[:, 1]
+        self._rp = np.zeros((3, n))                 # kernel's per-robot params: scale, held weight, held
+        self._rp[0] = self.rotors.scale
+        self._rp[1] = self.robot_mass_kg * self._g
         self._snap = np.zeros(n, dtype=np.bool_)
         self._scale_over_wmax2 = self.thrust_scale / self.rotors.w_max ** 2
         self._debug_lines: list[int] = []
@@ -371,16 +379,14 @@ class World:
         """Rotor lag, cables and the sum of rotor wrench, drag and cable forces (forces_kernel),
         then one world-frame applyExternalForce + applyExternalTorque per body."""
         rt, cb = self.rotors, self.cables
-        nsnap = forces_kernel(self._S, self._R, rt.speed_rad_s, rt.cmd_speed_rad_s, rt.alpha, rt.W, rt.scale,
-                              self._drag_b, self._hook_local_r, self._anchor_local, cb._k_att, cb._c_att_dt,
-                              cb.length_m, cb._dist_prev, cb.breaking_n, self._held, self._held_fz,
-                              cb.tension_n, cb.stretch_m, self._snap, self._force, self._torque)
+        nsnap = forces_kernel(self._S, self._R, rt._w, rt.alpha, rt.W, self._rp, self._drag_b, self._hook_local_r,
+                              self._anchor_local, cb._buf, cb.breaking_n, self._snap, self._ft)
         self._R_ok = True
         if nsnap:
             cb.snap(self._snap)
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
-        for b, fo, row, t in zip(self.body_ids, self._force.tolist(), self._rows, self._torque.tolist()):
+        for b, (fo, t), row in zip(self.body_ids, self._ft.tolist(), self._rows):
             af(b, -1, fo, row[0], wf, c)
             at(b, -1, t, wf, c)
 
@@ -452,6 +458,7 @@ class World:
         constant velocity); they feel no forces and do no work except through that motion."""
         for i in np.atleast_1d(indices):
             self._held[i] = True
+            self._rp[2, i] = 1.0
             self._held_pos[i] = self._S[i, 0:3]
             self._held_quat[i] = self._S[i, 3:7]
             self._held_vel[i] = velocity_m_s
@@ -460,6 +467,7 @@ class World:
 
     def free_robots(self, indices) -> None:
         self._held[np.atleast_1d(indices)] = False
+        self._rp[2] = self._held
         self._any_held = bool(self._held.any())
 
     def _draw_cables(self) -> None:

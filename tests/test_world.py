@@ -219,7 +219,7 @@ def test_fused_kernels_match_reference_formulation(n):
     rot_a, rot_b = RotorBank(AF, n, dt, scale), RotorBank(AF, n, dt, scale)
     rot_a.speed_rad_s[:] = rot_b.speed_rad_s[:] = rng.uniform(0, AF.max_rotor_speed_rad_s, (n, 4))
     rot_a.set_commands(rng.uniform(-0.2, 1.2, (n, 4)))
-    rot_b.cmd_speed_rad_s = rot_a.cmd_speed_rad_s.copy()
+    rot_b.cmd_speed_rad_s[:] = rot_a.cmd_speed_rad_s
     payload = parse_mission({"name": "k", "payload": {"mass_kg": 4.0, "size_m": [0.5, 0.4, 0.3]},
                              "robots": {"count": 1}}).payload
     dm = DragModel(AF, n, payload)
@@ -234,7 +234,9 @@ def test_fused_kernels_match_reference_formulation(n):
     mass = np.full(n, AF.mass_kg)
     cab_a, cab_b = (CableSet(lengths, mass, 4.0, dt, attached) for _ in range(2))
     prev = dist + rng.normal(0, 2e-3, n)
-    cab_a._dist_prev, cab_b._dist_prev = prev.copy(), prev.copy()
+    for cab in (cab_a, cab_b):
+        cab._dist_prev[:] = prev
+        cab._have_prev = True
     held = rng.uniform(size=n) < 0.2
     held_fz = mass * G
 
@@ -258,10 +260,11 @@ def test_fused_kernels_match_reference_formulation(n):
     rotations_kernel(S, R)
     drag_kernel(S, R, wind, rot_a.speed_rad_s, scale / rot_a.w_max ** 2, dm.half_rho_cda, dm.rotor_drag_coefficient,
                 drag)
-    force, torque, snap = np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.zeros(n, dtype=bool)
-    nsnap = forces_kernel(S, R, rot_a.speed_rad_s, rot_a.cmd_speed_rad_s, rot_a.alpha, rot_a.W, rot_a.scale, drag,
-                          hook_r, anchor, cab_a._k_att, cab_a._c_att_dt, cab_a.length_m, cab_a._dist_prev,
-                          cab_a.breaking_n, held, held_fz, cab_a.tension_n, cab_a.stretch_m, snap, force, torque)
+    ft, snap = np.empty((n + 1, 2, 3)), np.zeros(n, dtype=bool)
+    rp = np.stack([rot_a.scale, held_fz, held.astype(float)])
+    nsnap = forces_kernel(S, R, rot_a._w, rot_a.alpha, rot_a.W, rp, drag, hook_r, anchor, cab_a._buf,
+                          cab_a.breaking_n, snap, ft)
+    force, torque = ft[:, 0], ft[:, 1]
     assert nsnap == 0
     assert 0 < np.count_nonzero(cab_b.tension_n) < n or n == 1
     _rel_close(R, R_ref)
