@@ -512,3 +512,30 @@ def test_axis_maps_convert_exactly_like_mission_frames():
             ours, ref = apply_axes(amap, v), fn(np.array(v)).tolist()
             assert np.array_equal(np.array(ours), np.array(ref), equal_nan=True)
             assert [math.copysign(1, c) for c in ours] == [math.copysign(1, c) for c in ref]
+
+
+def test_batched_swarm_snapshot_equals_the_per_vehicle_one():
+    """Endpoints on a real AutopilotBank share one numpy pass over its estimate arrays per tick;
+    every vehicle's snapshot (and so every telemetry frame) is the per-vehicle one, float for float."""
+    from sim.airframe import load_airframe
+    from sim.autopilot.bank import AutopilotBank
+    from sim.mavlink.telemetry import ID, TelemetryEncoder
+    af = load_airframe("quadrotor")
+    n = 7
+    bank = AutopilotBank(n, af, 0.004, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
+    rng = np.random.default_rng(8)
+    mav = M.MAVLink(None, 1, 1)
+    for t in (0.5, 0.52):
+        e = bank.est
+        e.pos_m, e.vel_m_s, e.acc_m_s2, e.rates_rad_s = (rng.normal(0, 5, (n, 3)) for _ in range(4))
+        q = rng.normal(0, 1, (n, 4))
+        e.quat_wxyz = q / np.linalg.norm(q, axis=1, keepdims=True)
+        e.pos_m[3, 1] = math.nan                             # a lost estimate: geodetic NaN
+        for i in range(n):
+            batched = TelemetryEncoder(mav, i + 1, HOME, bank=bank, index=i)
+            single = TelemetryEncoder(mav, i + 1, HOME)
+            assert batched.batched and not single.batched
+            a, b = batched.snapshot(None, t), single.snapshot(bank.estimate(i), t)
+            assert _same(list(vars(a).values()), list(vars(b).values())), i
+            for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"], ID["HIGHRES_IMU"], ID["GPS_RAW_INT"]):
+                assert _same(list(batched.fields(mid, None, t)), list(single.fields(mid, bank.estimate(i), t)))

@@ -21,7 +21,8 @@ from flightstack.link import wire
 from sim.mavlink.commands import Ack, CommandService
 from sim.mavlink.offboard import decode_local_ned
 from sim.mavlink.params import ParamService
-from sim.mavlink.telemetry import DEFAULT_RATES_HZ, ID, NAME, StreamScheduler, TelemetryEncoder, signing_timestamp
+from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ID, NAME, SNAPSHOT_ONLY, StreamScheduler, TelemetryEncoder,
+                                   signing_timestamp)
 
 M = mavlink
 COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
@@ -119,7 +120,8 @@ class VehicleEndpoint:
                       for k, (tr, pr) in enumerate(zip(transports, profiles))]
         self.signed = signing_key is not None
         self.max_rx_bytes = int(max_rx_bytes_per_update)
-        self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, gnss_accuracy_m)
+        self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, gnss_accuracy_m, bank=bank,
+                                        index=self.index)
         self.commands = CommandService(self.index, bank, home.alt_m)
         self.params = ParamService(bank.params[self.index])
         self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
@@ -141,6 +143,7 @@ class VehicleEndpoint:
         if self._gripper_jobs:
             self._finish_gripper_jobs()
         self._forward_status_text()
+        self._check_failsafe()
         now_us = int(round(self._t_s * 1e6))
         for link in self.links:
             for msg_id in link.streams.due(now_us):
@@ -158,10 +161,24 @@ class VehicleEndpoint:
     def estimate(self):
         if self._est is None:
             self._est = self.bank.estimate(self.index)
-            if bool(self._est.failsafe) and not self._failsafe:
-                self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated")
-            self._failsafe = bool(self._est.failsafe)
+            self._note_failsafe(bool(self._est.failsafe))
         return self._est
+
+    def _note_failsafe(self, active: bool) -> None:
+        if active and not self._failsafe:
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated")
+        self._failsafe = active
+
+    def _check_failsafe(self) -> None:
+        """Failsafe onset -> STATUSTEXT, every update (bank.failsafe, else from the estimate)."""
+        fs = getattr(self.bank, "failsafe", None)
+        if fs is None:
+            self.estimate()
+            return
+        try:
+            self._note_failsafe(bool(fs[self.index]))
+        except Exception as err:
+            self._error(f"failsafe state: {err}")
 
     def armable(self) -> bool:
         a = getattr(self.bank, "armable", None)
@@ -186,7 +203,8 @@ class VehicleEndpoint:
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         try:
-            est = self.estimate()
+            # the batched snapshot carries all that the position/attitude streams need
+            est = None if self.encoder.batched and msg_id in SNAPSHOT_ONLY else self.estimate()
             return self.encoder.send(link.mav, msg_id, est, self._t_s,
                                      self.armable() if msg_id == _SYS_STATUS else True)
         except Exception as err:       # a NaN/odd estimate must not kill the vehicle's link

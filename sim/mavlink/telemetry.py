@@ -6,6 +6,7 @@ MAVLink messages (NED/FRD, via mission.frames).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,8 +73,9 @@ def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
     return int(min(max(round(x), lo), hi))
 
 
-def _rotate_inv(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: float) -> list[float]:
-    """World vector -> body axes for attitude q = (w, x, y, z) (body->world, Hamilton): R^T v."""
+def _rotate_inv(w, x, y, z, vx, vy, vz) -> list:
+    """World vector -> body axes for attitude q = (w, x, y, z) (body->world, Hamilton): R^T v.
+    Plain floats or (N,) arrays (elementwise, the same operations in the same order)."""
     return [(1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
             2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
             2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz]
@@ -167,11 +169,63 @@ class _Snapshot:
     geo: tuple[float, float, float]
 
 
-class TelemetryEncoder:
-    """Builds messages for one vehicle from its autopilot estimate."""
+# Telemetry that needs nothing of the estimate but the snapshot (no mode, thrust, battery, ...).
+SNAPSHOT_ONLY = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+                                          "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU"))
 
-    def __init__(self, mav: mavlink.MAVLink, sysid: int, home, gnss_accuracy_m: float = 0.02):
+
+class _SwarmRows:
+    """NED/FRD rows of every vehicle of one bank for one tick, from its batched estimate arrays
+    (`bank.est`: pos_m, vel_m_s, acc_m_s2, quat_wxyz, rates_rad_s): one numpy pass per tick for
+    the whole swarm instead of small-array work per vehicle. Same floats as the per-vehicle
+    path (same operations in the same order; tests/test_mavlink_fuzz.py compares them)."""
+
+    def __init__(self, est, t_s: float, mag_enu):
+        self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
+        q = np.asarray(est.quat_wxyz, dtype=float)
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        acc = np.asarray(est.acc_m_s2, dtype=float)
+        f = (acc[:, 0], acc[:, 1], acc[:, 2] + _G_M_S2)
+        mag = [np.full(len(q), c) for c in mag_enu]
+        self.pos_enu = np.asarray(est.pos_m, dtype=float).tolist()
+        self.pos_ned = frames.enu_to_ned(np.asarray(est.pos_m, dtype=float)).tolist()
+        self.vel_ned = frames.enu_to_ned(np.asarray(est.vel_m_s, dtype=float)).tolist()
+        self.rates_frd = frames.flu_to_frd(np.asarray(est.rates_rad_s, dtype=float)).tolist()
+        self.acc_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *f), axis=-1)).tolist()
+        self.mag_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *mag), axis=-1)).tolist()
+        self.q_enu = q
+
+    @classmethod
+    def of(cls, bank, t_s: float, mag_enu) -> "_SwarmRows | None":
+        """The rows of `bank` at `t_s` (computed on the first request of the tick), or None if
+        the bank has no batched estimate arrays (then each encoder uses `bank.estimate(i)`)."""
+        est = getattr(bank, "est", None)
+        if est is None or not all(hasattr(est, a) for a in _EST_ARRAYS):
+            return None
+        try:
+            rows = _SWARM.get(bank)
+        except TypeError:               # unhashable bank: no sharing
+            return None
+        if rows is None or rows.t_s != t_s or rows.pos_ref is not est.pos_m or rows.q_ref is not est.quat_wxyz:
+            rows = cls(est, t_s, mag_enu)
+            _SWARM[bank] = rows
+        return rows
+
+
+_EST_ARRAYS = ("pos_m", "vel_m_s", "acc_m_s2", "quat_wxyz", "rates_rad_s")
+_SWARM: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+class TelemetryEncoder:
+    """Builds messages for one vehicle from its autopilot estimate. With `bank` and `index`,
+    the snapshot comes from the bank's batched estimate arrays (shared by all its encoders) and
+    `est` may be None for the SNAPSHOT_ONLY messages."""
+
+    def __init__(self, mav: mavlink.MAVLink, sysid: int, home, gnss_accuracy_m: float = 0.02, *,
+                 bank=None, index: int | None = None):
         self.mav, self.sysid, self.home = mav, sysid, home
+        self.bank, self.index = bank, index
+        self.batched = bank is not None and index is not None and _SwarmRows.of(bank, math.nan, (0, 0, 0)) is not None
         self.gnss_accuracy_m = float(gnss_accuracy_m)
         self._snap: _Snapshot | None = None
         self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
@@ -184,6 +238,8 @@ class TelemetryEncoder:
         snap = self._snap
         if snap is not None and snap.t_s == t_s:
             return snap
+        if self.batched:
+            return self._snapshot_from_rows(t_s)
         q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
         w, x, y, z = q_enu.tolist()
         e, n, u = pos = np.asarray(est.position_m, dtype=float).tolist()
@@ -197,6 +253,16 @@ class TelemetryEncoder:
                else (math.nan, math.nan, math.nan))
         self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
                                tuple(frd[1]), tuple(frd[2]), geo)
+        return self._snap
+
+    def _snapshot_from_rows(self, t_s: float) -> _Snapshot:
+        rows, i = _SwarmRows.of(self.bank, t_s, self._mag_enu), self.index
+        q = tuple(frames.quat_enu_flu_to_ned_frd(rows.q_enu[i]).tolist())
+        e, n, u = rows.pos_enu[i]
+        geo = (frames.enu_to_geodetic((e, n, u), *self.home_geo) if math.isfinite(e + n + u)
+               else (math.nan, math.nan, math.nan))
+        self._snap = _Snapshot(t_s, tuple(rows.pos_ned[i]), tuple(rows.vel_ned[i]), q, euler_from_quat(q),
+                               tuple(rows.rates_frd[i]), tuple(rows.acc_frd[i]), tuple(rows.mag_frd[i]), geo)
         return self._snap
 
     # --- individual messages (field tuples for the hand-packed types, else message objects) ----
