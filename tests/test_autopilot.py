@@ -684,3 +684,39 @@ def test_commander_tick_kernel_matches_numpy_reference():
     texts = {txt for q in a.status_text for _, txt in q}
     assert events > 20 and {"Landing detected", "Takeoff complete"} <= texts
     assert any("auto" in x for x in texts)
+
+
+def test_flight_tasks_kernel_matches_numpy_reference():
+    """FlightTasks.update (one kernel) equals FlightTasks.update_reference (numpy) for every
+    mode, idle/ramp/mode-change flags and offboard streams with NaN/None parts, over 30 steps."""
+    from types import SimpleNamespace
+    from sim.autopilot.commander import Commander
+    from sim.autopilot.flight_tasks import FlightTasks
+    rng = np.random.default_rng(31)
+    n = 300
+    t = ParamTable(n)
+    com = Commander(n, t, SimpleNamespace(initialised=True))
+    a, b = FlightTasks(n, 0.012, t), FlightTasks(n, 0.012, t)
+    com.hold_pos[:] = rng.normal(0, 3, (n, 3))
+    com.takeoff_target[:] = rng.uniform(0, 6, (n, 3))
+    com.land_xy[:] = rng.normal(0, 3, (n, 2))
+    s = com.stream
+    for k in range(30):
+        com.mode[:] = rng.integers(0, 6, n)
+        com.armed[:] = rng.uniform(size=n) < 0.8
+        com.landed_state[:] = rng.integers(1, 5, n)
+        com.takeoff_latched[:] = rng.uniform(size=n) < 0.6
+        changed = rng.uniform(size=n) < 0.2
+        in_ramp = rng.uniform(size=n) < 0.2
+        pos, yaw = rng.uniform(0, 6, (n, 3)), rng.uniform(-math.pi, math.pi, n)
+        for arr in (s.pos, s.vel, s.acc):
+            arr[:] = np.where(rng.uniform(size=(n, 3)) < 0.5, np.nan, rng.normal(0, 2, (n, 3)))
+        s.yaw[:] = np.where(rng.uniform(size=n) < 0.5, np.nan, rng.uniform(-4, 4, n))
+        s.yaw_rate[:] = np.where(rng.uniform(size=n) < 0.5, np.nan, rng.uniform(-2, 2, n))
+        com.mode_changed[:] = changed
+        a.update(com, pos, yaw, in_ramp)
+        com.mode_changed[:] = changed
+        b.update_reference(com, pos, yaw, in_ramp)
+        for name in ("pos_sp", "vel_sp", "acc_sp", "yaw_sp", "yaw_rate_ff", "want_takeoff", "tko_ramp_z"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12, err_msg=name)
+    assert a.want_takeoff.any() and (a.yaw_rate_ff != 0).any() and np.isnan(a.acc_sp).any()

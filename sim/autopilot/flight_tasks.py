@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.autopilot import quat
+from sim.autopilot import kernels_nav, quat
 
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.commander import Commander
@@ -46,9 +46,29 @@ class FlightTasks:
         self.yaw_rate_ff = np.zeros(n)
         self.tko_ramp_z = np.zeros(n)
         self.want_takeoff = np.zeros(n, dtype=bool)
+        self._tp_version, self._tp = -1, None
 
     def update(self, com: Commander, pos: np.ndarray, yaw: np.ndarray, in_ramp: np.ndarray) -> None:
-        """in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle)."""
+        """in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle).
+        One kernel call; `update_reference` is the numpy specification (tests compare them)."""
+        p, n, s = self.p, self.n, com.stream
+        if self._tp_version != p.version:
+            cols = [p[k] for k in ("MPC_TKO_SPEED", "MPC_LAND_ALT1", "MPC_LAND_ALT2", "MPC_LAND_SPEED",
+                                   "MPC_Z_VEL_MAX_DN")]
+            cols += [np.full(n, v) for v in (TAKEOFF_DECEL_M_S2, TAKEOFF_TRIGGER_ALT_M, TAKEOFF_TRIGGER_VEL_M_S,
+                                            TAKEOFF_TRIGGER_ACC_M_S2)]
+            self._tp, self._tp_version = np.ascontiguousarray(np.stack(cols, axis=1)), p.version
+        pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        yaw_sp, self.yaw_rate_ff, self.want_takeoff = self.yaw_sp.copy(), np.empty(n), np.empty(n, dtype=bool)
+        kernels_nav.flight_tasks(self.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched,
+                                 com.mode_changed, in_ramp, pos, yaw, com.hold_pos, com.takeoff_target, com.land_xy,
+                                 s.pos, s.vel, s.acc, s.yaw, s.yaw_rate, self._tp, self.tko_ramp_z, yaw_sp,
+                                 pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
+        com.mode_changed[:] = False
+        self.pos_sp, self.vel_sp, self.acc_sp, self.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
+
+    def update_reference(self, com: Commander, pos: np.ndarray, yaw: np.ndarray, in_ramp: np.ndarray) -> None:
+        """numpy reference of `update` (same results)."""
         p, dt, n = self.p, self.dt_s, self.n
         mode = com.mode
         idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)

@@ -267,3 +267,60 @@ def land_detector(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_
         wait = cp[i, 7] if has_flown[i] else cp[i, 8]
         expire[i] = (armed[i] and landed[i] == _ON_GROUND and not latched[i] and wait >= 0
                      and t - ground_t[i] >= wait)
+
+
+_MANUAL, _POSCTL, _OFFBOARD = int(FlightMode.MANUAL), int(FlightMode.POSCTL), int(FlightMode.OFFBOARD)
+
+
+@njit(cache=True)
+def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, yaw, hold_pos, tko_target, land_xy,
+                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
+                 want):
+    """FlightTasks.update for all vehicles (setpoints NaN = not set; tko_ramp_z and yaw_sp
+    updated in place). tp (N, 9): MPC_TKO_SPEED, MPC_LAND_ALT1, MPC_LAND_ALT2, MPC_LAND_SPEED,
+    MPC_Z_VEL_MAX_DN, TAKEOFF_DECEL_M_S2 and the three takeoff-trigger thresholds (alt, vel, acc)."""
+    nan = np.nan
+    for i in range(mode.shape[0]):
+        m = mode[i]
+        idle = not armed[i] or (landed[i] == _ON_GROUND and not latched[i])
+        for k in range(3):
+            pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = nan, nan, nan
+        if m == _LOITER or m == _POSCTL or m == _MANUAL:
+            for k in range(3):
+                pos_sp[i, k], vel_sp[i, k] = hold_pos[i, k], 0.0
+        elif m == _TAKEOFF:
+            if idle or mode_changed[i] or in_ramp[i]:
+                tko_ramp_z[i] = pos[i, 2]
+            tz = tko_target[i, 2]
+            climbing = not idle and (tko_ramp_z[i] < tz or in_ramp[i])
+            v_climb = min(tp[i, 0], math.sqrt(2.0 * tp[i, 5] * max(tz - tko_ramp_z[i], 0.0)))
+            v_climb = max(v_climb, 0.1)
+            if climbing:
+                tko_ramp_z[i] = min(tko_ramp_z[i] + v_climb * dt, tz)
+            pos_sp[i, 0], pos_sp[i, 1] = tko_target[i, 0], tko_target[i, 1]
+            pos_sp[i, 2] = tz if idle else tko_ramp_z[i]
+            vel_sp[i, 0], vel_sp[i, 1] = 0.0, 0.0
+            vel_sp[i, 2] = v_climb if climbing else 0.0
+        elif m == _LAND:
+            a1, a2 = tp[i, 1], tp[i, 2]
+            frac = min(max((pos[i, 2] - a2) / max(a1 - a2, 1e-3), 0.0), 1.0)
+            v_land = tp[i, 3] + frac * max(tp[i, 4] - tp[i, 3], 0.0)
+            pos_sp[i, 0], pos_sp[i, 1] = land_xy[i, 0], land_xy[i, 1]
+            vel_sp[i, 0], vel_sp[i, 1], vel_sp[i, 2] = 0.0, 0.0, -v_land
+        elif m == _OFFBOARD:
+            for k in range(3):
+                pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = s_pos[i, k], s_vel[i, k], s_acc[i, k]
+        off = m == _OFFBOARD
+        yaw_cmd = off and math.isfinite(s_yaw[i])
+        rate_cmd = off and not yaw_cmd and math.isfinite(s_yaw_rate[i])
+        y = yaw[i] if idle or (mode_changed[i] and not yaw_cmd) else yaw_sp[i]
+        if yaw_cmd:
+            y = s_yaw[i]
+        if rate_cmd and not idle:
+            y = (y + s_yaw_rate[i] * dt + np.pi) % (2 * np.pi) - np.pi
+            yaw_rate_ff[i] = s_yaw_rate[i]
+        else:
+            yaw_rate_ff[i] = 0.0
+        yaw_sp[i] = y
+        w = pos_sp[i, 2] > pos[i, 2] + tp[i, 6] or vel_sp[i, 2] > tp[i, 7] or acc_sp[i, 2] > tp[i, 8]
+        want[i] = w and armed[i] and m != _LAND and m != _MANUAL
