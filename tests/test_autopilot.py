@@ -515,6 +515,8 @@ def test_navigation_modules_run_at_the_ekf2_rate(predict_us, every):
     if every == 2:
         assert rate_hz == pytest.approx(1e6 / predict_us, rel=0.01)   # a whole number of ticks
     assert all(changed_cmd)                                   # inner loop: every tick
+    with pytest.raises(ValueError):                           # outside PX4's range: refused
+        AutopilotBank(1, AF, 0.004, np.random.default_rng(0), np.ones(1), np.ones(1), 0.0, 0.0, ekf2_predict_us=500)
 
 
 def _rand_quat(rng, n):

@@ -64,7 +64,8 @@ class AutopilotBank:
         # estimate, HTE, commander/land detector, flight tasks, position control) every
         # `nav_every` ticks; attitude estimate, attitude/rate control and mixer every tick.
         if ekf2_predict_us is not None:
-            assert self.table.set(0, "EKF2_PREDICT_US", ekf2_predict_us), "EKF2_PREDICT_US out of range"
+            if not self.table.set(0, "EKF2_PREDICT_US", ekf2_predict_us):
+                raise ValueError(f"EKF2_PREDICT_US {ekf2_predict_us!r}: not an integer in [1000, 20000] us")
             self.table["EKF2_PREDICT_US"][:] = self.table["EKF2_PREDICT_US"][0]
         self.nav_every = nav_divider(float(self.table["EKF2_PREDICT_US"][0]), self.dt_s)
         self.nav_dt_s = self.nav_every * self.dt_s
