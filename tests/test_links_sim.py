@@ -20,6 +20,8 @@ from mission.loader import parse_mission
 World = pytest.importorskip("sim.world").World
 from sim.mavlink.endpoint import VehicleEndpoint  # noqa: E402
 from sim.mavlink.transport import MemoryTransport  # noqa: E402
+from pymavlink.dialects.v20.common import MAVLink  # noqa: E402
+from mission.schema import Home  # noqa: E402
 
 TAKEOFF_M = 1.0
 ACC_EAST = 0.8
@@ -164,3 +166,61 @@ def test_signed_link_against_the_signed_endpoint():
     assert results["same"][:2] == (True, True) and results["same"][2] == 0
     connected, ok, ep_bad, link_bad = results["other"]
     assert not connected and not ok and ep_bad > 0 and link_bad > 50
+
+
+# --- the vehicle's fast telemetry path against the reference computations -------------------------
+_HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
+
+
+def _same_floats(a, b):
+    """Equal, NaN equal to NaN (element-wise through lists/tuples)."""
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same_floats(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (a != a and b != b)
+    return a == b
+
+
+def test_axis_maps_convert_exactly_like_mission_frames():
+    """The hot paths apply mission.frames' vector conversions as signed axis maps read off the
+    unit vectors; same floats (signed zeros, NaN, inf) as calling frames itself."""
+    from flightstack.link.convert import ENU_NED, apply_axes, axis_map
+    from mission import frames
+    from sim.mavlink import telemetry
+    rng = np.random.default_rng(6)
+    vals = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300, -7.25]
+    for fn, amap in ((frames.enu_to_ned, ENU_NED), (frames.ned_to_enu, ENU_NED),
+                     (frames.flu_to_frd, telemetry.FLU_FRD), (frames.enu_to_ned, telemetry.ENU_NED)):
+        assert axis_map(fn) == amap
+        for _ in range(200):
+            v = [float(rng.choice(vals)) if rng.random() < 0.3 else float(rng.normal(0, 100)) for _ in range(3)]
+            ours, ref = apply_axes(amap, v), fn(np.array(v)).tolist()
+            assert np.array_equal(np.array(ours), np.array(ref), equal_nan=True)
+            assert [math.copysign(1, c) for c in ours] == [math.copysign(1, c) for c in ref]
+
+
+def test_batched_swarm_snapshot_equals_the_per_vehicle_one():
+    """Endpoints on a real AutopilotBank share one numpy pass over its estimate arrays per tick;
+    every vehicle's snapshot (and so every telemetry frame) is the per-vehicle one, float for float."""
+    from sim.airframe import load_airframe
+    from sim.autopilot.bank import AutopilotBank
+    from sim.mavlink.telemetry import ID, TelemetryEncoder
+    af = load_airframe("quadrotor")
+    n = 7
+    bank = AutopilotBank(n, af, 0.004, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
+    rng = np.random.default_rng(8)
+    mav = MAVLink(None, 1, 1)
+    for t in (0.5, 0.52):
+        e = bank.est
+        e.pos_m, e.vel_m_s, e.acc_m_s2, e.rates_rad_s = (rng.normal(0, 5, (n, 3)) for _ in range(4))
+        q = rng.normal(0, 1, (n, 4))
+        e.quat_wxyz = q / np.linalg.norm(q, axis=1, keepdims=True)
+        e.pos_m[3, 1] = math.nan                             # a lost estimate: geodetic NaN
+        for i in range(n):
+            batched = TelemetryEncoder(mav, i + 1, _HOME, bank=bank, index=i)
+            single = TelemetryEncoder(mav, i + 1, _HOME)
+            assert batched.batched and not single.batched
+            a, b = batched.snapshot(None, t), single.snapshot(bank.estimate(i), t)
+            assert _same_floats(list(vars(a).values()), list(vars(b).values())), i
+            for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"], ID["HIGHRES_IMU"], ID["GPS_RAW_INT"]):
+                assert _same_floats(list(batched.fields(mid, None, t)), list(single.fields(mid, bank.estimate(i), t)))

@@ -178,7 +178,7 @@ class _SwarmRows:
     """NED/FRD rows of every vehicle of one bank for one tick, from its batched estimate arrays
     (`bank.est`: pos_m, vel_m_s, acc_m_s2, quat_wxyz, rates_rad_s): one numpy pass per tick for
     the whole swarm instead of small-array work per vehicle. Same floats as the per-vehicle
-    path (same operations in the same order; tests/test_mavlink_fuzz.py compares them)."""
+    path (same operations in the same order; tests/test_links_sim.py compares them)."""
 
     def __init__(self, est, t_s: float, mag_enu):
         self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
