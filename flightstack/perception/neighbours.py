@@ -1,26 +1,28 @@
 """Neighbour tracking from LiDAR returns (the robot's own processing; never imports sim).
 
 Pipeline per scan (the paper: KD-tree clustering of the reflective returns, one filter per cluster):
-1. cluster the scan's points with scipy cKDTree.query_pairs(cluster_radius_m) + connected
-   components of that pair graph (single linkage: points closer than the radius chain into one robot);
+1. cluster the scan's points: pairs closer than cluster_radius_m (compiled sort-and-sweep;
+   scipy cKDTree.query_pairs for very large scans) + connected components of that pair graph
+   (single linkage: points closer than the radius chain into one robot);
 2. cluster centroid -> robot centre: the returns come from the near half of the reflector, so the
    centroid is pushed back along the line of sight by `centroid_offset_m` ((2/3) of the reflector
    radius for the geometric sensor); then made absolute with the robot's own position estimate;
-3. associate measurements to tracks (scipy linear_sum_assignment on Euclidean distance to the
-   predicted positions; pairs beyond `gate_m` rejected);
+3. associate measurements to tracks with minimum total Euclidean distance to the predicted
+   positions (everyone's nearest when those are distinct - then that is the optimum - else scipy
+   linear_sum_assignment); pairs beyond `gate_m` rejected;
 4. a constant-velocity Kalman filter per track, state [x, y, z, vx, vy, vz], white-noise
    acceleration (filterpy Q_discrete_white_noise, variance `accel_var`), position measurement with
    sigma `meas_sigma_m`. Unmatched measurements start tentative tracks, confirmed after
    `confirm_hits` updates; tracks unseen for `timeout_s` (tentative: `tentative_timeout_s`) are
    deleted; of two tracks closer than `merge_m` the younger goes.
 Output: confirmed tracks within `range_m` of the robot, as control.types.Neighbour (absolute ENU;
-`age_s` = time since the track's last LiDAR update).
+`age_s` = time since the track's last LiDAR update), built once per update.
 
-Filter backends: "batched" (default) runs all tracks' predict/update as stacked numpy arrays with
-the same equations filterpy.kalman.KalmanFilter uses (x = F x, P = F P F' + Q; K = P H' S^-1,
-Joseph-form covariance update); "filterpy" runs one filterpy KalmanFilter step per track. Same
-numbers (tests/test_perception.py checks), but 40 neighbours at 8 m range cost ~1 ms per scan with
-per-track filterpy calls and a small fraction of that batched - it matters with 500 robots.
+Filter backends: "batched" (default) runs all tracks' predict/update in compiled loops
+(`kernels.py`) with the equations filterpy.kalman.KalmanFilter uses (x = F x, P = F P F' + Q;
+K = P H' S^-1, Joseph-form covariance update); "filterpy" runs one filterpy KalmanFilter step per
+track. Same numbers to 1e-9 (tests/test_perception.py checks); per-track filterpy calls cost ~1 ms
+per scan for 40 neighbours, the compiled loops a few per cent of that.
 """
 from __future__ import annotations
 
