@@ -82,3 +82,34 @@ def noisy_directions(rel, noise_rad, derot, min_norm):
         for k in range(3):
             out[i, k] = m[k, 0] * q0 + m[k, 1] * q1 + m[k, 2] * q2
     return u, dist, out
+
+
+@njit(cache=True)
+def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """Undirected KD-tree pairs (m, 2) -> the directed (src, dst) pairs with dst within src's
+    [min_range_m, range_m[src]] and its body-frame elevation sine in [sin_lo, sin_hi], sorted by
+    (src, dst). Returns (src, dst, rel (k, 3) = pos[dst] - pos[src], d (k,))."""
+    m = pairs.shape[0]
+    n = pos.shape[0]
+    key = np.empty(2 * m, dtype=np.int64)
+    for e in range(m):
+        a, b = pairs[e, 0], pairs[e, 1]
+        key[2 * e] = a * n + b
+        key[2 * e + 1] = b * n + a
+    key.sort()
+    src = np.empty(2 * m, dtype=np.int64)
+    dst = np.empty(2 * m, dtype=np.int64)
+    rel = np.empty((2 * m, 3))
+    d = np.empty(2 * m)
+    k = 0
+    for e in range(2 * m):
+        s, t = key[e] // n, key[e] % n
+        r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
+        dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
+        if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
+            src[k], dst[k] = s, t
+            rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
+            d[k] = dd
+            k += 1
+    return src[:k], dst[:k], rel[:k], d[:k]

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flightstack.perception.messages import REFLECTOR_RADIUS_M
-from sim.sensors.kernels import reflector_points
+from sim.sensors.kernels import filter_pairs, reflector_points
 
 GOLDEN = 0.6180339887498949
 MAX_RAYS_PER_BATCH = 16384  # pybullet's limit per rayTestBatch call
@@ -53,22 +53,16 @@ def _split_by_owner(owner: np.ndarray, pts: np.ndarray, n: int) -> list[np.ndarr
 
 def visible_pairs(pos_m: np.ndarray, body_z: np.ndarray, range_m: np.ndarray, p: LidarParams):
     """Directed (src, dst) pairs of robots with dst in src's range and vertical FOV, sorted by src.
-    One cKDTree.query_pairs over the swarm at the largest range, then per-robot filtering."""
+    One cKDTree.query_pairs over the swarm at the largest range, then per-robot filtering (compiled)."""
     n = len(pos_m)
     if n < 2:
         e = np.zeros(0, dtype=np.int64)
         return e, e, np.zeros((0, 3)), np.zeros(0)
     pairs = cKDTree(pos_m).query_pairs(float(range_m.max()), output_type="ndarray")
-    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    order = np.lexsort((dst, src))
-    src, dst = src[order], dst[order]
-    rel = pos_m[dst] - pos_m[src]
-    d = np.linalg.norm(rel, axis=1)
-    sin_el = np.einsum("ij,ij->i", rel, body_z[src]) / np.maximum(d, 1e-9)
     lo, hi = (math.sin(math.radians(a)) for a in p.fov_deg)
-    ok = (d <= range_m[src]) & (d >= p.min_range_m) & (sin_el >= lo) & (sin_el <= hi)
-    return src[ok], dst[ok], rel[ok], d[ok]
+    return filter_pairs(np.ascontiguousarray(pairs, dtype=np.int64), np.ascontiguousarray(pos_m, dtype=float),
+                        np.ascontiguousarray(body_z, dtype=float), np.ascontiguousarray(range_m, dtype=float),
+                        float(p.min_range_m), lo, hi)
 
 
 def geometric_scan(pos_m, body_z, derot, range_m, p: LidarParams, rng: np.random.Generator) -> list[np.ndarray]:
