@@ -30,7 +30,8 @@ base_mission:
     count: 5
     ring_radius_m: 1.2
     defaults: {cable_length_m: 2.02}
-  controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0}
+  controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0,
+               offboard_reentry: true}   # a robot whose link returns rejoins (field practice)
   goals:
     - {type: lift, altitude_m: 4.0}
     - {type: goto, position_m: [12.0, 0.0, 4.0]}
