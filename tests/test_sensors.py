@@ -244,3 +244,21 @@ def test_quaternion_matrix_equals_scipy():
     q = np.random.default_rng(30).normal(size=(500, 4)) * 3.0          # not normalised
     np.testing.assert_allclose(quat_xyzw_to_matrix(q), Rotation.from_quat(q).as_matrix(), rtol=0, atol=1e-14)
     np.testing.assert_allclose(quat_xyzw_to_matrix(q[0]), Rotation.from_quat(q[0]).as_matrix(), rtol=0, atol=1e-14)
+
+
+def test_derotation_kernel_equals_scipy_with_bad_estimates():
+    from scipy.spatial.transform import Rotation
+    from sim.sensors.kernels import derotation
+    rng = np.random.default_rng(31)
+    q_true = rng.normal(size=(50, 4))
+    q_est = rng.normal(size=(50, 4))                      # w, x, y, z
+    q_est[3] = np.nan
+    q_est[7] = 0.0                                        # unusable: taken as perfect de-rotation
+    r_true, derot = derotation(q_true, q_est)
+    est_xyzw = np.concatenate([q_est[:, 1:], q_est[:, :1]], axis=1)
+    est_xyzw[[3, 7]] = q_true[[3, 7]]
+    rt = Rotation.from_quat(q_true).as_matrix()
+    ref = Rotation.from_quat(est_xyzw).as_matrix() @ np.transpose(rt, (0, 2, 1))
+    np.testing.assert_allclose(r_true, rt, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(derot, ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(derot[[3, 7]], np.broadcast_to(np.eye(3), (2, 3, 3)), atol=1e-14)

@@ -113,3 +113,42 @@ def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
             d[k] = dd
             k += 1
     return src[:k], dst[:k], rel[:k], d[:k]
+
+
+@njit(cache=True)
+def _quat_matrix(x, y, z, w, out):
+    """Rotation matrix of quaternion (x, y, z, w), normalised here, into out (3, 3)."""
+    nq = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / nq, y / nq, z / nq, w / nq
+    xx, yy, zz, ww = x * x, y * y, z * z, w * w
+    out[0, 0] = xx - yy - zz + ww
+    out[1, 0] = 2 * (x * y + z * w)
+    out[2, 0] = 2 * (x * z - y * w)
+    out[0, 1] = 2 * (x * y - z * w)
+    out[1, 1] = -xx + yy - zz + ww
+    out[2, 1] = 2 * (y * z + x * w)
+    out[0, 2] = 2 * (x * z + y * w)
+    out[1, 2] = 2 * (y * z - x * w)
+    out[2, 2] = -xx - yy + zz + ww
+
+
+@njit(cache=True)
+def derotation(q_true_xyzw, q_est_wxyz):
+    """(R_true (N, 3, 3), derot = R_est R_true^T (N, 3, 3)) from the true attitudes and the
+    autopilot's estimates; an estimate that is not finite or has norm < 1e-6 counts as perfect."""
+    n = q_true_xyzw.shape[0]
+    r_true = np.empty((n, 3, 3))
+    derot = np.empty((n, 3, 3))
+    r_est = np.empty((3, 3))
+    for i in range(n):
+        _quat_matrix(q_true_xyzw[i, 0], q_true_xyzw[i, 1], q_true_xyzw[i, 2], q_true_xyzw[i, 3], r_true[i])
+        w, x, y, z = q_est_wxyz[i, 0], q_est_wxyz[i, 1], q_est_wxyz[i, 2], q_est_wxyz[i, 3]
+        s = w * w + x * x + y * y + z * z
+        if not math.isfinite(s) or math.sqrt(s) < 1e-6:
+            x, y, z, w = q_true_xyzw[i, 0], q_true_xyzw[i, 1], q_true_xyzw[i, 2], q_true_xyzw[i, 3]
+        _quat_matrix(x, y, z, w, r_est)
+        for a in range(3):
+            for b in range(3):
+                derot[i, a, b] = r_est[a, 0] * r_true[i, b, 0] + r_est[a, 1] * r_true[i, b, 1] \
+                    + r_est[a, 2] * r_true[i, b, 2]
+    return r_true, derot

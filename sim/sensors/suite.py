@@ -23,6 +23,7 @@ from mission.schema import Mission
 from sim.airframe import load_airframe
 from sim.bodies import payload_anchors_local_m, robot_start_positions
 from sim.sensors.camera import CameraParams, detect_payload
+from sim.sensors.kernels import derotation
 from sim.sensors.lidar import LidarParams, geometric_scan, raycast_scan
 from sim.sensors.load_cell import LoadCellParams, read_load_cells
 from sim.state import WorldState
@@ -101,15 +102,12 @@ class SensorSuite:
 
     def _derotation(self, state: WorldState, estimates):
         """(R_true (N,3,3), derot (N,3,3) = R_est R_true^T)."""
-        r_true = quat_xyzw_to_matrix(state.robot_quat_xyzw)
+        q_true = np.ascontiguousarray(state.robot_quat_xyzw, dtype=float)
         if estimates is None:
+            r_true = quat_xyzw_to_matrix(q_true)
             return r_true, np.broadcast_to(np.eye(3), r_true.shape)
         q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
-        q_xyzw = np.concatenate([q[:, 1:], q[:, :1]], axis=1)
-        bad = ~np.isfinite(q_xyzw).all(axis=1) | (np.linalg.norm(q_xyzw, axis=1) < 1e-6)
-        q_xyzw[bad] = state.robot_quat_xyzw[bad]
-        r_est = quat_xyzw_to_matrix(q_xyzw)
-        return r_true, r_est @ np.transpose(r_true, (0, 2, 1))
+        return derotation(q_true, q.reshape(-1, 4))
 
     def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
         """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate] | None)."""
