@@ -1,6 +1,8 @@
 """Full-physics carry with every real part (World, autopilots, MAVLink, sensors, agents running the
 dissipative law): 4 robots lift a 4 kg payload to 3 m, carry it 20 m east and hold it there in
-still air (mission/carry_20m.yaml).
+still air (mission/carry_20m.yaml). ~45 s of CPU, so it stays in the default suite.
+Measured (2026-12-13): end error 0.05 m, hold tensions 12.9 / 14.3 / 12.9 / 15.2 N (within
+-6.7 / +9.7 % of their mean), largest 0.5 s tension 24.9 N, lowest robot after lift-off 2.76 m.
 
 Asserted, with the numbers of the flight:
 - the payload ends within 0.5 m of its goal (mean over the last 5 s of the hold);
@@ -49,7 +51,6 @@ def carry(tmp_path_factory):
     return m, s, rows
 
 
-@pytest.mark.slow
 def test_carry_20m_reaches_goal_balanced_and_nobody_falls(carry):
     m, s, rows = carry
     n = m.robot_count
