@@ -97,8 +97,9 @@ def signing_timestamp(t_s: float) -> int:
 
 class StreamScheduler:
     """Per-link message intervals in integer microseconds of simulated time (deterministic).
-    A stream is due when t >= next_due; the next one is then due at the following multiple of
-    its interval (no catch-up bursts; a newly set interval sends once at once, then on the grid)."""
+    A stream is due when t >= next_due; it then moves on by one interval (no catch-up bursts).
+    Streams whose intervals are set together (the link's requests arrive in one poll) stay in
+    phase, so the 50 Hz streams of a tick share one snapshot of the estimate."""
 
     def __init__(self, defaults_hz: dict[str, float]):
         self.default_us = {ID[n]: int(round(1e6 / hz)) for n, hz in defaults_hz.items() if hz > 0}
@@ -146,10 +147,8 @@ class StreamScheduler:
         for m, nxt in self.next_due_us.items():
             if now_us >= nxt:
                 out.append(m)
-                iv = self.interval_us[m]
-                # next one on the interval's grid (multiples of iv): streams of the same or of
-                # harmonic rates fall on the same ticks and share one snapshot of the estimate
-                self.next_due_us[m] = (now_us // iv + 1) * iv
+                nxt += self.interval_us[m]
+                self.next_due_us[m] = nxt if nxt > now_us else now_us + self.interval_us[m]
         out.sort(key=lambda m: m != ID["HEARTBEAT"])     # heartbeat first, then id order
         self._refresh()
         return out
