@@ -220,7 +220,7 @@ class NeighbourTracker:
             self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + m)]
             self._next_id += m
             self.x = np.r_[self.x, np.c_[new, np.zeros((m, 3))]]
-            self.P = np.concatenate([self.P, np.broadcast_to(p0, (m, 6, 6))])
+            self.P = np.ascontiguousarray(np.concatenate([self.P, np.tile(p0, (m, 1, 1))]))
             self.born_t_s = np.r_[self.born_t_s, np.full(m, t)]
             self.last_t_s = np.r_[self.last_t_s, np.full(m, t)]
             self.hits = np.r_[self.hits, np.ones(m, dtype=np.int64)]
