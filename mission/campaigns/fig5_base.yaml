@@ -11,7 +11,13 @@ robots:
   count: 10
   ring_radius_m: 1.6      # neighbour spacing 0.99 m, just clear of the 0.9 m prop envelopes
   defaults: {cable_length_m: 2.02}
-controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0}
+controller:
+  max_speed_m_s: 1.0
+  max_accel_m_s2: 0.5
+  transport_start_s: 9.0
+  # dissipative law on a 10-robot all-to-all ring: weak node-node edges (docs/CONTROL.md,
+  # "Ten robots on the Fig. 5 ring"); the other gains keep their defaults
+  gains: {k_ij: 0.7, c_ij: 0.4}
 sensors: {lidar_range_m: 8.0}
 goals:
   - {type: lift, altitude_m: 3.0}
