@@ -126,7 +126,8 @@ def test_five_robots_terrace(tmp_path_factory):
 
 @pytest.mark.slow
 @pytest.mark.xfail(reason="known defect (issue 4): with a 2.5 m perception range the 10-robot ring "
-                          "collides (458 collisions in the last full-physics run) and misses delivery",
+                          "collides; measured 2026-12-13 after the lift-off fixes: 533 collisions, "
+                          "robots 2, 5, 6, 7, 9 down, delivery error 3.22 m (tolerance 1.5 m)",
                    strict=False)
 def test_limited_vision_flies(tmp_path_factory):
     _, s = _fly("limited_vision", tmp_path_factory)
