@@ -17,7 +17,7 @@ controller:
   transport_start_s: 9.0
   # dissipative law on a 10-robot all-to-all ring: weak node-node edges (docs/CONTROL.md,
   # "Ten robots on the Fig. 5 ring"); the other gains keep their defaults
-  gains: {k_ij: 0.7, c_ij: 0.4}
+  gains: {k_ij: 0.7, c_ij: 0.4, c_track: 12.0}
 sensors: {lidar_range_m: 8.0}
 goals:
   - {type: lift, altitude_m: 3.0}
