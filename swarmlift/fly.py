@@ -300,7 +300,9 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
         data = recorder.data()
         summary = summarize(mission, data, seed=seed, sim_time_s=world.t_s, wall_time_s=wall,
                             collisions=int(getattr(world, "collisions", 0)), max_tilt_deg=recorder.max_tilt_deg,
-                            events=sched.log, interrupted=interrupted, error=error)
+                            events=sched.log, interrupted=interrupted, error=error,
+                            collision_events=[(ce.t_s, ce.i, getattr(ce, "j", -1), ce.kind)
+                                              for ce in getattr(world, "collision_events", [])])
         summary["duration_s"] = duration
         return {"summary": summary, "_data": data, "_world": world}
     except BaseException:

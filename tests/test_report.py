@@ -111,6 +111,25 @@ def test_robot_down_during_the_carry_fails_the_flight(mission):
     assert s2["robots_down"] == [2] and s2["success"]
 
 
+def test_a_motor_failed_robot_is_the_fault_not_a_failed_flight(mission):
+    """Robot 2 loses all motors at 7 s and falls: its ground contact and its being down are the
+    injected fault; a robot-robot contact between healthy robots still fails the flight."""
+    rec, _ = synthetic_flight(mission, down_robot=1)
+    fault = [{"t_s": 7.0, "type": "motor_failure", "robot": 2, "motor": "all"}]
+    hits = [(8.0, 1, -1, "robot-ground"), (8.1, 0, 1, "robot-robot")]
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=2,
+                  max_tilt_deg=0.0, events=fault, collision_events=hits)
+    assert s["robots_down"] == [] and s["motor_failed_robots"] == [2]
+    assert s["collisions"] == 2 and s["collisions_healthy"] == 0 and s["success"]
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=3,
+                  max_tilt_deg=0.0, events=fault, collision_events=hits + [(9.0, 0, 2, "robot-robot")])
+    assert s["collisions_healthy"] == 1 and not s["success"] and "1 collisions" in s["failed_criteria"]
+    late = [{"t_s": 20.0, "type": "motor_failure", "robot": 2, "motor": "all"}]   # down before it failed
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
+                  max_tilt_deg=0.0, events=late, collision_events=[])
+    assert s["robots_down"] == [2] and not s["success"]
+
+
 def test_csv_rrd_and_plots_agree_with_summary(mission, tmp_path):
     rec, samples = synthetic_flight(mission)
     path = tmp_path / "telemetry.rrd"

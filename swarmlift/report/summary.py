@@ -73,8 +73,13 @@ def _num(x):
 
 def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_time_s: float,
               collisions: int, max_tilt_deg: float, events: list[dict], interrupted: bool = False,
-              error: str | None = None) -> dict:
-    """The summary.json dict (success decided by `check_success`)."""
+              error: str | None = None, collision_events: list | None = None) -> dict:
+    """The summary.json dict (success decided by `check_success`).
+
+    collision_events: every counted contact as (t_s, i, j, kind) with 0-based robots (j < 0: not
+    a robot); with it, contacts of a robot after an injected all-motor failure (it falls: that is
+    the fault, not the system's failure) are left out of `collisions_healthy`, the figure the
+    `allow_collisions` criterion checks."""
     T, n = len(d.t_s), d.n
     hh = payload_half_height_m(m)
     if T:
@@ -104,12 +109,25 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     # dropped: hanging clear (> 0.5 m) with nothing attached, or falling faster than 4 m/s
     dropped = bool(T and (np.any((clear > 0.5) & ~any_att) or np.any(d.payload_vel_m_s[:, 2] < -4.0)))
 
+    # robots whose motors all failed (mission event): from then on they are the fault itself
+    failed_at = {int(e["robot"]) - 1: float(e["t_s"]) for e in events
+                 if e.get("type") == "motor_failure" and e.get("motor") in (None, "all") and "robot" in e}
+    if collision_events is None:
+        healthy_collisions = int(collisions)
+    else:
+        def _faulted(k, t):
+            return k in failed_at and t >= failed_at[k]
+        healthy_collisions = sum(1 for (t, i, j, _kind) in collision_events
+                                 if not _faulted(int(i), float(t)) and not (int(j) >= 0 and _faulted(int(j), float(t))))
+
     # down: hooked on and within ROBOT_DOWN_M of the surface under it while the payload hangs
     # (a flying robot is at least a cable's drop above the payload; this is a crash or a drag-down)
     down = []
     if T and window.any():
         for i in range(n):
             sel = window & d.attached[:, i]
+            if i in failed_at:
+                sel = sel & (d.t_s < failed_at[i])
             if sel.any():
                 h = d.robot_pos_m[sel, i, 2] - support_height_m(m, d.robot_pos_m[sel, i, :2])
                 if float(h.min()) < ROBOT_DOWN_M:
@@ -141,6 +159,8 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
         "max_tilt_deg": float(max_tilt_deg),
         "max_payload_altitude_m": float(d.payload_pos_m[:, 2].max()) if T else None,
         "collisions": int(collisions),
+        "collisions_healthy": int(healthy_collisions),
+        "motor_failed_robots": sorted(k + 1 for k in failed_at),
         "payload_dropped": dropped,
         "robots_down": down,
         "sim_time_s": float(sim_time_s),
@@ -170,8 +190,9 @@ def check_success(m: Mission, s: dict) -> tuple[bool, list[str]]:
     if c.require_delivery and not s["delivered"]:
         failed.append(f"not delivered (error {s['delivery_error_m']} m, tolerance {c.delivery_tolerance_m} m, "
                       f"released {s['released']})")
-    if not c.allow_collisions and s["collisions"] > 0:
-        failed.append(f"{s['collisions']} collisions")
+    n_coll = s.get("collisions_healthy", s["collisions"])
+    if not c.allow_collisions and n_coll > 0:
+        failed.append(f"{n_coll} collisions")
     if not c.allow_payload_drop and s["payload_dropped"]:
         failed.append("payload dropped")
     if not c.allow_robot_down and s.get("robots_down"):
