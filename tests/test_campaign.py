@@ -254,3 +254,25 @@ def test_resume_keeps_an_older_files_columns(tmp_path):
     rows = runner.read_rows(p)
     assert [r["key"] for r in rows] == ["a/b/c/0", "a/b/c/1"]
     assert rows[1]["tracking_error_median_m"] == "0.5" and "robots_down" not in rows[1]
+
+
+def test_uncertain_cables_get_a_start_layout_that_fits():
+    """Every cable starts slack (robot within 0.85 L of the payload horizontally), the pulled-in
+    robots are spread out (no pair closer than 0.8 m over ten seeds of U(-1.01, 1.01); moving
+    each robot straight in along its own bearing gave pairs 0.69 m apart), and equal cables keep
+    the base ring untouched."""
+    grid = G.load_grid(Path(__file__).parent.parent / "mission" / "campaigns" / "fig5.yaml")
+    specs = G.expand(grid)
+    worst = []
+    for s in [s for s in specs if s.factor == "cable_uncertainty" and s.method == "dissipative"]:
+        m = G.build_mission(s)
+        p = m.robot_start_positions()
+        length = np.array([m.robot(k).cable_length_m for k in range(1, m.robot_count + 1)])
+        r = np.hypot(p[:, 0] - m.payload.start_m[0], p[:, 1] - m.payload.start_m[1])
+        assert np.all(r <= 0.85 * length + 1e-3), (s.key, r, length)
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9
+        if s.level == "0":
+            assert all(m.robot(k).start_m is None for k in range(1, m.robot_count + 1))
+        else:
+            worst.append(d.min())
+    assert len(worst) == 20 and min(worst) >= 0.8 and np.median(worst) >= 0.98, np.round(worst, 2)

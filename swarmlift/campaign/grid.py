@@ -206,19 +206,52 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
     return m
 
 
+START_CLEARANCE_M = 1.0   # robot centres at least this far apart at the start (0.9 m prop envelopes)
+
+
 def _slack_starts(m: dict, slack: float = 0.85) -> None:
-    """Move a robot whose cable is shorter than its layout distance to the payload inwards along
-    its bearing (to `slack` x its cable length), so no cable starts stretched."""
+    """Start positions that fit the cables: a robot may start at most `slack` x its cable length
+    (horizontally) from the payload, or its cable would start stretched (an impulsive jerk at
+    t = 0). If any robot's ring slot is too far for its cable, the ring is re-laid out:
+
+    - the robots keep the ring's bearings, but the shorter half of the cables take every other
+      slot, so two pulled-in robots are never neighbours;
+    - each robot sits at min(ring radius, slack x L); then, for every pair closer than
+      START_CLEARANCE_M, the one with more cable to spare moves outward along its bearing
+      (never beyond slack x L) until they clear or it runs out of cable.
+
+    With equal cables nothing moves, so level "0" of a cable factor flies the base layout."""
     mm = parse_mission(m)
+    n = mm.robot_count
     starts = mm.robot_start_positions()
     p0 = np.asarray(mm.payload.start_m, dtype=float)
-    for k, r in enumerate(_robot_list(m), start=1):
-        rel = starts[k - 1, :2] - p0[:2]
-        dist = float(np.hypot(*rel))
-        limit = slack * mm.robot(k).cable_length_m
-        if dist > limit and dist > 0:
-            xy = p0[:2] + rel * (limit / dist)
-            r["start_m"] = [round(float(xy[0]), 4), round(float(xy[1]), 4), float(starts[k - 1, 2])]
+    rel = starts[:, :2] - p0[:2]
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    limit = slack * np.array([mm.robot(k).cable_length_m for k in range(1, n + 1)])
+    if not np.any(dist > limit + 1e-9):
+        return
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    slots = np.argsort(bearing, kind="stable")                 # ring slots in angular order
+    order = np.argsort(limit, kind="stable")                   # robots, shortest cable first
+    half = (n + 1) // 2
+    slot_of = np.empty(n, dtype=int)
+    slot_of[order[:half]] = slots[0::2][:half]
+    slot_of[order[half:]] = slots[1::2][: n - half]
+    ang = bearing[slot_of]
+    radius = np.minimum(dist[slot_of], limit)
+    for _ in range(50):
+        xy = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) + np.eye(n) * 1e9
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        if d[i, j] >= START_CLEARANCE_M:
+            break
+        k = i if (limit[i] - radius[i]) >= (limit[j] - radius[j]) else j
+        if limit[k] - radius[k] < 1e-6:
+            break                                              # no cable to spare: counted, not hidden
+        radius[k] = min(limit[k], radius[k] + 0.05)
+    for k, r in enumerate(_robot_list(m)):
+        x, y = p0[0] + radius[k] * np.cos(ang[k]), p0[1] + radius[k] * np.sin(ang[k])
+        r["start_m"] = [round(float(x), 4), round(float(y), 4), float(starts[k, 2])]
 
 
 def _random_fault(spec: dict, n: int, rng: np.random.Generator) -> list[dict]:
