@@ -10,7 +10,10 @@ taut-cable altitude) -> OFFBOARD_START (setpoint stream, then OFFBOARD) -> TRANS
 outer loop at every step) -> RELEASE (gripper over MAVLink, at the release goal or on this
 robot's release event) -> CLEAR (position setpoints away from the payload and up) ->
 HOLD_CLEAR (final release: wait for the land goal / end of goals) -> LAND -> DONE.
-Reactions: no heartbeat for HEARTBEAT_TIMEOUT_S -> LINK_LOST (stop streaming: our own state
+Reactions: its own vehicle falling (estimated descent faster than
+`controller.fall_release_speed_m_s` for FALL_DETECT_S while hooked on: motors or autopilot failed)
+-> the gripper opens at once (RELEASE), so the robot does not hang on the payload and drag
+the others down - the formation then re-forms as after an unplug; no heartbeat for HEARTBEAT_TIMEOUT_S -> LINK_LOST (stop streaming: our own state
 is stale, the autopilot's offboard-loss failsafe takes over); the autopilot leaving OFFBOARD
 by itself -> FAILSAFE (not fought; re-entered only with `controller.offboard_reentry`; an
 autopilot LAND is followed).
@@ -39,6 +42,7 @@ CLEAR_SPEED_M_S = 1.5
 CLEAR_MARGIN_M = 3.0           # beyond the perception range when leaving mid-flight
 FINAL_CLEAR_OUT_M = 3.0
 CLEAR_CLIMB_M = 2.0
+FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_speed_m_s -> release
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
 
@@ -83,6 +87,7 @@ class Agent:
         self._perc = None
         self._clear_from = self._clear_to = None
         self._now = 0.0
+        self._falling_since: Optional[float] = None
 
     # -- inputs --------------------------------------------------------------------------
     def on_sensors(self, frame: SensorFrame) -> None:
@@ -202,6 +207,12 @@ class Agent:
             st.position_ref_m = ref.payload_ref_m + self.slot_offset_m
             st.goal = self.ref.status.kind
 
+        if ph in (Phase.TRANSPORT, Phase.FAILSAFE) and self._falling(now_s, tel):
+            self._note(f"own vehicle falling at {-float(tel.velocity_m_s[2]):.1f} m/s: releasing the cable")
+            self._release_requested = True
+            self._release_mid_flight = True
+            self._set_phase(Phase.RELEASE, now_s)
+            return
         if ph in AIRBORNE and not hb_ok:
             self._resume_phase = ph
             self._set_phase(Phase.LINK_LOST, now_s)
@@ -271,6 +282,20 @@ class Agent:
                     self._set_phase(self._resume_phase, now_s)
                 else:
                     self._set_phase(Phase.FAILSAFE, now_s)
+
+    def _falling(self, now_s: float, tel) -> bool:
+        """Still hooked on and sinking faster than fall_release_speed_m_s for FALL_DETECT_S
+        (the robot's own estimate: a healthy formation never descends at that speed)."""
+        v_fall = self.mission.controller.fall_release_speed_m_s
+        if v_fall is None or self._released or not np.isfinite(tel.velocity_m_s[2]):
+            self._falling_since = None
+            return False
+        if float(tel.velocity_m_s[2]) < -v_fall:
+            if self._falling_since is None:
+                self._falling_since = now_s
+            return now_s - self._falling_since >= FALL_DETECT_S
+        self._falling_since = None
+        return False
 
     def _check_mode(self, now_s: float) -> bool:
         """The autopilot left OFFBOARD by itself: go to FAILSAFE (True)."""

@@ -150,6 +150,9 @@ class Controller(_Strict):
         15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
     epoch_unix_s: float = Field(1_735_689_600.0, description="GNSS (UNIX) time of mission t = 0")
     offboard_reentry: bool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
+    fall_release_speed_m_s: Optional[float] = Field(
+        3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
+        "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
 
 

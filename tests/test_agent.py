@@ -37,7 +37,10 @@ class FakeLink(AutopilotLink):
 
     def poll(self, now_s):
         dt, self.t = now_s - self.t, now_s
-        if self.armed:
+        if getattr(self, "dead", False):            # all motors failed: free fall, setpoints ignored
+            self.vel[2] -= 9.81 * dt
+            self.pos += self.vel * dt
+        elif self.armed:
             if self.mode == "TAKEOFF":
                 self.pos[2] = min(self.target_alt, self.pos[2] + dt)
                 if self.pos[2] >= self.target_alt:
@@ -222,3 +225,28 @@ def test_transport_holds_the_design_slot():
     # virtual node on the node layer q_0 z, tension estimate published
     assert abs(st.virtual_node_m[2] - st.reference.q0_m[2]) < 1e-9
     assert st.tension_n > 5.0
+
+
+def test_a_falling_robot_sheds_its_cable_and_a_descending_one_does_not():
+    """Motors dead at 20 s: the vehicle's own estimate sinks past 3 m/s at ~20.31 s; the gripper
+    opens FALL_DETECT_S (0.2 s) later. Lowering at the reference's speed never triggers it."""
+    m, link, a = make_agent()
+    run(a, link, 0.0, 20.0)
+    assert a.phase == Phase.TRANSPORT and not link.gripper_open
+    link.dead = True
+    t_open = []
+    run(a, link, 20.0, 21.5, hook=lambda t: (link.gripper_open and not t_open and t_open.append(t)))
+    assert link.gripper_open and t_open and 20.45 <= t_open[0] <= 20.6, t_open
+    assert any("falling" in text for _, text in a.status.events)
+    # the same descent with the reaction switched off: the cable stays hooked
+    m, link, a = make_agent(controller={"fall_release_speed_m_s": None})
+    run(a, link, 0.0, 20.0)
+    link.dead = True
+    run(a, link, 20.0, 21.5)
+    assert not link.gripper_open and a.phase == Phase.TRANSPORT
+    # a healthy robot descending at 1.5 m/s (faster than the paper's 1 m/s) keeps its cable
+    m, link, a = make_agent()
+    run(a, link, 0.0, 20.0)
+    link.vel[2] = -1.5
+    run(a, link, 20.0, 21.0, hook=lambda t: link.vel.__setitem__(2, -1.5))
+    assert not link.gripper_open
