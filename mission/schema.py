@@ -93,6 +93,8 @@ class ControllerGains(_Strict):
     k_yield: Optional[float] = Field(None, gt=0, description="N/m: tension admittance (robot yields under excess tension)")
     tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived horizontal cable pull fed forward")
     tension_ff_z: Optional[float] = Field(None, ge=0, le=1, description="same, vertical (default 0: the autopilot's hover-thrust estimate carries it)")
+    tau_hor_s: Optional[float] = Field(None, ge=0, description="s: horizontal integral of the robot's virtual forces (rejects steady wind; 0: off)")
+    neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 
 class Robot(_Strict):

@@ -46,11 +46,13 @@ NODE_PAYLOAD_Z_FROM_REFERENCE = True   # q_i, k_d from the reference payload alt
 CENTRE_TAU_S = 8.0        # payload-anchored centre integral (0: off)
 CENTRE_MAX_M = 3.0
 HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour          # vertical integral on the node-robot spring (see module doc)
+NB_MERGE_M = 0.6          # a track this close to a held neighbour is that neighbour
+HOR_HOLD_SHARE = 0.5      # horizontal integral capped at this share of f_max,i
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
-                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0)
+                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=4.0, neighbour_hold_s=2.0)
 
 
 def resolve_gains(mission: Mission, robot: int) -> dict:
@@ -144,9 +146,12 @@ class DissipativeController:
         self.hb = d.hook_below_m
         self.l_i0_design = float(d.l_i0_m[self.i])
         self.yield_ratio = float(d.cable_length_m[self.i] / d.vertical_m[self.i])
+        self._member_r2 = float(np.max(d.cable_length_m)) ** 2
         self._t_filt = None
         self._t_last = None
         self._hold_n = 0.0        # vertical integral force
+        self._hold_hor_n = np.zeros(2)   # horizontal integral of the virtual forces (wind)
+        self._nb_mem = {}                # track id -> (position relative to the payload, t last seen)
         self._yield_i_m = 0.0     # integral part of the tension admittance
         self._start_rest_z = max(mission.payload.start_m[2], self.hh)
         self._centre_i = np.zeros(2)
@@ -170,6 +175,8 @@ class DissipativeController:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self._t_filt = self._t_last = None
         self._hold_n = 0.0
+        self._hold_hor_n = np.zeros(2)
+        self._nb_mem = {}
         self._yield_i_m = 0.0
         self._sat = False
         self._centre_i = np.zeros(2)
@@ -187,6 +194,45 @@ class DissipativeController:
             self._t_filt = self._t_filt + a * (force_n - self._t_filt)
         self._t_last = t_s
         return self._t_filt
+
+    def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
+        """Positions, velocities and weights (M,) of the neighbours the node springs use: the
+        tracked ones (weight 1) and, for `neighbour_hold_s`, those whose track was just lost,
+        held at their last position relative to the perceived payload with a weight fading to
+        0. The LiDAR's vertical FOV (-7 deg) loses a neighbour 0.17 m lower at 1.4 m, or
+        behind a 10 deg wind tilt; with the uniform (pre-stressed) rest length every such flicker
+        was a 3-5 N kick sideways (CONTROL.md, "Faults"). A held neighbour is dropped once a
+        track is within NB_MERGE_M of it (the tracker re-acquired it under a new id)."""
+        hold_s = self.gains["neighbour_hold_s"]
+        t = obs.t_s
+        nb = obs.neighbours
+        cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
+        cur_v = np.array([n.velocity_m_s for n in nb], dtype=float).reshape(-1, 3)
+        if hold_s <= 0:
+            return cur_p, cur_v, np.ones(len(nb))
+        mem = self._nb_mem
+        for n, p in zip(nb, cur_p):
+            mem[n.track_id] = (p - pay, t)
+        seen = {n.track_id for n in nb}
+        held_p, held_w = [], []
+        for tid in list(mem):
+            if tid in seen:
+                continue
+            rel, t_seen = mem[tid]
+            age = t - t_seen
+            p = pay + rel
+            if not (0.0 <= age < hold_s) or (len(cur_p) and
+                                             np.min(np.sum((cur_p - p) ** 2, axis=1)) < NB_MERGE_M ** 2):
+                del mem[tid]
+                continue
+            held_p.append(p)
+            held_w.append(1.0 - age / hold_s)
+        if not held_p:
+            return cur_p, cur_v, np.ones(len(nb))
+        hp = np.array(held_p)
+        hv = np.tile(np.asarray(pay_v, dtype=float), (len(held_p), 1))
+        return (np.vstack([cur_p, hp]), np.vstack([cur_v, hv]),
+                np.concatenate([np.ones(len(nb)), np.array(held_w)]))
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         gk = self.gains
@@ -225,13 +271,12 @@ class DissipativeController:
         q0 = np.asarray(ref.q0_m, dtype=float) - [0.0, 0.0, drop]
         dq0 = np.asarray(ref.q0_vel_m_s, dtype=float) - [0.0, 0.0, ddrop]
         # this robot (row 0) and its perceived neighbours j = 1..n in one vectorised pass
-        nb = obs.neighbours
-        m = len(nb)
+        nb_p, nb_v, nb_w = self._neighbour_points(obs, pay, pay_v)
+        m = len(nb_w)
         pts = np.empty((m + 1, 3))
         vel = np.empty((m + 1, 3))
         pts[0], vel[0] = p_i, v_i
-        for k, n in enumerate(nb, 1):
-            pts[k], vel[k] = n.position_m, n.velocity_m_s
+        pts[1:], vel[1:] = nb_p, nb_v
         pts[1:, 2] -= self.hb
         nodes = virtual_nodes(pts, vel, pay, pay_v, h_c, dh_c)
         q_i, dq_i = nodes.q_m[0], nodes.dq_m_s[0]
@@ -252,6 +297,13 @@ class DissipativeController:
         hor = pts[1:, :2] - p_i[:2]
         w = np.ones(m + 1)
         w[:m] = (np.einsum("ij,ij->i", hor, hor) <= self.range_m ** 2)
+        # a perceived robot that cannot be holding a cable of this formation is no transport
+        # member: its hook not above the payload hook (q_j's formula is singular there: a robot
+        # fallen to the ground gave a 600 N node spring, CONTROL.md) or farther from the payload
+        # than the longest cable of the mission
+        rel_nb = pts[1:] - pay
+        member = (rel_nb[:, 0] ** 2 + rel_nb[:, 1] ** 2 <= self._member_r2) & (rel_nb[:, 2] >= MIN_DROP_M)
+        w[:m] *= nb_w * member
         k_e = np.full(m + 1, gk["k_ij"])
         c_e = np.full(m + 1, gk["c_ij"])
         l_e = np.full(m + 1, self.design.l_ij0_m)
@@ -313,7 +365,18 @@ class DissipativeController:
         if not self._sat:
             self._hold_n = min(max(self._hold_n + float(spring_robot[2]) * dt / HOLD_TAU_S, -self.f_max_n),
                                self.f_max_n)
-        hold = np.array([0.0, 0.0, self._hold_n])
+        # horizontal integral: a steady push the springs do not know about (wind on the robot,
+        # the autopilot's bias) would otherwise hold the robot off its virtual equilibrium by
+        # F/stiffness (the formation's translation mode is only ~k_track/2 k_d ~ 2.5 N/m: ~1 m
+        # in Beaufort 4). Integrating the robot's own horizontal virtual force drives it to zero
+        # at rest, i.e. to where the law alone would put the robot (CONTROL.md, "Wind")
+        if gk["tau_hor_s"] > 0 and not self._sat and dt > 0:
+            f_virt = (spring_nodes + damping_nodes + fric + spring_robot + damping_robot)[:2]
+            hh = self._hold_hor_n + f_virt * dt / gk["tau_hor_s"]
+            cap = HOR_HOLD_SHARE * self.f_max_n
+            nh = math.hypot(hh[0], hh[1])
+            self._hold_hor_n = hh * (cap / nh if nh > cap else 1.0)
+        hold = np.array([self._hold_hor_n[0], self._hold_hor_n[1], self._hold_n])
 
         force = spring_nodes + damping_nodes + fric + spring_robot + damping_robot + tension_ff + hold
         # PX4 turns an acceleration setpoint into thrust with its hover-thrust estimate, which
