@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -85,3 +86,14 @@ class VehicleEstimate:
     battery_remaining: float = 1.0  # 0..1
     failsafe: bool = False
     extras: dict = field(default_factory=dict)
+
+
+class SwarmEstimates(NamedTuple):
+    """`AutopilotBank.estimates()`: the vectors of every vehicle's `VehicleEstimate` as (N, ...)
+    arrays (row i = vehicle i), same frames and units."""
+    t_s: float
+    position_m: np.ndarray          # (N, 3)
+    velocity_m_s: np.ndarray        # (N, 3)
+    acceleration_m_s2: np.ndarray   # (N, 3)
+    quaternion_wxyz: np.ndarray     # (N, 4)
+    body_rates_rad_s: np.ndarray    # (N, 3)

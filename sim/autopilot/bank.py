@@ -16,7 +16,7 @@ import numpy as np
 
 from sim.airframe import Airframe
 from sim.autopilot import kernels, kernels_nav, quat
-from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, VehicleEstimate
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, SwarmEstimates, VehicleEstimate
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
@@ -180,6 +180,13 @@ class AutopilotBank:
                     "position_sp_m": self.tasks.pos_sp[i].copy(), "velocity_sp_m_s": self.pos_ctl.vel_sp[i].copy(),
                     "acceleration_sp_m_s2": self.pos_ctl.acc_sp[i].copy(),
                     "body_rates_sp_rad_s": self.rate_sp_rad_s[i].copy()})
+
+    def estimates(self) -> "SwarmEstimates":
+        """Every vehicle's estimate at once, as (N, ...) array copies (row i = `estimate(i)`'s
+        vectors): one call per tick instead of N `estimate` objects (used by the sensor suite)."""
+        e = self.est
+        return SwarmEstimates(self.t_s, e.pos_m.copy(), e.vel_m_s.copy(), e.acc_m_s2.copy(),
+                              e.quat_wxyz.copy(), e.rates_rad_s.copy())
 
     # --- the tick -------------------------------------------------------------------------------
     def _in_ramp(self) -> np.ndarray:

@@ -106,11 +106,16 @@ class SensorSuite:
         if estimates is None:
             r_true = quat_xyzw_to_matrix(q_true)
             return r_true, np.broadcast_to(np.eye(3), r_true.shape)
-        q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
+        q = getattr(estimates, "quaternion_wxyz", None)      # batched: AutopilotBank.estimates()
+        if q is not None:
+            q = np.ascontiguousarray(q, dtype=float)
+        else:
+            q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
         return derotation(q_true, q.reshape(-1, 4))
 
     def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
-        """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate] | None)."""
+        """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate],
+        or anything with an (N, 4) `quaternion_wxyz` array such as AutopilotBank.estimates(), or None)."""
         if bullet is not None:
             self.attach_bullet(*bullet)
         n, t = self.n, float(state.t_s)
