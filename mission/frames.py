@@ -28,34 +28,63 @@ ned_to_enu = enu_to_ned
 
 
 def _quat_mul(a, b):
-    """Hamilton product of quaternions in (w, x, y, z) order."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([
+    """Hamilton product of quaternions in (w, x, y, z) order (last axis; (..., 4) arrays)."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    ], axis=-1)
+
+
+def _quat_mul_f(a, b) -> list:
+    """`_quat_mul` of two 4-sequences of floats, in plain Python floats: the same operations in
+    the same order (so the same IEEE results, signed zeros included) without numpy's per-call
+    cost on a single quaternion."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
 
 
 # Rotation ENU->NED as a quaternion (w, x, y, z): 180 deg about the axis (1, 1, 0)/sqrt(2).
 _Q_NED_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
 # Rotation FLU body -> FRD body: 180 deg about x.
 _Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+_Q_ENU_NED = _Q_NED_ENU * np.array([1.0, -1.0, -1.0, -1.0])     # conjugate
+_F_NED_ENU, _F_FLU_FRD, _F_ENU_NED = (q.tolist() for q in (_Q_NED_ENU, _Q_FLU_FRD, _Q_ENU_NED))
+
+
+def _positive_w(q):
+    """q, or -q where its w < 0 (or NaN: same as the scalar test `q[0] >= 0`)."""
+    if q.ndim == 1:
+        return q if q[0] >= 0 else -q
+    return np.where(q[..., :1] >= 0, q, -q)
+
+
+def _convert(q_wxyz, left: list, left_a: np.ndarray) -> np.ndarray:
+    if type(q_wxyz) is list or type(q_wxyz) is tuple or (type(q_wxyz) is np.ndarray and q_wxyz.shape == (4,)):
+        w, x, y, z = (float(c) for c in q_wxyz)
+        q = _quat_mul_f(_quat_mul_f(left, (w, x, y, z)), _F_FLU_FRD)
+        return np.array(q if q[0] >= 0 else [-c for c in q])
+    return _positive_w(_quat_mul(_quat_mul(left_a, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD))
 
 
 def quat_enu_flu_to_ned_frd(q_wxyz):
-    """Attitude of an FLU body in ENU (w, x, y, z) -> attitude of the FRD body in NED (w, x, y, z)."""
-    q = _quat_mul(_quat_mul(_Q_NED_ENU, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD)
-    return q if q[0] >= 0 else -q
+    """Attitude of an FLU body in ENU (w, x, y, z) -> attitude of the FRD body in NED (w, x, y, z).
+    Also (..., 4) arrays (one row per attitude)."""
+    return _convert(q_wxyz, _F_NED_ENU, _Q_NED_ENU)
 
 
 def quat_ned_frd_to_enu_flu(q_wxyz):
     """Inverse of `quat_enu_flu_to_ned_frd`."""
-    qc = _Q_NED_ENU * np.array([1.0, -1.0, -1.0, -1.0])
-    q = _quat_mul(_quat_mul(qc, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD)
-    return q if q[0] >= 0 else -q
+    return _convert(q_wxyz, _F_ENU_NED, _Q_ENU_NED)
 
 
 def flu_to_frd(v):

@@ -501,3 +501,33 @@ def test_valid_frames_with_random_payloads_never_raise():
     t = link.telemetry
     assert isinstance(t.mode, str) and isinstance(t.landed, str) and t.quaternion_wxyz.shape == (4,)
     assert isinstance(t.gnss_time_us, int) and isinstance(t.armable, bool)
+
+
+def test_frames_quaternion_paths_bit_identical():
+    """mission.frames' attitude conversions: the plain-float path (one quaternion, list/tuple/(4,)
+    array) and the batched (N, 4) path give the bytes of the numpy reference, signed zeros and
+    NaN rows included."""
+    from mission import frames
+
+    def ref_mul(a, b):
+        aw, ax, ay, az = a
+        bw, bx, by, bz = b
+        return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+    def ref(q, left):
+        out = ref_mul(ref_mul(left, np.asarray(q, dtype=float)), np.array([0.0, 1.0, 0.0, 0.0]))
+        return out if out[0] >= 0 else -out
+
+    s = math.sqrt(0.5)
+    to_ned, to_enu = np.array([0.0, s, s, 0.0]), np.array([0.0, s, s, 0.0]) * np.array([1.0, -1.0, -1.0, -1.0])
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(500, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[:6] = [[1, 0, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1], [-0.0, 0, 0, 0], [math.nan, 0, 0, 0], [0.5, -0.5, 0.5, -0.5]]
+    for fn, left in ((frames.quat_enu_flu_to_ned_frd, to_ned), (frames.quat_ned_frd_to_enu_flu, to_enu)):
+        want = np.array([ref(r, left) for r in q])
+        assert fn(q).tobytes() == want.tobytes()
+        for r, w in zip(q, want):
+            for arg in (r, r.tolist(), tuple(r.tolist())):
+                assert fn(arg).tobytes() == w.tobytes()

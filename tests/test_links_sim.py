@@ -221,6 +221,7 @@ def test_batched_swarm_snapshot_equals_the_per_vehicle_one():
             single = TelemetryEncoder(mav, i + 1, _HOME)
             assert batched.batched and not single.batched
             a, b = batched.snapshot(None, t), single.snapshot(bank.estimate(i), t)
-            assert _same_floats(list(vars(a).values()), list(vars(b).values())), i
+            names = ("t_s", "pos_ned", "vel_ned", "q_ned", "euler", "rates_frd", "acc_frd", "mag_frd", "geo")
+            assert _same_floats([getattr(a, k) for k in names], [getattr(b, k) for k in names]), i
             for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"], ID["HIGHRES_IMU"], ID["GPS_RAW_INT"]):
                 assert _same_floats(list(batched.fields(mid, None, t)), list(single.fields(mid, bank.estimate(i), t)))

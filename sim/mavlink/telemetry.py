@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -154,18 +153,39 @@ class StreamScheduler:
         return out
 
 
-@dataclass
 class _Snapshot:
-    """Per-update NED/FRD quantities shared by the encoders (plain floats: cheap to pack)."""
-    t_s: float
-    pos_ned: tuple
-    vel_ned: tuple
-    q_ned: tuple
-    euler: tuple[float, float, float]
-    rates_frd: tuple
-    acc_frd: tuple            # specific force (what an IMU measures), FRD
-    mag_frd: tuple
-    geo: tuple[float, float, float]
+    """Per-update NED/FRD quantities shared by the encoders (plain floats: cheap to pack).
+    `euler` and `geo` are computed on first use (only a few streams need them)."""
+    __slots__ = ("t_s", "pos_ned", "vel_ned", "q_ned", "rates_frd", "acc_frd", "mag_frd", "_pos_enu",
+                 "_home_geo", "_euler", "_geo")
+
+    def __init__(self, t_s: float, pos_ned: tuple, vel_ned: tuple, q_ned: tuple, rates_frd: tuple,
+                 acc_frd: tuple, mag_frd: tuple, pos_enu, home_geo: tuple):
+        self.t_s, self.pos_ned, self.vel_ned, self.q_ned = t_s, pos_ned, vel_ned, q_ned
+        self.rates_frd, self.acc_frd, self.mag_frd = rates_frd, acc_frd, mag_frd   # acc: specific force
+        self._pos_enu, self._home_geo, self._euler, self._geo = pos_enu, home_geo, None, None
+
+    @property
+    def euler(self) -> tuple[float, float, float]:
+        if self._euler is None:
+            self._euler = euler_from_quat(self.q_ned)
+        return self._euler
+
+    @property
+    def geo(self) -> tuple[float, float, float]:
+        if self._geo is None:
+            e, n, u = self._pos_enu
+            self._geo = (frames.enu_to_geodetic((e, n, u), *self._home_geo) if math.isfinite(e + n + u)
+                         else (math.nan, math.nan, math.nan))
+        return self._geo
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _Snapshot) and all(
+            getattr(self, k) == getattr(other, k) for k in ("t_s", "pos_ned", "vel_ned", "q_ned", "euler",
+                                                           "rates_frd", "acc_frd", "mag_frd", "geo"))
+
+    def __repr__(self) -> str:
+        return f"_Snapshot(t_s={self.t_s}, pos_ned={self.pos_ned}, q_ned={self.q_ned})"
 
 
 # Telemetry that needs nothing of the estimate but the snapshot (no mode, thrust, battery, ...).
@@ -193,6 +213,7 @@ class _SwarmRows:
         self.acc_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *f), axis=-1)).tolist()
         self.mag_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *mag), axis=-1)).tolist()
         self.q_enu = q
+        self.q_ned = frames.quat_enu_flu_to_ned_frd(q).tolist()    # row-wise, same floats as per vehicle
 
     @classmethod
     def of(cls, bank, t_s: float, mag_enu) -> "_SwarmRows | None":
@@ -248,20 +269,15 @@ class TelemetryEncoder:
                apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)),
                apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, *self._mag_enu))]
         q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
-        geo = (frames.enu_to_geodetic((e, n, u), *self.home_geo) if math.isfinite(e + n + u)
-               else (math.nan, math.nan, math.nan))
-        self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, euler_from_quat(q), tuple(frd[0]),
-                               tuple(frd[1]), tuple(frd[2]), geo)
+        self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, tuple(frd[0]), tuple(frd[1]), tuple(frd[2]),
+                               (e, n, u), self.home_geo)
         return self._snap
 
     def _snapshot_from_rows(self, t_s: float) -> _Snapshot:
         rows, i = _SwarmRows.of(self.bank, t_s, self._mag_enu), self.index
-        q = tuple(frames.quat_enu_flu_to_ned_frd(rows.q_enu[i]).tolist())
-        e, n, u = rows.pos_enu[i]
-        geo = (frames.enu_to_geodetic((e, n, u), *self.home_geo) if math.isfinite(e + n + u)
-               else (math.nan, math.nan, math.nan))
-        self._snap = _Snapshot(t_s, tuple(rows.pos_ned[i]), tuple(rows.vel_ned[i]), q, euler_from_quat(q),
-                               tuple(rows.rates_frd[i]), tuple(rows.acc_frd[i]), tuple(rows.mag_frd[i]), geo)
+        self._snap = _Snapshot(t_s, tuple(rows.pos_ned[i]), tuple(rows.vel_ned[i]), tuple(rows.q_ned[i]),
+                               tuple(rows.rates_frd[i]), tuple(rows.acc_frd[i]), tuple(rows.mag_frd[i]),
+                               rows.pos_enu[i], self.home_geo)
         return self._snap
 
     # --- individual messages (field tuples for the hand-packed types, else message objects) ----
@@ -386,7 +402,7 @@ class TelemetryEncoder:
             return None
         if msg_id == _SYS_STATUS:
             return self.sys_status(est, t_s, armable)
-        return getattr(self, NAME[msg_id].lower())(est, t_s)
+        return _FIELDS[msg_id](self, est, t_s)
 
     def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
         """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown."""
@@ -410,3 +426,7 @@ class TelemetryEncoder:
         if f is not None:
             return PACKERS[msg_id].cls(*f)
         return getattr(self, name.lower())(est, t_s)
+
+
+# msg_id -> the encoder method giving its fields (one dict look-up per message, not getattr(name.lower()))
+_FIELDS = {m: getattr(TelemetryEncoder, NAME[m].lower()) for m in PACKERS if m in NAME and m != _SYS_STATUS}
