@@ -389,3 +389,35 @@ def test_lockstep_determinism_and_seed():
 
 
 # --- multi-rate scheduling and the compiled kernels ------------------------------------------
+
+
+def test_batched_estimates_equal_per_vehicle_estimates():
+    """bank.estimates() (one call per tick for the sensor suite) holds estimate(i)'s vectors."""
+    sim, bank = make(n=3, seed=4, gnss=0.02, imu_noise=True)
+    est = bank.estimates()
+    for i in range(3):
+        e = bank.estimate(i)
+        for name in ("position_m", "velocity_m_s", "acceleration_m_s2", "quaternion_wxyz", "body_rates_rad_s"):
+            assert getattr(est, name)[i].tobytes() == getattr(e, name).tobytes(), name
+    est.position_m[0] = 99.0                        # copies: the bank's own state is untouched
+    assert bank.estimate(0).position_m[0] != 99.0
+
+
+def test_offboard_record_tuple_path_matches_array_path():
+    """The plain-float path for tuple setpoints (the MAVLink endpoint's) stores and refuses the
+    same as the numpy path (lists / arrays)."""
+    from sim.autopilot.commander import OffboardStream
+    nan, inf = math.nan, math.inf
+    cases = [((1.0, 2.0, -3.0), (nan,) * 3, (0.5, nan, 0.0), 0.3, nan),
+             ((nan,) * 3, (nan,) * 3, (nan,) * 3, 1.0, nan),          # nothing linear set: denied
+             ((inf, 0.0, 0.0), (nan,) * 3, (nan,) * 3, nan, nan),     # inf: denied
+             ((0.0, 0.0, 1.0), (nan,) * 3, (nan,) * 3, -inf, nan),    # inf yaw: denied
+             ((0.0, 0.0, 1.0), (1.0, 2.0, 3.0), (nan,) * 3, nan, -inf),
+             (("x", 0.0, 1.0), (nan,) * 3, (nan,) * 3, nan, nan)]     # not a number: denied
+    for pos, vel, acc, yaw, rate in cases:
+        a, b = OffboardStream(1), OffboardStream(1)
+        ra = a.record(0, OffboardSetpoint(pos, vel, acc, yaw, rate), 1.0)
+        rb = b.record(0, OffboardSetpoint(list(pos), np.array(vel), list(acc), yaw, rate), 1.0)
+        assert ra == rb, (pos, yaw, rate)
+        for name in ("pos", "vel", "acc", "yaw", "yaw_rate", "t_last", "count"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name

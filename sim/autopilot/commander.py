@@ -26,6 +26,9 @@ _MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightM
 _UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
 
 
+_INF = (math.inf, -math.inf)
+
+
 class OffboardStream:
     """Latest offboard setpoint per vehicle (ENU, NaN = not set) and its arrival timing."""
 
@@ -40,16 +43,29 @@ class OffboardStream:
         self.count = np.zeros(n, dtype=np.int64)
 
     def record(self, i: int, sp: OffboardSetpoint, t_s: float) -> CommandResult:
-        try:
-            pos = np.asarray(sp.position_m, dtype=float).reshape(3)
-            vel = np.asarray(sp.velocity_m_s, dtype=float).reshape(3)
-            acc = np.asarray(sp.acceleration_m_s2, dtype=float).reshape(3)
-            yaw, yaw_rate = float(sp.yaw_rad), float(sp.yaw_rate_rad_s)
-        except (TypeError, ValueError):
-            return CommandResult.DENIED
-        vals = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
-        if np.any(np.isinf(vals)) or np.all(np.isnan(vals[:9])):
-            return CommandResult.DENIED        # nothing usable: PX4 ignores such a setpoint
+        p, v, a = sp.position_m, sp.velocity_m_s, sp.acceleration_m_s2
+        if type(p) is tuple and type(v) is tuple and type(a) is tuple and len(p) == len(v) == len(a) == 3:
+            # the endpoint's setpoints (tuples of 3): plain floats, no numpy per call
+            try:
+                lin = [float(c) for c in p + v + a]
+                yaw, yaw_rate = float(sp.yaw_rad), float(sp.yaw_rate_rad_s)
+            except (TypeError, ValueError):
+                return CommandResult.DENIED
+            if (math.inf in lin or -math.inf in lin or yaw in _INF or yaw_rate in _INF
+                    or not [c for c in lin if c == c]):
+                return CommandResult.DENIED    # nothing usable: PX4 ignores such a setpoint
+            pos, vel, acc = lin[0:3], lin[3:6], lin[6:9]
+        else:
+            try:
+                pos = np.asarray(sp.position_m, dtype=float).reshape(3)
+                vel = np.asarray(sp.velocity_m_s, dtype=float).reshape(3)
+                acc = np.asarray(sp.acceleration_m_s2, dtype=float).reshape(3)
+                yaw, yaw_rate = float(sp.yaw_rad), float(sp.yaw_rate_rad_s)
+            except (TypeError, ValueError):
+                return CommandResult.DENIED
+            vals = np.concatenate([pos, vel, acc, [yaw, yaw_rate]])
+            if np.any(np.isinf(vals)) or np.all(np.isnan(vals[:9])):
+                return CommandResult.DENIED    # nothing usable: PX4 ignores such a setpoint
         self.pos[i], self.vel[i], self.acc[i] = pos, vel, acc
         self.yaw[i], self.yaw_rate[i] = yaw, yaw_rate
         if self.count[i] > 0:
