@@ -64,7 +64,8 @@ _FIELD_BIT_LIST = _POS_BITS + _VEL_BITS + _ACC_BITS
 
 def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> list:
     """(3, 3) ENU rows position/velocity/acceleration as lists, NaN where not given."""
-    return [_NAN3 if vec is None else [math.nan if x is None else float(x) for x in vec]
+    return [_NAN3 if vec is None else [math.nan if x is None else float(x)
+                                       for x in (vec.tolist() if type(vec) is np.ndarray else vec)]
             for vec in (position_m, velocity_m_s, acceleration_m_s2)]
 
 

@@ -29,6 +29,7 @@ _REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _MAGIC_V2 = M.PROTOCOL_MARKER_V2
+_MAGIC_BYTE = bytes((_MAGIC_V2,))
 
 
 def x25crc(data: bytes) -> int:
@@ -57,6 +58,7 @@ class Packer:
         self.flat = not any(cls.array_lengths)
         self.order = None if order == list(range(len(order))) else order
         self.crc_extra = bytes([cls.crc_extra])
+        self.id_bytes = struct.pack("<HB", self.msg_id & 0xFFFF, self.msg_id >> 16)
         # defaults of the trailing (extension) fields a caller may leave out, as pymavlink's encoder
         self.defaults = tuple(p.default for p in inspect.signature(cls.__init__).parameters.values())[1:]
         self.n_fields = len(cls.fieldnames)
@@ -76,9 +78,10 @@ class Packer:
                     flat.append(fields[k])
             payload = self.pack(*flat)
         payload = payload.rstrip(b"\x00") or b"\x00"           # MAVLink 2 trailing-zero truncation
-        head = _HEADER.pack(_MAGIC_V2, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                            self.msg_id & 0xFFFF, self.msg_id >> 16) + payload
-        return head + _CRC.pack(x25crc(head[1:] + self.crc_extra))
+        # header fields as _HEADER ("<BBBBBBBHB": magic, len, flags, flags, seq, sys, comp, id16, id8)
+        body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent)) + self.id_bytes + payload
+        c = binascii.crc_hqx((body + self.crc_extra).translate(_REV8), 0xFFFF)       # x25crc, inlined
+        return _MAGIC_BYTE + body + bytes((_REV8[c >> 8], _REV8[c & 0xFF]))
 
     def send(self, mav, fields) -> None:
         """MAVLink.send for these fields (sequence number and counters advance the same way)."""
@@ -101,25 +104,35 @@ class Frame(NamedTuple):
     length: int         # payload length on the wire (MAVLink 2 may truncate trailing zeros)
 
 
-_RECORDS: dict[int, type] = {}
+_DECODERS: dict[int, tuple] = {}
+
+
+def _decoder(msg_id: int) -> tuple:
+    """(record type, unpack, size, array layout or None) of a message type, built once."""
+    cls = M.mavlink_map[msg_id]
+    rec = namedtuple(cls.msgname.lower(), cls.ordered_fieldnames)
+    layout = None
+    if any(cls.array_lengths):
+        layout = tuple((bool(cls.array_lengths[cls.fieldnames.index(name)]), n)
+                       for name, n in zip(cls.ordered_fieldnames, cls.lengths))
+    d = _DECODERS[msg_id] = (rec, cls.unpacker.unpack, cls.unpacker.size, layout)
+    return d
 
 
 def decode(data: bytes, f: Frame):
     """The message of frame `f` as a named tuple with pymavlink's field names (arrays as lists)."""
-    cls = M.mavlink_map[f.msg_id]
-    rec = _RECORDS.get(f.msg_id)
-    if rec is None:
-        rec = _RECORDS[f.msg_id] = namedtuple(cls.msgname.lower(), cls.ordered_fieldnames)
-    size = cls.unpacker.size
-    payload = data[f.start:f.start + f.length]
-    if f.length < size:
-        payload += bytes(size - f.length)
-    flat = cls.unpacker.unpack(payload)
-    if not any(cls.array_lengths):
+    d = _DECODERS.get(f.msg_id)
+    rec, unpack, size, layout = d if d is not None else _decoder(f.msg_id)
+    start, length = f.start, f.length
+    payload = data[start:start + length]
+    if length < size:
+        payload += bytes(size - length)
+    flat = unpack(payload)
+    if layout is None:
         return rec._make(flat)
     vals, k = [], 0
-    for name, n in zip(cls.ordered_fieldnames, cls.lengths):
-        if cls.array_lengths[cls.fieldnames.index(name)]:
+    for is_array, n in layout:
+        if is_array:
             vals.append(list(flat[k:k + n]))
         else:
             vals.append(flat[k])
@@ -127,20 +140,32 @@ def decode(data: bytes, f: Frame):
     return rec._make(vals)
 
 
+_SCAN: dict[int, Optional[tuple]] = {}
+
+
+def _scan_info(msg_id: int) -> Optional[tuple]:
+    """(max payload size, CRC_EXTRA byte) of a known type without strings, else None (cached)."""
+    cls = M.mavlink_map.get(msg_id)
+    info = None if cls is None or not fast_decodable(cls) else (cls.unpacker.size, bytes((cls.crc_extra,)))
+    _SCAN[msg_id] = info
+    return info
+
+
 def scan(data: bytes, pos: int = 0) -> tuple[list[Frame], int]:
     """Complete, unsigned MAVLink 2 frames of known types without strings with a good CRC from
     `pos` on, and the offset where that stopped (len(data) when everything was such a frame)."""
     out = []
     n = len(data)
-    mmap = M.mavlink_map
+    infos, rev, crc = _SCAN, _REV8, binascii.crc_hqx
     while pos + 12 <= n and data[pos] == _MAGIC_V2 and data[pos + 2] == 0:
         plen = data[pos + 1]
         end = pos + 12 + plen
         msg_id = data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16
-        cls = mmap.get(msg_id)
-        if end > n or cls is None or plen > cls.unpacker.size or not fast_decodable(cls):
+        info = infos[msg_id] if msg_id in infos else _scan_info(msg_id)
+        if end > n or info is None or plen > info[0]:
             break
-        if x25crc(data[pos + 1:end - 2] + bytes((cls.crc_extra,))) != data[end - 2] | data[end - 1] << 8:
+        c = crc((data[pos + 1:end - 2] + info[1]).translate(rev), 0xFFFF)     # x25crc, inlined
+        if rev[c & 0xFF] << 8 | rev[c >> 8] != data[end - 2] | data[end - 1] << 8:
             break
         out.append(Frame(msg_id, data[pos + 5], data[pos + 6], pos + 10, plen))
         pos = end
