@@ -6,7 +6,7 @@
 Flies the first --flights runs of the grid (after skipping --first) exactly as a campaign worker
 does (`swarmlift.fly.fly(build_mission(spec), out_dir=None, seed=spec.seed, ...)`) and prints CPU
 seconds (time.process_time: the machine is shared) per flight and per simulated second, the
-process start-up share (imports + numba cache loading, measured once before the first flight),
+start-up a worker pays once (imports, numba cache loading, a 0.2 s warm-up flight, not counted),
 and a breakdown by component. The breakdown wraps the components' entry points in process_time
 wrappers that book *exclusive* time (a wrapped call inside another wrapped call is taken out of
 its parent), so the rows add up to the flight total; "other" is what no wrapper covers (fly.py's
