@@ -94,6 +94,8 @@ class ControllerGains(_Strict):
     tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived horizontal cable pull fed forward")
     tension_ff_z: Optional[float] = Field(None, ge=0, le=1, description="same, vertical (default 0: the autopilot's hover-thrust estimate carries it)")
     tau_hor_s: Optional[float] = Field(None, ge=0, description="s: horizontal integral of the robot's virtual forces (rejects steady wind; 0: off)")
+    k_sep: Optional[float] = Field(None, ge=0, description="N/m: robot-robot separation below sep_fraction x the design nearest spacing (default 0: off, see CONTROL.md)")
+    sep_fraction: Optional[float] = Field(None, ge=0, le=1.5)
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 

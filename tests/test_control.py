@@ -271,3 +271,78 @@ def test_cable_longer_than_planned_still_shares_the_load():
     t = r["tension_n"][r["t_s"] > 30.0].mean(axis=0)
     assert t.max() / t.min() < 1.1, t
     assert abs(r["payload_m"][-1][2] - 5.0) < 0.2
+
+
+# ---- robustness terms added for the fault campaign (CONTROL.md, "Faults") -----------------------
+
+def _obs_at(t, pos, nbs, hh, attached=False):
+    """Robot at pos (relative to the hanging payload's hook height Z), neighbours [(id, pos)]."""
+    up = np.array([0.0, 0.0, Z])
+    return Observation(t_s=t, position_m=np.array(pos, float) + up, velocity_m_s=np.zeros(3),
+                       neighbours=[Neighbour(k, np.array(p, float) + up, np.zeros(3)) for k, p in nbs],
+                       payload_position_m=np.array([0.0, 0.0, Z - hh]), payload_velocity_m_s=np.zeros(3),
+                       cable_force_n=None, attached=attached)
+
+
+def test_horizontal_integral_grows_along_the_virtual_force_and_is_capped():
+    c, ref, hh = two_robot_controller()
+    g = c.gains
+    first = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-1, 0, 1])], hh), ref)
+    f_virt = sum(first.terms[k] for k in ("spring_nodes", "damping_nodes", "friction", "separation",
+                                          "spring_robot", "damping_robot"))[:2]
+    assert np.allclose(first.terms["hold"][:2], 0.0)                   # nothing integrated yet
+    out = c.compute(_obs_at(0.02, [1, 0, 1], [(2, [-1, 0, 1])], hh), ref)
+    # one 20 ms step of dt/tau_hor of the (unchanged) virtual force
+    assert np.allclose(out.terms["hold"][:2], f_virt * 0.02 / g["tau_hor_s"], rtol=1e-6, atol=1e-9)
+    for k in range(2, 4000):
+        out = c.compute(_obs_at(0.02 * k, [1, 0, 1], [(2, [-1, 0, 1])], hh), ref)
+    cap = 0.5 * c.f_max_n
+    assert np.linalg.norm(out.terms["hold"][:2]) == pytest.approx(cap, rel=1e-6)
+    assert float(out.terms["hold"][0]) < 0 and f_virt[0] < 0            # same direction as the force
+    c.reset()
+    assert np.allclose(c._hold_hor_n, 0.0)
+
+
+def test_robot_below_the_payload_hook_or_beyond_any_cable_is_no_neighbour():
+    c, ref, hh = two_robot_controller()
+    alone = c.compute(_obs_at(0.0, [1, 0, 1], [], hh), ref).terms["spring_nodes"]
+    c.reset()
+    fallen = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-1, 0, -0.9])], hh), ref).terms   # on the ground
+    assert fallen["neighbours_used"] == 0 and np.allclose(fallen["spring_nodes"], alone)
+    c.reset()
+    far = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-4.5, 0, 1])], hh), ref).terms       # 4.5 m > 2 m cable
+    assert far["neighbours_used"] == 0 and np.allclose(far["spring_nodes"], alone)
+    c.reset()
+    member = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-1, 0, 1])], hh), ref).terms
+    assert member["neighbours_used"] == 1 and np.allclose(member["spring_nodes"], [-7.5, 0, 0])
+
+
+def test_lost_neighbour_is_held_fading_and_not_doubled_when_reacquired():
+    c, ref, hh = two_robot_controller()
+    c.gains["tau_hor_s"] = 0.0
+    hold = c.gains["neighbour_hold_s"]
+    seen = c.compute(_obs_at(0.0, [1, 0, 1], [(7, [-1, 0, 1])], hh), ref).terms["spring_nodes"]
+    alone = np.array([-2.5, 0, 0])                                    # the centre spring alone (above)
+    lost = c.compute(_obs_at(0.25 * hold, [1, 0, 1], [], hh), ref).terms
+    # held at its last place with weight 1 - age/hold: the neighbour part of the force scales by 0.75
+    assert np.allclose(lost["spring_nodes"], alone + 0.75 * (seen - alone))
+    assert lost["neighbours_used"] == 0                               # int(sum of weights) = int(0.75)
+    again = c.compute(_obs_at(0.5 * hold, [1, 0, 1], [(8, [-1.1, 0, 1])], hh), ref).terms
+    assert again["neighbours_used"] == 1                              # new id 0.1 m away: the same robot
+    assert len(c._nb_mem) == 1 and 8 in c._nb_mem
+    gone = c.compute(_obs_at(0.5 * hold + 1.01 * hold, [1, 0, 1], [], hh), ref).terms
+    assert np.allclose(gone["spring_nodes"], alone) and not c._nb_mem
+
+
+def test_separation_pushes_apart_only_inside_the_design_fraction():
+    c, ref, hh = two_robot_controller()
+    c.gains["tau_hor_s"] = 0.0
+    assert c.gains["k_sep"] == 0.0                                 # off by default (CONTROL.md)
+    c.gains["k_sep"] = 20.0
+    d_sep = c.gains["sep_fraction"] * c._design_spacing_m          # 0.85 x 2 m
+    assert c._design_spacing_m == pytest.approx(2.0)
+    out = c.compute(_obs_at(0.0, [0.2, 0, 1], [(2, [-0.8, 0, 1])], hh), ref).terms   # 1 m apart
+    assert np.allclose(out["separation"], [c.gains["k_sep"] * (d_sep - 1.0), 0, 0])
+    c.reset()
+    out = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-0.75, 0, 1])], hh), ref).terms    # 1.75 m > 1.7 m
+    assert np.allclose(out["separation"], 0.0)

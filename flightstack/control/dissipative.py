@@ -52,7 +52,8 @@ THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
-                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=4.0, neighbour_hold_s=2.0)
+                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=2.0, neighbour_hold_s=2.0,
+                     k_sep=0.0, sep_fraction=0.85)
 
 
 def resolve_gains(mission: Mission, robot: int) -> dict:
@@ -147,6 +148,9 @@ class DissipativeController:
         self.l_i0_design = float(d.l_i0_m[self.i])
         self.yield_ratio = float(d.cable_length_m[self.i] / d.vertical_m[self.i])
         self._member_r2 = float(np.max(d.cable_length_m)) ** 2
+        xy = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad)], axis=1)
+        dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(d.n) * 1e9
+        self._design_spacing_m = float(np.min(dd)) if d.n > 1 else 0.0
         self._t_filt = None
         self._t_last = None
         self._hold_n = 0.0        # vertical integral force
@@ -313,6 +317,17 @@ class DissipativeController:
         damping_nodes = k_d * dp
         fric = np.zeros(3)
         fric[:2] = -k_d * gk["f_c"] * (dq_i - dq0)[:2]
+        # separation (not in the paper): a perceived robot closer than sep_fraction x the design
+        # nearest-neighbour spacing pushes this one away, k_sep N/m; the node net alone lets two
+        # robots meet when one is held back (link loss: HOLD) or lost from view (CONTROL.md)
+        sep = np.zeros(3)
+        if gk["k_sep"] > 0 and m:
+            d_sep = gk["sep_fraction"] * self._design_spacing_m
+            dh = p_i[:2] - pts[1:, :2]
+            dist = np.sqrt(np.einsum("ij,ij->i", dh, dh))
+            near = (dist < d_sep) & (dist > 1e-3) & (w[:m] > 0)
+            if np.any(near):
+                sep[:2] = gk["k_sep"] * (((d_sep - dist[near]) / dist[near]) @ dh[near])
 
         # cable force: perceived, capped at capability; nominal share from the mission
         attached = bool(obs.attached)
@@ -371,14 +386,14 @@ class DissipativeController:
         # in Beaufort 4). Integrating the robot's own horizontal virtual force drives it to zero
         # at rest, i.e. to where the law alone would put the robot (CONTROL.md, "Wind")
         if gk["tau_hor_s"] > 0 and not self._sat and dt > 0:
-            f_virt = (spring_nodes + damping_nodes + fric + spring_robot + damping_robot)[:2]
+            f_virt = (spring_nodes + damping_nodes + fric + sep + spring_robot + damping_robot)[:2]
             hh = self._hold_hor_n + f_virt * dt / gk["tau_hor_s"]
             cap = HOR_HOLD_SHARE * self.f_max_n
             nh = math.hypot(hh[0], hh[1])
             self._hold_hor_n = hh * (cap / nh if nh > cap else 1.0)
         hold = np.array([self._hold_hor_n[0], self._hold_hor_n[1], self._hold_n])
 
-        force = spring_nodes + damping_nodes + fric + spring_robot + damping_robot + tension_ff + hold
+        force = spring_nodes + damping_nodes + fric + sep + spring_robot + damping_robot + tension_ff + hold
         # PX4 turns an acceleration setpoint into thrust with its hover-thrust estimate, which
         # learns the vertical cable share not fed forward: it acts like a heavier robot, so a
         # force F needs a_sp = F / (m_i + that share / g) - horizontally as well (measured in full
@@ -387,7 +402,7 @@ class DissipativeController:
         a_raw = np.asarray(ref.q0_acc_m_s2, dtype=float) + force / m_eff
         a_sp, sat = saturate(a_raw.copy(), m_eff, self.max_thrust_n, self.tilt_max_rad, self.g)
         self._sat = sat
-        terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric,
+        terms = dict(spring_nodes=spring_nodes, damping_nodes=damping_nodes, friction=fric, separation=sep,
                      spring_robot=spring_robot, damping_robot=damping_robot, tension_ff=tension_ff, hold=hold,
                      k_d=k_d, beta=beta, m_eff=m_eff, centre_shift_m=self._centre_i.copy(), l_i=l_i, l_i0=l_i0, yield_m=yield_m, yield_i_m=self._yield_i_m, tension_n=t_mag,
                      tension_nominal_n=t_nom, neighbours_used=int(np.sum(w[:m])), saturated=sat,
