@@ -76,6 +76,12 @@ def _convert(q_wxyz, left: list, left_a: np.ndarray) -> np.ndarray:
     return _positive_w(_quat_mul(_quat_mul(left_a, np.asarray(q_wxyz, dtype=float)), _Q_FLU_FRD))
 
 
+def quat_enu_flu_to_ned_frd_floats(w: float, x: float, y: float, z: float) -> list:
+    """`quat_enu_flu_to_ned_frd` of one quaternion given as four floats, as a list of floats."""
+    q = _quat_mul_f(_quat_mul_f(_F_NED_ENU, (w, x, y, z)), _F_FLU_FRD)
+    return q if q[0] >= 0 else [-c for c in q]
+
+
 def quat_enu_flu_to_ned_frd(q_wxyz):
     """Attitude of an FLU body in ENU (w, x, y, z) -> attitude of the FRD body in NED (w, x, y, z).
     Also (..., 4) arrays (one row per attitude)."""

@@ -199,9 +199,13 @@ def test_axis_maps_convert_exactly_like_mission_frames():
             assert [math.copysign(1, c) for c in ours] == [math.copysign(1, c) for c in ref]
 
 
-def test_batched_swarm_snapshot_equals_the_per_vehicle_one():
-    """Endpoints on a real AutopilotBank share one numpy pass over its estimate arrays per tick;
-    every vehicle's snapshot (and so every telemetry frame) is the per-vehicle one, float for float."""
+@pytest.mark.parametrize("rows_float_max", [64, 0])      # small swarm: plain-float rows; 0: numpy rows
+def test_batched_swarm_snapshot_equals_the_per_vehicle_one(rows_float_max, monkeypatch):
+    """Endpoints on a real AutopilotBank share one pass over its estimate arrays per tick (plain
+    floats for small swarms, numpy for large ones); every vehicle's snapshot (and so every
+    telemetry frame) is the per-vehicle one, float for float."""
+    import sim.mavlink.telemetry as telemetry
+    monkeypatch.setattr(telemetry, "ROWS_FLOAT_MAX", rows_float_max)
     from sim.airframe import load_airframe
     from sim.autopilot.bank import AutopilotBank
     from sim.mavlink.telemetry import ID, TelemetryEncoder

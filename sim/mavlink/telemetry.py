@@ -202,6 +202,10 @@ class _SwarmRows:
     def __init__(self, est, t_s: float, mag_enu):
         self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
         q = np.asarray(est.quat_wxyz, dtype=float)
+        self.q_enu = q
+        if len(q) <= ROWS_FLOAT_MAX:
+            self._rows_in_floats(est, q, mag_enu)
+            return
         w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
         acc = np.asarray(est.acc_m_s2, dtype=float)
         f = (acc[:, 0], acc[:, 1], acc[:, 2] + _G_M_S2)
@@ -212,8 +216,25 @@ class _SwarmRows:
         self.rates_frd = frames.flu_to_frd(np.asarray(est.rates_rad_s, dtype=float)).tolist()
         self.acc_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *f), axis=-1)).tolist()
         self.mag_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *mag), axis=-1)).tolist()
-        self.q_enu = q
         self.q_ned = frames.quat_enu_flu_to_ned_frd(q).tolist()    # row-wise, same floats as per vehicle
+
+    def _rows_in_floats(self, est, q: np.ndarray, mag_enu) -> None:
+        """The same rows vehicle by vehicle in plain floats (the per-vehicle snapshot's operations):
+        cheaper than ~60 numpy calls on (N,) arrays for a small swarm."""
+        mx, my, mz = mag_enu
+        self.pos_enu = pos = np.asarray(est.pos_m, dtype=float).tolist()
+        vel = np.asarray(est.vel_m_s, dtype=float).tolist()
+        acc = np.asarray(est.acc_m_s2, dtype=float).tolist()
+        rates = np.asarray(est.rates_rad_s, dtype=float).tolist()
+        self.pos_ned, self.vel_ned, self.rates_frd, self.acc_frd, self.mag_frd, self.q_ned = [], [], [], [], [], []
+        for i, (w, x, y, z) in enumerate(q.tolist()):
+            ax, ay, az = acc[i]
+            self.pos_ned.append(apply_axes(ENU_NED, pos[i]))
+            self.vel_ned.append(apply_axes(ENU_NED, vel[i]))
+            self.rates_frd.append(apply_axes(FLU_FRD, rates[i]))
+            self.acc_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)))
+            self.mag_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, mx, my, mz)))
+            self.q_ned.append(frames.quat_enu_flu_to_ned_frd_floats(w, x, y, z))
 
     @classmethod
     def of(cls, bank, t_s: float, mag_enu) -> "_SwarmRows | None":
@@ -232,6 +253,7 @@ class _SwarmRows:
         return rows
 
 
+ROWS_FLOAT_MAX = 64      # swarms up to this size: rows in plain floats; larger: numpy over (N,) arrays
 _EST_ARRAYS = ("pos_m", "vel_m_s", "acc_m_s2", "quat_wxyz", "rates_rad_s")
 _SWARM: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
