@@ -346,3 +346,14 @@ def test_separation_pushes_apart_only_inside_the_design_fraction():
     c.reset()
     out = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-0.75, 0, 1])], hh), ref).terms    # 1.75 m > 1.7 m
     assert np.allclose(out["separation"], 0.0)
+
+
+def test_rest_length_uses_the_edges_the_law_sees_robot_distance_not_node_distance():
+    """limited_vision: robots 1.98 m apart see each other (2.5 m range), their nodes are 2.98 m
+    apart; the rest length must come from those robot-robot edges (it was 0: the ring collapsed)."""
+    from mission.loader import load_mission
+    m = load_mission("mission/limited_vision.yaml")
+    d = design_for(m, resolve_gains(m, 1))
+    node_spacing = 2 * d.node_radius_m[0] * math.sin(math.pi / m.robot_count)
+    assert 2 * d.radius_m[0] * math.sin(math.pi / m.robot_count) < 2.5 < node_spacing
+    assert d.l_ij0_m == pytest.approx(node_spacing, rel=1e-6)     # exact for a ring of neighbours

@@ -102,13 +102,17 @@ class FormationDesign:
 
 
 def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
-                         range_m: float) -> float:
+                         range_m: float, robots_xy: np.ndarray | None = None) -> float:
     """Least-squares uniform rest length l0 so the designed node layout is (as nearly as one
     number allows) an equilibrium of the node springs: minimise sum_i |F_i(l0)|^2 where
     F_i = sum_j k_ij (1 - l0/d_ij)(q_i - q_j) + k_0 (1 - l_i00/d_i0)(q_i - q_0), j within range."""
     d = q[:, None, :] - q[None, :, :]
     dist = np.linalg.norm(d, axis=2)
-    w = (dist > 1e-6) & (dist <= range_m)
+    # the edges are the ones the law will use: w_ij by the ROBOTS' horizontal distance (the
+    # LiDAR's), not the nodes' (up to ~1.5x farther apart: limited_vision's 2.5 m range saw no
+    # node edge at all, l0 came out 0 and the ring collapsed at rest - CONTROL.md)
+    rd = dist if robots_xy is None else np.linalg.norm(robots_xy[:, None] - robots_xy[None], axis=2)
+    w = (dist > 1e-6) & (rd <= range_m)
     if not np.any(w):
         return 0.0
     unit = np.where(w[..., None], d / np.maximum(dist, 1e-9)[..., None], 0.0)
@@ -146,7 +150,8 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
     rng = [mission.robot(k).perception_range_m or mission.sensors.lidar_range_m for k in range(1, n + 1)]
     l_i00 = float(np.mean(node_r))
-    l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)))
+    robots_xy = np.stack([r * np.cos(az), r * np.sin(az)], axis=1)
+    l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)), robots_xy)
     cap = np.array([capability_n(mission, k) for k in range(1, n + 1)])
     mass = np.array([robot_mass_kg(mission, k) for k in range(1, n + 1)])
     att0, changes = attach_schedule(mission)
