@@ -276,3 +276,11 @@ def test_uncertain_cables_get_a_start_layout_that_fits():
         else:
             worst.append(d.min())
     assert len(worst) == 20 and min(worst) >= 0.8 and np.median(worst) >= 0.98, np.round(worst, 2)
+
+
+def test_report_lists_cells_in_grid_order_whatever_order_they_were_flown():
+    rows = [{"factor": "b", "level": "2"}, {"factor": "a", "level": "1"}, {"factor": "x", "level": "?"},
+            {"factor": "b", "level": "1"}]
+    got = analysis.in_grid_order(rows, [("a", "1"), ("b", "1"), ("b", "2")])
+    assert [(r["factor"], r["level"]) for r in got] == [("a", "1"), ("b", "1"), ("b", "2"), ("x", "?")]
+    assert analysis.in_grid_order(rows, None) == rows

@@ -212,10 +212,21 @@ def plot_factors(rows: list[dict], out_dir: str | Path) -> list[Path]:
     return paths
 
 
+def in_grid_order(rows: list[dict], order: list[tuple[str, str]] | None) -> list[dict]:
+    """Rows sorted by the grid's (factor, level) order (a resumed or merged runs.csv lists cells
+    in the order they were flown); cells not in `order` keep their place after the known ones."""
+    if not order:
+        return rows
+    rank = {cell: k for k, cell in enumerate(order)}
+    return sorted(rows, key=lambda r: rank.get((r.get("factor"), r.get("level")), len(rank)))
+
+
 def write_report(csv_path: str | Path, out_dir: str | Path, kind: str = "benchmark",
-                 paper_ratio: dict | None = None, title: str = "Campaign") -> dict:
-    """Write results.md (and PNGs for a benchmark) next to runs.csv. Returns what it wrote."""
-    rows = read_rows(csv_path)
+                 paper_ratio: dict | None = None, title: str = "Campaign",
+                 order: list[tuple[str, str]] | None = None) -> dict:
+    """Write results.md (and PNGs for a benchmark) next to runs.csv, cells in the grid's order
+    (`order`: (factor, level label) pairs). Returns what it wrote."""
+    rows = in_grid_order(read_rows(csv_path), order)
     out_dir = Path(out_dir)
     out = {"rows": len(rows)}
     if kind == "faults":

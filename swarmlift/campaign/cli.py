@@ -63,7 +63,9 @@ def run(args) -> int:
         wall = time.perf_counter() - t0
         print(f"flown {st['ran']} (failed {st['failed']}), skipped {st['skipped']} already done, "
               f"wall {wall:.1f} s")
-    rep = write_report(csv_path, out, kind=grid.kind, paper_ratio=grid.paper_ratio, title=f"Campaign {grid.name}")
+    order = [(fac, str(lv.get("label"))) for fac, levels in grid.factors.items() for lv in levels]
+    rep = write_report(csv_path, out, kind=grid.kind, paper_ratio=grid.paper_ratio, title=f"Campaign {grid.name}",
+                       order=order)
     print((out / "results.md").read_text())
     for p in rep.get("plots", []):
         print(f"plot: {p}")
