@@ -20,6 +20,7 @@ controller:
   type: dissipative
   max_speed_m_s: 1.0
   max_accel_m_s2: 0.4
+  gains: {tau_hor_s: 2.0}      # wind integral (docs/CONTROL.md, "Faults"): Beaufort 4
 goals:
   - {type: lift, altitude_m: 15.0}
   - {type: goto, position_m: [34.0, 0.0, 15.0]}

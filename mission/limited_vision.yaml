@@ -13,6 +13,8 @@ robots:
   ring_radius_m: 3.2          # neighbour spacing 2.0 m, next-but-one 3.8 m (out of range)
   defaults: {cable_length_m: 4.5, perception_range_m: 2.5}
 sensors: {lidar_range_m: 2.5}
+controller:
+  gains: {tau_hor_s: 2.0}      # wind integral (docs/CONTROL.md, "Faults"): 2 m/s wind
 goals:
   - {type: lift, altitude_m: 6.0}
   - {type: goto, position_m: [10.0, 0.0, 6.0]}

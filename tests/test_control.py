@@ -287,6 +287,8 @@ def _obs_at(t, pos, nbs, hh, attached=False):
 def test_horizontal_integral_grows_along_the_virtual_force_and_is_capped():
     c, ref, hh = two_robot_controller()
     g = c.gains
+    assert g["tau_hor_s"] == 0.0                  # off by default: missions with wind turn it on
+    g["tau_hor_s"] = 2.0
     first = c.compute(_obs_at(0.0, [1, 0, 1], [(2, [-1, 0, 1])], hh), ref)
     f_virt = sum(first.terms[k] for k in ("spring_nodes", "damping_nodes", "friction", "separation",
                                           "spring_robot", "damping_robot"))[:2]

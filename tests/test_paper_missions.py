@@ -125,11 +125,9 @@ def test_five_robots_terrace(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="known defect (issue 4): with a 2.5 m perception range the 10-robot ring "
-                          "collides; measured 2026-12-13 after the lift-off fixes: 533 collisions, "
-                          "robots 2, 5, 6, 7, 9 down, delivery error 3.22 m (tolerance 1.5 m)",
-                   strict=False)
 def test_limited_vision_flies(tmp_path_factory):
+    """Measured 2026-12-13 after the rest-length fix (design.py, CONTROL.md ambiguity 15): success,
+    delivery 0.15 m, tracking median 0.10 / p95 0.43 m, 0 collisions (before: 533, 5 robots down)."""
     _, s = _fly("limited_vision", tmp_path_factory)
     assert not s["payload_dropped"] and s["max_payload_altitude_m"] > 4.0
     assert s["success"], s["failed_criteria"]

@@ -52,7 +52,7 @@ THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
-                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=2.0, neighbour_hold_s=2.0,
+                     k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=0.0, neighbour_hold_s=2.0,
                      k_sep=0.0, sep_fraction=0.85)
 
 
