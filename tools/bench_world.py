@@ -25,6 +25,16 @@ same trajectory (the script checks it), so both do the same contact work. The fl
 arithmetic at all; an earlier floor computed tension-only springs in plain Python and flew a
 different (crashing) scenario, which flattered the ratio.
 
+Floor "loop" (the issue's definition: same bodies, cable forces applied in a plain loop, no vehicle
+logic): the replay above plus, per step, each cable's tension-only spring-damper computed in plain
+Python from the states just read (hook offsets, stretch, rate, clamp at zero) and added to the
+robot's and the payload's force lists. These forces are computed but not applied (the replayed
+forces already contain the world's cable forces), so the trajectory stays the world's and the
+extra cost is exactly the loop's. Both ratios are
+printed; the strict one is the harder target.
+
+Real-time factors (simulated s per CPU s) are printed for the world alone and for the world + bank.
+
 All figures are process CPU time (time.process_time), best of --repeats: the machine is shared.
 """
 from __future__ import annotations
@@ -121,8 +131,13 @@ class BankAlongside:
     def __init__(self, bank, pd: HoverPD):
         self.bank, self.pd = bank, pd
         self.cpu_s = 0.0
+        self._warm = False
 
     def update(self, t_s: float, s) -> np.ndarray:
+        if not self._warm:             # the first call loads (or compiles) the numba kernels: not timed
+            self.bank.update(t_s, s)
+            self._warm = True
+            return self.pd.update(t_s, s)
         c0 = time.process_time()
         self.bank.update(t_s, s)
         self.cpu_s += time.process_time() - c0
@@ -207,6 +222,58 @@ def run_floor(m, forces) -> tuple[float, np.ndarray]:
     return cpu, final
 
 
+def run_floor_loop(m, forces, n: int) -> float:
+    """The replay plus a plain-Python tension-only spring-damper per cable (see module doc)."""
+    w = World(m, autopilot=None, wind=None)
+    c, ids = w.client, w.body_ids
+    cab = w.cables
+    k = [float(x) for x in cab.k_n_m]
+    cd = [float(x) for x in cab.c_n_s_m]
+    l0 = [float(x) for x in cab.length_m]
+    hook_dz = -float(m.controller.hook_below_robot_m)
+    gb, gv, af, at, st = (p.getBasePositionAndOrientation, p.getBaseVelocity, p.applyExternalForce,
+                          p.applyExternalTorque, p.stepSimulation)
+    wf = p.WORLD_FRAME
+    pay = len(ids) - 1
+    pos = [gb(b, c)[0] for b in ids]
+    vel = [gv(b, c)[0] for b in ids]
+    _quiet_gc()
+    c0 = time.process_time()
+    for fs, ts in forces:
+        px, py, pz = pos[pay]
+        vx, vy, vz = vel[pay]
+        fp = [0.0, 0.0, 0.0]
+        fc = [None] * n                 # computed, not applied: the replayed forces already hold them
+        for i in range(n):
+            x, y, z = pos[i]
+            dx, dy, dz = px - x, py - y, pz - (z + hook_dz)
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            stretch = d - l0[i]
+            if stretch <= 0.0 or d < 1e-9:
+                continue
+            ux, uy, uz = dx / d, dy / d, dz / d
+            a, b_, e = vel[i]
+            rate = (vx - a) * ux + (vy - b_) * uy + (vz - e) * uz
+            t = max(0.0, k[i] * stretch + cd[i] * rate)
+            fc[i] = (t * ux, t * uy, t * uz)
+            fp[0] -= t * ux
+            fp[1] -= t * uy
+            fp[2] -= t * uz
+        for b, f, t, x in zip(ids, fs, ts, pos):
+            af(b, -1, f, x, wf, c)
+            at(b, -1, t, wf, c)
+        st(c)
+        pos, vel = [], []
+        for b in ids:
+            x, _q = gb(b, c)
+            v, _w = gv(b, c)
+            pos.append(x)
+            vel.append(v)
+    cpu = time.process_time() - c0
+    w.close()
+    return cpu
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 6, 10, 100, 500])
@@ -214,20 +281,25 @@ def main(argv=None) -> int:
     ap.add_argument("--autopilot", action="store_true", help="also time the real AutopilotBank")
     args = ap.parse_args(argv)
     print(f"{'robots':>6} {'steps':>6} {'world us/step':>14} {'floor us/step':>14} {'world/floor':>12} "
-          f"{'bank us/step':>13} {'replay dx m':>12} {'T mean N':>9} {'robot z min':>12} {'payload z':>10}")
+          f"{'loop floor us':>14} {'world/loop':>11} {'world RTF':>10} {'bank us/step':>13} {'world+bank RTF':>15} "
+          f"{'replay dx m':>12} {'T mean N':>9} {'robot z min':>12} {'payload z':>10}")
     for n in args.sizes:
         m = parse_mission(bench_mission(n))
         steps = int(round(DURATION_S.get(n, 0.5 if n < 300 else 0.2) * m.physics_rate_hz))
         r = record(m, n, steps, args.autopilot)
-        best_w = best_f = float("inf")
+        best_w = best_f = best_l = float("inf")
         dx = 0.0
         for _ in range(args.repeats):
             cpu_w, final_w = run_world(m, n, steps, r["cmds"])
             cpu_f, final_f = run_floor(m, r["forces"])
-            best_w, best_f = min(best_w, cpu_w), min(best_f, cpu_f)
+            cpu_l = run_floor_loop(m, r["forces"], n)
+            best_w, best_f, best_l = min(best_w, cpu_w), min(best_f, cpu_f), min(best_l, cpu_l)
             dx = max(dx, float(np.abs(final_w - r["final"]).max()), float(np.abs(final_f[:3 * n + 3] - r["final"]).max()))
+        sim_s = steps / m.physics_rate_hz
+        bank_s = r["bank_s"] if r["bank_s"] == r["bank_s"] else 0.0
         print(f"{n:>6} {steps:>6} {best_w / steps * 1e6:>14.1f} {best_f / steps * 1e6:>14.1f} "
-              f"{best_w / best_f:>12.2f} {r['bank_s'] / steps * 1e6:>13.1f} {dx:>12.1e} {r['tension_n']:>9.1f} "
+              f"{best_w / best_f:>12.2f} {best_l / steps * 1e6:>14.1f} {best_w / best_l:>11.2f} {sim_s / best_w:>10.1f} "
+              f"{r['bank_s'] / steps * 1e6:>13.1f} {sim_s / (best_w + bank_s):>15.1f} {dx:>12.1e} {r['tension_n']:>9.1f} "
               f"{r['z_min_m']:>12.2f} {r['payload_z_m']:>10.2f}", flush=True)
     return 0
 
