@@ -10,6 +10,9 @@ taut-cable altitude) -> OFFBOARD_START (setpoint stream, then OFFBOARD) -> TRANS
 outer loop at every step) -> RELEASE (gripper over MAVLink, at the release goal or on this
 robot's release event) -> CLEAR (position setpoints away from the payload and up) ->
 HOLD_CLEAR (final release: wait for the land goal / end of goals) -> LAND -> DONE.
+Joining (a robot whose cable starts unhooked, told `join`): it flies in on its bearing to a
+hook-up point where its cable reaches with 10 % to spare, holds there (position setpoints)
+until its hook's switch reports the cable on, then runs the outer loop and takes its share.
 Reactions: its own vehicle falling (estimated descent faster than
 `controller.fall_release_speed_m_s` for FALL_DETECT_S while hooked on: motors or autopilot failed)
 -> the gripper opens at once (RELEASE), so the robot does not hang on the payload and drag
@@ -42,6 +45,7 @@ CLEAR_SPEED_M_S = 1.5
 CLEAR_MARGIN_M = 3.0           # beyond the perception range when leaving mid-flight
 FINAL_CLEAR_OUT_M = 3.0
 CLEAR_CLIMB_M = 2.0
+JOIN_REACH = 0.9               # a joining robot comes within this share of its cable length
 FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_speed_m_s -> release
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
@@ -88,6 +92,7 @@ class Agent:
         self._clear_from = self._clear_to = None
         self._now = 0.0
         self._falling_since: Optional[float] = None
+        self._joining = False
 
     # -- inputs --------------------------------------------------------------------------
     def on_sensors(self, frame: SensorFrame) -> None:
@@ -109,8 +114,10 @@ class Agent:
             self._note("release event")
             return True
         if event.type == "join":
-            self.status.attached = True
-            self._note("joined: cable hooked")
+            if self.status.attached and not self._released:
+                return False                           # already carrying: nothing to join
+            self._joining, self._released = True, False
+            self._note("join: flying in to hook up")
             return True
         return False
 
@@ -306,9 +313,37 @@ class Agent:
             return True
         return False
 
+    def _hookup_point(self) -> np.ndarray:
+        """Where a joining robot waits to be hooked: on its bearing from the payload, low enough
+        that its cable reaches with 10 % to spare (JOIN_REACH), at most 0.7 L out."""
+        tel = self.link.telemetry
+        here = np.asarray(tel.position_m, dtype=float)
+        pay = self._perc.payload_position_m if self._perc is not None else None
+        pay = np.asarray(pay if pay is not None else self.ref.payload_ref_m, dtype=float)
+        length = self.mission.robot(self.robot).cable_length_m
+        out = here[:2] - pay[:2]
+        norm = float(np.linalg.norm(out))
+        out = out / norm if norm > 1e-3 else np.array([math.cos(self.design.azimuth_rad[self.i]),
+                                                       math.sin(self.design.azimuth_rad[self.i])])
+        r = min(float(self.design.radius_m[self.i]), 0.7 * length)
+        dz = math.sqrt(max((JOIN_REACH * length) ** 2 - r * r, 0.0))
+        z = pay[2] + self.design.half_height_m + dz + self.design.hook_below_m
+        return np.array([*(pay[:2] + r * out), z])
+
     def _transport(self, now_s: float, t_m: float) -> None:
         if self._check_mode(now_s):
             return
+        if self._joining:
+            obs = self._observation(now_s, t_m)
+            if obs.attached:                            # the hook's switch: cable on
+                self._joining = False
+                self.status.attached = True
+                if hasattr(self.ctrl, "reset"):
+                    self.ctrl.reset()
+                self._note("joined: cable hooked")
+            else:
+                self.link.send_setpoint(now_s, position_m=self._hookup_point(), yaw_rad=self._yaw)
+                return
         self._fly_law(now_s, t_m)
         rs = self.ref.status
         attached = not self._released

@@ -445,9 +445,20 @@ class World:
         """Robot i's gripper opens: its cable tension is zero from the next step on."""
         self.cables.release(i)
 
-    def attach_cable(self, i: int) -> None:
-        """Robot i hooks its cable to the payload hook."""
+    def cable_span_m(self, i: int) -> float:
+        """Current distance from robot i's cable hook to its anchor on the payload."""
+        st = self.state()
+        anchor = st.payload_pos_m + self._rot()[self.n] @ self._anchor_local[i]
+        return float(np.linalg.norm(anchor - st.hook_pos_m[i]))
+
+    def attach_cable(self, i: int, reach_tolerance: float = 0.01) -> bool:
+        """Robot i hooks its cable to the payload - only if the cable reaches: a hook further
+        than the cable length (+ reach_tolerance of it) from its anchor cannot be hooked (hooking
+        it anyway would start the cord stretched: kilonewtons, a snapped cable). True if hooked."""
+        if self.cable_span_m(i) > self.cables.length_m[i] * (1.0 + reach_tolerance):
+            return False
         self.cables.attach(i)
+        return True
 
     def fail_motor(self, i: int, motor: int | None = None) -> None:
         """Motor failure on robot i: motor 1..4 (PX4 numbering) or None = all motors."""

@@ -10,13 +10,17 @@ How each event acts (see mission/README.md, "Events"):
 - link_loss: no MAVLink bytes in either direction for `duration_s` (`LinkGate`).
 - perception_dropout: the robot's LiDAR and camera deliver nothing for `duration_s`
   (the load cell keeps working).
-- join: the robot's cable is hooked to the payload (`world.attach_cable`), the stack is told.
+- join: the stack is told (it flies in, low enough for its cable to reach) and the robot's
+  cable is hooked to the payload (`world.attach_cable`) once it reaches: while the robot's hook is further from its anchor than the cable is
+  long, the join waits ("join_waiting" in the log, retried every update) for up to JOIN_WAIT_S,
+  then gives up ("join_failed"); a stretched cord is never hooked.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 RELEASE_GRACE_S = 1.0
+JOIN_WAIT_S = 30.0
 
 
 class LinkGate:
@@ -65,6 +69,7 @@ class EventScheduler:
         self._pending = sorted(self.events, key=lambda e: e.t_s)
         self._timers: list[_Timer] = []
         self._release_checks: list[tuple[float, int]] = []
+        self._joins: list[tuple] = []          # (robot, t_s first tried, event): waiting for reach
 
     def note(self, t_s: float, kind: str, robot: int | None = None, **info) -> None:
         entry = {"t_s": round(float(t_s), 4), "type": kind}
@@ -85,6 +90,15 @@ class EventScheduler:
             else:
                 ctx.perception_off[i] = False
                 self.note(t_s, "perception_restored", tm.robot)
+        for item in list(self._joins):
+            k, t0, ev = item
+            if ctx.world.attach_cable(k - 1) is not False:
+                self._joins.remove(item)
+                self.note(t_s, "join", k, waited_s=round(t_s - t0, 3))
+            elif t_s - t0 >= JOIN_WAIT_S:
+                self._joins.remove(item)
+                self.note(t_s, "join_failed", k, reason="cable does not reach the payload",
+                          span_m=round(ctx.world.cable_span_m(k - 1), 3))
         for due, k in [c for c in self._release_checks if c[0] <= t_s + 1e-9]:
             self._release_checks.remove((due, k))
             if ctx.world.state().attached[k - 1]:
@@ -116,8 +130,11 @@ class EventScheduler:
             self._timers.append(_Timer(t_s + ev.duration_s, "perception_dropout", k))
             self.note(t_s, "perception_dropout", k, duration_s=ev.duration_s)
         elif ev.type == "join":
-            ctx.world.attach_cable(i)
-            self._tell_agent(ctx, ev)
-            self.note(t_s, "join", k)
+            self._tell_agent(ctx, ev)                   # the stack flies in to hook up
+            if ctx.world.attach_cable(i) is False:
+                self._joins.append((k, t_s, ev))
+                self.note(t_s, "join_waiting", k, span_m=round(ctx.world.cable_span_m(i), 3))
+            else:
+                self.note(t_s, "join", k)
         else:  # the schema makes this unreachable
             raise ValueError(f"unknown event type {ev.type!r}")

@@ -210,8 +210,12 @@ def _run(mission: Mission, seed: int, duration: float, parts: Parts, rrd, progre
         bank = world.autopilot
 
         def gripper(i: int, release: bool) -> None:
-            (world.release_cable if release else world.attach_cable)(i)
-            sched.note(world.t_s, "gripper_open" if release else "gripper_close", i + 1, by="MAVLink")
+            if release:
+                world.release_cable(i)
+                sched.note(world.t_s, "gripper_open", i + 1, by="MAVLink")
+            else:     # the hook closes; the cable is on only if it reaches the payload
+                hooked = world.attach_cable(i) is not False
+                sched.note(world.t_s, "gripper_close", i + 1, by="MAVLink", hooked=hooked)
 
         endpoints, gates, agents = [], [], []
         for i in range(n):

@@ -200,12 +200,31 @@ def test_attach_joining_robot():
     w.hold_robots(range(4))
     w.step(400)
     assert w.state().tension_n[3] == 0.0
-    w.attach_cable(3)
+    assert w.cable_span_m(3) <= 2.0 * 1.01            # within reach (1 % tolerance)
+    assert w.attach_cable(3) is True
     w.hold_robots([3], velocity_m_s=(0.0, 0.0, 0.25))  # the joining robot climbs until taut
     w.step(400)
     s = w.state()
     w.close()
     assert s.attached[3] and s.tension_n[3] > 1.0
+
+
+def test_a_cable_that_does_not_reach_is_not_hooked():
+    """Hooking a 2 m cord across 2.6 m would start it 0.6 m stretched (~7 kN, beyond the 2 kN
+    breaking load): the world refuses, the cable stays off and carries nothing."""
+    m = ring_mission(4, 4.0, 2.0, 1.0, 8.0, payload_z=8 - 0.12 - math.sqrt(3) - 0.1)
+    m.robots.items[3].attached = False
+    w = World(m, autopilot=None, wind=None)
+    w.hold_robots(range(3))
+    w.hold_robots([3], velocity_m_s=(0.0, 0.0, 1.0))        # robot 4 climbs away: 0.6 m out of reach
+    w.step(300)
+    span = w.cable_span_m(3)
+    assert span > 2.3
+    assert w.attach_cable(3) is False
+    w.step(10)
+    s = w.state()
+    w.close()
+    assert not s.attached[3] and s.tension_n[3] == 0.0 and not w.cables.snapped[3]
 
 
 def test_sphere_payload_hangs_from_its_top():

@@ -83,3 +83,36 @@ def test_carry_20m_reaches_goal_balanced_and_nobody_falls(carry):
         avg = _moving_average(np.nan_to_num(tens[:, k - 1]), win)
         assert avg.max() < 2.0 * capability_n(m, k), (k, avg.max())
     assert s["collisions"] == 0 and not s["payload_dropped"]
+
+
+@pytest.fixture(scope="module")
+def join(tmp_path_factory):
+    m = load_mission(MISSION_DIR / "join_midflight.yaml")
+    out = tmp_path_factory.mktemp("join") / "run"
+    s = fly(m, out, progress=False)
+    with open(Path(s["out_dir"]) / "timeseries.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return m, s, rows
+
+
+def test_a_joining_robot_flies_in_hooks_on_and_takes_a_share(join):
+    """mission/join_midflight.yaml: robots 1-3 lift 4 kg; robot 4 (cable unhooked) is told to
+    join at 30 s, flies in low enough for its cable to reach, is hooked, and the four re-share.
+    Measured (2026-12-13): hooked 1.64 s after the event; before: 18-22 / 14 / 20-22 / 0 N;
+    45-60 s: 14.8 / 11.3 / 16.9 / 11.1 N, payload 2.96-3.00 m."""
+    m, s, rows = join
+    ev = {e["type"]: e for e in s["events"] if e.get("robot") == 4 and e["type"].startswith("join")}
+    assert "join" in ev and "join_failed" not in ev and ev["join"]["t_s"] - 30.0 <= 5.0, ev
+    t, _ = _series(rows, "payload", "z_m")
+    tens = np.stack([_series(rows, f"robot{k}", "tension_n")[1] for k in range(1, 5)], axis=1)
+    _, att4 = _series(rows, "robot4", "attached")
+    _, pz = _series(rows, "payload", "z_m")
+    before = (t > 20.0) & (t < 29.5)
+    after = t > 45.0
+    assert np.all(tens[before, 3] == 0.0) and np.all(tens[before, :3].mean(axis=0) > 8.0)
+    assert np.all(att4[t > ev["join"]["t_s"] + 0.2] == 1.0)                 # hooked for good, not snapped
+    share = tens[after].mean(axis=0)
+    assert np.all(np.abs(share / share.mean() - 1.0) <= 0.35), share
+    assert tens[after, :3].mean() <= 0.85 * tens[before, :3].mean()          # the others were relieved
+    assert np.all(np.abs(pz[after] - 3.0) < 0.2), (pz[after].min(), pz[after].max())
+    assert s["collisions"] == 0 and not s["payload_dropped"]
