@@ -41,14 +41,18 @@ def _moving_average(x, n):
     return np.convolve(x, k, mode="valid")
 
 
-@pytest.fixture(scope="module")
-def carry(tmp_path_factory):
-    m = load_mission(MISSION_DIR / "carry_20m.yaml")
-    out = tmp_path_factory.mktemp("carry_20m") / "run"
-    s = fly(m, out, progress=False)
+def _flight(tmp_path_factory, name: str):
+    """Fly mission/<name>.yaml in lockstep; (mission, summary, timeseries rows)."""
+    m = load_mission(MISSION_DIR / f"{name}.yaml")
+    s = fly(m, tmp_path_factory.mktemp(name) / "run", progress=False)
     with open(Path(s["out_dir"]) / "timeseries.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     return m, s, rows
+
+
+@pytest.fixture(scope="module")
+def carry(tmp_path_factory):
+    return _flight(tmp_path_factory, "carry_20m")
 
 
 def test_carry_20m_reaches_goal_balanced_and_nobody_falls(carry):
@@ -87,12 +91,7 @@ def test_carry_20m_reaches_goal_balanced_and_nobody_falls(carry):
 
 @pytest.fixture(scope="module")
 def join(tmp_path_factory):
-    m = load_mission(MISSION_DIR / "join_midflight.yaml")
-    out = tmp_path_factory.mktemp("join") / "run"
-    s = fly(m, out, progress=False)
-    with open(Path(s["out_dir"]) / "timeseries.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    return m, s, rows
+    return _flight(tmp_path_factory, "join_midflight")
 
 
 def test_a_joining_robot_flies_in_hooks_on_and_takes_a_share(join):
