@@ -15,3 +15,17 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def numba_kernels_compiled():
+    """Compile (or load from cache) every numba kernel once, before any test runs: a fresh
+    checkout would otherwise compile them inside the first real-time test's simulator process
+    (~10-30 s of stall while MAVLink clients wait for acks with timeouts). One 1 s lockstep
+    flight of a small mission touches the world, autopilot, MAVLink codec, sensor and
+    perception kernels."""
+    from mission import MISSION_DIR
+    from mission.loader import load_mission
+    from swarmlift.fly import fly
+    fly(load_mission(MISSION_DIR / "hover_short.yaml"), out_dir=None, progress=False, duration_s=1.0)
+    yield
