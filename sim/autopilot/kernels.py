@@ -36,6 +36,17 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
 
 
 @njit(cache=True)
+def _qunit_pos(w, x, y, z):
+    """Normalised quaternion on the w >= 0 hemisphere (the estimator's canonical form)."""
+    nq = math.sqrt(w * w + x * x + y * y + z * z)
+    if nq > 0:
+        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    return w, x, y, z
+
+
+@njit(cache=True)
 def _body_z(w, x, y, z):
     return 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
 
@@ -55,11 +66,7 @@ def attitude_estimate(q_xyzw, omega, noise, att_sigma, gyro_sigma, q_out, bz_out
             half = 0.5 * ang
             s = math.sin(half) / ang if ang > 1e-12 else 0.5
             w, x, y, z = _qmul(w, x, y, z, math.cos(half), s * dx, s * dy, s * dz)
-        nq = math.sqrt(w * w + x * x + y * y + z * z)
-        if nq > 0:
-            w, x, y, z = w / nq, x / nq, y / nq, z / nq
-        if w < 0:
-            w, x, y, z = -w, -x, -y, -z
+        w, x, y, z = _qunit_pos(w, x, y, z)
         q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = w, x, y, z
         bz_out[i, 0], bz_out[i, 1], bz_out[i, 2] = _body_z(w, x, y, z)
         yaw_out[i] = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))

@@ -13,7 +13,7 @@ import numpy as np
 
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.hover_thrust_estimator import G_M_S2
-from sim.autopilot.kernels import njit
+from sim.autopilot.kernels import _qunit_pos, njit
 
 
 @njit(cache=True)
@@ -165,11 +165,7 @@ def thrust_to_attitude(thr, yaw, q_out):
         else:
             s = math.sqrt(max(1.0 - r00 - r11 + r22, 1e-12)) * 2
             w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-        nq = math.sqrt(w * w + x * x + y * y + z * z)
-        if nq > 0:
-            w, x, y, z = w / nq, x / nq, y / nq, z / nq
-        if w < 0:
-            w, x, y, z = -w, -x, -y, -z
+        w, x, y, z = _qunit_pos(w, x, y, z)
         q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = w, x, y, z
 
 
