@@ -18,11 +18,14 @@ Pipeline per scan (the paper: KD-tree clustering of the reflective returns, one 
 Output: confirmed tracks within `range_m` of the robot, as control.types.Neighbour (absolute ENU;
 `age_s` = time since the track's last LiDAR update), built once per update.
 
-Filter backends: "batched" (default) runs all tracks' predict/update in compiled loops
-(`kernels.py`) with the equations filterpy.kalman.KalmanFilter uses (x = F x, P = F P F' + Q;
-K = P H' S^-1, Joseph-form covariance update); "filterpy" runs one filterpy KalmanFilter step per
-track. Same numbers to 1e-9 (tests/test_perception.py checks); per-track filterpy calls cost ~1 ms
-per scan for 40 neighbours, the compiled loops a few per cent of that.
+Backends: "batched" (default) runs the whole update - steps 1-4, track aging and the output
+selection - in one compiled call (`track_kernels.track_step`; scans or track tables beyond
+SWEEP_MAX_POINTS take the stepwise path); "stepwise" runs the steps above one by one from Python,
+all tracks' predict/update in compiled loops (`kernels.py`) with the equations
+filterpy.kalman.KalmanFilter uses (x = F x, P = F P F' + Q; K = P H' S^-1, Joseph-form covariance
+update); "filterpy" runs one filterpy KalmanFilter step per track. batched equals stepwise bit for
+bit (tests/test_perception_compiled.py) at about half its cost per frame; filterpy agrees to 1e-9
+(tests/test_perception.py) at ~1 ms per scan for 40 neighbours.
 """
 from __future__ import annotations
 
@@ -38,9 +41,19 @@ from flightstack.control.types import Neighbour
 from flightstack.perception.kernels import (apply_assignment, close_pairs, cluster_labels, cluster_sums, cv_predict,
                                            cv_update_rows, nearest_assignment, scan_centres)
 from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
+from flightstack.perception.track_kernels import NEEDS_ASSIGNMENT, track_finish, track_step
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _I6 = np.eye(6)
+_NO_POINTS = np.zeros((0, 3))
+
+
+_COLUMNS = ("ids", "x", "P", "born_t_s", "last_t_s", "hits", "confirmed")
+
+
+def _table_column(name: str) -> property:
+    """A track-table column: the rows in use of buffer `name` (a view)."""
+    return property(lambda self: getattr(self, name)[:self._n])
 
 
 def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
@@ -105,8 +118,8 @@ class NeighbourTracker:
                  accel_var: float = 1.0, init_speed_sigma_m_s: float = 2.0, gate_m: float = 0.8,
                  confirm_hits: int = 3, timeout_s: float = 0.5, tentative_timeout_s: float = 0.25,
                  merge_m: float = 0.3, backend: str = "batched"):
-        if backend not in ("batched", "filterpy"):
-            raise ValueError(f"backend must be 'batched' or 'filterpy', got {backend!r}")
+        if backend not in ("batched", "stepwise", "filterpy"):
+            raise ValueError(f"backend must be 'batched', 'stepwise' or 'filterpy', got {backend!r}")
         self.range_m = float(range_m)
         self.cluster_radius_m = float(cluster_radius_m)
         self.centroid_offset_m = float(centroid_offset_m)
@@ -120,23 +133,47 @@ class NeighbourTracker:
         self.merge_m = float(merge_m)
         self.backend = backend
         self._r = np.eye(3) * self.meas_sigma_m ** 2
-        # Track table (row = track): state, covariance, bookkeeping.
-        self.ids = np.zeros(0, dtype=np.int64)
-        self.x = np.zeros((0, 6))
-        self.P = np.zeros((0, 6, 6))
-        self.born_t_s = np.zeros(0)
-        self.last_t_s = np.zeros(0)
-        self.hits = np.zeros(0, dtype=np.int64)
-        self.confirmed = np.zeros(0, dtype=bool)
+        # Track table (row = track): state, covariance, bookkeeping, in buffers of which the first
+        # _n rows are in use (the attributes ids, x, P, ... are views of those rows).
+        self._n = 0
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._x = np.zeros((0, 6))
+        self._P = np.zeros((0, 6, 6))
+        self._born_t_s = np.zeros(0)
+        self._last_t_s = np.zeros(0)
+        self._hits = np.zeros(0, dtype=np.int64)
+        self._confirmed = np.zeros(0, dtype=bool)
         self._next_id = 1
         self._t_s: float | None = None
         self._own = np.zeros(3)
         self._kf = KalmanFilter(dim_x=6, dim_z=3) if backend == "filterpy" else None
         self._out: list[Neighbour] | None = None    # neighbours() of the current track table
 
+    ids = _table_column("_ids")
+    x = _table_column("_x")
+    P = _table_column("_P")
+    born_t_s = _table_column("_born_t_s")
+    last_t_s = _table_column("_last_t_s")
+    hits = _table_column("_hits")
+    confirmed = _table_column("_confirmed")
+
     @property
     def n_tracks(self) -> int:
-        return len(self.ids)
+        return self._n
+
+    def _reserve(self, rows: int) -> None:
+        """Room for `rows` tracks in the table buffers (doubling)."""
+        cap = len(self._ids)
+        if rows <= cap:
+            return
+        cap = max(rows, 2 * cap, 16)
+        n = self._n
+        for name, shape, dtype in (("_ids", (), np.int64), ("_x", (6,), float), ("_P", (6, 6), float),
+                                   ("_born_t_s", (), float), ("_last_t_s", (), float), ("_hits", (), np.int64),
+                                   ("_confirmed", (), bool)):
+            buf = np.zeros((cap,) + shape, dtype=dtype)
+            buf[:n] = getattr(self, name)[:n]
+            setattr(self, name, buf)
 
     # -- Kalman filter steps -------------------------------------------------------------------
     def predict(self, t_s: float) -> None:
@@ -176,11 +213,15 @@ class NeighbourTracker:
         t = float(scan.t_s if scan is not None else t_s if t_s is not None else self._t_s or 0.0)
         own = np.asarray(own_position_m, dtype=float).reshape(3)
         self._out = None
+        if self.backend == "batched":
+            pts = _NO_POINTS if scan is None else np.asarray(scan.points_m, dtype=float).reshape(-1, 3)
+            if len(pts) <= SWEEP_MAX_POINTS and self._n + len(pts) <= SWEEP_MAX_POINTS:
+                return self._update_compiled(pts, own, t)
         self.predict(t)
         if not math.isfinite(float(own.sum())):     # a NaN or inf anywhere makes the sum so
             scan = None                       # no own position: cannot place returns, coast
         else:
-            self._own = own
+            self._own = own.copy()
         if scan is not None:
             pts = np.asarray(scan.points_m, dtype=float).reshape(-1, 3)
             if not math.isfinite(float(pts.sum())):
@@ -189,6 +230,37 @@ class NeighbourTracker:
             self._associate(z, t)
         self._prune(t)
         return self.neighbours()
+
+    def _update_compiled(self, pts: np.ndarray, own: np.ndarray, t: float) -> list[Neighbour]:
+        """The whole update in one compiled call (`track_kernels.track_step`): the same steps
+        and numbers as the Python path below (predict, _associate, _prune, neighbours)."""
+        prev, predict, f, q = self._t_s, False, _I6, _I6
+        if prev is None or t <= prev:
+            self._t_s = t if prev is None else prev
+        else:
+            self._t_s = t
+            if self._n:
+                f, q = cv_model(t - prev, self.accel_var)
+                predict = True
+        self._reserve(self._n + len(pts))
+        if not pts.flags.c_contiguous:
+            pts = np.ascontiguousarray(pts)
+        cfg = np.array([self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits,   # as set now
+                        self.timeout_s, self.tentative_timeout_s, self.merge_m, self.range_m,
+                        self.meas_sigma_m ** 2, self.init_speed_sigma_m_s ** 2], dtype=float)
+        tab = (self._ids, self._x, self._P, self._born_t_s, self._last_t_s, self._hits, self._confirmed)
+        status, n, next_id, z, sel, sel_ids = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own,
+                                                         self._own, t, self._t_s, cfg, self._r)
+        if status == NEEDS_ASSIGNMENT:
+            x = self._x[:n]
+            cost = np.linalg.norm(x[:, None, :3] - z[None, :, :], axis=2)
+            rows, cols = linear_sum_assignment(cost)
+            n, next_id, sel, sel_ids = track_finish(*tab, n, next_id, z, rows.astype(np.int64),
+                                                    cols.astype(np.int64), cost[rows, cols], t, self._t_s,
+                                                    self._own, cfg, self._r)
+        self._n, self._next_id = n, next_id
+        self._out = list(map(Neighbour, sel_ids.tolist(), list(sel[:, :3]), list(sel[:, 3:6]), sel[:, 6].tolist()))
+        return list(self._out)
 
     def _associate(self, z: np.ndarray, t: float) -> None:
         self._out = None
@@ -217,19 +289,23 @@ class NeighbourTracker:
         if len(new):
             m = len(new)
             p0 = np.diag([self.meas_sigma_m ** 2] * 3 + [self.init_speed_sigma_m_s ** 2] * 3)
-            self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + m)]
+            ids = np.arange(self._next_id, self._next_id + m)
             self._next_id += m
-            self.x = np.r_[self.x, np.c_[new, np.zeros((m, 3))]]
-            self.P = np.ascontiguousarray(np.concatenate([self.P, np.tile(p0, (m, 1, 1))]))
-            self.born_t_s = np.r_[self.born_t_s, np.full(m, t)]
-            self.last_t_s = np.r_[self.last_t_s, np.full(m, t)]
-            self.hits = np.r_[self.hits, np.ones(m, dtype=np.int64)]
-            self.confirmed = np.r_[self.confirmed, np.full(m, self.confirm_hits <= 1)]
+            self._set_table(ids=np.r_[self.ids, ids], x=np.r_[self.x, np.c_[new, np.zeros((m, 3))]],
+                            P=np.ascontiguousarray(np.concatenate([self.P, np.tile(p0, (m, 1, 1))])),
+                            born_t_s=np.r_[self.born_t_s, np.full(m, t)], last_t_s=np.r_[self.last_t_s, np.full(m, t)],
+                            hits=np.r_[self.hits, np.ones(m, dtype=np.int64)],
+                            confirmed=np.r_[self.confirmed, np.full(m, self.confirm_hits <= 1)])
+
+    def _set_table(self, **columns: np.ndarray) -> None:
+        """Replace the whole track table (every column, equal lengths) by these arrays."""
+        for name in _COLUMNS:
+            setattr(self, "_" + name, columns[name])
+        self._n = len(columns["ids"])
 
     def _keep(self, mask: np.ndarray) -> None:
         self._out = None
-        for name in ("ids", "x", "P", "born_t_s", "last_t_s", "hits", "confirmed"):
-            setattr(self, name, getattr(self, name)[mask])
+        self._set_table(**{name: getattr(self, name)[mask] for name in _COLUMNS})
 
     def _prune(self, t: float) -> None:
         if not len(self.ids):
