@@ -19,10 +19,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.autopilot.api import CommandResult
 from flightstack.link import wire
 from sim.mavlink.commands import Ack, CommandService
-from sim.mavlink.offboard import decode_local_ned
+from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService
-from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ID, NAME, SNAPSHOT_ONLY, StreamScheduler, TelemetryEncoder,
-                                   signing_timestamp)
+from sim.mavlink.telemetry import (_FIELDS, DEFAULT_RATES_HZ, ID, NAME, SNAPSHOT_ONLY, StreamScheduler,
+                                   TelemetryEncoder, signing_timestamp)
+from sim.mavlink.wire import PACKERS
 
 M = mavlink
 COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
@@ -32,6 +33,11 @@ _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up
 _SYS_STATUS = ID["SYS_STATUS"]
 _SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _UNSIGNED_OK = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS)
+# SET_POSITION_TARGET_LOCAL_NED field -> index in its wire order (wire.unpack), and the x..afz slice
+_SP = {name: k for k, name in enumerate(M.MAVLink_set_position_target_local_ned_message.ordered_fieldnames)}
+_SP_LIN = slice(_SP["x"], _SP["afz"] + 1)
+_SP_TS, _SP_TC, _SP_FRAME, _SP_MASK, _SP_YAW, _SP_YAW_RATE = (_SP[k] for k in (
+    "target_system", "target_component", "coordinate_frame", "type_mask", "yaw", "yaw_rate"))
 
 
 @dataclass
@@ -146,8 +152,9 @@ class VehicleEndpoint:
         self._check_failsafe()
         now_us = int(round(self._t_s * 1e6))
         for link in self.links:
-            for msg_id in link.streams.due(now_us):
-                self._send_telemetry(link, msg_id)
+            due = link.streams.due(now_us)
+            if due:
+                self._send_due(link, due)
         for link in self.links:
             link.out.flush()
 
@@ -200,6 +207,21 @@ class VehicleEndpoint:
                     self.statustext(int(severity), str(text))
             except Exception as err:
                 self._error(f"status text: {err}")
+
+    def _send_due(self, link: _Link, msg_ids: list[int]) -> None:
+        """`_send_telemetry` for each of `msg_ids`, the hand-packed streams without its layers."""
+        enc, t_s, mav = self.encoder, self._t_s, link.mav
+        batched = enc.batched
+        for msg_id in msg_ids:
+            fields = _FIELDS.get(msg_id)
+            if fields is None:                 # SYS_STATUS (armable), pymavlink-encoded types
+                self._send_telemetry(link, msg_id)
+                continue
+            try:
+                PACKERS[msg_id].send(mav, fields(enc, None if batched and msg_id in SNAPSHOT_ONLY
+                                                 else self.estimate(), t_s))
+            except Exception as err:           # a NaN/odd estimate must not kill the vehicle's link
+                self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         try:
@@ -262,7 +284,7 @@ class VehicleEndpoint:
                 if msg.msg_id == _SETPOINT_ID and not (msg.src_system == self.sysid and msg.src_component == COMPONENT_ID):
                     self.stats.rx_messages += 1
                     try:
-                        self._on_setpoint(link, wire.decode(data, msg))
+                        self._on_setpoint_fields(wire.unpack(data, msg))
                     except Exception as err:
                         self._error(f"SET_POSITION_TARGET_LOCAL_NED: {type(err).__name__}: {err}")
                     continue
@@ -324,7 +346,21 @@ class VehicleEndpoint:
         heading = math.nan
         if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
             heading = self.encoder.snapshot(self.estimate(), self._t_s).euler[2]
-        sp, reason = decode_local_ned(msg, heading)
+        self._apply_setpoint(*decode_local_ned(msg, heading))
+
+    def _on_setpoint_fields(self, v: tuple) -> None:
+        """`_on_setpoint` of a frame's unpacked fields (wire order, `_SP`), no message object."""
+        ts, tc = v[_SP_TS], v[_SP_TC]
+        if ts not in (0, self.sysid) or tc not in (0, COMPONENT_ID):
+            self.stats.ignored_other_target += 1
+            return
+        frame, heading = v[_SP_FRAME], math.nan
+        if frame != M.MAV_FRAME_LOCAL_NED:
+            heading = self.encoder.snapshot(self.estimate(), self._t_s).euler[2]
+        sp, reason = decode_local_ned_fields(frame, v[_SP_MASK], v[_SP_LIN], v[_SP_YAW], v[_SP_YAW_RATE], heading)
+        self._apply_setpoint(sp, reason)
+
+    def _apply_setpoint(self, sp, reason: str) -> None:
         if sp is None:
             self._reject(reason)
             return

@@ -21,7 +21,7 @@ from typing import Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.link.convert import apply_axes, axis_map
+from flightstack.link.convert import axis_map
 from mission import frames
 from sim.autopilot.api import OffboardSetpoint
 
@@ -39,16 +39,17 @@ IGNORE_YAW = 1024
 IGNORE_YAW_RATE = 2048
 
 
-def _norm_ok(v: list[float], lim: float) -> bool:
-    """Finite and |v| <= lim over the set (non-NaN) components."""
+def _sq_norm(a: float, b: float, c: float) -> float:
+    """Sum of squares of the set (non-NaN) components: a group passes when this is <= limit^2,
+    which also refuses an infinite component (its square makes the sum infinite)."""
     sq = 0.0
-    for c in v:
-        if c != c:
-            continue
-        if c in (math.inf, -math.inf):
-            return False
+    if a == a:
+        sq += a * a
+    if b == b:
+        sq += b * b
+    if c == c:
         sq += c * c
-    return sq <= lim * lim
+    return sq
 
 
 ENU_NED = axis_map(frames.ned_to_enu)      # mission.frames' NED -> ENU as a signed axis map
@@ -56,42 +57,68 @@ ENU_NED = axis_map(frames.ned_to_enu)      # mission.frames' NED -> ENU as a sig
 _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 
 
+(_J0, _S0), (_J1, _S1), (_J2, _S2) = ENU_NED
+# type_mask bits 0..8 -> which of x..afz are ignored; (offset, name, limit) of the three groups
+_IGNORED = [tuple(bool((bits >> k) & 1) for k in range(9)) for bits in range(512)]
+_GROUPS = ((0, "position", MAX_POS_M), (3, "velocity", MAX_VEL_M_S), (6, "acceleration", MAX_ACC_M_S2))
+
+
+def _enu3(v: list, k: int) -> tuple:
+    """`tuple(apply_axes(ENU_NED, v[k:k + 3]))` without the slice and the list."""
+    return (v[k + _J0] if _S0 > 0 else -v[k + _J0], v[k + _J1] if _S1 > 0 else -v[k + _J1],
+            v[k + _J2] if _S2 > 0 else -v[k + _J2])
+
+
 def decode_local_ned(msg, heading_ned_rad: float = math.nan) -> tuple[Optional[OffboardSetpoint], str]:
     """(setpoint, "") or (None, reason) for a SET_POSITION_TARGET_LOCAL_NED message.
     `heading_ned_rad` (the vehicle's current NED yaw) is needed for the body frames."""
-    frame = msg.coordinate_frame
-    if frame != mavlink.MAV_FRAME_LOCAL_NED and frame not in _BODY_FRAMES:
+    return decode_local_ned_fields(msg.coordinate_frame, msg.type_mask,
+                                   (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz),
+                                   msg.yaw, msg.yaw_rate, heading_ned_rad)
+
+
+def decode_local_ned_fields(frame: int, type_mask: int, raw: tuple, yaw_f: float, yaw_rate_f: float,
+                            heading_ned_rad: float = math.nan) -> tuple[Optional[OffboardSetpoint], str]:
+    """`decode_local_ned` of the message's fields: coordinate_frame, type_mask, the nine NED
+    position/velocity/acceleration floats, yaw and yaw_rate (the endpoint's fast path passes
+    them straight from the unpacked frame)."""
+    body = frame != mavlink.MAV_FRAME_LOCAL_NED
+    if body and frame not in _BODY_FRAMES:
         return None, f"unsupported frame {frame}"
-    mask = int(msg.type_mask)
-    if frame in _BODY_FRAMES and (mask & IGNORE_POS != IGNORE_POS or heading_ned_rad != heading_ned_rad):
+    mask = int(type_mask)
+    if body and (mask & IGNORE_POS != IGNORE_POS or heading_ned_rad != heading_ned_rad):
         return None, "body-frame setpoints carry velocity/acceleration only"
     if mask & FORCE_SET:
         return None, "force setpoints unsupported"
-    if mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC) == IGNORE_POS | IGNORE_VEL | IGNORE_ACC:
+    lin_bits = mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC)
+    if lin_bits == IGNORE_POS | IGNORE_VEL | IGNORE_ACC:
         return None, "type_mask enables no position, velocity or acceleration"
-    raw = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz)
-    lin = [math.nan if (mask >> k) & 1 else float(raw[k]) for k in range(9)]
-    if all(c != c for k, c in enumerate(lin) if not (mask >> k) & 1):
+    if lin_bits:
+        lin = [math.nan if ignored else float(c) for ignored, c in zip(_IGNORED[lin_bits], raw)]
+    else:
+        lin = [float(c) for c in raw]
+    for c in lin:                      # ignored fields are NaN: this looks at the enabled ones
+        if c == c:
+            break
+    else:
         return None, "every enabled field is NaN"
-    for name, v, lim in (("position", lin[0:3], MAX_POS_M), ("velocity", lin[3:6], MAX_VEL_M_S),
-                         ("acceleration", lin[6:9], MAX_ACC_M_S2)):
-        if not _norm_ok(v, lim):
-            return None, f"absurd {name} {v}"
-    yaw = float(msg.yaw) if not mask & IGNORE_YAW else math.nan
-    yaw_rate = float(msg.yaw_rate) if not mask & IGNORE_YAW_RATE else math.nan
-    for name, v, lim in (("yaw", yaw, MAX_YAW_RAD), ("yaw rate", yaw_rate, MAX_YAW_RATE_RAD_S)):
-        if v == v and not abs(v) <= lim:
-            return None, f"absurd {name} {v}"
-    if frame in _BODY_FRAMES:          # forward/right/down -> north/east/down by the current heading
+    for k, name, lim in _GROUPS:
+        if not _sq_norm(lin[k], lin[k + 1], lin[k + 2]) <= lim * lim:
+            return None, f"absurd {name} {lin[k:k + 3]}"
+    yaw = float(yaw_f) if not mask & IGNORE_YAW else math.nan
+    yaw_rate = float(yaw_rate_f) if not mask & IGNORE_YAW_RATE else math.nan
+    if yaw == yaw and not abs(yaw) <= MAX_YAW_RAD:
+        return None, f"absurd yaw {yaw}"
+    if yaw_rate == yaw_rate and not abs(yaw_rate) <= MAX_YAW_RATE_RAD_S:
+        return None, f"absurd yaw rate {yaw_rate}"
+    if body:                           # forward/right/down -> north/east/down by the current heading
         c, s_ = math.cos(heading_ned_rad), math.sin(heading_ned_rad)
         for k in (3, 6):
             f, r = lin[k], lin[k + 1]
             lin[k], lin[k + 1] = c * f - s_ * r, s_ * f + c * r
-    enu = [apply_axes(ENU_NED, lin[0:3]), apply_axes(ENU_NED, lin[3:6]), apply_axes(ENU_NED, lin[6:9])]
-    sp = OffboardSetpoint(
-        position_m=tuple(enu[0]), velocity_m_s=tuple(enu[1]), acceleration_m_s2=tuple(enu[2]),
-        yaw_rad=frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,
+    return OffboardSetpoint(
+        _enu3(lin, 0), _enu3(lin, 3), _enu3(lin, 6),
+        frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,
         # NED yaw rate turns about down, ENU about up: same physical rotation, opposite sign
-        yaw_rate_rad_s=-yaw_rate if yaw_rate == yaw_rate else math.nan,
-    )
-    return sp, ""
+        -yaw_rate if yaw_rate == yaw_rate else math.nan,
+    ), ""

@@ -29,6 +29,7 @@ ID = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in (
     "HIGHRES_IMU", "VFR_HUD", "AUTOPILOT_VERSION")}
 NAME = {v: k for k, v in ID.items()}
 _SYS_STATUS = ID["SYS_STATUS"]
+_HEARTBEAT = ID["HEARTBEAT"]
 
 # Hz per message. "onboard": the offboard-API link (14540+i, memory links); "normal": GCS (14550).
 DEFAULT_RATES_HZ = {
@@ -140,17 +141,31 @@ class StreamScheduler:
         return self.interval_us.get(msg_id, -1)
 
     def due(self, now_us: int) -> list[int]:
+        """The streams due at `now_us`, heartbeat first, then in the order they were set up."""
         if now_us < self._first_due_us:
             return []
         out = []
-        for m, nxt in self.next_due_us.items():
+        nd, iv = self.next_due_us, self.interval_us
+        first = 1 << 62
+        for m, nxt in nd.items():          # values change in place: the dict keeps its size
             if now_us >= nxt:
                 out.append(m)
-                nxt += self.interval_us[m]
-                self.next_due_us[m] = nxt if nxt > now_us else now_us + self.interval_us[m]
-        out.sort(key=lambda m: m != ID["HEARTBEAT"])     # heartbeat first, then id order
-        self._refresh()
+                step = iv[m]
+                nxt += step
+                if nxt <= now_us:
+                    nxt = now_us + step
+                nd[m] = nxt
+            if nxt < first:
+                first = nxt
+        self._first_due_us = first
+        if out and out[0] != _HEARTBEAT and _HEARTBEAT in out:
+            out.remove(_HEARTBEAT)
+            out.insert(0, _HEARTBEAT)
         return out
+
+
+def _tuple(v):
+    return tuple(v) if type(v) is list else v
 
 
 class _Snapshot:
@@ -180,9 +195,9 @@ class _Snapshot:
         return self._geo
 
     def __eq__(self, other) -> bool:
-        return isinstance(other, _Snapshot) and all(
-            getattr(self, k) == getattr(other, k) for k in ("t_s", "pos_ned", "vel_ned", "q_ned", "euler",
-                                                           "rates_frd", "acc_frd", "mag_frd", "geo"))
+        return isinstance(other, (_Snapshot, _RowSnapshot)) and all(
+            _tuple(getattr(self, k)) == _tuple(getattr(other, k))
+            for k in ("t_s", "pos_ned", "vel_ned", "q_ned", "euler", "rates_frd", "acc_frd", "mag_frd", "geo"))
 
     def __repr__(self) -> str:
         return f"_Snapshot(t_s={self.t_s}, pos_ned={self.pos_ned}, q_ned={self.q_ned})"
@@ -193,64 +208,132 @@ SNAPSHOT_ONLY = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LO
                                           "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU"))
 
 
+def _apply_rows(amap: tuple, rows: list) -> list:
+    """`apply_axes(amap, r)` for every row (the same negations), in one comprehension."""
+    (a, sa), (b, sb), (c, sc) = amap
+    return [[r[a] if sa > 0 else -r[a], r[b] if sb > 0 else -r[b], r[c] if sc > 0 else -r[c]] for r in rows]
+
+
 class _SwarmRows:
     """NED/FRD rows of every vehicle of one bank for one tick, from its batched estimate arrays
-    (`bank.est`: pos_m, vel_m_s, acc_m_s2, quat_wxyz, rates_rad_s): one numpy pass per tick for
-    the whole swarm instead of small-array work per vehicle. Same floats as the per-vehicle
-    path (same operations in the same order; tests/test_links_sim.py compares them)."""
+    (`bank.est`: pos_m, vel_m_s, acc_m_s2, quat_wxyz, rates_rad_s): one pass per tick for the
+    whole swarm instead of small-array work per vehicle. Computed group by group on first use
+    (pose: position/velocity; att: attitude/rates; imu: specific force/magnetometer), since most
+    ticks stream only the 50 Hz pose and attitude. Same floats as the per-vehicle path (same
+    operations in the same order; tests/test_links_sim.py compares them)."""
+    __slots__ = ("t_s", "pos_ref", "q_ref", "_est", "_mag_enu", "_pose", "_att", "_imu", "_q_rows")
 
     def __init__(self, est, t_s: float, mag_enu):
         self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
-        q = np.asarray(est.quat_wxyz, dtype=float)
-        self.q_enu = q
-        if len(q) <= ROWS_FLOAT_MAX:
-            self._rows_in_floats(est, q, mag_enu)
-            return
-        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        acc = np.asarray(est.acc_m_s2, dtype=float)
-        f = (acc[:, 0], acc[:, 1], acc[:, 2] + _G_M_S2)
-        mag = [np.full(len(q), c) for c in mag_enu]
-        self.pos_enu = np.asarray(est.pos_m, dtype=float).tolist()
-        self.pos_ned = frames.enu_to_ned(np.asarray(est.pos_m, dtype=float)).tolist()
-        self.vel_ned = frames.enu_to_ned(np.asarray(est.vel_m_s, dtype=float)).tolist()
-        self.rates_frd = frames.flu_to_frd(np.asarray(est.rates_rad_s, dtype=float)).tolist()
-        self.acc_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *f), axis=-1)).tolist()
-        self.mag_frd = frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *mag), axis=-1)).tolist()
-        self.q_ned = frames.quat_enu_flu_to_ned_frd(q).tolist()    # row-wise, same floats as per vehicle
+        self._est, self._mag_enu = est, mag_enu
+        self._pose = self._att = self._imu = self._q_rows = None
 
-    def _rows_in_floats(self, est, q: np.ndarray, mag_enu) -> None:
-        """The same rows vehicle by vehicle in plain floats (the per-vehicle snapshot's operations):
-        cheaper than ~60 numpy calls on (N,) arrays for a small swarm."""
-        mx, my, mz = mag_enu
-        self.pos_enu = pos = np.asarray(est.pos_m, dtype=float).tolist()
-        vel = np.asarray(est.vel_m_s, dtype=float).tolist()
-        acc = np.asarray(est.acc_m_s2, dtype=float).tolist()
-        rates = np.asarray(est.rates_rad_s, dtype=float).tolist()
-        self.pos_ned, self.vel_ned, self.rates_frd, self.acc_frd, self.mag_frd, self.q_ned = [], [], [], [], [], []
-        for i, (w, x, y, z) in enumerate(q.tolist()):
-            ax, ay, az = acc[i]
-            self.pos_ned.append(apply_axes(ENU_NED, pos[i]))
-            self.vel_ned.append(apply_axes(ENU_NED, vel[i]))
-            self.rates_frd.append(apply_axes(FLU_FRD, rates[i]))
-            self.acc_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)))
-            self.mag_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, mx, my, mz)))
-            self.q_ned.append(frames.quat_enu_flu_to_ned_frd_floats(w, x, y, z))
+    def _q(self) -> np.ndarray:
+        return np.asarray(self._est.quat_wxyz, dtype=float)
 
-    @classmethod
-    def of(cls, bank, t_s: float, mag_enu) -> "_SwarmRows | None":
-        """The rows of `bank` at `t_s` (computed on the first request of the tick), or None if
-        the bank has no batched estimate arrays (then each encoder uses `bank.estimate(i)`)."""
+    def pose(self) -> tuple:
+        """(pos_enu, pos_ned, vel_ned) rows."""
+        if self._pose is None:
+            est = self._est
+            pos = np.asarray(est.pos_m, dtype=float)
+            if len(pos) <= ROWS_FLOAT_MAX:
+                pos_enu = pos.tolist()
+                self._pose = (pos_enu, _apply_rows(ENU_NED, pos_enu),
+                              _apply_rows(ENU_NED, np.asarray(est.vel_m_s, dtype=float).tolist()))
+            else:
+                self._pose = (pos.tolist(), frames.enu_to_ned(pos).tolist(),
+                              frames.enu_to_ned(np.asarray(est.vel_m_s, dtype=float)).tolist())
+        return self._pose
+
+    def att(self) -> tuple:
+        """(q_ned, rates_frd) rows."""
+        if self._att is None:
+            q = self._q()
+            rates = np.asarray(self._est.rates_rad_s, dtype=float)
+            if len(q) <= ROWS_FLOAT_MAX:
+                conv = frames.quat_enu_flu_to_ned_frd_floats
+                self._att = ([conv(w, x, y, z) for w, x, y, z in self._quat_rows(q)],
+                             _apply_rows(FLU_FRD, rates.tolist()))
+            else:                       # row-wise, same floats as per vehicle
+                self._att = (frames.quat_enu_flu_to_ned_frd(q).tolist(), frames.flu_to_frd(rates).tolist())
+        return self._att
+
+    def _quat_rows(self, q: np.ndarray) -> list:
+        if self._q_rows is None:
+            self._q_rows = q.tolist()
+        return self._q_rows
+
+    def imu(self) -> tuple:
+        """(acc_frd, mag_frd) rows: specific force and magnetic field in the FRD body."""
+        if self._imu is None:
+            q = self._q()
+            acc_a = np.asarray(self._est.acc_m_s2, dtype=float)
+            if len(q) <= ROWS_FLOAT_MAX:
+                mx, my, mz = self._mag_enu
+                acc_frd, mag_frd = [], []
+                for (w, x, y, z), (ax, ay, az) in zip(self._quat_rows(q), acc_a.tolist()):
+                    acc_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)))
+                    mag_frd.append(apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, mx, my, mz)))
+                self._imu = (acc_frd, mag_frd)
+            else:
+                w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+                f = (acc_a[:, 0], acc_a[:, 1], acc_a[:, 2] + _G_M_S2)
+                mag = [np.full(len(q), c) for c in self._mag_enu]
+                self._imu = (frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *f), axis=-1)).tolist(),
+                             frames.flu_to_frd(np.stack(_rotate_inv(w, x, y, z, *mag), axis=-1)).tolist())
+        return self._imu
+
+
+class _SwarmCache:
+    """The rows of one bank's current tick, shared by the encoders of all its vehicles."""
+    __slots__ = ("rows", "__weakref__")
+
+    def __init__(self):
+        self.rows: _SwarmRows | None = None
+
+    def rows_at(self, est, t_s: float, mag_enu) -> _SwarmRows:
+        """The rows at `t_s` (new ones on the first request of a tick or for new arrays)."""
+        rows = self.rows
+        if rows is None or rows.t_s != t_s or rows.pos_ref is not est.pos_m or rows.q_ref is not est.quat_wxyz:
+            rows = self.rows = _SwarmRows(est, t_s, mag_enu)
+        return rows
+
+    @staticmethod
+    def of(bank) -> "_SwarmCache | None":
+        """The cache shared by `bank`'s encoders, or None if the bank has no batched estimate
+        arrays (then each encoder uses `bank.estimate(i)`)."""
         est = getattr(bank, "est", None)
         if est is None or not all(hasattr(est, a) for a in _EST_ARRAYS):
             return None
         try:
-            rows = _SWARM.get(bank)
+            cache = _SWARM.get(bank)
         except TypeError:               # unhashable bank: no sharing
-            return None
-        if rows is None or rows.t_s != t_s or rows.pos_ref is not est.pos_m or rows.q_ref is not est.quat_wxyz:
-            rows = cls(est, t_s, mag_enu)
-            _SWARM[bank] = rows
-        return rows
+            return _SwarmCache()
+        if cache is None:
+            cache = _SWARM[bank] = _SwarmCache()
+        return cache
+
+
+class _RowSnapshot:
+    """One vehicle's view of the swarm rows of a tick, with `_Snapshot`'s attributes (each row
+    group is computed on first use, for all vehicles)."""
+    __slots__ = ("t_s", "_rows", "_i", "_home_geo", "_euler", "_geo")
+
+    def __init__(self, rows: _SwarmRows, i: int, home_geo: tuple):
+        self.t_s, self._rows, self._i, self._home_geo = rows.t_s, rows, i, home_geo
+        self._euler = self._geo = None
+
+    pos_ned = property(lambda s: s._rows.pose()[1][s._i])
+    vel_ned = property(lambda s: s._rows.pose()[2][s._i])
+    _pos_enu = property(lambda s: s._rows.pose()[0][s._i])
+    q_ned = property(lambda s: s._rows.att()[0][s._i])
+    rates_frd = property(lambda s: s._rows.att()[1][s._i])
+    acc_frd = property(lambda s: s._rows.imu()[0][s._i])     # specific force
+    mag_frd = property(lambda s: s._rows.imu()[1][s._i])
+    euler = _Snapshot.euler
+    geo = _Snapshot.geo
+    __eq__ = _Snapshot.__eq__
+    __repr__ = _Snapshot.__repr__
 
 
 ROWS_FLOAT_MAX = 64      # swarms up to this size: rows in plain floats; larger: numpy over (N,) arrays
@@ -267,7 +350,8 @@ class TelemetryEncoder:
                  bank=None, index: int | None = None):
         self.mav, self.sysid, self.home = mav, sysid, home
         self.bank, self.index = bank, index
-        self.batched = bank is not None and index is not None and _SwarmRows.of(bank, math.nan, (0, 0, 0)) is not None
+        self._swarm = _SwarmCache.of(bank) if bank is not None and index is not None else None
+        self.batched = self._swarm is not None
         self.gnss_accuracy_m = float(gnss_accuracy_m)
         self._snap: _Snapshot | None = None
         self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
@@ -295,11 +379,8 @@ class TelemetryEncoder:
                                (e, n, u), self.home_geo)
         return self._snap
 
-    def _snapshot_from_rows(self, t_s: float) -> _Snapshot:
-        rows, i = _SwarmRows.of(self.bank, t_s, self._mag_enu), self.index
-        self._snap = _Snapshot(t_s, tuple(rows.pos_ned[i]), tuple(rows.vel_ned[i]), tuple(rows.q_ned[i]),
-                               tuple(rows.rates_frd[i]), tuple(rows.acc_frd[i]), tuple(rows.mag_frd[i]),
-                               rows.pos_enu[i], self.home_geo)
+    def _snapshot_from_rows(self, t_s: float) -> _RowSnapshot:
+        self._snap = _RowSnapshot(self._swarm.rows_at(self.bank.est, t_s, self._mag_enu), self.index, self.home_geo)
         return self._snap
 
     # --- individual messages (field tuples for the hand-packed types, else message objects) ----
@@ -428,9 +509,10 @@ class TelemetryEncoder:
 
     def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
         """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown."""
-        f = self.fields(msg_id, est, t_s, armable)
-        if f is not None:
-            PACKERS[msg_id].send(mav, f)
+        packer = PACKERS.get(msg_id)
+        if packer is not None:
+            packer.send(mav, self.sys_status(est, t_s, armable) if msg_id == _SYS_STATUS
+                        else _FIELDS[msg_id](self, est, t_s))
             return True
         msg = self.build(msg_id, est, t_s, armable)
         if msg is None:
