@@ -38,11 +38,16 @@ LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "L
 
 def normalised_quat(q_wxyz) -> np.ndarray:
     """Unit quaternion; ValueError for NaN or zero-length input (a malformed message)."""
-    w, x, y, z = (float(c) for c in q_wxyz)
+    return np.array(unit_quat(*q_wxyz))
+
+
+def unit_quat(w, x, y, z) -> list:
+    """`normalised_quat` of four numbers as a list of floats (the same floats)."""
+    w, x, y, z = float(w), float(x), float(y), float(z)
     n = math.sqrt(w * w + x * x + y * y + z * z)      # plain floats: np.linalg.norm costs ~5 us
     if not math.isfinite(n) or n < 1e-6:
-        raise ValueError("degenerate quaternion %r" % (q_wxyz,))
-    return np.array([w / n, x / n, y / n, z / n])
+        raise ValueError("degenerate quaternion %r" % ((w, x, y, z),))
+    return [w / n, x / n, y / n, z / n]
 
 
 def imu_acceleration_enu(q_ned_frd_wxyz, specific_force_frd_m_s2) -> np.ndarray:

@@ -18,7 +18,7 @@ from mission import frames
 from . import px4_modes, wire
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
-from .convert import ENU_NED, LANDED_NAMES, apply_axes, imu_acceleration_enu, normalised_quat
+from .convert import ENU_NED, LANDED_NAMES, apply_axes, imu_acceleration_enu, unit_quat
 from .transport import ByteTransport
 
 M = mavlink2
@@ -52,7 +52,7 @@ _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSIT
               M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
 _EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
-_USED = frozenset(_TELEMETRY + _EVENTS)
+_TELEMETRY_SET = frozenset(_TELEMETRY)
 _SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
 _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
 _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
@@ -60,13 +60,6 @@ _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 _NAN3 = [math.nan] * 3
 _FIELD_BIT_LIST = _POS_BITS + _VEL_BITS + _ACC_BITS
-
-
-def _enu_fields(position_m, velocity_m_s, acceleration_m_s2) -> list:
-    """(3, 3) ENU rows position/velocity/acceleration as lists, NaN where not given."""
-    return [_NAN3 if vec is None else [math.nan if x is None else float(x)
-                                       for x in (vec.tolist() if type(vec) is np.ndarray else vec)]
-            for vec in (position_m, velocity_m_s, acceleration_m_s2)]
 
 
 def _mask_from_ned(ned_flat: list, yaw_rad, yaw_rate_rad_s) -> int:
@@ -82,10 +75,19 @@ def _mask_from_ned(ned_flat: list, yaw_rad, yaw_rate_rad_s) -> int:
     return mask
 
 
+_NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as the axis map makes them)
+
+
 def _ned_flat(position_m, velocity_m_s, acceleration_m_s2) -> list:
     """The 9 NED floats of an ENU setpoint (mission.frames' axis map on plain floats)."""
-    p, v, a = _enu_fields(position_m, velocity_m_s, acceleration_m_s2)
-    return apply_axes(ENU_NED, p) + apply_axes(ENU_NED, v) + apply_axes(ENU_NED, a)
+    out = []
+    for vec in (position_m, velocity_m_s, acceleration_m_s2):
+        if vec is None:
+            out += _NED_NAN3
+        else:
+            out += apply_axes(ENU_NED, [math.nan if x is None else float(x)
+                                        for x in (vec.tolist() if type(vec) is np.ndarray else vec)])
+    return out
 
 
 def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
@@ -124,7 +126,7 @@ class PymavlinkLink(AutopilotLink):
                       "write_errors": 0, "setpoints_sent": 0}
         self.last_type_mask: Optional[int] = None
         self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
-        self._ned_frd_q = np.array([1.0, 0.0, 0.0, 0.0])  # latest attitude as sent (NED/FRD)
+        self._ned_frd_q = [1.0, 0.0, 0.0, 0.0]            # latest attitude as sent (NED/FRD), floats
         self._last_hb_sent_s = -math.inf
         self._t0_s: Optional[float] = None
         self._connected = False
@@ -193,52 +195,65 @@ class PymavlinkLink(AutopilotLink):
         except Exception:
             data = b""
             self.stats["read_errors"] += 1
-        latest = {}                            # telemetry: only the newest of each type matters
         if data:
-            try:
-                msgs = wire.parse(self.mav, data)
-            except Exception:                  # robust_parsing should prevent this; belt and braces
-                msgs = []
-                self.stats["bad_packets"] += 1
-                self.mav.buf, self.mav.buf_index = bytearray(), 0
-            for m in msgs:
-                if type(m) is wire.Frame:      # checked by the fast scanner, not decoded yet
-                    mid, src_sys, src_comp = m.msg_id, m.src_system, m.src_component
-                else:
-                    mid, src_sys, src_comp = m.get_msgId(), m.get_srcSystem(), m.get_srcComponent()
-                if mid < 0:                    # MAVLink_bad_data / unknown
-                    self.stats["bad_packets"] += 1
-                    continue
-                if src_sys != self.target_sysid or src_comp != self.target_compid:
-                    self.stats["foreign_messages"] += 1
-                    continue
-                self.stats["messages"] += 1
-                self.telemetry.t_s = now_s
-                if mid not in _USED:
-                    continue                   # streamed by the autopilot, not used by this link
-                if type(m) is wire.Frame and mid in _EVENTS:
-                    m = wire.decode(data, m)
-                if mid == M.MAVLINK_MSG_ID_COMMAND_ACK:
-                    self._on_ack(now_s, m)
-                elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-                    self._on_heartbeat(now_s, m)
-                elif mid == M.MAVLINK_MSG_ID_STATUSTEXT:
-                    text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
-                    sev = M.enums["MAV_SEVERITY"].get(m.severity)
-                    sev = sev.name[len("MAV_SEVERITY_"):] if sev is not None else str(m.severity)
-                    self.status_texts.append((now_s, sev, text.rstrip("\x00")))
-                else:
-                    latest[mid] = m
-        for mid in _TELEMETRY:
-            m = latest.get(mid)
-            if m is not None:
-                try:
-                    self._decode_telemetry(now_s, mid, wire.decode(data, m) if type(m) is wire.Frame else m)
-                except (ValueError, TypeError, OverflowError):
-                    self.stats["bad_packets"] += 1
+            self._receive(now_s, data)
         self.commands.update(now_s)
         if now_s - self._last_hb_sent_s >= self.heartbeat_period_s:
             self._send_heartbeat(now_s)
+
+    def _receive(self, now_s: float, data: bytes) -> None:
+        """Act on the events in `data` one by one; decode only the newest sample of each
+        telemetry type (in `_TELEMETRY` order)."""
+        try:
+            msgs = wire.parse(self.mav, data)
+        except Exception:                  # robust_parsing should prevent this; belt and braces
+            msgs = []
+            self.stats["bad_packets"] += 1
+            self.mav.buf, self.mav.buf_index = bytearray(), 0
+        latest = {}                        # telemetry: only the newest of each type matters
+        target = (self.target_sysid, self.target_compid)
+        n_ours = 0
+        stats = self.stats
+        try:
+            for m in msgs:
+                if type(m) is wire.Frame:      # checked by the fast scanner, not decoded yet
+                    mid, src_sys, src_comp, _, _ = m
+                else:
+                    mid, src_sys, src_comp = m.get_msgId(), m.get_srcSystem(), m.get_srcComponent()
+                if mid < 0:                    # MAVLink_bad_data / unknown
+                    stats["bad_packets"] += 1
+                    continue
+                if (src_sys, src_comp) != target:
+                    stats["foreign_messages"] += 1
+                    continue
+                n_ours += 1
+                if mid in _TELEMETRY_SET:
+                    latest[mid] = m
+                elif mid in _EVENTS:
+                    self._on_event(now_s, mid, wire.decode(data, m) if type(m) is wire.Frame else m)
+        finally:
+            if n_ours:
+                stats["messages"] += n_ours
+                self.telemetry.t_s = now_s
+        if latest:
+            for mid in _TELEMETRY:
+                m = latest.get(mid)
+                if m is not None:
+                    try:
+                        self._decode_telemetry(now_s, mid, wire.decode(data, m) if type(m) is wire.Frame else m)
+                    except (ValueError, TypeError, OverflowError):
+                        stats["bad_packets"] += 1
+
+    def _on_event(self, now_s: float, mid: int, m) -> None:
+        if mid == M.MAVLINK_MSG_ID_COMMAND_ACK:
+            self._on_ack(now_s, m)
+        elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            self._on_heartbeat(now_s, m)
+        else:                              # STATUSTEXT
+            text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
+            sev = M.enums["MAV_SEVERITY"].get(m.severity)
+            sev = sev.name[len("MAV_SEVERITY_"):] if sev is not None else str(m.severity)
+            self.status_texts.append((now_s, sev, text.rstrip("\x00")))
 
     def _on_ack(self, now_s: float, m) -> None:
         tgt_sys = getattr(m, "target_system", 0)
@@ -268,7 +283,7 @@ class PymavlinkLink(AutopilotLink):
             t.position_m = np.array(apply_axes(ENU_NED, (float(m.x), float(m.y), float(m.z))))
             t.velocity_m_s = np.array(apply_axes(ENU_NED, (float(m.vx), float(m.vy), float(m.vz))))
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            self._ned_frd_q = normalised_quat([m.q1, m.q2, m.q3, m.q4])
+            self._ned_frd_q = unit_quat(m.q1, m.q2, m.q3, m.q4)      # floats: mission.frames' float path
             t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
             t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])

@@ -57,6 +57,9 @@ class Packer:
         self.arrays = [(k, cls.array_lengths[k]) for k in order]      # numeric arrays are flattened
         self.flat = not any(cls.array_lengths)
         self.order = None if order == list(range(len(order))) else order
+        # only the last field an array (ATTITUDE_QUATERNION's repr_offset_q): flattened by one splat
+        self.tail_array = (self.order is None and not any(cls.array_lengths[k] for k in order[:-1])
+                           and cls.array_lengths[order[-1]] > 0)
         self.crc_extra = bytes([cls.crc_extra])
         self.id_bytes = struct.pack("<HB", self.msg_id & 0xFFFF, self.msg_id >> 16)
         # defaults of the trailing (extension) fields a caller may leave out, as pymavlink's encoder
@@ -69,6 +72,8 @@ class Packer:
             fields = tuple(fields) + self.defaults[len(fields):]
         if self.flat:
             payload = self.pack(*(fields if self.order is None else [fields[k] for k in self.order]))
+        elif self.tail_array:
+            payload = self.pack(*fields[:-1], *fields[-1])
         else:
             flat = []
             for k, n in self.arrays:
@@ -108,26 +113,35 @@ _DECODERS: dict[int, tuple] = {}
 
 
 def _decoder(msg_id: int) -> tuple:
-    """(record type, unpack, size, array layout or None) of a message type, built once."""
+    """(record type, unpack, size, array layout or None, unpack_from) of a message type, built once."""
     cls = M.mavlink_map[msg_id]
     rec = namedtuple(cls.msgname.lower(), cls.ordered_fieldnames)
     layout = None
     if any(cls.array_lengths):
         layout = tuple((bool(cls.array_lengths[cls.fieldnames.index(name)]), n)
                        for name, n in zip(cls.ordered_fieldnames, cls.lengths))
-    d = _DECODERS[msg_id] = (rec, cls.unpacker.unpack, cls.unpacker.size, layout)
+    d = _DECODERS[msg_id] = (rec, cls.unpacker.unpack, cls.unpacker.size, layout, cls.unpacker.unpack_from)
     return d
+
+
+def unpack(data: bytes, f: Frame) -> tuple:
+    """The fields of frame `f` as one flat tuple in wire order (pymavlink's `ordered_fieldnames`,
+    arrays flattened), truncated trailing zeros restored."""
+    d = _DECODERS.get(f.msg_id)
+    if d is None:
+        d = _decoder(f.msg_id)
+    start, length, size = f.start, f.length, d[2]
+    if length == size:
+        return d[4](data, start)
+    return d[1](data[start:start + length] + bytes(size - length))
 
 
 def decode(data: bytes, f: Frame):
     """The message of frame `f` as a named tuple with pymavlink's field names (arrays as lists)."""
     d = _DECODERS.get(f.msg_id)
-    rec, unpack, size, layout = d if d is not None else _decoder(f.msg_id)
+    rec, unpack_, size, layout, unpack_from = d if d is not None else _decoder(f.msg_id)
     start, length = f.start, f.length
-    payload = data[start:start + length]
-    if length < size:
-        payload += bytes(size - length)
-    flat = unpack(payload)
+    flat = unpack_from(data, start) if length == size else unpack_(data[start:start + length] + bytes(size - length))
     if layout is None:
         return rec._make(flat)
     vals, k = [], 0
@@ -178,10 +192,15 @@ def parse(mav, data: bytes, fast_ok: Optional[bool] = None) -> list:
     by pymavlink; a signed link (`fast_ok` False) uses pymavlink alone."""
     if fast_ok is None:
         fast_ok = mav.signing.secret_key is None
-    out: list = []
-    pos, n = 0, len(data)
     if not fast_ok:
         return mav.parse_buffer(data) or []
+    n = len(data)
+    if mav.buf_len() == 0:             # the usual case: whole frames from the first byte
+        out, pos = scan(data, 0)
+        if pos >= n:
+            return out
+    else:
+        out, pos = [], 0
     while pos < n:
         if mav.buf_len() > 0:          # finish the frame pymavlink holds from the last chunk
             step = pos + max(mav.bytes_needed(), 1)
