@@ -359,3 +359,62 @@ def test_rest_length_uses_the_edges_the_law_sees_robot_distance_not_node_distanc
     node_spacing = 2 * d.node_radius_m[0] * math.sin(math.pi / m.robot_count)
     assert 2 * d.radius_m[0] * math.sin(math.pi / m.robot_count) < 2.5 < node_spacing
     assert d.l_ij0_m == pytest.approx(node_spacing, rel=1e-6)     # exact for a ring of neighbours
+
+
+# ---- the compiled law (kernels.dissipative_step) against the numpy law (compute_numpy) ----------
+
+def _random_steps(c, rng, n_steps):
+    """Observations and references around robot 1's design slot: neighbours dropping out and
+    re-acquired under new ids, payload and cable force sometimes unknown, the reference resting,
+    lifting off (0 < beta < 1) and hanging, repeated clocks, hard accelerations (saturation)."""
+    d, hh = c.design, c.design.half_height_m
+    slots = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad),
+                      hh + d.vertical_m + d.hook_below_m], axis=1)
+    t = 0.0
+    for k in range(n_steps):
+        t += float(rng.choice([0.0, 0.02, 0.02, 0.05, 0.3]))
+        z_pay = float(rng.choice([hh, hh + 0.1, 1.0, 2.0]))            # resting, lifting, hanging
+        pay = np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), z_pay])
+        ref = ReferenceSample(t, pay + [0, 0, d.node_offset_m] + rng.normal(0, 0.05, 3), rng.normal(0, 0.3, 3),
+                              rng.normal(0, 3.0 if k % 7 == 0 else 0.3, 3), pay + rng.normal(0, 0.05, 3))
+        nbs = [Neighbour(int(10 * j + (k // 40) % 3), pay + slots[j] + rng.normal(0, 0.1, 3), rng.normal(0, 0.2, 3))
+               for j in range(1, d.n) if rng.random() > 0.3]
+        yield (Observation(t, pay + slots[0] + rng.normal(0, 0.1, 3), rng.normal(0, 0.3, 3), nbs,
+                           None if rng.random() < 0.2 else pay + rng.normal(0, 0.05, 3), np.zeros(3),
+                           None if rng.random() < 0.1 else np.array([-3.0, 0.0, -12.0]) + rng.normal(0, 3, 3),
+                           bool(rng.random() > 0.05)), ref)
+
+
+@pytest.mark.parametrize("gains", [{}, {"tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2}])
+def test_compiled_law_reproduces_the_numpy_law(gains):
+    m = make_mission(n=5, mass_kg=6.0, controller={"gains": gains},
+                     events=[{"type": "release", "t_s": 3.0, "robot": 2}])
+    fast, ref_law = DissipativeController(m, 1), DissipativeController(m, 1)
+    rng = np.random.default_rng(11)
+    n_sat = n_held = 0
+    for o, r in _random_steps(fast, rng, 600):
+        a, b = fast.compute(o, r), ref_law.compute_numpy(o, r)
+        assert np.allclose(a.acceleration_m_s2, b.acceleration_m_s2, rtol=1e-12, atol=1e-12)
+        assert np.allclose(a.virtual_node_m, b.virtual_node_m, rtol=1e-12, atol=1e-12)
+        assert a.terms.keys() == b.terms.keys()
+        for key, v in b.terms.items():
+            assert np.allclose(a.terms[key], v, rtol=1e-12, atol=1e-12), key
+        assert np.allclose(fast._state, ref_law._state, rtol=1e-12, atol=1e-12)
+        assert fast._nb_mem.keys() == ref_law._nb_mem.keys()
+        n_sat += a.terms["saturated"]
+        n_held += len(fast._nb_mem) > len(o.neighbours)
+    assert n_sat > 20 and n_held > 20                  # the paths were exercised
+    if gains:
+        assert np.any(fast._hold_hor_n != 0.0)
+
+
+def test_nominal_tension_schedule_matches_the_design():
+    m = make_mission(n=4, robots_list=[{}, {}, {"attached": False}, {}],
+                     events=[{"type": "release", "t_s": 3.0, "robot": 2}, {"type": "join", "t_s": 5.0, "robot": 3}])
+    d = design_for(m, resolve_gains(m, 1))
+    for i in range(4):
+        c = DissipativeController(m, i + 1)
+        for t in (-1.0, 0.0, 2.999, 3.0, 4.0, 5.0, 9.0, float("nan")):
+            assert c.nominal_tension_n(t) == d.nominal_tension_n(i, t)
+    c = DissipativeController(m, 1)
+    assert c.nominal_tension_n(4.0) > c.nominal_tension_n(6.0) > 0.0 and DissipativeController(m, 3).nominal_tension_n(0.0) == 0.0

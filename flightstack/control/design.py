@@ -12,6 +12,7 @@ is the point perception reports and the point goals are given for).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,6 +100,13 @@ class FormationDesign:
         tot = float(np.sum(w))
         share = w[i] / tot if tot > 0 else 1.0 / max(1, int(att.sum()))
         return float(self.payload_weight_n * share * self.cable_length_m[i] / self.vertical_m[i])
+
+    def nominal_tension_schedule(self, i: int) -> tuple:
+        """(value before any event, ((t_s, value from t_s on), ...)) of nominal_tension_n(i, t):
+        it changes only at the planned events, so a controller looks it up instead of
+        recomputing it every step."""
+        times = sorted({t for t, _, _ in self.attach_changes})
+        return self.nominal_tension_n(i, -math.inf), tuple((t, self.nominal_tension_n(i, t)) for t in times)
 
 
 def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,

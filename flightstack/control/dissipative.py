@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import ControllerGains, Mission
@@ -54,6 +55,11 @@ THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
                      k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=0.0, neighbour_hold_s=2.0,
                      k_sep=0.0, sep_fraction=0.85)
+GAIN_KEYS = ("k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
+             "tau_hor_s", "k_sep", "sep_fraction")          # kernels.G_* order
+_NO_POINTS = np.zeros((0, 3))
+_NO_PAYLOAD = np.zeros(0)
+_ZERO3 = np.zeros(3)
 
 
 def resolve_gains(mission: Mission, robot: int) -> dict:
@@ -151,39 +157,48 @@ class DissipativeController:
         xy = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad)], axis=1)
         dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(d.n) * 1e9
         self._design_spacing_m = float(np.min(dd)) if d.n > 1 else 0.0
-        self._t_filt = None
-        self._t_last = None
-        self._hold_n = 0.0        # vertical integral force
-        self._hold_hor_n = np.zeros(2)   # horizontal integral of the virtual forces (wind)
-        self._nb_mem = {}                # track id -> (position relative to the payload, t last seen)
-        self._yield_i_m = 0.0     # integral part of the tension admittance
+        # filter and integral state (kernels.S_*): tension low-pass, vertical and horizontal hold
+        # integrals, admittance integral, centre integral, last step saturated
+        self._state = np.zeros(K.N_STATE)
+        self._nb_mem = {}                # track id -> (positions relative to the payload, row, t last seen)
         self._start_rest_z = max(mission.payload.start_m[2], self.hh)
-        self._centre_i = np.zeros(2)
+        self._platforms = [(pl.center_xy_m[0], pl.center_xy_m[1], pl.size_m[0] / 2, pl.size_m[1] / 2, pl.top_z_m)
+                           for pl in mission.world.platforms]
+        self._t_nom = self.design.nominal_tension_schedule(self.i)
+        self._gains_key = self._gains_vec = None
+        self._const = np.array([self.hb, self.range_m ** 2, self._member_r2, self._design_spacing_m, d.l_ij0_m,
+                                d.l_i00_m, self.f_max_n, self.l_i0_design, self.yield_ratio, self.yield_ratio ** -1,
+                                self.mass_kg, self.max_thrust_n, math.tan(self.tilt_max_rad), self.g, MIN_DROP_M,
+                                TENSION_TAU_S, YIELD_Z_TAU_S, YIELD_FADE_S, YIELD_TAU_S, MAX_YIELD_M, CLIMB_SHARE,
+                                HOLD_TAU_S, CENTRE_TAU_S, CENTRE_MAX_M, HOR_HOLD_SHARE, THRUST_MAX_FRACTION,
+                                THRUST_MIN_FRACTION], dtype=float)
         self._dt = 0.0
-        self._sat = False
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
 
     def hanging_factor(self, payload_ref_m) -> float:
         """0 when the reference payload rests on the ground or a platform, rising to 1 at
         HANG_BLEND_M above it."""
-        x, y, z = (float(v) for v in payload_ref_m)
+        x, y, z = np.asarray(payload_ref_m, dtype=float).tolist()
         top = 0.0
-        for pl in self.mission.world.platforms:
-            cx, cy = pl.center_xy_m
-            if abs(x - cx) <= pl.size_m[0] / 2 and abs(y - cy) <= pl.size_m[1] / 2:
-                top = max(top, pl.top_z_m)
+        for cx, cy, hx, hy, top_z in self._platforms:
+            if abs(x - cx) <= hx and abs(y - cy) <= hy:
+                top = max(top, top_z)
         rest = max(top + self.hh, self._start_rest_z if top == 0.0 else top + self.hh)
-        return float(np.clip((z - rest) / HANG_BLEND_M, 0.0, 1.0))
+        return min(max((z - rest) / HANG_BLEND_M, 0.0), 1.0)     # np.clip's value (NaN stays NaN)
 
     def reset(self) -> None:
         """Forget the filter and integral state (call when the law takes over the robot)."""
-        self._t_filt = self._t_last = None
-        self._hold_n = 0.0
-        self._hold_hor_n = np.zeros(2)
+        self._state[:] = 0.0
         self._nb_mem = {}
-        self._yield_i_m = 0.0
-        self._sat = False
-        self._centre_i = np.zeros(2)
+
+    # the state vector's fields (compute_numpy and the tests read and write these)
+    _t_last = K.state_field(K.S_HAS_T, 1, optional=True)
+    _t_filt = K.state_field(K.S_HAS_FILT, 3, optional=True)
+    _hold_n = K.state_field(K.S_HOLD_N)
+    _hold_hor_n = K.state_field(K.S_HOLD_HOR, 2)
+    _yield_i_m = K.state_field(K.S_YIELD_I)
+    _centre_i = K.state_field(K.S_CENTRE, 2)
+    _sat = K.state_field(K.S_SAT, kind=bool)
 
     def _force_filtered(self, t_s: float, force_n: np.ndarray) -> np.ndarray:
         """First-order low-pass (TENSION_TAU_S) of the perceived cable force: the quasi-static
@@ -210,21 +225,27 @@ class DissipativeController:
         hold_s = self.gains["neighbour_hold_s"]
         t = obs.t_s
         nb = obs.neighbours
-        cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
-        cur_v = np.array([n.velocity_m_s for n in nb], dtype=float).reshape(-1, 3)
+        if nb:
+            cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
+            cur_v = np.array([n.velocity_m_s for n in nb], dtype=float).reshape(-1, 3)
+        else:
+            cur_p = cur_v = _NO_POINTS
         if hold_s <= 0:
             return cur_p, cur_v, np.ones(len(nb))
         mem = self._nb_mem
-        for n, p in zip(nb, cur_p):
-            mem[n.track_id] = (p - pay, t)
+        rel_now = cur_p - pay
+        for k, n in enumerate(nb):
+            mem[n.track_id] = (rel_now, k, t)
         seen = {n.track_id for n in nb}
+        if len(mem) == len(seen):            # every remembered track is tracked now: none held
+            return cur_p, cur_v, np.ones(len(nb))
         held_p, held_w = [], []
         for tid in list(mem):
             if tid in seen:
                 continue
-            rel, t_seen = mem[tid]
+            rel, k, t_seen = mem[tid]
             age = t - t_seen
-            p = pay + rel
+            p = pay + rel[k]
             if not (0.0 <= age < hold_s) or (len(cur_p) and
                                              np.min(np.sum((cur_p - p) ** 2, axis=1)) < NB_MERGE_M ** 2):
                 del mem[tid]
@@ -239,6 +260,65 @@ class DissipativeController:
                 np.concatenate([np.ones(len(nb)), np.array(held_w)]))
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        """The law (compiled: kernels.dissipative_step; compute_numpy is the same law in numpy,
+        operation for operation). Here: the payload point the nodes use and the neighbours."""
+        if USE_PAYLOAD_VELOCITY or not NODE_PAYLOAD_Z_FROM_REFERENCE:
+            return self.compute_numpy(obs, ref)
+        gk = self.gains
+        key = tuple([gk[k] for k in GAIN_KEYS])
+        if key != self._gains_key:
+            self._gains_key, self._gains_vec = key, np.array(key, dtype=float)
+        pay_ref_m = np.asarray(ref.payload_ref_m, dtype=float)
+        q0v = np.asarray(ref.q0_vel_m_s, dtype=float)
+        beta = self.hanging_factor(pay_ref_m)
+        r0, r1, r2 = pay_ref_m.tolist()
+        v0, v1, v2 = q0v.tolist()
+        slack = self.rest_slack_m
+        drop = slack * (1.0 - beta)
+        ddrop = -slack * v2 / HANG_BLEND_M if 0.0 < beta < 1.0 else 0.0
+        pr0, pr1, pr2 = r0 + 0.0, r1 + 0.0, r2 + self.hh - drop
+        pay_obs = obs.payload_position_m
+        if pay_obs is not None:
+            pay_obs = np.asarray(pay_obs, dtype=float)
+        if pay_obs is not None and beta > 0.0:
+            o0, o1, _ = pay_obs.tolist()
+            pay = np.array((beta * (o0 + 0.0) + (1 - beta) * pr0, beta * (o1 + 0.0) + (1 - beta) * pr1, pr2))
+        else:
+            pay = np.array((pr0, pr1, pr2))
+        pay_v = np.array((v0 - 0.0, v1 - 0.0, v2 - ddrop))
+        nb_p, nb_v, nb_w = self._neighbour_points(obs, pay, pay_v)
+        attached = bool(obs.attached)
+        f = obs.cable_force_n
+        f_hat = _ZERO3 if (f is None or not attached) else np.asarray(f, dtype=float)
+        t_s = float(obs.t_s)
+        t_nom = self.nominal_tension_n(t_s) if attached else 0.0
+        out = K.dissipative_step(np.asarray(obs.position_m, dtype=float), np.asarray(obs.velocity_m_s, dtype=float),
+                                 nb_p, nb_v, nb_w, pay, pay_v, np.asarray(ref.q0_m, dtype=float), q0v,
+                                 np.asarray(ref.q0_acc_m_s2, dtype=float), pay_ref_m,
+                                 _NO_PAYLOAD if pay_obs is None else pay_obs, f_hat, t_s, beta, drop, ddrop,
+                                 t_nom, attached, self._gains_vec, self._const, self._state)
+        k_d, m_eff, l_i, l_i0, yield_m, yield_i, t_mag, used, sat = out[K.O_SCALARS:].tolist()
+        sat = bool(sat)
+        terms = dict(spring_nodes=out[0:3], damping_nodes=out[3:6], friction=out[6:9], separation=out[9:12],
+                     spring_robot=out[12:15], damping_robot=out[15:18], tension_ff=out[18:21], hold=out[21:24],
+                     k_d=k_d, beta=beta, m_eff=m_eff, centre_shift_m=out[K.O_CENTRE:K.O_CENTRE + 2], l_i=l_i,
+                     l_i0=l_i0, yield_m=yield_m, yield_i_m=yield_i, tension_n=t_mag, tension_nominal_n=t_nom,
+                     neighbours_used=int(used), saturated=sat, a_unsaturated=out[K.O_A_RAW:K.O_A_RAW + 3])
+        self.last_terms = terms
+        return ControlOutput(acceleration_m_s2=out[K.O_A_SP:K.O_A_SP + 3], virtual_node_m=out[K.O_Q_I:K.O_Q_I + 3],
+                             terms=terms)
+
+    def nominal_tension_n(self, t_s: float) -> float:
+        """design.nominal_tension_n(i, t_s) from its schedule (it changes only at planned events)."""
+        value = self._t_nom[0]
+        for t_k, v_k in self._t_nom[1]:
+            if t_k > t_s:
+                break
+            value = v_k
+        return value
+
+    def compute_numpy(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        """The law in numpy (the reference of the compiled compute)."""
         gk = self.gains
         hook = np.array([0.0, 0.0, self.hb])
         p_i = np.asarray(obs.position_m, dtype=float) - hook
