@@ -80,3 +80,37 @@ def test_compiled_update_grows_its_table_and_keeps_outputs_independent():
     b = tr.update(LidarScan(0.02, pts), np.zeros(3))
     assert b[0].position_m == pytest.approx(first, abs=1e-3)
     assert tr.x[0, :3] == pytest.approx(first, abs=1e-3)
+
+
+def test_payload_compiled_equals_stepwise_bit_for_bit():
+    """Detections with misses, false detections (gate, re-init after 3), a 1.2 s outage (timeout,
+    re-acquire), corrupt messages, a NaN own position: same states and counters bit for bit."""
+    from flightstack.perception.messages import PayloadDetection
+    from flightstack.perception.payload import PayloadTracker
+    rng = np.random.default_rng(5)
+    fast, ref = PayloadTracker(), PayloadTracker(backend="stepwise")
+    inits = 0
+    for k in range(700):
+        t = k * 0.02
+        rel = np.array([0.3 * np.sin(1.5 * t), 0.2 * np.cos(1.5 * t), -2.0])
+        if 200 <= k < 203:
+            rel = rel + [3.0, 0.0, 0.0]                                  # false detections
+        d = float(np.linalg.norm(rel)) * (1 + 0.05 * rng.normal())
+        b = rel / np.linalg.norm(rel) + rng.normal(0, 0.01, 3)
+        det = PayloadDetection(t, True, b, d)
+        if rng.random() < 0.1 or 400 <= k < 460:
+            det = PayloadDetection(t, False) if rng.random() < 0.5 else None
+        elif rng.random() < 0.03:
+            det = PayloadDetection(t, True, np.array([np.nan, 0.0, -1.0]) if rng.random() < 0.5 else b, -1.0)
+        own = np.array([0.5 * t, 0.0, 10.0]) + rng.normal(0, 0.02, 3)
+        if rng.random() < 0.02:
+            own[0] = np.nan
+        pa, va = fast.update(det, own, t)
+        pb, vb = ref.update(det, own, t)
+        assert (pa is None) == (pb is None)
+        if pa is not None:
+            assert pa.tobytes() == pb.tobytes() and va.tobytes() == vb.tobytes()
+            assert fast.P.tobytes() == ref.P.tobytes()
+        inits += pa is not None and pb is not None and fast._last_camera_t_s == t
+    assert fast.rejected == ref.rejected >= 3 and fast.reinits == ref.reinits >= 1
+    assert fast.lost is False and inits > 400

@@ -309,3 +309,51 @@ def scan_centres(points, radius, centroid_offset):
         for a in range(3):
             cen[c, a] *= s
     return cen
+
+
+# payload_step results (what the camera detection did to the payload filter)
+PAYLOAD_NONE, PAYLOAD_INIT, PAYLOAD_ACCEPTED, PAYLOAD_REJECTED, PAYLOAD_REINIT = range(5)
+
+
+@njit(cache=True)
+def _payload_init(x, p, z, R, init_vel_var):
+    """Filter state on a measurement: x = [z, 0], P = diag(R, init_vel_var I)."""
+    for a in range(6):
+        x[a] = z[a] if a < 3 else 0.0
+        for b in range(6):
+            p[a, b] = 0.0
+    for a in range(3):
+        for b in range(3):
+            p[a, b] = R[a, b]
+        p[3 + a, 3 + a] = init_vel_var
+
+
+@njit(cache=True)
+def payload_step(x, P, has_track, predict, F, Q, own, detected, bearing, distance, t_s, last_camera_t_s,
+                 rejects_in_row, cfg):
+    """PayloadTracker's per-frame work in one call: predict x (1, 6), P (1, 6, 6) with F, Q (if
+    predict), then fold in the camera detection when it is valid (own position finite, distance
+    finite > 0, |bearing|^2 finite > 0.25): (re-)initialise when there is no track or the last
+    accepted one is older than the timeout, else the chi-square-gated update, re-initialising
+    after the rejects in a row reach their limit. cfg = [distance_frac, bearing_sigma_rad,
+    min_sigma_m, timeout_s, gate_chi2, reinit_after_rejects, init_speed_sigma^2]. Returns
+    PAYLOAD_NONE / _INIT / _ACCEPTED / _REJECTED / _REINIT."""
+    if predict:
+        cv_predict(x, P, F, Q)
+    if not detected or not np.isfinite(own[0] + own[1] + own[2]):
+        return PAYLOAD_NONE
+    if not (np.isfinite(distance) and distance > 0):
+        return PAYLOAD_NONE
+    bb = bearing[0] * bearing[0] + bearing[1] * bearing[1] + bearing[2] * bearing[2]
+    if not (np.isfinite(bb) and bb > 0.25):
+        return PAYLOAD_NONE
+    z, R = camera_measurement(own, bearing, distance, cfg[0], cfg[1], cfg[2])
+    if not has_track or t_s - last_camera_t_s > cfg[3]:
+        _payload_init(x[0], P[0], z, R, cfg[6])
+        return PAYLOAD_INIT
+    if not (_update_row(x[0], P[0], z, R, cfg[4]) > cfg[4]):
+        return PAYLOAD_ACCEPTED
+    if rejects_in_row + 1 >= cfg[5]:
+        _payload_init(x[0], P[0], z, R, cfg[6])
+        return PAYLOAD_REINIT
+    return PAYLOAD_REJECTED

@@ -5,8 +5,9 @@ with an anisotropic covariance: sigma along the bearing = distance_frac * d (siz
 across it = d * bearing_sigma (box-centre bearing):
     R = s_par^2 b b^T + s_perp^2 (I - b b^T).
 A constant-velocity Kalman filter [x, y, z, vx, vy, vz] smooths it (filterpy's equations; backend
-"compiled" (default) runs them in `kernels.cv_gated_update`, backend "filterpy" in a
-filterpy.kalman.KalmanFilter - a test checks they agree to 1e-9); missed
+"compiled" (default) runs a frame's predict and camera update in one call, `kernels.payload_step`,
+"stepwise" the same steps from Python with `kernels.cv_gated_update` (bit-identical, a test
+checks), "filterpy" in a filterpy.kalman.KalmanFilter - a test checks they agree to 1e-9); missed
 frames (detected False or no message) only predict (coast). Measurements failing a chi-square
 gate (3 dof, `gate_chi2`) are dropped as false detections - but `reinit_after_rejects` rejections
 in a row mean the filter, not the camera, is wrong (the payload manoeuvred harder than the model
@@ -28,10 +29,13 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from flightstack.perception.messages import PayloadDetection, TensionReading
-from flightstack.perception.kernels import camera_measurement, cv_gated_update, cv_predict
+from flightstack.perception.kernels import (PAYLOAD_ACCEPTED, PAYLOAD_NONE, PAYLOAD_REINIT, PAYLOAD_REJECTED,
+                                           camera_measurement, cv_gated_update, cv_predict, payload_step)
 from flightstack.perception.neighbours import cv_model
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
+_I6 = np.eye(6)
+_DOWN = np.array([0.0, 0.0, -1.0])
 
 
 class PayloadTracker:
@@ -43,8 +47,8 @@ class PayloadTracker:
                  cable_length_m: float | None = None, cable_sigma_m: float = 0.1,
                  taut_tension_n: float = 2.0, hook_offset_m=(0.0, 0.0, -0.12), anchor_to_centre_m: float = 0.1,
                  backend: str = "compiled"):
-        if backend not in ("compiled", "filterpy"):
-            raise ValueError(f"backend must be 'compiled' or 'filterpy', got {backend!r}")
+        if backend not in ("compiled", "stepwise", "filterpy"):
+            raise ValueError(f"backend must be 'compiled', 'stepwise' or 'filterpy', got {backend!r}")
         self.backend = backend
         self.bearing_sigma_rad = math.radians(bearing_sigma_deg)
         self.distance_frac = float(distance_frac)
@@ -71,6 +75,7 @@ class PayloadTracker:
         self._t_s: float | None = None
         self._last_camera_t_s = -math.inf
         self.rejected = 0
+        self._xb, self._pb = np.zeros((1, 6)), np.zeros((1, 6, 6))    # "compiled": x, P are their rows
 
     def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
         """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
@@ -119,13 +124,52 @@ class PayloadTracker:
         bb = float(b @ b)
         return math.isfinite(bb) and bb > 0.25
 
+    def _camera_compiled(self, det: PayloadDetection | None, own: np.ndarray, t: float) -> None:
+        """Predict and the camera detection in one compiled call (`kernels.payload_step`): the
+        same steps and numbers as the stepwise path in update()."""
+        predict, f, q = False, _I6, _I6
+        if self.x is not None and self._t_s is not None and t > self._t_s:
+            f, q = cv_model(t - self._t_s, self.accel_var)
+            predict = True
+        if self._t_s is None or t > self._t_s:
+            self._t_s = t
+        detected = det is not None and bool(det.detected)
+        b = _DOWN if not detected else det.bearing_unit
+        if type(b) is not np.ndarray or b.dtype != np.float64:
+            b = np.asarray(b, dtype=float)
+        cfg = (self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s, self.gate_chi2,
+               float(self.reinit_after_rejects), self.init_speed_sigma_m_s ** 2)
+        ev = payload_step(self._xb, self._pb, self.x is not None, predict, f, q, own, detected, b,
+                          float(det.distance_m) if detected else math.nan, self._t_s, self._last_camera_t_s,
+                          self._rejects_in_row, np.array(cfg))
+        if ev == PAYLOAD_NONE:
+            return
+        if ev == PAYLOAD_REJECTED:
+            self.rejected += 1
+            self._rejects_in_row += 1
+            return
+        self.x, self.P = self._xb[0], self._pb[0]
+        self._last_camera_t_s = self._t_s
+        if ev == PAYLOAD_ACCEPTED:
+            self._rejects_in_row = 0
+        elif ev == PAYLOAD_REINIT:
+            self.rejected += 1
+            self._rejects_in_row = 0
+            self.reinits += 1
+
     def update(self, det: PayloadDetection | None, own_position_m, t_s: float,
                tension: TensionReading | None = None):
         """Process this cycle's detection (None or detected False: coast). Returns (pos, vel) or (None, None)."""
-        self._predict(float(t_s))
         own = np.asarray(own_position_m, dtype=float)
-        own_ok = math.isfinite(float(own.sum()))        # NaN or inf anywhere -> not finite
-        if own_ok and det is not None and det.detected and self._valid_detection(det):
+        if self.backend == "compiled":
+            self._camera_compiled(det, own, float(t_s))
+            if self.cable_length_m is None:
+                return self.estimate()
+            own_ok = math.isfinite(float(own.sum()))
+        else:
+            self._predict(float(t_s))
+            own_ok = math.isfinite(float(own.sum()))        # NaN or inf anywhere -> not finite
+        if self.backend != "compiled" and own_ok and det is not None and det.detected and self._valid_detection(det):
             z, r = self.camera_measurement(det, own)
             if self.x is None or self._t_s - self._last_camera_t_s > self.timeout_s:
                 self._init(z, r)

@@ -44,11 +44,17 @@ class CableForceEstimator:
         if not self.attached:
             self.force_n, self._t_s = np.zeros(3), t
             return self.force_n.copy()
-        raw = max(float(reading.tension_n), 0.0) * d / max(math.sqrt(dd), 1e-9)
-        if self.force_n is None or self._t_s is None or t - self._t_s > self.timeout_s:
-            self.force_n = raw
+        # Element by element in Python floats: the same roundings as the numpy expressions
+        # raw = T d / |d| and f + a (raw - f), without their per-call overhead.
+        tt, s = max(float(reading.tension_n), 0.0), max(math.sqrt(dd), 1e-9)
+        d0, d1, d2 = d.tolist()
+        raw = (tt * d0 / s, tt * d1 / s, tt * d2 / s)
+        f = self.force_n
+        if f is None or self._t_s is None or t - self._t_s > self.timeout_s:
+            self.force_n = np.array(raw)
         elif t > self._t_s:
             a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * (t - self._t_s))
-            self.force_n = self.force_n + a * (raw - self.force_n)
+            f0, f1, f2 = f.tolist()
+            self.force_n = np.array((f0 + a * (raw[0] - f0), f1 + a * (raw[1] - f1), f2 + a * (raw[2] - f2)))
         self._t_s = t
         return self.force_n.copy()
