@@ -51,7 +51,8 @@ def _try_import(module: str):
 class World:
     """Ground truth physics of one mission. `autopilot="auto"` builds the AutopilotBank if
     sim.autopilot.bank exists (None: motor commands come from `set_motor_commands`; or pass any
-    object with `update(t_s, WorldState) -> (N, 4)`). `wind="auto"` builds sim.wind.WindField if
+    object with `update(t_s, WorldState) -> (N, 4)`; the WorldState it gets is the world's own
+    tick buffer, overwritten at the next tick: copy what you keep). `wind="auto"` builds sim.wind.WindField if
     it exists (None: still air; or pass any object with `sample(t_s, positions (M, 3))`)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, gui: bool = False, *,
@@ -120,6 +121,9 @@ class World:
         self._snap = np.zeros(n, dtype=np.bool_)
         self._scale_over_wmax2 = self.thrust_scale / self.rotors.w_max ** 2
         self._debug_lines: list[int] = []
+        self._tick_v3, self._tick_v4, self._tick_pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
+        self._tick_state = self._state_from(self._tick_v3, self._tick_v4, self._tick_pl,
+                                            self.cables.tension_n, self.cables.attached)
 
         self.ap_every = max(1, int(round(mission.physics_rate_hz / mission.autopilot_rate_hz)))
         self.wind_every = self.ap_every * max(1, int(round(mission.autopilot_rate_hz / WIND_RATE_HZ)))
@@ -171,7 +175,7 @@ class World:
                 if self.wind is not None and k % wind_every == 0:
                     self._wind = np.ascontiguousarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
                 if self.autopilot is not None:          # drag is computed from the same state, first
-                    self.rotors.set_commands(self.autopilot.update(self.t_s, self._snapshot(drag=True)))
+                    self.rotors.set_commands(self.autopilot.update(self.t_s, self._tick_snapshot()))
                 else:
                     self._update_drag()
             self._apply_forces()
@@ -239,25 +243,33 @@ class World:
     def state(self) -> WorldState:
         """Ground-truth snapshot at t_s (arrays are fresh: views into new buffers, never into the
         world's own)."""
-        return self._snapshot(drag=False)
+        return self._snapshot()
 
-    def _snapshot(self, drag: bool) -> WorldState:
-        """state(); with drag=True (autopilot ticks) the body drag is updated in the same call."""
+    def _tick_snapshot(self) -> WorldState:
+        """The autopilot's input at a tick: the body drag is updated and the state written into the
+        world's persistent tick buffers in one kernel call (no allocation: the autopilot ticks at
+        250 Hz and a fresh WorldState cost ~3 us, a sixth of a 1-robot step)."""
+        v3, v4, pl = self._tick_v3, self._tick_v4, self._tick_pl
+        tick_kernel(self._S, self._R, self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
+                    self.rotors.speed_rad_s, self._scale_over_wmax2, self.drag.half_rho_cda,
+                    self.drag.rotor_drag_coefficient, self._drag_b, v3, v4, pl)
+        self._R_ok = True
+        self._tick_state.t_s = self.t_s
+        return self._tick_state
+
+    def _snapshot(self) -> WorldState:
+        """state() in fresh buffers."""
         n = self.n
         v3, v4, pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
-        if drag:
-            tick_kernel(self._S, self._R, self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
-                        self.rotors.speed_rad_s, self._scale_over_wmax2, self.drag.half_rho_cda,
-                        self.drag.rotor_drag_coefficient, self._drag_b, v3, v4, pl)
-            self._R_ok = True
-        else:
-            state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
-                         self.rotors.speed_rad_s, v3, v4, pl)
+        state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
+                     self.rotors.speed_rad_s, v3, v4, pl)
+        return self._state_from(v3, v4, pl, self.cables.tension_n.copy(), self.cables.attached.copy())
+
+    def _state_from(self, v3, v4, pl, tension_n, attached) -> WorldState:
         return WorldState(t_s=self.t_s, robot_pos_m=v3[0], robot_vel_m_s=v3[1], robot_quat_xyzw=v4[0],
                           robot_omega_rad_s=v3[2], robot_accel_m_s2=v3[3], hook_pos_m=v3[4],
                           payload_pos_m=pl[0:3], payload_vel_m_s=pl[7:10], payload_quat_xyzw=pl[3:7],
-                          tension_n=self.cables.tension_n.copy(), attached=self.cables.attached.copy(),
-                          wind_m_s=v3[5], rotor_speed_rad_s=v4[1])
+                          tension_n=tension_n, attached=attached, wind_m_s=v3[5], rotor_speed_rad_s=v4[1])
 
     @property
     def collisions(self) -> int:

@@ -141,6 +141,43 @@ def test_injected_autopilot_runs_at_its_rate():
     assert w.t_s == pytest.approx(0.2)
 
 
+class RecordingAutopilot:
+    """Keeps copies of what it is given (the tick state is the world's buffer, reused)."""
+
+    def __init__(self, cmd):
+        self.cmd, self.seen, self.given = cmd, [], []
+
+    def update(self, t_s, truth):
+        self.given.append(truth)
+        self.seen.append((t_s, truth.t_s, truth.robot_pos_m.copy(), truth.robot_vel_m_s.copy(),
+                          truth.robot_accel_m_s2.copy(), truth.tension_n.copy(), truth.payload_pos_m.copy()))
+        return self.cmd
+
+
+def test_autopilot_tick_state_equals_state_and_reuses_one_buffer():
+    m = mission([{"start_m": [0, 0, 2.9], "cable_length_m": 2.7}],
+                payload={"mass_kg": 1.0, "start_m": [0.0, 0.0, 0.0]})
+    w = World(m, autopilot=None, wind=None)
+    cmd = w.hover_command(extra_mass_kg=0.5)
+    w.close()
+    ap = RecordingAutopilot(cmd)
+    w = World(m, autopilot=ap, wind=None)
+    expected = []
+    for _ in range(40):
+        if w._k % w.ap_every == 0:
+            s = w.state()
+            expected.append((s.t_s, s.robot_pos_m, s.robot_vel_m_s, s.robot_accel_m_s2, s.tension_n, s.payload_pos_m))
+        w.step(1)
+    w.close()
+    assert len(ap.seen) == len(expected) == 20
+    assert all(g is ap.given[0] for g in ap.given)              # one persistent buffer, no allocation per tick
+    assert max(float(np.abs(e[3]).max()) for e in expected) > 1.0   # it moves: not a comparison of constants
+    for (t_call, t_state, pos, vel, acc, ten, pay), (t_s, pos2, vel2, acc2, ten2, pay2) in zip(ap.seen, expected):
+        assert t_call == t_state == t_s
+        for a, b in ((pos, pos2), (vel, vel2), (acc, acc2), (ten, ten2), (pay, pay2)):
+            np.testing.assert_array_equal(a, b)
+
+
 def _run(seed):
     m = parse_mission({"name": "det", "payload": {"mass_kg": 4.0, "size_m": [0.3, 0.3, 0.2]},
                        "robots": {"count": 4, "ring_radius_m": 1.0, "defaults": {"cable_length_m": 1.6}},

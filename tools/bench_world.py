@@ -51,6 +51,7 @@ from mission.loader import parse_mission
 from sim.world import World, quat_to_rot
 
 DURATION_S = {1: 2.0, 6: 2.0, 10: 2.0, 100: 0.5, 500: 0.2}
+SETTLE_S = 0.3   # see _quiet_gc
 
 
 def bench_mission(n: int) -> dict:
@@ -152,9 +153,14 @@ def _world(m, n: int) -> World:
 
 def _quiet_gc() -> None:
     """Collect, then freeze everything alive (the recorded commands/forces: ~1e5 lists) so the
-    cyclic GC does not rescan them during the timed loop: the same for world and floor."""
+    cyclic GC does not rescan them during the timed loop: the same for world and floor. Then wait
+    SETTLE_S: building a World with turbulence runs small LAPACK calls (scipy expm, eigh in the
+    Dryden model) that wake OpenBLAS's worker threads, which spin for ~0.1 s; process_time
+    counts them, and without the wait they were charged to the world's first ~2 s of steps
+    (a 1-robot world measured 15-32 us/step at random; the floor builds no wind)."""
     gc.collect()
     gc.freeze()
+    time.sleep(SETTLE_S)
 
 
 def record(m, n: int, steps: int, bank: bool) -> dict:
@@ -171,6 +177,7 @@ def record(m, n: int, steps: int, bank: bool) -> dict:
             b.arm(i, force=True)
             b.hold(i)
         w.autopilot = BankAlongside(b, pd)
+        time.sleep(SETTLE_S)     # see _quiet_gc: the bank's time is measured in this loop
     forces = []
     for _ in range(steps):
         w.step(1)
