@@ -93,6 +93,7 @@ class Agent:
         self._now = 0.0
         self._falling_since: Optional[float] = None
         self._joining = False
+        self._ref_now = None                      # the reference step() sampled this tick
 
     # -- inputs --------------------------------------------------------------------------
     def on_sensors(self, frame: SensorFrame) -> None:
@@ -158,7 +159,9 @@ class Agent:
         return obs
 
     def _fly_law(self, now_s: float, t_mission: float) -> None:
-        ref = self.ref.sample(t_mission)
+        ref = self._ref_now                     # sampled by step() at this mission time (read-only)
+        if ref is None or ref.t_s != t_mission:
+            ref = self.ref.sample(t_mission)
         obs = self._observation(now_s, t_mission)
         out = self.ctrl.compute(obs, ref)
         a = np.asarray(out.acceleration_m_s2, dtype=float)
@@ -208,8 +211,9 @@ class Agent:
         st.t_mission_s, st.mode = t_m, tel.mode
         hb_ok = link.heartbeat_age_s(now_s) < HEARTBEAT_TIMEOUT_S
         ph = self.phase
+        self._ref_now = None
         if t_m == t_m:
-            ref = self.ref.sample(t_m)
+            self._ref_now = ref = self.ref.sample(t_m)
             st.reference, st.payload_ref_m = ref, ref.payload_ref_m
             st.position_ref_m = ref.payload_ref_m + self.slot_offset_m
             st.goal = self.ref.status.kind
