@@ -116,6 +116,33 @@ def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
 
 
 @njit(cache=True)
+def visible_pairs_all(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """filter_pairs over every ordered robot pair (no KD-tree candidates): for small swarms one
+    O(N^2) loop costs less than building and querying the tree. Same tests, same (src, dst)
+    order, so the same output as filter_pairs on the tree's pairs."""
+    n = pos.shape[0]
+    m = n * (n - 1)
+    src = np.empty(m, dtype=np.int64)
+    dst = np.empty(m, dtype=np.int64)
+    rel = np.empty((m, 3))
+    d = np.empty(m)
+    k = 0
+    for s in range(n):
+        for t in range(n):
+            if t == s:
+                continue
+            r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
+            dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
+            if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
+                src[k], dst[k] = s, t
+                rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
+                d[k] = dd
+                k += 1
+    return src[:k], dst[:k], rel[:k], d[:k]
+
+
+@njit(cache=True)
 def _quat_matrix(x, y, z, w, out):
     """Rotation matrix of quaternion (x, y, z, w), normalised here, into out (3, 3)."""
     nq = math.sqrt(x * x + y * y + z * z + w * w)
