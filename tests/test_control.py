@@ -418,3 +418,31 @@ def test_nominal_tension_schedule_matches_the_design():
             assert c.nominal_tension_n(t) == d.nominal_tension_n(i, t)
     c = DissipativeController(m, 1)
     assert c.nominal_tension_n(4.0) > c.nominal_tension_n(6.0) > 0.0 and DissipativeController(m, 3).nominal_tension_n(0.0) == 0.0
+
+
+def test_formation_baseline_consensus_matches_assign_slots():
+    """The formation baseline's compiled neighbour part gives assign_slots' numbers: the
+    consensus over the assigned neighbours, the others (out of range, beyond the gate) unused."""
+    from flightstack.control.baselines import FormationController, assign_slots
+    m = make_mission(n=6, sensors={"lidar_range_m": 3.0}, controller={"type": "formation"})
+    c = FormationController(m, 2)
+    rng = np.random.default_rng(5)
+    x = np.array([0.3, -0.2, 4.0])
+    n_used = set()
+    for _ in range(200):
+        nbs = [Neighbour(j, x + (c.d[j] - c.d[c.i]) + rng.normal(0, 0.8, 3), rng.normal(0, 0.3, 3))
+               for j in range(6) if j != c.i and rng.random() > 0.2]
+        ref = ReferenceSample(0.0, np.array([0, 0, 4.0]) - c.d[c.i], np.zeros(3), np.zeros(3), np.zeros(3))
+        out = c.compute(Observation(0.0, x, np.zeros(3), nbs), ref).terms
+        near = [n for n in nbs if np.hypot(*(n.position_m[:2] - x[:2])) <= c.range_m]
+        want, used = np.zeros(3), 0
+        if near:
+            rel = np.array([n.position_m for n in near]) - x
+            slots, _ = assign_slots(c.i, c.d, rel, c.gains.slot_gate_m)
+            ok = slots >= 0
+            used = int(ok.sum())
+            if used:
+                want = c.gains.k_c * (rel[ok] - (c.d[slots[ok]] - c.d[c.i])).sum(axis=0)
+        assert out["neighbours_used"] == used and np.allclose(out["consensus"], want, rtol=1e-12, atol=1e-12)
+        n_used.add(used)
+    assert len(n_used) >= 4          # some out of range or beyond the gate, some all assigned

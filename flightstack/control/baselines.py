@@ -41,7 +41,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from flightstack.control.design import FormationDesign
-from flightstack.control.dissipative import resolve_gains, saturate
+from flightstack.control.kernels import formation_candidates, formation_consensus
+from flightstack.control.dissipative import THRUST_MAX_FRACTION, THRUST_MIN_FRACTION, resolve_gains
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
 
@@ -87,11 +88,13 @@ def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) 
     dist = np.full(k, np.inf)
     if k == 0:
         return slots, dist
-    others = np.delete(np.arange(len(offsets)), i)
+    others = np.arange(len(offsets) - 1)
+    others[i:] += 1                                                    # every slot but i
     if others.size == 0:
         return slots, dist
     pred = offsets[i] + rel_m                                          # (k, 3)
-    cost = np.linalg.norm(pred[:, None, :] - offsets[others][None, :, :], axis=2)
+    dd = pred[:, None, :] - offsets[others][None, :, :]
+    cost = np.sqrt(np.add.reduce(dd * dd, axis=2))                     # np.linalg.norm(dd, axis=2)
     rows, cols = linear_sum_assignment(cost)
     ok = cost[rows, cols] <= gate_m
     slots[rows[ok]] = others[cols[ok]]
@@ -117,30 +120,47 @@ class _Baseline:
         self.tilt_max_rad = math.radians(c.tilt_max_deg)
         self.g = mission.world.gravity_m_s2
         self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
+        self._tan_tilt = math.tan(self.tilt_max_rad)
 
-    _f_filt = None
+    _f_filt = None          # low-passed cable force (3 floats)
     _f_t = None
 
-    def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float) -> np.ndarray:
+    def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float) -> tuple:
         """-share * low-passed perceived cable force / m (zero while detached or unknown); its
         vertical part scaled by `vertical` (PX4's hover thrust estimator already learns the
-        steady vertical load as hover thrust: feeding it forward too would count it twice)."""
+        steady vertical load as hover thrust: feeding it forward too would count it twice).
+        Plain floats (3-vectors: numpy's per-call overhead was most of the cost)."""
         if obs.cable_force_n is None or not obs.attached:
-            f = np.zeros(3)
+            f = (0.0, 0.0, 0.0)
         else:
-            f = np.asarray(obs.cable_force_n, dtype=float)
+            f = tuple(np.asarray(obs.cable_force_n, dtype=float).tolist())
         if self._f_filt is None or self._f_t is None or not obs.t_s > self._f_t:
             if self._f_filt is None:
-                self._f_filt = f.copy()
+                self._f_filt = f
         else:
-            self._f_filt = self._f_filt + min(1.0, (obs.t_s - self._f_t) / max(tau_s, 1e-6)) * (f - self._f_filt)
+            a = min(1.0, (obs.t_s - self._f_t) / max(tau_s, 1e-6))
+            self._f_filt = tuple(fk + a * (ok - fk) for fk, ok in zip(self._f_filt, f))
         self._f_t = obs.t_s
-        return -share * self._f_filt * np.array([1.0, 1.0, vertical]) / self.mass_kg
+        m = self.mass_kg
+        f0, f1, f2 = self._f_filt
+        return -share * f0 * 1.0 / m, -share * f1 * 1.0 / m, -share * f2 * vertical / m
 
-    def _output(self, a_raw: np.ndarray, node: np.ndarray | None, terms: dict) -> ControlOutput:
-        a_sp, sat = saturate(a_raw.copy(), self.mass_kg, self.max_thrust_n, self.tilt_max_rad, self.g)
-        terms.update(saturated=sat, a_unsaturated=a_raw)
-        return ControlOutput(acceleration_m_s2=a_sp, virtual_node_m=node, terms=terms)
+    def _output(self, a_raw, node: np.ndarray | None, terms: dict) -> ControlOutput:
+        """Saturated setpoint (dissipative.saturate's numbers, in plain floats) and the terms."""
+        ax, ay, az = a_raw
+        g = self.g
+        sx, sy, s2 = ax + 0.0, ay + 0.0, az + g
+        s_max = THRUST_MAX_FRACTION * self.max_thrust_n / self.mass_kg
+        sz = min(max(s2, THRUST_MIN_FRACTION * g), s_max)
+        h = math.hypot(sx, sy)
+        h_max = min(sz * self._tan_tilt, math.sqrt(max(s_max * s_max - sz * sz, 0.0)))
+        sat = (sz != s2) or h > h_max
+        if h > h_max:
+            r = h_max / h
+            sx, sy = sx * r, sy * r
+        terms.update(saturated=sat, a_unsaturated=np.array(a_raw))
+        return ControlOutput(acceleration_m_s2=np.array((sx - 0.0, sy - 0.0, sz - g)), virtual_node_m=node,
+                             terms=terms)
 
 
 class FormationController(_Baseline):
@@ -151,37 +171,39 @@ class FormationController(_Baseline):
         super().__init__(mission, robot, design)
         self.gains = replace(gains or FormationGains(), **overrides)
         self.d = self.offsets - np.array([0.0, 0.0, self.node_offset_m])     # offsets from q_0
+        self._d_i = self.d[self.i].tolist()
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         g = self.gains
         x = np.asarray(obs.position_m, dtype=float)
         v = np.asarray(obs.velocity_m_s, dtype=float)
-        q0 = np.asarray(ref.q0_m, dtype=float)
-        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float)
-        nb = [n for n in obs.neighbours
-              if float(np.hypot(*(np.asarray(n.position_m)[:2] - x[:2]))) <= self.range_m]
-        consensus = np.zeros(3)
-        consensus_damp = np.zeros(3)
+        consensus = consensus_damp = (0.0, 0.0, 0.0)
         used = 0
-        if nb:
-            xj = np.array([n.position_m for n in nb], dtype=float)
-            vj = np.array([n.velocity_m_s for n in nb], dtype=float)
-            rel = xj - x
-            slots, _ = assign_slots(self.i, self.d, rel, g.slot_gate_m)
-            ok = slots >= 0
-            used = int(ok.sum())
-            if used:
-                err = rel[ok] - (self.d[slots[ok]] - self.d[self.i])
-                consensus = g.k_c * err.sum(axis=0)
-                consensus_damp = g.c_c * (vj[ok] - v).sum(axis=0)
-        slot = q0 + self.d[self.i]
-        track = g.k_t * (slot - x)
-        damp = g.c_t * (dq0 - v)
+        if obs.neighbours:
+            # kernels.formation_candidates / formation_consensus: assign_slots' numbers without its
+            # numpy overhead (the assignment itself stays scipy's)
+            xj = np.array([n.position_m for n in obs.neighbours], dtype=float).reshape(-1, 3)
+            keep, rel, cost, others = formation_candidates(xj, x, float(self.range_m), self.d, self.i)
+            if len(keep) and len(others):
+                rows, cols = linear_sum_assignment(cost)
+                ok = cost[rows, cols] <= g.slot_gate_m
+                used = int(ok.sum())
+                if used:
+                    slots = np.full(len(keep), -1, dtype=np.int64)
+                    slots[rows[ok]] = others[cols[ok]]
+                    vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
+                    cons = formation_consensus(rel, vj, keep, v, slots, self.d, self.i, g.k_c, g.c_c).tolist()
+                    consensus, consensus_damp = tuple(cons[:3]), tuple(cons[3:])
+        slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
+        xs, vs = x.tolist(), v.tolist()
+        track = [g.k_t * (sk - xk) for sk, xk in zip(slot, xs)]
+        damp = [g.c_t * (dk - vk) for dk, vk in zip(np.asarray(ref.q0_vel_m_s, dtype=float).tolist(), vs)]
         ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
-        a = np.asarray(ref.q0_acc_m_s2, dtype=float) + consensus + consensus_damp + track + damp + ff
-        return self._output(a, None, dict(consensus=consensus, consensus_damping=consensus_damp,
-                                          tracking=track, damping=damp, tension_ff=ff,
-                                          neighbours_used=used, slot_m=slot))
+        a = [ak + ck + cdk + tk + dk + fk for ak, ck, cdk, tk, dk, fk in
+             zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), consensus, consensus_damp, track, damp, ff)]
+        return self._output(a, None, dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
+                                          tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
+                                          neighbours_used=used, slot_m=np.array(slot)))
 
 
 class PayloadLeaderController(_Baseline):
@@ -192,23 +214,24 @@ class PayloadLeaderController(_Baseline):
                  gains: LeaderGains | None = None, **overrides):
         super().__init__(mission, robot, design)
         self.gains = replace(gains or LeaderGains(), **overrides)
+        self._o_i = self.offsets[self.i].tolist()
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         g = self.gains
-        x = np.asarray(obs.position_m, dtype=float)
-        v = np.asarray(obs.velocity_m_s, dtype=float)
-        p_ref = np.asarray(ref.payload_ref_m, dtype=float)
-        v_ref = np.asarray(ref.q0_vel_m_s, dtype=float)      # payload ref = q_0 - node offset: same rates
+        x = np.asarray(obs.position_m, dtype=float).tolist()
+        v = np.asarray(obs.velocity_m_s, dtype=float).tolist()
+        p_ref = np.asarray(ref.payload_ref_m, dtype=float).tolist()
+        v_ref = np.asarray(ref.q0_vel_m_s, dtype=float).tolist()   # payload ref = q_0 - node offset: same rates
         if obs.payload_position_m is not None:
-            p_hat = np.asarray(obs.payload_position_m, dtype=float)
+            p_hat = np.asarray(obs.payload_position_m, dtype=float).tolist()
             v_hat = (v_ref if obs.payload_velocity_m_s is None
-                     else np.asarray(obs.payload_velocity_m_s, dtype=float))
+                     else np.asarray(obs.payload_velocity_m_s, dtype=float).tolist())
         else:       # payload not perceived this cycle: no correction
             p_hat, v_hat = p_ref, v_ref
-        x_des = p_ref + self.offsets[self.i] + g.k_e * (p_ref - p_hat)
-        v_des = v_ref + g.k_e * (v_ref - v_hat)
-        pd = g.k_p * (x_des - x) + g.k_d * (v_des - v)
+        x_des = [pr + o + g.k_e * (pr - ph) for pr, o, ph in zip(p_ref, self._o_i, p_hat)]
+        v_des = [vr + g.k_e * (vr - vh) for vr, vh in zip(v_ref, v_hat)]
+        pd = [g.k_p * (xd - xk) + g.k_d * (vd - vk) for xd, xk, vd, vk in zip(x_des, x, v_des, v)]
         ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
-        a = np.asarray(ref.q0_acc_m_s2, dtype=float) + pd + ff
-        return self._output(a, None, dict(pd=pd, tension_ff=ff, desired_m=x_des,
-                                           payload_error_m=p_ref - p_hat))
+        a = [ak + pk + fk for ak, pk, fk in zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), pd, ff)]
+        return self._output(a, None, dict(pd=np.array(pd), tension_ff=np.array(ff), desired_m=np.array(x_des),
+                                          payload_error_m=np.array([pr - ph for pr, ph in zip(p_ref, p_hat)])))

@@ -435,3 +435,60 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_ref, dq0_ref, 
     sc_[7] = _np_sum(w, 0, m)
     sc_[8] = 1.0 if sat else 0.0
     return out
+
+
+# ---- formation baseline (baselines.FormationController): the neighbour part around the assignment ----
+
+@njit(cache=True)
+def formation_candidates(xj, x, range_m, d, i):
+    """Neighbours within perception range (np.hypot of the horizontal offset, as numpy) and the
+    assignment cost of each to every other slot: |d_i + (x_j - x) - d_s| (np.linalg.norm's
+    sequential sum of squares). Returns (rows kept (k,), rel (k, 3), cost (k, N - 1), others)."""
+    m = xj.shape[0]
+    keep = np.empty(m, dtype=np.int64)
+    k = 0
+    for j in range(m):
+        if math.hypot(xj[j, 0] - x[0], xj[j, 1] - x[1]) <= range_m:
+            keep[k] = j
+            k += 1
+    n = d.shape[0]
+    others = np.empty(n - 1, dtype=np.int64)
+    for s in range(n - 1):
+        others[s] = s if s < i else s + 1
+    rel = np.empty((k, 3))
+    cost = np.empty((k, n - 1))
+    for r in range(k):
+        for c in range(3):
+            rel[r, c] = xj[keep[r], c] - x[c]
+        for s in range(n - 1):
+            acc = 0.0
+            for c in range(3):
+                e = (d[i, c] + rel[r, c]) - d[others[s], c]
+                acc = e * e if c == 0 else acc + e * e
+            cost[r, s] = math.sqrt(acc)
+    return keep[:k], rel, cost, others
+
+
+@njit(cache=True)
+def formation_consensus(rel, vj, keep, v, slots, d, i, k_c, c_c):
+    """(consensus (3,), consensus damping (3,)) over the assigned neighbours (slots >= 0), summed
+    in neighbour order as numpy's sum(axis=0): k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
+    out = np.zeros(6)
+    first = True
+    for r in range(rel.shape[0]):
+        s = slots[r]
+        if s < 0:
+            continue
+        for c in range(3):
+            e = rel[r, c] - (d[s, c] - d[i, c])
+            dv = vj[keep[r], c] - v[c]
+            if first:
+                out[c], out[3 + c] = e, dv
+            else:
+                out[c] += e
+                out[3 + c] += dv
+        first = False
+    for c in range(3):
+        out[c] = k_c * out[c]
+        out[3 + c] = c_c * out[3 + c]
+    return out
