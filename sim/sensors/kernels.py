@@ -179,3 +179,31 @@ def derotation(q_true_xyzw, q_est_wxyz):
                 derot[i, a, b] = r_est[a, 0] * r_true[i, b, 0] + r_est[a, 1] * r_true[i, b, 1] \
                     + r_est[a, 2] * r_true[i, b, 2]
     return r_true, derot
+
+
+@njit(cache=True)
+def camera_and_load_cells(pay_rel, cam_noise_rad, dist_noise, miss, body_z, horizon, min_range_m, max_range_m,
+                          derot, hook_rel, dir_noise_rad, tension_noise_n, tension_n, attached):
+    """camera.detect_payload and load_cell.read_load_cells after their random draws, in one call
+    (same formulas, same order; tests/test_sensors_batched.py checks them equal bit for bit).
+    Camera: noisy de-rotated bearing to the payload (pay_rel (N, 3)), detected when in view
+    (bearing . body z <= horizon), not missed, within [min, max] range; distance d (1 + noise)
+    (factor floored at 0.05), NaN when not detected. Load cell: tension + noise clamped >= 0
+    (0 + noise when released), noisy de-rotated direction to the anchor (hook_rel (N, 3)),
+    (0, 0, -1) when released. Returns (detected, bearing (N, 3), distance, tension, direction (N, 3))."""
+    n = pay_rel.shape[0]
+    u, d, bearing = noisy_directions(pay_rel, cam_noise_rad, derot, 1e-9)
+    detected = np.empty(n, dtype=np.bool_)
+    dist = np.empty(n)
+    ten = np.empty(n)
+    for i in range(n):
+        up = u[i, 0] * body_z[i, 0] + u[i, 1] * body_z[i, 1] + u[i, 2] * body_z[i, 2]
+        detected[i] = up <= horizon and not miss[i] and d[i] <= max_range_m and d[i] >= min_range_m
+        dist[i] = d[i] * max(1.0 + dist_noise[i], 0.05) if detected[i] else np.nan
+        v = (tension_n[i] if attached[i] else 0.0) + tension_noise_n[i]
+        ten[i] = v if (v >= 0.0 or v != v) else 0.0
+    _, _, direction = noisy_directions(hook_rel, dir_noise_rad, derot, 1e-9)
+    for i in range(n):
+        if not attached[i]:
+            direction[i, 0], direction[i, 1], direction[i, 2] = 0.0, 0.0, -1.0
+    return detected, bearing, dist, ten, direction

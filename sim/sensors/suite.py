@@ -16,16 +16,18 @@ runner how often to call `sample` (None: every control tick).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from mission.schema import Mission
 from sim.airframe import load_airframe
 from sim.bodies import payload_anchors_local_m, robot_start_positions
-from sim.sensors.camera import CameraParams, detect_payload
-from sim.sensors.kernels import derotation
+from sim.sensors.camera import CameraParams
+from sim.sensors.kernels import camera_and_load_cells, derotation
 from sim.sensors.lidar import LidarParams, geometric_scan, raycast_scan
-from sim.sensors.load_cell import LoadCellParams, read_load_cells
+from sim.sensors.load_cell import LoadCellParams
 from sim.state import WorldState
 
 RAYCAST_DEFAULT_RATE_HZ = 10.0
@@ -113,6 +115,25 @@ class SensorSuite:
             q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
         return derotation(q_true, q.reshape(-1, 4))
 
+    def _camera_and_load_cells(self, pos, body_z, derot, pay, anchor, state, rng):
+        """camera.detect_payload then load_cell.read_load_cells, batched: their random draws in two
+        calls (the same numbers in the same order: miss, then one normal stream split into the
+        bearing, distance, tension and direction noise) and their arithmetic in one compiled call
+        (`kernels.camera_and_load_cells`)."""
+        n, cam, lc = self.n, self.camera, self.load_cell
+        miss = rng.random(n) < cam.miss_rate
+        g = rng.standard_normal(6 * n)
+        att = np.asarray(state.attached, dtype=bool)
+        det, bearing, dist, ten, cdir = camera_and_load_cells(
+            np.ascontiguousarray(pay[None, :] - pos, dtype=float), math.radians(cam.bearing_noise_deg) * g[:2 * n].reshape(n, 2),
+            cam.distance_noise_frac * g[2 * n:3 * n], miss, np.ascontiguousarray(body_z),
+            math.sin(math.radians(0.5 * cam.fov_deg - 90.0)), float(cam.min_range_m), float(cam.max_range_m),
+            np.ascontiguousarray(derot, dtype=float),
+            np.ascontiguousarray(np.asarray(anchor, dtype=float) - np.asarray(state.hook_pos_m, dtype=float)),
+            math.radians(lc.direction_noise_deg) * g[4 * n:].reshape(n, 2), lc.noise_n * g[3 * n:4 * n],
+            np.ascontiguousarray(state.tension_n, dtype=float), att)
+        return det, bearing, dist, ten, cdir, att
+
     def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
         """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate],
         or anything with an (N, 4) `quaternion_wxyz` array such as AutopilotBank.estimates(), or None)."""
@@ -139,13 +160,10 @@ class SensorSuite:
                 scans = geometric_scan(pos, body_z, derot, self.range_m, self.lidar, rng)
             self._frame += 1
         pay = np.asarray(state.payload_pos_m, dtype=float)
-        det, bearing, dist = detect_payload(pos, body_z, derot, pay, self.camera, rng)
         anchor = getattr(state, "anchor_pos_m", None)
         if anchor is None:
             anchor = pay + self._anchor_local @ quat_xyzw_to_matrix(state.payload_quat_xyzw).T
-        ten, cdir, att = read_load_cells(np.asarray(state.hook_pos_m, dtype=float), np.asarray(anchor, dtype=float),
-                                         np.asarray(state.tension_n, dtype=float), state.attached, derot,
-                                         self.load_cell, rng)
+        det, bearing, dist, ten, cdir, att = self._camera_and_load_cells(pos, body_z, derot, pay, anchor, state, rng)
         dropped = (t < self._dropout_until).tolist()
         # Python scalars and row views once for the whole swarm (same values as float()/bool() each).
         ten_l, att_l, det_l, dist_l = ten.tolist(), att.tolist(), det.tolist(), dist.tolist()
