@@ -53,48 +53,54 @@ _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSIT
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
 _EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
 _TELEMETRY_SET = frozenset(_TELEMETRY)
+_LPN_ID, _ATTQ_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+
+
+def _field_slice(cls, first: str, last: str) -> slice:
+    """Fields first..last of `cls` in a `wire.unpack` tuple (wire order)."""
+    names = cls.ordered_fieldnames
+    return slice(names.index(first), names.index(last) + 1)
+
+
+_LPN_XYZ = _field_slice(M.MAVLink_local_position_ned_message, "x", "vz")
+_ATTQ_Q = _field_slice(M.MAVLink_attitude_quaternion_message, "q1", "q4")
 _SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
 _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
 _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 
 _NAN3 = [math.nan] * 3
-_FIELD_BIT_LIST = _POS_BITS + _VEL_BITS + _ACC_BITS
+_NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as the axis map makes them)
 
 
-def _mask_from_ned(ned_flat: list, yaw_rad, yaw_rate_rad_s) -> int:
-    """type_mask: a bit for every NED field (9 floats, position/velocity/acceleration) not finite."""
-    mask = 0
-    for bit, v in zip(_FIELD_BIT_LIST, ned_flat):
-        if not math.isfinite(v):
-            mask |= bit
+def _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s) -> tuple[list, int]:
+    """The 9 NED floats of an ENU setpoint (mission.frames' axis map on plain floats, NaN where
+    not given) and its type_mask: a bit for every one of them that is not finite, and for a
+    missing or non-finite yaw / yaw rate."""
+    out, mask = [], 0
+    for vec, bits in zip((position_m, velocity_m_s, acceleration_m_s2), (_POS_BITS, _VEL_BITS, _ACC_BITS)):
+        if vec is None:
+            out += _NED_NAN3
+            mask |= bits[0] | bits[1] | bits[2]
+            continue
+        ned = apply_axes(ENU_NED, [math.nan if x is None else float(x)
+                                   for x in (vec.tolist() if type(vec) is np.ndarray else vec)])
+        for bit, v in zip(bits, ned):
+            if not math.isfinite(v):
+                mask |= bit
+        out += ned
     if yaw_rad is None or not math.isfinite(float(yaw_rad)):
         mask |= YAW_IGNORE
     if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
         mask |= YAW_RATE_IGNORE
-    return mask
-
-
-_NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as the axis map makes them)
-
-
-def _ned_flat(position_m, velocity_m_s, acceleration_m_s2) -> list:
-    """The 9 NED floats of an ENU setpoint (mission.frames' axis map on plain floats)."""
-    out = []
-    for vec in (position_m, velocity_m_s, acceleration_m_s2):
-        if vec is None:
-            out += _NED_NAN3
-        else:
-            out += apply_axes(ENU_NED, [math.nan if x is None else float(x)
-                                        for x in (vec.tolist() if type(vec) is np.ndarray else vec)])
-    return out
+    return out, mask
 
 
 def setpoint_type_mask(position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                        yaw_rad=None, yaw_rate_rad_s=None) -> int:
     """PX4 type_mask for an ENU setpoint: a bit is set for every NED field that ends up None/NaN.
     Acceleration only -> 3135; position + velocity + acceleration + yaw -> 2048."""
-    return _mask_from_ned(_ned_flat(position_m, velocity_m_s, acceleration_m_s2), yaw_rad, yaw_rate_rad_s)
+    return _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s)[1]
 
 
 class PymavlinkLink(AutopilotLink):
@@ -240,7 +246,15 @@ class PymavlinkLink(AutopilotLink):
                 m = latest.get(mid)
                 if m is not None:
                     try:
-                        self._decode_telemetry(now_s, mid, wire.decode(data, m) if type(m) is wire.Frame else m)
+                        if type(m) is wire.Frame:
+                            if mid == _LPN_ID:        # the two 50 Hz streams: straight from the fields
+                                self._on_local_position(wire.unpack(data, m)[_LPN_XYZ])
+                                continue
+                            if mid == _ATTQ_ID:
+                                self._on_attitude(wire.unpack(data, m)[_ATTQ_Q])
+                                continue
+                            m = wire.decode(data, m)
+                        self._decode_telemetry(now_s, mid, m)
                     except (ValueError, TypeError, OverflowError):
                         stats["bad_packets"] += 1
 
@@ -277,14 +291,23 @@ class PymavlinkLink(AutopilotLink):
             self.reconnects += int(lost)
             self._request_streams(now_s)
 
+    def _on_local_position(self, v) -> None:
+        """LOCAL_POSITION_NED's x, y, z, vx, vy, vz -> ENU position and velocity."""
+        t = self.telemetry
+        t.position_m = np.array(apply_axes(ENU_NED, (float(v[0]), float(v[1]), float(v[2]))))
+        t.velocity_m_s = np.array(apply_axes(ENU_NED, (float(v[3]), float(v[4]), float(v[5]))))
+
+    def _on_attitude(self, q) -> None:
+        """ATTITUDE_QUATERNION's q1..q4 (FRD body in NED) -> ENU/FLU attitude."""
+        self._ned_frd_q = unit_quat(*q)       # floats: mission.frames' float path
+        self.telemetry.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
+
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            t.position_m = np.array(apply_axes(ENU_NED, (float(m.x), float(m.y), float(m.z))))
-            t.velocity_m_s = np.array(apply_axes(ENU_NED, (float(m.vx), float(m.vy), float(m.vz))))
+            self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            self._ned_frd_q = unit_quat(m.q1, m.q2, m.q3, m.q4)      # floats: mission.frames' float path
-            t.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
+            self._on_attitude((m.q1, m.q2, m.q3, m.q4))
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
             t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
@@ -342,8 +365,7 @@ class PymavlinkLink(AutopilotLink):
 
     def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                       yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
-        ned = _ned_flat(position_m, velocity_m_s, acceleration_m_s2)
-        mask = _mask_from_ned(ned, yaw_rad, yaw_rate_rad_s)
+        ned, mask = _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s)
         yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else math.nan
         yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
                     if not mask & YAW_RATE_IGNORE else math.nan)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import binascii
 import inspect
+import operator
 import struct
 from collections import namedtuple
 from typing import NamedTuple, Optional
@@ -57,6 +58,7 @@ class Packer:
         self.arrays = [(k, cls.array_lengths[k]) for k in order]      # numeric arrays are flattened
         self.flat = not any(cls.array_lengths)
         self.order = None if order == list(range(len(order))) else order
+        self.reorder = operator.itemgetter(*order) if self.order is not None and len(order) > 1 else None
         # only the last field an array (ATTITUDE_QUATERNION's repr_offset_q): flattened by one splat
         self.tail_array = (self.order is None and not any(cls.array_lengths[k] for k in order[:-1])
                            and cls.array_lengths[order[-1]] > 0)
@@ -71,7 +73,7 @@ class Packer:
         if len(fields) < self.n_fields:
             fields = tuple(fields) + self.defaults[len(fields):]
         if self.flat:
-            payload = self.pack(*(fields if self.order is None else [fields[k] for k in self.order]))
+            payload = self.pack(*(fields if self.reorder is None else self.reorder(fields)))
         elif self.tail_array:
             payload = self.pack(*fields[:-1], *fields[-1])
         else:

@@ -60,25 +60,36 @@ class EndpointStats:
 
 
 class _Buffered:
-    """File object for pymavlink: collects frames, flushes them as datagrams."""
+    """File object for pymavlink and the packers: collects frames (`write` is the list's
+    append), flushes them as datagrams of up to _DATAGRAM_BYTES, frames never split."""
 
     def __init__(self, transport, stats: EndpointStats):
         self.transport, self.stats = transport, stats
         self.parts: list[bytes] = []
-        self.size = 0
-
-    def write(self, buf: bytes) -> None:
-        if self.size + len(buf) > _DATAGRAM_BYTES:
-            self.flush()
-        self.parts.append(buf)
-        self.size += len(buf)
-        self.stats.tx_messages += 1
-        self.stats.tx_bytes += len(buf)
+        self.write = self.parts.append
 
     def flush(self) -> None:
-        if self.parts:
-            data = b"".join(self.parts)
-            self.parts, self.size = [], 0
+        parts = self.parts
+        if not parts:
+            return
+        total = sum(map(len, parts))
+        self.stats.tx_messages += len(parts)
+        self.stats.tx_bytes += total
+        if total <= _DATAGRAM_BYTES:
+            data = b"".join(parts)
+            parts.clear()
+            self.transport.write(data)
+            return
+        chunks, chunk, size = [], [], 0
+        for buf in parts:                # greedy: a frame that does not fit starts the next one
+            if chunk and size + len(buf) > _DATAGRAM_BYTES:
+                chunks.append(b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(buf)
+            size += len(buf)
+        chunks.append(b"".join(chunk))
+        parts.clear()
+        for data in chunks:
             self.transport.write(data)
 
 

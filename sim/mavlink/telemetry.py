@@ -203,9 +203,10 @@ class _Snapshot:
         return f"_Snapshot(t_s={self.t_s}, pos_ned={self.pos_ned}, q_ned={self.q_ned})"
 
 
-# Telemetry that needs nothing of the estimate but the snapshot (no mode, thrust, battery, ...).
+# Telemetry that needs nothing of the estimate but the snapshot (no mode, thrust, battery, ...);
+# SYSTEM_TIME needs only the clock.
 SNAPSHOT_ONLY = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-                                          "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU"))
+                                          "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU", "SYSTEM_TIME"))
 
 
 def _apply_rows(amap: tuple, rows: list) -> list:
