@@ -236,28 +236,16 @@ class DissipativeController:
         rel_now = cur_p - pay
         for k, n in enumerate(nb):
             mem[n.track_id] = (rel_now, k, t)
-        seen = {n.track_id for n in nb}
-        if len(mem) == len(seen):            # every remembered track is tracked now: none held
+        held = [(tid, v) for tid, v in mem.items() if v[0] is not rel_now]    # remembered, not tracked now
+        if not held:
             return cur_p, cur_v, np.ones(len(nb))
-        held_p, held_w = [], []
-        for tid in list(mem):
-            if tid in seen:
-                continue
-            rel, k, t_seen = mem[tid]
-            age = t - t_seen
-            p = pay + rel[k]
-            if not (0.0 <= age < hold_s) or (len(cur_p) and
-                                             np.min(np.sum((cur_p - p) ** 2, axis=1)) < NB_MERGE_M ** 2):
+        rel_h = np.array([r[k] for _, (r, k, _) in held]).reshape(-1, 3)
+        age_h = np.array([t - t_seen for _, (_, _, t_seen) in held], dtype=float)
+        pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, float(hold_s), NB_MERGE_M ** 2)
+        for (tid, _), kept in zip(held, keep.tolist()):
+            if not kept:
                 del mem[tid]
-                continue
-            held_p.append(p)
-            held_w.append(1.0 - age / hold_s)
-        if not held_p:
-            return cur_p, cur_v, np.ones(len(nb))
-        hp = np.array(held_p)
-        hv = np.tile(np.asarray(pay_v, dtype=float), (len(held_p), 1))
-        return (np.vstack([cur_p, hp]), np.vstack([cur_v, hv]),
-                np.concatenate([np.ones(len(nb)), np.array(held_w)]))
+        return pts, vel, w
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         """The law (compiled: kernels.dissipative_step; compute_numpy is the same law in numpy,

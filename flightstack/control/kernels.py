@@ -492,3 +492,50 @@ def formation_consensus(rel, vj, keep, v, slots, d, i, k_c, c_c):
         out[c] = k_c * out[c]
         out[3 + c] = c_c * out[3 + c]
     return out
+
+
+@njit(cache=True)
+def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
+    """Tracked neighbours (weight 1) plus the held ones: lost tracks at pay + rel while
+    0 <= age < hold_s, weight 1 - age/hold_s, dropped (keep False) once aged out or a track is
+    closer than sqrt(merge2) (numpy's min of the rows' sums of squares). Returns stacked
+    (points, velocities (held: pay_v), weights, keep)."""
+    m = cur_p.shape[0]
+    nh = rel_h.shape[0]
+    keep = np.zeros(nh, dtype=np.bool_)
+    hp = np.empty((nh, 3))
+    hw = np.empty(nh)
+    k = 0
+    for r in range(nh):
+        age = age_h[r]
+        for c in range(3):
+            hp[k, c] = pay[c] + rel_h[r, c]
+        if not (0.0 <= age < hold_s):
+            continue
+        if m:
+            dmin = math.inf
+            nan = False
+            for j in range(m):
+                e0 = cur_p[j, 0] - hp[k, 0]
+                e1 = cur_p[j, 1] - hp[k, 1]
+                e2 = cur_p[j, 2] - hp[k, 2]
+                s = e0 * e0 + e1 * e1 + e2 * e2
+                if s != s:
+                    nan = True
+                elif s < dmin:
+                    dmin = s
+            if not nan and dmin < merge2:
+                continue
+        keep[r] = True
+        hw[k] = 1.0 - age / hold_s
+        k += 1
+    pts = np.empty((m + k, 3))
+    vel = np.empty((m + k, 3))
+    w = np.ones(m + k)
+    pts[:m] = cur_p
+    vel[:m] = cur_v
+    for r in range(k):
+        pts[m + r] = hp[r]
+        vel[m + r] = pay_v
+        w[m + r] = hw[r]
+    return pts, vel, w, keep

@@ -15,6 +15,7 @@ q_0 = payload_ref + node_offset e_z (cable geometry + controller.node_height_m, 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -48,6 +49,7 @@ class ReferenceGenerator:
         self.dt_s = 1.0 / c.control_rate_hz
         self.t0_s = c.transport_start_s
         self.node_offset_m = float(node_offset_m)
+        self._off = np.array([0.0, 0.0, self.node_offset_m])
         self.v_max = min(c.max_speed_m_s, MAX_SPEED_M_S)
         self.a_max = c.max_accel_m_s2
         self.j_max = c.max_jerk_m_s3
@@ -149,11 +151,10 @@ class ReferenceGenerator:
     def sample(self, t_s: float) -> ReferenceSample:
         """Reference at mission time t_s (the last fixed step at or before t_s)."""
         if t_s == t_s:                               # NaN clock: stay where we are
-            n_target = int(np.floor((t_s - self.t0_s) / self.dt_s + 1e-9))
+            n_target = math.floor((t_s - self.t0_s) / self.dt_s + 1e-9)
             while self._step < n_target:
                 self._advance_one()
-        off = np.array([0.0, 0.0, self.node_offset_m])
-        return ReferenceSample(t_s=t_s, q0_m=self._pos + off, q0_vel_m_s=self._vel.copy(),
+        return ReferenceSample(t_s=t_s, q0_m=self._pos + self._off, q0_vel_m_s=self._vel.copy(),
                                q0_acc_m_s2=self._acc.copy(), payload_ref_m=self._pos.copy())
 
     @property
