@@ -60,3 +60,13 @@ def test_batched_camera_and_load_cells_equal_the_per_sensor_models():
         n_det += int(det.sum())
         n_rel += int((~att).sum())
     assert n_det > 100 and n_rel > 20          # detections and released cables were compared
+
+
+def test_single_quaternion_matrix_equals_the_batched_one():
+    from sim.sensors.suite import quat_xyzw_to_matrix
+    rng = np.random.default_rng(8)
+    qs = rng.normal(size=(3000, 4)) * rng.uniform(0.5, 2.0, (3000, 1))
+    batched = quat_xyzw_to_matrix(qs)
+    for q, m in zip(qs, batched):
+        assert quat_xyzw_to_matrix(q).tobytes() == m.tobytes()
+    assert abs(np.linalg.det(batched[0]) - 1.0) < 1e-12

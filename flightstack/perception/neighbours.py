@@ -133,6 +133,10 @@ class NeighbourTracker:
         self.merge_m = float(merge_m)
         self.backend = backend
         self._r = np.eye(3) * self.meas_sigma_m ** 2
+        # The compiled update's parameters (track_kernels' cfg layout), fixed at construction.
+        self._cfg = np.array([self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits,
+                              self.timeout_s, self.tentative_timeout_s, self.merge_m, self.range_m,
+                              self.meas_sigma_m ** 2, self.init_speed_sigma_m_s ** 2], dtype=float)
         # Track table (row = track): state, covariance, bookkeeping, in buffers of which the first
         # _n rows are in use (the attributes ids, x, P, ... are views of those rows).
         self._n = 0
@@ -245,9 +249,7 @@ class NeighbourTracker:
         self._reserve(self._n + len(pts))
         if not pts.flags.c_contiguous:
             pts = np.ascontiguousarray(pts)
-        cfg = np.array([self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits,   # as set now
-                        self.timeout_s, self.tentative_timeout_s, self.merge_m, self.range_m,
-                        self.meas_sigma_m ** 2, self.init_speed_sigma_m_s ** 2], dtype=float)
+        cfg = self._cfg
         tab = (self._ids, self._x, self._P, self._born_t_s, self._last_t_s, self._hits, self._confirmed)
         status, n, next_id, z, sel, sel_ids = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own,
                                                          self._own, t, self._t_s, cfg, self._r)

@@ -76,6 +76,9 @@ class PayloadTracker:
         self._last_camera_t_s = -math.inf
         self.rejected = 0
         self._xb, self._pb = np.zeros((1, 6)), np.zeros((1, 6, 6))    # "compiled": x, P are their rows
+        # payload_step's parameters, fixed at construction
+        self._cfg = np.array([self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s,
+                              self.gate_chi2, float(self.reinit_after_rejects), self.init_speed_sigma_m_s ** 2])
 
     def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
         """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
@@ -137,11 +140,9 @@ class PayloadTracker:
         b = _DOWN if not detected else det.bearing_unit
         if type(b) is not np.ndarray or b.dtype != np.float64:
             b = np.asarray(b, dtype=float)
-        cfg = (self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s, self.gate_chi2,
-               float(self.reinit_after_rejects), self.init_speed_sigma_m_s ** 2)
         ev = payload_step(self._xb, self._pb, self.x is not None, predict, f, q, own, detected, b,
                           float(det.distance_m) if detected else math.nan, self._t_s, self._last_camera_t_s,
-                          self._rejects_in_row, np.array(cfg))
+                          self._rejects_in_row, self._cfg)
         if ev == PAYLOAD_NONE:
             return
         if ev == PAYLOAD_REJECTED:

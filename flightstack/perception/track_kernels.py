@@ -22,7 +22,7 @@ from numba import njit
 from flightstack.perception.kernels import _update_row, close_pairs, cv_predict, nearest_assignment, scan_centres
 
 DONE, NEEDS_ASSIGNMENT = 0, 1
-# cfg vector layout (built by NeighbourTracker._update_compiled)
+# cfg vector layout (NeighbourTracker._cfg, built at construction)
 CLUSTER_RADIUS, CENTROID_OFFSET, GATE, CONFIRM_HITS, TIMEOUT, TENTATIVE_TIMEOUT, MERGE, RANGE, P0_POS, P0_VEL = range(10)
 
 

@@ -37,6 +37,14 @@ def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (x, y, z, w; normalised here) -> (..., 3, 3) rotation matrices, as
     scipy's Rotation.from_quat(q).as_matrix() (the test checks) without its per-call overhead."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):       # one quaternion: the same operations on Python floats (no array temporaries)
+        s = math.sqrt(float(np.einsum("i,i->", q, q)))
+        x, y, z, w = (v / s for v in q.tolist())
+        xx, yy, zz, ww = x * x, y * y, z * z, w * w
+        xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+        return np.array([[xx - yy - zz + ww, 2 * (xy - zw), 2 * (xz + yw)],
+                         [2 * (xy + zw), -xx + yy - zz + ww, 2 * (yz - xw)],
+                         [2 * (xz - yw), 2 * (yz + xw), -xx - yy + zz + ww]])
     q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz, ww = x * x, y * y, z * z, w * w
