@@ -42,8 +42,11 @@ def scans(seed: int, steps: int = 400):
             yield LidarScan(t, pts), own, t
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_compiled_update_equals_stepwise_bit_for_bit(seed, monkeypatch):
+@pytest.mark.parametrize("seed, sweep_max", [(1, 2048), (2, 2048), (3, 2048), (4, 24)])
+def test_compiled_update_equals_stepwise_bit_for_bit(seed, sweep_max, monkeypatch):
+    """sweep_max 24: scans above 24 points take the stepwise path in the batched tracker too, so
+    it switches between its two paths on one track table."""
+    monkeypatch.setattr(neighbours_mod, "SWEEP_MAX_POINTS", sweep_max)
     calls = []
     lsa = neighbours_mod.linear_sum_assignment
     monkeypatch.setattr(neighbours_mod, "linear_sum_assignment", lambda c: calls.append(1) or lsa(c))

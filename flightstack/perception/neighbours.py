@@ -147,6 +147,7 @@ class NeighbourTracker:
         self._last_t_s = np.zeros(0)
         self._hits = np.zeros(0, dtype=np.int64)
         self._confirmed = np.zeros(0, dtype=bool)
+        self._z, self._sel_ids = np.zeros((0, 3)), np.zeros(0, dtype=np.int64)   # compiled path's outputs
         self._next_id = 1
         self._t_s: float | None = None
         self._own = np.zeros(3)
@@ -166,7 +167,9 @@ class NeighbourTracker:
         return self._n
 
     def _reserve(self, rows: int) -> None:
-        """Room for `rows` tracks in the table buffers (doubling)."""
+        """Room for `rows` tracks in the table buffers and the selection's id buffer (doubling)."""
+        if len(self._sel_ids) < rows:
+            self._sel_ids = np.zeros(max(rows, 2 * len(self._sel_ids), 16), dtype=np.int64)
         cap = len(self._ids)
         if rows <= cap:
             return
@@ -247,21 +250,23 @@ class NeighbourTracker:
                 f, q = cv_model(t - prev, self.accel_var)
                 predict = True
         self._reserve(self._n + len(pts))
+        if len(self._z) < len(pts):
+            self._z = np.zeros((max(len(pts), 2 * len(self._z)), 3))
         if not pts.flags.c_contiguous:
             pts = np.ascontiguousarray(pts)
         cfg = self._cfg
         tab = (self._ids, self._x, self._P, self._born_t_s, self._last_t_s, self._hits, self._confirmed)
-        status, n, next_id, z, sel, sel_ids = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own,
-                                                         self._own, t, self._t_s, cfg, self._r)
+        status, n, next_id, sel, c = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own, self._own, t,
+                                                self._t_s, cfg, self._r, self._z, self._sel_ids)
         if status == NEEDS_ASSIGNMENT:
-            x = self._x[:n]
+            x, z = self._x[:n], self._z[:c].copy()
             cost = np.linalg.norm(x[:, None, :3] - z[None, :, :], axis=2)
             rows, cols = linear_sum_assignment(cost)
-            n, next_id, sel, sel_ids = track_finish(*tab, n, next_id, z, rows.astype(np.int64),
-                                                    cols.astype(np.int64), cost[rows, cols], t, self._t_s,
-                                                    self._own, cfg, self._r)
+            n, next_id, sel = track_finish(*tab, n, next_id, z, rows.astype(np.int64), cols.astype(np.int64),
+                                           cost[rows, cols], t, self._t_s, self._own, cfg, self._r, self._sel_ids)
         self._n, self._next_id = n, next_id
-        self._out = list(map(Neighbour, sel_ids.tolist(), list(sel[:, :3]), list(sel[:, 3:6]), sel[:, 6].tolist()))
+        self._out = list(map(Neighbour, self._sel_ids[:len(sel)].tolist(), list(sel[:, :3]), list(sel[:, 3:6]),
+                             sel[:, 6].tolist()))
         return list(self._out)
 
     def _associate(self, z: np.ndarray, t: float) -> None:

@@ -118,11 +118,12 @@ def _prune(n, ids, x, P, born, last, hits, conf, t_s, cfg):
 
 
 @njit(cache=True)
-def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, cfg, R):
+def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, cfg, R,
+                 sel_ids):
     """Apply an assignment (rows[j] <- z[cols[j]] within the gate: Kalman update, one more hit, seen
     now, confirmed at CONFIRM_HITS), start tentative tracks on the unused measurements, prune, and
-    select the confirmed tracks within range of own. Returns (n, next_id, sel (k, 7) = [x, age_s],
-    sel_ids (k,)), the selection in row order (= track-id order)."""
+    select the confirmed tracks within range of own. Returns (n, next_id, sel (k, 7) = [x, age_s])
+    with the selected ids in sel_ids[:k], the selection in row order (= track-id order)."""
     used = np.zeros(z.shape[0], dtype=np.bool_)
     for j in range(rows.shape[0]):
         if dist[j] <= cfg[GATE]:
@@ -159,7 +160,6 @@ def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, d
             ok[r] = True
             k += 1
     sel = np.empty((k, 7))
-    sel_ids = np.empty(k, dtype=np.int64)
     j = 0
     for r in range(n):
         if ok[r]:
@@ -168,18 +168,19 @@ def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, d
             sel[j, 6] = t_age_s - last[r]
             sel_ids[j] = ids[r]
             j += 1
-    return n, next_id, sel, sel_ids
+    return n, next_id, sel
 
 
 @njit(cache=True)
 def track_step(ids, x, P, born, last, hits, conf, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s,
-               cfg, R):
+               cfg, R, z_out, sel_ids):
     """One tracker update. predict False: no prediction with F, Q (first call, time not
     advancing or no tracks); pts (k, 3) the scan's returns (none: coast). own_in is this update's own position: when it is finite
     it is copied into own (the last good one), else the scan cannot be placed and is ignored.
-    Buffers need room for n + len(pts) rows. Returns (status, n, next_id, z, sel, sel_ids):
-    status DONE with track_finish's results, or NEEDS_ASSIGNMENT (predicted, nothing else
-    changed) with the measurements z for the caller's assignment solver."""
+    Buffers need room for n + len(pts) rows (table, sel_ids) and len(pts) rows (z_out). Returns
+    (status, n, next_id, sel, c): status DONE with track_finish's results (c = len(sel)), or
+    NEEDS_ASSIGNMENT (predicted, nothing else changed) with the c measurements in z_out[:c] for
+    the caller's assignment solver. (Few returned arrays: each costs a boxing per call.)"""
     empty_i = np.zeros(0, dtype=np.int64)
     if predict:
         cv_predict(x[:n], P[:n], F, Q)
@@ -191,9 +192,10 @@ def track_step(ids, x, P, born, last, hits, conf, n, next_id, predict, F, Q, pts
     if n > 0 and z.shape[0] > 0:
         rows, cols, dist, simple = nearest_assignment(x[:n], z)
         if not simple:
-            return NEEDS_ASSIGNMENT, n, next_id, z, np.zeros((0, 7)), empty_i
+            z_out[:z.shape[0]] = z
+            return NEEDS_ASSIGNMENT, n, next_id, np.zeros((0, 7)), z.shape[0]
     else:
         rows, cols, dist = empty_i, empty_i, np.zeros(0)
-    n, next_id, sel, sel_ids = track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist,
-                                            t_s, t_age_s, own, cfg, R)
-    return DONE, n, next_id, z, sel, sel_ids
+    n, next_id, sel = track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist,
+                                   t_s, t_age_s, own, cfg, R, sel_ids)
+    return DONE, n, next_id, sel, sel.shape[0]
