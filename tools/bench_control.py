@@ -1,10 +1,12 @@
-"""Cost of one dissipative outer-loop step for one robot, by number of perceived neighbours,
-and of the one-off designed-formation computation (shared by all robots of a swarm).
+"""Cost of one outer-loop step for one robot, by number of perceived neighbours, and of the
+one-off designed-formation computation (shared by all robots of a swarm).
 
     PYTHONPATH=. python tools/bench_control.py [--repeat 2000]
 
-Prints CPU microseconds (process time: robust to a loaded machine) per `DissipativeController.compute` for 6, 100 and 500 neighbours (the
-law is O(neighbours) per robot, vectorised with numpy; no O(n^2) over the swarm at run time).
+Prints CPU microseconds (process time: robust to a loaded machine; best of 3) per `compute` of the
+dissipative law (one numba kernel per step, control/kernels.py) and of the two baselines for 6,
+100 and 500 neighbours (O(neighbours) per robot; no O(n^2) over the swarm at run time), and per
+ruckig reference step (`ReferenceGenerator.sample` advancing one control period).
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import time
 import numpy as np
 
 from flightstack.control import design_for, make_reference
+from flightstack.control.baselines import FormationController, PayloadLeaderController
 from flightstack.control.dissipative import DissipativeController, resolve_gains
 from flightstack.control.types import Neighbour, Observation
 from mission.loader import parse_mission
@@ -26,35 +29,67 @@ def mission(n: int):
         sensors={"lidar_range_m": 1e3}, goals=[{"type": "lift", "altitude_m": 5.0}]))
 
 
-def bench(n_neighbours: int, repeat: int) -> tuple[float, float]:
+def _per_call(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.process_time()
+        for k in range(repeat):
+            fn(k)
+        best = min(best, (time.process_time() - t0) / repeat)
+    return best
+
+
+def bench(n_neighbours: int, repeat: int) -> dict:
     m = mission(n_neighbours + 1)
     t0 = time.process_time()
     design_for(m, resolve_gains(m, 1))
-    t_design = time.process_time() - t0
-    c = DissipativeController(m, 1)
+    out = {"design, once (ms)": (time.process_time() - t0) * 1e3}
     ref = make_reference(m).sample(20.0)
     rng = np.random.default_rng(0)
     pos = m.robot_start_positions() + [0.0, 0.0, 3.0]
     nbs = [Neighbour(k, pos[k] + rng.normal(0, 0.05, 3), rng.normal(0, 0.1, 3)) for k in range(1, n_neighbours + 1)]
     obs = Observation(0.0, pos[0], np.zeros(3), nbs, np.array([0.0, 0.0, 1.0]), np.zeros(3),
                       np.array([0.0, 0.0, -5.0]), True)
-    for _ in range(20):
-        c.compute(obs, ref)
-    t0 = time.process_time()
-    for k in range(repeat):
-        obs.t_s = 0.02 * k
-        c.compute(obs, ref)
-    return (time.process_time() - t0) / repeat, t_design
+    for name, cls in (("dissipative (us)", DissipativeController), ("formation (us)", FormationController),
+                      ("leader (us)", PayloadLeaderController)):
+        c = cls(m, 1)
+        for _ in range(20):
+            c.compute(obs, ref)
+
+        def step(k, c=c):
+            obs.t_s = 0.02 * k
+            c.compute(obs, ref)
+        out[name] = _per_call(step, repeat) * 1e6
+    return out
+
+
+def bench_reference(repeat: int) -> float:
+    """Per sample() that advances ruckig by one control period (a 10 m move, mid-course)."""
+    m = parse_mission(dict(name="bench_ref", payload={"mass_kg": 2.0, "size_m": [0.5, 0.5, 0.3]},
+                           robots={"count": 4, "layout": "disc", "spacing_m": 2.0},
+                           goals=[{"type": "lift", "altitude_m": 3.0}, {"type": "goto", "position_m": [400.0, 0, 3.0]}]))
+    gen = make_reference(m)
+    dt = 1.0 / m.controller.control_rate_hz
+    t0 = m.controller.transport_start_s + 30.0
+    gen.sample(t0)
+    state = {"t": t0}
+
+    def step(k):
+        state["t"] += dt
+        gen.sample(state["t"])
+    return _per_call(step, repeat) * 1e6
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=2000)
     args = ap.parse_args()
-    print(f"{'neighbours':>10} {'compute (us)':>13} {'design, once (ms)':>18}")
-    for n in (6, 100, 500):
-        per, design = bench(n, args.repeat)
-        print(f"{n:>10} {per * 1e6:>13.1f} {design * 1e3:>18.1f}")
+    rows = {n: bench(n, args.repeat) for n in (6, 100, 500)}
+    cols = list(rows[6])
+    print(f"{'neighbours':>10} " + " ".join(f"{c:>18}" for c in cols))
+    for n, r in rows.items():
+        print(f"{n:>10} " + " ".join(f"{r[c]:>18.1f}" for c in cols))
+    print(f"reference sample, one ruckig step: {bench_reference(args.repeat):.1f} us")
 
 
 if __name__ == "__main__":

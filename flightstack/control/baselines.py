@@ -41,7 +41,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from flightstack.control.design import FormationDesign
-from flightstack.control.kernels import formation_candidates, formation_consensus
+from flightstack.control.kernels import formation_candidates, formation_consensus, warm_up
 from flightstack.control.dissipative import THRUST_MAX_FRACTION, THRUST_MIN_FRACTION, resolve_gains
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
@@ -121,6 +121,7 @@ class _Baseline:
         self.g = mission.world.gravity_m_s2
         self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
         self._tan_tilt = math.tan(self.tilt_max_rad)
+        warm_up()
 
     _f_filt = None          # low-passed cable force (3 floats)
     _f_t = None

@@ -173,6 +173,7 @@ class DissipativeController:
                                 HOLD_TAU_S, CENTRE_TAU_S, CENTRE_MAX_M, HOR_HOLD_SHARE, THRUST_MAX_FRACTION,
                                 THRUST_MIN_FRACTION], dtype=float)
         self._dt = 0.0
+        K.warm_up()
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
 
     def hanging_factor(self, payload_ref_m) -> float:

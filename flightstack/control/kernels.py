@@ -539,3 +539,24 @@ def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
         vel[m + r] = pay_v
         w[m + r] = hw[r]
     return pts, vel, w, keep
+
+
+_WARM = []
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel here once per process, with the argument
+    types the controllers pass, when the first controller is built: otherwise the first
+    transport step would stall for the compile (seconds on a fresh checkout, while the
+    autopilot's offboard stream waits)."""
+    if _WARM:
+        return
+    z3, p0 = np.zeros(3), np.zeros((0, 3))
+    dissipative_step(z3, z3, p0, p0, np.ones(0), z3, z3, z3, z3, z3, z3, np.zeros(0), z3, 0.0, 1.0, 0.0, 0.0,
+                     0.0, True, np.ones(13), np.ones(27), np.zeros(N_STATE))
+    hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1),
+                    1.0, 0.36)
+    d = np.eye(3)
+    keep, rel, _, _ = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
+    formation_consensus(rel, np.ones((1, 3)), keep, z3, np.zeros(len(keep), dtype=np.int64), d, 0, 1.0, 1.0)
+    _WARM.append(True)
