@@ -204,8 +204,8 @@ def test_batched_swarm_snapshot_equals_the_per_vehicle_one(rows_float_max, monke
     """Endpoints on a real AutopilotBank share one pass over its estimate arrays per tick (plain
     floats for small swarms, numpy for large ones); every vehicle's snapshot (and so every
     telemetry frame) is the per-vehicle one, float for float."""
-    import sim.mavlink.telemetry as telemetry
-    monkeypatch.setattr(telemetry, "ROWS_FLOAT_MAX", rows_float_max)
+    import sim.mavlink.snapshot as snapshot
+    monkeypatch.setattr(snapshot, "ROWS_FLOAT_MAX", rows_float_max)
     from sim.airframe import load_airframe
     from sim.autopilot.bank import AutopilotBank
     from sim.mavlink.telemetry import ID, TelemetryEncoder

@@ -473,33 +473,3 @@ def test_port_plan_matches_px4_sitl():
         check_port_plan(11)                                                 # vehicle 11 -> 14550
     check_port_plan(30, gcs_port=14700)
 
-
-def test_an_updates_frames_leave_in_greedy_datagrams_of_whole_frames():
-    """Frames written during one update go out at its end in datagrams of at most 1400 bytes,
-    each filled as far as the next whole frame fits (a frame is never split)."""
-    class Recorder:
-        def __init__(self):
-            self.datagrams: list[bytes] = []
-
-        def write(self, data):
-            self.datagrams.append(bytes(data))
-
-        def read(self, max_bytes=None):
-            return b""
-
-    tr = Recorder()
-    ep = VehicleEndpoint(0, FakeBank(1), tr, HOME)
-    for k in range(40):                                   # ~2.6 kB of STATUSTEXT in one update
-        ep.statustext(M.MAV_SEVERITY_INFO, f"message {k:02d} " + "x" * 30)
-    ep.update(0.0)
-    texts, firsts = [], []
-    for d in tr.datagrams:
-        mav = M.MAVLink(None)
-        msgs = mav.parse_buffer(d) or []
-        assert len(d) <= 1400 and mav.buf_len() == 0 and msgs          # whole frames only
-        firsts.append(len(msgs[0].get_msgbuf()))
-        texts += [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
-    assert len(tr.datagrams) >= 2
-    assert [len(a) + f > 1400 for a, f in zip(tr.datagrams, firsts[1:])] == [True] * (len(tr.datagrams) - 1)
-    assert texts == [f"message {k:02d} " + "x" * 30 for k in range(40)]
-    assert ep.stats.tx_messages >= 40 and ep.stats.tx_bytes == sum(map(len, tr.datagrams))

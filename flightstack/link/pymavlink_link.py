@@ -70,6 +70,7 @@ _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 
 _NAN3 = [math.nan] * 3
+_GROUP_BITS = tuple((bits, bits[0] | bits[1] | bits[2]) for bits in (_POS_BITS, _VEL_BITS, _ACC_BITS))
 _NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as the axis map makes them)
 
 
@@ -78,10 +79,10 @@ def _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rat
     not given) and its type_mask: a bit for every one of them that is not finite, and for a
     missing or non-finite yaw / yaw rate."""
     out, mask = [], 0
-    for vec, bits in zip((position_m, velocity_m_s, acceleration_m_s2), (_POS_BITS, _VEL_BITS, _ACC_BITS)):
+    for vec, (bits, group) in zip((position_m, velocity_m_s, acceleration_m_s2), _GROUP_BITS):
         if vec is None:
             out += _NED_NAN3
-            mask |= bits[0] | bits[1] | bits[2]
+            mask |= group
             continue
         ned = apply_axes(ENU_NED, [math.nan if x is None else float(x)
                                    for x in (vec.tolist() if type(vec) is np.ndarray else vec)])

@@ -61,12 +61,18 @@ _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 # type_mask bits 0..8 -> which of x..afz are ignored; (offset, name, limit) of the three groups
 _IGNORED = [tuple(bool((bits >> k) & 1) for k in range(9)) for bits in range(512)]
 _GROUPS = ((0, "position", MAX_POS_M), (3, "velocity", MAX_VEL_M_S), (6, "acceleration", MAX_ACC_M_S2))
+# type_mask bits 0..8 -> (the groups with an enabled field, which groups are wholly ignored)
+_PLAN = [(tuple(g for g in _GROUPS if (bits >> g[0]) & 7 != 7), tuple((bits >> k) & 7 == 7 for k in (0, 3, 6)))
+         for bits in range(512)]
 
 
 def _enu3(v: list, k: int) -> tuple:
     """`tuple(apply_axes(ENU_NED, v[k:k + 3]))` without the slice and the list."""
     return (v[k + _J0] if _S0 > 0 else -v[k + _J0], v[k + _J1] if _S1 > 0 else -v[k + _J1],
             v[k + _J2] if _S2 > 0 else -v[k + _J2])
+
+
+_NAN_ENU3 = _enu3([math.nan] * 3, 0)      # what _enu3 makes of a wholly ignored group
 
 
 def decode_local_ned(msg, heading_ned_rad: float = math.nan) -> tuple[Optional[OffboardSetpoint], str]:
@@ -102,7 +108,8 @@ def decode_local_ned_fields(frame: int, type_mask: int, raw: tuple, yaw_f: float
             break
     else:
         return None, "every enabled field is NaN"
-    for k, name, lim in _GROUPS:
+    checked, ignored_groups = _PLAN[lin_bits]
+    for k, name, lim in checked:       # a wholly ignored group is all NaN: its sum is 0, it passes
         if not _sq_norm(lin[k], lin[k + 1], lin[k + 2]) <= lim * lim:
             return None, f"absurd {name} {lin[k:k + 3]}"
     yaw = float(yaw_f) if not mask & IGNORE_YAW else math.nan
@@ -116,8 +123,13 @@ def decode_local_ned_fields(frame: int, type_mask: int, raw: tuple, yaw_f: float
         for k in (3, 6):
             f, r = lin[k], lin[k + 1]
             lin[k], lin[k + 1] = c * f - s_ * r, s_ * f + c * r
+        pos, vel, acc = _enu3(lin, 0), _enu3(lin, 3), _enu3(lin, 6)
+    else:
+        pos = _NAN_ENU3 if ignored_groups[0] else _enu3(lin, 0)
+        vel = _NAN_ENU3 if ignored_groups[1] else _enu3(lin, 3)
+        acc = _NAN_ENU3 if ignored_groups[2] else _enu3(lin, 6)
     return OffboardSetpoint(
-        _enu3(lin, 0), _enu3(lin, 3), _enu3(lin, 6),
+        pos, vel, acc,
         frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,
         # NED yaw rate turns about down, ENU about up: same physical rotation, opposite sign
         -yaw_rate if yaw_rate == yaw_rate else math.nan,
