@@ -65,14 +65,13 @@ def cluster_sums(points, labels, n):
 
 
 @njit(cache=True)
-def _inv3(S):
-    """Inverse of a 3x3 matrix by cofactors (S is an innovation covariance: symmetric, positive
-    definite, well conditioned; agrees with LAPACK's inverse, which filterpy uses, to ~1e-15)."""
+def _inv3(S, out):
+    """Inverse of a 3x3 matrix by cofactors into out (S is an innovation covariance: symmetric,
+    positive definite, well conditioned; agrees with LAPACK's inverse, which filterpy uses, to ~1e-15)."""
     c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
     c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
     c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
     det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
-    out = np.empty((3, 3))
     out[0, 0] = c00 / det
     out[1, 0] = c01 / det
     out[2, 0] = c02 / det
@@ -85,16 +84,25 @@ def _inv3(S):
     return out
 
 
+UPDATE_WS = 129      # scratch floats of one _update_row
+
+
 @njit(cache=True)
-def _update_row(x, p, z, R, gate_chi2):
+def _update_row(x, p, z, R, gate_chi2, ws):
     """One position measurement into x (6,), p (6, 6) in place, unless its normalised innovation
-    y' S^-1 y exceeds gate_chi2. Returns that chi-square value."""
-    S = np.empty((3, 3))
+    y' S^-1 y exceeds gate_chi2. Returns that chi-square value. ws: UPDATE_WS scratch floats
+    (the temporaries live there: one allocation per kernel call, not seven per update)."""
+    S = ws[0:9].reshape((3, 3))
+    si = ws[9:18].reshape((3, 3))
+    y = ws[18:21]
+    K = ws[21:39].reshape((6, 3))
+    A = ws[39:75].reshape((6, 6))
+    AP = ws[75:111].reshape((6, 6))
+    KR = ws[111:129].reshape((6, 3))
     for a in range(3):
         for b in range(3):
             S[a, b] = p[a, b] + R[a, b]
-    si = _inv3(S)
-    y = np.empty(3)
+    _inv3(S, si)
     for a in range(3):
         y[a] = z[a] - x[a]
     chi2 = 0.0
@@ -103,7 +111,7 @@ def _update_row(x, p, z, R, gate_chi2):
             chi2 += y[a] * si[a, b] * y[b]
     if chi2 > gate_chi2:
         return chi2
-    K = np.empty((6, 3))                   # K = P H' S^-1 (P H' = P[:, :3])
+    # K = P H' S^-1 (P H' = P[:, :3])
     for a in range(6):
         for b in range(3):
             acc = 0.0
@@ -112,18 +120,16 @@ def _update_row(x, p, z, R, gate_chi2):
             K[a, b] = acc
     for a in range(6):
         x[a] += K[a, 0] * y[0] + K[a, 1] * y[1] + K[a, 2] * y[2]
-    A = np.empty((6, 6))                   # I - K H
+    # A = I - K H
     for a in range(6):
         for b in range(6):
             A[a, b] = (1.0 if a == b else 0.0) - (K[a, b] if b < 3 else 0.0)
-    AP = np.empty((6, 6))
     for a in range(6):
         for b in range(6):
             acc = 0.0
             for c in range(6):
                 acc += A[a, c] * p[c, b]
             AP[a, b] = acc
-    KR = np.empty((6, 3))
     for a in range(6):
         for b in range(3):
             acc = 0.0
@@ -145,14 +151,15 @@ def _update_row(x, p, z, R, gate_chi2):
 @njit(cache=True)
 def cv_update_rows(x, P, rows, z, R):
     """In place: position measurement z[j] (R (3, 3)) into state x[rows[j]] (6,), P[rows[j]] (6, 6)."""
+    ws = np.empty(UPDATE_WS)
     for j in range(rows.shape[0]):
-        _update_row(x[rows[j]], P[rows[j]], z[j], R, np.inf)
+        _update_row(x[rows[j]], P[rows[j]], z[j], R, np.inf, ws)
 
 
 @njit(cache=True)
 def cv_gated_update(x, P, z, R, gate_chi2):
     """In place: one gated position measurement into x (6,), P (6, 6); True if accepted."""
-    return not (_update_row(x, P, z, R, gate_chi2) > gate_chi2)
+    return not (_update_row(x, P, z, R, gate_chi2, np.empty(UPDATE_WS)) > gate_chi2)
 
 
 @njit(cache=True)
@@ -283,10 +290,11 @@ def camera_measurement(own, bearing, distance, distance_frac, bearing_sigma_rad,
 def apply_assignment(x, P, hits, last_t_s, confirmed, rows, cols, dist, z, R, gate_m, t_s, confirm_hits, used):
     """For each assigned pair within gate_m: Kalman update of track rows[j] with z[cols[j]] (as
     cv_update_rows), one more hit, last seen now, confirmed once it has confirm_hits; used[cols[j]]."""
+    ws = np.empty(UPDATE_WS)
     for j in range(rows.shape[0]):
         if dist[j] <= gate_m:
             r = rows[j]
-            _update_row(x[r], P[r], z[cols[j]], R, np.inf)
+            _update_row(x[r], P[r], z[cols[j]], R, np.inf, ws)
             hits[r] += 1
             last_t_s[r] = t_s
             if hits[r] >= confirm_hits:
@@ -351,7 +359,7 @@ def payload_step(x, P, has_track, predict, F, Q, own, detected, bearing, distanc
     if not has_track or t_s - last_camera_t_s > cfg[3]:
         _payload_init(x[0], P[0], z, R, cfg[6])
         return PAYLOAD_INIT
-    if not (_update_row(x[0], P[0], z, R, cfg[4]) > cfg[4]):
+    if not (_update_row(x[0], P[0], z, R, cfg[4], np.empty(UPDATE_WS)) > cfg[4]):
         return PAYLOAD_ACCEPTED
     if rejects_in_row + 1 >= cfg[5]:
         _payload_init(x[0], P[0], z, R, cfg[6])

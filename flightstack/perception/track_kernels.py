@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from flightstack.perception.kernels import _update_row, close_pairs, cv_predict, nearest_assignment, scan_centres
+from flightstack.perception.kernels import UPDATE_WS, _update_row, close_pairs, cv_predict, nearest_assignment, scan_centres
 
 DONE, NEEDS_ASSIGNMENT = 0, 1
 # cfg vector layout (NeighbourTracker._cfg, built at construction)
@@ -125,10 +125,11 @@ def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, d
     select the confirmed tracks within range of own. Returns (n, next_id, sel (k, 7) = [x, age_s])
     with the selected ids in sel_ids[:k], the selection in row order (= track-id order)."""
     used = np.zeros(z.shape[0], dtype=np.bool_)
+    ws = np.empty(UPDATE_WS)
     for j in range(rows.shape[0]):
         if dist[j] <= cfg[GATE]:
             r = rows[j]
-            _update_row(x[r], P[r], z[cols[j]], R, np.inf)
+            _update_row(x[r], P[r], z[cols[j]], R, np.inf, ws)
             hits[r] += 1
             last[r] = t_s
             if hits[r] >= cfg[CONFIRM_HITS]:
