@@ -81,8 +81,8 @@ def geometric_scan(pos_m, body_z, derot, range_m, p: LidarParams, rng: np.random
     k = p.points_per_target
     if src.size == 0:
         return [np.zeros((0, 3)) for _ in range(n)]
-    u_rho = rng.random((src.size, k))
-    u_phi = rng.random((src.size, k))
+    u = rng.random(2 * src.size * k)        # = random((P, k)) twice: the same numbers, one call
+    u_rho, u_phi = u[:src.size * k].reshape(src.size, k), u[src.size * k:].reshape(src.size, k)
     g_noise = rng.standard_normal((src.size, k))
     pts = reflector_points(rel, d, src, np.ascontiguousarray(derot), float(p.reflector_radius_m), float(p.noise_m),
                            u_rho, u_phi, g_noise)

@@ -177,12 +177,12 @@ class SensorSuite:
         ten_l, att_l, det_l, dist_l = ten.tolist(), att.tolist(), det.tolist(), dist.tolist()
         cdir_l, bear_l, range_l = list(cdir), list(bearing), self.range_m.tolist()
         frames = []
-        for i in range(n):
-            f = SensorFrame(t_s=t, tension=TensionReading(t, ten_l[i], cdir_l[i], att_l[i]))
-            if not dropped[i]:
-                if scans is not None:
-                    f.lidar = LidarScan(t, scans[i], range_l[i])
-                f.payload = (PayloadDetection(t, True, bear_l[i], dist_l[i]) if det_l[i]
-                             else PayloadDetection(t, False))
-            frames.append(f)
+        for i in range(n):       # positional arguments: SensorFrame(t_s, lidar, payload, tension)
+            tension = TensionReading(t, ten_l[i], cdir_l[i], att_l[i])
+            if dropped[i]:
+                frames.append(SensorFrame(t, None, None, tension))
+                continue
+            frames.append(SensorFrame(t, None if scans is None else LidarScan(t, scans[i], range_l[i]),
+                                      PayloadDetection(t, True, bear_l[i], dist_l[i]) if det_l[i]
+                                      else PayloadDetection(t, False), tension))
         return frames
