@@ -187,14 +187,12 @@ class FormationController(_Baseline):
             keep, rel, cost, others = formation_candidates(xj, x, float(self.range_m), self.d, self.i)
             if len(keep) and len(others):
                 rows, cols = linear_sum_assignment(cost)
-                ok = cost[rows, cols] <= g.slot_gate_m
-                used = int(ok.sum())
+                vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
+                cons = formation_consensus(rel, vj, keep, v, rows.astype(np.int64), cols.astype(np.int64), cost,
+                                           others, float(g.slot_gate_m), self.d, self.i, g.k_c, g.c_c).tolist()
+                used = int(cons[6])
                 if used:
-                    slots = np.full(len(keep), -1, dtype=np.int64)
-                    slots[rows[ok]] = others[cols[ok]]
-                    vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
-                    cons = formation_consensus(rel, vj, keep, v, slots, self.d, self.i, g.k_c, g.c_c).tolist()
-                    consensus, consensus_damp = tuple(cons[:3]), tuple(cons[3:])
+                    consensus, consensus_damp = tuple(cons[:3]), tuple(cons[3:6])
         slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
         xs, vs = x.tolist(), v.tolist()
         track = [g.k_t * (sk - xk) for sk, xk in zip(slot, xs)]

@@ -470,15 +470,23 @@ def formation_candidates(xj, x, range_m, d, i):
 
 
 @njit(cache=True)
-def formation_consensus(rel, vj, keep, v, slots, d, i, k_c, c_c):
-    """(consensus (3,), consensus damping (3,)) over the assigned neighbours (slots >= 0), summed
-    in neighbour order as numpy's sum(axis=0): k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
-    out = np.zeros(6)
+def formation_consensus(rel, vj, keep, v, rows, cols, cost, others, gate_m, d, i, k_c, c_c):
+    """(consensus (3,), consensus damping (3,), neighbours used) from scipy's assignment (rows,
+    cols) of the candidates: a match within gate_m gives neighbour rows[r] the slot others[cols[r]]
+    (assign_slots); sums over the assigned neighbours in neighbour order as numpy's sum(axis=0):
+    k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
+    slots = np.full(rel.shape[0], -1, dtype=np.int64)
+    for r in range(rows.shape[0]):
+        if cost[rows[r], cols[r]] <= gate_m:
+            slots[rows[r]] = others[cols[r]]
+    out = np.zeros(7)
     first = True
+    used = 0
     for r in range(rel.shape[0]):
         s = slots[r]
         if s < 0:
             continue
+        used += 1
         for c in range(3):
             e = rel[r, c] - (d[s, c] - d[i, c])
             dv = vj[keep[r], c] - v[c]
@@ -491,6 +499,7 @@ def formation_consensus(rel, vj, keep, v, slots, d, i, k_c, c_c):
     for c in range(3):
         out[c] = k_c * out[c]
         out[3 + c] = c_c * out[3 + c]
+    out[6] = used
     return out
 
 
@@ -557,6 +566,7 @@ def warm_up() -> None:
     hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1),
                     1.0, 0.36)
     d = np.eye(3)
-    keep, rel, _, _ = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
-    formation_consensus(rel, np.ones((1, 3)), keep, z3, np.zeros(len(keep), dtype=np.int64), d, 0, 1.0, 1.0)
+    keep, rel, cost, others = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
+    ix = np.zeros(1, dtype=np.int64)
+    formation_consensus(rel, np.ones((1, 3)), keep, z3, ix, ix, cost, others, 1.5, d, 0, 1.0, 1.0)
     _WARM.append(True)
