@@ -38,10 +38,11 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from flightstack.control.design import FormationDesign
-from flightstack.control.kernels import formation_candidates, formation_consensus, warm_up
+from flightstack.control.kernels import warm_up
 from flightstack.control.dissipative import THRUST_MAX_FRACTION, THRUST_MIN_FRACTION, resolve_gains
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
@@ -102,6 +103,86 @@ def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) 
     return slots, dist
 
 
+# -- the formation baseline's neighbour part around the assignment, compiled (numba; deterministic:
+#    no fastmath, no parallel): assign_slots' numbers without its per-step numpy overhead
+
+@njit(cache=True)
+def formation_candidates(xj, x, range_m, d, i):
+    """Neighbours within perception range (np.hypot of the horizontal offset, as numpy) and the
+    assignment cost of each to every other slot: |d_i + (x_j - x) - d_s| (np.linalg.norm's
+    sequential sum of squares). Returns (rows kept (k,), rel (k, 3), cost (k, N - 1), others)."""
+    m = xj.shape[0]
+    keep = np.empty(m, dtype=np.int64)
+    k = 0
+    for j in range(m):
+        if math.hypot(xj[j, 0] - x[0], xj[j, 1] - x[1]) <= range_m:
+            keep[k] = j
+            k += 1
+    n = d.shape[0]
+    others = np.empty(n - 1, dtype=np.int64)
+    for s in range(n - 1):
+        others[s] = s if s < i else s + 1
+    rel = np.empty((k, 3))
+    cost = np.empty((k, n - 1))
+    for r in range(k):
+        for c in range(3):
+            rel[r, c] = xj[keep[r], c] - x[c]
+        for s in range(n - 1):
+            acc = 0.0
+            for c in range(3):
+                e = (d[i, c] + rel[r, c]) - d[others[s], c]
+                acc = e * e if c == 0 else acc + e * e
+            cost[r, s] = math.sqrt(acc)
+    return keep[:k], rel, cost, others
+
+
+@njit(cache=True)
+def formation_consensus(rel, vj, keep, v, rows, cols, cost, others, gate_m, d, i, k_c, c_c):
+    """(consensus (3,), consensus damping (3,), neighbours used) from scipy's assignment (rows,
+    cols) of the candidates: a match within gate_m gives neighbour rows[r] the slot others[cols[r]]
+    (assign_slots); sums over the assigned neighbours in neighbour order as numpy's sum(axis=0):
+    k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
+    slots = np.full(rel.shape[0], -1, dtype=np.int64)
+    for r in range(rows.shape[0]):
+        if cost[rows[r], cols[r]] <= gate_m:
+            slots[rows[r]] = others[cols[r]]
+    out = np.zeros(7)
+    first = True
+    used = 0
+    for r in range(rel.shape[0]):
+        s = slots[r]
+        if s < 0:
+            continue
+        used += 1
+        for c in range(3):
+            e = rel[r, c] - (d[s, c] - d[i, c])
+            dv = vj[keep[r], c] - v[c]
+            if first:
+                out[c], out[3 + c] = e, dv
+            else:
+                out[c] += e
+                out[3 + c] += dv
+        first = False
+    for c in range(3):
+        out[c] = k_c * out[c]
+        out[3 + c] = c_c * out[3 + c]
+    out[6] = used
+    return out
+
+
+_WARM = []
+
+
+def _warm_up() -> None:
+    """Compile (or load from cache) the two kernels above once per process (see kernels.warm_up)."""
+    if not _WARM:
+        d, z3 = np.eye(3), np.zeros(3)
+        keep, rel, cost, others = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
+        ix = np.zeros(1, dtype=np.int64)
+        formation_consensus(rel, np.ones((1, 3)), keep, z3, ix, ix, cost, others, 1.5, d, 0, 1.0, 1.0)
+        _WARM.append(True)
+
+
 class _Baseline:
     """Shared set-up: designed formation, mass, capability limits, saturation."""
 
@@ -122,6 +203,7 @@ class _Baseline:
         self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
         self._tan_tilt = math.tan(self.tilt_max_rad)
         warm_up()
+        _warm_up()
 
     _f_filt = None          # low-passed cable force (3 floats)
     _f_t = None

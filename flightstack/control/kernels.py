@@ -13,8 +13,9 @@ spring, integrals, saturation), operation for operation, so it reproduces the nu
 - `_pmin`/`_pmax` are Python's builtin min/max (the second argument only if strictly smaller /
   larger), `_np_max` numpy's maximum (NaN propagates);
 - `_np_sum` is numpy's pairwise sum (8 accumulators from 8 elements on) of the edge weights.
-tests/test_control.py checks the kernel against the numpy reference functions.
-Deterministic (no fastmath, no parallel); compiled once and cached next to this file.
+`hold_neighbours` stacks the tracked and the held (lost) neighbours of that law (the formation
+baseline's kernels are in baselines.py). tests/test_control.py checks them against the numpy law
+(`DissipativeController.compute_numpy`). No fastmath, no parallel; cached next to this file.
 """
 from __future__ import annotations
 
@@ -31,8 +32,7 @@ S_HAS_FILT, S_FILT, S_HAS_T, S_T_LAST, S_HOLD_N, S_HOLD_HOR, S_YIELD_I, S_CENTRE
 N_STATE = 13
 # gains vector (dissipative.GAIN_KEYS order)
 G_KIJ, G_CIJ, G_KI, G_CI, G_FC, G_KTRACK, G_CTRACK, G_KYIELD, G_TFF, G_TFFZ, G_TAUHOR, G_KSEP, G_SEPFR = range(13)
-# constants vector (DissipativeController._const)
-# (the law's tunables too: dissipative.py's module constants are the only place they are set)
+# constants vector (DissipativeController._const; the tunables come from dissipative.py's constants)
 C_HB, C_RANGE2, C_MEMBER_R2, C_SPACING, C_LIJ0, C_LI00, C_FMAX, C_LI0, C_YRATIO, C_YRATIO_INV, C_MASS, \
     C_THRUST, C_TAN_TILT, C_G, C_MIN_DROP, C_TENSION_TAU, C_YIELD_Z_TAU, C_YIELD_FADE, C_YIELD_TAU, C_MAX_YIELD, \
     C_CLIMB, C_HOLD_TAU, C_CENTRE_TAU, C_CENTRE_MAX, C_HOR_SHARE, C_THR_MAX, C_THR_MIN = range(27)
@@ -42,8 +42,6 @@ O_SPRING_NODES, O_DAMPING_NODES, O_FRICTION, O_SEPARATION, O_SPRING_ROBOT, O_DAM
 O_CENTRE = 33            # 2
 O_SCALARS = 35           # k_d, m_eff, l_i, l_i0, yield_m, yield_i_m, tension_n, sum of weights, saturated
 N_OUT = 44
-
-
 
 
 def state_field(i: int, n: int = 0, *, kind=float, optional: bool = False) -> property:
@@ -437,72 +435,6 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_ref, dq0_ref, 
     return out
 
 
-# ---- formation baseline (baselines.FormationController): the neighbour part around the assignment ----
-
-@njit(cache=True)
-def formation_candidates(xj, x, range_m, d, i):
-    """Neighbours within perception range (np.hypot of the horizontal offset, as numpy) and the
-    assignment cost of each to every other slot: |d_i + (x_j - x) - d_s| (np.linalg.norm's
-    sequential sum of squares). Returns (rows kept (k,), rel (k, 3), cost (k, N - 1), others)."""
-    m = xj.shape[0]
-    keep = np.empty(m, dtype=np.int64)
-    k = 0
-    for j in range(m):
-        if math.hypot(xj[j, 0] - x[0], xj[j, 1] - x[1]) <= range_m:
-            keep[k] = j
-            k += 1
-    n = d.shape[0]
-    others = np.empty(n - 1, dtype=np.int64)
-    for s in range(n - 1):
-        others[s] = s if s < i else s + 1
-    rel = np.empty((k, 3))
-    cost = np.empty((k, n - 1))
-    for r in range(k):
-        for c in range(3):
-            rel[r, c] = xj[keep[r], c] - x[c]
-        for s in range(n - 1):
-            acc = 0.0
-            for c in range(3):
-                e = (d[i, c] + rel[r, c]) - d[others[s], c]
-                acc = e * e if c == 0 else acc + e * e
-            cost[r, s] = math.sqrt(acc)
-    return keep[:k], rel, cost, others
-
-
-@njit(cache=True)
-def formation_consensus(rel, vj, keep, v, rows, cols, cost, others, gate_m, d, i, k_c, c_c):
-    """(consensus (3,), consensus damping (3,), neighbours used) from scipy's assignment (rows,
-    cols) of the candidates: a match within gate_m gives neighbour rows[r] the slot others[cols[r]]
-    (assign_slots); sums over the assigned neighbours in neighbour order as numpy's sum(axis=0):
-    k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
-    slots = np.full(rel.shape[0], -1, dtype=np.int64)
-    for r in range(rows.shape[0]):
-        if cost[rows[r], cols[r]] <= gate_m:
-            slots[rows[r]] = others[cols[r]]
-    out = np.zeros(7)
-    first = True
-    used = 0
-    for r in range(rel.shape[0]):
-        s = slots[r]
-        if s < 0:
-            continue
-        used += 1
-        for c in range(3):
-            e = rel[r, c] - (d[s, c] - d[i, c])
-            dv = vj[keep[r], c] - v[c]
-            if first:
-                out[c], out[3 + c] = e, dv
-            else:
-                out[c] += e
-                out[3 + c] += dv
-        first = False
-    for c in range(3):
-        out[c] = k_c * out[c]
-        out[3 + c] = c_c * out[3 + c]
-    out[6] = used
-    return out
-
-
 @njit(cache=True)
 def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
     """Tracked neighbours (weight 1) plus the held ones: lost tracks at pay + rel while
@@ -554,7 +486,7 @@ _WARM = []
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel here once per process, with the argument
+    """Compile (or load from numba's cache) the dissipative kernels once per process, with the argument
     types the controllers pass, when the first controller is built: otherwise the first
     transport step would stall for the compile (seconds on a fresh checkout, while the
     autopilot's offboard stream waits)."""
@@ -565,8 +497,4 @@ def warm_up() -> None:
                      0.0, True, np.ones(13), np.ones(27), np.zeros(N_STATE))
     hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1),
                     1.0, 0.36)
-    d = np.eye(3)
-    keep, rel, cost, others = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
-    ix = np.zeros(1, dtype=np.int64)
-    formation_consensus(rel, np.ones((1, 3)), keep, z3, ix, ix, cost, others, 1.5, d, 0, 1.0, 1.0)
     _WARM.append(True)
