@@ -11,6 +11,9 @@ Only the rare non-trivial assignment (two tracks' nearest measurements collide) 
 kernel: `track_step` then returns status NEEDS_ASSIGNMENT with the measurements, the caller
 solves it with scipy's linear_sum_assignment and finishes with `track_finish`.
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
+numba's cache only watches this file: the kernels.py helpers compiled into it (_update_row,
+close_pairs, cv_predict, nearest_assignment, scan_centres) are not re-read when kernels.py
+changes - after editing one of them, touch this file (or delete its __pycache__ entries).
 """
 from __future__ import annotations
 
