@@ -3,6 +3,7 @@ random bytes, truncated frames, wrong lengths/CRCs, random field values in every
 message, NaN/absurd setpoints, commands for other ids, floods (memory and UDP)."""
 from __future__ import annotations
 
+import gc
 import math
 import socket
 import time
@@ -168,17 +169,23 @@ def test_memory_flood_is_bounded_per_update():
     for _ in range(10_000_000 // len(chunk)):
         end.write(chunk)
     assert end.dropped_bytes > 8_000_000
-    worst, t = 0.0, 0.0
-    for _ in range(20):
-        before = ep.stats.rx_bytes
-        c0 = time.process_time()
-        ep.update(t)
-        worst = max(worst, time.process_time() - c0)
-        assert ep.stats.rx_bytes - before <= MAX_RX_BYTES_PER_UPDATE
-        t += 0.004
+    cpu, t = [], 0.0
+    gc.collect()
+    gc.disable()        # a full collection of the test session's heap inside one update is not the update's cost
+    try:
+        for _ in range(20):
+            before = ep.stats.rx_bytes
+            c0 = time.process_time()
+            ep.update(t)
+            cpu.append(time.process_time() - c0)
+            assert ep.stats.rx_bytes - before <= MAX_RX_BYTES_PER_UPDATE
+            t += 0.004
+    finally:
+        gc.enable()
     per_frame = MAX_RX_BYTES_PER_UPDATE // len(frame)
     assert ep.stats.setpoints_accepted >= 20 * (per_frame - 1)
-    assert worst < 0.25, f"one update took {worst:.3f} s of CPU"
+    # ~2 ms per update here (16 kB of setpoints); the bound is for "bounded", not for speed
+    assert max(cpu) < 0.25, f"update {cpu.index(max(cpu))} took {max(cpu):.3f} s of CPU: {[round(c, 4) for c in cpu]}"
     assert ep.stats.handler_errors == 0
 
 
