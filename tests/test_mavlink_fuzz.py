@@ -169,19 +169,16 @@ def test_memory_flood_is_bounded_per_update():
     for _ in range(10_000_000 // len(chunk)):
         end.write(chunk)
     assert end.dropped_bytes > 8_000_000
-    cpu, t = [], 0.0
+    cpu, rx = [], []
     gc.collect()
     gc.disable()        # a full collection of the test session's heap inside one update is not the update's cost
-    try:
-        for _ in range(20):
-            before = ep.stats.rx_bytes
-            c0 = time.process_time()
-            ep.update(t)
-            cpu.append(time.process_time() - c0)
-            assert ep.stats.rx_bytes - before <= MAX_RX_BYTES_PER_UPDATE
-            t += 0.004
-    finally:
-        gc.enable()
+    for k in range(20):
+        before, c0 = ep.stats.rx_bytes, time.process_time()
+        ep.update(0.004 * k)
+        cpu.append(time.process_time() - c0)
+        rx.append(ep.stats.rx_bytes - before)
+    gc.enable()
+    assert 0 < max(rx) <= MAX_RX_BYTES_PER_UPDATE
     per_frame = MAX_RX_BYTES_PER_UPDATE // len(frame)
     assert ep.stats.setpoints_accepted >= 20 * (per_frame - 1)
     # ~2 ms per update here (16 kB of setpoints); the bound is for "bounded", not for speed
