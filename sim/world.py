@@ -52,7 +52,8 @@ class World:
     """Ground truth physics of one mission. `autopilot="auto"` builds the AutopilotBank if
     sim.autopilot.bank exists (None: motor commands come from `set_motor_commands`; or pass any
     object with `update(t_s, WorldState) -> (N, 4)`; the WorldState it gets is the world's own
-    tick buffer, overwritten at the next tick: copy what you keep). `wind="auto"` builds sim.wind.WindField if
+    tick buffer, overwritten at the next tick, and its tension_n / attached are the cable model's
+    live arrays, updated every physics step: copy what you keep). `wind="auto"` builds sim.wind.WindField if
     it exists (None: still air; or pass any object with `sample(t_s, positions (M, 3))`)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, gui: bool = False, *,

@@ -12,8 +12,8 @@ numpy calls, whose fixed overhead - not arithmetic - dominated the tracker's cos
 - `close_pairs`: pairs of points closer than a radius, by sort and sweep along x (small scans
   and track tables; large ones go through cKDTree).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
-track_kernels.py compiles several of these into its own cache, which numba does not invalidate
-when this file changes: after editing a helper here, touch track_kernels.py too.
+track_kernels.py compiles several of these into its own cache; numba does not invalidate it when
+this file changes, so track_kernels.py calls mission.jit_cache.refresh_if_stale at import.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ Kalman updates, new tracks, track aging, duplicate merge and the range selection
 
 Per robot per frame the tracker used to make about a dozen small kernel and numpy calls (their
 fixed dispatch cost, not arithmetic, was the bulk); `track_step` does the same steps with the
-same equations in the same order as `NeighbourTracker`'s Python path (tests/test_perception.py
+same equations in the same order as `NeighbourTracker`'s Python path (tests/test_perception_compiled.py
 checks them equal bit for bit on random scan sequences). The track table lives in preallocated
 buffers (row = track, rows 0..n-1 in use) that the kernel updates in place.
 
@@ -11,9 +11,9 @@ Only the rare non-trivial assignment (two tracks' nearest measurements collide) 
 kernel: `track_step` then returns status NEEDS_ASSIGNMENT with the measurements, the caller
 solves it with scipy's linear_sum_assignment and finishes with `track_finish`.
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
-numba's cache only watches this file: the kernels.py helpers compiled into it (_update_row,
-close_pairs, cv_predict, nearest_assignment, scan_centres) are not re-read when kernels.py
-changes - after editing one of them, touch this file (or delete its __pycache__ entries).
+numba's cache only watches this file; the kernels.py helpers compiled into it (_update_row,
+close_pairs, cv_predict, nearest_assignment, scan_centres) are covered by
+mission.jit_cache.refresh_if_stale at import (an edited kernels.py makes this file recompile).
 """
 from __future__ import annotations
 
@@ -22,7 +22,11 @@ import math
 import numpy as np
 from numba import njit
 
+from flightstack.perception import kernels as _helpers
 from flightstack.perception.kernels import UPDATE_WS, _update_row, close_pairs, cv_predict, nearest_assignment, scan_centres
+from mission.jit_cache import refresh_if_stale
+
+refresh_if_stale(__file__, _helpers.__file__)
 
 DONE, NEEDS_ASSIGNMENT = 0, 1
 # cfg vector layout (NeighbourTracker._cfg, built at construction)
