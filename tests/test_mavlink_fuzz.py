@@ -498,4 +498,3 @@ def test_fast_scanner_sees_what_pymavlink_sees_in_any_chunking():
             pos += n
         assert fast > 150
         assert len(got) == len(ref) and all(_same(g, r) for g, r in zip(got, ref)), trial
-

@@ -85,6 +85,16 @@ def noisy_directions(rel, noise_rad, derot, min_norm):
 
 
 @njit(cache=True)
+def _pair_visible(pos, body_z, s, t, range_s, min_range_m, sin_lo, sin_hi):
+    """(seen, r0, r1, r2, distance) of robot t from robot s: within range and inside the LiDAR's
+    elevation band (sin of the elevation above robot s's body xy plane)."""
+    r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
+    dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
+    return dd <= range_s and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi, r0, r1, r2, dd
+
+
+@njit(cache=True)
 def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
     """Undirected KD-tree pairs (m, 2) -> the directed (src, dst) pairs with dst within src's
     [min_range_m, range_m[src]] and its body-frame elevation sine in [sin_lo, sin_hi], sorted by
@@ -104,10 +114,8 @@ def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
     k = 0
     for e in range(2 * m):
         s, t = key[e] // n, key[e] % n
-        r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
-        dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
-        if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
+        seen, r0, r1, r2, dd = _pair_visible(pos, body_z, s, t, range_m[s], min_range_m, sin_lo, sin_hi)
+        if seen:
             src[k], dst[k] = s, t
             rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
             d[k] = dd
@@ -131,10 +139,8 @@ def visible_pairs_all(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
         for t in range(n):
             if t == s:
                 continue
-            r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
-            dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
-            if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
+            seen, r0, r1, r2, dd = _pair_visible(pos, body_z, s, t, range_m[s], min_range_m, sin_lo, sin_hi)
+            if seen:
                 src[k], dst[k] = s, t
                 rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
                 d[k] = dd
