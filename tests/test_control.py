@@ -408,6 +408,20 @@ def test_compiled_law_reproduces_the_numpy_law(gains):
         assert np.any(fast._hold_hor_n != 0.0)
 
 
+def test_compiled_law_sees_parameters_changed_after_construction():
+    m = make_mission(n=5, mass_kg=6.0)
+    fast, ref_law = DissipativeController(m, 1), DissipativeController(m, 1)
+    steps = list(_random_steps(fast, np.random.default_rng(3), 150))
+    for c in (fast, ref_law):
+        c.range_m, c.max_thrust_n = 0.5, 0.6 * c.max_thrust_n      # neighbours out of range, less thrust
+    n_sat = 0
+    for o, r in steps:
+        a, b = fast.compute(o, r), ref_law.compute_numpy(o, r)
+        assert np.allclose(a.acceleration_m_s2, b.acceleration_m_s2, rtol=1e-12, atol=1e-12)
+        n_sat += a.terms["saturated"]
+    assert n_sat > 10                                              # the lowered thrust limit is in use
+
+
 def test_nominal_tension_schedule_matches_the_design():
     m = make_mission(n=4, robots_list=[{}, {}, {"attached": False}, {}],
                      events=[{"type": "release", "t_s": 3.0, "robot": 2}, {"type": "join", "t_s": 5.0, "robot": 3}])

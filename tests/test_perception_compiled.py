@@ -117,3 +117,19 @@ def test_payload_compiled_equals_stepwise_bit_for_bit():
         inits += pa is not None and pb is not None and fast._last_camera_t_s == t
     assert fast.rejected == ref.rejected >= 3 and fast.reinits == ref.reinits >= 1
     assert fast.lost is False and inits > 400
+
+
+def test_compiled_paths_see_parameters_changed_after_construction():
+    """Range and gate changed on a live tracker (the stepwise path reads them live)."""
+    fast = NeighbourTracker(5.0, confirm_hits=3)
+    ref = NeighbourTracker(5.0, confirm_hits=3, backend="stepwise")
+    dropped = 0
+    for k, (scan, own, t) in enumerate(scans(7, steps=200)):
+        if k == 100:
+            for tr in (fast, ref):
+                tr.range_m, tr.gate_m = 3.5, 0.5 * tr.gate_m
+        a, b = fast.update(scan, own, t_s=t), ref.update(scan, own, t_s=t)
+        assert [n.track_id for n in a] == [n.track_id for n in b]
+        assert all(na.position_m.tobytes() == nb.position_m.tobytes() for na, nb in zip(a, b))
+        dropped += k > 100 and len(b) < 4
+    assert dropped > 50                                  # 3.5 m hides the neighbours at 4 m and beyond

@@ -166,15 +166,26 @@ class DissipativeController:
                            for pl in mission.world.platforms]
         self._t_nom = self.design.nominal_tension_schedule(self.i)
         self._gains_key = self._gains_vec = None
-        self._const = np.array([self.hb, self.range_m ** 2, self._member_r2, self._design_spacing_m, d.l_ij0_m,
-                                d.l_i00_m, self.f_max_n, self.l_i0_design, self.yield_ratio, self.yield_ratio ** -1,
-                                self.mass_kg, self.max_thrust_n, math.tan(self.tilt_max_rad), self.g, MIN_DROP_M,
-                                TENSION_TAU_S, YIELD_Z_TAU_S, YIELD_FADE_S, YIELD_TAU_S, MAX_YIELD_M, CLIMB_SHARE,
-                                HOLD_TAU_S, CENTRE_TAU_S, CENTRE_MAX_M, HOR_HOLD_SHARE, THRUST_MAX_FRACTION,
-                                THRUST_MIN_FRACTION], dtype=float)
+        self._const_key = self._const = None    # kernel constants: see _const_vec
         self._dt = 0.0
         K.warm_up()
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
+
+    def _const_vec(self) -> np.ndarray:
+        """The kernel's constants, rebuilt when an attribute they come from changes (those are
+        public and compute_numpy reads them live, so the compiled law must too; the module's
+        tunables are read when the vector is built)."""
+        key = (self.hb, self.range_m, self.f_max_n, self.l_i0_design, self.yield_ratio, self.mass_kg,
+               self.max_thrust_n, self.tilt_max_rad, self.g, id(self.design))
+        if key != self._const_key:
+            d = self.design
+            self._const_key, self._const = key, np.array(
+                [self.hb, self.range_m ** 2, self._member_r2, self._design_spacing_m, d.l_ij0_m, d.l_i00_m,
+                 self.f_max_n, self.l_i0_design, self.yield_ratio, self.yield_ratio ** -1, self.mass_kg,
+                 self.max_thrust_n, math.tan(self.tilt_max_rad), self.g, MIN_DROP_M, TENSION_TAU_S, YIELD_Z_TAU_S,
+                 YIELD_FADE_S, YIELD_TAU_S, MAX_YIELD_M, CLIMB_SHARE, HOLD_TAU_S, CENTRE_TAU_S, CENTRE_MAX_M,
+                 HOR_HOLD_SHARE, THRUST_MAX_FRACTION, THRUST_MIN_FRACTION], dtype=float)
+        return self._const
 
     def hanging_factor(self, payload_ref_m) -> float:
         """0 when the reference payload rests on the ground or a platform, rising to 1 at
@@ -285,7 +296,7 @@ class DissipativeController:
                                  nb_p, nb_v, nb_w, pay, pay_v, np.asarray(ref.q0_m, dtype=float), q0v,
                                  np.asarray(ref.q0_acc_m_s2, dtype=float), pay_ref_m,
                                  _NO_PAYLOAD if pay_obs is None else pay_obs, f_hat, t_s, beta, drop, ddrop,
-                                 t_nom, attached, self._gains_vec, self._const, self._state)
+                                 t_nom, attached, self._gains_vec, self._const_vec(), self._state)
         k_d, m_eff, l_i, l_i0, yield_m, yield_i, t_mag, used, sat = out[K.O_SCALARS:].tolist()
         sat = bool(sat)
         terms = dict(spring_nodes=out[0:3], damping_nodes=out[3:6], friction=out[6:9], separation=out[9:12],

@@ -133,10 +133,7 @@ class NeighbourTracker:
         self.merge_m = float(merge_m)
         self.backend = backend
         self._r = np.eye(3) * self.meas_sigma_m ** 2
-        # The compiled update's parameters (track_kernels' cfg layout), fixed at construction.
-        self._cfg = np.array([self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits,
-                              self.timeout_s, self.tentative_timeout_s, self.merge_m, self.range_m,
-                              self.meas_sigma_m ** 2, self.init_speed_sigma_m_s ** 2], dtype=float)
+        self._cfg_key = self._cfg_vec = None          # the compiled update's parameters: see _cfg
         # Track table (row = track): state, covariance, bookkeeping, in buffers of which the first
         # _n rows are in use (the attributes ids, x, P, ... are views of those rows).
         self._n = 0
@@ -214,6 +211,16 @@ class NeighbourTracker:
         cv_update_rows(self.x, self.P, np.ascontiguousarray(rows, dtype=np.int64),
                        np.ascontiguousarray(z, dtype=float), self._r)
 
+    def _cfg(self) -> np.ndarray:
+        """track_kernels' cfg vector, rebuilt when a parameter changes (they are public, and the
+        stepwise path reads them live)."""
+        key = (self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits, self.timeout_s,
+               self.tentative_timeout_s, self.merge_m, self.range_m, self.meas_sigma_m, self.init_speed_sigma_m_s)
+        if key != self._cfg_key:
+            self._cfg_key = key
+            self._cfg_vec = np.array(key[:8] + (self.meas_sigma_m ** 2, self.init_speed_sigma_m_s ** 2), dtype=float)
+        return self._cfg_vec
+
     # -- main entry ---------------------------------------------------------------------------
     def update(self, scan: LidarScan | None, own_position_m, t_s: float | None = None) -> list[Neighbour]:
         """Process one scan (None: just coast to t_s) and return the confirmed neighbours."""
@@ -254,7 +261,7 @@ class NeighbourTracker:
             self._z = np.zeros((max(len(pts), 2 * len(self._z)), 3))
         if not pts.flags.c_contiguous:
             pts = np.ascontiguousarray(pts)
-        cfg = self._cfg
+        cfg = self._cfg()
         tab = (self._ids, self._x, self._P, self._born_t_s, self._last_t_s, self._hits, self._confirmed)
         status, n, next_id, sel, c = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own, self._own, t,
                                                 self._t_s, cfg, self._r, self._z, self._sel_ids)

@@ -76,9 +76,17 @@ class PayloadTracker:
         self._last_camera_t_s = -math.inf
         self.rejected = 0
         self._xb, self._pb = np.zeros((1, 6)), np.zeros((1, 6, 6))    # "compiled": x, P are their rows
-        # payload_step's parameters, fixed at construction
-        self._cfg = np.array([self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s,
-                              self.gate_chi2, float(self.reinit_after_rejects), self.init_speed_sigma_m_s ** 2])
+        self._cfg_key = self._cfg_vec = None          # payload_step's parameters: see _cfg
+
+    def _cfg(self) -> np.ndarray:
+        """payload_step's parameter vector, rebuilt when one changes (they are public, and the
+        stepwise path reads them live)."""
+        key = (self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s, self.gate_chi2,
+               self.reinit_after_rejects, self.init_speed_sigma_m_s)
+        if key != self._cfg_key:
+            self._cfg_key = key
+            self._cfg_vec = np.array(key[:5] + (float(self.reinit_after_rejects), self.init_speed_sigma_m_s ** 2))
+        return self._cfg_vec
 
     def camera_measurement(self, det: PayloadDetection, own_position_m) -> tuple[np.ndarray, np.ndarray]:
         """(z (3,), R (3, 3)) absolute payload position measurement from one detection."""
@@ -142,7 +150,7 @@ class PayloadTracker:
             b = np.asarray(b, dtype=float)
         ev = payload_step(self._xb, self._pb, self.x is not None, predict, f, q, own, detected, b,
                           float(det.distance_m) if detected else math.nan, self._t_s, self._last_camera_t_s,
-                          self._rejects_in_row, self._cfg)
+                          self._rejects_in_row, self._cfg())
         if ev == PAYLOAD_NONE:
             return
         if ev == PAYLOAD_REJECTED:

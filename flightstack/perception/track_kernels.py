@@ -29,7 +29,7 @@ from mission.jit_cache import refresh_if_stale
 refresh_if_stale(__file__, _helpers.__file__)
 
 DONE, NEEDS_ASSIGNMENT = 0, 1
-# cfg vector layout (NeighbourTracker._cfg, built at construction)
+# cfg vector layout (NeighbourTracker._cfg(), rebuilt when a parameter changes)
 CLUSTER_RADIUS, CENTROID_OFFSET, GATE, CONFIRM_HITS, TIMEOUT, TENTATIVE_TIMEOUT, MERGE, RANGE, P0_POS, P0_VEL = range(10)
 
 
