@@ -85,37 +85,22 @@ def noisy_directions(rel, noise_rad, derot, min_norm):
 
 
 @njit(cache=True)
-def _pair_visible(pos, body_z, s, t, range_s, min_range_m, sin_lo, sin_hi):
-    """(seen, r0, r1, r2, distance) of robot t from robot s: within range and inside the LiDAR's
-    elevation band (sin of the elevation above robot s's body xy plane)."""
-    r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
-    dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-    sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
-    return dd <= range_s and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi, r0, r1, r2, dd
-
-
-@njit(cache=True)
-def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
-    """Undirected KD-tree pairs (m, 2) -> the directed (src, dst) pairs with dst within src's
-    [min_range_m, range_m[src]] and its body-frame elevation sine in [sin_lo, sin_hi], sorted by
-    (src, dst). Returns (src, dst, rel (k, 3) = pos[dst] - pos[src], d (k,))."""
-    m = pairs.shape[0]
-    n = pos.shape[0]
-    key = np.empty(2 * m, dtype=np.int64)
-    for e in range(m):
-        a, b = pairs[e, 0], pairs[e, 1]
-        key[2 * e] = a * n + b
-        key[2 * e + 1] = b * n + a
-    key.sort()
-    src = np.empty(2 * m, dtype=np.int64)
-    dst = np.empty(2 * m, dtype=np.int64)
-    rel = np.empty((2 * m, 3))
-    d = np.empty(2 * m)
+def _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """Directed pairs given as keys src * n + dst (in the order wanted) -> those with dst within
+    src's [min_range_m, range_m[src]] and its body-frame elevation sine in [sin_lo, sin_hi].
+    Returns (src, dst, rel (k, 3) = pos[dst] - pos[src], d (k,))."""
+    n, m = pos.shape[0], key.shape[0]
+    src = np.empty(m, dtype=np.int64)
+    dst = np.empty(m, dtype=np.int64)
+    rel = np.empty((m, 3))
+    d = np.empty(m)
     k = 0
-    for e in range(2 * m):
+    for e in range(m):
         s, t = key[e] // n, key[e] % n
-        seen, r0, r1, r2, dd = _pair_visible(pos, body_z, s, t, range_m[s], min_range_m, sin_lo, sin_hi)
-        if seen:
+        r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
+        dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
+        if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
             src[k], dst[k] = s, t
             rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
             d[k] = dd
@@ -124,28 +109,34 @@ def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
 
 
 @njit(cache=True)
+def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """Undirected KD-tree pairs (m, 2) -> the visible directed (src, dst) pairs sorted by
+    (src, dst) (see _filter_keys)."""
+    m = pairs.shape[0]
+    n = pos.shape[0]
+    key = np.empty(2 * m, dtype=np.int64)
+    for e in range(m):
+        a, b = pairs[e, 0], pairs[e, 1]
+        key[2 * e] = a * n + b
+        key[2 * e + 1] = b * n + a
+    key.sort()
+    return _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
+
+
+@njit(cache=True)
 def visible_pairs_all(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
     """filter_pairs over every ordered robot pair (no KD-tree candidates): for small swarms one
-    O(N^2) loop costs less than building and querying the tree. Same tests, same (src, dst)
+    O(N^2) pass costs less than building and querying the tree. Same tests, same (src, dst)
     order, so the same output as filter_pairs on the tree's pairs."""
     n = pos.shape[0]
-    m = n * (n - 1)
-    src = np.empty(m, dtype=np.int64)
-    dst = np.empty(m, dtype=np.int64)
-    rel = np.empty((m, 3))
-    d = np.empty(m)
+    key = np.empty(n * (n - 1), dtype=np.int64)
     k = 0
     for s in range(n):
         for t in range(n):
-            if t == s:
-                continue
-            seen, r0, r1, r2, dd = _pair_visible(pos, body_z, s, t, range_m[s], min_range_m, sin_lo, sin_hi)
-            if seen:
-                src[k], dst[k] = s, t
-                rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
-                d[k] = dd
+            if t != s:
+                key[k] = s * n + t
                 k += 1
-    return src[:k], dst[:k], rel[:k], d[:k]
+    return _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
 
 
 @njit(cache=True)
