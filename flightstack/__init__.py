@@ -2,5 +2,5 @@
 local perception, the dissipative outer loop, acceleration setpoints over MAVLink.
 
 Rule: nothing here imports `sim` or reads simulator ground truth. Inputs are this robot's
-autopilot link (`flightstack.link`) and its own sensor messages (`flightstack.perception.messages`).
+autopilot link (`flightstack.link`) and its own sensor messages (`protocol.messages`).
 """

@@ -31,7 +31,7 @@ import numpy as np
 from flightstack.control import design_for, make_controller, make_reference
 from flightstack.control.dissipative import resolve_gains
 from flightstack.link.base import AutopilotLink, PendingCommand
-from flightstack.perception.messages import SensorFrame
+from protocol.messages import SensorFrame
 from flightstack.phases import AgentStatus, Phase
 from mission.schema import Mission
 

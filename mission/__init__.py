@@ -1,5 +1,5 @@
 """Mission files: the YAML schema (`mission.schema`), its loader, frame conventions
-(`mission.frames`) and the ready-to-fly missions shipped beside this file.
+(`protocol.frames`) and the ready-to-fly missions shipped beside this file.
 
 Both `sim/` and `flightstack/` read missions; the mission file and GNSS time are the only
 things the robots share (no inter-robot communication).

@@ -1,7 +1,7 @@
 """Mission schema (pydantic). Documented for users in `mission/README.md`.
 
 All positions are in the mission's local frame, ENU metres relative to home
-(x east, y north, z up; see `mission.frames`). Robots are numbered from 1 in the file
+(x east, y north, z up; see `protocol.frames`). Robots are numbered from 1 in the file
 (`robot: 2` is the second entry of `robots.list`); MAVLink system id = robot number.
 """
 from __future__ import annotations
@@ -9,6 +9,8 @@ from __future__ import annotations
 from typing import Annotated, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
@@ -152,7 +154,7 @@ class Controller(_Strict):
     hook_below_robot_m: float = Field(0.12, ge=0, description="cable hook below the robot centre")
     transport_start_s: float = Field(
         15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
-    epoch_unix_s: float = Field(1_735_689_600.0, description="GNSS (UNIX) time of mission t = 0")
+    epoch_unix_s: float = Field(float(SIM_GNSS_EPOCH_UNIX_S), description="GNSS (UNIX) time of mission t = 0")
     offboard_reentry: bool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
     fall_release_speed_m_s: Optional[float] = Field(
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "

@@ -36,7 +36,7 @@ def _sensor_socket(url: str):
 
 
 def _drain(sock, agent, stats) -> None:
-    from flightstack.perception.messages import SensorFrame
+    from protocol.messages import SensorFrame
     while True:
         try:
             data = sock.recv(65536)

@@ -57,7 +57,7 @@ def default_parts() -> Parts:
             missing.append(f"{module}.{attr} ({err})")
 
     need("world", "sim.world", "World")
-    need("transport", "sim.mavlink.transport", "MemoryTransport")
+    need("transport", "protocol.transport", "MemoryTransport")
     need("endpoint", "sim.mavlink.endpoint", "VehicleEndpoint")
     need("open_link", "flightstack.link", "open_link")
     need("agent", "flightstack.agent", "Agent")

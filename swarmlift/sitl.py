@@ -5,7 +5,7 @@ sim/mavlink/transport.py, with --base-port B, default 14540):
 
     offboard API   vehicle binds B+40+i, sends to B+i       MAVSDK: udpin://0.0.0.0:B+i
     ground station vehicle binds B+4030+i, sends to B+10    QGroundControl / mavproxy on 14550
-    sensors        SensorFrame JSON datagrams to B+1000+i   (flightstack.perception.messages)
+    sensors        SensorFrame JSON datagrams to B+1000+i   (protocol.messages)
 
 The world steps in lockstep inside (physics, autopilot at its rate, endpoints after every
 autopilot tick, sensor frames at the controller rate) and sleeps to follow the wall clock at

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.link import open_link, px4_modes
-from sim.mavlink.transport import MemoryTransport
+from flightstack.link import open_link
+from protocol import px4_modes
+from protocol.transport import MemoryTransport
 
 SYSID = 3
 HOME = (47.397742, 8.545594, 488.0)

@@ -127,7 +127,7 @@ class FakeSuite:
         self.n = m.robot_count
 
     def sample(self, state, estimates):
-        from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
+        from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
         return [SensorFrame(state.t_s, LidarScan(state.t_s), PayloadDetection(state.t_s, True),
                             TensionReading(state.t_s, float(state.tension_n[i]))) for i in range(self.n)]
 

@@ -1,4 +1,4 @@
-"""mission.jit_cache.refresh_if_stale: a cached numba kernel that compiles in a helper from
+"""protocol.jit_cache.refresh_if_stale: a cached numba kernel that compiles in a helper from
 another module must pick up an edit of that helper (numba checks only the kernel's own file)."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from mission.jit_cache import refresh_if_stale
+from protocol.jit_cache import refresh_if_stale
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -26,7 +26,7 @@ def _write_pkg(tmp: Path, guard: bool, helper_value: int) -> None:
         """))
     main = pkg / "main.py"
     if not main.exists():
-        head = ("from mission.jit_cache import refresh_if_stale\nfrom jitpkg import helper\n"
+        head = ("from protocol.jit_cache import refresh_if_stale\nfrom jitpkg import helper\n"
                 "refresh_if_stale(__file__, helper.__file__)\n") if guard else "from jitpkg import helper\n"
         main.write_text(head + textwrap.dedent("""
             from numba import njit

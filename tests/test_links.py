@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.link import px4_modes
-from flightstack.link.convert import GRAVITY_M_S2
+from protocol import px4_modes
+from protocol.constants import STANDARD_GRAVITY_M_S2 as GRAVITY_M_S2
 from flightstack.link.pymavlink_link import PymavlinkLink, setpoint_type_mask
-from mission import frames
-from sim.mavlink.transport import MemoryTransport
+from protocol import frames
+from protocol.transport import MemoryTransport
 from tests.link_fakes import HOME, SYSID, FakePx4, _exchange, _pair
 
 

@@ -19,7 +19,7 @@ from mission.loader import parse_mission
 
 World = pytest.importorskip("sim.world").World
 from sim.mavlink.endpoint import VehicleEndpoint  # noqa: E402
-from sim.mavlink.transport import MemoryTransport  # noqa: E402
+from protocol.transport import MemoryTransport  # noqa: E402
 from pymavlink.dialects.v20.common import MAVLink  # noqa: E402
 from mission.schema import Home  # noqa: E402
 
@@ -182,10 +182,10 @@ def _same_floats(a, b):
 
 
 def test_axis_maps_convert_exactly_like_mission_frames():
-    """The hot paths apply mission.frames' vector conversions as signed axis maps read off the
+    """The hot paths apply protocol.frames' vector conversions as signed axis maps read off the
     unit vectors; same floats (signed zeros, NaN, inf) as calling frames itself."""
-    from flightstack.link.convert import ENU_NED, apply_axes, axis_map
-    from mission import frames
+    from protocol.frames import ENU_NED, apply_axes, axis_map
+    from protocol import frames
     from sim.mavlink import telemetry
     rng = np.random.default_rng(6)
     vals = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300, -7.25]

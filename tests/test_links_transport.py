@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.link import open_link, px4_modes
+from flightstack.link import open_link
+from protocol import px4_modes
 from flightstack.link.pymavlink_link import PymavlinkLink
-from sim.mavlink.transport import MemoryTransport
+from protocol.transport import MemoryTransport
 from tests.link_fakes import SYSID, FakePx4
 
 
@@ -142,10 +143,10 @@ def test_valid_frames_with_random_payloads_never_raise():
 
 
 def test_frames_quaternion_paths_bit_identical():
-    """mission.frames' attitude conversions: the plain-float path (one quaternion, list/tuple/(4,)
+    """protocol.frames' attitude conversions: the plain-float path (one quaternion, list/tuple/(4,)
     array) and the batched (N, 4) path give the bytes of the numpy reference, signed zeros and
     NaN rows included."""
-    from mission import frames
+    from protocol import frames
 
     def ref_mul(a, b):
         aw, ax, ay, az = a

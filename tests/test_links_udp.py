@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.link import open_link, px4_modes
+from flightstack.link import open_link
+from protocol import px4_modes
 from sim.mavlink.transport import UdpTransport
 
 SYSID = 2

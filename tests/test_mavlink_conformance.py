@@ -28,8 +28,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.perception.messages import SensorFrame
-from mission import frames
+from protocol.messages import SensorFrame
+from protocol import frames
 from sim.mavlink.endpoint import VehicleEndpoint
 from sim.mavlink.transport import UdpTransport, px4_sitl_ports
 from test_mavlink_endpoint import HOME as HOME_CFG, FakeBank

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mission import frames
+from protocol import frames
 from mission.schema import Home
 from sim.autopilot.api import (PX4_CUSTOM_MODE, CommandResult, FlightMode, LandedState,
                                VehicleEstimate)
 from sim.mavlink.endpoint import GRIPPER_ACTUATION_S, VehicleEndpoint
-from sim.mavlink.telemetry import GNSS_EPOCH_UNIX_S
-from sim.mavlink.transport import MemoryTransport, check_port_plan, px4_sitl_ports
+from protocol.constants import SIM_GNSS_EPOCH_UNIX_S as GNSS_EPOCH_UNIX_S, STANDARD_GRAVITY_M_S2
+from protocol.transport import MemoryTransport
+from sim.mavlink.transport import check_port_plan, px4_sitl_ports
 
 M = mavlink
 HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
@@ -245,7 +246,7 @@ def test_position_attitude_imu_time_conversions():
     q = peer.of("ATTITUDE_QUATERNION")[0]
     assert (q.q1, q.q2, q.q3, q.q4) == pytest.approx(tuple(frames.quat_enu_flu_to_ned_frd(bank.quat[0])), abs=1e-6)
     imu = peer.of("HIGHRES_IMU")[0]
-    assert (imu.xacc, imu.yacc, imu.zacc) == pytest.approx((0.0, 0.0, -9.81), abs=1e-5)   # at rest: -g in FRD
+    assert (imu.xacc, imu.yacc, imu.zacc) == pytest.approx((0.0, 0.0, -STANDARD_GRAVITY_M_S2), abs=1e-5)   # at rest: -g in FRD (PX4 CONSTANTS_ONE_G)
     st = peer.of("SYSTEM_TIME")[0]
     assert st.time_unix_usec == (GNSS_EPOCH_UNIX_S + 10) * 1_000_000 and st.time_boot_ms == 10000
     home = peer.of("HOME_POSITION")[0]

@@ -11,8 +11,8 @@ from typing import Optional
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.link.convert import apply_axes
-from mission import frames
+from protocol.frames import apply_axes
+from protocol import frames
 from sim.autopilot.api import OffboardSetpoint
 from sim.mavlink import offboard
 from sim.mavlink.endpoint import VehicleEndpoint

@@ -13,7 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim.mavlink.endpoint import MAX_RX_BYTES_PER_UPDATE, VehicleEndpoint
 from sim.mavlink.telemetry import signing_timestamp
-from sim.mavlink.transport import MemoryTransport, UdpTransport
+from protocol.transport import MemoryTransport
+from sim.mavlink.transport import UdpTransport
 from test_mavlink_endpoint import HOME, FakeBank, Peer, acks, run
 
 M = mavlink
@@ -351,7 +352,8 @@ def test_broken_or_nan_estimates_never_raise():
 # --- hand-packed frames and the fast companion-side scanner vs pymavlink -------------------------
 from pymavlink.generator import mavcrc  # noqa: E402
 
-from flightstack.link import pymavlink_link, wire as link_wire  # noqa: E402
+from flightstack.link import pymavlink_link  # noqa: E402
+from protocol import wire as link_wire  # noqa: E402
 from sim.mavlink import wire as sim_wire  # noqa: E402
 
 _INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
@@ -377,7 +379,7 @@ def test_crc_matches_pymavlink_slow_crc():
     rng = np.random.default_rng(3)
     for n in [0, 1, 2, 17, 255, 300]:
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-        assert sim_wire.x25crc(data) == link_wire.x25crc(data) == mavcrc.x25crc_slow(data).crc
+        assert link_wire.x25crc(data) == mavcrc.x25crc_slow(data).crc
 
 
 def test_every_hand_packed_type_is_byte_identical_to_pymavlink():

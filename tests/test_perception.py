@@ -7,7 +7,8 @@ import pytest
 
 from flightstack.control.types import Observation
 from flightstack.perception import Perception
-from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan, PayloadDetection, TensionReading
+from protocol.constants import REFLECTOR_RADIUS_M
+from protocol.messages import LidarScan, PayloadDetection, TensionReading
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 

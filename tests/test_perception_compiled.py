@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import flightstack.perception.neighbours as neighbours_mod
-from flightstack.perception.messages import LidarScan
+from protocol.messages import LidarScan
 from flightstack.perception.neighbours import NeighbourTracker
 
 
@@ -88,7 +88,7 @@ def test_compiled_update_grows_its_table_and_keeps_outputs_independent():
 def test_payload_compiled_equals_stepwise_bit_for_bit():
     """Detections with misses, false detections (gate, re-init after 3), a 1.2 s outage (timeout,
     re-acquire), corrupt messages, a NaN own position: same states and counters bit for bit."""
-    from flightstack.perception.messages import PayloadDetection
+    from protocol.messages import PayloadDetection
     from flightstack.perception.payload import PayloadTracker
     rng = np.random.default_rng(5)
     fast, ref = PayloadTracker(), PayloadTracker(backend="stepwise")

@@ -6,7 +6,8 @@ import pybullet as p
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flightstack.perception.messages import REFLECTOR_RADIUS_M, SensorFrame
+from protocol.constants import REFLECTOR_RADIUS_M
+from protocol.messages import SensorFrame
 from mission.schema import Mission
 from sim.autopilot.api import FlightMode, LandedState, VehicleEstimate
 from sim.sensors import SensorSuite

@@ -24,12 +24,12 @@ import time
 import numpy as np
 
 from flightstack.link import open_link
-from flightstack.link import wire as link_wire
+from protocol import wire as link_wire
 from mission.schema import Home
 from sim.airframe import load_airframe
 from sim.autopilot.bank import AutopilotBank
 from sim.mavlink.endpoint import VehicleEndpoint
-from sim.mavlink.transport import MemoryTransport
+from protocol.transport import MemoryTransport
 
 
 @contextlib.contextmanager

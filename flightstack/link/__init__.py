@@ -2,8 +2,9 @@
 (`open_link`): pymavlink (memory:// for lockstep, udp://, udpin://, serial://) and MAVSDK 4.x
 (mavsdk+udp://... for a real PX4 in real time)."""
 
+from protocol.transport import ByteTransport
+
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .factory import open_link
-from .transport import ByteTransport
 
 __all__ = ["AutopilotLink", "LinkTelemetry", "PendingCommand", "ByteTransport", "open_link"]

@@ -1,7 +1,7 @@
 """The autopilot link interface the flight stack flies through.
 
 Everything crossing this interface is ENU/FLU (the mission frame); implementations convert
-to NED/FRD with `mission.frames` at the MAVLink boundary.
+to NED/FRD with `protocol.frames` at the MAVLink boundary.
 
 Commands are non-blocking: `command_*` sends and returns a `PendingCommand` whose `result` is
 filled in when the COMMAND_ACK arrives (during a later `poll`). This is what lets lockstep

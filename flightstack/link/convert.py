@@ -1,36 +1,12 @@
-"""Decoding shared by both link implementations (frame changes go through `mission.frames`)."""
+"""Decoding shared by both link implementations (frame changes go through `protocol.frames`)."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from mission import frames
-
-GRAVITY_M_S2 = 9.80665
-
-
-def axis_map(convert) -> tuple:
-    """The signed axis permutation that `convert` (a `mission.frames` vector conversion such as
-    `enu_to_ned`) applies, read off the unit vectors once: ((source index, sign), ...) per output
-    axis. `apply_axes` then converts plain floats bit-identically to `convert` without numpy's
-    per-call cost on 3-vectors, while mission/frames.py stays the one definition of the frames."""
-    m = np.asarray(convert(np.eye(3)), dtype=float)      # row j: the image of unit vector j
-    out = []
-    for k in range(3):
-        nz = np.flatnonzero(m[:, k])
-        if len(nz) != 1 or abs(m[nz[0], k]) != 1.0:
-            raise ValueError(f"{convert.__name__} is not a signed axis permutation")
-        out.append((int(nz[0]), float(m[nz[0], k])))
-    return tuple(out)
-
-
-def apply_axes(amap: tuple, v) -> list:
-    """`v` (3 floats) converted by `amap` (from `axis_map`)."""
-    return [v[j] if s > 0 else -v[j] for j, s in amap]     # negation, like numpy's (NaN sign too)
-
-
-ENU_NED = axis_map(frames.enu_to_ned)         # ENU <-> NED (the map is its own inverse)
+from protocol.constants import STANDARD_GRAVITY_M_S2
+from protocol.frames import ENU_NED, apply_axes
 
 # MAV_LANDED_STATE -> LinkTelemetry.landed
 LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
@@ -60,6 +36,6 @@ def imu_acceleration_enu(q_ned_frd_wxyz, specific_force_frd_m_s2) -> np.ndarray:
     f_ned = ([
         (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz,
         2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz,
-        2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + GRAVITY_M_S2,
+        2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + STANDARD_GRAVITY_M_S2,
     ])
     return np.array(apply_axes(ENU_NED, f_ned))

@@ -12,8 +12,10 @@ from __future__ import annotations
 from typing import Optional
 from urllib.parse import urlsplit
 
+from protocol.transport import ByteTransport
+
 from .base import AutopilotLink
-from .transport import ByteTransport, SerialTransport, UdpListenTransport, UdpSendTransport
+from .transport import SerialTransport, UdpListenTransport, UdpSendTransport
 
 
 def _host_port(url: str) -> tuple[str, int]:

@@ -8,7 +8,7 @@ MAVSDK runs its own I/O and callback threads. This class keeps the non-blocking 
   outcome, which `poll` writes into the PendingCommand - as with the pymavlink link, results
   and telemetry change only inside `poll`;
 - telemetry callbacks store the newest NED sample under a lock; `poll` converts it to ENU with
-  `mission.frames`.
+  `protocol.frames`.
 MAVSDK handles COMMAND_ACK matching, IN_PROGRESS and retries itself; its TIMEOUT result maps to
 `PendingCommand.timed_out`.
 """
@@ -23,7 +23,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from mission import frames
+from protocol import frames
 
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .convert import LANDED_NAMES, imu_acceleration_enu, normalised_quat

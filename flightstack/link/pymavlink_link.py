@@ -13,17 +13,18 @@ from typing import Optional
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
-from mission import frames
 
-from . import px4_modes, wire
+from protocol import frames, px4_modes, wire
+from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S
+from protocol.frames import ENU_NED, apply_axes
+from protocol.transport import ByteTransport
+
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
-from .convert import ENU_NED, LANDED_NAMES, apply_axes, imu_acceleration_enu, unit_quat
-from .transport import ByteTransport
+from .convert import LANDED_NAMES, imu_acceleration_enu, unit_quat
 
 M = mavlink2
 ARM_FORCE_MAGIC = 21196.0                           # MAV_CMD_COMPONENT_ARM_DISARM param2
-_SIGNING_EPOCH_UNIX_S = 1420070400                  # MAVLink 2 signing timestamps count from 2015
 
 # Streams requested on connect (SET_MESSAGE_INTERVAL), Hz; 0 turns off a stream of PX4's onboard
 # profile that this link never reads (the autopilot then spends nothing on it).
@@ -75,7 +76,7 @@ _NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as t
 
 
 def _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s) -> tuple[list, int]:
-    """The 9 NED floats of an ENU setpoint (mission.frames' axis map on plain floats, NaN where
+    """The 9 NED floats of an ENU setpoint (protocol.frames' axis map on plain floats, NaN where
     not given) and its type_mask: a bit for every one of them that is not finite, and for a
     missing or non-finite yaw / yaw rate."""
     out, mask = [], 0
@@ -151,7 +152,7 @@ class PymavlinkLink(AutopilotLink):
         s.allow_unsigned_callback = None       # unsigned or badly signed messages are rejected
         s.link_id = int(link_id)
         if timestamp is None:                  # 10 us units since 2015-01-01 (MAVLink spec)
-            timestamp = int(max(time.time() - _SIGNING_EPOCH_UNIX_S, 0) * 1e5)
+            timestamp = int(max(time.time() - MAVLINK_SIGNING_EPOCH_UNIX_S, 0) * 1e5)
         s.timestamp = int(timestamp)
 
     # ---- sending ---------------------------------------------------------------------------
@@ -300,7 +301,7 @@ class PymavlinkLink(AutopilotLink):
 
     def _on_attitude(self, q) -> None:
         """ATTITUDE_QUATERNION's q1..q4 (FRD body in NED) -> ENU/FLU attitude."""
-        self._ned_frd_q = unit_quat(*q)       # floats: mission.frames' float path
+        self._ned_frd_q = unit_quat(*q)       # floats: protocol.frames' float path
         self.telemetry.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
 
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:

@@ -1,28 +1,16 @@
 """Byte transports the pymavlink link runs over.
 
-`ByteTransport` is the whole contract (duck-typed, so flightstack never imports sim): any
-object with
-
-    write(data: bytes) -> None     # queue/send these bytes; never blocks for long
-    read() -> bytes                # everything that has arrived since the last read; b"" if none
-
-(and optionally `close()`). The simulator's `sim.mavlink.transport.MemoryTransport` ends satisfy
-it for lockstep runs; the classes below are the real-I/O ones (non-blocking UDP and serial).
-Datagram boundaries are not preserved by `read()`: MAVLink is a byte stream to the parser.
+The contract is `protocol.transport.ByteTransport` (lockstep runs use
+`protocol.transport.MemoryTransport`); the classes below are the real-I/O ones (non-blocking UDP
+and serial).
 """
 from __future__ import annotations
 
 import socket
-from typing import Optional, Protocol, runtime_checkable
+from typing import Optional
+
 
 _MAX_DATAGRAM = 65535
-
-
-@runtime_checkable
-class ByteTransport(Protocol):
-    def write(self, data: bytes) -> None: ...
-
-    def read(self) -> bytes: ...
 
 
 class UdpListenTransport:

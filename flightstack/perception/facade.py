@@ -16,7 +16,8 @@ from typing import Optional
 import numpy as np
 
 from flightstack.control.types import Neighbour, Observation
-from flightstack.perception.messages import REFLECTOR_RADIUS_M, SensorFrame
+from protocol.constants import REFLECTOR_RADIUS_M
+from protocol.messages import SensorFrame
 from flightstack.perception.neighbours import NeighbourTracker
 from flightstack.perception.payload import PayloadTracker
 from flightstack.perception.tension import CableForceEstimator

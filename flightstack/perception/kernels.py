@@ -13,7 +13,7 @@ numpy calls, whose fixed overhead - not arithmetic - dominated the tracker's cos
   and track tables; large ones go through cKDTree).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
 track_kernels.py compiles several of these into its own cache; numba does not invalidate it when
-this file changes, so track_kernels.py calls mission.jit_cache.refresh_if_stale at import.
+this file changes, so track_kernels.py calls protocol.jit_cache.refresh_if_stale at import.
 """
 from __future__ import annotations
 

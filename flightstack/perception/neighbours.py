@@ -40,7 +40,8 @@ from scipy.spatial import cKDTree
 from flightstack.control.types import Neighbour
 from flightstack.perception.kernels import (apply_assignment, close_pairs, cluster_labels, cluster_sums, cv_predict,
                                            cv_update_rows, nearest_assignment, scan_centres)
-from flightstack.perception.messages import REFLECTOR_RADIUS_M, LidarScan
+from protocol.constants import REFLECTOR_RADIUS_M
+from protocol.messages import LidarScan
 from flightstack.perception.track_kernels import NEEDS_ASSIGNMENT, track_finish, track_step
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from flightstack.perception.messages import PayloadDetection, TensionReading
+from protocol.messages import PayloadDetection, TensionReading
 from flightstack.perception.kernels import (PAYLOAD_ACCEPTED, PAYLOAD_NONE, PAYLOAD_REINIT, PAYLOAD_REJECTED,
                                            camera_measurement, cv_gated_update, cv_predict, payload_step)
 from flightstack.perception.neighbours import cv_model

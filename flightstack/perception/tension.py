@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from flightstack.perception.messages import TensionReading
+from protocol.messages import TensionReading
 
 
 class CableForceEstimator:

@@ -13,7 +13,7 @@ solves it with scipy's linear_sum_assignment and finishes with `track_finish`.
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
 numba's cache only watches this file; the kernels.py helpers compiled into it (_update_row,
 close_pairs, cv_predict, nearest_assignment, scan_centres) are covered by
-mission.jit_cache.refresh_if_stale at import (an edited kernels.py makes this file recompile).
+protocol.jit_cache.refresh_if_stale at import (an edited kernels.py makes this file recompile).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from numba import njit
 
 from flightstack.perception import kernels as _helpers
 from flightstack.perception.kernels import UPDATE_WS, _update_row, close_pairs, cv_predict, nearest_assignment, scan_centres
-from mission.jit_cache import refresh_if_stale
+from protocol.jit_cache import refresh_if_stale
 
 refresh_if_stale(__file__, _helpers.__file__)
 

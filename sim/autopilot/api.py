@@ -1,7 +1,7 @@
 """Types shared by the autopilot, the MAVLink endpoint and the world (the contract between them).
 
 All vectors here are in the world's ENU frame (x east, y north, z up) and FLU body axes;
-the MAVLink endpoint converts to NED/FRD at its boundary via `mission.frames`.
+the MAVLink endpoint converts to NED/FRD at its boundary via `protocol.frames`.
 """
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+
+from protocol import px4_modes
 
 NAN3 = (float("nan"),) * 3
 
@@ -24,17 +26,14 @@ class FlightMode(enum.IntEnum):
     OFFBOARD = 5    # OFFBOARD
 
 
-# PX4 custom_mode encoding: main mode << 16 | sub mode << 24.
-PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD = 1, 2, 3, 4, 5, 6
-PX4_SUB_AUTO_READY, PX4_SUB_AUTO_TAKEOFF, PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_RTL, PX4_SUB_AUTO_LAND = 1, 2, 3, 4, 5, 6
-
+# HEARTBEAT.custom_mode of each mode (protocol.px4_modes: the one PX4 encoding, both sides).
 PX4_CUSTOM_MODE = {
-    FlightMode.MANUAL: PX4_MAIN_MANUAL << 16,
-    FlightMode.POSCTL: PX4_MAIN_POSCTL << 16,
-    FlightMode.TAKEOFF: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_TAKEOFF << 24),
-    FlightMode.LOITER: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_LOITER << 24),
-    FlightMode.LAND: (PX4_MAIN_AUTO << 16) | (PX4_SUB_AUTO_LAND << 24),
-    FlightMode.OFFBOARD: PX4_MAIN_OFFBOARD << 16,
+    FlightMode.MANUAL: px4_modes.custom_mode(px4_modes.MAIN_MANUAL),
+    FlightMode.POSCTL: px4_modes.custom_mode(*px4_modes.POSCTL),
+    FlightMode.TAKEOFF: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_TAKEOFF),
+    FlightMode.LOITER: px4_modes.custom_mode(*px4_modes.HOLD),
+    FlightMode.LAND: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND),
+    FlightMode.OFFBOARD: px4_modes.custom_mode(*px4_modes.OFFBOARD),
 }
 
 

@@ -4,7 +4,7 @@ control (PositionControl.update, incl. the bank's ramp/idle resets) and thrust_t
 Plain loops over vehicles, float64, the same formulas and order as the numpy reference in
 position_control.py (the readable specification, checked against these kernels in the tests).
 NaN in a setpoint component means "not set", exactly as there (PX4 addIfNotNan).
-The kernels.py helper compiled in (_qunit_pos) is covered by mission.jit_cache.refresh_if_stale.
+The kernels.py helper compiled in (_qunit_pos) is covered by protocol.jit_cache.refresh_if_stale.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.hover_thrust_estimator import G_M_S2
-from mission.jit_cache import refresh_if_stale
+from protocol.jit_cache import refresh_if_stale
 from sim.autopilot import kernels as _helpers
 from sim.autopilot.kernels import _qunit_pos, njit
 

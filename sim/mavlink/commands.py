@@ -12,9 +12,8 @@ from typing import Optional, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.autopilot.api import (PX4_MAIN_AUTO, PX4_MAIN_MANUAL, PX4_MAIN_OFFBOARD, PX4_MAIN_POSCTL,
-                               PX4_SUB_AUTO_LAND, PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_TAKEOFF,
-                               CommandResult, FlightMode)
+from protocol import px4_modes
+from sim.autopilot.api import CommandResult, FlightMode
 
 M = mavlink
 ARM_FORCE_MAGIC = 21196           # param2 of COMPONENT_ARM_DISARM that forces (PX4 / MAVLink spec)
@@ -96,16 +95,16 @@ class CommandService:
         if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return CommandResult.UNSUPPORTED
         i, b = self.index, self.bank
-        if main == PX4_MAIN_AUTO:
-            if sub == PX4_SUB_AUTO_LOITER:
+        if main == px4_modes.MAIN_AUTO:
+            if sub == px4_modes.SUB_AUTO_LOITER:
                 return int(b.hold(i))
-            if sub == PX4_SUB_AUTO_TAKEOFF:
+            if sub == px4_modes.SUB_AUTO_TAKEOFF:
                 return int(b.takeoff(i, None))
-            if sub == PX4_SUB_AUTO_LAND:
+            if sub == px4_modes.SUB_AUTO_LAND:
                 return int(b.land(i))
             return CommandResult.UNSUPPORTED
-        mode = {PX4_MAIN_MANUAL: FlightMode.MANUAL, PX4_MAIN_POSCTL: FlightMode.POSCTL,
-                PX4_MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
+        mode = {px4_modes.MAIN_MANUAL: FlightMode.MANUAL, px4_modes.MAIN_POSCTL: FlightMode.POSCTL,
+                px4_modes.MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
         if mode is None:
             return CommandResult.UNSUPPORTED
         return int(b.set_mode(i, mode))

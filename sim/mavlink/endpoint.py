@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.autopilot.api import CommandResult
-from flightstack.link import wire
+from protocol import wire
 from sim.mavlink.commands import Ack, CommandService
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService

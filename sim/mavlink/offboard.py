@@ -21,8 +21,8 @@ from typing import Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.link.convert import axis_map
-from mission import frames
+from protocol.frames import axis_map
+from protocol import frames
 from sim.autopilot.api import OffboardSetpoint
 
 MAX_POS_M = 1e5
@@ -52,7 +52,7 @@ def _sq_norm(a: float, b: float, c: float) -> float:
     return sq
 
 
-ENU_NED = axis_map(frames.ned_to_enu)      # mission.frames' NED -> ENU as a signed axis map
+ENU_NED = axis_map(frames.ned_to_enu)      # protocol.frames' NED -> ENU as a signed axis map
 
 _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 

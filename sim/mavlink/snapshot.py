@@ -10,12 +10,15 @@ import weakref
 
 import numpy as np
 
-from flightstack.link.convert import apply_axes, axis_map
-from mission import frames
+from protocol import frames
+from protocol.constants import STANDARD_GRAVITY_M_S2
+from protocol.frames import apply_axes, axis_map
 
-ENU_NED = axis_map(frames.enu_to_ned)     # mission.frames' conversions as signed axis maps
+ENU_NED = axis_map(frames.enu_to_ned)     # protocol.frames' conversions as signed axis maps
 FLU_FRD = axis_map(frames.flu_to_frd)
-_G_M_S2 = 9.81
+# The autopilot turns its kinematic acceleration estimate back into the specific force it reports
+# (HIGHRES_IMU) with PX4's gravity constant, the one the companion uses to undo it.
+_G_M_S2 = STANDARD_GRAVITY_M_S2
 
 
 def _rotate_inv(w, x, y, z, vx, vy, vz) -> list:

@@ -1,7 +1,7 @@
 """Telemetry streams of the vehicle endpoint: default rates (PX4's onboard/normal profiles,
 raised where the 50 Hz offboard controller needs fresh data), a deterministic sim-time
 scheduler, and the encoders that turn an autopilot `VehicleEstimate` (ENU/FLU) into PX4-style
-MAVLink messages (NED/FRD, via mission.frames).
+MAVLink messages (NED/FRD, via protocol.frames).
 """
 from __future__ import annotations
 
@@ -10,17 +10,16 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mission import frames
+from protocol import frames
 from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
-from flightstack.link.convert import apply_axes
+from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S, SIM_GNSS_EPOCH_UNIX_S
+from protocol.frames import apply_axes
 from sim.mavlink.snapshot import _G_M_S2, ENU_NED, FLU_FRD, _RowSnapshot, _rotate_inv, _Snapshot, _SwarmCache
 from sim.mavlink.wire import PACKERS
 
 # GNSS time (SYSTEM_TIME.time_unix_usec) = this fixed epoch + simulated time: the swarm's shared
 # clock, identical in every lockstep run. 2025-01-01T00:00:00Z.
-GNSS_EPOCH_UNIX_S = 1_735_689_600
 # MAVLink 2 signing timestamps count 10 us ticks since 2015-01-01T00:00:00Z.
-_SIGNING_EPOCH_UNIX_S = 1_420_070_400
 
 M = mavlink
 ID = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in (
@@ -72,7 +71,7 @@ def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
 
 def signing_timestamp(t_s: float) -> int:
     """MAVLink 2 signing timestamp (10 us since 2015) of simulated time t_s on the GNSS clock."""
-    return int(round((GNSS_EPOCH_UNIX_S - _SIGNING_EPOCH_UNIX_S + t_s) * 1e5))
+    return int(round((SIM_GNSS_EPOCH_UNIX_S - MAVLINK_SIGNING_EPOCH_UNIX_S + t_s) * 1e5))
 
 
 class StreamScheduler:
@@ -168,7 +167,7 @@ class TelemetryEncoder:
 
     def snapshot(self, est, t_s: float) -> _Snapshot:
         """NED/FRD quantities of `est`, computed once per `t_s` (every stream of a tick shares it).
-        Frame changes are mission.frames' (vectors through its axis maps, on plain floats); the
+        Frame changes are protocol.frames' (vectors through its axis maps, on plain floats); the
         world -> body rotation in plain floats (numpy costs more than it computes on 3-vectors)."""
         snap = self._snap
         if snap is not None and snap.t_s == t_s:
@@ -218,7 +217,7 @@ class TelemetryEncoder:
                                           curr_ca, rem, 0, 0, 0, 0, 0, 0)
 
     def system_time(self, est, t_s):
-        return (int(round((GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
+        return (int(round((SIM_GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
                                            int(t_s * 1000) & 0xFFFFFFFF)
 
     def attitude(self, est, t_s):

@@ -3,11 +3,8 @@
 Both kinds carry the exact bytes pymavlink encodes, so a lockstep flight (MemoryTransport) and a
 real-time SITL flight (UdpTransport) exercise the same encode/decode path.
 
-The contract (duck-typed; the flight stack's links use the other end without importing sim/):
-
-    write(data: bytes) -> None            # never blocks, never raises
-    read(max_bytes: int | None = None) -> bytes   # what has arrived, at most ~max_bytes; b"" if none
-    close() -> None
+The contract is `protocol.transport.ByteTransport`; the in-memory pipe is
+`protocol.transport.MemoryTransport`.
 
 UDP follows PX4 SITL's port scheme (one socket = one PX4 "mavlink instance"):
 
@@ -20,9 +17,9 @@ address of the first datagram it receives and keeps it.
 from __future__ import annotations
 
 import socket
-from collections import deque
 from dataclasses import dataclass
 from typing import Optional
+
 
 _MAX_DATAGRAM = 65535
 
@@ -120,75 +117,3 @@ class UdpTransport:
 
     def close(self) -> None:
         self.sock.close()
-
-
-class _ByteQueue:
-    """FIFO of byte chunks with a capacity; writes beyond it are dropped and counted."""
-
-    def __init__(self, capacity_bytes: int):
-        self.capacity_bytes = int(capacity_bytes)
-        self.chunks: deque[bytes] = deque()
-        self.size = 0
-        self.dropped_bytes = 0
-
-    def push(self, data: bytes) -> None:
-        if not data:
-            return
-        if self.size + len(data) > self.capacity_bytes:
-            self.dropped_bytes += len(data)
-            return
-        self.chunks.append(bytes(data))
-        self.size += len(data)
-
-    def pop(self, max_bytes: Optional[int]) -> bytes:
-        if max_bytes is None or max_bytes >= self.size:
-            out = b"".join(self.chunks)
-            self.chunks.clear()
-            self.size = 0
-            return out
-        parts, total = [], 0
-        while self.chunks and total < max_bytes:
-            c = self.chunks.popleft()
-            room = max_bytes - total
-            if len(c) > room:            # split: MAVLink is a byte stream to the parser
-                self.chunks.appendleft(c[room:])
-                c = c[:room]
-            parts.append(c)
-            total += len(c)
-        self.size -= total
-        return b"".join(parts)
-
-
-class MemoryTransport:
-    """One end of an in-process, deterministic byte pipe (no sockets, no threads)."""
-
-    def __init__(self, rx: _ByteQueue, tx: _ByteQueue, name: str = "memory"):
-        self._rx, self._tx = rx, tx
-        self.name = name
-        self.closed = False
-
-    @classmethod
-    def pair(cls, capacity_bytes: int = 1 << 20) -> tuple["MemoryTransport", "MemoryTransport"]:
-        """(vehicle end, peer end): what one writes, the other reads."""
-        a, b = _ByteQueue(capacity_bytes), _ByteQueue(capacity_bytes)
-        return cls(rx=a, tx=b, name="memory-vehicle"), cls(rx=b, tx=a, name="memory-peer")
-
-    def write(self, data: bytes) -> None:
-        if not self.closed:
-            self._tx.push(data)
-
-    def read(self, max_bytes: Optional[int] = None) -> bytes:
-        return b"" if self.closed else self._rx.pop(max_bytes)
-
-    @property
-    def pending_bytes(self) -> int:
-        """Bytes waiting to be read at this end."""
-        return self._rx.size
-
-    @property
-    def dropped_bytes(self) -> int:
-        """Bytes this end wrote that the pipe refused because the reader fell behind."""
-        return self._tx.dropped_bytes
-
-    def close(self) -> None:
-        self.closed = True

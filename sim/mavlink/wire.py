@@ -1,11 +1,11 @@
-"""The telemetry types the vehicle hand-packs (see flightstack/link/wire.py, the shared codec:
+"""The telemetry types the vehicle hand-packs (see protocol/wire.py, the shared codec:
 pymavlink's message definitions, one struct.pack and a C CRC per frame, byte-identical to
 pymavlink's encoder; signed links use pymavlink itself)."""
 from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.link.wire import Packer, x25crc  # noqa: F401  (x25crc re-exported for tests)
+from protocol.wire import Packer
 
 PACKERS = {cls.id: Packer(cls) for cls in (
     M.MAVLink_heartbeat_message, M.MAVLink_sys_status_message, M.MAVLink_system_time_message,

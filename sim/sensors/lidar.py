@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flightstack.perception.messages import REFLECTOR_RADIUS_M
+from protocol.constants import REFLECTOR_RADIUS_M
 from sim.sensors.kernels import filter_pairs, reflector_points, visible_pairs_all
 
 GOLDEN = 0.6180339887498949

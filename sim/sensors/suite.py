@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from flightstack.perception.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
+from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from mission.schema import Mission
 from sim.airframe import load_airframe
 from sim.bodies import payload_anchors_local_m, robot_start_positions

@@ -1,8 +1,7 @@
 """numba's on-disk cache (`@njit(cache=True)`) is keyed on the source of the cached function's own
 file only (numba 0.68: a hash of that file): a kernel module that compiles in helpers from another
 module keeps loading the old machine code after those helpers are edited. `refresh_if_stale`
-closes that gap; both sim/ and flightstack/ use it (it lives here because both import mission/,
-and neither may import the other's internals)."""
+closes that gap; both sim/ and flightstack/ use it (it lives in the bottom layer both import)."""
 from __future__ import annotations
 
 import hashlib

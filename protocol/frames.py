@@ -131,3 +131,26 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: floa
     n = math.radians(lat_deg - lat0_deg) * r_m
     e = math.radians(lon_deg - lon0_deg) * r_n * math.cos(lat0)
     return np.array([e, n, alt_m - alt0_m])
+
+
+def axis_map(convert) -> tuple:
+    """The signed axis permutation that `convert` (a vector conversion of this module such as
+    `enu_to_ned`) applies, read off the unit vectors once: ((source index, sign), ...) per output
+    axis. `apply_axes` then converts plain floats bit-identically to `convert` without numpy's
+    per-call cost on 3-vectors, while this module stays the one definition of the frames."""
+    m = np.asarray(convert(np.eye(3)), dtype=float)      # row j: the image of unit vector j
+    out = []
+    for k in range(3):
+        nz = np.flatnonzero(m[:, k])
+        if len(nz) != 1 or abs(m[nz[0], k]) != 1.0:
+            raise ValueError(f"{convert.__name__} is not a signed axis permutation")
+        out.append((int(nz[0]), float(m[nz[0], k])))
+    return tuple(out)
+
+
+def apply_axes(amap: tuple, v) -> list:
+    """`v` (3 floats) converted by `amap` (from `axis_map`)."""
+    return [v[j] if s > 0 else -v[j] for j, s in amap]     # negation, like numpy's (NaN sign too)
+
+
+ENU_NED = axis_map(enu_to_ned)         # ENU <-> NED (the map is its own inverse)

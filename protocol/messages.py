@@ -15,12 +15,6 @@ from typing import Optional
 
 import numpy as np
 
-# The reflective tape each robot carries, as the LiDAR sees it: a sphere of this radius around the
-# robot centre. Shared by the simulated sensor and the tracker's centroid correction, as a real
-# robot's driver and tracker share the airframe drawing. Scan points uniformly spread over the
-# projected disc lie on average (2/3) * radius in front of the centre, towards the sensor.
-REFLECTOR_RADIUS_M = 0.2
-
 
 @dataclass
 class LidarScan:
