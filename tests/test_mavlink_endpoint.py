@@ -271,8 +271,8 @@ def test_attitude_signs_roll_pitch(q_enu, roll, pitch):
     att = peer.of("ATTITUDE")[0]
     assert (att.roll, att.pitch, att.yaw) == pytest.approx((roll, pitch, math.pi / 2), abs=1e-5)
     imu = peer.of("HIGHRES_IMU")[0]        # specific force (up) seen in the tilted FRD body
-    assert imu.yacc == pytest.approx(-9.81 * math.sin(roll), abs=1e-4)
-    assert imu.xacc == pytest.approx(9.81 * math.sin(pitch), abs=1e-4)
+    assert imu.yacc == pytest.approx(-STANDARD_GRAVITY_M_S2 * math.sin(roll), abs=1e-4)
+    assert imu.xacc == pytest.approx(STANDARD_GRAVITY_M_S2 * math.sin(pitch), abs=1e-4)
 
 
 def test_commands_acks_and_targets():
