@@ -1,5 +1,5 @@
-"""Mission files: the YAML schema (`mission.schema`), its loader, frame conventions
-(`protocol.frames`) and the ready-to-fly missions shipped beside this file.
+"""Mission files: the YAML schema (`mission.schema`), its loader and the ready-to-fly missions
+shipped beside this file (frame conventions: `protocol.frames`).
 
 Both `sim/` and `flightstack/` read missions; the mission file and GNSS time are the only
 things the robots share (no inter-robot communication).
