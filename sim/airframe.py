@@ -6,7 +6,8 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from mission.loader import read_yaml
 
 URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
 
@@ -53,7 +54,7 @@ def load_airframe(name: str = "quadrotor") -> Airframe:
     if not path.is_file():
         known = sorted(p.stem for p in URDF_DIR.glob("*.yaml"))
         raise ValueError(f"unknown airframe {name!r}: no {path.name} in urdf/ (have {known})")
-    d = yaml.safe_load(path.read_text())
+    d = read_yaml(path, ValueError, what="airframe")
     fields = {f for f in Airframe.__dataclass_fields__ if f != "name"}
     if not isinstance(d, dict) or set(d) != fields:
         got = set(d) if isinstance(d, dict) else set()

@@ -1,0 +1,102 @@
+"""The one loading path for YAML files (missions, campaign grids, airframes): hostile or broken
+bytes are refused with one line naming the file and place, within a small time and memory budget."""
+from __future__ import annotations
+
+import resource
+import time
+
+import pytest
+
+from mission import MISSION_DIR
+from mission.loader import (MAX_DEPTH, MAX_FILE_BYTES, MissionError, decode_text, load_mission, parse_yaml,
+                            read_yaml)
+
+LAUGHS = "".join(f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 9) if i else 'x, x, x, x, x, x, x, x, x'}]\n"
+                 for i in range(7))
+
+
+def _refusal(text: str) -> str:
+    with pytest.raises(MissionError) as exc:
+        parse_yaml(text, "m.yaml")
+    msg = str(exc.value)
+    assert msg.startswith("m.yaml: ") and "\n" not in msg
+    return msg
+
+
+@pytest.mark.parametrize("text, words", [
+    ("seed: 1\nseed: 2\n", ["line 2, column 1", "duplicate key 'seed' (first at line 1)"]),
+    ("duration_s: .nan\n", ["line 1, column 13", "finite"]),
+    ("start_m: [0, 0, -.inf]\n", ["finite"]),
+    ("seed: " + "9" * 40 + "\n", ["integer of 40 digits"]),
+    ("seed: " + "9" * 5000 + "\n", ["5000 characters"]),
+    ("name: " + "x" * 100_000 + "\n", ["100000 characters"]),
+    ("a: " + "[" * (MAX_DEPTH + 1) + "]" * (MAX_DEPTH + 1) + "\n", [f"deeper than {MAX_DEPTH}"]),
+    ("a: " + "[" * 200_000 + "]" * 200_000 + "\n", [f"deeper than {MAX_DEPTH}"]),
+    ("a: " + "{b: " * 50 + "1" + "}" * 50 + "\n", [f"deeper than {MAX_DEPTH}"]),
+    (LAUGHS, ["once aliases are expanded"]),
+    ("a: [1, 2\n", ["not valid YAML", "line 2"]),
+])
+def test_hostile_yaml_is_refused_in_one_line(text, words):
+    t0, rss0 = time.process_time(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    msg = _refusal(text)
+    for w in words:
+        assert w in msg, msg
+    assert time.process_time() - t0 < 5.0
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200 * 1024   # KiB: < 200 MB
+
+
+def test_laughs_without_the_limit_would_be_huge():
+    """The alias bomb above really is one: 9^7 leaves once expanded (so the refusal is earned)."""
+    import yaml
+    node = yaml.compose(LAUGHS, Loader=yaml.SafeLoader)
+    from mission.loader import _expanded_nodes
+    assert _expanded_nodes(node, {}) > 9 ** 7
+
+
+@pytest.mark.parametrize("raw, words", [
+    (b"seed: 1  # caf\xe9\n", ["not UTF-8", "byte 0xe9 at offset 14", "line 1"]),
+    ("seed: 1\n".encode("utf-16"), ["not UTF-8", "byte 0xff at offset 0"]),
+    (b"seed: 1\n\x00\x01\x02", ["NUL character"]),
+    (b"#" * (MAX_FILE_BYTES + 1), [f"larger than the {MAX_FILE_BYTES} bytes"]),
+])
+def test_bytes_that_are_not_text_are_refused(raw, words):
+    with pytest.raises(MissionError) as exc:
+        decode_text(raw, "m.yaml")
+    for w in words:
+        assert w in str(exc.value), str(exc.value)
+
+
+def test_utf8_bom_and_plain_values_load():
+    assert parse_yaml(decode_text(b"\xef\xbb\xbfseed: 3\nname: caf\xc3\xa9\n", "m.yaml"), "m.yaml") == \
+        {"seed": 3, "name": "caf\u00e9"}
+    assert parse_yaml("a: &p [1.5, 2]\nb: *p\n", "m.yaml") == {"a": [1.5, 2], "b": [1.5, 2]}   # small aliases are fine
+    assert parse_yaml("", "m.yaml") is None
+
+
+def test_every_shipped_file_loads_through_the_one_path():
+    files = sorted(MISSION_DIR.glob("*.yaml")) + sorted((MISSION_DIR / "campaigns").glob("*.yaml"))
+    assert len(files) >= 10
+    for f in files:
+        assert isinstance(read_yaml(f), dict), f
+    for f in MISSION_DIR.glob("*.yaml"):
+        assert load_mission(f).robot_count >= 1
+
+
+def test_mission_files_with_bad_bytes_are_refused_by_load_mission(tmp_path):
+    good = (MISSION_DIR / "hover_short.yaml").read_bytes()
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(good.replace(b"\n", b" # \xff\n", 1))
+    with pytest.raises(MissionError, match=r"bad\.yaml: not UTF-8 text \(byte 0xff"):
+        load_mission(bad)
+    dup = tmp_path / "dup.yaml"
+    dup.write_bytes(good + b"\nseed: 4\nseed: 5\n")
+    with pytest.raises(MissionError, match="duplicate key 'seed'"):
+        load_mission(dup)
+
+
+def test_airframes_use_the_same_path(tmp_path, monkeypatch):
+    from sim import airframe
+    (tmp_path / "twin.yaml").write_text("mass_kg: 1.0\nmass_kg: 2.0\n")
+    monkeypatch.setattr(airframe, "URDF_DIR", tmp_path)
+    with pytest.raises(ValueError, match="duplicate key 'mass_kg'"):
+        airframe.load_airframe.__wrapped__("twin")
