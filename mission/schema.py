@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_validator
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 
@@ -16,8 +16,13 @@ Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
 
 
+MIN_START_SEPARATION_M = 0.5     # robot centres closer than this at start overlap (650 mm class airframes)
+RATE_RATIO_TOL = 1e-9
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False)
+    """Unknown keys refused, every number finite."""
+    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False)
 
 
 class Home(_Strict):
@@ -70,7 +75,7 @@ class Platform(_Strict):
 class World(_Strict):
     wind: Wind = Wind(turbulence="none")
     platforms: list[Platform] = []
-    gravity_m_s2: float = Field(9.81, gt=0)
+    gravity_m_s2: float = Field(9.81, gt=0, le=30)
 
 
 class Payload(_Strict):
@@ -110,11 +115,11 @@ class Robot(_Strict):
     perception_range_m: Optional[float] = Field(None, gt=0)
     link: str = Field("memory://", description="autopilot link URL (memory://, udp://..., udpin://..., serial://...)")
     controller: ControllerGains = ControllerGains()
-    attached: bool = Field(True, description="cable hooked to the payload at start")
+    attached: StrictBool = Field(True, description="cable hooked to the payload at start")
 
 
 class Robots(_Strict):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
 
     """Either `count` identical robots (with `defaults`) placed by `layout`, or an explicit `list`
     (entries without `start_m` are placed by `layout` too). See `Mission.robot_start_positions`."""
@@ -155,7 +160,7 @@ class Controller(_Strict):
     transport_start_s: float = Field(
         15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
     epoch_unix_s: float = Field(float(SIM_GNSS_EPOCH_UNIX_S), description="GNSS (UNIX) time of mission t = 0")
-    offboard_reentry: bool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
+    offboard_reentry: StrictBool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
     fall_release_speed_m_s: Optional[float] = Field(
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
         "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
@@ -165,7 +170,7 @@ class Controller(_Strict):
 class Sensors(_Strict):
     mode: Literal["raycast", "geometric"] = "geometric"
     lidar_range_m: float = Field(8.0, gt=0)
-    lidar_fov_deg: Vec2 = (-7.0, 53.0)
+    lidar_fov_deg: Vec2 = Field((-7.0, 53.0), description="vertical field of view (elevation from, to), degrees")
     lidar_noise_m: float = Field(0.03, ge=0)
     lidar_dropout: float = Field(0.05, ge=0, lt=1)
     camera_noise_bearing_deg: float = Field(1.0, ge=0)
@@ -250,14 +255,14 @@ class Success(_Strict):
     """Pass/fail criteria of a flight (checked by `swarmlift.report.summary`)."""
     delivery_tolerance_m: float = Field(1.0, gt=0)
     max_tracking_error_p95_m: Optional[float] = Field(None, gt=0)
-    require_delivery: bool = True
-    allow_collisions: bool = False
+    require_delivery: StrictBool = True
+    allow_collisions: StrictBool = False
     min_altitude_m: Optional[float] = Field(
         None, description="payload must have reached this altitude at some time (lift-only missions)")
     max_tension_balance: Optional[float] = Field(
         None, ge=1, description="largest over smallest mean tension among attached robots")
-    allow_payload_drop: bool = False
-    allow_robot_down: bool = Field(
+    allow_payload_drop: StrictBool = False
+    allow_robot_down: StrictBool = Field(
         False, description="a robot still hooked on that sinks to its support while the payload hangs "
         "(crashed, or dragged down) fails the flight unless this is true")
 
@@ -267,8 +272,8 @@ class Report(_Strict):
     rate_hz: float = Field(20.0, ge=1, le=100, description=(
         "highest recording rate (timeseries.csv, telemetry.rrd): the recorder keeps every k-th control "
         "tick, k = ceil(control_rate_hz / rate_hz), so 50 Hz control and 20 Hz give 16.7 Hz"))
-    rrd: bool = True
-    plots: bool = True
+    rrd: StrictBool = True
+    plots: StrictBool = True
 
 
 class Mission(_Strict):
@@ -313,9 +318,70 @@ class Mission(_Strict):
                     problems.append(f"goals[{k}].platform: no platform named {g.platform!r} (have {sorted(names)})")
                 if (g.platform is None) == (g.altitude_m is None):
                     problems.append(f"goals[{k}]: give exactly one of platform or altitude_m")
+        problems += self._rate_problems() + self._start_problems()
+        lo, hi = self.sensors.lidar_fov_deg
+        if not -90.0 <= lo < hi <= 90.0:
+            problems.append(f"sensors.lidar_fov_deg: must be [from, to] with -90 <= from < to <= 90, got {[lo, hi]}")
+        for k, g in enumerate(self.goals):
+            if isinstance(g, GotoGoal) and g.position_m[2] < 0:
+                problems.append(f"goals[{k}].position_m: below ground (z < 0), got {list(g.position_m)}")
+            if isinstance(g, LowerGoal) and g.altitude_m is not None and g.altitude_m < 0:
+                problems.append(f"goals[{k}].altitude_m: below ground, got {g.altitude_m}")
         if problems:
             raise ValueError("\n".join(problems))
         return self
+
+    def _rate_problems(self) -> list[str]:
+        """physics >= autopilot >= control >= sensors, each an integer multiple of the next."""
+        out = []
+        chain = [("physics_rate_hz", self.physics_rate_hz), ("autopilot_rate_hz", self.autopilot_rate_hz),
+                 ("controller.control_rate_hz", self.controller.control_rate_hz)]
+        for (fast_name, fast), (slow_name, slow) in zip(chain, chain[1:]):
+            ratio = fast / slow
+            if ratio < 1.0 - RATE_RATIO_TOL:
+                out.append(f"{slow_name}: must be <= {fast_name} ({fast:g}), got {slow:g}")
+            elif abs(ratio - round(ratio)) > RATE_RATIO_TOL * ratio:
+                out.append(f"{slow_name}: {fast_name} ({fast:g}) must be a whole multiple of it, got {slow:g}")
+        rate = self.sensors.rate_hz
+        if rate is not None and rate > self.controller.control_rate_hz * (1 + RATE_RATIO_TOL):
+            out.append(f"sensors.rate_hz: must be <= controller.control_rate_hz "
+                       f"({self.controller.control_rate_hz:g}), got {rate:g}")
+        return out
+
+    def _start_problems(self) -> list[str]:
+        """Robots below ground, on top of each other, or whose cable cannot reach the payload."""
+        import numpy as np
+
+        out = []
+        pos = self.robot_start_positions()
+        for i in np.flatnonzero(pos[:, 2] < 0)[:5]:
+            out.append(f"robots[{i + 1}].start_m: below ground (z < 0), got {pos[i].round(3).tolist()}")
+        n = len(pos)
+        for lo in range(0, n, 256):            # pairwise distances in blocks (2000 robots: 4M pairs)
+            d = np.linalg.norm(pos[lo:lo + 256, None, :] - pos[None, :, :], axis=2)
+            rows, cols = np.nonzero(d < MIN_START_SEPARATION_M)
+            for r, c in zip(rows, cols):
+                i = lo + int(r)
+                if int(c) > i:
+                    out.append(f"robots[{i + 1}].start_m: {d[r, c]:.3f} m from robot {int(c) + 1} (robots "
+                               f"must start at least {MIN_START_SEPARATION_M} m apart)")
+                    if len(out) >= 10:
+                        return out
+        pay = np.asarray(self.payload.start_m[:2])
+        # nearest point of the payload's footprint: no anchor is closer, so this only refuses
+        # a cable that is certainly stretched at start
+        half = (np.asarray(self.payload.size_m[:2]) / 2 if self.payload.shape == "box"
+                else np.full(2, self.payload.radius_m))
+        for k in range(1, n + 1):
+            r = self.robot(k)
+            rel = pos[k - 1, :2] - pay
+            reach = float(np.linalg.norm(rel - np.clip(rel, -half, half)))
+            if r.attached and reach > r.cable_length_m:
+                out.append(f"robots[{k}].start_m: {reach:.2f} m from the payload's edge horizontally, beyond "
+                           f"its {r.cable_length_m} m cable (it would start stretched)")
+                if len(out) >= 10:
+                    break
+        return out
 
     @property
     def robot_count(self) -> int:

@@ -100,3 +100,56 @@ def test_airframes_use_the_same_path(tmp_path, monkeypatch):
     monkeypatch.setattr(airframe, "URDF_DIR", tmp_path)
     with pytest.raises(ValueError, match="duplicate key 'mass_kg'"):
         airframe.load_airframe.__wrapped__("twin")
+
+
+# --- cross-field checks: physically impossible or meaningless missions ----------------------------
+import copy  # noqa: E402
+
+import yaml  # noqa: E402
+
+from mission.loader import parse_mission  # noqa: E402
+
+_BASE = yaml.safe_load((MISSION_DIR / "carry_short.yaml").read_text())
+
+
+def _mission_error(**edits) -> str:
+    d = copy.deepcopy(_BASE)
+    for path, value in edits.items():
+        node = d
+        *head, last = path.split("__")
+        for part in head:
+            node = node.setdefault(part, {})
+        node[last] = value
+    with pytest.raises(MissionError) as exc:
+        parse_mission(d)
+    return str(exc.value)
+
+
+@pytest.mark.parametrize("edits, line", [
+    ({"autopilot_rate_hz": 600.0}, "autopilot_rate_hz: must be <= physics_rate_hz (500), got 600"),
+    ({"autopilot_rate_hz": 300.0}, "autopilot_rate_hz: physics_rate_hz (500) must be a whole multiple of it, got 300"),
+    ({"controller__control_rate_hz": 300.0}, "controller.control_rate_hz: must be <= autopilot_rate_hz (250), got 300"),
+    ({"controller__control_rate_hz": 40.0}, "controller.control_rate_hz: autopilot_rate_hz (250) must be a whole multiple of it, got 40"),
+    ({"sensors__rate_hz": 100.0}, "sensors.rate_hz: must be <= controller.control_rate_hz (50), got 100"),
+    ({"sensors__lidar_fov_deg": [-1000.0, 1000.0]}, "sensors.lidar_fov_deg: must be [from, to] with -90 <= from < to <= 90"),
+    ({"world__gravity_m_s2": 1e308}, "world.gravity_m_s2: must be <= 30"),
+    ({"goals": [{"type": "goto", "position_m": [1.0, 0.0, -2.0]}]}, "goals[0].position_m: below ground"),
+    ({"robots__ring_radius_m": 0.1}, "m from robot"),
+    ({"robots__ring_radius_m": 9.0}, "beyond its"),
+    ({"robots__defaults__attached": "yes"}, "robots.defaults.attached: must be a valid boolean"),
+    ({"robots__defaults__attached": 1}, "robots.defaults.attached: must be a valid boolean"),
+])
+def test_impossible_missions_are_refused_naming_the_field(edits, line):
+    msg = _mission_error(**edits)
+    assert line in msg, msg
+
+
+def test_robot_below_ground_and_nan_from_a_dict_are_refused():
+    d = copy.deepcopy(_BASE)
+    d["robots"] = {"list": [{"start_m": [0.0, 1.0, -0.5]}, {"start_m": [1.0, 0.0, 0.0]}, {"start_m": [-1.0, 0.0, 0.0]}]}
+    with pytest.raises(MissionError, match=r"robots\[1\]\.start_m: below ground"):
+        parse_mission(d)
+    d = copy.deepcopy(_BASE)
+    d["duration_s"] = float("nan")
+    with pytest.raises(MissionError, match="duration_s: must be a finite number, got nan"):
+        parse_mission(d)

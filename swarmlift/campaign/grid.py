@@ -221,7 +221,10 @@ def _slack_starts(m: dict, slack: float = 0.85) -> None:
       (never beyond slack x L) until they clear or it runs out of cable.
 
     With equal cables nothing moves, so level "0" of a cable factor flies the base layout."""
-    mm = parse_mission(m)
+    probe = copy.deepcopy(m)           # the layout before the fix-up may stretch a cable: validate
+    for r in _robot_list(probe):         # it without the start-reach check (robots unhooked)
+        r["attached"] = False
+    mm = parse_mission(probe)
     n = mm.robot_count
     starts = mm.robot_start_positions()
     p0 = np.asarray(mm.payload.start_m, dtype=float)
