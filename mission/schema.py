@@ -277,7 +277,8 @@ class Report(_Strict):
 
 
 class Mission(_Strict):
-    name: str
+    name: str = Field(min_length=1, max_length=128, description="also names the run folder: no path "
+                      "separators, control characters or leading dot")
     description: str = ""
     frame: Literal["ENU"] = Field("ENU", description="local frame: x east, y north, z up, metres from home")
     seed: int = 0
@@ -294,6 +295,16 @@ class Mission(_Strict):
     events: list[Event] = []
     success: Success = Success()
     report: Report = Report()
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_a_safe_folder_name(cls, v: str) -> str:
+        bad = sorted({c for c in v if c in "/\\" or ord(c) < 32 or ord(c) == 127})
+        if bad:
+            raise ValueError(f"must not contain {', '.join(repr(c) for c in bad)}, got {v!r}")
+        if v.startswith(".") or v != v.strip():
+            raise ValueError(f"must not start with '.' or with/end in spaces, got {v!r}")
+        return v
 
     @model_validator(mode="after")
     def _cross_checks(self):

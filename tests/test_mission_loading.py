@@ -138,6 +138,10 @@ def _mission_error(**edits) -> str:
     ({"robots__ring_radius_m": 9.0}, "beyond its"),
     ({"robots__defaults__attached": "yes"}, "robots.defaults.attached: must be a valid boolean"),
     ({"robots__defaults__attached": 1}, "robots.defaults.attached: must be a valid boolean"),
+    ({"name": "../../escape"}, "name: must not contain '/'"),
+    ({"name": "a\x00b"}, "name: must not contain '\\x00'"),
+    ({"name": ".hidden"}, "name: must not start with '.'"),
+    ({"name": "x" * 129}, "name: String should have at most 128 characters"),
 ])
 def test_impossible_missions_are_refused_naming_the_field(edits, line):
     msg = _mission_error(**edits)
