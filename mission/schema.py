@@ -301,9 +301,9 @@ class Mission(_Strict):
     def _name_is_a_safe_folder_name(cls, v: str) -> str:
         bad = sorted({c for c in v if c in "/\\" or ord(c) < 32 or ord(c) == 127})
         if bad:
-            raise ValueError(f"must not contain {', '.join(repr(c) for c in bad)}, got {v!r}")
+            raise ValueError(f"must not contain {', '.join(repr(c) for c in bad)}")
         if v.startswith(".") or v != v.strip():
-            raise ValueError(f"must not start with '.' or with/end in spaces, got {v!r}")
+            raise ValueError("must not start with '.' or start or end with spaces")
         return v
 
     @model_validator(mode="after")
