@@ -53,14 +53,15 @@ def test_an_updates_frames_leave_in_greedy_datagrams_of_whole_frames():
 
 
 def _reference_decode(frame, mask, raw, yaw_f, yaw_rate_f, heading) -> tuple[Optional[OffboardSetpoint], str]:
-    """The decoder as first written (one list comprehension and check after the other)."""
+    """The decoder as first written (one list comprehension and check after the other), with
+    the type_mask bits as numbers (MAVLink POSITION_TARGET_TYPEMASK)."""
     o = offboard
     body_frames = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_FRD)
     if frame != M.MAV_FRAME_LOCAL_NED and frame not in body_frames:
         return None, f"unsupported frame {frame}"
-    if frame in body_frames and (mask & o.IGNORE_POS != o.IGNORE_POS or heading != heading):
+    if frame in body_frames and (mask & 7 != 7 or heading != heading):
         return None, "body-frame setpoints carry velocity/acceleration only"
-    if mask & o.FORCE_SET:
+    if mask & 512:
         return None, "force setpoints unsupported"
     if mask & 511 == 511:
         return None, "type_mask enables no position, velocity or acceleration"
@@ -72,8 +73,8 @@ def _reference_decode(frame, mask, raw, yaw_f, yaw_rate_f, heading) -> tuple[Opt
         finite = [c for c in v if c == c]
         if any(c in (math.inf, -math.inf) for c in finite) or not sum_sq(finite) <= lim * lim:
             return None, f"absurd {name} {v}"
-    yaw = float(yaw_f) if not mask & o.IGNORE_YAW else math.nan
-    yaw_rate = float(yaw_rate_f) if not mask & o.IGNORE_YAW_RATE else math.nan
+    yaw = float(yaw_f) if not mask & 1024 else math.nan
+    yaw_rate = float(yaw_rate_f) if not mask & 2048 else math.nan
     for name, v, lim in (("yaw", yaw, o.MAX_YAW_RAD), ("yaw rate", yaw_rate, o.MAX_YAW_RATE_RAD_S)):
         if v == v and not abs(v) <= lim:
             return None, f"absurd {name} {v}"
@@ -82,7 +83,7 @@ def _reference_decode(frame, mask, raw, yaw_f, yaw_rate_f, heading) -> tuple[Opt
         for k in (3, 6):
             f, r = lin[k], lin[k + 1]
             lin[k], lin[k + 1] = c * f - s_ * r, s_ * f + c * r
-    enu = [tuple(apply_axes(o.ENU_NED, lin[k:k + 3])) for k in (0, 3, 6)]
+    enu = [tuple(apply_axes(frames.ENU_NED, lin[k:k + 3])) for k in (0, 3, 6)]
     return OffboardSetpoint(*enu, frames.yaw_ned_to_enu(yaw) if yaw == yaw else math.nan,
                             -yaw_rate if yaw_rate == yaw_rate else math.nan), ""
 

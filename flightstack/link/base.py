@@ -15,12 +15,14 @@ from typing import Optional
 
 import numpy as np
 
+from protocol.mav_enums import MavResult
+
 
 @dataclass
 class PendingCommand:
     name: str
     sent_t_s: float
-    result: Optional[int] = None        # MAV_RESULT once acknowledged
+    result: Optional[int] = None        # MAV_RESULT (protocol.mav_enums.MavResult) once acknowledged
     progress: Optional[int] = None      # from IN_PROGRESS acks
     done: bool = False                  # final ack received (or timed out)
     timed_out: bool = False
@@ -30,7 +32,7 @@ class PendingCommand:
 
     @property
     def ok(self) -> bool:
-        return self.done and self.result == 0
+        return self.done and self.result == MavResult.ACCEPTED
 
 
 @dataclass

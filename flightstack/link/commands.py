@@ -15,9 +15,9 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
-from .base import PendingCommand
+from protocol.mav_enums import MavResult
 
-MAV_RESULT_IN_PROGRESS = 5
+from .base import PendingCommand
 
 
 @dataclass
@@ -74,7 +74,7 @@ class CommandSender:
             return
         w = q[0]
         pc = w.pending
-        if result == MAV_RESULT_IN_PROGRESS:
+        if result == MavResult.IN_PROGRESS:
             w.in_progress = True
             pc.result = result
             pc.progress = int(progress)

@@ -8,10 +8,6 @@ import numpy as np
 from protocol.constants import STANDARD_GRAVITY_M_S2
 from protocol.frames import ENU_NED, apply_axes
 
-# MAV_LANDED_STATE -> LinkTelemetry.landed
-LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
-
-
 def normalised_quat(q_wxyz) -> np.ndarray:
     """Unit quaternion; ValueError for NaN or zero-length input (a malformed message)."""
     return np.array(unit_quat(*q_wxyz))

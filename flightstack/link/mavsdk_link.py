@@ -22,22 +22,32 @@ import time
 from typing import Callable, Optional
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from protocol import frames
+from protocol.mav_enums import MavLandedState, MavResult
 
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
-from .convert import LANDED_NAMES, imu_acceleration_enu, normalised_quat
+from .convert import imu_acceleration_enu, normalised_quat
 
-# MAV_RESULT values reported in PendingCommand.result
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-MAV_CMD = {"arm": 400, "disarm": 400, "takeoff": 22, "land": 21, "hold": 176, "offboard": 176,
-           "gripper_release": 211, "gripper_grab": 211}
+# The MAV_CMD behind each command (PendingCommand.command_id; MAVSDK sends it)
+MAV_CMD = {"arm": M.MAV_CMD_COMPONENT_ARM_DISARM, "disarm": M.MAV_CMD_COMPONENT_ARM_DISARM,
+           "takeoff": M.MAV_CMD_NAV_TAKEOFF, "land": M.MAV_CMD_NAV_LAND, "hold": M.MAV_CMD_DO_SET_MODE,
+           "offboard": M.MAV_CMD_DO_SET_MODE, "gripper_release": M.MAV_CMD_DO_GRIPPER,
+           "gripper_grab": M.MAV_CMD_DO_GRIPPER}
 
-# MAVSDK result enum names -> MAV_RESULT (None: timed out). Names are shared by the plugins.
-_RESULT_BY_NAME = {"SUCCESS": ACCEPTED, "BUSY": TEMPORARILY_REJECTED, "COMMAND_DENIED": DENIED,
-                   "COMMAND_DENIED_LANDED_STATE_UNKNOWN": DENIED, "COMMAND_DENIED_NOT_LANDED": DENIED,
-                   "UNSUPPORTED": UNSUPPORTED, "TIMEOUT": None}
-_LANDED_BY_NAME = {"UNKNOWN": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKING_OFF": 3, "LANDING": 4}
+# MAVSDK result enum names -> MAV_RESULT (None: timed out; others: FAILED). Names are shared by
+# the plugins' Result enums (ActionResult, OffboardResult, GripperResult, ...).
+_RESULT_BY_NAME = {"SUCCESS": MavResult.ACCEPTED, "BUSY": MavResult.TEMPORARILY_REJECTED,
+                   "COMMAND_DENIED": MavResult.DENIED, "COMMAND_DENIED_LANDED_STATE_UNKNOWN": MavResult.DENIED,
+                   "COMMAND_DENIED_NOT_LANDED": MavResult.DENIED, "UNSUPPORTED": MavResult.UNSUPPORTED,
+                   "TIMEOUT": None}
+# MAVSDK telemetry.LandedState names -> MAV_LANDED_STATE
+_LANDED_BY_NAME = {"UNKNOWN": MavLandedState.UNDEFINED, "ON_GROUND": MavLandedState.ON_GROUND,
+                   "IN_AIR": MavLandedState.IN_AIR, "TAKING_OFF": MavLandedState.TAKEOFF,
+                   "LANDING": MavLandedState.LANDING}
+# Telemetry topics this link reads, whose rates `rates_hz` may set (Telemetry.set_rate_<topic>_async)
+RATE_TOPICS = ("position_velocity_ned", "attitude_quaternion", "imu", "unix_epoch_time", "landed_state")
 
 
 class MavsdkLink(AutopilotLink):
@@ -52,6 +62,9 @@ class MavsdkLink(AutopilotLink):
         self.connect_timeout_s = float(connect_timeout_s)
         self.rates_hz = {"position_velocity_ned": 50.0, "attitude_quaternion": 50.0, "imu": 50.0,
                          "unix_epoch_time": 5.0, "landed_state": 5.0, **(rates_hz or {})}
+        unknown = set(self.rates_hz) - set(RATE_TOPICS)
+        if unknown:
+            raise ValueError(f"rates_hz: unknown telemetry topics {sorted(unknown)}; this link reads {RATE_TOPICS}")
         self.telemetry = LinkTelemetry()
         self.error: Optional[str] = None               # why connecting failed, if it did
         self.rate_results: dict[str, str] = {}         # telemetry topic -> MAVSDK result of set_rate
@@ -101,10 +114,15 @@ class MavsdkLink(AutopilotLink):
             self._telem, self._gripper = Telemetry(system), Gripper(system)
             self._subscribe()
             self._ready.set()
+            t = self._telem
+            set_rate = {"position_velocity_ned": t.set_rate_position_velocity_ned_async,
+                        "attitude_quaternion": t.set_rate_attitude_quaternion_async, "imu": t.set_rate_imu_async,
+                        "unix_epoch_time": t.set_rate_unix_epoch_time_async,
+                        "landed_state": t.set_rate_landed_state_async}
             for topic, hz in self.rates_hz.items():    # async: close() never waits on these
                 def done(result, _user=None, topic=topic):
-                    self.rate_results[topic] = getattr(result, "name", str(result))
-                getattr(self._telem, f"set_rate_{topic}_async")(float(hz), done)
+                    self.rate_results[topic] = result.name      # a TelemetryResult
+                set_rate[topic](float(hz), done)
         except Exception as exc:                      # reported via .error / telemetry staying empty
             self.error = str(exc)
 
@@ -116,10 +134,13 @@ class MavsdkLink(AutopilotLink):
 
     def _subscribe(self) -> None:
         t = self._telem
-        for topic in ("position_velocity_ned", "attitude_quaternion", "imu", "armed", "flight_mode",
-                      "landed_state", "health", "home", "unix_epoch_time"):
-            getattr(t, "subscribe_" + topic)(self._store(topic))
-        t.subscribe_status_text(lambda st, _u=None: self._texts.put((getattr(st.type, "name", str(st.type)), st.text)))
+        for topic, subscribe in (("position_velocity_ned", t.subscribe_position_velocity_ned),
+                                 ("attitude_quaternion", t.subscribe_attitude_quaternion), ("imu", t.subscribe_imu),
+                                 ("armed", t.subscribe_armed), ("flight_mode", t.subscribe_flight_mode),
+                                 ("landed_state", t.subscribe_landed_state), ("health", t.subscribe_health),
+                                 ("home", t.subscribe_home), ("unix_epoch_time", t.subscribe_unix_epoch_time)):
+            subscribe(self._store(topic))
+        t.subscribe_status_text(lambda st, _u=None: self._texts.put((st.type.name, st.text)))
         self._system.subscribe_is_connected(self._store("connected"))
         with self._lock:
             self._latest["connected"] = self._system.is_connected()
@@ -134,7 +155,7 @@ class MavsdkLink(AutopilotLink):
             pc.done = True
             pc.result = result
             pc.timed_out = name == "TIMEOUT"
-            if result != ACCEPTED:
+            if result != MavResult.ACCEPTED:
                 pc.error = name
         while not self._texts.empty():
             severity, text = self._texts.get_nowait()
@@ -176,7 +197,7 @@ class MavsdkLink(AutopilotLink):
         if (fm := latest.get("flight_mode")) is not None:
             t.mode = fm.name
         if (ls := latest.get("landed_state")) is not None:
-            t.landed = LANDED_NAMES[_LANDED_BY_NAME.get(ls.name, 0)]
+            t.landed = _LANDED_BY_NAME.get(ls.name, MavLandedState.UNDEFINED).name
         if (h := latest.get("health")) is not None:
             t.armable = bool(h.is_armable)
         if (home := latest.get("home")) is not None and math.isfinite(home.latitude_deg):
@@ -198,8 +219,8 @@ class MavsdkLink(AutopilotLink):
             return pc
 
         def on_result(result, _user=None):
-            rname = getattr(result, "name", str(result))
-            self._results.put((pc, _RESULT_BY_NAME.get(rname, FAILED), rname))
+            rname = result.name                        # the plugin's Result enum
+            self._results.put((pc, _RESULT_BY_NAME.get(rname, MavResult.FAILED), rname))
         try:
             start(on_result)
         except Exception as exc:
@@ -223,7 +244,7 @@ class MavsdkLink(AutopilotLink):
 
         def start(cb):
             def after_param(result, _user=None):
-                if getattr(result, "name", "") != "SUCCESS":
+                if result.name != "SUCCESS":
                     cb(result)
                 else:
                     self._action.takeoff_async(cb)

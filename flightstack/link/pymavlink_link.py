@@ -17,14 +17,15 @@ from pymavlink.dialects.v20 import common as mavlink2
 from protocol import frames, px4_modes, wire
 from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S
 from protocol.frames import ENU_NED, apply_axes
+from protocol.mav_enums import ARM_FORCE_MAGIC, landed_state_name
+from protocol.offboard import ACCELERATION_BITS, IGNORE_YAW, IGNORE_YAW_RATE, POSITION_BITS, VELOCITY_BITS
 from protocol.transport import ByteTransport
 
 from .base import AutopilotLink, LinkTelemetry, PendingCommand
 from .commands import CommandSender
-from .convert import LANDED_NAMES, imu_acceleration_enu, unit_quat
+from .convert import imu_acceleration_enu, unit_quat
 
 M = mavlink2
-ARM_FORCE_MAGIC = 21196.0                           # MAV_CMD_COMPONENT_ARM_DISARM param2
 
 # Streams requested on connect (SET_MESSAGE_INTERVAL), Hz; 0 turns off a stream of PX4's onboard
 # profile that this link never reads (the autopilot then spends nothing on it).
@@ -40,12 +41,6 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 0.0,
 }
-
-# type_mask bits of SET_POSITION_TARGET_LOCAL_NED (POSITION_TARGET_TYPEMASK)
-_POS_BITS = (1, 2, 4)
-_VEL_BITS = (8, 16, 32)
-_ACC_BITS = (64, 128, 256)
-YAW_IGNORE, YAW_RATE_IGNORE = 1024, 2048
 
 # Telemetry decoded (newest sample per poll, in this order) and messages acted on one by one;
 # everything else the autopilot streams is CRC-checked and counted but never decoded.
@@ -71,7 +66,7 @@ _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
 
 
 _NAN3 = [math.nan] * 3
-_GROUP_BITS = tuple((bits, bits[0] | bits[1] | bits[2]) for bits in (_POS_BITS, _VEL_BITS, _ACC_BITS))
+_GROUP_BITS = tuple((bits, bits[0] | bits[1] | bits[2]) for bits in (POSITION_BITS, VELOCITY_BITS, ACCELERATION_BITS))
 _NED_NAN3 = apply_axes(ENU_NED, _NAN3)      # a field not given (NaN, signs as the axis map makes them)
 
 
@@ -92,9 +87,9 @@ def _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rat
                 mask |= bit
         out += ned
     if yaw_rad is None or not math.isfinite(float(yaw_rad)):
-        mask |= YAW_IGNORE
+        mask |= IGNORE_YAW
     if yaw_rate_rad_s is None or not math.isfinite(float(yaw_rate_rad_s)):
-        mask |= YAW_RATE_IGNORE
+        mask |= IGNORE_YAW_RATE
     return out, mask
 
 
@@ -272,11 +267,11 @@ class PymavlinkLink(AutopilotLink):
             self.status_texts.append((now_s, sev, text.rstrip("\x00")))
 
     def _on_ack(self, now_s: float, m) -> None:
-        tgt_sys = getattr(m, "target_system", 0)
-        tgt_comp = getattr(m, "target_component", 0)
-        if tgt_sys not in (0, self.mav.srcSystem) or tgt_comp not in (0, self.mav.srcComponent):
+        """COMMAND_ACK (its MAVLink 2 extensions target_system/target_component/progress are 0
+        when the sender left them out: pymavlink and wire.decode restore truncated fields)."""
+        if m.target_system not in (0, self.mav.srcSystem) or m.target_component not in (0, self.mav.srcComponent):
             return                             # somebody else's ack (another GCS on the same link)
-        self.commands.on_ack(now_s, m.command, m.result, getattr(m, "progress", 0))
+        self.commands.on_ack(now_s, m.command, m.result, m.progress)
 
     def _on_heartbeat(self, now_s: float, m) -> None:
         if m.autopilot == M.MAV_AUTOPILOT_INVALID:
@@ -313,7 +308,7 @@ class PymavlinkLink(AutopilotLink):
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
             t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            t.landed = LANDED_NAMES.get(m.landed_state, "UNDEFINED")
+            t.landed = landed_state_name(m.landed_state)
         elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             if m.time_unix_usec > 0:
                 t.gnss_time_us = int(m.time_unix_usec)
@@ -368,9 +363,9 @@ class PymavlinkLink(AutopilotLink):
     def send_setpoint(self, now_s: float, *, position_m=None, velocity_m_s=None, acceleration_m_s2=None,
                       yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
         ned, mask = _ned_flat_mask(position_m, velocity_m_s, acceleration_m_s2, yaw_rad, yaw_rate_rad_s)
-        yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & YAW_IGNORE else math.nan
+        yaw = frames.yaw_enu_to_ned(float(yaw_rad)) if not mask & IGNORE_YAW else math.nan
         yaw_rate = (float(frames.enu_to_ned([0.0, 0.0, float(yaw_rate_rad_s)])[2])
-                    if not mask & YAW_RATE_IGNORE else math.nan)
+                    if not mask & IGNORE_YAW_RATE else math.nan)
         self._send_fast(_SETPOINT, self._time_boot_ms(now_s), self.target_sysid, self.target_compid,
                         M.MAV_FRAME_LOCAL_NED, mask, *ned, yaw, yaw_rate)
         self.last_type_mask = mask
@@ -387,9 +382,7 @@ class PymavlinkLink(AutopilotLink):
             return
         self._closed = True
         self.commands.fail_all("link closed")
-        closer = getattr(self.transport, "close", None)
-        if callable(closer):
-            try:
-                closer()
-            except Exception:
-                pass
+        try:
+            self.transport.close()
+        except Exception:                      # a transport that fails to close must not stop the stack
+            pass

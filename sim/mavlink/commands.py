@@ -13,10 +13,10 @@ from typing import Optional, Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import px4_modes
+from protocol.mav_enums import ARM_FORCE_MAGIC
 from sim.autopilot.api import CommandResult, FlightMode
 
 M = mavlink
-ARM_FORCE_MAGIC = 21196           # param2 of COMPONENT_ARM_DISARM that forces (PX4 / MAVLink spec)
 _RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
@@ -25,6 +25,16 @@ class Ack:
     result: int
     progress: int = 0
     result_param2: int = 0
+
+
+class CommandBank(Protocol):
+    """The autopilot calls commands turn into (`AutopilotBank`'s): each returns a MAV_RESULT."""
+    def arm(self, i: int, force: bool = False) -> int: ...
+    def disarm(self, i: int, force: bool = False) -> int: ...
+    def takeoff(self, i: int, altitude_m: Optional[float] = None) -> int: ...
+    def land(self, i: int) -> int: ...
+    def hold(self, i: int) -> int: ...
+    def set_mode(self, i: int, mode: FlightMode) -> int: ...
 
 
 class CommandOps(Protocol):
@@ -42,7 +52,7 @@ def _round(x: float) -> Optional[int]:
 class CommandService:
     """One vehicle's command handling. `handle` returns the acks to send, in order."""
 
-    def __init__(self, index: int, bank, home_alt_m: float):
+    def __init__(self, index: int, bank: CommandBank, home_alt_m: float):
         self.index = index
         self.bank = bank
         self.home_alt_m = float(home_alt_m)
@@ -92,7 +102,7 @@ class CommandService:
 
     def set_mode(self, base_mode: int, main: int, sub: int) -> int:
         """MAV_RESULT of switching to PX4 custom mode (main, sub)."""
-        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if not base_mode & px4_modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return CommandResult.UNSUPPORTED
         i, b = self.index, self.bank
         if main == px4_modes.MAIN_AUTO:

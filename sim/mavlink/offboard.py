@@ -1,10 +1,8 @@
 """SET_POSITION_TARGET_LOCAL_NED -> autopilot OffboardSetpoint (ENU), with PX4's type_mask rules.
 
-type_mask bits (POSITION_TARGET_TYPEMASK): 1/2/4 ignore x/y/z, 8/16/32 ignore vx/vy/vz,
-64/128/256 ignore ax/ay/az, 512 force (unsupported, as in PX4 multicopter offboard),
-1024 ignore yaw, 2048 ignore yaw rate. Ignored components become NaN ("not set"), which is what
-the autopilot's position controller expects. Common masks: 3576 position only, 3527 velocity
-only, 3135 acceleration only, 2048 position+velocity+acceleration+yaw, 3520 pos+vel.
+type_mask bits: `protocol.offboard` (POSITION_TARGET_TYPEMASK). Ignored components become NaN
+("not set"), which is what the autopilot's position controller expects; the force bit is refused,
+as in PX4 multicopter offboard.
 
 MAV_FRAME_BODY_NED and MAV_FRAME_BODY_FRD (MAVSDK's set_velocity_body) carry velocity and
 acceleration in heading-aligned axes (forward, right, down), rotated by the current yaw, as PX4.
@@ -21,8 +19,10 @@ from typing import Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from protocol.frames import axis_map
 from protocol import frames
+from protocol.frames import ENU_NED
+from protocol.offboard import FORCE_SET, IGNORE_ACCELERATION, IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, \
+    IGNORE_YAW_RATE
 from sim.autopilot.api import OffboardSetpoint
 
 MAX_POS_M = 1e5
@@ -30,13 +30,6 @@ MAX_VEL_M_S = 100.0
 MAX_ACC_M_S2 = 100.0
 MAX_YAW_RAD = 100.0
 MAX_YAW_RATE_RAD_S = 100.0
-
-IGNORE_POS = 0b111
-IGNORE_VEL = 0b111 << 3
-IGNORE_ACC = 0b111 << 6
-FORCE_SET = 512
-IGNORE_YAW = 1024
-IGNORE_YAW_RATE = 2048
 
 
 def _sq_norm(a: float, b: float, c: float) -> float:
@@ -52,12 +45,10 @@ def _sq_norm(a: float, b: float, c: float) -> float:
     return sq
 
 
-ENU_NED = axis_map(frames.ned_to_enu)      # protocol.frames' NED -> ENU as a signed axis map
-
 _BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_FRD)
 
 
-(_J0, _S0), (_J1, _S1), (_J2, _S2) = ENU_NED
+(_J0, _S0), (_J1, _S1), (_J2, _S2) = ENU_NED          # NED -> ENU (the map is its own inverse)
 # type_mask bits 0..8 -> which of x..afz are ignored; (offset, name, limit) of the three groups
 _IGNORED = [tuple(bool((bits >> k) & 1) for k in range(9)) for bits in range(512)]
 _GROUPS = ((0, "position", MAX_POS_M), (3, "velocity", MAX_VEL_M_S), (6, "acceleration", MAX_ACC_M_S2))
@@ -92,12 +83,12 @@ def decode_local_ned_fields(frame: int, type_mask: int, raw: tuple, yaw_f: float
     if body and frame not in _BODY_FRAMES:
         return None, f"unsupported frame {frame}"
     mask = int(type_mask)
-    if body and (mask & IGNORE_POS != IGNORE_POS or heading_ned_rad != heading_ned_rad):
+    if body and (mask & IGNORE_POSITION != IGNORE_POSITION or heading_ned_rad != heading_ned_rad):
         return None, "body-frame setpoints carry velocity/acceleration only"
     if mask & FORCE_SET:
         return None, "force setpoints unsupported"
-    lin_bits = mask & (IGNORE_POS | IGNORE_VEL | IGNORE_ACC)
-    if lin_bits == IGNORE_POS | IGNORE_VEL | IGNORE_ACC:
+    lin_bits = mask & (IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_ACCELERATION)
+    if lin_bits == IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_ACCELERATION:
         return None, "type_mask enables no position, velocity or acceleration"
     if lin_bits:
         lin = [math.nan if ignored else float(c) for ignored, c in zip(_IGNORED[lin_bits], raw)]
