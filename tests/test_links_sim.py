@@ -186,11 +186,11 @@ def test_axis_maps_convert_exactly_like_mission_frames():
     unit vectors; same floats (signed zeros, NaN, inf) as calling frames itself."""
     from protocol.frames import ENU_NED, apply_axes, axis_map
     from protocol import frames
-    from sim.mavlink import telemetry
+    from sim.mavlink import snapshot
     rng = np.random.default_rng(6)
     vals = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300, -7.25]
     for fn, amap in ((frames.enu_to_ned, ENU_NED), (frames.ned_to_enu, ENU_NED),
-                     (frames.flu_to_frd, telemetry.FLU_FRD), (frames.enu_to_ned, telemetry.ENU_NED)):
+                     (frames.flu_to_frd, snapshot.FLU_FRD), (frames.frd_to_flu, snapshot.FLU_FRD)):
         assert axis_map(fn) == amap
         for _ in range(200):
             v = [float(rng.choice(vals)) if rng.random() < 0.3 else float(rng.normal(0, 100)) for _ in range(3)]
@@ -199,13 +199,37 @@ def test_axis_maps_convert_exactly_like_mission_frames():
             assert [math.copysign(1, c) for c in ours] == [math.copysign(1, c) for c in ref]
 
 
-@pytest.mark.parametrize("rows_float_max", [64, 0])      # small swarm: plain-float rows; 0: numpy rows
-def test_batched_swarm_snapshot_equals_the_per_vehicle_one(rows_float_max, monkeypatch):
-    """Endpoints on a real AutopilotBank share one pass over its estimate arrays per tick (plain
-    floats for small swarms, numpy for large ones); every vehicle's snapshot (and so every
-    telemetry frame) is the per-vehicle one, float for float."""
+def _reference_rows(bank, i, home):
+    """Vehicle i's NED/FRD telemetry quantities computed the plain way (protocol.frames' numpy
+    functions, a rotation matrix, geodetic from frames) from `bank.estimate(i)`."""
+    from protocol.constants import STANDARD_GRAVITY_M_S2
+    from protocol import frames
+    from sim.mavlink.snapshot import MAG_NED_GAUSS
+    e = bank.estimate(i)
+    w, x, y, z = e.quaternion_wxyz
+    r_body_to_world = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    specific_force = e.acceleration_m_s2 + [0.0, 0.0, STANDARD_GRAVITY_M_S2]
+    q_ned = frames.quat_enu_flu_to_ned_frd(np.asarray(e.quaternion_wxyz))
+    qw, qx, qy, qz = q_ned
+    pos = e.position_m
+    geo = frames.enu_to_geodetic(pos, home.lat_deg, home.lon_deg, home.alt_m) if np.all(np.isfinite(pos)) else [math.nan] * 3
+    return {"pos_ned": frames.enu_to_ned(pos), "vel_ned": frames.enu_to_ned(e.velocity_m_s), "q_ned": q_ned,
+            "rates_frd": frames.flu_to_frd(e.body_rates_rad_s),
+            "acc_frd": frames.flu_to_frd(r_body_to_world.T @ specific_force),
+            "mag_frd": frames.flu_to_frd(r_body_to_world.T @ frames.ned_to_enu(np.array(MAG_NED_GAUSS))),
+            "euler": [math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy)),
+                      math.asin(2 * (qw * qy - qz * qx)), math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))],
+            "geo": geo}
+
+
+def test_swarm_snapshot_matches_the_plain_computation_and_both_row_paths_agree(monkeypatch):
+    """Endpoints on a real AutopilotBank share one pass over its estimate arrays per tick, in
+    plain floats for small swarms and numpy for large ones: both give the same floats, and
+    they match the plain per-vehicle computation to rounding (a sign, axis, gravity or frame
+    error is off by far more)."""
     import sim.mavlink.snapshot as snapshot
-    monkeypatch.setattr(snapshot, "ROWS_FLOAT_MAX", rows_float_max)
     from sim.airframe import load_airframe
     from sim.autopilot.bank import AutopilotBank
     from sim.mavlink.telemetry import ID, TelemetryEncoder
@@ -214,18 +238,31 @@ def test_batched_swarm_snapshot_equals_the_per_vehicle_one(rows_float_max, monke
     bank = AutopilotBank(n, af, 0.004, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
     rng = np.random.default_rng(8)
     mav = MAVLink(None, 1, 1)
+    names = ("t_s", "pos_ned", "vel_ned", "q_ned", "euler", "rates_frd", "acc_frd", "mag_frd", "geo")
+    checked = 0
     for t in (0.5, 0.52):
         e = bank.est
         e.pos_m, e.vel_m_s, e.acc_m_s2, e.rates_rad_s = (rng.normal(0, 5, (n, 3)) for _ in range(4))
         q = rng.normal(0, 1, (n, 4))
         e.quat_wxyz = q / np.linalg.norm(q, axis=1, keepdims=True)
         e.pos_m[3, 1] = math.nan                             # a lost estimate: geodetic NaN
-        for i in range(n):
-            batched = TelemetryEncoder(mav, i + 1, _HOME, bank=bank, index=i)
-            single = TelemetryEncoder(mav, i + 1, _HOME)
-            assert batched.batched and not single.batched
-            a, b = batched.snapshot(None, t), single.snapshot(bank.estimate(i), t)
-            names = ("t_s", "pos_ned", "vel_ned", "q_ned", "euler", "rates_frd", "acc_frd", "mag_frd", "geo")
-            assert _same_floats([getattr(a, k) for k in names], [getattr(b, k) for k in names]), i
-            for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"], ID["HIGHRES_IMU"], ID["GPS_RAW_INT"]):
-                assert _same_floats(list(batched.fields(mid, None, t)), list(single.fields(mid, bank.estimate(i), t)))
+        by_path = {}
+        for rows_float_max in (64, 0):                       # plain-float rows; numpy rows
+            monkeypatch.setattr(snapshot, "ROWS_FLOAT_MAX", rows_float_max)
+            snapshot.SwarmSnapshots.of(bank).rows = None     # recompute the tick's rows
+            encs = [TelemetryEncoder(mav, i + 1, _HOME, bank, i) for i in range(n)]
+            snaps = [enc.snapshot(t) for enc in encs]
+            fields = [[enc.fields(mid, None, t) for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"],
+                                                             ID["HIGHRES_IMU"], ID["GPS_RAW_INT"])] for enc in encs]
+            by_path[rows_float_max] = ([[getattr(s, k) for k in names] for s in snaps], fields)
+        assert _same_floats(by_path[64], by_path[0])
+        for i, snap in enumerate(by_path[64][0]):
+            ref = _reference_rows(bank, i, _HOME)
+            got = dict(zip(names, snap))
+            assert got["t_s"] == t
+            for k in names[1:]:
+                np.testing.assert_allclose(np.asarray(got[k], dtype=float), np.asarray(ref[k], dtype=float),
+                                           rtol=1e-12, atol=1e-12, err_msg=f"vehicle {i} {k}")
+                checked += 1
+    assert checked == 2 * n * (len(names) - 1)
+    assert np.all(np.isnan(by_path[64][0][3][names.index("geo")]))

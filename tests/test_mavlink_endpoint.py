@@ -50,8 +50,23 @@ class FakeParams:
         return True
 
 
+class _EstimateArrays:
+    """The bank's batched estimate arrays (`AutopilotBank.est`): views of FakeBank's own arrays,
+    so tests set a vehicle's state with e.g. `bank.pos[0] = ...`."""
+
+    def __init__(self, bank):
+        self._bank = bank
+
+    pos_m = property(lambda s: s._bank.pos)
+    vel_m_s = property(lambda s: s._bank.vel)
+    acc_m_s2 = property(lambda s: s._bank.acc)
+    quat_wxyz = property(lambda s: s._bank.quat)
+    rates_rad_s = property(lambda s: s._bank.rates)
+
+
 class FakeBank:
-    """Records calls; a vehicle that arms, switches modes and reports a settable estimate."""
+    """Records calls; a vehicle that arms, switches modes and reports a settable estimate
+    (the endpoint's bank contract, `sim.mavlink.endpoint.EndpointBank`)."""
 
     def __init__(self, n=1):
         self.n = n
@@ -66,6 +81,16 @@ class FakeBank:
         self.vel = np.zeros((n, 3))
         self.acc = np.zeros((n, 3))
         self.quat = np.tile([1.0, 0, 0, 0], (n, 1))
+        self.rates = np.zeros((n, 3))
+        self.est = _EstimateArrays(self)
+        self.status_text: list[list[tuple[int, str]]] = [[] for _ in range(n)]
+
+    def armable(self, i):
+        return not self.failsafe[i] and bool(np.all(np.isfinite(self.pos[i])))
+
+    def pop_status_text(self, i):
+        out, self.status_text[i] = self.status_text[i], []
+        return out
 
     def arm(self, i, force=False):
         self.calls.append(("arm", i, force))
@@ -109,7 +134,7 @@ class FakeBank:
     def estimate(self, i):
         return VehicleEstimate(t_s=0.0, position_m=self.pos[i].copy(), velocity_m_s=self.vel[i].copy(),
                                acceleration_m_s2=self.acc[i].copy(), quaternion_wxyz=self.quat[i].copy(),
-                               body_rates_rad_s=np.zeros(3), armed=bool(self.armed[i]),
+                               body_rates_rad_s=self.rates[i].copy(), armed=bool(self.armed[i]),
                                mode=FlightMode(int(self.mode[i])), landed_state=LandedState(int(self.landed_state[i])),
                                thrust_setpoint=0.4, failsafe=bool(self.failsafe[i]))
 
@@ -271,8 +296,8 @@ def test_attitude_signs_roll_pitch(q_enu, roll, pitch):
     att = peer.of("ATTITUDE")[0]
     assert (att.roll, att.pitch, att.yaw) == pytest.approx((roll, pitch, math.pi / 2), abs=1e-5)
     imu = peer.of("HIGHRES_IMU")[0]        # specific force (up) seen in the tilted FRD body
-    assert imu.yacc == pytest.approx(-9.81 * math.sin(roll), abs=1e-4)
-    assert imu.xacc == pytest.approx(9.81 * math.sin(pitch), abs=1e-4)
+    assert imu.yacc == pytest.approx(-STANDARD_GRAVITY_M_S2 * math.sin(roll), abs=1e-4)
+    assert imu.xacc == pytest.approx(STANDARD_GRAVITY_M_S2 * math.sin(pitch), abs=1e-4)
 
 
 def test_commands_acks_and_targets():

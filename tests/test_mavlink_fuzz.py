@@ -328,10 +328,12 @@ def test_broken_or_nan_estimates_never_raise():
             raise RuntimeError("estimator exploded")
 
     class NaNBank(FakeBank):
+        def __init__(self):
+            super().__init__()
+            self.pos[:] = self.vel[:] = self.acc[:] = self.quat[:] = self.rates[:] = math.nan
+
         def estimate(self, i):
             e = super().estimate(i)
-            e.position_m[:] = e.velocity_m_s[:] = e.acceleration_m_s2[:] = math.nan
-            e.quaternion_wxyz[:] = math.nan
             e.thrust_setpoint = e.battery_remaining = math.nan
             return e
 

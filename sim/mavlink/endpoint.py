@@ -11,18 +11,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.autopilot.api import CommandResult
 from protocol import wire
-from sim.mavlink.commands import Ack, CommandService
+from protocol.transport import ByteTransport
+from sim.autopilot.api import CommandResult, OffboardSetpoint, VehicleEstimate
+from sim.mavlink.commands import Ack, CommandBank, CommandService
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
-from sim.mavlink.params import ParamService
-from sim.mavlink.telemetry import (_FIELDS, DEFAULT_RATES_HZ, ID, NAME, SNAPSHOT_ONLY, StreamScheduler,
+from sim.mavlink.params import ParamService, ParamStoreLike
+from sim.mavlink.snapshot import EstimateArrays
+from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY, StreamScheduler,
                                    TelemetryEncoder, signing_timestamp)
+from sim.mavlink.transport import DatagramTransport
 from sim.mavlink.wire import PACKERS
 
 M = mavlink
@@ -38,6 +41,19 @@ _SP = {name: k for k, name in enumerate(M.MAVLink_set_position_target_local_ned_
 _SP_LIN = slice(_SP["x"], _SP["afz"] + 1)
 _SP_TS, _SP_TC, _SP_FRAME, _SP_MASK, _SP_YAW, _SP_YAW_RATE = (_SP[k] for k in (
     "target_system", "target_component", "coordinate_frame", "type_mask", "yaw", "yaw_rate"))
+
+
+class EndpointBank(CommandBank, Protocol):
+    """What a VehicleEndpoint needs of its autopilot (`sim.autopilot.bank.AutopilotBank`; the
+    tests' fakes implement the same)."""
+    est: EstimateArrays                 # batched estimate arrays: the telemetry snapshots
+    failsafe: np.ndarray                # (N,) bool
+    params: Sequence[ParamStoreLike]    # vehicle i's PX4-named parameters
+
+    def estimate(self, i: int) -> VehicleEstimate: ...
+    def armable(self, i: int) -> bool: ...
+    def pop_status_text(self, i: int) -> list[tuple[int, str]]: ...
+    def set_offboard_setpoint(self, i: int, sp: OffboardSetpoint, t_s: float) -> Optional[int]: ...
 
 
 @dataclass
@@ -94,9 +110,13 @@ class _Buffered:
 
 
 class _Link:
-    def __init__(self, transport, profile: str, sysid: int, link_id: int, stats: EndpointStats,
+    """One MAVLink link of the endpoint: its transport, parser/sequence numbers, stream rates."""
+
+    def __init__(self, transport: ByteTransport, profile: str, sysid: int, link_id: int, stats: EndpointStats,
                  rates_hz: Optional[dict], signing_key: Optional[bytes]):
         self.transport, self.profile = transport, profile
+        # UDP keeps datagram boundaries: a frame cut short by its datagram is dropped at once
+        self.datagrams = isinstance(transport, DatagramTransport)
         self.out = _Buffered(transport, stats)
         self.mav = M.MAVLink(self.out, srcSystem=sysid, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
@@ -118,7 +138,7 @@ class _Link:
 class VehicleEndpoint:
     """See the module docstring. `transport` is one transport or a sequence of them (links)."""
 
-    def __init__(self, index: int, bank, transport, home, gripper: Optional[Callable[[int, bool], None]] = None,
+    def __init__(self, index: int, bank: EndpointBank, transport, home, gripper: Optional[Callable[[int, bool], None]] = None,
                  rates_hz: Optional[dict] = None, signing_key: Optional[bytes] = None, *,
                  profiles: Optional[Sequence[str]] = None, gnss_accuracy_m: float = 0.02,
                  max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE, sysid: Optional[int] = None):
@@ -137,8 +157,7 @@ class VehicleEndpoint:
                       for k, (tr, pr) in enumerate(zip(transports, profiles))]
         self.signed = signing_key is not None
         self.max_rx_bytes = int(max_rx_bytes_per_update)
-        self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, gnss_accuracy_m, bank=bank,
-                                        index=self.index)
+        self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
         self.params = ParamService(bank.params[self.index])
         self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
@@ -171,9 +190,7 @@ class VehicleEndpoint:
 
     def close(self) -> None:
         for link in self.links:
-            close = getattr(link.transport, "close", None)
-            if callable(close):
-                close()
+            link.transport.close()
 
     # --- helpers -----------------------------------------------------------------------------
     def estimate(self):
@@ -188,56 +205,41 @@ class VehicleEndpoint:
         self._failsafe = active
 
     def _check_failsafe(self) -> None:
-        """Failsafe onset -> STATUSTEXT, every update (bank.failsafe, else from the estimate)."""
-        fs = getattr(self.bank, "failsafe", None)
-        if fs is None:
-            self.estimate()
-            return
+        """Failsafe onset -> STATUSTEXT, every update."""
         try:
-            self._note_failsafe(bool(fs[self.index]))
+            self._note_failsafe(bool(self.bank.failsafe[self.index]))
         except Exception as err:
             self._error(f"failsafe state: {err}")
 
     def armable(self) -> bool:
-        a = getattr(self.bank, "armable", None)
-        if callable(a):
-            return bool(a(self.index))
-        if a is not None:
-            return bool(a[self.index])
-        est = self.estimate()
-        if "armable" in est.extras:
-            return bool(est.extras["armable"])
-        return not est.failsafe and bool(np.all(np.isfinite(est.position_m)))
+        """The prearm checks pass (SYS_STATUS PREARM_CHECK health bit)."""
+        return bool(self.bank.armable(self.index))
 
     def _forward_status_text(self) -> None:
         """The autopilot's own STATUSTEXT queue (PX4 reports denials and failsafes this way)."""
-        pop = getattr(self.bank, "pop_status_text", None)
-        if callable(pop):
-            try:
-                for severity, text in pop(self.index):
-                    self.statustext(int(severity), str(text))
-            except Exception as err:
-                self._error(f"status text: {err}")
+        try:
+            for severity, text in self.bank.pop_status_text(self.index):
+                self.statustext(int(severity), str(text))
+        except Exception as err:
+            self._error(f"status text: {err}")
 
     def _send_due(self, link: _Link, msg_ids: list[int]) -> None:
         """`_send_telemetry` for each of `msg_ids`, the hand-packed streams without its layers."""
         enc, t_s, mav = self.encoder, self._t_s, link.mav
-        batched = enc.batched
         for msg_id in msg_ids:
-            fields = _FIELDS.get(msg_id)
+            fields = PACKED_FIELDS.get(msg_id)
             if fields is None:                 # SYS_STATUS (armable), pymavlink-encoded types
                 self._send_telemetry(link, msg_id)
                 continue
             try:
-                PACKERS[msg_id].send(mav, fields(enc, None if batched and msg_id in SNAPSHOT_ONLY
-                                                 else self.estimate(), t_s))
+                PACKERS[msg_id].send(mav, fields(enc, None if msg_id in SNAPSHOT_ONLY else self.estimate(), t_s))
             except Exception as err:           # a NaN/odd estimate must not kill the vehicle's link
                 self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         try:
-            # the batched snapshot carries all that the position/attitude streams need
-            est = None if self.encoder.batched and msg_id in SNAPSHOT_ONLY else self.estimate()
+            # the tick's snapshot carries all that the position/attitude streams need
+            est = None if msg_id in SNAPSHOT_ONLY else self.estimate()
             return self.encoder.send(link.mav, msg_id, est, self._t_s,
                                      self.armable() if msg_id == _SYS_STATUS else True)
         except Exception as err:       # a NaN/odd estimate must not kill the vehicle's link
@@ -258,8 +260,9 @@ class VehicleEndpoint:
         self.stats.rejected_reasons[key] = self.stats.rejected_reasons.get(key, 0) + 1
 
     def _for_me(self, msg) -> bool:
-        ts = getattr(msg, "target_system", 0)
-        tc = getattr(msg, "target_component", 0)
+        """Addressed to this vehicle (or broadcast); every handled type but SET_MODE and
+        TIMESYNC has target_system and target_component."""
+        ts, tc = msg.target_system, msg.target_component
         if ts not in (0, self.sysid) or tc not in (0, COMPONENT_ID):
             self.stats.ignored_other_target += 1
             return False
@@ -267,15 +270,15 @@ class VehicleEndpoint:
 
     # --- receive -----------------------------------------------------------------------------
     def _receive(self, link: _Link) -> None:
-        read_dgrams = getattr(link.transport, "read_datagrams", None)
+        tr = link.transport
         try:
-            chunks = read_dgrams(self.max_rx_bytes) if callable(read_dgrams) else [link.transport.read(self.max_rx_bytes)]
+            chunks = tr.read_datagrams(self.max_rx_bytes) if link.datagrams else [tr.read(self.max_rx_bytes)]
         except Exception as err:
             self._error(f"transport read: {err}")
             return
         for data in chunks:
             if data:
-                self._parse(link, data, datagram=callable(read_dgrams))
+                self._parse(link, data, datagram=link.datagrams)
 
     def _parse(self, link: _Link, data: bytes, datagram: bool) -> None:
         self.stats.rx_bytes += len(data)
@@ -302,7 +305,7 @@ class VehicleEndpoint:
                 msg = mav.decode(bytearray(data[msg.start - 10:msg.start + msg.length + 2]))
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
-                if "signature" in str(getattr(msg, "reason", "")):
+                if "signature" in str(msg.reason):
                     self.stats.rx_bad_signature += 1
                 else:
                     self.stats.rx_bad_frames += 1
@@ -356,7 +359,7 @@ class VehicleEndpoint:
             return
         heading = math.nan
         if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
-            heading = self.encoder.snapshot(self.estimate(), self._t_s).euler[2]
+            heading = self.encoder.snapshot(self._t_s).euler[2]
         self._apply_setpoint(*decode_local_ned(msg, heading))
 
     def _on_setpoint_fields(self, v: tuple) -> None:
@@ -367,7 +370,7 @@ class VehicleEndpoint:
             return
         frame, heading = v[_SP_FRAME], math.nan
         if frame != M.MAV_FRAME_LOCAL_NED:
-            heading = self.encoder.snapshot(self.estimate(), self._t_s).euler[2]
+            heading = self.encoder.snapshot(self._t_s).euler[2]
         sp, reason = decode_local_ned_fields(frame, v[_SP_MASK], v[_SP_LIN], v[_SP_YAW], v[_SP_YAW_RATE], heading)
         self._apply_setpoint(sp, reason)
 

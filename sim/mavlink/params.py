@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Optional
+from typing import Optional, Protocol
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 _INT_FORMATS = {mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
@@ -42,10 +41,22 @@ def _as_str(param_id) -> str:
     return str(param_id).split("\x00", 1)[0]
 
 
+class ParamInfo(Protocol):
+    is_int: bool
+
+
+class ParamStoreLike(Protocol):
+    """One vehicle's parameters (`sim.autopilot.params.ParamStore`)."""
+    def names(self) -> list[str]: ...
+    def get(self, name: str) -> float: ...
+    def set(self, name: str, value: float) -> bool: ...
+    def info(self, name: str) -> ParamInfo: ...
+
+
 class ParamService:
     """Answers PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET for one vehicle."""
 
-    def __init__(self, store):
+    def __init__(self, store: ParamStoreLike):
         self.store = store
         self._names: Optional[list[str]] = None
         self.refused_sets = 0
@@ -58,11 +69,7 @@ class ParamService:
         return self._names
 
     def is_int(self, name: str) -> bool:
-        info = getattr(self.store, "info", None)       # ParamStore.info(name).is_int
-        if callable(info):
-            return bool(info(name).is_int)
-        v = self.store.get(name)
-        return isinstance(v, (bool, int, np.integer))
+        return bool(self.store.info(name).is_int)
 
     def value_message(self, mav, name: str):
         v = self.store.get(name)

@@ -1,31 +1,30 @@
 """Telemetry streams of the vehicle endpoint: default rates (PX4's onboard/normal profiles,
 raised where the 50 Hz offboard controller needs fresh data), a deterministic sim-time
-scheduler, and the encoders that turn an autopilot `VehicleEstimate` (ENU/FLU) into PX4-style
-MAVLink messages (NED/FRD, via protocol.frames).
+scheduler, and the encoders that turn the autopilot's state into PX4-style MAVLink messages
+(positions and attitudes from the tick's NED/FRD `snapshot.VehicleSnapshot`; mode, thrust and
+battery from `bank.estimate(i)`).
 """
 from __future__ import annotations
 
 import math
+from typing import Callable
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from protocol import frames
-from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
 from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S, SIM_GNSS_EPOCH_UNIX_S
-from protocol.frames import apply_axes
-from sim.mavlink.snapshot import _G_M_S2, ENU_NED, FLU_FRD, _RowSnapshot, _rotate_inv, _Snapshot, _SwarmCache
+from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
+from sim.mavlink.snapshot import BatchedBank, SwarmSnapshots, VehicleSnapshot
 from sim.mavlink.wire import PACKERS
 
-# GNSS time (SYSTEM_TIME.time_unix_usec) = this fixed epoch + simulated time: the swarm's shared
-# clock, identical in every lockstep run. 2025-01-01T00:00:00Z.
-# MAVLink 2 signing timestamps count 10 us ticks since 2015-01-01T00:00:00Z.
-
 M = mavlink
-ID = {name: getattr(M, f"MAVLINK_MSG_ID_{name}") for name in (
-    "HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-    "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HOME_POSITION", "EXTENDED_SYS_STATE", "BATTERY_STATUS",
-    "HIGHRES_IMU", "VFR_HUD", "AUTOPILOT_VERSION")}
+# The messages this vehicle streams or sends on request, by name and id.
+_STREAMABLE = (
+    M.MAVLink_heartbeat_message, M.MAVLink_sys_status_message, M.MAVLink_system_time_message,
+    M.MAVLink_attitude_message, M.MAVLink_attitude_quaternion_message, M.MAVLink_local_position_ned_message,
+    M.MAVLink_global_position_int_message, M.MAVLink_gps_raw_int_message, M.MAVLink_home_position_message,
+    M.MAVLink_extended_sys_state_message, M.MAVLink_battery_status_message, M.MAVLink_highres_imu_message,
+    M.MAVLink_vfr_hud_message, M.MAVLink_autopilot_version_message)
+ID = {cls.msgname: cls.id for cls in _STREAMABLE}
 NAME = {v: k for k, v in ID.items()}
 _SYS_STATUS = ID["SYS_STATUS"]
 _HEARTBEAT = ID["HEARTBEAT"]
@@ -59,8 +58,6 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_C
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_GRIPPER)
 
 _NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)   # ATTITUDE_QUATERNION.repr_offset_q: none
-
-_MAG_NED_GAUSS = np.array([0.216, 0.015, 0.425])    # roughly Zurich's field (WMM), north/east/down
 
 
 def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
@@ -150,46 +147,25 @@ SNAPSHOT_ONLY = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LO
 
 
 class TelemetryEncoder:
-    """Builds messages for one vehicle from its autopilot estimate. With `bank` and `index`,
-    the snapshot comes from the bank's batched estimate arrays (shared by all its encoders) and
-    `est` may be None for the SNAPSHOT_ONLY messages."""
+    """Builds the messages of vehicle `index` of `bank`. Encoders take `(est, t_s)`: `est` is
+    `bank.estimate(index)` (None is fine for the SNAPSHOT_ONLY messages, which read only the
+    tick's shared snapshot)."""
 
-    def __init__(self, mav: mavlink.MAVLink, sysid: int, home, gnss_accuracy_m: float = 0.02, *,
-                 bank=None, index: int | None = None):
+    def __init__(self, mav: mavlink.MAVLink, sysid: int, home, bank: BatchedBank, index: int,
+                 gnss_accuracy_m: float = 0.02):
         self.mav, self.sysid, self.home = mav, sysid, home
         self.bank, self.index = bank, index
-        self._swarm = _SwarmCache.of(bank) if bank is not None and index is not None else None
-        self.batched = self._swarm is not None
+        self._swarm = SwarmSnapshots.of(bank)
         self.gnss_accuracy_m = float(gnss_accuracy_m)
-        self._snap: _Snapshot | None = None
+        self._snap: VehicleSnapshot | None = None
         self.home_geo = (home.lat_deg, home.lon_deg, home.alt_m)
-        self._mag_enu = frames.ned_to_enu(_MAG_NED_GAUSS).tolist()
 
-    def snapshot(self, est, t_s: float) -> _Snapshot:
-        """NED/FRD quantities of `est`, computed once per `t_s` (every stream of a tick shares it).
-        Frame changes are protocol.frames' (vectors through its axis maps, on plain floats); the
-        world -> body rotation in plain floats (numpy costs more than it computes on 3-vectors)."""
+    def snapshot(self, t_s: float) -> VehicleSnapshot:
+        """This vehicle's NED/FRD state at `t_s` (one per tick: every stream of a tick shares it)."""
         snap = self._snap
-        if snap is not None and snap.t_s == t_s:
-            return snap
-        if self.batched:
-            return self._snapshot_from_rows(t_s)
-        q_enu = np.asarray(est.quaternion_wxyz, dtype=float)
-        w, x, y, z = q_enu.tolist()
-        e, n, u = pos = np.asarray(est.position_m, dtype=float).tolist()
-        ned = [apply_axes(ENU_NED, pos), apply_axes(ENU_NED, np.asarray(est.velocity_m_s, dtype=float).tolist())]
-        ax, ay, az = np.asarray(est.acceleration_m_s2, dtype=float).tolist()
-        frd = [apply_axes(FLU_FRD, np.asarray(est.body_rates_rad_s, dtype=float).tolist()),
-               apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, ax, ay, az + _G_M_S2)),
-               apply_axes(FLU_FRD, _rotate_inv(w, x, y, z, *self._mag_enu))]
-        q = tuple(frames.quat_enu_flu_to_ned_frd(q_enu).tolist())
-        self._snap = _Snapshot(t_s, tuple(ned[0]), tuple(ned[1]), q, tuple(frd[0]), tuple(frd[1]), tuple(frd[2]),
-                               (e, n, u), self.home_geo)
-        return self._snap
-
-    def _snapshot_from_rows(self, t_s: float) -> _RowSnapshot:
-        self._snap = _RowSnapshot(self._swarm.rows_at(self.bank.est, t_s, self._mag_enu), self.index, self.home_geo)
-        return self._snap
+        if snap is None or snap.t_s != t_s:
+            snap = self._snap = VehicleSnapshot(self._swarm.rows_at(t_s), self.index, self.home_geo)
+        return snap
 
     # --- individual messages (field tuples for the hand-packed types, else message objects) ----
     def heartbeat(self, est, t_s):
@@ -221,26 +197,26 @@ class TelemetryEncoder:
                                            int(t_s * 1000) & 0xFFFFFFFF)
 
     def attitude(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         r = s.rates_frd
         return (int(t_s * 1000) & 0xFFFFFFFF, *s.euler, *r)
 
     def attitude_quaternion(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         r = s.rates_frd
         return (int(t_s * 1000) & 0xFFFFFFFF, *s.q_ned, *r, _NO_OFFSET_Q)
 
     def local_position_ned(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         return (int(t_s * 1000) & 0xFFFFFFFF,
                                                   *s.pos_ned, *s.vel_ned)
 
-    def _heading_cdeg(self, s: _Snapshot) -> int:
+    def _heading_cdeg(self, s: VehicleSnapshot) -> int:
         yaw = s.euler[2]
         return 65535 if not math.isfinite(yaw) else int(round(math.degrees(yaw) * 100)) % 36000
 
     def global_position_int(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         lat, lon, alt = s.geo
         v = [c * 100.0 for c in s.vel_ned]
         return (
@@ -250,7 +226,7 @@ class TelemetryEncoder:
             *(_clamp_int(c, -32768, 32767) for c in v), self._heading_cdeg(s))
 
     def gps_raw_int(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         lat, lon, alt = s.geo
         vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
         cog = (int(round(math.degrees(math.atan2(s.vel_ned[1], s.vel_ned[0])) * 100)) % 36000
@@ -286,14 +262,14 @@ class TelemetryEncoder:
                                               voltages, curr_ca, -1, -1, rem)
 
     def highres_imu(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         alt = s.geo[2] if math.isfinite(s.geo[2]) else self.home.alt_m
         press_hpa = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588 if alt < 40000 else 0.0
         return (int(t_s * 1e6), *s.acc_frd, *s.rates_frd, *s.mag_frd, press_hpa, 0.0,
                                            alt, 15.0 - 0.0065 * alt, 0x1BFF)
 
     def vfr_hud(self, est, t_s):
-        s = self.snapshot(est, t_s)
+        s = self.snapshot(t_s)
         vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
         hdg = self._heading_cdeg(s)
         thr = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
@@ -309,36 +285,45 @@ class TelemetryEncoder:
     def fields(self, msg_id: int, est, t_s: float, armable: bool = True):
         """The fields of message `msg_id` (in pymavlink's `<name>_encode` order) for the types in
         `wire.PACKERS`; None for the others."""
-        if msg_id not in PACKERS:
-            return None
         if msg_id == _SYS_STATUS:
             return self.sys_status(est, t_s, armable)
-        return _FIELDS[msg_id](self, est, t_s)
+        f = PACKED_FIELDS.get(msg_id)
+        return None if f is None else f(self, est, t_s)
 
     def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
         """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown."""
-        packer = PACKERS.get(msg_id)
-        if packer is not None:
-            packer.send(mav, self.sys_status(est, t_s, armable) if msg_id == _SYS_STATUS
-                        else _FIELDS[msg_id](self, est, t_s))
+        f = self.fields(msg_id, est, t_s, armable)
+        if f is not None:
+            PACKERS[msg_id].send(mav, f)
             return True
-        msg = self.build(msg_id, est, t_s, armable)
-        if msg is None:
+        encode = _OBJECT_MESSAGES.get(msg_id)
+        if encode is None:
             return False
-        mav.send(msg)
+        mav.send(encode(self, est, t_s))
         return True
 
     def build(self, msg_id: int, est, t_s: float, armable: bool = True):
         """The message `msg_id` (a pymavlink message object), or None if this vehicle cannot
         produce it."""
-        name = NAME.get(msg_id)
-        if name is None:
-            return None
         f = self.fields(msg_id, est, t_s, armable)
         if f is not None:
             return PACKERS[msg_id].cls(*f)
-        return getattr(self, name.lower())(est, t_s)
+        encode = _OBJECT_MESSAGES.get(msg_id)
+        return None if encode is None else encode(self, est, t_s)
 
 
-# msg_id -> the encoder method giving its fields (one dict look-up per message, not getattr(name.lower()))
-_FIELDS = {m: getattr(TelemetryEncoder, NAME[m].lower()) for m in PACKERS if m in NAME and m != _SYS_STATUS}
+_Fields = Callable[[TelemetryEncoder, object, float], tuple]
+# msg_id -> the encoder method giving the fields of a hand-packed type (SYS_STATUS aside: it
+# also needs the prearm state); the endpoint sends these without the encoder's layers.
+PACKED_FIELDS: dict[int, _Fields] = {ID[name]: f for name, f in (
+    ("HEARTBEAT", TelemetryEncoder.heartbeat), ("SYSTEM_TIME", TelemetryEncoder.system_time),
+    ("ATTITUDE", TelemetryEncoder.attitude), ("ATTITUDE_QUATERNION", TelemetryEncoder.attitude_quaternion),
+    ("LOCAL_POSITION_NED", TelemetryEncoder.local_position_ned),
+    ("GLOBAL_POSITION_INT", TelemetryEncoder.global_position_int), ("GPS_RAW_INT", TelemetryEncoder.gps_raw_int),
+    ("EXTENDED_SYS_STATE", TelemetryEncoder.extended_sys_state), ("HIGHRES_IMU", TelemetryEncoder.highres_imu),
+    ("VFR_HUD", TelemetryEncoder.vfr_hud))}
+# msg_id -> the encoder method giving a pymavlink message object (types with strings or arrays
+# the packers leave to pymavlink)
+_OBJECT_MESSAGES = {ID["HOME_POSITION"]: TelemetryEncoder.home_position,
+                    ID["BATTERY_STATUS"]: TelemetryEncoder.battery_status,
+                    ID["AUTOPILOT_VERSION"]: TelemetryEncoder.autopilot_version}

@@ -18,10 +18,18 @@ from __future__ import annotations
 
 import socket
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Protocol, runtime_checkable
 
 
 _MAX_DATAGRAM = 65535
+
+
+@runtime_checkable
+class DatagramTransport(Protocol):
+    """A `protocol.transport.ByteTransport` that can also keep datagram boundaries (UDP): the
+    endpoint then drops a frame cut short by its datagram instead of letting it swallow the
+    start of the next. A capability, not a requirement: byte streams (memory, serial) lack it."""
+    def read_datagrams(self, max_bytes: Optional[int] = None) -> list[bytes]: ...
 
 
 @dataclass(frozen=True)
