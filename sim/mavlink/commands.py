@@ -13,8 +13,8 @@ from typing import Optional, Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import px4_modes
-from protocol.mav_enums import ARM_FORCE_MAGIC
-from sim.autopilot.api import CommandResult, FlightMode
+from protocol.mav_enums import ARM_FORCE_MAGIC, MavResult
+from sim.autopilot.api import FlightMode
 
 M = mavlink
 _RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
@@ -72,7 +72,7 @@ class CommandService:
         """params: param1..param7 (COMMAND_INT's x, y as ints, z as param7)."""
         h = self.handlers.get(int(command))
         if h is None:
-            return [Ack(CommandResult.UNSUPPORTED)]
+            return [Ack(MavResult.UNSUPPORTED)]
         return h(params, ops, frame)
 
     # --- flight ------------------------------------------------------------------------------
@@ -83,7 +83,7 @@ class CommandService:
             return [Ack(int(self.bank.arm(self.index, force=force)))]
         if action == 0:
             return [Ack(int(self.bank.disarm(self.index, force=force)))]
-        return [Ack(CommandResult.DENIED)]
+        return [Ack(MavResult.DENIED)]
 
     def _takeoff(self, p, ops, frame):
         alt = p[6]
@@ -94,7 +94,7 @@ class CommandService:
         else:
             rel = float(alt) - self.home_alt_m           # PX4: param7 is AMSL
         if rel is not None and not (-100.0 < rel < 10000.0):
-            return [Ack(CommandResult.DENIED)]
+            return [Ack(MavResult.DENIED)]
         return [Ack(int(self.bank.takeoff(self.index, rel)))]
 
     def _land(self, p, ops, frame):
@@ -103,7 +103,7 @@ class CommandService:
     def set_mode(self, base_mode: int, main: int, sub: int) -> int:
         """MAV_RESULT of switching to PX4 custom mode (main, sub)."""
         if not base_mode & px4_modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return CommandResult.UNSUPPORTED
+            return MavResult.UNSUPPORTED
         i, b = self.index, self.bank
         if main == px4_modes.MAIN_AUTO:
             if sub == px4_modes.SUB_AUTO_LOITER:
@@ -112,47 +112,47 @@ class CommandService:
                 return int(b.takeoff(i, None))
             if sub == px4_modes.SUB_AUTO_LAND:
                 return int(b.land(i))
-            return CommandResult.UNSUPPORTED
+            return MavResult.UNSUPPORTED
         mode = {px4_modes.MAIN_MANUAL: FlightMode.MANUAL, px4_modes.MAIN_POSCTL: FlightMode.POSCTL,
                 px4_modes.MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
         if mode is None:
-            return CommandResult.UNSUPPORTED
+            return MavResult.UNSUPPORTED
         return int(b.set_mode(i, mode))
 
     def _set_mode_cmd(self, p, ops, frame):
         base, main, sub = _round(p[0]), _round(p[1]), _round(p[2])
         if base is None or main is None:
-            return [Ack(CommandResult.DENIED)]
+            return [Ack(MavResult.DENIED)]
         return [Ack(int(self.set_mode(base, main, sub or 0)))]
 
     def _gripper(self, p, ops, frame):
         action = _round(p[1])
         if action not in (M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB):
-            return [Ack(CommandResult.DENIED)]
+            return [Ack(MavResult.DENIED)]
         return [ops.start_gripper(release=(action == M.GRIPPER_ACTION_RELEASE))]
 
     # --- messages ----------------------------------------------------------------------------
     def _request_message(self, p, ops, frame):
         msg_id = _round(p[0])
         if msg_id is None or not ops.send_message_now(msg_id):
-            return [Ack(CommandResult.DENIED)]
-        return [Ack(CommandResult.ACCEPTED)]
+            return [Ack(MavResult.DENIED)]
+        return [Ack(MavResult.ACCEPTED)]
 
     def _set_interval(self, p, ops, frame):
         msg_id = _round(p[0])
         if msg_id is None or not math.isfinite(p[1]) or not ops.set_message_interval(msg_id, p[1]):
-            return [Ack(CommandResult.DENIED)]
-        return [Ack(CommandResult.ACCEPTED)]
+            return [Ack(MavResult.DENIED)]
+        return [Ack(MavResult.ACCEPTED)]
 
     def _get_interval(self, p, ops, frame):
         msg_id = _round(p[0])
         if msg_id is None or not 0 <= msg_id < 2 ** 24:
-            return [Ack(CommandResult.DENIED)]
+            return [Ack(MavResult.DENIED)]
         ops.send_message_interval(msg_id)
-        return [Ack(CommandResult.ACCEPTED)]
+        return [Ack(MavResult.ACCEPTED)]
 
     def _capabilities(self, p, ops, frame):
         if _round(p[0]) != 1:
-            return [Ack(CommandResult.DENIED)]
+            return [Ack(MavResult.DENIED)]
         ops.send_message_now(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        return [Ack(CommandResult.ACCEPTED)]
+        return [Ack(MavResult.ACCEPTED)]

@@ -17,8 +17,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import wire
+from protocol.mav_enums import MavResult
 from protocol.transport import ByteTransport
-from sim.autopilot.api import CommandResult, OffboardSetpoint, VehicleEstimate
+from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.mavlink.commands import Ack, CommandBank, CommandService
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
@@ -330,7 +331,7 @@ class VehicleEndpoint:
         self.stats.commands += 1
         ops = _Ops(self, link, msg)
         for ack in self.commands.handle(command, params, ops, frame):
-            if ack.result == CommandResult.UNSUPPORTED:
+            if ack.result == MavResult.UNSUPPORTED:
                 self.stats.commands_unsupported += 1
             self._ack(link, msg, command, ack)
 
@@ -379,7 +380,7 @@ class VehicleEndpoint:
             self._reject(reason)
             return
         result = self.bank.set_offboard_setpoint(self.index, sp, self._t_s)
-        if result is not None and int(result) != CommandResult.ACCEPTED:
+        if result is not None and int(result) != MavResult.ACCEPTED:
             self._reject("autopilot refused")
             return
         self.stats.setpoints_accepted += 1
@@ -443,12 +444,12 @@ class VehicleEndpoint:
             if self._t_s + 1e-9 < due:
                 keep.append(job)
                 continue
-            result = CommandResult.ACCEPTED
+            result = MavResult.ACCEPTED
             try:
                 self.gripper(self.index, release)
             except Exception as err:
                 self._error(f"gripper: {err}")
-                result = CommandResult.FAILED
+                result = MavResult.FAILED
             link.mav.send(link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, int(result), 100, 0, sysid, compid))
         self._gripper_jobs = keep
 
@@ -472,8 +473,8 @@ class _Ops:
     def start_gripper(self, release: bool) -> Ack:
         ep = self.ep
         if ep.gripper is None:
-            return Ack(CommandResult.UNSUPPORTED)
+            return Ack(MavResult.UNSUPPORTED)
         if not any(j[1] is self.link for j in ep._gripper_jobs):   # a retransmission: already moving
             ep._gripper_jobs.append((ep._t_s + GRIPPER_ACTUATION_S, self.link, self.msg.get_srcSystem(),
                                      self.msg.get_srcComponent(), release))
-        return Ack(CommandResult.IN_PROGRESS, progress=0)
+        return Ack(MavResult.IN_PROGRESS, progress=0)
