@@ -154,3 +154,4 @@ def apply_axes(amap: tuple, v) -> list:
 
 
 ENU_NED = axis_map(enu_to_ned)         # ENU <-> NED (the map is its own inverse)
+FLU_FRD = axis_map(flu_to_frd)         # FLU <-> FRD body axes (likewise)

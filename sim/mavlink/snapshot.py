@@ -18,9 +18,8 @@ import numpy as np
 
 from protocol import frames
 from protocol.constants import STANDARD_GRAVITY_M_S2
-from protocol.frames import ENU_NED, apply_axes, axis_map
+from protocol.frames import ENU_NED, FLU_FRD, apply_axes
 
-FLU_FRD = axis_map(frames.flu_to_frd)     # protocol.frames' FLU <-> FRD as a signed axis map
 MAG_NED_GAUSS = (0.216, 0.015, 0.425)     # Earth's field, roughly Zurich's (WMM), north/east/down
 ROWS_FLOAT_MAX = 64      # swarms up to this size: rows in plain floats; larger: numpy over (N,) arrays
 
