@@ -95,6 +95,10 @@ class Agent:
         self._joining = False
         self._ref_now = None                      # the reference step() sampled this tick
 
+    def close(self) -> None:
+        """Closes the autopilot link."""
+        self.link.close()
+
     # -- inputs --------------------------------------------------------------------------
     def on_sensors(self, frame: SensorFrame) -> None:
         tel = self.link.telemetry

@@ -60,13 +60,10 @@ def run(args) -> int:
         _err(f"--out {out}: exists and is not an empty directory")
         return 2
 
-    from swarmlift.fly import PartMissing, fly
     try:
+        from swarmlift.fly import fly
         s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
                 gui=args.gui, live=args.live)
-    except PartMissing as err:
-        _err(str(err))
-        return 3
     except KeyboardInterrupt:
         _err("interrupted before the flight started")
         return 1

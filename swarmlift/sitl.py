@@ -7,9 +7,9 @@ sim/mavlink/transport.py, with --base-port B, default 14540):
     ground station vehicle binds B+4030+i, sends to B+10    QGroundControl / mavproxy on 14550
     sensors        SensorFrame JSON datagrams to B+1000+i   (protocol.messages)
 
-The world steps in lockstep inside (physics, autopilot at its rate, endpoints after every
-autopilot tick, sensor frames at the controller rate) and sleeps to follow the wall clock at
---speed. If the machine is too slow, simulated time falls behind (the status line says so); it
+A SimulatedSwarm (sim/swarm.py) steps in lockstep inside (physics, autopilot at its rate,
+mission events and endpoints every autopilot tick, sensor frames at --sensor-rate, default the
+mission's sensors.rate_hz, else its control rate) and sleeps to follow the wall clock at --speed. If the machine is too slow, simulated time falls behind (the status line says so); it
 never skips physics. Ctrl-C or SIGTERM stops cleanly (sockets closed, world closed, exit 0).
 """
 from __future__ import annotations
@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many simulated seconds (default: run until Ctrl-C / SIGTERM)")
     p.add_argument("--sensor-rate", type=float, default=None,
-                   help="sensor frames per second per robot (default: the mission's controller rate)")
+                   help="sensor frames per second per robot (default: the mission's sensors.rate_hz, "
+                        "else its control rate)")
     p.add_argument("--signing-key", default=None,
                    help="MAVLink 2 signing key, 64 hex digits: unsigned commands/setpoints are refused")
     p.add_argument("--status-every", type=float, default=5.0, help="wall seconds between status lines (0: off)")
@@ -70,62 +71,32 @@ def _parse_key(text):
 
 
 class SitlRunner:
-    """World + UDP endpoints + sensor sender, stepped and paced by `run_until`."""
+    """A SimulatedSwarm on UDP (PX4 SITL ports) + the sensor sender, stepped and paced by
+    `run_until`. Mission events apply on the world side; the stacks (other processes) are not
+    told, so a release opens the world's gripper."""
 
     def __init__(self, mission, *, seed=None, base_port=14540, gcs_port=None, bind="127.0.0.1",
-                 sensor_rate_hz=None, signing_key=None, world=None):
-        from sim.mavlink.endpoint import VehicleEndpoint
-        from sim.mavlink.transport import UdpTransport, check_port_plan, px4_sitl_ports
+                 sensor_rate_hz=None, signing_key=None):
+        from sim.swarm import (
+            SimulatedSwarm,  # here: `swarmlift --help` does not load the simulator
+        )
 
         self.mission = mission
-        self.world, self.endpoints = None, []
-        n = mission.robot_count
-        check_port_plan(n, base_port, gcs_port)
-        if world is None:
-            from sim.world import World
-            world = World(mission, seed=seed)
-        self.world = world
-        self.bank = world.autopilot
-        if self.bank is None:
-            raise RuntimeError("this build has no autopilot (sim.autopilot.bank): nothing to talk MAVLink to")
-        remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
-        self.ports = [px4_sitl_ports(i, base_port, gcs_port) for i in range(n)]
+        self.swarm = SimulatedSwarm.sitl(mission, seed, base_port=base_port, gcs_port=gcs_port, bind=bind,
+                                         signing_key=signing_key, sensor_rate_hz=sensor_rate_hz)
+        self.ports = self.swarm.ports
+        self.remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
         try:
-            for i, p in enumerate(self.ports):
-                links = [UdpTransport(p.offboard_local, p.offboard_remote, bind=bind, remote_host=remote, name="offboard"),
-                         UdpTransport(p.gcs_local, p.gcs_remote, bind=bind, remote_host=remote, name="gcs")]
-                self.endpoints.append(VehicleEndpoint(i, self.bank, links, mission.home, gripper=self._gripper,
-                                                      signing_key=signing_key,
-                                                      gnss_accuracy_m=mission.sensors.gnss_noise_m))
+            self.sensor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sensor_sock.bind((bind, 0))
+            self.sensor_sock.setblocking(False)
         except OSError:
-            self.close()
+            self.swarm.close()
             raise
-        self.remote = remote
-        self.sensor_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sensor_sock.bind((bind, 0))
-        self.sensor_sock.setblocking(False)
         self.sensor_frames_sent = 0
-        self.suite = None
-        try:
-            from sim.sensors import SensorSuite
-        except ImportError:
-            SensorSuite = None
-        if SensorSuite is not None:
-            rng = np.random.default_rng(np.random.SeedSequence(world.seed).spawn(3)[2])
-            self.suite = SensorSuite(mission, rng)
-            if mission.sensors.mode == "raycast" and hasattr(self.suite, "attach_bullet"):
-                self.suite.attach_bullet(world.client, world.robot_ids)
-        self.steps_per_tick = int(getattr(world, "ap_every", 1))
-        self.world.step(self.steps_per_tick)    # one autopilot tick first: the estimator has run
-        tick_hz = 1.0 / (world.dt_s * self.steps_per_tick)
-        rate = float(sensor_rate_hz or mission.controller.control_rate_hz)
-        self.sensor_every = max(1, int(round(tick_hz / rate)))
         self.tick = 0
         self.max_payload_alt_m = -math.inf
         self.wall_s = 0.0
-
-    def _gripper(self, i: int, release: bool) -> None:
-        (self.world.release_cable if release else self.world.attach_cable)(i)
 
     def describe(self) -> str:
         lines = []
@@ -139,20 +110,16 @@ class SitlRunner:
         return "\n".join(lines)
 
     def step_tick(self) -> None:
-        """Endpoints, sensors, then one autopilot tick of physics."""
-        t = self.world.t_s
-        for ep in self.endpoints:
-            ep.update(t)
-        if self.suite is not None and self.tick % self.sensor_every == 0:
-            self._send_sensors()
-        self.world.step(self.steps_per_tick)
+        """Events and endpoints, sensor frames when due, then one autopilot tick of physics."""
+        tick = self.swarm.begin_tick()
+        self.max_payload_alt_m = max(self.max_payload_alt_m, float(tick.truth.payload_pos_m[2]))
+        if tick.frames is not None:
+            self._send_sensors(tick.frames)
+        self.swarm.end_tick()
         self.tick += 1
 
-    def _send_sensors(self) -> None:
-        state = self.world.state()
-        self.max_payload_alt_m = max(self.max_payload_alt_m, float(state.payload_pos_m[2]))
-        estimates = [self.bank.estimate(i) for i in range(self.world.n)]
-        for i, frame in enumerate(self.suite.sample(state, estimates)):
+    def _send_sensors(self, frames) -> None:
+        for i, frame in enumerate(frames):
             try:
                 self.sensor_sock.sendto(frame.to_json(), (self.remote, self.ports[i].sensor))
                 self.sensor_frames_sent += 1
@@ -161,17 +128,17 @@ class SitlRunner:
 
     def run_until(self, stop, speed: float = 1.0, duration_s=None, status_every_s: float = 5.0, out=sys.stdout):
         """Step paced to the wall clock until stop.flag or duration_s of simulated time."""
-        wall0, t0 = time.monotonic(), self.world.t_s
+        wall0, t0 = time.monotonic(), self.swarm.t_s
         next_status = wall0 + status_every_s if status_every_s > 0 else math.inf
-        while not stop.flag and (duration_s is None or self.world.t_s < duration_s - 1e-9):
+        while not stop.flag and (duration_s is None or self.swarm.t_s < duration_s - 1e-9):
             self.step_tick()
             now = time.monotonic()
-            ahead = wall0 + (self.world.t_s - t0) / speed - now
+            ahead = wall0 + (self.swarm.t_s - t0) / speed - now
             if ahead > 0:
                 time.sleep(ahead)
             if now >= next_status:
                 lag = -ahead if ahead < 0 else 0.0
-                print(f"t={self.world.t_s:8.2f} s  real-time factor {(self.world.t_s - t0) / (now - wall0):.2f}"
+                print(f"t={self.swarm.t_s:8.2f} s  real-time factor {(self.swarm.t_s - t0) / (now - wall0):.2f}"
                       f"  behind {lag:.2f} s", file=out, flush=True)
                 next_status = now + status_every_s
         self.wall_s += time.monotonic() - wall0
@@ -179,32 +146,29 @@ class SitlRunner:
     def summary(self) -> dict:
         """The simulator's view of the flight at this moment (ground truth: for reports and tests)."""
         from swarmlift.report.summary import delivery_target_m
-        s, st = self.world.state(), [ep.stats for ep in self.endpoints]
+        st = self.swarm.status()
+        s, links = st.truth, st.link_stats
         target = delivery_target_m(self.mission)
         err = None if target is None else float(np.linalg.norm(s.payload_pos_m - target))
-        return {"mission": self.mission.name, "sim_time_s": float(self.world.t_s), "wall_time_s": self.wall_s,
-                "realtime_factor": float(self.world.t_s / self.wall_s) if self.wall_s > 0 else None,
+        return {"mission": self.mission.name, "sim_time_s": float(st.t_s), "wall_time_s": self.wall_s,
+                "realtime_factor": float(st.t_s / self.wall_s) if self.wall_s > 0 else None,
                 "final_payload_m": s.payload_pos_m.tolist(), "final_payload_speed_m_s":
                 float(np.linalg.norm(s.payload_vel_m_s)), "max_payload_altitude_m":
                 self.max_payload_alt_m if math.isfinite(self.max_payload_alt_m) else None,
                 "delivery_target_m": None if target is None else target.tolist(), "delivery_error_m": err,
                 "robot_pos_m": s.robot_pos_m.tolist(), "tension_n": s.tension_n.tolist(),
-                "attached": s.attached.tolist(), "collisions": int(self.world.collisions),
+                "attached": s.attached.tolist(), "collisions": st.collisions,
                 "collision_events": [[e.t_s, e.kind, e.i + 1, e.j + 1 if e.j >= 0 else None]
-                                     for e in self.world.collision_events],
-                "armed": [bool(a) for a in self.bank.armed], "sensor_frames_sent": self.sensor_frames_sent,
-                "rx_messages": [x.rx_messages for x in st], "rx_bad_frames": [x.rx_bad_frames for x in st],
-                "setpoints_accepted": [x.setpoints_accepted for x in st],
-                "setpoints_rejected": [x.setpoints_rejected for x in st]}
+                                     for e in st.collision_events],
+                "events": [e.log_entry() for e in self.swarm.event_log()],
+                "armed": st.armed.tolist(), "sensor_frames_sent": self.sensor_frames_sent,
+                "rx_messages": [x.rx_messages for x in links], "rx_bad_frames": [x.rx_bad_frames for x in links],
+                "setpoints_accepted": [x.setpoints_accepted for x in links],
+                "setpoints_rejected": [x.setpoints_rejected for x in links]}
 
     def close(self) -> None:
-        for ep in self.endpoints:
-            ep.close()
-        sock = getattr(self, "sensor_sock", None)
-        if sock is not None:
-            sock.close()
-        if self.world is not None:
-            self.world.close()
+        self.sensor_sock.close()
+        self.swarm.close()
 
 
 def run(args) -> int:
@@ -234,8 +198,8 @@ def run(args) -> int:
         print("ready", flush=True)
         runner.run_until(stop, args.speed, args.duration, args.status_every)
         why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
-        st = [ep.stats for ep in runner.endpoints]
-        print(f"swarmlift sitl: stopped ({why}) at t={runner.world.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
+        st = runner.swarm.status().link_stats
+        print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
               f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "
               f"{runner.sensor_frames_sent} sensor frames", flush=True)
         if args.summary:

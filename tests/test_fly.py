@@ -13,9 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flightstack.phases import AgentStatus, Phase
 from mission import MISSION_DIR
-from mission.loader import load_mission, parse_mission
-from swarmlift.fly import Parts, agent_telemetry, fly
+from mission.loader import parse_mission
+from sim.mavlink.endpoint import EndpointStats
+from sim.swarm import SimulatedSwarm
+from sim.swarm_events import LinkGate, MissionEvents
+from swarmlift.fly import agent_telemetry, fly
 from swarmlift.report.rrd import read_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,13 +30,13 @@ class FakeWorld:
     """Robots fly straight at 1 m/s to the targets their fake autopilots received; the payload
     hangs 1.6 m under the attached robots' mean and shares its weight equally."""
 
-    def __init__(self, m, seed, gui):
+    def __init__(self, m):
         self.n, self.dt_s, self.t_s, self.m = m.robot_count, 1.0 / m.physics_rate_hz, 0.0, m
         self.pos = m.robot_start_positions().astype(float)
         self.target = self.pos.copy()
         self.attached = np.array([m.robot(k).attached for k in range(1, self.n + 1)])
         self.failed = np.zeros(self.n, bool)
-        self.autopilot, self.collisions, self.closed = None, 0, False
+        self.autopilot, self.collisions, self.collision_events, self.closed = None, 0, [], False
 
     def step(self, k=1):
         dt = k * self.dt_s
@@ -59,6 +63,7 @@ class FakeWorld:
 
     def attach_cable(self, i):
         self.attached[i] = True
+        return True
 
     def fail_motor(self, i, motor=None):
         self.failed[i] = True
@@ -70,8 +75,9 @@ class FakeWorld:
 class FakeEndpoint:
     """Reads 'T x y z' (target) and 'G' (gripper) lines, sends 'P x y z' telemetry."""
 
-    def __init__(self, i, bank, tr, home, gripper):
-        self.i, self.tr, self.gripper, self.world, self.rx = i, tr, gripper, None, 0
+    def __init__(self, i, tr, gripper, world):
+        self.i, self.tr, self.gripper, self.world, self.rx = i, tr, gripper, world, 0
+        self.stats = EndpointStats()
 
     def update(self, t):
         for line in self.tr.read().decode().splitlines():
@@ -83,6 +89,9 @@ class FakeEndpoint:
         p = self.world.pos[self.i]
         self.tr.write(f"P {p[0]} {p[1]} {p[2]}\n".encode())
 
+    def close(self):
+        self.tr.close()
+
 
 class FakeAgent:
     """Climbs to the first lift goal's altitude + 1.6 m; on a release event opens its gripper."""
@@ -92,7 +101,8 @@ class FakeAgent:
         self.alt = next((g.altitude_m for g in m.goals if g.type == "lift"), 2.0) + 1.6
         self.start = m.robot_start_positions()[k - 1]
         self.crash_at, self.interrupt_at, self.to_release = crash_at, interrupt_at, False
-        self.status = types.SimpleNamespace(phase="lift", position_ref_m=None, virtual_node_m=None, payload_ref_m=None)
+        self.status = AgentStatus(robot=k, phase=Phase.TRANSPORT)
+        self.closed = False
 
     def on_sensors(self, frame):
         self.frames.append(frame)
@@ -115,59 +125,77 @@ class FakeAgent:
         if self.to_release:
             self.link.write(b"G\n")
             self.to_release = False
-        self.status.position_ref_m = tgt
-        self.status.virtual_node_m = [tgt[0], tgt[1], tgt[2] + 1.0]
-        self.status.payload_ref_m = [0.0, 0.0, self.alt - 1.6 + 0.1]   # 0.1 m above where it hangs
+        self.status.position_ref_m = np.array(tgt)
+        self.status.virtual_node_m = np.array([tgt[0], tgt[1], tgt[2] + 1.0])
+        self.status.payload_ref_m = np.array([0.0, 0.0, self.alt - 1.6 + 0.1])   # 0.1 m above where it hangs
+
+    def close(self):
+        self.closed = True
 
 
 class FakeSuite:
-    rate_hz = 10.0
-
-    def __init__(self, m, rng):
+    def __init__(self, m):
         self.n = m.robot_count
 
     def sample(self, state, estimates):
-        from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
+        from protocol.messages import (
+            LidarScan,
+            PayloadDetection,
+            SensorFrame,
+            TensionReading,
+        )
         return [SensorFrame(state.t_s, LidarScan(state.t_s), PayloadDetection(state.t_s, True),
                             TensionReading(state.t_s, float(state.tension_n[i]))) for i in range(self.n)]
 
 
+class _End:
+    """One end of a fake byte pipe."""
+
+    def __init__(self, rx, tx):
+        self.rx, self.tx = rx, tx
+
+    def write(self, d):
+        self.tx.append(d)
+
+    def read(self, max_bytes=None):
+        out = b"".join(self.rx)
+        self.rx.clear()
+        return out
+
+    def close(self):
+        pass
+
+
 def fake_parts(**agent_kw):
+    """(make_swarm, make_agent, made): a SimulatedSwarm of the fakes above (10 Hz sensor frames,
+    the real mission events and link gates) and fake agents on its pipes."""
     made = {}
 
-    def world(m, seed, gui):
-        made["world"] = FakeWorld(m, seed, gui)
-        return made["world"]
+    def make_swarm(m, seed, gui=False):
+        w = made["world"] = FakeWorld(m)
+        pipes = []
+        for _ in range(m.robot_count):
+            a, b = deque(), deque()
+            pipes.append((_End(a, b), _End(b, a)))
+        gates = [LinkGate(companion) for _, companion in pipes]
+        events = MissionEvents(m.events, w, gates)
+        made["endpoints"] = [FakeEndpoint(i, vehicle, events.gripper, w) for i, (vehicle, _) in enumerate(pipes)]
+        ctrl_hz = m.controller.control_rate_hz
+        return SimulatedSwarm(m, w, made["endpoints"], events, FakeSuite(m), seed=seed,
+                              steps_per_tick=round(m.physics_rate_hz / ctrl_hz), sensor_every=round(ctrl_hz / 10.0),
+                              companions=gates)
 
-    def endpoint(i, bank, tr, home, grip):
-        ep = FakeEndpoint(i, bank, tr, home, grip)
-        ep.world = made["world"]
-        made.setdefault("endpoints", []).append(ep)
-        return ep
-
-    def agent(m, k, link):
-        a = FakeAgent(m, k, link, **agent_kw)
+    def make_agent(m, k, transport):
+        a = FakeAgent(m, k, transport, **agent_kw)
         made.setdefault("agents", []).append(a)
         return a
 
-    def pair():
-        a, b = deque(), deque()
+    return make_swarm, make_agent, made
 
-        class End:
-            def __init__(self, rx, tx):
-                self.rx, self.tx = rx, tx
 
-            def write(self, d):
-                self.tx.append(d)
-
-            def read(self, max_bytes=None):
-                out = b"".join(self.rx)
-                self.rx.clear()
-                return out
-        return End(a, b), End(b, a)
-
-    return Parts(world=world, transport_pair=pair, endpoint=endpoint, link=lambda url, k, tr: tr,
-                 agent=agent, sensors=FakeSuite), made
+def _fly(m, out=None, **agent_kw):
+    make_swarm, make_agent, made = fake_parts(**agent_kw)
+    return fly(m, out, make_swarm=make_swarm, make_agent=make_agent), made
 
 
 def mission_with(**kw):
@@ -179,8 +207,7 @@ def mission_with(**kw):
 
 def test_flight_outputs_and_numbers(tmp_path):
     m = mission_with(duration_s=8.0)
-    parts, made = fake_parts()
-    s = fly(m, tmp_path / "run", parts=parts)
+    s, made = _fly(m, tmp_path / "run")
     out = Path(s["out_dir"])
     assert out == tmp_path / "run" and not list(tmp_path.glob(".run.partial*"))
     assert {"summary.json", "timeseries.csv", "telemetry.rrd", "tension_violin.png", "mission.json"} <= \
@@ -198,8 +225,7 @@ def test_flight_outputs_and_numbers(tmp_path):
 
 def test_release_goes_through_the_stack_and_the_others_take_the_load():
     m = mission_with(duration_s=10.0, events=[{"type": "release", "t_s": 6.0, "robot": 2}])
-    parts, made = fake_parts()
-    s = fly(m, None, parts=parts)
+    s, made = _fly(m)
     w = made["world"]
     assert [e["type"] for e in s["events"]] == ["release", "gripper_open"]
     assert list(w.attached) == [True, False, True]
@@ -212,8 +238,7 @@ def test_event_log_and_link_loss(tmp_path):
         {"type": "link_loss", "t_s": 2.0, "robot": 1, "duration_s": 3.0},
         {"type": "perception_dropout", "t_s": 1.0, "robot": 3, "duration_s": 2.0},
         {"type": "motor_failure", "t_s": 8.0, "robot": 3}])
-    parts, made = fake_parts()
-    s = fly(m, None, parts=parts)
+    s, made = _fly(m)
     ev = [(e["type"], e["t_s"], e.get("robot")) for e in s["events"]]
     assert ("link_loss", 2.0, 1) in ev and ("link_restored", 5.0, 1) in ev
     assert ("perception_dropout", 1.0, 3) in ev and ("perception_restored", 3.0, 3) in ev
@@ -232,8 +257,7 @@ def test_event_log_and_link_loss(tmp_path):
 
 def test_ctrl_c_keeps_a_readable_report(tmp_path):
     m = mission_with(duration_s=10.0)
-    parts, _ = fake_parts(interrupt_at=3.0)
-    s = fly(m, tmp_path / "run", parts=parts)
+    s, made = _fly(m, tmp_path / "run", interrupt_at=3.0)
     assert s["interrupted"] and not s["success"] and "interrupted" in s["failed_criteria"]
     assert s["sim_time_s"] == pytest.approx(3.0, abs=0.05)
     disk = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -243,8 +267,7 @@ def test_ctrl_c_keeps_a_readable_report(tmp_path):
 
 
 def test_crash_mid_flight_is_reported_with_data(tmp_path):
-    parts, _ = fake_parts(crash_at=2.0)
-    s = fly(mission_with(duration_s=10.0), tmp_path / "run", parts=parts)
+    s, made = _fly(mission_with(duration_s=10.0), tmp_path / "run", crash_at=2.0)
     assert s["error"] == "RuntimeError: agent bug" and not s["success"]
     assert (tmp_path / "run" / "timeseries.csv").stat().st_size > 1000
 
@@ -252,18 +275,20 @@ def test_crash_mid_flight_is_reported_with_data(tmp_path):
 def test_existing_output_is_refused(tmp_path):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "x").write_text("keep")
-    parts, _ = fake_parts()
     with pytest.raises(FileExistsError):
-        fly(mission_with(duration_s=1.0), tmp_path / "run", parts=parts)
+        _fly(mission_with(duration_s=1.0), tmp_path / "run")
     assert (tmp_path / "run" / "x").read_text() == "keep"
 
 
-def test_agent_telemetry_tolerates_partial_status():
-    a = types.SimpleNamespace(status=types.SimpleNamespace(phase=types.SimpleNamespace(name="CARRY"),
-                                                           virtual_node_m=np.array([1.0, 2, 3])))
-    b = types.SimpleNamespace(status=None)
+def test_agent_telemetry_reads_the_typed_status():
+    a, b = types.SimpleNamespace(status=AgentStatus(robot=1)), types.SimpleNamespace(status=AgentStatus(robot=2))
+    a.status.phase, a.status.virtual_node_m = Phase.HOLD_CLEAR, np.array([1.0, 2, 3])
+    b.status.position_ref_m, b.status.payload_ref_m = np.array([4.0, 5, 6]), np.array([7.0, 8, 9])
     tel = agent_telemetry([a, b])
-    assert tel.mode == ["carry", ""] and tel.node_m[0].tolist() == [1, 2, 3] and np.isnan(tel.node_m[1]).all()
+    assert tel.mode == ["hold_clear", "init"]
+    assert tel.node_m[0].tolist() == [1, 2, 3] and np.isnan(tel.node_m[1]).all()
+    assert np.isnan(tel.ref_m[0]).all() and tel.ref_m[1].tolist() == [4, 5, 6]
+    assert np.isnan(tel.payload_ref_m[0]).all() and tel.payload_ref_m[1].tolist() == [7, 8, 9]
 
 
 def _cli(*args, cwd=ROOT):

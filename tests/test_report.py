@@ -71,6 +71,15 @@ def test_helpers():
     assert tilt_deg(q) == pytest.approx([30.0, 0.0], abs=1e-6)
 
 
+def test_recorder_samples_on_its_grid_and_tells_the_last_time(mission):
+    rec = FlightRecorder(N, 20.0)
+    assert rec.last_t_s is None and len(rec) == 0
+    rec2, samples = synthetic_flight(mission, t_end=1.0)
+    t = [s["t_s"] for s in samples]
+    assert rec2.last_t_s == t[-1] == pytest.approx(1.0) and len(rec2) == len(t) == 21
+    assert np.diff(t) == pytest.approx(0.05)
+
+
 def test_summary_numbers(mission):
     rec, _ = synthetic_flight(mission)
     d = rec.data()

@@ -16,7 +16,8 @@ import numpy as np
 
 from flightstack.agent import Agent
 from mission.loader import load_mission, parse_mission
-from swarmlift.fly import default_parts, fly
+from sim.swarm import SimulatedSwarm
+from swarmlift.fly import fly, memory_link_agent
 
 
 def _override(mission, sets):
@@ -41,12 +42,11 @@ def main() -> None:
     ap.add_argument("--verbose", action="store_true", help="per-robot lines (+ simulator truth for comparison)")
     args = ap.parse_args()
     mission = _override(load_mission(args.mission), args.set)
-    parts = default_parts()
     agents = []
     last = [-1e9]
 
-    def make_agent(m, k, link):
-        a = Agent(m, k, link)
+    def make_agent(m, k, transport) -> Agent:
+        a = memory_link_agent(m, k, transport)
         agents.append(a)
         if k == m.robot_count:     # the last agent prints the swarm's line
             step = a.step
@@ -61,9 +61,9 @@ def main() -> None:
                     ten = [f"{s.tension_n:5.1f}" for s in st]
                     z = [f"{g.link.telemetry.position_m[2]:5.2f}" for g in agents]
                     sat = sum(bool(s.saturated) for s in st)
-                    if args.verbose and worlds:
-                        ws = worlds[0].state()
-                        tt = getattr(worlds[0].cables, "tension_n", None)
+                    if args.verbose and swarms:
+                        ws = swarms[0].truth()
+                        tt = ws.tension_n
                         for g in agents:
                             s, tr = g.status, g.ctrl.__dict__
                             pp = g._perc.payload_position_m if g._perc is not None else None
@@ -86,17 +86,13 @@ def main() -> None:
             a.step = step_and_print
         return a
 
-    parts.agent = make_agent
-    make_world = parts.world
-    worlds = []
+    swarms = []
 
-    def world_factory(m, seed, gui):
-        w = make_world(m, seed, gui)
-        worlds.append(w)
-        return w
-    parts.world = world_factory
+    def make_swarm(m, seed, gui=False) -> SimulatedSwarm:
+        swarms.append(SimulatedSwarm.lockstep(m, seed, gui=gui))
+        return swarms[-1]
     t0 = time.perf_counter()
-    summary = fly(mission, None, args.seed, duration_s=args.duration, parts=parts)
+    summary = fly(mission, None, args.seed, duration_s=args.duration, make_swarm=make_swarm, make_agent=make_agent)
     wall = time.perf_counter() - t0
     keys = [k for k in summary if k not in ("events",)]
     print(json.dumps({k: summary[k] for k in keys}, indent=1, default=str)[:4000])

@@ -97,6 +97,12 @@ class FlightRecorder:
     def __len__(self) -> int:
         return len(self._cols["t_s"])
 
+    @property
+    def last_t_s(self) -> float | None:
+        """Time of the latest sample (None: nothing recorded yet)."""
+        t = self._cols["t_s"]
+        return t[-1] if t else None
+
     def record(self, state, tel: RobotTelemetry) -> dict:
         """Store one sample from a WorldState-like object; returns the sample (for live logging)."""
         self._next_t = max(self._next_t + self.period_s, state.t_s + 0.5 * self.period_s)

@@ -1,0 +1,208 @@
+"""The world side of a mission's events (mission/README.md, "Events") and the flight's event log.
+
+`MissionEvents` fires `mission.events` once each, in time order, when simulated time reaches
+them, and keeps the log that goes into summary.json ("events"):
+- release: the robot's flight stack is told (a `StackNotice`; the runner hands it to the stack
+  and returns its answer). Accepted: the stack opens its gripper through MAVLink
+  (MAV_CMD_DO_GRIPPER -> endpoint -> `gripper`); if the cable is still hooked RELEASE_GRACE_S
+  later the world's gripper opens ("gripper_forced"). Refused (or nobody to tell): the world's
+  gripper opens at once.
+- motor_failure: `world.fail_motor(i, motor)`; the stack is not told, it must notice.
+- link_loss: the robot's `LinkGate` closes for `duration_s`: bytes are lost both ways.
+- perception_dropout: `perception_off[i]` for `duration_s` (the swarm delivers only the load cell).
+- join: the stack is told (it flies in, low enough for its cable to reach); the cable is hooked
+  (`world.attach_cable`) once it reaches: while the hook is further from its anchor than the
+  cable is long the join waits ("join_waiting", retried every update) for up to JOIN_WAIT_S,
+  then gives up ("join_failed"); a stretched cord is never hooked.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from mission.schema import (
+    Event,
+    JoinEvent,
+    LinkLossEvent,
+    MotorFailureEvent,
+    PerceptionDropoutEvent,
+    ReleaseEvent,
+)
+from protocol.transport import ByteTransport
+
+if TYPE_CHECKING:
+    from sim.world import World
+
+RELEASE_GRACE_S = 1.0
+JOIN_WAIT_S = 30.0
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    """One entry of the flight's event log (summary.json "events"): what happened and when."""
+    t_s: float                      # simulated time, rounded to 0.1 ms as logged
+    type: str                       # "release", "gripper_open", "link_loss", "collision", ...
+    robot: int | None = None     # 1-based
+    details: dict = field(default_factory=dict)
+
+    @classmethod
+    def at(cls, t_s: float, type: str, robot: int | None = None, **details) -> EventRecord:
+        return cls(round(float(t_s), 4), type, None if robot is None else int(robot), details)
+
+    def log_entry(self) -> dict:
+        """The summary.json form: {"t_s", "type", ["robot"], details...}."""
+        entry: dict = {"t_s": self.t_s, "type": self.type}
+        if self.robot is not None:
+            entry["robot"] = self.robot
+        entry.update(self.details)
+        return entry
+
+
+TellableEvent = ReleaseEvent | JoinEvent
+
+
+@dataclass(frozen=True)
+class StackNotice:
+    """A mission event robot `robot`'s flight stack is told about (release, join). The runner
+    hands `event` to that stack (`agent.on_event(event) -> bool`) and returns the answer."""
+    t_s: float
+    robot: int                      # 1-based
+    event: TellableEvent
+
+
+Tell = Callable[[StackNotice], bool]
+
+
+def nobody_listens(notice: StackNotice) -> bool:
+    """The answer when no flight stack can be told (stacks in other processes): refused."""
+    return False
+
+
+class LinkGate:
+    """A byte transport on one robot's stack <-> autopilot link; while closed, bytes are lost
+    both ways (writes dropped, arriving bytes read and discarded), like a cut telemetry radio."""
+
+    def __init__(self, inner: ByteTransport):
+        self.inner = inner
+        self.open = True
+        self.dropped_bytes = 0
+
+    def write(self, data: bytes) -> None:
+        if self.open:
+            self.inner.write(data)
+        else:
+            self.dropped_bytes += len(data)
+
+    def read(self, max_bytes: int | None = None) -> bytes:
+        data = self.inner.read() if max_bytes is None else self.inner.read(max_bytes)
+        if self.open:
+            return data
+        self.dropped_bytes += len(data)
+        return b""
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class DatagramLinkGate(LinkGate):
+    """LinkGate over a datagram transport (UdpTransport), keeping its datagram boundaries."""
+
+    def read_datagrams(self, max_bytes: int | None = None) -> list[bytes]:
+        chunks = self.inner.read_datagrams(max_bytes)
+        if self.open:
+            return chunks
+        self.dropped_bytes += sum(map(len, chunks))
+        return []
+
+
+@dataclass
+class _Timer:
+    until_s: float
+    event: LinkLossEvent | PerceptionDropoutEvent
+
+
+class MissionEvents:
+    """Fires `events` against `world` and the robots' link gates (index i = robot i + 1)."""
+
+    def __init__(self, events: Sequence[Event], world: World, gates: Sequence[LinkGate]):
+        self.world = world
+        self.gates = list(gates)
+        self.perception_off = [False] * len(self.gates)
+        self.log: list[EventRecord] = []
+        self._pending = sorted(events, key=lambda e: e.t_s)
+        self._timers: list[_Timer] = []
+        self._release_checks: list[tuple[float, int]] = []     # (due t_s, robot)
+        self._joins: list[tuple[int, float]] = []              # (robot, t_s first tried): waiting for reach
+
+    def note(self, t_s: float, type: str, robot: int | None = None, **details) -> None:
+        self.log.append(EventRecord.at(t_s, type, robot, **details))
+
+    def gripper(self, i: int, release: bool) -> None:
+        """The endpoints' gripper (MAV_CMD_DO_GRIPPER): release opens robot i's hook; closing it
+        hooks the cable only if the cable reaches the payload."""
+        if release:
+            self.world.release_cable(i)
+            self.note(self.world.t_s, "gripper_open", i + 1, by="MAVLink")
+        else:
+            hooked = self.world.attach_cable(i)
+            self.note(self.world.t_s, "gripper_close", i + 1, by="MAVLink", hooked=hooked)
+
+    def update(self, t_s: float, tell: Tell = nobody_listens) -> None:
+        """Fire what is due at t_s (told events through `tell`), end finished link losses and
+        dropouts, retry waiting joins, force grippers still hooked after a release."""
+        while self._pending and self._pending[0].t_s <= t_s + 1e-9:
+            self._fire(t_s, self._pending.pop(0), tell)
+        for tm in [tm for tm in self._timers if tm.until_s <= t_s + 1e-9]:
+            self._timers.remove(tm)
+            k = tm.event.robot
+            if isinstance(tm.event, LinkLossEvent):
+                self.gates[k - 1].open = True
+                self.note(t_s, "link_restored", k)
+            else:
+                self.perception_off[k - 1] = False
+                self.note(t_s, "perception_restored", k)
+        for item in list(self._joins):
+            k, t0 = item
+            if self.world.attach_cable(k - 1):
+                self._joins.remove(item)
+                self.note(t_s, "join", k, waited_s=round(t_s - t0, 3))
+            elif t_s - t0 >= JOIN_WAIT_S:
+                self._joins.remove(item)
+                self.note(t_s, "join_failed", k, reason="cable does not reach the payload",
+                          span_m=round(self.world.cable_span_m(k - 1), 3))
+        for due, k in [c for c in self._release_checks if c[0] <= t_s + 1e-9]:
+            self._release_checks.remove((due, k))
+            if self.world.state().attached[k - 1]:
+                self.world.release_cable(k - 1)
+                self.note(t_s, "gripper_forced", k, reason=f"still hooked {RELEASE_GRACE_S} s after the release event")
+
+    def _fire(self, t_s: float, ev: Event, tell: Tell) -> None:
+        k, i = ev.robot, ev.robot - 1
+        if isinstance(ev, ReleaseEvent):
+            if tell(StackNotice(t_s, k, ev)):
+                self.note(t_s, "release", k, by="flight stack (MAVLink gripper)")
+                self._release_checks.append((t_s + RELEASE_GRACE_S, k))
+            else:
+                self.world.release_cable(i)
+                self.note(t_s, "release", k, by="world gripper")
+        elif isinstance(ev, MotorFailureEvent):
+            self.world.fail_motor(i, ev.motor)
+            self.note(t_s, "motor_failure", k, motor=ev.motor if ev.motor is not None else "all")
+        elif isinstance(ev, LinkLossEvent):
+            self.gates[i].open = False
+            self._timers.append(_Timer(t_s + ev.duration_s, ev))
+            self.note(t_s, "link_loss", k, duration_s=ev.duration_s)
+        elif isinstance(ev, PerceptionDropoutEvent):
+            self.perception_off[i] = True
+            self._timers.append(_Timer(t_s + ev.duration_s, ev))
+            self.note(t_s, "perception_dropout", k, duration_s=ev.duration_s)
+        elif isinstance(ev, JoinEvent):
+            tell(StackNotice(t_s, k, ev))                     # the stack flies in to hook up
+            if self.world.attach_cable(i):
+                self.note(t_s, "join", k)
+            else:
+                self._joins.append((k, t_s))
+                self.note(t_s, "join_waiting", k, span_m=round(self.world.cable_span_m(i), 3))
+        else:  # the schema makes this unreachable
+            raise TypeError(f"unknown event type {ev.type!r}")
