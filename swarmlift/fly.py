@@ -26,7 +26,13 @@ from flightstack.phases import AgentStatus, Phase
 from mission.schema import Mission
 from protocol.messages import SensorFrame
 from protocol.transport import ByteTransport
-from sim.swarm import EventRecord, SimulatedSwarm, StackNotice, VehicleSide, mavlink_sysid
+from sim.swarm import (
+    EventRecord,
+    SimulatedSwarm,
+    StackNotice,
+    VehicleSide,
+    mavlink_sysid,
+)
 from swarmlift.report.recorder import FlightRecorder, RobotTelemetry
 from swarmlift.report.summary import summarize
 

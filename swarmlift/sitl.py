@@ -9,7 +9,8 @@ sim/mavlink/transport.py, with --base-port B, default 14540):
 
 A SimulatedSwarm (sim/swarm.py) steps in lockstep inside (physics, autopilot at its rate,
 mission events and endpoints every autopilot tick, sensor frames at --sensor-rate, default the
-mission's sensors.rate_hz, else its control rate) and sleeps to follow the wall clock at --speed. If the machine is too slow, simulated time falls behind (the status line says so); it
+mission's sensors.rate_hz, else its control rate) and sleeps to follow the wall clock at
+--speed. If the machine is too slow, simulated time falls behind (the status line says so); it
 never skips physics. Ctrl-C or SIGTERM stops cleanly (sockets closed, world closed, exit 0).
 """
 from __future__ import annotations
@@ -77,9 +78,8 @@ class SitlRunner:
 
     def __init__(self, mission, *, seed=None, base_port=14540, gcs_port=None, bind="127.0.0.1",
                  sensor_rate_hz=None, signing_key=None):
-        from sim.swarm import (
-            SimulatedSwarm,  # here: `swarmlift --help` does not load the simulator
-        )
+        # imported here: `swarmlift --help` does not load the simulator
+        from sim.swarm import SimulatedSwarm
 
         self.mission = mission
         self.swarm = SimulatedSwarm.sitl(mission, seed, base_port=base_port, gcs_port=gcs_port, bind=bind,

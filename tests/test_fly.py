@@ -218,7 +218,7 @@ def test_flight_outputs_and_numbers(tmp_path):
     assert s["tension_n"]["1"]["mean"] == pytest.approx(1.5 * G / 3, rel=1e-6)
     assert s["tension_balance"] == pytest.approx(1.0)
     assert s["tracking_error_m"]["median"] == pytest.approx(0.1, abs=1e-6)   # after the climb
-    assert made["world"].closed
+    assert made["world"].closed and all(a.closed for a in made["agents"])
     t, ten = read_scalars(out / "telemetry.rrd", "plots/tension")
     assert len(t) == s["samples"] and np.diff(t)[:-1] == pytest.approx(3 / 50.0)   # every 3rd 50 Hz tick (+ the last)
 
@@ -269,6 +269,7 @@ def test_ctrl_c_keeps_a_readable_report(tmp_path):
 def test_crash_mid_flight_is_reported_with_data(tmp_path):
     s, made = _fly(mission_with(duration_s=10.0), tmp_path / "run", crash_at=2.0)
     assert s["error"] == "RuntimeError: agent bug" and not s["success"]
+    assert made["world"].closed and all(a.closed for a in made["agents"])
     assert (tmp_path / "run" / "timeseries.csv").stat().st_size > 1000
 
 
