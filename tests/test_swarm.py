@@ -70,6 +70,12 @@ def test_lockstep_build_ticks_and_seeds():
     assert mavlink_sysid(1) == 1 and mavlink_sysid(255) == 255 and mavlink_sysid(256) == 1
 
 
+def test_raycast_sensors_get_the_world_bodies():
+    with SimulatedSwarm.lockstep(mission_with(sensors={"mode": "raycast"})) as sw:
+        frames = sw.begin_tick().frames
+    assert [len(f.lidar.points_m) > 0 for f in frames] == [True] * 3     # the ring of neighbours hit by rays
+
+
 def test_link_loss_cuts_both_directions_of_that_robot_only():
     m = mission_with(events=[{"type": "link_loss", "t_s": 0.1, "robot": 1, "duration_s": 0.2}])
     mav = _mav()
