@@ -6,7 +6,7 @@ are copied once per tick for all robots at once, never per robot.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
