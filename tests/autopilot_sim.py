@@ -1,5 +1,6 @@
 """A small vectorised 6-DOF test integrator for the autopilot (motor lag, thrust k_f w^2, yaw
-torque k_m w^2, rigid body, flat ground), independent of sim/world.py, and flight helpers."""
+torque k_m w^2, rigid body, flat ground), independent of sim/world.py, flight helpers, and the
+numpy quaternion helpers (`quat`) the tests assert with."""
 from __future__ import annotations
 
 import math
@@ -7,12 +8,79 @@ import math
 import numpy as np
 
 from sim.airframe import load_airframe
-from sim.autopilot import quat
 from sim.autopilot.api import CommandResult
 from sim.autopilot.bank import AutopilotBank
 from sim.state import WorldState
 
 AF = load_airframe("quadrotor")
+
+
+class quat:
+    """Row-wise numpy quaternion helpers, (w, x, y, z), arrays (N, 4) and vectors (N, 3);
+    rotations map body (FLU) vectors to the world (ENU)."""
+
+    @staticmethod
+    def rownorm(x, keepdims=False):
+        return np.sqrt(np.add.reduce(x * x, axis=-1, keepdims=keepdims))
+
+    @staticmethod
+    def mul(a, b):
+        """Hamilton product a * b."""
+        aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+        bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+        out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+        out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+        out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+        out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+        return out
+
+    @staticmethod
+    def normalize(q):
+        n = quat.rownorm(q, keepdims=True)
+        return q / np.where(n > 0, n, 1.0)
+
+    @staticmethod
+    def canonical(q):
+        """Same rotation with w >= 0."""
+        return np.where(q[..., :1] < 0, -q, q)
+
+    @staticmethod
+    def cross(a, b):
+        ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+        bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+        out[..., 0] = ay * bz - az * by
+        out[..., 1] = az * bx - ax * bz
+        out[..., 2] = ax * by - ay * bx
+        return out
+
+    @staticmethod
+    def rotate(q, v):
+        """Rotate body vectors v (N, 3) into the world by q (N, 4)."""
+        w, u = q[..., :1], q[..., 1:]
+        t = 2.0 * quat.cross(u, v)
+        return v + w * t + quat.cross(u, t)
+
+    @staticmethod
+    def body_z(q):
+        """The body z axis (thrust axis) in the world."""
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+
+    @staticmethod
+    def yaw(q):
+        """ENU yaw (heading of body x from east, counter-clockwise), rad."""
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    @staticmethod
+    def small_rotation(delta_rad):
+        """Rotation vectors (N, 3) (small) -> quaternions."""
+        ang = quat.rownorm(delta_rad, keepdims=True)
+        half = 0.5 * ang
+        s = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+        return np.concatenate([np.cos(half), s * delta_rad], axis=-1)
 G = 9.81
 PHYS_DT = 0.002
 

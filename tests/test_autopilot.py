@@ -8,14 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from sim.autopilot import quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
 from sim.autopilot.bank import AutopilotBank
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import PARAM_DEFS, ParamTable
 from sim.autopilot.position_control import PositionControl
 
-from tests.autopilot_sim import AF, G, QuadSim, fly, make, takeoff
+from tests.autopilot_sim import AF, G, QuadSim, fly, make, quat, takeoff
 
 
 def test_param_defaults_and_range_checks():
@@ -49,7 +48,7 @@ def test_mixer_reproduces_demanded_thrust_and_torque():
     mx = Mixer(n, AF, scale)
     c = rng.uniform(0.3, 0.6, n)
     tq = rng.uniform(-0.15, 0.15, (n, 3))
-    u = mx.update(c, tq, np.ones(n, bool))
+    u = mx.update(c, tq, np.ones(n, bool), np.zeros(n, bool))
     assert np.all((u > mx.u_min) & (u < 1.0))
     # Physical wrench from the rotor model equals the demand (thrust c of full, torque tq * scale_nm).
     t_r = AF.k_f * AF.max_rotor_speed_rad_s ** 2 * scale
@@ -65,9 +64,9 @@ def test_mixer_reproduces_demanded_thrust_and_torque():
 
 def test_mixer_saturation_keeps_roll_pitch_over_thrust_and_yaw():
     mx = Mixer(3, AF, np.ones(3))
-    armed = np.ones(3, bool)
+    armed, busy = np.ones(3, bool), np.zeros(3, bool)
     # Full thrust plus a roll demand: thrust is reduced, roll is delivered.
-    u = mx.update(np.array([1.0, 0.5, 0.0]), np.array([[0.3, 0, 0], [0.1, 0, 0.9], [0, 0, 0]]), armed)
+    u = mx.update(np.array([1.0, 0.5, 0.0]), np.array([[0.3, 0, 0], [0.1, 0, 0.9], [0, 0, 0]]), armed, busy)
     assert u.max() <= 1.0 and u.min() >= mx.u_min - 1e-12
     assert mx.torque_achieved[0, 0] == pytest.approx(0.3, abs=1e-9)
     assert mx.thrust_achieved[0] < 0.9
@@ -78,8 +77,11 @@ def test_mixer_saturation_keeps_roll_pitch_over_thrust_and_yaw():
     # Zero thrust armed: idle speed on every motor; disarmed: off.
     np.testing.assert_allclose(u[2], mx.u_min)
     assert mx.u_min == pytest.approx((AF.min_rotor_speed_rad_s / AF.max_rotor_speed_rad_s) ** 2)
-    u = mx.update(np.array([0.5, 0.5, 0.5]), np.zeros((3, 3)), np.array([True, False, True]))
+    u = mx.update(np.array([0.5, 0.5, 0.5]), np.zeros((3, 3)), np.array([True, False, True]), busy)
     assert np.all(u[1] == 0.0) and np.allclose(u[0], 0.5)
+    u = mx.update(np.array([0.5, 0.5, 0.5]), np.zeros((3, 3)), armed, np.array([False, True, False]))
+    np.testing.assert_allclose(u[1], mx.u_min)                     # idle (landed): idle speed
+    assert np.allclose(u[0], 0.5)
 
 
 def test_attitude_control_prioritises_tilt_over_yaw():
@@ -91,7 +93,7 @@ def test_attitude_control_prioritises_tilt_over_yaw():
     thr = np.array([[math.sin(0.3), 0.0, math.cos(0.3)]] * 3)        # 0.3 rad tilt towards +x
     q_sp = thrust_to_attitude(thr, np.array([0.0, math.pi / 2, 0.0]))
     q_sp[2] = thrust_to_attitude(np.array([[0, 0, 1.0]]), np.array([math.pi / 2]))[0]   # yaw only
-    rate = att.update(q, q_sp, np.zeros(3))
+    rate = att.update(q, quat.body_z(q), q_sp, np.zeros(3))
     # Tilt towards +x (ENU) with the nose east needs a positive pitch rate (FLU y).
     assert rate[0, 1] > 0 and abs(rate[0, 0]) < 1e-9 and abs(rate[0, 2]) < 1e-9
     # Adding a 90 deg yaw leaves the tilt part of the rate command as in the tilt-only case.
@@ -114,7 +116,8 @@ def test_estimator_noise_matches_gnss_sigma():
     sim.pos[:, 2] = 3.0
     errs = []
     for k in range(200):
-        est.update(sim.state())
+        est.update_nav(sim.state())
+        est.update_att(sim.state())
         errs.append(est.pos_m - sim.pos)
     e = np.array(errs)
     sd = e.std(axis=(0, 1))
@@ -148,13 +151,14 @@ def test_hte_converges_and_gates_outliers():
 
 def test_acceleration_to_thrust_and_tilt_limit():
     t = ParamTable(4)
-    pc = PositionControl(4, 0.004, t)
+    assert t.set(3, "MPC_TILTMAX_AIR", 20.0)
+    pc = PositionControl(4, 0.004, t, np.full(4, 0.3))
     nan = np.full((4, 3), np.nan)
     z = np.zeros((4, 3))
     acc = np.array([[0, 0, 0], [0, 0, 1.0], [50.0, 0, 0], [3.0, -4.0, 0]])
-    hover = np.full(4, 0.3)
-    tilt = np.radians(np.array([45.0, 45.0, 45.0, 20.0]))
-    thr = pc.update(z, z, z, nan, nan, acc, hover, tilt)
+    no = np.zeros(4, bool)
+    pc.update(z, z, z, nan, nan, acc, np.zeros(4), np.tile([0, 0, 1.0], (4, 1)), t["MPC_Z_VEL_MAX_UP"], no, no)
+    thr = pc.thr_sp
     g0 = 9.80665
     np.testing.assert_allclose(thr[0], [0, 0, 0.3], atol=1e-12)
     np.testing.assert_allclose(thr[1], [0, 0, (1.0 + g0) / g0 * 0.3], rtol=1e-12)

@@ -1,12 +1,14 @@
 """AutopilotBank: the PX4-style autopilot of every vehicle in the world, wired together.
 
 One `update(t_s, truth)` per autopilot tick (250 Hz by default) runs, for all vehicles at once,
-at two rates as PX4 does: every tick the attitude/gyro estimate, attitude control, rate control
-and mixer (numba kernels, `kernels.py`); every `nav_every`-th tick (EKF2_PREDICT_US: 83.3 Hz)
-the position estimate, hover thrust estimator, commander (failsafes, land detector,
-auto-disarm), flight tasks and position control, whose outputs are held in between. Returns
-the (N, 4) normalised motor commands. Commands (arm, takeoff, ...) are per vehicle and return
-MAV_RESULT values (`CommandResult`); see docs/AUTOPILOT.md.
+the modules in PX4's order at two rates: every tick the attitude/gyro estimate, attitude
+control, rate control and mixer; every `nav_every`-th tick (EKF2_PREDICT_US: 83.3 Hz) the
+position estimate, hover thrust estimator, commander (failsafes, land detector, auto-disarm),
+flight tasks and position control, whose outputs are held in between. Each module owns its
+state and runs its own step; the bank only passes one module's published outputs to the next
+and publishes the results. Returns the (N, 4) normalised motor commands. Commands (arm,
+takeoff, ...) are per vehicle and return MAV_RESULT values (`CommandResult`); see
+docs/AUTOPILOT.md.
 """
 from __future__ import annotations
 
@@ -15,25 +17,19 @@ import math
 import numpy as np
 
 from sim.airframe import Airframe
-from sim.autopilot import kernels, kernels_nav, quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, SwarmEstimates, VehicleEstimate
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
-from sim.autopilot.hover_thrust_estimator import G_M_S2, HOVER_MAX, HOVER_MIN, HoverThrustEstimator
+from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import ParamStore, ParamTable
-from sim.autopilot.position_control import PositionControl
+from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
 from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
-
-_HOVER_LIM = np.array([HOVER_MIN, HOVER_MAX])
-
-# Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
-_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
-_UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
+_TAKEOFF = int(FlightMode.TAKEOFF)      # plain int: IntEnum members are slow against arrays
 
 # Airframe-specific defaults, as a PX4 airframe file sets them with `param set-default`: the
 # 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
@@ -58,7 +54,7 @@ class AutopilotBank:
             self.table[name][:] = value
         self.params = [ParamStore(self.table, i) for i in range(self.n)]
         # Hover thrust prior: weight over full thrust (what a tuned MPC_THR_HOVER would say).
-        hover0 = quat.clip(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1, 0.8)
+        hover0 = np.minimum(np.maximum(self.mass_kg * G_M_S2 / (airframe.max_thrust_n * self.thrust_scale), 0.1), 0.8)
         self.table["MPC_THR_HOVER"][:] = hover0
         # Multi-rate (PX4): everything that runs on EKF2's vehicle_local_position (position
         # estimate, HTE, commander/land detector, flight tasks, position control) every
@@ -75,7 +71,8 @@ class AutopilotBank:
         self.hte = HoverThrustEstimator(self.n, self.nav_dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
         self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
-        self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table)
+        self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
+                                       hover_thrust_in_use(self.table, self.hte.hover_thrust))
         self.att_ctl = AttitudeControl(self.n, self.table)
         self.rate_ctl = RateControl(self.n, self.dt_s, self.table)
         self.mixer = Mixer(self.n, airframe, self.thrust_scale)
@@ -85,13 +82,6 @@ class AutopilotBank:
         self.thrust_sp = np.zeros(self.n)          # collective, normalised
         self.rate_sp_rad_s = np.zeros((self.n, 3))
         self.motor_cmd = np.zeros((self.n, 4))
-        self._hover_used = self.hover_thrust.copy()
-        self._gains_version, self._gains = -1, None
-        self._nav_version, self._nav_gains = -1, None
-        mx = self.mixer
-        self._mix_const = (mx._thrust_col.copy(), np.ascontiguousarray(mx._roll), np.ascontiguousarray(mx._pitch),
-                           np.ascontiguousarray(mx._yaw), np.ascontiguousarray(mx.B), mx.thrust_scale.copy(),
-                           mx._torque_unit.copy(), float(mx.u_min), float(mx.u_max))
 
     # --- state arrays (contract) --------------------------------------------------------------
     @property
@@ -113,7 +103,7 @@ class AutopilotBank:
     @property
     def hover_thrust(self) -> np.ndarray:
         """Hover thrust in use: the HTE estimate (MPC_USE_HTE=1) or MPC_THR_HOVER."""
-        return np.where(self.table["MPC_USE_HTE"] > 0.5, self.hte.hover_thrust, self.table["MPC_THR_HOVER"])
+        return hover_thrust_in_use(self.table, self.hte.hover_thrust)
 
     @property
     def pos_sp_m(self) -> np.ndarray:
@@ -189,118 +179,49 @@ class AutopilotBank:
                               e.quat_wxyz.copy(), e.rates_rad_s.copy())
 
     # --- the tick -------------------------------------------------------------------------------
-    def _in_ramp(self) -> np.ndarray:
-        """(N,) smooth-takeoff ramp running (MPC_TKO_RAMP_T since the takeoff trigger)."""
-        c = self.commander
-        return c.takeoff_latched & (self.t_s - c.takeoff_t < self.table["MPC_TKO_RAMP_T"])
-
-    def _inner_gains(self) -> tuple:
-        """Attitude and rate gains as (N, 3) arrays, rebuilt only when a parameter changes."""
-        p = self.table
-        if self._gains_version != p.version:
-            yaw_w = quat.clip(p["MC_YAW_WEIGHT"], 0.0, 1.0)
-            att = np.stack([p["MC_ROLL_P"], p["MC_PITCH_P"],
-                            np.where(yaw_w > 1e-4, p["MC_YAW_P"] / np.maximum(yaw_w, 1e-4), 0.0)], axis=1)
-            lim = np.radians(p.stack("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"))
-            kd = p.stack("MC_ROLLRATE_D", "MC_PITCHRATE_D", "MC_ROLLRATE_D") * np.array([1.0, 1.0, 0.0])
-            self._gains = tuple(np.ascontiguousarray(a, dtype=float) for a in (
-                att, yaw_w, lim, p.stack("MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"),
-                p.stack("MC_ROLLRATE_I", "MC_PITCHRATE_I", "MC_YAWRATE_I"), kd,
-                p.stack("MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM")))
-            self._gains_version = p.version
-        return self._gains
-
     def update(self, t_s: float, truth: WorldState) -> np.ndarray:
         """One autopilot tick for all vehicles; returns motor commands (N, 4) in [0, 1].
         The navigation part runs on every `nav_every`-th tick (the first one included)."""
         self.t_s = float(t_s)
-        est, com, n = self.est, self.commander, self.n
         nav_tick = self._tick % self.nav_every == 0
         self._tick += 1
-        q, bz, yaw, rates = np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))
-        nz = est.noise
-        kernels.attitude_estimate(np.ascontiguousarray(truth.robot_quat_xyzw, dtype=float),
-                                  np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), est.att_noise(),
-                                  nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
-        est.quat_wxyz, est.body_z, est.yaw_rad, est.rates_rad_s = q, bz, yaw, rates
-        com.check_offboard_loss(self.t_s)
+        self.est.update_att(truth)
+        self.commander.check_offboard_loss(self.t_s)
         if nav_tick:
-            est.update_nav(truth)
+            self.est.update_nav(truth)
             self._update_nav()
         return self._update_inner()
 
     def _update_inner(self) -> np.ndarray:
-        """Attitude control -> rate control -> mixer (every tick, one numba kernel)."""
-        est, com, n, rc, mx = self.est, self.commander, self.n, self.rate_ctl, self.mixer
-        att, yaw_w, lim, kp, ki, kd, ilim = self._inner_gains()
-        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
-        rate_sp, torque, cmd = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
-        t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi = self._mix_const
-        collective = np.where(idle, 0.0, self.pos_ctl.collective)
-        kernels.inner_loop(est.quat_wxyz, est.body_z, est.rates_rad_s, self.att_sp_wxyz, self.tasks.yaw_rate_ff,
-                           collective, com.armed, idle, att, yaw_w, lim, kp, ki, kd, ilim, self.dt_s, rc.integral,
-                           rc._rate_prev, t_vec, roll, pitch, yaw, b_mat, scale, t_unit, lo, hi,
-                           rate_sp, torque, cmd, mx.thrust_achieved, mx.torque_achieved, mx.sat_pos, mx.sat_neg)
-        rc.torque_sp, mx.motor_cmd = torque, cmd
+        """Every tick: attitude control -> rate control -> mixer."""
+        est, com, mx = self.est, self.commander, self.mixer
+        idle = com.idle()
+        rate_sp = self.att_ctl.update(est.quat_wxyz, est.body_z, self.pos_ctl.att_sp, self.tasks.yaw_rate_ff)
+        torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle, mx.sat_pos, mx.sat_neg)
+        cmd = mx.update(self.pos_ctl.collective, torque, com.armed, idle)
         self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
         return cmd
 
     def _update_nav(self) -> None:
-        """HTE, commander, flight tasks, position control and the attitude setpoint
-        (EKF2 rate: every `nav_every` ticks, dt = nav_dt_s)."""
-        est, com, pc = self.est, self.commander, self.pos_ctl
-
-        # Hover thrust estimate from last tick's thrust (what the vehicle is responding to),
-        # once the smooth-takeoff ramp is over and not while touching the ground.
-        flying = com.armed & (com.landed_state != _ON_GROUND)
-        self._update_hte(flying & ~self._in_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
-                         est.vel_m_s)
-        hover = self.hover_thrust          # a fresh array (np.where): safe to keep
-        if not np.array_equal(hover, self._hover_used):
-            pc.update_hover_thrust(self._hover_used, hover)
-        self._hover_used = hover
-
-        com.tick(self.t_s, pc.collective, hover, quat.zero_nan(pc.vel_sp[:, 2]))
-        self.tasks.update(com, est.pos_m, est.yaw_rad, self._in_ramp())
-        started = com.start_takeoff(self.tasks.want_takeoff)
+        """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
+        position control (thrust and attitude setpoint)."""
+        est, com, pc, hte, tasks = self.est, self.commander, self.pos_ctl, self.hte, self.tasks
+        # The HTE fuses last tick's thrust (what the vehicle is responding to) once the
+        # smooth-takeoff ramp is over and not while touching the ground.
+        hte.update(com.flying() & ~com.in_takeoff_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
+                   est.vel_m_s)
+        pc.set_hover_thrust(self.hover_thrust)
+        com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
+        tasks.update(com, com.take_mode_changed(), est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
+        started = com.start_takeoff(tasks.want_takeoff)
         if np.any(started):
-            self.hte.reset_variance(started)
-        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
-
-        # PX4 smooth takeoff: the climb-rate limit ramps from the value that gives zero thrust
-        # (-g / MPC_Z_VEL_P_ACC) up to the climb rate over MPC_TKO_RAMP_T.
-        tilt = np.radians(self.table["MPC_TILTMAX_AIR"])
-        vz_up = self.table["MPC_Z_VEL_MAX_UP"]
-        in_ramp = self._in_ramp()
-        if np.any(in_ramp):
-            ramp_t = self.table["MPC_TKO_RAMP_T"]
-            target = np.where(self.mode == _TAKEOFF, self.table["MPC_TKO_SPEED"], vz_up)
-            v0 = -G_M_S2 / self.table["MPC_Z_VEL_P_ACC"]
-            frac = quat.clip((self.t_s - com.takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0, 1.0)
-            vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)
-        if self._nav_version != self.table.version:
-            self._nav_gains, self._nav_version = kernels_nav.nav_gains(self.table, self.nav_dt_s), self.table.version
-        n = self.n
-        vel_sp, acc_sp, thr, coll = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
-        kernels_nav.position_control(est.pos_m, est.vel_m_s, est.acc_m_s2, self.tasks.pos_sp, self.tasks.vel_sp,
-                                     self.tasks.acc_sp, hover, tilt, vz_up, self._nav_gains, self.nav_dt_s, in_ramp,
-                                     idle, pc.vel_int, pc.vel_dot, vel_sp, acc_sp, thr, coll)
-        pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective = vel_sp, acc_sp, thr, coll
-        q_sp = np.empty((n, 4))
-        kernels_nav.thrust_to_attitude(np.where(idle[:, None], est.body_z, thr), self.tasks.yaw_sp, q_sp)
-        self.att_sp_wxyz = q_sp
+            hte.reset_variance(started)
+        in_ramp = com.in_takeoff_ramp()
+        vz_up = pc.takeoff_climb_limit(self.t_s, in_ramp, com.takeoff_t, com.mode == _TAKEOFF)
+        pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp,
+                  est.body_z, vz_up, in_ramp, com.idle())
+        self.att_sp_wxyz = pc.att_sp
         self.thrust_sp = pc.collective.copy()
-
-
-    def _update_hte(self, in_air: np.ndarray, acc_z: np.ndarray, thrust_z: np.ndarray, vel: np.ndarray) -> None:
-        """HoverThrustEstimator.update through its kernel (same state arrays)."""
-        h = self.hte
-        h_new = np.empty(self.n)
-        hp = self.table.stack("HTE_HT_NOISE", "HTE_ACC_GATE", "HTE_HT_ERR_INIT", "HTE_VXY_THR", "HTE_VZ_THR")
-        kernels_nav.hover_thrust_estimator(in_air, acc_z, thrust_z, vel, h._lag_a, h.dt_s, hp, _HOVER_LIM,
-                                           h.hover_thrust, h_new, h.thrust_lagged, h.var, h.acc_var, h.resid_mean,
-                                           h.innovation, h.test_ratio, h._lp_tau_s)
-        h.hover_thrust = h_new
 
 
 def nav_divider(ekf2_predict_us: float, dt_s: float) -> int:

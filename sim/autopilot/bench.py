@@ -42,7 +42,7 @@ def bench(n: int, ticks: int = 1000, dt_s: float = 0.004, repeats: int = 3) -> l
     assert np.all(bank.commander.takeoff_latched) and np.all(bank.thrust_sp > 0)
     for i in range(n):
         bank.hold(i)                      # hold where the (frozen) truth is: a steady hover
-    bank.pos_ctl.vel_int[:] = 0.0
+    bank.pos_ctl.reset(np.ones(n, dtype=bool))
     k0 = 201
     for k in range(100):                  # warm-up in the timed state
         truth.t_s = (k0 + k) * dt_s

@@ -3,17 +3,19 @@ transitions, offboard-loss failsafe, land detector and auto-disarm.
 
 Per-vehicle commands (called by the MAVLink endpoint) return MAV_RESULT values and follow what
 PX4 accepts or denies (see docs/AUTOPILOT.md for the table). The per-tick work (`tick`) is
-vectorised: failsafe timers, the land detector and the auto-disarm timers run on arrays.
+vectorised: failsafe timers, the land detector and the auto-disarm timers run on arrays (one
+compiled step, `land_detector`, at the navigation rate).
 """
 from __future__ import annotations
 
 import math
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
 
-from sim.autopilot import kernels_nav, quat
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
+from sim.autopilot.jit import njit
 from sim.autopilot.params import ParamTable
 
 # MAV_SEVERITY values for STATUSTEXT
@@ -81,7 +83,29 @@ class OffboardStream:
                     and now_s - self.t_last[i] <= window + 1e-9)
 
 
+class LandDetectorParams(NamedTuple):
+    """(N,) arrays: PX4 parameters by their lower-case names (LNDMC_ROT_MAX in rad/s)."""
+    mpc_thr_min: np.ndarray
+    lndmc_z_vel_max: np.ndarray
+    lndmc_xy_vel_max: np.ndarray
+    lndmc_rot_max_rad_s: np.ndarray
+    mpc_tko_ramp_t: np.ndarray
+    lndmc_trig_time: np.ndarray
+    nav_mc_alt_rad: np.ndarray
+    com_disarm_land: np.ndarray
+    com_disarm_prflt: np.ndarray
+
+    @classmethod
+    def from_table(cls, p: ParamTable) -> "LandDetectorParams":
+        return cls(*(np.radians(p["LNDMC_ROT_MAX"]) if f == "lndmc_rot_max_rad_s" else p[f.upper()]
+                     for f in cls._fields))
+
+
 class Commander:
+    """Per-vehicle state arrays (mode, armed, landed_state, failsafe, the takeoff state machine,
+    hold / takeoff / land targets) and the offboard `stream`; `estimator` is read for the
+    position estimate (pos_m, vel_m_s, rates_rad_s, initialised)."""
+
     def __init__(self, n: int, params: ParamTable, estimator):
         self.n, self.p, self.est = n, params, estimator
         self.mode = np.full(n, int(FlightMode.MANUAL), dtype=np.int64)
@@ -126,6 +150,26 @@ class Commander:
 
     def _in_air(self, i: int) -> bool:
         return self.armed[i] and self.landed_state[i] != LandedState.ON_GROUND
+
+    # --- published state (N,) -------------------------------------------------------------
+    def flying(self) -> np.ndarray:
+        """Armed and not on the ground."""
+        return self.armed & (self.landed_state != _ON_GROUND)
+
+    def idle(self) -> np.ndarray:
+        """Motors at idle, controllers reset: disarmed, or on the ground before the takeoff trigger."""
+        return ~self.armed | ((self.landed_state == _ON_GROUND) & ~self.takeoff_latched)
+
+    def in_takeoff_ramp(self) -> np.ndarray:
+        """The smooth-takeoff ramp is running (MPC_TKO_RAMP_T since the takeoff trigger)."""
+        return self.takeoff_latched & (self.t_s - self.takeoff_t < self.p["MPC_TKO_RAMP_T"])
+
+    def take_mode_changed(self) -> np.ndarray:
+        """Who changed mode since the last call (then cleared): the flight tasks re-latch yaw and
+        restart the takeoff ramp there."""
+        changed = self.mode_changed.copy()
+        self.mode_changed[:] = False
+        return changed
 
     # --- commands (per vehicle) ------------------------------------------------------------
     def prearm_failure(self, i: int) -> str | None:
@@ -261,20 +305,19 @@ class Commander:
 
     def tick(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
         """Failsafe, land detector, takeoff completion and auto-disarm (the array part in one
-        kernel, events per vehicle). collective / vel_sp_z are last tick's controller outputs."""
+        kernel, events per vehicle). collective / vel_sp_z (NaN: none) are the position
+        controller's last outputs."""
         p, est, n = self.p, self.est, self.n
         self.check_offboard_loss(t_s)
         if self._cp_version != p.version:
-            cp = [p[k] for k in ("MPC_THR_MIN", "LNDMC_Z_VEL_MAX", "LNDMC_XY_VEL_MAX")] + [np.radians(p["LNDMC_ROT_MAX"])]
-            cp += [p[k] for k in ("MPC_TKO_RAMP_T", "LNDMC_TRIG_TIME", "NAV_MC_ALT_RAD", "COM_DISARM_LAND",
-                                  "COM_DISARM_PRFLT")]
-            self._cp, self._cp_version = np.ascontiguousarray(np.stack(cp, axis=1)), p.version
+            self._cp, self._cp_version = LandDetectorParams.from_table(p), p.version
+        vel_sp_z = np.where(np.isnan(vel_sp_z), 0.0, vel_sp_z)
         self.ground_contact = np.empty(n, dtype=bool)
         landed_now, done, expire = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
-        kernels_nav.land_detector(t_s, self.armed, self.landed_state, self.mode, self.takeoff_latched, self.takeoff_t,
-                                  self.has_flown, self.ground_t, self._land_cond_since, collective, hover_thrust,
-                                  vel_sp_z, est.vel_m_s, est.rates_rad_s, est.pos_m[:, 2], self.takeoff_target[:, 2],
-                                  self._cp, self.ground_contact, landed_now, done, expire)
+        land_detector(t_s, self.armed, self.landed_state, self.mode, self.takeoff_latched, self.takeoff_t,
+                      self.has_flown, self.ground_t, self._land_cond_since, collective, hover_thrust,
+                      vel_sp_z, est.vel_m_s, est.rates_rad_s, est.pos_m[:, 2], self.takeoff_target[:, 2],
+                      self._cp, self.ground_contact, landed_now, done, expire)
         if landed_now.any():
             for i in np.flatnonzero(landed_now):
                 self._say(int(i), SEV_INFO, "Landing detected")
@@ -290,60 +333,6 @@ class Commander:
         self.hold_pos[i] = self.takeoff_target[i]
         self._set_mode(i, _LOITER)
         self._say(i, SEV_INFO, "Takeoff complete")
-
-    def tick_reference(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
-        """numpy reference of `tick` (same results; tests compare the two)."""
-        p, est = self.p, self.est
-        self.check_offboard_loss(t_s)
-
-        # Land detector (in the air -> landed after LNDMC_TRIG_TIME of landed conditions).
-        in_air = self.armed & (self.landed_state != _ON_GROUND)
-        thr_min = p["MPC_THR_MIN"]
-        low_thr = collective <= thr_min + (hover_thrust - thr_min) * 0.3
-        v = est.vel_m_s
-        still = (np.abs(v[:, 2]) < p["LNDMC_Z_VEL_MAX"]) & (np.hypot(v[:, 0], v[:, 1]) < p["LNDMC_XY_VEL_MAX"]) \
-            & (quat.rownorm(est.rates_rad_s) < np.radians(p["LNDMC_ROT_MAX"]))
-        not_climbing = ~(vel_sp_z > 0.0)
-        # Ground contact (PX4): asked to descend faster than 1.1 LNDMC_Z_VEL_MAX, not moving.
-        self.ground_contact = in_air & (vel_sp_z < -1.1 * p["LNDMC_Z_VEL_MAX"]) & still
-        in_ramp = self.takeoff_latched & (t_s - self.takeoff_t < p["MPC_TKO_RAMP_T"])
-        cond = in_air & low_thr & still & not_climbing & ~in_ramp
-        since = np.where(cond, np.where(np.isnan(self._land_cond_since), t_s, self._land_cond_since), np.nan)
-        self._land_cond_since = since
-        landed_now = cond & (t_s - since >= p["LNDMC_TRIG_TIME"])
-        if np.any(landed_now):
-            self.landed_state[landed_now] = _ON_GROUND
-            self.takeoff_latched[landed_now] = False
-            self.ground_t[landed_now] = t_s
-            for i in np.flatnonzero(landed_now):
-                self._say(int(i), SEV_INFO, "Landing detected")
-        # Disarmed vehicles are on the ground (PX4 land detector reports landed when disarmed).
-        self.landed_state[~self.armed] = _ON_GROUND
-        self.ground_t[~self.armed | (self.landed_state != _ON_GROUND)] = t_s
-
-        # Takeoff complete -> LOITER at the takeoff target.
-        tko = (self.mode == _TAKEOFF) & self.armed & (self.landed_state != _ON_GROUND)
-        done = tko & (np.abs(est.pos_m[:, 2] - self.takeoff_target[:, 2]) < p["NAV_MC_ALT_RAD"]) \
-            & (np.abs(v[:, 2]) < 0.3)
-        for i in np.flatnonzero(done):
-            i = int(i)
-            self.hold_pos[i] = self.takeoff_target[i]
-            self._set_mode(i, _LOITER)
-            self._say(i, SEV_INFO, "Takeoff complete")
-
-        # Reported landed state: TAKEOFF / LANDING while flying those modes.
-        flying = self.armed & (self.landed_state != _ON_GROUND)
-        self.landed_state[flying] = np.where(self.mode[flying] == _TAKEOFF, _LS_TAKEOFF,
-                                             np.where(self.mode[flying] == _LAND,
-                                                      _LANDING, _IN_AIR))
-
-        # Auto-disarm on the ground: COM_DISARM_LAND after a flight, COM_DISARM_PRFLT before.
-        wait = np.where(self.has_flown, p["COM_DISARM_LAND"], p["COM_DISARM_PRFLT"])
-        expire = self.armed & (self.landed_state == _ON_GROUND) & ~self.takeoff_latched \
-            & (wait >= 0) & (t_s - self.ground_t >= wait)
-        for i in np.flatnonzero(expire):
-            i = int(i)
-            self.disarm(i, force=True, reason="auto disarm on land" if self.has_flown[i] else "auto preflight disarming")
 
     def _offboard_lost(self, i: int) -> None:
         act = int(self.p["COM_OBL_RC_ACT"][i])
@@ -361,3 +350,43 @@ class Commander:
         self.failsafe_t[i] = self.t_s
         self.mode_changed[i] = True
         self._say(i, SEV_CRITICAL, "Failsafe: offboard control lost")
+
+
+@njit(cache=True)
+def land_detector(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, collective, hover,
+                  vel_sp_z, vel, rates, pos_z, target_z, cp, ground_contact, landed_now, done, expire):
+    """Commander.tick's array part (cp: `LandDetectorParams`): land detector, takeoff
+    completion, reported landed state, auto-disarm timers; state updated in place, the event
+    masks landed_now / done / expire are acted on in Python."""
+    for i in range(armed.shape[0]):
+        in_air = armed[i] and landed[i] != _ON_GROUND
+        low_thr = collective[i] <= cp.mpc_thr_min[i] + (hover[i] - cp.mpc_thr_min[i]) * 0.3
+        still = (abs(vel[i, 2]) < cp.lndmc_z_vel_max[i] and math.hypot(vel[i, 0], vel[i, 1]) < cp.lndmc_xy_vel_max[i]
+                 and math.sqrt(rates[i, 0] ** 2 + rates[i, 1] ** 2 + rates[i, 2] ** 2) < cp.lndmc_rot_max_rad_s[i])
+        vsz = vel_sp_z[i]
+        ground_contact[i] = in_air and vsz < -1.1 * cp.lndmc_z_vel_max[i] and still
+        in_ramp = latched[i] and t - takeoff_t[i] < cp.mpc_tko_ramp_t[i]
+        cond = in_air and low_thr and still and not (vsz > 0.0) and not in_ramp
+        if cond:
+            if since[i] != since[i]:
+                since[i] = t
+        else:
+            since[i] = np.nan
+        landed_now[i] = cond and t - since[i] >= cp.lndmc_trig_time[i]
+        if landed_now[i]:
+            landed[i] = _ON_GROUND
+            latched[i] = False
+            ground_t[i] = t
+        if not armed[i]:
+            landed[i] = _ON_GROUND
+        if not armed[i] or landed[i] != _ON_GROUND:
+            ground_t[i] = t
+        flying = armed[i] and landed[i] != _ON_GROUND
+        done[i] = (flying and mode[i] == _TAKEOFF and abs(pos_z[i] - target_z[i]) < cp.nav_mc_alt_rad[i]
+                   and abs(vel[i, 2]) < 0.3)
+        m = _LOITER if done[i] else mode[i]
+        if flying:
+            landed[i] = _LS_TAKEOFF if m == _TAKEOFF else (_LANDING if m == _LAND else _IN_AIR)
+        wait = cp.com_disarm_land[i] if has_flown[i] else cp.com_disarm_prflt[i]
+        expire[i] = (armed[i] and landed[i] == _ON_GROUND and not latched[i] and wait >= 0
+                     and t - ground_t[i] >= wait)

@@ -10,12 +10,17 @@ Set `imu_noise=False` for noise-free attitude/rate/acceleration in unit tests.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from sim.autopilot import quat
+from protocol.jit_cache import refresh_if_stale
+from sim.autopilot import jit
+from sim.autopilot.jit import njit, qbody_z, qmul, qunit_pos
 from sim.state import WorldState
+
+refresh_if_stale(__file__, jit.__file__)
 
 
 @dataclass(frozen=True)
@@ -41,7 +46,7 @@ class StateEstimator:
 
     Two parts with their own rates, as in PX4: `update_nav` (position, velocity, acceleration:
     EKF2's vehicle_local_position, every `nav_dt_s`) and `update_att` (attitude and gyro, every
-    autopilot tick). `update` does both (unit tests, single-rate use)."""
+    autopilot tick; compiled)."""
 
     def __init__(self, n: int, dt_s: float, rng: np.random.Generator, noise: EstimatorNoise,
                  nav_dt_s: float | None = None):
@@ -59,10 +64,6 @@ class StateEstimator:
         self.body_z = np.tile([0.0, 0.0, 1.0], (n, 1))
         self.initialised = False
 
-    def update(self, truth: WorldState) -> None:
-        self.update_nav(truth)
-        self.update_att(truth, self.att_noise())
-
     def update_nav(self, truth: WorldState) -> None:
         """Position (Gauss-Markov + white), velocity and acceleration estimate: one draw (N, 12)."""
         nz, r = self.noise, self.rng.standard_normal((self.n, 12))
@@ -72,18 +73,37 @@ class StateEstimator:
         self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r[:, 9:12]
         self.initialised = True
 
-    def att_noise(self) -> np.ndarray:
-        """(N, 6) standard normal draws for `update_att`: attitude (3), gyro (3)."""
-        return self.rng.standard_normal((self.n, 6))
+    def update_att(self, truth: WorldState) -> None:
+        """Attitude (small random rotation) and gyro (white) estimate: one draw (N, 6), then
+        the compiled `attitude_estimate` (fresh output arrays each tick)."""
+        nz, n = self.noise, self.n
+        noise = self.rng.standard_normal((n, 6))
+        q, bz, yaw, rates = np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))
+        attitude_estimate(np.ascontiguousarray(truth.robot_quat_xyzw, dtype=float),
+                          np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), noise,
+                          nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
+        self.quat_wxyz, self.body_z, self.yaw_rad, self.rates_rad_s = q, bz, yaw, rates
 
-    def update_att(self, truth: WorldState, noise: np.ndarray) -> None:
-        """Attitude (small random rotation) and gyro (white) estimate (numpy reference of
-        kernels.attitude_estimate, which the bank uses)."""
-        nz = self.noise
-        q = quat.normalize(quat.xyzw_to_wxyz(truth.robot_quat_xyzw))
-        if nz.att_white_rad > 0:
-            q = quat.mul(q, quat.small_rotation(nz.att_white_rad * noise[:, 0:3]))
-        self.quat_wxyz = quat.canonical(quat.normalize(q))
-        self.rates_rad_s = truth.robot_omega_rad_s + nz.gyro_white_rad_s * noise[:, 3:6]
-        self.yaw_rad = quat.yaw(self.quat_wxyz)
-        self.body_z = quat.body_z(self.quat_wxyz)
+
+@njit(cache=True)
+def attitude_estimate(q_xyzw, omega, noise, att_sigma, gyro_sigma, q_out, bz_out, yaw_out, rates_out):
+    """Normalised truth quaternion (PyBullet x, y, z, w), rotated by the noise draw, canonical
+    (w >= 0, w x y z); its body z axis and yaw; gyro = truth + white noise. noise (N, 6):
+    attitude (3), gyro (3) standard normal draws."""
+    for i in range(q_xyzw.shape[0]):
+        w, x, y, z = q_xyzw[i, 3], q_xyzw[i, 0], q_xyzw[i, 1], q_xyzw[i, 2]
+        nq = math.sqrt(w * w + x * x + y * y + z * z)
+        if nq > 0:
+            w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        if att_sigma > 0:
+            dx, dy, dz = att_sigma * noise[i, 0], att_sigma * noise[i, 1], att_sigma * noise[i, 2]
+            ang = math.sqrt(dx * dx + dy * dy + dz * dz)
+            half = 0.5 * ang
+            s = math.sin(half) / ang if ang > 1e-12 else 0.5
+            w, x, y, z = qmul(w, x, y, z, math.cos(half), s * dx, s * dy, s * dz)
+        w, x, y, z = qunit_pos(w, x, y, z)
+        q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = w, x, y, z
+        bz_out[i, 0], bz_out[i, 1], bz_out[i, 2] = qbody_z(w, x, y, z)
+        yaw_out[i] = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        for k in range(3):
+            rates_out[i, k] = omega[i, k] + gyro_sigma * noise[i, 3 + k]

@@ -1,4 +1,4 @@
-"""Setpoint generation per flight mode (PX4's flight tasks), vectorised over vehicles.
+"""Setpoint generation per flight mode (PX4's flight tasks) for N vehicles.
 
 Produces position / velocity / acceleration setpoints (ENU, NaN = not set), the yaw setpoint
 and yaw-rate feed-forward for the position controller, and `want_takeoff` (PX4's takeoff
@@ -10,16 +10,19 @@ acceleration setpoint above 0.3 m/s^2; never in LAND or MANUAL):
 - LAND: hold the horizontal land point, descend at MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1,
   MPC_LAND_SPEED below MPC_LAND_ALT2, interpolated between;
 - OFFBOARD: the latest streamed setpoint, as is.
-Yaw is held at its last value when not commanded (latched at the current heading while idle).
+Yaw is held at its last value when not commanded (latched at the current heading while idle
+and at a mode change). One compiled step (`flight_tasks`) at the navigation rate.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
+from typing import NamedTuple
 
-from sim.autopilot import kernels_nav, quat
+import numpy as np
 
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.commander import Commander
+from sim.autopilot.jit import njit
 from sim.autopilot.params import ParamTable
 
 TAKEOFF_TRIGGER_ALT_M = 0.2
@@ -27,18 +30,31 @@ TAKEOFF_TRIGGER_VEL_M_S = 0.3
 TAKEOFF_TRIGGER_ACC_M_S2 = 0.3
 TAKEOFF_DECEL_M_S2 = 1.0      # the takeoff climb rate tapers off like a braking trajectory
 
-# Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
 _MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
-_UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
+_ON_GROUND = int(LandedState.ON_GROUND)
 
 
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+class FlightTaskParams(NamedTuple):
+    """(N,) live parameter arrays, by their PX4 names in lower case."""
+    mpc_tko_speed: np.ndarray
+    mpc_land_alt1: np.ndarray
+    mpc_land_alt2: np.ndarray
+    mpc_land_speed: np.ndarray
+    mpc_z_vel_max_dn: np.ndarray
+
+    @classmethod
+    def from_table(cls, p: ParamTable) -> "FlightTaskParams":
+        return cls(*(p[f.upper()] for f in cls._fields))
 
 
 class FlightTasks:
+    """State: the takeoff altitude ramp `tko_ramp_z`, the held yaw `yaw_sp`. Outputs of the last
+    update: `pos_sp`, `vel_sp`, `acc_sp` (N, 3) (NaN = not set), `yaw_sp`, `yaw_rate_ff` (N,),
+    `want_takeoff` (N,) bool."""
+
     def __init__(self, n: int, dt_s: float, params: ParamTable):
         self.n, self.dt_s, self.p = n, dt_s, params
+        self._params = FlightTaskParams.from_table(params)
         self.pos_sp = np.full((n, 3), np.nan)
         self.vel_sp = np.full((n, 3), np.nan)
         self.acc_sp = np.full((n, 3), np.nan)
@@ -46,99 +62,69 @@ class FlightTasks:
         self.yaw_rate_ff = np.zeros(n)
         self.tko_ramp_z = np.zeros(n)
         self.want_takeoff = np.zeros(n, dtype=bool)
-        self._tp_version, self._tp = -1, None
 
-    def update(self, com: Commander, pos: np.ndarray, yaw: np.ndarray, in_ramp: np.ndarray) -> None:
-        """in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle).
-        One kernel call; `update_reference` is the numpy specification (tests compare them)."""
-        p, n, s = self.p, self.n, com.stream
-        if self._tp_version != p.version:
-            cols = [p[k] for k in ("MPC_TKO_SPEED", "MPC_LAND_ALT1", "MPC_LAND_ALT2", "MPC_LAND_SPEED",
-                                   "MPC_Z_VEL_MAX_DN")]
-            cols += [np.full(n, v) for v in (TAKEOFF_DECEL_M_S2, TAKEOFF_TRIGGER_ALT_M, TAKEOFF_TRIGGER_VEL_M_S,
-                                            TAKEOFF_TRIGGER_ACC_M_S2)]
-            self._tp, self._tp_version = np.ascontiguousarray(np.stack(cols, axis=1)), p.version
+    def update(self, com: Commander, mode_changed: np.ndarray, pos: np.ndarray, yaw: np.ndarray,
+               in_ramp: np.ndarray) -> None:
+        """com: the commander's mode, arming, landed state, targets and offboard stream;
+        mode_changed (N,) bool (`Commander.take_mode_changed`); pos (N, 3), yaw (N,) estimate;
+        in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle)."""
+        n, s = self.n, com.stream
         pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         yaw_sp, self.yaw_rate_ff, self.want_takeoff = self.yaw_sp.copy(), np.empty(n), np.empty(n, dtype=bool)
-        kernels_nav.flight_tasks(self.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched,
-                                 com.mode_changed, in_ramp, pos, yaw, com.hold_pos, com.takeoff_target, com.land_xy,
-                                 s.pos, s.vel, s.acc, s.yaw, s.yaw_rate, self._tp, self.tko_ramp_z, yaw_sp,
-                                 pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
-        com.mode_changed[:] = False
+        flight_tasks(self.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, mode_changed, in_ramp, pos,
+                     yaw, com.hold_pos, com.takeoff_target, com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate,
+                     self._params, self.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
         self.pos_sp, self.vel_sp, self.acc_sp, self.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
 
-    def update_reference(self, com: Commander, pos: np.ndarray, yaw: np.ndarray, in_ramp: np.ndarray) -> None:
-        """numpy reference of `update` (same results)."""
-        p, dt, n = self.p, self.dt_s, self.n
-        mode = com.mode
-        idle = ~com.armed | ((com.landed_state == _ON_GROUND) & ~com.takeoff_latched)
-        pos_sp = np.full((n, 3), np.nan)
-        vel_sp = np.full((n, 3), np.nan)
-        acc_sp = np.full((n, 3), np.nan)
 
-        hold = (mode == _LOITER) | (mode == _POSCTL) | (mode == _MANUAL)
-        if hold.any():
-            pos_sp[hold] = com.hold_pos[hold]
-            vel_sp[hold] = 0.0
-
-        tko = mode == _TAKEOFF
-        if tko.any():        # (nothing below changes when no vehicle is in TAKEOFF)
-            self._takeoff(com, pos, idle, in_ramp, tko, pos_sp, vel_sp)
-
-        land = mode == _LAND
-        if land.any():
-            self._land(com, pos, land, pos_sp, vel_sp)
-
-        off = mode == _OFFBOARD
-        s = com.stream
-        if off.all():
-            pos_sp, vel_sp, acc_sp = s.pos.copy(), s.vel.copy(), s.acc.copy()
-        elif off.any():
-            pos_sp[off], vel_sp[off], acc_sp[off] = s.pos[off], s.vel[off], s.acc[off]
-
-        # Yaw: offboard yaw, else integrate the offboard yaw rate, else hold.
-        yaw_cmd = off & np.isfinite(s.yaw)
-        rate_cmd = off & ~yaw_cmd & np.isfinite(s.yaw_rate)
-        keep = idle | (com.mode_changed & ~yaw_cmd)
-        y = np.where(keep, yaw, self.yaw_sp)
-        y = np.where(yaw_cmd, s.yaw, y)
-        y = np.where(rate_cmd & ~idle, _wrap(y + s.yaw_rate * dt), y)
-        self.yaw_sp = y
-        self.yaw_rate_ff = np.where(rate_cmd & ~idle, s.yaw_rate, 0.0)
-        com.mode_changed[:] = False
-
-        # PX4 takeoff trigger (only matters while idle on the ground).
-        want = (pos_sp[:, 2] > pos[:, 2] + TAKEOFF_TRIGGER_ALT_M) | (vel_sp[:, 2] > TAKEOFF_TRIGGER_VEL_M_S) \
-            | (acc_sp[:, 2] > TAKEOFF_TRIGGER_ACC_M_S2)
-        self.want_takeoff = want & com.armed & (mode != _LAND) & (mode != _MANUAL)
-        self.pos_sp, self.vel_sp, self.acc_sp = pos_sp, vel_sp, acc_sp
-
-    def _takeoff(self, com, pos, idle, in_ramp, tko, pos_sp, vel_sp) -> None:
-        """TAKEOFF setpoints (altitude ramp at MPC_TKO_SPEED towards the target), in place."""
-        p, dt = self.p, self.dt_s
-        restart = tko & (idle | com.mode_changed | in_ramp)
-        self.tko_ramp_z = np.where(restart, pos[:, 2], self.tko_ramp_z)
-        target_z = com.takeoff_target[:, 2]
-        climbing = tko & ~idle & ((self.tko_ramp_z < target_z) | in_ramp)
-        v_climb = np.minimum(p["MPC_TKO_SPEED"],
-                             np.sqrt(2.0 * TAKEOFF_DECEL_M_S2 * np.maximum(target_z - self.tko_ramp_z, 0.0)))
-        v_climb = np.maximum(v_climb, 0.1)
-        self.tko_ramp_z = np.where(climbing, np.minimum(self.tko_ramp_z + v_climb * dt, target_z),
-                                   self.tko_ramp_z)
-        pos_sp[tko, :2] = com.takeoff_target[tko, :2]
-        # While idle on the ground the altitude setpoint is the target itself: that is what
-        # triggers the takeoff (PX4: setpoint above the vehicle).
-        pos_sp[tko, 2] = np.where(idle[tko], target_z[tko], self.tko_ramp_z[tko])
-        vel_sp[tko, :2] = 0.0
-        vel_sp[tko, 2] = np.where(climbing[tko], v_climb[tko], 0.0)
-
-    def _land(self, com, pos, land, pos_sp, vel_sp) -> None:
-        """LAND setpoints (MPC_LAND_SPEED below MPC_LAND_ALT2, faster above), in place."""
-        p = self.p
-        alt = pos[:, 2]
-        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-        frac = quat.clip((alt - a2) / np.maximum(a1 - a2, 1e-3), 0.0, 1.0)
-        v_land = p["MPC_LAND_SPEED"] + frac * np.maximum(p["MPC_Z_VEL_MAX_DN"] - p["MPC_LAND_SPEED"], 0.0)
-        pos_sp[land, :2] = com.land_xy[land]
-        vel_sp[land, :2] = 0.0
-        vel_sp[land, 2] = -v_land[land]
+@njit(cache=True)
+def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, yaw, hold_pos, tko_target, land_xy,
+                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
+                 want):
+    """Setpoints per mode (NaN = not set), yaw and the takeoff trigger for every vehicle
+    (tp: `FlightTaskParams`; tko_ramp_z and yaw_sp updated in place)."""
+    nan = np.nan
+    for i in range(mode.shape[0]):
+        m = mode[i]
+        idle = not armed[i] or (landed[i] == _ON_GROUND and not latched[i])
+        for k in range(3):
+            pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = nan, nan, nan
+        if m == _LOITER or m == _POSCTL or m == _MANUAL:
+            for k in range(3):
+                pos_sp[i, k], vel_sp[i, k] = hold_pos[i, k], 0.0
+        elif m == _TAKEOFF:
+            if idle or mode_changed[i] or in_ramp[i]:
+                tko_ramp_z[i] = pos[i, 2]
+            tz = tko_target[i, 2]
+            climbing = not idle and (tko_ramp_z[i] < tz or in_ramp[i])
+            v_climb = min(tp.mpc_tko_speed[i], math.sqrt(2.0 * TAKEOFF_DECEL_M_S2 * max(tz - tko_ramp_z[i], 0.0)))
+            v_climb = max(v_climb, 0.1)
+            if climbing:
+                tko_ramp_z[i] = min(tko_ramp_z[i] + v_climb * dt, tz)
+            pos_sp[i, 0], pos_sp[i, 1] = tko_target[i, 0], tko_target[i, 1]
+            pos_sp[i, 2] = tz if idle else tko_ramp_z[i]
+            vel_sp[i, 0], vel_sp[i, 1] = 0.0, 0.0
+            vel_sp[i, 2] = v_climb if climbing else 0.0
+        elif m == _LAND:
+            a1, a2 = tp.mpc_land_alt1[i], tp.mpc_land_alt2[i]
+            frac = min(max((pos[i, 2] - a2) / max(a1 - a2, 1e-3), 0.0), 1.0)
+            v_land = tp.mpc_land_speed[i] + frac * max(tp.mpc_z_vel_max_dn[i] - tp.mpc_land_speed[i], 0.0)
+            pos_sp[i, 0], pos_sp[i, 1] = land_xy[i, 0], land_xy[i, 1]
+            vel_sp[i, 0], vel_sp[i, 1], vel_sp[i, 2] = 0.0, 0.0, -v_land
+        elif m == _OFFBOARD:
+            for k in range(3):
+                pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = s_pos[i, k], s_vel[i, k], s_acc[i, k]
+        off = m == _OFFBOARD
+        yaw_cmd = off and math.isfinite(s_yaw[i])
+        rate_cmd = off and not yaw_cmd and math.isfinite(s_yaw_rate[i])
+        y = yaw[i] if idle or (mode_changed[i] and not yaw_cmd) else yaw_sp[i]
+        if yaw_cmd:
+            y = s_yaw[i]
+        if rate_cmd and not idle:
+            y = (y + s_yaw_rate[i] * dt + np.pi) % (2 * np.pi) - np.pi
+            yaw_rate_ff[i] = s_yaw_rate[i]
+        else:
+            yaw_rate_ff[i] = 0.0
+        yaw_sp[i] = y
+        w = pos_sp[i, 2] > pos[i, 2] + TAKEOFF_TRIGGER_ALT_M or vel_sp[i, 2] > TAKEOFF_TRIGGER_VEL_M_S or acc_sp[i, 2] > TAKEOFF_TRIGGER_ACC_M_S2
+        want[i] = w and armed[i] and m != _LAND and m != _MANUAL
