@@ -47,8 +47,11 @@ def _sample(bank) -> dict:
                 for x in np.asarray(vals[k], dtype=float).ravel().tolist()] for k in _FIELDS}
 
 
-def run_scenario() -> list[dict]:
+def run_scenario(tweak=None) -> list[dict]:
+    """The scripted flight; tweak(bank), if given, runs right after construction."""
     sim, bank = make(4, seed=7, gnss=0.02, imu_noise=True, extra_mass_kg=[0.0, 1.5, 0.0, 0.0])
+    if tweak is not None:
+        tweak(bank)
     samples, tick = [], [0]
     failed = {"on": False}
     streams = {0: OffboardSetpoint(position_m=(1.5, -1.0, 3.0)),
@@ -102,11 +105,26 @@ def test_autopilot_reproduces_the_golden_flight():
     got = json.loads(json.dumps(run_scenario()))
     _compare(got, want["samples"])
     # the scenario really went through its phases (so the golden numbers cover them)
+    modes = {(i, m) for s in got for i, m in enumerate(s["mode"])}
+    assert {(0, FlightMode.OFFBOARD), (0, FlightMode.LAND), (2, FlightMode.OFFBOARD), (3, FlightMode.LOITER)} <= modes
     last = got[-1]
-    assert FlightMode.LAND in want["samples"][-1]["mode"] or last["armed"][0] == 0.0
     assert last["armed"][0] == 0.0                         # vehicle 0 landed and auto-disarmed
     assert last["mode"][2] == FlightMode.LOITER            # vehicle 2: offboard-loss failsafe hold
     assert last["mode"][1] == FlightMode.OFFBOARD
+    assert max(last["motor_cmd"][12:16]) == 1.0            # vehicle 3 on three motors: saturated
+
+
+def test_golden_check_catches_a_small_change():
+    """The 1e-9 check is not vacuous: MPC_Z_VEL_P_ACC 0.1 % higher (4.0 -> 4.004) on one vehicle
+    already breaks it."""
+    want = json.loads(GOLDEN.read_text())
+    got = json.loads(json.dumps(run_scenario(lambda b: b.params[3].set("MPC_Z_VEL_P_ACC", 4.004))))
+    try:
+        _compare(got, want["samples"])
+    except AssertionError as e:
+        assert "tick" in str(e)
+    else:
+        raise AssertionError("a 0.1 % gain change went unnoticed")
 
 
 if __name__ == "__main__":
