@@ -144,17 +144,14 @@ class AutopilotBank:
 
     def armable(self, i: int) -> bool:
         """Prearm checks pass (SYS_STATUS PREARM_CHECK health bit): arm() would be accepted."""
-        return bool(self.commander.armed[i]) or self.commander.prearm_failure(i) is None
+        return self.commander.armable(i)
 
     def offboard_available(self, i: int) -> bool:
         return self.commander.offboard_available(i)
 
     def pop_status_text(self, i: int) -> list[tuple[int, str]]:
         """STATUSTEXT messages (MAV_SEVERITY, text) queued since the last call."""
-        q = self.commander.status_text[i]
-        out = list(q)
-        q.clear()
-        return out
+        return self.commander.pop_status_text(i)
 
     def estimate(self, i: int) -> VehicleEstimate:
         e, c = self.est, self.commander

@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
+from sim.autopilot.estimator import StateEstimator
 from sim.autopilot.jit import njit
 from sim.autopilot.params import ParamTable
 
@@ -106,7 +107,7 @@ class Commander:
     hold / takeoff / land targets) and the offboard `stream`; `estimator` is read for the
     position estimate (pos_m, vel_m_s, rates_rad_s, initialised)."""
 
-    def __init__(self, n: int, params: ParamTable, estimator):
+    def __init__(self, n: int, params: ParamTable, estimator: StateEstimator):
         self.n, self.p, self.est = n, params, estimator
         self.mode = np.full(n, int(FlightMode.MANUAL), dtype=np.int64)
         self.armed = np.zeros(n, dtype=bool)
@@ -181,6 +182,17 @@ class Commander:
         if self.mode[i] == FlightMode.OFFBOARD and not self.offboard_available(i):
             return "Arming denied: offboard signal lost"
         return None
+
+    def armable(self, i: int) -> bool:
+        """Armed already, or arm() would be accepted (SYS_STATUS PREARM_CHECK health bit)."""
+        return bool(self.armed[i]) or self.prearm_failure(i) is None
+
+    def pop_status_text(self, i: int) -> list[tuple[int, str]]:
+        """STATUSTEXT messages (MAV_SEVERITY, text) queued since the last call."""
+        q = self.status_text[i]
+        out = list(q)
+        q.clear()
+        return out
 
     def arm(self, i: int, force: bool = False) -> CommandResult:
         if self.armed[i]:
