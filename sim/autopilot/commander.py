@@ -14,10 +14,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from protocol.jit_cache import refresh_if_stale
+from sim.autopilot import api
 from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
 from sim.autopilot.estimator import StateEstimator
 from sim.autopilot.jit import njit
 from sim.autopilot.params import ParamTable
+
+refresh_if_stale(__file__, api.__file__)        # the mode / landed-state values compiled in
 
 # MAV_SEVERITY values for STATUSTEXT
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6

@@ -20,10 +20,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from protocol.jit_cache import refresh_if_stale
+from sim.autopilot import api
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.commander import Commander
 from sim.autopilot.jit import njit
 from sim.autopilot.params import ParamTable
+
+refresh_if_stale(__file__, api.__file__)        # the mode / landed-state values compiled in
 
 TAKEOFF_TRIGGER_ALT_M = 0.2
 TAKEOFF_TRIGGER_VEL_M_S = 0.3

@@ -24,12 +24,12 @@ from typing import NamedTuple
 import numpy as np
 
 from protocol.jit_cache import refresh_if_stale
-from sim.autopilot import jit
+from sim.autopilot import hover_thrust_estimator, jit
 from sim.autopilot.hover_thrust_estimator import G_M_S2
 from sim.autopilot.jit import njit, qunit_pos
 from sim.autopilot.params import ParamTable
 
-refresh_if_stale(__file__, jit.__file__)
+refresh_if_stale(__file__, jit.__file__, hover_thrust_estimator.__file__)   # qunit_pos, G_M_S2 compiled in
 
 
 class PosCtlGains(NamedTuple):
