@@ -343,20 +343,21 @@ class Mission(_Strict):
         return self
 
     def _rate_problems(self) -> list[str]:
-        """physics >= autopilot >= control >= sensors, each an integer multiple of the next."""
+        """physics >= autopilot >= control >= sensors; the autopilot and the controller run every
+        k-th physics step, so physics_rate_hz must be a whole multiple of both."""
         out = []
-        chain = [("physics_rate_hz", self.physics_rate_hz), ("autopilot_rate_hz", self.autopilot_rate_hz),
-                 ("controller.control_rate_hz", self.controller.control_rate_hz)]
-        for (fast_name, fast), (slow_name, slow) in zip(chain, chain[1:]):
-            ratio = fast / slow
-            if ratio < 1.0 - RATE_RATIO_TOL:
-                out.append(f"{slow_name}: must be <= {fast_name} ({fast:g}), got {slow:g}")
-            elif abs(ratio - round(ratio)) > RATE_RATIO_TOL * ratio:
-                out.append(f"{slow_name}: {fast_name} ({fast:g}) must be a whole multiple of it, got {slow:g}")
+        phys, ap, ctrl = self.physics_rate_hz, self.autopilot_rate_hz, self.controller.control_rate_hz
+        for name, rate, above_name, above in (("autopilot_rate_hz", ap, "physics_rate_hz", phys),
+                                              ("controller.control_rate_hz", ctrl, "autopilot_rate_hz", ap)):
+            if rate > above * (1 + RATE_RATIO_TOL):
+                out.append(f"{name}: must be <= {above_name} ({above:g}), got {rate:g}")
+        for name, rate in (("autopilot_rate_hz", ap), ("controller.control_rate_hz", ctrl)):
+            ratio = phys / rate
+            if rate <= phys * (1 + RATE_RATIO_TOL) and abs(ratio - round(ratio)) > RATE_RATIO_TOL * ratio:
+                out.append(f"{name}: physics_rate_hz ({phys:g}) must be a whole multiple of it, got {rate:g}")
         rate = self.sensors.rate_hz
-        if rate is not None and rate > self.controller.control_rate_hz * (1 + RATE_RATIO_TOL):
-            out.append(f"sensors.rate_hz: must be <= controller.control_rate_hz "
-                       f"({self.controller.control_rate_hz:g}), got {rate:g}")
+        if rate is not None and rate > ctrl * (1 + RATE_RATIO_TOL):
+            out.append(f"sensors.rate_hz: must be <= controller.control_rate_hz ({ctrl:g}), got {rate:g}")
         return out
 
     def _start_problems(self) -> list[str]:

@@ -128,8 +128,9 @@ def _mission_error(**edits) -> str:
 @pytest.mark.parametrize("edits, line", [
     ({"autopilot_rate_hz": 600.0}, "autopilot_rate_hz: must be <= physics_rate_hz (500), got 600"),
     ({"autopilot_rate_hz": 300.0}, "autopilot_rate_hz: physics_rate_hz (500) must be a whole multiple of it, got 300"),
+    ({"autopilot_rate_hz": 125.0}, None),
     ({"controller__control_rate_hz": 300.0}, "controller.control_rate_hz: must be <= autopilot_rate_hz (250), got 300"),
-    ({"controller__control_rate_hz": 40.0}, "controller.control_rate_hz: autopilot_rate_hz (250) must be a whole multiple of it, got 40"),
+    ({"controller__control_rate_hz": 30.0}, "controller.control_rate_hz: physics_rate_hz (500) must be a whole multiple of it, got 30"),
     ({"sensors__rate_hz": 100.0}, "sensors.rate_hz: must be <= controller.control_rate_hz (50), got 100"),
     ({"sensors__lidar_fov_deg": [-1000.0, 1000.0]}, "sensors.lidar_fov_deg: must be [from, to] with -90 <= from < to <= 90"),
     ({"world__gravity_m_s2": 1e308}, "world.gravity_m_s2: must be <= 30"),
@@ -144,6 +145,11 @@ def _mission_error(**edits) -> str:
     ({"name": "x" * 129}, "name: String should have at most 128 characters"),
 ])
 def test_impossible_missions_are_refused_naming_the_field(edits, line):
+    if line is None:                      # a legal edit (control every 10 steps, autopilot every 4)
+        d = copy.deepcopy(_BASE)
+        d.update(edits)
+        assert parse_mission(d).autopilot_rate_hz == edits["autopilot_rate_hz"]
+        return
     msg = _mission_error(**edits)
     assert line in msg, msg
 

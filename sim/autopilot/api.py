@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from protocol import px4_modes
+from protocol.mav_enums import MavLandedState, MavResult
 
 NAN3 = (float("nan"),) * 3
 
@@ -37,23 +38,10 @@ PX4_CUSTOM_MODE = {
 }
 
 
-class LandedState(enum.IntEnum):
-    """MAV_LANDED_STATE values."""
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class CommandResult(enum.IntEnum):
-    """MAV_RESULT values, as returned by autopilot commands."""
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
+# The autopilot answers commands with MAV_RESULT and reports MAV_LANDED_STATE: the MAVLink enums
+# themselves (protocol.mav_enums), under the names this package has always used.
+LandedState = MavLandedState
+CommandResult = MavResult
 
 
 @dataclass
