@@ -6,18 +6,24 @@ the onboard rate profile, further ones the normal (GCS) profile unless told othe
 (acks, params, requested messages) go back on the link the request came from; STATUSTEXT goes
 on every link. Everything runs on simulated time `t_s` passed to `update`, so lockstep runs
 are deterministic. Bad input never raises out of `update`: it is counted in `stats`.
+
+Security (docs/MAVLINK.md, "Security"): with a signing key every link signs and verifies through
+one `protocol.signing.SigningStreams` (replay state per signing stream, shared by the links);
+SETUP_SIGNING is obeyed only on `trusted_links`; `command_sources` lists the (system, component)
+ids whose commands and setpoints are obeyed (None: anyone, as PX4).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Callable, Iterable, Optional, Protocol, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import wire
 from protocol.mav_enums import MavResult
+from protocol.signing import SigningStreams, VerifiedMAVLink, is_disable_key
 from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.mavlink.commands import Ack, CommandBank, CommandService
@@ -36,7 +42,13 @@ MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulatio
 _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
 _SYS_STATUS = ID["SYS_STATUS"]
 _SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
-_UNSIGNED_OK = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS)
+_UNSIGNED_OK = frozenset((M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS))
+_UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a trusted link may set the key unsigned
+# commands any source may send under a restrictive command-source policy: they only read
+_READ_ONLY_COMMANDS = frozenset((M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_MESSAGE_INTERVAL,
+                                 M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+FOREIGN_NOTICE_PERIOD_S = 10.0    # a refused source is reported again after this much sim time
+FOREIGN_NOTICE_GAP_S = 1.0        # and at most one such STATUSTEXT per this (spoofed ids cannot flood)
 # SET_POSITION_TARGET_LOCAL_NED field -> index in its wire order (wire.unpack), and the x..afz slice
 _SP = {name: k for k, name in enumerate(M.MAVLink_set_position_target_local_ned_message.ordered_fieldnames)}
 _SP_LIN = slice(_SP["x"], _SP["afz"] + 1)
@@ -62,7 +74,9 @@ class EndpointStats:
     rx_bytes: int = 0
     rx_messages: int = 0
     rx_bad_frames: int = 0          # CRC/length/prefix errors (pymavlink BAD_DATA)
-    rx_bad_signature: int = 0       # unsigned or badly signed while a key is configured
+    rx_bad_signature: int = 0       # unsigned, badly signed or replayed while a key is configured
+    setup_signing_refused: int = 0  # SETUP_SIGNING on a link that is not trusted
+    foreign_refused: int = 0        # commands/setpoints from a source not in command_sources
     ignored_other_target: int = 0   # addressed to another system/component
     ignored_unhandled: int = 0      # valid messages this vehicle does not act on
     commands: int = 0
@@ -114,12 +128,13 @@ class _Link:
     """One MAVLink link of the endpoint: its transport, parser/sequence numbers, stream rates."""
 
     def __init__(self, transport: ByteTransport, profile: str, sysid: int, link_id: int, stats: EndpointStats,
-                 rates_hz: Optional[dict], signing_key: Optional[bytes]):
+                 rates_hz: Optional[dict], signing: Optional[SigningStreams], trusted: bool):
         self.transport, self.profile = transport, profile
+        self.link_id, self.trusted = link_id, trusted
         # UDP keeps datagram boundaries: a frame cut short by its datagram is dropped at once
         self.datagrams = isinstance(transport, DatagramTransport)
         self.out = _Buffered(transport, stats)
-        self.mav = M.MAVLink(self.out, srcSystem=sysid, srcComponent=COMPONENT_ID)
+        self.mav = VerifiedMAVLink(self.out, srcSystem=sysid, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
         rates = dict(DEFAULT_RATES_HZ[profile])
         for k, hz in (rates_hz or {}).items():
@@ -128,12 +143,12 @@ class _Link:
         if unknown:
             raise ValueError(f"rates_hz: this vehicle cannot stream {sorted(unknown)}; it can stream {sorted(ID)}")
         self.streams = StreamScheduler(rates)
-        if signing_key is not None:
-            s = self.mav.signing
-            s.secret_key = bytes(signing_key)
-            s.sign_outgoing = True
-            s.link_id = link_id
-            s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in _UNSIGNED_OK
+        self.sign(signing)
+
+    def sign(self, signing: Optional[SigningStreams]) -> None:
+        """Sign and verify with the vehicle's shared signing state (None: unsigned)."""
+        allowed = _UNSIGNED_OK_TRUSTED if self.trusted else _UNSIGNED_OK
+        self.mav.use_signing(signing, self.link_id, allowed.__contains__)
 
 
 class VehicleEndpoint:
@@ -142,7 +157,8 @@ class VehicleEndpoint:
     def __init__(self, index: int, bank: EndpointBank, transport, home, gripper: Optional[Callable[[int, bool], None]] = None,
                  rates_hz: Optional[dict] = None, signing_key: Optional[bytes] = None, *,
                  profiles: Optional[Sequence[str]] = None, gnss_accuracy_m: float = 0.02,
-                 max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE, sysid: Optional[int] = None):
+                 max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE, sysid: Optional[int] = None,
+                 command_sources: Optional[Iterable[tuple[int, int]]] = None, trusted_links: Sequence[int] = ()):
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes (MAVLink 2 secret key), got {len(signing_key)}")
         # sysid: default index + 1; lockstep swarms of > 255 robots pass a wrapped id (each
@@ -154,9 +170,16 @@ class VehicleEndpoint:
         self.stats = EndpointStats()
         transports = list(transport) if isinstance(transport, (list, tuple)) else [transport]
         profiles = list(profiles) if profiles else ["onboard"] + ["normal"] * (len(transports) - 1)
-        self.links = [_Link(tr, pr, self.sysid, k, self.stats, rates_hz, signing_key)
+        trusted = {int(k) for k in trusted_links}
+        if not trusted <= set(range(len(transports))):
+            raise ValueError(f"trusted_links {sorted(trusted)}: this vehicle has links 0..{len(transports) - 1}")
+        self.signing = None if signing_key is None else SigningStreams(signing_key, signing_timestamp(0.0))
+        self.links = [_Link(tr, pr, self.sysid, k, self.stats, rates_hz, self.signing, k in trusted)
                       for k, (tr, pr) in enumerate(zip(transports, profiles))]
-        self.signed = signing_key is not None
+        self.command_sources = None if command_sources is None else _check_sources(command_sources)
+        self.foreign_sources: dict[tuple[int, int], int] = {}    # refused (system, component) -> count
+        self._foreign_noticed: dict[tuple[int, int], float] = {}
+        self._last_foreign_notice_s = -math.inf
         self.max_rx_bytes = int(max_rx_bytes_per_update)
         self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
@@ -166,15 +189,18 @@ class VehicleEndpoint:
         self._est = None
         self._failsafe = False
 
+    @property
+    def signed(self) -> bool:
+        return self.signing is not None
+
     # --- main loop ---------------------------------------------------------------------------
     def update(self, t_s: float) -> None:
         """Read incoming bytes (bounded), act on them, send due telemetry. Never raises on input."""
         self._t_s, self._est = float(t_s), None
-        if self.signed:
-            ts = signing_timestamp(self._t_s)
+        if self.signing is not None:
+            self.signing.advance(signing_timestamp(self._t_s))
             for link in self.links:
-                if link.mav.signing.timestamp < ts:
-                    link.mav.signing.timestamp = ts
+                link.mav.sync_clock()
         for link in self.links:
             self._receive(link)
         if self._gripper_jobs:
@@ -260,6 +286,21 @@ class VehicleEndpoint:
         key = reason.split(" [")[0].split(" -")[0]
         self.stats.rejected_reasons[key] = self.stats.rejected_reasons.get(key, 0) + 1
 
+    def _commander_ok(self, src_system: int, src_component: int) -> bool:
+        """The command-source policy: True if (src_system, src_component) may command this
+        vehicle; a refusal is counted and reported by STATUSTEXT (rate-limited)."""
+        allowed = self.command_sources
+        src = (src_system, src_component)
+        if allowed is None or src in allowed:
+            return True
+        self.stats.foreign_refused += 1
+        self.foreign_sources[src] = self.foreign_sources.get(src, 0) + 1
+        last, t = self._foreign_noticed.get(src), self._t_s
+        if (last is None or t - last >= FOREIGN_NOTICE_PERIOD_S) and t - self._last_foreign_notice_s >= FOREIGN_NOTICE_GAP_S:
+            self._foreign_noticed[src] = self._last_foreign_notice_s = t
+            self.statustext(M.MAV_SEVERITY_WARNING, f"Refused commands from {src_system}/{src_component}: not listed")
+        return False
+
     def _for_me(self, msg) -> bool:
         """Addressed to this vehicle (or broadcast); every handled type but SET_MODE and
         TIMESYNC has target_system and target_component."""
@@ -299,7 +340,7 @@ class VehicleEndpoint:
                 if msg.msg_id == _SETPOINT_ID and not (msg.src_system == self.sysid and msg.src_component == COMPONENT_ID):
                     self.stats.rx_messages += 1
                     try:
-                        self._on_setpoint_fields(wire.unpack(data, msg))
+                        self._on_setpoint_fields(wire.unpack(data, msg), msg.src_system, msg.src_component)
                     except Exception as err:
                         self._error(f"SET_POSITION_TARGET_LOCAL_NED: {type(err).__name__}: {err}")
                     continue
@@ -329,6 +370,9 @@ class VehicleEndpoint:
 
     def _command(self, link: _Link, msg, command: int, params: list[float], frame=None) -> None:
         self.stats.commands += 1
+        if command not in _READ_ONLY_COMMANDS and not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            self._ack(link, msg, command, Ack(MavResult.DENIED))
+            return
         ops = _Ops(self, link, msg)
         for ack in self.commands.handle(command, params, ops, frame):
             if ack.result == MavResult.UNSUPPORTED:
@@ -353,21 +397,26 @@ class VehicleEndpoint:
             return
         main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
         self.stats.commands += 1
+        if not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            self._ack(link, msg, M.MAV_CMD_DO_SET_MODE, Ack(MavResult.DENIED))
+            return
         self._ack(link, msg, M.MAV_CMD_DO_SET_MODE, Ack(self.commands.set_mode(msg.base_mode, main, sub)))
 
     def _on_setpoint(self, link, msg):
-        if not self._for_me(msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
             return
         heading = math.nan
         if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
             heading = self.encoder.snapshot(self._t_s).euler[2]
         self._apply_setpoint(*decode_local_ned(msg, heading))
 
-    def _on_setpoint_fields(self, v: tuple) -> None:
+    def _on_setpoint_fields(self, v: tuple, src_system: int, src_component: int) -> None:
         """`_on_setpoint` of a frame's unpacked fields (wire order, `_SP`), no message object."""
         ts, tc = v[_SP_TS], v[_SP_TC]
         if ts not in (0, self.sysid) or tc not in (0, COMPONENT_ID):
             self.stats.ignored_other_target += 1
+            return
+        if self.command_sources is not None and not self._commander_ok(src_system, src_component):
             return
         frame, heading = v[_SP_FRAME], math.nan
         if frame != M.MAV_FRAME_LOCAL_NED:
@@ -400,7 +449,7 @@ class VehicleEndpoint:
                 link.mav.send(m)
 
     def _on_param_set(self, link, msg):
-        if not self._for_me(msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
             return
         replies, err = self.params.set(link.mav, msg)
         for m in replies:
@@ -414,15 +463,35 @@ class VehicleEndpoint:
                                                         msg.mission_type))
 
     def _on_mission_count(self, link, msg):
-        if self._for_me(msg):
+        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
             result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
             link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
                                                       msg.mission_type))
 
     def _on_mission_clear_all(self, link, msg):
-        if self._for_me(msg):
+        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
             link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
                                                       M.MAV_MISSION_ACCEPTED, msg.mission_type))
+
+    def _on_setup_signing(self, link, msg):
+        """A new signing key (all zeros and timestamp 0: signing off), obeyed on a trusted link
+        only (PX4 takes it only over USB); refused elsewhere, signed or not."""
+        if not self._for_me(msg):
+            return
+        if not link.trusted:
+            self.stats.setup_signing_refused += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: not a trusted link")
+            return
+        key, start = bytes(msg.secret_key), int(msg.initial_timestamp)
+        if is_disable_key(key, start):
+            self.signing = None
+        elif self.signing is None:
+            self.signing = SigningStreams(key, max(start, signing_timestamp(self._t_s)))
+        else:
+            self.signing.rekey(key, start)
+        for each in self.links:
+            each.sign(self.signing)
+        self.statustext(M.MAV_SEVERITY_NOTICE, "Signing key set" if self.signing is not None else "Signing off")
 
     def _on_heartbeat(self, link, msg):
         pass                            # peers' heartbeats: nothing to do (no GCS-loss failsafe here)
@@ -433,7 +502,7 @@ class VehicleEndpoint:
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,
-        "HEARTBEAT": _on_heartbeat,
+        "HEARTBEAT": _on_heartbeat, "SETUP_SIGNING": _on_setup_signing,
     }
 
     # --- gripper -----------------------------------------------------------------------------
@@ -452,6 +521,17 @@ class VehicleEndpoint:
                 result = MavResult.FAILED
             link.mav.send(link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, int(result), 100, 0, sysid, compid))
         self._gripper_jobs = keep
+
+
+def _check_sources(sources: Iterable[tuple[int, int]]) -> frozenset:
+    out = set()
+    for src in sources:
+        sysid, compid = (int(x) for x in src)
+        if not (1 <= sysid <= 255 and 0 <= compid <= 255):
+            raise ValueError(f"command_sources: ({sysid}, {compid}) is not a MAVLink source "
+                             f"(system 1..255, component 0..255)")
+        out.add((sysid, compid))
+    return frozenset(out)
 
 
 class _Ops:
