@@ -4,7 +4,7 @@
 
 from protocol.transport import ByteTransport
 
-from .base import AutopilotLink, LinkTelemetry, PendingCommand
+from .base import AutopilotLink, ForeignSource, LinkTelemetry, PendingCommand
 from .factory import open_link
 
-__all__ = ["AutopilotLink", "LinkTelemetry", "PendingCommand", "ByteTransport", "open_link"]
+__all__ = ["AutopilotLink", "ForeignSource", "LinkTelemetry", "PendingCommand", "ByteTransport", "open_link"]

@@ -53,6 +53,18 @@ class LinkTelemetry:
     home_geodetic: Optional[tuple[float, float, float]] = None
 
 
+@dataclass
+class ForeignSource:
+    """Another MAVLink source this link saw commanding its autopilot."""
+    sysid: int
+    compid: int
+    first_t_s: float            # link-local time it was first seen
+    last_t_s: float
+    count: int
+    evidence: str               # latest: "ack" (the autopilot acknowledged its command to it),
+                                # "command" (its command/setpoint for our autopilot on this link)
+
+
 class AutopilotLink(abc.ABC):
     """One robot's connection to its own autopilot."""
 
@@ -99,6 +111,11 @@ class AutopilotLink(abc.ABC):
         if t.gnss_time_us <= 0 or t.gnss_time_rx_t_s != t.gnss_time_rx_t_s:
             return float("nan")
         return t.gnss_time_us * 1e-6 + (now_s - t.gnss_time_rx_t_s)
+
+    def foreign_sources(self) -> list[ForeignSource]:
+        """Sources other than this link seen commanding the autopilot, oldest first (the flight
+        stack warns about them). Empty where the implementation cannot see them (MAVSDK)."""
+        return []
 
     def close(self) -> None:
         """Release sockets/threads."""

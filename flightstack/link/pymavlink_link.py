@@ -19,9 +19,10 @@ from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S
 from protocol.frames import ENU_NED, apply_axes
 from protocol.mav_enums import ARM_FORCE_MAGIC, landed_state_name
 from protocol.offboard import ACCELERATION_BITS, IGNORE_YAW, IGNORE_YAW_RATE, POSITION_BITS, VELOCITY_BITS
+from protocol.signing import SigningStreams, VerifiedMAVLink
 from protocol.transport import ByteTransport
 
-from .base import AutopilotLink, LinkTelemetry, PendingCommand
+from .base import AutopilotLink, ForeignSource, LinkTelemetry, PendingCommand
 from .commands import CommandSender
 from .convert import imu_acceleration_enu, unit_quat
 
@@ -50,6 +51,9 @@ _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSIT
 _EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
 _TELEMETRY_SET = frozenset(_TELEMETRY)
 _LPN_ID, _ATTQ_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+# what another source sends to command a vehicle (seen on this link: a shared radio or UDP port)
+_COMMANDING = frozenset((M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_SET_MODE,
+                         M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_SET))
 
 
 def _field_slice(cls, first: str, last: str) -> slice:
@@ -113,8 +117,8 @@ class PymavlinkLink(AutopilotLink):
         self.transport = transport
         self.target_sysid = int(target_sysid)
         self.target_compid = int(target_compid)
-        self.mav = M.MAVLink(transport, srcSystem=int(own_sysid if own_sysid is not None else target_sysid),
-                             srcComponent=int(own_compid))
+        self.mav = VerifiedMAVLink(transport, srcSystem=int(own_sysid if own_sysid is not None else target_sysid),
+                                   srcComponent=int(own_compid))
         self.mav.robust_parsing = True          # bad bytes become MAVLink_bad_data, never exceptions
         self.mav_type = int(mav_type)
         self.rates_hz = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
@@ -134,6 +138,8 @@ class PymavlinkLink(AutopilotLink):
         self._t0_s: Optional[float] = None
         self._connected = False
         self._closed = False
+        self._foreign: dict[tuple[int, int], ForeignSource] = {}
+        self.signing: Optional[SigningStreams] = None
         if signing_key is not None:
             self._setup_signing(signing_key, signing_link_id, signing_timestamp)
 
@@ -141,14 +147,13 @@ class PymavlinkLink(AutopilotLink):
     def _setup_signing(self, key: bytes, link_id: int, timestamp: Optional[int]) -> None:
         if len(key) != 32:
             raise ValueError("MAVLink 2 signing key must be 32 bytes, got %d" % len(key))
-        s = self.mav.signing
-        s.secret_key = bytes(key)
-        s.sign_outgoing = True
-        s.allow_unsigned_callback = None       # unsigned or badly signed messages are rejected
-        s.link_id = int(link_id)
         if timestamp is None:                  # 10 us units since 2015-01-01 (MAVLink spec)
             timestamp = int(max(time.time() - MAVLINK_SIGNING_EPOCH_UNIX_S, 0) * 1e5)
-        s.timestamp = int(timestamp)
+        # signature verified before the replay state (protocol.signing); unsigned or badly
+        # signed messages are rejected, the vehicle's heartbeat included
+        self.signing = SigningStreams(bytes(key), int(timestamp))
+        self.mav.signing.timestamp = int(timestamp)
+        self.mav.use_signing(self.signing, int(link_id), None)
 
     # ---- sending ---------------------------------------------------------------------------
     def _time_boot_ms(self, now_s: float) -> int:
@@ -228,6 +233,8 @@ class PymavlinkLink(AutopilotLink):
                     continue
                 if (src_sys, src_comp) != target:
                     stats["foreign_messages"] += 1
+                    if mid in _COMMANDING:
+                        self._on_foreign_command(now_s, data, m, src_sys, src_comp)
                     continue
                 n_ours += 1
                 if mid in _TELEMETRY_SET:
@@ -270,8 +277,26 @@ class PymavlinkLink(AutopilotLink):
         """COMMAND_ACK (its MAVLink 2 extensions target_system/target_component/progress are 0
         when the sender left them out: pymavlink and wire.decode restore truncated fields)."""
         if m.target_system not in (0, self.mav.srcSystem) or m.target_component not in (0, self.mav.srcComponent):
-            return                             # somebody else's ack (another GCS on the same link)
+            # somebody else's ack: the autopilot answered a command from another source
+            self._note_foreign(now_s, m.target_system, m.target_component, "ack")
+            return
         self.commands.on_ack(now_s, m.command, m.result, m.progress)
+
+    def _on_foreign_command(self, now_s: float, data: bytes, m, src_sys: int, src_comp: int) -> None:
+        """A command or setpoint from another source on this link: noted if it is for our autopilot."""
+        msg = wire.decode(data, m) if type(m) is wire.Frame else m     # every _COMMANDING type has target_system
+        if msg.target_system in (0, self.target_sysid):
+            self._note_foreign(now_s, src_sys, src_comp, "command")
+
+    def _note_foreign(self, now_s: float, sysid: int, compid: int, evidence: str) -> None:
+        key = (int(sysid), int(compid))
+        f = self._foreign.get(key)
+        if f is None:
+            f = self._foreign[key] = ForeignSource(key[0], key[1], now_s, now_s, 0, evidence)
+        f.last_t_s, f.count, f.evidence = now_s, f.count + 1, evidence
+
+    def foreign_sources(self) -> list[ForeignSource]:
+        return sorted(self._foreign.values(), key=lambda f: (f.first_t_s, f.sysid, f.compid))
 
     def _on_heartbeat(self, now_s: float, m) -> None:
         if m.autopilot == M.MAV_AUTOPILOT_INVALID:
