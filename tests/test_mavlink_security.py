@@ -143,7 +143,7 @@ def test_frames_without_a_valid_signature_are_refused(make_frame):
     peer.tr.write(make_frame())
     t = run(ep, peer, 0.0, 0.02)
     assert _arm_calls(bank) == 0 and acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == []
-    assert ep.stats.rx_bad_signature + ep.stats.rx_bad_frames >= 1
+    assert (ep.stats.rx_bad_signature, ep.stats.rx_bad_frames) == (1, 0)
     peer.tr.write(_arm(_signer()))                                # the real client still gets through
     run(ep, peer, t, 0.02)
     assert _arm_calls(bank) == 1 and acks(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == [(0, 0)]
@@ -167,6 +167,20 @@ def test_setup_signing_is_refused_on_an_untrusted_link():
     peer.tr.write(_arm(_signer(timestamp=T0 + 2000)))             # the old one still does
     run(ep, peer, t, 0.02)
     assert _arm_calls(bank) == 1
+
+
+def test_setup_signing_cannot_switch_signing_on_from_the_network():
+    """An unsigned vehicle refuses SETUP_SIGNING on its ordinary links too: else anyone could set
+    a key of their own and lock the operator out."""
+    bank = FakeBank()
+    veh, end = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, veh, HOME)
+    intruder = M.MAVLink(None, 77, 190)
+    end.write(_setup_signing(intruder, bytes(range(50, 82)), T0 + 5000))
+    t = run(ep, Peer(end), 0.0, 0.02)
+    end.write(_arm(M.MAVLink(None, 245, 190)))
+    run(ep, Peer(end), t, 0.02)
+    assert not ep.signed and ep.stats.setup_signing_refused == 1 and _arm_calls(bank) == 1
 
 
 def test_setup_signing_on_the_trusted_link_changes_the_key():
