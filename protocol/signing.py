@@ -194,8 +194,8 @@ def exposure_warning(host: str, signed: bool, what: str = "MAVLink link") -> Opt
     None on loopback."""
     if not open_to_network(host):
         return None
+    where = f"warning: {what} on {host or '0.0.0.0'}:"
     if signed:
-        return (f"warning: {what} on {host or '0.0.0.0'} is reachable from the network; it is signed, "
-                f"so only holders of the key can command it")
-    return (f"warning: {what} on {host or '0.0.0.0'} is open to the network and unsigned: anyone who can "
-            f"reach it can command the vehicle (set a signing key)")
+        return f"{where} reachable from the network; signed, so only holders of the key can command"
+    return (f"{where} open to the network and unsigned; anyone who can reach it can command "
+            f"the vehicle (set a signing key)")

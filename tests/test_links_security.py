@@ -97,3 +97,26 @@ def test_exposure_warning_only_off_loopback():
 def test_link_key_must_be_32_bytes():
     with pytest.raises(ValueError, match="32 bytes"):
         open_link("memory://", SYSID, transport=MemoryTransport.pair()[1], signing_key=b"short")
+
+
+def test_wall_clock_companion_and_sim_clock_vehicle_meet():
+    """The companion's default signing clock is the wall clock, years ahead of the simulated
+    vehicle's: the vehicle's first frames are refused as a too-old new stream until it adopts the
+    companion's (verified) timestamp; then the link connects and commands are acknowledged."""
+    from sim.mavlink.endpoint import VehicleEndpoint
+    from test_mavlink_endpoint import HOME as VEHICLE_HOME, FakeBank
+    bank = FakeBank()
+    veh, comp = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, veh, VEHICLE_HOME, signing_key=KEY)
+    link = open_link("memory://", 1, transport=comp, signing_key=KEY)
+    ep.update(0.0)
+    link.poll(0.0)                          # refuses the vehicle's first frames, sends its heartbeat
+    assert not link.connected and link.signing.counts.too_old >= 1
+    cmd = None
+    for k in range(1, 400):                 # the vehicle heartbeats at 1 Hz: connected after 1 s
+        ep.update(k * 0.004)
+        link.poll(k * 0.004)
+        if link.connected and cmd is None:
+            cmd = link.command_arm(k * 0.004)
+    assert cmd is not None and cmd.ok and bank.armed[0]
+    assert ep.signing.counts.bad_signature == 0 and ep.signing.clock >= link.signing.clock - 10 ** 6

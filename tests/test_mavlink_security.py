@@ -248,3 +248,35 @@ def test_command_sources_are_checked():
         VehicleEndpoint(0, FakeBank(), MemoryTransport.pair()[0], HOME, command_sources=[(0, 190)])
     with pytest.raises(ValueError, match="trusted_links"):
         VehicleEndpoint(0, FakeBank(), MemoryTransport.pair()[0], HOME, trusted_links=(1,))
+
+
+def test_cross_link_replay_over_udp_ports():
+    """The issue's setup: the vehicle's offboard and ground-station UDP ports (as swarmlift sitl
+    opens them), a signed arm sent to one and the same datagram replayed to the other by
+    another socket."""
+    import socket
+    import time
+    from sim.mavlink.transport import UdpTransport
+    bank = FakeBank()
+    links = [UdpTransport(0, 9, name="offboard"), UdpTransport(0, 9, name="gcs")]
+    ep = VehicleEndpoint(0, bank, links, HOME, signing_key=KEY)
+    client, attacker = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        def pump(t):
+            for _ in range(20):
+                ep.update(t)
+                t += 0.004
+                time.sleep(0.001)
+            return t
+        frame = _arm(_signer())
+        client.sendto(frame, ("127.0.0.1", links[0].local_port))
+        t = pump(0.0)
+        assert _arm_calls(bank) == 1
+        attacker.sendto(frame, ("127.0.0.1", links[1].local_port))
+        attacker.sendto(frame, ("127.0.0.1", links[0].local_port))
+        pump(t)
+        assert _arm_calls(bank) == 1 and ep.stats.rx_bad_signature == 2 and ep.signing.counts.replayed == 2
+    finally:
+        client.close()
+        attacker.close()
+        ep.close()
