@@ -9,6 +9,9 @@ It holds what two real parties agree on without seeing each other's code:
 - `messages`    sensor message types (LiDAR scan, payload detection, load cell) and their wire format
 - `transport`   the byte-transport contract and the deterministic in-memory transport
 - `constants`   physical and protocol constants (standard gravity, epochs, reflector size)
+- `mav_enums`   MAVLink enum values both ends act on (MAV_RESULT, MAV_LANDED_STATE)
+- `offboard`    SET_POSITION_TARGET_LOCAL_NED type_mask bits and the masks both ends use
+- `signing`     MAVLink 2 signing: keys, replay state per signing stream, verify-before-record
 - `jit_cache`   keeps numba's on-disk caches honest for kernels that compile in other modules' helpers
 
 Nothing here knows about the world's truth or a robot's controller.

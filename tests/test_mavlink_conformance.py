@@ -42,8 +42,8 @@ HOME = (47.397742, 8.545594, 488.0)
 MISSION = f"""
 name: conformance
 seed: 11
-physics_rate_hz: 250          # the lowest rates the schema allows (whole ratios down to the 50 Hz control rate)
-autopilot_rate_hz: 250
+physics_rate_hz: 250          # the lowest rates the schema allows: halves the CPU per sim second
+autopilot_rate_hz: 125
 home: {{lat_deg: {HOME[0]}, lon_deg: {HOME[1]}, alt_m: {HOME[2]}}}
 world: {{wind: {{speed_m_s: 0.0, turbulence: none}}}}
 payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1]}}
