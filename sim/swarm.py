@@ -159,12 +159,14 @@ class SimulatedSwarm:
     @classmethod
     def sitl(cls, mission: Mission, seed: int | None = None, *, base_port: int = 14540,
              gcs_port: int | None = None, bind: str = "127.0.0.1", signing_key: bytes | None = None,
-             sensor_rate_hz: float | None = None) -> SimulatedSwarm:
+             sensor_rate_hz: float | None = None,
+             command_sources: Sequence[tuple[int | None, int]] | None = None) -> SimulatedSwarm:
         """UDP endpoints on PX4 SITL's ports (sim/mavlink/transport.px4_sitl_ports): per vehicle
         an offboard-API link (the one a link loss cuts) and a GCS link. One tick per autopilot
         period; sensor frames at sensor_rate_hz (default: sensors.rate_hz, else the control rate).
         One autopilot tick of physics runs before the first tick, so the first telemetry carries
-        an estimate."""
+        an estimate. command_sources: None (anyone may command, as PX4) or the (system, component)
+        ids each vehicle obeys; system None stands for that vehicle's own id (its companion)."""
         n = mission.robot_count
         check_port_plan(n, base_port, gcs_port)
         seed = mission.seed if seed is None else int(seed)
@@ -183,7 +185,9 @@ class SimulatedSwarm:
             events = MissionEvents(mission.events, world, gates)
             endpoints = [VehicleEndpoint(i, bank, [gates[i], gcs[i]], mission.home, events.gripper,
                                          signing_key=signing_key, gnss_accuracy_m=mission.sensors.gnss_noise_m,
-                                         sysid=mavlink_sysid(i + 1))
+                                         sysid=mavlink_sysid(i + 1),
+                                         command_sources=None if command_sources is None else
+                                         [(mavlink_sysid(i + 1) if s is None else s, c) for s, c in command_sources])
                          for i in range(n)]
             sensors = _sensors(mission, world, seed)
             tick_hz = 1.0 / (world.dt_s * world.ap_every)

@@ -42,8 +42,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensor-rate", type=float, default=None,
                    help="sensor frames per second per robot (default: the mission's sensors.rate_hz, "
                         "else its control rate)")
+    p.add_argument("--signing-key-file", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits or 32 raw bytes): unsigned commands and "
+                        "setpoints are refused; default: the SWARMLIFT_SIGNING_KEY environment variable, else unsigned")
     p.add_argument("--signing-key", default=None,
-                   help="MAVLink 2 signing key, 64 hex digits: unsigned commands/setpoints are refused")
+                   help="(deprecated: visible in the process list) signing key as 64 hex digits")
+    p.add_argument("--command-source", action="append", default=None, metavar="SYS:COMP",
+                   help="accept commands and setpoints only from this MAVLink (system, component); SYS 'k' is "
+                        "the vehicle's own id (its companion: k:191); repeatable (default: anyone, as PX4)")
     p.add_argument("--status-every", type=float, default=5.0, help="wall seconds between status lines (0: off)")
     p.add_argument("--summary", default=None, metavar="FILE",
                    help="on stop, write a JSON summary (final payload and robots, tensions, delivery error, "
@@ -59,16 +65,26 @@ class _Stop:
         self.flag, self.signal = True, signum
 
 
-def _parse_key(text):
-    if text is None:
+def _load_key(args):
+    from protocol.signing import load_key, parse_key
+    if args.signing_key is not None:
+        return parse_key(args.signing_key, "--signing-key")
+    return load_key(args.signing_key_file)
+
+
+def _parse_sources(items):
+    """--command-source values -> [(system id, or None for the vehicle's own id, component id)]."""
+    if items is None:
         return None
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        raise ValueError("--signing-key must be 64 hex digits") from None
-    if len(key) != 32:
-        raise ValueError(f"--signing-key must be 64 hex digits (32 bytes), got {len(key)} bytes")
-    return key
+    out = []
+    for item in items:
+        sysid, sep, compid = item.partition(":")
+        if not sep or not (sysid.isdigit() or sysid == "k") or not compid.isdigit():
+            raise ValueError(f"--command-source {item!r}: expected SYS:COMP, e.g. k:191 or 255:190")
+        if (sysid != "k" and not 1 <= int(sysid) <= 255) or not 0 <= int(compid) <= 255:
+            raise ValueError(f"--command-source {item!r}: system 1..255 (or k), component 0..255")
+        out.append((None if sysid == "k" else int(sysid), int(compid)))
+    return out
 
 
 class SitlRunner:
@@ -77,13 +93,14 @@ class SitlRunner:
     told, so a release opens the world's gripper."""
 
     def __init__(self, mission, *, seed=None, base_port=14540, gcs_port=None, bind="127.0.0.1",
-                 sensor_rate_hz=None, signing_key=None):
+                 sensor_rate_hz=None, signing_key=None, command_sources=None):
         # imported here: `swarmlift --help` does not load the simulator
         from sim.swarm import SimulatedSwarm
 
         self.mission = mission
         self.swarm = SimulatedSwarm.sitl(mission, seed, base_port=base_port, gcs_port=gcs_port, bind=bind,
-                                         signing_key=signing_key, sensor_rate_hz=sensor_rate_hz)
+                                         signing_key=signing_key, sensor_rate_hz=sensor_rate_hz,
+                                         command_sources=command_sources)
         self.ports = self.swarm.ports
         self.remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
         try:
@@ -176,7 +193,8 @@ def run(args) -> int:
 
     try:
         mission = load_mission(args.mission)
-        key = _parse_key(args.signing_key)
+        key = _load_key(args)
+        sources = _parse_sources(args.command_source)
         if not args.speed > 0:
             raise ValueError("--speed must be > 0")
     except (MissionError, ValueError, OSError) as err:
@@ -188,12 +206,18 @@ def run(args) -> int:
     try:
         try:
             runner = SitlRunner(mission, seed=args.seed, base_port=args.base_port, gcs_port=args.gcs_port,
-                                bind=args.bind, sensor_rate_hz=args.sensor_rate, signing_key=key)
+                                bind=args.bind, sensor_rate_hz=args.sensor_rate, signing_key=key,
+                                command_sources=sources)
         except (ValueError, OSError, RuntimeError) as err:
             print(f"swarmlift sitl: {err}", file=sys.stderr)
             return 2
+        from protocol.signing import exposure_warning, key_id
+        warning = exposure_warning(args.bind, key is not None, "swarmlift sitl's vehicle links")
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
         print(f"swarmlift sitl: mission {mission.name!r}, {mission.robot_count} vehicles, speed {args.speed:g}, "
-              f"bind {args.bind}{', signed' if key else ''}", flush=True)
+              f"bind {args.bind}{f', signed (key id {key_id(key)})' if key else ''}"
+              f"{', commands only from ' + ' '.join(args.command_source) if sources else ''}", flush=True)
         print(runner.describe(), flush=True)
         print("ready", flush=True)
         runner.run_until(stop, args.speed, args.duration, args.status_every)

@@ -253,3 +253,21 @@ def test_accepted_release_is_forced_open_after_the_grace_time():
     assert [e.type for e in ev.log] == ["release", "gripper_forced"] and ev.log[1].t_s == 3.0
     ev.gripper(1, True)                                      # the endpoints' callback: logged with the world time
     assert ev.log[-1] == EventRecord(0.0, "gripper_open", 2, {"by": "MAVLink"}) and not w.attached[1]
+
+
+def test_sitl_command_sources_name_each_vehicles_own_companion():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    base = 20000 + s.getsockname()[1] % 20000
+    s.close()
+    sw = SimulatedSwarm.sitl(mission_with(), base_port=base, command_sources=[(None, 191), (255, 190)])
+    try:
+        assert [sorted(ep.command_sources) for ep in sw.endpoints] == \
+            [[(k, 191), (255, 190)] for k in (1, 2, 3)]
+    finally:
+        sw.close()
+    sw = SimulatedSwarm.sitl(mission_with(), base_port=base)
+    try:
+        assert all(ep.command_sources is None for ep in sw.endpoints)        # default: anyone, as PX4
+    finally:
+        sw.close()
