@@ -25,21 +25,28 @@ class Phase(str, enum.Enum):
     DONE = "done"                  # landed (or disarmed)
 
 
-@dataclass
+@dataclass(slots=True)
 class AgentStatus:
-    """What the recorder and telemetry read (ENU, mission frame, SI)."""
+    """What the runner, the recorder and telemetry read (ENU, mission frame, SI). The runner reads
+    `phase`, `position_ref_m`, `virtual_node_m`, `payload_ref_m` (each (3,) or None), `events`
+    and `done`; the rest is telemetry."""
     robot: int
+    attached: bool                                    # cable hooked on (as this stack believes)
     phase: Phase = Phase.INIT
     t_mission_s: float = float("nan")
-    mode: str = "UNKNOWN"
-    goal: str = "wait"
-    attached: bool = True
+    mode: str = "UNKNOWN"                             # the autopilot's flight mode (link telemetry)
+    goal: str = "wait"                                # the reference's current goal kind
     reference: Optional[ReferenceSample] = None
     payload_ref_m: Optional[np.ndarray] = None
-    position_ref_m: Optional[np.ndarray] = None      # this robot's design slot under the reference
+    position_ref_m: Optional[np.ndarray] = None       # this robot's design slot under the reference
     virtual_node_m: Optional[np.ndarray] = None
     tension_n: float = float("nan")
     tension_nominal_n: float = float("nan")
     a_cmd_m_s2: Optional[np.ndarray] = None
     saturated: bool = False
-    events: list = field(default_factory=list)      # (t_s, text) phase changes and reactions
+    events: list[tuple[float, str]] = field(default_factory=list)   # (t_s, text): phase changes, reactions
+
+    @property
+    def done(self) -> bool:
+        """The stack has finished (landed or disarmed): the runner may stop."""
+        return self.phase == Phase.DONE

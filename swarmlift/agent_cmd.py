@@ -66,7 +66,6 @@ def run(args) -> int:
     sensors = args.sensors or f"udpin://127.0.0.1:{15540 + k - 1}"
     from flightstack.agent import Agent
     from flightstack.link import open_link
-    from flightstack.phases import Phase
     try:
         link = open_link(connect, k)
         sock = _sensor_socket(sensors)
@@ -95,15 +94,15 @@ def run(args) -> int:
                 last_print = now
                 print(f"robot {k} t={st.t_mission_s:7.2f} {st.phase.value:14s} mode={st.mode:8s} "
                       f"goal={st.goal:8s} T={st.tension_n:5.1f} N frames={stats['frames']}", flush=True)
-            if st.phase == Phase.DONE:
+            if st.done:
                 return 0
             next_t += period
             time.sleep(max(0.0, next_t - time.monotonic()))
             if time.monotonic() - next_t > 1.0:        # fell far behind: do not try to catch up
                 next_t = time.monotonic()
-        return 0 if agent.phase == Phase.DONE else 1
+        return 0 if agent.status.done else 1
     finally:
         for s, h in zip((signal.SIGINT, signal.SIGTERM), old):
             signal.signal(s, h)
         sock.close()
-        link.close()
+        agent.close()

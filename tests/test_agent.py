@@ -8,6 +8,7 @@ from flightstack.agent import Agent
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.perception.facade import PerceptionOutput
 from flightstack.phases import Phase
+from flightstack.plan import build_plan
 from tests.pointmass import make_mission
 
 EPOCH = 1_735_689_600.0
@@ -127,9 +128,7 @@ def make_agent(**kw):
 
 
 def _stub(m):
-    from flightstack.control import design_for
-    from flightstack.control.dissipative import resolve_gains
-    return StubPerception(design_for(m, resolve_gains(m, 1)), 0, m)
+    return StubPerception(build_plan(m, 1).design, 0, m)
 
 
 def run(agent, link, t0, t1, dt=0.02, hook=None):
@@ -151,7 +150,7 @@ def test_start_up_to_transport_then_release_clear_and_land():
              Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR, Phase.LAND, Phase.DONE]
     assert seen == order
     # take-off altitude: just below taut cables (design height - takeoff_slack)
-    assert abs(a.takeoff_alt_m - (0.125 + a.slot_offset_m[2] - 0.35)) < 1e-9
+    assert abs(a.plan.takeoff_alt_m - (0.125 + a.plan.slot_offset_m[2] - 0.35)) < 1e-9
     names = [c for _, c in link.commands]
     assert names[:3] == ["arm", "takeoff", "offboard"] and "gripper" in names and names[-1] == "land"
     assert link.gripper_open and not link.armed

@@ -1,46 +1,45 @@
 """Outer loops (the dissipative law and the baselines), the ruckig reference and the designed
-formation. `make_controller(mission, robot)` picks the outer loop named by
-`mission.controller.type`; baselines are imported lazily (flightstack/control/baselines.py)."""
+formation. Both factories take the robot's plan (flightstack/plan.py), which holds the one
+formation design: `make_controller(plan)` builds the outer loop named by the mission's
+controller type with `plan.design`, `make_reference(plan)` the reference with its node offset.
+Baselines are imported lazily (flightstack/control/baselines.py)."""
 from __future__ import annotations
 
-import hashlib
+from typing import TYPE_CHECKING
 
 from mission.schema import Mission
 
-_DESIGN_CACHE: dict = {}
+if TYPE_CHECKING:
+    from flightstack.control.design import FormationDesign
+    from flightstack.control.reference import ReferenceGenerator
+    from flightstack.control.types import OuterLoop
+    from flightstack.plan import RobotPlan
 
 
-def design_for(mission: Mission, gains: dict):
-    """FormationDesign of a mission (cached: every robot of a swarm shares the same numbers)."""
+def design_for(mission: Mission, gains: dict) -> "FormationDesign":
+    """The mission's FormationDesign for callers without a plan (tests, tools, and the outer
+    loops' constructors while `design` is optional there). Computed on every call: the flight
+    stack never calls this, it reads `RobotPlan.design`."""
     from flightstack.control.design import formation_design
-    key = (hashlib.sha1(mission.model_dump_json().encode()).hexdigest(), gains["k_ij"], gains["k_track"])
-    d = _DESIGN_CACHE.get(key)
-    if d is None:
-        if len(_DESIGN_CACHE) > 64:
-            _DESIGN_CACHE.clear()
-        d = _DESIGN_CACHE[key] = formation_design(mission, gains["k_ij"], gains["k_track"])
-    return d
+    return formation_design(mission, gains["k_ij"], gains["k_track"])
 
 
-def make_controller(mission: Mission, robot: int):
-    """The OuterLoop robot `robot` (1-based) flies with."""
-    kind = mission.controller.type
+def make_controller(plan: "RobotPlan") -> "OuterLoop":
+    """The OuterLoop robot `plan.robot` flies with, built on `plan.design`."""
+    kind = plan.controller_type
     if kind == "dissipative":
         from flightstack.control.dissipative import DissipativeController
-        return DissipativeController(mission, robot)
+        return DissipativeController(plan.mission, plan.robot, plan.design)
     if kind == "formation":
         from flightstack.control.baselines import FormationController
-        return FormationController(mission, robot)
+        return FormationController(plan.mission, plan.robot, plan.design)
     if kind == "payload_leader":
         from flightstack.control.baselines import PayloadLeaderController
-        return PayloadLeaderController(mission, robot)
+        return PayloadLeaderController(plan.mission, plan.robot, plan.design)
     raise ValueError(f"unknown controller type {kind!r} (dissipative, formation, payload_leader)")
 
 
-def make_reference(mission: Mission, robot: int = 1):
-    """The ruckig reference generator (identical on every robot; `robot` only picks the design
-    gains, which do not change the node offset)."""
-    from flightstack.control.dissipative import resolve_gains
+def make_reference(plan: "RobotPlan") -> "ReferenceGenerator":
+    """The ruckig reference generator (identical on every robot: the node offset is the swarm's)."""
     from flightstack.control.reference import ReferenceGenerator
-    d = design_for(mission, resolve_gains(mission, robot))
-    return ReferenceGenerator(mission, d.node_offset_m)
+    return ReferenceGenerator(plan.mission, plan.design.node_offset_m)
