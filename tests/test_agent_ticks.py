@@ -144,3 +144,40 @@ def test_events_for_other_robots_or_other_kinds_are_not_ours():
     m, link, a = make_agent()
     assert a.on_event(ReleaseEvent(type="release", t_s=5.0, robot=2)) is False
     assert a.on_event(ReleaseEvent(type="release", t_s=5.0, robot=1)) is True
+
+
+def test_join_holds_the_hook_up_point_until_the_cable_is_on_then_flies_the_law():
+    from flightstack.manoeuvres import HookUp
+    m, link, a, rec = _recording_agent(robots_list=[{"attached": False}, {}, {}, {}],
+                                       events=[{"type": "join", "t_s": 20.0, "robot": 1}])
+    hooked = {"on": False}
+    inner = rec.inner.update
+
+    def update(frame, pos, vel=None, t_s=None):
+        out = inner(frame, pos, vel, t_s=t_s)
+        out.attached = hooked["on"]
+        return out
+    rec.inner.update = update
+    run(a, link, 0.0, 20.0)
+    assert a.phase == Phase.TRANSPORT and not a.status.attached
+    assert a.on_event(m.events[0]) is True
+    sent = []
+    link_send = link.send_setpoint
+
+    def spy(now_s, **kw):
+        sent.append((now_s, kw))
+        link_send(now_s, **kw)
+    link.send_setpoint = spy
+    rec.observations = 0
+    t = run(a, link, 20.0, 22.0)
+    hook_up = HookUp(a.plan)
+    assert len(sent) == 100 and all("acceleration_m_s2" not in kw for _, kw in sent)
+    # the last hook-up setpoint: the point for the robot's position and payload estimate of that tick
+    here = link.telemetry.position_m
+    exp = hook_up.setpoint(here, a._perc.payload_position_m).position_m
+    np.testing.assert_allclose(sent[-1][1]["position_m"], exp, atol=1e-12)
+    hooked["on"] = True
+    run(a, link, t, t + 0.3)            # (the stub's cable pulls nothing: keep it short of any reaction)
+    assert a.phase == Phase.TRANSPORT and a.status.attached and any(text == "joined: cable hooked" for _, text in a.status.events), a.status.events[-6:]
+    assert all(kw.get("acceleration_m_s2") is not None for _, kw in sent[100:]) and len(sent) == 115
+    assert rec.observations == 115                  # one per tick, also on the tick the cable came on
