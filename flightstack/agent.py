@@ -38,7 +38,7 @@ from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
-from mission.schema import JoinEvent, Mission, ReleaseEvent
+from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
 from protocol.messages import SensorFrame
 
 if TYPE_CHECKING:      # the perception package is imported when the default one is built
@@ -113,7 +113,7 @@ class Agent:
         """Keep the newest frame; the next step() perceives with it."""
         self._frame = frame
 
-    def on_event(self, event) -> bool:
+    def on_event(self, event: "Event") -> bool:
         """A mission event (mission.schema.Event). True when this stack acts on it: a release
         for this robot (it opens the gripper over MAVLink) or a join while not carrying."""
         if isinstance(event, ReleaseEvent) and event.robot == self.plan.robot:

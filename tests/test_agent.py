@@ -9,6 +9,7 @@ from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.perception.facade import PerceptionOutput
 from flightstack.phases import Phase
 from flightstack.plan import build_plan
+from mission.schema import ReleaseEvent
 from tests.pointmass import make_mission
 
 EPOCH = 1_735_689_600.0
@@ -175,7 +176,7 @@ def test_release_event_mid_flight_opens_gripper_and_leaves_the_formation():
     assert np.linalg.norm(link.pos[:2] - x0[:2]) > 8.0
     assert a.phase == Phase.DONE
     # an event for another robot is not ours
-    assert a.on_event(type("E", (), {"robot": 2, "type": "release"})()) is False
+    assert a.on_event(ReleaseEvent(type="release", t_s=20.0, robot=2)) is False
 
 
 def test_autopilot_failsafe_is_not_fought_without_reentry():
