@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.schema import JoinEvent, Mission, ReleaseEvent
+from mission.schema import JoinEvent, Mission, ReleaseEvent, Robot
 
 MAX_DESIGN_INCLINATION = 0.8   # r / L cap: a design cable never leans more than ~53 deg
 
@@ -27,26 +27,39 @@ def payload_half_height_m(mission: Mission) -> float:
     return pay.radius_m if pay.shape == "sphere" else pay.size_m[2] / 2.0
 
 
+def _mass_kg(mission: Mission, r: Robot) -> float:
+    return mission.controller.vehicle_mass_kg + r.counterweight_kg
+
+
+def _max_thrust_n(mission: Mission, r: Robot) -> float:
+    return mission.controller.vehicle_max_thrust_n * r.thrust_scale
+
+
+def _capability_n(mission: Mission, r: Robot) -> float:
+    g = mission.world.gravity_m_s2
+    return max(0.0, mission.controller.load_thrust_fraction * _max_thrust_n(mission, r) - _mass_kg(mission, r) * g)
+
+
 def robot_mass_kg(mission: Mission, k: int) -> float:
     """m_i of the control law: this robot's own mass (airframe + counterweight), 1-based k."""
-    return mission.controller.vehicle_mass_kg + mission.robot(k).counterweight_kg
+    return _mass_kg(mission, mission.robot(k))
 
 
 def robot_max_thrust_n(mission: Mission, k: int) -> float:
-    return mission.controller.vehicle_max_thrust_n * mission.robot(k).thrust_scale
+    return _max_thrust_n(mission, mission.robot(k))
 
 
 def capability_n(mission: Mission, k: int) -> float:
     """f_max,i: the cable force robot k can carry inside its load thrust budget (N, >= 0).
     Nominal airframe: 0.52 * 88 N - 2.6 kg * g = 20.2 N, i.e. the paper's ~2 kg per robot."""
-    g = mission.world.gravity_m_s2
-    c = mission.controller
-    return max(0.0, c.load_thrust_fraction * robot_max_thrust_n(mission, k) - robot_mass_kg(mission, k) * g)
+    return _capability_n(mission, mission.robot(k))
 
 
-def attach_schedule(mission: Mission):
-    """Initial hooked state (N,) and the planned (t_s, index, attached) changes, in time order."""
-    att = tuple(bool(mission.robot(k).attached) for k in range(1, mission.robot_count + 1))
+def attach_schedule(mission: Mission, robots: list[Robot] | None = None):
+    """Initial hooked state (N,) and the planned (t_s, index, attached) changes, in time order
+    (`robots`: mission.robot(k) for k = 1..N, if the caller has them already)."""
+    robots = robots if robots is not None else [mission.robot(k) for k in range(1, mission.robot_count + 1)]
+    att = tuple(bool(r.attached) for r in robots)
     changes = []
     for ev in sorted(mission.events, key=lambda e: e.t_s):
         if isinstance(ev, ReleaseEvent):
@@ -140,11 +153,12 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     """The mission's designed formation (identical on every robot)."""
     c = mission.controller
     n = mission.robot_count
+    robots = [mission.robot(k) for k in range(1, n + 1)]     # (each call merges the defaults: once)
     hh = payload_half_height_m(mission)
     hb = c.hook_below_robot_m
     start = mission.robot_start_positions()
     rel = start[:, :2] - np.asarray(mission.payload.start_m[:2], dtype=float)
-    length = np.array([mission.robot(k).cable_length_m for k in range(1, n + 1)])
+    length = np.array([rb.cable_length_m for rb in robots])
     r = np.linalg.norm(rel, axis=1)
     az = np.arctan2(rel[:, 1], rel[:, 0])
     r = np.minimum(r, MAX_DESIGN_INCLINATION * length)
@@ -156,13 +170,13 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     node_r = r * rise / v
     l_i0 = (rise - v) * length / v
     q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
-    rng = [mission.robot(k).perception_range_m or mission.sensors.lidar_range_m for k in range(1, n + 1)]
+    rng = [rb.perception_range_m or mission.sensors.lidar_range_m for rb in robots]
     l_i00 = float(np.mean(node_r))
     robots_xy = np.stack([r * np.cos(az), r * np.sin(az)], axis=1)
     l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)), robots_xy)
-    cap = np.array([capability_n(mission, k) for k in range(1, n + 1)])
-    mass = np.array([robot_mass_kg(mission, k) for k in range(1, n + 1)])
-    att0, changes = attach_schedule(mission)
+    cap = np.array([_capability_n(mission, rb) for rb in robots])
+    mass = np.array([_mass_kg(mission, rb) for rb in robots])
+    att0, changes = attach_schedule(mission, robots)
     return FormationDesign(n=n, half_height_m=hh, hook_below_m=hb, node_offset_m=node_offset,
                            cable_length_m=length, radius_m=r, azimuth_rad=az, vertical_m=v,
                            node_radius_m=node_r, l_i0_m=l_i0, l_ij0_m=l_ij0, l_i00_m=l_i00,
