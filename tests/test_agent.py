@@ -8,6 +8,8 @@ from flightstack.agent import Agent
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.perception.facade import PerceptionOutput
 from flightstack.phases import Phase
+from flightstack.plan import build_plan
+from mission.schema import ReleaseEvent
 from tests.pointmass import make_mission
 
 EPOCH = 1_735_689_600.0
@@ -127,9 +129,7 @@ def make_agent(**kw):
 
 
 def _stub(m):
-    from flightstack.control import design_for
-    from flightstack.control.dissipative import resolve_gains
-    return StubPerception(design_for(m, resolve_gains(m, 1)), 0, m)
+    return StubPerception(build_plan(m, 1).design, 0, m)
 
 
 def run(agent, link, t0, t1, dt=0.02, hook=None):
@@ -151,7 +151,7 @@ def test_start_up_to_transport_then_release_clear_and_land():
              Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR, Phase.LAND, Phase.DONE]
     assert seen == order
     # take-off altitude: just below taut cables (design height - takeoff_slack)
-    assert abs(a.takeoff_alt_m - (0.125 + a.slot_offset_m[2] - 0.35)) < 1e-9
+    assert abs(a.plan.takeoff_alt_m - (0.125 + a.plan.slot_offset_m[2] - 0.35)) < 1e-9
     names = [c for _, c in link.commands]
     assert names[:3] == ["arm", "takeoff", "offboard"] and "gripper" in names and names[-1] == "land"
     assert link.gripper_open and not link.armed
@@ -176,7 +176,7 @@ def test_release_event_mid_flight_opens_gripper_and_leaves_the_formation():
     assert np.linalg.norm(link.pos[:2] - x0[:2]) > 8.0
     assert a.phase == Phase.DONE
     # an event for another robot is not ours
-    assert a.on_event(type("E", (), {"robot": 2, "type": "release"})()) is False
+    assert a.on_event(ReleaseEvent(type="release", t_s=20.0, robot=2)) is False
 
 
 def test_autopilot_failsafe_is_not_fought_without_reentry():
