@@ -108,10 +108,6 @@ class Agent:
     def phase(self) -> Phase:
         return self.status.phase
 
-    def close(self) -> None:
-        """Closes the autopilot link."""
-        self.link.close()
-
     # -- inputs --------------------------------------------------------------------------
     def on_sensors(self, frame: SensorFrame) -> None:
         """Keep the newest frame; the next step() perceives with it."""

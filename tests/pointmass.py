@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightstack.control import design_for, make_reference
-from flightstack.control.dissipative import DissipativeController, resolve_gains
+from flightstack.control import make_reference
+from flightstack.control.dissipative import DissipativeController
 from flightstack.control.types import Neighbour, Observation
+from flightstack.plan import build_plan
 from mission.schema import Mission, ReleaseEvent
 
 
@@ -59,10 +60,10 @@ class PointMassSwarm:
         self.lag = lag_s
         self.hte_tau = hover_learning_tau_s
         self.g = mission.world.gravity_m_s2
-        gains = resolve_gains(mission, 1)
-        self.design = d = design_for(mission, gains)
-        self.ctrl = controllers or [DissipativeController(mission, k) for k in range(1, n + 1)]
-        self.ref = make_reference(mission)
+        plans = [build_plan(mission, k) for k in range(1, n + 1)]
+        self.design = d = plans[0].design
+        self.ctrl = controllers or [DissipativeController(mission, p.robot, p.design) for p in plans]
+        self.ref = make_reference(plans[0])
         self.ctrl_every = max(1, int(round(1.0 / (mission.controller.control_rate_hz * dt_s))))
         self.mass = d.mass_kg.copy()
         self.M = mission.payload.mass_kg

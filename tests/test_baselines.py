@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from flightstack.control import make_controller
+from flightstack.plan import build_plan
 from flightstack.control.baselines import (FormationController, PayloadLeaderController, assign_slots,
                                            slot_offsets)
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
@@ -38,8 +39,8 @@ def obs_at(x, neighbours=(), payload=None, force=None, t=1.0):
 
 
 def test_make_controller_builds_the_baselines_by_name():
-    assert isinstance(make_controller(fig5_mission("formation"), 3), FormationController)
-    assert isinstance(make_controller(fig5_mission("payload_leader"), 3), PayloadLeaderController)
+    assert isinstance(make_controller(build_plan(fig5_mission("formation"), 3)), FormationController)
+    assert isinstance(make_controller(build_plan(fig5_mission("payload_leader"), 3)), PayloadLeaderController)
 
 
 def test_slots_follow_the_mission_layout_and_cable_geometry():

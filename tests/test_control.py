@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from flightstack.control import design_for, make_controller
+from flightstack.plan import build_plan
 from flightstack.control.dissipative import (DissipativeController, node_spring_terms, resolve_gains,
                                              saturate, virtual_nodes)
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
@@ -140,8 +141,8 @@ def test_saturation_tilt_and_thrust():
 def test_per_robot_gains_override_and_factory():
     m = make_mission(n=3, controller={"gains": {"k_i": 15.0}}, robots_list=[{}, {"controller": {"k_i": 5.0}}, {}])
     assert resolve_gains(m, 1)["k_i"] == 15.0 and resolve_gains(m, 2)["k_i"] == 5.0
-    assert isinstance(make_controller(m, 2), DissipativeController)
-    assert make_controller(m, 2).gains["k_i"] == 5.0
+    assert isinstance(make_controller(build_plan(m, 2)), DissipativeController)
+    assert make_controller(build_plan(m, 2)).gains["k_i"] == 5.0
 
 
 def test_design_rest_lengths_make_the_ring_an_equilibrium():

@@ -101,7 +101,7 @@ class FakeAgent:
         self.alt = next((g.altitude_m for g in m.goals if g.type == "lift"), 2.0) + 1.6
         self.start = m.robot_start_positions()[k - 1]
         self.crash_at, self.interrupt_at, self.to_release = crash_at, interrupt_at, False
-        self.status = AgentStatus(robot=k, phase=Phase.TRANSPORT)
+        self.status = AgentStatus(robot=k, attached=True, phase=Phase.TRANSPORT)
         self.closed = False
 
     def on_sensors(self, frame):
@@ -282,7 +282,7 @@ def test_existing_output_is_refused(tmp_path):
 
 
 def test_agent_telemetry_reads_the_typed_status():
-    a, b = types.SimpleNamespace(status=AgentStatus(robot=1)), types.SimpleNamespace(status=AgentStatus(robot=2))
+    a, b = types.SimpleNamespace(status=AgentStatus(robot=1, attached=True)), types.SimpleNamespace(status=AgentStatus(robot=2, attached=True))
     a.status.phase, a.status.virtual_node_m = Phase.HOLD_CLEAR, np.array([1.0, 2, 3])
     b.status.position_ref_m, b.status.payload_ref_m = np.array([4.0, 5, 6]), np.array([7.0, 8, 9])
     tel = agent_telemetry([a, b])

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from link_fakes import SYSID, FakePx4, _exchange, _pair
+from link_fakes import SYSID, _exchange, _pair
 from protocol.signing import (KEY_ENV, exposure_warning, key_id, load_key, open_to_network, parse_key)
 from protocol.transport import MemoryTransport
 from flightstack.link import open_link

@@ -7,7 +7,6 @@ One lockstep flight of two robots (recorded once by a module fixture):
 robot 1 alone (cable unhooked), robot 2 hooked to a 2 kg payload by a 2.02 m cable."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from flightstack.control import design_for, make_reference
+from flightstack.plan import build_plan
 from flightstack.control.baselines import FormationController, PayloadLeaderController
 from flightstack.control.dissipative import DissipativeController, resolve_gains
 from flightstack.control.types import Neighbour, Observation
@@ -44,7 +45,7 @@ def bench(n_neighbours: int, repeat: int) -> dict:
     t0 = time.process_time()
     design_for(m, resolve_gains(m, 1))
     out = {"design, once (ms)": (time.process_time() - t0) * 1e3}
-    ref = make_reference(m).sample(20.0)
+    ref = make_reference(build_plan(m, 1)).sample(20.0)
     rng = np.random.default_rng(0)
     pos = m.robot_start_positions() + [0.0, 0.0, 3.0]
     nbs = [Neighbour(k, pos[k] + rng.normal(0, 0.05, 3), rng.normal(0, 0.1, 3)) for k in range(1, n_neighbours + 1)]
@@ -68,7 +69,7 @@ def bench_reference(repeat: int) -> float:
     m = parse_mission(dict(name="bench_ref", payload={"mass_kg": 2.0, "size_m": [0.5, 0.5, 0.3]},
                            robots={"count": 4, "layout": "disc", "spacing_m": 2.0},
                            goals=[{"type": "lift", "altitude_m": 3.0}, {"type": "goto", "position_m": [400.0, 0, 3.0]}]))
-    gen = make_reference(m)
+    gen = make_reference(build_plan(m, 1))
     dt = 1.0 / m.controller.control_rate_hz
     t0 = m.controller.transport_start_s + 30.0
     gen.sample(t0)

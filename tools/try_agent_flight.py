@@ -67,9 +67,9 @@ def main() -> None:
                         for g in agents:
                             s, tr = g.status, g.ctrl.__dict__
                             pp = g._perc.payload_position_m if g._perc is not None else None
-                            print(f"   r{g.robot} {s.phase.value:10s} z={g.link.telemetry.position_m[2]:5.2f} "
+                            print(f"   r{g.plan.robot} {s.phase.value:10s} z={g.link.telemetry.position_m[2]:5.2f} "
                                   f"a={np.round(s.a_cmd_m_s2, 2) if s.a_cmd_m_s2 is not None else None} "
-                                  f"Tp={s.tension_n:5.1f} Tt={tt[g.i] if tt is not None else float('nan'):5.1f} "
+                                  f"Tp={s.tension_n:5.1f} Tt={tt[g.plan.index] if tt is not None else float('nan'):5.1f} "
                                   f"hold={tr.get('_hold_n', 0):5.1f} pay_p={np.round(pp, 2) if pp is not None else None}")
                             lt = tr.get("last_terms")
                             if lt:
