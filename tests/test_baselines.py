@@ -2,14 +2,19 @@
 from __future__ import annotations
 
 import copy
+import json
+import math
+import re
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from flightstack.control import make_controller
+from flightstack.control import design_for, make_controller
 from flightstack.control.baselines import (FormationController, PayloadLeaderController, assign_slots,
                                            slot_offsets)
+from flightstack.control.dissipative import resolve_gains
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from mission.loader import parse_mission
 from swarmlift.campaign.grid import load_grid
@@ -133,3 +138,77 @@ def test_point_mass_closed_loop_carries_the_nominal_payload(method):
     rec_w = PointMassSwarm(m, seed=1, controllers=weak).run(26.0)
     e_w = np.linalg.norm(rec_w["payload_m"] - rec_w["payload_ref_m"], axis=1)[rec_w["t_s"] > 2.0]
     assert np.median(e_w) > 2 * np.median(e)
+
+
+# ---- golden trajectories: scripted steps, outputs recorded before the baselines' rewrite ---------
+# (tests/golden/baselines.json; `python tests/test_baselines.py --record-golden` rewrites it)
+
+GOLDEN = ROOT / "tests" / "golden" / "baselines.json"
+GOLDEN_RTOL = 1e-9
+
+
+def _wiggle(k: int, j: int, amp: float) -> np.ndarray:
+    return amp * np.array([math.sin(0.37 * k + 1.3 * j), math.cos(0.23 * k + 0.7 * j), math.sin(0.11 * k + 2.1 * j)])
+
+
+def golden_scenarios():
+    """(name, controller, steps): each baseline on the Fig. 5 mission with neighbours near, off
+    and far from their slots, appearing and disappearing, a stray track, the payload and the cable
+    force sometimes unknown, and hard reference accelerations (saturation)."""
+    out = []
+    for method, robot in (("formation", 2), ("payload_leader", 3)):
+        m = fig5_mission(method)
+        cls = FormationController if method == "formation" else PayloadLeaderController
+        c = cls(m, robot, design_for(m, resolve_gains(m, robot)))
+        offs = slot_offsets(c.design)
+        steps = []
+        for k in range(120):
+            t = 2.0 + 0.02 * k
+            p_ref = np.array([0.4 * 0.02 * k, 0.0, 3.0])
+            acc = [9.0 * math.sin(0.4 * k), 0.0, 6.0] if 80 <= k < 95 else [0.1 * math.sin(0.1 * k), 0.0, 0.0]
+            ref = ReferenceSample(t, p_ref + [0, 0, c.node_offset_m], np.array([0.4, 0.0, 0.05 * math.cos(0.2 * k)]),
+                                  np.asarray(acc, float), p_ref)
+            pay = p_ref + _wiggle(k, 9, 0.15)
+            amp = 0.1 if k < 40 else 0.6
+            nbs = [Neighbour(100 + j + 20 * (k // 50), pay + offs[j] + _wiggle(k, j, amp), _wiggle(k + 4, j, 0.3))
+                   for j in range(10) if j != robot - 1 and (k // 7 + j) % 4 != 0]
+            if k % 11 == 5:
+                nbs.append(Neighbour(999, pay + [9.0, 9.0, 1.0], np.zeros(3)))        # stray track
+            x = pay + offs[robot - 1] + _wiggle(k, 0, 0.3) + ([2.0, 0, 0] if 60 <= k < 70 else 0.0)
+            o = Observation(t, x, _wiggle(k + 2, 0, 0.4), nbs, None if k % 6 == 1 else pay,
+                            None if k % 4 == 0 else _wiggle(k, 5, 0.2),
+                            None if k % 9 == 2 else np.array([-3.0, 1.0, -9.0]) + _wiggle(k, 7, 1.0),
+                            k < 110)
+            steps.append((o, ref))
+        out.append((method, c, steps))
+    return out
+
+
+def _golden_row(out) -> dict:
+    row = {"acceleration_m_s2": out.acceleration_m_s2}
+    row.update(out.terms)
+    return {k: np.asarray(v, dtype=float).tolist() for k, v in row.items()}
+
+
+def record_golden() -> None:
+    data = {}
+    for name, c, steps in golden_scenarios():
+        rows = [_golden_row(c.compute(o, r)) for o, r in steps]
+        data[name] = {k: [r[k] for r in rows] for k in rows[0]}
+    txt = json.dumps(data, separators=(",", ":"))
+    GOLDEN.write_text(re.sub(r"-?\d+\.\d{13,}(e-?\d+)?", lambda mt: repr(float(f"{float(mt.group()):.13g}")), txt)
+                      + "\n")
+
+
+
+@pytest.mark.parametrize("name", ["formation", "payload_leader"])
+def test_baseline_reproduces_the_golden_trajectory(name):
+    from tests.test_control import golden_mismatch
+    want = json.loads(GOLDEN.read_text())[name]
+    [(_, c, steps)] = [s for s in golden_scenarios() if s[0] == name]
+    rows = [_golden_row(c.compute(o, r)) for o, r in steps]
+    assert golden_mismatch(rows, want, GOLDEN_RTOL) == []
+
+
+if __name__ == "__main__" and "--record-golden" in sys.argv:
+    record_golden()

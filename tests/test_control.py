@@ -3,7 +3,11 @@ closed loops (transport, Theorem 2, unplug-and-play, limited perception, noise/d
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import re
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -460,3 +464,182 @@ def test_formation_baseline_consensus_matches_assign_slots():
         assert out["neighbours_used"] == used and np.allclose(out["consensus"], want, rtol=1e-12, atol=1e-12)
         n_used.add(used)
     assert len(n_used) >= 4          # some out of range or beyond the gate, some all assigned
+
+
+# ---- golden trajectories: scripted steps, outputs recorded from the law before its rewrite -------
+# (tests/golden/dissipative.json; `python tests/test_control.py --record-golden` rewrites it)
+
+GOLDEN = Path(__file__).resolve().parent / "golden" / "dissipative.json"
+GOLDEN_RTOL = 1e-9          # relative to each quantity's own scale in the scenario (see _assert_golden)
+
+
+def _golden_mission(gains=None, **kw):
+    return make_mission(n=5, mass_kg=6.0, controller={"gains": gains or {}},
+                        events=[{"type": "release", "t_s": 3.0, "robot": 1}], **kw)
+
+
+def _wiggle(k: int, j: int, amp: float) -> np.ndarray:
+    """Deterministic, aperiodic-looking offsets (no RNG: the script is the same on any numpy)."""
+    return amp * np.array([math.sin(0.37 * k + 1.3 * j), math.cos(0.23 * k + 0.7 * j), math.sin(0.11 * k + 2.1 * j)])
+
+
+def golden_scenarios():
+    """(name, controller, [(Observation, ReferenceSample), ...]) of the recorded scenarios:
+    hanging payload, neighbours appearing/disappearing (held, re-acquired under new ids, a fallen
+    and a far robot), saturation, lift-off (0 < beta < 1, payload/force sometimes unknown),
+    release (attached -> False at the planned event), and the optional terms (horizontal
+    integral, separation) with repeated clocks and a long gap."""
+    out = []
+
+    def setup(gains=None, robot=1, **kw):
+        m = _golden_mission(gains, **kw)
+        c = DissipativeController(m, robot, design_for(m, resolve_gains(m, robot)))
+        d = c.design
+        hh = d.half_height_m
+        slots = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad),
+                          hh + d.vertical_m + d.hook_below_m], axis=1)
+        return c, d, hh, slots
+
+    def step(c, d, slots, k, t, pay, vel, acc, nb_ids, payload_seen=True, force=(-3.0, 0.5, -12.0),
+             attached=True, pay_ref=None, i=0):
+        pay = np.asarray(pay, float)
+        pay_ref = pay if pay_ref is None else np.asarray(pay_ref, float)
+        ref = ReferenceSample(t, pay_ref + [0, 0, d.node_offset_m], np.asarray(vel, float), np.asarray(acc, float),
+                              pay_ref.copy())
+        nbs = [Neighbour(tid, pay + slots[j] + _wiggle(k, j, 0.08), _wiggle(k + 5, j, 0.2)) for j, tid in nb_ids]
+        f = None if force is None else np.asarray(force, float) + _wiggle(k, 7, 1.5)
+        o = Observation(t, pay + slots[i] + _wiggle(k, 0, 0.1), _wiggle(k + 3, 0, 0.3), nbs,
+                        pay + _wiggle(k, 9, 0.04) if payload_seen else None, np.zeros(3), f, attached)
+        return o, ref
+
+    # hanging payload, all neighbours seen, slow carry east
+    c, d, hh, slots = setup()
+    steps = []
+    for k in range(80):
+        t = 1.0 + 0.02 * k
+        pay = [0.3 * 0.02 * k, 0.0, 3.0]
+        steps.append(step(c, d, slots, k, t, pay, [0.3, 0.0, 0.0], [0.05 * math.sin(0.1 * k), 0, 0],
+                          [(j, 10 + j) for j in range(1, 5)]))
+    out.append(("hanging", c, steps))
+
+    # neighbours appearing / disappearing: held tracks, re-acquired under new ids; a robot fallen
+    # below the payload hook and one beyond any cable are no members
+    c, d, hh, slots = setup()
+    steps = []
+    for k in range(90):
+        t = 1.0 + 0.05 * k
+        pay = [0.0, 0.0, 2.5]
+        ids = [(j, 10 * j + (k // 30)) for j in range(1, 5)
+               if (k // 6 + j) % 3 != 0 and not (j == 4 and 10 <= k < 70)]     # 4: lost > neighbour_hold_s
+        o, r = step(c, d, slots, k, t, pay, [0.0, 0.1, 0.0], [0, 0, 0], ids, payload_seen=k % 4 != 0)
+        if 40 <= k < 60:
+            o.neighbours.append(Neighbour(90, np.array([0.5, 0.5, 0.3]), np.zeros(3)))          # fallen
+            o.neighbours.append(Neighbour(91, np.array([6.0, 0.0, 4.0]), np.zeros(3)))          # far away
+        steps.append((o, r))
+    out.append(("neighbours_flicker", c, steps))
+
+    # saturation: hard reference accelerations on a weak robot
+    c, d, hh, slots = setup(robots_list=[{"thrust_scale": 0.7}, {}, {}, {}, {}])
+    steps = []
+    for k in range(60):
+        t = 1.0 + 0.02 * k
+        acc = [8.0 * math.sin(0.3 * k), 6.0 * math.cos(0.2 * k), 12.0 * math.sin(0.5 * k)]
+        steps.append(step(c, d, slots, k, t, [0.0, 0.0, 3.0], [0.5, 0.0, 0.2], acc,
+                          [(j, 10 + j) for j in range(1, 5)]))
+    out.append(("saturation", c, steps))
+
+    # lift-off: the reference payload rises off the ground (beta 0 -> 1); payload and force
+    # sometimes unknown
+    c, d, hh, slots = setup()
+    steps = []
+    for k in range(70):
+        t = 1.0 + 0.02 * k
+        z = hh + max(0.0, 0.01 * (k - 10))
+        steps.append(step(c, d, slots, k, t, [0.0, 0.0, z], [0.0, 0.0, 0.5 if k >= 10 else 0.0], [0, 0, 0.1],
+                          [(j, 10 + j) for j in range(1, 5)], payload_seen=k % 5 != 2,
+                          force=None if k % 7 == 3 else (-2.0, 0.3, -8.0)))
+    out.append(("liftoff", c, steps))
+
+    # release: robot 1 opens its hook at the planned t = 3 s (nominal share drops to 0)
+    c, d, hh, slots = setup()
+    steps = []
+    for k in range(60):
+        t = 2.4 + 0.02 * k
+        steps.append(step(c, d, slots, k, t, [0.0, 0.0, 3.0], [0.0, 0.0, 0.0], [0, 0, 0],
+                          [(j, 10 + j) for j in range(1, 5)], attached=t < 3.0,
+                          force=(-3.0, 0.5, -12.0) if t < 3.0 else None))
+    out.append(("release", c, steps))
+
+    # optional terms on: horizontal integral, separation (neighbours closer than 1.2 x spacing);
+    # repeated clocks (dt = 0) and a 0.3 s gap; robot 3 of 5
+    c, d, hh, slots = setup({"tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2}, robot=3)
+    steps = []
+    t = 1.0
+    for k in range(60):
+        t += 0.0 if k % 9 == 4 else (0.3 if k == 30 else 0.02)
+        steps.append(step(c, d, slots, k, t, [0.1, -0.1, 3.0], [0.0, 0.0, 0.0], [0, 0, 0],
+                          [(j, 10 + j) for j in (0, 1, 3, 4)], i=2, pay_ref=[0.0, 0.0, 3.05]))
+    out.append(("optional_terms", c, steps))
+    return out
+
+
+GOLDEN_KEYS = ("acceleration_m_s2", "virtual_node_m", "spring_nodes", "damping_nodes", "friction", "separation",
+               "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated", "centre_shift_m", "k_d",
+               "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_i_m", "tension_n", "tension_nominal_n",
+               "neighbours_used", "saturated")
+
+
+def _golden_row(out) -> dict:
+    row = {"acceleration_m_s2": out.acceleration_m_s2, "virtual_node_m": out.virtual_node_m}
+    row.update({k: out.terms[k] for k in GOLDEN_KEYS[2:]})
+    return {k: np.asarray(v, dtype=float).tolist() for k, v in row.items()}
+
+
+def record_golden() -> None:
+    data = {}
+    for name, c, steps in golden_scenarios():
+        rows = [_golden_row(c.compute(o, r)) for o, r in steps]
+        data[name] = {k: [r[k] for r in rows] for k in GOLDEN_KEYS}
+    GOLDEN.parent.mkdir(exist_ok=True)
+    txt = json.dumps(data, separators=(",", ":"), default=float)
+    GOLDEN.write_text(re.sub(r"-?\d+\.\d{13,}(e-?\d+)?", lambda mt: repr(float(f"{float(mt.group()):.13g}")), txt)
+                      + "\n")
+
+
+
+def golden_mismatch(rows: list[dict], want: dict, rtol: float = GOLDEN_RTOL) -> list[str]:
+    """Keys whose recorded values differ by more than rtol x the quantity's largest magnitude in
+    the scenario (floor 1e-3: terms that stay ~0 must stay ~0); flags and counts exactly."""
+    bad = []
+    for key, w in want.items():
+        w = np.asarray(w, dtype=float)
+        g = np.asarray([r[key] for r in rows], dtype=float)
+        if key in ("neighbours_used", "saturated"):
+            ok = np.array_equal(g, w)
+        else:
+            ok = g.shape == w.shape and bool(np.all(np.abs(g - w) <= rtol * max(float(np.max(np.abs(w))), 1e-3)))
+        if not ok:
+            bad.append(key)
+    return bad
+
+
+@pytest.mark.parametrize("name", ["hanging", "neighbours_flicker", "saturation", "liftoff", "release",
+                                  "optional_terms"])
+def test_law_reproduces_the_golden_trajectory(name):
+    want = json.loads(GOLDEN.read_text())[name]
+    [(_, c, steps)] = [s for s in golden_scenarios() if s[0] == name]
+    rows = [_golden_row(c.compute(o, r)) for o, r in steps]
+    assert golden_mismatch(rows, want) == []
+
+
+def test_golden_tolerance_catches_a_small_regression():
+    """The tolerance is tight: a 1e-6 relative change of one gain is caught."""
+    want = json.loads(GOLDEN.read_text())["hanging"]
+    [(_, c, steps)] = [s for s in golden_scenarios() if s[0] == "hanging"]
+    c.gains["k_i"] *= 1.0 + 1e-6
+    rows = [_golden_row(c.compute(o, r)) for o, r in steps]
+    assert "acceleration_m_s2" in golden_mismatch(rows, want)
+
+
+if __name__ == "__main__" and "--record-golden" in sys.argv:
+    record_golden()
