@@ -61,7 +61,8 @@ class PointMassSwarm:
         self.g = mission.world.gravity_m_s2
         gains = resolve_gains(mission, 1)
         self.design = d = design_for(mission, gains)
-        self.ctrl = controllers or [DissipativeController(mission, k) for k in range(1, n + 1)]
+        self.ctrl = controllers or [DissipativeController(mission, k, design_for(mission, resolve_gains(mission, k)))
+                                   for k in range(1, n + 1)]
         self.ref = make_reference(mission)
         self.ctrl_every = max(1, int(round(1.0 / (mission.controller.control_rate_hz * dt_s))))
         self.mass = d.mass_kg.copy()

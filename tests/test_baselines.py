@@ -28,6 +28,10 @@ def fig5_mission(method="formation", **controller):
     return parse_mission(d)
 
 
+def make(cls, m, k, **kw):
+    return cls(m, k, design_for(m, resolve_gains(m, k)), **kw)
+
+
 def still_ref(ctrl, p_ref=(0.0, 0.0, 3.0)):
     p_ref = np.asarray(p_ref, dtype=float)
     q0 = p_ref + [0.0, 0.0, ctrl.node_offset_m]
@@ -49,7 +53,7 @@ def test_make_controller_builds_the_baselines_by_name():
 
 def test_slots_follow_the_mission_layout_and_cable_geometry():
     m = fig5_mission()
-    c = FormationController(m, 1)
+    c = make(FormationController, m, 1)
     o = slot_offsets(c.design)
     assert np.allclose(np.hypot(o[:, 0], o[:, 1]), 1.6)
     assert np.allclose(np.degrees(np.arctan2(o[:, 1], o[:, 0]))[:3], [0, 36, 72])
@@ -58,7 +62,7 @@ def test_slots_follow_the_mission_layout_and_cable_geometry():
 
 
 def test_neighbours_are_matched_to_slots_without_identity():
-    offs = slot_offsets(FormationController(fig5_mission(), 1).design)
+    offs = slot_offsets(make(FormationController, fig5_mission(), 1).design)
     rng = np.random.default_rng(3)
     i = 4
     order = rng.permutation([j for j in range(10) if j != i])[:6]
@@ -72,7 +76,7 @@ def test_neighbours_are_matched_to_slots_without_identity():
 
 def test_formation_feedback_signs_and_magnitudes():
     m = fig5_mission()
-    c = FormationController(m, 1)
+    c = make(FormationController, m, 1)
     ref = still_ref(c)
     slots = ref.q0_m + c.d
     nbs = slots[1:]
@@ -86,14 +90,14 @@ def test_formation_feedback_signs_and_magnitudes():
     out = c.compute(obs_at(slots[0], nbs + [0, 1.0, 0]), ref)
     assert out.terms["consensus"][1] == pytest.approx(9 * g.k_c) and np.allclose(out.terms["tracking"], 0)
     # limited perception: only neighbours within range count
-    c_short = FormationController(fig5_mission(), 1)
+    c_short = make(FormationController, fig5_mission(), 1)
     c_short.range_m = 1.2
     assert c_short.compute(obs_at(slots[0], nbs), ref).terms["neighbours_used"] == 2
 
 
 def test_payload_leader_shifts_its_slot_by_the_payload_error():
     m = fig5_mission("payload_leader")
-    c = PayloadLeaderController(m, 2)
+    c = make(PayloadLeaderController, m, 2)
     ref = still_ref(c, (5.0, 0.0, 3.0))
     slot = ref.payload_ref_m + c.offsets[1]
     a = c.compute(obs_at(slot, payload=ref.payload_ref_m), ref).acceleration_m_s2
@@ -109,7 +113,7 @@ def test_payload_leader_shifts_its_slot_by_the_payload_error():
 
 def test_cable_force_feed_forward_is_horizontal_and_setpoints_are_saturated():
     m = fig5_mission("payload_leader")
-    c = PayloadLeaderController(m, 1)
+    c = make(PayloadLeaderController, m, 1)
     ref = still_ref(c)
     slot = ref.payload_ref_m + c.offsets[0]
     out = c.compute(obs_at(slot, payload=ref.payload_ref_m, force=[-4.0, 0.0, -5.0]), ref)
@@ -126,14 +130,14 @@ def test_point_mass_closed_loop_carries_the_nominal_payload(method):
     from pointmass import PointMassSwarm
     m = fig5_mission(method)
     cls = FormationController if method == "formation" else PayloadLeaderController
-    sim = PointMassSwarm(m, seed=1, controllers=[cls(m, k) for k in range(1, 11)])
+    sim = PointMassSwarm(m, seed=1, controllers=[make(cls, m, k) for k in range(1, 11)])
     rec = sim.run(26.0)
     e = np.linalg.norm(rec["payload_m"] - rec["payload_ref_m"], axis=1)[rec["t_s"] > 2.0]
     assert np.median(e) < 0.4 and e.max() < 1.5
     assert np.linalg.norm(rec["payload_m"][-1] - [10.0, 0.0, 3.0]) < 0.5       # delivered to the goto point
     assert rec["tension_n"][-50:].mean() > 3.0                                  # every robot carries a share
     # a strawman check: with the feedback switched off the same baseline must do much worse
-    weak = [cls(m, k, **({"k_t": 0.05, "c_t": 0.3, "k_c": 0.0} if method == "formation"
+    weak = [make(cls, m, k, **({"k_t": 0.05, "c_t": 0.3, "k_c": 0.0} if method == "formation"
                          else {"k_p": 0.05, "k_d": 0.3, "k_e": 0.0})) for k in range(1, 11)]
     rec_w = PointMassSwarm(m, seed=1, controllers=weak).run(26.0)
     e_w = np.linalg.norm(rec_w["payload_m"] - rec_w["payload_ref_m"], axis=1)[rec_w["t_s"] > 2.0]

@@ -13,13 +13,37 @@ import numpy as np
 import pytest
 
 from flightstack.control import design_for, make_controller
-from flightstack.control.dissipative import (DissipativeController, node_spring_terms, resolve_gains,
-                                             saturate, virtual_nodes)
+from flightstack.control.dissipative import DissipativeController, resolve_gains
+from flightstack.control.kernels import node_springs, saturate, virtual_node
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from tests.pointmass import Noise, PointMassSwarm, make_mission
 
 Z = 1.0   # the hand-computed configuration hangs 1 m up (payload off the ground)
 GAINS = {"k_ij": 10.0, "c_ij": 6.0, "k_i": 20.0, "c_i": 10.0, "f_c": 4.0, "k_track": 10.0, "c_track": 6.0}
+
+
+def controller(m, k: int = 1) -> DissipativeController:
+    return DissipativeController(m, k, design_for(m, resolve_gains(m, k)))
+
+
+def vnode(p, v, pay, pay_v, h_c, dh_c):
+    """kernels.virtual_node as (q, dq, k_d)."""
+    q, dq = np.empty(3), np.empty(3)
+    k_d = virtual_node(np.asarray(p, float), np.asarray(v, float), np.asarray(pay, float), np.asarray(pay_v, float),
+                       h_c, dh_c, q, dq)
+    return q, dq, k_d
+
+
+def springs(q_i, dq_i, q_e, dq_e, w, k, c, l0):
+    """kernels.node_springs as (spring (3,), damper (3,)) per unit k_d."""
+    sx, sy, dx, dy = node_springs(np.asarray(q_i, float), np.asarray(dq_i, float), np.atleast_2d(q_e).astype(float),
+                                  np.atleast_2d(dq_e).astype(float), np.asarray(w, float), k, c, l0)
+    return np.array([sx, sy, 0.0]), np.array([dx, dy, 0.0])
+
+
+def sat(a, mass_kg, max_thrust_n, tilt_rad, g):
+    ax, ay, az, s = saturate(a[0], a[1], a[2], mass_kg, max_thrust_n, tilt_rad, g)
+    return np.array([ax, ay, az]), s
 
 
 def two_robot_controller():
@@ -29,7 +53,7 @@ def two_robot_controller():
                      controller={"hook_below_robot_m": 0.0, "gains": GAINS, "tilt_max_deg": 80.0})
     d = design_for(m, resolve_gains(m, 1))
     d = dataclasses.replace(d, l_ij0_m=3.0, l_i00_m=1.5, l_i0_m=np.array([1.0, 1.0]))
-    c = DissipativeController(m, 1, design=d)
+    c = DissipativeController(m, 1, d)
     hh = d.half_height_m
     ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, Z + 2.0]), q0_vel_m_s=np.zeros(3),
                           q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, Z - hh]))
@@ -45,11 +69,11 @@ def obs(pos, vel, nb_pos, hh, attached=False, force=None):
 
 
 def test_virtual_node_formula_and_kd():
-    st = virtual_nodes(np.array([1.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5]), np.zeros(3), np.zeros(3), 2.0, 0.0)
-    assert np.allclose(st.q_m, [2.0, 0.0, 2.0])           # cable line extended to h_c
-    assert st.k_d == pytest.approx(0.5)                   # (h_p - h_i)/(h_p - h_c) = -1/-2
+    q, dq, k_d = vnode([1.0, 0.0, 1.0], [0.0, 0.0, 0.5], np.zeros(3), np.zeros(3), 2.0, 0.0)
+    assert np.allclose(q, [2.0, 0.0, 2.0])                # cable line extended to h_c
+    assert k_d == pytest.approx(0.5)                      # (h_p - h_i)/(h_p - h_c) = -1/-2
     # climbing robot: s = (h_c-h)/(h-h_p), ds/dt = -1 -> the node moves inwards at 1 m/s, stays at h_c
-    assert np.allclose(st.dq_m_s, [-1.0, 0.0, 0.0])
+    assert np.allclose(dq, [-1.0, 0.0, 0.0])
 
 
 def test_terms_by_hand_static():
@@ -91,7 +115,7 @@ def test_tension_feed_forward_compensates_pull_and_caps_at_capability():
     assert np.allclose(out.terms["tension_ff"], [3.0, 0.0, 0.0])
     # weak robot: capability f_max = 0.52*88*0.6 - 2.6 g < 2 N: feed-forward capped at f_max
     m = make_mission(n=2, robots_list=[{"thrust_scale": 0.6, "controller": {"tension_ff_z": 1.0}}, {}])
-    weak = DissipativeController(m, 1)
+    weak = controller(m, 1)
     assert weak.f_max_n == pytest.approx(0.52 * 88 * 0.6 - 2.6 * 9.81, abs=1e-6)
     o = Observation(0.0, np.array([1.0, 0, 3.0]), np.zeros(3), [], np.array([0.0, 0, 1.0]), np.zeros(3),
                     np.array([0.0, 0, -20.0]), True)
@@ -101,44 +125,51 @@ def test_tension_feed_forward_compensates_pull_and_caps_at_capability():
 
 
 def test_springs_restore_and_dampers_dissipate():
+    """Per edge: the spring force points towards the rest length (pulls a stretched edge in,
+    pushes a compressed one out, magnitude k |l - l0|), the damper never feeds power into the
+    relative motion, both are horizontal; edges with w = 0 exert nothing."""
     rng = np.random.default_rng(3)
-    for _ in range(200):
-        qi, qj = rng.normal(0, 2, 3), rng.normal(0, 2, (5, 3))
-        dqi, dqj = rng.normal(0, 1, 3), rng.normal(0, 1, (5, 3))
-        w = (rng.random(5) > 0.3).astype(float)
+    n_stretched = n_compressed = 0
+    for _ in range(300):
+        qi, qj = rng.normal(0, 2, 3), rng.normal(0, 2, 3)
+        dqi, dqj = rng.normal(0, 1, 3), rng.normal(0, 1, 3)
         l0 = rng.uniform(0.5, 4.0)
-        sp, dp = node_spring_terms(qi, dqi, qj, dqj, w, 10.0, 6.0, l0)
-        # power of the damper into the relative motion is never positive
-        rel = (dqi - dqj)[:, :2]
-        d = (qi - qj)[:, :2]
-        l2 = np.einsum("ij,ij->i", d, d)
-        per = -6.0 * w * np.einsum("ij,ij->i", d, rel) ** 2 / l2
-        assert np.all(per <= 1e-12)
-        assert sp[2] == 0.0 and dp[2] == 0.0                               # horizontal only
-    # a single spring pulls back when stretched and pushes when compressed
-    for dist, sign in ((5.0, -1), (1.0, +1)):
-        sp, _ = node_spring_terms(np.array([dist, 0, 0.0]), np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)),
-                                  np.ones(1), 10.0, 0.0, 3.0)
-        assert np.sign(sp[0]) == sign and abs(sp[0]) == pytest.approx(10.0 * abs(dist - 3.0))
+        sp, dp = springs(qi, dqi, qj, dqj, [1.0], 10.0, 6.0, l0)
+        d = (qi - qj)[:2]
+        l = float(np.hypot(*d))
+        radial = float(sp[:2] @ d) / l                         # > 0: pushes i away from j
+        assert np.sign(radial) == np.sign(l0 - l) and abs(radial) == pytest.approx(10.0 * abs(l - l0))
+        assert np.allclose(sp[:2] - radial * d / l, 0.0, atol=1e-9)   # along the edge
+        assert float(dp[:2] @ (dqi - dqj)[:2]) <= 1e-12
+        assert sp[2] == 0.0 and dp[2] == 0.0
+        n_stretched += l > l0
+        n_compressed += l < l0
+        zero = springs(qi, dqi, qj, dqj, [0.0], 10.0, 6.0, l0)
+        assert np.all(zero[0] == 0.0) and np.all(zero[1] == 0.0)
+    assert n_stretched > 50 and n_compressed > 50
     # friction and node-robot damper dissipate: random robot states, power <= 0
     c, ref, hh = two_robot_controller()
+    rng = np.random.default_rng(4)
     for _ in range(100):
         v = rng.normal(0, 1, 3)
         out = c.compute(obs([1, 0, 1], v, [-1, 0, 1], hh), ref)
-        st = virtual_nodes(np.array([1.0, 0, 1 + Z]), v, np.array([0, 0, Z]), np.zeros(3), 2.0 + Z, 0.0)
-        assert out.terms["friction"] @ st.dq_m_s <= 1e-12
-        assert out.terms["damping_robot"] @ (v - st.dq_m_s) <= 1e-12
+        _, dq, _ = vnode([1.0, 0, 1 + Z], v, [0, 0, Z], np.zeros(3), 2.0 + Z, 0.0)
+        assert out.terms["friction"] @ dq <= 1e-12
+        assert out.terms["damping_robot"] @ (v - dq) <= 1e-12
+        c.reset()
 
 
 def test_saturation_tilt_and_thrust():
-    a, sat = saturate(np.array([50.0, 0.0, 0.0]), 2.6, 88.0, math.radians(35), 9.81)
-    assert sat
+    a, s_ = sat([50.0, 0.0, 0.0], 2.6, 88.0, math.radians(35), 9.81)
+    assert s_
     s = a + [0, 0, 9.81]
-    assert math.degrees(math.atan2(math.hypot(s[0], s[1]), s[2])) <= 35.0 + 1e-9
-    a, sat = saturate(np.array([0.0, 0.0, 40.0]), 2.6, 88.0, math.radians(35), 9.81)
-    assert sat and (a[2] + 9.81) * 2.6 == pytest.approx(0.9 * 88.0)
-    a, sat = saturate(np.array([0.3, -0.2, 0.1]), 2.6, 88.0, math.radians(35), 9.81)
-    assert not sat and np.allclose(a, [0.3, -0.2, 0.1])
+    assert math.degrees(math.atan2(math.hypot(s[0], s[1]), s[2])) == pytest.approx(35.0)
+    a, s_ = sat([0.0, 0.0, 40.0], 2.6, 88.0, math.radians(35), 9.81)
+    assert s_ and (a[2] + 9.81) * 2.6 == pytest.approx(0.9 * 88.0)
+    a, s_ = sat([0.0, 0.0, -40.0], 2.6, 88.0, math.radians(35), 9.81)
+    assert s_ and a[2] + 9.81 == pytest.approx(0.25 * 9.81)          # never free fall
+    a, s_ = sat([0.3, -0.2, 0.1], 2.6, 88.0, math.radians(35), 9.81)
+    assert not s_ and np.allclose(a, [0.3, -0.2, 0.1])
 
 
 def test_per_robot_gains_override_and_factory():
@@ -150,12 +181,12 @@ def test_per_robot_gains_override_and_factory():
 
 def test_design_rest_lengths_make_the_ring_an_equilibrium():
     m = make_mission(n=5)
-    c = DissipativeController(m, 1)
+    c = controller(m, 1)
     d = c.design
     az = d.azimuth_rad
     q = np.stack([d.node_radius_m * np.cos(az), d.node_radius_m * np.sin(az), np.zeros(5)], axis=1)
-    sp, _ = node_spring_terms(q[0], np.zeros(3), q[1:], np.zeros((4, 3)), np.ones(4), 10.0, 0.0, d.l_ij0_m)
-    sp0, _ = node_spring_terms(q[0], np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1), 10.0, 0.0, d.l_i00_m)
+    sp, _ = springs(q[0], np.zeros(3), q[1:], np.zeros((4, 3)), np.ones(4), 10.0, 0.0, d.l_ij0_m)
+    sp0, _ = springs(q[0], np.zeros(3), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1), 10.0, 0.0, d.l_i00_m)
     assert np.linalg.norm(sp + sp0) < 1e-6
     assert 0.5 * d.node_radius_m[0] < d.l_ij0_m < 2.5 * d.node_radius_m[0]
 
@@ -242,7 +273,7 @@ def test_resting_payload_is_not_a_pendulum():
     """Before lift-off the reference payload rests on the ground: a perceived payload dragged
     towards a robot must not move its virtual node (no chase), and no pull is fed forward."""
     m = make_mission(n=4)
-    c = DissipativeController(m, 1)
+    c = controller(m, 1)
     ref = ReferenceSample(0.0, np.array([0, 0, c.design.node_offset_m + 0.125]), np.zeros(3), np.zeros(3),
                           np.array([0.0, 0.0, 0.125]))
     x = np.array([1.4, 0.0, 0.125 + c.design.robot_altitude_above_payload_m(0)])
@@ -306,7 +337,7 @@ def test_horizontal_integral_grows_along_the_virtual_force_and_is_capped():
     assert np.linalg.norm(out.terms["hold"][:2]) == pytest.approx(cap, rel=1e-6)
     assert float(out.terms["hold"][0]) < 0 and f_virt[0] < 0            # same direction as the force
     c.reset()
-    assert np.allclose(c._hold_hor_n, 0.0)
+    assert np.allclose(c.state["hold_hor_n"], 0.0)
 
 
 def test_robot_below_the_payload_hook_or_beyond_any_cable_is_no_neighbour():
@@ -345,8 +376,8 @@ def test_separation_pushes_apart_only_inside_the_design_fraction():
     c.gains["tau_hor_s"] = 0.0
     assert c.gains["k_sep"] == 0.0                                 # off by default (CONTROL.md)
     c.gains["k_sep"] = 20.0
-    d_sep = c.gains["sep_fraction"] * c._design_spacing_m          # 0.85 x 2 m
-    assert c._design_spacing_m == pytest.approx(2.0)
+    d_sep = c.gains["sep_fraction"] * c.params["design_spacing_m"]   # 0.85 x 2 m
+    assert c.params["design_spacing_m"] == pytest.approx(2.0)
     out = c.compute(_obs_at(0.0, [0.2, 0, 1], [(2, [-0.8, 0, 1])], hh), ref).terms   # 1 m apart
     assert np.allclose(out["separation"], [c.gains["k_sep"] * (d_sep - 1.0), 0, 0])
     c.reset()
@@ -365,7 +396,7 @@ def test_rest_length_uses_the_edges_the_law_sees_robot_distance_not_node_distanc
     assert d.l_ij0_m == pytest.approx(node_spacing, rel=1e-6)     # exact for a ring of neighbours
 
 
-# ---- the compiled law (kernels.dissipative_step) against the numpy law (compute_numpy) ----------
+# ---- properties of the law on random steps ------------------------------------------------------
 
 def _random_steps(c, rng, n_steps):
     """Observations and references around robot 1's design slot: neighbours dropping out and
@@ -389,41 +420,85 @@ def _random_steps(c, rng, n_steps):
                            bool(rng.random() > 0.05)), ref)
 
 
-@pytest.mark.parametrize("gains", [{}, {"tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2}])
-def test_compiled_law_reproduces_the_numpy_law(gains):
+@pytest.mark.parametrize("gains", [{}, {"tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2, "tension_ff_z": 1.0}])
+def test_setpoint_respects_tilt_and_thrust_limits_and_integrals_their_caps(gains):
     m = make_mission(n=5, mass_kg=6.0, controller={"gains": gains},
                      events=[{"type": "release", "t_s": 3.0, "robot": 2}])
-    fast, ref_law = DissipativeController(m, 1), DissipativeController(m, 1)
-    rng = np.random.default_rng(11)
+    c = controller(m, 1)
+    p, g = c.params, float(c.params["gravity_m_s2"])
+    f_max, tan_tilt = c.f_max_n, math.tan(float(p["tilt_max_rad"]))
     n_sat = n_held = 0
-    for o, r in _random_steps(fast, rng, 600):
-        a, b = fast.compute(o, r), ref_law.compute_numpy(o, r)
-        assert np.allclose(a.acceleration_m_s2, b.acceleration_m_s2, rtol=1e-12, atol=1e-12)
-        assert np.allclose(a.virtual_node_m, b.virtual_node_m, rtol=1e-12, atol=1e-12)
-        assert a.terms.keys() == b.terms.keys()
-        for key, v in b.terms.items():
-            assert np.allclose(a.terms[key], v, rtol=1e-12, atol=1e-12), key
-        assert np.allclose(fast._state, ref_law._state, rtol=1e-12, atol=1e-12)
-        assert fast._nb_mem.keys() == ref_law._nb_mem.keys()
-        n_sat += a.terms["saturated"]
-        n_held += len(fast._nb_mem) > len(o.neighbours)
+    for o, r in _random_steps(c, np.random.default_rng(11), 600):
+        out = c.compute(o, r)
+        t = out.terms
+        s = out.acceleration_m_s2 + [0.0, 0.0, g]
+        s_max = 0.9 * float(p["max_thrust_n"]) / t["m_eff"]
+        h = math.hypot(s[0], s[1])
+        assert 0.25 * g - 1e-9 <= s[2] <= s_max + 1e-9
+        assert h <= s[2] * tan_tilt + 1e-9 and h * h + s[2] * s[2] <= s_max * s_max * (1 + 1e-9)
+        raw = t["a_unsaturated"]
+        if not t["saturated"]:
+            assert np.allclose(out.acceleration_m_s2, raw, rtol=0, atol=1e-12 * g)   # (a_z + g) - g
+        else:            # the horizontal direction is kept, only shortened
+            assert abs(raw[0] * s[1] - raw[1] * s[0]) <= 1e-9 * (1 + h * math.hypot(raw[0], raw[1]))
+            assert raw[0] * s[0] + raw[1] * s[1] >= 0.0 and h <= math.hypot(raw[0], raw[1]) + 1e-12
+        assert abs(t["hold"][2]) <= f_max and math.hypot(*t["hold"][:2]) <= 0.5 * f_max * (1 + 1e-12)
+        assert np.all(np.abs(t["centre_shift_m"]) <= 3.0) and -1.0 <= t["yield_m"] <= 1.0
+        assert np.linalg.norm(t["tension_ff"]) <= f_max * (1 + 1e-12)     # capped at capability
+        assert 0.02 <= t["k_d"] <= 1.0
+        n_sat += t["saturated"]
+        n_held += len(c._nb_mem) > len(o.neighbours)
     assert n_sat > 20 and n_held > 20                  # the paths were exercised
     if gains:
-        assert np.any(fast._hold_hor_n != 0.0)
+        assert np.any(c.state["hold_hor_n"] != 0.0)
 
 
-def test_compiled_law_sees_parameters_changed_after_construction():
+def test_symmetric_swarm_gives_zero_net_horizontal_force():
+    """Six robots on the design ring, all pushed out by 0.3 m, turning about the payload at
+    0.2 m/s and pulled by symmetric cables: every robot's horizontal force is the same one
+    rotated by its azimuth (radial inwards here), and they sum to zero."""
+    m = make_mission(n=6)
+    ctrls = [controller(m, k) for k in range(1, 7)]
+    d = ctrls[0].design
+    hh = d.half_height_m
+    pay = np.array([0.5, -0.3, 3.0])
+    ref = ReferenceSample(2.0, pay + [0, 0, d.node_offset_m], np.zeros(3), np.zeros(3), pay.copy())
+    az = d.azimuth_rad
+    radial = np.stack([np.cos(az), np.sin(az), np.zeros(6)], axis=1)
+    tangent = np.stack([-np.sin(az), np.cos(az), np.zeros(6)], axis=1)
+    x = pay + (d.radius_m[:, None] + 0.3) * radial + (hh + d.vertical_m + d.hook_below_m)[:, None] * [0, 0, 1.0]
+    v = 0.2 * tangent
+    f = -3.0 * radial + [0.0, 0.0, -12.0]
+    forces = []
+    for i, c in enumerate(ctrls):
+        nbs = [Neighbour(j, x[j], v[j]) for j in range(6) if j != i]
+        out = c.compute(Observation(2.0, x[i], v[i], nbs, pay.copy(), np.zeros(3), f[i], True), ref)
+        forces.append(out.terms["m_eff"] * (out.terms["a_unsaturated"] - ref.q0_acc_m_s2))
+    forces = np.array(forces)
+    assert np.linalg.norm(forces[:, :2].sum(axis=0)) < 1e-9
+    assert np.all(forces[:, :2] @ [1, 0] != 0.0) or np.all(np.linalg.norm(forces[:, :2], axis=1) > 0.1)
+    inward = -np.einsum("ij,ij->i", forces[:, :2], radial[:, :2])
+    assert np.all(inward > 0.1)                                         # pushed out: pulled back in
+    rot = np.einsum("ij,ij->i", forces[:, :2], tangent[:, :2])
+    assert np.allclose(inward, inward[0], rtol=1e-9) and np.allclose(rot, rot[0], rtol=1e-9, atol=1e-12)
+
+
+def test_parameters_written_after_construction_take_effect():
     m = make_mission(n=5, mass_kg=6.0)
-    fast, ref_law = DissipativeController(m, 1), DissipativeController(m, 1)
-    steps = list(_random_steps(fast, np.random.default_rng(3), 150))
-    for c in (fast, ref_law):
-        c.range_m, c.max_thrust_n = 0.5, 0.6 * c.max_thrust_n      # neighbours out of range, less thrust
-    n_sat = 0
+    steps = list(_random_steps(controller(m, 1), np.random.default_rng(3), 150))
+    plain, blind, weak, soft = (controller(m, 1) for _ in range(4))
+    blind.params["range_m"] = 0.5                                       # neighbours out of range
+    weak.params["max_thrust_n"] *= 0.6                                  # less thrust
+    soft.gains["k_i"] = 0.0
+    used = [0, 0, 0, 0]
+    n_sat = [0, 0, 0, 0]
     for o, r in steps:
-        a, b = fast.compute(o, r), ref_law.compute_numpy(o, r)
-        assert np.allclose(a.acceleration_m_s2, b.acceleration_m_s2, rtol=1e-12, atol=1e-12)
-        n_sat += a.terms["saturated"]
-    assert n_sat > 10                                              # the lowered thrust limit is in use
+        for k, c in enumerate((plain, blind, weak, soft)):
+            t = c.compute(o, r).terms
+            used[k] += t["neighbours_used"]
+            n_sat[k] += t["saturated"]
+            assert k != 3 or np.all(t["spring_robot"] == 0.0)
+    assert used[0] > 100 and used[1] == 0 and n_sat[2] > n_sat[0] + 10
 
 
 def test_nominal_tension_schedule_matches_the_design():
@@ -431,11 +506,11 @@ def test_nominal_tension_schedule_matches_the_design():
                      events=[{"type": "release", "t_s": 3.0, "robot": 2}, {"type": "join", "t_s": 5.0, "robot": 3}])
     d = design_for(m, resolve_gains(m, 1))
     for i in range(4):
-        c = DissipativeController(m, i + 1)
+        c = controller(m, i + 1)
         for t in (-1.0, 0.0, 2.999, 3.0, 4.0, 5.0, 9.0, float("nan")):
             assert c.nominal_tension_n(t) == d.nominal_tension_n(i, t)
-    c = DissipativeController(m, 1)
-    assert c.nominal_tension_n(4.0) > c.nominal_tension_n(6.0) > 0.0 and DissipativeController(m, 3).nominal_tension_n(0.0) == 0.0
+    c = controller(m, 1)
+    assert c.nominal_tension_n(4.0) > c.nominal_tension_n(6.0) > 0.0 and controller(m, 3).nominal_tension_n(0.0) == 0.0
 
 
 def test_formation_baseline_consensus_matches_assign_slots():
@@ -443,7 +518,7 @@ def test_formation_baseline_consensus_matches_assign_slots():
     consensus over the assigned neighbours, the others (out of range, beyond the gate) unused."""
     from flightstack.control.baselines import FormationController, assign_slots
     m = make_mission(n=6, sensors={"lidar_range_m": 3.0}, controller={"type": "formation"})
-    c = FormationController(m, 2)
+    c = FormationController(m, 2, design_for(m, resolve_gains(m, 2)))
     rng = np.random.default_rng(5)
     x = np.array([0.3, -0.2, 4.0])
     n_used = set()

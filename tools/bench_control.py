@@ -4,7 +4,8 @@ one-off designed-formation computation (shared by all robots of a swarm).
     PYTHONPATH=. python tools/bench_control.py [--repeat 2000]
 
 Prints CPU microseconds (process time: robust to a loaded machine; best of 3) per `compute` of the
-dissipative law (one numba kernel per step, control/kernels.py) and of the two baselines for 6,
+dissipative law (one numba kernel per step, control/kernels.py) and of the two baselines
+(formation: control/formation_kernels.py + scipy's assignment) for 6,
 100 and 500 neighbours (O(neighbours) per robot; no O(n^2) over the swarm at run time), and per
 ruckig reference step (`ReferenceGenerator.sample` advancing one control period).
 """
@@ -42,7 +43,7 @@ def _per_call(fn, repeat: int) -> float:
 def bench(n_neighbours: int, repeat: int) -> dict:
     m = mission(n_neighbours + 1)
     t0 = time.process_time()
-    design_for(m, resolve_gains(m, 1))
+    design = design_for(m, resolve_gains(m, 1))
     out = {"design, once (ms)": (time.process_time() - t0) * 1e3}
     ref = make_reference(m).sample(20.0)
     rng = np.random.default_rng(0)
@@ -52,7 +53,7 @@ def bench(n_neighbours: int, repeat: int) -> dict:
                       np.array([0.0, 0.0, -5.0]), True)
     for name, cls in (("dissipative (us)", DissipativeController), ("formation (us)", FormationController),
                       ("leader (us)", PayloadLeaderController)):
-        c = cls(m, 1)
+        c = cls(m, 1, design)
         for _ in range(20):
             c.compute(obs, ref)
 

@@ -29,7 +29,9 @@ cable is stiff and the autopilot lags, so the raw force fed back through the lag
 cable's passive stiffness at high frequency) and its horizontal part fed forward in full (the
 vertical part is learned by the autopilot's hover thrust estimator, PX4 MPC_USE_HTE=1; the
 dissipative loop caps its feed-forward at the robot's capability; a baseline has no such notion).
-Every setpoint goes through the same thrust/tilt saturation as the dissipative loop.
+Every setpoint goes through the same thrust/tilt saturation as the dissipative loop
+(`kernels.saturate`); the formation baseline's neighbour arithmetic is compiled
+(`formation_kernels.py`).
 Equations, gains and how they were tuned: docs/BASELINES.md.
 """
 from __future__ import annotations
@@ -38,12 +40,11 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 from scipy.optimize import linear_sum_assignment
 
+from flightstack.control import formation_kernels as FK
+from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign
-from flightstack.control.kernels import warm_up
-from flightstack.control.dissipative import THRUST_MAX_FRACTION, THRUST_MIN_FRACTION, resolve_gains
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
 
@@ -82,20 +83,14 @@ def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) 
     """Slot index for each perceived neighbour (rel_m: (k, 3) neighbour minus own position), or -1.
 
     The neighbour's predicted offset is o_i + rel; neighbours and the other slots are matched
-    one-to-one minimising the summed distance; a match further than `gate_m` is rejected.
-    Returns (slots (k,), distance (k,))."""
+    one-to-one minimising the summed distance (Hungarian, scipy); a match further than `gate_m`
+    is rejected. Returns (slots (k,), distance to the matched slot (k,), inf if unmatched)."""
     k = len(rel_m)
-    slots = np.full(k, -1, dtype=int)
+    slots = np.full(k, -1, dtype=np.int64)
     dist = np.full(k, np.inf)
-    if k == 0:
+    if k == 0 or len(offsets) < 2:
         return slots, dist
-    others = np.arange(len(offsets) - 1)
-    others[i:] += 1                                                    # every slot but i
-    if others.size == 0:
-        return slots, dist
-    pred = offsets[i] + rel_m                                          # (k, 3)
-    dd = pred[:, None, :] - offsets[others][None, :, :]
-    cost = np.sqrt(np.add.reduce(dd * dd, axis=2))                     # np.linalg.norm(dd, axis=2)
+    cost, others = FK.slot_costs(offsets, i, rel_m)
     rows, cols = linear_sum_assignment(cost)
     ok = cost[rows, cols] <= gate_m
     slots[rows[ok]] = others[cols[ok]]
@@ -103,96 +98,14 @@ def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) 
     return slots, dist
 
 
-# -- the formation baseline's neighbour part around the assignment, compiled (numba; deterministic:
-#    no fastmath, no parallel): assign_slots' numbers without its per-step numpy overhead
-
-@njit(cache=True)
-def formation_candidates(xj, x, range_m, d, i):
-    """Neighbours within perception range (np.hypot of the horizontal offset, as numpy) and the
-    assignment cost of each to every other slot: |d_i + (x_j - x) - d_s| (np.linalg.norm's
-    sequential sum of squares). Returns (rows kept (k,), rel (k, 3), cost (k, N - 1), others)."""
-    m = xj.shape[0]
-    keep = np.empty(m, dtype=np.int64)
-    k = 0
-    for j in range(m):
-        if math.hypot(xj[j, 0] - x[0], xj[j, 1] - x[1]) <= range_m:
-            keep[k] = j
-            k += 1
-    n = d.shape[0]
-    others = np.empty(n - 1, dtype=np.int64)
-    for s in range(n - 1):
-        others[s] = s if s < i else s + 1
-    rel = np.empty((k, 3))
-    cost = np.empty((k, n - 1))
-    for r in range(k):
-        for c in range(3):
-            rel[r, c] = xj[keep[r], c] - x[c]
-        for s in range(n - 1):
-            acc = 0.0
-            for c in range(3):
-                e = (d[i, c] + rel[r, c]) - d[others[s], c]
-                acc = e * e if c == 0 else acc + e * e
-            cost[r, s] = math.sqrt(acc)
-    return keep[:k], rel, cost, others
-
-
-@njit(cache=True)
-def formation_consensus(rel, vj, keep, v, rows, cols, cost, others, gate_m, d, i, k_c, c_c):
-    """(consensus (3,), consensus damping (3,), neighbours used) from scipy's assignment (rows,
-    cols) of the candidates: a match within gate_m gives neighbour rows[r] the slot others[cols[r]]
-    (assign_slots); sums over the assigned neighbours in neighbour order as numpy's sum(axis=0):
-    k_c sum (rel - (d_s - d_i)), c_c sum (v_j - v)."""
-    slots = np.full(rel.shape[0], -1, dtype=np.int64)
-    for r in range(rows.shape[0]):
-        if cost[rows[r], cols[r]] <= gate_m:
-            slots[rows[r]] = others[cols[r]]
-    out = np.zeros(7)
-    first = True
-    used = 0
-    for r in range(rel.shape[0]):
-        s = slots[r]
-        if s < 0:
-            continue
-        used += 1
-        for c in range(3):
-            e = rel[r, c] - (d[s, c] - d[i, c])
-            dv = vj[keep[r], c] - v[c]
-            if first:
-                out[c], out[3 + c] = e, dv
-            else:
-                out[c] += e
-                out[3 + c] += dv
-        first = False
-    for c in range(3):
-        out[c] = k_c * out[c]
-        out[3 + c] = c_c * out[3 + c]
-    out[6] = used
-    return out
-
-
-_WARM = []
-
-
-def _warm_up() -> None:
-    """Compile (or load from cache) the two kernels above once per process (see kernels.warm_up)."""
-    if not _WARM:
-        d, z3 = np.eye(3), np.zeros(3)
-        keep, rel, cost, others = formation_candidates(np.ones((1, 3)), z3, 8.0, d, 0)
-        ix = np.zeros(1, dtype=np.int64)
-        formation_consensus(rel, np.ones((1, 3)), keep, z3, ix, ix, cost, others, 1.5, d, 0, 1.0, 1.0)
-        _WARM.append(True)
-
-
 class _Baseline:
     """Shared set-up: designed formation, mass, capability limits, saturation."""
 
-    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None):
-        from flightstack.control import design_for
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign):
         self.mission = mission
         self.robot = robot
         self.i = robot - 1
-        self.design = design if design is not None else design_for(mission, resolve_gains(mission, robot))
-        d = self.design
+        self.design = d = design
         c = mission.controller
         self.offsets = slot_offsets(d)
         self.node_offset_m = float(d.node_offset_m)
@@ -201,12 +114,14 @@ class _Baseline:
         self.tilt_max_rad = math.radians(c.tilt_max_deg)
         self.g = mission.world.gravity_m_s2
         self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
-        self._tan_tilt = math.tan(self.tilt_max_rad)
-        warm_up()
-        _warm_up()
+        self._f_filt = None          # low-passed cable force (3 floats)
+        self._f_t = None
+        K.warm_up()
+        FK.warm_up()
 
-    _f_filt = None          # low-passed cable force (3 floats)
-    _f_t = None
+    def reset(self) -> None:
+        """Nothing to forget: the cable-force low-pass stays valid across phases (the agent calls
+        this when an outer loop takes over the robot)."""
 
     def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float) -> tuple:
         """-share * low-passed perceived cable force / m (zero while detached or unknown); its
@@ -217,39 +132,28 @@ class _Baseline:
             f = (0.0, 0.0, 0.0)
         else:
             f = tuple(np.asarray(obs.cable_force_n, dtype=float).tolist())
-        if self._f_filt is None or self._f_t is None or not obs.t_s > self._f_t:
-            if self._f_filt is None:
-                self._f_filt = f
-        else:
+        if self._f_filt is None:
+            self._f_filt = f
+        elif self._f_t is not None and obs.t_s > self._f_t:
             a = min(1.0, (obs.t_s - self._f_t) / max(tau_s, 1e-6))
             self._f_filt = tuple(fk + a * (ok - fk) for fk, ok in zip(self._f_filt, f))
         self._f_t = obs.t_s
         m = self.mass_kg
         f0, f1, f2 = self._f_filt
-        return -share * f0 * 1.0 / m, -share * f1 * 1.0 / m, -share * f2 * vertical / m
+        return -share * f0 / m, -share * f1 / m, -share * f2 * vertical / m
 
-    def _output(self, a_raw, node: np.ndarray | None, terms: dict) -> ControlOutput:
-        """Saturated setpoint (dissipative.saturate's numbers, in plain floats) and the terms."""
-        ax, ay, az = a_raw
-        g = self.g
-        sx, sy, s2 = ax + 0.0, ay + 0.0, az + g
-        s_max = THRUST_MAX_FRACTION * self.max_thrust_n / self.mass_kg
-        sz = min(max(s2, THRUST_MIN_FRACTION * g), s_max)
-        h = math.hypot(sx, sy)
-        h_max = min(sz * self._tan_tilt, math.sqrt(max(s_max * s_max - sz * sz, 0.0)))
-        sat = (sz != s2) or h > h_max
-        if h > h_max:
-            r = h_max / h
-            sx, sy = sx * r, sy * r
+    def _output(self, a_raw, terms: dict) -> ControlOutput:
+        """Saturated setpoint (kernels.saturate) and the terms."""
+        ax, ay, az, sat = K.saturate(a_raw[0], a_raw[1], a_raw[2], self.mass_kg, self.max_thrust_n,
+                                     self.tilt_max_rad, self.g)
         terms.update(saturated=sat, a_unsaturated=np.array(a_raw))
-        return ControlOutput(acceleration_m_s2=np.array((sx - 0.0, sy - 0.0, sz - g)), virtual_node_m=node,
-                             terms=terms)
+        return ControlOutput(acceleration_m_s2=np.array((ax, ay, az)), virtual_node_m=None, terms=terms)
 
 
 class FormationController(_Baseline):
     """Formation-based baseline: pre-designed formation held by relative-position feedback."""
 
-    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None,
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign,
                  gains: FormationGains | None = None, **overrides):
         super().__init__(mission, robot, design)
         self.gains = replace(gains or FormationGains(), **overrides)
@@ -263,18 +167,15 @@ class FormationController(_Baseline):
         consensus = consensus_damp = (0.0, 0.0, 0.0)
         used = 0
         if obs.neighbours:
-            # kernels.formation_candidates / formation_consensus: assign_slots' numbers without its
-            # numpy overhead (the assignment itself stays scipy's)
             xj = np.array([n.position_m for n in obs.neighbours], dtype=float).reshape(-1, 3)
-            keep, rel, cost, others = formation_candidates(xj, x, float(self.range_m), self.d, self.i)
-            if len(keep) and len(others):
-                rows, cols = linear_sum_assignment(cost)
-                vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
-                cons = formation_consensus(rel, vj, keep, v, rows.astype(np.int64), cols.astype(np.int64), cost,
-                                           others, float(g.slot_gate_m), self.d, self.i, g.k_c, g.c_c).tolist()
-                used = int(cons[6])
+            keep = FK.in_range(xj, x, float(self.range_m))
+            if len(keep):
+                rel = xj[keep] - x
+                slots, _ = assign_slots(self.i, self.d, rel, g.slot_gate_m)
+                vj = np.array([obs.neighbours[j].velocity_m_s for j in keep.tolist()], dtype=float).reshape(-1, 3)
+                cons, damp, used = FK.consensus(rel, vj, v, slots, self.d, self.i, g.k_c, g.c_c)
                 if used:
-                    consensus, consensus_damp = tuple(cons[:3]), tuple(cons[3:6])
+                    consensus, consensus_damp = tuple(cons.tolist()), tuple(damp.tolist())
         slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
         xs, vs = x.tolist(), v.tolist()
         track = [g.k_t * (sk - xk) for sk, xk in zip(slot, xs)]
@@ -282,16 +183,16 @@ class FormationController(_Baseline):
         ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
         a = [ak + ck + cdk + tk + dk + fk for ak, ck, cdk, tk, dk, fk in
              zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), consensus, consensus_damp, track, damp, ff)]
-        return self._output(a, None, dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
-                                          tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
-                                          neighbours_used=used, slot_m=np.array(slot)))
+        return self._output(a, dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
+                                    tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
+                                    neighbours_used=used, slot_m=np.array(slot)))
 
 
 class PayloadLeaderController(_Baseline):
     """Payload-leader baseline: each robot tracks its slot around the perceived payload, shifted
     by the payload's tracking error; PD + reference acceleration feed-forward."""
 
-    def __init__(self, mission: Mission, robot: int, design: FormationDesign | None = None,
+    def __init__(self, mission: Mission, robot: int, design: FormationDesign,
                  gains: LeaderGains | None = None, **overrides):
         super().__init__(mission, robot, design)
         self.gains = replace(gains or LeaderGains(), **overrides)
@@ -314,5 +215,5 @@ class PayloadLeaderController(_Baseline):
         pd = [g.k_p * (xd - xk) + g.k_d * (vd - vk) for xd, xk, vd, vk in zip(x_des, x, v_des, v)]
         ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
         a = [ak + pk + fk for ak, pk, fk in zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), pd, ff)]
-        return self._output(a, None, dict(pd=np.array(pd), tension_ff=np.array(ff), desired_m=np.array(x_des),
-                                          payload_error_m=np.array([pr - ph for pr, ph in zip(p_ref, p_hat)])))
+        return self._output(a, dict(pd=np.array(pd), tension_ff=np.array(ff), desired_m=np.array(x_des),
+                                    payload_error_m=np.array([pr - ph for pr, ph in zip(p_ref, p_hat)])))

@@ -1,12 +1,13 @@
 """Inputs and outputs of an outer-loop controller (dissipative or baseline). ENU, SI units.
 
-Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput`; the agent builds
+Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput` and `reset()`; the agent builds
 `Observation` from its own link telemetry and perception only (never ground truth).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional, Protocol
+from collections.abc import Mapping
+from typing import Any, Optional, Protocol
 
 import numpy as np
 
@@ -46,8 +47,12 @@ class ReferenceSample:
 class ControlOutput:
     acceleration_m_s2: np.ndarray           # setpoint for the autopilot (ENU, PX4 semantics: gravity excluded)
     virtual_node_m: Optional[np.ndarray] = None
-    terms: dict = field(default_factory=dict)   # named contributions for telemetry/debugging
+    terms: Mapping[str, Any] = field(default_factory=dict)   # named contributions (telemetry/debugging):
+    # the dissipative loop's are kernels.OutputTerms (its OUTPUT record's fields), the baselines' a dict
 
 
 class OuterLoop(Protocol):
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput: ...
+
+    def reset(self) -> None:
+        """Forget filter and integral state (the agent calls it when the loop takes over)."""
