@@ -26,15 +26,16 @@ def make_controller(mission: Mission, robot: int):
     """The OuterLoop robot `robot` (1-based) flies with."""
     from flightstack.control.dissipative import resolve_gains
     kind = mission.controller.type
+    design = design_for(mission, resolve_gains(mission, robot))
     if kind == "dissipative":
         from flightstack.control.dissipative import DissipativeController
-        return DissipativeController(mission, robot, design_for(mission, resolve_gains(mission, robot)))
+        return DissipativeController(mission, robot, design)
     if kind == "formation":
         from flightstack.control.baselines import FormationController
-        return FormationController(mission, robot, design_for(mission, resolve_gains(mission, robot)))
+        return FormationController(mission, robot, design)
     if kind == "payload_leader":
         from flightstack.control.baselines import PayloadLeaderController
-        return PayloadLeaderController(mission, robot, design_for(mission, resolve_gains(mission, robot)))
+        return PayloadLeaderController(mission, robot, design)
     raise ValueError(f"unknown controller type {kind!r} (dissipative, formation, payload_leader)")
 
 

@@ -83,19 +83,19 @@ def assign_slots(i: int, offsets: np.ndarray, rel_m: np.ndarray, gate_m: float) 
     """Slot index for each perceived neighbour (rel_m: (k, 3) neighbour minus own position), or -1.
 
     The neighbour's predicted offset is o_i + rel; neighbours and the other slots are matched
-    one-to-one minimising the summed distance (Hungarian, scipy); a match further than `gate_m`
-    is rejected. Returns (slots (k,), distance to the matched slot (k,), inf if unmatched)."""
-    k = len(rel_m)
-    slots = np.full(k, -1, dtype=np.int64)
-    dist = np.full(k, np.inf)
-    if k == 0 or len(offsets) < 2:
-        return slots, dist
+    one-to-one minimising the summed distance; a match further than `gate_m` is rejected.
+    Returns (slots (k,), distance to the matched slot (k,), inf if unmatched)."""
+    rel_m = np.asarray(rel_m, dtype=float).reshape(-1, 3)
+    if len(rel_m) == 0 or len(offsets) < 2:
+        return np.full(len(rel_m), -1, dtype=np.int64), np.full(len(rel_m), np.inf)
     cost, others = FK.slot_costs(offsets, i, rel_m)
+    return _match(cost, others, gate_m)
+
+
+def _match(cost: np.ndarray, others: np.ndarray, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The one-to-one assignment (Hungarian, scipy) of the cost matrix, gated (assign_slots)."""
     rows, cols = linear_sum_assignment(cost)
-    ok = cost[rows, cols] <= gate_m
-    slots[rows[ok]] = others[cols[ok]]
-    dist[rows] = cost[rows, cols]
-    return slots, dist
+    return FK.gated_slots(rows, cols, cost, others, float(gate_m))
 
 
 class _Baseline:
@@ -168,12 +168,11 @@ class FormationController(_Baseline):
         used = 0
         if obs.neighbours:
             xj = np.array([n.position_m for n in obs.neighbours], dtype=float).reshape(-1, 3)
-            keep = FK.in_range(xj, x, float(self.range_m))
-            if len(keep):
-                rel = xj[keep] - x
-                slots, _ = assign_slots(self.i, self.d, rel, g.slot_gate_m)
-                vj = np.array([obs.neighbours[j].velocity_m_s for j in keep.tolist()], dtype=float).reshape(-1, 3)
-                cons, damp, used = FK.consensus(rel, vj, v, slots, self.d, self.i, g.k_c, g.c_c)
+            keep, rel, cost, others = FK.candidates(xj, x, float(self.range_m), self.d, self.i)
+            if len(keep) and len(others):
+                slots, _ = _match(cost, others, g.slot_gate_m)
+                vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
+                cons, damp, used = FK.consensus(rel, vj, keep, v, slots, self.d, self.i, g.k_c, g.c_c)
                 if used:
                     consensus, consensus_damp = tuple(cons.tolist()), tuple(damp.tolist())
         slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
