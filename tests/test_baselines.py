@@ -12,8 +12,12 @@ import numpy as np
 import pytest
 
 from flightstack.control import design_for, make_controller
-from flightstack.control.baselines import (FormationController, PayloadLeaderController, assign_slots,
-                                           slot_offsets)
+from flightstack.control.baselines import (
+    FormationController,
+    PayloadLeaderController,
+    assign_slots,
+    slot_offsets,
+)
 from flightstack.control.dissipative import resolve_gains
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from mission.loader import parse_mission

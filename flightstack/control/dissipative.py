@@ -14,9 +14,10 @@ nothing gravity-related is added here. The paper's -f_i (cable force on the robo
 by thrust) and +f_i/m_i in a_cmd cancel too; what the autopilot needs on top of the kinematic
 a_cmd is the compensation of the cable's pull, which PX4 does not know about:
 f_ff = tension_ff * LPF(f_hat) (f_hat: perceived cable force on this robot, low-passed to its
-quasi-static part, magnitude capped at the robot's capability f_max,i). With the pull compensated the robot would be rigid in altitude,
-so the node-to-robot rest length l_i(0) carries a tension admittance: l_i(0) = design +
-(T_filtered - T_nominal)/k_yield * L/v (a robot pulled harder than its planned share sinks
+quasi-static part, magnitude capped at the robot's capability f_max,i). With the pull
+compensated the robot would be rigid in altitude, so the node-to-robot rest length l_i(0)
+carries a tension admittance: l_i(0) = design + (T_filtered - T_nominal)/k_yield * L/v (a
+robot pulled harder than its planned share sinks
 and hands load to the others, one pulled less climbs - only while the payload should hang;
 T_nominal is capability-weighted, so a weak robot yields first).
 x_i is the robot's cable hook and x_{n+1} the payload hook (the paper's attachment points).

@@ -368,7 +368,8 @@ def warm_up() -> None:
         return
     z3, p0 = np.zeros(3), np.zeros((0, 3))
     dissipative_step(z3, z3, p0, p0, np.ones(0), z3, z3, z3, z3, z3, z3, False, z3, z3, 0.0, 1.0, 0.0, 0.0,
-                     0.0, True, record(GAINS, k_yield=1.0), record(PARAMS, mass_kg=1.0, yield_ratio=1.0, max_thrust_n=30.0, gravity_m_s2=9.81),
+                     0.0, True, record(GAINS, k_yield=1.0),
+                     record(PARAMS, mass_kg=1.0, yield_ratio=1.0, max_thrust_n=30.0, gravity_m_s2=9.81),
                      np.zeros(1, STATE))
     hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1), 1.0, 0.36)
     saturate(0.0, 0.0, 0.0, 1.0, 30.0, 0.5, 9.81)

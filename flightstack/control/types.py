@@ -5,9 +5,9 @@ Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput` and `
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from collections.abc import Mapping
-from typing import Any, Optional, Protocol
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -27,9 +27,9 @@ class Observation:
     position_m: np.ndarray                  # own position (autopilot's GNSS/RTK estimate), ENU
     velocity_m_s: np.ndarray
     neighbours: list[Neighbour] = field(default_factory=list)
-    payload_position_m: Optional[np.ndarray] = None   # filtered payload estimate, ENU absolute
-    payload_velocity_m_s: Optional[np.ndarray] = None
-    cable_force_n: Optional[np.ndarray] = None        # force the cable exerts on this robot (ENU, points to payload)
+    payload_position_m: np.ndarray | None = None   # filtered payload estimate, ENU absolute
+    payload_velocity_m_s: np.ndarray | None = None
+    cable_force_n: np.ndarray | None = None        # force the cable exerts on this robot (ENU, points to payload)
     attached: bool = True
 
 
@@ -46,7 +46,7 @@ class ReferenceSample:
 @dataclass
 class ControlOutput:
     acceleration_m_s2: np.ndarray           # setpoint for the autopilot (ENU, PX4 semantics: gravity excluded)
-    virtual_node_m: Optional[np.ndarray] = None
+    virtual_node_m: np.ndarray | None = None
     terms: Mapping[str, Any] = field(default_factory=dict)   # named contributions (telemetry/debugging):
     # the dissipative loop's are kernels.OutputTerms (its OUTPUT record's fields), the baselines' a dict
 
