@@ -32,7 +32,6 @@ from typing import TYPE_CHECKING, Callable, Optional, Protocol
 import numpy as np
 
 from flightstack.control import make_controller, make_reference
-from flightstack.control.dissipative import DissipativeController
 from flightstack.control.types import Observation, ReferenceSample
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint
@@ -333,8 +332,7 @@ class Agent:
 
     def _reset_law(self) -> None:
         """The outer loop takes over the robot: forget its filter and integral state."""
-        if isinstance(self.ctrl, DissipativeController):
-            self.ctrl.reset()
+        self.ctrl.reset()
 
     def _fly_law(self, now_s: float) -> None:
         """This tick's observation and reference through the outer loop -> acceleration setpoint."""

@@ -68,8 +68,6 @@ def test_the_design_is_computed_once_per_agent(monkeypatch):
         return real(*args, **kw)
     monkeypatch.setattr(design_mod, "formation_design", counting)
     monkeypatch.setattr("flightstack.plan.formation_design", counting)
-    looked_up = []          # the plan-less helper (controllers' fallback) is never used
-    monkeypatch.setattr("flightstack.control.design_for", lambda *a, **k: looked_up.append(a) or real(*a[:1], 10.0, 10.0))
     for kind in ("dissipative", "formation", "payload_leader"):
         calls.clear()
         m = make_mission(n=4, controller={"type": kind, "transport_start_s": 10.0})
@@ -80,7 +78,6 @@ def test_the_design_is_computed_once_per_agent(monkeypatch):
         assert a.ref.node_offset_m == a.plan.design.node_offset_m
         run(a, link, 0.0, 14.0)
         assert len(calls) == 1 and a.phase.value == "transport", kind
-        assert looked_up == []
 
 
 def test_factories_use_the_plans_design():

@@ -7,21 +7,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from mission.schema import Mission
-
 if TYPE_CHECKING:
-    from flightstack.control.design import FormationDesign
     from flightstack.control.reference import ReferenceGenerator
     from flightstack.control.types import OuterLoop
     from flightstack.plan import RobotPlan
-
-
-def design_for(mission: Mission, gains: dict) -> "FormationDesign":
-    """The mission's FormationDesign for callers without a plan (tests, tools, and the outer
-    loops' constructors while `design` is optional there). Computed on every call: the flight
-    stack never calls this, it reads `RobotPlan.design`."""
-    from flightstack.control.design import formation_design
-    return formation_design(mission, gains["k_ij"], gains["k_track"])
 
 
 def make_controller(plan: "RobotPlan") -> "OuterLoop":

@@ -1,12 +1,13 @@
 """Inputs and outputs of an outer-loop controller (dissipative or baseline). ENU, SI units.
 
-Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput`; the agent builds
+Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput` and `reset()`; the agent builds
 `Observation` from its own link telemetry and perception only (never ground truth).
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Optional, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,9 +27,9 @@ class Observation:
     position_m: np.ndarray                  # own position (autopilot's GNSS/RTK estimate), ENU
     velocity_m_s: np.ndarray
     neighbours: list[Neighbour] = field(default_factory=list)
-    payload_position_m: Optional[np.ndarray] = None   # filtered payload estimate, ENU absolute
-    payload_velocity_m_s: Optional[np.ndarray] = None
-    cable_force_n: Optional[np.ndarray] = None        # force the cable exerts on this robot (ENU, points to payload)
+    payload_position_m: np.ndarray | None = None   # filtered payload estimate, ENU absolute
+    payload_velocity_m_s: np.ndarray | None = None
+    cable_force_n: np.ndarray | None = None        # force the cable exerts on this robot (ENU, points to payload)
     attached: bool = True
 
 
@@ -45,9 +46,13 @@ class ReferenceSample:
 @dataclass
 class ControlOutput:
     acceleration_m_s2: np.ndarray           # setpoint for the autopilot (ENU, PX4 semantics: gravity excluded)
-    virtual_node_m: Optional[np.ndarray] = None
-    terms: dict = field(default_factory=dict)   # named contributions for telemetry/debugging
+    virtual_node_m: np.ndarray | None = None
+    terms: Mapping[str, Any] = field(default_factory=dict)   # named contributions (telemetry/debugging):
+    # the dissipative loop's are kernels.OutputTerms (its OUTPUT record's fields), the baselines' a dict
 
 
 class OuterLoop(Protocol):
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput: ...
+
+    def reset(self) -> None:
+        """Forget filter and integral state (the agent calls it when the loop takes over)."""

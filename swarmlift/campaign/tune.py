@@ -40,6 +40,7 @@ def flight_error(method: str, gains: dict, seed: int, duration_s: float, mission
     from pointmass import PointMassSwarm
     from flightstack.control.baselines import FormationController, PayloadLeaderController
     from flightstack.control.dissipative import DissipativeController
+    from flightstack.plan import build_plan
     d, parse = _nominal_mission(duration_s)
     for k, v in (mission_overrides or {}).items():
         d[k] = v
@@ -47,7 +48,7 @@ def flight_error(method: str, gains: dict, seed: int, duration_s: float, mission
     m = parse(d)
     cls = {"formation": FormationController, "payload_leader": PayloadLeaderController,
            "dissipative": DissipativeController}[method]
-    ctrl = [cls(m, k, **gains) if gains else cls(m, k) for k in range(1, m.robot_count + 1)]
+    ctrl = [cls(m, k, build_plan(m, k).design, **gains) for k in range(1, m.robot_count + 1)]
     rec = PointMassSwarm(m, seed=seed, controllers=ctrl).run(duration_s)
     e = np.linalg.norm(rec["payload_m"] - rec["payload_ref_m"], axis=1)[rec["t_s"] > 2.0]
     e = np.where(np.isfinite(e), e, 1e3)
