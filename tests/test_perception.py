@@ -12,7 +12,8 @@ from protocol.messages import LidarScan, PayloadDetection, TensionReading
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from flightstack.perception.neighbours import NeighbourTracker, cluster_centres, cluster_points, connected_labels
+from flightstack.perception.kernels import close_pairs, cluster_labels, scan_centres
+from flightstack.perception.neighbours import NeighbourTracker
 from flightstack.perception.payload import PayloadTracker
 from flightstack.perception.tension import CableForceEstimator
 from sim.sensors import SensorSuite
@@ -31,20 +32,21 @@ def test_clustering_splits_robots_and_corrects_centroid():
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         d[d @ u > 0] *= -1
         pts.append(c + REFLECTOR_RADIUS_M * d)
-    labels, n = cluster_points(np.concatenate(pts), 0.4)
+    pts = np.concatenate(pts)
+    labels, n = cluster_labels(len(pts), close_pairs(pts, 0.4))
     assert n == 3 and len(set(labels[:40])) == 1 and labels[0] != labels[40] != labels[80]
     # Uniform on a hemisphere the mean depth is R/2: correct with that and the centres come back.
-    cen = cluster_centres(np.concatenate(pts), 0.4, REFLECTOR_RADIUS_M / 2)
+    cen = scan_centres(pts, 0.4, REFLECTOR_RADIUS_M / 2)
     err = np.min(np.linalg.norm(cen[:, None, :] - centres[None], axis=2), axis=0)
     assert err.max() < 0.03
-    assert cluster_points(np.zeros((0, 3)), 0.4)[1] == 0
+    assert len(scan_centres(np.zeros((0, 3)), 0.4, 0.1)) == 0
 
 
 def test_connected_labels_match_scipy_csgraph():
     rng = np.random.default_rng(1)
     for k, m in [(1, 0), (10, 0), (50, 40), (200, 400), (300, 150)]:
         pairs = rng.integers(0, k, (m, 2)) if m else np.zeros((0, 2), dtype=np.int64)
-        labels, n = connected_labels(k, pairs)
+        labels, n = cluster_labels(k, pairs)
         g = coo_matrix((np.ones(m), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
         n_ref, ref = connected_components(g, directed=False)
         assert n == n_ref
@@ -96,28 +98,6 @@ def test_two_crossing_neighbours_keep_their_identities():
         assert now == ids, t
         assert max(np.linalg.norm(n.position_m - pos[o]) for n, o in zip(nb, owner)) < 0.15
     assert tracker.n_tracks == 2
-
-
-def test_batched_filter_matches_filterpy_per_track():
-    suite = SensorSuite(mission(4), np.random.default_rng(8))
-    fast, ref = NeighbourTracker(8.0), NeighbourTracker(8.0, backend="filterpy")
-
-    def positions(t):
-        return np.array([[0, 0, 10], [2 + 0.5 * t, 1, 10], [-1, 2 - 0.3 * t, 10.5], [1, -2, 9.8 + 0.1 * t]])
-
-    rng = np.random.default_rng(9)
-    for k in range(150):
-        t = k * DT
-        pos = positions(t)
-        frame = suite.sample(state(pos, t_s=t))[0]
-        own = pos[0] + rng.normal(0, 0.02, 3)
-        a, b = fast.update(frame.lidar, own), ref.update(frame.lidar, own)
-        assert [n.track_id for n in a] == [n.track_id for n in b]
-        for na, nb in zip(a, b):
-            np.testing.assert_allclose(na.position_m, nb.position_m, atol=1e-9)
-            np.testing.assert_allclose(na.velocity_m_s, nb.velocity_m_s, atol=1e-9)
-    np.testing.assert_allclose(fast.P, ref.P, atol=1e-12)
-    assert len(a) == 3
 
 
 def test_track_confirmation_coasting_and_deletion():
@@ -267,64 +247,40 @@ def test_bad_inputs_do_not_poison_the_filters():
     assert np.linalg.norm(out.cable_force_n) == pytest.approx(12.0, abs=0.5)
 
 
-def test_compiled_kalman_update_matches_filterpy_on_random_sequences():
-    from filterpy.kalman import KalmanFilter
-    from flightstack.perception.kernels import cv_gated_update, cv_update_rows
-    from flightstack.perception.neighbours import cv_model
+def test_kalman_steps_equal_the_textbook_equations_on_random_sequences():
+    """cv_predict / cv_gated_update against x = F x, P = F P F' + Q and K = P H' S^-1,
+    x += K y, P = (I - K H) P (I - K H)' + K R K' written out with numpy (random P, R, dt)."""
+    from flightstack.perception.kernels import cv_gated_update, cv_model, cv_predict
     rng = np.random.default_rng(20)
-    m = 5
-    x = rng.normal(0, 3, (m, 6))
-    a = rng.normal(size=(m, 6, 6))
-    P = a @ np.transpose(a, (0, 2, 1)) + 0.1 * np.eye(6)
-    kfs = []
-    for r in range(m):
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.x, kf.P, kf.H = x[r].copy(), P[r].copy(), np.hstack([np.eye(3), np.zeros((3, 3))])
-        kfs.append(kf)
+    h = np.hstack([np.eye(3), np.zeros((3, 3))])
+    a = rng.normal(size=(6, 6))
+    x, P = rng.normal(0, 3, 6), a @ a.T + 0.1 * np.eye(6)
+    xr, pr = x.copy(), P.copy()
+    accepted = 0
     for step in range(200):
-        f, q = cv_model(float(rng.uniform(0.005, 0.2)), float(rng.uniform(0.1, 5.0)))
-        x, P = x @ f.T, f @ P @ f.T + q
-        rows = np.flatnonzero(rng.random(m) < 0.7)
-        z = x[rows, :3] + rng.normal(0, 0.5, (len(rows), 3))
+        dt, var = float(rng.uniform(0.005, 0.2)), float(rng.uniform(0.1, 5.0))
+        f, q = cv_model(dt, var)
+        q1 = var * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        np.testing.assert_allclose(q, np.kron(q1, np.eye(3)), rtol=1e-14, atol=0)
+        np.testing.assert_array_equal(f, np.eye(6) + np.kron([[0, dt], [0, 0]], np.eye(3)))
+        cv_predict(x[None], P[None], f, q)
+        xr, pr = f @ xr, f @ pr @ f.T + q
         b = rng.normal(size=(3, 3))
-        r_meas = b @ b.T + 0.01 * np.eye(3)
-        cv_update_rows(x, P, rows, z, r_meas)
-        for r, kf in enumerate(kfs):
-            kf.predict(F=f, Q=q)
-            if r in rows:
-                kf.update(z[list(rows).index(r)], R=r_meas)
-            np.testing.assert_allclose(x[r], kf.x, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(P[r], kf.P, rtol=0, atol=1e-9)
-    # The gated single update: rejected leaves the state untouched, accepted equals filterpy.
-    kf = kfs[0]
-    xs, ps = x[0].copy(), P[0].copy()
-    assert not cv_gated_update(xs, ps, xs[:3] + 1e3, np.eye(3) * 0.01, 16.27)
-    assert np.array_equal(xs, x[0]) and np.array_equal(ps, P[0])
-    zz = xs[:3] + 0.01
-    assert cv_gated_update(xs, ps, zz, np.eye(3) * 0.01, 16.27)
-    kf.update(zz, R=np.eye(3) * 0.01)
-    np.testing.assert_allclose(xs, kf.x, atol=1e-9)
-    np.testing.assert_allclose(ps, kf.P, atol=1e-9)
-
-
-def test_payload_tracker_compiled_matches_filterpy_backend():
-    suite = SensorSuite(mission(1, camera_miss_rate=0.3), np.random.default_rng(21))
-    fast, ref = PayloadTracker(cable_length_m=2.0), PayloadTracker(cable_length_m=2.0, backend="filterpy")
-    rng = np.random.default_rng(22)
-    for k in range(600):
-        t = k * DT
-        own = np.array([0.5 * t, 0.0, 10.0])
-        pay = own + [0.3 * math.sin(1.5 * t), 0.2 * math.cos(1.5 * t), -2.2]
-        if k in (200, 201, 202):
-            pay = pay + [3.0, 0.0, 0.0]                  # false detections: gate, re-init
-        fr = suite.sample(state([own], t_s=t, payload=pay, tension=[12.0]))[0]
-        o = own + rng.normal(0, 0.02, 3)
-        (pa, va), (pb, vb) = fast.update(fr.payload, o, t, fr.tension), ref.update(fr.payload, o, t, fr.tension)
-        assert (pa is None) == (pb is None)
-        if pa is not None:
-            np.testing.assert_allclose(pa, pb, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9)
-    assert fast.rejected == ref.rejected > 0 and fast.reinits == ref.reinits
+        r = b @ b.T + 0.01 * np.eye(3)
+        z = xr[:3] + rng.normal(0, 0.5 if step % 7 else 50.0, 3)      # now and then far off: gated out
+        s_ = h @ pr @ h.T + r
+        y = z - xr[:3]
+        ok = cv_gated_update(x, P, z, r, 16.27)
+        assert ok == (y @ np.linalg.solve(s_, y) <= 16.27)
+        if ok:
+            k = pr @ h.T @ np.linalg.inv(s_)
+            a_ = np.eye(6) - k @ h
+            xr, pr = xr + k @ y, a_ @ pr @ a_.T + k @ r @ k.T
+            accepted += 1
+        np.testing.assert_allclose(x, xr, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(P, pr, rtol=0, atol=1e-9)
+    assert 100 < accepted < 200
+    assert np.allclose(P, P.T, atol=1e-12) and np.linalg.eigvalsh(P).min() > 0
 
 
 def test_fast_paths_equal_kdtree_and_hungarian():

@@ -1,24 +1,44 @@
-"""Compiled (numba) inner loops of the neighbour tracker: per scan they replace a few dozen small
-numpy calls, whose fixed overhead - not arithmetic - dominated the tracker's cost.
+"""Compiled (numba) inner loops of the trackers: per scan they replace a few dozen small numpy
+calls, whose fixed overhead - not arithmetic - dominated the trackers' cost.
 
-- `cluster_labels`: connected components of the KD-tree pair graph (union-find; every union keeps
-  the smaller root, so a component's label order is that of its smallest point index: the same
-  labels as `np.unique` of min-label propagation / scipy's csgraph partition).
-- `cluster_sums`: per-cluster coordinate sums and counts, summed in point order (as np.bincount).
-- `cv_update_rows` / `cv_gated_update`: filterpy.kalman.KalmanFilter.update for a position
-  measurement (H = [I 0]): S = P H' + R, K = P H' S^-1, x += K (z - H x), Joseph form
-  P = (I - K H) P (I - K H)' + K R K' (row by row; the gated one first rejects y' S^-1 y > gate).
-  tests/test_perception.py checks both against filterpy on random sequences.
-- `close_pairs`: pairs of points closer than a radius, by sort and sweep along x (small scans
-  and track tables; large ones go through cKDTree).
+- `cluster_labels`: connected components of the close-pair graph (union-find; every union keeps
+  the smaller root, so a component's label order is that of its smallest point index).
+- `cluster_sums`: per-cluster coordinate sums and counts, summed in point order.
+- `_update_row` / `cv_gated_update`: the Kalman update for a position measurement (H = [I 0]):
+  S = P H' + R, K = P H' S^-1, x += K (z - H x), Joseph form P = (I - K H) P (I - K H)' + K R K'
+  (the gated one first rejects y' S^-1 y > gate); `cv_predict`: x = F x, P = F P F' + Q, with
+  F, Q from `cv_model` (constant velocity, white-noise acceleration).
+- `close_pairs`: pairs of points closer than a radius, by sort and sweep along x.
+- `payload_step`: the payload tracker's per-frame predict + camera update (`PayloadParams`).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
 track_kernels.py compiles several of these into its own cache; numba does not invalidate it when
 this file changes, so track_kernels.py calls protocol.jit_cache.refresh_if_stale at import.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
+
+
+def cv_model(dt_s: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity transition F and the discrete white-noise acceleration process noise Q
+    for state [x, y, z, vx, vy, vz]: per axis var * [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] (cached:
+    the control loop's dt repeats)."""
+    key = (round(dt_s, 9), accel_var)
+    hit = _CV_CACHE.get(key)
+    if hit is None:
+        f = np.eye(6)
+        f[:3, 3:] = np.eye(3) * dt_s
+        q = np.kron(np.array([[.25 * dt_s ** 4, .5 * dt_s ** 3], [.5 * dt_s ** 3, dt_s ** 2]]), np.eye(3)) * accel_var
+        hit = _CV_CACHE[key] = (f, q)
+        if len(_CV_CACHE) > 64:
+            _CV_CACHE.pop(next(iter(_CV_CACHE)))
+    return hit
+
+
+_CV_CACHE: dict = {}
 
 
 @njit(cache=True)
@@ -148,14 +168,6 @@ def _update_row(x, p, z, R, gate_chi2, ws):
                 acc2 += KR[a, c] * K[b, c]
             p[a, b] = acc + acc2
     return chi2
-
-
-@njit(cache=True)
-def cv_update_rows(x, P, rows, z, R):
-    """In place: position measurement z[j] (R (3, 3)) into state x[rows[j]] (6,), P[rows[j]] (6, 6)."""
-    ws = np.empty(UPDATE_WS)
-    for j in range(rows.shape[0]):
-        _update_row(x[rows[j]], P[rows[j]], z[j], R, np.inf, ws)
 
 
 @njit(cache=True)
@@ -289,22 +301,6 @@ def camera_measurement(own, bearing, distance, distance_frac, bearing_sigma_rad,
 
 
 @njit(cache=True)
-def apply_assignment(x, P, hits, last_t_s, confirmed, rows, cols, dist, z, R, gate_m, t_s, confirm_hits, used):
-    """For each assigned pair within gate_m: Kalman update of track rows[j] with z[cols[j]] (as
-    cv_update_rows), one more hit, last seen now, confirmed once it has confirm_hits; used[cols[j]]."""
-    ws = np.empty(UPDATE_WS)
-    for j in range(rows.shape[0]):
-        if dist[j] <= gate_m:
-            r = rows[j]
-            _update_row(x[r], P[r], z[cols[j]], R, np.inf, ws)
-            hits[r] += 1
-            last_t_s[r] = t_s
-            if hits[r] >= confirm_hits:
-                confirmed[r] = True
-            used[cols[j]] = True
-
-
-@njit(cache=True)
 def scan_centres(points, radius, centroid_offset):
     """close_pairs -> cluster_labels -> cluster_sums in one call, then each centroid pushed back
     along its line of sight: c (1 + offset / max(|c|, 1e-6)). Returns (n, 3)."""
@@ -325,6 +321,17 @@ def scan_centres(points, radius, centroid_offset):
 PAYLOAD_NONE, PAYLOAD_INIT, PAYLOAD_ACCEPTED, PAYLOAD_REJECTED, PAYLOAD_REINIT = range(5)
 
 
+class PayloadParams(NamedTuple):
+    """payload_step's parameters (PayloadTracker packs them when one of its own changes)."""
+    distance_frac: float         # camera depth sigma = distance_frac * distance
+    bearing_sigma_rad: float     # camera sigma across the bearing = bearing_sigma_rad * distance
+    min_sigma_m: float           # floor of both
+    timeout_s: float             # no accepted detection for this long: re-initialise on the next
+    gate_chi2: float             # chi-square gate (3 dof) of the camera update
+    reinit_after_rejects: int    # this many gate rejections in a row: re-initialise on the latest
+    init_vel_var: float          # velocity variance of a new track, (m/s)^2
+
+
 @njit(cache=True)
 def _payload_init(x, p, z, R, init_vel_var):
     """Filter state on a measurement: x = [z, 0], P = diag(R, init_vel_var I)."""
@@ -340,16 +347,15 @@ def _payload_init(x, p, z, R, init_vel_var):
 
 @njit(cache=True)
 def payload_step(x, P, has_track, predict, F, Q, own, detected, bearing, distance, t_s, last_camera_t_s,
-                 rejects_in_row, cfg):
-    """PayloadTracker's per-frame work in one call: predict x (1, 6), P (1, 6, 6) with F, Q (if
+                 rejects_in_row, prm):
+    """PayloadTracker's per-frame work in one call: predict x (6,), P (6, 6) with F, Q (if
     predict), then fold in the camera detection when it is valid (own position finite, distance
     finite > 0, |bearing|^2 finite > 0.25): (re-)initialise when there is no track or the last
     accepted one is older than the timeout, else the chi-square-gated update, re-initialising
-    after the rejects in a row reach their limit. cfg = [distance_frac, bearing_sigma_rad,
-    min_sigma_m, timeout_s, gate_chi2, reinit_after_rejects, init_speed_sigma^2]. Returns
+    after the rejects in a row reach their limit. prm: PayloadParams. Returns
     PAYLOAD_NONE / _INIT / _ACCEPTED / _REJECTED / _REINIT."""
     if predict:
-        cv_predict(x, P, F, Q)
+        cv_predict(x.reshape((1, 6)), P.reshape((1, 6, 6)), F, Q)
     if not detected or not np.isfinite(own[0] + own[1] + own[2]):
         return PAYLOAD_NONE
     if not (np.isfinite(distance) and distance > 0):
@@ -357,13 +363,13 @@ def payload_step(x, P, has_track, predict, F, Q, own, detected, bearing, distanc
     bb = bearing[0] * bearing[0] + bearing[1] * bearing[1] + bearing[2] * bearing[2]
     if not (np.isfinite(bb) and bb > 0.25):
         return PAYLOAD_NONE
-    z, R = camera_measurement(own, bearing, distance, cfg[0], cfg[1], cfg[2])
-    if not has_track or t_s - last_camera_t_s > cfg[3]:
-        _payload_init(x[0], P[0], z, R, cfg[6])
+    z, R = camera_measurement(own, bearing, distance, prm.distance_frac, prm.bearing_sigma_rad, prm.min_sigma_m)
+    if not has_track or t_s - last_camera_t_s > prm.timeout_s:
+        _payload_init(x, P, z, R, prm.init_vel_var)
         return PAYLOAD_INIT
-    if not (_update_row(x[0], P[0], z, R, cfg[4], np.empty(UPDATE_WS)) > cfg[4]):
+    if not (_update_row(x, P, z, R, prm.gate_chi2, np.empty(UPDATE_WS)) > prm.gate_chi2):
         return PAYLOAD_ACCEPTED
-    if rejects_in_row + 1 >= cfg[5]:
-        _payload_init(x[0], P[0], z, R, cfg[6])
+    if rejects_in_row + 1 >= prm.reinit_after_rejects:
+        _payload_init(x, P, z, R, prm.init_vel_var)
         return PAYLOAD_REINIT
     return PAYLOAD_REJECTED

@@ -1,11 +1,11 @@
 """One compiled neighbour-tracker update per scan (numba): predict, clustering, association,
 Kalman updates, new tracks, track aging, duplicate merge and the range selection in one call.
 
-Per robot per frame the tracker used to make about a dozen small kernel and numpy calls (their
-fixed dispatch cost, not arithmetic, was the bulk); `track_step` does the same steps with the
-same equations in the same order as `NeighbourTracker`'s Python path (tests/test_perception_compiled.py
-checks them equal bit for bit on random scan sequences). The track table lives in preallocated
-buffers (row = track, rows 0..n-1 in use) that the kernel updates in place.
+Per robot per frame a tracker written as a dozen small kernel and numpy calls pays their fixed
+dispatch cost, not arithmetic; `track_step` does all the steps in one call. The track table
+(`TrackTable`) and the reported selection (`Selection`) live in preallocated buffers (row =
+track, rows 0..n-1 in use) that the kernel updates in place; the parameters come as one
+`TrackParams`.
 
 Only the rare non-trivial assignment (two tracks' nearest measurements collide) leaves the
 kernel: `track_step` then returns status NEEDS_ASSIGNMENT with the measurements, the caller
@@ -18,6 +18,7 @@ protocol.jit_cache.refresh_if_stale at import (an edited kernels.py makes this f
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -29,12 +30,55 @@ from protocol.jit_cache import refresh_if_stale
 refresh_if_stale(__file__, _helpers.__file__)
 
 DONE, NEEDS_ASSIGNMENT = 0, 1
-# cfg vector layout (NeighbourTracker._cfg(), rebuilt when a parameter changes)
-CLUSTER_RADIUS, CENTROID_OFFSET, GATE, CONFIRM_HITS, TIMEOUT, TENTATIVE_TIMEOUT, MERGE, RANGE, P0_POS, P0_VEL = range(10)
+
+
+class TrackTable(NamedTuple):
+    """The tracks, one row each (buffers: rows 0..n-1 in use, kept in track-id order)."""
+    track_id: np.ndarray     # (cap,) int64, unique, increasing with birth
+    x: np.ndarray            # (cap, 6) state [position, velocity], ENU, m and m/s
+    P: np.ndarray            # (cap, 6, 6) state covariance
+    born_t_s: np.ndarray     # (cap,) time of the first measurement
+    last_t_s: np.ndarray     # (cap,) time of the last measurement
+    hits: np.ndarray         # (cap,) int64 measurements so far
+    confirmed: np.ndarray    # (cap,) bool: hits reached TrackParams.confirm_hits
+
+    @classmethod
+    def empty(cls, cap: int) -> "TrackTable":
+        return cls(np.zeros(cap, dtype=np.int64), np.zeros((cap, 6)), np.zeros((cap, 6, 6)), np.zeros(cap),
+                   np.zeros(cap), np.zeros(cap, dtype=np.int64), np.zeros(cap, dtype=np.bool_))
+
+    def rows(self, n: int) -> "TrackTable":
+        """Views of the first n rows."""
+        return TrackTable(*(col[:n] for col in self))
+
+
+class Selection(NamedTuple):
+    """The reported tracks (confirmed, within range), rows 0..k-1 in use, in track-id order."""
+    track_id: np.ndarray     # (cap,) int64
+    x: np.ndarray            # (cap, 6) [position, velocity]
+    age_s: np.ndarray        # (cap,) time since the track's last measurement
+
+    @classmethod
+    def empty(cls, cap: int) -> "Selection":
+        return cls(np.zeros(cap, dtype=np.int64), np.zeros((cap, 6)), np.zeros(cap))
+
+
+class TrackParams(NamedTuple):
+    """track_step's parameters (NeighbourTracker packs them when one of its own changes)."""
+    cluster_radius_m: float      # returns closer than this chain into one cluster (single linkage)
+    centroid_offset_m: float     # cluster centroid pushed back along the line of sight by this
+    gate_m: float                # association gate (distance to the predicted position)
+    confirm_hits: int            # measurements until a track is reported
+    timeout_s: float             # confirmed track deleted after this long unseen
+    tentative_timeout_s: float   # tentative track deleted after this long unseen
+    merge_m: float               # of two tracks closer than this the lower-ranked goes
+    range_m: float               # only tracks within this of the own position are reported
+    p0_pos_var: float            # new track's position variance, m^2
+    p0_vel_var: float            # new track's velocity variance, (m/s)^2
 
 
 @njit(cache=True)
-def _measurements(pts, own, cfg):
+def _measurements(pts, own, prm):
     """Robot-centre measurements (c, 3), absolute: the finite returns clustered
     (kernels.scan_centres), pushed back along the line of sight, plus the own position."""
     k = 0
@@ -51,7 +95,7 @@ def _measurements(pts, own, cfg):
                 good[j] = pts[i]
                 j += 1
         pts = good
-    z = scan_centres(pts, cfg[CLUSTER_RADIUS], cfg[CENTROID_OFFSET])
+    z = scan_centres(pts, prm.cluster_radius_m, prm.centroid_offset_m)
     for c in range(z.shape[0]):
         for a in range(3):
             z[c, a] += own[a]
@@ -59,31 +103,35 @@ def _measurements(pts, own, cfg):
 
 
 @njit(cache=True)
-def _better(a, b, ids, born, conf):
+def _better(a, b, tab):
     """Track a ranks before track b: confirmed first, then older, then smaller id (the merge rule)."""
-    if conf[a] != conf[b]:
-        return conf[a]
-    if born[a] != born[b]:
-        return born[a] < born[b]
-    return ids[a] < ids[b]
+    if tab.confirmed[a] != tab.confirmed[b]:
+        return tab.confirmed[a]
+    if tab.born_t_s[a] != tab.born_t_s[b]:
+        return tab.born_t_s[a] < tab.born_t_s[b]
+    return tab.track_id[a] < tab.track_id[b]
 
 
 @njit(cache=True)
-def _compact(keep, n, ids, x, P, born, last, hits, conf):
+def _compact(keep, n, tab):
     """Move the kept rows (in order) to the front; returns the new row count."""
     m = 0
     for r in range(n):
         if keep[r]:
             if m != r:
-                ids[m], born[m], last[m], hits[m], conf[m] = ids[r], born[r], last[r], hits[r], conf[r]
-                x[m] = x[r]
-                P[m] = P[r]
+                tab.track_id[m] = tab.track_id[r]
+                tab.born_t_s[m] = tab.born_t_s[r]
+                tab.last_t_s[m] = tab.last_t_s[r]
+                tab.hits[m] = tab.hits[r]
+                tab.confirmed[m] = tab.confirmed[r]
+                tab.x[m] = tab.x[r]
+                tab.P[m] = tab.P[r]
             m += 1
     return m
 
 
 @njit(cache=True)
-def _prune(n, ids, x, P, born, last, hits, conf, t_s, cfg):
+def _prune(n, tab, t_s, prm):
     """Tracks unseen for their timeout go; of two tracks closer than the merge distance the one
     ranked lower (`_better`) goes, pairs taken in order of their better member's rank."""
     if n == 0:
@@ -91,21 +139,21 @@ def _prune(n, ids, x, P, born, last, hits, conf, t_s, cfg):
     keep = np.empty(n, dtype=np.bool_)
     all_alive = True
     for r in range(n):
-        limit = cfg[TIMEOUT] if conf[r] else cfg[TENTATIVE_TIMEOUT]
-        keep[r] = t_s - last[r] <= limit
+        limit = prm.timeout_s if tab.confirmed[r] else prm.tentative_timeout_s
+        keep[r] = t_s - tab.last_t_s[r] <= limit
         all_alive = all_alive and keep[r]
     if not all_alive:
-        n = _compact(keep, n, ids, x, P, born, last, hits, conf)
+        n = _compact(keep, n, tab)
     if n < 2:
         return n
-    close = close_pairs(np.ascontiguousarray(x[:n, :3]), cfg[MERGE])
+    close = close_pairs(np.ascontiguousarray(tab.x[:n, :3]), prm.merge_m)
     if close.shape[0] == 0:
         return n
     rank = np.arange(n)                      # insertion sort by _better (a total order: ids unique)
     for i in range(1, n):
         v = rank[i]
         j = i - 1
-        while j >= 0 and _better(v, rank[j], ids, born, conf):
+        while j >= 0 and _better(v, rank[j], tab):
             rank[j + 1] = rank[j]
             j -= 1
         rank[j + 1] = v
@@ -121,89 +169,79 @@ def _prune(n, ids, x, P, born, last, hits, conf, t_s, cfg):
         if drop[a] or drop[b]:
             continue
         drop[a if order[a] > order[b] else b] = True
-    return _compact(~drop, n, ids, x, P, born, last, hits, conf)
+    return _compact(~drop, n, tab)
 
 
 @njit(cache=True)
-def track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, cfg, R,
-                 sel_ids):
+def track_finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel):
     """Apply an assignment (rows[j] <- z[cols[j]] within the gate: Kalman update, one more hit, seen
-    now, confirmed at CONFIRM_HITS), start tentative tracks on the unused measurements, prune, and
-    select the confirmed tracks within range of own. Returns (n, next_id, sel (k, 7) = [x, age_s])
-    with the selected ids in sel_ids[:k], the selection in row order (= track-id order)."""
+    now, confirmed at confirm_hits), start tentative tracks on the unused measurements, prune, and
+    write the confirmed tracks within range of own into sel (row order = track-id order; age
+    against t_age_s). Returns (n, next_id, k = number selected)."""
     used = np.zeros(z.shape[0], dtype=np.bool_)
     ws = np.empty(UPDATE_WS)
     for j in range(rows.shape[0]):
-        if dist[j] <= cfg[GATE]:
+        if dist[j] <= prm.gate_m:
             r = rows[j]
-            _update_row(x[r], P[r], z[cols[j]], R, np.inf, ws)
-            hits[r] += 1
-            last[r] = t_s
-            if hits[r] >= cfg[CONFIRM_HITS]:
-                conf[r] = True
+            _update_row(tab.x[r], tab.P[r], z[cols[j]], R, np.inf, ws)
+            tab.hits[r] += 1
+            tab.last_t_s[r] = t_s
+            if tab.hits[r] >= prm.confirm_hits:
+                tab.confirmed[r] = True
             used[cols[j]] = True
     for c in range(z.shape[0]):
         if not used[c]:
-            ids[n] = next_id
+            tab.track_id[n] = next_id
             next_id += 1
             for a in range(3):
-                x[n, a] = z[c, a]
-                x[n, 3 + a] = 0.0
-            P[n] = 0.0
+                tab.x[n, a] = z[c, a]
+                tab.x[n, 3 + a] = 0.0
+            tab.P[n] = 0.0
             for a in range(3):
-                P[n, a, a] = cfg[P0_POS]
-                P[n, 3 + a, 3 + a] = cfg[P0_VEL]
-            born[n] = t_s
-            last[n] = t_s
-            hits[n] = 1
-            conf[n] = cfg[CONFIRM_HITS] <= 1
+                tab.P[n, a, a] = prm.p0_pos_var
+                tab.P[n, 3 + a, 3 + a] = prm.p0_vel_var
+            tab.born_t_s[n] = t_s
+            tab.last_t_s[n] = t_s
+            tab.hits[n] = 1
+            tab.confirmed[n] = prm.confirm_hits <= 1
             n += 1
-    n = _prune(n, ids, x, P, born, last, hits, conf, t_s, cfg)
-    r2 = cfg[RANGE] * cfg[RANGE]
+    n = _prune(n, tab, t_s, prm)
+    r2 = prm.range_m * prm.range_m
     k = 0
-    ok = np.zeros(n, dtype=np.bool_)
     for r in range(n):
-        d0, d1, d2 = x[r, 0] - own[0], x[r, 1] - own[1], x[r, 2] - own[2]
-        if conf[r] and d0 * d0 + d1 * d1 + d2 * d2 <= r2:
-            ok[r] = True
-            k += 1
-    sel = np.empty((k, 7))
-    j = 0
-    for r in range(n):
-        if ok[r]:
+        d0, d1, d2 = tab.x[r, 0] - own[0], tab.x[r, 1] - own[1], tab.x[r, 2] - own[2]
+        if tab.confirmed[r] and d0 * d0 + d1 * d1 + d2 * d2 <= r2:
             for a in range(6):
-                sel[j, a] = x[r, a]
-            sel[j, 6] = t_age_s - last[r]
-            sel_ids[j] = ids[r]
-            j += 1
-    return n, next_id, sel
+                sel.x[k, a] = tab.x[r, a]
+            sel.age_s[k] = t_age_s - tab.last_t_s[r]
+            sel.track_id[k] = tab.track_id[r]
+            k += 1
+    return n, next_id, k
 
 
 @njit(cache=True)
-def track_step(ids, x, P, born, last, hits, conf, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s,
-               cfg, R, z_out, sel_ids):
+def track_step(tab, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s, prm, R, z_out, sel):
     """One tracker update. predict False: no prediction with F, Q (first call, time not
-    advancing or no tracks); pts (k, 3) the scan's returns (none: coast). own_in is this update's own position: when it is finite
-    it is copied into own (the last good one), else the scan cannot be placed and is ignored.
-    Buffers need room for n + len(pts) rows (table, sel_ids) and len(pts) rows (z_out). Returns
-    (status, n, next_id, sel, c): status DONE with track_finish's results (c = len(sel)), or
-    NEEDS_ASSIGNMENT (predicted, nothing else changed) with the c measurements in z_out[:c] for
-    the caller's assignment solver. (Few returned arrays: each costs a boxing per call.)"""
+    advancing or no tracks); pts (k, 3) the scan's returns (none: coast). own_in is this update's
+    own position: when it is finite it is copied into own (the last good one), else the scan
+    cannot be placed and is ignored. tab and sel need room for n + len(pts) rows, z_out for
+    len(pts). Returns (status, n, next_id, k): status DONE with track_finish's results, or
+    NEEDS_ASSIGNMENT (predicted, nothing else changed) with k measurements in z_out[:k] for the
+    caller's assignment solver."""
     empty_i = np.zeros(0, dtype=np.int64)
     if predict:
-        cv_predict(x[:n], P[:n], F, Q)
+        cv_predict(tab.x[:n], tab.P[:n], F, Q)
     z = np.zeros((0, 3))
     if math.isfinite(own_in[0] + own_in[1] + own_in[2]):
         own[:] = own_in
         if pts.shape[0]:
-            z = _measurements(pts, own, cfg)
+            z = _measurements(pts, own, prm)
     if n > 0 and z.shape[0] > 0:
-        rows, cols, dist, simple = nearest_assignment(x[:n], z)
+        rows, cols, dist, simple = nearest_assignment(tab.x[:n], z)
         if not simple:
             z_out[:z.shape[0]] = z
-            return NEEDS_ASSIGNMENT, n, next_id, np.zeros((0, 7)), z.shape[0]
+            return NEEDS_ASSIGNMENT, n, next_id, z.shape[0]
     else:
         rows, cols, dist = empty_i, empty_i, np.zeros(0)
-    n, next_id, sel = track_finish(ids, x, P, born, last, hits, conf, n, next_id, z, rows, cols, dist,
-                                   t_s, t_age_s, own, cfg, R, sel_ids)
-    return DONE, n, next_id, sel, sel.shape[0]
+    n, next_id, k = track_finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel)
+    return DONE, n, next_id, k
