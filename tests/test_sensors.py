@@ -244,7 +244,7 @@ def test_quaternion_matrix_equals_scipy():
     from sim.sensors.suite import quat_xyzw_to_matrix
     q = np.random.default_rng(30).normal(size=(500, 4)) * 3.0          # not normalised
     np.testing.assert_allclose(quat_xyzw_to_matrix(q), Rotation.from_quat(q).as_matrix(), rtol=0, atol=1e-14)
-    np.testing.assert_allclose(quat_xyzw_to_matrix(q[0]), Rotation.from_quat(q[0]).as_matrix(), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(quat_xyzw_to_matrix(q[0]), Rotation.from_quat(q[0]).as_matrix(), rtol=0, atol=1e-14)   # one (4,)
 
 
 def test_derotation_kernel_equals_scipy_with_bad_estimates():

@@ -109,33 +109,41 @@ def _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
 
 
 @njit(cache=True)
-def filter_pairs(pairs, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
-    """Undirected KD-tree pairs (m, 2) -> the visible directed (src, dst) pairs sorted by
-    (src, dst) (see _filter_keys)."""
-    m = pairs.shape[0]
+def visible_pairs(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """Directed (src, dst) pairs of robots with dst in src's [min_range_m, range_m[src]] and its
+    body-frame elevation sine in [sin_lo, sin_hi], sorted by (src, dst); see _filter_keys for
+    the outputs. Candidates by sort and sweep along the axis of largest spread (pairs closer
+    than the largest range along it), so the cost follows the neighbour count, not N^2."""
     n = pos.shape[0]
-    key = np.empty(2 * m, dtype=np.int64)
-    for e in range(m):
-        a, b = pairs[e, 0], pairs[e, 1]
-        key[2 * e] = a * n + b
-        key[2 * e + 1] = b * n + a
-    key.sort()
-    return _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
-
-
-@njit(cache=True)
-def visible_pairs_all(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
-    """filter_pairs over every ordered robot pair (no KD-tree candidates): for small swarms one
-    O(N^2) pass costs less than building and querying the tree. Same tests, same (src, dst)
-    order, so the same output as filter_pairs on the tree's pairs."""
-    n = pos.shape[0]
-    key = np.empty(n * (n - 1), dtype=np.int64)
-    k = 0
-    for s in range(n):
-        for t in range(n):
-            if t != s:
-                key[k] = s * n + t
-                k += 1
+    if n < 2:
+        return _filter_keys(np.zeros(0, dtype=np.int64), pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
+    axis, spread = 0, -1.0
+    for a in range(3):
+        lo, hi = pos[0, a], pos[0, a]
+        for i in range(1, n):
+            lo, hi = min(lo, pos[i, a]), max(hi, pos[i, a])
+        if hi - lo > spread:
+            axis, spread = a, hi - lo
+    r = range_m.max()
+    order = np.argsort(pos[:, axis], kind="mergesort")
+    cap = 8 * n + 16
+    key = np.empty(cap, dtype=np.int64)
+    m = 0
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            if pos[j, axis] - pos[i, axis] > r:
+                break
+            if m + 2 > cap:
+                bigger = np.empty(2 * cap, dtype=np.int64)
+                bigger[:m] = key[:m]
+                key = bigger
+                cap *= 2
+            key[m] = i * n + j
+            key[m + 1] = j * n + i
+            m += 2
+    key = np.sort(key[:m])
     return _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
 
 

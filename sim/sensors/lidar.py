@@ -3,11 +3,11 @@
 Only returns from the robots' reflective tape are kept (a real driver thresholds on intensity),
 so the ground, the payload and the platforms never appear in a scan. Two modes, same output:
 
-- geometric: all in-range robot pairs from one cKDTree.query_pairs call (O(N log N + pairs), not
-  O(N^2)) - or, up to ALL_PAIRS_MAX_ROBOTS robots, one compiled loop over all pairs (the same
-  pairs, cheaper than building the tree for a 10-robot swarm); each visible neighbour returns `points_per_target` points on its reflector, a sphere of
-  radius REFLECTOR_RADIUS_M, uniformly spread over its projected disc as a scan would hit it
-  (so the points lie on the half facing the sensor). Occlusion is ignored.
+- geometric: the in-range robot pairs from one compiled sort-and-sweep along the swarm's widest
+  axis (cost ~ N log N + candidate pairs, not N^2); each visible neighbour returns
+  `points_per_target` points on its reflector, a sphere of radius REFLECTOR_RADIUS_M, uniformly
+  spread over its projected disc as a scan would hit it (so the points lie on the half facing
+  the sensor). Occlusion is ignored.
 - raycast: PyBullet rayTestBatch from each sensor over an azimuth x elevation scan pattern that
   shifts every frame (like the MID360's non-repetitive pattern); a hit on another robot's body is a
   return. Occlusion is real. Only the pattern's rays that pass near a robot in range are cast
@@ -28,11 +28,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from protocol.constants import REFLECTOR_RADIUS_M
-from sim.sensors.kernels import filter_pairs, reflector_points, visible_pairs_all
+from sim.sensors.kernels import reflector_points
+from sim.sensors.kernels import visible_pairs as _visible_pairs
 
 GOLDEN = 0.6180339887498949
 MAX_RAYS_PER_BATCH = 16384  # pybullet's limit per rayTestBatch call
-ALL_PAIRS_MAX_ROBOTS = 48   # geometric mode: all-pairs loop up to this many robots, KD-tree above
 
 
 @dataclass
@@ -54,21 +54,11 @@ def _split_by_owner(owner: np.ndarray, pts: np.ndarray, n: int) -> list[np.ndarr
 
 
 def visible_pairs(pos_m: np.ndarray, body_z: np.ndarray, range_m: np.ndarray, p: LidarParams):
-    """Directed (src, dst) pairs of robots with dst in src's range and vertical FOV, sorted by src.
-    One cKDTree.query_pairs over the swarm at the largest range, then per-robot filtering (compiled);
-    up to ALL_PAIRS_MAX_ROBOTS robots one compiled loop over all pairs instead (cheaper than the tree)."""
-    n = len(pos_m)
-    if n < 2:
-        e = np.zeros(0, dtype=np.int64)
-        return e, e, np.zeros((0, 3)), np.zeros(0)
+    """Directed (src, dst) pairs of robots with dst in src's range and vertical FOV, sorted by
+    (src, dst), with rel = pos[dst] - pos[src] and the distance (`kernels.visible_pairs`)."""
     lo, hi = (math.sin(math.radians(a)) for a in p.fov_deg)
-    if n <= ALL_PAIRS_MAX_ROBOTS:
-        return visible_pairs_all(np.ascontiguousarray(pos_m, dtype=float), np.ascontiguousarray(body_z, dtype=float),
-                                 np.ascontiguousarray(range_m, dtype=float), float(p.min_range_m), lo, hi)
-    pairs = cKDTree(pos_m).query_pairs(float(range_m.max()), output_type="ndarray")
-    return filter_pairs(np.ascontiguousarray(pairs, dtype=np.int64), np.ascontiguousarray(pos_m, dtype=float),
-                        np.ascontiguousarray(body_z, dtype=float), np.ascontiguousarray(range_m, dtype=float),
-                        float(p.min_range_m), lo, hi)
+    return _visible_pairs(np.ascontiguousarray(pos_m, dtype=float), np.ascontiguousarray(body_z, dtype=float),
+                          np.ascontiguousarray(range_m, dtype=float), float(p.min_range_m), lo, hi)
 
 
 def geometric_scan(pos_m, body_z, derot, range_m, p: LidarParams, rng: np.random.Generator) -> list[np.ndarray]:

@@ -17,12 +17,14 @@ runner how often to call `sample` (None: every control tick).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from mission.schema import Mission
 from sim.airframe import load_airframe
+from sim.autopilot.api import SwarmEstimates, VehicleEstimate
 from sim.bodies import payload_anchors_local_m, robot_start_positions
 from sim.sensors.camera import CameraParams
 from sim.sensors.kernels import camera_and_load_cells, derotation
@@ -35,16 +37,9 @@ RAYCAST_DEFAULT_RATE_HZ = 10.0
 
 def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (x, y, z, w; normalised here) -> (..., 3, 3) rotation matrices, as
-    scipy's Rotation.from_quat(q).as_matrix() (the test checks) without its per-call overhead."""
+    scipy's Rotation.from_quat(q).as_matrix() (the test checks) without its per-call overhead.
+    Used for the payload's attitude; the robots' come from kernels.derotation."""
     q = np.asarray(q, dtype=float)
-    if q.shape == (4,):       # one quaternion: the same operations on Python floats (no array temporaries)
-        s = math.sqrt(float(np.einsum("i,i->", q, q)))
-        x, y, z, w = (v / s for v in q.tolist())
-        xx, yy, zz, ww = x * x, y * y, z * z, w * w
-        xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
-        return np.array([[xx - yy - zz + ww, 2 * (xy - zw), 2 * (xz + yw)],
-                         [2 * (xy + zw), -xx + yy - zz + ww, 2 * (yz - xw)],
-                         [2 * (xz - yw), 2 * (yz + xw), -xx - yy + zz + ww]])
     q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz, ww = x * x, y * y, z * z, w * w
@@ -110,23 +105,22 @@ class SensorSuite:
             raise ValueError(f"robot index {i} out of range 0..{self.n - 1}")
         self._dropout_until[i] = max(self._dropout_until[i], float(until_t_s))
 
-    def _derotation(self, state: WorldState, estimates):
+    def _derotation(self, state: WorldState, estimates: SwarmEstimates | Sequence[VehicleEstimate | None] | None):
         """(R_true (N,3,3), derot (N,3,3) = R_est R_true^T)."""
         q_true = np.ascontiguousarray(state.robot_quat_xyzw, dtype=float)
-        if estimates is None:
-            r_true = quat_xyzw_to_matrix(q_true)
+        if estimates is None:                      # no estimate: the kernel's perfect de-rotation, exactly I
+            r_true, _ = derotation(q_true, np.full((len(q_true), 4), np.nan))
             return r_true, np.broadcast_to(np.eye(3), r_true.shape)
-        q = getattr(estimates, "quaternion_wxyz", None)      # batched: AutopilotBank.estimates()
-        if q is not None:
-            q = np.ascontiguousarray(q, dtype=float)
+        if isinstance(estimates, SwarmEstimates):
+            q = np.ascontiguousarray(estimates.quaternion_wxyz, dtype=float)
         else:
             q = np.array([(e.quaternion_wxyz if e is not None else (np.nan,) * 4) for e in estimates], dtype=float)
         return derotation(q_true, q.reshape(-1, 4))
 
     def _camera_and_load_cells(self, pos, body_z, derot, pay, anchor, state, rng):
-        """camera.detect_payload then load_cell.read_load_cells, batched: their random draws in two
-        calls (the same numbers in the same order: miss, then one normal stream split into the
-        bearing, distance, tension and direction noise) and their arithmetic in one compiled call
+        """Every robot's camera detection and load-cell reading (models: camera.py, load_cell.py):
+        the random draws in two calls (miss, then one normal stream split into the bearing,
+        distance, tension and direction noise) and the arithmetic in one compiled call
         (`kernels.camera_and_load_cells`)."""
         n, cam, lc = self.n, self.camera, self.load_cell
         miss = rng.random(n) < cam.miss_rate
@@ -142,9 +136,13 @@ class SensorSuite:
             np.ascontiguousarray(state.tension_n, dtype=float), att)
         return det, bearing, dist, ten, cdir, att
 
-    def sample(self, state: WorldState, estimates=None, bullet=None) -> list[SensorFrame]:
-        """One SensorFrame per robot from the ground-truth state (estimates: list[VehicleEstimate],
-        or anything with an (N, 4) `quaternion_wxyz` array such as AutopilotBank.estimates(), or None)."""
+    def sample(self, state: WorldState,
+               estimates: SwarmEstimates | Sequence[VehicleEstimate | None] | None = None,
+               bullet: tuple[int, Sequence[int]] | None = None) -> list[SensorFrame]:
+        """One SensorFrame per robot from the ground-truth state. estimates: the autopilots'
+        attitude estimates for the de-rotation (AutopilotBank.estimates(), or one VehicleEstimate
+        per robot, None entries = perfect), None = perfect de-rotation. bullet: attach_bullet's
+        arguments."""
         if bullet is not None:
             self.attach_bullet(*bullet)
         n, t = self.n, float(state.t_s)
@@ -168,9 +166,7 @@ class SensorSuite:
                 scans = geometric_scan(pos, body_z, derot, self.range_m, self.lidar, rng)
             self._frame += 1
         pay = np.asarray(state.payload_pos_m, dtype=float)
-        anchor = getattr(state, "anchor_pos_m", None)
-        if anchor is None:
-            anchor = pay + self._anchor_local @ quat_xyzw_to_matrix(state.payload_quat_xyzw).T
+        anchor = pay + self._anchor_local @ quat_xyzw_to_matrix(state.payload_quat_xyzw).T
         det, bearing, dist, ten, cdir, att = self._camera_and_load_cells(pos, body_z, derot, pay, anchor, state, rng)
         dropped = (t < self._dropout_until).tolist()
         # Python scalars and row views once for the whole swarm (same values as float()/bool() each).
