@@ -109,7 +109,7 @@ def _run_before(rev: str, args: list[str], tmp: str) -> dict:
     src = Path(tmp) / "src"
     if not src.exists():
         src.mkdir()
-        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "sim", "flightstack", "mission", "urdf"],
+        tar = subprocess.run(["git", "-C", str(root), "archive", rev, "sim", "flightstack", "mission", "protocol", "urdf"],
                              check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(src)], input=tar, check=True)
     env = dict(os.environ, PYTHONPATH=str(src))

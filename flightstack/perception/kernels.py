@@ -9,14 +9,12 @@ calls, whose fixed overhead - not arithmetic - dominated the trackers' cost.
   (the gated one first rejects y' S^-1 y > gate); `cv_predict`: x = F x, P = F P F' + Q, with
   F, Q from `cv_model` (constant velocity, white-noise acceleration).
 - `close_pairs`: pairs of points closer than a radius, by sort and sweep along x.
-- `payload_step`: the payload tracker's per-frame predict + camera update (`PayloadParams`).
+- `payload_step`: the payload tracker's per-frame predict + camera update (`PAYLOAD_PARAMS`).
 All deterministic (no fastmath, no parallel); compiled once and cached next to this file.
 track_kernels.py compiles several of these into its own cache; numba does not invalidate it when
 this file changes, so track_kernels.py calls protocol.jit_cache.refresh_if_stale at import.
 """
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -321,15 +319,27 @@ def scan_centres(points, radius, centroid_offset):
 PAYLOAD_NONE, PAYLOAD_INIT, PAYLOAD_ACCEPTED, PAYLOAD_REJECTED, PAYLOAD_REINIT = range(5)
 
 
-class PayloadParams(NamedTuple):
-    """payload_step's parameters (PayloadTracker packs them when one of its own changes)."""
-    distance_frac: float         # camera depth sigma = distance_frac * distance
-    bearing_sigma_rad: float     # camera sigma across the bearing = bearing_sigma_rad * distance
-    min_sigma_m: float           # floor of both
-    timeout_s: float             # no accepted detection for this long: re-initialise on the next
-    gate_chi2: float             # chi-square gate (3 dof) of the camera update
-    reinit_after_rejects: int    # this many gate rejections in a row: re-initialise on the latest
-    init_vel_var: float          # velocity variance of a new track, (m/s)^2
+def pack_record(dtype: np.dtype, **fields) -> np.ndarray:
+    """A one-element array of record dtype `dtype` with every field given by name (a kernel
+    reads it as params[0].field; a record array crosses numba's dispatcher far faster than a
+    NamedTuple)."""
+    if set(fields) != set(dtype.names):
+        raise ValueError(f"fields {sorted(fields)} != {sorted(dtype.names)}")
+    rec = np.zeros(1, dtype=dtype)
+    for name, value in fields.items():
+        rec[name] = value
+    return rec
+
+
+PAYLOAD_PARAMS = np.dtype([
+    ("distance_frac", np.float64),          # camera depth sigma = distance_frac * distance
+    ("bearing_sigma_rad", np.float64),      # camera sigma across the bearing = bearing_sigma_rad * distance
+    ("min_sigma_m", np.float64),            # floor of both
+    ("timeout_s", np.float64),              # no accepted detection for this long: re-initialise on the next
+    ("gate_chi2", np.float64),              # chi-square gate (3 dof) of the camera update
+    ("reinit_after_rejects", np.int64),     # this many gate rejections in a row: re-initialise on the latest
+    ("init_vel_var", np.float64),           # velocity variance of a new track, (m/s)^2
+])
 
 
 @njit(cache=True)
@@ -347,13 +357,14 @@ def _payload_init(x, p, z, R, init_vel_var):
 
 @njit(cache=True)
 def payload_step(x, P, has_track, predict, F, Q, own, detected, bearing, distance, t_s, last_camera_t_s,
-                 rejects_in_row, prm):
+                 rejects_in_row, params):
     """PayloadTracker's per-frame work in one call: predict x (6,), P (6, 6) with F, Q (if
     predict), then fold in the camera detection when it is valid (own position finite, distance
     finite > 0, |bearing|^2 finite > 0.25): (re-)initialise when there is no track or the last
     accepted one is older than the timeout, else the chi-square-gated update, re-initialising
-    after the rejects in a row reach their limit. prm: PayloadParams. Returns
+    after the rejects in a row reach their limit. params: one PAYLOAD_PARAMS record. Returns
     PAYLOAD_NONE / _INIT / _ACCEPTED / _REJECTED / _REINIT."""
+    prm = params[0]
     if predict:
         cv_predict(x.reshape((1, 6)), P.reshape((1, 6, 6)), F, Q)
     if not detected or not np.isfinite(own[0] + own[1] + own[2]):

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from flightstack.control.types import Neighbour
-from flightstack.perception.kernels import cv_model
-from flightstack.perception.track_kernels import (NEEDS_ASSIGNMENT, Selection, TrackParams, TrackTable, track_finish,
+from flightstack.perception.kernels import cv_model, pack_record
+from flightstack.perception.track_kernels import (NEEDS_ASSIGNMENT, TRACK_PARAMS, Selection, TrackTable, track_finish,
                                                  track_step)
 from protocol.constants import REFLECTOR_RADIUS_M
 from protocol.messages import LidarScan
@@ -58,7 +58,7 @@ class NeighbourTracker:
         self.tentative_timeout_s = float(tentative_timeout_s)
         self.merge_m = float(merge_m)
         self._params_key: tuple | None = None
-        self._params: TrackParams | None = None
+        self._params: np.ndarray | None = None    # one TRACK_PARAMS record
         self._r = np.zeros((3, 3))
         self._n = 0                               # rows of the table in use
         self._table = TrackTable.empty(0)
@@ -82,14 +82,14 @@ class NeighbourTracker:
         """The neighbours the last update reported (a new list; [] before the first update)."""
         return list(self._out)
 
-    def _track_params(self) -> tuple[TrackParams, np.ndarray]:
+    def _track_params(self) -> tuple[np.ndarray, np.ndarray]:
         """track_step's parameters and measurement covariance, re-packed when a tuning attribute changed."""
         key = (self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits, self.timeout_s,
                self.tentative_timeout_s, self.merge_m, self.range_m, self.meas_sigma_m, self.init_speed_sigma_m_s)
         if key != self._params_key:
             self._params_key = key
-            self._params = TrackParams(
-                cluster_radius_m=float(self.cluster_radius_m), centroid_offset_m=float(self.centroid_offset_m),
+            self._params = pack_record(
+                TRACK_PARAMS, cluster_radius_m=float(self.cluster_radius_m), centroid_offset_m=float(self.centroid_offset_m),
                 gate_m=float(self.gate_m), confirm_hits=int(self.confirm_hits), timeout_s=float(self.timeout_s),
                 tentative_timeout_s=float(self.tentative_timeout_s), merge_m=float(self.merge_m),
                 range_m=float(self.range_m), p0_pos_var=float(self.meas_sigma_m ** 2),
@@ -130,14 +130,14 @@ class NeighbourTracker:
             self._z = np.zeros((max(len(pts), 2 * len(self._z)), 3))
         prm, r = self._track_params()
         tab, sel = self._table, self._sel
-        status, n, next_id, k = track_step(tab, self._n, self._next_id, predict, f, q, pts, own, self._own, t,
-                                           self._t_s, prm, r, self._z, sel)
+        status, n, next_id, k = track_step(*tab, self._n, self._next_id, predict, f, q, pts, own, self._own, t,
+                                           self._t_s, prm, r, self._z, *sel)
         if status == NEEDS_ASSIGNMENT:
             x, z = tab.x[:n], self._z[:k].copy()
             cost = np.linalg.norm(x[:, None, :3] - z[None, :, :], axis=2)
             rows, cols = linear_sum_assignment(cost)
-            n, next_id, k = track_finish(tab, n, next_id, z, rows.astype(np.int64), cols.astype(np.int64),
-                                         cost[rows, cols], t, self._t_s, self._own, prm, r, sel)
+            n, next_id, k = track_finish(*tab, n, next_id, z, rows.astype(np.int64), cols.astype(np.int64),
+                                         cost[rows, cols], t, self._t_s, self._own, prm, r, *sel)
         self._n, self._next_id = n, next_id
         xs = sel.x[:k].copy()                     # the Neighbours' arrays: views of this copy
         self._out = list(map(Neighbour, sel.track_id[:k].tolist(), list(xs[:, :3]), list(xs[:, 3:]),

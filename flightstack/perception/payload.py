@@ -27,7 +27,7 @@ import numpy as np
 
 from protocol.messages import PayloadDetection, TensionReading
 from flightstack.perception.kernels import (PAYLOAD_ACCEPTED, PAYLOAD_NONE, PAYLOAD_REINIT, PAYLOAD_REJECTED,
-                                           PayloadParams, cv_gated_update, cv_model, payload_step)
+                                           PAYLOAD_PARAMS, cv_gated_update, cv_model, pack_record, payload_step)
 
 _I6 = np.eye(6)
 _DOWN = np.array([0.0, 0.0, -1.0])
@@ -66,16 +66,16 @@ class PayloadTracker:
         self._last_camera_t_s = -math.inf
         self._rejects_in_row = 0
         self._params_key: tuple | None = None
-        self._params: PayloadParams | None = None
+        self._params: np.ndarray | None = None    # one PAYLOAD_PARAMS record
 
-    def _payload_params(self) -> PayloadParams:
+    def _payload_params(self) -> np.ndarray:
         """payload_step's parameters, re-packed when a tuning attribute changed."""
         key = (self.distance_frac, self.bearing_sigma_rad, self.min_sigma_m, self.timeout_s, self.gate_chi2,
                self.reinit_after_rejects, self.init_speed_sigma_m_s)
         if key != self._params_key:
             self._params_key = key
-            self._params = PayloadParams(
-                distance_frac=float(self.distance_frac), bearing_sigma_rad=float(self.bearing_sigma_rad),
+            self._params = pack_record(
+                PAYLOAD_PARAMS, distance_frac=float(self.distance_frac), bearing_sigma_rad=float(self.bearing_sigma_rad),
                 min_sigma_m=float(self.min_sigma_m), timeout_s=float(self.timeout_s), gate_chi2=float(self.gate_chi2),
                 reinit_after_rejects=int(self.reinit_after_rejects), init_vel_var=float(self.init_speed_sigma_m_s ** 2))
         return self._params

@@ -5,7 +5,7 @@ Per robot per frame a tracker written as a dozen small kernel and numpy calls pa
 dispatch cost, not arithmetic; `track_step` does all the steps in one call. The track table
 (`TrackTable`) and the reported selection (`Selection`) live in preallocated buffers (row =
 track, rows 0..n-1 in use) that the kernel updates in place; the parameters come as one
-`TrackParams`.
+`TRACK_PARAMS` record.
 
 Only the rare non-trivial assignment (two tracks' nearest measurements collide) leaves the
 kernel: `track_step` then returns status NEEDS_ASSIGNMENT with the measurements, the caller
@@ -40,7 +40,7 @@ class TrackTable(NamedTuple):
     born_t_s: np.ndarray     # (cap,) time of the first measurement
     last_t_s: np.ndarray     # (cap,) time of the last measurement
     hits: np.ndarray         # (cap,) int64 measurements so far
-    confirmed: np.ndarray    # (cap,) bool: hits reached TrackParams.confirm_hits
+    confirmed: np.ndarray    # (cap,) bool: hits reached the confirm_hits parameter
 
     @classmethod
     def empty(cls, cap: int) -> "TrackTable":
@@ -63,18 +63,18 @@ class Selection(NamedTuple):
         return cls(np.zeros(cap, dtype=np.int64), np.zeros((cap, 6)), np.zeros(cap))
 
 
-class TrackParams(NamedTuple):
-    """track_step's parameters (NeighbourTracker packs them when one of its own changes)."""
-    cluster_radius_m: float      # returns closer than this chain into one cluster (single linkage)
-    centroid_offset_m: float     # cluster centroid pushed back along the line of sight by this
-    gate_m: float                # association gate (distance to the predicted position)
-    confirm_hits: int            # measurements until a track is reported
-    timeout_s: float             # confirmed track deleted after this long unseen
-    tentative_timeout_s: float   # tentative track deleted after this long unseen
-    merge_m: float               # of two tracks closer than this the lower-ranked goes
-    range_m: float               # only tracks within this of the own position are reported
-    p0_pos_var: float            # new track's position variance, m^2
-    p0_vel_var: float            # new track's velocity variance, (m/s)^2
+TRACK_PARAMS = np.dtype([              # track_step's parameters: one record (kernels.pack_record)
+    ("cluster_radius_m", np.float64),      # returns closer than this chain into one cluster (single linkage)
+    ("centroid_offset_m", np.float64),     # cluster centroid pushed back along the line of sight by this
+    ("gate_m", np.float64),                # association gate (distance to the predicted position)
+    ("confirm_hits", np.int64),            # measurements until a track is reported
+    ("timeout_s", np.float64),             # confirmed track deleted after this long unseen
+    ("tentative_timeout_s", np.float64),   # tentative track deleted after this long unseen
+    ("merge_m", np.float64),               # of two tracks closer than this the lower-ranked goes
+    ("range_m", np.float64),               # only tracks within this of the own position are reported
+    ("p0_pos_var", np.float64),            # new track's position variance, m^2
+    ("p0_vel_var", np.float64),            # new track's velocity variance, (m/s)^2
+])
 
 
 @njit(cache=True)
@@ -173,7 +173,7 @@ def _prune(n, tab, t_s, prm):
 
 
 @njit(cache=True)
-def track_finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel):
+def _finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel):
     """Apply an assignment (rows[j] <- z[cols[j]] within the gate: Kalman update, one more hit, seen
     now, confirmed at confirm_hits), start tentative tracks on the unused measurements, prune, and
     write the confirmed tracks within range of own into sel (row order = track-id order; age
@@ -220,8 +220,8 @@ def track_finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R
 
 
 @njit(cache=True)
-def track_step(tab, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s, prm, R, z_out, sel):
-    """One tracker update. predict False: no prediction with F, Q (first call, time not
+def _step(tab, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s, prm, R, z_out, sel):
+    """One tracker update (track_step's body). predict False: no prediction with F, Q (first call, time not
     advancing or no tracks); pts (k, 3) the scan's returns (none: coast). own_in is this update's
     own position: when it is finite it is copied into own (the last good one), else the scan
     cannot be placed and is ignored. tab and sel need room for n + len(pts) rows, z_out for
@@ -243,5 +243,25 @@ def track_step(tab, n, next_id, predict, F, Q, pts, own_in, own, t_s, t_age_s, p
             return NEEDS_ASSIGNMENT, n, next_id, z.shape[0]
     else:
         rows, cols, dist = empty_i, empty_i, np.zeros(0)
-    n, next_id, k = track_finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel)
+    n, next_id, k = _finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel)
     return DONE, n, next_id, k
+
+
+# The entry points take the TrackTable's and Selection's columns one by one (Python passes
+# *table, *selection) and the parameters as a TRACK_PARAMS record: arrays cross numba's dispatcher
+# in ~0.1 us each, a NamedTuple of arrays in ~4 us. Inside, the kernels use the named types.
+
+@njit(cache=True)
+def track_step(track_id, x, P, born_t_s, last_t_s, hits, confirmed, n, next_id, predict, F, Q, pts, own_in, own,
+               t_s, t_age_s, params, R, z_out, sel_track_id, sel_x, sel_age_s):
+    """See _step: one tracker update on TrackTable(track_id ... confirmed) with Selection(sel_*)."""
+    return _step(TrackTable(track_id, x, P, born_t_s, last_t_s, hits, confirmed), n, next_id, predict, F, Q, pts,
+                 own_in, own, t_s, t_age_s, params[0], R, z_out, Selection(sel_track_id, sel_x, sel_age_s))
+
+
+@njit(cache=True)
+def track_finish(track_id, x, P, born_t_s, last_t_s, hits, confirmed, n, next_id, z, rows, cols, dist, t_s, t_age_s,
+                 own, params, R, sel_track_id, sel_x, sel_age_s):
+    """See _finish: the update after the caller's assignment (rows[j] <- z[cols[j]])."""
+    return _finish(TrackTable(track_id, x, P, born_t_s, last_t_s, hits, confirmed), n, next_id, z, rows, cols, dist,
+                   t_s, t_age_s, own, params[0], R, Selection(sel_track_id, sel_x, sel_age_s))

@@ -189,9 +189,8 @@ def derotation(q_true_xyzw, q_est_wxyz):
 @njit(cache=True)
 def camera_and_load_cells(pay_rel, cam_noise_rad, dist_noise, miss, body_z, horizon, min_range_m, max_range_m,
                           derot, hook_rel, dir_noise_rad, tension_noise_n, tension_n, attached):
-    """camera.detect_payload and load_cell.read_load_cells after their random draws, in one call
-    (same formulas, same order; tests/test_sensors_batched.py checks them equal bit for bit).
-    Camera: noisy de-rotated bearing to the payload (pay_rel (N, 3)), detected when in view
+    """Every robot's camera detection and load-cell reading after the random draws (models:
+    camera.py, load_cell.py). Camera: noisy de-rotated bearing to the payload (pay_rel (N, 3)), detected when in view
     (bearing . body z <= horizon), not missed, within [min, max] range; distance d (1 + noise)
     (factor floored at 0.05), NaN when not detected. Load cell: tension + noise clamped >= 0
     (0 + noise when released), noisy de-rotated direction to the anchor (hook_rel (N, 3)),
