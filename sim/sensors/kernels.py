@@ -84,67 +84,70 @@ def noisy_directions(rel, noise_rad, derot, min_norm):
     return u, dist, out
 
 
+ALL_CANDIDATES_MAX = 32       # visible_pairs: up to this many robots every robot is a candidate
+
+
 @njit(cache=True)
-def _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
-    """Directed pairs given as keys src * n + dst (in the order wanted) -> those with dst within
-    src's [min_range_m, range_m[src]] and its body-frame elevation sine in [sin_lo, sin_hi].
-    Returns (src, dst, rel (k, 3) = pos[dst] - pos[src], d (k,))."""
-    n, m = pos.shape[0], key.shape[0]
-    src = np.empty(m, dtype=np.int64)
-    dst = np.empty(m, dtype=np.int64)
-    rel = np.empty((m, 3))
-    d = np.empty(m)
+def _visible(pos, body_z, range_m, min_range_m, sin_lo, sin_hi, s, t):
+    """(dst t within src s's [min_range_m, range_m[s]] and its body-frame elevation sine within
+    [sin_lo, sin_hi], rel = pos[t] - pos[s] (3 floats), distance)."""
+    r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
+    dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
+    ok = dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi
+    return ok, r0, r1, r2, dd
+
+
+@njit(cache=True)
+def visible_pairs(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
+    """Directed pairs (src, dst) of robots with dst visible from src (`_visible`), sorted by
+    (src, dst). Returns (src, dst, rel (k, 3) = pos[dst] - pos[src], d (k,)). Candidates per
+    source: the robots within the largest range along the swarm's widest axis (sorted once,
+    binary-searched per source), so the cost follows the neighbour count, not N^2; up to
+    ALL_CANDIDATES_MAX robots simply all of them (cheaper than the sort and searches)."""
+    n = pos.shape[0]
+    every = n <= ALL_CANDIDATES_MAX
+    axis, spread = 0, -1.0
+    for a in range(3):
+        lo, hi = np.inf, -np.inf
+        for i in range(n):
+            lo, hi = min(lo, pos[i, a]), max(hi, pos[i, a])
+        if hi - lo > spread:
+            axis, spread = a, hi - lo
+    r_max = range_m.max() * (1.0 + 1e-9) + 1e-9 if n else 0.0    # a superset: rounding never cuts a pair
+    order = np.arange(n) if every else np.argsort(pos[:, axis], kind="mergesort")
+    coord = pos[order, axis]
+    seen = np.empty(n, dtype=np.int64)
+    cap = 8 * n + 16
+    src = np.empty(cap, dtype=np.int64)
+    dst = np.empty(cap, dtype=np.int64)
+    rel = np.empty((cap, 3))
+    d = np.empty(cap)
     k = 0
-    for e in range(m):
-        s, t = key[e] // n, key[e] % n
-        r0, r1, r2 = pos[t, 0] - pos[s, 0], pos[t, 1] - pos[s, 1], pos[t, 2] - pos[s, 2]
-        dd = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-        sin_el = (r0 * body_z[s, 0] + r1 * body_z[s, 1] + r2 * body_z[s, 2]) / max(dd, 1e-9)
-        if dd <= range_m[s] and dd >= min_range_m and sin_el >= sin_lo and sin_el <= sin_hi:
+    for s in range(n):
+        lo, hi = 0, n
+        if not every:
+            lo = np.searchsorted(coord, pos[s, axis] - r_max, side="left")
+            hi = np.searchsorted(coord, pos[s, axis] + r_max, side="right")
+        m = 0
+        for c in range(lo, hi):
+            t = order[c]
+            if t != s and _visible(pos, body_z, range_m, min_range_m, sin_lo, sin_hi, s, t)[0]:
+                seen[m] = t
+                m += 1
+        if k + m > cap:
+            cap = 2 * (k + m)
+            src2, dst2, rel2, d2 = (np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64),
+                                    np.empty((cap, 3)), np.empty(cap))
+            src2[:k], dst2[:k], rel2[:k], d2[:k] = src[:k], dst[:k], rel[:k], d[:k]
+            src, dst, rel, d = src2, dst2, rel2, d2
+        for t in seen[:m] if every else np.sort(seen[:m]):     # candidates in index order when every
+            _, r0, r1, r2, dd = _visible(pos, body_z, range_m, min_range_m, sin_lo, sin_hi, s, t)
             src[k], dst[k] = s, t
             rel[k, 0], rel[k, 1], rel[k, 2] = r0, r1, r2
             d[k] = dd
             k += 1
     return src[:k], dst[:k], rel[:k], d[:k]
-
-
-@njit(cache=True)
-def visible_pairs(pos, body_z, range_m, min_range_m, sin_lo, sin_hi):
-    """Directed (src, dst) pairs of robots with dst in src's [min_range_m, range_m[src]] and its
-    body-frame elevation sine in [sin_lo, sin_hi], sorted by (src, dst); see _filter_keys for
-    the outputs. Candidates by sort and sweep along the axis of largest spread (pairs closer
-    than the largest range along it), so the cost follows the neighbour count, not N^2."""
-    n = pos.shape[0]
-    if n < 2:
-        return _filter_keys(np.zeros(0, dtype=np.int64), pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
-    axis, spread = 0, -1.0
-    for a in range(3):
-        lo, hi = pos[0, a], pos[0, a]
-        for i in range(1, n):
-            lo, hi = min(lo, pos[i, a]), max(hi, pos[i, a])
-        if hi - lo > spread:
-            axis, spread = a, hi - lo
-    r = range_m.max()
-    order = np.argsort(pos[:, axis], kind="mergesort")
-    cap = 8 * n + 16
-    key = np.empty(cap, dtype=np.int64)
-    m = 0
-    for a in range(n):
-        i = order[a]
-        for b in range(a + 1, n):
-            j = order[b]
-            if pos[j, axis] - pos[i, axis] > r:
-                break
-            if m + 2 > cap:
-                bigger = np.empty(2 * cap, dtype=np.int64)
-                bigger[:m] = key[:m]
-                key = bigger
-                cap *= 2
-            key[m] = i * n + j
-            key[m + 1] = j * n + i
-            m += 2
-    key = np.sort(key[:m])
-    return _filter_keys(key, pos, body_z, range_m, min_range_m, sin_lo, sin_hi)
 
 
 @njit(cache=True)
