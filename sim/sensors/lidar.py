@@ -3,11 +3,11 @@
 Only returns from the robots' reflective tape are kept (a real driver thresholds on intensity),
 so the ground, the payload and the platforms never appear in a scan. Two modes, same output:
 
-- geometric: the in-range robot pairs from one compiled sort-and-sweep along the swarm's widest
-  axis (cost ~ N log N + candidate pairs, not N^2); each visible neighbour returns
-  `points_per_target` points on its reflector, a sphere of radius REFLECTOR_RADIUS_M, uniformly
-  spread over its projected disc as a scan would hit it (so the points lie on the half facing
-  the sensor). Occlusion is ignored.
+- geometric: the in-range robot pairs from one compiled search (`kernels.visible_pairs`: per
+  robot the candidates along the swarm's widest axis; cost ~ N log N + candidates, not N^2);
+  each visible neighbour returns `points_per_target` points on its reflector, a sphere of radius
+  REFLECTOR_RADIUS_M, uniformly spread over its projected disc as a scan would hit it (so the
+  points lie on the half facing the sensor). Occlusion is ignored.
 - raycast: PyBullet rayTestBatch from each sensor over an azimuth x elevation scan pattern that
   shifts every frame (like the MID360's non-repetitive pattern); a hit on another robot's body is a
   return. Occlusion is real. Only the pattern's rays that pass near a robot in range are cast
