@@ -12,8 +12,8 @@ Times are process CPU time (time.process_time), so other jobs on the machine do 
 (much: a loaded machine still slows every process down). The controller is not involved.
 
 --before REV (a git revision, e.g. cd117fe) also runs this same script against that revision's
-sim/, flightstack/ and mission/ (`git archive` into a temporary folder, in a subprocess), size by
-size alternating with the working tree, and prints both with the ratio. The first frames (numba
+sim/, flightstack/, mission/ and protocol/ (`git archive` into a temporary folder, in a
+subprocess), size by size alternating with the working tree, and prints both with the ratio. The first frames (numba
 kernels loading from their cache, ~0.5 s CPU once per process) are excluded as warm-up.
 """
 from __future__ import annotations
