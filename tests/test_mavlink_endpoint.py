@@ -75,6 +75,7 @@ class FakeBank:
         self.mode = np.full(n, FlightMode.MANUAL)
         self.landed_state = np.full(n, LandedState.ON_GROUND)
         self.failsafe = np.zeros(n, bool)
+        self.estimate_valid = True
         self.calls: list[tuple] = []
         self.setpoints: list[tuple] = []
         self.pos = np.zeros((n, 3))

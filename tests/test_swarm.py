@@ -271,3 +271,27 @@ def test_sitl_command_sources_name_each_vehicles_own_companion():
         assert all(ep.command_sources is None for ep in sw.endpoints)        # default: anyone, as PX4
     finally:
         sw.close()
+
+
+def test_no_attitude_or_position_telemetry_before_the_estimator_has_run():
+    """t = 0: the bank has not run, so the vehicle sends heartbeats but no estimate (as PX4
+    before its EKF initialises); one tick later the stack gets this tick's own position."""
+    from pymavlink.dialects.v20 import common as M
+    sw = SimulatedSwarm.lockstep(mission_with())
+    try:
+        parser = M.MAVLink(None)
+        parser.robust_parsing = True
+
+        def names():
+            data = sw.companion_transport(0).read()
+            return [m.get_type() for m in (parser.parse_buffer(data) or [])]
+        sw.begin_tick()
+        first = names()
+        assert "HEARTBEAT" in first
+        assert not {"LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "HIGHRES_IMU"} & set(first), first
+        sw.end_tick()
+        sw.begin_tick()
+        second = names()
+        assert "LOCAL_POSITION_NED" in second and "ATTITUDE" in second
+    finally:
+        sw.close()

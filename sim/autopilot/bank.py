@@ -101,6 +101,12 @@ class AutopilotBank:
         return self.commander.failsafe
 
     @property
+    def estimate_valid(self) -> bool:
+        """The estimator has run at least once (before that its arrays hold no estimate: PX4
+        publishes no attitude or position until its EKF has initialised)."""
+        return self._tick > 0
+
+    @property
     def hover_thrust(self) -> np.ndarray:
         """Hover thrust in use: the HTE estimate (MPC_USE_HTE=1) or MPC_THR_HOVER."""
         return hover_thrust_in_use(self.table, self.hte.hover_thrust)

@@ -30,8 +30,8 @@ from sim.mavlink.commands import Ack, CommandBank, CommandService
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
-from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY, StreamScheduler,
-                                   TelemetryEncoder, signing_timestamp)
+from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ESTIMATE_STREAMS, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY,
+                                   StreamScheduler, TelemetryEncoder, signing_timestamp)
 from sim.mavlink.transport import DatagramTransport
 from sim.mavlink.wire import PACKERS
 
@@ -60,6 +60,7 @@ class EndpointBank(CommandBank, Protocol):
     """What a VehicleEndpoint needs of its autopilot (`sim.autopilot.bank.AutopilotBank`; the
     tests' fakes implement the same)."""
     est: EstimateArrays                 # batched estimate arrays: the telemetry snapshots
+    estimate_valid: bool                # False until the estimator has run: no attitude/position sent
     failsafe: np.ndarray                # (N,) bool
     params: Sequence[ParamStoreLike]    # vehicle i's PX4-named parameters
 
@@ -253,7 +254,10 @@ class VehicleEndpoint:
     def _send_due(self, link: _Link, msg_ids: list[int]) -> None:
         """`_send_telemetry` for each of `msg_ids`, the hand-packed streams without its layers."""
         enc, t_s, mav = self.encoder, self._t_s, link.mav
+        valid = self.bank.estimate_valid
         for msg_id in msg_ids:
+            if not valid and msg_id in ESTIMATE_STREAMS:
+                continue                       # as PX4 before its EKF initialises: nothing to report
             fields = PACKED_FIELDS.get(msg_id)
             if fields is None:                 # SYS_STATUS (armable), pymavlink-encoded types
                 self._send_telemetry(link, msg_id)
