@@ -1,7 +1,7 @@
 """`swarmlift agent --mission M --robot I --connect URL [--sensors udpin://127.0.0.1:15540+i]`
 
 Runs one robot's flight stack in real time: the Agent against the autopilot link at `--connect`
-(PX4 SITL / `swarmlift sitl`: udpin://0.0.0.0:14540+i; MAVSDK: mavsdk+udpin://...), fed with the
+(PX4 SITL / `swarmlift sitl`: udpin://127.0.0.1:14540+i by default; MAVSDK: mavsdk+udpin://...), fed with the
 SensorFrame JSON datagrams arriving at `--sensors` (default udpin://127.0.0.1:15540+i, the
 `swarmlift sitl` sensor port), stepped at the mission's control rate. Ctrl-C / SIGTERM stop it
 (the autopilot's offboard-loss failsafe then holds the vehicle). Exit 0 when the agent reports
@@ -19,7 +19,10 @@ from urllib.parse import urlsplit
 def add_arguments(p) -> None:
     p.add_argument("--mission", required=True, help="mission YAML file")
     p.add_argument("--robot", type=int, required=True, help="robot number k (1-based, = MAVLink system id)")
-    p.add_argument("--connect", default=None, help="autopilot link URL (default udpin://0.0.0.0:14540+k-1)")
+    p.add_argument("--connect", default=None, help="autopilot link URL (default udpin://127.0.0.1:14540+k-1)")
+    p.add_argument("--signing-key-file", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits or 32 raw bytes); default: the "
+                        "SWARMLIFT_SIGNING_KEY environment variable, else unsigned")
     p.add_argument("--sensors", default=None, help="sensor frames URL (default udpin://127.0.0.1:15540+k-1)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     p.add_argument("--status-every", type=float, default=2.0, help="seconds between status lines (0: off)")
@@ -62,12 +65,22 @@ def run(args) -> int:
     if not 1 <= k <= mission.robot_count:
         print(f"swarmlift agent: --robot must be 1..{mission.robot_count}, got {k}", file=sys.stderr)
         return 2
-    connect = args.connect or f"udpin://0.0.0.0:{14540 + k - 1}"
+    connect = args.connect or f"udpin://127.0.0.1:{14540 + k - 1}"
     sensors = args.sensors or f"udpin://127.0.0.1:{15540 + k - 1}"
     from flightstack.agent import Agent
     from flightstack.link import open_link
+    from protocol.signing import exposure_warning, load_key
     try:
-        link = open_link(connect, k)
+        key = load_key(args.signing_key_file)
+    except (OSError, ValueError) as err:
+        print(f"swarmlift agent: {err}", file=sys.stderr)
+        return 2
+    if connect.startswith(("udp://", "udpin://")):
+        warning = exposure_warning(urlsplit(connect).hostname or "0.0.0.0", key is not None, "autopilot link")
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
+    try:
+        link = open_link(connect, k, **({"signing_key": key} if key is not None else {}))
         sock = _sensor_socket(sensors)
     except (OSError, ValueError) as err:
         print(f"swarmlift agent: cannot open {connect} / {sensors}: {err}", file=sys.stderr)
