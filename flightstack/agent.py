@@ -52,6 +52,7 @@ TAKEOFF_TIMEOUT_S = 25.0
 REARM_AFTER_S = 2.0            # disarmed this long into TAKEOFF: arm again
 GRIPPER_WAIT_S = 1.0           # RELEASE: go on after this long without the gripper's ack
 CLEAR_TIMEOUT_S = 60.0
+FOREIGN_CHECK_S = 1.0          # how often the link's foreign command sources are looked at
 MAX_EVENTS = 200               # status.events keeps the newest half once it grows past this
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
@@ -98,6 +99,8 @@ class Agent:
         self._joining = False
         self._yaw: Optional[float] = None
         self._now = 0.0
+        self._foreign_check_s = -float("inf")
+        self._foreign_seen: set[tuple[int, int]] = set()
         self._frame: Optional[SensorFrame] = None        # newest frame since the last step
         self._perc: Optional["PerceptionOutput"] = None    # the latest perception output
         self._obs: Optional[Observation] = None          # this tick's observation (None: no own state)
@@ -146,7 +149,21 @@ class Agent:
             st.reference, st.payload_ref_m = ref, ref.payload_ref_m
             st.position_ref_m = ref.payload_ref_m + self.plan.slot_offset_m
             st.goal = self.ref.status.kind
+        self._watch_foreign_sources(now_s)
         self._decide(now_s, t_m, tel)
+
+    def _watch_foreign_sources(self, now_s: float) -> None:
+        """Warn (a status event) once per source when another MAVLink source commands our
+        vehicle (PX4 lets anyone command: the link reports what it saw, checked once a second)."""
+        if now_s < self._foreign_check_s:
+            return
+        self._foreign_check_s = now_s + FOREIGN_CHECK_S
+        for src in self.link.foreign_sources():
+            key = (src.sysid, src.compid)
+            if key not in self._foreign_seen:
+                self._foreign_seen.add(key)
+                self._note(f"warning: MAVLink source {src.sysid}/{src.compid} is commanding this vehicle "
+                           f"({src.evidence})")
 
     def _perceive(self, now_s: float, t_m: float, tel: LinkTelemetry) -> None:
         """Fold the newest frame (or coast to now) with this tick's own state; build the

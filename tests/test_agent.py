@@ -250,3 +250,19 @@ def test_a_falling_robot_sheds_its_cable_and_a_descending_one_does_not():
     link.vel[2] = -1.5
     run(a, link, 20.0, 21.0, hook=lambda t: link.vel.__setitem__(2, -1.5))
     assert not link.gripper_open
+
+
+def test_agent_warns_once_per_foreign_source_commanding_its_vehicle():
+    from flightstack.link.base import ForeignSource
+    m, link, a = make_agent()
+    seen = []
+    link.foreign_sources = lambda: list(seen)
+    run(a, link, 0.0, 3.0)
+    assert not [t for t, e in a.status.events if "MAVLink source" in e]
+    seen.append(ForeignSource(sysid=42, compid=190, first_t_s=3.0, last_t_s=3.0, count=1, evidence="ack"))
+    run(a, link, 3.0, 8.0)
+    seen.append(ForeignSource(sysid=7, compid=1, first_t_s=8.0, last_t_s=8.0, count=2, evidence="command"))
+    run(a, link, 8.0, 12.0)
+    warn = [(t, e) for t, e in a.status.events if "MAVLink source" in e]
+    assert [e.split("source ")[1].split(" ")[0] for _, e in warn] == ["42/190", "7/1"]   # once each
+    assert 3.0 <= warn[0][0] <= 4.0 and 8.0 <= warn[1][0] <= 9.0                      # within a second
