@@ -82,6 +82,12 @@ def quat_enu_flu_to_ned_frd_floats(w: float, x: float, y: float, z: float) -> li
     return q if q[0] >= 0 else [-c for c in q]
 
 
+def quat_enu_flu_to_ned_frd_factors() -> tuple[list, list]:
+    """(left, right): `quat_enu_flu_to_ned_frd(q)` is left * q * right, then the w >= 0 sign
+    (for callers that compute it in a compiled loop)."""
+    return list(_F_NED_ENU), list(_F_FLU_FRD)
+
+
 def quat_enu_flu_to_ned_frd(q_wxyz):
     """Attitude of an FLU body in ENU (w, x, y, z) -> attitude of the FRD body in NED (w, x, y, z).
     Also (..., 4) arrays (one row per attitude)."""

@@ -128,7 +128,7 @@ def test_lockstep_memory_link_flies_the_simulated_vehicle():
         w.step(steps)
         ep.update(w.t_s)
         s = w.state()
-        if link.telemetry.t_s == link.telemetry.t_s:
+        if np.all(np.isfinite(link.telemetry.position_m)):     # none before the estimator has run
             truth_err.append(np.linalg.norm(link.telemetry.position_m[:2] - s.robot_pos_m[0, :2]))
     try:
         ep.update(w.t_s)
@@ -224,45 +224,37 @@ def _reference_rows(bank, i, home):
             "geo": geo}
 
 
-def test_swarm_snapshot_matches_the_plain_computation_and_both_row_paths_agree(monkeypatch):
-    """Endpoints on a real AutopilotBank share one pass over its estimate arrays per tick, in
-    plain floats for small swarms and numpy for large ones: both give the same floats, and
-    they match the plain per-vehicle computation to rounding (a sign, axis, gravity or frame
-    error is off by far more)."""
-    import sim.mavlink.snapshot as snapshot
+def test_swarm_snapshot_matches_the_plain_computation():
+    """Endpoints on a real AutopilotBank share one compiled pass over its estimate arrays per
+    tick: it matches the plain per-vehicle computation to rounding (a sign, axis, gravity or
+    frame error is off by far more), at a small and a large swarm size."""
     from sim.airframe import load_airframe
     from sim.autopilot.bank import AutopilotBank
-    from sim.mavlink.telemetry import ID, TelemetryEncoder
+    from sim.mavlink.telemetry import TelemetryEncoder
     af = load_airframe("quadrotor")
-    n = 7
-    bank = AutopilotBank(n, af, 0.004, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
-    rng = np.random.default_rng(8)
-    mav = MAVLink(None, 1, 1)
     names = ("t_s", "pos_ned", "vel_ned", "q_ned", "euler", "rates_frd", "acc_frd", "mag_frd", "geo")
     checked = 0
-    for t in (0.5, 0.52):
-        e = bank.est
-        e.pos_m, e.vel_m_s, e.acc_m_s2, e.rates_rad_s = (rng.normal(0, 5, (n, 3)) for _ in range(4))
-        q = rng.normal(0, 1, (n, 4))
-        e.quat_wxyz = q / np.linalg.norm(q, axis=1, keepdims=True)
-        e.pos_m[3, 1] = math.nan                             # a lost estimate: geodetic NaN
-        by_path = {}
-        for rows_float_max in (64, 0):                       # plain-float rows; numpy rows
-            monkeypatch.setattr(snapshot, "ROWS_FLOAT_MAX", rows_float_max)
-            snapshot.SwarmSnapshots.of(bank).rows = None     # recompute the tick's rows
+    for n in (7, 130):
+        bank = AutopilotBank(n, af, 0.004, np.random.default_rng(0), np.ones(n), np.full(n, af.mass_kg), 0.02, 488.0)
+        rng = np.random.default_rng(8)
+        mav = MAVLink(None, 1, 1)
+        for t in (0.5, 0.52):
+            e = bank.est
+            e.pos_m, e.vel_m_s, e.acc_m_s2, e.rates_rad_s = (rng.normal(0, 5, (n, 3)) for _ in range(4))
+            q = rng.normal(0, 1, (n, 4))
+            e.quat_wxyz = q / np.linalg.norm(q, axis=1, keepdims=True)
+            e.pos_m[3, 1] = math.nan                             # a lost estimate: geodetic NaN
             encs = [TelemetryEncoder(mav, i + 1, _HOME, bank, i) for i in range(n)]
             snaps = [enc.snapshot(t) for enc in encs]
-            fields = [[enc.fields(mid, None, t) for mid in (ID["ATTITUDE_QUATERNION"], ID["LOCAL_POSITION_NED"],
-                                                             ID["HIGHRES_IMU"], ID["GPS_RAW_INT"])] for enc in encs]
-            by_path[rows_float_max] = ([[getattr(s, k) for k in names] for s in snaps], fields)
-        assert _same_floats(by_path[64], by_path[0])
-        for i, snap in enumerate(by_path[64][0]):
-            ref = _reference_rows(bank, i, _HOME)
-            got = dict(zip(names, snap))
-            assert got["t_s"] == t
-            for k in names[1:]:
-                np.testing.assert_allclose(np.asarray(got[k], dtype=float), np.asarray(ref[k], dtype=float),
-                                           rtol=1e-12, atol=1e-12, err_msg=f"vehicle {i} {k}")
-                checked += 1
-    assert checked == 2 * n * (len(names) - 1)
-    assert np.all(np.isnan(by_path[64][0][3][names.index("geo")]))
+            for i in range(0, n, max(1, n // 10)):
+                ref = _reference_rows(bank, i, _HOME)
+                got = {k: getattr(snaps[i], k) for k in names}
+                assert got["t_s"] == t
+                for k in names[1:]:
+                    if i == 3 and k == "geo":
+                        assert np.all(np.isnan(got[k]))
+                        continue
+                    np.testing.assert_allclose(np.asarray(got[k], dtype=float), np.asarray(ref[k], dtype=float),
+                                               rtol=1e-12, atol=1e-12, err_msg=f"vehicle {i} {k}")
+                    checked += 1
+    assert checked > 100

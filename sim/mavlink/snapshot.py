@@ -18,12 +18,16 @@ import numpy as np
 
 from protocol import frames
 from protocol.constants import STANDARD_GRAVITY_M_S2
-from protocol.frames import ENU_NED, FLU_FRD, apply_axes
+from protocol.frames import ENU_NED, FLU_FRD
+from protocol.jit_cache import refresh_if_stale
+from sim.autopilot import jit
+from sim.autopilot.jit import njit, qmul
+
+refresh_if_stale(__file__, jit.__file__)       # qmul compiled in
 
 MAG_NED_GAUSS = (0.216, 0.015, 0.425)     # Earth's field, roughly Zurich's (WMM), north/east/down
-ROWS_FLOAT_MAX = 64      # swarms up to this size: rows in plain floats; larger: numpy over (N,) arrays
 
-_MAG_ENU = frames.ned_to_enu(np.array(MAG_NED_GAUSS)).tolist()
+_MAG_ENU = np.ascontiguousarray(frames.ned_to_enu(np.array(MAG_NED_GAUSS)), dtype=float)
 
 
 class EstimateArrays(Protocol):
@@ -41,12 +45,62 @@ class BatchedBank(Protocol):
     est: EstimateArrays
 
 
-def rotate_world_to_body(w, x, y, z, vx, vy, vz) -> list:
-    """World vector -> body axes for attitude q = (w, x, y, z) (body->world, Hamilton): R^T v.
-    Plain floats or (N,) arrays (elementwise, the same operations in the same order)."""
-    return [(1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
+@njit(cache=True)
+def _rotate_inv(w, x, y, z, vx, vy, vz):
+    """World vector -> body axes for attitude q = (w, x, y, z) (body->world, Hamilton): R^T v."""
+    return ((1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
             2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
-            2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz]
+            2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz)
+
+
+@njit(cache=True)
+def _axes(src, k, idx, sign, dst):
+    """dst[k] = src[k] converted by the signed axis map (idx, sign) (protocol.frames.axis_map)."""
+    for j in range(3):
+        v = src[k, idx[j]]
+        dst[k, j] = v if sign[j] > 0 else -v
+
+
+@njit(cache=True)
+def _pose_rows(pos, vel, idx, sign, pos_ned, vel_ned):
+    for k in range(pos.shape[0]):
+        _axes(pos, k, idx, sign, pos_ned)
+        _axes(vel, k, idx, sign, vel_ned)
+
+
+@njit(cache=True)
+def _att_rows(q, rates, left, right, idx, sign, q_ned, rates_frd):
+    """q_ned = left * q * right on the w >= 0 hemisphere (protocol.frames' quaternion
+    conversion, same products in the same order); rates by the body axis map."""
+    for k in range(q.shape[0]):
+        w, x, y, z = qmul(left[0], left[1], left[2], left[3], q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        w, x, y, z = qmul(w, x, y, z, right[0], right[1], right[2], right[3])
+        if not w >= 0:
+            w, x, y, z = -w, -x, -y, -z
+        q_ned[k, 0], q_ned[k, 1], q_ned[k, 2], q_ned[k, 3] = w, x, y, z
+        _axes(rates, k, idx, sign, rates_frd)
+
+
+@njit(cache=True)
+def _imu_rows(q, acc, g, mag, idx, sign, acc_frd, mag_frd):
+    """Specific force (acc + g up) and the magnetic field in the FRD body."""
+    for k in range(q.shape[0]):
+        w, x, y, z = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+        f = _rotate_inv(w, x, y, z, acc[k, 0], acc[k, 1], acc[k, 2] + g)
+        m = _rotate_inv(w, x, y, z, mag[0], mag[1], mag[2])
+        for j in range(3):
+            a, b = f[idx[j]], m[idx[j]]
+            acc_frd[k, j] = a if sign[j] > 0 else -a
+            mag_frd[k, j] = b if sign[j] > 0 else -b
+
+
+def _axis_arrays(amap: tuple) -> tuple[np.ndarray, np.ndarray]:
+    return (np.array([j for j, _ in amap], dtype=np.int64), np.array([sg for _, sg in amap], dtype=float))
+
+
+_ENU_NED_IDX, _ENU_NED_SIGN = _axis_arrays(ENU_NED)
+_FLU_FRD_IDX, _FLU_FRD_SIGN = _axis_arrays(FLU_FRD)
+_Q_LEFT, _Q_RIGHT = (np.ascontiguousarray(frames.quat_enu_flu_to_ned_frd_factors()[k], dtype=float) for k in (0, 1))
 
 
 def euler_from_quat(q_wxyz) -> tuple[float, float, float]:
@@ -58,77 +112,46 @@ def euler_from_quat(q_wxyz) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def _apply_rows(amap: tuple, rows: list) -> list:
-    """`apply_axes(amap, r)` for every row (the same negations), in one comprehension."""
-    (a, sa), (b, sb), (c, sc) = amap
-    return [[r[a] if sa > 0 else -r[a], r[b] if sb > 0 else -r[b], r[c] if sc > 0 else -r[c]] for r in rows]
-
-
 class SwarmRows:
-    """NED/FRD rows of every vehicle of one bank for one tick (lists of per-vehicle lists).
-    The accelerometer's specific force is the kinematic acceleration with PX4's standard
-    gravity added back (the constant the companion uses to undo it)."""
-    __slots__ = ("t_s", "pos_ref", "q_ref", "_est", "_pose", "_att", "_imu", "_q_rows")
+    """NED/FRD rows of every vehicle of one bank for one tick (lists of per-vehicle lists), each
+    group computed on first use by one compiled pass over the estimate arrays. The
+    accelerometer's specific force is the kinematic acceleration with PX4's standard gravity
+    added back (the constant the companion uses to undo it)."""
+    __slots__ = ("t_s", "pos_ref", "q_ref", "_est", "_pose", "_att", "_imu")
 
     def __init__(self, est: EstimateArrays, t_s: float):
         self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
         self._est = est
-        self._pose = self._att = self._imu = self._q_rows = None
-
-    def _q(self) -> np.ndarray:
-        return np.asarray(self._est.quat_wxyz, dtype=float)
+        self._pose = self._att = self._imu = None
 
     def pose(self) -> tuple:
         """(pos_enu, pos_ned, vel_ned) rows."""
         if self._pose is None:
-            est = self._est
-            pos = np.asarray(est.pos_m, dtype=float)
-            if len(pos) <= ROWS_FLOAT_MAX:
-                pos_enu = pos.tolist()
-                self._pose = (pos_enu, _apply_rows(ENU_NED, pos_enu),
-                              _apply_rows(ENU_NED, np.asarray(est.vel_m_s, dtype=float).tolist()))
-            else:
-                self._pose = (pos.tolist(), frames.enu_to_ned(pos).tolist(),
-                              frames.enu_to_ned(np.asarray(est.vel_m_s, dtype=float)).tolist())
+            pos = np.ascontiguousarray(self._est.pos_m, dtype=float)
+            pos_ned, vel_ned = np.empty_like(pos), np.empty_like(pos)
+            _pose_rows(pos, np.ascontiguousarray(self._est.vel_m_s, dtype=float), _ENU_NED_IDX, _ENU_NED_SIGN,
+                       pos_ned, vel_ned)
+            self._pose = (pos.tolist(), pos_ned.tolist(), vel_ned.tolist())
         return self._pose
 
     def att(self) -> tuple:
         """(q_ned, rates_frd) rows."""
         if self._att is None:
-            q = self._q()
-            rates = np.asarray(self._est.rates_rad_s, dtype=float)
-            if len(q) <= ROWS_FLOAT_MAX:
-                conv = frames.quat_enu_flu_to_ned_frd_floats
-                self._att = ([conv(w, x, y, z) for w, x, y, z in self._quat_rows(q)],
-                             _apply_rows(FLU_FRD, rates.tolist()))
-            else:
-                self._att = (frames.quat_enu_flu_to_ned_frd(q).tolist(), frames.flu_to_frd(rates).tolist())
+            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
+            rates = np.ascontiguousarray(self._est.rates_rad_s, dtype=float)
+            q_ned, rates_frd = np.empty_like(q), np.empty_like(rates)
+            _att_rows(q, rates, _Q_LEFT, _Q_RIGHT, _FLU_FRD_IDX, _FLU_FRD_SIGN, q_ned, rates_frd)
+            self._att = (q_ned.tolist(), rates_frd.tolist())
         return self._att
-
-    def _quat_rows(self, q: np.ndarray) -> list:
-        if self._q_rows is None:
-            self._q_rows = q.tolist()
-        return self._q_rows
 
     def imu(self) -> tuple:
         """(acc_frd, mag_frd) rows: specific force and magnetic field in the FRD body."""
         if self._imu is None:
-            q = self._q()
-            acc_a = np.asarray(self._est.acc_m_s2, dtype=float)
-            g = STANDARD_GRAVITY_M_S2
-            if len(q) <= ROWS_FLOAT_MAX:
-                mx, my, mz = _MAG_ENU
-                acc_frd, mag_frd = [], []
-                for (w, x, y, z), (ax, ay, az) in zip(self._quat_rows(q), acc_a.tolist()):
-                    acc_frd.append(apply_axes(FLU_FRD, rotate_world_to_body(w, x, y, z, ax, ay, az + g)))
-                    mag_frd.append(apply_axes(FLU_FRD, rotate_world_to_body(w, x, y, z, mx, my, mz)))
-                self._imu = (acc_frd, mag_frd)
-            else:
-                w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-                f = (acc_a[:, 0], acc_a[:, 1], acc_a[:, 2] + g)
-                mag = [np.full(len(q), c) for c in _MAG_ENU]
-                self._imu = (frames.flu_to_frd(np.stack(rotate_world_to_body(w, x, y, z, *f), axis=-1)).tolist(),
-                             frames.flu_to_frd(np.stack(rotate_world_to_body(w, x, y, z, *mag), axis=-1)).tolist())
+            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
+            acc = np.ascontiguousarray(self._est.acc_m_s2, dtype=float)
+            acc_frd, mag_frd = np.empty_like(acc), np.empty_like(acc)
+            _imu_rows(q, acc, STANDARD_GRAVITY_M_S2, _MAG_ENU, _FLU_FRD_IDX, _FLU_FRD_SIGN, acc_frd, mag_frd)
+            self._imu = (acc_frd.tolist(), mag_frd.tolist())
         return self._imu
 
 
