@@ -15,7 +15,11 @@ from sim.state import WorldState
 
 
 def mission(n, **sensors):
-    return Mission.model_validate(dict(name="t", payload=dict(mass_kg=2.0), robots=dict(count=n), sensors=sensors))
+    """n robots on a ring at least 0.55 m apart with cables that reach (the schema refuses
+    overlapping or stretched starts); up to 13 robots the default ring and cables."""
+    ring = max(0.6 * 2.02, n * 0.55 / (2 * math.pi))
+    robots = dict(count=n) if n <= 13 else dict(count=n, ring_radius_m=ring, defaults=dict(cable_length_m=ring + 0.5))
+    return Mission.model_validate(dict(name="t", payload=dict(mass_kg=2.0), robots=robots, sensors=sensors))
 
 
 def state(pos, t_s=0.0, quat_xyzw=None, payload=(0.0, 0.0, 0.0), tension=None, attached=None):
