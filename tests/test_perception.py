@@ -101,7 +101,7 @@ def test_two_crossing_neighbours_keep_their_identities():
 
 
 def test_track_confirmation_coasting_and_deletion():
-    tracker = NeighbourTracker(8.0, confirm_hits=3, timeout_s=0.5)
+    tracker = NeighbourTracker(8.0, confirm_hits=3, confirm_vel_sigma_m_s=math.inf, timeout_s=0.5)   # hit count only
     pts = np.array([[2.0, 0.0, 0.0]])
     own = np.zeros(3)
     assert tracker.update(LidarScan(0.0, pts), own) == []              # tentative
@@ -118,7 +118,7 @@ def test_track_confirmation_coasting_and_deletion():
     for k in range(1, 20):
         assert t2.update(LidarScan(k * DT, np.zeros((0, 3))), own) == []
     # Out of the perception range: tracked but not reported.
-    t3 = NeighbourTracker(3.0, confirm_hits=1)
+    t3 = NeighbourTracker(3.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf)
     assert t3.update(LidarScan(0.0, np.array([[3.5, 0.0, 0.0]])), own) == []
 
 
@@ -305,3 +305,21 @@ def test_fast_paths_equal_kdtree_and_hungarian():
             assert rows.tolist() == r_ref.tolist() and cols.tolist() == c_ref.tolist()
             np.testing.assert_allclose(dist, cost[r_ref, c_ref], rtol=1e-12)
     assert 20 < n_simple < 200          # both the shortcut and the fallback were exercised
+
+
+def test_a_track_is_reported_once_its_velocity_is_known():
+    """The law damps on the neighbours' velocities: a track is confirmed only when the filter's
+    velocity sigma is at most confirm_vel_sigma_m_s, not after a bare hit count (3 hits at 50 Hz
+    leave 1.3 of the prior's 2 m/s; a 3-hit track of a hovering neighbour seen with 5 cm centroid
+    jitter reported 0.6 m/s)."""
+    jitter = [0.0, 0.05, -0.04, 0.03, -0.05, 0.04, -0.03, 0.05, -0.04, 0.02, -0.03, 0.04]
+    own = np.zeros(3)
+    for dt, hits_needed in ((0.02, 7), (0.06, 4)):
+        tracker = NeighbourTracker(8.0)          # defaults: confirm_hits 3, confirm_vel_sigma_m_s 0.5
+        for k, y in enumerate(jitter):
+            nb = tracker.update(LidarScan(k * dt, np.array([[2.0, y, 0.0]])), own)
+            if nb:
+                break
+        assert k + 1 == hits_needed
+        assert np.sqrt(np.max(np.diag(tracker.tracks.P[0])[3:])) <= 0.5
+        assert np.linalg.norm(nb[0].velocity_m_s) < 0.3        # 3 hits: 0.60 m/s

@@ -174,7 +174,7 @@ NEIGHBOUR_CASES = {
     "retuned": lambda: neighbour_record(
         NeighbourTracker(5.0, centroid_offset_m=0.2, confirm_hits=2, timeout_s=0.3, merge_m=0.4),
         clutter_scans(7, steps=250), changes={100: {"range_m": 3.5, "gate_m": 0.4}}),
-    "big_grid": lambda: big_record(NeighbourTracker(50.0, confirm_hits=1), big_scans()),
+    "big_grid": lambda: big_record(NeighbourTracker(50.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf), big_scans()),
 }
 
 

@@ -48,7 +48,8 @@ def test_stationary_neighbour_estimate_converges_within_the_noise():
 def test_tracks_are_dropped_after_their_timeout(confirm_hits):
     """A confirmed track coasts (reported, age growing) up to timeout_s after its last scan and is
     gone just after; a tentative one (single return) goes after tentative_timeout_s."""
-    tr = NeighbourTracker(8.0, confirm_hits=confirm_hits, timeout_s=0.5, tentative_timeout_s=0.25)
+    tr = NeighbourTracker(8.0, confirm_hits=confirm_hits, confirm_vel_sigma_m_s=math.inf, timeout_s=0.5,
+                         tentative_timeout_s=0.25)
     pts = np.array([[2.0, 0.0, 0.0]])
     for k in range(confirm_hits):
         nb = tr.update(LidarScan(0.02 * k, pts), OWN)
@@ -68,7 +69,7 @@ def test_duplicate_tracks_merge_keeping_the_older():
     """A neighbour seen as two clusters 0.5 m apart (two tracks, gate 0.2 m); as the second
     cluster closes in, its track follows, and once the two are within merge_m the younger goes
     and the older id stays."""
-    tr = NeighbourTracker(8.0, confirm_hits=1, merge_m=0.3, gate_m=0.2)
+    tr = NeighbourTracker(8.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf, merge_m=0.3, gate_m=0.2)
     tr.update(LidarScan(0.0, np.array([[2.0, 0.0, 0.0]])), OWN)
     ids = []
     for k in range(1, 12):
@@ -83,7 +84,7 @@ def test_range_and_gate_changed_on_a_live_tracker():
     """Neighbours at 2, 4 and 6 m: range 5 reports two; set to 3 one (the others keep their
     tracks); back to 8 all three with their old ids. A gate of 0.01 m turns the next scan's
     measurements into new (tentative) tracks."""
-    tr = NeighbourTracker(5.0, confirm_hits=1)
+    tr = NeighbourTracker(5.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf)
     pts = np.array([[2.0, 0.0, 0.0], [0.0, 4.0, 0.0], [-6.0, 0.0, 0.0]])
     assert [n.track_id for n in tr.update(LidarScan(0.0, pts), OWN)] == [1, 2]
     tr.range_m = 3.0
@@ -96,7 +97,7 @@ def test_range_and_gate_changed_on_a_live_tracker():
 
 
 def test_lost_own_position_and_stalled_clock_leave_the_tracks_alone():
-    tr = NeighbourTracker(8.0, confirm_hits=1)
+    tr = NeighbourTracker(8.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf)
     pts = np.array([[2.0, 0.0, 0.0]])
     tr.update(LidarScan(0.0, pts), OWN)
     tr.update(LidarScan(0.02, pts), OWN)
@@ -110,7 +111,7 @@ def test_lost_own_position_and_stalled_clock_leave_the_tracks_alone():
 
 
 def test_neighbour_outputs_are_copies_and_the_table_grows():
-    tr = NeighbourTracker(50.0, confirm_hits=1)
+    tr = NeighbourTracker(50.0, confirm_hits=1, confirm_vel_sigma_m_s=math.inf)
     pts = np.array([[1.0 * k, 0.0, 0.0] for k in range(1, 41)])    # 40 neighbours > initial 16 rows
     a = tr.update(LidarScan(0.0, pts), np.zeros(3))
     assert tr.n_tracks == 40 and [n.track_id for n in a] == list(range(1, 41))

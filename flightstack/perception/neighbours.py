@@ -12,7 +12,10 @@ Pipeline per scan (the paper: clustering of the reflective returns, one filter p
    linear_sum_assignment); pairs beyond `gate_m` rejected;
 4. a constant-velocity Kalman filter per track, state [x, y, z, vx, vy, vz], white-noise
    acceleration (variance `accel_var`), position measurement with sigma `meas_sigma_m`. Unmatched
-   measurements start tentative tracks, confirmed after `confirm_hits` updates; tracks unseen for
+   measurements start tentative tracks, confirmed after `confirm_hits` updates once the filter's
+   velocity standard deviation is at most `confirm_vel_sigma_m_s` (the law damps on the
+   neighbours' velocities: at 50 Hz scans 3 hits leave it at 1.3 m/s of the 2 m/s prior, at
+   16.7 Hz at 0.6 m/s; 0.5 m/s takes 7 hits at 50 Hz, 4 at 16.7 Hz); tracks unseen for
    `timeout_s` (tentative: `tentative_timeout_s`) are deleted; of two tracks closer than
    `merge_m` the younger goes.
 Output: confirmed tracks within `range_m` of the robot, as control.types.Neighbour (absolute ENU;
@@ -44,7 +47,8 @@ class NeighbourTracker:
     def __init__(self, range_m: float, *, cluster_radius_m: float = 0.4,
                  centroid_offset_m: float = 2.0 / 3.0 * REFLECTOR_RADIUS_M, meas_sigma_m: float = 0.05,
                  accel_var: float = 1.0, init_speed_sigma_m_s: float = 2.0, gate_m: float = 0.8,
-                 confirm_hits: int = 3, timeout_s: float = 0.5, tentative_timeout_s: float = 0.25,
+                 confirm_hits: int = 3, confirm_vel_sigma_m_s: float = 0.5, timeout_s: float = 0.5,
+                 tentative_timeout_s: float = 0.25,
                  merge_m: float = 0.3):
         self.range_m = float(range_m)
         self.cluster_radius_m = float(cluster_radius_m)
@@ -54,6 +58,7 @@ class NeighbourTracker:
         self.init_speed_sigma_m_s = float(init_speed_sigma_m_s)
         self.gate_m = float(gate_m)
         self.confirm_hits = int(confirm_hits)
+        self.confirm_vel_sigma_m_s = float(confirm_vel_sigma_m_s)
         self.timeout_s = float(timeout_s)
         self.tentative_timeout_s = float(tentative_timeout_s)
         self.merge_m = float(merge_m)
@@ -84,13 +89,15 @@ class NeighbourTracker:
 
     def _track_params(self) -> tuple[np.ndarray, np.ndarray]:
         """track_step's parameters and measurement covariance, re-packed when a tuning attribute changed."""
-        key = (self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits, self.timeout_s,
+        key = (self.cluster_radius_m, self.centroid_offset_m, self.gate_m, self.confirm_hits,
+               self.confirm_vel_sigma_m_s, self.timeout_s,
                self.tentative_timeout_s, self.merge_m, self.range_m, self.meas_sigma_m, self.init_speed_sigma_m_s)
         if key != self._params_key:
             self._params_key = key
             self._params = pack_record(
                 TRACK_PARAMS, cluster_radius_m=float(self.cluster_radius_m), centroid_offset_m=float(self.centroid_offset_m),
-                gate_m=float(self.gate_m), confirm_hits=int(self.confirm_hits), timeout_s=float(self.timeout_s),
+                gate_m=float(self.gate_m), confirm_hits=int(self.confirm_hits),
+                confirm_vel_var=float(self.confirm_vel_sigma_m_s ** 2), timeout_s=float(self.timeout_s),
                 tentative_timeout_s=float(self.tentative_timeout_s), merge_m=float(self.merge_m),
                 range_m=float(self.range_m), p0_pos_var=float(self.meas_sigma_m ** 2),
                 p0_vel_var=float(self.init_speed_sigma_m_s ** 2))

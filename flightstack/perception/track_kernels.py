@@ -68,6 +68,7 @@ TRACK_PARAMS = np.dtype([              # track_step's parameters: one record (ke
     ("centroid_offset_m", np.float64),     # cluster centroid pushed back along the line of sight by this
     ("gate_m", np.float64),                # association gate (distance to the predicted position)
     ("confirm_hits", np.int64),            # measurements until a track is reported
+    ("confirm_vel_var", np.float64),       # ... and its velocity variance (each axis) at most this, (m/s)^2
     ("timeout_s", np.float64),             # confirmed track deleted after this long unseen
     ("tentative_timeout_s", np.float64),   # tentative track deleted after this long unseen
     ("merge_m", np.float64),               # of two tracks closer than this the lower-ranked goes
@@ -173,11 +174,17 @@ def _prune(n, tab, t_s, prm):
 
 
 @njit(cache=True)
+def _velocity_known(P, max_var):
+    """The filter's velocity variance is at most max_var on every axis."""
+    return P[3, 3] <= max_var and P[4, 4] <= max_var and P[5, 5] <= max_var
+
+
+@njit(cache=True)
 def _finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel):
     """Apply an assignment (rows[j] <- z[cols[j]] within the gate: Kalman update, one more hit, seen
-    now, confirmed at confirm_hits), start tentative tracks on the unused measurements, prune, and
-    write the confirmed tracks within range of own into sel (row order = track-id order; age
-    against t_age_s). Returns (n, next_id, k = number selected)."""
+    now, confirmed at confirm_hits once the velocity variance is at most confirm_vel_var), start
+    tentative tracks on the unused measurements, prune, and write the confirmed tracks within range
+    of own into sel (row order = track-id order; age against t_age_s). Returns (n, next_id, k = number selected)."""
     used = np.zeros(z.shape[0], dtype=np.bool_)
     ws = np.empty(UPDATE_WS)
     for j in range(rows.shape[0]):
@@ -186,7 +193,7 @@ def _finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel
             _update_row(tab.x[r], tab.P[r], z[cols[j]], R, np.inf, ws)
             tab.hits[r] += 1
             tab.last_t_s[r] = t_s
-            if tab.hits[r] >= prm.confirm_hits:
+            if tab.hits[r] >= prm.confirm_hits and _velocity_known(tab.P[r], prm.confirm_vel_var):
                 tab.confirmed[r] = True
             used[cols[j]] = True
     for c in range(z.shape[0]):
@@ -203,7 +210,7 @@ def _finish(tab, n, next_id, z, rows, cols, dist, t_s, t_age_s, own, prm, R, sel
             tab.born_t_s[n] = t_s
             tab.last_t_s[n] = t_s
             tab.hits[n] = 1
-            tab.confirmed[n] = prm.confirm_hits <= 1
+            tab.confirmed[n] = prm.confirm_hits <= 1 and _velocity_known(tab.P[n], prm.confirm_vel_var)
             n += 1
     n = _prune(n, tab, t_s, prm)
     r2 = prm.range_m * prm.range_m
