@@ -1,0 +1,127 @@
+"""Px4Sim: a World with one real PX4 SITL instance per robot, connected and in lockstep.
+
+    with Px4Sim(mission, seed, px4="/path/to/px4") as sim:     # or SWARMLIFT_PX4
+        sim.offboard_ports[0]          # UDP port robot 1's PX4 sends its offboard link to (14540+N)
+        for _ in range(k):
+            sim.step()                 # one autopilot period (4 ms): sensors -> PX4 -> motors -> physics
+
+Start-up: listen on 4560+N, start px4 for each free instance number N (sim/px4/runtime.py),
+accept each connection. `close()` (also on any exception in the constructor, and at
+interpreter exit as a backstop) stops every px4 process group and closes the world; the px4
+processes also get SIGKILL if this Python process dies (PR_SET_PDEATHSIG).
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from mission.schema import Mission
+from sim.px4.bridge import Px4Bridge, SimLink
+from sim.px4.hil import HilNoise, HilSensors
+from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
+from sim.px4.runtime import Px4Instance, find_px4, free_instances, offboard_remote_port
+from sim.world import World
+
+HIL_SEED_CHILD = 3           # SeedSequence(seed).spawn(4)[3]: World uses 0 (wind), 1 (model autopilot, unused)
+CONNECT_TIMEOUT_S = 60.0
+
+
+def hil_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(HIL_SEED_CHILD + 1)[HIL_SEED_CHILD])
+
+
+class Px4Sim:
+    """See the module docstring."""
+
+    def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
+                 noise: HilNoise | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
+                 keep_workdirs: bool = False, extra_params: dict[str, float] | None = None, gui: bool = False):
+        self.runtime = find_px4(px4)
+        self.mission = mission
+        self.seed = mission.seed if seed is None else int(seed)
+        self.n = mission.robot_count
+        self.instances: list[Px4Instance] = []
+        self.links: list[SimLink] = []
+        self.world: World | None = None
+        self.bridge: Px4Bridge | None = None
+        self._closed = False
+        atexit.register(_close_ref, weakref.ref(self))
+        try:
+            self.world = World(mission, seed=self.seed, gui=gui, autopilot=None)
+            af = self.world.airframe
+            text = airframe_file(af, float(self.world.robot_mass_kg[0]), extra_params)
+            numbers = free_instances(self.n)
+            self.links = [SimLink(k) for k in numbers]
+            self.instances = [Px4Instance(self.runtime, k, AIRFRAME_ID, AIRFRAME_NAME, text,
+                                          keep_workdir=keep_workdirs) for k in numbers]
+            for ln, inst in zip(self.links, self.instances):
+                ln.accept(connect_timeout_s, alive=inst.alive)
+            nz = noise if noise is not None else HilNoise(gps_pos_m=mission.sensors.gnss_noise_m)
+            sensors = HilSensors(mission.home, mission.world.gravity_m_s2, hil_rng(self.seed), nz)
+            self.bridge = Px4Bridge(self.world, self.links, sensors, alive=self.all_alive)
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def instance_numbers(self) -> list[int]:
+        return [inst.n for inst in self.instances]
+
+    @property
+    def offboard_ports(self) -> list[int]:
+        """Per robot: the local UDP port its PX4 sends the offboard/onboard-API link to."""
+        return [offboard_remote_port(inst.n) for inst in self.instances]
+
+    @property
+    def pids(self) -> list[int]:
+        return [inst.pid for inst in self.instances if inst.pid is not None]
+
+    @property
+    def t_s(self) -> float:
+        return self.world.t_s
+
+    def all_alive(self) -> bool:
+        return all(inst.alive() for inst in self.instances)
+
+    def step(self, count: int = 1) -> None:
+        for _ in range(int(count)):
+            self.bridge.step()
+
+    def keep_ulogs(self, dest: Path) -> list[Path]:
+        """Copy every instance's ULog files into dest."""
+        out = []
+        for inst in self.instances:
+            out += inst.keep_ulogs(Path(dest))
+        return out
+
+    def close(self) -> None:
+        """Links, every PX4 process group, the world. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            for ln in self.links:
+                ln.close()
+        finally:
+            try:
+                for inst in self.instances:
+                    inst.stop()
+            finally:
+                if self.world is not None:
+                    self.world.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _close_ref(ref) -> None:
+    sim = ref()
+    if sim is not None:
+        sim.close()
