@@ -1,0 +1,58 @@
+"""Real PX4 (SWARMLIFT_PX4) flies swarmlift's airframe in lockstep: a pymavlink client on the
+offboard port waits for a home position (EKF2 converged on our GPS/mag/baro), arms, takes off
+to MIS_TAKEOFF_ALT (2.5 m), holds, lands and PX4 disarms itself."""
+from __future__ import annotations
+
+import numpy as np
+from pymavlink import mavutil
+
+from sim.airframe import load_airframe
+from sim.px4.params import swarmlift_params
+from sim.px4.session import Px4Sim
+from tests.test_px4_support import Px4Client, free_robot_mission, pid_running, px4_runtime_or_skip, run_until
+
+M = mavutil.mavlink
+NAN = float("nan")
+
+
+def _armed(c: Px4Client) -> bool:
+    hb = c.last.get("HEARTBEAT")
+    return hb is not None and bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def test_px4_takeoff_hold_land():
+    rt = px4_runtime_or_skip()
+    takeoff_alt = {p.name: p.value for p in swarmlift_params(load_airframe("quadrotor"))}["MIS_TAKEOFF_ALT"]
+    assert takeoff_alt == 2.5
+    with Px4Sim(free_robot_mission(), seed=3, px4=rt.root) as sim:
+        c = Px4Client(sim.offboard_ports[0])
+        try:
+            z0 = sim.world.state().robot_pos_m[0, 2]
+            assert run_until(sim, c, lambda: "HOME_POSITION" in c.last, 30.0), "no home position (EKF2) in 30 s"
+            for _ in range(5):
+                c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                if run_until(sim, c, lambda: _armed(c), 1.0):
+                    break
+            assert _armed(c), f"PX4 refused to arm: {c.texts[-5:]}"
+            c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+            t_cmd = sim.t_s
+            height = lambda: sim.world.state().robot_pos_m[0, 2] - z0
+            assert run_until(sim, c, lambda: height() > takeoff_alt - 0.3, 20.0), f"climbed to {height():.2f} m only"
+            climb_s = sim.t_s - t_cmd
+            hold = []
+            end = sim.t_s + 5.0
+            while sim.t_s < end:
+                sim.step()
+                c.pump()
+                hold.append(sim.world.state().robot_pos_m[0].copy())
+            hold = np.array(hold)
+            assert np.abs(hold[:, 2] - z0 - takeoff_alt).max() < 0.5          # within 0.5 m of 2.5 m
+            assert np.ptp(hold[:, 0]) < 0.3 and np.ptp(hold[:, 1]) < 0.3       # holds position
+            assert 3.0 < climb_s < 15.0                                        # MPC_TKO_SPEED 1.5 m/s + ramp
+            c.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
+            assert run_until(sim, c, lambda: not _armed(c), 30.0), "still armed 30 s after LAND"
+            assert abs(sim.world.state().robot_pos_m[0, 2] - z0) < 0.05       # on its feet again
+            assert not sim.bridge.armed[0] and np.all(sim.links[0].controls[:4] == 0.0)
+            assert all(pid_running(p) for p in sim.pids)
+        finally:
+            c.close()
