@@ -39,6 +39,7 @@ from swarmlift.report.summary import summarize
 DONE_HOLD_S = 2.0              # stop early once every stack has reported done for this long
 MAX_ROBOTS_STACK_EVENTS = 20   # summary.json lists the stacks' own phase changes up to this swarm size
 MAX_STACK_EVENTS = 50          # ... and at most this many per stack
+AUTOPILOTS = ("model", "px4")  # the PX4-style model in the world (sim/autopilot) or real PX4 SITL (sim/px4)
 
 
 class FlightStack(Protocol):
@@ -61,6 +62,14 @@ SwarmFactory = Callable[..., VehicleSide]                              # (missio
 def memory_link_agent(mission: Mission, robot: int, transport: ByteTransport) -> Agent:
     """Robot `robot`'s real flight stack, its MAVLink link on `transport` (the swarm's pipe)."""
     return Agent(mission, robot, open_link("memory://", mavlink_sysid(robot), transport=transport))
+
+
+def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | None = None) -> SwarmFactory:
+    """make_swarm for real PX4 autopilots (sim.px4.swarm.Px4Swarm), ULogs kept in ulog_dir."""
+    def make(mission: Mission, seed: int, *, gui: bool = False) -> VehicleSide:
+        from sim.px4.swarm import Px4Swarm
+        return Px4Swarm(mission, seed, px4=px4, gui=gui, ulog_dir=ulog_dir)
+    return make
 
 
 def agent_telemetry(agents: Sequence[FlightStack]) -> RobotTelemetry:
@@ -110,15 +119,22 @@ class _Outputs:
 def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, *,
         progress: bool = False, duration_s: float | None = None, gui: bool = False, live: bool = False,
         stop_when_done: bool = True, make_swarm: SwarmFactory = SimulatedSwarm.lockstep,
-        make_agent: AgentFactory = memory_link_agent) -> dict:
+        make_agent: AgentFactory = memory_link_agent, autopilot: str = "model",
+        px4: str | os.PathLike | None = None) -> dict:
     """Fly `mission` in lockstep; returns the summary.json dict. With `out_dir`, also writes
     summary.json, timeseries.csv, telemetry.rrd and the PNG plots there (atomically).
     Ctrl-C ends the flight early: the outputs are still written, with `interrupted: true`.
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
-    vehicle side and each robot's flight stack (tests pass stand-ins)."""
+    vehicle side and each robot's flight stack (tests pass stand-ins). `autopilot="px4"` flies
+    real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
+    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/)."""
     seed = mission.seed if seed is None else int(seed)
     duration = float(duration_s if duration_s is not None else mission.duration_s)
+    if autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
     out = _Outputs(out_dir) if out_dir is not None else None
+    if autopilot == "px4":
+        make_swarm = px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None)
     rrd = None
     try:
         if out is not None and mission.report.rrd or live:

@@ -1,4 +1,4 @@
-"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live]`
+"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live] [--autopilot {model,px4}] [--px4 DIR]`
 
 Exit codes: 0 success criteria met; 1 the flight ran and failed them (or was interrupted);
 2 bad input (mission file, arguments, existing output directory); 3 the simulation could not be
@@ -25,6 +25,10 @@ def add_arguments(p) -> None:
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (paced to real time)")
     p.add_argument("--live", action="store_true", help="stream telemetry to a rerun viewer while flying")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--autopilot", choices=("model", "px4"), default="model",
+                   help="model: the PX4-style autopilot model; px4: real PX4 SITL instances in lockstep (docs/PX4.md)")
+    p.add_argument("--px4", default=None, metavar="DIR",
+                   help="PX4 SITL runtime (bin/px4, etc/) for --autopilot px4 (default: $SWARMLIFT_PX4)")
 
 
 def resolve_mission_path(arg: str | None) -> Path:
@@ -52,6 +56,13 @@ def run(args) -> int:
     if args.duration is not None and not args.duration > 0:
         _err(f"--duration: must be > 0, got {args.duration}")
         return 2
+    if args.autopilot == "px4":
+        from sim.px4.runtime import Px4NotFound, find_px4
+        try:
+            find_px4(args.px4)
+        except Px4NotFound as err:
+            _err(f"--autopilot px4: {err}")
+            return 2
     out = args.out
     if out is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -63,7 +74,7 @@ def run(args) -> int:
     try:
         from swarmlift.fly import fly
         s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
-                gui=args.gui, live=args.live)
+                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4)
     except KeyboardInterrupt:
         _err("interrupted before the flight started")
         return 1

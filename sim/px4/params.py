@@ -19,7 +19,7 @@ MIXER = "quad_x"
 
 # Copied from the model's defaults (same names in PX4 v1.12): the flight envelope.
 MODEL_LIMITS = ("MPC_TILTMAX_AIR", "MPC_TILTMAX_LND", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
-                "MPC_ACC_HOR_MAX", "MPC_TKO_SPEED", "MPC_LAND_SPEED", "MIS_TAKEOFF_ALT", "COM_OF_LOSS_T",
+                "MPC_ACC_HOR_MAX", "MPC_TKO_SPEED", "MPC_LAND_SPEED", "COM_OF_LOSS_T",
                 "COM_DISARM_LAND")
 
 
@@ -55,11 +55,18 @@ def swarmlift_params(af: Airframe, mass_kg: float | None = None) -> list[Px4Para
         Px4Param("EKF2_MULTI_MAG", 0, "one EKF2 instance per vehicle"),
         Px4Param("COM_ARM_MAG_STR", 0, "the simulated field is a constant (MAG_NED_GAUSS), not WMM at the "
                                        "mission's home: skip the field-strength preflight check"),
+        Px4Param("COM_ARM_WO_GPS", 0, "deny arming until the EKF has a global position (home set): a "
+                                      "stack that arms early would otherwise take off without a home"),
         Px4Param("NAV_RCL_ACT", 0, "no RC in simulation: no RC-loss failsafe"),
         Px4Param("COM_RCL_EXCEPT", 4, "RC loss never triggers in offboard"),
         Px4Param("NAV_DLL_ACT", 0, "no GCS: no data-link-loss failsafe (the offboard-loss one stays)"),
         Px4Param("COM_OBL_ACT", 1, "offboard loss (after COM_OF_LOSS_T): hold position, like the model's "
                                    "COM_OBL_RC_ACT 0"),
+        Px4Param("MIS_TAKEOFF_ALT", 1.0, "PX4 climbs to max(NAV_TAKEOFF altitude, MIS_TAKEOFF_ALT): below every "
+                                         "stack's take-off altitude, so the commanded one is flown (as by the model)"),
+        Px4Param("NAV_MC_ALT_RAD", 0.2, "take-off counts as finished within this of its altitude; with PX4's 0.8 "
+                                        "a 1.5 m take-off finished while the land detector still said landed and "
+                                        "commander never switched AUTO_TAKEOFF -> hold"),
         Px4Param("SDLOG_MODE", 0, "ULog from arming to disarming (kept in the flight report)"),
     ]
     for name in MODEL_LIMITS:
@@ -75,5 +82,5 @@ def airframe_file(af: Airframe, mass_kg: float | None = None, extra: dict[str, f
     for p in swarmlift_params(af, mass_kg):
         lines.append(f"{p.line()}    # {p.why}".replace("'", ""))
     for name, value in (extra or {}).items():
-        lines.append(Px4Param(name, value, "extra").line())
+        lines.append(Px4Param(name, value, "per instance / caller").line())
     return "\n".join(lines) + "\n"

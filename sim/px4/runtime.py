@@ -191,8 +191,9 @@ class Px4Instance:
         """PX4's ULog files of this instance (log/<date>/*.ulg)."""
         return sorted((self.workdir / "log").rglob("*.ulg"))
 
-    def stop(self, grace_s: float = 3.0) -> None:
-        """SIGINT (orderly shutdown), wait up to grace_s, then SIGKILL the process group."""
+    def stop(self, grace_s: float = 3.0, remove_workdir: bool = True) -> None:
+        """SIGINT (orderly shutdown), wait up to grace_s, then SIGKILL the process group; the
+        working directory goes too unless keep_workdir or not remove_workdir."""
         p = self.proc
         if p is not None:
             if p.poll() is None:
@@ -213,6 +214,10 @@ class Px4Instance:
             except subprocess.TimeoutExpired:
                 pass
             self.proc = None
+        if remove_workdir:
+            self.remove_workdir()
+
+    def remove_workdir(self) -> None:
         if not self.keep_workdir and self.workdir.exists():
             shutil.rmtree(self.workdir, ignore_errors=True)
 

@@ -2,6 +2,7 @@
 
     with Px4Sim(mission, seed, px4="/path/to/px4") as sim:     # or SWARMLIFT_PX4
         sim.offboard_ports[0]          # UDP port robot 1's PX4 sends its offboard link to (14540+N)
+        sim.offboard_px4_ports[0]      # UDP port robot 1's PX4 listens on (14580+N)
         for _ in range(k):
             sim.step()                 # one autopilot period (4 ms): sensors -> PX4 -> motors -> physics
 
@@ -23,7 +24,7 @@ from mission.schema import Mission
 from sim.px4.bridge import Px4Bridge, SimLink
 from sim.px4.hil import HilNoise, HilSensors
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
-from sim.px4.runtime import Px4Instance, find_px4, free_instances, offboard_remote_port
+from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
 from sim.world import World
 
 HIL_SEED_CHILD = 3           # SeedSequence(seed).spawn(4)[3]: World uses 0 (wind), 1 (model autopilot, unused)
@@ -39,11 +40,13 @@ class Px4Sim:
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  noise: HilNoise | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
-                 keep_workdirs: bool = False, extra_params: dict[str, float] | None = None, gui: bool = False):
+                 keep_workdirs: bool = False, extra_params: dict[str, float] | None = None, gui: bool = False,
+                 sysids: list[int] | None = None, ulog_dir: Path | None = None):
         self.runtime = find_px4(px4)
         self.mission = mission
         self.seed = mission.seed if seed is None else int(seed)
         self.n = mission.robot_count
+        self.ulog_dir = None if ulog_dir is None else Path(ulog_dir)
         self.instances: list[Px4Instance] = []
         self.links: list[SimLink] = []
         self.world: World | None = None
@@ -53,11 +56,14 @@ class Px4Sim:
         try:
             self.world = World(mission, seed=self.seed, gui=gui, autopilot=None)
             af = self.world.airframe
-            text = airframe_file(af, float(self.world.robot_mass_kg[0]), extra_params)
             numbers = free_instances(self.n)
+            ids = list(sysids) if sysids is not None else [k + 1 for k in numbers]
             self.links = [SimLink(k) for k in numbers]
-            self.instances = [Px4Instance(self.runtime, k, AIRFRAME_ID, AIRFRAME_NAME, text,
-                                          keep_workdir=keep_workdirs) for k in numbers]
+            for i, k in enumerate(numbers):
+                text = airframe_file(af, float(self.world.robot_mass_kg[i]),
+                                     {**(extra_params or {}), "MAV_SYS_ID": int(ids[i])})
+                self.instances.append(Px4Instance(self.runtime, k, AIRFRAME_ID, AIRFRAME_NAME, text,
+                                                  keep_workdir=keep_workdirs))
             for ln, inst in zip(self.links, self.instances):
                 ln.accept(connect_timeout_s, alive=inst.alive)
             nz = noise if noise is not None else HilNoise(gps_pos_m=mission.sensors.gnss_noise_m)
@@ -75,6 +81,11 @@ class Px4Sim:
     def offboard_ports(self) -> list[int]:
         """Per robot: the local UDP port its PX4 sends the offboard/onboard-API link to."""
         return [offboard_remote_port(inst.n) for inst in self.instances]
+
+    @property
+    def offboard_px4_ports(self) -> list[int]:
+        """Per robot: the UDP port its PX4 binds for the offboard link (14580+N)."""
+        return [OFFBOARD_LOCAL_BASE + inst.n for inst in self.instances]
 
     @property
     def pids(self) -> list[int]:
@@ -99,7 +110,7 @@ class Px4Sim:
         return out
 
     def close(self) -> None:
-        """Links, every PX4 process group, the world. Idempotent."""
+        """Links, every PX4 process group (ULogs copied to ulog_dir first), the world. Idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -109,7 +120,12 @@ class Px4Sim:
         finally:
             try:
                 for inst in self.instances:
-                    inst.stop()
+                    inst.stop(remove_workdir=False)
+                    try:
+                        if self.ulog_dir is not None:
+                            inst.keep_ulogs(self.ulog_dir)
+                    finally:
+                        inst.remove_workdir()
             finally:
                 if self.world is not None:
                     self.world.close()

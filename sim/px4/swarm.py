@@ -1,0 +1,142 @@
+"""Px4Swarm: the vehicle side of a flight with real PX4 autopilots (the `VehicleSide` of
+sim/swarm.py), for `swarmlift fly --autopilot px4`.
+
+The same tick as SimulatedSwarm.lockstep: `begin_tick(tell)` fires the mission's events,
+snapshots the truth and samples the sensor frames; `end_tick()` runs one control period as
+lockstep PX4 steps (Px4Bridge.step: sensors -> PX4 -> motors -> physics, one autopilot period
+each). Robot i + 1's flight stack talks to its own PX4 over UDP: `companion_transport(i)` is a
+socket bound on the port PX4 sends its offboard link to (14540+N) and sending to PX4's (14580+N),
+behind a LinkGate (mission link losses cut it) and a GnssClockTransport (PX4's SYSTEM_TIME
+carries the simulated GNSS clock, as the model's does). Until each PX4 echoes it, the swarm sends
+it SET_GPS_GLOBAL_ORIGIN = the mission's home (every 0.5 s of simulated time, on that link), so
+PX4's local NED frame is the mission's ENU frame as with the model (otherwise EKF2 puts its origin
+where the robot booted and the stacks' positions are off by the robot's start offset). PX4 has no MAVLink gripper, so a release the
+stack accepts opens the world's gripper after RELEASE_GRACE_S (sim/swarm_events.py).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from pymavlink.dialects.v20 import common as M
+
+from mission.schema import Mission
+from protocol.transport import ByteTransport
+from sim.mavlink.transport import UdpTransport
+from sim.px4.gnss_clock import GnssClockTransport
+from sim.px4.session import Px4Sim
+from sim.sensors import SensorSuite
+from sim.state import WorldState
+from sim.swarm import (MAX_COLLISIONS_LOGGED, SwarmStatus, SwarmTick, mavlink_sysid, sensor_rng)
+from sim.swarm_events import DatagramLinkGate, EventRecord, MissionEvents, Tell, nobody_listens
+
+
+ORIGIN_RETRY_S = 0.5
+ORIGIN_SENDER_SYSID = 254      # the simulator's setup messages (not a robot's id)
+
+
+class Px4Swarm:
+    """See the module docstring. `Px4Swarm(mission, seed, px4=DIR | None, gui=False)`."""
+
+    def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
+                 gui: bool = False, ulog_dir=None):
+        self.mission = mission
+        self.n = mission.robot_count
+        self.seed = mission.seed if seed is None else int(seed)
+        self.px4 = Px4Sim(mission, self.seed, px4=px4, gui=gui,
+                          sysids=[mavlink_sysid(k) for k in range(1, self.n + 1)], ulog_dir=ulog_dir)
+        self._udp: list[UdpTransport] = []
+        try:
+            self.world = self.px4.world
+            for local, remote in zip(self.px4.offboard_ports, self.px4.offboard_px4_ports):
+                self._udp.append(UdpTransport(local, remote, name="offboard"))
+            self._clock = [GnssClockTransport(u, lambda: self.world.t_s) for u in self._udp]
+            self.gates = [DatagramLinkGate(c) for c in self._clock]
+            h = mission.home
+            self._origin = (int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)))
+            self._origin_mav = [M.MAVLink(None, srcSystem=ORIGIN_SENDER_SYSID, srcComponent=M.MAV_COMP_ID_MISSIONPLANNER)
+                                for _ in self._udp]
+            self._next_origin_t = 0.0
+            self.events = MissionEvents(mission.events, self.world, self.gates)
+            self.sensors = SensorSuite(mission, sensor_rng(self.seed))
+            if mission.sensors.mode == "raycast":
+                self.sensors.attach_bullet(self.world.client, self.world.robot_ids)
+            ctrl_hz = mission.controller.control_rate_hz
+            ap = self.px4.bridge.steps_per_tick
+            self.steps_per_tick = max(ap, ap * round(mission.physics_rate_hz / ctrl_hz / ap))
+            self.sensor_every = max(1, round(ctrl_hz / (mission.sensors.rate_hz or ctrl_hz)))
+        except BaseException:
+            self.close()
+            raise
+        self._tick = 0
+
+    @property
+    def t_s(self) -> float:
+        return self.world.t_s
+
+    @property
+    def tick_s(self) -> float:
+        return self.steps_per_tick * self.world.dt_s
+
+    def companion_transport(self, i: int) -> ByteTransport:
+        """Robot i + 1's UDP link to its PX4's offboard port (through the mission's link gate)."""
+        return self.gates[i]
+
+    def begin_tick(self, tell: Tell = nobody_listens) -> SwarmTick:
+        t = self.world.t_s
+        if t >= self._next_origin_t:
+            self._set_origin(t)
+        self.events.update(t, tell)
+        truth = self.world.state()
+        frames = None
+        if self._tick % self.sensor_every == 0:
+            frames = self.sensors.sample(truth, None)
+            off = self.events.perception_off
+            if any(off):
+                from dataclasses import replace
+                frames = [replace(fr, lidar=None, payload=None) if off[i] else fr for i, fr in enumerate(frames)]
+        self._tick += 1
+        return SwarmTick(t, truth, frames)
+
+    def origin_set(self) -> list[bool]:
+        """Per robot: its PX4 reported the mission's home as its EKF origin."""
+        return [c.origin_e7() == self._origin for c in self._clock]
+
+    def _set_origin(self, t: float) -> None:
+        """SET_GPS_GLOBAL_ORIGIN (the mission's home) on each link whose PX4 has not echoed it,
+        every ORIGIN_RETRY_S, from the stack's own UDP socket (PX4 keeps its link partner)."""
+        self._next_origin_t = t + ORIGIN_RETRY_S
+        lat, lon, alt = self._origin
+        for i, (u, c, mav) in enumerate(zip(self._udp, self._clock, self._origin_mav)):
+            if c.origin_e7() != self._origin:
+                u.write(M.MAVLink_set_gps_global_origin_message(mavlink_sysid(i + 1), lat, lon, alt, 0).pack(mav))
+                u.write(M.MAVLink_command_long_message(mavlink_sysid(i + 1), 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                       M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1e6, 0, 0, 0, 0, 0).pack(mav))
+
+    def end_tick(self) -> None:
+        self.px4.step(self.steps_per_tick // self.px4.bridge.steps_per_tick)
+
+    def truth(self) -> WorldState:
+        return self.world.state()
+
+    def event_log(self) -> list[EventRecord]:
+        return list(self.events.log)
+
+    def collision_log(self, limit: int = MAX_COLLISIONS_LOGGED) -> list[EventRecord]:
+        out = []
+        for ce in self.world.collision_events[:limit]:
+            other = {"other": ce.j + 1} if ce.j >= 0 else {}
+            out.append(EventRecord.at(ce.t_s, "collision", ce.i + 1, contact=ce.kind, **other))
+        return out
+
+    def status(self) -> SwarmStatus:
+        return SwarmStatus(t_s=self.world.t_s, truth=self.world.state(), armed=np.array(self.px4.bridge.armed),
+                           link_stats=[], collisions=int(self.world.collisions),
+                           collision_events=list(self.world.collision_events))
+
+    def close(self) -> None:
+        try:
+            for u in self._udp:
+                u.close()
+        finally:
+            self.px4.close()

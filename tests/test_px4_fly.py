@@ -1,0 +1,107 @@
+"""`swarmlift fly --autopilot px4`: the companion link's GNSS clock rewrite and origin echo (no PX4
+needed), the CLI's error without a runtime, and on real PX4 (SWARMLIFT_PX4) a short one-robot
+flight through the unchanged flight stack with its ULog kept in the report folder."""
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+from pymavlink.dialects.v20 import common as M
+
+from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
+from sim.px4.gnss_clock import GnssClockTransport, rewrite_system_time
+from swarmlift.cli import main
+from swarmlift.fly import fly
+from tests.test_px4_support import free_robot_mission, px4_processes_in, px4_runtime_or_skip
+
+
+def _frames(*msgs, signed=False) -> bytes:
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    if signed:
+        mav.signing.secret_key = b"k" * 32
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 0
+        mav.signing.timestamp = 1
+    return b"".join(m.pack(mav) for m in msgs)
+
+
+def _parse(data: bytes):
+    mav = M.MAVLink(None)
+    return mav.parse_buffer(data) or []
+
+
+def test_system_time_is_rewritten_and_other_frames_pass():
+    hb = M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+    data = _frames(hb, M.MAVLink_system_time_message(1_800_000_000_000_000, 1234), hb)
+    out = _parse(rewrite_system_time(data, 1_735_689_612_500_000))
+    assert [m.get_type() for m in out] == ["HEARTBEAT", "SYSTEM_TIME", "HEARTBEAT"]
+    assert out[1].time_unix_usec == 1_735_689_612_500_000 and out[1].time_boot_ms == 1234   # CRC checked by the parser
+    assert rewrite_system_time(_frames(hb), 5) == _frames(hb)
+
+
+def test_system_time_with_zero_time_is_expanded():
+    """PX4 before its clock is set sends time_unix_usec 0: MAVLink 2 truncates those zero bytes."""
+    data = _frames(M.MAVLink_system_time_message(0, 0))
+    assert data[1] < 12                                         # truncated payload
+    out = _parse(rewrite_system_time(data, 42))
+    assert len(out) == 1 and out[0].time_unix_usec == 42
+
+
+def test_signed_and_broken_input_passes_unchanged():
+    signed = _frames(M.MAVLink_system_time_message(7, 1), signed=True)
+    assert rewrite_system_time(signed, 99) == signed
+    assert rewrite_system_time(b"\x01\x02junk", 99) == b"\x01\x02junk"
+    half = _frames(M.MAVLink_system_time_message(7, 1))[:-3]
+    assert rewrite_system_time(half, 99) == half
+
+
+class _Datagrams:
+    def __init__(self, chunks):
+        self.chunks, self.sent = list(chunks), []
+
+    def read_datagrams(self, max_bytes=None):
+        out, self.chunks = self.chunks, []
+        return out
+
+    def write(self, data):
+        self.sent.append(data)
+
+    def close(self):
+        pass
+
+
+def test_clock_transport_stamps_simulated_gnss_time_and_notes_the_origin():
+    inner = _Datagrams([_frames(M.MAVLink_system_time_message(1, 1)),
+                        _frames(M.MAVLink_gps_global_origin_message(473977420, 85455940, 488000))])
+    tr = GnssClockTransport(inner, lambda: 12.5)
+    out = _parse(tr.read())
+    assert out[0].time_unix_usec == (SIM_GNSS_EPOCH_UNIX_S + 12.5) * 1e6
+    assert tr.origin_e7() == (473977420, 85455940, 488000)
+    tr.write(b"x")
+    assert inner.sent == [b"x"]
+
+
+def test_fly_cli_without_px4_runtime_is_bad_input(monkeypatch, capsys, tmp_path):
+    monkeypatch.delenv("SWARMLIFT_PX4", raising=False)
+    assert main(["fly", "hover_short", "--autopilot", "px4", "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "SWARMLIFT_PX4" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_fly_one_free_robot_on_px4(tmp_path):
+    rt = px4_runtime_or_skip()
+    m = free_robot_mission(16.0, success={"require_delivery": False})
+    s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
+    out = tmp_path / "run"
+    assert s.get("error") is None and s["sim_time_s"] >= 16.0
+    phases = [e["text"] for e in s["events"] if e["type"] == "stack"]
+    assert phases[:2] == ["init -> arming", "arming -> takeoff"]
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.DictReader(f))
+    z = np.array([float(r["z_m"]) for r in rows if r["entity"] == "robot1"])
+    assert z[0] < 0.3 and z.max() > 1.2                         # PX4 took the stack's take-off command
+    ulogs = list((out / "px4").glob("px4-*.ulg"))
+    assert len(ulogs) == 1 and ulogs[0].stat().st_size > 100_000
+    assert json.loads((out / "summary.json").read_text())["robot_count"] == 1
+    assert not px4_processes_in("/tmp/swarmlift-px4-")
