@@ -1,11 +1,13 @@
 """Real PX4 (SWARMLIFT_PX4) flies swarmlift's airframe in lockstep: a pymavlink client on the
 offboard port waits for a home position (EKF2 converged on our GPS/mag/baro), arms, takes off
-to MIS_TAKEOFF_ALT (2.5 m), holds, lands and PX4 disarms itself."""
+to 2.5 m (NAV_TAKEOFF param7 = home AMSL + 2.5), holds (PX4 switches AUTO_TAKEOFF -> hold),
+lands and PX4 disarms itself."""
 from __future__ import annotations
 
 import numpy as np
 from pymavlink import mavutil
 
+from protocol.px4_modes import decode_mode
 from sim.airframe import load_airframe
 from sim.px4.params import swarmlift_params
 from sim.px4.session import Px4Sim
@@ -22,10 +24,11 @@ def _armed(c: Px4Client) -> bool:
 
 def test_px4_takeoff_hold_land():
     rt = px4_runtime_or_skip()
-    takeoff_alt = {p.name: p.value for p in swarmlift_params(load_airframe("quadrotor"))}["MIS_TAKEOFF_ALT"]
-    assert takeoff_alt == 2.5
+    takeoff_alt = 2.5
+    assert {p.name: p.value for p in swarmlift_params(load_airframe("quadrotor"))}["MIS_TAKEOFF_ALT"] < takeoff_alt
     with Px4Sim(free_robot_mission(), seed=3, px4=rt.root) as sim:
         c = Px4Client(sim.offboard_ports[0])
+        mode = lambda: decode_mode(c.last["HEARTBEAT"].base_mode, c.last["HEARTBEAT"].custom_mode)
         try:
             z0 = sim.world.state().robot_pos_m[0, 2]
             assert run_until(sim, c, lambda: "HOME_POSITION" in c.last, 30.0), "no home position (EKF2) in 30 s"
@@ -34,11 +37,13 @@ def test_px4_takeoff_hold_land():
                 if run_until(sim, c, lambda: _armed(c), 1.0):
                     break
             assert _armed(c), f"PX4 refused to arm: {c.texts[-5:]}"
-            c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+            home_amsl = c.last["HOME_POSITION"].altitude * 1e-3
+            c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, home_amsl + takeoff_alt)   # param7: AMSL
             t_cmd = sim.t_s
             height = lambda: sim.world.state().robot_pos_m[0, 2] - z0
             assert run_until(sim, c, lambda: height() > takeoff_alt - 0.3, 20.0), f"climbed to {height():.2f} m only"
             climb_s = sim.t_s - t_cmd
+            assert run_until(sim, c, lambda: mode() == "HOLD", 10.0), f"PX4 stayed in {mode()} after the take-off"
             hold = []
             end = sim.t_s + 5.0
             while sim.t_s < end:
@@ -52,6 +57,7 @@ def test_px4_takeoff_hold_land():
             c.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
             assert run_until(sim, c, lambda: not _armed(c), 30.0), "still armed 30 s after LAND"
             assert abs(sim.world.state().robot_pos_m[0, 2] - z0) < 0.05       # on its feet again
+            sim.step(5)                                  # the actuator message trails the heartbeat
             assert not sim.bridge.armed[0] and np.all(sim.links[0].controls[:4] == 0.0)
             assert all(pid_running(p) for p in sim.pids)
         finally:

@@ -58,7 +58,8 @@ def swarmlift_params(af: Airframe, mass_kg: float | None = None) -> list[Px4Para
         Px4Param("COM_ARM_WO_GPS", 0, "deny arming until the EKF has a global position (home set): a "
                                       "stack that arms early would otherwise take off without a home"),
         Px4Param("NAV_RCL_ACT", 0, "no RC in simulation: no RC-loss failsafe"),
-        Px4Param("COM_RCL_EXCEPT", 4, "RC loss never triggers in offboard"),
+        Px4Param("COM_RCL_EXCEPT", 7, "no RC-loss failsafe in mission, hold or offboard: with no RC ever, PX4 "
+                                      "flagged failsafe after take-off and kept nav_state AUTO_TAKEOFF (never hold)"),
         Px4Param("NAV_DLL_ACT", 0, "no GCS: no data-link-loss failsafe (the offboard-loss one stays)"),
         Px4Param("COM_OBL_ACT", 1, "offboard loss (after COM_OF_LOSS_T): hold position, like the model's "
                                    "COM_OBL_RC_ACT 0"),
