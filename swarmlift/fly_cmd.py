@@ -63,6 +63,7 @@ def run(args) -> int:
         except Px4NotFound as err:
             _err(f"--autopilot px4: {err}")
             return 2
+        _sigterm_interrupts()
     out = args.out
     if out is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -88,6 +89,16 @@ def run(args) -> int:
         _err(f"the flight stopped on an error: {s['error']} (outputs kept in {s.get('out_dir')})")
         return 3
     return 0 if s["success"] else 1
+
+
+def _sigterm_interrupts() -> None:
+    """SIGTERM ends the flight like Ctrl-C (outputs written, PX4 instances stopped and their
+    working directories removed); Python's default would exit without any cleanup."""
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+    signal.signal(signal.SIGTERM, stop)
 
 
 def _fmt(x, unit="", nd=2):
