@@ -62,3 +62,46 @@ def test_px4_takeoff_hold_land():
             assert all(pid_running(p) for p in sim.pids)
         finally:
             c.close()
+
+
+def test_three_px4_instances_take_off_and_land_together():
+    """Three robots, three PX4 instances in one lockstep: each takes off to 2.5 m and lands."""
+    from mission import MISSION_DIR
+    from mission.loader import parse_mission, read_yaml
+    rt = px4_runtime_or_skip()
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d["robots"] = {"count": 3, "ring_radius_m": 2.5, "defaults": {"attached": False}}
+    with Px4Sim(parse_mission(d), seed=3, px4=rt.root) as sim:
+        assert sorted(set(sim.instance_numbers)) == sim.instance_numbers and len(sim.pids) == 3
+        cs = [Px4Client(p) for p in sim.offboard_ports]
+        try:
+            def until(pred, s):
+                end = sim.t_s + s
+                while sim.t_s < end:
+                    sim.step()
+                    for c in cs:
+                        c.pump()
+                    if pred():
+                        return True
+                return False
+            assert until(lambda: all("HOME_POSITION" in c.last for c in cs), 30.0)
+            assert [c.last["HEARTBEAT"].get_srcSystem() for c in cs] == [1, 2, 3]   # MAV_SYS_ID = robot
+            for _ in range(5):
+                for c in cs:
+                    if not _armed(c):
+                        c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                if until(lambda: all(_armed(c) for c in cs), 1.0):
+                    break
+            assert all(_armed(c) for c in cs)
+            z0 = sim.world.state().robot_pos_m[:, 2].copy()
+            for c in cs:
+                c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, c.last["HOME_POSITION"].altitude * 1e-3 + 2.5)
+            until(lambda: False, 15.0)
+            assert np.abs(sim.world.state().robot_pos_m[:, 2] - z0 - 2.5).max() < 0.5
+            for c in cs:
+                c.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
+            assert until(lambda: not any(_armed(c) for c in cs), 30.0)
+            assert sim.world.collisions == 0
+        finally:
+            for c in cs:
+                c.close()
