@@ -90,17 +90,24 @@ def test_fly_cli_without_px4_runtime_is_bad_input(monkeypatch, capsys, tmp_path)
 
 
 def test_fly_one_free_robot_on_px4(tmp_path):
+    """The stack flies PX4 through take-off, offboard acceleration setpoints and the lift/hold
+    reference. transport_start_s 20 s: PX4's take-off ends at ~15 s (EKF2 needs ~6 s before arming,
+    spool-up and MPC_TKO_RAMP_T), the model's at ~6 s."""
     rt = px4_runtime_or_skip()
-    m = free_robot_mission(16.0, success={"require_delivery": False})
+    m = free_robot_mission(32.0, success={"require_delivery": False}, controller={"transport_start_s": 20.0})
     s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
     out = tmp_path / "run"
-    assert s.get("error") is None and s["sim_time_s"] >= 16.0
+    assert s.get("error") is None and s["sim_time_s"] >= 32.0 and s["collisions"] == 0
     phases = [e["text"] for e in s["events"] if e["type"] == "stack"]
-    assert phases[:2] == ["init -> arming", "arming -> takeoff"]
+    assert phases == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start", "offboard_start -> transport"]
     with open(out / "timeseries.csv") as f:
-        rows = list(csv.DictReader(f))
-    z = np.array([float(r["z_m"]) for r in rows if r["entity"] == "robot1"])
-    assert z[0] < 0.3 and z.max() > 1.2                         # PX4 took the stack's take-off command
+        rows = [r for r in csv.DictReader(f) if r["entity"] == "robot1"]
+    t = np.array([float(r["t_s"]) for r in rows])
+    pos = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in rows])
+    ref = np.array([[float(r[k] or "nan") for k in ("ref_x_m", "ref_y_m", "ref_z_m")] for r in rows])
+    assert pos[0, 2] < 0.3 and np.nanmax(ref[:, 2]) > 3.5            # the lift goal raises the robot's reference
+    late = t > 26.0                                                 # holding at the lifted reference
+    assert np.abs(pos[late] - ref[late]).max() < 0.3
     ulogs = list((out / "px4").glob("px4-*.ulg"))
     assert len(ulogs) == 1 and ulogs[0].stat().st_size > 100_000
     assert json.loads((out / "summary.json").read_text())["robot_count"] == 1
