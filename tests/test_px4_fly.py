@@ -112,3 +112,20 @@ def test_fly_one_free_robot_on_px4(tmp_path):
     assert len(ulogs) == 1 and ulogs[0].stat().st_size > 100_000
     assert json.loads((out / "summary.json").read_text())["robot_count"] == 1
     assert not px4_processes_in("/tmp/swarmlift-px4-")
+
+
+def test_hover_short_on_three_px4_instances(tmp_path):
+    """The paper's smallest carry on three real PX4 autopilots: hover_short with the transport
+    start moved after PX4's take-off (20 s instead of 9 s), otherwise unchanged."""
+    from mission import MISSION_DIR
+    from mission.loader import parse_mission, read_yaml
+    rt = px4_runtime_or_skip()
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d["controller"]["transport_start_s"] = 20.0
+    d["duration_s"] = 34.0
+    s = fly(parse_mission(d), tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
+    assert s["success"], s["failed_criteria"]
+    assert s["max_payload_altitude_m"] > 1.8 and s["collisions"] == 0 and not s["payload_dropped"]
+    assert s["tension_balance"] < 1.3
+    assert all(r["tension_n"]["mean"] > 3.0 for r in s["robots"])          # each carries its share
+    assert len(list((tmp_path / "run" / "px4").glob("px4-*.ulg"))) == 3
