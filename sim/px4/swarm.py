@@ -16,6 +16,7 @@ stack accepts opens the world's gripper after RELEASE_GRACE_S (sim/swarm_events.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
@@ -93,7 +94,6 @@ class Px4Swarm:
             frames = self.sensors.sample(truth, None)
             off = self.events.perception_off
             if any(off):
-                from dataclasses import replace
                 frames = [replace(fr, lidar=None, payload=None) if off[i] else fr for i, fr in enumerate(frames)]
         self._tick += 1
         return SwarmTick(t, truth, frames)
