@@ -1,4 +1,5 @@
-"""`swarmlift sitl MISSION.yaml`: a mission's world in real time behind PX4-style UDP endpoints.
+"""`swarmlift sitl MISSION.yaml`: a mission's world in real time behind PX4-style UDP endpoints
+(or, with `--autopilot px4`, as the simulator of one real PX4 SITL instance per robot).
 
 Each vehicle i (robot k = i + 1, MAVLink system id k) gets PX4 SITL's ports (see
 sim/mavlink/transport.py, with --base-port B, default 14540):
@@ -44,6 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "else its control rate)")
     p.add_argument("--signing-key", default=None,
                    help="MAVLink 2 signing key, 64 hex digits: unsigned commands/setpoints are refused")
+    p.add_argument("--autopilot", choices=("model", "px4"), default="model",
+                   help="model: PX4-style endpoints on the ports above; px4: one real PX4 SITL instance per robot "
+                        "(its own ports: offboard 14540+N, GCS 14550; docs/PX4.md)")
+    p.add_argument("--px4", default=None, metavar="DIR", help="PX4 SITL runtime for --autopilot px4 (default: $SWARMLIFT_PX4)")
     p.add_argument("--status-every", type=float, default=5.0, help="wall seconds between status lines (0: off)")
     p.add_argument("--summary", default=None, metavar="FILE",
                    help="on stop, write a JSON summary (final payload and robots, tensions, delivery error, "
@@ -171,6 +176,33 @@ class SitlRunner:
         self.swarm.close()
 
 
+class Px4SitlRunner(SitlRunner):
+    """`--autopilot px4`: the world as simulator of one real PX4 instance per robot (sim/px4),
+    paced to the wall clock; clients talk to PX4 itself (offboard 14540+N). No mission events,
+    no sensor frames (PX4 knows neither)."""
+
+    def __init__(self, mission, *, seed=None, px4=None):      # no super().__init__: no UDP endpoints of ours
+        from sim.px4.session import Px4Sim
+        self.mission = mission
+        self.swarm = Px4Sim(mission, seed, px4=px4, sysids=list(range(1, mission.robot_count + 1)))
+        self.tick = 0
+        self.max_payload_alt_m = -math.inf
+        self.wall_s = 0.0
+        self.sensor_frames_sent = 0
+
+    def describe(self) -> str:
+        return "\n".join(f"  vehicle {i + 1} (sysid {i + 1}): PX4 instance {n}, offboard API udp {port} "
+                         f"(MAVSDK udpin://0.0.0.0:{port}), GCS udp 14550"
+                         for i, (n, port) in enumerate(zip(self.swarm.instance_numbers, self.swarm.offboard_ports)))
+
+    def step_tick(self) -> None:
+        self.swarm.step()
+        self.tick += 1
+
+    def close(self) -> None:
+        self.swarm.close()
+
+
 def run(args) -> int:
     from mission.loader import MissionError, load_mission
 
@@ -187,8 +219,11 @@ def run(args) -> int:
     runner = None
     try:
         try:
-            runner = SitlRunner(mission, seed=args.seed, base_port=args.base_port, gcs_port=args.gcs_port,
-                                bind=args.bind, sensor_rate_hz=args.sensor_rate, signing_key=key)
+            if args.autopilot == "px4":
+                runner = Px4SitlRunner(mission, seed=args.seed, px4=args.px4)
+            else:
+                runner = SitlRunner(mission, seed=args.seed, base_port=args.base_port, gcs_port=args.gcs_port,
+                                    bind=args.bind, sensor_rate_hz=args.sensor_rate, signing_key=key)
         except (ValueError, OSError, RuntimeError) as err:
             print(f"swarmlift sitl: {err}", file=sys.stderr)
             return 2
@@ -198,6 +233,9 @@ def run(args) -> int:
         print("ready", flush=True)
         runner.run_until(stop, args.speed, args.duration, args.status_every)
         why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
+        if args.autopilot == "px4":
+            print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s", flush=True)
+            return 0
         st = runner.swarm.status().link_stats
         print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
               f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "

@@ -1,0 +1,69 @@
+"""`swarmlift sitl MISSION --autopilot px4` (real time): an unmodified pymavlink client on PX4's
+offboard port 14540+N arms, takes off to 2.5 m, lands; SIGTERM stops everything (SWARMLIFT_PX4)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+from pymavlink import mavutil
+
+from mission import MISSION_DIR
+from mission.loader import read_yaml
+from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip
+
+M = mavutil.mavlink
+NAN = float("nan")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
+    rt = px4_runtime_or_skip()
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
+    path = tmp_path / "free.yaml"
+    path.write_text(yaml.safe_dump(d))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "SWARMLIFT_PX4": str(rt.root)}
+    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--autopilot", "px4",
+                             "--duration", "120", "--status-every", "0"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        while not lines or lines[-1].strip() != "ready":
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        port = int(next(ln for ln in lines if "offboard API udp" in ln).split("offboard API udp ")[1].split()[0])
+        c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245)
+        home = c.recv_match(type="HOME_POSITION", blocking=True, timeout=60)
+        assert home is not None, "no HOME_POSITION within 60 s"
+        c.target_system = home.get_srcSystem()
+        assert c.target_system == 1
+        deadline = time.monotonic() + 20
+        while not c.motors_armed() and time.monotonic() < deadline:
+            c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            c.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        assert c.motors_armed()
+        c.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, NAN, 0, 0, NAN, NAN, NAN, home.altitude * 1e-3 + 2.5)
+        top, deadline = 0.0, time.monotonic() + 40
+        while time.monotonic() < deadline and top < 2.3:
+            m = c.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1)
+            if m is not None:
+                top = max(top, m.relative_alt * 1e-3)
+        assert 2.3 <= top < 3.0
+        c.mav.command_long_send(1, 1, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, NAN, NAN, NAN, NAN)
+        deadline = time.monotonic() + 40
+        while c.motors_armed() and time.monotonic() < deadline:
+            c.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        assert not c.motors_armed(), "still armed 40 s after LAND"
+        c.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert "stopped (SIGTERM)" in out
+    assert not px4_processes_in("/tmp/swarmlift-px4-")
