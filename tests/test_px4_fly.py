@@ -98,8 +98,12 @@ def test_fly_one_free_robot_on_px4(tmp_path):
     s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
     out = tmp_path / "run"
     assert s.get("error") is None and s["sim_time_s"] >= 32.0 and s["collisions"] == 0
-    phases = [e["text"] for e in s["events"] if e["type"] == "stack"]
+    phases = [e["text"] for e in s["events"] if e["type"] == "stack" and " -> " in e["text"]]
     assert phases == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start", "offboard_start -> transport"]
+    # the simulator sets PX4's EKF origin as MAVLink source 254/190: the stack sees PX4 acknowledge
+    # another source and says so (its only warning)
+    warnings = [e["text"] for e in s["events"] if e["type"] == "stack" and e["text"].startswith("warning")]
+    assert all("254/190" in w for w in warnings), warnings
     with open(out / "timeseries.csv") as f:
         rows = [r for r in csv.DictReader(f) if r["entity"] == "robot1"]
     t = np.array([float(r["t_s"]) for r in rows])
