@@ -111,6 +111,15 @@ class VehicleSide(Protocol):
     def close(self) -> None: ...
 
 
+def collision_records(world: World, limit: int = MAX_COLLISIONS_LOGGED) -> list[EventRecord]:
+    """The world's first `limit` counted contacts as event records (summary.json "collision")."""
+    out = []
+    for ce in world.collision_events[:limit]:
+        other = {"other": ce.j + 1} if ce.j >= 0 else {}
+        out.append(EventRecord.at(ce.t_s, "collision", ce.i + 1, contact=ce.kind, **other))
+    return out
+
+
 class SimulatedSwarm:
     """See the module docstring. The constructor takes built parts (tests pass stand-ins);
     `lockstep()` and `sitl()` build the real ones."""
@@ -255,11 +264,7 @@ class SimulatedSwarm:
 
     def collision_log(self, limit: int = MAX_COLLISIONS_LOGGED) -> list[EventRecord]:
         """The first `limit` counted contacts as event records."""
-        out = []
-        for ce in self.world.collision_events[:limit]:
-            other = {"other": ce.j + 1} if ce.j >= 0 else {}
-            out.append(EventRecord.at(ce.t_s, "collision", ce.i + 1, contact=ce.kind, **other))
-        return out
+        return collision_records(self.world, limit)
 
     def status(self) -> SwarmStatus:
         bank = self.world.autopilot

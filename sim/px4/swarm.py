@@ -28,7 +28,8 @@ from sim.px4.gnss_clock import GnssClockTransport
 from sim.px4.session import Px4Sim
 from sim.sensors import SensorSuite
 from sim.state import WorldState
-from sim.swarm import (MAX_COLLISIONS_LOGGED, SwarmStatus, SwarmTick, mavlink_sysid, sensor_rng)
+from sim.swarm import (MAX_COLLISIONS_LOGGED, SwarmStatus, SwarmTick, collision_records, mavlink_sysid,
+                       sensor_rng)
 from sim.swarm_events import DatagramLinkGate, EventRecord, MissionEvents, Tell, nobody_listens
 
 
@@ -123,11 +124,7 @@ class Px4Swarm:
         return list(self.events.log)
 
     def collision_log(self, limit: int = MAX_COLLISIONS_LOGGED) -> list[EventRecord]:
-        out = []
-        for ce in self.world.collision_events[:limit]:
-            other = {"other": ce.j + 1} if ce.j >= 0 else {}
-            out.append(EventRecord.at(ce.t_s, "collision", ce.i + 1, contact=ce.kind, **other))
-        return out
+        return collision_records(self.world, limit)
 
     def status(self) -> SwarmStatus:
         return SwarmStatus(t_s=self.world.t_s, truth=self.world.state(), armed=np.array(self.px4.bridge.armed),
