@@ -233,10 +233,15 @@ def _pymavlink_flight(port, res):
         return None
 
     def command(cmd, *p, want=None):
+        """As MAVLink's command protocol (and MAVSDK, QGC) does: resend with the next
+        confirmation number when no ack came within 5 s, up to 3 times."""
         p = list(p) + [0.0] * (7 - len(p))
-        c.mav.command_long_send(sysid, 1, cmd, 0, *p)
-        ack = recv("COMMAND_ACK", lambda a: a.command == cmd and (want is None or a.result in want), 15)
-        return None if ack is None else ack.result
+        for confirmation in range(3):
+            c.mav.command_long_send(sysid, 1, cmd, confirmation, *p)
+            ack = recv("COMMAND_ACK", lambda a: a.command == cmd and (want is None or a.result in want), 5)
+            if ack is not None:
+                return ack.result
+        return None
 
     c.mav.param_set_send(sysid, 1, b"MIS_TAKEOFF_ALT", 1.5, M.MAV_PARAM_TYPE_REAL32)
     pvl = recv("PARAM_VALUE", lambda m: m.param_id == "MIS_TAKEOFF_ALT")
