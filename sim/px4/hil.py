@@ -19,13 +19,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from mission.schema import Home
+from protocol.frames import flu_to_frd
 from sim.mavlink.snapshot import MAG_NED_GAUSS
 from sim.state import WorldState
 from sim.world import quat_to_rot
 
 EARTH_RADIUS_M = 6378137.0
 FIELDS_IMU_MAG_BARO = 0x7 | 0x38 | 0x1C0 | 0x1A00      # accel, gyro, mag, abs pressure + alt + temperature
-_FRD = np.array([1.0, -1.0, -1.0])                      # FLU <-> FRD body axes
 
 
 @dataclass(frozen=True)
@@ -86,9 +86,9 @@ class HilSensors:
         r = self.rng.standard_normal((n, 10))
         R = quat_to_rot(truth.robot_quat_xyzw)                       # body -> world
         f_world = truth.robot_accel_m_s2 + np.array([0.0, 0.0, self.g])
-        acc = np.einsum("nji,nj->ni", R, f_world) * _FRD + nz.accel_m_s2 * r[:, 0:3]
-        gyro = truth.robot_omega_rad_s * _FRD + nz.gyro_rad_s * r[:, 3:6]
-        mag = np.einsum("nji,j->ni", R, self._mag_enu) * _FRD + nz.mag_gauss * r[:, 6:9]
+        acc = flu_to_frd(np.einsum("nji,nj->ni", R, f_world)) + nz.accel_m_s2 * r[:, 0:3]
+        gyro = flu_to_frd(truth.robot_omega_rad_s) + nz.gyro_rad_s * r[:, 3:6]
+        mag = flu_to_frd(np.einsum("nji,j->ni", R, self._mag_enu)) + nz.mag_gauss * r[:, 6:9]
         alt = self.home.alt_m + truth.robot_pos_m[:, 2] + nz.baro_alt_m * r[:, 9]
         return SensorSample(acc, gyro, mag, isa_pressure_hpa(alt), alt, isa_temperature_c(alt))
 
