@@ -14,6 +14,7 @@ class MavResult(enum.IntEnum):
     UNSUPPORTED = 3
     FAILED = 4
     IN_PROGRESS = 5            # not final: a later ack follows
+    CANCELLED = 6
 
 
 class MavLandedState(enum.IntEnum):

@@ -89,6 +89,15 @@ class RotorBank:
             self.failed[i, int(motor) - 1] = True
         self.cmd_speed_rad_s[self.failed] = 0.0
 
+    def restore(self, i: int, motor: int | None) -> None:
+        """Robot i's motor 1..4 (None: all) works again (failure injection OK)."""
+        if motor is None:
+            self.failed[i, :] = False
+        else:
+            if not 1 <= int(motor) <= 4:
+                raise ValueError(f"motor must be 1..4 or None, got {motor}")
+            self.failed[i, int(motor) - 1] = False
+
     def thrust_fraction_sum(self) -> np.ndarray:
         """(N,) sum over rotors of thrust / nominal max rotor thrust (the rotor-drag factor)."""
         w = self.speed_rad_s

@@ -30,6 +30,7 @@ from mission.schema import Mission
 from protocol.messages import SensorFrame
 from protocol.transport import ByteTransport, MemoryTransport
 from sim.bodies import CollisionEvent
+from sim.autopilot.failure_injection import FailureInjector
 from sim.mavlink.endpoint import EndpointStats, VehicleEndpoint
 from sim.mavlink.transport import (
     Px4SitlPorts,
@@ -152,8 +153,10 @@ class SimulatedSwarm:
             pairs = [MemoryTransport.pair() for _ in range(mission.robot_count)]
             gates = [LinkGate(companion) for _, companion in pairs]   # the stack's end: cut both ways
             events = MissionEvents(mission.events, world, gates)
+            failures = FailureInjector(bank.params, events, bank.est)
             endpoints = [VehicleEndpoint(i, bank, vehicle, mission.home, events.gripper,
-                                         gnss_accuracy_m=mission.sensors.gnss_noise_m, sysid=mavlink_sysid(i + 1))
+                                         gnss_accuracy_m=mission.sensors.gnss_noise_m, sysid=mavlink_sysid(i + 1),
+                                         failures=failures)
                          for i, (vehicle, _) in enumerate(pairs)]
             sensors = _sensors(mission, world, seed)
             ctrl_hz = mission.controller.control_rate_hz
@@ -192,9 +195,10 @@ class SimulatedSwarm:
                 udp.append(UdpTransport(p.gcs_local, p.gcs_remote, bind=bind, remote_host=remote, name="gcs"))
                 gcs.append(udp[-1])
             events = MissionEvents(mission.events, world, gates)
+            failures = FailureInjector(bank.params, events, bank.est)
             endpoints = [VehicleEndpoint(i, bank, [gates[i], gcs[i]], mission.home, events.gripper,
                                          signing_key=signing_key, gnss_accuracy_m=mission.sensors.gnss_noise_m,
-                                         sysid=mavlink_sysid(i + 1),
+                                         sysid=mavlink_sysid(i + 1), failures=failures,
                                          command_sources=None if command_sources is None else
                                          [(mavlink_sysid(i + 1) if s is None else s, c) for s, c in command_sources])
                          for i in range(n)]

@@ -7,7 +7,8 @@ them, and keeps the log that goes into summary.json ("events"):
   (MAV_CMD_DO_GRIPPER -> endpoint -> `gripper`); if the cable is still hooked RELEASE_GRACE_S
   later the world's gripper opens ("gripper_forced"). Refused (or nobody to tell): the world's
   gripper opens at once.
-- motor_failure: `world.fail_motor(i, motor)`; the stack is not told, it must notice.
+- motor_failure: `fail_motor` (-> `world.fail_motor(i, motor)`, the action MAV_CMD_INJECT_FAILURE
+  takes too); the stack is not told, it must notice.
 - link_loss: the robot's `LinkGate` closes for `duration_s`: bytes are lost both ways.
 - perception_dropout: `perception_off[i]` for `duration_s` (the swarm delivers only the load cell).
 - join: the stack is told (it flies in, low enough for its cable to reach); the cable is hooked
@@ -148,6 +149,22 @@ class MissionEvents:
             hooked = self.world.attach_cable(i)
             self.note(self.world.t_s, "gripper_close", i + 1, by="MAVLink", hooked=hooked)
 
+    # --- world faults: the mission's events and MAV_CMD_INJECT_FAILURE (sim.autopilot.failure_injection)
+    def fail_motor(self, i: int, motor: int | None, by: str = "mission") -> None:
+        """Robot i's motor 1..4 (None: all) stops."""
+        self.world.fail_motor(i, motor)
+        self.note(self.world.t_s, "motor_failure", i + 1, motor=motor if motor is not None else "all",
+                  **({} if by == "mission" else {"by": by}))
+
+    def restore_motor(self, i: int, motor: int | None, by: str) -> None:
+        self.world.restore_motor(i, motor)
+        self.note(self.world.t_s, "motor_restored", i + 1, motor=motor if motor is not None else "all", by=by)
+
+    def cut_link(self, i: int, cut: bool, by: str) -> None:
+        """Robot i's companion link lost (cut) or back, until told otherwise."""
+        self.gates[i].open = not cut
+        self.note(self.world.t_s, "link_loss" if cut else "link_restored", i + 1, by=by)
+
     def update(self, t_s: float, tell: Tell = nobody_listens) -> None:
         """Fire what is due at t_s (told events through `tell`), end finished link losses and
         dropouts, retry waiting joins, force grippers still hooked after a release."""
@@ -187,8 +204,7 @@ class MissionEvents:
                 self.world.release_cable(i)
                 self.note(t_s, "release", k, by="world gripper")
         elif isinstance(ev, MotorFailureEvent):
-            self.world.fail_motor(i, ev.motor)
-            self.note(t_s, "motor_failure", k, motor=ev.motor if ev.motor is not None else "all")
+            self.fail_motor(i, ev.motor)
         elif isinstance(ev, LinkLossEvent):
             self.gates[i].open = False
             self._timers.append(_Timer(t_s + ev.duration_s, ev))

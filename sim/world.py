@@ -322,6 +322,10 @@ class World:
         """Motor failure on robot i: motor 1..4 (PX4 numbering) or None = all motors."""
         self.rotors.fail(i, motor)
 
+    def restore_motor(self, i: int, motor: int | None = None) -> None:
+        """Undo `fail_motor` (MAV_CMD_INJECT_FAILURE motor OK): motor 1..4 or None = all."""
+        self.rotors.restore(i, motor)
+
     def hold_robots(self, indices, velocity_m_s=(0.0, 0.0, 0.0)) -> None:
         """Test/diagnostic: move robots kinematically (pinned at their current pose, or at a
         constant velocity); they feel no forces and do no work except through that motion."""

@@ -13,7 +13,8 @@ from protocol import frames
 from mission.schema import Home
 from sim.autopilot.api import (PX4_CUSTOM_MODE, CommandResult, FlightMode, LandedState,
                                VehicleEstimate)
-from sim.mavlink.endpoint import GRIPPER_ACTUATION_S, VehicleEndpoint
+from sim.mavlink.endpoint import VehicleEndpoint
+GRIPPER_ACTUATION_S = 0.2                 # FakeParams' PD_GRIPPER_TO
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S as GNSS_EPOCH_UNIX_S, STANDARD_GRAVITY_M_S2
 from protocol.transport import MemoryTransport
 from sim.mavlink.transport import check_port_plan, px4_sitl_ports
@@ -24,7 +25,8 @@ HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
 
 class FakeParams:
     DEFS = {"MIS_TAKEOFF_ALT": (2.5, 0.0, 1000.0, False), "COM_OF_LOSS_T": (1.0, 0.0, 60.0, False),
-            "COM_OBL_RC_ACT": (0, 0, 7, True), "MAV_SYS_ID": (1, 1, 250, True)}
+            "COM_OBL_RC_ACT": (0, 0, 7, True), "MAV_SYS_ID": (1, 1, 250, True),
+            "SYS_FAILURE_EN": (0, 0, 1, True), "PD_GRIPPER_TO": (0.2, 0.0, 60.0, False)}
 
     class _Info:
         def __init__(self, is_int):
@@ -334,20 +336,45 @@ def test_commands_acks_and_targets():
     assert acks(peer, M.MAV_CMD_DO_SET_MODE)[-1] == (CommandResult.DENIED, 0)
 
 
-def test_gripper_in_progress_then_accepted():
+def test_gripper_answers_as_px4_payload_deliverer():
+    """PX4 v1.14 payload_deliverer: closed at start (grab -> ACCEPTED at once), IN_PROGRESS
+    (progress 255) then ACCEPTED (progress 0) PD_GRIPPER_TO later, the same action again while
+    moving TEMPORARILY_REJECTED, a different one CANCELs the first, a bad action DENIED."""
     bank, ep, peer, grips = make()
-    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
-    t = run(ep, peer, 0.0, 0.1)
-    assert acks(peer, M.MAV_CMD_DO_GRIPPER) == [(CommandResult.IN_PROGRESS, 0)] and grips == []
-    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)     # retransmission while moving
-    run(ep, peer, t, GRIPPER_ACTUATION_S)
-    assert acks(peer, M.MAV_CMD_DO_GRIPPER) == [(5, 0), (5, 0), (0, 100)]
+    G = M.MAV_CMD_DO_GRIPPER
+    peer.command(G, 1, M.GRIPPER_ACTION_GRAB)                          # already closed
+    t = run(ep, peer, 0.0, 0.02)
+    assert acks(peer, G) == [(CommandResult.ACCEPTED, 0)] and grips == []
+    peer.command(G, 1, M.GRIPPER_ACTION_RELEASE)
+    t = run(ep, peer, t, 0.1)
+    assert acks(peer, G)[1:] == [(CommandResult.IN_PROGRESS, 255)] and grips == []
+    peer.command(G, 1, M.GRIPPER_ACTION_RELEASE)                       # retransmission while moving
+    t = run(ep, peer, t, GRIPPER_ACTUATION_S)
+    assert acks(peer, G)[2:] == [(CommandResult.TEMPORARILY_REJECTED, 0), (CommandResult.ACCEPTED, 0)]
     assert grips == [(0, True)]
-    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB)
-    peer.command(M.MAV_CMD_DO_GRIPPER, 1, 7)
-    run(ep, peer, 1.0, 0.5)
-    assert grips == [(0, True), (0, False)] and acks(peer, M.MAV_CMD_DO_GRIPPER)[-1] == (0, 100)
-    assert (CommandResult.DENIED, 0) in acks(peer, M.MAV_CMD_DO_GRIPPER)
+    peer.command(G, 1, M.GRIPPER_ACTION_RELEASE)                       # already open: nothing moves
+    t = run(ep, peer, t, 0.5)
+    assert acks(peer, G)[4:] == [(CommandResult.ACCEPTED, 0)] and grips == [(0, True)]
+    peer.command(G, 1, M.GRIPPER_ACTION_GRAB)
+    t = run(ep, peer, t, 0.02)
+    peer.command(G, 1, M.GRIPPER_ACTION_RELEASE)                       # changes its mind while closing
+    t = run(ep, peer, t, 0.5)
+    assert acks(peer, G)[5:] == [(CommandResult.IN_PROGRESS, 255), (CommandResult.CANCELLED, 0),
+                                  (CommandResult.ACCEPTED, 0)]        # released already: nothing moves
+    assert grips == [(0, True)]
+    peer.command(G, 1, 7)
+    run(ep, peer, t, 0.02)
+    assert acks(peer, G)[-1] == (CommandResult.DENIED, 0)
+
+
+def test_gripper_without_a_gripper_fails_as_px4():
+    bank = FakeBank()
+    a, b = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, a, HOME)
+    peer = Peer(b)
+    peer.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE)
+    run(ep, peer, 0.0, 0.02)
+    assert acks(peer, M.MAV_CMD_DO_GRIPPER) == [(CommandResult.FAILED, 0)]
 
 
 def test_request_message_and_capabilities():
@@ -373,7 +400,7 @@ def test_params_list_read_set_px4_encoding():
     peer.mav.param_request_list_send(1, 1)
     run(ep, peer, 0.0, 0.004)
     pv = peer.of("PARAM_VALUE")
-    assert [p.param_id for p in pv] == bank.params[0].names() and {p.param_count for p in pv} == {4}
+    assert [p.param_id for p in pv] == bank.params[0].names() and {p.param_count for p in pv} == {len(FakeParams.DEFS)}
     by = {p.param_id: p for p in pv}
     assert by["MIS_TAKEOFF_ALT"].param_type == M.MAV_PARAM_TYPE_REAL32 and by["MIS_TAKEOFF_ALT"].param_value == 2.5
     assert by["MAV_SYS_ID"].param_type == M.MAV_PARAM_TYPE_INT32

@@ -35,7 +35,8 @@ _TAKEOFF = int(FlightMode.TAKEOFF)      # plain int: IntEnum members are slow ag
 # 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
 # MC_YAWRATE_P 0.2 / I 0.1 oscillate on a 90 deg yaw step (+-30 deg for 7 s, measured on the
 # test integrator); 0.5 / 0.2 settles within 2 deg in 2 s.
-AIRFRAME_DEFAULTS = {"quadrotor": {"MC_YAWRATE_P": 0.5, "MC_YAWRATE_I": 0.2}}
+# PD_GRIPPER_TO 0.2 s: the cable hook's servo travel (PX4's default 3 s is for a generic gripper)
+AIRFRAME_DEFAULTS = {"quadrotor": {"MC_YAWRATE_P": 0.5, "MC_YAWRATE_I": 0.2, "PD_GRIPPER_TO": 0.2}}
 
 
 class AutopilotBank:

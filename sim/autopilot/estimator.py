@@ -63,15 +63,39 @@ class StateEstimator:
         self.yaw_rad = np.zeros(n)
         self.body_z = np.tile([0.0, 0.0, 1.0], (n, 1))
         self.initialised = False
+        # injected GNSS fault per vehicle (MAVLink FAILURE_TYPE: 0 OK, 1 OFF, 2 STUCK, 4 WRONG)
+        self.gnss_fault = np.zeros(n, dtype=np.int64)
+
+    def set_gnss_fault(self, i: int, failure_type: int) -> None:
+        """MAV_CMD_INJECT_FAILURE on the GNSS (sim.autopilot.failure_injection). OFF and WRONG
+        (PX4's EKF gates the 1 deg / 100 m jump out): the estimate dead-reckons on the
+        accelerometer; STUCK: the receiver repeats its last fix, the estimate holds it; OK: the
+        next update is GNSS-aided again (an EKF reset to the receiver)."""
+        self.gnss_fault[i] = int(failure_type)
 
     def update_nav(self, truth: WorldState) -> None:
         """Position (Gauss-Markov + white), velocity and acceleration estimate: one draw (N, 12)."""
         nz, r = self.noise, self.rng.standard_normal((self.n, 12))
         self._pos_err = self._phi * self._pos_err + self._gm_drive * r[:, 0:3]
+        pos_prev, vel_prev = self.pos_m, self.vel_m_s
         self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r[:, 3:6]
         self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r[:, 6:9]
         self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r[:, 9:12]
+        if self.initialised and self.gnss_fault.any():
+            self._unaided(pos_prev, vel_prev)
         self.initialised = True
+
+    def _unaided(self, pos_prev: np.ndarray, vel_prev: np.ndarray) -> None:
+        """Vehicles with a GNSS fault: STUCK holds the last position and velocity; OFF/WRONG
+        integrate the accelerometer estimate from the last estimate (dead reckoning)."""
+        dt = self.nav_dt_s
+        for i in np.flatnonzero(self.gnss_fault):
+            if self.gnss_fault[i] == 2:                # FAILURE_TYPE_STUCK
+                self.pos_m[i], self.vel_m_s[i] = pos_prev[i], vel_prev[i]
+            else:
+                v = vel_prev[i] + self.acc_m_s2[i] * dt
+                self.pos_m[i] = pos_prev[i] + 0.5 * (vel_prev[i] + v) * dt
+                self.vel_m_s[i] = v
 
     def update_att(self, truth: WorldState) -> None:
         """Attitude (small random rotation) and gyro (white) estimate: one draw (N, 6), then

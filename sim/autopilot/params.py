@@ -108,6 +108,9 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     # System
     _i("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id (set per vehicle to robot number)"),
     _i("MAV_COMP_ID", 1, 1, 250, "", "MAVLink component id"),
+    _i("SYS_FAILURE_EN", 0, 0, 1, "", "enable failure injection (MAV_CMD_INJECT_FAILURE; 0: DENIED)"),
+    # Payload deliverer (gripper): the cable hook
+    _f("PD_GRIPPER_TO", 3.0, 0.0, 60.0, "s", "gripper actuation time: ACCEPTED this long after IN_PROGRESS"),
 )
 
 PARAM_INDEX: dict[str, int] = {d.name: k for k, d in enumerate(PARAM_DEFS)}

@@ -42,7 +42,8 @@ class CommandOps(Protocol):
     def send_message_now(self, msg_id: int) -> bool: ...
     def set_message_interval(self, msg_id: int, interval_us: float) -> bool: ...
     def send_message_interval(self, msg_id: int) -> None: ...
-    def start_gripper(self, release: bool) -> Ack: ...
+    def gripper(self, action: float) -> list[Ack]: ...
+    def inject_failure(self, unit: float, failure_type: float, instance: float) -> Ack: ...
 
 
 def _round(x: float) -> Optional[int]:
@@ -62,6 +63,7 @@ class CommandService:
             M.MAV_CMD_NAV_LAND: self._land,
             M.MAV_CMD_DO_SET_MODE: self._set_mode_cmd,
             M.MAV_CMD_DO_GRIPPER: self._gripper,
+            M.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
@@ -126,10 +128,10 @@ class CommandService:
         return [Ack(int(self.set_mode(base, main, sub or 0)))]
 
     def _gripper(self, p, ops, frame):
-        action = _round(p[1])
-        if action not in (M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB):
-            return [Ack(MavResult.DENIED)]
-        return [ops.start_gripper(release=(action == M.GRIPPER_ACTION_RELEASE))]
+        return ops.gripper(p[1])                  # sim/mavlink/gripper.py: PX4's payload deliverer
+
+    def _inject_failure(self, p, ops, frame):
+        return [ops.inject_failure(p[0], p[1], p[2])]   # sim/autopilot/failure_injection.py
 
     # --- messages ----------------------------------------------------------------------------
     def _request_message(self, p, ops, frame):

@@ -26,7 +26,9 @@ from protocol.mav_enums import MavResult
 from protocol.signing import SigningStreams, VerifiedMAVLink, is_disable_key
 from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
+from sim.autopilot.failure_injection import FailureInjector
 from sim.mavlink.commands import Ack, CommandBank, CommandService
+from sim.mavlink.gripper import GripperAck, PayloadGripper
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
@@ -37,10 +39,10 @@ from sim.mavlink.wire import PACKERS
 
 M = mavlink
 COMPONENT_ID = M.MAV_COMP_ID_AUTOPILOT1
-GRIPPER_ACTUATION_S = 0.2         # simulated gripper travel time: IN_PROGRESS now, ACCEPTED after this
 MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulation
 _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
 _SYS_STATUS = ID["SYS_STATUS"]
+_GPS_RAW_INT = ID["GPS_RAW_INT"]
 _SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _UNSIGNED_OK = frozenset((M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS))
 _UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a trusted link may set the key unsigned
@@ -159,7 +161,8 @@ class VehicleEndpoint:
                  rates_hz: Optional[dict] = None, signing_key: Optional[bytes] = None, *,
                  profiles: Optional[Sequence[str]] = None, gnss_accuracy_m: float = 0.02,
                  max_rx_bytes_per_update: int = MAX_RX_BYTES_PER_UPDATE, sysid: Optional[int] = None,
-                 command_sources: Optional[Iterable[tuple[int, int]]] = None, trusted_links: Sequence[int] = ()):
+                 command_sources: Optional[Iterable[tuple[int, int]]] = None, trusted_links: Sequence[int] = (),
+                 failures: Optional[FailureInjector] = None):
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes (MAVLink 2 secret key), got {len(signing_key)}")
         # sysid: default index + 1; lockstep swarms of > 255 robots pass a wrapped id (each
@@ -185,7 +188,9 @@ class VehicleEndpoint:
         self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
         self.params = ParamService(bank.params[self.index])
-        self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
+        self.grip = PayloadGripper(None if gripper is None else (lambda release: gripper(self.index, release)),
+                                   bank.params[self.index].get("PD_GRIPPER_TO"))
+        self.failures = failures
         self._t_s = 0.0
         self._est = None
         self._failsafe = False
@@ -204,8 +209,8 @@ class VehicleEndpoint:
                 link.mav.sync_clock()
         for link in self.links:
             self._receive(link)
-        if self._gripper_jobs:
-            self._finish_gripper_jobs()
+        if self.grip.job is not None:
+            self._send_gripper_acks(self.grip.update(self._t_s))
         self._forward_status_text()
         self._check_failsafe()
         now_us = int(round(self._t_s * 1e6))
@@ -263,7 +268,12 @@ class VehicleEndpoint:
                 self._send_telemetry(link, msg_id)
                 continue
             try:
-                PACKERS[msg_id].send(mav, fields(enc, None if msg_id in SNAPSHOT_ONLY else self.estimate(), t_s))
+                vals = fields(enc, None if msg_id in SNAPSHOT_ONLY else self.estimate(), t_s)
+                if msg_id == _GPS_RAW_INT and self.failures is not None and self.failures.gnss_fault(self.index):
+                    vals = self.failures.gps_raw_int(self.index, vals)
+                    if vals is None:
+                        continue
+                PACKERS[msg_id].send(mav, vals)
             except Exception as err:           # a NaN/odd estimate must not kill the vehicle's link
                 self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
 
@@ -510,21 +520,12 @@ class VehicleEndpoint:
     }
 
     # --- gripper -----------------------------------------------------------------------------
-    def _finish_gripper_jobs(self) -> None:
-        keep = []
-        for job in self._gripper_jobs:
-            due, link, sysid, compid, release = job
-            if self._t_s + 1e-9 < due:
-                keep.append(job)
-                continue
-            result = MavResult.ACCEPTED
-            try:
-                self.gripper(self.index, release)
-            except Exception as err:
-                self._error(f"gripper: {err}")
-                result = MavResult.FAILED
-            link.mav.send(link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, int(result), 100, 0, sysid, compid))
-        self._gripper_jobs = keep
+    def _send_gripper_acks(self, acks: list[GripperAck]) -> None:
+        if self.grip.last_error:
+            self._error(self.grip.last_error)
+            self.grip.last_error = ""
+        for result, progress, (link, sysid, compid) in acks:
+            link.mav.send(link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, int(result), progress, 0, sysid, compid))
 
 
 def _check_sources(sources: Iterable[tuple[int, int]]) -> frozenset:
@@ -554,11 +555,15 @@ class _Ops:
         mav = self.link.mav
         mav.send(mav.message_interval_encode(msg_id, self.link.streams.get_interval(msg_id)))
 
-    def start_gripper(self, release: bool) -> Ack:
+    def gripper(self, action: float) -> list[Ack]:
+        """DO_GRIPPER (sim/mavlink/gripper.py): its acks are sent here, some to an earlier requester."""
+        msg = self.msg
+        self.ep._send_gripper_acks(self.ep.grip.command(self.ep._t_s, action, (self.link, msg.get_srcSystem(),
+                                                                              msg.get_srcComponent())))
+        return []
+
+    def inject_failure(self, unit: float, failure_type: float, instance: float) -> Ack:
         ep = self.ep
-        if ep.gripper is None:
+        if ep.failures is None:
             return Ack(MavResult.UNSUPPORTED)
-        if not any(j[1] is self.link for j in ep._gripper_jobs):   # a retransmission: already moving
-            ep._gripper_jobs.append((ep._t_s + GRIPPER_ACTUATION_S, self.link, self.msg.get_srcSystem(),
-                                     self.msg.get_srcComponent(), release))
-        return Ack(MavResult.IN_PROGRESS, progress=0)
+        return Ack(ep.failures.inject(ep.index, unit, failure_type, instance))
