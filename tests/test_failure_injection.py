@@ -7,8 +7,8 @@ the simulated vehicles (sim/autopilot/failure_injection.py, sim/mavlink/gripper.
   injections leave the vehicles unharmed; GNSS OFF / WRONG / STUCK change GPS_RAW_INT and the
   estimate as documented; the gripper opens the hook in a carry (tension -> 0 N) with PX4's acks;
   a motor OFF stops that rotor and the vehicle falls.
-- MAVSDK's failure plugin against the UDP (sitl) swarm: DISABLED before SYS_FAILURE_EN is set
-  (MAVSDK reads the parameter itself), then SUCCESS for a motor OFF that stops the rotor.
+- MAVSDK's failure plugin against the UDP (sitl) swarm: refused before SYS_FAILURE_EN is set,
+  then SUCCESS for a motor OFF that stops the rotor; its gripper plugin as against PX4.
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import math
 import os
 import struct
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -301,10 +302,11 @@ def test_mavsdk_failure_plugin_disabled_then_motor_off():
     mavsdk = pytest.importorskip("mavsdk")
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.failure import Failure, FailureError, FailureResult, FailureType, FailureUnit
+    from mavsdk.plugins.gripper import Gripper, GripperResult
     from mavsdk.plugins.param import Param
 
     base = 24000 + (os.getpid() % 700) * 10
-    m = dict(MISSION, robots={"list": [{"start_m": [0.0, 0.0, 0.0], "attached": False}]})
+    m = dict(MISSION, robots={"list": [{"start_m": [0.0, 0.0, 0.0], "attached": True, "cable_length_m": 1.5}]})
     sw = SimulatedSwarm.sitl(parse_mission(m), base_port=base, gcs_port=base + 5)
     res: dict = {}
 
@@ -328,6 +330,17 @@ def test_mavsdk_failure_plugin_disabled_then_motor_off():
                 fail.inject(FailureUnit.SENSOR_GYRO, FailureType.OFF, 0)
             except FailureError as err:
                 res["gyro"] = err.result
+            # gripper.py's calls: grab of the closed hook is ACCEPTED at once (SUCCESS); release is
+            # IN_PROGRESS then ACCEPTED, which MAVSDK reports as UNKNOWN then SUCCESS. Its blocking
+            # release() returns at the UNKNOWN and crashes on the second ack (docs/MAVLINK.md): async.
+            grip = Gripper(s)
+            res["grab"] = grip.grab(1)
+            results = []
+            grip.release_async(1, lambda r, _ud: results.append(r))
+            t_end = time.monotonic() + 20
+            while GripperResult.SUCCESS not in results and time.monotonic() < t_end:
+                time.sleep(0.05)
+            res["release"] = [r.name for r in results]
         except Exception as err:                 # reported by the assertions below
             res["error"] = repr(err)
         finally:
@@ -339,7 +352,6 @@ def test_mavsdk_failure_plugin_disabled_then_motor_off():
         assert bank.arm(0) == MavResult.ACCEPTED
         th = threading.Thread(target=client, daemon=True)
         th.start()
-        import time
         deadline = time.monotonic() + 120
         while not res.get("done") and time.monotonic() < deadline:
             sw.begin_tick()
@@ -350,6 +362,8 @@ def test_mavsdk_failure_plugin_disabled_then_motor_off():
             sw.begin_tick()
             sw.end_tick()
         w_after = sw.truth().rotor_speed_rad_s[0]
+        attached = bool(sw.truth().attached[0])
+        opened = [e.log_entry() for e in sw.event_log() if e.type == "gripper_open"]
     finally:
         sw.close()
     assert "error" not in res, res
@@ -359,3 +373,5 @@ def test_mavsdk_failure_plugin_disabled_then_motor_off():
     assert res["param"] == 1 and res["inject"] == FailureResult.SUCCESS
     assert res["gyro"] == FailureResult.UNSUPPORTED
     assert w_after[0] < 1.0 and min(w_after[1:]) > 10.0, (w_idle, w_after)  # motor 1 stopped, others idle
+    assert res["grab"] == GripperResult.SUCCESS and res["release"] == ["UNKNOWN", "SUCCESS"]
+    assert not attached and [e["by"] for e in opened] == ["MAVLink"]
