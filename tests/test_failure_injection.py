@@ -249,6 +249,15 @@ def flight():
                         z0 - float(st.robot_pos_m[0, 2]), tilt)
         rec["robot2_end"] = (sw.world.rotors.failed[1].tolist(), float(sw.truth().robot_pos_m[1, 2]),
                              int(est.gnss_fault[1]))
+        # robot 2's MAVLink signal OFF over its only link: the link goes dead both ways (the ack too)
+        n_hb, n_ack = p2.count("HEARTBEAT"), len(p2.acks(inj))
+        p2.command(inj, LINK, M.FAILURE_TYPE_OFF, 0)
+        _run(sw, peers, 0.1)
+        n_hb_cut = p2.count("HEARTBEAT")
+        p2.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)                    # lost on the way
+        _run(sw, peers, 2.0)
+        rec["link_off"] = (len(p2.acks(inj)) - n_ack, p2.count("HEARTBEAT") - n_hb_cut, n_hb_cut - n_hb,
+                           bool(sw.world.autopilot.armed[1]), sw.companion_transport(1).open)
         rec["log"] = [e.log_entry() for e in sw.event_log()]
     print(rec)
     return rec
@@ -295,6 +304,13 @@ def test_motor_off_stops_the_rotor_and_the_vehicle_falls(flight):
     assert drop_m > 0.5 or tilt_deg > 45.0, (drop_m, tilt_deg)
     logged = [e for e in flight["log"] if e["type"] == "motor_failure"]
     assert logged == [{"t_s": logged[0]["t_s"], "type": "motor_failure", "robot": 1, "motor": 1, "by": "MAVLink"}]
+
+
+def test_mavlink_signal_off_cuts_the_robots_link(flight):
+    new_acks, hb_after, hb_before, armed, gate_open = flight["link_off"]
+    assert new_acks == 0 and hb_after == 0 and not armed and not gate_open
+    logged = [e for e in flight["log"] if e["type"] == "link_loss"]
+    assert [(e["robot"], e["by"]) for e in logged] == [(2, "MAVLink")]
 
 
 # --------------------------------------------------------------------------- MAVSDK failure plugin
