@@ -144,7 +144,7 @@ def test_release_accepted_opens_over_mavlink_refused_opens_the_world_gripper():
                        {"t_s": 0.02, "type": "motor_failure", "robot": 3, "motor": 2}]
     grip = log[3]
     assert grip["type"] == "gripper_open" and grip["robot"] == 1 and grip["by"] == "MAVLink"
-    assert 0.2 <= grip["t_s"] <= 0.26                                 # GRIPPER_ACTUATION_S after the command
+    assert 0.2 <= grip["t_s"] <= 0.26                                 # PD_GRIPPER_TO (0.2 s for the hook) after the command
     assert len(log) == 4                                              # opened in time: nothing forced
 
 
