@@ -183,6 +183,7 @@ class Agent:
             # sensor frames are stamped in mission time (simulator: sim time = GNSS - epoch)
             perc = self.perception.update(None, pos, vel, t_s=t_m if t_m == t_m else now_s)
         self._perc = perc
+        self.status.neighbours_seen = len(perc.neighbours)
         obs = perc.observation(pos, vel)
         obs.t_s = t_m
         obs.attached = bool(obs.attached and not self._released)

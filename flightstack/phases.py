@@ -28,8 +28,8 @@ class Phase(str, enum.Enum):
 @dataclass(slots=True)
 class AgentStatus:
     """What the runner, the recorder and telemetry read (ENU, mission frame, SI). The runner reads
-    `phase`, `position_ref_m`, `virtual_node_m`, `payload_ref_m` (each (3,) or None), `events`
-    and `done`; the rest is telemetry."""
+    `phase`, `position_ref_m`, `virtual_node_m`, `payload_ref_m` (each (3,) or None),
+    `neighbours_seen`, `events` and `done`; the rest is telemetry."""
     robot: int
     attached: bool                                    # cable hooked on (as this stack believes)
     phase: Phase = Phase.INIT
@@ -44,6 +44,7 @@ class AgentStatus:
     tension_nominal_n: float = float("nan")
     a_cmd_m_s2: Optional[np.ndarray] = None
     saturated: bool = False
+    neighbours_seen: int = 0                          # confirmed neighbour tracks in this tick's perception
     events: list[tuple[float, str]] = field(default_factory=list)   # (t_s, text): phase changes, reactions
 
     @property

@@ -3,6 +3,7 @@ MAVLink telemetry sources and the flight recorder read it; the flight stack neve
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -23,3 +24,7 @@ class WorldState:
     attached: np.ndarray           # (N,) bool, cable hooked to payload
     wind_m_s: np.ndarray           # (N, 3) wind at each robot
     rotor_speed_rad_s: np.ndarray  # (N, 4)
+    # (N,) bool: some rotor of the robot commanded at full speed (mixer output clipped at 1),
+    # i.e. its thrust is at the hard cap. Filled by World.state() (the report's view); None in
+    # the autopilot's per-tick buffer, which does not need it.
+    thrust_saturated: Optional[np.ndarray] = None

@@ -264,7 +264,9 @@ class World:
         v3, v4, pl = np.empty((6, n, 3)), np.empty((2, n, 4)), np.empty(10)
         state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
                      self.rotors.speed_rad_s, v3, v4, pl)
-        return self._state_from(v3, v4, pl, self.cables.tension_n.copy(), self.cables.attached.copy())
+        st = self._state_from(v3, v4, pl, self.cables.tension_n.copy(), self.cables.attached.copy())
+        st.thrust_saturated = np.any(self.rotors.cmd_speed_rad_s >= self.rotors.w_max, axis=1)
+        return st
 
     def _state_from(self, v3, v4, pl, tension_n, attached) -> WorldState:
         return WorldState(t_s=self.t_s, robot_pos_m=v3[0], robot_vel_m_s=v3[1], robot_quat_xyzw=v4[0],

@@ -77,8 +77,10 @@ def agent_telemetry(agents: Sequence[FlightStack]) -> RobotTelemetry:
     n = len(agents)
     ref, node, pref = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 3), np.nan)
     mode = []
+    seen = np.zeros(n)
     for i, ag in enumerate(agents):
         st = ag.status
+        seen[i] = st.neighbours_seen
         if st.position_ref_m is not None:
             ref[i] = st.position_ref_m
         if st.virtual_node_m is not None:
@@ -86,7 +88,7 @@ def agent_telemetry(agents: Sequence[FlightStack]) -> RobotTelemetry:
         if st.payload_ref_m is not None:
             pref[i] = st.payload_ref_m
         mode.append(Phase(st.phase).value)
-    return RobotTelemetry(ref, node, pref, mode)
+    return RobotTelemetry(ref, node, pref, mode, seen)
 
 
 def _all_done(tel: RobotTelemetry) -> bool:

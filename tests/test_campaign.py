@@ -36,15 +36,19 @@ def keys_in(csv_path) -> list[str]:
 
 # ------------------------------------------------------------------------------ grid
 
-def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
+def test_fig5_grid_has_its_factors_cells_and_common_seeds_and_binding_knobs():
     g = G.load_grid(ROOT / "mission/campaigns/fig5.yaml")
+    assert {"cable_uncertainty", "capability", "load", "perception"} <= set(g.factors)
+    levels = {f: [lv["label"] for lv in lvs] for f, lvs in g.factors.items()}
+    assert levels["perception"] == ["1.5m", "2.5m", "8m"] and levels["capability"][-1] == "U(11,19)"
     specs = G.expand(g)
-    assert len(specs) == 360 and len({s.key for s in specs}) == 360
+    n_levels = sum(len(v) for v in levels.values())
+    assert len(specs) == n_levels * len(g.methods) * g.repeats == len({s.key for s in specs})
     by_cell = {}
     for s in specs:
         by_cell.setdefault((s.factor, s.level, s.repeat), set()).add(s.seed)
-    assert all(len(v) == 1 for v in by_cell.values())            # same seed for the 3 methods
-    assert len({next(iter(v)) for v in by_cell.values()}) == 120  # distinct per cell and repeat
+    assert all(len(v) == 1 for v in by_cell.values())                        # same seed for every method
+    assert len({next(iter(v)) for v in by_cell.values()}) == n_levels * g.repeats   # distinct per cell and repeat
     from flightstack.control.design import capability_n
     for s in specs:
         m = G.build_mission(s)
@@ -56,13 +60,34 @@ def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
             assert np.all(np.hypot(starts[:, 0], starts[:, 1]) <= L * 0.85 + 1e-3)   # no stretched cable at start
         elif s.factor != "cable_uncertainty" or s.level == "0":
             assert np.allclose(L, 2.02)
+            p = m.robot_start_positions()                 # the base ring: clear of two 0.52 m prop envelopes
+            d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(10) * 1e9
+            assert d.min() == pytest.approx(2 * 1.9 * np.sin(np.pi / 10), abs=1e-6) and d.min() > 1.04 + 0.1
         if s.level == "U(11,19)":
             cap = np.array([capability_n(m, k) for k in range(1, 11)])
             assert cap.min() >= 11 - 1e-3 and cap.max() <= 19 + 1e-3 and cap.std() > 1.0
-        if s.level == "0.5m":
-            assert m.robot(3).perception_range_m == 0.5 and m.sensors.lidar_range_m == 0.5
-        if s.level == "8kg":
-            assert m.payload.mass_kg == 8.0
+            # a hard cap: full throttle carries exactly C beyond the robot's own weight
+            c = m.controller
+            t_max = np.array([c.vehicle_max_thrust_n * m.robot(k).thrust_scale for k in range(1, 11)])
+            assert t_max == pytest.approx(cap + c.vehicle_mass_kg * m.world.gravity_m_s2, abs=1e-3)
+        if s.level == "1.5m":
+            assert m.robot(3).perception_range_m == 1.5 and m.sensors.lidar_range_m == 1.5
+        if s.level == "7kg":
+            assert m.payload.mass_kg == 7.0 and capability_n(m, 1) <= 19 + 1e-3
+        if s.factor == "wind":
+            assert m.world.wind.beaufort == 4 and len(m.world.wind.gusts) == 2
+        else:
+            assert m.world.wind.speed_m_s == 0.0 and not m.world.wind.gusts
+
+
+def test_quick_grid_is_a_subset_of_the_full_grid():
+    """Same base, same labels: every quick flight is the full grid's flight of the same key."""
+    full = {s.key: s for s in G.expand(G.load_grid(ROOT / "mission/campaigns/fig5.yaml"))}
+    quick = G.expand(G.load_grid(ROOT / "mission/campaigns/fig5_quick.yaml"))
+    assert len(quick) >= 27 and {s.factor for s in quick} == {s.factor for s in full.values()}
+    for s in quick:
+        f = full[s.key]
+        assert s.seed == f.seed and dict(s.mission, name="") == dict(f.mission, name="")
 
 
 def test_faults_grid_draws_one_fault_per_flight():
@@ -93,13 +118,13 @@ def test_reduced_campaign_writes_csv_table_and_plots(tmp_path):
     rows = runner.read_rows(tmp_path / "runs.csv")
     assert len(rows) == 27 and set(runner.COLUMNS) <= set(rows[0])
     assert {r["method"] for r in rows} == {"dissipative", "formation", "payload_leader"}
-    assert all(float(r["tracking_error_median_m"]) > 0 for r in rows)
+    assert all(float(r["tracking_error_carry_median_m"]) > 0 for r in rows)
     rep = analysis.write_report(tmp_path / "runs.csv", tmp_path)
     text = (tmp_path / "results.md").read_text()
     assert "| load | 2kg |" in text and "| cable_uncertainty | U(-0.5,0.5) |" in text
     # the synthetic errors have medians 1, 2, 3 m: ratios about 1/2 and 1/3
     r = rep["ratios"]["load"]
-    assert 0.3 < r["formation"] < 0.8 and 0.2 < r["payload_leader"] < 0.5
+    assert 0.3 < r["dissipative/formation"][0] < 0.8 and 0.2 < r["dissipative/payload_leader"][0] < 0.5
     assert "0.219" in text                          # the paper's load ratio printed beside ours
     for p in rep["plots"]:
         assert Path(p).stat().st_size > 5000
@@ -173,7 +198,7 @@ def test_process_pool_survives_a_dying_worker(tmp_path, monkeypatch):
     rows = {r["key"]: r for r in runner.read_rows(tmp_path / "runs.csv")}
     assert len(rows) == len(specs) == 6 and st["failed"] == 1
     assert "worker process died" in rows[specs[2].key]["error"]
-    assert all(not r["error"] and float(r["tracking_error_median_m"]) > 0 for k, r in rows.items() if k != specs[2].key)
+    assert all(not r["error"] and float(r["tracking_error_carry_median_m"]) > 0 for k, r in rows.items() if k != specs[2].key)
 
 
 def test_dask_cluster_runs_the_same_campaign(tmp_path):
@@ -188,8 +213,8 @@ def test_dask_cluster_runs_the_same_campaign(tmp_path):
     assert st == {"total": 9, "skipped": 5, "ran": 4, "failed": 0}
     local = tmp_path / "local.csv"
     runner.run_campaign(specs, local, run_fn=synthetic_run, workers=0, progress=False)
-    a = {r["key"]: r["tracking_error_median_m"] for r in runner.read_rows(tmp_path / "runs.csv")}
-    b = {r["key"]: r["tracking_error_median_m"] for r in runner.read_rows(local)}
+    a = {r["key"]: r["tracking_error_carry_median_m"] for r in runner.read_rows(tmp_path / "runs.csv")}
+    b = {r["key"]: r["tracking_error_carry_median_m"] for r in runner.read_rows(local)}
     assert a == b                                   # same numbers wherever a run is flown
 
 
@@ -234,7 +259,10 @@ def test_real_flights_in_a_tiny_campaign(tmp_path):
     assert st["ran"] == 1 and len(rows) == 1
     for r in rows:
         assert r["error"] == "", r["error"]
-        assert 0.0 <= float(r["tracking_error_median_m"]) < 3.0
+        assert 0.0 <= float(r["tracking_error_carry_median_m"]) < 3.0
+        assert float(r["thrust_saturated_fraction"]) == 0.0          # 1.5 kg on 3 full airframes
+        assert 0.0 <= float(r["neighbours_seen_mean"]) <= 2.0
+        assert float(r["cpu_s"]) > 0.0
         assert float(r["sim_s"]) > 11.0
         assert (Path(r["out_dir"]) / "summary.json").is_file()
 
@@ -248,11 +276,11 @@ def test_resume_keeps_an_older_files_columns(tmp_path):
         w.writeheader()
         w.writerow({c: ("a/b/c/0" if c == "key" else "1") for c in old})
     sink = runner.CsvSink(p)
-    sink.write({"key": "a/b/c/1", "tracking_error_median_m": 0.5, "robots_down": 2})
+    sink.write({"key": "a/b/c/1", "tracking_error_carry_median_m": 0.5, "robots_down": 2})
     sink.close()
     rows = runner.read_rows(p)
     assert [r["key"] for r in rows] == ["a/b/c/0", "a/b/c/1"]
-    assert rows[1]["tracking_error_median_m"] == "0.5" and "robots_down" not in rows[1]
+    assert rows[1]["tracking_error_carry_median_m"] == "0.5" and "robots_down" not in rows[1]
 
 
 def test_uncertain_cables_get_a_start_layout_that_fits():
@@ -268,13 +296,14 @@ def test_uncertain_cables_get_a_start_layout_that_fits():
         p = m.robot_start_positions()
         length = np.array([m.robot(k).cable_length_m for k in range(1, m.robot_count + 1)])
         r = np.hypot(p[:, 0] - m.payload.start_m[0], p[:, 1] - m.payload.start_m[1])
-        assert np.all(r <= 0.85 * length + 1e-3), (s.key, r, length)
         d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9
-        if s.level == "0":
+        if s.level == "0":      # the base ring (1.9 m = 0.94 L: its cables start 0.11 m slack in the world)
             assert all(m.robot(k).start_m is None for k in range(1, m.robot_count + 1))
+            assert np.all(r <= 0.95 * length)
         else:
+            assert np.all(r <= 0.85 * length + 1e-3), (s.key, r, length)
             worst.append(d.min())
-    assert len(worst) == 20 and min(worst) >= 0.8 and np.median(worst) >= 0.98, np.round(worst, 2)
+    assert len(worst) == 2 * grid.repeats and min(worst) >= 0.8 and np.median(worst) >= 0.98, np.round(worst, 2)
 
 
 def test_report_lists_cells_in_grid_order_whatever_order_they_were_flown():
@@ -283,3 +312,52 @@ def test_report_lists_cells_in_grid_order_whatever_order_they_were_flown():
     got = analysis.in_grid_order(rows, [("a", "1"), ("b", "1"), ("b", "2")])
     assert [(r["factor"], r["level"]) for r in got] == [("a", "1"), ("b", "1"), ("b", "2"), ("x", "?")]
     assert analysis.in_grid_order(rows, None) == rows
+
+
+def _rows(errors: dict, factor="f", sat=0.0, seen=2.0) -> list[dict]:
+    """runs.csv-like rows: errors[(method, level)] = list of per-repeat errors."""
+    out = []
+    for (m, lev), es in errors.items():
+        for k, e in enumerate(es):
+            out.append({"key": f"{factor}/{lev}/{m}/{k}", "factor": factor, "level": lev, "method": m,
+                        "repeat": str(k), "tracking_error_carry_median_m": str(e),
+                        "tracking_error_carry_p95_m": str(2 * e), "tracking_error_carry_max_m": str(3 * e),
+                        "thrust_saturated_fraction": str(sat), "neighbours_seen_mean": str(seen),
+                        "success": str(e < 1.0), "error": ""})
+    return out
+
+
+def test_cell_statistics_and_bite_figures():
+    rows = _rows({("dissipative", "a"): [0.2, 0.4, 0.6, 0.8, 5.0]}, sat=0.25, seen=1.5)
+    s = analysis.stats(rows)
+    assert s["median"] == pytest.approx(0.6) and s["p95"] == pytest.approx(1.2) and s["max"] == pytest.approx(15.0)
+    assert s["success"] == 4 and s["success_rate"] == pytest.approx(0.8)
+    b = analysis.bite(rows)
+    assert b["sat_median"] == pytest.approx(0.25) and b["sat_max"] == pytest.approx(0.25) and b["seen_mean"] == 1.5
+    text = analysis.markdown_table(rows)
+    assert "0.60 [0.40-0.80] p95 1.20 max 15.00; ok 4/5" in text and "| f | a | 0.250 / 0.250 | 1.50 |" in text
+
+
+def test_bootstrap_ratio_is_deterministic_paired_and_holds_the_point_estimate():
+    rng = np.random.default_rng(3)
+    base = rng.lognormal(0.0, 0.3, size=(2, 8))
+    errors = {}
+    for j, lev in enumerate(("lo", "hi")):
+        errors[("dissipative", lev)] = list(0.5 * base[j])       # exactly half, flight by flight
+        errors[("dissipative_paper", lev)] = list(0.25 * base[j] * rng.lognormal(0, 0.2, 8))
+        errors[("formation", lev)] = list(base[j])
+    rows = _rows(errors)
+    r1 = analysis.factor_ratios(rows, with_interval=True)["f"]
+    r2 = analysis.factor_ratios(list(reversed(rows)), with_interval=True)["f"]
+    assert r1 == r2                                                # seeded; row order does not matter
+    assert set(r1) == {"dissipative/formation", "dissipative_paper/formation"}
+    pt, lo, hi = r1["dissipative/formation"]
+    assert pt == pytest.approx(0.5) and lo == pytest.approx(0.5) and hi == pytest.approx(0.5)   # paired: no spread
+    pt, lo, hi = r1["dissipative_paper/formation"]
+    assert lo < pt < hi and 0.15 < lo and hi < 0.4
+    text = analysis.markdown_table(rows)
+    assert f"{pt:.3f} [{lo:.3f}-{hi:.3f}]" in text and "dissipative_paper/formation" in text
+    # a crashed numerator flight drops that repeat from both sides of the pair
+    rows[0]["tracking_error_carry_median_m"] = ""
+    units = analysis._paired_units(rows, "dissipative", "formation")
+    assert [len(a) for a, _ in units] == [8, 7]                    # levels sorted: "hi", "lo"

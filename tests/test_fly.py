@@ -56,7 +56,7 @@ class FakeWorld:
         return types.SimpleNamespace(
             t_s=self.t_s, robot_pos_m=self.pos.copy(), robot_vel_m_s=np.zeros((self.n, 3)),
             robot_quat_xyzw=np.tile([0, 0, 0, 1.0], (self.n, 1)), payload_pos_m=pay, payload_vel_m_s=np.zeros(3),
-            attached=att, tension_n=ten, wind_m_s=np.zeros((self.n, 3)))
+            attached=att, tension_n=ten, wind_m_s=np.zeros((self.n, 3)), thrust_saturated=None)
 
     def release_cable(self, i):
         self.attached[i] = False

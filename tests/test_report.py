@@ -20,8 +20,12 @@ N = 3
 TENSION = np.array([4.0, 5.0, 6.0])   # N, constant while hanging
 
 
-def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0.1, down_robot=None):
-    """Payload: lift 0->3 m (0-5 s), carry to x=5 (5-15 s), lower to the ground (15-25 s)."""
+def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0.1, down_robot=None,
+                     rest_lag_m=None):
+    """Payload: lift 0->3 m (0-5 s), carry to x=5 (5-15 s), lower to the ground (15-25 s).
+    Reference lag `lag_m` (before transport_start_s = 9 s: `rest_lag_m` if given). Robot 1's
+    thrust is saturated for 10.025 <= t < 12.075 s (41 samples), robot 2's for 5-8 s (before the
+    transport window); robots 1, 2 see 2 neighbours, robot 3 none before 9 s and 1 after."""
     rec = FlightRecorder(N, rate_hz)
     dt = 0.002
     samples = []
@@ -49,10 +53,12 @@ def synthetic_flight(mission, rate_hz=20.0, t_end=30.0, release_at=28.0, lag_m=0
             t_s=t, robot_pos_m=robots, robot_vel_m_s=np.zeros((N, 3)) + [0.5, 0, 0],
             robot_quat_xyzw=np.tile([0.0, np.sin(np.radians(5) / 2), 0.0, np.cos(np.radians(5) / 2)], (N, 1)),
             payload_pos_m=p, payload_vel_m_s=np.zeros(3), attached=attached,
-            tension_n=np.where(attached & hanging, TENSION, 0.0), wind_m_s=np.tile([2.0, 0, 0], (N, 1)))
-        ref = np.tile(p + [lag_m, 0, 0], (N, 1))
+            tension_n=np.where(attached & hanging, TENSION, 0.0), wind_m_s=np.tile([2.0, 0, 0], (N, 1)),
+            thrust_saturated=np.array([10.025 <= t < 12.075, 5.0 <= t < 8.0, False]))
+        lag = lag_m if rest_lag_m is None or t >= 9.0 else rest_lag_m
+        ref = np.tile(p + [lag, 0, 0], (N, 1))
         tel = RobotTelemetry(ref_m=robots + 0.01, node_m=robots + [0, 0, 1.0], payload_ref_m=ref,
-                             mode=["carry"] * N)
+                             mode=["carry"] * N, neighbours_seen=np.array([2, 2, 0 if t < 9.0 else 1]))
         samples.append(rec.record(st, tel))
     return rec, samples
 
@@ -96,6 +102,23 @@ def test_summary_numbers(mission):
     assert s["max_tilt_deg"] == pytest.approx(5.0, abs=1e-6)
     assert s["min_separation_m"] == pytest.approx(1.2 * np.sqrt(3), rel=1e-6)
     assert s["realtime_factor"] == pytest.approx(3.0)
+    json.dumps(s)
+
+
+def test_transport_window_figures(mission):
+    """Error, saturation and neighbours over the transport window (t >= transport_start_s = 9 s:
+    421 of the 601 samples), not the rest before it."""
+    rec, _ = synthetic_flight(mission, rest_lag_m=0.5)
+    d = rec.data()
+    s = summarize(mission, d, seed=8, sim_time_s=30.0, wall_time_s=10.0, collisions=0,
+                  max_tilt_deg=rec.max_tilt_deg, events=[])
+    assert s["tracking_error_m"]["max"] == pytest.approx(0.5, abs=1e-9)         # whole flight: the rest too
+    assert s["tracking_error_carry_m"]["max"] == pytest.approx(0.1, abs=1e-9)
+    assert s["tracking_error_carry_m"]["median"] == pytest.approx(0.1, abs=1e-9)
+    sat = [r["thrust_saturated_fraction"] for r in s["robots"]]
+    assert sat == pytest.approx([41 / 421, 0.0, 0.0], abs=1e-12)                 # robot 2's was before 9 s
+    assert s["thrust_saturated_fraction"] == pytest.approx(41 / 421, abs=1e-12)
+    assert s["neighbours_seen_mean"] == pytest.approx(5.0 / 3.0, abs=1e-12)
     json.dumps(s)
 
 

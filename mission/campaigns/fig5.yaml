@@ -1,34 +1,42 @@
-# The paper's Fig. 5 benchmark (Results, "Simulation benchmark"): 10 robots, mean cable 2.02 m,
-# the dissipative controller against the formation-based and payload-leader baselines.
-# One factor varies at a time; the others stay at the base mission's values (cables all
-# 2.02 m, full airframe capability, 5 kg, 8 m perception). Knobs: docs/CAMPAIGN.md.
-# 4 factors x 3 levels x 3 methods x 10 repeats = 360 flights.
+# The paper's Fig. 5 benchmark (Results, "Simulation benchmark"), redesigned so that every
+# factor binds (issue 12): 10 robots, nominal cable 2.02 m, the reference's 10 m step, then hold.
+# One factor varies at a time; the others stay at the base mission's values (cables all 2.02 m,
+# full airframe capability 62.5 N, 5 kg, 8 m perception, still air). Knobs: docs/CAMPAIGN.md.
+# Tracking error is taken over the transport window (lift, carry, hold: from transport_start_s).
+# 5 factors, 13 levels x 3 methods x 4 repeats = 156 flights (with dissipative_paper: 208).
 name: fig5
 kind: benchmark
 methods: [dissipative, formation, payload_leader]
-repeats: 10
+repeats: 4
 seed: 2025
-duration_s: 30            # simulated seconds per flight: lift to 3 m, then 10 m east
+duration_s: 36            # 9 s take-off and tensioning, lift to 3 m (~5 s), 10 m east (~12 s), hold ~9 s
 paper_ratio: {capability: 0.20, cable_uncertainty: 0.68, perception: 0.555, load: 0.219}
 factors:
-  cable_uncertainty:      # Fig. 5A: cable length = 2.02 m + U(-a, a)
+  cable_uncertainty:      # Fig. 5A: cable length = 2.02 m + U(-a, a); the robots fly the nominal 2.02 m
     levels:
-      - {label: "0", cable_uncertainty_m: 0.0}
+      - {label: "0"}      # the base layout (no knob: a cable knob re-lays the ring to 0.85 x each cable)
       - {label: "U(-0.5,0.5)", cable_uncertainty_m: 0.5}
       - {label: "U(-1.01,1.01)", cable_uncertainty_m: 1.01}
-  capability:             # Fig. 5B: spare lift per robot U(lo, hi) N -> robots[k].thrust_scale
-    levels:               # same mean (15 N), growing heterogeneity up to the paper's U(11, 19)
-      - {label: "15N", capability_n: [15.0, 15.0]}
-      - {label: "U(13,17)", capability_n: [13.0, 17.0]}
-      - {label: "U(11,19)", capability_n: [11.0, 19.0]}
-  load:                   # Fig. 5C
+  capability:             # Fig. 5B: hard cap C ~ U(lo, hi) N per robot, flown at 6 kg (near capacity:
+    levels:               # ~12 N of cable tension each), same mean, growing heterogeneity
+      - {label: "15N", capability_n: [15.0, 15.0], payload_mass_kg: 6.0}
+      - {label: "U(13,17)", capability_n: [13.0, 17.0], payload_mass_kg: 6.0}
+      - {label: "U(11,19)", capability_n: [11.0, 19.0], payload_mass_kg: 6.0}
+  load:                   # Fig. 5C, with the paper's heterogeneous capability U(11, 19) N
     levels:
-      - {label: "3kg", payload_mass_kg: 3.0}
-      - {label: "5kg", payload_mass_kg: 5.0}
-      - {label: "8kg", payload_mass_kg: 8.0}
-  perception:             # Fig. 5D: neighbour perception range (LiDAR range and robots' perception_range_m)
-    levels:
-      - {label: "0.5m", perception_range_m: 0.5}
-      - {label: "3m", perception_range_m: 3.0}
+      - {label: "3kg", payload_mass_kg: 3.0, capability_n: [11.0, 19.0]}
+      - {label: "5kg", payload_mass_kg: 5.0, capability_n: [11.0, 19.0]}
+      - {label: "7kg", payload_mass_kg: 7.0, capability_n: [11.0, 19.0]}
+  perception:             # Fig. 5D: neighbour range (LiDAR and perception_range_m); neighbours at
+    levels:               # 1.17 m (2), 2.23 m (2), 3.07 m (2), 3.61 m (2) and 3.8 m (1)
+      - {label: "1.5m", perception_range_m: 1.5}
+      - {label: "2.5m", perception_range_m: 2.5}
       - {label: "8m", perception_range_m: 8.0}
+  wind:                   # the flight tests' Beaufort 4 with two gusts, across and along the carry;
+    levels:               # its still-air twin is cable_uncertainty "0" (the same mission, other seeds)
+      - label: "B4+gusts"
+        set:
+          world.wind: {beaufort: 4, direction_deg: 0.0, turbulence: light,
+                       gusts: [{t_s: 16.0, duration_s: 3.0, amplitude_m_s: [0.0, 3.0, 0.0]},
+                               {t_s: 24.0, duration_s: 3.0, amplitude_m_s: [2.0, -3.0, 0.0]}]}
 base_mission_file: fig5_base.yaml

@@ -1,6 +1,9 @@
-"""Campaign results: Markdown table (median, IQR per method and cell; dissipative/baseline ratio
-per factor next to the paper's), Fig. 5-like box plots, and the fault Monte Carlo's success rate
-with a Wilson interval. Input is runs.csv only, so a table can be rebuilt from a partial campaign.
+"""Campaign results: Markdown tables (per cell and method: median, p95, max of the tracking error
+over the transport window and the success rate; per cell the figures that show a factor binds:
+thrust saturation and neighbours seen), the ratio table (each dissipative variant / each
+baseline, with a seeded paired bootstrap 95 % interval) next to the paper's, Fig. 5-like box
+plots, and the fault Monte Carlo's success rate with a Wilson interval. Input is runs.csv only,
+so a table can be rebuilt from a partial campaign.
 """
 from __future__ import annotations
 
@@ -12,11 +15,19 @@ import numpy as np
 
 from swarmlift.campaign.runner import read_rows
 
-METHOD_ORDER = ["dissipative", "formation", "payload_leader"]
-METHOD_COLOUR = {"dissipative": "0.55", "formation": "tab:red", "payload_leader": "tab:green"}
+METHOD_ORDER = ["dissipative_paper", "dissipative", "formation", "payload_leader"]
+METHOD_COLOUR = {"dissipative_paper": "0.3", "dissipative": "0.7", "formation": "tab:red",
+                 "payload_leader": "tab:green"}
+NUMERATORS = ("dissipative_paper", "dissipative")     # the paper's law and ours, each against ...
+BASELINES = ("formation", "payload_leader")           # ... the existing approaches
 PAPER_RATIO = {"capability": 0.20, "cable_uncertainty": 0.68, "perception": 0.555, "load": 0.219}
 FACTOR_TITLE = {"cable_uncertainty": "A  cable-length uncertainty", "capability": "B  capability",
-                "load": "C  payload mass", "perception": "D  perception range"}
+                "load": "C  payload mass", "perception": "D  perception range", "wind": "E  wind"}
+ERROR_COLUMN = "tracking_error_carry_median_m"        # per-flight error (transport window)
+P95_COLUMN, MAX_COLUMN = "tracking_error_carry_p95_m", "tracking_error_carry_max_m"
+LEGACY_ERROR_COLUMN = "tracking_error_median_m"       # runs.csv written before the transport window
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 12
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -58,13 +69,27 @@ def cells(rows: list[dict]) -> "OrderedDict[tuple[str, str], dict[str, list[dict
     return out
 
 
+def _column(rows: list[dict], name: str) -> np.ndarray:
+    return np.array([_f(r.get(name)) for r in rows], dtype=float)
+
+
 def errors_of(rows: list[dict]) -> np.ndarray:
-    """Per-flight median tracking errors of the flights that produced one (crashes excluded)."""
-    e = np.array([_f(r.get("tracking_error_median_m")) for r in rows], dtype=float)
+    """Per-flight median tracking errors (transport window) of the flights that produced one
+    (crashes excluded). A runs.csv from before the transport window falls back to the old
+    whole-flight column."""
+    col = ERROR_COLUMN if not rows or ERROR_COLUMN in rows[0] else LEGACY_ERROR_COLUMN
+    e = _column(rows, col)
     return e[np.isfinite(e)]
 
 
+def _finite(x: np.ndarray) -> np.ndarray:
+    return x[np.isfinite(x)]
+
+
 def stats(rows: list[dict]) -> dict:
+    """One cell of one method. median: median over flights of the flight's median error; q1/q3
+    its quartiles; p95: median over flights of the flight's 95th percentile; max: the worst
+    flight's max; success: count and rate of the mission's own verdict."""
     e = errors_of(rows)
     ok = sum(_truthy(r.get("success")) for r in rows)
     crashed = sum(bool(r.get("error")) for r in rows)
@@ -72,22 +97,85 @@ def stats(rows: list[dict]) -> dict:
         q1, med, q3 = np.percentile(e, [25, 50, 75])
     else:
         q1 = med = q3 = float("nan")
+    p95, mx = _finite(_column(rows, P95_COLUMN)), _finite(_column(rows, MAX_COLUMN))
     return {"n": len(rows), "n_err": int(e.size), "median": float(med), "q1": float(q1), "q3": float(q3),
-            "iqr": float(q3 - q1), "success": ok, "crashed": crashed}
+            "iqr": float(q3 - q1), "p95": float(np.median(p95)) if p95.size else float("nan"),
+            "max": float(mx.max()) if mx.size else float("nan"), "success": ok,
+            "success_rate": ok / len(rows) if rows else float("nan"), "crashed": crashed}
 
 
-def factor_ratios(rows: list[dict]) -> dict[str, dict[str, float]]:
-    """factor -> baseline -> median(dissipative errors) / median(baseline errors), pooling the
-    factor's levels (how we read the paper's one number per factor)."""
-    out: dict[str, dict[str, float]] = {}
-    factors = list(OrderedDict.fromkeys(r["factor"] for r in rows))
-    for fac in factors:
+def bite(rows: list[dict]) -> dict:
+    """What shows that a cell's factor binds, over all its flights (every method):
+    thrust_saturated_fraction median and max, neighbours_seen_mean mean (NaN: not recorded)."""
+    sat = _finite(_column(rows, "thrust_saturated_fraction"))
+    seen = _finite(_column(rows, "neighbours_seen_mean"))
+    return {"sat_median": float(np.median(sat)) if sat.size else float("nan"),
+            "sat_max": float(sat.max()) if sat.size else float("nan"),
+            "seen_mean": float(seen.mean()) if seen.size else float("nan")}
+
+
+def _paired_units(rows: list[dict], num: str, den: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per level of one factor: the (numerator, denominator) errors of the repeats both methods
+    flew with a result (same seed: common random numbers), as two aligned arrays; levels and
+    repeats in sorted order, so the bootstrap does not depend on the order of the rows."""
+    out = []
+    for lev in sorted({r["level"] for r in rows}):
+        by = {}
+        for r in rows:
+            if r["level"] == lev and r["method"] in (num, den):
+                by.setdefault(r["repeat"], {})[r["method"]] = r
+        pairs = [(errors_of([d[num]]), errors_of([d[den]])) for _, d in sorted(by.items(), key=lambda kv: int(kv[0]))
+                 if num in d and den in d]
+        pairs = [(a[0], b[0]) for a, b in pairs if a.size and b.size]
+        if pairs:
+            out.append((np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])))
+    return out
+
+
+def ratio_point(units: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """median(numerator errors) / median(denominator errors) over every unit (levels pooled)."""
+    if not units:
+        return float("nan")
+    den = np.median(np.concatenate([b for _, b in units]))
+    return float(np.median(np.concatenate([a for a, _ in units])) / den) if den > 0 else float("nan")
+
+
+def ratio_with_interval(units: list[tuple[np.ndarray, np.ndarray]], resamples: int = BOOTSTRAP_RESAMPLES,
+                        seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """median(numerator errors) / median(denominator errors), all levels pooled, and its 95 %
+    percentile bootstrap interval: repeats resampled with replacement within each level (the
+    design stays balanced), numerator and denominator together (paired by seed). Seeded: the
+    same rows give the same interval. (nan, nan, nan) without data."""
+    point = ratio_point(units)
+    if not np.isfinite(point):
+        return (float("nan"),) * 3
+    rng = np.random.default_rng(seed)
+    idx = [rng.integers(0, len(a), size=(resamples, len(a))) for a, _ in units]
+    bn = np.concatenate([a[i] for (a, _), i in zip(units, idx)], axis=1)
+    bd = np.concatenate([b[i] for (_, b), i in zip(units, idx)], axis=1)
+    md = np.median(bd, axis=1)
+    r = np.median(bn, axis=1)[md > 0] / md[md > 0]
+    lo, hi = np.percentile(r, [2.5, 97.5]) if r.size else (float("nan"), float("nan"))
+    return point, float(lo), float(hi)
+
+
+def factor_ratios(rows: list[dict], with_interval: bool = False) -> dict[str, dict[str, float]]:
+    """factor -> "numerator/baseline" -> median(numerator errors) / median(baseline errors),
+    pooling the factor's levels over the repeats both methods flew (how we read the paper's one
+    number per factor); with_interval: (ratio, lo, hi) with the bootstrap 95 % interval.
+    Numerators: dissipative_paper and dissipative, whichever the rows have."""
+    out: dict[str, dict] = {}
+    for fac in OrderedDict.fromkeys(r["factor"] for r in rows):
         fr = [r for r in rows if r["factor"] == fac]
-        d = errors_of([r for r in fr if r["method"] == "dissipative"])
-        for base in ("formation", "payload_leader"):
-            b = errors_of([r for r in fr if r["method"] == base])
-            if d.size and b.size and np.median(b) > 0:
-                out.setdefault(fac, {})[base] = float(np.median(d) / np.median(b))
+        have = {r["method"] for r in fr}
+        for num in NUMERATORS:
+            for base in BASELINES:
+                if num not in have or base not in have:
+                    continue
+                units = _paired_units(fr, num, base)
+                res = ratio_with_interval(units) if with_interval else ratio_point(units)
+                if np.all(np.isfinite(res)):
+                    out.setdefault(fac, {})[f"{num}/{base}"] = res
     return out
 
 
@@ -99,29 +187,42 @@ def markdown_table(rows: list[dict], paper_ratio: dict | None = None, title: str
     rows = latest_rows(rows)
     paper = dict(PAPER_RATIO, **(paper_ratio or {}))
     methods = [m for m in METHOD_ORDER if any(r["method"] == m for r in rows)]
+    methods += sorted({r["method"] for r in rows} - set(methods))
     lines = [f"# {title}", "",
-             "Payload tracking error per flight = median over the flight of |payload - reference| (m).",
-             "Each cell: median over flights [IQR q1-q3] (flights with a result / flights; success count).", ""]
+             "Payload tracking error per flight = |payload - reference| over the transport window (from",
+             "`controller.transport_start_s`: lift, carry, hold; not the rest before it), in metres.",
+             "Each cell: median over flights of the flight's median [IQR]; p95 = median over flights of the",
+             "flight's 95th percentile; max = worst flight's max; ok = successes / flights.", ""]
     head = "| factor | level | " + " | ".join(methods) + " |"
     lines += [head, "|" + "---|" * (2 + len(methods))]
     for (fac, lev), by in cells(rows).items():
         parts = []
         for m in methods:
             s = stats(by.get(m, []))
-            parts.append(f"{_fmt(s['median'])} [{_fmt(s['q1'])}-{_fmt(s['q3'])}] "
-                         f"({s['n_err']}/{s['n']}; ok {s['success']})" if s["n"] else "-")
+            parts.append(f"{_fmt(s['median'])} [{_fmt(s['q1'])}-{_fmt(s['q3'])}] p95 {_fmt(s['p95'])} "
+                         f"max {_fmt(s['max'])}; ok {s['success']}/{s['n']}" if s["n"] else "-")
         lines.append(f"| {fac} | {lev} | " + " | ".join(parts) + " |")
-    ratios = factor_ratios(rows)
+    lines += ["", "## Does the factor bind?", "",
+              "Over every flight of the cell (all methods): thrust_saturated_fraction = share of the",
+              "transport window in which a robot had a rotor commanded at full (max over robots; median and",
+              "max over flights); neighbours seen = confirmed neighbour tracks per robot, mean.", "",
+              "| factor | level | thrust saturated (median / max) | neighbours seen |", "|---|---|---|---|"]
+    for (fac, lev), by in cells(rows).items():
+        b = bite([r for rr in by.values() for r in rr])
+        lines.append(f"| {fac} | {lev} | {_fmt(b['sat_median'], 3)} / {_fmt(b['sat_max'], 3)} | "
+                     f"{_fmt(b['seen_mean'], 2)} |")
+    ratios = factor_ratios(rows, with_interval=True)
     if ratios:
-        lines += ["", "## Dissipative / baseline tracking-error ratio per factor", "",
-                  "Ratio of the medians of per-flight errors, all levels of the factor pooled.", "",
-                  "| factor | dissipative/formation | dissipative/payload_leader | paper (dissipative/existing) |",
-                  "|---|---|---|---|"]
+        pairs = list(OrderedDict.fromkeys(k for rb in ratios.values() for k in rb))
+        lines += ["", "## Tracking-error ratio per factor", "",
+                  "median(numerator errors) / median(baseline errors), all levels of the factor pooled, over",
+                  f"the repeats both methods flew (same seeds); [95 % paired bootstrap, {BOOTSTRAP_RESAMPLES}",
+                  f"resamples within each level, seed {BOOTSTRAP_SEED}]. Paper: dissipative / existing approaches.", "",
+                  "| factor | " + " | ".join(pairs) + " | paper |", "|" + "---|" * (2 + len(pairs))]
         for fac, rb in ratios.items():
             p = paper.get(fac)
-            lines.append(f"| {fac} | {_fmt(rb.get('formation', float('nan')), 3)} | "
-                         f"{_fmt(rb.get('payload_leader', float('nan')), 3)} | "
-                         f"{'-' if p is None else f'{p:.3f}'} |")
+            cells_txt = [f"{rb[k][0]:.3f} [{rb[k][1]:.3f}-{rb[k][2]:.3f}]" if k in rb else "-" for k in pairs]
+            lines.append(f"| {fac} | " + " | ".join(cells_txt) + f" | {'-' if p is None else f'{p:.3f}'} |")
     errs = [r for r in rows if r.get("error")]
     if errs:
         lines += ["", f"## Crashed runs ({len(errs)})", ""]
@@ -234,7 +335,7 @@ def write_report(csv_path: str | Path, out_dir: str | Path, kind: str = "benchma
         out["success"] = res
     else:
         text = markdown_table(rows, paper_ratio, title)
-        out["ratios"] = factor_ratios(latest_rows(rows))
+        out["ratios"] = factor_ratios(latest_rows(rows), with_interval=True)
         out["plots"] = [str(p) for p in plot_factors(rows, out_dir)]
     (out_dir / "results.md").write_text(text)
     out["table"] = str(out_dir / "results.md")

@@ -26,8 +26,10 @@ from typing import Callable, Iterable, Optional
 from swarmlift.campaign.grid import RunSpec, build_mission
 
 COLUMNS = ["key", "grid", "method", "factor", "level", "repeat", "seed",
-           "tracking_error_median_m", "tracking_error_p95_m", "tracking_error_max_m",
-           "success", "delivered", "collisions", "robots_down", "sim_s", "wall_s", "failed_criteria", "error", "out_dir"]
+           "tracking_error_carry_median_m", "tracking_error_carry_p95_m", "tracking_error_carry_max_m",
+           "thrust_saturated_fraction", "neighbours_seen_mean",
+           "success", "delivered", "collisions", "robots_down", "sim_s", "wall_s", "cpu_s",
+           "failed_criteria", "error", "out_dir"]
 
 RunFn = Callable[[RunSpec], dict]
 
@@ -40,9 +42,12 @@ def fly_run(spec: RunSpec) -> dict:
     summary = fly(mission, out_dir=out, seed=spec.seed, progress=False, duration_s=spec.duration_s)
     if summary.get("interrupted"):
         raise KeyboardInterrupt   # Ctrl-C ended the flight early: not a result, fly it again on resume
-    te = summary.get("tracking_error_m") or {}
-    return {"tracking_error_median_m": te.get("median"), "tracking_error_p95_m": te.get("p95"),
-            "tracking_error_max_m": te.get("max"), "success": bool(summary.get("success", False)),
+    te = summary.get("tracking_error_carry_m") or {}
+    return {"tracking_error_carry_median_m": te.get("median"), "tracking_error_carry_p95_m": te.get("p95"),
+            "tracking_error_carry_max_m": te.get("max"),
+            "thrust_saturated_fraction": summary.get("thrust_saturated_fraction"),
+            "neighbours_seen_mean": summary.get("neighbours_seen_mean"),
+            "success": bool(summary.get("success", False)),
             "delivered": summary.get("delivered"), "collisions": summary.get("collisions"),
             "robots_down": len(summary.get("robots_down") or []),
             "sim_s": summary.get("sim_time_s"), "error": summary.get("error") or "",
@@ -61,7 +66,7 @@ def resolve_run_fn(name: str | None) -> RunFn:
 
 def execute(run_fn: RunFn, spec: RunSpec) -> dict:
     """Run one flight and return its CSV row; an exception becomes a failed row with the error."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row = {"key": spec.key, "grid": spec.grid, "method": spec.method, "factor": spec.factor,
            "level": spec.level, "repeat": spec.repeat, "seed": spec.seed, "out_dir": spec.out_dir or ""}
     try:
@@ -72,6 +77,7 @@ def execute(run_fn: RunFn, spec: RunSpec) -> dict:
         tb = traceback.format_exception_only(type(err), err)[-1].strip()
         row.update({"success": False, "error": tb[:500]})
     row["wall_s"] = round(time.perf_counter() - t0, 3)
+    row["cpu_s"] = round(time.process_time() - c0, 3)   # this process's CPU: the cost on a shared machine
     return row
 
 

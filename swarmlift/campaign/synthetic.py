@@ -9,14 +9,15 @@ import numpy as np
 
 from swarmlift.campaign.grid import RunSpec
 
-_SCALE = {"dissipative": 1.0, "formation": 2.0, "payload_leader": 3.0}
+_SCALE = {"dissipative_paper": 1.2, "dissipative": 1.0, "formation": 2.0, "payload_leader": 3.0}
 
 
 def synthetic_run(spec: RunSpec) -> dict:
-    """Lognormal fake error whose median is 1, 2, 3 m for the three methods."""
+    """Lognormal fake error whose median is 1.2, 1, 2, 3 m for the four methods."""
     rng = np.random.default_rng(spec.seed)
     e = float(_SCALE[spec.method] * np.exp(0.3 * rng.standard_normal()))
-    return {"tracking_error_median_m": e, "tracking_error_p95_m": 1.5 * e, "tracking_error_max_m": 2 * e,
+    return {"tracking_error_carry_median_m": e, "tracking_error_carry_p95_m": 1.5 * e,
+            "tracking_error_carry_max_m": 2 * e, "thrust_saturated_fraction": 0.0, "neighbours_seen_mean": 2.0,
             "success": e < 2.5, "sim_s": spec.duration_s}
 
 

@@ -20,6 +20,7 @@ class RobotTelemetry:
     node_m: np.ndarray           # (N, 3) virtual node q_i
     payload_ref_m: np.ndarray    # (N, 3) each stack's payload reference from its q_0(t)
     mode: list[str]              # (N,) agent phase / mode name
+    neighbours_seen: np.ndarray  # (N,) confirmed neighbour tracks in each stack's perception
 
 
 @dataclass
@@ -39,6 +40,8 @@ class FlightData:
     payload_ref_m: np.ndarray    # (T, 3) consensus of the stacks' payload references (NaN: none active)
     wind_m_s: np.ndarray         # (T, 3) mean wind over the robots
     min_separation_m: np.ndarray  # (T,) closest robot pair (centre to centre)
+    neighbours_seen: np.ndarray  # (T, N) confirmed neighbour tracks per stack
+    thrust_saturated: np.ndarray  # (T, N) 1.0: a rotor commanded at full (thrust at its cap); NaN: not reported
 
     @property
     def n(self) -> int:
@@ -88,7 +91,7 @@ class FlightRecorder:
         self._cols: dict[str, list] = {k: [] for k in (
             "t_s", "robot_pos_m", "robot_vel_m_s", "robot_tilt_deg", "ref_m", "node_m", "tension_n",
             "attached", "mode", "payload_pos_m", "payload_vel_m_s", "payload_ref_m", "wind_m_s",
-            "min_separation_m")}
+            "min_separation_m", "neighbours_seen", "thrust_saturated")}
         self.max_tilt_deg = 0.0   # updated at every call of `observe` (full rate), not only at ticks
 
     def due(self, t_s: float) -> bool:
@@ -124,6 +127,9 @@ class FlightRecorder:
             "payload_ref_m": consensus_reference(np.asarray(tel.payload_ref_m, dtype=float), attached),
             "wind_m_s": np.asarray(state.wind_m_s, dtype=float).reshape(-1, 3).mean(axis=0),
             "min_separation_m": min_separation(np.asarray(state.robot_pos_m, dtype=float)),
+            "neighbours_seen": np.array(tel.neighbours_seen, dtype=float),
+            "thrust_saturated": (np.full(self.n, np.nan) if state.thrust_saturated is None
+                                 else np.asarray(state.thrust_saturated, dtype=float).copy()),
         }
         for k, v in s.items():
             self._cols[k].append(v)
@@ -140,6 +146,6 @@ class FlightRecorder:
             z3 = np.zeros((0, n, 3))
             return FlightData(np.zeros(0), z3, z3, np.zeros((0, n)), z3, z3, np.zeros((0, n)),
                               np.zeros((0, n), bool), [], np.zeros((0, 3)), np.zeros((0, 3)),
-                              np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+                              np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, n)), np.zeros((0, n)))
         st = {k: (v if k == "mode" else np.asarray(v)) for k, v in c.items()}
         return FlightData(**st)

@@ -6,6 +6,15 @@ Definitions (also in mission/README.md, "Flight report"):
 - tracking_error_m: |payload position - payload reference| over samples where the flight stacks
   publish a reference (the median over attached robots of each stack's payload reference, taken
   from its ruckig q_0(t)) and at least one cable is attached; {median, p95, max} in metres.
+- transport window: samples from `controller.transport_start_s` on (the reference starts moving
+  then: lift, carry, hold); before it the payload rests on the ground and its error is ~0.
+- tracking_error_carry_m: tracking_error_m over the transport window only (what Fig. 5 compares).
+- thrust_saturated_fraction: per robot, the share of transport-window samples in which some rotor
+  is commanded at full speed (the mixer's output clipped at 1: thrust at the robot's hard cap;
+  simulator truth); the swarm's figure is the max over robots. None when the world does not
+  report it.
+- neighbours_seen_mean: confirmed neighbour tracks per robot (each flight stack's own perception),
+  averaged over robots and transport-window samples.
 - tension_n[k]: mean and std of robot k's cable tension over the carry window while attached;
   taut_fraction: share of those samples with tension above TAUT_N.
 - tension_balance: largest over smallest mean among robots attached for most of the window.
@@ -67,6 +76,11 @@ def _stats(x: np.ndarray) -> dict:
     return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
 
 
+def _mean_finite(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else None
+
+
 def _num(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
@@ -91,6 +105,9 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
 
     err = d.tracking_error_m if T else np.zeros(0)
     err = np.where(any_att, err, np.nan)
+    transport = d.t_s >= m.controller.transport_start_s - 1e-9 if T else np.zeros(0, bool)
+    sat_frac = [_mean_finite(d.thrust_saturated[transport, i]) for i in range(n)] if T else [None] * n
+    seen = d.neighbours_seen[transport] if T else np.zeros((0, n))
 
     robots = []
     means = {}
@@ -101,6 +118,7 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
         robots.append({"robot": i + 1,
                        "tension_n": {"mean": mean, "std": float(tn.std()) if len(tn) else None},
                        "taut_fraction": float((tn > TAUT_N).mean()) if len(tn) else None,
+                       "thrust_saturated_fraction": sat_frac[i],
                        "attached_at_end": bool(d.attached[-1, i]) if T else None})
         if window.any() and sel.sum() >= 0.5 * window.sum() and mean:
             means[i] = mean
@@ -152,6 +170,10 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
         "final_payload_m": None if final is None else [float(v) for v in final],
         "released": released,
         "tracking_error_m": _stats(err),
+        "tracking_error_carry_m": _stats(np.where(transport, err, np.nan)),
+        "thrust_saturated_fraction": (None if all(f is None for f in sat_frac)
+                                      else max(f for f in sat_frac if f is not None)),
+        "neighbours_seen_mean": float(seen.mean()) if seen.size else None,
         "robots": robots,
         "tension_n": {str(r["robot"]): r["tension_n"] for r in robots},
         "tension_balance": _num(balance),
