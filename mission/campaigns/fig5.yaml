@@ -9,7 +9,7 @@ kind: benchmark
 methods: [dissipative, formation, payload_leader]
 repeats: 4
 seed: 2025
-duration_s: 36            # 9 s take-off and tensioning, lift to 3 m (~5 s), 10 m east (~12 s), hold ~9 s
+duration_s: 32            # 9 s take-off and tensioning, lift to 3 m (~5 s), 10 m east (~12.5 s), hold ~5.5 s
 paper_ratio: {capability: 0.20, cable_uncertainty: 0.68, perception: 0.555, load: 0.219}
 factors:
   cable_uncertainty:      # Fig. 5A: cable length = 2.02 m + U(-a, a); the robots fly the nominal 2.02 m

@@ -9,7 +9,7 @@ name: fig5_base
 description: 10 robots lift 5 kg to 3 m, carry it 10 m east (the reference's step to p00 = [10, 0, h0]) and hold
 frame: ENU
 seed: 0
-duration_s: 40
+duration_s: 32
 world:
   wind: {speed_m_s: 0.0, turbulence: none}
 payload: {mass_kg: 5.0, shape: box, size_m: [0.3, 0.3, 0.2]}

@@ -6,7 +6,7 @@ kind: benchmark
 methods: [dissipative, formation, payload_leader]
 repeats: 1
 seed: 2025
-duration_s: 36
+duration_s: 32
 paper_ratio: {capability: 0.20, cable_uncertainty: 0.68, perception: 0.555, load: 0.219}
 factors:
   cable_uncertainty:

@@ -223,6 +223,12 @@ def markdown_table(rows: list[dict], paper_ratio: dict | None = None, title: str
             p = paper.get(fac)
             cells_txt = [f"{rb[k][0]:.3f} [{rb[k][1]:.3f}-{rb[k][2]:.3f}]" if k in rb else "-" for k in pairs]
             lines.append(f"| {fac} | " + " | ".join(cells_txt) + f" | {'-' if p is None else f'{p:.3f}'} |")
+    cpu = _finite(_column(rows, "cpu_s"))
+    if cpu.size:
+        sim = _finite(_column(rows, "sim_s"))
+        lines += ["", f"Cost: {cpu.size} flights, {cpu.sum():.0f} CPU s in the flights (cpu_s: the flying "
+                  f"process's CPU time), {cpu.mean():.1f} s per flight"
+                  + (f", {cpu.sum() / sim.sum():.3f} CPU s per simulated second." if sim.size and sim.sum() > 0 else ".")]
     errs = [r for r in rows if r.get("error")]
     if errs:
         lines += ["", f"## Crashed runs ({len(errs)})", ""]
