@@ -290,6 +290,8 @@ def test_agent_telemetry_reads_the_typed_status():
     assert tel.node_m[0].tolist() == [1, 2, 3] and np.isnan(tel.node_m[1]).all()
     assert np.isnan(tel.ref_m[0]).all() and tel.ref_m[1].tolist() == [4, 5, 6]
     assert np.isnan(tel.payload_ref_m[0]).all() and tel.payload_ref_m[1].tolist() == [7, 8, 9]
+    a.status.neighbours_seen = 3
+    assert agent_telemetry([a, b]).neighbours_seen.tolist() == [3, 0]
 
 
 def _cli(*args, cwd=ROOT):

@@ -51,6 +51,17 @@ def test_hover_thrust_equals_weight(scale, cw):
     assert np.abs(s.robot_omega_rad_s).max() < 1e-6    # thrust applied at the CoM: no spurious torque
 
 
+def test_state_reports_which_robots_have_a_rotor_commanded_at_full():
+    """thrust_saturated (the report's truth): some rotor's command clipped at 1, not merely high."""
+    w = World(mission([{"start_m": [0, 0, 10.0], "attached": False},
+                       {"start_m": [3, 0, 10.0], "attached": False},
+                       {"start_m": [6, 0, 10.0], "attached": False}]), autopilot=None, wind=None)
+    w.set_motor_commands(np.array([[0.5, 0.5, 1.0, 0.5], [0.99, 0.99, 0.99, 0.99], [0.5, 1.7, 0.5, 0.5]]))
+    s = w.state()
+    w.close()
+    assert s.thrust_saturated.tolist() == [True, False, True]
+
+
 def test_urdf_mass_must_agree_with_yaml():
     cl = p.connect(p.DIRECT)
     try:
