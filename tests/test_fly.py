@@ -56,7 +56,7 @@ class FakeWorld:
         return types.SimpleNamespace(
             t_s=self.t_s, robot_pos_m=self.pos.copy(), robot_vel_m_s=np.zeros((self.n, 3)),
             robot_quat_xyzw=np.tile([0, 0, 0, 1.0], (self.n, 1)), payload_pos_m=pay, payload_vel_m_s=np.zeros(3),
-            attached=att, tension_n=ten, wind_m_s=np.zeros((self.n, 3)))
+            attached=att, tension_n=ten, wind_m_s=np.zeros((self.n, 3)), thrust_saturated=None)
 
     def release_cable(self, i):
         self.attached[i] = False
@@ -290,6 +290,8 @@ def test_agent_telemetry_reads_the_typed_status():
     assert tel.node_m[0].tolist() == [1, 2, 3] and np.isnan(tel.node_m[1]).all()
     assert np.isnan(tel.ref_m[0]).all() and tel.ref_m[1].tolist() == [4, 5, 6]
     assert np.isnan(tel.payload_ref_m[0]).all() and tel.payload_ref_m[1].tolist() == [7, 8, 9]
+    a.status.neighbours_seen = 3
+    assert agent_telemetry([a, b]).neighbours_seen.tolist() == [3, 0]
 
 
 def _cli(*args, cwd=ROOT):
