@@ -25,6 +25,8 @@ class FlightMode(enum.IntEnum):
     LOITER = 3      # AUTO.LOITER (hold position) - also the failsafe target
     LAND = 4        # AUTO.LAND
     OFFBOARD = 5    # OFFBOARD
+    ORBIT = 6       # PX4's orbit flight task (MAV_CMD_DO_ORBIT), reported as POSCTL sub-mode ORBIT
+    ALTCTL = 7      # altitude control: needs manual control input (MANUAL_CONTROL), as PX4
 
 
 # HEARTBEAT.custom_mode of each mode (protocol.px4_modes: the one PX4 encoding, both sides).
@@ -35,6 +37,8 @@ PX4_CUSTOM_MODE = {
     FlightMode.LOITER: px4_modes.custom_mode(*px4_modes.HOLD),
     FlightMode.LAND: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND),
     FlightMode.OFFBOARD: px4_modes.custom_mode(*px4_modes.OFFBOARD),
+    FlightMode.ORBIT: px4_modes.custom_mode(px4_modes.MAIN_POSCTL, px4_modes.SUB_POSCTL_ORBIT),
+    FlightMode.ALTCTL: px4_modes.custom_mode(px4_modes.MAIN_ALTCTL),
 }
 
 
@@ -53,6 +57,18 @@ class OffboardSetpoint:
     velocity_m_s: tuple[float, float, float] = NAN3
     acceleration_m_s2: tuple[float, float, float] = NAN3
     yaw_rad: float = float("nan")
+    yaw_rate_rad_s: float = float("nan")
+
+
+@dataclass
+class OffboardAttitude:
+    """SET_ATTITUDE_TARGET in ENU/FLU (PX4 offboard attitude or body-rate control). With
+    `quaternion_wxyz` set (FLU body in ENU) it is an attitude setpoint, `yaw_rate_rad_s` (about
+    up) its feed-forward; without it, `body_rates_rad_s` (FLU, NaN component: zero) is a rate
+    setpoint. `thrust` is the normalised collective [0, 1] (PX4: an ignored throttle is 0)."""
+    quaternion_wxyz: tuple[float, float, float, float] | None = None
+    body_rates_rad_s: tuple[float, float, float] = NAN3
+    thrust: float = 0.0
     yaw_rate_rad_s: float = float("nan")
 
 

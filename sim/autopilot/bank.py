@@ -17,12 +17,15 @@ import math
 import numpy as np
 
 from sim.airframe import Airframe
-from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint, SwarmEstimates, VehicleEstimate
+from sim.autopilot.api import (CommandResult, FlightMode, LandedState, OffboardAttitude, OffboardSetpoint, SwarmEstimates,
+                               VehicleEstimate)
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+from sim.autopilot import offboard_attitude
+from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
@@ -30,6 +33,7 @@ from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
 _TAKEOFF = int(FlightMode.TAKEOFF)      # plain int: IntEnum members are slow against arrays
+_OFFBOARD = int(FlightMode.OFFBOARD)
 
 # Airframe-specific defaults, as a PX4 airframe file sets them with `param set-default`: the
 # 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
@@ -71,6 +75,8 @@ class AutopilotBank:
         self.hte = HoverThrustEstimator(self.n, self.nav_dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
         self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
+        self.guided = GuidedTasks(self.n, self.nav_dt_s, self.table, self.commander)
+        self._att_on = np.zeros(self.n, dtype=bool)      # offboard attitude / rate target in use
         self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
                                        hover_thrust_in_use(self.table, self.hte.hover_thrust))
         self.att_ctl = AttitudeControl(self.n, self.table)
@@ -148,6 +154,24 @@ class AutopilotBank:
         and loss checks). DENIED (ignored) when nothing is set or a value is infinite."""
         return self.commander.stream.record(i, sp, t_s)
 
+    def set_offboard_attitude(self, i: int, sp: OffboardAttitude, t_s: float) -> CommandResult:
+        """SET_ATTITUDE_TARGET (sim.autopilot.offboard_attitude): recorded like an offboard
+        setpoint; DENIED (ignored) for a bad quaternion, thrust or rate."""
+        return self.commander.stream.record_attitude(i, sp, t_s)
+
+    def reposition(self, i: int, target_m, yaw_rad: float = math.nan, speed_m_s: float = math.nan) -> CommandResult:
+        """MAV_CMD_DO_REPOSITION: Hold mode flying to `target_m` (ENU, NaN component: keep)."""
+        return self.guided.reposition(i, target_m, yaw_rad, speed_m_s)
+
+    def orbit(self, i: int, radius_m: float, velocity_m_s: float, yaw_behaviour: float, center_m,
+              alt_m: float) -> CommandResult:
+        """MAV_CMD_DO_ORBIT (PX4's orbit flight task; sim.autopilot.guided)."""
+        return self.guided.orbit(i, radius_m, velocity_m_s, yaw_behaviour, center_m, alt_m)
+
+    def change_speed(self, i: int, speed_type: float, speed_m_s: float) -> CommandResult:
+        """MAV_CMD_DO_CHANGE_SPEED: the cruise speed of Hold-mode repositions."""
+        return self.guided.change_speed(i, speed_type, speed_m_s)
+
     def armable(self, i: int) -> bool:
         """Prearm checks pass (SYS_STATUS PREARM_CHECK health bit): arm() would be accepted."""
         return self.commander.armable(i)
@@ -200,6 +224,8 @@ class AutopilotBank:
         est, com, mx = self.est, self.commander, self.mixer
         idle = com.idle()
         rate_sp = self.att_ctl.update(est.quat_wxyz, est.body_z, self.pos_ctl.att_sp, self.tasks.yaw_rate_ff)
+        if self._att_on.any():
+            rate_sp = offboard_attitude.override_rates(com.stream.att, self._att_on, rate_sp)
         torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle, mx.sat_pos, mx.sat_neg)
         cmd = mx.update(self.pos_ctl.collective, torque, com.armed, idle)
         self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
@@ -215,7 +241,14 @@ class AutopilotBank:
                    est.vel_m_s)
         pc.set_hover_thrust(self.hover_thrust)
         com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
-        tasks.update(com, com.take_mode_changed(), est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
+        mode_changed = com.take_mode_changed()
+        tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
+        self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
+        att = com.stream.att
+        att_on = offboard_attitude.active(att, com.mode, _OFFBOARD) if att.kind.any() else np.zeros(self.n, bool)
+        if att_on.any():
+            tasks.want_takeoff |= offboard_attitude.want_takeoff(att, att_on & com.armed, self.table["MPC_THR_MIN"],
+                                                                 pc.hover_thrust)
         started = com.start_takeoff(tasks.want_takeoff)
         if np.any(started):
             hte.reset_variance(started)
@@ -223,6 +256,11 @@ class AutopilotBank:
         vz_up = pc.takeoff_climb_limit(self.t_s, in_ramp, com.takeoff_t, com.mode == _TAKEOFF)
         pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp,
                   est.body_z, vz_up, in_ramp, com.idle())
+        if att_on.any() or self._att_on.any():
+            att_on = att_on & ~com.idle()
+            pc.reset(att_on)
+            offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
+            self._att_on = att_on
         self.att_sp_wxyz = pc.att_sp
         self.thrust_sp = pc.collective.copy()
 

@@ -16,9 +16,10 @@ import numpy as np
 
 from protocol.jit_cache import refresh_if_stale
 from sim.autopilot import api
-from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardSetpoint
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardAttitude, OffboardSetpoint
 from sim.autopilot.estimator import StateEstimator
 from sim.autopilot.jit import njit
+from sim.autopilot.offboard_attitude import AttitudeStream
 from sim.autopilot.params import ParamTable
 
 refresh_if_stale(__file__, api.__file__)        # the mode / landed-state values compiled in
@@ -29,7 +30,8 @@ OFFBOARD_MIN_RATE_HZ = 2.0   # PX4: the stream must run at > 2 Hz before OFFBOAR
 
 
 # Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
-_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in (
+    FlightMode.MANUAL, FlightMode.POSCTL, FlightMode.TAKEOFF, FlightMode.LOITER, FlightMode.LAND, FlightMode.OFFBOARD))
 _UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
 
 
@@ -48,6 +50,23 @@ class OffboardStream:
         self.t_last = np.full(n, -np.inf)
         self.interval = np.full(n, np.inf)
         self.count = np.zeros(n, dtype=np.int64)
+        self.att = AttitudeStream(n)    # SET_ATTITUDE_TARGET: the latest one wins over a position setpoint
+
+    def _arrived(self, i: int, t_s: float) -> None:
+        if self.count[i] > 0:
+            self.interval[i] = t_s - self.t_last[i]
+        self.t_last[i] = t_s
+        self.count[i] += 1
+
+    def record_attitude(self, i: int, sp: OffboardAttitude, t_s: float) -> CommandResult:
+        """An attitude / body-rate setpoint (sim.autopilot.offboard_attitude): keeps the stream
+        alive like any offboard setpoint and replaces the position setpoint while it is newest."""
+        result = self.att.record(i, sp)
+        if result == CommandResult.ACCEPTED:
+            self.pos[i], self.vel[i], self.acc[i] = np.nan, np.nan, 0.0   # position control idles at hover
+            self.yaw[i], self.yaw_rate[i] = np.nan, np.nan
+            self._arrived(i, t_s)
+        return result
 
     def record(self, i: int, sp: OffboardSetpoint, t_s: float) -> CommandResult:
         p, v, a = sp.position_m, sp.velocity_m_s, sp.acceleration_m_s2
@@ -75,10 +94,8 @@ class OffboardStream:
                 return CommandResult.DENIED    # nothing usable: PX4 ignores such a setpoint
         self.pos[i], self.vel[i], self.acc[i] = pos, vel, acc
         self.yaw[i], self.yaw_rate[i] = yaw, yaw_rate
-        if self.count[i] > 0:
-            self.interval[i] = t_s - self.t_last[i]
-        self.t_last[i] = t_s
-        self.count[i] += 1
+        self.att.kind[i] = 0
+        self._arrived(i, t_s)
         return CommandResult.ACCEPTED
 
     def available(self, i: int, now_s: float, loss_timeout_s: float) -> bool:

@@ -34,7 +34,8 @@ TAKEOFF_TRIGGER_VEL_M_S = 0.3
 TAKEOFF_TRIGGER_ACC_M_S2 = 0.3
 TAKEOFF_DECEL_M_S2 = 1.0      # the takeoff climb rate tapers off like a braking trajectory
 
-_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in (
+    FlightMode.MANUAL, FlightMode.POSCTL, FlightMode.TAKEOFF, FlightMode.LOITER, FlightMode.LAND, FlightMode.OFFBOARD))
 _ON_GROUND = int(LandedState.ON_GROUND)
 
 

@@ -62,6 +62,12 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MPC_TKO_RAMP_T", 3.0, 0.0, 10.0, "s", "smooth takeoff: climb-rate limit ramps up over this time"),
     _f("MPC_VELD_LP", 5.0, 0.0, 10.0, "Hz", "low-pass cutoff of the velocity derivative (D term)"),
     _f("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "deg/s", "maximum yaw rate in auto modes"),
+    # Auto-mode trajectories and the orbit flight task (flight_mode_manager)
+    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "horizontal cruise speed in auto modes (reposition, orbit approach)"),
+    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of auto-mode trajectories"),
+    _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "ascent speed in auto modes"),
+    _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes"),
+    _f("MC_ORBIT_RAD_MAX", 1000.0, 1.0, 10000.0, "m", "maximum orbit radius"),
     # Multicopter attitude / rate control (mc_att_control, mc_rate_control)
     _f("MC_ROLL_P", 6.5, 0.0, 12.0, "1/s", "roll attitude P gain"),
     _f("MC_PITCH_P", 6.5, 0.0, 12.0, "1/s", "pitch attitude P gain"),

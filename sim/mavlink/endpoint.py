@@ -27,7 +27,8 @@ from protocol.signing import SigningStreams, VerifiedMAVLink, is_disable_key
 from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.mavlink.commands import Ack, CommandBank, CommandService
-from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
+from sim.mavlink import guided_commands
+from sim.mavlink.offboard import decode_attitude_target, decode_global_int, decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
 from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ESTIMATE_STREAMS, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY,
@@ -184,6 +185,7 @@ class VehicleEndpoint:
         self.max_rx_bytes = int(max_rx_bytes_per_update)
         self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
+        guided_commands.register(self.commands, bank, home)
         self.params = ParamService(bank.params[self.index])
         self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
         self._t_s = 0.0
@@ -428,6 +430,24 @@ class VehicleEndpoint:
         sp, reason = decode_local_ned_fields(frame, v[_SP_MASK], v[_SP_LIN], v[_SP_YAW], v[_SP_YAW_RATE], heading)
         self._apply_setpoint(sp, reason)
 
+    def _on_attitude_target(self, link, msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        sp, reason = decode_attitude_target(msg.type_mask, msg.q, msg.thrust,
+                                            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate))
+        if sp is None:
+            self._reject(reason)
+            return
+        if int(self.bank.set_offboard_attitude(self.index, sp, self._t_s)) != MavResult.ACCEPTED:
+            self._reject("autopilot refused")
+            return
+        self.stats.setpoints_accepted += 1
+
+    def _on_setpoint_global(self, link, msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        self._apply_setpoint(*decode_global_int(msg, self.home))
+
     def _apply_setpoint(self, sp, reason: str) -> None:
         if sp is None:
             self._reject(reason)
@@ -503,6 +523,7 @@ class VehicleEndpoint:
     _HANDLERS = {
         "COMMAND_LONG": _on_command_long, "COMMAND_INT": _on_command_int, "SET_MODE": _on_set_mode,
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
+        "SET_ATTITUDE_TARGET": _on_attitude_target, "SET_POSITION_TARGET_GLOBAL_INT": _on_setpoint_global,
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,

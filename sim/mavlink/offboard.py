@@ -23,7 +23,7 @@ from protocol import frames
 from protocol.frames import ENU_NED
 from protocol.offboard import FORCE_SET, IGNORE_ACCELERATION, IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, \
     IGNORE_YAW_RATE
-from sim.autopilot.api import OffboardSetpoint
+from sim.autopilot.api import OffboardAttitude, OffboardSetpoint
 
 MAX_POS_M = 1e5
 MAX_VEL_M_S = 100.0
@@ -125,3 +125,88 @@ def decode_local_ned_fields(frame: int, type_mask: int, raw: tuple, yaw_f: float
         # NED yaw rate turns about down, ENU about up: same physical rotation, opposite sign
         -yaw_rate if yaw_rate == yaw_rate else math.nan,
     ), ""
+
+
+# --- SET_ATTITUDE_TARGET -----------------------------------------------------------------------
+ATT_IGNORE_ROLL_RATE, ATT_IGNORE_PITCH_RATE, ATT_IGNORE_YAW_RATE = 1, 2, 4
+ATT_THRUST_BODY_SET, ATT_IGNORE_THROTTLE, ATT_IGNORE_ATTITUDE = 32, 64, 128
+
+
+def decode_attitude_target(type_mask: int, q_wxyz, thrust: float, rates_frd, thrust_body=None
+                           ) -> tuple[Optional[OffboardAttitude], str]:
+    """(setpoint, "") or (None, reason) for SET_ATTITUDE_TARGET's fields, as PX4's receiver reads
+    them: attitude unless ATTITUDE_IGNORE (q FRD in NED, body yaw rate its feed-forward unless
+    ignored); else body rates if roll and pitch rates are both enabled (an ignored yaw rate is
+    zero); else nothing (refused). The thrust is `thrust` unless THROTTLE_IGNORE, or -thrust_body
+    z with THRUST_BODY_SET; an ignored thrust is 0, as in PX4 (the setpoint struct starts zeroed).
+    A non-finite or zero quaternion, non-finite enabled rates or a thrust outside [0, 1] are
+    refused (older PX4 receivers dropped non-finite targets; this one keeps the last good one)."""
+    mask = int(type_mask)
+    attitude = not mask & ATT_IGNORE_ATTITUDE
+    rates_on = not mask & (ATT_IGNORE_ROLL_RATE | ATT_IGNORE_PITCH_RATE)
+    if not attitude and not rates_on:
+        return None, "type_mask enables neither attitude nor body rates"
+    thrust_v = 0.0
+    if mask & ATT_THRUST_BODY_SET:
+        if thrust_body is None or len(thrust_body) != 3:
+            return None, "thrust_body set but this dialect carries no thrust_body field"
+        thrust_v = -float(thrust_body[2])
+    elif not mask & ATT_IGNORE_THROTTLE:
+        thrust_v = float(thrust)
+    if not 0.0 <= thrust_v <= 1.0:
+        return None, f"thrust {thrust_v} outside [0, 1]"
+    p, q_, r = (float(c) for c in rates_frd)
+    yaw_rate_ned = math.nan if mask & ATT_IGNORE_YAW_RATE else r
+    if attitude:
+        qs = [float(c) for c in q_wxyz]
+        norm = math.sqrt(sum(c * c for c in qs))
+        if not (math.isfinite(norm) and norm > 1e-6):
+            return None, f"bad quaternion {qs}"
+        if yaw_rate_ned == yaw_rate_ned and not abs(yaw_rate_ned) <= MAX_YAW_RATE_RAD_S:
+            return None, f"absurd yaw rate {yaw_rate_ned}"
+        q_enu = frames.quat_ned_frd_to_enu_flu([c / norm for c in qs])
+        return OffboardAttitude(quaternion_wxyz=tuple(float(c) for c in q_enu), thrust=thrust_v,
+                                yaw_rate_rad_s=-yaw_rate_ned if yaw_rate_ned == yaw_rate_ned else math.nan), ""
+    frd = (p, q_, 0.0 if yaw_rate_ned != yaw_rate_ned else yaw_rate_ned)
+    if not all(math.isfinite(c) and abs(c) <= MAX_YAW_RATE_RAD_S for c in frd):
+        return None, f"bad body rates {frd}"
+    return OffboardAttitude(body_rates_rad_s=tuple(float(c) for c in frames.flu_to_frd(frd)), thrust=thrust_v), ""
+
+
+# --- SET_POSITION_TARGET_GLOBAL_INT -------------------------------------------------------------
+_GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL_INT: "amsl", mavlink.MAV_FRAME_GLOBAL: "amsl",
+                  mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: "rel", mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: "rel"}
+
+
+def global_to_local_ned(lat_deg: float, lon_deg: float, alt_m: float, frame: int, home) -> tuple[Optional[list], str]:
+    """NED metres from home of a global position (alt AMSL, or above home in the relative-alt
+    frames), or (None, reason): unknown / terrain frame, latitude outside [-90, 90], longitude
+    outside [-180, 180], a non-finite value."""
+    kind = _GLOBAL_FRAMES.get(int(frame))
+    if kind is None:
+        return None, f"unsupported frame {frame}"
+    if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+        return None, "non-finite coordinates"
+    if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+        return None, f"coordinates out of range (lat {lat_deg}, lon {lon_deg})"
+    amsl = alt_m if kind == "amsl" else alt_m + home.alt_m
+    enu = frames.geodetic_to_enu(lat_deg, lon_deg, amsl, home.lat_deg, home.lon_deg, home.alt_m)
+    return list(frames.enu_to_ned(enu)), ""
+
+
+def decode_global_int(msg, home, heading_ned_rad: float = math.nan) -> tuple[Optional[OffboardSetpoint], str]:
+    """SET_POSITION_TARGET_GLOBAL_INT (lat/lon in 1e-7 deg) -> setpoint, with the local rules
+    (`decode_local_ned_fields`); the position is converted only when the mask enables it."""
+    mask = int(msg.type_mask)
+    north = east = down = math.nan
+    if int(msg.coordinate_frame) not in _GLOBAL_FRAMES:
+        return None, f"unsupported frame {msg.coordinate_frame}"
+    if mask & IGNORE_POSITION != IGNORE_POSITION:
+        ned, reason = global_to_local_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, float(msg.alt),
+                                          msg.coordinate_frame, home)
+        if ned is None:
+            return None, reason
+        north, east, down = ned
+    return decode_local_ned_fields(mavlink.MAV_FRAME_LOCAL_NED, mask,
+                                   (north, east, down, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz),
+                                   msg.yaw, msg.yaw_rate, heading_ned_rad)
