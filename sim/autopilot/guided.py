@@ -155,9 +155,9 @@ class GuidedTasks:
 
     def _follow_line(self, i: int, tasks, cruise_m_s: float) -> None:
         p = self.p
-        pos_sp, vel_sp = self.line.step(i, self.dt_s, cruise_m_s, float(p["MPC_Z_V_AUTO_UP"][i]),
-                                        float(p["MPC_Z_V_AUTO_DN"][i]), float(p["MPC_ACC_HOR"][i]))
-        tasks.pos_sp[i], tasks.vel_sp[i], tasks.acc_sp[i] = pos_sp, vel_sp, np.nan
+        pos_sp, vel_sp, acc_sp = self.line.step(i, self.dt_s, cruise_m_s, float(p["MPC_Z_V_AUTO_UP"][i]),
+                                                float(p["MPC_Z_V_AUTO_DN"][i]), float(p["MPC_ACC_HOR"][i]))
+        tasks.pos_sp[i], tasks.vel_sp[i], tasks.acc_sp[i] = pos_sp, vel_sp, acc_sp
 
     def _orbit_step(self, i: int, tasks, pos: np.ndarray, yaw: float) -> None:
         if not self.orbit_ok[i]:                       # PX4's failsafe task: stop and hold
@@ -213,18 +213,20 @@ class _Lines:
         self.active[i] = True
 
     def step(self, i: int, dt: float, cruise: float, v_up: float, v_dn: float, acc: float):
-        """Advance by dt; returns (position, velocity) setpoints (ENU)."""
+        """Advance by dt; returns (position, velocity, acceleration) setpoints (ENU): the
+        acceleration is the feed-forward of the speed change, so the vehicle does not lag."""
         d = self.end[i] - self.sp[i]
         dist = float(np.linalg.norm(d))
         if dist < 1e-6:
             self.active[i] = False
-            return self.end[i].copy(), np.zeros(3)
+            return self.end[i].copy(), np.zeros(3), np.zeros(3)
         u = d / dist
         lim = [cruise / max(math.hypot(u[0], u[1]), 1e-9), (v_up if u[2] > 0 else v_dn) / max(abs(u[2]), 1e-9)]
         v = min(self.speed[i] + acc * dt, min(lim), math.sqrt(2.0 * acc * dist))
         if v * dt >= dist:
             self.sp[i], self.speed[i], self.active[i] = self.end[i], 0.0, False
-            return self.end[i].copy(), np.zeros(3)
+            return self.end[i].copy(), np.zeros(3), np.zeros(3)
+        a = (v - self.speed[i]) / dt
         self.sp[i] = self.sp[i] + u * (v * dt)
         self.speed[i] = v
-        return self.sp[i].copy(), u * v
+        return self.sp[i].copy(), u * v, u * a
