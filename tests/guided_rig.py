@@ -86,8 +86,8 @@ class Rig:
         assert ok, f"no ack for command {cmd}"
         return [a.result for a in self.acks if a.command == cmd][-1]
 
-    def set_mode(self, main: int, sub: int = 0) -> int:
-        return self.command(M.MAV_CMD_DO_SET_MODE, 1, main, sub)
+    def set_mode(self, main: int, sub: int = 0, each=None) -> int:
+        return self.command(M.MAV_CMD_DO_SET_MODE, 1, main, sub, each=each)
 
     # --- truth ------------------------------------------------------------------------------
     def pos(self) -> np.ndarray:

@@ -5,7 +5,8 @@ SET_POSITION_TARGET_GLOBAL_INT, and their refusals, with PX4's acknowledgements.
 One flight (module fixture, ~60 s simulated): take off to 5 m, refuse bad repositions, fly a
 reposition at the default cruise speed and one after DO_CHANGE_SPEED 2 m/s, orbit, refuse an
 orbit speed the task cannot fly (the vehicle holds), Hold, attitude offboard (hover, pitch,
-roll, yaw rate), a global-position offboard leg. Motion is measured on ground truth.
+roll, yaw rate), a global-position offboard leg, POSCTL / ALTCTL refused without manual control
+and flown with a MANUAL_CONTROL joystick, its loss. Motion is measured on ground truth.
 """
 from __future__ import annotations
 
@@ -98,7 +99,7 @@ def flight():
     def stream():
         r.tx.set_attitude_target_send(0, 1, 1, sp["mask"], sp["q"], *sp["rates"], sp["thrust"])
     r.run(0.5, each=stream)
-    out["att_offboard"] = r.set_mode(*px4_modes.OFFBOARD)
+    out["att_offboard"] = r.set_mode(*px4_modes.OFFBOARD, each=stream)
     r.run(2.0, each=stream)                   # yaw to north, settle
     z0, zs = r.pos()[2], []
     r.run(3.0, each=lambda: (stream(), zs.append(r.pos()[2])))
@@ -148,6 +149,38 @@ def flight():
     out["global_reasons"] = dict(r.ep.stats.rejected_reasons)
     r.run(0.5)
     out["global_after_bad_err_m"] = float(np.linalg.norm(r.pos() - t3))
+    # --- POSCTL / ALTCTL: need manual control input (MANUAL_CONTROL), as PX4 -------------------
+    out["posctl_no_rc"] = r.set_mode(px4_modes.MAIN_POSCTL)
+    out["altctl_no_rc"] = r.set_mode(px4_modes.MAIN_ALTCTL)
+    out["mode_after_no_rc"] = int(r.bank.mode[0])
+    sticks = {"x": 0, "z": 500}
+
+    def joystick():
+        r.tx.manual_control_send(1, sticks["x"], 0, sticks["z"], 0, 0)
+    r.run(0.3, each=joystick)
+    out["posctl"] = r.set_mode(px4_modes.MAIN_POSCTL, each=joystick)
+    r.run(1.0, each=joystick)
+    p4 = r.pos()
+    r.run(3.0, each=joystick)
+    out["posctl_hold_m"] = float(np.linalg.norm(r.pos() - p4))
+    yaw = r.yaw_enu()
+    sticks["x"] = 300                                   # 30 % forward: 3 m/s (MPC_VEL_MANUAL 10)
+    r.run(3.0, each=joystick)
+    v = r.vel()
+    out["posctl_fwd_speed"] = float(v[0] * math.cos(yaw) + v[1] * math.sin(yaw))
+    out["posctl_side_speed"] = float(-v[0] * math.sin(yaw) + v[1] * math.cos(yaw))
+    sticks["x"] = 0
+    r.run(5.0, each=joystick)
+    out["posctl_stopped_speed"] = float(np.linalg.norm(r.vel()))
+    out["altctl"] = r.set_mode(px4_modes.MAIN_ALTCTL, each=joystick)
+    z5 = r.pos()[2]
+    r.run(3.0, each=joystick)
+    out["altctl_dz"] = abs(float(r.pos()[2] - z5))
+    out["altctl_mode"] = int(r.bank.mode[0])
+    out["altctl_hb"] = px4_modes.split_custom_mode(r.heartbeat.custom_mode)
+    r.run(1.0)                                          # the joystick goes silent: NAV_RCL_ACT 2
+    out["rc_loss_mode"] = int(r.bank.mode[0])
+    out["rc_loss_failsafe"] = bool(r.bank.failsafe[0])
     return out
 
 
@@ -220,3 +253,17 @@ def test_global_int_setpoints_fly_and_refuse(flight):
     assert any(k.startswith("coordinates out of range") for k in flight["global_reasons"])
     assert any(k.startswith("unsupported frame") for k in flight["global_reasons"])
     assert flight["global_after_bad_err_m"] < 0.5
+
+
+def test_posctl_altctl_need_manual_control_and_hold(flight):
+    assert flight["posctl_no_rc"] == M.MAV_RESULT_TEMPORARILY_REJECTED      # PX4 1.14: mode cannot run
+    assert flight["altctl_no_rc"] == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert flight["mode_after_no_rc"] == FlightMode.OFFBOARD
+    assert flight["posctl"] == M.MAV_RESULT_ACCEPTED
+    assert flight["posctl_hold_m"] < 0.3                  # centred sticks hold the position
+    assert abs(flight["posctl_fwd_speed"] - 3.0) < 0.45 and abs(flight["posctl_side_speed"]) < 0.3
+    assert flight["posctl_stopped_speed"] < 0.3
+    assert flight["altctl"] == M.MAV_RESULT_ACCEPTED and flight["altctl_mode"] == FlightMode.ALTCTL
+    assert flight["altctl_hb"] == (px4_modes.MAIN_ALTCTL, 0)
+    assert flight["altctl_dz"] < 0.3
+    assert flight["rc_loss_mode"] == FlightMode.LAND and flight["rc_loss_failsafe"]   # RTL -> land here

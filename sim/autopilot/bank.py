@@ -26,6 +26,7 @@ from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
 from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
+from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
@@ -76,6 +77,7 @@ class AutopilotBank:
         self.commander = Commander(self.n, self.table, self.est)
         self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
         self.guided = GuidedTasks(self.n, self.nav_dt_s, self.table, self.commander)
+        self.manual = ManualControl(self.n, self.nav_dt_s, self.table, self.commander)
         self._att_on = np.zeros(self.n, dtype=bool)      # offboard attitude / rate target in use
         self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
                                        hover_thrust_in_use(self.table, self.hte.hover_thrust))
@@ -147,7 +149,13 @@ class AutopilotBank:
         return self.commander.hold(i)
 
     def set_mode(self, i: int, mode: FlightMode) -> CommandResult:
+        if mode in (FlightMode.POSCTL, FlightMode.ALTCTL):      # need manual control (sim.autopilot.manual)
+            return self.manual.set_mode(i, mode)
         return self.commander.set_mode(i, mode)
+
+    def set_manual_control(self, i: int, x: float, y: float, z: float, r: float, t_s: float) -> CommandResult:
+        """MANUAL_CONTROL sticks (MAVLink units); DENIED when out of range or not accepted."""
+        return self.manual.record(i, x, y, z, r, t_s)
 
     def set_offboard_setpoint(self, i: int, sp: OffboardSetpoint, t_s: float) -> CommandResult:
         """Record the setpoint (used in OFFBOARD) and its arrival time (offboard availability
@@ -244,6 +252,7 @@ class AutopilotBank:
         mode_changed = com.take_mode_changed()
         tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
         self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
+        self.manual.update(tasks, est.pos_m, est.yaw_rad)
         att = com.stream.att
         att_on = offboard_attitude.active(att, com.mode, _OFFBOARD) if att.kind.any() else np.zeros(self.n, bool)
         if att_on.any():

@@ -68,6 +68,16 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "ascent speed in auto modes"),
     _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes"),
     _f("MC_ORBIT_RAD_MAX", 1000.0, 1.0, 10000.0, "m", "maximum orbit radius"),
+    # Manual control (MANUAL_CONTROL joystick) and the POSCTL / ALTCTL flight tasks
+    _i("COM_RC_IN_MODE", 3, 0, 4, "", "manual control source: 0 RC only, 1 MAVLink only, 2 both (RC first), 3 both "
+                                      "(first one kept), 4 none (here there is no RC: 0 and 4 mean no manual control)"),
+    _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "manual control loss timeout"),
+    _i("NAV_RCL_ACT", 2, 0, 6, "", "manual control loss action in POSCTL/ALTCTL: 0 none, 1 hold, 2 return (here: "
+                                   "land), 3 land, 5 terminate, 6 lockdown (5, 6: disarm)"),
+    _f("MPC_HOLD_DZ", 0.1, 0.0, 1.0, "norm", "stick deadzone"),
+    _f("MPC_VEL_MANUAL", 10.0, 3.0, 20.0, "m/s", "horizontal speed at full stick in POSCTL"),
+    _f("MPC_MAN_TILT_MAX", 35.0, 0.0, 90.0, "deg", "tilt at full stick in ALTCTL"),
+    _f("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, "deg/s", "yaw rate at full stick"),
     # Multicopter attitude / rate control (mc_att_control, mc_rate_control)
     _f("MC_ROLL_P", 6.5, 0.0, 12.0, "1/s", "roll attitude P gain"),
     _f("MC_PITCH_P", 6.5, 0.0, 12.0, "1/s", "pitch attitude P gain"),

@@ -114,7 +114,7 @@ class CommandService:
                 return int(b.land(i))
             return MavResult.UNSUPPORTED
         mode = {px4_modes.MAIN_MANUAL: FlightMode.MANUAL, px4_modes.MAIN_POSCTL: FlightMode.POSCTL,
-                px4_modes.MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
+                px4_modes.MAIN_ALTCTL: FlightMode.ALTCTL, px4_modes.MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)
         if mode is None:
             return MavResult.UNSUPPORTED
         return int(b.set_mode(i, mode))

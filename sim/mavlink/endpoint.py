@@ -448,6 +448,15 @@ class VehicleEndpoint:
             return
         self._apply_setpoint(*decode_global_int(msg, self.home))
 
+    def _on_manual_control(self, link, msg):
+        if msg.target not in (0, self.sysid):
+            self.stats.ignored_other_target += 1
+            return
+        if not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        if int(self.bank.set_manual_control(self.index, msg.x, msg.y, msg.z, msg.r, self._t_s)) != MavResult.ACCEPTED:
+            self._reject("manual control refused")
+
     def _apply_setpoint(self, sp, reason: str) -> None:
         if sp is None:
             self._reject(reason)
@@ -523,7 +532,7 @@ class VehicleEndpoint:
     _HANDLERS = {
         "COMMAND_LONG": _on_command_long, "COMMAND_INT": _on_command_int, "SET_MODE": _on_set_mode,
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
-        "SET_ATTITUDE_TARGET": _on_attitude_target, "SET_POSITION_TARGET_GLOBAL_INT": _on_setpoint_global,
+        "SET_ATTITUDE_TARGET": _on_attitude_target, "MANUAL_CONTROL": _on_manual_control, "SET_POSITION_TARGET_GLOBAL_INT": _on_setpoint_global,
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,

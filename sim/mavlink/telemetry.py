@@ -176,7 +176,7 @@ class TelemetryEncoder:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if est.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if mode in (FlightMode.MANUAL, FlightMode.POSCTL):
+        if mode in (FlightMode.MANUAL, FlightMode.POSCTL, FlightMode.ALTCTL):
             base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
             if mode == FlightMode.POSCTL:
                 base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
