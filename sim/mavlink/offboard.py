@@ -1,4 +1,6 @@
-"""SET_POSITION_TARGET_LOCAL_NED -> autopilot OffboardSetpoint (ENU), with PX4's type_mask rules.
+"""Offboard setpoints -> autopilot setpoints (ENU), with PX4's type_mask rules:
+SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT -> OffboardSetpoint, SET_ATTITUDE_TARGET ->
+OffboardAttitude (docs/MAVLINK.md). The rest of this docstring is about the local one.
 
 type_mask bits: `protocol.offboard` (POSITION_TARGET_TYPEMASK). Ignored components become NaN
 ("not set"), which is what the autopilot's position controller expects; the force bit is refused,
