@@ -95,7 +95,8 @@ def test_px4_mode_decoding(main, sub, name):
 def test_mode_table_agrees_with_the_simulated_autopilot():
     from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
     expect = {FlightMode.MANUAL: "MANUAL", FlightMode.POSCTL: "POSCTL", FlightMode.TAKEOFF: "TAKEOFF",
-              FlightMode.LOITER: "HOLD", FlightMode.LAND: "LAND", FlightMode.OFFBOARD: "OFFBOARD"}
+              FlightMode.LOITER: "HOLD", FlightMode.LAND: "LAND", FlightMode.OFFBOARD: "OFFBOARD",
+              FlightMode.ORBIT: "ORBIT", FlightMode.ALTCTL: "ALTCTL"}
     for mode, word in PX4_CUSTOM_MODE.items():
         assert px4_modes.decode_mode(1, word) == expect[mode]
     assert px4_modes.decode_mode(0, PX4_CUSTOM_MODE[FlightMode.OFFBOARD]) == "UNKNOWN"

@@ -78,6 +78,7 @@ class FakeBank:
         self.estimate_valid = True
         self.calls: list[tuple] = []
         self.setpoints: list[tuple] = []
+        self.attitudes: list[tuple] = []
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
         self.acc = np.zeros((n, 3))
@@ -131,6 +132,26 @@ class FakeBank:
 
     def set_offboard_setpoint(self, i, sp, t_s):
         self.setpoints.append((i, sp, t_s))
+
+    def set_offboard_attitude(self, i, sp, t_s):
+        self.attitudes.append((i, sp, t_s))
+        return CommandResult.ACCEPTED
+
+    def set_manual_control(self, i, x, y, z, r, t_s):
+        self.calls.append(("manual_control", i, x, y, z, r))
+        return CommandResult.ACCEPTED
+
+    def reposition(self, i, target_m, yaw_rad=math.nan, speed_m_s=math.nan):
+        self.calls.append(("reposition", i, tuple(target_m), yaw_rad, speed_m_s))
+        return CommandResult.ACCEPTED
+
+    def orbit(self, i, radius_m, velocity_m_s, yaw_behaviour, center_m, alt_m):
+        self.calls.append(("orbit", i, radius_m, velocity_m_s, yaw_behaviour, tuple(center_m), alt_m))
+        return CommandResult.ACCEPTED
+
+    def change_speed(self, i, speed_type, speed_m_s):
+        self.calls.append(("change_speed", i, speed_type, speed_m_s))
+        return CommandResult.ACCEPTED
 
     def estimate(self, i):
         return VehicleEstimate(t_s=0.0, position_m=self.pos[i].copy(), velocity_m_s=self.vel[i].copy(),

@@ -123,7 +123,7 @@ def test_random_field_values_in_every_handled_message():
                 if fname == "target_component" and rng.random() < 0.7:
                     v = 1
                 if fname == "command" and rng.random() < 0.7:
-                    v = int(rng.choice([400, 22, 21, 176, 211, 512, 511, 510, 520]))
+                    v = int(rng.choice([400, 22, 21, 176, 211, 512, 511, 510, 520, 192, 34, 178]))
                 if fname == "coordinate_frame" and rng.random() < 0.7:
                     v = M.MAV_FRAME_LOCAL_NED
                 fields.append(v)
@@ -142,6 +142,14 @@ def test_random_field_values_in_every_handled_message():
         for v, lim in ((sp.position_m, 1e5), (sp.velocity_m_s, 100), (sp.acceleration_m_s2, 100)):
             fin = [c for c in v if not math.isnan(c)]
             assert all(math.isfinite(c) for c in fin) and math.sqrt(sum(c * c for c in fin)) <= lim
+    for _, att, _ in bank.attitudes:                        # attitude targets that passed: finite, in range
+        assert 0.0 <= att.thrust <= 1.0
+        if att.quaternion_wxyz is not None:
+            assert abs(math.sqrt(sum(c * c for c in att.quaternion_wxyz)) - 1.0) < 1e-9
+        assert all(math.isfinite(c) and abs(c) <= 100.0 for c in att.body_rates_rad_s if not math.isnan(c))
+    for call in bank.calls:                                 # guidance targets that passed: finite or NaN (keep)
+        if call[0] == "reposition":
+            assert all(math.isnan(c) or abs(c) < 2.1e7 for c in call[2])
     assert ep.stats.setpoints_rejected > 0
     assert len(peer.of("HEARTBEAT")) >= 2 and len(peer.of("LOCAL_POSITION_NED")) > 50
 
