@@ -80,6 +80,7 @@ class FakeBank:
         self.estimate_valid = True
         self.calls: list[tuple] = []
         self.setpoints: list[tuple] = []
+        self.attitudes: list[tuple] = []
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
         self.acc = np.zeros((n, 3))
@@ -133,6 +134,26 @@ class FakeBank:
 
     def set_offboard_setpoint(self, i, sp, t_s):
         self.setpoints.append((i, sp, t_s))
+
+    def set_offboard_attitude(self, i, sp, t_s):
+        self.attitudes.append((i, sp, t_s))
+        return CommandResult.ACCEPTED
+
+    def set_manual_control(self, i, x, y, z, r, t_s):
+        self.calls.append(("manual_control", i, x, y, z, r))
+        return CommandResult.ACCEPTED
+
+    def reposition(self, i, target_m, yaw_rad=math.nan, speed_m_s=math.nan):
+        self.calls.append(("reposition", i, tuple(target_m), yaw_rad, speed_m_s))
+        return CommandResult.ACCEPTED
+
+    def orbit(self, i, radius_m, velocity_m_s, yaw_behaviour, center_m, alt_m):
+        self.calls.append(("orbit", i, radius_m, velocity_m_s, yaw_behaviour, tuple(center_m), alt_m))
+        return CommandResult.ACCEPTED
+
+    def change_speed(self, i, speed_type, speed_m_s):
+        self.calls.append(("change_speed", i, speed_type, speed_m_s))
+        return CommandResult.ACCEPTED
 
     def estimate(self, i):
         return VehicleEstimate(t_s=0.0, position_m=self.pos[i].copy(), velocity_m_s=self.vel[i].copy(),
@@ -388,7 +409,8 @@ def test_request_message_and_capabilities():
     assert len(av) == 2
     for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
                 M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
-                M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+                M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT):
         assert av[0].capabilities & bit
     assert av[0].flight_sw_version >> 24 == 1
     assert acks(peer, M.MAV_CMD_REQUEST_MESSAGE) == [(0, 0), (0, 0), (CommandResult.DENIED, 0)]

@@ -28,8 +28,9 @@ from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.autopilot.failure_injection import FailureInjector
 from sim.mavlink.commands import Ack, CommandBank, CommandService
+from sim.mavlink import guided_commands
 from sim.mavlink.gripper import GripperAck, PayloadGripper
-from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
+from sim.mavlink.offboard import decode_attitude_target, decode_global_int, decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
 from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ESTIMATE_STREAMS, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY,
@@ -187,6 +188,7 @@ class VehicleEndpoint:
         self.max_rx_bytes = int(max_rx_bytes_per_update)
         self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
+        guided_commands.register(self.commands, bank, home)
         self.params = ParamService(bank.params[self.index])
         self.grip = PayloadGripper(None if gripper is None else (lambda release: gripper(self.index, release)),
                                    bank.params[self.index].get("PD_GRIPPER_TO"))
@@ -438,6 +440,33 @@ class VehicleEndpoint:
         sp, reason = decode_local_ned_fields(frame, v[_SP_MASK], v[_SP_LIN], v[_SP_YAW], v[_SP_YAW_RATE], heading)
         self._apply_setpoint(sp, reason)
 
+    def _on_attitude_target(self, link, msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        sp, reason = decode_attitude_target(msg.type_mask, msg.q, msg.thrust,
+                                            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate))
+        if sp is None:
+            self._reject(reason)
+            return
+        if int(self.bank.set_offboard_attitude(self.index, sp, self._t_s)) != MavResult.ACCEPTED:
+            self._reject("autopilot refused")
+            return
+        self.stats.setpoints_accepted += 1
+
+    def _on_setpoint_global(self, link, msg):
+        if not self._for_me(msg) or not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        self._apply_setpoint(*decode_global_int(msg, self.home))
+
+    def _on_manual_control(self, link, msg):
+        if msg.target not in (0, self.sysid):
+            self.stats.ignored_other_target += 1
+            return
+        if not self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
+            return
+        if int(self.bank.set_manual_control(self.index, msg.x, msg.y, msg.z, msg.r, self._t_s)) != MavResult.ACCEPTED:
+            self._reject("manual control refused")
+
     def _apply_setpoint(self, sp, reason: str) -> None:
         if sp is None:
             self._reject(reason)
@@ -513,6 +542,7 @@ class VehicleEndpoint:
     _HANDLERS = {
         "COMMAND_LONG": _on_command_long, "COMMAND_INT": _on_command_int, "SET_MODE": _on_set_mode,
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
+        "SET_ATTITUDE_TARGET": _on_attitude_target, "MANUAL_CONTROL": _on_manual_control, "SET_POSITION_TARGET_GLOBAL_INT": _on_setpoint_global,
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
         "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
         "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,
