@@ -18,6 +18,9 @@ Vec2 = tuple[float, float]
 
 MIN_START_SEPARATION_M = 0.5     # robot centres closer than this at start overlap (650 mm class airframes)
 RATE_RATIO_TOL = 1e-9
+MAX_COORD_M = 100_000.0          # positions within 100 km of home (MAVLink float32 local positions keep ~1 cm)
+MIN_HOME_ALT_M, MAX_HOME_ALT_M = -500.0, 9000.0     # AMSL: the Dead Sea shore .. above Everest
+MAX_EPOCH_UNIX_S = 4_102_444_800.0                 # 2100-01-01: GNSS time fits SYSTEM_TIME comfortably
 
 
 class _Strict(BaseModel):
@@ -330,6 +333,7 @@ class Mission(_Strict):
                 if (g.platform is None) == (g.altitude_m is None):
                     problems.append(f"goals[{k}]: give exactly one of platform or altitude_m")
         problems += self._rate_problems() + self._start_problems()
+        problems += self._robot_name_problems() + self._time_problems() + self._range_problems()
         lo, hi = self.sensors.lidar_fov_deg
         if not -90.0 <= lo < hi <= 90.0:
             problems.append(f"sensors.lidar_fov_deg: must be [from, to] with -90 <= from < to <= 90, got {[lo, hi]}")
@@ -393,6 +397,82 @@ class Mission(_Strict):
                            f"its {r.cable_length_m} m cable (it would start stretched)")
                 if len(out) >= 10:
                     break
+        return out
+
+    def _robot_name_problems(self) -> list[str]:
+        """Airframes that exist in the catalogue (mission.airframes) and link URLs that parse
+        (protocol.link_url), each named by the field that set it."""
+        from mission.airframes import airframe_names, airframe_problem
+        from protocol.link_url import parse_link_url
+
+        known = airframe_names()
+        out = []
+        entries = [("robots.defaults", self.robots.defaults)]
+        entries += [(f"robots.list[{k}]", r) for k, r in enumerate(self.robots.items or [])]
+        for where, r in entries:
+            everything = where == "robots.defaults"          # list entries: only what they set
+            if everything or "airframe" in r.model_fields_set:
+                why = airframe_problem(r.airframe, known)
+                if why:
+                    out.append(f"{where}.airframe: {why}")
+            if everything or "link" in r.model_fields_set:
+                try:
+                    parse_link_url(r.link)
+                except ValueError as err:
+                    out.append(f"{where}.link: {err}")
+            if len(out) >= 10:
+                break
+        return out
+
+    def _time_problems(self) -> list[str]:
+        """Things scheduled after the mission ends never happen: refuse them."""
+        out = []
+        start = self.controller.transport_start_s
+        if self.goals and start >= self.duration_s:
+            out.append(f"controller.transport_start_s: the goals start after the mission ends "
+                       f"(duration_s {self.duration_s:g}), got {start:g}")
+        for k, g in enumerate(self.world.wind.gusts):
+            if g.t_s >= self.duration_s:
+                out.append(f"world.wind.gusts[{k}].t_s: must be < duration_s ({self.duration_s:g}), got {g.t_s:g}")
+        return out
+
+    def _range_problems(self) -> list[str]:
+        """Angles and physical constants inside what the world and MAVLink can represent."""
+        out = []
+
+        def need(ok: bool, field: str, rule: str, value) -> None:
+            if not ok:
+                out.append(f"{field}: must be {rule}, got {value}")
+
+        need(-360.0 <= self.world.wind.direction_deg <= 360.0, "world.wind.direction_deg",
+             "within [-360, 360] degrees", self.world.wind.direction_deg)
+        need(MIN_HOME_ALT_M <= self.home.alt_m <= MAX_HOME_ALT_M, "home.alt_m",
+             f"within [{MIN_HOME_ALT_M:g}, {MAX_HOME_ALT_M:g}] m AMSL", self.home.alt_m)
+        need(0.0 <= self.controller.epoch_unix_s <= MAX_EPOCH_UNIX_S, "controller.epoch_unix_s",
+             f"within [0, {MAX_EPOCH_UNIX_S:g}] (UNIX seconds up to 2100)", self.controller.epoch_unix_s)
+        need(self.sensors.camera_noise_bearing_deg <= 180.0, "sensors.camera_noise_bearing_deg",
+             "<= 180 degrees", self.sensors.camera_noise_bearing_deg)
+        for k, g in enumerate(self.world.wind.gusts):
+            need(max(abs(a) for a in g.amplitude_m_s) <= 60.0, f"world.wind.gusts[{k}].amplitude_m_s",
+                 "within +-60 m/s per axis", list(g.amplitude_m_s))
+        size = self.payload.size_m
+        need(min(size) > 0 and max(size) <= 100.0, "payload.size_m", "> 0 and <= 100 m per side", list(size))
+        need(self.payload.radius_m <= 50.0, "payload.radius_m", "<= 50 m", self.payload.radius_m)
+        need(self.payload.start_m[2] >= 0.0, "payload.start_m", "on or above the ground (z >= 0)",
+             list(self.payload.start_m))
+        places = [("payload.start_m", self.payload.start_m)]
+        places += [(f"goals[{k}].position_m", g.position_m) for k, g in enumerate(self.goals) if isinstance(g, GotoGoal)]
+        places += [(f"world.platforms[{k}].center_xy_m", p.center_xy_m) for k, p in enumerate(self.world.platforms)]
+        places += [(f"robots.list[{k}].start_m", r.start_m) for k, r in enumerate(self.robots.items or [])
+                   if r.start_m is not None]
+        if self.robots.defaults.start_m is not None:
+            places.append(("robots.defaults.start_m", self.robots.defaults.start_m))
+        for field, v in places:
+            need(max(abs(c) for c in v) <= MAX_COORD_M, field, f"within +-{MAX_COORD_M:g} m of home", list(v))
+            if len(out) >= 20:
+                break
+        for k, p in enumerate(self.world.platforms):
+            need(max(p.size_m) <= 1000.0, f"world.platforms[{k}].size_m", "<= 1000 m per side", list(p.size_m))
         return out
 
     @property

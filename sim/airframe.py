@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mission.airframes import AIRFRAME_DIR
 from mission.loader import read_yaml
 
-URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
+URDF_DIR = AIRFRAME_DIR          # the one catalogue (mission.airframes checks names at load time)
 
 
 @dataclass(frozen=True)

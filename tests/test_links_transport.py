@@ -20,7 +20,7 @@ from tests.link_fakes import SYSID, FakePx4
 def test_open_link_urls():
     with pytest.raises(ValueError, match="transport"):
         open_link("memory://", 1)
-    with pytest.raises(ValueError, match="unknown link URL"):
+    with pytest.raises(ValueError, match="unknown scheme"):
         open_link("tcp://127.0.0.1:5760", 1)
     with pytest.raises(ValueError, match="serial"):
         open_link("serial:///dev/ttyUSB0", 1)

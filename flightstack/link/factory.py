@@ -10,8 +10,7 @@
 from __future__ import annotations
 
 from typing import Optional
-from urllib.parse import urlsplit
-
+from protocol.link_url import parse_link_url
 from protocol.transport import ByteTransport
 
 from .base import AutopilotLink
@@ -19,23 +18,19 @@ from .transport import SerialTransport, UdpListenTransport, UdpSendTransport
 
 
 def _host_port(url: str) -> tuple[str, int]:
-    parts = urlsplit(url)
-    if parts.port is None:
-        raise ValueError("link URL %r needs host:port" % url)
-    return parts.hostname or "0.0.0.0", int(parts.port)
+    u = parse_link_url(url, ephemeral_ok=True)
+    return u.host or "0.0.0.0", int(u.port)
 
 
 def _serial(url: str) -> tuple[str, int]:
-    rest = url[len("serial://"):]
-    device, sep, baud = rest.rpartition(":")
-    if not sep or not baud.isdigit():
-        raise ValueError("serial link URL %r must be serial:///dev/DEVICE:BAUD" % url)
-    return device, int(baud)
+    u = parse_link_url(url)
+    return u.device, int(u.baud)
 
 
 def open_link(url: str, sysid: int, *, transport: Optional[ByteTransport] = None, **kwargs) -> AutopilotLink:
     """Open robot `sysid`'s link to its autopilot. Extra keyword arguments go to the link class
     (PymavlinkLink: signing_key, command_timeout_s, rates_hz, ...; MavsdkLink: connect_timeout_s, ...)."""
+    parse_link_url(url, ephemeral_ok=True)       # every URL checked the same way (missions, --connect, here)
     if url.startswith("mavsdk+"):
         if transport is not None:
             raise ValueError("transport= is only for memory:// links; MAVSDK does its own I/O")

@@ -94,6 +94,8 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
     if "base_mission" in d:
         base = d["base_mission"]
     elif "base_mission_file" in d:
+        if not isinstance(d["base_mission_file"], str) or not d["base_mission_file"] or "\x00" in d["base_mission_file"]:
+            raise GridError(f"{source}: base_mission_file must be a file name, got {d['base_mission_file']!r}")
         mp = Path(d["base_mission_file"])
         if not mp.is_absolute() and base_dir is not None:
             mp = base_dir / mp
@@ -106,34 +108,120 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         parse_mission(base, f"{source}:base_mission")
     except MissionError as err:
         raise GridError(f"{source}: base_mission is not a valid mission:\n{err}") from None
-    methods = list(d.get("methods", METHODS))
+    methods = d.get("methods", list(METHODS))
+    if not isinstance(methods, list) or not methods:
+        raise GridError(f"{source}: methods must be a non-empty list of {list(METHODS)}")
     for m in methods:
         if m not in METHODS:
             raise GridError(f"{source}: unknown method {m!r} (have {list(METHODS)})")
+    raw_factors = d.get("factors") or {}
+    if not isinstance(raw_factors, dict):
+        raise GridError(f"{source}: factors must be a mapping of factor name -> levels")
     factors: dict[str, list[dict]] = {}
-    for fname, fd in (d.get("factors") or {}).items():
+    for fname, fd in raw_factors.items():
+        _check_name(fname, f"{source}: factors.{fname}")
         levels = fd.get("levels") if isinstance(fd, dict) else fd
         if not isinstance(levels, list) or not levels:
             raise GridError(f"{source}: factors.{fname} needs a non-empty list of levels")
         out = []
         for j, lv in enumerate(levels):
+            where = f"{source}: factors.{fname}.levels[{j}]"
             if not isinstance(lv, dict) or "label" not in lv:
-                raise GridError(f"{source}: factors.{fname}.levels[{j}] must be a mapping with a label")
+                raise GridError(f"{where} must be a mapping with a label")
             bad = set(lv) - KNOBS
             if bad:
-                raise GridError(f"{source}: factors.{fname}.levels[{j}]: unknown knobs {sorted(bad)}")
-            out.append(dict(lv, label=str(lv["label"])))
+                raise GridError(f"{where}: unknown knobs {sorted(bad)}")
+            _check_name(lv["label"], f"{where}.label")
+            lv = dict(lv, label=str(lv["label"]))
+            _check_level(base, lv, where)
+            out.append(lv)
+        labels = [lv["label"] for lv in out]
+        if len(set(labels)) != len(labels):
+            raise GridError(f"{source}: factors.{fname}: duplicate level labels {labels}")
         factors[str(fname)] = out
     if not factors:
         raise GridError(f"{source}: no factors")
-    repeats = int(d.get("repeats", 10))
-    if repeats < 1:
-        raise GridError(f"{source}: repeats must be >= 1")
-    return Grid(name=str(d.get("name", Path(source).stem)), base_mission=base, methods=methods,
-                factors=factors, repeats=repeats,
-                duration_s=None if d.get("duration_s") is None else float(d["duration_s"]),
-                seed=int(d.get("seed", 0)), paper_ratio=dict(d.get("paper_ratio") or {}),
-                kind=str(d.get("kind", "benchmark")), source=source)
+    repeats = _number(d, "repeats", 10, source, integer=True, lo=1, hi=100_000)
+    seed = _number(d, "seed", 0, source, integer=True, lo=0, hi=2**63 - 1)
+    duration = None if d.get("duration_s") is None else _number(d, "duration_s", None, source, lo=1e-3, hi=36000)
+    paper_ratio = d.get("paper_ratio") or {}
+    if not isinstance(paper_ratio, dict) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1e6 for v in paper_ratio.values()):
+        raise GridError(f"{source}: paper_ratio must map names to numbers >= 0, got {paper_ratio!r}")
+    kind = d.get("kind", "benchmark")
+    if kind not in ("benchmark", "faults"):
+        raise GridError(f"{source}: kind must be 'benchmark' or 'faults', got {kind!r}")
+    name = d.get("name", Path(source).stem)
+    _check_name(name, f"{source}: name")
+    return Grid(name=str(name), base_mission=base, methods=list(methods), factors=factors, repeats=repeats,
+                duration_s=duration, seed=seed, paper_ratio=dict(paper_ratio), kind=kind, source=source)
+
+
+MAX_NAME_CHARS = 40
+
+
+def _check_name(value, where: str) -> None:
+    """Grid, factor and level names go into mission names and run folder names: plain text."""
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise GridError(f"{where}: must be a short text, got {type(value).__name__}")
+    text = str(value)
+    if not 1 <= len(text) <= MAX_NAME_CHARS or text != text.strip() or text.startswith("."):
+        raise GridError(f"{where}: must be 1..{MAX_NAME_CHARS} characters, no leading '.' or spaces, got {text!r}")
+    if any(c in "/\\" or ord(c) < 32 or ord(c) == 127 for c in text):
+        raise GridError(f"{where}: must not contain path separators or control characters, got {text!r}")
+
+
+def _number(d: dict, key: str, default, source: str, *, integer: bool = False, lo: float, hi: float):
+    v = d.get(key, default)
+    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+    if isinstance(v, bool) or not ok or not lo <= v <= hi:
+        kind = "a whole number" if integer else "a number"
+        raise GridError(f"{source}: {key} must be {kind} in [{lo:g}, {hi:g}], got {v!r}")
+    return int(v) if integer else float(v)
+
+
+def _pair(lv: dict, knob: str, where: str, lo: float, hi: float) -> None:
+    v = lv[knob]
+    if (not isinstance(v, list) or len(v) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)
+            or not lo <= v[0] <= v[1] <= hi):
+        raise GridError(f"{where}.{knob}: must be [low, high] with {lo:g} <= low <= high <= {hi:g}, got {v!r}")
+
+
+def _check_level(base: dict, lv: dict, where: str) -> None:
+    """Each knob's shape and range, then the mission the level builds (seed 0) must validate."""
+    for knob, lo, hi in (("payload_mass_kg", 1e-3, 5000), ("cable_uncertainty_m", 0, 50),
+                         ("cable_uncertainty_frac", 0, 0.95), ("perception_range_m", 1e-3, 1000)):
+        if knob in lv:
+            v = lv[knob]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+                raise GridError(f"{where}.{knob}: must be a number in [{lo:g}, {hi:g}], got {v!r}")
+    if "payload_mass_scale" in lv:
+        _pair(lv, "payload_mass_scale", where, 1e-3, 100)
+    if "capability_n" in lv:
+        _pair(lv, "capability_n", where, 0, 1e4)
+    if "set" in lv and (not isinstance(lv["set"], dict) or not all(
+            isinstance(k, str) and k and all(p.isidentifier() for p in k.split(".")) for k in lv["set"])):
+        raise GridError(f"{where}.set: must map dotted mission fields (e.g. controller.max_speed_m_s) to values")
+    if "events" in lv and not (isinstance(lv["events"], list) and all(isinstance(e, dict) for e in lv["events"])):
+        raise GridError(f"{where}.events: must be a list of event mappings")
+    if "random_fault" in lv:
+        rf = lv["random_fault"]
+        if not isinstance(rf, dict) or set(rf) - {"type", "t_s", "duration_s", "motor"} or \
+                rf.get("type") not in ("motor_failure", "link_loss", "perception_dropout", "release"):
+            raise GridError(f"{where}.random_fault: must be {{type: motor_failure|link_loss|perception_dropout|"
+                            f"release, t_s: [lo, hi], duration_s, motor}}, got {rf!r}")
+        if "t_s" in rf:
+            _pair(rf, "t_s", f"{where}.random_fault", 0, 36000)
+        for k, lo, hi in (("duration_s", 1e-3, 36000), ("motor", 1, 4)):
+            if k in rf and (isinstance(rf[k], bool) or not isinstance(rf[k], (int, float)) or not lo <= rf[k] <= hi):
+                raise GridError(f"{where}.random_fault.{k}: must be a number in [{lo:g}, {hi:g}], got {rf[k]!r}")
+    try:
+        built = apply_level(base, lv, 0)
+        parse_mission(built, where)
+    except MissionError as err:
+        raise GridError(f"{where}: the mission it builds is not valid:\n{err}") from None
+    except (TypeError, AttributeError, KeyError, ValueError) as err:   # a `set` path through a non-mapping
+        raise GridError(f"{where}: cannot apply this level to the base mission ({err})") from None
 
 
 # ---------------------------------------------------------------- level -> mission overrides

@@ -1,0 +1,207 @@
+"""Bad input of every kind gets one clear line and exit 2 (issue 17): mission fields checked at
+load time (airframes, link URLs, times, ranges), campaign grids, link URLs, and every command's
+options; run folders never left half-written."""
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+import yaml
+
+from mission import MISSION_DIR
+from mission.loader import MissionError, parse_mission
+from protocol.link_url import parse_link_url
+
+BASE = yaml.safe_load((MISSION_DIR / "carry_short.yaml").read_text())
+
+
+def _refused(d: dict) -> list[str]:
+    with pytest.raises(MissionError) as exc:
+        parse_mission(d)
+    return str(exc.value).splitlines()
+
+
+def _with(**edits) -> dict:
+    d = copy.deepcopy(BASE)
+    for path, value in edits.items():
+        node = d
+        *head, last = path.split("__")
+        for part in head:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return d
+
+
+# --- link URLs ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("url, fields", [
+    ("memory://", ("memory", None, None)),
+    ("udpin://0.0.0.0:14540", ("udpin", "0.0.0.0", 14540)),
+    ("udp://:14550", ("udp", "", 14550)),
+    ("udpout://vehicle-3.local:14557", ("udpout", "vehicle-3.local", 14557)),
+    ("udpout://[::1]:14540", ("udpout", "::1", 14540)),
+    ("serial:///dev/ttyUSB0:57600", ("serial", None, None)),
+    ("mavsdk+udpin://0.0.0.0:14540", ("udpin", "0.0.0.0", 14540)),
+    ("mavsdk+tcpout://10.0.0.2:5760", ("tcpout", "10.0.0.2", 5760)),
+])
+def test_good_link_urls_parse(url, fields):
+    u = parse_link_url(url)
+    assert (u.scheme, u.host, u.port) == fields
+    assert u.mavsdk == url.startswith("mavsdk+")
+
+
+@pytest.mark.parametrize("url, words", [
+    ("tcp://127.0.0.1:5760", "unknown scheme 'tcp'"),
+    ("http://x:1", "unknown scheme 'http'"),
+    ("localhost:14540", "unknown scheme"),
+    ("udpin://127.0.0.1", "needs host:port"),
+    ("udpin://127.0.0.1:0", "port must be 1..65535, got 0"),
+    ("udpin://127.0.0.1:65536", "port must be 1..65535, got 65536"),
+    ("udpin://127.0.0.1:99999999999999999999", "port must be 1..65535"),
+    ("udpin://127.0.0.1:-5", "port must be a number"),
+    ("udpin://127.0.0.1:14x", "port must be a number"),
+    ("udpin://256.1.1.1:14540", "'256.1.1.1' is not an IPv4 address"),
+    ("udpout://bad_host!:14540", "is not a valid host name"),
+    ("udpout://-a.b:14540", "is not a valid host name"),
+    ("udpout://[zz::1]:14540", "is not an IPv6 address"),
+    ("udpout://:14540", "udpout:// needs the remote host"),
+    ("udpin://h:1/extra", "nothing may follow"),
+    ("udpin://user@h:1", "expected host:port"),
+    ("serial:///dev/ttyUSB0", "must be serial:///dev/DEVICE:BAUD"),
+    ("serial:///dev/ttyUSB0:0", "baud rate must be a whole number 300..12000000, got '0'"),
+    ("serial:///dev/ttyUSB0:fast", "baud rate"),
+    ("serial://ttyUSB0:57600", "not a serial device path"),
+    ("serial:///dev/../etc/passwd:57600", "not a serial device path"),
+    ("memory://../x", "memory:// name"),
+    ("mavsdk+memory://", "unknown scheme 'memory'"),
+    ("udpin://127.0.0.1:14540 ", "no spaces or control characters"),
+    ("udpin://\x00:1", "no spaces or control characters"),
+    ("udpin://" + "a" * 600 + ":1", "link URL of 610 characters (at most 512)"),
+])
+def test_bad_link_urls_are_refused_in_one_line(url, words):
+    with pytest.raises(ValueError) as exc:
+        parse_link_url(url)
+    msg = str(exc.value)
+    assert words in msg and "\n" not in msg, msg
+
+
+def test_open_link_uses_the_same_checks():
+    from flightstack.link import open_link
+    with pytest.raises(ValueError, match="port must be 0..65535, got 70000"):
+        open_link("udpin://127.0.0.1:70000", 1)
+    with pytest.raises(ValueError, match="not an IPv4 address"):
+        open_link("udpout://1.2.3.999:14540", 1)
+
+
+# --- mission fields checked at load time --------------------------------------------------------
+
+@pytest.mark.parametrize("edits, line", [
+    ({"robots__defaults__airframe": "hexacopter"},
+     "robots.defaults.airframe: no airframe named 'hexacopter' (have ['quadrotor']"),
+    ({"robots__defaults__airframe": "../urdf/quadrotor"}, "robots.defaults.airframe: must be a plain name"),
+    ({"robots__defaults__link": "udpin://127.0.0.1:70000"}, "robots.defaults.link: link URL"),
+    ({"robots__defaults__link": "carrier-pigeon://coop"}, "robots.defaults.link: link URL 'carrier-pigeon://coop': unknown scheme"),
+    ({"controller__transport_start_s": 50.0},
+     "controller.transport_start_s: the goals start after the mission ends (duration_s 50), got 50"),
+    ({"world__wind__gusts": [{"t_s": 60.0, "duration_s": 2.0}]}, "world.wind.gusts[0].t_s: must be < duration_s (50), got 60"),
+    ({"world__wind__gusts": [{"t_s": 5.0, "duration_s": 2.0, "amplitude_m_s": [500.0, 0, 0]}]},
+     "world.wind.gusts[0].amplitude_m_s: must be within +-60 m/s per axis"),
+    ({"world__wind__direction_deg": 7200.0}, "world.wind.direction_deg: must be within [-360, 360] degrees, got 7200"),
+    ({"home__alt_m": 1e9}, "home.alt_m: must be within [-500, 9000] m AMSL"),
+    ({"controller__epoch_unix_s": -1.0}, "controller.epoch_unix_s: must be within [0, 4.10244e+09]"),
+    ({"sensors__camera_noise_bearing_deg": 720.0}, "sensors.camera_noise_bearing_deg: must be <= 180 degrees"),
+    ({"payload__size_m": [0.3, -0.3, 0.2]}, "payload.size_m: must be > 0 and <= 100 m per side"),
+    ({"payload__start_m": [0.0, 0.0, -1.0]}, "payload.start_m: must be on or above the ground"),
+    ({"goals": [{"type": "goto", "position_m": [1e300, 0.0, 2.0]}]}, "goals[0].position_m: must be within +-100000 m of home"),
+    ({"events": [{"type": "release", "robot": 1, "t_s": 1e9}]}, "events[0].t_s: must be < duration_s (50.0), got 1000000000.0"),
+])
+def test_meaningless_missions_are_refused_naming_field_and_value(edits, line):
+    lines = _refused(_with(**edits))
+    assert any(line in x for x in lines), lines
+
+
+def test_list_entries_are_named_by_their_own_field():
+    d = copy.deepcopy(BASE)
+    n = parse_mission(d).robot_count
+    d["robots"] = dict(d["robots"], list=[{} for _ in range(n)])
+    d["robots"].pop("count", None)
+    d["robots"]["list"][1] = {"airframe": "nope", "link": "udpout://h:0"}
+    lines = _refused(d)
+    assert "robots.list[1].airframe: no airframe named 'nope'" in lines[0], lines
+    assert lines[1].startswith("robots.list[1].link: link URL 'udpout://h:0': port must be 1..65535"), lines
+
+
+def test_a_new_airframe_file_pair_is_accepted(tmp_path, monkeypatch):
+    from mission import airframes
+    (tmp_path / "quadrotor.yaml").write_text("x: 1\n")
+    (tmp_path / "quadrotor.urdf").write_text("<robot/>\n")
+    (tmp_path / "hexa.yaml").write_text("x: 1\n")          # numbers without a body: not an airframe
+    monkeypatch.setattr(airframes, "AIRFRAME_DIR", tmp_path)
+    assert airframes.airframe_names() == ["quadrotor"]
+    (tmp_path / "hexa.urdf").write_text("<robot/>\n")
+    assert airframes.airframe_names() == ["hexa", "quadrotor"]
+    assert parse_mission(_with(robots__defaults__airframe="hexa")).robot(1).airframe == "hexa"
+
+
+def test_shipped_missions_pass_the_new_checks():
+    for f in sorted(MISSION_DIR.glob("*.yaml")):
+        from mission.loader import load_mission
+        m = load_mission(f)
+        assert m.controller.transport_start_s < m.duration_s and math.isfinite(m.home.alt_m)
+
+
+# --- campaign grids -----------------------------------------------------------------------------
+
+def _grid(**over) -> dict:
+    g = {"name": "g", "base_mission": copy.deepcopy(BASE), "repeats": 1,
+         "factors": {"load": {"levels": [{"label": "3kg", "payload_mass_kg": 3.0}]}}}
+    g.update(over)
+    return g
+
+
+@pytest.mark.parametrize("over, words", [
+    ({"repeats": "ten"}, "repeats must be a whole number in [1, 100000], got 'ten'"),
+    ({"repeats": 0}, "repeats must be a whole number"),
+    ({"seed": 1.5}, "seed must be a whole number"),
+    ({"duration_s": -3}, "duration_s must be a number"),
+    ({"methods": "dissipative"}, "methods must be a non-empty list"),
+    ({"methods": ["dissipative", "magic"]}, "unknown method 'magic'"),
+    ({"kind": "x"}, "kind must be 'benchmark' or 'faults'"),
+    ({"name": "../up"}, "name: must be 1..40 characters, no leading '.'"),
+    ({"name": "a/b"}, "name: must not contain path separators"),
+    ({"paper_ratio": {"cable": "big"}}, "paper_ratio must map names to numbers"),
+    ({"factors": [1, 2]}, "factors must be a mapping"),
+    ({"factors": {"f": {"levels": [{"label": "a/b", "payload_mass_kg": 3}]}}}, "factors.f.levels[0].label: must not contain"),
+    ({"factors": {"f": {"levels": [{"label": "x", "payload_mass_kg": "heavy"}]}}},
+     "factors.f.levels[0].payload_mass_kg: must be a number in [0.001, 5000], got 'heavy'"),
+    ({"factors": {"f": {"levels": [{"label": "x", "capability_n": [19, 11]}]}}},
+     "factors.f.levels[0].capability_n: must be [low, high] with 0 <= low <= high"),
+    ({"factors": {"f": {"levels": [{"label": "x", "cable_uncertainty_m": math.nan}]}}}, "cable_uncertainty_m: must be a number"),
+    ({"factors": {"f": {"levels": [{"label": "x", "random_fault": {"type": "meteor"}}]}}}, "random_fault: must be"),
+    ({"factors": {"f": {"levels": [{"label": "x", "random_fault": {"type": "link_loss", "t_s": [5]}}]}}},
+     "random_fault.t_s: must be [low, high]"),
+    ({"factors": {"f": {"levels": [{"label": "x", "set": {"controller.max_speed_m_s": -1}}]}}},
+     "controller.max_speed_m_s: must be > 0"),
+    ({"factors": {"f": {"levels": [{"label": "x", "set": {"name.deeper": 1}}]}}}, "cannot apply this level"),
+    ({"factors": {"f": {"levels": [{"label": "x", "events": [{"type": "release", "robot": 9, "t_s": 1}]}]}}},
+     "events[0].robot: there are 3 robots, got 9"),
+    ({"factors": {"f": {"levels": [{"label": "x"}, {"label": "x"}]}}}, "duplicate level labels"),
+    ({"base_mission": None, "base_mission_file": 7}, "base_mission_file must be a file name"),
+])
+def test_bad_grids_are_refused_naming_the_knob(over, words):
+    from swarmlift.campaign.grid import GridError, parse_grid
+    g = _grid(**over)
+    if g.get("base_mission") is None:
+        g.pop("base_mission")
+    with pytest.raises(GridError) as exc:
+        parse_grid(g, "g.yaml")
+    assert words in str(exc.value), str(exc.value)
+
+
+def test_grid_naming_a_missing_mission_file(tmp_path):
+    from swarmlift.campaign.grid import GridError, load_grid
+    p = tmp_path / "g.yaml"
+    p.write_text("name: g\nbase_mission_file: nowhere.yaml\nfactors: {f: {levels: [{label: a}]}}\n")
+    with pytest.raises(GridError, match=r"base_mission_file .*nowhere\.yaml does not exist"):
+        load_grid(p)
