@@ -34,6 +34,9 @@ _SIG_LEN = M.MAVLINK_SIGNATURE_BLOCK_LEN  # link id (1) + timestamp (6) + signat
 _TS = struct.Struct("<IH")
 
 
+KEY_FILE_MAX_BYTES = 4096     # 64 hex digits with comments/whitespace fit many times over
+
+
 def parse_key(text: str, source: str = "signing key") -> bytes:
     """32 bytes from 64 hex digits (whitespace ignored). Errors name `source` and the length,
     never the text."""
@@ -54,9 +57,13 @@ def load_key(path: Optional[str] = None, *, environ: Optional[Mapping[str, str]]
     errors say where it came from and what is wrong with its length or format only."""
     if path is not None:
         try:
-            raw = Path(path).read_bytes()
-        except OSError as err:
-            raise ValueError(f"signing key file {path}: {err.strerror or err}") from None
+            with open(path, "rb") as f:             # bounded: a key file is tiny (never /dev/zero)
+                raw = f.read(KEY_FILE_MAX_BYTES + 1)
+        except (OSError, ValueError) as err:        # ValueError: a NUL in the path
+            raise ValueError(f"signing key file {path!r}: {getattr(err, 'strerror', None) or err}") from None
+        if len(raw) > KEY_FILE_MAX_BYTES:
+            raise ValueError(f"signing key file {path}: more than {KEY_FILE_MAX_BYTES} bytes, "
+                             f"neither 32 raw bytes nor 64 hex digits")
         if len(raw) == KEY_BYTES:
             return raw
         try:

@@ -28,12 +28,22 @@ def add_arguments(p) -> None:
     p.add_argument("--status-every", type=float, default=2.0, help="seconds between status lines (0: off)")
 
 
-def _sensor_socket(url: str):
-    parts = urlsplit(url)
-    if parts.scheme not in ("udpin", "udp") or parts.port is None:
+def _sensor_address(url: str) -> tuple[str, int]:
+    """--sensors udpin://host:port -> the address to bind (checked like a link URL)."""
+    from protocol.link_url import parse_link_url
+    try:
+        u = parse_link_url(url)
+    except ValueError as err:
+        raise ValueError(f"--sensors: {err}") from None
+    if u.mavsdk or u.scheme not in ("udpin", "udp"):
         raise ValueError(f"--sensors must be udpin://host:port, got {url!r}")
+    return u.host or "0.0.0.0", int(u.port)
+
+
+def _sensor_socket(url: str):
+    host, port = _sensor_address(url)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind((parts.hostname or "0.0.0.0", parts.port))
+    s.bind((host, port))
     s.setblocking(False)
     return s
 
@@ -67,6 +77,16 @@ def run(args) -> int:
         return 2
     connect = args.connect or f"udpin://127.0.0.1:{14540 + k - 1}"
     sensors = args.sensors or f"udpin://127.0.0.1:{15540 + k - 1}"
+    from protocol.link_url import parse_link_url
+    from swarmlift import options
+    try:
+        parse_link_url(connect)
+        _sensor_address(sensors)
+        options.number(args.duration, "--duration", gt=0)
+        options.number(args.status_every, "--status-every", ge=0)
+    except ValueError as err:
+        print(f"swarmlift agent: {'--connect: ' if str(err).startswith('link URL') else ''}{err}", file=sys.stderr)
+        return 2
     from flightstack.agent import Agent
     from flightstack.link import open_link
     from protocol.signing import exposure_warning, load_key

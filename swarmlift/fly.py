@@ -11,6 +11,7 @@ seed gives one flight.
 """
 from __future__ import annotations
 
+import glob
 import math
 import os
 import shutil
@@ -103,8 +104,17 @@ class _Outputs:
             raise FileExistsError(f"{self.final}: output directory exists and is not empty")
         self.final.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = self.final.parent / f".{self.final.name}.partial-{os.getpid()}"
+        self._sweep_stale()
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.tmp.mkdir()
+
+    def _sweep_stale(self) -> None:
+        """Remove this folder's partial siblings left by processes that no longer run (killed
+        with SIGKILL or by a power cut: nothing inside them could be completed)."""
+        for p in self.final.parent.glob(f".{glob.escape(self.final.name)}.partial-*"):
+            pid = p.name.rsplit("-", 1)[-1]
+            if pid.isdigit() and int(pid) != os.getpid() and not _process_alive(int(pid)):
+                shutil.rmtree(p, ignore_errors=True)
 
     def commit(self) -> Path:
         if self.final.exists():
@@ -114,6 +124,16 @@ class _Outputs:
 
     def abandon(self) -> None:
         shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True          # exists (another user's), or cannot tell: keep its folder
+    return True
 
 
 def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, *,

@@ -53,8 +53,13 @@ def run(args) -> int:
         for line in str(err).splitlines():
             print(f"  {line}", file=sys.stderr)
         return 2
-    if args.duration is not None and not args.duration > 0:
-        _err(f"--duration: must be > 0, got {args.duration}")
+    from swarmlift import options
+    try:
+        options.number(args.duration, "--duration", gt=0, le=36000)
+        options.seed(args.seed)
+        out = options.out_dir(args.out) if args.out is not None else None
+    except options.OptionError as err:
+        _err(str(err))
         return 2
     if args.autopilot == "px4":
         from sim.px4.runtime import Px4NotFound, find_px4
@@ -63,8 +68,7 @@ def run(args) -> int:
         except Px4NotFound as err:
             _err(f"--autopilot px4: {err}")
             return 2
-        _sigterm_interrupts()
-    out = args.out
+    _sigterm_interrupts()
     if out is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out = Path("runs") / f"{mission.name}-{stamp}"
@@ -92,13 +96,15 @@ def run(args) -> int:
 
 
 def _sigterm_interrupts() -> None:
-    """SIGTERM ends the flight like Ctrl-C (outputs written, PX4 instances stopped and their
-    working directories removed); Python's default would exit without any cleanup."""
+    """SIGTERM and SIGHUP end the flight like Ctrl-C (outputs written, no partial folder left,
+    PX4 instances stopped and their working directories removed); Python's default would exit
+    without any cleanup."""
     import signal
 
     def stop(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
-    signal.signal(signal.SIGTERM, stop)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, stop)
 
 
 def _fmt(x, unit="", nd=2):

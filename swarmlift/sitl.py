@@ -92,6 +92,23 @@ def _parse_sources(items):
     return out
 
 
+PORT_SPAN = 4030             # the highest port of the plan is base + 4030 + (N - 1) (GCS side)
+
+
+def _check_options(args, n_robots: int) -> None:
+    """Every number and address before a socket is opened; OptionError names the option."""
+    from swarmlift import options
+    options.number(args.speed, "--speed", gt=0, le=1000)
+    options.port(args.base_port, "--base-port", span=PORT_SPAN + n_robots - 1)
+    options.port(args.gcs_port, "--gcs-port")
+    options.bind_address(args.bind)
+    options.seed(args.seed)
+    options.number(args.duration, "--duration", gt=0)
+    options.number(args.sensor_rate, "--sensor-rate", gt=0, le=500)
+    options.number(args.status_every, "--status-every", ge=0)
+    options.out_file(args.summary, "--summary")
+
+
 class SitlRunner:
     """A SimulatedSwarm on UDP (PX4 SITL ports) + the sensor sender, stepped and paced by
     `run_until`. Mission events apply on the world side; the stacks (other processes) are not
@@ -225,10 +242,9 @@ def run(args) -> int:
 
     try:
         mission = load_mission(args.mission)
+        _check_options(args, mission.robot_count)
         key = _load_key(args)
         sources = _parse_sources(args.command_source)
-        if not args.speed > 0:
-            raise ValueError("--speed must be > 0")
     except (MissionError, ValueError, OSError) as err:
         print(f"swarmlift sitl: {err}", file=sys.stderr)
         return 2

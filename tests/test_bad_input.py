@@ -205,3 +205,140 @@ def test_grid_naming_a_missing_mission_file(tmp_path):
     p.write_text("name: g\nbase_mission_file: nowhere.yaml\nfactors: {f: {levels: [{label: a}]}}\n")
     with pytest.raises(GridError, match=r"base_mission_file .*nowhere\.yaml does not exist"):
         load_grid(p)
+
+
+# --- every command: bad options and bad missions get exit 2 and one clear line -------------------
+import os  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from swarmlift.cli import main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+HOVER = str(MISSION_DIR / "hover_short.yaml")
+
+
+def _run_cli(argv, capsys) -> tuple[int, str]:
+    try:
+        rc = main(argv)
+    except SystemExit as e:            # argparse: unknown commands / options, wrong types
+        rc = e.code
+    err = capsys.readouterr().err
+    return rc, err
+
+
+@pytest.fixture
+def files(tmp_path, monkeypatch):
+    monkeypatch.delenv("SWARMLIFT_SIGNING_KEY", raising=False)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "long.key").write_text("ab" * 3000)
+    (tmp_path / "runs_dir").mkdir()
+    return tmp_path
+
+
+BAD_INVOCATIONS = [
+    (["frobnicate"], "invalid choice"),
+    (["fly", "--warp"], "unrecognized arguments"),
+    (["fly", "nope.yaml"], "no such mission file"),
+    (["fly", HOVER, "--seed", "x"], "invalid int value"),
+    (["fly", HOVER, "--seed", "-1"], "--seed: must be a whole number 0..2^63-1, got -1"),
+    (["fly", HOVER, "--duration", "nan"], "--duration: must be > 0 and <= 36000, got nan"),
+    (["fly", HOVER, "--duration", "inf"], "--duration: must be > 0"),
+    (["fly", HOVER, "--out", "a_file"], "--out a_file: exists and is not a directory"),
+    (["fly", HOVER, "--out", "a_file/sub"], "a_file is a file, not a directory"),
+    (["fly", HOVER, "--out", "bad\x00name"], "--out: must be a directory path"),
+    (["fly", HOVER, "--out", ""], "--out .: exists and is not an empty directory"),
+    (["sitl", HOVER, "--speed", "0"], "--speed: must be > 0 and <= 1000, got 0.0"),
+    (["sitl", HOVER, "--speed", "nan"], "--speed: must be > 0"),
+    (["sitl", HOVER, "--base-port", "0"], "--base-port: must be 1..61503 (its ports reach +4032), got 0"),
+    (["sitl", HOVER, "--base-port", "65000"], "--base-port: must be 1..61503"),
+    (["sitl", HOVER, "--gcs-port", "70000"], "--gcs-port: must be 1..65535, got 70000"),
+    (["sitl", HOVER, "--bind", "not-an-ip"], "--bind: must be an IPv4 address"),
+    (["sitl", HOVER, "--seed", "-3"], "--seed: must be a whole number"),
+    (["sitl", HOVER, "--duration", "-1"], "--duration: must be > 0, got -1.0"),
+    (["sitl", HOVER, "--sensor-rate", "1e9"], "--sensor-rate: must be > 0 and <= 500"),
+    (["sitl", HOVER, "--status-every", "-2"], "--status-every: must be >= 0"),
+    (["sitl", HOVER, "--summary", "nowhere/x.json"], "--summary nowhere/x.json: folder nowhere does not exist"),
+    (["sitl", HOVER, "--summary", "runs_dir"], "--summary runs_dir: is a directory"),
+    (["sitl", HOVER, "--signing-key", "zz"], "--signing-key: not hex digits"),
+    (["sitl", HOVER, "--signing-key", "ab" * 10], "--signing-key: 20 hex digits"),
+    (["sitl", HOVER, "--signing-key-file", "missing.key"], "signing key file 'missing.key': No such file"),
+    (["sitl", HOVER, "--signing-key-file", "runs_dir"], "signing key file 'runs_dir'"),
+    (["sitl", HOVER, "--signing-key-file", "long.key"], "more than 4096 bytes"),
+    (["sitl", HOVER, "--signing-key-file", "/dev/zero"], "more than 4096 bytes"),
+    (["sitl", HOVER, "--command-source", "foo"], "--command-source 'foo': expected SYS:COMP"),
+    (["sitl", HOVER, "--command-source", "300:1"], "system 1..255 (or k), component 0..255"),
+    (["sitl", HOVER, "--command-source", "k:191:2"], "expected SYS:COMP"),
+    (["agent", "--mission", HOVER, "--robot", "0"], "--robot must be 1..3, got 0"),
+    (["agent", "--mission", HOVER, "--robot", "two"], "invalid int value"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--connect", "tcp://127.0.0.1:5760"],
+     "--connect: link URL 'tcp://127.0.0.1:5760': unknown scheme 'tcp'"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--connect", "udpin://127.0.0.1:0"], "--connect: link URL"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--connect", "udpout://999.1.1.1:14540"], "not an IPv4 address"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--sensors", "udpout://h:1"], "--sensors must be udpin://host:port"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--sensors", "udpin://h:99999"], "--sensors: link URL"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--signing-key-file", "missing.key"], "signing key file"),
+    (["agent", "--mission", HOVER, "--robot", "1", "--duration", "nan"], "--duration: must be > 0"),
+    (["agent", "--mission", "nope.yaml", "--robot", "1"], "no such mission file"),
+    (["campaign", "--preset", "fig5_quick"], "invalid choice"),
+    (["campaign", "nope.yaml"], "no such grid file"),
+    (["campaign", str(MISSION_DIR / "campaigns" / "fig5_quick.yaml"), "--preset", "fig5"], "not both"),
+    (["campaign", "--preset", "fig5", "--repeats", "0"], "--repeats: must be 1..100000, got 0"),
+    (["campaign", "--preset", "fig5", "--workers", "-1"], "--workers: must be 0..1024"),
+    (["campaign", "--preset", "fig5", "--duration", "0"], "--duration: must be > 0"),
+    (["campaign", "--preset", "fig5", "--run-fn", "nomodule_xyz:f"], "--run-fn 'nomodule_xyz:f': cannot import"),
+    (["campaign", "--preset", "fig5", "--run-fn", "os:no_such_fn"], "--run-fn 'os:no_such_fn': os has no no_such_fn"),
+    (["campaign", "--preset", "fig5", "--run-fn", "justtext"], "--run-fn: must be 'module:function'"),
+    (["campaign", "--preset", "fig5", "--dask", "not an address"], "--dask: must be a scheduler address"),
+    (["campaign", "--preset", "fig5", "--out", "a_file"], "--out a_file: exists and is not a directory"),
+    (["campaign", "--preset", "fig5", "--out", "fresh", "--report-only"], "--report-only: no fresh/runs.csv"),
+    (["validate", "nope.yaml"], "no such mission file"),
+    (["inspect", "runs_dir"], "no telemetry.rrd in runs_dir"),
+]
+
+
+@pytest.mark.parametrize("argv, words", BAD_INVOCATIONS, ids=[" ".join(a)[:60] for a, _ in BAD_INVOCATIONS])
+def test_bad_invocations_exit_2_with_one_clear_line(argv, words, files, capsys):
+    rc, err = _run_cli(argv, capsys)
+    assert rc == 2, (rc, err)
+    assert words in err and "Traceback" not in err, err
+    if "invalid" not in words and "unrecognized" not in words:       # ours, not argparse's usage text
+        first = [x for x in err.splitlines() if x.strip()]
+        assert len(first) <= 2, err                                   # "cmd: file: invalid" + the problem
+    assert not list(files.glob(".*partial*")) and not (files / "fresh").exists()
+    assert sorted(p.name for p in files.iterdir()) == ["a_file", "long.key", "runs_dir"]   # nothing written
+
+
+def test_every_command_gives_the_same_answer_for_a_bad_mission(files, capsys):
+    """validate, fly, sitl, agent and a campaign grid built on the file refuse it with the same lines."""
+    d = copy.deepcopy(BASE)
+    d["robots"]["defaults"] = {"airframe": "hexacopter", "link": "udpin://127.0.0.1:70000"}
+    d["controller"]["transport_start_s"] = 80.0
+    bad = files / "bad.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    grid = files / "grid.yaml"
+    grid.write_text("name: g\nbase_mission_file: bad.yaml\nfactors: {f: {levels: [{label: a}]}}\n")
+    expected = ["robots.defaults.airframe: no airframe named 'hexacopter'",
+                "robots.defaults.link: link URL 'udpin://127.0.0.1:70000': port must be 1..65535, got 70000",
+                "controller.transport_start_s: the goals start after the mission ends (duration_s 50), got 80"]
+    for argv in (["validate", str(bad)], ["fly", str(bad)], ["sitl", str(bad)],
+                 ["agent", "--mission", str(bad), "--robot", "1"], ["campaign", str(grid)]):
+        rc, err = _run_cli(argv, capsys)
+        assert rc == 2 and "Traceback" not in err, (argv, err)
+        for line in expected:
+            assert line in err, (argv, err)
+    assert sorted(p.name for p in files.iterdir()) == ["a_file", "bad.yaml", "grid.yaml", "long.key", "runs_dir"]
+
+
+def test_a_real_process_prints_no_traceback(tmp_path):
+    """The same through `python -m swarmlift.cli` (the installed entry point): exit 2, no traceback."""
+    for argv in (["fly", str(tmp_path / "x.yaml")], ["sitl", HOVER, "--bind", "nohost"],
+                 ["agent", "--mission", HOVER, "--robot", "1", "--connect", "udpin://h:0"]):
+        r = subprocess.run([sys.executable, "-m", "swarmlift.cli", *argv], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.strip(), (argv, r.stderr)
+    assert not list(tmp_path.iterdir())

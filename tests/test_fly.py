@@ -206,7 +206,7 @@ def mission_with(**kw):
 
 
 def test_flight_outputs_and_numbers(tmp_path):
-    m = mission_with(duration_s=8.0)
+    m = mission_with(duration_s=8.0, controller={"transport_start_s": 5.0})   # the lift starts inside the flight
     s, made = _fly(m, tmp_path / "run")
     out = Path(s["out_dir"])
     assert out == tmp_path / "run" and not list(tmp_path.glob(".run.partial*"))
@@ -277,7 +277,7 @@ def test_existing_output_is_refused(tmp_path):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "x").write_text("keep")
     with pytest.raises(FileExistsError):
-        _fly(mission_with(duration_s=1.0), tmp_path / "run")
+        _fly(mission_with(duration_s=1.0, controller={"transport_start_s": 0.5}), tmp_path / "run")
     assert (tmp_path / "run" / "x").read_text() == "keep"
 
 

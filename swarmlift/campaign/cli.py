@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -12,6 +13,7 @@ from swarmlift.campaign.grid import GridError, expand, load_grid
 from swarmlift.campaign.runner import resolve_run_fn, run_campaign
 
 PRESET_DIR = Path(__file__).resolve().parents[2] / "mission" / "campaigns"
+_DASK_ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc)://[A-Za-z0-9.\-\[\]:_/]+$|^[A-Za-z0-9.\-]+:[0-9]{1,5}$")
 PRESETS = {"fig5": PRESET_DIR / "fig5.yaml", "faults": PRESET_DIR / "faults.yaml"}
 
 
@@ -36,14 +38,28 @@ def run(args) -> int:
     if args.grid and args.preset:
         print("swarmlift campaign: give a grid file or --preset, not both", file=sys.stderr)
         return 2
+    from swarmlift import options
     path = Path(args.grid) if args.grid else PRESETS[args.preset or "fig5"]
     try:
         grid = load_grid(path)
-    except GridError as err:
+        if args.repeats is not None and not 1 <= args.repeats <= 100_000:
+            raise options.OptionError(f"--repeats: must be 1..100000, got {args.repeats}")
+        if not 0 <= args.workers <= 1024:
+            raise options.OptionError(f"--workers: must be 0..1024 (0: this process), got {args.workers}")
+        options.number(args.duration, "--duration", gt=0, le=36000)
+        if args.dask and not _DASK_ADDRESS.match(args.dask):
+            raise options.OptionError(f"--dask: must be a scheduler address such as tcp://host:8786, got {args.dask!r}")
+        run_fn = resolve_run_fn(args.run_fn)
+        out = options.out_dir(args.out or Path("campaigns") / grid.name)
+        if args.report_only and not (out / "runs.csv").is_file():
+            raise options.OptionError(f"--report-only: no {out / 'runs.csv'} to report on")
+        out.mkdir(parents=True, exist_ok=True)
+    except ValueError as err:              # GridError, OptionError, a bad --run-fn
         print(f"swarmlift campaign: {err}", file=sys.stderr)
         return 2
-    out = Path(args.out or Path("campaigns") / grid.name)
-    out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"swarmlift campaign: --out {args.out}: cannot create ({err.strerror or err})", file=sys.stderr)
+        return 2
     csv_path = out / "runs.csv"
     if not args.report_only:
         specs = expand(grid, duration_s=args.duration, repeats=args.repeats,
@@ -53,13 +69,16 @@ def run(args) -> int:
         print(f"campaign {grid.name}: {len(specs)} flights, {where}, results in {out}")
         t0 = time.perf_counter()
         try:
-            st = run_campaign(specs, csv_path, run_fn=resolve_run_fn(args.run_fn), workers=args.workers,
+            st = run_campaign(specs, csv_path, run_fn=run_fn, workers=args.workers,
                               dask_address=args.dask, progress=not args.no_progress,
                               retry_failed=args.retry_failed)
         except KeyboardInterrupt:
             print(f"\ninterrupted; finished flights are in {csv_path}; rerun the same command to resume",
                   file=sys.stderr)
             return 130
+        except (OSError, TimeoutError) as err:           # the Dask scheduler cannot be reached
+            print(f"swarmlift campaign: --dask {args.dask}: {type(err).__name__}: {err}", file=sys.stderr)
+            return 2
         wall = time.perf_counter() - t0
         print(f"flown {st['ran']} (failed {st['failed']}), skipped {st['skipped']} already done, "
               f"wall {wall:.1f} s")

@@ -15,6 +15,7 @@ import csv
 import importlib
 import io
 import os
+import shutil
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -37,8 +38,12 @@ def fly_run(spec: RunSpec) -> dict:
     from swarmlift.fly import fly  # imported in the worker: one PyBullet client per process
     mission = build_mission(spec)
     out = Path(spec.out_dir) if spec.out_dir else None
+    if out is not None and out.is_dir():
+        shutil.rmtree(out)        # a run without a row in runs.csv: its folder is from an interrupted try
     summary = fly(mission, out_dir=out, seed=spec.seed, progress=False, duration_s=spec.duration_s)
     if summary.get("interrupted"):
+        if out is not None:
+            shutil.rmtree(out, ignore_errors=True)   # not a result: no folder for it either
         raise KeyboardInterrupt   # Ctrl-C ended the flight early: not a result, fly it again on resume
     te = summary.get("tracking_error_m") or {}
     return {"tracking_error_median_m": te.get("median"), "tracking_error_p95_m": te.get("p95"),
@@ -54,9 +59,17 @@ def resolve_run_fn(name: str | None) -> RunFn:
     if not name:
         return fly_run
     mod, _, fn = name.partition(":")
-    if not fn:
-        raise ValueError(f"run function must be 'module:function', got {name!r}")
-    return getattr(importlib.import_module(mod), fn)
+    if not mod or not fn or not all(p.isidentifier() for p in mod.split(".")) or not fn.isidentifier():
+        raise ValueError(f"--run-fn: must be 'module:function', got {name!r}")
+    try:
+        f = getattr(importlib.import_module(mod), fn)
+    except ImportError as err:
+        raise ValueError(f"--run-fn {name!r}: cannot import {mod} ({err})") from None
+    except AttributeError:
+        raise ValueError(f"--run-fn {name!r}: {mod} has no {fn}") from None
+    if not callable(f):
+        raise ValueError(f"--run-fn {name!r}: not a function")
+    return f
 
 
 def execute(run_fn: RunFn, spec: RunSpec) -> dict:
