@@ -342,3 +342,104 @@ def test_a_real_process_prints_no_traceback(tmp_path):
                            text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.strip(), (argv, r.stderr)
     assert not list(tmp_path.iterdir())
+
+
+# --- run folders: complete or absent, never a partial one left behind ----------------------------
+_SLOW_FLIGHT = r"""
+import functools, sys, time
+sys.path.insert(0, {tests!r})
+import test_fly
+import swarmlift.fly as F
+
+class Slow(test_fly.FakeAgent):
+    said = False
+    def step(self, now):
+        if now > 0.3 and not Slow.said:
+            Slow.said = True
+            print("flying", flush=True)
+        time.sleep(0.002)
+        super().step(now)
+
+make_swarm, _, _ = test_fly.fake_parts()
+F.fly = functools.partial(F.fly, make_swarm=make_swarm, make_agent=lambda m, k, t: Slow(m, k, t))
+from swarmlift.cli import main
+sys.exit(main(["fly", {mission!r}, "--out", "out", "--no-progress", "--duration", "20"]))
+"""
+
+
+def _start_slow_flight(cwd: Path) -> subprocess.Popen:
+    d = yaml.safe_load(Path(HOVER).read_text())
+    d["report"] = {"plots": False, "rrd": False}                      # cheap outputs: the folder is what counts
+    (cwd.parent / f"{cwd.name}-m.yaml").write_text(yaml.safe_dump(d))
+    code = _SLOW_FLIGHT.format(tests=str(ROOT / "tests"), mission=str(cwd.parent / f"{cwd.name}-m.yaml"))
+    p = subprocess.Popen([sys.executable, "-c", code], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.stdout.readline().strip() == "flying", p.stderr.read() if p.poll() is not None else "no output"
+    assert list(cwd.glob(".out.partial-*"))                        # the flight writes into its hidden folder
+    return p
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM])     # Ctrl-C: test_fly; SIGHUP takes the same handler
+def test_a_signalled_flight_leaves_a_complete_folder_and_no_partial(tmp_path, sig):
+    p = _start_slow_flight(tmp_path)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1 and "Traceback" not in err, err           # interrupted: a result, not a crash
+    assert [x.name for x in tmp_path.iterdir()] == ["out"]
+    import json
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["interrupted"] is True and 0.3 < s["sim_time_s"] < 20
+
+
+def test_a_killed_flights_partial_folder_is_swept_by_the_next_flight(tmp_path):
+    p = _start_slow_flight(tmp_path)
+    p.kill()                                                            # SIGKILL: nothing can clean up
+    p.communicate(timeout=30)
+    left = list(tmp_path.glob(".out.partial-*"))
+    assert len(left) == 1 and not (tmp_path / "out").exists()
+    (tmp_path / ".out.partial-notapid").mkdir()                        # not ours: kept
+    import test_fly
+    from swarmlift.fly import fly
+    make_swarm, make_agent, _ = test_fly.fake_parts()
+    s = fly(test_fly.mission_with(duration_s=2.0, controller={"transport_start_s": 1.0},
+                                  report={"plots": False, "rrd": False}), tmp_path / "out",
+            make_swarm=make_swarm, make_agent=make_agent)
+    assert Path(s["out_dir"]) == tmp_path / "out"
+    assert sorted(x.name for x in tmp_path.iterdir()) == [".out.partial-notapid", "out"]
+
+
+def test_a_flight_that_cannot_start_leaves_nothing(tmp_path):
+    import test_fly
+    from swarmlift.fly import fly
+
+    def broken_swarm(m, seed, gui=False):
+        raise RuntimeError("no physics today")
+    with pytest.raises(RuntimeError):
+        fly(test_fly.mission_with(duration_s=2.0, controller={"transport_start_s": 1.0}), tmp_path / "run",
+            make_swarm=broken_swarm)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_campaign_run_folders_of_interrupted_flights_are_removed(tmp_path, monkeypatch):
+    """--save-runs: an interrupted flight leaves no folder (so the resumed campaign can fly it
+    again), and a stale folder of a run without a runs.csv row is replaced, not an error."""
+    import swarmlift.fly as F
+    from swarmlift.campaign.grid import expand, parse_grid
+    from swarmlift.campaign.runner import fly_run
+    g = parse_grid(_grid(), "g.yaml")
+    spec = expand(g, repeats=1, out_root=tmp_path)[0]
+
+    def fake_fly(mission, out_dir=None, seed=None, **kw):
+        out_dir.mkdir(parents=True)
+        (out_dir / "summary.json").write_text("{}")
+        return {"interrupted": state["interrupt"], "success": True, "tracking_error_m": {}}
+    monkeypatch.setattr(F, "fly", fake_fly)
+    state = {"interrupt": True}
+    with pytest.raises(KeyboardInterrupt):
+        fly_run(spec)
+    assert not Path(spec.out_dir).exists()
+    Path(spec.out_dir).mkdir(parents=True)
+    (Path(spec.out_dir) / "stale.txt").write_text("from a killed try")
+    state["interrupt"] = False
+    assert fly_run(spec)["success"] is True
+    assert [x.name for x in Path(spec.out_dir).iterdir()] == ["summary.json"]
