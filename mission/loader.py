@@ -34,7 +34,11 @@ def format_validation_error(err: ValidationError) -> str:
         if msg.startswith("Value error, "):
             msg = msg[len("Value error, "):]
         if e["type"] == "extra_forbidden":
-            lines.append(f"{_loc(e['loc'])}: unknown key")
+            last = e["loc"][-1] if e["loc"] else ""
+            if isinstance(last, str) and last.isascii() and last.isidentifier():
+                lines.append(f"{_loc(e['loc'])}: unknown key")
+            else:                          # '', 'a b', 3: named by the mapping that holds it
+                lines.append(f"{_loc(e['loc'][:-1])}: unknown key {str(last)[:40]!r}")
             continue
         if e["type"] == "union_tag_invalid":
             tags = e.get("ctx", {}).get("expected_tags", "")
@@ -188,9 +192,14 @@ def parse_yaml(text: str, source: str, error: type[Exception] = None):
             loader.dispose()
     except _LimitError as err:
         raise error(f"{source}: refused{_where(err.mark)}: {err.text}") from None
+    except yaml.reader.ReaderError as err:          # a control character: one line, not PyYAML's two
+        ch = err.character if isinstance(err.character, int) else ord(err.character)
+        line = text[:err.position].count("\n") + 1
+        raise error(f"{source}: not valid YAML (line {line}): control character U+{ch:04X} is not allowed") from None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        raise error(f"{source}: not valid YAML{_where(mark)}: {getattr(err, 'problem', None) or err}") from None
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise error(f"{source}: not valid YAML{_where(mark)}: {problem}") from None
     except RecursionError:     # the event pre-check bounds depth; this is a last guard
         raise error(f"{source}: refused: nested too deeply") from None
 
