@@ -7,15 +7,22 @@ and serial).
 from __future__ import annotations
 
 import socket
+import time
 from typing import Optional
 
 
 _MAX_DATAGRAM = 65535
 
 
+PEER_SILENT_S = 5.0     # a listening link re-learns its peer only after the old one fell silent this long
+
+
 class UdpListenTransport:
-    """udpin://host:port - bind locally and answer whoever sent us the latest datagram
-    (PX4 SITL sends its offboard-API stream to 14540 + i; a real companion listens there)."""
+    """udpin://host:port - bind locally and answer the first sender (PX4 SITL sends its
+    offboard-API stream to 14540 + i; a real companion listens there). Like the vehicle side,
+    the peer is kept: a stray or hostile datagram from another address is read (the parser judges
+    it) but never diverts the replies; a new peer is learned once the old one has been silent for
+    PEER_SILENT_S (an autopilot restarted on another port)."""
 
     def __init__(self, host: str, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -23,6 +30,7 @@ class UdpListenTransport:
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.peer: Optional[tuple[str, int]] = None
+        self._peer_heard_s = -float("inf")   # monotonic time the peer last sent (real I/O only)
         self.dropped_writes = 0         # writes before any peer was heard (nowhere to send)
 
     @property
@@ -38,7 +46,9 @@ class UdpListenTransport:
                 break
             except OSError:             # e.g. ICMP port unreachable surfaced as ECONNREFUSED
                 break
-            self.peer = addr
+            now = time.monotonic()
+            if self.peer is None or addr == self.peer or now - self._peer_heard_s > PEER_SILENT_S:
+                self.peer, self._peer_heard_s = addr, now
             chunks.append(data)
         return b"".join(chunks)
 
