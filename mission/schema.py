@@ -444,6 +444,7 @@ class Mission(_Strict):
             if not ok:
                 out.append(f"{field}: must be {rule}, got {value}")
 
+        need(0 <= self.seed <= 2**63 - 1, "seed", "a whole number 0..2^63-1 (numpy seeds are non-negative)", self.seed)
         need(-360.0 <= self.world.wind.direction_deg <= 360.0, "world.wind.direction_deg",
              "within [-360, 360] degrees", self.world.wind.direction_deg)
         need(MIN_HOME_ALT_M <= self.home.alt_m <= MAX_HOME_ALT_M, "home.alt_m",

@@ -108,6 +108,7 @@ def test_open_link_uses_the_same_checks():
     ({"world__wind__gusts": [{"t_s": 5.0, "duration_s": 2.0, "amplitude_m_s": [500.0, 0, 0]}]},
      "world.wind.gusts[0].amplitude_m_s: must be within +-60 m/s per axis"),
     ({"world__wind__direction_deg": 7200.0}, "world.wind.direction_deg: must be within [-360, 360] degrees, got 7200"),
+    ({"seed": -1}, "seed: must be a whole number 0..2^63-1 (numpy seeds are non-negative), got -1"),
     ({"home__alt_m": 1e9}, "home.alt_m: must be within [-500, 9000] m AMSL"),
     ({"controller__epoch_unix_s": -1.0}, "controller.epoch_unix_s: must be within [0, 4.10244e+09]"),
     ({"sensors__camera_noise_bearing_deg": 720.0}, "sensors.camera_noise_bearing_deg: must be <= 180 degrees"),
