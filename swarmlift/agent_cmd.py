@@ -69,7 +69,8 @@ def run(args) -> int:
     try:
         mission = load_mission(args.mission)
     except MissionError as err:
-        print(f"swarmlift agent: {err}", file=sys.stderr)
+        from swarmlift.options import mission_refusal
+        print(mission_refusal("agent", args.mission, err), file=sys.stderr)
         return 2
     k = int(args.robot)
     if not 1 <= k <= mission.robot_count:

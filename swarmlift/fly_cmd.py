@@ -49,9 +49,8 @@ def run(args) -> int:
     try:
         mission = load_mission(path)
     except MissionError as err:
-        _err(f"{path}: invalid mission")
-        for line in str(err).splitlines():
-            print(f"  {line}", file=sys.stderr)
+        from swarmlift.options import mission_refusal
+        print(mission_refusal("fly", path, err), file=sys.stderr)
         return 2
     from swarmlift import options
     try:

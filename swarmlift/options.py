@@ -77,3 +77,9 @@ def out_file(value: Optional[str], flag: str) -> Optional[Path]:
     if not p.parent.is_dir():
         raise OptionError(f"{flag} {p}: folder {p.parent} does not exist")
     return p
+
+
+def mission_refusal(command: str, path, err: Exception) -> str:
+    """The one format every command prints for a mission it refuses (validate's is its own
+    summary line): `swarmlift CMD: PATH: invalid mission` and one indented line per problem."""
+    return "\n".join([f"swarmlift {command}: {path}: invalid mission"] + [f"  {x}" for x in str(err).splitlines()])

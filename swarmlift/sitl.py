@@ -242,10 +242,15 @@ def run(args) -> int:
 
     try:
         mission = load_mission(args.mission)
+    except MissionError as err:
+        from swarmlift.options import mission_refusal
+        print(mission_refusal("sitl", args.mission, err), file=sys.stderr)
+        return 2
+    try:
         _check_options(args, mission.robot_count)
         key = _load_key(args)
         sources = _parse_sources(args.command_source)
-    except (MissionError, ValueError, OSError) as err:
+    except (ValueError, OSError) as err:
         print(f"swarmlift sitl: {err}", file=sys.stderr)
         return 2
     stop = _Stop()

@@ -332,6 +332,9 @@ def test_every_command_gives_the_same_answer_for_a_bad_mission(files, capsys):
         assert rc == 2 and "Traceback" not in err, (argv, err)
         for line in expected:
             assert line in err, (argv, err)
+        if argv[0] in ("fly", "sitl", "agent"):                        # one format for the three
+            assert err.splitlines()[0] == f"swarmlift {argv[0]}: {bad}: invalid mission", err
+            assert all(x.startswith("  ") for x in err.splitlines()[1:]), err
     assert sorted(p.name for p in files.iterdir()) == ["a_file", "bad.yaml", "grid.yaml", "long.key", "runs_dir"]
 
 
