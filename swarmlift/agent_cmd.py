@@ -81,12 +81,15 @@ def run(args) -> int:
     from protocol.link_url import parse_link_url
     from swarmlift import options
     try:
-        parse_link_url(connect)
+        try:
+            parse_link_url(connect)
+        except ValueError as err:
+            raise options.OptionError(f"--connect: {err}") from None
         _sensor_address(sensors)
         options.number(args.duration, "--duration", gt=0)
         options.number(args.status_every, "--status-every", ge=0)
     except ValueError as err:
-        print(f"swarmlift agent: {'--connect: ' if str(err).startswith('link URL') else ''}{err}", file=sys.stderr)
+        print(f"swarmlift agent: {err}", file=sys.stderr)
         return 2
     from flightstack.agent import Agent
     from flightstack.link import open_link

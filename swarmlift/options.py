@@ -42,6 +42,9 @@ def port(value: Optional[int], flag: str, *, span: int = 0) -> Optional[int]:
 
 
 def bind_address(value: str, flag: str = "--bind") -> str:
+    """An IPv4 address to bind ("" and 0.0.0.0: every interface)."""
+    if value == "":
+        return value
     try:
         ipaddress.IPv4Address(value)
     except ValueError:

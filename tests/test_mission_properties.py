@@ -66,8 +66,10 @@ def mutated(draw):
             break
         parent_path, key = draw(st.sampled_from(paths))
         parent = _get(d, parent_path)
-        op = draw(st.sampled_from(["junk", "delete", "scale", "nest", "dup_list"]))
-        if op == "delete":
+        op = draw(st.sampled_from(["junk", "delete", "scale", "nest", "dup_list", "nudge"]))
+        if op == "nudge" and isinstance(parent[key], float):           # a plausible edit: often still valid
+            parent[key] = parent[key] * draw(st.floats(0.9, 1.1))
+        elif op == "delete":
             del parent[key]
         elif op == "scale" and isinstance(parent[key], (int, float)) and not isinstance(parent[key], bool):
             parent[key] = parent[key] * draw(st.sampled_from([-1, 0, 1e6, -1e12, 1e300, math.nan, math.inf]))
