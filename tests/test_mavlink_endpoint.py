@@ -64,6 +64,35 @@ class _EstimateArrays:
     rates_rad_s = property(lambda s: s._bank.rates)
 
 
+class FakeNav:
+    """Records what the mission protocol stores (`sim.mavlink.mission_protocol.MissionStore`)."""
+
+    def __init__(self):
+        self.items, self.fence, self.rally, self.current, self.reached = [], None, [], 0, []
+
+    count = property(lambda self: len(self.items))
+    mission_state = property(lambda self: 2 if self.items else 1)
+
+    def set_mission(self, items, current=0):
+        self.items, self.current = list(items), current
+
+    def set_fence(self, fence):
+        self.fence = fence
+
+    def set_rally(self, points_m):
+        self.rally = list(points_m)
+
+    def set_current(self, seq):
+        if not 0 <= seq < len(self.items):
+            return False
+        self.current = seq
+        return True
+
+    def pop_reached(self):
+        out, self.reached = self.reached, []
+        return out
+
+
 class FakeBank:
     """Records calls; a vehicle that arms, switches modes and reports a settable estimate
     (the endpoint's bank contract, `sim.mavlink.endpoint.EndpointBank`)."""
@@ -85,6 +114,10 @@ class FakeBank:
         self.rates = np.zeros((n, 3))
         self.est = _EstimateArrays(self)
         self.status_text: list[list[tuple[int, str]]] = [[] for _ in range(n)]
+        self.navs = [FakeNav() for _ in range(n)]
+
+    def nav(self, i):
+        return self.navs[i]
 
     def armable(self, i):
         return not self.failsafe[i] and bool(np.all(np.isfinite(self.pos[i])))
@@ -312,7 +345,7 @@ def test_commands_acks_and_targets():
     peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196, target=0)     # broadcast, forced
     peer.command(31010, 1, 2, 3)                                         # unknown command
     peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)                         # AUTO.LOITER
-    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4)                         # AUTO.MISSION: not here
+    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 8)                         # AUTO.FOLLOW_TARGET: not here
     peer.command(M.MAV_CMD_NAV_LAND)
     run(ep, peer, 0.0, 0.02)
     assert acks(peer, M.MAV_CMD_NAV_TAKEOFF) == [(CommandResult.DENIED, 0), (0, 0), (0, 0)]

@@ -25,6 +25,8 @@ class FlightMode(enum.IntEnum):
     LOITER = 3      # AUTO.LOITER (hold position) - also the failsafe target
     LAND = 4        # AUTO.LAND
     OFFBOARD = 5    # OFFBOARD
+    MISSION = 6     # AUTO.MISSION (sim/autopilot/navigator.py flies the uploaded mission)
+    RTL = 7         # AUTO.RTL (navigator: climb, return, descend, land)
 
 
 # HEARTBEAT.custom_mode of each mode (protocol.px4_modes: the one PX4 encoding, both sides).
@@ -35,6 +37,8 @@ PX4_CUSTOM_MODE = {
     FlightMode.LOITER: px4_modes.custom_mode(*px4_modes.HOLD),
     FlightMode.LAND: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND),
     FlightMode.OFFBOARD: px4_modes.custom_mode(*px4_modes.OFFBOARD),
+    FlightMode.MISSION: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_MISSION),
+    FlightMode.RTL: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_RTL),
 }
 
 

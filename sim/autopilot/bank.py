@@ -24,6 +24,7 @@ from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
 from sim.autopilot.mixer import Mixer
+from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
 from sim.autopilot.rate_control import RateControl
@@ -70,6 +71,8 @@ class AutopilotBank:
                                   nav_dt_s=self.nav_dt_s)
         self.hte = HoverThrustEstimator(self.n, self.nav_dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
+        self.navigator = Navigator(self.n, self.table, self.commander)
+        self.commander.auto_modes = self.navigator.engage
         self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
         self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
                                        hover_thrust_in_use(self.table, self.hte.hover_thrust))
@@ -148,6 +151,10 @@ class AutopilotBank:
         and loss checks). DENIED (ignored) when nothing is set or a value is infinite."""
         return self.commander.stream.record(i, sp, t_s)
 
+    def nav(self, i: int) -> VehicleNav:
+        """Vehicle i's mission, fence and rally points (the MAVLink mission protocol's store)."""
+        return self.navigator.vehicle(i)
+
     def armable(self, i: int) -> bool:
         """Prearm checks pass (SYS_STATUS PREARM_CHECK health bit): arm() would be accepted."""
         return self.commander.armable(i)
@@ -215,7 +222,8 @@ class AutopilotBank:
                    est.vel_m_s)
         pc.set_hover_thrust(self.hover_thrust)
         com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
-        tasks.update(com, com.take_mode_changed(), est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
+        self.navigator.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
+        tasks.update(com, com.take_mode_changed(), est.pos_m, est.yaw_rad, com.in_takeoff_ramp(), self.navigator)
         started = com.start_takeoff(tasks.want_takeoff)
         if np.any(started):
             hte.reset_variance(started)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -29,7 +29,8 @@ OFFBOARD_MIN_RATE_HZ = 2.0   # PX4: the stream must run at > 2 Hz before OFFBOAR
 
 
 # Plain ints for the vectorised comparisons (IntEnum members are slow against arrays).
-_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD, _MISSION, _RTL = (int(FlightMode[k]) for k in (
+    "MANUAL", "POSCTL", "TAKEOFF", "LOITER", "LAND", "OFFBOARD", "MISSION", "RTL"))
 _UNDEFINED, _ON_GROUND, _IN_AIR, _LS_TAKEOFF, _LANDING = (int(s) for s in LandedState)
 
 
@@ -133,6 +134,8 @@ class Commander:
         self.status_text: list[deque] = [deque(maxlen=32) for _ in range(n)]
         self.last_text: list[str] = [""] * n
         self._cp_version, self._cp = -1, None
+        # MISSION / RTL are the navigator's (sim/autopilot/navigator.py): set by the bank
+        self.auto_modes: Callable[[int, FlightMode], CommandResult] | None = None
         self._loss_checked_t = math.nan
 
     # --- helpers ---------------------------------------------------------------------------
@@ -144,6 +147,10 @@ class Commander:
         self.mode[i] = int(mode)
         self.failsafe[i] = False
         self.mode_changed[i] = True
+
+    def enter_mode(self, i: int, mode: FlightMode) -> None:
+        """Switch to `mode` (the navigator's entry into MISSION / RTL, after its own checks)."""
+        self._set_mode(i, mode)
 
     def _stop_point(self, i: int) -> np.ndarray:
         """Where the vehicle comes to rest braking at MPC_ACC_HOR_MAX (hold/land position)."""
@@ -277,6 +284,8 @@ class Commander:
             return self.land(i)
         if mode in (FlightMode.LOITER, FlightMode.POSCTL):
             return self.hold(i, mode)
+        if mode in (FlightMode.MISSION, FlightMode.RTL):
+            return CommandResult.UNSUPPORTED if self.auto_modes is None else self.auto_modes(i, mode)
         if mode == FlightMode.MANUAL:
             if self._in_air(i):
                 self._say(i, SEV_CRITICAL, "Switching to Manual is currently not available: no manual control")

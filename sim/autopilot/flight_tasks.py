@@ -9,7 +9,9 @@ acceleration setpoint above 0.3 m/s^2; never in LAND or MANUAL):
   slowing at TAKEOFF_DECEL_M_S2 near it;
 - LAND: hold the horizontal land point, descend at MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1,
   MPC_LAND_SPEED below MPC_LAND_ALT2, interpolated between;
-- OFFBOARD: the latest streamed setpoint, as is.
+- OFFBOARD: the latest streamed setpoint, as is;
+- MISSION / RTL: the navigator's setpoint and velocity feed-forward, or (its `land` flag) the
+  LAND descent at its x, y.
 Yaw is held at its last value when not commanded (latched at the current heading while idle
 and at a mode change). One compiled step (`flight_tasks`) at the navigation rate.
 """
@@ -25,6 +27,7 @@ from sim.autopilot import api
 from sim.autopilot.api import FlightMode, LandedState
 from sim.autopilot.commander import Commander
 from sim.autopilot.jit import njit
+from sim.autopilot.navigator import Navigator
 from sim.autopilot.params import ParamTable
 
 refresh_if_stale(__file__, api.__file__)        # the mode / landed-state values compiled in
@@ -34,7 +37,8 @@ TAKEOFF_TRIGGER_VEL_M_S = 0.3
 TAKEOFF_TRIGGER_ACC_M_S2 = 0.3
 TAKEOFF_DECEL_M_S2 = 1.0      # the takeoff climb rate tapers off like a braking trajectory
 
-_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD = (int(m) for m in FlightMode)
+_MANUAL, _POSCTL, _TAKEOFF, _LOITER, _LAND, _OFFBOARD, _MISSION, _RTL = (int(FlightMode[k]) for k in (
+    "MANUAL", "POSCTL", "TAKEOFF", "LOITER", "LAND", "OFFBOARD", "MISSION", "RTL"))
 _ON_GROUND = int(LandedState.ON_GROUND)
 
 
@@ -68,22 +72,23 @@ class FlightTasks:
         self.want_takeoff = np.zeros(n, dtype=bool)
 
     def update(self, com: Commander, mode_changed: np.ndarray, pos: np.ndarray, yaw: np.ndarray,
-               in_ramp: np.ndarray) -> None:
+               in_ramp: np.ndarray, nav: Navigator) -> None:
         """com: the commander's mode, arming, landed state, targets and offboard stream;
         mode_changed (N,) bool (`Commander.take_mode_changed`); pos (N, 3), yaw (N,) estimate;
-        in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle)."""
+        in_ramp (N,): smooth-takeoff ramp running (the altitude ramp then waits at the vehicle);
+        nav: the navigator's setpoints for MISSION / RTL."""
         n, s = self.n, com.stream
         pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         yaw_sp, self.yaw_rate_ff, self.want_takeoff = self.yaw_sp.copy(), np.empty(n), np.empty(n, dtype=bool)
         flight_tasks(self.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, mode_changed, in_ramp, pos,
                      yaw, com.hold_pos, com.takeoff_target, com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate,
-                     self._params, self.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
+                     nav.pos_sp, nav.vel_sp, nav.land, self._params, self.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
         self.pos_sp, self.vel_sp, self.acc_sp, self.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
 
 
 @njit(cache=True)
 def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, yaw, hold_pos, tko_target, land_xy,
-                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
+                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_land, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
                  want):
     """Setpoints per mode (NaN = not set), yaw and the takeoff trigger for every vehicle
     (tp: `FlightTaskParams`; tko_ramp_z and yaw_sp updated in place)."""
@@ -109,12 +114,16 @@ def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, y
             pos_sp[i, 2] = tz if idle else tko_ramp_z[i]
             vel_sp[i, 0], vel_sp[i, 1] = 0.0, 0.0
             vel_sp[i, 2] = v_climb if climbing else 0.0
-        elif m == _LAND:
+        elif m == _LAND or ((m == _MISSION or m == _RTL) and nav_land[i]):
             a1, a2 = tp.mpc_land_alt1[i], tp.mpc_land_alt2[i]
             frac = min(max((pos[i, 2] - a2) / max(a1 - a2, 1e-3), 0.0), 1.0)
             v_land = tp.mpc_land_speed[i] + frac * max(tp.mpc_z_vel_max_dn[i] - tp.mpc_land_speed[i], 0.0)
-            pos_sp[i, 0], pos_sp[i, 1] = land_xy[i, 0], land_xy[i, 1]
+            xy = land_xy if m == _LAND else nav_pos
+            pos_sp[i, 0], pos_sp[i, 1] = xy[i, 0], xy[i, 1]
             vel_sp[i, 0], vel_sp[i, 1], vel_sp[i, 2] = 0.0, 0.0, -v_land
+        elif m == _MISSION or m == _RTL:
+            for k in range(3):
+                pos_sp[i, k], vel_sp[i, k] = nav_pos[i, k], nav_vel[i, k]
         elif m == _OFFBOARD:
             for k in range(3):
                 pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = s_pos[i, k], s_vel[i, k], s_acc[i, k]
@@ -131,4 +140,4 @@ def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, y
             yaw_rate_ff[i] = 0.0
         yaw_sp[i] = y
         w = pos_sp[i, 2] > pos[i, 2] + TAKEOFF_TRIGGER_ALT_M or vel_sp[i, 2] > TAKEOFF_TRIGGER_VEL_M_S or acc_sp[i, 2] > TAKEOFF_TRIGGER_ACC_M_S2
-        want[i] = w and armed[i] and m != _LAND and m != _MANUAL
+        want[i] = w and armed[i] and m != _LAND and m != _MANUAL and not ((m == _MISSION or m == _RTL) and nav_land[i])

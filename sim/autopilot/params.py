@@ -105,6 +105,19 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 1000.0, "m", "takeoff altitude relative to home"),
     _f("NAV_ACC_RAD", 10.0, 0.05, 200.0, "m", "horizontal acceptance radius"),
     _f("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m", "altitude acceptance radius (takeoff complete)"),
+    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "horizontal cruise speed in auto modes (mission, RTL)"),
+    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of auto-mode trajectories"),
+    _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "ascent speed in auto modes"),
+    _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes"),
+    # Return mode (navigator RTL)
+    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "return altitude above home (climb to it if lower)"),
+    _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "descend to this altitude above home before the land delay"),
+    _f("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "s", "loiter this long at RTL_DESCEND_ALT before landing (-1: for ever)"),
+    # Geofence (navigator)
+    _i("GF_ACTION", 2, 0, 5, "", "geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land"),
+    _f("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "maximum horizontal distance from home (0: off)"),
+    _f("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, "m", "maximum altitude above home (0: off)"),
+    _i("GF_PREDICT", 1, 0, 1, "", "check the braking point (MPC_ACC_HOR) instead of the position"),
     # System
     _i("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id (set per vehicle to robot number)"),
     _i("MAV_COMP_ID", 1, 1, 250, "", "MAVLink component id"),

@@ -60,6 +60,8 @@ class CommandService:
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             M.MAV_CMD_NAV_TAKEOFF: self._takeoff,
             M.MAV_CMD_NAV_LAND: self._land,
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, ops, frame: [Ack(int(bank.set_mode(index, FlightMode.RTL)))],
+            M.MAV_CMD_MISSION_START: lambda p, ops, frame: [Ack(int(bank.set_mode(index, FlightMode.MISSION)))],
             M.MAV_CMD_DO_SET_MODE: self._set_mode_cmd,
             M.MAV_CMD_DO_GRIPPER: self._gripper,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
@@ -112,6 +114,10 @@ class CommandService:
                 return int(b.takeoff(i, None))
             if sub == px4_modes.SUB_AUTO_LAND:
                 return int(b.land(i))
+            if sub == px4_modes.SUB_AUTO_MISSION:
+                return int(b.set_mode(i, FlightMode.MISSION))
+            if sub == px4_modes.SUB_AUTO_RTL:
+                return int(b.set_mode(i, FlightMode.RTL))
             return MavResult.UNSUPPORTED
         mode = {px4_modes.MAIN_MANUAL: FlightMode.MANUAL, px4_modes.MAIN_POSCTL: FlightMode.POSCTL,
                 px4_modes.MAIN_OFFBOARD: FlightMode.OFFBOARD}.get(main)

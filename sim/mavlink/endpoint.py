@@ -27,6 +27,8 @@ from protocol.signing import SigningStreams, VerifiedMAVLink, is_disable_key
 from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.mavlink.commands import Ack, CommandBank, CommandService
+from sim.autopilot.navigator import VehicleNav
+from sim.mavlink.mission_protocol import MissionProtocol
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
@@ -47,6 +49,10 @@ _UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a tru
 # commands any source may send under a restrictive command-source policy: they only read
 _READ_ONLY_COMMANDS = frozenset((M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_MESSAGE_INTERVAL,
                                  M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
+                    "MISSION_SET_CURRENT")
+_MISSION_READS = frozenset(("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
 FOREIGN_NOTICE_PERIOD_S = 10.0    # a refused source is reported again after this much sim time
 FOREIGN_NOTICE_GAP_S = 1.0        # and at most one such STATUSTEXT per this (spoofed ids cannot flood)
 # SET_POSITION_TARGET_LOCAL_NED field -> index in its wire order (wire.unpack), and the x..afz slice
@@ -67,6 +73,7 @@ class EndpointBank(CommandBank, Protocol):
     def estimate(self, i: int) -> VehicleEstimate: ...
     def armable(self, i: int) -> bool: ...
     def pop_status_text(self, i: int) -> list[tuple[int, str]]: ...
+    def nav(self, i: int) -> VehicleNav: ...           # mission, fence, rally points (navigator)
     def set_offboard_setpoint(self, i: int, sp: OffboardSetpoint, t_s: float) -> Optional[int]: ...
 
 
@@ -185,6 +192,7 @@ class VehicleEndpoint:
         self.encoder = TelemetryEncoder(self.links[0].mav, self.sysid, home, bank, self.index, gnss_accuracy_m)
         self.commands = CommandService(self.index, bank, home.alt_m)
         self.params = ParamService(bank.params[self.index])
+        self.missions = MissionProtocol(bank.nav(self.index), home.lat_deg, home.lon_deg, home.alt_m, self.statustext)
         self._gripper_jobs: list[tuple[float, _Link, int, int, bool]] = []
         self._t_s = 0.0
         self._est = None
@@ -213,6 +221,7 @@ class VehicleEndpoint:
             due = link.streams.due(now_us)
             if due:
                 self._send_due(link, due)
+        self.missions.poll(self._t_s, self.links)
         for link in self.links:
             link.out.flush()
 
@@ -461,21 +470,12 @@ class VehicleEndpoint:
         if err:
             self.statustext(M.MAV_SEVERITY_WARNING, f"param set: {err}")
 
-    def _on_mission_request_list(self, link, msg):
-        if self._for_me(msg):           # no stored missions: report an empty one of every type
-            link.mav.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                        msg.mission_type))
-
-    def _on_mission_count(self, link, msg):
-        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
-            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                      msg.mission_type))
-
-    def _on_mission_clear_all(self, link, msg):
-        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
-            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                      M.MAV_MISSION_ACCEPTED, msg.mission_type))
+    def _on_mission(self, link, msg):
+        """The mission protocol (sim/mavlink/mission_protocol.py); uploads, clears and
+        set-current fall under the command-source policy, reads do not."""
+        if self._for_me(msg) and (msg.get_type() in _MISSION_READS
+                                  or self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent())):
+            self.missions.handle(link, msg, self._t_s)
 
     def _on_setup_signing(self, link, msg):
         """A new signing key (all zeros and timestamp 0: signing off), obeyed on a trusted link
@@ -504,8 +504,8 @@ class VehicleEndpoint:
         "COMMAND_LONG": _on_command_long, "COMMAND_INT": _on_command_int, "SET_MODE": _on_set_mode,
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
-        "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
-        "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "PARAM_SET": _on_param_set,
+        **dict.fromkeys(MISSION_MESSAGES, _on_mission),
         "HEARTBEAT": _on_heartbeat, "SETUP_SIGNING": _on_setup_signing,
     }
 
