@@ -232,3 +232,61 @@ def test_mission_messages_for_others_are_ignored_and_uploads_obey_the_command_so
     s.peer.mav.mission_request_list_send(7, 1, 0)                          # another system
     assert s.new("MISSION_COUNT") == [] and s.ep.stats.ignored_other_target == 1
 
+
+
+def test_random_field_values_in_every_mission_message_never_raise():
+    """Valid frames of every mission message with NaN/inf/extreme/random fields (the fuzz test's
+    generator): no handler raises, the vehicle keeps streaming, and a good upload works after."""
+    from test_mavlink_fuzz import _random_value
+    import numpy as np
+    s = Session()
+    rng = np.random.default_rng(16)
+    names = ["MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+             "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT"]
+    classes = [M.mavlink_map[getattr(M, f"MAVLINK_MSG_ID_{n}")] for n in names]
+    for k in range(900):
+        cls = classes[k % len(classes)]
+        fields = []
+        for fname, ftype in zip(cls.fieldnames, cls.fieldtypes):
+            v = _random_value(rng, ftype)
+            if fname in ("target_system", "target_component") and rng.random() < 0.8:
+                v = 1
+            if fname == "mission_type" and rng.random() < 0.8:
+                v = int(rng.integers(0, 3))
+            if fname in ("seq", "count") and rng.random() < 0.6:
+                v = int(rng.integers(0, 4))
+            if fname == "frame" and rng.random() < 0.6:
+                v = int(rng.choice([0, 2, 3, 5, 6]))
+            fields.append(v)
+        s.peer.mav.send(cls(*fields))
+        if k % 9 == 8:
+            s.step(0.01)
+    s.step(6.0)                                                            # any transfer left times out
+    assert s.ep.stats.handler_errors == 0, s.ep.stats.last_error
+    assert s.upload([item(0, en=(1.0, 2.0)), item(1, en=(3.0, 4.0))]) == [M.MAV_MISSION_ACCEPTED]
+    assert s.bank.navs[0].items[1].pos_m == pytest.approx((3.0, 4.0, 5.0), abs=0.02)
+    n = len(s.peer.of("HEARTBEAT"))
+    s.step(1.1)
+    assert len(s.peer.of("HEARTBEAT")) > n
+
+
+def test_float_items_and_legacy_requests():
+    """MISSION_ITEM (float degrees) answers work; a client that refuses MISSION_REQUEST_INT with
+    MAV_MISSION_UNSUPPORTED gets MISSION_REQUEST; MISSION_REQUEST downloads get MISSION_ITEM; the
+    next upload starts with MISSION_REQUEST_INT again."""
+    s = Session()
+    lat, lon = (v * 1e-7 for v in geo(6.0, -2.0))
+    s.peer.mav.mission_count_send(1, 1, 1, 0)
+    s.step()
+    s.peer.mav.mission_ack_send(1, 1, M.MAV_MISSION_UNSUPPORTED, 0)
+    assert [m.seq for m in s.new("MISSION_REQUEST")] == [0]
+    s.peer.mav.mission_item_send(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, 16, 0, 1, 0, 0.5, 0, 0, lat, lon, 4.0, 0)
+    assert [a.type for a in s.new("MISSION_ACK")] == [M.MAV_MISSION_ACCEPTED]
+    assert s.bank.navs[0].items[0].pos_m == pytest.approx((6.0, -2.0, 4.0), abs=0.5)   # float32 degrees: ~0.3 m
+    s.peer.mav.mission_request_list_send(1, 1, 0)
+    s.step()
+    s.peer.mav.mission_request_send(1, 1, 0, 0)
+    got = s.new("MISSION_ITEM")
+    assert len(got) == 1 and got[0].x == pytest.approx(lat, abs=1e-6) and got[0].frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    s.peer.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, 0)
+    assert s.upload([item(0, en=(1.0, 1.0))]) == [M.MAV_MISSION_ACCEPTED]

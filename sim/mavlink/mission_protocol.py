@@ -267,7 +267,9 @@ class MissionProtocol:
             self._store(mt, [])
             self._ack(link, *src, M.MAV_MISSION_ACCEPTED)
             return
-        self.state, self.seq, self.count, self.rx = _GETLIST, 0, count, []
+        # every upload starts with MISSION_REQUEST_INT (PX4 keeps the last transfer's mode: a
+        # legacy client would make the next MAVSDK upload get MISSION_REQUEST and fail)
+        self.state, self.seq, self.count, self.rx, self.int_mode = _GETLIST, 0, count, [], True
         self._request(t_s)
 
     def _item(self, link, msg, t_s):
@@ -391,6 +393,10 @@ class MissionProtocol:
             self.state = _IDLE
         elif self.state == _GETLIST and int(msg.type) == M.MAV_MISSION_OPERATION_CANCELLED:
             self.state = _IDLE
+        elif self.state == _GETLIST and int(msg.type) == M.MAV_MISSION_UNSUPPORTED:
+            self.int_mode = not self.int_mode  # the client cannot do this request type: the other one
+            self.t_recv = t_s
+            self._request(t_s)
 
     def _clear_all(self, link, msg, t_s):
         src = (msg.get_srcSystem(), msg.get_srcComponent())
