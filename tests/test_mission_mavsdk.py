@@ -30,7 +30,7 @@ physics_rate_hz: 250
 autopilot_rate_hz: 125
 home: {{lat_deg: {HOME[0]}, lon_deg: {HOME[1]}, alt_m: {HOME[2]}}}
 world: {{wind: {{speed_m_s: 0.0, turbulence: none}}}}
-payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1]}}
+payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1], start_m: [-3.0, -3.0, 0.0]}}
 robots:
   list:
     - {{start_m: [0.0, 0.0, 0.0], attached: false}}
