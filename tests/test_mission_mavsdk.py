@@ -19,7 +19,7 @@ import pytest
 
 from protocol import frames
 
-pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
+pytestmark = pytest.mark.timeout(300)
 ROOT = Path(__file__).resolve().parent.parent
 BASE = 24000 + (os.getpid() % 1000) * 10
 HOME = (47.397742, 8.545594, 488.0)
@@ -106,7 +106,7 @@ def _flight(port, res):
     act.arm()
     mis.start_mission()
     res["finished"] = bool(_wait(lambda: sample() or mis.is_mission_finished(), 120, 0.05))
-    res["track"], res["progress"] = list(track), progress
+    res["track"], res["progress"] = list(track), list(progress)
     # geofence: inclusion circle around home; a second mission flies out through it
     gf.upload_geofence(GeofenceData(circles=[Circle(Point(*_geo(0.0, 0.0)), FENCE_R_M, FenceType.INCLUSION)]))
     mis.upload_mission(MissionPlan([MissionItem(*_geo(16.0, 4.0), ALT_M, speed_m_s=3.0, acceptance_radius_m=0.3)]))
@@ -138,7 +138,9 @@ def flight(sitl):
 
     def guard():
         try:
+            t0 = time.monotonic()
             _flight(BASE, res)
+            res["wall_s"] = time.monotonic() - t0
         except Exception as err:          # reported by the assertions below
             import traceback
             res["error"] = "".join(traceback.format_exception(err))

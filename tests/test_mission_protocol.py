@@ -290,3 +290,16 @@ def test_float_items_and_legacy_requests():
     assert len(got) == 1 and got[0].x == pytest.approx(lat, abs=1e-6) and got[0].frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT
     s.peer.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, 0)
     assert s.upload([item(0, en=(1.0, 1.0))]) == [M.MAV_MISSION_ACCEPTED]
+
+
+def test_int_items_in_the_plain_global_frames_are_read_as_1e7_degrees():
+    """MAVSDK sends MISSION_ITEM_INT with MAV_FRAME_GLOBAL_RELATIVE_ALT (3): PX4 reads x, y as
+    1e-7 deg whenever the message is the INT one; so does this vehicle, and returns them so."""
+    s = Session()
+    items = [item(0, en=(7.0, -3.0), z=2.0, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT),
+             item(1, en=(1.0, 2.0), z=HOME.alt_m + 4.0, frame=M.MAV_FRAME_GLOBAL)]
+    assert s.upload(items) == [M.MAV_MISSION_ACCEPTED]
+    assert s.bank.navs[0].items[0].pos_m == pytest.approx((7.0, -3.0, 2.0), abs=0.02)
+    assert s.bank.navs[0].items[1].pos_m == pytest.approx((1.0, 2.0, 4.0), abs=0.02)   # AMSL -> above home
+    _, down = s.download()
+    assert [(d.frame, d.x, d.y) for d in down] == [(it[3], it[11], it[12]) for it in items]

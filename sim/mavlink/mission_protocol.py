@@ -66,8 +66,8 @@ class MissionStore(Protocol):
 
 @dataclass(frozen=True)
 class WireItem:
-    """A mission item as received (MISSION_ITEM_INT fields; x, y as sent: 1e-7 deg in the INT
-    frames, else float degrees or the command's own values)."""
+    """A mission item as received: MISSION_ITEM_INT (`is_int`: x, y integers, 1e-7 deg in the
+    global frames, whichever global frame it names, as PX4 reads them) or MISSION_ITEM (floats)."""
     frame: int
     command: int
     current: int
@@ -76,6 +76,7 @@ class WireItem:
     x: float
     y: float
     z: float
+    is_int: bool = True
 
 
 def check_item(item: WireItem, mission_type: int, int_mode: bool) -> int:
@@ -113,7 +114,7 @@ def check_item(item: WireItem, mission_type: int, int_mode: bool) -> int:
 
 
 def _lat_lon(item: WireItem) -> tuple[float, float]:
-    if item.frame in _GLOBAL_INT:
+    if item.is_int:
         return item.x * 1e-7, item.y * 1e-7
     return float(item.x), float(item.y)
 
@@ -209,16 +210,17 @@ class MissionProtocol:
         it = self.items[self.mission_type][seq]
         mav = link.mav
         current = int(self.mission_type == MISSION and seq == self.store.current)
-        x, y = it.x, it.y
+        x, y, frame = it.x, it.y, it.frame
+        global_frame = frame != M.MAV_FRAME_MISSION
         if int_mode:
-            if it.frame in _GLOBAL:                       # stored as float degrees
+            if global_frame and not it.is_int:            # float degrees -> 1e-7 deg
                 x, y = int(round(x * 1e7)), int(round(y * 1e7))
-            msg = mav.mission_item_int_encode(sysid, compid, seq, it.frame, it.command, current, it.autocontinue,
+            msg = mav.mission_item_int_encode(sysid, compid, seq, frame, it.command, current, it.autocontinue,
                                               *it.params, int(x), int(y), it.z, self.mission_type)
         else:
-            frame = it.frame
-            if frame in _GLOBAL_INT:
+            if global_frame and it.is_int:
                 x, y = x * 1e-7, y * 1e-7
+            if frame in _GLOBAL_INT:
                 frame = M.MAV_FRAME_GLOBAL if frame == M.MAV_FRAME_GLOBAL_INT else M.MAV_FRAME_GLOBAL_RELATIVE_ALT
             msg = mav.mission_item_encode(sysid, compid, seq, frame, it.command, current, it.autocontinue,
                                           *it.params, float(x), float(y), it.z, self.mission_type)
@@ -299,7 +301,7 @@ class MissionProtocol:
         item = WireItem(int(msg.frame), int(msg.command), int(msg.current), int(msg.autocontinue),
                         (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)),
                         int(msg.x) if int_mode else float(msg.x), int(msg.y) if int_mode else float(msg.y),
-                        float(msg.z))
+                        float(msg.z), int_mode)
         result = check_item(item, self.mission_type, int_mode)
         if result == M.MAV_MISSION_ACCEPTED and item.frame != M.MAV_FRAME_MISSION \
                 and item.command != NavCmd.RETURN_TO_LAUNCH and self.conv.enu(item) is None:
