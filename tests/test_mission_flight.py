@@ -189,3 +189,28 @@ def test_rtl_needs_a_flying_vehicle_and_mission_needs_a_mission():
         assert "Mode not available: no valid mission" in f.texts()
     finally:
         f.close()
+
+
+def test_rtl_command_goes_to_the_closest_rally_point_and_lands_there():
+    f = Flight({"RTL_RETURN_ALT": 3.5, "RTL_DESCEND_ALT": 2.5, "RTL_LAND_DELAY": 1.0})
+    try:
+        f.upload([(M.MAV_CMD_NAV_RALLY_POINT, (2.0, 6.0, 2.0), (0, 0, 0, 0)),
+                  (M.MAV_CMD_NAV_RALLY_POINT, (-20.0, 0.0, 2.0), (0, 0, 0, 0))], mission_type=2)
+        f.fly(0.3)
+        f.upload([(M.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 2.0), (0, 0, 0, math.nan)),
+                  (M.MAV_CMD_NAV_LOITER_UNLIM, (1.0, 7.0, 2.0), (0, 0, 0, math.nan))])
+        f.fly(0.3)
+        assert f.acks() == [M.MAV_MISSION_ACCEPTED] * 2
+        f.peer.command(M.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, 4)
+        f.peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert f.fly(20.0, lambda: 1 in f.reached())               # loitering at (1, 7): rally (2, 6) is closer than home
+        f.peer.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        k = len(f.track)
+        assert f.fly(40.0, lambda: not f.world.autopilot.armed[0])
+        assert [(a.command, a.result) for a in f.peer.of("COMMAND_ACK")][-1] == (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0)
+        tr = np.array(f.track)
+        assert tr[k:, 2].max() > 3.0                               # up to RTL_RETURN_ALT first
+        assert math.hypot(tr[-1, 0] - 2.0, tr[-1, 1] - 6.0) < REACH_M and tr[-1, 2] < 0.3
+        assert "RTL: land at destination" in f.texts()
+    finally:
+        f.close()
