@@ -303,3 +303,14 @@ def test_int_items_in_the_plain_global_frames_are_read_as_1e7_degrees():
     assert s.bank.navs[0].items[1].pos_m == pytest.approx((1.0, 2.0, 4.0), abs=0.02)   # AMSL -> above home
     _, down = s.download()
     assert [(d.frame, d.x, d.y) for d in down] == [(it[3], it[11], it[12]) for it in items]
+
+
+def test_do_set_mission_current_command():
+    s = Session()
+    assert s.upload([item(0), item(1, en=(2.0, 0.0)), item(2, en=(4.0, 0.0))]) == [M.MAV_MISSION_ACCEPTED]
+    for seq in (2, -1, 3, math.nan):
+        s.peer.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, seq)
+    s.step()
+    assert [a.result for a in s.peer.of("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED,
+                                                             M.MAV_RESULT_DENIED, M.MAV_RESULT_DENIED]
+    assert s.bank.navs[0].current == 2 and s.peer.of("MISSION_CURRENT")[-1].seq == 2

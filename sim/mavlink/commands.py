@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from protocol import px4_modes
 from protocol.mav_enums import ARM_FORCE_MAGIC, MavResult
 from sim.autopilot.api import FlightMode
+from sim.autopilot.navigator import VehicleNav
 
 M = mavlink
 _RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
@@ -35,6 +36,7 @@ class CommandBank(Protocol):
     def land(self, i: int) -> int: ...
     def hold(self, i: int) -> int: ...
     def set_mode(self, i: int, mode: FlightMode) -> int: ...
+    def nav(self, i: int) -> VehicleNav: ...        # mission store (DO_SET_MISSION_CURRENT)
 
 
 class CommandOps(Protocol):
@@ -62,6 +64,7 @@ class CommandService:
             M.MAV_CMD_NAV_LAND: self._land,
             M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, ops, frame: [Ack(int(bank.set_mode(index, FlightMode.RTL)))],
             M.MAV_CMD_MISSION_START: lambda p, ops, frame: [Ack(int(bank.set_mode(index, FlightMode.MISSION)))],
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
             M.MAV_CMD_DO_SET_MODE: self._set_mode_cmd,
             M.MAV_CMD_DO_GRIPPER: self._gripper,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
@@ -98,6 +101,14 @@ class CommandService:
         if rel is not None and not (-100.0 < rel < 10000.0):
             return [Ack(MavResult.DENIED)]
         return [Ack(int(self.bank.takeoff(self.index, rel)))]
+
+    def _set_mission_current(self, p, ops, frame):
+        """param1 the item (-1: keep), as PX4's navigator; not in the mission -> DENIED."""
+        seq = _round(p[0])
+        if seq == -1:
+            return [Ack(MavResult.ACCEPTED)]
+        ok = seq is not None and self.bank.nav(self.index).set_current(seq)
+        return [Ack(MavResult.ACCEPTED if ok else MavResult.DENIED)]
 
     def _land(self, p, ops, frame):
         return [Ack(int(self.bank.land(self.index)))]

@@ -27,7 +27,6 @@ from protocol.signing import SigningStreams, VerifiedMAVLink, is_disable_key
 from protocol.transport import ByteTransport
 from sim.autopilot.api import OffboardSetpoint, VehicleEstimate
 from sim.mavlink.commands import Ack, CommandBank, CommandService
-from sim.autopilot.navigator import VehicleNav
 from sim.mavlink.mission_protocol import MissionProtocol
 from sim.mavlink.offboard import decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
@@ -73,7 +72,6 @@ class EndpointBank(CommandBank, Protocol):
     def estimate(self, i: int) -> VehicleEstimate: ...
     def armable(self, i: int) -> bool: ...
     def pop_status_text(self, i: int) -> list[tuple[int, str]]: ...
-    def nav(self, i: int) -> VehicleNav: ...           # mission, fence, rally points (navigator)
     def set_offboard_setpoint(self, i: int, sp: OffboardSetpoint, t_s: float) -> Optional[int]: ...
 
 
