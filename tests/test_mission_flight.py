@@ -141,11 +141,11 @@ def test_geofence_breach_holds_before_the_fence():
         f.fly(6.0)
         x = np.array(f.track)[:, 0]
         assert "Geofence violated" in f.texts()
-        # GF_PREDICT triggered Hold at the braking point; the commander's P-loop hold overshoots
-        # that point (~1.4 m at ~4 m/s, docs/AUTOPILOT.md) and settles back inside the fence
-        assert x.max() < 6.0 + 0.3, x.max()
+        # GF_PREDICT triggered Hold where the breach was predicted; the commander's P-loop hold
+        # brakes past that point (docs/AUTOPILOT.md) and comes back to it, inside the fence
+        assert x.max() < 6.0, x.max()
         hold_x = f.world.autopilot.commander.hold_pos[0, 0]
-        assert hold_x < 6.0 - 1.0 and abs(x[-1] - hold_x) < 0.1      # holding there, inside
+        assert hold_x < 6.0 - 1.0 and abs(x[-1] - hold_x) < 0.3      # back near it, inside (slow P-loop return)
         assert f.world.autopilot.armed[0]
         assert f.track[-1][2] > 2.0
     finally:

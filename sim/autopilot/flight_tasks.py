@@ -10,7 +10,7 @@ acceleration setpoint above 0.3 m/s^2; never in LAND or MANUAL):
 - LAND: hold the horizontal land point, descend at MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1,
   MPC_LAND_SPEED below MPC_LAND_ALT2, interpolated between;
 - OFFBOARD: the latest streamed setpoint, as is;
-- MISSION / RTL: the navigator's setpoint and velocity feed-forward, or (its `land` flag) the
+- MISSION / RTL: the navigator's setpoint, velocity and acceleration feed-forward, or (its `land` flag) the
   LAND descent at its x, y.
 Yaw is held at its last value when not commanded (latched at the current heading while idle
 and at a mode change). One compiled step (`flight_tasks`) at the navigation rate.
@@ -82,13 +82,13 @@ class FlightTasks:
         yaw_sp, self.yaw_rate_ff, self.want_takeoff = self.yaw_sp.copy(), np.empty(n), np.empty(n, dtype=bool)
         flight_tasks(self.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, mode_changed, in_ramp, pos,
                      yaw, com.hold_pos, com.takeoff_target, com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate,
-                     nav.pos_sp, nav.vel_sp, nav.land, self._params, self.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
+                     nav.pos_sp, nav.vel_sp, nav.acc_sp, nav.land, self._params, self.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, self.yaw_rate_ff, self.want_takeoff)
         self.pos_sp, self.vel_sp, self.acc_sp, self.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
 
 
 @njit(cache=True)
 def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, yaw, hold_pos, tko_target, land_xy,
-                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_land, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
+                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_acc, nav_land, tp, tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff,
                  want):
     """Setpoints per mode (NaN = not set), yaw and the takeoff trigger for every vehicle
     (tp: `FlightTaskParams`; tko_ramp_z and yaw_sp updated in place)."""
@@ -123,7 +123,7 @@ def flight_tasks(dt, mode, armed, landed, latched, mode_changed, in_ramp, pos, y
             vel_sp[i, 0], vel_sp[i, 1], vel_sp[i, 2] = 0.0, 0.0, -v_land
         elif m == _MISSION or m == _RTL:
             for k in range(3):
-                pos_sp[i, k], vel_sp[i, k] = nav_pos[i, k], nav_vel[i, k]
+                pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = nav_pos[i, k], nav_vel[i, k], nav_acc[i, k]
         elif m == _OFFBOARD:
             for k in range(3):
                 pos_sp[i, k], vel_sp[i, k], acc_sp[i, k] = s_pos[i, k], s_vel[i, k], s_acc[i, k]

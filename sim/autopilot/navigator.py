@@ -6,7 +6,7 @@ frame (`VehicleNav`, from `Navigator.vehicle(i)`); the bank runs `update` at the
 rate after the commander. For a vehicle in MISSION or RTL the navigator moves a setpoint
 ("carrot") toward the current target along a straight line, speed limited by MPC_XY_CRUISE /
 MPC_Z_V_AUTO_UP/DN (MPC_TKO_SPEED while taking off) and accelerating / braking at MPC_ACC_HOR,
-and publishes it with its velocity as feed-forward (`pos_sp`, `vel_sp`); `land` (N,) marks a
+and publishes it with its velocity and acceleration as feed-forward (`pos_sp`, `vel_sp`, `acc_sp`); `land` (N,) marks a
 vehicle whose flight task is the landing descent (the LAND mode task, at `pos_sp`'s x, y).
 
 Items: NAV_WAYPOINT (param1 hold s, param2 acceptance radius, else NAV_ACC_RAD), NAV_LOITER_TIME,
@@ -19,8 +19,8 @@ altitude) as PX4 inserts a take-off. The end of a mission (not a land) is Hold.
 RTL (RTL_TYPE 0): to the closest of home and the rally points, climbing first to RTL_RETURN_ALT
 if lower, then descending to RTL_DESCEND_ALT, waiting RTL_LAND_DELAY (-1: for ever) and landing.
 Geofence: each navigation tick while flying, the position (GF_PREDICT: the braking point at
-MPC_ACC_HOR) is checked; on the transition into breach GF_ACTION acts once (warning, hold,
-return, terminate = forced disarm, land), with a STATUSTEXT.
+MPC_ACC_HOR) is checked; on the transition into breach GF_ACTION acts once (warning, hold
+unless already holding, return, terminate = forced disarm, land), with a STATUSTEXT.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ from sim.autopilot.commander import SEV_CRITICAL, SEV_INFO, SEV_WARNING, Command
 from sim.autopilot.geofence import Geofence, breach
 from sim.autopilot.params import ParamTable
 
-_MISSION, _RTL = int(FlightMode.MISSION), int(FlightMode.RTL)
+_MISSION, _RTL, _LOITER = int(FlightMode.MISSION), int(FlightMode.RTL), int(FlightMode.LOITER)
 _NAN3 = (math.nan, math.nan, math.nan)
 
 
@@ -162,7 +162,7 @@ class VehicleNav:
 
 
 class Navigator:
-    """State per vehicle (`state[i]`) and the published setpoints `pos_sp`, `vel_sp` (N, 3) and
+    """State per vehicle (`state[i]`) and the published setpoints `pos_sp`, `vel_sp`, `acc_sp` (N, 3) and
     `land` (N,) bool, valid for vehicles in MISSION or RTL."""
 
     def __init__(self, n: int, params: ParamTable, commander: Commander):
@@ -170,6 +170,7 @@ class Navigator:
         self.state = [_State() for _ in range(n)]
         self.pos_sp = np.full((n, 3), np.nan)
         self.vel_sp = np.zeros((n, 3))
+        self.acc_sp = np.zeros((n, 3))
         self.land = np.zeros(n, dtype=bool)
         self._fenced: set[int] = set()
         self.t_s = 0.0
@@ -398,9 +399,10 @@ class Navigator:
             s.carrot, s.speed = list(t), 0.0
             self._publish(i, t, (0.0, 0.0, 0.0))
             return True
+        a = (v - s.speed) / dt                             # along the line: the carrot's acceleration
         s.carrot = [c[k] + u[k] * step for k in range(3)]
         s.speed = v
-        self._publish(i, s.carrot, (u[0] * v, u[1] * v, u[2] * v))
+        self._publish(i, s.carrot, (u[0] * v, u[1] * v, u[2] * v), (u[0] * a, u[1] * a, u[2] * a))
         return False
 
     def _within(self, i: int, pos: np.ndarray, target) -> bool:
@@ -408,14 +410,16 @@ class Navigator:
         return (math.hypot(pos[0] - target[0], pos[1] - target[1]) < s.acc_rad_m
                 and abs(pos[2] - target[2]) < self._par("NAV_MC_ALT_RAD", i))
 
-    def _publish(self, i: int, p, v) -> None:
+    def _publish(self, i: int, p, v, a=(0.0, 0.0, 0.0)) -> None:
         self.pos_sp[i] = p
         self.vel_sp[i] = v
+        self.acc_sp[i] = a
         self.land[i] = False
 
     def _publish_land(self, i: int, target) -> None:
         self.pos_sp[i] = (target[0], target[1], math.nan)
         self.vel_sp[i] = (0.0, 0.0, math.nan)
+        self.acc_sp[i] = (0.0, 0.0, 0.0)
         self.land[i] = True
 
     # --- geofence ------------------------------------------------------------------------------
@@ -441,7 +445,8 @@ class Navigator:
             return
         self._say(i, SEV_CRITICAL if act > 1 else SEV_WARNING, why)
         if act == 2:
-            com.hold(i)
+            if com.mode[i] != _LOITER:                 # already holding: the hold point stays
+                com.hold(i)
         elif act == 3:
             if com.mode[i] != _RTL:
                 self._start_rtl(i)
