@@ -15,6 +15,7 @@ from protocol import frames
 from protocol.px4_modes import MAIN_AUTO, SUB_AUTO_LOITER, SUB_AUTO_RTL, custom_mode
 from protocol.transport import MemoryTransport
 from sim.mavlink.endpoint import VehicleEndpoint
+from sim.autopilot.api import FlightMode
 from sim.world import World
 from test_mavlink_endpoint import Peer
 
@@ -212,5 +213,36 @@ def test_rtl_command_goes_to_the_closest_rally_point_and_lands_there():
         assert tr[k:, 2].max() > 3.0                               # up to RTL_RETURN_ALT first
         assert math.hypot(tr[-1, 0] - 2.0, tr[-1, 1] - 6.0) < REACH_M and tr[-1, 2] < 0.3
         assert "RTL: land at destination" in f.texts()
+    finally:
+        f.close()
+
+
+@pytest.mark.parametrize("action", [1, 4, 5])
+def test_geofence_warning_terminate_land(action):
+    """GF_ACTION 1: STATUSTEXT only, the mission flies on out of the fence; 4: flight
+    termination (forced disarm in the air); 5: Land mode, landed inside the fence (x 3.03 m)."""
+    f = Flight({"GF_ACTION": action})
+    try:
+        f.upload([(M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, (0.0, 0.0, 0.0), (4.0, 0, 0, 0))], mission_type=1)
+        f.fly(0.3)
+        f.upload([(M.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 2.0), (0, 0, 0, math.nan)), (WP, (8.0, 0.0, 2.0), HOLD_NONE)])
+        f.fly(0.3)
+        f.peer.command(M.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, 4)
+        f.peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        ap = f.world.autopilot
+        if action == 1:
+            assert f.fly(25.0, lambda: 1 in f.reached())
+            assert "Geofence violated" in f.texts() and f.min_dist((8.0, 0.0, 2.0)) < REACH_M
+        elif action == 4:
+            assert f.fly(25.0, lambda: not ap.armed[0])
+            z_cut = f.track[-1][2]
+            f.fly(0.1)                                                          # the STATUSTEXT goes out
+            assert "Disarmed by geofence flight termination" in f.texts()
+            assert z_cut > 1.0 and max(p[0] for p in f.track) < 4.0            # cut in the air, inside
+        else:
+            assert f.fly(30.0, lambda: not ap.armed[0])
+            tr = np.array(f.track)
+            # Land at the braking point: the P loop brakes 0.3 m past the fence line (peak 4.34 m)
+            assert int(FlightMode.LAND) in f.modes and tr[:, 0].max() < 4.5 and tr[-1, 0] < 4.0 and tr[-1, 2] < 0.3
     finally:
         f.close()
