@@ -246,3 +246,19 @@ def test_geofence_warning_terminate_land(action):
             assert int(FlightMode.LAND) in f.modes and tr[:, 0].max() < 4.5 and tr[-1, 0] < 4.0 and tr[-1, 2] < 0.3
     finally:
         f.close()
+
+
+def test_mission_rtl_item_returns_home_and_lands():
+    f = Flight({"RTL_RETURN_ALT": 3.0, "RTL_DESCEND_ALT": 2.0})
+    try:
+        f.upload([(M.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 2.0), (0, 0, 0, math.nan)), (WP, (-3.0, 4.0, 2.0), HOLD_NONE),
+                  (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0, 0.0, 0.0), (0, 0, 0, 0))])
+        f.fly(0.3)
+        f.peer.command(M.MAV_CMD_DO_SET_MODE, 1, MAIN_AUTO, 4)
+        f.peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert f.fly(40.0, lambda: not f.world.autopilot.armed[0])
+        assert f.reached() == [0, 1, 2] and int(FlightMode.RTL) in f.modes
+        assert f.min_dist((-3.0, 4.0, 2.0)) < REACH_M
+        assert math.hypot(*f.track[-1][:2]) < REACH_M and f.track[-1][2] < 0.3
+    finally:
+        f.close()
