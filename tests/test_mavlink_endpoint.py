@@ -66,6 +66,35 @@ class _EstimateArrays:
     rates_rad_s = property(lambda s: s._bank.rates)
 
 
+class FakeNav:
+    """Records what the mission protocol stores (`sim.mavlink.mission_protocol.MissionStore`)."""
+
+    def __init__(self):
+        self.items, self.fence, self.rally, self.current, self.reached = [], None, [], 0, []
+
+    count = property(lambda self: len(self.items))
+    mission_state = property(lambda self: 2 if self.items else 1)
+
+    def set_mission(self, items, current=0):
+        self.items, self.current = list(items), current
+
+    def set_fence(self, fence):
+        self.fence = fence
+
+    def set_rally(self, points_m):
+        self.rally = list(points_m)
+
+    def set_current(self, seq):
+        if not 0 <= seq < len(self.items):
+            return False
+        self.current = seq
+        return True
+
+    def pop_reached(self):
+        out, self.reached = self.reached, []
+        return out
+
+
 class FakeBank:
     """Records calls; a vehicle that arms, switches modes and reports a settable estimate
     (the endpoint's bank contract, `sim.mavlink.endpoint.EndpointBank`)."""
@@ -88,6 +117,10 @@ class FakeBank:
         self.rates = np.zeros((n, 3))
         self.est = _EstimateArrays(self)
         self.status_text: list[list[tuple[int, str]]] = [[] for _ in range(n)]
+        self.navs = [FakeNav() for _ in range(n)]
+
+    def nav(self, i):
+        return self.navs[i]
 
     def armable(self, i):
         return not self.failsafe[i] and bool(np.all(np.isfinite(self.pos[i])))
@@ -335,7 +368,7 @@ def test_commands_acks_and_targets():
     peer.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196, target=0)     # broadcast, forced
     peer.command(31010, 1, 2, 3)                                         # unknown command
     peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)                         # AUTO.LOITER
-    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4)                         # AUTO.MISSION: not here
+    peer.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 8)                         # AUTO.FOLLOW_TARGET: not here
     peer.command(M.MAV_CMD_NAV_LAND)
     run(ep, peer, 0.0, 0.02)
     assert acks(peer, M.MAV_CMD_NAV_TAKEOFF) == [(CommandResult.DENIED, 0), (0, 0), (0, 0)]
@@ -410,7 +443,8 @@ def test_request_message_and_capabilities():
     for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
                 M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
                 M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
-                M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT):
+                M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+                M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
         assert av[0].capabilities & bit
     assert av[0].flight_sw_version >> 24 == 1
     assert acks(peer, M.MAV_CMD_REQUEST_MESSAGE) == [(0, 0), (0, 0), (CommandResult.DENIED, 0)]

@@ -25,8 +25,10 @@ class FlightMode(enum.IntEnum):
     LOITER = 3      # AUTO.LOITER (hold position) - also the failsafe target
     LAND = 4        # AUTO.LAND
     OFFBOARD = 5    # OFFBOARD
-    ORBIT = 6       # PX4's orbit flight task (MAV_CMD_DO_ORBIT), reported as POSCTL sub-mode ORBIT
-    ALTCTL = 7      # altitude control: needs manual control input (MANUAL_CONTROL), as PX4
+    MISSION = 6     # AUTO.MISSION (sim/autopilot/navigator.py flies the uploaded mission)
+    RTL = 7         # AUTO.RTL (navigator: climb, return, descend, land)
+    ORBIT = 8       # PX4's orbit flight task (MAV_CMD_DO_ORBIT), reported as POSCTL sub-mode ORBIT
+    ALTCTL = 9      # altitude control: needs manual control input (MANUAL_CONTROL), as PX4
 
 
 # HEARTBEAT.custom_mode of each mode (protocol.px4_modes: the one PX4 encoding, both sides).
@@ -37,6 +39,8 @@ PX4_CUSTOM_MODE = {
     FlightMode.LOITER: px4_modes.custom_mode(*px4_modes.HOLD),
     FlightMode.LAND: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND),
     FlightMode.OFFBOARD: px4_modes.custom_mode(*px4_modes.OFFBOARD),
+    FlightMode.MISSION: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_MISSION),
+    FlightMode.RTL: px4_modes.custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_RTL),
     FlightMode.ORBIT: px4_modes.custom_mode(px4_modes.MAIN_POSCTL, px4_modes.SUB_POSCTL_ORBIT),
     FlightMode.ALTCTL: px4_modes.custom_mode(px4_modes.MAIN_ALTCTL),
 }

@@ -28,6 +28,7 @@ from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
+from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
 from sim.autopilot.rate_control import RateControl
@@ -76,6 +77,8 @@ class AutopilotBank:
                                   nav_dt_s=self.nav_dt_s)
         self.hte = HoverThrustEstimator(self.n, self.nav_dt_s, self.table, hover0, airframe.motor_time_constant_s)
         self.commander = Commander(self.n, self.table, self.est)
+        self.navigator = Navigator(self.n, self.table, self.commander)
+        self.commander.auto_modes = self.navigator.engage
         self.tasks = FlightTasks(self.n, self.nav_dt_s, self.table)
         self.guided = GuidedTasks(self.n, self.nav_dt_s, self.table, self.commander)
         self.manual = ManualControl(self.n, self.nav_dt_s, self.table, self.commander)
@@ -181,6 +184,10 @@ class AutopilotBank:
         """MAV_CMD_DO_CHANGE_SPEED: the cruise speed of Hold-mode repositions."""
         return self.guided.change_speed(i, speed_type, speed_m_s)
 
+    def nav(self, i: int) -> VehicleNav:
+        """Vehicle i's mission, fence and rally points (the MAVLink mission protocol's store)."""
+        return self.navigator.vehicle(i)
+
     def armable(self, i: int) -> bool:
         """Prearm checks pass (SYS_STATUS PREARM_CHECK health bit): arm() would be accepted."""
         return self.commander.armable(i)
@@ -250,8 +257,9 @@ class AutopilotBank:
                    est.vel_m_s)
         pc.set_hover_thrust(self.hover_thrust)
         com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
+        self.navigator.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
         mode_changed = com.take_mode_changed()
-        tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp())
+        tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp(), self.navigator)
         self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
         self.manual.update(tasks, est.pos_m, est.yaw_rad)
         att = com.stream.att

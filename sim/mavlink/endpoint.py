@@ -30,6 +30,7 @@ from sim.autopilot.failure_injection import FailureInjector
 from sim.mavlink.commands import Ack, CommandBank, CommandService
 from sim.mavlink import guided_commands
 from sim.mavlink.gripper import GripperAck, PayloadGripper
+from sim.mavlink.mission_protocol import MissionProtocol
 from sim.mavlink.offboard import decode_attitude_target, decode_global_int, decode_local_ned, decode_local_ned_fields
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
@@ -50,6 +51,10 @@ _UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a tru
 # commands any source may send under a restrictive command-source policy: they only read
 _READ_ONLY_COMMANDS = frozenset((M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_MESSAGE_INTERVAL,
                                  M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
+                    "MISSION_SET_CURRENT")
+_MISSION_READS = frozenset(("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
 FOREIGN_NOTICE_PERIOD_S = 10.0    # a refused source is reported again after this much sim time
 FOREIGN_NOTICE_GAP_S = 1.0        # and at most one such STATUSTEXT per this (spoofed ids cannot flood)
 # SET_POSITION_TARGET_LOCAL_NED field -> index in its wire order (wire.unpack), and the x..afz slice
@@ -193,6 +198,7 @@ class VehicleEndpoint:
         self.grip = PayloadGripper(None if gripper is None else (lambda release: gripper(self.index, release)),
                                    bank.params[self.index].get("PD_GRIPPER_TO"))
         self.failures = failures
+        self.missions = MissionProtocol(bank.nav(self.index), home.lat_deg, home.lon_deg, home.alt_m, self.statustext)
         self._t_s = 0.0
         self._est = None
         self._failsafe = False
@@ -220,6 +226,7 @@ class VehicleEndpoint:
             due = link.streams.due(now_us)
             if due:
                 self._send_due(link, due)
+        self.missions.poll(self._t_s, self.links)
         for link in self.links:
             link.out.flush()
 
@@ -500,21 +507,12 @@ class VehicleEndpoint:
         if err:
             self.statustext(M.MAV_SEVERITY_WARNING, f"param set: {err}")
 
-    def _on_mission_request_list(self, link, msg):
-        if self._for_me(msg):           # no stored missions: report an empty one of every type
-            link.mav.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                        msg.mission_type))
-
-    def _on_mission_count(self, link, msg):
-        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
-            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                      msg.mission_type))
-
-    def _on_mission_clear_all(self, link, msg):
-        if self._for_me(msg) and self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent()):
-            link.mav.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                      M.MAV_MISSION_ACCEPTED, msg.mission_type))
+    def _on_mission(self, link, msg):
+        """The mission protocol (sim/mavlink/mission_protocol.py); uploads, clears and
+        set-current fall under the command-source policy, reads do not."""
+        if self._for_me(msg) and (msg.get_type() in _MISSION_READS
+                                  or self._commander_ok(msg.get_srcSystem(), msg.get_srcComponent())):
+            self.missions.handle(link, msg, self._t_s)
 
     def _on_setup_signing(self, link, msg):
         """A new signing key (all zeros and timestamp 0: signing off), obeyed on a trusted link
@@ -544,8 +542,8 @@ class VehicleEndpoint:
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint, "TIMESYNC": _on_timesync,
         "SET_ATTITUDE_TARGET": _on_attitude_target, "MANUAL_CONTROL": _on_manual_control, "SET_POSITION_TARGET_GLOBAL_INT": _on_setpoint_global,
         "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
-        "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
-        "MISSION_COUNT": _on_mission_count, "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "PARAM_SET": _on_param_set,
+        **dict.fromkeys(MISSION_MESSAGES, _on_mission),
         "HEARTBEAT": _on_heartbeat, "SETUP_SIGNING": _on_setup_signing,
     }
 
