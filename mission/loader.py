@@ -19,7 +19,7 @@ def _loc(loc) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         elif part in ("lift", "goto", "hold", "lower", "release", "land", "motor_failure",
-                      "link_loss", "perception_dropout", "join"):
+                      "link_loss", "link_degrade", "perception_dropout", "join"):
             continue  # discriminator tags add nothing for the reader
         else:
             out += ("." if out else "") + str(part)

@@ -11,6 +11,7 @@ from typing import Annotated, Literal, Optional, Union
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_validator
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
+from protocol.link_model import GilbertElliott, LinkParams
 
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
@@ -106,6 +107,33 @@ class ControllerGains(_Strict):
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 
+class LinkBurst(_Strict):
+    """Gilbert-Elliott bursty loss (protocol/link_model.py): per-packet good <-> bad transitions."""
+    p_enter: float = Field(ge=0, lt=1, description="P(good -> bad) per packet")
+    p_exit: float = Field(gt=0, le=1, description="P(bad -> good) per packet: mean burst 1/p_exit packets")
+    loss_bad: float = Field(1.0, gt=0, le=1, description="loss probability in the bad state")
+
+
+class LinkModel(_Strict):
+    """A radio link's impairments, both ways (protocol/link_model.py; docs/MAVLINK.md "Link model")."""
+    loss: float = Field(0.0, ge=0, lt=1, description="independent per-packet (MAVLink frame) loss")
+    burst: Optional[LinkBurst] = None
+    latency_s: float = Field(0.0, ge=0, le=10)
+    jitter_s: float = Field(0.0, ge=0, le=10, description="std of the delay (FIFO: jitter never reorders)")
+    reorder: float = Field(0.0, ge=0, lt=1, description="probability a packet is held reorder_delay_s longer")
+    reorder_delay_s: float = Field(0.05, ge=0, le=10)
+    duplicate: float = Field(0.0, ge=0, lt=1, description="probability a packet arrives twice")
+    bandwidth_bps: Optional[float] = Field(None, gt=0, description="radio bit rate (e.g. 57600): frames queue and leave at it")
+    queue_bytes: int = Field(4096, ge=280, le=1 << 24, description="radio queue; beyond it frames are dropped")
+
+    def params(self) -> LinkParams:
+        b = self.burst
+        return LinkParams(loss=self.loss, latency_s=self.latency_s, jitter_s=self.jitter_s, reorder=self.reorder,
+                          reorder_delay_s=self.reorder_delay_s, duplicate=self.duplicate,
+                          bandwidth_bps=self.bandwidth_bps, queue_bytes=self.queue_bytes,
+                          burst=None if b is None else GilbertElliott(b.p_enter, b.p_exit, b.loss_bad))
+
+
 class Robot(_Strict):
     airframe: str = "quadrotor"
     cable_length_m: float = Field(2.02, gt=0, le=50)
@@ -114,6 +142,7 @@ class Robot(_Strict):
     start_m: Optional[Vec3] = None
     perception_range_m: Optional[float] = Field(None, gt=0)
     link: str = Field("memory://", description="autopilot link URL (memory://, udp://..., udpin://..., serial://...)")
+    link_model: Optional[LinkModel] = Field(None, description="radio impairments on the autopilot link (None: perfect)")
     controller: ControllerGains = ControllerGains()
     attached: StrictBool = Field(True, description="cable hooked to the payload at start")
 
@@ -238,6 +267,13 @@ class LinkLossEvent(_Event):
     duration_s: float = Field(gt=0)
 
 
+class LinkDegradeEvent(_Event):
+    """The robot's link has `link_model` instead of its own for `duration_s` (link_loss: nothing passes)."""
+    type: Literal["link_degrade"]
+    duration_s: float = Field(gt=0)
+    link_model: LinkModel
+
+
 class PerceptionDropoutEvent(_Event):
     type: Literal["perception_dropout"]
     duration_s: float = Field(gt=0)
@@ -247,7 +283,8 @@ class JoinEvent(_Event):
     type: Literal["join"]
 
 
-Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, PerceptionDropoutEvent, JoinEvent],
+Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, LinkDegradeEvent, PerceptionDropoutEvent,
+                        JoinEvent],
                   Field(discriminator="type")]
 
 

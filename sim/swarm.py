@@ -27,6 +27,7 @@ from typing import Protocol, Self
 import numpy as np
 
 from mission.schema import Mission
+from protocol.link_model import LinkParams
 from protocol.messages import SensorFrame
 from protocol.transport import ByteTransport, MemoryTransport
 from sim.bodies import CollisionEvent
@@ -60,6 +61,17 @@ def mavlink_sysid(robot: int) -> int:
     """MAVLink system id of robot k: k for k <= 255; wrapped beyond (lockstep pipes are point to
     point, so larger swarms only need ids unique per link)."""
     return (int(robot) - 1) % 255 + 1
+
+
+def link_params(mission: Mission, robot: int) -> LinkParams | None:
+    """Robot `robot`'s link model (robots.defaults or its list entry; None: a perfect link)."""
+    m = mission.robot(robot).link_model
+    return None if m is None else m.params()
+
+
+def link_seed(seed: int, robot: int) -> tuple[str, int, int]:
+    """The seed of robot `robot`'s link streams: the mission seed and the robot."""
+    return ("mission", int(seed), int(robot))
 
 
 def sensor_rng(seed: int) -> np.random.Generator:
@@ -150,7 +162,9 @@ class SimulatedSwarm:
         try:
             bank = _autopilot(world)
             pairs = [MemoryTransport.pair() for _ in range(mission.robot_count)]
-            gates = [LinkGate(companion) for _, companion in pairs]   # the stack's end: cut both ways
+            gates = [LinkGate(companion, link_params(mission, i + 1), seed=link_seed(seed, i + 1),
+                              clock=lambda: world.t_s)      # simulated time
+                     for i, (_, companion) in enumerate(pairs)]   # at the stack's end, both ways
             events = MissionEvents(mission.events, world, gates)
             endpoints = [VehicleEndpoint(i, bank, vehicle, mission.home, events.gripper,
                                          gnss_accuracy_m=mission.sensors.gnss_noise_m, sysid=mavlink_sysid(i + 1))
@@ -186,9 +200,9 @@ class SimulatedSwarm:
             remote = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
             ports = [px4_sitl_ports(i, base_port, gcs_port) for i in range(n)]
             gates, gcs = [], []
-            for p in ports:
+            for i, p in enumerate(ports):
                 udp.append(UdpTransport(p.offboard_local, p.offboard_remote, bind=bind, remote_host=remote, name="offboard"))
-                gates.append(DatagramLinkGate(udp[-1]))
+                gates.append(DatagramLinkGate(udp[-1], link_params(mission, i + 1), seed=link_seed(seed, i + 1)))
                 udp.append(UdpTransport(p.gcs_local, p.gcs_remote, bind=bind, remote_host=remote, name="gcs"))
                 gcs.append(udp[-1])
             events = MissionEvents(mission.events, world, gates)
@@ -236,6 +250,8 @@ class SimulatedSwarm:
         sensor frame per robot (a robot in a perception dropout gets only its load cell)."""
         t = self.world.t_s
         self.events.update(t, tell)
+        for gate in self.events.gates:        # frames due now reach the far end before it reads
+            gate.pump()
         for ep in self.endpoints:
             ep.update(t)
         truth = self.world.state()

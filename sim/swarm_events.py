@@ -8,7 +8,10 @@ them, and keeps the log that goes into summary.json ("events"):
   later the world's gripper opens ("gripper_forced"). Refused (or nobody to tell): the world's
   gripper opens at once.
 - motor_failure: `world.fail_motor(i, motor)`; the stack is not told, it must notice.
-- link_loss: the robot's `LinkGate` closes for `duration_s`: bytes are lost both ways.
+- link_loss: the robot's `LinkGate` is cut for `duration_s`: every frame entering the link either
+  way is lost (frames already in flight still arrive).
+- link_degrade: the robot's `LinkGate` has the event's `link_model` instead of its own for
+  `duration_s` (one mechanism: link_loss is the degradation to `protocol.link_model.CUT`).
 - perception_dropout: `perception_off[i]` for `duration_s` (the swarm delivers only the load cell).
 - join: the stack is told (it flies in, low enough for its cable to reach); the cable is hooked
   (`world.attach_cable`) once it reaches: while the hook is further from its anchor than the
@@ -24,12 +27,13 @@ from typing import TYPE_CHECKING
 from mission.schema import (
     Event,
     JoinEvent,
+    LinkDegradeEvent,
     LinkLossEvent,
     MotorFailureEvent,
     PerceptionDropoutEvent,
     ReleaseEvent,
 )
-from protocol.transport import ByteTransport
+from protocol.link_model import CUT, ModelledDatagramLink, ModelledLink
 
 if TYPE_CHECKING:
     from sim.world import World
@@ -79,47 +83,15 @@ def nobody_listens(notice: StackNotice) -> bool:
     return False
 
 
-class LinkGate:
-    """A byte transport on one robot's stack <-> autopilot link; while closed, bytes are lost
-    both ways (writes dropped, arriving bytes read and discarded), like a cut telemetry radio."""
-
-    def __init__(self, inner: ByteTransport):
-        self.inner = inner
-        self.open = True
-        self.dropped_bytes = 0
-
-    def write(self, data: bytes) -> None:
-        if self.open:
-            self.inner.write(data)
-        else:
-            self.dropped_bytes += len(data)
-
-    def read(self, max_bytes: int | None = None) -> bytes:
-        data = self.inner.read() if max_bytes is None else self.inner.read(max_bytes)
-        if self.open:
-            return data
-        self.dropped_bytes += len(data)
-        return b""
-
-    def close(self) -> None:
-        self.inner.close()
-
-
-class DatagramLinkGate(LinkGate):
-    """LinkGate over a datagram transport (UdpTransport), keeping its datagram boundaries."""
-
-    def read_datagrams(self, max_bytes: int | None = None) -> list[bytes]:
-        chunks = self.inner.read_datagrams(max_bytes)
-        if self.open:
-            return chunks
-        self.dropped_bytes += sum(map(len, chunks))
-        return []
+LinkGate = ModelledLink                  # one robot's stack <-> autopilot link, with its link model
+DatagramLinkGate = ModelledDatagramLink  # the same over a datagram transport (UDP)
 
 
 @dataclass
 class _Timer:
     until_s: float
-    event: LinkLossEvent | PerceptionDropoutEvent
+    event: LinkLossEvent | LinkDegradeEvent | PerceptionDropoutEvent
+    token: int = 0                  # the link gate's degradation to restore
 
 
 class MissionEvents:
@@ -156,8 +128,8 @@ class MissionEvents:
         for tm in [tm for tm in self._timers if tm.until_s <= t_s + 1e-9]:
             self._timers.remove(tm)
             k = tm.event.robot
-            if isinstance(tm.event, LinkLossEvent):
-                self.gates[k - 1].open = True
+            if isinstance(tm.event, (LinkLossEvent, LinkDegradeEvent)):
+                self.gates[k - 1].restore(tm.token)
                 self.note(t_s, "link_restored", k)
             else:
                 self.perception_off[k - 1] = False
@@ -190,9 +162,11 @@ class MissionEvents:
             self.world.fail_motor(i, ev.motor)
             self.note(t_s, "motor_failure", k, motor=ev.motor if ev.motor is not None else "all")
         elif isinstance(ev, LinkLossEvent):
-            self.gates[i].open = False
-            self._timers.append(_Timer(t_s + ev.duration_s, ev))
+            self._timers.append(_Timer(t_s + ev.duration_s, ev, self.gates[i].degrade(CUT)))
             self.note(t_s, "link_loss", k, duration_s=ev.duration_s)
+        elif isinstance(ev, LinkDegradeEvent):
+            self._timers.append(_Timer(t_s + ev.duration_s, ev, self.gates[i].degrade(ev.link_model.params())))
+            self.note(t_s, "link_degrade", k, duration_s=ev.duration_s, **ev.link_model.model_dump(exclude_defaults=True))
         elif isinstance(ev, PerceptionDropoutEvent):
             self.perception_off[i] = True
             self._timers.append(_Timer(t_s + ev.duration_s, ev))

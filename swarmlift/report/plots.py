@@ -35,7 +35,8 @@ def _trajectories(d: FlightData, ax, a: int, b: int, labels: tuple[str, str]) ->
     plt.colorbar(sc, ax=ax, label="payload speed (m/s)")
 
 
-MARKED_EVENTS = ("release", "motor_failure", "link_loss", "perception_dropout", "join", "gripper_forced")
+MARKED_EVENTS = ("release", "motor_failure", "link_loss", "link_degrade", "perception_dropout", "join",
+                 "gripper_forced")
 
 
 def _mark_events(ax, events) -> None:
