@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Callable, Optional, Protocol
 import numpy as np
 
 from flightstack.control import make_controller, make_reference
+from flightstack.latency import DelayPredictor
 from flightstack.control.types import Observation, ReferenceSample
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint
@@ -87,6 +88,7 @@ class Agent:
         self.status = AgentStatus(robot=robot, attached=self.plan.attached_at_start)
         self._hookup = HookUp(self.plan)
         self._fall = FallReaction(self.plan.fall_release_speed_m_s)
+        self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
         self._clear: Optional[FlyClear] = None
         self._phase_t = 0.0
         self._cmd: Optional[PendingCommand] = None
@@ -173,6 +175,9 @@ class Agent:
         if not np.all(np.isfinite(pos)):              # cannot place returns without our position
             self._obs = None
             return
+        h = self._delay.horizon_s(self.link.round_trip_s())
+        if h > 0.0 and np.all(np.isfinite(vel)):      # a slow link: our state as it will be when the setpoint acts
+            pos, vel = self._delay.predict(now_s, h, pos, vel)
         perc = None
         if frame is not None:
             try:
@@ -360,6 +365,7 @@ class Agent:
         a = np.asarray(out.acceleration_m_s2, dtype=float)
         if np.all(np.isfinite(a)):
             self.link.send_setpoint(now_s, acceleration_m_s2=a, yaw_rad=self._yaw)
+            self._delay.sent(now_s, a)
         st = self.status
         st.a_cmd_m_s2, st.virtual_node_m = a, out.virtual_node_m
         st.tension_n = float(out.terms.get("tension_n", np.nan))

@@ -100,6 +100,10 @@ class AutopilotLink(abc.ABC):
         """Stream one offboard setpoint (ENU). Fields left None (or NaN components) are not set
         (PX4 type_mask bits); yaw_rate_rad_s is about ENU up (counter-clockwise positive)."""
 
+    def round_trip_s(self) -> float:
+        """Smoothed command round trip (send -> COMMAND_ACK), seconds; NaN where not measured."""
+        return float("nan")
+
     def heartbeat_age_s(self, now_s: float) -> float:
         hb = self.telemetry.heartbeat_t_s
         return float("inf") if hb != hb else now_s - hb

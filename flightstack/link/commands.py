@@ -5,7 +5,8 @@ COMMAND_ACK carries only the command id, so two in-flight commands with the same
 be told apart); later ones with the same id queue behind it. A command that gets no ack within
 `timeout_s` is re-sent (confirmation field counting up) up to `retries` times, then finishes
 with `timed_out`. An IN_PROGRESS ack keeps it pending (no more re-sends) with the longer
-`in_progress_timeout_s`. All times are the caller's `now_s` (sim time in lockstep), so the
+`in_progress_timeout_s`. `rtt_s` is the smoothed time from a command's first transmission to its
+first ack (TCP's SRTT, 1/8 gain; re-sent commands are not sampled). All times are the caller's `now_s` (sim time in lockstep), so the
 behaviour is deterministic.
 """
 from __future__ import annotations
@@ -26,6 +27,7 @@ class _Work:
     params: tuple                       # seven floats, param1..param7
     deadline_s: float = math.inf        # next timeout (set when sent)
     in_progress: bool = False
+    timed: bool = False                 # its round trip has been sampled
 
 
 class CommandSender:
@@ -39,6 +41,7 @@ class CommandSender:
         self.in_progress_timeout_s = float(in_progress_timeout_s)
         self._queues: dict[int, deque[_Work]] = {}
         self.unmatched_acks = 0         # acks for commands we are not waiting for
+        self.rtt_s = math.nan           # smoothed command -> first ack time (NaN: none yet)
 
     def submit(self, now_s: float, name: str, command_id: int, params) -> PendingCommand:
         p = [float("nan") if v is None else float(v) for v in params]
@@ -74,6 +77,10 @@ class CommandSender:
             return
         w = q[0]
         pc = w.pending
+        if pc.attempts == 1 and not w.timed:        # Karn: a re-sent command's ack is ambiguous
+            w.timed = True
+            sample = now_s - pc.sent_t_s
+            self.rtt_s = sample if self.rtt_s != self.rtt_s else 0.875 * self.rtt_s + 0.125 * sample
         if result == MavResult.IN_PROGRESS:
             w.in_progress = True
             pc.result = result

@@ -195,6 +195,9 @@ class PymavlinkLink(AutopilotLink):
             now_s, "request_home", M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)))
 
     # ---- receiving -------------------------------------------------------------------------
+    def round_trip_s(self) -> float:
+        return self.commands.rtt_s
+
     def poll(self, now_s: float) -> None:
         if self._closed:
             return

@@ -1,0 +1,50 @@
+"""Closed-loop lockstep flights over modelled links (protocol/link_model.py): every real part
+(World, autopilots, endpoints, pymavlink links, agents), the robots' MAVLink links lossy and late."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mission import MISSION_DIR
+from mission.loader import parse_mission, read_yaml
+from sim.swarm import SimulatedSwarm
+from swarmlift.fly import fly, memory_link_agent
+
+
+def binomial_ok(k: int, n: int, p: float, z: float = 3.5) -> bool:
+    return abs(k / n - p) <= z * math.sqrt(p * (1 - p) / n)
+
+
+def _fly(name: str, edit):
+    data = read_yaml(MISSION_DIR / f"{name}.yaml")
+    edit(data)
+    m = parse_mission(data)
+    made = {"swarm": None, "agents": []}
+
+    def make_swarm(mission, seed, **kw):
+        made["swarm"] = SimulatedSwarm.lockstep(mission, seed, **kw)
+        return made["swarm"]
+
+    def make_agent(mission, robot, transport):
+        made["agents"].append(memory_link_agent(mission, robot, transport))
+        return made["agents"][-1]
+    return m, fly(m, None, make_swarm=make_swarm, make_agent=make_agent), made
+
+
+def test_carry_survives_20_percent_loss_and_100_ms_latency():
+    def edit(d):
+        d["robots"]["defaults"]["link_model"] = {"loss": 0.2, "latency_s": 0.1}
+    m, s, made = _fly("carry_short", edit)
+    assert s["success"], s["failed_criteria"]
+    assert s["delivered"] and s["delivery_error_m"] < 0.8       # 0.45 m flown (tolerance 1.0)
+    assert s["tracking_error_m"]["p95"] < 0.8                  # 0.51 m flown
+    assert s["collisions"] == 0 and not s["payload_dropped"]
+    for gate in made["swarm"].events.gates:            # the links really were that bad, both ways
+        for ch in (gate.tx, gate.rx):
+            assert ch.stats.sent > 1000 and binomial_ok(ch.stats.lost, ch.stats.sent, 0.2)
+    reqs = [pc for ag in made["agents"] for pc in ag.link.stream_requests]
+    assert sum(pc.attempts > 1 for pc in reqs) >= 5           # command retries carried them
+    assert sum(pc.ok for pc in reqs) >= len(reqs) - 2
+    for ag in made["agents"]:                                   # the measured round trip: 2 x 100 ms
+        assert ag.link.round_trip_s() == pytest.approx(0.22, abs=0.03)
