@@ -47,4 +47,25 @@ def test_carry_survives_20_percent_loss_and_100_ms_latency():
     assert sum(pc.attempts > 1 for pc in reqs) >= 5           # command retries carried them
     assert sum(pc.ok for pc in reqs) >= len(reqs) - 2
     for ag in made["agents"]:                                   # the measured round trip: 2 x 100 ms
-        assert ag.link.round_trip_s() == pytest.approx(0.22, abs=0.03)
+        assert ag.link.round_trip_s() == pytest.approx(0.2, abs=0.03)
+
+
+def test_degrade_event_latency_beyond_com_of_loss_t_trips_the_offboard_failsafe():
+    """Robot 2's link gets 1.5 s of latency at 12 s: no setpoint reaches its vehicle for longer
+    than COM_OF_LOSS_T (1 s), so the vehicle fails safe to HOLD as PX4 does; its stack sees the
+    mode change (late, over the same link) and does not fight it; the others fly on."""
+    def edit(d):
+        d["events"] = [{"type": "link_degrade", "t_s": 12.0, "robot": 2, "duration_s": 4.0,
+                        "link_model": {"latency_s": 1.5, "loss": 0.1}}]
+    m, s, made = _fly("hover_short", edit)
+    ev = [(e["type"], e["t_s"], e.get("robot")) for e in s["events"] if e["type"].startswith("link")]
+    assert ev == [("link_degrade", 12.0, 2), ("link_restored", 16.0, 2)]
+    notes = {k: ag.status.events for k, ag in enumerate(made["agents"], 1)}
+    switched = [t for t, text in notes[2] if text.startswith("autopilot switched to")]
+    # the last setpoint before 12 s + COM_OF_LOSS_T 1 s, seen 1.5 s later over the slow link
+    assert len(switched) == 1 and 14.4 <= switched[0] <= 14.7, notes[2]
+    assert made["agents"][1].phase.value == "failsafe"
+    assert all(not any(x.startswith("autopilot switched") for _, x in notes[k]) for k in (1, 3))
+    g = made["swarm"].events.gates[1]
+    assert g.params is None and g.rx.stats.lost > 0               # restored; the 10 % loss did bite
+    assert s["max_payload_altitude_m"] >= 1.5 and s["collisions"] == 0

@@ -277,3 +277,26 @@ def test_link_model_for_all_and_per_robot():
     assert m.robot(1).link_model.params() == LinkParams(loss=0.1)
     assert m.robot(2).link_model.params() == LinkParams(latency_s=0.3)
     assert m.robot(3).link_model is None
+
+
+def test_both_swarm_builds_put_each_robots_model_on_its_link():
+    import socket
+
+    from sim.swarm import SimulatedSwarm
+    d = {**BASE, "payload": {"mass_kg": 1.0}, "sensors": {"mode": "geometric"},
+         "robots": {"defaults": {"link_model": {"loss": 0.1, "latency_s": 0.05}},
+                    "list": [{}, {"link_model": None}]}}
+    m = parse_mission(d)
+    with SimulatedSwarm.lockstep(m) as sw:
+        g = sw.events.gates
+        assert [x.params for x in g] == [LinkParams(loss=0.1, latency_s=0.05), None]
+        assert sw.companion_transport(0) is g[0] and g[0].clock() == sw.t_s     # simulated time
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    base = 20000 + s.getsockname()[1] % 20000
+    s.close()
+    with SimulatedSwarm.sitl(m, base_port=base) as sw:
+        g = sw.events.gates
+        assert all(isinstance(x, ModelledDatagramLink) for x in g)
+        assert [x.params for x in g] == [LinkParams(loss=0.1, latency_s=0.05), None]
+        assert sw.endpoints[0].links[0].datagrams          # the endpoint still sees datagrams
