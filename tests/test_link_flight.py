@@ -62,8 +62,11 @@ def test_degrade_event_latency_beyond_com_of_loss_t_trips_the_offboard_failsafe(
     assert ev == [("link_degrade", 12.0, 2), ("link_restored", 16.0, 2)]
     notes = {k: ag.status.events for k, ag in enumerate(made["agents"], 1)}
     switched = [t for t, text in notes[2] if text.startswith("autopilot switched to")]
-    # the last setpoint before 12 s + COM_OF_LOSS_T 1 s, seen 1.5 s later over the slow link
-    assert len(switched) == 1 and 14.4 <= switched[0] <= 14.7, notes[2]
+    com = made["swarm"].world.autopilot.commander
+    # the vehicle: the last setpoint before 12 s + COM_OF_LOSS_T 1 s
+    assert list(com.failsafe) == [False, True, False] and 12.9 < com.failsafe_t[1] < 13.1
+    # the stack: the next 1 Hz HEARTBEAT with the new mode, 1.5 s late over the slow link
+    assert len(switched) == 1 and com.failsafe_t[1] + 1.5 <= switched[0] <= com.failsafe_t[1] + 2.6, notes[2]
     assert made["agents"][1].phase.value == "failsafe"
     assert all(not any(x.startswith("autopilot switched") for _, x in notes[k]) for k in (1, 3))
     g = made["swarm"].events.gates[1]
