@@ -278,9 +278,9 @@ def test_garbage_bytes_never_raise():
         px4.mav.local_position_ned_send(k, float(k), 0, 0, 0, 0, 0)
         link.poll(k * 0.01)
     assert link.stats["bad_packets"] > 50
-    px4.mav.local_position_ned_send(0, 4.0, 5.0, -6.0, 0, 0, 0)
+    px4.mav.local_position_ned_send(1000, 4.0, 5.0, -6.0, 0, 0, 0)
     for k in range(3):                     # resynchronised after the junk
-        px4.mav.local_position_ned_send(0, 4.0, 5.0, -6.0, 0, 0, 0)
+        px4.mav.local_position_ned_send(1000, 4.0, 5.0, -6.0, 0, 0, 0)
         link.poll(3.0)
     np.testing.assert_allclose(link.telemetry.position_m, [5.0, 4.0, 6.0])
     # messages from another system are not our autopilot
@@ -320,3 +320,24 @@ def test_signing_accepts_same_key_rejects_others():
     link.command_hold(0.1)
     px4.pump()
     assert px4.commands and px4.mav.signing.badsig_count == 0
+
+
+def test_own_state_older_than_the_newest_applied_is_dropped_as_reordered():
+    px4, link = _pair()
+    px4.heartbeat()
+    px4.mav.local_position_ned_send(500, 1.0, 0, 0, 0, 0, 0)
+    link.poll(0.0)
+    px4.mav.local_position_ned_send(480, 9.0, 0, 0, 0, 0, 0)       # late: held back on the link
+    px4.mav.attitude_quaternion_send(500, 1, 0, 0, 0, 0, 0, 0)
+    link.poll(0.02)
+    assert link.telemetry.position_m[1] == pytest.approx(1.0) and link.stale_samples == 1
+    px4.mav.local_position_ned_send(500, 2.0, 0, 0, 0, 0, 0)       # a duplicate time: applied
+    link.poll(0.04)
+    assert link.telemetry.position_m[1] == pytest.approx(2.0)
+    px4.mav.local_position_ned_send(20, 3.0, 0, 0, 0, 0, 0)        # rebooted? no: 480 ms back is reordered
+    link.poll(0.06)
+    assert link.telemetry.position_m[1] == pytest.approx(2.0) and link.stale_samples == 2
+    link._newest_ms[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = 20_000   # the autopilot rebooted: far older
+    px4.mav.local_position_ned_send(40, 4.0, 0, 0, 0, 0, 0)
+    link.poll(0.08)
+    assert link.telemetry.position_m[1] == pytest.approx(4.0)

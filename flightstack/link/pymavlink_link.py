@@ -64,6 +64,9 @@ def _field_slice(cls, first: str, last: str) -> slice:
 
 _LPN_XYZ = _field_slice(M.MAVLink_local_position_ned_message, "x", "vz")
 _ATTQ_Q = _field_slice(M.MAVLink_attitude_quaternion_message, "q1", "q4")
+_LPN_T = _field_slice(M.MAVLink_local_position_ned_message, "time_boot_ms", "time_boot_ms").start
+_ATTQ_T = _field_slice(M.MAVLink_attitude_quaternion_message, "time_boot_ms", "time_boot_ms").start
+STALE_WINDOW_MS = 10_000   # a sample up to this much older than the newest applied was reordered on the link
 _SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
 _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
 _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
@@ -132,6 +135,8 @@ class PymavlinkLink(AutopilotLink):
         self.stats = {"messages": 0, "bad_packets": 0, "foreign_messages": 0, "read_errors": 0,
                       "write_errors": 0, "setpoints_sent": 0}
         self.last_type_mask: Optional[int] = None
+        self._newest_ms: dict[int, int] = {}               # own-state telemetry: newest time_boot_ms applied
+        self.stale_samples = 0                             # own-state samples dropped as older than applied ones
         self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
         self._ned_frd_q = [1.0, 0.0, 0.0, 0.0]            # latest attitude as sent (NED/FRD), floats
         self._last_hb_sent_s = -math.inf
@@ -255,10 +260,14 @@ class PymavlinkLink(AutopilotLink):
                     try:
                         if type(m) is wire.Frame:
                             if mid == _LPN_ID:        # the two 50 Hz streams: straight from the fields
-                                self._on_local_position(wire.unpack(data, m)[_LPN_XYZ])
+                                f = wire.unpack(data, m)
+                                if self._fresh(mid, f[_LPN_T]):
+                                    self._on_local_position(f[_LPN_XYZ])
                                 continue
                             if mid == _ATTQ_ID:
-                                self._on_attitude(wire.unpack(data, m)[_ATTQ_Q])
+                                f = wire.unpack(data, m)
+                                if self._fresh(mid, f[_ATTQ_T]):
+                                    self._on_attitude(f[_ATTQ_Q])
                                 continue
                             m = wire.decode(data, m)
                         self._decode_telemetry(now_s, mid, m)
@@ -316,6 +325,17 @@ class PymavlinkLink(AutopilotLink):
             self.reconnects += int(lost)
             self._request_streams(now_s)
 
+    def _fresh(self, mid: int, time_boot_ms: int) -> bool:
+        """False for an own-state sample older than one already applied (reordered or duplicated
+        late on the link: it would move our state back in time); much older (more than
+        STALE_WINDOW_MS: the autopilot rebooted) starts afresh. Counted in `stale_samples`."""
+        last = self._newest_ms.get(mid)
+        if last is not None and 0 < last - time_boot_ms <= STALE_WINDOW_MS:
+            self.stale_samples += 1
+            return False
+        self._newest_ms[mid] = time_boot_ms
+        return True
+
     def _on_local_position(self, v) -> None:
         """LOCAL_POSITION_NED's x, y, z, vx, vy, vz -> ENU position and velocity."""
         t = self.telemetry
@@ -330,9 +350,11 @@ class PymavlinkLink(AutopilotLink):
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
+            if self._fresh(mid, m.time_boot_ms):
+                self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            self._on_attitude((m.q1, m.q2, m.q3, m.q4))
+            if self._fresh(mid, m.time_boot_ms):
+                self._on_attitude((m.q1, m.q2, m.q3, m.q4))
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
             t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
