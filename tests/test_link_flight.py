@@ -65,10 +65,15 @@ def test_degrade_event_latency_beyond_com_of_loss_t_trips_the_offboard_failsafe(
     com = made["swarm"].world.autopilot.commander
     # the vehicle: the last setpoint before 12 s + COM_OF_LOSS_T 1 s
     assert list(com.failsafe) == [False, True, False] and 12.9 < com.failsafe_t[1] < 13.1
-    # the stack: the next 1 Hz HEARTBEAT with the new mode, 1.5 s late over the slow link
-    assert len(switched) == 1 and com.failsafe_t[1] + 1.5 <= switched[0] <= com.failsafe_t[1] + 2.6, notes[2]
+    # the stack: the first 1 Hz HEARTBEAT with the new mode that the 10 % loss lets through
+    # (this seed: the one sent at 15 s, 14 s was lost), 1.5 s late over the slow link
+    assert len(switched) == 1 and com.failsafe_t[1] + 1.5 <= switched[0] <= com.failsafe_t[1] + 4.5, notes[2]
+    assert switched[0] == pytest.approx(16.5)
     assert made["agents"][1].phase.value == "failsafe"
     assert all(not any(x.startswith("autopilot switched") for _, x in notes[k]) for k in (1, 3))
     g = made["swarm"].events.gates[1]
     assert g.params is None and g.rx.stats.lost > 0               # restored; the 10 % loss did bite
     assert s["max_payload_altitude_m"] >= 1.5 and s["collisions"] == 0
+    # TIMESYNC measured the slow link all along: the round trip rose from one tick towards 1.5 s + 1 tick
+    assert made["agents"][0].link.round_trip_s() == pytest.approx(0.02, abs=0.005)
+    assert made["agents"][1].link.round_trip_s() > 0.5

@@ -79,8 +79,7 @@ class CommandSender:
         pc = w.pending
         if pc.attempts == 1 and not w.timed:        # Karn: a re-sent command's ack is ambiguous
             w.timed = True
-            sample = now_s - pc.sent_t_s
-            self.rtt_s = sample if self.rtt_s != self.rtt_s else 0.875 * self.rtt_s + 0.125 * sample
+            self.note_round_trip(now_s - pc.sent_t_s)
         if result == MavResult.IN_PROGRESS:
             w.in_progress = True
             pc.result = result
@@ -90,6 +89,10 @@ class CommandSender:
         pc.result = int(result)
         pc.done = True
         self._finish(now_s, command_id)
+
+    def note_round_trip(self, sample_s: float) -> None:
+        """One round-trip sample (an ack, a TIMESYNC echo) into the smoothed `rtt_s`."""
+        self.rtt_s = sample_s if self.rtt_s != self.rtt_s else 0.875 * self.rtt_s + 0.125 * sample_s
 
     def update(self, now_s: float) -> None:
         """Re-send or time out commands whose ack is overdue."""

@@ -48,7 +48,8 @@ DEFAULT_RATES_HZ = {
 _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
               M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
-_EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
+_EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT,
+           M.MAVLINK_MSG_ID_TIMESYNC)
 _TELEMETRY_SET = frozenset(_TELEMETRY)
 _LPN_ID, _ATTQ_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
 # what another source sends to command a vehicle (seen on this link: a shared radio or UDP port)
@@ -116,7 +117,7 @@ class PymavlinkLink(AutopilotLink):
                  command_timeout_s: float = 0.5, command_retries: int = 3, in_progress_timeout_s: float = 3.0,
                  signing_key: Optional[bytes] = None, signing_link_id: int = 0,
                  signing_timestamp: Optional[int] = None, heartbeat_period_s: float = 1.0,
-                 reconnect_after_s: float = 3.0):
+                 reconnect_after_s: float = 3.0, timesync_period_s: float = 1.0):
         self.transport = transport
         self.target_sysid = int(target_sysid)
         self.target_compid = int(target_compid)
@@ -135,6 +136,9 @@ class PymavlinkLink(AutopilotLink):
         self.stats = {"messages": 0, "bad_packets": 0, "foreign_messages": 0, "read_errors": 0,
                       "write_errors": 0, "setpoints_sent": 0}
         self.last_type_mask: Optional[int] = None
+        self.timesync_period_s = float(timesync_period_s)   # TIMESYNC requests (0: none): the round trip
+        self._timesync_sent: dict[int, float] = {}           # ts1 (ns) -> local send time, awaiting replies
+        self._last_timesync_s = -math.inf
         self._newest_ms: dict[int, int] = {}               # own-state telemetry: newest time_boot_ms applied
         self.stale_samples = 0                             # own-state samples dropped as older than applied ones
         self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
@@ -191,6 +195,16 @@ class PymavlinkLink(AutopilotLink):
         self._send_fast(_HEARTBEAT, self.mav_type, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
         self._last_hb_sent_s = now_s
 
+    def _send_timesync(self, now_s: float) -> None:
+        """A TIMESYNC request (tc1 = 0, ts1 = our clock in ns); its echo measures the round trip
+        all flight long (commands only measure it when there are commands)."""
+        ts1 = int(round(now_s * 1e9))
+        self._timesync_sent[ts1] = now_s
+        while len(self._timesync_sent) > 8:               # unanswered ones: lost on the link
+            del self._timesync_sent[next(iter(self._timesync_sent))]
+        self._last_timesync_s = now_s
+        self._send(self.mav.timesync_encode(0, ts1))
+
     def _request_streams(self, now_s: float) -> None:
         for msg_id, hz in self.rates_hz.items():
             interval_us = -1 if hz <= 0 else int(round(1e6 / hz))
@@ -216,6 +230,8 @@ class PymavlinkLink(AutopilotLink):
         self.commands.update(now_s)
         if now_s - self._last_hb_sent_s >= self.heartbeat_period_s:
             self._send_heartbeat(now_s)
+        if self.timesync_period_s > 0 and now_s - self._last_timesync_s >= self.timesync_period_s:
+            self._send_timesync(now_s)
 
     def _receive(self, now_s: float, data: bytes) -> None:
         """Act on the events in `data` one by one; decode only the newest sample of each
@@ -279,6 +295,10 @@ class PymavlinkLink(AutopilotLink):
             self._on_ack(now_s, m)
         elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(now_s, m)
+        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
+            sent = self._timesync_sent.pop(m.ts1, None) if m.tc1 != 0 else None
+            if sent is not None:                          # our request answered
+                self.commands.note_round_trip(now_s - sent)
         else:                              # STATUSTEXT
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
             sev = M.enums["MAV_SEVERITY"].get(m.severity)
