@@ -48,7 +48,8 @@ DEFAULT_RATES_HZ = {
 _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
               M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
-_EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT)
+_EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT,
+           M.MAVLINK_MSG_ID_TIMESYNC)
 _TELEMETRY_SET = frozenset(_TELEMETRY)
 _LPN_ID, _ATTQ_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
 # what another source sends to command a vehicle (seen on this link: a shared radio or UDP port)
@@ -64,6 +65,9 @@ def _field_slice(cls, first: str, last: str) -> slice:
 
 _LPN_XYZ = _field_slice(M.MAVLink_local_position_ned_message, "x", "vz")
 _ATTQ_Q = _field_slice(M.MAVLink_attitude_quaternion_message, "q1", "q4")
+_LPN_T = _field_slice(M.MAVLink_local_position_ned_message, "time_boot_ms", "time_boot_ms").start
+_ATTQ_T = _field_slice(M.MAVLink_attitude_quaternion_message, "time_boot_ms", "time_boot_ms").start
+STALE_WINDOW_MS = 10_000   # a sample up to this much older than the newest applied was reordered on the link
 _SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
 _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
 _HEARTBEAT = wire.Packer(M.MAVLink_heartbeat_message)
@@ -113,7 +117,7 @@ class PymavlinkLink(AutopilotLink):
                  command_timeout_s: float = 0.5, command_retries: int = 3, in_progress_timeout_s: float = 3.0,
                  signing_key: Optional[bytes] = None, signing_link_id: int = 0,
                  signing_timestamp: Optional[int] = None, heartbeat_period_s: float = 1.0,
-                 reconnect_after_s: float = 3.0):
+                 reconnect_after_s: float = 3.0, timesync_period_s: float = 1.0):
         self.transport = transport
         self.target_sysid = int(target_sysid)
         self.target_compid = int(target_compid)
@@ -132,6 +136,11 @@ class PymavlinkLink(AutopilotLink):
         self.stats = {"messages": 0, "bad_packets": 0, "foreign_messages": 0, "read_errors": 0,
                       "write_errors": 0, "setpoints_sent": 0}
         self.last_type_mask: Optional[int] = None
+        self.timesync_period_s = float(timesync_period_s)   # TIMESYNC requests (0: none): the round trip
+        self._timesync_sent: dict[int, float] = {}           # ts1 (ns) -> local send time, awaiting replies
+        self._last_timesync_s = -math.inf
+        self._newest_ms: dict[int, int] = {}               # own-state telemetry: newest time_boot_ms applied
+        self.stale_samples = 0                             # own-state samples dropped as older than applied ones
         self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
         self._ned_frd_q = [1.0, 0.0, 0.0, 0.0]            # latest attitude as sent (NED/FRD), floats
         self._last_hb_sent_s = -math.inf
@@ -186,6 +195,16 @@ class PymavlinkLink(AutopilotLink):
         self._send_fast(_HEARTBEAT, self.mav_type, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
         self._last_hb_sent_s = now_s
 
+    def _send_timesync(self, now_s: float) -> None:
+        """A TIMESYNC request (tc1 = 0, ts1 = our clock in ns); its echo measures the round trip
+        all flight long (commands only measure it when there are commands)."""
+        ts1 = int(round(now_s * 1e9))
+        self._timesync_sent[ts1] = now_s
+        while len(self._timesync_sent) > 8:               # unanswered ones: lost on the link
+            del self._timesync_sent[next(iter(self._timesync_sent))]
+        self._last_timesync_s = now_s
+        self._send(self.mav.timesync_encode(0, ts1))
+
     def _request_streams(self, now_s: float) -> None:
         for msg_id, hz in self.rates_hz.items():
             interval_us = -1 if hz <= 0 else int(round(1e6 / hz))
@@ -195,6 +214,9 @@ class PymavlinkLink(AutopilotLink):
             now_s, "request_home", M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)))
 
     # ---- receiving -------------------------------------------------------------------------
+    def round_trip_s(self) -> float:
+        return self.commands.rtt_s
+
     def poll(self, now_s: float) -> None:
         if self._closed:
             return
@@ -208,6 +230,8 @@ class PymavlinkLink(AutopilotLink):
         self.commands.update(now_s)
         if now_s - self._last_hb_sent_s >= self.heartbeat_period_s:
             self._send_heartbeat(now_s)
+        if self.timesync_period_s > 0 and now_s - self._last_timesync_s >= self.timesync_period_s:
+            self._send_timesync(now_s)
 
     def _receive(self, now_s: float, data: bytes) -> None:
         """Act on the events in `data` one by one; decode only the newest sample of each
@@ -252,10 +276,14 @@ class PymavlinkLink(AutopilotLink):
                     try:
                         if type(m) is wire.Frame:
                             if mid == _LPN_ID:        # the two 50 Hz streams: straight from the fields
-                                self._on_local_position(wire.unpack(data, m)[_LPN_XYZ])
+                                f = wire.unpack(data, m)
+                                if self._fresh(mid, f[_LPN_T]):
+                                    self._on_local_position(f[_LPN_XYZ])
                                 continue
                             if mid == _ATTQ_ID:
-                                self._on_attitude(wire.unpack(data, m)[_ATTQ_Q])
+                                f = wire.unpack(data, m)
+                                if self._fresh(mid, f[_ATTQ_T]):
+                                    self._on_attitude(f[_ATTQ_Q])
                                 continue
                             m = wire.decode(data, m)
                         self._decode_telemetry(now_s, mid, m)
@@ -267,6 +295,10 @@ class PymavlinkLink(AutopilotLink):
             self._on_ack(now_s, m)
         elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             self._on_heartbeat(now_s, m)
+        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
+            sent = self._timesync_sent.pop(m.ts1, None) if m.tc1 != 0 else None
+            if sent is not None:                          # our request answered
+                self.commands.note_round_trip(now_s - sent)
         else:                              # STATUSTEXT
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
             sev = M.enums["MAV_SEVERITY"].get(m.severity)
@@ -313,6 +345,17 @@ class PymavlinkLink(AutopilotLink):
             self.reconnects += int(lost)
             self._request_streams(now_s)
 
+    def _fresh(self, mid: int, time_boot_ms: int) -> bool:
+        """False for an own-state sample older than one already applied (reordered or duplicated
+        late on the link: it would move our state back in time); much older (more than
+        STALE_WINDOW_MS: the autopilot rebooted) starts afresh. Counted in `stale_samples`."""
+        last = self._newest_ms.get(mid)
+        if last is not None and 0 < last - time_boot_ms <= STALE_WINDOW_MS:
+            self.stale_samples += 1
+            return False
+        self._newest_ms[mid] = time_boot_ms
+        return True
+
     def _on_local_position(self, v) -> None:
         """LOCAL_POSITION_NED's x, y, z, vx, vy, vz -> ENU position and velocity."""
         t = self.telemetry
@@ -327,9 +370,11 @@ class PymavlinkLink(AutopilotLink):
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
+            if self._fresh(mid, m.time_boot_ms):
+                self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            self._on_attitude((m.q1, m.q2, m.q3, m.q4))
+            if self._fresh(mid, m.time_boot_ms):
+                self._on_attitude((m.q1, m.q2, m.q3, m.q4))
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
             t.acceleration_m_s2 = imu_acceleration_enu(self._ned_frd_q, [m.xacc, m.yacc, m.zacc])
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
