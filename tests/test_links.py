@@ -96,7 +96,8 @@ def test_mode_table_agrees_with_the_simulated_autopilot():
     from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
     expect = {FlightMode.MANUAL: "MANUAL", FlightMode.POSCTL: "POSCTL", FlightMode.TAKEOFF: "TAKEOFF",
               FlightMode.LOITER: "HOLD", FlightMode.LAND: "LAND", FlightMode.OFFBOARD: "OFFBOARD",
-              FlightMode.ORBIT: "ORBIT", FlightMode.ALTCTL: "ALTCTL"}
+              FlightMode.ORBIT: "ORBIT", FlightMode.ALTCTL: "ALTCTL", FlightMode.MISSION: "MISSION",
+              FlightMode.RTL: "RETURN_TO_LAUNCH"}
     for mode, word in PX4_CUSTOM_MODE.items():
         assert px4_modes.decode_mode(1, word) == expect[mode]
     assert px4_modes.decode_mode(0, PX4_CUSTOM_MODE[FlightMode.OFFBOARD]) == "UNKNOWN"
