@@ -79,11 +79,11 @@ class Agent:
 
     def __init__(self, mission: Mission, robot: int, link: AutopilotLink, *,
                  perception: Optional[PerceptionLike] = None):
-        self.plan: RobotPlan = build_plan(mission, robot)
+        self.plan: RobotPlan = build_plan(mission, robot)      # from the robot's view: no truth
         self.link = link
         self.ctrl = make_controller(self.plan)
         self.ref = make_reference(self.plan)
-        self.perception = perception if perception is not None else _default_perception(mission, robot)
+        self.perception = perception if perception is not None else _default_perception(self.plan.mission, robot)
         self.status = AgentStatus(robot=robot, attached=self.plan.attached_at_start)
         self._hookup = HookUp(self.plan)
         self._fall = FallReaction(self.plan.fall_release_speed_m_s)

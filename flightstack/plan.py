@@ -4,8 +4,10 @@
 the agent, the reference and the outer loop need (slot, take-off altitude, perception range,
 nominal tension shares, reactions). The plan is handed to `make_reference(plan)`,
 `make_controller(plan)` and the `Agent`; none of them computes the design again. It is the one
-place the flight stack reads the mission from (the perception facade and the outer loops still
-read their own tunables from `plan.mission`).
+place the flight stack reads the mission from, and it reads only the robot's view of it
+(`Mission.robot_view(robot)`: nominal values, no `truth`, the others as the swarm's nominal, only
+its own planned events); `plan.mission` IS that view (the perception facade and the outer loops
+read their own tunables from it), so nothing in the flight stack can reach the world's truth.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ def _frozen(a) -> np.ndarray:
 @dataclass(frozen=True)
 class RobotPlan:
     """Robot `robot`'s (1-based) view of the mission, fixed for the flight (ENU, SI)."""
-    mission: Mission
+    mission: Mission                      # mission.robot_view(robot): what this robot is told
     robot: int
     gains: Mapping[str, float]            # resolved: defaults < mission.controller.gains < robot's own
     design: FormationDesign               # the swarm's designed formation (same on every robot)
@@ -72,9 +74,11 @@ class RobotPlan:
 
 
 def build_plan(mission: Mission, robot: int) -> RobotPlan:
-    """The plan of robot `robot` (1-based): the only place the formation design is computed."""
+    """The plan of robot `robot` (1-based): the only place the formation design is computed.
+    `mission` may be the full mission or robot's view of it; the plan is built from the view."""
     if not 1 <= robot <= mission.robot_count:
         raise ValueError(f"robot must be 1..{mission.robot_count}, got {robot}")
+    mission = mission.robot_view(robot)
     c = mission.controller
     r = mission.robot(robot)
     gains = resolve_gains(mission, robot)

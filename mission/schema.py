@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, StrictBool, field_validator, model_validator
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 
@@ -78,8 +78,14 @@ class World(_Strict):
     gravity_m_s2: float = Field(9.81, gt=0, le=30)
 
 
+class PayloadTruth(_Strict):
+    """The payload as the world has it where it differs from what the robots are told (unset: as told)."""
+    mass_kg: Optional[float] = Field(None, gt=0, le=5000)
+
+
 class Payload(_Strict):
-    mass_kg: float = Field(gt=0, le=5000)
+    mass_kg: float = Field(gt=0, le=5000, description="nominal mass: what the robots are told")
+    truth: Optional[PayloadTruth] = Field(None, description="the world's payload where it differs (simulator only)")
     shape: Literal["box", "sphere"] = "box"
     size_m: Vec3 = (0.3, 0.3, 0.2)
     radius_m: float = Field(0.15, gt=0)
@@ -106,11 +112,23 @@ class ControllerGains(_Strict):
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 
+class RobotTruth(_Strict):
+    """One robot as the world has it where it differs from what its flight stack is told
+    (unset: as told). Only the simulator reads it (`Mission.world_truth`)."""
+    cable_length_m: Optional[float] = Field(None, gt=0, le=50)
+    thrust_scale: Optional[float] = Field(None, gt=0, le=5)
+    counterweight_kg: Optional[float] = Field(None, ge=0, le=20)
+
+
+TRUTH_FIELDS = tuple(RobotTruth.model_fields)     # the robot fields a `truth:` block may override
+
+
 class Robot(_Strict):
     airframe: str = "quadrotor"
-    cable_length_m: float = Field(2.02, gt=0, le=50)
-    thrust_scale: float = Field(1.0, gt=0, le=5, description="capability: rotor thrust multiplier")
-    counterweight_kg: float = Field(0.0, ge=0, le=20)
+    cable_length_m: float = Field(2.02, gt=0, le=50, description="nominal: the length the robot is told")
+    thrust_scale: float = Field(1.0, gt=0, le=5, description="capability: rotor thrust multiplier (nominal)")
+    counterweight_kg: float = Field(0.0, ge=0, le=20, description="nominal dead weight carried")
+    truth: Optional[RobotTruth] = Field(None, description="the world's values where they differ (simulator only)")
     start_m: Optional[Vec3] = None
     perception_range_m: Optional[float] = Field(None, gt=0)
     link: str = Field("memory://", description="autopilot link URL (memory://, udp://..., udpin://..., serial://...)")
@@ -295,6 +313,7 @@ class Mission(_Strict):
     events: list[Event] = []
     success: Success = Success()
     report: Report = Report()
+    _view_robot: Optional[int] = PrivateAttr(None)    # set on the missions robot_view() returns
 
     @field_validator("name")
     @classmethod
@@ -385,7 +404,7 @@ class Mission(_Strict):
         half = (np.asarray(self.payload.size_m[:2]) / 2 if self.payload.shape == "box"
                 else np.full(2, self.payload.radius_m))
         for k in range(1, n + 1):
-            r = self.robot(k)
+            r = self.robot_truth(k)               # the world's cable is the one that would stretch
             rel = pos[k - 1, :2] - pay
             reach = float(np.linalg.norm(rel - np.clip(rel, -half, half)))
             if r.attached and reach > r.cable_length_m:
@@ -400,13 +419,79 @@ class Mission(_Strict):
         return len(self.robots.items) if self.robots.items else int(self.robots.count)
 
     def robot(self, k: int) -> Robot:
-        """Robot number k (1-based, as in the file), defaults merged."""
+        """Robot number k (1-based, as in the file), defaults merged (a list entry's `truth`
+        overrides the defaults' `truth` field by field). Its top-level values are the NOMINAL
+        ones (what the robot is told); `truth` holds the world's deviations."""
         if self.robots.items:
             r = self.robots.items[k - 1]
             base = self.robots.defaults.model_dump(exclude_unset=True)
-            base.update(r.model_dump(exclude_unset=True))
+            own = r.model_dump(exclude_unset=True)
+            if base.get("truth") and own.get("truth"):
+                own["truth"] = {**base["truth"], **own["truth"]}
+            base.update(own)
             return Robot(**base)
         return self.robots.defaults.model_copy(deep=True)
+
+    def robot_truth(self, k: int) -> Robot:
+        """Robot k as the world has it: its `truth` values folded into the nominal fields."""
+        return _fold_truth(self.robot(k))
+
+    @property
+    def has_truth(self) -> bool:
+        """True when any `truth:` block sets a value (the world differs from what robots are told)."""
+        rb = self.robots
+        return (_sets(self.payload.truth) or _sets(rb.defaults.truth)
+                or any(_sets(r.truth) for r in rb.items or ()))
+
+    def world_truth(self) -> "Mission":
+        """The world as it is, for the simulator: every `truth` override folded into its nominal
+        field, no `truth` left (the mission itself when it has none). Robot starts are kept."""
+        if not self.has_truth:
+            return self
+        n = self.robot_count
+        robots = self.robots.model_copy(update={
+            "items": [self.robot_truth(k) for k in range(1, n + 1)], "count": n,
+            "defaults": _fold_truth(self.robots.defaults), "ring_radius_m": self._ring_radius_m()})
+        pay = self.payload
+        mass = pay.mass_kg if pay.truth is None or pay.truth.mass_kg is None else pay.truth.mass_kg
+        return self.model_copy(update={"robots": robots,
+                                       "payload": pay.model_copy(update={"mass_kg": mass, "truth": None})})
+
+    def robot_view(self, k: int) -> "Mission":
+        """What robot k's flight stack is told (the only mission a flight stack is built from):
+        no `truth` anywhere; robot k's own nominal values; every other robot is the swarm's
+        nominal (`robots.defaults`) at its start position and hook state (the layout the operator
+        set up), since a robot is not told the others' cables, capabilities, ranges or gains;
+        of the events only robot k's own planned actions (its release, its join) are left:
+        faults are the world's, the others' actions it must notice through its sensors.
+        Idempotent: the view of a view is itself."""
+        if not 1 <= k <= self.robot_count:
+            raise ValueError(f"robot must be 1..{self.robot_count}, got {k}")
+        if self._view_robot == k:
+            return self
+        rb = self.robots
+        defaults = rb.defaults.model_copy(update={"truth": None})
+        update = {"defaults": defaults, "ring_radius_m": self._ring_radius_m()}
+        if rb.items:
+            nominal = defaults.model_dump(exclude_unset=True)
+            items = []
+            for j, r in enumerate(rb.items, start=1):
+                if j == k:
+                    items.append(self.robot(k).model_copy(update={"truth": None}))
+                    continue
+                seen = {f: getattr(r, f) for f in ("start_m", "attached") if f in r.model_fields_set}
+                items.append(Robot(**{**nominal, **seen}))
+            update["items"] = items
+        events = [ev for ev in self.events if isinstance(ev, (ReleaseEvent, JoinEvent)) and ev.robot == k]
+        view = self.model_copy(update={
+            "robots": rb.model_copy(update=update), "events": events,
+            "payload": self.payload.model_copy(update={"truth": None})})
+        view._view_robot = k
+        return view
+
+    def _ring_radius_m(self) -> float:
+        """The ring layout's radius (robots.ring_radius_m, default 0.6 x robot 1's nominal cable)."""
+        return self.robots.ring_radius_m or 0.6 * self.robot(1).cable_length_m
 
     def platform(self, name: str) -> Platform:
         for p in self.world.platforms:
@@ -428,7 +513,7 @@ class Mission(_Strict):
             r = self.robots.spacing_m * np.sqrt(k / np.pi) * 1.05
             a = k * np.pi * (3.0 - np.sqrt(5.0))
         else:
-            radius = self.robots.ring_radius_m or 0.6 * self.robot(1).cable_length_m
+            radius = self._ring_radius_m()
             r = np.full(n, radius)
             a = 2.0 * np.pi * np.arange(n) / n
         out[:, 0] = px + r * np.cos(a)
@@ -439,3 +524,15 @@ class Mission(_Strict):
             if s is not None:
                 out[k - 1] = s
         return out
+
+
+def _sets(truth: Optional[BaseModel]) -> bool:
+    return truth is not None and any(v is not None for v in truth.model_dump().values())
+
+
+def _fold_truth(r: Robot) -> Robot:
+    """`r` with its truth values in place of the nominal ones and no truth left."""
+    if r.truth is None:
+        return r
+    over = {f: v for f, v in r.truth.model_dump().items() if v is not None}
+    return r.model_copy(update={**over, "truth": None})

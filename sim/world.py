@@ -58,7 +58,7 @@ class World:
 
     def __init__(self, mission: Mission, seed: int | None = None, gui: bool = False, *,
                  autopilot="auto", wind="auto"):
-        self.mission = mission
+        self.mission = mission = mission.world_truth()     # the world is built from the truth
         self.n = n = mission.robot_count
         robots = [mission.robot(k) for k in range(1, n + 1)]
         names = {r.airframe for r in robots}

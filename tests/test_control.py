@@ -505,13 +505,15 @@ def test_parameters_written_after_construction_take_effect():
 def test_nominal_tension_schedule_matches_the_design():
     m = make_mission(n=4, robots_list=[{}, {}, {"attached": False}, {}],
                      events=[{"type": "release", "t_s": 3.0, "robot": 2}, {"type": "join", "t_s": 5.0, "robot": 3}])
-    d = build_plan(m, 1).design
     for i in range(4):
+        d = build_plan(m, i + 1).design      # each robot's own plan (it knows only its own events)
         c = controller(m, i + 1)
         for t in (-1.0, 0.0, 2.999, 3.0, 4.0, 5.0, 9.0, float("nan")):
             assert c.nominal_tension_n(t) == d.nominal_tension_n(i, t)
-    c = controller(m, 1)
-    assert c.nominal_tension_n(4.0) > c.nominal_tension_n(6.0) > 0.0 and controller(m, 3).nominal_tension_n(0.0) == 0.0
+    c1, c2, c3 = controller(m, 1), controller(m, 2), controller(m, 3)
+    assert c1.nominal_tension_n(4.0) == c1.nominal_tension_n(6.0) == c1.nominal_tension_n(0.0) > 0.0
+    assert c2.nominal_tension_n(2.999) > 0.0 and c2.nominal_tension_n(3.0) == 0.0
+    assert c3.nominal_tension_n(0.0) == 0.0 and c3.nominal_tension_n(5.0) > 0.0
 
 
 def test_formation_baseline_consensus_matches_assign_slots():

@@ -37,12 +37,13 @@ def test_plan_numbers_from_the_mission():
     assert p.epoch_unix_s == m.controller.epoch_unix_s and p.control_rate_hz == 50.0
 
 
-def test_nominal_tension_follows_the_planned_release():
+def test_nominal_tension_follows_only_the_robots_own_planned_release():
     m = make_mission(n=4, events=[{"type": "release", "t_s": 30.0, "robot": 4}])
-    p = build_plan(m, 1)
-    before, after = p.nominal_tension_at(29.99), p.nominal_tension_at(30.0)
-    assert after == pytest.approx(before * 4 / 3, rel=1e-12)
-    assert build_plan(m, 4).nominal_tension_at(30.0) == 0.0
+    p4 = build_plan(m, 4)                  # robot 4 is told it releases: its share drops to 0
+    assert p4.nominal_tension_at(29.99) > 5.0 and p4.nominal_tension_at(30.0) == 0.0
+    p = build_plan(m, 1)                   # robot 1 is not told (it must notice): share unchanged
+    assert p.nominal_tension_at(30.0) == p.nominal_tension_at(29.99) == p4.nominal_tension_at(29.99)
+    assert p.nominal_tension_n[1] == () and p.mission.events == []
 
 
 def test_plan_is_frozen():

@@ -66,7 +66,7 @@ class RrdLogger:
         if path is not None:
             sinks.append(rr.FileSink(str(path)))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
-        self.share_n = mission.payload.mass_kg * mission.world.gravity_m_s2 / self.n
+        self.share_n = mission.world_truth().payload.mass_kg * mission.world.gravity_m_s2 / self.n
         self._static()
 
     def _static(self) -> None:
