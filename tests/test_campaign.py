@@ -49,7 +49,10 @@ def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
     for s in specs:
         m = G.build_mission(s)
         assert m.controller.type == s.method and m.robot_count == 10 and m.seed == s.seed
-        L = np.array([m.robot(k).cable_length_m for k in range(1, 11)])
+        L = np.array([m.robot_truth(k).cable_length_m for k in range(1, 11)])       # the world's cords
+        told = m.robot_view(1)            # what a robot is told: the base's nominal values only
+        assert all(told.robot(k).cable_length_m == 2.02 and told.robot(k).thrust_scale == 1.0 for k in range(1, 11))
+        assert told.payload.mass_kg == 5.0 and not told.has_truth
         if s.level == "U(-1.01,1.01)":
             assert np.all(np.abs(L - 2.02) <= 1.01 + 1e-9) and L.std() > 0.2
             starts = m.robot_start_positions()
@@ -57,12 +60,12 @@ def test_fig5_grid_has_360_flights_with_common_seeds_and_sane_knobs():
         elif s.factor != "cable_uncertainty" or s.level == "0":
             assert np.allclose(L, 2.02)
         if s.level == "U(11,19)":
-            cap = np.array([capability_n(m, k) for k in range(1, 11)])
+            cap = np.array([capability_n(m.world_truth(), k) for k in range(1, 11)])
             assert cap.min() >= 11 - 1e-3 and cap.max() <= 19 + 1e-3 and cap.std() > 1.0
         if s.level == "0.5m":
             assert m.robot(3).perception_range_m == 0.5 and m.sensors.lidar_range_m == 0.5
         if s.level == "8kg":
-            assert m.payload.mass_kg == 8.0
+            assert m.world_truth().payload.mass_kg == 8.0 and m.payload.mass_kg == 5.0
 
 
 def test_faults_grid_draws_one_fault_per_flight():
@@ -71,7 +74,7 @@ def test_faults_grid_draws_one_fault_per_flight():
     fails = [G.build_mission(s) for s in specs if s.level == "robot_failure"]
     assert len(fails) == g.repeats and all(len(m.events) == 1 and m.events[0].type == "motor_failure" for m in fails)
     assert len({(m.events[0].robot, m.events[0].t_s) for m in fails}) > 3      # drawn per seed
-    masses = [G.build_mission(s).payload.mass_kg for s in specs if s.level == "payload_25pct"]
+    masses = [G.build_mission(s).world_truth().payload.mass_kg for s in specs if s.level == "payload_25pct"]
     assert min(masses) >= 0.75 * 5.0 and max(masses) <= 1.25 * 5.0 and np.std(masses) > 0.2
 
 
@@ -266,7 +269,7 @@ def test_uncertain_cables_get_a_start_layout_that_fits():
     for s in [s for s in specs if s.factor == "cable_uncertainty" and s.method == "dissipative"]:
         m = G.build_mission(s)
         p = m.robot_start_positions()
-        length = np.array([m.robot(k).cable_length_m for k in range(1, m.robot_count + 1)])
+        length = np.array([m.robot_truth(k).cable_length_m for k in range(1, m.robot_count + 1)])
         r = np.hypot(p[:, 0] - m.payload.start_m[0], p[:, 1] - m.payload.start_m[1])
         assert np.all(r <= 0.85 * length + 1e-3), (s.key, r, length)
         d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9

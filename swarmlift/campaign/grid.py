@@ -163,8 +163,18 @@ def _thrust_scale_for_capability(mission: Mission, capability_n: np.ndarray, ext
     return (capability_n + (c.vehicle_mass_kg + extra_mass_kg) * g) / (c.load_thrust_fraction * c.vehicle_max_thrust_n)
 
 
+def _truth(entry: dict) -> dict:
+    """The `truth:` block of a robot or payload mapping (created empty if absent)."""
+    t = entry.get("truth")
+    if t is None:
+        t = entry["truth"] = {}
+    return t
+
+
 def apply_level(base: dict, level: dict, seed: int) -> dict:
-    """The base mission with one level's knobs applied; random draws come from `seed`."""
+    """The base mission with one level's knobs applied; random draws come from `seed`.
+    Cable, capability and payload-mass draws go into the world's `truth:` only: the robots are
+    still told the base mission's nominal values (mission/README.md, "Nominal values and truth")."""
     m = copy.deepcopy(base)
     rng = np.random.default_rng(seed)
     m["seed"] = int(seed)
@@ -172,10 +182,11 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
     n = base_m.robot_count
     defaults = m.get("robots", {}).get("defaults", {})
     if "payload_mass_kg" in level:
-        m.setdefault("payload", {})["mass_kg"] = float(level["payload_mass_kg"])
+        _truth(m.setdefault("payload", {}))["mass_kg"] = float(level["payload_mass_kg"])
     if "payload_mass_scale" in level:
         lo, hi = level["payload_mass_scale"]
-        m["payload"]["mass_kg"] = float(m["payload"]["mass_kg"] * rng.uniform(lo, hi))
+        pay = m["payload"]
+        _truth(pay)["mass_kg"] = float(_truth(pay).get("mass_kg") or pay["mass_kg"]) * float(rng.uniform(lo, hi))
     if "cable_uncertainty_m" in level or "cable_uncertainty_frac" in level:
         robots = _robot_list(m)
         mean = np.array([float(r.get("cable_length_m", defaults.get("cable_length_m", 2.02))) for r in robots])
@@ -183,7 +194,7 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
                 else float(level["cable_uncertainty_frac"]) * mean)
         lengths = mean + rng.uniform(-1.0, 1.0, size=n) * half
         for r, L in zip(robots, lengths):
-            r["cable_length_m"] = round(float(max(L, 0.05)), 4)
+            _truth(r)["cable_length_m"] = round(float(max(L, 0.05)), 4)
         _slack_starts(m)
     if "capability_n" in level:
         lo, hi = level["capability_n"]
@@ -192,7 +203,7 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
         cw = np.array([float(r.get("counterweight_kg", defaults.get("counterweight_kg", 0.0))) for r in robots])
         scale = _thrust_scale_for_capability(base_m, cap, cw)
         for r, s in zip(robots, scale):
-            r["thrust_scale"] = round(float(s), 5)
+            _truth(r)["thrust_scale"] = round(float(s), 5)
     if "perception_range_m" in level:
         r_m = float(level["perception_range_m"])
         m.setdefault("robots", {}).setdefault("defaults", {})["perception_range_m"] = r_m
@@ -230,7 +241,7 @@ def _slack_starts(m: dict, slack: float = 0.85) -> None:
     p0 = np.asarray(mm.payload.start_m, dtype=float)
     rel = starts[:, :2] - p0[:2]
     dist = np.hypot(rel[:, 0], rel[:, 1])
-    limit = slack * np.array([mm.robot(k).cable_length_m for k in range(1, n + 1)])
+    limit = slack * np.array([mm.robot_truth(k).cable_length_m for k in range(1, n + 1)])   # the real cords
     if not np.any(dist > limit + 1e-9):
         return
     bearing = np.arctan2(rel[:, 1], rel[:, 0])
