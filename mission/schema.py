@@ -432,6 +432,13 @@ class Mission(_Strict):
             return Robot(**base)
         return self.robots.defaults.model_copy(deep=True)
 
+    def robots_all(self) -> list[Robot]:
+        """[robot(k) for k = 1..N] for readers: a `count` swarm shares ONE copy of the defaults
+        (do not mutate the entries), so a 500-robot design costs one copy, not 500."""
+        if self.robots.items:
+            return [self.robot(k) for k in range(1, self.robot_count + 1)]
+        return [self.robots.defaults.model_copy(deep=True)] * self.robot_count
+
     def robot_truth(self, k: int) -> Robot:
         """Robot k as the world has it: its `truth` values folded into the nominal fields."""
         return _fold_truth(self.robot(k))
@@ -489,6 +496,11 @@ class Mission(_Strict):
         view._view_robot = k
         return view
 
+    @property
+    def view_robot(self) -> Optional[int]:
+        """k when this mission is robot k's view (robot_view), else None."""
+        return self._view_robot
+
     def _ring_radius_m(self) -> float:
         """The ring layout's radius (robots.ring_radius_m, default 0.6 x robot 1's nominal cable)."""
         return self.robots.ring_radius_m or 0.6 * self.robot(1).cable_length_m
@@ -519,10 +531,9 @@ class Mission(_Strict):
         out[:, 0] = px + r * np.cos(a)
         out[:, 1] = py + r * np.sin(a)
         out[:, 2] = pz
-        for k in range(1, n + 1):
-            s = self.robot(k).start_m
-            if s is not None:
-                out[k - 1] = s
+        for k, rb in enumerate(self.robots_all()):
+            if rb.start_m is not None:
+                out[k] = rb.start_m
         return out
 
 

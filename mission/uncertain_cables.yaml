@@ -9,6 +9,9 @@ world:
   wind: {beaufort: 2, direction_deg: 45, turbulence: light}
 payload: {mass_kg: 4.0, size_m: [0.35, 0.35, 0.25]}
 robots:
+  # each robot is told its own cable (the operator knows it); of the others it knows only the
+  # swarm's nominal, the mean length (Mission.robot_view)
+  defaults: {cable_length_m: 3.75}
   list:
     - {cable_length_m: 3.0, start_m: [1.8, 0.0, 0.0]}
     - {cable_length_m: 3.5, start_m: [0.0, 2.1, 0.0]}

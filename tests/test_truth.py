@@ -142,6 +142,21 @@ def test_missions_differing_only_in_truth_give_identical_plans_built_from_the_vi
     assert build_plan(b, 2).design.mass_kg[1] == 2.6 + 0.3 and build_plan(b, 1).design.mass_kg[1] == 2.6
 
 
+def test_swarm_wide_design_numbers_agree_on_every_robot_with_different_own_cables():
+    """Each robot knows only its own cable: its slot uses it, the node layer and rest lengths use
+    the swarm's nominal for every robot, so they agree across the robots' plans."""
+    m = parse_mission(read_yaml(MISSION_DIR / "uncertain_cables.yaml", MissionError))
+    plans = [build_plan(m, k) for k in (1, 2, 3, 4)]
+    for f in ("node_offset_m", "l_ij0_m", "l_i00_m"):
+        assert len({getattr(p.design, f) for p in plans}) == 1, f
+    for k, p in enumerate(plans, start=1):
+        L = m.robot(k).cable_length_m
+        assert p.cable_length_m == L and p.design.cable_length_m[k - 1] == L
+        assert p.design.vertical_m[k - 1] == pytest.approx(np.sqrt(L ** 2 - p.design_radius_m ** 2))
+        assert p.design.robot_altitude_above_payload_m(k - 1) < p.design.node_offset_m   # below the node layer
+    assert len({p.slot_offset_m[2] for p in plans}) == 4          # own cables: four different slot heights
+
+
 FLIGHTSTACK_BANNED = {"truth", "world_truth", "robot_truth", "has_truth", "RobotTruth", "PayloadTruth"}
 
 

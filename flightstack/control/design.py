@@ -153,26 +153,40 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     """The mission's designed formation (identical on every robot)."""
     c = mission.controller
     n = mission.robot_count
-    robots = [mission.robot(k) for k in range(1, n + 1)]     # (each call merges the defaults: once)
+    robots = mission.robots_all()                             # (merges the defaults once)
     hh = payload_half_height_m(mission)
     hb = c.hook_below_robot_m
     start = mission.robot_start_positions()
     rel = start[:, :2] - np.asarray(mission.payload.start_m[:2], dtype=float)
     length = np.array([rb.cable_length_m for rb in robots])
-    r = np.linalg.norm(rel, axis=1)
+    r0 = np.linalg.norm(rel, axis=1)
     az = np.arctan2(rel[:, 1], rel[:, 0])
-    r = np.minimum(r, MAX_DESIGN_INCLINATION * length)
-    v = np.sqrt(length ** 2 - r ** 2)
+
+    def geometry(lengths):
+        rr = np.minimum(r0, MAX_DESIGN_INCLINATION * lengths)
+        return rr, np.sqrt(lengths ** 2 - rr ** 2)
+
+    # The swarm-wide numbers (node layer, rest lengths) come from what every robot is told alike:
+    # in robot k's view (Mission.robot_view) its own row is its own cable, the others' the
+    # swarm's nominal, so those numbers take robot k's row at the nominal too and agree on every
+    # robot; robot k's own slot, v_k and l_k(0) use its own cable.
+    own = mission.view_robot
+    shared = length.copy()
+    if own is not None:
+        shared[own - 1] = mission.robots.defaults.cable_length_m
+    r, v = geometry(length)
+    r_s, v_s = (r, v) if np.array_equal(shared, length) else geometry(shared)
     # node layer: node_height_m above the highest robot hook (all robots lie below it: k_d < 1)
-    top_hook = float(np.max(hh + v))                 # highest design robot hook above payload centre
+    top_hook = float(np.max(hh + v_s))               # highest design robot hook above payload centre
     node_offset = top_hook + c.node_height_m         # h_c - payload centre
     rise = node_offset - hh                           # h_c - payload hook
     node_r = r * rise / v
     l_i0 = (rise - v) * length / v
-    q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
+    node_r_s = r_s * rise / v_s
+    q = np.stack([node_r_s * np.cos(az), node_r_s * np.sin(az)], axis=1)
     rng = [rb.perception_range_m or mission.sensors.lidar_range_m for rb in robots]
-    l_i00 = float(np.mean(node_r))
-    robots_xy = np.stack([r * np.cos(az), r * np.sin(az)], axis=1)
+    l_i00 = float(np.mean(node_r_s))
+    robots_xy = np.stack([r_s * np.cos(az), r_s * np.sin(az)], axis=1)
     l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)), robots_xy)
     cap = np.array([_capability_n(mission, rb) for rb in robots])
     mass = np.array([_mass_kg(mission, rb) for rb in robots])
