@@ -196,8 +196,8 @@ def _recording_agents(log: dict):
             tel = self.a.link.telemetry
             st = self.a.status
             ten = None if self.frame is None or self.frame.tension is None else self.frame.tension.tension_n
-            log[self.k].append((round(now_s, 6), tuple(np.asarray(tel.position_m, float).tolist()), ten,
-                                st.phase.name, None if st.position_ref_m is None else tuple(st.position_ref_m.tolist())))
+            log[self.k].append((round(now_s, 6), repr((tuple(np.asarray(tel.position_m, float).tolist()), ten,
+                                     st.phase.name, None if st.position_ref_m is None else tuple(st.position_ref_m.tolist())))))
 
         def on_event(self, ev):
             return self.a.on_event(ev)
@@ -222,7 +222,8 @@ def test_truth_changes_only_the_physics_the_stacks_see_the_same_until_it_differs
         logs.append(log)
     a, b = logs
     first = min(next((t for t, (x, y) in enumerate(zip(a[k], b[k])) if x != y), len(a[k])) for k in a)
-    t_first = a[1][first][0]
+    t_first = a[1][first][0] if first < len(a[1]) else float("inf")
+    print(f"first difference at t = {t_first} s")
     assert t_first > 5.0, f"stacks diverged at t = {t_first} s"      # take-off, climb: same world, same stacks
-    assert any(a[k][first:] != b[k][first:] for k in a)               # and the truth does act
-    assert all(x[3] != "INIT" for x in a[1][int(5.0 * 50):int(5.0 * 50) + 1])   # they had left INIT by then
+    assert first < len(a[1]) and any(a[k][first:] != b[k][first:] for k in a)   # and the truth does act
+    assert "INIT" not in a[1][int(5.0 * 50)][1]                        # the stacks were flying by then
