@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightstack.control import make_reference
+from flightstack.control.design import robot_mass_kg
 from flightstack.control.dissipative import DissipativeController
 from flightstack.control.types import Neighbour, Observation
 from flightstack.plan import build_plan
@@ -62,14 +63,15 @@ class PointMassSwarm:
         self.g = mission.world.gravity_m_s2
         plans = [build_plan(mission, k) for k in range(1, n + 1)]
         self.design = d = plans[0].design
-        self.ctrl = controllers or [DissipativeController(mission, p.robot, p.design) for p in plans]
+        self.ctrl = controllers or [DissipativeController(p.mission, p.robot, p.design) for p in plans]
         self.ref = make_reference(plans[0])
         self.ctrl_every = max(1, int(round(1.0 / (mission.controller.control_rate_hz * dt_s))))
-        self.mass = d.mass_kg.copy()
-        self.M = mission.payload.mass_kg
+        truth = mission.world_truth()       # the physics: the world's masses and cords
+        self.mass = np.array([robot_mass_kg(truth, k) for k in range(1, n + 1)])
+        self.M = truth.payload.mass_kg
         self.hh = d.half_height_m
         self.hb = d.hook_below_m
-        self.L = d.cable_length_m.copy()
+        self.L = np.array([truth.robot(k).cable_length_m for k in range(1, n + 1)])
         self.k_c = cable_ea_n / self.L
         m_red = self.mass * self.M / (self.mass + self.M)
         self.c_c = 2 * 0.3 * np.sqrt(self.k_c * m_red)
@@ -79,9 +81,11 @@ class PointMassSwarm:
         p0[2] = max(p0[2], self.hh)
         self.P = p0.copy()
         self.PV = np.zeros(3)
-        az, r = d.azimuth_rad, d.radius_m
+        az = d.azimuth_rad
+        r = np.array([p.design.radius_m[p.index] for p in plans])        # each robot's own slot
+        v = np.array([p.design.vertical_m[p.index] for p in plans])
         self.X = np.stack([p0[0] + r * np.cos(az), p0[1] + r * np.sin(az),
-                           p0[2] + self.hh + d.vertical_m + self.hb - 0.3], axis=1)
+                           p0[2] + self.hh + v + self.hb - 0.3], axis=1)
         self.V = np.zeros((n, 3))
         self.A = np.zeros((n, 3))
         self.hover_mass = self.mass.copy()  # the autopilot's hover-thrust estimate, as a mass

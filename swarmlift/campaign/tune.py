@@ -48,7 +48,8 @@ def flight_error(method: str, gains: dict, seed: int, duration_s: float, mission
     m = parse(d)
     cls = {"formation": FormationController, "payload_leader": PayloadLeaderController,
            "dissipative": DissipativeController}[method]
-    ctrl = [cls(m, k, build_plan(m, k).design, **gains) for k in range(1, m.robot_count + 1)]
+    plans = [build_plan(m, k) for k in range(1, m.robot_count + 1)]     # each from its robot's view
+    ctrl = [cls(p.mission, p.robot, p.design, **gains) for p in plans]
     rec = PointMassSwarm(m, seed=seed, controllers=ctrl).run(duration_s)
     e = np.linalg.norm(rec["payload_m"] - rec["payload_ref_m"], axis=1)[rec["t_s"] > 2.0]
     e = np.where(np.isfinite(e), e, 1e3)
