@@ -1,10 +1,12 @@
 """The designed formation every robot derives from the mission alone (no communication).
 
-All robots read the same mission file, so they all compute the same numbers here: the
-vertical offset from the payload reference to the virtual-node layer (q_0 = payload reference
-+ `node_offset_m` e_z), each robot's design cable geometry, the uniform virtual-spring rest
-lengths l_ij(0), the node-to-robot rest lengths l_i(0), each robot's capability f_max,i and its
-nominal tension share. See docs/CONTROL.md for the derivations.
+Each robot computes it from its own view of the mission (`Mission.robot_view`: its own nominal
+cable and capability, the others at the swarm's nominal, its own planned release/join only):
+the vertical offset from the payload reference to the virtual-node layer (q_0 = payload
+reference + `node_offset_m` e_z) and the uniform virtual-spring rest lengths l_ij(0), l_i0(0)
+come out the same on every robot (they take every row at what all robots are told alike); its
+own design cable geometry, node-to-robot rest length l_i(0), capability f_max,i and nominal
+tension share are its own. See docs/CONTROL.md for the derivations.
 
 Geometry is written at the cable ends: a robot's hook is `hook_below_robot_m` under its centre,
 the payload hook is the payload's top centre (half its height above the payload centre, which
@@ -150,7 +152,7 @@ def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float,
 
 
 def formation_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
-    """The mission's designed formation (identical on every robot)."""
+    """The designed formation of `mission` (a robot's view: see the module docstring)."""
     c = mission.controller
     n = mission.robot_count
     robots = mission.robots_all()                             # (merges the defaults once)
