@@ -53,7 +53,10 @@ def test_fig5_grid_has_its_factors_cells_and_common_seeds_and_binding_knobs():
     for s in specs:
         m = G.build_mission(s)
         assert m.controller.type == s.method and m.robot_count == 10 and m.seed == s.seed
-        L = np.array([m.robot(k).cable_length_m for k in range(1, 11)])
+        L = np.array([m.robot_truth(k).cable_length_m for k in range(1, 11)])       # the world's cords
+        told = m.robot_view(1)            # what a robot is told: the base's nominal values only
+        assert all(told.robot(k).cable_length_m == 2.02 and told.robot(k).thrust_scale == 1.0 for k in range(1, 11))
+        assert told.payload.mass_kg == (6.0 if s.factor == "capability" else 5.0) and not told.has_truth
         if s.level == "U(-1.01,1.01)":
             assert np.all(np.abs(L - 2.02) <= 1.01 + 1e-9) and L.std() > 0.2
             starts = m.robot_start_positions()
@@ -64,16 +67,17 @@ def test_fig5_grid_has_its_factors_cells_and_common_seeds_and_binding_knobs():
             d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(10) * 1e9
             assert d.min() == pytest.approx(2 * 1.9 * np.sin(np.pi / 10), abs=1e-6) and d.min() > 1.04 + 0.1
         if s.level == "U(11,19)":
-            cap = np.array([capability_n(m, k) for k in range(1, 11)])
+            cap = np.array([capability_n(m.world_truth(), k) for k in range(1, 11)])
             assert cap.min() >= 11 - 1e-3 and cap.max() <= 19 + 1e-3 and cap.std() > 1.0
             # a hard cap: full throttle carries exactly C beyond the robot's own weight
             c = m.controller
-            t_max = np.array([c.vehicle_max_thrust_n * m.robot(k).thrust_scale for k in range(1, 11)])
+            t_max = np.array([c.vehicle_max_thrust_n * m.robot_truth(k).thrust_scale for k in range(1, 11)])
             assert t_max == pytest.approx(cap + c.vehicle_mass_kg * m.world.gravity_m_s2, abs=1e-3)
         if s.level == "1.5m":
             assert m.robot(3).perception_range_m == 1.5 and m.sensors.lidar_range_m == 1.5
         if s.level == "7kg":
-            assert m.payload.mass_kg == 7.0 and capability_n(m, 1) <= 19 + 1e-3
+            assert m.world_truth().payload.mass_kg == 7.0 and m.payload.mass_kg == 5.0
+            assert capability_n(m.world_truth(), 1) <= 19 + 1e-3
         if s.factor == "wind":
             assert m.world.wind.beaufort == 4 and len(m.world.wind.gusts) == 2
         else:
@@ -96,7 +100,7 @@ def test_faults_grid_draws_one_fault_per_flight():
     fails = [G.build_mission(s) for s in specs if s.level == "robot_failure"]
     assert len(fails) == g.repeats and all(len(m.events) == 1 and m.events[0].type == "motor_failure" for m in fails)
     assert len({(m.events[0].robot, m.events[0].t_s) for m in fails}) > 3      # drawn per seed
-    masses = [G.build_mission(s).payload.mass_kg for s in specs if s.level == "payload_25pct"]
+    masses = [G.build_mission(s).world_truth().payload.mass_kg for s in specs if s.level == "payload_25pct"]
     assert min(masses) >= 0.75 * 5.0 and max(masses) <= 1.25 * 5.0 and np.std(masses) > 0.2
 
 
@@ -294,7 +298,7 @@ def test_uncertain_cables_get_a_start_layout_that_fits():
     for s in [s for s in specs if s.factor == "cable_uncertainty" and s.method == "dissipative"]:
         m = G.build_mission(s)
         p = m.robot_start_positions()
-        length = np.array([m.robot(k).cable_length_m for k in range(1, m.robot_count + 1)])
+        length = np.array([m.robot_truth(k).cable_length_m for k in range(1, m.robot_count + 1)])
         r = np.hypot(p[:, 0] - m.payload.start_m[0], p[:, 1] - m.payload.start_m[1])
         d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9
         if s.level == "0":      # the base ring (1.9 m = 0.94 L: its cables start 0.11 m slack in the world)

@@ -1,10 +1,12 @@
 """The designed formation every robot derives from the mission alone (no communication).
 
-All robots read the same mission file, so they all compute the same numbers here: the
-vertical offset from the payload reference to the virtual-node layer (q_0 = payload reference
-+ `node_offset_m` e_z), each robot's design cable geometry, the uniform virtual-spring rest
-lengths l_ij(0), the node-to-robot rest lengths l_i(0), each robot's capability f_max,i and its
-nominal tension share. See docs/CONTROL.md for the derivations.
+Each robot computes it from its own view of the mission (`Mission.robot_view`: its own nominal
+cable and capability, the others at the swarm's nominal, its own planned release/join only):
+the vertical offset from the payload reference to the virtual-node layer (q_0 = payload
+reference + `node_offset_m` e_z) and the uniform virtual-spring rest lengths l_ij(0), l_i0(0)
+come out the same on every robot (they take every row at what all robots are told alike); its
+own design cable geometry, node-to-robot rest length l_i(0), capability f_max,i and nominal
+tension share are its own. See docs/CONTROL.md for the derivations.
 
 Geometry is written at the cable ends: a robot's hook is `hook_below_robot_m` under its centre,
 the payload hook is the payload's top centre (half its height above the payload centre, which
@@ -150,29 +152,43 @@ def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float,
 
 
 def formation_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
-    """The mission's designed formation (identical on every robot)."""
+    """The designed formation of `mission` (a robot's view: see the module docstring)."""
     c = mission.controller
     n = mission.robot_count
-    robots = [mission.robot(k) for k in range(1, n + 1)]     # (each call merges the defaults: once)
+    robots = mission.robots_all()                             # (merges the defaults once)
     hh = payload_half_height_m(mission)
     hb = c.hook_below_robot_m
     start = mission.robot_start_positions()
     rel = start[:, :2] - np.asarray(mission.payload.start_m[:2], dtype=float)
     length = np.array([rb.cable_length_m for rb in robots])
-    r = np.linalg.norm(rel, axis=1)
+    r0 = np.linalg.norm(rel, axis=1)
     az = np.arctan2(rel[:, 1], rel[:, 0])
-    r = np.minimum(r, MAX_DESIGN_INCLINATION * length)
-    v = np.sqrt(length ** 2 - r ** 2)
+
+    def geometry(lengths):
+        rr = np.minimum(r0, MAX_DESIGN_INCLINATION * lengths)
+        return rr, np.sqrt(lengths ** 2 - rr ** 2)
+
+    # The swarm-wide numbers (node layer, rest lengths) come from what every robot is told alike:
+    # in robot k's view (Mission.robot_view) its own row is its own cable, the others' the
+    # swarm's nominal, so those numbers take robot k's row at the nominal too and agree on every
+    # robot; robot k's own slot, v_k and l_k(0) use its own cable.
+    own = mission.view_robot
+    shared = length.copy()
+    if own is not None:
+        shared[own - 1] = mission.robots.defaults.cable_length_m
+    r, v = geometry(length)
+    r_s, v_s = (r, v) if np.array_equal(shared, length) else geometry(shared)
     # node layer: node_height_m above the highest robot hook (all robots lie below it: k_d < 1)
-    top_hook = float(np.max(hh + v))                 # highest design robot hook above payload centre
+    top_hook = float(np.max(hh + v_s))               # highest design robot hook above payload centre
     node_offset = top_hook + c.node_height_m         # h_c - payload centre
     rise = node_offset - hh                           # h_c - payload hook
     node_r = r * rise / v
     l_i0 = (rise - v) * length / v
-    q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
+    node_r_s = r_s * rise / v_s
+    q = np.stack([node_r_s * np.cos(az), node_r_s * np.sin(az)], axis=1)
     rng = [rb.perception_range_m or mission.sensors.lidar_range_m for rb in robots]
-    l_i00 = float(np.mean(node_r))
-    robots_xy = np.stack([r * np.cos(az), r * np.sin(az)], axis=1)
+    l_i00 = float(np.mean(node_r_s))
+    robots_xy = np.stack([r_s * np.cos(az), r_s * np.sin(az)], axis=1)
     l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)), robots_xy)
     cap = np.array([_capability_n(mission, rb) for rb in robots])
     mass = np.array([_mass_kg(mission, rb) for rb in robots])

@@ -17,12 +17,14 @@ factors:
       - {label: "0"}      # the base layout (no knob: a cable knob re-lays the ring to 0.85 x each cable)
       - {label: "U(-0.5,0.5)", cable_uncertainty_m: 0.5}
       - {label: "U(-1.01,1.01)", cable_uncertainty_m: 1.01}
-  capability:             # Fig. 5B: hard cap C ~ U(lo, hi) N per robot, flown at 6 kg (near capacity:
-    levels:               # ~12 N of cable tension each), same mean, growing heterogeneity
-      - {label: "15N", capability_n: [15.0, 15.0], payload_mass_kg: 6.0}
-      - {label: "U(13,17)", capability_n: [13.0, 17.0], payload_mass_kg: 6.0}
-      - {label: "U(11,19)", capability_n: [11.0, 19.0], payload_mass_kg: 6.0}
-  load:                   # Fig. 5C, with the paper's heterogeneous capability U(11, 19) N
+  capability:             # Fig. 5B: hard cap C ~ U(lo, hi) N per robot (unknown to the robots: they are
+    levels:               # told the airframe's full capability), at a known 6 kg (near capacity: ~12 N of
+                          # cable tension each), same mean, growing heterogeneity
+      - {label: "15N", capability_n: [15.0, 15.0], set: {payload.mass_kg: 6.0}}
+      - {label: "U(13,17)", capability_n: [13.0, 17.0], set: {payload.mass_kg: 6.0}}
+      - {label: "U(11,19)", capability_n: [11.0, 19.0], set: {payload.mass_kg: 6.0}}
+  load:                   # Fig. 5C: true mass 3/5/7 kg, the robots are told the base's 5 kg; with the
+                          # paper's heterogeneous capability U(11, 19) N
     levels:
       - {label: "3kg", payload_mass_kg: 3.0, capability_n: [11.0, 19.0]}
       - {label: "5kg", payload_mass_kg: 5.0, capability_n: [11.0, 19.0]}

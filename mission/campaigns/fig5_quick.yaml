@@ -15,8 +15,8 @@ factors:
       - {label: "U(-1.01,1.01)", cable_uncertainty_m: 1.01}
   capability:
     levels:
-      - {label: "15N", capability_n: [15.0, 15.0], payload_mass_kg: 6.0}
-      - {label: "U(11,19)", capability_n: [11.0, 19.0], payload_mass_kg: 6.0}
+      - {label: "15N", capability_n: [15.0, 15.0], set: {payload.mass_kg: 6.0}}
+      - {label: "U(11,19)", capability_n: [11.0, 19.0], set: {payload.mass_kg: 6.0}}
   load:
     levels:
       - {label: "3kg", payload_mass_kg: 3.0, capability_n: [11.0, 19.0]}
