@@ -63,7 +63,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MPC_VELD_LP", 5.0, 0.0, 10.0, "Hz", "low-pass cutoff of the velocity derivative (D term)"),
     _f("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "deg/s", "maximum yaw rate in auto modes"),
     # Auto-mode trajectories and the orbit flight task (flight_mode_manager)
-    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "horizontal cruise speed in auto modes (reposition, orbit approach)"),
+    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "horizontal cruise speed in auto modes (mission, RTL, reposition, orbit approach)"),
     _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of auto-mode trajectories"),
     _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "ascent speed in auto modes"),
     _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes"),
@@ -121,10 +121,6 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 1000.0, "m", "takeoff altitude relative to home"),
     _f("NAV_ACC_RAD", 10.0, 0.05, 200.0, "m", "horizontal acceptance radius"),
     _f("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m", "altitude acceptance radius (takeoff complete)"),
-    _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "horizontal cruise speed in auto modes (mission, RTL)"),
-    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of auto-mode trajectories"),
-    _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "ascent speed in auto modes"),
-    _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes"),
     # Return mode (navigator RTL)
     _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "return altitude above home (climb to it if lower)"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "descend to this altitude above home before the land delay"),
