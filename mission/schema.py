@@ -106,6 +106,27 @@ class ControllerGains(_Strict):
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 
+class ControllerAdditions(_Strict):
+    """The `dissipative` law's additions to the paper's equations, each switchable by name
+    (docs/CONTROL.md, "What we added"; all on by default). `dissipative_paper` is the same
+    compiled law with all of them off. The baselines read the ones that apply to them
+    (effective_mass, resting_payload, centre_integral, tension_feedforward; docs/BASELINES.md)."""
+    centre_integral: StrictBool = True
+    load_share_integral: StrictBool = True
+    tension_admittance: StrictBool = True
+    effective_mass: StrictBool = True
+    vertical_hold: StrictBool = True
+    centre_edge_gains: StrictBool = True
+    tension_feedforward: StrictBool = True
+    horizontal_integral: StrictBool = True
+    separation: StrictBool = True
+    neighbour_hold: StrictBool = True
+    member_filter: StrictBool = True
+    resting_payload: StrictBool = True
+    reference_altitude_nodes: StrictBool = True
+    reference_payload_velocity: StrictBool = True
+
+
 class Robot(_Strict):
     airframe: str = "quadrotor"
     cable_length_m: float = Field(2.02, gt=0, le=50)
@@ -141,10 +162,11 @@ class Robots(_Strict):
 
 
 class Controller(_Strict):
-    type: Literal["dissipative", "formation", "payload_leader"] = "dissipative"
+    type: Literal["dissipative", "dissipative_paper", "formation", "payload_leader"] = "dissipative"
     node_height_m: float = Field(
         1.6, gt=0, description="h_c above the robots' nominal altitude: virtual-node layer offset")
     gains: ControllerGains = ControllerGains()
+    additions: ControllerAdditions = ControllerAdditions()
     max_speed_m_s: float = Field(1.0, gt=0, le=20)
     max_accel_m_s2: float = Field(0.5, gt=0, le=20)
     max_jerk_m_s3: float = Field(1.0, gt=0, le=100)
@@ -165,6 +187,13 @@ class Controller(_Strict):
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
         "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
+
+    @model_validator(mode="after")
+    def _paper_has_no_additions(self):
+        if self.type == "dissipative_paper" and "additions" in self.model_fields_set:
+            raise ValueError("controller.additions: dissipative_paper is the paper's law without additions; "
+                             "switch additions with type dissipative")
+        return self
 
 
 class Sensors(_Strict):

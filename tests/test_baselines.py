@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flightstack.control import make_controller
-from flightstack.control.baselines import FormationController, PayloadLeaderController, assign_slots, slot_offsets
+from flightstack.control.baselines import BASELINE_ADDITIONS, FormationController, PayloadLeaderController, assign_slots, slot_offsets
 from flightstack.plan import build_plan
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from mission.loader import parse_mission
@@ -112,11 +112,18 @@ def test_payload_leader_shifts_its_slot_by_the_payload_error():
 
 def test_cable_force_feed_forward_is_horizontal_and_setpoints_are_saturated():
     m = fig5_mission("payload_leader")
+    off = make(PayloadLeaderController, fig5_mission("payload_leader", additions={"effective_mass": False}), 1)
+    ref = still_ref(off)
+    out = off.compute(obs_at(ref.payload_ref_m + off.offsets[0], payload=ref.payload_ref_m, force=[-4.0, 0.0, -5.0]),
+                      ref)
+    assert out.terms["tension_ff"] == pytest.approx([4.0 / off.mass_kg, 0.0, 0.0])
     c = make(PayloadLeaderController, m, 1)
     ref = still_ref(c)
     slot = ref.payload_ref_m + c.offsets[0]
     out = c.compute(obs_at(slot, payload=ref.payload_ref_m, force=[-4.0, 0.0, -5.0]), ref)
-    assert out.terms["tension_ff"] == pytest.approx([4.0 / c.mass_kg, 0.0, 0.0])
+    # effective_mass (default): the autopilot's hover thrust carries the 5 N vertical share
+    assert out.terms["tension_ff"] == pytest.approx([4.0 / (c.mass_kg + 5.0 / 9.81), 0.0, 0.0])
+    assert out.terms["m_eff"] == pytest.approx(c.mass_kg + 5.0 / 9.81)
     out = c.compute(obs_at(slot + [30.0, 0, 0], payload=ref.payload_ref_m), ref)
     a = out.acceleration_m_s2
     assert out.terms["saturated"] and np.hypot(a[0], a[1]) <= (9.81 + a[2]) * np.tan(np.radians(35)) + 1e-6
@@ -148,6 +155,8 @@ def test_point_mass_closed_loop_carries_the_nominal_payload(method):
 
 GOLDEN = ROOT / "tests" / "golden" / "baselines.json"
 GOLDEN_RTOL = 1e-9
+# the baselines as recorded: none of the dissipative law's engineering but their own feed-forward
+OLD_BASELINE = {k: k == "tension_feedforward" for k in BASELINE_ADDITIONS}
 
 
 def _wiggle(k: int, j: int, amp: float) -> np.ndarray:
@@ -160,7 +169,7 @@ def golden_scenarios():
     force sometimes unknown, and hard reference accelerations (saturation)."""
     out = []
     for method, robot in (("formation", 2), ("payload_leader", 3)):
-        m = fig5_mission(method)
+        m = fig5_mission(method, additions=OLD_BASELINE)   # as recorded
         cls = FormationController if method == "formation" else PayloadLeaderController
         c = cls(m, robot, build_plan(m, robot).design)
         offs = slot_offsets(c.design)

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 def make_controller(plan: "RobotPlan") -> "OuterLoop":
     """The OuterLoop robot `plan.robot` flies with, built on `plan.design`."""
     kind = plan.controller_type
-    if kind == "dissipative":
+    if kind in ("dissipative", "dissipative_paper"):     # one law; dissipative_paper: no additions
         from flightstack.control.dissipative import DissipativeController
         return DissipativeController(plan.mission, plan.robot, plan.design)
     if kind == "formation":
@@ -25,7 +25,7 @@ def make_controller(plan: "RobotPlan") -> "OuterLoop":
     if kind == "payload_leader":
         from flightstack.control.baselines import PayloadLeaderController
         return PayloadLeaderController(plan.mission, plan.robot, plan.design)
-    raise ValueError(f"unknown controller type {kind!r} (dissipative, formation, payload_leader)")
+    raise ValueError(f"unknown controller type {kind!r} (dissipative, dissipative_paper, formation, payload_leader)")
 
 
 def make_reference(plan: "RobotPlan") -> "ReferenceGenerator":

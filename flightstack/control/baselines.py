@@ -32,6 +32,16 @@ dissipative loop caps its feed-forward at the robot's capability; a baseline has
 Every setpoint goes through the same thrust/tilt saturation as the dissipative loop
 (`kernels.saturate`); the formation baseline's neighbour arithmetic is compiled
 (`formation_kernels.py`).
+
+The engineering the dissipative law got, where it applies (mission `controller.additions`, same
+names, all on by default; docs/BASELINES.md "Engineering"): `effective_mass` (the feedback as a
+force m_i a_fb and the feed-forward divided by m_eff = m_i + unfed vertical cable share / g, the
+saturation with m_eff), `resting_payload` (while the reference payload rests: the slots flown
+`takeoff_slack_m` lower, fading out with beta during lift-off, no feed-forward, the payload
+leader's correction from the reference payload), `centre_integral` (the slots shifted by the
+same slow integral of the perceived payload's horizontal error as the dissipative law's centre),
+`tension_feedforward` (the cable feed-forward the baselines always had). With the first three
+off a baseline is exactly the one before this engineering (golden test).
 Equations, gains and how they were tuned: docs/BASELINES.md.
 """
 from __future__ import annotations
@@ -45,8 +55,12 @@ from scipy.optimize import linear_sum_assignment
 from flightstack.control import formation_kernels as FK
 from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign
+from flightstack.control.dissipative import HANG_BLEND_M, HangingFactor
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
+
+
+BASELINE_ADDITIONS = ("effective_mass", "resting_payload", "centre_integral", "tension_feedforward")
 
 
 @dataclass(frozen=True)
@@ -116,18 +130,47 @@ class _Baseline:
         self.range_m = mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m
         self._f_filt = None          # low-passed cable force (3 floats)
         self._f_t = None
+        a = mission.controller.additions.model_dump()
+        self.additions = {k: bool(a[k]) for k in BASELINE_ADDITIONS}
+        self.rest_slack_m = float(c.takeoff_slack_m)
+        self._beta = HangingFactor(mission, d.half_height_m)
+        self._centre = [0.0, 0.0]    # payload-error integral (m), the slots' horizontal shift
+        self._t_last = None
         K.warm_up()
         FK.warm_up()
 
     def reset(self) -> None:
-        """Nothing to forget: the cable-force low-pass stays valid across phases (the agent calls
-        this when an outer loop takes over the robot)."""
+        """Forget the payload-error integral (the agent calls this when an outer loop takes over
+        the robot); the cable-force low-pass stays valid across phases."""
+        self._centre = [0.0, 0.0]
+        self._t_last = None
 
-    def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float) -> tuple:
-        """-share * low-passed perceived cable force / m (zero while detached or unknown); its
-        vertical part scaled by `vertical` (PX4's hover thrust estimator already learns the
-        steady vertical load as hover thrust: feeding it forward too would count it twice).
-        Plain floats (3-vectors: numpy's per-call overhead was most of the cost)."""
+    def _prelude(self, obs: Observation, ref: ReferenceSample) -> tuple:
+        """(beta, slot drop (m), its rate (m/s)) of `resting_payload`, and one step of the
+        `centre_integral` (kernels.CENTRE_TAU_S, +-CENTRE_MAX_M, only while the payload should
+        hang and is perceived), as the dissipative law does them."""
+        ad = self.additions
+        p_ref = np.asarray(ref.payload_ref_m, dtype=float).tolist()
+        beta = self._beta(p_ref) if ad["resting_payload"] else 1.0
+        drop = self.rest_slack_m * (1.0 - beta)
+        ddrop = -self.rest_slack_m * float(ref.q0_vel_m_s[2]) / HANG_BLEND_M if 0.0 < beta < 1.0 else 0.0
+        t = float(obs.t_s)
+        dt = min(0.1, max(0.0, t - self._t_last)) if self._t_last is not None else 0.0
+        self._t_last = t
+        if ad["centre_integral"] and beta >= 1.0 and obs.payload_position_m is not None and dt > 0:
+            ph = np.asarray(obs.payload_position_m, dtype=float).tolist()
+            for k in range(2):
+                cn = self._centre[k] + (ph[k] - p_ref[k]) * dt / K.CENTRE_TAU_S
+                self._centre[k] = min(max(cn, -K.CENTRE_MAX_M), K.CENTRE_MAX_M)
+        return beta, drop, ddrop
+
+    def _cable_ff(self, obs: Observation, share: float, tau_s: float, vertical: float, beta: float = 1.0) -> tuple:
+        """(-share * beta * low-passed perceived cable force / m_eff (zero while detached or
+        unknown, or with `tension_feedforward` off), m_eff): its vertical part scaled by
+        `vertical` (PX4's hover thrust estimator already learns the steady vertical load as hover
+        thrust: feeding it forward too would count it twice); m_eff = m_i (+ the unfed vertical
+        share / g with `effective_mass`). Plain floats (3-vectors: numpy's per-call overhead was
+        most of the cost)."""
         if obs.cable_force_n is None or not obs.attached:
             f = (0.0, 0.0, 0.0)
         else:
@@ -138,15 +181,42 @@ class _Baseline:
             a = min(1.0, (obs.t_s - self._f_t) / max(tau_s, 1e-6))
             self._f_filt = tuple(fk + a * (ok - fk) for fk, ok in zip(self._f_filt, f))
         self._f_t = obs.t_s
-        m = self.mass_kg
         f0, f1, f2 = self._f_filt
-        return -share * f0 / m, -share * f1 / m, -share * f2 * vertical / m
+        ad = self.additions
+        if not ad["tension_feedforward"]:
+            share, vertical = 0.0, 0.0
+        m = self.mass_kg
+        if ad["effective_mass"]:
+            m = m + (1.0 - vertical) * max(0.0, -f2) / self.g
+        if beta != 1.0:
+            share = share * beta
+        return (-share * f0 / m, -share * f1 / m, -share * f2 * vertical / m), m
 
-    def _output(self, a_raw, terms: dict) -> ControlOutput:
-        """Saturated setpoint (kernels.saturate) and the terms."""
-        ax, ay, az, sat = K.saturate(a_raw[0], a_raw[1], a_raw[2], self.mass_kg, self.max_thrust_n,
+    def _combine(self, a_ref, feedback: tuple, ff, m_eff: float) -> list:
+        """a_ref + the feedback terms (3-vectors) + ff, per axis in that order; with
+        `effective_mass` the feedback acts as the force m_i a_fb on the heavier robot the
+        autopilot flies (a_fb m_i / m_eff), as the dissipative law's F / m_eff."""
+        out = []
+        s = self.mass_kg / m_eff if self.additions["effective_mass"] else None
+        for k in range(3):
+            if s is None:
+                a = a_ref[k]
+                for t in feedback:
+                    a += t[k]
+            else:
+                b = 0.0
+                for t in feedback:
+                    b += t[k]
+                a = a_ref[k] + s * b
+            out.append(a + ff[k])
+        return out
+
+    def _output(self, a_raw, terms: dict, m_eff: float | None = None) -> ControlOutput:
+        """Saturated setpoint (kernels.saturate, with m_eff if given) and the terms."""
+        m = self.mass_kg if m_eff is None else m_eff
+        ax, ay, az, sat = K.saturate(a_raw[0], a_raw[1], a_raw[2], m, self.max_thrust_n,
                                      self.tilt_max_rad, self.g)
-        terms.update(saturated=sat, a_unsaturated=np.array(a_raw))
+        terms.update(saturated=sat, a_unsaturated=np.array(a_raw), m_eff=m, centre_shift_m=np.array(self._centre))
         return ControlOutput(acceleration_m_s2=np.array((ax, ay, az)), virtual_node_m=None, terms=terms)
 
 
@@ -162,6 +232,7 @@ class FormationController(_Baseline):
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         g = self.gains
+        beta, drop, ddrop = self._prelude(obs, ref)
         x = np.asarray(obs.position_m, dtype=float)
         v = np.asarray(obs.velocity_m_s, dtype=float)
         consensus = consensus_damp = (0.0, 0.0, 0.0)
@@ -176,15 +247,19 @@ class FormationController(_Baseline):
                 if used:
                     consensus, consensus_damp = tuple(cons.tolist()), tuple(damp.tolist())
         slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
+        dq0 = np.asarray(ref.q0_vel_m_s, dtype=float).tolist()
+        if self.additions["centre_integral"] or self.additions["resting_payload"]:
+            slot = [slot[0] - self._centre[0], slot[1] - self._centre[1], slot[2] - drop]
+            dq0 = [dq0[0], dq0[1], dq0[2] - ddrop]
         xs, vs = x.tolist(), v.tolist()
         track = [g.k_t * (sk - xk) for sk, xk in zip(slot, xs)]
-        damp = [g.c_t * (dk - vk) for dk, vk in zip(np.asarray(ref.q0_vel_m_s, dtype=float).tolist(), vs)]
-        ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
-        a = [ak + ck + cdk + tk + dk + fk for ak, ck, cdk, tk, dk, fk in
-             zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), consensus, consensus_damp, track, damp, ff)]
+        damp = [g.c_t * (dk - vk) for dk, vk in zip(dq0, vs)]
+        ff, m_eff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical, beta)
+        a = self._combine(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(),
+                          (consensus, consensus_damp, track, damp), ff, m_eff)
         return self._output(a, dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
                                     tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
-                                    neighbours_used=used, slot_m=np.array(slot)))
+                                    neighbours_used=used, slot_m=np.array(slot), beta=beta), m_eff)
 
 
 class PayloadLeaderController(_Baseline):
@@ -199,6 +274,7 @@ class PayloadLeaderController(_Baseline):
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         g = self.gains
+        beta, drop, ddrop = self._prelude(obs, ref)
         x = np.asarray(obs.position_m, dtype=float).tolist()
         v = np.asarray(obs.velocity_m_s, dtype=float).tolist()
         p_ref = np.asarray(ref.payload_ref_m, dtype=float).tolist()
@@ -209,10 +285,17 @@ class PayloadLeaderController(_Baseline):
                      else np.asarray(obs.payload_velocity_m_s, dtype=float).tolist())
         else:       # payload not perceived this cycle: no correction
             p_hat, v_hat = p_ref, v_ref
+        if beta < 1.0:   # resting: the correction fades in from the reference payload with beta
+            p_hat = [beta * ph + (1.0 - beta) * pr for ph, pr in zip(p_hat, p_ref)]
+            v_hat = [beta * vh + (1.0 - beta) * vr for vh, vr in zip(v_hat, v_ref)]
         x_des = [pr + o + g.k_e * (pr - ph) for pr, o, ph in zip(p_ref, self._o_i, p_hat)]
         v_des = [vr + g.k_e * (vr - vh) for vr, vh in zip(v_ref, v_hat)]
+        if self.additions["centre_integral"] or self.additions["resting_payload"]:
+            x_des = [x_des[0] - self._centre[0], x_des[1] - self._centre[1], x_des[2] - drop]
+            v_des = [v_des[0], v_des[1], v_des[2] - ddrop]
         pd = [g.k_p * (xd - xk) + g.k_d * (vd - vk) for xd, xk, vd, vk in zip(x_des, x, v_des, v)]
-        ff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical)
-        a = [ak + pk + fk for ak, pk, fk in zip(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), pd, ff)]
+        ff, m_eff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical, beta)
+        a = self._combine(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), (pd,), ff, m_eff)
         return self._output(a, dict(pd=np.array(pd), tension_ff=np.array(ff), desired_m=np.array(x_des),
-                                    payload_error_m=np.array([pr - ph for pr, ph in zip(p_ref, p_hat)])))
+                                    payload_error_m=np.array([pr - ph for pr, ph in zip(p_ref, p_hat)]),
+                                    beta=beta), m_eff)

@@ -56,6 +56,37 @@ def resolve_gains(mission: Mission, robot: int) -> dict:
     return g
 
 
+def resolve_additions(mission: Mission) -> dict:
+    """name -> on, for kernels.ADDITION_NAMES: `dissipative_paper` has none (the paper's law),
+    `dissipative` those of `mission.controller.additions` (all on by default)."""
+    c = mission.controller
+    if c.type == "dissipative_paper":
+        return {k: False for k in K.ADDITION_NAMES}
+    a = c.additions.model_dump()
+    return {k: bool(a[k]) for k in K.ADDITION_NAMES}
+
+
+class HangingFactor:
+    """beta(payload reference): 0 while the reference payload rests on the ground or a platform,
+    rising to 1 at HANG_BLEND_M above it (the `resting_payload` addition; the baselines use the
+    same function)."""
+
+    def __init__(self, mission: Mission, half_height_m: float):
+        self.hh = half_height_m
+        self._start_rest_z = max(mission.payload.start_m[2], half_height_m)
+        self._platforms = [(pl.center_xy_m[0], pl.center_xy_m[1], pl.size_m[0] / 2, pl.size_m[1] / 2, pl.top_z_m)
+                           for pl in mission.world.platforms]
+
+    def __call__(self, payload_ref_m) -> float:
+        x, y, z = np.asarray(payload_ref_m, dtype=float).tolist()
+        top = 0.0
+        for cx, cy, hx, hy, top_z in self._platforms:
+            if abs(x - cx) <= hx and abs(y - cy) <= hy:
+                top = max(top, top_z)
+        rest = top + self.hh if top > 0.0 else max(self.hh, self._start_rest_z)
+        return min(max((z - rest) / HANG_BLEND_M, 0.0), 1.0)
+
+
 def design_spacing_m(design: FormationDesign) -> float:
     """Nearest-neighbour distance of the designed robot layout (0 for one robot)."""
     if design.n < 2:
@@ -90,11 +121,11 @@ class DissipativeController:
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
+        self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
+        self.additions = self._additions[0]
         self.state = np.zeros(1, K.STATE)
         self._nb_mem = {}                # track id -> (positions relative to the payload, row, t last seen)
-        self._start_rest_z = max(mission.payload.start_m[2], self.hh)
-        self._platforms = [(pl.center_xy_m[0], pl.center_xy_m[1], pl.size_m[0] / 2, pl.size_m[1] / 2, pl.top_z_m)
-                           for pl in mission.world.platforms]
+        self._beta = HangingFactor(mission, self.hh)
         self._t_nom = d.nominal_tension_schedule(i)
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
         K.warm_up()
@@ -108,15 +139,9 @@ class DissipativeController:
         return float(self.params["f_max_n"])
 
     def hanging_factor(self, payload_ref_m) -> float:
-        """0 when the reference payload rests on the ground or a platform, rising to 1 at
-        HANG_BLEND_M above it."""
-        x, y, z = np.asarray(payload_ref_m, dtype=float).tolist()
-        top = 0.0
-        for cx, cy, hx, hy, top_z in self._platforms:
-            if abs(x - cx) <= hx and abs(y - cy) <= hy:
-                top = max(top, top_z)
-        rest = top + self.hh if top > 0.0 else max(self.hh, self._start_rest_z)
-        return min(max((z - rest) / HANG_BLEND_M, 0.0), 1.0)
+        """HangingFactor: 0 when the reference payload rests on the ground or a platform, rising
+        to 1 at HANG_BLEND_M above it."""
+        return self._beta(payload_ref_m)
 
     def reset(self) -> None:
         """Forget the filter and integral state (call when the law takes over the robot)."""
@@ -131,7 +156,7 @@ class DissipativeController:
         behind a 10 deg wind tilt; with the uniform (pre-stressed) rest length every such flicker
         was a 3-5 N kick sideways (CONTROL.md, "Faults"). A held neighbour is dropped once a
         track is within NB_MERGE_M of it (the tracker re-acquired it under a new id)."""
-        hold_s = float(self.gains["neighbour_hold_s"])
+        hold_s = float(self.gains["neighbour_hold_s"]) if self.additions["neighbour_hold"] else 0.0
         t = obs.t_s
         nb = obs.neighbours
         if nb:
@@ -166,9 +191,10 @@ class DissipativeController:
         equilibrium of the node springs; the drop fades out with beta during lift-off. The
         nodes use the perceived payload's horizontal position (blended in with beta) but the
         reference altitude and velocity (CONTROL.md, "Virtual nodes at the reference altitude")."""
+        ad = self.additions
         pay_ref_m = np.asarray(ref.payload_ref_m, dtype=float)
         q0v = np.asarray(ref.q0_vel_m_s, dtype=float)
-        beta = self.hanging_factor(pay_ref_m)
+        beta = self.hanging_factor(pay_ref_m) if ad["resting_payload"] else 1.0
         r0, r1, r2 = pay_ref_m.tolist()
         v0, v1, v2 = q0v.tolist()
         slack = self.rest_slack_m
@@ -178,11 +204,17 @@ class DissipativeController:
         seen = pay_obs is not None
         pay_obs = np.asarray(pay_obs, dtype=float) if seen else _ZERO3
         if seen and beta > 0.0:
-            o0, o1, _ = pay_obs.tolist()
-            pay = np.array((beta * o0 + (1 - beta) * r0, beta * o1 + (1 - beta) * r1, r2 + self.hh - drop))
+            o0, o1, o2 = pay_obs.tolist()
+            pz = r2 + self.hh - drop if ad["reference_altitude_nodes"] else o2 + self.hh
+            pay = np.array((beta * o0 + (1 - beta) * r0, beta * o1 + (1 - beta) * r1, pz))
         else:
             pay = np.array((r0, r1, r2 + self.hh - drop))
-        pay_v = np.array((v0, v1, v2 - ddrop))
+        pv = obs.payload_velocity_m_s
+        if ad["reference_payload_velocity"] or pv is None or not seen:
+            pay_v = np.array((v0, v1, v2 - ddrop))
+        else:
+            pv0, pv1, pv2 = np.asarray(pv, dtype=float).tolist()
+            pay_v = np.array((pv0, pv1, v2 - ddrop if ad["reference_altitude_nodes"] else pv2))
         nb_p, nb_v, nb_w = self._neighbour_points(obs, pay, pay_v)
         attached = bool(obs.attached)
         f = obs.cable_force_n
@@ -192,7 +224,8 @@ class DissipativeController:
         out = K.dissipative_step(np.asarray(obs.position_m, dtype=float), np.asarray(obs.velocity_m_s, dtype=float),
                                  nb_p, nb_v, nb_w, pay, pay_v, np.asarray(ref.q0_m, dtype=float), q0v,
                                  np.asarray(ref.q0_acc_m_s2, dtype=float), pay_ref_m, seen, pay_obs, f_hat, t_s,
-                                 beta, drop, ddrop, t_nom, attached, self._gains, self._params, self.state)
+                                 beta, drop, ddrop, t_nom, attached, self._gains, self._params, self.state,
+                                 self._additions)
         terms = K.OutputTerms(out)
         return ControlOutput(acceleration_m_s2=terms["acceleration_m_s2"], virtual_node_m=terms["virtual_node_m"],
                              terms=terms)

@@ -51,6 +51,26 @@ STATE = np.dtype([
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction")])
+# The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
+# switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
+# `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
+ADDITION_NAMES = (
+    "centre_integral",           # payload-anchored centre integral (shifts the j = 0 anchor)
+    "load_share_integral",       # integral of the vertical tension share (+ payload-altitude anchor)
+    "tension_admittance",        # l_i(0) yields with the tension above the nominal share
+    "effective_mass",            # F / m_eff, m_eff = m_i + unfed vertical cable share / g
+    "vertical_hold",             # vertical integral on the node-robot spring
+    "centre_edge_gains",         # the j = 0 edge with its own gains k_track, c_track
+    "tension_feedforward",       # -LPF(f_i), capped at f_max,i, horizontal (tension_ff_z vertical)
+    "horizontal_integral",       # tau_hor_s integral of the virtual forces (gain 0 = off as well)
+    "separation",                # k_sep robot-robot separation (gain 0 = off as well)
+    "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
+    "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
+    "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
+    "reference_altitude_nodes",  # q_i, k_d from the reference payload altitude, not the perceived one
+    "reference_payload_velocity",  # dq_i from the reference velocity, not the perceived payload's
+)
+ADDITIONS = np.dtype([(k, np.bool_) for k in ADDITION_NAMES])
 PARAMS = np.dtype([(k, np.float64) for k in (
     "hook_below_m",        # cable hook below the robot centre
     "range_m",             # perception range (w_ij = 0 beyond it)
@@ -176,7 +196,8 @@ def saturate(ax, ay, az, mass_kg, max_thrust_n, tilt_max_rad, g):
 
 @njit(cache=True)
 def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, acc_ref, pay_ref_m,
-                     pay_seen, pay_obs, f_hat, t_s, beta, drop, ddrop, t_nom, attached, gains, params, state):
+                     pay_seen, pay_obs, f_hat, t_s, beta, drop, ddrop, t_nom, attached, gains, params, state,
+                     additions):
     """One step of the law for one robot (dissipative.py's module doc and docs/CONTROL.md).
 
     x_m, v_m_s: own position/velocity; nb_p, nb_v (M, 3), nb_w (M,): neighbour points (robot
@@ -184,9 +205,9 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dq0_m_s, acc_ref: the reference (before the resting drop); pay_ref_m: payload reference;
     pay_obs (3,): perceived payload centre if pay_seen; f_hat: perceived cable force (0 when
     unknown); beta: hanging factor; drop, ddrop: resting drop of the layout and its rate; t_nom:
-    nominal tension. gains (GAINS), params (PARAMS): (1,) records; state (STATE, (1,)) is
-    updated in place. Returns an OUTPUT (1,) record."""
-    g, p, st = gains[0], params[0], state[0]
+    nominal tension. gains (GAINS), params (PARAMS), additions (ADDITIONS): (1,) records; state
+    (STATE, (1,)) is updated in place. Returns an OUTPUT (1,) record."""
+    g, p, st, ad = gains[0], params[0], state[0], additions[0]
     out = np.zeros(1, OUTPUT)
     o = out[0]
     m = nb_p.shape[0]
@@ -215,11 +236,11 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         # within the longest cable of it: q_j is singular below), times the hold fade
         h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
         r0, r1, rz = hook[j, 0] - pay[0], hook[j, 1] - pay[1], hook[j, 2] - pay[2]
-        member = r0 * r0 + r1 * r1 <= mem_r2 and rz >= MIN_DROP_M
+        member = (r0 * r0 + r1 * r1 <= mem_r2 and rz >= MIN_DROP_M) or not ad.member_filter
         w[j] = nb_w[j] if (h0 * h0 + h1 * h1 <= r2 and member) else 0.0
         used += w[j]
     # payload-anchored centre integral, then the centre edge j = 0 (q_0, shifted)
-    if beta >= 1.0 and pay_seen and dt > 0:
+    if ad.centre_integral and beta >= 1.0 and pay_seen and dt > 0:
         for k in range(2):
             c = st.centre_m[k] + (pay_obs[k] - pay_ref_m[k]) * dt / CENTRE_TAU_S
             st.centre_m[k] = min(max(c, -CENTRE_MAX_M), CENTRE_MAX_M)
@@ -228,14 +249,15 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     q0[0, 0], q0[0, 1], q0[0, 2] = q0_m[0] - st.centre_m[0], q0_m[1] - st.centre_m[1], h_c
     dq0[0, 0], dq0[0, 1], dq0[0, 2] = dq0_m_s[0], dq0_m_s[1], dh_c
     sx, sy, dx, dy = node_springs(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, p.l_ij0_m)
-    sx0, sy0, dx0, dy0 = node_springs(q_i, dq_i, q0, dq0, np.ones(1), g.k_track, g.c_track, p.l_i00_m)
+    k0, c0 = (g.k_track, g.c_track) if ad.centre_edge_gains else (g.k_ij, g.c_ij)
+    sx0, sy0, dx0, dy0 = node_springs(q_i, dq_i, q0, dq0, np.ones(1), k0, c0, p.l_i00_m)
     sn, dn, fr, sep = o.spring_nodes, o.damping_nodes, o.friction, o.separation
     sn[0], sn[1] = k_d * (sx + sx0), k_d * (sy + sy0)
     dn[0], dn[1] = k_d * (dx + dx0), k_d * (dy + dy0)
     fr[0] = -k_d * g.f_c * (dq_i[0] - dq0_m_s[0])
     fr[1] = -k_d * g.f_c * (dq_i[1] - dq0_m_s[1])
     # separation (not in the paper, off by default): closer than sep_fraction x design spacing
-    if g.k_sep > 0:
+    if ad.separation and g.k_sep > 0:
         d_sep = g.sep_fraction * p.design_spacing_m
         for j in range(m):
             dh0, dh1 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1]
@@ -260,9 +282,11 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # tension admittance: pulled harder than the nominal share -> sink, less -> climb (only
     # while hanging); integral on the vertical share, anchored on the payload's altitude error
     lo, hi = -MAX_YIELD_M * beta * CLIMB_SHARE, MAX_YIELD_M
-    yield_p = (t_filt - min(t_nom, f_max)) / g.k_yield
+    yield_p = (t_filt - min(t_nom, f_max)) / g.k_yield if ad.tension_admittance else 0.0
     yi = st.yield_i_m
-    if attached and beta >= 1.0 and dt > 0:
+    if not ad.load_share_integral:
+        yi = 0.0
+    elif attached and beta >= 1.0 and dt > 0:
         tz_nom = t_nom * (1.0 + acc_ref[2] / grav) / p.yield_ratio
         yi += (max(0.0, -ff[2]) - tz_nom) / g.k_yield * dt / YIELD_TAU_S
         if pay_seen:
@@ -284,13 +308,15 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         sr[0], sr[1], sr[2] = ks * e0, ks * e1, ks * e2
         dr[0], dr[1], dr[2] = kc * e0, kc * e1, kc * e2
     tff = o.tension_ff
-    tff[0] = -beta * ff[0] * cap_f * g.tension_ff
-    tff[1] = -beta * ff[1] * cap_f * g.tension_ff
-    tff[2] = -beta * ff[2] * cap_f * g.tension_ff_z
+    if ad.tension_feedforward:
+        tff[0] = -beta * ff[0] * cap_f * g.tension_ff
+        tff[1] = -beta * ff[1] * cap_f * g.tension_ff
+        tff[2] = -beta * ff[2] * cap_f * g.tension_ff_z
     # integrals (frozen while the last step was saturated)
     if not st.saturated:
-        st.hold_n = min(max(st.hold_n + sr[2] * dt / HOLD_TAU_S, -f_max), f_max)
-        if g.tau_hor_s > 0 and dt > 0:
+        if ad.vertical_hold:
+            st.hold_n = min(max(st.hold_n + sr[2] * dt / HOLD_TAU_S, -f_max), f_max)
+        if ad.horizontal_integral and g.tau_hor_s > 0 and dt > 0:
             hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
             hh1 = st.hold_hor_n[1] + (sn[1] + dn[1] + fr[1] + sep[1] + sr[1] + dr[1]) * dt / g.tau_hor_s
             cap = HOR_HOLD_SHARE * f_max
@@ -301,7 +327,10 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     hold[0], hold[1], hold[2] = st.hold_hor_n[0], st.hold_hor_n[1], st.hold_n
     # a_sp = a_ref + F / m_eff (m_eff: the autopilot's hover thrust has learned the vertical
     # cable share that is not fed forward), then the thrust/tilt limits
-    m_eff = p.mass_kg + (1.0 - g.tension_ff_z) * max(0.0, -ff[2]) / grav
+    if ad.effective_mass:
+        m_eff = p.mass_kg + (1.0 - (g.tension_ff_z if ad.tension_feedforward else 0.0)) * max(0.0, -ff[2]) / grav
+    else:
+        m_eff = p.mass_kg
     a_raw = o.a_unsaturated
     for k in range(3):
         a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
@@ -356,6 +385,11 @@ def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
     return pts, vel, w, keep
 
 
+def all_additions(on: bool) -> np.ndarray:
+    """An ADDITIONS (1,) record with every addition on (`dissipative`) or off (`dissipative_paper`)."""
+    return record(ADDITIONS, **{k: bool(on) for k in ADDITION_NAMES})
+
+
 _WARM = []
 
 
@@ -370,7 +404,7 @@ def warm_up() -> None:
     dissipative_step(z3, z3, p0, p0, np.ones(0), z3, z3, z3, z3, z3, z3, False, z3, z3, 0.0, 1.0, 0.0, 0.0,
                      0.0, True, record(GAINS, k_yield=1.0),
                      record(PARAMS, mass_kg=1.0, yield_ratio=1.0, max_thrust_n=30.0, gravity_m_s2=9.81),
-                     np.zeros(1, STATE))
+                     np.zeros(1, STATE), all_additions(True))
     hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1), 1.0, 0.36)
     saturate(0.0, 0.0, 0.0, 1.0, 30.0, 0.5, 9.81)
     _WARM.append(True)
