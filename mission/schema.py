@@ -127,6 +127,28 @@ class ControllerAdditions(_Strict):
     reference_payload_velocity: StrictBool = True
 
 
+class FormationBaselineGains(_Strict):
+    """Gains of the formation baseline (flightstack/control/baselines.py FormationGains; None: its default)."""
+    k_c: Optional[float] = Field(None, ge=0)
+    c_c: Optional[float] = Field(None, ge=0)
+    k_t: Optional[float] = Field(None, ge=0)
+    c_t: Optional[float] = Field(None, ge=0)
+    tension_ff: Optional[float] = Field(None, ge=0, le=1)
+    ff_tau_s: Optional[float] = Field(None, gt=0)
+    ff_vertical: Optional[float] = Field(None, ge=0, le=1)
+    slot_gate_m: Optional[float] = Field(None, gt=0)
+
+
+class LeaderBaselineGains(_Strict):
+    """Gains of the payload-leader baseline (baselines.py LeaderGains; None: its default)."""
+    k_p: Optional[float] = Field(None, ge=0)
+    k_d: Optional[float] = Field(None, ge=0)
+    k_e: Optional[float] = Field(None, ge=0)
+    tension_ff: Optional[float] = Field(None, ge=0, le=1)
+    ff_tau_s: Optional[float] = Field(None, gt=0)
+    ff_vertical: Optional[float] = Field(None, ge=0, le=1)
+
+
 class Robot(_Strict):
     airframe: str = "quadrotor"
     cable_length_m: float = Field(2.02, gt=0, le=50)
@@ -167,6 +189,8 @@ class Controller(_Strict):
         1.6, gt=0, description="h_c above the robots' nominal altitude: virtual-node layer offset")
     gains: ControllerGains = ControllerGains()
     additions: ControllerAdditions = ControllerAdditions()
+    formation_gains: FormationBaselineGains = FormationBaselineGains()
+    leader_gains: LeaderBaselineGains = LeaderBaselineGains()
     max_speed_m_s: float = Field(1.0, gt=0, le=20)
     max_accel_m_s2: float = Field(0.5, gt=0, le=20)
     max_jerk_m_s3: float = Field(1.0, gt=0, le=100)

@@ -86,6 +86,12 @@ class LeaderGains:
     ff_vertical: float = 0.0
 
 
+def _mission_gains(section) -> dict:
+    """The gains a mission sets (`controller.formation_gains` / `controller.leader_gains`, None = default);
+    precedence: the dataclass defaults < the mission < constructor overrides."""
+    return {k: float(v) for k, v in section.model_dump().items() if v is not None}
+
+
 def slot_offsets(design: FormationDesign) -> np.ndarray:
     """(N, 3) designed robot-centre offsets o_i from the payload centre."""
     r, az = design.radius_m, design.azimuth_rad
@@ -226,7 +232,7 @@ class FormationController(_Baseline):
     def __init__(self, mission: Mission, robot: int, design: FormationDesign,
                  gains: FormationGains | None = None, **overrides):
         super().__init__(mission, robot, design)
-        self.gains = replace(gains or FormationGains(), **overrides)
+        self.gains = replace(gains or FormationGains(), **{**_mission_gains(mission.controller.formation_gains), **overrides})
         self.d = self.offsets - np.array([0.0, 0.0, self.node_offset_m])     # offsets from q_0
         self._d_i = self.d[self.i].tolist()
 
@@ -269,7 +275,7 @@ class PayloadLeaderController(_Baseline):
     def __init__(self, mission: Mission, robot: int, design: FormationDesign,
                  gains: LeaderGains | None = None, **overrides):
         super().__init__(mission, robot, design)
-        self.gains = replace(gains or LeaderGains(), **overrides)
+        self.gains = replace(gains or LeaderGains(), **{**_mission_gains(mission.controller.leader_gains), **overrides})
         self._o_i = self.offsets[self.i].tolist()
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:

@@ -5,7 +5,10 @@ A grid file (`mission/campaigns/*.yaml`) looks like
     name: fig5
     base_mission: {...}            # an inline mission mapping, or
     base_mission_file: x.yaml      # a mission file (relative to the grid file)
-    methods: [dissipative, formation, payload_leader]
+    methods: [dissipative_paper, dissipative, formation, payload_leader,
+              dissipative-no_centre_integral,                       # one addition off
+              {name: bare_leader, type: payload_leader,             # any switch set, named
+               additions: {effective_mass: false, centre_integral: false}}]
     repeats: 10
     duration_s: 25                 # simulated seconds per flight (CLI --duration overrides)
     seed: 5000                     # base of the per-run seeds
@@ -32,7 +35,8 @@ import numpy as np
 from mission.loader import MissionError, parse_mission, read_yaml
 from mission.schema import Mission
 
-METHODS = ("dissipative", "formation", "payload_leader")
+METHODS = ("dissipative", "formation", "payload_leader")          # the default methods of a grid
+CONTROLLER_TYPES = ("dissipative", "dissipative_paper", "formation", "payload_leader")
 
 # knobs a level may set (documented in docs/CAMPAIGN.md)
 KNOBS = {"label", "cable_uncertainty_m", "cable_uncertainty_frac", "capability_n", "payload_mass_kg",
@@ -66,6 +70,12 @@ class Grid:
     paper_ratio: dict[str, float] = field(default_factory=dict)
     kind: str = "benchmark"       # "benchmark" (ratios, Fig. 5 plots) or "faults" (success rate)
     source: str = "<grid>"
+    # method name -> {"type": controller type, "additions": {addition: bool}} (parse_method)
+    method_controllers: dict[str, dict] = field(default_factory=dict)
+
+    def controller_of(self, method: str) -> dict:
+        """The controller.type and the controller.additions switches a method flies."""
+        return self.method_controllers.get(method) or {"type": method, "additions": {}}
 
 
 class GridError(ValueError):
@@ -106,10 +116,16 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         parse_mission(base, f"{source}:base_mission")
     except MissionError as err:
         raise GridError(f"{source}: base_mission is not a valid mission:\n{err}") from None
-    methods = list(d.get("methods", METHODS))
-    for m in methods:
-        if m not in METHODS:
-            raise GridError(f"{source}: unknown method {m!r} (have {list(METHODS)})")
+    raw_methods = d.get("methods", list(METHODS))
+    if not isinstance(raw_methods, list) or not raw_methods:
+        raise GridError(f"{source}: methods must be a non-empty list")
+    methods, controllers = [], {}
+    for j, entry in enumerate(raw_methods):
+        name, ctrl = parse_method(entry, f"{source}: methods[{j}]")
+        if name in controllers:
+            raise GridError(f"{source}: methods[{j}]: method {name!r} is listed twice")
+        methods.append(name)
+        controllers[name] = ctrl
     factors: dict[str, list[dict]] = {}
     for fname, fd in (d.get("factors") or {}).items():
         levels = fd.get("levels") if isinstance(fd, dict) else fd
@@ -133,7 +149,59 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
                 factors=factors, repeats=repeats,
                 duration_s=None if d.get("duration_s") is None else float(d["duration_s"]),
                 seed=int(d.get("seed", 0)), paper_ratio=dict(d.get("paper_ratio") or {}),
-                kind=str(d.get("kind", "benchmark")), source=source)
+                kind=str(d.get("kind", "benchmark")), source=source, method_controllers=controllers)
+
+
+def _addition_names() -> tuple[str, ...]:
+    from mission.schema import ControllerAdditions
+    return tuple(ControllerAdditions.model_fields)
+
+
+def _applicable(ctype: str) -> tuple[str, ...]:
+    """The additions a controller type reads (the dissipative law all; a baseline its engineering)."""
+    if ctype == "dissipative":
+        return _addition_names()
+    if ctype in ("formation", "payload_leader"):
+        from flightstack.control.baselines import BASELINE_ADDITIONS
+        return BASELINE_ADDITIONS
+    return ()
+
+
+def parse_method(entry: Any, where: str) -> tuple[str, dict]:
+    """A grid's method: a controller type (`dissipative`, `dissipative_paper`, `formation`,
+    `payload_leader`), a type with additions switched off by name (`dissipative-no_tension_admittance`,
+    `formation-no_effective_mass-no_centre_integral`), or a mapping {name, type (default dissipative),
+    additions: {addition: bool}}. Returns (name, {"type", "additions"}); bad input -> GridError (one line)."""
+    if isinstance(entry, str):
+        ctype, *offs = entry.split("-")
+        adds = {}
+        for o in offs:
+            if not o.startswith("no_") or len(o) <= 3:
+                raise GridError(f"{where}: {entry!r}: a variant is TYPE-no_ADDITION, got part {o!r}")
+            adds[o[3:]] = False
+        name = entry
+    elif isinstance(entry, dict):
+        bad = set(entry) - {"name", "type", "additions"}
+        if bad:
+            raise GridError(f"{where}: unknown keys {sorted(bad)} (have name, type, additions)")
+        if not isinstance(entry.get("name"), str) or not entry["name"]:
+            raise GridError(f"{where}: a method mapping needs a name")
+        name, ctype = entry["name"], entry.get("type", "dissipative")
+        adds = entry.get("additions") or {}
+        if not isinstance(adds, dict) or not all(isinstance(v, bool) for v in adds.values()):
+            raise GridError(f"{where}: {name!r}: additions must map addition names to true/false")
+    else:
+        raise GridError(f"{where}: a method is a name or a mapping {{name, type, additions}}, got {entry!r}")
+    if ctype not in CONTROLLER_TYPES:
+        raise GridError(f"{where}: unknown method {ctype!r} (have {list(CONTROLLER_TYPES)})")
+    ok = _applicable(ctype)
+    for a in adds:
+        if a not in _addition_names():
+            raise GridError(f"{where}: {name!r}: unknown addition {a!r} (have {list(_addition_names())})")
+        if a not in ok:
+            raise GridError(f"{where}: {name!r}: addition {a!r} does not apply to {ctype}"
+                            + (" (the paper's law has none)" if ctype == "dissipative_paper" else f" (have {list(ok)})"))
+    return name, {"type": ctype, "additions": dict(adds)}
 
 
 # ---------------------------------------------------------------- level -> mission overrides
@@ -281,7 +349,12 @@ def expand(grid: Grid, duration_s: float | None = None, repeats: int | None = No
                 built = apply_level(grid.base_mission, level, seed)
                 for method in grid.methods:
                     m = copy.deepcopy(built)
-                    m.setdefault("controller", {})["type"] = method
+                    ctrl = grid.controller_of(method)
+                    m.setdefault("controller", {})["type"] = ctrl["type"]
+                    if ctrl["type"] == "dissipative_paper":     # the paper's law: the base's switches do not apply
+                        m["controller"].pop("additions", None)
+                    if ctrl["additions"]:
+                        m["controller"]["additions"] = dict(m["controller"].get("additions") or {}, **ctrl["additions"])
                     m["name"] = f"{grid.name}-{factor}-{level['label']}-{method}-{rep}"
                     key = f"{factor}/{level['label']}/{method}/{rep}"
                     od = None
