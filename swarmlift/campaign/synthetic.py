@@ -10,12 +10,13 @@ import numpy as np
 from swarmlift.campaign.grid import RunSpec
 
 _SCALE = {"dissipative": 1.0, "formation": 2.0, "payload_leader": 3.0}
+_OTHER_SCALE = 1.5         # dissipative_paper and ablation variants (any other method name)
 
 
 def synthetic_run(spec: RunSpec) -> dict:
-    """Lognormal fake error whose median is 1, 2, 3 m for the three methods."""
+    """Lognormal fake error whose median is 1, 2, 3 m for the three methods (1.5 m for any other)."""
     rng = np.random.default_rng(spec.seed)
-    e = float(_SCALE[spec.method] * np.exp(0.3 * rng.standard_normal()))
+    e = float(_SCALE.get(spec.method, _OTHER_SCALE) * np.exp(0.3 * rng.standard_normal()))
     return {"tracking_error_median_m": e, "tracking_error_p95_m": 1.5 * e, "tracking_error_max_m": 2 * e,
             "success": e < 2.5, "sim_s": spec.duration_s}
 
