@@ -206,3 +206,17 @@ def test_tuning_seeds_are_disjoint_from_the_evaluation_seeds():
     # the same budget for every method, trial 0 = today's gains, reproducible draws
     t1 = trial_gains("formation", "formation", {"k_c": 0.5, "c_c": 0.25, "k_t": 8.0, "c_t": 3.96}, 4, 0)
     assert len(t1) == 4 and t1[0]["k_t"] == 8.0 and t1 == trial_gains("formation", "formation", t1[0], 4, 0)
+
+
+def test_ablation_table_compares_every_variant_with_dissipative(tmp_path):
+    from swarmlift.campaign.ablation import ablation_table
+    from swarmlift.campaign.grid import expand, load_grid
+    from swarmlift.campaign.runner import run_campaign
+    from swarmlift.campaign.synthetic import synthetic_run
+    specs = expand(load_grid(ROOT / "mission/campaigns/ablation.yaml"))
+    run_campaign(specs, tmp_path / "runs.csv", run_fn=synthetic_run, workers=0, progress=False)
+    rows = [ln for ln in ablation_table(tmp_path / "runs.csv").splitlines()[2:]]
+    assert len(rows) == 28
+    ref = [ln for ln in rows if "| nominal/nominal | dissipative |" in ln]
+    var = [ln for ln in rows if "| nominal/nominal | dissipative-no_member_filter |" in ln]
+    assert ref[0].endswith("| 1.00x |") and var[0].endswith("| 1.50x |")     # synthetic: 1.5 m vs 1 m
