@@ -21,7 +21,9 @@ robot pulled harder than its planned share sinks
 and hands load to the others, one pulled less climbs - only while the payload should hang;
 T_nominal is capability-weighted, so a weak robot yields first).
 x_i is the robot's cable hook and x_{n+1} the payload hook (the paper's attachment points).
-All choices are discussed in docs/CONTROL.md. The arithmetic is `kernels.dissipative_step` (the
+Everything beyond the paper's equations is an addition switchable by name
+(`mission.controller.additions`, kernels.ADDITION_NAMES; `resolve_additions`): controller type
+`dissipative_paper` is this same law with all of them off. All choices are discussed in docs/CONTROL.md. The arithmetic is `kernels.dissipative_step` (the
 only implementation of the law); this module prepares its inputs: the payload point the nodes
 use (perceived horizontally, the reference altitude), the neighbours (tracked and held).
 """
