@@ -224,3 +224,33 @@ def test_baseline_reproduces_the_golden_trajectory(name):
 
 if __name__ == "__main__" and "--record-golden" in sys.argv:
     record_golden()
+
+
+def test_engineering_resting_slack_and_payload_error_integral():
+    """resting_payload: with the reference payload on the ground the slot is flown takeoff_slack_m
+    lower and nothing is fed forward; centre_integral: a payload steadily 0.5 m east of its
+    reference shifts the slot west by 0.5 m x dt / CENTRE_TAU_S per step."""
+    from flightstack.control import kernels as K
+    m = fig5_mission("formation", additions={"effective_mass": False})
+    c = make(FormationController, m, 1)
+    hh = c.design.half_height_m
+    rest = ReferenceSample(1.0, np.array([0.0, 0.0, hh + c.node_offset_m]), np.zeros(3), np.zeros(3),
+                           np.array([0.0, 0.0, hh]))
+    slot = rest.q0_m + c.d[0]
+    out = c.compute(obs_at(slot, payload=rest.payload_ref_m, force=[-4.0, 0.0, -5.0]), rest)
+    assert out.terms["beta"] == 0.0 and np.all(out.terms["tension_ff"] == 0.0)
+    assert out.terms["slot_m"][2] == pytest.approx(slot[2] - m.controller.takeoff_slack_m)
+    assert out.acceleration_m_s2[2] == pytest.approx(-c.gains.k_t * m.controller.takeoff_slack_m)
+    c2 = make(FormationController, m, 1)
+    ref = still_ref(c2)
+    slot = ref.q0_m + c2.d[0]
+    for k in range(11):                          # 10 steps of 0.02 s after the first
+        out = c2.compute(obs_at(slot, payload=ref.payload_ref_m + [0.5, 0, 0], t=1.0 + 0.02 * k), ref)
+    shift = 10 * 0.5 * 0.02 / K.CENTRE_TAU_S
+    assert out.terms["centre_shift_m"][0] == pytest.approx(shift)
+    assert out.acceleration_m_s2[0] == pytest.approx(-c2.gains.k_t * shift)
+    off = make(FormationController, fig5_mission("formation", additions={"effective_mass": False,
+                                                                         "centre_integral": False}), 1)
+    for k in range(11):
+        out = off.compute(obs_at(slot, payload=ref.payload_ref_m + [0.5, 0, 0], t=1.0 + 0.02 * k), ref)
+    assert out.acceleration_m_s2[0] == pytest.approx(0.0, abs=1e-12)
