@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def fig5_mission(method="formation", **controller):
     d = copy.deepcopy(load_grid(ROOT / "mission/campaigns/fig5.yaml").base_mission)
     d["controller"].update(type=method, transport_start_s=2.0, **controller)
+    d["robots"]["ring_radius_m"] = 1.6          # the geometry the numbers below are worked out for
     return parse_mission(d)
 
 

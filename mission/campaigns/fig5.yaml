@@ -6,7 +6,7 @@
 # 5 factors, 13 levels x 3 methods x 4 repeats = 156 flights (with dissipative_paper: 208).
 name: fig5
 kind: benchmark
-methods: [dissipative, formation, payload_leader]
+methods: [dissipative_paper, dissipative, formation, payload_leader]
 repeats: 4
 seed: 2025
 duration_s: 32            # 9 s take-off and tensioning, lift to 3 m (~5 s), 10 m east (~12.5 s), hold ~5.5 s

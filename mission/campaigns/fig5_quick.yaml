@@ -3,7 +3,7 @@
 # 10 levels x 3 methods = 30 flights (with dissipative_paper: 40). Knobs: docs/CAMPAIGN.md.
 name: fig5_quick
 kind: benchmark
-methods: [dissipative, formation, payload_leader]
+methods: [dissipative_paper, dissipative, formation, payload_leader]
 repeats: 1
 seed: 2025
 duration_s: 32

@@ -3,7 +3,8 @@
     PYTHONPATH=. python -m swarmlift.campaign.ablation campaigns/ablation/runs.csv
 
 Per cell (factor/level) and method: median over repeats of the flights' median / p95 / max
-payload tracking error, collisions, robots down, and the change of the median against
+payload tracking error over the carry and hold (from transport start), collisions, robots
+down, and the change of the median against
 `dissipative` (all additions on). A `dissipative-no_X` row that is worse than `dissipative`
 says what X buys in that cell; `dissipative_paper` is the law with none of them.
 """
@@ -41,11 +42,11 @@ def ablation_table(csv_path: str | Path, reference: str = "dissipative") -> str:
             v = [_f(r, k) for r in rs if not r.get("error")]
             v = [x for x in v if np.isfinite(x)]
             return float(np.median(v)) if v else float("nan")
-        ref = med(by.get(reference, []), "tracking_error_median_m")
+        ref = med(by.get(reference, []), "tracking_error_carry_median_m")
         for m, rs in by.items():
-            e = med(rs, "tracking_error_median_m")
+            e = med(rs, "tracking_error_carry_median_m")
             rel = f"{e / ref:.2f}x" if np.isfinite(ref) and ref > 0 and np.isfinite(e) else "-"
-            cells_txt = [_num(e, 3), _num(med(rs, "tracking_error_p95_m"), 3), _num(med(rs, "tracking_error_max_m"), 3),
+            cells_txt = [_num(e, 3), _num(med(rs, "tracking_error_carry_p95_m"), 3), _num(med(rs, "tracking_error_carry_max_m"), 3),
                          _num(med(rs, "collisions"), 0), _num(med(rs, "robots_down"), 0)]
             lines.append(f"| {fac}/{lvl} | {m} | {len(rs)} | " + " | ".join(cells_txt) + f" | {rel} |")
     return "\n".join(lines)

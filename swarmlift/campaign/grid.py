@@ -35,7 +35,7 @@ import numpy as np
 from mission.loader import MissionError, parse_mission, read_yaml
 from mission.schema import Mission
 
-METHODS = ("dissipative", "formation", "payload_leader")          # the default methods of a grid
+METHODS = ("dissipative_paper", "dissipative", "formation", "payload_leader")   # the default methods of a grid
 CONTROLLER_TYPES = ("dissipative", "dissipative_paper", "formation", "payload_leader")
 
 # knobs a level may set (documented in docs/CAMPAIGN.md)
