@@ -180,6 +180,15 @@ def test_grid_methods_name_variants_and_refuse_unknown_ones(tmp_path):
     ms = [build_mission(s) for s in expand(g2)]
     assert ms[0].controller.type == "payload_leader" and not ms[0].controller.additions.effective_mass
     assert ms[1].controller.type == "formation" and not ms[1].controller.additions.centre_integral
+    # a method's own (tuned) gains go over the base's controller.gains, for that method only
+    g3 = parse_grid(dict(base, methods=[{"name": "paper_tuned", "type": "dissipative_paper", "gains": {"k_ij": 2.5}},
+                                        "dissipative_paper"]))
+    by3 = {s.method: build_mission(s) for s in expand(g3) if s.repeat == 0}
+    tuned, plain = by3["paper_tuned"], by3["dissipative_paper"]
+    assert tuned.controller.gains.k_ij == 2.5 and plain.controller.gains.k_ij != 2.5
+    assert tuned.controller.gains.c_ij == plain.controller.gains.c_ij
+    with pytest.raises(GridError, match="gains must map"):
+        parse_grid(dict(base, methods=[{"name": "p", "type": "dissipative_paper", "gains": {"k_ij": "big"}}]))
     for bad, words in (("dissipative-no_foo", "unknown addition 'foo'"),
                        ("formation-no_separation", "does not apply to formation"),
                        ("dissipative_paper-no_centre_integral", "does not apply to dissipative_paper"),

@@ -25,6 +25,7 @@ three methods see the same random cable lengths, capabilities, sensor noise and 
 from __future__ import annotations
 
 import copy
+import math
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +76,7 @@ class Grid:
 
     def controller_of(self, method: str) -> dict:
         """The controller.type and the controller.additions switches a method flies."""
-        return self.method_controllers.get(method) or {"type": method, "additions": {}}
+        return self.method_controllers.get(method) or {"type": method, "additions": {}, "gains": {}}
 
 
 class GridError(ValueError):
@@ -259,7 +260,7 @@ def parse_method(entry: Any, where: str) -> tuple[str, dict]:
     """A grid's method: a controller type (`dissipative`, `dissipative_paper`, `formation`,
     `payload_leader`), a type with additions switched off by name (`dissipative-no_tension_admittance`,
     `formation-no_effective_mass-no_centre_integral`), or a mapping {name, type (default dissipative),
-    additions: {addition: bool}}. Returns (name, {"type", "additions"}); bad input -> GridError (one line)."""
+    additions: {addition: bool}, gains: {gain: number} (over the base's controller.gains, e.g. tuned)}. Returns (name, {"type", "additions"}); bad input -> GridError (one line)."""
     if isinstance(entry, str):
         ctype, *offs = entry.split("-")
         adds = {}
@@ -267,17 +268,22 @@ def parse_method(entry: Any, where: str) -> tuple[str, dict]:
             if not o.startswith("no_") or len(o) <= 3:
                 raise GridError(f"{where}: {entry!r}: a variant is TYPE-no_ADDITION, got part {o!r}")
             adds[o[3:]] = False
-        name = entry
+        name, gains = entry, {}
     elif isinstance(entry, dict):
-        bad = set(entry) - {"name", "type", "additions"}
+        bad = set(entry) - {"name", "type", "additions", "gains"}
         if bad:
-            raise GridError(f"{where}: unknown keys {sorted(bad)} (have name, type, additions)")
+            raise GridError(f"{where}: unknown keys {sorted(bad)} (have name, type, additions, gains)")
         if not isinstance(entry.get("name"), str) or not entry["name"]:
             raise GridError(f"{where}: a method mapping needs a name")
         name, ctype = entry["name"], entry.get("type", "dissipative")
         adds = entry.get("additions") or {}
         if not isinstance(adds, dict) or not all(isinstance(v, bool) for v in adds.values()):
             raise GridError(f"{where}: {name!r}: additions must map addition names to true/false")
+        gains = entry.get("gains") or {}
+        if not isinstance(gains, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for k, v in gains.items()):
+            raise GridError(f"{where}: {name!r}: gains must map gain names (controller.gains) to finite numbers")
     else:
         raise GridError(f"{where}: a method is a name or a mapping {{name, type, additions}}, got {entry!r}")
     if ctype not in CONTROLLER_TYPES:
@@ -289,7 +295,7 @@ def parse_method(entry: Any, where: str) -> tuple[str, dict]:
         if a not in ok:
             raise GridError(f"{where}: {name!r}: addition {a!r} does not apply to {ctype}"
                             + (" (the paper's law has none)" if ctype == "dissipative_paper" else f" (have {list(ok)})"))
-    return name, {"type": ctype, "additions": dict(adds)}
+    return name, {"type": ctype, "additions": dict(adds), "gains": {k: float(v) for k, v in gains.items()}}
 
 
 # ---------------------------------------------------------------- level -> mission overrides
@@ -454,6 +460,8 @@ def expand(grid: Grid, duration_s: float | None = None, repeats: int | None = No
                         m["controller"].pop("additions", None)
                     if ctrl["additions"]:
                         m["controller"]["additions"] = dict(m["controller"].get("additions") or {}, **ctrl["additions"])
+                    if ctrl["gains"]:                      # the method's own (tuned) gains over the base's
+                        m["controller"]["gains"] = dict(m["controller"].get("gains") or {}, **ctrl["gains"])
                     m["name"] = f"{grid.name}-{factor}-{level['label']}-{method}-{rep}"
                     key = f"{factor}/{level['label']}/{method}/{rep}"
                     od = None
