@@ -13,13 +13,16 @@ is the point perception reports and the point goals are given for).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from mission.schema import JoinEvent, Mission, ReleaseEvent, Robot
 
 MAX_DESIGN_INCLINATION = 0.8   # r / L cap: a design cable never leans more than ~53 deg
+DESIGN_MEMO_SIZE = 4           # designs kept by formation_design (one per mission and gains)
 
 
 def payload_half_height_m(mission: Mission) -> float:
@@ -89,6 +92,16 @@ class FormationDesign:
     attached0: tuple                # (N,) hooked at start
     attach_changes: tuple           # ((t_s, index, attached), ...) from release/join events
 
+    @cached_property
+    def spacing_m(self) -> float:
+        """Nearest-neighbour distance of the designed robot layout (0 for one robot); O(N^2),
+        so computed once per design."""
+        if self.n < 2:
+            return 0.0
+        xy = np.stack([self.radius_m * np.cos(self.azimuth_rad), self.radius_m * np.sin(self.azimuth_rad)], axis=1)
+        dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(self.n) * 1e9
+        return float(np.min(dd))
+
     def robot_altitude_above_payload_m(self, i: int) -> float:
         """Design altitude of robot index i's centre above the payload centre."""
         return self.half_height_m + self.vertical_m[i] + self.hook_below_m
@@ -149,8 +162,27 @@ def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float,
     return max(0.0, float(-np.sum(a * b) / bb))
 
 
+_DESIGNS: OrderedDict = OrderedDict()     # (mission JSON, k_ij, k_track) -> FormationDesign
+
+
 def formation_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
-    """The mission's designed formation (identical on every robot)."""
+    """The mission's designed formation (identical on every robot). A pure function of the
+    mission and the two gains, O(N^2) in numpy: the lockstep runner builds N robots' plans in
+    one process, so the last DESIGN_MEMO_SIZE designs are kept, keyed by the mission's full JSON
+    and the gains, and robots with equal inputs get the same (never written) design."""
+    key = (mission.model_dump_json(), float(k_ij), float(k_track))
+    design = _DESIGNS.get(key)
+    if design is None:
+        design = _compute_design(mission, k_ij, k_track)
+        _DESIGNS[key] = design
+        while len(_DESIGNS) > DESIGN_MEMO_SIZE:
+            _DESIGNS.popitem(last=False)
+    else:
+        _DESIGNS.move_to_end(key)
+    return design
+
+
+def _compute_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
     c = mission.controller
     n = mission.robot_count
     robots = [mission.robot(k) for k in range(1, n + 1)]     # (each call merges the defaults: once)

@@ -58,11 +58,7 @@ def resolve_gains(mission: Mission, robot: int) -> dict:
 
 def design_spacing_m(design: FormationDesign) -> float:
     """Nearest-neighbour distance of the designed robot layout (0 for one robot)."""
-    if design.n < 2:
-        return 0.0
-    xy = np.stack([design.radius_m * np.cos(design.azimuth_rad), design.radius_m * np.sin(design.azimuth_rad)], axis=1)
-    dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(design.n) * 1e9
-    return float(np.min(dd))
+    return design.spacing_m
 
 
 class DissipativeController:
