@@ -481,16 +481,13 @@ class Mission(_Strict):
         return len(self.robots.items) if self.robots.items else int(self.robots.count)
 
     def robot(self, k: int) -> Robot:
-        """Robot number k (1-based, as in the file), defaults merged: an independent copy (every
-        field but the nested gains is immutable, so those are the only part copied; a deep copy
-        made the N plans of a large swarm cost O(N^2) deep copies)."""
+        """Robot number k (1-based, as in the file), defaults merged."""
         if self.robots.items:
             r = self.robots.items[k - 1]
             base = self.robots.defaults.model_dump(exclude_unset=True)
             base.update(r.model_dump(exclude_unset=True))
             return Robot(**base)
-        d = self.robots.defaults
-        return d.model_copy(update={"controller": d.controller.model_copy()})
+        return self.robots.defaults.model_copy(deep=True)
 
     def platform(self, name: str) -> Platform:
         for p in self.world.platforms:
@@ -518,10 +515,8 @@ class Mission(_Strict):
         out[:, 0] = px + r * np.cos(a)
         out[:, 1] = py + r * np.sin(a)
         out[:, 2] = pz
-        default = self.robots.defaults.start_m      # robot(k).start_m without merging N robots
-        items = self.robots.items or [None] * n
-        for k, r in enumerate(items):
-            s = r.start_m if r is not None and "start_m" in r.model_fields_set else default
+        for k in range(1, n + 1):
+            s = self.robot(k).start_m
             if s is not None:
-                out[k] = s
+                out[k - 1] = s
         return out

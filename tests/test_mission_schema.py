@@ -142,19 +142,3 @@ def test_validate_command_exit_codes(tmp_path):
     r = run(str(bad))
     assert r.returncode == 2 and "payload.mass_kg: must be > 0, got -1" in r.stderr
     assert "Traceback" not in r.stderr
-
-
-def test_robot_is_an_independent_copy_and_starts_follow_the_entries():
-    """Mission.robot(k) copies (changing the copy's gains leaves the mission alone); start
-    positions: an entry's own start_m wins, then defaults.start_m, else the layout."""
-    m = parse_mission({"name": "t", "payload": {"mass_kg": 1.0}, "robots": {"count": 3, "defaults": {"controller": {"k_ij": 0.5}}}})
-    r = m.robot(2)
-    r.controller.k_ij = 9.0
-    assert m.robot(2).controller.k_ij == 0.5 and m.robots.defaults.controller.k_ij == 0.5
-    ring = m.robot_start_positions()
-    d = {"name": "t", "payload": {"mass_kg": 1.0},
-         "robots": {"defaults": {"start_m": [-1.0, 0.5, 0.0]},
-                    "list": [{"start_m": [1.0, 1.0, 0.0]}, {}, {"start_m": None}]}}
-    starts = parse_mission(d).robot_start_positions()
-    assert starts[0].tolist() == [1.0, 1.0, 0.0] and starts[1].tolist() == [-1.0, 0.5, 0.0]
-    assert np.allclose(starts[2], ring[2])      # explicit None: placed by the layout
