@@ -1,9 +1,9 @@
-"""Start-up cost cuts for large swarms: the memoised formation design stays exact."""
+"""Start-up cost cuts for large swarms: the memoised O(N^2) design numbers stay exact."""
 from __future__ import annotations
 
 import numpy as np
 
-from flightstack.control.design import _compute_design, formation_design
+import flightstack.control.design as design_mod
 from flightstack.plan import build_plan
 from mission.loader import parse_mission
 
@@ -13,20 +13,33 @@ def _mission(n=12, cable=2.5):
                           "defaults": {"cable_length_m": cable}}})
 
 
-def test_design_is_shared_by_equal_inputs_and_recomputed_for_an_edited_mission():
+def test_rest_length_memo_returns_the_solved_value_and_keys_on_every_input():
+    rng = np.random.default_rng(3)
+    q, xy = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    args = (q, np.zeros(2), 0.7, 2.0, 1.1, 1.5, xy)
+    solved = design_mod._solve_rest_length(*args)
+    assert design_mod._uniform_rest_length(*args) == solved == design_mod._uniform_rest_length(*args)
+    assert design_mod._uniform_rest_length(q, np.zeros(2), 0.9, 2.0, 1.1, 1.5, xy) == \
+        design_mod._solve_rest_length(q, np.zeros(2), 0.9, 2.0, 1.1, 1.5, xy) != solved     # k_ij in the key
+    q2 = q.copy()
+    q2[4, 1] += 1e-12                                   # one bit of one row: recomputed
+    assert design_mod._uniform_rest_length(q2, *args[1:]) == design_mod._solve_rest_length(q2, *args[1:])
+
+
+def test_plans_agree_with_an_unmemoised_design_and_follow_an_edited_mission(monkeypatch):
     m = _mission()
-    a, b = build_plan(m, 1).design, build_plan(m, 7).design
-    assert a is b                                        # 12 plans, one design
-    fresh = _compute_design(m, 1.0, 2.0)
-    memo = formation_design(m, 1.0, 2.0)
-    assert memo.l_ij0_m == fresh.l_ij0_m and np.array_equal(memo.l_i0_m, fresh.l_i0_m)
-    assert formation_design(m, 1.5, 2.0).l_ij0_m != memo.l_ij0_m    # the gains are in the key
-    m.robots.defaults.cable_length_m = 3.0               # an edited mission gets its own design
+    memo = [build_plan(m, k).design for k in (1, 7)]
+    monkeypatch.setattr(design_mod, "_uniform_rest_length", design_mod._solve_rest_length)
+    fresh = build_plan(m, 7).design
+    assert memo[0].l_ij0_m == memo[1].l_ij0_m == fresh.l_ij0_m > 0
+    monkeypatch.undo()
+    m.robots.defaults.cable_length_m = 3.0               # an edited mission: new inputs, new numbers
     edited = build_plan(m, 1).design
-    assert edited is not a and np.all(edited.cable_length_m == 3.0) and np.all(a.cable_length_m == 2.5)
+    assert np.all(edited.cable_length_m == 3.0) and edited.l_ij0_m != memo[0].l_ij0_m
 
 
 def test_spacing_is_the_nearest_designed_neighbour_distance():
     d = build_plan(_mission(n=12), 1).design
-    # 12 robots on a 2 m ring: chord 2 * 2 * sin(pi / 12)
-    assert abs(d.spacing_m - 4.0 * np.sin(np.pi / 12)) < 1e-9
+    # 12 robots on a 2 m ring: chord 2 * 2 * sin(pi / 12); one robot: 0
+    assert abs(design_mod.nearest_spacing_m(d.radius_m, d.azimuth_rad) - 4.0 * np.sin(np.pi / 12)) < 1e-9
+    assert design_mod.nearest_spacing_m(np.array([2.0]), np.array([0.3])) == 0.0

@@ -15,14 +15,12 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
 from mission.schema import JoinEvent, Mission, ReleaseEvent, Robot
 
 MAX_DESIGN_INCLINATION = 0.8   # r / L cap: a design cable never leans more than ~53 deg
-DESIGN_MEMO_SIZE = 4           # designs kept by formation_design (one per mission and gains)
 
 
 def payload_half_height_m(mission: Mission) -> float:
@@ -92,16 +90,6 @@ class FormationDesign:
     attached0: tuple                # (N,) hooked at start
     attach_changes: tuple           # ((t_s, index, attached), ...) from release/join events
 
-    @cached_property
-    def spacing_m(self) -> float:
-        """Nearest-neighbour distance of the designed robot layout (0 for one robot); O(N^2),
-        so computed once per design."""
-        if self.n < 2:
-            return 0.0
-        xy = np.stack([self.radius_m * np.cos(self.azimuth_rad), self.radius_m * np.sin(self.azimuth_rad)], axis=1)
-        dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(self.n) * 1e9
-        return float(np.min(dd))
-
     def robot_altitude_above_payload_m(self, i: int) -> float:
         """Design altitude of robot index i's centre above the payload centre."""
         return self.half_height_m + self.vertical_m[i] + self.hook_below_m
@@ -135,8 +123,52 @@ class FormationDesign:
         return self.nominal_tension_n(i, -math.inf), tuple((t, self.nominal_tension_n(i, t)) for t in times)
 
 
+MEMO_SIZE = 8        # results kept per memoised O(N^2) function (see _memo)
+_MEMOS: dict[str, OrderedDict] = {}
+
+
+def _memo(name: str, key: tuple, compute):
+    """`compute()` (a float), remembered by the exact bits of its inputs (`key`). Every robot's
+    plan and outer loop derive the swarm-wide numbers from the same rows, O(N^2) each: in one
+    process (lockstep) N robots would compute the same value N times (500 robots: ~50 s)."""
+    table = _MEMOS.setdefault(name, OrderedDict())
+    value = table.get(key)
+    if value is None:
+        value = table[key] = compute()
+        while len(table) > MEMO_SIZE:
+            table.popitem(last=False)
+    else:
+        table.move_to_end(key)
+    return value
+
+
+def _bits(a: np.ndarray) -> tuple:
+    a = np.ascontiguousarray(a, dtype=float)
+    return a.shape, a.tobytes()
+
+
+def nearest_spacing_m(radius_m: np.ndarray, azimuth_rad: np.ndarray) -> float:
+    """Nearest-neighbour distance of robots at (radius, azimuth) around the payload (0 for one)."""
+    def compute() -> float:
+        n = len(radius_m)
+        if n < 2:
+            return 0.0
+        xy = np.stack([radius_m * np.cos(azimuth_rad), radius_m * np.sin(azimuth_rad)], axis=1)
+        dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(n) * 1e9
+        return float(np.min(dd))
+    return _memo("spacing", (_bits(radius_m), _bits(azimuth_rad)), compute)
+
+
 def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
                          range_m: float, robots_xy: np.ndarray | None = None) -> float:
+    """_solve_rest_length, memoised by its inputs' bits (_memo)."""
+    key = (_bits(q), _bits(q0), float(k_ij), float(k_0), float(l_i00), float(range_m),
+           None if robots_xy is None else _bits(robots_xy))
+    return _memo("rest_length", key, lambda: _solve_rest_length(q, q0, k_ij, k_0, l_i00, range_m, robots_xy))
+
+
+def _solve_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
+                       range_m: float, robots_xy: np.ndarray | None = None) -> float:
     """Least-squares uniform rest length l0 so the designed node layout is (as nearly as one
     number allows) an equilibrium of the node springs: minimise sum_i |F_i(l0)|^2 where
     F_i = sum_j k_ij (1 - l0/d_ij)(q_i - q_j) + k_0 (1 - l_i00/d_i0)(q_i - q_0), j within range."""
@@ -162,27 +194,8 @@ def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float,
     return max(0.0, float(-np.sum(a * b) / bb))
 
 
-_DESIGNS: OrderedDict = OrderedDict()     # (mission JSON, k_ij, k_track) -> FormationDesign
-
-
 def formation_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
-    """The mission's designed formation (identical on every robot). A pure function of the
-    mission and the two gains, O(N^2) in numpy: the lockstep runner builds N robots' plans in
-    one process, so the last DESIGN_MEMO_SIZE designs are kept, keyed by the mission's full JSON
-    and the gains, and robots with equal inputs get the same (never written) design."""
-    key = (mission.model_dump_json(), float(k_ij), float(k_track))
-    design = _DESIGNS.get(key)
-    if design is None:
-        design = _compute_design(mission, k_ij, k_track)
-        _DESIGNS[key] = design
-        while len(_DESIGNS) > DESIGN_MEMO_SIZE:
-            _DESIGNS.popitem(last=False)
-    else:
-        _DESIGNS.move_to_end(key)
-    return design
-
-
-def _compute_design(mission: Mission, k_ij: float, k_track: float) -> FormationDesign:
+    """The mission's designed formation (identical on every robot)."""
     c = mission.controller
     n = mission.robot_count
     robots = [mission.robot(k) for k in range(1, n + 1)]     # (each call merges the defaults: once)

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from flightstack.control import kernels as K
-from flightstack.control.design import FormationDesign
+from flightstack.control.design import FormationDesign, nearest_spacing_m
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
 
@@ -58,7 +58,7 @@ def resolve_gains(mission: Mission, robot: int) -> dict:
 
 def design_spacing_m(design: FormationDesign) -> float:
     """Nearest-neighbour distance of the designed robot layout (0 for one robot)."""
-    return design.spacing_m
+    return nearest_spacing_m(design.radius_m, design.azimuth_rad)
 
 
 class DissipativeController:
