@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from flightstack.control import kernels as K
-from flightstack.control.design import FormationDesign
+from flightstack.control.design import FormationDesign, nearest_spacing_m
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
 
@@ -91,11 +91,7 @@ class HangingFactor:
 
 def design_spacing_m(design: FormationDesign) -> float:
     """Nearest-neighbour distance of the designed robot layout (0 for one robot)."""
-    if design.n < 2:
-        return 0.0
-    xy = np.stack([design.radius_m * np.cos(design.azimuth_rad), design.radius_m * np.sin(design.azimuth_rad)], axis=1)
-    dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(design.n) * 1e9
-    return float(np.min(dd))
+    return nearest_spacing_m(design.radius_m, design.azimuth_rad)
 
 
 class DissipativeController:
