@@ -25,6 +25,8 @@ def fig5_mission(method="formation", **controller):
     d = copy.deepcopy(load_grid(ROOT / "mission/campaigns/fig5.yaml").base_mission)
     d["controller"].update(type=method, transport_start_s=2.0, **controller)
     d["robots"]["ring_radius_m"] = 1.6          # the geometry the numbers below are worked out for
+    for tuned in ("formation_gains", "leader_gains"):   # the baselines' default gains, not the grid's tuned ones
+        d["controller"].pop(tuned, None)
     return parse_mission(d)
 
 

@@ -46,7 +46,9 @@ def test_the_companions_mask_sets_exactly_what_the_vehicle_reads(kw, mask):
 
 def test_mav_enums_are_mavlinks_and_the_autopilots():
     for r in mav_enums.MavResult:
-        assert r == getattr(M, f"MAV_RESULT_{r.name}") == CommandResult[r.name]
+        # MAV_RESULT_CANCELLED (6, common.xml since 2021) is newer than the installed pymavlink dialect
+        spec = getattr(M, f"MAV_RESULT_{r.name}", 6 if r.name == "CANCELLED" else None)
+        assert r == spec == CommandResult[r.name]
     for s in mav_enums.MavLandedState:
         assert s == getattr(M, f"MAV_LANDED_STATE_{s.name}") == LandedState[s.name]
     assert [mav_enums.landed_state_name(v) for v in (0, 2, 4, 5, -1)] == \

@@ -6,7 +6,16 @@
 # 5 factors, 13 levels x 3 methods x 4 repeats = 156 flights (with dissipative_paper: 208).
 name: fig5
 kind: benchmark
-methods: [dissipative_paper, dissipative, formation, payload_leader]
+# Gains: every method tuned with the same budget on seeds disjoint from these (docs/RESULTS.md,
+# "Tuning"): python -m swarmlift.campaign.tune --grid mission/campaigns/fig5.yaml --trials 16
+# --flights 2 --sim pointmass; dissipative kept its gains (trial 0 was best), the others fly the
+# best trial found (the baselines' sections are in fig5_base.yaml).
+methods:
+  - {name: dissipative_paper, type: dissipative_paper,
+     gains: {k_ij: 15.5379, c_ij: 1.7185, k_i: 32.084, c_i: 6.9114, f_c: 5.0802}}
+  - dissipative
+  - formation
+  - payload_leader
 repeats: 4
 seed: 2025
 duration_s: 32            # 9 s take-off and tensioning, lift to 3 m (~5 s), 10 m east (~12.5 s), hold ~5.5 s
