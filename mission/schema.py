@@ -304,8 +304,16 @@ class JoinEvent(_Event):
     type: Literal["join"]
 
 
+class GnssGlitchEvent(_Event):
+    """The robot's GNSS fails for `duration_s`, as MAV_CMD_INJECT_FAILURE on the GPS does (one
+    mechanism: the estimator's GNSS fault; wrong: a 1 deg / 100 m jump the EKF gates out)."""
+    type: Literal["gnss_glitch"]
+    duration_s: float = Field(gt=0)
+    failure: Literal["wrong", "stuck", "off"] = "wrong"
+
+
 Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, LinkDegradeEvent, PerceptionDropoutEvent,
-                        JoinEvent],
+                        JoinEvent, GnssGlitchEvent],
                   Field(discriminator="type")]
 
 

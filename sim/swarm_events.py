@@ -14,6 +14,9 @@ them, and keeps the log that goes into summary.json ("events"):
 - link_degrade: the robot's `LinkGate` has the event's `link_model` instead of its own for
   `duration_s` (one mechanism: link_loss is the degradation to `protocol.link_model.CUT`).
 - perception_dropout: `perception_off[i]` for `duration_s` (the swarm delivers only the load cell).
+- gnss_glitch: the robot's GNSS fault (`StateEstimator.set_gnss_fault`, the state
+  MAV_CMD_INJECT_FAILURE on the GPS sets) for `duration_s`, then OK; a world without the
+  simulated autopilot (PX4 SITL/HIL) logs "gnss_glitch_skipped" (inject over MAVLink there).
 - join: the stack is told (it flies in, low enough for its cable to reach); the cable is hooked
   (`world.attach_cable`) once it reaches: while the hook is further from its anchor than the
   cable is long the join waits ("join_waiting", retried every update) for up to JOIN_WAIT_S,
@@ -25,8 +28,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from pymavlink.dialects.v20 import common as M
+
 from mission.schema import (
     Event,
+    GnssGlitchEvent,
     JoinEvent,
     LinkDegradeEvent,
     LinkLossEvent,
@@ -40,6 +46,8 @@ if TYPE_CHECKING:
     from sim.world import World
 
 RELEASE_GRACE_S = 1.0
+GNSS_FAILURE = {"ok": M.FAILURE_TYPE_OK, "off": M.FAILURE_TYPE_OFF, "stuck": M.FAILURE_TYPE_STUCK,
+                "wrong": M.FAILURE_TYPE_WRONG}          # a gnss_glitch's MAVLink FAILURE_TYPE
 JOIN_WAIT_S = 30.0
 
 
@@ -91,7 +99,7 @@ DatagramLinkGate = ModelledDatagramLink  # the same over a datagram transport (U
 @dataclass
 class _Timer:
     until_s: float
-    event: LinkLossEvent | LinkDegradeEvent | PerceptionDropoutEvent
+    event: LinkLossEvent | LinkDegradeEvent | PerceptionDropoutEvent | GnssGlitchEvent
     token: int = 0                  # the link gate's degradation to restore
 
 
@@ -148,6 +156,9 @@ class MissionEvents:
             if isinstance(tm.event, (LinkLossEvent, LinkDegradeEvent)):
                 self.gates[k - 1].restore(tm.token)
                 self.note(t_s, "link_restored", k)
+            elif isinstance(tm.event, GnssGlitchEvent):
+                self.world.autopilot.est.set_gnss_fault(k - 1, GNSS_FAILURE["ok"])
+                self.note(t_s, "gnss_restored", k)
             else:
                 self.perception_off[k - 1] = False
                 self.note(t_s, "perception_restored", k)
@@ -187,6 +198,13 @@ class MissionEvents:
             self.perception_off[i] = True
             self._timers.append(_Timer(t_s + ev.duration_s, ev))
             self.note(t_s, "perception_dropout", k, duration_s=ev.duration_s)
+        elif isinstance(ev, GnssGlitchEvent):
+            if self.world.autopilot is None:
+                self.note(t_s, "gnss_glitch_skipped", k, reason="no simulated estimator (inject over MAVLink)")
+            else:
+                self.world.autopilot.est.set_gnss_fault(i, GNSS_FAILURE[ev.failure])
+                self._timers.append(_Timer(t_s + ev.duration_s, ev))
+                self.note(t_s, "gnss_glitch", k, duration_s=ev.duration_s, failure=ev.failure)
         elif isinstance(ev, JoinEvent):
             tell(StackNotice(t_s, k, ev))                     # the stack flies in to hook up
             if self.world.attach_cable(i):

@@ -94,16 +94,6 @@ def test_quick_grid_is_a_subset_of_the_full_grid():
         assert s.seed == f.seed and dict(s.mission, name="") == dict(f.mission, name="")
 
 
-def test_faults_grid_draws_one_fault_per_flight():
-    g = G.load_grid(ROOT / "mission/campaigns/faults.yaml")
-    specs = G.expand(g)
-    fails = [G.build_mission(s) for s in specs if s.level == "robot_failure"]
-    assert len(fails) == g.repeats and all(len(m.events) == 1 and m.events[0].type == "motor_failure" for m in fails)
-    assert len({(m.events[0].robot, m.events[0].t_s) for m in fails}) > 3      # drawn per seed
-    masses = [G.build_mission(s).world_truth().payload.mass_kg for s in specs if s.level == "payload_25pct"]
-    assert min(masses) >= 0.75 * 5.0 and max(masses) <= 1.25 * 5.0 and np.std(masses) > 0.2
-
-
 def test_bad_grid_gets_a_clear_error(tmp_path):
     with pytest.raises(G.GridError, match="unknown method"):
         G.parse_grid({"methods": ["magic"], "factors": {"a": [{"label": "x"}]}, "base_mission": SMALL_BASE})

@@ -236,12 +236,82 @@ def markdown_table(rows: list[dict], paper_ratio: dict | None = None, title: str
     return "\n".join(lines) + "\n"
 
 
+def _bin(col: str, split: float, below: str, above: str):
+    def f(r: dict):
+        v = _f(r.get(col))
+        return None if not np.isfinite(v) else (below if v < split else above)
+    return f
+
+
+def _cable_bin(r: dict):
+    lo, hi = _f(r.get("cable_scale_min")), _f(r.get("cable_scale_max"))
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return None
+    return "within +-25 %" if max(1 - lo, hi - 1) < 0.25 else "beyond +-25 %"
+
+
+def _motor_bin(r: dict):
+    v = str(r.get("motor_failure_motor") or "")
+    return None if not v else ("all motors" if v == "all" else "one motor")
+
+
+# per fault kind: (kind, row -> variant or None); every combined-fault flight has every kind, so
+# a kind's rows split the flights by how hard that fault was (docs/CAMPAIGN.md)
+FAULT_KINDS = [
+    ("motor failure", _motor_bin),
+    ("motor failure time", _bin("motor_failure_t_s", 21.5, "15-21.5 s", "21.5-28 s")),
+    ("link loss", _bin("link_loss_duration_s", 3.0, "1-3 s", "3-5 s")),
+    ("link model loss", _bin("link_loss_rate", 0.05, "< 5 %", ">= 5 %")),
+    ("link latency", _bin("link_latency_s", 0.06, "< 60 ms", ">= 60 ms")),
+    ("payload mass", _bin("payload_mass_scale", 1.0, "x 0.75-1", "x 1-1.25")),
+    ("cable lengths", _cable_bin),
+    ("GNSS glitch", _bin("gnss_glitch_duration_s", 2.0, "1-2 s", "2-3 s")),
+    ("perception dropout", _bin("perception_dropout_duration_s", 3.5, "2-3.5 s", "3.5-5 s")),
+]
+FIRST_FAILURES = ("contact", "robot_down", "dropped", "released", "delivered", "other", "error")
+WORST_LISTED = 10
+
+
+def _rate_cell(rr: list[dict]) -> str:
+    k = sum(_truthy(r.get("success")) for r in rr)
+    lo, hi = wilson_interval(k, len(rr))
+    return f"{k}/{len(rr)} {_fmt(100 * k / len(rr), 0)} % [{_fmt(100 * lo, 0)}-{_fmt(100 * hi, 0)}]" if rr else "-"
+
+
+def _fault_text(r: dict) -> str:
+    """A flight's drawn faults in one line (runs.csv fault columns)."""
+    parts = []
+    if r.get("motor_failure_robot"):
+        parts.append(f"motor {r.get('motor_failure_motor')} of robot {r['motor_failure_robot']} at "
+                     f"{_fmt(_f(r.get('motor_failure_t_s')), 1)} s")
+    if r.get("link_loss_robot"):
+        parts.append(f"link of robot {r['link_loss_robot']} lost {_fmt(_f(r.get('link_loss_duration_s')), 1)} s at "
+                     f"{_fmt(_f(r.get('link_loss_t_s')), 1)} s")
+    if r.get("link_loss_rate"):
+        parts.append(f"links {_fmt(100 * _f(r['link_loss_rate']), 1)} % loss, "
+                     f"{_fmt(1000 * _f(r.get('link_latency_s')), 0)} ms")
+    if r.get("payload_mass_scale"):
+        parts.append(f"payload x {_fmt(_f(r['payload_mass_scale']), 2)}")
+    if r.get("cable_scale_min"):
+        parts.append(f"cables x {_fmt(_f(r['cable_scale_min']), 2)}-{_fmt(_f(r.get('cable_scale_max')), 2)}")
+    if r.get("gnss_glitch_robot"):
+        parts.append(f"GNSS glitch robot {r['gnss_glitch_robot']} at {_fmt(_f(r.get('gnss_glitch_t_s')), 1)} s")
+    if r.get("perception_dropout_robot"):
+        parts.append(f"perception off robot {r['perception_dropout_robot']} at "
+                     f"{_fmt(_f(r.get('perception_dropout_t_s')), 1)} s")
+    return "; ".join(parts)
+
+
 def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[str, dict]:
+    """Success rate (Wilson 95 %) per method, per case and overall; for rows with the combined-fault
+    columns also per fault kind, the first failed criterion, and the worst flights."""
     rows = latest_rows(rows)
-    lines = [f"# {title}", "", "Success = the mission's own success criteria (summary.json `success`).", "",
+    lines = [f"# {title}", "", "Success = the mission's own strict criteria (summary.json `success`: delivered and "
+             "released, not dropped, nobody down, no contact between healthy robots).", "",
              "| method | case | flights | successes | rate | Wilson 95 % CI |", "|---|---|---|---|---|---|"]
     result = {}
     methods = [m for m in METHOD_ORDER if any(r["method"] == m for r in rows)]
+    methods += sorted({r["method"] for r in rows} - set(methods))
     for m in methods:
         mr = [r for r in rows if r["method"] == m]
         for (fac, lev), by in list(cells(mr).items()) + [(("all", "all"), {m: mr})]:
@@ -253,6 +323,45 @@ def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[st
                          f"{_fmt(100 * rate, 1)} % | {_fmt(100 * lo, 1)}-{_fmt(100 * hi, 1)} % |")
             if fac == "all":
                 result[m] = {"n": len(rr), "successes": k, "rate": rate, "ci95": [lo, hi]}
+    if any(r.get("first_failure") not in (None, "") for r in rows):
+        lines += ["", "## First failed criterion", "",
+                  "Of contact, robot_down and dropped the earliest in the flight; else released (the payload "
+                  "was not let go) or delivered (not within the tolerance / not at rest); error: the flight crashed.", "",
+                  "| method | flights | failed | " + " | ".join(FIRST_FAILURES) + " |",
+                  "|" + "---|" * (3 + len(FIRST_FAILURES))]
+        for m in methods:
+            mr = [r for r in rows if r["method"] == m]
+            counts = [sum(r.get("first_failure") == f for r in mr) for f in FIRST_FAILURES]
+            lines.append(f"| {m} | {len(mr)} | {sum(counts)} | " + " | ".join(str(c) for c in counts) + " |")
+            result.setdefault(m, {})["first_failure"] = dict(zip(FIRST_FAILURES, counts))
+    kinds = [(name, f) for name, f in FAULT_KINDS if any(f(r) is not None for r in rows)]
+    if kinds:
+        lines += ["", "## Per fault kind", "",
+                  "Every flight has every fault; each kind splits the flights by how hard its fault was. "
+                  "Cell: successes/flights, rate [Wilson 95 %].", "",
+                  "| fault kind | variant | " + " | ".join(methods) + " |", "|" + "---|" * (2 + len(methods))]
+        for name, f in kinds:
+            for variant in sorted({f(r) for r in rows} - {None}):
+                cells_txt = [_rate_cell([r for r in rows if r["method"] == m and f(r) == variant]) for m in methods]
+                lines.append(f"| {name} | {variant} | " + " | ".join(cells_txt) + " |")
+    failed = [r for r in rows if not _truthy(r.get("success"))]
+    if failed and any(r.get("faults") for r in failed):
+        rank = {f: k for k, f in enumerate(("error", "dropped", "robot_down", "released", "delivered", "contact"))}
+        worst = sorted(failed, key=lambda r: (rank.get(r.get("first_failure"), 9),
+                                              -len(str(r.get("failed_criteria") or "").split(";")),
+                                              -_f(r.get("tracking_error_carry_max_m")) if np.isfinite(
+                                                  _f(r.get("tracking_error_carry_max_m"))) else 0.0))
+        lines += ["", f"## Worst flights ({min(WORST_LISTED, len(worst))} of {len(failed)} failed)", "",
+                  "| key | seed | first failure | failed criteria | faults drawn |", "|---|---|---|---|---|"]
+        for r in worst[:WORST_LISTED]:
+            lines.append(f"| `{r['key']}` | {r.get('seed')} | {r.get('first_failure') or '-'} | "
+                         f"{r.get('failed_criteria') or r.get('error') or '-'} | {_fault_text(r)} |")
+    cpu = _finite(_column(rows, "cpu_s"))
+    if cpu.size:
+        sim = _finite(_column(rows, "sim_s"))
+        lines += ["", f"Cost: {cpu.size} flights, {cpu.sum():.0f} CPU s in the flights, {cpu.mean():.1f} s per flight "
+                  f"(max {cpu.max():.1f})" + (f", {cpu.sum() / sim.sum():.3f} CPU s per simulated second."
+                                              if sim.size and sim.sum() > 0 else ".")]
     lines += ["", "Paper (field tests, dissipative): 94 % success over the fault cases."]
     return "\n".join(lines) + "\n", result
 

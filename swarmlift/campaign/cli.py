@@ -1,5 +1,5 @@
 """`swarmlift campaign [GRID.yaml] [--preset fig5|faults] [--repeats N] [--out DIR] [--workers N]
-[--dask ADDRESS] [--duration S]`: fly a benchmark grid and write runs.csv, results.md and plots."""
+[--dask ADDRESS] [--duration S] [--methods A,B]`: fly a benchmark grid and write runs.csv, results.md and plots."""
 from __future__ import annotations
 
 import os
@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from swarmlift.campaign.analysis import write_report
-from swarmlift.campaign.grid import GridError, expand, load_grid
+from swarmlift.campaign.grid import GridError, expand, load_grid, with_methods
 from swarmlift.campaign.runner import resolve_run_fn, run_campaign
 
 PRESET_DIR = Path(__file__).resolve().parents[2] / "mission" / "campaigns"
@@ -20,6 +20,8 @@ PRESETS = {"fig5": PRESET_DIR / "fig5.yaml", "faults": PRESET_DIR / "faults.yaml
 def add_arguments(p) -> None:
     p.add_argument("grid", nargs="?", help="grid YAML (default: the --preset, fig5)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="built-in grid (default fig5)")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated methods to fly (default: the grid's; a grid without methods: all)")
     p.add_argument("--repeats", type=int, default=None, help="repeats per cell (default: the grid's)")
     p.add_argument("--out", default=None, help="output directory (default campaigns/<grid name>)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
@@ -42,6 +44,8 @@ def run(args) -> int:
     path = Path(args.grid) if args.grid else PRESETS[args.preset or "fig5"]
     try:
         grid = load_grid(path)
+        if args.methods is not None:
+            grid = with_methods(grid, [m.strip() for m in args.methods.split(",")])
         if args.repeats is not None and not 1 <= args.repeats <= 100_000:
             raise options.OptionError(f"--repeats: must be 1..100000, got {args.repeats}")
         if not 0 <= args.workers <= 1024:

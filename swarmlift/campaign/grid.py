@@ -22,7 +22,9 @@ three methods see the same random cable lengths, capabilities, sensor noise and 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -31,12 +33,13 @@ import numpy as np
 
 from mission.loader import MissionError, parse_mission, read_yaml
 from mission.schema import Mission
+from swarmlift.campaign import faults as combined
 
 METHODS = ("dissipative", "formation", "payload_leader")
 
 # knobs a level may set (documented in docs/CAMPAIGN.md)
 KNOBS = {"label", "cable_uncertainty_m", "cable_uncertainty_frac", "capability_n", "payload_mass_kg",
-         "payload_mass_scale", "perception_range_m", "set", "events", "random_fault"}
+         "payload_mass_scale", "perception_range_m", "set", "events", "random_fault", "combined_faults"}
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,26 @@ class Grid:
     paper_ratio: dict[str, float] = field(default_factory=dict)
     kind: str = "benchmark"       # "benchmark" (ratios, Fig. 5 plots) or "faults" (success rate)
     source: str = "<grid>"
+    flights: Optional[int] = None  # a total over the methods: repeats = ceil(flights / methods)
+
+
+def check_methods(methods, where: str) -> list[str]:
+    """A non-empty list of known methods (grid.METHODS), no repeats."""
+    if not isinstance(methods, list) or not methods or len(set(methods)) != len(methods):
+        raise GridError(f"{where}: methods must be a non-empty list of distinct methods of {list(METHODS)}, "
+                        f"got {methods!r}")
+    for m in methods:
+        if m not in METHODS:
+            raise GridError(f"{where}: unknown method {m!r} (have {list(METHODS)})")
+    return list(methods)
+
+
+def with_methods(grid: Grid, methods: list[str]) -> Grid:
+    """The grid flown by other methods (`swarmlift campaign --methods`); a `flights` total is
+    shared out again over them."""
+    methods = check_methods(methods, "--methods")
+    reps = grid.repeats if grid.flights is None else max(1, math.ceil(grid.flights / len(methods)))
+    return dataclasses.replace(grid, methods=methods, repeats=reps)
 
 
 class GridError(ValueError):
@@ -88,7 +111,7 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
     if not isinstance(d, dict):
         raise GridError(f"{source}: a grid must be a YAML mapping")
     unknown = set(d) - {"name", "description", "base_mission", "base_mission_file", "methods", "repeats",
-                        "duration_s", "seed", "factors", "paper_ratio", "kind"}
+                        "duration_s", "seed", "factors", "paper_ratio", "kind", "flights"}
     if unknown:
         raise GridError(f"{source}: unknown keys {sorted(unknown)}")
     if "base_mission" in d:
@@ -108,12 +131,7 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         parse_mission(base, f"{source}:base_mission")
     except MissionError as err:
         raise GridError(f"{source}: base_mission is not a valid mission:\n{err}") from None
-    methods = d.get("methods", list(METHODS))
-    if not isinstance(methods, list) or not methods:
-        raise GridError(f"{source}: methods must be a non-empty list of {list(METHODS)}")
-    for m in methods:
-        if m not in METHODS:
-            raise GridError(f"{source}: unknown method {m!r} (have {list(METHODS)})")
+    methods = check_methods(d.get("methods", list(METHODS)), source)
     raw_factors = d.get("factors") or {}
     if not isinstance(raw_factors, dict):
         raise GridError(f"{source}: factors must be a mapping of factor name -> levels")
@@ -141,6 +159,12 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         factors[str(fname)] = out
     if not factors:
         raise GridError(f"{source}: no factors")
+    if "repeats" in d and "flights" in d:
+        raise GridError(f"{source}: give repeats or flights, not both")
+    flights = None
+    if "flights" in d:      # a total: the seeds are shared out over the methods (at least `flights` in all)
+        flights = _number(d, "flights", None, source, integer=True, lo=1, hi=1_000_000)
+        d = dict(d, repeats=max(1, math.ceil(flights / len(methods))))
     repeats = _number(d, "repeats", 10, source, integer=True, lo=1, hi=100_000)
     seed = _number(d, "seed", 0, source, integer=True, lo=0, hi=2**63 - 1)
     duration = None if d.get("duration_s") is None else _number(d, "duration_s", None, source, lo=1e-3, hi=36000)
@@ -154,7 +178,8 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
     name = d.get("name", Path(source).stem)
     _check_name(name, f"{source}: name")
     return Grid(name=str(name), base_mission=base, methods=list(methods), factors=factors, repeats=repeats,
-                duration_s=duration, seed=seed, paper_ratio=dict(paper_ratio), kind=kind, source=source)
+                duration_s=duration, seed=seed, paper_ratio=dict(paper_ratio), kind=kind, source=source,
+                flights=flights)
 
 
 MAX_NAME_CHARS = 40
@@ -215,6 +240,11 @@ def _check_level(base: dict, lv: dict, where: str) -> None:
         for k, lo, hi in (("duration_s", 1e-3, 36000), ("motor", 1, 4)):
             if k in rf and (isinstance(rf[k], bool) or not isinstance(rf[k], (int, float)) or not lo <= rf[k] <= hi):
                 raise GridError(f"{where}.random_fault.{k}: must be a number in [{lo:g}, {hi:g}], got {rf[k]!r}")
+    if "combined_faults" in lv:
+        problems = combined.check_spec(lv["combined_faults"], f"{where}.combined_faults",
+                                       parse_mission(base).robot_count)
+        if problems:
+            raise GridError("\n".join(problems))
     try:
         built = apply_level(base, lv, 0)
         parse_mission(built, where)
@@ -302,6 +332,8 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
         m.setdefault("events", []).extend(copy.deepcopy(level["events"]))
     if level.get("random_fault"):
         m.setdefault("events", []).extend(_random_fault(level["random_fault"], n, rng))
+    if level.get("combined_faults"):
+        combined.draw(m, level["combined_faults"], n, rng)
     return m
 
 

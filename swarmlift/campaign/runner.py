@@ -24,13 +24,15 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
+from swarmlift.campaign.faults import COLUMNS as FAULT_COLUMNS
+from swarmlift.campaign.faults import fault_columns, first_failure
 from swarmlift.campaign.grid import RunSpec, build_mission
 
 COLUMNS = ["key", "grid", "method", "factor", "level", "repeat", "seed",
            "tracking_error_carry_median_m", "tracking_error_carry_p95_m", "tracking_error_carry_max_m",
            "thrust_saturated_fraction", "neighbours_seen_mean",
            "success", "delivered", "collisions", "robots_down", "sim_s", "wall_s", "cpu_s",
-           "failed_criteria", "error", "out_dir"]
+           "failed_criteria"] + FAULT_COLUMNS + ["error", "out_dir"]
 
 RunFn = Callable[[RunSpec], dict]
 
@@ -56,7 +58,8 @@ def fly_run(spec: RunSpec) -> dict:
             "delivered": summary.get("delivered"), "collisions": summary.get("collisions"),
             "robots_down": len(summary.get("robots_down") or []),
             "sim_s": summary.get("sim_time_s"), "error": summary.get("error") or "",
-            "failed_criteria": "; ".join(summary.get("failed_criteria") or [])[:300]}
+            "failed_criteria": "; ".join(summary.get("failed_criteria") or [])[:300],
+            "first_failure": first_failure(summary)}
 
 
 def resolve_run_fn(name: str | None) -> RunFn:
@@ -83,12 +86,16 @@ def execute(run_fn: RunFn, spec: RunSpec) -> dict:
     row = {"key": spec.key, "grid": spec.grid, "method": spec.method, "factor": spec.factor,
            "level": spec.level, "repeat": spec.repeat, "seed": spec.seed, "out_dir": spec.out_dir or ""}
     try:
+        row.update(fault_columns(build_mission(spec)))
+    except Exception:  # noqa: BLE001 - an invalid mission: the flight below records its error
+        pass
+    try:
         metrics = run_fn(spec) or {}
         row.update({k: v for k, v in metrics.items() if k in COLUMNS})
         row["error"] = str(metrics.get("error") or "")
     except Exception as err:  # noqa: BLE001 - any crash of one flight is data, not a campaign stop
         tb = traceback.format_exception_only(type(err), err)[-1].strip()
-        row.update({"success": False, "error": tb[:500]})
+        row.update({"success": False, "error": tb[:500], "first_failure": "error"})
     row["wall_s"] = round(time.perf_counter() - t0, 3)
     row["cpu_s"] = round(time.process_time() - c0, 3)   # this process's CPU: the cost on a shared machine
     return row

@@ -130,13 +130,15 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     # robots whose motors all failed (mission event): from then on they are the fault itself
     failed_at = {int(e["robot"]) - 1: float(e["t_s"]) for e in events
                  if e.get("type") == "motor_failure" and e.get("motor") in (None, "all") and "robot" in e}
+    healthy_t = None     # times of the contacts between healthy robots (None: not known)
     if collision_events is None:
         healthy_collisions = int(collisions)
     else:
         def _faulted(k, t):
             return k in failed_at and t >= failed_at[k]
-        healthy_collisions = sum(1 for (t, i, j, _kind) in collision_events
-                                 if not _faulted(int(i), float(t)) and not (int(j) >= 0 and _faulted(int(j), float(t))))
+        healthy_t = [float(t) for (t, i, j, _kind) in collision_events
+                     if not _faulted(int(i), float(t)) and not (int(j) >= 0 and _faulted(int(j), float(t)))]
+        healthy_collisions = len(healthy_t)
 
     # down: hooked on and within ROBOT_DOWN_M of the surface under it while the payload hangs
     # (a flying robot is at least a cable's drop above the payload; this is a crash or a drag-down)
@@ -150,6 +152,8 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
                 h = d.robot_pos_m[sel, i, 2] - support_height_m(m, d.robot_pos_m[sel, i, :2])
                 if float(h.min()) < ROBOT_DOWN_M:
                     down.append(i + 1)
+
+    failure_times = _failure_times(d, window, clear, any_att, healthy_t, failed_at, down, m)
 
     target = delivery_target_m(m)
     final = d.payload_pos_m[-1] if T else None
@@ -185,6 +189,7 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
         "motor_failed_robots": sorted(k + 1 for k in failed_at),
         "payload_dropped": dropped,
         "robots_down": down,
+        "failure_times_s": failure_times,
         "sim_time_s": float(sim_time_s),
         "wall_time_s": float(wall_time_s),
         "realtime_factor": float(sim_time_s / wall_time_s) if wall_time_s > 0 else None,
@@ -199,6 +204,24 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     ok, failed = check_success(m, s)
     s["success"], s["failed_criteria"] = ok, failed
     return s
+
+
+def _failure_times(d: FlightData, window, clear, any_att, healthy_t, failed_at: dict, down: list,
+                   m: Mission) -> dict:
+    """When each timed strict criterion first failed (None: it did not, or no time is known):
+    contact = the first counted contact between healthy robots, robot_down = the first sample
+    a down robot was within ROBOT_DOWN_M of its support, dropped = the first dropped sample."""
+    t_down = None
+    for k in down:
+        i = k - 1
+        sel = window & d.attached[:, i] & (d.t_s < failed_at.get(i, np.inf))
+        h = d.robot_pos_m[:, i, 2] - support_height_m(m, d.robot_pos_m[:, i, :2])
+        hit = np.flatnonzero(sel & (h < ROBOT_DOWN_M))
+        if hit.size:
+            t_down = float(d.t_s[hit[0]]) if t_down is None else min(t_down, float(d.t_s[hit[0]]))
+    drop = np.flatnonzero(((clear > 0.5) & ~any_att) | (d.payload_vel_m_s[:, 2] < -4.0)) if len(d.t_s) else []
+    return {"contact": min(healthy_t) if healthy_t else None, "robot_down": t_down,
+            "dropped": float(d.t_s[drop[0]]) if len(drop) else None}
 
 
 def check_success(m: Mission, s: dict) -> tuple[bool, list[str]]:
