@@ -118,6 +118,21 @@ def test_perception_dropout_leaves_only_the_load_cell():
         assert fl[0] == fl[2] == (False, False, False)
 
 
+def test_gnss_glitch_is_the_estimators_gnss_fault_for_its_duration():
+    m = mission_with(events=[{"type": "gnss_glitch", "t_s": 0.04, "robot": 2, "duration_s": 0.04}])
+    with SimulatedSwarm.lockstep(m) as sw:
+        seen = []
+        for _ in range(6):
+            tk = sw.begin_tick()
+            seen.append((tk.t_s, list(sw.world.autopilot.est.gnss_fault)))
+            sw.end_tick()
+        log = [(e.type, e.robot) for e in sw.event_log() if e.type.startswith("gnss")]
+    for t, fault in seen:
+        on = 0.04 - 1e-9 <= t < 0.08 - 1e-9
+        assert fault == [0, M.FAILURE_TYPE_WRONG if on else 0, 0], (t, fault)
+    assert log == [("gnss_glitch", 2), ("gnss_restored", 2)]
+
+
 def test_release_accepted_opens_over_mavlink_refused_opens_the_world_gripper():
     m = mission_with(events=[{"type": "release", "t_s": 0.0, "robot": 1}, {"type": "release", "t_s": 0.0, "robot": 2},
                              {"type": "motor_failure", "t_s": 0.02, "robot": 3, "motor": 2}])

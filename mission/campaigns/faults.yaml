@@ -15,7 +15,7 @@ name: faults
 kind: faults
 flights: 200                  # in all: ceil(200 / methods) seeds, every method flies each seed
 seed: 94
-duration_s: 48
+duration_s: 44
 factors:
   fault:
     levels:
@@ -34,7 +34,7 @@ base_mission:
   description: 5 robots lift 5 kg to 4 m, carry it 12 m east in Beaufort 4, lower it and release it
   frame: ENU
   seed: 0
-  duration_s: 48
+  duration_s: 44
   world:
     wind: {beaufort: 4, direction_deg: 90, turbulence: light}
   payload: {mass_kg: 5.0, shape: box, size_m: [0.4, 0.4, 0.25]}
