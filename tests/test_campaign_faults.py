@@ -209,3 +209,16 @@ def test_gnss_glitch_event_sets_and_clears_the_estimators_gnss_fault():
                        px4, [None])
     ev.update(0.0)
     assert [e.type for e in ev.log] == ["gnss_glitch_skipped"]
+
+
+def test_a_kinds_draw_does_not_depend_on_the_other_kinds(grid):
+    """A twin level without the four event faults flies the same truth, links and gusts
+    (how the slice's 'conditions only' twin is built, docs/CAMPAIGN.md)."""
+    level = grid.factors["fault"][0]
+    twin = copy.deepcopy(level)
+    for k in FAULT_TYPES:
+        twin["combined_faults"].pop(k)
+    for seed in (1, 2, 3):
+        a, b = G.apply_level(grid.base_mission, level, seed), G.apply_level(grid.base_mission, twin, seed)
+        assert b["events"] == [] and len(a["events"]) == 4
+        assert a["world"] == b["world"] and a["robots"] == b["robots"] and a["payload"] == b["payload"]
