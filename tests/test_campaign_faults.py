@@ -161,7 +161,7 @@ def test_fault_report_per_kind_first_failures_worst_flights_and_wilson_numbers()
     assert res["dissipative"]["first_failure"] == {"contact": 3, "robot_down": 0, "dropped": 1, "released": 0,
                                                    "delivered": 0, "other": 0, "error": 0}
     worst = text.split("## Worst flights")[1]
-    assert "(4 of 4 failed)" in worst and worst.index("/9`") < worst.index("/6`")     # dropped ranks first
+    assert "(4 listed, 4 failed)" in worst and worst.index("/9`") < worst.index("/6`")     # dropped ranks first
     assert "motor 3 of robot 2 at 20.0 s" in worst
     assert "Cost: 10 flights, 100 CPU s in the flights, 10.0 s per flight (max 10.0), 0.250 CPU s" in text
 

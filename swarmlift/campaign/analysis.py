@@ -351,7 +351,7 @@ def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[st
                                               -len(str(r.get("failed_criteria") or "").split(";")),
                                               -_f(r.get("tracking_error_carry_max_m")) if np.isfinite(
                                                   _f(r.get("tracking_error_carry_max_m"))) else 0.0))
-        lines += ["", f"## Worst flights ({min(WORST_LISTED, len(worst))} of {len(failed)} failed)", "",
+        lines += ["", f"## Worst flights ({min(WORST_LISTED, len(worst))} listed, {len(failed)} failed)", "",
                   "| key | seed | first failure | failed criteria | faults drawn |", "|---|---|---|---|---|"]
         for r in worst[:WORST_LISTED]:
             lines.append(f"| `{r['key']}` | {r.get('seed')} | {r.get('first_failure') or '-'} | "
