@@ -11,7 +11,9 @@ import pytest
 
 from mission.loader import parse_mission
 from sim.swarm_events import GNSS_FAILURE, MissionEvents
-from swarmlift.campaign import analysis, faults as F, grid as G
+from swarmlift.campaign import analysis
+from swarmlift.campaign import faults as F
+from swarmlift.campaign import grid as G
 
 ROOT = Path(__file__).resolve().parents[1]
 FAULT_TYPES = ("motor_failure", "link_loss", "gnss_glitch", "perception_dropout")

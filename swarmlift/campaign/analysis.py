@@ -306,8 +306,8 @@ def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[st
     """Success rate (Wilson 95 %) per method, per case and overall; for rows with the combined-fault
     columns also per fault kind, the first failed criterion, and the worst flights."""
     rows = latest_rows(rows)
-    lines = [f"# {title}", "", "Success = the mission's own strict criteria (summary.json `success`: delivered and "
-             "released, not dropped, nobody down, no contact between healthy robots).", "",
+    lines = [f"# {title}", "", ("Success = the mission's own strict criteria (summary.json `success`: delivered and "
+                                "released, not dropped, nobody down, no contact between healthy robots)."), "",
              "| method | case | flights | successes | rate | Wilson 95 % CI |", "|---|---|---|---|---|---|"]
     result = {}
     methods = [m for m in METHOD_ORDER if any(r["method"] == m for r in rows)]
@@ -325,8 +325,9 @@ def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[st
                 result[m] = {"n": len(rr), "successes": k, "rate": rate, "ci95": [lo, hi]}
     if any(r.get("first_failure") not in (None, "") for r in rows):
         lines += ["", "## First failed criterion", "",
-                  "Of contact, robot_down and dropped the earliest in the flight; else released (the payload "
-                  "was not let go) or delivered (not within the tolerance / not at rest); error: the flight crashed.", "",
+                  ("Of contact, robot_down and dropped the earliest in the flight; else released (the payload "
+                   "was not let go) or delivered (not within the tolerance / not at rest); error: the flight crashed."),
+                  "",
                   "| method | flights | failed | " + " | ".join(FIRST_FAILURES) + " |",
                   "|" + "---|" * (3 + len(FIRST_FAILURES))]
         for m in methods:
@@ -337,8 +338,8 @@ def fault_report(rows: list[dict], title: str = "Fault Monte Carlo") -> tuple[st
     kinds = [(name, f) for name, f in FAULT_KINDS if any(f(r) is not None for r in rows)]
     if kinds:
         lines += ["", "## Per fault kind", "",
-                  "Every flight has every fault; each kind splits the flights by how hard its fault was. "
-                  "Cell: successes/flights, rate [Wilson 95 %].", "",
+                  ("Every flight has every fault; each kind splits the flights by how hard its fault was. "
+                   "Cell: successes/flights, rate [Wilson 95 %]."), "",
                   "| fault kind | variant | " + " | ".join(methods) + " |", "|" + "---|" * (2 + len(methods))]
         for name, f in kinds:
             for variant in sorted({f(r) for r in rows} - {None}):

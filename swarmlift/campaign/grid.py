@@ -69,7 +69,7 @@ class Grid:
     paper_ratio: dict[str, float] = field(default_factory=dict)
     kind: str = "benchmark"       # "benchmark" (ratios, Fig. 5 plots) or "faults" (success rate)
     source: str = "<grid>"
-    flights: Optional[int] = None  # a total over the methods: repeats = ceil(flights / methods)
+    flights: int | None = None     # a total over the methods: repeats = ceil(flights / methods)
 
 
 def check_methods(methods, where: str) -> list[str]:

@@ -11,6 +11,7 @@ function so that spawned processes and Dask workers can import it.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib
 import io
@@ -85,10 +86,8 @@ def execute(run_fn: RunFn, spec: RunSpec) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     row = {"key": spec.key, "grid": spec.grid, "method": spec.method, "factor": spec.factor,
            "level": spec.level, "repeat": spec.repeat, "seed": spec.seed, "out_dir": spec.out_dir or ""}
-    try:
+    with contextlib.suppress(ValueError):      # an invalid mission: the flight below records its error
         row.update(fault_columns(build_mission(spec)))
-    except Exception:  # noqa: BLE001 - an invalid mission: the flight below records its error
-        pass
     try:
         metrics = run_fn(spec) or {}
         row.update({k: v for k, v in metrics.items() if k in COLUMNS})
