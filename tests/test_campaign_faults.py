@@ -30,12 +30,14 @@ def specs(grid):
 
 
 def test_preset_is_200_flights_shared_over_the_methods(grid, specs):
-    assert grid.kind == "faults" and grid.flights == 200 and grid.methods == list(G.METHODS)
+    assert grid.kind == "faults" and grid.methods == list(G.METHODS)
     assert len(specs) == len(G.METHODS) * int(np.ceil(200 / len(G.METHODS))) >= 200
-    one = G.with_methods(grid, ["dissipative"])
+    one = G.load_grid(ROOT / "mission/campaigns/faults.yaml", methods=["dissipative"])   # --methods
     assert one.repeats == 200 and len(G.expand(one)) == 200
+    two = G.load_grid(ROOT / "mission/campaigns/faults.yaml", methods=["formation", "payload_leader"])
+    assert two.repeats == 100 and [s.seed for s in G.expand(two)][::2] == [s.seed for s in G.expand(one)][:100]
     with pytest.raises(G.GridError, match="unknown method 'nope'"):
-        G.with_methods(grid, ["dissipative", "nope"])
+        G.load_grid(ROOT / "mission/campaigns/faults.yaml", methods=["dissipative", "nope"])
 
 
 def test_every_flight_draws_every_fault_kind_within_its_ranges(grid, specs):

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from swarmlift.campaign.analysis import write_report
-from swarmlift.campaign.grid import GridError, expand, load_grid, with_methods
+from swarmlift.campaign.grid import GridError, expand, load_grid
 from swarmlift.campaign.runner import resolve_run_fn, run_campaign
 
 PRESET_DIR = Path(__file__).resolve().parents[2] / "mission" / "campaigns"
@@ -43,9 +43,7 @@ def run(args) -> int:
     from swarmlift import options
     path = Path(args.grid) if args.grid else PRESETS[args.preset or "fig5"]
     try:
-        grid = load_grid(path)
-        if args.methods is not None:
-            grid = with_methods(grid, [m.strip() for m in args.methods.split(",")])
+        grid = load_grid(path, None if args.methods is None else [m.strip() for m in args.methods.split(",")])
         if args.repeats is not None and not 1 <= args.repeats <= 100_000:
             raise options.OptionError(f"--repeats: must be 1..100000, got {args.repeats}")
         if not 0 <= args.workers <= 1024:

@@ -22,9 +22,8 @@ three methods see the same random cable lengths, capabilities, sensor noise and 
 from __future__ import annotations
 
 import copy
-import dataclasses
-import hashlib
 import math
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -69,26 +68,6 @@ class Grid:
     paper_ratio: dict[str, float] = field(default_factory=dict)
     kind: str = "benchmark"       # "benchmark" (ratios, Fig. 5 plots) or "faults" (success rate)
     source: str = "<grid>"
-    flights: int | None = None     # a total over the methods: repeats = ceil(flights / methods)
-
-
-def check_methods(methods, where: str) -> list[str]:
-    """A non-empty list of known methods (grid.METHODS), no repeats."""
-    if not isinstance(methods, list) or not methods or len(set(methods)) != len(methods):
-        raise GridError(f"{where}: methods must be a non-empty list of distinct methods of {list(METHODS)}, "
-                        f"got {methods!r}")
-    for m in methods:
-        if m not in METHODS:
-            raise GridError(f"{where}: unknown method {m!r} (have {list(METHODS)})")
-    return list(methods)
-
-
-def with_methods(grid: Grid, methods: list[str]) -> Grid:
-    """The grid flown by other methods (`swarmlift campaign --methods`); a `flights` total is
-    shared out again over them."""
-    methods = check_methods(methods, "--methods")
-    reps = grid.repeats if grid.flights is None else max(1, math.ceil(grid.flights / len(methods)))
-    return dataclasses.replace(grid, methods=methods, repeats=reps)
 
 
 class GridError(ValueError):
@@ -101,9 +80,13 @@ def run_seed(grid_seed: int, factor: str, level: str, repeat: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
 
 
-def load_grid(path: str | Path) -> Grid:
+def load_grid(path: str | Path, methods: list | None = None) -> Grid:
+    """The grid file; `methods` (swarmlift campaign --methods) replaces its methods before it is
+    parsed, so they are checked as the file's are and a `flights` total is shared out over them."""
     p = Path(path)
     d = read_yaml(p, GridError, what="grid")
+    if methods is not None and isinstance(d, dict):
+        d = dict(d, methods=list(methods))
     return parse_grid(d, source=str(p), base_dir=p.parent)
 
 
@@ -131,7 +114,12 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         parse_mission(base, f"{source}:base_mission")
     except MissionError as err:
         raise GridError(f"{source}: base_mission is not a valid mission:\n{err}") from None
-    methods = check_methods(d.get("methods", list(METHODS)), source)
+    methods = d.get("methods", list(METHODS))
+    if not isinstance(methods, list) or not methods:
+        raise GridError(f"{source}: methods must be a non-empty list of {list(METHODS)}")
+    for m in methods:
+        if m not in METHODS:
+            raise GridError(f"{source}: unknown method {m!r} (have {list(METHODS)})")
     raw_factors = d.get("factors") or {}
     if not isinstance(raw_factors, dict):
         raise GridError(f"{source}: factors must be a mapping of factor name -> levels")
@@ -161,7 +149,6 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         raise GridError(f"{source}: no factors")
     if "repeats" in d and "flights" in d:
         raise GridError(f"{source}: give repeats or flights, not both")
-    flights = None
     if "flights" in d:      # a total: the seeds are shared out over the methods (at least `flights` in all)
         flights = _number(d, "flights", None, source, integer=True, lo=1, hi=1_000_000)
         d = dict(d, repeats=max(1, math.ceil(flights / len(methods))))
@@ -178,8 +165,7 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
     name = d.get("name", Path(source).stem)
     _check_name(name, f"{source}: name")
     return Grid(name=str(name), base_mission=base, methods=list(methods), factors=factors, repeats=repeats,
-                duration_s=duration, seed=seed, paper_ratio=dict(paper_ratio), kind=kind, source=source,
-                flights=flights)
+                duration_s=duration, seed=seed, paper_ratio=dict(paper_ratio), kind=kind, source=source)
 
 
 MAX_NAME_CHARS = 40
