@@ -35,13 +35,14 @@ import numpy as np
 
 from mission.loader import MissionError, parse_mission, read_yaml
 from mission.schema import Mission
+from swarmlift.campaign import faults as combined
 
 METHODS = ("dissipative_paper", "dissipative", "formation", "payload_leader")   # the default methods of a grid
 CONTROLLER_TYPES = ("dissipative", "dissipative_paper", "formation", "payload_leader")
 
 # knobs a level may set (documented in docs/CAMPAIGN.md)
 KNOBS = {"label", "cable_uncertainty_m", "cable_uncertainty_frac", "capability_n", "payload_mass_kg",
-         "payload_mass_scale", "perception_range_m", "set", "events", "random_fault"}
+         "payload_mass_scale", "perception_range_m", "set", "events", "random_fault", "combined_faults"}
 
 
 @dataclass(frozen=True)
@@ -89,9 +90,13 @@ def run_seed(grid_seed: int, factor: str, level: str, repeat: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
 
 
-def load_grid(path: str | Path) -> Grid:
+def load_grid(path: str | Path, methods: list | None = None) -> Grid:
+    """The grid file; `methods` (swarmlift campaign --methods) replaces its methods before it is
+    parsed, so they are checked as the file's are and a `flights` total is shared out over them."""
     p = Path(path)
     d = read_yaml(p, GridError, what="grid")
+    if methods is not None and isinstance(d, dict):
+        d = dict(d, methods=list(methods))
     return parse_grid(d, source=str(p), base_dir=p.parent)
 
 
@@ -99,7 +104,7 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
     if not isinstance(d, dict):
         raise GridError(f"{source}: a grid must be a YAML mapping")
     unknown = set(d) - {"name", "description", "base_mission", "base_mission_file", "methods", "repeats",
-                        "duration_s", "seed", "factors", "paper_ratio", "kind"}
+                        "duration_s", "seed", "factors", "paper_ratio", "kind", "flights"}
     if unknown:
         raise GridError(f"{source}: unknown keys {sorted(unknown)}")
     if "base_mission" in d:
@@ -156,6 +161,11 @@ def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> 
         factors[str(fname)] = out
     if not factors:
         raise GridError(f"{source}: no factors")
+    if "repeats" in d and "flights" in d:
+        raise GridError(f"{source}: give repeats or flights, not both")
+    if "flights" in d:      # a total: the seeds are shared out over the methods (at least `flights` in all)
+        flights = _number(d, "flights", None, source, integer=True, lo=1, hi=1_000_000)
+        d = dict(d, repeats=max(1, math.ceil(flights / len(methods))))
     repeats = _number(d, "repeats", 10, source, integer=True, lo=1, hi=100_000)
     seed = _number(d, "seed", 0, source, integer=True, lo=0, hi=2**63 - 1)
     duration = None if d.get("duration_s") is None else _number(d, "duration_s", None, source, lo=1e-3, hi=36000)
@@ -231,6 +241,11 @@ def _check_level(base: dict, lv: dict, where: str) -> None:
         for k, lo, hi in (("duration_s", 1e-3, 36000), ("motor", 1, 4)):
             if k in rf and (isinstance(rf[k], bool) or not isinstance(rf[k], (int, float)) or not lo <= rf[k] <= hi):
                 raise GridError(f"{where}.random_fault.{k}: must be a number in [{lo:g}, {hi:g}], got {rf[k]!r}")
+    if "combined_faults" in lv:
+        problems = combined.check_spec(lv["combined_faults"], f"{where}.combined_faults",
+                                       parse_mission(base).robot_count)
+        if problems:
+            raise GridError("\n".join(problems))
     try:
         built = apply_level(base, lv, 0)
         parse_mission(built, where)
@@ -376,6 +391,8 @@ def apply_level(base: dict, level: dict, seed: int) -> dict:
         m.setdefault("events", []).extend(copy.deepcopy(level["events"]))
     if level.get("random_fault"):
         m.setdefault("events", []).extend(_random_fault(level["random_fault"], n, rng))
+    if level.get("combined_faults"):
+        combined.draw(m, level["combined_faults"], n, rng)
     return m
 
 
