@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,53 +18,23 @@ import numpy as np
 import pytest
 
 from protocol import frames
+from sitl_process import HOME, free_vehicle_mission, running_sitl, wait_for
 
 pytest.importorskip("mavsdk")
 pytestmark = pytest.mark.timeout(420)
 ROOT = Path(__file__).resolve().parent.parent
 BASE = 23000 + (os.getpid() % 1500) * 10
-HOME = (47.397742, 8.545594, 488.0)
-MISSION = f"""
-name: guided_mavsdk
-seed: 5
-physics_rate_hz: 250
-autopilot_rate_hz: 125
-home: {{lat_deg: {HOME[0]}, lon_deg: {HOME[1]}, alt_m: {HOME[2]}}}
-world: {{wind: {{speed_m_s: 0.0, turbulence: none}}}}
-payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1], start_m: [10.0, 10.0, 0.0]}}
-robots:
-  list:
-    - {{start_m: [0.0, 0.0, 0.0], attached: false}}
-"""
+MISSION = free_vehicle_mission("guided_mavsdk", 5, (10.0, 10.0, 0.0))
 
 
-def _wait(pred, timeout_s, period_s=0.05):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period_s)
-    return None
 
 
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory):
     path = tmp_path_factory.mktemp("sitl") / "guided.yaml"
     path.write_text(MISSION)
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--base-port", str(BASE),
-                             "--speed", "1", "--status-every", "0"], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x.rstrip()) for x in proc.stdout], daemon=True).start()
-    ok = _wait(lambda: "ready" in lines or proc.poll() is not None, 120)
-    if proc.poll() is not None or not ok:
-        proc.kill()
-        pytest.fail("swarmlift sitl did not start:\n" + "\n".join(lines))
-    yield proc
-    proc.kill()
-    proc.wait(10)
+    with running_sitl(path, BASE, speed=1) as (proc, _lines):
+        yield proc
 
 
 @pytest.fixture(scope="module")
@@ -94,18 +61,18 @@ def flight(sitl):
         lat, lon, alt = frames.enu_to_geodetic(frames.ned_to_enu(p_ned), *HOME)
         return lat, lon, alt
 
-    assert _wait(lambda: tel.health().is_armable, 60)
+    assert wait_for(lambda: tel.health().is_armable, 60)
     act.set_takeoff_altitude(3.0)
     act.arm()
     act.takeoff()
-    assert _wait(lambda: tel.flight_mode() == FlightMode.HOLD and -ned()[0][2] > 2.5, 90)
+    assert wait_for(lambda: tel.flight_mode() == FlightMode.HOLD and -ned()[0][2] > 2.5, 90)
     time.sleep(1.0)
     p0 = ned()[0]
     # goto_location: 8 m north
     t1 = p0 + np.array([8.0, 0.0, 0.0])
     act.goto_location(*geo(t1), 0.0)
-    out["goto_mode"] = _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5) is not None
-    _wait(lambda: np.linalg.norm(ned()[0] - t1) < 0.3 and np.linalg.norm(ned()[1]) < 0.2, 60)
+    out["goto_mode"] = wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 5) is not None
+    wait_for(lambda: np.linalg.norm(ned()[0] - t1) < 0.3 and np.linalg.norm(ned()[1]) < 0.2, 60)
     out["goto_err_m"] = float(np.linalg.norm(ned()[0] - t1))
     # set_current_speed 2 m/s, goto back
     act.set_current_speed(2.0)
@@ -114,7 +81,7 @@ def flight(sitl):
     while time.monotonic() < t_end and np.linalg.norm(ned()[0] - p0) > 0.3:
         speeds.append(float(np.hypot(*ned()[1][:2])))
         time.sleep(0.05)
-    _wait(lambda: np.linalg.norm(ned()[1]) < 0.2, 20)
+    wait_for(lambda: np.linalg.norm(ned()[1]) < 0.2, 20)
     out["goto2_err_m"] = float(np.linalg.norm(ned()[0] - p0))
     out["goto2_peak_m_s"] = max(speeds) if speeds else 0.0
     # do_orbit: centre 3 m east, clockwise 1.5 m/s, facing the centre
@@ -130,7 +97,7 @@ def flight(sitl):
         time.sleep(0.05)
     out["orbit_log"] = np.array(log)
     act.hold()
-    _wait(lambda: tel.flight_mode() == FlightMode.HOLD and np.linalg.norm(ned()[1]) < 0.3, 20)
+    wait_for(lambda: tel.flight_mode() == FlightMode.HOLD and np.linalg.norm(ned()[1]) < 0.3, 20)
     # offboard attitude: hover at MPC_THR_HOVER with an altitude loop on the thrust, then pitch
     hover = prm.get_param_float("MPC_THR_HOVER")
     alt0 = -ned()[0][2]
@@ -142,7 +109,7 @@ def flight(sitl):
     att(0.0)
     time.sleep(0.5)
     off.start()
-    out["att_mode"] = _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 10) is not None
+    out["att_mode"] = wait_for(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 10) is not None
     t_end = time.monotonic() + 3.0
     while time.monotonic() < t_end:
         att(0.0)
@@ -155,7 +122,7 @@ def flight(sitl):
     out["att_dv"] = ned()[1] - v0
     out["att_alt_err_m"] = abs(-ned()[0][2] - alt0)
     off.stop()
-    out["hold_after"] = _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 10) is not None
+    out["hold_after"] = wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 10) is not None
     act.land()
     m.destroy() if hasattr(m, "destroy") else None
     return out

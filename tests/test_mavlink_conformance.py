@@ -18,8 +18,6 @@ import math
 import os
 import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 import traceback
@@ -30,6 +28,7 @@ from pymavlink.dialects.v20 import common as M
 
 from protocol.messages import SensorFrame
 from protocol import frames
+from sitl_process import running_sitl, wait_for
 from sim.mavlink.endpoint import VehicleEndpoint
 from sim.mavlink.transport import UdpTransport, px4_sitl_ports
 from test_mavlink_endpoint import HOME as HOME_CFG, FakeBank
@@ -56,14 +55,6 @@ LEG_M = 1.0            # commanded leg length
 LEG_TOL_M = 0.25       # acceptance: final position within this of the target
 
 
-def _wait(pred, timeout_s, period_s=0.05):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period_s)
-    return None
 
 
 class _Listener(threading.Thread):
@@ -107,26 +98,12 @@ def sitl(tmp_path_factory):
     sensors = _Listener(BASE + 1000, lambda d: [SensorFrame.from_json(d)])
     gcs.start()
     sensors.start()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--base-port", str(BASE),
-                             "--speed", "2", "--status-every", "0"], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-
-    def pump():
-        for line in proc.stdout:
-            lines.append(line.rstrip())
-    threading.Thread(target=pump, daemon=True).start()
-    ok = _wait(lambda: "ready" in lines or proc.poll() is not None, 90)
-    if proc.poll() is not None or not ok:
-        proc.kill()
-        pytest.fail("swarmlift sitl did not start:\n" + "\n".join(lines))
-    info = {"proc": proc, "lines": lines, "gcs": gcs, "sensors": sensors}
-    yield info
-    if proc.poll() is None:
-        proc.kill()
-    gcs.close()
-    sensors.close()
+    try:
+        with running_sitl(path, BASE, speed=2, start_timeout_s=90) as (proc, lines):
+            yield {"proc": proc, "lines": lines, "gcs": gcs, "sensors": sensors}
+    finally:
+        gcs.close()
+        sensors.close()
 
 
 def _mavsdk_flight(port, res):
@@ -143,7 +120,7 @@ def _mavsdk_flight(port, res):
     from mavsdk import Autopilot
     res["autopilot"], res["sysid"] = Autopilot(s.autopilot_type()).name, s.get_system_id()
     tel, act, off, grip = Telemetry(s), Action(s), Offboard(s), Gripper(s)
-    res["armable"] = bool(_wait(lambda: tel.health().is_armable, 30))
+    res["armable"] = bool(wait_for(lambda: tel.health().is_armable, 30))
     pos, att = tel.position(), tel.attitude_euler()
     res["start"] = dict(lat=pos.latitude_deg, lon=pos.longitude_deg, rel_alt=pos.relative_altitude_m,
                         yaw=att.yaw_deg, roll=att.roll_deg, armed=tel.armed(), mode=tel.flight_mode().name,
@@ -155,10 +132,10 @@ def _mavsdk_flight(port, res):
     prm.set_param_float("MPC_LAND_SPEED", 1.5)          # PX4 param through MAVSDK's param plugin
     res["land_speed"] = prm.get_param_float("MPC_LAND_SPEED")
     act.arm()
-    res["armed"] = bool(_wait(tel.armed, 10))
+    res["armed"] = bool(wait_for(tel.armed, 10))
     act.takeoff()
-    res["climbed"] = bool(_wait(lambda: tel.position().relative_altitude_m > 1.2 and tel.in_air(), 60))
-    res["hold_after_takeoff"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.HOLD, 60))
+    res["climbed"] = bool(wait_for(lambda: tel.position().relative_altitude_m > 1.2 and tel.in_air(), 60))
+    res["hold_after_takeoff"] = bool(wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 60))
     p0 = tel.position_velocity_ned().position
     res["p0"] = (p0.north_m, p0.east_m, p0.down_m)
     target = (p0.north_m + LEG_M, p0.east_m, p0.down_m)
@@ -172,7 +149,7 @@ def _mavsdk_flight(port, res):
     off.set_acceleration_ned(AccelerationNed(0.0, 0.0, 0.0))
     time.sleep(0.5)                  # MAVSDK now streams it at 20 Hz; the autopilot wants >= 2 Hz first
     off.start()
-    res["offboard_mode"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 10))
+    res["offboard_mode"] = bool(wait_for(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 10))
     settled_since, deadline = None, time.monotonic() + 60
     while time.monotonic() < deadline:
         p, v = pv()
@@ -188,21 +165,21 @@ def _mavsdk_flight(port, res):
     target2 = (target[0], target[1] + LEG_M, target[2])
     off.set_position_velocity_acceleration_ned(PositionNedYaw(*target2, 0.0), VelocityNedYaw(0.0, 0.0, 0.0, 0.0),
                                                AccelerationNed(0.0, 0.0, 0.0))
-    _wait(lambda: math.dist(pv()[0], target2) < 0.15 and math.hypot(*pv()[1]) < 0.2, 60)
+    wait_for(lambda: math.dist(pv()[0], target2) < 0.15 and math.hypot(*pv()[1]) < 0.2, 60)
     res["leg2_target"], res["leg2_end"] = target2, pv()[0]
     off.stop()
-    res["hold_after_offboard"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.HOLD, 10))
+    res["hold_after_offboard"] = bool(wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 10))
     act.land()
-    res["landing_seen"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.LAND, 10))
-    res["landed"] = bool(_wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 90))
+    res["landing_seen"] = bool(wait_for(lambda: tel.flight_mode() == FlightMode.LAND, 10))
+    res["landed"] = bool(wait_for(lambda: tel.landed_state() == LandedState.ON_GROUND, 90))
     try:
         act.disarm()
     except Exception as err:         # already auto-disarmed (COM_DISARM_LAND) is fine too
         res["disarm_error"] = str(err)
-    res["disarmed"] = bool(_wait(lambda: not tel.armed(), 30))
+    res["disarmed"] = bool(wait_for(lambda: not tel.armed(), 30))
     results = []
     grip.release_async(1, lambda r, _ud: results.append(r))
-    _wait(lambda: GripperResult.SUCCESS in results, 20)
+    wait_for(lambda: GripperResult.SUCCESS in results, 20)
     res["gripper_results"] = [r.name for r in results]
     res["released_t"] = time.monotonic()
     m.destroy() if hasattr(m, "destroy") else None
@@ -250,7 +227,7 @@ def _pymavlink_flight(port, res):
     recv("PARAM_VALUE", lambda m: m.param_id == "MPC_LAND_SPEED")
     res["unknown"] = command(31000)
     acks = res["acks"] = {}
-    _wait(lambda: (recv("SYS_STATUS", timeout=2).onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK), 30, 0)
+    wait_for(lambda: (recv("SYS_STATUS", timeout=2).onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK), 30, 0)
     acks["arm"] = command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     acks["takeoff"] = command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)
     lp = recv("LOCAL_POSITION_NED", lambda m: m.z < -1.2, 60)
@@ -352,7 +329,7 @@ def test_gcs_listener_sees_every_vehicle(sitl, flights):
 
 
 def test_sensor_port_streams_frames_and_shows_the_release(sitl, flights):
-    _wait(lambda: (f := sitl["sensors"].items[-1]).tension is not None and not f.tension.attached, 10)
+    wait_for(lambda: (f := sitl["sensors"].items[-1]).tension is not None and not f.tension.attached, 10)
     frames_ = list(sitl["sensors"].items)
     assert len(frames_) > 100
     attached = [f.tension.attached for f in frames_ if f.tension is not None]

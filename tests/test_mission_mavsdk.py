@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -18,36 +16,17 @@ from pathlib import Path
 import pytest
 
 from protocol import frames
+from sitl_process import HOME, free_vehicle_mission, running_sitl, wait_for
 
 pytestmark = pytest.mark.timeout(300)
 ROOT = Path(__file__).resolve().parent.parent
 BASE = 24000 + (os.getpid() % 1000) * 10
-HOME = (47.397742, 8.545594, 488.0)
-MISSION = f"""
-name: mission_mavsdk
-seed: 4
-physics_rate_hz: 250
-autopilot_rate_hz: 125
-home: {{lat_deg: {HOME[0]}, lon_deg: {HOME[1]}, alt_m: {HOME[2]}}}
-world: {{wind: {{speed_m_s: 0.0, turbulence: none}}}}
-payload: {{mass_kg: 0.5, size_m: [0.2, 0.2, 0.1], start_m: [-3.0, -3.0, 0.0]}}
-robots:
-  list:
-    - {{start_m: [0.0, 0.0, 0.0], attached: false}}
-"""
+MISSION = free_vehicle_mission("mission_mavsdk", 4, (-3.0, -3.0, 0.0))
 WPS_EN = [(4.0, 0.0), (4.0, 4.0), (0.0, 4.0)]
 ALT_M = 3.0
 FENCE_R_M = 8.0
 
 
-def _wait(pred, timeout_s, period_s=0.05):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period_s)
-    return None
 
 
 def _geo(e, n):
@@ -59,18 +38,8 @@ def _geo(e, n):
 def sitl(tmp_path_factory):
     path = tmp_path_factory.mktemp("mission") / "mission.yaml"
     path.write_text(MISSION)
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--base-port", str(BASE),
-                             "--speed", "2", "--status-every", "0"], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x.rstrip()) for x in proc.stdout], daemon=True).start()
-    if not _wait(lambda: "ready" in lines or proc.poll() is not None, 120) or proc.poll() is not None:
-        proc.kill()
-        pytest.fail("swarmlift sitl did not start:\n" + "\n".join(lines))
-    yield proc
-    proc.kill()
-    proc.wait(10)
+    with running_sitl(path, BASE, speed=2) as (proc, _lines):
+        yield proc
 
 
 def _flight(port, res):
@@ -85,7 +54,7 @@ def _flight(port, res):
     m.add_any_connection(f"udpin://127.0.0.1:{port}")
     s = m.first_autopilot(30.0)
     tel, act, mis, gf, prm = Telemetry(s), Action(s), Mission(s), Geofence(s), Param(s)
-    _wait(lambda: tel.health().is_armable, 30)
+    wait_for(lambda: tel.health().is_armable, 30)
     for name, v in (("RTL_RETURN_ALT", 5.0), ("RTL_DESCEND_ALT", 3.0), ("MPC_LAND_SPEED", 1.0)):
         prm.set_param_float(name, v)
     prm.set_param_int("GF_ACTION", 2)
@@ -105,14 +74,14 @@ def _flight(port, res):
         return False
     act.arm()
     mis.start_mission()
-    res["finished"] = bool(_wait(lambda: sample() or mis.is_mission_finished(), 120, 0.05))
+    res["finished"] = bool(wait_for(lambda: sample() or mis.is_mission_finished(), 120, 0.05))
     res["track"], res["progress"] = list(track), list(progress)
     # geofence: inclusion circle around home; a second mission flies out through it
     gf.upload_geofence(GeofenceData(circles=[Circle(Point(*_geo(0.0, 0.0)), FENCE_R_M, FenceType.INCLUSION)]))
     mis.upload_mission(MissionPlan([MissionItem(*_geo(16.0, 4.0), ALT_M, speed_m_s=3.0, acceptance_radius_m=0.3)]))
     mis.start_mission()
-    _wait(lambda: tel.flight_mode() == FlightMode.MISSION, 20)
-    res["fence_hold"] = bool(_wait(lambda: sample() or tel.flight_mode() == FlightMode.HOLD, 60))
+    wait_for(lambda: tel.flight_mode() == FlightMode.MISSION, 20)
+    res["fence_hold"] = bool(wait_for(lambda: sample() or tel.flight_mode() == FlightMode.HOLD, 60))
     time.sleep(3.0)
     track2 = []
     for _ in range(20):
@@ -121,9 +90,9 @@ def _flight(port, res):
         time.sleep(0.05)
     res["fence_track"], res["after_hold"] = list(track[len(res["track"]):]), track2
     act.return_to_launch()
-    res["rtl_mode"] = bool(_wait(lambda: tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 10))
+    res["rtl_mode"] = bool(wait_for(lambda: tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 10))
     heights = []
-    res["landed"] = bool(_wait(lambda: heights.append(-tel.position_velocity_ned().position.down_m)
+    res["landed"] = bool(wait_for(lambda: heights.append(-tel.position_velocity_ned().position.down_m)
                                or tel.landed_state() == LandedState.ON_GROUND, 120))
     p = tel.position_velocity_ned().position
     res["home_end"], res["rtl_max_alt"] = (p.east_m, p.north_m, -p.down_m), max(heights)
