@@ -25,9 +25,8 @@ controller:
   # dissipative law on a 10-robot all-to-all ring: weak node-node edges (docs/CONTROL.md,
   # "Ten robots on the Fig. 5 ring"); the other gains keep their defaults
   gains: {k_ij: 0.7, c_ij: 0.4, c_track: 12.0}
-  # the baselines' gains found by the tuning run named in fig5.yaml (same budget per method)
-  formation_gains: {k_c: 0.5889, c_c: 0.3301, k_t: 13.7415, c_t: 2.2719}
-  leader_gains: {k_p: 9.3586, k_d: 1.6639, k_e: 2.0035}
+  # payload_leader's gains found by the tuning run named in fig5.yaml (same budget per method)
+  leader_gains: {k_p: 6.4338, k_d: 6.6671, k_e: 0.1232}
 sensors: {lidar_range_m: 8.0}
 goals:
   - {type: lift, altitude_m: 3.0}

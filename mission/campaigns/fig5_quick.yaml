@@ -4,13 +4,14 @@
 name: fig5_quick
 kind: benchmark
 # Gains: every method tuned with the same budget on seeds disjoint from these (docs/RESULTS.md,
-# "Tuning"): python -m swarmlift.campaign.tune --grid mission/campaigns/fig5.yaml --trials 16
-# --flights 2 --sim pointmass; dissipative kept its gains (trial 0 was best), the others fly the
-# best trial found (the baselines' sections are in fig5_base.yaml).
+# "Tuning"): python -m swarmlift.campaign.tune --grid mission/campaigns/fig5.yaml --trials 8
+# --flights 1 --sim full (trial 0 = the gains below without the tuned ones); dissipative_paper and
+# formation kept theirs (trial 0 was best), dissipative and payload_leader fly their best trial
+# (payload_leader's in fig5_base.yaml leader_gains).
 methods:
-  - {name: dissipative_paper, type: dissipative_paper,
-     gains: {k_ij: 15.5379, c_ij: 1.7185, k_i: 32.084, c_i: 6.9114, f_c: 5.0802}}
-  - dissipative
+  - dissipative_paper
+  - {name: dissipative, type: dissipative,
+     gains: {k_ij: 0.2218, c_ij: 0.1541, k_i: 10.4011, c_i: 16.1952, f_c: 6.1667, k_track: 29.8549, c_track: 17.2767}}
   - formation
   - payload_leader
 repeats: 1
