@@ -173,7 +173,7 @@ def test_grid_methods_name_variants_and_refuse_unknown_ones(tmp_path):
     assert m.controller.type == "dissipative" and not m.controller.additions.tension_admittance
     assert m.controller.additions.centre_integral
     assert by["nominal/nominal/dissipative_paper/0"].controller.type == "dissipative_paper"
-    base = {"name": "x", "base_mission_file": str(ROOT / "mission/campaigns/ablation_base.yaml"),
+    base = {"name": "x", "base_mission_file": str(ROOT / "mission/campaigns/fig5_base.yaml"),
             "factors": {"f": {"levels": [{"label": "a"}]}}}
     g2 = parse_grid(dict(base, methods=[{"name": "lead_bare", "type": "payload_leader",
                                          "additions": {"effective_mass": False}}, "formation-no_centre_integral"]))
@@ -206,7 +206,7 @@ def test_tuning_seeds_are_disjoint_from_the_evaluation_seeds():
     assert len(set(seeds)) == 6 and not set(seeds) & evaluation_seeds(g)
     assert {run_seed(g.seed, f, lv["label"], 0) for f, lvs in g.factors.items() for lv in lvs} <= evaluation_seeds(g)
     # a grid whose evaluation run hashes exactly like the first tuning candidate: that candidate is skipped
-    trap = parse_grid({"name": "trap", "base_mission_file": str(ROOT / "mission/campaigns/ablation_base.yaml"),
+    trap = parse_grid({"name": "trap", "base_mission_file": str(ROOT / "mission/campaigns/fig5_base.yaml"),
                        "seed": g.seed, "repeats": 1, "factors": {"tuning": {"levels": [{"label": "flight-0"}]}}})
     first = run_seed(g.seed, "tuning", "flight-0", 0)
     assert first in evaluation_seeds(trap)

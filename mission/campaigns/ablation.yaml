@@ -22,12 +22,12 @@ methods:
   - dissipative-no_reference_payload_velocity
 repeats: 1
 seed: 4242
-duration_s: 30            # lift to 3 m, then 10 m east
+duration_s: 32            # as the Fig. 5 grid: lift to 3 m, 10 m east, hold
 factors:
-  nominal:                # the base mission as it is (5 kg, 2.02 m cables, full capability, 8 m perception)
+  nominal:                # the Fig. 5 base as it is (5 kg, 2.02 m cables, full capability, 8 m perception)
     levels:
       - {label: nominal}
-  capability:             # the paper's heterogeneous capability U(11, 19) N
+  capability:             # Fig. 5's harshest capability cell: hard cap U(11, 19) N, a known 6 kg
     levels:
-      - {label: "U(11,19)", capability_n: [11.0, 19.0]}
-base_mission_file: ablation_base.yaml
+      - {label: "U(11,19)", capability_n: [11.0, 19.0], set: {payload.mass_kg: 6.0}}
+base_mission_file: fig5_base.yaml
