@@ -45,6 +45,7 @@ class Rig:
         self.rx.robust_parsing = True
         self.acks: list = []
         self.heartbeat = None
+        self.mission_msgs: list = []           # every MISSION_* message, in order
         self.steps = int(round(m.physics_rate_hz / CLIENT_HZ))
         self.ep.update(self.w.t_s)
 
@@ -63,6 +64,8 @@ class Rig:
                 self.acks.append(msg)
             elif kind == "HEARTBEAT":
                 self.heartbeat = msg
+            elif kind.startswith("MISSION_"):
+                self.mission_msgs.append(msg)
 
     def run(self, seconds: float, each=None, until=None) -> bool:
         """Advance `seconds` of simulated time (each(): called before every tick, e.g. to stream

@@ -59,11 +59,16 @@ class Px4Client:
     """A MAVLink ground/offboard client (pymavlink) on the UDP port PX4 instance sends to,
     pumped between lockstep steps (non-blocking: never stalls the simulation)."""
 
-    def __init__(self, port: int):
+    def __init__(self, port: int, mavlink2: bool = False):
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245, source_component=190)
+        if mavlink2:                           # pymavlink's default dialect is MAVLink 1 (no mission_type)
+            from pymavlink.dialects.v20 import common as v20
+            self.conn.mav = v20.MAVLink(self.conn, srcSystem=245, srcComponent=190)
+            self.conn.mav.robust_parsing = True
         self.last: dict[str, object] = {}
         self.acks: list = []
         self.texts: list[str] = []
+        self.mission_msgs: list = []           # every MISSION_* message, in order (mission protocol tests)
 
     def pump(self) -> None:
         while True:
@@ -76,6 +81,8 @@ class Px4Client:
                 self.acks.append(msg)
             elif t == "STATUSTEXT":
                 self.texts.append(msg.text)
+            elif t.startswith("MISSION_"):
+                self.mission_msgs.append(msg)
 
     @property
     def target(self) -> int:
