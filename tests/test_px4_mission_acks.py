@@ -13,7 +13,12 @@ import pytest
 from pymavlink import mavutil
 
 from protocol.frames import enu_to_geodetic
-from tests.test_px4_support import Px4Client, free_robot_mission, px4_runtime_or_skip, run_until
+from tests.test_px4_support import (
+    Px4Client,
+    free_robot_mission,
+    px4_runtime_or_skip,
+    run_until,
+)
 
 M = mavutil.mavlink
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -26,12 +31,12 @@ def _items(home):
     def wp(seq, e, n, up):
         lat, lon, _ = enu_to_geodetic((e, n, 0.0), home.lat_deg, home.lon_deg, home.alt_m)
         return (seq, REL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.5, 0.0, math.nan,
-                int(round(lat * 1e7)), int(round(lon * 1e7)), float(up), MISSION)
+                round(lat * 1e7), round(lon * 1e7), float(up), MISSION)
     return [wp(0, 0.0, 0.0, 3.0), wp(1, 10.0, 0.0, 3.0), wp(2, 10.0, -20.0, 4.5)]
 
 
 def _fence(home):
-    lat, lon = int(round(home.lat_deg * 1e7)), int(round(home.lon_deg * 1e7))
+    lat, lon = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
     return [(0, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 60.0, 0.0, 0.0, 0.0,
              lat, lon, 0.0, FENCE)]
 
