@@ -156,6 +156,13 @@ def test_a_motor_failed_robot_is_the_fault_not_a_failed_flight(mission):
     s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=3,
                   max_tilt_deg=0.0, events=fault, collision_events=hits + [(9.0, 0, 2, "robot-robot")])
     assert s["collisions_healthy"] == 1 and not s["success"] and "1 collisions" in s["failed_criteria"]
+    one = [{"t_s": 7.0, "type": "motor_failure", "robot": 2, "motor": 3}]   # one of four: it falls too
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=2,
+                  max_tilt_deg=0.0, events=one, collision_events=hits)
+    assert s["motor_failed_robots"] == [2] and s["collisions_healthy"] == 0 and s["success"]
+    s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=2,
+                  max_tilt_deg=0.0, events=one, collision_events=[(6.9, 0, 1, "robot-robot"), (8.0, 1, -1, "x")])
+    assert s["collisions_healthy"] == 1 and not s["success"]      # before its failure it was healthy
     late = [{"t_s": 20.0, "type": "motor_failure", "robot": 2, "motor": "all"}]   # down before it failed
     s = summarize(mission, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
                   max_tilt_deg=0.0, events=late, collision_events=[])

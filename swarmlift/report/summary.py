@@ -91,8 +91,9 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     """The summary.json dict (success decided by `check_success`).
 
     collision_events: every counted contact as (t_s, i, j, kind) with 0-based robots (j < 0: not
-    a robot); with it, contacts of a robot after an injected all-motor failure (it falls: that is
-    the fault, not the system's failure) are left out of `collisions_healthy`, the figure the
+    a robot); with it, contacts of a robot after an injected motor failure, all motors or one (a
+    quadrotor with one of four motors out falls as well, PX4 has no motor-out control: that is the
+    fault, not the system's failure), are left out of `collisions_healthy`, the figure the
     `allow_collisions` criterion checks."""
     T, n = len(d.t_s), d.n
     hh = payload_half_height_m(m)
@@ -127,9 +128,12 @@ def summarize(m: Mission, d: FlightData, *, seed: int, sim_time_s: float, wall_t
     # dropped: hanging clear (> 0.5 m) with nothing attached, or falling faster than 4 m/s
     dropped = bool(T and (np.any((clear > 0.5) & ~any_att) or np.any(d.payload_vel_m_s[:, 2] < -4.0)))
 
-    # robots whose motors all failed (mission event): from then on they are the fault itself
-    failed_at = {int(e["robot"]) - 1: float(e["t_s"]) for e in events
-                 if e.get("type") == "motor_failure" and e.get("motor") in (None, "all") and "robot" in e}
+    # robots with a failed motor (any of them; mission event or MAVLink injection): from their
+    # first failure on they are the fault itself
+    failed_at: dict[int, float] = {}
+    for e in events:
+        if e.get("type") == "motor_failure" and "robot" in e:
+            failed_at.setdefault(int(e["robot"]) - 1, float(e["t_s"]))
     healthy_t = None     # times of the contacts between healthy robots (None: not known)
     if collision_events is None:
         healthy_collisions = int(collisions)
