@@ -149,11 +149,18 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
     vehicle side and each robot's flight stack (tests pass stand-ins). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
-    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/)."""
+    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/) on a time base shifted by
+    PX4_STARTUP_ALLOWANCE_S (`duration_s` counts on the mission's own time base)."""
     seed = mission.seed if seed is None else int(seed)
     duration = float(duration_s if duration_s is not None else mission.duration_s)
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
+    shift = 0.0
+    if autopilot == "px4":
+        from mission.timebase import shift_time_base
+        from sim.px4.session import PX4_STARTUP_ALLOWANCE_S
+        shift = PX4_STARTUP_ALLOWANCE_S
+        mission, duration = shift_time_base(mission, shift), duration + shift
     out = _Outputs(out_dir) if out_dir is not None else None
     if autopilot == "px4":
         make_swarm = px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None)
@@ -163,6 +170,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
             from swarmlift.report.rrd import RrdLogger
             rrd = RrdLogger(mission, out.tmp / "telemetry.rrd" if (out and mission.report.rrd) else None, live=live)
         summary, data = _run(mission, seed, duration, make_swarm, make_agent, rrd, progress, gui, stop_when_done)
+        if shift:
+            summary["time_base_shift_s"] = shift
         if rrd is not None:
             rrd.close(data)
             rrd = None

@@ -91,10 +91,10 @@ def test_fly_cli_without_px4_runtime_is_bad_input(monkeypatch, capsys, tmp_path)
 
 def test_fly_one_free_robot_on_px4(tmp_path):
     """The stack flies PX4 through take-off, offboard acceleration setpoints and the lift/hold
-    reference. transport_start_s 20 s: PX4's take-off ends at ~15 s (EKF2 needs ~6 s before arming,
-    spool-up and MPC_TKO_RAMP_T), the model's at ~6 s."""
+    reference. transport_start_s 9 s, on PX4's time base 20 s (PX4_STARTUP_ALLOWANCE_S): PX4's
+    take-off ends at ~15 s (EKF2 needs ~6 s before arming, spool-up and MPC_TKO_RAMP_T)."""
     rt = px4_runtime_or_skip()
-    m = free_robot_mission(32.0, success={"require_delivery": False}, controller={"transport_start_s": 20.0})
+    m = free_robot_mission(21.0, success={"require_delivery": False}, controller={"transport_start_s": 9.0})
     s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
     out = tmp_path / "run"
     assert s.get("error") is None and s["sim_time_s"] >= 32.0 and s["collisions"] == 0
@@ -119,15 +119,14 @@ def test_fly_one_free_robot_on_px4(tmp_path):
 
 
 def test_hover_short_on_three_px4_instances(tmp_path):
-    """The paper's smallest carry on three real PX4 autopilots: hover_short with the transport
-    start moved after PX4's take-off (20 s instead of 9 s), otherwise unchanged."""
+    """The paper's smallest carry on three real PX4 autopilots: hover_short unmodified (on PX4's
+    time base its transport starts at 20 s instead of 9 s, after PX4's take-off)."""
     from mission import MISSION_DIR
-    from mission.loader import parse_mission, read_yaml
+    from mission.loader import load_mission
     rt = px4_runtime_or_skip()
-    d = read_yaml(MISSION_DIR / "hover_short.yaml")
-    d["controller"]["transport_start_s"] = 20.0
-    d["duration_s"] = 34.0
-    s = fly(parse_mission(d), tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
+    s = fly(load_mission(MISSION_DIR / "hover_short.yaml"), tmp_path / "run", progress=False, autopilot="px4",
+            px4=rt.root)
+    assert s["duration_s"] == 33.0 and s["time_base_shift_s"] == 11.0
     assert s["success"], s["failed_criteria"]
     assert s["max_payload_altitude_m"] > 1.8 and s["collisions"] == 0 and not s["payload_dropped"]
     assert s["tension_balance"] < 1.3

@@ -29,6 +29,10 @@ from sim.world import World
 
 HIL_SEED_CHILD = 3           # SeedSequence(seed).spawn(4)[3]: World uses 0 (wind), 1 (model autopilot, unused)
 CONNECT_TIMEOUT_S = 60.0
+# `swarmlift fly --autopilot px4` starts every mission time this much later (mission/timebase.py):
+# PX4 ends its take-off ~14.5 s after boot (EKF2 home ~6 s, spool-up, MPC_TKO_RAMP_T), the model
+# ~7 s; missions timed for the model (transport_start_s 9) start the law on PX4 at 20 s.
+PX4_STARTUP_ALLOWANCE_S = 11.0
 
 
 def hil_rng(seed: int) -> np.random.Generator:

@@ -10,8 +10,10 @@ behind a LinkGate (mission link losses cut it) and a GnssClockTransport (PX4's S
 carries the simulated GNSS clock, as the model's does). Until each PX4 echoes it, the swarm sends
 it SET_GPS_GLOBAL_ORIGIN = the mission's home (every 0.5 s of simulated time, on that link), so
 PX4's local NED frame is the mission's ENU frame as with the model (otherwise EKF2 puts its origin
-where the robot booted and the stacks' positions are off by the robot's start offset). PX4 has no MAVLink gripper, so a release the
-stack accepts opens the world's gripper after RELEASE_GRACE_S (sim/swarm_events.py).
+where the robot booted and the stacks' positions are off by the robot's start offset). PX4 v1.12 has no
+MAVLink gripper: a GripperTap on each link (sim/px4/gripper.py) opens the world's hook when the
+stack sends MAV_CMD_DO_GRIPPER (a release event the stack accepts is still forced open after
+RELEASE_GRACE_S if the hook stayed closed, sim/swarm_events.py).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from mission.schema import Mission
 from protocol.transport import ByteTransport
 from sim.mavlink.transport import UdpTransport
 from sim.px4.gnss_clock import GnssClockTransport
+from sim.px4.gripper import GripperTap
 from sim.px4.session import Px4Sim
 from sim.sensors import SensorSuite
 from sim.state import WorldState
@@ -53,7 +56,9 @@ class Px4Swarm:
             for local, remote in zip(self.px4.offboard_ports, self.px4.offboard_px4_ports):
                 self._udp.append(UdpTransport(local, remote, name="offboard"))
             self._clock = [GnssClockTransport(u, lambda: self.world.t_s) for u in self._udp]
-            self.gates = [DatagramLinkGate(c) for c in self._clock]
+            self._taps = [GripperTap(c, mavlink_sysid(i + 1), lambda rel, i=i: self.events.gripper(i, rel))
+                          for i, c in enumerate(self._clock)]
+            self.gates = [DatagramLinkGate(t) for t in self._taps]
             h = mission.home
             self._origin = (int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)))
             self._origin_mav = [M.MAVLink(None, srcSystem=ORIGIN_SENDER_SYSID, srcComponent=M.MAV_COMP_ID_MISSIONPLANNER)
