@@ -73,7 +73,7 @@ def compare(a: dict, b: dict) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instances", type=int, nargs="+", default=[1, 3, 5, 10])
-    ap.add_argument("--duration", type=float, default=14.0)
+    ap.add_argument("--duration", type=float, default=14.0, help="s of the mission time base (> transport_start_s 9)")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--seed", type=int, default=8)
     ap.add_argument("--json", type=Path, default=None)
