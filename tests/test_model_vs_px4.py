@@ -1,0 +1,67 @@
+"""tools/model_vs_px4.py: the step-response figures on known analytic steps, and on real PX4
+(SWARMLIFT_PX4, skipped without) the 3 m offboard position step flown by the model and by PX4
+agreeing within the tool's tolerance."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.test_px4_support import px4_runtime_or_skip
+
+_SPEC = importlib.util.spec_from_file_location("model_vs_px4", Path(__file__).resolve().parents[1] / "tools" / "model_vs_px4.py")
+mvp = importlib.util.module_from_spec(_SPEC)
+sys.modules.setdefault("model_vs_px4", mvp)
+_SPEC.loader.exec_module(mvp)
+
+T = np.arange(0.0, 20.0, 0.002)
+
+
+def test_first_order_step_figures():
+    """y = 2 + 3 (1 - exp(-(t - 1)/tau)) from t0 = 1: rise tau ln 9, no overshoot, settling into
+    the 2 % band (0.06 m) at tau ln(3/0.06), no steady error."""
+    tau = 0.8
+    y = np.where(T < 1.0, 2.0, 2.0 + 3.0 * (1.0 - np.exp(-(T - 1.0) / tau)))
+    m = mvp.step_metrics(T, y, 1.0, 2.0, 5.0, 20.0)
+    assert m.rise_s == pytest.approx(tau * math.log(9.0), abs=0.004)
+    assert m.overshoot_pct == 0.0
+    assert m.settle_s == pytest.approx(tau * math.log(3.0 / 0.06), abs=0.004)
+    assert abs(m.ss_error_m) < 1e-6
+
+
+def test_underdamped_step_figures_and_offset():
+    """Second order, zeta 0.5, wn 2 rad/s, settling 0.3 m short of the 3 m command (a steady
+    error): overshoot exp(-pi zeta / sqrt(1 - zeta^2)) = 16.3 % of the reached change."""
+    z, wn = 0.5, 2.0
+    wd = wn * math.sqrt(1 - z * z)
+    s = 1.0 - np.exp(-z * wn * T) * (np.cos(wd * T) + z / math.sqrt(1 - z * z) * np.sin(wd * T))
+    y = 2.7 * s
+    m = mvp.step_metrics(T, y, 0.0, 0.0, 3.0, 20.0)
+    assert m.ss_error_m == pytest.approx(-0.3, abs=1e-4)
+    assert m.overshoot_pct == pytest.approx(100 * (2.7 * 1.1630 - 3.0) / 3.0, abs=0.02)   # peak 3.14 m beyond 3 m
+    m = mvp.step_metrics(T, y, 0.0, 0.0, 2.7, 20.0)
+    assert m.overshoot_pct == pytest.approx(100 * math.exp(-math.pi * z / math.sqrt(1 - z * z)), abs=0.05)
+    assert 3.5 < m.settle_s <= 4.14                      # inside the envelope: 2.7 exp(-t) / 0.866 < 0.05 m
+    with pytest.raises(ValueError, match="no change"):
+        mvp.step_metrics(T, y, 0.0, 1.0, 1.0, 20.0)
+
+
+@pytest.mark.slow
+def test_position_step_model_agrees_with_px4():
+    """The free flight up to the end of the 3 m position step on both autopilots: rise time and
+    settling within the tool's 20 % of PX4's, overshoot within 5 percentage points."""
+    runtime = px4_runtime_or_skip()
+    out = {}
+    for ap in ("model", "px4"):
+        d, c = mvp.fly_script(mvp.free_mission(), ap, mvp._free_script, mvp.FREE_ACC_T, px4=runtime.root)
+        x0 = float(np.interp(mvp.FREE_STEP_T, d["t"], d["pos"][:, 0]))
+        out[ap] = mvp.step_metrics(d["t"], d["pos"][:, 0], mvp.FREE_STEP_T, x0, x0 + mvp.STEP_M, mvp.FREE_ACC_T)
+    m, p = out["model"], out["px4"]
+    assert 2.0 < p.rise_s < 4.0, p                       # PX4 itself: MPC_XY_P 0.95 1/s
+    assert abs(m.rise_s - p.rise_s) <= mvp.TOLERANCE * p.rise_s, (m, p)
+    assert abs(m.settle_s - p.settle_s) <= mvp.TOLERANCE * p.settle_s, (m, p)
+    assert abs(m.overshoot_pct - p.overshoot_pct) <= 5.0, (m, p)
