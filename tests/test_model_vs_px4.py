@@ -57,7 +57,7 @@ def test_position_step_model_agrees_with_px4():
     runtime = px4_runtime_or_skip()
     out = {}
     for ap in ("model", "px4"):
-        d, c = mvp.fly_script(mvp.free_mission(), ap, mvp._free_script, mvp.FREE_ACC_T, px4=runtime.root)
+        d, _ = mvp.fly_script(mvp.free_mission(), ap, mvp._free_script, mvp.FREE_ACC_T, px4=runtime.root)
         x0 = float(np.interp(mvp.FREE_STEP_T, d["t"], d["pos"][:, 0]))
         out[ap] = mvp.step_metrics(d["t"], d["pos"][:, 0], mvp.FREE_STEP_T, x0, x0 + mvp.STEP_M, mvp.FREE_ACC_T)
     m, p = out["model"], out["px4"]

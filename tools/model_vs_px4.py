@@ -35,13 +35,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pymavlink.dialects.v20 import common as M  # noqa: E402
+from pymavlink.dialects.v20 import common as M
 
-from flightstack.link import open_link  # noqa: E402
-from mission import MISSION_DIR  # noqa: E402
-from mission.loader import parse_mission, read_yaml  # noqa: E402
-from mission.schema import Mission  # noqa: E402
-from sim.swarm import SimulatedSwarm, mavlink_sysid  # noqa: E402
+from flightstack.link import open_link
+from mission import MISSION_DIR
+from mission.loader import parse_mission, read_yaml
+from mission.schema import Mission
+from sim.swarm import SimulatedSwarm, mavlink_sysid
 
 CLIENT_SYSID = 245                  # the scripted client's MAVLink system id (a GCS-like source)
 HEARTBEAT_HZ = 50.0                 # asked of the autopilot: mode changes seen within 20 ms
