@@ -138,7 +138,7 @@ class Trace:
 class ScriptedClient:
     """Arm, take off, offboard setpoints at fixed simulated times, through one AutopilotLink."""
 
-    def __init__(self, swarm, mission: Mission):
+    def __init__(self, swarm, mission: Mission, params: dict[str, float] | None = None):
         self.tr = swarm.companion_transport(0)
         self.link = open_link("memory://", mavlink_sysid(1), transport=self.tr)
         self.mav = M.MAVLink(None, srcSystem=CLIENT_SYSID, srcComponent=M.MAV_COMP_ID_MISSIONPLANNER)
@@ -147,6 +147,12 @@ class ScriptedClient:
         self.t_takeoff = math.nan
         self.t_last_sp = math.nan
         self._hb_asked = -1.0
+        self.params = dict(params or {})    # PARAM_SET at start (the model-tuning experiments)
+
+    def set_params(self) -> None:
+        for name, value in self.params.items():
+            self.tr.write(M.MAVLink_param_set_message(mavlink_sysid(1), 1, name.encode(), float(value),
+                                                      M.MAV_PARAM_TYPE_REAL32).pack(self.mav))
 
     def ask_heartbeats(self, t: float) -> None:
         if t - self._hb_asked >= 2.0:        # repeated: the model's link is up at once, PX4's after boot
@@ -206,7 +212,8 @@ def _load_script(c: ScriptedClient, t: float, start_xy, payload_xy) -> None:
         c.off_cmd = c.link.command_offboard(t)
 
 
-def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None) -> tuple[dict, ScriptedClient]:
+def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None,
+               params: dict[str, float] | None = None) -> tuple[dict, ScriptedClient]:
     """Fly `script(client, t, start_xy, payload_xy)` on one vehicle side; returns the trace arrays."""
     if autopilot == "px4":
         from sim.px4.swarm import Px4Swarm
@@ -215,7 +222,7 @@ def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None)
         swarm = SimulatedSwarm.lockstep(mission, mission.seed)
     tr = Trace([], [], [], [], [])
     try:
-        c = ScriptedClient(swarm, mission)
+        c = ScriptedClient(swarm, mission, params)
         truth = swarm.truth()
         start_xy, payload_xy = truth.robot_pos_m[0, :2].copy(), truth.payload_pos_m[:2].copy()
         while True:
@@ -229,6 +236,8 @@ def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None)
             tr.vel.append(tk.truth.robot_vel_m_s[0].copy())
             tr.payload.append(tk.truth.payload_pos_m.copy())
             tr.mode.append(c.link.telemetry.mode)
+            if tk.t_s == 0.0:
+                c.set_params()
             if t >= end_t:
                 break
             swarm.end_tick()
@@ -283,13 +292,16 @@ def load_metrics(d: dict, c: ScriptedClient) -> dict:
     return out
 
 
-def run(autopilot: str, px4=None) -> dict:
+def run(autopilot: str, px4=None, traces: Path | None = None, params: dict[str, float] | None = None) -> dict:
     res = {}
     for mission, script, end, metrics in ((free_mission(), _free_script, FREE_END_T, free_metrics),
                                           (load_mission(), _load_script, LOAD_END_T, load_metrics)):
         w0 = time.perf_counter()
-        d, c = fly_script(mission, autopilot, script, end, px4=px4)
+        d, c = fly_script(mission, autopilot, script, end, px4=px4, params=params)
         res.update(metrics(d, c))
+        if traces is not None:
+            traces.mkdir(parents=True, exist_ok=True)
+            np.savez(traces / f"{autopilot}-{mission.name}.npz", **{k: np.asarray(v) for k, v in d.items()})
         res[f"wall s ({mission.name})"] = time.perf_counter() - w0
     return res
 
@@ -320,13 +332,24 @@ def main(argv=None) -> int:
     ap.add_argument("--px4", default=None, help="PX4 SITL build (else SWARMLIFT_PX4)")
     ap.add_argument("--only", choices=("model", "px4"), default=None)
     ap.add_argument("--json", default=None, help="write both metric dicts here")
+    ap.add_argument("--model-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="PARAM_SET on the model before the flight (tuning experiments; repeatable)")
+    ap.add_argument("--traces", default=None, help="save each flight's truth trace (npz) in this folder")
     ap.add_argument("--px4-json", default=None, help="reuse PX4 metrics from an earlier --json (tuning the model)")
     a = ap.parse_args(argv)
-    model = run("model") if a.only != "px4" else None
+    tr = Path(a.traces) if a.traces else None
+    params = {}
+    for item in a.model_param:
+        name, _, val = item.partition("=")
+        try:
+            params[name.strip()] = float(val)
+        except ValueError:
+            ap.error(f"--model-param {item!r}: expected NAME=VALUE with a number")
+    model = run("model", traces=tr, params=params) if a.only != "px4" else None
     if a.px4_json:
         px4 = json.loads(Path(a.px4_json).read_text())["px4"]
     else:
-        px4 = run("px4", a.px4) if a.only != "model" else None
+        px4 = run("px4", a.px4, traces=tr) if a.only != "model" else None
     if a.json:
         Path(a.json).write_text(json.dumps({"model": model, "px4": px4}, indent=1) + "\n")
     print(table(model if model is not None else px4, px4 if model is not None else None))
