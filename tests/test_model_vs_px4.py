@@ -50,7 +50,6 @@ def test_underdamped_step_figures_and_offset():
         mvp.step_metrics(T, y, 0.0, 1.0, 1.0, 20.0)
 
 
-@pytest.mark.slow
 def test_position_step_model_agrees_with_px4():
     """The free flight up to the end of the 3 m position step on both autopilots: rise time and
     settling within the tool's 20 % of PX4's, overshoot within 5 percentage points (measured:
