@@ -218,7 +218,7 @@ def test_arm_disarm_rules_and_preflight_auto_disarm():
     assert bank.arm(1) == CommandResult.ACCEPTED
     fly(sim, bank, 1.0)            # smooth takeoff: MPC_TKO_RAMP_T ramps the thrust up from idle
     assert sim.pos[1, 2] == 0.0 and bank.landed_state[1] == LandedState.TAKEOFF
-    fly(sim, bank, 4.0)            # the ramp (MPC_TKO_RAMP_T 4.5 s) is over, climbing
+    fly(sim, bank, 3.0)
     assert sim.pos[1, 2] > 1.0 and bank.landed_state[1] == LandedState.TAKEOFF
     # A repeated takeoff command while climbing keeps the climb (no restart of the ramp).
     assert bank.takeoff(1, 4.5) == CommandResult.ACCEPTED and not bank.commander.mode_changed[1]

@@ -59,7 +59,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("MPC_LAND_ALT1", 10.0, 0.0, 122.0, "m", "altitude for the start of the landing slow-down"),
     _f("MPC_LAND_ALT2", 5.0, 0.0, 122.0, "m", "altitude below which MPC_LAND_SPEED is used"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", "takeoff climb rate"),
-    _f("MPC_TKO_RAMP_T", 4.5, 0.0, 10.0, "s", "smooth takeoff: climb-rate limit ramps up over this time (PX4 3 s; 4.5 s stands in for PX4's COM_SPOOLUP_TIME, docs/PX4.md)"),
+    _f("MPC_TKO_RAMP_T", 3.0, 0.0, 10.0, "s", "smooth takeoff: climb-rate limit ramps up over this time"),
     _f("MPC_VELD_LP", 5.0, 0.0, 10.0, "Hz", "low-pass cutoff of the velocity derivative (D term)"),
     _f("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "deg/s", "maximum yaw rate in auto modes"),
     # Auto-mode trajectories and the orbit flight task (flight_mode_manager)
