@@ -75,12 +75,17 @@ def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | Non
 
 def agent_telemetry(agents: Sequence[FlightStack]) -> RobotTelemetry:
     """Batch what every agent's `status` reports (NaN where a reference is not set yet)."""
-    n = len(agents)
+    return status_telemetry([ag.status for ag in agents])
+
+
+def status_telemetry(statuses: Sequence) -> RobotTelemetry:
+    """Batch the stacks' statuses (AgentStatus or StackTelemetry: position_ref_m, virtual_node_m,
+    payload_ref_m, phase, neighbours_seen)."""
+    n = len(statuses)
     ref, node, pref = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 3), np.nan)
     mode = []
     seen = np.zeros(n)
-    for i, ag in enumerate(agents):
-        st = ag.status
+    for i, st in enumerate(statuses):
         seen[i] = st.neighbours_seen
         if st.position_ref_m is not None:
             ref[i] = st.position_ref_m
@@ -142,15 +147,21 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         progress: bool = False, duration_s: float | None = None, gui: bool = False, live: bool = False,
         stop_when_done: bool = True, make_swarm: SwarmFactory = SimulatedSwarm.lockstep,
         make_agent: AgentFactory = memory_link_agent, autopilot: str = "model",
-        px4: str | os.PathLike | None = None) -> dict:
+        px4: str | os.PathLike | None = None, workers: int | str = 1) -> dict:
     """Fly `mission` in lockstep; returns the summary.json dict. With `out_dir`, also writes
     summary.json, timeseries.csv, telemetry.rrd and the PNG plots there (atomically).
     Ctrl-C ends the flight early: the outputs are still written, with `interrupted: true`.
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
     vehicle side and each robot's flight stack (tests pass stand-ins). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
-    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/)."""
+    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/). `workers` > 1 (or "auto": one per
+    usable core) runs the flight stacks in that many groups, all but the first in forked worker
+    processes (swarmlift/stacks.py); the flight is the same bit for bit."""
     seed = mission.seed if seed is None else int(seed)
+    from swarmlift.stacks import resolve_workers
+    groups = resolve_workers(workers, mission.robot_count)
+    if groups > 1 and autopilot != "model":
+        raise ValueError(f"workers > 1 needs the model autopilot (lockstep pipes), got autopilot={autopilot!r}")
     duration = float(duration_s if duration_s is not None else mission.duration_s)
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
@@ -162,7 +173,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         if out is not None and mission.report.rrd or live:
             from swarmlift.report.rrd import RrdLogger
             rrd = RrdLogger(mission, out.tmp / "telemetry.rrd" if (out and mission.report.rrd) else None, live=live)
-        summary, data = _run(mission, seed, duration, make_swarm, make_agent, rrd, progress, gui, stop_when_done)
+        summary, data = _run(mission, seed, duration, make_swarm, make_agent, rrd, progress, gui, stop_when_done,
+                             groups)
         if rrd is not None:
             rrd.close(data)
             rrd = None
@@ -191,17 +203,23 @@ def _write_outputs(d: Path, mission: Mission, data, summary: dict) -> None:
 
 
 def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory, make_agent: AgentFactory,
-         rrd, progress: bool, gui: bool, stop_when_done: bool):
+         rrd, progress: bool, gui: bool, stop_when_done: bool, groups: int = 1):
+    from swarmlift.stacks import LocalStacks, WorkerStacks
     wall0 = time.perf_counter()
     n = mission.robot_count
     swarm = make_swarm(mission, seed, gui=gui)
-    agents: list[FlightStack] = []
+    stacks = None
     try:
-        for k in range(1, n + 1):
-            agents.append(make_agent(mission, k, swarm.companion_transport(k - 1)))
+        if groups > 1:
+            stacks = WorkerStacks(mission, make_agent, swarm.companion_transports(), groups)
+        else:
+            agents: list[FlightStack] = []
+            stacks = LocalStacks(agents)
+            for k in range(1, n + 1):
+                agents.append(make_agent(mission, k, swarm.companion_transport(k - 1)))
 
         def tell(notice: StackNotice) -> bool:
-            return bool(agents[notice.robot - 1].on_event(notice.event))
+            return stacks.on_event(notice.robot, notice.event)
 
         ctrl_hz = mission.controller.control_rate_hz
         # record every k-th control tick (evenly spaced samples at or below report.rate_hz)
@@ -214,15 +232,13 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
             for tick in range(n_ticks + 1):
                 tk = swarm.begin_tick(tell)
                 t = tk.t_s
-                if tk.frames is not None:
-                    for ag, frame in zip(agents, tk.frames):
-                        ag.on_sensors(frame)
-                for ag in agents:
-                    ag.step(t)
+                want = recorder.due(t) or tick == n_ticks
+                stacks.sense(tk.frames)
+                stacks.step(t, want)
                 recorder.observe_tilt(tk.truth.robot_quat_xyzw)
                 tel = None
-                if recorder.due(t) or tick == n_ticks:
-                    tel = agent_telemetry(agents)
+                if want:
+                    tel = status_telemetry(stacks.telemetry())
                     sample = recorder.record(tk.truth, tel)
                     if rrd is not None:
                         rrd.log_sample(sample)
@@ -251,15 +267,15 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 bar.close()
         if recorder.last_t_s is None or recorder.last_t_s < swarm.t_s - 1e-9:
             try:
-                recorder.record(swarm.truth(), agent_telemetry(agents))
+                recorder.record(swarm.truth(), status_telemetry(stacks.statuses()))
             except Exception:
                 pass
         status = swarm.status()
         log = swarm.event_log() + notes + swarm.collision_log()
         if n <= MAX_ROBOTS_STACK_EVENTS:       # phase changes and reactions the stacks report
-            for k, ag in enumerate(agents, start=1):
+            for k, st in enumerate(stacks.statuses(), start=1):
                 log += [EventRecord.at(t_ev, "stack", k, text=str(text))
-                        for t_ev, text in ag.status.events[:MAX_STACK_EVENTS]]
+                        for t_ev, text in st.events[:MAX_STACK_EVENTS]]
         log.sort(key=lambda e: e.t_s)
         data = recorder.data()
         summary = summarize(mission, data, seed=seed, sim_time_s=status.t_s, wall_time_s=time.perf_counter() - wall0,
@@ -270,8 +286,8 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
         return summary, data
     finally:
         try:
-            for ag in agents:
-                ag.close()
+            if stacks is not None:
+                stacks.close()
         finally:
             swarm.close()
 

@@ -1,4 +1,4 @@
-"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live] [--autopilot {model,px4}] [--px4 DIR]`
+"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live] [--autopilot {model,px4}] [--px4 DIR] [--workers N|auto]`
 
 Exit codes: 0 success criteria met; 1 the flight ran and failed them (or was interrupted);
 2 bad input (mission file, arguments, existing output directory); 3 the simulation could not be
@@ -29,6 +29,9 @@ def add_arguments(p) -> None:
                    help="model: the PX4-style autopilot model; px4: real PX4 SITL instances in lockstep (docs/PX4.md)")
     p.add_argument("--px4", default=None, metavar="DIR",
                    help="PX4 SITL runtime (bin/px4, etc/) for --autopilot px4 (default: $SWARMLIFT_PX4)")
+    p.add_argument("--workers", default="1", metavar="N|auto",
+                   help="run the flight stacks in N groups, all but one in worker processes (auto: one per "
+                        "usable core); the flight is identical for any N (default 1: all in this process)")
 
 
 def resolve_mission_path(arg: str | None) -> Path:
@@ -57,6 +60,7 @@ def run(args) -> int:
         options.number(args.duration, "--duration", gt=0, le=36000)
         options.seed(args.seed)
         out = options.out_dir(args.out) if args.out is not None else None
+        workers = _workers(args.workers)
     except options.OptionError as err:
         _err(str(err))
         return 2
@@ -78,7 +82,7 @@ def run(args) -> int:
     try:
         from swarmlift.fly import fly
         s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
-                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4)
+                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4, workers=workers)
     except KeyboardInterrupt:
         _err("interrupted before the flight started")
         return 1
@@ -92,6 +96,20 @@ def run(args) -> int:
         _err(f"the flight stopped on an error: {s['error']} (outputs kept in {s.get('out_dir')})")
         return 3
     return 0 if s["success"] else 1
+
+
+def _workers(text: str) -> int | str:
+    """--workers: "auto" or an integer >= 1 (a clear error otherwise)."""
+    from swarmlift import options
+    if text == "auto":
+        return "auto"
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1 or str(n) != text.strip():
+        raise options.OptionError(f"--workers {text}: expected an integer >= 1 or 'auto'")
+    return n
 
 
 def _sigterm_interrupts() -> None:
