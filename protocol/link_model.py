@@ -293,10 +293,15 @@ class ModelledLink:
             self._flush_tx(self.clock())
 
     def write(self, data: bytes) -> None:
+        self.write_at(None, data)
+
+    def write_at(self, t_s: Optional[float], data: bytes) -> None:
+        """write() as if the clock read t_s (None: the clock): a runner that hands over a
+        worker's writes after the tick they were made in (swarmlift/stacks.py)."""
         if self._passthrough(self.tx):
             self.inner.write(data)
             return
-        t = self.clock()
+        t = self.clock() if t_s is None else t_s
         self._flush_tx(t)
         for pkt in split_frames(data):
             self.tx.send(t, pkt)

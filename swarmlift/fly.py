@@ -154,13 +154,13 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
     vehicle side and each robot's flight stack (tests pass stand-ins). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
-    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/). `workers` > 1 (or "auto": one per
-    usable core) runs the flight stacks in that many groups, all but the first in forked worker
-    processes (swarmlift/stacks.py); the flight is the same bit for bit."""
+    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/). `workers` N > 1 (or "auto": one per
+    usable core) flies with N processes: this one (world, vehicle side) and N - 1 forked workers
+    running the flight stacks (swarmlift/stacks.py); the flight is the same bit for bit."""
     seed = mission.seed if seed is None else int(seed)
     from swarmlift.stacks import resolve_workers
-    groups = resolve_workers(workers, mission.robot_count)
-    if groups > 1 and autopilot != "model":
+    procs = resolve_workers(workers, mission.robot_count)
+    if procs > 1 and autopilot != "model":
         raise ValueError(f"workers > 1 needs the model autopilot (lockstep pipes), got autopilot={autopilot!r}")
     duration = float(duration_s if duration_s is not None else mission.duration_s)
     if autopilot not in AUTOPILOTS:
@@ -174,7 +174,7 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
             from swarmlift.report.rrd import RrdLogger
             rrd = RrdLogger(mission, out.tmp / "telemetry.rrd" if (out and mission.report.rrd) else None, live=live)
         summary, data = _run(mission, seed, duration, make_swarm, make_agent, rrd, progress, gui, stop_when_done,
-                             groups)
+                             procs)
         if rrd is not None:
             rrd.close(data)
             rrd = None
@@ -203,15 +203,15 @@ def _write_outputs(d: Path, mission: Mission, data, summary: dict) -> None:
 
 
 def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory, make_agent: AgentFactory,
-         rrd, progress: bool, gui: bool, stop_when_done: bool, groups: int = 1):
+         rrd, progress: bool, gui: bool, stop_when_done: bool, procs: int = 1):
     from swarmlift.stacks import LocalStacks, WorkerStacks
     wall0 = time.perf_counter()
     n = mission.robot_count
     swarm = make_swarm(mission, seed, gui=gui)
     stacks = None
     try:
-        if groups > 1:
-            stacks = WorkerStacks(mission, make_agent, swarm.companion_transports(), groups)
+        if procs > 1:
+            stacks = WorkerStacks(mission, make_agent, swarm.companion_transports(), procs - 1)
         else:
             agents: list[FlightStack] = []
             stacks = LocalStacks(agents)
@@ -234,7 +234,9 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 t = tk.t_s
                 want = recorder.due(t) or tick == n_ticks
                 stacks.sense(tk.frames)
-                stacks.step(t, want)
+                stacks.start(t, want)       # workers: they step while this process runs the physics
+                if want or not stacks.overlaps:
+                    stacks.finish()
                 recorder.observe_tilt(tk.truth.robot_quat_xyzw)
                 tel = None
                 if want:
@@ -250,6 +252,7 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 if tick == n_ticks:
                     break
                 swarm.end_tick()
+                stacks.finish()             # the stacks' writes of this tick, at its clock
                 if bar is not None:
                     _bar_update(bar, swarm.t_s, time.perf_counter() - wall0)
                 if gui:

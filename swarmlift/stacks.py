@@ -1,16 +1,20 @@
-"""The flight stacks of one lockstep flight, in this process or spread over worker processes.
+"""The flight stacks of one lockstep flight, in this process or in worker processes.
 
 `LocalStacks` is the in-process path (`fly(..., workers=1)`): every stack on its own end of the
-swarm's byte pipe, stepped in robot order. `WorkerStacks` (`workers=N > 1`) splits the robots
-into N contiguous groups: group 0 stays in this process, groups 1..N-1 each run in a forked
-worker process. A worker's stacks sit on `_Tap` transports; each tick this process reads every
-remote robot's pipe (`transport.read()`, what the stack itself would read at this tick's clock),
-sends the bytes and that robot's SensorFrame to its worker, steps its own group, then waits for
-every worker (the tick barrier) and writes each remote stack's writes into its pipe, chunk by
-chunk and in the order the stack wrote them, before the physics runs. The bytes on every pipe,
-the clock they cross it at and each stack's inputs are those of the in-process path, so a flight
-is bit-identical for any N (tests/test_workers.py). Events (`tell`) and the recorder's status
-reads go to the owning worker and back.
+swarm's byte pipe, stepped in robot order. `WorkerStacks` (`workers=N > 1`): N - 1 forked worker
+processes, each running a contiguous group of robots' stacks on `_Tap` transports; this process
+keeps the world and the vehicle side. Per tick, `start(t)` reads every robot's pipe (what its
+stack would read itself at this tick's clock) and sends the bytes and the robot's SensorFrame
+to its worker; the workers step while this process runs the physics; `finish()` (the tick
+barrier) waits for every worker and writes each stack's writes into its pipe, chunk by chunk in
+the order the stack wrote them, stamped with the clock of the tick they were made in
+(`ModelledLink.write_at`). The autopilots read those bytes only at the next tick's endpoint
+update, so every pipe carries the same bytes at the same clock and every stack gets the same
+inputs as in-process: a flight is bit-identical for any N (tests/test_workers.py). Ticks the
+recorder samples (it reads the stacks' status) and events (`tell`, answered by the owning worker)
+are collected before the physics. Pipes that cannot take a clock (test stand-ins) are collected
+before the physics every tick. One difference: a stack that crashes is reported after that
+tick's physics (its error's time one tick later than in-process).
 
 Workers are forked (Linux): the mission and the agent factory are inherited, not pickled.
 `usable_cores()` counts the cores this process may run on (os.sched_getaffinity), not assumed.
@@ -26,6 +30,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from flightstack.phases import AgentStatus, Phase
+from protocol.link_model import ModelledLink
 from protocol.messages import SensorFrame
 from protocol.transport import ByteTransport
 
@@ -39,14 +44,15 @@ def usable_cores() -> int:
 
 
 def resolve_workers(workers: int | str, n_robots: int) -> int:
-    """The number of stack groups: an int >= 1, or "auto" (one per usable core), at most one per robot."""
+    """Processes of one flight: an int >= 1, or "auto" (one per usable core); 1 = everything in
+    this process, N > 1 = this one (world and vehicle side) + N - 1 stack workers, at most one per robot."""
     if workers == "auto":
         w = usable_cores()
     elif isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1:
         w = int(workers)
     else:
         raise ValueError(f"workers must be an integer >= 1 or 'auto', got {workers!r}")
-    return max(1, min(w, n_robots))
+    return max(1, min(w, n_robots + 1))
 
 
 def robot_groups(n_robots: int, groups: int) -> list[list[int]]:
@@ -85,9 +91,16 @@ class LocalStacks:
             for ag, frame in zip(self.stacks, frames):
                 ag.on_sensors(frame)
 
+    overlaps = False
+
     def step(self, t_s: float, want_status: bool = False) -> None:
         for ag in self.stacks:
             ag.step(t_s)
+
+    start = step
+
+    def finish(self) -> None:
+        pass
 
     def on_event(self, robot: int, event) -> bool:
         return bool(self.stacks[robot - 1].on_event(event))
@@ -184,81 +197,84 @@ def _portable(err: BaseException) -> BaseException:
 
 
 class WorkerStacks:
-    """Group 0 in this process, groups 1.. in forked worker processes (module docstring)."""
+    """Every stack in forked worker processes, one contiguous group of robots each (module docstring)."""
 
-    def __init__(self, mission, make_agent: Callable, transports: Sequence[ByteTransport], groups: int):
+    def __init__(self, mission, make_agent: Callable, transports: Sequence[ByteTransport], processes: int):
         self.n = len(transports)
         self.transports = list(transports)
-        self.groups = robot_groups(self.n, groups)
+        self.groups = robot_groups(self.n, processes)
         self.owner = {k: g for g, rs in enumerate(self.groups) for k in rs}
-        self.local: dict = {}
+        # handing the writes over after the physics needs a pipe that takes the tick's clock
+        self.overlaps = all(isinstance(tr, ModelledLink) for tr in self.transports)
         self.procs, self.conns = [], []
-        self._status: dict[int, object] = {}
+        self._status: dict[int, StackTelemetry | AgentStatus] = {}
+        self._frames: Optional[Sequence[SensorFrame]] = None
+        self._pending_t: Optional[float] = None     # a step sent and not yet collected
         ctx = mp.get_context("fork")
         try:
-            for rs in self.groups[1:]:          # fork before building anything of our own
+            for rs in self.groups:
                 parent, child = ctx.Pipe()
                 p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent), daemon=True)
                 p.start()
                 child.close()
                 self.procs.append(p)
                 self.conns.append(parent)
-            for k in self.groups[0]:
-                self.local[k] = make_agent(mission, k, self.transports[k - 1])
-            for w, conn in enumerate(self.conns):
-                self._write(self._recv(w))
+            for w in range(len(self.conns)):
+                self._write(self._recv(w), None)
         except BaseException:
             self._stop()
             raise
-        self._frames: Optional[Sequence[SensorFrame]] = None
 
     # -- the tick ------------------------------------------------------------------------
     def sense(self, frames: Optional[Sequence[SensorFrame]]) -> None:
         self._frames = frames
 
     def step(self, t_s: float, want_status: bool = False) -> None:
+        self.start(t_s, want_status)
+        self.finish()
+
+    def start(self, t_s: float, want_status: bool = False) -> None:
+        """Hand every worker its robots' bytes (read now, at this tick's clock) and frames."""
         frames, self._frames = self._frames, None
         for w, conn in enumerate(self.conns):
-            rs = self.groups[w + 1]
+            rs = self.groups[w]
             inbox = {k: self.transports[k - 1].read() for k in rs}
             fr = None if frames is None else {k: frames[k - 1] for k in rs}
             conn.send(("step", t_s, inbox, fr, want_status))
+        self._pending_t = t_s
+
+    def finish(self) -> None:
+        """The tick barrier: every worker's answer; their writes go on the pipes at the clock of
+        the tick they were made in. No-op when nothing is pending."""
+        t_s, self._pending_t = self._pending_t, None
+        if t_s is None:
+            return
         err = None
-        try:
-            for k, ag in self.local.items():
-                if frames is not None:
-                    ag.on_sensors(frames[k - 1])
-                ag.step(t_s)
-        except BaseException as e:              # still collect every worker's answer
-            err = e
-        for w in range(len(self.conns)):        # the tick barrier: every worker answers
+        for w in range(len(self.conns)):
             try:
                 writes, tel = self._recv(w)
             except BaseException as e:          # keep draining the others first
                 err = err or e
                 continue
-            self._write(writes)
+            self._write(writes, t_s)
             if tel is not None:
                 self._status.update(tel)
         if err is not None:
             raise err
 
     def on_event(self, robot: int, event) -> bool:
-        g = self.owner[robot]
-        if g == 0:
-            return bool(self.local[robot].on_event(event))
-        self.conns[g - 1].send(("event", robot, event))
-        return bool(self._recv(g - 1))
+        self.finish()
+        w = self.owner[robot]
+        self.conns[w].send(("event", robot, event))
+        return bool(self._recv(w))
 
     def telemetry(self) -> list:
-        """Per robot its status fields as of the last step with want_status (local ones: now)."""
-        out = []
-        for k in range(1, self.n + 1):
-            out.append(self.local[k].status if k in self.local else self._status.get(k) or _EMPTY)
-        return out
+        """Per robot its status fields as of the last step with want_status."""
+        return [self._status.get(k) or _EMPTY for k in range(1, self.n + 1)]
 
     def statuses(self) -> list[AgentStatus]:
-        st = {k: ag.status for k, ag in self.local.items()}
+        self.finish()
+        st: dict[int, AgentStatus] = {}
         for w, conn in enumerate(self.conns):
             conn.send(("status",))
             st.update(self._recv(w))
@@ -266,14 +282,15 @@ class WorkerStacks:
 
     def close(self) -> None:
         try:
-            for k, ag in self.local.items():
-                ag.close()
+            try:
+                self.finish()
+            except Exception:
+                pass
             for w, conn in enumerate(self.conns):
                 conn.send(("close",))
-                self._write(self._recv(w))
-            for k in range(1, self.n + 1):
-                if k not in self.local:
-                    self.transports[k - 1].close()
+                self._write(self._recv(w), None)
+            for tr in self.transports:
+                tr.close()
         finally:
             self._stop()
 
@@ -282,17 +299,20 @@ class WorkerStacks:
         try:
             status, payload = self.conns[w].recv()
         except EOFError:
-            raise RuntimeError(f"stack worker {w + 1} (robots {self.groups[w + 1][0]}-{self.groups[w + 1][-1]}) "
-                               f"exited") from None
+            rs = self.groups[w]
+            raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
         if status == "error":
             raise payload
         return payload
 
-    def _write(self, writes: dict[int, list[bytes]]) -> None:
+    def _write(self, writes: dict[int, list[bytes]], t_s: Optional[float]) -> None:
         for k, chunks in writes.items():
             tr = self.transports[k - 1]
             for c in chunks:
-                tr.write(c)
+                if t_s is not None and self.overlaps:
+                    tr.write_at(t_s, c)
+                else:
+                    tr.write(c)
 
     def _stop(self) -> None:
         for conn in self.conns:

@@ -15,10 +15,12 @@ WALL = ("wall_time_s", "realtime_factor")
 
 def _mission():
     """unplug_and_play (4 robots) with its release moved into the first seconds (an event told
-    to a stack in a worker)."""
+    to a stack in a worker) and a lossy, late link (the workers' writes must cross it at the
+    clock of the tick they were made in)."""
     data = load_mission(MISSION_DIR / "unplug_and_play.yaml").model_dump(mode="json", by_alias=True,
                                                                           exclude_unset=True)
     data["events"] = [{"type": "release", "t_s": 1.0, "robot": 4}]
+    data["robots"]["defaults"]["link_model"] = {"loss": 0.05, "latency_s": 0.03, "jitter_s": 0.01}
     return parse_mission(data)
 
 
@@ -27,18 +29,18 @@ def _flight(workers, duration_s=2.0):
     return {k: v for k, v in s.items() if k not in WALL}
 
 
-def test_two_groups_fly_the_in_process_flight_bit_for_bit():
+def test_one_and_two_stack_workers_fly_the_in_process_flight_bit_for_bit():
     one = _flight(1)
     assert "error" not in one and one["sim_time_s"] == pytest.approx(2.0, abs=0.03)
     assert any(e["type"] == "stack" and e["robot"] == 4 for e in one["events"])      # the workers' own events come back
-    for w in (2,):
+    for w in (2, 3):
         assert json.dumps(_flight(w), sort_keys=True) == json.dumps(one, sort_keys=True), w
 
 
 def test_groups_and_core_count():
     assert robot_groups(7, 3) == [[1, 2, 3], [4, 5], [6, 7]]
     assert robot_groups(2, 2) == [[1], [2]]
-    assert resolve_workers(5, 3) == 3                     # at most one group per robot
+    assert resolve_workers(5, 3) == 4                     # this process + at most one worker per robot
     assert resolve_workers("auto", 500) == usable_cores() >= 1
     for bad in (0, -1, "two", 1.5, True):
         with pytest.raises(ValueError, match="workers must be"):

@@ -3,6 +3,7 @@ at 6, 10, 100 and 500 robots, in one run.
 
     PYTHONPATH=. python tools/bench_scale.py [--sizes 6 10 100 500] [--sim-s 12 12 3 2]
                                              [--no-floor] [--no-breakdown] [--profile] [--json out.json]
+                                             [--workers N|auto]
 
 Full stack: `swarmlift.fly.fly(mission, out_dir=None, duration_s=...)` exactly as a campaign
 worker flies (world + autopilot bank + MAVLink endpoints and links over memory pipes + sensors +
@@ -128,7 +129,7 @@ def scale_mission(n: int):
     return parse_mission(data)
 
 
-def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool) -> dict:
+def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool, workers: int | str = 1) -> dict:
     from sim.swarm import SimulatedSwarm
     from swarmlift.fly import fly, memory_link_agent
     hooks = SimpleNamespace(swarm=SimulatedSwarm.lockstep, agent=memory_link_agent)
@@ -140,6 +141,7 @@ def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool) -> dict
 
     def make_swarm(m, seed, *, gui=False):
         sw = hooks.swarm(m, seed, gui=gui)
+        built["swarm_wall"], built["swarm_cpu"] = time.perf_counter(), time.process_time()
         return sw
 
     def make_agent(m, robot, tr):
@@ -153,10 +155,12 @@ def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool) -> dict
     if prof is not None:
         prof.enable()
     summary = fly(mission, out_dir=None, progress=False, duration_s=sim_s, make_swarm=make_swarm,
-                  make_agent=make_agent)
+                  make_agent=make_agent, workers=workers)
     if prof is not None:
         prof.disable()
     w1, c1 = time.perf_counter(), time.process_time()
+    if "wall" not in built:        # --workers: the stacks are built in the workers, inside the flight time
+        built["wall"], built["cpu"] = built["swarm_wall"], built["swarm_cpu"]
     out = {"robots": mission.robot_count, "sim_s": float(summary["sim_time_s"]),
            "startup_wall_s": built["wall"] - w0, "startup_cpu_s": built["cpu"] - c0,
            "flight_wall_s": w1 - built["wall"], "flight_cpu_s": c1 - built["cpu"],
@@ -211,7 +215,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-breakdown", action="store_true", help="no wrappers (honest totals)")
     ap.add_argument("--profile", action="store_true", help="also a cProfile breakdown by module")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--workers", default="1", help="fly(workers=...): 1, N or auto; with N > 1 the "
+                    "breakdown and the CPU figures cover this process only (the stacks run in the workers)")
     args = ap.parse_args(argv)
+    workers = args.workers if args.workers == "auto" else int(args.workers)
     if any(n < 1 for n in args.sizes):
         ap.error(f"--sizes: robot counts must be >= 1, got {args.sizes}")
     if args.sim_s is None:
@@ -238,7 +245,7 @@ def main(argv=None) -> int:
     for n, sim_s in zip(args.sizes, sims):
         load = os.getloadavg()[0]
         m = scale_mission(n)
-        r = fly_one(m, sim_s, booker, False)
+        r = fly_one(m, sim_s, booker, False, workers)
         r["load_1min"] = load
         if args.profile:
             r["profile_by_module"] = fly_one(m, min(sim_s, 1.0), None, True)["profile_by_module"]
