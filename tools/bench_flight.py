@@ -22,7 +22,7 @@ Rows:
   sensors              sim.sensors.suite.SensorSuite.sample (+ bank estimates for de-rotation)
   controller           outer loops' compute() and the reference generator's sample()
   agent (rest)         flightstack.agent.Agent.step / on_sensors minus the rows above
-  recorder             FlightRecorder.record / observe_tilt + swarmlift.fly.agent_telemetry
+  recorder             FlightRecorder.record / observe_tilt + swarmlift.fly.status_telemetry
   other                flight total minus all rows
 """
 from __future__ import annotations
@@ -115,7 +115,7 @@ def install(booker: _Booker) -> None:
     booker.wrap(agent_mod.Agent, "on_sensors", "agent (rest)")
     booker.wrap(recorder.FlightRecorder, "record", "recorder")
     booker.wrap(recorder.FlightRecorder, "observe_tilt", "recorder")
-    booker.wrap(fly_mod, "agent_telemetry", "recorder")
+    booker.wrap(fly_mod, "status_telemetry", "recorder")
 
 
 ORDER = ["world (excl. bank)", "bank", "endpoints", "link poll", "link send", "perception", "sensors",

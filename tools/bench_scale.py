@@ -151,6 +151,7 @@ def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool, workers
         return ag
 
     prof = cProfile.Profile() if profile else None
+    k0 = _children_cpu_s()
     w0, c0 = time.perf_counter(), time.process_time()
     if prof is not None:
         prof.enable()
@@ -161,9 +162,11 @@ def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool, workers
     w1, c1 = time.perf_counter(), time.process_time()
     if "wall" not in built:        # --workers: the stacks are built in the workers, inside the flight time
         built["wall"], built["cpu"] = built["swarm_wall"], built["swarm_cpu"]
+    workers_cpu = _children_cpu_s() - k0      # the stack workers (joined by now)
     out = {"robots": mission.robot_count, "sim_s": float(summary["sim_time_s"]),
            "startup_wall_s": built["wall"] - w0, "startup_cpu_s": built["cpu"] - c0,
-           "flight_wall_s": w1 - built["wall"], "flight_cpu_s": c1 - built["cpu"],
+           "flight_wall_s": w1 - built["wall"], "flight_cpu_s": c1 - built["cpu"] + workers_cpu,
+           "workers_cpu_s": workers_cpu,
            "max_tilt_deg": summary.get("max_tilt_deg"), "collisions": summary.get("collisions"),
            "error": summary.get("error")}
     out["ticks"] = int(round(out["sim_s"] * mission.controller.control_rate_hz)) + 1
@@ -175,6 +178,12 @@ def fly_one(mission, sim_s: float, booker: Booker | None, profile: bool, workers
     if prof is not None:
         out["profile_by_module"] = by_module(prof)
     return out
+
+
+def _children_cpu_s() -> float:
+    import resource
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def by_module(prof: cProfile.Profile, top: int = 15) -> list[tuple[str, float]]:
@@ -216,7 +225,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="also a cProfile breakdown by module")
     ap.add_argument("--json", default=None)
     ap.add_argument("--workers", default="1", help="fly(workers=...): 1, N or auto; with N > 1 the "
-                    "breakdown and the CPU figures cover this process only (the stacks run in the workers)")
+                    "breakdown covers this process only; the CPU figures add the workers' CPU time")
     args = ap.parse_args(argv)
     workers = args.workers if args.workers == "auto" else int(args.workers)
     if any(n < 1 for n in args.sizes):
