@@ -45,3 +45,12 @@ def test_groups_and_core_count():
     for bad in (0, -1, "two", 1.5, True):
         with pytest.raises(ValueError, match="workers must be"):
             resolve_workers(bad, 3)
+
+
+def test_cli_workers_option():
+    from swarmlift.fly_cmd import _workers
+    from swarmlift.options import OptionError
+    assert (_workers("1"), _workers("4"), _workers("auto")) == (1, 4, "auto")
+    for bad in ("0", "-2", "two", "1.5", ""):
+        with pytest.raises(OptionError, match=r"--workers .*expected an integer >= 1 or 'auto'"):
+            _workers(bad)
