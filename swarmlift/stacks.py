@@ -146,7 +146,13 @@ class _Tap:
 
 
 def _worker_main(conn, mission, robots: list[int], make_agent: Callable) -> None:
-    """A worker process: builds its robots' stacks, then serves the parent's messages until "close"."""
+    """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
+    Ctrl-C, SIGTERM and SIGHUP (sent to the whole process group) are the parent's to handle: it
+    ends the flight, still collects the stacks' statuses and closes the workers; a worker whose
+    parent is gone sees its pipe close and exits."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
     taps = {k: _Tap() for k in robots}
     agents: dict = {}
     try:
@@ -210,6 +216,7 @@ class WorkerStacks:
         self._status: dict[int, StackTelemetry | AgentStatus] = {}
         self._frames: Optional[Sequence[SensorFrame]] = None
         self._pending_t: Optional[float] = None     # a step sent and not yet collected
+        self._awaiting: list[int] = []              # ... by these workers
         ctx = mp.get_context("fork")
         try:
             for rs in self.groups:
@@ -241,24 +248,26 @@ class WorkerStacks:
             inbox = {k: self.transports[k - 1].read() for k in rs}
             fr = None if frames is None else {k: frames[k - 1] for k in rs}
             conn.send(("step", t_s, inbox, fr, want_status))
+            self._awaiting.append(w)
         self._pending_t = t_s
 
     def finish(self) -> None:
         """The tick barrier: every worker's answer; their writes go on the pipes at the clock of
         the tick they were made in. No-op when nothing is pending."""
-        t_s, self._pending_t = self._pending_t, None
-        if t_s is None:
-            return
-        err = None
-        for w in range(len(self.conns)):
+        t_s, err = self._pending_t, None
+        while self._awaiting:                   # a Ctrl-C here leaves the rest for the next call
+            w = self._awaiting[0]
             try:
                 writes, tel = self._recv(w)
-            except BaseException as e:          # keep draining the others first
+            except Exception as e:              # keep draining the others first
+                self._awaiting.pop(0)
                 err = err or e
                 continue
+            self._awaiting.pop(0)
             self._write(writes, t_s)
             if tel is not None:
                 self._status.update(tel)
+        self._pending_t = None
         if err is not None:
             raise err
 

@@ -37,6 +37,26 @@ def test_one_and_two_stack_workers_fly_the_in_process_flight_bit_for_bit():
         assert json.dumps(_flight(w), sort_keys=True) == json.dumps(one, sort_keys=True), w
 
 
+def test_ctrl_c_during_the_physics_still_collects_the_workers_ticks():
+    """Interrupted while the workers step (their writes not yet on the pipes): the same report."""
+    from sim.swarm import SimulatedSwarm
+
+    def interrupting(m, seed, *, gui=False):
+        sw = SimulatedSwarm.lockstep(m, seed, gui=gui)
+        physics = sw.end_tick
+
+        def end_tick():
+            if sw.t_s >= 1.0:
+                raise KeyboardInterrupt
+            physics()
+        sw.end_tick = end_tick
+        return sw
+    runs = [{k: v for k, v in fly(_mission(), duration_s=3.0, workers=w, make_swarm=interrupting).items()
+             if k not in WALL} for w in (1, 2)]
+    assert runs[0]["interrupted"] is True and runs[0]["sim_time_s"] == pytest.approx(1.0, abs=0.03)
+    assert json.dumps(runs[1], sort_keys=True) == json.dumps(runs[0], sort_keys=True)
+
+
 def test_groups_and_core_count():
     assert robot_groups(7, 3) == [[1, 2, 3], [4, 5], [6, 7]]
     assert robot_groups(2, 2) == [[1], [2]]
