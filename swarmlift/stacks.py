@@ -1,0 +1,337 @@
+"""The flight stacks of one lockstep flight, in this process or in worker processes.
+
+`LocalStacks` is the in-process path (`fly(..., workers=1)`): every stack on its own end of the
+swarm's byte pipe, stepped in robot order. `WorkerStacks` (`workers=N > 1`): N - 1 forked worker
+processes, each running a contiguous group of robots' stacks on `_Tap` transports; this process
+keeps the world and the vehicle side. Per tick, `start(t)` reads every robot's pipe (what its
+stack would read itself at this tick's clock) and sends the bytes and the robot's SensorFrame
+to its worker; the workers step while this process runs the physics; `finish()` (the tick
+barrier) waits for every worker and writes each stack's writes into its pipe, chunk by chunk in
+the order the stack wrote them, stamped with the clock of the tick they were made in
+(`ModelledLink.write_at`). The autopilots read those bytes only at the next tick's endpoint
+update, so every pipe carries the same bytes at the same clock and every stack gets the same
+inputs as in-process: a flight is bit-identical for any N (tests/test_workers.py). Ticks the
+recorder samples (it reads the stacks' status) and events (`tell`, answered by the owning worker)
+are collected before the physics. Pipes that cannot take a clock (test stand-ins) are collected
+before the physics every tick. One difference: a stack that crashes is reported after that
+tick's physics (its error's time one tick later than in-process).
+
+Workers are forked (Linux): the mission and the agent factory are inherited, not pickled.
+`usable_cores()` counts the cores this process may run on (os.sched_getaffinity), not assumed.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from flightstack.phases import AgentStatus, Phase
+from protocol.link_model import ModelledLink
+from protocol.messages import SensorFrame
+from protocol.transport import ByteTransport
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity; os.cpu_count() where that is unknown)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_workers(workers: int | str, n_robots: int) -> int:
+    """Processes of one flight: an int >= 1, or "auto" (one per usable core); 1 = everything in
+    this process, N > 1 = this one (world and vehicle side) + N - 1 stack workers, at most one per robot."""
+    if workers == "auto":
+        w = usable_cores()
+    elif isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1:
+        w = int(workers)
+    else:
+        raise ValueError(f"workers must be an integer >= 1 or 'auto', got {workers!r}")
+    return max(1, min(w, n_robots + 1))
+
+
+def robot_groups(n_robots: int, groups: int) -> list[list[int]]:
+    """Robots 1..n in `groups` contiguous blocks of near-equal size (the first ones one larger)."""
+    base, extra = divmod(n_robots, groups)
+    out, k = [], 1
+    for g in range(groups):
+        size = base + (1 if g < extra else 0)
+        out.append(list(range(k, k + size)))
+        k += size
+    return out
+
+
+@dataclass(frozen=True)
+class StackTelemetry:
+    """What the recorder reads of one stack's status (agent_telemetry's fields)."""
+    position_ref_m: Optional[np.ndarray]
+    virtual_node_m: Optional[np.ndarray]
+    payload_ref_m: Optional[np.ndarray]
+    phase: Phase
+    neighbours_seen: int
+
+    @classmethod
+    def of(cls, st: AgentStatus) -> "StackTelemetry":
+        return cls(st.position_ref_m, st.virtual_node_m, st.payload_ref_m, st.phase, st.neighbours_seen)
+
+
+class LocalStacks:
+    """Every stack in this process, stepped in robot order (today's path)."""
+
+    def __init__(self, stacks: list):
+        self.stacks = stacks          # the caller's list (it may still be filling it)
+
+    def sense(self, frames: Optional[Sequence[SensorFrame]]) -> None:
+        if frames is not None:
+            for ag, frame in zip(self.stacks, frames):
+                ag.on_sensors(frame)
+
+    overlaps = False
+
+    def step(self, t_s: float, want_status: bool = False) -> None:
+        for ag in self.stacks:
+            ag.step(t_s)
+
+    start = step
+
+    def finish(self) -> None:
+        pass
+
+    def on_event(self, robot: int, event) -> bool:
+        return bool(self.stacks[robot - 1].on_event(event))
+
+    def telemetry(self) -> list:
+        """Per robot an object with agent_telemetry's status fields (valid after a step)."""
+        return [ag.status for ag in self.stacks]
+
+    def statuses(self) -> list[AgentStatus]:
+        return [ag.status for ag in self.stacks]
+
+    def close(self) -> None:
+        for ag in self.stacks:
+            ag.close()
+
+
+class _Tap:
+    """A worker's end of one robot's pipe: reads what the parent handed over this tick, keeps
+    every write (one chunk per write call) for the parent to put on the real pipe."""
+
+    def __init__(self):
+        self.inbox = b""
+        self.out: list[bytes] = []
+        self.closed = False
+
+    def read(self, max_bytes: Optional[int] = None) -> bytes:
+        if max_bytes is None or max_bytes >= len(self.inbox):
+            data, self.inbox = self.inbox, b""
+        else:
+            data, self.inbox = self.inbox[:max_bytes], self.inbox[max_bytes:]
+        return data
+
+    def write(self, data: bytes) -> None:
+        if not self.closed and data:
+            self.out.append(bytes(data))
+
+    def take(self) -> list[bytes]:
+        out, self.out = self.out, []
+        return out
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _worker_main(conn, mission, robots: list[int], make_agent: Callable) -> None:
+    """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
+    Ctrl-C, SIGTERM and SIGHUP (sent to the whole process group) are the parent's to handle: it
+    ends the flight, still collects the stacks' statuses and closes the workers; a worker whose
+    parent is gone sees its pipe close and exits."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    taps = {k: _Tap() for k in robots}
+    agents: dict = {}
+    try:
+        for k in robots:
+            agents[k] = make_agent(mission, k, taps[k])
+        conn.send(("ok", {k: taps[k].take() for k in robots}))
+    except BaseException as err:
+        conn.send(("error", _portable(err)))
+        return
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        kind = msg[0]
+        try:
+            if kind == "step":
+                _, t_s, inbox, frames, want_status = msg
+                for k in robots:
+                    taps[k].inbox += inbox[k]
+                    if frames is not None:
+                        agents[k].on_sensors(frames[k])
+                    agents[k].step(t_s)
+                tel = {k: StackTelemetry.of(agents[k].status) for k in robots} if want_status else None
+                conn.send(("ok", ({k: taps[k].take() for k in robots}, tel)))
+            elif kind == "event":
+                conn.send(("ok", bool(agents[msg[1]].on_event(msg[2]))))
+            elif kind == "status":
+                conn.send(("ok", {k: agents[k].status for k in robots}))
+            elif kind == "close":
+                for k in robots:
+                    agents[k].close()
+                conn.send(("ok", {k: taps[k].take() for k in robots}))
+                return
+        except BaseException as err:
+            conn.send(("error", _portable(err)))
+
+
+def _portable(err: BaseException) -> BaseException:
+    """The exception itself when it pickles (the parent reports it as in-process), else a
+    RuntimeError with its text."""
+    import pickle
+    try:
+        pickle.dumps(err)
+        return err
+    except Exception:
+        return RuntimeError(f"{type(err).__name__}: {err}\n{traceback.format_exc()}")
+
+
+class WorkerStacks:
+    """Every stack in forked worker processes, one contiguous group of robots each (module docstring)."""
+
+    def __init__(self, mission, make_agent: Callable, transports: Sequence[ByteTransport], processes: int):
+        self.n = len(transports)
+        self.transports = list(transports)
+        self.groups = robot_groups(self.n, processes)
+        self.owner = {k: g for g, rs in enumerate(self.groups) for k in rs}
+        # handing the writes over after the physics needs a pipe that takes the tick's clock
+        self.overlaps = all(isinstance(tr, ModelledLink) for tr in self.transports)
+        self.procs, self.conns = [], []
+        self._status: dict[int, StackTelemetry | AgentStatus] = {}
+        self._frames: Optional[Sequence[SensorFrame]] = None
+        self._pending_t: Optional[float] = None     # a step sent and not yet collected
+        self._awaiting: list[int] = []              # ... by these workers
+        ctx = mp.get_context("fork")
+        try:
+            for rs in self.groups:
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent), daemon=True)
+                p.start()
+                child.close()
+                self.procs.append(p)
+                self.conns.append(parent)
+            for w in range(len(self.conns)):
+                self._write(self._recv(w), None)
+        except BaseException:
+            self._stop()
+            raise
+
+    # -- the tick ------------------------------------------------------------------------
+    def sense(self, frames: Optional[Sequence[SensorFrame]]) -> None:
+        self._frames = frames
+
+    def step(self, t_s: float, want_status: bool = False) -> None:
+        self.start(t_s, want_status)
+        self.finish()
+
+    def start(self, t_s: float, want_status: bool = False) -> None:
+        """Hand every worker its robots' bytes (read now, at this tick's clock) and frames."""
+        frames, self._frames = self._frames, None
+        for w, conn in enumerate(self.conns):
+            rs = self.groups[w]
+            inbox = {k: self.transports[k - 1].read() for k in rs}
+            fr = None if frames is None else {k: frames[k - 1] for k in rs}
+            conn.send(("step", t_s, inbox, fr, want_status))
+            self._awaiting.append(w)
+        self._pending_t = t_s
+
+    def finish(self) -> None:
+        """The tick barrier: every worker's answer; their writes go on the pipes at the clock of
+        the tick they were made in. No-op when nothing is pending."""
+        t_s, err = self._pending_t, None
+        while self._awaiting:                   # a Ctrl-C here leaves the rest for the next call
+            w = self._awaiting[0]
+            try:
+                writes, tel = self._recv(w)
+            except Exception as e:              # keep draining the others first
+                self._awaiting.pop(0)
+                err = err or e
+                continue
+            self._awaiting.pop(0)
+            self._write(writes, t_s)
+            if tel is not None:
+                self._status.update(tel)
+        self._pending_t = None
+        if err is not None:
+            raise err
+
+    def on_event(self, robot: int, event) -> bool:
+        self.finish()
+        w = self.owner[robot]
+        self.conns[w].send(("event", robot, event))
+        return bool(self._recv(w))
+
+    def telemetry(self) -> list:
+        """Per robot its status fields as of the last step with want_status."""
+        return [self._status.get(k) or _EMPTY for k in range(1, self.n + 1)]
+
+    def statuses(self) -> list[AgentStatus]:
+        self.finish()
+        st: dict[int, AgentStatus] = {}
+        for w, conn in enumerate(self.conns):
+            conn.send(("status",))
+            st.update(self._recv(w))
+        return [st[k] for k in range(1, self.n + 1)]
+
+    def close(self) -> None:
+        try:
+            try:
+                self.finish()
+            except Exception:
+                pass
+            for w, conn in enumerate(self.conns):
+                conn.send(("close",))
+                self._write(self._recv(w), None)
+            for tr in self.transports:
+                tr.close()
+        finally:
+            self._stop()
+
+    # -- helpers -------------------------------------------------------------------------
+    def _recv(self, w: int):
+        try:
+            status, payload = self.conns[w].recv()
+        except EOFError:
+            rs = self.groups[w]
+            raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
+        if status == "error":
+            raise payload
+        return payload
+
+    def _write(self, writes: dict[int, list[bytes]], t_s: Optional[float]) -> None:
+        for k, chunks in writes.items():
+            tr = self.transports[k - 1]
+            for c in chunks:
+                if t_s is not None and self.overlaps:
+                    tr.write_at(t_s, c)
+                else:
+                    tr.write(c)
+
+    def _stop(self) -> None:
+        for conn in self.conns:
+            conn.close()
+        for p in self.procs:
+            p.join(timeout=5.0)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        self.conns, self.procs = [], []
+
+
+_EMPTY = StackTelemetry(None, None, None, Phase.INIT, 0)
