@@ -35,7 +35,7 @@ from flightstack.control import make_controller, make_reference
 from flightstack.latency import DelayPredictor
 from flightstack.control.types import Observation, ReferenceSample
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
-from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint
+from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, SlotTakeoff
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
 from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
@@ -49,6 +49,7 @@ RETRY_S = 1.0                  # re-send a rejected / unanswered command
 STREAM_BEFORE_OFFBOARD_S = 0.5  # PX4 wants a running setpoint stream before OFFBOARD
 OFFBOARD_RETRY_S = 2.0
 TAKEOFF_TOL_M = 0.3
+AIRBORNE_CLIMB_M = 0.25        # SlotTakeoff's fast climb goes at least twice this high
 TAKEOFF_TIMEOUT_S = 25.0
 REARM_AFTER_S = 2.0            # disarmed this long into TAKEOFF: arm again
 GRIPPER_WAIT_S = 1.0           # RELEASE: go on after this long without the gripper's ack
@@ -90,6 +91,8 @@ class Agent:
         self._fall = FallReaction(self.plan.fall_release_speed_m_s)
         self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
         self._clear: Optional[FlyClear] = None
+        self._slot: Optional[SlotTakeoff] = None          # controller.takeoff.hold_position: this take-off
+        self._slot_stage = "climb"
         self._phase_t = 0.0
         self._cmd: Optional[PendingCommand] = None
         self._cmd_t = -1e9
@@ -222,11 +225,61 @@ class Agent:
     def _arming(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
         if tel.armed:
             self._yaw = _yaw_enu(tel.quaternion_wxyz)
+            self._slot = self._slot_takeoff(tel) if self.plan.mission.controller.takeoff.hold_position else None
             self._set_phase(Phase.TAKEOFF, now_s)
         else:
             self._command(now_s, lambda t: self.link.command_arm(t, True))
 
+    def _slot_takeoff(self, tel: LinkTelemetry) -> SlotTakeoff:
+        """The OFFBOARD take-off over where the robot was armed (its own estimate). With a
+        pretension: climb fast to where the shortest cable of the search range would be taut,
+        search up to where the longest would be (the plan's nominal cable and design radius)."""
+        c, p = self.plan.mission.controller, self.plan
+        tk = c.takeoff
+        if tk.pretension_fraction is None or not p.attached_at_start:
+            return SlotTakeoff(tk, tel.position_m, p.takeoff_alt_m, p.takeoff_alt_m, None, c.transport_start_s,
+                               1.0 / p.control_rate_hz)
+        d, r = p.design, p.design_radius_m
+        base = p.takeoff_alt_m + c.takeoff_slack_m - p.slot_offset_m[2] + d.half_height_m + d.hook_below_m
+
+        def taut_alt(share: float) -> float:
+            return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
+        lo, hi = tk.pretension_cable_range
+        climb = max(taut_alt(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
+        return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction *
+                           p.nominal_tension_at(c.transport_start_s), c.transport_start_s, 1.0 / p.control_rate_hz)
+
+    def _slot_setpoint(self, t_m: float, tel: LinkTelemetry) -> Setpoint:
+        obs, ref = self._obs, self._ref_now
+        force = obs.cable_force_n if obs is not None else None
+        tension = float(np.linalg.norm(force)) if force is not None else float("nan")
+        ref_z = float(ref.payload_ref_m[2]) if (ref is not None and t_m == t_m) else float("nan")
+        return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD")
+
+    def _takeoff_hold(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
+        """TAKEOFF with hold_position: stream the `SlotTakeoff` setpoint, engage OFFBOARD on the
+        ground, hand over to the outer loop when it is done."""
+        if self._left_offboard(now_s):
+            return
+        self._send(now_s, self._slot_setpoint(t_m, tel))
+        if tel.mode == "OFFBOARD":
+            self._seen_offboard = True
+            if self._slot.stage != self._slot_stage:
+                self._note(f"take-off {self._slot_stage} -> {self._slot.stage} at z {float(tel.position_m[2]):.2f} m")
+                self._slot_stage = self._slot.stage
+            if self._slot.done:
+                self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
+                self._reset_law()
+                self._set_phase(Phase.TRANSPORT, now_s)
+        elif not tel.armed and now_s - self._phase_t > REARM_AFTER_S:
+            self._set_phase(Phase.ARMING, now_s)
+        elif now_s - self._phase_t >= STREAM_BEFORE_OFFBOARD_S:
+            self._command(now_s, self.link.command_offboard, OFFBOARD_RETRY_S)
+
     def _takeoff(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
+        if self._slot is not None:
+            self._takeoff_hold(now_s, t_m, tel, hb_ok)
+            return
         alt = self.plan.takeoff_alt_m
         self._command(now_s, lambda t: self.link.command_takeoff(t, alt))
         up = abs(float(tel.position_m[2]) - alt) < TAKEOFF_TOL_M
@@ -314,6 +367,8 @@ class Agent:
             return
         if self._resume_phase in (Phase.TRANSPORT, Phase.OFFBOARD_START):
             self._fly_law(now_s)
+        elif self._resume_phase == Phase.TAKEOFF and self._slot is not None:
+            self._send(now_s, self._slot_setpoint(t_m, tel))
         elif self._clear is not None:
             self._send(now_s, self._clear.hold())
         if now_s - self._phase_t >= STREAM_BEFORE_OFFBOARD_S:
@@ -346,7 +401,8 @@ class Agent:
         return self._cmd
 
     def _send(self, now_s: float, sp: Setpoint) -> None:
-        self.link.send_setpoint(now_s, position_m=sp.position_m, velocity_m_s=sp.velocity_m_s, yaw_rad=self._yaw)
+        self.link.send_setpoint(now_s, position_m=sp.position_m, velocity_m_s=sp.velocity_m_s,
+                                acceleration_m_s2=sp.acceleration_m_s2, yaw_rad=self._yaw)
 
     def _payload_estimate_m(self) -> np.ndarray:
         """The perceived payload centre, or the reference's when perception has none."""

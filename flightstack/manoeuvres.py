@@ -7,6 +7,9 @@
   enough that its cable reaches with 10 % to spare.
 - `FallReaction`: its own vehicle sinking faster than a healthy formation ever does, for a
   while, while hooked on (motors or autopilot failed): time to open the gripper.
+- `SlotTakeoff` (`controller.takeoff.hold_position`): an OFFBOARD take-off over the armed point
+  with the stack's own wind integral, then (pretension_fraction) a slow rise until the own load
+  cell feels the cable, a hold, and a lift on the shared reference before the outer loop.
 """
 from __future__ import annotations
 
@@ -26,13 +29,20 @@ CLEAR_ARRIVED_M = 0.5          # the ramp is done and the robot is this close to
 JOIN_REACH = 0.9               # a joining robot comes within this share of its cable length
 JOIN_MAX_RADIUS = 0.7          # ... at most this share of its cable length out from the payload
 FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_speed_m_s -> release
+TAKEOFF_LEAD_M = 0.3           # the climb setpoint runs at most this far above the robot (> PX4's 0.2 m trigger)
+TAKEOFF_ARRIVED_M = 0.15       # climb done: within this of the take-off altitude
+AIRBORNE_M = 0.15              # the wind integral runs once this far above the armed altitude
+XY_FF_MAX_M_S2 = 3.0           # cap of the wind feed-forward (Beaufort 4 on 2.6 kg needs ~2)
+TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a stiff cable: stop at once)
 
 
 @dataclass(frozen=True)
 class Setpoint:
-    """A position setpoint (ENU) with an optional velocity feed-forward."""
+    """A position setpoint (ENU) with optional velocity and acceleration feed-forwards (NaN
+    components: not set)."""
     position_m: np.ndarray
     velocity_m_s: Optional[np.ndarray] = None
+    acceleration_m_s2: Optional[np.ndarray] = None
 
 
 def _outward(here_m: np.ndarray, centre_m: np.ndarray, bearing_rad: float) -> np.ndarray:
@@ -122,3 +132,88 @@ class FallReaction:
             return now_s - self._since_s >= self.detect_s
         self._since_s = None
         return False
+
+
+class SlotTakeoff:
+    """OFFBOARD take-off that keeps the robot over `armed_m` (x, y where it was armed) and takes
+    the cable up without a snatch. Stages: "climb" at climb_speed_m_s to `climb_alt_m` (the
+    setpoint leads the robot by at most TAKEOFF_LEAD_M); with a pretension force, "pretension":
+    rising at pretension_speed_m_s (at most to `search_top_m`) until the low-passed own
+    load-cell tension reaches `pretension_n` (felt during the climb too: the climb stops);
+    "hold" until mission time `lift_t_s`; "lift": the altitude follows the payload reference's
+    rise (a robot still searching keeps rising on top); "done" once that rise reaches
+    handover_rise_m (without pretension: once the climb is done). Horizontally the position
+    setpoint stays at the armed point and an acceleration feed-forward (xy_p_1_s2 e + xy_i_1_s3
+    integral of e, e the own horizontal error, while airborne) leaves no offset in a steady
+    wind (PX4's velocity integrator is slow and reset before the take-off ramp)."""
+
+    STAGES = ("climb", "pretension", "hold", "lift", "done")
+
+    def __init__(self, cfg, armed_m, climb_alt_m: float, search_top_m: float, pretension_n: Optional[float],
+                 lift_t_s: float, dt_s: float):
+        self.cfg = cfg
+        self.armed_m = np.array(armed_m, dtype=float)
+        self.climb_alt_m = float(climb_alt_m)
+        self.search_top_m = max(float(search_top_m), self.climb_alt_m)
+        self.pretension_n = pretension_n
+        self.lift_t_s = float(lift_t_s)
+        self.dt_s = float(dt_s)
+        self.stage = "climb"
+        self.z_sp_m = float(self.armed_m[2])
+        self.felt = False
+        self._int_xy = np.zeros(2)
+        self._tension_f = 0.0
+        self._lift_ref0: Optional[float] = None      # payload reference altitude at the lift
+
+    @property
+    def done(self) -> bool:
+        return self.stage == "done"
+
+    def _feel(self, tension_n: float) -> bool:
+        t = float(tension_n) if math.isfinite(tension_n) else 0.0
+        self._tension_f += (t - self._tension_f) * min(1.0, self.dt_s / TENSION_TAU_S)
+        self.felt = self.felt or (self.pretension_n is not None and self._tension_f >= self.pretension_n)
+        return self.felt
+
+    def setpoint(self, t_m: float, here_m, tension_n: float, payload_ref_z_m: float, engaged: bool) -> Setpoint:
+        """This tick's setpoint. engaged: the autopilot is in OFFBOARD (before that the altitude
+        setpoint stays at the armed altitude, so the stream does not ask for a take-off)."""
+        here = np.asarray(here_m, dtype=float)
+        c, dt = self.cfg, self.dt_s
+        vz = 0.0
+        felt = self._feel(tension_n)
+        if engaged and self.stage == "climb":
+            if felt:
+                self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here[2]))
+            else:
+                vz = c.climb_speed_m_s
+                self.z_sp_m = min(self.z_sp_m + vz * dt, self.climb_alt_m, float(here[2]) + TAKEOFF_LEAD_M)
+                if abs(float(here[2]) - self.climb_alt_m) < TAKEOFF_ARRIVED_M:
+                    self.stage, vz = ("done" if self.pretension_n is None else "pretension"), 0.0
+                    self.z_sp_m = self.climb_alt_m
+        elif self.stage == "pretension" and felt:
+            self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here[2]))
+        if self.stage in ("pretension", "hold") and math.isfinite(t_m) and t_m >= self.lift_t_s \
+                and math.isfinite(payload_ref_z_m):
+            self.stage, self._lift_ref0 = "lift", float(payload_ref_z_m)
+        rise = 0.0
+        if self.stage == "lift" and math.isfinite(payload_ref_z_m):
+            rise = max(float(payload_ref_z_m) - self._lift_ref0, 0.0)
+        if self.stage in ("pretension", "lift") and not felt:   # still looking for the cable
+            vz = c.pretension_speed_m_s
+            self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
+        if self.stage == "lift" and rise >= c.handover_rise_m:
+            self.stage = "done"
+        if float(here[2]) > self.armed_m[2] + AIRBORNE_M:
+            self._int_xy += (self.armed_m[:2] - here[:2]) * dt
+        ff_i = c.xy_i_1_s3 * self._int_xy
+        norm = float(np.linalg.norm(ff_i))
+        if norm > XY_FF_MAX_M_S2:
+            ff_i *= XY_FF_MAX_M_S2 / norm
+            self._int_xy *= XY_FF_MAX_M_S2 / norm                # anti-windup at the cap
+        ff = ff_i + c.xy_p_1_s2 * (self.armed_m[:2] - here[:2])
+        norm = float(np.linalg.norm(ff))
+        if norm > XY_FF_MAX_M_S2:
+            ff *= XY_FF_MAX_M_S2 / norm
+        return Setpoint(np.array([self.armed_m[0], self.armed_m[1], self.z_sp_m + rise]),
+                        np.array([0.0, 0.0, vz]), np.array([ff[0], ff[1], np.nan]))

@@ -233,6 +233,46 @@ class Robots(_Strict):
         return self
 
 
+class TakeoffControl(_Strict):
+    """`controller.takeoff`: how each robot leaves the ground and takes the payload (docs/CONTROL.md,
+    "Take-off and lift-off"). Off (the defaults): AUTO.TAKEOFF to just below the taut-cable
+    altitude, then the outer loop. Each robot uses only its own estimate and load cell."""
+    hold_position: StrictBool = Field(
+        False, description="take off in OFFBOARD over the point the robot was armed at (position setpoints and "
+        "the stack's own horizontal wind integral) instead of AUTO.TAKEOFF")
+    climb_speed_m_s: float = Field(1.0, gt=0, le=5, description="hold_position: climb rate to the take-off altitude")
+    xy_p_1_s2: float = Field(
+        1.0, ge=0, le=3, description="hold_position: acceleration feed-forward per metre of horizontal error from "
+        "the armed point, on top of the autopilot's own position loop")
+    xy_i_1_s3: float = Field(
+        1.0, ge=0, le=3, description="hold_position: ... and per metre-second of it (the wind; PX4's integrator is "
+        "slow)")
+    pretension_fraction: Optional[float] = Field(
+        None, gt=0, le=1, description="hold_position: climb fast only to where the shortest cable of "
+        "pretension_cable_range would be taut, then rise at pretension_speed_m_s until the robot's own load cell "
+        "reads this share of its planned tension (at most to where the longest would be), hold, and from "
+        "transport_start_s lift with the payload reference (GNSS clock) until it has risen handover_rise_m; then "
+        "the outer loop (None: off)")
+    pretension_cable_range: tuple[float, float] = Field(
+        (0.6, 1.4), description="shortest and longest cable, as shares of the nominal length, the search covers")
+    pretension_speed_m_s: float = Field(0.25, gt=0, le=1, description="rise rate while looking for the pretension")
+    handover_rise_m: float = Field(0.5, ge=0, le=5, description="payload reference rise at which the outer loop takes over")
+
+    @model_validator(mode="after")
+    def _range_ordered(self):
+        lo, hi = self.pretension_cable_range
+        if not 0 < lo <= 1 <= hi <= 3:
+            raise ValueError(f"controller.takeoff.pretension_cable_range: need 0 < shortest <= 1 <= longest <= 3, "
+                             f"got {list(self.pretension_cable_range)}")
+        return self
+
+    @model_validator(mode="after")
+    def _pretension_needs_hold(self):
+        if self.pretension_fraction is not None and not self.hold_position:
+            raise ValueError("controller.takeoff.pretension_fraction needs hold_position: true")
+        return self
+
+
 class Controller(_Strict):
     type: Literal["dissipative", "dissipative_paper", "formation", "payload_leader"] = "dissipative"
     node_height_m: float = Field(
@@ -261,6 +301,7 @@ class Controller(_Strict):
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
         "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
+    takeoff: TakeoffControl = TakeoffControl()
 
     @model_validator(mode="after")
     def _paper_has_no_additions(self):

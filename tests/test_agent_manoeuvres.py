@@ -67,3 +67,70 @@ def test_fall_reaction_needs_a_sustained_fast_descent_while_hooked():
     f = FallReaction(3.0)
     assert not f.triggered(0.0, -5.0, True) and not f.triggered(0.1, float("nan"), True)
     assert not f.triggered(0.25, -5.0, True)               # the NaN restarted the clock
+
+
+def _takeoff_cfg(**kw):
+    from mission.schema import TakeoffControl
+    return TakeoffControl(hold_position=True, **kw)
+
+
+def test_slot_takeoff_climbs_over_the_armed_point_and_hands_over():
+    from flightstack.manoeuvres import SlotTakeoff
+    tk = SlotTakeoff(_takeoff_cfg(), [1.0, 2.0, 0.05], 1.3, 1.3, None, 9.0, 0.02)
+    sp = tk.setpoint(0.0, [1.0, 2.0, 0.05], 0.0, 0.1, engaged=False)      # not yet OFFBOARD: no take-off asked
+    assert sp.position_m[2] == pytest.approx(0.05) and sp.velocity_m_s[2] == 0.0
+    z = 0.05
+    for k in range(200):                           # the robot closes 10 % of its error per tick
+        sp = tk.setpoint(0.02 * k, [1.0, 2.0, z], 0.0, 0.1, engaged=True)
+        assert sp.position_m[2] <= z + 0.3 + 1e-9 and sp.position_m[2] <= 1.3 + 1e-12
+        np.testing.assert_array_equal(sp.position_m[:2], [1.0, 2.0])
+        if tk.done:
+            break
+        z += 0.1 * (sp.position_m[2] - z)
+    assert tk.done and abs(z - 1.3) < 0.15 and 40 < k < 120
+
+
+def test_slot_takeoff_wind_integral_pushes_back_and_is_capped():
+    from flightstack.manoeuvres import SlotTakeoff
+    tk = SlotTakeoff(_takeoff_cfg(xy_p_1_s2=1.0, xy_i_1_s3=0.8), [0.0, 0.0, 0.05], 1.3, 1.3, None, 9.0, 0.02)
+    for k in range(50):                            # 1 s held 0.5 m east of the armed point, airborne
+        sp = tk.setpoint(0.02 * k, [0.5, 0.0, 1.0], 0.0, 0.1, engaged=True)
+    assert sp.acceleration_m_s2[0] == pytest.approx(-1.0 * 0.5 - 0.8 * 0.5 * 1.0, rel=1e-9)
+    assert sp.acceleration_m_s2[1] == 0.0 and math.isnan(sp.acceleration_m_s2[2])
+    for k in range(50, 1000):
+        sp = tk.setpoint(0.02 * k, [0.5, 0.0, 1.0], 0.0, 0.1, engaged=True)
+    assert np.linalg.norm(sp.acceleration_m_s2[:2]) == pytest.approx(3.0)
+    on_ground = SlotTakeoff(_takeoff_cfg(xy_p_1_s2=0.0), [0.0, 0.0, 0.05], 1.3, 1.3, None, 9.0, 0.02)
+    for k in range(50):                            # on the ground: no wind-up
+        sp = on_ground.setpoint(0.02 * k, [0.5, 0.0, 0.1], 0.0, 0.1, engaged=False)
+    np.testing.assert_array_equal(sp.acceleration_m_s2[:2], [0.0, 0.0])
+
+
+def test_slot_takeoff_pretension_holds_then_lifts_with_the_reference():
+    from flightstack.manoeuvres import SlotTakeoff
+    cfg = _takeoff_cfg(pretension_fraction=0.3, pretension_speed_m_s=0.1, handover_rise_m=0.3)
+    tk = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02)
+    z, t = 1.3, 5.0
+    while tk.stage in ("climb", "pretension") and t < 9.0:      # at the take-off altitude: slack cable
+        before = tk.stage
+        sp = tk.setpoint(t, [0.0, 0.0, z], 0.0 if z < 1.5 else 5.0, 0.1, engaged=True)
+        if before == tk.stage == "pretension":
+            assert sp.velocity_m_s[2] == pytest.approx(0.1)
+        z, t = sp.position_m[2], t + 0.02
+    assert tk.stage == "hold" and 1.5 <= z < 1.52           # taut at 1.5 m: stopped within 2 ticks
+    z_hold = tk.z_sp_m
+    assert tk.setpoint(8.9, [0.0, 0.0, z], 5.0, 0.1, engaged=True).position_m[2] == z_hold
+    sp = tk.setpoint(9.0, [0.0, 0.0, z], 5.0, 0.1, engaged=True)        # the lift starts on the clock
+    assert tk.stage == "lift" and sp.position_m[2] == z_hold
+    sp = tk.setpoint(9.5, [0.0, 0.0, z], 5.0, 0.3, engaged=True)        # reference up 0.2 m
+    assert sp.position_m[2] == pytest.approx(z_hold + 0.2) and not tk.done
+    tk.setpoint(10.0, [0.0, 0.0, z], 5.0, 0.41, engaged=True)
+    assert tk.done
+    slack = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 1.6, 3.0, 9.0, 0.02)
+    slack.stage, slack.z_sp_m = "pretension", 1.3
+    for k in range(200):                           # never taut: the search stops at its top ...
+        sp = slack.setpoint(5.0 + 0.02 * k, [0.0, 0.0, 1.5], 0.0, 0.1, engaged=True)
+    assert slack.stage == "pretension" and sp.position_m[2] == pytest.approx(1.6)
+    sp = slack.setpoint(9.0, [0.0, 0.0, 1.5], 0.0, 0.1, engaged=True)
+    sp = slack.setpoint(9.5, [0.0, 0.0, 1.5], 0.0, 0.3, engaged=True)
+    assert slack.stage == "lift" and sp.position_m[2] == pytest.approx(1.6 + 0.2)   # ... and lifts from there
