@@ -39,6 +39,7 @@ from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, Slo
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
 from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
+from protocol.constants import STANDARD_GRAVITY_M_S2
 from protocol.messages import SensorFrame
 
 if TYPE_CHECKING:      # the perception package is imported when the default one is built
@@ -254,7 +255,12 @@ class Agent:
         force = obs.cable_force_n if obs is not None else None
         tension = float(np.linalg.norm(force)) if force is not None else float("nan")
         ref_z = float(ref.payload_ref_m[2]) if (ref is not None and t_m == t_m) else float("nan")
-        return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD")
+        ff = None
+        if force is not None and np.all(np.isfinite(force)):    # the cable's pull on this robot, cancelled
+            m = self.plan.mission.controller.vehicle_mass_kg
+            ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / STANDARD_GRAVITY_M_S2)
+        return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD",
+                                   cable_ff_m_s2=ff)
 
     def _takeoff_hold(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
         """TAKEOFF with hold_position: stream the `SlotTakeoff` setpoint, engage OFFBOARD on the

@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 
 from flightstack.plan import RobotPlan
+from mission.schema import TakeoffControl
 
 CLEAR_SPEED_M_S = 1.5
 CLEAR_MARGIN_M = 3.0           # beyond the perception range when leaving mid-flight
@@ -34,6 +35,8 @@ TAKEOFF_ARRIVED_M = 0.15       # climb done: within this of the take-off altitud
 AIRBORNE_M = 0.15              # the wind integral runs once this far above the armed altitude
 XY_FF_MAX_M_S2 = 3.0           # cap of the wind feed-forward (Beaufort 4 on 2.6 kg needs ~2)
 TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a stiff cable: stop at once)
+CREEP_M_S = 0.05               # a held robot whose cable went slack again creeps up at this rate ...
+SLACK_SHARE = 0.3              # ... below this share of the pretension
 
 
 @dataclass(frozen=True)
@@ -149,7 +152,7 @@ class SlotTakeoff:
 
     STAGES = ("climb", "pretension", "hold", "lift", "done")
 
-    def __init__(self, cfg, armed_m, climb_alt_m: float, search_top_m: float, pretension_n: Optional[float],
+    def __init__(self, cfg: TakeoffControl, armed_m, climb_alt_m: float, search_top_m: float, pretension_n: Optional[float],
                  lift_t_s: float, dt_s: float):
         self.cfg = cfg
         self.armed_m = np.array(armed_m, dtype=float)
@@ -175,9 +178,11 @@ class SlotTakeoff:
         self.felt = self.felt or (self.pretension_n is not None and self._tension_f >= self.pretension_n)
         return self.felt
 
-    def setpoint(self, t_m: float, here_m, tension_n: float, payload_ref_z_m: float, engaged: bool) -> Setpoint:
+    def setpoint(self, t_m: float, here_m, tension_n: float, payload_ref_z_m: float, engaged: bool,
+                 cable_ff_m_s2=None) -> Setpoint:
         """This tick's setpoint. engaged: the autopilot is in OFFBOARD (before that the altitude
-        setpoint stays at the armed altitude, so the stream does not ask for a take-off)."""
+        setpoint stays at the armed altitude, so the stream does not ask for a take-off).
+        cable_ff_m_s2: horizontal acceleration that cancels the own load cell's pull (added)."""
         here = np.asarray(here_m, dtype=float)
         c, dt = self.cfg, self.dt_s
         vz = 0.0
@@ -202,6 +207,9 @@ class SlotTakeoff:
         if self.stage in ("pretension", "lift") and not felt:   # still looking for the cable
             vz = c.pretension_speed_m_s
             self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
+        elif self.stage in ("hold", "lift") and self._tension_f < SLACK_SHARE * self.pretension_n:
+            vz = CREEP_M_S                                       # taut once, slack again: creep back up
+            self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
         if self.stage == "lift" and rise >= c.handover_rise_m:
             self.stage = "done"
         if float(here[2]) > self.armed_m[2] + AIRBORNE_M:
@@ -212,6 +220,8 @@ class SlotTakeoff:
             ff_i *= XY_FF_MAX_M_S2 / norm
             self._int_xy *= XY_FF_MAX_M_S2 / norm                # anti-windup at the cap
         ff = ff_i + c.xy_p_1_s2 * (self.armed_m[:2] - here[:2])
+        if cable_ff_m_s2 is not None and np.all(np.isfinite(cable_ff_m_s2)):
+            ff = ff + np.asarray(cable_ff_m_s2, dtype=float)[:2]
         norm = float(np.linalg.norm(ff))
         if norm > XY_FF_MAX_M_S2:
             ff *= XY_FF_MAX_M_S2 / norm

@@ -45,7 +45,8 @@ base_mission:
   controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0,
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
                # take off in OFFBOARD over the armed point (wind), pretension, lift together (CONTROL.md)
-               takeoff: {hold_position: true, pretension_fraction: 0.3},
+               takeoff: {hold_position: true, pretension_fraction: 0.3, pretension_speed_m_s: 0.4,
+                         handover_rise_m: 3.5},
                gains: {tau_hor_s: 2.0}}  # wind integral for Beaufort 4 (docs/CONTROL.md, "Faults")
   goals:
     - {type: lift, altitude_m: 4.0}
