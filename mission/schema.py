@@ -262,14 +262,14 @@ class TakeoffControl(_Strict):
     def _range_ordered(self):
         lo, hi = self.pretension_cable_range
         if not 0 < lo <= 1 <= hi <= 3:
-            raise ValueError(f"controller.takeoff.pretension_cable_range: need 0 < shortest <= 1 <= longest <= 3, "
+            raise ValueError(f"pretension_cable_range: need 0 < shortest <= 1 <= longest <= 3, "
                              f"got {list(self.pretension_cable_range)}")
         return self
 
     @model_validator(mode="after")
     def _pretension_needs_hold(self):
         if self.pretension_fraction is not None and not self.hold_position:
-            raise ValueError("controller.takeoff.pretension_fraction needs hold_position: true")
+            raise ValueError("pretension_fraction needs hold_position: true")
         return self
 
 

@@ -120,6 +120,12 @@ def test_slot_takeoff_pretension_holds_then_lifts_with_the_reference():
     assert tk.stage == "hold" and 1.5 <= z < 1.52           # taut at 1.5 m: stopped within 2 ticks
     z_hold = tk.z_sp_m
     assert tk.setpoint(8.9, [0.0, 0.0, z], 5.0, 0.1, engaged=True).position_m[2] == z_hold
+    for k in range(10):                            # slack again for 0.2 s: creeps up at 0.05 m/s
+        sp = tk.setpoint(8.9, [0.0, 0.0, z], 0.0, 0.1, engaged=True)
+    assert sp.velocity_m_s[2] == 0.05 and tk.stage == "hold" and z_hold < sp.position_m[2] < z_hold + 0.01
+    for k in range(10):
+        tk.setpoint(8.9, [0.0, 0.0, z], 5.0, 0.1, engaged=True)
+    z_hold = tk.z_sp_m
     sp = tk.setpoint(9.0, [0.0, 0.0, z], 5.0, 0.1, engaged=True)        # the lift starts on the clock
     assert tk.stage == "lift" and sp.position_m[2] == z_hold
     sp = tk.setpoint(9.5, [0.0, 0.0, z], 5.0, 0.3, engaged=True)        # reference up 0.2 m

@@ -99,6 +99,11 @@ def _with(**changes):
     ({"world__wind": {"beaufort": 13}}, "world.wind.beaufort: must be <= 12, got 13"),
     ({"robots__defaults__start_m": [1, 2]}, "robots.defaults.start_m"),
     ({"success__delivery_tolerance_m": 0}, "success.delivery_tolerance_m: must be > 0, got 0"),
+    ({"controller__takeoff": {"pretension_fraction": 0.3}}, "controller.takeoff: pretension_fraction needs hold_position"),
+    ({"controller__takeoff": {"hold_position": "yes"}}, "controller.takeoff.hold_position: "),
+    ({"controller__takeoff": {"hold_position": True, "pretension_cable_range": [1.2, 1.4]}},
+     "controller.takeoff: pretension_cable_range: need 0 < shortest <= 1 <= longest"),
+    ({"controller__takeoff": {"climb": 1}}, "controller.takeoff.climb: unknown key"),
 ])
 def test_bad_field_is_named(changes, expected):
     lines = _err(_with(**changes))
