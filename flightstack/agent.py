@@ -12,7 +12,8 @@ came), builds the controller's observation once, samples the reference, then run
 machine.
 
 Phases (flightstack/phases.py): INIT -> ARMING -> TAKEOFF (AUTO.TAKEOFF to just below the
-taut-cable altitude) -> OFFBOARD_START (setpoint stream, then OFFBOARD) -> TRANSPORT (the
+taut-cable altitude; with `controller.takeoff.hold_position` the stack's own OFFBOARD take-off
+`SlotTakeoff`, which hands over straight to TRANSPORT) -> OFFBOARD_START (setpoint stream, then OFFBOARD) -> TRANSPORT (the
 outer loop at every step) -> RELEASE (gripper over MAVLink, at the release goal or on this
 robot's release event) -> CLEAR (`FlyClear`: away from the payload and up) -> HOLD_CLEAR
 (final release: wait for the land goal / end of goals) -> LAND -> DONE.

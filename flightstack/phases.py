@@ -13,7 +13,7 @@ from flightstack.control.types import ReferenceSample
 class Phase(str, enum.Enum):
     INIT = "init"                  # waiting for heartbeat, position, GNSS clock, armable
     ARMING = "arming"
-    TAKEOFF = "takeoff"            # AUTO.TAKEOFF to just below taut-cable altitude
+    TAKEOFF = "takeoff"            # AUTO.TAKEOFF to just below taut-cable altitude (or SlotTakeoff)
     OFFBOARD_START = "offboard_start"  # setpoint stream running, OFFBOARD requested
     TRANSPORT = "transport"        # the dissipative law at the control rate
     RELEASE = "release"            # gripper commanded open
