@@ -113,6 +113,8 @@ class ControllerGains(_Strict):
     tau_hor_s: Optional[float] = Field(None, ge=0, description="s: horizontal integral of the robot's virtual forces (rejects steady wind; 0: off)")
     k_sep: Optional[float] = Field(None, ge=0, description="N/m: robot-robot separation below sep_fraction x the design nearest spacing (default 0: off, see CONTROL.md)")
     sep_fraction: Optional[float] = Field(None, ge=0, le=1.5)
+    c_sep: Optional[float] = Field(None, ge=0, description="N s/m: separation damper on the closing speed inside sep_fraction x the spacing (default 0: off)")
+    follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 

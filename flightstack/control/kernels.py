@@ -38,6 +38,7 @@ CENTRE_MAX_M = 3.0
 HOR_HOLD_SHARE = 0.5      # horizontal integral capped at this share of f_max,i
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
+SEP_ENVELOPE_FRACTION = 0.75  # separation damper at full strength this close (x design spacing)
 
 STATE = np.dtype([
     ("has_filt", np.bool_), ("force_filt_n", np.float64, 3),   # low-passed cable force
@@ -50,7 +51,7 @@ STATE = np.dtype([
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
-    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction")])
+    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -226,6 +227,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
     w = np.empty(m)
+    w_sep = np.empty(m)
     r2 = p.range_m * p.range_m
     mem_r2 = p.member_radius_m * p.member_radius_m
     used = 0.0
@@ -238,6 +240,13 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         r0, r1, rz = hook[j, 0] - pay[0], hook[j, 1] - pay[1], hook[j, 2] - pay[2]
         member = (r0 * r0 + r1 * r1 <= mem_r2 and rz >= MIN_DROP_M) or not ad.member_filter
         w[j] = nb_w[j] if (h0 * h0 + h1 * h1 <= r2 and member) else 0.0
+        w_sep[j] = w[j]
+        if g.follow_speed_m_s > 0 and w[j] > 0:
+            # a neighbour that does not follow the reference (an autopilot in HOLD, a failing
+            # robot) is let go by the node springs, faded out between 1x and 2x follow_speed
+            u0, u1 = nb_v[j, 0] - dq0_m_s[0], nb_v[j, 1] - dq0_m_s[1]
+            lag = math.sqrt(u0 * u0 + u1 * u1) / g.follow_speed_m_s
+            w[j] *= min(1.0, max(0.0, 2.0 - lag))
         used += w[j]
     # payload-anchored centre integral, then the centre edge j = 0 (q_0, shifted)
     if ad.centre_integral and beta >= 1.0 and pay_seen and dt > 0:
@@ -256,15 +265,26 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dn[0], dn[1] = k_d * (dx + dx0), k_d * (dy + dy0)
     fr[0] = -k_d * g.f_c * (dq_i[0] - dq0_m_s[0])
     fr[1] = -k_d * g.f_c * (dq_i[1] - dq0_m_s[1])
-    # separation (not in the paper, off by default): closer than sep_fraction x design spacing
-    if ad.separation and g.k_sep > 0:
+    # separation (not in the paper, off by default): a damped barrier inside sep_fraction x the
+    # design spacing: a spring k_sep (d_sep - d) plus a damper on the rate of the distance,
+    # c_sep s closing, s ramping 0 -> 1 from d_sep to SEP_ENVELOPE_FRACTION x the spacing; both
+    # zero at d_sep (no step there), and the damper takes the energy out both ways (a spring
+    # alone sends the pair back out as fast as it came in: in and out of contact)
+    if ad.separation and (g.k_sep > 0 or g.c_sep > 0):
         d_sep = g.sep_fraction * p.design_spacing_m
+        d_min = SEP_ENVELOPE_FRACTION * p.design_spacing_m
         for j in range(m):
             dh0, dh1 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1]
             dist = math.sqrt(dh0 * dh0 + dh1 * dh1)
-            if 1e-3 < dist < d_sep and w[j] > 0:
-                sep[0] += g.k_sep * (d_sep - dist) / dist * dh0
-                sep[1] += g.k_sep * (d_sep - dist) / dist * dh1
+            if 1e-3 < dist < d_sep and w_sep[j] > 0:
+                n0, n1 = dh0 / dist, dh1 / dist
+                f = g.k_sep * (d_sep - dist)
+                if g.c_sep > 0:
+                    closing = -(n0 * (v_m_s[0] - nb_v[j, 0]) + n1 * (v_m_s[1] - nb_v[j, 1]))
+                    s = min(1.0, (d_sep - dist) / max(d_sep - d_min, 1e-3))
+                    f += g.c_sep * s * closing
+                sep[0] += f * n0
+                sep[1] += f * n1
     # cable force: low-passed (the quasi-static pull), capped at capability
     t_mag = math.sqrt(f_hat[0] * f_hat[0] + f_hat[1] * f_hat[1] + f_hat[2] * f_hat[2])
     ff = st.force_filt_n

@@ -44,7 +44,11 @@ base_mission:
     defaults: {cable_length_m: 2.02}
   controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0,
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
-               gains: {tau_hor_s: 2.0}}  # wind integral for Beaufort 4 (docs/CONTROL.md, "Faults")
+               # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
+               # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
+               # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs
+               # (docs/CONTROL.md, "Faults")
+               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5}}
   goals:
     - {type: lift, altitude_m: 4.0}
     - {type: goto, position_m: [12.0, 0.0, 4.0]}

@@ -1,0 +1,124 @@
+"""Robot-robot separation (the damped barrier) and the fade of a neighbour that does not follow
+(kernels.dissipative_step; docs/CONTROL.md "Faults"): numbers on two-robot closed loops."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flightstack.control.dissipative import DissipativeController
+from flightstack.control.types import Neighbour, Observation, ReferenceSample
+from flightstack.plan import build_plan
+from tests.pointmass import make_mission
+
+ENVELOPE_M = 1.04        # the simulator's prop-envelope contact distance (2 x collision_radius_m 0.52)
+ONLY_SEPARATION = {"k_ij": 0.0, "c_ij": 0.0, "k_track": 0.0, "c_track": 0.0, "f_c": 0.0, "k_i": 0.0, "c_i": 0.0}
+BARRIER = {"k_sep": 30.0, "c_sep": 20.0, "sep_fraction": 0.95}     # mission/campaigns/faults.yaml
+
+
+def _ring(gains: dict):
+    """Robots 1 and 2 of the faults campaign's ring (5 on 1.2 m: spacing 1.41 m, 2.02 m cables)
+    with the law reduced to `gains` (the node and cable springs off unless given)."""
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2, controller={"gains": gains})
+    return [DissipativeController(m, k, build_plan(m, k).design) for k in (1, 2)]
+
+
+def _closing_pair(gains: dict, closing_m_s: float = 1.0, start_m: float = 1.6, duration_s: float = 3.0):
+    """Two robots 1.6 m apart on the x axis, 3 m above a resting payload hook, flying at each
+    other at closing_m_s; both run their law on the other's (ideal) track; the autopilot is a
+    double integrator following the acceleration setpoint. Returns (distances, final relative
+    speed, positive = opening)."""
+    ctrls = _ring(gains)
+    hh = ctrls[0].design.half_height_m
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 3.5]), q0_vel_m_s=np.zeros(3), q0_acc_m_s2=np.zeros(3),
+                          payload_ref_m=np.array([0.0, 0.0, 1.0 - hh]))
+    x = np.array([[-start_m / 2, 0.0, 3.0], [start_m / 2, 0.0, 3.0]])
+    v = np.array([[closing_m_s / 2, 0.0, 0.0], [-closing_m_s / 2, 0.0, 0.0]])
+    dist, dt = [], 0.02
+    for k in range(int(duration_s / dt)):
+        t = k * dt
+        acc = []
+        for i, c in enumerate(ctrls):
+            j = 1 - i
+            o = Observation(t_s=t, position_m=x[i].copy(), velocity_m_s=v[i].copy(),
+                            neighbours=[Neighbour(j + 1, x[j].copy(), v[j].copy())],
+                            payload_position_m=np.array([0.0, 0.0, 1.0 - hh]), payload_velocity_m_s=np.zeros(3),
+                            attached=False)
+            acc.append(c.compute(o, ref).acceleration_m_s2)
+        acc = np.array(acc)
+        acc[:, 2] = 0.0                      # the vertical loop is not under test: level flight
+        v += acc * dt
+        x += v * dt
+        dist.append(float(np.linalg.norm(x[1] - x[0])))
+    return np.array(dist), float(v[1, 0] - v[0, 0])
+
+
+def test_barrier_stops_two_robots_closing_at_1_m_s_before_the_envelope():
+    gains = {**ONLY_SEPARATION, **BARRIER}
+    dist, opening = _closing_pair(gains)
+    assert dist.min() > ENVELOPE_M + 0.15                   # stopped at 1.21 m (contact 1.04 m)
+    assert dist.min() < 0.95 * 1.41                          # it did act (inside its activation)
+    assert 0.0 <= opening < 0.45                             # leaves slowly (0.37 m/s): damped
+    fast, _ = _closing_pair(gains, closing_m_s=2.0)
+    assert fast.min() > ENVELOPE_M + 0.05                    # 2 m/s (twice the carry speed): 1.13 m
+
+
+def test_without_barrier_they_touch_and_a_spring_alone_bounces_them_back_fast():
+    dist, _ = _closing_pair(ONLY_SEPARATION)
+    assert dist.min() < ENVELOPE_M                           # nothing else in this loop stops them
+    spring = {**ONLY_SEPARATION, "k_sep": 30.0, "sep_fraction": 0.95}
+    _, opening = _closing_pair(spring)
+    # the old spring alone is conservative: the pair leaves the barrier as fast as it came in
+    # (in and out of contact at the threshold, docs/CONTROL.md "Faults"); at 2 m/s it touches
+    assert opening > 0.95
+    fast, _ = _closing_pair(spring, closing_m_s=2.0)
+    assert fast.min() < ENVELOPE_M
+
+
+def test_separation_terms_by_hand_spring_and_damper_on_the_distance_rate():
+    c = _ring({**ONLY_SEPARATION, **BARRIER})[0]
+    hh = c.design.half_height_m
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 3.5]), q0_vel_m_s=np.zeros(3), q0_acc_m_s2=np.zeros(3),
+                          payload_ref_m=np.array([0.0, 0.0, 1.0 - hh]))
+
+    def sep(v_own):
+        o = Observation(t_s=0.0, position_m=np.array([-0.6, 0.0, 3.0]), velocity_m_s=np.array(v_own, float),
+                        neighbours=[Neighbour(2, np.array([0.6, 0.0, 3.0]), np.zeros(3))],
+                        payload_position_m=np.array([0.0, 0.0, 1.0 - hh]), payload_velocity_m_s=np.zeros(3),
+                        attached=False)
+        c.reset()
+        return c.compute(o, ref).terms["separation"].copy()
+
+    d_sep = 0.95 * c.params["design_spacing_m"]
+    spring = -30.0 * (d_sep - 1.2)                                         # pushes robot 1 to -x
+    assert sep([0.0, 0, 0]) == pytest.approx([spring, 0, 0])
+    s = min(1.0, (d_sep - 1.2) / (d_sep - 0.75 * c.params["design_spacing_m"]))
+    assert sep([0.5, 0, 0]) == pytest.approx([spring - 20.0 * s * 0.5, 0, 0])   # closing: pushed off harder
+    assert sep([-0.5, 0, 0]) == pytest.approx([spring + 20.0 * s * 0.5, 0, 0])  # opening: braked
+    c.params["design_spacing_m"] = 1.2 / 0.95 - 1e-6                          # just outside: nothing
+    assert sep([0.5, 0, 0]) == pytest.approx([0.0, 0, 0])
+
+
+def test_a_neighbour_off_the_reference_velocity_fades_out_of_the_node_springs():
+    follow = 0.5
+    c = _ring({"follow_speed_m_s": follow, **BARRIER})[0]
+    hh = c.design.half_height_m
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 3.5]), q0_vel_m_s=np.array([1.0, 0.0, 0.0]),
+                          q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, 1.0 - hh]))
+
+    def terms(nb_v, nb_x=(0.2, 1.3, 3.0)):
+        o = Observation(t_s=0.0, position_m=np.array([1.2, 0.0, 3.0]), velocity_m_s=np.array([1.0, 0.0, 0.0]),
+                        neighbours=[Neighbour(2, np.array(nb_x, float), np.array(nb_v, float))],
+                        payload_position_m=np.array([0.0, 0.0, 1.0 - hh]), payload_velocity_m_s=np.array([1.0, 0, 0]),
+                        attached=False)
+        c.reset()
+        return c.compute(o, ref).terms
+
+    following = terms([1.0, 0.0, 0.0])              # moves with the reference: weight 1
+    half = terms([1.0 - 1.5 * follow, 0.0, 0.0])    # 1.5 x follow_speed behind: weight 0.5
+    holding = terms([0.0, 0.0, 0.0])                # an autopilot in HOLD: 1 m/s behind, weight 0
+    assert following["neighbours_used"] == 1 and holding["neighbours_used"] == 0
+    assert np.allclose(half["spring_nodes"], 0.5 * (following["spring_nodes"] + holding["spring_nodes"]))
+    assert not np.allclose(following["spring_nodes"], holding["spring_nodes"], atol=0.1)
+    # the separation barrier still sees it: a holding neighbour 1 m away pushes this robot off
+    close = terms([0.0, 0.0, 0.0], nb_x=(1.2, 1.0, 3.0))
+    assert close["neighbours_used"] == 0 and close["separation"][1] < -3.0
