@@ -8,7 +8,7 @@ import pytest
 from flightstack.control.dissipative import DissipativeController
 from flightstack.control.types import Neighbour, Observation, ReferenceSample
 from flightstack.plan import build_plan
-from tests.pointmass import make_mission
+from tests.pointmass import PointMassSwarm, make_mission
 
 ENVELOPE_M = 1.04        # the simulator's prop-envelope contact distance (2 x collision_radius_m 0.52)
 ONLY_SEPARATION = {"k_ij": 0.0, "c_ij": 0.0, "k_track": 0.0, "c_track": 0.0, "f_c": 0.0, "k_i": 0.0, "c_i": 0.0}
@@ -122,3 +122,50 @@ def test_a_neighbour_off_the_reference_velocity_fades_out_of_the_node_springs():
     # the separation barrier still sees it: a holding neighbour 1 m away pushes this robot off
     close = terms([0.0, 0.0, 0.0], nb_x=(1.2, 1.0, 3.0))
     assert close["neighbours_used"] == 0 and close["separation"][1] < -3.0
+
+
+def test_bearing_pulls_tangentially_back_to_the_design_azimuth_by_hand():
+    c = _ring({**ONLY_SEPARATION, "k_bearing": 20.0})[0]
+    hh = c.design.half_height_m
+    az = c.params["bearing_rad"]
+    ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 3.5]), q0_vel_m_s=np.zeros(3), q0_acc_m_s2=np.zeros(3),
+                          payload_ref_m=np.array([0.0, 0.0, 1.0 - hh]))
+    a = az + 0.3                                                 # 0.3 rad ahead (counter-clockwise)
+    o = Observation(t_s=0.0, position_m=np.array([1.2 * np.cos(a), 1.2 * np.sin(a), 3.0]), velocity_m_s=np.zeros(3),
+                    payload_position_m=np.array([0.0, 0.0, 1.0 - hh]), payload_velocity_m_s=np.zeros(3),
+                    attached=False)
+    b = c.compute(o, ref).terms["bearing"]
+    assert np.allclose(b, 20.0 * 0.3 * np.array([np.sin(a), -np.cos(a), 0.0]))   # clockwise, 6 N
+
+
+def _hold_ring_rotation(gains: dict) -> tuple[float, float]:
+    """Point-mass faults ring (5 robots, 1.2 m, 2.02 m cables, 5 kg) carrying 12 m east at 1 m/s;
+    robot 3's autopilot holds its position from t = 9 to 13 s (HOLD after a lost link) and then
+    re-enters (law reset). Returns (largest mean azimuth rotation of the other four around the
+    payload, deg; smallest robot-robot distance, m) from t = 9 s on."""
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2, controller={"gains": gains},
+                     goals=[{"type": "lift", "altitude_m": 4.0}, {"type": "goto", "position_m": [12.0, 0, 4.0]},
+                            {"type": "hold", "duration_s": 100}])
+    sw = PointMassSwarm(m, seed=1)
+    sw.run(9.0)
+    sw.active[2], sw.clear_target[2] = False, sw.X[2].copy()
+    sw.run(4.0)
+    sw.active[2] = True
+    sw.ctrl[2].reset()
+    r = sw.run(8.0)
+    t, rob, pay = r["t_s"], r["robots_m"], r["payload_m"]
+    late = t > 9.0
+    others = [0, 1, 3, 4]
+    az = np.arctan2(rob[:, others, 1] - pay[:, None, 1], rob[:, others, 0] - pay[:, None, 0]) - sw.design.azimuth_rad[others]
+    rot = np.degrees(np.abs(np.angle(np.exp(1j * az).mean(axis=1))))
+    dist = np.linalg.norm(rob[:, :, None] - rob[:, None], axis=-1) + 99.0 * np.eye(5)
+    return float(rot[late].max()), float(dist[late].min())
+
+
+def test_a_neighbour_in_hold_turns_the_ring_less_with_the_bearing_term():
+    base = {"tau_hor_s": 2.0}
+    rot0, d0 = _hold_ring_rotation(base)
+    rot1, d1 = _hold_ring_rotation({**base, **BARRIER, "follow_speed_m_s": 0.5, "k_bearing": 20.0})
+    assert rot0 > 20.0                  # measured 27 deg: the holding robot drags the ring round
+    assert rot1 < 10.0                  # measured 6 deg
+    assert d1 > d0 and d1 > 1.2         # and the pair that came closest stays further apart (1.15 -> 1.24 m)
