@@ -169,3 +169,27 @@ def test_a_neighbour_in_hold_turns_the_ring_less_with_the_bearing_term():
     assert rot0 > 20.0                  # measured 27 deg: the holding robot drags the ring round
     assert rot1 < 10.0                  # measured 6 deg
     assert d1 > d0 and d1 > 1.2         # and the pair that came closest stays further apart (1.15 -> 1.24 m)
+
+
+def test_separation_in_3d_pushes_a_stacked_pair_apart_along_their_offset():
+    """sep_z_weight 1: the distance and push are 3-D (the envelopes are spheres); 0: horizontal."""
+    hh = None
+
+    def sep(wz, own=(-0.25, 0.0, 3.0), nb=(0.25, 0.0, 3.8)):
+        c = _ring({**ONLY_SEPARATION, **BARRIER, "sep_z_weight": wz})[0]
+        h = c.design.half_height_m
+        ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, 3.5]), q0_vel_m_s=np.zeros(3),
+                              q0_acc_m_s2=np.zeros(3), payload_ref_m=np.array([0.0, 0.0, 1.0 - h]))
+        o = Observation(t_s=0.0, position_m=np.array(own, float), velocity_m_s=np.zeros(3),
+                        neighbours=[Neighbour(2, np.array(nb, float), np.zeros(3))],
+                        payload_position_m=np.array([0.0, 0.0, 1.0 - h]), payload_velocity_m_s=np.zeros(3),
+                        attached=False)
+        return c.compute(o, ref).terms["separation"].copy(), 0.95 * c.params["design_spacing_m"]
+
+    flat, d_sep = sep(0.0)
+    assert flat == pytest.approx([-30.0 * (d_sep - 0.5), 0.0, 0.0])       # horizontal only
+    s3, _ = sep(1.0)
+    d = np.hypot(0.5, 0.8)
+    assert s3 == pytest.approx(30.0 * (d_sep - d) / d * np.array([-0.5, 0.0, -0.8]))   # down and out
+    far, _ = sep(1.0, nb=(0.25, 0.0, 4.5))                                 # 3-D 1.6 m: outside
+    assert far == pytest.approx([0.0, 0.0, 0.0])

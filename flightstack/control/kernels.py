@@ -51,7 +51,7 @@ STATE = np.dtype([
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
-    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing")])
+    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -270,22 +270,27 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # design spacing: a spring k_sep (d_sep - d) plus a damper on the rate of the distance,
     # c_sep s closing, s ramping 0 -> 1 from d_sep to SEP_ENVELOPE_FRACTION x the spacing; both
     # zero at d_sep (no step there), and the damper takes the energy out both ways (a spring
-    # alone sends the pair back out as fast as it came in: in and out of contact)
+    # alone sends the pair back out as fast as it came in: in and out of contact). d is the
+    # hook distance with the vertical part weighted by sep_z_weight (0: horizontal; 1: 3-D, the
+    # prop envelopes are spheres), and the push is along that same direction
     if ad.separation and (g.k_sep > 0 or g.c_sep > 0):
         d_sep = g.sep_fraction * p.design_spacing_m
         d_min = SEP_ENVELOPE_FRACTION * p.design_spacing_m
+        wz = g.sep_z_weight
         for j in range(m):
-            dh0, dh1 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1]
-            dist = math.sqrt(dh0 * dh0 + dh1 * dh1)
+            dh0, dh1, dh2 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1], wz * (p_i[2] - hook[j, 2])
+            dist = math.sqrt(dh0 * dh0 + dh1 * dh1 + dh2 * dh2)
             if 1e-3 < dist < d_sep and w_sep[j] > 0:
-                n0, n1 = dh0 / dist, dh1 / dist
+                n0, n1, n2 = dh0 / dist, dh1 / dist, dh2 / dist
                 f = g.k_sep * (d_sep - dist)
                 if g.c_sep > 0:
-                    closing = -(n0 * (v_m_s[0] - nb_v[j, 0]) + n1 * (v_m_s[1] - nb_v[j, 1]))
+                    closing = -(n0 * (v_m_s[0] - nb_v[j, 0]) + n1 * (v_m_s[1] - nb_v[j, 1])
+                                + n2 * wz * (v_m_s[2] - nb_v[j, 2]))
                     s = min(1.0, (d_sep - dist) / max(d_sep - d_min, 1e-3))
                     f += g.c_sep * s * closing
                 sep[0] += f * n0
                 sep[1] += f * n1
+                sep[2] += f * n2
     # bearing (not in the paper, off by default): a tangential pull back to this robot's design
     # azimuth around the payload the nodes use, k_bearing x the azimuth error (wrapped): the ring's
     # rotation is otherwise free (friction damps it, nothing restores it)

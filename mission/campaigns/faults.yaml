@@ -48,7 +48,8 @@ base_mission:
                # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
                # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs
                # (docs/CONTROL.md, "Faults")
-               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5}}
+               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5,
+                       k_bearing: 10.0, sep_z_weight: 1.0}}
   goals:
     - {type: lift, altitude_m: 4.0}
     - {type: goto, position_m: [12.0, 0.0, 4.0]}
