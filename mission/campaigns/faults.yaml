@@ -46,10 +46,9 @@ base_mission:
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
                # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
                # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
-               # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs
-               # (docs/CONTROL.md, "Faults")
-               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5,
-                       k_bearing: 10.0, sep_z_weight: 1.0}}
+               # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs.
+               # k_bearing and sep_z_weight stay off: measured worse on delivery (docs/CONTROL.md, "Faults")
+               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5}}
   goals:
     - {type: lift, altitude_m: 4.0}
     - {type: goto, position_m: [12.0, 0.0, 4.0]}
