@@ -173,7 +173,6 @@ def test_a_neighbour_in_hold_turns_the_ring_less_with_the_bearing_term():
 
 def test_separation_in_3d_pushes_a_stacked_pair_apart_along_their_offset():
     """sep_z_weight 1: the distance and push are 3-D (the envelopes are spheres); 0: horizontal."""
-    hh = None
 
     def sep(wz, own=(-0.25, 0.0, 3.0), nb=(0.25, 0.0, 3.8)):
         c = _ring({**ONLY_SEPARATION, **BARRIER, "sep_z_weight": wz})[0]
