@@ -172,6 +172,8 @@ class ControllerAdditions(_Strict):
     tension_feedforward: StrictBool = True
     horizontal_integral: StrictBool = True
     separation: StrictBool = True
+    follow_filter: StrictBool = True
+    bearing: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True

@@ -64,7 +64,9 @@ ADDITION_NAMES = (
     "centre_edge_gains",         # the j = 0 edge with its own gains k_track, c_track
     "tension_feedforward",       # -LPF(f_i), capped at f_max,i, horizontal (tension_ff_z vertical)
     "horizontal_integral",       # tau_hor_s integral of the virtual forces (gain 0 = off as well)
-    "separation",                # k_sep robot-robot separation (gain 0 = off as well)
+    "separation",                # k_sep, c_sep robot-robot barrier (gains 0 = off as well)
+    "follow_filter",             # a neighbour off the reference velocity fades out (follow_speed_m_s 0 = off as well)
+    "bearing",                   # k_bearing pull back to the design azimuth (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -242,7 +244,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         member = (r0 * r0 + r1 * r1 <= mem_r2 and rz >= MIN_DROP_M) or not ad.member_filter
         w[j] = nb_w[j] if (h0 * h0 + h1 * h1 <= r2 and member) else 0.0
         w_sep[j] = w[j]
-        if g.follow_speed_m_s > 0 and w[j] > 0:
+        if ad.follow_filter and g.follow_speed_m_s > 0 and w[j] > 0:
             # a neighbour that does not follow the reference (an autopilot in HOLD, a failing
             # robot) is let go by the node springs, faded out between 1x and 2x follow_speed
             u0, u1 = nb_v[j, 0] - dq0_m_s[0], nb_v[j, 1] - dq0_m_s[1]
@@ -295,7 +297,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # azimuth around the payload the nodes use, k_bearing x the azimuth error (wrapped): the ring's
     # rotation is otherwise free (friction damps it, nothing restores it)
     brg = o.bearing
-    if g.k_bearing > 0:
+    if ad.bearing and g.k_bearing > 0:
         r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
         rr = math.sqrt(r0 * r0 + r1 * r1)
         if rr > 0.2:
