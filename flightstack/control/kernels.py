@@ -38,6 +38,7 @@ CENTRE_MAX_M = 3.0
 HOR_HOLD_SHARE = 0.5      # horizontal integral capped at this share of f_max,i
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
+SEP_ENVELOPE_FRACTION = 0.75  # separation damper at full strength this close (x design spacing)
 
 STATE = np.dtype([
     ("has_filt", np.bool_), ("force_filt_n", np.float64, 3),   # low-passed cable force
@@ -50,7 +51,7 @@ STATE = np.dtype([
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
-    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction")])
+    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -63,7 +64,9 @@ ADDITION_NAMES = (
     "centre_edge_gains",         # the j = 0 edge with its own gains k_track, c_track
     "tension_feedforward",       # -LPF(f_i), capped at f_max,i, horizontal (tension_ff_z vertical)
     "horizontal_integral",       # tau_hor_s integral of the virtual forces (gain 0 = off as well)
-    "separation",                # k_sep robot-robot separation (gain 0 = off as well)
+    "separation",                # k_sep, c_sep robot-robot barrier (gains 0 = off as well)
+    "follow_filter",             # a neighbour off the reference velocity fades out (follow_speed_m_s 0 = off as well)
+    "bearing",                   # k_bearing pull back to the design azimuth (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -76,6 +79,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "range_m",             # perception range (w_ij = 0 beyond it)
     "member_radius_m",     # a robot farther than this from the payload hook is no transport member
     "design_spacing_m",    # design nearest-neighbour distance (separation)
+    "bearing_rad",         # design azimuth of this robot seen from the payload (k_bearing)
     "l_ij0_m", "l_i00_m",  # node-node and node-centre rest lengths
     "l_i0_m",              # design node-robot rest length
     "yield_ratio",         # L_i / v_i: node-robot rest length per metre of yield
@@ -83,7 +87,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
     "acceleration_m_s2", "virtual_node_m", "spring_nodes", "damping_nodes", "friction", "separation",
-    "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
+    "bearing", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
     + [("centre_shift_m", np.float64, 2)]
     + [(k, np.float64) for k in ("k_d", "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_i_m", "tension_n",
                                  "tension_nominal_n", "neighbours_used", "saturated")])
@@ -226,6 +230,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
     w = np.empty(m)
+    w_sep = np.empty(m)
     r2 = p.range_m * p.range_m
     mem_r2 = p.member_radius_m * p.member_radius_m
     used = 0.0
@@ -238,6 +243,13 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         r0, r1, rz = hook[j, 0] - pay[0], hook[j, 1] - pay[1], hook[j, 2] - pay[2]
         member = (r0 * r0 + r1 * r1 <= mem_r2 and rz >= MIN_DROP_M) or not ad.member_filter
         w[j] = nb_w[j] if (h0 * h0 + h1 * h1 <= r2 and member) else 0.0
+        w_sep[j] = w[j]
+        if ad.follow_filter and g.follow_speed_m_s > 0 and w[j] > 0:
+            # a neighbour that does not follow the reference (an autopilot in HOLD, a failing
+            # robot) is let go by the node springs, faded out between 1x and 2x follow_speed
+            u0, u1 = nb_v[j, 0] - dq0_m_s[0], nb_v[j, 1] - dq0_m_s[1]
+            lag = math.sqrt(u0 * u0 + u1 * u1) / g.follow_speed_m_s
+            w[j] *= min(1.0, max(0.0, 2.0 - lag))
         used += w[j]
     # payload-anchored centre integral, then the centre edge j = 0 (q_0, shifted)
     if ad.centre_integral and beta >= 1.0 and pay_seen and dt > 0:
@@ -256,15 +268,43 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dn[0], dn[1] = k_d * (dx + dx0), k_d * (dy + dy0)
     fr[0] = -k_d * g.f_c * (dq_i[0] - dq0_m_s[0])
     fr[1] = -k_d * g.f_c * (dq_i[1] - dq0_m_s[1])
-    # separation (not in the paper, off by default): closer than sep_fraction x design spacing
-    if ad.separation and g.k_sep > 0:
+    # separation (not in the paper, off by default): a damped barrier inside sep_fraction x the
+    # design spacing: a spring k_sep (d_sep - d) plus a damper on the rate of the distance,
+    # c_sep s closing, s ramping 0 -> 1 from d_sep to SEP_ENVELOPE_FRACTION x the spacing; both
+    # zero at d_sep (no step there), and the damper takes the energy out both ways (a spring
+    # alone sends the pair back out as fast as it came in: in and out of contact). d is the
+    # hook distance with the vertical part weighted by sep_z_weight (0: horizontal; 1: 3-D, the
+    # prop envelopes are spheres), and the push is along that same direction
+    if ad.separation and (g.k_sep > 0 or g.c_sep > 0):
         d_sep = g.sep_fraction * p.design_spacing_m
+        d_min = SEP_ENVELOPE_FRACTION * p.design_spacing_m
+        wz = g.sep_z_weight
         for j in range(m):
-            dh0, dh1 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1]
-            dist = math.sqrt(dh0 * dh0 + dh1 * dh1)
-            if 1e-3 < dist < d_sep and w[j] > 0:
-                sep[0] += g.k_sep * (d_sep - dist) / dist * dh0
-                sep[1] += g.k_sep * (d_sep - dist) / dist * dh1
+            dh0, dh1, dh2 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1], wz * (p_i[2] - hook[j, 2])
+            dist = math.sqrt(dh0 * dh0 + dh1 * dh1 + dh2 * dh2)
+            if 1e-3 < dist < d_sep and w_sep[j] > 0:
+                n0, n1, n2 = dh0 / dist, dh1 / dist, dh2 / dist
+                f = g.k_sep * (d_sep - dist)
+                if g.c_sep > 0:
+                    closing = -(n0 * (v_m_s[0] - nb_v[j, 0]) + n1 * (v_m_s[1] - nb_v[j, 1])
+                                + n2 * wz * (v_m_s[2] - nb_v[j, 2]))
+                    s = min(1.0, (d_sep - dist) / max(d_sep - d_min, 1e-3))
+                    f += g.c_sep * s * closing
+                sep[0] += f * n0
+                sep[1] += f * n1
+                sep[2] += f * n2
+    # bearing (not in the paper, off by default): a tangential pull back to this robot's design
+    # azimuth around the payload the nodes use, k_bearing x the azimuth error (wrapped): the ring's
+    # rotation is otherwise free (friction damps it, nothing restores it)
+    brg = o.bearing
+    if ad.bearing and g.k_bearing > 0:
+        r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
+        rr = math.sqrt(r0 * r0 + r1 * r1)
+        if rr > 0.2:
+            err = math.atan2(r1, r0) - p.bearing_rad
+            err = math.atan2(math.sin(err), math.cos(err))
+            brg[0] = g.k_bearing * err * r1 / rr
+            brg[1] = -g.k_bearing * err * r0 / rr
     # cable force: low-passed (the quasi-static pull), capped at capability
     t_mag = math.sqrt(f_hat[0] * f_hat[0] + f_hat[1] * f_hat[1] + f_hat[2] * f_hat[2])
     ff = st.force_filt_n
@@ -317,8 +357,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         if ad.vertical_hold:
             st.hold_n = min(max(st.hold_n + sr[2] * dt / HOLD_TAU_S, -f_max), f_max)
         if ad.horizontal_integral and g.tau_hor_s > 0 and dt > 0:
-            hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
-            hh1 = st.hold_hor_n[1] + (sn[1] + dn[1] + fr[1] + sep[1] + sr[1] + dr[1]) * dt / g.tau_hor_s
+            hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + brg[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
+            hh1 = st.hold_hor_n[1] + (sn[1] + dn[1] + fr[1] + sep[1] + brg[1] + sr[1] + dr[1]) * dt / g.tau_hor_s
             cap = HOR_HOLD_SHARE * f_max
             nh = math.hypot(hh0, hh1)
             sc = cap / nh if nh > cap else 1.0
@@ -333,7 +373,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         m_eff = p.mass_kg
     a_raw = o.a_unsaturated
     for k in range(3):
-        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
+        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
     ax, ay, az, sat = saturate(a_raw[0], a_raw[1], a_raw[2], m_eff, p.max_thrust_n, p.tilt_max_rad, grav)
     a_sp = o.acceleration_m_s2
     a_sp[0], a_sp[1], a_sp[2] = ax, ay, az
