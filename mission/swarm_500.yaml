@@ -8,9 +8,11 @@ duration_s: 45
 physics_rate_hz: 500
 world:
   wind: {speed_m_s: 2.0, direction_deg: 90, turbulence: none}
-# The slab spans the robots' disc (radius ~29 m): every cable is anchored on the top face under
-# its robot's start (sim.bodies spread anchors), within 6 m horizontally.
-payload: {mass_kg: 500.0, size_m: [50.0, 50.0, 0.3]}
+# The slab covers the robots' whole disc (radius 29.1 m; the farthest start is 1.05 m inside its
+# edge): every robot starts standing on its top, clear of the edge (a 50 m slab left 58 robots on
+# the ground and 8 astride the edge, of which 2 balanced on it tipped over at take-off), and every
+# cable is anchored on the top face right under its robot's start.
+payload: {mass_kg: 500.0, size_m: [60.0, 60.0, 0.3]}
 robots:
   count: 500
   layout: disc

@@ -3,6 +3,7 @@ low-rate collision counter. Creation only; forces are applied by sim/world.py.""
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,6 +15,7 @@ from sim.airframe import Airframe
 
 # Collision groups: robots collide with everything (ground, platforms, payload, each other).
 ROBOT_FEET_BELOW_COM_M = 0.16  # urdf/quadrotor.urdf collision box bottom below the CoM
+ROBOT_HALF_WIDTH_M = 0.23      # urdf/quadrotor.urdf collision box half width (0.46 m box)
 
 
 def configure_client(client: int, dt_s: float, gravity_m_s2: float) -> None:
@@ -128,6 +130,14 @@ def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
     for (cx, cy), (sx, sy), top_z in boxes:
         m = (np.abs(out[:, 0] - cx) < sx / 2 + 0.25) & (np.abs(out[:, 1] - cy) < sy / 2 + 0.25)
         floor[m] = np.maximum(floor[m], top_z)
+        low = out[:, 2] < top_z + feet
+        edge = np.minimum(sx / 2 - np.abs(out[:, 0] - cx), sy / 2 - np.abs(out[:, 1] - cy))
+        bad = np.flatnonzero(low & (np.abs(edge) < ROBOT_HALF_WIDTH_M))
+        if len(bad):
+            warnings.warn(f"robots {(bad[:8] + 1).tolist()}{' ...' if len(bad) > 8 else ''}: start with the edge of a "
+                          f"payload/platform footprint under their {2 * ROBOT_HALF_WIDTH_M} m collision box "
+                          f"(centre {np.abs(edge[bad]).min():.3f} m from it): they stand balanced on the edge "
+                          f"and tip at take-off; start them clear of it", stacklevel=2)
     out[:, 2] = np.maximum(out[:, 2], floor + feet)
     return out
 

@@ -226,3 +226,37 @@ def test_inspect_prints_the_viewer_command_without_display(tmp_path, monkeypatch
     assert insp.run(argparse.Namespace(run_dir=str(tmp_path), print_only=False)) == 0
     out = capsys.readouterr().out
     assert "no display" in out and str((tmp_path / "telemetry.rrd").resolve()) in out and "rerun" in out
+
+
+def test_rrd_of_a_large_swarm_is_batched_and_small(tmp_path):
+    """300 robots: the same 8 entities as 3 robots (no per-robot path), the tension plot reduced to
+    [min, mean, max] of the hooked robots, and under 80 bytes per robot per sample on disk."""
+    from mission.loader import parse_mission
+    from swarmlift.report.rrd import TENSION_SERIES_MAX
+    n, samples = 300, 40
+    base = load_mission(MISSION_DIR / "swarm_500.yaml")
+    data = base.model_dump(mode="json", by_alias=True, exclude_unset=True)
+    data["robots"]["count"] = n
+    m = parse_mission(data)
+    path = tmp_path / "telemetry.rrd"
+    log = RrdLogger(m, path)
+    rng = np.random.default_rng(1)
+    attached = np.arange(n) != 7                      # robot 8 released: not in the reduction
+    for k in range(samples):
+        pos = rng.uniform(-20.0, 20.0, (n, 3))
+        ten = np.linspace(5.0, 15.0, n) + k
+        ten[7] = 1000.0
+        log.log_sample({"t_s": 0.1 * k, "robot_pos_m": pos, "attached": attached, "tension_n": ten,
+                        "payload_pos_m": np.array([0.0, 0.0, 1.0]), "node_m": pos - [0.0, 0.0, 1.0],
+                        "wind_m_s": np.array([2.0, 0.0, 0.0]), "payload_vel_m_s": np.zeros(3),
+                        "robot_vel_m_s": np.zeros((n, 3)), "payload_ref_m": np.array([0.0, 0.0, 1.1])})
+    log.close(None)
+    assert n > TENSION_SERIES_MAX
+    paths = {p for p in entity_paths(path) if p.startswith(("/scene", "/plots"))}
+    assert paths == {"/scene", "/scene/robots", "/scene/nodes", "/scene/payload", "/scene/cables", "/scene/wind",
+                     "/plots/tension", "/plots/speed", "/plots/tracking_error"}
+    t, ten = read_scalars(path, "plots/tension")
+    assert ten.shape == (samples, 3) and t[-1] == pytest.approx(3.9)
+    hooked = np.delete(np.linspace(5.0, 15.0, n), 7)
+    assert ten[-1] == pytest.approx([hooked.min() + 39, hooked.mean() + 39, hooked.max() + 39])
+    assert path.stat().st_size < 80 * n * samples

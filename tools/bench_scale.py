@@ -10,7 +10,7 @@ perception + the dissipative law + recorder), no files written. Missions: up to 
 Fig. 5 base mission (mission/campaigns/fig5_base.yaml) with `robots.count` set (ring radius kept
 >= 1.17 m between neighbours, 0.5 kg of payload per robot); above 10 the `swarm_500` mission
 (mission/swarm_500.yaml: disc layout, geometric sensors) with `robots.count` set, 1 kg per robot
-and the slab scaled to the disc. The flights start on the ground, so a few simulated seconds
+and the slab sized so that every robot starts on it at least 1 m inside its edge (as in swarm_500). The flights start on the ground, so a few simulated seconds
 measure take-off (the full stack is already complete then: every part runs every tick).
 
 Real-time factor = simulated s / wall s of the flight (start-up excluded, reported apart), and the
@@ -120,9 +120,9 @@ def scale_mission(n: int):
         base = load_mission(ROOT / "mission/swarm_500.yaml")
         data = base.model_dump(mode="json", by_alias=True, exclude_unset=True)
         data["robots"]["count"] = n
-        disc_r = base.robots.spacing_m * math.sqrt(n / math.pi) * 1.05
-        side = min(100.0, round(disc_r * 50.0 / 29.0, 1))
         data["payload"]["mass_kg"] = 1.0 * n
+        starts = parse_mission(data).robot_start_positions()
+        side = math.ceil(20.0 * (abs(starts[:, :2]).max() + 1.0)) / 10.0   # every robot >= 1 m inside the edge
         data["payload"]["size_m"] = [side, side, 0.3]
     data["name"] = f"scale_{n}"
     return parse_mission(data)

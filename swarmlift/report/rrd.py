@@ -6,8 +6,11 @@ so 500 robots cost the same number of log calls as 5.
 Entities (timeline `sim_time`):
   scene/robots, scene/nodes, scene/payload (Points3D), scene/cables (LineStrips3D),
   scene/wind (Arrows3D), scene/platforms (Boxes3D, static), scene/trajectories/* (static, at the end)
-  plots/tension (Scalars, one series per robot, N), plots/speed (Scalars [payload, robot 1]),
-  plots/tracking_error (Scalars [m])
+  plots/tension (Scalars: one series per robot up to TENSION_SERIES_MAX robots; above, three
+  series [min, mean, max] over the hooked robots, as 500 legend entries cannot be read: each
+  robot's tension is then in its cable's colour and in timeseries.csv),
+  plots/speed (Scalars [payload, robot 1]), plots/tracking_error (Scalars [m])
+At 500 robots and 10 Hz: 10 entities, ~12 MB for swarm_500's 45 s, ~5 ms CPU per sample.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import rerun.blueprint as rrb
 from mission.schema import Mission
 
 TIMELINE = "sim_time"
+TENSION_SERIES_MAX = 16       # more robots: plots/tension is [min, mean, max] over the hooked robots
 
 
 def blueprint() -> rrb.Blueprint:
@@ -78,7 +82,9 @@ class RrdLogger:
                 centers=[(p.center_xy_m[0], p.center_xy_m[1], 0.5 * p.size_m[2]) for p in ps],
                 sizes=[p.size_m for p in ps], labels=[p.name for p in ps], colors=[(150, 150, 150)] * len(ps)),
                 static=True)
-        names = [f"robot{k}" for k in range(1, self.n + 1)]
+        self.per_robot_tension = self.n <= TENSION_SERIES_MAX
+        names = ([f"robot{k}" for k in range(1, self.n + 1)] if self.per_robot_tension
+                 else ["min (hooked robots)", "mean (hooked robots)", "max (hooked robots)"])
         r.log("plots/tension", rr.SeriesLines(names=names), static=True)
         r.log("plots/speed", rr.SeriesLines(names=["payload", "robot1"]), static=True)
         r.log("plots/tracking_error", rr.SeriesLines(names=["tracking error"]), static=True)
@@ -98,7 +104,11 @@ class RrdLogger:
         strips = np.stack([pos[idx], np.repeat(pay[None], len(idx), axis=0)], axis=1)
         r.log("scene/cables", rr.LineStrips3D(strips, radii=0.02, colors=_tension_colors(ten[idx], 2 * self.share_n)))
         r.log("scene/wind", rr.Arrows3D(origins=[pay + (0, 0, 4.0)], vectors=[s["wind_m_s"]], colors=[(0, 180, 220)]))
-        r.log("plots/tension", rr.Scalars(ten))
+        if self.per_robot_tension:
+            r.log("plots/tension", rr.Scalars(ten))
+        elif len(idx):
+            th = ten[idx]
+            r.log("plots/tension", rr.Scalars([float(th.min()), float(th.mean()), float(th.max())]))
         r.log("plots/speed", rr.Scalars([float(np.linalg.norm(s["payload_vel_m_s"])),
                                           float(np.linalg.norm(s["robot_vel_m_s"][0]))]))
         e = float(np.linalg.norm(pay - s["payload_ref_m"]))
