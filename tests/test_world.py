@@ -351,3 +351,24 @@ def test_speed_commands_and_close_pairs_match_numpy():
     d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     ref = {(i, j) for i in range(200) for j in range(i + 1, 200) if d[i, j] <= 1.5}
     assert k == len(ref) > 10 and set(map(tuple, out[:k].tolist())) == ref
+
+
+def test_starts_astride_a_footprint_edge_are_warned_and_swarm_500_starts_clear():
+    import warnings
+
+    from mission import MISSION_DIR
+    from mission.loader import load_mission
+    from sim.bodies import ROBOT_HALF_WIDTH_M, robot_start_positions
+    slab = {"mass_kg": 5.0, "size_m": [4.0, 4.0, 0.3], "start_m": [0.0, 0.0, 0.0]}
+    robots = [{"start_m": [2.01, 0.0, 0.0]}, {"start_m": [0.0, 1.0, 0.0]}, {"start_m": [0.0, -2.6, 0.0]}]
+    with pytest.warns(UserWarning, match=r"robots \[1\]: start with the edge .* \(centre 0.010 m from it\)"):
+        st = robot_start_positions(mission(robots, payload=slab), AF)
+    assert st[:, 2] == pytest.approx([0.46, 0.46, 0.16])        # 1 raised onto the edge (it tips), 3 on the ground
+    robots[0]["start_m"] = [2.0 - ROBOT_HALF_WIDTH_M - 0.01, 0.0, 0.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        robot_start_positions(mission(robots, payload=slab), AF)
+        m = load_mission(MISSION_DIR / "swarm_500.yaml")
+        st = robot_start_positions(m.world_truth(), AF)
+    inside = np.min(np.array(m.payload.size_m[:2]) / 2 - np.abs(st[:, :2]), axis=1)
+    assert st[:, 2] == pytest.approx(np.full(500, 0.3 + 0.16)) and inside.min() > 1.0   # all on the slab, clear
