@@ -3,6 +3,7 @@ at 6, 10, 100 and 500 robots, in one run.
 
     PYTHONPATH=. python tools/bench_scale.py [--sizes 6 10 100 500] [--sim-s 12 12 3 2]
                                              [--no-floor] [--no-breakdown] [--profile] [--json out.json]
+                                             [--gpd-python VENV/bin/python] [--gpd-max 100]
 
 Full stack: `swarmlift.fly.fly(mission, out_dir=None, duration_s=...)` exactly as a campaign
 worker flies (world + autopilot bank + MAVLink endpoints and links over memory pipes + sensors +
@@ -31,6 +32,12 @@ Floor (the issue's "bare PyBullet": boxes + cable springs): tools/bench_world.py
 same bodies airborne on taut cables, per physics step one stepSimulation and per body one state
 read, one velocity read, one external force and one torque, plus every cable's tension-only
 spring-damper in plain Python (CPU time; bench_world.py's docstring has the details).
+
+gym-pybullet-drones (the issue's reference, no dependency of this project): with --gpd-python (or
+SWARMLIFT_GPD_PYTHON) naming a Python that has it installed, e.g. a separate venv, each size up to
+--gpd-max robots also runs tools/bench_gpd.py under that Python right after swarmlift's flight, for
+the same simulated seconds (its PID hover at 500 Hz physics / 50 Hz control, timed the same way),
+and the final table gains its real-time factors and swarmlift's ratio to them.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ import json
 import math
 import os
 import pstats
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -201,6 +209,19 @@ def floor(n: int, sim_s: float) -> dict:
     return {"steps": steps, "cpu_s": cpu, "rtf_cpu": steps / m.physics_rate_hz / max(cpu, 1e-9)}
 
 
+def gpd(python: str, n: int, sim_s: float) -> dict:
+    """tools/bench_gpd.py for n drones under `python` (a venv with gym-pybullet-drones)."""
+    cmd = [python, str(ROOT / "tools/bench_gpd.py"), "--sizes", str(n), "--sim-s", str(sim_s)]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as err:
+        return {"error": f"{python}: {err}"}
+    if res.returncode != 0:
+        tail = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": f"bench_gpd.py exited {res.returncode}: {tail}"}
+    return json.loads(res.stdout.strip().splitlines()[-1])[0]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 100, 500])
@@ -211,7 +232,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-breakdown", action="store_true", help="no wrappers (honest totals)")
     ap.add_argument("--profile", action="store_true", help="also a cProfile breakdown by module")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--gpd-python", default=os.environ.get("SWARMLIFT_GPD_PYTHON"),
+                    help="a Python with gym-pybullet-drones (default $SWARMLIFT_GPD_PYTHON; none: not run)")
+    ap.add_argument("--gpd-max", type=int, default=100, help="largest swarm flown with gym-pybullet-drones")
     args = ap.parse_args(argv)
+    if args.gpd_python and not Path(args.gpd_python).is_file():
+        ap.error(f"--gpd-python: no such file: {args.gpd_python}")
     if any(n < 1 for n in args.sizes):
         ap.error(f"--sizes: robot counts must be >= 1, got {args.sizes}")
     if args.sim_s is None:
@@ -244,6 +270,12 @@ def main(argv=None) -> int:
             r["profile_by_module"] = fly_one(m, min(sim_s, 1.0), None, True)["profile_by_module"]
         if not args.no_floor:
             r["floor"] = floor(n, args.floor_s)
+        if args.gpd_python and n <= args.gpd_max:
+            r["gpd"] = gpd(args.gpd_python, n, sim_s)
+            g = r["gpd"]
+            print(f"{n} drones, gym-pybullet-drones PID hover: " + (g["error"] if "error" in g else
+                  f"{g['rtf_wall']:.3f}x real time wall, {g['rtf_cpu']:.3f}x per CPU s (load {g['load_1min']:.1f})"),
+                  flush=True)
         results.append(r)
         fl = f"{r['floor']['rtf_cpu']:6.2f}x" if "floor" in r else "   -"
         print(f"\n{n} robots, {r['sim_s']:.1f} s simulated (load {load:.1f}): full stack {r['rtf_wall']:.3f}x real "
@@ -270,10 +302,14 @@ def main(argv=None) -> int:
             for mod, tt in r["profile_by_module"]:
                 print(f"    {tt:8.2f}  {mod}")
 
-    print(f"\n{'robots':>6} {'sim s':>6} {'RTF wall':>9} {'RTF CPU':>8} {'floor RTF CPU':>14} {'start-up s':>11} {'load':>5}")
+    print(f"\n{'robots':>6} {'sim s':>6} {'RTF wall':>9} {'RTF CPU':>8} {'floor RTF CPU':>14} {'gpd wall':>9} "
+          f"{'gpd CPU':>8} {'x gpd wall':>10} {'x gpd CPU':>9} {'start-up s':>11} {'load':>5}")
     for r in results:
         fl = f"{r['floor']['rtf_cpu']:14.2f}" if "floor" in r else f"{'-':>14s}"
-        print(f"{r['robots']:>6} {r['sim_s']:>6.1f} {r['rtf_wall']:>9.3f} {r['rtf_cpu']:>8.3f} {fl} "
+        g = r.get("gpd", {})
+        gp = (f"{g['rtf_wall']:>9.3f} {g['rtf_cpu']:>8.3f} {r['rtf_wall'] / g['rtf_wall']:>10.2f} "
+              f"{r['rtf_cpu'] / g['rtf_cpu']:>9.2f}" if "rtf_wall" in g else f"{'-':>9} {'-':>8} {'-':>10} {'-':>9}")
+        print(f"{r['robots']:>6} {r['sim_s']:>6.1f} {r['rtf_wall']:>9.3f} {r['rtf_cpu']:>8.3f} {fl} {gp} "
               f"{r['startup_wall_s']:>11.1f} {r['load_1min']:>5.1f}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=repr))
