@@ -142,3 +142,28 @@ def test_validate_command_exit_codes(tmp_path):
     r = run(str(bad))
     assert r.returncode == 2 and "payload.mass_kg: must be > 0, got -1" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_swarm_500_design_keeps_every_slot_where_its_robot_starts():
+    """The flight stacks' formation design caps a cable's lean at r / L = 0.8 and hangs every
+    cable from one hook: swarm_500's cables must be long enough for its 29 m disc, else the
+    designed slots collapse onto one ring (8 m cables: 476 of 500 on a 6.4 m ring, 0.05 m apart)."""
+    import warnings
+
+    from flightstack.control.design import formation_design
+    from sim.airframe import load_airframe
+    from sim.bodies import payload_anchors_local_m, payload_hook_local_m, robot_start_positions
+    m = load_mission(MISSION_DIR / "swarm_500.yaml")
+    d = formation_design(m, 1.0, 1.0)
+    start = m.robot_start_positions()
+    assert d.radius_m == pytest.approx(np.linalg.norm(start[:, :2], axis=1))        # no slot clamped
+    xy = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad)], axis=1)
+    gap = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(m.robot_count) * 1e9
+    af = load_airframe("quadrotor")
+    assert gap.min() > 2 * af.collision_radius_m + 0.5
+    anchors = payload_anchors_local_m(m.payload, start[:, :2])                          # truth: one hook, too
+    assert np.allclose(anchors, payload_hook_local_m(m.payload))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                                   # no start astride an edge
+        st = robot_start_positions(m.world_truth(), af)
+    assert st[:, 2] == pytest.approx(np.full(500, 0.16))                                 # all on the ground

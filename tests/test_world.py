@@ -353,11 +353,9 @@ def test_speed_commands_and_close_pairs_match_numpy():
     assert k == len(ref) > 10 and set(map(tuple, out[:k].tolist())) == ref
 
 
-def test_starts_astride_a_footprint_edge_are_warned_and_swarm_500_starts_clear():
+def test_starts_astride_a_footprint_edge_are_warned():
     import warnings
 
-    from mission import MISSION_DIR
-    from mission.loader import load_mission
     from sim.bodies import ROBOT_HALF_WIDTH_M, robot_start_positions
     slab = {"mass_kg": 5.0, "size_m": [4.0, 4.0, 0.3], "start_m": [0.0, 0.0, 0.0]}
     robots = [{"start_m": [2.01, 0.0, 0.0]}, {"start_m": [0.0, 1.0, 0.0]}, {"start_m": [0.0, -2.6, 0.0]}]
@@ -368,7 +366,3 @@ def test_starts_astride_a_footprint_edge_are_warned_and_swarm_500_starts_clear()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         robot_start_positions(mission(robots, payload=slab), AF)
-        m = load_mission(MISSION_DIR / "swarm_500.yaml")
-        st = robot_start_positions(m.world_truth(), AF)
-    inside = np.min(np.array(m.payload.size_m[:2]) / 2 - np.abs(st[:, :2]), axis=1)
-    assert st[:, 2] == pytest.approx(np.full(500, 0.3 + 0.16)) and inside.min() > 1.0   # all on the slab, clear

@@ -11,7 +11,7 @@ perception + the dissipative law + recorder), no files written. Missions: up to 
 Fig. 5 base mission (mission/campaigns/fig5_base.yaml) with `robots.count` set (ring radius kept
 >= 1.17 m between neighbours, 0.5 kg of payload per robot); above 10 the `swarm_500` mission
 (mission/swarm_500.yaml: disc layout, geometric sensors) with `robots.count` set, 1 kg per robot
-and the slab sized so that every robot starts on it at least 1 m inside its edge (as in swarm_500). The flights start on the ground, so a few simulated seconds
+and cables long enough that no design cable leans more than r / L = 0.75 (as in swarm_500). The flights start on the ground, so a few simulated seconds
 measure take-off (the full stack is already complete then: every part runs every tick).
 
 Real-time factor = simulated s / wall s of the flight (start-up excluded, reported apart), and the
@@ -117,6 +117,8 @@ def install(booker: Booker) -> None:
 
 def scale_mission(n: int):
     """The mission flown with n robots (see the module docstring)."""
+    import numpy as np
+
     from mission.loader import load_mission, parse_mission
     if n <= 10:
         base = load_mission(ROOT / "mission/campaigns/fig5_base.yaml")
@@ -130,8 +132,8 @@ def scale_mission(n: int):
         data["robots"]["count"] = n
         data["payload"]["mass_kg"] = 1.0 * n
         starts = parse_mission(data).robot_start_positions()
-        side = math.ceil(20.0 * (abs(starts[:, :2]).max() + 1.0)) / 10.0   # every robot >= 1 m inside the edge
-        data["payload"]["size_m"] = [side, side, 0.3]
+        r_max = float(np.linalg.norm(starts[:, :2], axis=1).max())
+        data["robots"]["defaults"]["cable_length_m"] = math.ceil(r_max / 0.75)   # leans <= 0.75 as in swarm_500
     data["name"] = f"scale_{n}"
     return parse_mission(data)
 
