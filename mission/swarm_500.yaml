@@ -1,7 +1,7 @@
 # Scale-up (Movie S7): 500 robots lift one large payload. Sensors are geometric (no ray casts)
 # and the recorder batches all robots into single rerun entities.
 name: swarm_500
-description: 500 robots lift a 500 kg slab by 5 m and move it 10 m (geometric sensors)
+description: 500 robots lift a 500 kg block by 5 m and move it 10 m (geometric sensors)
 frame: ENU
 seed: 6
 duration_s: 60
