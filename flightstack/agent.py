@@ -175,7 +175,9 @@ class Agent:
         if not np.all(np.isfinite(pos)):              # cannot place returns without our position
             self._obs = None
             return
-        h = self._delay.horizon_s(self.link.round_trip_s())
+        rtt = self.link.round_trip_s()
+        self._delay.observe(now_s, self.link.state_age_s(now_s), vel, rtt)
+        h = self._delay.horizon_s(rtt)
         if h > 0.0 and np.all(np.isfinite(vel)):      # a slow link: our state as it will be when the setpoint acts
             pos, vel = self._delay.predict(now_s, h, pos, vel)
         perc = None
@@ -347,6 +349,7 @@ class Agent:
 
     def _send(self, now_s: float, sp: Setpoint) -> None:
         self.link.send_setpoint(now_s, position_m=sp.position_m, velocity_m_s=sp.velocity_m_s, yaw_rad=self._yaw)
+        self._delay.sent(now_s, None)
 
     def _payload_estimate_m(self) -> np.ndarray:
         """The perceived payload centre, or the reference's when perception has none."""

@@ -51,6 +51,7 @@ class LinkTelemetry:
     heartbeat_t_s: float = float("nan")        # receive time of the last HEARTBEAT
     armable: bool = False
     home_geodetic: Optional[tuple[float, float, float]] = None
+    position_time_boot_ms: int = -1            # vehicle clock of the applied LOCAL_POSITION_NED (-1: none)
 
 
 @dataclass
@@ -103,6 +104,21 @@ class AutopilotLink(abc.ABC):
     def round_trip_s(self) -> float:
         """Smoothed command round trip (send -> COMMAND_ACK), seconds; NaN where not measured."""
         return float("nan")
+
+    def vehicle_clock_offset_s(self) -> float:
+        """Vehicle boot clock minus the local clock, seconds (from TIMESYNC); NaN where not known."""
+        return float("nan")
+
+    def state_age_s(self, now_s: float) -> float:
+        """Age at now_s of the own position/velocity in `telemetry`: now_s minus the sample's own
+        time stamp (LOCAL_POSITION_NED time_boot_ms) brought to the local clock with
+        `vehicle_clock_offset_s`; grows tick by tick while no newer sample arrives. NaN where
+        either is unknown (MavsdkLink)."""
+        ms = self.telemetry.position_time_boot_ms
+        off = self.vehicle_clock_offset_s()
+        if ms < 0 or off != off:
+            return float("nan")
+        return now_s - (ms * 1e-3 - off)
 
     def heartbeat_age_s(self, now_s: float) -> float:
         hb = self.telemetry.heartbeat_t_s

@@ -67,6 +67,7 @@ _LPN_XYZ = _field_slice(M.MAVLink_local_position_ned_message, "x", "vz")
 _ATTQ_Q = _field_slice(M.MAVLink_attitude_quaternion_message, "q1", "q4")
 _LPN_T = _field_slice(M.MAVLink_local_position_ned_message, "time_boot_ms", "time_boot_ms").start
 _ATTQ_T = _field_slice(M.MAVLink_attitude_quaternion_message, "time_boot_ms", "time_boot_ms").start
+SYNC_SAMPLES = 8           # TIMESYNC replies kept for the clock offset (the fastest round trip wins)
 STALE_WINDOW_MS = 10_000   # a sample up to this much older than the newest applied was reordered on the link
 _SETPOINT = wire.Packer(M.MAVLink_set_position_target_local_ned_message)
 _COMMAND_LONG = wire.Packer(M.MAVLink_command_long_message)
@@ -139,6 +140,7 @@ class PymavlinkLink(AutopilotLink):
         self.timesync_period_s = float(timesync_period_s)   # TIMESYNC requests (0: none): the round trip
         self._timesync_sent: dict[int, float] = {}           # ts1 (ns) -> local send time, awaiting replies
         self._last_timesync_s = -math.inf
+        self._sync: deque = deque(maxlen=SYNC_SAMPLES)        # (round trip s, vehicle - local clock s)
         self._newest_ms: dict[int, int] = {}               # own-state telemetry: newest time_boot_ms applied
         self.stale_samples = 0                             # own-state samples dropped as older than applied ones
         self.status_texts: deque = deque(maxlen=64)        # (now_s, severity, text), severity e.g. "WARNING"
@@ -217,6 +219,9 @@ class PymavlinkLink(AutopilotLink):
     def round_trip_s(self) -> float:
         return self.commands.rtt_s
 
+    def vehicle_clock_offset_s(self) -> float:
+        return min(self._sync)[1] if self._sync else math.nan
+
     def poll(self, now_s: float) -> None:
         if self._closed:
             return
@@ -278,7 +283,7 @@ class PymavlinkLink(AutopilotLink):
                             if mid == _LPN_ID:        # the two 50 Hz streams: straight from the fields
                                 f = wire.unpack(data, m)
                                 if self._fresh(mid, f[_LPN_T]):
-                                    self._on_local_position(f[_LPN_XYZ])
+                                    self._on_local_position(f[_LPN_XYZ], f[_LPN_T])
                                 continue
                             if mid == _ATTQ_ID:
                                 f = wire.unpack(data, m)
@@ -299,6 +304,9 @@ class PymavlinkLink(AutopilotLink):
             sent = self._timesync_sent.pop(m.ts1, None) if m.tc1 != 0 else None
             if sent is not None:                          # our request answered
                 self.commands.note_round_trip(now_s - sent)
+                # NTP's estimate: the vehicle stamped tc1 half way through the round trip; the
+                # fastest recent exchange has the least queueing and jitter in it
+                self._sync.append((now_s - sent, m.tc1 * 1e-9 - 0.5 * (sent + now_s)))
         else:                              # STATUSTEXT
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
             sev = M.enums["MAV_SEVERITY"].get(m.severity)
@@ -356,9 +364,10 @@ class PymavlinkLink(AutopilotLink):
         self._newest_ms[mid] = time_boot_ms
         return True
 
-    def _on_local_position(self, v) -> None:
-        """LOCAL_POSITION_NED's x, y, z, vx, vy, vz -> ENU position and velocity."""
+    def _on_local_position(self, v, time_boot_ms: int) -> None:
+        """LOCAL_POSITION_NED's x, y, z, vx, vy, vz -> ENU position and velocity (and its stamp)."""
         t = self.telemetry
+        t.position_time_boot_ms = int(time_boot_ms)
         t.position_m = np.array(apply_axes(ENU_NED, (float(v[0]), float(v[1]), float(v[2]))))
         t.velocity_m_s = np.array(apply_axes(ENU_NED, (float(v[3]), float(v[4]), float(v[5]))))
 
@@ -371,7 +380,7 @@ class PymavlinkLink(AutopilotLink):
         t = self.telemetry
         if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             if self._fresh(mid, m.time_boot_ms):
-                self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz))
+                self._on_local_position((m.x, m.y, m.z, m.vx, m.vy, m.vz), m.time_boot_ms)
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             if self._fresh(mid, m.time_boot_ms):
                 self._on_attitude((m.q1, m.q2, m.q3, m.q4))
