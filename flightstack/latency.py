@@ -29,7 +29,11 @@ import numpy as np
 
 MIN_EXCESS_PERIODS = 0.5        # round trips within half a control period of the designed one are not compensated
 MAX_HORIZON_S = 1.0             # beyond this the prediction is worse than the delay
-DISTURBANCE_WINDOW_S = 0.5      # velocity change over this long of samples -> unmodelled acceleration
+DISTURBANCE_WINDOW_S = 1.0      # velocity change over this long of samples -> unmodelled acceleration
+VEHICLE_RESPONSE_S = 0.12       # the vehicle's acceleration follows an acceleration setpoint this much later
+                                # (attitude and rate loops tilting the thrust): 6-7 ticks between the
+                                # setpoint in force on the simulated vehicle and its acceleration (faults
+                                # base mission, seed 0, 9-30 s: best-fit lag, gain 0.84-0.97)
 AGE_GAIN = 0.05                 # smoothing of the usual arrival age, per fresh sample (~20 samples)
 MAX_DISTURBANCE_M_S2 = 5.0      # an estimate beyond this is a manoeuvre the observer cannot follow
 
@@ -37,7 +41,7 @@ MAX_DISTURBANCE_M_S2 = 5.0      # an estimate beyond this is a manoeuvre the obs
 class DelayPredictor:
     def __init__(self, control_period_s: float):
         self.period_s = float(control_period_s)
-        n_sent = int((MAX_HORIZON_S + DISTURBANCE_WINDOW_S) / self.period_s) + 4
+        n_sent = int((MAX_HORIZON_S + DISTURBANCE_WINDOW_S + VEHICLE_RESPONSE_S + 0.5) / self.period_s) + 4
         self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=n_sent)
         self._samples: deque[tuple[float, np.ndarray]] = deque(maxlen=int(2 * DISTURBANCE_WINDOW_S / self.period_s) + 4)
         self._last_stamp = math.nan
@@ -75,9 +79,10 @@ class DelayPredictor:
 
     def _flown(self, t0: float, t1: float) -> np.ndarray:
         """Integral over sample times [t0, t1] of the acceleration setpoints the vehicle flew
-        then (each acts from its send time plus the uplink delay until the next one acts)."""
+        then (each acts from its send time plus the uplink delay and the vehicle's response
+        time until the next one acts)."""
         out = np.zeros(3)
-        up = self._uplink_s
+        up = self._uplink_s + VEHICLE_RESPONSE_S
         sent = list(self._sent)
         for k, (ts, a) in enumerate(sent):
             start = ts + up
@@ -104,20 +109,31 @@ class DelayPredictor:
         a = np.zeros(3) if acceleration_m_s2 is None else np.asarray(acceleration_m_s2, dtype=float)
         self._sent.append((float(t_s), a))
 
+    def _acting(self, t_s: float) -> np.ndarray:
+        """The acceleration setpoint the vehicle's acceleration follows at local time t_s: the
+        newest sent at or before t_s - uplink - response (none then: zero)."""
+        t_sent = t_s - self._uplink_s - VEHICLE_RESPONSE_S
+        a = None
+        for ts, acc in reversed(self._sent):
+            if ts <= t_sent + 1e-9:
+                a = acc
+                break
+        return np.zeros(3) if a is None else a
+
     def predict(self, now_s: float, horizon_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray):
-        """(position, velocity) `horizon_s` ahead: the setpoints sent in the last horizon_s, one
-        control period each, oldest first (none sent then, not flying the law: none), each plus
-        the estimated disturbance."""
+        """(position, velocity) `horizon_s` ahead, over the time up to when a setpoint sent now
+        acts (less the designed period): in each control period the acceleration the vehicle
+        has then (`_acting`: the setpoints as sent, late by the uplink and the vehicle's
+        response) plus the estimated disturbance."""
         if horizon_s <= 0.0:
             return pos_m, vel_m_s
         n = max(1, round(horizon_s / self.period_s))
         dt = horizon_s / n
-        acc = [a for t, a in self._sent if t > now_s - horizon_s - 1e-9][-n:]
-        acc = [np.zeros(3)] * (n - len(acc)) + acc
+        t_end = now_s + self._uplink_s - self.period_s
         d = self.disturbance_m_s2
         p, v = np.array(pos_m, dtype=float), np.array(vel_m_s, dtype=float)
-        for a in acc:
-            a = a + d
+        for k in range(n):
+            a = self._acting(t_end - horizon_s + (k + 0.5) * dt) + d
             p += v * dt + 0.5 * a * dt * dt
             v += a * dt
         return p, v

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from flightstack.latency import DelayPredictor
+from flightstack.latency import VEHICLE_RESPONSE_S, DelayPredictor
 from flightstack.link.pymavlink_link import _LPN_ID
 from mission import MISSION_DIR
 from mission.loader import parse_mission, read_yaml
@@ -19,7 +19,9 @@ PERIOD = 0.02
 def _vehicle_run(disturbance, up_ticks=5, down_ticks=5, seconds=3.0, lose_every=7):
     """A point mass flying the acceleration setpoints it receives plus `disturbance`, its state
     sampled every tick and seen by the predictor `down_ticks` later (every `lose_every`-th sample
-    lost), its setpoints acting `up_ticks` after they are sent; the stack sends a sinusoid."""
+    lost), its setpoints reaching it `up_ticks` after they are sent and its acceleration
+    following them VEHICLE_RESPONSE_S later; the stack sends a sinusoid."""
+    lag = round(VEHICLE_RESPONSE_S / PERIOD)
     d = np.asarray(disturbance, float)
     pred = DelayPredictor(PERIOD)
     p, v = np.zeros(3), np.zeros(3)
@@ -36,13 +38,13 @@ def _vehicle_run(disturbance, up_ticks=5, down_ticks=5, seconds=3.0, lose_every=
             pred.observe(t, t - seen[0], seen[2], rtt)
             h = pred.horizon_s(rtt)
             pp, vp = pred.predict(t, h, seen[1], seen[2])
-            if k > 2 * (up_ticks + down_ticks) + 50:
+            if k > 2 * (up_ticks + down_ticks) + 75:
                 # the state when a setpoint sent now acts, less the designed one period
                 j = k + up_ticks - 1
                 errs.append((j, pp, vp))
         a = np.array([0.5 * math.sin(2.0 * t), 0.3 * math.cos(1.3 * t), 0.0]) - d
         pred.sent(t, a)
-        inflight.append((k + up_ticks, a))
+        inflight.append((k + up_ticks + lag, a))
         while inflight and inflight[0][0] <= k + 1:
             applied = inflight.pop(0)[1]
         acc = applied + d
