@@ -12,12 +12,13 @@ carries the received state over it with the acceleration the vehicle flies in th
   with the TIMESYNC offset: `AutopilotLink.state_age_s`), so a tick whose sample was lost or
   came late on a jittery link is predicted further; the clock offset cancels in that
   difference. Without stamps (NaN age) the round trip alone sets it.
-- Acceleration: the setpoints sent in that time plus what the vehicle does beyond them (the
-  cable's pull that the law compensates, wind drag, the autopilot's thrust error), estimated
-  from the samples themselves: the velocity change over the last DISTURBANCE_WINDOW_S of
-  samples minus the setpoints the vehicle flew meanwhile (a disturbance observer). Predicting
-  with the setpoints alone would carry a robot hanging on a cable off by the cable's pull
-  (~2 m/s^2 on 2.6 kg) times the horizon.
+- Acceleration: in each predicted step the setpoint the vehicle's acceleration follows then:
+  sent the uplink delay plus VEHICLE_RESPONSE_S (its attitude loops) earlier.
+- What the vehicle does beyond its setpoints (the cable's pull that the law compensates, wind
+  drag, thrust errors) is estimated from the samples themselves: the velocity change over the
+  last DISTURBANCE_WINDOW_S of samples minus the setpoints in force meanwhile (a disturbance
+  observer, `disturbance_m_s2`); `disturbance_gain` of it is added to each predicted step
+  (default DISTURBANCE_GAIN: off, see there).
 No excess round trip (a perfect link, within half a period): the state passes unchanged.
 """
 from __future__ import annotations
@@ -30,17 +31,21 @@ import numpy as np
 MIN_EXCESS_PERIODS = 0.5        # round trips within half a control period of the designed one are not compensated
 MAX_HORIZON_S = 1.0             # beyond this the prediction is worse than the delay
 DISTURBANCE_WINDOW_S = 1.0      # velocity change over this long of samples -> unmodelled acceleration
-VEHICLE_RESPONSE_S = 0.12       # the vehicle's acceleration follows an acceleration setpoint this much later
-                                # (attitude and rate loops tilting the thrust): 6-7 ticks between the
-                                # setpoint in force on the simulated vehicle and its acceleration (faults
-                                # base mission, seed 0, 9-30 s: best-fit lag, gain 0.84-0.97)
+VEHICLE_RESPONSE_S = 0.06       # the vehicle's acceleration follows an acceleration setpoint this much later
+                                # (attitude and rate loops tilting the thrust). Flown with 0 / 0.06 / 0.12 s
+                                # (docs/LINKS.md): 0.06 s best on both the faults base at 61 ms and
+                                # hover_short at 100 ms + 10 % loss; a pure-delay fit of the response gives 0.12-0.14 s
 AGE_GAIN = 0.05                 # smoothing of the usual arrival age, per fresh sample (~20 samples)
 MAX_DISTURBANCE_M_S2 = 5.0      # an estimate beyond this is a manoeuvre the observer cannot follow
+DISTURBANCE_GAIN = 0.0          # share of the estimate added to the prediction: off by default. With 1:
+                                # faults base at 61 ms 5 contacts (0: 17), but carry_short at 100 ms + 20 %
+                                # loss 3 contacts (0: none) - docs/LINKS.md
 
 
 class DelayPredictor:
-    def __init__(self, control_period_s: float):
+    def __init__(self, control_period_s: float, *, disturbance_gain: float = DISTURBANCE_GAIN):
         self.period_s = float(control_period_s)
+        self.disturbance_gain = float(disturbance_gain)
         n_sent = int((MAX_HORIZON_S + DISTURBANCE_WINDOW_S + VEHICLE_RESPONSE_S + 0.5) / self.period_s) + 4
         self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=n_sent)
         self._samples: deque[tuple[float, np.ndarray]] = deque(maxlen=int(2 * DISTURBANCE_WINDOW_S / self.period_s) + 4)
@@ -130,7 +135,7 @@ class DelayPredictor:
         n = max(1, round(horizon_s / self.period_s))
         dt = horizon_s / n
         t_end = now_s + self._uplink_s - self.period_s
-        d = self.disturbance_m_s2
+        d = self.disturbance_gain * self.disturbance_m_s2
         p, v = np.array(pos_m, dtype=float), np.array(vel_m_s, dtype=float)
         for k in range(n):
             a = self._acting(t_end - horizon_s + (k + 0.5) * dt) + d

@@ -37,8 +37,8 @@ def test_carry_survives_20_percent_loss_and_100_ms_latency():
         d["robots"]["defaults"]["link_model"] = {"loss": 0.2, "latency_s": 0.1}
     m, s, made = _fly("carry_short", edit)
     assert s["success"], s["failed_criteria"]
-    assert s["delivered"] and s["delivery_error_m"] < 0.8       # 0.45 m flown (tolerance 1.0)
-    assert s["tracking_error_m"]["p95"] < 0.8                  # 0.51 m flown
+    assert s["delivered"] and s["delivery_error_m"] < 0.8       # 0.27 m flown (0.45 m before session 6; tolerance 1.0)
+    assert s["tracking_error_m"]["p95"] < 0.8                  # 0.29 m flown (0.51 m before session 6)
     assert s["collisions"] == 0 and not s["payload_dropped"]
     for gate in made["swarm"].events.gates:            # the links really were that bad, both ways
         for ch in (gate.tx, gate.rx):
