@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from flightstack.latency import VEHICLE_RESPONSE_S, DelayPredictor
-from flightstack.link.pymavlink_link import _LPN_ID
 from mission import MISSION_DIR
 from mission.loader import parse_mission, read_yaml
 
@@ -122,8 +121,8 @@ def _hover(link_model: dict, seconds: float = 16.0):
                     ag.on_sensors(fr)
             for i, ag in enumerate(agents):
                 ag.step(tk.t_s)
-                ms = ag.link._newest_ms.get(_LPN_ID)
-                if ms is not None:
+                ms = ag.link.telemetry.position_time_boot_ms
+                if ms >= 0:
                     est.append(ag.link.state_age_s(tk.t_s))
                     true.append(tk.t_s - ms * 1e-3)
                 ref = ag.status.position_ref_m
