@@ -46,7 +46,7 @@ base_mission:
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
                # take off in OFFBOARD over the armed point (wind), pretension, lift together (CONTROL.md)
                takeoff: {hold_position: true, pretension_fraction: 0.3, pretension_speed_m_s: 0.4,
-                         handover_rise_m: 3.5},
+                         handover_rise_m: 0.5},   # 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19, RESULTS.md)
                # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
                # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
                # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs.
