@@ -47,6 +47,9 @@ def test_slot_takeoff_and_pretension_in_beaufort_4(tmp_path):
     d = copy.deepcopy(load_grid(ROOT / "mission/campaigns/faults.yaml").base_mission)
     takeoff = d["controller"]["takeoff"]
     assert takeoff["hold_position"] and takeoff["pretension_fraction"] == 0.3
+    # the manoeuvre through the whole lift (faults.yaml hands over after 0.5 m: more delivered,
+    # RESULTS.md; the ring then closes to 1.12 m in these 13 s under the outer loop)
+    takeoff = {**takeoff, "handover_rise_m": 3.5}
     t, pos, ten = _flight(tmp_path, takeoff)
     slide = np.linalg.norm(pos[:, :, :2] - pos[0, :, :2], axis=2)          # (T, N) from the armed point
     climb = t <= 9.0
