@@ -40,7 +40,6 @@ from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, Slo
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
 from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
-from protocol.constants import STANDARD_GRAVITY_M_S2
 from protocol.messages import SensorFrame
 
 if TYPE_CHECKING:      # the perception package is imported when the default one is built
@@ -260,8 +259,9 @@ class Agent:
         ref_z = float(ref.payload_ref_m[2]) if (ref is not None and t_m == t_m) else float("nan")
         ff = None
         if force is not None and np.all(np.isfinite(force)):    # the cable's pull on this robot, cancelled
-            m = self.plan.mission.controller.vehicle_mass_kg
-            ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / STANDARD_GRAVITY_M_S2)
+            p = self.plan
+            m, g = float(p.design.mass_kg[p.index]), p.mission.world.gravity_m_s2   # own m_i (counterweight in)
+            ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / g)
         return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD",
                                    cable_ff_m_s2=ff)
 
@@ -278,6 +278,13 @@ class Agent:
                 self._slot_stage = self._slot.stage
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
+                self._reset_law()
+                self._set_phase(Phase.TRANSPORT, now_s)
+            elif (self._slot.stage == "climb" and now_s - self._phase_t > TAKEOFF_TIMEOUT_S
+                  and float(tel.position_m[2]) > float(self._slot.armed_m[2]) + AIRBORNE_CLIMB_M):
+                # a climb that stalls (thrust, a platform start) must not keep the robot in TAKEOFF
+                self._note(f"take-off climb not done after {TAKEOFF_TIMEOUT_S:.0f} s at z "
+                           f"{float(tel.position_m[2]):.2f} m: outer loop")
                 self._reset_law()
                 self._set_phase(Phase.TRANSPORT, now_s)
         elif not tel.armed and now_s - self._phase_t > REARM_AFTER_S:

@@ -61,6 +61,11 @@ def run(args) -> int:
         options.seed(args.seed)
         out = options.out_dir(args.out) if args.out is not None else None
         workers = _workers(args.workers)
+        if args.autopilot == "px4":
+            if workers not in (1, "auto"):
+                raise options.OptionError(f"--workers {args.workers}: stack workers need the model autopilot's "
+                                          "lockstep pipes; with --autopilot px4 use --workers 1")
+            workers = 1                          # "auto" with PX4: the PX4 instances use the cores
     except options.OptionError as err:
         _err(str(err))
         return 2

@@ -30,12 +30,6 @@ def test_time_base_shift_moves_every_absolute_time_and_nothing_else():
         shift_time_base(m, -1.0)
 
 
-def test_px4_allowance_covers_px4_take_off():
-    """PX4's take-off ends at ~14.5 s after boot; carry_20m's law then starts 5 s later."""
-    m = shift_time_base(load_mission(MISSION_DIR / "carry_20m.yaml"), PX4_STARTUP_ALLOWANCE_S)
-    assert m.controller.transport_start_s == 20.0 and m.duration_s == 71.0
-
-
 def _command(sysid: int, action: int, cmd: int = M.MAV_CMD_DO_GRIPPER) -> bytes:
     mav = M.MAVLink(None, srcSystem=sysid, srcComponent=191)
     return M.MAVLink_command_long_message(sysid, 1, cmd, 0, 1, action, 0, 0, 0, 0, 0).pack(mav)

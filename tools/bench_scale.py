@@ -253,7 +253,12 @@ def main(argv=None) -> int:
                     help="a Python with gym-pybullet-drones (default $SWARMLIFT_GPD_PYTHON; none: not run)")
     ap.add_argument("--gpd-max", type=int, default=100, help="largest swarm flown with gym-pybullet-drones")
     args = ap.parse_args(argv)
-    workers = args.workers if args.workers == "auto" else int(args.workers)
+    from swarmlift.fly_cmd import _workers
+    from swarmlift.options import OptionError
+    try:
+        workers = _workers(args.workers)
+    except OptionError as err:
+        ap.error(str(err))
     if args.gpd_python and not Path(args.gpd_python).is_file():
         ap.error(f"--gpd-python: no such file: {args.gpd_python}")
     if any(n < 1 for n in args.sizes):

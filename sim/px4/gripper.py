@@ -11,6 +11,8 @@ so a cut link cuts the gripper too.
 """
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as M
@@ -36,7 +38,8 @@ class GripperTap:
     def write(self, data: bytes) -> None:
         for msg in self._parser.parse_buffer(data) or []:
             if (msg.get_type() == "COMMAND_LONG" and msg.command == M.MAV_CMD_DO_GRIPPER
-                    and msg.target_system == self.sysid and int(msg.param2) in _ACTIONS):
+                    and msg.target_system == self.sysid and math.isfinite(msg.param2)
+                    and int(msg.param2) in _ACTIONS):
                 release = int(msg.param2) == M.GRIPPER_ACTION_RELEASE
                 if release != self._released:         # a retried command acts once
                     self._released = release
