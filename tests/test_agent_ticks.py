@@ -171,7 +171,7 @@ def test_join_holds_the_hook_up_point_until_the_cable_is_on_then_flies_the_law()
     rec.observations = 0
     t = run(a, link, 20.0, 22.0)
     hook_up = HookUp(a.plan)
-    assert len(sent) == 100 and all("acceleration_m_s2" not in kw for _, kw in sent)
+    assert len(sent) == 100 and all(kw.get("acceleration_m_s2") is None for _, kw in sent)
     # the last hook-up setpoint: the point for the robot's position and payload estimate of that tick
     here = link.telemetry.position_m
     exp = hook_up.setpoint(here, a._perc.payload_position_m).position_m
