@@ -144,7 +144,9 @@ def test_mutated_mission_mappings_load_or_are_refused_naming_a_field():
         _check(lambda: parse_mission(case[1], "m.yaml"), counts)
         _memory_ok()
     check()
-    assert counts["loaded"] >= 10 and counts["refused"] >= 100, counts      # both outcomes really happen
+    # both outcomes really happen; the mix depends on what the suite imported before (Hypothesis
+    # also draws literals from the loaded modules): 13 / 200 load alone, 8 / 200 in the full suite
+    assert counts["loaded"] >= 5 and counts["refused"] >= 100, counts
 
 
 @st.composite
