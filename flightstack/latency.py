@@ -69,6 +69,8 @@ class DelayPredictor:
             (1.0 - AGE_GAIN) * self.arrival_age_s + AGE_GAIN * age_s
         if rtt_s == rtt_s:                    # a setpoint sent now acts this long after: the round trip less the way down
             self._uplink_s = max(self.period_s, rtt_s - self.arrival_age_s)
+        if self.disturbance_gain == 0.0:
+            return                            # unused: not estimated (it walks the sent setpoints every sample)
         s = self._samples
         if s and not 0.0 < stamp - s[-1][0] <= DISTURBANCE_WINDOW_S:
             s.clear()                         # a gap (link lost) or a clock jump: start afresh

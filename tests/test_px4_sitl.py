@@ -2,35 +2,20 @@
 offboard port 14540+N arms, takes off to 2.5 m, lands; SIGTERM stops everything (SWARMLIFT_PX4)."""
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-import yaml
 from pymavlink import mavutil
 
-from mission import MISSION_DIR
-from mission.loader import read_yaml
-from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip
+from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip, start_sitl_px4
 
 M = mavutil.mavlink
 NAN = float("nan")
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
     rt = px4_runtime_or_skip()
-    d = read_yaml(MISSION_DIR / "hover_short.yaml")
-    d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
-    path = tmp_path / "free.yaml"
-    path.write_text(yaml.safe_dump(d))
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "SWARMLIFT_PX4": str(rt.root)}
-    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--autopilot", "px4",
-                             "--duration", "120", "--status-every", "0"], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = start_sitl_px4(tmp_path, rt, 120)
     try:
         lines = []
         while not lines or lines[-1].strip() != "ready":

@@ -7,26 +7,19 @@ telemetry (PX4's EKF2 estimate). Skipped with the reason without a PX4 runtime (
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-
-from mission import MISSION_DIR
-from mission.loader import read_yaml
 from sitl_process import wait_for
-from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip
+
+from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip, start_sitl_px4
 
 pytest.importorskip("mavsdk")
 pytestmark = pytest.mark.timeout(480)
-ROOT = Path(__file__).resolve().parent.parent
 STEP_NED_M = np.array([3.0, 2.0, 0.0])          # the offboard leg from the take-off point
 
 
@@ -37,14 +30,7 @@ def test_mavsdk_flies_offboard_position_setpoints_on_real_px4(tmp_path):
     from mavsdk.plugins.offboard import Offboard, PositionNedYaw
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-    d = read_yaml(MISSION_DIR / "hover_short.yaml")
-    d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
-    path = tmp_path / "free.yaml"
-    path.write_text(yaml.safe_dump(d))
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "SWARMLIFT_PX4": str(rt.root)}
-    proc = subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--autopilot", "px4",
-                             "--duration", "300", "--status-every", "0"], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = start_sitl_px4(tmp_path, rt, 300)
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(x.rstrip()) for x in proc.stdout], daemon=True).start()
     out = {}
@@ -57,7 +43,7 @@ def test_mavsdk_flies_offboard_position_setpoints_on_real_px4(tmp_path):
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         m.add_any_connection(f"udpin://0.0.0.0:{port}")
         s = m.first_autopilot(60.0)
-        assert s is not None, "MAVSDK found no autopilot on udp %d" % port
+        assert s is not None, f"MAVSDK found no autopilot on udp {port}"
         tel, act, off = Telemetry(s), Action(s), Offboard(s)
 
         def ned():

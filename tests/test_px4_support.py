@@ -33,6 +33,25 @@ def free_robot_mission(duration_s: float = 30.0, **overrides):
     return parse_mission(d)
 
 
+def start_sitl_px4(tmp_path, rt, duration_s: float):
+    """`swarmlift sitl --autopilot px4` (real time) on hover_short with one free robot, as a
+    subprocess whose output (text, stdout and stderr together) the caller reads."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
+    path = tmp_path / "free.yaml"
+    path.write_text(yaml.safe_dump(d))
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root), "SWARMLIFT_PX4": str(rt.root)}
+    return subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--autopilot", "px4",
+                             "--duration", str(duration_s), "--status-every", "0"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
 def pid_running(pid: int) -> bool:
     """True while `pid` exists and is not a zombie."""
     try:
