@@ -16,6 +16,13 @@ are collected before the physics. Pipes that cannot take a clock (test stand-ins
 before the physics every tick. One difference: a stack that crashes is reported after that
 tick's physics (its error's time one tick later than in-process).
 
+Signals: a message on a worker pipe is read or written whole or not at all. Ctrl-C / SIGTERM
+(which `swarmlift fly` makes a KeyboardInterrupt) while this process waits for a worker interrupts
+the wait; one that lands while a message is half read or written is held (`_SignalGuard`) until
+the message is whole and booked, then raised. A reply abandoned by an interrupted request is
+skipped when the next one is read, so the pipes never fall out of step; `close()` stops every
+worker (closed pipe, join, kill after 5 s) even when interrupted again.
+
 Workers are forked (Linux): the mission and the agent factory are inherited, not pickled.
 `usable_cores()` counts the cores this process may run on (os.sched_getaffinity), not assumed.
 """
@@ -23,6 +30,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
+import threading
 import traceback
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
@@ -145,14 +154,17 @@ class _Tap:
         self.closed = True
 
 
-def _worker_main(conn, mission, robots: list[int], make_agent: Callable) -> None:
+def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherited: tuple = ()) -> None:
     """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
     Ctrl-C, SIGTERM and SIGHUP (sent to the whole process group) are the parent's to handle: it
     ends the flight, still collects the stacks' statuses and closes the workers; a worker whose
-    parent is gone sees its pipe close and exits."""
-    import signal
+    parent is gone sees its pipe close and exits. `inherited`: the parent's ends of this worker's
+    pipe and of the earlier workers' ones, forked along and closed here at once (held open,
+    they would keep the workers from ever seeing the parent close or die)."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
+    for c in inherited:
+        c.close()
     taps = {k: _Tap() for k in robots}
     agents: dict = {}
     try:
@@ -188,7 +200,10 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable) -> None
                 conn.send(("ok", {k: taps[k].take() for k in robots}))
                 return
         except BaseException as err:
-            conn.send(("error", _portable(err)))
+            try:
+                conn.send(("error", _portable(err)))
+            except OSError:                     # the parent is gone: nothing to report to
+                return
 
 
 def _portable(err: BaseException) -> BaseException:
@@ -202,6 +217,50 @@ def _portable(err: BaseException) -> BaseException:
         return RuntimeError(f"{type(err).__name__}: {err}\n{traceback.format_exc()}")
 
 
+class _SignalGuard:
+    """Holds SIGINT / SIGTERM / SIGHUP while a pipe message is half read or written: inside
+    `with guard:` a signal is noted, and on leaving the handler this process had runs (for
+    Ctrl-C: KeyboardInterrupt). Outside, the handlers are this process's own, so waits stay
+    interruptible. Signals with the default action or ignored are left alone, as is a guard made
+    outside the main thread (Python runs signal handlers there only)."""
+
+    SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+    def __init__(self):
+        self.held: list[tuple[int, object]] = []
+        self.depth = 0
+        self.saved: dict[int, Callable] = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in self.SIGNALS:
+            h = signal.getsignal(sig)
+            if callable(h):
+                self.saved[sig] = h
+                signal.signal(sig, self._note)
+
+    def _note(self, signum, frame) -> None:
+        if self.depth:
+            self.held.append((signum, frame))
+        else:
+            self.saved.get(signum, signal.default_int_handler)(signum, frame)
+
+    def __enter__(self) -> "_SignalGuard":
+        self.depth += 1
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.depth -= 1
+        if not self.depth and self.held:
+            (signum, frame), self.held = self.held[0], []
+            self.saved.get(signum, signal.default_int_handler)(signum, frame)
+
+    def restore(self) -> None:
+        """This process's own handlers back (where nobody replaced the guard's since)."""
+        for sig, h in self.saved.items():
+            if signal.getsignal(sig) == self._note:
+                signal.signal(sig, h)
+
+
 class WorkerStacks:
     """Every stack in forked worker processes, one contiguous group of robots each (module docstring)."""
 
@@ -213,6 +272,8 @@ class WorkerStacks:
         # handing the writes over after the physics needs a pipe that takes the tick's clock
         self.overlaps = all(isinstance(tr, ModelledLink) for tr in self.transports)
         self.procs, self.conns = [], []
+        self._owed: list[int] = []                  # per worker: replies to asks not yet read
+        self._guard = _SignalGuard()
         self._status: dict[int, StackTelemetry | AgentStatus] = {}
         self._frames: Optional[Sequence[SensorFrame]] = None
         self._pending_t: Optional[float] = None     # a step sent and not yet collected
@@ -221,15 +282,19 @@ class WorkerStacks:
         try:
             for rs in self.groups:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent), daemon=True)
+                p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent, (*self.conns, parent)),
+                                daemon=True)
                 p.start()
                 child.close()
                 self.procs.append(p)
                 self.conns.append(parent)
+                self._owed.append(1)            # its "ok" once its stacks are built
             for w in range(len(self.conns)):
-                self._write(self._recv(w), None)
+                self._write(self._reply(w), None)
         except BaseException:
-            self._stop()
+            with self._guard:
+                self._stop()
+            self._guard.restore()
             raise
 
     # -- the tick ------------------------------------------------------------------------
@@ -243,12 +308,13 @@ class WorkerStacks:
     def start(self, t_s: float, want_status: bool = False) -> None:
         """Hand every worker its robots' bytes (read now, at this tick's clock) and frames."""
         frames, self._frames = self._frames, None
-        for w, conn in enumerate(self.conns):
+        for w in range(len(self.conns)):
             rs = self.groups[w]
-            inbox = {k: self.transports[k - 1].read() for k in rs}
-            fr = None if frames is None else {k: frames[k - 1] for k in rs}
-            conn.send(("step", t_s, inbox, fr, want_status))
-            self._awaiting.append(w)
+            with self._guard:                   # the bytes read are handed over, and awaited
+                inbox = {k: self.transports[k - 1].read() for k in rs}
+                fr = None if frames is None else {k: frames[k - 1] for k in rs}
+                self._send(w, ("step", t_s, inbox, fr, want_status))
+                self._awaiting.append(w)
         self._pending_t = t_s
 
     def finish(self) -> None:
@@ -257,25 +323,26 @@ class WorkerStacks:
         t_s, err = self._pending_t, None
         while self._awaiting:                   # a Ctrl-C here leaves the rest for the next call
             w = self._awaiting[0]
-            try:
-                writes, tel = self._recv(w)
-            except Exception as e:              # keep draining the others first
+            self._skip_owed(w)
+            self._wait(w)
+            with self._guard:                   # a reply read is a reply booked
+                try:
+                    writes, tel = self._recv(w)
+                except Exception as e:          # keep draining the others first
+                    self._awaiting.pop(0)
+                    err = err or e
+                    continue
                 self._awaiting.pop(0)
-                err = err or e
-                continue
-            self._awaiting.pop(0)
-            self._write(writes, t_s)
-            if tel is not None:
-                self._status.update(tel)
+                self._write(writes, t_s)
+                if tel is not None:
+                    self._status.update(tel)
         self._pending_t = None
         if err is not None:
             raise err
 
     def on_event(self, robot: int, event) -> bool:
         self.finish()
-        w = self.owner[robot]
-        self.conns[w].send(("event", robot, event))
-        return bool(self._recv(w))
+        return bool(self._ask(self.owner[robot], ("event", robot, event)))
 
     def telemetry(self) -> list:
         """Per robot its status fields as of the last step with want_status."""
@@ -284,9 +351,8 @@ class WorkerStacks:
     def statuses(self) -> list[AgentStatus]:
         self.finish()
         st: dict[int, AgentStatus] = {}
-        for w, conn in enumerate(self.conns):
-            conn.send(("status",))
-            st.update(self._recv(w))
+        for w in range(len(self.conns)):
+            st.update(self._ask(w, ("status",)))
         return [st[k] for k in range(1, self.n + 1)]
 
     def close(self) -> None:
@@ -295,24 +361,64 @@ class WorkerStacks:
                 self.finish()
             except Exception:
                 pass
-            for w, conn in enumerate(self.conns):
-                conn.send(("close",))
-                self._write(self._recv(w), None)
+            for w in range(len(self.conns)):
+                self._write(self._ask(w, ("close",)), None)
             for tr in self.transports:
                 tr.close()
         finally:
-            self._stop()
+            with self._guard:                   # a second Ctrl-C still stops every worker
+                self._stop()
+            self._guard.restore()
 
     # -- helpers -------------------------------------------------------------------------
-    def _recv(self, w: int):
+    def _ask(self, w: int, msg: tuple):
+        """Send `msg` to worker w and return its reply. Interrupted before the reply is read, that
+        reply stays owed and the next read skips it (replies come in request order)."""
+        with self._guard:
+            self._send(w, msg)
+            self._owed[w] += 1
+        return self._reply(w)
+
+    def _reply(self, w: int):
+        """The reply to the newest ask of worker w, older owed ones skipped."""
+        self._skip_owed(w, keep=1)
+        self._wait(w)
+        with self._guard:
+            self._owed[w] -= 1
+            return self._recv(w)
+
+    def _skip_owed(self, w: int, keep: int = 0) -> None:
+        """Read and drop worker w's owed replies but the last `keep` (an error among them included)."""
+        while self._owed[w] > keep:
+            self._wait(w)
+            with self._guard:
+                self._owed[w] -= 1
+                self._recv_one(w)
+
+    def _send(self, w: int, msg: tuple) -> None:
         try:
-            status, payload = self.conns[w].recv()
-        except EOFError:
+            self.conns[w].send(msg)
+        except (BrokenPipeError, ConnectionResetError):
             rs = self.groups[w]
             raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
+
+    def _wait(self, w: int) -> None:
+        """Until worker w's next message (or its end) is there: interruptible, nothing read yet."""
+        self.conns[w].poll(None)
+
+    def _recv(self, w: int):
+        status, payload = self._recv_one(w)
         if status == "error":
             raise payload
         return payload
+
+    def _recv_one(self, w: int) -> tuple:
+        """Worker w's next message whole (status, payload); call it inside the guard."""
+        try:
+            return self.conns[w].recv()
+        except (EOFError, OSError):
+            rs = self.groups[w]
+            raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
 
     def _write(self, writes: dict[int, list[bytes]], t_s: Optional[float]) -> None:
         for k, chunks in writes.items():

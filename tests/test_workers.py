@@ -74,3 +74,141 @@ def test_cli_workers_option():
     for bad in ("0", "-2", "two", "1.5", ""):
         with pytest.raises(OptionError, match=r"--workers .*expected an integer >= 1 or 'auto'"):
             _workers(bad)
+
+
+def _interrupt_mid_recv(monkeypatch, signum, at_s=1.0, times=1):
+    """A swarm factory that, from `at_s` on, has this process signalled between a worker reply's
+    length header and its body (where a Ctrl-C / SIGTERM lands inside Connection.recv), the
+    first `times` replies read."""
+    import multiprocessing.connection as mpc
+    import os
+    import signal
+    from sim.swarm import SimulatedSwarm
+    parent, armed, fired = os.getpid(), [False], []
+    read = mpc.Connection._recv
+
+    def recv_part(self, size, *a):
+        buf = read(self, size, *a)
+        if armed[0] and len(fired) < times and size == 4 and os.getpid() == parent:
+            fired.append(size)
+            os.kill(parent, signum)          # the handler runs here, the body still unread
+        return buf
+    monkeypatch.setattr(mpc.Connection, "_recv", recv_part)
+
+    def make(m, seed, *, gui=False):
+        sw = SimulatedSwarm.lockstep(m, seed, gui=gui)
+        physics = sw.end_tick
+
+        def end_tick():
+            physics()
+            armed[0] = sw.t_s >= at_s
+        sw.end_tick = end_tick
+        return sw
+    return make, fired
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, signame):
+    """Ctrl-C (or SIGTERM, which `swarmlift fly` turns into one) arriving while a worker's reply is
+    half read: the flight ends as interrupted at that tick with every robot's status, no hang, no
+    error, no worker left; the report equals the in-process flight interrupted at the same tick."""
+    import multiprocessing as mp
+    import signal
+    sig = getattr(signal, signame)
+    old = signal.getsignal(sig)
+    if sig == signal.SIGTERM:
+        def stop(signum, frame):
+            raise KeyboardInterrupt(f"signal {signum}")
+        signal.signal(sig, stop)
+    signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
+    signal.alarm(60)
+    try:
+        make, fired = _interrupt_mid_recv(monkeypatch, sig)
+        two = fly(_mission(), duration_s=3.0, workers=2, make_swarm=make)
+    finally:
+        signal.alarm(0)
+        signal.signal(sig, old)
+    assert fired and mp.active_children() == []
+    assert two["interrupted"] is True and "error" not in two and len(two["robots"]) == 4
+    t_stop = two["sim_time_s"]
+    assert 1.0 <= t_stop <= 1.05
+
+    from sim.swarm import SimulatedSwarm
+
+    def at_same_tick(m, seed, *, gui=False):
+        sw = SimulatedSwarm.lockstep(m, seed, gui=gui)
+        begin = sw.begin_tick
+
+        def begin_tick(tell):
+            if sw.t_s >= t_stop - 1e-9:
+                raise KeyboardInterrupt
+            return begin(tell)
+        sw.begin_tick = begin_tick
+        return sw
+    one = fly(_mission(), duration_s=3.0, workers=1, make_swarm=at_same_tick)
+    strip = lambda s: {k: v for k, v in s.items() if k not in WALL}
+    assert json.dumps(strip(two), sort_keys=True) == json.dumps(strip(one), sort_keys=True)
+
+
+def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
+    """Three Ctrl-Cs, each inside a worker's reply (the tick barrier, then the final statuses, then
+    close): fly gives up the report (KeyboardInterrupt), does not hang, and no worker is left."""
+    import multiprocessing as mp
+    import signal
+    kills, kill = [], mp.process.BaseProcess.kill
+    monkeypatch.setattr(mp.process.BaseProcess, "kill", lambda p: kills.append(p.pid) or kill(p))
+    signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
+    signal.alarm(60)
+    try:
+        make, fired = _interrupt_mid_recv(monkeypatch, signal.SIGINT, times=3)
+        with pytest.raises(KeyboardInterrupt):
+            fly(_mission(), duration_s=3.0, workers=3, make_swarm=make)
+    finally:
+        signal.alarm(0)
+    assert len(fired) == 3 and mp.active_children() == []
+    assert kills == []                      # each worker saw its pipe close and ended by itself
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_workers_end_when_their_parent_is_killed(tmp_path):
+    """SIGKILL of the flying process (no clean-up runs): its stack workers see their pipes close
+    and exit within seconds instead of waiting forever."""
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+    script = tmp_path / "fly.py"
+    script.write_text("import sys\nsys.path.insert(0, sys.argv[1])\nfrom tests.test_workers import _mission\n"
+                      "from swarmlift.fly import fly\nfly(_mission(), duration_s=600.0, workers=3)\n")
+    root = str(Path(__file__).resolve().parents[1])
+    proc = subprocess.Popen([sys.executable, str(script), root], env={**os.environ, "PYTHONPATH": root},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+
+    def running(pid: int) -> bool:
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+    kids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(kids) < 2 and proc.poll() is None:
+            time.sleep(0.2)
+            kids = [int(x) for x in children.read_text().split()]
+        assert len(kids) == 2, "no two workers started"
+        time.sleep(1.0)                     # flying
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(map(running, kids)):
+            time.sleep(0.1)
+        left = [k for k in kids if running(k)]
+        assert left == [], f"workers {left} outlived their parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for k in kids:                      # never leave one behind, even when the test fails
+            if running(k):
+                os.kill(k, 9)
