@@ -34,7 +34,7 @@ import numpy as np
 
 from flightstack.control import make_controller, make_reference
 from flightstack.latency import DelayPredictor
-from flightstack.control.types import Observation, ReferenceSample
+from flightstack.control.types import Observation, ReferenceSample, all_finite
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, SlotTakeoff
 from flightstack.phases import AgentStatus, Phase
@@ -176,13 +176,13 @@ class Agent:
         observation the outer loop and the phase machine use this tick."""
         frame, self._frame = self._frame, None
         pos, vel = tel.position_m, tel.velocity_m_s
-        if not np.all(np.isfinite(pos)):              # cannot place returns without our position
+        if not all_finite(pos):                       # cannot place returns without our position
             self._obs = None
             return
         rtt = self.link.round_trip_s()
         self._delay.observe(now_s, self.link.state_age_s(now_s), vel, rtt)
         h = self._delay.horizon_s(rtt)
-        if h > 0.0 and np.all(np.isfinite(vel)):      # a slow link: our state as it will be when the setpoint acts
+        if h > 0.0 and all_finite(vel):               # a slow link: our state as it will be when the setpoint acts
             pos, vel = self._delay.predict(now_s, h, pos, vel)
         perc = None
         if frame is not None:
@@ -218,7 +218,7 @@ class Agent:
 
     # -- phases --------------------------------------------------------------------------
     def _init(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
-        ready = hb_ok and np.all(np.isfinite(tel.position_m)) and t_m == t_m
+        ready = hb_ok and all_finite(tel.position_m) and t_m == t_m
         if ready and tel.armed and tel.landed == "IN_AIR":      # restarted in the air
             self._yaw = _yaw_enu(tel.quaternion_wxyz)
             self._set_phase(Phase.OFFBOARD_START, now_s)
@@ -258,7 +258,7 @@ class Agent:
         tension = float(np.linalg.norm(force)) if force is not None else float("nan")
         ref_z = float(ref.payload_ref_m[2]) if (ref is not None and t_m == t_m) else float("nan")
         ff = None
-        if force is not None and np.all(np.isfinite(force)):    # the cable's pull on this robot, cancelled
+        if force is not None and all_finite(force):             # the cable's pull on this robot, cancelled
             p = self.plan
             m, g = float(p.design.mass_kg[p.index]), p.mission.world.gravity_m_s2   # own m_i (counterweight in)
             ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / g)
@@ -437,7 +437,7 @@ class Agent:
             return
         out = self.ctrl.compute(obs, self._ref_now)
         a = np.asarray(out.acceleration_m_s2, dtype=float)
-        if np.all(np.isfinite(a)):
+        if all_finite(a):
             self.link.send_setpoint(now_s, acceleration_m_s2=a, yaw_rad=self._yaw)
             self._delay.sent(now_s, a)
         st = self.status

@@ -28,6 +28,8 @@ from collections import deque
 
 import numpy as np
 
+from flightstack.control.types import all_finite
+
 MIN_EXCESS_PERIODS = 0.5        # round trips within half a control period of the designed one are not compensated
 MAX_HORIZON_S = 1.0             # beyond this the prediction is worse than the delay
 DISTURBANCE_WINDOW_S = 1.0      # velocity change over this long of samples -> unmodelled acceleration
@@ -59,7 +61,7 @@ class DelayPredictor:
         """This tick's own-state sample: its age (NaN: unknown) and velocity. A new sample (its
         stamp moved) updates the arrival age and the disturbance estimate."""
         self.age_s = float(age_s)
-        if age_s != age_s or not np.all(np.isfinite(vel_m_s)):
+        if age_s != age_s or not all_finite(vel_m_s):
             return
         stamp = now_s - age_s                 # when it was sampled, on our clock
         if self._last_stamp == self._last_stamp and abs(stamp - self._last_stamp) < 1e-4:

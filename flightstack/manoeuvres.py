@@ -19,6 +19,7 @@ from typing import Optional
 
 import numpy as np
 
+from flightstack.control.types import all_finite
 from flightstack.plan import RobotPlan
 from mission.schema import TakeoffControl
 
@@ -220,7 +221,7 @@ class SlotTakeoff:
             ff_i *= XY_FF_MAX_M_S2 / norm
             self._int_xy *= XY_FF_MAX_M_S2 / norm                # anti-windup at the cap
         ff = ff_i + c.xy_p_1_s2 * (self.armed_m[:2] - here[:2])
-        if cable_ff_m_s2 is not None and np.all(np.isfinite(cable_ff_m_s2)):
+        if cable_ff_m_s2 is not None and all_finite(cable_ff_m_s2):
             ff = ff + np.asarray(cable_ff_m_s2, dtype=float)[:2]
         norm = float(np.linalg.norm(ff))
         if norm > XY_FF_MAX_M_S2:

@@ -5,11 +5,18 @@ Every outer loop implements `OuterLoop.compute(obs, ref) -> ControlOutput` and `
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+
+
+def all_finite(v) -> bool:
+    """np.all(np.isfinite(v)) for the stack's small vectors, in Python floats: the same answer
+    without numpy's two calls (~3-10 us on 3 elements, each tick per robot in several places)."""
+    return all(map(math.isfinite, np.asarray(v, dtype=float).ravel().tolist()))
 
 
 @dataclass

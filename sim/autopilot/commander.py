@@ -338,9 +338,8 @@ class Commander:
         if t_s == self._loss_checked_t:          # already done this tick (tick() after the bank's call)
             return
         self._loss_checked_t = t_s
-        late = t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"]
-        if late.any():
-            lost = late & (self.mode == _OFFBOARD)
+        lost = (t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"]) & (self.mode == _OFFBOARD)
+        if lost.any():
             for i in np.flatnonzero(lost):
                 self._offboard_lost(int(i))
 
