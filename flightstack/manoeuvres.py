@@ -2,7 +2,8 @@
 (flightstack/agent.py) decides when they run and sends what they return.
 
 - `FlyClear`: after letting go, position setpoints on a straight ramp away from the payload
-  and up; `hold()` keeps the robot at its end point.
+  and up, to a point clear of platform edges (flightstack/landing.py); `hold()` keeps the robot
+  at its end point.
 - `HookUp`: where a joining robot waits to be hooked on: on its bearing from the payload, low
   enough that its cable reaches with 10 % to spare.
 - `FallReaction`: its own vehicle sinking faster than a healthy formation ever does, for a
@@ -19,6 +20,7 @@ from typing import Optional
 
 import numpy as np
 
+from flightstack.landing import LandingSurfaces, landing_margin_m
 from flightstack.plan import RobotPlan
 from mission.schema import TakeoffControl
 
@@ -55,6 +57,12 @@ def _outward(here_m: np.ndarray, centre_m: np.ndarray, bearing_rad: float) -> np
     return out / norm if norm > 1e-3 else np.array([math.cos(bearing_rad), math.sin(bearing_rad)])
 
 
+def clear_landing_surfaces(plan: RobotPlan) -> LandingSurfaces:
+    """The surfaces a robot that flew clear may land on (its mission's platforms), with the margin
+    of its half-width, its GNSS error and CLEAR_ARRIVED_M (LAND may begin that far from the end point)."""
+    return LandingSurfaces.from_mission(plan.mission, landing_margin_m(plan.mission, CLEAR_ARRIVED_M))
+
+
 class FlyClear:
     """A straight ramp at CLEAR_SPEED_M_S from `start_m` (where the robot let go) to `target_m`."""
 
@@ -68,11 +76,14 @@ class FlyClear:
     @classmethod
     def away_from(cls, plan: RobotPlan, here_m, centre_m, *, mid_flight: bool, t0_s: float) -> "FlyClear":
         """Out from the payload centre (its estimate or reference) and CLEAR_CLIMB_M up: beyond the
-        others' perception range when leaving mid-flight, FINAL_CLEAR_OUT_M after the final release."""
+        others' perception range when leaving mid-flight, FINAL_CLEAR_OUT_M after the final release;
+        the end point is where the robot will land, so it is moved to the nearest point clear of
+        the mission's platform edges (`clear_landing_surfaces`)."""
         here = np.array(here_m, dtype=float)
         out = _outward(here, np.asarray(centre_m, dtype=float), plan.bearing_rad)
         dist = (plan.perception_range_m + CLEAR_MARGIN_M) if mid_flight else FINAL_CLEAR_OUT_M
-        return cls(here, np.array([*(here[:2] + dist * out), here[2] + CLEAR_CLIMB_M]), t0_s)
+        xy = clear_landing_surfaces(plan).landing_point(here[:2] + dist * out)
+        return cls(here, np.array([*xy, here[2] + CLEAR_CLIMB_M]), t0_s)
 
     def _progress(self, now_s: float) -> float:
         return min(1.0, (now_s - self.t0_s) / self._dur_s)

@@ -295,6 +295,9 @@ class Controller(_Strict):
     # mass = vehicle_mass_kg + counterweight_kg, max thrust = vehicle_max_thrust_n * thrust_scale.
     vehicle_mass_kg: float = Field(2.6, gt=0, description="nominal airframe mass (urdf/quadrotor.yaml)")
     vehicle_max_thrust_n: float = Field(88.0, gt=0, description="nominal full-throttle thrust (4 rotors)")
+    vehicle_half_width_m: float = Field(
+        0.52, gt=0, le=10, description="prop-tip envelope radius (urdf/quadrotor.yaml collision_radius_m): "
+        "a released robot lands at least this (plus GNSS error) inside a platform's edge or outside its wall")
     load_thrust_fraction: float = Field(
         0.52, gt=0, le=1, description="share of max thrust a robot may spend on weight + cable (rest: control)")
     tilt_max_deg: float = Field(35.0, gt=0, le=80, description="outer-loop tilt limit (below MPC_TILTMAX_AIR)")

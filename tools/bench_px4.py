@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mission import MISSION_DIR
 from mission.loader import parse_mission, read_yaml
 from swarmlift.fly import fly
+from swarmlift.options import OptionError, number
 
 WALL_FIELDS = {"wall_time_s", "realtime_factor", "out_dir"}
 
@@ -78,6 +79,11 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=8)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
+    try:
+        number(a.duration, "--duration", gt=0.0, le=36000.0)
+    except OptionError as err:
+        print(f"bench_px4: {err}", file=sys.stderr)
+        return 2
     rows, firsts = [], {}
     for n in a.instances:
         for r in range(a.repeat):
