@@ -1,6 +1,7 @@
 """The paper's missions on real PX4 (docs/PX4.md, "Missions on PX4"): the PX4 start-up time base
 (mission/timebase.py), the gripper on the companion link (sim/px4/gripper.py), and on real PX4
-(SWARMLIFT_PX4) a three-robot carry, lowered and released, meeting its criteria."""
+(SWARMLIFT_PX4) a three-robot carry and five_robots_terrace meeting their criteria; tools/bench_px4.py's
+--duration check."""
 from __future__ import annotations
 
 import pytest
@@ -76,3 +77,31 @@ def test_three_robot_carry_lower_release_on_px4(tmp_path):
     opened = [e for e in s["events"] if e["type"] == "gripper_open"]
     assert sorted(e["robot"] for e in opened) == [1, 2, 3]
     assert not px4_processes_in("/tmp/swarmlift-px4-")
+
+
+@pytest.mark.slow
+def test_five_robots_terrace_on_px4_lands_clear_of_the_terrace_edges(tmp_path):
+    """The paper's flight on five real PX4 autopilots (~6-8 min wall): delivered onto the terrace,
+    released, and every robot lands clear of the terrace's edges (no contact)."""
+    rt = px4_runtime_or_skip()
+    m = load_mission(MISSION_DIR / "five_robots_terrace.yaml")
+    s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
+    assert s["success"], s["failed_criteria"]
+    assert s["delivered"] and s["released"] and s["delivery_error_m"] < 1.5
+    assert s["collisions"] == 0 and not s["payload_dropped"]
+    assert not px4_processes_in("/tmp/swarmlift-px4-")
+
+
+@pytest.mark.parametrize("value", ["nan", "0"])
+def test_bench_px4_refuses_a_bad_duration_in_one_line(value):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "bench_px4.py"
+    r = subprocess.run([sys.executable, str(tool), "--instances", "1", "--duration", value],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln and not ln.startswith("pybullet build time")]
+    assert lines == [f"bench_px4: --duration: must be > 0 and <= 36000, got {float(value)}"]
+    assert r.stdout == ""
