@@ -6,7 +6,8 @@ tips over it, one landing on the ground next to the footprint touches the wall. 
 point is safe when it is at least `margin_m` from every footprint's boundary (inside or
 outside); `landing_point` keeps a safe point as it is and otherwise moves it to the nearest
 safe point. The margin (`landing_margin_m`) is the robot's prop-tip half-width, three sigma of
-its GNSS error and the clear manoeuvre's arrival tolerance (where LAND may begin).
+its GNSS error and how far from the point the robot may touch down (the clear manoeuvre's
+arrival tolerance and the autopilot's drift in LAND).
 """
 from __future__ import annotations
 
@@ -93,7 +94,7 @@ class LandingSurfaces:
         return np.array(best, dtype=float)
 
 
-def landing_margin_m(mission: Mission, arrival_tolerance_m: float) -> float:
+def landing_margin_m(mission: Mission, touchdown_offset_m: float) -> float:
     """The robot's half-width (controller.vehicle_half_width_m), 3 sigma of its GNSS noise
-    (sensors.gnss_noise_m) and the tolerance within which a manoeuvre counts as arrived."""
-    return float(mission.controller.vehicle_half_width_m + 3.0 * mission.sensors.gnss_noise_m + arrival_tolerance_m)
+    (sensors.gnss_noise_m) and how far from the landing point it may touch down."""
+    return float(mission.controller.vehicle_half_width_m + 3.0 * mission.sensors.gnss_noise_m + touchdown_offset_m)

@@ -29,6 +29,7 @@ CLEAR_MARGIN_M = 3.0           # beyond the perception range when leaving mid-fl
 FINAL_CLEAR_OUT_M = 3.0        # out from the payload after the planned (final) release
 CLEAR_CLIMB_M = 2.0
 CLEAR_ARRIVED_M = 0.5          # the ramp is done and the robot is this close to its end point
+LAND_DRIFT_M = 0.5             # an autopilot's LAND drifts downwind this far (Beaufort 4, docs/PX4.md "Landing clear of edges")
 JOIN_REACH = 0.9               # a joining robot comes within this share of its cable length
 JOIN_MAX_RADIUS = 0.7          # ... at most this share of its cable length out from the payload
 FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_speed_m_s -> release
@@ -59,8 +60,9 @@ def _outward(here_m: np.ndarray, centre_m: np.ndarray, bearing_rad: float) -> np
 
 def clear_landing_surfaces(plan: RobotPlan) -> LandingSurfaces:
     """The surfaces a robot that flew clear may land on (its mission's platforms), with the margin
-    of its half-width, its GNSS error and CLEAR_ARRIVED_M (LAND may begin that far from the end point)."""
-    return LandingSurfaces.from_mission(plan.mission, landing_margin_m(plan.mission, CLEAR_ARRIVED_M))
+    of its half-width, its GNSS error, CLEAR_ARRIVED_M (LAND may begin that far from the end point)
+    and LAND_DRIFT_M (the descent's own drift)."""
+    return LandingSurfaces.from_mission(plan.mission, landing_margin_m(plan.mission, CLEAR_ARRIVED_M + LAND_DRIFT_M))
 
 
 class FlyClear:

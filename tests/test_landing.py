@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flightstack.landing import Footprint, LandingSurfaces
-from flightstack.manoeuvres import CLEAR_ARRIVED_M, FlyClear, clear_landing_surfaces
+from flightstack.manoeuvres import CLEAR_ARRIVED_M, LAND_DRIFT_M, FlyClear, clear_landing_surfaces
 from flightstack.plan import build_plan
 from mission import MISSION_DIR
 from mission.loader import load_mission, parse_mission, read_yaml
@@ -21,11 +21,12 @@ def surfaces():
     return LandingSurfaces((TERRACE,), M)
 
 
-def test_the_margin_is_half_width_plus_gnss_plus_arrival():
+def test_the_margin_is_half_width_plus_gnss_plus_arrival_plus_land_drift():
     plan = build_plan(load_mission(MISSION_DIR / "five_robots_terrace.yaml"), 1)
     s = clear_landing_surfaces(plan)
     assert s.footprints == (TERRACE,)
-    assert s.margin_m == pytest.approx(0.52 + 3 * 0.02 + CLEAR_ARRIVED_M, abs=1e-12)
+    assert s.margin_m == pytest.approx(0.52 + 3 * 0.02 + 0.5 + 0.5, abs=1e-12)
+    assert CLEAR_ARRIVED_M + LAND_DRIFT_M == 1.0
 
 
 def test_a_point_well_inside_or_well_outside_is_unchanged(surfaces):
@@ -75,8 +76,8 @@ def test_fly_clear_ends_off_the_terrace_edge():
     plan = build_plan(m, 1)
     here = np.array([34.5, -1.3, 6.5])
     c = FlyClear.away_from(plan, here, [34.5, 0.0, 5.2], mid_flight=False, t0_s=0.0)
-    # straight out (south) 3 m would be y -4.3 (0.3 m beyond the edge): out to -4 - 1.08
-    np.testing.assert_allclose(c.target_m, [34.5, -4.0 - (0.52 + 0.06 + CLEAR_ARRIVED_M), 8.5], atol=1e-12)
+    # straight out (south) 3 m would be y -4.3 (0.3 m beyond the edge): out to -4 - 1.58
+    np.testing.assert_allclose(c.target_m, [34.5, -4.0 - 1.58, 8.5], atol=1e-12)
     d["world"]["platforms"] = []
     d["goals"] = [g if g.get("type") != "lower" else {"type": "lower", "altitude_m": 5.0} for g in d["goals"]]
     c = FlyClear.away_from(build_plan(parse_mission(d), 1), here, [34.5, 0.0, 5.2], mid_flight=False, t0_s=0.0)
