@@ -83,3 +83,12 @@ def test_fly_clear_ends_off_the_terrace_edge():
     c = FlyClear.away_from(build_plan(parse_mission(d), 1), here, [34.5, 0.0, 5.2], mid_flight=False, t0_s=0.0)
     np.testing.assert_allclose(c.target_m, [34.5, -4.3, 8.5], atol=1e-12)   # no platforms: as before
     assert math.isfinite(c.t0_s)
+
+
+def test_a_bad_half_width_is_refused_in_one_line():
+    from mission.loader import MissionError
+
+    d = read_yaml(MISSION_DIR / "five_robots_terrace.yaml")
+    d["controller"]["vehicle_half_width_m"] = -1
+    with pytest.raises(MissionError, match=r"^controller.vehicle_half_width_m: must be > 0, got -1$"):
+        parse_mission(d)
