@@ -81,7 +81,7 @@ def test_three_robot_carry_lower_release_on_px4(tmp_path):
 
 @pytest.mark.slow
 def test_five_robots_terrace_on_px4_lands_clear_of_the_terrace_edges(tmp_path):
-    """The paper's flight on five real PX4 autopilots (~6-8 min wall): delivered onto the terrace,
+    """The paper's flight on five real PX4 autopilots (299 s wall at 1-min load 16-51): delivered onto the terrace,
     released, and every robot lands clear of the terrace's edges (no contact)."""
     rt = px4_runtime_or_skip()
     m = load_mission(MISSION_DIR / "five_robots_terrace.yaml")
