@@ -61,7 +61,7 @@ class LandingSurfaces:
     margin_m: float
 
     @classmethod
-    def from_mission(cls, mission: Mission, margin_m: float) -> "LandingSurfaces":
+    def from_mission(cls, mission: Mission, margin_m: float) -> LandingSurfaces:
         """From the mission's `world.platforms` (what every robot is told)."""
         prints = []
         for p in mission.world.platforms:

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from flightstack.landing import Footprint, LandingSurfaces
-from flightstack.manoeuvres import CLEAR_ARRIVED_M, LAND_DRIFT_M, FlyClear, clear_landing_surfaces
+from flightstack.manoeuvres import (
+    CLEAR_ARRIVED_M,
+    LAND_DRIFT_M,
+    FlyClear,
+    clear_landing_surfaces,
+)
 from flightstack.plan import build_plan
 from mission import MISSION_DIR
 from mission.loader import load_mission, parse_mission, read_yaml

@@ -100,7 +100,7 @@ def test_bench_px4_refuses_a_bad_duration_in_one_line(value):
 
     tool = Path(__file__).resolve().parents[1] / "tools" / "bench_px4.py"
     r = subprocess.run([sys.executable, str(tool), "--instances", "1", "--duration", value],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln and not ln.startswith("pybullet build time")]
     assert lines == [f"bench_px4: --duration: must be > 0 and <= 36000, got {float(value)}"]
