@@ -65,11 +65,13 @@ def memory_link_agent(mission: Mission, robot: int, transport: ByteTransport) ->
     return Agent(mission, robot, open_link("memory://", mavlink_sysid(robot), transport=transport))
 
 
-def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | None = None) -> SwarmFactory:
-    """make_swarm for real PX4 autopilots (sim.px4.swarm.Px4Swarm), ULogs kept in ulog_dir."""
+def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | None = None, *,
+                      boot: bool = True, barrier: bool = True) -> SwarmFactory:
+    """make_swarm for real PX4 autopilots (sim.px4.swarm.Px4Swarm), ULogs kept in ulog_dir;
+    `boot` / `barrier`: Px4Swarm's frozen-world boot and per-tick TIMESYNC barrier."""
     def make(mission: Mission, seed: int, *, gui: bool = False) -> VehicleSide:
         from sim.px4.swarm import Px4Swarm
-        return Px4Swarm(mission, seed, px4=px4, gui=gui, ulog_dir=ulog_dir)
+        return Px4Swarm(mission, seed, px4=px4, gui=gui, ulog_dir=ulog_dir, boot=boot, barrier=barrier)
     return make
 
 
@@ -152,7 +154,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     summary.json, timeseries.csv, telemetry.rrd and the PNG plots there (atomically).
     Ctrl-C ends the flight early: the outputs are still written, with `interrupted: true`.
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
-    vehicle side and each robot's flight stack (tests pass stand-ins). `autopilot="px4"` flies
+    vehicle side and each robot's flight stack (tests pass stand-ins; with `autopilot="px4"` a
+    make_swarm other than the default replaces `px4_swarm_factory(px4, ...)`). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
     SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/) on a time base shifted by
     PX4_STARTUP_ALLOWANCE_S (`duration_s` counts on the mission's own time base). `workers` N > 1
@@ -174,7 +177,7 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         shift = PX4_STARTUP_ALLOWANCE_S
         mission, duration = shift_time_base(mission, shift), duration + shift
     out = _Outputs(out_dir) if out_dir is not None else None
-    if autopilot == "px4":
+    if autopilot == "px4" and make_swarm is SimulatedSwarm.lockstep:
         make_swarm = px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None)
     rrd = None
     try:

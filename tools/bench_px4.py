@@ -2,6 +2,7 @@
 
     SWARMLIFT_PX4=DIR PYTHONPATH=. nice -n 10 python tools/bench_px4.py [--instances 1 3 5 10]
                                   [--duration 14] [--repeat 1] [--seed 8] [--json out.json]
+                                  [--no-boot] [--no-barrier]
 
 Each flight is `swarmlift fly --autopilot px4` (swarmlift.fly.fly, no outputs written) of
 hover_short with N free robots (cables not hooked, on a ring wide enough for N) for --duration s
@@ -26,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mission import MISSION_DIR
 from mission.loader import parse_mission, read_yaml
-from swarmlift.fly import fly
+from swarmlift.fly import fly, px4_swarm_factory
 
 WALL_FIELDS = {"wall_time_s", "realtime_factor", "out_dir"}
 
@@ -77,14 +78,17 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--seed", type=int, default=8)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--no-boot", action="store_true", help="PX4 boots on wall time, the world stepping (as before the frozen-world boot)")
+    ap.add_argument("--no-barrier", action="store_true", help="no per-tick TIMESYNC barrier on the offboard links")
     a = ap.parse_args()
+    make_swarm = px4_swarm_factory(None, None, boot=not a.no_boot, barrier=not a.no_barrier)
     rows, firsts = [], {}
     for n in a.instances:
         for r in range(a.repeat):
             load0 = os.getloadavg()[0]
             ru0, ch0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
             w0 = time.perf_counter()
-            s = fly(free_robots(n, a.duration, a.seed), None, progress=False, autopilot="px4")
+            s = fly(free_robots(n, a.duration, a.seed), None, progress=False, autopilot="px4", make_swarm=make_swarm)
             wall = time.perf_counter() - w0
             ru1, ch1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
             row = {"instances": n, "repeat": r, "sim_s": round(s["sim_time_s"], 3), "wall_s": round(wall, 1),
@@ -92,6 +96,7 @@ def main() -> int:
                    "cpu_python_s": round(ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime, 1),
                    "cpu_px4_s": round(ch1.ru_utime + ch1.ru_stime - ch0.ru_utime - ch0.ru_stime, 1),
                    "load1_before": round(load0, 1), "load1_after": round(os.getloadavg()[0], 1),
+                   "boot": not a.no_boot, "barrier": not a.no_barrier,
                    "error": s.get("error"), "phases": phases(s)}
             if n not in firsts:
                 firsts[n] = s

@@ -7,6 +7,7 @@ lockstep step (one autopilot period of the World, 4 ms at 250 Hz) `Px4Bridge.ste
   2. waits for each instance's HIL_ACTUATOR_CONTROLS stamped with that time (PX4 ran its
      lockstep modules for the step) - before an instance's first answer (PX4 still booting)
      it waits at most one step of wall time, so boot runs at about real time;
+     `boot()` runs that start-up on PX4's clock alone, the world frozen, before the flight;
   3. applies the motor outputs (PX4 motor order mapped onto the world's rotors) and steps the
      world by one autopilot period.
 PX4's MAV_CMD_SET_MESSAGE_INTERVAL is answered with a COMMAND_ACK and obeyed.
@@ -16,7 +17,8 @@ from __future__ import annotations
 import select
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
@@ -43,7 +45,17 @@ class LinkStats:
     sent_state: int = 0
     actuator_msgs: int = 0
     boot_steps_unanswered: int = 0       # steps sent before PX4's first actuator answer
+    first_answer_us: int = -1            # PX4 time of the first actuator answer
     intervals_us: dict = field(default_factory=dict)   # msg id -> interval PX4 asked for
+
+
+@dataclass(frozen=True)
+class BootReport:
+    """What `Px4Bridge.boot` took, in PX4 time (us) and steps."""
+    steps: int                       # boot steps sent (world frozen)
+    ready_us: int                    # PX4 time at which every instance was up and ready() held
+    first_answer_us: list[int]       # per instance: PX4 time of its first actuator answer
+    unanswered: list[int]            # per instance: boot steps it did not answer (still starting)
 
 
 class SimLink:
@@ -132,6 +144,8 @@ class SimLink:
             self.controls = np.asarray(msg.controls, dtype=float)
             self.actuator_time_us = int(msg.time_usec)
             self.armed = bool(msg.mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            if not self.answered:
+                self.stats.first_answer_us = self.actuator_time_us
             self.answered = True
             self.stats.actuator_msgs += 1
         elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -172,12 +186,59 @@ class Px4Bridge:
         self._k = 0
         self._cmd = np.zeros((world.n, 4))
         self.last_sensors: SensorSample | None = None
+        self.offset_us = 0                       # PX4's clock minus the world's (the boot's length)
+        self.boot_report: BootReport | None = None
         if world.t_s == 0.0:
             world.step(self.steps_per_tick)      # PX4's clock starts at the first step, never at 0
 
     @property
+    def tick_us(self) -> int:
+        return int(round(self.tick_s * 1e6))
+
+    @property
     def t_us(self) -> int:
-        return int(round(self.world.t_s * 1e6))
+        """PX4's clock (HIL_SENSOR stamp) at the world's present time."""
+        return self.offset_us + int(round(self.world.t_s * 1e6))
+
+    def boot(self, sensors: HilSensors, ready: Callable[[], bool], *, settle_steps: int,
+             max_steps: int) -> "BootReport":
+        """Run PX4's clock with the world frozen until every instance answers, `ready()` holds and
+        `settle_steps` more steps have passed; afterwards PX4's clock is the world's + `offset_us`.
+
+        Every boot step sends `sensors` (their own noise generator) of the frozen pose at rest and
+        HIL_GPS at the GNSS rate; the world does not step and no RNG stream of the flight is
+        drawn from, so how many steps PX4's start-up takes (wall time, load) does not change the
+        world's flight. Px4LinkError after `max_steps` steps without readiness."""
+        if self._k or self.offset_us:
+            raise RuntimeError("boot() must come before the first step()")
+        now = self.world.state()        # at rest in its start pose (not the first step's contact transient)
+        zero = np.zeros_like(now.robot_vel_m_s)
+        truth = replace(now, robot_vel_m_s=zero, robot_omega_rad_s=zero, robot_accel_m_s2=zero)
+        t_us, k, after_ready = self.t_us, 0, -1
+        while True:
+            s = sensors.sensors(truth)
+            gps = sensors.gps(truth) if k % self.gps_every == 0 else None
+            for i, ln in enumerate(self.links):
+                ln.send_sensor(t_us, s, i)
+                if gps is not None:
+                    ln.send_gps(t_us, gps, i)
+                self._maybe_state(ln, i, truth, t_us, k)
+            self._await(t_us)
+            k += 1
+            if after_ready < 0 and all(ln.answered for ln in self.links) and ready():
+                after_ready = 0
+            elif after_ready >= 0:
+                after_ready += 1
+            if after_ready >= settle_steps:
+                break
+            if k >= max_steps:
+                raise Px4LinkError(f"PX4 not ready after {k} boot steps ({k * self.tick_s:.1f} s of PX4 time)")
+            t_us += self.tick_us
+        self.offset_us = t_us + self.tick_us - int(round(self.world.t_s * 1e6))
+        self.boot_report = BootReport(steps=k, ready_us=t_us - settle_steps * self.tick_us,
+                                      first_answer_us=[ln.stats.first_answer_us for ln in self.links],
+                                      unanswered=[ln.stats.boot_steps_unanswered for ln in self.links])
+        return self.boot_report
 
     def step(self) -> None:
         """One lockstep step: sensors out, actuators in, physics."""
@@ -189,7 +250,7 @@ class Px4Bridge:
             ln.send_sensor(t_us, s, i)
             if gps is not None:
                 ln.send_gps(t_us, gps, i)
-            self._maybe_state(ln, i, truth, t_us)
+            self._maybe_state(ln, i, truth, t_us, self._k)
         self._await(t_us)
         for i, ln in enumerate(self.links):
             self._cmd[i] = ln.controls[self.map]
@@ -197,13 +258,13 @@ class Px4Bridge:
         self.world.step(self.steps_per_tick)
         self._k += 1
 
-    def _maybe_state(self, ln: SimLink, i: int, truth, t_us: int) -> None:
-        """HIL_STATE_QUATERNION (ground truth for PX4's logs) at the interval PX4 asked for."""
+    def _maybe_state(self, ln: SimLink, i: int, truth, t_us: int, k: int) -> None:
+        """HIL_STATE_QUATERNION (ground truth for PX4's logs) at the interval PX4 asked for (step k)."""
         iv = ln.stats.intervals_us.get(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
         if not iv or iv <= 0:
             return
         every = max(1, round(iv * 1e-6 / self.tick_s))
-        if self._k % every:
+        if k % every:
             return
         x, y, z, w = truth.robot_quat_xyzw[i]
         q = quat_enu_flu_to_ned_frd_floats(float(w), float(x), float(y), float(z))

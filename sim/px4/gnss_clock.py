@@ -6,8 +6,9 @@ PX4 SITL fills it from the host's wall clock (HIL_GPS carries no UTC time), whic
 neither matches simulated time nor is the same on two runs. `GnssClockTransport` sits on the
 stack's UDP link to its PX4 and rewrites every SYSTEM_TIME frame from PX4 to the simulated GNSS
 time (payload and CRC; the frame's header, sequence and other messages pass untouched). Signed
-frames cannot be rewritten and pass unchanged. It also notes the GPS_GLOBAL_ORIGIN PX4 reports
-(Px4Swarm sets PX4's EKF origin to the mission's home and watches for the echo).
+frames cannot be rewritten and pass unchanged. It also notes the GPS_GLOBAL_ORIGIN and
+HOME_POSITION PX4 reports (Px4Swarm sets PX4's EKF origin to the mission's home and watches for
+the echo, and boots PX4 until it has a home).
 """
 from __future__ import annotations
 
@@ -23,12 +24,15 @@ _SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
 _CRC_EXTRA = M.MAVLink_system_time_message.crc_extra
 _SIGNED = 0x01
 _GPS_GLOBAL_ORIGIN = M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+_HOME_POSITION = M.MAVLINK_MSG_ID_HOME_POSITION
+_NOTED = (_GPS_GLOBAL_ORIGIN, _HOME_POSITION)      # the last payload of each is kept in `seen`
 
 
 def rewrite_system_time(data: bytes, time_unix_us: int, seen: dict | None = None) -> bytes:
     """`data` (whole MAVLink 2 frames) with every unsigned SYSTEM_TIME's time_unix_usec set to
     time_unix_us. Anything that is not a complete MAVLink 2 frame is left as it is (from there on).
-    `seen`, if given, gets the raw payload of each GPS_GLOBAL_ORIGIN frame under its message id."""
+    `seen`, if given, gets the raw payload of each GPS_GLOBAL_ORIGIN / HOME_POSITION frame under its
+    message id."""
     out, i, n = [], 0, len(data)
     while i < n:
         if data[i] != M.PROTOCOL_MARKER_V2 or i + 12 > n:
@@ -40,7 +44,7 @@ def rewrite_system_time(data: bytes, time_unix_us: int, seen: dict | None = None
             out.append(data[i:])
             break
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        if seen is not None and msgid == _GPS_GLOBAL_ORIGIN:
+        if seen is not None and msgid in _NOTED:
             seen[msgid] = data[i + 10:i + 10 + plen]
         if msgid != _SYSTEM_TIME or incompat & _SIGNED:
             out.append(data[i:end])
@@ -68,6 +72,10 @@ class GnssClockTransport:
         if raw is None:
             return None
         return struct.unpack("<iii", raw.ljust(12, b"\0")[:12])
+
+    def home_seen(self) -> bool:
+        """PX4 has sent a HOME_POSITION (commander has a home: the vehicle may arm)."""
+        return _HOME_POSITION in self.seen
 
     def _now_us(self) -> int:
         return int(round((self.epoch_unix_s + self.clock_s()) * 1e6))

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.schema import Mission
-from sim.px4.bridge import Px4Bridge, SimLink
+from sim.px4.bridge import BootReport, Px4Bridge, SimLink
 from sim.px4.hil import HilNoise, HilSensors
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
 from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
@@ -33,10 +33,18 @@ CONNECT_TIMEOUT_S = 60.0
 # PX4 ends its take-off ~14.5 s after boot (EKF2 home ~6 s, spool-up, MPC_TKO_RAMP_T), the model
 # ~7 s; missions timed for the model (transport_start_s 9) start the law on PX4 at 20 s.
 PX4_STARTUP_ALLOWANCE_S = 11.0
+BOOT_SETTLE_S = 1.0          # PX4 time `Px4Sim.boot` runs on after every instance is ready
+BOOT_MAX_S = 60.0            # PX4 time after which a boot that never got ready is an error
+BOOT_SEED_CHILD = 4          # SeedSequence(seed).spawn(5)[4]: the boot's sensor noise, no other stream
 
 
 def hil_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed).spawn(HIL_SEED_CHILD + 1)[HIL_SEED_CHILD])
+
+
+def boot_rng(seed: int) -> np.random.Generator:
+    """The boot's own noise stream (no flight stream is drawn from while PX4 boots)."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(BOOT_SEED_CHILD + 1)[BOOT_SEED_CHILD])
 
 
 class Px4Sim:
@@ -101,6 +109,16 @@ class Px4Sim:
 
     def all_alive(self) -> bool:
         return all(inst.alive() for inst in self.instances)
+
+    def boot(self, ready=lambda: True, *, settle_s: float = BOOT_SETTLE_S, max_s: float = BOOT_MAX_S) -> BootReport:
+        """Boot every PX4 on its own clock with the world frozen (`Px4Bridge.boot`: sensors of the
+        world's present state, the flight's noise levels drawn from `boot_rng(seed)`) until all
+        answer, `ready()` holds and `settle_s` of PX4 time more have passed. Call before the first
+        `step()`; the world's time, state and RNG streams are those of a flight without a boot.
+        (Noise-free boot sensors stall PX4 v1.12: it stopped answering at ~1.5 s of PX4 time.)"""
+        b = self.bridge
+        sensors = HilSensors(self.mission.home, self.mission.world.gravity_m_s2, boot_rng(self.seed), b.sensors.noise)
+        return b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s))
 
     def step(self, count: int = 1) -> None:
         for _ in range(int(count)):

@@ -18,6 +18,7 @@ RELEASE_GRACE_S if the hook stayed closed, sim/swarm_events.py).
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -26,6 +27,8 @@ from pymavlink.dialects.v20 import common as M
 from mission.schema import Mission
 from protocol.transport import ByteTransport
 from sim.mavlink.transport import UdpTransport
+from sim.px4.barrier import TimesyncBarrier
+from sim.px4.bridge import BootReport
 from sim.px4.gnss_clock import GnssClockTransport
 from sim.px4.gripper import GripperTap
 from sim.px4.session import Px4Sim
@@ -38,13 +41,17 @@ from sim.swarm_events import DatagramLinkGate, EventRecord, MissionEvents, Tell,
 
 ORIGIN_RETRY_S = 0.5
 ORIGIN_SENDER_SYSID = 254      # the simulator's setup messages (not a robot's id)
+BARRIER_TIMEOUT_S = 2.0        # wall time a tick's TIMESYNC barrier waits for PX4 before it gives up
 
 
 class Px4Swarm:
-    """See the module docstring. `Px4Swarm(mission, seed, px4=DIR | None, gui=False)`."""
+    """See the module docstring. `Px4Swarm(mission, seed, px4=DIR | None, gui=False)`.
+    `boot`: PX4 boots with the world frozen until every instance has the mission's EKF origin and
+    a home (Px4Sim.boot), so the flight's t = 0 finds every PX4 ready to arm; `barrier`: a
+    TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
-                 gui: bool = False, ulog_dir=None):
+                 gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = True):
         self.mission = mission
         self.n = mission.robot_count
         self.seed = mission.seed if seed is None else int(seed)
@@ -55,7 +62,9 @@ class Px4Swarm:
             self.world = self.px4.world
             for local, remote in zip(self.px4.offboard_ports, self.px4.offboard_px4_ports):
                 self._udp.append(UdpTransport(local, remote, name="offboard"))
-            self._clock = [GnssClockTransport(u, lambda: self.world.t_s) for u in self._udp]
+            self._barriers = [TimesyncBarrier(u, mavlink_sysid(i + 1)) for i, u in enumerate(self._udp)]
+            self.barrier = bool(barrier)
+            self._clock = [GnssClockTransport(b, lambda: self.world.t_s) for b in self._barriers]
             self._taps = [GripperTap(c, mavlink_sysid(i + 1), lambda rel, i=i: self.events.gripper(i, rel))
                           for i, c in enumerate(self._clock)]
             self.gates = [DatagramLinkGate(t) for t in self._taps]
@@ -72,6 +81,13 @@ class Px4Swarm:
             ap = self.px4.bridge.steps_per_tick
             self.steps_per_tick = max(ap, ap * round(mission.physics_rate_hz / ctrl_hz / ap))
             self.sensor_every = max(1, round(ctrl_hz / (mission.sensors.rate_hz or ctrl_hz)))
+            self.boot_report: BootReport | None = None
+            if boot:
+                self._boot_calls = 0
+                self.boot_report = self.px4.boot(self._boot_ready)
+                for c in self._clock:            # boot telemetry: no stack is listening yet
+                    c.read_datagrams()
+                self._next_origin_t = ORIGIN_RETRY_S
         except BaseException:
             self.close()
             raise
@@ -92,7 +108,8 @@ class Px4Swarm:
     def begin_tick(self, tell: Tell = nobody_listens) -> SwarmTick:
         t = self.world.t_s
         if t >= self._next_origin_t:
-            self._set_origin(t)
+            self._next_origin_t = t + ORIGIN_RETRY_S
+            self._set_origin()
         self.events.update(t, tell)
         truth = self.world.state()
         frames = None
@@ -108,10 +125,26 @@ class Px4Swarm:
         """Per robot: its PX4 reported the mission's home as its EKF origin."""
         return [c.origin_e7() == self._origin for c in self._clock]
 
-    def _set_origin(self, t: float) -> None:
+    def _boot_ready(self) -> bool:
+        """Px4Sim.boot's readiness, once per boot step after every PX4 answered: every PX4 has
+        echoed the mission's home as its EKF origin and sent a HOME_POSITION. Every
+        ORIGIN_RETRY_S of boot time it (re)sends the origin and asks for the home position."""
+        for c in self._clock:
+            c.read_datagrams()
+        every = max(1, round(ORIGIN_RETRY_S / self.px4.bridge.tick_s))
+        if self._boot_calls % every == 0:
+            self._set_origin()
+            for i, (u, c, mav) in enumerate(zip(self._udp, self._clock, self._origin_mav)):
+                if not c.home_seen():
+                    u.write(M.MAVLink_command_long_message(
+                        mavlink_sysid(i + 1), 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION,
+                        0, 0, 0, 0, 0, 0).pack(mav))
+        self._boot_calls += 1
+        return all(self.origin_set()) and all(c.home_seen() for c in self._clock)
+
+    def _set_origin(self) -> None:
         """SET_GPS_GLOBAL_ORIGIN (the mission's home) on each link whose PX4 has not echoed it,
-        every ORIGIN_RETRY_S, from the stack's own UDP socket (PX4 keeps its link partner)."""
-        self._next_origin_t = t + ORIGIN_RETRY_S
+        from the stack's own UDP socket (PX4 keeps its link partner)."""
         lat, lon, alt = self._origin
         for i, (u, c, mav) in enumerate(zip(self._udp, self._clock, self._origin_mav)):
             if c.origin_e7() != self._origin:
@@ -120,6 +153,12 @@ class Px4Swarm:
                                                        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1e6, 0, 0, 0, 0, 0).pack(mav))
 
     def end_tick(self) -> None:
+        if self.barrier:
+            for b in self._barriers:
+                b.request()
+            deadline = time.monotonic() + BARRIER_TIMEOUT_S
+            for b in self._barriers:
+                b.wait(deadline)
         self.px4.step(self.steps_per_tick // self.px4.bridge.steps_per_tick)
 
     def truth(self) -> WorldState:

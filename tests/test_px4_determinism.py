@@ -1,0 +1,100 @@
+"""Lockstep determinism on real PX4 (docs/PX4.md "Determinism"): the frozen-world boot, the per-tick
+TIMESYNC barrier, and the same seed flown twice. The barrier's frame handling runs without PX4; the
+flights skip (saying why) without SWARMLIFT_PX4."""
+from __future__ import annotations
+
+import socket
+import threading
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from sim.mavlink.transport import UdpTransport
+from sim.px4.barrier import TimesyncBarrier, strip_barrier_echoes
+from tests.test_px4_support import free_robot_mission, px4_runtime_or_skip
+
+
+def _mav():
+    return M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def test_strip_cuts_only_the_barrier_echoes():
+    mav = _mav()
+    hb = M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)
+    ours = mav.timesync_encode(123456, -7).pack(mav)            # PX4's echo of barrier token -7
+    stack = mav.timesync_encode(123456, 5_000_000).pack(mav)    # PX4's echo of a stack's request
+    request = mav.timesync_encode(0, -8).pack(mav)              # a request (tc1 0) is not an echo
+    lpn = M.MAVLink_local_position_ned_message(40, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3).pack(mav)
+    out, tokens = strip_barrier_echoes(hb + ours + stack + request + lpn)
+    assert tokens == {-7}
+    assert out == hb + stack + request + lpn
+    assert strip_barrier_echoes(hb + lpn) == (hb + lpn, set())
+    assert strip_barrier_echoes(ours) == (b"", {-7})
+
+
+def _echo_px4(sock: socket.socket, stop: threading.Event, seen: list) -> None:
+    """A stand-in for PX4's receive thread: records every message, answers TIMESYNC requests
+    (tc1 0) with tc1 = 99 after sending one telemetry frame."""
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = M.MAVLink(None)
+    sock.settimeout(0.05)
+    while not stop.is_set():
+        try:
+            data, addr = sock.recvfrom(65536)
+        except socket.timeout:
+            continue
+        for m in parser.parse_buffer(data) or ():
+            seen.append(m.get_type())
+            if m.get_type() == "TIMESYNC" and m.tc1 == 0:
+                sock.sendto(M.MAVLink_local_position_ned_message(40, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav)
+                            + mav.timesync_encode(99, m.ts1).pack(mav), addr)
+
+
+def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
+    px4 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.bind(("127.0.0.1", 0))
+    stop, seen = threading.Event(), []
+    th = threading.Thread(target=_echo_px4, args=(px4, stop, seen), daemon=True)
+    th.start()
+    udp = UdpTransport(0, px4.getsockname()[1])
+    b = TimesyncBarrier(udp, 1)
+    try:
+        import time
+        mav = _mav()
+        b.write(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0)
+                .pack(mav))
+        b.request()
+        assert b.wait(time.monotonic() + 2.0)
+        assert seen == ["SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC"]     # the setpoint went first
+        assert (b.syncs, b.timeouts) == (1, 0)
+        msgs = _mav().parse_buffer(b.read()) or []
+        assert [m.get_type() for m in msgs] == ["LOCAL_POSITION_NED"]     # held, echo cut out
+        stop.set()
+        th.join(1.0)
+        b.request()                                                        # nobody answers now
+        assert not b.wait(time.monotonic() + 0.05)
+        assert (b.syncs, b.timeouts) == (1, 1)
+    finally:
+        stop.set()
+        b.close()
+        px4.close()
+
+
+@pytest.mark.slow
+def test_same_seed_twice_on_px4_repeats_the_flight():
+    """One free robot (hover_short, cable not hooked), 10 s of the mission's time base, twice:
+    the stack's phases (names and order) are the same and their times within 0.1 s, every
+    summary number within the tolerances below (docs/PX4.md "Determinism" says why not 0)."""
+    rt = px4_runtime_or_skip()
+    from swarmlift.fly import fly
+    from tools.bench_px4 import compare, phases
+    m = free_robot_mission(duration_s=10.0, seed=8)
+    a = fly(m, None, autopilot="px4", px4=rt.root)
+    b = fly(m, None, autopilot="px4", px4=rt.root)
+    assert a.get("error") is None and b.get("error") is None
+    pa, pb = phases(a), phases(b)
+    assert [(r, t) for r, t, _ in pa] == [(r, t) for r, t, _ in pb]
+    assert len(pa) >= 4                                  # init -> arming -> takeoff -> offboard ...
+    c = compare(a, b)
+    assert c["phase_time_max_diff_s"] <= 0.1, c
+    assert a["max_tilt_deg"] == pytest.approx(b["max_tilt_deg"], abs=1.0)
