@@ -42,6 +42,11 @@ from sim.swarm_events import DatagramLinkGate, EventRecord, MissionEvents, Tell,
 ORIGIN_RETRY_S = 0.5
 ORIGIN_SENDER_SYSID = 254      # the simulator's setup messages (not a robot's id)
 BARRIER_TIMEOUT_S = 2.0        # wall time a tick's TIMESYNC barrier waits for PX4 before it gives up
+# Streams a stack's INIT phase waits on (mission clock, health, landed state), asked at the control
+# rate during the boot: their phase against the flight's t = 0 is then within one control tick,
+# where PX4's default 1 Hz left it anywhere in a second. (HEARTBEAT would belong here, but PX4
+# v1.12 answers SET_MESSAGE_INTERVAL for it with MAV_RESULT_FAILED: it stays at 1 Hz.)
+BOOT_STREAMS = (M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
 
 
 class Px4Swarm:
@@ -128,12 +133,18 @@ class Px4Swarm:
     def _boot_ready(self) -> bool:
         """Px4Sim.boot's readiness, once per boot step after every PX4 answered: every PX4 has
         echoed the mission's home as its EKF origin and sent a HOME_POSITION. Every
-        ORIGIN_RETRY_S of boot time it (re)sends the origin and asks for the home position."""
+        ORIGIN_RETRY_S of boot time it (re)sends the origin, asks for the home position and
+        for BOOT_STREAMS at the control rate."""
         for c in self._clock:
             c.read_datagrams()
         every = max(1, round(ORIGIN_RETRY_S / self.px4.bridge.tick_s))
         if self._boot_calls % every == 0:
             self._set_origin()
+            iv_us = 1e6 / self.mission.controller.control_rate_hz
+            for i, (u, mav) in enumerate(zip(self._udp, self._origin_mav)):
+                for msg_id in BOOT_STREAMS:
+                    u.write(M.MAVLink_command_long_message(mavlink_sysid(i + 1), 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                           msg_id, iv_us, 0, 0, 0, 0, 0).pack(mav))
             for i, (u, c, mav) in enumerate(zip(self._udp, self._clock, self._origin_mav)):
                 if not c.home_seen():
                     u.write(M.MAVLink_command_long_message(
