@@ -80,21 +80,36 @@ def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
         px4.close()
 
 
-@pytest.mark.slow
+def _whole_seconds_apart(a: float, b: float, tol_s: float = 0.1) -> bool:
+    d = abs(a - b)
+    return abs(d - round(d)) <= tol_s and round(d) <= 2
+
+
 def test_same_seed_twice_on_px4_repeats_the_flight():
-    """One free robot (hover_short, cable not hooked), 10 s of the mission's time base, twice:
-    the stack's phases (names and order) are the same and their times within 0.1 s, every
-    summary number within the tolerances below (docs/PX4.md "Determinism" says why not 0)."""
+    """One free robot (hover_short, cable not hooked), 10 s of the mission's time base (+ the
+    PX4 allowance), seed 8, twice. The boot puts EKF2's home before t = 0: the stack leaves INIT
+    within 0.5 s (7 s without the boot) and is in TRANSPORT by 10.5 s. The same phases in the same
+    order; each phase time equal up to 0.1 s plus at most 2 whole seconds (the stack learns PX4's
+    mode and arming from HEARTBEAT, which PX4 v1.12 sends at a fixed 1 Hz: a late commander or
+    navigator step costs one heartbeat; docs/PX4.md "Determinism"); every summary number but the
+    maximum tilt equal, the tilt within 1 deg."""
     rt = px4_runtime_or_skip()
     from swarmlift.fly import fly
-    from tools.bench_px4 import compare, phases
+    from tools.bench_px4 import numbers, phases
     m = free_robot_mission(duration_s=10.0, seed=8)
     a = fly(m, None, autopilot="px4", px4=rt.root)
     b = fly(m, None, autopilot="px4", px4=rt.root)
     assert a.get("error") is None and b.get("error") is None
     pa, pb = phases(a), phases(b)
     assert [(r, t) for r, t, _ in pa] == [(r, t) for r, t, _ in pb]
-    assert len(pa) >= 4                                  # init -> arming -> takeoff -> offboard ...
-    c = compare(a, b)
-    assert c["phase_time_max_diff_s"] <= 0.1, c
-    assert a["max_tilt_deg"] == pytest.approx(b["max_tilt_deg"], abs=1.0)
+    texts = [t for _, t, _ in pa]
+    assert texts[:4] == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start",
+                         "offboard_start -> transport"]
+    for run in (pa, pb):
+        assert run[0][2] < 0.5 and run[3][2] < 10.5, run
+    assert all(_whole_seconds_apart(x[2], y[2]) for x, y in zip(pa, pb)), (pa, pb)
+    na, nb = numbers(a), numbers(b)
+    tilt = ".max_tilt_deg"
+    assert na.keys() == nb.keys()
+    assert {k: v for k, v in na.items() if k != tilt} == {k: v for k, v in nb.items() if k != tilt}
+    assert na[tilt] == pytest.approx(nb[tilt], abs=1.0)

@@ -91,13 +91,13 @@ def test_fly_cli_without_px4_runtime_is_bad_input(monkeypatch, capsys, tmp_path)
 
 def test_fly_one_free_robot_on_px4(tmp_path):
     """The stack flies PX4 through take-off, offboard acceleration setpoints and the lift/hold
-    reference. transport_start_s 9 s, on PX4's time base 20 s (PX4_STARTUP_ALLOWANCE_S): PX4's
-    take-off ends at ~15 s (EKF2 needs ~6 s before arming, spool-up and MPC_TKO_RAMP_T)."""
+    reference. transport_start_s 9 s, on PX4's time base 14 s (PX4_STARTUP_ALLOWANCE_S): PX4's
+    take-off ends at ~7-9 s (EKF2's home before t = 0 by the boot, spool-up and MPC_TKO_RAMP_T)."""
     rt = px4_runtime_or_skip()
     m = free_robot_mission(21.0, success={"require_delivery": False}, controller={"transport_start_s": 9.0})
     s = fly(m, tmp_path / "run", progress=False, autopilot="px4", px4=rt.root)
     out = tmp_path / "run"
-    assert s.get("error") is None and s["sim_time_s"] >= 32.0 and s["collisions"] == 0
+    assert s.get("error") is None and s["sim_time_s"] >= 26.0 and s["collisions"] == 0
     phases = [e["text"] for e in s["events"] if e["type"] == "stack" and " -> " in e["text"]]
     assert phases == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start", "offboard_start -> transport"]
     # the simulator sets PX4's EKF origin as MAVLink source 254/190: the stack sees PX4 acknowledge
@@ -110,7 +110,7 @@ def test_fly_one_free_robot_on_px4(tmp_path):
     pos = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in rows])
     ref = np.array([[float(r[k] or "nan") for k in ("ref_x_m", "ref_y_m", "ref_z_m")] for r in rows])
     assert pos[0, 2] < 0.3 and np.nanmax(ref[:, 2]) > 3.5            # the lift goal raises the robot's reference
-    late = t > 26.0                                                 # holding at the lifted reference
+    late = t > 20.0                                                 # holding at the lifted reference
     assert np.abs(pos[late] - ref[late]).max() < 0.3
     ulogs = list((out / "px4").glob("px4-*.ulg"))
     assert len(ulogs) == 1 and ulogs[0].stat().st_size > 100_000
@@ -120,13 +120,13 @@ def test_fly_one_free_robot_on_px4(tmp_path):
 
 def test_hover_short_on_three_px4_instances(tmp_path):
     """The paper's smallest carry on three real PX4 autopilots: hover_short unmodified (on PX4's
-    time base its transport starts at 20 s instead of 9 s, after PX4's take-off)."""
+    time base its transport starts at 14 s instead of 9 s, after PX4's take-off)."""
     from mission import MISSION_DIR
     from mission.loader import load_mission
     rt = px4_runtime_or_skip()
     s = fly(load_mission(MISSION_DIR / "hover_short.yaml"), tmp_path / "run", progress=False, autopilot="px4",
             px4=rt.root)
-    assert s["duration_s"] == 33.0 and s["time_base_shift_s"] == 11.0
+    assert s["duration_s"] == 27.0 and s["time_base_shift_s"] == 5.0
     assert s["success"], s["failed_criteria"]
     assert s["max_payload_altitude_m"] > 1.8 and s["collisions"] == 0 and not s["payload_dropped"]
     assert s["tension_balance"] < 1.3
