@@ -177,7 +177,7 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         shift = PX4_STARTUP_ALLOWANCE_S
         mission, duration = shift_time_base(mission, shift), duration + shift
     out = _Outputs(out_dir) if out_dir is not None else None
-    if autopilot == "px4" and make_swarm is SimulatedSwarm.lockstep:
+    if autopilot == "px4" and make_swarm == SimulatedSwarm.lockstep:      # the default (bound: == not is)
         make_swarm = px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None)
     rrd = None
     try:

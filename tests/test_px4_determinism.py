@@ -113,3 +113,77 @@ def test_same_seed_twice_on_px4_repeats_the_flight():
     assert na.keys() == nb.keys()
     assert {k: v for k, v in na.items() if k != tilt} == {k: v for k, v in nb.items() if k != tilt}
     assert na[tilt] == pytest.approx(nb[tilt], abs=1.0)
+
+
+def _fake_px4(port: int, stop: threading.Event, skip: int, stamps: list) -> None:
+    """A stand-in for PX4's simulator module: connects to the bridge, ignores the first `skip`
+    HIL_SENSORs (still booting), then answers each with HIL_ACTUATOR_CONTROLS at its stamp."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=5)
+    s.settimeout(0.05)
+    mav, parser = M.MAVLink(None, srcSystem=1, srcComponent=1), M.MAVLink(None)
+    seen = 0
+    try:
+        while not stop.is_set():
+            try:
+                data = s.recv(65536)
+            except socket.timeout:
+                continue
+            if not data:
+                return
+            for m in parser.parse_buffer(data) or ():
+                if m.get_type() != "HIL_SENSOR":
+                    continue
+                stamps.append(int(m.time_usec))
+                seen += 1
+                if seen > skip:
+                    s.sendall(M.MAVLink_hil_actuator_controls_message(m.time_usec, [0.0] * 16, 1, 1).pack(mav))
+    finally:
+        s.close()
+
+
+def test_boot_runs_px4_clock_with_the_world_frozen():
+    """Px4Bridge.boot against a stand-in PX4 (no SWARMLIFT_PX4 needed): the world neither steps nor
+    draws, the flight's sensor stream is untouched, readiness is asked only once the instance
+    answers, `settle_steps` follow it, and the first flight step is stamped one step after the boot."""
+    import numpy as np
+
+    from sim.px4.bridge import Px4Bridge, SimLink
+    from sim.px4.hil import HilNoise, HilSensors
+    from sim.px4.session import boot_rng, hil_rng
+    from sim.world import World
+    m = free_robot_mission(10.0, seed=8)
+    inst = 37                                           # TCP 4597: no PX4 instance uses it (N <= 9)
+    link = SimLink(inst)
+    world = World(m, seed=8, autopilot=None)
+    stop, stamps = threading.Event(), []
+    th = threading.Thread(target=_fake_px4, args=(link.port, stop, 3, stamps), daemon=True)
+    th.start()
+    try:
+        link.accept(5.0)
+        flight = HilSensors(m.home, m.world.gravity_m_s2, hil_rng(8), HilNoise())
+        bridge = Px4Bridge(world, [link], flight)
+        t0, pos0 = world.t_s, world.state().robot_pos_m.copy()
+        rng0 = flight.rng.bit_generator.state
+        calls = []
+
+        def ready() -> bool:
+            calls.append(len(stamps))
+            return len(calls) >= 5
+        rep = bridge.boot(HilSensors(m.home, m.world.gravity_m_s2, boot_rng(8), HilNoise()), ready,
+                          settle_steps=10, max_steps=500)
+        assert world.t_s == t0 and np.array_equal(world.state().robot_pos_m, pos0)
+        assert flight.rng.bit_generator.state == rng0
+        assert rep.unanswered == [3] and rep.first_answer_us == [4000 + 3 * 4000]
+        assert rep.steps == 3 + 5 + 10 and len(calls) == 5        # ready() only after the first answer
+        assert stamps == [4000 * (k + 1) for k in range(rep.steps)]
+        assert rep.ready_us == stamps[-1] - 10 * 4000
+        bridge.step()                                             # the flight: world and PX4 clock move
+        assert stamps[-1] == stamps[-2] + 4000 == bridge.offset_us + 4000
+        assert world.t_s == pytest.approx(t0 + 0.004)
+        with pytest.raises(RuntimeError, match="before the first step"):
+            bridge.boot(flight, ready, settle_steps=1, max_steps=2)
+    finally:
+        stop.set()
+        th.join(2.0)
+        link.close()
+        world.close()
