@@ -80,18 +80,18 @@ def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
         px4.close()
 
 
-def _whole_seconds_apart(a: float, b: float, tol_s: float = 0.1) -> bool:
-    d = abs(a - b)
-    return abs(d - round(d)) <= tol_s and round(d) <= 2
+def _whole_seconds(x: float, tol_s: float = 0.02) -> bool:
+    return abs(x - round(x)) <= tol_s
 
 
 def test_same_seed_twice_on_px4_repeats_the_flight():
     """One free robot (hover_short, cable not hooked), 10 s of the mission's time base (+ the
     PX4 allowance), seed 8, twice. The boot puts EKF2's home before t = 0: the stack leaves INIT
-    within 0.5 s (7 s without the boot) and is in TRANSPORT by 10.5 s. The same phases in the same
-    order; each phase time equal up to 0.1 s plus at most 2 whole seconds (the stack learns PX4's
-    mode and arming from HEARTBEAT, which PX4 v1.12 sends at a fixed 1 Hz: a late commander or
-    navigator step costs one heartbeat; docs/PX4.md "Determinism"); every summary number but the
+    within 1.1 s (6.9 s without the boot) and is in TRANSPORT by 10.5 s (15.4 s). Both runs: the
+    same phases in the same order; the stack learns PX4's arming and mode from HEARTBEAT, which
+    PX4 v1.12 sends at a fixed 1 Hz, so arming -> takeoff lasts 1 s and the take-off a whole number
+    of seconds (to 0.02 s); run to run each phase time within 1.1 s (commander, navigator and the
+    MAVLink sender are off the lockstep: docs/PX4.md "Determinism"); every summary number but the
     maximum tilt equal, the tilt within 1 deg."""
     rt = px4_runtime_or_skip()
     from swarmlift.fly import fly
@@ -102,12 +102,13 @@ def test_same_seed_twice_on_px4_repeats_the_flight():
     assert a.get("error") is None and b.get("error") is None
     pa, pb = phases(a), phases(b)
     assert [(r, t) for r, t, _ in pa] == [(r, t) for r, t, _ in pb]
-    texts = [t for _, t, _ in pa]
-    assert texts[:4] == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start",
-                         "offboard_start -> transport"]
+    assert [t for _, t, _ in pa][:4] == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start",
+                                         "offboard_start -> transport"]
     for run in (pa, pb):
-        assert run[0][2] < 0.5 and run[3][2] < 10.5, run
-    assert all(_whole_seconds_apart(x[2], y[2]) for x, y in zip(pa, pb)), (pa, pb)
+        t = [x[2] for x in run]
+        assert t[0] < 1.1 and t[3] < 10.5, run
+        assert abs(t[1] - t[0] - 1.0) <= 0.02 and _whole_seconds(t[2] - t[1]), run
+    assert all(abs(x[2] - y[2]) <= 1.1 for x, y in zip(pa, pb)), (pa, pb)
     na, nb = numbers(a), numbers(b)
     tilt = ".max_tilt_deg"
     assert na.keys() == nb.keys()

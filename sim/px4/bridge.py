@@ -30,7 +30,8 @@ from sim.px4.runtime import SIM_TCP_BASE
 from sim.world import World
 
 GPS_RATE_HZ = 10.0
-REPLY_TIMEOUT_S = 10.0     # wall time PX4 may take for one lockstep step before we call it dead
+REPLY_TIMEOUT_S = 30.0     # wall time PX4 may take for one lockstep step before we call it dead (10 s: starved
+                           # nice-10 PX4s at load 30-40 went silent for 10 s twice in 14 flights)
 EPH_CM = 30                # what HIL_GPS reports as accuracy: a good RTK-less fix
 
 

@@ -30,7 +30,7 @@ from sim.world import World
 HIL_SEED_CHILD = 3           # SeedSequence(seed).spawn(4)[3]: World uses 0 (wind), 1 (model autopilot, unused)
 CONNECT_TIMEOUT_S = 60.0
 # `swarmlift fly --autopilot px4` starts every mission time this much later (mission/timebase.py):
-# after `Px4Sim.boot` (EKF2 home before t = 0) a free robot's stack is in transport at 8.1-9.4 s
+# after `Px4Sim.boot` (EKF2 home before t = 0) the stacks are in transport at 8.0-10.0 s
 # (spool-up, MPC_TKO_RAMP_T, PX4's take-off), the model's at ~7 s; missions timed for the model
 # (transport_start_s 9) start the law on PX4 at 14 s. (11 s before the boot: home took ~6 s.)
 PX4_STARTUP_ALLOWANCE_S = 5.0
