@@ -57,7 +57,7 @@ def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
     th = threading.Thread(target=_echo_px4, args=(px4, stop, seen), daemon=True)
     th.start()
     udp = UdpTransport(0, px4.getsockname()[1])
-    b = TimesyncBarrier(udp, 1)
+    b = TimesyncBarrier(udp)
     try:
         import time
         mav = _mav()

@@ -48,9 +48,8 @@ class TimesyncBarrier:
     """A datagram transport over `inner` (a UdpTransport) with `request()` / `wait()` (see the
     module docstring). Counts: `syncs` echoes awaited and received, `timeouts` waits given up."""
 
-    def __init__(self, inner, target_sysid: int):
+    def __init__(self, inner):
         self.inner = inner
-        self.target_sysid = int(target_sysid)
         self._mav = M.MAVLink(None, srcSystem=BARRIER_SENDER_SYSID, srcComponent=M.MAV_COMP_ID_MISSIONPLANNER)
         self._held: list[bytes] = []
         self._token = 0

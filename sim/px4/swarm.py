@@ -67,7 +67,7 @@ class Px4Swarm:
             self.world = self.px4.world
             for local, remote in zip(self.px4.offboard_ports, self.px4.offboard_px4_ports):
                 self._udp.append(UdpTransport(local, remote, name="offboard"))
-            self._barriers = [TimesyncBarrier(u, mavlink_sysid(i + 1)) for i, u in enumerate(self._udp)]
+            self._barriers = [TimesyncBarrier(u) for u in self._udp]
             self.barrier = bool(barrier)
             self._clock = [GnssClockTransport(b, lambda: self.world.t_s) for b in self._barriers]
             self._taps = [GripperTap(c, mavlink_sysid(i + 1), lambda rel, i=i: self.events.gripper(i, rel))
