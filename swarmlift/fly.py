@@ -66,7 +66,7 @@ def memory_link_agent(mission: Mission, robot: int, transport: ByteTransport) ->
 
 
 def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | None = None, *,
-                      boot: bool = True, barrier: bool = True) -> SwarmFactory:
+                      boot: bool = True, barrier: bool = False) -> SwarmFactory:
     """make_swarm for real PX4 autopilots (sim.px4.swarm.Px4Swarm), ULogs kept in ulog_dir;
     `boot` / `barrier`: Px4Swarm's frozen-world boot and per-tick TIMESYNC barrier."""
     def make(mission: Mission, seed: int, *, gui: bool = False) -> VehicleSide:

@@ -53,10 +53,12 @@ class Px4Swarm:
     """See the module docstring. `Px4Swarm(mission, seed, px4=DIR | None, gui=False)`.
     `boot`: PX4 boots with the world frozen until every instance has the mission's EKF origin and
     a home (Px4Sim.boot), so the flight's t = 0 finds every PX4 ready to arm; `barrier`: a
-    TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py)."""
+    TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py; off by
+    default: it halved the real-time factor of 3 instances and no gain in reproducibility was
+    measured, docs/PX4.md "Determinism")."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
-                 gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = True):
+                 gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False):
         self.mission = mission
         self.n = mission.robot_count
         self.seed = mission.seed if seed is None else int(seed)
