@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.schema import Mission
-from sim.px4.bridge import BootReport, Px4Bridge, SimLink
+from sim.px4.bridge import BootReport, Px4Bridge, Px4LinkError, SimLink
 from sim.px4.hil import HilNoise, HilSensors
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
 from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
@@ -122,8 +122,20 @@ class Px4Sim:
         return b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s))
 
     def step(self, count: int = 1) -> None:
-        for _ in range(int(count)):
-            self.bridge.step()
+        try:
+            for _ in range(int(count)):
+                self.bridge.step()
+        except Px4LinkError as err:
+            raise Px4LinkError(f"{err}; {self._last_words()}") from None
+
+    def _last_words(self) -> str:
+        """Each instance's last answered PX4 time and last console line (what a stall looked like)."""
+        out = []
+        for ln, inst in zip(self.links, self.instances):
+            lines = [x for x in inst.output().splitlines() if x.strip()]
+            out.append(f"instance {inst.n}: last answer {ln.actuator_time_us} us, "
+                       f"console {lines[-1].strip() if lines else '(empty)'!r}")
+        return "; ".join(out)
 
     def keep_ulogs(self, dest: Path) -> list[Path]:
         """Copy every instance's ULog files into dest."""
