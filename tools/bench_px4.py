@@ -6,9 +6,10 @@
 
 Each flight is `swarmlift fly --autopilot px4` (swarmlift.fly.fly, no outputs written) of
 hover_short with N free robots (cables not hooked, on a ring wide enough for N) for --duration s
-of the mission's time base (+ PX4_STARTUP_ALLOWANCE_S: boot, EKF2 home, take-off, then the
-stacks' offboard lift reference). Prints per flight: simulated and wall seconds (PX4 boot
-included), the real-time factor, CPU seconds of this process and of the PX4 children
+of the mission's time base (+ PX4_STARTUP_ALLOWANCE_S: take-off, then the stacks' offboard lift
+reference; PX4's boot to an EKF2 home runs before t = 0, the world frozen, unless --no-boot;
+--barrier adds the per-tick TIMESYNC barrier). Prints per flight: simulated and wall seconds (PX4
+boot included, its PX4 time not in the simulated seconds), the real-time factor, CPU seconds of this process and of the PX4 children
 (getrusage), and the 1-min load average before and after. With --repeat k, every flight of an
 instance count (also one listed twice) is compared with its first: the largest difference of any summary number
 (wall-time fields excluded) and of the stacks' phase-change times.
