@@ -1,0 +1,190 @@
+"""Lockstep determinism on real PX4 (docs/PX4.md "Determinism"): the frozen-world boot, the per-tick
+TIMESYNC barrier, and the same seed flown twice. The barrier's frame handling runs without PX4; the
+flights skip (saying why) without SWARMLIFT_PX4."""
+from __future__ import annotations
+
+import socket
+import threading
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from sim.mavlink.transport import UdpTransport
+from sim.px4.barrier import TimesyncBarrier, strip_barrier_echoes
+from tests.test_px4_support import free_robot_mission, px4_runtime_or_skip
+
+
+def _mav():
+    return M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def test_strip_cuts_only_the_barrier_echoes():
+    mav = _mav()
+    hb = M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(mav)
+    ours = mav.timesync_encode(123456, -7).pack(mav)            # PX4's echo of barrier token -7
+    stack = mav.timesync_encode(123456, 5_000_000).pack(mav)    # PX4's echo of a stack's request
+    request = mav.timesync_encode(0, -8).pack(mav)              # a request (tc1 0) is not an echo
+    lpn = M.MAVLink_local_position_ned_message(40, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3).pack(mav)
+    out, tokens = strip_barrier_echoes(hb + ours + stack + request + lpn)
+    assert tokens == {-7}
+    assert out == hb + stack + request + lpn
+    assert strip_barrier_echoes(hb + lpn) == (hb + lpn, set())
+    assert strip_barrier_echoes(ours) == (b"", {-7})
+
+
+def _echo_px4(sock: socket.socket, stop: threading.Event, seen: list) -> None:
+    """A stand-in for PX4's receive thread: records every message, answers TIMESYNC requests
+    (tc1 0) with tc1 = 99 after sending one telemetry frame."""
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = M.MAVLink(None)
+    sock.settimeout(0.05)
+    while not stop.is_set():
+        try:
+            data, addr = sock.recvfrom(65536)
+        except socket.timeout:
+            continue
+        for m in parser.parse_buffer(data) or ():
+            seen.append(m.get_type())
+            if m.get_type() == "TIMESYNC" and m.tc1 == 0:
+                sock.sendto(M.MAVLink_local_position_ned_message(40, 1.0, 2.0, -3.0, 0, 0, 0).pack(mav)
+                            + mav.timesync_encode(99, m.ts1).pack(mav), addr)
+
+
+def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
+    px4 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.bind(("127.0.0.1", 0))
+    stop, seen = threading.Event(), []
+    th = threading.Thread(target=_echo_px4, args=(px4, stop, seen), daemon=True)
+    th.start()
+    udp = UdpTransport(0, px4.getsockname()[1])
+    b = TimesyncBarrier(udp)
+    try:
+        import time
+        mav = _mav()
+        b.write(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0)
+                .pack(mav))
+        b.request()
+        assert b.wait(time.monotonic() + 2.0)
+        assert seen == ["SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC"]     # the setpoint went first
+        assert (b.syncs, b.timeouts) == (1, 0)
+        msgs = _mav().parse_buffer(b.read()) or []
+        assert [m.get_type() for m in msgs] == ["LOCAL_POSITION_NED"]     # held, echo cut out
+        stop.set()
+        th.join(1.0)
+        b.request()                                                        # nobody answers now
+        assert not b.wait(time.monotonic() + 0.05)
+        assert (b.syncs, b.timeouts) == (1, 1)
+    finally:
+        stop.set()
+        b.close()
+        px4.close()
+
+
+def _whole_seconds(x: float, tol_s: float = 0.02) -> bool:
+    return abs(x - round(x)) <= tol_s
+
+
+def test_same_seed_twice_on_px4_repeats_the_flight():
+    """One free robot (hover_short, cable not hooked), 10 s of the mission's time base (+ the
+    PX4 allowance), seed 8, twice. The boot puts EKF2's home before t = 0: the stack leaves INIT
+    within 1.1 s (6.9 s without the boot) and is in TRANSPORT by 10.5 s (15.4 s). Both runs: the
+    same phases in the same order; the stack learns PX4's arming and mode from HEARTBEAT, which
+    PX4 v1.12 sends at a fixed 1 Hz, so arming -> takeoff lasts 1 s and the take-off a whole number
+    of seconds (to 0.02 s); run to run each phase time within 1.1 s (commander, navigator and the
+    MAVLink sender are off the lockstep: docs/PX4.md "Determinism"); every summary number but the
+    maximum tilt equal, the tilt within 1 deg."""
+    rt = px4_runtime_or_skip()
+    from swarmlift.fly import fly
+    from tools.bench_px4 import numbers, phases
+    m = free_robot_mission(duration_s=10.0, seed=8)
+    a = fly(m, None, autopilot="px4", px4=rt.root)
+    b = fly(m, None, autopilot="px4", px4=rt.root)
+    assert a.get("error") is None and b.get("error") is None
+    pa, pb = phases(a), phases(b)
+    assert [(r, t) for r, t, _ in pa] == [(r, t) for r, t, _ in pb]
+    assert [t for _, t, _ in pa][:4] == ["init -> arming", "arming -> takeoff", "takeoff -> offboard_start",
+                                         "offboard_start -> transport"]
+    for run in (pa, pb):
+        t = [x[2] for x in run]
+        assert t[0] < 1.1 and t[3] < 10.5, run
+        assert abs(t[1] - t[0] - 1.0) <= 0.02 and _whole_seconds(t[2] - t[1]), run
+    assert all(abs(x[2] - y[2]) <= 1.1 for x, y in zip(pa, pb)), (pa, pb)
+    na, nb = numbers(a), numbers(b)
+    tilt = ".max_tilt_deg"
+    assert na.keys() == nb.keys()
+    assert {k: v for k, v in na.items() if k != tilt} == {k: v for k, v in nb.items() if k != tilt}
+    assert na[tilt] == pytest.approx(nb[tilt], abs=1.0)
+
+
+def _fake_px4(port: int, stop: threading.Event, skip: int, stamps: list) -> None:
+    """A stand-in for PX4's simulator module: connects to the bridge, ignores the first `skip`
+    HIL_SENSORs (still booting), then answers each with HIL_ACTUATOR_CONTROLS at its stamp."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=5)
+    s.settimeout(0.05)
+    mav, parser = M.MAVLink(None, srcSystem=1, srcComponent=1), M.MAVLink(None)
+    seen = 0
+    try:
+        while not stop.is_set():
+            try:
+                data = s.recv(65536)
+            except socket.timeout:
+                continue
+            if not data:
+                return
+            for m in parser.parse_buffer(data) or ():
+                if m.get_type() != "HIL_SENSOR":
+                    continue
+                stamps.append(int(m.time_usec))
+                seen += 1
+                if seen > skip:
+                    s.sendall(M.MAVLink_hil_actuator_controls_message(m.time_usec, [0.0] * 16, 1, 1).pack(mav))
+    finally:
+        s.close()
+
+
+def test_boot_runs_px4_clock_with_the_world_frozen():
+    """Px4Bridge.boot against a stand-in PX4 (no SWARMLIFT_PX4 needed): the world neither steps nor
+    draws, the flight's sensor stream is untouched, readiness is asked only once the instance
+    answers, `settle_steps` follow it, and the first flight step is stamped one step after the boot."""
+    import numpy as np
+
+    from sim.px4.bridge import Px4Bridge, SimLink
+    from sim.px4.hil import HilNoise, HilSensors
+    from sim.px4.session import boot_rng, hil_rng
+    from sim.world import World
+    m = free_robot_mission(10.0, seed=8)
+    inst = 37                                           # TCP 4597: no PX4 instance uses it (N <= 9)
+    link = SimLink(inst)
+    world = World(m, seed=8, autopilot=None)
+    stop, stamps = threading.Event(), []
+    th = threading.Thread(target=_fake_px4, args=(link.port, stop, 3, stamps), daemon=True)
+    th.start()
+    try:
+        link.accept(5.0)
+        flight = HilSensors(m.home, m.world.gravity_m_s2, hil_rng(8), HilNoise())
+        bridge = Px4Bridge(world, [link], flight)
+        t0, pos0 = world.t_s, world.state().robot_pos_m.copy()
+        rng0 = flight.rng.bit_generator.state
+        calls = []
+
+        def ready() -> bool:
+            calls.append(len(stamps))
+            return len(calls) >= 5
+        rep = bridge.boot(HilSensors(m.home, m.world.gravity_m_s2, boot_rng(8), HilNoise()), ready,
+                          settle_steps=10, max_steps=500)
+        assert world.t_s == t0 and np.array_equal(world.state().robot_pos_m, pos0)
+        assert flight.rng.bit_generator.state == rng0
+        assert rep.unanswered == [3] and rep.first_answer_us == [4000 + 3 * 4000]
+        assert rep.steps == 3 + 5 + 10 and len(calls) == 5        # ready() only after the first answer
+        assert stamps == [4000 * (k + 1) for k in range(rep.steps)]
+        assert rep.ready_us == stamps[-1] - 10 * 4000
+        bridge.step()                                             # the flight: world and PX4 clock move
+        assert stamps[-1] == stamps[-2] + 4000 == bridge.offset_us + 4000
+        assert world.t_s == pytest.approx(t0 + 0.004)
+        with pytest.raises(RuntimeError, match="before the first step"):
+            bridge.boot(flight, ready, settle_steps=1, max_steps=2)
+    finally:
+        stop.set()
+        th.join(2.0)
+        link.close()
+        world.close()
