@@ -431,6 +431,10 @@ class Success(_Strict):
     allow_robot_down: StrictBool = Field(
         False, description="a robot still hooked on that sinks to its support while the payload hangs "
         "(crashed, or dragged down) fails the flight unless this is true")
+    max_tilt_deg: Optional[float] = Field(
+        None, gt=0, le=180, description="no robot may tilt more than this at any physics step (the recorder's "
+        "max_tilt_deg, every robot): a robot flipped in the air and hanging on its cable is not within reach of "
+        "its support, so allow_robot_down does not see it (None: not checked)")
 
 
 class Report(_Strict):

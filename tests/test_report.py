@@ -143,6 +143,20 @@ def test_robot_down_during_the_carry_fails_the_flight(mission):
     assert s2["robots_down"] == [2] and s2["success"]
 
 
+def test_max_tilt_criterion_fails_a_flipped_robot_that_is_not_down(mission):
+    """A robot flipped in the air (hanging on its cable, far from the ground) is not in
+    robots_down; success.max_tilt_deg catches it: 120 deg fails a 60 deg limit, 5 deg passes."""
+    rec, _ = synthetic_flight(mission)
+    strict = mission.model_copy(update={"success": mission.success.model_copy(update={"max_tilt_deg": 60.0})})
+    s = summarize(strict, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
+                  max_tilt_deg=120.0, events=[])
+    assert s["robots_down"] == [] and s["delivered"] and not s["success"]
+    assert s["failed_criteria"] == ["max tilt 120.0 deg > 60.0 deg"]
+    s = summarize(strict, rec.data(), seed=8, sim_time_s=30.0, wall_time_s=1.0, collisions=0,
+                  max_tilt_deg=rec.max_tilt_deg, events=[])
+    assert s["max_tilt_deg"] == pytest.approx(5.0, abs=1e-6) and s["success"]
+
+
 def test_a_motor_failed_robot_is_the_fault_not_a_failed_flight(mission):
     """Robot 2 loses all motors at 7 s and falls: its ground contact and its being down are the
     injected fault; a robot-robot contact between healthy robots still fails the flight."""

@@ -246,6 +246,8 @@ def check_success(m: Mission, s: dict) -> tuple[bool, list[str]]:
         failed.append("payload dropped")
     if not c.allow_robot_down and s.get("robots_down"):
         failed.append(f"robots down while the payload hung: {s['robots_down']}")
+    if c.max_tilt_deg is not None and s["max_tilt_deg"] > c.max_tilt_deg:
+        failed.append(f"max tilt {s['max_tilt_deg']:.1f} deg > {c.max_tilt_deg} deg")
     p95 = s["tracking_error_m"]["p95"]
     if c.max_tracking_error_p95_m is not None and (p95 is None or p95 > c.max_tracking_error_p95_m):
         failed.append(f"tracking error p95 {p95} m > {c.max_tracking_error_p95_m} m")
