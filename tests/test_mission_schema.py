@@ -172,3 +172,21 @@ def test_swarm_500_design_keeps_every_slot_where_its_robot_starts():
         warnings.simplefilter("error")                                                   # no start astride an edge
         st = robot_start_positions(m.world_truth(), af)
     assert st[:, 2] == pytest.approx(np.full(500, 0.16))                                 # all on the ground
+
+
+def test_each_node_rests_at_its_own_design_radius_on_a_disc_and_at_the_mean_on_a_ring():
+    """The node-centre spring of the dissipative law: on swarm_500's disc every node's rest length
+    is its own design node radius (inner nodes short, outer long: one shared mean drove the disc
+    onto one ring); on a ring the shared mean is kept bit for bit, and the law gets it."""
+    from flightstack.control.design import formation_design
+    from flightstack.control.dissipative import DissipativeController
+    from flightstack.plan import build_plan
+    m = load_mission(MISSION_DIR / "swarm_500.yaml")
+    d = formation_design(m, 1.0, 1.0)
+    assert np.array_equal(d.node_centre_rest_m, d.node_radius_m)          # nominal cables: own = shared
+    assert d.node_centre_rest_m.min() < 0.1 * d.l_i00_m and d.node_centre_rest_m.max() > 1.4 * d.l_i00_m
+    ring = load_mission(MISSION_DIR / "campaigns" / "fig5_base.yaml")
+    plan = build_plan(ring, 3)
+    assert np.all(plan.design.node_centre_rest_m == plan.design.l_i00_m)
+    law = DissipativeController(ring, 3, plan.design)
+    assert float(law.params["l_i00_m"]) == plan.design.l_i00_m

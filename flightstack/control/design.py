@@ -85,7 +85,8 @@ class FormationDesign:
     node_radius_m: np.ndarray       # (N,) design |q_i - q_0| horizontally
     l_i0_m: np.ndarray              # (N,) design node-to-robot-hook distance l_i(0)
     l_ij0_m: float                  # uniform node-node rest length
-    l_i00_m: float                  # node-centre (j = 0) rest length
+    l_i00_m: float                  # node-centre (j = 0) rest length: the mean node radius
+    node_centre_rest_m: np.ndarray  # (N,) node i's own centre rest length: its design node radius
     capability_n: np.ndarray        # (N,) f_max,i
     mass_kg: np.ndarray             # (N,) m_i
     payload_weight_n: float
@@ -161,19 +162,20 @@ def nearest_spacing_m(radius_m: np.ndarray, azimuth_rad: np.ndarray) -> float:
     return _memo("spacing", (_bits(radius_m), _bits(azimuth_rad)), compute)
 
 
-def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
+def _uniform_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00,
                          range_m: float, robots_xy: np.ndarray | None = None) -> float:
     """_solve_rest_length, memoised by its inputs' bits (_memo)."""
-    key = (_bits(q), _bits(q0), float(k_ij), float(k_0), float(l_i00), float(range_m),
+    key = (_bits(q), _bits(q0), float(k_ij), float(k_0), _bits(np.asarray(l_i00, dtype=float)), float(range_m),
            None if robots_xy is None else _bits(robots_xy))
     return _memo("rest_length", key, lambda: _solve_rest_length(q, q0, k_ij, k_0, l_i00, range_m, robots_xy))
 
 
-def _solve_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00: float,
+def _solve_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l_i00,
                        range_m: float, robots_xy: np.ndarray | None = None) -> float:
     """Least-squares uniform rest length l0 so the designed node layout is (as nearly as one
     number allows) an equilibrium of the node springs: minimise sum_i |F_i(l0)|^2 where
-    F_i = sum_j k_ij (1 - l0/d_ij)(q_i - q_j) + k_0 (1 - l_i00/d_i0)(q_i - q_0), j within range."""
+    F_i = sum_j k_ij (1 - l0/d_ij)(q_i - q_j) + k_0 (1 - l_i00,i/d_i0)(q_i - q_0), j within range
+    (l_i00 (N,): each node's centre rest length)."""
     d = q[:, None, :] - q[None, :, :]
     dist = np.linalg.norm(d, axis=2)
     # the edges are the ones the law will use: w_ij by the ROBOTS' horizontal distance (the
@@ -189,7 +191,7 @@ def _solve_rest_length(q: np.ndarray, q0: np.ndarray, k_ij: float, k_0: float, l
     dc = q - q0
     rc = np.linalg.norm(dc, axis=1)
     uc = np.where(rc[:, None] > 1e-6, dc / np.maximum(rc, 1e-9)[:, None], 0.0)
-    a = a + k_0 * (dc - l_i00 * uc)
+    a = a + k_0 * (dc - np.broadcast_to(np.asarray(l_i00, dtype=float), (len(q),))[:, None] * uc)
     bb = float(np.sum(b * b))
     if bb < 1e-12:
         return float(np.median(dist[w]))
@@ -233,14 +235,19 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     q = np.stack([node_r_s * np.cos(az), node_r_s * np.sin(az)], axis=1)
     rng = [rb.perception_range_m or mission.sensors.lidar_range_m for rb in robots]
     l_i00 = float(np.mean(node_r_s))
+    # each node's spring to the centre rests at its own design radius: one shared length (the
+    # mean) holds a ring, but drives a disc onto one ring (swarm_500: inner robots flew out,
+    # outer ones in, 100 robots met on a 10 m ring and collided; docs/PERFORMANCE.md). On a
+    # ring the radii agree with the mean to rounding and the mean is kept, bit for bit.
+    centre = np.where(np.abs(node_r_s - l_i00) <= 1e-9 * max(l_i00, 1.0), l_i00, node_r_s)
     robots_xy = np.stack([r_s * np.cos(az), r_s * np.sin(az)], axis=1)
-    l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, l_i00, float(np.min(rng)), robots_xy)
+    l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, centre, float(np.min(rng)), robots_xy)
     cap = np.array([_capability_n(mission, rb) for rb in robots])
     mass = np.array([_mass_kg(mission, rb) for rb in robots])
     att0, changes = attach_schedule(mission, robots)
     return FormationDesign(n=n, half_height_m=hh, hook_below_m=hb, node_offset_m=node_offset,
                            cable_length_m=length, radius_m=r, azimuth_rad=az, vertical_m=v,
-                           node_radius_m=node_r, l_i0_m=l_i0, l_ij0_m=l_ij0, l_i00_m=l_i00,
+                           node_radius_m=node_r, l_i0_m=l_i0, l_ij0_m=l_ij0, l_i00_m=l_i00, node_centre_rest_m=centre,
                            capability_n=cap, mass_kg=mass,
                            payload_weight_n=mission.payload.mass_kg * mission.world.gravity_m_s2,
                            attached0=att0, attach_changes=changes)

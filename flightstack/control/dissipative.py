@@ -115,7 +115,7 @@ class DissipativeController:
             range_m=mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m,
             member_radius_m=float(np.max(d.cable_length_m)), design_spacing_m=design_spacing_m(d),
             bearing_rad=float(d.azimuth_rad[i]),
-            l_ij0_m=d.l_ij0_m, l_i00_m=d.l_i00_m, l_i0_m=float(d.l_i0_m[i]),
+            l_ij0_m=d.l_ij0_m, l_i00_m=float(d.node_centre_rest_m[i]), l_i0_m=float(d.l_i0_m[i]),
             yield_ratio=float(d.cable_length_m[i] / d.vertical_m[i]), f_max_n=float(d.capability_n[i]),
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
