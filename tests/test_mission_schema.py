@@ -177,7 +177,8 @@ def test_swarm_500_design_keeps_every_slot_where_its_robot_starts():
 def test_each_node_rests_at_its_own_design_radius_on_a_disc_and_at_the_mean_on_a_ring():
     """The node-centre spring of the dissipative law: on swarm_500's disc every node's rest length
     is its own design node radius (inner nodes short, outer long: one shared mean drove the disc
-    onto one ring); on a ring the shared mean is kept bit for bit, and the law gets it."""
+    onto one ring); on a ring, even one spread to fit uncertain cables, the shared mean is kept,
+    and the law gets it."""
     from flightstack.control.design import formation_design
     from flightstack.control.dissipative import DissipativeController
     from flightstack.plan import build_plan
@@ -190,3 +191,5 @@ def test_each_node_rests_at_its_own_design_radius_on_a_disc_and_at_the_mean_on_a
     assert np.all(plan.design.node_centre_rest_m == plan.design.l_i00_m)
     law = DissipativeController(ring, 3, plan.design)
     assert float(law.params["l_i00_m"]) == plan.design.l_i00_m
+    spread = build_plan(load_mission(MISSION_DIR / "uncertain_cables.yaml"), 2).design     # starts 1.8-2.7 m
+    assert np.ptp(spread.node_radius_m) > 1.0 and np.all(spread.node_centre_rest_m == spread.l_i00_m)

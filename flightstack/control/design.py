@@ -86,7 +86,7 @@ class FormationDesign:
     l_i0_m: np.ndarray              # (N,) design node-to-robot-hook distance l_i(0)
     l_ij0_m: float                  # uniform node-node rest length
     l_i00_m: float                  # node-centre (j = 0) rest length: the mean node radius
-    node_centre_rest_m: np.ndarray  # (N,) node i's own centre rest length: its design node radius
+    node_centre_rest_m: np.ndarray  # (N,) node i's centre rest length: disc layout its own node radius, else l_i00_m
     capability_n: np.ndarray        # (N,) f_max,i
     mass_kg: np.ndarray             # (N,) m_i
     payload_weight_n: float
@@ -235,11 +235,11 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
     q = np.stack([node_r_s * np.cos(az), node_r_s * np.sin(az)], axis=1)
     rng = [rb.perception_range_m or mission.sensors.lidar_range_m for rb in robots]
     l_i00 = float(np.mean(node_r_s))
-    # each node's spring to the centre rests at its own design radius: one shared length (the
-    # mean) holds a ring, but drives a disc onto one ring (swarm_500: inner robots flew out,
-    # outer ones in, 100 robots met on a 10 m ring and collided; docs/PERFORMANCE.md). On a
-    # ring the radii agree with the mean to rounding and the mean is kept, bit for bit.
-    centre = np.where(np.abs(node_r_s - l_i00) <= 1e-9 * max(l_i00, 1.0), l_i00, node_r_s)
+    # node-centre rest lengths: a ring (the paper's formation; also one whose starts are spread to
+    # fit uncertain cables) rests every node at the one mean radius; a disc rests each node at its
+    # own design radius (the mean drove swarm_500's disc onto one ring: inner robots flew out,
+    # outer ones in, 100 robots met on a 10 m ring and collided; docs/PERFORMANCE.md)
+    centre = node_r_s.copy() if mission.robots.layout == "disc" else np.full(n, l_i00)
     robots_xy = np.stack([r_s * np.cos(az), r_s * np.sin(az)], axis=1)
     l_ij0 = _uniform_rest_length(q, np.zeros(2), k_ij, k_track, centre, float(np.min(rng)), robots_xy)
     cap = np.array([_capability_n(mission, rb) for rb in robots])
