@@ -23,7 +23,7 @@ robots:
 # Take-off in OFFBOARD over the armed point, climbing at 2 m/s, then rising at 0.4 m/s until the
 # own load cell reads 0.3 of the planned tension (the cables are all 40 m: the search covers
 # +-3 %), hold, lift together with the payload reference and hand over to the law after 0.5 m.
-# With AUTO.TAKEOFF (27-40 m at 1.5 m/s) the outer robots reached their altitude ~18 s before
+# With AUTO.TAKEOFF (27-40 m at 1.5 m/s) the outer robots reached their altitude ~8 s before
 # the inner ones and entered the law while their neighbours still climbed, and the lift started
 # before the inner cables were taut (docs/PERFORMANCE.md, "Why swarm_500 flipped"). The inner
 # robots are pretensioned by ~27 s, hence transport at 30 s.
