@@ -278,7 +278,7 @@ class Agent:
                 self._slot_stage = self._slot.stage
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
-                self._reset_law()
+                self._warm_law()
                 self._set_phase(Phase.TRANSPORT, now_s)
             elif (self._slot.stage == "climb" and now_s - self._phase_t > TAKEOFF_TIMEOUT_S
                   and float(tel.position_m[2]) > float(self._slot.armed_m[2]) + AIRBORNE_CLIMB_M):
@@ -429,6 +429,14 @@ class Agent:
     def _reset_law(self) -> None:
         """The outer loop takes over the robot: forget its filter and integral state."""
         self.ctrl.reset()
+
+    def _warm_law(self) -> None:
+        """The outer loop takes over from SlotTakeoff with the cable loaded: its state starts from
+        this tick's observation and the take-off's wind feed-forward (`controller.takeoff.warm_handover`)."""
+        if not self.plan.mission.controller.takeoff.warm_handover or self._obs is None or self._ref_now is None:
+            self._reset_law()
+            return
+        self.ctrl.warm_start(self._obs, self._ref_now, self._slot.wind_ff_m_s2)
 
     def _fly_law(self, now_s: float) -> None:
         """This tick's observation and reference through the outer loop -> acceleration setpoint."""

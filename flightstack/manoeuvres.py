@@ -166,7 +166,9 @@ class SlotTakeoff:
         self.felt = False
         self._int_xy = np.zeros(2)
         self._tension_f = 0.0
-        self._lift_ref0: Optional[float] = None      # payload reference altitude at the lift
+        self._rest_ref_z: Optional[float] = None     # payload reference altitude before lift_t_s (at rest)
+        self._hold_ref_z: Optional[float] = None     # ... when the hold altitude was found (the cable felt)
+        self._lift_ref0: Optional[float] = None      # ... the one the lift's rise is measured from
 
     @property
     def done(self) -> bool:
@@ -178,18 +180,37 @@ class SlotTakeoff:
         self.felt = self.felt or (self.pretension_n is not None and self._tension_f >= self.pretension_n)
         return self.felt
 
+    @property
+    def wind_ff_m_s2(self) -> np.ndarray:
+        """The horizontal wind feed-forward the integral holds now (m/s^2, capped): what the outer
+        loop's horizontal integral starts from at the hand-over."""
+        ff = self.cfg.xy_i_1_s3 * self._int_xy
+        norm = float(np.linalg.norm(ff))
+        return ff * (XY_FF_MAX_M_S2 / norm) if norm > XY_FF_MAX_M_S2 else ff
+
+    def _note_reference(self, t_m: float, payload_ref_z_m: float) -> None:
+        """Keep the payload reference altitude while t_m < lift_t_s (the payload at rest): the
+        lift's rise is measured from it, also for a robot that reaches the lift stage late."""
+        if math.isfinite(t_m) and math.isfinite(payload_ref_z_m) and (t_m < self.lift_t_s or self._rest_ref_z is None):
+            self._rest_ref_z = float(payload_ref_z_m)
+
     def setpoint(self, t_m: float, here_m, tension_n: float, payload_ref_z_m: float, engaged: bool,
                  cable_ff_m_s2=None) -> Setpoint:
-        """This tick's setpoint. engaged: the autopilot is in OFFBOARD (before that the altitude
-        setpoint stays at the armed altitude, so the stream does not ask for a take-off).
+        """This tick's setpoint. engaged: the autopilot is in OFFBOARD; before that (and whenever
+        it is not) nothing steps but the load-cell filter: the setpoint stays where it is (at first
+        the armed altitude, so the stream does not ask for a take-off), without feed-forward.
         cable_ff_m_s2: horizontal acceleration that cancels the own load cell's pull (added)."""
         here = np.asarray(here_m, dtype=float)
         c, dt = self.cfg, self.dt_s
         vz = 0.0
         felt = self._feel(tension_n)
-        if engaged and self.stage == "climb":
+        self._note_reference(t_m, payload_ref_z_m)
+        if not engaged:
+            return Setpoint(np.array([self.armed_m[0], self.armed_m[1], self.z_sp_m + self._rise(payload_ref_z_m)]),
+                            np.zeros(3), np.array([0.0, 0.0, np.nan]))
+        if self.stage == "climb":
             if felt:
-                self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here[2]))
+                self._hold_at(here, payload_ref_z_m)
             else:
                 vz = c.climb_speed_m_s
                 self.z_sp_m = min(self.z_sp_m + vz * dt, self.climb_alt_m, float(here[2]) + TAKEOFF_LEAD_M)
@@ -197,13 +218,12 @@ class SlotTakeoff:
                     self.stage, vz = ("done" if self.pretension_n is None else "pretension"), 0.0
                     self.z_sp_m = self.climb_alt_m
         elif self.stage == "pretension" and felt:
-            self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here[2]))
+            self._hold_at(here, payload_ref_z_m)
         if self.stage in ("pretension", "hold") and math.isfinite(t_m) and t_m >= self.lift_t_s \
                 and math.isfinite(payload_ref_z_m):
-            self.stage, self._lift_ref0 = "lift", float(payload_ref_z_m)
-        rise = 0.0
-        if self.stage == "lift" and math.isfinite(payload_ref_z_m):
-            rise = max(float(payload_ref_z_m) - self._lift_ref0, 0.0)
+            held = self.stage == "hold" and self._hold_ref_z is not None
+            self.stage, self._lift_ref0 = "lift", (self._hold_ref_z if held else self._rest_ref_z)
+        rise = self._rise(payload_ref_z_m)
         if self.stage in ("pretension", "lift") and not felt:   # still looking for the cable
             vz = c.pretension_speed_m_s
             self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
@@ -227,3 +247,15 @@ class SlotTakeoff:
             ff *= XY_FF_MAX_M_S2 / norm
         return Setpoint(np.array([self.armed_m[0], self.armed_m[1], self.z_sp_m + rise]),
                         np.array([0.0, 0.0, vz]), np.array([ff[0], ff[1], np.nan]))
+
+    def _hold_at(self, here_m: np.ndarray, payload_ref_z_m: float) -> None:
+        """The cable is felt: hold here; the hold altitude belongs to the reference of this moment
+        (the rest altitude, or where the lift had got to for a robot that found its cable late)."""
+        self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here_m[2]))
+        self._hold_ref_z = float(payload_ref_z_m) if math.isfinite(payload_ref_z_m) else self._rest_ref_z
+
+    def _rise(self, payload_ref_z_m: float) -> float:
+        """How far the payload reference has risen since the rest altitude (0 before the lift)."""
+        if self.stage not in ("lift", "done") or self._lift_ref0 is None or not math.isfinite(payload_ref_z_m):
+            return 0.0
+        return max(float(payload_ref_z_m) - self._lift_ref0, 0.0)

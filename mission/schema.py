@@ -117,6 +117,7 @@ class ControllerGains(_Strict):
     sep_z_weight: Optional[float] = Field(None, ge=0, le=1, description="weight of the vertical offset in the separation distance and push (0: horizontal, default; 1: 3-D)")
     k_bearing: Optional[float] = Field(None, ge=0, description="N/rad: tangential pull back to the robot's design azimuth around the perceived payload (restores the ring's rotation; default 0: off)")
     follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
+    k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 
@@ -174,6 +175,7 @@ class ControllerAdditions(_Strict):
     separation: StrictBool = True
     follow_filter: StrictBool = True
     bearing: StrictBool = True
+    ring_radius: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True
@@ -263,6 +265,9 @@ class TakeoffControl(_Strict):
         (0.6, 1.4), description="shortest and longest cable, as shares of the nominal length, the search covers")
     pretension_speed_m_s: float = Field(0.25, gt=0, le=1, description="rise rate while looking for the pretension")
     handover_rise_m: float = Field(0.5, ge=0, le=5, description="payload reference rise at which the outer loop takes over")
+    warm_handover: StrictBool = Field(
+        False, description="hold_position: the outer loop takes over with its state started from the robot's present "
+        "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
 
     @model_validator(mode="after")
     def _range_ordered(self):

@@ -151,6 +151,10 @@ class _Baseline:
         self._centre = [0.0, 0.0]
         self._t_last = None
 
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
+        """As reset: the baselines integrate nothing that the hand-over could start warm."""
+        self.reset()
+
     def _prelude(self, obs: Observation, ref: ReferenceSample) -> tuple:
         """(beta, slot drop (m), its rate (m/s)) of `resting_payload`, and one step of the
         `centre_integral` (kernels.CENTRE_TAU_S, +-CENTRE_MAX_M, only while the payload should

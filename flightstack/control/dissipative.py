@@ -43,7 +43,8 @@ NB_MERGE_M = 0.6          # a track this close to a held neighbour is that neigh
 
 DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=10.0, c_track=6.0,
                      k_yield=15.0, tension_ff=1.0, tension_ff_z=0.0, tau_hor_s=0.0, neighbour_hold_s=2.0,
-                     k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0)
+                     k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0,
+                     k_radius=0.0)
 _NO_POINTS = np.zeros((0, 3))
 _ZERO3 = np.zeros(3)
 
@@ -114,7 +115,7 @@ class DissipativeController:
             K.PARAMS, hook_below_m=d.hook_below_m,
             range_m=mission.robot(robot).perception_range_m or mission.sensors.lidar_range_m,
             member_radius_m=float(np.max(d.cable_length_m)), design_spacing_m=design_spacing_m(d),
-            bearing_rad=float(d.azimuth_rad[i]),
+            bearing_rad=float(d.azimuth_rad[i]), radius_m=float(d.radius_m[i]),
             l_ij0_m=d.l_ij0_m, l_i00_m=d.l_i00_m, l_i0_m=float(d.l_i0_m[i]),
             yield_ratio=float(d.cable_length_m[i] / d.vertical_m[i]), f_max_n=float(d.capability_n[i]),
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
@@ -146,6 +147,35 @@ class DissipativeController:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self.state[0] = np.zeros((), K.STATE)
         self._nb_mem = {}
+
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
+        """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without
+        a jump: reset, then start the integrals where the robot already is. The load-share
+        integral is set so that the node-robot rest length equals the robot's present distance to
+        its node (the spring starts slack-free and force-free, so the robot neither sinks nor
+        climbs onto another cable's share); the horizontal integral starts from the take-off's
+        wind feed-forward `wind_accel_m_s2` (2,) times the effective mass (PX4's velocity
+        integrator is not used under acceleration setpoints). Both then run as usual."""
+        self.reset()
+        if not obs.attached or obs.cable_force_n is None or not np.all(np.isfinite(obs.cable_force_n)):
+            return
+        probe = np.zeros(1, K.STATE)
+        terms = self._step(obs, ref, probe)
+        self._nb_mem = {}
+        st, p, g, ad = self.state[0], self.params, self.gains, self.additions
+        if ad["load_share_integral"] and terms["beta"] >= 1.0:
+            t_mag = float(np.linalg.norm(obs.cable_force_n))
+            yield_p = ((t_mag - min(terms["tension_nominal_n"], float(p["f_max_n"]))) / float(g["k_yield"])
+                       if ad["tension_admittance"] else 0.0)
+            want = (terms["l_i"] - float(p["l_i0_m"])) / float(p["yield_ratio"])
+            want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
+            st["yield_i_m"] = want - yield_p
+        w = np.asarray(wind_accel_m_s2, dtype=float)[:2]
+        if ad["horizontal_integral"] and float(g["tau_hor_s"]) > 0 and np.all(np.isfinite(w)):
+            hor = w * terms["m_eff"]
+            cap = K.HOR_HOLD_SHARE * float(p["f_max_n"])
+            norm = float(np.linalg.norm(hor))
+            st["hold_hor_n"] = hor * (cap / norm) if norm > cap else hor
 
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the
@@ -180,8 +210,8 @@ class DissipativeController:
                 del mem[tid]
         return pts, vel, w
 
-    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
-        """One step of the law (kernels.dissipative_step) for this robot.
+    def _step(self, obs: Observation, ref: ReferenceSample, state: np.ndarray) -> K.OutputTerms:
+        """One step of the law (kernels.dissipative_step) for this robot on `state` (a STATE (1,) record).
 
         beta (hanging_factor): 0 while the reference has the payload resting on a support,
         1 once it should hang: a resting payload is not a pendulum, and building q_i through it
@@ -220,12 +250,15 @@ class DissipativeController:
         f_hat = _ZERO3 if (f is None or not attached) else np.asarray(f, dtype=float)
         t_s = float(obs.t_s)
         t_nom = self.nominal_tension_n(t_s) if attached else 0.0
-        out = K.dissipative_step(np.asarray(obs.position_m, dtype=float), np.asarray(obs.velocity_m_s, dtype=float),
+        return K.OutputTerms(K.dissipative_step(np.asarray(obs.position_m, dtype=float), np.asarray(obs.velocity_m_s, dtype=float),
                                  nb_p, nb_v, nb_w, pay, pay_v, np.asarray(ref.q0_m, dtype=float), q0v,
                                  np.asarray(ref.q0_acc_m_s2, dtype=float), pay_ref_m, seen, pay_obs, f_hat, t_s,
-                                 beta, drop, ddrop, t_nom, attached, self._gains, self._params, self.state,
-                                 self._additions)
-        terms = K.OutputTerms(out)
+                                 beta, drop, ddrop, t_nom, attached, self._gains, self._params, state,
+                                 self._additions))
+
+    def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
+        """One step of the law (`_step`) on this robot's state."""
+        terms = self._step(obs, ref, self.state)
         return ControlOutput(acceleration_m_s2=terms["acceleration_m_s2"], virtual_node_m=terms["virtual_node_m"],
                              terms=terms)
 

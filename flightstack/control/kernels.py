@@ -51,7 +51,8 @@ STATE = np.dtype([
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
-    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight")])
+    "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
+    "k_radius")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -67,6 +68,7 @@ ADDITION_NAMES = (
     "separation",                # k_sep, c_sep robot-robot barrier (gains 0 = off as well)
     "follow_filter",             # a neighbour off the reference velocity fades out (follow_speed_m_s 0 = off as well)
     "bearing",                   # k_bearing pull back to the design azimuth (gain 0 = off as well)
+    "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -80,6 +82,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "member_radius_m",     # a robot farther than this from the payload hook is no transport member
     "design_spacing_m",    # design nearest-neighbour distance (separation)
     "bearing_rad",         # design azimuth of this robot seen from the payload (k_bearing)
+    "radius_m",            # design horizontal hook-to-hook distance of this robot (k_radius)
     "l_ij0_m", "l_i00_m",  # node-node and node-centre rest lengths
     "l_i0_m",              # design node-robot rest length
     "yield_ratio",         # L_i / v_i: node-robot rest length per metre of yield
@@ -87,7 +90,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
     "acceleration_m_s2", "virtual_node_m", "spring_nodes", "damping_nodes", "friction", "separation",
-    "bearing", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
+    "bearing", "ring_radius", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
     + [("centre_shift_m", np.float64, 2)]
     + [(k, np.float64) for k in ("k_d", "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_i_m", "tension_n",
                                  "tension_nominal_n", "neighbours_used", "saturated")])
@@ -305,6 +308,18 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
             err = math.atan2(math.sin(err), math.cos(err))
             brg[0] = g.k_bearing * err * r1 / rr
             brg[1] = -g.k_bearing * err * r0 / rr
+    # ring radius (not in the paper, off by default): a radial pull to the design hook radius
+    # around the perceived payload, k_radius x (r_design - r), while the payload hangs. The node
+    # springs hold the design cable *direction*, so with unknown cable lengths the ring's radius
+    # scales with each cable (a 0.6 x cable closes 40 % in); this holds the radius itself
+    rad = o.ring_radius
+    if ad.ring_radius and g.k_radius > 0 and pay_seen and beta >= 1.0 and attached:
+        r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
+        rr = math.sqrt(r0 * r0 + r1 * r1)
+        if rr > 0.2:
+            f = beta * g.k_radius * (p.radius_m - rr)
+            rad[0] = f * r0 / rr
+            rad[1] = f * r1 / rr
     # cable force: low-passed (the quasi-static pull), capped at capability
     t_mag = math.sqrt(f_hat[0] * f_hat[0] + f_hat[1] * f_hat[1] + f_hat[2] * f_hat[2])
     ff = st.force_filt_n
@@ -357,8 +372,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         if ad.vertical_hold:
             st.hold_n = min(max(st.hold_n + sr[2] * dt / HOLD_TAU_S, -f_max), f_max)
         if ad.horizontal_integral and g.tau_hor_s > 0 and dt > 0:
-            hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + brg[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
-            hh1 = st.hold_hor_n[1] + (sn[1] + dn[1] + fr[1] + sep[1] + brg[1] + sr[1] + dr[1]) * dt / g.tau_hor_s
+            hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + brg[0] + rad[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
+            hh1 = st.hold_hor_n[1] + (sn[1] + dn[1] + fr[1] + sep[1] + brg[1] + rad[1] + sr[1] + dr[1]) * dt / g.tau_hor_s
             cap = HOR_HOLD_SHARE * f_max
             nh = math.hypot(hh0, hh1)
             sc = cap / nh if nh > cap else 1.0
@@ -373,7 +388,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         m_eff = p.mass_kg
     a_raw = o.a_unsaturated
     for k in range(3):
-        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
+        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + rad[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
     ax, ay, az, sat = saturate(a_raw[0], a_raw[1], a_raw[2], m_eff, p.max_thrust_n, p.tilt_max_rad, grav)
     a_sp = o.acceleration_m_s2
     a_sp[0], a_sp[1], a_sp[2] = ax, ay, az

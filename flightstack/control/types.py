@@ -56,3 +56,8 @@ class OuterLoop(Protocol):
 
     def reset(self) -> None:
         """Forget filter and integral state (the agent calls it when the loop takes over)."""
+
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
+        """Take over a flying robot with a loaded cable (SlotTakeoff's hand-over): reset, then
+        start the state from the robot's present state; wind_accel_m_s2 (2,): the horizontal
+        wind feed-forward the take-off held."""

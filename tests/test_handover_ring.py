@@ -1,0 +1,118 @@
+"""The law's warm start at SlotTakeoff's hand-over and the ring-radius hold (kernels.dissipative_step;
+docs/CONTROL.md "Take-off and lift-off", "Faults"): numbers on one robot of the faults ring."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flightstack.control.dissipative import DissipativeController
+from flightstack.control.types import Observation, ReferenceSample
+from flightstack.manoeuvres import SlotTakeoff
+from flightstack.plan import build_plan
+from mission.schema import TakeoffControl
+from tests.pointmass import make_mission
+
+FAULTS_GAINS = {"tau_hor_s": 2.0, "k_sep": 30.0, "c_sep": 20.0, "sep_fraction": 0.95, "follow_speed_m_s": 0.5}
+
+
+def _robot1(gains: dict) -> DissipativeController:
+    """Robot 1 of the faults campaign's ring (5 robots on 1.2 m, 2.02 m cables, 5 kg)."""
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2, controller={"gains": gains})
+    return DissipativeController(m, 1, build_plan(m, 1).design)
+
+
+def _hanging(c: DissipativeController, radius_m: float, rise_m: float, tension_n: float = 12.0):
+    """Robot 1 on its design bearing, its hook radius_m out and rise_m higher than the design
+    drop above the payload hook (1 m up, hanging: beta 1), the cable taut with tension_n."""
+    d, hh = c.design, c.design.half_height_m
+    az = float(d.azimuth_rad[0])
+    pay_hook = np.array([0.0, 0.0, 1.0])
+    hook = pay_hook + np.array([radius_m * math.cos(az), radius_m * math.sin(az), float(d.vertical_m[0]) + rise_m])
+    force = tension_n * (pay_hook - hook) / np.linalg.norm(pay_hook - hook)
+    ref = ReferenceSample(t_s=12.0, q0_m=np.array([0.0, 0.0, 1.0 + c.design.node_offset_m]), q0_vel_m_s=np.zeros(3),
+                          q0_acc_m_s2=np.zeros(3), payload_ref_m=pay_hook - [0.0, 0.0, hh])
+    obs = Observation(t_s=12.0, position_m=hook + [0.0, 0.0, d.hook_below_m], velocity_m_s=np.zeros(3),
+                      payload_position_m=pay_hook - [0.0, 0.0, hh], payload_velocity_m_s=np.zeros(3),
+                      cable_force_n=force, attached=True)
+    return obs, ref
+
+
+def test_warm_start_takes_over_a_longer_cable_without_a_vertical_jump():
+    c = _robot1(FAULTS_GAINS)
+    obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.5)   # a cable 0.5 m longer vertically
+    c.reset()
+    cold = c.compute(obs, ref).terms
+    assert cold["beta"] == 1.0 and cold["spring_robot"][2] < -5.0          # cold: pulled down to the design drop
+    wind = np.array([0.8, -0.3])
+    c.warm_start(obs, ref, wind)
+    warm = c.compute(obs, ref).terms
+    np.testing.assert_allclose(warm["spring_robot"], 0.0, atol=1e-9)      # warm: the spring starts at rest
+    assert warm["l_i0"] == pytest.approx(warm["l_i"], abs=1e-9) and warm["l_i"] < cold["l_i0"] - 0.3
+    np.testing.assert_allclose(warm["hold"][:2], wind * warm["m_eff"], rtol=1e-12)   # the take-off's wind
+    assert warm["hold"][2] == 0.0
+
+
+def test_warm_start_caps_and_leaves_a_slack_or_unknown_cable_cold():
+    c = _robot1(FAULTS_GAINS)
+    obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.0)
+    c.warm_start(obs, ref, np.array([30.0, 0.0]))                          # wind beyond the integral's cap
+    t = c.compute(obs, ref).terms
+    assert t["hold"][0] == pytest.approx(0.5 * c.f_max_n)                 # kernels.HOR_HOLD_SHARE x f_max
+    obs.cable_force_n = None
+    c.warm_start(obs, ref, np.array([1.0, 0.0]))
+    assert c.state["yield_i_m"][0] == 0.0 and np.all(c.state["hold_hor_n"][0] == 0.0)
+
+
+def test_ring_radius_pulls_radially_to_the_design_hook_radius_by_hand():
+    c = _robot1({**FAULTS_GAINS, "k_radius": 40.0})
+    r_d = float(c.design.radius_m[0])
+    az = float(c.design.azimuth_rad[0])
+    obs, ref = _hanging(c, r_d - 0.3, rise_m=0.0)                          # 0.3 m too far in
+    r = c.compute(obs, ref).terms["ring_radius"]
+    np.testing.assert_allclose(r, 40.0 * 0.3 * np.array([math.cos(az), math.sin(az), 0.0]), atol=1e-9)   # 12 N out
+    obs, ref = _hanging(c, r_d + 0.2, rise_m=0.0)
+    assert c.compute(obs, ref).terms["ring_radius"] @ [math.cos(az), math.sin(az), 0.0] == pytest.approx(-8.0)
+    obs.payload_position_m = None                                           # payload not perceived: off
+    np.testing.assert_array_equal(c.compute(obs, ref).terms["ring_radius"], 0.0)
+    off = _robot1(FAULTS_GAINS)                                             # default k_radius 0: off
+    obs, ref = _hanging(off, r_d - 0.3, rise_m=0.0)
+    np.testing.assert_array_equal(off.compute(obs, ref).terms["ring_radius"], 0.0)
+
+
+def _pretension_takeoff() -> SlotTakeoff:
+    cfg = TakeoffControl(hold_position=True, pretension_fraction=0.3, pretension_speed_m_s=0.1, handover_rise_m=0.3)
+    return SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02)
+
+
+def test_slot_takeoff_does_not_step_while_not_engaged():
+    tk = _pretension_takeoff()
+    tk.stage, tk.z_sp_m, tk.felt = "hold", 1.5, True
+    tk.setpoint(8.0, [0.3, 0.0, 1.5], 5.0, 0.1, engaged=True)              # airborne, 0.3 m off: integral runs
+    int_xy = tk.wind_ff_m_s2.copy()
+    for k in range(100):                                                     # 2 s out of OFFBOARD past the lift time
+        sp = tk.setpoint(9.0 + 0.02 * k, [0.3, 0.0, 1.5], 0.0, 0.1 + 0.01 * k, engaged=False)
+    assert tk.stage == "hold" and tk.z_sp_m == 1.5                         # no lift, no creep on the slack cable
+    np.testing.assert_array_equal(tk.wind_ff_m_s2, int_xy)
+    np.testing.assert_array_equal(sp.position_m, [0.0, 0.0, 1.5])
+    np.testing.assert_array_equal(sp.acceleration_m_s2[:2], [0.0, 0.0])
+
+
+def test_slot_takeoff_lift_rise_counts_from_where_the_hold_was_found():
+    tk = _pretension_takeoff()                                               # held at rest: rise from the rest altitude
+    tk.stage, tk.z_sp_m = "pretension", 1.5
+    for k in range(3):                                                       # the 40 ms load-cell filter
+        tk.setpoint(8.0 + 0.02 * k, [0.0, 0.0, 1.5], 5.0, 0.1, engaged=True)
+    assert tk.stage == "hold"
+    tk.setpoint(9.3, [0.0, 0.0, 1.5], 5.0, 0.2, engaged=True)              # first tick after the lift time, ref up 0.1
+    sp = tk.setpoint(9.4, [0.0, 0.0, 1.5], 5.0, 0.25, engaged=True)
+    assert tk.stage == "lift" and sp.position_m[2] == pytest.approx(1.5 + 0.15)
+    cfg = TakeoffControl(hold_position=True, pretension_fraction=0.3, pretension_speed_m_s=0.1, handover_rise_m=0.3)
+    late = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 2.0, 2.5, 3.0, 9.0, 0.02)    # still climbing when the lift began
+    late.setpoint(8.0, [0.0, 0.0, 0.05], 0.0, 0.1, engaged=True)
+    late.z_sp_m = 1.2
+    for k in range(2):                                                       # cable felt at 1.2 m, ref up 0.2
+        late.setpoint(9.5, [0.0, 0.0, 1.2], 5.0, 0.3, engaged=True)
+    sp = late.setpoint(9.6, [0.0, 0.0, 1.2], 5.0, 0.35, engaged=True)
+    assert late.stage == "lift" and sp.position_m[2] == pytest.approx(1.2 + 0.05)   # its hold belongs to ref 0.3
