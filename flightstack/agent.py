@@ -249,8 +249,9 @@ class Agent:
             return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
         lo, hi = tk.pretension_cable_range
         climb = max(taut_alt(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
-        return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction *
-                           p.nominal_tension_at(c.transport_start_s), c.transport_start_s, 1.0 / p.control_rate_hz)
+        planned = p.nominal_tension_at(c.transport_start_s)
+        return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction * planned,
+                           c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
 
     def _slot_setpoint(self, t_m: float, tel: LinkTelemetry) -> Setpoint:
         obs, ref = self._obs, self._ref_now

@@ -37,6 +37,8 @@ XY_FF_MAX_M_S2 = 3.0           # cap of the wind feed-forward (Beaufort 4 on 2.6
 TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a stiff cable: stop at once)
 CREEP_M_S = 0.05               # a held robot whose cable went slack again creeps up at this rate ...
 SLACK_SHARE = 0.3              # ... below this share of the pretension
+HANDOVER_TAU_S = 0.4           # load-cell low-pass for the hand-over test (the law's own, kernels.TENSION_TAU_S)
+HANDOVER_MAX_RISE_M = 2.0      # with handover_tension_fraction: hand over at this rise even if the cable never got there
 
 
 @dataclass(frozen=True)
@@ -144,8 +146,10 @@ class SlotTakeoff:
     rising at pretension_speed_m_s (at most to `search_top_m`) until the low-passed own
     load-cell tension reaches `pretension_n` (felt during the climb too: the climb stops);
     "hold" until mission time `lift_t_s`; "lift": the altitude follows the payload reference's
-    rise (a robot still searching keeps rising on top); "done" once that rise reaches
-    handover_rise_m (without pretension: once the climb is done). Horizontally the position
+    rise since the hold altitude was found (the rest altitude; for a robot that found its cable
+    during the lift, the reference of that moment; a robot still searching keeps rising on top);
+    "done" once that rise reaches handover_rise_m (without pretension: once the climb is done).
+    Only while engaged (OFFBOARD) does anything step. Horizontally the position
     setpoint stays at the armed point and an acceleration feed-forward (xy_p_1_s2 e + xy_i_1_s3
     integral of e, e the own horizontal error, while airborne) leaves no offset in a steady
     wind (PX4's velocity integrator is slow and reset before the take-off ramp)."""
@@ -153,12 +157,14 @@ class SlotTakeoff:
     STAGES = ("climb", "pretension", "hold", "lift", "done")
 
     def __init__(self, cfg: TakeoffControl, armed_m, climb_alt_m: float, search_top_m: float, pretension_n: Optional[float],
-                 lift_t_s: float, dt_s: float):
+                 lift_t_s: float, dt_s: float, planned_n: Optional[float] = None):
         self.cfg = cfg
         self.armed_m = np.array(armed_m, dtype=float)
         self.climb_alt_m = float(climb_alt_m)
         self.search_top_m = max(float(search_top_m), self.climb_alt_m)
         self.pretension_n = pretension_n
+        self.planned_n = planned_n                    # the robot's planned (hanging) tension: the hand-over test
+        self._tension_slow = 0.0
         self.lift_t_s = float(lift_t_s)
         self.dt_s = float(dt_s)
         self.stage = "climb"
@@ -177,6 +183,7 @@ class SlotTakeoff:
     def _feel(self, tension_n: float) -> bool:
         t = float(tension_n) if math.isfinite(tension_n) else 0.0
         self._tension_f += (t - self._tension_f) * min(1.0, self.dt_s / TENSION_TAU_S)
+        self._tension_slow += (t - self._tension_slow) * min(1.0, self.dt_s / HANDOVER_TAU_S)
         self.felt = self.felt or (self.pretension_n is not None and self._tension_f >= self.pretension_n)
         return self.felt
 
@@ -230,7 +237,7 @@ class SlotTakeoff:
         elif self.stage in ("hold", "lift") and self._tension_f < SLACK_SHARE * self.pretension_n:
             vz = CREEP_M_S                                       # taut once, slack again: creep back up
             self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
-        if self.stage == "lift" and rise >= c.handover_rise_m:
+        if self.stage == "lift" and rise >= c.handover_rise_m and self._cable_loaded(rise):
             self.stage = "done"
         if float(here[2]) > self.armed_m[2] + AIRBORNE_M:
             self._int_xy += (self.armed_m[:2] - here[:2]) * dt
@@ -253,6 +260,14 @@ class SlotTakeoff:
         (the rest altitude, or where the lift had got to for a robot that found its cable late)."""
         self.stage, self.z_sp_m = "hold", min(self.z_sp_m, float(here_m[2]))
         self._hold_ref_z = float(payload_ref_z_m) if math.isfinite(payload_ref_z_m) else self._rest_ref_z
+
+    def _cable_loaded(self, rise_m: float) -> bool:
+        """handover_tension_fraction: the own cable (0.4 s low-pass) carries that share of the
+        planned tension, i.e. the payload hangs on it (or the rise passed HANDOVER_MAX_RISE_M)."""
+        frac = self.cfg.handover_tension_fraction
+        if frac is None or self.planned_n is None:
+            return True
+        return self._tension_slow >= frac * self.planned_n or rise_m >= HANDOVER_MAX_RISE_M
 
     def _rise(self, payload_ref_z_m: float) -> float:
         """How far the payload reference has risen since the rest altitude (0 before the lift)."""

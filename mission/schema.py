@@ -265,6 +265,10 @@ class TakeoffControl(_Strict):
         (0.6, 1.4), description="shortest and longest cable, as shares of the nominal length, the search covers")
     pretension_speed_m_s: float = Field(0.25, gt=0, le=1, description="rise rate while looking for the pretension")
     handover_rise_m: float = Field(0.5, ge=0, le=5, description="payload reference rise at which the outer loop takes over")
+    handover_tension_fraction: Optional[float] = Field(
+        None, gt=0, le=1.5, description="pretension: hand over only once the own load cell (0.4 s low-pass) also "
+        "reads this share of the planned tension, the payload hanging on the cable (at the latest after 2 m of rise; "
+        "None: on the rise alone)")
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")

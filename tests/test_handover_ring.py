@@ -116,3 +116,26 @@ def test_slot_takeoff_lift_rise_counts_from_where_the_hold_was_found():
         late.setpoint(9.5, [0.0, 0.0, 1.2], 5.0, 0.3, engaged=True)
     sp = late.setpoint(9.6, [0.0, 0.0, 1.2], 5.0, 0.35, engaged=True)
     assert late.stage == "lift" and sp.position_m[2] == pytest.approx(1.2 + 0.05)   # its hold belongs to ref 0.3
+
+
+def test_slot_takeoff_hands_over_once_its_own_cable_carries_the_share():
+    cfg = TakeoffControl(hold_position=True, pretension_fraction=0.3, pretension_speed_m_s=0.1, handover_rise_m=0.3,
+                         handover_tension_fraction=0.8)
+    tk = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02, planned_n=10.0)
+    tk.stage, tk.z_sp_m, tk.felt = "hold", 1.5, True
+    tk.setpoint(9.0, [0.0, 0.0, 1.5], 5.0, 0.1, engaged=True)
+    for k in range(50):                                                      # risen 0.4 m, cable at 5 N < 8 N
+        tk.setpoint(9.1 + 0.02 * k, [0.0, 0.0, 1.8], 5.0, 0.5, engaged=True)
+    assert tk.stage == "lift"
+    n = 0
+    while not tk.done and n < 200:                                           # 9 N: done once the 0.4 s filter passes 8 N
+        tk.setpoint(10.2 + 0.02 * n, [0.0, 0.0, 1.9], 9.0, 0.5, engaged=True)
+        n += 1
+    assert tk.done and 20 < n < 60                                           # ~0.4 s x ln(4/1) ~ 0.55 s = 28 ticks
+    slack = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02, planned_n=10.0)
+    slack.stage, slack.z_sp_m, slack.felt = "hold", 1.5, True
+    slack.setpoint(9.0, [0.0, 0.0, 1.5], 5.0, 0.1, engaged=True)
+    slack.setpoint(9.5, [0.0, 0.0, 1.5], 5.0, 1.9, engaged=True)           # 1.8 m up, still light: not yet
+    assert slack.stage == "lift"
+    slack.setpoint(9.6, [0.0, 0.0, 1.5], 5.0, 2.1, engaged=True)           # 2 m up (HANDOVER_MAX_RISE_M): hand over
+    assert slack.done
