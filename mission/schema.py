@@ -269,6 +269,10 @@ class TakeoffControl(_Strict):
         None, gt=0, le=1.5, description="pretension: hand over only once the own load cell (0.4 s low-pass) also "
         "reads this share of the planned tension, the payload hanging on the cable (at the latest after 2 m of rise; "
         "None: on the rise alone)")
+    warm_hold_share: float = Field(
+        0.0, ge=0, le=1.5, description="warm_handover: the law's vertical hold starts with this share of the own "
+        "load cell's vertical pull (x m_eff / m, capped at the capability): 1 = the autopilot's hover thrust has "
+        "learned none of it (it was in PX4's velocity integrator, which acceleration setpoints do not use)")
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")

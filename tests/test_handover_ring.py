@@ -139,3 +139,16 @@ def test_slot_takeoff_hands_over_once_its_own_cable_carries_the_share():
     assert slack.stage == "lift"
     slack.setpoint(9.6, [0.0, 0.0, 1.5], 5.0, 2.1, engaged=True)           # 2 m up (HANDOVER_MAX_RISE_M): hand over
     assert slack.done
+
+
+def test_warm_start_hands_the_vertical_pull_to_the_hold_with_warm_hold_share():
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2,
+                     controller={"gains": FAULTS_GAINS, "takeoff": {"hold_position": True, "warm_handover": True,
+                                                                   "warm_hold_share": 1.0}})
+    c = DissipativeController(m, 1, build_plan(m, 1).design)
+    obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.0, tension_n=10.0)
+    c.warm_start(obs, ref, np.zeros(2))
+    t = c.compute(obs, ref).terms
+    pull = -float(obs.cable_force_n[2])
+    assert t["hold"][2] == pytest.approx(min(pull * t["m_eff"] / c.mass_kg, c.f_max_n))
+    assert t["a_unsaturated"][2] == pytest.approx(pull / c.mass_kg, rel=1e-6) or t["hold"][2] == c.f_max_n   # the pull per own mass

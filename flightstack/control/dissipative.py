@@ -170,6 +170,12 @@ class DissipativeController:
             want = (terms["l_i"] - float(p["l_i0_m"])) / float(p["yield_ratio"])
             want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
             st["yield_i_m"] = want - yield_p
+        share = float(self.mission.controller.takeoff.warm_hold_share)
+        if ad["vertical_hold"] and share > 0:
+            # the autopilot held the cable's vertical pull in its velocity integrator (its hover
+            # thrust learns slowly), which acceleration setpoints do not use: the hold takes it over
+            pull = max(0.0, -float(obs.cable_force_n[2])) * terms["m_eff"] / self.mass_kg
+            st["hold_n"] = min(share * pull, float(p["f_max_n"]))
         w = np.asarray(wind_accel_m_s2, dtype=float)[:2]
         if ad["horizontal_integral"] and float(g["tau_hor_s"]) > 0 and np.all(np.isfinite(w)):
             hor = w * terms["m_eff"]
