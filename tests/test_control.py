@@ -53,7 +53,8 @@ def two_robot_controller():
     m = make_mission(n=2, mass_kg=2.0, cable_m=2.0, ring_m=1.0,
                      controller={"hook_below_robot_m": 0.0, "gains": GAINS, "tilt_max_deg": 80.0})
     d = build_plan(m, 1).design
-    d = dataclasses.replace(d, l_ij0_m=3.0, l_i00_m=1.5, l_i0_m=np.array([1.0, 1.0]))
+    d = dataclasses.replace(d, l_ij0_m=3.0, l_i00_m=1.5,
+                            node_centre_rest_m=np.array([1.5, 1.5]), l_i0_m=np.array([1.0, 1.0]))
     c = DissipativeController(m, 1, d)
     hh = d.half_height_m
     ref = ReferenceSample(t_s=0.0, q0_m=np.array([0.0, 0.0, Z + 2.0]), q0_vel_m_s=np.zeros(3),
