@@ -23,7 +23,7 @@ import numpy as np
 from flightstack.control.types import all_finite
 from flightstack.landing import LandingSurfaces, landing_margin_m
 from flightstack.plan import RobotPlan
-from mission.schema import TakeoffControl
+from mission.schema import HANDOVER_MAX_RISE_M, TakeoffControl
 
 CLEAR_SPEED_M_S = 1.5
 CLEAR_MARGIN_M = 3.0           # beyond the perception range when leaving mid-flight
@@ -42,7 +42,6 @@ TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a s
 CREEP_M_S = 0.05               # a held robot whose cable went slack again creeps up at this rate ...
 SLACK_SHARE = 0.3              # ... below this share of the pretension
 HANDOVER_TAU_S = 0.4           # load-cell low-pass for the hand-over test (the law's own, kernels.TENSION_TAU_S)
-HANDOVER_MAX_RISE_M = 2.0      # with handover_tension_fraction: hand over at this rise even if the cable never got there
 
 
 @dataclass(frozen=True)

@@ -241,6 +241,9 @@ class Robots(_Strict):
         return self
 
 
+HANDOVER_MAX_RISE_M = 2.0   # with handover_tension_fraction: the hand-over happens at this rise even if the cable never got there
+
+
 class TakeoffControl(_Strict):
     """`controller.takeoff`: how each robot leaves the ground and takes the payload (docs/CONTROL.md,
     "Take-off and lift-off"). Off (the defaults): AUTO.TAKEOFF to just below the taut-cable
@@ -289,6 +292,23 @@ class TakeoffControl(_Strict):
     def _pretension_needs_hold(self):
         if self.pretension_fraction is not None and not self.hold_position:
             raise ValueError("pretension_fraction needs hold_position: true")
+        return self
+
+    @model_validator(mode="after")
+    def _switches_that_act(self):
+        """Keys that only act together with another: refused alone, so a campaign never sets one that
+        changes nothing."""
+        if self.warm_handover and not self.hold_position:
+            raise ValueError("warm_handover needs hold_position: true")
+        if self.warm_hold_share > 0 and not self.warm_handover:
+            raise ValueError("warm_hold_share needs warm_handover: true")
+        if self.handover_tension_fraction is not None:
+            if self.pretension_fraction is None:
+                raise ValueError("handover_tension_fraction needs pretension_fraction")
+            if self.handover_rise_m >= HANDOVER_MAX_RISE_M:
+                raise ValueError(f"handover_tension_fraction needs handover_rise_m < {HANDOVER_MAX_RISE_M} "
+                                 f"(the rise at which the hand-over happens whatever the cable reads), "
+                                 f"got {self.handover_rise_m}")
         return self
 
 

@@ -104,6 +104,14 @@ def _with(**changes):
     ({"controller__takeoff": {"hold_position": True, "pretension_cable_range": [1.2, 1.4]}},
      "controller.takeoff: pretension_cable_range: need 0 < shortest <= 1 <= longest"),
     ({"controller__takeoff": {"climb": 1}}, "controller.takeoff.climb: unknown key"),
+    ({"controller__takeoff": {"warm_handover": True}}, "controller.takeoff: warm_handover needs hold_position"),
+    ({"controller__takeoff": {"hold_position": True, "warm_hold_share": 1.0}},
+     "controller.takeoff: warm_hold_share needs warm_handover"),
+    ({"controller__takeoff": {"hold_position": True, "handover_tension_fraction": 0.8}},
+     "controller.takeoff: handover_tension_fraction needs pretension_fraction"),
+    ({"controller__takeoff": {"hold_position": True, "pretension_fraction": 0.3, "handover_tension_fraction": 0.8,
+                              "handover_rise_m": 2.5}},
+     "controller.takeoff: handover_tension_fraction needs handover_rise_m < 2.0"),
 ])
 def test_bad_field_is_named(changes, expected):
     lines = _err(_with(**changes))
