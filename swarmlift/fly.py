@@ -147,15 +147,15 @@ def _process_alive(pid: int) -> bool:
 
 def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, *,
         progress: bool = False, duration_s: float | None = None, gui: bool = False, live: bool = False,
-        stop_when_done: bool = True, make_swarm: SwarmFactory = SimulatedSwarm.lockstep,
+        stop_when_done: bool = True, make_swarm: SwarmFactory | None = None,
         make_agent: AgentFactory = memory_link_agent, autopilot: str = "model",
         px4: str | os.PathLike | None = None, workers: int | str = 1) -> dict:
     """Fly `mission` in lockstep; returns the summary.json dict. With `out_dir`, also writes
     summary.json, timeseries.csv, telemetry.rrd and the PNG plots there (atomically).
     Ctrl-C ends the flight early: the outputs are still written, with `interrupted: true`.
     `make_swarm(mission, seed, gui=...)` / `make_agent(mission, robot, transport)` build the
-    vehicle side and each robot's flight stack (tests pass stand-ins; with `autopilot="px4"` a
-    make_swarm other than the default replaces `px4_swarm_factory(px4, ...)`). `autopilot="px4"` flies
+    vehicle side and each robot's flight stack (tests pass stand-ins; None: `SimulatedSwarm.lockstep`
+    for the model, `px4_swarm_factory(px4, ...)` for PX4; a given make_swarm is used as it is). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
     SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/) on a time base shifted by
     PX4_STARTUP_ALLOWANCE_S (`duration_s` counts on the mission's own time base). `workers` N > 1
@@ -177,8 +177,9 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         shift = PX4_STARTUP_ALLOWANCE_S
         mission, duration = shift_time_base(mission, shift), duration + shift
     out = _Outputs(out_dir) if out_dir is not None else None
-    if autopilot == "px4" and make_swarm == SimulatedSwarm.lockstep:      # the default (bound: == not is)
-        make_swarm = px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None)
+    if make_swarm is None:
+        make_swarm = (px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None) if autopilot == "px4"
+                      else SimulatedSwarm.lockstep)
     rrd = None
     try:
         if out is not None and mission.report.rrd or live:

@@ -292,9 +292,11 @@ class WorkerStacks:
             for w in range(len(self.conns)):
                 self._write(self._reply(w), None)
         except BaseException:
-            with self._guard:
-                self._stop()
-            self._guard.restore()
+            try:
+                with self._guard:
+                    self._stop()
+            finally:
+                self._guard.restore()
             raise
 
     # -- the tick ------------------------------------------------------------------------
@@ -366,9 +368,11 @@ class WorkerStacks:
             for tr in self.transports:
                 tr.close()
         finally:
-            with self._guard:                   # a second Ctrl-C still stops every worker
-                self._stop()
-            self._guard.restore()
+            try:
+                with self._guard:               # a second Ctrl-C still stops every worker
+                    self._stop()
+            finally:                            # ... and a Ctrl-C held during it leaves no handler behind
+                self._guard.restore()
 
     # -- helpers -------------------------------------------------------------------------
     def _ask(self, w: int, msg: tuple):

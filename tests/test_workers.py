@@ -120,13 +120,14 @@ def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, sig
         def stop(signum, frame):
             raise KeyboardInterrupt(f"signal {signum}")
         signal.signal(sig, stop)
-    signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
+    old_alarm = signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
     signal.alarm(60)
     try:
         make, fired = _interrupt_mid_recv(monkeypatch, sig)
         two = fly(_mission(), duration_s=3.0, workers=2, make_swarm=make)
     finally:
         signal.alarm(0)
+        signal.signal(signal.SIGALRM, old_alarm)
         signal.signal(sig, old)
     assert fired and mp.active_children() == []
     assert two["interrupted"] is True and "error" not in two and len(two["robots"]) == 4
@@ -157,7 +158,7 @@ def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
     import signal
     kills, kill = [], mp.process.BaseProcess.kill
     monkeypatch.setattr(mp.process.BaseProcess, "kill", lambda p: kills.append(p.pid) or kill(p))
-    signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
+    old_alarm = signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
     signal.alarm(60)
     try:
         make, fired = _interrupt_mid_recv(monkeypatch, signal.SIGINT, times=3)
@@ -165,6 +166,7 @@ def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
             fly(_mission(), duration_s=3.0, workers=3, make_swarm=make)
     finally:
         signal.alarm(0)
+        signal.signal(signal.SIGALRM, old_alarm)
     assert len(fired) == 3 and mp.active_children() == []
     assert kills == []                      # each worker saw its pipe close and ended by itself
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
