@@ -23,11 +23,29 @@ SAFE_TOL_M = 1e-9        # a point pushed exactly to the margin counts as safe
 
 @dataclass(frozen=True)
 class Footprint:
-    """A platform's footprint in the horizontal plane (ENU, m)."""
+    """A platform's footprint in the horizontal plane (ENU, m) and the height of its top face."""
     x_min_m: float
     x_max_m: float
     y_min_m: float
     y_max_m: float
+    top_m: float = 0.0
+
+    def crossed_by(self, a_xy, b_xy, pad_m: float) -> bool:
+        """Whether the segment a-b passes over this footprint grown by pad_m on every side
+        (Liang-Barsky clipping of the segment against the box)."""
+        (ax, ay), (bx, by) = (float(a_xy[0]), float(a_xy[1])), (float(b_xy[0]), float(b_xy[1]))
+        lo, hi = 0.0, 1.0
+        for p0, d, mn, mx in ((ax, bx - ax, self.x_min_m - pad_m, self.x_max_m + pad_m),
+                              (ay, by - ay, self.y_min_m - pad_m, self.y_max_m + pad_m)):
+            if abs(d) < 1e-12:
+                if not mn <= p0 <= mx:
+                    return False
+                continue
+            t0, t1 = sorted(((mn - p0) / d, (mx - p0) / d))
+            lo, hi = max(lo, t0), min(hi, t1)
+            if lo > hi:
+                return False
+        return True
 
     def boundary_distance_m(self, x: float, y: float) -> float:
         """Distance from (x, y) to the footprint's edge (from inside or outside)."""
@@ -65,14 +83,19 @@ class LandingSurfaces:
         """From the mission's `world.platforms` (what every robot is told)."""
         prints = []
         for p in mission.world.platforms:
-            (cx, cy), (sx, sy, _) = p.center_xy_m, p.size_m
-            prints.append(Footprint(cx - sx / 2, cx + sx / 2, cy - sy / 2, cy + sy / 2))
+            (cx, cy), (sx, sy, sz) = p.center_xy_m, p.size_m
+            prints.append(Footprint(cx - sx / 2, cx + sx / 2, cy - sy / 2, cy + sy / 2, float(sz)))
         return cls(tuple(prints), float(margin_m))
 
     def clearance_m(self, xy) -> float:
         """Distance from xy to the nearest footprint edge (inf without platforms)."""
         x, y = float(xy[0]), float(xy[1])
         return min((f.boundary_distance_m(x, y) for f in self.footprints), default=math.inf)
+
+    def highest_top_m(self, a_xy, b_xy, pad_m: float) -> float:
+        """The highest top face under the straight path a-b, footprints grown by pad_m (0: the
+        ground only)."""
+        return max((f.top_m for f in self.footprints if f.crossed_by(a_xy, b_xy, pad_m)), default=0.0)
 
     def is_safe(self, xy) -> bool:
         return self.clearance_m(xy) >= self.margin_m - SAFE_TOL_M

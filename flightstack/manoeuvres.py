@@ -82,12 +82,16 @@ class FlyClear:
         """Out from the payload centre (its estimate or reference) and CLEAR_CLIMB_M up: beyond the
         others' perception range when leaving mid-flight, FINAL_CLEAR_OUT_M after the final release;
         the end point is where the robot will land, so it is moved to the nearest point clear of
-        the mission's platform edges (`clear_landing_surfaces`)."""
+        the mission's platform edges (`clear_landing_surfaces`), and the ramp ends CLEAR_CLIMB_M
+        above the highest platform top under its path (a robot below a top it is sent onto
+        would otherwise fly into the wall)."""
         here = np.array(here_m, dtype=float)
         out = _outward(here, np.asarray(centre_m, dtype=float), plan.bearing_rad)
         dist = (plan.perception_range_m + CLEAR_MARGIN_M) if mid_flight else FINAL_CLEAR_OUT_M
-        xy = clear_landing_surfaces(plan).landing_point(here[:2] + dist * out)
-        return cls(here, np.array([*xy, here[2] + CLEAR_CLIMB_M]), t0_s)
+        surfaces = clear_landing_surfaces(plan)
+        xy = surfaces.landing_point(here[:2] + dist * out)
+        floor_m = surfaces.highest_top_m(here[:2], xy, plan.mission.controller.vehicle_half_width_m)
+        return cls(here, np.array([*xy, max(here[2], floor_m) + CLEAR_CLIMB_M]), t0_s)
 
     def _progress(self, now_s: float) -> float:
         return min(1.0, (now_s - self.t0_s) / self._dur_s)

@@ -17,7 +17,7 @@ from flightstack.plan import build_plan
 from mission import MISSION_DIR
 from mission.loader import load_mission, parse_mission, read_yaml
 
-TERRACE = Footprint(32.0, 40.0, -4.0, 4.0)          # five_robots_terrace: centre (36, 0), 8 x 8 m
+TERRACE = Footprint(32.0, 40.0, -4.0, 4.0, 5.0)     # five_robots_terrace: centre (36, 0), 8 x 8 m, 5 m high
 M = 1.0
 
 
@@ -97,3 +97,25 @@ def test_a_bad_half_width_is_refused_in_one_line():
     d["controller"]["vehicle_half_width_m"] = -1
     with pytest.raises(MissionError, match=r"^controller.vehicle_half_width_m: must be > 0, got -1$"):
         parse_mission(d)
+
+
+def test_a_path_over_a_platform_clears_its_top():
+    """The ramp's end height is CLEAR_CLIMB_M above the highest top under its path (grown by the
+    half-width), so a robot below a top it is sent across or onto does not fly into the wall."""
+    tall = Footprint(0.0, 4.0, 0.0, 4.0, top_m=6.0)
+    s = LandingSurfaces((tall,), M)
+    assert s.highest_top_m([-3.0, 2.0], [2.0, 2.0], 0.5) == 6.0          # ends on the top
+    assert s.highest_top_m([-3.0, 2.0], [8.0, 2.0], 0.5) == 6.0          # passes over it
+    assert s.highest_top_m([-3.0, 4.3], [8.0, 4.3], 0.5) == 6.0          # 0.3 m off its side: inside the pad
+    assert s.highest_top_m([-3.0, 4.6], [8.0, 4.6], 0.5) == 0.0          # 0.6 m off: clear
+    assert s.highest_top_m([-3.0, -1.0], [-1.0, 6.0], 0.5) == 0.0        # beside it, never over it
+    d = read_yaml(MISSION_DIR / "five_robots_terrace.yaml")
+    plan = build_plan(parse_mission(d), 1)
+    top = next(p.size_m[2] for p in plan.mission.world.platforms)
+    low = np.array([30.5, 0.0, top - 1.0])                              # west of the terrace, below its top
+    c = FlyClear.away_from(plan, low, [26.0, 0.0, top - 2.0], mid_flight=False, t0_s=0.0)
+    assert clear_landing_surfaces(plan).footprints[0].crossed_by(low[:2], c.target_m[:2], 0.52)
+    assert c.target_m[2] == pytest.approx(top + 2.0)                     # CLEAR_CLIMB_M above the top
+    high = np.array([34.5, -1.3, top + 3.0])                             # above it already: as before
+    c = FlyClear.away_from(plan, high, [34.5, 0.0, top + 1.0], mid_flight=False, t0_s=0.0)
+    assert c.target_m[2] == pytest.approx(top + 5.0)
