@@ -2,7 +2,7 @@
 
     SWARMLIFT_PX4=DIR PYTHONPATH=. nice -n 10 python tools/bench_px4.py [--instances 1 3 5 10]
                                   [--duration 14] [--repeat 1] [--seed 8] [--json out.json]
-                                  [--no-boot] [--barrier]
+                                  [--no-boot] [--barrier] [--quiescence]
 
 Each flight is `swarmlift fly --autopilot px4` (swarmlift.fly.fly, no outputs written) of
 hover_short with N free robots (cables not hooked, on a ring wide enough for N) for --duration s
@@ -82,13 +82,14 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--no-boot", action="store_true", help="PX4 boots on wall time, the world stepping (as before the frozen-world boot)")
     ap.add_argument("--barrier", action="store_true", help="a per-tick TIMESYNC barrier on the offboard links")
+    ap.add_argument("--quiescence", action="store_true", help="wait for every PX4 thread to sleep before each step")
     a = ap.parse_args()
     try:
         number(a.duration, "--duration", gt=0.0, le=36000.0)
     except OptionError as err:
         print(f"bench_px4: {err}", file=sys.stderr)
         return 2
-    make_swarm = px4_swarm_factory(None, None, boot=not a.no_boot, barrier=a.barrier)
+    make_swarm = px4_swarm_factory(None, None, boot=not a.no_boot, barrier=a.barrier, quiescence=a.quiescence)
     rows, firsts = [], {}
     for n in a.instances:
         for r in range(a.repeat):
@@ -103,7 +104,7 @@ def main() -> int:
                    "cpu_python_s": round(ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime, 1),
                    "cpu_px4_s": round(ch1.ru_utime + ch1.ru_stime - ch0.ru_utime - ch0.ru_stime, 1),
                    "load1_before": round(load0, 1), "load1_after": round(os.getloadavg()[0], 1),
-                   "boot": not a.no_boot, "barrier": a.barrier,
+                   "boot": not a.no_boot, "barrier": a.barrier, "quiescence": a.quiescence,
                    "error": s.get("error"), "phases": phases(s)}
             if n not in firsts:
                 firsts[n] = s

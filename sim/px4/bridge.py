@@ -10,6 +10,7 @@ lockstep step (one autopilot period of the World, 4 ms at 250 Hz) `Px4Bridge.ste
      `boot()` runs that start-up on PX4's clock alone, the world frozen, before the flight;
   3. applies the motor outputs (PX4 motor order mapped onto the world's rotors) and steps the
      world by one autopilot period.
+`quiesce` (a no-op unless set, e.g. `Quiescence.wait`) runs before every sensor step.
 PX4's MAV_CMD_SET_MESSAGE_INTERVAL is answered with a COMMAND_ACK and obeyed.
 """
 from __future__ import annotations
@@ -189,6 +190,7 @@ class Px4Bridge:
         self.last_sensors: SensorSample | None = None
         self.offset_us = 0                       # PX4's clock minus the world's (the boot's length)
         self.boot_report: BootReport | None = None
+        self.quiesce: Callable[[], None] = lambda: None   # run before each sensor step (sim/px4/quiescence.py)
         if world.t_s == 0.0:
             world.step(self.steps_per_tick)      # PX4's clock starts at the first step, never at 0
 
@@ -217,6 +219,7 @@ class Px4Bridge:
         truth = replace(now, robot_vel_m_s=zero, robot_omega_rad_s=zero, robot_accel_m_s2=zero)
         t_us, k, after_ready = self.t_us, 0, -1
         while True:
+            self.quiesce()
             s = sensors.sensors(truth)
             gps = sensors.gps(truth) if k % self.gps_every == 0 else None
             for i, ln in enumerate(self.links):
@@ -243,6 +246,7 @@ class Px4Bridge:
 
     def step(self) -> None:
         """One lockstep step: sensors out, actuators in, physics."""
+        self.quiesce()
         truth = self.world.state()
         t_us = self.t_us
         s = self.last_sensors = self.sensors.sensors(truth)

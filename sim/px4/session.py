@@ -23,6 +23,7 @@ import numpy as np
 from mission.schema import Mission
 from sim.px4.bridge import BootReport, Px4Bridge, Px4LinkError, SimLink
 from sim.px4.hil import HilNoise, HilSensors
+from sim.px4.quiescence import Quiescence
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
 from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
 from sim.world import World
@@ -54,7 +55,7 @@ class Px4Sim:
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  noise: HilNoise | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
                  keep_workdirs: bool = False, extra_params: dict[str, float] | None = None, gui: bool = False,
-                 sysids: list[int] | None = None, ulog_dir: Path | None = None):
+                 sysids: list[int] | None = None, ulog_dir: Path | None = None, quiescence: bool = False):
         self.runtime = find_px4(px4)
         self.mission = mission
         self.seed = mission.seed if seed is None else int(seed)
@@ -64,6 +65,7 @@ class Px4Sim:
         self.links: list[SimLink] = []
         self.world: World | None = None
         self.bridge: Px4Bridge | None = None
+        self.quiescence: Quiescence | None = None
         self._closed = False
         atexit.register(_close_ref, weakref.ref(self))
         try:
@@ -82,6 +84,9 @@ class Px4Sim:
             nz = noise if noise is not None else HilNoise(gps_pos_m=mission.sensors.gnss_noise_m)
             sensors = HilSensors(mission.home, mission.world.gravity_m_s2, hil_rng(self.seed), nz)
             self.bridge = Px4Bridge(self.world, self.links, sensors, alive=self.all_alive)
+            self.quiescence = Quiescence(self.pids) if quiescence else None
+            if self.quiescence is not None:
+                self.bridge.quiesce = self.quiescence.wait
         except BaseException:
             self.close()
             raise
@@ -119,7 +124,15 @@ class Px4Sim:
         (Noise-free boot sensors stall PX4 v1.12: it stopped answering at ~1.5 s of PX4 time.)"""
         b = self.bridge
         sensors = HilSensors(self.mission.home, self.mission.world.gravity_m_s2, boot_rng(self.seed), b.sensors.noise)
-        return b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s))
+        report = b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s))
+        if self.quiescence is not None:
+            self.quiescence.children = False          # rcS has run: PX4's own threads from here on
+        return report
+
+    def quiesce(self) -> None:
+        """With `quiescence`: until every PX4 is idle at its present time (sim/px4/quiescence.py)."""
+        if self.quiescence is not None:
+            self.quiescence.wait()
 
     def step(self, count: int = 1) -> None:
         try:
@@ -149,6 +162,8 @@ class Px4Sim:
         if self._closed:
             return
         self._closed = True
+        if self.quiescence is not None:
+            self.quiescence.close()
         try:
             for ln in self.links:
                 ln.close()

@@ -55,15 +55,18 @@ class Px4Swarm:
     a home (Px4Sim.boot), so the flight's t = 0 finds every PX4 ready to arm; `barrier`: a
     TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py; off by
     default: it halved the real-time factor of 3 instances and no gain in reproducibility was
-    measured, docs/PX4.md "Determinism")."""
+    measured, docs/PX4.md "Determinism"); `quiescence`: before every sensor step and after each
+    tick, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
-                 gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False):
+                 gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False,
+                 quiescence: bool = False):
         self.mission = mission
         self.n = mission.robot_count
         self.seed = mission.seed if seed is None else int(seed)
         self.px4 = Px4Sim(mission, self.seed, px4=px4, gui=gui,
-                          sysids=[mavlink_sysid(k) for k in range(1, self.n + 1)], ulog_dir=ulog_dir)
+                          sysids=[mavlink_sysid(k) for k in range(1, self.n + 1)], ulog_dir=ulog_dir,
+                          quiescence=quiescence)
         self._udp: list[UdpTransport] = []
         try:
             self.world = self.px4.world
@@ -173,6 +176,7 @@ class Px4Swarm:
             for b in self._barriers:
                 b.wait(deadline)
         self.px4.step(self.steps_per_tick // self.px4.bridge.steps_per_tick)
+        self.px4.quiesce()             # PX4's sends for this tick are in the stacks' queues before they read
 
     def truth(self) -> WorldState:
         return self.world.state()

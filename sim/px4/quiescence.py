@@ -1,0 +1,162 @@
+"""A quiescence barrier on real PX4 processes, from outside PX4 (Linux /proc), for lockstep.
+
+PX4 v1.12's lockstep clock waits only for its registered lockstep components; commander,
+navigator and the MAVLink threads act whenever the OS runs them. Every PX4 thread that waits for
+simulated time or for input blocks (condition variable, semaphore, poll), i.e. is in Linux
+state S. `Quiescence.wait()` returns once, for every instance, every thread of the px4 process
+and of its child processes (the rcS shell and its px4-<module> clients while PX4 starts) is in
+S and no UDP socket the process holds has a receive queue that changed since the last
+check: nothing is left that PX4 would do at this simulated time. A datagram sent on loopback is
+in the receiver's queue when sendto returns and wakes a poller at once (R), so a pending input
+shows as a runnable thread or a fresh queue; a queue that stays full with every thread asleep
+has no reader yet (PX4's MAVLink receiver starts after its socket is bound, on PX4's clock). Threads woken by a wall-time timeout (a poll timeout) are briefly runnable and
+go back to sleep; the wait just sees them later.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from sim.px4.bridge import Px4LinkError
+
+QUIESCENCE_TIMEOUT_S = 30.0      # wall time a PX4 may stay busy before the wait is an error
+_SPIN_SLEEP_S = 100e-6
+_TASK_REFRESH = 250              # waits between re-reads of the threads and sockets (after the boot)
+
+
+def _state(stat: str) -> str:
+    """Field 3 of /proc/.../stat (after the parenthesised command name, which may hold spaces)."""
+    return stat[stat.rfind(")") + 2]
+
+
+def _read(path: str) -> str | None:
+    try:
+        with open(path) as f:
+            return f.read()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+
+
+def _port(addr: str) -> int:
+    return int(addr.rsplit(":", 1)[1], 16)
+
+
+def socket_queues() -> dict[int, tuple[int, str]]:
+    """{socket inode: (receive-queue bytes, "udp 14581 <- 14541")} of every UDP socket."""
+    out: dict[int, tuple[int, str]] = {}
+    for name in ("udp", "udp6"):
+        text = _read(f"/proc/net/{name}")
+        if not text:
+            continue
+        for line in text.splitlines()[1:]:
+            f = line.split()
+            if len(f) > 9:
+                out[int(f[9])] = (int(f[4].split(":")[1], 16), f"{name} {_port(f[1])} <- {_port(f[2])}")
+    return out
+
+
+def socket_inodes(pid: int) -> set[int]:
+    """Inodes of the sockets process `pid` holds."""
+    out: set[int] = set()
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return out
+    for fd in fds:
+        try:
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if link.startswith("socket:["):
+            out.add(int(link[8:-1]))
+    return out
+
+
+class Quiescence:
+    """`Quiescence(pids)`: one px4 process per instance. `busy()` names what is not quiet (None
+    when all is), `wait()` spins until all is quiet; counts `waits` and `spins` (checks that
+    found something busy). `children` (the boot: rcS and its clients) adds the threads of child
+    processes; the thread list is re-read every wait while `children`, else every
+    `_TASK_REFRESH` waits. (TCP is not checked: reading /proc/net/tcp costs ~7 ms here; the
+    simulator link's reader answers every step, which the bridge waits for.)"""
+
+    def __init__(self, pids: list[int], *, timeout_s: float = QUIESCENCE_TIMEOUT_S, children: bool = True):
+        self.pids = [int(p) for p in pids]
+        self.timeout_s = float(timeout_s)
+        self.children = children
+        self._stat_fds: dict[tuple[int, int], int] = {}
+        self._inodes: dict[int, set[int]] = {}
+        self._queued: dict[int, int] = {}         # inode -> receive queue at the last check
+        self.waits = self.spins = 0
+
+    def _tasks(self, pid: int) -> list[tuple[int, int]]:
+        """(pid, tid) of every thread of pid and (with `children`) of its descendants."""
+        out, todo = [], [pid]
+        while todo:
+            p = todo.pop()
+            try:
+                tids = os.listdir(f"/proc/{p}/task")
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            for t in tids:
+                out.append((p, int(t)))
+                if self.children:
+                    kids = _read(f"/proc/{p}/task/{t}/children")
+                    if kids:
+                        todo += [int(k) for k in kids.split()]
+        return out
+
+    def _refresh(self) -> None:
+        want = {pt for pid in self.pids for pt in self._tasks(pid)}
+        for pt in list(self._stat_fds):
+            if pt not in want:
+                os.close(self._stat_fds.pop(pt))
+        for p, t in want - self._stat_fds.keys():
+            try:
+                self._stat_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/stat", os.O_RDONLY)
+            except OSError:
+                pass
+        for pid in self.pids:
+            self._inodes[pid] = socket_inodes(pid)
+
+    def busy(self) -> str | None:
+        for pt, fd in list(self._stat_fds.items()):
+            try:
+                stat = os.pread(fd, 1024, 0)
+            except OSError:                     # the thread ended
+                os.close(self._stat_fds.pop(pt))
+                continue
+            st = stat[stat.rfind(b")") + 2: stat.rfind(b")") + 3]
+            if st and st not in b"SZXtTI":
+                return f"pid {pt[0]} thread {pt[1]} {stat[stat.find(b'('): stat.rfind(b')') + 1].decode()} state {st.decode()}"
+        queues = None
+        for pid in self.pids:
+            queues = socket_queues() if queues is None else queues
+            for ino in self._inodes.get(pid, ()):
+                q = queues.get(ino)
+                if q is not None and q[0] and self._queued.get(ino) != q[0]:
+                    self._queued[ino] = q[0]
+                    return f"pid {pid} socket {q[1]}: {q[0]} bytes unread"
+                self._queued[ino] = 0 if q is None else q[0]
+        return None
+
+    def wait(self) -> None:
+        """Until `busy()` is None; Px4LinkError (what stayed busy) after `timeout_s` of wall time."""
+        if self.children or self.waits % _TASK_REFRESH == 0:
+            self._refresh()
+        self.waits += 1
+        what = self.busy()
+        if what is None:
+            return
+        end = time.monotonic() + self.timeout_s
+        while what is not None:
+            self.spins += 1
+            if time.monotonic() > end:
+                raise Px4LinkError(f"PX4 not quiescent after {self.timeout_s:.0f} s: {what}")
+            time.sleep(_SPIN_SLEEP_S)
+            what = self.busy()
+
+    def close(self) -> None:
+        for fd in self._stat_fds.values():
+            os.close(fd)
+        self._stat_fds.clear()
