@@ -10,7 +10,8 @@ lockstep step (one autopilot period of the World, 4 ms at 250 Hz) `Px4Bridge.ste
      `boot()` runs that start-up on PX4's clock alone, the world frozen, before the flight;
   3. applies the motor outputs (PX4 motor order mapped onto the world's rotors) and steps the
      world by one autopilot period.
-`quiesce` (a no-op unless set, e.g. `Quiescence.wait`) runs before every sensor step.
+`quiesce` (a no-op unless set, e.g. `Quiescence.wait`) runs after each step's answer, before the
+motors are read (and, in `boot`, before `ready()`).
 PX4's MAV_CMD_SET_MESSAGE_INTERVAL is answered with a COMMAND_ACK and obeyed.
 """
 from __future__ import annotations
@@ -190,7 +191,7 @@ class Px4Bridge:
         self.last_sensors: SensorSample | None = None
         self.offset_us = 0                       # PX4's clock minus the world's (the boot's length)
         self.boot_report: BootReport | None = None
-        self.quiesce: Callable[[], None] = lambda: None   # run before each sensor step (sim/px4/quiescence.py)
+        self.quiesce: Callable[[], None] = lambda: None   # after each step's answer (sim/px4/quiescence.py)
         if world.t_s == 0.0:
             world.step(self.steps_per_tick)      # PX4's clock starts at the first step, never at 0
 
@@ -218,8 +219,8 @@ class Px4Bridge:
         zero = np.zeros_like(now.robot_vel_m_s)
         truth = replace(now, robot_vel_m_s=zero, robot_omega_rad_s=zero, robot_accel_m_s2=zero)
         t_us, k, after_ready = self.t_us, 0, -1
+        self.quiesce()                  # rcS has run as far as it can before PX4's clock starts
         while True:
-            self.quiesce()
             s = sensors.sensors(truth)
             gps = sensors.gps(truth) if k % self.gps_every == 0 else None
             for i, ln in enumerate(self.links):
@@ -228,6 +229,9 @@ class Px4Bridge:
                     ln.send_gps(t_us, gps, i)
                 self._maybe_state(ln, i, truth, t_us, k)
             self._await(t_us)
+            self.quiesce()              # PX4 has sent all it will at t_us before ready() reads it
+            for ln in self.links:
+                ln.pump()
             k += 1
             if after_ready < 0 and all(ln.answered for ln in self.links) and ready():
                 after_ready = 0
@@ -246,7 +250,6 @@ class Px4Bridge:
 
     def step(self) -> None:
         """One lockstep step: sensors out, actuators in, physics."""
-        self.quiesce()
         truth = self.world.state()
         t_us = self.t_us
         s = self.last_sensors = self.sensors.sensors(truth)
@@ -257,7 +260,9 @@ class Px4Bridge:
                 ln.send_gps(t_us, gps, i)
             self._maybe_state(ln, i, truth, t_us, self._k)
         self._await(t_us)
+        self.quiesce()                  # the motors are PX4's last output at t_us, not its first
         for i, ln in enumerate(self.links):
+            ln.pump()
             self._cmd[i] = ln.controls[self.map]
         self.world.set_motor_commands(self._cmd)
         self.world.step(self.steps_per_tick)

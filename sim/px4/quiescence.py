@@ -76,7 +76,7 @@ class Quiescence:
     """`Quiescence(pids)`: one px4 process per instance. `busy()` names what is not quiet (None
     when all is), `wait()` spins until all is quiet; counts `waits` and `spins` (checks that
     found something busy). `children` (the boot: rcS and its clients) adds the threads of child
-    processes; the thread list is re-read every wait while `children`, else every
+    processes; the thread list is re-read every check while `children`, else every
     `_TASK_REFRESH` waits. (TCP is not checked: reading /proc/net/tcp costs ~7 ms here; the
     simulator link's reader answers every step, which the bridge waits for.)"""
 
@@ -140,12 +140,26 @@ class Quiescence:
                 self._queued[ino] = 0 if q is None else q[0]
         return None
 
+    def _check(self) -> str | None:
+        """`busy()`; with `children` the thread list is read before and after it (rcS forks a
+        client per command: a fork between the list and the states would go unseen)."""
+        if not self.children:
+            return self.busy()
+        self._refresh()
+        before = set(self._stat_fds)
+        what = self.busy()
+        if what is None:
+            self._refresh()
+            if set(self._stat_fds) != before:
+                what = "the process tree changed"
+        return what
+
     def wait(self) -> None:
         """Until `busy()` is None; Px4LinkError (what stayed busy) after `timeout_s` of wall time."""
-        if self.children or self.waits % _TASK_REFRESH == 0:
+        if not self.children and self.waits % _TASK_REFRESH == 0:
             self._refresh()
         self.waits += 1
-        what = self.busy()
+        what = self._check()
         if what is None:
             return
         end = time.monotonic() + self.timeout_s
@@ -154,7 +168,7 @@ class Quiescence:
             if time.monotonic() > end:
                 raise Px4LinkError(f"PX4 not quiescent after {self.timeout_s:.0f} s: {what}")
             time.sleep(_SPIN_SLEEP_S)
-            what = self.busy()
+            what = self._check()
 
     def close(self) -> None:
         for fd in self._stat_fds.values():

@@ -55,8 +55,8 @@ class Px4Swarm:
     a home (Px4Sim.boot), so the flight's t = 0 finds every PX4 ready to arm; `barrier`: a
     TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py; off by
     default: it halved the real-time factor of 3 instances and no gain in reproducibility was
-    measured, docs/PX4.md "Determinism"); `quiescence`: before every sensor step and after each
-    tick, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py)."""
+    measured, docs/PX4.md "Determinism"); `quiescence`: after the stacks' writes and after every
+    step's answer, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False,
@@ -175,8 +175,8 @@ class Px4Swarm:
             deadline = time.monotonic() + BARRIER_TIMEOUT_S
             for b in self._barriers:
                 b.wait(deadline)
+        self.px4.quiesce()             # the stacks' writes are read inside PX4 before its clock moves
         self.px4.step(self.steps_per_tick // self.px4.bridge.steps_per_tick)
-        self.px4.quiesce()             # PX4's sends for this tick are in the stacks' queues before they read
 
     def truth(self) -> WorldState:
         return self.world.state()
