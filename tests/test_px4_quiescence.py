@@ -1,0 +1,93 @@
+"""The quiescence barrier (sim/px4/quiescence.py) on stand-in processes, no PX4 needed: a busy
+thread, a busy child process and a freshly filled UDP queue keep it waiting; sleepers and a queue
+nobody reads (unchanged between checks) do not; a process that never settles is a one-line error."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sim.px4.bridge import Px4LinkError
+from sim.px4.quiescence import Quiescence
+
+_SLEEPER = "import time\nwhile True: time.sleep(1)"
+
+
+def _proc(code: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", code])
+
+
+def _until_asleep(q: Quiescence, limit_s: float = 5.0) -> None:
+    end = time.monotonic() + limit_s
+    while q.busy() is not None:
+        assert time.monotonic() < end, q.busy()
+        time.sleep(0.01)
+
+
+def test_sleeping_process_is_quiet_a_spinning_one_is_not():
+    sleeper, spinner = _proc(_SLEEPER), _proc("while True: pass")
+    try:
+        q = Quiescence([sleeper.pid], timeout_s=2.0)
+        q._refresh()
+        _until_asleep(q)
+        q.wait()
+        assert q.spins == 0 and q.waits == 1
+        busy = Quiescence([spinner.pid], timeout_s=0.3)
+        t0 = time.monotonic()
+        with pytest.raises(Px4LinkError, match=r"not quiescent after 0 s: pid \d+ thread \d+ \(python3?[^)]*\) state R"):
+            busy.wait()
+        assert 0.3 <= time.monotonic() - t0 < 2.0 and busy.spins > 0
+    finally:
+        for p in (sleeper, spinner):
+            p.kill()
+            p.wait()
+
+
+def test_children_count_only_with_children():
+    parent = subprocess.Popen([sys.executable, "-c", "import subprocess, sys, time\n"
+                               "c = subprocess.Popen([sys.executable, '-c', 'while True: pass'])\n"
+                               "print(c.pid, flush=True)\nwhile True: time.sleep(1)"],
+                              stdout=subprocess.PIPE, text=True)
+    child = None
+    try:
+        child = int(parent.stdout.readline())
+        alone = Quiescence([parent.pid], timeout_s=1.0, children=False)
+        alone._refresh()
+        _until_asleep(alone)
+        tree = Quiescence([parent.pid], timeout_s=0.3, children=True)
+        with pytest.raises(Px4LinkError, match="state R"):
+            tree.wait()
+    finally:
+        if child is not None:
+            os.kill(child, signal.SIGKILL)
+        parent.kill()
+        parent.wait()
+
+
+def test_a_fresh_udp_queue_is_busy_once_an_unread_one_is_not():
+    """The sleeper holds a bound UDP socket it never reads: the first check after a datagram
+    lands sees a new queue (busy), the next sees it unchanged (no reader: quiet)."""
+    code = ("import socket, sys, time\ns = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
+            "s.bind(('127.0.0.1', 0)); print(s.getsockname()[1], flush=True)\nwhile True: time.sleep(1)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        port = int(p.stdout.readline())
+        q = Quiescence([p.pid], timeout_s=2.0)
+        q._refresh()
+        _until_asleep(q)
+        tx.sendto(b"x" * 100, ("127.0.0.1", port))
+        what = q.busy()
+        assert what is not None and f"udp {port} <- 0" in what and "bytes unread" in what
+        assert q.busy() is None
+        tx.sendto(b"y" * 100, ("127.0.0.1", port))
+        assert q.busy() is not None and q.busy() is None
+    finally:
+        tx.close()
+        p.kill()
+        p.wait()
