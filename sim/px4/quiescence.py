@@ -75,13 +75,17 @@ def socket_inodes(pid: int) -> set[int]:
 class Quiescence:
     """`Quiescence(pids)`: one px4 process per instance. `busy()` names what is not quiet (None
     when all is), `wait()` spins until all is quiet; counts `waits` and `spins` (checks that
-    found something busy). `children` (the boot: rcS and its clients) adds the threads of child
-    processes; the thread list is re-read every check while `children`, else every
+    found something busy). `pin_cpu`: every thread found is put on that one CPU (PX4's lockstep
+    modules run in parallel work-queue threads; on two cores their order within one step varied
+    and so did the flight; on one it repeated). `children` (the boot: rcS and its clients) adds
+    the threads of child processes; the thread list is re-read every check while `children`, else every
     `_TASK_REFRESH` waits. (TCP is not checked: reading /proc/net/tcp costs ~7 ms here; the
     simulator link's reader answers every step, which the bridge waits for.)"""
 
-    def __init__(self, pids: list[int], *, timeout_s: float = QUIESCENCE_TIMEOUT_S, children: bool = True):
+    def __init__(self, pids: list[int], *, timeout_s: float = QUIESCENCE_TIMEOUT_S, children: bool = True,
+                 pin_cpu: int | None = None):
         self.pids = [int(p) for p in pids]
+        self.pin_cpu = pin_cpu
         self.timeout_s = float(timeout_s)
         self.children = children
         self._stat_fds: dict[tuple[int, int], int] = {}
@@ -106,12 +110,21 @@ class Quiescence:
                         todo += [int(k) for k in kids.split()]
         return out
 
+    def refresh(self) -> None:
+        """Read (and pin) the threads now, without waiting."""
+        self._refresh()
+
     def _refresh(self) -> None:
         want = {pt for pid in self.pids for pt in self._tasks(pid)}
         for pt in list(self._stat_fds):
             if pt not in want:
                 os.close(self._stat_fds.pop(pt))
         for p, t in want - self._stat_fds.keys():
+            if self.pin_cpu is not None:
+                try:
+                    os.sched_setaffinity(t, {self.pin_cpu})
+                except OSError:                 # the thread ended
+                    pass
             try:
                 self._stat_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/stat", os.O_RDONLY)
             except OSError:

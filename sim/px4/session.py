@@ -79,12 +79,14 @@ class Px4Sim:
                                      {**(extra_params or {}), "MAV_SYS_ID": int(ids[i])})
                 self.instances.append(Px4Instance(self.runtime, k, AIRFRAME_ID, AIRFRAME_NAME, text,
                                                   keep_workdir=keep_workdirs))
+            if quiescence:                         # pinned before rcS starts PX4's modules (threads inherit it)
+                self.quiescence = Quiescence(self.pids, pin_cpu=max(os.sched_getaffinity(0)))
+                self.quiescence.refresh()
             for ln, inst in zip(self.links, self.instances):
                 ln.accept(connect_timeout_s, alive=inst.alive)
             nz = noise if noise is not None else HilNoise(gps_pos_m=mission.sensors.gnss_noise_m)
             sensors = HilSensors(mission.home, mission.world.gravity_m_s2, hil_rng(self.seed), nz)
             self.bridge = Px4Bridge(self.world, self.links, sensors, alive=self.all_alive)
-            self.quiescence = Quiescence(self.pids) if quiescence else None
             if self.quiescence is not None:
                 self.bridge.quiesce = self.quiescence.wait
         except BaseException:
