@@ -91,3 +91,19 @@ def test_a_fresh_udp_queue_is_busy_once_an_unread_one_is_not():
         tx.close()
         p.kill()
         p.wait()
+
+
+def test_pin_cpu_puts_every_thread_found_on_that_cpu():
+    p = _proc("import threading, time\nthreading.Thread(target=time.sleep, args=(60,)).start()\n"
+              "while True: time.sleep(1)")
+    try:
+        time.sleep(0.5)
+        cpu = max(os.sched_getaffinity(0))
+        q = Quiescence([p.pid], pin_cpu=cpu)
+        q.refresh()
+        tids = [int(t) for t in os.listdir(f"/proc/{p.pid}/task")]
+        assert len(tids) == 2
+        assert all(os.sched_getaffinity(t) == {cpu} for t in tids)
+    finally:
+        p.kill()
+        p.wait()
