@@ -273,6 +273,11 @@ class TakeoffControl(_Strict):
         0.0, ge=0, le=1.5, description="warm_handover: the law's vertical hold starts with this share of the own "
         "load cell's vertical pull (x m_eff / m, capped at the capability): 1 = the autopilot's hover thrust has "
         "learned none of it (it was in PX4's velocity integrator, which acceleration setpoints do not use)")
+    liftoff_lead_m: Optional[float] = Field(
+        None, gt=0, le=2, description="the law's lift-off: from the hand-over until the perceived payload first comes "
+        "within this distance of its reference, the law's vertical reference (node layer, payload reference) is held "
+        "at most this far above the perceived payload, so the node layer rises with the payload's own progress "
+        "(None: off, the reference as planned)")
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")

@@ -152,3 +152,48 @@ def test_warm_start_hands_the_vertical_pull_to_the_hold_with_warm_hold_share():
     pull = -float(obs.cable_force_n[2])
     assert t["hold"][2] == pytest.approx(min(pull * t["m_eff"] / c.mass_kg, c.f_max_n))
     assert t["a_unsaturated"][2] == pytest.approx(pull / c.mass_kg, rel=1e-6) or t["hold"][2] == c.f_max_n   # the pull per own mass
+
+
+def _lead_robot1(lead_m):
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2,
+                     controller={"gains": FAULTS_GAINS, "takeoff": {"liftoff_lead_m": lead_m}})
+    return DissipativeController(m, 1, build_plan(m, 1).design)
+
+
+def _shifted(ref: ReferenceSample, dz_m: float, vz_m_s: float) -> ReferenceSample:
+    return ReferenceSample(t_s=ref.t_s, q0_m=ref.q0_m + [0.0, 0.0, dz_m], q0_vel_m_s=np.array([0.3, 0.0, vz_m_s]),
+                           q0_acc_m_s2=np.array([0.1, 0.0, 0.0]), payload_ref_m=ref.payload_ref_m + [0.0, 0.0, dz_m])
+
+
+def test_liftoff_lead_holds_the_law_s_vertical_reference_near_the_perceived_payload_until_it_lifts():
+    plain, lead = _robot1(FAULTS_GAINS), _lead_robot1(0.3)
+    obs, ref0 = _hanging(plain, float(plain.design.radius_m[0]), rise_m=0.0)
+    obs.payload_velocity_m_s = np.array([0.0, 0.0, 0.2])
+    ahead = ReferenceSample(t_s=ref0.t_s, q0_m=ref0.q0_m + [0.0, 0.0, 0.8], q0_vel_m_s=np.array([0.3, 0.0, 1.0]),
+                            q0_acc_m_s2=np.array([0.1, 0.0, 0.5]), payload_ref_m=ref0.payload_ref_m + [0.0, 0.0, 0.8])
+    for c in (plain, lead):
+        c.reset()
+    held = lead.compute(obs, ahead).terms                       # payload 0.8 m below: held 0.3 m above it
+    same = plain.compute(obs, _shifted(ref0, 0.3, 0.2)).terms   # climb rate: the payload's 0.2 m/s
+    np.testing.assert_array_equal(held["acceleration_m_s2"], same["acceleration_m_s2"])
+    plain.reset()
+    free = plain.compute(obs, ahead).terms
+    assert free["virtual_node_m"][2] - held["virtual_node_m"][2] == pytest.approx(0.5, abs=1e-9)
+    # the payload comes within the lead: the planned reference from then on, also if it sags again
+    obs.t_s = ahead.t_s = 12.02
+    obs.payload_position_m = obs.payload_position_m + [0.0, 0.0, 0.55]
+    lead.compute(obs, ahead)
+    assert lead._lifted
+    obs.t_s = ahead.t_s = 12.04
+    obs.payload_position_m = obs.payload_position_m - [0.0, 0.0, 0.55]
+    plain.reset(); lead.reset(); lead._lifted = True
+    np.testing.assert_array_equal(lead.compute(obs, ahead).terms["acceleration_m_s2"],
+                                  plain.compute(obs, ahead).terms["acceleration_m_s2"])
+    lead.reset()
+    assert not lead._lifted                                       # re-armed at the next take-over
+
+
+def test_liftoff_lead_is_validated():
+    with pytest.raises(ValueError, match="liftoff_lead_m"):
+        TakeoffControl(liftoff_lead_m=-0.1)
+    assert TakeoffControl().liftoff_lead_m is None

@@ -128,6 +128,9 @@ class DissipativeController:
         self._beta = HangingFactor(mission, self.hh)
         self._t_nom = d.nominal_tension_schedule(i)
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
+        lead = c.takeoff.liftoff_lead_m
+        self.liftoff_lead_m = None if lead is None else float(lead)
+        self._lifted = False             # liftoff_lead_m: the payload has come within the lead of its reference
         K.warm_up()
 
     @property
@@ -147,6 +150,7 @@ class DissipativeController:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self.state[0] = np.zeros((), K.STATE)
         self._nb_mem = {}
+        self._lifted = False
 
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
         """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without
@@ -262,8 +266,43 @@ class DissipativeController:
                                  beta, drop, ddrop, t_nom, attached, self._gains, self._params, state,
                                  self._additions))
 
+    def liftoff_reference(self, obs: Observation, ref: ReferenceSample) -> ReferenceSample:
+        """`controller.takeoff.liftoff_lead_m`: until the perceived payload first comes within the
+        lead of its reference (latched; reset() re-arms it), the vertical reference the law flies is
+        held at most the lead above the perceived payload, its vertical velocity between 0 and the
+        payload's perceived climb rate (never above the reference's) and its vertical acceleration 0.
+        Why: at the hand-over the payload still rests while its reference is ~0.5 m up, and the
+        node layer, the centre edge and the payload-altitude anchor of the load-share integral all
+        pull towards the reference: the payload is snatched up and overshoots (docs/CONTROL.md,
+        "Lift-off under the law"). Horizontal components are unchanged; with the payload unseen the
+        reference is used as planned."""
+        lead = self.liftoff_lead_m
+        if lead is None or self._lifted or obs.payload_position_m is None:
+            return ref
+        pay_z = float(obs.payload_position_m[2])
+        ref_z = float(ref.payload_ref_m[2])
+        if pay_z >= ref_z - lead:
+            self._lifted = True
+            return ref
+        shift = ref_z - (pay_z + lead)
+        pv = obs.payload_velocity_m_s
+        vz_ref = float(ref.q0_vel_m_s[2])
+        vz = min(max(float(pv[2]), 0.0), max(vz_ref, 0.0)) if pv is not None else 0.0
+        q0 = np.array(ref.q0_m, dtype=float)
+        q0[2] -= shift
+        q0v = np.array(ref.q0_vel_m_s, dtype=float)
+        q0v[2] = vz
+        q0a = np.array(ref.q0_acc_m_s2, dtype=float)
+        q0a[2] = 0.0
+        pay_ref = np.array(ref.payload_ref_m, dtype=float)
+        pay_ref[2] -= shift
+        return ReferenceSample(t_s=ref.t_s, q0_m=q0, q0_vel_m_s=q0v, q0_acc_m_s2=q0a, payload_ref_m=pay_ref)
+
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
-        """One step of the law (`_step`) on this robot's state."""
+        """One step of the law (`_step`) on this robot's state, on the lift-off reference
+        (`liftoff_reference`, the planned one unless `controller.takeoff.liftoff_lead_m`)."""
+        if self.liftoff_lead_m is not None:
+            ref = self.liftoff_reference(obs, ref)
         terms = self._step(obs, ref, self.state)
         return ControlOutput(acceleration_m_s2=terms["acceleration_m_s2"], virtual_node_m=terms["virtual_node_m"],
                              terms=terms)
