@@ -276,7 +276,7 @@ class TakeoffControl(_Strict):
     liftoff_lead_m: Optional[float] = Field(
         None, gt=0, le=2, description="the law's lift-off: from the hand-over until the perceived payload first comes "
         "within this distance of its reference, the law's vertical reference (node layer, payload reference) is held "
-        "at most this far above the perceived payload, so the node layer rises with the payload's own progress "
+        "at most this far (or the payload's lag at the take-over, if more) above the perceived payload, so the node layer rises with the payload's own progress "
         "(None: off, the reference as planned)")
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "

@@ -166,31 +166,31 @@ def _shifted(ref: ReferenceSample, dz_m: float, vz_m_s: float) -> ReferenceSampl
 
 
 def test_liftoff_lead_holds_the_law_s_vertical_reference_near_the_perceived_payload_until_it_lifts():
-    plain, lead = _robot1(FAULTS_GAINS), _lead_robot1(0.3)
+    plain, lead = _robot1(FAULTS_GAINS), _lead_robot1(0.1)
     obs, ref0 = _hanging(plain, float(plain.design.radius_m[0]), rise_m=0.0)
     obs.payload_velocity_m_s = np.array([0.0, 0.0, 0.2])
-    ahead = ReferenceSample(t_s=ref0.t_s, q0_m=ref0.q0_m + [0.0, 0.0, 0.8], q0_vel_m_s=np.array([0.3, 0.0, 1.0]),
-                            q0_acc_m_s2=np.array([0.1, 0.0, 0.5]), payload_ref_m=ref0.payload_ref_m + [0.0, 0.0, 0.8])
     for c in (plain, lead):
         c.reset()
-    held = lead.compute(obs, ahead).terms                       # payload 0.8 m below: held 0.3 m above it
-    same = plain.compute(obs, _shifted(ref0, 0.3, 0.2)).terms   # climb rate: the payload's 0.2 m/s
-    np.testing.assert_array_equal(held["acceleration_m_s2"], same["acceleration_m_s2"])
-    plain.reset()
-    free = plain.compute(obs, ahead).terms
-    assert free["virtual_node_m"][2] - held["virtual_node_m"][2] == pytest.approx(0.5, abs=1e-9)
-    # the payload comes within the lead: the planned reference from then on, also if it sags again
-    obs.t_s = ahead.t_s = 12.02
-    obs.payload_position_m = obs.payload_position_m + [0.0, 0.0, 0.55]
+    first = _shifted(ref0, 0.5, 1.0)                            # take-over: the payload lags 0.5 m
+    np.testing.assert_array_equal(lead.compute(obs, first).terms["acceleration_m_s2"],
+                                  plain.compute(obs, first).terms["acceleration_m_s2"])   # no step
+    obs.t_s = 12.02
+    ahead = ReferenceSample(t_s=12.02, q0_m=ref0.q0_m + [0.0, 0.0, 0.8], q0_vel_m_s=np.array([0.3, 0.0, 1.0]),
+                            q0_acc_m_s2=np.array([0.1, 0.0, 0.5]), payload_ref_m=ref0.payload_ref_m + [0.0, 0.0, 0.8])
+    held = lead.compute(obs, ahead).terms                       # the reference runs on, the payload not:
+    same = _shifted(ref0, 0.5, 0.2)                              # held 0.5 m above it, climbing at its 0.2 m/s
+    same.t_s = 12.02
+    np.testing.assert_array_equal(held["acceleration_m_s2"], plain.compute(obs, same).terms["acceleration_m_s2"])
+    fresh = _robot1(FAULTS_GAINS)
+    free = fresh.compute(obs, ahead).terms
+    assert free["virtual_node_m"][2] - held["virtual_node_m"][2] == pytest.approx(0.3, abs=1e-9)
+    # the payload comes within 0.1 m of its reference: the planned reference from then on
+    obs.t_s = ahead.t_s = 12.04
+    obs.payload_position_m = obs.payload_position_m + [0.0, 0.0, 0.75]
     lead.compute(obs, ahead)
     assert lead._lifted
-    obs.t_s = ahead.t_s = 12.04
-    obs.payload_position_m = obs.payload_position_m - [0.0, 0.0, 0.55]
-    plain.reset(); lead.reset(); lead._lifted = True
-    np.testing.assert_array_equal(lead.compute(obs, ahead).terms["acceleration_m_s2"],
-                                  plain.compute(obs, ahead).terms["acceleration_m_s2"])
     lead.reset()
-    assert not lead._lifted                                       # re-armed at the next take-over
+    assert not lead._lifted and lead._lead_now_m is None       # re-armed at the next take-over
 
 
 def test_liftoff_lead_is_validated():

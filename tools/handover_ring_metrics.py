@@ -4,7 +4,8 @@
 
 Per flight, from the world's truth in the report (a measurement, never fed to the robots): strict
 success, delivered, healthy contacts, first failure; per robot at its hand-over (first TRANSPORT
-sample): sink = the largest drop of (z - its reference z) in the next 3 s, and the largest cable
+sample): payload overshoot = the largest (payload z - its reference z) within 5 s of the first
+hand-over, lift_v its fastest climb (10 Hz differences) and t_lift when it is 0.1 m up; sink = the largest drop of (z - its reference z) in the next 3 s, and the largest cable
 tension in the next 4 s; from the last hand-over + 1 s to 38 s, attached healthy robots (a robot
 with a failed motor from the failure on is left out): the horizontal distance robot - payload
 centre (ring radius) and the altitude spread of those robots. Wilson 95 % interval on success."""
@@ -50,6 +51,12 @@ def flight(row):
         w4 = (t >= t[k0]) & (t <= t[k0] + 4.0)
         peaks.append(np.nanmax(T[w4, i]))
     t_ho = max(ho) if ho else float('nan')
+    t_ho0 = min(ho) if ho else float('nan')
+    PR = np.array([float(r["ref_z_m"] or 'nan') for r in pay])
+    wo = (t >= t_ho0) & (t <= t_ho0 + 5.0)
+    overshoot = float(np.nanmax(P[wo, 2] - PR[wo])) if wo.any() else float('nan')
+    lift = np.nonzero(wo & (P[:, 2] > P[0, 2] + 0.1))[0]
+    lift_v = float(np.nanmax(np.diff(P[wo, 2]) / np.diff(t[wo]))) if wo.sum() > 1 else float('nan')
     carry = (t >= t_ho + 1.0) & (t <= 38.0)
     sel = carry[:, None] & A & healthy
     rad = np.linalg.norm(X[:, :, :2] - P[:, None, :2], axis=2)
@@ -63,6 +70,7 @@ def flight(row):
                 contacts=int(s.get("collisions_healthy", 0)), first=row["first_failure"], t_ho=t_ho,
                 sink_med=float(np.median(sinks)) if sinks else float('nan'), sink_max=float(np.max(sinks)) if sinks else float('nan'),
                 peak_max=float(np.max(peaks)) if peaks else float('nan'),
+                overshoot=overshoot, lift_v=lift_v, t_lift=float(t[lift[0]] - t_ho0) if len(lift) else float('nan'),
                 radius_med=float(np.median(radii)) if len(radii) else float('nan'),
                 radius_p05=float(np.percentile(radii, 5)) if len(radii) else float('nan'),
                 spread_med=float(np.median(spread)) if spread else float('nan'), down=len(s.get("robots_down", [])),
@@ -78,7 +86,7 @@ def main(d, lo=None, hi=None):
           f"flights with robot down {sum(f['down']>0 for f in F)}")
     c = [f["contacts"] for f in F]
     print(f"  contacts/flight median {np.median(c):.1f} mean {np.mean(c):.1f} max {max(c)}; flights w/o contact {sum(x==0 for x in c)}")
-    for key in ("sink_med", "sink_max", "peak_max", "radius_med", "radius_p05", "spread_med", "t_ho"):
+    for key in ("overshoot", "lift_v", "t_lift", "sink_med", "sink_max", "peak_max", "radius_med", "radius_p05", "spread_med", "t_ho"):
         v = np.array([f[key] for f in F]); print(f"  {key}: median {np.nanmedian(v):.2f}  (min {np.nanmin(v):.2f}, max {np.nanmax(v):.2f})")
     from collections import Counter
     print("  first failures:", Counter((f["first"] or "-").split(" ")[0] for f in F).most_common())

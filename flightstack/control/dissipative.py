@@ -131,6 +131,7 @@ class DissipativeController:
         lead = c.takeoff.liftoff_lead_m
         self.liftoff_lead_m = None if lead is None else float(lead)
         self._lifted = False             # liftoff_lead_m: the payload has come within the lead of its reference
+        self._lead_now_m = None          # liftoff_lead_m: the lead held (at least the lag at the take-over)
         K.warm_up()
 
     @property
@@ -151,6 +152,7 @@ class DissipativeController:
         self.state[0] = np.zeros((), K.STATE)
         self._nb_mem = {}
         self._lifted = False
+        self._lead_now_m = None
 
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
         """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without
@@ -269,7 +271,9 @@ class DissipativeController:
     def liftoff_reference(self, obs: Observation, ref: ReferenceSample) -> ReferenceSample:
         """`controller.takeoff.liftoff_lead_m`: until the perceived payload first comes within the
         lead of its reference (latched; reset() re-arms it), the vertical reference the law flies is
-        held at most the lead above the perceived payload, its vertical velocity between 0 and the
+        held at most max(lead, the payload's lag behind its reference at the first step after the
+        take-over) above the perceived payload (no step at the take-over; from there the node layer
+        rises only with the payload's own progress), its vertical velocity between 0 and the
         payload's perceived climb rate (never above the reference's) and its vertical acceleration 0.
         Why: at the hand-over the payload still rests while its reference is ~0.5 m up, and the
         node layer, the centre edge and the payload-altitude anchor of the load-share integral all
@@ -284,7 +288,11 @@ class DissipativeController:
         if pay_z >= ref_z - lead:
             self._lifted = True
             return ref
-        shift = ref_z - (pay_z + lead)
+        if self._lead_now_m is None:
+            self._lead_now_m = max(lead, ref_z - pay_z)
+        shift = ref_z - (pay_z + self._lead_now_m)
+        if shift <= 0.0:
+            return ref
         pv = obs.payload_velocity_m_s
         vz_ref = float(ref.q0_vel_m_s[2])
         vz = min(max(float(pv[2]), 0.0), max(vz_ref, 0.0)) if pv is not None else 0.0
