@@ -117,6 +117,7 @@ class ControllerGains(_Strict):
     sep_z_weight: Optional[float] = Field(None, ge=0, le=1, description="weight of the vertical offset in the separation distance and push (0: horizontal, default; 1: 3-D)")
     k_bearing: Optional[float] = Field(None, ge=0, description="N/rad: tangential pull back to the robot's design azimuth around the perceived payload (restores the ring's rotation; default 0: off)")
     follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
+    climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
     k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 

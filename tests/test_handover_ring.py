@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from flightstack.control import kernels as K
 from flightstack.control.dissipative import DissipativeController
 from flightstack.control.types import Observation, ReferenceSample
 from flightstack.manoeuvres import SlotTakeoff
@@ -197,3 +198,15 @@ def test_liftoff_lead_is_validated():
     with pytest.raises(ValueError, match="liftoff_lead_m"):
         TakeoffControl(liftoff_lead_m=-0.1)
     assert TakeoffControl().liftoff_lead_m is None
+
+
+def test_climb_fade_stops_the_admittance_climbing_after_a_payload_above_its_reference():
+    plain, fade = _robot1(FAULTS_GAINS), _robot1({**FAULTS_GAINS, "climb_fade_m": 0.2})
+    obs, ref = _hanging(plain, float(plain.design.radius_m[0]), rise_m=0.0, tension_n=0.0)   # slack cable
+    obs.payload_position_m = obs.payload_position_m + [0.0, 0.0, 0.3]                         # 0.3 m above its reference
+    a, b = plain.compute(obs, ref).terms, fade.compute(obs, ref).terms
+    assert a["yield_m"] < -0.5 and b["yield_m"] == 0.0
+    obs.payload_position_m = obs.payload_position_m - [0.0, 0.0, 0.2]                         # 0.1 m above: half the climb
+    plain.reset(); fade.reset()
+    a, b = plain.compute(obs, ref).terms, fade.compute(obs, ref).terms
+    assert b["yield_m"] == pytest.approx(max(a["yield_m"], -0.5 * K.MAX_YIELD_M))

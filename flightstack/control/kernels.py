@@ -52,7 +52,7 @@ STATE = np.dtype([
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
-    "k_radius")])
+    "k_radius", "climb_fade_m")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -337,6 +337,9 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # tension admittance: pulled harder than the nominal share -> sink, less -> climb (only
     # while hanging); integral on the vertical share, anchored on the payload's altitude error
     lo, hi = -MAX_YIELD_M * beta * CLIMB_SHARE, MAX_YIELD_M
+    if g.climb_fade_m > 0 and pay_seen:
+        # no climbing after a payload that is above its reference (thrown up, its cables slack)
+        lo *= min(max(1.0 - (pay_obs[2] - pay_ref_m[2]) / g.climb_fade_m, 0.0), 1.0)
     yield_p = (t_filt - min(t_nom, f_max)) / g.k_yield if ad.tension_admittance else 0.0
     yi = st.yield_i_m
     if not ad.load_share_integral:
