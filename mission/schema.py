@@ -117,6 +117,7 @@ class ControllerGains(_Strict):
     sep_z_weight: Optional[float] = Field(None, ge=0, le=1, description="weight of the vertical offset in the separation distance and push (0: horizontal, default; 1: 3-D)")
     k_bearing: Optional[float] = Field(None, ge=0, description="N/rad: tangential pull back to the robot's design azimuth around the perceived payload (restores the ring's rotation; default 0: off)")
     follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
+    climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
     k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
@@ -276,6 +277,11 @@ class TakeoffControl(_Strict):
         0.0, ge=0, le=1.5, description="warm_handover: the law's vertical hold starts with this share of the own "
         "load cell's vertical pull (x m_eff / m, capped at the capability): 1 = the autopilot's hover thrust has "
         "learned none of it (it was in PX4's velocity integrator, which acceleration setpoints do not use)")
+    liftoff_lead_m: Optional[float] = Field(
+        None, gt=0, le=2, description="the law's lift-off: from the hand-over until the perceived payload first comes "
+        "within this distance of its reference, the law's vertical reference (node layer, payload reference) is held "
+        "at most this far (or the payload's lag at the take-over, if more) above the perceived payload, so the node layer rises with the payload's own progress "
+        "(None: off, the reference as planned)")
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
