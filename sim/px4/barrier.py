@@ -18,6 +18,7 @@ import time
 from pymavlink.dialects.v20 import common as M
 
 from protocol.wire import decode, scan
+from sim.px4.datagram_filter import DatagramFilter
 
 _TIMESYNC = M.MAVLINK_MSG_ID_TIMESYNC
 BARRIER_SENDER_SYSID = 254       # the simulator's own messages (not a robot's id)
@@ -44,12 +45,12 @@ def strip_barrier_echoes(data: bytes) -> tuple[bytes, set[int]]:
     return b"".join(keep), tokens
 
 
-class TimesyncBarrier:
+class TimesyncBarrier(DatagramFilter):
     """A datagram transport over `inner` (a UdpTransport) with `request()` / `wait()` (see the
     module docstring). Counts: `syncs` echoes awaited and received, `timeouts` waits given up."""
 
     def __init__(self, inner):
-        self.inner = inner
+        super().__init__(inner)
         self._mav = M.MAVLink(None, srcSystem=BARRIER_SENDER_SYSID, srcComponent=M.MAV_COMP_ID_MISSIONPLANNER)
         self._held: list[bytes] = []
         self._token = 0
@@ -92,12 +93,3 @@ class TimesyncBarrier:
         self._take(self.inner.read_datagrams(max_bytes))
         out, self._held = self._held, []
         return out
-
-    def read(self, max_bytes: int | None = None) -> bytes:
-        return b"".join(self.read_datagrams(max_bytes))
-
-    def write(self, data: bytes) -> None:
-        self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as M
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 from protocol.wire import x25crc
+from sim.px4.datagram_filter import DatagramFilter
 
 _SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
 _CRC_EXTRA = M.MAVLink_system_time_message.crc_extra
@@ -58,12 +59,13 @@ def rewrite_system_time(data: bytes, time_unix_us: int, seen: dict | None = None
     return b"".join(out)
 
 
-class GnssClockTransport:
+class GnssClockTransport(DatagramFilter):
     """A datagram transport whose incoming SYSTEM_TIME frames carry `clock_s()` (simulated time)
     + SIM_GNSS_EPOCH_UNIX_S instead of PX4's wall clock."""
 
     def __init__(self, inner, clock_s: Callable[[], float], epoch_unix_s: float = SIM_GNSS_EPOCH_UNIX_S):
-        self.inner, self.clock_s, self.epoch_unix_s = inner, clock_s, epoch_unix_s
+        super().__init__(inner)
+        self.clock_s, self.epoch_unix_s = clock_s, epoch_unix_s
         self.seen: dict[int, bytes] = {}
 
     def origin_e7(self) -> tuple[int, int, int] | None:
@@ -83,12 +85,3 @@ class GnssClockTransport:
     def read_datagrams(self, max_bytes: int | None = None) -> list[bytes]:
         now = self._now_us()
         return [rewrite_system_time(d, now, self.seen) for d in self.inner.read_datagrams(max_bytes)]
-
-    def read(self, max_bytes: int | None = None) -> bytes:
-        return b"".join(self.read_datagrams(max_bytes))
-
-    def write(self, data: bytes) -> None:
-        self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()
