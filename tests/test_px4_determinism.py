@@ -189,3 +189,33 @@ def test_boot_runs_px4_clock_with_the_world_frozen():
         th.join(2.0)
         link.close()
         world.close()
+
+
+@pytest.mark.parametrize("skip, ready_after, expected", [
+    (10_000, 0, r"after 20 boot steps \(0\.1 s of PX4 time\): instances \[38\] never answered a sensor step"),
+    (0, 10_000, r"after 20 boot steps .*every instance answers, but not every one has the mission's EKF origin"),
+])
+def test_a_boot_that_never_gets_ready_says_what_is_missing(skip, ready_after, expected):
+    """Px4Bridge.boot against a stand-in PX4 that stays silent (or answers while ready() never
+    holds): after max_steps a Px4LinkError that names what did not happen."""
+    from sim.px4.bridge import Px4Bridge, Px4LinkError, SimLink
+    from sim.px4.hil import HilNoise, HilSensors
+    from sim.px4.session import boot_rng, hil_rng
+    from sim.world import World
+    m = free_robot_mission(10.0, seed=8)
+    link = SimLink(38)                                  # TCP 4598: no PX4 instance uses it (N <= 9)
+    world = World(m, seed=8, autopilot=None)
+    stop = threading.Event()
+    th = threading.Thread(target=_fake_px4, args=(link.port, stop, skip, []), daemon=True)
+    th.start()
+    try:
+        link.accept(5.0)
+        bridge = Px4Bridge(world, [link], HilSensors(m.home, m.world.gravity_m_s2, hil_rng(8), HilNoise()))
+        with pytest.raises(Px4LinkError, match=expected):
+            bridge.boot(HilSensors(m.home, m.world.gravity_m_s2, boot_rng(8), HilNoise()),
+                        lambda: ready_after == 0, settle_steps=5, max_steps=20)
+    finally:
+        stop.set()
+        th.join(2.0)
+        link.close()
+        world.close()

@@ -39,6 +39,7 @@ HOR_HOLD_SHARE = 0.5      # horizontal integral capped at this share of f_max,i
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 SEP_ENVELOPE_FRACTION = 0.75  # separation damper at full strength this close (x design spacing)
+AXIS_DEADBAND_M = 0.2     # bearing and ring-radius terms off this close to the payload axis (no direction there)
 
 STATE = np.dtype([
     ("has_filt", np.bool_), ("force_filt_n", np.float64, 3),   # low-passed cable force
@@ -303,7 +304,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     if ad.bearing and g.k_bearing > 0:
         r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
         rr = math.sqrt(r0 * r0 + r1 * r1)
-        if rr > 0.2:
+        if rr > AXIS_DEADBAND_M:
             err = math.atan2(r1, r0) - p.bearing_rad
             err = math.atan2(math.sin(err), math.cos(err))
             brg[0] = g.k_bearing * err * r1 / rr
@@ -316,7 +317,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     if ad.ring_radius and g.k_radius > 0 and pay_seen and beta >= 1.0 and attached:
         r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
         rr = math.sqrt(r0 * r0 + r1 * r1)
-        if rr > 0.2:
+        if rr > AXIS_DEADBAND_M:
             f = beta * g.k_radius * (p.radius_m - rr)
             rad[0] = f * r0 / rr
             rad[1] = f * r1 / rr

@@ -240,7 +240,11 @@ class Px4Bridge:
             if after_ready >= settle_steps:
                 break
             if k >= max_steps:
-                raise Px4LinkError(f"PX4 not ready after {k} boot steps ({k * self.tick_s:.1f} s of PX4 time)")
+                silent = [ln.instance for ln in self.links if not ln.answered]
+                raise Px4LinkError(f"PX4 not ready after {k} boot steps ({k * self.tick_s:.1f} s of PX4 time): "
+                                   + (f"instances {silent} never answered a sensor step" if silent else
+                                      "every instance answers, but not every one has the mission's EKF origin "
+                                      "and a home yet"))
             t_us += self.tick_us
         self.offset_us = t_us + self.tick_us - int(round(self.world.t_s * 1e6))
         self.boot_report = BootReport(steps=k, ready_us=t_us - settle_steps * self.tick_us,
