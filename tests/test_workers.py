@@ -120,6 +120,8 @@ def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, sig
         def stop(signum, frame):
             raise KeyboardInterrupt(f"signal {signum}")
         signal.signal(sig, stop)
+    else:       # Python's own Ctrl-C, also at the C level (a library loaded earlier may have replaced it there)
+        signal.signal(sig, signal.default_int_handler)
     old_alarm = signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
     signal.alarm(60)
     try:
