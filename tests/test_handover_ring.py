@@ -55,6 +55,26 @@ def test_warm_start_takes_over_a_longer_cable_without_a_vertical_jump():
     assert warm["hold"][2] == 0.0
 
 
+def test_the_kernel_reports_the_admittance_yield_the_warm_start_starts_from():
+    """yield_p_m (the tension admittance's proportional yield, the kernel's one computation of it):
+    (|f| - min(T_nominal, f_max)) / k_yield on a first step (the filter starts at the force), 0 with
+    the admittance off; the warm start sets the integral to the rest-length yield minus it."""
+    c = _robot1(FAULTS_GAINS)
+    obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.5, tension_n=20.0)
+    c.reset()
+    t = c.compute(obs, ref).terms
+    k_yield, t_nom = float(c.gains["k_yield"]), t["tension_nominal_n"]
+    assert t_nom == pytest.approx(12.195, abs=1e-3) and c.f_max_n > t_nom     # 5 kg on 5 cables
+    assert t["yield_p_m"] == pytest.approx((20.0 - t_nom) / k_yield, rel=1e-12)     # 0.52 m
+    c.warm_start(obs, ref, np.zeros(2))
+    want = (c.compute(obs, ref).terms["l_i"] - float(c.params["l_i0_m"])) / float(c.params["yield_ratio"])
+    c.warm_start(obs, ref, np.zeros(2))
+    assert c.state["yield_i_m"][0] == pytest.approx(want - t["yield_p_m"], rel=1e-12)
+    c.additions["tension_admittance"] = False
+    c.reset()
+    assert c.compute(obs, ref).terms["yield_p_m"] == 0.0
+
+
 def test_warm_start_caps_and_leaves_a_slack_or_unknown_cable_cold():
     c = _robot1(FAULTS_GAINS)
     obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.0)

@@ -170,12 +170,9 @@ class DissipativeController:
         self._nb_mem = {}
         st, p, g, ad = self.state[0], self.params, self.gains, self.additions
         if ad["load_share_integral"] and terms["beta"] >= 1.0:
-            t_mag = float(np.linalg.norm(obs.cable_force_n))
-            yield_p = ((t_mag - min(terms["tension_nominal_n"], float(p["f_max_n"]))) / float(g["k_yield"])
-                       if ad["tension_admittance"] else 0.0)
             want = (terms["l_i"] - float(p["l_i0_m"])) / float(p["yield_ratio"])
             want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
-            st["yield_i_m"] = want - yield_p
+            st["yield_i_m"] = want - terms["yield_p_m"]
         share = float(self.mission.controller.takeoff.warm_hold_share)
         if ad["vertical_hold"] and share > 0:
             # the autopilot held the cable's vertical pull in its velocity integrator (its hover

@@ -93,7 +93,7 @@ OUTPUT = np.dtype([(k, np.float64, 3) for k in (
     "acceleration_m_s2", "virtual_node_m", "spring_nodes", "damping_nodes", "friction", "separation",
     "bearing", "ring_radius", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
     + [("centre_shift_m", np.float64, 2)]
-    + [(k, np.float64) for k in ("k_d", "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_i_m", "tension_n",
+    + [(k, np.float64) for k in ("k_d", "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_p_m", "yield_i_m", "tension_n",
                                  "tension_nominal_n", "neighbours_used", "saturated")])
 
 
@@ -399,6 +399,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     st.saturated = sat
     o.centre_shift_m[0], o.centre_shift_m[1] = st.centre_m[0], st.centre_m[1]
     o.k_d, o.m_eff, o.l_i, o.l_i0, o.yield_m, o.yield_i_m, o.tension_n = k_d, m_eff, l_i, l_i0, yield_m, yi, t_mag
+    o.yield_p_m = yield_p
     o.beta, o.tension_nominal_n, o.neighbours_used = beta, t_nom, used
     o.saturated = 1.0 if sat else 0.0
     return out
