@@ -80,6 +80,39 @@ def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
         px4.close()
 
 
+def test_a_barrier_round_without_an_echo_raises_naming_the_link():
+    """sync_all (Px4Swarm's per-tick barrier): an answered round returns; a link whose PX4 does
+    not echo within the time-out is a Px4LinkError naming it, the time and its counts."""
+    import time
+
+    from sim.px4.barrier import sync_all
+    from sim.px4.bridge import Px4LinkError
+    live, dead = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (live, dead):
+        s.bind(("127.0.0.1", 0))
+    stop, seen = threading.Event(), []
+    th = threading.Thread(target=_echo_px4, args=(live, stop, seen), daemon=True)
+    th.start()
+    barriers = [TimesyncBarrier(UdpTransport(0, s.getsockname()[1])) for s in (live, dead)]
+    names = ["robot 1's PX4 (instance 0)", "robot 2's PX4 (instance 1)"]
+    try:
+        sync_all(barriers[:1], 2.0, names[:1], 0.02)
+        assert (barriers[0].syncs, barriers[0].timeouts) == (1, 0)
+        t0 = time.monotonic()
+        with pytest.raises(Px4LinkError, match=r"^TIMESYNC barrier at t=1\.250 s: no echo within 0\.2 s of wall time "
+                           r"from robot 2's PX4 \(instance 1\) \(0 echoes, 1 time-outs so far\)$"):
+            sync_all(barriers, 0.2, names, 1.25)
+        assert 0.19 <= time.monotonic() - t0 < 1.5
+        assert (barriers[0].syncs, barriers[0].timeouts) == (2, 0)       # the live link was still awaited
+    finally:
+        stop.set()
+        th.join(1.0)
+        for b in barriers:
+            b.close()
+        live.close()
+        dead.close()
+
+
 def _whole_seconds(x: float, tol_s: float = 0.02) -> bool:
     return abs(x - round(x)) <= tol_s
 
@@ -193,7 +226,7 @@ def test_boot_runs_px4_clock_with_the_world_frozen():
 
 @pytest.mark.parametrize("skip, ready_after, expected", [
     (10_000, 0, r"after 20 boot steps \(0\.1 s of PX4 time\): instances \[38\] never answered a sensor step"),
-    (0, 10_000, r"after 20 boot steps .*every instance answers, but not every one has the mission's EKF origin"),
+    (0, 10_000, r"after 20 boot steps .*every instance answers, but robot 1 \(instance 38\): no home \(HOME_POSITION\)$"),
 ])
 def test_a_boot_that_never_gets_ready_says_what_is_missing(skip, ready_after, expected):
     """Px4Bridge.boot against a stand-in PX4 that stays silent (or answers while ready() never
@@ -213,9 +246,25 @@ def test_a_boot_that_never_gets_ready_says_what_is_missing(skip, ready_after, ex
         bridge = Px4Bridge(world, [link], HilSensors(m.home, m.world.gravity_m_s2, hil_rng(8), HilNoise()))
         with pytest.raises(Px4LinkError, match=expected):
             bridge.boot(HilSensors(m.home, m.world.gravity_m_s2, boot_rng(8), HilNoise()),
-                        lambda: ready_after == 0, settle_steps=5, max_steps=20)
+                        lambda: ready_after == 0, settle_steps=5, max_steps=20,
+                        missing=lambda: "robot 1 (instance 38): no home (HOME_POSITION)")
     finally:
         stop.set()
         th.join(2.0)
         link.close()
         world.close()
+
+
+def test_boot_missing_names_each_robot_and_what_it_lacks():
+    """Px4Swarm's boot error text (sim/px4/swarm.boot_missing): per robot not ready, whether its
+    link is silent, its EKF origin absent or not the mission's, its home absent."""
+    from sim.px4.swarm import boot_missing
+    home = (473977420, 85455940, 488000)
+    names = [f"robot {k} (instance {k - 1})" for k in (1, 2, 3, 4)]
+    text = boot_missing(names, [True, False, True, True], [home, None, None, (0, 0, 0)], [True, False, False, True],
+                        home)
+    assert text == ("robot 2 (instance 1): no MAVLink on its offboard link; "
+                    "robot 3 (instance 2): no EKF origin (GPS_GLOBAL_ORIGIN), no home (HOME_POSITION); "
+                    "robot 4 (instance 3): EKF origin (0, 0, 0) is not the mission's (473977420, 85455940, 488000)")
+    assert boot_missing(names[:1], [True], [home], [True], home) == "every robot has its origin and home"
+

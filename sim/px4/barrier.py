@@ -18,6 +18,7 @@ import time
 from pymavlink.dialects.v20 import common as M
 
 from protocol.wire import decode, scan
+from sim.px4.bridge import Px4LinkError
 from sim.px4.datagram_filter import DatagramFilter
 
 _TIMESYNC = M.MAVLINK_MSG_ID_TIMESYNC
@@ -93,3 +94,18 @@ class TimesyncBarrier(DatagramFilter):
         self._take(self.inner.read_datagrams(max_bytes))
         out, self._held = self._held, []
         return out
+
+
+def sync_all(barriers: list[TimesyncBarrier], timeout_s: float, names: list[str], t_s: float) -> None:
+    """One barrier round: a request on every link, then each echo awaited until `timeout_s` of wall
+    time from now. A link whose echo did not come back raises Px4LinkError naming it (`names[i]`),
+    the simulated time `t_s` and that link's counts: a barrier that gives up has not ordered that
+    tick's setpoints, so the flight is no longer the lockstep one it was asked to be."""
+    for b in barriers:
+        b.request()
+    deadline = time.monotonic() + timeout_s
+    late = [i for i, b in enumerate(barriers) if not b.wait(deadline)]
+    if late:
+        raise Px4LinkError(f"TIMESYNC barrier at t={t_s:.3f} s: no echo within {timeout_s:g} s of wall time from "
+                           + ", ".join(f"{names[i]} ({barriers[i].syncs} echoes, {barriers[i].timeouts} time-outs "
+                                       "so far)" for i in late))

@@ -205,14 +205,15 @@ class Px4Bridge:
         return self.offset_us + int(round(self.world.t_s * 1e6))
 
     def boot(self, sensors: HilSensors, ready: Callable[[], bool], *, settle_steps: int,
-             max_steps: int) -> "BootReport":
+             max_steps: int, missing: Callable[[], str] | None = None) -> "BootReport":
         """Run PX4's clock with the world frozen until every instance answers, `ready()` holds and
         `settle_steps` more steps have passed; afterwards PX4's clock is the world's + `offset_us`.
 
         Every boot step sends `sensors` (their own noise generator) of the frozen pose at rest and
         HIL_GPS at the GNSS rate; the world does not step and no RNG stream of the flight is
         drawn from, so how many steps PX4's start-up takes (wall time, load) does not change the
-        world's flight. Px4LinkError after `max_steps` steps without readiness."""
+        world's flight. Px4LinkError after `max_steps` steps without readiness, naming the instances
+        that never answered or, when all did, what `missing()` says `ready()` still lacks."""
         if self._k or self.offset_us:
             raise RuntimeError("boot() must come before the first step()")
         now = self.world.state()        # at rest in its start pose (not the first step's contact transient)
@@ -241,10 +242,10 @@ class Px4Bridge:
                 break
             if k >= max_steps:
                 silent = [ln.instance for ln in self.links if not ln.answered]
+                lacking = missing() if missing is not None else "ready() does not hold"
                 raise Px4LinkError(f"PX4 not ready after {k} boot steps ({k * self.tick_s:.1f} s of PX4 time): "
                                    + (f"instances {silent} never answered a sensor step" if silent else
-                                      "every instance answers, but not every one has the mission's EKF origin "
-                                      "and a home yet"))
+                                      f"every instance answers, but {lacking}"))
             t_us += self.tick_us
         self.offset_us = t_us + self.tick_us - int(round(self.world.t_s * 1e6))
         self.boot_report = BootReport(steps=k, ready_us=t_us - settle_steps * self.tick_us,

@@ -118,15 +118,18 @@ class Px4Sim:
     def all_alive(self) -> bool:
         return all(inst.alive() for inst in self.instances)
 
-    def boot(self, ready=lambda: True, *, settle_s: float = BOOT_SETTLE_S, max_s: float = BOOT_MAX_S) -> BootReport:
+    def boot(self, ready=lambda: True, *, settle_s: float = BOOT_SETTLE_S, max_s: float = BOOT_MAX_S,
+             missing=None) -> BootReport:
         """Boot every PX4 on its own clock with the world frozen (`Px4Bridge.boot`: sensors of the
         world's present state, the flight's noise levels drawn from `boot_rng(seed)`) until all
-        answer, `ready()` holds and `settle_s` of PX4 time more have passed. Call before the first
+        answer, `ready()` holds and `settle_s` of PX4 time more have passed (`missing()`: what a
+        boot that never got ready lacks, for its error). Call before the first
         `step()`; the world's time, state and RNG streams are those of a flight without a boot.
         (Noise-free boot sensors stall PX4 v1.12: it stopped answering at ~1.5 s of PX4 time.)"""
         b = self.bridge
         sensors = HilSensors(self.mission.home, self.mission.world.gravity_m_s2, boot_rng(self.seed), b.sensors.noise)
-        report = b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s))
+        report = b.boot(sensors, ready, settle_steps=round(settle_s / b.tick_s), max_steps=round(max_s / b.tick_s),
+                        missing=missing)
         if self.quiescence is not None:
             self.quiescence.children = False          # rcS has run: PX4's own threads from here on
         return report

@@ -18,7 +18,6 @@ RELEASE_GRACE_S if the hook stayed closed, sim/swarm_events.py).
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -27,7 +26,7 @@ from pymavlink.dialects.v20 import common as M
 from mission.schema import Mission
 from protocol.transport import ByteTransport
 from sim.mavlink.transport import UdpTransport
-from sim.px4.barrier import TimesyncBarrier
+from sim.px4.barrier import TimesyncBarrier, sync_all
 from sim.px4.bridge import BootReport
 from sim.px4.gnss_clock import GnssClockTransport
 from sim.px4.gripper import GripperTap
@@ -94,7 +93,7 @@ class Px4Swarm:
             self.boot_report: BootReport | None = None
             if boot:
                 self._boot_calls = 0
-                self.boot_report = self.px4.boot(self._boot_ready)
+                self.boot_report = self.px4.boot(self._boot_ready, missing=self._boot_missing)
                 for c in self._clock:            # boot telemetry: no stack is listening yet
                     c.read_datagrams()
                 self._next_origin_t = ORIGIN_RETRY_S
@@ -158,6 +157,12 @@ class Px4Swarm:
         self._boot_calls += 1
         return all(self.origin_set()) and all(c.home_seen() for c in self._clock)
 
+    def _boot_missing(self) -> str:
+        """What `_boot_ready` still lacks, robot by robot (boot_missing)."""
+        return boot_missing([f"robot {i + 1} (instance {n})" for i, n in enumerate(self.px4.instance_numbers)],
+                            [u.rx_datagrams > 0 for u in self._udp], [c.origin_e7() for c in self._clock],
+                            [c.home_seen() for c in self._clock], self._origin)
+
     def _set_origin(self) -> None:
         """SET_GPS_GLOBAL_ORIGIN (the mission's home) on each link whose PX4 has not echoed it,
         from the stack's own UDP socket (PX4 keeps its link partner)."""
@@ -170,11 +175,8 @@ class Px4Swarm:
 
     def end_tick(self) -> None:
         if self.barrier:
-            for b in self._barriers:
-                b.request()
-            deadline = time.monotonic() + BARRIER_TIMEOUT_S
-            for b in self._barriers:
-                b.wait(deadline)
+            sync_all(self._barriers, BARRIER_TIMEOUT_S, [f"robot {i + 1}'s PX4 (instance {n})" for i, n in
+                                                         enumerate(self.px4.instance_numbers)], self.world.t_s)
         self.px4.quiesce()             # the stacks' writes are read inside PX4 before its clock moves
         self.px4.step(self.steps_per_tick // self.px4.bridge.steps_per_tick)
 
@@ -198,3 +200,26 @@ class Px4Swarm:
                 u.close()
         finally:
             self.px4.close()
+
+
+def boot_missing(names: list[str], heard: list[bool], origins: list[tuple[int, int, int] | None],
+                 homes: list[bool], origin: tuple[int, int, int]) -> str:
+    """The boot's readiness failure in words, per robot that is not ready (`names[i]`): no MAVLink
+    on its offboard link at all (`heard`), no GPS_GLOBAL_ORIGIN or one that is not the mission's
+    `origin` (lat, lon 1e-7 deg, alt mm), no HOME_POSITION (`homes`)."""
+    parts = []
+    for name, got_any, o, home in zip(names, heard, origins, homes):
+        if not got_any:
+            parts.append(f"{name}: no MAVLink on its offboard link")
+            continue
+        what = []
+        if o is None:
+            what.append("no EKF origin (GPS_GLOBAL_ORIGIN)")
+        elif o != origin:
+            what.append(f"EKF origin {o} is not the mission's {origin}")
+        if not home:
+            what.append("no home (HOME_POSITION)")
+        if what:
+            parts.append(f"{name}: " + ", ".join(what))
+    return "; ".join(parts) if parts else "every robot has its origin and home"
+
