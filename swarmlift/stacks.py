@@ -20,7 +20,8 @@ Signals: a message on a worker pipe is read or written whole or not at all. Ctrl
 (which `swarmlift fly` makes a KeyboardInterrupt) while this process waits for a worker interrupts
 the wait; one that lands while a message is half read or written is held (`_SignalGuard`) until
 the message is whole and booked, then raised. A reply abandoned by an interrupted request is
-skipped when the next one is read, so the pipes never fall out of step; `close()` stops every
+skipped when the next one is read, so the pipes never fall out of step (an error in it is raised
+once that next reply is read); `close()` stops every
 worker (closed pipe, join, kill after 5 s) even when interrupted again.
 
 Workers are forked (Linux): the mission and the agent factory are inherited, not pickled.
@@ -273,6 +274,7 @@ class WorkerStacks:
         self.overlaps = all(isinstance(tr, ModelledLink) for tr in self.transports)
         self.procs, self.conns = [], []
         self._owed: list[int] = []                  # per worker: replies to asks not yet read
+        self._skipped: list[Optional[BaseException]] = []   # per worker: an error in a skipped reply, to raise
         self._guard = _SignalGuard()
         self._status: dict[int, StackTelemetry | AgentStatus] = {}
         self._frames: Optional[Sequence[SensorFrame]] = None
@@ -289,6 +291,7 @@ class WorkerStacks:
                 self.procs.append(p)
                 self.conns.append(parent)
                 self._owed.append(1)            # its "ok" once its stacks are built
+                self._skipped.append(None)
             for w in range(len(self.conns)):
                 self._write(self._reply(w), None)
         except BaseException:
@@ -328,6 +331,8 @@ class WorkerStacks:
             self._skip_owed(w)
             self._wait(w)
             with self._guard:                   # a reply read is a reply booked
+                skipped, self._skipped[w] = self._skipped[w], None   # an interrupted ask's error came first
+                err = err or skipped
                 try:
                     writes, tel = self._recv(w)
                 except Exception as e:          # keep draining the others first
@@ -384,20 +389,31 @@ class WorkerStacks:
         return self._reply(w)
 
     def _reply(self, w: int):
-        """The reply to the newest ask of worker w, older owed ones skipped."""
+        """The reply to the newest ask of worker w, older owed ones skipped; an error among those
+        is raised once this reply is read (the pipe stays in step)."""
         self._skip_owed(w, keep=1)
         self._wait(w)
         with self._guard:
             self._owed[w] -= 1
-            return self._recv(w)
+            status, payload = self._recv_one(w)
+        skipped, self._skipped[w] = self._skipped[w], None
+        if skipped is not None:
+            raise skipped
+        if status == "error":
+            raise payload
+        return payload
 
     def _skip_owed(self, w: int, keep: int = 0) -> None:
-        """Read and drop worker w's owed replies but the last `keep` (an error among them included)."""
+        """Read and drop worker w's owed replies but the last `keep`; the first error among them (a
+        stack that failed on an ask whose caller was interrupted) is kept in `_skipped[w]` for the
+        next reply read to raise."""
         while self._owed[w] > keep:
             self._wait(w)
             with self._guard:
                 self._owed[w] -= 1
-                self._recv_one(w)
+                status, payload = self._recv_one(w)
+                if status == "error" and self._skipped[w] is None:
+                    self._skipped[w] = payload
 
     def _send(self, w: int, msg: tuple) -> None:
         try:

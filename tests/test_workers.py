@@ -222,3 +222,43 @@ def test_workers_end_when_their_parent_is_killed(tmp_path):
         for k in kids:                      # never leave one behind, even when the test fails
             if running(k):
                 os.kill(k, 9)
+
+
+class _FailingEvents:
+    """A stand-in stack whose on_event raises (status: its robot number)."""
+
+    def __init__(self, mission, k, tap):
+        self.k = k
+        self.status = k
+
+    def on_event(self, ev):
+        raise ValueError(f"robot {self.k} cannot take {ev!r}")
+
+    def close(self):
+        pass
+
+
+def test_an_error_in_an_interrupted_ask_is_raised_by_the_next_reply(monkeypatch):
+    """Ctrl-C while waiting for a worker's answer to an event it fails on: that reply is skipped
+    when the next ask is read (the pipe stays in step) and its error is raised then, not dropped;
+    the ask after that is answered normally."""
+    from protocol.transport import MemoryTransport
+    from swarmlift.stacks import WorkerStacks
+    pipes = [MemoryTransport.pair()[0] for _ in range(2)]
+    stacks = WorkerStacks(None, _FailingEvents, pipes, processes=2)
+    try:
+        wait, armed = WorkerStacks._wait, [True]
+
+        def interrupted_once(self, w):
+            if armed[0]:
+                armed[0] = False
+                raise KeyboardInterrupt
+            wait(self, w)
+        monkeypatch.setattr(WorkerStacks, "_wait", interrupted_once)
+        with pytest.raises(KeyboardInterrupt):
+            stacks.on_event(2, "release")
+        with pytest.raises(ValueError, match=r"^robot 2 cannot take 'release'$"):
+            stacks.statuses()
+        assert stacks.statuses() == [1, 2]
+    finally:
+        stacks.close()
