@@ -36,7 +36,9 @@ DISTURBANCE_WINDOW_S = 1.0      # velocity change over this long of samples -> u
 VEHICLE_RESPONSE_S = 0.06       # the vehicle's acceleration follows an acceleration setpoint this much later
                                 # (attitude and rate loops tilting the thrust). Flown with 0 / 0.06 / 0.12 s
                                 # (docs/LINKS.md): 0.06 s best on both the faults base at 61 ms and
-                                # hover_short at 100 ms + 10 % loss; a pure-delay fit of the response gives 0.12-0.14 s
+                                # hover_short at 100 ms + 10 % loss; a pure-delay fit of the response gives 0.12-0.14 s.
+                                # No PX4 parameter: it follows from the attitude and rate gains (MC_ROLL_P, MC_ROLLRATE_*),
+                                # and a companion computer does not know the vehicle's (this is the stack's model of it)
 AGE_GAIN = 0.05                 # smoothing of the usual arrival age, per fresh sample (~20 samples)
 MAX_DISTURBANCE_M_S2 = 5.0      # an estimate beyond this is a manoeuvre the observer cannot follow
 DISTURBANCE_GAIN = 0.0          # share of the estimate added to the prediction: off by default. With 1:

@@ -37,7 +37,8 @@ FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_spee
 TAKEOFF_LEAD_M = 0.3           # the climb setpoint runs at most this far above the robot (> PX4's 0.2 m trigger)
 TAKEOFF_ARRIVED_M = 0.15       # climb done: within this of the take-off altitude
 AIRBORNE_M = 0.15              # the wind integral runs once this far above the armed altitude
-XY_FF_MAX_M_S2 = 3.0           # cap of the wind feed-forward (Beaufort 4 on 2.6 kg needs ~2)
+XY_FF_MAX_M_S2 = 3.0           # cap of the wind feed-forward (Beaufort 4 on 2.6 kg needs ~2); not a PX4 parameter:
+                               # PX4 limits an offboard acceleration setpoint only by MPC_TILTMAX_AIR / MPC_THR_MAX
 TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a stiff cable: stop at once)
 CREEP_M_S = 0.05               # a held robot whose cable went slack again creeps up at this rate ...
 SLACK_SHARE = 0.3              # ... below this share of the pretension
