@@ -116,8 +116,8 @@ def payload_anchors_local_m(payload: Payload, robot_xy_m: np.ndarray) -> np.ndar
 
 def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
     """(N, 3) start CoM positions from `Mission.robot_start_positions` (explicit start_m or the
-    layout). A robot whose feet would be below the ground, or inside the payload's or a platform's
-    footprint below its top, is raised to stand on it."""
+    layout). A robot whose feet would be below the ground, or whose collision box (ROBOT_HALF_WIDTH_M)
+    overlaps the payload's or a platform's footprint below its top, is raised to stand on it."""
     out = np.array(mission.robot_start_positions(), dtype=float).reshape(-1, 3)
     feet = ROBOT_FEET_BELOW_COM_M
     boxes = [(pl.center_xy_m, pl.size_m[:2], pl.size_m[2]) for pl in mission.world.platforms]
@@ -128,7 +128,8 @@ def robot_start_positions(mission: Mission, airframe: Airframe) -> np.ndarray:
     boxes.append((pay.start_m[:2], size, top))
     floor = np.zeros(len(out))
     for (cx, cy), (sx, sy), top_z in boxes:
-        m = (np.abs(out[:, 0] - cx) < sx / 2 + 0.25) & (np.abs(out[:, 1] - cy) < sy / 2 + 0.25)
+        m = ((np.abs(out[:, 0] - cx) < sx / 2 + ROBOT_HALF_WIDTH_M)
+             & (np.abs(out[:, 1] - cy) < sy / 2 + ROBOT_HALF_WIDTH_M))   # its collision box overlaps the footprint
         floor[m] = np.maximum(floor[m], top_z)
         low = out[:, 2] < top_z + feet
         edge = np.minimum(sx / 2 - np.abs(out[:, 0] - cx), sy / 2 - np.abs(out[:, 1] - cy))

@@ -366,3 +366,10 @@ def test_starts_astride_a_footprint_edge_are_warned():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         robot_start_positions(mission(robots, payload=slab), AF)
+    # the raising uses the same collision-box half width: 0.24 m outside the slab's edge the box
+    # (0.23 m) clears it, the robot stands on the ground; 0.22 m outside it stands on the slab
+    robots[0]["start_m"] = [2.0 + 0.24, 0.0, 0.0]
+    assert robot_start_positions(mission(robots, payload=slab), AF)[0, 2] == pytest.approx(0.16)
+    robots[0]["start_m"] = [2.0 + 0.22, 0.0, 0.0]
+    with pytest.warns(UserWarning, match=r"robots \[1\]: start with the edge .* \(centre 0.220 m from it\)"):
+        assert robot_start_positions(mission(robots, payload=slab), AF)[0, 2] == pytest.approx(0.46)
