@@ -7,6 +7,8 @@ import os
 
 import pytest
 
+from signal_hygiene import signals_left_as_found  # noqa: F401  (autouse, every test)
+
 
 def pytest_collection_modifyitems(config, items):
     if "slow" in (config.getoption("-m") or "") or os.environ.get("SWARMLIFT_SLOW") == "1":
@@ -29,3 +31,4 @@ def numba_kernels_compiled():
     from swarmlift.fly import fly
     fly(load_mission(MISSION_DIR / "hover_short.yaml"), out_dir=None, progress=False, duration_s=1.0)
     yield
+
