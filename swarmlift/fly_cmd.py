@@ -6,6 +6,7 @@ built or crashed (a short message, no traceback; SWARMLIFT_DEBUG=1 shows it).
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import os
 import sys
@@ -76,31 +77,31 @@ def run(args) -> int:
         except Px4NotFound as err:
             _err(f"--autopilot px4: {err}")
             return 2
-    _sigterm_interrupts()
-    if out is None:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        out = Path("runs") / f"{mission.name}-{stamp}"
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        _err(f"--out {out}: exists and is not an empty directory")
-        return 2
+    with _sigterm_interrupts():
+        if out is None:
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            out = Path("runs") / f"{mission.name}-{stamp}"
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            _err(f"--out {out}: exists and is not an empty directory")
+            return 2
 
-    try:
-        from swarmlift.fly import fly
-        s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
-                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4, workers=workers)
-    except KeyboardInterrupt:
-        _err("interrupted before the flight started")
-        return 1
-    except Exception as err:
-        if os.environ.get("SWARMLIFT_DEBUG"):
-            traceback.print_exc()
-        _err(f"the simulation failed: {type(err).__name__}: {err}")
-        return 3
-    _print_summary(s)
-    if s.get("error"):
-        _err(f"the flight stopped on an error: {s['error']} (outputs kept in {s.get('out_dir')})")
-        return 3
-    return 0 if s["success"] else 1
+        try:
+            from swarmlift.fly import fly
+            s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
+                    gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4, workers=workers)
+        except KeyboardInterrupt:
+            _err("interrupted before the flight started")
+            return 1
+        except Exception as err:
+            if os.environ.get("SWARMLIFT_DEBUG"):
+                traceback.print_exc()
+            _err(f"the simulation failed: {type(err).__name__}: {err}")
+            return 3
+        _print_summary(s)
+        if s.get("error"):
+            _err(f"the flight stopped on an error: {s['error']} (outputs kept in {s.get('out_dir')})")
+            return 3
+        return 0 if s["success"] else 1
 
 
 def _workers(text: str) -> int | str:
@@ -117,16 +118,22 @@ def _workers(text: str) -> int | str:
     return n
 
 
-def _sigterm_interrupts() -> None:
-    """SIGTERM and SIGHUP end the flight like Ctrl-C (outputs written, no partial folder left,
-    PX4 instances stopped and their working directories removed); Python's default would exit
-    without any cleanup."""
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """`with` it, SIGTERM and SIGHUP end the flight like Ctrl-C (outputs written, no partial folder
+    left, PX4 instances stopped and their working directories removed; Python's default would exit
+    without any cleanup); on leaving, the handlers the process had are back (`run` is also called
+    in-process: cli.main)."""
     import signal
 
     def stop(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, stop)
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 def _fmt(x, unit="", nd=2):

@@ -49,3 +49,24 @@ def test_the_fixture_fails_each_leaking_test_and_restores_for_the_next(tmp_path)
     assert "test_blocks_sigint left the process's signal set-up changed: blocked signals [] -> [<Signals.SIGINT: 2>]" in out
     assert "test_leaves_an_alarm left the process's signal set-up changed: an alarm left running (50.0 s to go)" in out
 
+
+def test_swarmlift_fly_in_process_turns_sigterm_into_ctrl_c_only_while_it_runs(monkeypatch, tmp_path):
+    """`swarmlift fly` (cli.main in this process): SIGTERM / SIGHUP raise KeyboardInterrupt while
+    the flight runs, and the process's own handlers are back afterwards (they were left installed)."""
+    import signal
+
+    import swarmlift.fly
+    from swarmlift.cli import main
+    seen = {}
+
+    def interrupted(*a, **kw):
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            seen[sig] = signal.getsignal(sig)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(swarmlift.fly, "fly", interrupted)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    assert main(["fly", "hover_short", "--out", str(tmp_path / "run"), "--no-progress"]) == 1
+    assert all(callable(h) and h not in (signal.SIG_DFL, signal.SIG_IGN) for h in seen.values()) and len(seen) == 2
+    with pytest.raises(KeyboardInterrupt, match="signal 15"):
+        seen[signal.SIGTERM](signal.SIGTERM, None)
+    assert {sig: signal.getsignal(sig) for sig in before} == before
