@@ -24,6 +24,12 @@ def _signal_state():
     return handlers, mask, fd, signal.getitimer(signal.ITIMER_REAL)
 
 
+def _pytest_timeouts(handler) -> bool:
+    """`handler` is pytest-timeout's SIGALRM handler: SIGALRM and the alarm are pytest-timeout's for
+    this test (it resets them to SIG_DFL itself when a failing test enters pytest_exception_interact)."""
+    return getattr(handler, "__module__", None) == "pytest_timeout"
+
+
 @pytest.fixture(autouse=True)
 def signals_left_as_found(request):
     """Fails the test that leaves a signal handler, the signal mask, the wakeup fd or an alarm
@@ -37,9 +43,10 @@ def signals_left_as_found(request):
     yield
     handlers, mask, fd, timer = before
     now_h, now_mask, now_fd, now_timer = _signal_state()
-    changed = [f"{signal.Signals(s).name}: {handlers[s]!r} -> {now_h[s]!r}"
-               for s in _WATCHED_SIGNALS if now_h[s] != handlers[s]]
-    for s in _WATCHED_SIGNALS:
+    watched = [s for s in _WATCHED_SIGNALS
+               if not (s == signal.SIGALRM and _pytest_timeouts(handlers[s]))]
+    changed = [f"{signal.Signals(s).name}: {handlers[s]!r} -> {now_h[s]!r}" for s in watched if now_h[s] != handlers[s]]
+    for s in watched:
         if now_h[s] != handlers[s] and handlers[s] is not None:
             signal.signal(s, handlers[s])
     if now_mask != mask:
@@ -48,7 +55,7 @@ def signals_left_as_found(request):
     if now_fd != fd:
         changed.append(f"wakeup fd {fd} -> {now_fd}")
         signal.set_wakeup_fd(fd)
-    if now_timer[0] > 0 and timer[0] == 0:
+    if now_timer[0] > 0 and timer[0] == 0 and not _pytest_timeouts(handlers[signal.SIGALRM]):
         changed.append(f"an alarm left running ({now_timer[0]:.1f} s to go)")
         signal.setitimer(signal.ITIMER_REAL, 0)
     if changed:

@@ -13,6 +13,8 @@ TESTS = Path(__file__).resolve().parent
 LEAKY = '''
 import signal
 
+import pytest
+
 def test_leaves_sigterm():
     signal.signal(signal.SIGTERM, lambda *a: None)
 
@@ -34,6 +36,10 @@ def test_sees_no_alarm():
 def test_restores_what_it_changes():
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGINT, old)
+
+@pytest.mark.timeout(60)
+def test_fails_under_pytest_timeout():      # pytest-timeout resets SIGALRM itself: not this test's leak
+    assert False
 '''
 
 
@@ -44,7 +50,8 @@ def test_the_fixture_fails_each_leaking_test_and_restores_for_the_next(tmp_path)
                        capture_output=True, text=True, timeout=120, env={"PYTHONPATH": str(TESTS), "PATH": ""})
     out = r.stdout
     assert r.returncode == 1, out + r.stderr
-    assert "7 passed, 3 errors" in out, out
+    assert "1 failed, 7 passed, 3 errors" in out, out
+    assert "test_fails_under_pytest_timeout left" not in out
     assert "test_leaves_sigterm left the process's signal set-up changed: SIGTERM: <Handlers.SIG_DFL: 0> -> " in out
     assert "test_blocks_sigint left the process's signal set-up changed: blocked signals [] -> [<Signals.SIGINT: 2>]" in out
     assert "test_leaves_an_alarm left the process's signal set-up changed: an alarm left running (50.0 s to go)" in out
