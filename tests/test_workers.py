@@ -107,10 +107,6 @@ def _interrupt_mid_recv(monkeypatch, signum, at_s=1.0, times=1):
     return make, fired
 
 
-# The two signal tests below pass alone and in this file, but in the full suite the process's own
-# SIGINT did not raise KeyboardInterrupt (cause not found, 2026-12-21): informational (slow set)
-# until it is.
-@pytest.mark.slow
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, signame):
     """Ctrl-C (or SIGTERM, which `swarmlift fly` turns into one) arriving while a worker's reply is
@@ -157,7 +153,6 @@ def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, sig
     assert json.dumps(strip(two), sort_keys=True) == json.dumps(strip(one), sort_keys=True)
 
 
-@pytest.mark.slow
 def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
     """Three Ctrl-Cs, each inside a worker's reply (the tick barrier, then the final statuses, then
     close): fly gives up the report (KeyboardInterrupt), does not hang, and no worker is left."""
