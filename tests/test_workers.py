@@ -107,10 +107,6 @@ def _interrupt_mid_recv(monkeypatch, signum, at_s=1.0, times=1):
     return make, fired
 
 
-# The two signal tests below pass alone and in this file, but in the full suite the process's own
-# SIGINT did not raise KeyboardInterrupt (cause not found, 2026-12-21): informational (slow set)
-# until it is.
-@pytest.mark.slow
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, signame):
     """Ctrl-C (or SIGTERM, which `swarmlift fly` turns into one) arriving while a worker's reply is
@@ -157,7 +153,6 @@ def test_a_signal_inside_a_worker_reply_ends_the_flight_cleanly(monkeypatch, sig
     assert json.dumps(strip(two), sort_keys=True) == json.dumps(strip(one), sort_keys=True)
 
 
-@pytest.mark.slow
 def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
     """Three Ctrl-Cs, each inside a worker's reply (the tick barrier, then the final statuses, then
     close): fly gives up the report (KeyboardInterrupt), does not hang, and no worker is left."""
@@ -222,3 +217,43 @@ def test_workers_end_when_their_parent_is_killed(tmp_path):
         for k in kids:                      # never leave one behind, even when the test fails
             if running(k):
                 os.kill(k, 9)
+
+
+class _FailingEvents:
+    """A stand-in stack whose on_event raises (status: its robot number)."""
+
+    def __init__(self, mission, k, tap):
+        self.k = k
+        self.status = k
+
+    def on_event(self, ev):
+        raise ValueError(f"robot {self.k} cannot take {ev!r}")
+
+    def close(self):
+        pass
+
+
+def test_an_error_in_an_interrupted_ask_is_raised_by_the_next_reply(monkeypatch):
+    """Ctrl-C while waiting for a worker's answer to an event it fails on: that reply is skipped
+    when the next ask is read (the pipe stays in step) and its error is raised then, not dropped;
+    the ask after that is answered normally."""
+    from protocol.transport import MemoryTransport
+    from swarmlift.stacks import WorkerStacks
+    pipes = [MemoryTransport.pair()[0] for _ in range(2)]
+    stacks = WorkerStacks(None, _FailingEvents, pipes, processes=2)
+    try:
+        wait, armed = WorkerStacks._wait, [True]
+
+        def interrupted_once(self, w):
+            if armed[0]:
+                armed[0] = False
+                raise KeyboardInterrupt
+            wait(self, w)
+        monkeypatch.setattr(WorkerStacks, "_wait", interrupted_once)
+        with pytest.raises(KeyboardInterrupt):
+            stacks.on_event(2, "release")
+        with pytest.raises(ValueError, match=r"^robot 2 cannot take 'release'$"):
+            stacks.statuses()
+        assert stacks.statuses() == [1, 2]
+    finally:
+        stacks.close()
