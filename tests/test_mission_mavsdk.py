@@ -83,6 +83,9 @@ def _flight(port, res):
     wait_for(lambda: tel.flight_mode() == FlightMode.MISSION, 20)
     res["fence_hold"] = bool(wait_for(lambda: sample() or tel.flight_mode() == FlightMode.HOLD, 60))
     time.sleep(3.0)
+    # the stop, not a wall-clock guess: under load the 2x SITL runs slower than asked
+    res["stopped"] = bool(wait_for(lambda: math.hypot(tel.position_velocity_ned().velocity.north_m_s,
+                                                      tel.position_velocity_ned().velocity.east_m_s) < 0.05, 20))
     track2 = []
     for _ in range(20):
         p = tel.position_velocity_ned().position
@@ -137,7 +140,7 @@ def test_mavsdk_mission_upload_download_start_reaches_each_waypoint(flight):
 
 def test_mavsdk_geofence_breach_holds_and_rtl_lands_home(flight):
     assert "error" not in flight, flight.get("error")
-    assert flight["fence_hold"]
+    assert flight["fence_hold"] and flight["stopped"]
     out = max(math.hypot(p[0], p[1]) for p in flight["fence_track"] + flight["after_hold"])
     assert out < FENCE_R_M, out                                        # stopped inside the fence
     a, b = flight["after_hold"][0], flight["after_hold"][-1]
