@@ -3,11 +3,13 @@
 One `SimLink` per PX4 instance: we listen on TCP 4560+N, PX4 connects (it is the client). Per
 lockstep step (one autopilot period of the World, 4 ms at 250 Hz) `Px4Bridge.step()`:
   1. sends every instance HIL_SENSOR stamped with the world's time (PX4's clock in lockstep),
-     HIL_GPS when due (GNSS rate), HIL_STATE_QUATERNION (ground truth) when PX4 asked for it;
+     HIL_STATE_QUATERNION (ground truth) when PX4 asked for it;
   2. waits for each instance's HIL_ACTUATOR_CONTROLS stamped with that time (PX4 ran its
      lockstep modules for the step) - before an instance's first answer (PX4 still booting)
      it waits at most one step of wall time, so boot runs at about real time;
      `boot()` runs that start-up on PX4's clock alone, the world frozen, before the flight;
+     then HIL_GPS of the same state when due (GNSS rate): after the answer, so PX4 has it
+     before the next step's IMU sample (`_send_gps`);
   3. applies the motor outputs (PX4 motor order mapped onto the world's rotors) and steps the
      world by one autopilot period.
 `quiesce` (a no-op unless set, e.g. `Quiescence.wait`) runs after each step's answer, before the
@@ -225,10 +227,9 @@ class Px4Bridge:
             gps = sensors.gps(truth) if k % self.gps_every == 0 else None
             for i, ln in enumerate(self.links):
                 ln.send_sensor(t_us, s, i)
-                if gps is not None:
-                    ln.send_gps(t_us, gps, i)
                 self._maybe_state(ln, i, truth, t_us, k)
             self._await(t_us)
+            self._send_gps(t_us, gps)
             self.quiesce()              # PX4 has sent all it will at t_us before ready() reads it
             for ln in self.links:
                 ln.pump()
@@ -260,10 +261,9 @@ class Px4Bridge:
         gps = self.sensors.gps(truth) if self._k % self.gps_every == 0 else None
         for i, ln in enumerate(self.links):
             ln.send_sensor(t_us, s, i)
-            if gps is not None:
-                ln.send_gps(t_us, gps, i)
             self._maybe_state(ln, i, truth, t_us, self._k)
         self._await(t_us)
+        self._send_gps(t_us, gps)
         self.quiesce()                  # the motors are PX4's last output at t_us, not its first
         for i, ln in enumerate(self.links):
             ln.pump()
@@ -271,6 +271,18 @@ class Px4Bridge:
         self.world.set_motor_commands(self._cmd)
         self.world.step(self.steps_per_tick)
         self._k += 1
+
+    def _send_gps(self, t_us: int, gps: GpsSample | None) -> None:
+        """HIL_GPS of the state at t_us, sent after PX4 answered t_us: PX4's simulator module sets
+        its clock on HIL_SENSOR and publishes each HIL_GPS as it parses it, stamped with its clock;
+        a HIL_GPS behind the HIL_SENSOR of its step reached EKF2 in that step or the next as wall
+        timing fell (EKF2 started fusing GPS 0.1 s earlier or later, the boot's length and the flight
+        changed). Sent here, it is stamped t_us and is in before the next step's IMU sample, which EKF2
+        runs on."""
+        if gps is None:
+            return
+        for i, ln in enumerate(self.links):
+            ln.send_gps(t_us, gps, i)
 
     def _maybe_state(self, ln: SimLink, i: int, truth, t_us: int, k: int) -> None:
         """HIL_STATE_QUATERNION (ground truth for PX4's logs) at the interval PX4 asked for (step k)."""
