@@ -152,7 +152,7 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         progress: bool = False, duration_s: float | None = None, gui: bool = False, live: bool = False,
         stop_when_done: bool = True, make_swarm: SwarmFactory | None = None,
         make_agent: AgentFactory = memory_link_agent, autopilot: str = "model",
-        px4: str | os.PathLike | None = None, workers: int | str = 1) -> dict:
+        px4: str | os.PathLike | None = None, workers: int | str = 1, px4_quiescence: bool = False) -> dict:
     """Fly `mission` in lockstep; returns the summary.json dict. With `out_dir`, also writes
     summary.json, timeseries.csv, telemetry.rrd and the PNG plots there (atomically).
     Ctrl-C ends the flight early: the outputs are still written, with `interrupted: true`.
@@ -160,7 +160,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     vehicle side and each robot's flight stack (tests pass stand-ins; None: `SimulatedSwarm.lockstep`
     for the model, `px4_swarm_factory(px4, ...)` for PX4; a given make_swarm is used as it is). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
-    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/) on a time base shifted by
+    SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/; `px4_quiescence`: Px4Swarm's quiescence
+    barrier with PX4 on one CPU, the same seed then flies the same flight) on a time base shifted by
     PX4_STARTUP_ALLOWANCE_S (`duration_s` counts on the mission's own time base). `workers` N > 1
     (or "auto": one per usable core) flies with N processes: this one (world, vehicle side) and
     N - 1 forked workers running the flight stacks (swarmlift/stacks.py); the flight is the same
@@ -173,6 +174,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     duration = float(duration_s if duration_s is not None else mission.duration_s)
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {autopilot!r}")
+    if px4_quiescence and autopilot != "px4":
+        raise ValueError(f"px4_quiescence needs autopilot='px4', got autopilot={autopilot!r}")
     shift = 0.0
     if autopilot == "px4":
         from mission.timebase import shift_time_base
@@ -181,7 +184,8 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
         mission, duration = shift_time_base(mission, shift), duration + shift
     out = _Outputs(out_dir) if out_dir is not None else None
     if make_swarm is None:
-        make_swarm = (px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None) if autopilot == "px4"
+        make_swarm = (px4_swarm_factory(px4, out.tmp / "px4" if out is not None else None, quiescence=px4_quiescence)
+                      if autopilot == "px4"
                       else SimulatedSwarm.lockstep)
     rrd = None
     try:

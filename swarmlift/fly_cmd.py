@@ -1,4 +1,4 @@
-"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live] [--autopilot {model,px4}] [--px4 DIR] [--workers N|auto]`
+"""`swarmlift fly [MISSION] [--out DIR] [--seed N] [--duration S] [--gui] [--live] [--autopilot {model,px4}] [--px4 DIR] [--px4-quiescence] [--workers N|auto]`
 
 Exit codes: 0 success criteria met; 1 the flight ran and failed them (or was interrupted);
 2 bad input (mission file, arguments, existing output directory); 3 the simulation could not be
@@ -29,6 +29,9 @@ def add_arguments(p) -> None:
                    help="model: the PX4-style autopilot model; px4: real PX4 SITL instances in lockstep (docs/PX4.md)")
     p.add_argument("--px4", default=None, metavar="DIR",
                    help="PX4 SITL runtime (bin/px4, etc/) for --autopilot px4 (default: $SWARMLIFT_PX4)")
+    p.add_argument("--px4-quiescence", action="store_true",
+                   help="with --autopilot px4: wait for every PX4 thread to sleep before each step, PX4 on one "
+                        "CPU; the same seed then flies the same flight (slower; docs/PX4.md \"Determinism\")")
     p.add_argument("--workers", default="1", metavar="N|auto",
                    help="run the flight stacks in N groups, all but one in worker processes (auto: one per "
                         "usable core); the flight is identical for any N (default 1: all in this process)")
@@ -61,6 +64,8 @@ def run(args) -> int:
         options.seed(args.seed)
         out = options.out_dir(args.out) if args.out is not None else None
         workers = _workers(args.workers)
+        if args.px4_quiescence and args.autopilot != "px4":
+            raise options.OptionError("--px4-quiescence needs --autopilot px4")
         if args.autopilot == "px4":
             if workers not in (1, "auto"):
                 raise options.OptionError(f"--workers {args.workers}: stack workers need the model autopilot's "
@@ -87,7 +92,8 @@ def run(args) -> int:
     try:
         from swarmlift.fly import fly
         s = fly(mission, out, args.seed, progress=not args.no_progress, duration_s=args.duration,
-                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4, workers=workers)
+                gui=args.gui, live=args.live, autopilot=args.autopilot, px4=args.px4, workers=workers,
+                px4_quiescence=args.px4_quiescence)
     except KeyboardInterrupt:
         _err("interrupted before the flight started")
         return 1

@@ -1,10 +1,13 @@
 """Lockstep determinism on real PX4 (docs/PX4.md "Determinism"): the frozen-world boot, the per-tick
-TIMESYNC barrier, and the same seed flown twice. The barrier's frame handling runs without PX4; the
-flights skip (saying why) without SWARMLIFT_PX4."""
+TIMESYNC barrier, HIL_GPS sent after the step's answer, and the same seed flown twice (the defaults:
+what repeats; with the quiescence barrier: every number). The barrier's frame handling, the boot and
+the HIL_GPS order run against stand-ins without PX4; the flights skip (saying why) without
+SWARMLIFT_PX4."""
 from __future__ import annotations
 
 import socket
 import threading
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as M
@@ -59,7 +62,6 @@ def test_barrier_returns_after_the_echo_and_keeps_the_telemetry():
     udp = UdpTransport(0, px4.getsockname()[1])
     b = TimesyncBarrier(udp)
     try:
-        import time
         mav = _mav()
         b.write(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0)
                 .pack(mav))
@@ -117,15 +119,65 @@ def test_same_seed_twice_on_px4_repeats_the_flight():
     assert max(na[tilt], nb[tilt]) < 5.0
 
 
-def _fake_px4(port: int, stop: threading.Event, skip: int, stamps: list) -> None:
+def _fly_twice_with_quiescence(mission, rt):
+    """The same mission flown twice on PX4 with the quiescence barrier and PX4 on one CPU
+    (sim/px4/quiescence.py): the two summaries."""
+    from swarmlift.fly import fly, px4_swarm_factory
+    make = px4_swarm_factory(rt.root, quiescence=True)
+    return [fly(mission, None, autopilot="px4", make_swarm=make) for _ in range(2)]
+
+
+def _assert_same_summary(a: dict, b: dict) -> None:
+    from tools.bench_px4 import numbers, phases
+    assert a.get("error") is None and b.get("error") is None
+    assert phases(a) == phases(b)                      # the same phase changes at the same times
+    na, nb = numbers(a), numbers(b)
+    assert na.keys() == nb.keys()
+    assert {k: v for k, v in na.items() if na[k] != nb[k]} == {}
+
+
+def test_same_seed_twice_with_quiescence_repeats_every_number():
+    """One free robot, seed 8, twice with the quiescence barrier and PX4 on one CPU: every summary
+    number (maximum tilt too) and every phase time equal, after HIL_GPS moved behind the step's
+    answer (before, the boot's length could differ by 27 steps and every phase with it)."""
+    rt = px4_runtime_or_skip()
+    a, b = _fly_twice_with_quiescence(free_robot_mission(duration_s=10.0, seed=8), rt)
+    _assert_same_summary(a, b)
+    from tools.bench_px4 import phases
+    assert a["max_tilt_deg"] > 0.0 and [t for _, t, _ in phases(a)] == [
+        "init -> arming", "arming -> takeoff", "takeoff -> offboard_start", "offboard_start -> transport"]
+
+
+@pytest.mark.slow
+def test_same_seed_twice_with_quiescence_repeats_hover_short():
+    """hover_short (3 robots carrying the payload), seed 8, twice with the quiescence barrier and
+    PX4 on one CPU: the same summary, every number (27 of 44 differed before HIL_GPS moved behind
+    the step's answer). ~3 min wall per flight at 1-min load 6-19."""
+    rt = px4_runtime_or_skip()
+    from mission.loader import parse_mission, read_yaml
+    from mission import MISSION_DIR
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d["seed"] = 8
+    a, b = _fly_twice_with_quiescence(parse_mission(d), rt)
+    _assert_same_summary(a, b)
+    assert a["success"] is True
+
+
+def _fake_px4(port: int, stop: threading.Event, skip: int, stamps: list, hold_s: float = 0.0,
+              arrivals: list | None = None) -> None:
     """A stand-in for PX4's simulator module: connects to the bridge, ignores the first `skip`
-    HIL_SENSORs (still booting), then answers each with HIL_ACTUATOR_CONTROLS at its stamp."""
+    HIL_SENSORs (still booting), then answers each with HIL_ACTUATOR_CONTROLS at its stamp, after
+    `hold_s` of wall time (PX4 running the step). `arrivals` gets (message type, PX4 clock when it
+    was parsed, answered): the clock is the last HIL_SENSOR's stamp (PX4 sets it there),
+    `answered` whether that step's answer had gone out."""
     s = socket.create_connection(("127.0.0.1", port), timeout=5)
-    s.settimeout(0.05)
+    s.settimeout(0.005)
     mav, parser = M.MAVLink(None, srcSystem=1, srcComponent=1), M.MAVLink(None)
-    seen = 0
+    seen, clock, due = 0, -1, []             # due: (wall time, stamp) of the answers still to send
     try:
         while not stop.is_set():
+            while due and time.monotonic() >= due[0][0]:
+                s.sendall(M.MAVLink_hil_actuator_controls_message(due.pop(0)[1], [0.0] * 16, 1, 1).pack(mav))
             try:
                 data = s.recv(65536)
             except socket.timeout:
@@ -133,12 +185,14 @@ def _fake_px4(port: int, stop: threading.Event, skip: int, stamps: list) -> None
             if not data:
                 return
             for m in parser.parse_buffer(data) or ():
-                if m.get_type() != "HIL_SENSOR":
-                    continue
-                stamps.append(int(m.time_usec))
-                seen += 1
-                if seen > skip:
-                    s.sendall(M.MAVLink_hil_actuator_controls_message(m.time_usec, [0.0] * 16, 1, 1).pack(mav))
+                if m.get_type() == "HIL_SENSOR":
+                    clock = int(m.time_usec)
+                    stamps.append(clock)
+                    seen += 1
+                    if seen > skip:
+                        due.append((time.monotonic() + hold_s, m.time_usec))
+                if arrivals is not None:
+                    arrivals.append((m.get_type(), clock, not due))
     finally:
         s.close()
 
@@ -184,6 +238,45 @@ def test_boot_runs_px4_clock_with_the_world_frozen():
         assert world.t_s == pytest.approx(t0 + 0.004)
         with pytest.raises(RuntimeError, match="before the first step"):
             bridge.boot(flight, ready, settle_steps=1, max_steps=2)
+    finally:
+        stop.set()
+        th.join(2.0)
+        link.close()
+        world.close()
+
+
+def test_hil_gps_reaches_px4_after_the_step_it_samples_and_before_the_next():
+    """Against a stand-in PX4 that takes 20 ms per step: every HIL_GPS arrives after PX4 answered
+    the step whose stamp it carries (the boot's first excepted: PX4 has not answered yet) and
+    before the next HIL_SENSOR, in the boot and in the flight, at the GNSS rate. (PX4 v1.12 sets its clock on HIL_SENSOR and publishes HIL_GPS as it
+    parses it: a HIL_GPS behind its step's HIL_SENSOR reached EKF2 in that step or the next as
+    wall timing fell, docs/PX4.md "Determinism".)"""
+    from sim.px4.bridge import Px4Bridge, SimLink
+    from sim.px4.hil import HilNoise, HilSensors
+    from sim.px4.session import boot_rng, hil_rng
+    from sim.world import World
+    m = free_robot_mission(10.0, seed=8)
+    link = SimLink(39)                                  # TCP 4599: no PX4 instance uses it (N <= 9)
+    world = World(m, seed=8, autopilot=None)
+    stop, stamps, arrivals = threading.Event(), [], []
+    th = threading.Thread(target=_fake_px4, args=(link.port, stop, 0, stamps, 0.02, arrivals), daemon=True)
+    th.start()
+    try:
+        link.accept(5.0)
+        bridge = Px4Bridge(world, [link], HilSensors(m.home, m.world.gravity_m_s2, hil_rng(8), HilNoise()))
+        bridge.boot(HilSensors(m.home, m.world.gravity_m_s2, boot_rng(8), HilNoise()), lambda: True,
+                    settle_steps=bridge.gps_every, max_steps=100)
+        for _ in range(bridge.gps_every + 1):
+            bridge.step()
+        bridge.step()                                   # the last HIL_GPS is followed by a HIL_SENSOR
+        time.sleep(0.05)
+        gps = [(i, clock, answered) for i, (kind, clock, answered) in enumerate(arrivals) if kind == "HIL_GPS"]
+        assert len(gps) == 4 and link.stats.sent_gps == 4          # boot steps 0 and 25, flight steps 0 and 25
+        assert [c for _, c, _ in gps] == [4000, 4000 * 26, bridge.offset_us + 4000, bridge.offset_us + 4000 * 26]
+        for i, clock, answered in gps:
+            # PX4 was done with the step (but the first: a booting PX4 is waited for one step only)
+            assert answered or clock == 4000, (i, clock)
+            assert arrivals[i + 1][:2] == ("HIL_SENSOR", clock + 4000), arrivals[i - 2: i + 2]
     finally:
         stop.set()
         th.join(2.0)

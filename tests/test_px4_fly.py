@@ -7,6 +7,7 @@ import csv
 import json
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as M
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
@@ -87,6 +88,14 @@ def test_fly_cli_without_px4_runtime_is_bad_input(monkeypatch, capsys, tmp_path)
     assert main(["fly", "hover_short", "--autopilot", "px4", "--out", str(tmp_path / "o"), "--no-progress"]) == 2
     assert "SWARMLIFT_PX4" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_fly_cli_px4_quiescence_without_px4_is_bad_input(capsys, tmp_path):
+    assert main(["fly", "hover_short", "--px4-quiescence", "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == ["swarmlift fly: --px4-quiescence needs --autopilot px4"]
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ValueError, match="px4_quiescence needs autopilot='px4'"):
+        fly(free_robot_mission(10.0), None, px4_quiescence=True)
 
 
 def test_fly_one_free_robot_on_px4(tmp_path):
