@@ -286,6 +286,7 @@ BAD_INVOCATIONS = [
     (["agent", "--mission", HOVER, "--robot", "1", "--duration", "nan"], "--duration: must be > 0"),
     (["agent", "--mission", "nope.yaml", "--robot", "1"], "no such mission file"),
     (["fly", HOVER, "--autopilot", "px4", "--workers", "2"], "stack workers need the model autopilot"),
+    (["fly", HOVER, "--px4-quiescence"], "--px4-quiescence needs --autopilot px4"),
     (["campaign", "--preset", "fig5_quick"], "invalid choice"),
     (["campaign", "nope.yaml"], "no such grid file"),
     (["campaign", str(MISSION_DIR / "campaigns" / "fig5_quick.yaml"), "--preset", "fig5"], "not both"),
