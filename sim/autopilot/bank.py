@@ -24,6 +24,7 @@ from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+from sim.autopilot.inner_loop import InnerLoop
 from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
@@ -83,11 +84,13 @@ class AutopilotBank:
         self.guided = GuidedTasks(self.n, self.nav_dt_s, self.table, self.commander)
         self.manual = ManualControl(self.n, self.nav_dt_s, self.table, self.commander)
         self._att_on = np.zeros(self.n, dtype=bool)      # offboard attitude / rate target in use
+        self._att_on_any = False
         self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
                                        hover_thrust_in_use(self.table, self.hte.hover_thrust))
         self.att_ctl = AttitudeControl(self.n, self.table)
         self.rate_ctl = RateControl(self.n, self.dt_s, self.table)
         self.mixer = Mixer(self.n, airframe, self.thrust_scale)
+        self.inner = InnerLoop(self.att_ctl, self.rate_ctl, self.mixer, self.commander)
         self.t_s = 0.0
         # Published controller outputs (telemetry: ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ...)
         self.att_sp_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (self.n, 1))
@@ -237,13 +240,10 @@ class AutopilotBank:
 
     def _update_inner(self) -> np.ndarray:
         """Every tick: attitude control -> rate control -> mixer."""
-        est, com, mx = self.est, self.commander, self.mixer
-        idle = com.idle()
-        rate_sp = self.att_ctl.update(est.quat_wxyz, est.body_z, self.pos_ctl.att_sp, self.tasks.yaw_rate_ff)
-        if self._att_on.any():
-            rate_sp = offboard_attitude.override_rates(com.stream.att, self._att_on, rate_sp)
-        torque = self.rate_ctl.update(est.rates_rad_s, rate_sp, idle, mx.sat_pos, mx.sat_neg)
-        cmd = mx.update(self.pos_ctl.collective, torque, com.armed, idle)
+        est = self.est
+        rate_sp, cmd = self.inner.step(est.quat_wxyz, est.body_z, est.rates_rad_s, self.pos_ctl.att_sp,
+                                       self.tasks.yaw_rate_ff, self.pos_ctl.collective, self.commander.stream.att,
+                                       self._att_on if self._att_on_any else None)
         self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
         return cmd
 
@@ -268,17 +268,18 @@ class AutopilotBank:
             tasks.want_takeoff |= offboard_attitude.want_takeoff(att, att_on & com.armed, self.table["MPC_THR_MIN"],
                                                                  pc.hover_thrust)
         started = com.start_takeoff(tasks.want_takeoff)
-        if np.any(started):
+        if started.any():
             hte.reset_variance(started)
         in_ramp = com.in_takeoff_ramp()
         vz_up = pc.takeoff_climb_limit(self.t_s, in_ramp, com.takeoff_t, com.mode == _TAKEOFF)
         pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp,
                   est.body_z, vz_up, in_ramp, com.idle())
-        if att_on.any() or self._att_on.any():
+        if att_on.any() or self._att_on_any:
             att_on = att_on & ~com.idle()
             pc.reset(att_on)
             offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
             self._att_on = att_on
+            self._att_on_any = bool(att_on.any())
         self.att_sp_wxyz = pc.att_sp
         self.thrust_sp = pc.collective.copy()
 

@@ -153,6 +153,7 @@ class Commander:
         # MISSION / RTL are the navigator's (sim/autopilot/navigator.py): set by the bank
         self.auto_modes: Callable[[int, FlightMode], CommandResult] | None = None
         self._loss_checked_t = math.nan
+        self._lost = np.zeros(n, dtype=bool)             # offboard_lost's output buffer
 
     # --- helpers ---------------------------------------------------------------------------
     def _say(self, i: int, severity: int, text: str) -> None:
@@ -182,15 +183,21 @@ class Commander:
     # --- published state (N,) -------------------------------------------------------------
     def flying(self) -> np.ndarray:
         """Armed and not on the ground."""
-        return self.armed & (self.landed_state != _ON_GROUND)
+        out = np.empty(self.n, dtype=bool)
+        flying_mask(self.armed, self.landed_state, out)
+        return out
 
     def idle(self) -> np.ndarray:
         """Motors at idle, controllers reset: disarmed, or on the ground before the takeoff trigger."""
-        return ~self.armed | ((self.landed_state == _ON_GROUND) & ~self.takeoff_latched)
+        out = np.empty(self.n, dtype=bool)
+        idle_mask(self.armed, self.landed_state, self.takeoff_latched, out)
+        return out
 
     def in_takeoff_ramp(self) -> np.ndarray:
         """The smooth-takeoff ramp is running (MPC_TKO_RAMP_T since the takeoff trigger)."""
-        return self.takeoff_latched & (self.t_s - self.takeoff_t < self.p["MPC_TKO_RAMP_T"])
+        out = np.empty(self.n, dtype=bool)
+        ramp_mask(self.takeoff_latched, self.t_s, self.takeoff_t, self.p["MPC_TKO_RAMP_T"], out)
+        return out
 
     def take_mode_changed(self) -> np.ndarray:
         """Who changed mode since the last call (then cleared): the flight tasks re-latch yaw and
@@ -322,13 +329,9 @@ class Commander:
         """PX4 takeoff state machine: an armed vehicle on the ground stays at idle until its
         setpoint asks to climb (`want_takeoff`), then it is flying and the land detector says
         so at once (PX4 leaves 'landed' as soon as the thrust rises). Returns who started."""
-        on_ground = self.landed_state == _ON_GROUND
-        start = self.armed & on_ground & want_takeoff & ~self.takeoff_latched
-        self.takeoff_latched |= start
-        self.takeoff_t[start] = self.t_s
-        self.has_flown |= start
-        self.landed_state[start] = _IN_AIR
-        self._land_cond_since[start] = np.nan
+        start = np.empty(self.n, dtype=bool)
+        takeoff_trigger(want_takeoff, self.t_s, self.armed, self.landed_state, self.takeoff_latched, self.takeoff_t,
+                        self.has_flown, self._land_cond_since, start)
         return start
 
     def check_offboard_loss(self, t_s: float) -> None:
@@ -338,8 +341,8 @@ class Commander:
         if t_s == self._loss_checked_t:          # already done this tick (tick() after the bank's call)
             return
         self._loss_checked_t = t_s
-        lost = (t_s - self.stream.t_last > self.p["COM_OF_LOSS_T"]) & (self.mode == _OFFBOARD)
-        if lost.any():
+        lost = self._lost
+        if offboard_lost(t_s, self.stream.t_last, self.p["COM_OF_LOSS_T"], self.mode, lost):
             for i in np.flatnonzero(lost):
                 self._offboard_lost(int(i))
 
@@ -390,6 +393,52 @@ class Commander:
         self.failsafe_t[i] = self.t_s
         self.mode_changed[i] = True
         self._say(i, SEV_CRITICAL, "Failsafe: offboard control lost")
+
+
+@njit(cache=True)
+def offboard_lost(t_s, t_last, loss_t, mode, out):
+    """Commander.check_offboard_loss's test into out (N,) bool: in OFFBOARD with the newest setpoint
+    older than COM_OF_LOSS_T; returns how many (compiled: it runs every autopilot tick)."""
+    count = 0
+    for i in range(mode.shape[0]):
+        out[i] = mode[i] == _OFFBOARD and t_s - t_last[i] > loss_t[i]
+        count += out[i]
+    return count
+
+
+@njit(cache=True)
+def takeoff_trigger(want, t_s, armed, landed_state, latched, takeoff_t, has_flown, land_cond_since, start):
+    """Commander.start_takeoff's state change, in place; start (N,) bool: who started."""
+    for i in range(armed.shape[0]):
+        go = armed[i] and landed_state[i] == _ON_GROUND and bool(want[i]) and not latched[i]
+        start[i] = go
+        if go:
+            latched[i] = True
+            takeoff_t[i] = t_s
+            has_flown[i] = True
+            landed_state[i] = _IN_AIR
+            land_cond_since[i] = np.nan
+
+
+@njit(cache=True)
+def flying_mask(armed, landed_state, out):
+    """Commander.flying() into out (N,) bool (compiled: numpy's per-call cost on (N,) masks)."""
+    for i in range(armed.shape[0]):
+        out[i] = armed[i] and landed_state[i] != _ON_GROUND
+
+
+@njit(cache=True)
+def ramp_mask(takeoff_latched, t_s, takeoff_t, ramp_t, out):
+    """Commander.in_takeoff_ramp() into out (N,) bool."""
+    for i in range(takeoff_latched.shape[0]):
+        out[i] = takeoff_latched[i] and t_s - takeoff_t[i] < ramp_t[i]
+
+
+@njit(cache=True)
+def idle_mask(armed, landed_state, takeoff_latched, out):
+    """Commander.idle() into out (N,) bool; compiled so the bank's per-tick inner loop shares it."""
+    for i in range(armed.shape[0]):
+        out[i] = not armed[i] or (landed_state[i] == _ON_GROUND and not takeoff_latched[i])
 
 
 @njit(cache=True)

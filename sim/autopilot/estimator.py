@@ -75,12 +75,12 @@ class StateEstimator:
 
     def update_nav(self, truth: WorldState) -> None:
         """Position (Gauss-Markov + white), velocity and acceleration estimate: one draw (N, 12)."""
-        nz, r = self.noise, self.rng.standard_normal((self.n, 12))
-        self._pos_err = self._phi * self._pos_err + self._gm_drive * r[:, 0:3]
+        nz, r, n = self.noise, self.rng.standard_normal((self.n, 12)), self.n
         pos_prev, vel_prev = self.pos_m, self.vel_m_s
-        self.pos_m = truth.robot_pos_m + self._pos_err + nz.pos_white_m * r[:, 3:6]
-        self.vel_m_s = truth.robot_vel_m_s + nz.vel_white_m_s * r[:, 6:9]
-        self.acc_m_s2 = truth.robot_accel_m_s2 + nz.acc_white_m_s2 * r[:, 9:12]
+        pos, vel, acc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        nav_estimate(truth.robot_pos_m, truth.robot_vel_m_s, truth.robot_accel_m_s2, r, self._phi, self._gm_drive,
+                     nz.pos_white_m, nz.vel_white_m_s, nz.acc_white_m_s2, self._pos_err, pos, vel, acc)
+        self.pos_m, self.vel_m_s, self.acc_m_s2 = pos, vel, acc
         if self.initialised and self.gnss_fault.any():
             self._unaided(pos_prev, vel_prev)
         self.initialised = True
@@ -107,6 +107,19 @@ class StateEstimator:
                           np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), noise,
                           nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
         self.quat_wxyz, self.body_z, self.yaw_rad, self.rates_rad_s = q, bz, yaw, rates
+
+
+@njit(cache=True)
+def nav_estimate(pos_t, vel_t, acc_t, r, phi, gm_drive, pos_w, vel_w, acc_w, pos_err, pos_out, vel_out, acc_out):
+    """update_nav's arithmetic: r (N, 12) standard normal draws (Gauss-Markov drive, position,
+    velocity, acceleration white noise); pos_err (N, 3) updated in place."""
+    for i in range(r.shape[0]):
+        for k in range(3):
+            e = phi * pos_err[i, k] + gm_drive * r[i, k]
+            pos_err[i, k] = e
+            pos_out[i, k] = pos_t[i, k] + e + pos_w * r[i, 3 + k]
+            vel_out[i, k] = vel_t[i, k] + vel_w * r[i, 6 + k]
+            acc_out[i, k] = acc_t[i, k] + acc_w * r[i, 9 + k]
 
 
 @njit(cache=True)

@@ -58,15 +58,17 @@ class Mixer:
         self.thrust_achieved = np.zeros(n)
         self.sat_pos = np.zeros((n, 3), dtype=bool)
         self.sat_neg = np.zeros((n, 3), dtype=bool)
+        # mix()'s constant operands, in its order (collective, torque, armed, idle come first)
+        self.allocation = (self._thrust_col, self._roll, self._pitch, self._yaw, self.B, self.thrust_scale,
+                           self._torque_unit, self.u_min, self.u_max)
 
     def update(self, collective: np.ndarray, torque: np.ndarray, armed: np.ndarray, idle: np.ndarray) -> np.ndarray:
         """collective (N,) normalised thrust in [0, 1] (taken as 0 where idle); torque (N, 3)
         normalised (NaN: 0); armed, idle (N,) bool. Returns motor commands (N, 4) in [0, 1]
         (a fresh array each call)."""
         u = np.empty((self.n, 4))
-        mix(collective, torque, armed, idle, self._thrust_col, self._roll, self._pitch, self._yaw, self.B,
-            self.thrust_scale, self._torque_unit, self.u_min, self.u_max, u, self.thrust_achieved,
-            self.torque_achieved, self.sat_pos, self.sat_neg)
+        mix(collective, torque, armed, idle, *self.allocation, u, self.thrust_achieved, self.torque_achieved,
+            self.sat_pos, self.sat_neg)
         self.motor_cmd = u
         return u
 

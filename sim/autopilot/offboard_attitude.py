@@ -86,12 +86,3 @@ def override_attitude(stream: AttitudeStream, on: np.ndarray, att_sp: np.ndarray
     att_sp[att] = stream.q[att]
     yaw_rate_ff[att] = stream.yaw_rate[att]
     collective[on] = stream.thrust[on]
-
-
-def override_rates(stream: AttitudeStream, on: np.ndarray, rate_sp: np.ndarray) -> np.ndarray:
-    """The body-rate setpoint with rate targets in place of the attitude controller's output."""
-    rt = on & (stream.kind == RATES)
-    if rt.any():
-        rate_sp = rate_sp.copy()
-        rate_sp[rt] = stream.rates[rt]
-    return rate_sp

@@ -91,12 +91,9 @@ class PositionControl:
         already carries (it moves towards zero, never past it): at takeoff with a heavy cable
         share the integrator has absorbed nothing yet, and a full PX4-style shift would wind it
         the wrong way and leave a slow altitude creep."""
-        old = self.hover_thrust
-        if not np.array_equal(new, old):
-            shift = (self.acc_sp[:, 2] + G_M_S2) * old / new - G_M_S2 - self.acc_sp[:, 2]
-            vi = self.vel_int[:, 2]
-            self.vel_int[:, 2] = np.where(shift < 0, np.maximum(vi + shift, np.minimum(vi, 0.0)),
-                                          np.minimum(vi + shift, np.maximum(vi, 0.0)))
+        if new.shape != self.hover_thrust.shape:
+            raise ValueError(f"hover thrust of shape {new.shape}: expected ({self.n},)")
+        hover_thrust_shift(new, self.hover_thrust, self.acc_sp, self.vel_int)
         self.hover_thrust = new
 
     def takeoff_climb_limit(self, t_s: float, in_ramp: np.ndarray, takeoff_t: np.ndarray,
@@ -106,7 +103,7 @@ class PositionControl:
         (-g / MPC_Z_VEL_P_ACC) to the climb rate (MPC_TKO_SPEED in TAKEOFF) over MPC_TKO_RAMP_T."""
         p = self.p
         vz_up = p["MPC_Z_VEL_MAX_UP"]
-        if np.any(in_ramp):
+        if in_ramp.any():
             ramp_t = p["MPC_TKO_RAMP_T"]
             target = np.where(takeoff_mode, p["MPC_TKO_SPEED"], vz_up)
             v0 = -G_M_S2 / p["MPC_Z_VEL_P_ACC"]
@@ -130,6 +127,37 @@ class PositionControl:
                          self._gains, self.dt_s, reset, idle, self.vel_int, self.vel_dot, vel_sp, acc_sp, thr, coll)
         self.vel_sp, self.acc_sp, self.thr_sp, self.collective = vel_sp, acc_sp, thr, coll
         self.att_sp = thrust_to_attitude(np.where(idle[:, None], body_z, thr), yaw_sp)
+
+
+@njit(cache=True, error_model="numpy")
+def hover_thrust_shift(new, old, acc_sp, vel_int):
+    """set_hover_thrust's move of the vertical integrator, for every vehicle once any hover thrust
+    differs (as np.array_equal decides: NaN differs); vel_int (N, 3) updated in place."""
+    n = new.shape[0]
+    same = True
+    for i in range(n):
+        same = same and new[i] == old[i]
+    if same:
+        return
+    for i in range(n):
+        a, vi = acc_sp[i, 2], vel_int[i, 2]
+        shift = (a + G_M_S2) * old[i] / new[i] - G_M_S2 - a
+        if shift < 0:
+            vel_int[i, 2] = _nan_max(vi + shift, _nan_min(vi, 0.0))
+        else:
+            vel_int[i, 2] = _nan_min(vi + shift, _nan_max(vi, 0.0))
+
+
+@njit(cache=True)
+def _nan_max(a, b):
+    """np.maximum of two floats (NaN propagates)."""
+    return a if a >= b or a != a else b
+
+
+@njit(cache=True)
+def _nan_min(a, b):
+    """np.minimum of two floats (NaN propagates)."""
+    return a if a <= b or a != a else b
 
 
 def thrust_to_attitude(thr: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:

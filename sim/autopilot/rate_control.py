@@ -18,12 +18,13 @@ I_FACTOR_RATE_RAD_S = float(np.radians(400.0))   # the I gain fades out for erro
 
 
 class RateControl:
-    """State: `integral` (N, 3), the previous gyro sample (D term). Output: `torque_sp` (N, 3)."""
+    """State: `integral` (N, 3), `rate_prev` (N, 3) the previous gyro sample (D term). Output:
+    `torque_sp` (N, 3)."""
 
     def __init__(self, n: int, dt_s: float, params: ParamTable):
         self.n, self.dt_s, self.p = n, dt_s, params
         self.integral = np.zeros((n, 3))
-        self._rate_prev = np.zeros((n, 3))
+        self.rate_prev = np.zeros((n, 3))
         self.torque_sp = np.zeros((n, 3))
         self._gains_version, self._gains = -1, None
 
@@ -49,7 +50,7 @@ class RateControl:
         kp, ki, kd, ilim = self._current_gains()
         out = np.empty((self.n, 3))
         rate_control(rate, rate_sp, idle, kp, ki, kd, ilim, self.dt_s, sat_pos, sat_neg, self.integral,
-                     self._rate_prev, out)
+                     self.rate_prev, out)
         self.torque_sp = out
         return out
 
