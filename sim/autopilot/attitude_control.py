@@ -29,7 +29,7 @@ class AttitudeControl:
         self.rate_sp = np.zeros((n, 3))
         self._gains_version, self._gains = -1, None
 
-    def _current_gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def current_gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(N, 3) P gains (yaw divided by the weight), (N,) yaw weight, (N, 3) rate limits [rad/s],
         rebuilt only when a parameter changes."""
         p = self.p
@@ -45,7 +45,7 @@ class AttitudeControl:
     def update(self, q: np.ndarray, body_z: np.ndarray, q_sp: np.ndarray, yaw_rate_ff: np.ndarray) -> np.ndarray:
         """q, q_sp (N, 4) wxyz FLU body in ENU; body_z (N, 3) body z axis of q (the estimator's);
         yaw_rate_ff (N,) rad/s about world up (NaN: none). Returns the body-rate setpoint (N, 3)."""
-        gains, yaw_w, lim = self._current_gains()
+        gains, yaw_w, lim = self.current_gains()
         out = np.empty((self.n, 3))
         attitude_control(q, body_z, q_sp, yaw_rate_ff, gains, yaw_w, lim, out)
         self.rate_sp = out

@@ -44,8 +44,8 @@ class InnerLoop:
         setpoint (N, 3), motor commands (N, 4)), fresh arrays."""
         att, rc, mx, com = self.att, self.rate, self.mixer, self.com
         targets = self._no_targets if att_on is None else att_on & (stream.kind == RATES)
-        gains, yaw_w, lim = att._current_gains()
-        kp, ki, kd, ilim = rc._current_gains()
+        gains, yaw_w, lim = att.current_gains()
+        kp, ki, kd, ilim = rc.current_gains()
         n = att.n
         rate_sp, torque, cmd = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 4))
         inner_step(q_wxyz, body_z, att_sp_wxyz, yaw_rate_ff, gains, yaw_w, lim, targets, stream.rates,

@@ -31,7 +31,7 @@ class RateControl:
     def reset(self, mask: np.ndarray) -> None:
         self.integral[mask] = 0.0
 
-    def _current_gains(self) -> tuple[np.ndarray, ...]:
+    def current_gains(self) -> tuple[np.ndarray, ...]:
         """(N, 3) P, I, D (no D on yaw) and integrator limits, rebuilt when a parameter changes."""
         p = self.p
         if self._gains_version != p.version:
@@ -47,7 +47,7 @@ class RateControl:
                sat_neg: np.ndarray) -> np.ndarray:
         """rate, rate_sp (N, 3) FLU rad/s; idle (N,) bool; sat_pos / sat_neg (N, 3) bool: the
         mixer could not deliver more / less torque on that axis. Returns torque_sp (N, 3)."""
-        kp, ki, kd, ilim = self._current_gains()
+        kp, ki, kd, ilim = self.current_gains()
         out = np.empty((self.n, 3))
         rate_control(rate, rate_sp, idle, kp, ki, kd, ilim, self.dt_s, sat_pos, sat_neg, self.integral,
                      self.rate_prev, out)
