@@ -18,19 +18,20 @@ I_FACTOR_RATE_RAD_S = float(np.radians(400.0))   # the I gain fades out for erro
 
 
 class RateControl:
-    """State: `integral` (N, 3), the previous gyro sample (D term). Output: `torque_sp` (N, 3)."""
+    """State: `integral` (N, 3), `rate_prev` (N, 3) the previous gyro sample (D term). Output:
+    `torque_sp` (N, 3)."""
 
     def __init__(self, n: int, dt_s: float, params: ParamTable):
         self.n, self.dt_s, self.p = n, dt_s, params
         self.integral = np.zeros((n, 3))
-        self._rate_prev = np.zeros((n, 3))
+        self.rate_prev = np.zeros((n, 3))
         self.torque_sp = np.zeros((n, 3))
         self._gains_version, self._gains = -1, None
 
     def reset(self, mask: np.ndarray) -> None:
         self.integral[mask] = 0.0
 
-    def _current_gains(self) -> tuple[np.ndarray, ...]:
+    def current_gains(self) -> tuple[np.ndarray, ...]:
         """(N, 3) P, I, D (no D on yaw) and integrator limits, rebuilt when a parameter changes."""
         p = self.p
         if self._gains_version != p.version:
@@ -46,10 +47,10 @@ class RateControl:
                sat_neg: np.ndarray) -> np.ndarray:
         """rate, rate_sp (N, 3) FLU rad/s; idle (N,) bool; sat_pos / sat_neg (N, 3) bool: the
         mixer could not deliver more / less torque on that axis. Returns torque_sp (N, 3)."""
-        kp, ki, kd, ilim = self._current_gains()
+        kp, ki, kd, ilim = self.current_gains()
         out = np.empty((self.n, 3))
         rate_control(rate, rate_sp, idle, kp, ki, kd, ilim, self.dt_s, sat_pos, sat_neg, self.integral,
-                     self._rate_prev, out)
+                     self.rate_prev, out)
         self.torque_sp = out
         return out
 
