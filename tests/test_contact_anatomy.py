@@ -29,7 +29,7 @@ FAULTS = [{"type": "motor_failure", "robot": 5, "t_s": 18.0, "motor": None},
           {"type": "gnss_glitch", "robot": 2, "t_s": 30.0, "duration_s": 1.0},
           {"type": "perception_dropout", "robot": 1, "t_s": 30.0, "duration_s": 1.0}]
 #            t_s, robot, other (0: the ground)
-CONTACTS = [(5.0, 2, 3), (12.0, 1, 2), (19.5, 5, 0), (20.0, 3, 4), (20.5, 3, 4), (38.0, 1, 2)]
+CONTACTS = [(5.0, 2, 3), (12.0, 1, 2), (19.5, 5, 0), (20.0, 3, 4), (20.5, 3, 4), (25.0, 1, 4), (38.0, 1, 2)]
 
 
 def _payload_ref_z(t):
@@ -78,12 +78,12 @@ def campaign(tmp_path) -> Path:
     write_timeseries_csv(run / "timeseries.csv", _flight())
     events = [{"t_s": t, "type": "collision", "robot": i, "contact": "robot-robot" if j else "robot-ground",
                **({"other": j} if j else {})} for t, i, j in CONTACTS]
-    (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 5}))
+    (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 6}))
     (run / "mission.json").write_text(json.dumps({"events": FAULTS}))
     with open(tmp_path / "runs.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, ["key", "method", "collisions", "out_dir"])
         w.writeheader()
-        w.writerow({"key": "fault/combined/dissipative/0", "method": "dissipative", "collisions": 6, "out_dir": str(run)})
+        w.writerow({"key": "fault/combined/dissipative/0", "method": "dissipative", "collisions": 7, "out_dir": str(run)})
     return tmp_path
 
 
@@ -94,11 +94,13 @@ def test_phases_roles_geometry_and_mover(campaign):
     assert pt.lift_start_s == pytest.approx(9.1) and pt.lift_end_s == pytest.approx(15.0)
     assert pt.lower_start_s == pytest.approx(29.1)
     cs = {c.t_s: c for c in ca.classify(flights[0])}
-    assert [cs[t].phase for t, _, _ in CONTACTS] == ["takeoff", "liftoff", "carry", "carry", "carry", "after_release"]
-    assert [cs[t].healthy for t, _, _ in CONTACTS] == [True, True, False, True, True, True]
-    assert [cs[t].first for t, _, _ in CONTACTS] == [True, False, False, False, False, False]
-    assert [cs[t].new_episode for t, _, _ in CONTACTS] == [True, True, True, True, False, True]   # 3-4 again in 0.5 s
-    assert [cs[t].after_failure for t, _, _ in CONTACTS] == [False, False, True, True, True, True]
+    assert [cs[t].phase for t, _, _ in CONTACTS] == ["takeoff", "liftoff", "carry", "carry", "carry", "carry", "after_release"]
+    assert [cs[t].healthy for t, _, _ in CONTACTS] == [True, True, False, True, True, True, True]
+    assert [cs[t].first for t, _, _ in CONTACTS] == [True, False, False, False, False, False, False]
+    assert [cs[t].new_episode for t, _, _ in CONTACTS] == [True, True, True, True, False, True, True]   # 3-4 again in 0.5 s
+    assert [cs[t].after_failure for t, _, _ in CONTACTS] == [False, False, True, True, True, True, True]
+    assert [cs[t].adjacent for t, _, _ in CONTACTS] == [True, True, False, True, True, False, True]
+    assert [cs[t].gap_pair for t, _, _ in CONTACTS] == [False] * 5 + [True, False]   # 5's neighbours: 1 and 4
 
     c = cs[12.0]                                  # robot 1 at 1 m/s into robot 2, 0.2 m in from its slot
     assert c.roles == ("plain",) and c.mover == "i" and c.mover_role == "plain"
@@ -120,18 +122,19 @@ def test_phases_roles_geometry_and_mover(campaign):
 def test_report_table_counts(campaign, capsys):
     assert ca.main([str(campaign)]) == 0
     out = capsys.readouterr().out
-    assert "### dissipative: 1 flights, 5 contacts counted (5 healthy in summaries)" in out
+    assert "### dissipative: 1 flights, 6 contacts counted (6 healthy in summaries)" in out
     rows = {ln.split("|")[1].strip(): ln.split("|")[2:-1] for ln in out.splitlines()
             if ln.startswith("| ") and ln.split("|")[1].strip() in ca.PHASES}
     assert sorted(rows) == ["after_release", "carry", "liftoff", "takeoff"]
     # contacts, episodes, robot-robot, flights, first contacts, after the motor failure
-    assert [rows["carry"][i].strip() for i in range(6)] == ["2", "1", "2", "1", "0", "2"]
-    assert "link-lost-holding 2, nbr-of-failed 2" in rows["carry"][6]
-    assert rows["carry"][10].strip() == "2 / 2"                # robot 4's slack cable (both onsets see it)
-    assert rows["liftoff"][12].strip() == "1 / 0 / 0"
-    assert "contacts per flight: median 5.0, total 5" in out
+    assert [rows["carry"][i].strip() for i in range(6)] == ["3", "2", "3", "1", "0", "3"]
+    assert rows["carry"][6].strip() == "1 / 1"                 # 1-4: across the ring, 5's gap pair
+    assert rows["carry"][7].strip() == "link-lost-holding 2, nbr-of-failed 3"
+    assert rows["carry"][11].strip() == "2 / 3"                # robot 4's slack cable (both onsets see it)
+    assert rows["liftoff"][13].strip() == "1 / 0 / 0"
+    assert "contacts per flight: median 6.0, total 6" in out
     assert ca.main([str(campaign), "--all"]) == 0
-    assert "6 contacts counted" in capsys.readouterr().out
+    assert "7 contacts counted" in capsys.readouterr().out
 
 
 def test_not_a_campaign(tmp_path, capsys):

@@ -12,6 +12,8 @@ measurement, never fed to the robots), by
   (reference not yet rising), lift-off (rising to the lift altitude; the hand-over falls in it),
   carry (lifted, until the reference descends), lowering, release (either robot in RELEASE),
   after release (either robot in CLEAR / HOLD_CLEAR / LAND / DONE after the final release);
+- the pair: ring neighbours at the start or not (across the ring), and after a motor failure
+  whether both are the failed robot's neighbours (the pair that closes its gap);
 - the robots' roles: link-lost (from its loss to ROLE_AFTER_S after it, "holding" when its stack
   is in LINK_LOST / FAILSAFE), neighbour of the motor-failed robot (one of its two nearest at the
   start, after the failure), GNSS-glitch and perception-dropout robot (during the fault and
@@ -95,6 +97,8 @@ class Contact:
     mover_role: str            # the mover's role ("-" when both / drift)
     new_episode: bool          # not within EPISODE_GAP_S of the pair's previous onset
     after_failure: bool        # at or after the flight's motor failure
+    adjacent: bool             # the pair were ring neighbours at the start (two nearest each)
+    gap_pair: bool             # both are neighbours of the motor-failed robot (the ring closing its gap)
 
 
 def _mode(name: str) -> str:
@@ -256,9 +260,12 @@ def classify(f: Flight) -> list[Contact]:
         new_ep = t - last_onset.get((kind, i, j), -math.inf) >= EPISODE_GAP_S
         last_onset[(kind, i, j)] = t
         mf = _fault(f, "motor_failure")
+        after = bool(mf and t >= mf["t_s"])
+        adjacent = bool(j) and j in _ring_neighbours(f, i)
+        gap = after and bool(j) and {i, j} <= _ring_neighbours(f, mf["robot"])
         out.append(Contact(f.method, f.key, t, kind, i, j, healthy, first,
                            mission_phase(f, pt, t, k, pair), tuple(roles), horiz, vert, closing,
-                           ti, tj, oi, oj, mover, mover_role, new_ep, bool(mf and t >= mf["t_s"])))
+                           ti, tj, oi, oj, mover, mover_role, new_ep, after, adjacent, gap))
     return out
 
 
@@ -307,9 +314,9 @@ def report(flights: list[Flight], contacts: list[Contact], *, listing: bool = Fa
         lines += [f"### {method}: {n} flights, {len(cs)} contacts counted "
                   f"({sum(f.collisions_healthy for f in flights if f.method == method)} healthy in summaries)", "",
                   "| phase | contacts | episodes | robot-robot | flights with | first contacts | after a motor failure "
-                  "| roles involved (contacts) | horiz m | vert m | closing m/s | slack cable (either) "
+                  "| across the ring / gap pair | roles involved (contacts) | horiz m | vert m | closing m/s | slack cable (either) "
                   "| off own slot m (max of pair) | mover: one / both / drift |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for ph in PHASES:
             pc = [c for c in cs if c.phase == ph]
             if not pc:
@@ -322,7 +329,8 @@ def report(flights: list[Flight], contacts: list[Contact], *, listing: bool = Fa
             both = sum(1 for c in rr if c.mover == "both")
             drift = sum(1 for c in rr if c.mover == "drift")
             lines.append(f"| {ph} | {len(pc)} | {sum(c.new_episode for c in pc)} | {len(rr)} | {len({c.key for c in pc})} | {sum(c.first for c in pc)} "
-                         f"| {sum(c.after_failure for c in pc)} | {role_txt} | {_median(c.horiz_m for c in rr)} | {_median(c.vert_m for c in rr)} "
+                         f"| {sum(c.after_failure for c in pc)} "
+                         f"| {sum(not c.adjacent for c in rr)} / {sum(c.gap_pair for c in rr)} | {role_txt} | {_median(c.horiz_m for c in rr)} | {_median(c.vert_m for c in rr)} "
                          f"| {_median(c.closing_m_s for c in rr)} | {slack} / {len(rr)} "
                          f"| {_median(max(c.off_ref_i_m, c.off_ref_j_m) for c in rr)} | {one} / {both} / {drift} |")
         movers = Counter(c.mover_role for c in cs if c.mover in ("i", "j"))
