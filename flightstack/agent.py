@@ -57,6 +57,7 @@ GRIPPER_WAIT_S = 1.0           # RELEASE: go on after this long without the grip
 CLEAR_TIMEOUT_S = 60.0
 FOREIGN_CHECK_S = 1.0          # how often the link's foreign command sources are looked at
 MAX_EVENTS = 200               # status.events keeps the newest half once it grows past this
+OWN_CABLE_LIFT_MAX_M = 1.5     # own_cable_slot: the measured slot shift is clipped to this either way
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
 
@@ -242,16 +243,29 @@ class Agent:
         if tk.pretension_fraction is None or not p.attached_at_start:
             return SlotTakeoff(tk, tel.position_m, p.takeoff_alt_m, p.takeoff_alt_m, None, c.transport_start_s,
                                1.0 / p.control_rate_hz)
+        lo, hi = tk.pretension_cable_range
+        climb = max(self._taut_alt_m(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
+        planned = p.nominal_tension_at(c.transport_start_s)
+        return SlotTakeoff(tk, tel.position_m, climb, self._taut_alt_m(hi), tk.pretension_fraction * planned,
+                           c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
+
+    def _taut_alt_m(self, share: float) -> float:
+        """The altitude (payload at rest) at which a cable of share x the plan's nominal length
+        goes taut with the robot on its design radius."""
+        p, c = self.plan, self.plan.mission.controller
         d, r = p.design, p.design_radius_m
         base = p.takeoff_alt_m + c.takeoff_slack_m - p.slot_offset_m[2] + d.half_height_m + d.hook_below_m
+        return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
 
-        def taut_alt(share: float) -> float:
-            return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
-        lo, hi = tk.pretension_cable_range
-        climb = max(taut_alt(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
-        planned = p.nominal_tension_at(c.transport_start_s)
-        return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction * planned,
-                           c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
+    def _own_cable_lift(self) -> None:
+        """own_cable_slot: the outer loop's slot shifted by where the own cable went taut in the
+        pretension against where the nominal one would have (clipped; nothing if never felt)."""
+        held = self._slot.rest_hold_altitude_m
+        if held is None:
+            return
+        lift = min(max(held - self._taut_alt_m(1.0), -OWN_CABLE_LIFT_MAX_M), OWN_CABLE_LIFT_MAX_M)
+        self.ctrl.set_cable_lift(lift)
+        self._note(f"own cable: slot {lift:+.2f} m from the nominal")
 
     def _slot_setpoint(self, t_m: float, tel: LinkTelemetry) -> Setpoint:
         obs, ref = self._obs, self._ref_now
@@ -279,6 +293,8 @@ class Agent:
                 self._slot_stage = self._slot.stage
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
+                if self.plan.mission.controller.takeoff.own_cable_slot:
+                    self._own_cable_lift()
                 self._warm_law()
                 self._set_phase(Phase.TRANSPORT, now_s)
             elif (self._slot.stage == "climb" and now_s - self._phase_t > TAKEOFF_TIMEOUT_S

@@ -285,6 +285,10 @@ class TakeoffControl(_Strict):
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
+    own_cable_slot: StrictBool = Field(
+        False, description="pretension: from the hand-over on the outer loop flies the robot's slot shifted up or down "
+        "by where its own cable went taut in the pretension against where the nominal cable would have (its own cable "
+        "length, measured; clipped to +-OWN_CABLE_LIFT_MAX_M) instead of every robot at the nominal cable's altitude")
 
     @model_validator(mode="after")
     def _range_ordered(self):
@@ -308,6 +312,8 @@ class TakeoffControl(_Strict):
             raise ValueError("warm_handover needs hold_position: true")
         if self.warm_hold_share > 0 and not self.warm_handover:
             raise ValueError("warm_hold_share needs warm_handover: true")
+        if self.own_cable_slot and self.pretension_fraction is None:
+            raise ValueError("own_cable_slot needs pretension_fraction (the pretension measures the own cable)")
         if self.handover_tension_fraction is not None:
             if self.pretension_fraction is None:
                 raise ValueError("handover_tension_fraction needs pretension_fraction")

@@ -14,6 +14,8 @@ measurement, never fed to the robots), by
   after release (either robot in CLEAR / HOLD_CLEAR / LAND / DONE after the final release);
 - the pair: ring neighbours at the start or not (across the ring), and after a motor failure
   whether both are the failed robot's neighbours (the pair that closes its gap);
+- the shortest cable: one of the pair has the flight's shortest true cable (mission.json truth),
+  and the pair's smaller horizontal distance from the payload centre (a robot drawn in over it);
 - the robots' roles: link-lost (from its loss to ROLE_AFTER_S after it, "holding" when its stack
   is in LINK_LOST / FAILSAFE), neighbour of the motor-failed robot (one of its two nearest at the
   start, after the failure), GNSS-glitch and perception-dropout robot (during the fault and
@@ -68,6 +70,8 @@ class Flight:
     tension_n: np.ndarray      # (T, N)
     mode: list                 # T x N agent phase names
     payload_ref_m: np.ndarray  # (T, 3) the consensus payload reference (NaN: none)
+    payload_pos_m: np.ndarray  # (T, 3)
+    cable_scale: np.ndarray    # (N,) each robot's true cable over its nominal (mission.json truth; 1 without)
     events: list               # summary.json "events"
     faults: list               # mission.json "events" (the world's scripted faults)
     collisions_healthy: int
@@ -99,6 +103,8 @@ class Contact:
     after_failure: bool        # at or after the flight's motor failure
     adjacent: bool             # the pair were ring neighbours at the start (two nearest each)
     gap_pair: bool             # both are neighbours of the motor-failed robot (the ring closing its gap)
+    shortest_cable: bool       # one of the pair has the flight's shortest true cable
+    inner_radius_m: float      # the pair's smaller horizontal distance from the payload centre
 
 
 def _mode(name: str) -> str:
@@ -127,9 +133,24 @@ def load_flight(run_dir: Path, method: str, key: str) -> Flight:
                   ref_m=np.stack([arr(ref, k) for k in robots], axis=1),
                   tension_n=np.stack([arr(("tension_n",), k)[:, 0] for k in robots], axis=1),
                   mode=[[_mode(rows[k][t]["mode"]) for k in robots] for t in range(len(pay))],
-                  payload_ref_m=arr(ref, "payload"),
+                  payload_ref_m=arr(ref, "payload"), payload_pos_m=arr(xyz, "payload"),
+                  cable_scale=_cable_scale(m, len(robots)),
                   events=s["events"], faults=m.get("events", []),
                   collisions_healthy=int(s["collisions_healthy"]))
+
+
+def _cable_scale(mission: dict, n: int) -> np.ndarray:
+    """True over nominal cable length per robot, from the saved mission's robots (1 when unknown)."""
+    robots = mission.get("robots", {})
+    listed = robots.get("list") or []
+    if len(listed) != n:
+        return np.ones(n)
+    out = []
+    for r in listed:
+        nominal = float(r["cable_length_m"])
+        true = (r.get("truth") or {}).get("cable_length_m")
+        out.append(float(true) / nominal if true is not None else 1.0)
+    return np.array(out)
 
 
 @dataclass(frozen=True)
@@ -263,9 +284,12 @@ def classify(f: Flight) -> list[Contact]:
         after = bool(mf and t >= mf["t_s"])
         adjacent = bool(j) and j in _ring_neighbours(f, i)
         gap = after and bool(j) and {i, j} <= _ring_neighbours(f, mf["robot"])
+        shortest = int(np.argmin(f.cable_scale)) + 1
+        r_in = min(float(np.linalg.norm(f.pos_m[kb, r - 1, :2] - f.payload_pos_m[kb, :2])) for r in pair)
         out.append(Contact(f.method, f.key, t, kind, i, j, healthy, first,
                            mission_phase(f, pt, t, k, pair), tuple(roles), horiz, vert, closing,
-                           ti, tj, oi, oj, mover, mover_role, new_ep, after, adjacent, gap))
+                           ti, tj, oi, oj, mover, mover_role, new_ep, after, adjacent, gap,
+                           bool(j) and shortest in pair and np.ptp(f.cable_scale) > 0, r_in))
     return out
 
 
@@ -314,9 +338,10 @@ def report(flights: list[Flight], contacts: list[Contact], *, listing: bool = Fa
         lines += [f"### {method}: {n} flights, {len(cs)} contacts counted "
                   f"({sum(f.collisions_healthy for f in flights if f.method == method)} healthy in summaries)", "",
                   "| phase | contacts | episodes | robot-robot | flights with | first contacts | after a motor failure "
-                  "| across the ring / gap pair | roles involved (contacts) | horiz m | vert m | closing m/s | slack cable (either) "
-                  "| off own slot m (max of pair) | mover: one / both / drift |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| across the ring / gap pair | shortest cable in the pair | roles involved (contacts) | horiz m | vert m "
+                  "| closing m/s | slack cable (either) | off own slot m (max of pair) | inner robot from payload centre m "
+                  "| mover: one / both / drift |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for ph in PHASES:
             pc = [c for c in cs if c.phase == ph]
             if not pc:
@@ -330,9 +355,11 @@ def report(flights: list[Flight], contacts: list[Contact], *, listing: bool = Fa
             drift = sum(1 for c in rr if c.mover == "drift")
             lines.append(f"| {ph} | {len(pc)} | {sum(c.new_episode for c in pc)} | {len(rr)} | {len({c.key for c in pc})} | {sum(c.first for c in pc)} "
                          f"| {sum(c.after_failure for c in pc)} "
-                         f"| {sum(not c.adjacent for c in rr)} / {sum(c.gap_pair for c in rr)} | {role_txt} | {_median(c.horiz_m for c in rr)} | {_median(c.vert_m for c in rr)} "
+                         f"| {sum(not c.adjacent for c in rr)} / {sum(c.gap_pair for c in rr)} "
+                         f"| {sum(c.shortest_cable for c in rr)} | {role_txt} | {_median(c.horiz_m for c in rr)} | {_median(c.vert_m for c in rr)} "
                          f"| {_median(c.closing_m_s for c in rr)} | {slack} / {len(rr)} "
-                         f"| {_median(max(c.off_ref_i_m, c.off_ref_j_m) for c in rr)} | {one} / {both} / {drift} |")
+                         f"| {_median(max(c.off_ref_i_m, c.off_ref_j_m) for c in rr)} "
+                         f"| {_median(c.inner_radius_m for c in rr)} | {one} / {both} / {drift} |")
         movers = Counter(c.mover_role for c in cs if c.mover in ("i", "j"))
         per_flight = sorted(Counter(c.key for c in cs).get(f.key, 0) for f in flights if f.method == method)
         lines += ["", f"contacts per flight: median {float(np.median(per_flight)) if per_flight else 0:.1f}, "

@@ -142,6 +142,7 @@ class _Baseline:
         self._beta = HangingFactor(mission, d.half_height_m)
         self._centre = [0.0, 0.0]    # payload-error integral (m), the slots' horizontal shift
         self._t_last = None
+        self.cable_lift_m = 0.0      # own_cable_slot: the slot's vertical shift for the own cable
         K.warm_up()
         FK.warm_up()
 
@@ -154,6 +155,10 @@ class _Baseline:
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
         """As reset: the baselines integrate nothing that the hand-over could start warm."""
         self.reset()
+
+    def set_cable_lift(self, lift_m: float) -> None:
+        """The own slot flown lift_m above its designed altitude (the own cable's, measured)."""
+        self.cable_lift_m = float(lift_m)
 
     def _prelude(self, obs: Observation, ref: ReferenceSample) -> tuple:
         """(beta, slot drop (m), its rate (m/s)) of `resting_payload`, and one step of the
@@ -261,6 +266,8 @@ class FormationController(_Baseline):
         if self.additions["centre_integral"] or self.additions["resting_payload"]:
             slot = [slot[0] - self._centre[0], slot[1] - self._centre[1], slot[2] - drop]
             dq0 = [dq0[0], dq0[1], dq0[2] - ddrop]
+        if self.cable_lift_m:
+            slot[2] += self.cable_lift_m
         xs, vs = x.tolist(), v.tolist()
         track = [g.k_t * (sk - xk) for sk, xk in zip(slot, xs)]
         damp = [g.c_t * (dk - vk) for dk, vk in zip(dq0, vs)]
@@ -303,6 +310,8 @@ class PayloadLeaderController(_Baseline):
         if self.additions["centre_integral"] or self.additions["resting_payload"]:
             x_des = [x_des[0] - self._centre[0], x_des[1] - self._centre[1], x_des[2] - drop]
             v_des = [v_des[0], v_des[1], v_des[2] - ddrop]
+        if self.cable_lift_m:
+            x_des[2] += self.cable_lift_m
         pd = [g.k_p * (xd - xk) + g.k_d * (vd - vk) for xd, xk, vd, vk in zip(x_des, x, v_des, v)]
         ff, m_eff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical, beta)
         a = self._combine(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(), (pd,), ff, m_eff)

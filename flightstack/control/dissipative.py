@@ -121,6 +121,7 @@ class DissipativeController:
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
+        self._l_i0_design_m = float(d.l_i0_m[i])
         self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
         self.additions = self._additions[0]
         self.state = np.zeros(1, K.STATE)
@@ -153,6 +154,11 @@ class DissipativeController:
         self._nb_mem = {}
         self._lifted = False
         self._lead_now_m = None
+
+    def set_cable_lift(self, lift_m: float) -> None:
+        """The robot flown lift_m above its designed altitude: the node-robot rest length shortened
+        by lift_m x yield_ratio (the admittance's own path: yield_m = -lift_m), own cable measured."""
+        self.params["l_i0_m"] = self._l_i0_design_m - float(lift_m) * float(self.params["yield_ratio"])
 
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
         """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without

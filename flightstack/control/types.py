@@ -64,6 +64,10 @@ class OuterLoop(Protocol):
     def reset(self) -> None:
         """Forget filter and integral state (the agent calls it when the loop takes over)."""
 
+    def set_cable_lift(self, lift_m: float) -> None:
+        """Fly the own slot lift_m higher (negative: lower) than the nominal cable puts it, from
+        the next step on and across reset() (controller.takeoff.own_cable_slot)."""
+
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
         """Take over a flying robot with a loaded cable (SlotTakeoff's hand-over): reset, then
         start the state from the robot's present state; wind_accel_m_s2 (2,): the horizontal
