@@ -78,8 +78,10 @@ def campaign(tmp_path) -> Path:
     write_timeseries_csv(run / "timeseries.csv", _flight())
     events = [{"t_s": t, "type": "collision", "robot": i, "contact": "robot-robot" if j else "robot-ground",
                **({"other": j} if j else {})} for t, i, j in CONTACTS]
-    (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 6}))
-    (run / "mission.json").write_text(json.dumps({"events": FAULTS}))
+    (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 6, "success": False,
+                                                  "delivered": True}))
+    robots = [{"cable_length_m": 2.02, "truth": {"cable_length_m": 1.4} if k == 3 else None} for k in range(1, N + 1)]
+    (run / "mission.json").write_text(json.dumps({"events": FAULTS, "robots": {"list": robots}}))
     with open(tmp_path / "runs.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, ["key", "method", "collisions", "out_dir"])
         w.writeheader()
@@ -108,6 +110,9 @@ def test_phases_roles_geometry_and_mover(campaign):
     assert c.horiz_m == pytest.approx(np.linalg.norm(RING[1] - RING[0]) - 0.2, abs=1e-3)
     assert c.vert_m == pytest.approx(0.0, abs=1e-3)
     assert c.off_ref_i_m == pytest.approx(0.2, abs=1e-3) and c.off_ref_j_m == pytest.approx(0.0, abs=1e-3)
+    u = (RING[1] - RING[0]) / np.linalg.norm(RING[1] - RING[0])
+    assert not c.shortest_cable and c.inner_radius_m == pytest.approx(np.linalg.norm(RING[0, :2] + 0.2 * u[:2]), abs=1e-3)
+    assert cs[20.0].shortest_cable and flights[0].cable_scale[2] == pytest.approx(1.4 / 2.02)
 
     c = cs[20.0]                                  # link-lost robot 3 (holding) and robot 4, next to failed 5
     assert c.roles == ("link-lost-holding", "nbr-of-failed") and c.mover == "both"
@@ -129,10 +134,13 @@ def test_report_table_counts(campaign, capsys):
     # contacts, episodes, robot-robot, flights, first contacts, after the motor failure
     assert [rows["carry"][i].strip() for i in range(6)] == ["3", "2", "3", "1", "0", "3"]
     assert rows["carry"][6].strip() == "1 / 1"                 # 1-4: across the ring, 5's gap pair
-    assert rows["carry"][7].strip() == "link-lost-holding 2, nbr-of-failed 3"
-    assert rows["carry"][11].strip() == "2 / 3"                # robot 4's slack cable (both onsets see it)
-    assert rows["liftoff"][13].strip() == "1 / 0 / 0"
+    assert rows["carry"][7].strip() == "2"                     # robot 3 has the shortest cable: 3-4 twice
+    assert rows["carry"][8].strip() == "link-lost-holding 2, nbr-of-failed 3"
+    assert rows["carry"][12].strip() == "2 / 3"                # robot 4's slack cable (both onsets see it)
+    assert rows["carry"][14].strip() == "1.20"                 # every robot on its 1.2 m slot
+    assert rows["liftoff"][15].strip() == "1 / 0 / 0"
     assert "contacts per flight: median 6.0, total 6" in out
+    assert "strict success 0/1 (Wilson 95 % 0.0-79.3 %), delivered 1/1, healthy contacts per flight median 6.0" in out
     assert ca.main([str(campaign), "--all"]) == 0
     assert "7 contacts counted" in capsys.readouterr().out
 

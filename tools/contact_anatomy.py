@@ -75,6 +75,8 @@ class Flight:
     events: list               # summary.json "events"
     faults: list               # mission.json "events" (the world's scripted faults)
     collisions_healthy: int
+    success: bool              # the strict criteria (summary.json)
+    delivered: bool
 
 
 @dataclass(frozen=True)
@@ -136,7 +138,8 @@ def load_flight(run_dir: Path, method: str, key: str) -> Flight:
                   payload_ref_m=arr(ref, "payload"), payload_pos_m=arr(xyz, "payload"),
                   cable_scale=_cable_scale(m, len(robots)),
                   events=s["events"], faults=m.get("events", []),
-                  collisions_healthy=int(s["collisions_healthy"]))
+                  collisions_healthy=int(s["collisions_healthy"]), success=bool(s.get("success", False)),
+                  delivered=bool(s.get("delivered", False)))
 
 
 def _cable_scale(mission: dict, n: int) -> np.ndarray:
@@ -320,6 +323,28 @@ def load_campaign(out: Path, methods: set[str] | None = None) -> tuple[list[Flig
     return flights, warn
 
 
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson 95 % interval of k successes in n."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def outcome_line(flights: list[Flight]) -> str:
+    """Strict success (Wilson), delivered, healthy contacts per flight (summary.json figures)."""
+    n = len(flights)
+    k = sum(f.success for f in flights)
+    lo, hi = wilson(k, n)
+    per = [f.collisions_healthy for f in flights]
+    return (f"strict success {k}/{n} (Wilson 95 % {100 * lo:.1f}-{100 * hi:.1f} %), delivered "
+            f"{sum(f.delivered for f in flights)}/{n}, healthy contacts per flight median "
+            f"{float(np.median(per)) if per else 0:.1f} (total {sum(per)})")
+
+
 def _median(x) -> str:
     x = [v for v in x if math.isfinite(v)]
     return f"{float(np.median(x)):.2f}" if x else "-"
@@ -337,6 +362,7 @@ def report(flights: list[Flight], contacts: list[Contact], *, listing: bool = Fa
         n = n_flights[method]
         lines += [f"### {method}: {n} flights, {len(cs)} contacts counted "
                   f"({sum(f.collisions_healthy for f in flights if f.method == method)} healthy in summaries)", "",
+                  outcome_line([f for f in flights if f.method == method]), "",
                   "| phase | contacts | episodes | robot-robot | flights with | first contacts | after a motor failure "
                   "| across the ring / gap pair | shortest cable in the pair | roles involved (contacts) | horiz m | vert m "
                   "| closing m/s | slack cable (either) | off own slot m (max of pair) | inner robot from payload centre m "
