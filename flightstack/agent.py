@@ -243,29 +243,38 @@ class Agent:
         if tk.pretension_fraction is None or not p.attached_at_start:
             return SlotTakeoff(tk, tel.position_m, p.takeoff_alt_m, p.takeoff_alt_m, None, c.transport_start_s,
                                1.0 / p.control_rate_hz)
-        lo, hi = tk.pretension_cable_range
-        climb = max(self._taut_alt_m(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
-        planned = p.nominal_tension_at(c.transport_start_s)
-        return SlotTakeoff(tk, tel.position_m, climb, self._taut_alt_m(hi), tk.pretension_fraction * planned,
-                           c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
-
-    def _taut_alt_m(self, share: float) -> float:
-        """The altitude (payload at rest) at which a cable of share x the plan's nominal length
-        goes taut with the robot on its design radius."""
-        p, c = self.plan, self.plan.mission.controller
         d, r = p.design, p.design_radius_m
         base = p.takeoff_alt_m + c.takeoff_slack_m - p.slot_offset_m[2] + d.half_height_m + d.hook_below_m
-        return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
+
+        def taut_alt(share: float) -> float:
+            return base + math.sqrt(max((share * p.cable_length_m) ** 2 - r * r, 0.0))
+        lo, hi = tk.pretension_cable_range
+        climb = max(taut_alt(lo) - c.takeoff_slack_m, float(tel.position_m[2]) + 2 * AIRBORNE_CLIMB_M)
+        planned = p.nominal_tension_at(c.transport_start_s)
+        return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction * planned,
+                           c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
 
     def _own_cable_lift(self) -> None:
-        """own_cable_slot: the outer loop's slot shifted by where the own cable went taut in the
-        pretension against where the nominal one would have (clipped; nothing if never felt)."""
-        held = self._slot.rest_hold_altitude_m
-        if held is None:
+        """own_cable_slot, at the hand-over: with the own cable taut (load cell at least the
+        pretension) its length is the distance from the own hook to the payload hook (perceived
+        payload, the design's hook at its top centre); the slot is shifted by that cable's drop on
+        the design radius minus the design drop v_i (clipped). Slack cable or payload unseen: the
+        nominal slot."""
+        obs, p = self._obs, self.plan
+        if obs is None or obs.payload_position_m is None or obs.cable_force_n is None \
+                or self._slot.pretension_n is None:
             return
-        lift = min(max(held - self._taut_alt_m(1.0), -OWN_CABLE_LIFT_MAX_M), OWN_CABLE_LIFT_MAX_M)
+        if not (float(np.linalg.norm(obs.cable_force_n)) >= self._slot.pretension_n):
+            return
+        d, i = p.design, p.index
+        hook = np.asarray(obs.position_m, dtype=float) - [0.0, 0.0, d.hook_below_m]
+        anchor = np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, d.half_height_m]
+        length = float(np.linalg.norm(hook - anchor))
+        r = float(d.radius_m[i])
+        drop = math.sqrt(max(length * length - r * r, 0.0))
+        lift = min(max(drop - float(d.vertical_m[i]), -OWN_CABLE_LIFT_MAX_M), OWN_CABLE_LIFT_MAX_M)
         self.ctrl.set_cable_lift(lift)
-        self._note(f"own cable: slot {lift:+.2f} m from the nominal")
+        self._note(f"own cable: {length:.2f} m measured, slot {lift:+.2f} m from the nominal")
 
     def _slot_setpoint(self, t_m: float, tel: LinkTelemetry) -> Setpoint:
         obs, ref = self._obs, self._ref_now

@@ -272,14 +272,6 @@ class SlotTakeoff:
         return Setpoint(np.array([self.armed_m[0], self.armed_m[1], self.z_sp_m + rise]),
                         np.array([0.0, 0.0, vz]), np.array([ff[0], ff[1], np.nan]))
 
-    @property
-    def rest_hold_altitude_m(self) -> Optional[float]:
-        """The altitude the cable was held taut at in the pretension, payload at rest; None: not
-        held (no pretension, or the cable found only while the lift had begun)."""
-        if not self.felt or self._hold_ref_z is None or self._rest_ref_z is None:
-            return None
-        return self.z_sp_m - (self._hold_ref_z - self._rest_ref_z)
-
     def _hold_at(self, here_m: np.ndarray, payload_ref_z_m: float) -> None:
         """The cable is felt: hold here; the hold altitude belongs to the reference of this moment
         (the rest altitude, or where the lift had got to for a robot that found its cable late)."""

@@ -1,8 +1,8 @@
-"""controller.takeoff.own_cable_slot: the pretension's taut altitude measured against the nominal
-cable's, handed to every outer loop as its slot's vertical shift (and refused without a pretension)."""
+"""controller.takeoff.own_cable_slot: the own taut cable measured at the hand-over (own hook to the
+perceived payload's hook), handed to every outer loop as its slot's vertical shift (and refused
+without a pretension)."""
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -11,7 +11,6 @@ from pydantic import ValidationError
 
 from flightstack.control.baselines import FormationController, PayloadLeaderController
 from flightstack.control.dissipative import DissipativeController
-from flightstack.manoeuvres import SlotTakeoff
 from flightstack.plan import build_plan
 from mission.schema import TakeoffControl
 from tests.test_baselines import fig5_mission, make, obs_at, still_ref
@@ -22,28 +21,6 @@ def test_schema_refuses_own_cable_slot_without_a_pretension():
         TakeoffControl(hold_position=True, own_cable_slot=True)
     assert TakeoffControl(hold_position=True, pretension_fraction=0.3, own_cable_slot=True).own_cable_slot
     assert TakeoffControl().own_cable_slot is False
-
-
-def test_rest_hold_altitude_is_where_the_cable_went_taut_at_rest():
-    cfg = TakeoffControl(hold_position=True, pretension_fraction=0.3, pretension_speed_m_s=0.1, handover_rise_m=0.3)
-    tk = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02)
-    z, t = 1.3, 5.0
-    assert tk.rest_hold_altitude_m is None
-    while tk.stage in ("climb", "pretension") and t < 9.0:      # taut (5 N) from 1.5 m up
-        sp = tk.setpoint(t, [0.0, 0.0, z], 0.0 if z < 1.5 else 5.0, 0.1, engaged=True)
-        z, t = sp.position_m[2], t + 0.02
-    assert tk.stage == "hold" and tk.rest_hold_altitude_m == tk.z_sp_m and 1.5 <= tk.z_sp_m < 1.52
-    late = SlotTakeoff(cfg, [0.0, 0.0, 0.05], 1.3, 2.5, 3.0, 9.0, 0.02)
-    z = 1.3
-    for k in range(400):                  # still searching when the lift starts: felt at 1.8 m during it
-        t = 5.0 + 0.02 * k
-        ref_z = 0.1 + max(0.0, t - 9.0) * 0.25
-        sp = late.setpoint(t, [0.0, 0.0, z], 5.0 if z >= 1.8 else 0.0, ref_z, engaged=True)
-        z = sp.position_m[2]
-        if late.felt:
-            break
-    assert late.felt and late.stage == "lift" and t > 9.0
-    assert late.rest_hold_altitude_m is None      # not measured at rest: the nominal slot is kept
 
 
 @pytest.mark.parametrize("cls, gain", [(FormationController, "k_t"), (PayloadLeaderController, "k_p")])
@@ -73,20 +50,30 @@ def test_dissipative_rest_length_shortened_by_the_lift():
     assert float(ctrl.params["l_i0_m"]) == l0
 
 
-def test_agent_hands_the_measured_lift_to_its_outer_loop_clipped():
+def test_agent_measures_its_taut_cable_at_the_hand_over_and_hands_the_lift_over_clipped():
     from tests.test_agent import make_agent
     tk = {"hold_position": True, "pretension_fraction": 0.3, "own_cable_slot": True}
     m, link, a = make_agent(controller={"type": "formation", "takeoff": tk})
-    nominal = a._taut_alt_m(1.0)
-    short = a._taut_alt_m(0.7)                    # a cable 0.7 x the plan's goes taut this much lower
-    assert short < nominal
+    d, i = a.plan.design, a.plan.index
+    r, v, az = float(d.radius_m[i]), float(d.vertical_m[i]), float(d.azimuth_rad[i])
+    pay = np.array([0.3, -0.2, 0.125])
 
-    class Held:                                   # a take-off whose pretension held the cable at `alt`
-        def __init__(self, alt):
-            self.rest_hold_altitude_m = alt
-    for alt, want in ((short, short - nominal), (nominal - 5.0, -1.5), (nominal + 5.0, 1.5), (None, 0.0)):
+    class Take:                                   # the take-off's pretension threshold
+        pretension_n = 3.0
+    a._slot = Take()
+
+    def at(length, tension_n, seen=True):
+        hook = pay + [r * math.cos(az), r * math.sin(az), d.half_height_m + math.sqrt(max(length ** 2 - r * r, 0))]
+        u = (pay + [0, 0, d.half_height_m] - hook) / np.linalg.norm(pay + [0, 0, d.half_height_m] - hook)
+        a._obs = obs_at(hook + [0, 0, d.hook_below_m], payload=pay if seen else None, force=tension_n * u)
         a.ctrl.set_cable_lift(0.0)
-        a._slot = Held(alt)
         a._own_cable_lift()
-        assert a.ctrl.cable_lift_m == pytest.approx(want, abs=1e-12)
-    assert any("own cable: slot" in text for _, text in a.status.events)
+        return a.ctrl.cable_lift_m
+
+    L = a.plan.cable_length_m
+    assert at(0.8 * L, 5.0) == pytest.approx(math.sqrt((0.8 * L) ** 2 - r * r) - v, abs=1e-9)
+    assert at(1.2 * L, 5.0) == pytest.approx(math.sqrt((1.2 * L) ** 2 - r * r) - v, abs=1e-9)
+    assert at(3.0 * L, 5.0) == 1.5 and at(0.5 * r, 5.0) == -1.5          # clipped either way
+    assert at(0.8 * L, 2.0) == 0.0                 # slack (below the pretension): nominal slot
+    assert at(0.8 * L, 5.0, seen=False) == 0.0     # payload not perceived: nominal slot
+    assert any("own cable: " in text and "measured" in text for _, text in a.status.events)
