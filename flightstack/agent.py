@@ -58,6 +58,7 @@ CLEAR_TIMEOUT_S = 60.0
 FOREIGN_CHECK_S = 1.0          # how often the link's foreign command sources are looked at
 MAX_EVENTS = 200               # status.events keeps the newest half once it grows past this
 OWN_CABLE_LIFT_MAX_M = 1.5     # own_cable_slot: the measured slot shift is clipped to this either way
+OWN_CABLE_RATE_M_S = 0.3       # ... and handed to the outer loop at most this fast (no step in the slot)
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
 
@@ -101,6 +102,9 @@ class Agent:
         self._release_requested = False
         self._released = False
         self._release_mid_flight = False
+        self._cable_lift_pending = False                 # own_cable_slot: not measured yet
+        self._cable_lift_target_m = 0.0                  # ... the measured shift
+        self._cable_lift_m = 0.0                         # ... the shift handed over so far (rate-limited)
         self._resume_phase = Phase.TRANSPORT
         self._seen_offboard = False
         self._joining = False
@@ -254,18 +258,28 @@ class Agent:
         return SlotTakeoff(tk, tel.position_m, climb, taut_alt(hi), tk.pretension_fraction * planned,
                            c.transport_start_s, 1.0 / p.control_rate_hz, planned_n=planned)
 
-    def _own_cable_lift(self) -> None:
-        """own_cable_slot, at the hand-over: with the own cable taut (load cell at least the
-        pretension) its length is the distance from the own hook to the payload hook (perceived
-        payload, the design's hook at its top centre); the slot is shifted by that cable's drop on
-        the design radius minus the design drop v_i (clipped). Slack cable or payload unseen: the
-        nominal slot."""
+    def _own_cable_lift(self, now_s: float) -> None:
+        """own_cable_slot, from the hand-over on: the first tick the own cable is taut (load cell
+        at least the pretension) its length is measured as the distance from the own hook to the
+        payload hook (perceived payload, the design's hook at its top centre); the slot's target
+        shift is that cable's drop on the design radius minus the design drop v_i (clipped), handed
+        to the outer loop at OWN_CABLE_RATE_M_S. Slack or payload unseen: not yet (nominal slot)."""
+        if self._cable_lift_pending and self._measure_cable():
+            self._cable_lift_pending = False
+        if self._cable_lift_m != self._cable_lift_target_m:
+            step = OWN_CABLE_RATE_M_S / self.plan.control_rate_hz
+            err = self._cable_lift_target_m - self._cable_lift_m
+            self._cable_lift_m = self._cable_lift_target_m if abs(err) <= step else self._cable_lift_m + math.copysign(step, err)
+            self.ctrl.set_cable_lift(self._cable_lift_m)
+
+    def _measure_cable(self) -> bool:
+        """One try of _own_cable_lift's measurement; True when it was made."""
         obs, p = self._obs, self.plan
         if obs is None or obs.payload_position_m is None or obs.cable_force_n is None \
-                or self._slot.pretension_n is None:
-            return
+                or self._slot is None or self._slot.pretension_n is None or not obs.attached:
+            return False
         if not (float(np.linalg.norm(obs.cable_force_n)) >= self._slot.pretension_n):
-            return
+            return False
         d, i = p.design, p.index
         hook = np.asarray(obs.position_m, dtype=float) - [0.0, 0.0, d.hook_below_m]
         anchor = np.asarray(obs.payload_position_m, dtype=float) + [0.0, 0.0, d.half_height_m]
@@ -273,8 +287,9 @@ class Agent:
         r = float(d.radius_m[i])
         drop = math.sqrt(max(length * length - r * r, 0.0))
         lift = min(max(drop - float(d.vertical_m[i]), -OWN_CABLE_LIFT_MAX_M), OWN_CABLE_LIFT_MAX_M)
-        self.ctrl.set_cable_lift(lift)
+        self._cable_lift_target_m = lift
         self._note(f"own cable: {length:.2f} m measured, slot {lift:+.2f} m from the nominal")
+        return True
 
     def _slot_setpoint(self, t_m: float, tel: LinkTelemetry) -> Setpoint:
         obs, ref = self._obs, self._ref_now
@@ -302,8 +317,7 @@ class Agent:
                 self._slot_stage = self._slot.stage
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
-                if self.plan.mission.controller.takeoff.own_cable_slot:
-                    self._own_cable_lift()
+                self._cable_lift_pending = self.plan.mission.controller.takeoff.own_cable_slot
                 self._warm_law()
                 self._set_phase(Phase.TRANSPORT, now_s)
             elif (self._slot.stage == "climb" and now_s - self._phase_t > TAKEOFF_TIMEOUT_S
@@ -352,6 +366,8 @@ class Agent:
             else:
                 self._send(now_s, self._hookup.setpoint(tel.position_m, self._payload_estimate_m()))
                 return
+        if self._cable_lift_pending or self._cable_lift_m != self._cable_lift_target_m:
+            self._own_cable_lift(now_s)
         self._fly_law(now_s)
         rs = self.ref.status
         if not self._released and (self._release_requested or rs.release_reached):

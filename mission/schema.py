@@ -286,10 +286,10 @@ class TakeoffControl(_Strict):
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
     own_cable_slot: StrictBool = Field(
-        False, description="pretension: at the hand-over, with its own cable taut, the robot measures the cable's length "
-        "(own hook to the perceived payload's hook) and from then on its outer loop flies the slot shifted up or down by "
-        "that cable's drop on the design radius minus the design drop (clipped to +-OWN_CABLE_LIFT_MAX_M) instead of "
-        "every robot at the nominal cable's altitude")
+        False, description="pretension: from the hand-over on, the first time its own cable is taut, the robot measures "
+        "the cable's length (own hook to the perceived payload's hook) and from then on its outer loop flies the slot "
+        "shifted up or down by that cable's drop on the design radius minus the design drop (clipped to "
+        "+-OWN_CABLE_LIFT_MAX_M, handed over at OWN_CABLE_RATE_M_S) instead of every robot at the nominal cable's altitude")
 
     @model_validator(mode="after")
     def _range_ordered(self):

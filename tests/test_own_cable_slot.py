@@ -50,7 +50,7 @@ def test_dissipative_rest_length_shortened_by_the_lift():
     assert float(ctrl.params["l_i0_m"]) == l0
 
 
-def test_agent_measures_its_taut_cable_at_the_hand_over_and_hands_the_lift_over_clipped():
+def test_agent_measures_its_cable_the_first_time_it_is_taut_and_hands_the_lift_over_ramped_and_clipped():
     from tests.test_agent import make_agent
     tk = {"hold_position": True, "pretension_fraction": 0.3, "own_cable_slot": True}
     m, link, a = make_agent(controller={"type": "formation", "takeoff": tk})
@@ -66,14 +66,23 @@ def test_agent_measures_its_taut_cable_at_the_hand_over_and_hands_the_lift_over_
         hook = pay + [r * math.cos(az), r * math.sin(az), d.half_height_m + math.sqrt(max(length ** 2 - r * r, 0))]
         u = (pay + [0, 0, d.half_height_m] - hook) / np.linalg.norm(pay + [0, 0, d.half_height_m] - hook)
         a._obs = obs_at(hook + [0, 0, d.hook_below_m], payload=pay if seen else None, force=tension_n * u)
+        a._cable_lift_pending, a._cable_lift_target_m, a._cable_lift_m = True, 0.0, 0.0
         a.ctrl.set_cable_lift(0.0)
-        a._own_cable_lift()
+        for k in range(500):                      # 10 s of transport ticks at 50 Hz
+            a._own_cable_lift(0.02 * k)
+            if k == 0:
+                first = a.ctrl.cable_lift_m
+        assert abs(first) <= 0.3 / 50 + 1e-12     # handed over at 0.3 m/s, not in one step
         return a.ctrl.cable_lift_m
 
     L = a.plan.cable_length_m
     assert at(0.8 * L, 5.0) == pytest.approx(math.sqrt((0.8 * L) ** 2 - r * r) - v, abs=1e-9)
     assert at(1.2 * L, 5.0) == pytest.approx(math.sqrt((1.2 * L) ** 2 - r * r) - v, abs=1e-9)
     assert at(3.0 * L, 5.0) == 1.5 and at(0.5 * r, 5.0) == -1.5          # clipped either way
-    assert at(0.8 * L, 2.0) == 0.0                 # slack (below the pretension): nominal slot
-    assert at(0.8 * L, 5.0, seen=False) == 0.0     # payload not perceived: nominal slot
+    assert at(0.8 * L, 2.0) == 0.0 and a._cable_lift_pending      # slack (below the pretension): not yet
+    assert at(0.8 * L, 5.0, seen=False) == 0.0     # payload not perceived: not yet, nominal slot
+    a._cable_lift_pending = True                   # measured later, once taut: the first taut tick counts
+    a._obs = obs_at(a._obs.position_m, payload=pay, force=[0.0, 0.0, -5.0])
+    a._own_cable_lift(0.0)
+    assert not a._cable_lift_pending
     assert any("own cable: " in text and "measured" in text for _, text in a.status.events)
