@@ -323,3 +323,24 @@ def test_a_track_is_reported_once_its_velocity_is_known():
         assert k + 1 == hits_needed
         assert np.sqrt(np.max(np.diag(tracker.tracks.P[0])[3:])) <= 0.5
         assert np.linalg.norm(nb[0].velocity_m_s) < 0.3        # 3 hits: 0.60 m/s
+
+
+def test_tracker_takes_lists_and_strided_points_as_it_takes_the_sensors_arrays():
+    """The tracker passes the sensors' own (k, 3) float64 arrays straight to its kernel; anything
+    else (lists, float32, a strided view, a flat array) is converted first to the same result."""
+    rng = np.random.default_rng(3)
+    centres = np.array([[2.0, 0.0, 0.0], [-1.0, 2.5, 0.0]])     # returns relative to the own position
+    own = np.array([0.0, 0.0, 10.0])
+    fast, other = NeighbourTracker(8.0), NeighbourTracker(8.0)
+    for step in range(30):
+        t = 0.02 * step
+        pts = np.repeat(centres + [0.1 * t, 0.0, 0.0], 4, axis=0) + rng.normal(0.0, 0.02, (8, 3))
+        strided = np.asfortranarray(pts) if step % 3 == 0 else pts.ravel() if step % 3 == 1 else pts.tolist()
+        a = fast.update(LidarScan(t, pts), own, t_s=t)
+        b = other.update(LidarScan(t, strided), own.tolist(), t_s=t)
+        assert [(n.track_id, n.position_m.tolist(), n.velocity_m_s.tolist(), n.age_s) for n in a] == \
+               [(n.track_id, n.position_m.tolist(), n.velocity_m_s.tolist(), n.age_s) for n in b]
+    assert [n.track_id for n in a] == [1, 2]
+    seen = centres + [0.1 * 0.58, 0.0, 0.0]                     # the returns' centroid at the last scan
+    behind = seen + fast.centroid_offset_m * seen / np.linalg.norm(seen, axis=1, keepdims=True)
+    assert np.allclose([n.position_m for n in a], own + behind, atol=0.05)

@@ -120,10 +120,13 @@ class NeighbourTracker:
         with a non-finite coordinate are dropped; a non-finite own position makes the scan unusable
         (the tracks coast)."""
         t = float(scan.t_s if scan is not None else t_s if t_s is not None else self._t_s or 0.0)
-        own = np.asarray(own_position_m, dtype=float).reshape(3)
-        pts = _NO_POINTS if scan is None else np.asarray(scan.points_m, dtype=float).reshape(-1, 3)
-        if not pts.flags.c_contiguous:
-            pts = np.ascontiguousarray(pts)
+        own = own_position_m
+        if type(own) is not np.ndarray or own.dtype != np.float64 or own.shape != (3,):
+            own = np.asarray(own_position_m, dtype=float).reshape(3)
+        pts = _NO_POINTS if scan is None else scan.points_m
+        if (type(pts) is not np.ndarray or pts.dtype != np.float64 or pts.ndim != 2 or pts.shape[1] != 3
+                or not pts.flags.c_contiguous):      # the sensors' own (n, 3) float64 arrays pass as they are
+            pts = np.ascontiguousarray(np.asarray(pts, dtype=float).reshape(-1, 3))
         prev, predict, f, q = self._t_s, False, _I6, _I6
         if prev is None or t <= prev:
             self._t_s = t if prev is None else prev
@@ -146,7 +149,6 @@ class NeighbourTracker:
             n, next_id, k = track_finish(*tab, n, next_id, z, rows.astype(np.int64), cols.astype(np.int64),
                                          cost[rows, cols], t, self._t_s, self._own, prm, r, *sel)
         self._n, self._next_id = n, next_id
-        xs = sel.x[:k].copy()                     # the Neighbours' arrays: views of this copy
-        self._out = list(map(Neighbour, sel.track_id[:k].tolist(), list(xs[:, :3]), list(xs[:, 3:]),
-                             sel.age_s[:k].tolist()))
+        xs = sel.x[:k].copy()                     # the Neighbours' arrays: row views of this copy
+        self._out = list(map(Neighbour, sel.track_id[:k].tolist(), xs[:, :3], xs[:, 3:], sel.age_s[:k].tolist()))
         return list(self._out)
