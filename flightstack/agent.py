@@ -150,7 +150,8 @@ class Agent:
         st = self.status
         st.t_mission_s, st.mode = t_m, tel.mode
         self._perceive(now_s, t_m, tel)
-        self._ref_now = ref = self.ref.sample(t_m)       # a NaN clock leaves the reference where it is
+        delay = self._slot.reference_delay_s(t_m) if self._slot is not None else 0.0   # paced lift: own re-timing
+        self._ref_now = ref = self.ref.sample(t_m - delay)   # a NaN clock leaves the reference where it is
         if t_m == t_m:
             st.reference, st.payload_ref_m = ref, ref.payload_ref_m
             st.position_ref_m = ref.payload_ref_m + self.plan.slot_offset_m
@@ -263,8 +264,12 @@ class Agent:
             p = self.plan
             m, g = float(p.design.mass_kg[p.index]), p.mission.world.gravity_m_s2   # own m_i (counterweight in)
             ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / g)
+        pay = self._perc.payload_position_m if self._perc is not None else None
+        pay_z = float(pay[2]) if pay is not None else float("nan")
+        ref_vz = float(ref.q0_vel_m_s[2]) if ref is not None else 0.0
         return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD",
-                                   cable_ff_m_s2=ff)
+                                   cable_ff_m_s2=ff, payload_z_m=pay_z, payload_ref_vz_m_s=ref_vz,
+                                   vz_m_s=float(tel.velocity_m_s[2]))
 
     def _takeoff_hold(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
         """TAKEOFF with hold_position: stream the `SlotTakeoff` setpoint, engage OFFBOARD on the

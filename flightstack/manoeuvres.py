@@ -42,6 +42,9 @@ TENSION_TAU_S = 0.04           # load-cell low-pass for the pretension test (a s
 CREEP_M_S = 0.05               # a held robot whose cable went slack again creeps up at this rate ...
 SLACK_SHARE = 0.3              # ... below this share of the pretension
 HANDOVER_TAU_S = 0.4           # load-cell low-pass for the hand-over test (the law's own, kernels.TENSION_TAU_S)
+PAYLOAD_Z_TAU_S = 0.3          # paced lift: low-pass of the perceived payload altitude (camera range noise ~5 %)
+LIFT_VZ_TAU_S = 0.1            # paced lift: low-pass of the own climb rate (velocity noise ~ the GNSS noise)
+LIFTOFF_VZ_M_S = 0.12          # ... a robot held by a resting payload on a taut cable climbing this fast: it left the ground
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,12 @@ class SlotTakeoff:
     rise since the hold altitude was found (the rest altitude; for a robot that found its cable
     during the lift, the reference of that moment; a robot still searching keeps rising on top);
     "done" once that rise reaches handover_rise_m (without pretension: once the climb is done).
+    With paced_lift_lead_m the lift first waits for the payload to leave the ground: the setpoint
+    runs at most that far above the robot (the autopilot's pull grows at its integrator's pace
+    and no position error builds up under a resting payload) until the perceived payload has
+    risen liftoff_detect_m (unseen: the robot climbs on its taut cable; or liftoff_wait_max_s passed); then it
+    holds there and the robot's own copy of the reference starts the lift (`reference_delay_s`:
+    the shared clock minus this delay, for the rest of the flight), with its velocity fed forward.
     Only while engaged (OFFBOARD) does anything step. Horizontally the position
     setpoint stays at the armed point and an acceleration feed-forward (xy_p_1_s2 e + xy_i_1_s3
     integral of e, e the own horizontal error, while airborne) leaves no offset in a steady
@@ -192,6 +201,12 @@ class SlotTakeoff:
         self._rest_ref_z: Optional[float] = None     # payload reference altitude before lift_t_s (at rest)
         self._hold_ref_z: Optional[float] = None     # ... when the hold altitude was found (the cable felt)
         self._lift_ref0: Optional[float] = None      # ... the one the lift's rise is measured from
+        self.paced = cfg.paced_lift_lead_m is not None and pretension_n is not None
+        self.lifted = False                          # paced: the payload was seen leaving the ground
+        self._delay_s = 0.0                          # paced: the reference's delay, fixed at the lift-off
+        self._pay_rest_z: Optional[float] = None     # paced: perceived payload altitude at rest (low-passed)
+        self._pay_z_f: Optional[float] = None        # paced: perceived payload altitude, low-passed
+        self._vz_f = 0.0                             # paced: own climb rate, low-passed
 
     @property
     def done(self) -> bool:
@@ -218,12 +233,47 @@ class SlotTakeoff:
         if math.isfinite(t_m) and math.isfinite(payload_ref_z_m) and (t_m < self.lift_t_s or self._rest_ref_z is None):
             self._rest_ref_z = float(payload_ref_z_m)
 
+    def reference_delay_s(self, t_m: float) -> float:
+        """How far this robot's reference runs behind the shared clock (paced lift): while waiting
+        for the lift-off the reference stays at its transport_start_s state; from the lift-off on
+        the delay is fixed. 0 without paced_lift_lead_m or before transport_start_s."""
+        if self.paced and not self.lifted and math.isfinite(t_m) and t_m > self.lift_t_s:
+            return t_m - self.lift_t_s
+        return self._delay_s
+
+    def _watch_liftoff(self, t_m: float, here_z_m: float, vz_m_s: float, payload_z_m: float) -> None:
+        """Paced lift: the perceived payload altitude low-passed (its value at transport_start_s is
+        the rest), then the lift-off test from transport_start_s on: the perceived payload risen
+        liftoff_detect_m, or (payload unseen) the robot itself climbing at LIFTOFF_VZ_M_S on a taut
+        cable while the setpoint pulls, or the wait is over. The own climb is not used while the
+        payload is seen: a robot on a taut cable also rises a few cm while the resting payload tilts
+        or slides under it (seed 3: 8 cm at up to 0.2 m/s, 1 s before the payload left)."""
+        seen = math.isfinite(payload_z_m)
+        if seen:
+            a = min(1.0, self.dt_s / PAYLOAD_Z_TAU_S)
+            self._pay_z_f = payload_z_m if self._pay_z_f is None else self._pay_z_f + a * (payload_z_m - self._pay_z_f)
+        if math.isfinite(vz_m_s):
+            self._vz_f += (vz_m_s - self._vz_f) * min(1.0, self.dt_s / LIFT_VZ_TAU_S)
+        if t_m < self.lift_t_s:
+            self._pay_rest_z = self._pay_z_f
+            return
+        c = self.cfg
+        up = self._pay_rest_z is not None and self._pay_z_f - self._pay_rest_z >= c.liftoff_detect_m
+        taut = self.stage == "lift" and self.felt and self._tension_f >= SLACK_SHARE * self.pretension_n
+        if up or (taut and not seen and self._vz_f >= LIFTOFF_VZ_M_S) or t_m - self.lift_t_s >= c.liftoff_wait_max_s:
+            self._delay_s = max(t_m - self.lift_t_s, 0.0)
+            self.lifted = True
+            if self.stage == "lift" and self.felt:
+                self.z_sp_m = min(self.z_sp_m, here_z_m)           # hold: the re-timed reference lifts from here
+
     def setpoint(self, t_m: float, here_m, tension_n: float, payload_ref_z_m: float, engaged: bool,
-                 cable_ff_m_s2=None) -> Setpoint:
+                 cable_ff_m_s2=None, payload_z_m: float = math.nan, payload_ref_vz_m_s: float = 0.0,
+                 vz_m_s: float = math.nan) -> Setpoint:
         """This tick's setpoint. engaged: the autopilot is in OFFBOARD; before that (and whenever
         it is not) nothing steps but the load-cell filter: the setpoint stays where it is (at first
         the armed altitude, so the stream does not ask for a take-off), without feed-forward.
-        cable_ff_m_s2: horizontal acceleration that cancels the own load cell's pull (added)."""
+        cable_ff_m_s2: horizontal acceleration that cancels the own load cell's pull (added).
+        payload_z_m (perceived, NaN: unseen), payload_ref_vz_m_s, vz_m_s (own): the paced lift's inputs."""
         here = np.asarray(here_m, dtype=float)
         c, dt = self.cfg, self.dt_s
         vz = 0.0
@@ -247,14 +297,22 @@ class SlotTakeoff:
                 and math.isfinite(payload_ref_z_m):
             held = self.stage == "hold" and self._hold_ref_z is not None
             self.stage, self._lift_ref0 = "lift", (self._hold_ref_z if held else self._rest_ref_z)
+        if self.paced and not self.lifted and math.isfinite(t_m):
+            self._watch_liftoff(t_m, float(here[2]), float(vz_m_s), float(payload_z_m))
         rise = self._rise(payload_ref_z_m)
+        pulling = self.paced and not self.lifted and self.stage == "lift" and felt
         if self.stage in ("pretension", "lift") and not felt:   # still looking for the cable
             vz = c.pretension_speed_m_s
             self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
+        elif pulling:                                            # the payload rests: the setpoint leads by at most the lead
+            self.z_sp_m = max(self.z_sp_m, min(float(here[2]) + c.paced_lift_lead_m, self.search_top_m))
         elif self.stage in ("hold", "lift") and self._tension_f < SLACK_SHARE * self.pretension_n:
             vz = CREEP_M_S                                       # taut once, slack again: creep back up
             self.z_sp_m = min(self.z_sp_m + vz * dt, self.search_top_m)
-        if self.stage == "lift" and rise >= c.handover_rise_m and self._cable_loaded(rise):
+        if self.paced and self.lifted and self.stage == "lift" and vz == 0.0 and math.isfinite(payload_ref_vz_m_s):
+            vz = float(payload_ref_vz_m_s)                       # the re-timed lift, its velocity fed forward
+        if self.stage == "lift" and rise >= c.handover_rise_m and self._cable_loaded(rise) \
+                and (not self.paced or self.lifted):
             self.stage = "done"
         if float(here[2]) > self.armed_m[2] + AIRBORNE_M:
             self._int_xy += (self.armed_m[:2] - here[:2]) * dt

@@ -285,6 +285,19 @@ class TakeoffControl(_Strict):
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
+    paced_lift_lead_m: Optional[float] = Field(
+        None, gt=0, le=1, description="pretension: from transport_start_s the lift setpoint runs at most this far above "
+        "the robot (the autopilot's pull grows only as fast as its loop winds up, no position error builds under a "
+        "payload that still rests) until the robot sees the payload leave the ground (its own camera: "
+        "liftoff_detect_m up; payload unseen: its own climb on a taut cable); from that moment it holds and its own copy of the reference starts "
+        "the lift (the reference re-timed to the perceived lift-off, for the rest of the flight) (None: off, the lift "
+        "rises with the shared reference)")
+    liftoff_detect_m: float = Field(
+        0.1, gt=0, le=0.5, description="paced_lift_lead_m: the perceived payload rise (0.3 s low-pass) that counts as "
+        "the payload leaving the ground")
+    liftoff_wait_max_s: float = Field(
+        4.0, gt=0, le=20, description="paced_lift_lead_m: the reference starts at the latest this long after "
+        "transport_start_s, lift-off seen or not")
 
     @model_validator(mode="after")
     def _range_ordered(self):
@@ -308,6 +321,8 @@ class TakeoffControl(_Strict):
             raise ValueError("warm_handover needs hold_position: true")
         if self.warm_hold_share > 0 and not self.warm_handover:
             raise ValueError("warm_hold_share needs warm_handover: true")
+        if self.paced_lift_lead_m is not None and self.pretension_fraction is None:
+            raise ValueError("paced_lift_lead_m needs pretension_fraction")
         if self.handover_tension_fraction is not None:
             if self.pretension_fraction is None:
                 raise ValueError("handover_tension_fraction needs pretension_fraction")
