@@ -94,6 +94,7 @@ class Agent:
         self._clear: Optional[FlyClear] = None
         self._slot: Optional[SlotTakeoff] = None          # controller.takeoff.hold_position: this take-off
         self._slot_stage = "climb"
+        self._slot_lifted = False                           # the paced lift's lift-off was noted
         self._phase_t = 0.0
         self._cmd: Optional[PendingCommand] = None
         self._cmd_t = -1e9
@@ -282,6 +283,9 @@ class Agent:
             if self._slot.stage != self._slot_stage:
                 self._note(f"take-off {self._slot_stage} -> {self._slot.stage} at z {float(tel.position_m[2]):.2f} m")
                 self._slot_stage = self._slot.stage
+            if self._slot.lifted and not self._slot_lifted:
+                self._slot_lifted = True
+                self._note(f"payload off the ground: reference re-timed by {self._slot.reference_delay_s(t_m):.2f} s")
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
                 self._warm_law()
