@@ -96,6 +96,7 @@ class Agent:
         self._clear: Optional[FlyClear] = None
         self._slot: Optional[SlotTakeoff] = None          # controller.takeoff.hold_position: this take-off
         self._slot_stage = "climb"
+        self._slot_lifted = False                           # the paced lift's lift-off was noted
         self._phase_t = 0.0
         self._cmd: Optional[PendingCommand] = None
         self._cmd_t = -1e9
@@ -155,7 +156,8 @@ class Agent:
         st = self.status
         st.t_mission_s, st.mode = t_m, tel.mode
         self._perceive(now_s, t_m, tel)
-        self._ref_now = ref = self.ref.sample(t_m)       # a NaN clock leaves the reference where it is
+        delay = self._slot.reference_delay_s(t_m) if self._slot is not None else 0.0   # paced lift: own re-timing
+        self._ref_now = ref = self.ref.sample(t_m - delay)   # a NaN clock leaves the reference where it is
         if t_m == t_m:
             st.reference, st.payload_ref_m = ref, ref.payload_ref_m
             st.position_ref_m = ref.payload_ref_m + self.plan.slot_offset_m
@@ -301,8 +303,12 @@ class Agent:
             p = self.plan
             m, g = float(p.design.mass_kg[p.index]), p.mission.world.gravity_m_s2   # own m_i (counterweight in)
             ff = -np.asarray(force, dtype=float)[:2] / (m + max(-float(force[2]), 0.0) / g)
+        pay = self._perc.payload_position_m if self._perc is not None else None
+        pay_z = float(pay[2]) if pay is not None else float("nan")
+        ref_vz = float(ref.q0_vel_m_s[2]) if ref is not None else 0.0
         return self._slot.setpoint(t_m, tel.position_m, tension, ref_z, engaged=tel.mode == "OFFBOARD",
-                                   cable_ff_m_s2=ff)
+                                   cable_ff_m_s2=ff, payload_z_m=pay_z, payload_ref_vz_m_s=ref_vz,
+                                   vz_m_s=float(tel.velocity_m_s[2]))
 
     def _takeoff_hold(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
         """TAKEOFF with hold_position: stream the `SlotTakeoff` setpoint, engage OFFBOARD on the
@@ -315,6 +321,9 @@ class Agent:
             if self._slot.stage != self._slot_stage:
                 self._note(f"take-off {self._slot_stage} -> {self._slot.stage} at z {float(tel.position_m[2]):.2f} m")
                 self._slot_stage = self._slot.stage
+            if self._slot.lifted and not self._slot_lifted:
+                self._slot_lifted = True
+                self._note(f"payload off the ground: reference re-timed by {self._slot.reference_delay_s(t_m):.2f} s")
             if self._slot.done:
                 self._note(f"take-off done at z {float(tel.position_m[2]):.2f} m: outer loop")
                 self._cable_lift_pending = self.plan.mission.controller.takeoff.own_cable_slot

@@ -290,6 +290,19 @@ class TakeoffControl(_Strict):
         "the cable's length (own hook to the perceived payload's hook) and from then on its outer loop flies the slot "
         "shifted up or down by that cable's drop on the design radius minus the design drop (clipped to "
         "+-OWN_CABLE_LIFT_MAX_M, handed over at OWN_CABLE_RATE_M_S) instead of every robot at the nominal cable's altitude")
+    paced_lift_lead_m: Optional[float] = Field(
+        None, gt=0, le=1, description="pretension: from transport_start_s the lift setpoint runs at most this far above "
+        "the robot (the autopilot's pull grows only as fast as its loop winds up, no position error builds under a "
+        "payload that still rests) until the robot sees the payload leave the ground (its own camera: "
+        "liftoff_detect_m up; payload unseen: its own climb on a taut cable); from that moment it holds and its own copy of the reference starts "
+        "the lift (the reference re-timed to the perceived lift-off, for the rest of the flight) (None: off, the lift "
+        "rises with the shared reference)")
+    liftoff_detect_m: float = Field(
+        0.1, gt=0, le=0.5, description="paced_lift_lead_m: the perceived payload rise (0.3 s low-pass) that counts as "
+        "the payload leaving the ground")
+    liftoff_wait_max_s: float = Field(
+        4.0, gt=0, le=20, description="paced_lift_lead_m: the reference starts at the latest this long after "
+        "transport_start_s, lift-off seen or not")
 
     @model_validator(mode="after")
     def _range_ordered(self):
@@ -315,6 +328,8 @@ class TakeoffControl(_Strict):
             raise ValueError("warm_hold_share needs warm_handover: true")
         if self.own_cable_slot and self.pretension_fraction is None:
             raise ValueError("own_cable_slot needs pretension_fraction (the pretension measures the own cable)")
+        if self.paced_lift_lead_m is not None and self.pretension_fraction is None:
+            raise ValueError("paced_lift_lead_m needs pretension_fraction")
         if self.handover_tension_fraction is not None:
             if self.pretension_fraction is None:
                 raise ValueError("handover_tension_fraction needs pretension_fraction")
