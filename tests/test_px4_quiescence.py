@@ -107,3 +107,30 @@ def test_pin_cpu_puts_every_thread_found_on_that_cpu():
     finally:
         p.kill()
         p.wait()
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to tell pinned from unpinned")
+def test_unpin_puts_every_thread_back_on_every_cpu_and_pins_no_new_one():
+    """`pin_cpu` pins the sleeper's threads to one CPU; `unpin(all)` (quiescence_flight
+    "unpinned" / "free" after the boot) gives them every CPU again and a later refresh keeps it so."""
+    sleeper = _proc(_SLEEPER)
+    cpus = os.sched_getaffinity(0)
+    try:
+        q = Quiescence([sleeper.pid], timeout_s=2.0, children=False, pin_cpu=max(cpus))
+        q.refresh()
+        assert os.sched_getaffinity(sleeper.pid) == {max(cpus)}
+        q.unpin(cpus)
+        q.refresh()
+        assert os.sched_getaffinity(sleeper.pid) == cpus and q.pin_cpu is None
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+
+
+def test_unknown_quiescence_flight_is_a_one_line_error():
+    from mission.loader import parse_mission, read_yaml
+    from mission import MISSION_DIR
+    from sim.px4.session import Px4Sim
+    m = parse_mission(read_yaml(MISSION_DIR / "hover_short.yaml"))
+    with pytest.raises(ValueError, match=r"quiescence_flight must be one of full, unpinned, pinned, free, got 'boot'"):
+        Px4Sim(m, 8, quiescence=True, quiescence_flight="boot")

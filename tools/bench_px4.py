@@ -83,13 +83,16 @@ def main() -> int:
     ap.add_argument("--no-boot", action="store_true", help="PX4 boots on wall time, the world stepping (as before the frozen-world boot)")
     ap.add_argument("--barrier", action="store_true", help="a per-tick TIMESYNC barrier on the offboard links")
     ap.add_argument("--quiescence", action="store_true", help="wait for every PX4 thread to sleep before each step")
+    ap.add_argument("--quiescence-flight", choices=("full", "unpinned", "pinned", "free"), default="full",
+                    help="with --quiescence: what of it stays after the boot (sim/px4/quiescence.FLIGHT_MODES)")
     a = ap.parse_args()
     try:
         number(a.duration, "--duration", gt=0.0, le=36000.0)
     except OptionError as err:
         print(f"bench_px4: {err}", file=sys.stderr)
         return 2
-    make_swarm = px4_swarm_factory(None, None, boot=not a.no_boot, barrier=a.barrier, quiescence=a.quiescence)
+    make_swarm = px4_swarm_factory(None, None, boot=not a.no_boot, barrier=a.barrier, quiescence=a.quiescence,
+                                   quiescence_flight=a.quiescence_flight)
     rows, firsts = [], {}
     for n in a.instances:
         for r in range(a.repeat):
@@ -105,6 +108,7 @@ def main() -> int:
                    "cpu_px4_s": round(ch1.ru_utime + ch1.ru_stime - ch0.ru_utime - ch0.ru_stime, 1),
                    "load1_before": round(load0, 1), "load1_after": round(os.getloadavg()[0], 1),
                    "boot": not a.no_boot, "barrier": a.barrier, "quiescence": a.quiescence,
+                   "quiescence_flight": a.quiescence_flight if a.quiescence else None,
                    "error": s.get("error"), "phases": phases(s)}
             if n not in firsts:
                 firsts[n] = s

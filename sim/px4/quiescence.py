@@ -23,6 +23,12 @@ QUIESCENCE_TIMEOUT_S = 30.0      # wall time a PX4 may stay busy before the wait
 _SPIN_SLEEP_S = 100e-6
 _TASK_REFRESH = 250              # waits between re-reads of the threads and sockets (after the boot)
 
+# What the barrier does after PX4's boot (it always runs, PX4 pinned, during the boot):
+#   "full": waits after the stacks' writes and every step's answer, PX4 on one CPU;
+#   "unpinned": the same waits, PX4 back on every CPU; "pinned": no waits, PX4 stays on one CPU;
+#   "free": no waits, PX4 back on every CPU (free-running lockstep after a quiescent boot).
+FLIGHT_MODES = ("full", "unpinned", "pinned", "free")
+
 
 def _state(stat: str) -> str:
     """Field 3 of /proc/.../stat (after the parenthesised command name, which may hold spaces)."""
@@ -182,6 +188,15 @@ class Quiescence:
                 raise Px4LinkError(f"PX4 not quiescent after {self.timeout_s:.0f} s: {what}")
             time.sleep(_SPIN_SLEEP_S)
             what = self._check()
+
+    def unpin(self, cpus: set[int]) -> None:
+        """Put every PX4 thread back on `cpus`; threads found later are not pinned."""
+        self.pin_cpu = None
+        for p, t in {pt for pid in self.pids for pt in self._tasks(pid)}:
+            try:
+                os.sched_setaffinity(t, cpus)
+            except OSError:                     # the thread ended
+                pass
 
     def close(self) -> None:
         for fd in self._stat_fds.values():

@@ -23,7 +23,7 @@ import numpy as np
 from mission.schema import Mission
 from sim.px4.bridge import BootReport, Px4Bridge, Px4LinkError, SimLink
 from sim.px4.hil import HilNoise, HilSensors
-from sim.px4.quiescence import Quiescence
+from sim.px4.quiescence import FLIGHT_MODES, Quiescence
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
 from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
 from sim.world import World
@@ -55,7 +55,12 @@ class Px4Sim:
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  noise: HilNoise | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
                  keep_workdirs: bool = False, extra_params: dict[str, float] | None = None, gui: bool = False,
-                 sysids: list[int] | None = None, ulog_dir: Path | None = None, quiescence: bool = False):
+                 sysids: list[int] | None = None, ulog_dir: Path | None = None, quiescence: bool = False,
+                 quiescence_flight: str = "full"):
+        if quiescence_flight not in FLIGHT_MODES:
+            raise ValueError(f"quiescence_flight must be one of {', '.join(FLIGHT_MODES)}, got {quiescence_flight!r}")
+        self.quiescence_flight = quiescence_flight
+        self._all_cpus = os.sched_getaffinity(0)
         self.runtime = find_px4(px4)
         self.mission = mission
         self.seed = mission.seed if seed is None else int(seed)
@@ -66,6 +71,7 @@ class Px4Sim:
         self.world: World | None = None
         self.bridge: Px4Bridge | None = None
         self.quiescence: Quiescence | None = None
+        self._flight_waits = True                 # False after a boot whose quiescence_flight has no waits
         self._closed = False
         atexit.register(_close_ref, weakref.ref(self))
         try:
@@ -132,11 +138,16 @@ class Px4Sim:
                         missing=missing)
         if self.quiescence is not None:
             self.quiescence.children = False          # rcS has run: PX4's own threads from here on
+            if self.quiescence_flight in ("unpinned", "free"):
+                self.quiescence.unpin(self._all_cpus)
+            if self.quiescence_flight in ("pinned", "free"):
+                self.bridge.quiesce = lambda: None
+                self._flight_waits = False
         return report
 
     def quiesce(self) -> None:
         """With `quiescence`: until every PX4 is idle at its present time (sim/px4/quiescence.py)."""
-        if self.quiescence is not None:
+        if self.quiescence is not None and self._flight_waits:
             self.quiescence.wait()
 
     def step(self, count: int = 1) -> None:

@@ -55,17 +55,18 @@ class Px4Swarm:
     TIMESYNC round trip per tick and link after the stacks' writes (sim/px4/barrier.py; off by
     default: it halved the real-time factor of 3 instances and no gain in reproducibility was
     measured, docs/PX4.md "Determinism"); `quiescence`: after the stacks' writes and after every
-    step's answer, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py)."""
+    step's answer, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py); `quiescence_flight`:
+    what of it stays after the boot (`FLIGHT_MODES` there)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False,
-                 quiescence: bool = False):
+                 quiescence: bool = False, quiescence_flight: str = "full"):
         self.mission = mission
         self.n = mission.robot_count
         self.seed = mission.seed if seed is None else int(seed)
         self.px4 = Px4Sim(mission, self.seed, px4=px4, gui=gui,
                           sysids=[mavlink_sysid(k) for k in range(1, self.n + 1)], ulog_dir=ulog_dir,
-                          quiescence=quiescence)
+                          quiescence=quiescence, quiescence_flight=quiescence_flight)
         self._udp: list[UdpTransport] = []
         try:
             self.world = self.px4.world
