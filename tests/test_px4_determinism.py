@@ -364,3 +364,18 @@ def test_boot_missing_names_each_robot_and_what_it_lacks():
                     "robot 4 (instance 3): EKF origin (0, 0, 0) is not the mission's (473977420, 85455940, 488000)")
     assert boot_missing(names[:1], [True], [home], [True], home) == "every robot has its origin and home"
 
+
+
+@pytest.mark.slow
+def test_a_quiescent_boot_alone_repeats_the_phase_times():
+    """One free robot, seed 8, twice with quiescence during the boot only (quiescence_flight
+    "free"): every phase time equal (the defaults': 0.06 s apart), INIT left at the same step;
+    the numbers may still differ (measured: max tilt 0.013 deg apart, docs/PX4.md "Determinism")."""
+    rt = px4_runtime_or_skip()
+    from swarmlift.fly import fly, px4_swarm_factory
+    from tools.bench_px4 import phases
+    make = px4_swarm_factory(rt.root, quiescence=True, quiescence_flight="free")
+    m = free_robot_mission(duration_s=10.0, seed=8)
+    a, b = (fly(m, None, autopilot="px4", make_swarm=make) for _ in range(2))
+    assert a.get("error") is None and b.get("error") is None
+    assert phases(a) == phases(b) and [t for _, t, _ in phases(a)][:1] == ["init -> arming"]

@@ -2,7 +2,7 @@
 
     SWARMLIFT_PX4=DIR PYTHONPATH=. nice -n 10 python tools/bench_px4.py [--instances 1 3 5 10]
                                   [--duration 14] [--repeat 1] [--seed 8] [--json out.json]
-                                  [--no-boot] [--barrier] [--quiescence]
+                                  [--no-boot] [--barrier] [--quiescence [--quiescence-flight full|unpinned|pinned|free]]
 
 Each flight is `swarmlift fly --autopilot px4` (swarmlift.fly.fly, no outputs written) of
 hover_short with N free robots (cables not hooked, on a ring wide enough for N) for --duration s
