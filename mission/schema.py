@@ -10,11 +10,12 @@ from typing import Annotated, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, StrictBool, field_validator, model_validator
 
-from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 from protocol.link_model import GilbertElliott, LinkParams
 
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
+from mission.schema_base import Vec2, Vec3, _Strict
+from mission.schema_controller import (  # noqa: F401  (re-exported: the controller section)
+    HANDOVER_MAX_RISE_M, Controller, ControllerAdditions, ControllerGains, FormationBaselineGains,
+    LeaderBaselineGains, TakeoffControl)
 
 
 MIN_START_SEPARATION_M = 0.5     # robot centres closer than this at start overlap (650 mm class airframes)
@@ -22,11 +23,6 @@ RATE_RATIO_TOL = 1e-9
 MAX_COORD_M = 100_000.0          # positions within 100 km of home (MAVLink float32 local positions keep ~1 cm)
 MIN_HOME_ALT_M, MAX_HOME_ALT_M = -500.0, 9000.0     # AMSL: the Dead Sea shore .. above Everest
 MAX_EPOCH_UNIX_S = 4_102_444_800.0                 # 2100-01-01: GNSS time fits SYSTEM_TIME comfortably
-
-
-class _Strict(BaseModel):
-    """Unknown keys refused, every number finite."""
-    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False)
 
 
 class Home(_Strict):
@@ -97,31 +93,6 @@ class Payload(_Strict):
     drag_coefficient: float = Field(1.05, ge=0)
 
 
-class ControllerGains(_Strict):
-    """Dissipative outer-loop coefficients (names as in the paper). Any field left None takes
-    the controller's default; per-robot overrides go in `robots.list[k].controller`."""
-    k_ij: Optional[float] = Field(None, ge=0)
-    c_ij: Optional[float] = Field(None, ge=0)
-    k_i: Optional[float] = Field(None, ge=0)
-    c_i: Optional[float] = Field(None, ge=0)
-    f_c: Optional[float] = Field(None, ge=0)
-    k_track: Optional[float] = Field(None, ge=0)
-    c_track: Optional[float] = Field(None, ge=0)
-    k_yield: Optional[float] = Field(None, gt=0, description="N/m: tension admittance (robot yields under excess tension)")
-    tension_ff: Optional[float] = Field(None, ge=0, le=1, description="share of the perceived horizontal cable pull fed forward")
-    tension_ff_z: Optional[float] = Field(None, ge=0, le=1, description="same, vertical (default 0: the autopilot's hover-thrust estimate carries it)")
-    tau_hor_s: Optional[float] = Field(None, ge=0, description="s: horizontal integral of the robot's virtual forces (rejects steady wind; 0: off)")
-    k_sep: Optional[float] = Field(None, ge=0, description="N/m: robot-robot separation below sep_fraction x the design nearest spacing (default 0: off, see CONTROL.md)")
-    sep_fraction: Optional[float] = Field(None, ge=0, le=1.5)
-    c_sep: Optional[float] = Field(None, ge=0, description="N s/m: separation damper on the closing speed inside sep_fraction x the spacing (default 0: off)")
-    sep_z_weight: Optional[float] = Field(None, ge=0, le=1, description="weight of the vertical offset in the separation distance and push (0: horizontal, default; 1: 3-D)")
-    k_bearing: Optional[float] = Field(None, ge=0, description="N/rad: tangential pull back to the robot's design azimuth around the perceived payload (restores the ring's rotation; default 0: off)")
-    follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
-    climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
-    k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
-    neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
-
-
 class LinkBurst(_Strict):
     """Gilbert-Elliott bursty loss (protocol/link_model.py): per-packet good <-> bad transitions."""
     p_enter: float = Field(ge=0, lt=1, description="P(good -> bad) per packet")
@@ -160,52 +131,6 @@ class RobotTruth(_Strict):
 TRUTH_FIELDS = tuple(RobotTruth.model_fields)     # the robot fields a `truth:` block may override
 
 
-class ControllerAdditions(_Strict):
-    """The `dissipative` law's additions to the paper's equations, each switchable by name
-    (docs/CONTROL.md, "What we added"; all on by default). `dissipative_paper` is the same
-    compiled law with all of them off. The baselines read the ones that apply to them
-    (effective_mass, resting_payload, centre_integral, tension_feedforward; docs/BASELINES.md)."""
-    centre_integral: StrictBool = True
-    load_share_integral: StrictBool = True
-    tension_admittance: StrictBool = True
-    effective_mass: StrictBool = True
-    vertical_hold: StrictBool = True
-    centre_edge_gains: StrictBool = True
-    tension_feedforward: StrictBool = True
-    horizontal_integral: StrictBool = True
-    separation: StrictBool = True
-    follow_filter: StrictBool = True
-    bearing: StrictBool = True
-    ring_radius: StrictBool = True
-    neighbour_hold: StrictBool = True
-    member_filter: StrictBool = True
-    resting_payload: StrictBool = True
-    reference_altitude_nodes: StrictBool = True
-    reference_payload_velocity: StrictBool = True
-
-
-class FormationBaselineGains(_Strict):
-    """Gains of the formation baseline (flightstack/control/baselines.py FormationGains; None: its default)."""
-    k_c: Optional[float] = Field(None, ge=0)
-    c_c: Optional[float] = Field(None, ge=0)
-    k_t: Optional[float] = Field(None, ge=0)
-    c_t: Optional[float] = Field(None, ge=0)
-    tension_ff: Optional[float] = Field(None, ge=0, le=1)
-    ff_tau_s: Optional[float] = Field(None, gt=0)
-    ff_vertical: Optional[float] = Field(None, ge=0, le=1)
-    slot_gate_m: Optional[float] = Field(None, gt=0)
-
-
-class LeaderBaselineGains(_Strict):
-    """Gains of the payload-leader baseline (baselines.py LeaderGains; None: its default)."""
-    k_p: Optional[float] = Field(None, ge=0)
-    k_d: Optional[float] = Field(None, ge=0)
-    k_e: Optional[float] = Field(None, ge=0)
-    tension_ff: Optional[float] = Field(None, ge=0, le=1)
-    ff_tau_s: Optional[float] = Field(None, gt=0)
-    ff_vertical: Optional[float] = Field(None, ge=0, le=1)
-
-
 class Robot(_Strict):
     airframe: str = "quadrotor"
     cable_length_m: float = Field(2.02, gt=0, le=50, description="nominal: the length the robot is told")
@@ -239,145 +164,6 @@ class Robots(_Strict):
             raise ValueError("give robots.count or a non-empty robots.list")
         if self.count is not None and self.items and self.count != len(self.items):
             raise ValueError(f"count is {self.count} but list has {len(self.items)} robots")
-        return self
-
-
-HANDOVER_MAX_RISE_M = 2.0   # with handover_tension_fraction: the hand-over happens at this rise even if the cable never got there
-
-
-class TakeoffControl(_Strict):
-    """`controller.takeoff`: how each robot leaves the ground and takes the payload (docs/CONTROL.md,
-    "Take-off and lift-off"). Off (the defaults): AUTO.TAKEOFF to just below the taut-cable
-    altitude, then the outer loop. Each robot uses only its own estimate and load cell."""
-    hold_position: StrictBool = Field(
-        False, description="take off in OFFBOARD over the point the robot was armed at (position setpoints and "
-        "the stack's own horizontal wind integral) instead of AUTO.TAKEOFF")
-    climb_speed_m_s: float = Field(1.0, gt=0, le=5, description="hold_position: climb rate to the take-off altitude")
-    xy_p_1_s2: float = Field(
-        1.0, ge=0, le=3, description="hold_position: acceleration feed-forward per metre of horizontal error from "
-        "the armed point, on top of the autopilot's own position loop")
-    xy_i_1_s3: float = Field(
-        1.0, ge=0, le=3, description="hold_position: ... and per metre-second of it (the wind; PX4's integrator is "
-        "slow)")
-    pretension_fraction: Optional[float] = Field(
-        None, gt=0, le=1, description="hold_position: climb fast only to where the shortest cable of "
-        "pretension_cable_range would be taut, then rise at pretension_speed_m_s until the robot's own load cell "
-        "reads this share of its planned tension (at most to where the longest would be), hold, and from "
-        "transport_start_s lift with the payload reference (GNSS clock) until it has risen handover_rise_m; then "
-        "the outer loop (None: off)")
-    pretension_cable_range: tuple[float, float] = Field(
-        (0.6, 1.4), description="shortest and longest cable, as shares of the nominal length, the search covers")
-    pretension_speed_m_s: float = Field(0.25, gt=0, le=1, description="rise rate while looking for the pretension")
-    handover_rise_m: float = Field(0.5, ge=0, le=5, description="payload reference rise at which the outer loop takes over")
-    handover_tension_fraction: Optional[float] = Field(
-        None, gt=0, le=1.5, description="pretension: hand over only once the own load cell (0.4 s low-pass) also "
-        "reads this share of the planned tension, the payload hanging on the cable (at the latest after 2 m of rise; "
-        "None: on the rise alone)")
-    warm_hold_share: float = Field(
-        0.0, ge=0, le=1.5, description="warm_handover: the law's vertical hold starts with this share of the own "
-        "load cell's vertical pull (x m_eff / m, capped at the capability): 1 = the autopilot's hover thrust has "
-        "learned none of it (it was in PX4's velocity integrator, which acceleration setpoints do not use)")
-    liftoff_lead_m: Optional[float] = Field(
-        None, gt=0, le=2, description="the law's lift-off: from the hand-over until the perceived payload first comes "
-        "within this distance of its reference, the law's vertical reference (node layer, payload reference) is held "
-        "at most this far (or the payload's lag at the take-over, if more) above the perceived payload, so the node layer rises with the payload's own progress "
-        "(None: off, the reference as planned)")
-    warm_handover: StrictBool = Field(
-        False, description="hold_position: the outer loop takes over with its state started from the robot's present "
-        "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
-    own_cable_slot: StrictBool = Field(
-        False, description="pretension: from the hand-over on, the first time its own cable is taut, the robot measures "
-        "the cable's length (own hook to the perceived payload's hook) and from then on its outer loop flies the slot "
-        "shifted up or down by that cable's drop on the design radius minus the design drop (clipped to "
-        "+-OWN_CABLE_LIFT_MAX_M, handed over at OWN_CABLE_RATE_M_S) instead of every robot at the nominal cable's altitude")
-    paced_lift_lead_m: Optional[float] = Field(
-        None, gt=0, le=1, description="pretension: from transport_start_s the lift setpoint runs at most this far above "
-        "the robot (the autopilot's pull grows only as fast as its loop winds up, no position error builds under a "
-        "payload that still rests) until the robot sees the payload leave the ground (its own camera: "
-        "liftoff_detect_m up; payload unseen: its own climb on a taut cable); from that moment it holds and its own copy of the reference starts "
-        "the lift (the reference re-timed to the perceived lift-off, for the rest of the flight) (None: off, the lift "
-        "rises with the shared reference)")
-    liftoff_detect_m: float = Field(
-        0.1, gt=0, le=0.5, description="paced_lift_lead_m: the perceived payload rise (0.3 s low-pass) that counts as "
-        "the payload leaving the ground")
-    liftoff_wait_max_s: float = Field(
-        4.0, gt=0, le=20, description="paced_lift_lead_m: the reference starts at the latest this long after "
-        "transport_start_s, lift-off seen or not")
-
-    @model_validator(mode="after")
-    def _range_ordered(self):
-        lo, hi = self.pretension_cable_range
-        if not 0 < lo <= 1 <= hi <= 3:
-            raise ValueError(f"pretension_cable_range: need 0 < shortest <= 1 <= longest <= 3, "
-                             f"got {list(self.pretension_cable_range)}")
-        return self
-
-    @model_validator(mode="after")
-    def _pretension_needs_hold(self):
-        if self.pretension_fraction is not None and not self.hold_position:
-            raise ValueError("pretension_fraction needs hold_position: true")
-        return self
-
-    @model_validator(mode="after")
-    def _switches_that_act(self):
-        """Keys that only act together with another: refused alone, so a campaign never sets one that
-        changes nothing."""
-        if self.warm_handover and not self.hold_position:
-            raise ValueError("warm_handover needs hold_position: true")
-        if self.warm_hold_share > 0 and not self.warm_handover:
-            raise ValueError("warm_hold_share needs warm_handover: true")
-        if self.own_cable_slot and self.pretension_fraction is None:
-            raise ValueError("own_cable_slot needs pretension_fraction (the pretension measures the own cable)")
-        if self.paced_lift_lead_m is not None and self.pretension_fraction is None:
-            raise ValueError("paced_lift_lead_m needs pretension_fraction")
-        if self.handover_tension_fraction is not None:
-            if self.pretension_fraction is None:
-                raise ValueError("handover_tension_fraction needs pretension_fraction")
-            if self.handover_rise_m >= HANDOVER_MAX_RISE_M:
-                raise ValueError(f"handover_tension_fraction needs handover_rise_m < {HANDOVER_MAX_RISE_M} "
-                                 f"(the rise at which the hand-over happens whatever the cable reads), "
-                                 f"got {self.handover_rise_m}")
-        return self
-
-
-class Controller(_Strict):
-    type: Literal["dissipative", "dissipative_paper", "formation", "payload_leader"] = "dissipative"
-    node_height_m: float = Field(
-        1.6, gt=0, description="h_c above the robots' nominal altitude: virtual-node layer offset")
-    gains: ControllerGains = ControllerGains()
-    additions: ControllerAdditions = ControllerAdditions()
-    formation_gains: FormationBaselineGains = FormationBaselineGains()
-    leader_gains: LeaderBaselineGains = LeaderBaselineGains()
-    max_speed_m_s: float = Field(1.0, gt=0, le=20)
-    max_accel_m_s2: float = Field(0.5, gt=0, le=20)
-    max_jerk_m_s3: float = Field(1.0, gt=0, le=100)
-    control_rate_hz: float = Field(50.0, ge=10, le=500)
-    # Robot capability as the flight stack knows it (it never reads the simulator): per robot,
-    # mass = vehicle_mass_kg + counterweight_kg, max thrust = vehicle_max_thrust_n * thrust_scale.
-    vehicle_mass_kg: float = Field(2.6, gt=0, description="nominal airframe mass (urdf/quadrotor.yaml)")
-    vehicle_max_thrust_n: float = Field(88.0, gt=0, description="nominal full-throttle thrust (4 rotors)")
-    vehicle_half_width_m: float = Field(
-        0.52, gt=0, le=10, description="prop-tip envelope radius (urdf/quadrotor.yaml collision_radius_m): "
-        "a released robot lands at least this (plus GNSS error) inside a platform's edge or outside its wall")
-    load_thrust_fraction: float = Field(
-        0.52, gt=0, le=1, description="share of max thrust a robot may spend on weight + cable (rest: control)")
-    tilt_max_deg: float = Field(35.0, gt=0, le=80, description="outer-loop tilt limit (below MPC_TILTMAX_AIR)")
-    hook_below_robot_m: float = Field(0.12, ge=0, description="cable hook below the robot centre")
-    transport_start_s: float = Field(
-        15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
-    epoch_unix_s: float = Field(float(SIM_GNSS_EPOCH_UNIX_S), description="GNSS (UNIX) time of mission t = 0")
-    offboard_reentry: StrictBool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
-    fall_release_speed_m_s: Optional[float] = Field(
-        3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
-        "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
-    takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
-    takeoff: TakeoffControl = TakeoffControl()
-
-    @model_validator(mode="after")
-    def _paper_has_no_additions(self):
-        if self.type == "dissipative_paper" and "additions" in self.model_fields_set:
-            raise ValueError("controller.additions: dissipative_paper is the paper's law without additions; "
-                             "switch additions with type dissipative")
         return self
 
 
