@@ -160,19 +160,23 @@ def test_ctrl_c_again_while_the_flight_winds_down_leaves_no_worker(monkeypatch):
     import signal
     kills, kill = [], mp.process.BaseProcess.kill
     monkeypatch.setattr(mp.process.BaseProcess, "kill", lambda p: kills.append(p.pid) or kill(p))
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Python's own Ctrl-C: a process started in the background (`cmd &`, nohup, CI) inherits SIGINT
+    # ignored, and Python then installs no handler; the one found is put back at the end
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     old_alarm = signal.signal(signal.SIGALRM, lambda *a: (_ for _ in ()).throw(TimeoutError("flight hung")))
     signal.alarm(60)
     try:
         make, fired = _interrupt_mid_recv(monkeypatch, signal.SIGINT, times=3)
         with pytest.raises(KeyboardInterrupt):
             fly(_mission(), duration_s=3.0, workers=3, make_swarm=make)
+        after = signal.getsignal(signal.SIGINT)
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old_alarm)
+        signal.signal(signal.SIGINT, old_int)
     assert len(fired) == 3 and mp.active_children() == []
     assert kills == []                      # each worker saw its pipe close and ended by itself
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert after is signal.default_int_handler     # fly restored the handler it found
 
 
 def test_workers_end_when_their_parent_is_killed(tmp_path):
