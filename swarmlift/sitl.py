@@ -184,36 +184,43 @@ class SitlRunner:
 
     def summary(self) -> dict:
         """The simulator's view of the flight at this moment (ground truth: for reports and tests)."""
-        from swarmlift.report.summary import delivery_target_m
         st = self.swarm.status()
-        s, links = st.truth, st.link_stats
-        target = delivery_target_m(self.mission)
-        err = None if target is None else float(np.linalg.norm(s.payload_pos_m - target))
-        return {"mission": self.mission.name, "sim_time_s": float(st.t_s), "wall_time_s": self.wall_s,
-                "realtime_factor": float(st.t_s / self.wall_s) if self.wall_s > 0 else None,
-                "final_payload_m": s.payload_pos_m.tolist(), "final_payload_speed_m_s":
-                float(np.linalg.norm(s.payload_vel_m_s)), "max_payload_altitude_m":
-                self.max_payload_alt_m if math.isfinite(self.max_payload_alt_m) else None,
-                "delivery_target_m": None if target is None else target.tolist(), "delivery_error_m": err,
-                "robot_pos_m": s.robot_pos_m.tolist(), "tension_n": s.tension_n.tolist(),
-                "attached": s.attached.tolist(), "collisions": st.collisions,
-                "collision_events": [[e.t_s, e.kind, e.i + 1, e.j + 1 if e.j >= 0 else None]
-                                     for e in st.collision_events],
+        links = st.link_stats
+        return {**self._world_summary(st.t_s, st.truth, st.collisions, st.collision_events),
                 "events": [e.log_entry() for e in self.swarm.event_log()],
                 "armed": st.armed.tolist(), "sensor_frames_sent": self.sensor_frames_sent,
                 "rx_messages": [x.rx_messages for x in links], "rx_bad_frames": [x.rx_bad_frames for x in links],
                 "setpoints_accepted": [x.setpoints_accepted for x in links],
                 "setpoints_rejected": [x.setpoints_rejected for x in links]}
 
+    def _world_summary(self, t_s: float, s, collisions: int, collision_events) -> dict:
+        """The summary's world part: payload, robots, tensions, delivery error, contacts, pace."""
+        from swarmlift.report.summary import delivery_target_m
+        target = delivery_target_m(self.mission)
+        err = None if target is None else float(np.linalg.norm(s.payload_pos_m - target))
+        return {"mission": self.mission.name, "sim_time_s": float(t_s), "wall_time_s": self.wall_s,
+                "realtime_factor": float(t_s / self.wall_s) if self.wall_s > 0 else None,
+                "final_payload_m": s.payload_pos_m.tolist(), "final_payload_speed_m_s":
+                float(np.linalg.norm(s.payload_vel_m_s)), "max_payload_altitude_m":
+                self.max_payload_alt_m if math.isfinite(self.max_payload_alt_m) else None,
+                "delivery_target_m": None if target is None else target.tolist(), "delivery_error_m": err,
+                "robot_pos_m": s.robot_pos_m.tolist(), "tension_n": s.tension_n.tolist(),
+                "attached": s.attached.tolist(), "collisions": int(collisions),
+                "collision_events": [[e.t_s, e.kind, e.i + 1, e.j + 1 if e.j >= 0 else None]
+                                     for e in collision_events]}
+
     def close(self) -> None:
         self.sensor_sock.close()
         self.swarm.close()
 
 
+PX4_TRUTH_EVERY = 25         # steps (4 ms each) between the summary's truth samples: 10 Hz
+
+
 class Px4SitlRunner(SitlRunner):
     """`--autopilot px4`: the world as simulator of one real PX4 instance per robot (sim/px4),
     paced to the wall clock; clients talk to PX4 itself (offboard 14540+N). No mission events,
-    no sensor frames (PX4 knows neither)."""
+    no sensor frames (PX4 knows neither); `summary()` is the world's view, as the model's."""
 
     def __init__(self, mission, *, seed=None, px4=None):      # no super().__init__: no UDP endpoints of ours
         from sim.px4.session import Px4Sim
@@ -231,10 +238,39 @@ class Px4SitlRunner(SitlRunner):
 
     def step_tick(self) -> None:
         self.swarm.step()
+        if self.tick % PX4_TRUTH_EVERY == 0:
+            self.max_payload_alt_m = max(self.max_payload_alt_m, float(self.swarm.world.state().payload_pos_m[2]))
         self.tick += 1
+
+    def summary(self) -> dict:
+        """The world's view (as SitlRunner.summary) and each PX4's armed state; no link counters:
+        the clients talk to PX4 itself."""
+        w = self.swarm.world
+        return {**self._world_summary(w.t_s, w.state(), w.collisions, w.collision_events),
+                "armed": self.swarm.bridge.armed.tolist(), "px4_instances": self.swarm.instance_numbers,
+                "offboard_ports": self.swarm.offboard_ports}
 
     def close(self) -> None:
         self.swarm.close()
+
+
+# Options of the model's endpoints that PX4 decides for itself (its ports, its bind address, its
+# MAVLink settings) or that the PX4 route does not offer: refused with --autopilot px4, not ignored.
+PX4_REFUSED_OPTIONS = (("base_port", 14540, "--base-port", "PX4 owns its ports: offboard 14540+N, GCS 14550"),
+                       ("gcs_port", None, "--gcs-port", "PX4 owns its ports: offboard 14540+N, GCS 14550"),
+                       ("bind", "127.0.0.1", "--bind", "PX4 binds its own sockets"),
+                       ("sensor_rate", None, "--sensor-rate", "this route sends no SensorFrame JSON"),
+                       ("signing_key_file", None, "--signing-key-file", "PX4's links are not signed by swarmlift"),
+                       ("signing_key", None, "--signing-key", "PX4's links are not signed by swarmlift"),
+                       ("command_source", None, "--command-source", "PX4 decides whom it accepts"))
+
+
+def px4_refusal(args) -> str | None:
+    """The first model-only option given with --autopilot px4, as one line; None if there is none."""
+    for attr, default, flag, why in PX4_REFUSED_OPTIONS:
+        if getattr(args, attr) != default:
+            return f"{flag} is not available with --autopilot px4 ({why}; docs/PX4.md)"
+    return None
 
 
 def run(args) -> int:
@@ -248,8 +284,14 @@ def run(args) -> int:
         return 2
     try:
         _check_options(args, mission.robot_count)
-        key = _load_key(args)
-        sources = _parse_sources(args.command_source)
+        if args.autopilot == "px4":
+            refused = px4_refusal(args)
+            if refused:
+                raise ValueError(refused)
+            key, sources = None, None
+        else:
+            key = _load_key(args)
+            sources = _parse_sources(args.command_source)
     except (ValueError, OSError) as err:
         print(f"swarmlift sitl: {err}", file=sys.stderr)
         return 2
@@ -280,11 +322,11 @@ def run(args) -> int:
         why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
         if args.autopilot == "px4":
             print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s", flush=True)
-            return 0
-        st = runner.swarm.status().link_stats
-        print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
-              f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "
-              f"{runner.sensor_frames_sent} sensor frames", flush=True)
+        else:
+            st = runner.swarm.status().link_stats
+            print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s; rx {sum(s.rx_messages for s in st)} "
+                  f"msgs ({sum(s.rx_bad_frames for s in st)} bad), tx {sum(s.tx_messages for s in st)} msgs, "
+                  f"{runner.sensor_frames_sent} sensor frames", flush=True)
         if args.summary:
             import json
             try:

@@ -1,7 +1,9 @@
 """`swarmlift sitl MISSION --autopilot px4` (real time): an unmodified pymavlink client on PX4's
-offboard port 14540+N arms, takes off to 2.5 m, lands; SIGTERM stops everything (SWARMLIFT_PX4)."""
+offboard port 14540+N arms, takes off to 2.5 m, lands; SIGTERM stops everything and writes the
+world's summary (SWARMLIFT_PX4)."""
 from __future__ import annotations
 
+import json
 import signal
 import time
 
@@ -15,7 +17,7 @@ NAN = float("nan")
 
 def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
     rt = px4_runtime_or_skip()
-    proc = start_sitl_px4(tmp_path, rt, 120)
+    proc = start_sitl_px4(tmp_path, rt, 120, ("--summary", "summary.json"))
     try:
         lines = []
         while not lines or lines[-1].strip() != "ready":
@@ -51,4 +53,10 @@ def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
         out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out
     assert "stopped (SIGTERM)" in out
-    assert not px4_processes_in("/tmp/swarmlift-px4-")
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert not px4_processes_in(f"/tmp/swarmlift-px4-{s['px4_instances'][0]}-")     # this run's instance only
+    assert s["offboard_ports"] == [port]
+    assert s["armed"] == [False]                         # landed and disarmed before SIGTERM
+    assert s["robot_pos_m"][0][2] < 0.5                  # on the ground again
+    assert s["max_payload_altitude_m"] < 0.5             # the free robot never lifted the payload
+    assert s["sim_time_s"] > 20 and s["realtime_factor"] > 0.2

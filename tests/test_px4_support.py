@@ -33,9 +33,10 @@ def free_robot_mission(duration_s: float = 30.0, **overrides):
     return parse_mission(d)
 
 
-def start_sitl_px4(tmp_path, rt, duration_s: float):
+def start_sitl_px4(tmp_path, rt, duration_s: float, extra: tuple[str, ...] = ()):
     """`swarmlift sitl --autopilot px4` (real time) on hover_short with one free robot, as a
-    subprocess whose output (text, stdout and stderr together) the caller reads."""
+    subprocess whose output (text, stdout and stderr together) the caller reads; `extra`: more
+    command-line arguments."""
     import subprocess
     import sys
     from pathlib import Path
@@ -48,7 +49,7 @@ def start_sitl_px4(tmp_path, rt, duration_s: float):
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root), "SWARMLIFT_PX4": str(rt.root)}
     return subprocess.Popen([sys.executable, "-m", "swarmlift.cli", "sitl", str(path), "--autopilot", "px4",
-                             "--duration", str(duration_s), "--status-every", "0"], cwd=tmp_path, env=env,
+                             "--duration", str(duration_s), "--status-every", "0", *extra], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
