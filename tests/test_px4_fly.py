@@ -14,7 +14,7 @@ from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 from sim.px4.gnss_clock import GnssClockTransport, rewrite_system_time
 from swarmlift.cli import main
 from swarmlift.fly import fly
-from tests.test_px4_support import free_robot_mission, px4_processes_in, px4_runtime_or_skip
+from tests.test_px4_support import free_robot_mission, px4_left_by_run, px4_runtime_or_skip
 
 
 def _frames(*msgs, signed=False) -> bytes:
@@ -124,7 +124,7 @@ def test_fly_one_free_robot_on_px4(tmp_path):
     ulogs = list((out / "px4").glob("px4-*.ulg"))
     assert len(ulogs) == 1 and ulogs[0].stat().st_size > 100_000
     assert json.loads((out / "summary.json").read_text())["robot_count"] == 1
-    assert not px4_processes_in("/tmp/swarmlift-px4-")
+    assert not px4_left_by_run(out)
 
 
 def test_hover_short_on_three_px4_instances(tmp_path):

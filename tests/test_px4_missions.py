@@ -13,7 +13,7 @@ from mission.timebase import shift_time_base
 from sim.px4.gripper import GripperTap
 from sim.px4.session import PX4_STARTUP_ALLOWANCE_S
 from swarmlift.fly import fly
-from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip
+from tests.test_px4_support import px4_left_by_run, px4_runtime_or_skip
 
 
 def test_time_base_shift_moves_every_absolute_time_and_nothing_else():
@@ -76,7 +76,7 @@ def test_three_robot_carry_lower_release_on_px4(tmp_path):
     assert s["collisions"] == 0 and not s["payload_dropped"] and s["max_payload_altitude_m"] > 2.5
     opened = [e for e in s["events"] if e["type"] == "gripper_open"]
     assert sorted(e["robot"] for e in opened) == [1, 2, 3]
-    assert not px4_processes_in("/tmp/swarmlift-px4-")
+    assert not px4_left_by_run(tmp_path / "run")
 
 
 @pytest.mark.slow
@@ -89,7 +89,7 @@ def test_five_robots_terrace_on_px4_lands_clear_of_the_terrace_edges(tmp_path):
     assert s["success"], s["failed_criteria"]
     assert s["delivered"] and s["released"] and s["delivery_error_m"] < 1.5
     assert s["collisions"] == 0 and not s["payload_dropped"]
-    assert not px4_processes_in("/tmp/swarmlift-px4-")
+    assert not px4_left_by_run(tmp_path / "run")
 
 
 @pytest.mark.parametrize("value", ["nan", "0"])

@@ -62,6 +62,16 @@ def pid_running(pid: int) -> bool:
         return False
 
 
+def px4_left_by_run(out_dir) -> list[int]:
+    """Pids of px4 processes still running from the instances that flew the flight in out_dir
+    (their numbers from the kept ULogs, px4/px4-<N>-*.ulg); other PX4 runs on the machine are not
+    this flight's. Fails if the flight kept no ULog (then it cannot tell which instances flew)."""
+    from pathlib import Path
+    numbers = sorted({int(f.name.split("-")[1]) for f in (Path(out_dir) / "px4").glob("px4-*.ulg")})
+    assert numbers, f"no PX4 ULog in {out_dir}/px4: cannot tell which instances flew"
+    return [pid for n in numbers for pid in px4_processes_in(f"/tmp/swarmlift-px4-{n}-")]
+
+
 def px4_processes_in(path_prefix: str) -> list[int]:
     """Pids of processes whose working directory lies under path_prefix (our instance dirs)."""
     out = []
