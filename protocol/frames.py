@@ -82,6 +82,12 @@ def quat_enu_flu_to_ned_frd_floats(w: float, x: float, y: float, z: float) -> li
     return q if q[0] >= 0 else [-c for c in q]
 
 
+def quat_ned_frd_to_enu_flu_floats(w: float, x: float, y: float, z: float) -> list:
+    """`quat_ned_frd_to_enu_flu` of one quaternion given as four floats, as a list of floats."""
+    q = _quat_mul_f(_quat_mul_f(_F_ENU_NED, (w, x, y, z)), _F_FLU_FRD)
+    return q if q[0] >= 0 else [-c for c in q]
+
+
 def quat_enu_flu_to_ned_frd_factors() -> tuple[list, list]:
     """(left, right): `quat_enu_flu_to_ned_frd(q)` is left * q * right, then the w >= 0 sign
     (for callers that compute it in a compiled loop)."""

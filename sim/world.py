@@ -170,25 +170,26 @@ class World:
         the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step."""
         step_sim, client, dt_s = p.stepSimulation, self.client, self.dt_s
         ap_every, wind_every, coll_every = self.ap_every, self.wind_every, self._coll_every
+        apply_forces, read, wind, autopilot, gui = self._apply_forces, self._read, self.wind, self.autopilot, self.gui
+        k = self._k
         for _ in range(int(n_steps)):
-            k = self._k
             if k % ap_every == 0:
-                if self.wind is not None and k % wind_every == 0:
-                    self._wind = np.ascontiguousarray(self.wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
-                if self.autopilot is not None:          # drag is computed from the same state, first
-                    self.rotors.set_commands(self.autopilot.update(self.t_s, self._tick_snapshot()))
+                if wind is not None and k % wind_every == 0:
+                    self._wind = np.ascontiguousarray(wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
+                if autopilot is not None:               # drag is computed from the same state, first
+                    self.rotors.set_commands(autopilot.update(self.t_s, self._tick_snapshot()))
                 else:
                     self._update_drag()
-            self._apply_forces()
+            apply_forces()
             step_sim(client)
             self._k = k = k + 1
             self.t_s = k * dt_s
             self._S_prev = self._S
-            self._read()
+            read()
             if k % coll_every == 0:
-                s = self._S
-                self._coll.check(client, self.t_s, s[:self.n, 0:3], s[:self.n, 7:10], self._rot()[:self.n, 2, 2])
-            if self.gui and k % 10 == 0:
+                s, n = self._S, self.n
+                self._coll.check(client, self.t_s, s[:n, 0:3], s[:n, 7:10], self._rot()[:n, 2, 2])
+            if gui and k % 10 == 0:
                 self._draw_cables()
 
     def _read(self) -> None:

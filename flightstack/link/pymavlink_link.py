@@ -373,8 +373,8 @@ class PymavlinkLink(AutopilotLink):
 
     def _on_attitude(self, q) -> None:
         """ATTITUDE_QUATERNION's q1..q4 (FRD body in NED) -> ENU/FLU attitude."""
-        self._ned_frd_q = unit_quat(*q)       # floats: protocol.frames' float path
-        self.telemetry.quaternion_wxyz = frames.quat_ned_frd_to_enu_flu(self._ned_frd_q)
+        self._ned_frd_q = q = unit_quat(*q)   # floats: protocol.frames' float path
+        self.telemetry.quaternion_wxyz = np.array(frames.quat_ned_frd_to_enu_flu_floats(*q))
 
     def _decode_telemetry(self, now_s: float, mid: int, m) -> None:
         t = self.telemetry

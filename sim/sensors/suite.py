@@ -41,6 +41,8 @@ def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     Used for the payload's attitude; the robots' come from kernels.derotation."""
     q = np.asarray(q, dtype=float)
     q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+    if q.shape == (4,):                # one quaternion (the payload's, every frame): the same
+        return _one_matrix(*q.tolist())   # operations in Python floats, without ~20 numpy calls
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz, ww = x * x, y * y, z * z, w * w
     xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
@@ -55,6 +57,15 @@ def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
     m[..., 1, 2] = 2 * (yz - xw)
     m[..., 2, 2] = -xx - yy + zz + ww
     return m
+
+
+def _one_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """`quat_xyzw_to_matrix` of one normalised quaternion, element by element in the same order."""
+    xx, yy, zz, ww = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.array(((xx - yy - zz + ww, 2 * (xy - zw), 2 * (xz + yw)),
+                     (2 * (xy + zw), -xx + yy - zz + ww, 2 * (yz - xw)),
+                     (2 * (xz - yw), 2 * (yz + xw), -xx - yy + zz + ww)))
 
 
 class SensorSuite:
