@@ -40,10 +40,9 @@ class PerceptionOutput:
 
     def observation(self, position_m, velocity_m_s) -> Observation:
         """The controller's Observation from this output and the robot's own state estimate."""
-        return Observation(t_s=self.t_s, position_m=np.asarray(position_m, dtype=float),
-                           velocity_m_s=np.asarray(velocity_m_s, dtype=float), neighbours=list(self.neighbours),
-                           payload_position_m=self.payload_position_m, payload_velocity_m_s=self.payload_velocity_m_s,
-                           cable_force_n=self.cable_force_n, attached=self.attached)
+        return Observation(self.t_s, np.asarray(position_m, dtype=float), np.asarray(velocity_m_s, dtype=float),
+                           list(self.neighbours), self.payload_position_m, self.payload_velocity_m_s,
+                           self.cable_force_n, self.attached)        # positional: Observation's field order
 
 
 class Perception:
@@ -77,14 +76,14 @@ class Perception:
                t_s: float | None = None) -> PerceptionOutput:
         """Fold in one frame (None, or a frame missing a sensor: those parts coast to t_s).
         own_velocity_m_s is accepted for the interface and not used yet (no scan motion compensation)."""
-        t = float(frame.t_s if frame is not None else t_s if t_s is not None else self.last.t_s)
+        if frame is not None:
+            t, lidar, det, ten = float(frame.t_s), frame.lidar, frame.payload, frame.tension
+        else:
+            t, lidar, det, ten = float(t_s if t_s is not None else self.last.t_s), None, None, None
         own = np.asarray(own_position_m, dtype=float)
-        lidar = frame.lidar if frame is not None else None
-        det = frame.payload if frame is not None else None
-        ten = frame.tension if frame is not None else None
-        nbrs = self.neighbours.update(lidar, own, t_s=t)
-        p, v = self.payload.update(det, own, t, tension=ten)
-        f = self.cable.update(ten, t)
-        self.last = PerceptionOutput(t_s=t, neighbours=nbrs, payload_position_m=p, payload_velocity_m_s=v,
-                                     cable_force_n=f, tension_n=self.cable.tension_n, attached=self.cable.attached)
-        return self.last
+        cable = self.cable
+        nbrs = self.neighbours.update(lidar, own, t)
+        p, v = self.payload.update(det, own, t, ten)
+        f = cable.update(ten, t)
+        self.last = out = PerceptionOutput(t, nbrs, p, v, f, cable.tension_n, cable.attached)   # field order
+        return out
