@@ -46,6 +46,15 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0,
                      k_radius=0.0, climb_fade_m=0.0)
 _NO_POINTS = np.zeros((0, 3))
+_ONES: dict[int, np.ndarray] = {}
+
+
+def _ones(k: int) -> np.ndarray:
+    """np.ones(k) for the tracked neighbours' weights, one array per k (the kernel only reads it)."""
+    w = _ONES.get(k)
+    if w is None:
+        w = _ONES[k] = np.ones(k)
+    return w
 _ZERO3 = np.zeros(3)
 
 
@@ -125,7 +134,8 @@ class DissipativeController:
         self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
         self.additions = self._additions[0]
         self.state = np.zeros(1, K.STATE)
-        self._nb_mem = {}                # track id -> (positions relative to the payload, row, t last seen)
+        self._nb_mem = {}                # track id -> (position relative to the payload [3 floats], t last seen, call)
+        self._nb_call = 0                # _neighbour_points calls: the entries of this call are the tracked ones
         self._beta = HangingFactor(mission, self.hh)
         self._t_nom = d.nominal_tension_schedule(i)
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
@@ -200,7 +210,7 @@ class DissipativeController:
         behind a 10 deg wind tilt; with the uniform (pre-stressed) rest length every such flicker
         was a 3-5 N kick sideways (CONTROL.md, "Faults"). A held neighbour is dropped once a
         track is within NB_MERGE_M of it (the tracker re-acquired it under a new id)."""
-        hold_s = float(self.gains["neighbour_hold_s"]) if self.additions["neighbour_hold"] else 0.0
+        hold_s = float(self._gains["neighbour_hold_s"][0]) if self._additions["neighbour_hold"][0] else 0.0
         t = obs.t_s
         nb = obs.neighbours
         if nb:
@@ -209,16 +219,16 @@ class DissipativeController:
         else:
             cur_p = cur_v = _NO_POINTS
         if hold_s <= 0:
-            return cur_p, cur_v, np.ones(len(nb))
+            return cur_p, cur_v, _ones(len(nb))
         mem = self._nb_mem
-        rel_now = cur_p - pay
-        for k, n in enumerate(nb):
-            mem[n.track_id] = (rel_now, k, t)
-        held = [(tid, v) for tid, v in mem.items() if v[0] is not rel_now]    # remembered, not tracked now
+        self._nb_call = call = self._nb_call + 1
+        for n, rel in zip(nb, (cur_p - pay).tolist()):
+            mem[n.track_id] = (rel, t, call)
+        held = [(tid, v) for tid, v in mem.items() if v[2] != call]    # remembered, not tracked now
         if not held:
-            return cur_p, cur_v, np.ones(len(nb))
-        rel_h = np.array([r[k] for _, (r, k, _) in held]).reshape(-1, 3)
-        age_h = np.array([t - t_seen for _, (_, _, t_seen) in held], dtype=float)
+            return cur_p, cur_v, _ones(len(nb))
+        rel_h = np.array([v[0] for _, v in held], dtype=float).reshape(-1, 3)
+        age_h = np.array([t - v[1] for _, v in held], dtype=float)
         pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, NB_MERGE_M ** 2)
         for (tid, _), kept in zip(held, keep.tolist()):
             if not kept:
