@@ -134,3 +134,37 @@ def test_unknown_quiescence_flight_is_a_one_line_error():
     m = parse_mission(read_yaml(MISSION_DIR / "hover_short.yaml"))
     with pytest.raises(ValueError, match=r"quiescence_flight must be one of full, unpinned, pinned, free, got 'boot'"):
         Px4Sim(m, 8, quiescence=True, quiescence_flight="boot")
+
+
+_SIGNALLED_SLEEPER = ("import ctypes, signal, sys, time\n"
+                      "if len(sys.argv) > 1: ctypes.CDLL(None).prctl(15, sys.argv[1].encode(), 0, 0, 0)\n"
+                      "signal.signal(signal.SIGUSR1, lambda *a: None)\nprint('ready', flush=True)\n"
+                      "while True: time.sleep(1)")
+
+
+@pytest.mark.parametrize("name, counted", [(None, True), ("mavlink_rcv_if0", False)])
+def test_a_thread_that_ran_between_the_two_passes_is_busy(name, counted):
+    """A sleeper woken once (a signal: it runs its handler and sleeps again) between the strict
+    check's two passes is asleep in both, yet it ran: busy, unless it is one of PX4's MAVLink
+    receivers (they wake on their own wall-clock timeout); a single pass cannot tell."""
+    p = subprocess.Popen([sys.executable, "-c", _SIGNALLED_SLEEPER] + ([name] if name else []),
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        q = Quiescence([p.pid], timeout_s=2.0, children=False)
+        q.refresh()
+        _until_asleep(q)
+        assert q._scan(None) is None
+        first = dict(q._switches)
+        os.kill(p.pid, signal.SIGUSR1)
+        time.sleep(0.2)                                   # handled, asleep again
+        assert q._scan(None) is None                      # one pass: asleep, nothing to see
+        what = q._scan(first)
+        if counted:
+            assert what is not None and what.endswith("ran during the check"), what
+        else:
+            assert what is None
+        assert q.busy() is None and q.late_wakes == 0    # nothing ran since: both passes agree
+    finally:
+        p.kill()
+        p.wait()

@@ -13,7 +13,8 @@ lockstep step (one autopilot period of the World, 4 ms at 250 Hz) `Px4Bridge.ste
   3. applies the motor outputs (PX4 motor order mapped onto the world's rotors) and steps the
      world by one autopilot period.
 `quiesce` (a no-op unless set, e.g. `Quiescence.wait`) runs after each step's answer, before the
-motors are read (and, in `boot`, before `ready()`).
+motors are read (and, in `boot`, before `ready()`); `quiesce_start` once in `boot`, before the first
+HIL_SENSOR.
 PX4's MAV_CMD_SET_MESSAGE_INTERVAL is answered with a COMMAND_ACK and obeyed.
 """
 from __future__ import annotations
@@ -194,6 +195,7 @@ class Px4Bridge:
         self.offset_us = 0                       # PX4's clock minus the world's (the boot's length)
         self.boot_report: BootReport | None = None
         self.quiesce: Callable[[], None] = lambda: None   # after each step's answer (sim/px4/quiescence.py)
+        self.quiesce_start: Callable[[], None] = lambda: None   # in boot(), before PX4's clock starts
         if world.t_s == 0.0:
             world.step(self.steps_per_tick)      # PX4's clock starts at the first step, never at 0
 
@@ -222,7 +224,7 @@ class Px4Bridge:
         zero = np.zeros_like(now.robot_vel_m_s)
         truth = replace(now, robot_vel_m_s=zero, robot_omega_rad_s=zero, robot_accel_m_s2=zero)
         t_us, k, after_ready = self.t_us, 0, -1
-        self.quiesce()                  # rcS has run as far as it can before PX4's clock starts
+        self.quiesce_start()            # rcS has run as far as it can before PX4's clock starts
         while True:
             s = sensors.sensors(truth)
             gps = sensors.gps(truth) if k % self.gps_every == 0 else None

@@ -21,6 +21,10 @@ from sim.px4.bridge import Px4LinkError
 
 QUIESCENCE_TIMEOUT_S = 30.0      # wall time a PX4 may stay busy before the wait is an error
 _SPIN_SLEEP_S = 100e-6
+# PX4 v1.12's MAVLink receivers wake on their own (a wall-clock poll timeout, ~200 times a second);
+# inside PX4 nothing wakes them, only a datagram (a fresh queue, state R): their switching between
+# the two passes is no sign of work handed on, and counting it failed ~half the checks.
+_SELF_WAKING = ("mavlink_rcv",)
 _TASK_REFRESH = 250              # waits between re-reads of the threads and sockets (after the boot)
 
 # What the barrier does after PX4's boot (it always runs, PX4 pinned, during the boot):
@@ -94,10 +98,12 @@ class Quiescence:
         self.pin_cpu = pin_cpu
         self.timeout_s = float(timeout_s)
         self.children = children
-        self._stat_fds: dict[tuple[int, int], int] = {}
+        self._stat_fds: dict[tuple[int, int], int] = {}     # (pid, tid) -> fd of /proc/pid/task/tid/status
+        self._names: dict[tuple[int, int], str] = {}
+        self._switches: dict[tuple[int, int], bytes] = {}
         self._inodes: dict[int, set[int]] = {}
         self._queued: dict[int, int] = {}         # inode -> receive queue at the last check
-        self.waits = self.spins = 0
+        self.waits = self.spins = self.late_wakes = 0
 
     def _tasks(self, pid: int) -> list[tuple[int, int]]:
         """(pid, tid) of every thread of pid and (with `children`) of its descendants."""
@@ -125,6 +131,7 @@ class Quiescence:
         for pt in list(self._stat_fds):
             if pt not in want:
                 os.close(self._stat_fds.pop(pt))
+                self._names.pop(pt, None)
         for p, t in want - self._stat_fds.keys():
             if self.pin_cpu is not None:
                 try:
@@ -132,22 +139,46 @@ class Quiescence:
                 except OSError:                 # the thread ended
                     pass
             try:
-                self._stat_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/stat", os.O_RDONLY)
+                self._stat_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/status", os.O_RDONLY)
+                self._names[(p, t)] = (_read(f"/proc/{p}/task/{t}/comm") or "?").strip()
             except OSError:
                 pass
         for pid in self.pids:
             self._inodes[pid] = socket_inodes(pid)
 
-    def busy(self) -> str | None:
+    def _scan(self, before: dict | None) -> str | None:
+        """One pass over the threads: the first one not asleep or (with `before`, the previous
+        pass's counts) one that ran since that pass; fills `self._switches` with each thread's
+        context-switch counts (the tail of /proc/.../status)."""
+        switches = self._switches = {}
         for pt, fd in list(self._stat_fds.items()):
             try:
-                stat = os.pread(fd, 1024, 0)
+                status = os.pread(fd, 4096, 0)
             except OSError:                     # the thread ended
                 os.close(self._stat_fds.pop(pt))
                 continue
-            st = stat[stat.rfind(b")") + 2: stat.rfind(b")") + 3]
+            i = status.find(b"State:\t") + 7
+            st = status[i:i + 1]
+            count = status[status.rfind(b"\nvoluntary_ctxt_switches:"):]
+            switches[pt] = count
             if st and st not in b"SZXtTI":
-                return f"pid {pt[0]} thread {pt[1]} {stat[stat.find(b'('): stat.rfind(b')') + 1].decode()} state {st.decode()}"
+                return f"pid {pt[0]} thread {pt[1]} ({self._names.get(pt, '?')}) state {st.decode()}"
+            if before is not None and before.get(pt, count) != count \
+                    and not self._names.get(pt, "").startswith(_SELF_WAKING):
+                return f"pid {pt[0]} thread {pt[1]} ({self._names.get(pt, '?')}) ran during the check"
+        return None
+
+    def busy(self, strict: bool = True) -> str | None:
+        """What is not quiet, or None. `strict`: two passes over the threads around the socket
+        check; every thread asleep in both and none switched in or out between them means all
+        slept at one instant. One pass alone (`strict=False`) can read a thread asleep that runs
+        a moment later: woken by a thread read after it, or by its own wall-clock timer (PX4
+        v1.12's `simulator start` polls every 100 us of wall time for the first HIL_SENSOR, then
+        rcS goes on). `late_wakes` counts the checks the second pass turned busy."""
+        what = self._scan(None)
+        if what is not None:
+            return what
+        first = self._switches
         queues = None
         for pid in self.pids:
             queues = socket_queues() if queues is None else queues
@@ -157,28 +188,35 @@ class Quiescence:
                     self._queued[ino] = q[0]
                     return f"pid {pid} socket {q[1]}: {q[0]} bytes unread"
                 self._queued[ino] = 0 if q is None else q[0]
-        return None
+        if not strict:
+            return None
+        what = self._scan(first)
+        if what is not None:
+            self.late_wakes += 1
+        return what
 
-    def _check(self) -> str | None:
+    def _check(self, strict: bool = True) -> str | None:
         """`busy()`; with `children` the thread list is read before and after it (rcS forks a
         client per command: a fork between the list and the states would go unseen)."""
         if not self.children:
-            return self.busy()
+            return self.busy(strict)
         self._refresh()
         before = set(self._stat_fds)
-        what = self.busy()
+        what = self.busy(strict)
         if what is None:
             self._refresh()
             if set(self._stat_fds) != before:
                 what = "the process tree changed"
         return what
 
-    def wait(self) -> None:
-        """Until `busy()` is None; Px4LinkError (what stayed busy) after `timeout_s` of wall time."""
+    def wait(self, strict: bool = True) -> None:
+        """Until `busy(strict)` is None; Px4LinkError (what stayed busy) after `timeout_s` of wall
+        time. `strict=False` only where a thread polls on wall time for an input that is not there
+        yet (before PX4's clock starts): the strict check would never pass."""
         if not self.children and self.waits % _TASK_REFRESH == 0:
             self._refresh()
         self.waits += 1
-        what = self._check()
+        what = self._check(strict)
         if what is None:
             return
         end = time.monotonic() + self.timeout_s
@@ -187,7 +225,7 @@ class Quiescence:
             if time.monotonic() > end:
                 raise Px4LinkError(f"PX4 not quiescent after {self.timeout_s:.0f} s: {what}")
             time.sleep(_SPIN_SLEEP_S)
-            what = self._check()
+            what = self._check(strict)
 
     def unpin(self, cpus: set[int]) -> None:
         """Put every PX4 thread back on `cpus`; threads found later are not pinned."""

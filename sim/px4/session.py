@@ -95,6 +95,8 @@ class Px4Sim:
             self.bridge = Px4Bridge(self.world, self.links, sensors, alive=self.all_alive)
             if self.quiescence is not None:
                 self.bridge.quiesce = self.quiescence.wait
+                # before the first HIL_SENSOR `simulator start` polls for it on wall time (100 us)
+                self.bridge.quiesce_start = lambda: self.quiescence.wait(strict=False)
         except BaseException:
             self.close()
             raise
