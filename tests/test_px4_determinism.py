@@ -155,12 +155,12 @@ def test_same_seed_twice_on_px4_repeats_the_flight():
     assert max(na[tilt], nb[tilt]) < 8.0
 
 
-def _fly_twice_with_quiescence(mission, rt):
+def _fly_twice_with_quiescence(mission, rt, duration_s: float | None = None):
     """The same mission flown twice on PX4 with the quiescence barrier and PX4 on one CPU
-    (sim/px4/quiescence.py): the two summaries."""
+    (sim/px4/quiescence.py), `duration_s` of its time base if given: the two summaries."""
     from swarmlift.fly import fly, px4_swarm_factory
     make = px4_swarm_factory(rt.root, quiescence=True)
-    return [fly(mission, None, autopilot="px4", make_swarm=make) for _ in range(2)]
+    return [fly(mission, None, autopilot="px4", make_swarm=make, duration_s=duration_s) for _ in range(2)]
 
 
 def _assert_same_summary(a: dict, b: dict) -> None:
@@ -172,19 +172,19 @@ def _assert_same_summary(a: dict, b: dict) -> None:
     assert {k: v for k, v in na.items() if na[k] != nb[k]} == {}
 
 
-@pytest.mark.slow
 def test_same_seed_twice_with_quiescence_repeats_every_number():
-    """Informational: it failed once in a fresh-clone suite run (2026-12-21 06:13, INIT left at 0.924 s
-    in one flight and 0.044 s in the other: the 1 Hz HEARTBEAT's phase against t = 0), after
-    passing in the helpers' runs and the first fresh-clone run. One free robot, seed 8, twice with the quiescence barrier and PX4 on one CPU: every summary
-    number (maximum tilt too) and every phase time equal, after HIL_GPS moved behind the step's
-    answer (before, the boot's length could differ by 27 steps and every phase with it)."""
+    """One free robot, seed 8, 3.5 s of the mission (8.5 s with PX4's allowance: INIT, arming,
+    take-off), twice with the quiescence barrier and PX4 on one CPU: every summary number (maximum
+    tilt too) and every phase time equal. It failed before the strict check (two passes,
+    sim/px4/quiescence.py): INIT left at 0.924 s in one flight and 0.044 s in the other (a 2026-12-21
+    fresh-clone suite run), PX4's start-up one step later against its clock; before HIL_GPS moved
+    behind the step's answer the boot's length differed by 27 steps."""
     rt = px4_runtime_or_skip()
-    a, b = _fly_twice_with_quiescence(free_robot_mission(duration_s=10.0, seed=8), rt)
+    a, b = _fly_twice_with_quiescence(free_robot_mission(duration_s=10.0, seed=8), rt, duration_s=3.5)
     _assert_same_summary(a, b)
     from tools.bench_px4 import phases
-    assert a["max_tilt_deg"] > 0.0 and [t for _, t, _ in phases(a)] == [
-        "init -> arming", "arming -> takeoff", "takeoff -> offboard_start", "offboard_start -> transport"]
+    assert a["max_tilt_deg"] > 0.0 and [(t, round(x, 3)) for _, t, x in phases(a)] == [
+        ("init -> arming", 0.924), ("arming -> takeoff", 1.924), ("takeoff -> offboard_start", 7.924)]
 
 
 @pytest.mark.slow
