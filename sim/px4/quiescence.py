@@ -9,8 +9,11 @@ S and no UDP socket the process holds has a receive queue that changed since the
 check: nothing is left that PX4 would do at this simulated time. A datagram sent on loopback is
 in the receiver's queue when sendto returns and wakes a poller at once (R), so a pending input
 shows as a runnable thread or a fresh queue; a queue that stays full with every thread asleep
-has no reader yet (PX4's MAVLink receiver starts after its socket is bound, on PX4's clock). Threads woken by a wall-time timeout (a poll timeout) are briefly runnable and
-go back to sleep; the wait just sees them later.
+has no reader yet (PX4's MAVLink receiver starts after its socket is bound, on PX4's clock). The
+threads are read twice, before and after the sockets, with their context-switch counts: quiet
+only if none ran between the two reads (`busy`), i.e. all slept at one instant. Threads woken
+by a wall-time timeout (a poll timeout) are briefly runnable and go back to sleep; the wait just
+sees them later.
 """
 from __future__ import annotations
 
@@ -98,7 +101,7 @@ class Quiescence:
         self.pin_cpu = pin_cpu
         self.timeout_s = float(timeout_s)
         self.children = children
-        self._stat_fds: dict[tuple[int, int], int] = {}     # (pid, tid) -> fd of /proc/pid/task/tid/status
+        self._status_fds: dict[tuple[int, int], int] = {}     # (pid, tid) -> fd of /proc/pid/task/tid/status
         self._names: dict[tuple[int, int], str] = {}
         self._switches: dict[tuple[int, int], bytes] = {}
         self._inodes: dict[int, set[int]] = {}
@@ -128,18 +131,18 @@ class Quiescence:
 
     def _refresh(self) -> None:
         want = {pt for pid in self.pids for pt in self._tasks(pid)}
-        for pt in list(self._stat_fds):
+        for pt in list(self._status_fds):
             if pt not in want:
-                os.close(self._stat_fds.pop(pt))
+                os.close(self._status_fds.pop(pt))
                 self._names.pop(pt, None)
-        for p, t in want - self._stat_fds.keys():
+        for p, t in want - self._status_fds.keys():
             if self.pin_cpu is not None:
                 try:
                     os.sched_setaffinity(t, {self.pin_cpu})
                 except OSError:                 # the thread ended
                     pass
             try:
-                self._stat_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/status", os.O_RDONLY)
+                self._status_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/status", os.O_RDONLY)
                 self._names[(p, t)] = (_read(f"/proc/{p}/task/{t}/comm") or "?").strip()
             except OSError:
                 pass
@@ -151,11 +154,11 @@ class Quiescence:
         pass's counts) one that ran since that pass; fills `self._switches` with each thread's
         context-switch counts (the tail of /proc/.../status)."""
         switches = self._switches = {}
-        for pt, fd in list(self._stat_fds.items()):
+        for pt, fd in list(self._status_fds.items()):
             try:
                 status = os.pread(fd, 4096, 0)
             except OSError:                     # the thread ended
-                os.close(self._stat_fds.pop(pt))
+                os.close(self._status_fds.pop(pt))
                 continue
             i = status.find(b"State:\t") + 7
             st = status[i:i + 1]
@@ -201,11 +204,11 @@ class Quiescence:
         if not self.children:
             return self.busy(strict)
         self._refresh()
-        before = set(self._stat_fds)
+        before = set(self._status_fds)
         what = self.busy(strict)
         if what is None:
             self._refresh()
-            if set(self._stat_fds) != before:
+            if set(self._status_fds) != before:
                 what = "the process tree changed"
         return what
 
@@ -237,6 +240,6 @@ class Quiescence:
                 pass
 
     def close(self) -> None:
-        for fd in self._stat_fds.values():
+        for fd in self._status_fds.values():
             os.close(fd)
-        self._stat_fds.clear()
+        self._status_fds.clear()
