@@ -13,7 +13,7 @@ from pymavlink import mavutil
 from sim.airframe import load_airframe
 from sim.px4.hil import HilNoise, HilSensors, isa_pressure_hpa, rotor_map
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file, hover_thrust
-from sim.px4.runtime import Px4NotFound, build_shim, find_px4
+from sim.px4.runtime import MAX_INSTANCE, InstanceClaims, Px4NotFound, build_shim, find_px4, instance_free
 from sim.px4.session import Px4Sim, hil_rng
 from sim.world import World
 from tests.test_px4_support import (Px4Client, free_robot_mission, pid_running, px4_processes_in,
@@ -108,6 +108,37 @@ def test_find_px4_says_what_is_missing(tmp_path, monkeypatch):
         find_px4()
     with pytest.raises(Px4NotFound, match="bin/px4"):
         find_px4(tmp_path)
+
+
+def test_instance_claims_never_hand_out_a_number_twice():
+    """Two flights that start together each get their own instance numbers: a claimed number is
+    not free for a second claim (here in the same process, another open of the claim file, as
+    another process would see it) until it is released."""
+    free = [n for n in range(MAX_INSTANCE + 1) if instance_free(n)]
+    if len(free) < 4:
+        pytest.skip(f"needs 4 free PX4 instance numbers, {len(free)} free (PX4 runs beside the tests)")
+    a = InstanceClaims(2)
+    try:
+        b = InstanceClaims(2)
+        try:
+            assert len(a.numbers) == len(b.numbers) == 2 and not set(a.numbers) & set(b.numbers)
+            assert a.numbers == sorted(a.numbers) and max(a.numbers) < min(b.numbers)
+        finally:
+            b.release()
+        with pytest.raises(RuntimeError, match=r"need 11 free PX4 instance numbers, could claim \[.*claimed by another"):
+            InstanceClaims(MAX_INSTANCE + 2)
+        c = InstanceClaims(1)          # b's numbers are free again; a's still held
+        try:
+            assert c.numbers[0] not in a.numbers
+        finally:
+            c.release()
+    finally:
+        a.release()
+    d = InstanceClaims(2)
+    try:
+        assert d.numbers == a.numbers                   # released: the lowest free numbers again
+    finally:
+        d.release()
 
 
 def test_shim_links_modules_and_adds_the_airframe(tmp_path):

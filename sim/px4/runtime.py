@@ -111,14 +111,48 @@ def _lock_free(lock: Path) -> bool:
     return True
 
 
-def free_instances(count: int, start: int = 0) -> list[int]:
-    """`count` free instance numbers (lowest first, from `start`); RuntimeError if there are
-    fewer than `count` in 0..MAX_INSTANCE."""
-    out = [n for n in range(start, MAX_INSTANCE + 1) if instance_free(n)][:count]
-    if len(out) < count:
-        raise RuntimeError(f"need {count} free PX4 instance numbers, found {out} in {start}..{MAX_INSTANCE} "
-                           "(lock /tmp/px4_lock-N held or ports 4560+N / 14540+N / 14580+N / 18570+N in use)")
-    return out
+CLAIM_PATH = "/tmp/swarmlift-px4-claim-{n}.lock"
+
+
+class InstanceClaims:
+    """`count` free instance numbers reserved for this process until `release()` (or its exit):
+    each number's claim file is held with flock, taken before the number is checked free, so two
+    flights started at the same moment never pick the same number (a check alone races: both see
+    it free before either PX4 holds its lock and ports). RuntimeError if fewer than `count` can
+    be claimed in start..MAX_INSTANCE."""
+
+    def __init__(self, count: int, start: int = 0):
+        import fcntl
+        self.numbers: list[int] = []
+        self._files = []
+        for n in range(start, MAX_INSTANCE + 1):
+            if len(self.numbers) == count:
+                break
+            try:
+                f = open(CLAIM_PATH.format(n=n), "a+")
+            except OSError:
+                continue
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            if instance_free(n):
+                self.numbers.append(n)
+                self._files.append(f)
+            else:
+                f.close()                                # closing drops the flock
+        if len(self.numbers) < count:
+            got = list(self.numbers)
+            self.release()
+            raise RuntimeError(f"need {count} free PX4 instance numbers, could claim {got} in {start}..{MAX_INSTANCE} "
+                               "(claimed by another swarmlift flight, lock /tmp/px4_lock-N held or ports "
+                               "4560+N / 14540+N / 14580+N / 18570+N in use)")
+
+    def release(self) -> None:
+        for f in self._files:
+            f.close()
+        self._files = []
 
 
 def build_shim(rt: Px4Runtime, workdir: Path, airframe_id: int, airframe_name: str, airframe_text: str) -> Path:

@@ -25,7 +25,7 @@ from sim.px4.bridge import BootReport, Px4Bridge, Px4LinkError, SimLink
 from sim.px4.hil import HilNoise, HilSensors
 from sim.px4.quiescence import FLIGHT_MODES, Quiescence
 from sim.px4.params import AIRFRAME_ID, AIRFRAME_NAME, airframe_file
-from sim.px4.runtime import OFFBOARD_LOCAL_BASE, Px4Instance, find_px4, free_instances, offboard_remote_port
+from sim.px4.runtime import OFFBOARD_LOCAL_BASE, InstanceClaims, Px4Instance, find_px4, offboard_remote_port
 from sim.world import World
 
 HIL_SEED_CHILD = 3           # SeedSequence(seed).spawn(4)[3]: World uses 0 (wind), 1 (model autopilot, unused)
@@ -67,6 +67,7 @@ class Px4Sim:
         self.n = mission.robot_count
         self.ulog_dir = None if ulog_dir is None else Path(ulog_dir)
         self.instances: list[Px4Instance] = []
+        self._claims: InstanceClaims | None = None
         self.links: list[SimLink] = []
         self.world: World | None = None
         self.bridge: Px4Bridge | None = None
@@ -77,7 +78,8 @@ class Px4Sim:
         try:
             self.world = World(mission, seed=self.seed, gui=gui, autopilot=None)
             af = self.world.airframe
-            numbers = free_instances(self.n)
+            self._claims = InstanceClaims(self.n)        # held until close(): no other flight takes these numbers
+            numbers = self._claims.numbers
             ids = list(sysids) if sysids is not None else [k + 1 for k in numbers]
             self.links = [SimLink(k) for k in numbers]
             for i, k in enumerate(numbers):
@@ -195,6 +197,8 @@ class Px4Sim:
                     finally:
                         inst.remove_workdir()
             finally:
+                if self._claims is not None:
+                    self._claims.release()
                 if self.world is not None:
                     self.world.close()
 
