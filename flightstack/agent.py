@@ -11,7 +11,8 @@ perceives (the newest frame placed with this tick's own state; coasting to now w
 came), builds the controller's observation once, samples the reference, then runs the phase
 machine.
 
-Phases (flightstack/phases.py): INIT -> ARMING -> TAKEOFF (AUTO.TAKEOFF to just below the
+Phases (flightstack/phases.py): INIT (with `controller.ekf_origin` check/set: until the autopilot's EKF origin is
+the mission home, flightstack/origin.py) -> ARMING -> TAKEOFF (AUTO.TAKEOFF to just below the
 taut-cable altitude; with `controller.takeoff.hold_position` the stack's own OFFBOARD take-off
 `SlotTakeoff`, which hands over straight to TRANSPORT) -> OFFBOARD_START (setpoint stream, then OFFBOARD) -> TRANSPORT (the
 outer loop at every step) -> RELEASE (gripper over MAVLink, at the release goal or on this
@@ -37,6 +38,7 @@ from flightstack.latency import DelayPredictor
 from flightstack.control.types import Observation, ReferenceSample, all_finite
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
 from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, SlotTakeoff
+from flightstack.origin import OriginGate
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
 from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
@@ -92,6 +94,7 @@ class Agent:
         self.status = AgentStatus(robot=robot, attached=self.plan.attached_at_start)
         self._hookup = HookUp(self.plan)
         self._fall = FallReaction(self.plan.fall_release_speed_m_s)
+        self._origin = OriginGate(self.plan.mission)      # controller.ekf_origin: INIT's origin check
         self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
         self._clear: Optional[FlyClear] = None
         self._slot: Optional[SlotTakeoff] = None          # controller.takeoff.hold_position: this take-off
@@ -229,8 +232,19 @@ class Agent:
         if ready and tel.armed and tel.landed == "IN_AIR":      # restarted in the air
             self._yaw = _yaw_enu(tel.quaternion_wxyz)
             self._set_phase(Phase.OFFBOARD_START, now_s)
-        elif ready and tel.armable:
+        elif self._origin_ready(now_s, hb_ok) and ready and tel.armable:   # the origin asked while the rest comes up
             self._set_phase(Phase.ARMING, now_s)
+
+    def _origin_ready(self, now_s: float, hb_ok: bool) -> bool:
+        """The EKF-origin gate (flightstack/origin.py; True at once with ekf_origin off); its
+        state changes go to the status events."""
+        gate = self._origin
+        ok = gate.update(now_s, self.link) if hb_ok else gate.mode == "off"
+        self.status.ekf_origin_offset_m = gate.offset_m
+        text = gate.take_change()
+        if text is not None:
+            self._note(text)
+        return ok
 
     def _arming(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:
         if tel.armed:

@@ -11,7 +11,7 @@ from flightstack.control.types import ReferenceSample
 
 
 class Phase(str, enum.Enum):
-    INIT = "init"                  # waiting for heartbeat, position, GNSS clock, armable
+    INIT = "init"                  # waiting for heartbeat, position, GNSS clock, armable, EKF origin (ekf_origin)
     ARMING = "arming"
     TAKEOFF = "takeoff"            # AUTO.TAKEOFF to just below taut-cable altitude (or SlotTakeoff)
     OFFBOARD_START = "offboard_start"  # setpoint stream running, OFFBOARD requested
@@ -45,6 +45,7 @@ class AgentStatus:
     a_cmd_m_s2: Optional[np.ndarray] = None
     saturated: bool = False
     neighbours_seen: int = 0                          # confirmed neighbour tracks in this tick's perception
+    ekf_origin_offset_m: float = float("nan")         # autopilot's EKF origin to the mission home (ekf_origin check/set)
     events: list[tuple[float, str]] = field(default_factory=list)   # (t_s, text): phase changes, reactions
 
     @property

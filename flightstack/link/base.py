@@ -51,6 +51,8 @@ class LinkTelemetry:
     heartbeat_t_s: float = float("nan")        # receive time of the last HEARTBEAT
     armable: bool = False
     home_geodetic: Optional[tuple[float, float, float]] = None
+    ekf_origin_geodetic: Optional[tuple[float, float, float]] = None   # GPS_GLOBAL_ORIGIN: lat, lon deg, alt m AMSL
+    ekf_origin_rx_t_s: float = float("nan")    # link-local receive time of that GPS_GLOBAL_ORIGIN
     position_time_boot_ms: int = -1            # vehicle clock of the applied LOCAL_POSITION_NED (-1: none)
 
 
@@ -100,6 +102,18 @@ class AutopilotLink(abc.ABC):
                       yaw_rad: Optional[float] = None, yaw_rate_rad_s: Optional[float] = None) -> None:
         """Stream one offboard setpoint (ENU). Fields left None (or NaN components) are not set
         (PX4 type_mask bits); yaw_rate_rad_s is about ENU up (counter-clockwise positive)."""
+
+    def request_ekf_origin(self, now_s: float) -> PendingCommand:
+        """Ask the autopilot for its EKF origin (GPS_GLOBAL_ORIGIN, into
+        `telemetry.ekf_origin_geodetic`). This default: the link cannot (a finished command
+        with `error` set)."""
+        return PendingCommand(name="request_ekf_origin", sent_t_s=now_s, done=True,
+                              error=f"{type(self).__name__} cannot request GPS_GLOBAL_ORIGIN")
+
+    def set_ekf_origin(self, now_s: float, lat_deg: float, lon_deg: float, alt_m: float) -> bool:
+        """Send SET_GPS_GLOBAL_ORIGIN (a message: no ack; the autopilot's GPS_GLOBAL_ORIGIN is
+        the answer). False where the link cannot send it (this default)."""
+        return False
 
     def round_trip_s(self) -> float:
         """Smoothed command round trip (send -> COMMAND_ACK), seconds; NaN where not measured."""

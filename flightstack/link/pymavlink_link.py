@@ -47,7 +47,8 @@ DEFAULT_RATES_HZ = {
 # everything else the autopilot streams is CRC-checked and counted but never decoded.
 _TELEMETRY = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
               M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-              M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION)
+              M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION,
+              M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
 _EVENTS = (M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT,
            M.MAVLINK_MSG_ID_TIMESYNC)
 _TELEMETRY_SET = frozenset(_TELEMETRY)
@@ -396,12 +397,30 @@ class PymavlinkLink(AutopilotLink):
             t.armable = bool(m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
         elif mid == M.MAVLINK_MSG_ID_HOME_POSITION:
             t.home_geodetic = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+        elif mid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            t.ekf_origin_geodetic = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+            t.ekf_origin_rx_t_s = now_s
 
     # ---- commands --------------------------------------------------------------------------
     def _command(self, now_s: float, name: str, command_id: int, params) -> PendingCommand:
         if self._closed:
             return PendingCommand(name=name, sent_t_s=now_s, done=True, command_id=command_id, error="link closed")
         return self.commands.submit(now_s, name, command_id, params)
+
+    def request_ekf_origin(self, now_s: float) -> PendingCommand:
+        """MAV_CMD_REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN): PX4 answers with its current origin, or
+        DENIED while EKF2 has none."""
+        return self._command(now_s, "request_ekf_origin", M.MAV_CMD_REQUEST_MESSAGE,
+                             (M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0))
+
+    def set_ekf_origin(self, now_s: float, lat_deg: float, lon_deg: float, alt_m: float) -> bool:
+        """SET_GPS_GLOBAL_ORIGIN to the target system (PX4 obeys only its own id there, and
+        answers with GPS_GLOBAL_ORIGIN at once: the origin before EKF2 has moved it)."""
+        if self._closed:
+            return False
+        self._send(self.mav.set_gps_global_origin_encode(
+            self.target_sysid, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), int(round(alt_m * 1e3)), 0))
+        return True
 
     def command_arm(self, now_s: float, arm: bool = True, force: bool = False) -> PendingCommand:
         return self._command(now_s, "arm" if arm else "disarm", M.MAV_CMD_COMPONENT_ARM_DISARM,

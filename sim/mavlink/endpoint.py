@@ -45,6 +45,7 @@ MAX_RX_BYTES_PER_UPDATE = 16384   # per link: a flood cannot stall the simulatio
 _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up to this size
 _SYS_STATUS = ID["SYS_STATUS"]
 _GPS_RAW_INT = ID["GPS_RAW_INT"]
+_GPS_GLOBAL_ORIGIN = ID["GPS_GLOBAL_ORIGIN"]
 _SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _UNSIGNED_OK = frozenset((M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS))
 _UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a trusted link may set the key unsigned
@@ -86,6 +87,7 @@ class EndpointStats:
     rx_bad_signature: int = 0       # unsigned, badly signed or replayed while a key is configured
     setup_signing_refused: int = 0  # SETUP_SIGNING on a link that is not trusted
     foreign_refused: int = 0        # commands/setpoints from a source not in command_sources
+    origin_sets_ignored: int = 0    # SET_GPS_GLOBAL_ORIGIN other than the home: the model's frame cannot move
     ignored_other_target: int = 0   # addressed to another system/component
     ignored_unhandled: int = 0      # valid messages this vehicle does not act on
     commands: int = 0
@@ -534,6 +536,19 @@ class VehicleEndpoint:
             each.sign(self.signing)
         self.statustext(M.MAV_SEVERITY_NOTICE, "Signing key set" if self.signing is not None else "Signing off")
 
+    def _on_set_gps_global_origin(self, link, msg):
+        """As PX4's receiver: obeyed only when addressed to this system id (0 is not taken),
+        answered with GPS_GLOBAL_ORIGIN at once. The model's local frame is the mission home
+        and cannot move: the answer is always the home, another origin is counted, not applied."""
+        if msg.target_system != self.sysid:
+            self.stats.ignored_other_target += 1
+            return
+        home = self.encoder.gps_global_origin(None, self._t_s)
+        if (msg.latitude, msg.longitude, msg.altitude) != (home.latitude, home.longitude, home.altitude):
+            self.stats.origin_sets_ignored += 1
+        if self.bank.estimate_valid:                    # PX4: no GPS_GLOBAL_ORIGIN before EKF2 has one
+            link.mav.send(home)
+
     def _on_heartbeat(self, link, msg):
         pass                            # peers' heartbeats: nothing to do (no GCS-loss failsafe here)
 
@@ -545,6 +560,7 @@ class VehicleEndpoint:
         "PARAM_SET": _on_param_set,
         **dict.fromkeys(MISSION_MESSAGES, _on_mission),
         "HEARTBEAT": _on_heartbeat, "SETUP_SIGNING": _on_setup_signing,
+        "SET_GPS_GLOBAL_ORIGIN": _on_set_gps_global_origin,
     }
 
     # --- gripper -----------------------------------------------------------------------------
@@ -574,6 +590,8 @@ class _Ops:
         self.ep, self.link, self.msg = ep, link, msg
 
     def send_message_now(self, msg_id: int) -> bool:
+        if msg_id == _GPS_GLOBAL_ORIGIN and not self.ep.bank.estimate_valid:
+            return False                                 # PX4: DENIED while EKF2 has no origin
         return msg_id in NAME and self.ep._send_telemetry(self.link, msg_id)
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> bool:

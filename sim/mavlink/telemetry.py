@@ -23,7 +23,7 @@ _STREAMABLE = (
     M.MAVLink_attitude_message, M.MAVLink_attitude_quaternion_message, M.MAVLink_local_position_ned_message,
     M.MAVLink_global_position_int_message, M.MAVLink_gps_raw_int_message, M.MAVLink_home_position_message,
     M.MAVLink_extended_sys_state_message, M.MAVLink_battery_status_message, M.MAVLink_highres_imu_message,
-    M.MAVLink_vfr_hud_message, M.MAVLink_autopilot_version_message)
+    M.MAVLink_vfr_hud_message, M.MAVLink_autopilot_version_message, M.MAVLink_gps_global_origin_message)
 ID = {cls.msgname: cls.id for cls in _STREAMABLE}
 NAME = {v: k for k, v in ID.items()}
 _SYS_STATUS = ID["SYS_STATUS"]
@@ -248,6 +248,12 @@ class TelemetryEncoder:
         return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
                                              0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t_s * 1e6))
 
+    def gps_global_origin(self, est, t_s):
+        """The EKF origin, as PX4's stream: the model's local frame is always the mission home
+        (lat, lon 1e-7 deg, alt mm; time_usec = when it was set: boot)."""
+        lat, lon, alt = self.home_geo
+        return self.mav.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)), 0)
+
     def extended_sys_state(self, est, t_s):
         return (M.MAV_VTOL_STATE_MC, int(est.landed_state))
 
@@ -331,4 +337,5 @@ PACKED_FIELDS: dict[int, _Fields] = {ID[name]: f for name, f in (
 # the packers leave to pymavlink)
 _OBJECT_MESSAGES = {ID["HOME_POSITION"]: TelemetryEncoder.home_position,
                     ID["BATTERY_STATUS"]: TelemetryEncoder.battery_status,
-                    ID["AUTOPILOT_VERSION"]: TelemetryEncoder.autopilot_version}
+                    ID["AUTOPILOT_VERSION"]: TelemetryEncoder.autopilot_version,
+                    ID["GPS_GLOBAL_ORIGIN"]: TelemetryEncoder.gps_global_origin}
