@@ -67,14 +67,16 @@ def memory_link_agent(mission: Mission, robot: int, transport: ByteTransport) ->
 
 def px4_swarm_factory(px4: str | os.PathLike | None = None, ulog_dir: Path | None = None, *,
                       boot: bool = True, barrier: bool = False,
-                      quiescence: bool = False, quiescence_flight: str = "full") -> SwarmFactory:
+                      quiescence: bool = False, quiescence_flight: str = "full",
+                      set_origin: bool = True) -> SwarmFactory:
     """make_swarm for real PX4 autopilots (sim.px4.swarm.Px4Swarm), ULogs kept in ulog_dir;
     `boot` / `barrier` / `quiescence`: Px4Swarm's frozen-world boot, per-tick TIMESYNC barrier,
-    quiescence barrier (`quiescence_flight`: what of it stays after the boot, sim/px4/quiescence.FLIGHT_MODES)."""
+    quiescence barrier (`quiescence_flight`: what of it stays after the boot, sim/px4/quiescence.FLIGHT_MODES);
+    `set_origin=False`: the swarm leaves each PX4's EKF origin where its first fix put it."""
     def make(mission: Mission, seed: int, *, gui: bool = False) -> VehicleSide:
         from sim.px4.swarm import Px4Swarm
         return Px4Swarm(mission, seed, px4=px4, gui=gui, ulog_dir=ulog_dir, boot=boot, barrier=barrier,
-                        quiescence=quiescence, quiescence_flight=quiescence_flight)
+                        quiescence=quiescence, quiescence_flight=quiescence_flight, set_origin=set_origin)
     return make
 
 

@@ -58,7 +58,7 @@ def test_mav_enums_are_mavlinks_and_the_autopilots():
 
 def test_every_streamable_message_has_one_encoder():
     streamable = set(telemetry.NAME)
-    assert len(streamable) == 14 and streamable == {cls.id for cls in telemetry._STREAMABLE}
+    assert len(streamable) == 15 and streamable == {cls.id for cls in telemetry._STREAMABLE}
     packed = set(telemetry.PACKED_FIELDS) | {telemetry.ID["SYS_STATUS"]}
     assert packed == set(PACKERS) & streamable                  # hand-packed types: field encoders
     assert packed | set(telemetry._OBJECT_MESSAGES) == streamable and not packed & set(telemetry._OBJECT_MESSAGES)

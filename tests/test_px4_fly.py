@@ -141,3 +141,32 @@ def test_hover_short_on_three_px4_instances(tmp_path):
     assert s["tension_balance"] < 1.3
     assert all(r["tension_n"]["mean"] > 3.0 for r in s["robots"])          # each carries its share
     assert len(list((tmp_path / "run" / "px4").glob("px4-*.ulg"))) == 3
+
+
+def test_stack_sets_the_ekf_origin_of_a_px4_the_swarm_left_alone(tmp_path):
+    """Real hardware's start: the swarm sends no SET_GPS_GLOBAL_ORIGIN (set_origin=False), so
+    EKF2's origin is the robot's first fix, 1.2 m east of the home (its ring slot); the stack with
+    `controller.ekf_origin: set` moves it to the mission home before arming and then flies in the
+    mission frame (truth within 0.3 m of its reference, as in the free-robot flight above)."""
+    rt = px4_runtime_or_skip()
+    from swarmlift.fly import px4_swarm_factory
+    m = free_robot_mission(21.0, success={"require_delivery": False},
+                           controller={"transport_start_s": 9.0, "ekf_origin": "set"})
+    s = fly(m, tmp_path / "run", progress=False, autopilot="px4",
+            make_swarm=px4_swarm_factory(rt.root, set_origin=False))
+    assert s.get("error") is None and s["collisions"] == 0
+    texts = [e["text"] for e in s["events"] if e["type"] == "stack"]
+    far = [t for t in texts if "setting it to the home (SET_GPS_GLOBAL_ORIGIN)" in t]
+    ok = [t for t in texts if t.startswith("EKF origin") and t.endswith("from the mission home: ok")]
+    assert far and ok and texts.index(ok[0]) < texts.index("init -> arming"), texts
+    first_offset_m = float(far[0].split(" is ")[1].split(" m ")[0])
+    assert 1.0 < first_offset_m < 1.5                              # the ring slot: 1.2 m from the home
+    assert float(ok[0].split("EKF origin ")[1].split(" m ")[0]) < 0.02
+    with open(tmp_path / "run" / "timeseries.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["entity"] == "robot1"]
+    t = np.array([float(r["t_s"]) for r in rows])
+    pos = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in rows])
+    ref = np.array([[float(r[k] or "nan") for k in ("ref_x_m", "ref_y_m", "ref_z_m")] for r in rows])
+    late = t > 20.0
+    assert np.nanmax(ref[:, 2]) > 3.5 and np.abs(pos[late] - ref[late]).max() < 0.3
+    assert not px4_left_by_run(tmp_path / "run")

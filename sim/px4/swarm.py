@@ -56,12 +56,15 @@ class Px4Swarm:
     default: it halved the real-time factor of 3 instances and no gain in reproducibility was
     measured, docs/PX4.md "Determinism"); `quiescence`: after the stacks' writes and after every
     step's answer, wait until every PX4 thread sleeps and its sockets are drained (sim/px4/quiescence.py); `quiescence_flight`:
-    what of it stays after the boot (`FLIGHT_MODES` there)."""
+    what of it stays after the boot (`FLIGHT_MODES` there); `set_origin=False`: the swarm never sends
+    SET_GPS_GLOBAL_ORIGIN (each EKF2 keeps the origin of its first fix, as on real hardware; the boot
+    waits for any origin), for flight stacks that set it themselves (`controller.ekf_origin: set`)."""
 
     def __init__(self, mission: Mission, seed: int | None = None, *, px4: str | os.PathLike | None = None,
                  gui: bool = False, ulog_dir=None, boot: bool = True, barrier: bool = False,
-                 quiescence: bool = False, quiescence_flight: str = "full"):
+                 quiescence: bool = False, quiescence_flight: str = "full", set_origin: bool = True):
         self.mission = mission
+        self.set_origin = bool(set_origin)
         self.n = mission.robot_count
         self.seed = mission.seed if seed is None else int(seed)
         self.px4 = Px4Sim(mission, self.seed, px4=px4, gui=gui,
@@ -156,21 +159,24 @@ class Px4Swarm:
                         mavlink_sysid(i + 1), 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION,
                         0, 0, 0, 0, 0, 0).pack(mav))
         self._boot_calls += 1
-        return all(self.origin_set()) and all(c.home_seen() for c in self._clock)
+        origins = self.origin_set() if self.set_origin else [c.origin_e7() is not None for c in self._clock]
+        return all(origins) and all(c.home_seen() for c in self._clock)
 
     def _boot_missing(self) -> str:
         """What `_boot_ready` still lacks, robot by robot (boot_missing)."""
         return boot_missing([f"robot {i + 1} (instance {n})" for i, n in enumerate(self.px4.instance_numbers)],
                             [u.rx_datagrams > 0 for u in self._udp], [c.origin_e7() for c in self._clock],
-                            [c.home_seen() for c in self._clock], self._origin)
+                            [c.home_seen() for c in self._clock], self._origin if self.set_origin else None)
 
     def _set_origin(self) -> None:
         """SET_GPS_GLOBAL_ORIGIN (the mission's home) on each link whose PX4 has not echoed it,
-        from the stack's own UDP socket (PX4 keeps its link partner)."""
+        from the stack's own UDP socket (PX4 keeps its link partner); with `set_origin=False` only
+        the GPS_GLOBAL_ORIGIN stream, while a PX4 has reported none."""
         lat, lon, alt = self._origin
         for i, (u, c, mav) in enumerate(zip(self._udp, self._clock, self._origin_mav)):
-            if c.origin_e7() != self._origin:
-                u.write(M.MAVLink_set_gps_global_origin_message(mavlink_sysid(i + 1), lat, lon, alt, 0).pack(mav))
+            if (c.origin_e7() != self._origin) if self.set_origin else (c.origin_e7() is None):
+                if self.set_origin:
+                    u.write(M.MAVLink_set_gps_global_origin_message(mavlink_sysid(i + 1), lat, lon, alt, 0).pack(mav))
                 u.write(M.MAVLink_command_long_message(mavlink_sysid(i + 1), 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1e6, 0, 0, 0, 0, 0).pack(mav))
 
@@ -204,10 +210,10 @@ class Px4Swarm:
 
 
 def boot_missing(names: list[str], heard: list[bool], origins: list[tuple[int, int, int] | None],
-                 homes: list[bool], origin: tuple[int, int, int]) -> str:
+                 homes: list[bool], origin: tuple[int, int, int] | None) -> str:
     """The boot's readiness failure in words, per robot that is not ready (`names[i]`): no MAVLink
     on its offboard link at all (`heard`), no GPS_GLOBAL_ORIGIN or one that is not the mission's
-    `origin` (lat, lon 1e-7 deg, alt mm), no HOME_POSITION (`homes`)."""
+    `origin` (lat, lon 1e-7 deg, alt mm; None: any origin will do), no HOME_POSITION (`homes`)."""
     parts = []
     for name, got_any, o, home in zip(names, heard, origins, homes):
         if not got_any:
@@ -216,7 +222,7 @@ def boot_missing(names: list[str], heard: list[bool], origins: list[tuple[int, i
         what = []
         if o is None:
             what.append("no EKF origin (GPS_GLOBAL_ORIGIN)")
-        elif o != origin:
+        elif origin is not None and o != origin:
             what.append(f"EKF origin {o} is not the mission's {origin}")
         if not home:
             what.append("no home (HOME_POSITION)")
