@@ -153,7 +153,7 @@ def test_stack_sets_the_ekf_origin_of_a_px4_the_swarm_left_alone(tmp_path):
     m = free_robot_mission(21.0, success={"require_delivery": False},
                            controller={"transport_start_s": 9.0, "ekf_origin": "set"})
     s = fly(m, tmp_path / "run", progress=False, autopilot="px4",
-            make_swarm=px4_swarm_factory(rt.root, set_origin=False))
+            make_swarm=px4_swarm_factory(rt.root, tmp_path / "ulogs" / "px4", set_origin=False))
     assert s.get("error") is None and s["collisions"] == 0
     texts = [e["text"] for e in s["events"] if e["type"] == "stack"]
     far = [t for t in texts if "setting it to the home (SET_GPS_GLOBAL_ORIGIN)" in t]
@@ -169,4 +169,4 @@ def test_stack_sets_the_ekf_origin_of_a_px4_the_swarm_left_alone(tmp_path):
     ref = np.array([[float(r[k] or "nan") for k in ("ref_x_m", "ref_y_m", "ref_z_m")] for r in rows])
     late = t > 20.0
     assert np.nanmax(ref[:, 2]) > 3.5 and np.abs(pos[late] - ref[late]).max() < 0.3
-    assert not px4_left_by_run(tmp_path / "run")
+    assert not px4_left_by_run(tmp_path / "ulogs")
