@@ -198,3 +198,22 @@ def test_pymavlink_link_requests_and_sets_the_origin_on_the_wire():
     lat, lon, alt = link.telemetry.ekf_origin_geodetic
     assert abs(lat - HOME.lat_deg) < 1e-7 and abs(lon - HOME.lon_deg) < 1e-7 and abs(alt - HOME.alt_m) < 1e-3
     assert ep.stats.origin_sets_ignored == 1                    # 47.4, 8.55, 490.25 reached the model
+
+
+def test_agent_with_set_on_the_model_endpoint_arms_after_the_home_comes_back():
+    """The whole path over MAVLink bytes: agent (ekf_origin set) -> PymavlinkLink -> the model's
+    VehicleEndpoint, which answers with the mission home: the stack arms after one exchange."""
+    m = make_mission(n=4, controller={"transport_start_s": 10.0, "ekf_origin": "set"})
+    bank = FakeBank(1)
+    veh, end = MemoryTransport.pair()
+    ep = VehicleEndpoint(0, bank, veh, m.home)
+    link = PymavlinkLink(end, 1, timesync_period_s=0)
+    a = Agent(m, 1, link, perception=_stub(m))
+    t = 0.0
+    while t < 1.0 and a.phase == Phase.INIT:
+        ep.update(t)
+        a.step(t)
+        t = round(t + 0.02, 6)
+    assert a.phase == Phase.ARMING and t < 0.2
+    assert a.status.ekf_origin_offset_m < 1e-3 and a._origin.sets_sent == 1
+    assert ep.stats.origin_sets_ignored == 0                     # the stack sent exactly the model's home
