@@ -147,7 +147,8 @@ def test_stack_sets_the_ekf_origin_of_a_px4_the_swarm_left_alone(tmp_path):
     """Real hardware's start: the swarm sends no SET_GPS_GLOBAL_ORIGIN (set_origin=False), so
     EKF2's origin is the robot's first fix, 1.2 m east of the home (its ring slot); the stack with
     `controller.ekf_origin: set` moves it to the mission home before arming and then flies in the
-    mission frame (truth within 0.3 m of its reference, as in the free-robot flight above)."""
+    mission frame (truth within 0.3 m of its reference, as in the free-robot flight above; with
+    `off` it flew up to 2.06 m off it, with `check` it never armed: docs/REAL_HARDWARE.md)."""
     rt = px4_runtime_or_skip()
     from swarmlift.fly import px4_swarm_factory
     m = free_robot_mission(21.0, success={"require_delivery": False},
@@ -158,9 +159,10 @@ def test_stack_sets_the_ekf_origin_of_a_px4_the_swarm_left_alone(tmp_path):
     texts = [e["text"] for e in s["events"] if e["type"] == "stack"]
     far = [t for t in texts if "setting it to the home (SET_GPS_GLOBAL_ORIGIN)" in t]
     ok = [t for t in texts if t.startswith("EKF origin") and t.endswith("from the mission home: ok")]
-    assert far and ok and texts.index(ok[0]) < texts.index("init -> arming"), texts
-    first_offset_m = float(far[0].split(" is ")[1].split(" m ")[0])
-    assert 1.0 < first_offset_m < 1.5                              # the ring slot: 1.2 m from the home
+    assert ok and texts.index(ok[0]) < texts.index("init -> arming"), texts
+    # the first answer is the first fix's origin (the ring slot, 1.2 m from the home) unless PX4's
+    # answer after EKF2 moved it arrived in the same poll (the link decodes the newest only)
+    assert all(1.0 < float(f.split(" is ")[1].split(" m ")[0]) < 1.5 for f in far), far
     assert float(ok[0].split("EKF origin ")[1].split(" m ")[0]) < 0.02
     with open(tmp_path / "run" / "timeseries.csv") as f:
         rows = [r for r in csv.DictReader(f) if r["entity"] == "robot1"]
