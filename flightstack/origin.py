@@ -33,7 +33,7 @@ class OriginGate:
         self.tolerance_m = float(c.ekf_origin_tolerance_m)
         self.home = (float(h.lat_deg), float(h.lon_deg), float(h.alt_m))
         self.offset_m = math.nan          # distance of the autopilot's origin from the home (NaN: unknown)
-        self.state = "ok" if self.mode == "off" else "unknown"   # unknown, unsupported, far, ok
+        self.state = "ok" if self.mode == "off" else "unknown"   # unknown, none, no_answer, unsupported, far, ok
         self.text = ""
         self.sets_sent = 0                # SET_GPS_GLOBAL_ORIGIN messages sent
         self._next_s = -math.inf
@@ -43,6 +43,8 @@ class OriginGate:
     def update(self, now_s: float, link: AutopilotLink) -> bool:
         if self.mode == "off":
             return True
+        if self.state == "unsupported":                 # the link cannot send the origin: for good
+            return False
         origin = link.telemetry.ekf_origin_geodetic
         if origin is not None:
             e, n, u = (float(v) for v in frames.geodetic_to_enu(*origin, *self.home))
@@ -51,14 +53,13 @@ class OriginGate:
                 self._set("ok", f"EKF origin {self.offset_m:.3f} m from the mission home: ok")
                 return True
         req = self._request
-        if req is not None and req.done and req.error is not None:
-            self._set("unsupported", f"EKF origin unknown: {req.error}; not arming (controller.ekf_origin "
-                                     f"{self.mode})")
-            return False
         if origin is None:
-            why = "the autopilot has no EKF origin yet" if (req is not None and req.done and
-                                                           req.result == MavResult.DENIED) else "asked GPS_GLOBAL_ORIGIN"
-            self._set("unknown", f"EKF origin unknown ({why}): not arming")
+            if req is not None and req.done and req.error is not None:     # lost or not possible: asked again
+                self._set("no_answer", f"EKF origin unknown ({req.error}): not arming")
+            elif req is not None and req.done and req.result == MavResult.DENIED:
+                self._set("none", "EKF origin unknown (the autopilot has none yet): not arming")
+            else:
+                self._set("unknown", "EKF origin unknown (asked GPS_GLOBAL_ORIGIN): not arming")
         else:
             act = "setting it to the home (SET_GPS_GLOBAL_ORIGIN)" if self.mode == "set" else "not arming"
             self._set("far", f"EKF origin ({origin[0]:.7f}, {origin[1]:.7f}, {origin[2]:.3f} m) is "

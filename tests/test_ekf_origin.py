@@ -9,6 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.agent import Agent
+from flightstack.link.base import PendingCommand
 from flightstack.link.pymavlink_link import PymavlinkLink
 from flightstack.phases import Phase
 from mission.loader import MissionError
@@ -131,6 +132,36 @@ def test_a_link_without_origin_support_refuses_with_a_clear_event():
     run(a, link, 0.0, 2.0)
     assert a.phase == Phase.INIT and _arms(link) == []
     assert any("FakeLink cannot request GPS_GLOBAL_ORIGIN" in t for _, t in a.status.events)
+
+
+def test_a_lost_request_is_asked_again_and_the_stack_then_arms():
+    m, link, a = _agent("check", lambda m: _home(m))
+    answer = link.request_ekf_origin
+    lost = []
+
+    def first_lost(now_s):
+        if not lost:                                  # the link gave up on the first one (no final ack)
+            lost.append(now_s)
+            return PendingCommand(name="request_ekf_origin", sent_t_s=now_s, done=True, timed_out=True,
+                                  error="no final COMMAND_ACK after 4 transmission(s)")
+        return answer(now_s)
+    link.request_ekf_origin = first_lost
+    run(a, link, 0.0, 2.0)
+    assert lost == [0.0] and len(_arms(link)) == 1 and 1.0 <= _arms(link)[0] < 1.1
+    texts = [t for _, t in a.status.events if "EKF origin" in t]
+    assert texts[1] == "EKF origin unknown (no final COMMAND_ACK after 4 transmission(s)): not arming"
+    assert texts[-1] == "EKF origin 0.000 m from the mission home: ok"
+
+
+def test_set_on_a_link_that_cannot_send_it_refuses_once_and_for_good():
+    m = make_mission(n=4, controller={"transport_start_s": 10.0, "ekf_origin": "set"})
+    link = FakeLink(start=(1.4, 0.0, 0.0))
+    a = Agent(m, 1, link, perception=_stub(m))
+    run(a, link, 0.0, 3.0)
+    texts = [t for _, t in a.status.events if "EKF origin" in t or "SET_GPS" in t]
+    assert a.phase == Phase.INIT and _arms(link) == []
+    assert texts[-1] == "FakeLink cannot send SET_GPS_GLOBAL_ORIGIN: not arming (controller.ekf_origin set)"
+    assert len(texts) <= 2                              # no event per retry
 
 
 def test_bad_ekf_origin_values_are_refused_naming_the_field():
