@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, StrictBool, fiel
 
 from protocol.link_model import GilbertElliott, LinkParams
 
-from mission.schema_base import Vec2, Vec3, _Strict
+from mission.schema_base import OffWord, Vec2, Vec3, _Strict
 from mission.schema_controller import (  # noqa: F401  (re-exported: the controller section)
     HANDOVER_MAX_RISE_M, Controller, ControllerAdditions, ControllerGains, FormationBaselineGains,
     LeaderBaselineGains, TakeoffControl)
@@ -259,7 +259,7 @@ class GnssGlitchEvent(_Event):
     mechanism: the estimator's GNSS fault; wrong: a 1 deg / 100 m jump the EKF gates out)."""
     type: Literal["gnss_glitch"]
     duration_s: float = Field(gt=0)
-    failure: Literal["wrong", "stuck", "off"] = "wrong"
+    failure: Annotated[Literal["wrong", "stuck", "off"], OffWord] = "wrong"
 
 
 Event = Annotated[Union[ReleaseEvent, MotorFailureEvent, LinkLossEvent, LinkDegradeEvent, PerceptionDropoutEvent,

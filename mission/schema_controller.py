@@ -3,12 +3,12 @@ baselines' gains, the robot capability the flight stack is told, and the take-of
 users in `mission/README.md`; `mission.schema` re-exports every name."""
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from pydantic import Field, StrictBool, model_validator
 
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
-from mission.schema_base import _Strict
+from mission.schema_base import OffWord, _Strict
 
 
 class ControllerGains(_Strict):
@@ -207,13 +207,14 @@ class Controller(_Strict):
         15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
     epoch_unix_s: float = Field(float(SIM_GNSS_EPOCH_UNIX_S), description="GNSS (UNIX) time of mission t = 0")
     offboard_reentry: StrictBool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
-    ekf_origin: Literal["off", "check", "set"] = Field(
+    ekf_origin: Annotated[Literal["off", "check", "set"], OffWord] = Field(
         "off", description="before arming: off = trust the autopilot's EKF origin; check = arm only while its "
         "GPS_GLOBAL_ORIGIN is within ekf_origin_tolerance_m of the mission home; set = send SET_GPS_GLOBAL_ORIGIN "
         "(the mission home) until it is, then as check (docs/REAL_HARDWARE.md)")
     ekf_origin_tolerance_m: float = Field(
-        0.05, gt=0, le=100, description="m: largest distance (3-D) between the autopilot's EKF origin and the "
-        "mission home that ekf_origin check/set accept (GPS_GLOBAL_ORIGIN carries 1e-7 deg ~ 1 cm, mm)")
+        0.05, ge=0.01, le=100, description="m: largest distance (3-D) between the autopilot's EKF origin and the "
+        "mission home that ekf_origin check/set accept (at least 0.01: GPS_GLOBAL_ORIGIN carries whole 1e-7 deg, "
+        "up to ~7 mm off a home between them)")
     fall_release_speed_m_s: Optional[float] = Field(
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
         "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")

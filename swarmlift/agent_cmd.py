@@ -82,9 +82,13 @@ def run(args) -> int:
     from swarmlift import options
     try:
         try:
-            parse_link_url(connect)
+            u = parse_link_url(connect)
         except ValueError as err:
             raise options.OptionError(f"--connect: {err}") from None
+        if u.mavsdk and mission.controller.ekf_origin != "off":
+            raise options.OptionError(f"--connect {connect}: the MAVSDK link cannot read the EKF origin that "
+                                      f"controller.ekf_origin {mission.controller.ekf_origin} needs (use a udpin:// "
+                                      "or serial:// URL, or ekf_origin off)")
         _sensor_address(sensors)
         options.number(args.duration, "--duration", gt=0)
         options.number(args.status_every, "--status-every", ge=0)

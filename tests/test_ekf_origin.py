@@ -169,8 +169,28 @@ def test_bad_ekf_origin_values_are_refused_naming_the_field():
         make_mission(controller={"ekf_origin": "sometimes"})
     assert "ekf_origin" in str(e.value)
     with pytest.raises((MissionError, ValueError)) as e:
-        make_mission(controller={"ekf_origin_tolerance_m": 0.0})
+        make_mission(controller={"ekf_origin_tolerance_m": 0.005})       # below what 1e-7 deg can carry
     assert "ekf_origin_tolerance_m" in str(e.value)
+
+
+def test_an_unquoted_off_in_yaml_is_the_word_off(tmp_path):
+    """YAML 1.1 reads `ekf_origin: off` as false; the mission means the choice 'off' (also a GNSS
+    glitch's `failure: off`)."""
+    import yaml
+    from mission.loader import load_mission
+    from tests.test_mission_loading import MISSION_DIR
+    d = yaml.safe_load((MISSION_DIR / "hover_short.yaml").read_text())
+    d.setdefault("controller", {})["ekf_origin"] = False
+    d["events"] = [{"type": "gnss_glitch", "t_s": 5.0, "robot": 1, "duration_s": 1.0, "failure": False}]
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(d).replace("false", "off"))
+    assert "ekf_origin: off" in path.read_text() and "failure: off" in path.read_text()
+    m = load_mission(path)
+    assert m.controller.ekf_origin == "off" and m.events[0].failure == "off"
+    d["controller"]["ekf_origin"] = True                                  # `on` is not a choice
+    path.write_text(yaml.safe_dump(d))
+    with pytest.raises(MissionError, match="ekf_origin"):
+        load_mission(path)
 
 
 # --- the model endpoint and the pymavlink link ---------------------------------------------
@@ -197,15 +217,17 @@ def test_model_answers_request_message_with_the_home_in_1e7_deg_and_mm():
     assert acks(peer, M.MAV_CMD_REQUEST_MESSAGE)[-1] == (M.MAV_RESULT_DENIED, 0)
 
 
-def test_model_echoes_set_gps_global_origin_for_its_own_id_only():
+def test_model_obeys_set_gps_global_origin_for_its_own_id_only_and_answers_every_one():
+    """PX4 v1.12 applies SET_GPS_GLOBAL_ORIGIN only for its own system id and answers each with
+    its GPS_GLOBAL_ORIGIN (the answer is outside the target check)."""
     bank, ep, end = _endpoint()
     peer = Peer(end)
     peer.mav.set_gps_global_origin_send(1, 473977420, 85455940, 488000)
-    peer.mav.set_gps_global_origin_send(0, 473977420, 85455940, 488000)       # PX4: not for target 0
+    peer.mav.set_gps_global_origin_send(0, 474000000, 85500000, 500000)       # PX4: not applied for target 0
     peer.mav.set_gps_global_origin_send(1, 474000000, 85500000, 500000)       # another origin: echo the home
     run_ep(ep, peer, 0.0, 0.02)
     echoes = [(o.latitude, o.longitude, o.altitude) for o in peer.of("GPS_GLOBAL_ORIGIN")]
-    assert echoes == [(473977420, 85455940, 488000)] * 2
+    assert echoes == [(473977420, 85455940, 488000)] * 3
     assert ep.stats.origin_sets_ignored == 1 and ep.stats.ignored_other_target == 1
     assert peer.of("COMMAND_ACK") == []              # a message, not a command: no ack
 
@@ -248,3 +270,19 @@ def test_agent_with_set_on_the_model_endpoint_arms_after_the_home_comes_back():
     assert a.phase == Phase.ARMING and t < 0.2
     assert a.status.ekf_origin_offset_m < 1e-3 and a._origin.sets_sent == 1
     assert ep.stats.origin_sets_ignored == 0                     # the stack sent exactly the model's home
+
+
+def test_agent_refuses_a_mavsdk_link_when_the_mission_checks_the_origin(tmp_path, capsys):
+    """MavsdkLink cannot read GPS_GLOBAL_ORIGIN: `swarmlift agent` says so at start (exit 2)
+    instead of waiting in INIT for an origin that never comes."""
+    import yaml
+    from swarmlift.cli import main
+    from tests.test_mission_loading import MISSION_DIR
+    d = yaml.safe_load((MISSION_DIR / "hover_short.yaml").read_text())
+    d.setdefault("controller", {})["ekf_origin"] = "set"
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(d))
+    rc = main(["agent", "--mission", str(path), "--robot", "1", "--connect", "mavsdk+udpin://0.0.0.0:14540"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "the MAVSDK link cannot read the EKF origin that controller.ekf_origin set needs" in err[0]

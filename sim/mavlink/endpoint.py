@@ -537,14 +537,14 @@ class VehicleEndpoint:
         self.statustext(M.MAV_SEVERITY_NOTICE, "Signing key set" if self.signing is not None else "Signing off")
 
     def _on_set_gps_global_origin(self, link, msg):
-        """As PX4's receiver: obeyed only when addressed to this system id (0 is not taken),
-        answered with GPS_GLOBAL_ORIGIN at once. The model's local frame is the mission home
-        and cannot move: the answer is always the home, another origin is counted, not applied."""
+        """As PX4's receiver (v1.12 mavlink_receiver.cpp): obeyed only when addressed to this
+        system id (0 is not taken), answered with GPS_GLOBAL_ORIGIN at once whoever it was for.
+        The model's local frame is the mission home and cannot move: the answer is always the
+        home, another origin is counted, not applied."""
+        home = self.encoder.gps_global_origin(None, self._t_s)
         if msg.target_system != self.sysid:
             self.stats.ignored_other_target += 1
-            return
-        home = self.encoder.gps_global_origin(None, self._t_s)
-        if (msg.latitude, msg.longitude, msg.altitude) != (home.latitude, home.longitude, home.altitude):
+        elif (msg.latitude, msg.longitude, msg.altitude) != (home.latitude, home.longitude, home.altitude):
             self.stats.origin_sets_ignored += 1
         if self.bank.estimate_valid:                    # PX4: no GPS_GLOBAL_ORIGIN before EKF2 has one
             link.mav.send(home)

@@ -148,7 +148,8 @@ SNAPSHOT_ONLY = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LO
                                           "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU", "SYSTEM_TIME"))
 # Streams made of the autopilot's estimate: not sent before the estimator has run.
 ESTIMATE_STREAMS = frozenset(ID[n] for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
-                                             "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU", "VFR_HUD"))
+                                             "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU", "VFR_HUD",
+                                             "GPS_GLOBAL_ORIGIN"))
 
 
 class TelemetryEncoder:

@@ -28,6 +28,13 @@ _SPIN_SLEEP_S = 100e-6
 # inside PX4 nothing wakes them, only a datagram (a fresh queue, state R): their switching between
 # the two passes is no sign of work handed on, and counting it failed ~half the checks.
 _SELF_WAKING = ("mavlink_rcv",)
+
+
+def _thread_name(status: bytes) -> str:
+    """The `Name:` line of a /proc/<pid>/task/<tid>/status text, read with the state: PX4 names
+    some threads from inside them (the MAVLink receiver), after they were first seen."""
+    end = status.find(b"\n")
+    return status[6:end].strip().decode(errors="replace") if status.startswith(b"Name:") else "?"
 _TASK_REFRESH = 250              # waits between re-reads of the threads and sockets (after the boot)
 
 # What the barrier does after PX4's boot (it always runs, PX4 pinned, during the boot):
@@ -102,7 +109,6 @@ class Quiescence:
         self.timeout_s = float(timeout_s)
         self.children = children
         self._status_fds: dict[tuple[int, int], int] = {}     # (pid, tid) -> fd of /proc/pid/task/tid/status
-        self._names: dict[tuple[int, int], str] = {}
         self._switches: dict[tuple[int, int], bytes] = {}
         self._inodes: dict[int, set[int]] = {}
         self._queued: dict[int, int] = {}         # inode -> receive queue at the last check
@@ -134,7 +140,6 @@ class Quiescence:
         for pt in list(self._status_fds):
             if pt not in want:
                 os.close(self._status_fds.pop(pt))
-                self._names.pop(pt, None)
         for p, t in want - self._status_fds.keys():
             if self.pin_cpu is not None:
                 try:
@@ -143,7 +148,6 @@ class Quiescence:
                     pass
             try:
                 self._status_fds[(p, t)] = os.open(f"/proc/{p}/task/{t}/status", os.O_RDONLY)
-                self._names[(p, t)] = (_read(f"/proc/{p}/task/{t}/comm") or "?").strip()
             except OSError:
                 pass
         for pid in self.pids:
@@ -165,10 +169,10 @@ class Quiescence:
             count = status[status.rfind(b"\nvoluntary_ctxt_switches:"):]
             switches[pt] = count
             if st and st not in b"SZXtTI":
-                return f"pid {pt[0]} thread {pt[1]} ({self._names.get(pt, '?')}) state {st.decode()}"
+                return f"pid {pt[0]} thread {pt[1]} ({_thread_name(status)}) state {st.decode()}"
             if before is not None and before.get(pt, count) != count \
-                    and not self._names.get(pt, "").startswith(_SELF_WAKING):
-                return f"pid {pt[0]} thread {pt[1]} ({self._names.get(pt, '?')}) ran during the check"
+                    and not _thread_name(status).startswith(_SELF_WAKING):
+                return f"pid {pt[0]} thread {pt[1]} ({_thread_name(status)}) ran during the check"
         return None
 
     def busy(self, strict: bool = True) -> str | None:
