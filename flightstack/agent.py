@@ -487,7 +487,11 @@ class Agent:
         if not self.plan.mission.controller.takeoff.warm_handover or self._obs is None or self._ref_now is None:
             self._reset_law()
             return
-        self.ctrl.warm_start(self._obs, self._ref_now, self._slot.wind_ff_m_s2)
+        lift = self.ctrl.warm_start(self._obs, self._ref_now, self._slot.wind_ff_m_s2)
+        if self.plan.mission.controller.takeoff.warm_rest_length:
+            # warm_rest_length: the slot starts where the robot is and stays there until
+            # own_cable_slot measures the cable (then it moves at OWN_CABLE_RATE_M_S)
+            self._cable_lift_m = self._cable_lift_target_m = lift
 
     def _fly_law(self, now_s: float) -> None:
         """This tick's observation and reference through the outer loop -> acceleration setpoint."""

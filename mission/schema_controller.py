@@ -125,6 +125,11 @@ class TakeoffControl(_Strict):
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
+    warm_rest_length: StrictBool = Field(
+        False, description="warm_handover: the node-robot spring starts at rest whatever the robot's offset from its "
+        "nominal slot (the part beyond the tension admittance's range goes into the node-robot rest length, the "
+        "own_cable_slot channel, and is kept until own_cable_slot measures the cable; the admittance starts at zero "
+        "yield) instead of the admittance's integral alone, capped at its range")
     own_cable_slot: StrictBool = Field(
         False, description="pretension: from the hand-over on, the first time its own cable is taut, the robot measures "
         "the cable's length (own hook to the perceived payload's hook) and from then on its outer loop flies the slot "
@@ -166,6 +171,8 @@ class TakeoffControl(_Strict):
             raise ValueError("warm_handover needs hold_position: true")
         if self.warm_hold_share > 0 and not self.warm_handover:
             raise ValueError("warm_hold_share needs warm_handover: true")
+        if self.warm_rest_length and not self.warm_handover:
+            raise ValueError("warm_rest_length needs warm_handover: true")
         if self.own_cable_slot and self.pretension_fraction is None:
             raise ValueError("own_cable_slot needs pretension_fraction (the pretension measures the own cable)")
         if self.paced_lift_lead_m is not None and self.pretension_fraction is None:

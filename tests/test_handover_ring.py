@@ -230,3 +230,31 @@ def test_climb_fade_stops_the_admittance_climbing_after_a_payload_above_its_refe
     plain.reset(); fade.reset()
     a, b = plain.compute(obs, ref).terms, fade.compute(obs, ref).terms
     assert b["yield_m"] == pytest.approx(max(a["yield_m"], -0.5 * K.MAX_YIELD_M))
+
+
+def test_warm_rest_length_starts_a_robot_far_below_its_slot_at_rest_where_the_integral_alone_cannot():
+    """A short cable (the campaign's 0.6-1.4 x): the robot hangs 0.8 m below the design drop at the
+    hand-over. The admittance's integral is capped at its range (MAX_YIELD_M), so the plain warm
+    start leaves the node-robot spring pulling it up; warm_rest_length puts the rest of the offset
+    into the cable lift (the node-robot rest length) and the spring starts at rest."""
+    plain = _robot1(FAULTS_GAINS)
+    obs, ref = _hanging(plain, float(plain.design.radius_m[0]), rise_m=-0.8, tension_n=12.0)
+    assert plain.warm_start(obs, ref, np.zeros(2)) == 0.0
+    t = plain.compute(obs, ref).terms
+    assert t["yield_m"] == pytest.approx(K.MAX_YIELD_M) and t["spring_robot"][2] > 8.0   # capped: pulled up
+    tk = {"hold_position": True, "warm_handover": True, "warm_rest_length": True}
+    m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2, controller={"gains": FAULTS_GAINS, "takeoff": tk})
+    c = DissipativeController(m, 1, build_plan(m, 1).design)
+    lift = c.warm_start(obs, ref, np.zeros(2))
+    w = c.compute(obs, ref).terms
+    np.testing.assert_allclose(w["spring_robot"], 0.0, atol=1e-9)
+    assert w["yield_m"] == pytest.approx(0.0, abs=1e-12) and w["l_i0"] == pytest.approx(w["l_i"], abs=1e-9)
+    assert lift < -K.MAX_YIELD_M                                            # beyond the admittance's range
+    assert lift == pytest.approx((float(c.design.l_i0_m[0]) - w["l_i"]) / float(c.params["yield_ratio"]), rel=1e-12)
+    c.reset()                                                               # the lift is kept across resets
+    assert float(c.params["l_i0_m"]) == pytest.approx(w["l_i"], abs=1e-9)
+
+
+def test_warm_rest_length_is_refused_without_the_warm_handover():
+    with pytest.raises(ValueError, match="warm_rest_length needs warm_handover"):
+        TakeoffControl(hold_position=True, warm_rest_length=True)

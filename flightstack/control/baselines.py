@@ -152,9 +152,10 @@ class _Baseline:
         self._centre = [0.0, 0.0]
         self._t_last = None
 
-    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
-        """As reset: the baselines integrate nothing that the hand-over could start warm."""
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
+        """As reset: the baselines integrate nothing that the hand-over could start warm (cable lift 0.0)."""
         self.reset()
+        return 0.0
 
     def set_cable_lift(self, lift_m: float) -> None:
         """The own slot flown lift_m above its designed altitude (the own cable's, measured)."""

@@ -160,22 +160,33 @@ class DissipativeController:
         by lift_m x yield_ratio (the admittance's own path: yield_m = -lift_m), own cable measured."""
         self.params["l_i0_m"] = self._l_i0_design_m - float(lift_m) * float(self.params["yield_ratio"])
 
-    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
         """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without
         a jump: reset, then start the integrals where the robot already is. The load-share
         integral is set so that the node-robot rest length equals the robot's present distance to
         its node (the spring starts slack-free and force-free, so the robot neither sinks nor
         climbs onto another cable's share); the horizontal integral starts from the take-off's
         wind feed-forward `wind_accel_m_s2` (2,) times the effective mass (PX4's velocity
-        integrator is not used under acceleration setpoints). Both then run as usual."""
+        integrator is not used under acceleration setpoints). Both then run as usual.
+        With `controller.takeoff.warm_rest_length` the rest length is matched through the cable
+        lift instead (`set_cable_lift`, any size; the admittance starts at zero yield): the
+        integral alone is capped at the admittance's range, and a robot on a short cable hangs
+        further below its nominal slot than that (the virtual node, extended from a small drop,
+        lies metres out: seeds 3, 4 of the faults slice, l_i 4.6-6.0 m against 3.2 m, 20-25 N up).
+        Returns the cable lift (m) the robot now flies (0.0 unless warm_rest_length set one)."""
         self.reset()
         if not obs.attached or obs.cable_force_n is None or not np.all(np.isfinite(obs.cable_force_n)):
-            return
+            return 0.0
         probe = np.zeros(1, K.STATE)
         terms = self._step(obs, ref, probe)
         self._nb_mem = {}
         st, p, g, ad = self.state[0], self.params, self.gains, self.additions
-        if ad["load_share_integral"] and terms["beta"] >= 1.0:
+        lift = 0.0
+        if ad["load_share_integral"] and terms["beta"] >= 1.0 and self.mission.controller.takeoff.warm_rest_length:
+            lift = (self._l_i0_design_m - terms["l_i"]) / float(p["yield_ratio"])
+            self.set_cable_lift(lift)
+            st["yield_i_m"] = -terms["yield_p_m"]
+        elif ad["load_share_integral"] and terms["beta"] >= 1.0:
             want = (terms["l_i"] - float(p["l_i0_m"])) / float(p["yield_ratio"])
             want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
             st["yield_i_m"] = want - terms["yield_p_m"]
@@ -191,6 +202,7 @@ class DissipativeController:
             cap = K.HOR_HOLD_SHARE * float(p["f_max_n"])
             norm = float(np.linalg.norm(hor))
             st["hold_hor_n"] = hor * (cap / norm) if norm > cap else hor
+        return lift
 
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the

@@ -68,7 +68,8 @@ class OuterLoop(Protocol):
         """Fly the own slot lift_m higher (negative: lower) than the nominal cable puts it, from
         the next step on and across reset() (controller.takeoff.own_cable_slot)."""
 
-    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> None:
+    def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
         """Take over a flying robot with a loaded cable (SlotTakeoff's hand-over): reset, then
         start the state from the robot's present state; wind_accel_m_s2 (2,): the horizontal
-        wind feed-forward the take-off held."""
+        wind feed-forward the take-off held. Returns the cable lift (m, as set_cable_lift) the
+        loop now flies: 0.0 unless it started the slot where the robot is."""
