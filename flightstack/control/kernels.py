@@ -39,6 +39,7 @@ HOR_HOLD_SHARE = 0.5      # horizontal integral capped at this share of f_max,i
 THRUST_MAX_FRACTION = 0.9  # MPC_THR_MAX-like ceiling on total thrust
 THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 SEP_ENVELOPE_FRACTION = 0.75  # separation damper at full strength this close (x design spacing)
+VZ_BAND_TAU_S = 0.25      # vz_band_m_s: time constant of the pull back into the band (1 / PX4's MPC_Z_VEL_P_ACC 4)
 AXIS_DEADBAND_M = 0.2     # bearing and ring-radius terms off this close to the payload axis (no direction there)
 
 STATE = np.dtype([
@@ -53,7 +54,7 @@ STATE = np.dtype([
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
-    "k_radius", "climb_fade_m")])
+    "k_radius", "climb_fade_m", "vz_band_m_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -393,9 +394,21 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     a_raw = o.a_unsaturated
     for k in range(3):
         a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + rad[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
-    ax, ay, az, sat = saturate(a_raw[0], a_raw[1], a_raw[2], m_eff, p.max_thrust_n, p.tilt_max_rad, grav)
+    az_law = a_raw[2]
+    banded = False
+    if g.vz_band_m_s > 0 and attached:
+        # vertical speed band (not in the paper, off by default): the law's vertical acceleration
+        # clipped so that the robot's vertical speed returns into vz_band_m_s around the node
+        # layer's at 1/VZ_BAND_TAU_S; a robot far below its node on a short or slack cable
+        # otherwise climbs at 2-3 m/s and snatches the payload up (docs/CONTROL.md)
+        lo_a = (dh_c - g.vz_band_m_s - v_m_s[2]) / VZ_BAND_TAU_S
+        hi_a = (dh_c + g.vz_band_m_s - v_m_s[2]) / VZ_BAND_TAU_S
+        az_law = min(max(az_law, lo_a), hi_a)
+        banded = az_law != a_raw[2]
+    ax, ay, az, sat = saturate(a_raw[0], a_raw[1], az_law, m_eff, p.max_thrust_n, p.tilt_max_rad, grav)
     a_sp = o.acceleration_m_s2
     a_sp[0], a_sp[1], a_sp[2] = ax, ay, az
+    sat = sat or banded
     st.saturated = sat
     o.centre_shift_m[0], o.centre_shift_m[1] = st.centre_m[0], st.centre_m[1]
     o.k_d, o.m_eff, o.l_i, o.l_i0, o.yield_m, o.yield_i_m, o.tension_n = k_d, m_eff, l_i, l_i0, yield_m, yi, t_mag
