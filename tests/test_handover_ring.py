@@ -262,8 +262,9 @@ def test_warm_rest_length_is_refused_without_the_warm_handover():
 
 def test_vz_band_pulls_a_climbing_robot_back_into_the_band_around_its_node_layer():
     """vz_band_m_s 0.5: a robot 0.8 m below its slot (the law asks +2.9 m/s^2) already climbing at
-    0.6 m/s on a still reference gets (0 + 0.5 - 0.6) / VZ_BAND_TAU_S = -0.4 m/s^2, the step counts as
-    saturated (the integrals hold); inside the band the law's own value passes; 0: off."""
+    0.6 m/s on a still reference gets (0 + 0.5 - 0.6) / VZ_BAND_TAU_S = -0.4 m/s^2 and its vertical
+    hold integral waits (state `banded`; the horizontal one runs on); inside the band the law's own
+    value passes; 0: off."""
     off, band = _robot1(FAULTS_GAINS), _robot1({**FAULTS_GAINS, "vz_band_m_s": 0.5})
     obs, ref = _hanging(off, float(off.design.radius_m[0]), rise_m=-0.8)
     obs.velocity_m_s = np.array([0.0, 0.0, 0.6])
@@ -271,7 +272,8 @@ def test_vz_band_pulls_a_climbing_robot_back_into_the_band_around_its_node_layer
     assert t_off["acceleration_m_s2"][2] > 2.5 and not t_off["saturated"]
     t = band.compute(obs, ref).terms
     assert t["acceleration_m_s2"][2] == pytest.approx((0.5 - 0.6) / K.VZ_BAND_TAU_S, rel=1e-9)   # -0.4 m/s^2
-    assert t["saturated"] and t["a_unsaturated"][2] == pytest.approx(t_off["a_unsaturated"][2], rel=1e-12)
+    assert band.state["banded"][0]                                          # the vertical hold waits
+    assert t["a_unsaturated"][2] == pytest.approx(t_off["a_unsaturated"][2], rel=1e-12)
     h, h_off = t["acceleration_m_s2"][:2], t_off["acceleration_m_s2"][:2]    # same direction; less thrust, less tilt room
     assert 0.0 < np.linalg.norm(h) <= np.linalg.norm(h_off) and float(h @ h_off) == pytest.approx(np.linalg.norm(h) * np.linalg.norm(h_off))
     obs, ref = _hanging(off, float(off.design.radius_m[0]), rise_m=0.0)    # at its slot, at rest

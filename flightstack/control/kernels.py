@@ -50,6 +50,7 @@ STATE = np.dtype([
     ("yield_i_m", np.float64),                                 # admittance integral (m)
     ("centre_m", np.float64, 2),                               # payload-anchored centre shift (m)
     ("saturated", np.bool_),                                   # the last step was saturated
+    ("banded", np.bool_),                                      # the last step's vertical was clipped by vz_band_m_s
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
@@ -372,9 +373,9 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         tff[0] = -beta * ff[0] * cap_f * g.tension_ff
         tff[1] = -beta * ff[1] * cap_f * g.tension_ff
         tff[2] = -beta * ff[2] * cap_f * g.tension_ff_z
-    # integrals (frozen while the last step was saturated)
+    # integrals (frozen while the last step was saturated; the vertical one also while it was banded)
     if not st.saturated:
-        if ad.vertical_hold:
+        if ad.vertical_hold and not st.banded:
             st.hold_n = min(max(st.hold_n + sr[2] * dt / HOLD_TAU_S, -f_max), f_max)
         if ad.horizontal_integral and g.tau_hor_s > 0 and dt > 0:
             hh0 = st.hold_hor_n[0] + (sn[0] + dn[0] + fr[0] + sep[0] + brg[0] + rad[0] + sr[0] + dr[0]) * dt / g.tau_hor_s
@@ -408,8 +409,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     ax, ay, az, sat = saturate(a_raw[0], a_raw[1], az_law, m_eff, p.max_thrust_n, p.tilt_max_rad, grav)
     a_sp = o.acceleration_m_s2
     a_sp[0], a_sp[1], a_sp[2] = ax, ay, az
-    sat = sat or banded
     st.saturated = sat
+    st.banded = banded
     o.centre_shift_m[0], o.centre_shift_m[1] = st.centre_m[0], st.centre_m[1]
     o.k_d, o.m_eff, o.l_i, o.l_i0, o.yield_m, o.yield_i_m, o.tension_n = k_d, m_eff, l_i, l_i0, yield_m, yi, t_mag
     o.yield_p_m = yield_p
