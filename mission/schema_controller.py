@@ -34,6 +34,7 @@ class ControllerGains(_Strict):
     climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
     k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
+    vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
 
 class ControllerAdditions(_Strict):
@@ -125,6 +126,11 @@ class TakeoffControl(_Strict):
     warm_handover: StrictBool = Field(
         False, description="hold_position: the outer loop takes over with its state started from the robot's present "
         "state (node-robot spring at rest, horizontal integral from the take-off's wind feed-forward) instead of zero")
+    warm_rest_length: StrictBool = Field(
+        False, description="warm_handover: the node-robot spring starts at rest whatever the robot's offset from its "
+        "nominal slot (the part beyond the tension admittance's range goes into the node-robot rest length, the "
+        "own_cable_slot channel, and is kept until own_cable_slot measures the cable; the admittance starts at zero "
+        "yield) instead of the admittance's integral alone, capped at its range")
     own_cable_slot: StrictBool = Field(
         False, description="pretension: from the hand-over on, the first time its own cable is taut, the robot measures "
         "the cable's length (own hook to the perceived payload's hook) and from then on its outer loop flies the slot "
@@ -166,6 +172,8 @@ class TakeoffControl(_Strict):
             raise ValueError("warm_handover needs hold_position: true")
         if self.warm_hold_share > 0 and not self.warm_handover:
             raise ValueError("warm_hold_share needs warm_handover: true")
+        if self.warm_rest_length and not self.warm_handover:
+            raise ValueError("warm_rest_length needs warm_handover: true")
         if self.own_cable_slot and self.pretension_fraction is None:
             raise ValueError("own_cable_slot needs pretension_fraction (the pretension measures the own cable)")
         if self.paced_lift_lead_m is not None and self.pretension_fraction is None:
