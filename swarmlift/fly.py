@@ -163,7 +163,7 @@ def fly(mission: Mission, out_dir: Path | None = None, seed: int | None = None, 
     for the model, `px4_swarm_factory(px4, ...)` for PX4; a given make_swarm is used as it is). `autopilot="px4"` flies
     real PX4 SITL instances instead of the PX4-style model (sim/px4, runtime from `px4` or
     SWARMLIFT_PX4; their ULog files go to <out_dir>/px4/; `px4_quiescence`: Px4Swarm's quiescence
-    barrier with PX4 on one CPU, the same seed then flies the same flight;
+    barrier with PX4 on one CPU, the same seed then flew the same flight in every repeat measured;
     ignored when `make_swarm` is given) on a time base shifted by
     PX4_STARTUP_ALLOWANCE_S (`duration_s` counts on the mission's own time base). `workers` N > 1
     (or "auto": one per usable core) flies with N processes: this one (world, vehicle side) and

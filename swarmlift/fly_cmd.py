@@ -32,7 +32,7 @@ def add_arguments(p) -> None:
                    help="PX4 SITL runtime (bin/px4, etc/) for --autopilot px4 (default: $SWARMLIFT_PX4)")
     p.add_argument("--px4-quiescence", action="store_true",
                    help="with --autopilot px4: wait for every PX4 thread to sleep before each step, PX4 on one "
-                        "CPU; the same seed then flies the same flight (slower; docs/PX4.md \"Determinism\")")
+                        "CPU; the same seed then flew the same flight in every repeat measured (slower; docs/PX4.md \"Determinism\")")
     p.add_argument("--workers", default="1", metavar="N|auto",
                    help="run the flight stacks in N groups, all but one in worker processes (auto: one per "
                         "usable core); the flight is identical for any N (default 1: all in this process)")

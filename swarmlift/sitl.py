@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import socket
 import sys
@@ -246,7 +247,9 @@ class Px4SitlRunner(SitlRunner):
         """The world's view (as SitlRunner.summary) and each PX4's armed state; no link counters:
         the clients talk to PX4 itself."""
         w = self.swarm.world
-        return {**self._world_summary(w.t_s, w.state(), w.collisions, w.collision_events),
+        state = w.state()
+        self.max_payload_alt_m = max(self.max_payload_alt_m, float(state.payload_pos_m[2]))
+        return {**self._world_summary(w.t_s, state, w.collisions, w.collision_events),
                 "armed": self.swarm.bridge.armed.tolist(), "px4_instances": self.swarm.instance_numbers,
                 "offboard_ports": self.swarm.offboard_ports}
 
@@ -289,6 +292,9 @@ def run(args) -> int:
             if refused:
                 raise ValueError(refused)
             key, sources = None, None
+            if os.environ.get("SWARMLIFT_SIGNING_KEY"):
+                print("swarmlift sitl: SWARMLIFT_SIGNING_KEY is not used with --autopilot px4 (PX4's links are "
+                      "not signed by swarmlift)", file=sys.stderr, flush=True)
         else:
             key = _load_key(args)
             sources = _parse_sources(args.command_source)
@@ -318,8 +324,18 @@ def run(args) -> int:
               f"{', commands only from ' + ' '.join(args.command_source) if sources else ''}", flush=True)
         print(runner.describe(), flush=True)
         print("ready", flush=True)
-        runner.run_until(stop, args.speed, args.duration, args.status_every)
-        why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
+        rc = 0
+        if args.autopilot == "px4":
+            from sim.px4.bridge import Px4LinkError
+            stalled: tuple[type[BaseException], ...] = (Px4LinkError,)
+        else:
+            stalled = ()
+        try:
+            runner.run_until(stop, args.speed, args.duration, args.status_every)
+            why = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}.get(stop.signal, "duration reached")
+        except stalled as err:               # a PX4 instance stopped answering or exited: say so, keep the summary
+            print(f"swarmlift sitl: {err}", file=sys.stderr, flush=True)
+            why, rc = "PX4 stopped answering", 1
         if args.autopilot == "px4":
             print(f"swarmlift sitl: stopped ({why}) at t={runner.swarm.t_s:.2f} s", flush=True)
         else:
@@ -334,7 +350,7 @@ def run(args) -> int:
             except OSError as err:
                 print(f"swarmlift sitl: cannot write --summary: {err}", file=sys.stderr)
                 return 2
-        return 0
+        return rc
     finally:
         if runner is not None:
             runner.close()

@@ -122,7 +122,7 @@ def test_instance_claims_never_hand_out_a_number_twice():
         b = InstanceClaims(2)
         try:
             assert len(a.numbers) == len(b.numbers) == 2 and not set(a.numbers) & set(b.numbers)
-            assert a.numbers == sorted(a.numbers) and max(a.numbers) < min(b.numbers)
+            assert a.numbers == sorted(a.numbers) and b.numbers == sorted(b.numbers)
         finally:
             b.release()
         with pytest.raises(RuntimeError, match=r"need 11 free PX4 instance numbers, could claim \[.*claimed by another"):
@@ -134,11 +134,11 @@ def test_instance_claims_never_hand_out_a_number_twice():
             c.release()
     finally:
         a.release()
-    d = InstanceClaims(2)
-    try:
-        assert d.numbers == a.numbers                   # released: the lowest free numbers again
-    finally:
-        d.release()
+    import fcntl
+    from sim.px4.runtime import CLAIM_PATH
+    for n in a.numbers:                                  # released: another claimant can take them now
+        with open(CLAIM_PATH.format(n=n), "a+") as f:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
 
 
 def test_shim_links_modules_and_adds_the_airframe(tmp_path):

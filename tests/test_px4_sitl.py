@@ -9,7 +9,7 @@ import time
 
 from pymavlink import mavutil
 
-from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip, start_sitl_px4
+from tests.test_px4_support import px4_processes_in, px4_runtime_or_skip, px4_workdir_prefix, start_sitl_px4
 
 M = mavutil.mavlink
 NAN = float("nan")
@@ -54,9 +54,39 @@ def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
     assert proc.returncode == 0, out
     assert "stopped (SIGTERM)" in out
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert not px4_processes_in(f"/tmp/swarmlift-px4-{s['px4_instances'][0]}-")     # this run's instance only
+    assert not px4_processes_in(px4_workdir_prefix(s["px4_instances"][0]))     # this run's instance only
     assert s["offboard_ports"] == [port]
     assert s["armed"] == [False]                         # landed and disarmed before SIGTERM
     assert s["robot_pos_m"][0][2] < 0.5                  # on the ground again
     assert s["max_payload_altitude_m"] < 0.5             # the free robot never lifted the payload
     assert s["sim_time_s"] > 20 and s["realtime_factor"] > 0.2
+
+
+def test_sitl_px4_says_when_px4_dies_and_keeps_the_summary(tmp_path):
+    """A PX4 that dies under `swarmlift sitl --autopilot px4` ends the run with one line and exit
+    code 1; the --summary is still written (no traceback)."""
+    import os
+    rt = px4_runtime_or_skip()
+    proc = start_sitl_px4(tmp_path, rt, 120, ("--summary", "summary.json"))
+    try:
+        lines = []
+        while not lines or lines[-1].strip() != "ready":
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        n = int(next(ln for ln in lines if "PX4 instance" in ln).split("PX4 instance ")[1].split(",")[0])
+        time.sleep(2.0)
+        victims = px4_processes_in(px4_workdir_prefix(n))
+        assert victims
+        for pid in victims:
+            os.kill(pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 1, out
+    assert "stopped (PX4 stopped answering)" in out and "Traceback" not in out, out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["px4_instances"] == [n] and s["sim_time_s"] > 0
+    assert not px4_processes_in(px4_workdir_prefix(n))

@@ -69,7 +69,13 @@ def px4_left_by_run(out_dir) -> list[int]:
     from pathlib import Path
     numbers = sorted({int(f.name.split("-")[1]) for f in (Path(out_dir) / "px4").glob("px4-*.ulg")})
     assert numbers, f"no PX4 ULog in {out_dir}/px4: cannot tell which instances flew"
-    return [pid for n in numbers for pid in px4_processes_in(f"/tmp/swarmlift-px4-{n}-")]
+    return [pid for n in numbers for pid in px4_processes_in(px4_workdir_prefix(n))]
+
+
+def px4_workdir_prefix(n: int) -> str:
+    """The path prefix of instance n's working directories (Px4Instance: tempfile.mkdtemp)."""
+    import tempfile
+    return os.path.join(tempfile.gettempdir(), f"swarmlift-px4-{n}-")
 
 
 def px4_processes_in(path_prefix: str) -> list[int]:

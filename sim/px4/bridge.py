@@ -112,6 +112,9 @@ class SimLink:
         self.sock.setblocking(True)
         try:
             self.sock.sendall(data)
+        except OSError as err:              # BrokenPipe / ConnectionReset: PX4 is gone
+            raise Px4LinkError(f"PX4 instance {self.instance}: simulator link on TCP {self.port} closed "
+                               f"({err.strerror or err})") from None
         finally:
             self.sock.setblocking(False)
 
