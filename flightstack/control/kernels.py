@@ -49,11 +49,12 @@ STATE = np.dtype([
     ("yield_i_m", np.float64),                                 # admittance integral (m)
     ("centre_m", np.float64, 2),                               # payload-anchored centre shift (m)
     ("saturated", np.bool_),                                   # the last step was saturated
+    ("pull_slow_n", np.float64),                               # pull_change_tau_s low-pass of the filtered vertical cable force
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
-    "k_radius", "climb_fade_m")])
+    "k_radius", "climb_fade_m", "pull_change_tau_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -70,6 +71,7 @@ ADDITION_NAMES = (
     "follow_filter",             # a neighbour off the reference velocity fades out (follow_speed_m_s 0 = off as well)
     "bearing",                   # k_bearing pull back to the design azimuth (gain 0 = off as well)
     "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
+    "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -326,11 +328,14 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     ff = st.force_filt_n
     if not st.has_filt:
         ff[:] = f_hat
+        st.pull_slow_n = ff[2]
         st.has_filt = True
     elif st.has_t and t_s > st.t_last_s:
         al = min(1.0, (t_s - st.t_last_s) / TENSION_TAU_S)
         for k in range(3):
             ff[k] += al * (f_hat[k] - ff[k])
+        if g.pull_change_tau_s > 0:
+            st.pull_slow_n += min(1.0, (t_s - st.t_last_s) / g.pull_change_tau_s) * (ff[2] - st.pull_slow_n)
     st.has_t = True
     st.t_last_s = t_s
     t_filt = math.sqrt(ff[0] * ff[0] + ff[1] * ff[1] + ff[2] * ff[2])
@@ -371,6 +376,17 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         tff[0] = -beta * ff[0] * cap_f * g.tension_ff
         tff[1] = -beta * ff[1] * cap_f * g.tension_ff
         tff[2] = -beta * ff[2] * cap_f * g.tension_ff_z
+    # pull change (not in the paper, off by default): the autopilot's hover-thrust estimate (and
+    # m_eff below) carry the vertical cable pull it has learned, slowly; a change of the pull (a
+    # cable unloading at the end of the lift, in a swing) is thrust the robot suddenly has too
+    # much or too little: it would climb on an unloading cable, and the node-robot spring that
+    # pulls it back down along its cable line pushes it in towards the payload axis. The change
+    # against its pull_change_tau_s low-pass is fed forward (capped at f_max), so only the learned
+    # steady part is left to the autopilot
+    pull_fed = ad.pull_change_feedforward and g.pull_change_tau_s > 0
+    if pull_fed:
+        dp = min(max(ff[2] - st.pull_slow_n, -f_max), f_max)
+        tff[2] -= beta * dp
     # integrals (frozen while the last step was saturated)
     if not st.saturated:
         if ad.vertical_hold:
@@ -387,7 +403,9 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # a_sp = a_ref + F / m_eff (m_eff: the autopilot's hover thrust has learned the vertical
     # cable share that is not fed forward), then the thrust/tilt limits
     if ad.effective_mass:
-        m_eff = p.mass_kg + (1.0 - (g.tension_ff_z if ad.tension_feedforward else 0.0)) * max(0.0, -ff[2]) / grav
+        # the pull the autopilot has learned: with the pull-change feed-forward, its slow part
+        pull_n = max(0.0, -(st.pull_slow_n if pull_fed else ff[2]))
+        m_eff = p.mass_kg + (1.0 - (g.tension_ff_z if ad.tension_feedforward else 0.0)) * pull_n / grav
     else:
         m_eff = p.mass_kg
     a_raw = o.a_unsaturated
