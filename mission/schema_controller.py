@@ -34,6 +34,7 @@ class ControllerGains(_Strict):
     climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
     k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     pull_change_tau_s: Optional[float] = Field(None, ge=0, le=60, description="s: changes of the robot's vertical cable pull (own load cell) are fed forward, fading with this time constant: the autopilot's hover-thrust estimate carries only the steady pull it has learned, so a cable that unloads does not make the robot climb (default 0: off)")
+    pull_rise_share: Optional[float] = Field(None, ge=0, le=1, description="pull_change_tau_s: share of a growing pull that is fed forward (default 1; 0: only an unloading cable is fed, the robot gives way to a snatch as without the term)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
 
 

@@ -45,12 +45,12 @@ def test_an_unloading_cable_is_fed_forward_down_and_the_feed_forward_fades():
 
 
 def test_off_by_default_and_the_switch_turns_it_off():
-    plain = _unload(_robot1(FAULTS_GAINS), 2.0)[-1][1]
-    zero = _unload(_robot1({**FAULTS_GAINS, "pull_change_tau_s": 0.0}), 2.0)[-1][1]
+    plain = _unload(_robot1(FAULTS_GAINS), 6.0)[-1][1]
+    zero = _unload(_robot1({**FAULTS_GAINS, "pull_change_tau_s": 0.0}), 6.0)[-1][1]
     m = make_mission(n=5, mass_kg=5.0, cable_m=2.02, ring_m=1.2,
                      controller={"gains": {**FAULTS_GAINS, "pull_change_tau_s": 3.0},
                                  "additions": {"pull_change_feedforward": False}})
-    switched = _unload(DissipativeController(m, 1, build_plan(m, 1).design), 2.0)[-1][1]
+    switched = _unload(DissipativeController(m, 1, build_plan(m, 1).design), 6.0)[-1][1]
     for t in (zero, switched):
         np.testing.assert_array_equal(t["acceleration_m_s2"], plain["acceleration_m_s2"])
 
@@ -61,3 +61,15 @@ def test_bad_time_constant_is_refused_in_one_line():
     with pytest.raises(MissionError, match="pull_change_tau_s") as e:
         parse_mission(d)
     assert "pull_change_tau_s" in str(e.value).splitlines()[0]
+
+
+def test_rise_share_0_feeds_only_an_unloading_cable():
+    gains = {**FAULTS_GAINS, "pull_change_tau_s": 3.0, "pull_rise_share": 0.0}
+    loading = _unload(_robot1(gains), 6.0, before_n=6.0, after_n=14.0)      # the pull grows at 16 s
+    plain = _unload(_robot1(FAULTS_GAINS), 6.0, before_n=6.0, after_n=14.0)
+    both = _unload(_robot1({**FAULTS_GAINS, "pull_change_tau_s": 3.0}), 6.0, before_n=6.0, after_n=14.0)
+    for (t, a), (_, b), (_, c) in zip(loading, plain, both):
+        if t >= 16.2:
+            assert a["tension_ff"][2] == 0.0 and c["tension_ff"][2] > 1.0   # symmetric: fed up
+    unloading = _unload(_robot1(gains), 6.0)
+    assert unloading[-1][1]["tension_ff"][2] < -1.0                           # unloading: still fed down

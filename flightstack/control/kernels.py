@@ -54,7 +54,7 @@ STATE = np.dtype([
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
-    "k_radius", "climb_fade_m", "pull_change_tau_s")])
+    "k_radius", "climb_fade_m", "pull_change_tau_s", "pull_rise_share")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -382,10 +382,13 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # much or too little: it would climb on an unloading cable, and the node-robot spring that
     # pulls it back down along its cable line pushes it in towards the payload axis. The change
     # against its pull_change_tau_s low-pass is fed forward (capped at f_max), so only the learned
-    # steady part is left to the autopilot
+    # steady part is left to the autopilot; of a growing pull only pull_rise_share is fed (0: the
+    # robot still gives way to a snatch as before, and is only kept from climbing on an unloading cable)
     pull_fed = ad.pull_change_feedforward and g.pull_change_tau_s > 0
     if pull_fed:
         dp = min(max(ff[2] - st.pull_slow_n, -f_max), f_max)
+        if dp < 0.0:                      # the pull grows: this share of it (0: only unloading is fed)
+            dp *= g.pull_rise_share
         tff[2] -= beta * dp
     # integrals (frozen while the last step was saturated)
     if not st.saturated:
