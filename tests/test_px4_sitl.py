@@ -15,15 +15,21 @@ M = mavutil.mavlink
 NAN = float("nan")
 
 
+def _until_ready(proc) -> list[str]:
+    """The sitl process's output lines up to its "ready" line (fails if it ends before)."""
+    lines: list[str] = []
+    while not lines or lines[-1].strip() != "ready":
+        line = proc.stdout.readline()
+        assert line, "".join(lines)
+        lines.append(line)
+    return lines
+
+
 def test_sitl_px4_serves_a_plain_mavlink_client(tmp_path):
     rt = px4_runtime_or_skip()
     proc = start_sitl_px4(tmp_path, rt, 120, ("--summary", "summary.json"))
     try:
-        lines = []
-        while not lines or lines[-1].strip() != "ready":
-            line = proc.stdout.readline()
-            assert line, "".join(lines)
-            lines.append(line)
+        lines = _until_ready(proc)
         port = int(next(ln for ln in lines if "offboard API udp" in ln).split("offboard API udp ")[1].split()[0])
         c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245)
         home = c.recv_match(type="HOME_POSITION", blocking=True, timeout=60)
@@ -69,11 +75,7 @@ def test_sitl_px4_says_when_px4_dies_and_keeps_the_summary(tmp_path):
     rt = px4_runtime_or_skip()
     proc = start_sitl_px4(tmp_path, rt, 120, ("--summary", "summary.json"))
     try:
-        lines = []
-        while not lines or lines[-1].strip() != "ready":
-            line = proc.stdout.readline()
-            assert line, "".join(lines)
-            lines.append(line)
+        lines = _until_ready(proc)
         n = int(next(ln for ln in lines if "PX4 instance" in ln).split("PX4 instance ")[1].split(",")[0])
         time.sleep(2.0)
         victims = px4_processes_in(px4_workdir_prefix(n))

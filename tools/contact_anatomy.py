@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmlift.report.csv_writer import read_timeseries_csv
+
 LOOKBACK_S = 0.2        # geometry taken this long before the contact onset
 EPISODE_GAP_S = 1.0     # onsets of one pair closer than this are one episode
 ROLE_AFTER_S = 3.0      # a fault's robot keeps its role this long after the fault ends
@@ -117,10 +119,7 @@ def load_flight(run_dir: Path, method: str, key: str) -> Flight:
     """Read summary.json, mission.json and timeseries.csv of one saved run."""
     s = json.loads((run_dir / "summary.json").read_text())
     m = json.loads((run_dir / "mission.json").read_text())
-    rows = defaultdict(list)
-    with open(run_dir / "timeseries.csv", newline="") as fh:
-        for r in csv.DictReader(fh):
-            rows[r["entity"]].append(r)
+    rows = read_timeseries_csv(run_dir / "timeseries.csv")
     robots = sorted((k for k in rows if k.startswith("robot")), key=lambda k: int(k[5:]))
 
     def arr(cols, ent):

@@ -13,6 +13,8 @@ import csv, json, math, sys
 from pathlib import Path
 import numpy as np
 
+from swarmlift.report.csv_writer import read_timeseries_csv
+
 def wilson(k, n, z=1.96):
     if n == 0: return (0, 0)
     p = k / n; d = 1 + z*z/n; c = (p + z*z/(2*n)) / d; h = z*math.sqrt(p*(1-p)/n + z*z/(4*n*n)) / d
@@ -21,10 +23,7 @@ def wilson(k, n, z=1.96):
 def flight(row):
     od = Path(row["out_dir"])
     s = json.loads((od / "summary.json").read_text())
-    ts = {}
-    with open(od / "timeseries.csv") as fh:
-        for r in csv.DictReader(fh):
-            ts.setdefault(r["entity"], []).append(r)
+    ts = read_timeseries_csv(od / "timeseries.csv")
     pay = ts["payload"]
     t = np.array([float(r["t_s"]) for r in pay])
     P = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in pay])

@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmlift.report.csv_writer import read_timeseries_csv
+
 SNATCH_N, SLACK_N, SNATCH_WINDOW_S = 60.0, 1.0, 0.3
 
 
 def flight(out_dir: Path) -> dict:
-    ts = {}
-    with open(out_dir / "timeseries.csv") as fh:
-        for r in csv.DictReader(fh):
-            ts.setdefault(r["entity"], []).append(r)
+    ts = read_timeseries_csv(out_dir / "timeseries.csv")
     pay = ts["payload"]
     t = np.array([float(r["t_s"]) for r in pay])
     z = np.array([float(r["z_m"]) for r in pay])

@@ -17,6 +17,16 @@ COLUMNS = ["t_s", "entity", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
            "ref_x_m", "ref_y_m", "ref_z_m", "node_x_m", "node_y_m", "node_z_m", "tension_n", "mode", "attached"]
 
 
+def read_timeseries_csv(path: Path) -> dict[str, list[dict[str, str]]]:
+    """The file's rows (as text, columns by name) grouped by entity, in file order: what the
+    analysis tools read back."""
+    rows: dict[str, list[dict[str, str]]] = {}
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            rows.setdefault(r["entity"], []).append(r)
+    return rows
+
+
 def _f(x: float) -> str:
     return "" if not np.isfinite(x) else f"{x:.4f}"
 
