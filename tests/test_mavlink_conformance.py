@@ -245,6 +245,14 @@ def _pymavlink_flight(port, res):
     keep["target"] = target      # the stream runs on while acks and heartbeats are awaited
     stream(1.0)
     acks["offboard"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+    res["offboard_denied"] = 0
+    if acks["offboard"] == M.MAV_RESULT_DENIED:
+        # the stream is judged on the setpoints' arrival (>= 2 Hz, the last one recent): this client
+        # thread shares the process with the MAVSDK flight, and one full-suite run saw it stall past
+        # 0.5 s; as a ground station would, stream on and ask once more
+        res["offboard_denied"] = 1
+        stream(1.0)
+        acks["offboard"] = command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
     res["offboard_hb"] = recv("HEARTBEAT", lambda m: m.custom_mode == 6 << 16, 10) is not None
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -310,6 +318,7 @@ def test_pymavlink_raw_flight_gets_px4_acks(flights):
     assert r["hb"] == (2, M.MAV_AUTOPILOT_PX4, M.MAV_TYPE_QUADROTOR)
     assert r["param"] == (1.5, M.MAV_PARAM_TYPE_REAL32) and r["unknown"] == M.MAV_RESULT_UNSUPPORTED
     assert r["acks"] == {k: 0 for k in ("arm", "takeoff", "offboard", "hold", "land", "disarm")}
+    assert r["offboard_denied"] <= 1             # a stalled client stream may be refused once, not twice
     assert r["climbed"] and r["offboard_hb"] and r["landed"]
     assert math.dist(r["end"], r["target"]) < LEG_TOL_M, (r["end"], r["target"])
     assert r["gripper"] == [M.MAV_RESULT_IN_PROGRESS, M.MAV_RESULT_ACCEPTED]
