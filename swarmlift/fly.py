@@ -259,24 +259,25 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 want = recorder.due(t) or tick == n_ticks
                 stacks.sense(tk.frames)
                 stacks.start(t, want)       # workers: they step while this process runs the physics
-                if want or not stacks.overlaps:
+                # A sample reads the stacks' status of this tick, so it waits for them, unless this
+                # tick cannot end the flight: then it is taken after the overlapped physics, from the
+                # truth snapshot of before it (a fresh copy) and the status the workers return.
+                late = (want and stacks.overlaps and tick < n_ticks
+                        and DONE_HOLD_S > 0 and not (stop_when_done and done_since is not None))
+                if not late and (want or not stacks.overlaps):
                     stacks.finish()
                 recorder.observe_tilt(tk.truth.robot_quat_xyzw)
-                tel = None
-                if want:
-                    tel = status_telemetry(stacks.telemetry())
-                    sample = recorder.record(tk.truth, tel)
-                    if rrd is not None:
-                        rrd.log_sample(sample)
-                if stop_when_done and tel is not None:
-                    done_since = (done_since if done_since is not None else t) if _all_done(tel) else None
-                    if done_since is not None and t - done_since >= DONE_HOLD_S:
+                if want and not late:
+                    done_since, stop = _sample(recorder, rrd, tk.truth, stacks, stop_when_done, done_since, t)
+                    if stop:
                         notes.append(EventRecord.at(t, "mission_complete"))
                         break
                 if tick == n_ticks:
                     break
                 swarm.end_tick()
                 stacks.finish()             # the stacks' writes of this tick, at its clock
+                if late:                    # done_since was None: this sample cannot stop the flight
+                    done_since, _ = _sample(recorder, rrd, tk.truth, stacks, stop_when_done, done_since, t)
                 if bar is not None:
                     _bar_update(bar, swarm.t_s, time.perf_counter() - wall0)
                 if gui:
@@ -317,6 +318,19 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 stacks.close()
         finally:
             swarm.close()
+
+
+def _sample(recorder, rrd, truth, stacks, stop_when_done: bool, done_since, t: float):
+    """Record one sample (truth + the stacks' status of tick t); returns (done_since, stop): the
+    flight stops once every stack has reported done for DONE_HOLD_S."""
+    tel = status_telemetry(stacks.telemetry())
+    sample = recorder.record(truth, tel)
+    if rrd is not None:
+        rrd.log_sample(sample)
+    if not stop_when_done:
+        return done_since, False
+    done_since = (done_since if done_since is not None else t) if _all_done(tel) else None
+    return done_since, done_since is not None and t - done_since >= DONE_HOLD_S
 
 
 def _progress(duration: float, name: str):

@@ -10,7 +10,7 @@ from mission.loader import load_mission, parse_mission
 from swarmlift.fly import fly
 from swarmlift.stacks import resolve_workers, robot_groups, usable_cores
 
-WALL = ("wall_time_s", "realtime_factor")
+WALL = ("wall_time_s", "realtime_factor", "out_dir")
 
 
 def _mission():
@@ -35,6 +35,19 @@ def test_one_and_two_stack_workers_fly_the_in_process_flight_bit_for_bit():
     assert any(e["type"] == "stack" and e["robot"] == 4 for e in one["events"])      # the workers' own events come back
     for w in (2, 3):
         assert json.dumps(_flight(w), sort_keys=True) == json.dumps(one, sort_keys=True), w
+
+
+def test_a_flight_that_ends_on_done_ends_at_the_same_tick_with_workers(tmp_path):
+    """carry_short stops once every stack has reported done for DONE_HOLD_S: with a stack worker
+    the samples taken after the overlapped physics must stop it at the same tick, with the same
+    recording."""
+    m = load_mission(MISSION_DIR / "carry_short.yaml")
+    one = fly(m, out_dir=tmp_path / "w1", workers=1)
+    two = fly(m, out_dir=tmp_path / "w2", workers=2)
+    done = [e for e in one["events"] if e["type"] == "mission_complete"]
+    assert len(done) == 1 and one["sim_time_s"] < m.duration_s - 5.0
+    assert {k: v for k, v in two.items() if k not in WALL} == {k: v for k, v in one.items() if k not in WALL}
+    assert (tmp_path / "w2" / "timeseries.csv").read_bytes() == (tmp_path / "w1" / "timeseries.csv").read_bytes()
 
 
 def test_ctrl_c_during_the_physics_still_collects_the_workers_ticks():
