@@ -116,6 +116,8 @@ class World:
         self._R_ok = False                           # self._R matches self._S (see _rot)
         self._ft = np.zeros((n + 1, 2, 3))           # world-frame force, torque per body
         self._force, self._torque = self._ft[:, 0], self._ft[:, 1]
+        self._external_n = np.zeros((n + 1, 3))      # scripted world-frame force per body (set_external_force)
+        self._any_external = False
         self._rp = np.zeros((3, n))                 # kernel's per-robot params: scale, held weight, held
         self._rp[0] = self.rotors.scale
         self._rp[1] = self.robot_mass_kg * self._g
@@ -235,6 +237,8 @@ class World:
         self._R_ok = True
         if nsnap:
             cb.snap(self._snap)
+        if self._any_external:
+            self._force += self._external_n
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
         for b, (fo, t), row in zip(self.body_ids, self._ft.tolist(), self._rows):
@@ -320,6 +324,13 @@ class World:
             return False
         self.cables.attach(i)
         return True
+
+    def set_external_force(self, i: int, force_n) -> None:
+        """A scripted world-frame force (N, ENU) on robot i's centre of mass, held every physics
+        step until replaced (zero removes it): a disturbance no flight stack or autopilot is told
+        about (tools/model_vs_px4.py's load step)."""
+        self._external_n[i] = np.asarray(force_n, dtype=float).reshape(3)
+        self._any_external = bool(np.any(self._external_n != 0.0))
 
     def fail_motor(self, i: int, motor: int | None = None) -> None:
         """Motor failure on robot i: motor 1..4 (PX4 numbering) or None = all motors."""

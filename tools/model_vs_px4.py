@@ -10,12 +10,19 @@ law, so both autopilots get the same commands and setpoints at the same simulate
 (SCRIPT_*). Setpoints are relative to the position the link reports on the ground before arming
 (PX4's local z is ~0 there, the model's the CoM height). Metrics are read from the world's truth.
 
-Two flights per autopilot:
+Three flights per autopilot:
   free  one robot, cable not hooked: take-off to 5 m (NAV_TAKEOFF), offboard position hold, a 3 m
         east position step, an acceleration leg (+1.5 then -1.5 m/s^2 east, 2 s each, then a
         position setpoint at the ideal end point), then no more setpoints (offboard loss).
   load  one robot with a 2 kg payload on its 2.02 m cable: take-off to 1.6 m (cable slack), offboard
         over the payload, then a position step to 5 m that lifts the load, hover.
+  force one robot, cable not hooked: take-off to 5 m, offboard position hold, then the world pushes
+        the robot down with a scripted vertical force (World.set_external_force, -FORCE_N for
+        FORCE_HOLD_S: a cable share loading) and takes it off again (the share unloading); the
+        autopilots are not told. Figures per edge: peak altitude excursion, its time, time back
+        within 0.1 m / 5 cm of the hold altitude, peak vertical speed; the hover-thrust estimate
+        (model: its HTE; PX4: the ULog's hover_thrust_estimate, pyulog if installed) and the
+        share of the force it has absorbed 2 s / 6 s after each edge.
 Step metrics: rise 10-90 % of the commanded change, overshoot in % of it, settling = last time
 outside a band of 2 % of the change (at least 5 cm) around the final value, steady error = final
 value (mean of the last 2 s of the window) minus the commanded one. Failsafe: time from the last
@@ -66,12 +73,25 @@ FREE_END_T = 62.0
 # Load flight script
 LOAD_OFFBOARD_STREAM_T, LOAD_OFFBOARD_T, LOAD_OVER_T = 18.0, 19.0, 20.0
 LOAD_LIFT_T, LOAD_END_T = 30.0, 46.0
+# Force flight script: hold from 22 s (as the free flight), push down at 30 s, release at 42 s
+FORCE_N = 5.0
+FORCE_ON_T, FORCE_HOLD_S = 30.0, 12.0
+FORCE_OFF_T = FORCE_ON_T + FORCE_HOLD_S
+FORCE_END_T = FORCE_OFF_T + 12.0
 
 
 def free_mission() -> Mission:
     """hover_short with one robot whose cable is not hooked (the payload sits)."""
     d = read_yaml(MISSION_DIR / "hover_short.yaml")
     d.update(name="model_vs_px4_free", duration_s=FREE_END_T)
+    d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
+    return parse_mission(d)
+
+
+def force_mission() -> Mission:
+    """The free flight's mission, long enough for the force steps."""
+    d = read_yaml(MISSION_DIR / "hover_short.yaml")
+    d.update(name="model_vs_px4_force", duration_s=FORCE_END_T)
     d["robots"] = {"list": [{"attached": False}], "ring_radius_m": 1.2}
     return parse_mission(d)
 
@@ -133,6 +153,7 @@ class Trace:
     vel: list
     payload: list
     mode: list
+    acc: list
 
 
 class ScriptedClient:
@@ -148,6 +169,8 @@ class ScriptedClient:
         self.t_last_sp = math.nan
         self._hb_asked = -1.0
         self.params = dict(params or {})    # PARAM_SET at start (the model-tuning experiments)
+        self.world = None                    # the shared PyBullet world (scripted disturbances)
+        self.force_z_n = 0.0
 
     def set_params(self) -> None:
         for name, value in self.params.items():
@@ -212,17 +235,37 @@ def _load_script(c: ScriptedClient, t: float, start_xy, payload_xy) -> None:
         c.off_cmd = c.link.command_offboard(t)
 
 
+def _force_script(c: ScriptedClient, t: float, start_xy, payload_xy) -> None:
+    c.arm_and_takeoff(t, TAKEOFF_M)
+    if t < FREE_OFFBOARD_STREAM_T or c.ground_link is None:
+        return
+    c.setpoint(t, (0, 0, TAKEOFF_M))
+    if t >= FREE_OFFBOARD_T and c.off_cmd is None:
+        c.off_cmd = c.link.command_offboard(t)
+    fz = -FORCE_N if FORCE_ON_T <= t < FORCE_OFF_T else 0.0
+    if fz != c.force_z_n:
+        c.world.set_external_force(0, (0.0, 0.0, fz))
+        c.force_z_n = fz
+
+
 def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None,
-               params: dict[str, float] | None = None) -> tuple[dict, ScriptedClient]:
-    """Fly `script(client, t, start_xy, payload_xy)` on one vehicle side; returns the trace arrays."""
+               params: dict[str, float] | None = None, ulog_dir: Path | None = None) -> tuple[dict, ScriptedClient]:
+    """Fly `script(client, t, start_xy, payload_xy)` on one vehicle side; returns the trace arrays
+    (the model's also its hover-thrust estimate `hte` and vertical velocity integrator `vel_int_z`;
+    PX4's ULogs are copied into ulog_dir when given, and `px4_offset_s` is PX4's clock minus the
+    world's)."""
     if autopilot == "px4":
         from sim.px4.swarm import Px4Swarm
-        swarm = Px4Swarm(mission, mission.seed, px4=px4)
+        swarm = Px4Swarm(mission, mission.seed, px4=px4, ulog_dir=ulog_dir)
     else:
         swarm = SimulatedSwarm.lockstep(mission, mission.seed)
-    tr = Trace([], [], [], [], [])
+    tr = Trace([], [], [], [], [], [])
+    bank = swarm.world.autopilot
+    hte, vint, px4_offset_s = [], [], math.nan
     try:
         c = ScriptedClient(swarm, mission, params)
+        c.world = swarm.world
+        c.max_thrust_n = float(swarm.world.airframe.max_thrust_n * swarm.world.thrust_scale[0])
         truth = swarm.truth()
         start_xy, payload_xy = truth.robot_pos_m[0, :2].copy(), truth.payload_pos_m[:2].copy()
         while True:
@@ -236,16 +279,25 @@ def fly_script(mission: Mission, autopilot: str, script, end_t: float, px4=None,
             tr.vel.append(tk.truth.robot_vel_m_s[0].copy())
             tr.payload.append(tk.truth.payload_pos_m.copy())
             tr.mode.append(c.link.telemetry.mode)
+            tr.acc.append(tk.truth.robot_accel_m_s2[0].copy())
+            if bank is not None:
+                hte.append(float(bank.hover_thrust[0]))
+                vint.append(float(bank.pos_ctl.vel_int[0, 2]))
             if tk.t_s == 0.0:
                 c.set_params()
             if t >= end_t:
                 break
             swarm.end_tick()
         c.link.close()
+        if autopilot == "px4":
+            px4_offset_s = swarm.px4.bridge.offset_us * 1e-6
     finally:
         swarm.close()
     arr = {k: np.asarray(v) for k, v in asdict(tr).items() if k != "mode"}
     arr["mode"] = list(tr.mode)
+    if bank is not None:
+        arr["hte"], arr["vel_int_z"] = np.asarray(hte), np.asarray(vint)
+    arr["px4_offset_s"] = px4_offset_s
     return arr, c
 
 
@@ -292,13 +344,96 @@ def load_metrics(d: dict, c: ScriptedClient) -> dict:
     return out
 
 
-def run(autopilot: str, px4=None, traces: Path | None = None, params: dict[str, float] | None = None) -> dict:
+def ulog_series(ulog_dir: Path, offset_s: float) -> dict:
+    """PX4's hover-thrust estimate, EKF2's z accelerometer bias and the parameters in use, from
+    the newest ULog in ulog_dir (world time = ULog time - offset_s). Empty without pyulog."""
+    try:
+        from pyulog import ULog
+    except ImportError:
+        return {}
+    logs = sorted(Path(ulog_dir).glob("*.ulg"), key=lambda f: f.stat().st_mtime)
+    if not logs:
+        return {}
+    u = ULog(str(logs[-1]), ["hover_thrust_estimate", "estimator_sensor_bias", "vehicle_local_position_setpoint"])
+    out = {"params": {k: float(v) for k, v in u.initial_parameters.items()
+                      if k.startswith(("MPC_Z_", "MPC_THR_", "MPC_USE_HTE", "HTE_", "THR_MDL_FAC", "EKF2_ABL",
+                                       "EKF2_ACC_B", "EKF2_ACC_N", "BAT_V_"))}}
+    for m in u.data_list:
+        t = m.data["timestamp"] * 1e-6 - offset_s
+        if m.name == "hover_thrust_estimate" and m.multi_id == 0:
+            ok = np.isfinite(m.data["hover_thrust"])
+            out["hte_t"], out["hte"] = t[ok], m.data["hover_thrust"][ok]
+            out["hte_valid"] = m.data["valid"][ok]
+        elif m.name == "estimator_sensor_bias" and m.multi_id == 0:
+            out["acc_bias_t"], out["acc_bias_z"] = t, m.data["accel_bias[2]"]
+        elif m.name == "vehicle_local_position_setpoint" and m.multi_id == 0:
+            out["sp_t"], out["thrust_z"] = t, -m.data["thrust[2]"]
+    return out
+
+
+def _edge_metrics(t, z, vz, z_ref, t0, t1, hte_t, hte, dh_full, tag) -> dict:
+    """Figures of one force edge at t0 (window [t0, t1)): see the module docstring."""
+    sel = (t >= t0) & (t < t1)
+    tt, dz = t[sel], z[sel] - z_ref
+    k = int(np.argmax(np.abs(dz)))
+    out = {f"{tag} peak dz m": float(dz[k]), f"{tag} peak time s": float(tt[k] - t0)}
+    for band, name in ((0.1, "0.1 m"), (0.05, "5 cm")):
+        outside = np.abs(dz) > band
+        if not outside.any():
+            back = 0.0
+        elif outside[-1]:
+            back = math.nan
+        else:
+            back = float(tt[np.nonzero(outside)[0][-1] + 1] - t0)
+        out[f"{tag} back within {name} s"] = back
+    out[f"{tag} peak |vz| m/s"] = float(np.max(np.abs(vz[sel])))
+    out[f"{tag} dz at 4 s m"] = float(np.interp(t0 + 4.0, t, z) - z_ref)
+    if hte_t is not None and len(hte_t) > 2:
+        h0 = float(np.interp(t0, hte_t, hte))
+        for after in (2.0, 6.0):
+            out[f"{tag} HTE share at {after:.0f} s"] = float((np.interp(t0 + after, hte_t, hte) - h0) / dh_full)
+    return out
+
+
+def force_metrics(d: dict, c: ScriptedClient, hte_t=None, hte=None) -> dict:
+    """The two edges of the force step; hte_t/hte: the hover-thrust estimate (the model's own
+    trace when not given)."""
+    t, p, v = d["t"], d["pos"], d["vel"]
+    if hte_t is None and "hte" in d:
+        hte_t, hte = t, d["hte"]
+    sel = (t >= FORCE_ON_T - 2.0) & (t < FORCE_ON_T)
+    z_ref = float(np.mean(p[sel, 2]))
+    dh = FORCE_N / float(d["max_thrust_n"])        # hover-thrust change that carries the force
+    out = {}
+    out.update(_edge_metrics(t, p[:, 2], v[:, 2], z_ref, FORCE_ON_T, FORCE_OFF_T, hte_t, hte, dh, "force on"))
+    out.update(_edge_metrics(t, p[:, 2], v[:, 2], z_ref, FORCE_OFF_T, FORCE_END_T, hte_t, hte, -dh, "force off"))
+    return out
+
+
+def run(autopilot: str, px4=None, traces: Path | None = None, params: dict[str, float] | None = None,
+        which: list[str] | None = None) -> dict:
     res = {}
-    for mission, script, end, metrics in ((free_mission(), _free_script, FREE_END_T, free_metrics),
-                                          (load_mission(), _load_script, LOAD_END_T, load_metrics)):
+    flights = {"free": (free_mission(), _free_script, FREE_END_T, free_metrics),
+               "load": (load_mission(), _load_script, LOAD_END_T, load_metrics),
+               "force": (force_mission(), _force_script, FORCE_END_T, force_metrics)}
+    for name in (which or flights):
+        mission, script, end, metrics = flights[name]
         w0 = time.perf_counter()
-        d, c = fly_script(mission, autopilot, script, end, px4=px4, params=params)
-        res.update(metrics(d, c))
+        ulog_dir = None
+        if autopilot == "px4" and traces is not None:
+            ulog_dir = traces / f"ulog-{mission.name}"
+        d, c = fly_script(mission, autopilot, script, end, px4=px4, params=params, ulog_dir=ulog_dir)
+        d["max_thrust_n"] = c.max_thrust_n
+        if name == "force" and ulog_dir is not None:
+            u = ulog_series(ulog_dir, d["px4_offset_s"])
+            for k, val in u.items():
+                if k != "params":
+                    d[k] = val
+            if "params" in u:
+                (traces / f"px4-params-{mission.name}.json").write_text(json.dumps(u["params"], indent=1) + "\n")
+            res.update(metrics(d, c, u.get("hte_t"), u.get("hte")))
+        else:
+            res.update(metrics(d, c))
         if traces is not None:
             traces.mkdir(parents=True, exist_ok=True)
             np.savez(traces / f"{autopilot}-{mission.name}.npz", **{k: np.asarray(v) for k, v in d.items()})
@@ -336,6 +471,8 @@ def main(argv=None) -> int:
                     help="PARAM_SET on the model before the flight (tuning experiments; repeatable)")
     ap.add_argument("--traces", default=None, help="save each flight's truth trace (npz) in this folder")
     ap.add_argument("--px4-json", default=None, help="reuse PX4 metrics from an earlier --json (tuning the model)")
+    ap.add_argument("--flights", nargs="+", choices=("free", "load", "force"), default=None,
+                    help="fly only these (default: all three)")
     a = ap.parse_args(argv)
     tr = Path(a.traces) if a.traces else None
     params = {}
@@ -345,11 +482,11 @@ def main(argv=None) -> int:
             params[name.strip()] = float(val)
         except ValueError:
             ap.error(f"--model-param {item!r}: expected NAME=VALUE with a number")
-    model = run("model", traces=tr, params=params) if a.only != "px4" else None
+    model = run("model", traces=tr, params=params, which=a.flights) if a.only != "px4" else None
     if a.px4_json:
         px4 = json.loads(Path(a.px4_json).read_text())["px4"]
     else:
-        px4 = run("px4", a.px4, traces=tr) if a.only != "model" else None
+        px4 = run("px4", a.px4, traces=tr, which=a.flights) if a.only != "model" else None
     if a.json:
         Path(a.json).write_text(json.dumps({"model": model, "px4": px4}, indent=1) + "\n")
     print(table(model if model is not None else px4, px4 if model is not None else None))
