@@ -68,8 +68,9 @@ def test_inner_step_equals_attitude_then_rate_then_mixer():
 
 
 def test_hover_thrust_shift_equals_the_numpy_rule():
-    """The integrator shift when the hover thrust changes (NaN entries too); nothing moves when
-    every hover thrust is unchanged."""
+    """The integrator shift when the hover thrust changes (NaN entries too): PX4's full bumpless
+    move, so the thrust of the last acceleration setpoint (a_z + shift + g) * new equals
+    (a_z + g) * old; nothing moves when every hover thrust is unchanged."""
     rng = np.random.default_rng(3)
     old = rng.uniform(0.2, 0.7, N)
     new = old * rng.uniform(0.9, 1.1, N)
@@ -79,11 +80,13 @@ def test_hover_thrust_shift_equals_the_numpy_rule():
     vi[5, 2], acc[9, 2] = np.nan, np.nan
     shift = (acc[:, 2] + G_M_S2) * old / new - G_M_S2 - acc[:, 2]
     want = vi.copy()
-    want[:, 2] = np.where(shift < 0, np.maximum(vi[:, 2] + shift, np.minimum(vi[:, 2], 0.0)),
-                          np.minimum(vi[:, 2] + shift, np.maximum(vi[:, 2], 0.0)))
+    want[:, 2] = vi[:, 2] + shift
     got = vi.copy()
     hover_thrust_shift(new, old, acc, got)
     np.testing.assert_array_equal(got, want)
+    ok = np.isfinite(got[:, 2])
+    np.testing.assert_allclose(((acc[:, 2] + got[:, 2] - vi[:, 2] + G_M_S2) * new)[ok],
+                               ((acc[:, 2] + G_M_S2) * old)[ok], rtol=1e-12)
     assert np.isnan(got[5, 2]) and np.isnan(got[9, 2]) and np.count_nonzero(got[:, 2] != vi[:, 2]) > N // 2
     same = vi.copy()
     hover_thrust_shift(old.copy(), old, acc, same)

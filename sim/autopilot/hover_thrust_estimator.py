@@ -3,15 +3,17 @@ vehicle, for N vehicles.
 
 State: hover thrust h (normalised collective thrust that balances weight). Measurement: the
 vertical kinematic acceleration a_z (ENU, up), modelled from the vertical component of the
-thrust setpoint T_z as a_z = g * T_z / h - g. Process noise HTE_HT_NOISE (per sqrt(s)); the
-measurement noise is tracked on-line from the innovations (PX4 does the same); innovations
-beyond HTE_ACC_GATE standard deviations are rejected. It fuses only in the air and below
-HTE_VXY_THR / HTE_VZ_THR, so a carried cable share (a steady extra downward force) is learned
-as a higher hover thrust and the velocity integrator does not have to hold it. The thrust
-used in the model is the setpoint passed through the motors' first-order lag (airframe
-motor_time_constant_s), and fusion starts only once the smooth-takeoff ramp is over, so the
-motor spin-up at takeoff is not mistaken for a heavier vehicle. One compiled step
-(`hover_thrust_estimator`) at the navigation rate.
+thrust setpoint T_z as a_z = g * T_z / h - g. PX4's ZeroOrderHoverThrustEkf: the state is a
+random walk whose variance grows by HTE_HT_NOISE^2 dt^2 per step (dt the navigation period);
+the measurement noise is learned from the residual about its low-passed mean plus H P H;
+innovations beyond HTE_ACC_GATE standard deviations are rejected, and when the rejections are
+one-sided (a sudden change) the state variance is bumped. So a change of load is learned
+slowly (time constant ~8 s at the noise floor, as PX4 in the same world: docs/PX4.md "Model
+against firmware"); the velocity integrator takes it up first. It fuses only in the air and
+below HTE_VXY_THR / HTE_VZ_THR. The thrust used in the model is the setpoint passed through
+the motors' first-order lag (airframe motor_time_constant_s), and fusion starts only once the
+smooth-takeoff ramp is over, so the motor spin-up at takeoff is not mistaken for a heavier
+vehicle. One compiled step (`hover_thrust_estimator`) at the navigation rate.
 """
 from __future__ import annotations
 
@@ -25,7 +27,8 @@ from sim.autopilot.params import ParamTable
 
 G_M_S2 = 9.80665   # PX4 CONSTANTS_ONE_G
 HOVER_MIN, HOVER_MAX = 0.1, 0.9
-LP_TAU_S = 0.5     # time constant of the residual mean / variance low-pass
+LPF_TAU_S = 1.0    # PX4 _lpf_time_constant: residual mean and signed test ratio low-pass
+NOISE_TAU_S = 2.0  # PX4 _noise_learning_time_constant: measurement noise learning
 
 
 class HteParams(NamedTuple):
@@ -58,6 +61,7 @@ class HoverThrustEstimator:
         self.innovation = np.zeros(n)
         self.test_ratio = np.zeros(n)
         self.resid_mean = np.zeros(n)
+        self.ratio_lpf = np.zeros(n)            # low-passed signed innovation test ratio
 
     def reset_variance(self, mask: np.ndarray) -> None:
         """Restart the uncertainty (e.g. at takeoff) without forgetting the estimate."""
@@ -70,49 +74,56 @@ class HoverThrustEstimator:
         h_new = np.empty(self.n)
         hover_thrust_estimator(in_air, acc_z_m_s2, thrust_z, vel_m_s, self._lag_a, self.dt_s, self._params,
                                self.hover_thrust, h_new, self.thrust_lagged, self.var, self.acc_var,
-                               self.resid_mean, self.innovation, self.test_ratio)
+                               self.resid_mean, self.innovation, self.test_ratio, self.ratio_lpf)
         self.hover_thrust = h_new
 
     @property
     def valid(self) -> np.ndarray:
-        """PX4 publishes the estimate as valid once its 1-sigma is below 0.1 (normalised)."""
-        return np.sqrt(self.var) < 0.1
+        """PX4's validity test: state variance below 0.001 (1-sigma ~0.03, normalised)."""
+        return self.var < 0.001
 
 
 @njit(cache=True)
 def hover_thrust_estimator(in_air, acc_z, thrust_z, vel, lag_a, dt, hp, h_old, h_out, lagged, var, acc_var,
-                           resid_mean, innovation, test_ratio):
-    """One Kalman step per vehicle (hp: `HteParams`); state arrays updated in place, the new
-    estimate written to h_out. A persistent residual bias (a load hooked on, a cable share
-    growing) raises the variance to the error that bias implies, so it is learned quickly;
-    the residual mean and the variance about it are low-passed after the update (the bias is
-    not counted as measurement noise)."""
+                           resid_mean, innovation, test_ratio, ratio_lpf):
+    """One ZeroOrderHoverThrustEkf step per vehicle (hp: `HteParams`), as PX4: predict
+    P += HTE_HT_NOISE^2 dt^2; fuse a_z when the test ratio passes, else bump P (1e3 Q dt) if
+    the low-passed signed test ratio says the rejections are one-sided (a sudden change of
+    hover thrust); low-pass the residual (LPF_TAU_S) and the signed test ratio; learn the
+    measurement noise from the residual about its mean plus H P H (NOISE_TAU_S), in [1, 400].
+    State arrays updated in place, the new estimate written to h_out."""
     g = G_M_S2
-    alpha = dt / (LP_TAU_S + dt)
+    alpha = dt / (LPF_TAU_S + dt)
+    alpha_n = dt / (NOISE_TAU_S + dt)
     for i in range(acc_z.shape[0]):
         lagged[i] += lag_a * (thrust_z[i] - lagged[i])
         tz, h = lagged[i], h_old[i]
         slow = math.hypot(vel[i, 0], vel[i, 1]) < hp.hte_vxy_thr[i] and abs(vel[i, 2]) < hp.hte_vz_thr[i]
         active = in_air[i] and slow and tz > 0.0
-        v = var[i] + (hp.hte_ht_noise[i] ** 2) * dt
+        if not active:
+            h_out[i] = h
+            innovation[i], test_ratio[i] = 0.0, 0.0
+            continue
+        q = hp.hte_ht_noise[i] ** 2
+        v = var[i] + q * dt * dt
         jac = -g * tz / (h * h)
-        implied = (resid_mean[i] / (jac if abs(jac) > 1e-6 else -1e-6)) ** 2
-        if active:
-            v = max(v, min(implied, hp.hte_ht_err_init[i] ** 2))
+        r = acc_var[i]
+        s = max(jac * v * jac + r, r)
         innov = acc_z[i] - (g * tz / h - g)
-        s = jac * v * jac + acc_var[i]
-        ratio = innov * innov / (hp.hte_acc_gate[i] ** 2 * s)
-        ok = active and ratio < 1.0
         k = v * jac / s
-        if ok:
+        ratio = innov * innov / (hp.hte_acc_gate[i] ** 2 * s)
+        resid = innov
+        if ratio < 1.0:
             h = min(max(h + k * innov, HOVER_MIN), HOVER_MAX)
-            v = max((1.0 - k * jac) * v, 1e-10)
-        h_out[i] = h
-        if active:
-            var[i] = v
+            v = min(max((1.0 - k * jac) * v, 1e-10), 1.0)
             resid = acc_z[i] - (g * tz / h - g)
-            mean = (1 - alpha) * resid_mean[i] + alpha * resid
-            acc_var[i] = min(max((1 - alpha) * acc_var[i] + alpha * (resid - mean) ** 2, 0.5), 100.0)
-            resid_mean[i], innovation[i], test_ratio[i] = mean, innov, ratio
-        else:
-            resid_mean[i], innovation[i], test_ratio[i] = 0.0, 0.0, 0.0
+        elif abs(ratio_lpf[i]) > 0.2:
+            v = v + 1e3 * q * dt
+        signed = min(max(ratio if innov >= 0 else -ratio, -1.0), 1.0)
+        resid_mean[i] = (1 - alpha) * resid_mean[i] + alpha * resid
+        ratio_lpf[i] = (1 - alpha) * ratio_lpf[i] + alpha * signed
+        nb = resid - resid_mean[i]
+        acc_var[i] = min(max((1 - alpha_n) * acc_var[i] + alpha_n * (nb * nb + jac * v * jac), 1.0), 400.0)
+        var[i] = v
+        h_out[i] = h
+        innovation[i], test_ratio[i] = innov, ratio

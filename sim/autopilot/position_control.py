@@ -86,11 +86,10 @@ class PositionControl:
         self.vel_int[mask] = 0.0
 
     def set_hover_thrust(self, new: np.ndarray) -> None:
-        """Bumpless change of hover thrust (PX4 updateHoverThrust keeps the thrust unchanged by
-        moving the vertical integrator). Unlike PX4 the shift is limited to what the integrator
-        already carries (it moves towards zero, never past it): at takeoff with a heavy cable
-        share the integrator has absorbed nothing yet, and a full PX4-style shift would wind it
-        the wrong way and leave a slow altitude creep."""
+        """Bumpless change of hover thrust (PX4 PositionControl::updateHoverThrust): the vertical
+        integrator is moved by all it takes to keep the thrust of the last acceleration setpoint
+        unchanged, so a new estimate re-partitions the thrust between hover thrust and
+        integrator and never steps it; a load change is taken up by the velocity PID alone."""
         if new.shape != self.hover_thrust.shape:
             raise ValueError(f"hover thrust of shape {new.shape}: expected ({self.n},)")
         hover_thrust_shift(new, self.hover_thrust, self.acc_sp, self.vel_int)
@@ -132,7 +131,8 @@ class PositionControl:
 @njit(cache=True, error_model="numpy")
 def hover_thrust_shift(new, old, acc_sp, vel_int):
     """set_hover_thrust's move of the vertical integrator, for every vehicle once any hover thrust
-    differs (as np.array_equal decides: NaN differs); vel_int (N, 3) updated in place."""
+    differs (as np.array_equal decides: NaN differs); vel_int (N, 3) updated in place. ENU form
+    of PX4's a_sp' = (a_sp - g) Th / Th' + g (NED)."""
     n = new.shape[0]
     same = True
     for i in range(n):
@@ -142,22 +142,7 @@ def hover_thrust_shift(new, old, acc_sp, vel_int):
     for i in range(n):
         a, vi = acc_sp[i, 2], vel_int[i, 2]
         shift = (a + G_M_S2) * old[i] / new[i] - G_M_S2 - a
-        if shift < 0:
-            vel_int[i, 2] = _nan_max(vi + shift, _nan_min(vi, 0.0))
-        else:
-            vel_int[i, 2] = _nan_min(vi + shift, _nan_max(vi, 0.0))
-
-
-@njit(cache=True)
-def _nan_max(a, b):
-    """np.maximum of two floats (NaN propagates)."""
-    return a if a >= b or a != a else b
-
-
-@njit(cache=True)
-def _nan_min(a, b):
-    """np.minimum of two floats (NaN propagates)."""
-    return a if a <= b or a != a else b
+        vel_int[i, 2] = vi + shift
 
 
 def thrust_to_attitude(thr: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
