@@ -147,6 +147,35 @@ def test_hte_converges_and_gates_outliers():
     assert hte.valid[0] and hte.valid[1]
 
 
+def test_hte_learns_a_load_step_at_px4s_pace():
+    """PX4's filter at its noise floor learns a step of hover thrust slowly: converged at 0.2894
+    (the 2.6 kg airframe) for 30 s, then a 5 N pull raises the true value to 0.2894 + 5 / 88.1
+    while the vehicle's loop holds it (thrust = the new hover thrust, zero-mean acceleration
+    noise 0.3 m/s^2) at the navigation rate (83.3 Hz): 21.6 % of the step is learned after
+    2 s and 50.1 % after 6 s; PX4 v1.12 learned the same pull in the same world 22.6 % / 51.3 %
+    (docs/PX4.md "Model against firmware"); held to PX4's figures +-20 %. The bias-driven
+    variance inflation this filter had before learned all of it within 1 s."""
+    from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+    dt, h_prior, dh = 0.012, 0.2894, 5.0 / 88.128
+    t = ParamTable(1)
+    hte = HoverThrustEstimator(1, dt, t, np.array([h_prior]), motor_tau_s=0.0)
+    rng = np.random.default_rng(4)
+    h_true, h0, share = h_prior, math.nan, {}
+    for k in range(int(40.0 / dt)):
+        tk = k * dt
+        if abs(tk - 30.0) < dt / 2:
+            h0, h_true = float(hte.hover_thrust[0]), h_prior + dh
+        acc = 0.3 * rng.standard_normal(1)                 # thrust h_true: the vehicle is held
+        hte.update(np.array([True]), acc, np.array([h_true]), np.zeros((1, 3)))
+        for after in (2.0, 6.0):
+            if abs(tk - 30.0 - after) < dt / 2:
+                share[after] = (float(hte.hover_thrust[0]) - h0) / dh
+    assert abs(h0 - h_prior) < 0.003                      # converged before the step
+    assert 0.8 * 0.226 < share[2.0] < 1.2 * 0.226, share
+    assert 0.8 * 0.513 < share[6.0] < 1.2 * 0.513, share
+    assert hte.valid[0]
+
+
 # --- position control -------------------------------------------------------------------------
 
 def test_acceleration_to_thrust_and_tilt_limit():
