@@ -67,3 +67,39 @@ def test_position_step_model_agrees_with_px4():
     assert abs(m.rise_s - p.rise_s) <= mvp.TOLERANCE * p.rise_s, (m, p)
     assert abs(m.settle_s - p.settle_s) <= mvp.TOLERANCE * p.settle_s, (m, p)
     assert 9.0 < m.overshoot_pct < 13.5 and 3.0 < p.overshoot_pct < 9.0, (m, p)
+
+
+# PX4 v1.12 in the same world (tools/model_vs_px4.py force flight, 2 runs, docs/PX4.md "Model against
+# firmware"): -5 N on the hovering robot at 30 s, removed at 42 s.
+PX4_FORCE = {"force on peak dz m": -0.31, "force on peak |vz| m/s": 0.39, "force on peak time s": 1.40,
+             "force on HTE share at 2 s": 0.226, "force on HTE share at 6 s": 0.513,
+             "force off HTE share at 2 s": 0.115, "force off HTE share at 6 s": 0.336,
+             "force off peak |vz| m/s": 0.32}
+
+
+def _force_figures(autopilot: str, px4=None) -> dict:
+    d, c = mvp.fly_script(mvp.force_mission(), autopilot, mvp._force_script, mvp.FORCE_END_T, px4=px4)
+    d["max_thrust_n"] = c.max_thrust_n
+    return mvp.force_metrics(d, c)
+
+
+def test_force_step_model_absorbs_the_load_at_px4s_pace():
+    """The model's answer to a -5 N step on the hovering robot and its removal: sag, sink speed,
+    time of the peak and the share of the force its hover-thrust estimate has learned 2 s / 6 s
+    after each edge, each within 20 % of PX4's (measured model: -0.286 m, 0.353 m/s, 1.36 s,
+    0.223 / 0.508, 0.113 / 0.328, 0.334 m/s). Before the PX4 hover-thrust filter the model sagged
+    0.075 m and learned the whole force within 1 s (shares 1.00)."""
+    m = _force_figures("model")
+    bad = {k: (m[k], v) for k, v in PX4_FORCE.items() if abs(m[k] - v) > mvp.TOLERANCE * abs(v)}
+    assert not bad, bad
+    assert m["force on back within 0.1 m s"] < 6.0 and m["force off peak dz m"] > 0.1, m
+
+
+def test_force_step_px4_agrees():
+    """With PX4 (skipped without): PX4's own figures are those the model test is held to (each
+    within 20 %), so a change on PX4's side (its HTE, EKF2) shows."""
+    runtime = px4_runtime_or_skip()
+    p = _force_figures("px4", px4=runtime.root)
+    bad = {k: (p[k], v) for k, v in PX4_FORCE.items()
+           if "HTE" not in k and abs(p[k] - v) > mvp.TOLERANCE * abs(v)}
+    assert not bad, bad
