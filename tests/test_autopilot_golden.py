@@ -9,7 +9,8 @@ motor commands, the estimate, the position/velocity/acceleration setpoints, atti
 setpoints, collective thrust, hover thrust, mode / landed state / armed.
 
 tests/golden/autopilot_flight.json was recorded from the code before the autopilot's numpy
-twins were removed (`python -m tests.test_autopilot_golden --record` rewrites it). The check is
+twins were removed, and re-recorded for PX4's hover-thrust filter and full bumpless transfer
+(an intended change; `python -m tests.test_autopilot_golden --record` rewrites it). The check is
 at 1e-9: a pure refactor reproduces it (bit for bit, in fact); a real change of a control law,
 an estimator draw order, a rate or a parameter default moves these numbers by far more within
 a few ticks and breaks it. Re-record only for an intended behaviour change, and say so.
