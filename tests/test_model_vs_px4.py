@@ -71,10 +71,10 @@ def test_position_step_model_agrees_with_px4():
 
 # PX4 v1.12 in the same world (tools/model_vs_px4.py force flight, 2 runs, docs/PX4.md "Model against
 # firmware"): -5 N on the hovering robot at 30 s, removed at 42 s.
-PX4_FORCE = {"force on peak dz m": -0.31, "force on peak |vz| m/s": 0.39, "force on peak time s": 1.40,
+PX4_FORCE = {"force on peak dz m": -0.31, "force on peak vertical speed m/s": 0.39, "force on peak time s": 1.40,
              "force on HTE share at 2 s": 0.226, "force on HTE share at 6 s": 0.513,
              "force off HTE share at 2 s": 0.115, "force off HTE share at 6 s": 0.336,
-             "force off peak |vz| m/s": 0.32}
+             "force off peak vertical speed m/s": 0.32}
 
 
 def _force_figures(autopilot: str, px4=None) -> dict:

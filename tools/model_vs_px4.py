@@ -386,7 +386,7 @@ def _edge_metrics(t, z, vz, z_ref, t0, t1, hte_t, hte, dh_full, tag) -> dict:
         else:
             back = float(tt[np.nonzero(outside)[0][-1] + 1] - t0)
         out[f"{tag} back within {name} s"] = back
-    out[f"{tag} peak |vz| m/s"] = float(np.max(np.abs(vz[sel])))
+    out[f"{tag} peak vertical speed m/s"] = float(np.max(np.abs(vz[sel])))
     out[f"{tag} dz at 4 s m"] = float(np.interp(t0 + 4.0, t, z) - z_ref)
     if hte_t is not None and len(hte_t) > 2:
         h0 = float(np.interp(t0, hte_t, hte))
