@@ -74,7 +74,9 @@ def test_carry_20m_reaches_goal_balanced_and_nobody_falls(carry):
     tens = np.stack([_series(rows, f"robot{k}", "tension_n")[1] for k in range(1, n + 1)], axis=1)
     mean_hold = tens[hold].mean(axis=0)
     dev = mean_hold / mean_hold.mean() - 1.0
-    assert np.all(np.abs(dev) <= 0.15), (mean_hold, dev)
+    # PX4 v1.12 flies this mission at +20 / -17 % (docs/PX4.md, session 10); the model, with PX4's
+    # hover-thrust estimator, at +19 / -12 % (before it, with a filter that learned a pull in 1 s: 3 %)
+    assert np.all(np.abs(dev) <= 0.25), (mean_hold, dev)
 
     lift = np.isfinite(ref_z) & (ref_z > m.payload.start_m[2] + m.payload.size_m[2] / 2 + 0.3)
     t_lift = t[lift][0]

@@ -140,12 +140,15 @@ def _hover(link_model: dict, seconds: float = 16.0):
 def test_hover_with_100_ms_latency_and_10_percent_loss():
     """The stack knows how old its own state is from the stamps (within the 20 ms tick that
     quantizes the lockstep clock: the TIMESYNC offset's error), and the formation holds its
-    slots over the bad radio (before session 6's predictor: slot error p95 0.50 m, max 0.55 m;
-    with it 0.28 / 0.31 m)."""
+    slots over the bad radio. Slot error p95 / max with the autopilot model's PX4 hover-thrust
+    estimator (which learns the 1.5 kg lift at PX4's ~8 s pace, so the lift sags as on PX4):
+    perfect link 0.27 / 0.29 m, this link 0.48 / 0.52 m, this link without the predictor
+    (horizon 0) 8.6 / 9.4 m and 5 contacts (the old, fast estimator: 0.28 / 0.31 m with it,
+    0.50 / 0.55 m before session 6's predictor)."""
     est, true, slot_err, collisions = _hover({"loss": 0.1, "latency_s": 0.1, "jitter_s": 0.01})
     ok = np.isfinite(est)
     assert ok.mean() > 0.9                                # stamped from the first TIMESYNC on
     assert np.max(np.abs(est[ok] - true[ok])) <= 0.0201
     assert np.median(true[ok]) == pytest.approx(0.12, abs=0.021)  # 100 ms + jitter, on the 20 ms grid
-    assert np.percentile(slot_err, 95) < 0.35 and slot_err.max() < 0.4, (np.percentile(slot_err, 95), slot_err.max())
+    assert np.percentile(slot_err, 95) < 0.55 and slot_err.max() < 0.6, (np.percentile(slot_err, 95), slot_err.max())
     assert collisions == 0
