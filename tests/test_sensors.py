@@ -64,6 +64,32 @@ def test_lidar_range_and_vertical_fov_boundaries():
     assert not seen(suite, state([o, at_elevation(5.0, -2.0)], quat_xyzw=q))
 
 
+def test_wide_vertical_fov_sees_the_lower_ring_neighbour_of_a_tilted_robot():
+    """The fault campaign's contact geometry (docs/PERCEPTION.md "A LiDAR that sees the ring"):
+    a ring neighbour 1.1 m away horizontally, 54 deg off the robot's inward direction and 0.3 m
+    lower, seen from a robot tilted 20 deg outwards, is at -26.2 deg in the body frame (-15.3
+    deg level): outside the MID360's -7 deg lower edge (the mission default), inside a 90 deg
+    (+-45 deg, OS0-class) spinning LiDAR's. The lower robot sees the upper one with both. The
+    wide sensor gives up the top: a neighbour 50.5 deg above is seen only by the MID360."""
+    o = np.array([0.0, 0.0, 10.0])                  # the payload lies towards -x: outwards is +x
+    az = math.radians(180.0 - 54.0)
+    lower = o + [1.1 * math.cos(az), 1.1 * math.sin(az), -0.3]
+    outward_tilt = Rotation.from_euler("y", 20, degrees=True).as_quat()   # body z leans towards +x
+    level = [0.0, 0.0, 0.0, 1.0]
+    rel = lower - o
+    body_z = Rotation.from_quat(outward_tilt).apply([0.0, 0.0, 1.0])
+    assert math.degrees(math.asin(rel @ body_z / np.linalg.norm(rel))) == pytest.approx(-26.2, abs=0.1)
+    quiet = dict(lidar_dropout=0.0, lidar_noise_m=0.0)
+    mid360 = SensorSuite(mission(2, **quiet), np.random.default_rng(0))
+    os0 = SensorSuite(mission(2, lidar_fov_deg=(-45.0, 45.0), **quiet), np.random.default_rng(0))
+    for q in (outward_tilt, level):
+        st = state([o, lower], quat_xyzw=np.array([q, level]))
+        assert not seen(mid360, st, 0) and seen(os0, st, 0)
+        assert seen(mid360, st, 1) and seen(os0, st, 1)
+    above = state([o, o + [0.7, 0.0, 0.85]])         # 50.5 deg up
+    assert seen(mid360, above, 0) and not seen(os0, above, 0)
+
+
 def test_per_robot_perception_range():
     m = Mission.model_validate(dict(name="t", payload=dict(mass_kg=2.0), sensors=dict(lidar_dropout=0.0),
                                     robots=dict(list=[dict(perception_range_m=1.5), dict()])))
