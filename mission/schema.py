@@ -6,6 +6,8 @@ All positions are in the mission's local frame, ENU metres relative to home
 """
 from __future__ import annotations
 
+import json
+
 from typing import Annotated, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, StrictBool, field_validator, model_validator
@@ -511,6 +513,17 @@ class Mission(_Strict):
             base.update(own)
             return Robot(**base)
         return self.robots.defaults.model_copy(deep=True)
+
+    def resolved_json(self) -> str:
+        """The mission as JSON that parses back to the same robots: each list entry is written
+        with the defaults merged in (robot(k)). A plain dump writes every unset field of an
+        entry as an explicit value (link_model: null), which, parsed back, overrides the
+        defaults (a lossy default link became a perfect one)."""
+        data = self.model_dump(mode="json", by_alias=True)
+        if self.robots.items:
+            data["robots"]["list"] = [self.robot(k).model_dump(mode="json", by_alias=True)
+                                      for k in range(1, len(self.robots.items) + 1)]
+        return json.dumps(data, indent=2)
 
     def robots_all(self) -> list[Robot]:
         """[robot(k) for k = 1..N] for readers: a `count` swarm shares ONE copy of the defaults

@@ -223,7 +223,7 @@ def _write_outputs(d: Path, mission: Mission, data, summary: dict) -> None:
         from swarmlift.report.plots import write_plots
         write_plots(d, data, mission.name, summary.get("events"), mission.world.platforms)
     (d / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    (d / "mission.json").write_text(mission.model_dump_json(indent=2, by_alias=True) + "\n")
+    (d / "mission.json").write_text(mission.resolved_json() + "\n")
 
 
 def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory, make_agent: AgentFactory,

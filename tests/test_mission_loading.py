@@ -163,3 +163,22 @@ def test_robot_below_ground_and_nan_from_a_dict_are_refused():
     d["duration_s"] = float("nan")
     with pytest.raises(MissionError, match="duration_s: must be a finite number, got nan"):
         parse_mission(d)
+
+
+def test_a_written_mission_parses_back_to_the_same_robots():
+    """mission.json (fly's report) of a mission with a robot list and a default radio link:
+    parsed back, every robot keeps the default link and its own values. A plain dump writes an
+    entry's unset link_model as null, which overrides the default (the link became perfect)."""
+    import json
+    d = copy.deepcopy(_BASE)
+    d["robots"] = {"count": 3, "ring_radius_m": 1.2,
+                   "defaults": {"cable_length_m": 2.02, "link_model": {"loss": 0.05, "latency_s": 0.04}},
+                   "list": [{}, {"cable_length_m": 2.5}, {"truth": {"cable_length_m": 1.9}}]}
+    m = parse_mission(d)
+    back = parse_mission(json.loads(m.resolved_json()))
+    for k in (1, 2, 3):
+        assert back.robot(k) == m.robot(k), k
+        assert back.robot(k).link_model.loss == 0.05 and back.robot(k).link_model.latency_s == 0.04
+    assert back.robot(2).cable_length_m == 2.5 and back.robot_truth(3).cable_length_m == 1.9
+    plain = parse_mission(json.loads(m.model_dump_json(by_alias=True)))
+    assert plain.robot(1).link_model is None          # the bug this guards against

@@ -6,9 +6,8 @@ OUT is a campaign directory of GRID flown with --save-runs (runs.csv, each run's
 seed; its report goes to REFLY/<key>) with two read-only taps: the world's truth (robot
 positions and attitudes, every control tick) and each robot's perception output (its confirmed
 neighbour tracks, every update). The run is rebuilt from the campaign's GRID (as the
-campaign's `runner.fly_run` builds it), not from the saved mission.json: parsed back, that file
-loses every robot's `robots.defaults.link_model` (each list entry's explicit `link_model: null`
-overrides the defaults in `Mission.robot`), a flight without the radio links. The re-flown
+campaign's `runner.fly_run` builds it), not from the saved mission.json (run folders written
+before `Mission.resolved_json` parse back without the radio links, docs/CAMPAIGN.md). The re-flown
 flight's own contacts are analysed; its contact count is printed next to the saved one. For every contact between healthy robots
 that tools/contact_anatomy.py classifies (its phase and healthy flag), over the WINDOW seconds
 before the onset (up to LOOKBACK 0.1 s before it):
