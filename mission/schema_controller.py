@@ -35,6 +35,7 @@ class ControllerGains(_Strict):
     k_radius: Optional[float] = Field(None, ge=0, le=200, description="N/m: radial pull to the design hook radius around the perceived payload while it hangs (unknown cable lengths otherwise scale the ring's radius; default 0: off)")
     pull_change_tau_s: Optional[float] = Field(None, ge=0, le=60, description="s: changes of the robot's vertical cable pull (own load cell) are fed forward, fading with this time constant: the autopilot's hover-thrust estimate carries only the steady pull it has learned, so a cable that unloads does not make the robot climb (default 0: off)")
     pull_rise_share: Optional[float] = Field(None, ge=0, le=1, description="pull_change_tau_s: share of a growing pull that is fed forward (default 1; 0: only an unloading cable is fed, the robot gives way to a snatch as without the term)")
+    unload_inward_ratio: Optional[float] = Field(None, ge=0, le=1, description="while the robot's vertical cable pull (own load cell) is below this share of the slow pull its autopilot has learned (the pull_change_tau_s low-pass, 3 s without it), the node-robot spring's and damper's horizontal push towards the payload axis fades out (gone 0.25 below it); the vertical part stays: a robot climbing on an unloading cable is pulled back down, not in (default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -57,6 +58,7 @@ class ControllerAdditions(_Strict):
     bearing: StrictBool = True
     ring_radius: StrictBool = True
     pull_change_feedforward: StrictBool = True
+    unload_inward_gate: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # fig5-like: the j = 0 edge's own gains differ from k_ij, c_ij; the optional terms switched on by gain
 GAINS = {"k_ij": 0.7, "c_ij": 0.4, "c_track": 12.0, "tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2,
          "c_sep": 10.0, "follow_speed_m_s": 0.3, "k_bearing": 5.0, "k_radius": 20.0,
-         "pull_change_tau_s": 3.0}
+         "pull_change_tau_s": 3.0, "unload_inward_ratio": 1.0}
 
 
 def _mission(type_="dissipative", additions=None, gains=GAINS):
@@ -40,7 +40,8 @@ def _wiggle(k: int, j: int, amp: float) -> np.ndarray:
 def _script(c: DissipativeController):
     """150 steps through rest, lift-off and a carry: the payload perceived off its reference (also
     in altitude) with its own velocity, a neighbour lost for 0.6 s, a fallen robot perceived,
-    neighbours within the separation distance, a cable pulling off the nominal share."""
+    neighbours within the separation distance, a cable pulling off the nominal share, then unloading
+    under a climbing robot."""
     d = c.design
     hh = d.half_height_m
     slots = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad),
@@ -60,9 +61,11 @@ def _script(c: DissipativeController):
                for j in range(1, 5) if not (j == 3 and 70 <= k < 100)]
         if 80 <= k < 110:
             nbs.append(Neighbour(90, pay + np.array([0.6, 0.6, -0.05]), np.zeros(3)))       # fallen robot
-        o = Observation(t, pay + slots[0] + _wiggle(k, 0, 0.1), _wiggle(k + 3, 0, 0.3), nbs,
+        unloaded = k >= 130                  # the cable unloads and the robot climbs 0.5 m on it
+        o = Observation(t, pay + slots[0] + _wiggle(k, 0, 0.1) + [0.0, 0.0, 0.5 if unloaded else 0.0],
+                        _wiggle(k + 3, 0, 0.3), nbs,
                         None if k % 5 == 2 else pay, np.array([vx + 0.2, -0.1, vz + 0.05]),
-                        np.array([-3.0, 0.5, -12.0]) + _wiggle(k, 7, 1.5), True)
+                        (np.array([-3.0, 0.5, -12.0]) + _wiggle(k, 7, 1.5)) * (0.4 if unloaded else 1.0), True)
         steps.append((o, ref))
     return steps
 

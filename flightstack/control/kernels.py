@@ -41,6 +41,8 @@ THRUST_MIN_FRACTION = 0.25  # keep some thrust (never command free fall)
 SEP_ENVELOPE_FRACTION = 0.75  # separation damper at full strength this close (x design spacing)
 VZ_BAND_TAU_S = 0.25      # vz_band_m_s: time constant of the pull back into the band (1 / PX4's MPC_Z_VEL_P_ACC 4)
 AXIS_DEADBAND_M = 0.2     # bearing and ring-radius terms off this close to the payload axis (no direction there)
+PULL_LEARN_TAU_S = 3.0    # unload_inward_ratio without pull_change_tau_s: low-pass of the pull the autopilot has learned
+UNLOAD_RAMP = 0.25        # unload_inward_ratio: the inward push fades out over this much of the pull ratio below it
 
 STATE = np.dtype([
     ("has_filt", np.bool_), ("force_filt_n", np.float64, 3),   # low-passed cable force
@@ -51,12 +53,13 @@ STATE = np.dtype([
     ("centre_m", np.float64, 2),                               # payload-anchored centre shift (m)
     ("saturated", np.bool_),                                   # the last step was saturated
     ("banded", np.bool_),                                      # the last step's vertical was clipped by vz_band_m_s
-    ("pull_slow_n", np.float64),                               # pull_change_tau_s low-pass of the filtered vertical cable force
+    ("pull_slow_n", np.float64),                               # pull_change_tau_s (or unload_inward_ratio) low-pass of the filtered vertical cable force
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
-    "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share")])
+    "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
+    "unload_inward_ratio")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -74,6 +77,7 @@ ADDITION_NAMES = (
     "bearing",                   # k_bearing pull back to the design azimuth (gain 0 = off as well)
     "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
     "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
+    "unload_inward_gate",        # the node-robot spring's inward horizontal push dropped on an unloaded cable (unload_inward_ratio 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -338,6 +342,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
             ff[k] += al * (f_hat[k] - ff[k])
         if g.pull_change_tau_s > 0:
             st.pull_slow_n += min(1.0, (t_s - st.t_last_s) / g.pull_change_tau_s) * (ff[2] - st.pull_slow_n)
+        elif g.unload_inward_ratio > 0:
+            st.pull_slow_n += min(1.0, (t_s - st.t_last_s) / PULL_LEARN_TAU_S) * (ff[2] - st.pull_slow_n)
     st.has_t = True
     st.t_last_s = t_s
     t_filt = math.sqrt(ff[0] * ff[0] + ff[1] * ff[1] + ff[2] * ff[2])
@@ -373,6 +379,25 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
                                     + e2 * (dq_i[2] - v_m_s[2]))
         sr[0], sr[1], sr[2] = ks * e0, ks * e1, ks * e2
         dr[0], dr[1], dr[2] = kc * e0, kc * e1, kc * e2
+    # unloaded cable (not in the paper, off by default): the robot's vertical pull has fallen
+    # below unload_inward_ratio x the slow pull the autopilot has learned, so it has thrust to
+    # spare and climbs; the node-robot spring pulls it back along its cable line, down *and in*,
+    # and the slack cable does not resist the inward part (PX4 seed 1: 3.4 N, the robot runs in
+    # at 1 m/s). The spring's and damper's horizontal component towards the payload axis fades
+    # out over UNLOAD_RAMP of the ratio below it; the vertical part (down) stays
+    if (ad.unload_inward_gate and g.unload_inward_ratio > 0 and attached and st.pull_slow_n < 0.0
+            and l_i > 1e-3):
+        ratio = min(max(ff[2], st.pull_slow_n), 0.0) / st.pull_slow_n
+        keep = min(max((ratio - g.unload_inward_ratio) / UNLOAD_RAMP + 1.0, 0.0), 1.0)
+        r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
+        rr = math.sqrt(r0 * r0 + r1 * r1)
+        if keep < 1.0 and rr > AXIS_DEADBAND_M:
+            u0, u1 = r0 / rr, r1 / rr
+            for f in (sr, dr):
+                radial = f[0] * u0 + f[1] * u1
+                if radial < 0.0:
+                    f[0] -= (1.0 - keep) * radial * u0
+                    f[1] -= (1.0 - keep) * radial * u1
     tff = o.tension_ff
     if ad.tension_feedforward:
         tff[0] = -beta * ff[0] * cap_f * g.tension_ff
