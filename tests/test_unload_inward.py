@@ -80,3 +80,21 @@ def test_bad_ratio_is_refused_in_one_line():
     with pytest.raises(MissionError, match="unload_inward_ratio") as e:
         parse_mission(d)
     assert "unload_inward_ratio" in str(e.value).splitlines()[0]
+
+
+def test_with_a_vertical_speed_limit_the_gate_waits_while_the_reference_climbs():
+    gains = {**FAULTS_GAINS, "unload_inward_ratio": 0.8, "unload_inward_vz_m_s": 0.1}
+    plain, radial = _unload(_robot1(FAULTS_GAINS), 5.0)
+    steady, _ = _unload(_robot1(gains), 5.0)
+    assert abs(_inward_n(dict(steady)[17.0], radial)) < 1e-9 < -_inward_n(dict(plain)[17.0], radial) - 3.0
+    climbing = []
+    for gain in (FAULTS_GAINS, gains):          # the same unloading while the reference climbs at 0.5 m/s
+        c = _robot1(gain)
+        orig = c.compute
+        def compute(obs, ref, orig=orig):
+            ref.q0_vel_m_s = np.array([0.0, 0.0, 0.5])
+            return orig(obs, ref)
+        c.compute = compute
+        climbing.append(_unload(c, 5.0)[0])
+    for (_, a), (_, b) in zip(*climbing):
+        np.testing.assert_array_equal(a["acceleration_m_s2"], b["acceleration_m_s2"])

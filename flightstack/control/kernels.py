@@ -59,7 +59,7 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
-    "unload_inward_ratio")])
+    "unload_inward_ratio", "unload_inward_vz_m_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -385,8 +385,10 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # and the slack cable does not resist the inward part (PX4 seed 1: 3.4 N, the robot runs in
     # at 1 m/s). The spring's and damper's horizontal component towards the payload axis fades
     # out over UNLOAD_RAMP of the ratio below it; the vertical part (down) stays
+    # (unload_inward_vz_m_s > 0: only while the node layer's reference climbs or sinks slower than
+    # that, i.e. not during the lift and the lowering, where the pull changes with the lift itself)
     if (ad.unload_inward_gate and g.unload_inward_ratio > 0 and attached and st.pull_slow_n < 0.0
-            and l_i > 1e-3):
+            and l_i > 1e-3 and (g.unload_inward_vz_m_s <= 0 or abs(dh_c) < g.unload_inward_vz_m_s)):
         ratio = min(max(ff[2], st.pull_slow_n), 0.0) / st.pull_slow_n
         keep = min(max((ratio - g.unload_inward_ratio) / UNLOAD_RAMP + 1.0, 0.0), 1.0)
         r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
