@@ -385,10 +385,12 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # and the slack cable does not resist the inward part (PX4 seed 1: 3.4 N, the robot runs in
     # at 1 m/s). The spring's and damper's horizontal component towards the payload axis fades
     # out over UNLOAD_RAMP of the ratio below it; the vertical part (down) stays
-    # (unload_inward_vz_m_s > 0: only while the node layer's reference climbs or sinks slower than
-    # that, i.e. not during the lift and the lowering, where the pull changes with the lift itself)
+    # (unload_inward_vz_m_s > 0: only while the payload hangs (beta 1) and the node layer's
+    # reference climbs or sinks slower than that: not in the lift-off, the lift and the lowering,
+    # where the pull changes with the lift itself)
+    steady = g.unload_inward_vz_m_s <= 0 or (beta >= 1.0 and abs(dh_c) < g.unload_inward_vz_m_s)
     if (ad.unload_inward_gate and g.unload_inward_ratio > 0 and attached and st.pull_slow_n < 0.0
-            and l_i > 1e-3 and (g.unload_inward_vz_m_s <= 0 or abs(dh_c) < g.unload_inward_vz_m_s)):
+            and l_i > 1e-3 and steady):
         ratio = min(max(ff[2], st.pull_slow_n), 0.0) / st.pull_slow_n
         keep = min(max((ratio - g.unload_inward_ratio) / UNLOAD_RAMP + 1.0, 0.0), 1.0)
         r0, r1 = p_i[0] - pay[0], p_i[1] - pay[1]
