@@ -20,7 +20,14 @@ controller:
   type: dissipative
   max_speed_m_s: 1.0
   max_accel_m_s2: 0.4
-  gains: {tau_hor_s: 2.0}      # wind integral (docs/CONTROL.md, "Faults"): Beaufort 4
+  # tau_hor_s: the wind integral (docs/CONTROL.md, "Faults"): Beaufort 4.
+  # unload_inward_ratio, unload_inward_vz_m_s: while the payload hangs and the reference holds
+  # its altitude, a robot whose cable unloads below 0.8 of the pull its autopilot has learned is
+  # pulled back down by its node spring, not in towards the payload axis (real PX4, seed 1: such a
+  # robot climbed and ran into its neighbour; the PX4-style model flies as without it unless a
+  # cable unloads in the carry). docs/CONTROL.md "The inward push on an unloading cable",
+  # docs/PX4.md "Missions on PX4"
+  gains: {tau_hor_s: 2.0, unload_inward_ratio: 0.8, unload_inward_vz_m_s: 0.1}
 goals:
   - {type: lift, altitude_m: 15.0}
   - {type: goto, position_m: [34.0, 0.0, 15.0]}
