@@ -147,6 +147,24 @@ def test_hte_converges_and_gates_outliers():
     assert hte.valid[0] and hte.valid[1]
 
 
+def test_hte_skips_a_non_finite_sample_and_keeps_learning():
+    """A NaN acceleration or thrust sample is skipped (as PX4 does): before, one NaN left the
+    learned noise and the low-passes NaN and froze the estimate for the rest of the flight."""
+    from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
+    n = 2
+    hte = HoverThrustEstimator(n, 0.004, ParamTable(n), np.array([0.3, 0.3]), motor_tau_s=0.0)
+    true_h, thrust = 0.36, np.full(n, 0.4)
+    rng = np.random.default_rng(1)
+    for k in range(2000):
+        acc = G_M_S2 * thrust / true_h - G_M_S2 + 0.3 * rng.standard_normal(n)
+        th = thrust.copy()
+        if k == 100:
+            acc[0], th[1] = np.nan, np.nan
+        hte.update(np.array([True, True]), acc, th, np.zeros((n, 3)))
+    assert np.all(np.isfinite(hte.acc_var)) and np.all(np.isfinite(hte.var))
+    np.testing.assert_allclose(hte.hover_thrust, true_h, rtol=0.01)
+
+
 def test_hte_learns_a_load_step_at_px4s_pace():
     """PX4's filter at its noise floor learns a step of hover thrust slowly: converged at 0.2894
     (the 2.6 kg airframe) for 30 s, then a 5 N pull raises the true value to 0.2894 + 5 / 88.1

@@ -52,8 +52,13 @@ def test_an_unloaded_cable_drops_the_inward_push_and_keeps_the_downward_one():
     for t in (16.5, 17.0):
         assert g[t]["spring_robot"][2] == p[t]["spring_robot"][2] < -5.0               # still pulled down
         assert g[t]["acceleration_m_s2"][:2] @ radial > p[t]["acceleration_m_s2"][:2] @ radial + 1.0
-    # the learned pull follows (3 s low-pass): 8 s after the drop the gate has opened again
-    assert _inward_n(g[20.0], radial) == pytest.approx(_inward_n(p[20.0], radial), abs=1e-9)
+    # the learned pull follows (3 s low-pass): 4 s after the drop the gate is still partly shut,
+    # 7 s after it open again (pull over learned pull above the ratio)
+    for t_end_s, shut in ((8.0, True), (11.0, False)):
+        c = _robot1({**FAULTS_GAINS, "unload_inward_ratio": 0.8})
+        _unload(c, t_end_s)
+        st = c.state[0]
+        assert (st["force_filt_n"][2] / st["pull_slow_n"] < 0.8) == shut, (t_end_s, st["force_filt_n"][2] / st["pull_slow_n"])
 
 
 def test_a_growing_pull_leaves_the_law_unchanged():

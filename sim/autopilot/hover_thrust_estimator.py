@@ -96,6 +96,10 @@ def hover_thrust_estimator(in_air, acc_z, thrust_z, vel, lag_a, dt, hp, h_old, h
     alpha = dt / (LPF_TAU_S + dt)
     alpha_n = dt / (NOISE_TAU_S + dt)
     for i in range(acc_z.shape[0]):
+        if not (math.isfinite(acc_z[i]) and math.isfinite(thrust_z[i])):   # PX4 skips such samples
+            h_out[i] = h_old[i]
+            innovation[i], test_ratio[i] = 0.0, 0.0
+            continue
         lagged[i] += lag_a * (thrust_z[i] - lagged[i])
         tz, h = lagged[i], h_old[i]
         slow = math.hypot(vel[i, 0], vel[i, 1]) < hp.hte_vxy_thr[i] and abs(vel[i, 2]) < hp.hte_vz_thr[i]
