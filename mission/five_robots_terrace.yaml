@@ -23,10 +23,9 @@ controller:
   # tau_hor_s: the wind integral (docs/CONTROL.md, "Faults"): Beaufort 4.
   # unload_inward_ratio, unload_inward_vz_m_s: while the payload hangs and the reference holds
   # its altitude, a robot whose cable unloads below 0.8 of the pull its autopilot has learned is
-  # pulled back down by its node spring, not in towards the payload axis (real PX4, seed 1: such a
-  # robot climbed and ran into its neighbour; the PX4-style model flies as without it unless a
-  # cable unloads in the carry). docs/CONTROL.md "The inward push on an unloading cable",
-  # docs/PX4.md "Missions on PX4"
+  # pulled back down by its node spring, not in towards the payload axis: a robot with thrust to
+  # spare climbs, and the spring's inward part would run it into its neighbour.
+  # docs/CONTROL.md "The inward push on an unloading cable", docs/PX4.md "Missions on PX4"
   gains: {tau_hor_s: 2.0, unload_inward_ratio: 0.8, unload_inward_vz_m_s: 0.1}
 goals:
   - {type: lift, altitude_m: 15.0}

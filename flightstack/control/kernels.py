@@ -382,8 +382,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # unloaded cable (not in the paper, off by default): the robot's vertical pull has fallen
     # below unload_inward_ratio x the slow pull the autopilot has learned, so it has thrust to
     # spare and climbs; the node-robot spring pulls it back along its cable line, down *and in*,
-    # and the slack cable does not resist the inward part (PX4 seed 1: 3.4 N, the robot runs in
-    # at 1 m/s). The spring's and damper's horizontal component towards the payload axis fades
+    # and the slack cable does not resist the inward part. The spring's and damper's horizontal component towards the payload axis fades
     # out over UNLOAD_RAMP of the ratio below it; the vertical part (down) stays
     # (unload_inward_vz_m_s > 0: only while the payload hangs (beta 1) and the node layer's
     # reference climbs or sinks slower than that: not in the lift-off, the lift and the lowering,
