@@ -52,10 +52,11 @@ SENSORS = {
 
 
 def _quat_z_axis(q: np.ndarray) -> np.ndarray:
-    """(..., 4) x, y, z, w -> (..., 3) the body z axis in ENU."""
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n = x * x + y * y + z * z + w * w
-    return np.stack([2 * (x * z + y * w), 2 * (y * z - x * w), w * w - x * x - y * y + z * z], axis=-1) / n[..., None]
+    """(..., 4) x, y, z, w -> (..., 3) the body z axis in ENU (the world's own rotation)."""
+    from sim.world import quat_to_rot
+    flat = np.asarray(q, dtype=float).reshape(-1, 4)
+    flat = flat / np.linalg.norm(flat, axis=1, keepdims=True)
+    return quat_to_rot(flat)[:, :, 2].reshape(np.shape(q)[:-1] + (3,))
 
 
 def fly_tapped(spec, out_dir: Path):
