@@ -226,3 +226,15 @@ def test_a_kinds_draw_does_not_depend_on_the_other_kinds(grid):
         a, b = G.apply_level(grid.base_mission, level, seed), G.apply_level(grid.base_mission, twin, seed)
         assert b["events"] == [] and len(a["events"]) == 4
         assert a["world"] == b["world"] and a["robots"] == b["robots"] and a["payload"] == b["payload"]
+
+
+def test_methods_option_keeps_the_grid_files_entry_for_a_listed_name():
+    """`--methods dissipative` on fig5_quick flies the file's tuned dissipative entry (its gains),
+    not a bare `dissipative`; an unlisted name is the bare method."""
+    full = G.load_grid(ROOT / "mission/campaigns/fig5_quick.yaml")
+    one = G.load_grid(ROOT / "mission/campaigns/fig5_quick.yaml", methods=["dissipative"])
+    assert one.methods == ["dissipative"]
+    assert one.controller_of("dissipative") == full.controller_of("dissipative")
+    assert one.controller_of("dissipative")["gains"]["k_track"] == pytest.approx(29.8549)
+    bare = G.load_grid(ROOT / "mission/campaigns/faults.yaml", methods=["dissipative"])
+    assert not bare.controller_of("dissipative").get("gains")

@@ -91,13 +91,26 @@ def run_seed(grid_seed: int, factor: str, level: str, repeat: int) -> int:
 
 
 def load_grid(path: str | Path, methods: list | None = None) -> Grid:
-    """The grid file; `methods` (swarmlift campaign --methods) replaces its methods before it is
-    parsed, so they are checked as the file's are and a `flights` total is shared out over them."""
+    """The grid file; `methods` (swarmlift campaign --methods) selects its methods by name before
+    it is parsed: a name the file lists keeps the file's entry (its type, additions and gains, e.g.
+    fig5_quick's tuned dissipative gains), any other name is a bare method; they are checked as the
+    file's are and a `flights` total is shared out over them."""
     p = Path(path)
     d = read_yaml(p, GridError, what="grid")
     if methods is not None and isinstance(d, dict):
-        d = dict(d, methods=list(methods))
+        listed = {_method_name(e): e for e in d.get("methods") or [] if _method_name(e) is not None}
+        d = dict(d, methods=[listed.get(m, m) for m in methods])
     return parse_grid(d, source=str(p), base_dir=p.parent)
+
+
+def _method_name(entry: Any) -> str | None:
+    """The name of a grid file's method entry (a string, or a mapping's `name`); None if malformed
+    (parse_grid reports it if it is flown)."""
+    if isinstance(entry, str):
+        return entry
+    if isinstance(entry, dict) and isinstance(entry.get("name"), str):
+        return entry["name"]
+    return None
 
 
 def parse_grid(d: Any, source: str = "<grid>", base_dir: Path | None = None) -> Grid:
