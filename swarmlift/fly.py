@@ -323,7 +323,7 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
 def _sample(recorder, rrd, truth, stacks, stop_when_done: bool, done_since, t: float):
     """Record one sample (truth + the stacks' status of tick t); returns (done_since, stop): the
     flight stops once every stack has reported done for DONE_HOLD_S."""
-    tel = status_telemetry(stacks.telemetry())
+    tel = stacks.robot_telemetry()
     sample = recorder.record(truth, tel)
     if rrd is not None:
         rrd.log_sample(sample)

@@ -41,7 +41,7 @@ import numpy as np
 
 from flightstack.phases import AgentStatus, Phase
 from protocol.link_model import ModelledLink
-from protocol.messages import SensorFrame
+from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from protocol.transport import ByteTransport
 
 
@@ -85,10 +85,6 @@ class StackTelemetry:
     phase: Phase
     neighbours_seen: int
 
-    @classmethod
-    def of(cls, st: AgentStatus) -> "StackTelemetry":
-        return cls(st.position_ref_m, st.virtual_node_m, st.payload_ref_m, st.phase, st.neighbours_seen)
-
 
 class LocalStacks:
     """Every stack in this process, stepped in robot order (today's path)."""
@@ -115,9 +111,10 @@ class LocalStacks:
     def on_event(self, robot: int, event) -> bool:
         return bool(self.stacks[robot - 1].on_event(event))
 
-    def telemetry(self) -> list:
-        """Per robot an object with agent_telemetry's status fields (valid after a step)."""
-        return [ag.status for ag in self.stacks]
+    def robot_telemetry(self):
+        """Every stack's status fields batched (swarmlift.fly.status_telemetry; valid after a step)."""
+        from swarmlift.fly import status_telemetry
+        return status_telemetry([ag.status for ag in self.stacks])
 
     def statuses(self) -> list[AgentStatus]:
         return [ag.status for ag in self.stacks]
@@ -155,6 +152,67 @@ class _Tap:
         self.closed = True
 
 
+def _plain_rows(a, ndim: int) -> bool:
+    """An array the pickled hand-over would rebuild as a C-ordered writeable float64 array of this
+    rank with 3 columns (then a row view of one stacked array types and reads the same)."""
+    return (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == ndim and a.shape[-1] == 3
+            and a.flags.c_contiguous and a.flags.aligned)
+
+
+def pack_frames(frames: Sequence[SensorFrame]) -> tuple:
+    """A worker's robots' SensorFrames for the pipe: the scalars in one tuple per robot, the arrays
+    stacked by kind (LiDAR points, camera bearings, cable directions: three arrays in all instead of
+    three or four per robot). `unpack_frames` rebuilds frames equal field by field (the same Python
+    scalars; every array a C-ordered float64 view of its row(s) of a fresh stacked copy, as a
+    pickled array is a fresh C-ordered copy). Frames of any other shape go pickled as they are."""
+    rows, pts, bear, cdir = [], [], [], []
+    for fr in frames:
+        if type(fr) is not SensorFrame:
+            return ("frames", list(frames))
+        li, pa, te = fr.lidar, fr.payload, fr.tension
+        lrow = prow = trow = None
+        if li is not None:
+            if type(li) is not LidarScan or not _plain_rows(li.points_m, 2):
+                return ("frames", list(frames))
+            pts.append(li.points_m)
+            lrow = (li.t_s, len(li.points_m), li.range_m)
+        if pa is not None:
+            if type(pa) is not PayloadDetection or not _plain_rows(pa.bearing_unit, 1):
+                return ("frames", list(frames))
+            bear.append(pa.bearing_unit)
+            prow = (pa.t_s, pa.detected, pa.distance_m)
+        if te is not None:
+            if type(te) is not TensionReading or not _plain_rows(te.direction_unit, 1):
+                return ("frames", list(frames))
+            cdir.append(te.direction_unit)
+            trow = (te.t_s, te.tension_n, te.attached)
+        rows.append((fr.t_s, lrow, prow, trow))
+    return ("packed", rows, np.concatenate(pts) if pts else None, np.array(bear) if bear else None,
+            np.array(cdir) if cdir else None)
+
+
+def unpack_frames(packed: tuple) -> list[SensorFrame]:
+    """The frames `pack_frames` packed, in order."""
+    if packed[0] == "frames":
+        return packed[1]
+    _, rows, pts, bear, cdir = packed
+    out, ip, ib, ic = [], 0, 0, 0
+    for t_s, lrow, prow, trow in rows:
+        li = pa = te = None
+        if lrow is not None:
+            lt, k, rng = lrow
+            li = LidarScan(lt, pts[ip:ip + k], rng)
+            ip += k
+        if prow is not None:
+            pa = PayloadDetection(prow[0], prow[1], bear[ib], prow[2])
+            ib += 1
+        if trow is not None:
+            te = TensionReading(trow[0], trow[1], cdir[ic], trow[2])
+            ic += 1
+        out.append(SensorFrame(t_s, li, pa, te))
+    return out
+
+
 def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherited: tuple = ()) -> None:
     """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
     Ctrl-C, SIGTERM and SIGHUP (sent to the whole process group) are the parent's to handle: it
@@ -162,6 +220,7 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
     parent is gone sees its pipe close and exits. `inherited`: the parent's ends of this worker's
     pipe and of the earlier workers' ones, forked along and closed here at once (held open,
     they would keep the workers from ever seeing the parent close or die)."""
+    from swarmlift.fly import status_telemetry
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
     for c in inherited:
@@ -171,7 +230,7 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
     try:
         for k in robots:
             agents[k] = make_agent(mission, k, taps[k])
-        conn.send(("ok", {k: taps[k].take() for k in robots}))
+        conn.send(("ok", [taps[k].take() for k in robots]))
     except BaseException as err:
         conn.send(("error", _portable(err)))
         return
@@ -183,14 +242,15 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
         kind = msg[0]
         try:
             if kind == "step":
-                _, t_s, inbox, frames, want_status = msg
-                for k in robots:
-                    taps[k].inbox += inbox[k]
+                _, t_s, inbox, packed, want_status = msg
+                frames = None if packed is None else unpack_frames(packed)
+                for i, k in enumerate(robots):
+                    taps[k].inbox += inbox[i]
                     if frames is not None:
-                        agents[k].on_sensors(frames[k])
+                        agents[k].on_sensors(frames[i])
                     agents[k].step(t_s)
-                tel = {k: StackTelemetry.of(agents[k].status) for k in robots} if want_status else None
-                conn.send(("ok", ({k: taps[k].take() for k in robots}, tel)))
+                tel = status_telemetry([agents[k].status for k in robots]) if want_status else None
+                conn.send(("ok", ([taps[k].take() for k in robots], tel)))
             elif kind == "event":
                 conn.send(("ok", bool(agents[msg[1]].on_event(msg[2]))))
             elif kind == "status":
@@ -198,7 +258,7 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
             elif kind == "close":
                 for k in robots:
                     agents[k].close()
-                conn.send(("ok", {k: taps[k].take() for k in robots}))
+                conn.send(("ok", [taps[k].take() for k in robots]))
                 return
         except BaseException as err:
             try:
@@ -276,7 +336,8 @@ class WorkerStacks:
         self._owed: list[int] = []                  # per worker: replies to asks not yet read
         self._skipped: list[Optional[BaseException]] = []   # per worker: an error in a skipped reply, to raise
         self._guard = _SignalGuard()
-        self._status: dict[int, StackTelemetry | AgentStatus] = {}
+        from swarmlift.fly import status_telemetry
+        self._tel = [status_telemetry([_EMPTY] * len(rs)) for rs in self.groups]   # per worker, before any status
         self._frames: Optional[Sequence[SensorFrame]] = None
         self._pending_t: Optional[float] = None     # a step sent and not yet collected
         self._awaiting: list[int] = []              # ... by these workers
@@ -293,7 +354,7 @@ class WorkerStacks:
                 self._owed.append(1)            # its "ok" once its stacks are built
                 self._skipped.append(None)
             for w in range(len(self.conns)):
-                self._write(self._reply(w), None)
+                self._write(w, self._reply(w), None)
         except BaseException:
             try:
                 with self._guard:
@@ -316,8 +377,8 @@ class WorkerStacks:
         for w in range(len(self.conns)):
             rs = self.groups[w]
             with self._guard:                   # the bytes read are handed over, and awaited
-                inbox = {k: self.transports[k - 1].read() for k in rs}
-                fr = None if frames is None else {k: frames[k - 1] for k in rs}
+                inbox = [self.transports[k - 1].read() for k in rs]
+                fr = None if frames is None else pack_frames(frames[rs[0] - 1:rs[-1]])
                 self._send(w, ("step", t_s, inbox, fr, want_status))
                 self._awaiting.append(w)
         self._pending_t = t_s
@@ -340,9 +401,9 @@ class WorkerStacks:
                     err = err or e
                     continue
                 self._awaiting.pop(0)
-                self._write(writes, t_s)
+                self._write(w, writes, t_s)
                 if tel is not None:
-                    self._status.update(tel)
+                    self._tel[w] = tel
         self._pending_t = None
         if err is not None:
             raise err
@@ -351,9 +412,14 @@ class WorkerStacks:
         self.finish()
         return bool(self._ask(self.owner[robot], ("event", robot, event)))
 
-    def telemetry(self) -> list:
-        """Per robot its status fields as of the last step with want_status."""
-        return [self._status.get(k) or _EMPTY for k in range(1, self.n + 1)]
+    def robot_telemetry(self):
+        """Every stack's status fields batched, as of the last step with want_status (each
+        worker batches its group's: swarmlift.fly.status_telemetry)."""
+        tels = self._tel
+        if len(tels) == 1:
+            return tels[0]
+        return type(tels[0])(*(np.concatenate([getattr(t, f) for t in tels]) for f in ("ref_m", "node_m", "payload_ref_m")),
+                             [m for t in tels for m in t.mode], np.concatenate([t.neighbours_seen for t in tels]))
 
     def statuses(self) -> list[AgentStatus]:
         self.finish()
@@ -369,7 +435,7 @@ class WorkerStacks:
             except Exception:
                 pass
             for w in range(len(self.conns)):
-                self._write(self._ask(w, ("close",)), None)
+                self._write(w, self._ask(w, ("close",)), None)
             for tr in self.transports:
                 tr.close()
         finally:
@@ -440,8 +506,9 @@ class WorkerStacks:
             rs = self.groups[w]
             raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
 
-    def _write(self, writes: dict[int, list[bytes]], t_s: Optional[float]) -> None:
-        for k, chunks in writes.items():
+    def _write(self, w: int, writes: list[list[bytes]], t_s: Optional[float]) -> None:
+        """Worker w's robots' writes (one list of chunks per robot, in group order) on their pipes."""
+        for k, chunks in zip(self.groups[w], writes):
             tr = self.transports[k - 1]
             for c in chunks:
                 if t_s is not None and self.overlaps:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from mission import MISSION_DIR
@@ -274,3 +275,76 @@ def test_an_error_in_an_interrupted_ask_is_raised_by_the_next_reply(monkeypatch)
         assert stacks.statuses() == [1, 2]
     finally:
         stacks.close()
+
+
+def _same(a, b) -> bool:
+    """Equal as a stack sees it: the same type, and for arrays the same dtype, shape, bytes, order
+    and writeability (what numba types and what the stack reads)."""
+    if isinstance(a, np.ndarray):
+        return (type(b) is np.ndarray and a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+                and b.flags.c_contiguous and b.flags.writeable)
+    if isinstance(a, float) and a != a:
+        return type(b) is float and b != b
+    return type(a) is type(b) and a == b
+
+
+def _frames_equal(xs, ys) -> int:
+    """Number of fields compared; asserts every frame equal field by field."""
+    import dataclasses
+    assert len(xs) == len(ys)
+    n = 0
+    for x, y in zip(xs, ys):
+        assert type(x) is type(y)
+        for f in dataclasses.fields(x):
+            u, v = getattr(x, f.name), getattr(y, f.name)
+            if dataclasses.is_dataclass(u):
+                assert type(u) is type(v)
+                for g in dataclasses.fields(u):
+                    assert _same(getattr(u, g.name), getattr(v, g.name)), (f.name, g.name)
+                    n += 1
+            else:
+                assert _same(u, v) if u is not None else v is None, f.name
+                n += 1
+    return n
+
+
+def test_packed_frames_are_the_pickled_frames_field_by_field():
+    """pack_frames -> pipe -> unpack_frames gives a worker what pickled frames gave it: real
+    frames of a 6-robot flight's first ticks (LiDAR scans, camera hits and misses, load cells), a
+    perception dropout's frame (load cell only), and anything else (a float32 array) pickled as is."""
+    import pickle
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    from protocol.messages import LidarScan
+    from sim.swarm import SimulatedSwarm
+    from swarmlift.stacks import pack_frames, unpack_frames
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import bench_scale
+    m = bench_scale.scale_mission(6)
+    sw = SimulatedSwarm.lockstep(m, m.seed)
+    try:
+        fields, misses, points = 0, 0, 0
+        for tick in range(60):
+            tk = sw.begin_tick()
+            sw.end_tick()
+            if tk.frames is None:
+                continue
+            frames = list(tk.frames)
+            if tick == 10:
+                frames[2] = replace(frames[2], lidar=None, payload=None)
+            old = pickle.loads(pickle.dumps(frames))
+            packed = pickle.loads(pickle.dumps(pack_frames(frames[1:5])))
+            assert packed[0] == "packed"
+            fields += _frames_equal(old[1:5], unpack_frames(packed))
+            misses += sum(not f.payload.detected for f in frames if f.payload is not None)
+            points += sum(len(f.lidar.points_m) for f in frames if f.lidar is not None)
+        assert fields > 60 * 4 * 8 and points > 0 and misses > 0, (fields, points, misses)
+        odd = list(tk.frames)
+        odd[0] = replace(odd[0], lidar=LidarScan(1.0, np.zeros((2, 3), np.float32)))
+        packed = pack_frames(odd)
+        assert packed[0] == "frames"
+        _frames_equal(pickle.loads(pickle.dumps(odd)), unpack_frames(pickle.loads(pickle.dumps(packed))))
+    finally:
+        sw.close()

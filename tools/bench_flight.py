@@ -1,7 +1,7 @@
 """CPU cost of whole lockstep Fig. 5 flights (10 robots, 30 s simulated), by component.
 
     PYTHONPATH=. python tools/bench_flight.py [--flights 3] [--first 0] [--grid mission/campaigns/fig5_quick.yaml]
-                                              [--no-breakdown] [--json out.json]
+                                              [--no-breakdown] [--json out.json] [--workers N|auto]
 
 Flies the first --flights runs of the grid (after skipping --first) exactly as a campaign worker
 does (`swarmlift.fly.fly(build_mission(spec), out_dir=None, seed=spec.seed, ...)`) and prints CPU
@@ -129,9 +129,17 @@ def main() -> int:
     ap.add_argument("--first", type=int, default=0, help="skip this many runs of the grid")
     ap.add_argument("--no-breakdown", action="store_true", help="no wrappers (honest totals)")
     ap.add_argument("--json", default=None, help="also write the figures to this file")
+    ap.add_argument("--workers", default="1", help="fly(workers=...): 1 (in-process), N or auto (the CPU "
+                    "figures then count this process only)")
     ap.add_argument("--summaries", default=None,
                     help="write the flights' summary dicts (wall_time_s dropped) to this JSON file (bit-identity checks)")
     args = ap.parse_args()
+    from swarmlift.fly_cmd import _workers
+    from swarmlift.options import OptionError
+    try:
+        workers = _workers(args.workers)
+    except OptionError as err:
+        ap.error(str(err))
 
     from swarmlift.campaign.grid import build_mission, expand, load_grid
     from swarmlift.fly import fly
@@ -149,7 +157,8 @@ def main() -> int:
         mission = build_mission(spec)
         booker.reset()
         c0 = time.process_time()
-        summary = fly(mission, out_dir=None, seed=spec.seed, progress=False, duration_s=spec.duration_s)
+        summary = fly(mission, out_dir=None, seed=spec.seed, progress=False, duration_s=spec.duration_s,
+                      workers=workers)
         cpu = time.process_time() - c0
         summaries[spec.key] = {k: v for k, v in summary.items() if k != "wall_time_s"}
         sim_s = float(summary.get("sim_time_s", spec.duration_s))
