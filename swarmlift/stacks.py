@@ -4,8 +4,11 @@
 swarm's byte pipe, stepped in robot order. `WorkerStacks` (`workers=N > 1`): N - 1 forked worker
 processes, each running a contiguous group of robots' stacks on `_Tap` transports; this process
 keeps the world and the vehicle side. Per tick, `start(t)` reads every robot's pipe (what its
-stack would read itself at this tick's clock) and sends the bytes and the robot's SensorFrame
-to its worker; the workers step while this process runs the physics; `finish()` (the tick
+stack would read itself at this tick's clock) and sends each worker one message: its robots'
+bytes and SensorFrames (`pack_frames`: the arrays stacked by kind, so a message pickles three
+arrays instead of three or four per robot); the workers step while this process runs the
+physics and answer with one list of writes per robot and, on sampled ticks, their group's
+status already batched for the recorder (`status_telemetry`); `finish()` (the tick
 barrier) waits for every worker and writes each stack's writes into its pipe, chunk by chunk in
 the order the stack wrote them, stamped with the clock of the tick they were made in
 (`ModelledLink.write_at`). The autopilots read those bytes only at the next tick's endpoint
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import threading
 import traceback
@@ -230,13 +234,13 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
     try:
         for k in robots:
             agents[k] = make_agent(mission, k, taps[k])
-        conn.send(("ok", [taps[k].take() for k in robots]))
+        _put(conn, ("ok", [taps[k].take() for k in robots]))
     except BaseException as err:
-        conn.send(("error", _portable(err)))
+        _put(conn, ("error", _portable(err)))
         return
     while True:
         try:
-            msg = conn.recv()
+            msg = _take(conn)
         except EOFError:
             return
         kind = msg[0]
@@ -250,27 +254,38 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
                         agents[k].on_sensors(frames[i])
                     agents[k].step(t_s)
                 tel = status_telemetry([agents[k].status for k in robots]) if want_status else None
-                conn.send(("ok", ([taps[k].take() for k in robots], tel)))
+                _put(conn, ("ok", ([taps[k].take() for k in robots], tel)))
             elif kind == "event":
-                conn.send(("ok", bool(agents[msg[1]].on_event(msg[2]))))
+                _put(conn, ("ok", bool(agents[msg[1]].on_event(msg[2]))))
             elif kind == "status":
-                conn.send(("ok", {k: agents[k].status for k in robots}))
+                _put(conn, ("ok", {k: agents[k].status for k in robots}))
             elif kind == "close":
                 for k in robots:
                     agents[k].close()
-                conn.send(("ok", [taps[k].take() for k in robots]))
+                _put(conn, ("ok", [taps[k].take() for k in robots]))
                 return
         except BaseException as err:
             try:
-                conn.send(("error", _portable(err)))
+                _put(conn, ("error", _portable(err)))
             except OSError:                     # the parent is gone: nothing to report to
                 return
+
+
+def _put(conn, msg) -> None:
+    """One message on a worker pipe: pickled here at the highest protocol and sent as one byte
+    string (Connection.send's ForkingPickler copies its reducer table per call and pickles arrays
+    at protocol 4: ~40 % slower on a tick's message; nothing sent here needs its reducers)."""
+    conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _take(conn):
+    """The next message `_put` sent, whole."""
+    return pickle.loads(conn.recv_bytes())
 
 
 def _portable(err: BaseException) -> BaseException:
     """The exception itself when it pickles (the parent reports it as in-process), else a
     RuntimeError with its text."""
-    import pickle
     try:
         pickle.dumps(err)
         return err
@@ -483,7 +498,7 @@ class WorkerStacks:
 
     def _send(self, w: int, msg: tuple) -> None:
         try:
-            self.conns[w].send(msg)
+            _put(self.conns[w], msg)
         except (BrokenPipeError, ConnectionResetError):
             rs = self.groups[w]
             raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
@@ -501,7 +516,7 @@ class WorkerStacks:
     def _recv_one(self, w: int) -> tuple:
         """Worker w's next message whole (status, payload); call it inside the guard."""
         try:
-            return self.conns[w].recv()
+            return _take(self.conns[w])
         except (EOFError, OSError):
             rs = self.groups[w]
             raise RuntimeError(f"stack worker {w + 1} (robots {rs[0]}-{rs[-1]}) exited") from None
