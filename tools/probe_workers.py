@@ -13,9 +13,9 @@ its loop ends. Rows:
 this process   bench_flight's rows (world excl. bank, bank, endpoints, sensors, recorder) plus
                begin_tick (rest)     events, link gates, the truth snapshot
                hand-over: start      reading every pipe, building the per-worker message
-               hand-over: pickle     Connection.send minus the write (the frames and bytes pickled)
+               hand-over: pickle     the message pickled (stacks._put, or Connection.send, minus the write)
                hand-over: pipe write / pipe read   the OS pipe, both ways
-               hand-over: unpickle   Connection.recv minus the read
+               hand-over: unpickle   stacks._take (or Connection.recv) minus the read
                hand-over: writes     the returned chunks put on the robots' pipes (write_at)
                barrier wait          Connection.poll: waiting for a worker's reply
                other                 the flight's wall / CPU minus every row (fly.py's loop)
@@ -56,8 +56,10 @@ def install(booker, out_dir: Path) -> None:
     booker.wrap(swarm_mod.SimulatedSwarm, "begin_tick", "begin_tick (rest)")
     booker.wrap(stacks_mod.WorkerStacks, "start", "hand-over: start")
     booker.wrap(stacks_mod.WorkerStacks, "_write", "hand-over: writes")
-    booker.wrap(mpc._ConnectionBase, "send", "hand-over: pickle")
+    booker.wrap(mpc._ConnectionBase, "send", "hand-over: pickle")      # before commit 1b71611
     booker.wrap(mpc._ConnectionBase, "recv", "hand-over: unpickle")
+    booker.wrap(stacks_mod, "_put", "hand-over: pickle")                # since
+    booker.wrap(stacks_mod, "_take", "hand-over: unpickle")
     booker.wrap(mpc._ConnectionBase, "poll", "barrier wait")
     booker.wrap(mpc.Connection, "_send_bytes", "hand-over: pipe write")
     booker.wrap(mpc.Connection, "_recv_bytes", "hand-over: pipe read")
