@@ -305,6 +305,10 @@ def main(argv=None) -> int:
               f"time wall, {r['rtf_cpu']:.3f}x per CPU s; floor {fl} per CPU s; start-up "
               f"{r['startup_wall_s']:.1f} s wall / {r['startup_cpu_s']:.1f} s CPU; max tilt {r['max_tilt_deg']:.1f} deg, "
               f"{r['collisions']} contacts{'; error ' + r['error'] if r['error'] else ''}", flush=True)
+        if r["workers_cpu_s"] > 0:
+            own = r["flight_cpu_s"] - r["workers_cpu_s"]
+            print(f"  CPU s per simulated s: this process {own / r['sim_s']:.3f}, stack workers "
+                  f"{r['workers_cpu_s'] / r['sim_s']:.3f} (their build included)", flush=True)
         if booker is not None:
             ticks = r["ticks"]
             tot_w = r["flight_wall_s"]
