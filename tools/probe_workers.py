@@ -164,6 +164,15 @@ def show(r: dict) -> None:
         w, c = r["parent_wall"][k], r["parent_cpu"][k]
         if abs(w) > 1e-6 or abs(c) > 1e-6:
             print(f"  {k:24s} {ms(w):9.3f} {ms(c):9.3f}")
+    if r["workers_rows"]:
+        pc, pw = r["parent_cpu"], r["parent_wall"]
+        physics = ms(pc.get("world (excl. bank)", 0.0) + pc.get("bank", 0.0))
+        busy = [ms(wr["raw"]["cpu_s"] - wr["cpu"]["build"]) for wr in r["workers_rows"]]
+        waits = [ms(wr["wall"]["wait"]) for wr in r["workers_rows"]]
+        print(f"  critical path (CPU per tick): this process {ms(r['flight_cpu_s']):.3f} (physics {physics:.3f}, the rest "
+              f"{ms(r['flight_cpu_s']) - physics:.3f}), busiest worker {max(busy):.3f}; in the overlapped window the "
+              f"{'physics' if physics >= max(busy) else 'worker'} is the longer; waits (wall): this process "
+              f"{ms(pw.get('barrier wait', 0.0)):.3f} at the barrier, workers {', '.join(f'{x:.3f}' for x in waits)}")
     for i, wr in enumerate(r["workers_rows"]):
         print(f"  {'worker ' + str(i + 1):24s} {'wall ms':>9s} {'CPU ms':>9s}   (loop {ms(wr['raw']['wall_s']):.3f} wall, "
               f"{ms(wr['raw']['cpu_s']):.3f} CPU per tick incl. build)")
