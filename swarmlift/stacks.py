@@ -157,8 +157,9 @@ class _Tap:
 
 
 def _plain_rows(a, ndim: int) -> bool:
-    """An array the pickled hand-over would rebuild as a C-ordered writeable float64 array of this
-    rank with 3 columns (then a row view of one stacked array types and reads the same)."""
+    """A float64 array of this rank with 3 columns, C-contiguous: its pickled copy would be a
+    C-ordered float64 array, and so is a row view of one stacked copy (same values, same numba
+    type). Anything else (another dtype, Fortran order, a strided view) takes the pickled path."""
     return (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == ndim and a.shape[-1] == 3
             and a.flags.c_contiguous and a.flags.aligned)
 
@@ -430,11 +431,13 @@ class WorkerStacks:
     def robot_telemetry(self):
         """Every stack's status fields batched, as of the last step with want_status (each
         worker batches its group's: swarmlift.fly.status_telemetry)."""
+        from swarmlift.report.recorder import RobotTelemetry
         tels = self._tel
         if len(tels) == 1:
             return tels[0]
-        return type(tels[0])(*(np.concatenate([getattr(t, f) for t in tels]) for f in ("ref_m", "node_m", "payload_ref_m")),
-                             [m for t in tels for m in t.mode], np.concatenate([t.neighbours_seen for t in tels]))
+        return RobotTelemetry(np.concatenate([t.ref_m for t in tels]), np.concatenate([t.node_m for t in tels]),
+                              np.concatenate([t.payload_ref_m for t in tels]), [m for t in tels for m in t.mode],
+                              np.concatenate([t.neighbours_seen for t in tels]))
 
     def statuses(self) -> list[AgentStatus]:
         self.finish()
