@@ -37,7 +37,7 @@ from flightstack.control import make_controller, make_reference
 from flightstack.latency import DelayPredictor
 from flightstack.control.types import Observation, ReferenceSample, all_finite
 from flightstack.link.base import AutopilotLink, LinkTelemetry, PendingCommand
-from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, SlotTakeoff
+from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, SlotTakeoff, tilt_deg
 from flightstack.origin import OriginGate
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
@@ -93,7 +93,7 @@ class Agent:
         self.perception = perception if perception is not None else _default_perception(self.plan.mission, robot)
         self.status = AgentStatus(robot=robot, attached=self.plan.attached_at_start)
         self._hookup = HookUp(self.plan)
-        self._fall = FallReaction(self.plan.fall_release_speed_m_s)
+        self._fall = FallReaction(self.plan.fall_release_speed_m_s, tilt_deg=self.plan.fall_release_tilt_deg)
         self._origin = OriginGate(self.plan.mission)      # controller.ekf_origin: INIT's origin check
         self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
         self._clear: Optional[FlyClear] = None
@@ -214,8 +214,10 @@ class Agent:
         ph = self.phase
         hb_ok = self.link.heartbeat_age_s(now_s) < HEARTBEAT_TIMEOUT_S
         if ph in (Phase.TRANSPORT, Phase.FAILSAFE) and \
-                self._fall.triggered(now_s, tel.velocity_m_s[2], hooked=not self._released):
-            self._note(f"own vehicle falling at {-float(tel.velocity_m_s[2]):.1f} m/s: releasing the cable")
+                self._fall.triggered(now_s, tel.velocity_m_s[2], hooked=not self._released,
+                                     tilt_deg=tilt_deg(tel.quaternion_wxyz) if self._fall.tilt_deg is not None else math.nan):
+            self._note(f"own vehicle falling at {-float(tel.velocity_m_s[2]):.1f} m/s"
+                       f"{f', tilted {tilt_deg(tel.quaternion_wxyz):.0f} deg' if self._fall.tilt_deg is not None else ''}: releasing the cable")
             self._release_requested = True
             self._release_mid_flight = True
             self._set_phase(Phase.RELEASE, now_s)

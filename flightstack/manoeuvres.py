@@ -139,15 +139,22 @@ class HookUp:
 class FallReaction:
     """Hooked on and sinking faster than `speed_m_s` (the robot's own velocity estimate) for
     FALL_DETECT_S: a healthy formation never descends that fast, so the vehicle is failing and
-    should let go rather than drag the others down. speed_m_s None: never."""
+    should let go rather than drag the others down. speed_m_s None: never. With `tilt_deg`, also
+    when the own attitude is tilted more than that for FALL_DETECT_S (the autopilot limits a
+    healthy vehicle's tilt to MPC_TILTMAX_AIR; one motor out rolls it over in ~0.3 s, before its
+    descent reaches the speed; tilt_deg None: not)."""
 
-    def __init__(self, speed_m_s: Optional[float], detect_s: float = FALL_DETECT_S):
+    def __init__(self, speed_m_s: Optional[float], detect_s: float = FALL_DETECT_S, tilt_deg: Optional[float] = None):
         self.speed_m_s = speed_m_s
         self.detect_s = detect_s
+        self.tilt_deg = tilt_deg
         self._since_s: Optional[float] = None
+        self._tilt_since_s: Optional[float] = None
 
-    def triggered(self, now_s: float, vertical_velocity_m_s: float, hooked: bool) -> bool:
-        """Feed one sample; True once the descent has lasted detect_s."""
+    def triggered(self, now_s: float, vertical_velocity_m_s: float, hooked: bool, tilt_deg: float = math.nan) -> bool:
+        """Feed one sample; True once the descent (or the tilt) has lasted detect_s."""
+        if self.tilt_deg is not None and self._tilted(now_s, tilt_deg, hooked):
+            return True
         vz = float(vertical_velocity_m_s)
         if self.speed_m_s is None or not hooked or not math.isfinite(vz):
             self._since_s = None
@@ -158,6 +165,22 @@ class FallReaction:
             return now_s - self._since_s >= self.detect_s
         self._since_s = None
         return False
+
+    def _tilted(self, now_s: float, tilt_deg: float, hooked: bool) -> bool:
+        if not hooked or not math.isfinite(tilt_deg) or tilt_deg <= self.tilt_deg:
+            self._tilt_since_s = None
+            return False
+        if self._tilt_since_s is None:
+            self._tilt_since_s = now_s
+        return now_s - self._tilt_since_s >= self.detect_s
+
+
+def tilt_deg(q_wxyz) -> float:
+    """Angle between the body's up axis and the world's (degrees) from a unit (w, x, y, z)
+    quaternion (FLU body in ENU, or FRD in NED: the same angle)."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    bz = 1.0 - 2.0 * (x * x + y * y)
+    return math.degrees(math.acos(min(1.0, max(-1.0, bz))))
 
 
 class SlotTakeoff:

@@ -37,6 +37,7 @@ class ControllerGains(_Strict):
     pull_rise_share: Optional[float] = Field(None, ge=0, le=1, description="pull_change_tau_s: share of a growing pull that is fed forward (default 1; 0: only an unloading cable is fed, the robot gives way to a snatch as without the term)")
     unload_inward_ratio: Optional[float] = Field(None, ge=0, le=1, description="while the robot's vertical cable pull (own load cell) is below this share of the slow pull its autopilot has learned (the pull_change_tau_s low-pass, 3 s without it), the node-robot spring's and damper's horizontal push towards the payload axis fades out (gone 0.25 below it); the vertical part stays: a robot climbing on an unloading cable is pulled back down, not in (default 0: off)")
     unload_inward_vz_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: unload_inward_ratio acts only while the payload hangs and the reference's vertical speed (the node layer's) is below this, i.e. not in the lift-off, the lift and the lowering (default 0: always)")
+    node_drop_floor_m: Optional[float] = Field(None, ge=0, le=3, description="m: a hook less than this above the payload point the nodes use gets its virtual node on the node layer, out along its horizontal offset as if it hung this far above (the paper's formula puts the node below a hook that is below the payload point, and the node-robot spring pulls the robot down: after a motor failure the payload sinks, the survivors dragged below its reference altitude dive and release; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -60,6 +61,7 @@ class ControllerAdditions(_Strict):
     ring_radius: StrictBool = True
     pull_change_feedforward: StrictBool = True
     unload_inward_gate: StrictBool = True
+    low_hook_node: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True
@@ -232,6 +234,10 @@ class Controller(_Strict):
     fall_release_speed_m_s: Optional[float] = Field(
         3.0, gt=0, description="a robot whose own estimate sinks faster than this (for FALL_DETECT_S) while it "
         "carries opens its gripper, so a failed robot does not hang on the payload (None: never)")
+    fall_release_tilt_deg: Optional[float] = Field(
+        None, gt=0, lt=180, description="a robot whose own attitude (ATTITUDE_QUATERNION) is tilted more than this "
+        "(for FALL_DETECT_S) while it carries opens its gripper too: a motor out rolls the vehicle over well before it "
+        "sinks at fall_release_speed_m_s (None: off)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
     takeoff: TakeoffControl = TakeoffControl()
 

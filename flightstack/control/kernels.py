@@ -59,7 +59,8 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
-    "unload_inward_ratio", "unload_inward_vz_m_s")])
+    "unload_inward_ratio", "unload_inward_vz_m_s",
+    "node_drop_floor_m")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -78,6 +79,7 @@ ADDITION_NAMES = (
     "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
     "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
     "unload_inward_gate",        # the node-robot spring's inward horizontal push dropped on an unloaded cable (unload_inward_ratio 0 = off as well)
+    "low_hook_node",             # a hook low over the payload point: drop floored at node_drop_floor_m, node kept on the layer (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -155,20 +157,32 @@ class OutputTerms(Mapping):
 
 
 @njit(cache=True)
-def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq):
+def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
     """q_i (the cable line from the payload hook `pay` through the hook point p (3,), extended
-    to the node layer h_c) and dq_i/dt, written into q, dq; returns k_d,i."""
+    to the node layer h_c) and dq_i/dt, written into q, dq; returns k_d,i.
+
+    floor_m 0: the drop h_i - h_{n+1} floored at MIN_DROP_M in the denominator only, as the
+    paper's formula reads; a hook below the payload point then gets a node below itself (the
+    node-robot spring pulls it further down). floor_m > 0 (`node_drop_floor_m`): the drop is
+    floored at floor_m and the floored drop is also the line's vertical, so the node stays on
+    the layer h_c, out along the hook's horizontal offset."""
     rel0, rel1, rel2 = p[0] - pay[0], p[1] - pay[1], p[2] - pay[2]
     drel0, drel1, drel2 = v[0] - pay_v[0], v[1] - pay_v[1], v[2] - pay_v[2]
-    dz = max(rel2, MIN_DROP_M)
-    ddz = drel2 if rel2 > MIN_DROP_M else 0.0
+    if floor_m > 0.0:
+        dz = max(rel2, floor_m)
+        ddz = drel2 if rel2 > floor_m else 0.0
+        zrel, dzrel = dz, ddz
+    else:
+        dz = max(rel2, MIN_DROP_M)
+        ddz = drel2 if rel2 > MIN_DROP_M else 0.0
+        zrel, dzrel = rel2, drel2
     up = h_c - p[2]
     s = up / dz
     ds = ((dh_c - v[2]) * dz - up * ddz) / (dz * dz)
-    q[0], q[1], q[2] = p[0] + s * rel0, p[1] + s * rel1, p[2] + s * rel2
+    q[0], q[1], q[2] = p[0] + s * rel0, p[1] + s * rel1, p[2] + s * zrel
     dq[0] = v[0] + ds * rel0 + s * drel0
     dq[1] = v[1] + ds * rel1 + s * drel1
-    dq[2] = v[2] + ds * rel2 + s * drel2
+    dq[2] = v[2] + ds * zrel + s * dzrel
     return min(max(dz / max(h_c - pay[2], MIN_DROP_M), 0.02), 1.0)
 
 
@@ -237,7 +251,11 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # virtual nodes: this robot, then the neighbours' hooks
     q_i = o.virtual_node_m
     dq_i = np.empty(3)
-    k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i)
+    # low_hook_node (not in the paper, off by default): a hook within node_drop_floor_m over the
+    # payload point (a robot dragged down by a sinking payload, the reference altitude above it)
+    # keeps its node on the layer instead of below itself, so the node-robot spring lifts it
+    floor_m = g.node_drop_floor_m if ad.low_hook_node else 0.0
+    k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i, floor_m)
     q_e = np.empty((m, 3))
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
@@ -248,7 +266,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     used = 0.0
     for j in range(m):
         hook[j, 0], hook[j, 1], hook[j, 2] = nb_p[j, 0], nb_p[j, 1], nb_p[j, 2] - p.hook_below_m
-        virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j])
+        virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j], floor_m)
         # w_ij: within perception range, a transport member (hook above the payload hook and
         # within the longest cable of it: q_j is singular below), times the hold fade
         h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
