@@ -118,8 +118,9 @@ def analyse(f: Flight, attached: np.ndarray) -> dict | None:
         c = "gap pair" if {i, j} <= nbrs else ("one neighbour" if (i in nbrs or j in nbrs) else "neither")
         cls[c] += 1
         dts.append(t - tf)
-    # healthy robots that let go while the payload reference is still up (> 1 m): a cascade
-    up = f.payload_ref_m[:, 2] > 1.0
+    # healthy robots that let go while the payload reference is still within 0.5 m of its top
+    # (the carry and the start of the lowering, long before the planned release): a cascade
+    up = f.payload_ref_m[:, 2] > np.nanmax(f.payload_ref_m[:, 2]) - 0.5
     others = []
     for i in surv:
         drop = np.nonzero(after & up & (attached[:, i] == 0))[0]
@@ -179,7 +180,7 @@ def report(rows: list[dict], listing: bool) -> str:
                     f"total {sum(per)}; pair: " + ", ".join(f"{k} {cls[k]}" for k in ("gap pair", "one neighbour", "neither"))
                     + "; seconds after: " + ", ".join(f"{k} {v}" for k, v in sorted(hist.items(), key=lambda kv: float(kv[0].split('-')[0]))),
                     f"- closest healthy pair after the failure (payload up), median (min): {_med_min(r['dmin_m'] for r in rs)} m",
-                    f"- healthy robots that let go mid-air after the failure (a cascade): in {sum(bool(r['others_let_go']) for r in rs)} of {len(rs)} flights, "
+                    f"- healthy robots that let go in the carry after the failure (a cascade): in {sum(bool(r['others_let_go']) for r in rs)} of {len(rs)} flights, "
                     f"{sum(len(r['others_let_go']) for r in rs)} robots, after (s) {_med_max([d for r in rs for _, d in r['others_let_go']])}; "
                     f"strict {sum(r['success'] for r in rs)}, delivered {sum(r['delivered'] for r in rs)}",
                     f"- failed robot: cable let go after (s) median (max) {_med_max(r['release_s'] for r in rs)}, "
