@@ -43,6 +43,8 @@ VZ_BAND_TAU_S = 0.25      # vz_band_m_s: time constant of the pull back into the
 AXIS_DEADBAND_M = 0.2     # bearing and ring-radius terms off this close to the payload axis (no direction there)
 PULL_LEARN_TAU_S = 3.0    # unload_inward_ratio without pull_change_tau_s: low-pass of the pull the autopilot has learned
 UNLOAD_RAMP = 0.25        # unload_inward_ratio: the inward push fades out over this much of the pull ratio below it
+PAYLOAD_PULL_SHARE = 0.5  # k_payload: the pull capped at this share of f_max,i
+PAYLOAD_PULL_TAU_S = 1.0  # k_payload: low-pass of the perceived payload error (unfiltered, the pull drives the payload's swing)
 
 STATE = np.dtype([
     ("has_filt", np.bool_), ("force_filt_n", np.float64, 3),   # low-passed cable force
@@ -54,12 +56,13 @@ STATE = np.dtype([
     ("saturated", np.bool_),                                   # the last step was saturated
     ("banded", np.bool_),                                      # the last step's vertical was clipped by vz_band_m_s
     ("pull_slow_n", np.float64),                               # pull_change_tau_s (or unload_inward_ratio) low-pass of the filtered vertical cable force
+    ("payload_err_m", np.float64, 2),                          # k_payload: low-passed horizontal payload error to its reference
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
-    "unload_inward_ratio", "unload_inward_vz_m_s")])
+    "unload_inward_ratio", "unload_inward_vz_m_s", "k_payload")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -78,6 +81,7 @@ ADDITION_NAMES = (
     "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
     "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
     "unload_inward_gate",        # the node-robot spring's inward horizontal push dropped on an unloaded cable (unload_inward_ratio 0 = off as well)
+    "payload_pull",              # k_payload pull along the perceived payload's horizontal error to its reference (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -99,7 +103,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
     "acceleration_m_s2", "virtual_node_m", "spring_nodes", "damping_nodes", "friction", "separation",
-    "bearing", "ring_radius", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
+    "bearing", "ring_radius", "payload_pull", "spring_robot", "damping_robot", "tension_ff", "hold", "a_unsaturated")]
     + [("centre_shift_m", np.float64, 2)]
     + [(k, np.float64) for k in ("k_d", "beta", "m_eff", "l_i", "l_i0", "yield_m", "yield_p_m", "yield_i_m", "tension_n",
                                  "tension_nominal_n", "neighbours_used", "saturated")])
@@ -329,6 +333,24 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
             f = beta * g.k_radius * (p.radius_m - rr)
             rad[0] = f * r0 / rr
             rad[1] = f * r1 / rr
+    # payload pull (not in the paper, off by default): k_payload x the perceived payload's
+    # horizontal error to its reference, low-passed (PAYLOAD_PULL_TAU_S; unseen: the error decays
+    # to 0), capped at PAYLOAD_PULL_SHARE f_max,i, while it hangs. The formation's translation is
+    # otherwise held only by the centre springs (~k_track/2 x k_d per robot) and two integrals.
+    # Every robot perceives the same payload, so all pull the same way
+    ppl = o.payload_pull
+    pe = st.payload_err_m
+    if ad.payload_pull and g.k_payload > 0 and beta >= 1.0 and attached:
+        if dt > 0:
+            al = min(1.0, dt / PAYLOAD_PULL_TAU_S)
+            for k in range(2):
+                pe[k] += al * ((pay_ref_m[k] - pay_obs[k] if pay_seen else 0.0) - pe[k])
+        e0, e1 = g.k_payload * pe[0], g.k_payload * pe[1]
+        en = math.hypot(e0, e1)
+        sc = PAYLOAD_PULL_SHARE * f_max / en if en > PAYLOAD_PULL_SHARE * f_max else 1.0
+        ppl[0], ppl[1] = e0 * sc, e1 * sc
+    else:
+        pe[0] = pe[1] = 0.0
     # cable force: low-passed (the quasi-static pull), capped at capability
     t_mag = math.sqrt(f_hat[0] * f_hat[0] + f_hat[1] * f_hat[1] + f_hat[2] * f_hat[2])
     ff = st.force_filt_n
@@ -443,7 +465,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         m_eff = p.mass_kg
     a_raw = o.a_unsaturated
     for k in range(3):
-        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + rad[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
+        a_raw[k] = acc_ref[k] + (sn[k] + dn[k] + fr[k] + sep[k] + brg[k] + rad[k] + ppl[k] + sr[k] + dr[k] + tff[k] + hold[k]) / m_eff
     az_law = a_raw[2]
     banded = False
     if g.vz_band_m_s > 0 and attached:
