@@ -38,6 +38,7 @@ class ControllerGains(_Strict):
     unload_inward_ratio: Optional[float] = Field(None, ge=0, le=1, description="while the robot's vertical cable pull (own load cell) is below this share of the slow pull its autopilot has learned (the pull_change_tau_s low-pass, 3 s without it), the node-robot spring's and damper's horizontal push towards the payload axis fades out (gone 0.25 below it); the vertical part stays: a robot climbing on an unloading cable is pulled back down, not in (default 0: off)")
     unload_inward_vz_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: unload_inward_ratio acts only while the payload hangs and the reference's vertical speed (the node layer's) is below this, i.e. not in the lift-off, the lift and the lowering (default 0: always)")
     k_payload: Optional[float] = Field(None, ge=0, le=100, description="N/m: horizontal pull along the perceived payload's error to its reference (low-passed, kernels.PAYLOAD_PULL_TAU_S) while it hangs, capped at half the robot's capability (the formation's translation is otherwise held only by the centre springs; default 0: off)")
+    node_floor_m: Optional[float] = Field(None, ge=0, le=2, description="m: a cable hook (own or a neighbour's) less than max(this, kernels.MIN_DROP_M) above the payload hook gets its virtual node on the node layer from that floored drop; without it the cable line through a hook at or below the payload hook is extended downwards, the node falls below the robot and the node-robot spring dives it into the ground (default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -62,6 +63,7 @@ class ControllerAdditions(_Strict):
     pull_change_feedforward: StrictBool = True
     unload_inward_gate: StrictBool = True
     payload_pull: StrictBool = True
+    node_layer_floor: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True

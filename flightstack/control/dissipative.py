@@ -46,7 +46,7 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0,
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
-                     unload_inward_vz_m_s=0.0, k_payload=0.0)
+                     unload_inward_vz_m_s=0.0, k_payload=0.0, node_floor_m=0.0)
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 

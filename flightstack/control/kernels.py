@@ -62,7 +62,7 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
-    "unload_inward_ratio", "unload_inward_vz_m_s", "k_payload")])
+    "unload_inward_ratio", "unload_inward_vz_m_s", "k_payload", "node_floor_m")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -82,6 +82,7 @@ ADDITION_NAMES = (
     "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
     "unload_inward_gate",        # the node-robot spring's inward horizontal push dropped on an unloaded cable (unload_inward_ratio 0 = off as well)
     "payload_pull",              # k_payload pull along the perceived payload's horizontal error to its reference (gain 0 = off as well)
+    "node_layer_floor",          # a hook within node_floor_m of the payload hook: its node on the node layer (gain 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -159,11 +160,25 @@ class OutputTerms(Mapping):
 
 
 @njit(cache=True)
-def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq):
+def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
     """q_i (the cable line from the payload hook `pay` through the hook point p (3,), extended
-    to the node layer h_c) and dq_i/dt, written into q, dq; returns k_d,i."""
+    to the node layer h_c) and dq_i/dt, written into q, dq; returns k_d,i.
+    floor_m > 0 (gain node_floor_m, addition node_layer_floor): a hook less than
+    max(floor_m, MIN_DROP_M) above the payload hook gets its node on the node layer (q_z = h_c,
+    dq_z = dh_c) from that floored drop; without it the line through a hook at or below the
+    payload hook is extended downwards, and the node falls below the robot (a dive)."""
     rel0, rel1, rel2 = p[0] - pay[0], p[1] - pay[1], p[2] - pay[2]
     drel0, drel1, drel2 = v[0] - pay_v[0], v[1] - pay_v[1], v[2] - pay_v[2]
+    fl = max(floor_m, MIN_DROP_M)
+    if floor_m > 0.0 and rel2 < fl:
+        up = h_c - p[2]
+        s = up / fl
+        ds = (dh_c - v[2]) / fl
+        q[0], q[1], q[2] = p[0] + s * rel0, p[1] + s * rel1, h_c
+        dq[0] = v[0] + ds * rel0 + s * drel0
+        dq[1] = v[1] + ds * rel1 + s * drel1
+        dq[2] = dh_c
+        return min(max(fl / max(h_c - pay[2], MIN_DROP_M), 0.02), 1.0)
     dz = max(rel2, MIN_DROP_M)
     ddz = drel2 if rel2 > MIN_DROP_M else 0.0
     up = h_c - p[2]
@@ -241,7 +256,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # virtual nodes: this robot, then the neighbours' hooks
     q_i = o.virtual_node_m
     dq_i = np.empty(3)
-    k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i)
+    floor_m = g.node_floor_m if ad.node_layer_floor else 0.0
+    k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i, floor_m)
     q_e = np.empty((m, 3))
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
@@ -252,7 +268,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     used = 0.0
     for j in range(m):
         hook[j, 0], hook[j, 1], hook[j, 2] = nb_p[j, 0], nb_p[j, 1], nb_p[j, 2] - p.hook_below_m
-        virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j])
+        virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j], floor_m)
         # w_ij: within perception range, a transport member (hook above the payload hook and
         # within the longest cable of it: q_j is singular below), times the hold fade
         h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
