@@ -41,8 +41,8 @@ def _wiggle(k: int, j: int, amp: float) -> np.ndarray:
 def _script(c: DissipativeController):
     """150 steps through rest, lift-off and a carry: the payload perceived off its reference (also
     in altitude) with its own velocity, a neighbour lost for 0.6 s, a fallen robot perceived,
-    neighbours within the separation distance, a cable pulling off the nominal share, then unloading
-    under a climbing robot."""
+    neighbours within the separation distance, a cable pulling off the nominal share, the robot sunk
+    below the payload's altitude, then unloading under a climbing robot."""
     d = c.design
     hh = d.half_height_m
     slots = np.stack([d.radius_m * np.cos(d.azimuth_rad), d.radius_m * np.sin(d.azimuth_rad),
@@ -63,7 +63,8 @@ def _script(c: DissipativeController):
         if 80 <= k < 110:
             nbs.append(Neighbour(90, pay + np.array([0.6, 0.6, -0.05]), np.zeros(3)))       # fallen robot
         unloaded = k >= 130                  # the cable unloads and the robot climbs 0.5 m on it
-        o = Observation(t, pay + slots[0] + _wiggle(k, 0, 0.1) + [0.0, 0.0, 0.5 if unloaded else 0.0],
+        sunk = -(float(d.vertical_m[0]) + 0.3) if 112 <= k < 120 else 0.0   # hook 0.3 m below the payload hook
+        o = Observation(t, pay + slots[0] + _wiggle(k, 0, 0.1) + [0.0, 0.0, (0.5 if unloaded else 0.0) + sunk],
                         _wiggle(k + 3, 0, 0.3), nbs,
                         None if k % 5 == 2 else pay, np.array([vx + 0.2, -0.1, vz + 0.05]),
                         (np.array([-3.0, 0.5, -12.0]) + _wiggle(k, 7, 1.5)) * (0.4 if unloaded else 1.0), True)
