@@ -37,6 +37,7 @@ class ControllerGains(_Strict):
     pull_rise_share: Optional[float] = Field(None, ge=0, le=1, description="pull_change_tau_s: share of a growing pull that is fed forward (default 1; 0: only an unloading cable is fed, the robot gives way to a snatch as without the term)")
     unload_inward_ratio: Optional[float] = Field(None, ge=0, le=1, description="while the robot's vertical cable pull (own load cell) is below this share of the slow pull its autopilot has learned (the pull_change_tau_s low-pass, 3 s without it), the node-robot spring's and damper's horizontal push towards the payload axis fades out (gone 0.25 below it); the vertical part stays: a robot climbing on an unloading cable is pulled back down, not in (default 0: off)")
     unload_inward_vz_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: unload_inward_ratio acts only while the payload hangs and the reference's vertical speed (the node layer's) is below this, i.e. not in the lift-off, the lift and the lowering (default 0: always)")
+    radius_nodes_incl: Optional[float] = Field(None, ge=0, le=1, description="radius_nodes: the virtual nodes from the hooks' horizontal offset at fixed drops, so the node springs hold each hook's radius from the payload, not its cable's direction (unknown cable lengths otherwise scale the ring); the own hook's radius is min(design radius, this x the own cable as own_cable_slot measured it; the nominal before), its height follows its cable (default 0: off; CONTROL.md \"A ring that keeps its radius\")")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -60,6 +61,7 @@ class ControllerAdditions(_Strict):
     ring_radius: StrictBool = True
     pull_change_feedforward: StrictBool = True
     unload_inward_gate: StrictBool = True
+    radius_nodes: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # fig5-like: the j = 0 edge's own gains differ from k_ij, c_ij; the optional terms switched on by gain
 GAINS = {"k_ij": 0.7, "c_ij": 0.4, "c_track": 12.0, "tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2,
          "c_sep": 10.0, "follow_speed_m_s": 0.3, "k_bearing": 5.0, "k_radius": 20.0,
-         "pull_change_tau_s": 3.0, "unload_inward_ratio": 1.0}
+         "pull_change_tau_s": 3.0, "unload_inward_ratio": 1.0, "radius_nodes_incl": 0.8}
 
 
 def _mission(type_="dissipative", additions=None, gains=GAINS):

@@ -46,7 +46,7 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0,
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
-                     unload_inward_vz_m_s=0.0)
+                     unload_inward_vz_m_s=0.0, radius_nodes_incl=0.0)
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
@@ -135,6 +135,9 @@ class DissipativeController:
         self._l_i0_design_m = float(d.l_i0_m[i])
         self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
         self.additions = self._additions[0]
+        self._radius_nodes = bool(self.additions["radius_nodes"]) and float(self.gains["radius_nodes_incl"]) > 0
+        if self._radius_nodes:
+            self._set_radius_geometry(float(d.cable_length_m[i]))
         self.state = np.zeros(1, K.STATE)
         self._nb_mem = {}                # track id -> (position relative to the payload [3 floats], t last seen, call)
         self._nb_call = 0                # _neighbour_points calls: the entries of this call are the tracked ones
@@ -169,8 +172,39 @@ class DissipativeController:
 
     def set_cable_lift(self, lift_m: float) -> None:
         """The robot flown lift_m above its designed altitude: the node-robot rest length shortened
-        by lift_m x yield_ratio (the admittance's own path: yield_m = -lift_m), own cable measured."""
+        by lift_m x yield_ratio (the admittance's own path: yield_m = -lift_m), own cable measured.
+        With `radius_nodes` the lift is read back as the own cable's length (the agent's
+        own_cable_slot measured it: lift = its drop on the design radius - the design drop) and
+        the own node's geometry is set from it (`_set_radius_geometry`)."""
+        if self._radius_nodes:
+            i, d = self.i, self.design
+            r, v = float(d.radius_m[i]), float(d.vertical_m[i])
+            self._set_radius_geometry(math.hypot(max(v + float(lift_m), 0.0), r))
+            return
         self.params["l_i0_m"] = self._l_i0_design_m - float(lift_m) * float(self.params["yield_ratio"])
+
+    def _set_radius_geometry(self, cable_m: float) -> None:
+        """`radius_nodes` (gain radius_nodes_incl = c): this robot's hook is to fly at radius
+        r = min(design radius, c x cable_m) from the payload hook (its own cable estimate; c caps
+        the inclination, r / L, so a short cable is not held flat), at that cable's taut drop
+        v = sqrt(cable_m^2 - r^2) above the payload hook. The nodes are built at fixed drops
+        (kernels.radius_node): a neighbour's with the nominal design drop (a neighbour on the design
+        radius lands on the design node ring, whatever its height), this robot's own with the drop
+        that puts its hook at r on the same ring; the node-robot rest length is the distance from
+        that node to the hook at (r, v), and a metre of yield (sinking at that radius) lengthens it
+        by (node layer - v) / rest length."""
+        i, d, p = self.i, self.design, self.params
+        rise = d.node_offset_m - d.half_height_m                  # node layer above the payload hook
+        ring = float(d.node_centre_rest_m[i])                     # the node ring the centre edge rests this node on
+        p["node_drop_m"] = float(np.median(d.radius_m)) * rise / float(d.l_i00_m)
+        r = min(float(d.radius_m[i]), float(self.gains["radius_nodes_incl"]) * cable_m)
+        v = min(math.sqrt(max(cable_m * cable_m - r * r, 0.0)), rise - K.MIN_DROP_M)
+        v = max(v, K.MIN_DROP_M)
+        p["own_node_drop_m"] = r * rise / ring
+        l0 = math.hypot(ring - r, rise - v)
+        p["l_i0_m"] = l0
+        p["yield_len_ratio"] = (rise - v) / l0
+        self.radius_cable_m = float(cable_m)
 
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
         """Take over a flying robot whose cable is loaded (the hand-over from SlotTakeoff) without

@@ -59,7 +59,7 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
-    "unload_inward_ratio", "unload_inward_vz_m_s")])
+    "unload_inward_ratio", "unload_inward_vz_m_s", "radius_nodes_incl")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -78,6 +78,7 @@ ADDITION_NAMES = (
     "ring_radius",               # k_radius pull back to the design hook radius around the payload (gain 0 = off as well)
     "pull_change_feedforward",   # changes of the vertical cable pull fed forward, fading over pull_change_tau_s (gain 0 = off as well)
     "unload_inward_gate",        # the node-robot spring's inward horizontal push dropped on an unloaded cable (unload_inward_ratio 0 = off as well)
+    "radius_nodes",              # nodes from the hook's horizontal offset at a fixed drop: the ring keeps its radius whatever the cable (radius_nodes_incl 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -95,6 +96,9 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "l_ij0_m", "l_i00_m",  # node-node and node-centre rest lengths
     "l_i0_m",              # design node-robot rest length
     "yield_ratio",         # L_i / v_i: node-robot rest length per metre of yield
+    "node_drop_m",         # radius_nodes: the drop that maps a neighbour's hook offset to its node (the nominal design drop)
+    "own_node_drop_m",     # radius_nodes: the same for this robot's own node (its own cable's radius on the node ring)
+    "yield_len_ratio",     # radius_nodes: node-robot rest length per metre of yield on that geometry
     "f_max_n",             # capability
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
@@ -173,6 +177,28 @@ def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq):
 
 
 @njit(cache=True)
+def radius_node(p, v, pay, pay_v, h_c, dh_c, drop_m, q, dq):
+    """q_i for the `radius_nodes` addition: at the node layer h_c, horizontally the hook's offset
+    from the payload hook scaled by (h_c - payload hook z) / drop_m, i.e. the cable line a hook at
+    this radius would have at the fixed drop drop_m, whatever its own height: the node springs
+    then hold the hook's horizontal radius, not its cable's direction. dq_i into dq; returns
+    k_d = drop_m / (h_c - payload hook z) (clipped to [0.02, 1]), the paper's k_d at that drop, so
+    that a hook displaced horizontally meets the same node-spring stiffness as on the design."""
+    rise = h_c - pay[2]
+    drise = dh_c - pay_v[2] if rise > MIN_DROP_M else 0.0
+    rise = max(rise, MIN_DROP_M)
+    s = rise / drop_m
+    ds = drise / drop_m
+    for k in range(2):
+        rel = p[k] - pay[k]
+        q[k] = pay[k] + s * rel
+        dq[k] = pay_v[k] + ds * rel + s * (v[k] - pay_v[k])
+    q[2] = h_c
+    dq[2] = dh_c
+    return min(max(drop_m / rise, 0.02), 1.0)
+
+
+@njit(cache=True)
 def node_springs(q_i, dq_i, q_e, dq_e, w, k, c, l0):
     """Horizontal virtual springs and dampers on node q_i from the nodes q_e (M, 3), per unit k_d:
     spring -sum k w (1 - l0/l) d, damper -sum c w/l^2 (d.dd) d, d = (q_i - q_e)_hor, l = |d|
@@ -237,7 +263,11 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # virtual nodes: this robot, then the neighbours' hooks
     q_i = o.virtual_node_m
     dq_i = np.empty(3)
-    k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i)
+    fixed = ad.radius_nodes and g.radius_nodes_incl > 0 and p.node_drop_m > 0 and p.own_node_drop_m > 0
+    if fixed:
+        k_d = radius_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, p.own_node_drop_m, q_i, dq_i)
+    else:
+        k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i)
     q_e = np.empty((m, 3))
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
@@ -248,7 +278,10 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     used = 0.0
     for j in range(m):
         hook[j, 0], hook[j, 1], hook[j, 2] = nb_p[j, 0], nb_p[j, 1], nb_p[j, 2] - p.hook_below_m
-        virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j])
+        if fixed:
+            radius_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, p.node_drop_m, q_e[j], dq_e[j])
+        else:
+            virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j])
         # w_ij: within perception range, a transport member (hook above the payload hook and
         # within the longest cable of it: q_j is singular below), times the hold fade
         h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
@@ -368,7 +401,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         yi *= max(0.0, 1.0 - dt / YIELD_FADE_S)
     st.yield_i_m = yi
     yield_m = min(max(yield_p + yi, lo), hi)
-    l_i0 = p.l_i0_m + yield_m * p.yield_ratio
+    l_i0 = p.l_i0_m + yield_m * (p.yield_len_ratio if fixed else p.yield_ratio)
     # node <-> robot spring and damper (3-D, along the extended cable line)
     e0, e1, e2 = q_i[0] - p_i[0], q_i[1] - p_i[1], q_i[2] - p_i[2]
     l_i = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
