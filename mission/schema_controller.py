@@ -39,6 +39,7 @@ class ControllerGains(_Strict):
     unload_inward_vz_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: unload_inward_ratio acts only while the payload hangs and the reference's vertical speed (the node layer's) is below this, i.e. not in the lift-off, the lift and the lowering (default 0: always)")
     node_drop_floor_m: Optional[float] = Field(None, ge=0, le=3, description="m: a hook less than this above the payload point the nodes use gets its virtual node on the node layer, out along its horizontal offset as if it hung this far above (the paper's formula puts the node below a hook that is below the payload point, and the node-robot spring pulls the robot down: after a motor failure the payload sinks, the survivors dragged below its reference altitude dive and release; default 0: off)")
     k_payload: Optional[float] = Field(None, ge=0, le=100, description="N/m: horizontal pull along the perceived payload's error to its reference (low-passed, kernels.PAYLOAD_PULL_TAU_S) while it hangs, capped at half the robot's capability (the formation's translation is otherwise held only by the centre springs; default 0: off)")
+    radius_nodes_incl: Optional[float] = Field(None, ge=0, le=1, description="radius_nodes: the virtual nodes from the hooks' horizontal offset at fixed drops, so the node springs hold each hook's radius from the payload, not its cable's direction (unknown cable lengths otherwise scale the ring); the own hook's radius is min(design radius, this x the own cable as own_cable_slot measured it; the nominal before), its height follows its cable (default 0: off; CONTROL.md \"A ring that keeps its radius\")")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -64,6 +65,7 @@ class ControllerAdditions(_Strict):
     unload_inward_gate: StrictBool = True
     low_hook_node: StrictBool = True
     payload_pull: StrictBool = True
+    radius_nodes: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True
