@@ -46,12 +46,18 @@ base_mission:
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
                # take off in OFFBOARD over the armed point (wind), pretension, lift together (CONTROL.md)
                takeoff: {hold_position: true, pretension_fraction: 0.3, pretension_speed_m_s: 0.4,
-                         handover_rise_m: 0.5},   # 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19, RESULTS.md)
+                         handover_rise_m: 0.5, paced_lift_lead_m: 0.3, warm_handover: true, own_cable_slot: true},
+               # handover_rise_m 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19); paced lift, warm
+               # hand-over, own-cable slot: the combined take-off levers (pwo_full, RESULTS.md, session 9)
                # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
                # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
                # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs.
-               # k_bearing and sep_z_weight stay off: measured worse on delivery (docs/CONTROL.md, "Faults")
-               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5}}
+               # k_bearing and sep_z_weight stay off: measured worse on delivery (docs/CONTROL.md, "Faults").
+               # node_drop_floor_m 0.3 (= MIN_DROP_M): a hook sunk to the payload point keeps its node on the
+               # layer instead of being dived into the ground (CONTROL.md "After a robot leaves"; robots down
+               # on held-out seeds 20-49: 10 -> 5 of 30)
+               gains: {tau_hor_s: 2.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.95, follow_speed_m_s: 0.5,
+                       node_drop_floor_m: 0.3}}
   goals:
     - {type: lift, altitude_m: 4.0}
     - {type: goto, position_m: [12.0, 0.0, 4.0]}
