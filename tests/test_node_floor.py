@@ -70,3 +70,19 @@ def test_the_floor_leaves_a_hook_above_it_alone_and_the_node_layer_velocity():
     np.testing.assert_allclose(q, [1.2 + s * 1.2, 0.0, 7.3], rtol=1e-12)
     np.testing.assert_allclose(dq, [0.3 + ds * 1.2 + s * (0.3 - 0.5), 0.1 + s * 0.1, 0.2], rtol=1e-12)
     assert k_d == pytest.approx(0.5 / (7.3 - 4.1), rel=1e-12)
+
+
+def test_a_floor_below_min_drop_keeps_the_papers_denominator_floor():
+    """node_drop_floor_m in (0, MIN_DROP_M) (the schema allows it): a hook between the floor and
+    MIN_DROP_M over the payload hook must not get a node further out, nor a smaller k_d, than the
+    paper's formula gives it (its denominator is floored at MIN_DROP_M): the floor only lifts the
+    node onto the layer."""
+    p, v = np.array([1.2, 0.0, 4.15]), np.array([0.0, 0.0, 0.0])
+    pay, pay_v = np.array([0.0, 0.0, 4.0]), np.zeros(3)        # hook 0.15 m over the payload hook
+    q0, dq0, q1, dq1 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    k0 = K.virtual_node(p, v, pay, pay_v, 7.3, 0.0, q0, dq0, 0.0)
+    k1 = K.virtual_node(p, v, pay, pay_v, 7.3, 0.0, q1, dq1, 0.1)
+    assert K.MIN_DROP_M > 0.15
+    np.testing.assert_allclose(q1[:2], q0[:2], rtol=1e-12)     # the paper's horizontal: 1.2 + (7.3 - 4.15) / 0.3 x 1.2
+    assert q1[2] == pytest.approx(7.3, abs=1e-12)               # on the layer
+    assert k1 == pytest.approx(k0, rel=1e-12)                   # k_d = MIN_DROP_M / 3.3, not 0.15 / 3.3

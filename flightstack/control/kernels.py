@@ -172,13 +172,14 @@ def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
     floor_m 0: the drop h_i - h_{n+1} floored at MIN_DROP_M in the denominator only, as the
     paper's formula reads; a hook below the payload point then gets a node below itself (the
     node-robot spring pulls it further down). floor_m > 0 (`node_drop_floor_m`): the drop is
-    floored at floor_m and the floored drop is also the line's vertical, so the node stays on
-    the layer h_c, out along the hook's horizontal offset."""
+    floored at max(floor_m, MIN_DROP_M) and the floored drop is also the line's vertical, so the
+    node stays on the layer h_c, out along the hook's horizontal offset."""
     rel0, rel1, rel2 = p[0] - pay[0], p[1] - pay[1], p[2] - pay[2]
     drel0, drel1, drel2 = v[0] - pay_v[0], v[1] - pay_v[1], v[2] - pay_v[2]
     if floor_m > 0.0:
-        dz = max(rel2, floor_m)
-        ddz = drel2 if rel2 > floor_m else 0.0
+        fl = max(floor_m, MIN_DROP_M)
+        dz = max(rel2, fl)
+        ddz = drel2 if rel2 > fl else 0.0
         zrel, dzrel = dz, ddz
     else:
         dz = max(rel2, MIN_DROP_M)
