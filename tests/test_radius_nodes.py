@@ -147,3 +147,20 @@ def test_point_mass_ring_keeps_its_radius_with_cables_it_is_not_told():
     np.testing.assert_allclose(on_r, want, atol=0.1)
     # and the height follows the cable: the 1.3 x robot flies > 1 m above the 0.7 x one
     assert on_h[1] - on_h[0] > 1.0
+
+
+def test_warm_start_with_radius_nodes_starts_the_node_robot_spring_at_rest():
+    """warm_handover with radius_nodes: the load-share integral is set from the gap between the
+    robot's distance to its node and the rest length, in metres of yield; with radius_nodes a metre
+    of yield lengthens the rest length by yield_len_ratio (not yield_ratio), so the spring starts at
+    rest only if the gap is divided by that ratio (test_handover_ring checks the same without it)."""
+    c = _robot1({**FAULTS_GAINS, "radius_nodes_incl": 0.8})
+    assert float(c.params["yield_len_ratio"]) != pytest.approx(float(c.params["yield_ratio"]), rel=0.1)
+    obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.3)    # hook 0.3 m above its design drop
+    c.reset()
+    cold = c.compute(obs, ref).terms
+    assert abs(cold["l_i"] - cold["l_i0"]) > 0.1                        # cold: the spring is stretched
+    c.warm_start(obs, ref, np.zeros(2))
+    warm = c.compute(obs, ref).terms
+    assert warm["l_i0"] == pytest.approx(warm["l_i"], abs=1e-9)         # warm: at rest
+    np.testing.assert_allclose(warm["spring_robot"], 0.0, atol=1e-9)

@@ -233,7 +233,8 @@ class DissipativeController:
             self.set_cable_lift(lift)
             st["yield_i_m"] = -terms["yield_p_m"]
         elif ad["load_share_integral"] and terms["beta"] >= 1.0:
-            want = (terms["l_i"] - float(p["l_i0_m"])) / float(p["yield_ratio"])
+            ratio = float(p["yield_len_ratio"] if self._radius_nodes else p["yield_ratio"])   # the kernel's
+            want = (terms["l_i"] - float(p["l_i0_m"])) / ratio
             want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
             st["yield_i_m"] = want - terms["yield_p_m"]
         share = float(self.mission.controller.takeoff.warm_hold_share)
