@@ -71,22 +71,28 @@ def _flight() -> FlightData:
                       neighbours_seen=np.full((n_t, N), 4.0), thrust_saturated=np.zeros((n_t, N)))
 
 
-@pytest.fixture
-def campaign(tmp_path) -> Path:
+def write_saved_campaign(tmp_path: Path, flight: FlightData, mission: dict) -> Path:
+    """One saved dissipative fault run (timeseries.csv, summary.json with CONTACTS, mission.json)
+    and its runs.csv row under tmp_path, as `swarmlift campaign --save-runs` writes them."""
     run = tmp_path / "runs" / "fault__combined__dissipative__0"
     run.mkdir(parents=True)
-    write_timeseries_csv(run / "timeseries.csv", _flight())
+    write_timeseries_csv(run / "timeseries.csv", flight)
     events = [{"t_s": t, "type": "collision", "robot": i, "contact": "robot-robot" if j else "robot-ground",
                **({"other": j} if j else {})} for t, i, j in CONTACTS]
     (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 6, "success": False,
                                                   "delivered": True}))
-    robots = [{"cable_length_m": 2.02, "truth": {"cable_length_m": 1.4} if k == 3 else None} for k in range(1, N + 1)]
-    (run / "mission.json").write_text(json.dumps({"events": FAULTS, "robots": {"list": robots}}))
+    (run / "mission.json").write_text(json.dumps(mission))
     with open(tmp_path / "runs.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, ["key", "method", "collisions", "out_dir"])
         w.writeheader()
         w.writerow({"key": "fault/combined/dissipative/0", "method": "dissipative", "collisions": 7, "out_dir": str(run)})
     return tmp_path
+
+
+@pytest.fixture
+def campaign(tmp_path) -> Path:
+    robots = [{"cable_length_m": 2.02, "truth": {"cable_length_m": 1.4} if k == 3 else None} for k in range(1, N + 1)]
+    return write_saved_campaign(tmp_path, _flight(), {"events": FAULTS, "robots": {"list": robots}})
 
 
 def test_phases_roles_geometry_and_mover(campaign):

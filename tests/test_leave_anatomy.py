@@ -3,16 +3,13 @@ robot's let-go, snatch and fall, a healthy robot letting go in the carry (a casc
 survivors' gap and the contacts after the failure by pair class and delay."""
 from __future__ import annotations
 
-import csv
 import importlib.util
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from swarmlift.report.csv_writer import write_timeseries_csv
 from tests import test_contact_anatomy as tca
 
 _SPEC = importlib.util.spec_from_file_location("leave_anatomy",
@@ -37,19 +34,7 @@ def _flight():
 
 @pytest.fixture
 def campaign(tmp_path) -> Path:
-    run = tmp_path / "runs" / "fault__combined__dissipative__0"
-    run.mkdir(parents=True)
-    write_timeseries_csv(run / "timeseries.csv", _flight())
-    events = [{"t_s": t, "type": "collision", "robot": i, "contact": "robot-robot" if j else "robot-ground",
-               **({"other": j} if j else {})} for t, i, j in tca.CONTACTS]
-    (run / "summary.json").write_text(json.dumps({"events": events, "collisions_healthy": 6, "success": False,
-                                                  "delivered": True}))
-    (run / "mission.json").write_text(json.dumps({"events": tca.FAULTS}))
-    with open(tmp_path / "runs.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, ["key", "method", "collisions", "out_dir"])
-        w.writeheader()
-        w.writerow({"key": "fault/combined/dissipative/0", "method": "dissipative", "collisions": 7, "out_dir": str(run)})
-    return tmp_path
+    return tca.write_saved_campaign(tmp_path, _flight(), {"events": tca.FAULTS})
 
 
 def test_after_the_failure(campaign):
