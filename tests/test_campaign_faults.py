@@ -17,6 +17,7 @@ from swarmlift.campaign import grid as G
 
 ROOT = Path(__file__).resolve().parents[1]
 FAULT_TYPES = ("motor_failure", "link_loss", "gnss_glitch", "perception_dropout")
+NOMINAL_CABLE_M = 3.5          # faults.yaml: the field geometry (3.5 m cables on a 2.0 m ring)
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +69,7 @@ def test_every_flight_draws_every_fault_kind_within_its_ranges(grid, specs):
         truth = m.world_truth()
         assert 0.75 * 5.0 <= truth.payload.mass_kg <= 1.25 * 5.0
         for k in range(1, 6):
-            assert 2.02 * 0.6 - 1e-3 <= truth.robot(k).cable_length_m <= 2.02 * 1.4 + 1e-3
+            assert NOMINAL_CABLE_M * 0.6 - 1e-3 <= truth.robot(k).cable_length_m <= NOMINAL_CABLE_M * 1.4 + 1e-3
     assert motors == {None, 1, 2, 3, 4}                       # all motors, and each single motor
     assert len(per_seed) == grid.repeats
     for ms in per_seed.values():                              # common random numbers over methods
@@ -81,9 +82,9 @@ def test_draws_are_truth_only_the_robots_fly_nominal_values(specs):
     assert m.world_truth().payload.mass_kg != pytest.approx(5.0)
     for k in range(1, 6):
         view = m.robot_view(k)
-        assert view.payload.mass_kg == 5.0 and view.robot(k).cable_length_m == 2.02
+        assert view.payload.mass_kg == 5.0 and view.robot(k).cable_length_m == NOMINAL_CABLE_M
         assert view.events == []                              # faults are not announced to anybody
-        assert m.robot_truth(k).cable_length_m != 2.02
+        assert m.robot_truth(k).cable_length_m != NOMINAL_CABLE_M
 
 
 def test_seeds_are_recorded_and_reproduce_the_draws(grid, specs):
@@ -99,7 +100,8 @@ def test_fault_columns_from_a_mission():
     base = G.load_grid(ROOT / "mission/campaigns/faults.yaml").base_mission
     m = copy.deepcopy(base)
     m["payload"]["truth"] = {"mass_kg": 6.0}
-    m["robots"]["list"] = [{}, {"truth": {"cable_length_m": 1.01}}, {}, {}, {"truth": {"cable_length_m": 2.525}}]
+    m["robots"]["list"] = [{}, {"truth": {"cable_length_m": 0.6 * NOMINAL_CABLE_M}}, {}, {},
+                           {"truth": {"cable_length_m": 1.25 * NOMINAL_CABLE_M}}]
     m["robots"]["defaults"]["link_model"] = {"loss": 0.05, "latency_s": 0.08, "jitter_s": 0.01}
     m["events"] = [{"type": "link_loss", "robot": 2, "t_s": 12.0, "duration_s": 4.0},
                    {"type": "motor_failure", "robot": 3, "t_s": 20.0, "motor": 2},
@@ -109,7 +111,7 @@ def test_fault_columns_from_a_mission():
     assert (c["link_loss_robot"], c["link_loss_t_s"], c["link_loss_duration_s"]) == (2, 12.0, 4.0)
     assert (c["gnss_glitch_robot"], c["gnss_glitch_duration_s"]) == (4, 1.5) and "perception_dropout_robot" not in c
     assert (c["link_loss_rate"], c["link_latency_s"], c["link_jitter_s"]) == (0.05, 0.08, 0.01)
-    assert c["payload_mass_scale"] == 1.2 and c["cable_scale_min"] == 0.5 and c["cable_scale_max"] == 1.25
+    assert c["payload_mass_scale"] == 1.2 and c["cable_scale_min"] == pytest.approx(0.6) and c["cable_scale_max"] == 1.25
     assert (c["wind_beaufort"], c["gusts"], c["gnss_noise_m"]) == (4, 0, 0.05)
     assert c["faults"] == "motor_failure;link_loss;gnss_glitch;link_model;payload_mass;cable_length;wind"
     assert set(c) <= set(F.COLUMNS)

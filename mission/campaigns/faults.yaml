@@ -4,13 +4,19 @@
 # seed (docs/CAMPAIGN.md "The fault Monte Carlo"): one robot's motors fail (all, or one of four)
 # during the carry, another robot's link is lost for 1-5 s, every link has loss, latency and
 # jitter, payload mass x U(0.75, 1.25) and cable lengths x (1 + U(-0.4, 0.4)) in the world's truth
-# only (the robots fly the nominal 5 kg and 2.02 m), Beaufort 4 with light turbulence and two
+# only (the robots fly the nominal 5 kg and 3.5 m), Beaufort 4 with light turbulence and two
 # gusts, RTK-float GNSS noise with a glitch on a third robot and a perception dropout on a fourth.
 # Success = the mission's own strict criteria (delivered within 1.5 m and released, not dropped,
 # nobody down, no contact between healthy robots). Reported: success rate with a Wilson 95 %
 # interval, per method, per fault kind, and the criterion that failed first.
 # methods: omitted = every method the campaign has (swarmlift/campaign/grid.py METHODS);
 # `swarmlift campaign --preset faults --methods dissipative` flies one.
+# Geometry: the paper's field rigs (3-4.5 m cables, Results "Different/Uncertain Cable Lengths"),
+# 3.5 m nominal cables on a 2.0 m ring (the cable 35 deg off vertical, as 2.02 m on 1.2 m). Until
+# session 11 this preset flew the reference simulation's 2.02 m cables on a 1.2 m ring
+# (docs/results/faults_combined/preset_s11/grid.yaml): with x(1 +- 0.4) unknown cables that ring
+# closes to ~0.7 m around the payload, where five 1.04 m prop envelopes cannot fit (docs/CONTROL.md
+# "Where contacts come from"); the field geometry is measured in docs/CONTROL.md "The field geometry".
 name: faults
 kind: faults
 flights: 200                  # in all: ceil(200 / methods) seeds, every method flies each seed
@@ -40,15 +46,18 @@ base_mission:
   payload: {mass_kg: 5.0, shape: box, size_m: [0.4, 0.4, 0.25]}
   robots:
     count: 5
-    ring_radius_m: 1.2
-    defaults: {cable_length_m: 2.02}
+    ring_radius_m: 2.0         # neighbours 2.35 m apart (prop envelopes touch at 1.04 m)
+    defaults: {cable_length_m: 3.5}
   controller: {max_speed_m_s: 1.0, max_accel_m_s2: 0.5, transport_start_s: 9.0,
                offboard_reentry: true,   # a robot whose link returns rejoins (field practice)
                # take off in OFFBOARD over the armed point (wind), pretension, lift together (CONTROL.md)
                takeoff: {hold_position: true, pretension_fraction: 0.3, pretension_speed_m_s: 0.4,
-                         handover_rise_m: 0.5, paced_lift_lead_m: 0.3, warm_handover: true, own_cable_slot: true},
+                         handover_rise_m: 0.5, paced_lift_lead_m: 0.3, liftoff_wait_max_s: 1.0,
+                         warm_handover: true, own_cable_slot: true},
                # handover_rise_m 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19); paced lift, warm
-               # hand-over, own-cable slot: the combined take-off levers (pwo_full, RESULTS.md, session 9)
+               # hand-over, own-cable slot: the combined take-off levers (pwo_full, RESULTS.md, session 9);
+               # liftoff_wait_max_s 1.0: each robot re-times its reference on its own camera's lift-off
+               # (noisier at 3.5 m): the 4 s cap let the references drift 2-7 s apart (field_geometry slices)
                # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
                # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
                # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs.
