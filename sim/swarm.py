@@ -39,6 +39,7 @@ from sim.mavlink.transport import (
     check_port_plan,
     px4_sitl_ports,
 )
+from sim.autopilot.api import SwarmEstimates
 from sim.sensors import SensorSuite
 from sim.state import WorldState
 from sim.swarm_events import (
@@ -55,7 +56,8 @@ from sim.world import World
 SENSOR_SEED_CHILD = 2      # SeedSequence(seed).spawn(3)[2]; World uses children 0 (wind) and 1 (autopilot)
 MAX_COLLISIONS_LOGGED = 100
 
-__all__ = ["EventRecord", "SimulatedSwarm", "StackNotice", "SwarmStatus", "SwarmTick", "VehicleSide", "mavlink_sysid"]
+__all__ = ["EventRecord", "SenseInputs", "SenseRequest", "SimulatedSwarm", "StackNotice", "SwarmStatus", "SwarmTick",
+           "VehicleSide", "mask_dropouts", "mavlink_sysid", "sensor_frames"]
 
 
 def mavlink_sysid(robot: int) -> int:
@@ -81,11 +83,38 @@ def sensor_rng(seed: int) -> np.random.Generator:
 
 
 @dataclass(frozen=True)
+class SenseInputs:
+    """What the sensor suite samples one tick's frames from: the truth snapshot and the
+    autopilots' estimates (their attitudes de-rotate the body-frame measurements; None: perfect)."""
+    truth: WorldState
+    estimates: SwarmEstimates | None
+
+
+@dataclass(frozen=True)
+class SenseRequest:
+    """A tick's frames to be sampled elsewhere (`SimulatedSwarm.sense_elsewhere`): the inputs and
+    which robots are in a perception dropout (index i = robot i + 1)."""
+    inputs: SenseInputs
+    perception_off: tuple[bool, ...]
+
+
+def sensor_frames(suite: SensorSuite, inputs: SenseInputs) -> list[SensorFrame]:
+    """Every robot's frame of one tick, before dropouts (`mask_dropouts`)."""
+    return suite.sample(inputs.truth, inputs.estimates)
+
+
+def mask_dropouts(frames: Sequence[SensorFrame], perception_off: Sequence[bool]) -> list[SensorFrame]:
+    """A robot in a perception dropout gets only its load cell."""
+    return [replace(fr, lidar=None, payload=None) if off else fr for fr, off in zip(frames, perception_off)]
+
+
+@dataclass(frozen=True)
 class SwarmTick:
     """What one tick hands the runner (after events and endpoints, before physics)."""
     t_s: float
     truth: WorldState                          # ground truth now (the report's view, never a stack's)
-    frames: list[SensorFrame] | None           # index i = robot i + 1; None: no frame due this tick
+    frames: list[SensorFrame] | None           # index i = robot i + 1; None: no frame due this tick (or sampled elsewhere)
+    sense: SenseRequest | None = None          # sense_elsewhere(): this tick's frames to be sampled there
 
 
 @dataclass(frozen=True)
@@ -152,6 +181,7 @@ class SimulatedSwarm:
         self.ports = list(ports)
         self._companions = list(companions)
         self._tick = 0
+        self._sense_elsewhere = False
 
     # ------------------------------------------------------------------ builds
     @classmethod
@@ -259,19 +289,46 @@ class SimulatedSwarm:
         for ep in self.endpoints:
             ep.update(t)
         truth = self.world.state()
-        frames = self._sense(truth) if self._tick % self.sensor_every == 0 else None
+        frames = request = None
+        if self._tick % self.sensor_every == 0:
+            inputs = self._sense_inputs(truth)
+            if self._sense_elsewhere:
+                request = SenseRequest(inputs, tuple(self.events.perception_off))
+            else:
+                frames = mask_dropouts(sensor_frames(self.sensors, inputs), self.events.perception_off)
         self._tick += 1
-        return SwarmTick(t, truth, frames)
+        return SwarmTick(t, truth, frames, request)
 
     def end_tick(self) -> None:
         """Physics for one tick (the autopilot runs inside at its own rate)."""
         self.world.step(self.steps_per_tick)
 
-    def _sense(self, truth: WorldState) -> list[SensorFrame]:
+    def _sense_inputs(self, truth: WorldState) -> SenseInputs:
         bank = self.world.autopilot
-        frames = self.sensors.sample(truth, bank.estimates() if bank is not None else None)
-        off = self.events.perception_off
-        return [replace(fr, lidar=None, payload=None) if off[i] else fr for i, fr in enumerate(frames)]
+        return SenseInputs(truth, bank.estimates() if bank is not None else None)
+
+    # ------------------------------------------------------------------ sensors in another process
+    def sense_elsewhere(self) -> SensorSuite | None:
+        """Hand the sampling of the frames to another process: from now on `begin_tick` returns
+        `frames=None` and, on ticks with frames due, a `SenseRequest` whose frames are
+        `mask_dropouts(sensor_frames(suite, request.inputs), request.perception_off)` on the
+        returned suite (a forked copy of it: its random stream continues there, this process's
+        copy is never sampled again). None (nothing changes) when the suite needs this process
+        (raycast LiDAR: PyBullet queries)."""
+        if not self.sensors.portable:
+            return None
+        self._sense_elsewhere = True
+        return self.sensors
+
+    def sense_ahead(self) -> SenseInputs | None:
+        """After `end_tick`: the next tick's sample inputs as they stand now, if that tick has
+        frames due and they are sampled elsewhere (None otherwise). Events and MAVLink commands at
+        the next `begin_tick` may still change them (a release, a hook-up): the request it returns
+        is the one that counts (`sim.sensors.suite.same_inputs` tells whether a sample taken ahead
+        on these stands)."""
+        if not self._sense_elsewhere or self._tick % self.sensor_every != 0:
+            return None
+        return self._sense_inputs(self.world.state())
 
     # ------------------------------------------------------------------ readout
     def truth(self) -> WorldState:

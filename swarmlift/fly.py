@@ -234,8 +234,12 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
     swarm = make_swarm(mission, seed, gui=gui)
     stacks = None
     try:
+        sensing_ahead = False
         if procs > 1:
-            stacks = WorkerStacks(mission, make_agent, swarm.companion_transports(), procs - 1)
+            # the sensor frames are sampled in the workers too, next to the stacks (geometric LiDAR)
+            suite = swarm.sense_elsewhere() if isinstance(swarm, SimulatedSwarm) else None
+            sensing_ahead = suite is not None
+            stacks = WorkerStacks(mission, make_agent, swarm.companion_transports(), procs - 1, sensors=suite)
         else:
             agents: list[FlightStack] = []
             stacks = LocalStacks(agents)
@@ -257,7 +261,7 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 tk = swarm.begin_tick(tell)
                 t = tk.t_s
                 want = recorder.due(t) or tick == n_ticks
-                stacks.sense(tk.frames)
+                stacks.sense(tk.frames, tk.sense)
                 stacks.start(t, want)       # workers: they step while this process runs the physics
                 # A sample reads the stacks' status of this tick, so it waits for them, unless this
                 # tick cannot end the flight: then it is taken after the overlapped physics, from the
@@ -275,6 +279,8 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 if tick == n_ticks:
                     break
                 swarm.end_tick()
+                if sensing_ahead:           # the workers sample the next frames while this process runs its events and endpoints
+                    stacks.sense_ahead(swarm.sense_ahead())
                 stacks.finish()             # the stacks' writes of this tick, at its clock
                 if late:                    # done_since was None: this sample cannot stop the flight
                     done_since, _ = _sample(recorder, rrd, tk.truth, stacks, stop_when_done, done_since, t)

@@ -47,6 +47,8 @@ from flightstack.phases import AgentStatus, Phase
 from protocol.link_model import ModelledLink
 from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from protocol.transport import ByteTransport
+from sim.sensors.suite import SensorSuite, same_inputs
+from sim.swarm import SenseInputs, SenseRequest, mask_dropouts, sensor_frames
 
 
 def usable_cores() -> int:
@@ -96,10 +98,15 @@ class LocalStacks:
     def __init__(self, stacks: list):
         self.stacks = stacks          # the caller's list (it may still be filling it)
 
-    def sense(self, frames: Optional[Sequence[SensorFrame]]) -> None:
+    def sense(self, frames: Optional[Sequence[SensorFrame]], request: Optional[SenseRequest] = None) -> None:
+        if request is not None:
+            raise ValueError("in-process stacks take the swarm's frames: it samples them itself")
         if frames is not None:
             for ag, frame in zip(self.stacks, frames):
                 ag.on_sensors(frame)
+
+    def sense_ahead(self, inputs: Optional[SenseInputs]) -> None:
+        pass
 
     overlaps = False
 
@@ -218,13 +225,17 @@ def unpack_frames(packed: tuple) -> list[SensorFrame]:
     return out
 
 
-def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherited: tuple = ()) -> None:
+def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherited: tuple = (),
+                 suite: Optional[SensorSuite] = None) -> None:
     """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
     Ctrl-C, SIGTERM and SIGHUP (sent to the whole process group) are the parent's to handle: it
     ends the flight, still collects the stacks' statuses and closes the workers; a worker whose
     parent is gone sees its pipe close and exits. `inherited`: the parent's ends of this worker's
     pipe and of the earlier workers' ones, forked along and closed here at once (held open,
-    they would keep the workers from ever seeing the parent close or die)."""
+    they would keep the workers from ever seeing the parent close or die). `suite`: the swarm's
+    sensor suite when the frames are sampled here (`SimulatedSwarm.sense_elsewhere`; forked along,
+    its random stream continues here): every worker samples every robot's frames (the same draws
+    from the same state) and keeps its group's."""
     from swarmlift.fly import status_telemetry
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
@@ -232,6 +243,8 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
         c.close()
     taps = {k: _Tap() for k in robots}
     agents: dict = {}
+    lo, hi = robots[0] - 1, robots[-1]
+    ahead = None            # (suite checkpoint, frames, error) of a sample taken ahead ("ahead")
     try:
         for k in robots:
             agents[k] = make_agent(mission, k, taps[k])
@@ -245,10 +258,28 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
         except EOFError:
             return
         kind = msg[0]
+        if kind == "ahead":                     # no reply: sampled while the parent runs events and endpoints
+            cp = suite.checkpoint()
+            try:
+                ahead = (cp, sensor_frames(suite, msg[1]), None)
+            except BaseException as err:
+                ahead = (cp, None, err)
+            continue
         try:
             if kind == "step":
-                _, t_s, inbox, packed, want_status = msg
-                frames = None if packed is None else unpack_frames(packed)
+                _, t_s, inbox, packed, want_status, sense = msg
+                taken, ahead = ahead, None
+                if sense is not None and sense[0] == "ahead":     # the inputs stood: the sample taken ahead
+                    if taken[2] is not None:
+                        raise taken[2]
+                    frames = mask_dropouts(taken[1][lo:hi], sense[1][lo:hi])
+                else:
+                    if taken is not None:       # taken on inputs that did not stand: undone
+                        suite.restore(taken[0])
+                    if sense is not None:
+                        frames = mask_dropouts(sensor_frames(suite, sense[1])[lo:hi], sense[2][lo:hi])
+                    else:
+                        frames = None if packed is None else unpack_frames(packed)
                 for i, k in enumerate(robots):
                     taps[k].inbox += inbox[i]
                     if frames is not None:
@@ -341,7 +372,8 @@ class _SignalGuard:
 class WorkerStacks:
     """Every stack in forked worker processes, one contiguous group of robots each (module docstring)."""
 
-    def __init__(self, mission, make_agent: Callable, transports: Sequence[ByteTransport], processes: int):
+    def __init__(self, mission, make_agent: Callable, transports: Sequence[ByteTransport], processes: int,
+                 sensors: Optional[SensorSuite] = None):
         self.n = len(transports)
         self.transports = list(transports)
         self.groups = robot_groups(self.n, processes)
@@ -355,14 +387,17 @@ class WorkerStacks:
         from swarmlift.fly import status_telemetry
         self._tel = [status_telemetry([_EMPTY] * len(rs)) for rs in self.groups]   # per worker, before any status
         self._frames: Optional[Sequence[SensorFrame]] = None
+        self._request: Optional[SenseRequest] = None
+        self._ahead: Optional[SenseInputs] = None       # inputs sent ahead for the next tick's frames
+        self.sensors = sensors
         self._pending_t: Optional[float] = None     # a step sent and not yet collected
         self._awaiting: list[int] = []              # ... by these workers
         ctx = mp.get_context("fork")
         try:
             for rs in self.groups:
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent, (*self.conns, parent)),
-                                daemon=True)
+                p = ctx.Process(target=_worker_main, args=(child, mission, rs, make_agent, (*self.conns, parent),
+                                                           sensors), daemon=True)
                 p.start()
                 child.close()
                 self.procs.append(p)
@@ -380,8 +415,22 @@ class WorkerStacks:
             raise
 
     # -- the tick ------------------------------------------------------------------------
-    def sense(self, frames: Optional[Sequence[SensorFrame]]) -> None:
-        self._frames = frames
+    def sense(self, frames: Optional[Sequence[SensorFrame]], request: Optional[SenseRequest] = None) -> None:
+        """This tick's frames (sampled here) or, with the sensors in the workers, its request."""
+        if request is not None and self.sensors is None:
+            raise ValueError("a sense request needs the swarm's sensor suite in the workers (sensors=)")
+        self._frames, self._request = frames, request
+
+    def sense_ahead(self, inputs: Optional[SenseInputs]) -> None:
+        """The next tick's sample inputs as they stand after the physics: every worker samples its
+        frames while this process runs the next tick's events and endpoints; `start` then says
+        whether they stood (`same_inputs`) or sends the inputs that count."""
+        if inputs is None:
+            return
+        for w in range(len(self.conns)):
+            with self._guard:
+                self._send(w, ("ahead", inputs))
+        self._ahead = inputs
 
     def step(self, t_s: float, want_status: bool = False) -> None:
         self.start(t_s, want_status)
@@ -390,12 +439,20 @@ class WorkerStacks:
     def start(self, t_s: float, want_status: bool = False) -> None:
         """Hand every worker its robots' bytes (read now, at this tick's clock) and frames."""
         frames, self._frames = self._frames, None
+        request, self._request = self._request, None
+        ahead, self._ahead = self._ahead, None
+        sense = None
+        if request is not None:
+            off = request.perception_off
+            stood = ahead is not None and same_inputs(ahead.truth, ahead.estimates, request.inputs.truth,
+                                                      request.inputs.estimates)
+            sense = ("ahead", off) if stood else ("inputs", request.inputs, off)
         for w in range(len(self.conns)):
             rs = self.groups[w]
             with self._guard:                   # the bytes read are handed over, and awaited
                 inbox = [self.transports[k - 1].read() for k in rs]
                 fr = None if frames is None else pack_frames(frames[rs[0] - 1:rs[-1]])
-                self._send(w, ("step", t_s, inbox, fr, want_status))
+                self._send(w, ("step", t_s, inbox, fr, want_status, sense))
                 self._awaiting.append(w)
         self._pending_t = t_s
 

@@ -68,6 +68,27 @@ def _one_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
                      (2 * (xz - yw), 2 * (yz + xw), -xx - yy + zz + ww)))
 
 
+def same_inputs(a: WorldState, a_est: SwarmEstimates | None, b: WorldState, b_est: SwarmEstimates | None) -> bool:
+    """Bit for bit the same inputs of `SensorSuite.sample` (every WorldState field it reads, the
+    estimates' attitudes): then `sample` draws the same frames from the same random state. NaNs
+    compare by their bits. Keep in step with `sample`."""
+    if float(a.t_s) != float(b.t_s):
+        return False
+    for x, y in ((a.robot_pos_m, b.robot_pos_m), (a.robot_quat_xyzw, b.robot_quat_xyzw),
+                 (a.payload_pos_m, b.payload_pos_m), (a.payload_quat_xyzw, b.payload_quat_xyzw),
+                 (a.hook_pos_m, b.hook_pos_m), (a.tension_n, b.tension_n), (a.attached, b.attached)):
+        if not _same_array(x, y):
+            return False
+    if a_est is None or b_est is None:
+        return a_est is None and b_est is None
+    return _same_array(a_est.quaternion_wxyz, b_est.quaternion_wxyz)
+
+
+def _same_array(x, y) -> bool:
+    x, y = np.asarray(x), np.asarray(y)
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
 class SensorSuite:
     """Simulated sensors of every robot (see module docstring)."""
 
@@ -115,6 +136,20 @@ class SensorSuite:
         if not 0 <= i < self.n:
             raise ValueError(f"robot index {i} out of range 0..{self.n - 1}")
         self._dropout_until[i] = max(self._dropout_until[i], float(until_t_s))
+
+    @property
+    def portable(self) -> bool:
+        """The suite can sample in another process from `SenseInputs` alone (geometric LiDAR: no
+        PyBullet query; raycast mode casts rays in this process's PyBullet client)."""
+        return self.mode != "raycast"
+
+    def checkpoint(self) -> tuple:
+        """Everything `sample` changes (the random stream, the LiDAR schedule), for `restore`:
+        a sample taken ahead on inputs that turned out stale is undone and taken again."""
+        return (self._rng.bit_generator.state, self._next_lidar_t, self._frame)
+
+    def restore(self, cp: tuple) -> None:
+        self._rng.bit_generator.state, self._next_lidar_t, self._frame = cp
 
     def _derotation(self, state: WorldState, estimates: SwarmEstimates | Sequence[VehicleEstimate | None] | None):
         """(R_true (N,3,3), derot (N,3,3) = R_est R_true^T)."""
