@@ -32,6 +32,8 @@ Workers are forked (Linux): the mission and the agent factory are inherited, not
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 import multiprocessing as mp
 import os
 import pickle
@@ -48,6 +50,8 @@ from protocol.link_model import ModelledLink
 from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from protocol.transport import ByteTransport
 from sim.sensors.suite import SensorSuite, same_inputs
+from sim.autopilot.api import SwarmEstimates
+from sim.state import WorldState
 from sim.swarm import SenseInputs, SenseRequest, mask_dropouts, sensor_frames
 
 
@@ -225,6 +229,55 @@ def unpack_frames(packed: tuple) -> list[SensorFrame]:
     return out
 
 
+_STATE_FIELDS = tuple(f.name for f in dataclasses.fields(WorldState))
+
+
+def _pack_values(values: Sequence) -> tuple:
+    """The float64 arrays among `values` in one buffer (each C-contiguous: its bytes in order),
+    the rest (bool arrays, scalars, None) as they are: ~10x cheaper to pickle than 15 arrays."""
+    flat, rest, parts = [], [], []
+    for v in values:
+        if type(v) is np.ndarray and v.dtype == np.float64:
+            parts.append(v.ravel())
+            flat.append(v.shape)
+            rest.append(None)
+        else:
+            flat.append(None)
+            rest.append(v)
+    return (np.concatenate(parts) if parts else None, flat, rest)
+
+
+def _unpack_values(packed: tuple) -> list:
+    """`_pack_values`' values: every float64 array a C-ordered, writeable view of its part of a
+    fresh buffer (the same values, dtype and shape)."""
+    buf, shapes, rest = packed
+    out, k = [], 0
+    for shape, v in zip(shapes, rest):
+        if shape is None:
+            out.append(v)
+        else:
+            size = math.prod(shape)
+            out.append(buf[k:k + size].reshape(shape))
+            k += size
+    return out
+
+
+def pack_inputs(inputs: SenseInputs) -> tuple:
+    """A tick's sample inputs for the pipe (`unpack_inputs`): the truth's and the estimates'
+    float arrays in one buffer."""
+    st, est = inputs.truth, inputs.estimates
+    values = [getattr(st, name) for name in _STATE_FIELDS]
+    return (_pack_values(values if est is None else values + list(est)), est is not None)
+
+
+def unpack_inputs(packed: tuple) -> SenseInputs:
+    """The SenseInputs `pack_inputs` packed: equal field by field."""
+    values = _unpack_values(packed[0])
+    k = len(_STATE_FIELDS)
+    return SenseInputs(WorldState(**dict(zip(_STATE_FIELDS, values[:k]))),
+                       SwarmEstimates(*values[k:]) if packed[1] else None)
+
+
 def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherited: tuple = (),
                  suite: Optional[SensorSuite] = None) -> None:
     """A worker process: builds its robots' stacks, then serves the parent's messages until "close".
@@ -261,7 +314,7 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
         if kind == "ahead":                     # no reply: sampled while the parent runs events and endpoints
             cp = suite.checkpoint()
             try:
-                ahead = (cp, sensor_frames(suite, msg[1]), None)
+                ahead = (cp, sensor_frames(suite, unpack_inputs(msg[1])), None)
             except BaseException as err:
                 ahead = (cp, None, err)
             continue
@@ -277,7 +330,7 @@ def _worker_main(conn, mission, robots: list[int], make_agent: Callable, inherit
                     if taken is not None:       # taken on inputs that did not stand: undone
                         suite.restore(taken[0])
                     if sense is not None:
-                        frames = mask_dropouts(sensor_frames(suite, sense[1])[lo:hi], sense[2][lo:hi])
+                        frames = mask_dropouts(sensor_frames(suite, unpack_inputs(sense[1]))[lo:hi], sense[2][lo:hi])
                     else:
                         frames = None if packed is None else unpack_frames(packed)
                 for i, k in enumerate(robots):
@@ -427,9 +480,10 @@ class WorkerStacks:
         whether they stood (`same_inputs`) or sends the inputs that count."""
         if inputs is None:
             return
+        msg = ("ahead", pack_inputs(inputs))
         for w in range(len(self.conns)):
             with self._guard:
-                self._send(w, ("ahead", inputs))
+                self._send(w, msg)
         self._ahead = inputs
 
     def step(self, t_s: float, want_status: bool = False) -> None:
@@ -446,7 +500,7 @@ class WorkerStacks:
             off = request.perception_off
             stood = ahead is not None and same_inputs(ahead.truth, ahead.estimates, request.inputs.truth,
                                                       request.inputs.estimates)
-            sense = ("ahead", off) if stood else ("inputs", request.inputs, off)
+            sense = ("ahead", off) if stood else ("inputs", pack_inputs(request.inputs), off)
         for w in range(len(self.conns)):
             rs = self.groups[w]
             with self._guard:                   # the bytes read are handed over, and awaited

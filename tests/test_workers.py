@@ -348,3 +348,146 @@ def test_packed_frames_are_the_pickled_frames_field_by_field():
         _frames_equal(pickle.loads(pickle.dumps(odd)), unpack_frames(pickle.loads(pickle.dumps(packed))))
     finally:
         sw.close()
+
+
+def _fault_mission():
+    """_mission() with a link loss, a link degradation, a perception dropout and a motor failure
+    on top of its release (a forced gripper at 2 s: the frames sampled ahead of that tick do not
+    stand)."""
+    data = _mission().model_dump(mode="json", by_alias=True, exclude_unset=True)
+    data["events"] += [{"type": "link_loss", "t_s": 0.5, "robot": 2, "duration_s": 0.6},
+                       {"type": "link_degrade", "t_s": 0.3, "robot": 1, "duration_s": 1.0,
+                        "link_model": {"loss": 0.3, "latency_s": 0.08}},
+                       {"type": "perception_dropout", "t_s": 0.4, "robot": 3, "duration_s": 1.2},
+                       {"type": "motor_failure", "t_s": 2.2, "robot": 1, "motor": 2}]
+    return parse_mission(data)
+
+
+def test_frames_sampled_in_the_workers_fly_the_in_process_flight_with_faults(monkeypatch):
+    """With stack workers the frames are sampled there (none in this process), ahead of each tick;
+    a sample whose inputs changed before the tick (the forced gripper) is taken again: the flight
+    with a link loss, a link degradation, a perception dropout and a motor failure is the
+    in-process one bit for bit, for 2 and 3 processes."""
+    import os
+
+    import swarmlift.stacks as stacks_mod
+    from sim.sensors.suite import SensorSuite
+    parent, here, verdicts = os.getpid(), [], []
+    sample, same = SensorSuite.sample, stacks_mod.same_inputs
+
+    def counted(self, *a, **kw):
+        if os.getpid() == parent:
+            here.append(1)
+        return sample(self, *a, **kw)
+
+    def judged(*a):
+        verdicts.append(same(*a))
+        return verdicts[-1]
+    monkeypatch.setattr(SensorSuite, "sample", counted)
+    monkeypatch.setattr(stacks_mod, "same_inputs", judged)
+    strip = lambda s: {k: v for k, v in s.items() if k not in WALL}    # noqa: E731
+    one = strip(fly(_fault_mission(), duration_s=3.0, workers=1))
+    ticks = len(here)
+    types = {e["type"] for e in one["events"]}
+    assert {"link_loss", "link_degrade", "perception_dropout", "motor_failure", "gripper_forced"} <= types
+    assert ticks == 151
+    for w in (2, 3):
+        here.clear()
+        verdicts.clear()
+        assert json.dumps(strip(fly(_fault_mission(), duration_s=3.0, workers=w)), sort_keys=True) == \
+            json.dumps(one, sort_keys=True), w
+        assert here == []                                   # no frame sampled in this process
+        assert verdicts.count(False) >= 1 and verdicts.count(True) >= ticks - 5, (w, verdicts.count(False))
+
+
+def test_a_sample_undone_draws_the_same_frames_and_same_inputs_sees_every_field():
+    """SensorSuite.checkpoint / restore: the sample after a restore is the one undone, field by
+    field (and the next one differs: the stream moved on); same_inputs is True for a copy and False
+    for a change in any field the suite reads."""
+    import copy
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    from sim.sensors.suite import same_inputs
+    from sim.swarm import SimulatedSwarm, sensor_frames
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import bench_scale
+    m = bench_scale.scale_mission(6)
+    sw = SimulatedSwarm.lockstep(m, m.seed)
+    try:
+        for _ in range(30):
+            sw.begin_tick()
+            sw.end_tick()
+        suite = sw.sense_elsewhere()
+        assert suite is sw.sensors and sw.begin_tick().frames is None
+        sw.end_tick()
+        inputs = sw.sense_ahead()
+        assert inputs is not None
+        cp = suite.checkpoint()
+        a = sensor_frames(suite, inputs)
+        suite.restore(cp)
+        b = sensor_frames(suite, inputs)
+        assert _frames_equal(a, b) > 6 * 10
+        c = sensor_frames(suite, inputs)
+        assert any(x.tension.tension_n != y.tension.tension_n for x, y in zip(b, c))
+        st, est = inputs.truth, inputs.estimates
+        assert same_inputs(st, est, copy.deepcopy(st), copy.deepcopy(est))
+        nan = replace(st, robot_pos_m=st.robot_pos_m.copy())
+        nan.robot_pos_m[0, 0] = np.nan
+        assert same_inputs(nan, est, copy.deepcopy(nan), est)          # NaN by its bits
+        for name in ("robot_pos_m", "robot_quat_xyzw", "payload_pos_m", "payload_quat_xyzw", "hook_pos_m",
+                     "tension_n"):
+            v = getattr(st, name).copy()
+            v.flat[0] = np.nextafter(v.flat[0], np.inf)
+            assert not same_inputs(st, est, replace(st, **{name: v}), est), name
+        assert not same_inputs(st, est, replace(st, attached=~st.attached), est)
+        assert not same_inputs(st, est, replace(st, t_s=st.t_s + 0.02), est)
+        q = est.quaternion_wxyz.copy()
+        q[0, 0] = -q[0, 0]
+        assert not same_inputs(st, est, st, est._replace(quaternion_wxyz=q))
+        assert not same_inputs(st, est, st, None)
+    finally:
+        sw.close()
+
+
+def test_packed_sample_inputs_are_the_inputs_field_by_field():
+    """pack_inputs -> pipe -> unpack_inputs: every field of the truth and of the estimates with
+    the same type, dtype, shape, bytes (NaN too), C order and writeability; no estimates and a
+    state without thrust_saturated come back as they went."""
+    import dataclasses
+    import pickle
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    from sim.swarm import SenseInputs, SimulatedSwarm
+    from swarmlift.stacks import pack_inputs, unpack_inputs
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import bench_scale
+    m = bench_scale.scale_mission(6)
+    sw = SimulatedSwarm.lockstep(m, m.seed)
+    try:
+        for _ in range(10):
+            sw.begin_tick()
+            sw.end_tick()
+        sw.sense_elsewhere()
+        inputs = sw.sense_ahead()
+    finally:
+        sw.close()
+    inputs.truth.robot_vel_m_s[2, 1] = np.nan
+    odd = SenseInputs(replace(inputs.truth, thrust_saturated=None), None)
+    for x in (inputs, odd):
+        y = unpack_inputs(pickle.loads(pickle.dumps(pack_inputs(x), protocol=pickle.HIGHEST_PROTOCOL)))
+        n = 0
+        for f in dataclasses.fields(x.truth):
+            u, v = getattr(x.truth, f.name), getattr(y.truth, f.name)
+            assert _same(u, v) if u is not None else v is None, f.name
+            n += 1
+        assert n == 15
+        if x.estimates is None:
+            assert y.estimates is None
+        else:
+            assert type(y.estimates) is type(x.estimates)
+            for u, v in zip(x.estimates, y.estimates):
+                assert _same(u, v)

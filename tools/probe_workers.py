@@ -20,6 +20,7 @@ this process   bench_flight's rows (world excl. bank, bank, endpoints, sensors, 
                barrier wait          Connection.poll: waiting for a worker's reply
                other                 the flight's wall / CPU minus every row (fly.py's loop)
 a worker       stacks                Agent.on_sensors + Agent.step (every row inside it included)
+               sensors               SensorSuite.sample (the frames, sampled in the workers since h/vehicle)
                unpickle / pickle / pipe write   as above
                wait                  Connection._recv_bytes: waiting for the next message and reading it
                other                 the serve loop's rest (taps, dicts)
@@ -43,7 +44,7 @@ PARENT_ROWS = ["world (excl. bank)", "bank", "endpoints", "sensors", "begin_tick
                "hand-over: pickle", "hand-over: pipe write", "barrier wait", "hand-over: pipe read",
                "hand-over: unpickle", "hand-over: writes", "recorder"]
 STACK_ROWS = ["link poll", "link send", "perception", "controller", "agent (rest)"]
-WORKER_ROWS = ["stacks", "wait", "unpickle", "pickle", "pipe write"]
+WORKER_ROWS = ["stacks", "sensors", "wait", "unpickle", "pickle", "pipe write"]
 
 
 def install(booker, out_dir: Path) -> None:
@@ -86,7 +87,8 @@ def _worker_rows(w: dict) -> dict:
     out = {"wall": {}, "cpu": {}}
     for key, src in (("wall", "rows_wall_s"), ("cpu", "rows_cpu_s")):
         rows = w[src]
-        out[key]["stacks"] = sum(rows.get(k, 0.0) for k in STACK_ROWS + ["sensors"])
+        out[key]["stacks"] = sum(rows.get(k, 0.0) for k in STACK_ROWS)
+        out[key]["sensors"] = rows.get("sensors", 0.0)     # SensorSuite.sample, since the workers sample
         for k, v in rename.items():
             out[key][v] = out[key].get(v, 0.0) + rows.get(k, 0.0)
         out[key]["build"] = rows.get("start-up: agents", 0.0)     # make_agent (its plans inside)
@@ -167,10 +169,11 @@ def show(r: dict) -> None:
     if r["workers_rows"]:
         pc, pw = r["parent_cpu"], r["parent_wall"]
         physics = ms(pc.get("world (excl. bank)", 0.0) + pc.get("bank", 0.0))
-        busy = [ms(wr["raw"]["cpu_s"] - wr["cpu"]["build"]) for wr in r["workers_rows"]]
+        # the frames a worker samples ahead fall in this process's events and endpoints, not in the physics
+        busy = [ms(wr["raw"]["cpu_s"] - wr["cpu"]["build"] - wr["cpu"]["sensors"]) for wr in r["workers_rows"]]
         waits = [ms(wr["wall"]["wait"]) for wr in r["workers_rows"]]
         print(f"  critical path (CPU per tick): this process {ms(r['flight_cpu_s']):.3f} (physics {physics:.3f}, the rest "
-              f"{ms(r['flight_cpu_s']) - physics:.3f}), busiest worker {max(busy):.3f}; in the overlapped window the "
+              f"{ms(r['flight_cpu_s']) - physics:.3f}), busiest worker {max(busy):.3f} (its sampling ahead not counted); in the overlapped window the "
               f"{'physics' if physics >= max(busy) else 'worker'} is the longer; waits (wall): this process "
               f"{ms(pw.get('barrier wait', 0.0)):.3f} at the barrier, workers {', '.join(f'{x:.3f}' for x in waits)}")
     for i, wr in enumerate(r["workers_rows"]):
