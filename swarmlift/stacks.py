@@ -13,7 +13,12 @@ barrier) waits for every worker and writes each stack's writes into its pipe, ch
 the order the stack wrote them, stamped with the clock of the tick they were made in
 (`ModelledLink.write_at`). The autopilots read those bytes only at the next tick's endpoint
 update, so every pipe carries the same bytes at the same clock and every stack gets the same
-inputs as in-process: a flight is bit-identical for any N (tests/test_workers.py). Ticks the
+inputs as in-process: a flight is bit-identical for any N (tests/test_workers.py). With a
+portable sensor suite (`SimulatedSwarm.sense_elsewhere`) the workers sample the frames too:
+`sense_ahead(inputs)` sends the next tick's inputs (`pack_inputs`) right after the physics, every
+worker samples every robot's frames (the suite forked along: the same random state in each)
+while this process runs the next tick's events and endpoints, and `start` tells it whether they
+stood (`same_inputs`) or sends the tick's own, on which the sample is undone and taken again. Ticks the
 recorder samples (it reads the stacks' status) and events (`tell`, answered by the owning worker)
 are collected before the physics. Pipes that cannot take a clock (test stand-ins) are collected
 before the physics every tick. One difference: a stack that crashes is reported after that

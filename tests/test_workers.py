@@ -491,3 +491,20 @@ def test_packed_sample_inputs_are_the_inputs_field_by_field():
             assert type(y.estimates) is type(x.estimates)
             for u, v in zip(x.estimates, y.estimates):
                 assert _same(u, v)
+
+
+def test_raycast_frames_stay_in_this_process():
+    """A raycast LiDAR casts its rays in this process's PyBullet: sense_elsewhere declines and the
+    swarm keeps sampling its own frames (the workers then get them packed, as before)."""
+    from sim.swarm import SimulatedSwarm
+    data = _mission().model_dump(mode="json", by_alias=True, exclude_unset=True)
+    data.setdefault("sensors", {})["mode"] = "raycast"
+    sw = SimulatedSwarm.lockstep(parse_mission(data))
+    try:
+        assert sw.sense_elsewhere() is None
+        tk = sw.begin_tick()
+        assert tk.sense is None and tk.frames is not None and len(tk.frames) == 4
+        sw.end_tick()
+        assert sw.sense_ahead() is None
+    finally:
+        sw.close()
