@@ -31,6 +31,7 @@ from protocol.link_model import LinkParams
 from protocol.messages import SensorFrame
 from protocol.transport import ByteTransport, MemoryTransport
 from sim.bodies import CollisionEvent
+from sim.autopilot.api import SwarmEstimates
 from sim.autopilot.failure_injection import FailureInjector
 from sim.mavlink.endpoint import EndpointStats, VehicleEndpoint
 from sim.mavlink.transport import (
@@ -39,7 +40,6 @@ from sim.mavlink.transport import (
     check_port_plan,
     px4_sitl_ports,
 )
-from sim.autopilot.api import SwarmEstimates
 from sim.sensors import SensorSuite
 from sim.state import WorldState
 from sim.swarm_events import (

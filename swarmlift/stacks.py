@@ -54,8 +54,8 @@ from flightstack.phases import AgentStatus, Phase
 from protocol.link_model import ModelledLink
 from protocol.messages import LidarScan, PayloadDetection, SensorFrame, TensionReading
 from protocol.transport import ByteTransport
-from sim.sensors.suite import SensorSuite, same_inputs
 from sim.autopilot.api import SwarmEstimates
+from sim.sensors.suite import SensorSuite, same_inputs
 from sim.state import WorldState
 from sim.swarm import SenseInputs, SenseRequest, mask_dropouts, sensor_frames
 
@@ -239,7 +239,8 @@ _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(WorldState))
 
 def _pack_values(values: Sequence) -> tuple:
     """The float64 arrays among `values` in one buffer (each C-contiguous: its bytes in order),
-    the rest (bool arrays, scalars, None) as they are: ~10x cheaper to pickle than 15 arrays."""
+    the rest (bool arrays, scalars, None) as they are (a 6-robot tick's inputs: 58 -> 25 us to
+    pack and pickle, 35 -> 22 us to unpickle and unpack)."""
     flat, rest, parts = [], [], []
     for v in values:
         if type(v) is np.ndarray and v.dtype == np.float64:
