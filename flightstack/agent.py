@@ -41,6 +41,7 @@ from flightstack.manoeuvres import FallReaction, FlyClear, HookUp, Setpoint, Slo
 from flightstack.origin import OriginGate
 from flightstack.phases import AgentStatus, Phase
 from flightstack.plan import RobotPlan, build_plan
+from flightstack.reference_centring import DeliveryCentring
 from mission.schema import Event, JoinEvent, Mission, ReleaseEvent
 from protocol.messages import SensorFrame
 
@@ -61,6 +62,7 @@ FOREIGN_CHECK_S = 1.0          # how often the link's foreign command sources ar
 MAX_EVENTS = 200               # status.events keeps the newest half once it grows past this
 OWN_CABLE_LIFT_MAX_M = 1.5     # own_cable_slot: the measured slot shift is clipped to this either way
 OWN_CABLE_RATE_M_S = 0.3       # ... and handed to the outer loop at most this fast (no step in the slot)
+CENTRING_STATE_AGE_S = 0.5     # delivery centring integrates only on an own state younger than this
 AIRBORNE = (Phase.OFFBOARD_START, Phase.TRANSPORT, Phase.RELEASE, Phase.CLEAR, Phase.HOLD_CLEAR)
 
 
@@ -96,6 +98,8 @@ class Agent:
         self._fall = FallReaction(self.plan.fall_release_speed_m_s, tilt_deg=self.plan.fall_release_tilt_deg)
         self._origin = OriginGate(self.plan.mission)      # controller.ekf_origin: INIT's origin check
         self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
+        dc = self.plan.mission.controller.delivery       # controller.delivery: the own reference's trim
+        self._centring = DeliveryCentring(dc) if dc.centre_tau_s is not None else None
         self._clear: Optional[FlyClear] = None
         self._slot: Optional[SlotTakeoff] = None          # controller.takeoff.hold_position: this take-off
         self._slot_stage = "climb"
@@ -161,12 +165,25 @@ class Agent:
         self._perceive(now_s, t_m, tel)
         delay = self._slot.reference_delay_s(t_m) if self._slot is not None else 0.0   # paced lift: own re-timing
         self._ref_now = ref = self.ref.sample(t_m - delay)   # a NaN clock leaves the reference where it is
+        if self._centring is not None and t_m == t_m:
+            self._ref_now = self._centred(now_s, ref)
         if t_m == t_m:
             st.reference, st.payload_ref_m = ref, ref.payload_ref_m
             st.position_ref_m = ref.payload_ref_m + self.plan.slot_offset_m
             st.goal = self.ref.status.kind
         self._watch_foreign_sources(now_s)
         self._decide(now_s, t_m, tel)
+
+    def _centred(self, now_s: float, ref: ReferenceSample) -> ReferenceSample:
+        """`controller.delivery`: the reference the outer loop flies, trimmed onto the own perceived
+        payload (flightstack/reference_centring.py); it integrates only while this robot carries in
+        TRANSPORT on a fresh own state. The status keeps the planned reference."""
+        obs = self._obs
+        age = self.link.state_age_s(now_s)
+        carrying = (self.phase == Phase.TRANSPORT and obs is not None and obs.attached and not self._joining
+                    and not (age > CENTRING_STATE_AGE_S))     # NaN age (a link without stamps): fresh
+        pay = obs.payload_position_m if obs is not None else None
+        return self._centring.update(ref, self.ref.status.kind, pay, carrying)
 
     def _watch_foreign_sources(self, now_s: float) -> None:
         """Warn (a status event) once per source when another MAVLink source commands our

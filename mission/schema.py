@@ -16,7 +16,7 @@ from protocol.link_model import GilbertElliott, LinkParams
 
 from mission.schema_base import OffWord, Vec2, Vec3, _Strict
 from mission.schema_controller import (  # noqa: F401  (re-exported: the controller section)
-    HANDOVER_MAX_RISE_M, Controller, ControllerAdditions, ControllerGains, FormationBaselineGains,
+    HANDOVER_MAX_RISE_M, Controller, ControllerAdditions, ControllerGains, DeliveryControl, FormationBaselineGains,
     LeaderBaselineGains, TakeoffControl)
 
 

@@ -200,6 +200,35 @@ class TakeoffControl(_Strict):
         return self
 
 
+class DeliveryControl(_Strict):
+    """`controller.delivery`: each robot trims its own copy of the reference onto where its own camera
+    sees the payload while the reference is slow (flightstack/reference_centring.py, docs/CONTROL.md
+    "Delivery centring"). Off by default; on, it acts the same on every outer loop."""
+    centre_tau_s: Optional[float] = Field(
+        None, gt=0, le=60, description="s: integral time of the trim: while the goal is goto / hold / lower, the "
+        "reference's horizontal speed is at most centre_speed_m_s, the robot carries in TRANSPORT with a fresh own "
+        "state and sees the payload, its reference (q_0 and the payload point) moves against the perceived payload's "
+        "low-passed offset from the planned payload point at offset / centre_tau_s; otherwise the trim is held "
+        "(None: off)")
+    centre_filter_s: float = Field(
+        1.5, gt=0, le=20, description="s: low-pass of the perceived offset before it is integrated (the payload's "
+        "swing: ~3.5 s period on 3.5 m cables)")
+    centre_max_m: float = Field(1.5, gt=0, le=5, description="m: largest horizontal trim")
+    centre_speed_m_s: float = Field(
+        0.25, ge=0, le=5, description="m/s: the trim integrates only while the reference's horizontal speed is at "
+        "most this (the goto's end, holds, the lowering; a payload lagging a moving reference is not an offset)")
+    descend_max_m: float = Field(
+        0.0, ge=0, le=5, description="m: with centring on, the altitude is trimmed too, downwards only, by at most "
+        "this much: a payload hanging above its reference is lowered further instead of released in the air "
+        "(0: horizontal only)")
+
+    @model_validator(mode="after")
+    def _switches_that_act(self):
+        if self.centre_tau_s is None and self.descend_max_m > 0:
+            raise ValueError("descend_max_m needs centre_tau_s (delivery centring on)")
+        return self
+
+
 class Controller(_Strict):
     type: Literal["dissipative", "dissipative_paper", "formation", "payload_leader"] = "dissipative"
     node_height_m: float = Field(
@@ -244,6 +273,7 @@ class Controller(_Strict):
         "sinks at fall_release_speed_m_s (None: off)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
     takeoff: TakeoffControl = TakeoffControl()
+    delivery: DeliveryControl = DeliveryControl()
 
     @model_validator(mode="after")
     def _paper_has_no_additions(self):
