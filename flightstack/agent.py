@@ -93,7 +93,11 @@ class Agent:
         self.perception = perception if perception is not None else _default_perception(self.plan.mission, robot)
         self.status = AgentStatus(robot=robot, attached=self.plan.attached_at_start)
         self._hookup = HookUp(self.plan)
-        self._fall = FallReaction(self.plan.fall_release_speed_m_s, tilt_deg=self.plan.fall_release_tilt_deg)
+        c, i = self.plan.mission.controller, self.plan.index
+        self._fall = FallReaction(self.plan.fall_release_speed_m_s, tilt_deg=self.plan.fall_release_tilt_deg,
+                                  thrust_share=c.fall_release_thrust_share, mass_kg=float(self.plan.design.mass_kg[i]),
+                                  gravity_m_s2=self.plan.mission.world.gravity_m_s2)
+        self._fall_kept = False                           # fall_release_thrust_share: the descent was last kept
         self._origin = OriginGate(self.plan.mission)      # controller.ekf_origin: INIT's origin check
         self._delay = DelayPredictor(1.0 / self.plan.control_rate_hz)
         self._clear: Optional[FlyClear] = None
@@ -213,9 +217,7 @@ class Agent:
     def _decide(self, now_s: float, t_m: float, tel: LinkTelemetry) -> None:
         ph = self.phase
         hb_ok = self.link.heartbeat_age_s(now_s) < HEARTBEAT_TIMEOUT_S
-        if ph in (Phase.TRANSPORT, Phase.FAILSAFE) and \
-                self._fall.triggered(now_s, tel.velocity_m_s[2], hooked=not self._released,
-                                     tilt_deg=tilt_deg(tel.quaternion_wxyz) if self._fall.tilt_deg is not None else math.nan):
+        if ph in (Phase.TRANSPORT, Phase.FAILSAFE) and self._fall_triggered(now_s, tel):
             self._note(f"own vehicle falling at {-float(tel.velocity_m_s[2]):.1f} m/s"
                        f"{f', tilted {tilt_deg(tel.quaternion_wxyz):.0f} deg' if self._fall.tilt_deg is not None else ''}: releasing the cable")
             self._release_requested = True
@@ -227,6 +229,27 @@ class Agent:
             self._set_phase(Phase.LINK_LOST, now_s)
             return
         _PHASES[ph](self, now_s, t_m, tel, hb_ok)
+
+    def _fall_triggered(self, now_s: float, tel: LinkTelemetry) -> bool:
+        """FallReaction on this tick's own state; with fall_release_thrust_share its thrust
+        estimate is fed the own IMU (an all-zero vector: no HIGHRES_IMU yet) and load cell, and a
+        kept descent is noted once per episode."""
+        fall = self._fall
+        need_tilt = fall.tilt_deg is not None or fall.thrust_share is not None
+        tilt = tilt_deg(tel.quaternion_wxyz) if need_tilt else math.nan
+        if fall.thrust_share is not None:
+            acc = tel.acceleration_m_s2
+            obs = self._obs
+            force = obs.cable_force_n if (obs is not None and obs.attached) else None
+            f_z = float(force[2]) if force is not None else (0.0 if obs is not None and not obs.attached else math.nan)
+            a_z = float(acc[2]) if np.any(acc != 0.0) else math.nan
+            fall.thrust_estimate(now_s, a_z, f_z)
+        fired = fall.triggered(now_s, tel.velocity_m_s[2], hooked=not self._released, tilt_deg=tilt)
+        if fall.kept and not self._fall_kept:
+            self._note(f"own vehicle sinking at {-float(tel.velocity_m_s[2]):.1f} m/s, upright (tilt {tilt:.0f} deg) "
+                       f"with its thrust on ({fall.thrust_estimate(now_s, math.nan, math.nan):.0f} N): keeping the cable")
+        self._fall_kept = fall.kept
+        return fired
 
     # -- phases --------------------------------------------------------------------------
     def _init(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:

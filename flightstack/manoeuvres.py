@@ -7,7 +7,9 @@
 - `HookUp`: where a joining robot waits to be hooked on: on its bearing from the payload, low
   enough that its cable reaches with 10 % to spare.
 - `FallReaction`: its own vehicle sinking faster than a healthy formation ever does, for a
-  while, while hooked on (motors or autopilot failed): time to open the gripper.
+  while, while hooked on (motors or autopilot failed): time to open the gripper; with a thrust
+  share, not while the vehicle is upright and its own thrust (IMU and load cell) still carries
+  that share of its weight (a healthy robot pulled down by its cable).
 - `SlotTakeoff` (`controller.takeoff.hold_position`): an OFFBOARD take-off over the armed point
   with the stack's own wind integral, then (pretension_fraction) a slow rise until the own load
   cell feels the cable, a hold, and a lift on the shared reference before the outer loop.
@@ -34,6 +36,8 @@ LAND_DRIFT_M = 0.5             # an autopilot's LAND drifts downwind this far (B
 JOIN_REACH = 0.9               # a joining robot comes within this share of its cable length
 JOIN_MAX_RADIUS = 0.7          # ... at most this share of its cable length out from the payload
 FALL_DETECT_S = 0.2            # sustained descent faster than fall_release_speed_m_s -> release
+FALL_KEEP_TILT_DEG = 45.0      # fall_release_thrust_share: upright = tilted less than PX4's MPC_TILTMAX_AIR default
+FALL_THRUST_TAU_S = 0.1        # ... low-pass of the own thrust estimate (IMU ~10 Hz, load cell ~17 Hz)
 TAKEOFF_LEAD_M = 0.3           # the climb setpoint runs at most this far above the robot (> PX4's 0.2 m trigger)
 TAKEOFF_ARRIVED_M = 0.15       # climb done: within this of the take-off altitude
 AIRBORNE_M = 0.15              # the wind integral runs once this far above the armed altitude
@@ -142,17 +146,51 @@ class FallReaction:
     should let go rather than drag the others down. speed_m_s None: never. With `tilt_deg`, also
     when the own attitude is tilted more than that for FALL_DETECT_S (the autopilot limits a
     healthy vehicle's tilt to MPC_TILTMAX_AIR; one motor out rolls it over in ~0.3 s, before its
-    descent reaches the speed; tilt_deg None: not)."""
+    descent reaches the speed; tilt_deg None: not).
 
-    def __init__(self, speed_m_s: Optional[float], detect_s: float = FALL_DETECT_S, tilt_deg: Optional[float] = None):
+    With `thrust_share` the descent does not release a vehicle that is upright (tilt below
+    FALL_KEEP_TILT_DEG) while its own vertical thrust, estimated from Newton on its own body,
+    T_z = m (a_z + g) - F_z (a: the IMU's kinematic acceleration, F: the own load cell's force on
+    the robot, m: its nominal mass), low-passed over FALL_THRUST_TAU_S, is at least thrust_share
+    x m g: its motors carry it, so it sinks because its cable pulls it down (neighbours that let
+    go, a sinking payload), and letting go would drop the payload on the others. A free-falling
+    vehicle (all motors out) reads T_z ~ 0, one hanging on its cable below the payload reads
+    T_z < 0 (the cable pulls it up), one motor out rolls it over: released as before. The
+    descent's clock keeps running while the vehicle is kept, so it lets go at once when the thrust
+    or the attitude goes. thrust_share None: off (no thrust estimate used)."""
+
+    def __init__(self, speed_m_s: Optional[float], detect_s: float = FALL_DETECT_S, tilt_deg: Optional[float] = None,
+                 thrust_share: Optional[float] = None, mass_kg: float = 1.0, gravity_m_s2: float = 9.81):
         self.speed_m_s = speed_m_s
         self.detect_s = detect_s
         self.tilt_deg = tilt_deg
+        self.thrust_share = thrust_share
+        self.mass_kg = float(mass_kg)
+        self.gravity_m_s2 = float(gravity_m_s2)
         self._since_s: Optional[float] = None
         self._tilt_since_s: Optional[float] = None
+        self._thrust_n = math.nan          # low-passed own vertical thrust estimate (N)
+        self._thrust_t_s: Optional[float] = None
+        self.kept = False                  # the last sample's descent was not released: upright, thrust on
+
+    def thrust_estimate(self, now_s: float, accel_z_m_s2: float, cable_force_z_n: float) -> float:
+        """Feed one sample of the own IMU's vertical kinematic acceleration and the own load
+        cell's vertical force on the robot; returns the low-passed vertical thrust estimate
+        m (a_z + g) - F_z (NaN until a finite sample came; a non-finite sample is skipped)."""
+        a, f = float(accel_z_m_s2), float(cable_force_z_n)
+        if math.isfinite(a) and math.isfinite(f):
+            t = self.mass_kg * (a + self.gravity_m_s2) - f
+            if self._thrust_t_s is None or not math.isfinite(self._thrust_n):
+                self._thrust_n = t
+            else:
+                self._thrust_n += (t - self._thrust_n) * min(1.0, max(now_s - self._thrust_t_s, 0.0) / FALL_THRUST_TAU_S)
+            self._thrust_t_s = now_s
+        return self._thrust_n
 
     def triggered(self, now_s: float, vertical_velocity_m_s: float, hooked: bool, tilt_deg: float = math.nan) -> bool:
-        """Feed one sample; True once the descent (or the tilt) has lasted detect_s."""
+        """Feed one sample; True once the descent (or the tilt) has lasted detect_s (with a thrust
+        share: and the vehicle is not upright with its thrust on, `thrust_estimate`)."""
+        self.kept = False
         if self.tilt_deg is not None and self._tilted(now_s, tilt_deg, hooked):
             return True
         vz = float(vertical_velocity_m_s)
@@ -162,9 +200,19 @@ class FallReaction:
         if vz < -self.speed_m_s:
             if self._since_s is None:
                 self._since_s = now_s
-            return now_s - self._since_s >= self.detect_s
+            if now_s - self._since_s < self.detect_s:
+                return False
+            if self.thrust_share is not None and self._carried(tilt_deg):
+                self.kept = True
+                return False
+            return True
         self._since_s = None
         return False
+
+    def _carried(self, tilt_deg: float) -> bool:
+        """Upright and the own thrust estimate carries thrust_share of the weight."""
+        return (math.isfinite(tilt_deg) and tilt_deg < FALL_KEEP_TILT_DEG and math.isfinite(self._thrust_n)
+                and self._thrust_n >= self.thrust_share * self.mass_kg * self.gravity_m_s2)
 
     def _tilted(self, now_s: float, tilt_deg: float, hooked: bool) -> bool:
         if not hooked or not math.isfinite(tilt_deg) or tilt_deg <= self.tilt_deg:

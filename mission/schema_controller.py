@@ -242,6 +242,11 @@ class Controller(_Strict):
         None, gt=0, lt=180, description="a robot whose own attitude (ATTITUDE_QUATERNION) is tilted more than this "
         "(for FALL_DETECT_S) while it carries opens its gripper too: a motor out rolls the vehicle over well before it "
         "sinks at fall_release_speed_m_s (None: off)")
+    fall_release_thrust_share: Optional[float] = Field(
+        None, gt=0, le=2, description="a robot sinking at fall_release_speed_m_s keeps its cable while it is upright "
+        "(tilt below 45 deg) and its own vertical thrust, m (a_z + g) - F_z from its IMU (HIGHRES_IMU) and load cell, "
+        "carries at least this share of its weight: a healthy vehicle pulled down by its cable, not a failing one "
+        "(docs/CONTROL.md \"Healthy robots that let go\"; None: off)")
     takeoff_slack_m: float = Field(0.35, ge=0, description="take-off this far below the taut-cable altitude")
     takeoff: TakeoffControl = TakeoffControl()
 
