@@ -20,8 +20,9 @@ robot's release event) -> CLEAR (`FlyClear`: away from the payload and up) -> HO
 (final release: wait for the land goal / end of goals) -> LAND -> DONE.
 Joining (a robot whose cable starts unhooked, told `join`): in TRANSPORT it holds the `HookUp`
 point until its hook's switch reports the cable on, then runs the outer loop and takes its share.
-Reactions: `FallReaction` (own vehicle sinking too fast while hooked on) -> RELEASE at once, so the
-robot does not drag the others down; no heartbeat for HEARTBEAT_TIMEOUT_S -> LINK_LOST (stop
+Reactions: `FallReaction` (own vehicle sinking too fast while hooked on; with
+`controller.fall_release_thrust_share` not while it is upright with its own thrust on) -> RELEASE
+at once, so the robot does not drag the others down; no heartbeat for HEARTBEAT_TIMEOUT_S -> LINK_LOST (stop
 streaming: our own state is stale, the autopilot's offboard-loss failsafe takes over); the
 autopilot leaving OFFBOARD by itself -> FAILSAFE (not fought; re-entered only with
 `controller.offboard_reentry`; an autopilot LAND is followed). Manoeuvres: flightstack/manoeuvres.py.
