@@ -63,3 +63,53 @@ def test_the_thrust_estimate_is_newton_on_the_own_body():
         est = fr.thrust_estimate(t, -G, 0.0)
     assert abs(est) < 0.01
     assert fr.thrust_estimate(1.0, math.nan, 0.0) == pytest.approx(est)   # a missing sample keeps the estimate
+
+
+class _SinkingLink:
+    """tests/test_agent.py's FakeLink, sinking at 3.5 m/s from `sink_t_s` on with this own IMU
+    (kinematic acceleration, ENU; all zero: no HIGHRES_IMU)."""
+
+    @staticmethod
+    def make(acc_enu_m_s2, sink_t_s=20.0):
+        from tests.test_agent import FakeLink
+
+        class Sinking(FakeLink):
+            def poll(self, now_s):
+                if now_s >= sink_t_s:
+                    self.vel[:] = (0.0, 0.0, -3.5)
+                super().poll(now_s)
+                if now_s >= sink_t_s:
+                    self.telemetry.velocity_m_s = np.array([0.0, 0.0, -3.5])
+                    self.telemetry.acceleration_m_s2 = np.asarray(acc_enu_m_s2, float)
+        return Sinking(start=(1.4, 0.0, 0.0))
+
+
+def _agent_sinking(acc_enu_m_s2, share=0.7):
+    from flightstack.agent import Agent
+    from flightstack.phases import Phase
+    from tests.test_agent import _stub, make_mission, run
+    m = make_mission(n=4, controller={"transport_start_s": 10.0, "fall_release_thrust_share": share})
+    link = _SinkingLink.make(acc_enu_m_s2)
+    a = Agent(m, 1, link, perception=_stub(m))
+    run(a, link, 0.0, 20.0)
+    assert a.phase == Phase.TRANSPORT and not link.gripper_open
+    run(a, link, 20.0, 21.5)
+    return a, link
+
+
+def test_the_agent_feeds_its_own_imu_and_load_cell_with_their_signs():
+    """Agent-level: sinking at 3.5 m/s, accelerating down at g/2, its cable (the stub's planned
+    share, pulling down) on it: T_z = m g / 2 + |F_z| carries more than 0.7 m g only with the load
+    cell's force taken as pulling the robot down (the sign the perception gives it): kept. The
+    same with the force's sign turned, or no IMU at all (an all-zero vector): released."""
+    a, link = _agent_sinking((0.0, 0.0, -0.5 * G))
+    fz = float(a._obs.cable_force_n[2])
+    m = a._fall.mass_kg
+    assert fz < -0.2 * m * G                         # the case separates the two signs
+    assert not link.gripper_open and a._fall.kept
+    assert any("keeping the cable" in text for _, text in a.status.events)
+    assert a._fall.thrust_estimate(21.5, math.nan, math.nan) == pytest.approx(0.5 * m * G - fz, rel=0.05)
+    a, link = _agent_sinking((0.0, 0.0, 0.0))        # no HIGHRES_IMU: no estimate, released as without the share
+    assert link.gripper_open and not any("keeping the cable" in text for _, text in a.status.events)
+    a, link = _agent_sinking((0.0, 0.0, -G))         # free fall with the cable still pulling: released
+    assert link.gripper_open
