@@ -285,4 +285,7 @@ class Controller(_Strict):
         if self.type == "dissipative_paper" and "additions" in self.model_fields_set:
             raise ValueError("controller.additions: dissipative_paper is the paper's law without additions; "
                              "switch additions with type dissipative")
+        if self.fall_release_thrust_share is not None and self.fall_release_speed_m_s is None:
+            raise ValueError("fall_release_thrust_share needs fall_release_speed_m_s (it only keeps a cable "
+                             "that descent would release)")
         return self

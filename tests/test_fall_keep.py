@@ -113,3 +113,12 @@ def test_the_agent_feeds_its_own_imu_and_load_cell_with_their_signs():
     assert link.gripper_open and not any("keeping the cable" in text for _, text in a.status.events)
     a, link = _agent_sinking((0.0, 0.0, -G))         # free fall with the cable still pulling: released
     assert link.gripper_open
+
+
+def test_the_thrust_share_needs_the_fall_release_speed():
+    """fall_release_thrust_share only changes what the descent does: without
+    fall_release_speed_m_s it would be a switch that does nothing."""
+    from tests.test_agent import make_mission
+    with pytest.raises(ValueError, match="fall_release_thrust_share needs fall_release_speed_m_s"):
+        make_mission(n=4, controller={"fall_release_speed_m_s": None, "fall_release_thrust_share": 0.7})
+    assert make_mission(n=4, controller={"fall_release_thrust_share": 0.7}).controller.fall_release_thrust_share == 0.7
