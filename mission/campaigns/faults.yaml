@@ -54,12 +54,12 @@ base_mission:
                takeoff: {hold_position: true, pretension_fraction: 0.3, pretension_speed_m_s: 0.4,
                          handover_rise_m: 0.5, paced_lift_lead_m: 0.3, liftoff_wait_max_s: 1.0,
                          warm_handover: true, own_cable_slot: true},
-               # handover_rise_m 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19); paced lift, warm
+               # handover_rise_m 3.5 m: 10/20 delivered, 0.5 m: 19/20 (seeds 0-19, 2.02 m / 1.2 m); paced lift, warm
                # hand-over, own-cable slot: the combined take-off levers (pwo_full, RESULTS.md, session 9);
                # liftoff_wait_max_s 1.0: each robot re-times its reference on its own camera's lift-off
                # (noisier at 3.5 m): the 4 s cap let the references drift 2-7 s apart (field_geometry slices)
                # tau_hor_s: wind integral for Beaufort 4; k_sep, c_sep, sep_fraction: the damped
-               # separation barrier from 0.95 x the 1.41 m spacing; follow_speed_m_s: a neighbour
+               # separation barrier from 0.95 x the design spacing (2.35 m here: from 2.23 m); follow_speed_m_s: a neighbour
                # 0.5-1 m/s off the reference (an autopilot in HOLD) fades out of the node springs.
                # k_bearing and sep_z_weight stay off: measured worse on delivery (docs/CONTROL.md, "Faults").
                # node_drop_floor_m 0.3 (= MIN_DROP_M): a hook sunk to the payload point keeps its node on the
