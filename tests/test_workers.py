@@ -400,25 +400,37 @@ def test_frames_sampled_in_the_workers_fly_the_in_process_flight_with_faults(mon
         assert verdicts.count(False) >= 1 and verdicts.count(True) >= ticks - 5, (w, verdicts.count(False))
 
 
-def test_a_sample_undone_draws_the_same_frames_and_same_inputs_sees_every_field():
-    """SensorSuite.checkpoint / restore: the sample after a restore is the one undone, field by
-    field (and the next one differs: the stream moved on); same_inputs is True for a copy and False
-    for a change in any field the suite reads."""
-    import copy
+def _scale_swarm_after(ticks: int):
+    """tools/bench_scale's 6-robot lockstep swarm after `ticks` ticks (the caller closes it)."""
     import sys
-    from dataclasses import replace
     from pathlib import Path
 
-    from sim.sensors.suite import same_inputs
-    from sim.swarm import SimulatedSwarm, sensor_frames
+    from sim.swarm import SimulatedSwarm
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
     import bench_scale
     m = bench_scale.scale_mission(6)
     sw = SimulatedSwarm.lockstep(m, m.seed)
     try:
-        for _ in range(30):
+        for _ in range(ticks):
             sw.begin_tick()
             sw.end_tick()
+    except BaseException:
+        sw.close()
+        raise
+    return sw
+
+
+def test_a_sample_undone_draws_the_same_frames_and_same_inputs_sees_every_field():
+    """SensorSuite.checkpoint / restore: the sample after a restore is the one undone, field by
+    field (and the next one differs: the stream moved on); same_inputs is True for a copy and False
+    for a change in any field the suite reads."""
+    import copy
+    from dataclasses import replace
+
+    from sim.sensors.suite import same_inputs
+    from sim.swarm import sensor_frames
+    sw = _scale_swarm_after(30)
+    try:
         suite = sw.sense_elsewhere()
         assert suite is sw.sensors and sw.begin_tick().frames is None
         sw.end_tick()
@@ -457,20 +469,12 @@ def test_packed_sample_inputs_are_the_inputs_field_by_field():
     state without thrust_saturated come back as they went."""
     import dataclasses
     import pickle
-    import sys
     from dataclasses import replace
-    from pathlib import Path
 
-    from sim.swarm import SenseInputs, SimulatedSwarm
+    from sim.swarm import SenseInputs
     from swarmlift.stacks import pack_inputs, unpack_inputs
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-    import bench_scale
-    m = bench_scale.scale_mission(6)
-    sw = SimulatedSwarm.lockstep(m, m.seed)
+    sw = _scale_swarm_after(10)
     try:
-        for _ in range(10):
-            sw.begin_tick()
-            sw.end_tick()
         sw.sense_elsewhere()
         inputs = sw.sense_ahead()
     finally:
