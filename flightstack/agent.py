@@ -265,7 +265,7 @@ class Agent:
         fired = fall.triggered(now_s, tel.velocity_m_s[2], hooked=not self._released, tilt_deg=tilt)
         if fall.kept and not self._fall_kept:
             self._note(f"own vehicle sinking at {-float(tel.velocity_m_s[2]):.1f} m/s, upright (tilt {tilt:.0f} deg) "
-                       f"with its thrust on ({fall.thrust_estimate(now_s, math.nan, math.nan):.0f} N): keeping the cable")
+                       f"with its thrust on ({fall.thrust_n:.0f} N): keeping the cable")
         self._fall_kept = fall.kept
         return fired
 

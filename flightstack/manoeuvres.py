@@ -173,6 +173,11 @@ class FallReaction:
         self._thrust_t_s: Optional[float] = None
         self.kept = False                  # the last sample's descent was not released: upright, thrust on
 
+    @property
+    def thrust_n(self) -> float:
+        """The low-passed own vertical thrust estimate (N; NaN until a finite sample came)."""
+        return self._thrust_n
+
     def thrust_estimate(self, now_s: float, accel_z_m_s2: float, cable_force_z_n: float) -> float:
         """Feed one sample of the own IMU's vertical kinematic acceleration and the own load
         cell's vertical force on the robot; returns the low-passed vertical thrust estimate
