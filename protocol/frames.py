@@ -14,6 +14,14 @@ import math
 
 import numpy as np
 
+try:
+    from numba import njit
+except ImportError:                      # pragma: no cover - numba is a declared dependency
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
 
@@ -125,6 +133,12 @@ yaw_ned_to_enu = yaw_enu_to_ned
 def enu_to_geodetic(enu_m, lat0_deg: float, lon0_deg: float, alt0_m: float):
     """Local ENU (metres from home) -> (lat_deg, lon_deg, alt_m AMSL)."""
     e, n, u = (float(x) for x in enu_m)
+    return enu_to_geodetic_scalars(e, n, u, float(lat0_deg), float(lon0_deg), float(alt0_m))
+
+
+@njit(cache=True)
+def enu_to_geodetic_scalars(e, n, u, lat0_deg, lon0_deg, alt0_m):
+    """`enu_to_geodetic` on plain floats, compiled (the vehicle's batched telemetry calls it)."""
     lat0 = math.radians(lat0_deg)
     s = math.sin(lat0)
     r_n = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * s * s)  # prime vertical radius

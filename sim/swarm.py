@@ -33,7 +33,7 @@ from protocol.transport import ByteTransport, MemoryTransport
 from sim.bodies import CollisionEvent
 from sim.autopilot.api import SwarmEstimates
 from sim.autopilot.failure_injection import FailureInjector
-from sim.mavlink.endpoint import EndpointStats, VehicleEndpoint
+from sim.mavlink.endpoint import EndpointStats, VehicleEndpoint, update_endpoints
 from sim.mavlink.transport import (
     Px4SitlPorts,
     UdpTransport,
@@ -286,8 +286,7 @@ class SimulatedSwarm:
         self.events.update(t, tell)
         for gate in self.events.gates:        # frames due now reach the far end before it reads
             gate.pump()
-        for ep in self.endpoints:
-            ep.update(t)
+        update_endpoints(self.endpoints, t)
         truth = self.world.state()
         frames = request = None
         if self._tick % self.sensor_every == 0:

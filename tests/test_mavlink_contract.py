@@ -61,4 +61,6 @@ def test_every_streamable_message_has_one_encoder():
     assert len(streamable) == 15 and streamable == {cls.id for cls in telemetry._STREAMABLE}
     packed = set(telemetry.PACKED_FIELDS) | {telemetry.ID["SYS_STATUS"]}
     assert packed == set(PACKERS) & streamable                  # hand-packed types: field encoders
-    assert packed | set(telemetry._OBJECT_MESSAGES) == streamable and not packed & set(telemetry._OBJECT_MESSAGES)
+    compiled = set(telemetry.KINDS)                             # framed in one compiled call per tick
+    assert not packed & compiled and not compiled & set(telemetry._OBJECT_MESSAGES) and compiled <= streamable
+    assert packed | compiled | set(telemetry._OBJECT_MESSAGES) == streamable and not packed & set(telemetry._OBJECT_MESSAGES)

@@ -396,8 +396,8 @@ def test_every_hand_packed_type_is_byte_identical_to_pymavlink():
     rng = np.random.default_rng(4)
     packers = [(sim_wire, p) for p in sim_wire.PACKERS.values()] + [
         (link_wire, p) for p in (pymavlink_link._SETPOINT, pymavlink_link._COMMAND_LONG, pymavlink_link._HEARTBEAT)]
-    assert {p.cls.msgname for _, p in packers} >= {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION",
-                                                    "HIGHRES_IMU", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"}
+    assert {p.cls.msgname for _, p in packers} >= {"HEARTBEAT", "SYS_STATUS", "GPS_RAW_INT", "VFR_HUD",
+                                                    "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"}
     for mod, p in packers:
         for k in range(60):
             fields = _random_fields(p.cls, rng)
@@ -422,7 +422,8 @@ def test_encoder_send_writes_the_same_bytes_as_pymavlink_send():
     ep = VehicleEndpoint(0, bank, veh, HOME, gripper=lambda i, r: None)
     est = bank.estimate(0)
     from sim.mavlink.telemetry import ID
-    fast_ids = [i for i in ID.values() if i in sim_wire.PACKERS]
+    from sim.mavlink.telemetry import KINDS
+    fast_ids = [i for i in ID.values() if i in sim_wire.PACKERS or i in KINDS]
     assert len(fast_ids) >= 11
 
     class Sink:

@@ -35,7 +35,9 @@ from sim.mavlink.offboard import decode_attitude_target, decode_global_int, deco
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
 from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ESTIMATE_STREAMS, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY,
-                                   StreamScheduler, TelemetryEncoder, signing_timestamp)
+                                   StreamScheduler, TelemetryBatch, TelemetryEncoder, send_frame,
+                                   signing_timestamp)
+from sim.mavlink.telemetry_kernels import KINDS
 from sim.mavlink.transport import DatagramTransport
 from sim.mavlink.wire import PACKERS
 
@@ -46,6 +48,7 @@ _DATAGRAM_BYTES = 1400            # outgoing frames are packed into datagrams up
 _SYS_STATUS = ID["SYS_STATUS"]
 _GPS_RAW_INT = ID["GPS_RAW_INT"]
 _GPS_GLOBAL_ORIGIN = ID["GPS_GLOBAL_ORIGIN"]
+_OVERFLOW = "float too large to pack with f format"     # struct's words for a float32 that overflows
 _SETPOINT_ID = M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _UNSIGNED_OK = frozenset((M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS))
 _UNSIGNED_OK_TRUSTED = _UNSIGNED_OK | {M.MAVLINK_MSG_ID_SETUP_SIGNING}   # a trusted link may set the key unsigned
@@ -162,6 +165,29 @@ class _Link:
         self.mav.use_signing(signing, self.link_id, allowed.__contains__)
 
 
+def update_endpoints(endpoints: Sequence["VehicleEndpoint"], t_s: float) -> None:
+    """`VehicleEndpoint.update(t_s)` of every endpoint, their snapshot telemetry (`telemetry_kernels.
+    KINDS`) made in one compiled call per bank: each endpoint's receive half and its due streams
+    before the first compiled type, then the batch, then each one's booked streams in order, its
+    mission protocol and flush. Each link's bytes are those of the endpoints updated one by one
+    (an endpoint's receive half changes only its own vehicle's state)."""
+    batches: dict[int, TelemetryBatch] = {}
+    plans = []
+    for ep in endpoints:
+        ep._update_receive(t_s)
+        swarm = ep.encoder._swarm
+        batch = batches.get(id(swarm))
+        if batch is None:
+            batch = batches[id(swarm)] = TelemetryBatch(swarm, float(t_s))
+        plans.append(ep._plan_due(batch))
+    for batch in batches.values():
+        batch.run()
+    for ep, plan in zip(endpoints, plans):
+        if plan:
+            ep._send_booked(plan, batches[id(ep.encoder._swarm)])
+        ep._update_finish()
+
+
 class VehicleEndpoint:
     """See the module docstring. `transport` is one transport or a sequence of them (links)."""
 
@@ -212,6 +238,10 @@ class VehicleEndpoint:
     # --- main loop ---------------------------------------------------------------------------
     def update(self, t_s: float) -> None:
         """Read incoming bytes (bounded), act on them, send due telemetry. Never raises on input."""
+        update_endpoints((self,), t_s)
+
+    def _update_receive(self, t_s: float) -> None:
+        """The first half of `update`: the incoming bytes acted on, the autopilot's notices sent."""
         self._t_s, self._est = float(t_s), None
         if self.signing is not None:
             self.signing.advance(signing_timestamp(self._t_s))
@@ -223,11 +253,53 @@ class VehicleEndpoint:
             self._send_gripper_acks(self.grip.update(self._t_s))
         self._forward_status_text()
         self._check_failsafe()
+
+    def _plan_due(self, batch: TelemetryBatch) -> list:
+        """Each link's due telemetry up to its first compiled type sent now; the rest booked:
+        (link, [(msg_id, job index or None)]) per link, the compiled frames in `batch` at the
+        sequence numbers they get if every message before them sends one frame."""
         now_us = int(round(self._t_s * 1e6))
+        valid = self.bank.estimate_valid
+        plans = []
         for link in self.links:
             due = link.streams.due(now_us)
-            if due:
-                self._send_due(link, due)
+            if not due:
+                continue
+            rest = None
+            seq = link.mav.seq
+            for msg_id in due:
+                if not valid and msg_id in ESTIMATE_STREAMS:
+                    continue                   # as PX4 before its EKF initialises: nothing to report
+                if rest is None:
+                    if msg_id not in KINDS:
+                        self._send_now(link, msg_id)
+                        continue
+                    rest, seq = [], link.mav.seq
+                rest.append((msg_id, batch.add(self.encoder, link.mav, msg_id, seq % 256) if msg_id in KINDS else None))
+                seq += 1
+            if rest:
+                plans.append((link, rest))
+        return plans
+
+    def _send_booked(self, plans: list, batch: TelemetryBatch) -> None:
+        """The booked telemetry in order: a compiled frame made at another sequence number than
+        the link's now (a message before it sent none) is made again for this one."""
+        for link, rest in plans:
+            mav = link.mav
+            for msg_id, j in rest:
+                if j is None:
+                    self._send_now(link, msg_id)
+                    continue
+                data = batch.frame(j)
+                if data is not None and data[4] != mav.seq:
+                    data = self.encoder.frame(mav, msg_id, self._t_s)
+                if data is None:               # a NaN/odd estimate must not kill the vehicle's link
+                    self._error(f"telemetry {NAME[msg_id]}: {_OVERFLOW}")
+                    continue
+                send_frame(mav, msg_id, data)
+
+    def _update_finish(self) -> None:
+        """The last part of `update`: the mission protocol's timers, every link's frames flushed."""
         self.missions.poll(self._t_s, self.links)
         for link in self.links:
             link.out.flush()
@@ -267,26 +339,21 @@ class VehicleEndpoint:
         except Exception as err:
             self._error(f"status text: {err}")
 
-    def _send_due(self, link: _Link, msg_ids: list[int]) -> None:
-        """`_send_telemetry` for each of `msg_ids`, the hand-packed streams without its layers."""
-        enc, t_s, mav = self.encoder, self._t_s, link.mav
-        valid = self.bank.estimate_valid
-        for msg_id in msg_ids:
-            if not valid and msg_id in ESTIMATE_STREAMS:
-                continue                       # as PX4 before its EKF initialises: nothing to report
-            fields = PACKED_FIELDS.get(msg_id)
-            if fields is None:                 # SYS_STATUS (armable), pymavlink-encoded types
-                self._send_telemetry(link, msg_id)
-                continue
-            try:
-                vals = fields(enc, None if msg_id in SNAPSHOT_ONLY else self.estimate(), t_s)
-                if msg_id == _GPS_RAW_INT and self.failures is not None and self.failures.gnss_fault(self.index):
-                    vals = self.failures.gps_raw_int(self.index, vals)
-                    if vals is None:
-                        continue
-                PACKERS[msg_id].send(mav, vals)
-            except Exception as err:           # a NaN/odd estimate must not kill the vehicle's link
-                self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
+    def _send_now(self, link: _Link, msg_id: int) -> None:
+        """One due stream of a Python-encoded type, the hand-packed ones without the encoder's layers."""
+        fields = PACKED_FIELDS.get(msg_id)
+        if fields is None:                     # SYS_STATUS (armable), pymavlink-encoded types
+            self._send_telemetry(link, msg_id)
+            return
+        try:
+            vals = fields(self.encoder, None if msg_id in SNAPSHOT_ONLY else self.estimate(), self._t_s)
+            if msg_id == _GPS_RAW_INT and self.failures is not None and self.failures.gnss_fault(self.index):
+                vals = self.failures.gps_raw_int(self.index, vals)
+                if vals is None:
+                    return
+            PACKERS[msg_id].send(link.mav, vals)
+        except Exception as err:               # a NaN/odd estimate must not kill the vehicle's link
+            self._error(f"telemetry {NAME.get(msg_id, msg_id)}: {err}")
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> bool:
         try:

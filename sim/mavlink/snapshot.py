@@ -22,6 +22,7 @@ from protocol.frames import ENU_NED, FLU_FRD
 from protocol.jit_cache import refresh_if_stale
 from sim.autopilot import jit
 from sim.autopilot.jit import njit, qmul
+from sim.mavlink.telemetry_kernels import euler_ned as _euler_ned
 
 refresh_if_stale(__file__, jit.__file__)       # qmul compiled in
 
@@ -106,52 +107,69 @@ _Q_LEFT, _Q_RIGHT = (np.ascontiguousarray(frames.quat_enu_flu_to_ned_frd_factors
 def euler_from_quat(q_wxyz) -> tuple[float, float, float]:
     """(roll, pitch, yaw) ZYX Tait-Bryan angles of q, radians."""
     w, x, y, z = (float(c) for c in q_wxyz)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    return _euler_ned(w, x, y, z)
 
 
 class SwarmRows:
-    """NED/FRD rows of every vehicle of one bank for one tick (lists of per-vehicle lists), each
-    group computed on first use by one compiled pass over the estimate arrays. The
+    """NED/FRD rows of every vehicle of one bank for one tick, each group computed on first use
+    by one compiled pass over the estimate arrays: as arrays (`*_arrays`, the batched telemetry
+    kernel's input) and as lists of per-vehicle lists (the Python encoders'). The
     accelerometer's specific force is the kinematic acceleration with PX4's standard gravity
     added back (the constant the companion uses to undo it)."""
-    __slots__ = ("t_s", "pos_ref", "q_ref", "_est", "_pose", "_att", "_imu")
+    __slots__ = ("t_s", "pos_ref", "q_ref", "_est", "_pose", "_att", "_imu", "_pose_a", "_att_a", "_imu_a")
 
     def __init__(self, est: EstimateArrays, t_s: float):
         self.t_s, self.pos_ref, self.q_ref = t_s, est.pos_m, est.quat_wxyz
         self._est = est
         self._pose = self._att = self._imu = None
+        self._pose_a = self._att_a = self._imu_a = None
 
-    def pose(self) -> tuple:
-        """(pos_enu, pos_ned, vel_ned) rows."""
-        if self._pose is None:
+    def pose_arrays(self) -> tuple:
+        """(pos_enu, pos_ned, vel_ned) arrays (N, 3)."""
+        if self._pose_a is None:
             pos = np.ascontiguousarray(self._est.pos_m, dtype=float)
             pos_ned, vel_ned = np.empty_like(pos), np.empty_like(pos)
             _pose_rows(pos, np.ascontiguousarray(self._est.vel_m_s, dtype=float), _ENU_NED_IDX, _ENU_NED_SIGN,
                        pos_ned, vel_ned)
-            self._pose = (pos.tolist(), pos_ned.tolist(), vel_ned.tolist())
+            self._pose_a = (pos, pos_ned, vel_ned)
+        return self._pose_a
+
+    def att_arrays(self) -> tuple:
+        """(q_ned, rates_frd) arrays (N, 4), (N, 3)."""
+        if self._att_a is None:
+            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
+            rates = np.ascontiguousarray(self._est.rates_rad_s, dtype=float)
+            q_ned, rates_frd = np.empty_like(q), np.empty_like(rates)
+            _att_rows(q, rates, _Q_LEFT, _Q_RIGHT, _FLU_FRD_IDX, _FLU_FRD_SIGN, q_ned, rates_frd)
+            self._att_a = (q_ned, rates_frd)
+        return self._att_a
+
+    def imu_arrays(self) -> tuple:
+        """(acc_frd, mag_frd) arrays (N, 3): specific force and magnetic field in the FRD body."""
+        if self._imu_a is None:
+            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
+            acc = np.ascontiguousarray(self._est.acc_m_s2, dtype=float)
+            acc_frd, mag_frd = np.empty_like(acc), np.empty_like(acc)
+            _imu_rows(q, acc, STANDARD_GRAVITY_M_S2, _MAG_ENU, _FLU_FRD_IDX, _FLU_FRD_SIGN, acc_frd, mag_frd)
+            self._imu_a = (acc_frd, mag_frd)
+        return self._imu_a
+
+    def pose(self) -> tuple:
+        """(pos_enu, pos_ned, vel_ned) rows."""
+        if self._pose is None:
+            self._pose = tuple(a.tolist() for a in self.pose_arrays())
         return self._pose
 
     def att(self) -> tuple:
         """(q_ned, rates_frd) rows."""
         if self._att is None:
-            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
-            rates = np.ascontiguousarray(self._est.rates_rad_s, dtype=float)
-            q_ned, rates_frd = np.empty_like(q), np.empty_like(rates)
-            _att_rows(q, rates, _Q_LEFT, _Q_RIGHT, _FLU_FRD_IDX, _FLU_FRD_SIGN, q_ned, rates_frd)
-            self._att = (q_ned.tolist(), rates_frd.tolist())
+            self._att = tuple(a.tolist() for a in self.att_arrays())
         return self._att
 
     def imu(self) -> tuple:
         """(acc_frd, mag_frd) rows: specific force and magnetic field in the FRD body."""
         if self._imu is None:
-            q = np.ascontiguousarray(self._est.quat_wxyz, dtype=float)
-            acc = np.ascontiguousarray(self._est.acc_m_s2, dtype=float)
-            acc_frd, mag_frd = np.empty_like(acc), np.empty_like(acc)
-            _imu_rows(q, acc, STANDARD_GRAVITY_M_S2, _MAG_ENU, _FLU_FRD_IDX, _FLU_FRD_SIGN, acc_frd, mag_frd)
-            self._imu = (acc_frd.tolist(), mag_frd.tolist())
+            self._imu = tuple(a.tolist() for a in self.imu_arrays())
         return self._imu
 
 
@@ -211,7 +229,7 @@ class VehicleSnapshot:
     def geo(self) -> tuple[float, float, float]:
         if self._geo is None:
             e, n, u = self.pos_enu
-            self._geo = (frames.enu_to_geodetic((e, n, u), *self._home_geo) if math.isfinite(e + n + u)
+            self._geo = (frames.enu_to_geodetic_scalars(e, n, u, *self._home_geo) if math.isfinite(e + n + u)
                          else (math.nan, math.nan, math.nan))
         return self._geo
 

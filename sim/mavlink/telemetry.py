@@ -7,6 +7,8 @@ battery from `bank.estimate(i)`).
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -14,6 +16,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from protocol.constants import MAVLINK_SIGNING_EPOCH_UNIX_S, SIM_GNSS_EPOCH_UNIX_S
 from sim.autopilot.api import PX4_CUSTOM_MODE, FlightMode
 from sim.mavlink.snapshot import BatchedBank, SwarmSnapshots, VehicleSnapshot
+from protocol.wire import Frame, decode
+from sim.mavlink.telemetry_kernels import KINDS, SLOT_BYTES, clamp_int, encode_frames, heading_cdeg
 from sim.mavlink.wire import PACKERS
 
 M = mavlink
@@ -60,12 +64,6 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_C
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 _NO_OFFSET_Q = (0.0, 0.0, 0.0, 0.0)   # ATTITUDE_QUATERNION.repr_offset_q: none
-
-
-def _clamp_int(x: float, lo: int, hi: int, nan: int = 0) -> int:
-    if not math.isfinite(x):
-        return nan if math.isnan(x) else (hi if x > 0 else lo)
-    return int(min(max(round(x), lo), hi))
 
 
 def signing_timestamp(t_s: float) -> int:
@@ -198,39 +196,6 @@ class TelemetryEncoder:
         return (SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt_mv,
                                           curr_ca, rem, 0, 0, 0, 0, 0, 0)
 
-    def system_time(self, est, t_s):
-        return (int(round((SIM_GNSS_EPOCH_UNIX_S + t_s) * 1e6)),
-                                           int(t_s * 1000) & 0xFFFFFFFF)
-
-    def attitude(self, est, t_s):
-        s = self.snapshot(t_s)
-        r = s.rates_frd
-        return (int(t_s * 1000) & 0xFFFFFFFF, *s.euler, *r)
-
-    def attitude_quaternion(self, est, t_s):
-        s = self.snapshot(t_s)
-        r = s.rates_frd
-        return (int(t_s * 1000) & 0xFFFFFFFF, *s.q_ned, *r, _NO_OFFSET_Q)
-
-    def local_position_ned(self, est, t_s):
-        s = self.snapshot(t_s)
-        return (int(t_s * 1000) & 0xFFFFFFFF,
-                                                  *s.pos_ned, *s.vel_ned)
-
-    def _heading_cdeg(self, s: VehicleSnapshot) -> int:
-        yaw = s.euler[2]
-        return 65535 if not math.isfinite(yaw) else int(round(math.degrees(yaw) * 100)) % 36000
-
-    def global_position_int(self, est, t_s):
-        s = self.snapshot(t_s)
-        lat, lon, alt = s.geo
-        v = [c * 100.0 for c in s.vel_ned]
-        return (
-            int(t_s * 1000) & 0xFFFFFFFF, _clamp_int(lat * 1e7, -900000000, 900000000),
-            _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
-            _clamp_int(-s.pos_ned[2] * 1e3, -2**31, 2**31 - 1),
-            *(_clamp_int(c, -32768, 32767) for c in v), self._heading_cdeg(s))
-
     def gps_raw_int(self, est, t_s):
         s = self.snapshot(t_s)
         lat, lon, alt = s.geo
@@ -239,10 +204,10 @@ class TelemetryEncoder:
                if vh > 0.1 else 65535)
         acc_mm = self.gnss_accuracy_m * 1e3
         return (
-            int(t_s * 1e6), M.GPS_FIX_TYPE_RTK_FIXED, _clamp_int(lat * 1e7, -900000000, 900000000),
-            _clamp_int(lon * 1e7, -1800000000, 1800000000), _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
-            70, 110, _clamp_int(vh * 100, 0, 65534), cog, 22, _clamp_int(alt * 1e3, -2**31, 2**31 - 1),
-            _clamp_int(acc_mm, 0, 2**32 - 1), _clamp_int(2 * acc_mm, 0, 2**32 - 1), 50, 0, 0)
+            int(t_s * 1e6), M.GPS_FIX_TYPE_RTK_FIXED, clamp_int(lat * 1e7, -900000000, 900000000),
+            clamp_int(lon * 1e7, -1800000000, 1800000000), clamp_int(alt * 1e3, -2**31, 2**31 - 1),
+            70, 110, clamp_int(vh * 100, 0, 65534), cog, 22, clamp_int(alt * 1e3, -2**31, 2**31 - 1),
+            clamp_int(acc_mm, 0, 2**32 - 1), clamp_int(2 * acc_mm, 0, 2**32 - 1), 50, 0, 0)
 
     def home_position(self, est, t_s):
         lat, lon, alt = self.home_geo
@@ -273,20 +238,13 @@ class TelemetryEncoder:
         return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
                                               voltages, curr_ca, -1, -1, rem)
 
-    def highres_imu(self, est, t_s):
-        s = self.snapshot(t_s)
-        alt = s.geo[2] if math.isfinite(s.geo[2]) else self.home.alt_m
-        press_hpa = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588 if alt < 40000 else 0.0
-        return (int(t_s * 1e6), *s.acc_frd, *s.rates_frd, *s.mag_frd, press_hpa, 0.0,
-                                           alt, 15.0 - 0.0065 * alt, 0x1BFF)
-
     def vfr_hud(self, est, t_s):
         s = self.snapshot(t_s)
         vh = math.hypot(s.vel_ned[0], s.vel_ned[1])
-        hdg = self._heading_cdeg(s)
+        hdg = heading_cdeg(s.euler[2])
         thr = float(est.thrust_setpoint) if math.isfinite(est.thrust_setpoint) else 0.0
         return (vh, vh, 0 if hdg == 65535 else hdg // 100,
-                                       _clamp_int(thr * 100, 0, 100), s.geo[2], -s.vel_ned[2])
+                                       clamp_int(thr * 100, 0, 100), s.geo[2], -s.vel_ned[2])
 
     def autopilot_version(self, est, t_s):
         custom = list(b"5f3a1c2e")                  # 8-byte "git hash" field, fixed
@@ -295,15 +253,30 @@ class TelemetryEncoder:
                                                  0x5357_4C49_4654_0000 + self.sysid, [0] * 18)
 
     def fields(self, msg_id: int, est, t_s: float, armable: bool = True):
-        """The fields of message `msg_id` (in pymavlink's `<name>_encode` order) for the types in
-        `wire.PACKERS`; None for the others."""
+        """The fields of message `msg_id` (in pymavlink's `<name>_encode` order) for the Python
+        hand-packed types of `wire.PACKERS`; None for the others (the compiled `KINDS` too)."""
         if msg_id == _SYS_STATUS:
             return self.sys_status(est, t_s, armable)
         f = PACKED_FIELDS.get(msg_id)
         return None if f is None else f(self, est, t_s)
 
+    def frame(self, mav, msg_id: int, t_s: float) -> bytes | None:
+        """The unsigned frame of a `KINDS` type at `mav`'s next sequence number (None: a field
+        does not fit its type)."""
+        batch = TelemetryBatch(self._swarm, t_s)
+        batch.add(self, mav, msg_id, mav.seq)
+        batch.run()
+        return batch.frame(0)
+
     def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
-        """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown."""
+        """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown.
+        Raises OverflowError, as struct does, when a compiled type's float does not fit."""
+        if msg_id in KINDS:
+            data = self.frame(mav, msg_id, t_s)
+            if data is None:
+                raise OverflowError("float too large to pack with f format")
+            send_frame(mav, msg_id, data)
+            return True
         f = self.fields(msg_id, est, t_s, armable)
         if f is not None:
             PACKERS[msg_id].send(mav, f)
@@ -317,6 +290,9 @@ class TelemetryEncoder:
     def build(self, msg_id: int, est, t_s: float, armable: bool = True):
         """The message `msg_id` (a pymavlink message object), or None if this vehicle cannot
         produce it."""
+        if msg_id in KINDS:
+            data = self.frame(self.mav, msg_id, t_s)
+            return None if data is None else message_of(msg_id, data)
         f = self.fields(msg_id, est, t_s, armable)
         if f is not None:
             return PACKERS[msg_id].cls(*f)
@@ -324,16 +300,73 @@ class TelemetryEncoder:
         return None if encode is None else encode(self, est, t_s)
 
 
+class TelemetryBatch:
+    """Frames of the compiled `KINDS` types for any links of one bank's vehicles at one tick, made
+    by one call of `telemetry_kernels.encode_frames` over the tick's shared rows. `add` books a
+    frame at a given sequence number (its job index back), `run` makes them all, `frame(j)` is job
+    j's bytes (None: a field did not fit)."""
+    __slots__ = ("swarm", "t_s", "jobs", "_data", "_lengths")
+
+    def __init__(self, swarm: SwarmSnapshots, t_s: float):
+        self.swarm, self.t_s = swarm, t_s
+        self.jobs: list[tuple] = []
+        self._data, self._lengths = b"", None
+
+    def add(self, enc: "TelemetryEncoder", mav, msg_id: int, seq: int) -> int:
+        self.jobs.append((KINDS[msg_id], enc.index, seq, mav.srcSystem, mav.srcComponent, *enc.home_geo))
+        return len(self.jobs) - 1
+
+    def run(self) -> None:
+        jobs = self.jobs
+        if not jobs:
+            return
+        rows = self.swarm.rows_at(self.t_s)
+        pos_enu, pos_ned, vel_ned = rows.pose_arrays()
+        q_ned, rates_frd = rows.att_arrays()
+        acc_frd, mag_frd = rows.imu_arrays() if any(j[0] == _IMU_KIND for j in jobs) else (_NO_ROWS, _NO_ROWS)
+        out = np.empty(len(jobs) * SLOT_BYTES, dtype=np.uint8)
+        lengths = np.zeros(len(jobs), dtype=np.int64)
+        encode_frames(np.array(jobs, dtype=float), self.t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd,
+                      acc_frd, mag_frd, out, lengths)
+        self._data, self._lengths = out.tobytes(), lengths.tolist()
+
+    def frame(self, j: int) -> bytes | None:
+        n = self._lengths[j]
+        if not n:
+            return None
+        o = j * SLOT_BYTES
+        return self._data[o:o + n]
+
+
+_IMU_KIND = KINDS[ID["HIGHRES_IMU"]]
+_NO_ROWS = np.zeros((0, 3))
+
+
+def message_of(msg_id: int, data: bytes):
+    """The pymavlink message object of one unsigned frame `data` of a `KINDS` type (floats as
+    the float32 the wire carries: packed again, the same bytes)."""
+    rec = decode(data, Frame(msg_id, data[5], data[6], 10, data[1]))
+    return mavlink.mavlink_map[msg_id](*rec)
+
+
+def send_frame(mav, msg_id: int, data: bytes) -> None:
+    """MAVLink.send of one unsigned frame made at `mav.seq` (counters advance the same way); a
+    signed link (or one with a send callback) sends its message object through pymavlink."""
+    if mav.signing.sign_outgoing or mav.send_callback is not None:
+        mav.send(message_of(msg_id, data))
+        return
+    mav.file.write(data)
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(data)
+
+
 _Fields = Callable[[TelemetryEncoder, object, float], tuple]
 # msg_id -> the encoder method giving the fields of a hand-packed type (SYS_STATUS aside: it
 # also needs the prearm state); the endpoint sends these without the encoder's layers.
 PACKED_FIELDS: dict[int, _Fields] = {ID[name]: f for name, f in (
-    ("HEARTBEAT", TelemetryEncoder.heartbeat), ("SYSTEM_TIME", TelemetryEncoder.system_time),
-    ("ATTITUDE", TelemetryEncoder.attitude), ("ATTITUDE_QUATERNION", TelemetryEncoder.attitude_quaternion),
-    ("LOCAL_POSITION_NED", TelemetryEncoder.local_position_ned),
-    ("GLOBAL_POSITION_INT", TelemetryEncoder.global_position_int), ("GPS_RAW_INT", TelemetryEncoder.gps_raw_int),
-    ("EXTENDED_SYS_STATE", TelemetryEncoder.extended_sys_state), ("HIGHRES_IMU", TelemetryEncoder.highres_imu),
-    ("VFR_HUD", TelemetryEncoder.vfr_hud))}
+    ("HEARTBEAT", TelemetryEncoder.heartbeat), ("GPS_RAW_INT", TelemetryEncoder.gps_raw_int),
+    ("EXTENDED_SYS_STATE", TelemetryEncoder.extended_sys_state), ("VFR_HUD", TelemetryEncoder.vfr_hud))}
 # msg_id -> the encoder method giving a pymavlink message object (types with strings or arrays
 # the packers leave to pymavlink)
 _OBJECT_MESSAGES = {ID["HOME_POSITION"]: TelemetryEncoder.home_position,
