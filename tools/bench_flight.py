@@ -89,6 +89,7 @@ def install(booker: _Booker) -> None:
     import sim.autopilot.bank as bank
     import sim.mavlink.endpoint as endpoint
     import sim.sensors.suite as suite
+    import sim.swarm as swarm_mod
     import sim.world as world
     import swarmlift.fly as fly_mod
     import swarmlift.report.recorder as recorder
@@ -98,6 +99,7 @@ def install(booker: _Booker) -> None:
     booker.wrap(bank.AutopilotBank, "estimate", "sensors")
     booker.wrap(bank.AutopilotBank, "estimates", "sensors")
     booker.wrap(endpoint.VehicleEndpoint, "update", "endpoints")
+    booker.wrap(swarm_mod, "update_endpoints", "endpoints")       # a swarm's endpoints, together
     booker.wrap(pl.PymavlinkLink, "poll", "link poll")
     for name in ("send_setpoint", "command_arm", "command_takeoff", "command_land", "command_hold",
                  "command_offboard", "command_gripper"):
