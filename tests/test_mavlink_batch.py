@@ -120,16 +120,27 @@ def test_batched_frames_are_pymavlinks_byte_for_byte_for_every_type_seq_and_crc(
         t_s = float(rng.choice([0.0, 0.02, 1.234, 59.98, 4294967.5])) + float(rng.integers(0, 1000)) * 0.02
         swarm = SwarmSnapshots.of(bank)
         batch = TelemetryBatch(swarm, t_s)
-        jobs = []
-        for _ in range(int(rng.integers(1, 40))):
-            i, name = int(rng.integers(0, n)), str(rng.choice(names))
+        groups = []
+        for _ in range(int(rng.integers(1, 12))):            # one link's run: 1-8 frames, any types
+            i = int(rng.integers(0, n))
+            run = [str(rng.choice(names)) for _ in range(int(rng.integers(1, 9)))]
             mav = M.MAVLink(None, int(rng.integers(1, 256)), int(rng.integers(0, 256)))
             seq = int(rng.integers(0, 256))
-            jobs.append((batch.add(eps[i].encoder, mav, ID[name], seq), name, i, seq, mav.srcSystem, mav.srcComponent))
+            g = batch.add(eps[i].encoder, mav, [KINDS[ID[m]] for m in run], seq)
+            groups.append((g, run, i, seq, mav.srcSystem, mav.srcComponent))
         batch.run()
         rows = swarm.rows_at(t_s)
-        for j, name, i, seq, sysid, compid in jobs:
-            ours, theirs = batch.frame(j), reference_frame(name, rows, i, t_s, seq, sysid, compid)
+        jobs = []
+        for g, run, i, seq, sysid, compid in groups:
+            frames = batch.frames(g)
+            assert len(frames) == len(run)
+            for k, (name, ours) in enumerate(zip(run, frames)):
+                assert ours == batch.frame(g, k)
+                jobs.append((ours, name, i, seq, sysid, compid))
+                if ours is not None:                          # a frame that failed uses no number
+                    seq = (seq + 1) % 256
+        for ours, name, i, seq, sysid, compid in jobs:
+            theirs = reference_frame(name, rows, i, t_s, seq, sysid, compid)
             assert ours == theirs, (trial, name, i, ours, theirs)
             if ours is None:
                 seen_fail += 1

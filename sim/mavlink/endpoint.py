@@ -35,7 +35,7 @@ from sim.mavlink.offboard import decode_attitude_target, decode_global_int, deco
 from sim.mavlink.params import ParamService, ParamStoreLike
 from sim.mavlink.snapshot import EstimateArrays
 from sim.mavlink.telemetry import (DEFAULT_RATES_HZ, ESTIMATE_STREAMS, ID, NAME, PACKED_FIELDS, SNAPSHOT_ONLY,
-                                   StreamScheduler, TelemetryBatch, TelemetryEncoder, send_frame,
+                                   StreamScheduler, TelemetryBatch, TelemetryEncoder, send_frames,
                                    signing_timestamp)
 from sim.mavlink.telemetry_kernels import KINDS
 from sim.mavlink.transport import DatagramTransport
@@ -255,9 +255,10 @@ class VehicleEndpoint:
         self._check_failsafe()
 
     def _plan_due(self, batch: TelemetryBatch) -> list:
-        """Each link's due telemetry up to its first compiled type sent now; the rest booked:
-        (link, [(msg_id, job index or None)]) per link, the compiled frames in `batch` at the
-        sequence numbers they get if every message before them sends one frame."""
+        """Each link's due telemetry up to its first compiled type sent now; the rest booked in
+        order, per link (link, items): a Python-encoded type's msg_id, or a run of compiled types
+        [first seq, kinds, msg_ids, group in `batch`] at the sequence numbers they get if every
+        message before them sends one frame."""
         now_us = int(round(self._t_s * 1e6))
         valid = self.bank.estimate_valid
         plans = []
@@ -265,38 +266,58 @@ class VehicleEndpoint:
             due = link.streams.due(now_us)
             if not due:
                 continue
-            rest = None
-            seq = link.mav.seq
+            rest = run = None
+            seq = 0
             for msg_id in due:
                 if not valid and msg_id in ESTIMATE_STREAMS:
                     continue                   # as PX4 before its EKF initialises: nothing to report
-                if rest is None:
-                    if msg_id not in KINDS:
+                kind = KINDS.get(msg_id)
+                if kind is None:
+                    if rest is None:
                         self._send_now(link, msg_id)
-                        continue
+                    else:
+                        rest.append(msg_id)
+                        run = None
+                        seq += 1
+                    continue
+                if rest is None:
                     rest, seq = [], link.mav.seq
-                rest.append((msg_id, batch.add(self.encoder, link.mav, msg_id, seq % 256) if msg_id in KINDS else None))
+                if run is None:
+                    run = [seq % 256, [], []]
+                    rest.append(run)
+                run[1].append(kind)
+                run[2].append(msg_id)
                 seq += 1
             if rest:
+                enc, mav = self.encoder, link.mav
+                for item in rest:
+                    if type(item) is list:
+                        item.append(batch.add(enc, mav, item[1], item[0]))
                 plans.append((link, rest))
         return plans
 
     def _send_booked(self, plans: list, batch: TelemetryBatch) -> None:
-        """The booked telemetry in order: a compiled frame made at another sequence number than
-        the link's now (a message before it sent none) is made again for this one."""
+        """The booked telemetry in order: a run booked at another sequence number than the link's
+        now (a message before it sent none) is made again for this one."""
         for link, rest in plans:
             mav = link.mav
-            for msg_id, j in rest:
-                if j is None:
-                    self._send_now(link, msg_id)
+            for item in rest:
+                if type(item) is int:
+                    self._send_now(link, item)
                     continue
-                data = batch.frame(j)
-                if data is not None and data[4] != mav.seq:
-                    data = self.encoder.frame(mav, msg_id, self._t_s)
-                if data is None:               # a NaN/odd estimate must not kill the vehicle's link
-                    self._error(f"telemetry {NAME[msg_id]}: {_OVERFLOW}")
-                    continue
-                send_frame(mav, msg_id, data)
+                seq0, kinds, msg_ids, g = item
+                if seq0 == mav.seq:
+                    frames = batch.frames(g)
+                else:
+                    again = TelemetryBatch(self.encoder._swarm, self._t_s)
+                    g = again.add(self.encoder, mav, kinds, mav.seq)
+                    again.run()
+                    frames = again.frames(g)
+                if None in frames:             # a NaN/odd estimate must not kill the vehicle's link
+                    for m, data in zip(msg_ids, frames):
+                        if data is None:
+                            self._error(f"telemetry {NAME[m]}: {_OVERFLOW}")
+                send_frames(mav, msg_ids, frames)
 
     def _update_finish(self) -> None:
         """The last part of `update`: the mission protocol's timers, every link's frames flushed."""

@@ -264,9 +264,9 @@ class TelemetryEncoder:
         """The unsigned frame of a `KINDS` type at `mav`'s next sequence number (None: a field
         does not fit its type)."""
         batch = TelemetryBatch(self._swarm, t_s)
-        batch.add(self, mav, msg_id, mav.seq)
+        g = batch.add(self, mav, (KINDS[msg_id],), mav.seq)
         batch.run()
-        return batch.frame(0)
+        return batch.frame(g, 0)
 
     def send(self, mav, msg_id: int, est, t_s: float, armable: bool = True) -> bool:
         """Encode and send `msg_id` on `mav` (hand-packed where possible); False if unknown.
@@ -302,44 +302,63 @@ class TelemetryEncoder:
 
 class TelemetryBatch:
     """Frames of the compiled `KINDS` types for any links of one bank's vehicles at one tick, made
-    by one call of `telemetry_kernels.encode_frames` over the tick's shared rows. `add` books a
-    frame at a given sequence number (its job index back), `run` makes them all, `frame(j)` is job
-    j's bytes (None: a field did not fit)."""
-    __slots__ = ("swarm", "t_s", "jobs", "_data", "_lengths")
+    by one call of `telemetry_kernels.encode_frames` over the tick's shared rows. `add` books one
+    link's consecutive frames (their kinds, the first one's sequence number) and gives the group's
+    index; `run` makes them all; `frames(g)` is the group's frames (None for one whose field
+    did not fit), `frame(g, k)` one of them."""
+    __slots__ = ("swarm", "t_s", "groups", "kinds", "homes", "_data", "_lengths", "_imu")
 
     def __init__(self, swarm: SwarmSnapshots, t_s: float):
         self.swarm, self.t_s = swarm, t_s
-        self.jobs: list[tuple] = []
-        self._data, self._lengths = b"", None
+        self.groups: list[int] = []
+        self.kinds: list[int] = []
+        self.homes: list[float] = []
+        self._data, self._lengths, self._imu = b"", None, False
 
-    def add(self, enc: "TelemetryEncoder", mav, msg_id: int, seq: int) -> int:
-        self.jobs.append((KINDS[msg_id], enc.index, seq, mav.srcSystem, mav.srcComponent, *enc.home_geo))
-        return len(self.jobs) - 1
+    def add(self, enc: "TelemetryEncoder", mav, kinds, seq: int) -> int:
+        g = len(self.groups) // 6
+        self.groups += (enc.index, seq, mav.srcSystem, mav.srcComponent, len(self.kinds), len(kinds))
+        self.kinds += kinds
+        self.homes += enc.home_geo
+        if _IMU_KIND in kinds:
+            self._imu = True
+        return g
 
     def run(self) -> None:
-        jobs = self.jobs
-        if not jobs:
+        nf = len(self.kinds)
+        if not nf:
             return
         rows = self.swarm.rows_at(self.t_s)
         pos_enu, pos_ned, vel_ned = rows.pose_arrays()
         q_ned, rates_frd = rows.att_arrays()
-        acc_frd, mag_frd = rows.imu_arrays() if any(j[0] == _IMU_KIND for j in jobs) else (_NO_ROWS, _NO_ROWS)
-        out = np.empty(len(jobs) * SLOT_BYTES, dtype=np.uint8)
-        lengths = np.zeros(len(jobs), dtype=np.int64)
-        encode_frames(np.array(jobs, dtype=float), self.t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd,
-                      acc_frd, mag_frd, out, lengths)
+        acc_frd, mag_frd = rows.imu_arrays() if self._imu else (_NO_ROWS, _NO_ROWS)
+        out = np.empty(nf * SLOT_BYTES, dtype=np.uint8)
+        lengths = np.zeros(nf, dtype=np.int64)
+        encode_frames(np.array(self.groups, dtype=np.int64).reshape(-1, 6), np.array(self.kinds, dtype=np.int64),
+                      np.array(self.homes, dtype=float).reshape(-1, 3), self.t_s, pos_enu, pos_ned, vel_ned,
+                      q_ned, rates_frd, acc_frd, mag_frd, out, lengths)
         self._data, self._lengths = out.tobytes(), lengths.tolist()
 
-    def frame(self, j: int) -> bytes | None:
-        n = self._lengths[j]
-        if not n:
-            return None
-        o = j * SLOT_BYTES
-        return self._data[o:o + n]
+    def frames(self, g: int) -> list:
+        k0, nk = self.groups[6 * g + 4], self.groups[6 * g + 5]
+        data, lengths = self._data, self._lengths
+        out = []
+        for f in range(k0, k0 + nk):
+            n = lengths[f]
+            o = f * SLOT_BYTES
+            out.append(data[o:o + n] if n else None)
+        return out
+
+    def frame(self, g: int, k: int) -> bytes | None:
+        f = self.groups[6 * g + 4] + k
+        n = self._lengths[f]
+        o = f * SLOT_BYTES
+        return self._data[o:o + n] if n else None
 
 
 _IMU_KIND = KINDS[ID["HIGHRES_IMU"]]
 _NO_ROWS = np.zeros((0, 3))
+KIND_NAMES = {k: NAME[m] for m, k in KINDS.items()}
 
 
 def message_of(msg_id: int, data: bytes):
@@ -347,6 +366,24 @@ def message_of(msg_id: int, data: bytes):
     the float32 the wire carries: packed again, the same bytes)."""
     rec = decode(data, Frame(msg_id, data[5], data[6], 10, data[1]))
     return mavlink.mavlink_map[msg_id](*rec)
+
+
+def send_frames(mav, msg_ids, frames: list) -> None:
+    """`send_frame` of each frame made (not None) of one group, in order."""
+    if mav.signing.sign_outgoing or mav.send_callback is not None:
+        for m, data in zip(msg_ids, frames):
+            if data is not None:
+                mav.send(message_of(m, data))
+        return
+    write, made, size = mav.file.write, 0, 0
+    for data in frames:
+        if data is not None:
+            write(data)
+            made += 1
+            size += len(data)
+    mav.seq = (mav.seq + made) % 256
+    mav.total_packets_sent += made
+    mav.total_bytes_sent += size
 
 
 def send_frame(mav, msg_id: int, data: bytes) -> None:

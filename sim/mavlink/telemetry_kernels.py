@@ -4,10 +4,10 @@
 
 The types are those that read only the tick's NED/FRD rows and the clock (`KINDS`): SYSTEM_TIME
 and the 50 Hz ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and
-HIGHRES_IMU. One job is one frame of one robot on one link: its type, the robot's row, the link's
-sequence number, system and component id; each job reads only its own robot's row. A field that
-does not fit its float32 (struct's OverflowError) fails the job (length 0), as the encoder's
-exception did. The scalar helpers (`euler_ned`, `clamp_int`, `heading_cdeg`) are the ones the
+HIGHRES_IMU. One group is one link's consecutive frames: the robot's row, the link's sequence
+number, system and component id, the types in order; each group reads only its own robot's row.
+A field that does not fit its float32 (struct's OverflowError) fails its frame (length 0, no
+sequence number used), as the encoder's exception did. The scalar helpers (`euler_ned`, `clamp_int`, `heading_cdeg`) are the ones the
 Python encoders of the other types call too.
 """
 from __future__ import annotations
@@ -173,36 +173,43 @@ def _x25(data, start, stop, extra):
 
 
 @njit(cache=True)
-def encode_frames(jobs, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd, mag_frd, out, lengths):
-    """Job j's frame into out[j * SLOT_BYTES:], its length into lengths[j] (0: a field overflowed).
-    jobs[j] = (kind, robot row, seq, system id, component id, home lat deg, lon deg, alt m)."""
+def encode_frames(groups, kinds, homes, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd, mag_frd,
+                  out, lengths):
+    """Every group's frames, one after the other into `out` (frame k of the whole batch at
+    k * SLOT_BYTES), their lengths into `lengths` (0: a field overflowed: no frame, no sequence
+    number used). groups[g] = (robot row, first sequence number, system id, component id, first
+    kind in `kinds`, number of frames); homes[g] = the robot's home (lat deg, lon deg, alt m)."""
     buf = np.zeros(64 + 8, dtype=np.uint8)          # 8-byte aligned views of one payload
-    for j in range(jobs.shape[0]):
-        kind, i = int(jobs[j, 0]), int(jobs[j, 1])
-        size = _SIZE[kind]
-        buf[:] = 0
-        if not _payload(kind, i, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd, mag_frd,
-                        jobs[j, 5], jobs[j, 6], jobs[j, 7], buf):
-            lengths[j] = 0
-            continue
-        plen = size
-        while plen > 1 and buf[plen - 1] == 0:       # MAVLink 2 trailing-zero truncation
-            plen -= 1
-        o = j * SLOT_BYTES
-        mid = _MSG_ID[kind]
-        out[o] = _FRAME_MAGIC
-        out[o + 1] = plen
-        out[o + 2] = 0
-        out[o + 3] = 0
-        out[o + 4] = int(jobs[j, 2])
-        out[o + 5] = int(jobs[j, 3])
-        out[o + 6] = int(jobs[j, 4])
-        out[o + 7] = mid & 0xFF
-        out[o + 8] = (mid >> 8) & 0xFF
-        out[o + 9] = (mid >> 16) & 0xFF
-        for k in range(plen):
-            out[o + 10 + k] = buf[k]
-        crc = _x25(out, o + 1, o + 10 + plen, _CRC_EXTRA[kind])
-        out[o + 10 + plen] = crc & 0xFF
-        out[o + 11 + plen] = crc >> 8
-        lengths[j] = 12 + plen
+    for g in range(groups.shape[0]):
+        i, seq, sysid, compid, k0, nk = (groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3],
+                                         groups[g, 4], groups[g, 5])
+        for f in range(k0, k0 + nk):
+            kind = kinds[f]
+            buf[:] = 0
+            if not _payload(kind, i, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd, mag_frd,
+                            homes[g, 0], homes[g, 1], homes[g, 2], buf):
+                lengths[f] = 0
+                continue
+            size = _SIZE[kind]
+            plen = size
+            while plen > 1 and buf[plen - 1] == 0:   # MAVLink 2 trailing-zero truncation
+                plen -= 1
+            o = f * SLOT_BYTES
+            mid = _MSG_ID[kind]
+            out[o] = _FRAME_MAGIC
+            out[o + 1] = plen
+            out[o + 2] = 0
+            out[o + 3] = 0
+            out[o + 4] = seq & 0xFF
+            out[o + 5] = sysid
+            out[o + 6] = compid
+            out[o + 7] = mid & 0xFF
+            out[o + 8] = (mid >> 8) & 0xFF
+            out[o + 9] = (mid >> 16) & 0xFF
+            for k in range(plen):
+                out[o + 10 + k] = buf[k]
+            crc = _x25(out, o + 1, o + 10 + plen, _CRC_EXTRA[kind])
+            out[o + 10 + plen] = crc & 0xFF
+            out[o + 11 + plen] = crc >> 8
+            lengths[f] = 12 + plen
+            seq += 1
