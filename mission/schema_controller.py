@@ -29,6 +29,7 @@ class ControllerGains(_Strict):
     sep_fraction: Optional[float] = Field(None, ge=0, le=1.5)
     c_sep: Optional[float] = Field(None, ge=0, description="N s/m: separation damper on the closing speed inside sep_fraction x the spacing (default 0: off)")
     sep_z_weight: Optional[float] = Field(None, ge=0, le=1, description="weight of the vertical offset in the separation distance and push (0: horizontal, default; 1: 3-D)")
+    sep_full_envelopes: Optional[float] = Field(None, ge=0, le=5, description="the separation damper at full strength at this many of the robot's own prop-envelope diameters (2 x vehicle_half_width_m, the nominal airframe; 1: where the envelopes touch) instead of kernels.SEP_ENVELOPE_FRACTION x the design spacing (a property of the ring, not of the robot); default 0: the latter (CONTROL.md \"A neighbour in HOLD\")")
     k_bearing: Optional[float] = Field(None, ge=0, description="N/rad: tangential pull back to the robot's design azimuth around the perceived payload (restores the ring's rotation; default 0: off)")
     follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a neighbour this much off the reference velocity is faded out of the node springs (to 0 at twice it; default 0: off)")
     climb_fade_m: Optional[float] = Field(None, ge=0, le=5, description="m: the tension admittance's climb (an under-loaded or slack cable) fades out as the perceived payload rises above its reference, gone at this much above it (a thrown payload slackens the cables, and climbing after it keeps them slack; default 0: off)")
@@ -83,6 +84,8 @@ class FormationBaselineGains(_Strict):
     ff_tau_s: Optional[float] = Field(None, gt=0)
     ff_vertical: Optional[float] = Field(None, ge=0, le=1)
     slot_gate_m: Optional[float] = Field(None, gt=0)
+    sep_share: Optional[float] = Field(None, ge=0, le=2, description="the dissipative law's separation barrier (controller.gains k_sep, c_sep, sep_fraction, sep_z_weight, sep_full_envelopes, on the robot's own LiDAR tracks) flown by the formation baseline at this share, as a force on its nominal mass (default 0: off; CONTROL.md \"A neighbour in HOLD\")")
+    follow_speed_m_s: Optional[float] = Field(None, ge=0, description="m/s: a tracked neighbour this much off the reference velocity (an autopilot in HOLD) fades out of the consensus terms (to 0 at twice it), as the dissipative law's follow_filter (default 0: off)")
 
 
 class LeaderBaselineGains(_Strict):

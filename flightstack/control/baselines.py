@@ -55,7 +55,7 @@ from scipy.optimize import linear_sum_assignment
 from flightstack.control import formation_kernels as FK
 from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign
-from flightstack.control.dissipative import HANG_BLEND_M, HangingFactor
+from flightstack.control.dissipative import HANG_BLEND_M, HangingFactor, design_spacing_m, resolve_gains, sep_full_m
 from flightstack.control.types import ControlOutput, Observation, ReferenceSample
 from mission.schema import Mission
 
@@ -74,6 +74,8 @@ class FormationGains:
     ff_tau_s: float = 0.3     # low-pass of that force (the cable is stiff, the autopilot lags)
     ff_vertical: float = 0.0  # share of its vertical part (the autopilot's HTE learns that part)
     slot_gate_m: float = 1.5  # a neighbour further than this from every free slot is ignored
+    sep_share: float = 0.0    # share of the dissipative law's separation barrier flown (0: off)
+    follow_speed_m_s: float = 0.0  # a neighbour this far off the reference velocity fades out of the consensus (0: off)
 
 
 @dataclass(frozen=True)
@@ -245,6 +247,13 @@ class FormationController(_Baseline):
         self.gains = replace(gains or FormationGains(), **{**_mission_gains(mission.controller.formation_gains), **overrides})
         self.d = self.offsets - np.array([0.0, 0.0, self.node_offset_m])     # offsets from q_0
         self._d_i = self.d[self.i].tolist()
+        self._sep = None         # (k_sep, c_sep, d_sep, d_full, z weight) of the barrier, sep_share applied
+        if self.gains.sep_share > 0:
+            dg = resolve_gains(mission, robot)
+            spacing = design_spacing_m(design)
+            d_full = sep_full_m(mission, robot) or K.SEP_ENVELOPE_FRACTION * spacing
+            self._sep = (self.gains.sep_share * dg["k_sep"], self.gains.sep_share * dg["c_sep"],
+                         dg["sep_fraction"] * spacing, d_full, dg["sep_z_weight"])
 
     def compute(self, obs: Observation, ref: ReferenceSample) -> ControlOutput:
         g = self.gains
@@ -259,9 +268,24 @@ class FormationController(_Baseline):
             if len(keep) and len(others):
                 slots, _ = _match(cost, others, g.slot_gate_m)
                 vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
-                cons, damp, used = FK.consensus(rel, vj, keep, v, slots, self.d, self.i, g.k_c, g.c_c)
+                w = np.ones(len(keep))
+                if g.follow_speed_m_s > 0:
+                    # a neighbour that does not follow the reference (an autopilot in HOLD) is let
+                    # go by the consensus, faded out between 1x and 2x follow_speed (the law's follow_filter)
+                    dq = np.asarray(ref.q0_vel_m_s, dtype=float)
+                    lag = np.hypot(vj[keep, 0] - dq[0], vj[keep, 1] - dq[1]) / g.follow_speed_m_s
+                    w = np.clip(2.0 - lag, 0.0, 1.0)
+                cons, damp, used = FK.consensus(rel, vj, keep, v, slots, self.d, self.i, g.k_c, g.c_c, w)
                 if used:
                     consensus, consensus_damp = tuple(cons.tolist()), tuple(damp.tolist())
+        sep = (0.0, 0.0, 0.0)
+        if self._sep is not None and obs.neighbours:
+            k_sep, c_sep, d_sep, d_full, wz = self._sep
+            xj = np.array([n.position_m for n in obs.neighbours], dtype=float).reshape(-1, 3)
+            vj = np.array([n.velocity_m_s for n in obs.neighbours], dtype=float).reshape(-1, 3)
+            f = np.zeros(3)
+            K.separation_force(x, v, xj, vj, np.ones(len(xj)), k_sep, c_sep, d_sep, d_full, wz, f)
+            sep = tuple((f / self.mass_kg).tolist())
         slot = [q + dk for q, dk in zip(np.asarray(ref.q0_m, dtype=float).tolist(), self._d_i)]
         dq0 = np.asarray(ref.q0_vel_m_s, dtype=float).tolist()
         if self.additions["centre_integral"] or self.additions["resting_payload"]:
@@ -274,10 +298,13 @@ class FormationController(_Baseline):
         damp = [g.c_t * (dk - vk) for dk, vk in zip(dq0, vs)]
         ff, m_eff = self._cable_ff(obs, g.tension_ff, g.ff_tau_s, g.ff_vertical, beta)
         a = self._combine(np.asarray(ref.q0_acc_m_s2, dtype=float).tolist(),
-                          (consensus, consensus_damp, track, damp), ff, m_eff)
-        return self._output(a, dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
-                                    tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
-                                    neighbours_used=used, slot_m=np.array(slot), beta=beta), m_eff)
+                          (consensus, consensus_damp, track, damp) + ((sep,) if self._sep is not None else ()), ff, m_eff)
+        terms = dict(consensus=np.array(consensus), consensus_damping=np.array(consensus_damp),
+                     tracking=np.array(track), damping=np.array(damp), tension_ff=np.array(ff),
+                     neighbours_used=used, slot_m=np.array(slot), beta=beta)
+        if self._sep is not None:
+            terms["separation"] = np.array(sep)
+        return self._output(a, terms, m_eff)
 
 
 class PayloadLeaderController(_Baseline):

@@ -80,6 +80,16 @@ def resolve_additions(mission: Mission) -> dict:
     return {k: bool(a[k]) for k in K.ADDITION_NAMES}
 
 
+def sep_full_m(mission: Mission, robot: int) -> float:
+    """The separation damper's full-strength distance from the robot's own nominal airframe:
+    `sep_full_envelopes` (per-robot override < mission) x 2 x vehicle_half_width_m; 0 (off: the
+    kernel's SEP_ENVELOPE_FRACTION x the design spacing) when unset."""
+    share = mission.robot(robot).controller.sep_full_envelopes
+    if share is None:
+        share = mission.controller.gains.sep_full_envelopes
+    return float(share or 0.0) * 2.0 * float(mission.controller.vehicle_half_width_m)
+
+
 class HangingFactor:
     """beta(payload reference): 0 while the reference payload rests on the ground or a platform,
     rising to 1 at HANG_BLEND_M above it (the `resting_payload` addition; the baselines use the
@@ -132,6 +142,7 @@ class DissipativeController:
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
+        self.params["sep_full_m"] = sep_full_m(mission, robot)
         self._l_i0_design_m = float(d.l_i0_m[i])
         self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
         self.additions = self._additions[0]

@@ -65,20 +65,21 @@ def gated_slots(rows, cols, cost, others, gate_m):
 
 
 @njit(cache=True)
-def consensus(rel, vj, keep, v, slots, d, i, k_c, c_c):
-    """k_c sum_r (rel_r - (d_s(r) - d_i)) and c_c sum_r (vj[keep[r]] - v) over the candidates with
-    a slot (slots[r] >= 0). Returns (consensus (3,), consensus damping (3,), neighbours used)."""
+def consensus(rel, vj, keep, v, slots, d, i, k_c, c_c, w):
+    """k_c sum_r w_r (rel_r - (d_s(r) - d_i)) and c_c sum_r w_r (vj[keep[r]] - v) over the
+    candidates with a slot (slots[r] >= 0) and w_r > 0 (w (k,): the follow fade, ones when off).
+    Returns (consensus (3,), consensus damping (3,), neighbours used)."""
     cons = np.zeros(3)
     damp = np.zeros(3)
     used = 0
     for r in range(rel.shape[0]):
         s = slots[r]
-        if s < 0:
+        if s < 0 or w[r] <= 0:
             continue
         used += 1
         for c in range(3):
-            cons[c] += rel[r, c] - (d[s, c] - d[i, c])
-            damp[c] += vj[keep[r], c] - v[c]
+            cons[c] += w[r] * (rel[r, c] - (d[s, c] - d[i, c]))
+            damp[c] += w[r] * (vj[keep[r], c] - v[c])
     for c in range(3):
         cons[c] *= k_c
         damp[c] *= c_c
@@ -95,5 +96,5 @@ def warm_up() -> None:
         keep, rel, cost, others = candidates(p, z3, 8.0, d, 0)
         ix = np.zeros(1, dtype=np.int64)
         slots, _ = gated_slots(ix, ix, cost, others, 1.5)
-        consensus(rel, p, keep, z3, slots, d, 0, 1.0, 1.0)
+        consensus(rel, p, keep, z3, slots, d, 0, 1.0, 1.0, np.ones(1))
         _WARM.append(True)

@@ -97,6 +97,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "range_m",             # perception range (w_ij = 0 beyond it)
     "member_radius_m",     # a robot farther than this from the payload hook is no transport member
     "design_spacing_m",    # design nearest-neighbour distance (separation)
+    "sep_full_m",          # separation damper at full strength this close (0: SEP_ENVELOPE_FRACTION x the design spacing)
     "bearing_rad",         # design azimuth of this robot seen from the payload (k_bearing)
     "radius_m",            # design horizontal hook-to-hook distance of this robot (k_radius)
     "l_ij0_m", "l_i00_m",  # node-node and node-centre rest lengths
@@ -256,6 +257,29 @@ def saturate(ax, ay, az, mass_kg, max_thrust_n, tilt_max_rad, g):
 
 
 @njit(cache=True)
+def separation_force(x_m, v_m_s, pts, pts_v, w, k_sep, c_sep, d_sep, d_min, wz, out):
+    """The damped robot-robot barrier (the `separation` addition; the formation baseline's
+    `sep_share`), added into out (3,) as a force (N): for each point j of pts (M, 3) with w[j] > 0
+    closer than d_sep to x_m, a spring k_sep (d_sep - d) plus a damper c_sep s on the closing speed
+    (velocities v_m_s, pts_v), s ramping 0 -> 1 from d_sep to d_min (a step at d_sep if
+    d_min >= d_sep); d and the push direction with the vertical offset weighted by wz."""
+    for j in range(pts.shape[0]):
+        dh0, dh1, dh2 = x_m[0] - pts[j, 0], x_m[1] - pts[j, 1], wz * (x_m[2] - pts[j, 2])
+        dist = math.sqrt(dh0 * dh0 + dh1 * dh1 + dh2 * dh2)
+        if 1e-3 < dist < d_sep and w[j] > 0:
+            n0, n1, n2 = dh0 / dist, dh1 / dist, dh2 / dist
+            f = k_sep * (d_sep - dist)
+            if c_sep > 0:
+                closing = -(n0 * (v_m_s[0] - pts_v[j, 0]) + n1 * (v_m_s[1] - pts_v[j, 1])
+                            + n2 * wz * (v_m_s[2] - pts_v[j, 2]))
+                s = min(1.0, (d_sep - dist) / max(d_sep - d_min, 1e-3))
+                f += c_sep * s * closing
+            out[0] += f * n0
+            out[1] += f * n1
+            out[2] += f * n2
+
+
+@njit(cache=True)
 def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, acc_ref, pay_ref_m,
                      pay_seen, pay_obs, f_hat, t_s, beta, drop, ddrop, t_nom, attached, gains, params, state,
                      additions):
@@ -344,23 +368,9 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     # hook distance with the vertical part weighted by sep_z_weight (0: horizontal; 1: 3-D, the
     # prop envelopes are spheres), and the push is along that same direction
     if ad.separation and (g.k_sep > 0 or g.c_sep > 0):
-        d_sep = g.sep_fraction * p.design_spacing_m
-        d_min = SEP_ENVELOPE_FRACTION * p.design_spacing_m
-        wz = g.sep_z_weight
-        for j in range(m):
-            dh0, dh1, dh2 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1], wz * (p_i[2] - hook[j, 2])
-            dist = math.sqrt(dh0 * dh0 + dh1 * dh1 + dh2 * dh2)
-            if 1e-3 < dist < d_sep and w_sep[j] > 0:
-                n0, n1, n2 = dh0 / dist, dh1 / dist, dh2 / dist
-                f = g.k_sep * (d_sep - dist)
-                if g.c_sep > 0:
-                    closing = -(n0 * (v_m_s[0] - nb_v[j, 0]) + n1 * (v_m_s[1] - nb_v[j, 1])
-                                + n2 * wz * (v_m_s[2] - nb_v[j, 2]))
-                    s = min(1.0, (d_sep - dist) / max(d_sep - d_min, 1e-3))
-                    f += g.c_sep * s * closing
-                sep[0] += f * n0
-                sep[1] += f * n1
-                sep[2] += f * n2
+        d_min = p.sep_full_m if p.sep_full_m > 0 else SEP_ENVELOPE_FRACTION * p.design_spacing_m
+        separation_force(p_i, v_m_s, hook, nb_v, w_sep, g.k_sep, g.c_sep, g.sep_fraction * p.design_spacing_m,
+                         d_min, g.sep_z_weight, sep)
     # bearing (not in the paper, off by default): a tangential pull back to this robot's design
     # azimuth around the payload the nodes use, k_bearing x the azimuth error (wrapped): the ring's
     # rotation is otherwise free (friction damps it, nothing restores it)
