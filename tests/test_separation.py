@@ -192,3 +192,81 @@ def test_separation_in_3d_pushes_a_stacked_pair_apart_along_their_offset():
     assert s3 == pytest.approx(30.0 * (d_sep - d) / d * np.array([-0.5, 0.0, -0.8]))   # down and out
     far, _ = sep(1.0, nb=(0.25, 0.0, 4.5))                                 # 3-D 1.6 m: outside
     assert far == pytest.approx([0.0, 0.0, 0.0])
+
+
+# -- a neighbour in HOLD in the field geometry (faults preset: 5 robots, 3.5 m cables, 2.0 m ring) --
+
+FAULTS_GAINS = {**BARRIER, "follow_speed_m_s": 0.5, "tau_hor_s": 2.0}   # mission/campaigns/faults.yaml
+
+
+def _field(controller: dict):
+    return make_mission(n=5, mass_kg=5.0, cable_m=3.5, ring_m=2.0, controller=controller)
+
+
+def _pass_a_holding_neighbour(formation_gains: dict, gains: dict | None = None, lateral_m: float = 0.3,
+                              duration_s: float = 8.0):
+    """Formation robot 1 (design slot 2.0 m east of the payload) follows its slot as the ring
+    carries east at 1 m/s; a neighbour whose autopilot holds (velocity 0) hangs 2.5 m ahead of the
+    slot, lateral_m to its north, at the same altitude. The robot's autopilot is a double
+    integrator on the acceleration setpoint (level flight); the neighbour is perceived ideally.
+    Returns (closest distance, largest distance from the own slot)."""
+    from flightstack.control.baselines import FormationController
+    m = _field({"type": "formation", "gains": {**FAULTS_GAINS, **(gains or {})}, "formation_gains": formation_gains})
+    c = FormationController(m, 1, build_plan(m, 1).design)
+    p0 = np.array([0.0, 0.0, 4.0])                      # payload reference at the start
+    q0_off = np.array([0.0, 0.0, c.node_offset_m])
+    x = p0 + q0_off + c.d[0]
+    v = np.array([1.0, 0.0, 0.0])
+    hold = x + [2.5, lateral_m, 0.0]
+    closest, off_slot, dt = np.inf, 0.0, 0.02
+    for k in range(int(duration_s / dt)):
+        t = k * dt
+        p_ref = p0 + [t, 0.0, 0.0]
+        ref = ReferenceSample(t_s=t, q0_m=p_ref + q0_off, q0_vel_m_s=np.array([1.0, 0.0, 0.0]),
+                              q0_acc_m_s2=np.zeros(3), payload_ref_m=p_ref)
+        o = Observation(t_s=t, position_m=x.copy(), velocity_m_s=v.copy(),
+                        neighbours=[Neighbour(2, hold.copy(), np.zeros(3))],
+                        payload_position_m=p_ref.copy(), payload_velocity_m_s=np.array([1.0, 0.0, 0.0]))
+        a = c.compute(o, ref).acceleration_m_s2.copy()
+        a[2] = 0.0
+        v += a * dt
+        x += v * dt
+        closest = min(closest, float(np.linalg.norm(x - hold)))
+        off_slot = max(off_slot, float(np.linalg.norm((ref.q0_m + c.d[0] - x)[:2])))
+    return closest, off_slot
+
+
+def test_formation_without_a_barrier_flies_into_a_neighbour_in_hold():
+    closest, off_slot = _pass_a_holding_neighbour({})
+    assert closest < 0.5 * ENVELOPE_M                   # its slot passes 0.3 m from it: so does the robot
+    assert off_slot < 0.3
+
+
+def test_formation_with_the_law_s_barrier_gives_way_to_a_neighbour_in_hold():
+    closest, off_slot = _pass_a_holding_neighbour({"sep_share": 1.0, "follow_speed_m_s": 0.5})
+    assert closest > ENVELOPE_M + 0.15                   # passes it with its envelope clear
+    assert off_slot < 1.6                                # gives way (1.43 m off its slot) and comes back
+    # head-on (no lateral offset) the barrier only holds the robot back until its slot drags it
+    # through: a weak spot (CONTROL.md "A neighbour in HOLD")
+    closest, _ = _pass_a_holding_neighbour({"sep_share": 1.0}, lateral_m=0.0)
+    assert closest < 0.1
+
+
+def test_separation_damper_full_strength_at_the_own_prop_envelope():
+    from flightstack.control import kernels as K
+    m = _field({"gains": {**FAULTS_GAINS, "sep_full_envelopes": 1.0}})
+    c = DissipativeController(m, 1, build_plan(m, 1).design)
+    assert c.params["sep_full_m"] == pytest.approx(2 * 0.52)          # 2 x vehicle_half_width_m
+    off = DissipativeController(_field({"gains": FAULTS_GAINS}), 1, build_plan(_field({}), 1).design)
+    assert off.params["sep_full_m"] == 0.0                            # unset: 0.75 x the spacing
+    spacing = float(c.params["design_spacing_m"])
+    assert spacing == pytest.approx(2 * 2.0 * np.sin(np.pi / 5))     # 2.35 m on the 2.0 m ring
+    d_sep = 0.95 * spacing
+    # closing at 1 m/s, 1.5 m apart: the damper at s = (d_sep - 1.5) / (d_sep - d_full)
+    for d_full in (K.SEP_ENVELOPE_FRACTION * spacing, 2 * 0.52):
+        f = np.zeros(3)
+        K.separation_force(np.zeros(3), np.array([0.5, 0.0, 0.0]), np.array([[1.5, 0.0, 0.0]]),
+                           np.array([[-0.5, 0.0, 0.0]]), np.ones(1), 30.0, 20.0, d_sep, d_full, 0.0, f)
+        s_ramp = min(1.0, (d_sep - 1.5) / (d_sep - d_full))
+        assert f[0] == pytest.approx(-(30.0 * (d_sep - 1.5) + 20.0 * s_ramp * 1.0))
+    assert (d_sep - 1.5) / (d_sep - 2 * 0.52) == pytest.approx(0.615, abs=1e-3)   # 1.0 at the old 1.76 m
