@@ -53,6 +53,10 @@ HEARTBEAT_TIMEOUT_S = 3.0      # PX4 heartbeats at 1 Hz
 RETRY_S = 1.0                  # re-send a rejected / unanswered command
 STREAM_BEFORE_OFFBOARD_S = 0.5  # PX4 wants a running setpoint stream before OFFBOARD
 OFFBOARD_RETRY_S = 2.0
+OFFBOARD_LOSS_S = 1.0          # offboard_reentry_fast: PX4's COM_OF_LOSS_T (default): a longer own-state gap means it holds
+STATE_FRESH_S = 0.25           # ... and an own state younger than this means the link is back
+FAST_STREAM_S = 0.1            # ... the setpoints streamed before OFFBOARD is commanded (PX4 v1.12: one fresh setpoint)
+FAST_RETRY_S = 0.3             # ... a rejected command again after this long
 TAKEOFF_TOL_M = 0.3
 AIRBORNE_CLIMB_M = 0.25        # SlotTakeoff's fast climb goes at least twice this high
 TAKEOFF_TIMEOUT_S = 25.0
@@ -120,6 +124,8 @@ class Agent:
         self._cable_lift_m = 0.0                         # ... the shift handed over so far (rate-limited)
         self._resume_phase = Phase.TRANSPORT
         self._seen_offboard = False
+        self._state_gap = False          # offboard_reentry_fast: the own state has been older than OFFBOARD_LOSS_S
+        self._fast_t: Optional[float] = None   # ... when the fast re-entry began (None: none under way)
         self._joining = False
         self._yaw: Optional[float] = None
         self._now = 0.0
@@ -242,11 +248,36 @@ class Agent:
             self._release_mid_flight = True
             self._set_phase(Phase.RELEASE, now_s)
             return
+        if self.plan.offboard_reentry_fast and self._link_back(now_s, ph):
+            return
         if ph in AIRBORNE and not hb_ok:
             self._resume_phase = ph
             self._set_phase(Phase.LINK_LOST, now_s)
             return
         _PHASES[ph](self, now_s, t_m, tel, hb_ok)
+
+    def _link_back(self, now_s: float, ph: Phase) -> bool:
+        """`offboard_reentry_fast`: the own state comes back after a gap longer than PX4's
+        COM_OF_LOSS_T while carrying (TRANSPORT, or LINK_LOST from it): no setpoint reached the
+        autopilot either, so it holds; go to FAILSAFE and re-enter at once (True), without waiting
+        for a heartbeat to report the mode."""
+        age = self.link.state_age_s(now_s)
+        if age != age:                                   # a link without stamps: not available
+            return False
+        if age > OFFBOARD_LOSS_S:
+            self._state_gap = True
+            return False
+        if not (self._state_gap and age < STATE_FRESH_S):
+            return False
+        self._state_gap = False
+        carrying = ph == Phase.TRANSPORT or (ph == Phase.LINK_LOST and self._resume_phase == Phase.TRANSPORT)
+        if not carrying:
+            return False
+        self._resume_phase = Phase.TRANSPORT
+        self._fast_t = now_s
+        self._note("own state back after a gap: re-entering OFFBOARD at once")
+        self._set_phase(Phase.FAILSAFE, now_s)
+        return True
 
     def _fall_triggered(self, now_s: float, tel: LinkTelemetry) -> bool:
         """FallReaction on this tick's own state; with fall_release_thrust_share its thrust
@@ -480,12 +511,26 @@ class Agent:
         if tel.mode == "LAND" or not tel.armed:
             self._set_phase(Phase.LAND, now_s)
             return
-        if tel.mode == "OFFBOARD" and hb_ok:
+        fast = self._fast_t is not None
+        # the mode is reported by heartbeats (1 Hz): during a fast re-entry only one sent after it began counts
+        mode_known = hb_ok and (not fast or tel.heartbeat_t_s >= self._fast_t)
+        if tel.mode == "OFFBOARD" and mode_known:
             self._note("re-entered OFFBOARD")
+            self._fast_t = None
             nxt = self._resume_phase if self._resume_phase != Phase.CLEAR else Phase.HOLD_CLEAR
             if nxt == Phase.TRANSPORT:
                 self._reset_law()
             self._set_phase(nxt, now_s)
+            return
+        if fast and not mode_known:
+            if self.link.state_age_s(now_s) > OFFBOARD_LOSS_S:     # lost again before any heartbeat
+                self._fast_t = None
+                self._state_gap = True
+                self._set_phase(Phase.LINK_LOST, now_s)
+                return
+            self._fly_law(now_s)
+            if now_s - self._phase_t >= FAST_STREAM_S:
+                self._command(now_s, self.link.command_offboard, FAST_RETRY_S)
             return
         if not (self.plan.offboard_reentry and hb_ok and tel.mode in ("HOLD", "POSCTL")):
             return
@@ -495,7 +540,10 @@ class Agent:
             self._send(now_s, self._slot_setpoint(t_m, tel))
         elif self._clear is not None:
             self._send(now_s, self._clear.hold())
-        if now_s - self._phase_t >= STREAM_BEFORE_OFFBOARD_S:
+        if fast:
+            if now_s - self._phase_t >= FAST_STREAM_S:
+                self._command(now_s, self.link.command_offboard, FAST_RETRY_S)
+        elif now_s - self._phase_t >= STREAM_BEFORE_OFFBOARD_S:
             self._command(now_s, self.link.command_offboard, OFFBOARD_RETRY_S)
 
     def _link_lost(self, now_s: float, t_m: float, tel: LinkTelemetry, hb_ok: bool) -> None:

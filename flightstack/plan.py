@@ -46,6 +46,7 @@ class RobotPlan:
     fall_release_speed_m_s: Optional[float]   # release the cable when sinking faster (None: never)
     fall_release_tilt_deg: Optional[float]    # ... or when tilted more than this (None: never)
     offboard_reentry: bool                # re-enter OFFBOARD after an autopilot failsafe
+    offboard_reentry_fast: bool           # ... at the own telemetry's return after a gap > COM_OF_LOSS_T
     controller_type: str                  # mission.controller.type
     nominal_tension_n: tuple              # (value before any event, ((t_s, value from t_s on), ...))
 
@@ -96,5 +97,5 @@ def build_plan(mission: Mission, robot: int) -> RobotPlan:
         epoch_unix_s=float(c.epoch_unix_s), control_rate_hz=float(c.control_rate_hz),
         fall_release_speed_m_s=None if c.fall_release_speed_m_s is None else float(c.fall_release_speed_m_s),
         fall_release_tilt_deg=None if c.fall_release_tilt_deg is None else float(c.fall_release_tilt_deg),
-        offboard_reentry=bool(c.offboard_reentry), controller_type=str(c.type),
+        offboard_reentry=bool(c.offboard_reentry), offboard_reentry_fast=bool(c.offboard_reentry and c.offboard_reentry_fast), controller_type=str(c.type),
         nominal_tension_n=d.nominal_tension_schedule(i))

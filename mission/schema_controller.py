@@ -259,6 +259,12 @@ class Controller(_Strict):
         15.0, ge=0, description="mission time (GNSS clock) at which q_0(t) starts its first goal")
     epoch_unix_s: float = Field(float(SIM_GNSS_EPOCH_UNIX_S), description="GNSS (UNIX) time of mission t = 0")
     offboard_reentry: StrictBool = Field(False, description="re-enter OFFBOARD after an autopilot failsafe")
+    offboard_reentry_fast: StrictBool = Field(
+        False, description="with offboard_reentry: when the own state telemetry comes back after a gap longer than PX4's "
+        "COM_OF_LOSS_T (1 s: no setpoint can have arrived either, so the autopilot holds), command OFFBOARD "
+        "after one streamed setpoint instead of waiting for a heartbeat (1 Hz) to show the HOLD and "
+        "streaming 0.5 s (PX4 v1.12's commander makes offboard available at the first fresh setpoint; "
+        "CONTROL.md \"A neighbour in HOLD\")")
     ekf_origin: Annotated[Literal["off", "check", "set"], OffWord] = Field(
         "off", description="before arming: off = trust the autopilot's EKF origin; check = arm only while its "
         "GPS_GLOBAL_ORIGIN is within ekf_origin_tolerance_m of the mission home; set = send SET_GPS_GLOBAL_ORIGIN "

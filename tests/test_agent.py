@@ -266,3 +266,61 @@ def test_agent_warns_once_per_foreign_source_commanding_its_vehicle():
     warn = [(t, e) for t, e in a.status.events if "MAVLink source" in e]
     assert [e.split("source ")[1].split(" ")[0] for _, e in warn] == ["42/190", "7/1"]   # once each
     assert 3.0 <= warn[0][0] <= 4.0 and 8.0 <= warn[1][0] <= 9.0                      # within a second
+
+
+class OutageLink(FakeLink):
+    """FakeLink whose radio can drop both ways (`down`): no telemetry, heartbeat or state in, no
+    setpoint or command out; the own state carries its receive time (state_age_s)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.down = False
+        self.state_t = float("nan")
+
+    def poll(self, now_s):
+        self.heartbeat = not self.down and (int(now_s) != int(now_s - 0.02))   # heartbeats at 1 Hz
+        super().poll(now_s)
+        if not self.down:
+            self.state_t = now_s
+            self.telemetry.position_m, self.telemetry.velocity_m_s = self.pos.copy(), self.vel.copy()
+
+    def state_age_s(self, now_s):
+        return now_s - self.state_t
+
+    def send_setpoint(self, now_s, **kw):
+        if not self.down:
+            super().send_setpoint(now_s, **kw)
+
+    def command_offboard(self, now_s):
+        if self.down:
+            return PendingCommand(name="offboard", sent_t_s=now_s)      # never answered
+        return super().command_offboard(now_s)
+
+
+def _outage(fast: bool, down_s: float = 2.0):
+    """A 2 s outage both ways in the carry (the vehicle holds after 0.5 s): the time from the
+    link's return to OFFBOARD again, and the agent's phase at the end."""
+    m = make_mission(n=4, controller={"transport_start_s": 10.0, "offboard_reentry": True,
+                                      "offboard_reentry_fast": fast})
+    link = OutageLink(start=(1.4, 0.0, 0.0))
+    a = Agent(m, 1, link, perception=_stub(m))
+    t = run(a, link, 0.0, 20.0)
+    assert a.phase == Phase.TRANSPORT and link.mode == "OFFBOARD"
+    link.down = True
+    t = run(a, link, t, t + down_s)
+    assert link.mode == "HOLD"
+    link.down = False
+    back, t_off = t, None
+    while t < back + 5.0:
+        t = run(a, link, t, t + 0.02)
+        if t_off is None and link.mode == "OFFBOARD":
+            t_off = t
+    return t_off - back, a.phase
+
+
+def test_fast_reentry_after_an_outage_needs_no_heartbeat():
+    for down_s in (2.0, 2.3):               # the link back with a heartbeat, and between two
+        slow, ph = _outage(False, down_s)
+        assert ph == Phase.TRANSPORT and slow > 0.45     # the next heartbeat (1 Hz) + 0.5 s of stream
+        fast, ph = _outage(True, down_s)
+        assert ph == Phase.TRANSPORT and fast < 0.15     # one streamed setpoint (0.1 s), then OFFBOARD
