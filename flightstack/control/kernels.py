@@ -362,7 +362,8 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     fr[1] = -k_d * g.f_c * (dq_i[1] - dq0_m_s[1])
     # separation (not in the paper, off by default): a damped barrier inside sep_fraction x the
     # design spacing: a spring k_sep (d_sep - d) plus a damper on the rate of the distance,
-    # c_sep s closing, s ramping 0 -> 1 from d_sep to SEP_ENVELOPE_FRACTION x the spacing; both
+    # c_sep s closing, s ramping 0 -> 1 from d_sep to SEP_ENVELOPE_FRACTION x the spacing (or
+    # sep_full_m, from the own airframe, when set); both
     # zero at d_sep (no step there), and the damper takes the energy out both ways (a spring
     # alone sends the pair back out as fast as it came in: in and out of contact). d is the
     # hook distance with the vertical part weighted by sep_z_weight (0: horizontal; 1: 3-D, the
