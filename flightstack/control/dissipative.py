@@ -46,7 +46,8 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_sep=0.0, sep_fraction=0.85, c_sep=0.0, follow_speed_m_s=0.0, k_bearing=0.0, sep_z_weight=0.0,
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
-                     unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0)
+                     unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
+                     node_rate_drop_share=0.0, yield_climb_m_s=0.0)
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
@@ -132,6 +133,10 @@ class DissipativeController:
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
+        share = float(self.gains["node_rate_drop_share"])
+        if share > 0:
+            self.params["rate_drop_m"] = share * float(d.vertical_m[i])
+            self.params["nb_rate_drop_m"] = share * float(np.median(d.vertical_m))
         self._l_i0_design_m = float(d.l_i0_m[i])
         self._additions = K.record(K.ADDITIONS, **resolve_additions(mission))
         self.additions = self._additions[0]

@@ -57,13 +57,14 @@ STATE = np.dtype([
     ("banded", np.bool_),                                      # the last step's vertical was clipped by vz_band_m_s
     ("pull_slow_n", np.float64),                               # pull_change_tau_s (or unload_inward_ratio) low-pass of the filtered vertical cable force
     ("payload_err_m", np.float64, 2),                          # k_payload: low-passed horizontal payload error to its reference
+    ("has_yield", np.bool_), ("yield_last_m", np.float64),     # yield_climb_m_s: the yield of the last step
 ])
 GAINS = np.dtype([(k, np.float64) for k in (
     "k_ij", "c_ij", "k_i", "c_i", "f_c", "k_track", "c_track", "k_yield", "tension_ff", "tension_ff_z",
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
     "unload_inward_ratio", "unload_inward_vz_m_s",
-    "node_drop_floor_m", "k_payload", "radius_nodes_incl")])
+    "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -105,6 +106,8 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "node_drop_m",         # radius_nodes: the drop that maps a neighbour's hook offset to its node (the nominal design drop)
     "own_node_drop_m",     # radius_nodes: the same for this robot's own node (its own cable's radius on the node ring)
     "yield_len_ratio",     # radius_nodes: node-robot rest length per metre of yield on that geometry
+    "rate_drop_m",         # node_rate_drop_share: the drop floor of this robot's own node velocity (share x its design drop; 0: off)
+    "nb_rate_drop_m",      # the same for the neighbours' nodes (share x the nominal design drop)
     "f_max_n",             # capability
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
@@ -165,7 +168,7 @@ class OutputTerms(Mapping):
 
 
 @njit(cache=True)
-def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
+def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0, rate_floor_m=0.0):
     """q_i (the cable line from the payload hook `pay` through the hook point p (3,), extended
     to the node layer h_c) and dq_i/dt, written into q, dq; returns k_d,i.
 
@@ -173,7 +176,13 @@ def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
     paper's formula reads; a hook below the payload point then gets a node below itself (the
     node-robot spring pulls it further down). floor_m > 0 (`node_drop_floor_m`): the drop is
     floored at max(floor_m, MIN_DROP_M) and the floored drop is also the line's vertical, so the
-    node stays on the layer h_c, out along the hook's horizontal offset."""
+    node stays on the layer h_c, out along the hook's horizontal offset.
+
+    rate_floor_m > 0 (`node_rate_drop_share`): the node's horizontal velocity takes the rate of
+    s = (h_c - h)/dz with dz floored at rate_floor_m: a hook below that drop moves its node
+    sideways by rel_hor (h_c - h_p)/dz^2 per m/s of its own climb (the dz^2 term), which the
+    node-robot damper sees; the floor bounds that gain at its value on the floor. q_i, k_d and
+    the node's vertical velocity (the layer's) are unchanged."""
     rel0, rel1, rel2 = p[0] - pay[0], p[1] - pay[1], p[2] - pay[2]
     drel0, drel1, drel2 = v[0] - pay_v[0], v[1] - pay_v[1], v[2] - pay_v[2]
     if floor_m > 0.0:
@@ -188,9 +197,12 @@ def virtual_node(p, v, pay, pay_v, h_c, dh_c, q, dq, floor_m=0.0):
     up = h_c - p[2]
     s = up / dz
     ds = ((dh_c - v[2]) * dz - up * ddz) / (dz * dz)
+    dsh = ds
+    if rate_floor_m > dz:
+        dsh = ((dh_c - v[2]) * rate_floor_m - up * ddz) / (rate_floor_m * rate_floor_m)
     q[0], q[1], q[2] = p[0] + s * rel0, p[1] + s * rel1, p[2] + s * zrel
-    dq[0] = v[0] + ds * rel0 + s * drel0
-    dq[1] = v[1] + ds * rel1 + s * drel1
+    dq[0] = v[0] + dsh * rel0 + s * drel0
+    dq[1] = v[1] + dsh * rel1 + s * drel1
     dq[2] = v[2] + ds * zrel + s * dzrel
     return min(max(dz / max(h_c - pay[2], MIN_DROP_M), 0.02), 1.0)
 
@@ -290,7 +302,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     if fixed:
         k_d = radius_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, p.own_node_drop_m, q_i, dq_i)
     else:
-        k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i, floor_m)
+        k_d = virtual_node(p_i, v_m_s, pay, pay_v, h_c, dh_c, q_i, dq_i, floor_m, p.rate_drop_m)
     q_e = np.empty((m, 3))
     dq_e = np.empty((m, 3))
     hook = np.empty((m, 3))
@@ -304,7 +316,7 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         if fixed:
             radius_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, p.node_drop_m, q_e[j], dq_e[j])
         else:
-            virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j], floor_m)
+            virtual_node(hook[j], nb_v[j], pay, pay_v, h_c, dh_c, q_e[j], dq_e[j], floor_m, p.nb_rate_drop_m)
         # w_ij: within perception range, a transport member (hook above the payload hook and
         # within the longest cable of it: q_j is singular below), times the hold fade
         h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
@@ -442,6 +454,15 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         yi *= max(0.0, 1.0 - dt / YIELD_FADE_S)
     st.yield_i_m = yi
     yield_m = min(max(yield_p + yi, lo), hi)
+    if g.yield_climb_m_s > 0:
+        # climb-rate bound (not in the paper, off by default): the admittance's climb (yield
+        # falling) at most yield_climb_m_s: a cable that goes slack drops the filtered tension
+        # by its share or more within ~TENSION_TAU_S, i.e. asks for (T - 0) / k_yield of climb
+        # (0.8-1.7 m on the faults ring) in ~0.4 s, and the robot climbs into its slack cable
+        if st.has_yield and dt > 0:
+            yield_m = max(yield_m, st.yield_last_m - g.yield_climb_m_s * dt)
+        st.has_yield = True
+        st.yield_last_m = yield_m
     l_i0 = p.l_i0_m + yield_m * (p.yield_len_ratio if fixed else p.yield_ratio)
     # node <-> robot spring and damper (3-D, along the extended cable line)
     e0, e1, e2 = q_i[0] - p_i[0], q_i[1] - p_i[1], q_i[2] - p_i[2]
