@@ -2,7 +2,11 @@
 each side waits for the other at the tick barrier.
 
     PYTHONPATH=. python tools/probe_workers.py [--sizes 6 10 100] [--sim-s 6 6 1.5] [--workers 2]
-                                               [--json out.json]
+                                               [--from-s 0] [--mission FILE] [--json out.json]
+
+--from-s T: fly T simulated seconds unbooked first and book only the --sim-s after them (the take-off
+seconds are not the flight: at 500 robots the first ~3.5 s are 500 robots standing on the ground).
+--mission FILE: fly that mission (its own robot count) instead of bench_scale's mission per size.
 
 Wrappers installed from outside before the flight (nothing in production code is timed); they
 book exclusive wall (perf_counter) and CPU (process_time) time per row, as tools/bench_scale.py's
@@ -11,7 +15,11 @@ with the wrappers in place; each books into its own copy and hands its rows back
 its loop ends. Rows:
 
 this process   bench_flight's rows (world excl. bank, bank, endpoints, sensors, recorder) plus
-               begin_tick (rest)     events, link gates, the truth snapshot
+               begin_tick (rest)     begin_tick's own loop; split out of it: events (MissionEvents.update),
+                                     link gates (LinkGate.pump), truth snapshot (World.state, every caller)
+               world: split out of world (excl. bank): stepSimulation, reads (one position + one velocity
+                                     call per body), forces kernel, force calls (one force + one torque call
+                                     per body: _apply_forces minus its kernel), contact counter
                hand-over: start      reading every pipe, building the per-worker message
                hand-over: pickle     the message pickled (stacks._put, or Connection.send, minus the write)
                hand-over: pipe write / pipe read   the OS pipe, both ways
@@ -40,7 +48,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-PARENT_ROWS = ["world (excl. bank)", "bank", "endpoints", "sensors", "begin_tick (rest)", "hand-over: start",
+WORLD_ROWS = ["world: stepSimulation", "world: reads", "world: forces kernel", "world: force calls",
+              "world: contact counter"]
+PARENT_ROWS = ["world (excl. bank)"] + WORLD_ROWS + ["bank", "endpoints", "sensors", "events", "link gates",
+               "truth snapshot", "begin_tick (rest)", "hand-over: start",
                "hand-over: pickle", "hand-over: pipe write", "barrier wait", "hand-over: pipe read",
                "hand-over: unpickle", "hand-over: writes", "recorder"]
 STACK_ROWS = ["link poll", "link send", "perception", "controller", "agent (rest)"]
@@ -53,8 +64,20 @@ def install(booker, out_dir: Path) -> None:
     import bench_scale
     import sim.swarm as swarm_mod
     import swarmlift.stacks as stacks_mod
+    import pybullet
+    import sim.bodies as bodies_mod
+    import sim.swarm_events as events_mod
+    import sim.world as world_mod
     bench_scale.install(booker)
     booker.wrap(swarm_mod.SimulatedSwarm, "begin_tick", "begin_tick (rest)")
+    booker.wrap(events_mod.MissionEvents, "update", "events")
+    booker.wrap(events_mod.LinkGate, "pump", "link gates")
+    booker.wrap(world_mod.World, "state", "truth snapshot")
+    booker.wrap(pybullet, "stepSimulation", "world: stepSimulation")
+    booker.wrap(world_mod.World, "_read", "world: reads")
+    booker.wrap(world_mod, "forces_kernel", "world: forces kernel")
+    booker.wrap(world_mod.World, "_apply_forces", "world: force calls")
+    booker.wrap(bodies_mod.CollisionCounter, "check", "world: contact counter")
     booker.wrap(stacks_mod.WorkerStacks, "start", "hand-over: start")
     booker.wrap(stacks_mod.WorkerStacks, "_write", "hand-over: writes")
     booker.wrap(mpc._ConnectionBase, "send", "hand-over: pickle")      # before commit 1b71611
@@ -66,16 +89,33 @@ def install(booker, out_dir: Path) -> None:
     booker.wrap(mpc.Connection, "_recv_bytes", "hand-over: pipe read")
 
     serve = stacks_mod._worker_main
+    import flightstack.agent as agent_mod
+    agent_step = agent_mod.Agent.step          # booked ("agent (rest)")
+    window = {}                                # the worker's mark at the first step at or after FROM_S
+
+    def step(self, now_s):                     # outermost: no booked call is open here
+        if "wall" not in window and now_s >= FROM_S - 1e-9:
+            window.update(wall=time.perf_counter(), cpu=time.process_time(), rows_wall=dict(booker.wall),
+                          rows_cpu=dict(booker.cpu))
+        return agent_step(self, now_s)
+    agent_mod.Agent.step = step
 
     def worker_main(*args, **kw):            # runs in the forked worker: its own copy of the booker
         booker.reset()
         booker._stack.clear()
+        window.clear()
         w0, c0 = time.perf_counter(), time.process_time()
         try:
             return serve(*args, **kw)
         finally:
-            rows = {"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0,
-                    "rows_wall_s": dict(booker.wall), "rows_cpu_s": dict(booker.cpu)}
+            w1, c1 = time.perf_counter(), time.process_time()
+            if FROM_S > 0 and "wall" in window:      # only the window: rows minus their values at its start
+                rows = {"wall_s": w1 - window["wall"], "cpu_s": c1 - window["cpu"],
+                        "rows_wall_s": {k: v - window["rows_wall"].get(k, 0.0) for k, v in booker.wall.items()},
+                        "rows_cpu_s": {k: v - window["rows_cpu"].get(k, 0.0) for k, v in booker.cpu.items()}}
+            else:
+                rows = {"wall_s": w1 - w0, "cpu_s": c1 - c0,
+                        "rows_wall_s": dict(booker.wall), "rows_cpu_s": dict(booker.cpu)}
             (out_dir / f"worker-{os.getpid()}.json").write_text(json.dumps(rows))
     stacks_mod._worker_main = worker_main
 
@@ -97,15 +137,28 @@ def _worker_rows(w: dict) -> dict:
     return out
 
 
-def probe(n: int, sim_s: float, workers, out_dir: Path) -> dict:
+def probe(n: int, sim_s: float, workers, out_dir: Path, mission_file: str | None = None) -> dict:
     import bench_scale
     from swarmlift.fly import fly, memory_link_agent
     from sim.swarm import SimulatedSwarm
     booker = PROBE_BOOKER
     for f in out_dir.glob("worker-*.json"):
         f.unlink()
-    m = bench_scale.scale_mission(n)
+    if mission_file is None:
+        m = bench_scale.scale_mission(n)
+    else:
+        from mission.loader import load_mission
+        m = load_mission(mission_file)
+        n = m.robot_count
     mark = {}
+    begin = SimulatedSwarm.begin_tick          # booked ("begin_tick (rest)")
+
+    def begin_tick(self, *a, **kw):            # outermost: no booked call is open here
+        if FROM_S > 0 and "window" not in mark and self.world.t_s >= FROM_S - 1e-9:
+            mark.update(window=True, wall=time.perf_counter(), cpu=time.process_time(),
+                        rows_wall=dict(booker.wall), rows_cpu=dict(booker.cpu))
+        return begin(self, *a, **kw)
+    SimulatedSwarm.begin_tick = begin_tick
 
     def make_swarm(mm, seed, *, gui=False):
         sw = SimulatedSwarm.lockstep(mm, seed, gui=gui)
@@ -131,16 +184,22 @@ def probe(n: int, sim_s: float, workers, out_dir: Path) -> dict:
         load = os.getloadavg()[0]
         booker.reset()
         w0, c0 = time.perf_counter(), time.process_time()
-        s = fly(m, out_dir=None, progress=False, duration_s=sim_s, make_swarm=make_swarm, make_agent=make_agent,
-                workers=workers)
+        s = fly(m, out_dir=None, progress=False, duration_s=FROM_S + sim_s, make_swarm=make_swarm,
+                make_agent=make_agent, workers=workers)
         w1, c1 = time.perf_counter(), time.process_time()
     finally:
         stacks_mod.WorkerStacks.__init__ = init
         stacks_mod.LocalStacks.__init__ = local_init
+        SimulatedSwarm.begin_tick = begin
+    if "window" in mark:                      # only the window: every row minus its value at the start
+        for k in booker.wall:
+            booker.wall[k] -= mark["rows_wall"].get(k, 0.0)
+            booker.cpu[k] -= mark["rows_cpu"].get(k, 0.0)
     if "wall" not in mark:                    # in-process: the agents' build is booked as its row
         mark["wall"] = w0 + booker.wall.get("start-up: agents", 0.0)
         mark["cpu"] = c0 + booker.cpu.get("start-up: agents", 0.0)
-    ticks = int(round(float(s["sim_time_s"]) * m.controller.control_rate_hz)) + 1
+    window_s = float(s["sim_time_s"]) - FROM_S
+    ticks = int(round(window_s * m.controller.control_rate_hz)) + (1 if FROM_S <= 0 else 0)
     flight_w, flight_c = w1 - mark["wall"], c1 - mark["cpu"]
     rows_w = {k: v for k, v in booker.wall.items() if not k.startswith("start-up")}
     rows_c = {k: v for k, v in booker.cpu.items() if not k.startswith("start-up")}
@@ -148,7 +207,8 @@ def probe(n: int, sim_s: float, workers, out_dir: Path) -> dict:
     rows_c["other"] = flight_c - sum(rows_c.values())
     workers_out = [_worker_rows(json.loads(f.read_text())) | {"raw": json.loads(f.read_text())}
                    for f in sorted(out_dir.glob("worker-*.json"))]
-    return {"robots": n, "sim_s": float(s["sim_time_s"]), "ticks": ticks, "load_1min": load,
+    return {"robots": n, "sim_s": window_s, "from_s": FROM_S, "ticks": ticks, "load_1min": load,
+            "mission": m.name,
             "workers": workers, "flight_wall_s": flight_w, "flight_cpu_s": flight_c,
             "parent_wall": rows_w, "parent_cpu": rows_c, "workers_rows": workers_out,
             "error": s.get("error")}
@@ -157,7 +217,8 @@ def probe(n: int, sim_s: float, workers, out_dir: Path) -> dict:
 def show(r: dict) -> None:
     t = r["ticks"]
     ms = lambda v: 1e3 * v / t  # noqa: E731
-    print(f"\n{r['robots']} robots, {r['sim_s']:.2f} s, W={r['workers']}, load {r['load_1min']:.1f}: "
+    print(f"\n{r['robots']} robots ({r['mission']}), {r['sim_s']:.2f} s from {r['from_s']:.1f} s, W={r['workers']}, "
+          f"load {r['load_1min']:.1f}: "
           f"{ms(r['flight_wall_s']):.3f} ms wall / {ms(r['flight_cpu_s']):.3f} ms CPU per tick (this process)"
           f"{'; error ' + r['error'] if r['error'] else ''}")
     print(f"  {'this process':24s} {'wall ms':>9s} {'CPU ms':>9s}")
@@ -168,7 +229,7 @@ def show(r: dict) -> None:
             print(f"  {k:24s} {ms(w):9.3f} {ms(c):9.3f}")
     if r["workers_rows"]:
         pc, pw = r["parent_cpu"], r["parent_wall"]
-        physics = ms(pc.get("world (excl. bank)", 0.0) + pc.get("bank", 0.0))
+        physics = ms(sum(pc.get(k, 0.0) for k in ["world (excl. bank)", "bank"] + WORLD_ROWS))
         # the frames a worker samples ahead fall in this process's events and endpoints, not in the physics
         busy = [ms(wr["raw"]["cpu_s"] - wr["cpu"]["build"] - wr["cpu"]["sensors"]) for wr in r["workers_rows"]]
         waits = [ms(wr["wall"]["wait"]) for wr in r["workers_rows"]]
@@ -184,15 +245,18 @@ def show(r: dict) -> None:
 
 
 PROBE_BOOKER = None
+FROM_S = 0.0
 
 
 def main(argv=None) -> int:
-    global PROBE_BOOKER
+    global PROBE_BOOKER, FROM_S
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 100])
     ap.add_argument("--sim-s", type=float, nargs="+", default=[6.0, 6.0, 1.5])
     ap.add_argument("--workers", default="2")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--from-s", type=float, default=0.0, help="simulated s flown before the booked window")
+    ap.add_argument("--mission", default=None, help="fly this mission file (its robot count; --sizes ignored)")
     ap.add_argument("--tmp", default=None, help="folder for the workers' row files (default: a fresh temp dir)")
     args = ap.parse_args(argv)
     import tempfile
@@ -206,9 +270,10 @@ def main(argv=None) -> int:
     fly(bench_scale.scale_mission(3), out_dir=None, progress=False, duration_s=0.2)   # imports, numba cache
     PROBE_BOOKER = bench_scale.Booker()
     install(PROBE_BOOKER, out_dir)
+    FROM_S = args.from_s
     res = []
-    for n, s in zip(args.sizes, sims):
-        r = probe(n, s, workers, out_dir)
+    for n, s in zip(args.sizes if args.mission is None else [0], sims):
+        r = probe(n, s, workers, out_dir, args.mission)
         show(r)
         res.append(r)
     if args.json:
