@@ -1,9 +1,12 @@
 """The simulated world: PyBullet bodies stepped in lockstep with rotors, drag, wind, cables and the
 autopilot bank. Simulated time advances only in `World.step()`.
 
-Per physics step the work per body is exactly one getBasePositionAndOrientation, one
-getBaseVelocity, one applyExternalForce and one applyExternalTorque (world frame); everything else
-is batched numpy over all bodies (row i < N: robot i, row N: payload). See docs/PHYSICS.md.
+Per physics step the work per body is exactly one state read (position, orientation, velocity)
+and one world-frame force and torque; everything else is batched numpy over all bodies (row i < N:
+robot i, row N: payload). See docs/PHYSICS.md. The reads and forces go through sim/bullet_direct.py
+when it attaches (one state request per body, the forces in a few multi-entry commands, from
+compiled loops), else through pybullet's Python calls (getBasePositionAndOrientation +
+getBaseVelocity, applyExternalForce + applyExternalTorque per body); both give the same flight.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import pybullet as p
 
 from mission.schema import Mission
 from sim.aero import DragModel
+from sim import bullet_direct
 from sim.airframe import load_airframe
 from sim.bodies import (CollisionCounter, configure_client, create_ground, create_payload, create_platform,
                         load_quadrotor, payload_anchors_local_m, robot_start_positions)
@@ -92,6 +96,7 @@ class World:
                           for i in range(n)]
         self.payload_id = create_payload(self.client, mission.payload)
         self.body_ids = self.robot_ids + [self.payload_id]
+        self._direct = None if self.gui else bullet_direct.attach(self.client, self.body_ids, self.ground_id)
 
         self.thrust_scale = np.array([r.thrust_scale for r in robots])
         self.rotors = RotorBank(af, n, self.dt_s, self.thrust_scale)
@@ -195,11 +200,16 @@ class World:
                 self._draw_cables()
 
     def _read(self) -> None:
-        """One getBasePositionAndOrientation + getBaseVelocity per body -> self._S (N+1, 13)."""
-        c = self.client
-        gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
-        self._rows = rows = [gb(b, c) + gv(b, c) for b in self.body_ids]   # positional: kwargs cost 0.3 us/call
-        self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float, self._n13).reshape(-1, 13)
+        """Every body's state -> self._S (N+1, 13), a fresh array (self._S_prev keeps the last)."""
+        if self._direct is not None:
+            S = np.empty((self.n + 1, 13))
+            self._direct.read(S)
+            self._S = S
+        else:
+            c = self.client
+            gb, gv = p.getBasePositionAndOrientation, p.getBaseVelocity
+            self._rows = rows = [gb(b, c) + gv(b, c) for b in self.body_ids]   # positional: kwargs cost 0.3 us/call
+            self._S = np.fromiter(chain.from_iterable(chain.from_iterable(rows)), float, self._n13).reshape(-1, 13)
         self._R_ok = False
         if self._any_held:
             self._reset_held()
@@ -221,7 +231,8 @@ class World:
             p.resetBasePositionAndOrientation(self.robot_ids[i], pos, q, physicsClientId=c)
             p.resetBaseVelocity(self.robot_ids[i], vel, [0, 0, 0], physicsClientId=c)
             self._S[i] = pos + q + vel + [0.0, 0.0, 0.0]
-            self._rows[i] = (tuple(pos), tuple(q), tuple(vel), (0.0, 0.0, 0.0))
+            if self._direct is None:
+                self._rows[i] = (tuple(pos), tuple(q), tuple(vel), (0.0, 0.0, 0.0))
 
     def _update_drag(self) -> None:
         """Body-frame drag of all bodies against the local wind (held until the next tick)."""
@@ -230,7 +241,7 @@ class World:
 
     def _apply_forces(self) -> None:
         """Rotor lag, cables and the sum of rotor wrench, drag and cable forces (forces_kernel),
-        then one world-frame applyExternalForce + applyExternalTorque per body."""
+        then per body one world-frame force at its base position and one torque."""
         rt, cb = self.rotors, self.cables
         nsnap = forces_kernel(self._S, self._R, rt._w, rt.alpha, rt.W, self._rp, self._drag_b, self._hook_local_r,
                               self._anchor_local, cb._buf, cb.breaking_n, self._snap, self._ft)
@@ -239,6 +250,9 @@ class World:
             cb.snap(self._snap)
         if self._any_external:
             self._force += self._external_n
+        if self._direct is not None:
+            self._direct.apply(self._ft, self._S)
+            return
         c, wf = self.client, p.WORLD_FRAME
         af, at = p.applyExternalForce, p.applyExternalTorque
         for b, (fo, t), row in zip(self.body_ids, self._ft.tolist(), self._rows):

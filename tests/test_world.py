@@ -373,3 +373,44 @@ def test_starts_astride_a_footprint_edge_are_warned():
     robots[0]["start_m"] = [2.0 + 0.22, 0.0, 0.0]
     with pytest.warns(UserWarning, match=r"robots \[1\]: start with the edge .* \(centre 0.220 m from it\)"):
         assert robot_start_positions(mission(robots, payload=slab), AF)[0, 2] == pytest.approx(0.46)
+
+
+def _world_without_direct(m, monkeypatch, **kw):
+    import sim.bullet_direct as bd
+    with monkeypatch.context() as mp:
+        mp.setattr(bd, "attach", lambda *a, **k: None)
+        return World(m, **kw)
+
+
+def test_direct_reads_and_forces_fly_the_python_calls_flight(monkeypatch):
+    """sim/bullet_direct.py (one state request per body, the forces in multi-entry commands) gives
+    the states of pybullet's per-body Python calls bit for bit: robots climbing and turning until
+    their cables lift the payload, one held and moved kinematically, one pushed by a scripted
+    force, at a size whose forces span two commands (a command holds 256 bodies' force and torque)."""
+    import sim.bullet_direct as bd
+    xy = [(x, y) for x in np.arange(-9.0, 9.01, 1.0) for y in np.arange(-9.0, 9.01, 1.0) if x * x + y * y <= 90.0][:260]
+    robots = [{"start_m": [float(x), float(y), 3.0], "cable_length_m": round(float(np.hypot(np.hypot(x, y), 3.0)) + 0.1, 2)}
+              for x, y in xy]
+    m = mission(robots, payload={"mass_kg": 100.0})
+    worlds = [World(m, autopilot=None), _world_without_direct(m, monkeypatch, autopilot=None)]
+    assert worlds[0]._direct is not None and worlds[1]._direct is None
+    assert worlds[0]._direct._per_command == 256 and len(robots) + 1 > 256
+    for w in worlds:
+        cmd = w.hover_command(extra_mass_kg=0.8)
+        cmd[:, 0] *= 1.02                                  # a body torque on every robot
+        w.set_motor_commands(cmd, settle=True)
+        w.set_external_force(3, [0.4, -0.3, 0.2])
+        w.hold_robots([7], velocity_m_s=(0.2, 0.0, 0.1))
+    for k in range(40):
+        for w in worlds:
+            w.step(10)
+        assert np.array_equal(worlds[0]._S, worlds[1]._S), k
+    s = worlds[0].state()
+    client = worlds[0].client
+    for w in worlds:
+        w.close()
+    assert np.abs(s.robot_omega_rad_s).max() > 0.1         # turning: the torques arrived
+    assert (s.tension_n > 1.0).sum() > 100                 # cables taut
+    assert s.payload_pos_m[2] > 0.2                        # lifted
+    assert s.robot_pos_m[7, 0] == pytest.approx(xy[7][0] + 0.2 * 0.8, abs=1e-9)   # held, moved
+    assert bd.attach(client, [0], 0) is None               # a closed client: None, no crash
