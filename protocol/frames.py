@@ -13,14 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-try:
-    from numba import njit
-except ImportError:                      # pragma: no cover - numba is a declared dependency
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
+from numba import njit
 
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
