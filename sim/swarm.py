@@ -20,7 +20,7 @@ links, sensor frames, typed notices and event records, a truth/status snapshot.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol, Self
 
@@ -169,7 +169,8 @@ class SimulatedSwarm:
     def __init__(self, mission: Mission, world: World, endpoints: Sequence[VehicleEndpoint],
                  events: MissionEvents, sensors: SensorSuite, *, seed: int, steps_per_tick: int,
                  sensor_every: int, companions: Sequence[ByteTransport] = (),
-                 ports: Sequence[Px4SitlPorts] = ()):
+                 ports: Sequence[Px4SitlPorts] = (),
+                 endpoint_update: Callable[[Sequence[VehicleEndpoint], float], None] = update_endpoints):
         if len(endpoints) != mission.robot_count or len(events.gates) != mission.robot_count:
             raise ValueError(f"{mission.robot_count} robots need as many endpoints and link gates, "
                              f"got {len(endpoints)} and {len(events.gates)}")
@@ -182,6 +183,7 @@ class SimulatedSwarm:
         self._companions = list(companions)
         self._tick = 0
         self._sense_elsewhere = False
+        self._endpoint_update = endpoint_update   # every endpoint's update(t), telemetry batched (tests: fakes)
 
     # ------------------------------------------------------------------ builds
     @classmethod
@@ -286,7 +288,7 @@ class SimulatedSwarm:
         self.events.update(t, tell)
         for gate in self.events.gates:        # frames due now reach the far end before it reads
             gate.pump()
-        update_endpoints(self.endpoints, t)
+        self._endpoint_update(self.endpoints, t)
         truth = self.world.state()
         frames = request = None
         if self._tick % self.sensor_every == 0:

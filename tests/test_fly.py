@@ -183,7 +183,7 @@ def fake_parts(**agent_kw):
         ctrl_hz = m.controller.control_rate_hz
         return SimulatedSwarm(m, w, made["endpoints"], events, FakeSuite(m), seed=seed,
                               steps_per_tick=round(m.physics_rate_hz / ctrl_hz), sensor_every=round(ctrl_hz / 10.0),
-                              companions=gates)
+                              companions=gates, endpoint_update=lambda eps, t: [ep.update(t) for ep in eps])
 
     def make_agent(m, k, transport):
         a = FakeAgent(m, k, transport, **agent_kw)
