@@ -32,6 +32,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
 
+from sim.world_kernels import forces_kernel
+
 _U64, _I32 = ctypes.c_uint64, ctypes.c_int
 _SCAN_BYTES = 32768                # the force command's arguments lie within (30.7 kB at 512 entries)
 
@@ -99,6 +101,7 @@ _get_state = _c_call(_i32, *([_u64] * 8))         # b3GetStatusActualState(statu
 _init_force = _c_call(_u64, _u64)                 # b3ApplyExternalForceCommandInit(client)
 _add_force = _c_call(types.void, _u64, _i32, _i32, _u64, _u64, _i32)   # (command, body, link, force*, pos*, flag)
 _add_torque = _c_call(types.void, _u64, _i32, _i32, _u64, _i32)       # (command, body, link, torque*, flag)
+_init_step = _c_call(_u64, _u64)                  # b3InitStepSimulationCommand(client)
 
 
 @njit(cache=True)
@@ -148,9 +151,32 @@ def apply_kernel(fns, h, ids, ft, S, off_f, off_p, per_command, zeros3, flag):
         start = stop
 
 
+@njit(cache=True)
+def run_kernel(fns, h, ids, slots, done, off_f, off_p, per_command, zeros3, flag,
+               S0, out, R, wv, alpha, W, rp, drag_b, hook_r, anchor_local, cab, breaking_n, snap, ft):
+    """out.shape[0] physics steps in one call, each what World's per-step path does: the world's
+    forces (sim.world_kernels.forces_kernel on the current state), the force command
+    (apply_kernel), one simulation step (b3InitStepSimulationCommand, submitted as
+    pybullet.stepSimulation submits it) and every body's state read into out[s] (read_kernel);
+    the current state is S0, then out[s - 1]. Returns 2 * (steps done) + 1 when a cable snapped at
+    the next step (its forces computed on the current state, `snap` marks the cables, nothing
+    applied: the caller releases them and completes that step), 2 * (steps done) when all ran,
+    -1 - row when body row's state request failed (that step's simulation step done)."""
+    for s in range(out.shape[0]):
+        S = S0 if s == 0 else out[s - 1]
+        if forces_kernel(S, R, wv, alpha, W, rp, drag_b, hook_r, anchor_local, cab, breaking_n, snap, ft):
+            return 2 * s + 1
+        apply_kernel(fns, h, ids, ft, S, off_f, off_p, per_command, zeros3, flag)
+        _submit(fns[1], h, _init_step(fns[7], h))
+        bad = read_kernel(fns, h, ids, out[s], slots, done)
+        if bad >= 0:
+            return -1 - bad
+    return 2 * out.shape[0]
+
+
 _FN_NAMES = ("b3RequestActualStateCommandInit", "b3SubmitClientCommandAndWaitStatus", "b3GetStatusType",
              "b3GetStatusActualState", "b3ApplyExternalForceCommandInit", "b3ApplyExternalForce",
-             "b3ApplyExternalTorque")
+             "b3ApplyExternalTorque", "b3InitStepSimulationCommand")
 
 
 def _elf_symbols(path: str, names: tuple[str, ...]) -> dict[str, int]:
@@ -241,6 +267,11 @@ class BulletDirect:
         bad = read_kernel(self.fns, self.handle, self.ids, S, self._slots, self._done)
         if bad >= 0:
             raise RuntimeError(f"pybullet: the state request of body {int(self.ids[bad])} failed")
+
+    def run_args(self) -> tuple:
+        """run_kernel's first arguments (this client's handle, addresses and constants)."""
+        return (self.fns, self.handle, self.ids, self._slots, self._done, self._off_f, self._off_p,
+                self._per_command, self._zeros3, self._flag)
 
     def apply(self, ft: np.ndarray, S: np.ndarray) -> None:
         """Body b: world-frame force ft[b, 0] at S[b, 0:3], then torque ft[b, 1] (as

@@ -19,6 +19,7 @@ import pybullet as p
 from mission.schema import Mission
 from sim.aero import DragModel
 from sim import bullet_direct
+from sim.bullet_direct import run_kernel
 from sim.airframe import load_airframe
 from sim.bodies import (CollisionCounter, configure_client, create_ground, create_payload, create_platform,
                         load_quadrotor, payload_anchors_local_m, robot_start_positions)
@@ -97,6 +98,7 @@ class World:
         self.payload_id = create_payload(self.client, mission.payload)
         self.body_ids = self.robot_ids + [self.payload_id]
         self._direct = None if self.gui else bullet_direct.attach(self.client, self.body_ids, self.ground_id)
+        self._run_head = None if self._direct is None else self._direct.run_args()
 
         self.thrust_scale = np.array([r.thrust_scale for r in robots])
         self.rotors = RotorBank(af, n, self.dt_s, self.thrust_scale)
@@ -174,12 +176,14 @@ class World:
     # ---------------------------------------------------------------- stepping
     def step(self, n_steps: int = 1) -> None:
         """Advance n_steps physics steps. The autopilot and the drag run at the autopilot rate,
-        the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step."""
-        step_sim, client, dt_s = p.stepSimulation, self.client, self.dt_s
+        the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step. The steps
+        between two autopilot ticks or contact checks run in one compiled call when the direct
+        path is attached (`_run`: the same operations in the same order), else one by one."""
         ap_every, wind_every, coll_every = self.ap_every, self.wind_every, self._coll_every
-        apply_forces, read, wind, autopilot, gui = self._apply_forces, self._read, self.wind, self.autopilot, self.gui
+        wind, autopilot, gui, direct = self.wind, self.autopilot, self.gui, self._direct
         k = self._k
-        for _ in range(int(n_steps)):
+        end = k + int(n_steps)
+        while k < end:
             if k % ap_every == 0:
                 if wind is not None and k % wind_every == 0:
                     self._wind = np.ascontiguousarray(wind.sample(self.t_s, self._S[:, 0:3]), dtype=float)
@@ -187,17 +191,56 @@ class World:
                     self.rotors.set_commands(autopilot.update(self.t_s, self._tick_snapshot()))
                 else:
                     self._update_drag()
-            apply_forces()
-            step_sim(client)
-            self._k = k = k + 1
-            self.t_s = k * dt_s
-            self._S_prev = self._S
-            read()
+            if direct is not None and not (self._any_held or self._any_external):
+                self._run(min(end, (k // ap_every + 1) * ap_every, (k // coll_every + 1) * coll_every) - k)
+            else:
+                self._step_one()
+            k = self._k
             if k % coll_every == 0:
                 s, n = self._S, self.n
-                self._coll.check(client, self.t_s, s[:n, 0:3], s[:n, 7:10], self._rot()[:n, 2, 2])
+                self._coll.check(self.client, self.t_s, s[:n, 0:3], s[:n, 7:10], self._rot()[:n, 2, 2])
             if gui and k % 10 == 0:
                 self._draw_cables()
+
+    def _step_one(self) -> None:
+        """One physics step from Python: forces, one stepSimulation, every body's read."""
+        self._apply_forces()
+        p.stepSimulation(self.client)
+        self._k += 1
+        self.t_s = self._k * self.dt_s
+        self._S_prev = self._S
+        self._read()
+
+    def _run(self, m: int) -> None:
+        """m physics steps (no autopilot tick, wind sample or contact check between them) in one
+        compiled call (bullet_direct.run_kernel): each step's states land in a fresh buffer, so
+        `_S` / `_S_prev` are fresh as after `_read`. A cable that snaps stops the call before that
+        step's forces go out: the step is completed here as `_apply_forces` does it."""
+        rt, cb = self.rotors, self.cables
+        while m > 0:
+            out = np.empty((m, self.n + 1, 13))
+            code = run_kernel(*self._run_head, self._S, out, self._R, rt._w, rt.alpha, rt.W, self._rp,
+                              self._drag_b, self._hook_local_r, self._anchor_local, cb._buf, cb.breaking_n, self._snap,
+                              self._ft)
+            if code < 0:
+                raise RuntimeError(f"pybullet: the state request of body {int(self._direct.ids[-1 - code])} failed")
+            done = code >> 1
+            if done:
+                self._S_prev = out[done - 2] if done >= 2 else self._S
+                self._S = out[done - 1]
+                self._k += done
+                self.t_s = self._k * self.dt_s
+            m -= done
+            self._R_ok = bool(code & 1)                # forces computed on the current state: R matches it
+            if code & 1:
+                cb.snap(self._snap)
+                self._direct.apply(self._ft, self._S)
+                p.stepSimulation(self.client)
+                self._k += 1
+                self.t_s = self._k * self.dt_s
+                self._S_prev = self._S
+                self._read()
+                m -= 1
 
     def _read(self) -> None:
         """Every body's state -> self._S (N+1, 13), a fresh array (self._S_prev keeps the last)."""

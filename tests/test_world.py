@@ -414,3 +414,54 @@ def test_direct_reads_and_forces_fly_the_python_calls_flight(monkeypatch):
     assert s.payload_pos_m[2] > 0.2                        # lifted
     assert s.robot_pos_m[7, 0] == pytest.approx(xy[7][0] + 0.2 * 0.8, abs=1e-9)   # held, moved
     assert bd.attach(client, [0], 0) is None               # a closed client: None, no crash
+
+
+def test_fused_physics_runs_fly_the_step_by_step_flight(monkeypatch):
+    """World.step's compiled runs (bullet_direct.run_kernel: forces, force command, simulation step
+    and reads of the steps between two autopilot ticks in one call) give the states of the same
+    world stepped one physics step at a time, and of pybullet's own Python calls, bit for bit,
+    through a take-off at the autopilot's rate (drag updated every other step) and cables that snap
+    inside a run (that step completed in Python, the run goes on)."""
+    robots = [{"start_m": [1.2 * np.cos(a), 1.2 * np.sin(a), 0.0], "cable_length_m": 1.5}
+              for a in np.linspace(0.0, 2 * np.pi, 6, endpoint=False)]
+    m = mission(robots, payload={"mass_kg": 1.2, "start_m": [0.0, 0.0, 0.0]})
+    worlds = [World(m, autopilot=None), World(m, autopilot=None), _world_without_direct(m, monkeypatch, autopilot=None)]
+    runs = []
+
+    def counted(w):
+        fused = w._run
+        def run(n_steps):
+            runs.append(n_steps)
+            return fused(n_steps)
+        return run
+
+    def one_by_one(w):
+        def run(n_steps):
+            for _ in range(n_steps):
+                w._step_one()
+        return run
+    worlds[0]._run = counted(worlds[0])
+    worlds[1]._run = one_by_one(worlds[1])
+    snaps = []                                             # world 0's snaps: at its step count then
+    snap = worlds[0].cables.snap
+    worlds[0].cables.snap = lambda mask: (snaps.append(worlds[0]._k), snap(mask))
+    for w in worlds:
+        w.cables.breaking_n = 20.0                         # the jerks of going taut snap them: robot 1's first
+        cmd = w.hover_command(extra_mass_kg=0.4)
+        cmd[0] *= 1.31                                     # robot 1 pulls hardest
+        w.set_motor_commands(cmd, settle=True)
+    for k in range(60):
+        for w in worlds:
+            w.step(10)
+        s0 = worlds[0].state()
+        for w in worlds[1:]:
+            s = w.state()
+            for f in dataclasses.fields(s):
+                assert np.array_equal(getattr(s0, f.name), getattr(s, f.name)), (k, f.name)
+            assert w._k == worlds[0]._k and w.t_s == worlds[0].t_s
+    for w in worlds:
+        w.close()
+    assert set(runs) == {2} and len(runs) == 60 * 5         # every physics step of world 0 in a 2-step run
+    # both ways a run meets a snap: after one step of it done (odd step count) and at its first step
+    assert sorted(k % 2 for k in snaps) == [0, 1], snaps
+    assert worlds[0].cables.snapped.all() and not s0.attached.any()
