@@ -17,9 +17,12 @@ its loop ends. Rows:
 this process   bench_flight's rows (world excl. bank, bank, endpoints, sensors, recorder) plus
                begin_tick (rest)     begin_tick's own loop; split out of it: events (MissionEvents.update),
                                      link gates (LinkGate.pump), truth snapshot (World.state, every caller)
-               world: split out of world (excl. bank): stepSimulation, reads (one position + one velocity
-                                     call per body), forces kernel, force calls (one force + one torque call
-                                     per body: _apply_forces minus its kernel), contact counter
+               world: split out of world (excl. bank): compiled runs (bullet_direct.run_kernel: the physics
+                                     steps between two autopilot ticks in one call, forces + force command +
+                                     simulation step + reads), and where steps go one by one (no direct path,
+                                     held robots, scripted forces, a snap) stepSimulation, reads (one position
+                                     + one velocity call per body), forces kernel, force calls (one force + one
+                                     torque call per body: _apply_forces minus its kernel); contact counter
                hand-over: start      reading every pipe, building the per-worker message
                hand-over: pickle     the message pickled (stacks._put, or Connection.send, minus the write)
                hand-over: pipe write / pipe read   the OS pipe, both ways
@@ -48,8 +51,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-WORLD_ROWS = ["world: stepSimulation", "world: reads", "world: forces kernel", "world: force calls",
-              "world: contact counter"]
+WORLD_ROWS = ["world: compiled runs", "world: stepSimulation", "world: reads", "world: forces kernel",
+              "world: force calls", "world: contact counter"]
 PARENT_ROWS = ["world (excl. bank)"] + WORLD_ROWS + ["bank", "endpoints", "sensors", "events", "link gates",
                "truth snapshot", "begin_tick (rest)", "hand-over: start",
                "hand-over: pickle", "hand-over: pipe write", "barrier wait", "hand-over: pipe read",
@@ -73,6 +76,7 @@ def install(booker, out_dir: Path) -> None:
     booker.wrap(events_mod.MissionEvents, "update", "events")
     booker.wrap(events_mod.LinkGate, "pump", "link gates")
     booker.wrap(world_mod.World, "state", "truth snapshot")
+    booker.wrap(world_mod, "run_kernel", "world: compiled runs")
     booker.wrap(pybullet, "stepSimulation", "world: stepSimulation")
     booker.wrap(world_mod.World, "_read", "world: reads")
     booker.wrap(world_mod, "forces_kernel", "world: forces kernel")
