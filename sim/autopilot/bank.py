@@ -29,14 +29,14 @@ from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
+from sim.autopilot.nav_loop import NEEDS_ATTITUDE, NEEDS_GUIDED, NEEDS_MANUAL, nav_control, nav_post, nav_pre
 from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
 from sim.autopilot.rate_control import RateControl
 from sim.state import WorldState
 
-_TAKEOFF = int(FlightMode.TAKEOFF)      # plain int: IntEnum members are slow against arrays
-_OFFBOARD = int(FlightMode.OFFBOARD)
+_OFFBOARD = int(FlightMode.OFFBOARD)      # plain int: IntEnum members are slow against arrays
 
 # Airframe-specific defaults, as a PX4 airframe file sets them with `param set-default`: the
 # 650 mm quad's yaw inertia (0.11 kg m^2) against its small k_m/k_f makes PX4's generic
@@ -249,33 +249,67 @@ class AutopilotBank:
 
     def _update_nav(self) -> None:
         """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
-        position control (thrust and attitude setpoint)."""
-        est, com, pc, hte, tasks = self.est, self.commander, self.pos_ctl, self.hte, self.tasks
+        position control (thrust and attitude setpoint); the array work in `nav_loop`'s two
+        compiled calls, the per-vehicle events and the navigator in Python between them."""
+        est, com, pc, hte, tasks, n, p = self.est, self.commander, self.pos_ctl, self.hte, self.tasks, self.n, self.table
         # The HTE fuses last tick's thrust (what the vehicle is responding to) once the
         # smooth-takeoff ramp is over and not while touching the ground.
-        hte.update(com.flying() & ~com.in_takeoff_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
-                   est.vel_m_s)
-        pc.set_hover_thrust(self.hover_thrust)
-        com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
-        self.navigator.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
-        mode_changed = com.take_mode_changed()
-        tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp(), self.navigator)
-        self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
-        self.manual.update(tasks, est.pos_m, est.yaw_rad)
-        att = com.stream.att
-        att_on = offboard_attitude.active(att, com.mode, _OFFBOARD) if att.kind.any() else np.zeros(self.n, bool)
-        if att_on.any():
-            tasks.want_takeoff |= offboard_attitude.want_takeoff(att, att_on & com.armed, self.table["MPC_THR_MIN"],
-                                                                 pc.hover_thrust)
-        started = com.start_takeoff(tasks.want_takeoff)
-        if started.any():
-            hte.reset_variance(started)
-        in_ramp = com.in_takeoff_ramp()
-        vz_up = pc.takeoff_climb_limit(self.t_s, in_ramp, com.takeoff_t, com.mode == _TAKEOFF)
-        pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp,
-                  est.body_z, vz_up, in_ramp, com.idle())
-        if att_on.any() or self._att_on_any:
-            att_on = att_on & ~com.idle()
+        h_new, hover = np.empty(n), np.empty(n)
+        ground_contact, landed_now, done, expire = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
+                                                    np.empty(n, dtype=bool), np.empty(n, dtype=bool))
+        ramp_t = p["MPC_TKO_RAMP_T"]
+        events = nav_pre(self.t_s, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
+                         com.has_flown, com.ground_t, com._land_cond_since, com.ground_contact, ramp_t,
+                         est.pos_m, est.vel_m_s, est.acc_m_s2, est.rates_rad_s, pc.thr_sp, hte._lag_a, hte.dt_s,
+                         hte._params, hte.hover_thrust, h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
+                         hte.innovation, hte.test_ratio, hte.ratio_lpf, p["MPC_USE_HTE"], p["MPC_THR_HOVER"], hover,
+                         pc.hover_thrust, pc.acc_sp, pc.vel_int, pc.collective, pc.vel_sp, com.takeoff_target,
+                         com.land_params(), ground_contact, landed_now, done, expire)
+        hte.hover_thrust, pc.hover_thrust, com.ground_contact = h_new, hover, ground_contact
+        if events:
+            com.tick_events(landed_now, done, expire)
+        nav = self.navigator
+        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
+        s = com.stream
+        att = s.att
+        gains, tilt = pc.current_gains()
+        mode_changed, yaw_sp, yaw_rate_ff, want = np.empty(n, dtype=bool), tasks.yaw_sp.copy(), np.empty(n), \
+            np.empty(n, dtype=bool)
+        pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        started, idle = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        pc_vel, pc_acc, pc_thr, pc_coll, pc_att = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), \
+            np.empty((n, 4))
+        control = (self.t_s, want, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
+                   com.has_flown, com._land_cond_since, started, p["HTE_HT_ERR_INIT"], hte.var, ramp_t,
+                   p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"], p["MPC_Z_VEL_P_ACC"], est.pos_m, est.vel_m_s,
+                   est.acc_m_s2, pos_sp, vel_sp, acc_sp, yaw_sp, est.body_z, hover, tilt, gains, pc.dt_s, pc.vel_int,
+                   pc.vel_dot, idle, pc_vel, pc_acc, pc_thr, pc_coll, pc_att)
+        flags = nav_post(tasks.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, com.mode_changed,
+                         mode_changed, com.takeoff_t, ramp_t, est.pos_m, est.yaw_rad, com.hold_pos, com.takeoff_target,
+                         com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate, nav.pos_sp, nav.vel_sp, nav.acc_sp,
+                         nav.land, tasks._params, tasks.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want,
+                         self.guided.goto_on, att.kind, self.t_s, com.has_flown, com._land_cond_since, started,
+                         p["HTE_HT_ERR_INIT"], hte.var, p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"],
+                         p["MPC_Z_VEL_P_ACC"], est.vel_m_s, est.acc_m_s2, est.body_z, hover, tilt, gains, pc.vel_int,
+                         pc.vel_dot, idle, pc_vel, pc_acc, pc_thr, pc_coll, pc_att)
+        tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
+        tasks.yaw_rate_ff, tasks.want_takeoff = yaw_rate_ff, want
+        att_on = None
+        if flags:
+            if flags & NEEDS_GUIDED:
+                self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
+            if flags & NEEDS_MANUAL:
+                self.manual.update(tasks, est.pos_m, est.yaw_rad)
+            if flags & NEEDS_ATTITUDE:
+                att_on = offboard_attitude.active(att, com.mode, _OFFBOARD)
+                if att_on.any():
+                    want |= offboard_attitude.want_takeoff(att, att_on & com.armed, p["MPC_THR_MIN"], hover)
+            # the guided / manual tasks may have replaced the setpoint arrays
+            control = control[:19] + (tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp) + control[23:]
+            nav_control(*control)
+        pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective, pc.att_sp = pc_vel, pc_acc, pc_thr, pc_coll, pc_att
+        if (att_on is not None and att_on.any()) or self._att_on_any:
+            att_on = (np.zeros(n, bool) if att_on is None else att_on) & ~idle
             pc.reset(att_on)
             offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
             self._att_on = att_on

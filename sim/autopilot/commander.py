@@ -350,17 +350,25 @@ class Commander:
         """Failsafe, land detector, takeoff completion and auto-disarm (the array part in one
         kernel, events per vehicle). collective / vel_sp_z (NaN: none) are the position
         controller's last outputs."""
-        p, est, n = self.p, self.est, self.n
+        est, n = self.est, self.n
         self.check_offboard_loss(t_s)
-        if self._cp_version != p.version:
-            self._cp, self._cp_version = LandDetectorParams.from_table(p), p.version
         vel_sp_z = np.where(np.isnan(vel_sp_z), 0.0, vel_sp_z)
         self.ground_contact = np.empty(n, dtype=bool)
         landed_now, done, expire = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
         land_detector(t_s, self.armed, self.landed_state, self.mode, self.takeoff_latched, self.takeoff_t,
                       self.has_flown, self.ground_t, self._land_cond_since, collective, hover_thrust,
                       vel_sp_z, est.vel_m_s, est.rates_rad_s, est.pos_m[:, 2], self.takeoff_target[:, 2],
-                      self._cp, self.ground_contact, landed_now, done, expire)
+                      self.land_params(), self.ground_contact, landed_now, done, expire)
+        self.tick_events(landed_now, done, expire)
+
+    def land_params(self) -> LandDetectorParams:
+        """The land detector's parameters, rebuilt only when a parameter changes."""
+        if self._cp_version != self.p.version:
+            self._cp, self._cp_version = LandDetectorParams.from_table(self.p), self.p.version
+        return self._cp
+
+    def tick_events(self, landed_now: np.ndarray, done: np.ndarray, expire: np.ndarray) -> None:
+        """The land detector's events, per vehicle: landing detected, takeoff complete, auto-disarm."""
         if landed_now.any():
             for i in np.flatnonzero(landed_now):
                 self._say(int(i), SEV_INFO, "Landing detected")

@@ -65,7 +65,7 @@ class HoverThrustEstimator:
 
     def reset_variance(self, mask: np.ndarray) -> None:
         """Restart the uncertainty (e.g. at takeoff) without forgetting the estimate."""
-        self.var = np.where(mask, self.p["HTE_HT_ERR_INIT"] ** 2, self.var)
+        reset_var(np.ascontiguousarray(mask, dtype=bool), self.p["HTE_HT_ERR_INIT"], self.var)
 
     def update(self, in_air: np.ndarray, acc_z_m_s2: np.ndarray, thrust_z: np.ndarray, vel_m_s: np.ndarray) -> None:
         """in_air (N,) bool: may fuse (flying, past the takeoff ramp, no ground contact);
@@ -81,6 +81,14 @@ class HoverThrustEstimator:
     def valid(self) -> np.ndarray:
         """PX4's validity test: state variance below 0.001 (1-sigma ~0.03, normalised)."""
         return self.var < 0.001
+
+
+@njit(cache=True)
+def reset_var(mask, err_init, var):
+    """reset_variance in place: var = HTE_HT_ERR_INIT^2 where mask."""
+    for i in range(var.shape[0]):
+        if mask[i]:
+            var[i] = err_init[i] ** 2
 
 
 @njit(cache=True)

@@ -61,7 +61,16 @@ class PosCtlGains(NamedTuple):
 def hover_thrust_in_use(p: ParamTable, hte_estimate: np.ndarray) -> np.ndarray:
     """The hover thrust the controller uses: the HTE estimate where MPC_USE_HTE=1, else
     MPC_THR_HOVER (a fresh array)."""
-    return np.where(p["MPC_USE_HTE"] > 0.5, hte_estimate, p["MPC_THR_HOVER"])
+    out = np.empty(p["MPC_USE_HTE"].shape[0])
+    hover_in_use(p["MPC_USE_HTE"], p["MPC_THR_HOVER"], np.ascontiguousarray(hte_estimate, dtype=float), out)
+    return out
+
+
+@njit(cache=True)
+def hover_in_use(use_hte, thr_hover, hte_estimate, out):
+    """hover_thrust_in_use into out (N,)."""
+    for i in range(out.shape[0]):
+        out[i] = hte_estimate[i] if use_hte[i] > 0.5 else thr_hover[i]
 
 
 class PositionControl:
@@ -80,7 +89,15 @@ class PositionControl:
         self.thr_sp = np.zeros((n, 3))
         self.collective = np.zeros(n)
         self.att_sp = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-        self._gains_version, self._gains = -1, None
+        self._gains_version, self._gains, self._tilt = -1, None, None
+
+    def current_gains(self) -> tuple[PosCtlGains, np.ndarray]:
+        """The gains and MPC_TILTMAX_AIR in rad (N,), rebuilt only when a parameter changes."""
+        p = self.p
+        if self._gains_version != p.version:
+            self._gains, self._tilt = PosCtlGains.from_table(p, self.dt_s), np.radians(p["MPC_TILTMAX_AIR"])
+            self._gains_version = p.version
+        return self._gains, self._tilt
 
     def reset(self, mask: np.ndarray) -> None:
         self.vel_int[mask] = 0.0
@@ -101,14 +118,10 @@ class PositionControl:
         Takeoff::updateRamp) a limit rising from the value that gives zero thrust
         (-g / MPC_Z_VEL_P_ACC) to the climb rate (MPC_TKO_SPEED in TAKEOFF) over MPC_TKO_RAMP_T."""
         p = self.p
-        vz_up = p["MPC_Z_VEL_MAX_UP"]
-        if in_ramp.any():
-            ramp_t = p["MPC_TKO_RAMP_T"]
-            target = np.where(takeoff_mode, p["MPC_TKO_SPEED"], vz_up)
-            v0 = -G_M_S2 / p["MPC_Z_VEL_P_ACC"]
-            frac = np.minimum(np.maximum((t_s - takeoff_t) / np.maximum(ramp_t, 1e-6), 0.0), 1.0)
-            vz_up = np.where(in_ramp, v0 + (target - v0) * frac, vz_up)
-        return vz_up
+        out = np.empty(self.n)
+        climb_limit(t_s, in_ramp, takeoff_t, takeoff_mode, p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"],
+                    p["MPC_Z_VEL_P_ACC"], p["MPC_TKO_RAMP_T"], out)
+        return out
 
     def update(self, pos: np.ndarray, vel: np.ndarray, acc_meas: np.ndarray, pos_sp: np.ndarray, vel_ff: np.ndarray,
                acc_ff: np.ndarray, yaw_sp: np.ndarray, body_z: np.ndarray, vz_up_limit: np.ndarray,
@@ -117,15 +130,41 @@ class PositionControl:
         setpoints (NaN: not set); yaw_sp (N,); body_z (N, 3) current body z axis (the attitude
         setpoint keeps it while idle); vz_up_limit (N,) (`takeoff_climb_limit`); reset (N,)
         bool: integrator held at zero (takeoff ramp); idle (N,) bool: zero thrust."""
-        p, n = self.p, self.n
-        if self._gains_version != p.version:
-            self._gains, self._gains_version = PosCtlGains.from_table(p, self.dt_s), p.version
-        tilt = np.radians(p["MPC_TILTMAX_AIR"])
-        vel_sp, acc_sp, thr, coll = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
-        position_control(pos, vel, acc_meas, pos_sp, vel_ff, acc_ff, self.hover_thrust, tilt, vz_up_limit,
-                         self._gains, self.dt_s, reset, idle, self.vel_int, self.vel_dot, vel_sp, acc_sp, thr, coll)
-        self.vel_sp, self.acc_sp, self.thr_sp, self.collective = vel_sp, acc_sp, thr, coll
-        self.att_sp = thrust_to_attitude(np.where(idle[:, None], body_z, thr), yaw_sp)
+        n = self.n
+        gains, tilt = self.current_gains()
+        vel_sp, acc_sp, thr, coll, att = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty((n, 4))
+        control_step(pos, vel, acc_meas, pos_sp, vel_ff, acc_ff, self.hover_thrust, tilt, vz_up_limit, gains, self.dt_s,
+                     reset, idle, self.vel_int, self.vel_dot, np.ascontiguousarray(body_z, dtype=float),
+                     np.ascontiguousarray(yaw_sp, dtype=float), vel_sp, acc_sp, thr, coll, att)
+        self.vel_sp, self.acc_sp, self.thr_sp, self.collective, self.att_sp = vel_sp, acc_sp, thr, coll, att
+
+
+@njit(cache=True)
+def climb_limit(t, in_ramp, takeoff_t, takeoff_mode, vz_max_up, tko_speed, z_vel_p_acc, ramp_t, out):
+    """takeoff_climb_limit into out (N,): MPC_Z_VEL_MAX_UP, or on the ramp from -g / MPC_Z_VEL_P_ACC
+    to the climb rate over MPC_TKO_RAMP_T."""
+    for i in range(out.shape[0]):
+        if in_ramp[i]:
+            target = tko_speed[i] if takeoff_mode[i] else vz_max_up[i]
+            v0 = -G_M_S2 / z_vel_p_acc[i]
+            frac = min(max((t - takeoff_t[i]) / max(ramp_t[i], 1e-6), 0.0), 1.0)
+            out[i] = v0 + (target - v0) * frac
+        else:
+            out[i] = vz_max_up[i]
+
+
+@njit(cache=True)
+def control_step(pos, vel, acc_meas, pos_sp, vel_ff, acc_ff, hover, tilt_max, vz_up, g_, dt, reset, idle, vel_int,
+                 vel_dot, body_z, yaw_sp, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
+    """PositionControl.update's step: `position_control`, then the attitude setpoint of the thrust
+    vector (of the current body z axis where idle) and yaw_sp."""
+    position_control(pos, vel, acc_meas, pos_sp, vel_ff, acc_ff, hover, tilt_max, vz_up, g_, dt, reset, idle,
+                     vel_int, vel_dot, vel_sp_out, acc_sp_out, thr_out, coll_out)
+    sel = np.empty((thr_out.shape[0], 3))
+    for i in range(thr_out.shape[0]):
+        for k in range(3):
+            sel[i, k] = body_z[i, k] if idle[i] else thr_out[i, k]
+    _thrust_to_attitude(sel, yaw_sp, att_out)
 
 
 @njit(cache=True, error_model="numpy")
