@@ -24,7 +24,7 @@ from sim.autopilot.commander import Commander
 from sim.autopilot.estimator import EstimatorNoise, StateEstimator
 from sim.autopilot.flight_tasks import FlightTasks
 from sim.autopilot.hover_thrust_estimator import G_M_S2, HoverThrustEstimator
-from sim.autopilot.inner_loop import InnerLoop
+from sim.autopilot.inner_loop import InnerLoop, inner_step, tick_step
 from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
@@ -231,21 +231,36 @@ class AutopilotBank:
         self.t_s = float(t_s)
         nav_tick = self._tick % self.nav_every == 0
         self._tick += 1
+        if not nav_tick:                           # attitude estimate, loss check and inner loop in one call
+            est, com = self.est, self.commander
+            att = est.att_args(truth)
+            loss = com.loss_check_args(self.t_s)
+            inner = self._inner_args()
+            if tick_step(*att, *loss, *inner):
+                return self._publish_inner(inner)
+            com.offboard_lost_events()
+            return self._update_inner()
         self.est.update_att(truth)
         self.commander.check_offboard_loss(self.t_s)
-        if nav_tick:
-            self.est.update_nav(truth)
-            self._update_nav()
+        self.est.update_nav(truth)
+        self._update_nav()
         return self._update_inner()
+
+    def _inner_args(self) -> tuple:
+        est = self.est
+        return self.inner.args(est.quat_wxyz, est.body_z, est.rates_rad_s, self.pos_ctl.att_sp, self.tasks.yaw_rate_ff,
+                               self.pos_ctl.collective, self.commander.stream.att,
+                               self._att_on if self._att_on_any else None)
+
+    def _publish_inner(self, args: tuple) -> np.ndarray:
+        self.rate_sp_rad_s, self.motor_cmd = self.inner.publish(args)
+        return self.motor_cmd
 
     def _update_inner(self) -> np.ndarray:
         """Every tick: attitude control -> rate control -> mixer."""
-        est = self.est
-        rate_sp, cmd = self.inner.step(est.quat_wxyz, est.body_z, est.rates_rad_s, self.pos_ctl.att_sp,
-                                       self.tasks.yaw_rate_ff, self.pos_ctl.collective, self.commander.stream.att,
-                                       self._att_on if self._att_on_any else None)
-        self.rate_sp_rad_s, self.motor_cmd = rate_sp, cmd
-        return cmd
+        args = self._inner_args()
+        inner_step(*args)
+        return self._publish_inner(args)
 
     def _update_nav(self) -> None:
         """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
@@ -258,7 +273,7 @@ class AutopilotBank:
         ground_contact, landed_now, done, expire = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
                                                     np.empty(n, dtype=bool), np.empty(n, dtype=bool))
         ramp_t = p["MPC_TKO_RAMP_T"]
-        events = nav_pre(self.t_s, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
+        events, auto = nav_pre(self.t_s, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
                          com.has_flown, com.ground_t, com._land_cond_since, com.ground_contact, ramp_t,
                          est.pos_m, est.vel_m_s, est.acc_m_s2, est.rates_rad_s, pc.thr_sp, hte._lag_a, hte.dt_s,
                          hte._params, hte.hover_thrust, h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
@@ -269,7 +284,7 @@ class AutopilotBank:
         if events:
             com.tick_events(landed_now, done, expire)
         nav = self.navigator
-        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
+        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s, auto > 0)
         s = com.stream
         att = s.att
         gains, tilt = pc.current_gains()

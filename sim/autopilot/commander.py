@@ -337,14 +337,22 @@ class Commander:
     def check_offboard_loss(self, t_s: float) -> None:
         """Offboard loss failsafe (COM_OF_LOSS_T, action COM_OBL_RC_ACT). Cheap: the bank runs it
         every autopilot tick, so the failsafe fires within one tick of the timeout."""
+        args = self.loss_check_args(t_s)
+        if args[0] and offboard_lost(*args[1:]):
+            self.offboard_lost_events()
+
+    def loss_check_args(self, t_s: float) -> tuple:
+        """(check due, then `offboard_lost`'s arguments) for time t_s; not due when already done
+        this tick (tick() after the bank's call)."""
         self.t_s = t_s
-        if t_s == self._loss_checked_t:          # already done this tick (tick() after the bank's call)
-            return
+        due = t_s != self._loss_checked_t
         self._loss_checked_t = t_s
-        lost = self._lost
-        if offboard_lost(t_s, self.stream.t_last, self.p["COM_OF_LOSS_T"], self.mode, lost):
-            for i in np.flatnonzero(lost):
-                self._offboard_lost(int(i))
+        return due, t_s, self.stream.t_last, self.p["COM_OF_LOSS_T"], self.mode, self._lost
+
+    def offboard_lost_events(self) -> None:
+        """The failsafe of every vehicle `offboard_lost` found (its output buffer)."""
+        for i in np.flatnonzero(self._lost):
+            self._offboard_lost(int(i))
 
     def tick(self, t_s: float, collective: np.ndarray, hover_thrust: np.ndarray, vel_sp_z: np.ndarray) -> None:
         """Failsafe, land detector, takeoff completion and auto-disarm (the array part in one

@@ -100,13 +100,18 @@ class StateEstimator:
     def update_att(self, truth: WorldState) -> None:
         """Attitude (small random rotation) and gyro (white) estimate: one draw (N, 6), then
         the compiled `attitude_estimate` (fresh output arrays each tick)."""
+        attitude_estimate(*self.att_args(truth))
+
+    def att_args(self, truth: WorldState) -> tuple:
+        """`attitude_estimate`'s arguments (this tick's noise drawn) with fresh output arrays, which
+        become the estimate: call the kernel on them before anything reads it."""
         nz, n = self.noise, self.n
         noise = self.rng.standard_normal((n, 6))
         q, bz, yaw, rates = np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))
-        attitude_estimate(np.ascontiguousarray(truth.robot_quat_xyzw, dtype=float),
-                          np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), noise,
-                          nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
         self.quat_wxyz, self.body_z, self.yaw_rad, self.rates_rad_s = q, bz, yaw, rates
+        return (np.ascontiguousarray(truth.robot_quat_xyzw, dtype=float),
+                np.ascontiguousarray(truth.robot_omega_rad_s, dtype=float), noise,
+                nz.att_white_rad, nz.gyro_white_rad_s, q, bz, yaw, rates)
 
 
 @njit(cache=True)

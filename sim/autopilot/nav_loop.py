@@ -29,7 +29,8 @@ from sim.autopilot.position_control import climb_limit, control_step, hover_in_u
 refresh_if_stale(__file__, jit.__file__, api.__file__, _com_mod.__file__, _ft_mod.__file__, _hte_mod.__file__,
                  _pc_mod.__file__)
 
-_TAKEOFF, _POSCTL, _ALTCTL, _ORBIT = (int(FlightMode[k]) for k in ("TAKEOFF", "POSCTL", "ALTCTL", "ORBIT"))
+_TAKEOFF, _POSCTL, _ALTCTL, _ORBIT, _MISSION, _RTL = (int(FlightMode[k]) for k in (
+    "TAKEOFF", "POSCTL", "ALTCTL", "ORBIT", "MISSION", "RTL"))
 NEEDS_GUIDED, NEEDS_MANUAL, NEEDS_ATTITUDE = 1, 2, 4     # nav_post's flags: Python work before nav_control
 
 
@@ -40,7 +41,9 @@ def nav_pre(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, sin
             collective, vel_sp, tko_target, cp, ground_contact, landed_now, done, expire):
     """HTE (fusing where flying, past the takeoff ramp and off the ground) -> hover thrust in use
     and the integrator's bumpless shift -> land detector (vel_sp NaN: 0). Returns how many
-    vehicles have a land-detector event (landed_now | done | expire)."""
+    vehicles have a land-detector event (landed_now | done | expire) and how many are in MISSION
+    or RTL (the events do not change that: takeoff completion leaves TAKEOFF, disarming keeps the
+    mode)."""
     n = armed.shape[0]
     fuse, ramp = np.empty(n, np.bool_), np.empty(n, np.bool_)
     flying_mask(armed, landed, fuse)
@@ -57,11 +60,13 @@ def nav_pre(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, sin
         vsz[i] = 0.0 if v != v else v
     land_detector(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, collective, hover_new, vsz,
                   vel, rates, pos[:, 2], tko_target[:, 2], cp, ground_contact, landed_now, done, expire)
-    events = 0
+    events, auto = 0, 0
     for i in range(n):
         if landed_now[i] or done[i] or expire[i]:
             events += 1
-    return events
+        if mode[i] == _MISSION or mode[i] == _RTL:
+            auto += 1
+    return events, auto
 
 
 @njit(cache=True)

@@ -459,21 +459,24 @@ class Navigator:
         self._fenced = {i for i, s in enumerate(self.state) if s.fence.areas}
 
     # --- per tick ------------------------------------------------------------------------------
-    def update(self, t_s: float, dt_s: float, pos: np.ndarray, vel: np.ndarray) -> None:
-        """Navigation-rate step: setpoints of the vehicles in MISSION / RTL, then the fence."""
+    def update(self, t_s: float, dt_s: float, pos: np.ndarray, vel: np.ndarray, auto: bool = True) -> None:
+        """Navigation-rate step: setpoints of the vehicles in MISSION / RTL, then the fence.
+        auto False: the caller knows no vehicle is in MISSION or RTL (the mode scan is skipped)."""
         self.t_s, self.com_dt = float(t_s), float(dt_s)
         mode = self.com.mode
-        for i in np.flatnonzero((mode == _MISSION) | (mode == _RTL)):
-            i = int(i)
-            if mode[i] == _MISSION:
-                self._step_mission(i, pos[i])
-            else:
-                self._step_rtl(i, pos[i])
+        if auto:
+            for i in np.flatnonzero((mode == _MISSION) | (mode == _RTL)):
+                i = int(i)
+                if mode[i] == _MISSION:
+                    self._step_mission(i, pos[i])
+                else:
+                    self._step_rtl(i, pos[i])
         p = self.p
-        limits = np.flatnonzero((p["GF_MAX_HOR_DIST"] > 0) | (p["GF_MAX_VER_DIST"] > 0)) if p.version != self._gf_version \
-            else self._gf_limits
-        self._gf_version, self._gf_limits = p.version, limits
-        for i in self._fenced.union(int(k) for k in limits):
-            self._check_fence(i, pos[i], vel[i])
+        if p.version != self._gf_version:
+            self._gf_limits = np.flatnonzero((p["GF_MAX_HOR_DIST"] > 0) | (p["GF_MAX_VER_DIST"] > 0))
+            self._gf_version = p.version
+        if self._fenced or self._gf_limits.size:
+            for i in self._fenced.union(int(k) for k in self._gf_limits):
+                self._check_fence(i, pos[i], vel[i])
 
     _gf_version, _gf_limits, com_dt = -1, np.zeros(0, dtype=np.int64), 0.01
