@@ -85,6 +85,7 @@ class AutopilotBank:
         self.manual = ManualControl(self.n, self.nav_dt_s, self.table, self.commander)
         self._att_on = np.zeros(self.n, dtype=bool)      # offboard attitude / rate target in use
         self._att_on_any = False
+        self._plain_cache: dict[str, tuple] = {}
         self.pos_ctl = PositionControl(self.n, self.nav_dt_s, self.table,
                                        hover_thrust_in_use(self.table, self.hte.hover_thrust))
         self.att_ctl = AttitudeControl(self.n, self.table)
@@ -276,10 +277,10 @@ class AutopilotBank:
         events, auto = nav_pre(self.t_s, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
                          com.has_flown, com.ground_t, com._land_cond_since, com.ground_contact, ramp_t,
                          est.pos_m, est.vel_m_s, est.acc_m_s2, est.rates_rad_s, pc.thr_sp, hte._lag_a, hte.dt_s,
-                         hte._params, hte.hover_thrust, h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
+                         self._plain("hte", hte._params), hte.hover_thrust, h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
                          hte.innovation, hte.test_ratio, hte.ratio_lpf, p["MPC_USE_HTE"], p["MPC_THR_HOVER"], hover,
                          pc.hover_thrust, pc.acc_sp, pc.vel_int, pc.collective, pc.vel_sp, com.takeoff_target,
-                         com.land_params(), ground_contact, landed_now, done, expire)
+                         self._plain("land", com.land_params()), ground_contact, landed_now, done, expire)
         hte.hover_thrust, pc.hover_thrust, com.ground_contact = h_new, hover, ground_contact
         if events:
             com.tick_events(landed_now, done, expire)
@@ -288,6 +289,7 @@ class AutopilotBank:
         s = com.stream
         att = s.att
         gains, tilt = pc.current_gains()
+        gains = self._plain("pos_ctl", gains)
         mode_changed, yaw_sp, yaw_rate_ff, want = np.empty(n, dtype=bool), tasks.yaw_sp.copy(), np.empty(n), \
             np.empty(n, dtype=bool)
         pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
@@ -302,7 +304,7 @@ class AutopilotBank:
         flags = nav_post(tasks.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, com.mode_changed,
                          mode_changed, com.takeoff_t, ramp_t, est.pos_m, est.yaw_rad, com.hold_pos, com.takeoff_target,
                          com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate, nav.pos_sp, nav.vel_sp, nav.acc_sp,
-                         nav.land, tasks._params, tasks.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want,
+                         nav.land, self._plain("tasks", tasks._params), tasks.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want,
                          self.guided.goto_on, att.kind, self.t_s, com.has_flown, com._land_cond_since, started,
                          p["HTE_HT_ERR_INIT"], hte.var, p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"],
                          p["MPC_Z_VEL_P_ACC"], est.vel_m_s, est.acc_m_s2, est.body_z, hover, tilt, gains, pc.vel_int,
@@ -331,6 +333,15 @@ class AutopilotBank:
             self._att_on_any = bool(att_on.any())
         self.att_sp_wxyz = pc.att_sp
         self.thrust_sp = pc.collective.copy()
+
+
+    def _plain(self, key: str, params: tuple) -> tuple:
+        """A module's parameter NamedTuple as a plain tuple (what `nav_loop` takes), rebuilt when the
+        module has rebuilt its NamedTuple."""
+        hit = self._plain_cache.get(key)
+        if hit is None or hit[0] is not params:
+            hit = self._plain_cache[key] = (params, tuple(params))
+        return hit[1]
 
 
 def nav_divider(ekf2_predict_us: float, dt_s: float) -> int:

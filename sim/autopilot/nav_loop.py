@@ -10,7 +10,9 @@ Python between them, the takeoff trigger (`takeoff_trigger`, `reset_var`), the c
 (`climb_limit`) and position control with its attitude setpoint (`control_step`); else
 `nav_control` does that part after the Python. Before: ~13 dispatches, ~15 numpy calls on (N,)
 masks and as many wrappers per navigation tick. The modules keep their state and their
-Python methods; this module holds only the wiring.
+Python methods; this module holds only the wiring. The parameter NamedTuples (`HteParams`,
+`LandDetectorParams`, `FlightTaskParams`, `PosCtlGains`) come in as plain tuples and are rebuilt
+inside: numba types a NamedTuple of arrays at ~1.5-4 us per call, a plain tuple at ~0.3-1 us.
 """
 from __future__ import annotations
 
@@ -20,11 +22,11 @@ from protocol.jit_cache import refresh_if_stale
 from sim.autopilot import api, commander as _com_mod, flight_tasks as _ft_mod, hover_thrust_estimator as _hte_mod, jit
 from sim.autopilot import position_control as _pc_mod
 from sim.autopilot.api import FlightMode
-from sim.autopilot.commander import flying_mask, idle_mask, land_detector, ramp_mask, takeoff_trigger
-from sim.autopilot.flight_tasks import flight_tasks
-from sim.autopilot.hover_thrust_estimator import hover_thrust_estimator, reset_var
+from sim.autopilot.commander import LandDetectorParams, flying_mask, idle_mask, land_detector, ramp_mask, takeoff_trigger
+from sim.autopilot.flight_tasks import FlightTaskParams, flight_tasks
+from sim.autopilot.hover_thrust_estimator import HteParams, hover_thrust_estimator, reset_var
 from sim.autopilot.jit import njit
-from sim.autopilot.position_control import climb_limit, control_step, hover_in_use, hover_thrust_shift
+from sim.autopilot.position_control import PosCtlGains, climb_limit, control_step, hover_in_use, hover_thrust_shift
 
 refresh_if_stale(__file__, jit.__file__, api.__file__, _com_mod.__file__, _ft_mod.__file__, _hte_mod.__file__,
                  _pc_mod.__file__)
@@ -36,15 +38,16 @@ NEEDS_GUIDED, NEEDS_MANUAL, NEEDS_ATTITUDE = 1, 2, 4     # nav_post's flags: Pyt
 
 @njit(cache=True)
 def nav_pre(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, ground_contact_prev, ramp_t,
-            pos, vel, acc, rates, thr_sp, lag_a, hte_dt, hp, h_old, h_out, lagged, var, acc_var, resid_mean,
+            pos, vel, acc, rates, thr_sp, lag_a, hte_dt, hp_t, h_old, h_out, lagged, var, acc_var, resid_mean,
             innovation, test_ratio, ratio_lpf, use_hte, thr_hover, hover_new, pc_hover, pc_acc_sp, vel_int,
-            collective, vel_sp, tko_target, cp, ground_contact, landed_now, done, expire):
+            collective, vel_sp, tko_target, cp_t, ground_contact, landed_now, done, expire):
     """HTE (fusing where flying, past the takeoff ramp and off the ground) -> hover thrust in use
     and the integrator's bumpless shift -> land detector (vel_sp NaN: 0). Returns how many
     vehicles have a land-detector event (landed_now | done | expire) and how many are in MISSION
     or RTL (the events do not change that: takeoff completion leaves TAKEOFF, disarming keeps the
     mode)."""
     n = armed.shape[0]
+    hp, cp = HteParams(*hp_t), LandDetectorParams(*cp_t)
     fuse, ramp = np.empty(n, np.bool_), np.empty(n, np.bool_)
     flying_mask(armed, landed, fuse)
     ramp_mask(latched, t, takeoff_t, ramp_t, ramp)
@@ -72,10 +75,11 @@ def nav_pre(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, sin
 @njit(cache=True)
 def nav_control(t, want, armed, landed, mode, latched, takeoff_t, has_flown, since, started, err_init, var,
                 ramp_t, vz_max_up, tko_speed, z_vel_p_acc, pos, vel, acc, pos_sp, vel_ff, acc_ff, yaw_sp, body_z, hover,
-                tilt, gains, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
+                tilt, gains_t, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
     """Takeoff trigger (HTE variance reset where started) -> climb limit -> position control and
     attitude setpoint (idle written to `idle`). Returns how many started."""
     n = armed.shape[0]
+    gains = PosCtlGains(*gains_t)
     takeoff_trigger(want, t, armed, landed, latched, takeoff_t, has_flown, since, started)
     count = 0
     for i in range(n):
@@ -96,14 +100,15 @@ def nav_control(t, want, armed, landed, mode, latched, takeoff_t, has_flown, sin
 
 @njit(cache=True)
 def nav_post(dt, mode, armed, landed, latched, mode_changed, changed_out, takeoff_t, ramp_t, pos, yaw, hold_pos,
-             tko_target, land_xy, s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_acc, nav_land, tp,
+             tko_target, land_xy, s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_acc, nav_land, tp_t,
              tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want, goto_on, att_kind,
              t, has_flown, since, started, err_init, var, vz_max_up, tko_speed, z_vel_p_acc, vel, acc, body_z, hover,
-             tilt, gains, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
+             tilt, gains_t, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
     """The commander's mode-change flags into changed_out (then cleared) -> flight tasks -> the
     NEEDS_* flags of the Python work that must come next (guided flight, manual control,
     offboard attitude targets); none: `nav_control` at once."""
     n = mode.shape[0]
+    tp = FlightTaskParams(*tp_t)
     in_ramp = np.empty(n, np.bool_)
     for i in range(n):
         changed_out[i] = mode_changed[i]
@@ -124,5 +129,5 @@ def nav_post(dt, mode, armed, landed, latched, mode_changed, changed_out, takeof
     if flags == 0:
         nav_control(t, want, armed, landed, mode, latched, takeoff_t, has_flown, since, started, err_init, var, ramp_t,
                     vz_max_up, tko_speed, z_vel_p_acc, pos, vel, acc, pos_sp, vel_sp, acc_sp, yaw_sp, body_z, hover, tilt,
-                    gains, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out)
+                    gains_t, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out)
     return flags
