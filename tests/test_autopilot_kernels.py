@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.autopilot.api import LandedState
+from sim.autopilot import offboard_attitude
+from sim.autopilot.api import CommandResult, FlightMode, LandedState, OffboardAttitude, OffboardSetpoint
 from sim.autopilot.attitude_control import AttitudeControl
 from sim.autopilot.bank import AutopilotBank
 from sim.autopilot.mixer import Mixer
@@ -116,3 +117,119 @@ def test_commander_masks_and_takeoff_trigger_equal_the_numpy_rules():
     np.testing.assert_array_equal(com.takeoff_t, t0)
     np.testing.assert_array_equal(com.landed_state, landed)
     assert np.all(com.has_flown[start]) and np.all(np.isnan(com._land_cond_since[start]))
+
+
+class _ModuleByModuleBank(AutopilotBank):
+    """The bank's tick as its modules' own methods, one call each (the sequence sim.autopilot.nav_loop
+    and inner_loop.tick_step compile into a few calls)."""
+
+    def update(self, t_s, truth):
+        self.t_s = float(t_s)
+        nav_tick = self._tick % self.nav_every == 0
+        self._tick += 1
+        self.est.update_att(truth)
+        self.commander.check_offboard_loss(self.t_s)
+        if nav_tick:
+            self.est.update_nav(truth)
+            self._module_nav()
+        est = self.est
+        self.rate_sp_rad_s, self.motor_cmd = self.inner.step(
+            est.quat_wxyz, est.body_z, est.rates_rad_s, self.pos_ctl.att_sp, self.tasks.yaw_rate_ff,
+            self.pos_ctl.collective, self.commander.stream.att, self._att_on if self._att_on_any else None)
+        return self.motor_cmd
+
+    def _module_nav(self):
+        est, com, pc, hte, tasks = self.est, self.commander, self.pos_ctl, self.hte, self.tasks
+        hte.update(com.flying() & ~com.in_takeoff_ramp() & ~com.ground_contact, est.acc_m_s2[:, 2], pc.thr_sp[:, 2],
+                   est.vel_m_s)
+        pc.set_hover_thrust(self.hover_thrust)
+        com.tick(self.t_s, pc.collective, pc.hover_thrust, pc.vel_sp[:, 2])
+        self.navigator.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s)
+        mode_changed = com.take_mode_changed()
+        tasks.update(com, mode_changed, est.pos_m, est.yaw_rad, com.in_takeoff_ramp(), self.navigator)
+        self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
+        self.manual.update(tasks, est.pos_m, est.yaw_rad)
+        att = com.stream.att
+        att_on = (att.kind != 0) & (com.mode == int(FlightMode.OFFBOARD))
+        if att_on.any():
+            tasks.want_takeoff |= att_on & com.armed & (
+                att.thrust > self.table["MPC_THR_MIN"] + (pc.hover_thrust - self.table["MPC_THR_MIN"]) * 0.3)
+        started = com.start_takeoff(tasks.want_takeoff)
+        if started.any():
+            hte.reset_variance(started)
+        in_ramp = com.in_takeoff_ramp()
+        vz_up = pc.takeoff_climb_limit(self.t_s, in_ramp, com.takeoff_t, com.mode == int(FlightMode.TAKEOFF))
+        pc.update(est.pos_m, est.vel_m_s, est.acc_m_s2, tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp,
+                  est.body_z, vz_up, in_ramp, com.idle())
+        if att_on.any() or self._att_on_any:
+            att_on = att_on & ~com.idle()
+            pc.reset(att_on)
+            offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
+            self._att_on, self._att_on_any = att_on, bool(att_on.any())
+        self.att_sp_wxyz, self.thrust_sp = pc.att_sp, pc.collective.copy()
+
+
+def test_bank_tick_equals_the_modules_one_by_one():
+    """AutopilotBank.update (nav_loop's two calls, tick_step) = the modules' methods in order, bit
+    for bit over 2.4 s of 6 vehicles: takeoff, an offboard position stream that stops (the
+    offboard-loss failsafe inside a fused tick), an attitude-target stream, a reposition, manual
+    POSCTL sticks, one left disarmed; truth wandering (seeded) so every estimate and filter moves."""
+    n, dt = 6, 0.004
+    banks = [cls(n, AF, dt, np.random.default_rng(3), np.ones(n), np.full(n, AF.mass_kg), 0.02, 488.0)
+             for cls in (AutopilotBank, _ModuleByModuleBank)]
+    rng = np.random.default_rng(11)
+    pos = np.column_stack([np.arange(n) * 3.0, np.zeros(n), np.zeros(n)])
+    for b in banks:
+        b.params[1].set("COM_OF_LOSS_T", 0.3)
+    lost_at = None
+    for k in range(600):
+        t = k * dt
+        pos[:, 2] = np.where(np.arange(n) < 5, np.minimum(0.004 * max(k - 60, 0), 2.0), 0.0)
+        wobble = rng.normal(0.0, 0.02, (n, 3))
+        truth = _truth(n, t, pos + wobble, rng)
+        for b in banks:
+            if k == 1:
+                for i in range(5):
+                    assert b.arm(i, force=True) == CommandResult.ACCEPTED
+                assert b.takeoff(0, 3.0) == CommandResult.ACCEPTED
+                assert b.takeoff(3, 2.0) == CommandResult.ACCEPTED
+            if k < 200 and k % 10 == 1:
+                b.set_offboard_setpoint(1, OffboardSetpoint(position_m=(3.0, 0.0, 1.5)), t)
+                b.set_offboard_attitude(2, OffboardAttitude(quaternion_wxyz=(1.0, 0.0, 0.02, 0.0), thrust=0.6), t)
+            if k >= 200 and k % 10 == 1:
+                b.set_offboard_attitude(2, OffboardAttitude(body_rates_rad_s=(0.1, 0.0, 0.0), thrust=0.5), t)
+            if k % 10 == 1:
+                b.set_manual_control(4, 300.0, 0.0, 700.0, 100.0, t)
+            if k == 25:
+                assert b.set_mode(1, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
+                assert b.set_mode(2, FlightMode.OFFBOARD) == CommandResult.ACCEPTED
+                assert b.set_mode(4, FlightMode.POSCTL) == CommandResult.ACCEPTED
+            if k == 300:
+                assert b.reposition(3, (9.0, 2.0, float("nan"))) == CommandResult.ACCEPTED
+        cmd, ref = (b.update(t, truth) for b in banks)
+        np.testing.assert_array_equal(cmd, ref)
+        if lost_at is None and banks[0].failsafe[1]:
+            lost_at = k
+    a, r = banks
+    for get in (lambda b: b.mode, lambda b: b.armed, lambda b: b.landed_state, lambda b: b.failsafe,
+                lambda b: b.commander.takeoff_latched, lambda b: b.hte.hover_thrust, lambda b: b.hte.var,
+                lambda b: b.pos_ctl.vel_int, lambda b: b.tasks.pos_sp, lambda b: b.tasks.yaw_sp, lambda b: b.att_sp_wxyz,
+                lambda b: b.thrust_sp, lambda b: b.rate_sp_rad_s, lambda b: b.guided.line.sp):
+        np.testing.assert_array_equal(get(a), get(r))
+    # the scenario went where it should (so the equality covers those paths)
+    # the last setpoint at tick 191 + COM_OF_LOSS_T 0.3 s: tick 266, one without navigation (266 % 3)
+    assert lost_at == 266 and a.nav_every == 3 and a.mode[1] == int(FlightMode.LOITER)
+    assert a.mode[2] == int(FlightMode.OFFBOARD) and a._att_on_any
+    assert a.mode[4] == int(FlightMode.POSCTL) and a.guided.goto_on[3]
+    assert a.commander.takeoff_latched[[0, 2, 3]].all() and a.armed[4] and not a.armed[5]
+
+
+def _truth(n, t, pos, rng):
+    from sim.state import WorldState
+    z = np.zeros((n, 3))
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) + np.column_stack([rng.normal(0.0, 0.01, (n, 3)), z[:, 0]])
+    return WorldState(t_s=t, robot_pos_m=pos, robot_vel_m_s=rng.normal(0.0, 0.05, (n, 3)), robot_quat_xyzw=q,
+                      robot_omega_rad_s=rng.normal(0.0, 0.05, (n, 3)), robot_accel_m_s2=rng.normal(0.0, 0.1, (n, 3)),
+                      hook_pos_m=pos.copy(), payload_pos_m=np.zeros(3), payload_vel_m_s=np.zeros(3),
+                      payload_quat_xyzw=np.array([0, 0, 0, 1.0]), tension_n=np.zeros(n), attached=np.zeros(n, bool),
+                      wind_m_s=z.copy(), rotor_speed_rad_s=np.zeros((n, 4)))
