@@ -173,7 +173,9 @@ def test_bank_tick_equals_the_modules_one_by_one():
     """AutopilotBank.update (nav_loop's two calls, tick_step) = the modules' methods in order, bit
     for bit over 2.4 s of 6 vehicles: takeoff, an offboard position stream that stops (the
     offboard-loss failsafe inside a fused tick), an attitude-target stream, a reposition, manual
-    POSCTL sticks, one left disarmed; truth wandering (seeded) so every estimate and filter moves."""
+    POSCTL sticks, a landing (ground contact), one left disarmed; the HTE variance as after an
+    earlier flight (the takeoff reset shows); truth wandering (seeded) so every estimate and
+    filter moves."""
     n, dt = 6, 0.004
     banks = [cls(n, AF, dt, np.random.default_rng(3), np.ones(n), np.full(n, AF.mass_kg), 0.02, 488.0)
              for cls in (AutopilotBank, _ModuleByModuleBank)]
@@ -181,6 +183,9 @@ def test_bank_tick_equals_the_modules_one_by_one():
     pos = np.column_stack([np.arange(n) * 3.0, np.zeros(n), np.zeros(n)])
     for b in banks:
         b.params[1].set("COM_OF_LOSS_T", 0.3)
+        b.hte.var[:] = 1e-4          # as after an earlier flight: the takeoff's variance reset shows
+        for i in range(n):
+            b.params[i].set("MPC_TKO_RAMP_T", 0.4)     # the HTE fuses within the 2.4 s
     lost_at = None
     for k in range(600):
         t = k * dt
@@ -206,6 +211,8 @@ def test_bank_tick_equals_the_modules_one_by_one():
                 assert b.set_mode(4, FlightMode.POSCTL) == CommandResult.ACCEPTED
             if k == 300:
                 assert b.reposition(3, (9.0, 2.0, float("nan"))) == CommandResult.ACCEPTED
+            if k == 400:
+                assert b.land(0) == CommandResult.ACCEPTED
         cmd, ref = (b.update(t, truth) for b in banks)
         np.testing.assert_array_equal(cmd, ref)
         if lost_at is None and banks[0].failsafe[1]:
@@ -222,6 +229,8 @@ def test_bank_tick_equals_the_modules_one_by_one():
     assert a.mode[2] == int(FlightMode.OFFBOARD) and a._att_on_any
     assert a.mode[4] == int(FlightMode.POSCTL) and a.guided.goto_on[3]
     assert a.commander.takeoff_latched[[0, 2, 3]].all() and a.armed[4] and not a.armed[5]
+    assert a.mode[0] == int(FlightMode.LAND) and a.commander.ground_contact[0]   # the HTE stopped fusing there
+    assert (a.hte.hover_thrust[:4] != a.hte.hover_thrust[5]).all()     # fused away from the prior (vehicle 5's)
 
 
 def _truth(n, t, pos, rng):
