@@ -126,6 +126,7 @@ class Agent:
         self._seen_offboard = False
         self._state_gap = False          # offboard_reentry_fast: the own state has been older than OFFBOARD_LOSS_S
         self._fast_t: Optional[float] = None   # ... when the fast re-entry began (None: none under way)
+        self._resume_t = -1.0                  # offboard_reentry_warm: the FAILSAFE the law was last resumed in (its start)
         self._joining = False
         self._yaw: Optional[float] = None
         self._now = 0.0
@@ -518,7 +519,7 @@ class Agent:
             self._note("re-entered OFFBOARD")
             self._fast_t = None
             nxt = self._resume_phase if self._resume_phase != Phase.CLEAR else Phase.HOLD_CLEAR
-            if nxt == Phase.TRANSPORT:
+            if nxt == Phase.TRANSPORT and not self.plan.offboard_reentry_warm:
                 self._reset_law()
             self._set_phase(nxt, now_s)
             return
@@ -528,6 +529,7 @@ class Agent:
                 self._state_gap = True
                 self._set_phase(Phase.LINK_LOST, now_s)
                 return
+            self._resume_law(now_s)
             self._fly_law(now_s)
             if now_s - self._phase_t >= FAST_STREAM_S:
                 self._command(now_s, self.link.command_offboard, FAST_RETRY_S)
@@ -535,6 +537,8 @@ class Agent:
         if not (self.plan.offboard_reentry and hb_ok and tel.mode in ("HOLD", "POSCTL")):
             return
         if self._resume_phase in (Phase.TRANSPORT, Phase.OFFBOARD_START):
+            if self._resume_phase == Phase.TRANSPORT:
+                self._resume_law(now_s)
             self._fly_law(now_s)
         elif self._resume_phase == Phase.TAKEOFF and self._slot is not None:
             self._send(now_s, self._slot_setpoint(t_m, tel))
@@ -585,6 +589,19 @@ class Agent:
     def _reset_law(self) -> None:
         """The outer loop takes over the robot: forget its filter and integral state."""
         self.ctrl.reset()
+
+    def _resume_law(self, now_s: float) -> None:
+        """`offboard_reentry_warm`: until the autopilot has accepted OFFBOARD again, the outer loop
+        starts this tick from the own present state with its slow integrals as at the hold's start
+        (`OuterLoop.resume`); once accepted it runs on (and is not reset at the confirmation)."""
+        if not self.plan.offboard_reentry_warm or self._obs is None or self._ref_now is None:
+            return
+        c = self._cmd
+        if c is not None and c.ok:
+            return
+        first = self._resume_t != self._phase_t
+        self._resume_t = self._phase_t
+        self.ctrl.resume(self._obs, self._ref_now, first)
 
     def _warm_law(self) -> None:
         """The outer loop takes over from SlotTakeoff with the cable loaded: its state starts from

@@ -47,6 +47,7 @@ class RobotPlan:
     fall_release_tilt_deg: Optional[float]    # ... or when tilted more than this (None: never)
     offboard_reentry: bool                # re-enter OFFBOARD after an autopilot failsafe
     offboard_reentry_fast: bool           # ... at the own telemetry's return after a gap > COM_OF_LOSS_T
+    offboard_reentry_warm: bool           # ... the outer loop resumed warm (OuterLoop.resume), not reset
     controller_type: str                  # mission.controller.type
     nominal_tension_n: tuple              # (value before any event, ((t_s, value from t_s on), ...))
 
@@ -97,5 +98,6 @@ def build_plan(mission: Mission, robot: int) -> RobotPlan:
         epoch_unix_s=float(c.epoch_unix_s), control_rate_hz=float(c.control_rate_hz),
         fall_release_speed_m_s=None if c.fall_release_speed_m_s is None else float(c.fall_release_speed_m_s),
         fall_release_tilt_deg=None if c.fall_release_tilt_deg is None else float(c.fall_release_tilt_deg),
-        offboard_reentry=bool(c.offboard_reentry), offboard_reentry_fast=bool(c.offboard_reentry and c.offboard_reentry_fast), controller_type=str(c.type),
+        offboard_reentry=bool(c.offboard_reentry), offboard_reentry_fast=bool(c.offboard_reentry and c.offboard_reentry_fast),
+        offboard_reentry_warm=bool(c.offboard_reentry and c.offboard_reentry_warm), controller_type=str(c.type),
         nominal_tension_n=d.nominal_tension_schedule(i))

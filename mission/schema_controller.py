@@ -267,6 +267,13 @@ class Controller(_Strict):
         "after one streamed setpoint instead of waiting for a heartbeat (1 Hz) to show the HOLD and "
         "streaming 0.5 s (PX4 v1.12's commander makes offboard available at the first fresh setpoint; "
         "CONTROL.md \"A neighbour in HOLD\")")
+    offboard_reentry_warm: StrictBool = Field(
+        False, description="with offboard_reentry: the outer loop takes the robot back warm after an autopilot hold "
+        "(as PX4's flight tasks start from the present state on a mode switch): until OFFBOARD is accepted its "
+        "fast state starts each step from the own present state (the load-share integral matched to the present "
+        "node-robot distance, the filters re-seeded) with the slow integrals (vertical hold, wind, centre) as they "
+        "were when the hold began, and it is not reset when the heartbeat confirms OFFBOARD "
+        "(CONTROL.md \"The law's re-entry after a hold\")")
     ekf_origin: Annotated[Literal["off", "check", "set"], OffWord] = Field(
         "off", description="before arming: off = trust the autopilot's EKF origin; check = arm only while its "
         "GPS_GLOBAL_ORIGIN is within ekf_origin_tolerance_m of the mission home; set = send SET_GPS_GLOBAL_ORIGIN "

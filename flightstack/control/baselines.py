@@ -145,6 +145,7 @@ class _Baseline:
         self._centre = [0.0, 0.0]    # payload-error integral (m), the slots' horizontal shift
         self._t_last = None
         self.cable_lift_m = 0.0      # own_cable_slot: the slot's vertical shift for the own cable
+        self._centre_keep = None     # resume: the payload-error integral when the hold began
         K.warm_up()
         FK.warm_up()
 
@@ -158,6 +159,15 @@ class _Baseline:
         """As reset: the baselines integrate nothing that the hand-over could start warm (cable lift 0.0)."""
         self.reset()
         return 0.0
+
+    def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
+        """Take the robot back after an autopilot hold (`controller.offboard_reentry_warm`, before
+        each step until OFFBOARD is accepted): the payload-error integral as it was when the hold
+        began (`first`), the clock re-seeded."""
+        if first or self._centre_keep is None:
+            self._centre_keep = list(self._centre)
+        self._centre = list(self._centre_keep)
+        self._t_last = None
 
     def set_cable_lift(self, lift_m: float) -> None:
         """The own slot flown lift_m above its designed altitude (the own cable's, measured)."""

@@ -164,6 +164,7 @@ class DissipativeController:
         self.liftoff_lead_m = None if lead is None else float(lead)
         self._lifted = False             # liftoff_lead_m: the payload has come within the lead of its reference
         self._lead_now_m = None          # liftoff_lead_m: the lead held (at least the lag at the take-over)
+        self._resume_keep = None         # resume: the slow integrals when the hold began
         K.warm_up()
 
     @property
@@ -249,10 +250,7 @@ class DissipativeController:
             self.set_cable_lift(lift)
             st["yield_i_m"] = -terms["yield_p_m"]
         elif ad["load_share_integral"] and terms["beta"] >= 1.0:
-            ratio = float(p["yield_len_ratio"] if self._radius_nodes else p["yield_ratio"])   # the kernel's
-            want = (terms["l_i"] - float(p["l_i0_m"])) / ratio
-            want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
-            st["yield_i_m"] = want - terms["yield_p_m"]
+            st["yield_i_m"] = self._matched_yield_i_m(terms)
         share = float(self.mission.controller.takeoff.warm_hold_share)
         if ad["vertical_hold"] and share > 0:
             # the autopilot held the cable's vertical pull in its velocity integrator (its hover
@@ -266,6 +264,40 @@ class DissipativeController:
             norm = float(np.linalg.norm(hor))
             st["hold_hor_n"] = hor * (cap / norm) if norm > cap else hor
         return lift
+
+    def _matched_yield_i_m(self, terms) -> float:
+        """The load-share integral that makes the node-robot rest length equal the present
+        distance l_i of `terms` (a step on a fresh state): the spring starts force-free."""
+        p = self.params
+        ratio = float(p["yield_len_ratio"] if self._radius_nodes else p["yield_ratio"])   # the kernel's
+        want = (terms["l_i"] - float(p["l_i0_m"])) / ratio
+        want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
+        return want - terms["yield_p_m"]
+
+    def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
+        """Take the robot back after an autopilot hold (`controller.offboard_reentry_warm`; the agent
+        calls this before each step until OFFBOARD is accepted, `first` at the first one): the slow
+        integrals of loads that outlast a hold (vertical hold, wind, centre shift, payload error) as
+        they were when the hold began, everything else from the own present state, as `warm_start`
+        does: filters and clock re-seeded, the load-share integral matched to the present node-robot
+        distance (the robot sank or climbed while it held: the spring starts force-free instead of
+        throwing it back onto its old slot). The lift-off latch and the cable lift stay."""
+        st = self.state[0]
+        if first or self._resume_keep is None:
+            self._resume_keep = (float(st["hold_n"]), st["hold_hor_n"].copy(), st["centre_m"].copy(),
+                                 st["payload_err_m"].copy())
+        hold, hor, centre, perr = self._resume_keep
+        self.state[0] = np.zeros((), K.STATE)
+        self._nb_mem = {}
+        st = self.state[0]
+        st["hold_n"], st["hold_hor_n"], st["centre_m"], st["payload_err_m"] = hold, hor, centre, perr
+        if not obs.attached or obs.cable_force_n is None or not np.all(np.isfinite(obs.cable_force_n)):
+            return
+        probe = self.state.copy()
+        terms = self._step(obs, ref, probe)
+        self._nb_mem = {}
+        if self.additions["load_share_integral"] and terms["beta"] >= 1.0:
+            st["yield_i_m"] = self._matched_yield_i_m(terms)
 
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the

@@ -68,6 +68,11 @@ class OuterLoop(Protocol):
         """Fly the own slot lift_m higher (negative: lower) than the nominal cable puts it, from
         the next step on and across reset() (controller.takeoff.own_cable_slot)."""
 
+    def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
+        """Take the robot back after an autopilot hold (controller.offboard_reentry_warm): called
+        before each step until OFFBOARD is accepted (`first`: the first of them); the slow
+        integrals as they were when the hold began, the rest from the robot's present state."""
+
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
         """Take over a flying robot with a loaded cable (SlotTakeoff's hand-over): reset, then
         start the state from the robot's present state; wind_accel_m_s2 (2,): the horizontal
