@@ -127,6 +127,7 @@ class Agent:
         self._state_gap = False          # offboard_reentry_fast: the own state has been older than OFFBOARD_LOSS_S
         self._fast_t: Optional[float] = None   # ... when the fast re-entry began (None: none under way)
         self._resume_t = -1.0                  # offboard_reentry_warm: the FAILSAFE the law was last resumed in (its start)
+        self._stale_t: Optional[float] = None  # ... since when the own state is stale (None: fresh)
         self._joining = False
         self._yaw: Optional[float] = None
         self._now = 0.0
@@ -249,6 +250,8 @@ class Agent:
             self._release_mid_flight = True
             self._set_phase(Phase.RELEASE, now_s)
             return
+        if self.plan.offboard_reentry_warm:
+            self._watch_own_state(now_s)
         if self.plan.offboard_reentry_fast and self._link_back(now_s, ph):
             return
         if ph in AIRBORNE and not hb_ok:
@@ -256,6 +259,22 @@ class Agent:
             self._set_phase(Phase.LINK_LOST, now_s)
             return
         _PHASES[ph](self, now_s, t_m, tel, hb_ok)
+
+    def _watch_own_state(self, now_s: float) -> None:
+        """`offboard_reentry_warm`: the own state going stale (older than STATE_FRESH_S) tells the
+        outer loop to keep its slow integrals (`OuterLoop.hold_begins`: from here it runs on a
+        predicted own state); back within OFFBOARD_LOSS_S, no hold can have followed (`hold_cancel`)."""
+        age = self.link.state_age_s(now_s)
+        if age != age:
+            return
+        if age > STATE_FRESH_S:
+            if self._stale_t is None:
+                self._stale_t = now_s
+                self.ctrl.hold_begins()
+        elif self._stale_t is not None:
+            if now_s - self._stale_t + STATE_FRESH_S < OFFBOARD_LOSS_S:
+                self.ctrl.hold_cancel()
+            self._stale_t = None
 
     def _link_back(self, now_s: float, ph: Phase) -> bool:
         """`offboard_reentry_fast`: the own state comes back after a gap longer than PX4's

@@ -36,6 +36,18 @@ def test_resume_keeps_the_slow_integrals_and_starts_the_robot_spring_at_rest():
     c.state[0]["hold_n"] = 9.0                                           # wound up while the autopilot held
     c.resume(high, ref, False)
     assert c.state[0]["hold_n"] == 6.0
+    # hold_begins (the own state went stale) keeps the integrals the law had then, not those it
+    # wound up since on a predicted own state; hold_cancel forgets them
+    c.state[0]["hold_n"] = 4.0
+    c.hold_begins()
+    c.state[0]["hold_n"] = 9.0
+    c.resume(high, ref, True)
+    assert c.state[0]["hold_n"] == 4.0
+    c.hold_begins()
+    c.hold_cancel()
+    c.state[0]["hold_n"] = 9.0
+    c.resume(high, ref, True)
+    assert c.state[0]["hold_n"] == 9.0
 
 
 @pytest.mark.parametrize("warm", [False, True])
@@ -47,8 +59,12 @@ def test_the_agent_resumes_the_law_warm_and_does_not_reset_it(warm):
     a = Agent(m, 1, link, perception=_stub(m))
     t = run(a, link, 0.0, 20.0)
     assert a.phase == Phase.TRANSPORT and link.mode == "OFFBOARD"
-    calls = {"reset": 0, "first": 0, "later": 0}
-    reset, resume = a.ctrl.reset, a.ctrl.resume
+    calls = {"reset": 0, "first": 0, "later": 0, "begins": 0}
+    reset, resume, begins = a.ctrl.reset, a.ctrl.resume, a.ctrl.hold_begins
+
+    def counted_begins():
+        calls["begins"] += 1
+        begins()
 
     def counted_reset():
         calls["reset"] += 1
@@ -57,7 +73,7 @@ def test_the_agent_resumes_the_law_warm_and_does_not_reset_it(warm):
     def counted_resume(obs, ref, first):
         calls["first" if first else "later"] += 1
         resume(obs, ref, first)
-    a.ctrl.reset, a.ctrl.resume = counted_reset, counted_resume
+    a.ctrl.reset, a.ctrl.resume, a.ctrl.hold_begins = counted_reset, counted_resume, counted_begins
     link.down = True
     t = run(a, link, t, t + 2.0)
     assert link.mode == "HOLD"
@@ -65,6 +81,6 @@ def test_the_agent_resumes_the_law_warm_and_does_not_reset_it(warm):
     t = run(a, link, t, t + 3.0)
     assert a.phase == Phase.TRANSPORT and link.mode == "OFFBOARD"
     if warm:
-        assert calls == {"reset": 0, "first": 1, "later": calls["later"]} and 1 <= calls["later"] <= 10
+        assert calls == {"reset": 0, "first": 1, "later": calls["later"], "begins": 1} and 1 <= calls["later"] <= 10
     else:
-        assert calls == {"reset": 1, "first": 0, "later": 0}
+        assert calls == {"reset": 1, "first": 0, "later": 0, "begins": 0}

@@ -146,6 +146,7 @@ class _Baseline:
         self._t_last = None
         self.cable_lift_m = 0.0      # own_cable_slot: the slot's vertical shift for the own cable
         self._centre_keep = None     # resume: the payload-error integral when the hold began
+        self._hold_keep = None       # hold_begins: the same, kept when the own state went stale
         K.warm_up()
         FK.warm_up()
 
@@ -160,12 +161,21 @@ class _Baseline:
         self.reset()
         return 0.0
 
+    def hold_begins(self) -> None:
+        """The own state has gone stale: keep the payload-error integral for `resume`."""
+        self._hold_keep = list(self._centre)
+
+    def hold_cancel(self) -> None:
+        """The own state is back before the autopilot can have left OFFBOARD: no hold."""
+        self._hold_keep = None
+
     def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
         """Take the robot back after an autopilot hold (`controller.offboard_reentry_warm`, before
-        each step until OFFBOARD is accepted): the payload-error integral as it was when the hold
-        began (`first`), the clock re-seeded."""
+        each step until OFFBOARD is accepted): the payload-error integral as it was when the own
+        state went stale (`hold_begins`; else at `first`), the clock re-seeded."""
         if first or self._centre_keep is None:
-            self._centre_keep = list(self._centre)
+            self._centre_keep = self._hold_keep if self._hold_keep is not None else list(self._centre)
+            self._hold_keep = None
         self._centre = list(self._centre_keep)
         self._t_last = None
 

@@ -165,6 +165,7 @@ class DissipativeController:
         self._lifted = False             # liftoff_lead_m: the payload has come within the lead of its reference
         self._lead_now_m = None          # liftoff_lead_m: the lead held (at least the lag at the take-over)
         self._resume_keep = None         # resume: the slow integrals when the hold began
+        self._hold_keep = None           # hold_begins: the same, kept when the own state went stale
         K.warm_up()
 
     @property
@@ -274,18 +275,30 @@ class DissipativeController:
         want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
         return want - terms["yield_p_m"]
 
+    def _slow_integrals(self) -> tuple:
+        st = self.state[0]
+        return float(st["hold_n"]), st["hold_hor_n"].copy(), st["centre_m"].copy(), st["payload_err_m"].copy()
+
+    def hold_begins(self) -> None:
+        """The own state has gone stale (the link may be lost; a hold may follow): keep the slow
+        integrals as they are now for `resume` (the law runs on a predicted own state until then)."""
+        self._hold_keep = self._slow_integrals()
+
+    def hold_cancel(self) -> None:
+        """The own state is back before the autopilot can have left OFFBOARD: no hold."""
+        self._hold_keep = None
+
     def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
         """Take the robot back after an autopilot hold (`controller.offboard_reentry_warm`; the agent
         calls this before each step until OFFBOARD is accepted, `first` at the first one): the slow
         integrals of loads that outlast a hold (vertical hold, wind, centre shift, payload error) as
-        they were when the hold began, everything else from the own present state, as `warm_start`
+        they were when the own state went stale (`hold_begins`; else at `first`), everything else from the own present state, as `warm_start`
         does: filters and clock re-seeded, the load-share integral matched to the present node-robot
         distance (the robot sank or climbed while it held: the spring starts force-free instead of
         throwing it back onto its old slot). The lift-off latch and the cable lift stay."""
-        st = self.state[0]
         if first or self._resume_keep is None:
-            self._resume_keep = (float(st["hold_n"]), st["hold_hor_n"].copy(), st["centre_m"].copy(),
-                                 st["payload_err_m"].copy())
+            self._resume_keep = self._hold_keep if self._hold_keep is not None else self._slow_integrals()
+            self._hold_keep = None
         hold, hor, centre, perr = self._resume_keep
         self.state[0] = np.zeros((), K.STATE)
         self._nb_mem = {}

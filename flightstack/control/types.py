@@ -68,10 +68,17 @@ class OuterLoop(Protocol):
         """Fly the own slot lift_m higher (negative: lower) than the nominal cable puts it, from
         the next step on and across reset() (controller.takeoff.own_cable_slot)."""
 
+    def hold_begins(self) -> None:
+        """The own state has gone stale (controller.offboard_reentry_warm): keep the slow integrals
+        as they are now for the next `resume`."""
+
+    def hold_cancel(self) -> None:
+        """The own state is back before the autopilot can have left OFFBOARD: forget hold_begins."""
+
     def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
         """Take the robot back after an autopilot hold (controller.offboard_reentry_warm): called
         before each step until OFFBOARD is accepted (`first`: the first of them); the slow
-        integrals as they were when the hold began, the rest from the robot's present state."""
+        integrals as they were at hold_begins (else at the first), the rest from the robot's present state."""
 
     def warm_start(self, obs: Observation, ref: ReferenceSample, wind_accel_m_s2) -> float:
         """Take over a flying robot with a loaded cable (SlotTakeoff's hand-over): reset, then
