@@ -43,7 +43,18 @@ class ControllerGains(_Strict):
     radius_nodes_incl: Optional[float] = Field(None, ge=0, le=1, description="radius_nodes: the virtual nodes from the hooks' horizontal offset at fixed drops, so the node springs hold each hook's radius from the payload, not its cable's direction (unknown cable lengths otherwise scale the ring); the own hook's radius is min(design radius, this x the own cable as own_cable_slot measured it; the nominal before), its height follows its cable (default 0: off; CONTROL.md \"A ring that keeps its radius\")")
     node_rate_drop_share: Optional[float] = Field(None, ge=0, le=1.5, description="the virtual nodes' horizontal velocity (the paper's dq_i in the node dampers, the friction and the node-robot damper c_i) taken with the drop h_i - h_{n+1} floored at this share of the design drop (own: its own design v_i; neighbours: the nominal): a hook below its design drop otherwise moves its node sideways by rel (h_c - h_p) / dz^2 per m/s of its own climb, the damper c_i answers it, and behind the link and autopilot latency the vertical loop rings (CONTROL.md \"The vertical loop that rings\"; default 0: off; the nodes themselves unchanged)")
     yield_climb_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: the tension admittance's climb (its yield falling: the own cable pulled less than its planned share) at most this fast; a cable that goes slack otherwise asks for (its tension) / k_yield of climb (0.8-1.7 m on the faults ring) within ~0.5 s and the robot climbs into its own slack cable (CONTROL.md \"The vertical loop that rings\"; default 0: off; sinking under a harder pull is not bounded)")
+    sep_blind_scale: Optional[float] = Field(None, ge=0, le=5, description="the separation barrier against a neighbour "
+        "above this robot and outside that neighbour's LiDAR view (this robot below the nominal sensors.lidar_fov_deg's "
+        "lower edge seen from it: it cannot see this robot, its own barrier does not act) scaled by this (2: both "
+        "robots' shares; default 0: off, as 1; CONTROL.md \"The upper robot that cannot see\")")
+    sep_blind_down_share: Optional[float] = Field(None, ge=0, le=1, description="with sep_blind_scale: this share of "
+        "the added barrier pushes the robot straight down (away from the neighbour above that cannot see it) instead "
+        "of sideways (default 0)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
+    below_hold_s: Optional[float] = Field(None, ge=0, le=30, description="s: with neighbour_hold_s, a neighbour whose "
+        "track was last seen below this robot within 3 deg of the LiDAR's lower edge (it left the view downwards, the "
+        "robot above is blind to it) is held (fading) this long instead, in the node springs and the barrier "
+        "(default 0: off; CONTROL.md \"The upper robot that cannot see\")")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
 

@@ -47,7 +47,9 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
-                     node_rate_drop_share=0.0, yield_climb_m_s=0.0)
+                     node_rate_drop_share=0.0, yield_climb_m_s=0.0, sep_blind_scale=0.0,
+                     sep_blind_down_share=0.0, below_hold_s=0.0)
+BELOW_EDGE_MARGIN_DEG = 3.0   # below_hold_s: a track last seen within this of the LiDAR's lower edge left the view downwards
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
@@ -144,6 +146,8 @@ class DissipativeController:
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
         self.params["sep_full_m"] = sep_full_m(mission, robot)
+        self.params["blind_tan"] = max(0.0, -math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]))))
+        self._below_tan = math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]) + BELOW_EDGE_MARGIN_DEG))
         share = float(self.gains["node_rate_drop_share"])
         if share > 0:
             self.params["rate_drop_m"] = share * float(d.vertical_m[i])
@@ -332,13 +336,26 @@ class DissipativeController:
             return cur_p, cur_v, _ones(len(nb))
         mem = self._nb_mem
         self._nb_call = call = self._nb_call + 1
-        for n, rel in zip(nb, (cur_p - pay).tolist()):
-            mem[n.track_id] = (rel, t, call)
+        below_s = float(self._gains["below_hold_s"][0])
+        if below_s > 0:
+            # below_hold_s: a track last seen near the LiDAR's lower edge (below this robot) left the
+            # view downwards, not the neighbourhood: it is held below_hold_s instead (its age scaled)
+            own = np.asarray(obs.position_m, dtype=float)
+            for n, rel, p_n in zip(nb, (cur_p - pay).tolist(), cur_p):
+                d0, d1, dz = p_n[0] - own[0], p_n[1] - own[1], p_n[2] - own[2]
+                low = dz < 0 and dz * dz > (self._below_tan * self._below_tan) * (d0 * d0 + d1 * d1)
+                mem[n.track_id] = (rel, t, call, hold_s / below_s if low else 1.0)
+        else:
+            for n, rel in zip(nb, (cur_p - pay).tolist()):
+                mem[n.track_id] = (rel, t, call)
         held = [(tid, v) for tid, v in mem.items() if v[2] != call]    # remembered, not tracked now
         if not held:
             return cur_p, cur_v, _ones(len(nb))
         rel_h = np.array([v[0] for _, v in held], dtype=float).reshape(-1, 3)
-        age_h = np.array([t - v[1] for _, v in held], dtype=float)
+        if below_s > 0:
+            age_h = np.array([(t - v[1]) * v[3] for _, v in held], dtype=float)
+        else:
+            age_h = np.array([t - v[1] for _, v in held], dtype=float)
         pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, NB_MERGE_M ** 2)
         for (tid, _), kept in zip(held, keep.tolist()):
             if not kept:

@@ -64,7 +64,8 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
     "unload_inward_ratio", "unload_inward_vz_m_s",
-    "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s")])
+    "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s",
+    "sep_blind_scale", "sep_blind_down_share", "below_hold_s")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -109,6 +110,8 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "yield_len_ratio",     # radius_nodes: node-robot rest length per metre of yield on that geometry
     "rate_drop_m",         # node_rate_drop_share: the drop floor of this robot's own node velocity (share x its design drop; 0: off)
     "nb_rate_drop_m",      # the same for the neighbours' nodes (share x the nominal design drop)
+    "blind_tan",           # sep_blind_scale: tan of the LiDAR's lower edge below level (a neighbour more than this x
+                           # the horizontal distance above this robot cannot see it)
     "f_max_n",             # capability
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
@@ -384,6 +387,30 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         d_min = p.sep_full_m if p.sep_full_m > 0 else SEP_ENVELOPE_FRACTION * p.design_spacing_m
         separation_force(p_i, v_m_s, hook, nb_v, w_sep, g.k_sep, g.c_sep, g.sep_fraction * p.design_spacing_m,
                          d_min, g.sep_z_weight, sep)
+        # sep_blind_scale (off by default): a neighbour so far above that this robot lies below its
+        # LiDAR's lower edge cannot see it, so its own barrier does not act: this robot's barrier
+        # against it is scaled by sep_blind_scale (2: both shares); sep_blind_down_share of the
+        # added part pushes this robot down (away from the one above) instead of sideways
+        if g.sep_blind_scale > 1.0:
+            w_blind = np.zeros(m)
+            bt2 = p.blind_tan * p.blind_tan
+            for j in range(m):
+                dz = hook[j, 2] - p_i[2]
+                b0, b1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
+                if w_sep[j] > 0 and dz > 0 and dz * dz > bt2 * (b0 * b0 + b1 * b1):
+                    w_blind[j] = 1.0
+            extra = g.sep_blind_scale - 1.0
+            down = min(max(g.sep_blind_down_share, 0.0), 1.0)
+            if down <= 0:
+                separation_force(p_i, v_m_s, hook, nb_v, w_blind, extra * g.k_sep, extra * g.c_sep,
+                                 g.sep_fraction * p.design_spacing_m, d_min, g.sep_z_weight, sep)
+            else:
+                e = np.zeros(3)
+                separation_force(p_i, v_m_s, hook, nb_v, w_blind, extra * g.k_sep, extra * g.c_sep,
+                                 g.sep_fraction * p.design_spacing_m, d_min, g.sep_z_weight, e)
+                sep[0] += (1.0 - down) * e[0]
+                sep[1] += (1.0 - down) * e[1]
+                sep[2] += (1.0 - down) * e[2] - down * math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
     # bearing (not in the paper, off by default): a tangential pull back to this robot's design
     # azimuth around the payload the nodes use, k_bearing x the azimuth error (wrapped): the ring's
     # rotation is otherwise free (friction damps it, nothing restores it)
