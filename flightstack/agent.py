@@ -126,6 +126,8 @@ class Agent:
         self._seen_offboard = False
         self._state_gap = False          # offboard_reentry_fast: the own state has been older than OFFBOARD_LOSS_S
         self._fast_t: Optional[float] = None   # ... when the fast re-entry began (None: none under way)
+        self._resume_t = -1.0                  # offboard_reentry_warm: the FAILSAFE the law was last resumed in (its start)
+        self._stale_t: Optional[float] = None  # ... since when the own state is stale (None: fresh)
         self._joining = False
         self._yaw: Optional[float] = None
         self._now = 0.0
@@ -248,6 +250,8 @@ class Agent:
             self._release_mid_flight = True
             self._set_phase(Phase.RELEASE, now_s)
             return
+        if self.plan.offboard_reentry_warm:
+            self._watch_own_state(now_s)
         if self.plan.offboard_reentry_fast and self._link_back(now_s, ph):
             return
         if ph in AIRBORNE and not hb_ok:
@@ -255,6 +259,22 @@ class Agent:
             self._set_phase(Phase.LINK_LOST, now_s)
             return
         _PHASES[ph](self, now_s, t_m, tel, hb_ok)
+
+    def _watch_own_state(self, now_s: float) -> None:
+        """`offboard_reentry_warm`: the own state going stale (older than STATE_FRESH_S) tells the
+        outer loop to keep its slow integrals (`OuterLoop.hold_begins`: from here it runs on a
+        predicted own state); back within OFFBOARD_LOSS_S, no hold can have followed (`hold_cancel`)."""
+        age = self.link.state_age_s(now_s)
+        if age != age:
+            return
+        if age > STATE_FRESH_S:
+            if self._stale_t is None:
+                self._stale_t = now_s
+                self.ctrl.hold_begins()
+        elif self._stale_t is not None:
+            if now_s - self._stale_t + STATE_FRESH_S < OFFBOARD_LOSS_S:
+                self.ctrl.hold_cancel()
+            self._stale_t = None
 
     def _link_back(self, now_s: float, ph: Phase) -> bool:
         """`offboard_reentry_fast`: the own state comes back after a gap longer than PX4's
@@ -518,7 +538,7 @@ class Agent:
             self._note("re-entered OFFBOARD")
             self._fast_t = None
             nxt = self._resume_phase if self._resume_phase != Phase.CLEAR else Phase.HOLD_CLEAR
-            if nxt == Phase.TRANSPORT:
+            if nxt == Phase.TRANSPORT and not self.plan.offboard_reentry_warm:
                 self._reset_law()
             self._set_phase(nxt, now_s)
             return
@@ -528,6 +548,7 @@ class Agent:
                 self._state_gap = True
                 self._set_phase(Phase.LINK_LOST, now_s)
                 return
+            self._resume_law(now_s)
             self._fly_law(now_s)
             if now_s - self._phase_t >= FAST_STREAM_S:
                 self._command(now_s, self.link.command_offboard, FAST_RETRY_S)
@@ -535,6 +556,8 @@ class Agent:
         if not (self.plan.offboard_reentry and hb_ok and tel.mode in ("HOLD", "POSCTL")):
             return
         if self._resume_phase in (Phase.TRANSPORT, Phase.OFFBOARD_START):
+            if self._resume_phase == Phase.TRANSPORT:
+                self._resume_law(now_s)
             self._fly_law(now_s)
         elif self._resume_phase == Phase.TAKEOFF and self._slot is not None:
             self._send(now_s, self._slot_setpoint(t_m, tel))
@@ -585,6 +608,19 @@ class Agent:
     def _reset_law(self) -> None:
         """The outer loop takes over the robot: forget its filter and integral state."""
         self.ctrl.reset()
+
+    def _resume_law(self, now_s: float) -> None:
+        """`offboard_reentry_warm`: until the autopilot has accepted OFFBOARD again, the outer loop
+        starts this tick from the own present state with its slow integrals as at the hold's start
+        (`OuterLoop.resume`); once accepted it runs on (and is not reset at the confirmation)."""
+        if not self.plan.offboard_reentry_warm or self._obs is None or self._ref_now is None:
+            return
+        c = self._cmd
+        if c is not None and c.ok:
+            return
+        first = self._resume_t != self._phase_t
+        self._resume_t = self._phase_t
+        self.ctrl.resume(self._obs, self._ref_now, first)
 
     def _warm_law(self) -> None:
         """The outer loop takes over from SlotTakeoff with the cable loaded: its state starts from

@@ -47,7 +47,9 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
-                     node_rate_drop_share=0.0, yield_climb_m_s=0.0)
+                     node_rate_drop_share=0.0, yield_climb_m_s=0.0, sep_blind_scale=0.0,
+                     sep_blind_down_share=0.0, below_hold_s=0.0)
+BELOW_EDGE_MARGIN_DEG = 3.0   # below_hold_s: a track last seen within this of the LiDAR's lower edge left the view downwards
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
@@ -144,6 +146,8 @@ class DissipativeController:
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]
         self.params["sep_full_m"] = sep_full_m(mission, robot)
+        self.params["blind_tan"] = max(0.0, -math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]))))
+        self._below_tan = math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]) + BELOW_EDGE_MARGIN_DEG))
         share = float(self.gains["node_rate_drop_share"])
         if share > 0:
             self.params["rate_drop_m"] = share * float(d.vertical_m[i])
@@ -164,6 +168,8 @@ class DissipativeController:
         self.liftoff_lead_m = None if lead is None else float(lead)
         self._lifted = False             # liftoff_lead_m: the payload has come within the lead of its reference
         self._lead_now_m = None          # liftoff_lead_m: the lead held (at least the lag at the take-over)
+        self._resume_keep = None         # resume: the slow integrals when the hold began
+        self._hold_keep = None           # hold_begins: the same, kept when the own state went stale
         K.warm_up()
 
     @property
@@ -249,10 +255,7 @@ class DissipativeController:
             self.set_cable_lift(lift)
             st["yield_i_m"] = -terms["yield_p_m"]
         elif ad["load_share_integral"] and terms["beta"] >= 1.0:
-            ratio = float(p["yield_len_ratio"] if self._radius_nodes else p["yield_ratio"])   # the kernel's
-            want = (terms["l_i"] - float(p["l_i0_m"])) / ratio
-            want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
-            st["yield_i_m"] = want - terms["yield_p_m"]
+            st["yield_i_m"] = self._matched_yield_i_m(terms)
         share = float(self.mission.controller.takeoff.warm_hold_share)
         if ad["vertical_hold"] and share > 0:
             # the autopilot held the cable's vertical pull in its velocity integrator (its hover
@@ -266,6 +269,52 @@ class DissipativeController:
             norm = float(np.linalg.norm(hor))
             st["hold_hor_n"] = hor * (cap / norm) if norm > cap else hor
         return lift
+
+    def _matched_yield_i_m(self, terms) -> float:
+        """The load-share integral that makes the node-robot rest length equal the present
+        distance l_i of `terms` (a step on a fresh state): the spring starts force-free."""
+        p = self.params
+        ratio = float(p["yield_len_ratio"] if self._radius_nodes else p["yield_ratio"])   # the kernel's
+        want = (terms["l_i"] - float(p["l_i0_m"])) / ratio
+        want = min(max(want, -K.MAX_YIELD_M * K.CLIMB_SHARE), K.MAX_YIELD_M)
+        return want - terms["yield_p_m"]
+
+    def _slow_integrals(self) -> tuple:
+        st = self.state[0]
+        return float(st["hold_n"]), st["hold_hor_n"].copy(), st["centre_m"].copy(), st["payload_err_m"].copy()
+
+    def hold_begins(self) -> None:
+        """The own state has gone stale (the link may be lost; a hold may follow): keep the slow
+        integrals as they are now for `resume` (the law runs on a predicted own state until then)."""
+        self._hold_keep = self._slow_integrals()
+
+    def hold_cancel(self) -> None:
+        """The own state is back before the autopilot can have left OFFBOARD: no hold."""
+        self._hold_keep = None
+
+    def resume(self, obs: Observation, ref: ReferenceSample, first: bool) -> None:
+        """Take the robot back after an autopilot hold (`controller.offboard_reentry_warm`; the agent
+        calls this before each step until OFFBOARD is accepted, `first` at the first one): the slow
+        integrals of loads that outlast a hold (vertical hold, wind, centre shift, payload error) as
+        they were when the own state went stale (`hold_begins`; else at `first`), everything else from the own present state, as `warm_start`
+        does: filters and clock re-seeded, the load-share integral matched to the present node-robot
+        distance (the robot sank or climbed while it held: the spring starts force-free instead of
+        throwing it back onto its old slot). The lift-off latch and the cable lift stay."""
+        if first or self._resume_keep is None:
+            self._resume_keep = self._hold_keep if self._hold_keep is not None else self._slow_integrals()
+            self._hold_keep = None
+        hold, hor, centre, perr = self._resume_keep
+        self.state[0] = np.zeros((), K.STATE)
+        self._nb_mem = {}
+        st = self.state[0]
+        st["hold_n"], st["hold_hor_n"], st["centre_m"], st["payload_err_m"] = hold, hor, centre, perr
+        if not obs.attached or obs.cable_force_n is None or not np.all(np.isfinite(obs.cable_force_n)):
+            return
+        probe = self.state.copy()
+        terms = self._step(obs, ref, probe)
+        self._nb_mem = {}
+        if self.additions["load_share_integral"] and terms["beta"] >= 1.0:
+            st["yield_i_m"] = self._matched_yield_i_m(terms)
 
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the
@@ -287,13 +336,26 @@ class DissipativeController:
             return cur_p, cur_v, _ones(len(nb))
         mem = self._nb_mem
         self._nb_call = call = self._nb_call + 1
-        for n, rel in zip(nb, (cur_p - pay).tolist()):
-            mem[n.track_id] = (rel, t, call)
+        below_s = float(self._gains["below_hold_s"][0])
+        if below_s > 0:
+            # below_hold_s: a track last seen near the LiDAR's lower edge (below this robot) left the
+            # view downwards, not the neighbourhood: it is held below_hold_s instead (its age scaled)
+            own = np.asarray(obs.position_m, dtype=float)
+            for n, rel, p_n in zip(nb, (cur_p - pay).tolist(), cur_p):
+                d0, d1, dz = p_n[0] - own[0], p_n[1] - own[1], p_n[2] - own[2]
+                low = dz < 0 and dz * dz > (self._below_tan * self._below_tan) * (d0 * d0 + d1 * d1)
+                mem[n.track_id] = (rel, t, call, hold_s / below_s if low else 1.0)
+        else:
+            for n, rel in zip(nb, (cur_p - pay).tolist()):
+                mem[n.track_id] = (rel, t, call)
         held = [(tid, v) for tid, v in mem.items() if v[2] != call]    # remembered, not tracked now
         if not held:
             return cur_p, cur_v, _ones(len(nb))
         rel_h = np.array([v[0] for _, v in held], dtype=float).reshape(-1, 3)
-        age_h = np.array([t - v[1] for _, v in held], dtype=float)
+        if below_s > 0:
+            age_h = np.array([(t - v[1]) * v[3] for _, v in held], dtype=float)
+        else:
+            age_h = np.array([t - v[1] for _, v in held], dtype=float)
         pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, NB_MERGE_M ** 2)
         for (tid, _), kept in zip(held, keep.tolist()):
             if not kept:
