@@ -368,9 +368,9 @@ def test_lost_neighbour_is_held_fading_and_not_doubled_when_reacquired():
     assert lost["neighbours_used"] == 0                               # int(sum of weights) = int(0.75)
     again = c.compute(_obs_at(0.5 * hold, [1, 0, 1], [(8, [-1.1, 0, 1])], hh), ref).terms
     assert again["neighbours_used"] == 1                              # new id 0.1 m away: the same robot
-    assert len(c._nb_mem) == 1 and 8 in c._nb_mem
+    assert c.held_track_ids() == [8]
     gone = c.compute(_obs_at(0.5 * hold + 1.01 * hold, [1, 0, 1], [], hh), ref).terms
-    assert np.allclose(gone["spring_nodes"], alone) and not c._nb_mem
+    assert np.allclose(gone["spring_nodes"], alone) and not c.held_track_ids()
 
 
 def test_separation_pushes_apart_only_inside_the_design_fraction():
@@ -449,7 +449,7 @@ def test_setpoint_respects_tilt_and_thrust_limits_and_integrals_their_caps(gains
         assert np.linalg.norm(t["tension_ff"]) <= f_max * (1 + 1e-12)     # capped at capability
         assert 0.02 <= t["k_d"] <= 1.0
         n_sat += t["saturated"]
-        n_held += len(c._nb_mem) > len(o.neighbours)
+        n_held += len(c.held_track_ids()) > len(o.neighbours)
     assert n_sat > 20 and n_held > 20                  # the paths were exercised
     if gains:
         assert np.any(c.state["hold_hor_n"] != 0.0)

@@ -155,8 +155,10 @@ class DissipativeController:
         if self._radius_nodes:
             self._set_radius_geometry(float(d.cable_length_m[i]))
         self.state = np.zeros(1, K.STATE)
-        self._nb_mem = {}                # track id -> (position relative to the payload [3 floats], t last seen, call)
-        self._nb_call = 0                # _neighbour_points calls: the entries of this call are the tracked ones
+        # neighbour_hold's memory (kernels.hold_step): track ids in the order first remembered, their
+        # last positions relative to the payload point and when they were last tracked; rows 0..n-1
+        self._nb_id, self._nb_rel, self._nb_t = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+        self._nb_n = 0
         self._beta = HangingFactor(mission, self.hh)
         self._t_nom = d.nominal_tension_schedule(i)
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
@@ -182,7 +184,7 @@ class DissipativeController:
     def reset(self) -> None:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self.state[0] = np.zeros((), K.STATE)
-        self._nb_mem = {}
+        self._nb_n = 0
         self._lifted = False
         self._lead_now_m = None
 
@@ -241,7 +243,7 @@ class DissipativeController:
             return 0.0
         probe = np.zeros(1, K.STATE)
         terms = self._step(obs, ref, probe)
-        self._nb_mem = {}
+        self._nb_n = 0
         st, p, g, ad = self.state[0], self.params, self.gains, self.additions
         lift = 0.0
         if ad["load_share_integral"] and terms["beta"] >= 1.0 and self.mission.controller.takeoff.warm_rest_length:
@@ -267,6 +269,10 @@ class DissipativeController:
             st["hold_hor_n"] = hor * (cap / norm) if norm > cap else hor
         return lift
 
+    def held_track_ids(self) -> list[int]:
+        """The track ids `neighbour_hold` remembers (tracked at the last step or held), oldest first."""
+        return self._nb_id[:self._nb_n].tolist()
+
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the
         tracked ones (weight 1) and, for `neighbour_hold_s`, those whose track was just lost,
@@ -274,9 +280,9 @@ class DissipativeController:
         0. The LiDAR's vertical FOV (-7 deg) loses a neighbour 0.17 m lower at 1.4 m, or
         behind a 10 deg wind tilt; with the uniform (pre-stressed) rest length every such flicker
         was a 3-5 N kick sideways (CONTROL.md, "Faults"). A held neighbour is dropped once a
-        track is within NB_MERGE_M of it (the tracker re-acquired it under a new id)."""
+        track is within NB_MERGE_M of it (the tracker re-acquired it under a new id). The
+        memory's bookkeeping is `kernels.hold_step`."""
         hold_s = float(self._gains["neighbour_hold_s"][0]) if self._additions["neighbour_hold"][0] else 0.0
-        t = obs.t_s
         nb = obs.neighbours
         if nb:
             cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
@@ -285,19 +291,16 @@ class DissipativeController:
             cur_p = cur_v = _NO_POINTS
         if hold_s <= 0:
             return cur_p, cur_v, _ones(len(nb))
-        mem = self._nb_mem
-        self._nb_call = call = self._nb_call + 1
-        for n, rel in zip(nb, (cur_p - pay).tolist()):
-            mem[n.track_id] = (rel, t, call)
-        held = [(tid, v) for tid, v in mem.items() if v[2] != call]    # remembered, not tracked now
-        if not held:
-            return cur_p, cur_v, _ones(len(nb))
-        rel_h = np.array([v[0] for _, v in held], dtype=float).reshape(-1, 3)
-        age_h = np.array([t - v[1] for _, v in held], dtype=float)
-        pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, NB_MERGE_M ** 2)
-        for (tid, _), kept in zip(held, keep.tolist()):
-            if not kept:
-                del mem[tid]
+        need = self._nb_n + len(nb)
+        if need > len(self._nb_id):
+            cap = max(need, 2 * len(self._nb_id), 16)
+            n = self._nb_n
+            ids, rel, ts = np.zeros(cap, np.int64), np.zeros((cap, 3)), np.zeros(cap)
+            ids[:n], rel[:n], ts[:n] = self._nb_id[:n], self._nb_rel[:n], self._nb_t[:n]
+            self._nb_id, self._nb_rel, self._nb_t = ids, rel, ts
+        cur_id = np.array([n.track_id for n in nb], dtype=np.int64)
+        pts, vel, w, self._nb_n = K.hold_step(cur_id, cur_p, cur_v, pay, pay_v, float(obs.t_s), hold_s, NB_MERGE_M ** 2,
+                                              self._nb_id, self._nb_rel, self._nb_t, self._nb_n)
         return pts, vel, w
 
     def _step(self, obs: Observation, ref: ReferenceSample, state: np.ndarray) -> K.OutputTerms:

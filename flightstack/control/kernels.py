@@ -575,33 +575,61 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
 
 
 @njit(cache=True)
-def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
-    """Tracked neighbours (weight 1) plus the held ones: lost tracks at pay + rel while
-    0 <= age < hold_s, weight 1 - age/hold_s, dropped (keep False) once aged out or a track is
-    closer than sqrt(merge2). Returns stacked (points, velocities (held: pay_v), weights, keep)."""
+def hold_step(cur_id, cur_p, cur_v, pay, pay_v, t_s, hold_s, merge2, mem_id, mem_rel, mem_t, n_mem):
+    """The `neighbour_hold` memory's step: tracked neighbours (weight 1) plus the held ones.
+
+    The memory (mem_id, mem_rel (cap, 3), mem_t; rows 0..n_mem-1 in use, in the order the track
+    ids were first remembered) keeps each track's last position relative to the payload point
+    `pay` and when it was last tracked. Every tracked neighbour (cur_id, cur_p (M, 3)) is written
+    into it (its row updated in place, or appended: capacity n_mem + M is the caller's); the rows
+    not tracked now are the held ones, at pay + rel while 0 <= age < hold_s with weight
+    1 - age/hold_s, dropped from the memory once aged out or a track is closer than sqrt(merge2)
+    (the tracker re-acquired it under a new id). Returns stacked (points, velocities (held:
+    pay_v), weights, rows in use)."""
     m = cur_p.shape[0]
-    nh = rel_h.shape[0]
-    keep = np.zeros(nh, dtype=np.bool_)
-    hp = np.empty((nh, 3))
-    hw = np.empty(nh)
-    k = 0
-    for r in range(nh):
-        age = age_h[r]
+    tracked = np.zeros(n_mem + m, dtype=np.bool_)
+    for j in range(m):
+        tid = cur_id[j]
+        r = 0
+        while r < n_mem and mem_id[r] != tid:
+            r += 1
+        if r == n_mem:
+            mem_id[r] = tid
+            n_mem += 1
         for c in range(3):
-            hp[k, c] = pay[c] + rel_h[r, c]
-        if not (0.0 <= age < hold_s):
-            continue
-        near = False
-        for j in range(m):
-            e0, e1, e2 = cur_p[j, 0] - hp[k, 0], cur_p[j, 1] - hp[k, 1], cur_p[j, 2] - hp[k, 2]
-            if e0 * e0 + e1 * e1 + e2 * e2 < merge2:
-                near = True
-                break
-        if near:
-            continue
-        keep[r] = True
-        hw[k] = 1.0 - age / hold_s
-        k += 1
+            mem_rel[r, c] = cur_p[j, c] - pay[c]
+        mem_t[r] = t_s
+        tracked[r] = True
+    hp = np.empty((n_mem, 3))
+    hw = np.empty(n_mem)
+    k = 0
+    n_keep = 0
+    for r in range(n_mem):
+        if tracked[r]:
+            keep = True
+        else:
+            keep = False
+            age = t_s - mem_t[r]
+            for c in range(3):
+                hp[k, c] = pay[c] + mem_rel[r, c]
+            if 0.0 <= age < hold_s:
+                near = False
+                for j in range(m):
+                    e0, e1, e2 = cur_p[j, 0] - hp[k, 0], cur_p[j, 1] - hp[k, 1], cur_p[j, 2] - hp[k, 2]
+                    if e0 * e0 + e1 * e1 + e2 * e2 < merge2:
+                        near = True
+                        break
+                if not near:
+                    keep = True
+                    hw[k] = 1.0 - age / hold_s
+                    k += 1
+        if keep:                                 # compacted in order
+            if n_keep != r:
+                mem_id[n_keep] = mem_id[r]
+                mem_t[n_keep] = mem_t[r]
+                for c in range(3):
+                    mem_rel[n_keep, c] = mem_rel[r, c]
+            n_keep += 1
     pts = np.empty((m + k, 3))
     vel = np.empty((m + k, 3))
     w = np.ones(m + k)
@@ -611,7 +639,7 @@ def hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, merge2):
         pts[m + r] = hp[r]
         vel[m + r] = pay_v
         w[m + r] = hw[r]
-    return pts, vel, w, keep
+    return pts, vel, w, n_keep
 
 
 def all_additions(on: bool) -> np.ndarray:
@@ -634,6 +662,7 @@ def warm_up() -> None:
                      0.0, True, record(GAINS, k_yield=1.0),
                      record(PARAMS, mass_kg=1.0, yield_ratio=1.0, max_thrust_n=30.0, gravity_m_s2=9.81),
                      np.zeros(1, STATE), all_additions(True))
-    hold_neighbours(np.ones((1, 3)), np.zeros((1, 3)), z3, z3, np.zeros((1, 3)), np.zeros(1), 1.0, 0.36)
+    hold_step(np.ones(1, np.int64), np.ones((1, 3)), np.zeros((1, 3)), z3, z3, 0.0, 1.0, 0.36,
+              np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros(2), 1)
     saturate(0.0, 0.0, 0.0, 1.0, 30.0, 0.5, 9.81)
     _WARM.append(True)
