@@ -35,7 +35,7 @@ import numpy as np
 
 from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign, nearest_spacing_m
-from flightstack.control.types import ControlOutput, Observation, ReferenceSample
+from flightstack.control.types import ControlOutput, Observation, ReferenceSample, neighbour_arrays
 from mission.schema import Mission
 
 HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour
@@ -48,7 +48,6 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
                      node_rate_drop_share=0.0, yield_climb_m_s=0.0)
-_NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
 
@@ -283,22 +282,17 @@ class DissipativeController:
         track is within NB_MERGE_M of it (the tracker re-acquired it under a new id). The
         memory's bookkeeping is `kernels.hold_step`."""
         hold_s = float(self._gains["neighbour_hold_s"][0]) if self._additions["neighbour_hold"][0] else 0.0
-        nb = obs.neighbours
-        if nb:
-            cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
-            cur_v = np.array([n.velocity_m_s for n in nb], dtype=float).reshape(-1, 3)
-        else:
-            cur_p = cur_v = _NO_POINTS
+        cur_id, cur_p, cur_v = neighbour_arrays(obs.neighbours)
+        m = len(cur_id)
         if hold_s <= 0:
-            return cur_p, cur_v, _ones(len(nb))
-        need = self._nb_n + len(nb)
+            return cur_p, cur_v, _ones(m)
+        need = self._nb_n + m
         if need > len(self._nb_id):
             cap = max(need, 2 * len(self._nb_id), 16)
             n = self._nb_n
             ids, rel, ts = np.zeros(cap, np.int64), np.zeros((cap, 3)), np.zeros(cap)
             ids[:n], rel[:n], ts[:n] = self._nb_id[:n], self._nb_rel[:n], self._nb_t[:n]
             self._nb_id, self._nb_rel, self._nb_t = ids, rel, ts
-        cur_id = np.array([n.track_id for n in nb], dtype=np.int64)
         pts, vel, w, self._nb_n = K.hold_step(cur_id, cur_p, cur_v, pay, pay_v, float(obs.t_s), hold_s, NB_MERGE_M ** 2,
                                               self._nb_id, self._nb_rel, self._nb_t, self._nb_n)
         return pts, vel, w

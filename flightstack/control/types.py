@@ -28,6 +28,40 @@ class Neighbour:
     age_s: float = 0.0
 
 
+class Neighbours(list):
+    """The neighbour tracker's output: a list of Neighbour whose tracks are also stacked as the
+    controllers read them, `track_ids` (k,) int64, `positions_m` and `velocities_m_s` (k, 3)
+    C-contiguous (each Neighbour's arrays are row views of these). Read-only by convention;
+    `copy()` keeps the stacked arrays (`neighbour_arrays`)."""
+    __slots__ = ("track_ids", "positions_m", "velocities_m_s")
+
+    def copy(self) -> "Neighbours":
+        out = Neighbours(self)
+        out.track_ids, out.positions_m, out.velocities_m_s = self.track_ids, self.positions_m, self.velocities_m_s
+        return out
+
+
+_NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_POINTS = np.zeros((0, 3))
+
+
+def neighbour_arrays(neighbours) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(track ids (k,) int64, positions (k, 3), velocities (k, 3)) of a list of Neighbour: the
+    tracker's own stacked arrays for its `Neighbours`, else stacked here (the same values)."""
+    if type(neighbours) is Neighbours and len(neighbours.track_ids) == len(neighbours):
+        return neighbours.track_ids, neighbours.positions_m, neighbours.velocities_m_s
+    if not neighbours:
+        return _NO_IDS, _NO_POINTS, _NO_POINTS
+    return (np.array([n.track_id for n in neighbours], dtype=np.int64),
+            np.array([n.position_m for n in neighbours], dtype=float).reshape(-1, 3),
+            np.array([n.velocity_m_s for n in neighbours], dtype=float).reshape(-1, 3))
+
+
+def copy_neighbours(neighbours) -> list:
+    """A new list of the same neighbours (a `Neighbours` stays one, with its stacked arrays)."""
+    return neighbours.copy() if type(neighbours) is Neighbours else list(neighbours)
+
+
 @dataclass
 class Observation:
     t_s: float

@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from flightstack.control.types import Neighbour, Observation
+from flightstack.control.types import Neighbour, Observation, copy_neighbours
 from protocol.constants import REFLECTOR_RADIUS_M
 from protocol.messages import SensorFrame
 from flightstack.perception.neighbours import NeighbourTracker
@@ -41,7 +41,7 @@ class PerceptionOutput:
     def observation(self, position_m, velocity_m_s) -> Observation:
         """The controller's Observation from this output and the robot's own state estimate."""
         return Observation(self.t_s, np.asarray(position_m, dtype=float), np.asarray(velocity_m_s, dtype=float),
-                           list(self.neighbours), self.payload_position_m, self.payload_velocity_m_s,
+                           copy_neighbours(self.neighbours), self.payload_position_m, self.payload_velocity_m_s,
                            self.cable_force_n, self.attached)        # positional: Observation's field order
 
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from flightstack.control.types import Neighbour
+from flightstack.control.types import Neighbour, Neighbours
 from flightstack.perception.kernels import cv_model, pack_record
 from flightstack.perception.track_kernels import (NEEDS_ASSIGNMENT, TRACK_PARAMS, Selection, TrackTable, track_finish,
                                                  track_step)
@@ -85,7 +85,7 @@ class NeighbourTracker:
 
     def neighbours(self) -> list[Neighbour]:
         """The neighbours the last update reported (a new list; [] before the first update)."""
-        return list(self._out)
+        return self._out.copy()
 
     def _track_params(self) -> tuple[np.ndarray, np.ndarray]:
         """track_step's parameters and measurement covariance, re-packed when a tuning attribute changed."""
@@ -149,6 +149,9 @@ class NeighbourTracker:
             n, next_id, k = track_finish(*tab, n, next_id, z, rows.astype(np.int64), cols.astype(np.int64),
                                          cost[rows, cols], t, self._t_s, self._own, prm, r, *sel)
         self._n, self._next_id = n, next_id
-        xs = sel.x[:k].copy()                     # the Neighbours' arrays: row views of this copy
-        self._out = list(map(Neighbour, sel.track_id[:k].tolist(), xs[:, :3], xs[:, 3:], sel.age_s[:k].tolist()))
-        return list(self._out)
+        ids = sel.track_id[:k].copy()
+        pos, vel = np.ascontiguousarray(sel.x[:k, :3]), np.ascontiguousarray(sel.x[:k, 3:])   # copies: the Neighbours' arrays are row views
+        out = Neighbours(map(Neighbour, ids.tolist(), pos, vel, sel.age_s[:k].tolist()))
+        out.track_ids, out.positions_m, out.velocities_m_s = ids, pos, vel
+        self._out = out
+        return out.copy()
