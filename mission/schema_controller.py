@@ -51,10 +51,6 @@ class ControllerGains(_Strict):
         "the added barrier pushes the robot straight down (away from the neighbour above that cannot see it) instead "
         "of sideways (default 0)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
-    below_hold_s: Optional[float] = Field(None, ge=0, le=30, description="s: with neighbour_hold_s, a neighbour whose "
-        "track was last seen below this robot within 3 deg of the LiDAR's lower edge (it left the view downwards, the "
-        "robot above is blind to it) is held (fading) this long instead, in the node springs and the barrier "
-        "(default 0: off; CONTROL.md \"The upper robot that cannot see\")")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
 

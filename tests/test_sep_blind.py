@@ -48,20 +48,3 @@ def test_the_added_share_can_push_the_lower_robot_down():
     sep = _separation(2.0, 0.5, down_share=1.0)
     np.testing.assert_allclose(sep[:2], base[:2], rtol=1e-12)
     assert sep[2] == pytest.approx(-np.linalg.norm(base), rel=1e-12)
-
-
-def test_a_track_lost_off_the_lower_edge_is_held_longer():
-    """below_hold_s 8 (neighbour_hold_s 2): a neighbour last seen 0.3 m below at 1.5 m (-11 deg,
-    under the -7 deg edge's 3 deg margin) is still held (weight 1 - 3/8) 3 s after its track is
-    lost; one last seen level is gone after 2 s; without the gain both are gone."""
-    def held_weights(below_hold_s, dz_m):
-        c = _robot1(dict(FAULTS_GAINS, below_hold_s=below_hold_s))
-        obs, ref = _hanging(c, float(c.design.radius_m[0]), rise_m=0.0)
-        pay = np.asarray(obs.payload_position_m) + [0.0, 0.0, c.hh]
-        nb = np.asarray(obs.position_m) + [0.0, 1.5, dz_m]
-        obs.neighbours = [Neighbour(track_id=3, position_m=nb, velocity_m_s=np.zeros(3))]
-        c._neighbour_points(obs, pay, np.zeros(3))
-        obs.neighbours, obs.t_s = [], obs.t_s + 3.0
-        return c._neighbour_points(obs, pay, np.zeros(3))[2]
-    np.testing.assert_allclose(held_weights(8.0, -0.3), [1.0 - 3.0 / 8.0], rtol=1e-12)
-    assert len(held_weights(8.0, 0.0)) == 0 and len(held_weights(0.0, -0.3)) == 0

@@ -35,7 +35,7 @@ import numpy as np
 
 from flightstack.control import kernels as K
 from flightstack.control.design import FormationDesign, nearest_spacing_m
-from flightstack.control.types import ControlOutput, Observation, ReferenceSample
+from flightstack.control.types import ControlOutput, Observation, ReferenceSample, neighbour_arrays
 from mission.schema import Mission
 
 HANG_BLEND_M = 0.3        # payload reference height over its support for full hanging behaviour
@@ -48,9 +48,7 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
                      node_rate_drop_share=0.0, yield_climb_m_s=0.0, sep_blind_scale=0.0,
-                     sep_blind_down_share=0.0, below_hold_s=0.0)
-BELOW_EDGE_MARGIN_DEG = 3.0   # below_hold_s: a track last seen within this of the LiDAR's lower edge left the view downwards
-_NO_POINTS = np.zeros((0, 3))
+                     sep_blind_down_share=0.0)
 _ONES: dict[int, np.ndarray] = {}
 
 
@@ -147,7 +145,6 @@ class DissipativeController:
         self.params = self._params[0]
         self.params["sep_full_m"] = sep_full_m(mission, robot)
         self.params["blind_tan"] = max(0.0, -math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]))))
-        self._below_tan = math.tan(math.radians(float(mission.sensors.lidar_fov_deg[0]) + BELOW_EDGE_MARGIN_DEG))
         share = float(self.gains["node_rate_drop_share"])
         if share > 0:
             self.params["rate_drop_m"] = share * float(d.vertical_m[i])
@@ -159,8 +156,10 @@ class DissipativeController:
         if self._radius_nodes:
             self._set_radius_geometry(float(d.cable_length_m[i]))
         self.state = np.zeros(1, K.STATE)
-        self._nb_mem = {}                # track id -> (position relative to the payload [3 floats], t last seen, call)
-        self._nb_call = 0                # _neighbour_points calls: the entries of this call are the tracked ones
+        # neighbour_hold's memory (kernels.hold_step): track ids in the order first remembered, their
+        # last positions relative to the payload point and when they were last tracked; rows 0..n-1
+        self._nb_id, self._nb_rel, self._nb_t = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+        self._nb_n = 0
         self._beta = HangingFactor(mission, self.hh)
         self._t_nom = d.nominal_tension_schedule(i)
         self.rest_slack_m = float(c.takeoff_slack_m)   # the agent's takeoff slack (see compute)
@@ -188,7 +187,7 @@ class DissipativeController:
     def reset(self) -> None:
         """Forget the filter and integral state (call when the law takes over the robot)."""
         self.state[0] = np.zeros((), K.STATE)
-        self._nb_mem = {}
+        self._nb_n = 0
         self._lifted = False
         self._lead_now_m = None
 
@@ -247,7 +246,7 @@ class DissipativeController:
             return 0.0
         probe = np.zeros(1, K.STATE)
         terms = self._step(obs, ref, probe)
-        self._nb_mem = {}
+        self._nb_n = 0
         st, p, g, ad = self.state[0], self.params, self.gains, self.additions
         lift = 0.0
         if ad["load_share_integral"] and terms["beta"] >= 1.0 and self.mission.controller.takeoff.warm_rest_length:
@@ -305,16 +304,20 @@ class DissipativeController:
             self._hold_keep = None
         hold, hor, centre, perr = self._resume_keep
         self.state[0] = np.zeros((), K.STATE)
-        self._nb_mem = {}
+        self._nb_n = 0
         st = self.state[0]
         st["hold_n"], st["hold_hor_n"], st["centre_m"], st["payload_err_m"] = hold, hor, centre, perr
         if not obs.attached or obs.cable_force_n is None or not np.all(np.isfinite(obs.cable_force_n)):
             return
         probe = self.state.copy()
         terms = self._step(obs, ref, probe)
-        self._nb_mem = {}
+        self._nb_n = 0
         if self.additions["load_share_integral"] and terms["beta"] >= 1.0:
             st["yield_i_m"] = self._matched_yield_i_m(terms)
+
+    def held_track_ids(self) -> list[int]:
+        """The track ids `neighbour_hold` remembers (tracked at the last step or held), oldest first."""
+        return self._nb_id[:self._nb_n].tolist()
 
     def _neighbour_points(self, obs: Observation, pay: np.ndarray, pay_v: np.ndarray):
         """Positions, velocities and weights (M,) of the neighbours the node springs use: the
@@ -323,43 +326,22 @@ class DissipativeController:
         0. The LiDAR's vertical FOV (-7 deg) loses a neighbour 0.17 m lower at 1.4 m, or
         behind a 10 deg wind tilt; with the uniform (pre-stressed) rest length every such flicker
         was a 3-5 N kick sideways (CONTROL.md, "Faults"). A held neighbour is dropped once a
-        track is within NB_MERGE_M of it (the tracker re-acquired it under a new id)."""
+        track is within NB_MERGE_M of it (the tracker re-acquired it under a new id). The
+        memory's bookkeeping is `kernels.hold_step`."""
         hold_s = float(self._gains["neighbour_hold_s"][0]) if self._additions["neighbour_hold"][0] else 0.0
-        t = obs.t_s
-        nb = obs.neighbours
-        if nb:
-            cur_p = np.array([n.position_m for n in nb], dtype=float).reshape(-1, 3)
-            cur_v = np.array([n.velocity_m_s for n in nb], dtype=float).reshape(-1, 3)
-        else:
-            cur_p = cur_v = _NO_POINTS
+        cur_id, cur_p, cur_v = neighbour_arrays(obs.neighbours)
+        m = len(cur_id)
         if hold_s <= 0:
-            return cur_p, cur_v, _ones(len(nb))
-        mem = self._nb_mem
-        self._nb_call = call = self._nb_call + 1
-        below_s = float(self._gains["below_hold_s"][0])
-        if below_s > 0:
-            # below_hold_s: a track last seen near the LiDAR's lower edge (below this robot) left the
-            # view downwards, not the neighbourhood: it is held below_hold_s instead (its age scaled)
-            own = np.asarray(obs.position_m, dtype=float)
-            for n, rel, p_n in zip(nb, (cur_p - pay).tolist(), cur_p):
-                d0, d1, dz = p_n[0] - own[0], p_n[1] - own[1], p_n[2] - own[2]
-                low = dz < 0 and dz * dz > (self._below_tan * self._below_tan) * (d0 * d0 + d1 * d1)
-                mem[n.track_id] = (rel, t, call, hold_s / below_s if low else 1.0)
-        else:
-            for n, rel in zip(nb, (cur_p - pay).tolist()):
-                mem[n.track_id] = (rel, t, call)
-        held = [(tid, v) for tid, v in mem.items() if v[2] != call]    # remembered, not tracked now
-        if not held:
-            return cur_p, cur_v, _ones(len(nb))
-        rel_h = np.array([v[0] for _, v in held], dtype=float).reshape(-1, 3)
-        if below_s > 0:
-            age_h = np.array([(t - v[1]) * v[3] for _, v in held], dtype=float)
-        else:
-            age_h = np.array([t - v[1] for _, v in held], dtype=float)
-        pts, vel, w, keep = K.hold_neighbours(cur_p, cur_v, pay, pay_v, rel_h, age_h, hold_s, NB_MERGE_M ** 2)
-        for (tid, _), kept in zip(held, keep.tolist()):
-            if not kept:
-                del mem[tid]
+            return cur_p, cur_v, _ones(m)
+        need = self._nb_n + m
+        if need > len(self._nb_id):
+            cap = max(need, 2 * len(self._nb_id), 16)
+            n = self._nb_n
+            ids, rel, ts = np.zeros(cap, np.int64), np.zeros((cap, 3)), np.zeros(cap)
+            ids[:n], rel[:n], ts[:n] = self._nb_id[:n], self._nb_rel[:n], self._nb_t[:n]
+            self._nb_id, self._nb_rel, self._nb_t = ids, rel, ts
+        pts, vel, w, self._nb_n = K.hold_step(cur_id, cur_p, cur_v, pay, pay_v, float(obs.t_s), hold_s, NB_MERGE_M ** 2,
+                                              self._nb_id, self._nb_rel, self._nb_t, self._nb_n)
         return pts, vel, w
 
     def _step(self, obs: Observation, ref: ReferenceSample, state: np.ndarray) -> K.OutputTerms:
