@@ -43,6 +43,7 @@ class ControllerGains(_Strict):
     radius_nodes_incl: Optional[float] = Field(None, ge=0, le=1, description="radius_nodes: the virtual nodes from the hooks' horizontal offset at fixed drops, so the node springs hold each hook's radius from the payload, not its cable's direction (unknown cable lengths otherwise scale the ring); the own hook's radius is min(design radius, this x the own cable as own_cable_slot measured it; the nominal before), its height follows its cable (default 0: off; CONTROL.md \"A ring that keeps its radius\")")
     node_rate_drop_share: Optional[float] = Field(None, ge=0, le=1.5, description="the virtual nodes' horizontal velocity (the paper's dq_i in the node dampers, the friction and the node-robot damper c_i) taken with the drop h_i - h_{n+1} floored at this share of the design drop (own: its own design v_i; neighbours: the nominal): a hook below its design drop otherwise moves its node sideways by rel (h_c - h_p) / dz^2 per m/s of its own climb, the damper c_i answers it, and behind the link and autopilot latency the vertical loop rings (CONTROL.md \"The vertical loop that rings\"; default 0: off; the nodes themselves unchanged)")
     yield_climb_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: the tension admittance's climb (its yield falling: the own cable pulled less than its planned share) at most this fast; a cable that goes slack otherwise asks for (its tension) / k_yield of climb (0.8-1.7 m on the faults ring) within ~0.5 s and the robot climbs into its own slack cable (CONTROL.md \"The vertical loop that rings\"; default 0: off; sinking under a harder pull is not bounded)")
+    node_rest_map: Optional[float] = Field(None, ge=0, le=1, description="> 0: on (mapped_rest_lengths): each node-node spring rests at the node-layer length of a hook pair one design hook spacing apart at that edge's place, mapped through the design cable lines, instead of one node-layer rest length for all edges, and each node's centre rest length absorbs the node springs' radial residual at the design, so the designed layout is an equilibrium; on swarm_500's disc the one rest length (5.75 m) compresses every inner edge (2.3-3.8 m) and the compressed lattice buckles (CONTROL.md \"A disc's node springs\"; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -69,6 +70,7 @@ class ControllerAdditions(_Strict):
     low_hook_node: StrictBool = True
     payload_pull: StrictBool = True
     radius_nodes: StrictBool = True
+    mapped_rest_lengths: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True

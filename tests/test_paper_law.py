@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 GAINS = {"k_ij": 0.7, "c_ij": 0.4, "c_track": 12.0, "tau_hor_s": 2.0, "k_sep": 20.0, "sep_fraction": 1.2,
          "c_sep": 10.0, "follow_speed_m_s": 0.3, "k_bearing": 5.0, "k_radius": 20.0,
          "pull_change_tau_s": 3.0, "unload_inward_ratio": 1.0, "node_drop_floor_m": 2.2,
-         "k_payload": 10.0, "radius_nodes_incl": 0.8}
+         "k_payload": 10.0, "radius_nodes_incl": 0.8, "node_rest_map": 1.0}
 
 
 def _mission(type_="dissipative", additions=None, gains=GAINS):
@@ -92,8 +92,8 @@ def all_on() -> np.ndarray:
 @pytest.mark.parametrize("name", K.ADDITION_NAMES)
 def test_each_addition_switch_changes_the_law_output(name, all_on):
     # radius_nodes builds the nodes its own way, so the floor of the paper's node (low_hook_node)
-    # is compared with radius_nodes off on both sides
-    base = {"radius_nodes": False} if name == "low_hook_node" else {}
+    # and the mapped rest lengths are compared with radius_nodes off on both sides
+    base = {"radius_nodes": False} if name in ("low_hook_node", "mapped_rest_lengths") else {}
     on = _fly(_mission(additions=base)) if base else all_on
     off = _fly(_mission(additions={**base, name: False}))
     diff = float(np.max(np.abs(off - on)))

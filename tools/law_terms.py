@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-VECTORS = ("spring_nodes", "damping_nodes", "friction", "separation", "spring_robot", "damping_robot",
-           "tension_ff", "hold", "acceleration_m_s2", "virtual_node_m")
+VECTORS = ("spring_nodes", "damping_nodes", "friction", "separation", "bearing", "ring_radius", "spring_robot",
+           "damping_robot", "tension_ff", "hold", "acceleration_m_s2", "virtual_node_m")
+FORCES = ("spring_nodes", "damping_nodes", "friction", "separation", "bearing", "ring_radius", "spring_robot",
+          "damping_robot", "tension_ff", "hold")
 SCALARS = ("k_d", "l_i", "l_i0", "yield_m", "yield_p_m", "yield_i_m", "tension_n", "tension_nominal_n",
            "neighbours_used", "m_eff", "saturated")
 SLOW_TAU_S = 3.0
@@ -42,6 +44,8 @@ def fly_logged(args) -> None:
             node[leaf] = json.loads(val)
         m = parse_mission(d)
     rows = []
+    every = max(1, int(args.every))
+    count = {}
 
     def make_agent(mission, k, transport):
         agent = memory_link_agent(mission, k, transport)
@@ -49,6 +53,9 @@ def fly_logged(args) -> None:
 
         def logged(obs, ref):
             out = compute(obs, ref)
+            count[k] = count.get(k, 0) + 1
+            if (count[k] - 1) % every:
+                return out
             t = out.terms
             rows.append(dict(t=float(obs.t_s), k=k, pos=[float(v) for v in obs.position_m],
                              pay=None if obs.payload_position_m is None else [float(v) for v in obs.payload_position_m],
@@ -91,6 +98,38 @@ def pull_response(args) -> None:
         print(f"robot {k}: slope {slope:5.2f}  correlation {corr:5.2f}  pull change std {np.std(slow - pull):4.2f} N")
 
 
+def radial(args) -> None:
+    """Per start-radius band (each robot's horizontal distance to its perceived payload at its
+    first logged row), in the window: the mean radial (outward +) component of each force term (N)
+    about the perceived payload, the mean radial drift since that first row, the hook height over
+    the perceived payload, and the cable tension."""
+    rows = json.loads(Path(args.terms).read_text())
+    first, by = {}, {}
+    for x in rows:
+        if x["pay"] is None:
+            continue
+        d = np.subtract(x["pos"][:2], x["pay"][:2])
+        rr = float(np.hypot(*d))
+        first.setdefault(x["k"], rr)
+        if not (args.t_from <= x["t"] <= args.t_to) or rr < 1e-3:
+            continue
+        u = d / rr
+        band = int(np.searchsorted(args.bands, first[x["k"]], side="right")) - 1
+        rec = by.setdefault(band, {f: [] for f in FORCES + ("drift", "dz", "tension", "yield")})
+        for f in FORCES:
+            rec[f].append(float(np.dot(x[f][:2], u)))
+        rec["drift"].append(rr - first[x["k"]])
+        rec["dz"].append(x["pos"][2] - x["pay"][2])
+        rec["tension"].append(x["tension_n"])
+        rec["yield"].append(x["yield_m"])
+    cols = FORCES + ("drift", "dz", "tension", "yield")
+    print("band m      n  " + " ".join(f"{c[:10]:>10}" for c in cols))
+    for b in sorted(by):
+        rec = by[b]
+        lo, hi = args.bands[b], args.bands[min(b + 1, len(args.bands) - 1)]
+        print(f"{lo:4.0f}-{hi:<4.0f} {len(rec['drift']):6d}  " + " ".join(f"{np.mean(rec[c]):10.3f}" for c in cols))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -100,13 +139,20 @@ def main() -> None:
     f.add_argument("--seed", type=int, default=None)
     f.add_argument("--px4", action="store_true", help="real PX4 (SWARMLIFT_PX4) with --px4-quiescence")
     f.add_argument("--set", action="append", default=[], help="controller field, e.g. gains.pull_change_tau_s=3")
+    f.add_argument("--every", type=int, default=1, help="log every N-th control step of each robot (1: all)")
+    r = sub.add_parser("radial")
+    r.add_argument("terms")
+    r.add_argument("--from", dest="t_from", type=float, default=25.0)
+    r.add_argument("--to", dest="t_to", type=float, default=90.0)
+    r.add_argument("--bands", type=float, nargs="+", default=[0.0, 4.0, 7.0, 10.0, 14.0, 100.0],
+                   help="start-radius band edges (m, horizontal distance to the perceived payload at the first row)")
     p = sub.add_parser("pull-response")
     p.add_argument("terms")
     p.add_argument("--from", dest="t_from", type=float, default=25.0)
     p.add_argument("--to", dest="t_to", type=float, default=90.0)
     p.add_argument("--mass-kg", type=float, default=2.6, help="the robot's own mass (controller.vehicle_mass_kg)")
     args = ap.parse_args()
-    fly_logged(args) if args.cmd == "fly" else pull_response(args)
+    {"fly": fly_logged, "pull-response": pull_response, "radial": radial}[args.cmd](args)
 
 
 if __name__ == "__main__":

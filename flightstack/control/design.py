@@ -251,3 +251,57 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
                            capability_n=cap, mass_kg=mass,
                            payload_weight_n=mission.payload.mass_kg * mission.world.gravity_m_s2,
                            attached0=att0, attach_changes=changes)
+
+
+def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float):
+    """`node_rest_map` (the `mapped_rest_lengths` addition): (rest_m, cable_m, rise_m, centre (N,)).
+
+    The node springs of a disc rest on one hook spacing rest_m (the least-squares uniform rest
+    length of the designed *hook* layout, its centre edges at each hook's own design radius), mapped
+    at each edge through the design cable lines at the nominal cable cable_m onto the node layer
+    rise_m above the payload hook (kernels.mapped_rest_lengths); centre[i] is node i's centre rest
+    length: its design node radius plus the radial residual (over k_0) of those springs at the
+    designed layout, so that the designed layout is an equilibrium radially. Every robot computes
+    the same numbers: all rows at the nominal cable (what every robot is told alike)."""
+    c = mission.controller
+    cable = float(mission.robots.defaults.cable_length_m)
+    hh = payload_half_height_m(mission)
+    start = mission.robot_start_positions()
+    rel = start[:, :2] - np.asarray(mission.payload.start_m[:2], dtype=float)
+    r0 = np.linalg.norm(rel, axis=1)
+    az = np.arctan2(rel[:, 1], rel[:, 0])
+    r = np.minimum(r0, MAX_DESIGN_INCLINATION * cable)
+    v = np.sqrt(cable ** 2 - r ** 2)
+    rise = float(np.max(hh + v)) + c.node_height_m - hh
+
+    def compute():
+        xy = np.stack([r * np.cos(az), r * np.sin(az)], axis=1)
+        node_r = r * rise / v
+        q = np.stack([node_r * np.cos(az), node_r * np.sin(az)], axis=1)
+        rest = _solve_rest_length(xy, np.zeros(2), k_ij, k_0, r.copy(), range_m, xy)
+        n = len(r)
+        centre = node_r.copy()
+        if n < 2 or rest <= 0:
+            return rest, centre
+        rd = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        w = (rd > 1e-6) & (rd <= range_m)
+        ii, jj = np.nonzero(w)
+        e = xy[ii] - xy[jj]
+        e = 0.5 * rest * e / np.linalg.norm(e, axis=1)[:, None]
+        mid = 0.5 * (xy[ii] + xy[jj])
+
+        def node(p):
+            rho = np.minimum(np.linalg.norm(p, axis=1), MAX_DESIGN_INCLINATION * cable)
+            return p * (rise / np.sqrt(cable ** 2 - rho ** 2))[:, None]
+        l0 = np.linalg.norm(node(mid + e) - node(mid - e), axis=1)
+        d = q[ii] - q[jj]
+        dist = np.linalg.norm(d, axis=1)
+        f = -k_ij * (1.0 - l0 / np.maximum(dist, 1e-9))[:, None] * d
+        force = np.zeros((n, 2))
+        np.add.at(force, ii, f)
+        u = np.where(node_r[:, None] > 1e-6, q / np.maximum(node_r, 1e-9)[:, None], 0.0)
+        centre = np.maximum(node_r - np.sum(force * u, axis=1) / k_0, 0.0)
+        return rest, centre
+    key = (_bits(r), _bits(az), cable, rise, float(k_ij), float(k_0), float(range_m))
+    rest, centre = _memo("mapped_rest", key, compute)
+    return float(rest), cable, rise, centre

@@ -64,7 +64,8 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "tau_hor_s", "neighbour_hold_s", "k_sep", "sep_fraction", "c_sep", "follow_speed_m_s", "k_bearing", "sep_z_weight",
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
     "unload_inward_ratio", "unload_inward_vz_m_s",
-    "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s")])
+    "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s",
+    "node_rest_map")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -86,6 +87,7 @@ ADDITION_NAMES = (
     "low_hook_node",             # a hook low over the payload point: drop floored at node_drop_floor_m, node kept on the layer (gain 0 = off as well)
     "payload_pull",              # k_payload pull along the perceived payload's horizontal error to its reference (gain 0 = off as well)
     "radius_nodes",              # nodes from the hook's horizontal offset at a fixed drop: the ring keeps its radius whatever the cable (radius_nodes_incl 0 = off as well)
+    "mapped_rest_lengths",       # node-node rest lengths: one hook spacing mapped through the design cable lines at each edge (node_rest_map 0 = off as well)
     "neighbour_hold",            # lost LiDAR tracks held, fading, neighbour_hold_s
     "member_filter",             # w_ij = 0 for a perceived robot that cannot hold a cable
     "resting_payload",           # beta: nodes from the reference payload while it rests, take-off drop
@@ -107,6 +109,9 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "node_drop_m",         # radius_nodes: the drop that maps a neighbour's hook offset to its node (the nominal design drop)
     "own_node_drop_m",     # radius_nodes: the same for this robot's own node (its own cable's radius on the node ring)
     "yield_len_ratio",     # radius_nodes: node-robot rest length per metre of yield on that geometry
+    "map_rest_m",          # node_rest_map: the hooks' rest spacing (m, horizontal) every node-node edge maps to the node layer
+    "map_cable_m",         # node_rest_map: the nominal cable of that map (0: off)
+    "map_rise_m",          # node_rest_map: the design node layer above the payload hook
     "rate_drop_m",         # node_rate_drop_share: the drop floor of this robot's own node velocity (share x its design drop; 0: off)
     "nb_rate_drop_m",      # the same for the neighbours' nodes (share x the nominal design drop)
     "f_max_n",             # capability
@@ -252,6 +257,59 @@ def node_springs(q_i, dq_i, q_e, dq_e, w, k, c, l0):
 
 
 @njit(cache=True)
+def _map_scale(x, y, cable_m, rise_m):
+    """The design cable line's node map at a hook offset (x, y) from the payload hook: the node
+    lies at (x, y) x rise / drop, drop = sqrt(cable^2 - rho^2) (rho capped at the design's 0.8 cable)."""
+    rho = min(math.sqrt(x * x + y * y), 0.8 * cable_m)
+    return rise_m / math.sqrt(cable_m * cable_m - rho * rho)
+
+
+@njit(cache=True)
+def mapped_rest_lengths(p_i, hook, pay, w, rest_m, cable_m, rise_m, out):
+    """`mapped_rest_lengths` (node_rest_map): the rest length of each node-node edge (i, j) with
+    w[j] > 0, written into out (M,): the node-layer length of a hook pair rest_m apart, centred
+    on the two hooks' horizontal midpoint about the payload hook `pay` and along their line,
+    mapped through the design cable lines (_map_scale). On a disc the outer nodes lie ~1.4x
+    farther apart than the inner ones (their cables lean); one node-layer rest length fits the
+    outer ring and compresses every inner edge."""
+    for j in range(hook.shape[0]):
+        out[j] = 0.0
+        if not w[j] > 0.0:
+            continue
+        e0, e1 = p_i[0] - hook[j, 0], p_i[1] - hook[j, 1]
+        n = math.sqrt(e0 * e0 + e1 * e1)
+        if n < 1e-6:
+            continue
+        e0, e1 = 0.5 * rest_m * e0 / n, 0.5 * rest_m * e1 / n
+        c0 = 0.5 * (p_i[0] + hook[j, 0]) - pay[0]
+        c1 = 0.5 * (p_i[1] + hook[j, 1]) - pay[1]
+        sa = _map_scale(c0 + e0, c1 + e1, cable_m, rise_m)
+        sb = _map_scale(c0 - e0, c1 - e1, cable_m, rise_m)
+        d0 = sa * (c0 + e0) - sb * (c0 - e0)
+        d1 = sa * (c1 + e1) - sb * (c1 - e1)
+        out[j] = math.sqrt(d0 * d0 + d1 * d1)
+
+
+@njit(cache=True)
+def node_springs_rest(q_i, dq_i, q_e, dq_e, w, k, c, l0s):
+    """node_springs with a rest length per edge (l0s (M,))."""
+    sx = sy = dx = dy = 0.0
+    for j in range(q_e.shape[0]):
+        e0 = q_i[0] - q_e[j, 0]
+        e1 = q_i[1] - q_e[j, 1]
+        l2 = e0 * e0 + e1 * e1
+        if not (w[j] > 0.0 and l2 > 1e-6):
+            continue
+        a = k * w[j] * (1.0 - l0s[j] / math.sqrt(l2))
+        b = c * w[j] * (e0 * (dq_i[0] - dq_e[j, 0]) + e1 * (dq_i[1] - dq_e[j, 1])) / l2
+        sx -= a * e0
+        sy -= a * e1
+        dx -= b * e0
+        dy -= b * e1
+    return sx, sy, dx, dy
+
+
+@njit(cache=True)
 def saturate(ax, ay, az, mass_kg, max_thrust_n, tilt_max_rad, g):
     """Clip an acceleration setpoint (gravity excluded) to what the robot can fly: vertical
     first (thrust floor THRUST_MIN_FRACTION g, ceiling THRUST_MAX_FRACTION of the thrust), then
@@ -364,7 +422,12 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     dq0 = np.empty((1, 3))
     q0[0, 0], q0[0, 1], q0[0, 2] = q0_m[0] - st.centre_m[0], q0_m[1] - st.centre_m[1], h_c
     dq0[0, 0], dq0[0, 1], dq0[0, 2] = dq0_m_s[0], dq0_m_s[1], dh_c
-    sx, sy, dx, dy = node_springs(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, p.l_ij0_m)
+    if ad.mapped_rest_lengths and g.node_rest_map > 0 and p.map_cable_m > 0 and not fixed:
+        l0s = np.empty(m)
+        mapped_rest_lengths(p_i, hook, pay, w, p.map_rest_m, p.map_cable_m, p.map_rise_m, l0s)
+        sx, sy, dx, dy = node_springs_rest(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, l0s)
+    else:
+        sx, sy, dx, dy = node_springs(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, p.l_ij0_m)
     k0, c0 = (g.k_track, g.c_track) if ad.centre_edge_gains else (g.k_ij, g.c_ij)
     sx0, sy0, dx0, dy0 = node_springs(q_i, dq_i, q0, dq0, np.ones(1), k0, c0, p.l_i00_m)
     sn, dn, fr, sep = o.spring_nodes, o.damping_nodes, o.friction, o.separation
