@@ -20,9 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 ANALOGUE = ROOT / "docs" / "results" / "swarm500_analogue" / "a100_base.yaml"
 
 
-def _disc(node_rest_map: float):
+def _disc(node_rest_map: float, fade: float = 0.0):
     d = load_mission(ANALOGUE).model_dump(by_alias=True, exclude_none=True)
-    d["controller"].setdefault("gains", {})["node_rest_map"] = node_rest_map
+    d["controller"].setdefault("gains", {}).update(node_rest_map=node_rest_map, node_edge_fade=fade)
     return parse_mission(d)
 
 
@@ -50,10 +50,15 @@ def test_the_designed_disc_is_an_equilibrium_of_the_mapped_node_springs():
     robots = list(range(2, 101, 14))
     off = _node_forces_at_design(_disc(0.0), robots)
     on = _node_forces_at_design(_disc(1.0), robots)
+    faded = _node_forces_at_design(_disc(1.0, 1.0), robots)
     # one rest length (4.97 m on 2.2-3.7 m hook edges): the middle rings pushed out by ~15 N
     assert np.max(off) > 10.0
-    # mapped: the radial residual is absorbed by the centre rest lengths (tangential parts remain)
+    # mapped (and faded): the radial residual is absorbed by the centre rest lengths
     assert np.max(np.abs(on)) < 0.05 * np.max(np.abs(off))
+    assert np.max(np.abs(faded)) < 0.05 * np.max(np.abs(off))
+    # ... which differ with the fade (the faded edges leave another residual)
+    c_on, c_fade = mapped_rest_design(_disc(1.0), 10.0, 10.0, 4.0)[3], mapped_rest_design(_disc(1.0), 10.0, 10.0, 4.0, True)[3]
+    assert np.max(np.abs(c_on - c_fade)) > 0.1
 
 
 def test_mapped_rest_length_is_the_mapped_hook_spacing():
@@ -76,3 +81,8 @@ def test_mapped_rest_length_is_the_mapped_hook_spacing():
     # up to 2.4 m on the outer ring (all its edges point inwards)
     shift = np.abs(centre - build_plan(m, 1).design.node_centre_rest_m)
     assert 0.5 < np.max(shift) < 3.0
+
+
+def test_edge_fade():
+    assert K.edge_fade(2.0, 3.0, 4.0) == 1.0 and K.edge_fade(3.0, 3.0, 4.0) == 1.0
+    assert math.isclose(K.edge_fade(3.5, 3.0, 4.0), 0.5) and K.edge_fade(4.0, 3.0, 4.0) == 0.0

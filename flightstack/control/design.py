@@ -253,7 +253,7 @@ def formation_design(mission: Mission, k_ij: float, k_track: float) -> Formation
                            attached0=att0, attach_changes=changes)
 
 
-def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float):
+def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float, fade: bool = False):
     """`node_rest_map` (the `mapped_rest_lengths` addition): (rest_m, cable_m, rise_m, centre (N,)).
 
     The node springs of a disc rest on one hook spacing rest_m (the least-squares uniform rest
@@ -262,7 +262,8 @@ def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float
     rise_m above the payload hook (kernels.mapped_rest_lengths); centre[i] is node i's centre rest
     length: its design node radius plus the radial residual (over k_0) of those springs at the
     designed layout, so that the designed layout is an equilibrium radially. Every robot computes
-    the same numbers: all rows at the nominal cable (what every robot is told alike)."""
+    the same numbers: all rows at the nominal cable (what every robot is told alike). `fade`
+    (node_edge_fade): the edges weighted as kernels.edge_fade weights them."""
     c = mission.controller
     cable = float(mission.robots.defaults.cable_length_m)
     hh = payload_half_height_m(mission)
@@ -296,12 +297,16 @@ def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float
         l0 = np.linalg.norm(node(mid + e) - node(mid - e), axis=1)
         d = q[ii] - q[jj]
         dist = np.linalg.norm(d, axis=1)
-        f = -k_ij * (1.0 - l0 / np.maximum(dist, 1e-9))[:, None] * d
+        wt = np.ones(len(ii))
+        if fade:
+            h = rd[ii, jj]
+            wt = np.where(h <= rest, 1.0, np.clip((range_m - h) / max(range_m - rest, 1e-3), 0.0, 1.0))
+        f = -k_ij * (wt * (1.0 - l0 / np.maximum(dist, 1e-9)))[:, None] * d
         force = np.zeros((n, 2))
         np.add.at(force, ii, f)
         u = np.where(node_r[:, None] > 1e-6, q / np.maximum(node_r, 1e-9)[:, None], 0.0)
         centre = np.maximum(node_r - np.sum(force * u, axis=1) / k_0, 0.0)
         return rest, centre
-    key = (_bits(r), _bits(az), cable, rise, float(k_ij), float(k_0), float(range_m))
+    key = (_bits(r), _bits(az), cable, rise, float(k_ij), float(k_0), float(range_m), bool(fade))
     rest, centre = _memo("mapped_rest", key, compute)
     return float(rest), cable, rise, centre

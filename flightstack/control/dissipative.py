@@ -47,7 +47,7 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      k_radius=0.0, climb_fade_m=0.0, vz_band_m_s=0.0, pull_change_tau_s=0.0,
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
-                     node_rate_drop_share=0.0, yield_climb_m_s=0.0, node_rest_map=0.0)
+                     node_rate_drop_share=0.0, yield_climb_m_s=0.0, node_rest_map=0.0, node_edge_fade=0.0)
 _NO_POINTS = np.zeros((0, 3))
 _ONES: dict[int, np.ndarray] = {}
 
@@ -156,7 +156,8 @@ class DissipativeController:
                 and not self._radius_nodes):
             k0 = float(self.gains["k_track"] if self.additions["centre_edge_gains"] else self.gains["k_ij"])
             rest, cable, rise, centre = mapped_rest_design(mission, float(self.gains["k_ij"]), k0,
-                                                           float(self.params["range_m"]))
+                                                           float(self.params["range_m"]),
+                                                           float(self.gains["node_edge_fade"]) > 0)
             self.params["map_rest_m"], self.params["map_cable_m"], self.params["map_rise_m"] = rest, cable, rise
             self.params["l_i00_m"] = float(centre[i])
         if self._radius_nodes:

@@ -65,7 +65,7 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
     "unload_inward_ratio", "unload_inward_vz_m_s",
     "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s",
-    "node_rest_map")])
+    "node_rest_map", "node_edge_fade")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -291,6 +291,15 @@ def mapped_rest_lengths(p_i, hook, pay, w, rest_m, cable_m, rise_m, out):
 
 
 @njit(cache=True)
+def edge_fade(d_m, rest_m, range_m):
+    """node_edge_fade: an edge's weight at hook distance d_m: 1 up to rest_m, falling linearly to 0
+    at range_m."""
+    if d_m <= rest_m:
+        return 1.0
+    return min(max((range_m - d_m) / max(range_m - rest_m, 1e-3), 0.0), 1.0)
+
+
+@njit(cache=True)
 def node_springs_rest(q_i, dq_i, q_e, dq_e, w, k, c, l0s):
     """node_springs with a rest length per edge (l0s (M,))."""
     sx = sy = dx = dy = 0.0
@@ -425,7 +434,15 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
     if ad.mapped_rest_lengths and g.node_rest_map > 0 and p.map_cable_m > 0 and not fixed:
         l0s = np.empty(m)
         mapped_rest_lengths(p_i, hook, pay, w, p.map_rest_m, p.map_cable_m, p.map_rise_m, l0s)
-        sx, sy, dx, dy = node_springs_rest(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, l0s)
+        w_edge = w
+        if g.node_edge_fade > 0:
+            # node_edge_fade: an edge fades out from the hooks' rest spacing to the perception range,
+            # so a neighbour coming into range adds no step of attraction
+            w_edge = np.empty(m)
+            for j in range(m):
+                h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
+                w_edge[j] = w[j] * edge_fade(math.sqrt(h0 * h0 + h1 * h1), p.map_rest_m, p.range_m)
+        sx, sy, dx, dy = node_springs_rest(q_i, dq_i, q_e, dq_e, w_edge, g.k_ij, g.c_ij, l0s)
     else:
         sx, sy, dx, dy = node_springs(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, p.l_ij0_m)
     k0, c0 = (g.k_track, g.c_track) if ad.centre_edge_gains else (g.k_ij, g.c_ij)
