@@ -300,17 +300,17 @@ def edge_fade(d_m, rest_m, range_m):
 
 
 @njit(cache=True)
-def node_springs_rest(q_i, dq_i, q_e, dq_e, w, k, c, l0s):
-    """node_springs with a rest length per edge (l0s (M,))."""
+def node_springs_rest(q_i, dq_i, q_e, dq_e, w, w_c, k, c, l0s):
+    """node_springs with a rest length per edge (l0s (M,)), the springs weighted by w, the dampers by w_c."""
     sx = sy = dx = dy = 0.0
     for j in range(q_e.shape[0]):
         e0 = q_i[0] - q_e[j, 0]
         e1 = q_i[1] - q_e[j, 1]
         l2 = e0 * e0 + e1 * e1
-        if not (w[j] > 0.0 and l2 > 1e-6):
+        if not (w_c[j] > 0.0 and l2 > 1e-6):
             continue
         a = k * w[j] * (1.0 - l0s[j] / math.sqrt(l2))
-        b = c * w[j] * (e0 * (dq_i[0] - dq_e[j, 0]) + e1 * (dq_i[1] - dq_e[j, 1])) / l2
+        b = c * w_c[j] * (e0 * (dq_i[0] - dq_e[j, 0]) + e1 * (dq_i[1] - dq_e[j, 1])) / l2
         sx -= a * e0
         sy -= a * e1
         dx -= b * e0
@@ -436,13 +436,14 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         mapped_rest_lengths(p_i, hook, pay, w, p.map_rest_m, p.map_cable_m, p.map_rise_m, l0s)
         w_edge = w
         if g.node_edge_fade > 0:
-            # node_edge_fade: an edge fades out from the hooks' rest spacing to the perception range,
-            # so a neighbour coming into range adds no step of attraction
+            # node_edge_fade: an edge's spring fades out from the hooks' rest spacing to the
+            # perception range, so a neighbour coming into range adds no step of attraction (its
+            # damper stays: it takes energy out, and the faded dampers let the payload swing on)
             w_edge = np.empty(m)
             for j in range(m):
                 h0, h1 = hook[j, 0] - p_i[0], hook[j, 1] - p_i[1]
                 w_edge[j] = w[j] * edge_fade(math.sqrt(h0 * h0 + h1 * h1), p.map_rest_m, p.range_m)
-        sx, sy, dx, dy = node_springs_rest(q_i, dq_i, q_e, dq_e, w_edge, g.k_ij, g.c_ij, l0s)
+        sx, sy, dx, dy = node_springs_rest(q_i, dq_i, q_e, dq_e, w_edge, w, g.k_ij, g.c_ij, l0s)
     else:
         sx, sy, dx, dy = node_springs(q_i, dq_i, q_e, dq_e, w, g.k_ij, g.c_ij, p.l_ij0_m)
     k0, c0 = (g.k_track, g.c_track) if ad.centre_edge_gains else (g.k_ij, g.c_ij)
