@@ -6,7 +6,9 @@ the robots):
 
 Per flight: the verdict, healthy contacts (summary.json) and how the world's events split over the
 phases of the payload reference (before the lift, lift: ref z rising, goto: ref x moving, hold),
-max tilt, robots down, delivery error, min separation; then at the given times, for the robots
+max tilt, robots down, delivery error, min separation; the contact onsets re-counted from the
+10 Hz truth by phase (a pair of robot centres closer than --contact-m that was not at the previous
+sample: summary.json logs only the first 100 events; session 13's count); then at the given times, for the robots
 that start within --inner-m of the payload axis and for the others: the nearest-neighbour distance
 (robot centres, 3-D) median / p10, the mean radial drift of the horizontal distance to the payload
 since the transport start, the heights' p10-p90 spread and the share of taut cables (> 1 N)."""
@@ -55,7 +57,20 @@ def phases(t, P):
     return t_lift, t_top, t_go, t_end
 
 
-def report(d: Path, inner_m: float, at: list[float]) -> None:
+def onsets(t, M, contact_m):
+    """Times of the 10 Hz contact onsets (pairs closer than contact_m, not at the previous sample)."""
+    out, prev = [], None
+    for k in range(len(t)):
+        X = np.stack([M["x_m"][k], M["y_m"][k], M["z_m"][k]], axis=1)
+        D = np.linalg.norm(X[:, None] - X[None], axis=2)
+        close = np.triu(D < contact_m, 1)
+        if prev is not None:
+            out += [t[k]] * int(np.sum(close & ~prev))
+        prev = close
+    return np.array(out)
+
+
+def report(d: Path, inner_m: float, at: list[float], contact_m: float = 1.04) -> None:
     s = json.loads((d / "summary.json").read_text())
     t, M, P = load(d)
     t_lift, t_top, t_go, t_end = phases(t, P)
@@ -67,6 +82,9 @@ def report(d: Path, inner_m: float, at: list[float]) -> None:
           f"{counts[2]} / hold {counts[3]}; lift {t_lift:.1f}-{t_top:.1f} s, goto {t_go:.1f}-{t_end:.1f} s); max tilt "
           f"{s['max_tilt_deg']:.1f} deg; down {len(s['robots_down'])}; delivered {s['delivered']} "
           f"({s['delivery_error_m']:.2f} m); min separation {s['min_separation_m']:.2f} m")
+    c10 = np.histogram(onsets(t, M, contact_m), bins=edges)[0]
+    print(f"  10 Hz onsets closer than {contact_m:.2f} m: {c10.sum()} (before lift {c10[0]} / lift {c10[1]} / goto "
+          f"{c10[2]} / hold {c10[3]})")
     k0 = int(np.searchsorted(t, t_lift)) if np.isfinite(t_lift) else 0
     rel = np.hypot(M["x_m"] - P["x_m"][:, None], M["y_m"] - P["y_m"][:, None])
     r0 = rel[k0]
@@ -93,9 +111,10 @@ def main() -> None:
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--inner-m", type=float, default=10.0)
     ap.add_argument("--at", type=float, nargs="+", default=[30.0, 45.0, 55.0])
+    ap.add_argument("--contact-m", type=float, default=1.04, help="contact distance of two robot centres (2 x 0.52 m)")
     a = ap.parse_args()
     for d in a.dirs:
-        report(d, a.inner_m, a.at)
+        report(d, a.inner_m, a.at, a.contact_m)
 
 
 if __name__ == "__main__":
