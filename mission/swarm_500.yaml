@@ -27,8 +27,14 @@ robots:
 # the inner ones and entered the law while their neighbours still climbed, and the lift started
 # before the inner cables were taut (docs/PERFORMANCE.md, "Why swarm_500 flipped"). The inner
 # robots are pretensioned by ~27 s, hence transport at 30 s.
+# The node springs rest on the design hook spacing mapped through each edge's cable lines, and fade
+# out towards the 4 m range (docs/CONTROL.md "A disc's node springs"): with one node-layer rest
+# length (5.75 m, fitted to the outer ring's stretched nodes) every inner edge (2.3-3.8 m) was
+# compressed, the lattice buckled and 322 pairs touched (8 with these keys, 43.7 deg max tilt
+# against 71; docs/PERFORMANCE.md "Session 14").
 controller:
   transport_start_s: 30.0
+  gains: {node_rest_map: 1.0, node_edge_fade: 1.0}
   takeoff: {hold_position: true, climb_speed_m_s: 2.0, pretension_fraction: 0.3,
             pretension_cable_range: [0.97, 1.03], pretension_speed_m_s: 0.4, handover_rise_m: 0.5}
 sensors: {mode: geometric, lidar_range_m: 4.0, rate_hz: 10.0}
