@@ -30,13 +30,16 @@ robots:
 # The node springs rest on the design hook spacing mapped through each edge's cable lines, and fade
 # out towards the 4 m range (docs/CONTROL.md "A disc's node springs"): with one node-layer rest
 # length (5.75 m, fitted to the outer ring's stretched nodes) every inner edge (2.3-3.8 m) was
-# compressed, the lattice buckled and 322 pairs touched (8 with these keys, 43.7 deg max tilt
-# against 71; docs/PERFORMANCE.md "Session 14").
+# compressed, the lattice buckled and 322 pairs touched on seed 6 (8 with these two keys, 1 with
+# them and session 11's levers below: the paced lift with a short lift-off wait, the warm hand-over,
+# the own-cable slot, k_radius and the separation barrier; docs/PERFORMANCE.md "Session 14").
 controller:
   transport_start_s: 30.0
-  gains: {node_rest_map: 1.0, node_edge_fade: 1.0}
+  gains: {node_rest_map: 1.0, node_edge_fade: 1.0, k_radius: 10.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.85}
   takeoff: {hold_position: true, climb_speed_m_s: 2.0, pretension_fraction: 0.3,
-            pretension_cable_range: [0.97, 1.03], pretension_speed_m_s: 0.4, handover_rise_m: 0.5}
+            pretension_cable_range: [0.97, 1.03], pretension_speed_m_s: 0.4, handover_rise_m: 0.5,
+            paced_lift_lead_m: 0.3, warm_handover: true, own_cable_slot: true, liftoff_detect_m: 0.5,
+            liftoff_wait_max_s: 1.0}
 sensors: {mode: geometric, lidar_range_m: 4.0, rate_hz: 10.0}
 goals:
   - {type: lift, altitude_m: 5.0}
