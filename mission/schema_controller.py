@@ -50,6 +50,8 @@ class ControllerGains(_Strict):
     sep_blind_down_share: Optional[float] = Field(None, ge=0, le=1, description="with sep_blind_scale: this share of "
         "the added barrier pushes the robot straight down (away from the neighbour above that cannot see it) instead "
         "of sideways (default 0)")
+    node_rest_map: Optional[float] = Field(None, ge=0, le=1, description="> 0: on (mapped_rest_lengths): each node-node spring rests at the node-layer length of a hook pair one design hook spacing apart at that edge's place, mapped through the design cable lines, instead of one node-layer rest length for all edges, and each node's centre rest length absorbs the node springs' radial residual at the design, so the designed layout is an equilibrium; on swarm_500's disc the one rest length (5.75 m) compresses every inner edge (2.3-3.8 m) and the compressed lattice buckles (CONTROL.md \"A disc's node springs\"; default 0: off)")
+    node_edge_fade: Optional[float] = Field(None, ge=0, le=1, description="> 0: on, with node_rest_map: each node-node spring's weight (not its damper's) falls linearly from 1 at the hooks' rest spacing to 0 at the perception range (a neighbour entering the range otherwise adds a step of attraction, and a disc that contracts draws more neighbours into range; CONTROL.md \"A disc's node springs\"; default 0: off)")
     neighbour_hold_s: Optional[float] = Field(None, ge=0, description="s: a neighbour whose LiDAR track was lost is held (fading) this long (0: off)")
     vz_band_m_s: Optional[float] = Field(None, ge=0, le=5, description="m/s: while hooked on, the law's vertical acceleration is clipped so that the robot's vertical speed is pulled back into this band around the node layer's (the reference's) with time constant kernels.VZ_BAND_TAU_S (a robot that climbs after its node on a short or slack cable snatches the payload up; default 0: off)")
 
@@ -76,6 +78,7 @@ class ControllerAdditions(_Strict):
     low_hook_node: StrictBool = True
     payload_pull: StrictBool = True
     radius_nodes: StrictBool = True
+    mapped_rest_lengths: StrictBool = True
     neighbour_hold: StrictBool = True
     member_filter: StrictBool = True
     resting_payload: StrictBool = True
