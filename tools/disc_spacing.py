@@ -15,32 +15,14 @@ since the transport start, the heights' p10-p90 spread and the share of taut cab
 from __future__ import annotations
 
 import argparse
-import csv
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
-
-def load(d: Path):
-    rows = list(csv.DictReader(open(d / "timeseries.csv", newline="")))
-    pay = [r for r in rows if r["entity"] == "payload"]
-    names = sorted({r["entity"] for r in rows if r["entity"] != "payload"}, key=lambda k: int(k[5:]))
-    col = {k: i for i, k in enumerate(names)}
-    t = np.array([float(r["t_s"]) for r in pay])
-    shape = (len(t), len(names))
-    M = {c: np.full(shape, np.nan) for c in ("x_m", "y_m", "z_m", "tension_n")}
-    k, last = -1, None
-    for r in rows:
-        if r["entity"] == "payload":
-            continue
-        if r["t_s"] != last:
-            k, last = k + 1, r["t_s"]
-        for c in M:
-            if r[c] != "":
-                M[c][k, col[r["entity"]]] = float(r[c])
-    P = {c: np.array([float(r[c]) for r in pay]) for c in ("x_m", "y_m", "z_m", "ref_x_m", "ref_z_m")}
-    return t, M, P
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from swarm_metrics import load  # noqa: E402  (one reader of a flight's timeseries.csv)
 
 
 def phases(t, P):
@@ -72,7 +54,7 @@ def onsets(t, M, contact_m):
 
 def report(d: Path, inner_m: float, at: list[float], contact_m: float = 1.04) -> None:
     s = json.loads((d / "summary.json").read_text())
-    t, M, P = load(d)
+    t, M, _, P = load(d)
     t_lift, t_top, t_go, t_end = phases(t, P)
     ev = [e for e in s["events"] if e.get("type") == "collision" and e.get("contact") == "robot-robot"]
     edges = [-np.inf, t_lift, t_go, t_end, np.inf]

@@ -242,20 +242,7 @@ def node_springs(q_i, dq_i, q_e, dq_e, w, k, c, l0):
     """Horizontal virtual springs and dampers on node q_i from the nodes q_e (M, 3), per unit k_d:
     spring -sum k w (1 - l0/l) d, damper -sum c w/l^2 (d.dd) d, d = (q_i - q_e)_hor, l = |d|
     (edges with w = 0 or l < 1 mm are skipped). Returns (spring_x, spring_y, damper_x, damper_y)."""
-    sx = sy = dx = dy = 0.0
-    for j in range(q_e.shape[0]):
-        e0 = q_i[0] - q_e[j, 0]
-        e1 = q_i[1] - q_e[j, 1]
-        l2 = e0 * e0 + e1 * e1
-        if not (w[j] > 0.0 and l2 > 1e-6):
-            continue
-        a = k * w[j] * (1.0 - l0 / math.sqrt(l2))
-        b = c * w[j] * (e0 * (dq_i[0] - dq_e[j, 0]) + e1 * (dq_i[1] - dq_e[j, 1])) / l2
-        sx -= a * e0
-        sy -= a * e1
-        dx -= b * e0
-        dy -= b * e1
-    return sx, sy, dx, dy
+    return node_springs_rest(q_i, dq_i, q_e, dq_e, w, w, k, c, np.full(q_e.shape[0], l0))
 
 
 @njit(cache=True)
