@@ -291,9 +291,10 @@ def mapped_rest_design(mission: Mission, k_ij: float, k_0: float, range_m: float
         e = 0.5 * rest * e / np.linalg.norm(e, axis=1)[:, None]
         mid = 0.5 * (xy[ii] + xy[jj])
 
+        from flightstack.control.kernels import _map_scale   # the law's own map (kernels imports this module)
+
         def node(p):
-            rho = np.minimum(np.linalg.norm(p, axis=1), MAX_DESIGN_INCLINATION * cable)
-            return p * (rise / np.sqrt(cable ** 2 - rho ** 2))[:, None]
+            return p * np.array([_map_scale(x, y, cable, rise) for x, y in p.tolist()])[:, None]
         l0 = np.linalg.norm(node(mid + e) - node(mid - e), axis=1)
         d = q[ii] - q[jj]
         dist = np.linalg.norm(d, axis=1)

@@ -25,6 +25,8 @@ from collections.abc import Mapping
 import numpy as np
 from numba import njit
 
+from flightstack.control.design import MAX_DESIGN_INCLINATION
+
 MIN_DROP_M = 0.3          # h_i - h_{n+1} floor: the q_i formula's denominator
 MAX_YIELD_M = 1.0         # largest altitude the tension admittance may give away
 CLIMB_SHARE = 1.0         # how far (share of MAX_YIELD_M) an under-loaded robot may climb
@@ -248,8 +250,8 @@ def node_springs(q_i, dq_i, q_e, dq_e, w, k, c, l0):
 @njit(cache=True)
 def _map_scale(x, y, cable_m, rise_m):
     """The design cable line's node map at a hook offset (x, y) from the payload hook: the node
-    lies at (x, y) x rise / drop, drop = sqrt(cable^2 - rho^2) (rho capped at the design's 0.8 cable)."""
-    rho = min(math.sqrt(x * x + y * y), 0.8 * cable_m)
+    lies at (x, y) x rise / drop, drop = sqrt(cable^2 - rho^2) (rho capped as the design caps it)."""
+    rho = min(math.sqrt(x * x + y * y), MAX_DESIGN_INCLINATION * cable_m)
     return rise_m / math.sqrt(cable_m * cable_m - rho * rho)
 
 
