@@ -29,7 +29,9 @@ from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
-from sim.autopilot.nav_loop import NEEDS_ATTITUDE, NEEDS_GUIDED, NEEDS_MANUAL, nav_control, nav_post, nav_pre
+from sim.autopilot.nav_loop import (COM_STATE, EST_STATE, HTE_STATE, MISSION_SP, NAV_PARAMS, NEEDS_ATTITUDE, NEEDS_GUIDED,
+                                    NEEDS_MANUAL, OFFBOARD_SP, POS_CTL_STATE, SETPOINTS, TASK_STATE, nav_control,
+                                    nav_post, nav_pre)
 from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
@@ -266,74 +268,52 @@ class AutopilotBank:
     def _update_nav(self) -> None:
         """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
         position control (thrust and attitude setpoint); the array work in `nav_loop`'s two
-        compiled calls, the per-vehicle events and the navigator in Python between them."""
-        est, com, pc, hte, tasks, n, p = self.est, self.commander, self.pos_ctl, self.hte, self.tasks, self.n, self.table
+        compiled calls (each module's state read off it as a named group right before the call,
+        the outputs stored back by name), the per-vehicle events and the navigator in Python
+        between them."""
+        est, com, pc, hte, tasks, p = self.est, self.commander, self.pos_ctl, self.hte, self.tasks, self.table
         # The HTE fuses last tick's thrust (what the vehicle is responding to) once the
         # smooth-takeoff ramp is over and not while touching the ground.
-        h_new, hover = np.empty(n), np.empty(n)
-        ground_contact, landed_now, done, expire = (np.empty(n, dtype=bool), np.empty(n, dtype=bool),
-                                                    np.empty(n, dtype=bool), np.empty(n, dtype=bool))
-        ramp_t = p["MPC_TKO_RAMP_T"]
-        events, auto = nav_pre(self.t_s, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
-                         com.has_flown, com.ground_t, com._land_cond_since, com.ground_contact, ramp_t,
-                         est.pos_m, est.vel_m_s, est.acc_m_s2, est.rates_rad_s, pc.thr_sp, hte._lag_a, hte.dt_s,
-                         self._plain("hte", hte._params), hte.hover_thrust, h_new, hte.thrust_lagged, hte.var, hte.acc_var, hte.resid_mean,
-                         hte.innovation, hte.test_ratio, hte.ratio_lpf, p["MPC_USE_HTE"], p["MPC_THR_HOVER"], hover,
-                         pc.hover_thrust, pc.acc_sp, pc.vel_int, pc.collective, pc.vel_sp, com.takeoff_target,
-                         self._plain("land", com.land_params()), ground_contact, landed_now, done, expire)
-        hte.hover_thrust, pc.hover_thrust, com.ground_contact = h_new, hover, ground_contact
-        if events:
-            com.tick_events(landed_now, done, expire)
+        pre = nav_pre(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), self._plain("hte", hte._params),
+                      POS_CTL_STATE(pc), NAV_PARAMS(p), self._plain("land", com.land_params()))
+        hte.hover_thrust, pc.hover_thrust, com.ground_contact = pre.hte_hover_thrust, pre.hover_thrust, pre.ground_contact
+        if pre.events:
+            com.tick_events(pre.landed_now, pre.done, pre.expire)
         nav = self.navigator
-        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s, auto > 0)
-        s = com.stream
-        att = s.att
+        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s, pre.auto > 0)
+        att = com.stream.att
         gains, tilt = pc.current_gains()
         gains = self._plain("pos_ctl", gains)
-        mode_changed, yaw_sp, yaw_rate_ff, want = np.empty(n, dtype=bool), tasks.yaw_sp.copy(), np.empty(n), \
-            np.empty(n, dtype=bool)
-        pos_sp, vel_sp, acc_sp = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-        started, idle = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
-        pc_vel, pc_acc, pc_thr, pc_coll, pc_att = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), \
-            np.empty((n, 4))
-        control = (self.t_s, want, com.armed, com.landed_state, com.mode, com.takeoff_latched, com.takeoff_t,
-                   com.has_flown, com._land_cond_since, started, p["HTE_HT_ERR_INIT"], hte.var, ramp_t,
-                   p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"], p["MPC_Z_VEL_P_ACC"], est.pos_m, est.vel_m_s,
-                   est.acc_m_s2, pos_sp, vel_sp, acc_sp, yaw_sp, est.body_z, hover, tilt, gains, pc.dt_s, pc.vel_int,
-                   pc.vel_dot, idle, pc_vel, pc_acc, pc_thr, pc_coll, pc_att)
-        flags = nav_post(tasks.dt_s, com.mode, com.armed, com.landed_state, com.takeoff_latched, com.mode_changed,
-                         mode_changed, com.takeoff_t, ramp_t, est.pos_m, est.yaw_rad, com.hold_pos, com.takeoff_target,
-                         com.land_xy, s.pos, s.vel, s.acc, s.yaw, s.yaw_rate, nav.pos_sp, nav.vel_sp, nav.acc_sp,
-                         nav.land, self._plain("tasks", tasks._params), tasks.tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want,
-                         self.guided.goto_on, att.kind, self.t_s, com.has_flown, com._land_cond_since, started,
-                         p["HTE_HT_ERR_INIT"], hte.var, p["MPC_Z_VEL_MAX_UP"], p["MPC_TKO_SPEED"],
-                         p["MPC_Z_VEL_P_ACC"], est.vel_m_s, est.acc_m_s2, est.body_z, hover, tilt, gains, pc.vel_int,
-                         pc.vel_dot, idle, pc_vel, pc_acc, pc_thr, pc_coll, pc_att)
-        tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp = pos_sp, vel_sp, acc_sp, yaw_sp
-        tasks.yaw_rate_ff, tasks.want_takeoff = yaw_rate_ff, want
+        post = nav_post(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), NAV_PARAMS(p), TASK_STATE(tasks),
+                        self._plain("tasks", tasks._params), OFFBOARD_SP(com.stream), MISSION_SP(nav),
+                        self.guided.goto_on, att.kind, POS_CTL_STATE(pc), gains, tilt)
+        sp, ctl = post.setpoints, post.control
+        tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp = sp.pos_sp, sp.vel_sp, sp.acc_sp, sp.yaw_sp
+        tasks.yaw_rate_ff, tasks.want_takeoff = sp.yaw_rate_ff, sp.want_takeoff
         att_on = None
-        if flags:
-            if flags & NEEDS_GUIDED:
-                self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
-            if flags & NEEDS_MANUAL:
+        if post.flags:
+            if post.flags & NEEDS_GUIDED:
+                self.guided.update(tasks, post.mode_changed, est.pos_m, est.yaw_rad)
+            if post.flags & NEEDS_MANUAL:
                 self.manual.update(tasks, est.pos_m, est.yaw_rad)
-            if flags & NEEDS_ATTITUDE:
+            if post.flags & NEEDS_ATTITUDE:
                 att_on = offboard_attitude.active(att, com.mode, _OFFBOARD)
                 if att_on.any():
-                    want |= offboard_attitude.want_takeoff(att, att_on & com.armed, p["MPC_THR_MIN"], hover)
-            # the guided / manual tasks may have replaced the setpoint arrays
-            control = control[:19] + (tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp) + control[23:]
-            nav_control(*control)
-        pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective, pc.att_sp = pc_vel, pc_acc, pc_thr, pc_coll, pc_att
+                    tasks.want_takeoff |= offboard_attitude.want_takeoff(att, att_on & com.armed, p["MPC_THR_MIN"],
+                                                                         pc.hover_thrust)
+            # the setpoints as the guided / manual tasks left them (they may have replaced the arrays)
+            nav_control(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), NAV_PARAMS(p), SETPOINTS(tasks),
+                        POS_CTL_STATE(pc), gains, tilt, tuple(ctl))
+        pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective, pc.att_sp = (ctl.vel_sp, ctl.acc_sp, ctl.thr_sp, ctl.collective,
+                                                                     ctl.att_sp)
         if (att_on is not None and att_on.any()) or self._att_on_any:
-            att_on = (np.zeros(n, bool) if att_on is None else att_on) & ~idle
+            att_on = (np.zeros(self.n, bool) if att_on is None else att_on) & ~ctl.idle
             pc.reset(att_on)
             offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
             self._att_on = att_on
             self._att_on_any = bool(att_on.any())
         self.att_sp_wxyz = pc.att_sp
         self.thrust_sp = pc.collective.copy()
-
 
     def _plain(self, key: str, params: tuple) -> tuple:
         """A module's parameter NamedTuple as a plain tuple (what `nav_loop` takes), rebuilt when the

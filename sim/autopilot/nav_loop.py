@@ -8,13 +8,23 @@ detector's events and the navigator; `nav_post` = the flight tasks (`flight_task
 the commander's mode-change flags) and, unless guided / manual / offboard-attitude work needs
 Python between them, the takeoff trigger (`takeoff_trigger`, `reset_var`), the climb limit
 (`climb_limit`) and position control with its attitude setpoint (`control_step`); else
-`nav_control` does that part after the Python. Before: ~13 dispatches, ~15 numpy calls on (N,)
-masks and as many wrappers per navigation tick. The modules keep their state and their
-Python methods; this module holds only the wiring. The parameter NamedTuples (`HteParams`,
-`LandDetectorParams`, `FlightTaskParams`, `PosCtlGains`) come in as plain tuples and are rebuilt
-inside: numba types a NamedTuple of arrays at ~1.5-4 us per call, a plain tuple at ~0.3-1 us.
+`nav_control` does that part after the Python. The modules keep their state and their Python
+methods; this module holds only the wiring.
+
+The state goes in as a few named groups, one NamedTuple per owner: `ComState` (commander),
+`EstState` (estimator), `HteState`, `PosCtlState`, `TaskState` (flight tasks), `OffboardSp`
+(the offboard stream), `MissionSp` (navigator), `NavParams` (parameter table, PX4 names). Each
+group is read off its owner by field name (`read_group`: the module's attributes, or the
+table's columns) into a plain tuple and rebuilt by name inside the kernels: numba types a
+NamedTuple argument at ~1.5-4 us per call, a plain tuple like its arrays passed one by one. The
+parameter NamedTuples (`HteParams`, `LandDetectorParams`, `FlightTaskParams`, `PosCtlGains`)
+come in as plain tuples the same way. The kernels allocate their outputs and return them as
+NamedTuples (`PreOut`, `PostOut`, `Setpoints`, `ControlOut`), read by field name.
 """
 from __future__ import annotations
+
+from operator import attrgetter, itemgetter
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -36,98 +46,264 @@ _TAKEOFF, _POSCTL, _ALTCTL, _ORBIT, _MISSION, _RTL = (int(FlightMode[k]) for k i
 NEEDS_GUIDED, NEEDS_MANUAL, NEEDS_ATTITUDE = 1, 2, 4     # nav_post's flags: Python work before nav_control
 
 
+# --- the input groups: arrays their owner updates in place (or republishes between ticks) ----
+class ComState(NamedTuple):
+    """The commander's arrays (`Commander` attributes of these names; `land_cond_since` is
+    `_land_cond_since`). `ground_contact` is the last tick's (nav_pre returns the new one)."""
+    armed: np.ndarray
+    landed_state: np.ndarray
+    mode: np.ndarray
+    takeoff_latched: np.ndarray
+    takeoff_t: np.ndarray
+    has_flown: np.ndarray
+    ground_t: np.ndarray
+    land_cond_since: np.ndarray
+    ground_contact: np.ndarray
+    takeoff_target: np.ndarray
+    hold_pos: np.ndarray
+    land_xy: np.ndarray
+    mode_changed: np.ndarray
+
+
+class EstState(NamedTuple):
+    """The estimate (`StateEstimator` attributes)."""
+    pos_m: np.ndarray
+    vel_m_s: np.ndarray
+    acc_m_s2: np.ndarray
+    rates_rad_s: np.ndarray
+    yaw_rad: np.ndarray
+    body_z: np.ndarray
+
+
+class HteState(NamedTuple):
+    """The hover thrust estimator's filter (`HoverThrustEstimator` attributes; `lag_a` is `_lag_a`)."""
+    hover_thrust: np.ndarray
+    thrust_lagged: np.ndarray
+    var: np.ndarray
+    acc_var: np.ndarray
+    resid_mean: np.ndarray
+    innovation: np.ndarray
+    test_ratio: np.ndarray
+    ratio_lpf: np.ndarray
+    lag_a: float
+    dt_s: float
+
+
+class PosCtlState(NamedTuple):
+    """The position controller's state and last outputs (`PositionControl` attributes)."""
+    thr_sp: np.ndarray
+    hover_thrust: np.ndarray
+    acc_sp: np.ndarray
+    vel_sp: np.ndarray
+    collective: np.ndarray
+    vel_int: np.ndarray
+    vel_dot: np.ndarray
+    dt_s: float
+
+
+class TaskState(NamedTuple):
+    """The flight tasks' state (`FlightTasks` attributes): held yaw, takeoff ramp altitude."""
+    yaw_sp: np.ndarray
+    tko_ramp_z: np.ndarray
+    dt_s: float
+
+
+class OffboardSp(NamedTuple):
+    """The latest offboard setpoint (`OffboardStream` attributes)."""
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    yaw: np.ndarray
+    yaw_rate: np.ndarray
+
+
+class MissionSp(NamedTuple):
+    """The navigator's published setpoint (`Navigator` attributes)."""
+    pos_sp: np.ndarray
+    vel_sp: np.ndarray
+    acc_sp: np.ndarray
+    land: np.ndarray
+
+
+class NavParams(NamedTuple):
+    """(N,) parameter columns the wiring passes to several kernels, by PX4 name."""
+    MPC_TKO_RAMP_T: np.ndarray
+    MPC_USE_HTE: np.ndarray
+    MPC_THR_HOVER: np.ndarray
+    HTE_HT_ERR_INIT: np.ndarray
+    MPC_Z_VEL_MAX_UP: np.ndarray
+    MPC_TKO_SPEED: np.ndarray
+    MPC_Z_VEL_P_ACC: np.ndarray
+
+
+class Setpoints(NamedTuple):
+    """The flight tasks' outputs, position control's inputs (`FlightTasks` attributes)."""
+    pos_sp: np.ndarray
+    vel_sp: np.ndarray
+    acc_sp: np.ndarray
+    yaw_sp: np.ndarray
+    yaw_rate_ff: np.ndarray
+    want_takeoff: np.ndarray
+
+
+# --- the outputs (fresh arrays each navigation tick) ------------------------------------------
+class PreOut(NamedTuple):
+    """nav_pre's: event count (landed_now | done | expire), vehicles in MISSION / RTL, the HTE's
+    new estimate, the hover thrust in use, the land detector's stage 1 and event masks."""
+    events: int
+    auto: int
+    hte_hover_thrust: np.ndarray
+    hover_thrust: np.ndarray
+    ground_contact: np.ndarray
+    landed_now: np.ndarray
+    done: np.ndarray
+    expire: np.ndarray
+
+
+class ControlOut(NamedTuple):
+    """Position control's outputs (`PositionControl` attributes) and the idle mask."""
+    vel_sp: np.ndarray
+    acc_sp: np.ndarray
+    thr_sp: np.ndarray
+    collective: np.ndarray
+    att_sp: np.ndarray
+    idle: np.ndarray
+
+
+class PostOut(NamedTuple):
+    """nav_post's: the NEEDS_* flags, the consumed mode-change flags, the setpoints; `control`
+    filled when flags == 0 (else nav_control fills it after the Python work)."""
+    flags: int
+    mode_changed: np.ndarray
+    setpoints: Setpoints
+    control: ControlOut
+
+
+def read_group(group: type, owner_attrs: dict[str, str] | None = None, *, items: bool = False) -> Callable:
+    """A reader of `group`'s fields off their owner, as a plain tuple in field order: the owner's
+    attributes of the fields' names (`owner_attrs`: field -> attribute where they differ), or with
+    `items` its items (the parameter table's columns)."""
+    names = [(owner_attrs or {}).get(f, f) for f in group._fields]
+    return itemgetter(*names) if items else attrgetter(*names)
+
+
+COM_STATE = read_group(ComState, {"land_cond_since": "_land_cond_since"})
+EST_STATE = read_group(EstState)
+HTE_STATE = read_group(HteState, {"lag_a": "_lag_a"})
+POS_CTL_STATE = read_group(PosCtlState)
+TASK_STATE = read_group(TaskState)
+OFFBOARD_SP = read_group(OffboardSp)
+MISSION_SP = read_group(MissionSp)
+NAV_PARAMS = read_group(NavParams, items=True)
+SETPOINTS = read_group(Setpoints)
+
+
 @njit(cache=True)
-def nav_pre(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, ground_contact_prev, ramp_t,
-            pos, vel, acc, rates, thr_sp, lag_a, hte_dt, hp_t, h_old, h_out, lagged, var, acc_var, resid_mean,
-            innovation, test_ratio, ratio_lpf, use_hte, thr_hover, hover_new, pc_hover, pc_acc_sp, vel_int,
-            collective, vel_sp, tko_target, cp_t, ground_contact, landed_now, done, expire):
+def nav_pre(t, com_t, est_t, hte_t, hte_params_t, pc_t, par_t, land_params_t):
     """HTE (fusing where flying, past the takeoff ramp and off the ground) -> hover thrust in use
-    and the integrator's bumpless shift -> land detector (vel_sp NaN: 0). Returns how many
-    vehicles have a land-detector event (landed_now | done | expire) and how many are in MISSION
-    or RTL (the events do not change that: takeoff completion leaves TAKEOFF, disarming keeps the
-    mode)."""
-    n = armed.shape[0]
-    hp, cp = HteParams(*hp_t), LandDetectorParams(*cp_t)
+    and the integrator's bumpless shift -> land detector (vel_sp NaN: 0). Returns `PreOut` (the
+    events do not change `auto`: takeoff completion leaves TAKEOFF, disarming keeps the mode)."""
+    c, e, h, pc, par = ComState(*com_t), EstState(*est_t), HteState(*hte_t), PosCtlState(*pc_t), NavParams(*par_t)
+    hp, cp = HteParams(*hte_params_t), LandDetectorParams(*land_params_t)
+    n = c.armed.shape[0]
     fuse, ramp = np.empty(n, np.bool_), np.empty(n, np.bool_)
-    flying_mask(armed, landed, fuse)
-    ramp_mask(latched, t, takeoff_t, ramp_t, ramp)
+    flying_mask(c.armed, c.landed_state, fuse)
+    ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, ramp)
     for i in range(n):
-        fuse[i] = fuse[i] and not ramp[i] and not ground_contact_prev[i]
-    hover_thrust_estimator(fuse, acc[:, 2], thr_sp[:, 2], vel, lag_a, hte_dt, hp, h_old, h_out, lagged, var, acc_var,
-                           resid_mean, innovation, test_ratio, ratio_lpf)
-    hover_in_use(use_hte, thr_hover, h_out, hover_new)
-    hover_thrust_shift(hover_new, pc_hover, pc_acc_sp, vel_int)
+        fuse[i] = fuse[i] and not ramp[i] and not c.ground_contact[i]
+    h_new, hover = np.empty(n), np.empty(n)
+    hover_thrust_estimator(fuse, e.acc_m_s2[:, 2], pc.thr_sp[:, 2], e.vel_m_s, h.lag_a, h.dt_s, hp, h.hover_thrust,
+                           h_new, h.thrust_lagged, h.var, h.acc_var, h.resid_mean, h.innovation, h.test_ratio,
+                           h.ratio_lpf)
+    hover_in_use(par.MPC_USE_HTE, par.MPC_THR_HOVER, h_new, hover)
+    hover_thrust_shift(hover, pc.hover_thrust, pc.acc_sp, pc.vel_int)
     vsz = np.empty(n)
     for i in range(n):
-        v = vel_sp[i, 2]
+        v = pc.vel_sp[i, 2]
         vsz[i] = 0.0 if v != v else v
-    land_detector(t, armed, landed, mode, latched, takeoff_t, has_flown, ground_t, since, collective, hover_new, vsz,
-                  vel, rates, pos[:, 2], tko_target[:, 2], cp, ground_contact, landed_now, done, expire)
+    ground_contact, landed_now = np.empty(n, np.bool_), np.empty(n, np.bool_)
+    done, expire = np.empty(n, np.bool_), np.empty(n, np.bool_)
+    land_detector(t, c.armed, c.landed_state, c.mode, c.takeoff_latched, c.takeoff_t, c.has_flown, c.ground_t,
+                  c.land_cond_since, pc.collective, hover, vsz, e.vel_m_s, e.rates_rad_s, e.pos_m[:, 2],
+                  c.takeoff_target[:, 2], cp, ground_contact, landed_now, done, expire)
     events, auto = 0, 0
     for i in range(n):
         if landed_now[i] or done[i] or expire[i]:
             events += 1
-        if mode[i] == _MISSION or mode[i] == _RTL:
+        if c.mode[i] == _MISSION or c.mode[i] == _RTL:
             auto += 1
-    return events, auto
+    return PreOut(events, auto, h_new, hover, ground_contact, landed_now, done, expire)
 
 
 @njit(cache=True)
-def nav_control(t, want, armed, landed, mode, latched, takeoff_t, has_flown, since, started, err_init, var,
-                ramp_t, vz_max_up, tko_speed, z_vel_p_acc, pos, vel, acc, pos_sp, vel_ff, acc_ff, yaw_sp, body_z, hover,
-                tilt, gains_t, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
+def _control(t, c, e, h, par, sp, pc, gains, tilt, out):
     """Takeoff trigger (HTE variance reset where started) -> climb limit -> position control and
-    attitude setpoint (idle written to `idle`). Returns how many started."""
-    n = armed.shape[0]
-    gains = PosCtlGains(*gains_t)
-    takeoff_trigger(want, t, armed, landed, latched, takeoff_t, has_flown, since, started)
+    attitude setpoint into `out` (a ControlOut; idle written to out.idle), on the hover thrust in
+    use `pc.hover_thrust`."""
+    n = c.armed.shape[0]
+    started = np.empty(n, np.bool_)
+    takeoff_trigger(sp.want_takeoff, t, c.armed, c.landed_state, c.takeoff_latched, c.takeoff_t, c.has_flown,
+                    c.land_cond_since, started)
     count = 0
     for i in range(n):
         if started[i]:
             count += 1
     if count:
-        reset_var(started, err_init, var)
+        reset_var(started, par.HTE_HT_ERR_INIT, h.var)
     in_ramp, tko_mode, vz_up = np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n)
-    ramp_mask(latched, t, takeoff_t, ramp_t, in_ramp)
+    ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, in_ramp)
     for i in range(n):
-        tko_mode[i] = mode[i] == _TAKEOFF
-    climb_limit(t, in_ramp, takeoff_t, tko_mode, vz_max_up, tko_speed, z_vel_p_acc, ramp_t, vz_up)
-    idle_mask(armed, landed, latched, idle)
-    control_step(pos, vel, acc, pos_sp, vel_ff, acc_ff, hover, tilt, vz_up, gains, dt, in_ramp, idle, vel_int,
-                 vel_dot, body_z, yaw_sp, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out)
-    return count
+        tko_mode[i] = c.mode[i] == _TAKEOFF
+    climb_limit(t, in_ramp, c.takeoff_t, tko_mode, par.MPC_Z_VEL_MAX_UP, par.MPC_TKO_SPEED, par.MPC_Z_VEL_P_ACC,
+                par.MPC_TKO_RAMP_T, vz_up)
+    idle_mask(c.armed, c.landed_state, c.takeoff_latched, out.idle)
+    control_step(e.pos_m, e.vel_m_s, e.acc_m_s2, sp.pos_sp, sp.vel_sp, sp.acc_sp, pc.hover_thrust, tilt, vz_up, gains, pc.dt_s,
+                 in_ramp, out.idle, pc.vel_int, pc.vel_dot, e.body_z, sp.yaw_sp, out.vel_sp, out.acc_sp, out.thr_sp,
+                 out.collective, out.att_sp)
 
 
 @njit(cache=True)
-def nav_post(dt, mode, armed, landed, latched, mode_changed, changed_out, takeoff_t, ramp_t, pos, yaw, hold_pos,
-             tko_target, land_xy, s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_acc, nav_land, tp_t,
-             tko_ramp_z, yaw_sp, pos_sp, vel_sp, acc_sp, yaw_rate_ff, want, goto_on, att_kind,
-             t, has_flown, since, started, err_init, var, vz_max_up, tko_speed, z_vel_p_acc, vel, acc, body_z, hover,
-             tilt, gains_t, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out):
-    """The commander's mode-change flags into changed_out (then cleared) -> flight tasks -> the
+def nav_control(t, com_t, est_t, hte_t, par_t, sp_t, pc_t, gains_t, tilt, out_t):
+    """`_control` (takeoff trigger -> climb limit -> position control) after the Python work:
+    the groups as plain tuples, `out_t` nav_post's `control` as a plain tuple (filled in place)."""
+    _control(t, ComState(*com_t), EstState(*est_t), HteState(*hte_t), NavParams(*par_t), Setpoints(*sp_t),
+             PosCtlState(*pc_t), PosCtlGains(*gains_t), tilt, ControlOut(*out_t))
+
+
+@njit(cache=True)
+def nav_post(t, com_t, est_t, hte_t, par_t, task_t, task_params_t, off_t, mis_t, goto_on, att_kind, pc_t, gains_t,
+             tilt):
+    """The commander's mode-change flags consumed (returned, then cleared) -> flight tasks -> the
     NEEDS_* flags of the Python work that must come next (guided flight, manual control,
-    offboard attitude targets); none: `nav_control` at once."""
-    n = mode.shape[0]
-    tp = FlightTaskParams(*tp_t)
+    offboard attitude targets, by `goto_on` and `att_kind`); none: `_control` at once. Returns
+    `PostOut`."""
+    c, e, ts, off, mis = ComState(*com_t), EstState(*est_t), TaskState(*task_t), OffboardSp(*off_t), MissionSp(*mis_t)
+    tp = FlightTaskParams(*task_params_t)
+    par = NavParams(*par_t)
+    n = c.mode.shape[0]
+    changed = np.empty(n, np.bool_)
     in_ramp = np.empty(n, np.bool_)
     for i in range(n):
-        changed_out[i] = mode_changed[i]
-        mode_changed[i] = False
-    ramp_mask(latched, t, takeoff_t, ramp_t, in_ramp)
-    flight_tasks(dt, mode, armed, landed, latched, changed_out, in_ramp, pos, yaw, hold_pos, tko_target, land_xy,
-                 s_pos, s_vel, s_acc, s_yaw, s_yaw_rate, nav_pos, nav_vel, nav_acc, nav_land, tp, tko_ramp_z, yaw_sp,
-                 pos_sp, vel_sp, acc_sp, yaw_rate_ff, want)
+        changed[i] = c.mode_changed[i]
+        c.mode_changed[i] = False
+    ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, in_ramp)
+    sp = Setpoints(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), ts.yaw_sp.copy(), np.empty(n),
+                   np.empty(n, np.bool_))
+    flight_tasks(ts.dt_s, c.mode, c.armed, c.landed_state, c.takeoff_latched, changed, in_ramp, e.pos_m, e.yaw_rad,
+                 c.hold_pos, c.takeoff_target, c.land_xy, off.pos, off.vel, off.acc, off.yaw, off.yaw_rate, mis.pos_sp,
+                 mis.vel_sp, mis.acc_sp, mis.land, tp, ts.tko_ramp_z, sp.yaw_sp, sp.pos_sp, sp.vel_sp, sp.acc_sp,
+                 sp.yaw_rate_ff, sp.want_takeoff)
     flags = 0
     for i in range(n):
-        m = mode[i]
+        m = c.mode[i]
         if goto_on[i] or m == _ORBIT:
             flags |= NEEDS_GUIDED
         if m == _POSCTL or m == _ALTCTL:
             flags |= NEEDS_MANUAL
         if att_kind[i] != 0:
             flags |= NEEDS_ATTITUDE
+    out = ControlOut(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty((n, 4)),
+                     np.empty(n, np.bool_))
     if flags == 0:
-        nav_control(t, want, armed, landed, mode, latched, takeoff_t, has_flown, since, started, err_init, var, ramp_t,
-                    vz_max_up, tko_speed, z_vel_p_acc, pos, vel, acc, pos_sp, vel_sp, acc_sp, yaw_sp, body_z, hover, tilt,
-                    gains_t, dt, vel_int, vel_dot, idle, vel_sp_out, acc_sp_out, thr_out, coll_out, att_out)
-    return flags
+        _control(t, c, e, HteState(*hte_t), par, sp, PosCtlState(*pc_t), PosCtlGains(*gains_t), tilt, out)
+    return PostOut(flags, changed, sp, out)
