@@ -4,6 +4,7 @@ This is the bottom layer: both sides import it (and `mission/`), neither imports
 It holds what two real parties agree on without seeing each other's code:
 
 - `wire`        MAVLink 2 frame codec (pymavlink's dialect as the definition, fast pack/scan)
+- `crc`         MAVLink's X.25 frame checksum, compiled: the one implementation (codec and batched telemetry)
 - `frames`      ENU/NED, FLU/FRD and geodetic conversions: the one place frames change
 - `px4_modes`   PX4's custom_mode encoding and mode names as they appear on MAVLink
 - `messages`    sensor message types (LiDAR scan, payload detection, load cell) and their wire format

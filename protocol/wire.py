@@ -3,8 +3,9 @@
 pymavlink's generated `common` dialect stays the definition of every message (ids, field order,
 struct formats, CRC_EXTRA); this module only avoids its slow parts:
 
-- `x25crc(data)`: the frame checksum (CRC-16/MCRF4XX) computed by `binascii.crc_hqx` (C) on the
-  bit-reversed bytes. Without the optional `fastcrc` package pymavlink runs a Python loop per byte.
+- the frame checksum is `protocol.crc.x25` (compiled), on the frame in place: no slice or
+  concatenation per frame. Without the optional `fastcrc` package pymavlink runs a Python loop
+  per byte.
 - `Packer(cls)`: packs one message type (no strings) into a frame byte-identical to
   `MAVLink.send` (same header, sequence number, trailing-zero truncation, CRC, extension
   defaults), for unsigned links only (signed ones go through pymavlink).
@@ -17,7 +18,6 @@ frames against pymavlink's encoder and the scanner against pymavlink's parser.
 """
 from __future__ import annotations
 
-import binascii
 import inspect
 import operator
 import struct
@@ -26,18 +26,12 @@ from typing import NamedTuple, Optional
 
 from pymavlink.dialects.v20 import common as M
 
-_REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+from protocol.crc import x25, x25crc  # noqa: F401 (x25crc: the codec's public name)
+
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _MAGIC_V2 = M.PROTOCOL_MARKER_V2
 _MAGIC_BYTE = bytes((_MAGIC_V2,))
-
-
-def x25crc(data: bytes) -> int:
-    """CRC-16/MCRF4XX (MAVLink's X.25 checksum, init 0xFFFF, reflected): the reflected CRC equals
-    the bit-reversed plain CCITT CRC (binascii.crc_hqx) of the bit-reversed input."""
-    c = binascii.crc_hqx(data.translate(_REV8), 0xFFFF)
-    return _REV8[c & 0xFF] << 8 | _REV8[c >> 8]
 
 
 def fast_decodable(cls) -> bool:
@@ -62,7 +56,7 @@ class Packer:
         # only the last field an array (ATTITUDE_QUATERNION's repr_offset_q): flattened by one splat
         self.tail_array = (self.order is None and not any(cls.array_lengths[k] for k in order[:-1])
                            and cls.array_lengths[order[-1]] > 0)
-        self.crc_extra = bytes([cls.crc_extra])
+        self.crc_extra = int(cls.crc_extra)
         self.id_bytes = struct.pack("<HB", self.msg_id & 0xFFFF, self.msg_id >> 16)
         # defaults of the trailing (extension) fields a caller may leave out, as pymavlink's encoder
         self.defaults = tuple(p.default for p in inspect.signature(cls.__init__).parameters.values())[1:]
@@ -87,8 +81,8 @@ class Packer:
         payload = payload.rstrip(b"\x00") or b"\x00"           # MAVLink 2 trailing-zero truncation
         # header fields as _HEADER ("<BBBBBBBHB": magic, len, flags, flags, seq, sys, comp, id16, id8)
         body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent)) + self.id_bytes + payload
-        c = binascii.crc_hqx((body + self.crc_extra).translate(_REV8), 0xFFFF)       # x25crc, inlined
-        return _MAGIC_BYTE + body + bytes((_REV8[c >> 8], _REV8[c & 0xFF]))
+        c = x25(body, 0, len(body), self.crc_extra)
+        return _MAGIC_BYTE + body + bytes((c & 0xFF, c >> 8))
 
     def send(self, mav, fields) -> None:
         """MAVLink.send for these fields (sequence number and counters advance the same way)."""
@@ -162,7 +156,7 @@ _SCAN: dict[int, Optional[tuple]] = {}
 def _scan_info(msg_id: int) -> Optional[tuple]:
     """(max payload size, CRC_EXTRA byte) of a known type without strings, else None (cached)."""
     cls = M.mavlink_map.get(msg_id)
-    info = None if cls is None or not fast_decodable(cls) else (cls.unpacker.size, bytes((cls.crc_extra,)))
+    info = None if cls is None or not fast_decodable(cls) else (cls.unpacker.size, int(cls.crc_extra))
     _SCAN[msg_id] = info
     return info
 
@@ -172,7 +166,7 @@ def scan(data: bytes, pos: int = 0) -> tuple[list[Frame], int]:
     `pos` on, and the offset where that stopped (len(data) when everything was such a frame)."""
     out = []
     n = len(data)
-    infos, rev, crc = _SCAN, _REV8, binascii.crc_hqx
+    infos = _SCAN
     while pos + 12 <= n and data[pos] == _MAGIC_V2 and data[pos + 2] == 0:
         plen = data[pos + 1]
         end = pos + 12 + plen
@@ -180,8 +174,7 @@ def scan(data: bytes, pos: int = 0) -> tuple[list[Frame], int]:
         info = infos[msg_id] if msg_id in infos else _scan_info(msg_id)
         if end > n or info is None or plen > info[0]:
             break
-        c = crc((data[pos + 1:end - 2] + info[1]).translate(rev), 0xFFFF)     # x25crc, inlined
-        if rev[c & 0xFF] << 8 | rev[c >> 8] != data[end - 2] | data[end - 1] << 8:
+        if x25(data, pos + 1, end - 2, info[1]) != data[end - 2] | data[end - 1] << 8:
             break
         out.append(Frame(msg_id, data[pos + 5], data[pos + 6], pos + 10, plen))
         pos = end

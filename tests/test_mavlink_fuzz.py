@@ -386,10 +386,19 @@ def _random_fields(cls, rng):
 
 
 def test_crc_matches_pymavlink_slow_crc():
+    """protocol.crc.x25 (the one implementation: the codec's frames and the batched telemetry's)
+    against pymavlink's reference: whole buffers, and a slice then a CRC_EXTRA byte on each input
+    type it gets (bytes from the codec, a uint8 array in the telemetry kernel, bytearray)."""
     rng = np.random.default_rng(3)
     for n in [0, 1, 2, 17, 255, 300]:
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
         assert link_wire.x25crc(data) == mavcrc.x25crc_slow(data).crc
+        start, stop = sorted(int(k) for k in rng.integers(0, n + 1, 2))
+        extra = int(rng.integers(0, 256))
+        ref = mavcrc.x25crc_slow(data[start:stop] + bytes((extra,))).crc
+        for buf in (data, bytearray(data), np.frombuffer(data, dtype=np.uint8)):
+            assert link_wire.x25(buf, start, stop, extra) == ref
+            assert link_wire.x25(buf, start, stop, -1) == mavcrc.x25crc_slow(data[start:stop]).crc
 
 
 def test_every_hand_packed_type_is_byte_identical_to_pymavlink():

@@ -1,5 +1,5 @@
 """The vehicle's snapshot telemetry for many links in one compiled call: fields, MAVLink 2 framing
-(header, sequence number, trailing-zero truncation, CRC with CRC_EXTRA), byte-identical to
+(header, sequence number, trailing-zero truncation, CRC with CRC_EXTRA: protocol.crc.x25), byte-identical to
 `pymavlink`'s `MAVLink.send` of the same message on an unsigned link.
 
 The types are those that read only the tick's NED/FRD rows and the clock (`KINDS`): SYSTEM_TIME
@@ -17,12 +17,13 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from protocol import frames
+from protocol import crc, frames
 from protocol.constants import SIM_GNSS_EPOCH_UNIX_S
 from protocol.jit_cache import refresh_if_stale
+from protocol.crc import x25
 from sim.autopilot.jit import njit
 
-refresh_if_stale(__file__, frames.__file__)      # enu_to_geodetic_scalars compiled in
+refresh_if_stale(__file__, frames.__file__, crc.__file__)      # enu_to_geodetic_scalars, x25 compiled in
 
 _CLASSES = (M.MAVLink_system_time_message, M.MAVLink_attitude_message, M.MAVLink_attitude_quaternion_message,
             M.MAVLink_local_position_ned_message, M.MAVLink_global_position_int_message,
@@ -161,18 +162,6 @@ def _payload(kind, i, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd,
 
 
 @njit(cache=True)
-def _x25(data, start, stop, extra):
-    """CRC-16/MCRF4XX of data[start:stop] then the CRC_EXTRA byte (MAVLink's checksum)."""
-    crc = 0xFFFF
-    for k in range(start, stop + 1):
-        b = data[k] if k < stop else extra
-        tmp = (b ^ (crc & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
-
-
-@njit(cache=True)
 def encode_frames(groups, kinds, homes, t_s, pos_enu, pos_ned, vel_ned, q_ned, rates_frd, acc_frd, mag_frd,
                   out, lengths):
     """Every group's frames, one after the other into `out` (frame k of the whole batch at
@@ -208,7 +197,7 @@ def encode_frames(groups, kinds, homes, t_s, pos_enu, pos_ned, vel_ned, q_ned, r
             out[o + 9] = (mid >> 16) & 0xFF
             for k in range(plen):
                 out[o + 10 + k] = buf[k]
-            crc = _x25(out, o + 1, o + 10 + plen, _CRC_EXTRA[kind])
+            crc = x25(out, o + 1, o + 10 + plen, _CRC_EXTRA[kind])
             out[o + 10 + plen] = crc & 0xFF
             out[o + 11 + plen] = crc >> 8
             lengths[f] = 12 + plen
