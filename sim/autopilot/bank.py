@@ -29,9 +29,10 @@ from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
-from sim.autopilot.nav_loop import (COM_STATE, EST_STATE, HTE_STATE, MISSION_SP, NAV_PARAMS, NEEDS_ATTITUDE, NEEDS_GUIDED,
-                                    NEEDS_MANUAL, OFFBOARD_SP, POS_CTL_STATE, SETPOINTS, TASK_STATE, nav_control,
-                                    nav_post, nav_pre)
+from sim.autopilot.nav_loop import (COM_STATE, CONTROL_OUT, EST_STATE, HOVER_PARAMS, HTE_STATE, MISSION_SP,
+                                    NEEDS_ATTITUDE, NEEDS_GUIDED, NEEDS_MANUAL, OFFBOARD_SP, POS_CTL_LAST,
+                                    POS_CTL_STATE, PRE_OUT, SETPOINTS, SETPOINTS_OUT, TAKEOFF_PARAMS, TASK_STATE,
+                                    ControlOut, PreOut, Setpoints, nav_control, nav_post, nav_pre)
 from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
@@ -94,6 +95,8 @@ class AutopilotBank:
         self.rate_ctl = RateControl(self.n, self.dt_s, self.table)
         self.mixer = Mixer(self.n, airframe, self.thrust_scale)
         self.inner = InnerLoop(self.att_ctl, self.rate_ctl, self.mixer, self.commander)
+        # the table's live columns (updated in place), as nav_loop's groups
+        self._hover_params, self._takeoff_params = HOVER_PARAMS(self.table), TAKEOFF_PARAMS(self.table)
         self.t_s = 0.0
         # Published controller outputs (telemetry: ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED, ...)
         self.att_sp_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (self.n, 1))
@@ -269,45 +272,50 @@ class AutopilotBank:
         """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
         position control (thrust and attitude setpoint); the array work in `nav_loop`'s two
         compiled calls (each module's state read off it as a named group right before the call,
-        the outputs stored back by name), the per-vehicle events and the navigator in Python
-        between them."""
+        the outputs allocated from their layouts and stored back by name), the per-vehicle events
+        and the navigator in Python between them."""
         est, com, pc, hte, tasks, p = self.est, self.commander, self.pos_ctl, self.hte, self.tasks, self.table
+        n = self.n
         # The HTE fuses last tick's thrust (what the vehicle is responding to) once the
         # smooth-takeoff ramp is over and not while touching the ground.
-        pre = nav_pre(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), self._plain("hte", hte._params),
-                      POS_CTL_STATE(pc), NAV_PARAMS(p), self._plain("land", com.land_params()))
+        pre_t = PRE_OUT.empty(n)
+        events, auto = nav_pre(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), self._plain("hte", hte._params),
+                               POS_CTL_STATE(pc), POS_CTL_LAST(pc), self._hover_params,
+                               self._plain("land", com.land_params()), pre_t)
+        pre = PreOut._make(pre_t)
         hte.hover_thrust, pc.hover_thrust, com.ground_contact = pre.hte_hover_thrust, pre.hover_thrust, pre.ground_contact
-        if pre.events:
+        if events:
             com.tick_events(pre.landed_now, pre.done, pre.expire)
         nav = self.navigator
-        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s, pre.auto > 0)
+        nav.update(self.t_s, self.nav_dt_s, est.pos_m, est.vel_m_s, auto > 0)
         att = com.stream.att
         gains, tilt = pc.current_gains()
         gains = self._plain("pos_ctl", gains)
-        post = nav_post(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), NAV_PARAMS(p), TASK_STATE(tasks),
-                        self._plain("tasks", tasks._params), OFFBOARD_SP(com.stream), MISSION_SP(nav),
-                        self.guided.goto_on, att.kind, POS_CTL_STATE(pc), gains, tilt)
-        sp, ctl = post.setpoints, post.control
+        mode_changed, sp_t, ctl_t = np.empty(n, dtype=bool), SETPOINTS_OUT.empty(n), CONTROL_OUT.empty(n)
+        flags = nav_post(self.t_s, COM_STATE(com), EST_STATE(est), hte.var, self._takeoff_params, TASK_STATE(tasks),
+                         self._plain("tasks", tasks._params), OFFBOARD_SP(com.stream), MISSION_SP(nav),
+                         self.guided.goto_on, att.kind, POS_CTL_STATE(pc), gains, tilt, mode_changed, sp_t, ctl_t)
+        sp, ctl = Setpoints._make(sp_t), ControlOut._make(ctl_t)
         tasks.pos_sp, tasks.vel_sp, tasks.acc_sp, tasks.yaw_sp = sp.pos_sp, sp.vel_sp, sp.acc_sp, sp.yaw_sp
         tasks.yaw_rate_ff, tasks.want_takeoff = sp.yaw_rate_ff, sp.want_takeoff
         att_on = None
-        if post.flags:
-            if post.flags & NEEDS_GUIDED:
-                self.guided.update(tasks, post.mode_changed, est.pos_m, est.yaw_rad)
-            if post.flags & NEEDS_MANUAL:
+        if flags:
+            if flags & NEEDS_GUIDED:
+                self.guided.update(tasks, mode_changed, est.pos_m, est.yaw_rad)
+            if flags & NEEDS_MANUAL:
                 self.manual.update(tasks, est.pos_m, est.yaw_rad)
-            if post.flags & NEEDS_ATTITUDE:
+            if flags & NEEDS_ATTITUDE:
                 att_on = offboard_attitude.active(att, com.mode, _OFFBOARD)
                 if att_on.any():
                     tasks.want_takeoff |= offboard_attitude.want_takeoff(att, att_on & com.armed, p["MPC_THR_MIN"],
                                                                          pc.hover_thrust)
             # the setpoints as the guided / manual tasks left them (they may have replaced the arrays)
-            nav_control(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), NAV_PARAMS(p), SETPOINTS(tasks),
-                        POS_CTL_STATE(pc), gains, tilt, tuple(ctl))
+            nav_control(self.t_s, COM_STATE(com), EST_STATE(est), hte.var, self._takeoff_params, SETPOINTS(tasks),
+                        POS_CTL_STATE(pc), gains, tilt, ctl_t)
         pc.vel_sp, pc.acc_sp, pc.thr_sp, pc.collective, pc.att_sp = (ctl.vel_sp, ctl.acc_sp, ctl.thr_sp, ctl.collective,
                                                                      ctl.att_sp)
         if (att_on is not None and att_on.any()) or self._att_on_any:
-            att_on = (np.zeros(self.n, bool) if att_on is None else att_on) & ~ctl.idle
+            att_on = (np.zeros(n, bool) if att_on is None else att_on) & ~ctl.idle
             pc.reset(att_on)
             offboard_attitude.override_attitude(att, att_on, pc.att_sp, pc.collective, tasks.yaw_rate_ff)
             self._att_on = att_on

@@ -11,18 +11,23 @@ Python between them, the takeoff trigger (`takeoff_trigger`, `reset_var`), the c
 `nav_control` does that part after the Python. The modules keep their state and their Python
 methods; this module holds only the wiring.
 
-The state goes in as a few named groups, one NamedTuple per owner: `ComState` (commander),
-`EstState` (estimator), `HteState`, `PosCtlState`, `TaskState` (flight tasks), `OffboardSp`
-(the offboard stream), `MissionSp` (navigator), `NavParams` (parameter table, PX4 names). Each
+The state goes in as a few named groups, NamedTuples of one owner's arrays: `ComState`
+(commander), `EstState` (estimator), `HteState`, `PosCtlState` / `PosCtlLast` (position
+control), `TaskState` (flight tasks), `OffboardSp` (the offboard stream), `MissionSp`
+(navigator), `HoverParams` / `TakeoffParams` (parameter table, PX4 names). Each
 group is read off its owner by field name (`read_group`: the module's attributes, or the
 table's columns) into a plain tuple and rebuilt by name inside the kernels: numba types a
-NamedTuple argument at ~1.5-4 us per call, a plain tuple like its arrays passed one by one. The
+NamedTuple argument at ~1.5-4 us per call, a plain tuple like its arrays passed one by one
+(~0.05-0.08 us per array: a group holds what its kernel uses, as far as it can). The
 parameter NamedTuples (`HteParams`, `LandDetectorParams`, `FlightTaskParams`, `PosCtlGains`)
-come in as plain tuples the same way. The kernels allocate their outputs and return them as
-NamedTuples (`PreOut`, `PostOut`, `Setpoints`, `ControlOut`), read by field name.
+come in as plain tuples the same way. The outputs (`PreOut`, `Setpoints`, `ControlOut`) are
+fresh arrays each tick, allocated by the bank from their `Layout` (field name -> shape, dtype),
+filled in place and read back by field name (`_make`): numba returning arrays costs ~0.4 us
+each, allocating them in Python ~0.15.
 """
 from __future__ import annotations
 
+from functools import partial
 from operator import attrgetter, itemgetter
 from typing import Callable, NamedTuple
 
@@ -90,15 +95,21 @@ class HteState(NamedTuple):
 
 
 class PosCtlState(NamedTuple):
-    """The position controller's state and last outputs (`PositionControl` attributes)."""
-    thr_sp: np.ndarray
+    """The position controller's state (`PositionControl` attributes): the hover thrust in use,
+    the velocity integrator and derivative filter."""
     hover_thrust: np.ndarray
-    acc_sp: np.ndarray
-    vel_sp: np.ndarray
-    collective: np.ndarray
     vel_int: np.ndarray
     vel_dot: np.ndarray
     dt_s: float
+
+
+class PosCtlLast(NamedTuple):
+    """The position controller's last outputs (`PositionControl` attributes), which the HTE and
+    the land detector read."""
+    thr_sp: np.ndarray
+    acc_sp: np.ndarray
+    vel_sp: np.ndarray
+    collective: np.ndarray
 
 
 class TaskState(NamedTuple):
@@ -125,11 +136,18 @@ class MissionSp(NamedTuple):
     land: np.ndarray
 
 
-class NavParams(NamedTuple):
-    """(N,) parameter columns the wiring passes to several kernels, by PX4 name."""
+class HoverParams(NamedTuple):
+    """(N,) parameter columns, by PX4 name, of nav_pre's wiring: the takeoff ramp (the HTE does
+    not fuse on it) and the hover thrust in use."""
     MPC_TKO_RAMP_T: np.ndarray
     MPC_USE_HTE: np.ndarray
     MPC_THR_HOVER: np.ndarray
+
+
+class TakeoffParams(NamedTuple):
+    """(N,) parameter columns, by PX4 name, of nav_post's wiring: the takeoff ramp, the HTE
+    variance reset at takeoff, the climb limit."""
+    MPC_TKO_RAMP_T: np.ndarray
     HTE_HT_ERR_INIT: np.ndarray
     MPC_Z_VEL_MAX_UP: np.ndarray
     MPC_TKO_SPEED: np.ndarray
@@ -146,12 +164,10 @@ class Setpoints(NamedTuple):
     want_takeoff: np.ndarray
 
 
-# --- the outputs (fresh arrays each navigation tick) ------------------------------------------
+# --- the outputs: fresh arrays each navigation tick, allocated by the bank (`Layout.empty`) --
 class PreOut(NamedTuple):
-    """nav_pre's: event count (landed_now | done | expire), vehicles in MISSION / RTL, the HTE's
-    new estimate, the hover thrust in use, the land detector's stage 1 and event masks."""
-    events: int
-    auto: int
+    """nav_pre's: the HTE's new estimate, the hover thrust in use, the land detector's stage 1
+    (ground contact) and its event masks."""
     hte_hover_thrust: np.ndarray
     hover_thrust: np.ndarray
     ground_contact: np.ndarray
@@ -170,13 +186,30 @@ class ControlOut(NamedTuple):
     idle: np.ndarray
 
 
-class PostOut(NamedTuple):
-    """nav_post's: the NEEDS_* flags, the consumed mode-change flags, the setpoints; `control`
-    filled when flags == 0 (else nav_control fills it after the Python work)."""
-    flags: int
-    mode_changed: np.ndarray
-    setpoints: Setpoints
-    control: ControlOut
+class Layout:
+    """The (N, ...) arrays of an output group, by field name: `empty(n)` allocates them as a plain
+    tuple in the group's field order (what the kernels take, filled in place); `group._make` of
+    it reads them by name."""
+
+    def __init__(self, group: type, **fields: tuple):
+        if set(fields) != set(group._fields):
+            raise ValueError(f"{group.__name__}: layout of {sorted(fields)} for fields {group._fields}")
+        self.group = group
+        self._specs = [fields[f] for f in group._fields]
+        self._makers: dict[int, list] = {}
+
+    def empty(self, n: int) -> tuple:
+        makers = self._makers.get(n)
+        if makers is None:
+            makers = self._makers[n] = [partial(np.empty, (n,) + tail, dtype) for tail, dtype in self._specs]
+        return tuple([make() for make in makers])
+
+
+_X, _X3, _X4, _MASK = ((), np.float64), ((3,), np.float64), ((4,), np.float64), ((), np.bool_)
+PRE_OUT = Layout(PreOut, hte_hover_thrust=_X, hover_thrust=_X, ground_contact=_MASK, landed_now=_MASK, done=_MASK,
+                 expire=_MASK)
+SETPOINTS_OUT = Layout(Setpoints, pos_sp=_X3, vel_sp=_X3, acc_sp=_X3, yaw_sp=_X, yaw_rate_ff=_X, want_takeoff=_MASK)
+CONTROL_OUT = Layout(ControlOut, vel_sp=_X3, acc_sp=_X3, thr_sp=_X3, collective=_X, att_sp=_X4, idle=_MASK)
 
 
 def read_group(group: type, owner_attrs: dict[str, str] | None = None, *, items: bool = False) -> Callable:
@@ -191,19 +224,24 @@ COM_STATE = read_group(ComState, {"land_cond_since": "_land_cond_since"})
 EST_STATE = read_group(EstState)
 HTE_STATE = read_group(HteState, {"lag_a": "_lag_a"})
 POS_CTL_STATE = read_group(PosCtlState)
+POS_CTL_LAST = read_group(PosCtlLast)
 TASK_STATE = read_group(TaskState)
 OFFBOARD_SP = read_group(OffboardSp)
 MISSION_SP = read_group(MissionSp)
-NAV_PARAMS = read_group(NavParams, items=True)
+HOVER_PARAMS = read_group(HoverParams, items=True)
+TAKEOFF_PARAMS = read_group(TakeoffParams, items=True)
 SETPOINTS = read_group(Setpoints)
 
 
 @njit(cache=True)
-def nav_pre(t, com_t, est_t, hte_t, hte_params_t, pc_t, par_t, land_params_t):
+def nav_pre(t, com_t, est_t, hte_t, hte_params_t, pc_t, last_t, par_t, land_params_t, out_t):
     """HTE (fusing where flying, past the takeoff ramp and off the ground) -> hover thrust in use
-    and the integrator's bumpless shift -> land detector (vel_sp NaN: 0). Returns `PreOut` (the
-    events do not change `auto`: takeoff completion leaves TAKEOFF, disarming keeps the mode)."""
-    c, e, h, pc, par = ComState(*com_t), EstState(*est_t), HteState(*hte_t), PosCtlState(*pc_t), NavParams(*par_t)
+    and the integrator's bumpless shift -> land detector (vel_sp NaN: 0), into `out_t` (PreOut).
+    Returns how many vehicles have a land-detector event (landed_now | done | expire) and how
+    many are in MISSION or RTL (the events do not change that: takeoff completion leaves
+    TAKEOFF, disarming keeps the mode)."""
+    c, e, h, pc, last = ComState(*com_t), EstState(*est_t), HteState(*hte_t), PosCtlState(*pc_t), PosCtlLast(*last_t)
+    par, o = HoverParams(*par_t), PreOut(*out_t)
     hp, cp = HteParams(*hte_params_t), LandDetectorParams(*land_params_t)
     n = c.armed.shape[0]
     fuse, ramp = np.empty(n, np.bool_), np.empty(n, np.bool_)
@@ -211,32 +249,30 @@ def nav_pre(t, com_t, est_t, hte_t, hte_params_t, pc_t, par_t, land_params_t):
     ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, ramp)
     for i in range(n):
         fuse[i] = fuse[i] and not ramp[i] and not c.ground_contact[i]
-    h_new, hover = np.empty(n), np.empty(n)
-    hover_thrust_estimator(fuse, e.acc_m_s2[:, 2], pc.thr_sp[:, 2], e.vel_m_s, h.lag_a, h.dt_s, hp, h.hover_thrust,
+    h_new, hover = o.hte_hover_thrust, o.hover_thrust
+    hover_thrust_estimator(fuse, e.acc_m_s2[:, 2], last.thr_sp[:, 2], e.vel_m_s, h.lag_a, h.dt_s, hp, h.hover_thrust,
                            h_new, h.thrust_lagged, h.var, h.acc_var, h.resid_mean, h.innovation, h.test_ratio,
                            h.ratio_lpf)
     hover_in_use(par.MPC_USE_HTE, par.MPC_THR_HOVER, h_new, hover)
-    hover_thrust_shift(hover, pc.hover_thrust, pc.acc_sp, pc.vel_int)
+    hover_thrust_shift(hover, pc.hover_thrust, last.acc_sp, pc.vel_int)
     vsz = np.empty(n)
     for i in range(n):
-        v = pc.vel_sp[i, 2]
+        v = last.vel_sp[i, 2]
         vsz[i] = 0.0 if v != v else v
-    ground_contact, landed_now = np.empty(n, np.bool_), np.empty(n, np.bool_)
-    done, expire = np.empty(n, np.bool_), np.empty(n, np.bool_)
     land_detector(t, c.armed, c.landed_state, c.mode, c.takeoff_latched, c.takeoff_t, c.has_flown, c.ground_t,
-                  c.land_cond_since, pc.collective, hover, vsz, e.vel_m_s, e.rates_rad_s, e.pos_m[:, 2],
-                  c.takeoff_target[:, 2], cp, ground_contact, landed_now, done, expire)
+                  c.land_cond_since, last.collective, hover, vsz, e.vel_m_s, e.rates_rad_s, e.pos_m[:, 2],
+                  c.takeoff_target[:, 2], cp, o.ground_contact, o.landed_now, o.done, o.expire)
     events, auto = 0, 0
     for i in range(n):
-        if landed_now[i] or done[i] or expire[i]:
+        if o.landed_now[i] or o.done[i] or o.expire[i]:
             events += 1
         if c.mode[i] == _MISSION or c.mode[i] == _RTL:
             auto += 1
-    return PreOut(events, auto, h_new, hover, ground_contact, landed_now, done, expire)
+    return events, auto
 
 
 @njit(cache=True)
-def _control(t, c, e, h, par, sp, pc, gains, tilt, out):
+def _control(t, c, e, hte_var, par, sp, pc, gains, tilt, out):
     """Takeoff trigger (HTE variance reset where started) -> climb limit -> position control and
     attitude setpoint into `out` (a ControlOut; idle written to out.idle), on the hover thrust in
     use `pc.hover_thrust`."""
@@ -249,7 +285,7 @@ def _control(t, c, e, h, par, sp, pc, gains, tilt, out):
         if started[i]:
             count += 1
     if count:
-        reset_var(started, par.HTE_HT_ERR_INIT, h.var)
+        reset_var(started, par.HTE_HT_ERR_INIT, hte_var)
     in_ramp, tko_mode, vz_up = np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n)
     ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, in_ramp)
     for i in range(n):
@@ -263,36 +299,34 @@ def _control(t, c, e, h, par, sp, pc, gains, tilt, out):
 
 
 @njit(cache=True)
-def nav_control(t, com_t, est_t, hte_t, par_t, sp_t, pc_t, gains_t, tilt, out_t):
+def nav_control(t, com_t, est_t, hte_var, par_t, sp_t, pc_t, gains_t, tilt, out_t):
     """`_control` (takeoff trigger -> climb limit -> position control) after the Python work:
-    the groups as plain tuples, `out_t` nav_post's `control` as a plain tuple (filled in place)."""
-    _control(t, ComState(*com_t), EstState(*est_t), HteState(*hte_t), NavParams(*par_t), Setpoints(*sp_t),
+    the groups as plain tuples, `out_t` the ControlOut nav_post left unfilled."""
+    _control(t, ComState(*com_t), EstState(*est_t), hte_var, TakeoffParams(*par_t), Setpoints(*sp_t),
              PosCtlState(*pc_t), PosCtlGains(*gains_t), tilt, ControlOut(*out_t))
 
 
 @njit(cache=True)
-def nav_post(t, com_t, est_t, hte_t, par_t, task_t, task_params_t, off_t, mis_t, goto_on, att_kind, pc_t, gains_t,
-             tilt):
-    """The commander's mode-change flags consumed (returned, then cleared) -> flight tasks -> the
-    NEEDS_* flags of the Python work that must come next (guided flight, manual control,
-    offboard attitude targets, by `goto_on` and `att_kind`); none: `_control` at once. Returns
-    `PostOut`."""
+def nav_post(t, com_t, est_t, hte_var, par_t, task_t, task_params_t, off_t, mis_t, goto_on, att_kind, pc_t, gains_t,
+             tilt, mode_changed_out, sp_t, ctl_t):
+    """The commander's mode-change flags into mode_changed_out (then cleared) -> flight tasks into
+    `sp_t` (Setpoints) -> the NEEDS_* flags of the Python work that must come next (guided
+    flight, manual control, offboard attitude targets, by `goto_on` and `att_kind`), returned;
+    none: `_control` at once into `ctl_t` (ControlOut), else nav_control does it after the Python."""
     c, e, ts, off, mis = ComState(*com_t), EstState(*est_t), TaskState(*task_t), OffboardSp(*off_t), MissionSp(*mis_t)
     tp = FlightTaskParams(*task_params_t)
-    par = NavParams(*par_t)
+    par, sp = TakeoffParams(*par_t), Setpoints(*sp_t)
     n = c.mode.shape[0]
-    changed = np.empty(n, np.bool_)
     in_ramp = np.empty(n, np.bool_)
     for i in range(n):
-        changed[i] = c.mode_changed[i]
+        mode_changed_out[i] = c.mode_changed[i]
         c.mode_changed[i] = False
+        sp.yaw_sp[i] = ts.yaw_sp[i]                       # the held yaw, updated by the flight tasks
     ramp_mask(c.takeoff_latched, t, c.takeoff_t, par.MPC_TKO_RAMP_T, in_ramp)
-    sp = Setpoints(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), ts.yaw_sp.copy(), np.empty(n),
-                   np.empty(n, np.bool_))
-    flight_tasks(ts.dt_s, c.mode, c.armed, c.landed_state, c.takeoff_latched, changed, in_ramp, e.pos_m, e.yaw_rad,
-                 c.hold_pos, c.takeoff_target, c.land_xy, off.pos, off.vel, off.acc, off.yaw, off.yaw_rate, mis.pos_sp,
-                 mis.vel_sp, mis.acc_sp, mis.land, tp, ts.tko_ramp_z, sp.yaw_sp, sp.pos_sp, sp.vel_sp, sp.acc_sp,
-                 sp.yaw_rate_ff, sp.want_takeoff)
+    flight_tasks(ts.dt_s, c.mode, c.armed, c.landed_state, c.takeoff_latched, mode_changed_out, in_ramp, e.pos_m,
+                 e.yaw_rad, c.hold_pos, c.takeoff_target, c.land_xy, off.pos, off.vel, off.acc, off.yaw, off.yaw_rate,
+                 mis.pos_sp, mis.vel_sp, mis.acc_sp, mis.land, tp, ts.tko_ramp_z, sp.yaw_sp, sp.pos_sp, sp.vel_sp,
+                 sp.acc_sp, sp.yaw_rate_ff, sp.want_takeoff)
     flags = 0
     for i in range(n):
         m = c.mode[i]
@@ -302,8 +336,7 @@ def nav_post(t, com_t, est_t, hte_t, par_t, task_t, task_params_t, off_t, mis_t,
             flags |= NEEDS_MANUAL
         if att_kind[i] != 0:
             flags |= NEEDS_ATTITUDE
-    out = ControlOut(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty((n, 4)),
-                     np.empty(n, np.bool_))
     if flags == 0:
-        _control(t, c, e, HteState(*hte_t), par, sp, PosCtlState(*pc_t), PosCtlGains(*gains_t), tilt, out)
-    return PostOut(flags, changed, sp, out)
+        _control(t, c, e, hte_var, par, sp, PosCtlState(*pc_t), PosCtlGains(*gains_t), tilt,
+                 ControlOut(*ctl_t))
+    return flags
