@@ -27,7 +27,6 @@ each, allocating them in Python ~0.15.
 """
 from __future__ import annotations
 
-from functools import partial
 from operator import attrgetter, itemgetter
 from typing import Callable, NamedTuple
 
@@ -187,22 +186,19 @@ class ControlOut(NamedTuple):
 
 
 class Layout:
-    """The (N, ...) arrays of an output group, by field name: `empty(n)` allocates them as a plain
-    tuple in the group's field order (what the kernels take, filled in place); `group._make` of
-    it reads them by name."""
+    """The (N, ...) arrays of an output group, by field name (field -> (trailing shape, dtype)):
+    `empty(n)` allocates them as a plain tuple in the group's field order (what the kernels take,
+    filled in place); `group._make` of it reads them by name."""
 
     def __init__(self, group: type, **fields: tuple):
         if set(fields) != set(group._fields):
             raise ValueError(f"{group.__name__}: layout of {sorted(fields)} for fields {group._fields}")
         self.group = group
-        self._specs = [fields[f] for f in group._fields]
-        self._makers: dict[int, list] = {}
-
-    def empty(self, n: int) -> tuple:
-        makers = self._makers.get(n)
-        if makers is None:
-            makers = self._makers[n] = [partial(np.empty, (n,) + tail, dtype) for tail, dtype in self._specs]
-        return tuple([make() for make in makers])
+        # one np.empty per field, written out (as collections.namedtuple writes its __new__): a
+        # loop over the fields costs ~2x the allocations at these sizes
+        shapes = {f: "n" if not fields[f][0] else f"(n, {', '.join(str(k) for k in fields[f][0])})" for f in fields}
+        calls = ", ".join(f"_empty({shapes[f]}, _{np.dtype(fields[f][1]).name})" for f in group._fields)
+        self.empty = eval(f"lambda n: ({calls},)", {"_empty": np.empty, "_float64": np.float64, "_bool": np.bool_})
 
 
 _X, _X3, _X4, _MASK = ((), np.float64), ((3,), np.float64), ((4,), np.float64), ((), np.bool_)
