@@ -16,13 +16,25 @@ entry's body, link and flags and then writes the doubles at the server's offsets
 `attach` finds by sending a sentinel entry once. Entries, their order and each body's force
 then torque are those of the per-call path: the flights are bit-identical (tests/test_world.py).
 
-`attach` checks everything it relies on (the handle accepts commands, a read of every body
-equals pybullet's own, the force arrays' offsets and capacity) and returns None when anything
-differs (another pybullet build, a GUI client): the World then keeps pybullet's Python calls."""
+What it relies on, each checked by `attach` before use (`attach_or_reason` says which failed):
+1. pybullet's extension module is an ELF64 little-endian shared object whose .symtab still
+   lists the static `sPhysicsClients1` (a stripped build has no .symtab: no symbol, no path)
+   and `b3CanSubmitCommand` (to place the table at run time);
+2. the client is a connected DIRECT client and its table entry a handle that accepts commands;
+3. the exported `b3*` functions of `_FN_NAMES` with the signatures declared below (bullet3's
+   PhysicsClientC_API.h, 3.25; not checkable as such: checks 4 and 5 exercise them);
+4. the multi-entry force command's doubles where a sentinel entry shows them, one capacity of
+   entries (MAX_SDF_BODIES) between the force and position arrays;
+5. a compiled read of every body equal to pybullet's getBasePositionAndOrientation +
+   getBaseVelocity.
+Anything else (another pybullet build, a GUI client): `attach` returns None with a
+RuntimeWarning naming the check, and the World keeps pybullet's Python calls (same flight bit
+for bit, tests/test_world.py)."""
 from __future__ import annotations
 
 import ctypes
 import struct
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,10 +229,10 @@ class _Api:
     handles: int                   # address of sPhysicsClients1
 
 
-_API: list = []                    # [] not tried yet, [None] unavailable, [_Api]
+_API: list = []                    # [] not tried yet, [_Api] or [why it is unavailable]
 
 
-def _api() -> _Api | None:
+def _api() -> _Api | str:
     if not _API:
         _API.append(_load_api())
     return _API[0]
@@ -232,17 +244,18 @@ def _fn(lib, name, res, *args):
     return f
 
 
-def _load_api() -> _Api | None:
+def _load_api() -> _Api | str:
+    """The extension's C API and client table, or why not."""
     try:
         lib = ctypes.CDLL(p.__file__)
         found = _elf_symbols(p.__file__, ("sPhysicsClients1", "b3CanSubmitCommand"))
         if len(found) != 2:
-            return None
+            return f"{sorted({'sPhysicsClients1', 'b3CanSubmitCommand'} - set(found))} not in {p.__file__}'s symbol table"
         table, anchor = found["sPhysicsClients1"], found["b3CanSubmitCommand"]
         base = ctypes.cast(lib.b3CanSubmitCommand, ctypes.c_void_p).value - anchor
         return _Api(lib, base + table)
-    except (OSError, AttributeError, ValueError, struct.error):
-        return None
+    except (OSError, AttributeError, ValueError, struct.error) as e:
+        return f"pybullet's C API not loadable ({type(e).__name__}: {e})"
 
 
 class BulletDirect:
@@ -281,19 +294,30 @@ class BulletDirect:
 
 
 def attach(client: int, body_ids, probe_body: int) -> BulletDirect | None:
-    """The compiled path for these bodies of a DIRECT client, or None (see the module docstring).
-    `probe_body`: a static body (the ground) that receives the zero sentinel force."""
-    api = _api()
-    if api is None:
+    """The compiled path for these bodies of a DIRECT client, or None with a RuntimeWarning that
+    names the check that failed (see the module docstring): the caller then uses pybullet's
+    Python calls. `probe_body`: a static body (the ground) that receives the zero sentinel force."""
+    got = attach_or_reason(client, body_ids, probe_body)
+    if isinstance(got, str):
+        warnings.warn(f"sim/bullet_direct.py not used, pybullet's per-body Python calls instead "
+                      f"(same flight, slower): {got}", RuntimeWarning, stacklevel=2)
         return None
+    return got
+
+
+def attach_or_reason(client: int, body_ids, probe_body: int) -> BulletDirect | str:
+    """`attach`'s work: the compiled path, or why it cannot be used (one line)."""
+    api = _api()
+    if isinstance(api, str):
+        return api
     lib = api.lib
     try:
         info = p.getConnectionInfo(physicsClientId=client)
         if not info.get("isConnected") or info.get("connectionMethod") != p.DIRECT:
-            return None
+            return f"client {client} is not a connected DIRECT client ({info})"
         handle = _U64.from_address(api.handles + 8 * int(client)).value
         if not handle or _fn(lib, "b3CanSubmitCommand", _I32, _U64)(handle) != 1:
-            return None
+            return f"client {client}'s C handle does not accept commands"
         ids = [int(b) for b in body_ids]
         init_read = _fn(lib, "b3RequestActualStateCommandInit", _U64, _U64, _I32)
         submit = _fn(lib, "b3SubmitClientCommandAndWaitStatus", _U64, _U64, _U64)
@@ -312,17 +336,17 @@ def attach(client: int, body_ids, probe_body: int) -> BulletDirect | None:
                 ctypes.memset(cmd + off, 0, 24)
         submit(handle, cmd)                             # a zero force on the static body
         if off_f < 0 or off_p <= off_f or (off_p - off_f) % 24 or raw.count(sentinel[:3].tobytes()) != 1:
-            return None
+            return f"the force command's layout differs (force at {off_f}, position at {off_p})"
         capacity = (off_p - off_f) // 24               # MAX_SDF_BODIES entries
         if capacity < 2 or off_p + 24 * capacity > _SCAN_BYTES:
-            return None
+            return f"the force command's capacity {capacity} does not fit"
         bd = BulletDirect(api, handle, ids, done, off_f, off_p, capacity)
         S = np.empty((len(ids), 13))
         bd.read(S)
         ref = np.array([[v for part in p.getBasePositionAndOrientation(i, client) + p.getBaseVelocity(i, client)
                          for v in part] for i in ids])
         if not np.array_equal(S, ref):
-            return None
+            return "a compiled read differs from getBasePositionAndOrientation + getBaseVelocity"
         return bd
-    except (OSError, AttributeError, ValueError, RuntimeError, ctypes.ArgumentError):
-        return None
+    except (OSError, AttributeError, ValueError, RuntimeError, ctypes.ArgumentError) as e:
+        return f"{type(e).__name__}: {e}"

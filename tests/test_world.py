@@ -413,7 +413,35 @@ def test_direct_reads_and_forces_fly_the_python_calls_flight(monkeypatch):
     assert (s.tension_n > 1.0).sum() > 100                 # cables taut
     assert s.payload_pos_m[2] > 0.2                        # lifted
     assert s.robot_pos_m[7, 0] == pytest.approx(xy[7][0] + 0.2 * 0.8, abs=1e-9)   # held, moved
-    assert bd.attach(client, [0], 0) is None               # a closed client: None, no crash
+    with pytest.warns(RuntimeWarning, match="not a connected DIRECT client"):
+        assert bd.attach(client, [0], 0) is None           # a closed client: None (said why), no crash
+
+
+def test_direct_path_unavailable_is_said_and_the_python_calls_fly(monkeypatch):
+    """The detection is explicit: without the symbols sim/bullet_direct.py relies on (a stripped
+    pybullet build) `attach` returns None with a RuntimeWarning naming what is missing, and the
+    World flies on pybullet's per-body Python calls the same states as the compiled path."""
+    import sim.bullet_direct as bd
+    robots = [{"start_m": [1.2 * np.cos(a), 1.2 * np.sin(a), 0.0], "cable_length_m": 1.5}
+              for a in np.linspace(0.0, 2 * np.pi, 3, endpoint=False)]
+    m = mission(robots, payload={"mass_kg": 0.9, "start_m": [0.0, 0.0, 0.0]})
+    fast = World(m, autopilot=None)
+    with monkeypatch.context() as mp:
+        mp.setattr(bd, "_API", [])
+        mp.setattr(bd, "_elf_symbols", lambda path, names: {})
+        with pytest.warns(RuntimeWarning, match=r"\['b3CanSubmitCommand', 'sPhysicsClients1'\] not in .*symbol table"):
+            slow = World(m, autopilot=None)
+        assert isinstance(bd.attach_or_reason(slow.client, slow.body_ids, slow.ground_id), str)
+    assert fast._direct is not None and slow._direct is None
+    for w in (fast, slow):
+        w.set_motor_commands(w.hover_command(extra_mass_kg=0.5) * 1.05, settle=True)
+    for k in range(20):
+        for w in (fast, slow):
+            w.step(5)
+        assert np.array_equal(fast._S, slow._S), k
+    assert fast.state().robot_pos_m[:, 2].max() > 0.01        # climbing: the forces arrived in both
+    for w in (fast, slow):
+        w.close()
 
 
 def test_fused_physics_runs_fly_the_step_by_step_flight(monkeypatch):
