@@ -215,6 +215,9 @@ def test_bank_tick_equals_the_modules_one_by_one():
                 assert b.land(0) == CommandResult.ACCEPTED
         cmd, ref = (b.update(t, truth) for b in banks)
         np.testing.assert_array_equal(cmd, ref)
+        for name in _COMMANDER_STATE:                  # every array the navigation kernels write in place
+            np.testing.assert_array_equal(getattr(banks[0].commander, name), getattr(banks[1].commander, name),
+                                          err_msg=f"{name} at tick {k}")
         if lost_at is None and banks[0].failsafe[1]:
             lost_at = k
     a, r = banks
@@ -231,6 +234,10 @@ def test_bank_tick_equals_the_modules_one_by_one():
     assert a.commander.takeoff_latched[[0, 2, 3]].all() and a.armed[4] and not a.armed[5]
     assert a.mode[0] == int(FlightMode.LAND) and a.commander.ground_contact[0]   # the HTE stopped fusing there
     assert (a.hte.hover_thrust[:4] != a.hte.hover_thrust[5]).all()     # fused away from the prior (vehicle 5's)
+
+
+_COMMANDER_STATE = ("armed", "landed_state", "mode", "takeoff_latched", "takeoff_t", "has_flown", "ground_t",
+                    "_land_cond_since", "ground_contact", "takeoff_target", "hold_pos", "land_xy", "mode_changed")
 
 
 def _truth(n, t, pos, rng):
