@@ -196,9 +196,10 @@ class Layout:
         self.group = group
         # one np.empty per field, written out (as collections.namedtuple writes its __new__): a
         # loop over the fields costs ~2x the allocations at these sizes
-        shapes = {f: "n" if not fields[f][0] else f"(n, {', '.join(str(k) for k in fields[f][0])})" for f in fields}
+        shapes = {f: "n" if not fields[f][0] else f"(n, {', '.join(str(int(k)) for k in fields[f][0])})" for f in fields}
+        dtypes = {f"_{np.dtype(d).name}": np.dtype(d).type for _, d in fields.values()}
         calls = ", ".join(f"_empty({shapes[f]}, _{np.dtype(fields[f][1]).name})" for f in group._fields)
-        self.empty = eval(f"lambda n: ({calls},)", {"_empty": np.empty, "_float64": np.float64, "_bool": np.bool_})
+        self.empty = eval(f"lambda n: ({calls},)", {"_empty": np.empty, **dtypes})
 
 
 _X, _X3, _X4, _MASK = ((), np.float64), ((3,), np.float64), ((4,), np.float64), ((), np.bool_)
@@ -212,7 +213,10 @@ def read_group(group: type, owner_attrs: dict[str, str] | None = None, *, items:
     """A reader of `group`'s fields off their owner, as a plain tuple in field order: the owner's
     attributes of the fields' names (`owner_attrs`: field -> attribute where they differ), or with
     `items` its items (the parameter table's columns)."""
-    names = [(owner_attrs or {}).get(f, f) for f in group._fields]
+    owner_attrs = owner_attrs or {}
+    if not set(owner_attrs) <= set(group._fields):
+        raise ValueError(f"{group.__name__} has no fields {sorted(set(owner_attrs) - set(group._fields))}")
+    names = [owner_attrs.get(f, f) for f in group._fields]
     return itemgetter(*names) if items else attrgetter(*names)
 
 
