@@ -29,10 +29,10 @@ from sim.autopilot import offboard_attitude
 from sim.autopilot.guided import GuidedTasks
 from sim.autopilot.manual import ManualControl
 from sim.autopilot.mixer import Mixer
-from sim.autopilot.nav_loop import (COM_STATE, CONTROL_OUT, EST_STATE, HOVER_PARAMS, HTE_STATE, MISSION_SP,
-                                    NEEDS_ATTITUDE, NEEDS_GUIDED, NEEDS_MANUAL, OFFBOARD_SP, POS_CTL_LAST,
-                                    POS_CTL_STATE, PRE_OUT, SETPOINTS, SETPOINTS_OUT, TAKEOFF_PARAMS, TASK_STATE,
-                                    ControlOut, PreOut, Setpoints, nav_control, nav_post, nav_pre)
+from sim.autopilot.nav_loop import (COM_STATE, EST_STATE, HOVER_PARAMS, HTE_STATE, MISSION_SP, NEEDS_ATTITUDE,
+                                    NEEDS_GUIDED, NEEDS_MANUAL, OFFBOARD_SP, POS_CTL_LAST, POS_CTL_STATE, SETPOINTS,
+                                    TAKEOFF_PARAMS, TASK_STATE, ControlOut, PreOut, Setpoints, empty_control_out,
+                                    empty_pre_out, empty_setpoints, nav_control, nav_post, nav_pre)
 from sim.autopilot.navigator import Navigator, VehicleNav
 from sim.autopilot.params import ParamStore, ParamTable
 from sim.autopilot.position_control import PositionControl, hover_thrust_in_use
@@ -278,7 +278,7 @@ class AutopilotBank:
         n = self.n
         # The HTE fuses last tick's thrust (what the vehicle is responding to) once the
         # smooth-takeoff ramp is over and not while touching the ground.
-        pre_t = PRE_OUT.empty(n)
+        pre_t = empty_pre_out(n)
         events, auto = nav_pre(self.t_s, COM_STATE(com), EST_STATE(est), HTE_STATE(hte), self._plain("hte", hte._params),
                                POS_CTL_STATE(pc), POS_CTL_LAST(pc), self._hover_params,
                                self._plain("land", com.land_params()), pre_t)
@@ -291,7 +291,7 @@ class AutopilotBank:
         att = com.stream.att
         gains, tilt = pc.current_gains()
         gains = self._plain("pos_ctl", gains)
-        mode_changed, sp_t, ctl_t = np.empty(n, dtype=bool), SETPOINTS_OUT.empty(n), CONTROL_OUT.empty(n)
+        mode_changed, sp_t, ctl_t = np.empty(n, dtype=bool), empty_setpoints(n), empty_control_out(n)
         flags = nav_post(self.t_s, COM_STATE(com), EST_STATE(est), hte.var, self._takeoff_params, TASK_STATE(tasks),
                          self._plain("tasks", tasks._params), OFFBOARD_SP(com.stream), MISSION_SP(nav),
                          self.guided.goto_on, att.kind, POS_CTL_STATE(pc), gains, tilt, mode_changed, sp_t, ctl_t)

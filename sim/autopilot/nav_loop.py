@@ -21,7 +21,7 @@ NamedTuple argument at ~1.5-4 us per call, a plain tuple like its arrays passed 
 (~0.05-0.08 us per array: a group holds what its kernel uses, as far as it can). The
 parameter NamedTuples (`HteParams`, `LandDetectorParams`, `FlightTaskParams`, `PosCtlGains`)
 come in as plain tuples the same way. The outputs (`PreOut`, `Setpoints`, `ControlOut`) are
-fresh arrays each tick, allocated by the bank from their `Layout` (field name -> shape, dtype),
+fresh arrays each tick, allocated by the bank (`empty_pre_out`, `empty_setpoints`, `empty_control_out`),
 filled in place and read back by field name (`_make`): numba returning arrays costs ~0.4 us
 each, allocating them in Python ~0.15.
 """
@@ -163,7 +163,7 @@ class Setpoints(NamedTuple):
     want_takeoff: np.ndarray
 
 
-# --- the outputs: fresh arrays each navigation tick, allocated by the bank (`Layout.empty`) --
+# --- the outputs: fresh arrays each navigation tick, allocated by the bank (`empty_*`) -------
 class PreOut(NamedTuple):
     """nav_pre's: the HTE's new estimate, the hover thrust in use, the land detector's stage 1
     (ground contact) and its event masks."""
@@ -185,28 +185,20 @@ class ControlOut(NamedTuple):
     idle: np.ndarray
 
 
-class Layout:
-    """The (N, ...) arrays of an output group, by field name (field -> (trailing shape, dtype)):
-    `empty(n)` allocates them as a plain tuple in the group's field order (what the kernels take,
-    filled in place); `group._make` of it reads them by name."""
-
-    def __init__(self, group: type, **fields: tuple):
-        if set(fields) != set(group._fields):
-            raise ValueError(f"{group.__name__}: layout of {sorted(fields)} for fields {group._fields}")
-        self.group = group
-        # one np.empty per field, written out (as collections.namedtuple writes its __new__): a
-        # loop over the fields costs ~2x the allocations at these sizes
-        shapes = {f: "n" if not fields[f][0] else f"(n, {', '.join(str(int(k)) for k in fields[f][0])})" for f in fields}
-        dtypes = {f"_{np.dtype(d).name}": np.dtype(d).type for _, d in fields.values()}
-        calls = ", ".join(f"_empty({shapes[f]}, _{np.dtype(fields[f][1]).name})" for f in group._fields)
-        self.empty = eval(f"lambda n: ({calls},)", {"_empty": np.empty, **dtypes})
+def empty_pre_out(n: int) -> tuple:
+    """`PreOut`'s arrays for n robots, in its field order (filled in place by nav_pre)."""
+    return (np.empty(n), np.empty(n), np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n, np.bool_),
+            np.empty(n, np.bool_))
 
 
-_X, _X3, _X4, _MASK = ((), np.float64), ((3,), np.float64), ((4,), np.float64), ((), np.bool_)
-PRE_OUT = Layout(PreOut, hte_hover_thrust=_X, hover_thrust=_X, ground_contact=_MASK, landed_now=_MASK, done=_MASK,
-                 expire=_MASK)
-SETPOINTS_OUT = Layout(Setpoints, pos_sp=_X3, vel_sp=_X3, acc_sp=_X3, yaw_sp=_X, yaw_rate_ff=_X, want_takeoff=_MASK)
-CONTROL_OUT = Layout(ControlOut, vel_sp=_X3, acc_sp=_X3, thr_sp=_X3, collective=_X, att_sp=_X4, idle=_MASK)
+def empty_setpoints(n: int) -> tuple:
+    """`Setpoints`' arrays for n robots, in its field order."""
+    return np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty(n, np.bool_)
+
+
+def empty_control_out(n: int) -> tuple:
+    """`ControlOut`'s arrays for n robots, in its field order."""
+    return np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty((n, 4)), np.empty(n, np.bool_)
 
 
 def read_group(group: type, owner_attrs: dict[str, str] | None = None, *, items: bool = False) -> Callable:
