@@ -238,33 +238,36 @@ _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(WorldState))
 
 
 def _pack_values(values: Sequence) -> tuple:
-    """The float64 arrays among `values` in one buffer (each C-contiguous: its bytes in order),
-    the rest (bool arrays, scalars, None) as they are (a 6-robot tick's inputs: 58 -> 25 us to
-    pack and pickle, 35 -> 22 us to unpickle and unpack)."""
-    flat, rest, parts = [], [], []
+    """The float64 arrays among `values` as one byte string, the bool arrays as another (each
+    array's elements in C order), their shapes, and the rest (scalars, None) as they are: byte
+    strings pickle as one copy, where every ndarray costs its reducer (a 6-robot tick's inputs: ~16
+    -> ~4 us to pickle)."""
+    f64, b1, spec = [], [], []
     for v in values:
         if type(v) is np.ndarray and v.dtype == np.float64:
-            parts.append(v.ravel())
-            flat.append(v.shape)
-            rest.append(None)
+            f64.append(v.ravel())
+            spec.append((0, v.shape))
+        elif type(v) is np.ndarray and v.dtype == np.bool_:
+            b1.append(v.ravel())
+            spec.append((1, v.shape))
         else:
-            flat.append(None)
-            rest.append(v)
-    return (np.concatenate(parts) if parts else None, flat, rest)
+            spec.append((2, v))
+    return (np.concatenate(f64).tobytes() if f64 else b"", np.concatenate(b1).tobytes() if b1 else b"", spec)
 
 
 def _unpack_values(packed: tuple) -> list:
-    """`_pack_values`' values: every float64 array a C-ordered, writeable view of its part of a
-    fresh buffer (the same values, dtype and shape)."""
-    buf, shapes, rest = packed
-    out, k = [], 0
-    for shape, v in zip(shapes, rest):
-        if shape is None:
+    """`_pack_values`' values: every array a C-ordered, writeable view of its part of a fresh
+    buffer of its dtype (the same values, dtype and shape)."""
+    fbytes, bbytes, spec = packed
+    bufs = (np.frombuffer(fbytes, dtype=np.float64).copy(), np.frombuffer(bbytes, dtype=np.bool_).copy())
+    out, at = [], [0, 0]
+    for kind, v in spec:
+        if kind == 2:
             out.append(v)
         else:
-            size = math.prod(shape)
-            out.append(buf[k:k + size].reshape(shape))
-            k += size
+            size, k = math.prod(v), at[kind]
+            out.append(bufs[kind][k:k + size].reshape(v))
+            at[kind] = k + size
     return out
 
 
