@@ -183,6 +183,7 @@ class SimulatedSwarm:
         self._companions = list(companions)
         self._tick = 0
         self._sense_elsewhere = False
+        self._ahead_truth: tuple[int, WorldState] | None = None   # (world version, sense_ahead's snapshot)
         self._endpoint_update = endpoint_update   # every endpoint's update(t), telemetry batched (tests: fakes)
 
     # ------------------------------------------------------------------ builds
@@ -289,7 +290,10 @@ class SimulatedSwarm:
         for gate in self.events.gates:        # frames due now reach the far end before it reads
             gate.pump()
         self._endpoint_update(self.endpoints, t)
-        truth = self.world.state()
+        ahead, self._ahead_truth = self._ahead_truth, None
+        # the snapshot sense_ahead took stands if nothing changed the world since (a fresh copy
+        # nobody else holds but the sample inputs sent ahead, which compare by identity)
+        truth = ahead[1] if ahead is not None and ahead[0] == self.world.version else self.world.state()
         frames = request = None
         if self._tick % self.sensor_every == 0:
             inputs = self._sense_inputs(truth)
@@ -326,10 +330,13 @@ class SimulatedSwarm:
         frames due and they are sampled elsewhere (None otherwise). Events and MAVLink commands at
         the next `begin_tick` may still change them (a release, a hook-up): the request it returns
         is the one that counts (`sim.sensors.suite.same_inputs` tells whether a sample taken ahead
-        on these stands)."""
+        on these stands). Its truth is the next `begin_tick`'s too if nothing changes the world
+        before it (`World.version`): read it, do not write into it."""
         if not self._sense_elsewhere or self._tick % self.sensor_every != 0:
             return None
-        return self._sense_inputs(self.world.state())
+        truth = self.world.state()
+        self._ahead_truth = (self.world.version, truth)
+        return self._sense_inputs(truth)
 
     # ------------------------------------------------------------------ readout
     def truth(self) -> WorldState:

@@ -73,6 +73,7 @@ class World:
         self.dt_s = 1.0 / mission.physics_rate_hz
         self.t_s = 0.0
         self._k = 0
+        self.version = 0        # +1 on every call that may change the state: two state()s at one version are equal
         self.seed = mission.seed if seed is None else int(seed)
         wind_ss, ap_ss = np.random.SeedSequence(self.seed).spawn(2)
 
@@ -179,6 +180,7 @@ class World:
         the wind is sampled at WIND_RATE_HZ, rotors and cables every physics step. The steps
         between two autopilot ticks or contact checks run in one compiled call when the direct
         path is attached (`_run`: the same operations in the same order), else one by one."""
+        self.version += 1
         ap_every, wind_every, coll_every = self.ap_every, self.wind_every, self._coll_every
         wind, autopilot, gui, direct = self.wind, self.autopilot, self.gui, self._direct
         k = self._k
@@ -327,7 +329,7 @@ class World:
         state_kernel(self._S, self._rot(), self._S_prev, self._hook_local_r, 1.0 / self.dt_s, self._wind,
                      self.rotors.speed_rad_s, v3, v4, pl)
         st = self._state_from(v3, v4, pl, self.cables.tension_n.copy(), self.cables.attached.copy())
-        st.thrust_saturated = np.any(self.rotors.cmd_speed_rad_s >= self.rotors.w_max, axis=1)
+        st.thrust_saturated = (self.rotors.cmd_speed_rad_s >= self.rotors.w_max).any(axis=1)
         return st
 
     def _state_from(self, v3, v4, pl, tension_n, attached) -> WorldState:
@@ -354,6 +356,7 @@ class World:
     def set_motor_commands(self, cmd, settle: bool = False) -> None:
         """Normalised motor commands (N, 4) in [0, 1], held until replaced (the autopilot, if
         any, replaces them at its next tick). settle=True jumps rotor speeds to steady state."""
+        self.version += 1
         self.rotors.set_commands(np.broadcast_to(np.asarray(cmd, dtype=float), (self.n, 4)))
         if settle:
             self.rotors.settle()
@@ -365,6 +368,7 @@ class World:
 
     def release_cable(self, i: int) -> None:
         """Robot i's gripper opens: its cable tension is zero from the next step on."""
+        self.version += 1
         self.cables.release(i)
 
     def cable_span_m(self, i: int) -> float:
@@ -377,6 +381,7 @@ class World:
         """Robot i hooks its cable to the payload - only if the cable reaches: a hook further
         than the cable length (+ reach_tolerance of it) from its anchor cannot be hooked (hooking
         it anyway would start the cord stretched: kilonewtons, a snapped cable). True if hooked."""
+        self.version += 1
         if self.cable_span_m(i) > self.cables.length_m[i] * (1.0 + reach_tolerance):
             return False
         self.cables.attach(i)
@@ -386,20 +391,24 @@ class World:
         """A scripted world-frame force (N, ENU) on robot i's centre of mass, held every physics
         step until replaced (zero removes it): a disturbance no flight stack or autopilot is told
         about (tools/model_vs_px4.py's load step)."""
+        self.version += 1
         self._external_n[i] = np.asarray(force_n, dtype=float).reshape(3)
         self._any_external = bool(np.any(self._external_n != 0.0))
 
     def fail_motor(self, i: int, motor: int | None = None) -> None:
         """Motor failure on robot i: motor 1..4 (PX4 numbering) or None = all motors."""
+        self.version += 1
         self.rotors.fail(i, motor)
 
     def restore_motor(self, i: int, motor: int | None = None) -> None:
         """Undo `fail_motor` (MAV_CMD_INJECT_FAILURE motor OK): motor 1..4 or None = all."""
+        self.version += 1
         self.rotors.restore(i, motor)
 
     def hold_robots(self, indices, velocity_m_s=(0.0, 0.0, 0.0)) -> None:
         """Test/diagnostic: move robots kinematically (pinned at their current pose, or at a
         constant velocity); they feel no forces and do no work except through that motion."""
+        self.version += 1
         for i in np.atleast_1d(indices):
             self._held[i] = True
             self._rp[2, i] = 1.0
@@ -410,6 +419,7 @@ class World:
         self._read()
 
     def free_robots(self, indices) -> None:
+        self.version += 1
         self._held[np.atleast_1d(indices)] = False
         self._rp[2] = self._held
         self._any_held = bool(self._held.any())

@@ -74,11 +74,12 @@ def same_inputs(a: WorldState, a_est: SwarmEstimates | None, b: WorldState, b_es
     compare by their bits. Keep in step with `sample`."""
     if float(a.t_s) != float(b.t_s):
         return False
-    for x, y in ((a.robot_pos_m, b.robot_pos_m), (a.robot_quat_xyzw, b.robot_quat_xyzw),
-                 (a.payload_pos_m, b.payload_pos_m), (a.payload_quat_xyzw, b.payload_quat_xyzw),
-                 (a.hook_pos_m, b.hook_pos_m), (a.tension_n, b.tension_n), (a.attached, b.attached)):
-        if not _same_array(x, y):
-            return False
+    if a is not b:                      # one snapshot is the same inputs
+        for x, y in ((a.robot_pos_m, b.robot_pos_m), (a.robot_quat_xyzw, b.robot_quat_xyzw),
+                     (a.payload_pos_m, b.payload_pos_m), (a.payload_quat_xyzw, b.payload_quat_xyzw),
+                     (a.hook_pos_m, b.hook_pos_m), (a.tension_n, b.tension_n), (a.attached, b.attached)):
+            if not _same_array(x, y):
+                return False
     if a_est is None or b_est is None:
         return a_est is None and b_est is None
     return _same_array(a_est.quaternion_wxyz, b_est.quaternion_wxyz)
