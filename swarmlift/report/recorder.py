@@ -57,7 +57,8 @@ def tilt_deg(quat_xyzw: np.ndarray) -> np.ndarray:
     """Angle between body z and world z for (N, 4) quaternions (x, y, z, w)."""
     x, y = quat_xyzw[:, 0], quat_xyzw[:, 1]
     cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-    return np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
+    # np.clip(cos_tilt, -1, 1) to the bit (NaN kept), without np.clip's Python layers: it runs every tick
+    return np.degrees(np.arccos(np.minimum(np.maximum(cos_tilt, -1.0), 1.0)))
 
 
 def min_separation(pos_m: np.ndarray) -> float:
@@ -137,7 +138,7 @@ class FlightRecorder:
 
     def observe_tilt(self, quat_xyzw: np.ndarray) -> None:
         """Cheap full-rate update of the maximum tilt (called every flight-stack tick)."""
-        self.max_tilt_deg = max(self.max_tilt_deg, float(tilt_deg(np.asarray(quat_xyzw)).max(initial=0.0)))
+        self.max_tilt_deg = max(self.max_tilt_deg, float(np.maximum.reduce(tilt_deg(np.asarray(quat_xyzw)), initial=0.0)))
 
     def data(self) -> FlightData:
         c = self._cols
