@@ -463,6 +463,37 @@ def test_a_sample_undone_draws_the_same_frames_and_same_inputs_sees_every_field(
         sw.close()
 
 
+def test_begin_tick_takes_the_snapshot_sent_ahead_only_while_the_world_is_unchanged():
+    """The truth sense_ahead snapshots after the physics is the next begin_tick's (one object)
+    while nothing touched the world, every field equal to a fresh World.state(); a gripper opened
+    in between (World.version moved) gives a fresh snapshot that shows the cable released."""
+    import dataclasses
+    sw = _scale_swarm_after(30)
+    try:
+        sw.sense_elsewhere()
+        for _ in range(2):
+            sw.begin_tick()
+            sw.end_tick()
+        ahead = sw.sense_ahead()
+        fresh = sw.world.state()
+        tk = sw.begin_tick()
+        assert tk.truth is ahead.truth and tk.sense is not None and tk.sense.inputs.truth is ahead.truth
+        n = 0
+        for f in dataclasses.fields(fresh):
+            u, v = getattr(fresh, f.name), getattr(tk.truth, f.name)
+            assert (u == v if not isinstance(u, np.ndarray) else _same(u, v)), f.name
+            n += 1
+        assert n == 15
+        sw.end_tick()
+        ahead = sw.sense_ahead()
+        assert bool(ahead.truth.attached[2])
+        sw.world.release_cable(2)
+        tk = sw.begin_tick()
+        assert tk.truth is not ahead.truth and not bool(tk.truth.attached[2]) and bool(ahead.truth.attached[2])
+    finally:
+        sw.close()
+
+
 def test_packed_sample_inputs_are_the_inputs_field_by_field():
     """pack_inputs -> pipe -> unpack_inputs: every field of the truth and of the estimates with
     the same type, dtype, shape, bytes (NaN too), C order and writeability; no estimates and a
