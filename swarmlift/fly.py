@@ -281,9 +281,10 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
                 swarm.end_tick()
                 if sensing_ahead:           # the workers sample the next frames while this process runs its events and endpoints
                     stacks.sense_ahead(swarm.sense_ahead())
+                part = recorder.record_truth(tk.truth) if late else None    # its truth half while the workers may still step
                 stacks.finish()             # the stacks' writes of this tick, at its clock
                 if late:                    # done_since was None: this sample cannot stop the flight
-                    done_since, _ = _sample(recorder, rrd, tk.truth, stacks, stop_when_done, done_since, t)
+                    done_since, _ = _sample(recorder, rrd, tk.truth, stacks, stop_when_done, done_since, t, part)
                 if bar is not None:
                     _bar_update(bar, swarm.t_s, time.perf_counter() - wall0)
                 if gui:
@@ -326,11 +327,12 @@ def _run(mission: Mission, seed: int, duration: float, make_swarm: SwarmFactory,
             swarm.close()
 
 
-def _sample(recorder, rrd, truth, stacks, stop_when_done: bool, done_since, t: float):
-    """Record one sample (truth + the stacks' status of tick t); returns (done_since, stop): the
-    flight stops once every stack has reported done for DONE_HOLD_S."""
+def _sample(recorder, rrd, truth, stacks, stop_when_done: bool, done_since, t: float, part: dict | None = None):
+    """Record one sample (truth + the stacks' status of tick t; `part`: its truth half taken
+    already, `FlightRecorder.record_truth`); returns (done_since, stop): the flight stops once
+    every stack has reported done for DONE_HOLD_S."""
     tel = stacks.robot_telemetry()
-    sample = recorder.record(truth, tel)
+    sample = recorder.record(truth, tel) if part is None else recorder.record_status(part, tel)
     if rrd is not None:
         rrd.log_sample(sample)
     if not stop_when_done:

@@ -86,6 +86,38 @@ def test_recorder_samples_on_its_grid_and_tells_the_last_time(mission):
     assert np.diff(t) == pytest.approx(0.05)
 
 
+def test_a_sample_taken_in_two_halves_is_the_sample():
+    """record_truth then record_status (the runner's late sample: the truth half while the stacks
+    step) store and return what record does, key by key and bit by bit, and advance the clock and
+    the max tilt the same (NaN quaternion rows included)."""
+    rng = np.random.default_rng(5)
+    n = 4
+    q = rng.normal(size=(n, 4))
+    q[2] = np.nan
+    st = types.SimpleNamespace(t_s=1.25, robot_pos_m=rng.normal(size=(n, 3)), robot_vel_m_s=rng.normal(size=(n, 3)),
+                               robot_quat_xyzw=q / np.linalg.norm(q, axis=1, keepdims=True),
+                               tension_n=rng.random(n), attached=np.array([True, False, True, True]),
+                               payload_pos_m=rng.normal(size=3), payload_vel_m_s=rng.normal(size=3),
+                               wind_m_s=rng.normal(size=(n, 3)), thrust_saturated=np.array([False, True, False, False]))
+    ref = rng.normal(size=(n, 3))
+    ref[1] = np.nan
+    tel = RobotTelemetry(ref, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), ["INIT", "LIFT", "LIFT", "DONE"],
+                         np.array([1, 0, 3, 2]))
+    a, b = FlightRecorder(n, 10.0), FlightRecorder(n, 10.0)
+    sa = a.record(st, tel)
+    sb = b.record_status(b.record_truth(st), tel)
+    assert list(sa) == list(sb) and len(sa) == 16
+    for k in sa:
+        u, v = sa[k], sb[k]
+        assert (np.asarray(u).tobytes() == np.asarray(v).tobytes() if k != "mode" else u == v), k
+    assert a._next_t == b._next_t == pytest.approx(1.3) and a.max_tilt_deg == b.max_tilt_deg
+    st.t_s, st.robot_quat_xyzw = 1.3, np.nan_to_num(st.robot_quat_xyzw, nan=0.5)
+    a.record(st, tel)
+    b.record_status(b.record_truth(st), tel)
+    assert a._next_t == b._next_t == pytest.approx(1.4) and a.max_tilt_deg == b.max_tilt_deg > 1.0
+    assert len(a) == len(b) == 2 and a.data().robot_tilt_deg.tobytes() == b.data().robot_tilt_deg.tobytes()
+
+
 def test_summary_numbers(mission):
     rec, _ = synthetic_flight(mission)
     d = rec.data()

@@ -109,28 +109,50 @@ class FlightRecorder:
 
     def record(self, state, tel: RobotTelemetry) -> dict:
         """Store one sample from a WorldState-like object; returns the sample (for live logging)."""
+        return self.record_status(self.record_truth(state), tel)
+
+    def record_truth(self, state) -> dict:
+        """The first half of `record`: the sample's ground-truth columns (a runner takes them
+        while the stacks still step, `record_status` completes the sample with their status)."""
         self._next_t = max(self._next_t + self.period_s, state.t_s + 0.5 * self.period_s)
         tilt = tilt_deg(np.asarray(state.robot_quat_xyzw))
         self.max_tilt_deg = max(self.max_tilt_deg, float(tilt.max(initial=0.0)))
-        attached = np.asarray(state.attached, dtype=bool).copy()
-        s = {
+        return {
             "t_s": float(state.t_s),
             "robot_pos_m": np.array(state.robot_pos_m, dtype=float),
             "robot_vel_m_s": np.array(state.robot_vel_m_s, dtype=float),
             "robot_tilt_deg": tilt,
-            "ref_m": np.array(tel.ref_m, dtype=float),
-            "node_m": np.array(tel.node_m, dtype=float),
             "tension_n": np.array(state.tension_n, dtype=float),
-            "attached": attached,
-            "mode": list(tel.mode),
+            "attached": np.asarray(state.attached, dtype=bool).copy(),
             "payload_pos_m": np.array(state.payload_pos_m, dtype=float),
             "payload_vel_m_s": np.array(state.payload_vel_m_s, dtype=float),
-            "payload_ref_m": consensus_reference(np.asarray(tel.payload_ref_m, dtype=float), attached),
             "wind_m_s": np.asarray(state.wind_m_s, dtype=float).reshape(-1, 3).mean(axis=0),
             "min_separation_m": min_separation(np.asarray(state.robot_pos_m, dtype=float)),
-            "neighbours_seen": np.array(tel.neighbours_seen, dtype=float),
             "thrust_saturated": (np.full(self.n, np.nan) if state.thrust_saturated is None
                                  else np.asarray(state.thrust_saturated, dtype=float).copy()),
+        }
+
+    def record_status(self, truth: dict, tel: RobotTelemetry) -> dict:
+        """The second half of `record`: `record_truth`'s columns and the stacks' status stored as
+        one sample (in `record`'s key order); returns it."""
+        attached = truth["attached"]
+        s = {
+            "t_s": truth["t_s"],
+            "robot_pos_m": truth["robot_pos_m"],
+            "robot_vel_m_s": truth["robot_vel_m_s"],
+            "robot_tilt_deg": truth["robot_tilt_deg"],
+            "ref_m": np.array(tel.ref_m, dtype=float),
+            "node_m": np.array(tel.node_m, dtype=float),
+            "tension_n": truth["tension_n"],
+            "attached": attached,
+            "mode": list(tel.mode),
+            "payload_pos_m": truth["payload_pos_m"],
+            "payload_vel_m_s": truth["payload_vel_m_s"],
+            "payload_ref_m": consensus_reference(np.asarray(tel.payload_ref_m, dtype=float), attached),
+            "wind_m_s": truth["wind_m_s"],
+            "min_separation_m": truth["min_separation_m"],
+            "neighbours_seen": np.array(tel.neighbours_seen, dtype=float),
+            "thrust_saturated": truth["thrust_saturated"],
         }
         for k, v in s.items():
             self._cols[k].append(v)
