@@ -22,7 +22,8 @@ Rows:
   sensors              sim.sensors.suite.SensorSuite.sample (+ bank estimates for de-rotation)
   controller           outer loops' compute() and the reference generator's sample()
   agent (rest)         flightstack.agent.Agent.step / on_sensors minus the rows above
-  recorder             FlightRecorder.record / observe_tilt + swarmlift.fly.status_telemetry
+  recorder             FlightRecorder.record (or its halves record_truth / record_status) / observe_tilt
+                       + swarmlift.fly.status_telemetry
   other                flight total minus all rows
 """
 from __future__ import annotations
@@ -116,6 +117,8 @@ def install(booker: _Booker) -> None:
     booker.wrap(agent_mod.Agent, "step", "agent (rest)")
     booker.wrap(agent_mod.Agent, "on_sensors", "agent (rest)")
     booker.wrap(recorder.FlightRecorder, "record", "recorder")
+    booker.wrap(recorder.FlightRecorder, "record_truth", "recorder")     # a late sample's two halves
+    booker.wrap(recorder.FlightRecorder, "record_status", "recorder")
     booker.wrap(recorder.FlightRecorder, "observe_tilt", "recorder")
     booker.wrap(fly_mod, "status_telemetry", "recorder")
 
