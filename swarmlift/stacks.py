@@ -237,22 +237,28 @@ def unpack_frames(packed: tuple) -> list[SensorFrame]:
 _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(WorldState))
 
 
+_F64, _BOOL = np.dtype(np.float64), np.dtype(np.bool_)
+
+
 def _pack_values(values: Sequence) -> tuple:
     """The float64 arrays among `values` as one byte string, the bool arrays as another (each
     array's elements in C order), their shapes, and the rest (scalars, None) as they are: byte
-    strings pickle as one copy, where every ndarray costs its reducer (a 6-robot tick's inputs: ~16
-    -> ~4 us to pickle)."""
+    strings pickle as one copy, where every ndarray costs its reducer (a 6-robot tick's inputs:
+    ~20 -> ~12 us to pack and pickle, /tmp script)."""
     f64, b1, spec = [], [], []
     for v in values:
-        if type(v) is np.ndarray and v.dtype == np.float64:
-            f64.append(v.ravel())
-            spec.append((0, v.shape))
-        elif type(v) is np.ndarray and v.dtype == np.bool_:
-            b1.append(v.ravel())
-            spec.append((1, v.shape))
-        else:
-            spec.append((2, v))
-    return (np.concatenate(f64).tobytes() if f64 else b"", np.concatenate(b1).tobytes() if b1 else b"", spec)
+        if type(v) is np.ndarray:
+            dt = v.dtype
+            if dt == _F64:
+                f64.append(v)
+                spec.append((0, v.shape))
+                continue
+            if dt == _BOOL:
+                b1.append(v)
+                spec.append((1, v.shape))
+                continue
+        spec.append((2, v))
+    return (b"".join([a.tobytes() for a in f64]), b"".join([a.tobytes() for a in b1]), spec)
 
 
 def _unpack_values(packed: tuple) -> list:
