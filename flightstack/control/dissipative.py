@@ -48,7 +48,8 @@ DEFAULT_GAINS = dict(k_ij=10.0, c_ij=6.0, k_i=20.0, c_i=10.0, f_c=4.0, k_track=1
                      pull_rise_share=1.0, unload_inward_ratio=0.0,
                      unload_inward_vz_m_s=0.0, node_drop_floor_m=0.0, k_payload=0.0, radius_nodes_incl=0.0,
                      node_rate_drop_share=0.0, yield_climb_m_s=0.0, sep_blind_scale=0.0,
-                     sep_blind_down_share=0.0, node_rest_map=0.0, node_edge_fade=0.0)
+                     sep_blind_down_share=0.0, node_rest_map=0.0, node_edge_fade=0.0,
+                     cable_anchor_share=0.0)
 _ONES: dict[int, np.ndarray] = {}
 
 
@@ -139,7 +140,8 @@ class DissipativeController:
             member_radius_m=float(np.max(d.cable_length_m)), design_spacing_m=design_spacing_m(d),
             bearing_rad=float(d.azimuth_rad[i]), radius_m=float(d.radius_m[i]),
             l_ij0_m=d.l_ij0_m, l_i00_m=float(d.node_centre_rest_m[i]), l_i0_m=float(d.l_i0_m[i]),
-            yield_ratio=float(d.cable_length_m[i] / d.vertical_m[i]), f_max_n=float(d.capability_n[i]),
+            yield_ratio=float(d.cable_length_m[i] / d.vertical_m[i]), cable_m=float(d.cable_length_m[i]),
+            f_max_n=float(d.capability_n[i]),
             mass_kg=float(d.mass_kg[i]), max_thrust_n=c.vehicle_max_thrust_n * mission.robot(robot).thrust_scale,
             tilt_max_rad=math.radians(c.tilt_max_deg), gravity_m_s2=mission.world.gravity_m_s2)
         self.params = self._params[0]

@@ -67,7 +67,7 @@ GAINS = np.dtype([(k, np.float64) for k in (
     "k_radius", "climb_fade_m", "vz_band_m_s", "pull_change_tau_s", "pull_rise_share",
     "unload_inward_ratio", "unload_inward_vz_m_s",
     "node_drop_floor_m", "k_payload", "radius_nodes_incl", "node_rate_drop_share", "yield_climb_m_s",
-    "sep_blind_scale", "sep_blind_down_share", "node_rest_map", "node_edge_fade")])
+    "sep_blind_scale", "sep_blind_down_share", "node_rest_map", "node_edge_fade", "cable_anchor_share")])
 # The law's additions to the paper's equations (docs/CONTROL.md, "What we added"), each
 # switchable by name (mission `controller.additions`); all True = `dissipative`, all False =
 # `dissipative_paper`. The kernel reads the ones it computes; `DissipativeController` the rest.
@@ -118,6 +118,7 @@ PARAMS = np.dtype([(k, np.float64) for k in (
     "nb_rate_drop_m",      # the same for the neighbours' nodes (share x the nominal design drop)
     "blind_tan",           # sep_blind_scale: tan of the LiDAR's lower edge below level (a neighbour more than this x
                            # the horizontal distance above this robot cannot see it)
+    "cable_m",             # cable_anchor_share: this robot's own nominal cable (the payload hook along it)
     "f_max_n",             # capability
     "mass_kg", "max_thrust_n", "tilt_max_rad", "gravity_m_s2")])
 OUTPUT = np.dtype([(k, np.float64, 3) for k in (
@@ -556,6 +557,13 @@ def dissipative_step(x_m, v_m_s, nb_p, nb_v, nb_w, pay, pay_v, q0_m, dq0_m_s, ac
         yi += (max(0.0, -ff[2]) - tz_nom) / g.k_yield * dt / YIELD_TAU_S
         if pay_seen:
             yi += min(max(pay_obs[2] - pay_ref_m[2], -0.5), 0.5) * dt / YIELD_Z_TAU_S
+        elif g.cable_anchor_share > 0 and p.cable_m > 0 and t_filt > 1e-9 and t_filt >= g.cable_anchor_share * t_nom:
+            # cable_anchor_share (not in the paper, off by default): the camera does not see the
+            # payload (beyond its range: swarm_500's hooks are 27-40 m above it), so the anchor
+            # takes the payload hook's altitude along the own taut cable: own hook + the own
+            # nominal cable along the low-passed pull's direction, against the reference hook
+            z_hook = p_i[2] + p.cable_m * ff[2] / t_filt
+            yi += min(max(z_hook - pay[2], -0.5), 0.5) * dt / YIELD_Z_TAU_S
         yi = min(max(yi, lo - yield_p), hi - yield_p)
     elif dt > 0:
         yi *= max(0.0, 1.0 - dt / YIELD_FADE_S)
