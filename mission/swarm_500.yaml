@@ -33,6 +33,14 @@ robots:
 # compressed, the lattice buckled and 322 pairs touched on seed 6 (8 with these two keys, 1 with
 # them and session 11's levers below: the paced lift with a short lift-off wait, the warm hand-over,
 # the own-cable slot, k_radius and the separation barrier; docs/PERFORMANCE.md "Session 14").
+# No taut 40 m cable lets its robot see the payload (the camera's range is 25 m), so whatever reads
+# the perceived payload is idle in the air: the load-share integral's payload-altitude anchor, the
+# payload-anchored centre, k_radius and the own-cable slot's measurement. Without the anchor the
+# swarm's common yield keeps its hand-over value and the payload rides high to the end.
+# gains.cable_anchor_share: 0.5 reads the anchor's altitude along each robot's own taut cable; on
+# seed 6 it took the payload from ~0.9 to 0.3 m over its reference (delivered 1.89 -> 1.34 m) but the
+# outer rings stayed ~1 m out and 4 pairs touched against 1, so it is not set here (docs/CONTROL.md
+# "The unseen payload's altitude", docs/PERFORMANCE.md "Session 15 (h/ride)").
 controller:
   transport_start_s: 30.0
   gains: {node_rest_map: 1.0, node_edge_fade: 1.0, k_radius: 10.0, k_sep: 30.0, c_sep: 20.0, sep_fraction: 0.85}
