@@ -272,7 +272,7 @@ class AutopilotBank:
         """EKF2 rate (every `nav_every` ticks, dt = nav_dt_s): HTE, commander, flight tasks,
         position control (thrust and attitude setpoint); the array work in `nav_loop`'s two
         compiled calls (each module's state read off it as a named group right before the call,
-        the outputs allocated from their layouts and stored back by name), the per-vehicle events
+        the outputs allocated here (`empty_*`) and stored back by name), the per-vehicle events
         and the navigator in Python between them."""
         est, com, pc, hte, tasks, p = self.est, self.commander, self.pos_ctl, self.hte, self.tasks, self.table
         n = self.n
